@@ -1,0 +1,183 @@
+"""The orchestrator: runs the stages in order, times each, skips what the scene does not need.
+
+    report = bake("scene.glb", "lit.glb", Settings(quality="medium"), report_path="report.json")
+
+Every stage is a function from plain data to plain data (see architecture.md); this module only
+calls them, passes their outputs on and records what happened. Randomness comes from one
+SeedSequence(seed), spawned into one stream per ray stage, so the same input and seed give the
+same bytes whatever the thread count.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import export as export_stage
+from . import formfactors, gather, lightmap, load, patches, report, solve, texels, unwrap
+from .errors import BakeError, OutputError
+from .raycast import Tracer
+from .settings import Settings
+
+log = logging.getLogger(__name__)
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def default_output(input_path: str | os.PathLike) -> Path:
+    return Path("lightbake-out") / f"{Path(input_path).stem}.glb"
+
+
+def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None, settings: Settings | None = None,
+         report_path: str | os.PathLike | None = None, clock: report.StageClock | None = None) -> "BakeResult":
+    """Bake input_path into output (.glb/.gltf) and its EXR lightmaps; write and return the report."""
+    settings = settings or Settings()
+    clock = clock or report.StageClock()
+    output = Path(output) if output is not None else default_output(input_path)
+    if report_path is None:
+        report_path = output.with_name(f"{output.stem}.report.json")
+    report_path = Path(report_path)
+    for p in (output, report_path):
+        if not p.parent.exists():
+            try:
+                p.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise OutputError("export", f"{p}: cannot create folder {p.parent} ({e.strerror})") from None
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(settings.seed).spawn(4)]
+    rng_texels, rng_ff, rng_gather, _ = streams
+    warnings = []
+
+    with clock.stage("load"):
+        scene = load.load(input_path)
+    has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
+    has_lights = len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
+    if not has_lights:
+        warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
+        log.warning("bake: %s: %s", input_path, warnings[-1])
+
+    with clock.stage("unwrap"):
+        atlas = unwrap.unwrap(scene, settings)
+    if atlas.reused.all():
+        clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
+
+    tracer = Tracer(scene, settings.threads, settings.chunk_rays)
+    try:
+        with clock.stage("texels"):
+            tx = texels.texels(scene, atlas, tracer, rng_texels)
+        texel_rays = tracer.rays
+        with clock.stage("patches"):
+            pt = patches.patches(tx, scene, atlas, settings.patch_texels)
+
+        with clock.stage("gather"):  # punctual direct light first: the solver needs it as a source
+            direct_punctual, punctual_rays = gather.punctual(scene, tx, tracer)
+        source = pt.emission + pt.albedo * gather.patch_average(pt, tx, direct_punctual)
+        bounces = bool((pt.albedo.max(1) > 0).any()) and bool((source > 0).any())
+        ff = None
+        if not has_lights:
+            clock.skip("form_factors", "no light in the scene")
+        elif not bounces:
+            clock.skip("form_factors", "no surface reflects light (albedo 0) or nothing is lit: no bounce to compute")
+        else:
+            with clock.stage("form_factors"):
+                ff = formfactors.form_factors(pt, tx, scene, atlas, tracer, settings.rays("ff_rays"),
+                                              settings.form_factors, rng_ff)
+        if ff is None:
+            import scipy.sparse as sp
+            q = len(pt)
+            ff = formfactors.FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0,
+                                         method="none")
+            clock.skip("solve", clock.stages["form_factors"]["reason"])
+            sol = solve.Solution(radiosity=source.copy(), source=source, method="none", iterations=0,
+                                 history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
+                                 error_bound=0.0, seconds=0.0)
+        else:
+            with clock.stage("solve"):
+                sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
+            if sol.error_bound > settings.solver_tolerance:
+                warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
+                                f"{settings.solver_tolerance:.1e}")
+        with clock.stage("gather"):
+            irradiance = gather.patch_average(pt, tx, direct_punctual) + np.asarray(ff.matrix.astype(np.float64) @ sol.radiosity)
+            gathered = gather.gather(scene, tx, pt, atlas, sol, direct_punctual, irradiance, tracer,
+                                     settings.rays("gather_rays"), settings.rays("emitter_samples"), rng_gather,
+                                     settings.patch_texels, punctual_rays)
+        if not has_lights:
+            clock.skip("gather", "no light in the scene: the lightmap is black")
+    finally:
+        tracer.close()
+
+    with clock.stage("lightmap"):
+        maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity)
+    with clock.stage("export"):
+        written = export_stage.export(scene, atlas, maps, output)
+
+    base = report_path.parent
+    value = gathered.value[tx.valid]
+    lum = value @ LUMINANCE
+    se = gathered.std_error[tx.valid] @ LUMINANCE
+    w = tx.area[tx.valid]
+    mean_lum = float((w * lum).sum() / max(w.sum(), 1e-300))
+    rel_rms_se = float(np.sqrt((w * se ** 2).sum() / max(w.sum(), 1e-300)) / mean_lum) if mean_lum > 0 else 0.0
+    emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
+    absorbed = float((pt.area[:, None] * (1 - pt.albedo) * sol.radiosity).sum(0) @ LUMINANCE) * np.pi
+    rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
+            "direct": int(gathered.rays["direct"]), "texels": int(texel_rays)}
+    rays["total"] = int(sum(rays.values()))
+    rep = {
+        "input": str(input_path),
+        "output": report.relative(written["output"], base),
+        "lightmaps": [{"path": report.relative(p, base), "width": int(atlas.sizes[k][0]), "height": int(atlas.sizes[k][1])}
+                      for k, p in enumerate(written["exr"])],
+        "intensity": maps.intensity,
+        "stages": clock.table(),
+        "solver": {"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
+                   "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
+                   "history": sol.history},
+        "error": {"solver_error_bound": sol.error_bound,
+                  "gather_relative_rms_std_error": rel_rms_se,
+                  "note": "solver: bound on max|B - B*| / max|B*|; gather: area-weighted RMS of the per-texel "
+                          "Monte Carlo standard error (luminance) over the mean lightmap luminance"},
+        "rays": rays,
+        "patches": len(pt),
+        "texels": int(len(tx)),
+        "texels_invalid": int((~tx.valid).sum()),
+        "texels_pushed": int(tx.pushed),
+        "triangles": scene.triangle_count,
+        "atlases": atlas.count,
+        "texels_per_metre": atlas.texels_per_metre,
+        "form_factors": {"method": ff.method, "nonzeros": int(ff.matrix.nnz),
+                         "row_sum_mean": float(ff.row_sums.mean()) if len(ff.row_sums) else 0.0},
+        "energy": {"emitted": emitted, "absorbed": absorbed,
+                   "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
+        "lightmap_mean_luminance": mean_lum,
+        "left_out": scene.skipped,
+        "warnings": warnings,
+        "settings": {k: v for k, v in vars(settings).items()},
+        "seed": settings.seed,
+    }
+    rep["seconds_total"] = clock.elapsed()
+    report.write(rep, report_path)
+    return BakeResult(report=rep, report_path=report_path, scene=scene, atlas=atlas, texels=tx, patches=pt,
+                      form_factors=ff, solution=sol, gathered=gathered, lightmaps=maps)
+
+
+@dataclass(frozen=True)
+class BakeResult:
+    """The report (as written) and every stage's output, for tests and tools."""
+
+    report: dict
+    report_path: Path
+    scene: object
+    atlas: object
+    texels: object
+    patches: object
+    form_factors: object
+    solution: object
+    gathered: object
+    lightmaps: object
+
+
+__all__ = ["bake", "default_output", "BakeError", "BakeResult"]

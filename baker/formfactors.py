@@ -1,0 +1,149 @@
+"""Stage form factors: Patches + Embree -> FormFactors (sparse F, CSR float32 / int32).
+
+F[i, j] is the fraction of the energy leaving patch i that reaches the front of patch j.
+Both methods cast rays from origins spread over patch i's valid texels (area-stratified) and add
+each ray's weight to F[i, j] for the patch j it meets, so a row sums to the weighted fraction of
+rays that meet a patch front, and energy is conserved by construction.
+
+- montecarlo (default): N cosine-weighted directions about the surface normal, stratified on a
+  sqrt(N) x sqrt(N) grid, weight 1/N each. Error per entry sigma = sqrt(F (1 - F) / N).
+- hemicube (Cohen & Greenberg 1985): the pixel centres of a hemicube of resolution R
+  (R^2 top pixels, 4 R^2/2 side pixels, R = sqrt(N / 3)), weighted by their delta form factors
+  (normalised to sum to 1), the cube turned about the normal at random per patch.
+
+Rays are cast in blocks of patches so that memory stays bounded; the sparse matrix holds only the
+pairs that some ray joined.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.sparse as sp
+
+from .data import Atlas, FormFactors, Patches, Scene, Texels
+from .patches import patch_of_hits
+from .raycast import Tracer, cosine_directions, stratified, tangent_frames
+
+log = logging.getLogger(__name__)
+STAGE = "form_factors"
+BLOCK_RAYS = 1 << 21
+
+
+def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, tracer: Tracer, rays: int,
+                 method: str, rng: np.random.Generator) -> FormFactors:
+    if method == "hemicube":
+        local_dirs, weights = hemicube_directions(max(1, int(round(np.sqrt(rays / 3.0)))))
+    else:
+        local_dirs, weights = None, None
+    n_rays = len(weights) if weights is not None else rays
+    q = len(patches)
+    origin_index = OriginSampler(patches, texels, scene.geometric_normals)
+    rows, cols, vals = [], [], []
+    per_block = max(1, BLOCK_RAYS // n_rays)
+    cast = 0
+    for start in range(0, q, per_block):
+        block = np.arange(start, min(q, start + per_block))
+        block = block[origin_index.has_origins[block]]
+        if len(block) == 0:
+            continue
+        patch_of_ray = np.repeat(block, n_rays)
+        pos, geo = origin_index.sample(patch_of_ray, rng)
+        if weights is None:
+            u = stratified(len(block), n_rays, rng)
+            dirs = cosine_directions(geo, u[:, 0], u[:, 1])
+            w = np.full(len(dirs), 1.0 / n_rays)
+        else:
+            dirs = _rotate_hemicube(local_dirs, geo, len(block), n_rays, rng)
+            w = np.tile(weights, len(block))
+        tri, u_, v_, _, front = tracer.intersect(tracer.lift(pos, geo), dirs)
+        cast += len(dirs)
+        j = patch_of_hits(patches, texels, atlas, tri, u_, v_)
+        ok = front & (j >= 0)
+        rows.append(patch_of_ray[ok].astype(np.int32))
+        cols.append(j[ok].astype(np.int32))
+        vals.append(w[ok])
+    if rows:
+        r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    else:
+        r = c = np.zeros(0, np.int32)
+        v = np.zeros(0)
+    m = sp.coo_matrix((v, (r, c)), shape=(q, q)).tocsr()  # sums duplicates in float64
+    row_sums = np.asarray(m.sum(1)).reshape(-1)
+    m = sp.csr_matrix((m.data.astype(np.float32), m.indices.astype(np.int32), m.indptr.astype(np.int32)), shape=(q, q))
+    log.info("form factors: %d patches, %d rays, %d non-zeros", q, cast, m.nnz)
+    return FormFactors(matrix=m, row_sums=row_sums, rays=cast, method=method)
+
+
+class OriginSampler:
+    """Ray origins spread over each patch's valid texels in proportion to their area."""
+
+    def __init__(self, patches: Patches, texels: Texels, geometric_normals: np.ndarray):
+        self.texels = texels
+        self.geo = geometric_normals.astype(np.float64)
+        q = len(patches)
+        area = np.where(texels.valid, texels.area, 0.0)
+        order = np.argsort(patches.texel_patch, kind="stable")
+        self.order = order
+        self.cum = np.cumsum(area[order])
+        first = np.searchsorted(patches.texel_patch[order], np.arange(q), side="left")
+        last = np.searchsorted(patches.texel_patch[order], np.arange(q), side="right")
+        self.lo = np.where(first > 0, self.cum[np.maximum(first - 1, 0)], 0.0)
+        self.lo[first == 0] = 0.0
+        self.hi = np.where(last > 0, self.cum[np.maximum(last - 1, 0)], 0.0)
+        self.first, self.last = first, last
+        self.has_origins = (self.hi - self.lo) > 0
+
+    def sample(self, patch_of_ray: np.ndarray, rng: np.random.Generator):
+        """World positions (m, 3) and geometric normals (m, 3) of one origin per ray: texels by
+        area (stratified along each patch's run of rays), then one of the texel's live slots."""
+        n = len(patch_of_ray)
+        # Stratify: the k-th ray of a patch's run takes the k-th of n_run strata.
+        change = np.r_[True, patch_of_ray[1:] != patch_of_ray[:-1]]
+        run_start = np.flatnonzero(change)
+        run_id = np.cumsum(change) - 1
+        run_len = np.diff(np.r_[run_start, n])
+        k = np.arange(n) - run_start[run_id]
+        u = (k + rng.random(n)) / run_len[run_id]
+        lo, hi = self.lo[patch_of_ray], self.hi[patch_of_ray]
+        target = lo + u * (hi - lo)
+        pos_in_order = np.searchsorted(self.cum, target, side="right")
+        pos_in_order = np.clip(pos_in_order, self.first[patch_of_ray], self.last[patch_of_ray] - 1)
+        texel = self.order[pos_in_order]
+        slots = self.texels.sample_triangle[texel]
+        live = slots >= 0
+        n_live = live.sum(1)
+        pick = np.minimum((rng.random(n) * n_live).astype(np.int64), n_live - 1)
+        slot = np.argmax(np.cumsum(live, 1) > pick[:, None], axis=1)
+        pos = self.texels.sample_position[texel, slot]
+        tri = slots[np.arange(n), slot]
+        return pos, self.geo[tri]
+
+
+def hemicube_directions(res: int):
+    """Directions (3 R^2, 3) of a hemicube's pixel centres in the frame z = normal, and their delta
+    form factors normalised to sum to 1 (Cohen & Greenberg 1985)."""
+    c = (np.arange(res) + 0.5) / res * 2 - 1  # top face pixel centres in [-1, 1]
+    x, y = np.meshgrid(c, c, indexing="ij")
+    top = np.stack([x.ravel(), y.ravel(), np.ones(res * res)], 1)
+    d_top = 1.0 / (np.pi * (x.ravel() ** 2 + y.ravel() ** 2 + 1) ** 2)
+    zc = (np.arange(res // 2 if res > 1 else 1) + 0.5) / max(res // 2, 1)  # side faces: z in (0, 1)
+    sy, sz = np.meshgrid(c, zc, indexing="ij")
+    sy, sz = sy.ravel(), sz.ravel()
+    d_side = sz / (np.pi * (sy ** 2 + sz ** 2 + 1) ** 2)
+    sides = [np.stack([np.ones_like(sy), sy, sz], 1), np.stack([-np.ones_like(sy), sy, sz], 1),
+             np.stack([sy, np.ones_like(sy), sz], 1), np.stack([sy, -np.ones_like(sy), sz], 1)]
+    dirs = np.concatenate([top] + sides)
+    w = np.concatenate([d_top] + [d_side] * 4)
+    return dirs / np.linalg.norm(dirs, axis=1, keepdims=True), w / w.sum()
+
+
+def _rotate_hemicube(local_dirs, normals, n_patches, n_rays, rng):
+    t1, t2 = tangent_frames(normals)
+    ang = np.repeat(rng.random(n_patches) * 2 * np.pi, n_rays)
+    c, s = np.cos(ang), np.sin(ang)
+    ld = np.tile(local_dirs, (n_patches, 1))
+    x = ld[:, 0] * c - ld[:, 1] * s
+    y = ld[:, 0] * s + ld[:, 1] * c
+    return t1 * x[:, None] + t2 * y[:, None] + normals * ld[:, 2:3]

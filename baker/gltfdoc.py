@@ -1,0 +1,272 @@
+"""Appending data to a pygltflib document held as one binary blob.
+
+The load stage turns OBJ/PLY into such a document, the export stage appends lightmap UVs,
+images and materials to the source document, and fixtures/ builds its scenes with it: one
+place writes accessors, so their alignment and min/max are right everywhere (glTF 2.0 spec,
+3.6.2: min/max must match the data as written, in its component type).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pygltflib as gl
+
+_COMPONENT = {
+    np.dtype(np.int8): gl.BYTE,
+    np.dtype(np.uint8): gl.UNSIGNED_BYTE,
+    np.dtype(np.int16): gl.SHORT,
+    np.dtype(np.uint16): gl.UNSIGNED_SHORT,
+    np.dtype(np.uint32): gl.UNSIGNED_INT,
+    np.dtype(np.float32): gl.FLOAT,
+}
+_TYPE = {1: gl.SCALAR, 2: gl.VEC2, 3: gl.VEC3, 4: gl.VEC4, 16: gl.MAT4}
+
+
+class Blob:
+    """The document's single binary buffer, grown by appending aligned views."""
+
+    def __init__(self, doc: gl.GLTF2):
+        self.doc = doc
+        if not doc.buffers:
+            doc.buffers.append(gl.Buffer(byteLength=0))
+        if len(doc.buffers) != 1:
+            raise ValueError("Blob needs a document with one buffer (convert_buffers first)")
+        data = doc.binary_blob()
+        self.parts = [bytes(data) if data else b""]
+        self.size = len(self.parts[0])
+
+    def add_view(self, data: bytes, target: int | None = None, stride: int | None = None) -> int:
+        pad = (-self.size) % 4
+        if pad:
+            self.parts.append(b"\0" * pad)
+            self.size += pad
+        view = gl.BufferView(buffer=0, byteOffset=self.size, byteLength=len(data), target=target,
+                             byteStride=stride)
+        self.parts.append(bytes(data))
+        self.size += len(data)
+        self.doc.bufferViews.append(view)
+        return len(self.doc.bufferViews) - 1
+
+    def add_accessor(self, array: np.ndarray, target: int | None = None, minmax: bool = False,
+                     normalized: bool = False) -> int:
+        """Append `array` ((count,) or (count, k), a glTF component dtype) as an accessor."""
+        a = np.ascontiguousarray(array)
+        if a.dtype not in _COMPONENT:
+            raise TypeError(f"no glTF component type for {a.dtype}")
+        k = 1 if a.ndim == 1 else a.shape[1]
+        view = self.add_view(a.tobytes(), target=target)
+        acc = gl.Accessor(bufferView=view, byteOffset=0, componentType=_COMPONENT[a.dtype],
+                          count=int(a.shape[0]), type=_TYPE[k], normalized=True if normalized else None)
+        if minmax and len(a):
+            flat = a.reshape(len(a), k)
+            cast = float if a.dtype == np.float32 else int
+            acc.min = [cast(v) for v in flat.min(0)]
+            acc.max = [cast(v) for v in flat.max(0)]
+        self.doc.accessors.append(acc)
+        return len(self.doc.accessors) - 1
+
+    def finish(self) -> gl.GLTF2:
+        blob = b"".join(self.parts)
+        pad = (-len(blob)) % 4
+        blob += b"\0" * pad
+        self.doc.buffers[0].byteLength = len(blob)
+        self.doc.buffers[0].uri = None
+        self.doc.set_binary_blob(blob)
+        return self.doc
+
+
+def new_document() -> gl.GLTF2:
+    doc = gl.GLTF2(asset=gl.Asset(version="2.0", generator="lightbake"))
+    doc.scenes.append(gl.Scene(nodes=[]))
+    doc.scene = 0
+    return doc
+
+
+def add_material(doc: gl.GLTF2, name: str, base_color=(0.8, 0.8, 0.8, 1.0), emissive=(0.0, 0.0, 0.0),
+                 emissive_strength: float | None = None, double_sided: bool = False,
+                 base_color_texture: int | None = None) -> int:
+    """Append a metallic-roughness material (metallic 0, roughness 1: a diffuse surface)."""
+    pbr = gl.PbrMetallicRoughness(baseColorFactor=[float(c) for c in base_color], metallicFactor=0.0,
+                                  roughnessFactor=1.0)
+    if base_color_texture is not None:
+        pbr.baseColorTexture = gl.TextureInfo(index=base_color_texture)
+    m = gl.Material(name=name, pbrMetallicRoughness=pbr, emissiveFactor=[float(c) for c in emissive],
+                    doubleSided=double_sided, alphaCutoff=None)
+    if emissive_strength is not None and emissive_strength != 1.0:
+        m.extensions = {"KHR_materials_emissive_strength": {"emissiveStrength": float(emissive_strength)}}
+        use_extension(doc, "KHR_materials_emissive_strength")
+    doc.materials.append(m)
+    return len(doc.materials) - 1
+
+
+def add_mesh(blob: Blob, name: str, positions: np.ndarray, indices: np.ndarray, material: int | None,
+             normals: np.ndarray | None = None, uv0: np.ndarray | None = None) -> int:
+    """Append a one-primitive TRIANGLES mesh. positions (v, 3), indices (t, 3), normals (v, 3),
+    uv0 (v, 2); stored float32 and uint16/uint32 indices."""
+    doc = blob.doc
+    attrs = gl.Attributes(POSITION=blob.add_accessor(np.asarray(positions, np.float32), gl.ARRAY_BUFFER, minmax=True))
+    if normals is not None:
+        n = np.asarray(normals, np.float64)
+        n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+        attrs.NORMAL = blob.add_accessor(n.astype(np.float32), gl.ARRAY_BUFFER)
+    if uv0 is not None:
+        attrs.TEXCOORD_0 = blob.add_accessor(np.asarray(uv0, np.float32), gl.ARRAY_BUFFER)
+    idx = np.asarray(indices).reshape(-1)
+    idx = idx.astype(np.uint16 if len(positions) < 65535 else np.uint32)
+    prim = gl.Primitive(attributes=attrs, indices=blob.add_accessor(idx, gl.ELEMENT_ARRAY_BUFFER, minmax=True),
+                        material=material, mode=gl.TRIANGLES)
+    doc.meshes.append(gl.Mesh(name=name, primitives=[prim]))
+    return len(doc.meshes) - 1
+
+
+def add_node(doc: gl.GLTF2, name: str, mesh: int | None = None, translation=None, rotation=None, scale=None,
+             matrix=None, camera: int | None = None, extensions: dict | None = None, root: bool = True) -> int:
+    node = gl.Node(name=name, mesh=mesh, camera=camera)
+    if translation is not None:
+        node.translation = [float(v) for v in translation]
+    if rotation is not None:
+        node.rotation = [float(v) for v in rotation]
+    if scale is not None:
+        node.scale = [float(v) for v in scale]
+    if matrix is not None:
+        node.matrix = [float(v) for v in np.asarray(matrix, np.float64).T.reshape(-1)]  # column-major
+    if extensions:
+        node.extensions = extensions
+    doc.nodes.append(node)
+    idx = len(doc.nodes) - 1
+    if root:
+        doc.scenes[doc.scene or 0].nodes.append(idx)
+    return idx
+
+
+def use_extension(doc: gl.GLTF2, name: str, required: bool = False) -> None:
+    if name not in doc.extensionsUsed:
+        doc.extensionsUsed.append(name)
+    if required and name not in doc.extensionsRequired:
+        doc.extensionsRequired.append(name)
+
+
+def add_png_image(blob: Blob, png: bytes, name: str) -> int:
+    """Append a PNG as an image in the binary buffer and a texture using it; returns the texture."""
+    doc = blob.doc
+    view = blob.add_view(png)
+    doc.images.append(gl.Image(bufferView=view, mimeType="image/png", name=name))
+    # A clamping sampler of our own: the source's samplers may repeat, a lightmap must clamp.
+    clamp = dict(magFilter=gl.LINEAR, minFilter=gl.LINEAR, wrapS=gl.CLAMP_TO_EDGE, wrapT=gl.CLAMP_TO_EDGE)
+    found = [i for i, s in enumerate(doc.samplers)
+             if all(getattr(s, k) == v for k, v in clamp.items())]
+    if found:
+        sampler = found[0]
+    else:
+        doc.samplers.append(gl.Sampler(**clamp))
+        sampler = len(doc.samplers) - 1
+    doc.textures.append(gl.Texture(source=len(doc.images) - 1, sampler=sampler, name=name))
+    return len(doc.textures) - 1
+
+
+def quaternion_y(degrees: float) -> list:
+    """Rotation about +Y as a glTF quaternion (x, y, z, w)."""
+    h = np.radians(degrees) / 2
+    return [0.0, float(np.sin(h)), 0.0, float(np.cos(h))]
+
+
+# Extensions whose data live in buffer views that pruning cannot see: leave such files unpruned.
+_OPAQUE_VIEW_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compression", "EXT_mesh_gpu_instancing",
+                           "KHR_texture_basisu", "EXT_texture_webp", "MSFT_texture_dds"}
+
+
+def _attribute_items(attrs):
+    """(name, accessor) pairs of a primitive's attributes or morph target (object or dict)."""
+    items = attrs.items() if isinstance(attrs, dict) else vars(attrs).items()
+    return [(k, v) for k, v in items if isinstance(v, int) and not k.startswith("_")]
+
+
+def prune(doc: gl.GLTF2) -> gl.GLTF2:
+    """Drop accessors and buffer views that nothing uses and compact the binary blob.
+
+    The document must hold one buffer as a binary blob. Files using extensions that reference
+    buffer views in ways not walked here are returned unchanged."""
+    if set(doc.extensionsUsed or []) & _OPAQUE_VIEW_EXTENSIONS:
+        return doc
+    used_acc = []
+
+    def use(a):
+        if a is not None and a not in used_acc:
+            used_acc.append(a)
+    for mesh in doc.meshes:
+        for prim in mesh.primitives:
+            for _, a in _attribute_items(prim.attributes):
+                use(a)
+            use(prim.indices)
+            for target in prim.targets or []:
+                for _, a in _attribute_items(target):
+                    use(a)
+    for skin in doc.skins:
+        use(skin.inverseBindMatrices)
+    for anim in doc.animations:
+        for s in anim.samplers:
+            use(s.input), use(s.output)
+    acc_map = {old: new for new, old in enumerate(sorted(used_acc))}
+    used_views = set()
+    for old in acc_map:
+        acc = doc.accessors[old]
+        if acc.bufferView is not None:
+            used_views.add(acc.bufferView)
+        if acc.sparse is not None:
+            used_views.add(acc.sparse.indices.bufferView)
+            used_views.add(acc.sparse.values.bufferView)
+    for img in doc.images:
+        if img.bufferView is not None:
+            used_views.add(img.bufferView)
+    view_map = {old: new for new, old in enumerate(sorted(used_views))}
+    blob = doc.binary_blob() or b""
+    parts, size, views = [], 0, []
+    for old in sorted(used_views):
+        v = doc.bufferViews[old]
+        pad = (-size) % 4
+        parts.append(b"\0" * pad)
+        size += pad
+        data = blob[(v.byteOffset or 0):(v.byteOffset or 0) + v.byteLength]
+        parts.append(data)
+        views.append(gl.BufferView(buffer=0, byteOffset=size, byteLength=v.byteLength, byteStride=v.byteStride,
+                                   target=v.target, name=v.name, extensions=v.extensions, extras=v.extras))
+        size += len(data)
+    accessors = []
+    for old in sorted(used_acc):
+        acc = doc.accessors[old]
+        if acc.bufferView is not None:
+            acc.bufferView = view_map[acc.bufferView]
+        if acc.sparse is not None:
+            acc.sparse.indices.bufferView = view_map[acc.sparse.indices.bufferView]
+            acc.sparse.values.bufferView = view_map[acc.sparse.values.bufferView]
+        accessors.append(acc)
+    for mesh in doc.meshes:
+        for prim in mesh.primitives:
+            _remap_attributes(prim.attributes, acc_map)
+            if prim.indices is not None:
+                prim.indices = acc_map[prim.indices]
+            for target in prim.targets or []:
+                _remap_attributes(target, acc_map)
+    for skin in doc.skins:
+        if skin.inverseBindMatrices is not None:
+            skin.inverseBindMatrices = acc_map[skin.inverseBindMatrices]
+    for anim in doc.animations:
+        for s in anim.samplers:
+            s.input, s.output = acc_map[s.input], acc_map[s.output]
+    for img in doc.images:
+        if img.bufferView is not None:
+            img.bufferView = view_map[img.bufferView]
+    doc.accessors, doc.bufferViews = accessors, views
+    joined = b"".join(parts)
+    joined += b"\0" * ((-len(joined)) % 4)
+    doc.buffers = [gl.Buffer(byteLength=len(joined))] if joined else []
+    doc.set_binary_blob(joined)
+    return doc
+
+
+def _remap_attributes(attrs, acc_map):
+    for name, a in _attribute_items(attrs):
+        if isinstance(attrs, dict):
+            attrs[name] = acc_map[a]
+        else:
+            setattr(attrs, name, acc_map[a])

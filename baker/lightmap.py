@@ -1,0 +1,104 @@
+"""Stage lightmap: texel values -> images per atlas, dilated, and their encodings.
+
+Pure image functions: `images` scatters the texel values into (H, W, 3) float32 images with an
+explicit coverage mask (a zero texel is a valid black, never 'not written'); `dilate` fills every
+uncovered texel from its covered neighbours with OpenImageIO's push-pull hole filling (alpha =
+coverage), keeping covered texels exactly; `encode_png` writes sRGB-encoded 8-bit RGB of
+value / intensity, the MOZ_lightmap convention; `write_exr` writes linear float32 RGB.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+import OpenImageIO as oiio
+
+from .data import Atlas, Lightmaps, Texels
+from .errors import OutputError
+
+STAGE = "lightmap"
+
+
+def images(texels: Texels, atlas: Atlas, value: np.ndarray):
+    """Per atlas: (H, W, 3) float32 image and (H, W) bool coverage of valid texels."""
+    out, cov = [], []
+    for k, (w, h) in enumerate(atlas.sizes):
+        sel = (texels.atlas == k) & texels.valid
+        img = np.zeros((int(h), int(w), 3), np.float32)
+        mask = np.zeros((int(h), int(w)), bool)
+        img[texels.y[sel], texels.x[sel]] = value[sel].astype(np.float32)
+        mask[texels.y[sel], texels.x[sel]] = True
+        out.append(img)
+        cov.append(mask)
+    return out, cov
+
+
+def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
+    """Fill uncovered texels from covered ones (push-pull); covered texels are kept bit for bit."""
+    if coverage.all() or not coverage.any():
+        return image.copy()
+    rgba = np.concatenate([image * coverage[..., None], coverage[..., None].astype(np.float32)], axis=2)
+    filled = oiio.ImageBufAlgo.fillholes_pushpull(oiio.ImageBuf(np.ascontiguousarray(rgba, np.float32)))
+    px = filled.get_pixels(oiio.FLOAT).reshape(image.shape[0], image.shape[1], 4)[..., :3]
+    return np.where(coverage[..., None], image, px).astype(np.float32)
+
+
+def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float | None = None) -> Lightmaps:
+    imgs, cov = images(texels, atlas, value)
+    imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
+    if intensity is None:
+        peak = max((float(i[c].max()) for i, c in zip(imgs, cov) if c.any()), default=0.0)
+        intensity = peak if peak > 0 else 1.0
+    return Lightmaps(images=imgs, coverage=cov, intensity=float(intensity))
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def encode_png(image: np.ndarray, intensity: float) -> bytes:
+    """8-bit sRGB PNG bytes of image / intensity."""
+    from PIL import Image
+    q = np.round(linear_to_srgb(image / intensity) * 255.0).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(q, "RGB").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+def write_exr(path: str, image: np.ndarray) -> None:
+    """Linear float32 RGB OpenEXR at path, atomically (a temporary file renamed into place)."""
+    tmp = f"{path}.tmp{os.getpid()}.exr"
+    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.FLOAT)
+    spec.attribute("compression", "zip")
+    out = oiio.ImageOutput.create(tmp)
+    if out is None or not out.open(tmp, spec):
+        raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
+    ok = out.write_image(np.ascontiguousarray(image, np.float32))
+    out.close()
+    if not ok:
+        _remove(tmp)
+        raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
+    os.replace(tmp, path)
+
+
+def read_exr(path: str) -> np.ndarray:
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise OutputError(STAGE, f"cannot read {path}: {oiio.geterror()}")
+    data = inp.read_image(oiio.FLOAT)
+    inp.close()
+    return np.asarray(data, np.float32)
+
+
+def _remove(path):
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass

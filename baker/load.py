@@ -1,0 +1,645 @@
+"""Stage load: a scene file -> Scene (world-space triangles, materials, lights, cameras).
+
+glTF 2.0 (.gltf with external or data: buffers, .glb) is read through pygltflib, with every
+accessor bounds-checked before it is viewed. OBJ (with MTL) and PLY are read by trimesh and turned
+into an in-memory glTF document first, so that every later stage, the export included, sees one
+kind of source.
+
+Albedo is the diffuse reflectance glTF's metallic-roughness model gives:
+baseColorFactor x mean(baseColorTexture, decoded from sRGB) x (1 - metallicFactor). The texture
+is averaged over all its pixels (not per patch footprint). Emission is emissiveFactor x
+KHR_materials_emissive_strength x mean(emissiveTexture). Punctual light intensities are used as
+the file states them (candela, lux): the lightmap is in the same photometric units as
+emissive strength (nits). See README for Blender's exporter.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import logging
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+
+from . import gltfdoc, tolerances
+from .data import DIRECTIONAL, POINT, SPOT, Instances, Lights, Materials, Scene
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+STAGE = "load"
+
+SUPPORTED_EXTENSIONS = {
+    "KHR_lights_punctual",
+    "KHR_materials_emissive_strength",
+    "KHR_mesh_quantization",  # only widens the component types, which are all read
+    "KHR_materials_unlit",
+    "MOZ_lightmap",
+}
+# Not understood but harmless to ignore when not required.
+_COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
+               gl.UNSIGNED_INT: "<u4", gl.FLOAT: "<f4"}
+_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_NORMALIZE = {"<i1": lambda a: np.maximum(a / 127.0, -1.0), "<u1": lambda a: a / 255.0,
+              "<i2": lambda a: np.maximum(a / 32767.0, -1.0), "<u2": lambda a: a / 65535.0,
+              "<u4": lambda a: a / 4294967295.0}
+MAX_COUNT = 1 << 28  # elements in one accessor; anything larger is refused before allocation
+
+
+def load(path: str | os.PathLike) -> Scene:
+    """Read a .glb, .gltf, .obj or .ply file into a Scene."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(STAGE, f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix in (".glb", ".gltf"):
+        doc = _read_gltf(path)
+    elif suffix in (".obj", ".ply"):
+        doc = _document_from_trimesh(path)
+    else:
+        raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")
+    return scene_from_document(doc, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# glTF reading
+
+def _read_gltf(path: Path) -> gl.GLTF2:
+    data = path.read_bytes()
+    if not data:
+        raise InputError(STAGE, f"{path}: empty file")
+    try:
+        if data[:4] == b"glTF":
+            _check_glb_header(path, data)
+            doc = gl.GLTF2.load_from_bytes(data)
+        elif path.suffix.lower() == ".glb":
+            raise InputError(STAGE, f"{path}: not a GLB file (magic {data[:4]!r}, expected b'glTF')")
+        else:
+            import json
+            try:
+                json.loads(data.decode("utf-8"))
+            except (UnicodeDecodeError, ValueError) as e:
+                raise InputError(STAGE, f"{path}: not valid JSON ({e})") from None
+            doc = gl.GLTF2.gltf_from_json(data.decode("utf-8"))
+    except InputError:
+        raise
+    except Exception as e:  # pygltflib raises bare exceptions of many kinds on malformed files
+        raise InputError(STAGE, f"{path}: cannot parse glTF ({type(e).__name__}: {e})") from None
+    if doc.asset is None or not str(doc.asset.version or "").startswith("2"):
+        version = None if doc.asset is None else doc.asset.version
+        raise InputError(STAGE, f"{path}: /asset/version is {version!r}, only glTF 2.0 is supported")
+    unsupported = [e for e in (doc.extensionsRequired or []) if e not in SUPPORTED_EXTENSIONS]
+    if unsupported:
+        raise InputError(STAGE, f"{path}: /extensionsRequired lists {', '.join(unsupported)}, which lightbake "
+                                "does not support")
+    _resolve_buffers(doc, path, data)
+    return doc
+
+
+def _check_glb_header(path: Path, data: bytes) -> None:
+    if len(data) < 20:
+        raise InputError(STAGE, f"{path}: truncated GLB ({len(data)} bytes, header needs 20)")
+    magic, version, length = struct.unpack_from("<III", data, 0)
+    if version != 2:
+        raise InputError(STAGE, f"{path}: GLB version {version}, only 2 is supported")
+    if length != len(data):
+        raise InputError(STAGE, f"{path}: GLB header says {length} bytes, file has {len(data)}")
+    offset = 12
+    while offset < len(data):
+        if offset + 8 > len(data):
+            raise InputError(STAGE, f"{path}: GLB chunk header at byte {offset} is truncated")
+        clen, ctype = struct.unpack_from("<II", data, offset)
+        if offset + 8 + clen > len(data):
+            raise InputError(STAGE, f"{path}: GLB chunk at byte {offset} claims {clen} bytes, "
+                                    f"only {len(data) - offset - 8} remain")
+        offset += 8 + clen
+
+
+def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> None:
+    """Give every buffer its bytes (GLB chunk, data: URI or a file beside the asset) and merge
+    them into one binary blob, so that accessor reads and the export index one array."""
+    blobs = []
+    glb = doc.binary_blob() if data[:4] == b"glTF" else None
+    for i, buf in enumerate(doc.buffers):
+        where = f"{path}: /buffers/{i}"
+        if buf.uri is None:
+            if glb is None:
+                raise InputError(STAGE, f"{where} has no uri and the file has no GLB binary chunk")
+            raw = bytes(glb)
+        else:
+            raw = read_uri(buf.uri, path, where)
+        if buf.byteLength is None or buf.byteLength > len(raw):
+            raise InputError(STAGE, f"{where}: byteLength {buf.byteLength} but {len(raw)} bytes are there")
+        blobs.append(raw[: buf.byteLength])
+    for i, img in enumerate(doc.images):  # external and data: images become buffer views
+        if img.uri is not None:
+            raw = read_uri(img.uri, path, f"{path}: /images/{i}")
+            img.mimeType = img.mimeType or _mime_of(img.uri)
+            blobs.append(raw)
+            doc.bufferViews.append(gl.BufferView(buffer=len(blobs) - 1, byteOffset=0, byteLength=len(raw)))
+            img.bufferView, img.uri = len(doc.bufferViews) - 1, None
+    # Concatenate into buffer 0, 4-byte aligned, and shift every view.
+    starts, merged, size = [], [], 0
+    for raw in blobs:
+        pad = (-size) % 8
+        merged.append(b"\0" * pad)
+        size += pad
+        starts.append(size)
+        merged.append(raw)
+        size += len(raw)
+    for j, view in enumerate(doc.bufferViews):
+        if view.buffer is None or not (0 <= view.buffer < len(blobs)):
+            raise InputError(STAGE, f"{path}: /bufferViews/{j}/buffer is {view.buffer}, there are {len(blobs)} buffers")
+        off, length = view.byteOffset or 0, view.byteLength or 0
+        if off < 0 or length < 0 or off + length > len(blobs[view.buffer]):
+            raise InputError(STAGE, f"{path}: /bufferViews/{j} spans bytes {off}..{off + length} of a "
+                                    f"{len(blobs[view.buffer])}-byte buffer")
+        view.byteOffset = starts[view.buffer] + off
+        view.buffer = 0
+    doc.buffers = [gl.Buffer(byteLength=size)]
+    doc.set_binary_blob(b"".join(merged))
+
+
+def _mime_of(uri: str) -> str:
+    u = uri.lower()
+    if u.startswith("data:"):
+        return u[5:].split(";")[0].split(",")[0]
+    return "image/jpeg" if u.endswith((".jpg", ".jpeg")) else "image/png"
+
+
+MAX_DATA_URI = 512 << 20
+
+
+def read_uri(uri: str, asset: Path, where: str) -> bytes:
+    """Bytes of a glTF URI: a data: URI, or a relative file inside the asset's folder.
+
+    Refused: network URIs, absolute paths, anything that resolves outside the asset's folder
+    (through '..' or links), and data: URIs over MAX_DATA_URI."""
+    if uri.startswith("data:"):
+        head, _, payload = uri.partition(",")
+        if len(payload) > MAX_DATA_URI * 4 // 3 + 4:
+            raise InputError(STAGE, f"{where}: data: URI of {len(payload)} characters is over the limit")
+        try:
+            return base64.b64decode(payload, validate=True) if head.endswith(";base64") else payload.encode()
+        except ValueError:
+            raise InputError(STAGE, f"{where}: data: URI is not valid base64") from None
+    from urllib.parse import unquote, urlparse
+    parsed = urlparse(uri)
+    if parsed.scheme and len(parsed.scheme) > 1:
+        raise InputError(STAGE, f"{where}: URI {uri!r} is a {parsed.scheme}: URI; only files beside the asset "
+                                "and data: URIs are read")
+    rel = unquote(uri)
+    if os.path.isabs(rel) or rel.startswith(("/", "\\")) or (len(rel) > 1 and rel[1] == ":"):
+        raise InputError(STAGE, f"{where}: URI {uri!r} is an absolute path; only relative paths are read")
+    folder = asset.resolve().parent
+    target = (folder / rel).resolve()
+    if folder not in target.parents:
+        raise InputError(STAGE, f"{where}: URI {uri!r} leaves the asset's folder {folder}")
+    if not target.is_file():
+        raise InputError(STAGE, f"{where}: URI {uri!r}: no such file {target}")
+    return target.read_bytes()
+
+
+class _Reader:
+    """Reads accessors of a document whose buffers were merged by _resolve_buffers."""
+
+    def __init__(self, doc: gl.GLTF2, path: Path):
+        self.doc, self.path = doc, path
+        self.blob = doc.binary_blob() or b""
+
+    def accessor(self, index: int, what: str, raw: bool = False) -> np.ndarray:
+        """(count, k) float64 (normalized and float types) or int64 (integer types); with raw,
+        the stored component type, unconverted."""
+        doc = self.doc
+        if index is None or not (0 <= index < len(doc.accessors)):
+            raise InputError(STAGE, f"{self.path}: {what} names accessor {index}, there are {len(doc.accessors)}")
+        acc = doc.accessors[index]
+        where = f"{self.path}: /accessors/{index}"
+        if acc.componentType not in _COMPONENTS or acc.type not in _NCOMP:
+            raise InputError(STAGE, f"{where}: componentType {acc.componentType} / type {acc.type!r} is not valid")
+        count = acc.count
+        if not isinstance(count, int) or count < 0 or count > MAX_COUNT:
+            raise InputError(STAGE, f"{where}: count {count} is outside [0, {MAX_COUNT}]")
+        dtype = np.dtype(_COMPONENTS[acc.componentType])
+        k = _NCOMP[acc.type]
+        if acc.bufferView is None:
+            out = np.zeros((count, k), dtype)
+        else:
+            if not (0 <= acc.bufferView < len(doc.bufferViews)):
+                raise InputError(STAGE, f"{where}/bufferView is {acc.bufferView}, there are {len(doc.bufferViews)}")
+            view = doc.bufferViews[acc.bufferView]
+            elem = dtype.itemsize * k
+            stride = view.byteStride or elem
+            off = acc.byteOffset or 0
+            if off % dtype.itemsize or stride % dtype.itemsize or (view.byteOffset or 0) % dtype.itemsize:
+                raise InputError(STAGE, f"{where}: byteOffset {off} / byteStride {stride} is not a multiple of "
+                                        f"the component size {dtype.itemsize}")
+            if stride < elem:
+                raise InputError(STAGE, f"{where}: byteStride {stride} is less than the element size {elem}")
+            need = off + (stride * (count - 1) + elem if count else 0)
+            if off < 0 or need > (view.byteLength or 0):
+                raise InputError(STAGE, f"{where}: needs {need} bytes of /bufferViews/{acc.bufferView}, which has "
+                                        f"{view.byteLength}")
+            base = (view.byteOffset or 0) + off
+            out = np.ndarray((count, k), dtype, buffer=self.blob, offset=base, strides=(stride, dtype.itemsize)).copy()
+        if acc.sparse is not None:
+            out = self._sparse(acc, out, where).astype(dtype)
+        if raw:
+            return out.astype(dtype.newbyteorder("="))
+        if dtype.kind == "f":
+            out = out.astype(np.float64)
+        elif acc.normalized:
+            out = _NORMALIZE[dtype.str if dtype.str in _NORMALIZE else "<" + dtype.str[1:]](out.astype(np.float64))
+        else:
+            out = out.astype(np.int64)
+        return out
+
+    def _sparse(self, acc, out, where):
+        sp = acc.sparse
+        n = sp.count
+        if not isinstance(n, int) or n < 0 or n > out.shape[0]:
+            raise InputError(STAGE, f"{where}/sparse/count {n} is outside [0, {out.shape[0]}]")
+        tmp_i = gl.Accessor(bufferView=sp.indices.bufferView, byteOffset=sp.indices.byteOffset,
+                            componentType=sp.indices.componentType, count=n, type="SCALAR")
+        tmp_v = gl.Accessor(bufferView=sp.values.bufferView, byteOffset=sp.values.byteOffset,
+                            componentType=acc.componentType, count=n, type=acc.type)
+        self.doc.accessors.extend([tmp_i, tmp_v])
+        try:
+            idx = self.accessor(len(self.doc.accessors) - 2, f"{where}/sparse/indices")[:, 0]
+            val = self.accessor(len(self.doc.accessors) - 1, f"{where}/sparse/values")
+        finally:
+            del self.doc.accessors[-2:]
+        if len(idx) and (idx.min() < 0 or idx.max() >= out.shape[0]):
+            raise InputError(STAGE, f"{where}/sparse/indices reach {idx.max()}, count is {out.shape[0]}")
+        out = out.astype(np.float64)
+        out[idx] = val
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Scene assembly
+
+def _local_matrix(node: gl.Node) -> np.ndarray:
+    if node.matrix is not None:
+        m = np.asarray(node.matrix, np.float64)
+        if m.shape != (16,):
+            raise ValueError("matrix must have 16 numbers")
+        return m.reshape(4, 4).T  # glTF stores column-major
+    t = np.asarray(node.translation if node.translation is not None else [0, 0, 0], np.float64)
+    x, y, z, w = (node.rotation if node.rotation is not None else [0, 0, 0, 1])
+    s = np.asarray(node.scale if node.scale is not None else [1, 1, 1], np.float64)
+    n = np.sqrt(x * x + y * y + z * z + w * w) or 1.0
+    x, y, z, w = x / n, y / n, z / n, w / n
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    m = np.eye(4)
+    m[:3, :3] = r * s[None, :]
+    m[:3, 3] = t
+    return m
+
+
+def _walk_nodes(doc: gl.GLTF2, path: Path):
+    """Yield (node index, world_from_object) for every node of the default scene, depth first."""
+    if doc.scenes:
+        scene = doc.scenes[doc.scene if doc.scene is not None and 0 <= doc.scene < len(doc.scenes) else 0]
+        roots = list(scene.nodes or [])
+    else:
+        children = {c for n in doc.nodes for c in (n.children or [])}
+        roots = [i for i in range(len(doc.nodes)) if i not in children]
+    stack = [(r, np.eye(4), ()) for r in reversed(roots)]
+    while stack:
+        i, parent, seen = stack.pop()
+        if not isinstance(i, int) or not (0 <= i < len(doc.nodes)):
+            raise InputError(STAGE, f"{path}: node index {i} is out of range (there are {len(doc.nodes)} nodes)")
+        if i in seen:
+            raise InputError(STAGE, f"{path}: /nodes/{i} is its own ancestor (a cycle in the node hierarchy)")
+        node = doc.nodes[i]
+        try:
+            world = parent @ _local_matrix(node)
+        except (ValueError, TypeError) as e:
+            raise InputError(STAGE, f"{path}: /nodes/{i} has an invalid transform ({e})") from None
+        if not np.all(np.isfinite(world)):
+            raise InputError(STAGE, f"{path}: /nodes/{i} has a non-finite transform")
+        yield i, world
+        for c in reversed(node.children or []):
+            stack.append((c, world, seen + (i,)))
+
+
+def _triangles(mode: int, idx: np.ndarray) -> np.ndarray:
+    """Index list of a TRIANGLES / TRIANGLE_STRIP / TRIANGLE_FAN primitive -> (t, 3)."""
+    if mode == gl.TRIANGLES:
+        t = len(idx) // 3
+        return idx[: 3 * t].reshape(t, 3)
+    n = len(idx) - 2
+    if n <= 0:
+        return np.zeros((0, 3), np.int64)
+    i = np.arange(n)
+    if mode == gl.TRIANGLE_STRIP:  # glTF 2.0 spec 3.7.2.1: odd triangles swap their last two
+        odd = i % 2
+        return np.stack([idx[i], idx[i + 1 + odd], idx[i + 2 - odd]], axis=1)
+    return np.stack([idx[i + 1], idx[i + 2], np.full(n, idx[0])], axis=1)  # fan
+
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def decode_image(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
+    """(H, W, C) float64 in [0, 1], as stored (no colour-space conversion)."""
+    from PIL import Image
+    where = f"{path}: /images/{image_index}"
+    if not (0 <= image_index < len(doc.images)):
+        raise InputError(STAGE, f"{path}: image {image_index} does not exist (there are {len(doc.images)})")
+    img = doc.images[image_index]
+    view = doc.bufferViews[img.bufferView] if img.bufferView is not None else None
+    if view is None:
+        raise InputError(STAGE, f"{where} has no data")
+    raw = (doc.binary_blob() or b"")[view.byteOffset or 0:(view.byteOffset or 0) + view.byteLength]
+    try:
+        with Image.open(io.BytesIO(raw)) as im:
+            if im.width * im.height > 1 << 28:
+                raise InputError(STAGE, f"{where}: {im.width}x{im.height} image is too large")
+            im = im.convert("RGBA")
+            return np.asarray(im, np.float64) / 255.0
+    except InputError:
+        raise
+    except Exception as e:
+        raise InputError(STAGE, f"{where}: cannot decode image ({type(e).__name__}: {e})") from None
+
+
+def _texture_mean(doc, info, path, cache) -> np.ndarray | None:
+    """Mean linear RGB of the texture named by a textureInfo, or None."""
+    if info is None or info.index is None:
+        return None
+    if not (0 <= info.index < len(doc.textures)):
+        raise InputError(STAGE, f"{path}: texture {info.index} does not exist (there are {len(doc.textures)})")
+    src = doc.textures[info.index].source
+    if src is None:
+        return None
+    if src not in cache:
+        rgba = decode_image(doc, src, path)
+        cache[src] = _srgb_to_linear(rgba[..., :3]).reshape(-1, 3).mean(0)
+    return cache[src]
+
+
+def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
+    """Materials for the glTF material indices in `used` (None: the default material)."""
+    names, albedo, emission, double, source, notes = [], [], [], [], [], []
+    cache = {}
+    for m_index in used:
+        if m_index is None:
+            names.append("default"), albedo.append([1.0, 1.0, 1.0]), emission.append([0.0] * 3)
+            double.append(False), source.append(-1)
+            continue
+        m = doc.materials[m_index]
+        pbr = m.pbrMetallicRoughness
+        base = np.asarray((pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1])[:3], np.float64)
+        metallic = 1.0 if pbr is None or pbr.metallicFactor is None else float(pbr.metallicFactor)
+        tex = _texture_mean(doc, pbr.baseColorTexture if pbr else None, path, cache)
+        if tex is not None:
+            base = base * tex
+        a = base * (1.0 - np.clip(metallic, 0.0, 1.0))
+        e = np.asarray(m.emissiveFactor or [0, 0, 0], np.float64)
+        strength = ((m.extensions or {}).get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)
+        e = e * float(strength)
+        etex = _texture_mean(doc, m.emissiveTexture, path, cache)
+        if etex is not None:
+            e = e * etex
+        if np.any(a > tolerances.ALBEDO_MAX):
+            notes.append({"what": f"material '{m.name or m_index}'",
+                          "reason": f"albedo {a.round(4).tolist()} clamped to {tolerances.ALBEDO_MAX}: a closed "
+                                    "scene with albedo 1 has no finite radiosity"})
+        names.append(m.name or f"material{m_index}")
+        albedo.append(np.clip(a, 0.0, tolerances.ALBEDO_MAX))
+        emission.append(np.maximum(e, 0.0))
+        double.append(bool(m.doubleSided))
+        source.append(m_index)
+    if any(x is None for x in used):
+        notes.append({"what": "default material", "reason": "glTF's default material (white, metallic 1 per the "
+                      "spec) taken as white diffuse albedo " + str(tolerances.ALBEDO_MAX)})
+        albedo[used.index(None)] = [tolerances.ALBEDO_MAX] * 3
+    mats = Materials(names=names, albedo=np.asarray(albedo, np.float64).reshape(-1, 3),
+                     emission=np.asarray(emission, np.float64).reshape(-1, 3),
+                     double_sided=np.asarray(double, bool), source=np.asarray(source, np.int32))
+    return mats, notes
+
+
+def _lights(doc: gl.GLTF2, nodes: list, path: Path) -> Lights:
+    defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
+    rows = []
+    for i, world in nodes:
+        ext = (doc.nodes[i].extensions or {}).get("KHR_lights_punctual")
+        if not ext:
+            continue
+        li = ext.get("light")
+        if not isinstance(li, int) or not (0 <= li < len(defs)):
+            raise InputError(STAGE, f"{path}: /nodes/{i}/extensions/KHR_lights_punctual/light is {li!r}, "
+                                    f"there are {len(defs)} lights")
+        d = defs[li]
+        kind = {"point": POINT, "spot": SPOT, "directional": DIRECTIONAL}.get(d.get("type"))
+        if kind is None:
+            raise InputError(STAGE, f"{path}: /extensions/KHR_lights_punctual/lights/{li}/type is {d.get('type')!r}")
+        colour = np.asarray(d.get("color", [1, 1, 1]), np.float64)[:3]
+        intensity = float(d.get("intensity", 1.0))
+        direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
+        direction /= max(np.linalg.norm(direction), 1e-300)
+        spot = d.get("spot") or {}
+        rng = d.get("range")
+        rows.append((d.get("name") or doc.nodes[i].name or f"light{li}", kind, world[:3, 3].copy(), direction,
+                     colour * intensity, float(rng) if rng else np.inf, float(spot.get("innerConeAngle", 0.0)),
+                     float(spot.get("outerConeAngle", np.pi / 4))))
+    cols = list(zip(*rows)) if rows else [[]] * 8
+    return Lights(names=list(cols[0]), kind=np.asarray(cols[1], np.int8),
+                  position=np.asarray(cols[2], np.float64).reshape(-1, 3),
+                  direction=np.asarray(cols[3], np.float64).reshape(-1, 3),
+                  intensity=np.asarray(cols[4], np.float64).reshape(-1, 3), range=np.asarray(cols[5], np.float64),
+                  inner_cone=np.asarray(cols[6], np.float64), outer_cone=np.asarray(cols[7], np.float64))
+
+
+def scene_from_document(doc: gl.GLTF2, path: Path) -> Scene:
+    """Flatten a document (buffers merged into one blob) into world-space triangles."""
+    reader = _Reader(doc, path)
+    nodes = list(_walk_nodes(doc, path))
+    skipped = []
+    tri_pos, tri_nor, tri_uv1, tri_mat, tri_inst, tri_corner = [], [], [], [], [], []
+    inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
+    used_materials: list = []
+    first = 0
+    for node_index, world in nodes:
+        node = doc.nodes[node_index]
+        if node.mesh is None:
+            continue
+        if not (0 <= node.mesh < len(doc.meshes)):
+            raise InputError(STAGE, f"{path}: /nodes/{node_index}/mesh is {node.mesh}, there are {len(doc.meshes)}")
+        mesh = doc.meshes[node.mesh]
+        for p_index, prim in enumerate(mesh.primitives):
+            where = f"/meshes/{node.mesh}/primitives/{p_index}"
+            label = f"mesh '{mesh.name or node.mesh}' primitive {p_index} (node '{node.name or node_index}')"
+            mode = gl.TRIANGLES if prim.mode is None else prim.mode
+            if mode not in (gl.TRIANGLES, gl.TRIANGLE_STRIP, gl.TRIANGLE_FAN):
+                kind = {0: "points", 1: "lines", 2: "line loop", 3: "line strip"}.get(mode, f"mode {mode}")
+                skipped.append({"what": label, "reason": f"{kind}: nothing to light"})
+                continue
+            if prim.attributes.POSITION is None:
+                raise InputError(STAGE, f"{path}: {where} has no POSITION")
+            pos = reader.accessor(prim.attributes.POSITION, f"{where}/attributes/POSITION")[:, :3]
+            if not np.all(np.isfinite(pos)):
+                bad = int(np.flatnonzero(~np.isfinite(pos).all(1))[0])
+                raise InputError(STAGE, f"{path}: {where}/attributes/POSITION vertex {bad} is not finite")
+            nv = len(pos)
+            if prim.indices is not None:
+                idx = reader.accessor(prim.indices, f"{where}/indices")[:, 0]
+                if len(idx) and (idx.min() < 0 or idx.max() >= nv):
+                    raise InputError(STAGE, f"{path}: {where}/indices reach {int(idx.max())}, POSITION has {nv} vertices")
+            else:
+                idx = np.arange(nv)
+            faces = _triangles(mode, idx)
+            if len(faces) == 0:
+                skipped.append({"what": label, "reason": "no triangles"})
+                continue
+            det = np.linalg.det(world[:3, :3])
+            if abs(det) < 1e-300:
+                skipped.append({"what": label, "reason": "node transform has zero scale"})
+                continue
+            if det < 0:  # a mirroring transform turns the winding around
+                faces = faces[:, [0, 2, 1]]
+            wp = pos @ world[:3, :3].T + world[:3, 3]
+            normal_from_object = np.linalg.inv(world[:3, :3]).T
+            if prim.attributes.NORMAL is not None:
+                nrm = reader.accessor(prim.attributes.NORMAL, f"{where}/attributes/NORMAL")[:, :3]
+                if len(nrm) != nv:
+                    raise InputError(STAGE, f"{path}: {where}/attributes/NORMAL has {len(nrm)} vertices, POSITION {nv}")
+                wn = nrm @ normal_from_object.T
+                wn = wn[faces]
+            else:
+                wn = None
+            if prim.attributes.TEXCOORD_1 is not None:
+                uv1 = reader.accessor(prim.attributes.TEXCOORD_1, f"{where}/attributes/TEXCOORD_1")[:, :2]
+                uv1 = uv1[faces] if len(uv1) == nv else np.full((len(faces), 3, 2), np.nan)
+            else:
+                uv1 = np.full((len(faces), 3, 2), np.nan)
+            if prim.material is not None and not (0 <= prim.material < len(doc.materials)):
+                raise InputError(STAGE, f"{path}: {where}/material is {prim.material}, there are {len(doc.materials)}")
+            if prim.material not in used_materials:
+                used_materials.append(prim.material)
+            tri_pos.append(wp[faces])
+            tri_nor.append(wn)
+            tri_uv1.append(uv1)
+            tri_mat.append(np.full(len(faces), used_materials.index(prim.material), np.int32))
+            tri_inst.append(np.full(len(faces), len(inst["node"]), np.int32))
+            tri_corner.append(faces.astype(np.int32))
+            for k, v in (("names", label), ("node", node_index), ("mesh", node.mesh), ("primitive", p_index),
+                         ("first", first), ("count", len(faces)), ("vcount", nv), ("world", world)):
+                inst[k].append(v)
+            first += len(faces)
+    if first == 0:
+        raise InputError(STAGE, f"{path}: the scene has no triangles to bake")
+    positions = np.concatenate(tri_pos).astype(np.float64)
+    cross = np.cross(positions[:, 1] - positions[:, 0], positions[:, 2] - positions[:, 0])
+    twice = np.linalg.norm(cross, axis=1)
+    diag = float(np.linalg.norm(positions.reshape(-1, 3).max(0) - positions.reshape(-1, 3).min(0))) or 1.0
+    degenerate = twice <= 2 * tolerances.DEGENERATE_AREA * diag * diag
+    geo = np.where(degenerate[:, None], 0.0, cross / np.where(degenerate, 1.0, twice)[:, None])
+    normals = np.concatenate([geo[s:s + c][:, None].repeat(3, 1) if n is None else n
+                              for n, s, c in zip(tri_nor, inst["first"], inst["count"])])
+    nlen = np.linalg.norm(normals, axis=2, keepdims=True)
+    normals = np.where(nlen > 1e-12, normals / np.maximum(nlen, 1e-300), geo[:, None, :])
+    mats, notes = _materials(doc, path, used_materials)
+    skipped.extend(notes)
+    if degenerate.any():
+        skipped.append({"what": f"{int(degenerate.sum())} triangles", "reason": "zero area: kept in the output, "
+                        "given no texels and no rays"})
+    cameras = []
+    for i, world in nodes:
+        c = doc.nodes[i].camera
+        if c is not None and 0 <= c < len(doc.cameras):
+            cameras.append({"name": doc.cameras[c].name or doc.nodes[i].name or f"camera{c}", "node": i,
+                            "world_from_camera": world})
+    return Scene(
+        positions=positions, normals=normals.astype(np.float32), geometric_normals=geo.astype(np.float32),
+        areas=0.5 * twice, material=np.concatenate(tri_mat), instance=np.concatenate(tri_inst),
+        corner_vertex=np.concatenate(tri_corner), uv1=np.concatenate(tri_uv1).astype(np.float32),
+        materials=mats, lights=_lights(doc, nodes, path),
+        instances=Instances(names=inst["names"], node=np.asarray(inst["node"], np.int32),
+                            mesh=np.asarray(inst["mesh"], np.int32), primitive=np.asarray(inst["primitive"], np.int32),
+                            first_triangle=np.asarray(inst["first"], np.int32),
+                            triangle_count=np.asarray(inst["count"], np.int32),
+                            vertex_count=np.asarray(inst["vcount"], np.int32),
+                            world_from_object=np.asarray(inst["world"], np.float64).reshape(-1, 4, 4)),
+        sky=np.zeros(3), cameras=cameras, document=doc, path=str(path), skipped=skipped)
+
+
+# ---------------------------------------------------------------------------------------------
+# OBJ / PLY through trimesh
+
+def _document_from_trimesh(path: Path) -> gl.GLTF2:
+    """An in-memory glTF document of an OBJ/PLY file: one mesh and node per geometry, Kd as base
+    colour (and map_Kd), Ke as emission."""
+    import trimesh
+    try:
+        loaded = trimesh.load(str(path), force="scene", process=False)
+    except Exception as e:
+        raise InputError(STAGE, f"{path}: cannot read ({type(e).__name__}: {e})") from None
+    doc = gltfdoc.new_document()
+    blob = gltfdoc.Blob(doc)
+    mat_index = {}
+    count = 0
+    for node_name in loaded.graph.nodes_geometry:
+        transform, geom_name = loaded.graph[node_name]
+        g = loaded.geometry[geom_name]
+        if not isinstance(g, trimesh.Trimesh) or len(g.faces) == 0:
+            continue
+        v = np.asarray(g.vertices, np.float64)
+        if not np.all(np.isfinite(v)):
+            raise InputError(STAGE, f"{path}: geometry '{geom_name}' has non-finite vertex positions")
+        faces = np.asarray(g.faces, np.int64)
+        if faces.min() < 0 or faces.max() >= len(v):
+            raise InputError(STAGE, f"{path}: geometry '{geom_name}' has face indices outside its {len(v)} vertices")
+        uv = getattr(g.visual, "uv", None)
+        material = getattr(g.visual, "material", None)
+        key = id(material)
+        if key not in mat_index:
+            mat_index[key] = _material_from_trimesh(doc, blob, material, path)
+        normals = np.asarray(g.vertex_normals, np.float64) if len(v) else None
+        uv0 = np.asarray(uv, np.float32)[:, :2] if uv is not None and len(uv) == len(v) else None
+        if uv0 is not None:
+            uv0 = uv0.copy()
+            uv0[:, 1] = 1.0 - uv0[:, 1]  # OBJ's v points up, glTF's down
+        mesh = gltfdoc.add_mesh(blob, str(geom_name), v, faces, mat_index[key], normals, uv0)
+        gltfdoc.add_node(doc, str(node_name), mesh, matrix=np.asarray(transform, np.float64))
+        count += 1
+    if count == 0:
+        raise InputError(STAGE, f"{path}: no triangle meshes in the file (points or lines only?)")
+    return blob.finish()
+
+
+def _material_from_trimesh(doc, blob, material, path) -> int:
+    if material is None:
+        return gltfdoc.add_material(doc, "default", (0.8, 0.8, 0.8, 1.0))
+    kw = getattr(material, "kwargs", {}) or {}
+
+    def colour(key, fallback):
+        v = kw.get(key)
+        try:
+            v = np.asarray(v, np.float64).reshape(-1)[:3] if v is not None else None
+        except (TypeError, ValueError):
+            v = None
+        return fallback if v is None or len(v) < 3 or not np.all(np.isfinite(v)) else v
+
+    diffuse = colour("kd", np.asarray(getattr(material, "diffuse", [204, 204, 204, 255])[:3], np.float64) / 255.0)
+    emission = np.maximum(colour("ke", np.zeros(3)), 0.0)
+    strength = float(emission.max())
+    tex = None
+    image = getattr(material, "image", None)
+    if image is not None:
+        buf = io.BytesIO()
+        image.convert("RGBA").save(buf, format="PNG")
+        tex = gltfdoc.add_png_image(blob, buf.getvalue(), f"{getattr(material, 'name', 'texture')}")
+    return gltfdoc.add_material(
+        doc, str(getattr(material, "name", None) or "material"), (*np.clip(diffuse, 0, 1), 1.0),
+        emissive=(emission / strength) if strength > 0 else (0, 0, 0),
+        emissive_strength=strength if strength > 0 else None, base_color_texture=tex)

@@ -1,0 +1,148 @@
+"""Embree ray casting for the stages that cast rays (texels, form factors, gather).
+
+The scene is recentred on its bounding box and scaled by its diagonal in float64 before the cast
+to float32 (as trimesh's Embree wrapper does), so a scene at 1 mm, at 10 km or 100 km from the
+origin is traced with the same relative precision. Ray origins move off their surface by
+tolerances.RAY_OFFSET of the diagonal. Rays go to Embree in chunks on a thread pool: embreex
+releases the GIL, and every ray's result depends on that ray alone, so the output does not depend
+on the thread count.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from embreex.mesh_construction import TriangleMesh
+from embreex.rtcore_scene import EmbreeScene
+
+from . import tolerances
+from .data import Scene
+
+
+class Tracer:
+    """Casts world-space rays against a Scene's triangles. Counts every ray it casts."""
+
+    def __init__(self, scene: Scene, threads: int = 1, chunk: int = 1 << 16):
+        self.centre = scene.bounds.mean(0)
+        self.scale = scene.diagonal
+        self.geometric_normals = scene.geometric_normals.astype(np.float64)
+        local = ((scene.positions - self.centre) / self.scale).astype(np.float32)
+        self._embree = EmbreeScene()
+        TriangleMesh(self._embree, local)
+        self.threads = max(1, int(threads))
+        self.chunk = max(1024, int(chunk))
+        self.offset = tolerances.RAY_OFFSET * self.scale  # metres
+        self.rays = 0
+        self._lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def _local(self, origins, directions):
+        o = ((np.asarray(origins, np.float64) - self.centre) / self.scale).astype(np.float32)
+        d = np.asarray(directions, np.float64)
+        d = (d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)).astype(np.float32)
+        return o, d
+
+    def _chunks(self, n, fn):
+        bounds = [(s, min(s + self.chunk, n)) for s in range(0, n, self.chunk)]
+        if self._pool is None or len(bounds) == 1:
+            for s, e in bounds:
+                fn(s, e)
+        else:
+            list(self._pool.map(lambda b: fn(*b), bounds))
+        with self._lock:
+            self.rays += n
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None):
+        """Closest hits of rays (m, 3) world origins and directions (any length).
+
+        Returns (triangle (m,) int32, -1 for a miss; u, v (m,) float32 barycentrics of corners 1
+        and 2; distance (m,) float64 metres, inf for a miss; front (m,) bool, the ray met the
+        triangle's front face)."""
+        o, d = self._local(origins, directions)
+        m = len(o)
+        tri = np.full(m, -1, np.int32)
+        u = np.zeros(m, np.float32)
+        v = np.zeros(m, np.float32)
+        t = np.full(m, np.inf, np.float64)
+        dists = None if max_distance is None else (np.asarray(max_distance, np.float64) / self.scale).astype(np.float32)
+
+        def run(s, e):
+            kw = {} if dists is None else {"dists": np.ascontiguousarray(dists[s:e])}
+            r = self._embree.run(np.ascontiguousarray(o[s:e]), np.ascontiguousarray(d[s:e]), output=1, **kw)
+            hit = r["geomID"] >= 0
+            tri[s:e] = np.where(hit, r["primID"], -1)
+            u[s:e], v[s:e] = r["u"], r["v"]
+            t[s:e] = np.where(hit, r["tfar"].astype(np.float64) * self.scale, np.inf)
+
+        if m:
+            self._chunks(m, run)
+        hit = tri >= 0
+        front = np.zeros(m, bool)
+        front[hit] = np.einsum("ij,ij->i", self.geometric_normals[tri[hit]], d[hit].astype(np.float64)) < 0
+        return tri, u, v, t, front
+
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
+        """(m,) bool: something lies within `distances` (metres) along each ray."""
+        o, d = self._local(origins, directions)
+        m = len(o)
+        out = np.zeros(m, bool)
+        dist = (np.asarray(distances, np.float64) / self.scale)
+        dist = np.minimum(dist, 1e30).astype(np.float32)
+
+        def run(s, e):
+            r = self._embree.run(np.ascontiguousarray(o[s:e]), np.ascontiguousarray(d[s:e]),
+                                 dists=np.ascontiguousarray(dist[s:e]), query="OCCLUDED")
+            out[s:e] = np.asarray(r) >= 0
+
+        if m:
+            self._chunks(m, run)
+        return out
+
+    def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Points moved off their surface along the normals by the scene's ray offset."""
+        return points + normals * self.offset
+
+
+def tangent_frames(n: np.ndarray):
+    """Two unit tangents (m, 3) each, orthogonal to unit normals n (m, 3) (Duff et al. 2017)."""
+    s = np.where(n[:, 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (s + n[:, 2])
+    b = n[:, 0] * n[:, 1] * a
+    t1 = np.stack([1.0 + s * n[:, 0] ** 2 * a, s * b, -s * n[:, 0]], 1)
+    t2 = np.stack([b, s + n[:, 1] ** 2 * a, -n[:, 1]], 1)
+    return t1, t2
+
+
+def cosine_directions(normals: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+    """Cosine-weighted directions about unit normals (m, 3) from uniform numbers in [0, 1)
+    (Malley's method: uniform on the disk, projected up)."""
+    r = np.sqrt(u1)
+    phi = 2.0 * np.pi * u2
+    x, y = r * np.cos(phi), r * np.sin(phi)
+    z = np.sqrt(np.maximum(0.0, 1.0 - u1))
+    t1, t2 = tangent_frames(normals)
+    return t1 * x[:, None] + t2 * y[:, None] + normals * z[:, None]
+
+
+def stratified(count: int, per: int, rng: np.random.Generator):
+    """(count * per, 2) jittered points in [0,1)^2: `per` strata per group (a sqrt(per) grid when
+    per is a square, else 1D strata in u1 with random u2), a fresh jitter for every group."""
+    side = int(round(np.sqrt(per)))
+    if side * side == per:
+        k = np.arange(per)
+        gx, gy = k % side, k // side
+        j = rng.random((count, per, 2))
+        u1 = (gx[None, :] + j[..., 0]) / side
+        u2 = (gy[None, :] + j[..., 1]) / side
+    else:
+        j = rng.random((count, per, 2))
+        u1 = (np.arange(per)[None, :] + j[..., 0]) / per
+        u2 = j[..., 1]
+    return np.stack([u1.reshape(-1), u2.reshape(-1)], 1)

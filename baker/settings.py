@@ -1,0 +1,73 @@
+"""Bake settings: every default is written here once; the CLI reads them from this dataclass."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+
+from . import tolerances
+from .errors import SettingsError
+
+# Rays per quality level: form-factor rays per patch, gather rays per texel, emitter (area light)
+# samples per texel. Draft casts no gather or emitter rays: texels interpolate patch irradiance.
+QUALITY = {
+    "draft": {"ff_rays": 64, "gather_rays": 0, "emitter_samples": 0},
+    "medium": {"ff_rays": 256, "gather_rays": 64, "emitter_samples": 16},
+    "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64},
+}
+FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What a bake does. Lengths in metres, sizes in texels."""
+
+    quality: str = "medium"
+    seed: int = 0
+    texel_size: float | None = None  # metres per texel; None: fit the atlas to `resolution`
+    resolution: int = 256  # atlas size to fit when texel_size is None
+    max_size: int = 4096  # largest atlas side; more atlases are made beyond it
+    padding: int = 2  # texels between charts
+    patch_texels: int = 4  # a patch is at most patch_texels x patch_texels texels of one chart
+    form_factors: str = "montecarlo"
+    ff_rays: int | None = None  # override of the quality preset
+    gather_rays: int | None = None
+    emitter_samples: int | None = None
+    force_unwrap: bool = False
+    solver_tolerance: float = tolerances.SOLVER_TOLERANCE
+    solver_max_seconds: float = 600.0
+    threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    chunk_rays: int = 1 << 16  # rays per chunk handed to a worker thread
+    lightmap_intensity: float | None = None  # MOZ_lightmap intensity; None: from the data
+
+    def __post_init__(self):
+        if self.quality not in QUALITY:
+            raise SettingsError("settings", f"quality must be one of {', '.join(QUALITY)}, not {self.quality!r}")
+        if self.form_factors not in FORM_FACTOR_METHODS:
+            raise SettingsError(
+                "settings", f"form factors must be one of {', '.join(FORM_FACTOR_METHODS)}, not {self.form_factors!r}"
+            )
+        if self.texel_size is not None and not (self.texel_size > 0):
+            raise SettingsError("settings", f"texel size must be > 0 metres, not {self.texel_size}")
+        for name, lo, hi in (("resolution", 8, 16384), ("max_size", 8, 16384), ("padding", 1, 64),
+                             ("patch_texels", 1, 64), ("threads", 1, 1024)):
+            v = getattr(self, name)
+            if not (lo <= v <= hi):
+                raise SettingsError("settings", f"{name} must be in [{lo}, {hi}], not {v}")
+        for name in ("ff_rays", "gather_rays", "emitter_samples"):
+            v = getattr(self, name)
+            if v is not None and not (0 <= v <= 1 << 20):
+                raise SettingsError("settings", f"{name} must be in [0, 2^20], not {v}")
+        if self.ff_rays is not None and self.ff_rays < 1:
+            raise SettingsError("settings", "ff_rays must be at least 1")
+        if not (0 < self.solver_tolerance < 1):
+            raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
+
+    def rays(self, name: str) -> int:
+        """Rays for `name` ('ff_rays', 'gather_rays', 'emitter_samples'): override or preset."""
+        v = getattr(self, name)
+        return QUALITY[self.quality][name] if v is None else v
+
+    def replace(self, **kw) -> "Settings":
+        return dataclasses.replace(self, **kw)

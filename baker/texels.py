@@ -1,0 +1,191 @@
+"""Stage texels: Scene + Atlas -> Texels (the covered lightmap texels and their sample points).
+
+Coverage is conservative: every texel a triangle touches is covered (separating-axis
+triangle/box test). Each texel has S = 4 sub-samples at the centres of its 2 x 2 quadrants; a
+sub-sample belongs to the first triangle of the texel's chart that contains it. A texel that a
+triangle only grazes, with no sub-sample inside, gets one sample at the triangle point nearest its
+centre (the barycentrics of the centre clamped to the triangle), so samples are always on the
+surface, never extrapolated off it.
+
+Each triangle's world area is shared between the texels it touches in proportion to the
+sub-samples it has in each (a grazed texel counts a quarter), so the texels' areas add up to the
+surface area exactly.
+
+Samples inside geometry: from each sample, 8 probe rays along the tangent plane (tilted 10
+degrees up) of PROBE_RADIUS_TEXELS texels; a probe that meets a back face means the sample sits
+under or inside another surface, and the sample moves just past the nearest such hit. A texel all
+of whose samples still see back faces on most probes is flagged invalid (filled by dilation).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from . import raster, tolerances
+from .data import Atlas, Scene, Texels
+from .raycast import Tracer, tangent_frames
+
+log = logging.getLogger(__name__)
+STAGE = "texels"
+SUB = np.array([[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]])  # sub-sample offsets in a texel
+S = len(SUB)
+PROBES = 8
+PROBE_TILT = np.radians(10.0)
+
+
+def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Generator) -> Texels:
+    parts = []
+    lookups, offsets = [], [0]
+    base = 0
+    for k, (w, h) in enumerate(atlas.sizes):
+        tris = np.flatnonzero((atlas.atlas == k) & (scene.areas > 0))
+        part = _rasterise(scene, atlas, tris, int(w), int(h), k)
+        lookup = np.full(int(w) * int(h), -1, np.int32)
+        lookup[part["y"].astype(np.int64) * w + part["x"]] = base + np.arange(len(part["x"]), dtype=np.int32)
+        base += len(part["x"])
+        parts.append(part)
+        lookups.append(lookup)
+        offsets.append(offsets[-1] + int(w) * int(h))
+    cat = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    pos, nrm = _sample_points(scene, cat["sample_triangle"], cat["sample_bary"])
+    valid = np.ones(len(cat["x"]), bool)
+    pushed = 0
+    if tracer is not None and len(pos):
+        pos, valid, pushed = _push_out(scene, atlas, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+    log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry", len(valid), int((~valid).sum()), pushed)
+    return Texels(atlas=cat["atlas"], x=cat["x"], y=cat["y"], triangle=cat["triangle"], chart=cat["chart"],
+                  area=cat["area"], sample_position=pos, sample_normal=nrm.astype(np.float32),
+                  sample_triangle=cat["sample_triangle"], valid=valid, lookup=np.concatenate(lookups),
+                  offset=np.asarray(offsets, np.int64), pushed=pushed)
+
+
+def _rasterise(scene, atlas, tris, w, h, k):
+    px = atlas.uv[tris].astype(np.float64) * np.array([w, h], np.float64)
+    cand_local, x, y = raster.candidates(px, w, h)
+    keep = raster.overlaps_box(px[cand_local], x, y)
+    cand_local, x, y = cand_local[keep], x[keep], y[keep]
+    tri = tris[cand_local]
+    pts = np.stack([x, y], 1)[:, None, :] + SUB[None]  # (m, S, 2)
+    bary = raster.barycentric(px[cand_local], pts)  # (m, S, 3)
+    inside = (bary >= -tolerances.INSIDE_EPS).all(-1) & np.isfinite(bary).all(-1)
+    count = inside.sum(1)
+    key = y.astype(np.int64) * w + x
+    # Owner: the pair with most sub-samples in the texel, then the lowest triangle.
+    order = np.lexsort((tri, -count, key))
+    key_s = key[order]
+    first = np.r_[True, key_s[1:] != key_s[:-1]]
+    owner_pair = order[first]
+    texel_keys = key_s[first]
+    t = len(texel_keys)
+    texel_of_pair = np.empty(len(key), np.int64)
+    texel_of_pair[order] = np.cumsum(first) - 1
+    owner_tri = tri[owner_pair]
+    owner_chart = atlas.chart[owner_tri]
+    same_chart = atlas.chart[tri] == owner_chart[texel_of_pair]
+    # Slots: sub-sample s of a texel goes to the first same-chart pair (in owner order) holding it.
+    slot_tri = np.full((t, S), -1, np.int32)
+    slot_bary = np.zeros((t, S, 3), np.float64)
+    for s in range(S):
+        ok = inside[order, s] & same_chart[order]
+        cand = order[ok]
+        tex = texel_of_pair[cand]
+        u_tex, idx = np.unique(tex, return_index=True)
+        pick = cand[idx]
+        slot_tri[u_tex, s] = tri[pick]
+        slot_bary[u_tex, s] = bary[pick, s]
+    empty = (slot_tri < 0).all(1)
+    if empty.any():  # grazed texels: the owner triangle's point nearest the texel centre
+        e = np.flatnonzero(empty)
+        op = owner_pair[e]
+        centre = np.stack([x[op] + 0.5, y[op] + 0.5], 1)
+        b = raster.barycentric(px[cand_local[op]], centre)
+        b = np.nan_to_num(b, nan=1.0 / 3.0)
+        b = _clamp_to_triangle(px[cand_local[op]], centre, b)
+        slot_tri[e, 0] = owner_tri[e]
+        slot_bary[e, 0] = b
+    # Area: each triangle's area shared over its pairs by sub-sample count (a grazing pair: 1/4).
+    weight = np.where(count > 0, count, 0.25).astype(np.float64)
+    per_tri = np.bincount(tri, weights=weight, minlength=scene.triangle_count)
+    pair_area = scene.areas[tri] * weight / per_tri[tri]
+    area = np.bincount(texel_of_pair, weights=pair_area, minlength=t)
+    # World metres per texel, from each triangle's world and texel-space areas.
+    uv_area = 0.5 * np.abs(np.cross(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
+    mpt_tri = np.sqrt(scene.areas[tris] / np.maximum(uv_area, 1e-30))
+    mpt = np.zeros(scene.triangle_count)
+    mpt[tris] = mpt_tri
+    return {"atlas": np.full(t, k, np.int32), "x": (texel_keys % w).astype(np.int32),
+            "y": (texel_keys // w).astype(np.int32), "triangle": owner_tri.astype(np.int32),
+            "chart": owner_chart.astype(np.int32), "area": area, "sample_triangle": slot_tri,
+            "sample_bary": slot_bary, "metres_per_texel": mpt[owner_tri]}
+
+
+def _clamp_to_triangle(tri_px, p, bary):
+    """Nearest point of each triangle to p, as barycentrics: inside, keep; outside, the nearest
+    point over the three edges."""
+    inside = (bary >= 0).all(1)
+    out = bary.copy()
+    if inside.all():
+        return out
+    best = np.full(len(p), np.inf)
+    for i in range(3):
+        a, b = tri_px[:, i], tri_px[:, (i + 1) % 3]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30), 0, 1)
+        q = a + ab * t[:, None]
+        d = np.einsum("ij,ij->i", p - q, p - q)
+        better = (d < best) & ~inside
+        best = np.where(better, d, best)
+        cand = np.zeros_like(bary)
+        cand[:, i] = 1 - t
+        cand[:, (i + 1) % 3] = t
+        out[better] = cand[better]
+    return out
+
+
+def _sample_points(scene, slot_tri, slot_bary):
+    """World positions (t, S, 3) float64 and unit shading normals (t, S, 3) of the slots."""
+    tri = np.maximum(slot_tri, 0)
+    pos = np.einsum("tsk,tskj->tsj", slot_bary, scene.positions[tri])
+    nrm = np.einsum("tsk,tskj->tsj", slot_bary, scene.normals[tri].astype(np.float64))
+    n = np.linalg.norm(nrm, axis=-1, keepdims=True)
+    geo = scene.geometric_normals[tri].astype(np.float64)
+    nrm = np.where(n > 1e-9, nrm / np.maximum(n, 1e-300), geo)
+    empty = slot_tri < 0
+    pos[empty] = np.nan
+    nrm[empty] = 0.0
+    return pos, nrm
+
+
+def _push_out(scene, atlas, tracer, pos, slot_tri, mpt, rng):
+    t = len(pos)
+    live = slot_tri >= 0
+    ti, si = np.nonzero(live)
+    p = pos[ti, si]
+    n = scene.geometric_normals[slot_tri[ti, si]].astype(np.float64)
+    t1, t2 = tangent_frames(n)
+    rot = rng.random(len(p)) * 2 * np.pi
+    ang = rot[:, None] + np.arange(PROBES)[None] * (2 * np.pi / PROBES)
+    c, s = np.cos(PROBE_TILT), np.sin(PROBE_TILT)
+    dirs = (np.cos(ang)[..., None] * t1[:, None] + np.sin(ang)[..., None] * t2[:, None]) * c + n[:, None] * s
+    radius = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt[ti], 4 * tracer.offset)
+    orig = np.repeat(tracer.lift(p, n), PROBES, 0)
+    tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3), np.repeat(radius, PROBES))
+    tri, dist, front = tri.reshape(-1, PROBES), dist.reshape(-1, PROBES), front.reshape(-1, PROBES)
+    back = (tri >= 0) & ~front & (dist <= radius[:, None])
+    nearest = np.where(back, dist, np.inf).argmin(1)
+    move = back.any(1)
+    rows = np.flatnonzero(move)
+    d_near = dist[rows, nearest[rows]]
+    step = d_near + 2 * tracer.offset
+    p_new = p.copy()
+    p_new[rows] = p[rows] + dirs[rows, nearest[rows]] * step[:, None]
+    out = pos.copy()
+    out[ti, si] = p_new
+    frac = back.mean(1)
+    bad_sample = frac > tolerances.INSIDE_BACKFACE_FRACTION
+    bad = np.zeros((t, S), bool)
+    bad[ti, si] = bad_sample
+    valid = ~((bad | ~live).all(1))
+    return out, valid, int(move.sum())

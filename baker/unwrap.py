@@ -1,0 +1,170 @@
+"""Stage unwrap: Scene -> Atlas (lightmap UVs, charts, atlas sizes).
+
+xatlas unwraps the world-space triangles of every primitive instance, so that texel density is in
+world metres and a mesh used by several nodes gets lightmap space of its own per instance. With
+`texel_size` set, xatlas packs at that density into atlases of at most `max_size` texels a side
+(several when one would be larger); without it, everything is fitted into one atlas of
+`resolution` texels. An existing TEXCOORD_1 is reused when every instance has one that lies in
+[0, 1] and no two triangles cover the same texel centre, unless `force_unwrap`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import xatlas
+
+from . import raster, tolerances
+from .data import Atlas, Scene
+from .errors import BakeError
+from .settings import Settings
+
+log = logging.getLogger(__name__)
+STAGE = "unwrap"
+
+
+def unwrap(scene: Scene, settings: Settings) -> Atlas:
+    if not settings.force_unwrap:
+        atlas, why = _reuse(scene, settings)
+        if atlas is not None:
+            log.info("unwrap: reusing TEXCOORD_1 of every primitive")
+            return atlas
+        log.info("unwrap: %s; unwrapping with xatlas", why)
+    return _xatlas(scene, settings)
+
+
+def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (v, 3) of instance i's source vertices and its faces (t, 3)."""
+    s, c = scene.instances.first_triangle[i], scene.instances.triangle_count[i]
+    faces = scene.corner_vertex[s:s + c]
+    verts = np.zeros((scene.instances.vertex_count[i], 3), np.float64)
+    verts[faces.reshape(-1)] = scene.positions[s:s + c].reshape(-1, 3)
+    return verts, faces
+
+
+def _xatlas(scene: Scene, settings: Settings) -> Atlas:
+    inst = scene.instances
+    atlas = xatlas.Atlas()
+    centre = scene.bounds.mean(0)
+    for i in range(len(inst)):
+        verts, faces = _instance_vertices(scene, i)
+        # xatlas works in float32: recentre first so that a scene far from the origin keeps its detail.
+        atlas.add_mesh((verts - centre).astype(np.float32), faces.astype(np.uint32))
+    chart_opts = xatlas.ChartOptions()
+    pack = xatlas.PackOptions()
+    pack.padding = settings.padding
+    pack.bilinear = True
+    pack.blockAlign = False
+    if settings.texel_size is not None:
+        pack.texels_per_unit = 1.0 / settings.texel_size
+        pack.resolution = settings.max_size
+    else:
+        pack.texels_per_unit = 0.0
+        pack.resolution = settings.resolution
+    try:
+        atlas.generate(chart_opts, pack)
+    except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
+        raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
+    width, height = int(atlas.width), int(atlas.height)
+    if width == 0 or height == 0:
+        raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
+    n = scene.triangle_count
+    uv = np.zeros((n, 3, 2), np.float32)
+    tri_atlas = np.zeros(n, np.int32)
+    tri_chart = np.zeros(n, np.int32)
+    vmaps, idxs, vuvs = [], [], []
+    chart_base = 0
+    for i in range(len(inst)):
+        vmapping, indices, uvs = atlas[i]
+        a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(i)
+        s, c = inst.first_triangle[i], inst.triangle_count[i]
+        if len(indices) != c:
+            raise BakeError(STAGE, f"xatlas returned {len(indices)} faces for {inst.names[i]}, which has {c}")
+        indices = indices.astype(np.int64)
+        uv[s:s + c] = uvs[indices]
+        first = indices[:, 0]
+        tri_atlas[s:s + c] = a_of_v[first].astype(np.int32)
+        # xatlas gives chart indices per mesh; make them unique over the scene.
+        charts = c_of_v.astype(np.int64)
+        charts = np.where(charts == 0xFFFFFFFF, -1, charts)
+        tri_chart[s:s + c] = np.where(charts[first] < 0, -1, charts[first] + chart_base)
+        chart_base += int(charts.max()) + 1 if len(charts) else 0
+        vmaps.append(vmapping.astype(np.int32))
+        idxs.append(indices.astype(np.int32))
+        vuvs.append(uvs.astype(np.float32))
+    # Triangles xatlas left out of every chart (zero area) get a fresh chart id each.
+    orphan = tri_chart < 0
+    tri_chart[orphan] = chart_base + np.arange(int(orphan.sum()))
+    tri_atlas = np.clip(tri_atlas, 0, max(atlas.atlas_count - 1, 0))
+    sizes = np.tile(np.array([[width, height]], np.int32), (max(atlas.atlas_count, 1), 1))
+    return Atlas(uv=uv, atlas=tri_atlas, chart=tri_chart, sizes=sizes, vertex_map=vmaps, indices=idxs,
+                 vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit))
+
+
+def _reuse(scene: Scene, settings: Settings):
+    """An Atlas from the existing TEXCOORD_1, or (None, why not)."""
+    uv = scene.uv1.astype(np.float64)
+    if np.isnan(uv).any():
+        return None, "not every primitive has a TEXCOORD_1"
+    eps = 1e-6
+    if uv.min() < -eps or uv.max() > 1 + eps:
+        return None, "the existing TEXCOORD_1 leaves [0, 1]"
+    live = scene.areas > 0
+    uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+    if (uv_area[live] <= 0).any():
+        return None, "the existing TEXCOORD_1 has zero-area triangles"
+    if settings.texel_size is not None:
+        density = np.sqrt(scene.areas[live].sum() / uv_area[live].sum()) / settings.texel_size
+        size = int(min(settings.max_size, max(16, np.ceil(density / 4) * 4)))
+    else:
+        size = settings.resolution
+    if overlap_fraction(uv[live], size, size) > tolerances.UV_OVERLAP_FRACTION:
+        return None, "the existing TEXCOORD_1 has overlapping triangles"
+    # Charts: triangles connected through shared uv corners.
+    chart = _uv_charts(uv)
+    inst = scene.instances
+    vmaps, idxs, vuvs = [], [], []
+    for i in range(len(inst)):
+        s, c = inst.first_triangle[i], inst.triangle_count[i]
+        faces = scene.corner_vertex[s:s + c]
+        vuv = np.zeros((inst.vertex_count[i], 2), np.float32)
+        vuv[faces.reshape(-1)] = scene.uv1[s:s + c].reshape(-1, 2)
+        vmaps.append(np.arange(inst.vertex_count[i], dtype=np.int32))
+        idxs.append(faces.astype(np.int32))
+        vuvs.append(vuv)
+    return Atlas(uv=scene.uv1.copy(), atlas=np.zeros(scene.triangle_count, np.int32), chart=chart,
+                 sizes=np.array([[size, size]], np.int32), vertex_map=vmaps, indices=idxs, vertex_uv=vuvs,
+                 reused=np.ones(len(inst), bool),
+                 texels_per_metre=float(size * np.sqrt(uv_area[live].sum() / max(scene.areas[live].sum(), 1e-300)))), ""
+
+
+def overlap_fraction(uv: np.ndarray, width: int, height: int) -> float:
+    """Fraction of covered texel centres that lie strictly inside two or more triangles.
+
+    uv: (n, 3, 2) in [0, 1]."""
+    px = uv * np.array([width, height], np.float64)
+    tri, x, y = raster.candidates(px, width, height)
+    centre = np.stack([x + 0.5, y + 0.5], 1)
+    bary = raster.barycentric(px[tri], centre)
+    inside = (bary > tolerances.INSIDE_EPS).all(1)
+    flat = (y[inside].astype(np.int64) * width + x[inside])
+    if len(flat) == 0:
+        return 0.0
+    counts = np.bincount(flat, minlength=width * height)
+    return float((counts > 1).sum() / max((counts > 0).sum(), 1))
+
+
+def _uv_charts(uv: np.ndarray) -> np.ndarray:
+    """(n,) int32 connected components of triangles that share a uv corner (exact match)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = len(uv)
+    key = np.round(uv.reshape(-1, 2) * (1 << 20)).astype(np.int64)
+    _, corner_id = np.unique(key, axis=0, return_inverse=True)
+    corner_id = corner_id.reshape(-1)
+    tri = np.repeat(np.arange(n), 3)
+    m = coo_matrix((np.ones(3 * n), (tri, corner_id + n)), shape=(n + corner_id.max() + 1,) * 2)
+    _, labels = connected_components(m, directed=False)
+    _, chart = np.unique(labels[:n], return_inverse=True)
+    return chart.astype(np.int32)
