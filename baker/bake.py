@@ -10,15 +10,18 @@ same bytes whatever the thread count.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from . import export as export_stage
 from . import formfactors, gather, lightmap, load, patches, report, solve, texels, unwrap
+from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
 from .raycast import Tracer
 from .settings import Settings
@@ -56,7 +59,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     has_lights = len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
     if not has_lights:
         warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
-        log.warning("bake: %s: %s", input_path, warnings[-1])
+        log.info("bake: %s: %s", input_path, warnings[-1])
 
     with clock.stage("unwrap"):
         atlas = unwrap.unwrap(scene, settings)
@@ -71,9 +74,10 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         with clock.stage("patches"):
             pt = patches.patches(tx, scene, atlas, settings.patch_texels)
 
-        with clock.stage("gather"):  # punctual direct light first: the solver needs it as a source
-            direct_punctual, punctual_rays = gather.punctual(scene, tx, tracer)
-        source = pt.emission + pt.albedo * gather.patch_average(pt, tx, direct_punctual)
+        with clock.stage("gather"):  # direct light first: its reflection is the solver's source
+            direct_value, direct_var, direct_rays = gather.direct(scene, tx, tracer, settings.rays("emitter_samples"),
+                                                                  rng_gather)
+        source = pt.albedo * gather.patch_average(pt, tx, direct_value)
         bounces = bool((pt.albedo.max(1) > 0).any()) and bool((source > 0).any())
         ff = None
         if not has_lights:
@@ -85,25 +89,25 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 ff = formfactors.form_factors(pt, tx, scene, atlas, tracer, settings.rays("ff_rays"),
                                               settings.form_factors, rng_ff)
         if ff is None:
-            import scipy.sparse as sp
             q = len(pt)
-            ff = formfactors.FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0,
-                                         method="none")
+            ff = FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0, method="none")
             clock.skip("solve", clock.stages["form_factors"]["reason"])
-            sol = solve.Solution(radiosity=source.copy(), source=source, method="none", iterations=0,
-                                 history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
-                                 error_bound=0.0, seconds=0.0)
+            sol = Solution(radiosity=np.zeros_like(source), source=source, method="none", iterations=0,
+                           history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
+                           error_bound=0.0, seconds=0.0)
         else:
             with clock.stage("solve"):
                 sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
             if sol.error_bound > settings.solver_tolerance:
                 warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
                                 f"{settings.solver_tolerance:.1e}")
+        reflected = sol.radiosity  # the system carries reflected light; emission is added back below
+        sol = dataclasses.replace(sol, radiosity=reflected + pt.emission)
         with clock.stage("gather"):
-            irradiance = gather.patch_average(pt, tx, direct_punctual) + np.asarray(ff.matrix.astype(np.float64) @ sol.radiosity)
-            gathered = gather.gather(scene, tx, pt, atlas, sol, direct_punctual, irradiance, tracer,
-                                     settings.rays("gather_rays"), settings.rays("emitter_samples"), rng_gather,
-                                     settings.patch_texels, punctual_rays)
+            patch_indirect = np.asarray(ff.matrix.astype(np.float64) @ reflected)
+            gathered = gather.gather(scene, tx, pt, atlas, reflected, direct_value, direct_var, direct_rays,
+                                     patch_indirect, tracer, settings.rays("gather_rays"), rng_gather,
+                                     settings.patch_texels)
         if not has_lights:
             clock.skip("gather", "no light in the scene: the lightmap is black")
     finally:

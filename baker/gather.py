@@ -12,8 +12,10 @@ value = punctual + emitters + indirect, each an average over the texel's sub-sam
 - indirect: a final gather of cosine-weighted rays; a ray that meets a patch front takes the
   patch's reflected radiosity B - Le (the emitted part came from the emitter estimate), a miss
   takes the sky radiance.
-In draft quality no gather or emitter rays are cast: each texel interpolates the irradiance
-(F B)_i of the patches around it bilinearly over the patch grid, within its chart.
+Direct light (punctual and emitters) is computed before the solve: its patch averages, times
+albedo, are the source of the radiosity system, which then carries only reflected light
+R = B - Le. In draft quality no gather rays are cast: each texel interpolates the indirect
+irradiance (F R)_i of the patches around it bilinearly over the patch grid, within its chart.
 The standard error of the Monte Carlo parts comes from the sample variance of each texel.
 """
 
@@ -23,7 +25,7 @@ import logging
 
 import numpy as np
 
-from .data import DIRECTIONAL, SPOT, Atlas, Gathered, Patches, Scene, Solution, Texels
+from .data import DIRECTIONAL, SPOT, Atlas, Gathered, Patches, Scene, Texels
 from .patches import patch_of_hits
 from .raycast import Tracer, cosine_directions, stratified
 
@@ -96,23 +98,28 @@ def patch_average(patches: Patches, texels: Texels, per_texel: np.ndarray) -> np
     return out / np.where(s > 0, s, 1.0)[:, None]
 
 
-def gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, solution: Solution, direct_punctual: np.ndarray,
-           irradiance: np.ndarray, tracer: Tracer, gather_rays: int, emitter_samples: int,
-           rng: np.random.Generator, patch_texels: int, punctual_rays: int = 0) -> Gathered:
-    """irradiance: (q, 3) patch incident irradiance / pi, (F B) + punctual, for draft interpolation."""
+def direct(scene: Scene, texels: Texels, tracer: Tracer, emitter_samples: int, rng: np.random.Generator):
+    """Direct light per texel, before the solve: punctual lights plus emitters by next-event
+    estimation. Returns (value (t, 3), variance of the mean (t, 3), rays cast)."""
+    p, p_rays = punctual(scene, texels, tracer)
+    e, e_var, e_rays = emitters(scene, texels, tracer, emitter_samples, rng)
+    return p + e, e_var, p_rays + e_rays
+
+
+def gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, reflected: np.ndarray, direct_value: np.ndarray,
+           direct_var: np.ndarray, direct_rays: int, patch_irradiance: np.ndarray, tracer: Tracer, gather_rays: int,
+           rng: np.random.Generator, patch_texels: int) -> Gathered:
+    """Lightmap = direct + indirect. reflected: (q, 3) patch reflected radiosity B - Le;
+    patch_irradiance: (q, 3) indirect irradiance / pi of each patch, (F R)_i, used for draft."""
     t = len(texels)
-    if gather_rays == 0 and emitter_samples == 0:
-        indirect = interpolate(patches, texels, irradiance - patch_average(patches, texels, direct_punctual),
-                               patch_texels)
-        value = direct_punctual + indirect
-        return Gathered(value=value, direct=direct_punctual, indirect=indirect, std_error=np.zeros((t, 3)),
-                        rays={"direct": punctual_rays, "gather": 0})
-    em, em_var, em_rays = emitters(scene, texels, tracer, emitter_samples, rng)
-    ind, ind_var, g_rays = final_gather(scene, texels, patches, atlas, solution, tracer, gather_rays, rng)
-    direct = direct_punctual + em
-    value = direct + ind
-    return Gathered(value=value, direct=direct, indirect=ind, std_error=np.sqrt(em_var + ind_var),
-                    rays={"direct": punctual_rays + em_rays, "gather": g_rays})
+    if gather_rays == 0:
+        indirect = interpolate(patches, texels, patch_irradiance, patch_texels)
+        ind_var = np.zeros((t, 3))
+        g_rays = 0
+    else:
+        indirect, ind_var, g_rays = final_gather(scene, texels, patches, atlas, reflected, tracer, gather_rays, rng)
+    return Gathered(value=direct_value + indirect, direct=direct_value, indirect=indirect,
+                    std_error=np.sqrt(direct_var + ind_var), rays={"direct": direct_rays, "gather": g_rays})
 
 
 def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray):
@@ -181,7 +188,7 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, samples: int, rng: np
     return mean, var, cast
 
 
-def final_gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, solution: Solution, tracer: Tracer,
+def final_gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, reflected: np.ndarray, tracer: Tracer,
                  rays: int, rng: np.random.Generator):
     """Indirect irradiance / pi from the patches' reflected radiosity: mean, variance, rays."""
     t = len(texels)
@@ -189,7 +196,6 @@ def final_gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, s
     var = np.zeros((t, 3))
     if rays == 0:
         return mean, var, 0
-    reflected = np.maximum(solution.radiosity - patches.emission, 0.0)
     cast = 0
     for rows in _blocks(texels, rays):
         texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows)

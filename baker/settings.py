@@ -10,9 +10,9 @@ from . import tolerances
 from .errors import SettingsError
 
 # Rays per quality level: form-factor rays per patch, gather rays per texel, emitter (area light)
-# samples per texel. Draft casts no gather or emitter rays: texels interpolate patch irradiance.
+# samples per texel. Draft casts no gather rays: texels interpolate the patches' indirect light.
 QUALITY = {
-    "draft": {"ff_rays": 64, "gather_rays": 0, "emitter_samples": 0},
+    "draft": {"ff_rays": 64, "gather_rays": 0, "emitter_samples": 4},
     "medium": {"ff_rays": 256, "gather_rays": 64, "emitter_samples": 16},
     "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64},
 }

@@ -1,5 +1,9 @@
 """Stage solve: radiosity B from B = E + rho (F B), per colour channel, on the sparse F.
 
+The orchestrator passes E = rho x (direct irradiance / pi), so that B here is the reflected
+radiosity; emission is added back after the solve (direct light from emitters is estimated by
+next-event estimation per texel, far less noisy than through F).
+
 Progressive refinement (Cohen, Chen, Wallace & Greenberg 1988) in its Southwell form: the
 residual r = E + rho F B - B is the unshot radiosity; each step shoots the patches holding the
 most unshot power A_i |r_i| (every patch within SHOOT_FRACTION of the largest, so a step is one

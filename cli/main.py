@@ -1,0 +1,128 @@
+"""lightbake: the command line. Parses arguments and calls baker; holds no baking logic.
+
+Exit status: 0 success, 2 bad input or settings (one line on stderr), 1 internal error,
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+
+from baker.errors import BakeError
+from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
+
+DEFAULTS = Settings()
+
+
+def _bake_parser(sub):
+    p = sub.add_parser(
+        "bake", help="bake lightmaps into a glTF scene",
+        description="Bake radiosity lightmaps for a scene (.glb, .gltf, .obj, .ply) and write a lightmapped GLB "
+                    "(lightmap UVs in TEXCOORD_1, MOZ_lightmap materials), float EXR lightmaps beside it, and a "
+                    "JSON report. With no INPUT, bakes the built-in Cornell box into ./lightbake-out/.")
+    p.add_argument("input", nargs="?", help="scene file; default: the built-in Cornell box")
+    p.add_argument("-o", "--output", help="output .glb or .gltf (default: lightbake-out/<input name>.glb)")
+    p.add_argument("--report", help="report JSON path (default: beside the output, <name>.report.json)")
+    p.add_argument("--quality", choices=list(QUALITY), default=DEFAULTS.quality,
+                   help=f"rays per patch and texel (default {DEFAULTS.quality}); draft interpolates patch light, "
+                        "no final gather")
+    p.add_argument("--seed", type=int, default=DEFAULTS.seed, help=f"random seed (default {DEFAULTS.seed})")
+    p.add_argument("--texel-size", type=float, default=DEFAULTS.texel_size,
+                   help="metres per lightmap texel; atlases are then at most --max-size texels a side")
+    p.add_argument("--resolution", type=int, default=DEFAULTS.resolution,
+                   help=f"atlas size to fit everything into when --texel-size is not given (default {DEFAULTS.resolution})")
+    p.add_argument("--max-size", type=int, default=DEFAULTS.max_size,
+                   help=f"largest atlas side with --texel-size; more atlases beyond it (default {DEFAULTS.max_size})")
+    p.add_argument("--padding", type=int, default=DEFAULTS.padding, help=f"texels between charts (default {DEFAULTS.padding})")
+    p.add_argument("--patch-size", type=int, default=DEFAULTS.patch_texels,
+                   help=f"patch side in texels (default {DEFAULTS.patch_texels})")
+    p.add_argument("--form-factors", choices=FORM_FACTOR_METHODS, default=DEFAULTS.form_factors,
+                   help=f"form factor method (default {DEFAULTS.form_factors})")
+    p.add_argument("--ff-rays", type=int, help="form factor rays per patch (overrides --quality)")
+    p.add_argument("--gather-rays", type=int, help="final gather rays per texel (overrides --quality)")
+    p.add_argument("--emitter-samples", type=int, help="emitter shadow rays per texel (overrides --quality)")
+    p.add_argument("--unwrap", action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists")
+    p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
+    p.add_argument("--tolerance", type=float, default=DEFAULTS.solver_tolerance,
+                   help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
+    p.add_argument("--json", action="store_true", help="print one JSON summary line instead of text")
+    p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
+    return p
+
+
+def _settings(a) -> Settings:
+    kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
+              padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
+              gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
+              solver_tolerance=a.tolerance)
+    if a.threads is not None:
+        kw["threads"] = a.threads
+    return Settings(**kw)
+
+
+def cmd_bake(a) -> int:
+    from baker.bake import bake
+    import fixtures
+    settings = _settings(a)
+    source = a.input or str(fixtures.CORNELL_BOX)
+    result = bake(source, a.output, settings, a.report)
+    rep = result.report
+    summary = {"input": source, "output": str(result.report_path.parent / rep["output"]),
+               "report": str(result.report_path), "seconds": round(rep["seconds_total"], 3),
+               "triangles": rep["triangles"], "patches": rep["patches"], "texels": rep["texels"],
+               "rays": rep["rays"]["total"], "solver_error_bound": rep["solver"]["error_bound"],
+               "gather_relative_std_error": rep["error"]["gather_relative_rms_std_error"],
+               "warnings": rep["warnings"]}
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        print(f"baked {source} -> {summary['output']} in {summary['seconds']:.2f} s: {rep['triangles']} triangles, "
+              f"{rep['patches']} patches, {rep['texels']} texels, {rep['rays']['total'] / 1e6:.2f} M rays, "
+              f"solver error <= {rep['solver']['error_bound']:.1e}, gather error {100 * summary['gather_relative_std_error']:.1f}% "
+              f"(report {summary['report']})")
+        for w in rep["warnings"]:
+            print(f"warning: {w}", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _bake_parser(sub).set_defaults(func=cmd_bake)
+    try:
+        from viewer import cli as viewer_cli
+        viewer_cli.add_parser(sub)
+    except ImportError:
+        pass
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    if a.command is None:
+        parser.print_help()
+        return 2
+    logging.basicConfig(level=logging.INFO if getattr(a, "verbose", False) else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return a.func(a)
+    except BakeError as e:
+        print(f"lightbake: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lightbake: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # an internal error: one line, the traceback only with -v
+        if getattr(a, "verbose", False):
+            raise
+        print(f"lightbake: internal error: {type(e).__name__}: {e} (run with -v for the traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
