@@ -74,10 +74,10 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         with clock.stage("patches"):
             pt = patches.patches(tx, scene, atlas, settings.patch_texels)
 
-        with clock.stage("gather"):  # direct light first: its reflection is the solver's source
-            direct_value, direct_var, direct_rays = gather.direct(scene, tx, tracer, settings.rays("emitter_samples"),
-                                                                  rng_gather)
-        source = pt.albedo * gather.patch_average(pt, tx, direct_value)
+        with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
+            dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
+                               settings.rays("gather_rays"), rng_gather)
+        source = pt.albedo * gather.patch_average(pt, tx, dl.value)
         bounces = bool((pt.albedo.max(1) > 0).any()) and bool((source > 0).any())
         ff = None
         if not has_lights:
@@ -105,9 +105,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         sol = dataclasses.replace(sol, radiosity=reflected + pt.emission)
         with clock.stage("gather"):
             patch_indirect = np.asarray(ff.matrix.astype(np.float64) @ reflected)
-            gathered = gather.gather(scene, tx, pt, atlas, reflected, direct_value, direct_var, direct_rays,
-                                     patch_indirect, tracer, settings.rays("gather_rays"), rng_gather,
-                                     settings.patch_texels)
+            gathered = gather.gather(tx, pt, dl, reflected, scene.sky, patch_indirect, settings.patch_texels)
         if not has_lights:
             clock.skip("gather", "no light in the scene: the lightmap is black")
     finally:

@@ -56,7 +56,7 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
             w = np.full(len(dirs), 1.0 / n_rays)
         else:
             dirs = _rotate_hemicube(local_dirs, geo, len(block), n_rays, rng)
-            w = np.tile(weights, len(block))
+            w = np.tile(weights, len(block))  # origins are already in random stratum order
         tri, u_, v_, _, front = tracer.intersect(tracer.lift(pos, geo), dirs)
         cast += len(dirs)
         j = patch_of_hits(patches, texels, atlas, tri, u_, v_)
@@ -99,13 +99,11 @@ class OriginSampler:
         """World positions (m, 3) and geometric normals (m, 3) of one origin per ray: texels by
         area (stratified along each patch's run of rays), then one of the texel's live slots."""
         n = len(patch_of_ray)
-        # Stratify: the k-th ray of a patch's run takes the k-th of n_run strata.
-        change = np.r_[True, patch_of_ray[1:] != patch_of_ray[:-1]]
-        run_start = np.flatnonzero(change)
-        run_id = np.cumsum(change) - 1
-        run_len = np.diff(np.r_[run_start, n])
-        k = np.arange(n) - run_start[run_id]
-        u = (k + rng.random(n)) / run_len[run_id]
+        # Stratify over the patch's area, each ray of a patch's run taking one stratum in a random
+        # order: paired by index, origin strata (ordered by texel position) and direction strata
+        # would correlate position with direction and bias F.
+        k, run_len = shuffled_ranks(patch_of_ray, rng)
+        u = (k + rng.random(n)) / run_len
         lo, hi = self.lo[patch_of_ray], self.hi[patch_of_ray]
         target = lo + u * (hi - lo)
         pos_in_order = np.searchsorted(self.cum, target, side="right")
@@ -121,17 +119,34 @@ class OriginSampler:
         return pos, self.geo[tri]
 
 
+def shuffled_ranks(group: np.ndarray, rng: np.random.Generator):
+    """For items in runs of equal `group` values (m,), a random permutation of 0..len-1 within
+    each run, and each item's run length."""
+    n = len(group)
+    change = np.r_[True, group[1:] != group[:-1]] if n else np.zeros(0, bool)
+    run_start = np.flatnonzero(change)
+    run_id = np.cumsum(change) - 1
+    run_len = np.diff(np.r_[run_start, n])
+    order = np.lexsort((rng.random(n), run_id))
+    rank = np.empty(n, np.int64)
+    rank[order] = np.arange(n) - run_start[run_id[order]]
+    return rank, run_len[run_id]
+
+
 def hemicube_directions(res: int):
     """Directions (3 R^2, 3) of a hemicube's pixel centres in the frame z = normal, and their delta
-    form factors normalised to sum to 1 (Cohen & Greenberg 1985)."""
+    form factors normalised to sum to 1 (Cohen & Greenberg 1985). R is rounded up to even.
+    The exact deltas sum to 1 - O(1/R^2); normalising keeps energy conserved by construction."""
+    res = max(2, res + (res % 2))  # even, so the side faces have res/2 whole rows
     c = (np.arange(res) + 0.5) / res * 2 - 1  # top face pixel centres in [-1, 1]
     x, y = np.meshgrid(c, c, indexing="ij")
     top = np.stack([x.ravel(), y.ravel(), np.ones(res * res)], 1)
-    d_top = 1.0 / (np.pi * (x.ravel() ** 2 + y.ravel() ** 2 + 1) ** 2)
-    zc = (np.arange(res // 2 if res > 1 else 1) + 0.5) / max(res // 2, 1)  # side faces: z in (0, 1)
+    area = (2.0 / res) ** 2  # every pixel, top or side, is (2/res)^2 on the cube of half-side 1
+    d_top = area / (np.pi * (x.ravel() ** 2 + y.ravel() ** 2 + 1) ** 2)
+    zc = (np.arange(res // 2) + 0.5) / (res // 2)  # side faces: z in (0, 1)
     sy, sz = np.meshgrid(c, zc, indexing="ij")
     sy, sz = sy.ravel(), sz.ravel()
-    d_side = sz / (np.pi * (sy ** 2 + sz ** 2 + 1) ** 2)
+    d_side = area * sz / (np.pi * (sy ** 2 + sz ** 2 + 1) ** 2)
     sides = [np.stack([np.ones_like(sy), sy, sz], 1), np.stack([-np.ones_like(sy), sy, sz], 1),
              np.stack([sy, np.ones_like(sy), sz], 1), np.stack([sy, -np.ones_like(sy), sz], 1)]
     dirs = np.concatenate([top] + sides)

@@ -1,32 +1,36 @@
 """Stage gather: the lightmap value of every texel, incident irradiance / pi (emission units).
 
-value = punctual + emitters + indirect, each an average over the texel's sub-samples:
+value = punctual + emitted + indirect, each an average over the texel's sub-samples.
 - punctual: KHR_lights_punctual lights by one shadow ray per light and sample. A point light of
-  intensity I at distance d gives E = I cos(theta) / d^2; spots add glTF's smooth cone falloff
-  (KHR_lights_punctual: smoothstep-free linear interpolation in cos between outer and inner angle,
-  squared), range windows by the spec's recommended (1 - (d/range)^4)^2 clamp; directional
-  lights E = I cos(theta).
-- emitters: next-event estimation toward emissive triangles, chosen in proportion to power
-  (area x luminance), uniform points on them, one shadow ray each:
-  E/pi ~ Le cos_r cos_e A / (pi d^2 p).
-- indirect: a final gather of cosine-weighted rays; a ray that meets a patch front takes the
-  patch's reflected radiosity B - Le (the emitted part came from the emitter estimate), a miss
-  takes the sky radiance.
-Direct light (punctual and emitters) is computed before the solve: its patch averages, times
-albedo, are the source of the radiosity system, which then carries only reflected light
-R = B - Le. In draft quality no gather rays are cast: each texel interpolates the indirect
-irradiance (F R)_i of the patches around it bilinearly over the patch grid, within its chart.
-The standard error of the Monte Carlo parts comes from the sample variance of each texel.
+  intensity I at distance d gives E = I cos(theta) / d^2; spots use the extension's recommended
+  cone falloff, range the spec's recommended window (1 - (d/range)^4)^2 / d^2; directional lights
+  E = I cos(theta).
+- emitted: emissive triangles, by two estimators combined with the balance heuristic (Veach's
+  multiple importance sampling): next-event estimation toward a point on an emitter chosen in
+  proportion to power (area x luminance), and the cosine-weighted gather rays that happen to hit
+  an emitter. Next-event estimation alone has unbounded variance where an emitter meets the
+  receiver at an edge (cos cos / d^2); the gather rays take over there.
+- indirect: the same gather rays; a ray that meets a patch front takes the patch's reflected
+  radiosity R = B - Le, a miss takes the sky radiance.
+The gather rays are cast once, before the solve (their emitter hits feed the solver's source),
+and each ray's hit patch is kept (4 bytes a ray) so that the indirect term after the solve is a
+lookup, not a second cast. Direct light's patch averages, times albedo, are the source of the
+radiosity system, which carries only reflected light. In draft quality no gather rays are cast:
+next-event estimation alone gives the emitted part and each texel interpolates the indirect
+irradiance (F R)_i of its chart's patches bilinearly over the patch grid.
+The standard error of the Monte Carlo parts comes from each texel's sample variance.
 """
 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 
 from .data import DIRECTIONAL, SPOT, Atlas, Gathered, Patches, Scene, Texels
 from .patches import patch_of_hits
+from .formfactors import shuffled_ranks
 from .raycast import Tracer, cosine_directions, stratified
 
 log = logging.getLogger(__name__)
@@ -98,36 +102,87 @@ def patch_average(patches: Patches, texels: Texels, per_texel: np.ndarray) -> np
     return out / np.where(s > 0, s, 1.0)[:, None]
 
 
-def direct(scene: Scene, texels: Texels, tracer: Tracer, emitter_samples: int, rng: np.random.Generator):
-    """Direct light per texel, before the solve: punctual lights plus emitters by next-event
-    estimation. Returns (value (t, 3), variance of the mean (t, 3), rays cast)."""
+@dataclass(frozen=True)
+class Direct:
+    """Direct light per texel and the gather rays' hits, computed before the solve.
+
+    value: (t, 3) float64 irradiance / pi from punctual lights and emitters; variance: (t, 3) of
+    its Monte Carlo mean; hits: (t, G) int32 patch front met by each gather ray, MISS for a miss
+    (sky), -1 for anything else (back face, no patch); rays: shadow and gather rays cast."""
+
+    value: np.ndarray
+    variance: np.ndarray
+    hits: np.ndarray
+    shadow_rays: int
+    gather_rays: int
+
+
+MISS = -2
+
+
+def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
+           gather_rays: int, rng: np.random.Generator) -> Direct:
     p, p_rays = punctual(scene, texels, tracer)
-    e, e_var, e_rays = emitters(scene, texels, tracer, emitter_samples, rng)
-    return p + e, e_var, p_rays + e_rays
+    lights = EmitterSampler(scene)
+    e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, gather_rays, rng)
+    g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
+                                              gather_rays, rng)
+    return Direct(value=p + e + g, variance=e_var + g_var, hits=hits, shadow_rays=p_rays + e_rays, gather_rays=g_rays)
 
 
-def gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, reflected: np.ndarray, direct_value: np.ndarray,
-           direct_var: np.ndarray, direct_rays: int, patch_irradiance: np.ndarray, tracer: Tracer, gather_rays: int,
-           rng: np.random.Generator, patch_texels: int) -> Gathered:
+def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, sky: np.ndarray,
+           patch_irradiance: np.ndarray, patch_texels: int) -> Gathered:
     """Lightmap = direct + indirect. reflected: (q, 3) patch reflected radiosity B - Le;
-    patch_irradiance: (q, 3) indirect irradiance / pi of each patch, (F R)_i, used for draft."""
+    patch_irradiance: (q, 3) indirect irradiance / pi of each patch, (F R)_i, for draft."""
     t = len(texels)
-    if gather_rays == 0:
+    if dl.hits.shape[1] == 0:
         indirect = interpolate(patches, texels, patch_irradiance, patch_texels)
         ind_var = np.zeros((t, 3))
-        g_rays = 0
     else:
-        indirect, ind_var, g_rays = final_gather(scene, texels, patches, atlas, reflected, tracer, gather_rays, rng)
-    return Gathered(value=direct_value + indirect, direct=direct_value, indirect=indirect,
-                    std_error=np.sqrt(direct_var + ind_var), rays={"direct": direct_rays, "gather": g_rays})
+        indirect, ind_var = np.zeros((t, 3)), np.zeros((t, 3))
+        G = dl.hits.shape[1]
+        table = np.concatenate([reflected, np.zeros((1, 3)), np.asarray(sky, np.float64)[None]], 0)
+        q = len(reflected)
+        for s in range(0, t, max(1, BLOCK_RAYS // G)):
+            h = dl.hits[s:s + BLOCK_RAYS // G]
+            idx = np.where(h >= 0, h, np.where(h == MISS, q + 1, q))
+            vals = table[idx]  # (b, G, 3)
+            indirect[s:s + len(h)] = vals.mean(1)
+            ind_var[s:s + len(h)] = vals.var(1, ddof=1) / G if G > 1 else 0.0
+    return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
+                    std_error=np.sqrt(dl.variance + ind_var),
+                    rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})
 
 
-def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray):
-    """Origins for `per_texel` rays from each texel in rows: the k-th ray uses live slot k mod n."""
+class EmitterSampler:
+    """Emissive triangles chosen in proportion to power (area x luminance of Le)."""
+
+    def __init__(self, scene: Scene):
+        self.le = scene.materials.emission[scene.material]
+        self.power = scene.areas * (self.le @ LUMINANCE)
+        self.total = float(self.power.sum())
+        self.cdf = np.cumsum(self.power) / self.total if self.total > 0 else None
+        self.areas = scene.areas
+        self.double_sided = scene.materials.double_sided[scene.material]
+
+    def area_pdf(self, tri):
+        return self.power[tri] / self.total / np.maximum(self.areas[tri], 1e-300)
+
+
+def _mis_weight(p_this, n_this, p_other, n_other):
+    """Balance heuristic weight of a sample from the strategy with pdf p_this, n_this samples."""
+    a = n_this * p_this
+    b = n_other * p_other
+    return np.where(a + b > 0, a / np.maximum(a + b, 1e-300), 0.0)
+
+
+def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, rng: np.random.Generator):
+    """Origins for `per_texel` rays from each texel in rows: each live slot takes an equal share of
+    the rays, in a random order so that slot and direction stratum are independent."""
     live = texels.sample_triangle[rows] >= 0
     n_live = live.sum(1)
-    k = np.tile(np.arange(per_texel), len(rows))
     texel = np.repeat(rows, per_texel)
+    k, _ = shuffled_ranks(texel, rng)
     pick = k % np.repeat(np.maximum(n_live, 1), per_texel)
     slot = np.argmax(np.cumsum(live, 1)[np.repeat(np.arange(len(rows)), per_texel)] > pick[:, None], axis=1)
     p = texels.sample_position[texel, slot]
@@ -143,24 +198,22 @@ def _blocks(texels: Texels, per_texel: int):
         yield rows[s:s + step]
 
 
-def emitters(scene: Scene, texels: Texels, tracer: Tracer, samples: int, rng: np.random.Generator):
-    """Direct irradiance / pi from emissive triangles by next-event estimation: mean (t, 3),
-    variance of the mean (t, 3), rays cast."""
+def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSampler, samples: int, gather_rays: int,
+             rng: np.random.Generator):
+    """Next-event estimation toward emitters, MIS-weighted against `gather_rays` cosine rays:
+    mean (t, 3), variance of the mean (t, 3), rays cast."""
     t = len(texels)
     mean = np.zeros((t, 3))
     var = np.zeros((t, 3))
-    le = scene.materials.emission[scene.material]
-    power = scene.areas * (le @ LUMINANCE)
-    if samples == 0 or power.sum() <= 0:
+    if samples == 0 or lights.total <= 0:
         return mean, var, 0
-    cdf = np.cumsum(power)
-    cdf /= cdf[-1]
+    cdf = lights.cdf
     cast = 0
     for rows in _blocks(texels, samples):
-        texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows)
+        texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
         u = stratified(len(rows), samples, rng)
         tri = np.minimum(np.searchsorted(cdf, u[:, 0], side="right"), len(cdf) - 1)
-        # Reuse the stratum's position inside the chosen triangle's cdf interval as a fresh number.
+        # The stratum's position inside the chosen triangle's cdf interval is a fresh uniform number.
         lo = np.where(tri > 0, cdf[np.maximum(tri - 1, 0)], 0.0)
         a = np.clip((u[:, 0] - lo) / np.maximum(cdf[tri] - lo, 1e-300), 0, 1)
         b = u[:, 1]
@@ -173,46 +226,59 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, samples: int, rng: np
         L = w / np.maximum(d, 1e-300)[:, None]
         cos_r = np.einsum("ij,ij->i", ns, L)
         cos_e = -np.einsum("ij,ij->i", tracer.geometric_normals[tri], L)
-        ds = scene.materials.double_sided[scene.material[tri]]
-        cos_e = np.where(ds, np.abs(cos_e), cos_e)
+        cos_e = np.where(lights.double_sided[tri], np.abs(cos_e), cos_e)
         ok = (cos_r > 0) & (cos_e > 0) & (np.einsum("ij,ij->i", ng, L) > 0) & (d > 4 * tracer.offset)
         idx = np.flatnonzero(ok)
         blocked = tracer.occluded(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
         cast += len(idx)
         idx = idx[~blocked]
-        pdf = power[tri[idx]] / power.sum() / scene.areas[tri[idx]]
+        p_area = lights.area_pdf(tri[idx])
+        p_solid = p_area * d2[idx] / cos_e[idx]
+        weight = _mis_weight(p_solid, samples, cos_r[idx] / np.pi, gather_rays)
         contrib = np.zeros((len(w), 3))
-        contrib[idx] = le[tri[idx]] * (cos_r[idx] * cos_e[idx] / (np.pi * d2[idx] * pdf))[:, None]
+        contrib[idx] = lights.le[tri[idx]] * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
         m, v = _mean_var(texel, contrib, rows, samples)
         mean[rows], var[rows] = m, v
     return mean, var, cast
 
 
-def final_gather(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, reflected: np.ndarray, tracer: Tracer,
-                 rays: int, rng: np.random.Generator):
-    """Indirect irradiance / pi from the patches' reflected radiosity: mean, variance, rays."""
+def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
+                     lights: EmitterSampler, emitter_samples: int, rays: int, rng: np.random.Generator):
+    """Cosine-weighted gather rays: the MIS-weighted emission they hit (mean, variance of the mean,
+    (t, 3) each) and the patch each one meets (t, rays) int32."""
     t = len(texels)
     mean = np.zeros((t, 3))
     var = np.zeros((t, 3))
+    hits = np.full((t, rays), -1, np.int32)
     if rays == 0:
-        return mean, var, 0
+        return mean, var, hits, 0
     cast = 0
     for rows in _blocks(texels, rays):
-        texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows)
+        texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
         u = stratified(len(rows), rays, rng)
         d = cosine_directions(ns, u[:, 0], u[:, 1])
-        below = np.einsum("ij,ij->i", d, ng) <= 0  # shading normal tilted the ray under the surface
+        below = np.einsum("ij,ij->i", d, ng) <= 0  # the shading normal tilted the ray under the surface
         d[below] -= 2 * np.einsum("ij,ij->i", d[below], ng[below])[:, None] * ng[below]
-        tri, uu, vv, _, front = tracer.intersect(origin, d)
+        tri, uu, vv, dist, front = tracer.intersect(origin, d)
         cast += len(d)
         j = patch_of_hits(patches, texels, atlas, tri, uu, vv)
+        h = np.where(front & (j >= 0), j, -1)
+        h[tri < 0] = MISS
+        hits[rows] = h.reshape(len(rows), rays)
         contrib = np.zeros((len(d), 3))
-        hit = front & (j >= 0)
-        contrib[hit] = reflected[j[hit]]
-        contrib[tri < 0] = scene.sky
+        if lights.total > 0:
+            hit = tri >= 0
+            em = hit & (lights.power[np.maximum(tri, 0)] > 0)
+            em &= front | lights.double_sided[np.maximum(tri, 0)]
+            k = np.flatnonzero(em)
+            cos_r = np.maximum(np.einsum("ij,ij->i", ns[k], d[k]), 1e-12)
+            cos_e = np.abs(np.einsum("ij,ij->i", tracer.geometric_normals[tri[k]], d[k]))
+            p_solid = lights.area_pdf(tri[k]) * dist[k] ** 2 / np.maximum(cos_e, 1e-12)
+            weight = _mis_weight(cos_r / np.pi, rays, p_solid, emitter_samples)
+            contrib[k] = lights.le[tri[k]] * weight[:, None]
         m, v = _mean_var(texel, contrib, rows, rays)
         mean[rows], var[rows] = m, v
-    return mean, var, cast
+    return mean, var, hits, cast
 
 
 def _mean_var(texel, contrib, rows, per):
