@@ -613,7 +613,8 @@ def _document_from_trimesh(path: Path) -> gl.GLTF2:
         gltfdoc.add_node(doc, str(node_name), mesh, matrix=np.asarray(transform, np.float64))
         count += 1
     if count == 0:
-        raise InputError(STAGE, f"{path}: no triangle meshes in the file (points or lines only?)")
+        raise InputError(STAGE, f"{path}: no triangle meshes read: the file has no valid faces (only points or lines, "
+                                "or face indices that name no vertex)")
     return blob.finish()
 
 

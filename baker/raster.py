@@ -70,3 +70,8 @@ def overlaps_box(tri_px: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray
         sep &= side != 0  # a degenerate triangle has no separating edge normal of its own
         hit &= ~sep
     return hit
+
+
+def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z of the cross product of 2D vectors (..., 2): twice the signed triangle area."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]

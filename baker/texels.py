@@ -12,9 +12,10 @@ sub-samples it has in each (a grazed texel counts a quarter), so the texels' are
 surface area exactly.
 
 Samples inside geometry: from each sample, 8 probe rays along the tangent plane (tilted 10
-degrees up) of PROBE_RADIUS_TEXELS texels; a probe that meets a back face means the sample sits
-under or inside another surface, and the sample moves just past the nearest such hit. A texel all
-of whose samples still see back faces on most probes is flagged invalid (filled by dilation).
+degrees up). A probe that meets a back face within PROBE_RADIUS_TEXELS texels means the sample
+sits just under another surface: it moves past the nearest such hit. A sample none of whose
+probes found such a way out, but most of whose probes meet back faces at any distance, lies inside
+geometry; a texel all of whose samples do is flagged invalid (and filled by dilation).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import logging
 import numpy as np
 
 from . import raster, tolerances
+from .raster import cross2 as _cross2
 from .data import Atlas, Scene, Texels
 from .raycast import Tracer, tangent_frames
 
@@ -111,7 +113,7 @@ def _rasterise(scene, atlas, tris, w, h, k):
     pair_area = scene.areas[tri] * weight / per_tri[tri]
     area = np.bincount(texel_of_pair, weights=pair_area, minlength=t)
     # World metres per texel, from each triangle's world and texel-space areas.
-    uv_area = 0.5 * np.abs(np.cross(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
+    uv_area = 0.5 * np.abs(_cross2(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
     mpt_tri = np.sqrt(scene.areas[tris] / np.maximum(uv_area, 1e-30))
     mpt = np.zeros(scene.triangle_count)
     mpt[tris] = mpt_tri
@@ -171,9 +173,10 @@ def _push_out(scene, atlas, tracer, pos, slot_tri, mpt, rng):
     dirs = (np.cos(ang)[..., None] * t1[:, None] + np.sin(ang)[..., None] * t2[:, None]) * c + n[:, None] * s
     radius = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt[ti], 4 * tracer.offset)
     orig = np.repeat(tracer.lift(p, n), PROBES, 0)
-    tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3), np.repeat(radius, PROBES))
+    tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
     tri, dist, front = tri.reshape(-1, PROBES), dist.reshape(-1, PROBES), front.reshape(-1, PROBES)
-    back = (tri >= 0) & ~front & (dist <= radius[:, None])
+    back_any = (tri >= 0) & ~front
+    back = back_any & (dist <= radius[:, None])
     nearest = np.where(back, dist, np.inf).argmin(1)
     move = back.any(1)
     rows = np.flatnonzero(move)
@@ -183,8 +186,9 @@ def _push_out(scene, atlas, tracer, pos, slot_tri, mpt, rng):
     p_new[rows] = p[rows] + dirs[rows, nearest[rows]] * step[:, None]
     out = pos.copy()
     out[ti, si] = p_new
-    frac = back.mean(1)
-    bad_sample = frac > tolerances.INSIDE_BACKFACE_FRACTION
+    # Inside geometry: most probes, at any distance, meet back faces, and no nearby one offered a
+    # way out.
+    bad_sample = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
     bad = np.zeros((t, S), bool)
     bad[ti, si] = bad_sample
     valid = ~((bad | ~live).all(1))

@@ -16,6 +16,7 @@ import numpy as np
 import xatlas
 
 from . import raster, tolerances
+from .raster import cross2 as _cross2
 from .data import Atlas, Scene
 from .errors import BakeError
 from .settings import Settings
@@ -111,7 +112,7 @@ def _reuse(scene: Scene, settings: Settings):
     if uv.min() < -eps or uv.max() > 1 + eps:
         return None, "the existing TEXCOORD_1 leaves [0, 1]"
     live = scene.areas > 0
-    uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+    uv_area = 0.5 * np.abs(_cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
     if (uv_area[live] <= 0).any():
         return None, "the existing TEXCOORD_1 has zero-area triangles"
     if settings.texel_size is not None:

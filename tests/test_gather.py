@@ -1,0 +1,100 @@
+"""Stage gather: direct light against closed forms, white furnaces end to end.
+
+Punctual lights are deterministic: the texel value is the closed form averaged over the texel's
+sub-samples, compared at float64 precision. Emitters and the final gather are Monte Carlo: each
+texel's error is compared with its own estimated standard error.
+"""
+
+import numpy as np
+import pytest
+
+from baker import gather
+from baker.bake import bake
+from baker.settings import Settings
+
+import scenes
+import stages
+
+
+def _sample_mean(tx, f):
+    """Mean of f(positions (..., 3)) over each texel's live sub-samples."""
+    live = tx.sample_triangle >= 0
+    vals = f(np.nan_to_num(tx.sample_position))
+    return np.where(live, vals, 0).sum(1) / live.sum(1)
+
+
+def test_point_light_over_plane_matches_closed_form(tmp_path):
+    h, I = 1.5, 40.0
+    p = scenes.plane_with_point_light(tmp_path / "pt.glb", h, I)
+    r = stages.run(p, Settings(resolution=128))
+    value, rays = gather.punctual(r.scene, r.texels, r.tracer)
+    d2 = lambda q: q[..., 0] ** 2 + q[..., 1] ** 2  # noqa: E731
+    ref = _sample_mean(r.texels, lambda q: I * h / (h * h + d2(q)) ** 1.5 / np.pi)
+    np.testing.assert_allclose(value[:, 0], ref, rtol=1e-6)
+    assert rays == (r.texels.sample_triangle >= 0).sum()
+
+
+def test_spot_light_cone_falloff(tmp_path):
+    h, I, inner, outer = 1.0, 10.0, 0.3, 0.6
+    p = scenes.plane_with_point_light(tmp_path / "spot.glb", h, I, kind="spot",
+                                      spot={"innerConeAngle": inner, "outerConeAngle": outer})
+    r = stages.run(p, Settings(resolution=128))
+    value, _ = gather.punctual(r.scene, r.texels, r.tracer)
+
+    def spot(q):
+        d2 = q[..., 0] ** 2 + q[..., 1] ** 2
+        cos = h / np.sqrt(h * h + d2)
+        t = np.clip((cos - np.cos(outer)) / (np.cos(inner) - np.cos(outer)), 0, 1) ** 2
+        return I * h / (h * h + d2) ** 1.5 / np.pi * t
+    np.testing.assert_allclose(value[:, 0], _sample_mean(r.texels, spot), rtol=1e-6, atol=1e-12)
+    pos = np.nanmean(r.texels.sample_position, 1)
+    radius = np.hypot(pos[:, 0], pos[:, 1])
+    inside = radius < h * np.tan(inner) * 0.9
+    outside = radius > h * np.tan(outer) * 1.1
+    assert inside.sum() > 20 and outside.sum() > 20
+    # Inside the inner cone it is the point light; beyond the outer cone nothing.
+    assert (value[outside] == 0).all()
+
+
+def test_directional_light_cosine(tmp_path):
+    theta = np.radians(35)
+    q = [np.sin(theta / 2), 0, 0, np.cos(theta / 2)]  # -Z turned by theta about +x
+    p = scenes.plane_with_point_light(tmp_path / "sun.glb", 5.0, 3.0, kind="directional", direction=q)
+    r = stages.run(p, Settings(resolution=64))
+    value, _ = gather.punctual(r.scene, r.texels, r.tracer)
+    np.testing.assert_allclose(value[r.texels.valid, 0], 3.0 * np.cos(theta) / np.pi, rtol=1e-9)
+
+
+def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
+    radius, h, Le = 0.3, 0.5, 2.0
+    p = scenes.plane_under_disk(tmp_path / "disk.glb", radius, h, Le)
+    res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=128, emitter_samples=64))
+    tx, g = res.texels, res.gathered
+    on_plane = (res.scene.instance[tx.triangle] == 0) & tx.valid
+    ref = _sample_mean(tx, lambda q: Le * scenes.disk_reference(radius, h, np.hypot(q[..., 0], q[..., 1])))
+    err = (g.value[:, 0] - ref)[on_plane]
+    se = g.std_error[on_plane, 0]
+    # The mean error over the plane, against the standard error of that mean.
+    assert abs(err.mean()) < 4 * np.sqrt((se ** 2).sum()) / len(se)
+    # Texel by texel: the estimated standard error is honest (stratification makes it an over-estimate).
+    assert np.mean(np.abs(err) < 3 * se) > 0.99
+    axis = on_plane & (np.hypot(*np.nanmean(tx.sample_position, 1)[:, :2].T) < 0.02)
+    np.testing.assert_allclose(g.value[axis, 0].mean(), Le * radius ** 2 / (radius ** 2 + h ** 2), rtol=0.02)
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])
+def test_white_furnace(tmp_path, rho):
+    Le = 1.0
+    p = scenes.closed_box(tmp_path / "furnace.glb", rho, Le)
+    res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=64))
+    ref = Le / (1 - rho)
+    tx = res.texels
+    w = tx.area[tx.valid]
+    mean = (w @ res.gathered.value[tx.valid]) / w.sum()
+    np.testing.assert_allclose(mean, ref, rtol=0.005)
+    B = res.solution.radiosity
+    np.testing.assert_allclose((res.patches.area @ B) / res.patches.area.sum(), ref, rtol=0.005)
+    assert res.solution.error_bound < res.report["solver"]["tolerance"]
+    # Texel by texel, the error is within the estimated Monte Carlo error plus the solver's bound.
+    err = np.abs(res.gathered.value[tx.valid, 0] - ref)
+    assert np.mean(err < 4 * res.gathered.std_error[tx.valid, 0] + 0.005 * ref) > 0.999

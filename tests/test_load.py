@@ -1,0 +1,239 @@
+"""Stage load: glTF node hierarchy, primitives, component types, materials, lights; OBJ and PLY."""
+
+import json
+import shutil
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+import fixtures
+from baker import gltfdoc, load
+from baker.data import DIRECTIONAL, POINT, SPOT
+from baker.errors import InputError
+
+import scenes
+
+ASSETS = fixtures.HERE.parent.parent / "shared" / "assets" / "tinyobjloader-models"
+
+
+def _one_triangle_doc(node_kw, positions=((0, 0, 0), (1, 0, 0), (0, 1, 0)), normals=None, mode=None, indices=(0, 1, 2)):
+    doc = gltfdoc.new_document()
+    blob = gltfdoc.Blob(doc)
+    m = gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
+    mesh = gltfdoc.add_mesh(blob, "t", np.asarray(positions, np.float64), np.asarray(indices).reshape(-1, 3) if mode is None
+                            else np.asarray(indices), m, normals)
+    if mode is not None:
+        doc.meshes[mesh].primitives[0].mode = mode
+    gltfdoc.add_node(doc, "n", mesh, **node_kw)
+    return blob.finish()
+
+
+def _load_doc(doc, tmp_path, name="s.glb"):
+    p = tmp_path / name
+    doc.save_binary(str(p))
+    return load.load(p)
+
+
+def test_cornell_fixture_loads_with_materials_and_camera():
+    s = load.load(fixtures.CORNELL_BOX)
+    assert s.triangle_count == 36
+    assert s.materials.names == ["White", "Red", "Green", "Light"]
+    np.testing.assert_allclose(s.materials.emission[3], [17, 12, 4])
+    np.testing.assert_allclose(s.materials.albedo[1], [0.63, 0.065, 0.05])
+    assert s.cameras and s.cameras[0]["name"] == "Camera"
+    np.testing.assert_allclose(s.bounds, [[-0.278, 0, -0.278], [0.278, 0.549, 0.278]], atol=1e-6)
+
+
+def test_trs_transform_and_normals_by_inverse_transpose(tmp_path):
+    # Non-uniform scale (2, 1, 1) then 90 degrees about +z: the normal of a sloped face must be
+    # transformed by the inverse transpose, not by the matrix itself.
+    pos = [(0, 0, 0), (1, 0, 0), (0, 1, 1)]
+    n = np.cross(np.subtract(pos[1], pos[0]), np.subtract(pos[2], pos[0])).astype(float)
+    n /= np.linalg.norm(n)
+    q = [0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
+    doc = _one_triangle_doc(dict(translation=(1, 2, 3), rotation=q, scale=(2, 1, 1)), pos, np.tile(n, (3, 1)))
+    s = _load_doc(doc, tmp_path)
+    R = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+    M = R @ np.diag([2, 1, 1.0])
+    expect = np.asarray(pos) @ M.T + [1, 2, 3]
+    np.testing.assert_allclose(s.positions[0], expect, atol=1e-12)
+    # The shading normal equals the true normal of the transformed face.
+    true_n = np.cross(expect[1] - expect[0], expect[2] - expect[0])
+    true_n /= np.linalg.norm(true_n)
+    np.testing.assert_allclose(s.normals[0, 0], true_n, atol=1e-6)
+    np.testing.assert_allclose(s.geometric_normals[0], true_n, atol=1e-6)
+
+
+def test_matrix_transform_and_hierarchy(tmp_path):
+    doc = _one_triangle_doc({})
+    child = doc.scenes[0].nodes.pop()
+    m = np.eye(4)
+    m[:3, 3] = [5, 0, 0]
+    parent = gltfdoc.add_node(doc, "parent", matrix=m)
+    doc.nodes[parent].children = [child]
+    doc.nodes[child].translation = [0, 1, 0]
+    s = _load_doc(doc, tmp_path)
+    np.testing.assert_allclose(s.positions[0, 0], [5, 1, 0])
+
+
+def test_negative_scale_flips_winding_so_front_stays_front(tmp_path):
+    doc = _one_triangle_doc(dict(scale=(-1, 1, 1)))
+    s = _load_doc(doc, tmp_path)
+    # Mirrored in x, the triangle's front still faces +z: glTF flips winding under det < 0.
+    np.testing.assert_allclose(s.geometric_normals[0], [0, 0, 1], atol=1e-7)
+    assert np.linalg.det(s.instances.world_from_object[0][:3, :3]) < 0
+
+
+@pytest.mark.parametrize("mode,indices,expect", [
+    (gl.TRIANGLE_STRIP, [0, 1, 2, 3], [[0, 1, 2], [1, 3, 2]]),
+    (gl.TRIANGLE_FAN, [0, 1, 2, 3], [[1, 2, 0], [2, 3, 0]]),
+])
+def test_strips_and_fans_become_triangles_with_consistent_winding(tmp_path, mode, indices, expect):
+    pos = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0)] if mode == gl.TRIANGLE_STRIP else \
+        [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
+    doc = _one_triangle_doc({}, pos, mode=mode, indices=indices)
+    s = _load_doc(doc, tmp_path)
+    assert s.corner_vertex.tolist() == expect
+    np.testing.assert_allclose(s.geometric_normals, [[0, 0, 1], [0, 0, 1]], atol=1e-7)
+
+
+def test_normalized_and_integer_component_types(tmp_path):
+    # KHR_mesh_quantization-style positions as normalized unsigned shorts, uv as normalized bytes.
+    doc = gltfdoc.new_document()
+    blob = gltfdoc.Blob(doc)
+    pos = np.array([[0, 0, 0], [65535, 0, 0], [0, 65535, 0]], np.uint16)
+    # VEC3 of u16 is 6 bytes: glTF needs 4-byte aligned vertex strides, so pad to VEC4 rows.
+    pos4 = np.concatenate([pos, np.zeros((3, 1), np.uint16)], 1)
+    view = blob.add_view(pos4.tobytes(), gl.ARRAY_BUFFER, stride=8)
+    doc.accessors.append(gl.Accessor(bufferView=view, componentType=gl.UNSIGNED_SHORT, normalized=True, count=3,
+                                     type=gl.VEC3, min=[0, 0, 0], max=[65535, 65535, 0]))
+    acc_pos = len(doc.accessors) - 1
+    idx = blob.add_accessor(np.array([0, 1, 2], np.uint8), gl.ELEMENT_ARRAY_BUFFER)
+    doc.meshes.append(gl.Mesh(primitives=[gl.Primitive(attributes=gl.Attributes(POSITION=acc_pos), indices=idx)]))
+    gltfdoc.add_node(doc, "q", 0, scale=(2, 2, 2))
+    gltfdoc.use_extension(doc, "KHR_mesh_quantization", required=True)
+    s = _load_doc(blob.finish(), tmp_path)
+    np.testing.assert_allclose(s.positions[0], [[0, 0, 0], [2, 0, 0], [0, 2, 0]], atol=1e-12)
+
+
+def test_punctual_lights_with_units_cones_and_range(tmp_path):
+    p = scenes.plane_with_point_light(tmp_path / "l.glb", 2.0, 10.0, kind="spot",
+                                      spot={"innerConeAngle": 0.2, "outerConeAngle": 0.5})
+    s = load.load(p)
+    L = s.lights
+    assert len(L) == 1 and L.kind[0] == SPOT
+    np.testing.assert_allclose(L.position[0], [0, 0, 2])
+    np.testing.assert_allclose(L.direction[0], [0, 0, -1])
+    np.testing.assert_allclose(L.intensity[0], [10, 10, 10])
+    assert (L.inner_cone[0], L.outer_cone[0]) == (0.2, 0.5)
+    assert np.isinf(L.range[0])
+
+
+def test_emissive_strength_multiplies_emissive_factor(tmp_path):
+    p = scenes.two_squares(tmp_path / "e.glb", "parallel", emit=7.5)
+    s = load.load(p)
+    np.testing.assert_allclose(s.materials.emission[0], [7.5, 7.5, 7.5])
+
+
+def test_points_and_lines_are_reported_and_left_out(tmp_path):
+    doc = _one_triangle_doc({})
+    prim = doc.meshes[0].primitives[0]
+    doc.meshes[0].primitives.append(gl.Primitive(attributes=gl.Attributes(POSITION=prim.attributes.POSITION), mode=gl.LINES))
+    s = _load_doc(doc, tmp_path)
+    assert s.triangle_count == 1
+    assert any("lines" in x["reason"] for x in s.skipped)
+
+
+def test_unsupported_required_extension_is_a_clear_error(tmp_path):
+    doc = _one_triangle_doc({})
+    gltfdoc.use_extension(doc, "KHR_draco_mesh_compression", required=True)
+    with pytest.raises(InputError, match="extensionsRequired.*KHR_draco_mesh_compression"):
+        _load_doc(doc, tmp_path)
+
+
+def test_gltf_with_external_buffer_and_data_uri(tmp_path):
+    src = tmp_path / "ext.glb"
+    scenes.two_squares(src, "parallel")
+    doc = gl.GLTF2().load(str(src))
+    blob = doc.binary_blob()
+    (tmp_path / "ext.bin").write_bytes(blob)
+    doc.buffers[0].uri = "ext.bin"
+    doc._glb_data = None
+    doc.save_json(str(tmp_path / "ext.gltf"))
+    s1 = load.load(tmp_path / "ext.gltf")
+    import base64
+    doc.buffers[0].uri = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+    doc.save_json(str(tmp_path / "uri.gltf"))
+    s2 = load.load(tmp_path / "uri.gltf")
+    np.testing.assert_array_equal(s1.positions, s2.positions)
+    assert s1.triangle_count == 4
+
+
+def test_buffer_uri_outside_the_asset_folder_is_refused(tmp_path):
+    src = tmp_path / "a.glb"
+    scenes.two_squares(src, "parallel")
+    doc = gl.GLTF2().load(str(src))
+    (tmp_path / "secret.bin").write_bytes(doc.binary_blob())
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    doc.buffers[0].uri = "../secret.bin"
+    doc._glb_data = None
+    doc.save_json(str(sub / "a.gltf"))
+    with pytest.raises(InputError, match="leaves the asset's folder"):
+        load.load(sub / "a.gltf")
+
+
+def test_accessor_past_the_end_of_its_view_is_refused(tmp_path):
+    doc = _one_triangle_doc({})
+    doc.accessors[doc.meshes[0].primitives[0].attributes.POSITION].count = 1000
+    with pytest.raises(InputError, match=r"/accessors/0: needs .* bytes"):
+        _load_doc(doc, tmp_path)
+
+
+def test_obj_with_mtl_through_trimesh():
+    s = load.load(ASSETS / "cornell_box.obj")
+    assert s.triangle_count == 36
+    red = s.materials.names.index("red")
+    # Kd 1 0 0 is clamped below 1 (a closed scene of albedo 1 has no finite radiosity) and said.
+    np.testing.assert_allclose(s.materials.albedo[red], [0.999, 0, 0])
+    assert any("clamped" in x["reason"] for x in s.skipped)
+
+
+def test_obj_with_ke_emits(tmp_path):
+    obj = tmp_path / "lamp.obj"
+    obj.write_text("mtllib lamp.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n")
+    (tmp_path / "lamp.mtl").write_text("newmtl lamp\nKd 0.5 0.5 0.5\nKe 4 2 1\n")
+    s = load.load(obj)
+    np.testing.assert_allclose(s.materials.emission[0], [4, 2, 1])
+    np.testing.assert_allclose(s.materials.albedo[0], [0.5, 0.5, 0.5])
+
+
+def test_ply_through_trimesh(tmp_path):
+    import trimesh
+    m = trimesh.creation.box((1, 2, 3))
+    m.export(tmp_path / "box.ply")
+    s = load.load(tmp_path / "box.ply")
+    assert s.triangle_count == 12
+    np.testing.assert_allclose(s.areas.sum(), 2 * (2 + 3 + 6))
+
+
+def test_points_only_obj_is_a_clear_error(tmp_path):
+    obj = tmp_path / "pts.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\np 1 2 3\n")
+    with pytest.raises(InputError, match="no triangle meshes read"):
+        load.load(obj)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in ASSETS.glob("*.obj")) if ASSETS.is_dir() else [])
+def test_tinyobjloader_corpus_loads_or_fails_cleanly(name, tmp_path):
+    # Copy beside its MTL files so relative lookups behave as for a user.
+    for f in ASSETS.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    try:
+        s = load.load(tmp_path / name)
+    except InputError as e:
+        assert str(e).startswith("load: ") and name in str(e)
+        return
+    assert s.triangle_count > 0
+    assert np.isfinite(s.positions).all()

@@ -1,0 +1,45 @@
+"""Stage patches: every texel in one patch, areas, and the hit-to-patch lookup."""
+
+import numpy as np
+
+import fixtures
+from baker import patches
+from baker.settings import Settings
+
+import stages
+
+
+def test_each_texel_in_exactly_one_patch_of_its_chart():
+    r = stages.run(fixtures.CORNELL_BOX, Settings(resolution=128, patch_texels=4))
+    tp = r.patches.texel_patch
+    assert len(tp) == len(r.texels) and tp.min() == 0 and tp.max() == len(r.patches) - 1
+    assert (r.patches.chart[tp] == r.texels.chart).all()
+    # A patch spans at most patch_texels x patch_texels texels.
+    for axis in (r.texels.x, r.texels.y):
+        span = np.zeros(len(r.patches), np.int64)
+        np.maximum.at(span, tp, axis)
+        lo = np.full(len(r.patches), 1 << 30)
+        np.minimum.at(lo, tp, axis)
+        assert (span - lo).max() < 4
+    np.testing.assert_allclose(r.patches.area.sum(), r.scene.areas.sum(), rtol=1e-12)
+
+
+def test_hit_lookup_finds_the_patch_of_the_texel_under_the_hit():
+    r = stages.run(fixtures.CORNELL_BOX, Settings(resolution=128))
+    tx = r.texels
+    rng = np.random.default_rng(0)
+    # Not the ceiling: its light hangs 1 mm below it, in the way of a ray cast back at it.
+    ceiling = r.scene.instances.names.index("mesh 'Ceiling' primitive 0 (node 'Ceiling')")
+    pool = np.flatnonzero(tx.valid & (r.scene.instance[tx.triangle] != ceiling))
+    rows = rng.choice(pool, 500, replace=False)
+    tri = tx.sample_triangle[rows, 0]
+    ok = tri >= 0
+    rows, tri = rows[ok], tri[ok]
+    # Cast a ray straight at each texel's first sample and look up the patch of the hit.
+    p = tx.sample_position[rows, 0]
+    n = r.scene.geometric_normals[tri].astype(np.float64)
+    hit_tri, u, v, _, front = r.tracer.intersect(p + n * 1e-4, -n)
+    found = patches.patch_of_hits(r.patches, tx, r.atlas, hit_tri, u, v)
+    assert (front & (hit_tri == tri)).mean() > 0.99
+    same = hit_tri == tri
+    assert (found[same] == r.patches.texel_patch[rows[same]]).mean() > 0.99

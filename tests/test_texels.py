@@ -1,0 +1,87 @@
+"""Stage texels: conservative coverage, sub-samples on the surface, areas, inside-geometry test."""
+
+import numpy as np
+
+import fixtures
+from baker import load, raster, texels, unwrap
+from baker.raycast import Tracer
+from baker.settings import Settings
+
+import scenes
+import stages
+
+
+def test_conservative_coverage_reference():
+    # The fast separating-axis test against a slow, obviously right one: dense point sampling of
+    # each texel square's interior and edges plus the triangle's own corners and edges.
+    rng = np.random.default_rng(3)
+    tri = rng.random((300, 3, 2)) * 6
+    t, x, y = raster.candidates(tri, 8, 8)
+    fast = raster.overlaps_box(tri[t], x, y)
+    g = np.linspace(0, 1, 41)
+    pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    slow = np.zeros(len(t), bool)
+    for k in range(len(t)):
+        box = pts + [x[k], y[k]]
+        b = raster.barycentric(tri[t[k]][None], box[None])[0]
+        inside_box = (b >= -1e-12).all(1).any()
+        e = np.linspace(0, 1, 201)[:, None]
+        edge_pts = np.concatenate([tri[t[k], i] + e * (tri[t[k], (i + 1) % 3] - tri[t[k], i]) for i in range(3)])
+        on_box = ((edge_pts >= [x[k], y[k]]) & (edge_pts <= [x[k] + 1, y[k] + 1])).all(1).any()
+        slow[k] = inside_box or on_box
+    # The slow test can only miss contacts thinner than its sampling; never report extra ones.
+    assert not (slow & ~fast).any()
+    assert (fast & ~slow).sum() <= 0.01 * len(t)
+
+
+def test_every_texel_a_triangle_touches_is_covered_and_areas_add_up():
+    s = load.load(fixtures.CORNELL_BOX)
+    a = unwrap.unwrap(s, Settings(resolution=128))
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    w, h = a.sizes[0]
+    px = a.uv.astype(np.float64) * [w, h]
+    t, x, y = raster.candidates(px, int(w), int(h))
+    touch = raster.overlaps_box(px[t], x, y) & (s.areas[t] > 0)
+    covered = tx.lookup[y[touch].astype(np.int64) * w + x[touch]] >= 0
+    assert covered.all()
+    np.testing.assert_allclose(tx.area.sum(), s.areas.sum(), rtol=1e-12)
+
+
+def test_samples_lie_on_their_triangles():
+    s = load.load(fixtures.CORNELL_BOX)
+    a = unwrap.unwrap(s, Settings(resolution=128))
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    live = tx.sample_triangle >= 0
+    p = tx.sample_position[live]
+    tri = s.positions[tx.sample_triangle[live]]
+    n = s.geometric_normals[tx.sample_triangle[live]].astype(np.float64)
+    dist_to_plane = np.abs(np.einsum("ij,ij->i", p - tri[:, 0], n))
+    assert dist_to_plane.max() < 1e-9
+    # Inside: the barycentrics with respect to the triangle are all >= 0 (up to rounding).
+    e1, e2, d = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], p - tri[:, 0]
+    g = np.stack([np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e1, e2), np.einsum("ij,ij->i", e2, e2)], 1)
+    r = np.stack([np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)], 1)
+    det = g[:, 0] * g[:, 2] - g[:, 1] ** 2
+    b1 = (g[:, 2] * r[:, 0] - g[:, 1] * r[:, 1]) / det
+    b2 = (g[:, 0] * r[:, 1] - g[:, 1] * r[:, 0]) / det
+    assert min(b1.min(), b2.min(), (1 - b1 - b2).min()) > -1e-6
+
+
+def test_samples_under_a_block_are_pushed_out_and_hidden_texels_flagged(tmp_path):
+    # A box standing on a floor, overlapping it: floor texels under the box lie inside geometry.
+    def build(doc, blob):
+        m = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
+        scenes.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        import fixtures.make_cornell as mc
+        p, n, uv, i = mc.box((0.5, 0.5, 0.5))
+        scenes.gltfdoc.add_node(doc, "box", scenes.gltfdoc.add_mesh(blob, "box", p - [0, 0.1, 0], i, m, n, uv))
+    path = scenes.write(build, tmp_path / "block.glb")
+    r = stages.run(path, Settings(resolution=128))
+    on_floor = r.scene.instance[r.texels.triangle] == 0
+    pos = np.nanmean(r.texels.sample_position, 1)
+    inside = on_floor & (np.abs(pos[:, 0]) < 0.2) & (np.abs(pos[:, 2]) < 0.2)
+    # Deep under the box: every probe meets the box's inner faces, so the texel is invalid.
+    assert inside.sum() > 10 and not r.texels.valid[inside].any()
+    # Open floor far from the box is valid.
+    far = on_floor & (np.abs(pos[:, 0]) > 0.5)
+    assert r.texels.valid[far].all()
