@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pygltflib as gl
@@ -14,7 +15,7 @@ from baker.errors import InputError
 
 import scenes
 
-ASSETS = fixtures.HERE.parent.parent / "shared" / "assets" / "tinyobjloader-models"
+ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets" / "tinyobjloader-models"
 
 
 def _one_triangle_doc(node_kw, positions=((0, 0, 0), (1, 0, 0), (0, 1, 0)), normals=None, mode=None, indices=(0, 1, 2)):

@@ -1,0 +1,249 @@
+"""The whole bake: round trip through the files a user gets, the Cornell box, the report contract."""
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+import pygltflib as gl
+import pytest
+from PIL import Image
+
+import fixtures
+from baker.bake import bake
+from baker.settings import Settings
+
+import scenes
+
+VALIDATOR = Path(__file__).resolve().parent / "validator"
+
+
+@pytest.fixture(scope="module")
+def cornell(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cornell")
+    res = bake(fixtures.CORNELL_BOX, out / "cornell.glb", Settings(quality="medium", resolution=128),
+               out / "report.json")
+    return res, out
+
+
+# --- reading the output as a user would: pygltflib, numpy and OpenImageIO, not baker's loader ---
+
+_DT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+
+
+def read_accessor(doc, blob, i):
+    a = doc.accessors[i]
+    v = doc.bufferViews[a.bufferView]
+    dt = np.dtype(_DT[a.componentType])
+    k = _N[a.type]
+    stride = v.byteStride or dt.itemsize * k
+    start = (v.byteOffset or 0) + (a.byteOffset or 0)
+    return np.ndarray((a.count, k), dt, blob, start, (stride, dt.itemsize)).copy()
+
+
+def node_world(doc):
+    """World matrix of every node of the default scene."""
+    out = {}
+
+    def local(n):
+        if n.matrix:
+            return np.asarray(n.matrix, np.float64).reshape(4, 4).T
+        t = np.asarray(n.translation or [0, 0, 0], float)
+        x, y, z, w = n.rotation or [0, 0, 0, 1]
+        s = np.asarray(n.scale or [1, 1, 1], float)
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        m = np.eye(4)
+        m[:3, :3] = R * s
+        m[:3, 3] = t
+        return m
+
+    def walk(i, parent):
+        out[i] = parent @ local(doc.nodes[i])
+        for c in doc.nodes[i].children or []:
+            walk(c, out[i])
+    for r in doc.scenes[doc.scene or 0].nodes:
+        walk(r, np.eye(4))
+    return out
+
+
+def read_exr(path):
+    inp = oiio.ImageInput.open(str(path))
+    data = inp.read_image(oiio.FLOAT)
+    inp.close()
+    return np.asarray(data)
+
+
+def test_round_trip_glb_exr_png(cornell):
+    res, out = cornell
+    rep = json.loads((out / "report.json").read_text())
+    doc = gl.GLTF2().load(str(out / rep["output"]))
+    blob = doc.binary_blob()
+    world = node_world(doc)
+    exr = [read_exr(out / lm["path"]) for lm in rep["lightmaps"]]
+    assert [e.shape[:2] for e in exr] == [(lm["height"], lm["width"]) for lm in rep["lightmaps"]]
+    tx, g = res.texels, res.gathered
+    checked = 0
+    for ni, n in world.items():
+        node = doc.nodes[ni]
+        if node.mesh is None:
+            continue
+        for prim in doc.meshes[node.mesh].primitives:
+            k = prim.extras["lightbake"]["atlas"]
+            pos = read_accessor(doc, blob, prim.attributes.POSITION).astype(np.float64) @ n[:3, :3].T + n[:3, 3]
+            uv1 = read_accessor(doc, blob, prim.attributes.TEXCOORD_1).astype(np.float64)
+            assert prim.attributes.TEXCOORD_0 is not None
+            idx = read_accessor(doc, blob, prim.indices)[:, 0].reshape(-1, 3)
+            H, W = exr[k].shape[:2]
+            # Triangle centroids: the texel under the centroid's TEXCOORD_1 is the baked texel
+            # whose samples lie at the centroid's world position.
+            c_uv = uv1[idx].mean(1)
+            c_pos = pos[idx].mean(1)
+            x = np.floor(c_uv[:, 0] * W).astype(int)
+            y = np.floor(c_uv[:, 1] * H).astype(int)
+            rows = tx.lookup[tx.offset[k] + y * W + x]
+            assert (rows >= 0).all()
+            texel_pos = np.nanmean(tx.sample_position[rows], 1)
+            mpt = 1.0 / res.atlas.texels_per_metre
+            assert np.linalg.norm(texel_pos - c_pos, axis=1).max() < 2 * mpt
+            # The EXR holds exactly what the gather computed, at (x, y) with y from the top row.
+            valid = tx.valid[rows]
+            np.testing.assert_array_equal(exr[k][y[valid], x[valid]], g.value[rows[valid]].astype(np.float32))
+            checked += valid.sum()
+    assert checked > 20
+    # The 8-bit PNG behind MOZ_lightmap decodes (sRGB, times intensity) to the EXR within
+    # quantisation: half a code step times the largest slope of the sRGB decoding curve (2.3).
+    mat = next(m for m in doc.materials if m.extensions and "MOZ_lightmap" in m.extensions)
+    ext = mat.extensions["MOZ_lightmap"]
+    assert ext["texCoord"] == 1 and ext["intensity"] == pytest.approx(rep["intensity"])
+    img = doc.images[doc.textures[ext["index"]].source]
+    v = doc.bufferViews[img.bufferView]
+    import io
+    png = np.asarray(Image.open(io.BytesIO(blob[v.byteOffset:v.byteOffset + v.byteLength])).convert("RGB")) / 255.0
+    lin = np.where(png <= 0.04045, png / 12.92, ((png + 0.055) / 1.055) ** 2.4) * ext["intensity"]
+    assert np.abs(lin - exr[0]).max() <= 2.3 * 0.5 / 255 * ext["intensity"] * 1.001
+
+
+def test_every_texel_beside_a_chart_is_filled(cornell):
+    res, out = cornell
+    rep = json.loads((out / "report.json").read_text())
+    img = read_exr(out / rep["lightmaps"][0]["path"])
+    cov = res.lightmaps.coverage[0]
+    from scipy.ndimage import binary_dilation
+    ring = binary_dilation(cov, iterations=2) & ~cov
+    lum = img @ [0.2126, 0.7152, 0.0722]
+    # Dilated texels take their neighbours' light: none is black where the chart beside it is lit.
+    lit_neighbour = binary_dilation(cov & (lum > 1e-3), iterations=2)
+    assert (lum[ring & lit_neighbour] > 0).all()
+
+
+def test_cornell_box_bleeds_colour_onto_the_floor(cornell):
+    res, _ = cornell
+    tx, s = res.texels, res.scene
+    floor = s.instances.names.index("mesh 'Floor' primitive 0 (node 'Floor')")
+    on_floor = (s.instance[tx.triangle] == floor) & tx.valid
+    pos = np.nanmean(tx.sample_position, 1)
+    v = res.gathered.value
+    near_red = on_floor & (pos[:, 0] < -0.22) & (pos[:, 2] > 0.0)
+    near_green = on_floor & (pos[:, 0] > 0.22) & (pos[:, 2] > 0.0)
+    assert near_red.sum() > 50 and near_green.sum() > 50
+    redness = lambda m: v[m, 0].mean() / v[m, 1].mean()  # noqa: E731
+    greenness = lambda m: v[m, 1].mean() / v[m, 0].mean()  # noqa: E731
+    # The light is (17, 12, 4): white walls alone give R/G = 17/12 everywhere; bounces off the
+    # red wall raise it near that wall, the green wall lowers it near the other.
+    assert redness(near_red) > 1.1 * redness(near_green)
+    assert greenness(near_green) > 1.1 * greenness(near_red)
+
+
+def test_report_contract(cornell):
+    res, out = cornell
+    rep = json.loads((out / "report.json").read_text())
+    for key in ("lightmaps", "stages", "solver", "rays", "patches", "texels", "seconds_total"):
+        assert key in rep
+    assert [s["name"] for s in rep["stages"]] == ["load", "unwrap", "texels", "patches", "form_factors", "solve",
+                                                   "gather", "lightmap", "export"]
+    for s in rep["stages"]:
+        assert set(s) >= {"name", "seconds", "skipped", "reason"} and s["seconds"] >= 0
+    assert rep["solver"]["method"] and rep["solver"]["iterations"] > 0
+    h = rep["solver"]["history"]
+    assert all(set(e) == {"seconds", "residual", "unshot"} for e in h)
+    assert h[-1]["residual"] < h[0]["residual"]
+    r = rep["rays"]
+    assert r["total"] >= r["form_factors"] + r["gather"] + r["direct"] > 0
+    assert rep["patches"] == len(res.patches) and rep["texels"] == len(res.texels)
+    assert sum(s["seconds"] for s in rep["stages"]) <= rep["seconds_total"]
+    for lm in rep["lightmaps"]:
+        assert (out / lm["path"]).is_file() and not os.path.isabs(lm["path"])
+
+
+def test_stage_with_nothing_to_do_is_skipped_with_reason(tmp_path):
+    # Albedo 0 everywhere: no bounce, so no form factors and no solve.
+    p = scenes.plane_with_point_light(tmp_path / "pt.glb", 1.0, 5.0)
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
+    st = {s["name"]: s for s in res.report["stages"]}
+    assert st["form_factors"]["skipped"] and "albedo 0" in st["form_factors"]["reason"]
+    assert st["solve"]["skipped"] and not st["gather"]["skipped"]
+    assert res.report["rays"]["form_factors"] == 0
+
+
+def test_scene_without_light_bakes_black_with_a_warning(tmp_path):
+    p = scenes.closed_box(tmp_path / "dark.glb", 0.5, 0.0)
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
+    assert res.report["warnings"] and "no light" in res.report["warnings"][0]
+    assert not res.gathered.value.any()
+    assert (tmp_path / "o.glb").is_file()
+
+
+def test_same_seed_same_bytes_any_thread_count(tmp_path):
+    outs = []
+    for i, threads in enumerate((1, 2, 2)):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        bake(fixtures.CORNELL_BOX, d / "c.glb", Settings(quality="draft", resolution=64, threads=threads), d / "r.json")
+        outs.append(((d / "c.glb").read_bytes(), (d / "c_lightmap0.exr").read_bytes()))
+    assert outs[0] == outs[1] == outs[2]
+    d = tmp_path / "other"
+    d.mkdir()
+    bake(fixtures.CORNELL_BOX, d / "c.glb", Settings(quality="draft", resolution=64, seed=1), d / "r.json")
+    assert (d / "c_lightmap0.exr").read_bytes() != outs[0][1]
+
+
+def test_several_atlases_and_instanced_meshes_export(tmp_path):
+    def build(doc, blob):
+        m = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=0.5)
+        node = scenes.add_quad(doc, blob, "a", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], m)
+        scenes.gltfdoc.add_node(doc, "b", doc.nodes[node].mesh, translation=(0, 0, 1), rotation=(1, 0, 0, 0))
+    p = scenes.write(build, tmp_path / "inst.glb")
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", texel_size=0.02, max_size=32))
+    doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    assert res.atlas.count > 1 and len(res.report["lightmaps"]) == res.atlas.count
+    # Two nodes, two meshes now: each placement has its own TEXCOORD_1.
+    assert doc.nodes[0].mesh != doc.nodes[1].mesh
+    atlases = {p.extras["lightbake"]["atlas"] for m in doc.meshes for p in m.primitives}
+    assert atlases == set(range(res.atlas.count))
+    lm = {m.extensions["MOZ_lightmap"]["index"] for m in doc.materials}
+    assert len(lm) == res.atlas.count
+
+
+def _validate(paths):
+    if not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None:
+        if os.environ.get("CI"):
+            pytest.fail("gltf-validator is not installed (npm ci in tests/validator)")
+        pytest.skip("gltf-validator not installed: run npm ci in tests/validator")
+    outp = subprocess.run(["node", str(VALIDATOR / "validate.mjs"), *map(str, paths)], capture_output=True, text=True,
+                          check=True)
+    return json.loads(outp.stdout)
+
+
+def test_output_passes_khronos_validator(cornell, tmp_path):
+    res, out = cornell
+    gltf = tmp_path / "c.gltf"
+    bake(fixtures.CORNELL_BOX, gltf, Settings(quality="draft", resolution=64))
+    for r in _validate([out / "cornell.glb", gltf]):
+        errors = [m for m in r["messages"] if m["severity"] <= 1]
+        assert r["numErrors"] == 0 and r["numWarnings"] == 0, errors

@@ -1,0 +1,55 @@
+"""The command line: exit codes, one-line errors, no partial output, the default bake."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from cli.main import main
+
+
+def test_bake_writes_output_report_and_summary(tmp_path, capsys):
+    out, rep = tmp_path / "lit.glb", tmp_path / "r.json"
+    assert main(["bake", "-o", str(out), "--report", str(rep), "--quality", "draft", "--resolution", "64", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["output"] == str(out) and out.is_file()
+    report = json.loads(rep.read_text())
+    assert (tmp_path / report["lightmaps"][0]["path"]).is_file()
+    assert summary["patches"] == report["patches"]
+
+
+def test_default_bake_goes_to_lightbake_out(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["bake", "--quality", "draft", "--resolution", "32"]) == 0
+    assert (tmp_path / "lightbake-out" / "cornell_box.glb").is_file()
+    assert (tmp_path / "lightbake-out" / "cornell_box_lightmap0.exr").is_file()
+    assert "baked" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content,needle", [(b"", "empty file"), (b"glTF\x02\x00\x00\x00", "truncated GLB"),
+                                            (b"{not json", "not valid JSON")])
+def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, capsys, content, needle):
+    bad = tmp_path / ("bad.glb" if content.startswith(b"glTF") or not content else "bad.gltf")
+    bad.write_bytes(content)
+    out = tmp_path / "out" / "x.glb"
+    assert main(["bake", str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and str(bad) in err[0]
+    assert not out.exists()
+    # Nothing at all is left behind: no EXR, no report, no temporary file.
+    leftovers = list((tmp_path / "out").glob("*")) if (tmp_path / "out").exists() else []
+    assert leftovers == []
+
+
+def test_bad_setting_exits_2(capsys):
+    assert main(["bake", "--patch-size", "0"]) == 2
+    assert "patch_texels" in capsys.readouterr().err
+
+
+def test_console_script_runs_without_traceback(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", str(tmp_path / "missing.glb")], capture_output=True,
+                       text=True, cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and "no such file" in r.stderr
