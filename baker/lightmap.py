@@ -77,6 +77,8 @@ def write_exr(path: str, image: np.ndarray) -> None:
     tmp = f"{path}.tmp{os.getpid()}.exr"
     spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.FLOAT)
     spec.attribute("compression", "zip")
+    # OpenImageIO stamps the current time otherwise: the same bake must give the same bytes.
+    spec.attribute("DateTime", _timestamp())
     out = oiio.ImageOutput.create(tmp)
     if out is None or not out.open(tmp, spec):
         raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
@@ -86,6 +88,17 @@ def write_exr(path: str, image: np.ndarray) -> None:
         _remove(tmp)
         raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
     os.replace(tmp, path)
+
+
+def _timestamp() -> str:
+    """SOURCE_DATE_EPOCH (the reproducible-builds convention) if set, else the epoch, as EXIF
+    DateTime."""
+    import time
+    try:
+        t = int(os.environ.get("SOURCE_DATE_EPOCH", "0"))
+    except ValueError:
+        t = 0
+    return time.strftime("%Y:%m:%d %H:%M:%S", time.gmtime(t))
 
 
 def read_exr(path: str) -> np.ndarray:
