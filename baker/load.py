@@ -39,7 +39,6 @@ SUPPORTED_EXTENSIONS = {
     "KHR_materials_unlit",
     "MOZ_lightmap",
 }
-# Not understood but harmless to ignore when not required.
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
                gl.UNSIGNED_INT: "<u4", gl.FLOAT: "<f4"}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -464,7 +463,8 @@ def scene_from_document(doc: gl.GLTF2, path: Path) -> Scene:
     """Flatten a document (buffers merged into one blob) into world-space triangles."""
     reader = _Reader(doc, path)
     nodes = list(_walk_nodes(doc, path))
-    skipped = []
+    skipped = [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
+                "the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     tri_pos, tri_nor, tri_uv1, tri_mat, tri_inst, tri_corner = [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
     used_materials: list = []

@@ -153,6 +153,13 @@ def test_unsupported_required_extension_is_a_clear_error(tmp_path):
         _load_doc(doc, tmp_path)
 
 
+def test_unknown_optional_extension_is_reported_and_ignored(tmp_path):
+    doc = _one_triangle_doc({})
+    gltfdoc.use_extension(doc, "EXT_made_up")
+    s = _load_doc(doc, tmp_path)
+    assert any(x["what"] == "extension EXT_made_up" for x in s.skipped)
+
+
 def test_gltf_with_external_buffer_and_data_uri(tmp_path):
     src = tmp_path / "ext.glb"
     scenes.two_squares(src, "parallel")
