@@ -13,6 +13,7 @@ import logging
 import sys
 
 from baker.errors import BakeError
+from viewer.scene import ViewerError
 from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
 
 DEFAULTS = Settings()
@@ -93,11 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _bake_parser(sub).set_defaults(func=cmd_bake)
-    try:
-        from viewer import cli as viewer_cli
-        viewer_cli.add_parser(sub)
-    except ImportError:
-        pass
+    from viewer import cli as viewer_cli
+    viewer_cli.add_parser(sub)
     return parser
 
 
@@ -113,6 +111,9 @@ def main(argv=None) -> int:
         return a.func(a)
     except BakeError as e:
         print(f"lightbake: {e}", file=sys.stderr)
+        return 2
+    except ViewerError as e:
+        print(f"lightbake: view: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("lightbake: interrupted", file=sys.stderr)

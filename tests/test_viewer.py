@@ -1,0 +1,146 @@
+"""The viewer: real pixels of the baked Cornell box, headless through EGL, and the window under Xvfb."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cli.main import main
+from viewer import scene as vscene
+from viewer.render import camera_for, perspective, screenshot
+
+import viewer_refs
+
+SIZE = viewer_refs.SIZE
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    return viewer_refs.bake_cornell(tmp_path_factory.mktemp("view"))
+
+
+@pytest.fixture(scope="module")
+def lit(baked):
+    return screenshot(baked, None, SIZE)
+
+
+def _pixel(glb, world_points, size=SIZE):
+    """Pixel (x, y from the top) of world points through the file's first camera."""
+    view = vscene.read(glb)
+    m, yfov, zn, zf = camera_for(view, None, size[0] / size[1])
+    clip = perspective(yfov, size[0] / size[1], zn, zf) @ np.linalg.inv(m)
+    p = np.c_[np.asarray(world_points, float), np.ones(len(world_points))] @ clip.T
+    ndc = p[:, :2] / p[:, 3:]
+    return np.stack([(ndc[:, 0] + 1) / 2 * size[0], (1 - ndc[:, 1]) / 2 * size[1]], 1).astype(int)
+
+
+def _patch(img, xy, r=3):
+    """Mean linear RGB of a (2r+1)^2 block of an 8-bit sRGB image."""
+    x, y = xy
+    c = img[y - r:y + r + 1, x - r:x + r + 1].reshape(-1, 3).astype(float) / 255
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).mean(0)
+
+
+@pytest.mark.parametrize("mode", viewer_refs.MODES)
+def test_screenshot_matches_reference(baked, tmp_path, mode):
+    img = screenshot(baked, None, SIZE, None, 0.0, mode)
+    ref = np.asarray(Image.open(viewer_refs.REFERENCE / f"cornell_{mode}.png").convert("RGB"))
+    d = viewer_refs.distance(img, ref)
+    if d > viewer_refs.THRESHOLD:
+        out = Path(os.environ.get("LIGHTBAKE_TEST_OUTPUT", tmp_path))
+        out.mkdir(parents=True, exist_ok=True)
+        diff = np.clip(np.abs(img.astype(int) - ref.astype(int)) * 4, 0, 255).astype(np.uint8)
+        Image.fromarray(img).save(out / f"cornell_{mode}_actual.png")
+        Image.fromarray(diff).save(out / f"cornell_{mode}_diff.png")
+        pytest.fail(f"{mode}: block RMSE {d:.2f} levels > {viewer_refs.THRESHOLD}; actual and 4x diff in {out}")
+
+
+def test_walls_are_red_left_and_green_right(baked, lit):
+    left, right = _pixel(baked, [[-0.278, 0.3, -0.05], [0.278, 0.3, -0.05]])
+    r = _patch(lit, left)
+    g = _patch(lit, right)
+    # Under the (17, 12, 4) light, direct light alone gives the red wall R/G = 0.63*17 / (0.065*12)
+    # = 13.7 and the green wall G/R = 0.45*12 / (0.14*17) = 2.3 (bounces off white lower both).
+    assert r[0] > 4 * r[1] and r[0] > 4 * r[2]
+    assert g[1] > 1.5 * g[0] and g[1] > 1.5 * g[2]
+
+
+def test_floor_is_tinted_beside_each_wall(baked, lit):
+    near_red, near_green = _pixel(baked, [[-0.24, 0.0, 0.2], [0.24, 0.0, 0.2]])
+    a, b = _patch(lit, near_red), _patch(lit, near_green)
+    assert a[0] / a[1] > 1.1 * (b[0] / b[1])
+    assert b[1] / b[0] > 1.1 * (a[1] / a[0])
+
+
+def test_floor_beside_short_block_is_darker_on_its_shadowed_side(baked, lit):
+    # The light hangs over the room's centre: the block's far side from it (+x) is in its shadow.
+    shadowed, open_side = _pixel(baked, [[0.23, 0.0, 0.075], [-0.04, 0.0, 0.075]])
+    assert _patch(lit, shadowed, 2).mean() < 0.6 * _patch(lit, open_side, 2).mean()
+
+
+def test_no_black_or_nan_where_there_is_lit_geometry(baked, lit):
+    albedo = screenshot(baked, None, SIZE, None, 0.0, "albedo")
+    geometry = albedo.max(2) > 0
+    assert geometry.mean() > 0.3 and np.isfinite(lit).all()
+    # Every pixel that shows geometry shows some light.
+    assert (lit[geometry].max(1) > 0).all()
+
+
+def test_debug_modes_show_charts_and_density(baked):
+    charts = screenshot(baked, None, SIZE, None, 0.0, "charts")
+    colours = np.unique(charts.reshape(-1, 3) // 8, axis=0)
+    assert len(colours) >= 10
+    density = screenshot(baked, None, SIZE, None, 0.0, "uv-density").reshape(-1, 3).astype(int)
+    seen = density[density.max(1) > 0]
+    # xatlas packs every chart at one density: the whole scene shows the median's colour (green).
+    assert (np.abs(seen - np.median(seen, 0)).max(1) < 40).mean() > 0.95
+
+
+def test_exposure_doubles_light_per_stop(baked):
+    a = screenshot(baked, None, SIZE, None, -2.0, "lightmap").astype(float)
+    b = screenshot(baked, None, SIZE, None, -1.0, "lightmap").astype(float)
+    lin = lambda c: np.where(c <= 10.31, c / 255 / 12.92, ((c / 255 + 0.055) / 1.055) ** 2.4)  # noqa: E731
+    m = (b > 30) & (b < 220)
+    ratio = np.median(lin(b[m]) / np.maximum(lin(a[m]), 1e-9))
+    assert ratio == pytest.approx(2.0, rel=0.05)
+
+
+def test_auto_camera_frames_the_scene(baked):
+    img = screenshot(baked, None, SIZE, "auto")
+    geometry = img.max(2) > 0
+    ys, xs = np.nonzero(geometry)
+    # Framed: geometry reaches near the middle of each border region but is not cut off badly.
+    assert geometry.mean() > 0.1 and xs.min() > 0 and xs.max() < SIZE[0] - 1
+
+
+def test_cli_screenshot_and_bad_file(baked, tmp_path, capsys):
+    out = tmp_path / "s.png"
+    assert main(["view", str(baked), "--screenshot", str(out), "--size", "160x90", "--mode", "lightmap"]) == 0
+    assert Image.open(out).size == (160, 90)
+    bad = tmp_path / "bad.glb"
+    bad.write_bytes(b"glTF\x02\x00\x00\x00\x10\x00\x00\x00nope")
+    assert main(["view", str(bad), "--screenshot", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.glb" in err and "Traceback" not in err
+    assert not (tmp_path / "x.png").exists()
+    assert main(["view", str(baked), "--camera", "Nope", "--screenshot", str(tmp_path / "y.png")]) == 2
+
+
+def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_path):
+    if shutil.which("xvfb-run") is None:
+        if os.environ.get("CI"):
+            pytest.fail("xvfb-run is not installed (Debian: xvfb)")
+        pytest.skip("xvfb-run not installed")
+    out = tmp_path / "window.png"
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "cli.main", "view", str(baked),
+           "--frames", "3", "--screenshot", str(out), "--size", f"{SIZE[0]}x{SIZE[1]}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0, r.stderr
+    win = np.asarray(Image.open(out).convert("RGB"))
+    assert win.shape == (SIZE[1], SIZE[0], 3)
+    assert viewer_refs.distance(win, screenshot(baked, None, SIZE)) < 1.0

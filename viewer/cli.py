@@ -1,0 +1,54 @@
+"""`lightbake view`: the viewer's command line (added to lightbake's by cli/main.py)."""
+
+from __future__ import annotations
+
+import sys
+
+from .render import MODES, TONES
+from .scene import ViewerError
+
+
+def _size(text: str):
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"size must be WIDTHxHEIGHT, not {text!r}") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise ValueError(f"size {w}x{h} is out of range")
+    return w, h
+
+
+def add_parser(sub):
+    p = sub.add_parser("view", help="show a lightmapped glTF in a window, or render a screenshot",
+                       description="Show a lightmapped glTF as a game engine would: base colour times the MOZ_lightmap "
+                                   "lightmap (on TEXCOORD_1) plus emission. With --screenshot, render headless (EGL) "
+                                   "into a PNG and exit. In the window: drag to orbit, right-drag to pan, wheel to "
+                                   "zoom, keys 1-5 for the modes, +/- exposure, C cameras, S screenshot, Esc quit.")
+    p.add_argument("input", help="the .glb or .gltf to show")
+    p.add_argument("--screenshot", metavar="PNG", help="render headless into this PNG and exit")
+    p.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT (default 1280x720)")
+    p.add_argument("--camera", default=None, help="a camera name from the file, or 'auto' to frame the scene "
+                                                  "(default: the file's first camera, else auto)")
+    p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops, EV (default 0)")
+    p.add_argument("--mode", choices=MODES, default="lit", help="what to show (default lit)")
+    p.add_argument("--tone", choices=TONES, default="clamp", help="tone curve (default clamp: linear, clipped at 1)")
+    p.add_argument("--frames", type=int, default=0, help="open the window, close it after this many frames; with "
+                                                          "--screenshot, save the window's last frame (scripted checks)")
+    p.set_defaults(func=cmd_view)
+    return p
+
+
+def cmd_view(a) -> int:
+    """Raises ViewerError on a file it cannot show (lightbake's CLI maps it to exit status 2)."""
+    try:
+        size = _size(a.size)
+    except ValueError as e:
+        raise ViewerError(str(e)) from None
+    if a.screenshot and not a.frames:
+        from .render import screenshot
+        screenshot(a.input, a.screenshot, size, a.camera, a.exposure, a.mode, a.tone)
+        print(f"wrote {a.screenshot}")
+        return 0
+    from . import scene, window
+    return window.run(a.input, scene.read(a.input), size, a.camera, a.exposure, a.mode, a.tone, frames=a.frames,
+                      capture=a.screenshot)

@@ -1,0 +1,288 @@
+"""Draws a View with moderngl, as a game engine would shade a lightmapped glTF.
+
+Shading (mode 'lit'): base colour (factor x texture, the texture decoded from sRGB by the GPU)
+times the lightmap (MOZ_lightmap texture, sRGB-decoded, bilinear, times its intensity) times
+2^exposure, plus emission times 2^exposure. Primitives without a lightmap show their base colour
+unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour per lightmap chart),
+'uv-density' (metres per lightmap texel, blue fine to red coarse, log scale over a factor of 16
+about the median).
+
+The scene is drawn in linear light into a 4x multisampled RGBA16F target, resolved, then a
+full-screen pass applies the tone curve and encodes sRGB. Tone curves: 'clamp' (the default:
+linear, clipped at 1, which is what three.js's NoToneMapping shows) or 'reinhard' (x / (1 + x)
+per channel).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scene import View, ViewerError
+
+MODES = ("lit", "lightmap", "albedo", "charts", "uv-density")
+TONES = ("clamp", "reinhard")
+GL_SRGB8_ALPHA8 = 0x8C43
+GL_RGBA8 = 0x8058
+
+VERTEX = """
+#version 330
+uniform mat4 clip_from_world;
+in vec3 in_pos; in vec2 in_uv0; in vec2 in_uv1;
+out vec2 v_uv0; out vec2 v_uv1;
+void main() {
+    gl_Position = clip_from_world * vec4(in_pos, 1.0);
+    v_uv0 = in_uv0; v_uv1 = in_uv1;
+}
+"""
+
+FRAGMENT = """
+#version 330
+uniform sampler2D base_tex; uniform sampler2D emis_tex; uniform sampler2D lightmap;
+uniform usampler2D tri_chart; uniform sampler2D tri_texel;
+uniform vec4 base_factor; uniform vec3 emission; uniform float lm_intensity; uniform float exposure;
+uniform bool has_base; uniform bool has_emis; uniform bool has_lm; uniform int mode; uniform int tri_offset;
+uniform float density_mid;
+in vec2 v_uv0; in vec2 v_uv1;
+out vec4 f_color;
+vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
+ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(id % w, id / w); }
+void main() {
+    vec4 base = base_factor;
+    if (has_base) base *= texture(base_tex, v_uv0);
+    vec3 emit = emission;
+    if (has_emis) emit *= texture(emis_tex, v_uv0).rgb;
+    vec3 light = has_lm ? texture(lightmap, v_uv1).rgb * lm_intensity : vec3(1.0);
+    float gain = exp2(exposure);
+    vec3 c;
+    int id = tri_offset + gl_PrimitiveID;
+    if (mode == 0) c = (base.rgb * light + emit) * gain;
+    else if (mode == 1) c = light * gain;
+    else if (mode == 2) c = base.rgb;
+    else if (mode == 3) {
+        uint chart = texelFetch(tri_chart, tri_texel_of(id), 0).r;
+        c = hue(fract(float(chart) * 0.61803398875)) * 0.85 + 0.15;
+        c = c * c;  // the hues are picked in display space
+    } else {
+        float mpt = texelFetch(tri_texel, tri_texel_of(id), 0).r;
+        float t = mpt > 0.0 ? clamp(0.5 + log2(mpt / density_mid) / 4.0, 0.0, 1.0) : 0.0;
+        c = hue(0.66 * (1.0 - t));
+        c = c * c;
+    }
+    f_color = vec4(c, 1.0);
+}
+"""
+
+RESOLVE_VERTEX = """
+#version 330
+in vec2 in_xy; out vec2 v_uv;
+void main() { v_uv = in_xy * 0.5 + 0.5; gl_Position = vec4(in_xy, 0.0, 1.0); }
+"""
+
+RESOLVE_FRAGMENT = """
+#version 330
+uniform sampler2D hdr; uniform int tone;
+in vec2 v_uv; out vec4 f_color;
+vec3 srgb(vec3 x) { return mix(12.92 * x, 1.055 * pow(x, vec3(1.0 / 2.4)) - 0.055, step(0.0031308, x)); }
+void main() {
+    vec3 c = max(texture(hdr, v_uv).rgb, 0.0);
+    if (tone == 1) c = c / (1.0 + c);
+    f_color = vec4(srgb(clamp(c, 0.0, 1.0)), 1.0);
+}
+"""
+
+
+def perspective(yfov, aspect, znear, zfar):
+    f = 1.0 / np.tan(yfov / 2)
+    m = np.zeros((4, 4))
+    m[0, 0], m[1, 1] = f / aspect, f
+    if zfar is None:
+        m[2, 2], m[2, 3] = -1.0, -2 * znear
+    else:
+        m[2, 2], m[2, 3] = (zfar + znear) / (znear - zfar), 2 * zfar * znear / (znear - zfar)
+    m[3, 2] = -1.0
+    return m
+
+
+def look_at(eye, target, up=(0.0, 1.0, 0.0)):
+    """world_from_camera for a camera at eye looking at target (camera looks down its -Z)."""
+    eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
+    z = eye - target
+    z /= np.linalg.norm(z)
+    x = np.cross(up, z)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
+    return m
+
+
+def auto_camera(bounds, yfov=np.radians(45), aspect=16 / 9):
+    """Framed on the bounds: looking at the centre from the front (+Z), a little above."""
+    centre = bounds.mean(0)
+    radius = max(np.linalg.norm(bounds[1] - bounds[0]) / 2, 1e-6)
+    fov = min(yfov, 2 * np.arctan(np.tan(yfov / 2) * aspect))
+    dist = radius / np.sin(fov / 2)
+    d = np.array([0.0, 0.35, 1.0])
+    eye = centre + d / np.linalg.norm(d) * dist
+    return look_at(eye, centre), yfov, dist * 0.01, dist * 4 + radius
+
+
+class Renderer:
+    """Holds the GPU resources of one View on one moderngl context."""
+
+    def __init__(self, ctx, view: View, samples: int = 4):
+        self.ctx, self.view, self.samples = ctx, view, samples
+        self.prog = ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
+        self.resolve_prog = ctx.program(vertex_shader=RESOLVE_VERTEX, fragment_shader=RESOLVE_FRAGMENT)
+        quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32)
+        self.quad = ctx.vertex_array(self.resolve_prog, [(ctx.buffer(quad.tobytes()), "2f", "in_xy")])
+        self.textures = []
+        for t in view.textures:
+            h, w = t.pixels.shape[:2]
+            tex = ctx.texture((w, h), 4, np.ascontiguousarray(t.pixels[::-1]).tobytes(),
+                              internal_format=GL_SRGB8_ALPHA8 if t.srgb else GL_RGBA8)
+            tex.build_mipmaps()
+            tex.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.LINEAR)
+            tex.repeat_x = tex.repeat_y = True
+            self.textures.append(tex)
+        self.white = ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
+        self.vaos = []
+        charts, texel, offsets, off = [], [], [], 0
+        chart_base = 0
+        for d in view.draws:
+            # Flip v: glTF's uv origin is the image's top-left, the textures were uploaded bottom-up.
+            data = np.concatenate([d.positions, d.uv0 * [1, -1] + [0, 1], d.uv1 * [1, -1] + [0, 1]],
+                                  1).astype(np.float32)
+            vbo = ctx.buffer(data.tobytes())
+            ibo = ctx.buffer(d.indices.astype(np.uint32).tobytes())
+            vao = ctx.vertex_array(self.prog, [(vbo, "3f 2f 2f", "in_pos", "in_uv0", "in_uv1")], ibo, 4)
+            self.vaos.append(vao)
+            charts.append(d.chart + chart_base + (d.lightmap + 1) * 100003)
+            chart_base += int(d.chart.max(initial=0)) + 1
+            if d.lightmap >= 0:
+                h, w = view.textures[d.lightmap].pixels.shape[:2]
+                texel.append(d.texel_size / np.sqrt(w * h))
+            else:
+                texel.append(np.zeros(len(d.indices), np.float32))
+            offsets.append(off)
+            off += len(d.indices)
+        self.offsets = offsets
+        all_texel = np.concatenate(texel) if texel else np.zeros(1, np.float32)
+        live = all_texel[all_texel > 0]
+        self.density_mid = float(np.median(live)) if len(live) else 1.0
+        self.tri_chart = self._table(np.concatenate(charts).astype(np.uint32), "u4")
+        self.tri_texel = self._table(all_texel.astype(np.float32), "f4")
+        self.size = None
+
+    def _table(self, values, dtype):
+        w = 4096
+        h = max(1, -(-len(values) // w))
+        pad = np.zeros(w * h, values.dtype)
+        pad[:len(values)] = values
+        tex = self.ctx.texture((w, h), 1, pad.tobytes(), dtype=dtype)
+        tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        return tex
+
+    def _targets(self, size):
+        if self.size == size:
+            return
+        ctx = self.ctx
+        self.msaa = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples, dtype="f2")],
+                                    depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples))
+        self.hdr_tex = ctx.texture(size, 4, dtype="f2")
+        self.hdr = ctx.framebuffer(color_attachments=[self.hdr_tex])
+        self.ldr = ctx.framebuffer(color_attachments=[ctx.texture(size, 4)])
+        self.size = size
+
+    def draw(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0, tone="clamp",
+             target=None):
+        """Render into `target` (a framebuffer, e.g. a window's), or offscreen when None."""
+        if mode not in MODES:
+            raise ViewerError(f"unknown mode {mode!r}; one of {', '.join(MODES)}")
+        if tone not in TONES:
+            raise ViewerError(f"unknown tone curve {tone!r}; one of {', '.join(TONES)}")
+        ctx = self.ctx
+        self._targets(size)
+        w, h = size
+        clip = perspective(yfov, w / h, znear, zfar) @ np.linalg.inv(world_from_camera)
+        self.msaa.use()
+        ctx.enable(ctx.DEPTH_TEST)
+        ctx.disable(ctx.CULL_FACE)  # glTF's doubleSided default is false, but the viewer shows back faces too
+        self.msaa.clear(0.0, 0.0, 0.0, 1.0)
+        p = self.prog
+        p["clip_from_world"].write(clip.T.astype("f4").tobytes())
+        p["mode"].value = MODES.index(mode)
+        p["exposure"].value = float(exposure)
+        p["density_mid"].value = self.density_mid
+        for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4)):
+            p[name].value = unit
+        self.tri_chart.use(3)
+        self.tri_texel.use(4)
+        for d, vao, off in zip(self.view.draws, self.vaos, self.offsets):
+            p["base_factor"].value = tuple(float(x) for x in d.base_color)
+            p["emission"].value = tuple(float(x) for x in d.emission)
+            p["lm_intensity"].value = float(d.lightmap_intensity)
+            p["tri_offset"].value = int(off)
+            for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
+                                    ("has_lm", d.lightmap, 2)):
+                p[flag].value = idx >= 0
+                (self.textures[idx] if idx >= 0 else self.white).use(unit)
+            vao.render()
+        ctx.copy_framebuffer(self.hdr, self.msaa)
+        ctx.disable(ctx.DEPTH_TEST)
+        out = target or self.ldr
+        out.use()
+        self.hdr_tex.use(0)
+        self.resolve_prog["hdr"].value = 0
+        self.resolve_prog["tone"].value = TONES.index(tone)
+        self.quad.render(mode=ctx.TRIANGLE_STRIP)
+        if target is None:
+            data = self.ldr.read(components=3)
+            return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy()
+        return None
+
+
+def camera_for(view: View, name: str | None, aspect: float):
+    """(world_from_camera, yfov, znear, zfar) for a camera name, 'auto', or None (the file's first
+    camera, else auto)."""
+    if name not in (None, "auto"):
+        for c in view.cameras:
+            if c.name == name:
+                return c.world_from_camera, c.yfov, c.znear, c.zfar
+        names = ", ".join(c.name for c in view.cameras) or "none"
+        raise ViewerError(f"no camera named {name!r} in the file (cameras: {names}; or 'auto')")
+    if name is None and view.cameras:
+        c = view.cameras[0]
+        return c.world_from_camera, c.yfov, c.znear, c.zfar
+    return auto_camera(view.bounds, aspect=aspect)
+
+
+def headless_context():
+    import moderngl
+    try:
+        return moderngl.create_standalone_context(backend="egl", require=330)
+    except Exception as e:
+        raise ViewerError(f"cannot create a headless OpenGL context through EGL ({e}); install Mesa's EGL "
+                          "(Debian: libegl1 libegl-mesa0 libgl1-mesa-dri)") from None
+
+
+def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp"):
+    """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image."""
+    from PIL import Image
+    from . import scene as scene_mod
+    view = scene_mod.read(path_in)
+    ctx = headless_context()
+    try:
+        r = Renderer(ctx, view)
+        cam = camera_for(view, camera, size[0] / size[1])
+        img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
+    finally:
+        ctx.release()
+    if path_out is not None:
+        import os
+        tmp = f"{path_out}.tmp{os.getpid()}.png"
+        Image.fromarray(img).save(tmp)
+        os.replace(tmp, path_out)
+    return img

@@ -1,0 +1,282 @@
+"""What the viewer shows, read from the files alone: a glTF/GLB and its images.
+
+This module reads the output as a game engine would (pygltflib for the JSON and buffers, its own
+accessor decoding, Pillow for images) and imports nothing from baker: a screenshot is then a check
+of the files, not of the baker's memory.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+class ViewerError(Exception):
+    """A file the viewer cannot show. The CLI maps it to exit status 2."""
+
+
+_DT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+_NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
+
+
+@dataclass
+class Texture:
+    """RGBA8 pixels (H, W, 4) uint8 as stored, and whether they are sRGB-encoded."""
+
+    pixels: np.ndarray
+    srgb: bool
+
+
+@dataclass
+class Draw:
+    """One primitive placed by one node, in world space.
+
+    positions, normals: (v, 3) float32; uv0, uv1: (v, 2) float32 (uv1 zeros where absent);
+    indices: (t, 3) uint32; base_color: (4,) linear; base_texture: index into View.textures or
+    -1; emission: (3,) linear radiance; emissive_texture; lightmap: texture index or -1;
+    lightmap_intensity; chart: (t,) int32 lightmap chart per triangle (connected in TEXCOORD_1);
+    texel_size: (t,) float32 metres per lightmap texel per triangle (0 where unknown)."""
+
+    name: str
+    positions: np.ndarray
+    normals: np.ndarray
+    uv0: np.ndarray
+    uv1: np.ndarray
+    indices: np.ndarray
+    base_color: np.ndarray
+    base_texture: int
+    emission: np.ndarray
+    emissive_texture: int
+    lightmap: int
+    lightmap_intensity: float
+    chart: np.ndarray
+    texel_size: np.ndarray
+
+
+@dataclass
+class Camera:
+    name: str
+    world_from_camera: np.ndarray  # (4, 4)
+    yfov: float
+    znear: float
+    zfar: float | None
+
+
+@dataclass
+class View:
+    draws: list
+    textures: list
+    cameras: list
+    bounds: np.ndarray  # (2, 3)
+    notes: list = field(default_factory=list)
+
+
+def _local(n) -> np.ndarray:
+    if n.matrix:
+        return np.asarray(n.matrix, np.float64).reshape(4, 4).T
+    t = np.asarray(n.translation or [0, 0, 0], float)
+    x, y, z, w = n.rotation or [0, 0, 0, 1]
+    q = np.sqrt(x * x + y * y + z * z + w * w) or 1.0
+    x, y, z, w = x / q, y / q, z / q, w / q
+    s = np.asarray(n.scale or [1, 1, 1], float)
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    m = np.eye(4)
+    m[:3, :3] = r * s
+    m[:3, 3] = t
+    return m
+
+
+class _Doc:
+    def __init__(self, path: Path):
+        import pygltflib as gl
+        self.path = path
+        try:
+            self.doc = gl.GLTF2().load(str(path))
+        except Exception as e:
+            raise ViewerError(f"{path}: not a glTF file the viewer can read ({type(e).__name__}: {e})") from None
+        if self.doc is None:
+            raise ViewerError(f"{path}: not a glTF file")
+        self.buffers = []
+        for i, b in enumerate(self.doc.buffers):
+            if b.uri is None:
+                data = self.doc.binary_blob()
+                if data is None:
+                    raise ViewerError(f"{path}: /buffers/{i} has no data")
+            elif b.uri.startswith("data:"):
+                import base64
+                data = base64.b64decode(b.uri.split(",", 1)[1])
+            else:
+                f = (path.parent / b.uri).resolve()
+                if path.parent.resolve() not in f.parents or not f.is_file():
+                    raise ViewerError(f"{path}: /buffers/{i} uri {b.uri!r} is not a file beside the asset")
+                data = f.read_bytes()
+            self.buffers.append(bytes(data))
+
+    def view_bytes(self, v_index: int) -> bytes:
+        v = self.doc.bufferViews[v_index]
+        buf = self.buffers[v.buffer]
+        start = v.byteOffset or 0
+        if start + v.byteLength > len(buf):
+            raise ViewerError(f"{self.path}: /bufferViews/{v_index} runs past its buffer")
+        return buf[start:start + v.byteLength]
+
+    def accessor(self, i: int) -> np.ndarray:
+        a = self.doc.accessors[i]
+        dt = np.dtype(_DT[a.componentType]).newbyteorder("<")
+        k = _N[a.type]
+        if a.bufferView is None:
+            return np.zeros((a.count, k), np.float32)
+        v = self.doc.bufferViews[a.bufferView]
+        raw = self.view_bytes(a.bufferView)
+        stride = v.byteStride or dt.itemsize * k
+        off = a.byteOffset or 0
+        if a.count and off + stride * (a.count - 1) + dt.itemsize * k > len(raw):
+            raise ViewerError(f"{self.path}: /accessors/{i} runs past its buffer view")
+        out = np.ndarray((a.count, k), dt, raw, off, (stride, dt.itemsize)).copy()
+        if a.sparse is not None:
+            raise ViewerError(f"{self.path}: /accessors/{i} is sparse, which the viewer does not read")
+        if a.normalized and a.componentType in _NORM:
+            return np.maximum(out.astype(np.float32) / _NORM[a.componentType], -1.0)
+        return out
+
+    def image(self, i: int) -> np.ndarray:
+        from PIL import Image
+        img = self.doc.images[i]
+        if img.bufferView is not None:
+            data = self.view_bytes(img.bufferView)
+        elif img.uri and img.uri.startswith("data:"):
+            import base64
+            data = base64.b64decode(img.uri.split(",", 1)[1])
+        elif img.uri:
+            f = (self.path.parent / img.uri).resolve()
+            if self.path.parent.resolve() not in f.parents or not f.is_file():
+                raise ViewerError(f"{self.path}: /images/{i} uri {img.uri!r} is not a file beside the asset")
+            data = f.read_bytes()
+        else:
+            raise ViewerError(f"{self.path}: /images/{i} has no data")
+        try:
+            with Image.open(io.BytesIO(data)) as im:
+                return np.asarray(im.convert("RGBA"), np.uint8)
+        except Exception as e:
+            raise ViewerError(f"{self.path}: /images/{i} does not decode ({e})") from None
+
+
+def read(path: str | Path) -> View:
+    """Everything needed to draw the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ViewerError(f"{path}: no such file")
+    d = _Doc(path)
+    doc = d.doc
+    textures, tex_of = [], {}
+
+    def texture(tex_index, srgb):
+        if tex_index is None or not (0 <= tex_index < len(doc.textures)) or doc.textures[tex_index].source is None:
+            return -1
+        key = (doc.textures[tex_index].source, srgb)
+        if key not in tex_of:
+            textures.append(Texture(d.image(key[0]), srgb))
+            tex_of[key] = len(textures) - 1
+        return tex_of[key]
+
+    draws, cameras, notes = [], [], []
+    if not doc.scenes and not doc.nodes:
+        raise ViewerError(f"{path}: the file has no scene")
+    roots = doc.scenes[doc.scene or 0].nodes if doc.scenes else list(range(len(doc.nodes)))
+    stack = [(r, np.eye(4)) for r in roots]
+    while stack:
+        i, parent = stack.pop()
+        node = doc.nodes[i]
+        world = parent @ _local(node)
+        stack.extend((c, world) for c in node.children or [])
+        if node.camera is not None:
+            cam = doc.cameras[node.camera]
+            if cam.type == "perspective" and cam.perspective:
+                cameras.append(Camera(cam.name or node.name or f"camera{node.camera}", world, cam.perspective.yfov,
+                                      cam.perspective.znear, cam.perspective.zfar))
+        if node.mesh is None:
+            continue
+        for p_index, prim in enumerate(doc.meshes[node.mesh].primitives):
+            if prim.mode not in (None, 4):
+                notes.append(f"mesh {node.mesh} primitive {p_index}: mode {prim.mode} not drawn")
+                continue
+            draws.append(_draw(d, prim, world, texture, f"{node.name or i}/{p_index}"))
+    if not draws:
+        raise ViewerError(f"{path}: nothing to draw (no triangle meshes in the default scene)")
+    pts = np.concatenate([x.positions for x in draws])
+    return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes)
+
+
+def _draw(d: _Doc, prim, world, texture, name) -> Draw:
+    doc = d.doc
+    a = prim.attributes
+    if a.POSITION is None:
+        raise ViewerError(f"{d.path}: primitive {name} has no POSITION")
+    pos = d.accessor(a.POSITION)[:, :3].astype(np.float64)
+    n = len(pos)
+    idx = d.accessor(prim.indices)[:, 0].astype(np.int64) if prim.indices is not None else np.arange(n)
+    if len(idx) % 3 or (len(idx) and (idx.min() < 0 or idx.max() >= n)):
+        raise ViewerError(f"{d.path}: primitive {name} has indices outside its {n} vertices")
+    tri = idx.reshape(-1, 3)
+    det = np.linalg.det(world[:3, :3])
+    if det < 0:
+        tri = tri[:, [0, 2, 1]]
+    wp = pos @ world[:3, :3].T + world[:3, 3]
+    if a.NORMAL is not None:
+        nrm = d.accessor(a.NORMAL)[:, :3].astype(np.float64) @ np.linalg.inv(world[:3, :3])
+    else:
+        nrm = np.zeros_like(wp)
+        fn = np.cross(wp[tri[:, 1]] - wp[tri[:, 0]], wp[tri[:, 2]] - wp[tri[:, 0]])
+        for k in range(3):
+            np.add.at(nrm, tri[:, k], fn)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
+    uv0 = d.accessor(a.TEXCOORD_0)[:, :2].astype(np.float32) if a.TEXCOORD_0 is not None else np.zeros((n, 2), np.float32)
+    uv1 = d.accessor(a.TEXCOORD_1)[:, :2].astype(np.float32) if a.TEXCOORD_1 is not None else np.zeros((n, 2), np.float32)
+    base, btex, emis, etex, lm, lmi = np.ones(4), -1, np.zeros(3), -1, -1, 1.0
+    lm_size = None
+    if prim.material is not None:
+        m = doc.materials[prim.material]
+        pbr = m.pbrMetallicRoughness
+        if pbr is not None:
+            base = np.asarray(pbr.baseColorFactor or [1, 1, 1, 1], float)
+            if pbr.baseColorTexture is not None:
+                btex = texture(pbr.baseColorTexture.index, True)
+        strength = ((m.extensions or {}).get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)
+        emis = np.asarray(m.emissiveFactor or [0, 0, 0], float) * strength
+        if m.emissiveTexture is not None:
+            etex = texture(m.emissiveTexture.index, True)
+        ext = (m.extensions or {}).get("MOZ_lightmap")
+        if ext is not None:
+            lm = texture(ext.get("index"), True)
+            lmi = float(ext.get("intensity", 1.0))
+            if lm >= 0 and a.TEXCOORD_1 is None:
+                raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
+    chart, texel = _charts_and_density(wp, uv1, tri, None)
+    return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
+                etex, lm, lmi, chart, texel)
+
+
+def _charts_and_density(wp, uv1, tri, size):
+    """Per triangle: chart id (triangles connected through shared TEXCOORD_1 corners) and world
+    metres per unit of uv (scaled to texels once the lightmap size is known)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    t = len(tri)
+    key = np.round(uv1[tri.reshape(-1)] * (1 << 16)).astype(np.int64)
+    _, corner = np.unique(key, axis=0, return_inverse=True)
+    corner = corner.reshape(-1)
+    rows = np.repeat(np.arange(t), 3)
+    g = coo_matrix((np.ones(3 * t), (rows, corner + t)), shape=(t + corner.max() + 1,) * 2)
+    _, labels = connected_components(g, directed=False)
+    e1, e2 = wp[tri[:, 1]] - wp[tri[:, 0]], wp[tri[:, 2]] - wp[tri[:, 0]]
+    area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+    u1, u2 = uv1[tri[:, 1]] - uv1[tri[:, 0]], uv1[tri[:, 2]] - uv1[tri[:, 0]]
+    uv_area = 0.5 * np.abs(u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0])
+    per_uv = np.where(uv_area > 0, np.sqrt(area / np.maximum(uv_area, 1e-30)), 0.0)
+    return labels[:t].astype(np.int32), per_uv.astype(np.float32)
