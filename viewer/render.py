@@ -143,9 +143,14 @@ class Renderer:
             h, w = t.pixels.shape[:2]
             tex = ctx.texture((w, h), 4, np.ascontiguousarray(t.pixels[::-1]).tobytes(),
                               internal_format=GL_SRGB8_ALPHA8 if t.srgb else GL_RGBA8)
-            tex.build_mipmaps()
-            tex.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.LINEAR)
-            tex.repeat_x = tex.repeat_y = True
+            # The glTF sampler's filters and wraps, as an engine applies them (default: trilinear, repeat).
+            mn = t.min_filter or ctx.LINEAR_MIPMAP_LINEAR
+            if mn in (ctx.NEAREST_MIPMAP_NEAREST, ctx.LINEAR_MIPMAP_NEAREST, ctx.NEAREST_MIPMAP_LINEAR,
+                      ctx.LINEAR_MIPMAP_LINEAR):
+                tex.build_mipmaps()
+            tex.filter = (mn, t.mag_filter or ctx.LINEAR)
+            tex.repeat_x = t.wrap_s != 33071  # CLAMP_TO_EDGE; MIRRORED_REPEAT shows as repeat
+            tex.repeat_y = t.wrap_t != 33071
             self.textures.append(tex)
         self.white = ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
         self.vaos = []

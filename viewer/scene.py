@@ -25,10 +25,15 @@ _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 
 @dataclass
 class Texture:
-    """RGBA8 pixels (H, W, 4) uint8 as stored, and whether they are sRGB-encoded."""
+    """RGBA8 pixels (H, W, 4) uint8 as stored, whether they are sRGB-encoded, and the glTF
+    sampler's filters and wraps (GL enums; None: the viewer's choice)."""
 
     pixels: np.ndarray
     srgb: bool
+    min_filter: int | None = None
+    mag_filter: int | None = None
+    wrap_s: int = 10497
+    wrap_t: int = 10497
 
 
 @dataclass
@@ -181,7 +186,11 @@ def read(path: str | Path) -> View:
             return -1
         key = (doc.textures[tex_index].source, srgb)
         if key not in tex_of:
-            textures.append(Texture(d.image(key[0]), srgb))
+            t = doc.textures[tex_index]
+            smp = doc.samplers[t.sampler] if t.sampler is not None and 0 <= t.sampler < len(doc.samplers) else None
+            textures.append(Texture(d.image(key[0]), srgb, smp.minFilter if smp else None,
+                                    smp.magFilter if smp else None, (smp.wrapS or 10497) if smp else 10497,
+                                    (smp.wrapT or 10497) if smp else 10497))
             tex_of[key] = len(textures) - 1
         return tex_of[key]
 
