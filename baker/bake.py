@@ -49,6 +49,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 p.parent.mkdir(parents=True, exist_ok=True)
             except OSError as e:
                 raise OutputError("export", f"{p}: cannot create folder {p.parent} ({e.strerror})") from None
+    solve_started = 0.0
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(settings.seed).spawn(4)]
     rng_texels, rng_ff, rng_gather, _ = streams
     warnings = []
@@ -96,6 +97,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                            history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
                            error_bound=0.0, seconds=0.0)
         else:
+            solve_started = clock.elapsed()
             with clock.stage("solve"):
                 sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
             if sol.error_bound > settings.solver_tolerance:
@@ -106,6 +108,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         with clock.stage("gather"):
             patch_indirect = np.asarray(ff.matrix.astype(np.float64) @ reflected)
             gathered = gather.gather(tx, pt, dl, reflected, scene.sky, patch_indirect, settings.patch_texels)
+        gather_done = clock.elapsed()
         if not has_lights:
             clock.skip("gather", "no light in the scene: the lightmap is black")
     finally:
@@ -139,9 +142,17 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                    "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
                    "history": sol.history},
         "error": {"solver_error_bound": sol.error_bound,
+                  "solver_residual": sol.residual,
+                  "solver_unshot_fraction": sol.history[-1]["unshot"],
+                  "solver_reached_at": solve_started + sol.seconds,
+                  "solver_started_at": solve_started,
                   "gather_relative_rms_std_error": rel_rms_se,
-                  "note": "solver: bound on max|B - B*| / max|B*|; gather: area-weighted RMS of the per-texel "
-                          "Monte Carlo standard error (luminance) over the mean lightmap luminance"},
+                  "gather_reached_at": gather_done,
+                  "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
+                          "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
+                          "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
+                          "RMS of the per-texel Monte Carlo standard error (luminance) over the mean lightmap "
+                          "luminance"},
         "rays": rays,
         "patches": len(pt),
         "texels": int(len(tx)),

@@ -125,8 +125,12 @@ def shuffled_ranks(group: np.ndarray, rng: np.random.Generator):
     n = len(group)
     change = np.r_[True, group[1:] != group[:-1]] if n else np.zeros(0, bool)
     run_start = np.flatnonzero(change)
-    run_id = np.cumsum(change) - 1
     run_len = np.diff(np.r_[run_start, n])
+    if n and (run_len == run_len[0]).all():  # the usual case: every run as long (rays per patch or texel)
+        per = int(run_len[0])
+        ranks = rng.permuted(np.tile(np.arange(per), (len(run_start), 1)), axis=1).reshape(-1)
+        return ranks, np.full(n, per)
+    run_id = np.cumsum(change) - 1
     order = np.lexsort((rng.random(n), run_id))
     rank = np.empty(n, np.int64)
     rank[order] = np.arange(n) - run_start[run_id[order]]

@@ -180,11 +180,12 @@ def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarra
     """Origins for `per_texel` rays from each texel in rows: each live slot takes an equal share of
     the rays, in a random order so that slot and direction stratum are independent."""
     live = texels.sample_triangle[rows] >= 0
-    n_live = live.sum(1)
+    n_live = np.maximum(live.sum(1), 1)
+    first_live = np.argsort(~live, axis=1, kind="stable")  # each row's live slots first
     texel = np.repeat(rows, per_texel)
     k, _ = shuffled_ranks(texel, rng)
-    pick = k % np.repeat(np.maximum(n_live, 1), per_texel)
-    slot = np.argmax(np.cumsum(live, 1)[np.repeat(np.arange(len(rows)), per_texel)] > pick[:, None], axis=1)
+    local = np.repeat(np.arange(len(rows)), per_texel)
+    slot = first_live[local, k % n_live[local]]
     p = texels.sample_position[texel, slot]
     ns = texels.sample_normal[texel, slot].astype(np.float64)
     ng = tracer.geometric_normals[texels.sample_triangle[texel, slot]]

@@ -20,11 +20,14 @@ STAGE_NAMES = ("load", "unwrap", "texels", "patches", "form_factors", "solve", "
 
 
 class StageClock:
-    """Times stages in the order they run; a stage may be entered more than once (its seconds add)."""
+    """Times stages; a stage may run in more than one span (gather's direct light runs before the
+    solve, its final gather after): its seconds add up, and `spans` lists each [start, end]
+    in seconds since the bake started."""
 
     def __init__(self):
         self.t0 = time.perf_counter()
-        self.stages = {name: {"name": name, "seconds": 0.0, "skipped": False, "reason": None} for name in STAGE_NAMES}
+        self.stages = {name: {"name": name, "seconds": 0.0, "skipped": False, "reason": None, "spans": []}
+                       for name in STAGE_NAMES}
         self.listeners = []
 
     @contextmanager
@@ -35,7 +38,9 @@ class StageClock:
         try:
             yield
         finally:
-            self.stages[name]["seconds"] += time.perf_counter() - t
+            end = time.perf_counter()
+            self.stages[name]["seconds"] += end - t
+            self.stages[name]["spans"].append([t - self.t0, end - self.t0])
 
     def skip(self, name: str, reason: str) -> None:
         self.stages[name]["skipped"] = True
@@ -78,3 +83,50 @@ def write(report: dict, path: str | os.PathLike) -> None:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def plot(report: dict, out: str | os.PathLike) -> None:
+    """Error against run time of one bake: the solver's residual and unshot power after every
+    step, the final error bound and the gather's standard error where each was reached, over the
+    stages as bands. Seconds since the bake started; log scale for errors."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    err = report.get("error", {})
+    t0 = err.get("solver_started_at", 0.0) or 0.0
+    hist = report.get("solver", {}).get("history", [])
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    t = 0.0
+    colours = plt.get_cmap("tab10")
+    for i, s in enumerate(report.get("stages", [])):
+        for a, b in s.get("spans", []):
+            ax.axvspan(a, b, color=colours(i % 10), alpha=0.12, lw=0)
+            if b - a > 0.02 * report.get("seconds_total", 1.0):
+                ax.text((a + b) / 2, 1.02, s["name"], transform=ax.get_xaxis_transform(), ha="center",
+                        va="bottom", fontsize=7, rotation=30)
+            t = max(t, b)
+    if hist:
+        xs = [t0 + h["seconds"] for h in hist]
+        res = [max(h["residual"], 1e-16) for h in hist]
+        uns = [max(h["unshot"], 1e-16) for h in hist]
+        ax.plot(xs, res, "-", label="solver residual max|r| / max|E|")
+        ax.plot(xs, uns, "--", label="solver unshot power fraction")
+    if err.get("solver_error_bound") is not None:
+        ax.plot([err.get("solver_reached_at", t0)], [max(err["solver_error_bound"], 1e-16)], "o",
+                label=f"solver error bound {err['solver_error_bound']:.1e}")
+    if err.get("gather_relative_rms_std_error"):
+        ax.plot([err.get("gather_reached_at", t)], [err["gather_relative_rms_std_error"]], "s",
+                label=f"gather relative RMS std error {err['gather_relative_rms_std_error']:.1e}")
+    ax.set_yscale("log")
+    ax.set_xlabel("seconds since the bake started")
+    ax.set_ylabel("relative error")
+    ax.set_xlim(0, max(t, report.get("seconds_total", t)))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(f"{Path(report.get('input', '')).name}: error against run time", fontsize=10, pad=28)
+    fig.tight_layout()
+    out = Path(out)
+    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, out)

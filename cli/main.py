@@ -11,6 +11,7 @@ import dataclasses
 import json
 import logging
 import sys
+from pathlib import Path
 
 from baker.errors import BakeError
 from viewer.scene import ViewerError
@@ -90,10 +91,38 @@ def cmd_bake(a) -> int:
     return 0
 
 
+def cmd_report(a) -> int:
+    from baker import report
+    path = Path(a.report)
+    try:
+        rep = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise BakeError("report", f"{path}: no such file") from None
+    except (ValueError, UnicodeDecodeError) as e:
+        raise BakeError("report", f"{path}: not a report JSON ({e})") from None
+    if not isinstance(rep, dict) or "solver" not in rep or "stages" not in rep:
+        raise BakeError("report", f"{path}: not a lightbake report (no 'solver' or 'stages')")
+    err = rep.get("error", {})
+    print(f"{rep.get('input')}: {rep.get('seconds_total', 0):.2f} s, solver {rep['solver'].get('method')} "
+          f"error bound {err.get('solver_error_bound', 0):.1e} at {err.get('solver_reached_at', 0):.2f} s, "
+          f"gather std error {100 * err.get('gather_relative_rms_std_error', 0):.2f}% at "
+          f"{err.get('gather_reached_at', 0):.2f} s")
+    if a.plot:
+        report.plot(rep, a.plot)
+        print(f"wrote {a.plot}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _bake_parser(sub).set_defaults(func=cmd_bake)
+    rp = sub.add_parser("report", help="summarise a bake's report; plot its error against run time",
+                        description="Print a bake report's error figures; with --plot, draw the solver's residual and "
+                                    "unshot power and the gather's standard error against seconds.")
+    rp.add_argument("report", help="the report JSON a bake wrote")
+    rp.add_argument("--plot", metavar="PNG", help="write the error-against-time plot here")
+    rp.set_defaults(func=cmd_report)
     from viewer import cli as viewer_cli
     viewer_cli.add_parser(sub)
     return parser
