@@ -73,7 +73,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             tx = texels.texels(scene, atlas, tracer, rng_texels)
         texel_rays = tracer.rays
         with clock.stage("patches"):
-            pt = patches.patches(tx, scene, atlas, settings.patch_texels)
+            pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer)
 
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
             dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),

@@ -1,7 +1,13 @@
 """Stage patches: Texels + Scene -> Patches (the finite elements of the radiosity system).
 
 A patch is the set of covered texels of one chart inside one cell of a grid of
-patch_texels x patch_texels texels over the atlas. Every covered texel is in exactly one patch.
+patch_texels x patch_texels texels over the atlas, split where its texels cannot see each other:
+a floor that runs under a thin wall must not average the light of both rooms into one element
+(the classic radiosity leak). From an anchor texel (the patch's largest), an occlusion ray runs
+to every other texel of the patch, both points lifted half a texel off the surface (so that a
+gently curved chart, whose chords dip under the surface by L^2 / 8R, is not split); the texels it
+cannot reach form a new patch, and so on for SPLIT_ROUNDS rounds. Every covered texel is in
+exactly one patch.
 Patch quantities are area-weighted over its texels: centre, normal, albedo and emission.
 A ray hit (triangle, barycentrics) finds its patch in constant time: the hit's lightmap uv names a
 texel, the texel names its patch (`patch_of_hits`).
@@ -12,24 +18,31 @@ from __future__ import annotations
 import numpy as np
 
 from .data import Atlas, Patches, Scene, Texels
+from .raster import cross2
 
 STAGE = "patches"
+SPLIT_ROUNDS = 3
 
 
-def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int) -> Patches:
+def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, tracer=None) -> Patches:
+    """tracer: a raycast.Tracer to split patches by visibility (None: grid cells only)."""
     k = patch_texels
     gx, gy = texels.x // k, texels.y // k
     # Key by (atlas, chart, cell); charts are unique over atlases, cells are bounded by the size.
     cells = (atlas.sizes.max() // k + 1).astype(np.int64)
     key = (texels.chart.astype(np.int64) * cells + gy) * cells + gx
+    live = texels.sample_triangle >= 0
+    mean_pos = np.nansum(np.where(live[..., None], texels.sample_position, 0.0), 1) / np.maximum(live.sum(1), 1)[:, None]
+    _, cell = np.unique(key, return_inverse=True)
+    if tracer is not None and len(cell):
+        group = _split_by_visibility(cell.astype(np.int64), texels, scene, atlas, mean_pos, tracer)
+        key = cell.astype(np.int64) * (SPLIT_ROUNDS + 2) + group
     _, first, texel_patch = np.unique(key, return_index=True, return_inverse=True)
     texel_patch = texel_patch.astype(np.int32)
     q = len(first)
     w = texels.area
     wsum = np.bincount(texel_patch, weights=w, minlength=q)
     safe = np.where(wsum > 0, wsum, 1.0)
-    live = texels.sample_triangle >= 0
-    mean_pos = np.nansum(np.where(live[..., None], texels.sample_position, 0.0), 1) / np.maximum(live.sum(1), 1)[:, None]
     centre = np.stack([np.bincount(texel_patch, weights=w * mean_pos[:, j], minlength=q) for j in range(3)], 1) / safe[:, None]
     geo = scene.geometric_normals[texels.triangle].astype(np.float64)
     normal = np.stack([np.bincount(texel_patch, weights=w * geo[:, j], minlength=q) for j in range(3)], 1)
@@ -50,6 +63,44 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int) -> Pa
                    albedo=albedo, emission=emission, atlas=texels.atlas[first].astype(np.int32),
                    chart=texels.chart[first].astype(np.int32), grid_x=gx[first].astype(np.int32),
                    grid_y=gy[first].astype(np.int32))
+
+
+def _split_by_visibility(cell, texels, scene, atlas, point, tracer):
+    """(t,) int64 sub-group of each texel inside its cell: 0 for those the cell's anchor sees, then
+    1, 2 ... for those each later anchor sees; texels left after SPLIT_ROUNDS share the last."""
+    t = len(cell)
+    group = np.zeros(t, np.int64)
+    pending = np.ones(t, bool)
+    normal = scene.geometric_normals[texels.triangle].astype(np.float64)
+    size = atlas.sizes[atlas.atlas[texels.triangle]].astype(np.float64)
+    uv_area = 0.5 * np.abs(cross2(atlas.uv[texels.triangle, 1] - atlas.uv[texels.triangle, 0],
+                                   atlas.uv[texels.triangle, 2] - atlas.uv[texels.triangle, 0]))
+    mpt = np.sqrt(scene.areas[texels.triangle] / np.maximum(uv_area * size[:, 0] * size[:, 1], 1e-300))
+    lifted = point + normal * np.maximum(0.5 * mpt, 2 * tracer.offset)[:, None]
+    for round_ in range(SPLIT_ROUNDS + 1):
+        idx = np.flatnonzero(pending)
+        if len(idx) == 0:
+            break
+        group[idx] = round_
+        if round_ == SPLIT_ROUNDS:
+            break
+        # Anchor of each cell's pending texels: the largest (then the first).
+        order = idx[np.lexsort((idx, -texels.area[idx], cell[idx]))]
+        starts = np.r_[True, cell[order][1:] != cell[order][:-1]]
+        anchor_of_cell = np.full(cell.max() + 1, -1, np.int64)
+        anchor_of_cell[cell[order[starts]]] = order[starts]
+        anchor = anchor_of_cell[cell[idx]]
+        test = idx[anchor != idx]
+        a = anchor_of_cell[cell[test]]
+        d = lifted[test] - lifted[a]
+        dist = np.linalg.norm(d, axis=1)
+        seen = np.ones(len(test), bool)
+        far = dist > 4 * tracer.offset
+        if far.any():
+            seen[far] = ~tracer.occluded(lifted[a[far]], d[far], dist[far] - 2 * tracer.offset)
+        pending[:] = False
+        pending[test[~seen]] = True
+    return group
 
 
 def _weighted(index, w, values, q, wsum):

@@ -47,18 +47,19 @@ def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
 def _xatlas(scene: Scene, settings: Settings) -> Atlas:
     inst = scene.instances
     atlas = xatlas.Atlas()
-    centre = scene.bounds.mean(0)
+    centre, diag = scene.bounds.mean(0), scene.diagonal
     for i in range(len(inst)):
         verts, faces = _instance_vertices(scene, i)
-        # xatlas works in float32: recentre first so that a scene far from the origin keeps its detail.
-        atlas.add_mesh((verts - centre).astype(np.float32), faces.astype(np.uint32))
+        # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
+        # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
+        atlas.add_mesh(((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
     pack.padding = settings.padding
     pack.bilinear = True
     pack.blockAlign = False
     if settings.texel_size is not None:
-        pack.texels_per_unit = 1.0 / settings.texel_size
+        pack.texels_per_unit = diag / settings.texel_size
         pack.resolution = settings.max_size
     else:
         pack.texels_per_unit = 0.0
@@ -100,7 +101,7 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
     tri_atlas = np.clip(tri_atlas, 0, max(atlas.atlas_count - 1, 0))
     sizes = np.tile(np.array([[width, height]], np.int32), (max(atlas.atlas_count, 1), 1))
     return Atlas(uv=uv, atlas=tri_atlas, chart=tri_chart, sizes=sizes, vertex_map=vmaps, indices=idxs,
-                 vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit))
+                 vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
 
 
 def _reuse(scene: Scene, settings: Settings):

@@ -133,3 +133,46 @@ def perpendicular_rectangles(l, w, h):
     return 1 / (np.pi * W) * (W * np.arctan(1 / W) + H * np.arctan(1 / H)
                               - np.sqrt(H * H + W * W) * np.arctan(1 / np.sqrt(H * H + W * W))
                               + 0.25 * np.log(a * b * c))
+
+
+def transformed(src: Path, dst: Path, scale: float = 1.0, translation=(0.0, 0.0, 0.0)) -> Path:
+    """src under a new root node scaling by `scale` and moving by `translation`. Point and spot
+    intensities scale by scale^2 (E = I / d^2), so the lightmap should not change."""
+    doc = gl.GLTF2().load(str(src))
+    roots = list(doc.scenes[doc.scene or 0].nodes)
+    doc.nodes.append(gl.Node(name="root", children=roots, scale=[scale] * 3, translation=list(translation)))
+    doc.scenes[doc.scene or 0].nodes = [len(doc.nodes) - 1]
+    for light in ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights", []):
+        if light["type"] != "directional":
+            light["intensity"] = light.get("intensity", 1.0) * scale * scale
+    doc.save_binary(str(dst))
+    return dst
+
+
+def box_faces(lo, hi, inward: bool):
+    """Six quads (name, corners) of the box [lo, hi], facing in or out."""
+    (x0, y0, z0), (x1, y1, z1) = lo, hi
+    out = {
+        "-y": [[x0, y0, z0], [x1, y0, z0], [x1, y0, z1], [x0, y0, z1]],
+        "+y": [[x0, y1, z0], [x0, y1, z1], [x1, y1, z1], [x1, y1, z0]],
+        "-z": [[x0, y0, z0], [x0, y1, z0], [x1, y1, z0], [x1, y0, z0]],
+        "+z": [[x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]],
+        "-x": [[x0, y0, z0], [x0, y0, z1], [x0, y1, z1], [x0, y1, z0]],
+        "+x": [[x1, y0, z0], [x1, y1, z0], [x1, y1, z1], [x1, y0, z1]],
+    }  # counter-clockwise seen from outside
+    return {k: (v[::-1] if inward else v) for k, v in out.items()}
+
+
+def two_rooms(path: Path, wall: float = 0.01, intensity: float = 5.0, albedo: float = 0.7) -> Path:
+    """A 2-room building: one floor and one ceiling plane across both, an inner wall `wall` thick
+    (a closed solid) between room A (x < 1, lit by a point light) and room B (x > 1 + wall, dark)."""
+    def build(doc, blob):
+        m = gltfdoc.add_material(doc, "plaster", (albedo, albedo, albedo, 1))
+        for name, c in box_faces((0, 0, 0), (2 + wall, 1, 1), inward=True).items():
+            add_quad(doc, blob, f"room{name}", c, m)
+        for name, c in box_faces((1, 0, 0), (1 + wall, 1, 1), inward=False).items():
+            add_quad(doc, blob, f"wall{name}", c, m)
+        doc.extensions = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": intensity}]}}
+        gltfdoc.use_extension(doc, "KHR_lights_punctual")
+        gltfdoc.add_node(doc, "lamp", translation=(0.5, 0.6, 0.5), extensions={"KHR_lights_punctual": {"light": 0}})
+    return write(build, path)

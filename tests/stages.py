@@ -33,7 +33,7 @@ def run(path, settings: Settings | None = None, ff_rays: int | None = None, meth
     atlas = unwrap.unwrap(scene, settings)
     tracer = Tracer(scene, settings.threads)
     tx = texels.texels(scene, atlas, tracer, rng)
-    pt = patches.patches(tx, scene, atlas, settings.patch_texels)
+    pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer)
     r = Run(scene, atlas, tx, pt, tracer)
     if ff_rays:
         r.ff = formfactors.form_factors(pt, tx, scene, atlas, tracer, ff_rays, method, rng)
