@@ -15,9 +15,10 @@ value = punctual + emitted + indirect, each an average over the texel's sub-samp
 The gather rays are cast once, before the solve (their emitter hits feed the solver's source),
 and each ray's hit patch is kept (4 bytes a ray) so that the indirect term after the solve is a
 lookup, not a second cast. Direct light's patch averages, times albedo, are the source of the
-radiosity system, which carries only reflected light. In draft quality no gather rays are cast:
-next-event estimation alone gives the emitted part and each texel interpolates the indirect
-irradiance (F R)_i of its chart's patches bilinearly over the patch grid.
+radiosity system, which carries only reflected light. In draft quality there is no final gather:
+each texel interpolates the indirect irradiance (F R)_i of its chart's patches bilinearly over the
+patch grid; a few cosine rays (as many as emitter samples) still go out, for the MIS estimate of
+emitted light alone.
 The standard error of the Monte Carlo parts comes from each texel's sample variance.
 """
 
@@ -122,11 +123,16 @@ MISS = -2
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
            gather_rays: int, rng: np.random.Generator) -> Direct:
+    """With gather_rays 0 (draft) as many cosine rays as emitter samples still go out, for the
+    MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect)."""
     p, p_rays = punctual(scene, texels, tracer)
     lights = EmitterSampler(scene)
-    e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, gather_rays, rng)
+    cosine_rays = gather_rays if gather_rays > 0 else (emitter_samples if lights.total > 0 else 0)
+    e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, cosine_rays, rng)
     g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
-                                              gather_rays, rng)
+                                              cosine_rays, rng)
+    if gather_rays == 0:
+        hits = hits[:, :0]
     return Direct(value=p + e + g, variance=e_var + g_var, hits=hits, shadow_rays=p_rays + e_rays, gather_rays=g_rays)
 
 
