@@ -115,7 +115,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         tracer.close()
 
     with clock.stage("lightmap"):
-        maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity)
+        maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
+                                  pt.texel_region)
     with clock.stage("export"):
         written = export_stage.export(scene, atlas, maps, output)
 
@@ -170,6 +171,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         "warnings": warnings,
         "settings": {k: v for k, v in vars(settings).items()},
         "seed": settings.seed,
+        "denoised": settings.denoise_on,
     }
     rep["seconds_total"] = clock.elapsed()
     report.write(rep, report_path)

@@ -191,7 +191,9 @@ class Patches:
     texel_patch: (t,) int32 patch of each texel; triangle_patch: (n,) int32 patch holding the
     triangle's centroid (for a hit where no texel is covered); centre: (q, 3) float64 metres;
     normal: (q, 3) float64 unit; area: (q,) float64 m^2; albedo, emission: (q, 3) float64;
-    atlas, chart: (q,) int32; grid_x, grid_y: (q,) int32 the patch's cell in its atlas's patch grid.
+    atlas, chart: (q,) int32; grid_x, grid_y: (q,) int32 the patch's cell in its atlas's patch grid;
+    texel_region: (t,) int32 region of each texel: texels of one chart joined through 4-neighbours
+    that see each other, so that image filters (denoising) never blur light across a wall.
     """
 
     texel_patch: np.ndarray
@@ -205,6 +207,7 @@ class Patches:
     chart: np.ndarray
     grid_x: np.ndarray
     grid_y: np.ndarray
+    texel_region: np.ndarray
 
     def __len__(self):
         return len(self.area)

@@ -1,7 +1,11 @@
 """Stage lightmap: texel values -> images per atlas, dilated, and their encodings.
 
 Pure image functions: `images` scatters the texel values into (H, W, 3) float32 images with an
-explicit coverage mask (a zero texel is a valid black, never 'not written'); `dilate` fills every
+explicit coverage mask (a zero texel is a valid black, never 'not written'); `denoise` runs Open
+Image Denoise's RTLightmap filter region by region, a region being the texels of one chart that
+see their neighbours (so a floor running under a wall is two regions): each region's bounding box,
+its outside filled from the region's own texels, so no light crosses a chart or a wall; `dilate`
+fills every
 uncovered texel from its covered neighbours with OpenImageIO's push-pull hole filling (alpha =
 coverage), keeping covered texels exactly; `encode_png` writes sRGB-encoded 8-bit RGB of
 value / intensity, the MOZ_lightmap convention; `write_exr` writes linear float32 RGB.
@@ -21,18 +25,54 @@ from .errors import OutputError
 STAGE = "lightmap"
 
 
-def images(texels: Texels, atlas: Atlas, value: np.ndarray):
-    """Per atlas: (H, W, 3) float32 image and (H, W) bool coverage of valid texels."""
-    out, cov = [], []
+def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray | None = None):
+    """Per atlas: (H, W, 3) float32 image, (H, W) bool coverage of valid texels and (H, W) int32
+    region id (-1 where uncovered; region: (t,) per texel, default the chart)."""
+    region = texels.chart if region is None else region
+    out, cov, charts = [], [], []
     for k, (w, h) in enumerate(atlas.sizes):
         sel = (texels.atlas == k) & texels.valid
         img = np.zeros((int(h), int(w), 3), np.float32)
         mask = np.zeros((int(h), int(w)), bool)
+        chart = np.full((int(h), int(w)), -1, np.int32)
         img[texels.y[sel], texels.x[sel]] = value[sel].astype(np.float32)
         mask[texels.y[sel], texels.x[sel]] = True
+        chart[texels.y[sel], texels.x[sel]] = region[sel]
         out.append(img)
         cov.append(mask)
-    return out, cov
+        charts.append(chart)
+    return out, cov, charts
+
+
+DENOISE_MARGIN = 8  # texels of a chart's own dilated light around it, so the filter sees no edge
+
+
+def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray) -> np.ndarray:
+    """OIDN RTLightmap on each region alone (charts: (H, W) int32 region ids, -1 uncovered), the
+    region's surroundings filled from its own texels; texels outside every region are left as
+    they are. Each region is scaled to unit mean for the filter and back (its auto-exposure is
+    unreliable far from 1, and maps black to grey)."""
+    import pyoidn
+    out = image.copy()
+    ids = np.unique(charts[coverage])
+    ys, xs = np.nonzero(coverage)
+    order = np.argsort(charts[ys, xs], kind="stable")
+    ys, xs = ys[order], xs[order]
+    bounds = np.searchsorted(charts[ys, xs], ids, side="left"), np.searchsorted(charts[ys, xs], ids, side="right")
+    H, W = coverage.shape
+    for cid, a, b in zip(ids, *bounds):
+        y0, y1 = max(ys[a:b].min() - DENOISE_MARGIN, 0), min(ys[a:b].max() + DENOISE_MARGIN + 1, H)
+        x0, x1 = max(xs[a:b].min() - DENOISE_MARGIN, 0), min(xs[a:b].max() + DENOISE_MARGIN + 1, W)
+        mask = (charts[y0:y1, x0:x1] == cid) & coverage[y0:y1, x0:x1]
+        values = image[y0:y1, x0:x1][mask]
+        scale = float(values.mean())
+        if not scale > 0:  # OIDN's auto-exposure turns an all-black image grey: black stays black
+            continue
+        crop = dilate(np.where(mask[..., None], image[y0:y1, x0:x1] / scale, 0.0).astype(np.float32), mask)
+        den = pyoidn.denoise(np.ascontiguousarray(crop, np.float32), filter_type="RTLightmap")
+        region = out[y0:y1, x0:x1]
+        region[mask] = np.maximum(np.asarray(den)[mask], 0.0) * scale
+    return out
 
 
 def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
@@ -45,8 +85,12 @@ def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
     return np.where(coverage[..., None], image, px).astype(np.float32)
 
 
-def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float | None = None) -> Lightmaps:
-    imgs, cov = images(texels, atlas, value)
+def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float | None = None,
+              denoised: bool = False, region: np.ndarray | None = None) -> Lightmaps:
+    """region: (t,) int32 denoising region per texel (Patches.texel_region), default the chart."""
+    imgs, cov, charts = images(texels, atlas, value, region)
+    if denoised:
+        imgs = [denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
     imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
     if intensity is None:
         peak = max((float(i[c].max()) for i, c in zip(imgs, cov) if c.any()), default=0.0)

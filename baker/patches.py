@@ -34,9 +34,12 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     live = texels.sample_triangle >= 0
     mean_pos = np.nansum(np.where(live[..., None], texels.sample_position, 0.0), 1) / np.maximum(live.sum(1), 1)[:, None]
     _, cell = np.unique(key, return_inverse=True)
+    region = texels.chart.astype(np.int32)
     if tracer is not None and len(cell):
-        group = _split_by_visibility(cell.astype(np.int64), texels, scene, atlas, mean_pos, tracer)
+        lifted = _lifted(texels, scene, atlas, mean_pos, tracer)
+        group = _split_by_visibility(cell.astype(np.int64), texels, lifted, tracer)
         key = cell.astype(np.int64) * (SPLIT_ROUNDS + 2) + group
+        region = _regions(texels, atlas, lifted, tracer)
     _, first, texel_patch = np.unique(key, return_index=True, return_inverse=True)
     texel_patch = texel_patch.astype(np.int32)
     q = len(first)
@@ -62,21 +65,63 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     return Patches(texel_patch=texel_patch, triangle_patch=tri_patch, centre=centre, normal=normal, area=wsum,
                    albedo=albedo, emission=emission, atlas=texels.atlas[first].astype(np.int32),
                    chart=texels.chart[first].astype(np.int32), grid_x=gx[first].astype(np.int32),
-                   grid_y=gy[first].astype(np.int32))
+                   grid_y=gy[first].astype(np.int32), texel_region=region)
 
 
-def _split_by_visibility(cell, texels, scene, atlas, point, tracer):
+def _lifted(texels, scene, atlas, point, tracer):
+    """Each texel's point lifted half a texel off its surface, for visibility between texels."""
+    normal = scene.geometric_normals[texels.triangle].astype(np.float64)
+    size = atlas.sizes[atlas.atlas[texels.triangle]].astype(np.float64)
+    uv_area = 0.5 * np.abs(cross2(atlas.uv[texels.triangle, 1] - atlas.uv[texels.triangle, 0],
+                                  atlas.uv[texels.triangle, 2] - atlas.uv[texels.triangle, 0]))
+    mpt = np.sqrt(scene.areas[texels.triangle] / np.maximum(uv_area * size[:, 0] * size[:, 1], 1e-300))
+    return point + normal * np.maximum(0.5 * mpt, 2 * tracer.offset)[:, None]
+
+
+def _visible(tracer, a, b):
+    """(m,) bool: nothing lies between lifted points a and b (m, 3)."""
+    d = b - a
+    dist = np.linalg.norm(d, axis=1)
+    seen = np.ones(len(a), bool)
+    far = dist > 4 * tracer.offset
+    if far.any():
+        seen[far] = ~tracer.occluded(a[far], d[far], dist[far] - 2 * tracer.offset)
+    return seen
+
+
+def _regions(texels, atlas, lifted, tracer):
+    """(t,) int32 connected components of texels joined to their right and lower neighbours of the
+    same chart when those see each other."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    t = len(texels)
+    rows, cols = [], []
+    w = atlas.sizes[texels.atlas, 0].astype(np.int64)
+    h = atlas.sizes[texels.atlas, 1].astype(np.int64)
+    for dx, dy in ((1, 0), (0, 1)):
+        nx, ny = texels.x + dx, texels.y + dy
+        inside = (nx < w) & (ny < h)
+        nb = np.full(t, -1, np.int64)
+        nb[inside] = texels.lookup[texels.offset[texels.atlas[inside]] + ny[inside] * w[inside] + nx[inside]]
+        ok = (nb >= 0)
+        ok[ok] = texels.chart[nb[ok]] == texels.chart[ok]
+        i = np.flatnonzero(ok)
+        j = nb[i]
+        seen = _visible(tracer, lifted[i], lifted[j])
+        rows.append(i[seen])
+        cols.append(j[seen])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    g = coo_matrix((np.ones(len(r)), (r, c)), shape=(t, t))
+    _, labels = connected_components(g, directed=False)
+    return labels.astype(np.int32)
+
+
+def _split_by_visibility(cell, texels, lifted, tracer):
     """(t,) int64 sub-group of each texel inside its cell: 0 for those the cell's anchor sees, then
     1, 2 ... for those each later anchor sees; texels left after SPLIT_ROUNDS share the last."""
     t = len(cell)
     group = np.zeros(t, np.int64)
     pending = np.ones(t, bool)
-    normal = scene.geometric_normals[texels.triangle].astype(np.float64)
-    size = atlas.sizes[atlas.atlas[texels.triangle]].astype(np.float64)
-    uv_area = 0.5 * np.abs(cross2(atlas.uv[texels.triangle, 1] - atlas.uv[texels.triangle, 0],
-                                   atlas.uv[texels.triangle, 2] - atlas.uv[texels.triangle, 0]))
-    mpt = np.sqrt(scene.areas[texels.triangle] / np.maximum(uv_area * size[:, 0] * size[:, 1], 1e-300))
-    lifted = point + normal * np.maximum(0.5 * mpt, 2 * tracer.offset)[:, None]
     for round_ in range(SPLIT_ROUNDS + 1):
         idx = np.flatnonzero(pending)
         if len(idx) == 0:
@@ -92,12 +137,7 @@ def _split_by_visibility(cell, texels, scene, atlas, point, tracer):
         anchor = anchor_of_cell[cell[idx]]
         test = idx[anchor != idx]
         a = anchor_of_cell[cell[test]]
-        d = lifted[test] - lifted[a]
-        dist = np.linalg.norm(d, axis=1)
-        seen = np.ones(len(test), bool)
-        far = dist > 4 * tracer.offset
-        if far.any():
-            seen[far] = ~tracer.occluded(lifted[a[far]], d[far], dist[far] - 2 * tracer.offset)
+        seen = _visible(tracer, lifted[a], lifted[test])
         pending[:] = False
         pending[test[~seen]] = True
     return group

@@ -40,6 +40,7 @@ class Settings:
     threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     chunk_rays: int = 1 << 16  # rays per chunk handed to a worker thread
     lightmap_intensity: float | None = None  # MOZ_lightmap intensity; None: from the data
+    denoise: bool | None = None  # OIDN RTLightmap per chart; None: on above draft quality
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -68,6 +69,10 @@ class Settings:
         """Rays for `name` ('ff_rays', 'gather_rays', 'emitter_samples'): override or preset."""
         v = getattr(self, name)
         return QUALITY[self.quality][name] if v is None else v
+
+    @property
+    def denoise_on(self) -> bool:
+        return self.quality != "draft" if self.denoise is None else bool(self.denoise)
 
     def replace(self, **kw) -> "Settings":
         return dataclasses.replace(self, **kw)

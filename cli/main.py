@@ -48,6 +48,8 @@ def _bake_parser(sub):
     p.add_argument("--gather-rays", type=int, help="final gather rays per texel (overrides --quality)")
     p.add_argument("--emitter-samples", type=int, help="emitter shadow rays per texel (overrides --quality)")
     p.add_argument("--unwrap", action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists")
+    p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                   help="Open Image Denoise (RTLightmap) chart by chart (default: on above draft quality)")
     p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
     p.add_argument("--tolerance", type=float, default=DEFAULTS.solver_tolerance,
                    help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
@@ -60,7 +62,7 @@ def _settings(a) -> Settings:
     kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
               padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
-              solver_tolerance=a.tolerance)
+              solver_tolerance=a.tolerance, denoise=a.denoise)
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

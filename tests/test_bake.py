@@ -24,7 +24,8 @@ VALIDATOR = Path(__file__).resolve().parent / "validator"
 @pytest.fixture(scope="module")
 def cornell(tmp_path_factory):
     out = tmp_path_factory.mktemp("cornell")
-    res = bake(fixtures.CORNELL_BOX, out / "cornell.glb", Settings(quality="medium", resolution=128),
+    # No denoising: the round trip checks the EXR against the gather's values bit for bit.
+    res = bake(fixtures.CORNELL_BOX, out / "cornell.glb", Settings(quality="medium", resolution=128, denoise=False),
                out / "report.json")
     return res, out
 

@@ -1,0 +1,62 @@
+"""Stage lightmap: dilation, encodings, and denoising chart by chart."""
+
+import numpy as np
+import pytest
+
+from baker import lightmap
+from baker.bake import bake
+from baker.settings import Settings
+
+import scenes
+
+
+def test_dilate_fills_every_texel_and_keeps_covered_ones():
+    rng = np.random.default_rng(0)
+    img = rng.random((32, 40, 3)).astype(np.float32)
+    cov = np.zeros((32, 40), bool)
+    cov[5:12, 3:20] = True
+    cov[20:30, 25:38] = True
+    out = lightmap.dilate(img * cov[..., None], cov)
+    np.testing.assert_array_equal(out[cov], (img * cov[..., None])[cov])
+    assert (out[~cov].min(1) > 0).all()  # no black texel left beside a chart
+
+
+def test_png_encoding_round_trips_within_quantisation():
+    from io import BytesIO
+    from PIL import Image
+    v = np.linspace(0, 3.0, 64 * 3, dtype=np.float32).reshape(8, 8, 3)
+    png = np.asarray(Image.open(BytesIO(lightmap.encode_png(v, 3.0)))) / 255.0
+    back = lightmap.srgb_to_linear(png) * 3.0
+    # Half a code step times the largest slope of the sRGB decoding curve (about 2.3 at 1).
+    assert np.abs(back - v).max() <= 3.0 * 2.3 * 0.5 / 255
+
+
+def test_denoising_lowers_the_error_of_a_noisy_furnace(tmp_path):
+    p = scenes.closed_box(tmp_path / "f.glb", 0.5, 1.0)
+    errs = {}
+    for dn in (False, True):
+        res = bake(p, tmp_path / f"o{dn}.glb", Settings(quality="medium", resolution=64, gather_rays=16,
+                                                        emitter_samples=4, denoise=dn))
+        img, cov = res.lightmaps.images[0], res.lightmaps.coverage[0]
+        errs[dn] = np.sqrt(((img[cov] - 2.0) ** 2).mean()) / 2.0
+    assert errs[True] < 0.5 * errs[False], errs
+
+
+def test_denoising_moves_no_light_across_charts(tmp_path):
+    # The dark room's charts sit beside the lit room's in the atlas; after denoising they stay black.
+    p = scenes.two_rooms(tmp_path / "rooms.glb")
+    res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=128, denoise=True))
+    tx = res.texels
+    x = np.nanmean(tx.sample_position, 1)[:, 0]
+    dark = tx.valid & (x > 1.01)
+    img = res.lightmaps.images[0]
+    assert (img[tx.y[dark], tx.x[dark]] == 0).all()
+    lit = tx.valid & (x < 1)
+    assert img[tx.y[lit], tx.x[lit]].mean() > 1.0
+    assert res.report["denoised"] is True
+
+
+def test_denoise_defaults_follow_quality():
+    assert Settings(quality="medium").denoise_on and Settings(quality="high").denoise_on
+    assert not Settings(quality="draft").denoise_on
+    assert not Settings(quality="medium", denoise=False).denoise_on
