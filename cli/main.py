@@ -115,6 +115,19 @@ def cmd_report(a) -> int:
     return 0
 
 
+def cmd_convergence(a) -> int:
+    from baker import convergence
+    import fixtures
+    scene = a.scene or str(fixtures.CORNELL_BOX)
+    base = Settings(resolution=a.resolution, seed=a.seed, **({"threads": a.threads} if a.threads else {}))
+    points = convergence.run(scene, a.reference, a.out, base)
+    for p in points:
+        print(f"{p.series:<24} ff {p.ff_rays:>5} gather {p.gather_rays:>4} patch {p.patch_texels}: "
+              f"{p.seconds:7.2f} s  relative RMSE {p.rel_rmse:.4f}")
+    print(f"wrote {Path(a.out) / 'convergence.csv'} and {Path(a.out) / 'convergence.png'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -125,6 +138,18 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("report", help="the report JSON a bake wrote")
     rp.add_argument("--plot", metavar="PNG", help="write the error-against-time plot here")
     rp.set_defaults(func=cmd_report)
+    cp = sub.add_parser("convergence", help="measure error against run time over a ladder of settings",
+                        description="Bake SCENE at a ladder of settings (rays per patch and per texel, patch size, "
+                                    "form factor method, denoising) and write convergence.csv and a log-log plot of "
+                                    "relative RMSE against seconds into --out.")
+    cp.add_argument("scene", nargs="?", help="scene file (default: the built-in Cornell box)")
+    cp.add_argument("--reference", default="auto", help="a number (a closed-form lightmap value, e.g. a furnace's "
+                                                        "Le/(1-rho)), an EXR of the same unwrap, or 'auto' (a long bake)")
+    cp.add_argument("--out", required=True, help="folder for convergence.csv and convergence.png")
+    cp.add_argument("--resolution", type=int, default=DEFAULTS.resolution)
+    cp.add_argument("--seed", type=int, default=DEFAULTS.seed)
+    cp.add_argument("--threads", type=int, default=None)
+    cp.set_defaults(func=cmd_convergence)
     from viewer import cli as viewer_cli
     viewer_cli.add_parser(sub)
     return parser

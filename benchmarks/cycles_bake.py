@@ -1,0 +1,130 @@
+"""Runs inside Blender: bake Cycles DIFFUSE (direct + indirect, no colour) into TEXCOORD_1.
+
+    blender -b --factory-startup --python benchmarks/cycles_bake.py -- IN.glb OUT_DIR W H S1,S2,... [--seed N]
+
+Imports IN.glb (a lightbake output) with Blender's glTF importer; makes every material a
+Lambertian diffuse (the base colour) plus emission from the front faces only (glTF emitters are
+one-sided, Cycles' emission shader is two-sided); sets unlimited-enough diffuse bounces (128, no
+clamping, no adaptive sampling, no denoising) so that Cycles solves the same problem as radiosity;
+turns on next-event estimation toward emissive meshes (the imported materials come with it off,
+which leaves Cycles hitting the light by chance: 4x the noise); then for each sample count bakes
+into a W x H float image on the second UV map (TEXCOORD_1, 'UVMap.001') and saves
+OUT_DIR/cycles_<samples>_seed<N>.exr, Non-Color (linear), and OUT_DIR/cycles_seed<N>.json with the
+seconds each bake took (the bake operator's wall time, scene sync included).
+"""
+
+import json
+import sys
+import time
+
+import numpy
+
+numpy.bool = bool  # Blender 3.4's glTF importer still uses numpy.bool
+import bpy  # noqa: E402
+
+
+TWO_SIDED = False  # --two-sided-emission: let Cycles emit from back faces too (no Backfacing mix)
+
+
+def lambertian(mat):
+    nt = mat.node_tree
+    pr = next((n for n in nt.nodes if n.type == "BSDF_PRINCIPLED"), None)
+    base = tuple(pr.inputs["Base Color"].default_value) if pr else (0.8, 0.8, 0.8, 1)
+    emis = tuple(pr.inputs["Emission"].default_value) if pr else (0, 0, 0, 1)
+    strength = pr.inputs["Emission Strength"].default_value if pr else 0.0
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    diff.inputs["Color"].default_value = base
+    if strength > 0 and max(emis[:3]) > 0 and TWO_SIDED:
+        em = nt.nodes.new("ShaderNodeEmission")
+        em.inputs["Color"].default_value = emis
+        em.inputs["Strength"].default_value = strength
+        add = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(diff.outputs[0], add.inputs[0])
+        nt.links.new(em.outputs[0], add.inputs[1])
+        nt.links.new(add.outputs[0], out.inputs["Surface"])
+    elif strength > 0 and max(emis[:3]) > 0:
+        em = nt.nodes.new("ShaderNodeEmission")
+        em.inputs["Color"].default_value = emis
+        em.inputs["Strength"].default_value = strength
+        add = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(diff.outputs[0], add.inputs[0])
+        nt.links.new(em.outputs[0], add.inputs[1])
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        mix = nt.nodes.new("ShaderNodeMixShader")  # back faces: diffuse only
+        nt.links.new(geo.outputs["Backfacing"], mix.inputs["Fac"])
+        nt.links.new(add.outputs[0], mix.inputs[1])
+        nt.links.new(diff.outputs[0], mix.inputs[2])
+        nt.links.new(mix.outputs[0], out.inputs["Surface"])
+    else:
+        nt.links.new(diff.outputs[0], out.inputs["Surface"])
+    return nt
+
+
+def main():
+    global TWO_SIDED
+    argv = sys.argv[sys.argv.index("--") + 1:]
+    if "--two-sided-emission" in argv:
+        argv.remove("--two-sided-emission")
+        TWO_SIDED = True
+    seed = 0
+    if "--seed" in argv:
+        i = argv.index("--seed")
+        seed = int(argv[i + 1])
+        del argv[i:i + 2]
+    src, out_dir, w, h, counts = argv[0], argv[1], int(argv[2]), int(argv[3]), [int(x) for x in argv[4].split(",")]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=src)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    cy = scene.cycles
+    cy.device = "CPU"
+    cy.use_adaptive_sampling = False
+    cy.use_denoising = False
+    cy.seed = seed
+    cy.max_bounces = 128
+    cy.diffuse_bounces = 128
+    cy.glossy_bounces = 0
+    cy.transmission_bounces = 0
+    cy.transparent_max_bounces = 0
+    cy.sample_clamp_direct = 0.0
+    cy.sample_clamp_indirect = 0.0
+    cy.caustics_reflective = cy.caustics_refractive = False
+    scene.render.threads_mode = "AUTO"
+    img = bpy.data.images.new("lightmap", w, h, float_buffer=True, alpha=False)
+    img.colorspace_settings.name = "Non-Color"  # else Blender saves the bake sRGB-encoded
+    for mat in bpy.data.materials:
+        if mat.node_tree is None:
+            continue
+        if hasattr(mat.cycles, "sample_as_light"):
+            mat.cycles.sample_as_light = True  # next-event estimation toward emissive meshes (3.4)
+        nt = lambertian(mat)
+        node = nt.nodes.new("ShaderNodeTexImage")
+        node.image = img
+        nt.nodes.active = node
+        node.select = True
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    for o in bpy.data.objects:
+        o.select_set(False)
+    for o in meshes:
+        o.data.uv_layers.active = o.data.uv_layers[1]  # TEXCOORD_1
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = meshes[0]
+    times = {}
+    for n in counts:
+        cy.samples = n
+        t = time.perf_counter()
+        bpy.ops.object.bake(type="DIFFUSE", pass_filter={"DIRECT", "INDIRECT"}, margin=2, use_clear=True,
+                            target="IMAGE_TEXTURES")
+        times[n] = time.perf_counter() - t
+        img.filepath_raw = f"{out_dir}/cycles_{n}_seed{seed}.exr"
+        img.file_format = "OPEN_EXR"
+        img.save()
+        print(f"cycles: {n} samples in {times[n]:.2f} s", flush=True)
+    with open(f"{out_dir}/cycles_seed{seed}.json", "w") as f:
+        json.dump({"seconds": times, "width": w, "height": h, "threads": scene.render.threads}, f)
+
+
+main()

@@ -1,0 +1,167 @@
+"""lightbake against Cycles: error against run time on the same lightmap, on the same machine.
+
+    python benchmarks/vs_cycles.py [--resolution 256] [--samples 4,16,64,256] [--reference 2048]
+
+1. lightbake bakes the Cornell box at a ladder of settings (form factor rays, gather rays and
+   emitter samples raised together; denoised and not), every bake on the same unwrap.
+2. Blender (Debian's, headless) imports lightbake's output and bakes Cycles DIFFUSE (direct and
+   indirect, no colour) into the same TEXCOORD_1 at several sample counts
+   (benchmarks/cycles_bake.py), and once more at --reference samples with another seed: the
+   reference.
+3. Error: relative RMSE of luminance over the interior texels (all four sub-samples on the
+   surface) against the Cycles reference, for both bakers. The reference's own noise is
+   estimated from Cycles' convergence (variance ~ 1/samples) and shown subtracted as well.
+4. The ratio of times at equal error: for each lightbake bake, the time Cycles needs for the same
+   error, interpolated on its log-log curve (extrapolated at slope -1/2 beyond it). The goal:
+   ratio >= 10. Also printed: the absolute agreement, lightbake's mean over Cycles' per surface.
+Writes benchmarks/results/vs_cycles/{vs_cycles.csv, vs_cycles.json, vs_cycles.png}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import fixtures  # noqa: E402
+from baker.bake import bake  # noqa: E402
+from baker.lightmap import read_exr  # noqa: E402
+from baker.settings import Settings  # noqa: E402
+
+L = np.array([0.2126, 0.7152, 0.0722])
+LADDER = [(16, 4, 1), (64, 16, 4), (256, 64, 16), (1024, 256, 64)]
+
+
+def rel_rmse(img, ref, mask):
+    a, b = img[mask] @ L, ref[mask] @ L
+    return float(np.sqrt(((a - b) ** 2).mean()) / b.mean())
+
+
+def time_at_error(curve, e):
+    """Seconds a (seconds, error) curve needs for error e, log-log interpolation, slope -1/2 outside."""
+    t = np.log([c[0] for c in curve])
+    er = np.log([c[1] for c in curve])
+    order = np.argsort(er)
+    t, er = t[order], er[order]
+    le = np.log(e)
+    if le < er[0]:
+        return float(np.exp(t[0] + 2 * (er[0] - le)))
+    if le > er[-1]:
+        return float(np.exp(t[-1] - 2 * (le - er[-1])))
+    return float(np.exp(np.interp(le, er, t)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--samples", default="4,16,64,256")
+    ap.add_argument("--reference", type=int, default=2048)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "vs_cycles"))
+    a = ap.parse_args(argv)
+    blender = shutil.which("blender")
+    if blender is None:
+        print("blender not found (Debian: apt-get install blender python3-numpy)", file=sys.stderr)
+        return 2
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        base = bake(fixtures.CORNELL_BOX, tmp / "layout.glb", Settings(quality="draft", resolution=a.resolution),
+                    tmp / "layout.json")
+        tx = base.texels
+        w, h = (int(v) for v in base.atlas.sizes[0])
+        mask = np.zeros((h, w), bool)
+        interior = tx.valid & (tx.sample_triangle >= 0).all(1)
+        mask[tx.y[interior], tx.x[interior]] = True
+        inst = base.scene.instance[tx.triangle]
+
+        def cycles(counts, seed):
+            cmd = [blender, "-b", "--factory-startup", "--python", str(ROOT / "benchmarks" / "cycles_bake.py"), "--",
+                   str(tmp / "layout.glb"), str(tmp), str(w), str(h), ",".join(map(str, counts)), "--seed", str(seed)]
+            subprocess.run(cmd, check=True, capture_output=True, text=True)
+            secs = json.loads((tmp / f"cycles_seed{seed}.json").read_text())["seconds"]
+            return {int(n): (read_exr(str(tmp / f"cycles_{n}_seed{seed}.exr")), secs[str(n)]) for n in counts}
+
+        ref_img, ref_secs = cycles([a.reference], seed=1)[a.reference]
+        runs = cycles([int(s) for s in a.samples.split(",")], seed=0)
+        for n, (img, secs) in sorted(runs.items()):
+            rows.append({"baker": "cycles", "setting": f"{n} samples", "seconds": secs, "rel_rmse": rel_rmse(img, ref_img, mask)})
+        # Reference noise: Cycles' squared error ~ c / n + ref^2; the ref has c / N_ref.
+        ns = np.array(sorted(runs))
+        e2 = np.array([rel_rmse(runs[n][0], ref_img, mask) ** 2 for n in ns])
+        c = np.polyfit(1.0 / ns, e2, 1)[0]
+        ref_noise = float(np.sqrt(max(c / a.reference, 0.0)))
+        for dn in (False, True):
+            for ff, g, e in LADDER:
+                s = Settings(quality="medium", resolution=a.resolution, ff_rays=ff, gather_rays=g, emitter_samples=e,
+                             denoise=dn)
+                r = bake(fixtures.CORNELL_BOX, tmp / "lb.glb", s, tmp / "lb.json")
+                img = r.lightmaps.images[0]
+                rows.append({"baker": "lightbake" + (" + denoise" if dn else ""), "setting": f"ff {ff} gather {g} emit {e}",
+                             "seconds": r.report["seconds_total"], "rel_rmse": rel_rmse(img, ref_img, mask),
+                             "_img": img})
+        best = [r for r in rows if r["baker"] == "lightbake"][-1]["_img"]
+        per_surface = {}
+        for i, name in enumerate(base.scene.instances.names):
+            m = interior & (inst == i)
+            ours, theirs = best[tx.y[m], tx.x[m]] @ L, ref_img[tx.y[m], tx.x[m]] @ L
+            if theirs.mean() > 0:
+                per_surface[name.split("'")[1]] = float(ours.mean() / theirs.mean())
+    cyc = [(r["seconds"], r["rel_rmse"]) for r in rows if r["baker"] == "cycles"]
+    for r in rows:
+        r.pop("_img", None)
+        r["rel_rmse_minus_reference_noise"] = float(np.sqrt(max(r["rel_rmse"] ** 2 - ref_noise ** 2, 0.0)))
+        if r["baker"] != "cycles":
+            r["cycles_seconds_at_same_error"] = time_at_error(cyc, r["rel_rmse"])
+            r["time_ratio"] = r["cycles_seconds_at_same_error"] / r["seconds"]
+    with open(out / "vs_cycles.csv", "w", newline="") as f:
+        wr = csv.DictWriter(f, fieldnames=sorted({k for r in rows for k in r}))
+        wr.writeheader()
+        wr.writerows(rows)
+    summary = {"atlas": [w, h], "reference_samples": a.reference, "reference_seconds": ref_secs,
+               "reference_noise_rel_rmse": ref_noise, "absolute_ratio_per_surface": per_surface, "rows": rows}
+    (out / "vs_cycles.json").write_text(json.dumps(summary, indent=1))
+    print(f"Cornell box, {w}x{h} lightmap; reference: Cycles {a.reference} samples, {ref_secs:.1f} s, "
+          f"its own noise ~{100 * ref_noise:.2f}% relative RMSE")
+    print(f"{'baker':<22}{'setting':<26}{'seconds':>9}{'rel RMSE':>10}{'Cycles s at same':>18}{'ratio':>8}")
+    for r in rows:
+        extra = f"{r['cycles_seconds_at_same_error']:>18.1f}{r['time_ratio']:>8.1f}" if "time_ratio" in r else ""
+        print(f"{r['baker']:<22}{r['setting']:<26}{r['seconds']:>9.2f}{r['rel_rmse']:>10.4f}{extra}")
+    print("absolute agreement, lightbake mean / Cycles mean per surface (no denoise, top setting): " +
+          ", ".join(f"{k} {v:.3f}" for k, v in per_surface.items()))
+    plot(rows, out / "vs_cycles.png", ref_noise)
+    return 0
+
+
+def plot(rows, path, ref_noise):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.5, 5), dpi=120)
+    for baker in dict.fromkeys(r["baker"] for r in rows):
+        pts = [r for r in rows if r["baker"] == baker]
+        ax.loglog([r["seconds"] for r in pts], [r["rel_rmse"] for r in pts], "o-", label=baker)
+    ax.axhline(ref_noise, color="grey", ls=":", label="reference's own noise (estimate)")
+    ax.set_xlabel("seconds (same machine, same run)")
+    ax.set_ylabel("relative RMSE vs Cycles reference")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Cornell box lightmap: lightbake and Cycles, error against time", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
