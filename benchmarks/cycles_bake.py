@@ -37,27 +37,22 @@ def lambertian(mat):
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
     diff.inputs["Color"].default_value = base
-    if strength > 0 and max(emis[:3]) > 0 and TWO_SIDED:
+    if strength > 0 and max(emis[:3]) > 0:
         em = nt.nodes.new("ShaderNodeEmission")
         em.inputs["Color"].default_value = emis
         em.inputs["Strength"].default_value = strength
         add = nt.nodes.new("ShaderNodeAddShader")
         nt.links.new(diff.outputs[0], add.inputs[0])
         nt.links.new(em.outputs[0], add.inputs[1])
-        nt.links.new(add.outputs[0], out.inputs["Surface"])
-    elif strength > 0 and max(emis[:3]) > 0:
-        em = nt.nodes.new("ShaderNodeEmission")
-        em.inputs["Color"].default_value = emis
-        em.inputs["Strength"].default_value = strength
-        add = nt.nodes.new("ShaderNodeAddShader")
-        nt.links.new(diff.outputs[0], add.inputs[0])
-        nt.links.new(em.outputs[0], add.inputs[1])
-        geo = nt.nodes.new("ShaderNodeNewGeometry")
-        mix = nt.nodes.new("ShaderNodeMixShader")  # back faces: diffuse only
-        nt.links.new(geo.outputs["Backfacing"], mix.inputs["Fac"])
-        nt.links.new(add.outputs[0], mix.inputs[1])
-        nt.links.new(diff.outputs[0], mix.inputs[2])
-        nt.links.new(mix.outputs[0], out.inputs["Surface"])
+        if TWO_SIDED:
+            nt.links.new(add.outputs[0], out.inputs["Surface"])
+        else:
+            geo = nt.nodes.new("ShaderNodeNewGeometry")
+            mix = nt.nodes.new("ShaderNodeMixShader")  # back faces: diffuse only
+            nt.links.new(geo.outputs["Backfacing"], mix.inputs["Fac"])
+            nt.links.new(add.outputs[0], mix.inputs[1])
+            nt.links.new(diff.outputs[0], mix.inputs[2])
+            nt.links.new(mix.outputs[0], out.inputs["Surface"])
     else:
         nt.links.new(diff.outputs[0], out.inputs["Surface"])
     return nt
@@ -66,6 +61,9 @@ def lambertian(mat):
 def main():
     global TWO_SIDED
     argv = sys.argv[sys.argv.index("--") + 1:]
+    if "--pattern" in argv:
+        i = argv.index("--pattern")
+        del argv[i:i + 2]
     if "--two-sided-emission" in argv:
         argv.remove("--two-sided-emission")
         TWO_SIDED = True
@@ -84,6 +82,8 @@ def main():
     cy.use_adaptive_sampling = False
     cy.use_denoising = False
     cy.seed = seed
+    if "--pattern" in sys.argv:
+        cy.sampling_pattern = sys.argv[sys.argv.index("--pattern") + 1]
     cy.max_bounces = 128
     cy.diffuse_bounces = 128
     cy.glossy_bounces = 0
@@ -93,8 +93,6 @@ def main():
     cy.sample_clamp_indirect = 0.0
     cy.caustics_reflective = cy.caustics_refractive = False
     scene.render.threads_mode = "AUTO"
-    img = bpy.data.images.new("lightmap", w, h, float_buffer=True, alpha=False)
-    img.colorspace_settings.name = "Non-Color"  # else Blender saves the bake sRGB-encoded
     for mat in bpy.data.materials:
         if mat.node_tree is None:
             continue
@@ -102,7 +100,7 @@ def main():
             mat.cycles.sample_as_light = True  # next-event estimation toward emissive meshes (3.4)
         nt = lambertian(mat)
         node = nt.nodes.new("ShaderNodeTexImage")
-        node.image = img
+        node.name = "lightbake_target"
         nt.nodes.active = node
         node.select = True
     meshes = [o for o in bpy.data.objects if o.type == "MESH"]
@@ -114,6 +112,13 @@ def main():
     bpy.context.view_layer.objects.active = meshes[0]
     times = {}
     for n in counts:
+        # A fresh image per bake: re-baking into an image that was saved leaves the saved file's
+        # pixels in it (measured: a second bake in one session wrote the first one's result).
+        img = bpy.data.images.new(f"lightmap_{n}", w, h, float_buffer=True, alpha=False)
+        img.colorspace_settings.name = "Non-Color"  # else Blender saves the bake sRGB-encoded
+        for mat in bpy.data.materials:
+            if mat.node_tree is not None and "lightbake_target" in mat.node_tree.nodes:
+                mat.node_tree.nodes["lightbake_target"].image = img
         cy.samples = n
         t = time.perf_counter()
         bpy.ops.object.bake(type="DIFFUSE", pass_filter={"DIRECT", "INDIRECT"}, margin=2, use_clear=True,

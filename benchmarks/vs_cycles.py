@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -89,8 +90,15 @@ def main(argv=None) -> int:
         def cycles(counts, seed):
             cmd = [blender, "-b", "--factory-startup", "--python", str(ROOT / "benchmarks" / "cycles_bake.py"), "--",
                    str(tmp / "layout.glb"), str(tmp), str(w), str(h), ",".join(map(str, counts)), "--seed", str(seed)]
-            subprocess.run(cmd, check=True, capture_output=True, text=True)
-            secs = json.loads((tmp / f"cycles_seed{seed}.json").read_text())["seconds"]
+            # Blender's embedded Python takes its home from the first python3 on PATH: keep this
+            # interpreter's (pyenv) off it, or Blender loses Debian's numpy.
+            env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
+            env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+            run = subprocess.run(cmd, capture_output=True, text=True, env=env)
+            result = tmp / f"cycles_seed{seed}.json"
+            if run.returncode != 0 or not result.exists():  # Blender exits 0 even when the script fails
+                raise RuntimeError(f"Cycles bake failed:\n{run.stdout[-3000:]}\n{run.stderr[-3000:]}")
+            secs = json.loads(result.read_text())["seconds"]
             return {int(n): (read_exr(str(tmp / f"cycles_{n}_seed{seed}.exr")), secs[str(n)]) for n in counts}
 
         ref_img, ref_secs = cycles([a.reference], seed=1)[a.reference]

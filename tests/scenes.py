@@ -11,12 +11,9 @@ from baker import gltfdoc
 
 
 def quad_mesh(corners):
-    """corners (4, 3) counter-clockwise seen from the front."""
-    c = np.asarray(corners, np.float64)
-    n = np.cross(c[1] - c[0], c[2] - c[0])
-    n /= np.linalg.norm(n)
-    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32)
-    return c, np.repeat(n[None], 4, 0), uv, np.array([[0, 1, 2], [0, 2, 3]])
+    """corners (4, 3) counter-clockwise seen from the front -> positions, normals, uv0, indices."""
+    from fixtures.make_cornell import quad
+    return quad(corners)
 
 
 def write(doc_builder, path: Path) -> Path:
@@ -176,3 +173,15 @@ def two_rooms(path: Path, wall: float = 0.01, intensity: float = 5.0, albedo: fl
         gltfdoc.use_extension(doc, "KHR_lights_punctual")
         gltfdoc.add_node(doc, "lamp", translation=(0.5, 0.6, 0.5), extensions={"KHR_lights_punctual": {"light": 0}})
     return write(build, path)
+
+
+def rays_from_surfaces(scene, count: int, seed: int = 0):
+    """count random points on a Scene's triangles (area-uniform per triangle pick), their geometric
+    normals and cosine-weighted directions: (triangle, points, normals, directions)."""
+    from baker.raycast import cosine_directions
+    rng = np.random.default_rng(seed)
+    tri = rng.integers(0, scene.triangle_count, count)
+    b = rng.dirichlet([1, 1, 1], count)
+    pts = np.einsum("ik,ikj->ij", b, scene.positions[tri])
+    n = scene.geometric_normals[tri].astype(np.float64)
+    return tri, pts, n, cosine_directions(n, rng.random(count), rng.random(count))

@@ -47,25 +47,13 @@ def read_accessor(doc, blob, i):
 
 
 def node_world(doc):
-    """World matrix of every node of the default scene."""
+    """World matrix of every node of the default scene (the viewer's TRS code: it reads files
+    independently of baker)."""
+    from viewer.scene import _local
     out = {}
 
-    def local(n):
-        if n.matrix:
-            return np.asarray(n.matrix, np.float64).reshape(4, 4).T
-        t = np.asarray(n.translation or [0, 0, 0], float)
-        x, y, z, w = n.rotation or [0, 0, 0, 1]
-        s = np.asarray(n.scale or [1, 1, 1], float)
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        m = np.eye(4)
-        m[:3, :3] = R * s
-        m[:3, 3] = t
-        return m
-
     def walk(i, parent):
-        out[i] = parent @ local(doc.nodes[i])
+        out[i] = parent @ _local(doc.nodes[i])
         for c in doc.nodes[i].children or []:
             walk(c, out[i])
     for r in doc.scenes[doc.scene or 0].nodes:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from baker import load
-from baker.raycast import Tracer, cosine_directions
+from baker.raycast import Tracer
 
 import scenes
 
@@ -14,12 +14,7 @@ def test_rays_leaving_a_surface_never_hit_it_again(tmp_path, size, offset):
     p = scenes.closed_box(tmp_path / "b.glb", 0.5, 1.0, size=size, offset=(offset, 0, 0))
     s = load.load(p)
     tr = Tracer(s, threads=2)
-    rng = np.random.default_rng(0)
-    tri = rng.integers(0, s.triangle_count, 20000)
-    b = rng.dirichlet([1, 1, 1], len(tri))
-    pts = np.einsum("ik,ikj->ij", b, s.positions[tri])
-    n = s.geometric_normals[tri].astype(np.float64)
-    d = cosine_directions(n, rng.random(len(tri)), rng.random(len(tri)))
+    tri, pts, n, d = scenes.rays_from_surfaces(s, 20000)
     hit, _, _, dist, front = tr.intersect(tr.lift(pts, n), d)
     # Every ray from inside a closed box meets a front face of another wall, never its own.
     assert (hit >= 0).all() and front.all()

@@ -9,7 +9,7 @@ import fixtures
 from baker import load
 from baker.bake import bake
 from baker.lightmap import read_exr
-from baker.raycast import Tracer, cosine_directions
+from baker.raycast import Tracer
 from baker.settings import Settings
 
 import scenes
@@ -53,12 +53,7 @@ def test_float32_positions_far_from_the_origin_leak_unless_recentred(tmp_path):
     # 100 km, float32's spacing is 8 mm. Rays from inside a closed 1 m room must all meet a wall.
     p = scenes.closed_box(tmp_path / "far.glb", 0.5, 1.0, offset=(1e5, 0, 0))
     s = load.load(p)
-    rng = np.random.default_rng(0)
-    tri = rng.integers(0, s.triangle_count, 20000)
-    b = rng.dirichlet([1, 1, 1], len(tri))
-    pts = np.einsum("ik,ikj->ij", b, s.positions[tri])
-    n = s.geometric_normals[tri].astype(np.float64)
-    d = cosine_directions(n, rng.random(len(tri)), rng.random(len(tri)))
+    tri, pts, n, d = scenes.rays_from_surfaces(s, 20000)
     ours = Tracer(s)
     hit, *_ , front = ours.intersect(ours.lift(pts, n), d)
     assert front.all()
