@@ -11,11 +11,13 @@ Each triangle's world area is shared between the texels it touches in proportion
 sub-samples it has in each (a grazed texel counts a quarter), so the texels' areas add up to the
 surface area exactly.
 
-Samples inside geometry: from each sample, 8 probe rays along the tangent plane (tilted 10
-degrees up). A probe that meets a back face within PROBE_RADIUS_TEXELS texels means the sample
-sits just under another surface: it moves past the nearest such hit. A sample none of whose
-probes found such a way out, but most of whose probes meet back faces at any distance, lies inside
-geometry; a texel all of whose samples do is flagged invalid (and filled by dilation).
+Samples inside geometry: 8 probe rays along the tangent plane (tilted 10 degrees up), first from
+one sample per texel, then, for texels whose probe met a back face within twice the push radius
+(near other geometry), from every sample. A probe that meets a back face within
+PROBE_RADIUS_TEXELS texels means the sample sits just under another surface: it moves past the
+nearest such hit. A sample none of whose probes found such a way out, but most of whose probes
+meet back faces at any distance, lies inside geometry; a texel all of whose samples do is flagged
+invalid (and filled by dilation).
 """
 
 from __future__ import annotations
@@ -160,36 +162,54 @@ def _sample_points(scene, slot_tri, slot_bary):
     return pos, nrm
 
 
-def _push_out(scene, atlas, tracer, pos, slot_tri, mpt, rng):
-    t = len(pos)
-    live = slot_tri >= 0
-    ti, si = np.nonzero(live)
-    p = pos[ti, si]
-    n = scene.geometric_normals[slot_tri[ti, si]].astype(np.float64)
+def _probe(tracer, p, n, radius, rng):
+    """8 tangent probes (tilted up) from points p (m, 3) with normals n: their directions
+    (m, 8, 3), hit distances (m, 8) and whether each met a back face (m, 8)."""
     t1, t2 = tangent_frames(n)
     rot = rng.random(len(p)) * 2 * np.pi
     ang = rot[:, None] + np.arange(PROBES)[None] * (2 * np.pi / PROBES)
     c, s = np.cos(PROBE_TILT), np.sin(PROBE_TILT)
     dirs = (np.cos(ang)[..., None] * t1[:, None] + np.sin(ang)[..., None] * t2[:, None]) * c + n[:, None] * s
-    radius = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt[ti], 4 * tracer.offset)
     orig = np.repeat(tracer.lift(p, n), PROBES, 0)
     tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
-    tri, dist, front = tri.reshape(-1, PROBES), dist.reshape(-1, PROBES), front.reshape(-1, PROBES)
-    back_any = (tri >= 0) & ~front
-    back = back_any & (dist <= radius[:, None])
-    nearest = np.where(back, dist, np.inf).argmin(1)
-    move = back.any(1)
-    rows = np.flatnonzero(move)
-    d_near = dist[rows, nearest[rows]]
-    step = d_near + 2 * tracer.offset
-    p_new = p.copy()
-    p_new[rows] = p[rows] + dirs[rows, nearest[rows]] * step[:, None]
-    out = pos.copy()
-    out[ti, si] = p_new
-    # Inside geometry: most probes, at any distance, meet back faces, and no nearby one offered a
-    # way out.
-    bad_sample = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
+    return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
+
+
+def _push_out(scene, atlas, tracer, pos, slot_tri, mpt, rng):
+    """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
+    within twice the push radius (near other geometry) probe all their samples."""
+    t = len(pos)
+    live = slot_tri >= 0
+    first = np.argmax(live, axis=1)
+    rows = np.arange(t)
+    radius_t = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt, 4 * tracer.offset)
+    p0 = pos[rows, first]
+    n0 = scene.geometric_normals[slot_tri[rows, first]].astype(np.float64)
+    _, dist0, back0 = _probe(tracer, p0, n0, radius_t, rng)
+    near = (back0 & (dist0 <= 2 * radius_t[:, None])).any(1)
     bad = np.zeros((t, S), bool)
-    bad[ti, si] = bad_sample
+    # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
+    far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
+    bad[far_inside] = True
+    out = pos.copy()
+    moved = 0
+    ti, si = np.nonzero(live & near[:, None])
+    if len(ti):
+        p = pos[ti, si]
+        n = scene.geometric_normals[slot_tri[ti, si]].astype(np.float64)
+        radius = radius_t[ti]
+        dirs, dist, back_any = _probe(tracer, p, n, radius, rng)
+        back = back_any & (dist <= radius[:, None])
+        nearest = np.where(back, dist, np.inf).argmin(1)
+        move = back.any(1)
+        r = np.flatnonzero(move)
+        step = dist[r, nearest[r]] + 2 * tracer.offset
+        p_new = p.copy()
+        p_new[r] = p[r] + dirs[r, nearest[r]] * step[:, None]
+        out[ti, si] = p_new
+        # Inside geometry: most probes, at any distance, meet back faces, and no nearby one offered a
+        # way out.
+        bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
+        moved = int(move.sum())
     valid = ~((bad | ~live).all(1))
-    return out, valid, int(move.sum())
+    return out, valid, moved
