@@ -55,7 +55,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     warnings = []
 
     with clock.stage("load"):
-        scene = load.load(input_path)
+        scene = load.load(input_path, settings.light_units)
     has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
     has_lights = len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
     if not has_lights:

@@ -11,8 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# Light kinds in Lights.kind
+# Light kinds in Lights.kind, spot models in Lights.spot_model
 POINT, SPOT, DIRECTIONAL = 0, 1, 2
+SPOT_GLTF, SPOT_BLENDER = 0, 1
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,9 @@ class Lights:
     kind: (k,) int8 POINT, SPOT or DIRECTIONAL; position: (k, 3) float64 metres;
     direction: (k, 3) float64 unit, the way the light travels; intensity: (k, 3) float64,
     colour times intensity (candela for point and spot, lux for directional);
-    range: (k,) float64 metres (inf: none); inner_cone, outer_cone: (k,) float64 radians.
+    range: (k,) float64 metres (inf: none); inner_cone, outer_cone: (k,) float64 radians;
+    spot_model: (k,) int8 SPOT_GLTF (KHR_lights_punctual's recommended falloff) or SPOT_BLENDER
+    (Cycles': intensity times cos of the angle off the axis, smoothstep blend).
     """
 
     names: list
@@ -49,6 +52,7 @@ class Lights:
     range: np.ndarray
     inner_cone: np.ndarray
     outer_cone: np.ndarray
+    spot_model: np.ndarray = None
 
     def __len__(self):
         return len(self.kind)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data import DIRECTIONAL, SPOT, Atlas, Gathered, Patches, Scene, Texels
+from .data import DIRECTIONAL, SPOT, SPOT_BLENDER, SPOT_GLTF, Atlas, Gathered, Patches, Scene, Texels
 from .patches import patch_of_hits
 from .formfactors import shuffled_ranks
 from .raycast import Tracer, cosine_directions, stratified
@@ -69,8 +69,9 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer) -> tuple[np.ndarray, 
             if np.isfinite(lights.range[k]):
                 falloff *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
             if lights.kind[k] == SPOT:
+                model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
                 falloff *= spot_falloff(-np.einsum("ij,j->i", L, lights.direction[k]),
-                                        lights.inner_cone[k], lights.outer_cone[k])
+                                        lights.inner_cone[k], lights.outer_cone[k], model)
         cos_s = np.einsum("ij,ij->i", ns, L)
         cos_g = np.einsum("ij,ij->i", ng, L)
         lit = (cos_s > 0) & (cos_g > 0) & (falloff > 0)
@@ -85,10 +86,21 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer) -> tuple[np.ndarray, 
     return out / np.maximum(n_live, 1)[:, None], cast
 
 
-def spot_falloff(cos_angle: np.ndarray, inner: float, outer: float) -> np.ndarray:
-    """KHR_lights_punctual's recommended spot attenuation: linear in cos between the outer cone
-    (0) and the inner cone (1), squared for a smooth edge."""
+def spot_falloff(cos_angle: np.ndarray, inner: float, outer: float, model: int = SPOT_GLTF) -> np.ndarray:
+    """Spot attenuation at cos(angle off the axis).
+
+    SPOT_GLTF: KHR_lights_punctual's recommendation, linear in cos between the outer cone (0) and
+    the inner cone (1), squared. SPOT_BLENDER: what Cycles does with the spot Blender's exporter
+    described (outer = size / 2, inner = outer (1 - blend)): cos(angle) times
+    smoothstep(0, (1 - cos outer) blend, cos - cos outer), measured against Cycles in
+    benchmarks/light_units.py."""
     co, ci = np.cos(outer), np.cos(inner)
+    if model == SPOT_BLENDER:
+        blend = 1.0 - inner / outer if outer > 0 else 0.0
+        spread = (1.0 - co) * blend
+        t = cos_angle - co
+        x = np.clip(t / spread, 0.0, 1.0) if spread > 0 else (t > 0).astype(float)
+        return np.where(t > 0, cos_angle * x * x * (3 - 2 * x), 0.0)
     scale = 1.0 / max(ci - co, 1e-4)
     x = np.clip((cos_angle - co) * scale, 0.0, 1.0)
     return x * x

@@ -8,9 +8,10 @@ kind of source.
 Albedo is the diffuse reflectance glTF's metallic-roughness model gives:
 baseColorFactor x mean(baseColorTexture, decoded from sRGB) x (1 - metallicFactor). The texture
 is averaged over all its pixels (not per patch footprint). Emission is emissiveFactor x
-KHR_materials_emissive_strength x mean(emissiveTexture). Punctual light intensities are used as
-the file states them (candela, lux): the lightmap is in the same photometric units as
-emissive strength (nits). See README for Blender's exporter.
+KHR_materials_emissive_strength x mean(emissiveTexture). Punctual light intensities are read as
+the file states them (candela, lux: the lightmap is then in the photometric units of emissive
+strength, nits), except in files Blender's exporter wrote, whose lights are converted back to
+Blender's units so that the bake is as bright as Cycles (light_convention, README "Units").
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 import pygltflib as gl
 
 from . import gltfdoc, tolerances
-from .data import DIRECTIONAL, POINT, SPOT, Instances, Lights, Materials, Scene
+from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
 
 log = logging.getLogger(__name__)
@@ -48,8 +49,33 @@ _NORMALIZE = {"<i1": lambda a: np.maximum(a / 127.0, -1.0), "<u1": lambda a: a /
 MAX_COUNT = 1 << 28  # elements in one accessor; anything larger is refused before allocation
 
 
-def load(path: str | os.PathLike) -> Scene:
-    """Read a .glb, .gltf, .obj or .ply file into a Scene."""
+LIGHT_UNITS = ("auto", "gltf", "blender-spec", "blender-compat", "blender-raw")
+BLENDER_GENERATOR = "Khronos glTF Blender I/O"
+# What Blender 3.4's exporter does to a light of P watts (point, spot) or S W/m^2 (sun), measured
+# against Cycles (benchmarks/light_units.py): Cycles shows a point light as radiant intensity
+# P / (4 pi) and a sun as irradiance S, in the units of emission strength. The exporter writes
+# SPEC: 683 P / (4 pi) cd, 683 S lx; COMPAT: P / (4 pi), S; RAW: P, S. Emission strength is
+# exported unchanged in every mode. Factors from the file's number to Cycles' units:
+_BLENDER_FACTORS = {  # mode: (point and spot, directional)
+    "blender-spec": (1 / 683.0, 1 / 683.0),
+    "blender-compat": (1.0, 1.0),
+    "blender-raw": (1 / (4 * np.pi), 1.0),
+}
+
+
+def light_convention(doc: gl.GLTF2, light_units: str) -> str:
+    """The convention to read lights with: 'auto' is blender-spec (the exporter's default) for a
+    file Blender's exporter wrote, gltf (as stated: candela, lux, nits) otherwise."""
+    if light_units not in LIGHT_UNITS:
+        raise InputError(STAGE, f"light units must be one of {', '.join(LIGHT_UNITS)}, not {light_units!r}")
+    if light_units != "auto":
+        return light_units
+    gen = (doc.asset.generator or "") if doc.asset else ""
+    return "blender-spec" if gen.startswith(BLENDER_GENERATOR) else "gltf"
+
+
+def load(path: str | os.PathLike, light_units: str = "auto") -> Scene:
+    """Read a .glb, .gltf, .obj or .ply file into a Scene. light_units: see light_convention."""
     path = Path(path)
     if not path.is_file():
         raise InputError(STAGE, f"{path}: no such file")
@@ -60,7 +86,7 @@ def load(path: str | os.PathLike) -> Scene:
         doc = _document_from_trimesh(path)
     else:
         raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")
-    return scene_from_document(doc, path)
+    return scene_from_document(doc, path, light_units)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -427,7 +453,7 @@ def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
     return mats, notes
 
 
-def _lights(doc: gl.GLTF2, nodes: list, path: Path) -> Lights:
+def _lights(doc: gl.GLTF2, nodes: list, path: Path, convention: str = "gltf") -> Lights:
     defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
     rows = []
     for i, world in nodes:
@@ -452,15 +478,23 @@ def _lights(doc: gl.GLTF2, nodes: list, path: Path) -> Lights:
                      colour * intensity, float(rng) if rng else np.inf, float(spot.get("innerConeAngle", 0.0)),
                      float(spot.get("outerConeAngle", np.pi / 4))))
     cols = list(zip(*rows)) if rows else [[]] * 8
-    return Lights(names=list(cols[0]), kind=np.asarray(cols[1], np.int8),
+    kind = np.asarray(cols[1], np.int8)
+    intensity = np.asarray(cols[4], np.float64).reshape(-1, 3)
+    if convention in _BLENDER_FACTORS:
+        local, sun = _BLENDER_FACTORS[convention]
+        intensity = intensity * np.where(kind == DIRECTIONAL, sun, local)[:, None]
+    model = np.full(len(kind), SPOT_BLENDER if convention in _BLENDER_FACTORS else SPOT_GLTF, np.int8)
+    return Lights(names=list(cols[0]), kind=kind,
                   position=np.asarray(cols[2], np.float64).reshape(-1, 3),
                   direction=np.asarray(cols[3], np.float64).reshape(-1, 3),
-                  intensity=np.asarray(cols[4], np.float64).reshape(-1, 3), range=np.asarray(cols[5], np.float64),
-                  inner_cone=np.asarray(cols[6], np.float64), outer_cone=np.asarray(cols[7], np.float64))
+                  intensity=intensity, range=np.asarray(cols[5], np.float64),
+                  inner_cone=np.asarray(cols[6], np.float64), outer_cone=np.asarray(cols[7], np.float64),
+                  spot_model=model)
 
 
-def scene_from_document(doc: gl.GLTF2, path: Path) -> Scene:
+def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") -> Scene:
     """Flatten a document (buffers merged into one blob) into world-space triangles."""
+    convention = light_convention(doc, light_units)
     reader = _Reader(doc, path)
     nodes = list(_walk_nodes(doc, path))
     skipped = [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
@@ -550,6 +584,10 @@ def scene_from_document(doc: gl.GLTF2, path: Path) -> Scene:
     normals = np.where(nlen > 1e-12, normals / np.maximum(nlen, 1e-300), geo[:, None, :])
     mats, notes = _materials(doc, path, used_materials)
     skipped.extend(notes)
+    if convention != "gltf" and (doc.extensions or {}).get("KHR_lights_punctual"):
+        skipped.append({"what": "light units", "reason": f"read as {convention}: Blender's exporter wrote the file, "
+                        "its intensities are converted back to Blender's units (as Cycles shows them; "
+                        "--light-units gltf reads them as stated)"})
     if degenerate.any():
         skipped.append({"what": f"{int(degenerate.sum())} triangles", "reason": "zero area: kept in the output, "
                         "given no texels and no rays"})
@@ -563,7 +601,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path) -> Scene:
         positions=positions, normals=normals.astype(np.float32), geometric_normals=geo.astype(np.float32),
         areas=0.5 * twice, material=np.concatenate(tri_mat), instance=np.concatenate(tri_inst),
         corner_vertex=np.concatenate(tri_corner), uv1=np.concatenate(tri_uv1).astype(np.float32),
-        materials=mats, lights=_lights(doc, nodes, path),
+        materials=mats, lights=_lights(doc, nodes, path, convention),
         instances=Instances(names=inst["names"], node=np.asarray(inst["node"], np.int32),
                             mesh=np.asarray(inst["mesh"], np.int32), primitive=np.asarray(inst["primitive"], np.int32),
                             first_triangle=np.asarray(inst["first"], np.int32),

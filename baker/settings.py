@@ -41,6 +41,7 @@ class Settings:
     chunk_rays: int = 1 << 16  # rays per chunk handed to a worker thread
     lightmap_intensity: float | None = None  # MOZ_lightmap intensity; None: from the data
     denoise: bool | None = None  # OIDN RTLightmap per chart; None: on above draft quality
+    light_units: str = "auto"  # see baker.load.light_convention
 
     def __post_init__(self):
         if self.quality not in QUALITY:

@@ -4,9 +4,9 @@
 
 Runs fixtures/blender/light_units.py in Blender (Debian's, headless) unless --fixtures names a
 folder it already wrote, then bakes every exported GLB with lightbake and prints, per light type
-and exporter lighting mode, lightbake's lightmap over Cycles' on the floor texels Cycles lights
-(median and spread of the per-texel ratio). A ratio of 1 means the file is as bright in lightbake
-as the scene was in Cycles.
+and exporter lighting mode, read as stated (gltf) and with that mode's conversion (blender-*),
+lightbake's lightmap over Cycles' on the floor texels Cycles lights (median and 10-90% spread of
+the per-texel ratio). A ratio of 1 means the file is as bright in lightbake as in Cycles.
 """
 
 from __future__ import annotations
@@ -44,19 +44,18 @@ def make_fixtures(out: Path) -> None:
         raise RuntimeError(r.stdout[-3000:] + r.stderr[-3000:])
 
 
-def compare(folder: Path, kind: str, mode: str, tmp: Path):
+def compare(folder: Path, kind: str, mode: str, tmp: Path, units: str = "gltf"):
     cyc = read_exr(str(folder / f"{kind}_cycles.exr"))[..., 0]
     grid = json.loads((folder / f"{kind}_cycles.json").read_text())
     res = bake(folder / f"{kind}_{mode}.glb", tmp / "o.glb",
-               Settings(quality="draft", resolution=256, emitter_samples=64, denoise=False))
+               Settings(quality="draft", resolution=256, emitter_samples=64, denoise=False, light_units=units))
     tx = res.texels
-    on_floor = res.scene.materials.names  # the floor is the black material's geometry
-    floor = np.flatnonzero((res.scene.materials.albedo[res.scene.material[tx.triangle]].max(1) == 0)
-                           & (res.scene.materials.emission[res.scene.material[tx.triangle]].max(1) == 0) & tx.valid)
+    floor_mat = res.scene.materials.names.index("Floor")
+    floor = np.flatnonzero((res.scene.material[tx.triangle] == floor_mat) & tx.valid)
     p = np.nanmean(tx.sample_position[floor], 1)  # glTF Y up: Blender (x, y, z) is (x, -z, y) here
     xs, ys = np.asarray(grid["x_of_column"]), np.asarray(grid["y_of_row_from_top"])
-    col = np.clip(np.searchsorted(xs, p[:, 0]), 0, len(xs) - 1)
-    row = np.clip(np.searchsorted(-ys, p[:, 2]), 0, len(ys) - 1)  # Blender y = -glTF z
+    col = np.abs(p[:, 0][:, None] - xs[None]).argmin(1)  # the Cycles texel whose centre is nearest
+    row = np.abs(-p[:, 2][:, None] - ys[None]).argmin(1)  # Blender y = -glTF z
     c = cyc[row, col]
     ours = res.gathered.value[floor, 0]
     lit = c > 0.05 * c.max()
@@ -74,12 +73,12 @@ def main(argv=None) -> int:
         if not a.fixtures:
             folder.mkdir()
             make_fixtures(folder)
-        print(f"{'light':<9}{'mode':<8}{'glTF intensity':>16}{'lightbake / Cycles':>20}{'10-90%':>16}")
+        print(f"{'light':<9}{'mode':<8}{'read as':<16}{'lightbake / Cycles':>20}{'10-90%':>16}")
         for kind in ("point", "spot", "sun", "emitter"):
             for mode in ("spec", "compat", "raw"):
-                med, lo, hi, lights = compare(folder, kind, mode, tmp)
-                inten = f"{lights.intensity[0, 0]:.4g}" if len(lights) else "-"
-                print(f"{kind:<9}{mode:<8}{inten:>16}{med:>20.4f}{f'{lo:.3f}..{hi:.3f}':>16}")
+                for units in ("gltf", f"blender-{mode}"):
+                    med, lo, hi, lights = compare(folder, kind, mode, tmp, units)
+                    print(f"{kind:<9}{mode:<8}{units:<16}{med:>20.4f}{f'{lo:.3f}..{hi:.3f}':>16}")
     return 0
 
 

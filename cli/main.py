@@ -48,6 +48,10 @@ def _bake_parser(sub):
     p.add_argument("--gather-rays", type=int, help="final gather rays per texel (overrides --quality)")
     p.add_argument("--emitter-samples", type=int, help="emitter shadow rays per texel (overrides --quality)")
     p.add_argument("--unwrap", action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists")
+    p.add_argument("--light-units", choices=("auto", "gltf", "blender-spec", "blender-compat", "blender-raw"),
+                   default=DEFAULTS.light_units,
+                   help="how to read punctual light intensities: gltf (as stated: cd, lx), blender-* (undo Blender's "
+                        "exporter lighting mode, to match Cycles); auto: blender-spec for files Blender wrote, else gltf")
     p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
                    help="Open Image Denoise (RTLightmap) chart by chart (default: on above draft quality)")
     p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
@@ -62,7 +66,7 @@ def _settings(a) -> Settings:
     kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
               padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
-              solver_tolerance=a.tolerance, denoise=a.denoise)
+              solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units)
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)
