@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -20,15 +21,20 @@ from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
 DEFAULTS = Settings()
 
 
-def _bake_parser(sub):
+def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", description=None):
     p = sub.add_parser(
-        "bake", help="bake lightmaps into a glTF scene",
-        description="Bake radiosity lightmaps for a scene (.glb, .gltf, .obj, .ply) and write a lightmapped GLB "
-                    "(lightmap UVs in TEXCOORD_1, MOZ_lightmap materials), float EXR lightmaps beside it, and a "
-                    "JSON report. With no INPUT, bakes the built-in Cornell box into ./lightbake-out/.")
-    p.add_argument("input", nargs="?", help="scene file; default: the built-in Cornell box")
-    p.add_argument("-o", "--output", help="output .glb or .gltf (default: lightbake-out/<input name>.glb)")
-    p.add_argument("--report", help="report JSON path (default: beside the output, <name>.report.json)")
+        name, help=help_,
+        description=description or "Bake radiosity lightmaps for a scene (.glb, .gltf, .obj, .ply) and write a "
+                    "lightmapped GLB (lightmap UVs in TEXCOORD_1, MOZ_lightmap materials), float EXR lightmaps beside "
+                    "it, and a JSON report. With no INPUT, bakes the built-in Cornell box into ./lightbake-out/. "
+                    "Several inputs or folders bake one by one; --json prints one line per asset.")
+    p.add_argument("input", nargs="*", help="scene files or folders of them (.glb .gltf .obj .ply); default: the "
+                                            "built-in Cornell box")
+    p.add_argument("-o", "--output", help="output .glb/.gltf for one input, or a folder (default: lightbake-out/"
+                                          "<input name>.glb)")
+    p.add_argument("--report", help="report JSON path for one input (default: beside the output, <name>.report.json)")
+    p.add_argument("--settings", metavar="TOML", help="a TOML file of settings whose keys are these flags' names "
+                                                      "(quality = \"high\", texel-size = 0.02 ...); flags given here win")
     p.add_argument("--quality", choices=list(QUALITY), default=DEFAULTS.quality,
                    help=f"rays per patch and texel (default {DEFAULTS.quality}); draft interpolates patch light, "
                         "no final gather")
@@ -57,7 +63,7 @@ def _bake_parser(sub):
     p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
     p.add_argument("--tolerance", type=float, default=DEFAULTS.solver_tolerance,
                    help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
-    p.add_argument("--json", action="store_true", help="print one JSON summary line instead of text")
+    p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
     p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
     return p
 
@@ -72,28 +78,105 @@ def _settings(a) -> Settings:
     return Settings(**kw)
 
 
-def cmd_bake(a) -> int:
-    from baker.bake import bake
+SCENE_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
+
+
+def _inputs(paths) -> list:
+    """Files named, and the scene files of folders named (sorted, recursively)."""
     import fixtures
+    if not paths:
+        return [Path(fixtures.CORNELL_BOX)]
+    out = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(f for f in p.rglob("*") if f.suffix.lower() in SCENE_SUFFIXES and f.is_file())
+            if not found:
+                raise BakeError("bake", f"{p}: the folder holds no {', '.join(SCENE_SUFFIXES)} file")
+            out.extend(found)
+        else:
+            out.append(p)
+    return out
+
+
+def _progress(name: str):
+    """A stage listener that redraws one progress line on a terminal's stderr."""
+    from baker.report import STAGE_NAMES
+    seen = []
+
+    def show(stage):
+        if stage not in seen:
+            seen.append(stage)
+        k = STAGE_NAMES.index(stage) + 1
+        bar = "#" * k + "." * (len(STAGE_NAMES) - k)
+        sys.stderr.write(f"\r{name[:40]:<40} [{bar}] {stage:<13}")
+        sys.stderr.flush()
+    return show
+
+
+def cmd_bake(a) -> int:
+    from baker import report as report_mod
+    from baker.bake import bake, default_output
     settings = _settings(a)
-    source = a.input or str(fixtures.CORNELL_BOX)
-    result = bake(source, a.output, settings, a.report)
+    inputs = _inputs(a.input)
+    several = len(inputs) > 1
+    out_dir = None
+    if a.output and (several or Path(a.output).is_dir() or a.output.endswith(("/", "\\"))):
+        out_dir = Path(a.output)
+    if several and a.report:
+        raise BakeError("bake", "--report names one file; with several inputs each report goes beside its output")
+    tty = sys.stderr.isatty() and not a.json
+    status = 0
+    for src in inputs:
+        out = (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
+        clock = report_mod.StageClock()
+        if tty:
+            clock.listeners.append(_progress(src.name))
+        try:
+            result = bake(src, out, settings, None if several else a.report, clock)
+        except BakeError as e:
+            if tty:
+                sys.stderr.write("\n")
+            if not several:
+                raise
+            status = max(status, 2)
+            if a.json:
+                print(json.dumps({"input": str(src), "ok": False, "error": str(e)}))
+            else:
+                print(f"lightbake: {e}", file=sys.stderr)
+            continue
+        if tty:
+            sys.stderr.write("\n")
+        _summary(src, result, a.json)
+    return status
+
+
+def _summary(src, result, as_json: bool) -> None:
     rep = result.report
-    summary = {"input": source, "output": str(result.report_path.parent / rep["output"]),
+    summary = {"input": str(src), "ok": True, "output": str(result.report_path.parent / rep["output"]),
                "report": str(result.report_path), "seconds": round(rep["seconds_total"], 3),
                "triangles": rep["triangles"], "patches": rep["patches"], "texels": rep["texels"],
                "rays": rep["rays"]["total"], "solver_error_bound": rep["solver"]["error_bound"],
                "gather_relative_std_error": rep["error"]["gather_relative_rms_std_error"],
                "warnings": rep["warnings"]}
-    if a.json:
+    if as_json:
         print(json.dumps(summary))
-    else:
-        print(f"baked {source} -> {summary['output']} in {summary['seconds']:.2f} s: {rep['triangles']} triangles, "
-              f"{rep['patches']} patches, {rep['texels']} texels, {rep['rays']['total'] / 1e6:.2f} M rays, "
-              f"solver error <= {rep['solver']['error_bound']:.1e}, gather error {100 * summary['gather_relative_std_error']:.1f}% "
-              f"(report {summary['report']})")
-        for w in rep["warnings"]:
-            print(f"warning: {w}", file=sys.stderr)
+        return
+    print(f"baked {src} -> {summary['output']} in {summary['seconds']:.2f} s: {rep['triangles']} triangles, "
+          f"{rep['patches']} patches, {rep['texels']} texels, {rep['rays']['total'] / 1e6:.2f} M rays, "
+          f"solver error <= {rep['solver']['error_bound']:.1e}, gather error "
+          f"{100 * summary['gather_relative_std_error']:.1f}% (report {summary['report']})")
+    for w in rep["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+
+
+def cmd_info(a) -> int:
+    from baker import info
+    for src in _inputs(a.input):
+        facts = info.describe(src, _settings(a))
+        if a.json:
+            print(json.dumps(facts))
+        else:
+            print(info.format_text(facts))
     return 0
 
 
@@ -136,6 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _bake_parser(sub).set_defaults(func=cmd_bake)
+    ip = _bake_parser(sub, "info", "what a bake would do, without baking",
+                      "Load and unwrap each scene and print what a bake would do: meshes, triangles, lights, the "
+                      "texel and patch budget, atlases, the rays the quality would cast, and what is left out.")
+    ip.set_defaults(func=cmd_info)
     rp = sub.add_parser("report", help="summarise a bake's report; plot its error against run time",
                         description="Print a bake report's error figures; with --plot, draw the solver's residual and "
                                     "unshot power and the gather's standard error against seconds.")
@@ -159,8 +246,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _apply_toml(parser, argv) -> None:
+    """Defaults from --settings FILE.toml (keys: flag names, - or _), before the real parse."""
+    if not argv or "--settings" not in argv[:-1]:
+        return
+    path = Path(argv[argv.index("--settings") + 1])
+    import tomllib
+    try:
+        values = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise BakeError("settings", f"{path}: no such file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise BakeError("settings", f"{path}: not valid TOML ({e})") from None
+    sub = next((act for act in parser._actions if isinstance(act, argparse._SubParsersAction)), None)
+    command = next((x for x in argv if x in sub.choices), None) if sub else None
+    if command is None:
+        return
+    known = {act.dest: act for act in sub.choices[command]._actions}
+    defaults = {}
+    for key, value in values.items():
+        dest = key.replace("-", "_")
+        if dest not in known or dest in ("help", "input", "settings"):
+            raise BakeError("settings", f"{path}: unknown setting {key!r} (keys are the flags' names, e.g. quality, "
+                                        "texel-size)")
+        defaults[dest] = value
+    sub.choices[command].set_defaults(**defaults)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        _apply_toml(parser, argv)
+    except BakeError as e:
+        print(f"lightbake: {e}", file=sys.stderr)
+        return 2
     a = parser.parse_args(argv)
     if a.command is None:
         parser.print_help()
@@ -178,6 +298,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("lightbake: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away (| head): stop quietly
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except Exception as e:  # an internal error: one line, the traceback only with -v
         if getattr(a, "verbose", False):
             raise

@@ -53,3 +53,49 @@ def test_console_script_runs_without_traceback(tmp_path):
                        text=True, cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and "no such file" in r.stderr
+
+
+def test_several_inputs_and_folders_one_json_line_each(tmp_path, capsys):
+    import shutil
+    import fixtures
+    src = tmp_path / "assets"
+    (src / "sub").mkdir(parents=True)
+    shutil.copy(fixtures.CORNELL_BOX, src / "a.glb")
+    shutil.copy(fixtures.CORNELL_BOX, src / "sub" / "b.glb")
+    (src / "broken.glb").write_bytes(b"nope")
+    out = tmp_path / "out"
+    code = main(["bake", str(src), "-o", str(out) + "/", "--quality", "draft", "--resolution", "32", "--json"])
+    lines = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    assert code == 2  # one asset was bad; the others still baked
+    assert [x["ok"] for x in lines] == [True, False, True]
+    assert "broken.glb" in lines[1]["error"] and lines[1]["error"].startswith("load: ")
+    assert (out / "a.glb").is_file() and (out / "b.glb").is_file() and not (out / "broken.glb").exists()
+
+
+def test_toml_settings_file_uses_the_flags_names(tmp_path, capsys):
+    toml = tmp_path / "s.toml"
+    toml.write_text('quality = "draft"\nresolution = 32\npatch-size = 8\n')
+    out = tmp_path / "o.glb"
+    assert main(["bake", "-o", str(out), "--settings", str(toml), "--resolution", "48", "--json"]) == 0
+    rep = json.loads((tmp_path / "o.report.json").read_text())
+    assert rep["settings"]["quality"] == "draft" and rep["settings"]["patch_texels"] == 8
+    assert rep["settings"]["resolution"] == 48  # the command line wins over the file
+    toml.write_text('qualty = "draft"\n')
+    assert main(["bake", "--settings", str(toml)]) == 2
+    assert "unknown setting 'qualty'" in capsys.readouterr().err
+
+
+def test_info_tells_what_a_bake_would_do_without_baking(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["info", "--json"]) == 0
+    facts = json.loads(capsys.readouterr().out)
+    assert facts["triangles"] == 36 and facts["emissive_materials"] == 1 and facts["cameras"] == ["Camera"]
+    assert facts["texels_estimate"] > 1000 and facts["rays_estimate"]["form_factors"] > 0
+    assert not (tmp_path / "lightbake-out").exists()
+
+
+def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", "-o", str(tmp_path / "o.glb"), "--quality", "draft",
+                        "--resolution", "32"], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert r.returncode == 0 and "\r" not in r.stderr
