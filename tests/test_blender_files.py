@@ -1,0 +1,119 @@
+"""Scenes Blender wrote (fixtures/blender, made by fixtures/blender/scenes.py with Blender 3.4.1):
+read as Blender itself says they are, baked, and the output read back by Blender."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+from baker import load
+from baker.bake import bake
+from baker.settings import Settings
+
+HERE = Path(__file__).resolve().parents[1] / "fixtures" / "blender"
+
+
+def _by_node(scene):
+    out = {}
+    for i, name in enumerate(scene.instances.names):
+        node = re.search(r"\(node '(.*)'\)$", name).group(1)
+        s, c = scene.instances.first_triangle[i], scene.instances.triangle_count[i]
+        out.setdefault(node, []).append(slice(s, s + c))
+    return out
+
+
+@pytest.mark.parametrize("name", ["cornell", "hierarchy_yup", "hierarchy_zup"])
+def test_geometry_is_what_blender_evaluated(name):
+    truth = json.loads((HERE / f"{name}.json").read_text())["meshes"]
+    scene = load.load(HERE / f"{name}.glb")
+    nodes = _by_node(scene)
+    assert set(nodes) == set(truth)
+    for node, t in truth.items():
+        rows = np.concatenate([np.arange(s.start, s.stop) for s in nodes[node]])
+        pts = scene.positions[rows].reshape(-1, 3)
+        assert len(rows) == t["triangles"], node
+        np.testing.assert_allclose(scene.areas[rows].sum(), t["area"], rtol=1e-4, err_msg=node)
+        np.testing.assert_allclose(pts.min(0), t["min"], atol=1e-5, err_msg=node)
+        np.testing.assert_allclose(pts.max(0), t["max"], atol=1e-5, err_msg=node)
+
+
+def test_mirrored_child_keeps_its_faces_outward():
+    scene = load.load(HERE / "hierarchy_yup.glb")
+    rows = np.concatenate([np.arange(s.start, s.stop) for s in _by_node(scene)["MirroredSmooth"]])
+    centre = scene.positions[rows].reshape(-1, 3).mean(0)
+    out = scene.positions[rows].mean(1) - centre
+    live = scene.areas[rows] > 0
+    assert (np.einsum("ij,ij->i", scene.geometric_normals[rows][live], out[live]) > 0).all()
+    # Smooth shading: the shading normals vary over each face, unlike the flat sphere's.
+    assert np.abs(scene.normals[rows][:, 0] - scene.normals[rows][:, 1]).max() > 1e-3
+
+
+def test_lights_emission_and_camera_as_blender_set_them():
+    c = load.load(HERE / "cornell.glb")
+    np.testing.assert_allclose(c.lights.intensity[0], 20 / (4 * np.pi), rtol=1e-5)  # 20 W, SPEC read back
+    lamp = c.materials.names.index("Lamp")
+    np.testing.assert_allclose(c.materials.emission[lamp], 15.0, rtol=1e-6)
+    assert [x["name"] for x in c.cameras] == ["Camera"]
+    h = load.load(HERE / "hierarchy_yup.glb")
+    kinds = dict(zip(h.lights.names, h.lights.kind))
+    sun = h.lights.names.index("Sun")
+    np.testing.assert_allclose(h.lights.intensity[sun], 3.0, rtol=1e-5)
+    spot = h.lights.names.index("Spot")
+    np.testing.assert_allclose(h.lights.intensity[spot], 300 / (4 * np.pi), rtol=1e-5)
+    assert len(kinds) == 2
+
+
+def test_baked_blender_scene_keeps_uvs_and_splits_linked_duplicates(tmp_path):
+    res = bake(HERE / "hierarchy_yup.glb", tmp_path / "o.glb", Settings(quality="draft", resolution=128))
+    src = gl.GLTF2().load(str(HERE / "hierarchy_yup.glb"))
+    out = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    linked = [i for i, n in enumerate(src.nodes) if n.name and n.name.startswith("Linked")]
+    assert len({src.nodes[i].mesh for i in linked}) == 1  # Blender wrote one mesh for three objects
+    assert len({out.nodes[i].mesh for i in linked}) == 3  # each placement now has its own lightmap space
+    for m in out.meshes:
+        for p in m.primitives:
+            assert p.attributes.TEXCOORD_0 is not None and p.attributes.TEXCOORD_1 is not None
+    assert np.isfinite(res.gathered.value).all() and res.gathered.value.max() > 0
+
+
+BLENDER_CHECK = """
+import sys, json, numpy
+numpy.bool = bool
+import bpy
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=sys.argv[sys.argv.index('--') + 1])
+print('RESULT ' + json.dumps({o.name: {'uv': [u.name for u in o.data.uv_layers],
+                                      'materials': [m.name for m in o.data.materials]}
+                              for o in bpy.data.objects if o.type == 'MESH'}))
+"""
+
+
+@pytest.mark.slow
+def test_output_imports_back_into_blender(tmp_path):
+    blender = shutil.which("blender")
+    if blender is None:
+        if os.environ.get("CI"):
+            pytest.fail("blender is not installed (Debian: blender python3-numpy)")
+        pytest.skip("blender not installed")
+    bake(HERE / "cornell.glb", tmp_path / "o.glb", Settings(quality="draft", resolution=64))
+    script = tmp_path / "check.py"
+    script.write_text(BLENDER_CHECK)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(script), "--", str(tmp_path / "o.glb")],
+                       capture_output=True, text=True, timeout=300, env=env)
+    line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
+    assert line, r.stdout[-2000:] + r.stderr[-2000:]
+    objs = json.loads(line[len("RESULT "):])
+    truth = json.loads((HERE / "cornell.json").read_text())["meshes"]
+    assert set(objs) == set(truth)
+    for name, o in objs.items():
+        assert len(o["uv"]) == 2, name  # TEXCOORD_1 became a second UV map
+    src = gl.GLTF2().load(str(HERE / "cornell.glb"))
+    assert {m for o in objs.values() for m in o["materials"]} == {m.name for m in src.materials}
