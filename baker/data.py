@@ -75,6 +75,7 @@ class Instances:
     triangle_count: np.ndarray
     vertex_count: np.ndarray
     world_from_object: np.ndarray
+    lightmapped: np.ndarray = None
 
     def __len__(self):
         return len(self.node)
@@ -136,10 +137,11 @@ class Atlas:
 
     uv: (n, 3, 2) float32 lightmap uv per triangle corner, glTF convention (0, 0) at the image's
     top-left, texel (x, y) centred at ((x + 0.5) / W, (y + 0.5) / H);
-    atlas: (n,) int32 atlas index per triangle; chart: (n,) int32 chart id, unique over all
-    atlases; sizes: (a, 2) int32 width and height per atlas;
+    atlas: (n,) int32 atlas index per triangle (-1: not lightmapped); chart: (n,) int32 chart id,
+    unique over all atlases; sizes: (a, 2) int32 width and height per atlas;
     vertex_map, indices, vertex_uv: per instance, for the export: (v',) int32 source vertex of
-    each output vertex, (t, 3) int32 output triangles, (v', 2) float32 output TEXCOORD_1;
+    each output vertex, (t, 3) int32 output triangles, (v', 2) float32 output TEXCOORD_1 (None for
+    an instance that is not lightmapped);
     reused: (p,) bool, the instance kept its TEXCOORD_1; texels_per_metre: float.
     """
 

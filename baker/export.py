@@ -71,10 +71,11 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps) -> gl.GLTF2:
     inst = scene.instances
     material_for = {}  # (source material or None, atlas) -> new material index
     mesh_nodes = {}
-    for i in range(len(inst)):
+    baked = [i for i in range(len(inst)) if atlas.vertex_map[i] is not None]
+    for i in baked:
         mesh_nodes.setdefault(int(inst.mesh[i]), set()).add(int(inst.node[i]))
     node_mesh = {}  # node -> its own mesh index (a copy where the mesh is shared)
-    for i in range(len(inst)):
+    for i in baked:
         node, mesh = int(inst.node[i]), int(inst.mesh[i])
         if node not in node_mesh:
             if len(mesh_nodes[mesh]) > 1 and node != min(mesh_nodes[mesh]):
@@ -84,7 +85,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps) -> gl.GLTF2:
             else:
                 node_mesh[node] = mesh
     new_prims = {}  # (output mesh, primitive index) -> list of primitives replacing it
-    for i in range(len(inst)):
+    for i in baked:
         node, mesh, p_index = int(inst.node[i]), int(inst.mesh[i]), int(inst.primitive[i])
         source_prim = src.meshes[mesh].primitives[p_index]
         s, c = int(inst.first_triangle[i]), int(inst.triangle_count[i])

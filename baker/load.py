@@ -38,6 +38,7 @@ SUPPORTED_EXTENSIONS = {
     "KHR_materials_emissive_strength",
     "KHR_mesh_quantization",  # only widens the component types, which are all read
     "KHR_materials_unlit",
+    "KHR_node_visibility",
     "MOZ_lightmap",
 }
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
@@ -327,8 +328,24 @@ def _local_matrix(node: gl.Node) -> np.ndarray:
     return m
 
 
-def _walk_nodes(doc: gl.GLTF2, path: Path):
-    """Yield (node index, world_from_object) for every node of the default scene, depth first."""
+def _moving_reason(doc: gl.GLTF2, node_index: int, mesh) -> str | None:
+    """Why a placed mesh must stay out of a static bake, or None."""
+    node = doc.nodes[node_index]
+    if node.skin is not None or any(getattr(p.attributes, "JOINTS_0", None) is not None for p in mesh.primitives):
+        return "skinned (it moves at run time)"
+    if any(p.targets for p in mesh.primitives) or mesh.weights:
+        return "morph-animated (its shape changes at run time)"
+    return None
+
+
+def _hidden(node) -> bool:
+    vis = (node.extensions or {}).get("KHR_node_visibility")
+    return isinstance(vis, dict) and vis.get("visible", True) is False
+
+
+def _walk_nodes(doc: gl.GLTF2, path: Path, skipped: list | None = None):
+    """Yield (node index, world_from_object) for every visible node of the default scene, depth
+    first; hidden subtrees (KHR_node_visibility) are noted in `skipped` and not entered."""
     if doc.scenes:
         scene = doc.scenes[doc.scene if doc.scene is not None and 0 <= doc.scene < len(doc.scenes) else 0]
         roots = list(scene.nodes or [])
@@ -343,6 +360,11 @@ def _walk_nodes(doc: gl.GLTF2, path: Path):
         if i in seen:
             raise InputError(STAGE, f"{path}: /nodes/{i} is its own ancestor (a cycle in the node hierarchy)")
         node = doc.nodes[i]
+        if _hidden(node):
+            if skipped is not None:
+                skipped.append({"what": f"node '{node.name or i}' and its children", "reason": "hidden "
+                                "(KHR_node_visibility): left out of the bake, kept in the output as it was"})
+            continue
         try:
             world = parent @ _local_matrix(node)
         except (ValueError, TypeError) as e:
@@ -453,6 +475,16 @@ def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
     return mats, notes
 
 
+def _no_lightmap_reason(doc: gl.GLTF2, mats: Materials, m: int) -> str | None:
+    """Why a material needs no lightmap, or None."""
+    src = int(mats.source[m])
+    if src >= 0 and "KHR_materials_unlit" in (doc.materials[src].extensions or {}):
+        return "unlit material (KHR_materials_unlit): it shows its base colour, light does not change it"
+    if mats.emission[m].max() > 0 and mats.albedo[m].max() == 0:
+        return "purely emissive material (no diffuse albedo): it glows and reflects nothing"
+    return None
+
+
 def _lights(doc: gl.GLTF2, nodes: list, path: Path, convention: str = "gltf") -> Lights:
     defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
     rows = []
@@ -496,8 +528,9 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     """Flatten a document (buffers merged into one blob) into world-space triangles."""
     convention = light_convention(doc, light_units)
     reader = _Reader(doc, path)
-    nodes = list(_walk_nodes(doc, path))
-    skipped = [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
+    hidden_notes = []
+    nodes = list(_walk_nodes(doc, path, hidden_notes))
+    skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
                 "the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     tri_pos, tri_nor, tri_uv1, tri_mat, tri_inst, tri_corner = [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
@@ -510,6 +543,12 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
         if not (0 <= node.mesh < len(doc.meshes)):
             raise InputError(STAGE, f"{path}: /nodes/{node_index}/mesh is {node.mesh}, there are {len(doc.meshes)}")
         mesh = doc.meshes[node.mesh]
+        moving = _moving_reason(doc, node_index, mesh)
+        if moving:
+            skipped.append({"what": f"mesh '{mesh.name or node.mesh}' (node '{node.name or node_index}')",
+                            "reason": f"{moving}: left out of the bake (it neither casts nor receives baked light) "
+                                      "and kept in the output as it was"})
+            continue
         for p_index, prim in enumerate(mesh.primitives):
             where = f"/meshes/{node.mesh}/primitives/{p_index}"
             label = f"mesh '{mesh.name or node.mesh}' primitive {p_index} (node '{node.name or node_index}')"
@@ -584,6 +623,15 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     normals = np.where(nlen > 1e-12, normals / np.maximum(nlen, 1e-300), geo[:, None, :])
     mats, notes = _materials(doc, path, used_materials)
     skipped.extend(notes)
+    lightmapped = np.ones(len(inst["node"]), bool)
+    for i, per_triangle in enumerate(tri_mat):  # one material per primitive
+        reason = _no_lightmap_reason(doc, mats, int(per_triangle[0]))
+        if reason:
+            lightmapped[i] = False
+            skipped.append({"what": inst["names"][i], "reason": f"{reason}: needs no lightmap; not unwrapped, kept as "
+                            "it was (it still blocks and emits light)"})
+    if not lightmapped.any():
+        raise InputError(STAGE, f"{path}: no primitive needs a lightmap (every one is unlit or purely emissive)")
     if convention != "gltf" and (doc.extensions or {}).get("KHR_lights_punctual"):
         skipped.append({"what": "light units", "reason": f"read as {convention}: Blender's exporter wrote the file, "
                         "its intensities are converted back to Blender's units (as Cycles shows them; "
@@ -607,7 +655,8 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                             first_triangle=np.asarray(inst["first"], np.int32),
                             triangle_count=np.asarray(inst["count"], np.int32),
                             vertex_count=np.asarray(inst["vcount"], np.int32),
-                            world_from_object=np.asarray(inst["world"], np.float64).reshape(-1, 4, 4)),
+                            world_from_object=np.asarray(inst["world"], np.float64).reshape(-1, 4, 4),
+                            lightmapped=lightmapped),
         sky=np.zeros(3), cameras=cameras, document=doc, path=str(path), skipped=skipped)
 
 

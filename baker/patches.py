@@ -151,11 +151,13 @@ def texel_index(texels: Texels, atlas: Atlas, tri: np.ndarray, uv: np.ndarray) -
     """(m,) int64 texel row at lightmap uv (m, 2) in triangle tri's atlas, -1 where uncovered or
     where the texel belongs to another chart than the triangle."""
     a = atlas.atlas[tri]
+    none = a < 0  # not lightmapped: no texel
+    a = np.maximum(a, 0)
     size = atlas.sizes[a].astype(np.int64)
     x = np.clip(np.floor(uv[:, 0] * size[:, 0]).astype(np.int64), 0, size[:, 0] - 1)
     y = np.clip(np.floor(uv[:, 1] * size[:, 1]).astype(np.int64), 0, size[:, 1] - 1)
     idx = texels.lookup[texels.offset[a] + y * size[:, 0] + x].astype(np.int64)
-    ok = idx >= 0
+    ok = (idx >= 0) & ~none
     ok[ok] = texels.chart[idx[ok]] == atlas.chart[tri[ok]]
     return np.where(ok, idx, -1)
 

@@ -35,6 +35,12 @@ def unwrap(scene: Scene, settings: Settings) -> Atlas:
     return _xatlas(scene, settings)
 
 
+def _lightmapped(scene: Scene) -> np.ndarray:
+    """(p,) bool: the instances that get lightmap space."""
+    lm = scene.instances.lightmapped
+    return np.ones(len(scene.instances), bool) if lm is None else lm
+
+
 def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
     """World positions (v, 3) of instance i's source vertices and its faces (t, 3)."""
     s, c = scene.instances.first_triangle[i], scene.instances.triangle_count[i]
@@ -48,7 +54,8 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
     inst = scene.instances
     atlas = xatlas.Atlas()
     centre, diag = scene.bounds.mean(0), scene.diagonal
-    for i in range(len(inst)):
+    baked = _lightmapped(scene)
+    for i in np.flatnonzero(baked):
         verts, faces = _instance_vertices(scene, i)
         # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
         # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
@@ -73,13 +80,13 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
     n = scene.triangle_count
     uv = np.zeros((n, 3, 2), np.float32)
-    tri_atlas = np.zeros(n, np.int32)
-    tri_chart = np.zeros(n, np.int32)
-    vmaps, idxs, vuvs = [], [], []
+    tri_atlas = np.full(n, -1, np.int32)
+    tri_chart = np.full(n, -1, np.int32)
+    vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
     chart_base = 0
-    for i in range(len(inst)):
-        vmapping, indices, uvs = atlas[i]
-        a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(i)
+    for mesh_index, i in enumerate(np.flatnonzero(baked)):
+        vmapping, indices, uvs = atlas[mesh_index]
+        a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(mesh_index)
         s, c = inst.first_triangle[i], inst.triangle_count[i]
         if len(indices) != c:
             raise BakeError(STAGE, f"xatlas returned {len(indices)} faces for {inst.names[i]}, which has {c}")
@@ -92,13 +99,15 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
         charts = np.where(charts == 0xFFFFFFFF, -1, charts)
         tri_chart[s:s + c] = np.where(charts[first] < 0, -1, charts[first] + chart_base)
         chart_base += int(charts.max()) + 1 if len(charts) else 0
-        vmaps.append(vmapping.astype(np.int32))
-        idxs.append(indices.astype(np.int32))
-        vuvs.append(uvs.astype(np.float32))
-    # Triangles xatlas left out of every chart (zero area) get a fresh chart id each.
-    orphan = tri_chart < 0
-    tri_chart[orphan] = chart_base + np.arange(int(orphan.sum()))
-    tri_atlas = np.clip(tri_atlas, 0, max(atlas.atlas_count - 1, 0))
+        vmaps[i] = vmapping.astype(np.int32)
+        idxs[i] = indices.astype(np.int32)
+        vuvs[i] = uvs.astype(np.float32)
+        # Triangles xatlas left out of every chart (zero area) get a fresh chart id each.
+        rows = np.arange(s, s + c)
+        orphan = rows[tri_chart[rows] < 0]
+        tri_chart[orphan] = chart_base + np.arange(len(orphan))
+        chart_base += len(orphan)
+        tri_atlas[rows] = np.clip(tri_atlas[rows], 0, max(atlas.atlas_count - 1, 0))
     sizes = np.tile(np.array([[width, height]], np.int32), (max(atlas.atlas_count, 1), 1))
     return Atlas(uv=uv, atlas=tri_atlas, chart=tri_chart, sizes=sizes, vertex_map=vmaps, indices=idxs,
                  vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
@@ -106,39 +115,45 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
 
 def _reuse(scene: Scene, settings: Settings):
     """An Atlas from the existing TEXCOORD_1, or (None, why not)."""
-    uv = scene.uv1.astype(np.float64)
+    baked = _lightmapped(scene)
+    rows = np.concatenate([np.arange(scene.instances.first_triangle[i], scene.instances.first_triangle[i]
+                                     + scene.instances.triangle_count[i]) for i in np.flatnonzero(baked)])
+    uv = scene.uv1[rows].astype(np.float64)
     if np.isnan(uv).any():
         return None, "not every primitive has a TEXCOORD_1"
     eps = 1e-6
     if uv.min() < -eps or uv.max() > 1 + eps:
         return None, "the existing TEXCOORD_1 leaves [0, 1]"
-    live = scene.areas > 0
+    live = scene.areas[rows] > 0
     uv_area = 0.5 * np.abs(_cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
     if (uv_area[live] <= 0).any():
         return None, "the existing TEXCOORD_1 has zero-area triangles"
     if settings.texel_size is not None:
-        density = np.sqrt(scene.areas[live].sum() / uv_area[live].sum()) / settings.texel_size
+        density = np.sqrt(scene.areas[rows][live].sum() / uv_area[live].sum()) / settings.texel_size
         size = int(min(settings.max_size, max(16, np.ceil(density / 4) * 4)))
     else:
         size = settings.resolution
     if overlap_fraction(uv[live], size, size) > tolerances.UV_OVERLAP_FRACTION:
         return None, "the existing TEXCOORD_1 has overlapping triangles"
     # Charts: triangles connected through shared uv corners.
-    chart = _uv_charts(uv)
+    chart = np.full(scene.triangle_count, -1, np.int32)
+    chart[rows] = _uv_charts(uv)
+    tri_atlas = np.full(scene.triangle_count, -1, np.int32)
+    tri_atlas[rows] = 0
     inst = scene.instances
-    vmaps, idxs, vuvs = [], [], []
-    for i in range(len(inst)):
+    vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
+    for i in np.flatnonzero(baked):
         s, c = inst.first_triangle[i], inst.triangle_count[i]
         faces = scene.corner_vertex[s:s + c]
         vuv = np.zeros((inst.vertex_count[i], 2), np.float32)
         vuv[faces.reshape(-1)] = scene.uv1[s:s + c].reshape(-1, 2)
-        vmaps.append(np.arange(inst.vertex_count[i], dtype=np.int32))
-        idxs.append(faces.astype(np.int32))
-        vuvs.append(vuv)
-    return Atlas(uv=scene.uv1.copy(), atlas=np.zeros(scene.triangle_count, np.int32), chart=chart,
+        vmaps[i] = np.arange(inst.vertex_count[i], dtype=np.int32)
+        idxs[i] = faces.astype(np.int32)
+        vuvs[i] = vuv
+    return Atlas(uv=np.nan_to_num(scene.uv1), atlas=tri_atlas, chart=chart,
                  sizes=np.array([[size, size]], np.int32), vertex_map=vmaps, indices=idxs, vertex_uv=vuvs,
-                 reused=np.ones(len(inst), bool),
-                 texels_per_metre=float(size * np.sqrt(uv_area[live].sum() / max(scene.areas[live].sum(), 1e-300)))), ""
+                 reused=baked.copy(),
+                 texels_per_metre=float(size * np.sqrt(uv_area[live].sum() / max(scene.areas[rows][live].sum(), 1e-300)))), ""
 
 
 def overlap_fraction(uv: np.ndarray, width: int, height: int) -> float:

@@ -31,10 +31,11 @@ def add_quad(doc, blob, name, corners, material, **node):
 
 def two_squares(path: Path, config: str, distance: float = 1.0, emit: float = 1.0) -> Path:
     """Square 1 (unit, at z=0 facing +z, emitting) and square 2: 'parallel' (unit, at z=distance,
-    facing -z) or 'perpendicular' (unit, sharing the edge y=0, in the plane y=0 facing +y... i.e.
-    standing on square 1's edge). Albedo 0 everywhere."""
+    facing -z) or 'perpendicular' (unit, sharing the edge y=0, in the plane y=0 facing +y, standing
+    on square 1's edge). The receiver is black; the emitter reflects too (albedo 0.5), so that it is
+    not 'purely emissive' and gets patches of its own."""
     def build(doc, blob):
-        m1 = gltfdoc.add_material(doc, "emitter", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=emit)
+        m1 = gltfdoc.add_material(doc, "emitter", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=emit)
         m2 = gltfdoc.add_material(doc, "receiver", (0, 0, 0, 1))
         add_quad(doc, blob, "S1", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], m1)
         if config == "parallel":

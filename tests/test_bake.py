@@ -236,3 +236,48 @@ def test_output_passes_khronos_validator(cornell, tmp_path):
     for r in _validate([out / "cornell.glb", gltf]):
         errors = [m for m in r["messages"] if m["severity"] <= 1]
         assert r["numErrors"] == 0 and r["numWarnings"] == 0, errors
+
+
+def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
+    def build(doc, blob):
+        lit = scenes.gltfdoc.add_material(doc, "lit", (0.5, 0.5, 0.5, 1))
+        unlit = scenes.gltfdoc.add_material(doc, "unlit", (0.2, 0.8, 0.2, 1))
+        doc.materials[unlit].extensions = {"KHR_materials_unlit": {}}
+        scenes.gltfdoc.use_extension(doc, "KHR_materials_unlit")
+        glow = scenes.gltfdoc.add_material(doc, "glow", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=3.0)
+        scenes.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], lit)
+        scenes.add_quad(doc, blob, "sign", [[-0.5, 0.5, 0], [0.5, 0.5, 0], [0.5, 1.0, 0], [-0.5, 1.0, 0]], unlit)
+        scenes.add_quad(doc, blob, "panel", [[-0.3, 1.5, -0.3], [0.3, 1.5, -0.3], [0.3, 1.5, 0.3], [-0.3, 1.5, 0.3]], glow)
+        hidden = scenes.add_quad(doc, blob, "ghost", [[1, 0.2, 1], [1.5, 0.2, 1], [1.5, 0.7, 1], [1, 0.7, 1]], lit)
+        doc.nodes[hidden].extensions = {"KHR_node_visibility": {"visible": False}}
+        morph = scenes.add_quad(doc, blob, "flag", [[-1.5, 0.2, 1], [-1, 0.2, 1], [-1, 0.7, 1], [-1.5, 0.7, 1]], lit)
+        prim = doc.meshes[doc.nodes[morph].mesh].primitives[0]
+        prim.targets = [{"POSITION": blob.add_accessor(np.zeros((4, 3), np.float32), gl.ARRAY_BUFFER, minmax=True)}]
+    p = scenes.write(build, tmp_path / "mixed.glb")
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=64))
+    reasons = " | ".join(f"{x['what']}: {x['reason']}" for x in res.report["left_out"])
+    assert "unlit material" in reasons and "purely emissive" in reasons
+    assert "hidden" in reasons and "morph-animated" in reasons
+    lm = dict(zip([n.split("'")[1] for n in res.scene.instances.names], res.scene.instances.lightmapped))
+    assert lm == {"floor": True, "sign": False, "panel": False}
+    src, out = gl.GLTF2().load(str(p)), gl.GLTF2().load(str(tmp_path / "o.glb"))
+    names = {n.name: n for n in out.nodes}
+    for kept in ("sign", "panel", "ghost", "flag"):  # as they were: no TEXCOORD_1, same data
+        prim = out.meshes[names[kept].mesh].primitives[0]
+        assert prim.attributes.TEXCOORD_1 is None and "lightbake" not in (prim.extras or {})
+        s_prim = src.meshes[[n.name for n in src.nodes].index(kept)].primitives[0]
+        a, b = out.accessors[prim.attributes.POSITION], src.accessors[s_prim.attributes.POSITION]
+        ablob, bblob = out.binary_blob(), src.binary_blob()
+        va, vb = out.bufferViews[a.bufferView], src.bufferViews[b.bufferView]
+        assert ablob[va.byteOffset:va.byteOffset + va.byteLength] == bblob[vb.byteOffset:vb.byteOffset + vb.byteLength]
+    floor = out.meshes[names["floor"].mesh].primitives[0]
+    assert floor.attributes.TEXCOORD_1 is not None
+    # The glowing panel (facing down) still lights the floor under it ...
+    tx = res.texels
+    pos = np.nanmean(tx.sample_position, 1)
+    under = tx.valid & (np.abs(pos[:, 0]) < 0.2) & (np.abs(pos[:, 2] - 0.5) < 0.2)
+    assert res.gathered.value[under, 0].mean() > 0.05
+    # ... and the unlit sign is still in the ray scene: it blocks light.
+    from baker.raycast import Tracer
+    hit, *_ = Tracer(res.scene).intersect(np.array([[0.0, 0.75, 0.5]]), np.array([[0.0, 0.0, -1.0]]))
+    assert res.scene.instance[hit[0]] == 1

@@ -78,8 +78,12 @@ def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
     assert abs(err.mean()) < 4 * np.sqrt((se ** 2).sum()) / len(se)
     # Texel by texel: the estimated standard error is honest (stratification makes it an over-estimate).
     assert np.mean(np.abs(err) < 3 * se) > 0.99
-    axis = on_plane & (np.hypot(*np.nanmean(tx.sample_position, 1)[:, :2].T) < 0.02)
-    np.testing.assert_allclose(g.value[axis, 0].mean(), Le * radius ** 2 / (radius ** 2 + h ** 2), rtol=0.02)
+    # Near the axis the closed form tends to Le r^2 / (r^2 + h^2) (5 cm off it, 1% less): the
+    # texels there match it within their error.
+    axis = on_plane & (np.hypot(*np.nanmean(tx.sample_position, 1)[:, :2].T) < 0.05)
+    assert axis.sum() >= 4
+    np.testing.assert_allclose(ref[axis].mean(), Le * radius ** 2 / (radius ** 2 + h ** 2), rtol=0.015)
+    assert abs(g.value[axis, 0].mean() - ref[axis].mean()) < 4 * np.sqrt((g.std_error[axis, 0] ** 2).sum()) / axis.sum()
 
 
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])

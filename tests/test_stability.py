@@ -132,9 +132,10 @@ def test_emitter_smaller_than_a_texel(tmp_path):
         add_quad(doc, blob, "led", [[-s, h, -s], [s, h, -s], [s, h, s], [-s, h, s]], e)
     res = bake(scenes.write(build, tmp_path / "led.glb"), tmp_path / "o.glb", Settings(quality="medium", resolution=128))
     tx = res.texels
-    led = res.scene.instance[tx.triangle] == 1
-    assert led.sum() >= 1  # conservative coverage: the emitter still has texels
-    floor = ~led & tx.valid
+    # A black emitter glows and reflects nothing: it needs no lightmap, still lights the floor.
+    assert not res.scene.instances.lightmapped[1]
+    assert any("purely emissive" in x["reason"] for x in res.report["left_out"])
+    floor = tx.valid
     p = np.nanmean(tx.sample_position, 1)
     d2 = p[:, 0] ** 2 + p[:, 2] ** 2 + h * h
     ref = Le * side * side * (h * h / d2) / (np.pi * d2)  # a small emitter: cos cos A / (pi d^2)
