@@ -118,7 +118,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
                                   pt.texel_region)
     with clock.stage("export"):
-        written = export_stage.export(scene, atlas, maps, output)
+        written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx, settings.fallback_unlit)
 
     base = report_path.parent
     value = gathered.value[tx.valid]
@@ -135,6 +135,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     rep = {
         "input": str(input_path),
         "output": report.relative(written["output"], base),
+        "fallback": report.relative(written["fallback"], base) if written["fallback"] else None,
+        "lightmap_format": settings.lightmap_format,
         "lightmaps": [{"path": report.relative(p, base), "width": int(atlas.sizes[k][0]), "height": int(atlas.sizes[k][1])}
                       for k, p in enumerate(written["exr"])],
         "intensity": maps.intensity,

@@ -91,6 +91,7 @@ class Scene:
     material: (n,) int32 into materials; instance: (n,) int32 into instances;
     corner_vertex: (n, 3) int32 source vertex index inside the instance's primitive;
     uv1: (n, 3, 2) float32 existing TEXCOORD_1 (NaN where the primitive has none);
+    uv0: (n, 3, 2) float32 TEXCOORD_0 (NaN where the primitive has none);
     sky: (3,) float64 uniform sky radiance; cameras: list of dicts (name, world_from_camera);
     document: the source pygltflib.GLTF2 with its buffers as one binary blob; path: its file;
     skipped: list of {"what", "reason"} left out at load.
@@ -107,6 +108,7 @@ class Scene:
     materials: Materials
     lights: Lights
     instances: Instances
+    uv0: np.ndarray
     sky: np.ndarray
     cameras: list
     document: object

@@ -23,15 +23,22 @@ import pygltflib as gl
 from . import gltfdoc
 from .data import Atlas, Lightmaps, Scene
 from .errors import OutputError
-from .lightmap import encode_png, write_exr
+from .lightmap import encode_png, encode_rgbm, write_exr
 from .load import _Reader
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
 
 
-def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike) -> dict:
-    """Write OUT (.glb or .gltf) and OUT's EXR lightmaps. Returns {"output", "exr": [paths]}."""
+FORMATS = ("png", "exr", "rgbm")
+
+
+def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
+           texels=None, fallback: bool = False) -> dict:
+    """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
+    OUT_unlit.glb. fmt: png (MOZ_lightmap on an sRGB PNG), rgbm (MOZ_lightmap on an RGBM PNG,
+    extras say so), exr (no 8-bit image; the material's extras name the EXR).
+    Returns {"output", "exr": [paths], "fallback": path or None}."""
     out = Path(out)
     if out.suffix.lower() not in (".glb", ".gltf"):
         raise OutputError(STAGE, f"{out}: the output must end in .glb or .gltf")
@@ -40,13 +47,19 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike) 
         raise OutputError(STAGE, f"{out}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(STAGE, f"{out}: the folder {folder} is not writable")
-    doc = build_document(scene, atlas, maps)
+    if fmt not in FORMATS:
+        raise OutputError(STAGE, f"lightmap format must be one of {', '.join(FORMATS)}, not {fmt!r}")
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
+    doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths])
+    unlit_path = out.with_name(f"{out.stem}_unlit{out.suffix}") if fallback else None
     written = []
     try:
         for path, img in zip(exr_paths, maps.images):
             write_exr(str(path), img)
             written.append(path)
+        if unlit_path is not None:
+            _write_document(build_unlit_document(scene, atlas, maps, texels), unlit_path)
+            written.append(unlit_path)
         _write_document(doc, out)
     except OSError as e:
         for p in written:
@@ -56,18 +69,31 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike) 
         for p in written:
             _unlink(p)
         raise
-    return {"output": str(out), "exr": [str(p) for p in exr_paths]}
+    return {"output": str(out), "exr": [str(p) for p in exr_paths],
+            "fallback": str(unlit_path) if unlit_path else None}
 
 
-def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps) -> gl.GLTF2:
+def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,
+                   lighting=None) -> gl.GLTF2:
+    """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
+    rewrites a material itself (the unlit fallback)."""
     src = scene.document
     doc = copy.deepcopy(src)
     doc.set_binary_blob(src.binary_blob())
     reader = _Reader(doc, Path(scene.path))  # reads the source's accessors before any are appended
     blob = gltfdoc.Blob(doc)
-    textures = [gltfdoc.add_png_image(blob, encode_png(img, maps.intensity), f"lightmap{k}")
-                for k, img in enumerate(maps.images)]
-    gltfdoc.use_extension(doc, EXTENSION)
+    if lighting is not None:
+        textures = [gltfdoc.add_png_image(blob, png, f"baked{k}") for k, png in enumerate(lighting.images)]
+    elif fmt == "png":
+        textures = [gltfdoc.add_png_image(blob, encode_png(img, maps.intensity), f"lightmap{k}")
+                    for k, img in enumerate(maps.images)]
+    elif fmt == "rgbm":
+        textures = [gltfdoc.add_png_image(blob, encode_rgbm(img, maps.intensity), f"lightmap{k}_rgbm")
+                    for k, img in enumerate(maps.images)]
+    else:
+        textures = [None] * len(maps.images)
+    if lighting is None and fmt != "exr":
+        gltfdoc.use_extension(doc, EXTENSION)
     inst = scene.instances
     material_for = {}  # (source material or None, atlas) -> new material index
     mesh_nodes = {}
@@ -100,8 +126,13 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps) -> gl.GLTF2:
                                       f"/meshes/{mesh}/primitives/{p_index}")
             key = (source_prim.material, int(k))
             if key not in material_for:
-                material_for[key] = _lightmapped_material(doc, source_prim.material, textures[int(k)], maps.intensity,
-                                                          first=not any(m == source_prim.material for m, _ in material_for))
+                first = not any(m == source_prim.material for m, _ in material_for)
+                if lighting is not None:
+                    material_for[key] = lighting.material(doc, source_prim.material, int(k), textures[int(k)], first)
+                else:
+                    material_for[key] = _lightmapped_material(doc, source_prim.material, textures[int(k)],
+                                                              maps.intensity, first, fmt,
+                                                              exr_names[int(k)] if exr_names else None)
             prim.material = material_for[key]
             prim.extras = {**(prim.extras or {}), "lightbake": {"atlas": int(k)}}
             parts.append(prim)
@@ -146,26 +177,134 @@ def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where) -> gl.Primit
     return new
 
 
-def _lightmapped_material(doc, source, texture, intensity, first) -> int:
-    """Index of a material like `source` with MOZ_lightmap on `texture`: the source itself for
-    its first atlas, a copy for each further atlas."""
+def _material_slot(doc, source, first, suffix):
+    """(index, material): the source itself for its first atlas, a copy for each further one."""
     if source is None:
         mat = gl.Material(name="lightbake_default", alphaCutoff=None)
         doc.materials.append(mat)
-        index = len(doc.materials) - 1
-    elif first:
-        index = source
-        mat = doc.materials[source]
-    else:
-        mat = copy.deepcopy(doc.materials[source])
-        mat.name = f"{mat.name or 'material'}_lightmap{texture}"
-        doc.materials.append(mat)
-        index = len(doc.materials) - 1
+        return len(doc.materials) - 1, mat
+    if first:
+        return source, doc.materials[source]
+    mat = copy.deepcopy(doc.materials[source])
+    mat.name = f"{mat.name or 'material'}_{suffix}"
+    doc.materials.append(mat)
+    return len(doc.materials) - 1, mat
+
+
+def _lightmapped_material(doc, source, texture, intensity, first, fmt="png", exr_name=None) -> int:
+    """Index of a material like `source` lit by the atlas's lightmap: MOZ_lightmap on `texture`
+    (png, rgbm; rgbm also says so in extras), or extras naming the EXR (exr)."""
+    index, mat = _material_slot(doc, source, first, f"lightmap{texture if texture is not None else exr_name}")
     if mat.alphaMode in (None, "OPAQUE", "BLEND") and mat.alphaCutoff == 0.5:
         mat.alphaCutoff = None  # pygltflib's default; glTF says it must be absent outside MASK
-    mat.extensions = {**(mat.extensions or {}), EXTENSION: {"index": int(texture), "texCoord": 1,
-                                                            "intensity": float(intensity)}}
+    extras = dict(mat.extras or {})
+    if fmt == "exr":
+        extras["lightbake"] = {"lightmap": exr_name, "texCoord": 1, "encoding": "linear float EXR"}
+    else:
+        mat.extensions = {**(mat.extensions or {}), EXTENSION: {"index": int(texture), "texCoord": 1,
+                                                                "intensity": float(intensity)}}
+        if fmt == "rgbm":
+            extras["lightbake"] = {"encoding": "rgbm", "rgbm_range": float(intensity),
+                                   "decode": "value = rgb * a * rgbm_range, linear"}
+    mat.extras = extras or None
     return index
+
+
+class _Unlit:
+    """The unlit fallback's lighting: per atlas a PNG of base colour x lightmap + emission, shown
+    by KHR_materials_unlit materials through TEXCOORD_1."""
+
+    def __init__(self, images):
+        self.images = images
+
+    def material(self, doc, source, atlas_index, texture, first) -> int:
+        index, mat = _material_slot(doc, source, first, f"unlit{atlas_index}")
+        mat.pbrMetallicRoughness = gl.PbrMetallicRoughness(baseColorFactor=[1, 1, 1, 1], metallicFactor=0.0,
+                                                           roughnessFactor=1.0,
+                                                           baseColorTexture=gl.TextureInfo(index=texture, texCoord=1))
+        mat.emissiveFactor, mat.emissiveTexture = None, None
+        ext = {k: v for k, v in (mat.extensions or {}).items() if k != "KHR_materials_emissive_strength"}
+        ext["KHR_materials_unlit"] = {}
+        mat.extensions = ext
+        if mat.alphaCutoff == 0.5 and mat.alphaMode in (None, "OPAQUE", "BLEND"):
+            mat.alphaCutoff = None
+        gltfdoc.use_extension(doc, "KHR_materials_unlit")
+        return index
+
+
+def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) -> gl.GLTF2:
+    """The output with the lighting baked into unlit base colour textures on TEXCOORD_1."""
+    from .lightmap import dilate, linear_to_srgb
+    from PIL import Image
+    import io
+    colour = base_colour(scene, texels)  # (t, 3) linear
+    emission = scene.materials.emission[scene.material[texels.triangle]]
+    pngs = []
+    for k, (img, cov) in enumerate(zip(maps.images, maps.coverage)):
+        sel = (texels.atlas == k) & texels.valid
+        out = np.zeros_like(img)
+        out[texels.y[sel], texels.x[sel]] = colour[sel] * img[texels.y[sel], texels.x[sel]] + emission[sel]
+        out = dilate(out, cov)
+        buf = io.BytesIO()
+        Image.fromarray(np.round(linear_to_srgb(out) * 255).astype(np.uint8), "RGB").save(buf, format="PNG")
+        pngs.append(buf.getvalue())
+    doc = build_document(scene, atlas, maps, lighting=_Unlit(pngs))
+    # The lightmap extension plays no part here.
+    doc.extensionsUsed = [e for e in doc.extensionsUsed if e not in (EXTENSION, "KHR_materials_emissive_strength")] + \
+        (["KHR_materials_emissive_strength"] if any("KHR_materials_emissive_strength" in (m.extensions or {})
+                                                    for m in doc.materials) else [])
+    return gltfdoc.prune(doc)
+
+
+def base_colour(scene: Scene, texels) -> np.ndarray:
+    """(t, 3) linear base colour (factor x texture at TEXCOORD_0, bilinear, wrapping) averaged over
+    each texel's samples."""
+    from .load import decode_image
+    doc = scene.document
+    live = texels.sample_triangle >= 0
+    ti, si = np.nonzero(live)
+    tri = texels.sample_triangle[ti, si]
+    p = texels.sample_position[ti, si]
+    a, b, c = (scene.positions[tri, i] for i in range(3))
+    e1, e2, d = b - a, c - a, p - a
+    g11, g12, g22 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    r1, r2 = np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)
+    det = np.maximum(g11 * g22 - g12 * g12, 1e-300)
+    b1, b2 = (g22 * r1 - g12 * r2) / det, (g11 * r2 - g12 * r1) / det
+    uv0 = np.nan_to_num(scene.uv0[tri, 0] * (1 - b1 - b2)[:, None] + scene.uv0[tri, 1] * b1[:, None]
+                        + scene.uv0[tri, 2] * b2[:, None])
+    mat = scene.material[tri]
+    out = np.ones((len(tri), 3))
+    cache = {}
+    for m in np.unique(mat):
+        src = int(scene.materials.source[m])
+        rows = mat == m
+        if src < 0:
+            continue
+        pbr = doc.materials[src].pbrMetallicRoughness
+        factor = np.asarray((pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1])[:3], float)
+        out[rows] = factor
+        info = pbr.baseColorTexture if pbr else None
+        if info is not None and info.index is not None and doc.textures[info.index].source is not None:
+            img_index = doc.textures[info.index].source
+            if img_index not in cache:
+                rgba = decode_image(doc, img_index, Path(scene.path))
+                cache[img_index] = np.where(rgba[..., :3] <= 0.04045, rgba[..., :3] / 12.92,
+                                            ((rgba[..., :3] + 0.055) / 1.055) ** 2.4)
+            out[rows] *= _bilinear(cache[img_index], uv0[rows])
+    summed = np.stack([np.bincount(ti, weights=out[:, j], minlength=len(live)) for j in range(3)], 1)
+    return summed / np.maximum(live.sum(1), 1)[:, None]
+
+
+def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookups (wrapping, glTF's default sampler) of (H, W, 3) at uv (m, 2), v down."""
+    h, w = img.shape[:2]
+    x = uv[:, 0] * w - 0.5
+    y = uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    X0, X1, Y0, Y1 = x0 % w, (x0 + 1) % w, y0 % h, (y0 + 1) % h
+    return ((img[Y0, X0] * (1 - fx) + img[Y0, X1] * fx) * (1 - fy) + (img[Y1, X0] * (1 - fx) + img[Y1, X1] * fx) * fy)
 
 
 def _write_document(doc: gl.GLTF2, out: Path) -> None:

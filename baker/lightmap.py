@@ -8,7 +8,8 @@ its outside filled from the region's own texels, so no light crosses a chart or 
 fills every
 uncovered texel from its covered neighbours with OpenImageIO's push-pull hole filling (alpha =
 coverage), keeping covered texels exactly; `encode_png` writes sRGB-encoded 8-bit RGB of
-value / intensity, the MOZ_lightmap convention; `write_exr` writes linear float32 RGB.
+value / intensity, the MOZ_lightmap convention; `encode_rgbm` writes RGBM (value = rgb x a x range,
+linear) for engines that want more range from 8 bits; `write_exr` writes linear float32 RGB.
 """
 
 from __future__ import annotations
@@ -114,6 +115,28 @@ def encode_png(image: np.ndarray, intensity: float) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(q, "RGB").save(buf, format="PNG", optimize=False)
     return buf.getvalue()
+
+
+RGBM_LEVELS = 255.0
+
+
+def encode_rgbm(image: np.ndarray, value_range: float) -> bytes:
+    """RGBA PNG bytes of RGBM: value = rgb x a x value_range, all channels linear 8-bit. The
+    multiplier a is rounded up so that rgb <= 1 and keeps the most precision."""
+    from PIL import Image
+    v = np.clip(image / value_range, 0.0, 1.0)
+    m = np.clip(np.ceil(v.max(2) * RGBM_LEVELS) / RGBM_LEVELS, 1 / RGBM_LEVELS, 1.0)
+    rgb = np.round(v / m[..., None] * RGBM_LEVELS).clip(0, 255).astype(np.uint8)
+    a = np.round(m * RGBM_LEVELS).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(np.concatenate([rgb, a[..., None]], 2), "RGBA").save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def decode_rgbm(rgba: np.ndarray, value_range: float) -> np.ndarray:
+    """(H, W, 3) float linear values of an (H, W, 4) uint8 RGBM image."""
+    x = rgba.astype(np.float64) / RGBM_LEVELS
+    return x[..., :3] * x[..., 3:4] * value_range
 
 
 def write_exr(path: str, image: np.ndarray) -> None:

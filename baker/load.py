@@ -532,7 +532,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     nodes = list(_walk_nodes(doc, path, hidden_notes))
     skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
                 "the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
-    tri_pos, tri_nor, tri_uv1, tri_mat, tri_inst, tri_corner = [], [], [], [], [], []
+    tri_pos, tri_nor, tri_uv1, tri_uv0, tri_mat, tri_inst, tri_corner = [], [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
     used_materials: list = []
     first = 0
@@ -595,6 +595,12 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                 uv1 = uv1[faces] if len(uv1) == nv else np.full((len(faces), 3, 2), np.nan)
             else:
                 uv1 = np.full((len(faces), 3, 2), np.nan)
+            if prim.attributes.TEXCOORD_0 is not None:
+                uv0 = reader.accessor(prim.attributes.TEXCOORD_0, f"{where}/attributes/TEXCOORD_0")[:, :2]
+                uv0 = uv0[faces] if len(uv0) == nv else np.full((len(faces), 3, 2), np.nan)
+            else:
+                uv0 = np.full((len(faces), 3, 2), np.nan)
+            tri_uv0.append(uv0)
             if prim.material is not None and not (0 <= prim.material < len(doc.materials)):
                 raise InputError(STAGE, f"{path}: {where}/material is {prim.material}, there are {len(doc.materials)}")
             if prim.material not in used_materials:
@@ -649,6 +655,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
         positions=positions, normals=normals.astype(np.float32), geometric_normals=geo.astype(np.float32),
         areas=0.5 * twice, material=np.concatenate(tri_mat), instance=np.concatenate(tri_inst),
         corner_vertex=np.concatenate(tri_corner), uv1=np.concatenate(tri_uv1).astype(np.float32),
+        uv0=np.concatenate(tri_uv0).astype(np.float32),
         materials=mats, lights=_lights(doc, nodes, path, convention),
         instances=Instances(names=inst["names"], node=np.asarray(inst["node"], np.int32),
                             mesh=np.asarray(inst["mesh"], np.int32), primitive=np.asarray(inst["primitive"], np.int32),

@@ -42,6 +42,8 @@ class Settings:
     lightmap_intensity: float | None = None  # MOZ_lightmap intensity; None: from the data
     denoise: bool | None = None  # OIDN RTLightmap per chart; None: on above draft quality
     light_units: str = "auto"  # see baker.load.light_convention
+    lightmap_format: str = "png"  # png | rgbm | exr, see baker.export
+    fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -63,6 +65,8 @@ class Settings:
                 raise SettingsError("settings", f"{name} must be in [0, 2^20], not {v}")
         if self.ff_rays is not None and self.ff_rays < 1:
             raise SettingsError("settings", "ff_rays must be at least 1")
+        if self.lightmap_format not in ("png", "rgbm", "exr"):
+            raise SettingsError("settings", f"lightmap format must be png, rgbm or exr, not {self.lightmap_format!r}")
         if not (0 < self.solver_tolerance < 1):
             raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
 

@@ -58,6 +58,13 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    default=DEFAULTS.light_units,
                    help="how to read punctual light intensities: gltf (as stated: cd, lx), blender-* (undo Blender's "
                         "exporter lighting mode, to match Cycles); auto: blender-spec for files Blender wrote, else gltf")
+    p.add_argument("--lightmap-format", choices=("png", "rgbm", "exr"), default=DEFAULTS.lightmap_format,
+                   help="what the glTF carries: png (MOZ_lightmap, sRGB 8-bit; default), rgbm (MOZ_lightmap on an RGBM "
+                        "PNG, value = rgb*a*range, said in the material's extras), exr (no 8-bit image; the "
+                        "material's extras name the EXR beside the file)")
+    p.add_argument("--fallback", choices=("none", "unlit"), default="none",
+                   help="unlit: also write OUT_unlit.glb, the lighting baked into KHR_materials_unlit base colour "
+                        "textures on TEXCOORD_1, for viewers that know no lightmap extension")
     p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
                    help="Open Image Denoise (RTLightmap) chart by chart (default: on above draft quality)")
     p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
@@ -72,7 +79,8 @@ def _settings(a) -> Settings:
     kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
               padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
-              solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units)
+              solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
+              lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit")
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

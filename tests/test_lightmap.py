@@ -60,3 +60,15 @@ def test_denoise_defaults_follow_quality():
     assert Settings(quality="medium").denoise_on and Settings(quality="high").denoise_on
     assert not Settings(quality="draft").denoise_on
     assert not Settings(quality="medium", denoise=False).denoise_on
+
+
+def test_rgbm_round_trips_within_its_quantisation():
+    from io import BytesIO
+    from PIL import Image
+    rng = np.random.default_rng(2)
+    v = (rng.random((16, 16, 3)) ** 3 * 5.0).astype(np.float32)
+    rgba = np.asarray(Image.open(BytesIO(lightmap.encode_rgbm(v, 5.0))))
+    back = lightmap.decode_rgbm(rgba, 5.0)
+    # Each channel is rgb/255 of a multiplier m >= max/range: half a step of m x range.
+    m = rgba[..., 3:4] / 255.0
+    assert (np.abs(back - v) <= 0.5 / 255 * m * 5.0 + 1e-6).all()

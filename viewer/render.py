@@ -41,6 +41,7 @@ uniform sampler2D base_tex; uniform sampler2D emis_tex; uniform sampler2D lightm
 uniform usampler2D tri_chart; uniform sampler2D tri_texel;
 uniform vec4 base_factor; uniform vec3 emission; uniform float lm_intensity; uniform float exposure;
 uniform bool has_base; uniform bool has_emis; uniform bool has_lm; uniform int mode; uniform int tri_offset;
+uniform bool base_on_uv1; uniform bool lm_rgbm;
 uniform float density_mid;
 in vec2 v_uv0; in vec2 v_uv1;
 out vec4 f_color;
@@ -48,10 +49,11 @@ vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3
 ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(id % w, id / w); }
 void main() {
     vec4 base = base_factor;
-    if (has_base) base *= texture(base_tex, v_uv0);
+    if (has_base) base *= texture(base_tex, base_on_uv1 ? v_uv1 : v_uv0);
     vec3 emit = emission;
     if (has_emis) emit *= texture(emis_tex, v_uv0).rgb;
-    vec3 light = has_lm ? texture(lightmap, v_uv1).rgb * lm_intensity : vec3(1.0);
+    vec4 lm_texel = texture(lightmap, v_uv1);
+    vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
     float gain = exp2(exposure);
     vec3 c;
     int id = tri_offset + gl_PrimitiveID;
@@ -141,8 +143,11 @@ class Renderer:
         self.textures = []
         for t in view.textures:
             h, w = t.pixels.shape[:2]
-            tex = ctx.texture((w, h), 4, np.ascontiguousarray(t.pixels[::-1]).tobytes(),
-                              internal_format=GL_SRGB8_ALPHA8 if t.srgb else GL_RGBA8)
+            if t.pixels.dtype == np.float32:  # an EXR lightmap: float RGB
+                tex = ctx.texture((w, h), 3, np.ascontiguousarray(t.pixels[::-1]).tobytes(), dtype="f4")
+            else:
+                tex = ctx.texture((w, h), 4, np.ascontiguousarray(t.pixels[::-1]).tobytes(),
+                                  internal_format=GL_SRGB8_ALPHA8 if t.srgb else GL_RGBA8)
             # The glTF sampler's filters and wraps, as an engine applies them (default: trilinear, repeat).
             mn = t.min_filter or ctx.LINEAR_MIPMAP_LINEAR
             if mn in (ctx.NEAREST_MIPMAP_NEAREST, ctx.LINEAR_MIPMAP_NEAREST, ctx.NEAREST_MIPMAP_LINEAR,
@@ -230,6 +235,8 @@ class Renderer:
             p["emission"].value = tuple(float(x) for x in d.emission)
             p["lm_intensity"].value = float(d.lightmap_intensity)
             p["tri_offset"].value = int(off)
+            p["base_on_uv1"].value = d.base_uv == 1
+            p["lm_rgbm"].value = bool(d.lightmap_rgbm)
             for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
                                     ("has_lm", d.lightmap, 2)):
                 p[flag].value = idx >= 0

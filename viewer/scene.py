@@ -28,7 +28,7 @@ class Texture:
     """RGBA8 pixels (H, W, 4) uint8 as stored, whether they are sRGB-encoded, and the glTF
     sampler's filters and wraps (GL enums; None: the viewer's choice)."""
 
-    pixels: np.ndarray
+    pixels: np.ndarray  # uint8 RGBA, or float32 RGB (an EXR lightmap)
     srgb: bool
     min_filter: int | None = None
     mag_filter: int | None = None
@@ -60,6 +60,8 @@ class Draw:
     lightmap_intensity: float
     chart: np.ndarray
     texel_size: np.ndarray
+    base_uv: int = 0  # the TEXCOORD the base colour texture reads
+    lightmap_rgbm: bool = False  # the lightmap is RGBM: value = rgb * a * intensity
 
 
 @dataclass
@@ -181,6 +183,22 @@ def read(path: str | Path) -> View:
     doc = d.doc
     textures, tex_of = [], {}
 
+    def exr(name):
+        key = ("exr", name)
+        if key not in tex_of:
+            f = (path.parent / name).resolve()
+            if path.parent.resolve() not in f.parents or not f.is_file():
+                raise ViewerError(f"{path}: the lightmap EXR {name!r} named by a material is not beside the file")
+            import OpenImageIO as oiio
+            inp = oiio.ImageInput.open(str(f))
+            if inp is None:
+                raise ViewerError(f"{path}: cannot read the lightmap {f} ({oiio.geterror()})")
+            pixels = np.asarray(inp.read_image(oiio.FLOAT), np.float32)[..., :3]
+            inp.close()
+            textures.append(Texture(pixels, False, 9729, 9729, 33071, 33071))
+            tex_of[key] = len(textures) - 1
+        return tex_of[key]
+
     def texture(tex_index, srgb):
         if tex_index is None or not (0 <= tex_index < len(doc.textures)) or doc.textures[tex_index].source is None:
             return -1
@@ -215,14 +233,14 @@ def read(path: str | Path) -> View:
             if prim.mode not in (None, 4):
                 notes.append(f"mesh {node.mesh} primitive {p_index}: mode {prim.mode} not drawn")
                 continue
-            draws.append(_draw(d, prim, world, texture, f"{node.name or i}/{p_index}"))
+            draws.append(_draw(d, prim, world, texture, exr, f"{node.name or i}/{p_index}"))
     if not draws:
         raise ViewerError(f"{path}: nothing to draw (no triangle meshes in the default scene)")
     pts = np.concatenate([x.positions for x in draws])
     return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes)
 
 
-def _draw(d: _Doc, prim, world, texture, name) -> Draw:
+def _draw(d: _Doc, prim, world, texture, exr, name) -> Draw:
     doc = d.doc
     a = prim.attributes
     if a.POSITION is None:
@@ -248,7 +266,7 @@ def _draw(d: _Doc, prim, world, texture, name) -> Draw:
     uv0 = d.accessor(a.TEXCOORD_0)[:, :2].astype(np.float32) if a.TEXCOORD_0 is not None else np.zeros((n, 2), np.float32)
     uv1 = d.accessor(a.TEXCOORD_1)[:, :2].astype(np.float32) if a.TEXCOORD_1 is not None else np.zeros((n, 2), np.float32)
     base, btex, emis, etex, lm, lmi = np.ones(4), -1, np.zeros(3), -1, -1, 1.0
-    lm_size = None
+    base_uv, rgbm = 0, False
     if prim.material is not None:
         m = doc.materials[prim.material]
         pbr = m.pbrMetallicRoughness
@@ -256,19 +274,24 @@ def _draw(d: _Doc, prim, world, texture, name) -> Draw:
             base = np.asarray(pbr.baseColorFactor or [1, 1, 1, 1], float)
             if pbr.baseColorTexture is not None:
                 btex = texture(pbr.baseColorTexture.index, True)
+                base_uv = int(pbr.baseColorTexture.texCoord or 0)
         strength = ((m.extensions or {}).get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)
         emis = np.asarray(m.emissiveFactor or [0, 0, 0], float) * strength
         if m.emissiveTexture is not None:
             etex = texture(m.emissiveTexture.index, True)
         ext = (m.extensions or {}).get("MOZ_lightmap")
+        extra = ((m.extras or {}) if isinstance(m.extras, dict) else {}).get("lightbake") or {}
         if ext is not None:
-            lm = texture(ext.get("index"), True)
+            rgbm = extra.get("encoding") == "rgbm"
+            lm = texture(ext.get("index"), not rgbm)  # RGBM is stored linear
             lmi = float(ext.get("intensity", 1.0))
+        elif extra.get("lightmap"):
+            lm = exr(extra["lightmap"])
             if lm >= 0 and a.TEXCOORD_1 is None:
                 raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
     chart, texel = _charts_and_density(wp, uv1, tri, None)
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
-                etex, lm, lmi, chart, texel)
+                etex, lm, lmi, chart, texel, base_uv, rgbm)
 
 
 def _charts_and_density(wp, uv1, tri, size):

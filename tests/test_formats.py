@@ -1,0 +1,49 @@
+"""--lightmap-format png|rgbm|exr and --fallback unlit: valid glTF that shows the same lighting."""
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+import fixtures
+from baker.bake import bake
+from baker.settings import Settings
+from viewer.render import screenshot
+
+import viewer_refs
+from test_bake import _validate
+
+
+@pytest.fixture(scope="module")
+def outputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("formats")
+    for fmt in ("png", "rgbm", "exr"):
+        bake(fixtures.CORNELL_BOX, d / f"{fmt}.glb",
+             Settings(quality="draft", resolution=96, lightmap_format=fmt, fallback_unlit=fmt == "png"))
+    return d
+
+
+def test_every_format_is_valid_gltf(outputs):
+    files = [outputs / f for f in ("png.glb", "rgbm.glb", "exr.glb", "png_unlit.glb")]
+    for r in _validate(files):
+        assert r["numErrors"] == 0 and r["numWarnings"] == 0, (r["file"], r["messages"][:5])
+
+
+def test_formats_carry_the_lightmap_as_documented(outputs):
+    rgbm = gl.GLTF2().load(str(outputs / "rgbm.glb"))
+    m = next(m for m in rgbm.materials if m.extensions and "MOZ_lightmap" in m.extensions)
+    assert m.extras["lightbake"]["encoding"] == "rgbm" and m.extras["lightbake"]["rgbm_range"] > 0
+    exr = gl.GLTF2().load(str(outputs / "exr.glb"))
+    assert not exr.images and "MOZ_lightmap" not in exr.extensionsUsed
+    assert all(m.extras["lightbake"]["lightmap"] == "exr_lightmap0.exr" for m in exr.materials if m.extras)
+    unlit = gl.GLTF2().load(str(outputs / "png_unlit.glb"))
+    lit = [m for m in unlit.materials if m.extensions and "KHR_materials_unlit" in m.extensions]
+    assert lit and all(m.pbrMetallicRoughness.baseColorTexture.texCoord == 1 for m in lit)
+    assert "MOZ_lightmap" not in unlit.extensionsUsed
+
+
+@pytest.mark.parametrize("name", ["rgbm", "exr", "png_unlit"])
+def test_every_format_shows_the_same_lighting(outputs, name):
+    ref = screenshot(outputs / "png.glb", None, viewer_refs.SIZE)
+    img = screenshot(outputs / f"{name}.glb", None, viewer_refs.SIZE)
+    # Quantisation differs (sRGB, RGBM, float; the fallback clips above 1): a level or so.
+    assert viewer_refs.distance(img, ref) < 1.5
