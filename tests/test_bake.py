@@ -281,3 +281,28 @@ def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
     from baker.raycast import Tracer
     hit, *_ = Tracer(res.scene).intersect(np.array([[0.0, 0.75, 0.5]]), np.array([[0.0, 0.0, -1.0]]))
     assert res.scene.instance[hit[0]] == 1
+
+
+def test_skinned_mesh_is_left_out_of_the_bake_and_kept(tmp_path):
+    def build(doc, blob):
+        m = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=1.0)
+        scenes.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        arm = scenes.add_quad(doc, blob, "arm", [[0, 0.5, 0], [0.2, 0.5, 0], [0.2, 0.9, 0], [0, 0.9, 0]], m)
+        prim = doc.meshes[doc.nodes[arm].mesh].primitives[0]
+        prim.attributes.JOINTS_0 = blob.add_accessor(np.zeros((4, 4), np.uint8), gl.ARRAY_BUFFER)
+        prim.attributes.WEIGHTS_0 = blob.add_accessor(np.tile(np.float32([1, 0, 0, 0]), (4, 1)), gl.ARRAY_BUFFER)
+        joint = scenes.gltfdoc.add_node(doc, "bone", root=False)
+        doc.nodes[arm].children = [joint]
+        ibm = blob.add_accessor(np.eye(4, dtype=np.float32).reshape(1, 16), None)
+        doc.skins.append(gl.Skin(joints=[joint], inverseBindMatrices=ibm))
+        doc.nodes[arm].skin = 0
+    p = scenes.write(build, tmp_path / "skinned.glb")
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
+    assert any("skinned" in x["reason"] for x in res.report["left_out"])
+    assert len(res.scene.instances) == 1  # only the floor is baked
+    out = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    arm = next(n for n in out.nodes if n.name == "arm")
+    prim = out.meshes[arm.mesh].primitives[0]
+    assert prim.attributes.JOINTS_0 is not None and prim.attributes.TEXCOORD_1 is None and arm.skin == 0
+    for r in _validate([tmp_path / "o.glb"]):
+        assert r["numErrors"] == 0, r["messages"][:5]
