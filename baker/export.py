@@ -23,7 +23,8 @@ import pygltflib as gl
 from . import gltfdoc
 from .data import Atlas, Lightmaps, Scene
 from .errors import OutputError
-from .lightmap import encode_png, encode_rgbm, write_exr
+from .colour import linear_to_srgb, srgb_to_linear
+from .lightmap import dilate, encode_png, encode_rgbm, write_exr
 from .load import _Reader
 
 STAGE = "export"
@@ -234,7 +235,6 @@ class _Unlit:
 
 def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) -> gl.GLTF2:
     """The output with the lighting baked into unlit base colour textures on TEXCOORD_1."""
-    from .lightmap import dilate, linear_to_srgb
     from PIL import Image
     import io
     colour = base_colour(scene, texels)  # (t, 3) linear
@@ -249,10 +249,10 @@ def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) ->
         Image.fromarray(np.round(linear_to_srgb(out) * 255).astype(np.uint8), "RGB").save(buf, format="PNG")
         pngs.append(buf.getvalue())
     doc = build_document(scene, atlas, maps, lighting=_Unlit(pngs))
-    # The lightmap extension plays no part here.
-    doc.extensionsUsed = [e for e in doc.extensionsUsed if e not in (EXTENSION, "KHR_materials_emissive_strength")] + \
-        (["KHR_materials_emissive_strength"] if any("KHR_materials_emissive_strength" in (m.extensions or {})
-                                                    for m in doc.materials) else [])
+    # No lightmap extension here; emissive strength only if a material still uses it.
+    in_use = {name for m in doc.materials for name in (m.extensions or {})}
+    doc.extensionsUsed = [e for e in doc.extensionsUsed
+                          if e != EXTENSION and (e != "KHR_materials_emissive_strength" or e in in_use)]
     return gltfdoc.prune(doc)
 
 
@@ -289,8 +289,7 @@ def base_colour(scene: Scene, texels) -> np.ndarray:
             img_index = doc.textures[info.index].source
             if img_index not in cache:
                 rgba = decode_image(doc, img_index, Path(scene.path))
-                cache[img_index] = np.where(rgba[..., :3] <= 0.04045, rgba[..., :3] / 12.92,
-                                            ((rgba[..., :3] + 0.055) / 1.055) ** 2.4)
+                cache[img_index] = srgb_to_linear(rgba[..., :3])
             out[rows] *= _bilinear(cache[img_index], uv0[rows])
     summed = np.stack([np.bincount(ti, weights=out[:, j], minlength=len(live)) for j in range(3)], 1)
     return summed / np.maximum(live.sum(1), 1)[:, None]

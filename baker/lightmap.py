@@ -20,6 +20,7 @@ import os
 import numpy as np
 import OpenImageIO as oiio
 
+from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (srgb_to_linear: re-exported)
 from .data import Atlas, Lightmaps, Texels
 from .errors import OutputError
 
@@ -97,15 +98,6 @@ def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float 
         peak = max((float(i[c].max()) for i, c in zip(imgs, cov) if c.any()), default=0.0)
         intensity = peak if peak > 0 else 1.0
     return Lightmaps(images=imgs, coverage=cov, intensity=float(intensity))
-
-
-def linear_to_srgb(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-
-
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
 def encode_png(image: np.ndarray, intensity: float) -> bytes:

@@ -27,6 +27,7 @@ import numpy as np
 import pygltflib as gl
 
 from . import gltfdoc, tolerances
+from .colour import srgb_to_linear
 from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
 
@@ -391,10 +392,6 @@ def _triangles(mode: int, idx: np.ndarray) -> np.ndarray:
     return np.stack([idx[i + 1], idx[i + 2], np.full(n, idx[0])], axis=1)  # fan
 
 
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
 def decode_image(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
     """(H, W, C) float64 in [0, 1], as stored (no colour-space conversion)."""
     from PIL import Image
@@ -429,7 +426,7 @@ def _texture_mean(doc, info, path, cache) -> np.ndarray | None:
         return None
     if src not in cache:
         rgba = decode_image(doc, src, path)
-        cache[src] = _srgb_to_linear(rgba[..., :3]).reshape(-1, 3).mean(0)
+        cache[src] = srgb_to_linear(rgba[..., :3]).reshape(-1, 3).mean(0)
     return cache[src]
 
 

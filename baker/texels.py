@@ -57,7 +57,7 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
     valid = np.ones(len(cat["x"]), bool)
     pushed = 0
     if tracer is not None and len(pos):
-        pos, valid, pushed = _push_out(scene, atlas, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        pos, valid, pushed = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
     log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry", len(valid), int((~valid).sum()), pushed)
     return Texels(atlas=cat["atlas"], x=cat["x"], y=cat["y"], triangle=cat["triangle"], chart=cat["chart"],
                   area=cat["area"], sample_position=pos, sample_normal=nrm.astype(np.float32),
@@ -175,7 +175,7 @@ def _probe(tracer, p, n, radius, rng):
     return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
 
 
-def _push_out(scene, atlas, tracer, pos, slot_tri, mpt, rng):
+def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
     within twice the push radius (near other geometry) probe all their samples."""
     t = len(pos)

@@ -109,11 +109,8 @@ def _inputs(paths) -> list:
 def _progress(name: str):
     """A stage listener that redraws one progress line on a terminal's stderr."""
     from baker.report import STAGE_NAMES
-    seen = []
 
     def show(stage):
-        if stage not in seen:
-            seen.append(stage)
         k = STAGE_NAMES.index(stage) + 1
         bar = "#" * k + "." * (len(STAGE_NAMES) - k)
         sys.stderr.write(f"\r{name[:40]:<40} [{bar}] {stage:<13}")
