@@ -1,0 +1,48 @@
+"""Every malformed or unsafe input: exit status 2, one line on stderr naming the file and where in
+it, no traceback, no output file (issue 6, item 1 and 2)."""
+
+import pytest
+
+from baker import load
+from cli.main import main
+
+import make_corpus
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    return make_corpus.corpus(tmp_path_factory.mktemp("corpus"))
+
+
+def test_corpus_is_complete(corpus):
+    assert len(corpus) >= 20
+
+
+def test_every_bad_file_gives_exit_2_one_line_and_no_output(corpus, tmp_path, capsys):
+    failures = []
+    for path, words in corpus:
+        out = tmp_path / path.stem
+        code = main(["bake", str(path), "-o", str(out / "x.glb"), "--quality", "draft", "--resolution", "16"])
+        err = capsys.readouterr().err.strip().splitlines()
+        leftovers = list(out.glob("*")) if out.exists() else []
+        ok = (code == 2 and len(err) == 1 and path.name in err[0] and "Traceback" not in err[0]
+              and all(w in err[0] for w in words) and not leftovers)
+        if not ok:
+            failures.append((path.name, code, err, words, leftovers))
+    assert not failures, "\n".join(map(str, failures))
+
+
+def test_oversized_data_uri_is_refused(tmp_path, monkeypatch):
+    import base64
+    import json
+    import scenes
+    src = scenes.two_squares(tmp_path / "s.glb", "parallel")
+    import pygltflib as gl
+    doc = gl.GLTF2().load(str(src))
+    blob = doc.binary_blob()
+    j = json.loads(doc.to_json())
+    j["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+    (tmp_path / "d.gltf").write_text(json.dumps(j))
+    monkeypatch.setattr(load, "MAX_DATA_URI", 64)
+    with pytest.raises(load.InputError, match="data: URI of .* characters is over the limit"):
+        load.load(tmp_path / "d.gltf")
