@@ -117,8 +117,31 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     with clock.stage("lightmap"):
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
                                   pt.texel_region)
-    with clock.stage("export"):
-        written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx, settings.fallback_unlit)
+    written = None
+    try:
+        with clock.stage("export"):
+            written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx,
+                                          settings.fallback_unlit)
+        rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
+                      solve_started, gather_done, input_path, report_path)
+    except BaseException:
+        # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
+        # a partial output too, so nothing of this bake stays.
+        if written is not None:
+            for p in [written["output"], written.get("fallback"), *written["exr"]]:
+                if p:
+                    Path(p).unlink(missing_ok=True)
+            bin_file = Path(written["output"]).with_suffix(".bin")
+            if Path(written["output"]).suffix.lower() == ".gltf":
+                bin_file.unlink(missing_ok=True)
+        raise
+    return BakeResult(report=rep, report_path=report_path, scene=scene, atlas=atlas, texels=tx, patches=pt,
+                      form_factors=ff, solution=sol, gathered=gathered, lightmaps=maps)
+
+
+def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
+            solve_started, gather_done, input_path, report_path) -> dict:
+    """Assemble the report and write it (atomically)."""
 
     base = report_path.parent
     value = gathered.value[tx.valid]
@@ -177,8 +200,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     }
     rep["seconds_total"] = clock.elapsed()
     report.write(rep, report_path)
-    return BakeResult(report=rep, report_path=report_path, scene=scene, atlas=atlas, texels=tx, patches=pt,
-                      form_factors=ff, solution=sol, gathered=gathered, lightmaps=maps)
+    return rep
 
 
 @dataclass(frozen=True)

@@ -138,15 +138,17 @@ def write_exr(path: str, image: np.ndarray) -> None:
     spec.attribute("compression", "zip")
     # OpenImageIO stamps the current time otherwise: the same bake must give the same bytes.
     spec.attribute("DateTime", _timestamp())
-    out = oiio.ImageOutput.create(tmp)
-    if out is None or not out.open(tmp, spec):
-        raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
-    ok = out.write_image(np.ascontiguousarray(image, np.float32))
-    out.close()
-    if not ok:
+    try:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
+        ok = out.write_image(np.ascontiguousarray(image, np.float32))
+        out.close()
+        if not ok:
+            raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
+        os.replace(tmp, path)
+    finally:  # interrupted or failed: no temporary file stays behind
         _remove(tmp)
-        raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
-    os.replace(tmp, path)
 
 
 def _timestamp() -> str:

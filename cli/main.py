@@ -21,6 +21,10 @@ from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
 DEFAULTS = Settings()
 
 
+class Terminated(BaseException):
+    """Raised by the SIGTERM handler; a BaseException so that no 'except Exception' swallows it."""
+
+
 def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", description=None):
     p = sub.add_parser(
         name, help=help_,
@@ -292,6 +296,14 @@ def main(argv=None) -> int:
         return 2
     logging.basicConfig(level=logging.INFO if getattr(a, "verbose", False) else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    import signal
+
+    def terminated(signum, frame):  # SIGTERM unwinds like Ctrl-C, so every cleanup runs
+        raise Terminated()
+    try:
+        signal.signal(signal.SIGTERM, terminated)
+    except ValueError:  # not the main thread (e.g. called from a test runner's worker)
+        pass
     try:
         return a.func(a)
     except BakeError as e:
@@ -300,8 +312,11 @@ def main(argv=None) -> int:
     except ViewerError as e:
         print(f"lightbake: view: {e}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("lightbake: terminated (SIGTERM); nothing was written", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print("lightbake: interrupted", file=sys.stderr)
+        print("lightbake: interrupted; nothing was written", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader of stdout went away (| head): stop quietly
         try:
