@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import export as export_stage
-from . import formfactors, gather, lightmap, load, patches, report, solve, texels, unwrap
+from . import formfactors, gather, lightmap, load, patches, report, resources, solve, texels, unwrap
 from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
 from .raycast import Tracer
@@ -66,6 +66,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         atlas = unwrap.unwrap(scene, settings)
     if atlas.reused.all():
         clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
+    memory = resources.check(scene, atlas, settings)  # before the heavy stages
 
     tracer = Tracer(scene, settings.threads, settings.chunk_rays)
     try:
@@ -123,7 +124,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx,
                                           settings.fallback_unlit)
         rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-                      solve_started, gather_done, input_path, report_path)
+                      solve_started, gather_done, input_path, report_path, memory)
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
         # a partial output too, so nothing of this bake stays.
@@ -140,7 +141,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
 
 def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-            solve_started, gather_done, input_path, report_path) -> dict:
+            solve_started, gather_done, input_path, report_path, memory) -> dict:
     """Assemble the report and write it (atomically)."""
 
     base = report_path.parent
@@ -197,6 +198,7 @@ def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, cl
         "settings": {k: v for k, v in vars(settings).items()},
         "seed": settings.seed,
         "denoised": settings.denoise_on,
+        "memory_estimate": {"bytes": memory["bytes"], "limit": memory["limit"], "terms": memory["terms"]},
     }
     rep["seconds_total"] = clock.elapsed()
     report.write(rep, report_path)

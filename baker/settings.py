@@ -44,6 +44,7 @@ class Settings:
     light_units: str = "auto"  # see baker.load.light_convention
     lightmap_format: str = "png"  # png | rgbm | exr, see baker.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
+    max_memory: float | None = None  # bytes; None: half the machine's memory (baker.resources)
 
     def __post_init__(self):
         if self.quality not in QUALITY:

@@ -74,9 +74,21 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
     p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
     p.add_argument("--tolerance", type=float, default=DEFAULTS.solver_tolerance,
                    help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
+    p.add_argument("--max-memory", type=_gib, default=None, metavar="GIB",
+                   help="refuse a bake estimated to need more memory than this many GiB (default: half the machine's)")
     p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
     p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
     return p
+
+
+def _gib(text: str) -> float:
+    try:
+        v = float(str(text).rstrip("Gg"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--max-memory takes a number of GiB, not {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError("--max-memory must be > 0")
+    return v * 2**30
 
 
 def _settings(a) -> Settings:
@@ -84,7 +96,8 @@ def _settings(a) -> Settings:
               padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
               solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
-              lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit")
+              lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
+              max_memory=getattr(a, "max_memory", None))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

@@ -1,0 +1,76 @@
+"""Memory a bake will need, estimated before the heavy stages (after unwrap: the atlas sizes are
+known), so that a bake that would not fit is refused with a message naming what to lower.
+
+The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_ATLAS_TEXEL (sum of W H)
++ PER_BLOCK_RAY (largest form factor ray block + largest gather ray block) + 4 t G (the gather
+rays' kept hits) + 16 q N_ff (the form factor matrix's build), t texels from the atlas's uv area,
+q = t / patch_texels^2 patches. The constants were fitted to peak resident memory measured on
+these machines (`python benchmarks/memory.py`), within about 20%.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .data import Atlas, Scene
+from .errors import BakeError
+from .formfactors import BLOCK_RAYS as FF_BLOCK
+from .gather import BLOCK_RAYS as GATHER_BLOCK
+from .raster import cross2
+from .settings import Settings
+
+FIXED = 24e6
+PER_TRIANGLE = 500.0
+PER_TEXEL = 650.0
+PER_ATLAS_TEXEL = 80.0
+PER_BLOCK_RAY = 200.0
+SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
+
+
+def texel_count(atlas: Atlas) -> float:
+    live = atlas.atlas >= 0
+    size = atlas.sizes[np.maximum(atlas.atlas, 0)].astype(np.float64)
+    uv = atlas.uv.astype(np.float64)
+    area = 0.5 * np.abs(cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+    return float((area * size[:, 0] * size[:, 1])[live].sum())
+
+
+def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
+    """Bytes a bake will need at its peak, with the terms."""
+    t = texel_count(atlas)
+    q = t / settings.patch_texels ** 2
+    ff, g = settings.rays("ff_rays"), max(settings.rays("gather_rays"), settings.rays("emitter_samples"))
+    terms = {
+        "scene": FIXED + PER_TRIANGLE * scene.triangle_count,
+        "texels": PER_TEXEL * t,
+        "images": PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
+        "ray_blocks": PER_BLOCK_RAY * (min(q * ff, FF_BLOCK) + min(t * g, GATHER_BLOCK)),
+        "gather_hits": 4.0 * t * settings.rays("gather_rays"),
+        "form_factors": 16.0 * q * ff,
+    }
+    return {"bytes": float(sum(terms.values())), "terms": terms}
+
+
+def machine_memory() -> float:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 8e9
+
+
+def check(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
+    """The estimate; raises BakeError('memory', ...) when it passes the limit."""
+    est = estimate(scene, atlas, settings)
+    limit = settings.max_memory if settings.max_memory is not None else SAFE_SHARE * machine_memory()
+    if est["bytes"] > limit:
+        big = max(est["terms"], key=est["terms"].get)
+        lower = {"texels": "--resolution or --texel-size (fewer texels)", "images": "--resolution or --max-size",
+                 "gather_hits": "--quality or --gather-rays", "form_factors": "--ff-rays or --patch-size (larger)",
+                 "ray_blocks": "--quality", "scene": "the scene's triangle count"}[big]
+        raise BakeError("memory", f"{scene.path}: the bake would need about {est['bytes'] / 2**30:.2f} GiB, over "
+                                  f"--max-memory {limit / 2**30:.2f} GiB; most goes to {big.replace('_', ' ')}: "
+                                  f"lower {lower}")
+    est["limit"] = limit
+    return est

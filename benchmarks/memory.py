@@ -1,0 +1,55 @@
+"""Memory: the estimate baker.resources makes before the heavy stages, against the peak resident
+memory the bake then reaches (each configuration in a fresh process; the peak counts from after
+the imports, so numpy, Embree and OIIO's own footprint is not the bake's).
+
+    python benchmarks/memory.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = [("medium", 128, 64, 16), ("medium", 256, 64, 16), ("medium", 512, 64, 16), ("medium", 256, 256, 64),
+           ("medium", 256, 1024, 16), ("medium", 512, 16, 256)]
+
+CHILD = r"""
+import json, resource, sys, tempfile
+from pathlib import Path
+import fixtures
+from baker import load, resources, unwrap
+from baker.bake import bake
+from baker.settings import Settings
+q, res, ff, g = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+s = Settings(quality=q, resolution=res, ff_rays=ff, gather_rays=g, emitter_samples=max(g // 4, 1), denoise=False)
+scene = load.load(fixtures.CORNELL_BOX)
+est = resources.estimate(scene, unwrap.unwrap(scene, s), s)["bytes"]
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+with tempfile.TemporaryDirectory() as d:
+    bake(fixtures.CORNELL_BOX, Path(d) / "o.glb", s)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - before
+print(json.dumps({"estimate": est, "peak": peak}))
+"""
+
+
+def measure(cfg) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-c", CHILD, *map(str, cfg)], capture_output=True, text=True, env=env, check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    print(f"{'quality':<8}{'res':>5}{'ff':>6}{'gather':>7}{'estimate MB':>13}{'peak MB':>9}{'ratio':>7}")
+    for cfg in CONFIGS:
+        m = measure(cfg)
+        print(f"{cfg[0]:<8}{cfg[1]:>5}{cfg[2]:>6}{cfg[3]:>7}{m['estimate'] / 1e6:>13.0f}{m['peak'] / 1e6:>9.0f}"
+              f"{m['estimate'] / m['peak']:>7.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,28 @@
+"""The memory estimate against the measured peak, and --max-memory (issue 6, item 3)."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from cli.main import main
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import memory  # noqa: E402
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cfg", [("medium", 256, 64, 16), ("medium", 512, 16, 256)])
+def test_estimate_is_within_a_factor_of_the_measured_peak(cfg):
+    m = memory.measure(cfg)
+    # The model was fitted to within about 20% here; a factor of 1.6 either way leaves room for
+    # another machine's allocator without letting a wrong model through.
+    assert 1 / 1.6 < m["estimate"] / m["peak"] < 1.6, m
+
+
+def test_max_memory_refuses_a_bake_that_would_not_fit(tmp_path, capsys):
+    out = tmp_path / "o.glb"
+    assert main(["bake", "-o", str(out), "--max-memory", "0.05"]) == 2
+    err = capsys.readouterr().err
+    assert "memory:" in err and "--max-memory 0.05 GiB" in err and "lower" in err
+    assert not out.exists() and not list(tmp_path.iterdir())
