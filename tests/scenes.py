@@ -133,12 +133,14 @@ def perpendicular_rectangles(l, w, h):
                               + 0.25 * np.log(a * b * c))
 
 
-def transformed(src: Path, dst: Path, scale: float = 1.0, translation=(0.0, 0.0, 0.0)) -> Path:
-    """src under a new root node scaling by `scale` and moving by `translation`. Point and spot
-    intensities scale by scale^2 (E = I / d^2), so the lightmap should not change."""
+def transformed(src: Path, dst: Path, scale: float = 1.0, translation=(0.0, 0.0, 0.0), rotation=None) -> Path:
+    """src under a new root node scaling by `scale`, rotating by the quaternion `rotation` and
+    moving by `translation`. Point and spot intensities scale by scale^2 (E = I / d^2), so the
+    lightmap should not change."""
     doc = gl.GLTF2().load(str(src))
     roots = list(doc.scenes[doc.scene or 0].nodes)
-    doc.nodes.append(gl.Node(name="root", children=roots, scale=[scale] * 3, translation=list(translation)))
+    doc.nodes.append(gl.Node(name="root", children=roots, scale=[scale] * 3, translation=list(translation),
+                             rotation=None if rotation is None else [float(v) for v in rotation]))
     doc.scenes[doc.scene or 0].nodes = [len(doc.nodes) - 1]
     for light in ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights", []):
         if light["type"] != "directional":
@@ -186,3 +188,24 @@ def rays_from_surfaces(scene, count: int, seed: int = 0):
     pts = np.einsum("ik,ikj->ij", b, scene.positions[tri])
     n = scene.geometric_normals[tri].astype(np.float64)
     return tri, pts, n, cosine_directions(n, rng.random(count), rng.random(count))
+
+
+def random_quads(path: Path, quads, emitter: int, light=None) -> Path:
+    """quads: list of (centre (3,), normal (3,), size, albedo); quad `emitter` emits Le = 5; light:
+    optional (position (3,), intensity) point light."""
+    def build(doc, blob):
+        for k, (c, n, size, albedo) in enumerate(quads):
+            n = np.asarray(n, float) / np.linalg.norm(n)
+            t1 = np.cross(n, [0, 0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0, 0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n, t1)
+            h = size / 2
+            corners = [np.asarray(c) + h * (a * t1 + b * t2) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            kw = dict(emissive=(1, 1, 1), emissive_strength=5.0) if k == emitter else {}
+            m = gltfdoc.add_material(doc, f"m{k}", (albedo, albedo, albedo, 1), **kw)
+            add_quad(doc, blob, f"q{k}", corners, m)
+        if light is not None:
+            doc.extensions = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": light[1]}]}}
+            gltfdoc.use_extension(doc, "KHR_lights_punctual")
+            gltfdoc.add_node(doc, "lamp", translation=light[0], extensions={"KHR_lights_punctual": {"light": 0}})
+    return write(build, path)

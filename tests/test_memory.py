@@ -1,14 +1,16 @@
 """The memory estimate against the measured peak, and --max-memory (issue 6, item 3)."""
 
-import sys
+import importlib.util
 from pathlib import Path
 
 import pytest
 
 from cli.main import main
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import memory  # noqa: E402
+# Loaded by path: putting benchmarks/ on sys.path would let benchmarks/viewer.py shadow the viewer.
+_spec = importlib.util.spec_from_file_location("bench_memory", Path(__file__).resolve().parents[1] / "benchmarks" / "memory.py")
+memory = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(memory)
 
 
 @pytest.mark.slow
