@@ -1,6 +1,7 @@
 """Memory: the estimate baker.resources makes before the heavy stages, against the peak resident
-memory the bake then reaches (each configuration in a fresh process; the peak counts from after
-the imports, so numpy, Embree and OIIO's own footprint is not the bake's).
+memory the bake then reaches (each configuration in a fresh process; the peak watermark is reset
+after the imports and measured from the resident size then, so numpy, Embree and OIIO's own
+footprint is not the bake's).
 
     python benchmarks/memory.py
 """
@@ -28,10 +29,19 @@ q, res, ff, g = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]
 s = Settings(quality=q, resolution=res, ff_rays=ff, gather_rays=g, emitter_samples=max(g // 4, 1), denoise=False)
 scene = load.load(fixtures.CORNELL_BOX)
 est = resources.estimate(scene, unwrap.unwrap(scene, s), s)["bytes"]
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+def status(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) * 1024
+
+# ru_maxrss is a lifetime maximum (the imports' transient can exceed the bake): reset the peak
+# watermark (Linux clear_refs 5) and measure VmHWM from the resident size now.
+open("/proc/self/clear_refs", "w").write("5")
+before = status("VmRSS")
 with tempfile.TemporaryDirectory() as d:
     bake(fixtures.CORNELL_BOX, Path(d) / "o.glb", s)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - before
+peak = status("VmHWM") - before
 print(json.dumps({"estimate": est, "peak": peak}))
 """
 

@@ -15,12 +15,12 @@ _spec.loader.exec_module(memory)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cfg", [("medium", 256, 64, 16), ("medium", 512, 16, 256)])
-def test_estimate_does_not_fall_short_of_the_measured_peak(cfg):
+def test_estimate_is_within_a_factor_of_the_measured_peak(cfg):
     m = memory.measure(cfg)
-    # The side that matters for --max-memory: a bake must not need more than estimated. (Fitted
-    # to 0.90-1.13 of the peak on a developer machine; one CI run measured a peak 2.7x below the
-    # estimate, not yet explained, so the other side is not asserted.)
-    assert m["peak"] <= 1.6 * m["estimate"], m
+    # Both sides: fitted to within about 20%; a factor of 1.6 leaves room for another machine's
+    # allocator. (An earlier measurement from ru_maxrss, a lifetime maximum, read 0 when the imports
+    # had peaked higher than the bake: the watermark is now reset before the bake.)
+    assert m["peak"] > 0 and 1 / 1.6 < m["estimate"] / m["peak"] < 1.6, m
 
 
 def test_max_memory_refuses_a_bake_that_would_not_fit(tmp_path, capsys):
