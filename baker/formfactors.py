@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 from .data import Atlas, FormFactors, Patches, Scene, Texels
 from .patches import patch_of_hits
-from .raycast import Tracer, cosine_directions, stratified, tangent_frames
+from .raycast import Tracer, cosine_directions, shuffled_ranks, stratified, tangent_frames
 
 log = logging.getLogger(__name__)
 STAGE = "form_factors"
@@ -117,24 +117,6 @@ class OriginSampler:
         pos = self.texels.sample_position[texel, slot]
         tri = slots[np.arange(n), slot]
         return pos, self.geo[tri]
-
-
-def shuffled_ranks(group: np.ndarray, rng: np.random.Generator):
-    """For items in runs of equal `group` values (m,), a random permutation of 0..len-1 within
-    each run, and each item's run length."""
-    n = len(group)
-    change = np.r_[True, group[1:] != group[:-1]] if n else np.zeros(0, bool)
-    run_start = np.flatnonzero(change)
-    run_len = np.diff(np.r_[run_start, n])
-    if n and (run_len == run_len[0]).all():  # the usual case: every run as long (rays per patch or texel)
-        per = int(run_len[0])
-        ranks = rng.permuted(np.tile(np.arange(per), (len(run_start), 1)), axis=1).reshape(-1)
-        return ranks, np.full(n, per)
-    run_id = np.cumsum(change) - 1
-    order = np.lexsort((rng.random(n), run_id))
-    rank = np.empty(n, np.int64)
-    rank[order] = np.arange(n) - run_start[run_id[order]]
-    return rank, run_len[run_id]
 
 
 def hemicube_directions(res: int):

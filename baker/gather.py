@@ -31,8 +31,7 @@ import numpy as np
 
 from .data import DIRECTIONAL, SPOT, SPOT_BLENDER, SPOT_GLTF, Atlas, Gathered, Patches, Scene, Texels
 from .patches import patch_of_hits
-from .formfactors import shuffled_ranks
-from .raycast import Tracer, cosine_directions, stratified
+from .raycast import Tracer, cosine_directions, shuffled_ranks, stratified
 
 log = logging.getLogger(__name__)
 STAGE = "gather"
