@@ -2,7 +2,7 @@
 
 glTF 2.0 (.gltf with external or data: buffers, .glb) is read through pygltflib, with every
 accessor bounds-checked before it is viewed. OBJ (with MTL) and PLY are read by trimesh and turned
-into an in-memory glTF document first, so that every later stage, the export included, sees one
+(OBJ after objcheck has checked it line by line) into an in-memory glTF document first, so that every later stage, the export included, sees one
 kind of source.
 
 Albedo is the diffuse reflectance glTF's metallic-roughness model gives:
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from . import gltfdoc, tolerances
+from . import gltfdoc, objcheck, tolerances
 from .colour import srgb_to_linear
 from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
@@ -85,6 +85,8 @@ def load(path: str | os.PathLike, light_units: str = "auto") -> Scene:
     if suffix in (".glb", ".gltf"):
         doc = _read_gltf(path)
     elif suffix in (".obj", ".ply"):
+        if suffix == ".obj":
+            objcheck.check_obj(path)
         doc = _document_from_trimesh(path)
     else:
         raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")

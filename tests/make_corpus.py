@@ -127,6 +127,25 @@ def corpus(d: Path) -> list:
     link = sub / "link.bin"
     if not link.exists():
         os.symlink(d / "outside.bin", link)
+    # OBJ: the error names the line
+    square = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+    for name, text, words in (
+            ("obj_bad_number.obj", "v 0 0 0\nv 1 zero 0\nv 0 1 0\nf 1 2 3\n", (":2:", "'zero'")),
+            ("obj_nan.obj", square + "v nan 0 0\nf 1 2 5\n", (":5:", "finite")),
+            ("obj_short_vertex.obj", "v 0 0\n", (":1:", "needs 3")),
+            ("obj_face_too_small.obj", square + "f 1 2 3\nf 1 2\n", (":6:", "3 corners")),
+            ("obj_index_zero.obj", square + "f 0 1 2\n", (":5:", "index 0")),
+            ("obj_index_past_end.obj", square + "f 1 2 9\n", (":5:", "index 9", "4 are defined")),
+            ("obj_relative_past_start.obj", square + "f -1 -2 -5\n", (":5:", "index -5")),
+            ("obj_index_not_int.obj", square + "f 1 2 3.5\n", (":5:", "'3.5'")),
+            ("obj_binary.obj", "v 0 0 0\n\0\0\0", ("NUL",)),
+            ("obj_mtllib_outside.obj", "mtllib ../outside.mtl\n" + square + "f 1 2 3\n", (":1:", "leaves")),
+            ("obj_mtllib_absolute.obj", "mtllib /etc/passwd\n" + square + "f 1 2 3\n", (":1:", "absolute"))):
+        (sub / name).write_text(text)
+        out.append((sub / name, words))
+    (sub / "maps.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd -s 1 1 1 ../../secret.png\n")
+    (sub / "obj_texture_outside.obj").write_text("mtllib maps.mtl\n" + square + "usemtl m\nf 1 2 3\n")
+    out.append((sub / "obj_texture_outside.obj", ("maps.mtl:3:", "leaves")))
     good.unlink()
     return out
 
