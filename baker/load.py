@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import logging
 import os
 import struct
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from . import gltfdoc, objcheck, tolerances
+from . import gltfcheck, gltfdoc, objcheck, tolerances
 from .colour import srgb_to_linear
 from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
@@ -102,16 +103,19 @@ def _read_gltf(path: Path) -> gl.GLTF2:
         raise InputError(STAGE, f"{path}: empty file")
     try:
         if data[:4] == b"glTF":
-            _check_glb_header(path, data)
-            doc = gl.GLTF2.load_from_bytes(data)
+            text = _check_glb_header(path, data)
         elif path.suffix.lower() == ".glb":
             raise InputError(STAGE, f"{path}: not a GLB file (magic {data[:4]!r}, expected b'glTF')")
         else:
-            import json
-            try:
-                json.loads(data.decode("utf-8"))
-            except (UnicodeDecodeError, ValueError) as e:
-                raise InputError(STAGE, f"{path}: not valid JSON ({e})") from None
+            text = data
+        try:
+            js = json.loads(text.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError) as e:
+            raise InputError(STAGE, f"{path}: not valid JSON ({e})") from None
+        gltfcheck.check(js, path)
+        if data[:4] == b"glTF":
+            doc = gl.GLTF2.load_from_bytes(data)
+        else:
             doc = gl.GLTF2.gltf_from_json(data.decode("utf-8"))
     except InputError:
         raise
@@ -128,7 +132,8 @@ def _read_gltf(path: Path) -> gl.GLTF2:
     return doc
 
 
-def _check_glb_header(path: Path, data: bytes) -> None:
+def _check_glb_header(path: Path, data: bytes) -> bytes:
+    """Check the GLB framing; return the JSON chunk."""
     if len(data) < 20:
         raise InputError(STAGE, f"{path}: truncated GLB ({len(data)} bytes, header needs 20)")
     magic, version, length = struct.unpack_from("<III", data, 0)
@@ -137,6 +142,7 @@ def _check_glb_header(path: Path, data: bytes) -> None:
     if length != len(data):
         raise InputError(STAGE, f"{path}: GLB header says {length} bytes, file has {len(data)}")
     offset = 12
+    json_chunk = None
     while offset < len(data):
         if offset + 8 > len(data):
             raise InputError(STAGE, f"{path}: GLB chunk header at byte {offset} is truncated")
@@ -144,7 +150,14 @@ def _check_glb_header(path: Path, data: bytes) -> None:
         if offset + 8 + clen > len(data):
             raise InputError(STAGE, f"{path}: GLB chunk at byte {offset} claims {clen} bytes, "
                                     f"only {len(data) - offset - 8} remain")
+        if offset == 12:
+            if ctype != 0x4E4F534A:
+                raise InputError(STAGE, f"{path}: the first GLB chunk is of type {ctype:#x}, not JSON")
+            json_chunk = data[20:20 + clen]
         offset += 8 + clen
+    if json_chunk is None:
+        raise InputError(STAGE, f"{path}: GLB has no JSON chunk")
+    return json_chunk
 
 
 def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> None:
@@ -349,6 +362,17 @@ def _hidden(node) -> bool:
 def _walk_nodes(doc: gl.GLTF2, path: Path, skipped: list | None = None):
     """Yield (node index, world_from_object) for every visible node of the default scene, depth
     first; hidden subtrees (KHR_node_visibility) are noted in `skipped` and not entered."""
+    parent_of: dict = {}
+    for p, n in enumerate(doc.nodes):
+        for c in n.children or []:
+            if not isinstance(c, int) or isinstance(c, bool):
+                raise InputError(STAGE, f"{path}: /nodes/{p}/children holds {c!r}, not a node index")
+            if c in parent_of or c == p:
+                # glTF nodes form disjoint trees; a node with two parents could make the walk
+                # exponential (a chain of nodes each listing the next twice).
+                raise InputError(STAGE, f"{path}: /nodes/{c} is a child of more than one node "
+                                        f"(/nodes/{parent_of.get(c, p)} and /nodes/{p}); glTF nodes form trees")
+            parent_of[c] = p
     if doc.scenes:
         scene = doc.scenes[doc.scene if doc.scene is not None and 0 <= doc.scene < len(doc.scenes) else 0]
         roots = list(scene.nodes or [])

@@ -101,6 +101,8 @@ def corpus(d: Path) -> list:
                                                 for m in j["meshes"] for p in m["primitives"]]),
         words=("no triangles",))
     glb("no_meshes.glb", edited(lambda j: [n.pop("mesh", None) for n in j["nodes"]]), words=("no triangles",))
+    glb("node_two_parents.glb", edited(lambda j: j["nodes"].extend([{"children": [0]}, {"children": [0]}])),
+        words=("/nodes/0", "more than one node"))
     glb("huge_count.glb", edited(lambda j: j["accessors"][0].update(count=2 ** 31)), words=("count", "2147483648"))
     # an image that does not decode, used as a base colour texture
     junk = b"\x89PNG\r\n\x1a\n" + b"not really a png" * 4
