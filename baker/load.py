@@ -711,6 +711,8 @@ def _document_from_trimesh(path: Path) -> gl.GLTF2:
         if not isinstance(g, trimesh.Trimesh) or len(g.faces) == 0:
             continue
         v = np.asarray(g.vertices, np.float64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise InputError(STAGE, f"{path}: geometry '{geom_name}': vertices read as shape {v.shape}, not x y z")
         if not np.all(np.isfinite(v)):
             raise InputError(STAGE, f"{path}: geometry '{geom_name}' has non-finite vertex positions")
         faces = np.asarray(g.faces, np.int64)
@@ -721,10 +723,15 @@ def _document_from_trimesh(path: Path) -> gl.GLTF2:
         key = id(material)
         if key not in mat_index:
             mat_index[key] = _material_from_trimesh(doc, blob, material, path)
-        normals = np.asarray(g.vertex_normals, np.float64) if len(v) else None
-        uv0 = np.asarray(uv, np.float32)[:, :2] if uv is not None and len(uv) == len(v) else None
-        if uv0 is not None:
-            uv0 = uv0.copy()
+        try:
+            normals = np.asarray(g.vertex_normals, np.float64) if len(v) else None
+        except (ValueError, IndexError) as e:  # trimesh on geometry it parsed into odd shapes
+            raise InputError(STAGE, f"{path}: geometry '{geom_name}': cannot compute normals ({e})") from None
+        uv0 = None
+        if uv is not None and len(uv) == len(v):
+            uv = np.asarray(uv, np.float32).reshape(len(v), -1)
+            uv0 = np.zeros((len(v), 2), np.float32)  # 'vt u' alone means v = 0
+            uv0[:, :min(2, uv.shape[1])] = uv[:, :2]
             uv0[:, 1] = 1.0 - uv0[:, 1]  # OBJ's v points up, glTF's down
         mesh = gltfdoc.add_mesh(blob, str(geom_name), v, faces, mat_index[key], normals, uv0)
         gltfdoc.add_node(doc, str(node_name), mesh, matrix=np.asarray(transform, np.float64))

@@ -121,7 +121,11 @@ def check_obj(path: Path) -> None:
         log.warning("load: %s (the file's %s are not used)", message,
                     "texture coordinates" if kind == "vt" else "normals")
     for mtl in mtl_files[:MAX_MTL_FILES]:
-        if not mtl.is_file():
+        try:
+            found = mtl.is_file()
+        except OSError as e:  # a name too long for the file system, ...
+            raise InputError(STAGE, f"{path}: material library {mtl.name[:60]!r}: {e.strerror or e}") from None
+        if not found:
             log.warning("%s: material library %s not found; its materials are grey", path, mtl.name)
             continue
         check_mtl(mtl, folder, path)

@@ -1,6 +1,6 @@
 """Property tests on random small scenes (hypothesis): energy balance, radiosity at least the
-emission, a finite non-negative lightmap. (Translation and rotation invariance on random scenes:
-not yet; tests/test_stability.py checks scale and offset invariance on the Cornell box.)"""
+emission, a finite non-negative lightmap, and the same lightmap when the scene is translated
+(to rounding) or rotated (within the Monte Carlo and discretisation errors)."""
 
 import tempfile
 from pathlib import Path
@@ -64,3 +64,63 @@ def test_energy_balance_radiosity_and_lightmap(spec):
     sigma = np.pi * np.sqrt(((A * (1 - rho)) ** 2 * var).sum() + ((A * R) ** 2 * ff.row_sums * (1 - ff.row_sums) / n).sum())
     # Plus the solver's own stated error: R is solved to a relative bound sol.error_bound.
     assert abs(arriving - absorbed - escaped) <= 5 * sigma + 2 * sol.error_bound * arriving + 1e-12
+
+
+def _per_instance(r):
+    """Area-weighted mean lightmap value of each instance (quad), its gather standard error and
+    the mean of its indirect part."""
+    tx, inst_of = r.texels, r.scene.instances
+    inst = np.searchsorted(inst_of.first_triangle, tx.triangle, side="right") - 1
+    n = len(inst_of)
+    a = tx.area * tx.valid
+    A = np.maximum(np.bincount(inst, a, n), 1e-300)
+    mean = np.bincount(inst, a * r.gathered.value[:, 0], n) / A
+    se = np.sqrt(np.bincount(inst, (a * r.gathered.std_error[:, 0]) ** 2, n)) / A
+    indirect = np.bincount(inst, a * r.gathered.indirect[:, 0], n) / A
+    return mean, se, indirect
+
+
+def _light_clear_of_quads(spec, clearance=0.1):
+    """The point light (if any) is at least `clearance` from every quad. Closer, its irradiance
+    peaks as 1/d^2 within a texel and no resolution resolves it: neither a rotated bake nor the
+    resolution-doubling estimate of the discretisation error means anything there."""
+    quads, _, light = spec
+    if light is None:
+        return True
+    p = np.asarray(light[0], float)
+    for c, n, size, _ in quads:
+        n = np.asarray(n, float) / np.linalg.norm(n)
+        d = p - np.asarray(c, float)
+        h = abs(d @ n)
+        r = max(np.linalg.norm(d - (d @ n) * n) - size / np.sqrt(2), 0.0)  # beyond the square's circumcircle
+        if np.hypot(h, r) < clearance:
+            return False
+    return True
+
+
+@settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(scene_st.filter(_light_clear_of_quads), st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
+       st.tuples(*[st.floats(-50.0, 50.0)] * 3))
+def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion, translation):
+    import dataclasses
+    q = np.asarray(quaternion) / np.linalg.norm(quaternion)
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        m, se, ind = _per_instance(_bake(spec, d))
+        # Translation: the tracer recentres in float64 and the unwrap sees normalised input, so a
+        # moved scene bakes the same texels with the same rays: equal up to rounding.
+        mt, _, _ = _per_instance(_bake(spec, d, translation=translation))
+        assert np.allclose(mt, m, rtol=1e-9, atol=1e-12 * max(m.max(), 1e-30))
+        # Rotation: the charts, texel grid and ray directions all change, so the per-quad means
+        # agree within their errors: 4 sigma of the gather (texels' standard errors), of the form
+        # factors (a patch row of N rays has binomial error at most 0.5 / sqrt(N), carried by
+        # the indirect part), plus twice the discretisation error, estimated as the change of
+        # the mean when the atlas resolution doubles.
+        mr, ser, indr = _per_instance(_bake(spec, d, rotation=q, translation=translation))
+        fine = dataclasses.replace(SETTINGS, resolution=2 * SETTINGS.resolution)
+        quads, emitter, light = spec
+        p = scenes.random_quads(d / "fine.glb", quads, emitter % len(quads), light)
+        m2, _, _ = _per_instance(bake(p, d / "fine_out.glb", fine))
+    ff_sigma = 0.5 / np.sqrt(SETTINGS.ff_rays) * np.maximum(ind, indr)
+    tolerance = 4 * (np.sqrt(se ** 2 + ser ** 2) + ff_sigma) + 2 * np.abs(m - m2) + 1e-9 * max(m.max(), 1e-30)
+    assert (np.abs(mr - m) <= tolerance).all(), (m, mr, tolerance)
