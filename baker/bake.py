@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import export as export_stage
-from . import formfactors, gather, lightmap, load, patches, report, resources, solve, texels, unwrap
+from . import formfactors, gather, lightmap, load, patches, report, resources, solve, surface, texels, unwrap
 from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
 from .raycast import Tracer
@@ -73,12 +73,18 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         with clock.stage("texels"):
             tx = texels.texels(scene, atlas, tracer, rng_texels)
         texel_rays = tracer.rays
+        surf = surface.Surface(scene)
+        with clock.stage("surface"):
+            tsurf = surface.texel_surface(scene, tx, surf)
+        if tsurf is None:
+            clock.skip("surface", "every material is uniform (no texture, vertex colour or alpha): "
+                                  "albedo and emission come from the material table")
         with clock.stage("patches"):
-            pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer)
+            pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
 
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
             dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
-                               settings.rays("gather_rays"), rng_gather)
+                               settings.rays("gather_rays"), rng_gather, surf)
         source = pt.albedo * gather.patch_average(pt, tx, dl.value)
         bounces = bool((pt.albedo.max(1) > 0).any()) and bool((source > 0).any())
         ff = None

@@ -22,7 +22,9 @@ class Materials:
 
     names: list of m str; albedo: (m, 3) float64 linear diffuse reflectance in [0, 1];
     emission: (m, 3) float64 emitted radiance (scene emission units); double_sided: (m,) bool;
-    source: (m,) int32 index of the glTF material (-1: the default material).
+    source: (m,) int32 index of the glTF material (-1: the default material);
+    albedo and emission average the material's textures over their pixels; maps: list of m
+    surface.MaterialMaps, the factors and textures per point (None: uniform materials only).
     """
 
     names: list
@@ -30,6 +32,7 @@ class Materials:
     emission: np.ndarray
     double_sided: np.ndarray
     source: np.ndarray
+    maps: list = None
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,8 @@ class Scene:
     uv0: (n, 3, 2) float32 TEXCOORD_0 (NaN where the primitive has none);
     sky: (3,) float64 uniform sky radiance; cameras: list of dicts (name, world_from_camera);
     document: the source pygltflib.GLTF2 with its buffers as one binary blob; path: its file;
-    skipped: list of {"what", "reason"} left out at load.
+    skipped: list of {"what", "reason"} left out at load;
+    color0: (n, 3, 4) float32 linear COLOR_0 RGBA per corner, or None when no primitive has one.
     """
 
     positions: np.ndarray
@@ -114,6 +118,7 @@ class Scene:
     document: object
     path: str
     skipped: list = field(default_factory=list)
+    color0: np.ndarray = None
 
     @property
     def triangle_count(self) -> int:

@@ -133,11 +133,11 @@ MISS = -2
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
-           gather_rays: int, rng: np.random.Generator) -> Direct:
+           gather_rays: int, rng: np.random.Generator, surface=None) -> Direct:
     """With gather_rays 0 (draft) as many cosine rays as emitter samples still go out, for the
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect)."""
     p, p_rays = punctual(scene, texels, tracer)
-    lights = EmitterSampler(scene)
+    lights = EmitterSampler(scene, surface)
     cosine_rays = gather_rays if gather_rays > 0 else (emitter_samples if lights.total > 0 else 0)
     e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, cosine_rays, rng)
     g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
@@ -172,10 +172,22 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
 
 
 class EmitterSampler:
-    """Emissive triangles chosen in proportion to power (area x luminance of Le)."""
+    """Emissive triangles chosen in proportion to power (area x luminance of their mean Le), a
+    point uniformly inside; with emissive textures Le is evaluated at the point (`emission`)."""
 
-    def __init__(self, scene: Scene):
-        self.le = scene.materials.emission[scene.material]
+    def __init__(self, scene: Scene, surface=None):
+        self.le = scene.materials.emission[scene.material].copy()
+        self.surface = surface if surface is not None and _textured_emission(scene).any() else None
+        if self.surface is not None:  # the mean over each textured triangle, from 16 points
+            tri = np.flatnonzero(_textured_emission(scene)[scene.material])
+            g = (np.arange(4) + 0.5) / 4
+            a, b = np.meshgrid(g, g)
+            sa = np.sqrt(a.ravel())
+            bary = np.stack([1 - sa, sa * (1 - b.ravel()), sa * b.ravel()], 1)
+            for s in range(0, len(tri), 1 << 16):
+                t = tri[s:s + 1 << 16]
+                _, e, _ = self.surface.at(np.repeat(t, 16), np.tile(bary, (len(t), 1)))
+                self.le[t] = e.reshape(len(t), 16, 3).mean(1)
         self.power = scene.areas * (self.le @ LUMINANCE)
         self.total = float(self.power.sum())
         self.cdf = np.cumsum(self.power) / self.total if self.total > 0 else None
@@ -184,6 +196,18 @@ class EmitterSampler:
 
     def area_pdf(self, tri):
         return self.power[tri] / self.total / np.maximum(self.areas[tri], 1e-300)
+
+    def emission(self, tri, bary):
+        """(m, 3) emitted radiance at points (tri, bary (m, 3)) of emissive triangles."""
+        if self.surface is None:
+            return self.le[tri]
+        return self.surface.at(tri, bary)[1]
+
+
+def _textured_emission(scene: Scene) -> np.ndarray:
+    """(m,) bool: the material's emission varies over its surface (emissive texture)."""
+    maps = scene.materials.maps or []
+    return np.array([mm.emissive is not None for mm in maps] or [False], bool)
 
 
 def _mis_weight(p_this, n_this, p_other, n_other):
@@ -254,7 +278,7 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         p_solid = p_area * d2[idx] / cos_e[idx]
         weight = _mis_weight(p_solid, samples, cos_r[idx] / np.pi, gather_rays)
         contrib = np.zeros((len(w), 3))
-        contrib[idx] = lights.le[tri[idx]] * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
+        contrib[idx] = lights.emission(tri[idx], bary[idx]) * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
         m, v = _mean_var(texel, contrib, rows, samples)
         mean[rows], var[rows] = m, v
     return mean, var, cast
@@ -293,7 +317,8 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             cos_e = np.abs(np.einsum("ij,ij->i", tracer.geometric_normals[tri[k]], d[k]))
             p_solid = lights.area_pdf(tri[k]) * dist[k] ** 2 / np.maximum(cos_e, 1e-12)
             weight = _mis_weight(cos_r / np.pi, rays, p_solid, emitter_samples)
-            contrib[k] = lights.le[tri[k]] * weight[:, None]
+            hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
+            contrib[k] = lights.emission(tri[k], hit_bary) * weight[:, None]
         m, v = _mean_var(texel, contrib, rows, rays)
         mean[rows], var[rows] = m, v
     return mean, var, hits, cast

@@ -41,6 +41,8 @@ SUPPORTED_EXTENSIONS = {
     "KHR_mesh_quantization",  # only widens the component types, which are all read
     "KHR_materials_unlit",
     "KHR_node_visibility",
+    "KHR_texture_transform",
+    "KHR_materials_transmission",
     "MOZ_lightmap",
 }
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
@@ -456,16 +458,72 @@ def _texture_mean(doc, info, path, cache) -> np.ndarray | None:
     return cache[src]
 
 
+def _texture_ref(doc, info, path, cache, colour: bool):
+    """A surface.TextureRef for a textureInfo (None without one): the image decoded once, from
+    sRGB for colour maps; the sampler's wrap modes; KHR_texture_transform."""
+    from .surface import TextureRef
+    if info is None or info.index is None:
+        return None
+    tex = doc.textures[info.index]
+    if tex.source is None:
+        return None
+    key = (tex.source, colour)
+    if key not in cache:
+        rgba = decode_image(doc, tex.source, path)
+        if colour:
+            rgba = np.concatenate([srgb_to_linear(rgba[..., :3]), rgba[..., 3:]], -1)
+        cache[key] = rgba.astype(np.float32)
+    sampler = doc.samplers[tex.sampler] if tex.sampler is not None else None
+    tex_coord = info.texCoord or 0
+    transform = None
+    tt = (getattr(info, "extensions", None) or {}).get("KHR_texture_transform")
+    if tt:
+        ox, oy = tt.get("offset", [0.0, 0.0])
+        r = float(tt.get("rotation", 0.0))
+        sx, sy = tt.get("scale", [1.0, 1.0])
+        c, s = np.cos(r), np.sin(r)
+        # The extension's T * R * S, with R = [[c, s], [-s, c]]
+        transform = np.array([[c * sx, s * sy, ox], [-s * sx, c * sy, oy]], np.float64)
+        tex_coord = tt.get("texCoord", tex_coord)
+    return TextureRef(image=cache[key], wrap_s=getattr(sampler, "wrapS", None) or 10497,
+                      wrap_t=getattr(sampler, "wrapT", None) or 10497, tex_coord=int(tex_coord), transform=transform)
+
+
+def _material_maps(doc, m, path, cache):
+    from .surface import BLEND, MASK, OPAQUE, MaterialMaps
+    pbr = m.pbrMetallicRoughness
+    base = np.asarray(pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1], np.float64)
+    metallic = 1.0 if pbr is None or pbr.metallicFactor is None else float(pbr.metallicFactor)
+    strength = ((m.extensions or {}).get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)
+    mode = {"MASK": MASK, "BLEND": BLEND}.get(m.alphaMode or "OPAQUE", OPAQUE)
+    transmission = ((m.extensions or {}).get("KHR_materials_transmission") or {}).get("transmissionFactor", 0.0)
+    if transmission and mode == OPAQUE:
+        # Transmission lets light through like a BLEND surface of alpha 1 - transmission: what a
+        # diffuse light bake can use of it (no refraction).
+        mode, base = BLEND, np.concatenate([base[:3], [base[3] * (1 - float(transmission))]])
+    return MaterialMaps(
+        base_factor=base, emissive_factor=np.asarray(m.emissiveFactor or [0, 0, 0], np.float64) * float(strength),
+        metallic=metallic,
+        base=_texture_ref(doc, pbr.baseColorTexture if pbr else None, path, cache, True),
+        emissive=_texture_ref(doc, m.emissiveTexture, path, cache, True),
+        metallic_roughness=_texture_ref(doc, pbr.metallicRoughnessTexture if pbr else None, path, cache, False),
+        alpha_mode=mode, alpha_cutoff=0.5 if m.alphaCutoff is None else float(m.alphaCutoff))
+
+
 def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
     """Materials for the glTF material indices in `used` (None: the default material)."""
-    names, albedo, emission, double, source, notes = [], [], [], [], [], []
-    cache = {}
+    from .surface import MaterialMaps
+    names, albedo, emission, double, source, notes, maps = [], [], [], [], [], [], []
+    cache, ref_cache = {}, {}
     for m_index in used:
         if m_index is None:
             names.append("default"), albedo.append([1.0, 1.0, 1.0]), emission.append([0.0] * 3)
             double.append(False), source.append(-1)
+            maps.append(MaterialMaps(base_factor=np.array([tolerances.ALBEDO_MAX] * 3 + [1.0]),
+                                     emissive_factor=np.zeros(3)))
             continue
         m = doc.materials[m_index]
+        maps.append(_material_maps(doc, m, path, ref_cache))
         pbr = m.pbrMetallicRoughness
         base = np.asarray((pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1])[:3], np.float64)
         metallic = 1.0 if pbr is None or pbr.metallicFactor is None else float(pbr.metallicFactor)
@@ -494,7 +552,7 @@ def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
         albedo[used.index(None)] = [tolerances.ALBEDO_MAX] * 3
     mats = Materials(names=names, albedo=np.asarray(albedo, np.float64).reshape(-1, 3),
                      emission=np.asarray(emission, np.float64).reshape(-1, 3),
-                     double_sided=np.asarray(double, bool), source=np.asarray(source, np.int32))
+                     double_sided=np.asarray(double, bool), source=np.asarray(source, np.int32), maps=maps)
     return mats, notes
 
 
@@ -555,7 +613,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     nodes = list(_walk_nodes(doc, path, hidden_notes))
     skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
                 "the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
-    tri_pos, tri_nor, tri_uv1, tri_uv0, tri_mat, tri_inst, tri_corner = [], [], [], [], [], [], []
+    tri_pos, tri_nor, tri_uv1, tri_uv0, tri_mat, tri_inst, tri_corner, tri_col = [], [], [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
     used_materials: list = []
     first = 0
@@ -624,6 +682,17 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
             else:
                 uv0 = np.full((len(faces), 3, 2), np.nan)
             tri_uv0.append(uv0)
+            if prim.attributes.COLOR_0 is not None:
+                col = reader.accessor(prim.attributes.COLOR_0, f"{where}/attributes/COLOR_0")
+                if len(col) != nv:
+                    raise InputError(STAGE, f"{path}: {where}/attributes/COLOR_0 has {len(col)} vertices, POSITION {nv}")
+                if col.shape[1] == 3:
+                    col = np.concatenate([col, np.ones((nv, 1))], 1)
+                if not np.all(np.isfinite(col)):
+                    raise InputError(STAGE, f"{path}: {where}/attributes/COLOR_0 is not finite")
+                tri_col.append(np.clip(col, 0, None)[faces])
+            else:
+                tri_col.append(None)
             if prim.material is not None and not (0 <= prim.material < len(doc.materials)):
                 raise InputError(STAGE, f"{path}: {where}/material is {prim.material}, there are {len(doc.materials)}")
             if prim.material not in used_materials:
@@ -687,7 +756,9 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                             vertex_count=np.asarray(inst["vcount"], np.int32),
                             world_from_object=np.asarray(inst["world"], np.float64).reshape(-1, 4, 4),
                             lightmapped=lightmapped),
-        sky=np.zeros(3), cameras=cameras, document=doc, path=str(path), skipped=skipped)
+        sky=np.zeros(3), cameras=cameras, document=doc, path=str(path), skipped=skipped,
+        color0=None if all(c is None for c in tri_col) else np.concatenate(
+            [np.ones((len(f), 3, 4)) if c is None else c for c, f in zip(tri_col, tri_pos)]).astype(np.float32))
 
 
 # ---------------------------------------------------------------------------------------------

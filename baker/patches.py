@@ -24,8 +24,10 @@ STAGE = "patches"
 SPLIT_ROUNDS = 3
 
 
-def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, tracer=None) -> Patches:
-    """tracer: a raycast.Tracer to split patches by visibility (None: grid cells only)."""
+def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, tracer=None, surface=None) -> Patches:
+    """tracer: a raycast.Tracer to split patches by visibility (None: grid cells only);
+    surface: a surface.TexelSurface (textured albedo and emission per texel), or None to take
+    the material table."""
     k = patch_texels
     gx, gy = texels.x // k, texels.y // k
     # Key by (atlas, chart, cell); charts are unique over atlases, cells are bounded by the size.
@@ -52,8 +54,14 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     nn = np.linalg.norm(normal, axis=1, keepdims=True)
     normal = np.where(nn > 0, normal / np.maximum(nn, 1e-300), geo[first])
     mat = scene.material[texels.triangle]
-    albedo = _weighted(texel_patch, w, scene.materials.albedo[mat], q, safe)
-    emission = _weighted(texel_patch, w, scene.materials.emission[mat], q, safe)
+    if surface is None:
+        albedo = _weighted(texel_patch, w, scene.materials.albedo[mat], q, safe)
+        emission = _weighted(texel_patch, w, scene.materials.emission[mat], q, safe)
+    else:  # albedo over the solid part of the footprint, emission over all of it
+        ws = w * surface.coverage
+        solid = np.bincount(texel_patch, weights=ws, minlength=q)
+        albedo = _weighted(texel_patch, ws, surface.albedo, q, np.where(solid > 0, solid, 1.0))
+        emission = _weighted(texel_patch, w, surface.emission, q, safe)
     # The patch of each triangle's centroid, for hits that land on no covered texel.
     tri_patch = np.full(scene.triangle_count, -1, np.int32)
     centroid_uv = atlas.uv.astype(np.float64).mean(1)

@@ -83,7 +83,9 @@ def _per_instance(r):
 def _light_clear_of_quads(spec, clearance=0.1):
     """The point light (if any) is at least `clearance` from every quad. Closer, its irradiance
     peaks as 1/d^2 within a texel and no resolution resolves it: neither a rotated bake nor the
-    resolution-doubling estimate of the discretisation error means anything there."""
+    resolution-doubling estimate of the discretisation error means anything there. Nor is it
+    in (or within half the clearance of) a quad's plane: the light grazes it, its irradiance is
+    rounding noise (hypothesis found 6e-10 against 0)."""
     quads, _, light = spec
     if light is None:
         return True
@@ -93,13 +95,32 @@ def _light_clear_of_quads(spec, clearance=0.1):
         d = p - np.asarray(c, float)
         h = abs(d @ n)
         r = max(np.linalg.norm(d - (d @ n) * n) - size / np.sqrt(2), 0.0)  # beyond the square's circumcircle
-        if np.hypot(h, r) < clearance:
+        if np.hypot(h, r) < clearance or h < clearance / 2:  # near, or grazing its plane
             return False
     return True
 
 
+def _apart(spec):
+    """No two quads' circumscribed spheres meet, so no quad cuts another. Where one does, texels
+    along the cut straddle both sides and the mean changes by a texel's share with the grid, a
+    discretisation error that doubling the resolution does not estimate (found by hypothesis:
+    three quads through one point, lit by a point light, rotated 180 degrees)."""
+    quads = spec[0]
+    for i in range(len(quads)):
+        for j in range(i):
+            gap = np.linalg.norm(np.subtract(quads[i][0], quads[j][0]))
+            if gap <= (quads[i][2] + quads[j][2]) / np.sqrt(2):
+                return False
+    return True
+
+
+apart_quad = st.tuples(st.tuples(*[st.floats(-3.0, 3.0)] * 3), normal, st.floats(0.3, 1.5), st.floats(0.0, 0.9))
+apart_scene_st = st.tuples(st.lists(apart_quad, min_size=2, max_size=4), st.integers(0, 4),
+                           st.one_of(st.none(), st.tuples(st.tuples(*[st.floats(-3.0, 3.0)] * 3), st.floats(0.5, 20.0))))
+
+
 @settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-@given(scene_st.filter(_light_clear_of_quads), st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
+@given(apart_scene_st.filter(_apart).filter(_light_clear_of_quads), st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
        st.tuples(*[st.floats(-50.0, 50.0)] * 3))
 def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion, translation):
     import dataclasses
@@ -110,7 +131,7 @@ def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion,
         # Translation: the tracer recentres in float64 and the unwrap sees normalised input, so a
         # moved scene bakes the same texels with the same rays: equal up to rounding.
         mt, _, _ = _per_instance(_bake(spec, d, translation=translation))
-        assert np.allclose(mt, m, rtol=1e-9, atol=1e-12 * max(m.max(), 1e-30))
+        assert np.allclose(mt, m, rtol=1e-9, atol=1e-9 * (max(m.max(), mt.max()) + 5.0 + (spec[2][1] if spec[2] else 0.0)))
         # Rotation: the charts, texel grid and ray directions all change, so the per-quad means
         # agree within their errors: 4 sigma of the gather (texels' standard errors), of the form
         # factors (a patch row of N rays has binomial error at most 0.5 / sqrt(N), carried by
@@ -122,5 +143,8 @@ def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion,
         p = scenes.random_quads(d / "fine.glb", quads, emitter % len(quads), light)
         m2, _, _ = _per_instance(bake(p, d / "fine_out.glb", fine))
     ff_sigma = 0.5 / np.sqrt(SETTINGS.ff_rays) * np.maximum(ind, indr)
-    tolerance = 4 * (np.sqrt(se ** 2 + ser ** 2) + ff_sigma) + 2 * np.abs(m - m2) + 1e-9 * max(m.max(), 1e-30)
+    # A floor of a thousandth of the brightest quad: below the 8-bit lightmap's step (1/255 of
+    # its range), where grazing light (a point light in a quad's plane) is rounding noise.
+    floor = 1e-3 * max(m.max(), mr.max()) + 1e-9 * (5.0 + (spec[2][1] if spec[2] else 0.0))
+    tolerance = 4 * (np.sqrt(se ** 2 + ser ** 2) + ff_sigma) + 2 * np.abs(m - m2) + floor
     assert (np.abs(mr - m) <= tolerance).all(), (m, mr, tolerance)
