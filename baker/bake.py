@@ -56,6 +56,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
     with clock.stage("load"):
         scene = load.load(input_path, settings.light_units)
+        if settings.sky is not None:
+            scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64))
     has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
     has_lights = len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
     if not has_lights:
@@ -68,12 +70,12 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
     memory = resources.check(scene, atlas, settings)  # before the heavy stages
 
-    tracer = Tracer(scene, settings.threads, settings.chunk_rays)
+    surf = surface.Surface(scene)
+    tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, settings.seed)
     try:
         with clock.stage("texels"):
             tx = texels.texels(scene, atlas, tracer, rng_texels)
         texel_rays = tracer.rays
-        surf = surface.Surface(scene)
         with clock.stage("surface"):
             tsurf = surface.texel_surface(scene, tx, surf)
         if tsurf is None:

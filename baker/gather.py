@@ -11,7 +11,8 @@ value = punctual + emitted + indirect, each an average over the texel's sub-samp
   an emitter. Next-event estimation alone has unbounded variance where an emitter meets the
   receiver at an edge (cos cos / d^2); the gather rays take over there.
 - indirect: the same gather rays; a ray that meets a patch front takes the patch's reflected
-  radiosity R = B - Le, a miss takes the sky radiance.
+  radiosity R = B - Le. A ray that escapes takes the sky's radiance (--sky), counted as direct
+  light, so that the sky is part of the solver's source and bounces.
 The gather rays are cast once, before the solve (their emitter hits feed the solver's source),
 and each ray's hit patch is kept (4 bytes a ray) so that the indirect term after the solve is a
 lookup, not a second cast. Direct light's patch averages, times albedo, are the source of the
@@ -75,13 +76,12 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer) -> tuple[np.ndarray, 
         cos_g = np.einsum("ij,ij->i", ng, L)
         lit = (cos_s > 0) & (cos_g > 0) & (falloff > 0)
         idx = np.flatnonzero(lit)
+        e = np.zeros((len(p), 3))
         if len(idx):
-            blocked = tracer.occluded(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
+            passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
             cast += len(idx)
-            idx = idx[~blocked]
-        e = np.zeros(len(p))
-        e[idx] = cos_s[idx] * falloff[idx] / np.pi
-        out += np.bincount(ti, weights=e, minlength=t)[:, None] * lights.intensity[k][None, :]
+            e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
+        out += np.stack([np.bincount(ti, weights=e[:, c], minlength=t) for c in range(3)], 1) * lights.intensity[k][None, :]
     return out / np.maximum(n_live, 1)[:, None], cast
 
 
@@ -138,7 +138,13 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect)."""
     p, p_rays = punctual(scene, texels, tracer)
     lights = EmitterSampler(scene, surface)
-    cosine_rays = gather_rays if gather_rays > 0 else (emitter_samples if lights.total > 0 else 0)
+    sky_on = bool((np.asarray(scene.sky) > 0).any())
+    if gather_rays > 0:
+        cosine_rays = gather_rays
+    elif sky_on:  # draft: the sky needs rays of its own
+        cosine_rays = max(emitter_samples, 16)
+    else:
+        cosine_rays = emitter_samples if lights.total > 0 else 0
     e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, cosine_rays, rng)
     g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
                                               cosine_rays, rng)
@@ -158,7 +164,8 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
     else:
         indirect, ind_var = np.zeros((t, 3)), np.zeros((t, 3))
         G = dl.hits.shape[1]
-        table = np.concatenate([reflected, np.zeros((1, 3)), np.asarray(sky, np.float64)[None]], 0)
+        # A miss (MISS) took the sky as direct light already (gather_rays_cast).
+        table = np.concatenate([reflected, np.zeros((1, 3)), np.zeros((1, 3))], 0)
         q = len(reflected)
         for s in range(0, t, max(1, BLOCK_RAYS // G)):
             h = dl.hits[s:s + BLOCK_RAYS // G]
@@ -271,14 +278,15 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         cos_e = np.where(lights.double_sided[tri], np.abs(cos_e), cos_e)
         ok = (cos_r > 0) & (cos_e > 0) & (np.einsum("ij,ij->i", ng, L) > 0) & (d > 4 * tracer.offset)
         idx = np.flatnonzero(ok)
-        blocked = tracer.occluded(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
+        passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
         cast += len(idx)
-        idx = idx[~blocked]
+        seen = passed.max(1) > 0
+        idx, passed = idx[seen], passed[seen]
         p_area = lights.area_pdf(tri[idx])
         p_solid = p_area * d2[idx] / cos_e[idx]
         weight = _mis_weight(p_solid, samples, cos_r[idx] / np.pi, gather_rays)
         contrib = np.zeros((len(w), 3))
-        contrib[idx] = lights.emission(tri[idx], bary[idx]) * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
+        contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
         m, v = _mean_var(texel, contrib, rows, samples)
         mean[rows], var[rows] = m, v
     return mean, var, cast
@@ -292,6 +300,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     mean = np.zeros((t, 3))
     var = np.zeros((t, 3))
     hits = np.full((t, rays), -1, np.int32)
+    sky = np.asarray(scene.sky, np.float64)
     if rays == 0:
         return mean, var, hits, 0
     cast = 0
@@ -319,6 +328,9 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             weight = _mis_weight(cos_r / np.pi, rays, p_solid, emitter_samples)
             hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
             contrib[k] = lights.emission(tri[k], hit_bary) * weight[:, None]
+        # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
+        # escapes takes its radiance; cosine-weighted rays importance-sample a uniform sky.
+        contrib[tri < 0] += sky
         m, v = _mean_var(texel, contrib, rows, rays)
         mean[rows], var[rows] = m, v
     return mean, var, hits, cast

@@ -24,10 +24,15 @@ from .data import Scene
 class Tracer:
     """Casts world-space rays against a Scene's triangles. Counts every ray it casts."""
 
-    def __init__(self, scene: Scene, threads: int = 1, chunk: int = 1 << 16):
+    MAX_LAYERS = 64  # see-through surfaces a ray passes before it counts as stopped
+
+    def __init__(self, scene: Scene, threads: int = 1, chunk: int = 1 << 16, surface=None, seed: int = 0):
+        """surface: a surface.Surface; with MASK or BLEND materials, rays pass where they are
+        transparent (`intersect` and `transmittance`). seed: for BLEND's random pass-through."""
         self.centre = scene.bounds.mean(0)
         self.scale = scene.diagonal
         self.geometric_normals = scene.geometric_normals.astype(np.float64)
+        self.scene_material = scene.material
         local = ((scene.positions - self.centre) / self.scale).astype(np.float32)
         self._embree = EmbreeScene()
         TriangleMesh(self._embree, local)
@@ -37,6 +42,10 @@ class Tracer:
         self.rays = 0
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self.surface = surface if surface is not None and surface.see_through.any() else None
+        self.seed = int(seed) & 0xFFFFFFFF
+        self._calls = 0
+        self.passed = 0  # see-through layers rays went through
 
     def close(self):
         if self._pool is not None:
@@ -64,7 +73,81 @@ class Tracer:
 
         Returns (triangle (m,) int32, -1 for a miss; u, v (m,) float32 barycentrics of corners 1
         and 2; distance (m,) float64 metres, inf for a miss; front (m,) bool, the ray met the
-        triangle's front face)."""
+        triangle's front face). With see-through materials, a ray passes a MASK surface where
+        its alpha is under the cutoff, and a BLEND surface with probability (1 - alpha) x its
+        mean colour (a random choice per ray and layer, reproducible from the seed)."""
+        tri, u, v, t, front = self._intersect(origins, directions, max_distance)
+        if self.surface is None:
+            return tri, u, v, t, front
+        call = self._calls
+        self._calls += 1
+        origins = np.asarray(origins, np.float64)
+        d = np.asarray(directions, np.float64)
+        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        travelled = np.zeros(len(tri))
+        live = np.flatnonzero(tri >= 0)
+        for layer in range(self.MAX_LAYERS):
+            live = live[self.surface.see_through[tri[live]]]
+            if len(live) == 0:
+                break
+            bary = np.stack([1 - u[live] - v[live], u[live], v[live]], 1).astype(np.float64)
+            albedo, _, alpha = self.surface.at(tri[live], bary)
+            blend = self.surface.alpha_mode[self.scene_material[tri[live]]] == 2
+            p_pass = (1 - alpha) * np.where(blend, albedo.mean(1), 1.0)
+            go = _uniform(live, layer, call, self.seed) < np.clip(p_pass, 0, 1)
+            live = live[go]
+            if len(live) == 0:
+                break
+            self.passed += len(live)
+            travelled[live] += t[live] + self.offset
+            start = origins[live] + d[live] * travelled[live, None]
+            rest = None if max_distance is None else np.maximum(np.asarray(max_distance, np.float64)[live] - travelled[live], 0)
+            tri[live], u[live], v[live], t2, front[live] = self._intersect(start, d[live], rest)
+            t[live] = t2
+        hit = tri >= 0
+        t[hit] += travelled[hit]
+        return tri, u, v, t, front
+
+    def transmittance(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
+        """(m, 3) fraction of light that travels `distances` (metres) along each ray: 0 where an
+        opaque surface is in the way; with see-through materials the product over the layers
+        passed of 1 for a MASK cut-out and (1 - alpha) x colour for BLEND."""
+        blocked = self.occluded(origins, directions, distances)
+        out = np.where(blocked, 0.0, 1.0)[:, None].repeat(3, 1)
+        if self.surface is None or not blocked.any():
+            return out
+        origins = np.asarray(origins, np.float64)
+        d = np.asarray(directions, np.float64)
+        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        dist = np.asarray(distances, np.float64)
+        live = np.flatnonzero(blocked)
+        weight = np.ones((len(live), 3))
+        start = origins[live]
+        rest = dist[live]
+        for _ in range(self.MAX_LAYERS):
+            tri, u, v, t, _ = self._intersect(start, d[live], rest)
+            clear = tri < 0
+            out[live[clear]] = weight[clear]
+            keep = ~clear & self.surface.see_through[np.maximum(tri, 0)]
+            if not keep.any():
+                break
+            bary = np.stack([1 - u[keep] - v[keep], u[keep], v[keep]], 1).astype(np.float64)
+            albedo, _, alpha = self.surface.at(tri[keep], bary)
+            blend = self.surface.alpha_mode[self.scene_material[tri[keep]]] == 2
+            tint = np.where(blend[:, None], albedo, 1.0)
+            w = weight[keep] * (1 - alpha)[:, None] * np.clip(tint, 0, 1)
+            self.passed += int(keep.sum())
+            step = t[keep] + self.offset
+            start, rest = start[keep] + d[live[keep]] * step[:, None], rest[keep] - step
+            live, weight = live[keep], w
+            alive = (weight.max(1) > 0) & (rest > 0)
+            out[live[(rest <= 0) & (weight.max(1) > 0)]] = weight[(rest <= 0) & (weight.max(1) > 0)]
+            live, weight, start, rest = live[alive], weight[alive], start[alive], rest[alive]
+            if len(live) == 0:
+                break
+        return out
+
+    def _intersect(self, origins, directions, max_distance=None):
         o, d = self._local(origins, directions)
         m = len(o)
         tri = np.full(m, -1, np.int32)
@@ -108,6 +191,18 @@ class Tracer:
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Points moved off their surface along the normals by the scene's ray offset."""
         return points + normals * self.offset
+
+
+def _uniform(index: np.ndarray, layer: int, call: int, seed: int) -> np.ndarray:
+    """Uniform numbers in [0, 1) from a hash (splitmix64) of (ray index, layer, call, seed): the
+    same for a ray whatever the thread count or chunking."""
+    with np.errstate(over="ignore"):
+        x = (np.asarray(index, np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+             ^ np.uint64((layer * 0x632BE59BD9B4E019 + call * 0x85EBCA77C2B2AE63 + seed) & 0xFFFFFFFFFFFFFFFF))
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        x = x ^ (x >> np.uint64(31))
+    return (x >> np.uint64(11)).astype(np.float64) / float(1 << 53)
 
 
 def tangent_frames(n: np.ndarray):

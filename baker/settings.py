@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+
+import numpy as np
 from dataclasses import dataclass, field
 
 from . import tolerances
@@ -45,6 +47,7 @@ class Settings:
     lightmap_format: str = "png"  # png | rgbm | exr, see baker.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
     max_memory: float | None = None  # bytes; None: half the machine's memory (baker.resources)
+    sky: tuple | None = None  # uniform sky radiance (R, G, B), emission units; None: no sky
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -68,6 +71,10 @@ class Settings:
             raise SettingsError("settings", "ff_rays must be at least 1")
         if self.lightmap_format not in ("png", "rgbm", "exr"):
             raise SettingsError("settings", f"lightmap format must be png, rgbm or exr, not {self.lightmap_format!r}")
+        if self.sky is not None:
+            sky = tuple(self.sky) if not isinstance(self.sky, str) else ()
+            if len(sky) != 3 or not all(isinstance(v, (int, float)) and np.isfinite(v) and v >= 0 for v in sky):
+                raise SettingsError("settings", f"sky must be three finite radiances >= 0 (R, G, B), not {self.sky!r}")
         if not (0 < self.solver_tolerance < 1):
             raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
 

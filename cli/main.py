@@ -76,9 +76,25 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
     p.add_argument("--max-memory", type=_gib, default=None, metavar="GIB",
                    help="refuse a bake estimated to need more memory than this many GiB (default: half the machine's)")
+    p.add_argument("--sky", type=_sky, default=None, metavar="R,G,B",
+                   help="a uniform sky of this radiance (emission units) around the scene; light enters through "
+                        "openings and bounces (default: no sky)")
     p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
     p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
     return p
+
+
+def _sky(text: str) -> tuple:
+    parts = str(text).split(",")
+    try:
+        values = tuple(float(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(parts) == 1 and values:
+        values = values * 3  # one number: a grey sky
+    if len(values) != 3 or not all(v >= 0 and v < float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"--sky takes R,G,B radiances >= 0 (or one grey value), not {text!r}")
+    return values
 
 
 def _gib(text: str) -> float:
@@ -97,7 +113,7 @@ def _settings(a) -> Settings:
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
               solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
               lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
-              max_memory=getattr(a, "max_memory", None))
+              max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)
