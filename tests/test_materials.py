@@ -1,0 +1,194 @@
+"""Materials as game assets use them (issue 8): textured albedo per patch footprint, texture
+transforms, vertex colours, MASK and BLEND transparency, a uniform sky through a window, and the
+sphere and torus fixture. Scenes from fixtures/make_materials.py."""
+
+import numpy as np
+import pytest
+
+from baker import load, surface
+from baker.bake import bake
+from baker.colour import srgb_to_linear
+from baker.settings import Settings
+from baker.tolerances import ALBEDO_MAX
+from fixtures import make_materials as mm
+
+DRAFT = Settings(quality="draft", resolution=48, denoise=False)
+
+
+def _floor_patches(r, name="floor"):
+    inst = r.scene.instances
+    k = [i for i, n in enumerate(inst.names) if f"node '{name}'" in n][0]
+    tri0, n = inst.first_triangle[k], inst.triangle_count[k]
+    tri_of_patch = r.texels.triangle[np.unique(r.patches.texel_patch, return_index=True)[1]]
+    return np.flatnonzero((tri_of_patch >= tri0) & (tri_of_patch < tri0 + n))
+
+
+def _texels_of(r, name):
+    inst = r.scene.instances
+    k = [i for i, n in enumerate(inst.names) if f"node '{name}'" in n][0]
+    tri0, n = inst.first_triangle[k], inst.triangle_count[k]
+    return np.flatnonzero((r.texels.triangle >= tri0) & (r.texels.triangle < tri0 + n) & r.texels.valid)
+
+
+def test_texture_sampling_wrap_modes_and_pixel_centres():
+    img = np.arange(2 * 4 * 4, dtype=np.float32).reshape(2, 4, 4)
+    for mode, u, expect_x in ((surface.REPEAT, 1.125, 0), (surface.MIRROR, 1.125, 3), (surface.CLAMP, 5.0, 3),
+                              (surface.REPEAT, -0.125, 3), (surface.MIRROR, -0.125, 0)):
+        ref = surface.TextureRef(image=img, wrap_s=mode, wrap_t=surface.CLAMP)
+        got = ref.sample(np.array([[u, 0.25]]))[0]
+        assert np.allclose(got, img[0, expect_x]), (mode, u, got)
+    # Halfway between pixel centres: the mean of the two.
+    ref = surface.TextureRef(image=img)
+    assert np.allclose(ref.sample(np.array([[0.25, 0.25]]))[0], (img[0, 0] + img[0, 1]) / 2)
+
+
+def test_texture_transform_is_offset_rotation_scale():
+    img = np.zeros((4, 4, 4), np.float32)
+    img[0, 3] = 1.0  # top-right pixel, centre (0.875, 0.125)
+    # The extension's uv' = T R S uv with R = [[cos, sin], [-sin, cos]]: a rotation of 90 degrees
+    # takes (u, v) to (v, -u), an offset of (0, 1) brings it back into the image.
+    c, s = 0.0, 1.0
+    ref = surface.TextureRef(image=img, wrap_s=surface.CLAMP, wrap_t=surface.CLAMP,
+                             transform=np.array([[c, s, 0.0], [-s, c, 1.0]]))
+    # (0.125, 0.125) -> (0.125, 0.875): column 0, row 3; (0.875, 0.875) -> (0.875, 0.125).
+    assert np.allclose(ref.sample(np.array([[0.125, 0.125]]))[0], img[3, 0])
+    assert np.allclose(ref.sample(np.array([[0.875, 0.875]]))[0], img[0, 3])
+
+
+def test_patch_albedo_is_the_texture_over_its_footprint_and_the_carpet_bleeds_red(tmp_path):
+    r = bake(mm.textured_floor(tmp_path / "t.glb"), tmp_path / "o.glb", DRAFT)
+    pt = r.patches
+    red = srgb_to_linear(np.array([1.0, 0.0, 0.0])).clip(0, ALBEDO_MAX)
+    floor = _floor_patches(r)
+    x = pt.centre[floor, 0]
+    # Away from the colour edge at x = 0 (bilinear blend over one texture pixel, 1/8 m, plus the
+    # patch's own width): pure red, pure white.
+    half = 0.125 + 4 * 2.0 / 48
+    assert np.allclose(pt.albedo[floor[x < -half]], red, atol=1e-3)
+    assert np.allclose(pt.albedo[floor[x > half]], ALBEDO_MAX, atol=1e-3)
+    # The wall over the red half turns red: its red-to-green ratio against the other wall's.
+    v = r.gathered.indirect  # the walls' direct light is the white point light's
+    left, right = _texels_of(r, "left_wall"), _texels_of(r, "right_wall")
+    ratio_left = v[left, 0].sum() / v[left, 1].sum()
+    ratio_right = v[right, 0].sum() / v[right, 1].sum()
+    assert ratio_left > 1.5 * ratio_right, (ratio_left, ratio_right)
+
+
+def test_texture_transform_swaps_the_halves(tmp_path):
+    # u' = 1 - u (scale -1, offset 1): the red half moves to x > 0.
+    r = bake(mm.textured_floor(tmp_path / "t.glb", transform={"offset": [1.0, 0.0], "scale": [-1.0, 1.0]}),
+             tmp_path / "o.glb", DRAFT)
+    floor = _floor_patches(r)
+    x = r.patches.centre[floor, 0]
+    half = 0.125 + 4 * 2.0 / 48
+    assert (r.patches.albedo[floor[x > half], 1] < 1e-3).all()
+    assert (r.patches.albedo[floor[x < -half], 1] > 0.99).all()
+
+
+def test_vertex_colours_tint_the_albedo(tmp_path):
+    r = bake(mm.sphere_torus(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT)
+    floor = _floor_patches(r)
+    z = r.patches.centre[floor, 2]
+    # COLOR_0 runs linearly from (0.6, 0.6, 1) at z = -2 to (1, 0.6, 0.6) at z = +2, times 0.8.
+    s = (z + 2) / 4
+    expect = 0.8 * (np.array([0.6, 0.6, 1.0]) + s[:, None] * np.array([0.4, 0.0, -0.4]))
+    # A patch spans up to 4 texels of 4/48 m: the colour changes by 0.4 x 0.8 x 0.33 / 4 across it.
+    assert np.abs(r.patches.albedo[floor] - expect).max() < 0.03
+
+
+def test_sphere_and_torus_bake_with_a_shadow(tmp_path):
+    r = bake(mm.sphere_torus(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT)
+    v = r.gathered.value
+    assert np.isfinite(v).all() and (v >= 0).all()
+    floor = _texels_of(r, "floor")
+    p = r.texels.sample_position[floor, 0]
+    # Straight under the sphere's centre (-0.7, 0, 0) against the open floor at the same distance
+    # from the light on the other side (x = +0.7 lies under the torus: use z instead).
+    under = floor[np.hypot(p[:, 0] + 0.7, p[:, 2]) < 0.1]
+    light = np.array([0, 2.5, 1.0])
+    d_under = np.linalg.norm(np.array([-0.7, 0, 0]) - light)
+    open_ = floor[(np.abs(np.linalg.norm(p - light, axis=1) - d_under) < 0.05) & (p[:, 2] > 1.2)]
+    assert len(under) and len(open_)
+    assert v[under, 1].mean() < 0.3 * v[open_, 1].mean()
+
+
+def _sun_floor(r):
+    floor = _texels_of(r, "floor")
+    p = r.texels.sample_position[floor, 0]
+    return floor, p
+
+
+@pytest.mark.parametrize("mode", ["MASK", "OPAQUE"])
+def test_a_fence_casts_a_fence_shaped_shadow(tmp_path, mode):
+    r = bake(mm.fence(tmp_path / "f.glb", mode), tmp_path / "o.glb", DRAFT.replace(resolution=160))
+    floor, p = _sun_floor(r)
+    d = r.gathered.direct[floor, 1]
+    lit = 1.0 / np.pi  # 1 lux straight down on a horizontal floor: E / pi
+    outside = (np.abs(p[:, 0]) > 1.1) | (np.abs(p[:, 2]) > 1.1)
+    assert np.allclose(d[outside], lit, rtol=1e-6)
+    inside = (np.abs(p[:, 0]) < 0.9) & (np.abs(p[:, 2]) < 0.9)
+    if mode == "OPAQUE":
+        assert np.abs(d[inside]).max() == 0
+        return
+    # The bars: u = (x + 1) / 2 on the fence, 8 bars, each period 1/4 m, bar then gap. Texels
+    # more than a texel (in phase of a period: 4 / texels per metre) inside a bar are dark,
+    # inside a gap lit; half the area is lit.
+    u = (p[inside, 0] + 1) / 2
+    phase = (u * 8) % 1.0
+    w = 4.0 / r.atlas.texels_per_metre
+    assert w < 0.2
+    in_bar = (phase > w) & (phase < 0.5 - w)
+    in_gap = (phase > 0.5 + w) & (phase < 1 - w)
+    assert in_bar.sum() > 20 and in_gap.sum() > 20
+    assert d[inside][in_bar].max() < 0.05 * lit
+    assert d[inside][in_gap].min() > 0.95 * lit
+    assert abs(d[inside].mean() / lit - 0.5) < 0.08
+
+
+def test_tinted_glass_passes_one_minus_alpha_tinted(tmp_path):
+    r = bake(mm.fence(tmp_path / "g.glb", "BLEND", 0.5, (1.0, 0.2, 0.2)), tmp_path / "o.glb", DRAFT)
+    floor, p = _sun_floor(r)
+    inside = (np.abs(p[:, 0]) < 0.9) & (np.abs(p[:, 2]) < 0.9)
+    expect = 0.5 * np.array([ALBEDO_MAX, 0.2, 0.2]) / np.pi
+    assert np.allclose(r.gathered.direct[floor[inside]], expect, rtol=1e-6)
+
+
+def _window_view_factor(half, height):
+    """From a floor point under the centre of a square window (side 2 half) at `height`: the
+    form factor to it, four corner rectangles of the parallel-rectangle formula."""
+    A = B = half / height
+    f = (A / np.sqrt(1 + A * A) * np.arctan(B / np.sqrt(1 + A * A))
+         + B / np.sqrt(1 + B * B) * np.arctan(A / np.sqrt(1 + B * B))) / (2 * np.pi)
+    return 4 * f
+
+
+def test_sky_through_a_window_lights_the_floor_below_and_nothing_behind_the_wall(tmp_path):
+    s = Settings(quality="medium", resolution=64, gather_rays=256, denoise=False, sky=(2.0, 2.0, 2.0))
+    r = bake(mm.window_room(tmp_path / "w.glb"), tmp_path / "o.glb", s)
+    v, d, se = r.gathered.value, r.gathered.direct, r.gathered.std_error
+    b = _texels_of(r, "b-y")  # the second room's floor
+    assert len(b) and np.abs(v[b]).max() == 0.0
+    a = _texels_of(r, "a-y")
+    p = r.texels.sample_position[a, 0]
+    centre = a[np.hypot(p[:, 0] - 1, p[:, 2] - 1) < 0.15]
+    # Direct sky at the centre: L x F(point -> window). Over 0.15 m F changes by under 2%.
+    F = _window_view_factor(0.3, 2.0)
+    got = d[centre, 1].mean()
+    sigma = np.sqrt((se[centre, 1] ** 2).sum()) / len(centre)  # an upper bound: se includes indirect
+    assert abs(got - 2.0 * F) < 4 * sigma + 0.02 * 2.0 * F, (got, 2.0 * F, sigma)
+    # Light bounces: the walls of room A, which see no sky directly except through reflection
+    # from the floor, are lit; the lightmap exceeds the direct part under the window.
+    assert v[centre, 1].mean() > got
+
+
+def test_material_fixtures_and_their_bakes_pass_the_khronos_validator(tmp_path):
+    from test_bake import _validate
+    paths = []
+    for name, build in mm.ALL.items():
+        src = build(tmp_path / name)
+        out = tmp_path / "out" / name
+        bake(src, out, DRAFT.replace(sky=(1.0, 1.0, 1.0)))
+        paths += [src, out]
+    for r in _validate(paths):
+        errors = [m for m in r["messages"] if m["severity"] <= 1]
+        assert r["numErrors"] == 0 and r["numWarnings"] == 0, (r.get("uri"), errors)
