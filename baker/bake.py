@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import export as export_stage
-from . import formfactors, gather, lightmap, load, patches, report, resources, solve, surface, texels, unwrap
+from . import formfactors, gather, lightmap, load, patches, report, resources, sky, solve, surface, texels, unwrap
 from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
 from .raycast import Tracer
@@ -56,10 +56,13 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
     with clock.stage("load"):
         scene = load.load(input_path, settings.light_units)
-        if settings.sky is not None:
-            scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64))
+        if isinstance(settings.sky, (str, os.PathLike)):
+            scene = dataclasses.replace(scene, environment=sky.read_environment(settings.sky))
+        elif settings.sky is not None:
+            scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64), environment=None)
     has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
-    has_lights = len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
+    has_lights = (len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
+                  or (scene.environment is not None and scene.environment.total > 0))
     if not has_lights:
         warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
         log.info("bake: %s: %s", input_path, warnings[-1])

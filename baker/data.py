@@ -98,7 +98,8 @@ class Scene:
     sky: (3,) float64 uniform sky radiance; cameras: list of dicts (name, world_from_camera);
     document: the source pygltflib.GLTF2 with its buffers as one binary blob; path: its file;
     skipped: list of {"what", "reason"} left out at load;
-    color0: (n, 3, 4) float32 linear COLOR_0 RGBA per corner, or None when no primitive has one.
+    color0: (n, 3, 4) float32 linear COLOR_0 RGBA per corner, or None when no primitive has one;
+    environment: a sky.Environment (radiance by direction) or None; with one, sky is unused.
     """
 
     positions: np.ndarray
@@ -119,6 +120,7 @@ class Scene:
     path: str
     skipped: list = field(default_factory=list)
     color0: np.ndarray = None
+    environment: object = None
 
     @property
     def triangle_count(self) -> int:

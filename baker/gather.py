@@ -138,7 +138,8 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect)."""
     p, p_rays = punctual(scene, texels, tracer)
     lights = EmitterSampler(scene, surface)
-    sky_on = bool((np.asarray(scene.sky) > 0).any())
+    env = scene.environment
+    sky_on = env is not None or bool((np.asarray(scene.sky) > 0).any())
     if gather_rays > 0:
         cosine_rays = gather_rays
     elif sky_on:  # draft: the sky needs rays of its own
@@ -146,11 +147,40 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     else:
         cosine_rays = emitter_samples if lights.total > 0 else 0
     e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, cosine_rays, rng)
+    s, s_var, s_rays = environment(scene, texels, tracer, env, emitter_samples, cosine_rays, rng)
     g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
                                               cosine_rays, rng)
     if gather_rays == 0:
         hits = hits[:, :0]
-    return Direct(value=p + e + g, variance=e_var + g_var, hits=hits, shadow_rays=p_rays + e_rays, gather_rays=g_rays)
+    return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
+                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays)
+
+
+def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int, gather_rays: int,
+                rng: np.random.Generator):
+    """Next-event estimation toward an environment map (sky.Environment), directions drawn in
+    proportion to its luminance, MIS-weighted against `gather_rays` cosine rays: mean (t, 3),
+    variance of the mean (t, 3), rays cast. Nothing for a uniform sky or none."""
+    t = len(texels)
+    mean, var = np.zeros((t, 3)), np.zeros((t, 3))
+    if env is None or samples == 0 or env.total <= 0:
+        return mean, var, 0
+    cast = 0
+    for rows in _blocks(texels, samples):
+        texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
+        u = stratified(len(rows), samples, rng)
+        d, pdf = env.sample(u[:, 0], u[:, 1])
+        cos_r = np.einsum("ij,ij->i", ns, d)
+        ok = (cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0)
+        idx = np.flatnonzero(ok)
+        passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
+        cast += len(idx)
+        weight = _mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, gather_rays)
+        contrib = np.zeros((len(d), 3))
+        contrib[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
+        m, v = _mean_var(texel, contrib, rows, samples)
+        mean[rows], var[rows] = m, v
+    return mean, var, cast
 
 
 def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, sky: np.ndarray,
@@ -330,7 +360,14 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             contrib[k] = lights.emission(tri[k], hit_bary) * weight[:, None]
         # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
         # escapes takes its radiance; cosine-weighted rays importance-sample a uniform sky.
-        contrib[tri < 0] += sky
+        miss = np.flatnonzero(tri < 0)
+        env = scene.environment
+        if env is None:
+            contrib[miss] += sky
+        elif len(miss) and env.total > 0:
+            cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
+            weight = _mis_weight(cos_r / np.pi, rays, env.pdf(d[miss]), emitter_samples)
+            contrib[miss] += env.radiance(d[miss]) * weight[:, None]
         m, v = _mean_var(texel, contrib, rows, rays)
         mean[rows], var[rows] = m, v
     return mean, var, hits, cast

@@ -42,6 +42,7 @@ SUPPORTED_EXTENSIONS = {
     "KHR_materials_unlit",
     "KHR_node_visibility",
     "KHR_texture_transform",
+    "EXT_lights_image_based",  # its irradiance coefficients light the bake; the cube maps are not read
     "KHR_materials_transmission",
     "MOZ_lightmap",
 }
@@ -566,6 +567,37 @@ def _no_lightmap_reason(doc: gl.GLTF2, mats: Materials, m: int) -> str | None:
     return None
 
 
+def _image_based_light(doc: gl.GLTF2, path: Path):
+    """The scene's EXT_lights_image_based light as a sky.Environment, or None."""
+    if not doc.scenes:
+        return None
+    scene = doc.scenes[doc.scene if doc.scene is not None and 0 <= doc.scene < len(doc.scenes) else 0]
+    ref = (scene.extensions or {}).get("EXT_lights_image_based")
+    if not ref:
+        return None
+    root = (doc.extensions or {}).get("EXT_lights_image_based") or {}
+    lights = root.get("lights", root.get("ibls")) or []  # the README's text says lights, its example ibls
+    k = ref.get("light") if isinstance(ref, dict) else None
+    where = f"{path}: /extensions/EXT_lights_image_based"
+    if not isinstance(k, int) or not (0 <= k < len(lights)) or not isinstance(lights[k], dict):
+        raise InputError(STAGE, f"{where}: the scene names light {k!r}, there are {len(lights)}")
+    light = lights[k]
+    try:
+        coeffs = np.asarray(light.get("irradianceCoefficients"), np.float64)
+    except (TypeError, ValueError):
+        coeffs = None
+    if coeffs is None or coeffs.size != 27 or not np.isfinite(coeffs).all():
+        raise InputError(STAGE, f"{where}/lights/{k}/irradianceCoefficients must be 9 x 3 finite numbers")
+    intensity = light.get("intensity", 1.0)
+    rotation = light.get("rotation")
+    if not isinstance(intensity, (int, float)) or not np.isfinite(intensity) or intensity < 0:
+        raise InputError(STAGE, f"{where}/lights/{k}/intensity must be a number >= 0")
+    if rotation is not None and (np.asarray(rotation).shape != (4,) or not np.isfinite(np.asarray(rotation, float)).all()):
+        raise InputError(STAGE, f"{where}/lights/{k}/rotation must be a quaternion of 4 numbers")
+    from .sky import from_irradiance_sh
+    return from_irradiance_sh(coeffs, float(intensity), rotation)
+
+
 def _lights(doc: gl.GLTF2, nodes: list, path: Path, convention: str = "gltf") -> Lights:
     defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
     rows = []
@@ -757,6 +789,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                             world_from_object=np.asarray(inst["world"], np.float64).reshape(-1, 4, 4),
                             lightmapped=lightmapped),
         sky=np.zeros(3), cameras=cameras, document=doc, path=str(path), skipped=skipped,
+        environment=_image_based_light(doc, path),
         color0=None if all(c is None for c in tri_col) else np.concatenate(
             [np.ones((len(f), 3, 4)) if c is None else c for c, f in zip(tri_col, tri_pos)]).astype(np.float32))
 

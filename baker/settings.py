@@ -47,7 +47,7 @@ class Settings:
     lightmap_format: str = "png"  # png | rgbm | exr, see baker.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
     max_memory: float | None = None  # bytes; None: half the machine's memory (baker.resources)
-    sky: tuple | None = None  # uniform sky radiance (R, G, B), emission units; None: no sky
+    sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -71,8 +71,11 @@ class Settings:
             raise SettingsError("settings", "ff_rays must be at least 1")
         if self.lightmap_format not in ("png", "rgbm", "exr"):
             raise SettingsError("settings", f"lightmap format must be png, rgbm or exr, not {self.lightmap_format!r}")
-        if self.sky is not None:
-            sky = tuple(self.sky) if not isinstance(self.sky, str) else ()
+        if isinstance(self.sky, (str, os.PathLike)):
+            if not str(self.sky).lower().endswith((".exr", ".hdr")):
+                raise SettingsError("settings", f"sky file {self.sky} must be an equirectangular .exr or .hdr")
+        elif self.sky is not None:
+            sky = tuple(self.sky)
             if len(sky) != 3 or not all(isinstance(v, (int, float)) and np.isfinite(v) and v >= 0 for v in sky):
                 raise SettingsError("settings", f"sky must be three finite radiances >= 0 (R, G, B), not {self.sky!r}")
         if not (0 < self.solver_tolerance < 1):

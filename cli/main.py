@@ -76,15 +76,18 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
     p.add_argument("--max-memory", type=_gib, default=None, metavar="GIB",
                    help="refuse a bake estimated to need more memory than this many GiB (default: half the machine's)")
-    p.add_argument("--sky", type=_sky, default=None, metavar="R,G,B",
-                   help="a uniform sky of this radiance (emission units) around the scene; light enters through "
-                        "openings and bounces (default: no sky)")
+    p.add_argument("--sky", type=_sky, default=None, metavar="R,G,B|FILE",
+                   help="a uniform sky of this radiance (emission units), or an equirectangular .exr/.hdr of radiance "
+                        "(+Y up, image centre toward -Z), importance-sampled; light enters through openings and "
+                        "bounces (default: the file's EXT_lights_image_based, else no sky)")
     p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
     p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
     return p
 
 
-def _sky(text: str) -> tuple:
+def _sky(text: str):
+    if str(text).lower().endswith((".exr", ".hdr")):
+        return str(text)  # an environment map; read (and checked) by the bake
     parts = str(text).split(",")
     try:
         values = tuple(float(v) for v in parts)
@@ -93,7 +96,8 @@ def _sky(text: str) -> tuple:
     if len(parts) == 1 and values:
         values = values * 3  # one number: a grey sky
     if len(values) != 3 or not all(v >= 0 and v < float("inf") for v in values):
-        raise argparse.ArgumentTypeError(f"--sky takes R,G,B radiances >= 0 (or one grey value), not {text!r}")
+        raise argparse.ArgumentTypeError(f"--sky takes R,G,B radiances >= 0, one grey value or an .exr/.hdr file, "
+                                         f"not {text!r}")
     return values
 
 

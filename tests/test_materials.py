@@ -192,3 +192,87 @@ def test_material_fixtures_and_their_bakes_pass_the_khronos_validator(tmp_path):
     for r in _validate(paths):
         errors = [m for m in r["messages"] if m["severity"] <= 1]
         assert r["numErrors"] == 0 and r["numWarnings"] == 0, (r.get("uri"), errors)
+
+
+def _write_exr(path, img):
+    import OpenImageIO as oiio
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT))
+    out.write_image(np.ascontiguousarray(img, np.float32))
+    out.close()
+    return path
+
+
+def _sun_and_sky(h=32):
+    """An equirectangular map: 0.5 everywhere, and a 2 x 2 pixel sun of 2000 at 30 degrees from
+    the zenith."""
+    img = np.full((h, 2 * h, 3), 0.5)
+    y, x = int(h * 30 / 180), int(2 * h * 0.625)
+    img[y:y + 2, x:x + 2] = 2000.0
+    return img
+
+
+def test_environment_pdf_integrates_to_one_and_matches_its_samples():
+    from baker.sky import Environment
+    env = Environment(_sun_and_sky())
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(400000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    assert abs(env.pdf(d).mean() * 4 * np.pi - 1) < 0.05  # uniform directions: E[pdf] x 4 pi = 1
+    s, p = env.sample(rng.random(1000), rng.random(1000))
+    assert np.allclose(np.linalg.norm(s, axis=1), 1)
+    assert np.allclose(p, env.pdf(s), rtol=1e-6)
+    # Round trip of the mapping: a direction's pixel holds the radiance sampled there.
+    assert np.allclose(env.radiance(s)[:, 0], env.image[np.minimum((np.arccos(s[:, 1]) / np.pi * 32).astype(int), 31),
+                                                        np.minimum(((0.5 + np.arctan2(s[:, 0], -s[:, 2]) / (2 * np.pi)) % 1 * 64).astype(int), 63), 0])
+
+
+def _plane(tmp_path):
+    import scenes
+
+    def build(doc, blob):
+        m = scenes.gltfdoc.add_material(doc, "ground", (0.5, 0.5, 0.5, 1))
+        scenes.add_quad(doc, blob, "floor", mm.floor(2.0), m)
+    return scenes.write(build, tmp_path / "plane.glb")
+
+
+def test_environment_map_lights_an_open_plane_as_its_cosine_integral_without_fireflies(tmp_path):
+    img = _sun_and_sky()
+    sky = _write_exr(tmp_path / "sky.exr", img)
+    h, w = img.shape[:2]
+    # E / pi of an upward plane: (1 / pi) sum over pixels of L cos(theta) dOmega, by quadrature.
+    th = (np.arange(h * 8) + 0.5) / (h * 8) * np.pi
+    rows = np.repeat(np.arange(h), 8)
+    up = th < np.pi / 2
+    ring = (np.cos(th) * np.sin(th) * (np.pi / (h * 8)) * (2 * np.pi / w))[up]
+    expect = (img[rows[up], :, 1].sum(1) * ring).sum() / np.pi
+    s = Settings(quality="medium", resolution=16, gather_rays=16, emitter_samples=16, denoise=False, sky=str(sky))
+    r = bake(_plane(tmp_path), tmp_path / "o.glb", s)
+    v, se = r.gathered.value[:, 1], r.gathered.std_error[:, 1]
+    assert abs(v.mean() - expect) < 4 * np.sqrt((se ** 2).sum()) / len(v) + 1e-3 * expect, (v.mean(), expect)
+    # Importance sampling against cosine rays alone: the small sun's fireflies.
+    r0 = bake(_plane(tmp_path), tmp_path / "o0.glb", s.replace(emitter_samples=0))
+    assert r0.gathered.std_error[:, 1].mean() > 5 * se.mean(), (r0.gathered.std_error[:, 1].mean(), se.mean())
+
+
+def test_ext_lights_image_based_irradiance_lights_the_scene(tmp_path):
+    import pygltflib as gl
+    src = _plane(tmp_path)
+    doc = gl.GLTF2().load(str(src))
+    coeffs = [[3.0, 3.0, 3.0]] + [[0.0, 0.0, 0.0]] * 8  # constant irradiance E = 3 x 0.282095
+    doc.extensions = {"EXT_lights_image_based": {"lights": [{"irradianceCoefficients": coeffs, "intensity": 2.0,
+                                                             "specularImageSize": 1, "specularImages": []}]}}
+    doc.extensionsUsed = (doc.extensionsUsed or []) + ["EXT_lights_image_based"]
+    doc.scenes[0].extensions = {"EXT_lights_image_based": {"light": 0}}
+    doc.save_binary(str(tmp_path / "ibl.glb"))
+    r = bake(tmp_path / "ibl.glb", tmp_path / "o.glb", DRAFT)
+    expect = 2.0 * 3.0 * 0.282095 / np.pi  # E / pi on an open plane
+    assert abs(r.gathered.value[:, 1].mean() / expect - 1) < 0.01
+
+
+def test_bad_sky_file_is_a_clean_error(tmp_path, capsys):
+    from cli.main import main
+    (tmp_path / "sky.exr").write_bytes(b"not an exr")
+    code = main(["bake", str(_plane(tmp_path)), "-o", str(tmp_path / "o" / "x.glb"), "--sky", str(tmp_path / "sky.exr")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "sky.exr" in err[0] and not (tmp_path / "o" / "x.glb").exists()
