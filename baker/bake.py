@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import export as export_stage
-from . import formfactors, gather, lightmap, load, patches, report, resources, sky, solve, surface, texels, unwrap
+from . import formfactors, gather, lightmap, load, patches, report, resources, sides, sky, solve, surface, texels, unwrap
 from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
 from .raycast import Tracer
@@ -67,15 +67,27 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
         log.info("bake: %s: %s", input_path, warnings[-1])
 
-    with clock.stage("unwrap"):
-        atlas = unwrap.unwrap(scene, settings)
-    if atlas.reused.all():
-        clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
-    memory = resources.check(scene, atlas, settings)  # before the heavy stages
-
     surf = surface.Surface(scene)
     tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, settings.seed)
     try:
+        backs = 0
+        if scene.materials.double_sided[scene.material].any():
+            with clock.stage("sides"):
+                seen = sides.back_visible(scene, tracer, np.random.default_rng(settings.seed))
+                if seen.any():
+                    scene, _ = sides.add_back_faces(scene, seen)
+                    surf = surface.Surface(scene)
+                    tracer.set_scene(scene, surf)
+                    backs = int(seen.sum())
+            if backs == 0:
+                clock.skip("sides", "no double-sided surface shows its back (closed meshes): one lightmap side each")
+        else:
+            clock.skip("sides", "no double-sided material: every face is lit on its front only")
+        with clock.stage("unwrap"):
+            atlas = unwrap.unwrap(scene, settings)
+        if atlas.reused.all():
+            clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
+        memory = resources.check(scene, atlas, settings)  # before the heavy stages
         with clock.stage("texels"):
             tx = texels.texels(scene, atlas, tracer, rng_texels)
         texel_rays = tracer.rays

@@ -79,6 +79,7 @@ class Instances:
     vertex_count: np.ndarray
     world_from_object: np.ndarray
     lightmapped: np.ndarray = None
+    back_of: np.ndarray = None  # (p,) int32: the front instance this one is the back face of, -1 (None: all -1)
 
     def __len__(self):
         return len(self.node)
@@ -99,7 +100,10 @@ class Scene:
     document: the source pygltflib.GLTF2 with its buffers as one binary blob; path: its file;
     skipped: list of {"what", "reason"} left out at load;
     color0: (n, 3, 4) float32 linear COLOR_0 RGBA per corner, or None when no primitive has one;
-    environment: a sky.Environment (radiance by direction) or None; with one, sky is unused.
+    environment: a sky.Environment (radiance by direction) or None; with one, sky is unused;
+    front_triangles: the first front_triangles triangles are the ray scene (None: all), the rest
+    back faces of double-sided surfaces (baker.sides); twin: (n,) int32 the back copy of a front
+    triangle and the front of a copy, -1 for none (None: no copies).
     """
 
     positions: np.ndarray
@@ -121,6 +125,8 @@ class Scene:
     skipped: list = field(default_factory=list)
     color0: np.ndarray = None
     environment: object = None
+    front_triangles: int = None
+    twin: np.ndarray = None
 
     @property
     def triangle_count(self) -> int:

@@ -96,7 +96,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     if lighting is None and fmt != "exr":
         gltfdoc.use_extension(doc, EXTENSION)
     inst = scene.instances
-    material_for = {}  # (source material or None, atlas) -> new material index
+    material_for = {}  # (source material or None, atlas, single-sided) -> new material index
     mesh_nodes = {}
     baked = [i for i in range(len(inst)) if atlas.vertex_map[i] is not None]
     for i in baked:
@@ -112,6 +112,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
             else:
                 node_mesh[node] = mesh
     new_prims = {}  # (output mesh, primitive index) -> list of primitives replacing it
+    back_of = inst.back_of if inst.back_of is not None else np.full(len(inst), -1)
+    two_sided = set(back_of[back_of >= 0].tolist())  # front instances with a back copy
     for i in baked:
         node, mesh, p_index = int(inst.node[i]), int(inst.mesh[i]), int(inst.primitive[i])
         source_prim = src.meshes[mesh].primitives[p_index]
@@ -123,21 +125,28 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
             faces = atlas.indices[i][tri_atlas == k]
             if mirrored:  # load turned the winding for the mirroring transform; the file keeps its own
                 faces = faces[:, [0, 2, 1]]
+            back = bool(back_of[i] >= 0)
             prim = _rewrite_primitive(reader, blob, source_prim, atlas.vertex_map[i], atlas.vertex_uv[i], faces,
-                                      f"/meshes/{mesh}/primitives/{p_index}")
-            key = (source_prim.material, int(k))
+                                      f"/meshes/{mesh}/primitives/{p_index}", negate_normals=back)
+            # Front and back of a two-sided surface each show their own side: single-sided.
+            single = back or i in two_sided
+            key = (source_prim.material, int(k), single)
             if key not in material_for:
-                first = not any(m == source_prim.material for m, _ in material_for)
+                first = not any(m == source_prim.material for m, _, _ in material_for)
                 if lighting is not None:
                     material_for[key] = lighting.material(doc, source_prim.material, int(k), textures[int(k)], first)
                 else:
                     material_for[key] = _lightmapped_material(doc, source_prim.material, textures[int(k)],
                                                               maps.intensity, first, fmt,
                                                               exr_names[int(k)] if exr_names else None)
+                if single:
+                    doc.materials[material_for[key]].doubleSided = False
+                elif source_prim.material is not None:  # a copy of a material made single above
+                    doc.materials[material_for[key]].doubleSided = src.materials[source_prim.material].doubleSided
             prim.material = material_for[key]
-            prim.extras = {**(prim.extras or {}), "lightbake": {"atlas": int(k)}}
+            prim.extras = {**(prim.extras or {}), "lightbake": {"atlas": int(k), **({"side": "back"} if back else {})}}
             parts.append(prim)
-        new_prims[(node_mesh[node], p_index)] = parts
+        new_prims.setdefault((node_mesh[node], p_index), []).extend(parts)  # a back copy follows its front
     for (mesh, p_index) in sorted(new_prims, key=lambda x: (x[0], -x[1])):  # back to front keeps indices valid
         prims = doc.meshes[mesh].primitives
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
@@ -147,8 +156,9 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     return doc
 
 
-def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where) -> gl.Primitive:
-    """A TRIANGLES primitive over the vertices that `faces` (output vertex indices) use."""
+def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_normals=False) -> gl.Primitive:
+    """A TRIANGLES primitive over the vertices that `faces` (output vertex indices) use; with
+    negate_normals (a back face), NORMAL and TANGENT's xyz point the other way."""
     used, local = np.unique(faces.reshape(-1), return_inverse=True)
     local = local.reshape(-1, 3)
     source_vertex = vmap[used]
@@ -158,6 +168,9 @@ def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where) -> gl.Primit
         if name == "TEXCOORD_1":
             continue
         data = reader.accessor(acc, f"{where}/attributes/{name}", raw=True)[source_vertex]
+        if negate_normals and name in ("NORMAL", "TANGENT"):
+            data = data.copy()
+            data[:, :3] = -np.maximum(data[:, :3], -np.iinfo(data.dtype).max) if data.dtype.kind == "i" else -data[:, :3]
         src_acc = reader.doc.accessors[acc]
         setattr(new.attributes, name, blob.add_accessor(data if data.shape[1] > 1 else data[:, 0], gl.ARRAY_BUFFER,
                                                         minmax=name == "POSITION", normalized=bool(src_acc.normalized)))

@@ -226,6 +226,13 @@ class EmitterSampler:
                 _, e, _ = self.surface.at(np.repeat(t, 16), np.tile(bary, (len(t), 1)))
                 self.le[t] = e.reshape(len(t), 16, 3).mean(1)
         self.power = scene.areas * (self.le @ LUMINANCE)
+        # Back copies of double-sided surfaces (baker.sides) are not sampled: their front is, on
+        # both sides; a ray meeting a copy counts as meeting its front (`base`).
+        self.base = np.arange(scene.triangle_count)
+        if scene.front_triangles is not None and scene.front_triangles < scene.triangle_count:
+            n0 = scene.front_triangles
+            self.power[n0:] = 0.0
+            self.base[n0:] = scene.twin[n0:]
         self.total = float(self.power.sum())
         self.cdf = np.cumsum(self.power) / self.total if self.total > 0 else None
         self.areas = scene.areas
@@ -349,12 +356,13 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         contrib = np.zeros((len(d), 3))
         if lights.total > 0:
             hit = tri >= 0
-            em = hit & (lights.power[np.maximum(tri, 0)] > 0)
-            em &= front | lights.double_sided[np.maximum(tri, 0)]
+            base = lights.base[np.maximum(tri, 0)]
+            em = hit & (lights.power[base] > 0)
+            em &= front | lights.double_sided[base]
             k = np.flatnonzero(em)
             cos_r = np.maximum(np.einsum("ij,ij->i", ns[k], d[k]), 1e-12)
             cos_e = np.abs(np.einsum("ij,ij->i", tracer.geometric_normals[tri[k]], d[k]))
-            p_solid = lights.area_pdf(tri[k]) * dist[k] ** 2 / np.maximum(cos_e, 1e-12)
+            p_solid = lights.area_pdf(base[k]) * dist[k] ** 2 / np.maximum(cos_e, 1e-12)
             weight = _mis_weight(cos_r / np.pi, rays, p_solid, emitter_samples)
             hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
             contrib[k] = lights.emission(tri[k], hit_bary) * weight[:, None]

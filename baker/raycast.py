@@ -33,6 +33,8 @@ class Tracer:
         self.scale = scene.diagonal
         self.geometric_normals = scene.geometric_normals.astype(np.float64)
         self.scene_material = scene.material
+        self.twin = None
+        self.front_triangles = scene.triangle_count
         local = ((scene.positions - self.centre) / self.scale).astype(np.float32)
         self._embree = EmbreeScene()
         TriangleMesh(self._embree, local)
@@ -46,6 +48,18 @@ class Tracer:
         self.seed = int(seed) & 0xFFFFFFFF
         self._calls = 0
         self.passed = 0  # see-through layers rays went through
+
+    def set_scene(self, scene: Scene, surface=None):
+        """Adopt a scene with back faces appended (baker.sides): the ray scene is unchanged (its
+        front triangles); a ray meeting the back of a triangle with a copy now meets the copy's
+        front. surface: the new scene's surface.Surface, for transparency."""
+        if scene.front_triangles not in (None, self.front_triangles):
+            raise ValueError("the new scene's front triangles are not this tracer's")
+        self.geometric_normals = scene.geometric_normals.astype(np.float64)
+        self.scene_material = scene.material
+        self.twin = scene.twin if scene.twin is not None and (scene.twin >= 0).any() else None
+        if surface is not None:
+            self.surface = surface if surface.see_through.any() else None
 
     def close(self):
         if self._pool is not None:
@@ -169,6 +183,12 @@ class Tracer:
         hit = tri >= 0
         front = np.zeros(m, bool)
         front[hit] = np.einsum("ij,ij->i", self.geometric_normals[tri[hit]], d[hit].astype(np.float64)) < 0
+        if self.twin is not None:  # the back of a double-sided triangle is its copy's front
+            back = np.flatnonzero(hit & ~front)
+            back = back[self.twin[tri[back]] >= 0]
+            tri[back] = self.twin[tri[back]]
+            u[back], v[back] = v[back].copy(), u[back].copy()  # the copy's corners are 0, 2, 1
+            front[back] = True
         return tri, u, v, t, front
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray) -> np.ndarray:

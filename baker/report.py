@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGE_NAMES = ("load", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap", "export")
+STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap", "export")
 
 
 class StageClock:

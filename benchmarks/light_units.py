@@ -51,7 +51,8 @@ def compare(folder: Path, kind: str, mode: str, tmp: Path, units: str = "gltf"):
                Settings(quality="draft", resolution=256, emitter_samples=64, denoise=False, light_units=units))
     tx = res.texels
     floor_mat = res.scene.materials.names.index("Floor")
-    floor = np.flatnonzero((res.scene.material[tx.triangle] == floor_mat) & tx.valid)
+    floor = np.flatnonzero((res.scene.material[tx.triangle] == floor_mat) & tx.valid
+                           & (tx.triangle < (res.scene.front_triangles or len(res.scene.material))))  # top side
     p = np.nanmean(tx.sample_position[floor], 1)  # glTF Y up: Blender (x, y, z) is (x, -z, y) here
     xs, ys = np.asarray(grid["x_of_column"]), np.asarray(grid["y_of_row_from_top"])
     col = np.abs(p[:, 0][:, None] - xs[None]).argmin(1)  # the Cycles texel whose centre is nearest

@@ -23,7 +23,8 @@ def _ratio(kind, mode, units, tmp_path):
     res = bake(LIGHTS / f"{kind}_{mode}.glb", tmp_path / "o.glb",
                Settings(quality="draft", resolution=128, emitter_samples=64, denoise=False, light_units=units))
     tx = res.texels
-    floor = np.flatnonzero((res.scene.material[tx.triangle] == res.scene.materials.names.index("Floor")) & tx.valid)
+    floor = np.flatnonzero((res.scene.material[tx.triangle] == res.scene.materials.names.index("Floor")) & tx.valid
+                         & (tx.triangle < (res.scene.front_triangles or len(res.scene.material))))  # the floor's top side
     p = np.nanmean(tx.sample_position[floor], 1)  # glTF Y up: Blender's (x, y) is (x, -z) here
     col = np.abs(p[:, 0][:, None] - np.asarray(grid["x_of_column"])[None]).argmin(1)
     row = np.abs(-p[:, 2][:, None] - np.asarray(grid["y_of_row_from_top"])[None]).argmin(1)

@@ -276,3 +276,60 @@ def test_bad_sky_file_is_a_clean_error(tmp_path, capsys):
     code = main(["bake", str(_plane(tmp_path)), "-o", str(tmp_path / "o" / "x.glb"), "--sky", str(tmp_path / "sky.exr")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "sky.exr" in err[0] and not (tmp_path / "o" / "x.glb").exists()
+
+
+def _sides(r, name):
+    """Texels of instance `name`'s front and of its back copy (empty without one)."""
+    inst = r.scene.instances
+    rows = {}
+    for i, n in enumerate(inst.names):
+        if f"node '{name}'" in n:
+            s, c = inst.first_triangle[i], inst.triangle_count[i]
+            sel = np.flatnonzero((r.texels.triangle >= s) & (r.texels.triangle < s + c) & r.texels.valid)
+            rows["back" if n.endswith("(back)") else "front"] = sel
+    return rows.get("front", np.zeros(0, int)), rows.get("back", np.zeros(0, int))
+
+
+def test_a_double_sided_sheet_gets_a_texel_per_side(tmp_path):
+    import pygltflib as gl
+    r = bake(mm.two_sided_sheet(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT.replace(resolution=64))
+    top, under = _sides(r, "sheet")
+    assert len(top) and len(under)
+    d, v = r.gathered.direct, r.gathered.value
+    assert np.allclose(d[top], 1 / np.pi, rtol=1e-6)  # 1 lux straight down
+    assert np.abs(d[under]).max() == 0  # the sun does not reach the underside ...
+    # ... the lit floor does: at the sheet's centre it sees the 4 m floor (radiance 0.8 / pi where
+    # lit) less the 1 m shadow under it; over the sheet, and with the bounces, within 20%.
+    expect = 0.8 / np.pi * (_window_view_factor(2.0, 1.0) - _window_view_factor(0.5, 1.0))
+    assert abs(v[under, 1].mean() / expect - 1) < 0.2, (v[under, 1].mean(), expect)
+    # The floor under the sheet is in its shadow.
+    floor = _texels_of(r, "floor")
+    p = r.texels.sample_position[floor, 0]
+    assert np.abs(d[floor[(np.abs(p[:, 0]) < 0.4) & (np.abs(p[:, 2]) < 0.4)]]).max() == 0
+    # The output: the sheet is two single-sided primitives, the back one with its normals turned.
+    doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    sheet = [m for m in doc.meshes if m.name == "sheet"][0]
+    assert len(sheet.primitives) == 2
+    assert [p.extras["lightbake"].get("side") for p in sheet.primitives] == [None, "back"]
+    assert all(doc.materials[p.material].doubleSided is False for p in sheet.primitives)
+    from viewer.scene import read
+    view = read(tmp_path / "o.glb")  # the viewer reads both sides
+    assert len(view.draws) >= 3
+
+
+def test_single_sided_faces_are_lit_on_their_front_and_block_both_ways(tmp_path):
+    r = bake(mm.two_sided_sheet(tmp_path / "s.glb", double_sided=False, facing_up=False), tmp_path / "o.glb",
+             DRAFT.replace(resolution=64))
+    front, back = _sides(r, "sheet")
+    assert len(back) == 0 and r.report["stages"][1]["skipped"]
+    assert np.abs(r.gathered.direct[front]).max() == 0  # it faces down, away from the sun
+    floor = _texels_of(r, "floor")
+    p = r.texels.sample_position[floor, 0]
+    assert np.abs(r.gathered.direct[floor[(np.abs(p[:, 0]) < 0.4) & (np.abs(p[:, 2]) < 0.4)]]).max() == 0
+
+
+def test_a_closed_double_sided_mesh_stays_single(tmp_path):
+    r = bake(mm.closed_box(tmp_path / "b.glb"), tmp_path / "o.glb", DRAFT)
+    sides = [s for s in r.report["stages"] if s["name"] == "sides"][0]
+    assert sides["skipped"] and "closed" in sides["reason"]
+    assert r.scene.front_triangles is None
