@@ -28,7 +28,7 @@ def _by_node(scene):
     return out
 
 
-@pytest.mark.parametrize("name", ["cornell", "hierarchy_yup", "hierarchy_zup"])
+@pytest.mark.parametrize("name", ["cornell", "hierarchy_yup", "hierarchy_zup", "materials"])
 def test_geometry_is_what_blender_evaluated(name):
     truth = json.loads((HERE / f"{name}.json").read_text())["meshes"]
     scene = load.load(HERE / f"{name}.glb")
@@ -117,3 +117,32 @@ def test_output_imports_back_into_blender(tmp_path):
         assert len(o["uv"]) == 2, name  # TEXCOORD_1 became a second UV map
     src = gl.GLTF2().load(str(HERE / "cornell.glb"))
     assert {m for o in objs.values() for m in o["materials"]} == {m.name for m in src.materials}
+
+
+def test_blender_materials_texture_alpha_clip_and_sides():
+    """materials.glb: Blender's image texture, Alpha Clip grille and double-sided planes."""
+    from baker import surface
+    r = bake(HERE / "materials.glb", Path(os.environ.get("TMPDIR", "/tmp")) / "lightbake_blender_materials.glb",
+             Settings(quality="draft", resolution=160, denoise=False))
+    sc, tx, pt = r.scene, r.texels, r.patches
+    names = sc.materials.names
+    grille = sc.materials.maps[names.index("Grille")]
+    assert grille.alpha_mode == surface.MASK and grille.alpha_cutoff == 0.5
+    front = tx.triangle < (sc.front_triangles or len(sc.material))
+    mat = sc.material[tx.triangle]
+    floor = np.flatnonzero((mat == names.index("Carpet")) & front & tx.valid)
+    p = tx.sample_position[floor, 0]
+    # The carpet: red for x < 0, white for x > 0, away from the colour edges (a texture pixel is
+    # 0.25 m; the sampler repeats, so the floor's ends at x = -2 and 2 blend red and white too).
+    per_texel_g = pt.albedo[pt.texel_patch[floor], 1]
+    x = p[:, 0]
+    assert (per_texel_g[(x < -0.6) & (x > -1.6)] < 1e-3).all() and (per_texel_g[(x > 0.6) & (x < 1.6)] > 0.7).all()
+    # The sun straight down (Blender's default sun points along -Z): the grille's shadow on the
+    # floor, half the area lit, dark under its bars.
+    d = r.gathered.direct[floor, 1]
+    lit = np.median(d[(np.abs(p[:, 0]) > 1.2) & (np.abs(p[:, 2]) > 1.2)])
+    under = (np.abs(p[:, 0]) < 0.9) & (np.abs(p[:, 2]) < 0.9)
+    assert abs(d[under].mean() / lit - 0.5) < 0.08
+    # The planes show their backs (each gets a back copy); the closed sphere and torus do not.
+    backs = {re.search(r"\(node '(.*)'\)", n).group(1) for n in sc.instances.names if n.endswith("(back)")}
+    assert {"Floor", "Grille", "Sheet"} <= backs and not backs & {"Sphere", "Torus"}
