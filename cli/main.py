@@ -80,6 +80,9 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help="a uniform sky of this radiance (emission units), or an equirectangular .exr/.hdr of radiance "
                         "(+Y up, image centre toward -Z), importance-sampled; light enters through openings and "
                         "bounces (default: the file's EXT_lights_image_based, else no sky)")
+    p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
+                   help="bake the assets of the batch on a Dask cluster: local:N starts N worker processes here; "
+                        "an address uses a running scheduler (its workers must see the same paths)")
     p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
     p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
     return p
@@ -168,6 +171,22 @@ def cmd_bake(a) -> int:
         raise BakeError("bake", "--report names one file; with several inputs each report goes beside its output")
     tty = sys.stderr.isatty() and not a.json
     status = 0
+    if getattr(a, "scheduler", None):
+        from baker import distribute
+        if a.report:
+            raise BakeError("bake", "--report is not used with --scheduler: each report goes beside its output")
+        jobs = [(src, (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src)))
+                for src in inputs]
+        for r in distribute.bake_batch(jobs, settings, a.scheduler):
+            if not r["ok"]:
+                status = max(status, 2)
+                if a.json:
+                    print(json.dumps(r), flush=True)
+                else:
+                    print(f"lightbake: {r['error']}", file=sys.stderr)
+                continue
+            _print_summary(r, a.json)
+        return status
     for src in inputs:
         out = (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
         clock = report_mod.StageClock()
@@ -193,21 +212,19 @@ def cmd_bake(a) -> int:
 
 
 def _summary(src, result, as_json: bool) -> None:
-    rep = result.report
-    summary = {"input": str(src), "ok": True, "output": str(result.report_path.parent / rep["output"]),
-               "report": str(result.report_path), "seconds": round(rep["seconds_total"], 3),
-               "triangles": rep["triangles"], "patches": rep["patches"], "texels": rep["texels"],
-               "rays": rep["rays"]["total"], "solver_error_bound": rep["solver"]["error_bound"],
-               "gather_relative_std_error": rep["error"]["gather_relative_rms_std_error"],
-               "warnings": rep["warnings"]}
+    from baker.distribute import summary
+    _print_summary(summary(src, result), as_json)
+
+
+def _print_summary(summary: dict, as_json: bool) -> None:
     if as_json:
-        print(json.dumps(summary))
+        print(json.dumps(summary), flush=True)
         return
-    print(f"baked {src} -> {summary['output']} in {summary['seconds']:.2f} s: {rep['triangles']} triangles, "
-          f"{rep['patches']} patches, {rep['texels']} texels, {rep['rays']['total'] / 1e6:.2f} M rays, "
-          f"solver error <= {rep['solver']['error_bound']:.1e}, gather error "
+    print(f"baked {summary['input']} -> {summary['output']} in {summary['seconds']:.2f} s: {summary['triangles']} "
+          f"triangles, {summary['patches']} patches, {summary['texels']} texels, {summary['rays'] / 1e6:.2f} M rays, "
+          f"solver error <= {summary['solver_error_bound']:.1e}, gather error "
           f"{100 * summary['gather_relative_std_error']:.1f}% (report {summary['report']})")
-    for w in rep["warnings"]:
+    for w in summary["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
 
 

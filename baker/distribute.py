@@ -1,0 +1,93 @@
+"""Bakes of a batch of assets on a Dask distributed cluster (`lightbake bake --scheduler`).
+
+`--scheduler local:N` starts a LocalCluster of N worker processes on this machine (one thread
+each; the bake's own ray threads run inside); `--scheduler tcp://HOST:PORT` uses a running
+scheduler, whose workers must have lightbake installed and see the same file paths. Each asset is
+one task: the worker bakes it (same settings, same seed: the same bytes as a bake in one process)
+and returns its summary, or the clean error of a bad asset. A task whose worker dies is run again
+on another (`retries`), and the temporary files a killed bake left beside its output are removed.
+Results come back as each task finishes.
+
+Not yet: the ray chunks of one big scene are not spread over the cluster (issue 7, item 5).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import BakeError, SettingsError
+
+RETRIES = 2
+
+
+def summary(src, result) -> dict:
+    """The one-line summary of a finished bake (the CLI's --json line)."""
+    rep = result.report
+    return {"input": str(src), "ok": True, "output": str(result.report_path.parent / rep["output"]),
+            "report": str(result.report_path), "seconds": round(rep["seconds_total"], 3),
+            "triangles": rep["triangles"], "patches": rep["patches"], "texels": rep["texels"],
+            "rays": rep["rays"]["total"], "solver_error_bound": rep["solver"]["error_bound"],
+            "gather_relative_std_error": rep["error"]["gather_relative_rms_std_error"],
+            "warnings": rep["warnings"], "worker_pid": os.getpid()}
+
+
+def bake_task(src: str, out: str, settings) -> dict:
+    """One asset, in a worker: its summary, or {"ok": False, "error"} for a clean error."""
+    from .bake import bake
+    _remove_stale_temporaries(Path(out))
+    try:
+        return summary(src, bake(src, out, settings))
+    except BakeError as e:
+        return {"input": str(src), "ok": False, "error": str(e)}
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    """Temporary files of an earlier attempt at this output (a worker killed mid-write)."""
+    folder = out.parent
+    if not folder.is_dir():
+        return
+    for p in folder.glob(f".{out.name}.tmp*"):
+        p.unlink(missing_ok=True)
+    for p in folder.glob(f"{out.stem}_lightmap*.exr.tmp*.exr"):
+        p.unlink(missing_ok=True)
+
+
+def client_for(scheduler: str):
+    """(client, cluster or None) for 'local:N' or a scheduler address."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise SettingsError("settings", "--scheduler needs dask[distributed] (pip install 'lightbake[dask]')") from None
+    if scheduler.startswith("local:"):
+        try:
+            n = int(scheduler.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if not 1 <= n <= 256:
+            raise SettingsError("settings", f"--scheduler local:N needs N in 1..256, not {scheduler!r}")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        return Client(cluster), cluster
+    if not scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
+        raise SettingsError("settings", f"--scheduler must be local:N or a scheduler address (tcp://HOST:PORT), "
+                                        f"not {scheduler!r}")
+    try:
+        return Client(scheduler, timeout=30), None
+    except (OSError, TimeoutError) as e:
+        raise SettingsError("settings", f"--scheduler {scheduler}: cannot reach the scheduler ({e})") from None
+
+
+def bake_batch(jobs, settings, scheduler: str):
+    """Yield each job's result dict (see bake_task) as it finishes; jobs: [(src, out)]."""
+    from dask.distributed import as_completed
+    client, cluster = client_for(scheduler)
+    try:
+        futures = [client.submit(bake_task, str(src), str(out), settings, retries=RETRIES, pure=False,
+                                 key=f"lightbake-{k}-{Path(src).name}")
+                   for k, (src, out) in enumerate(jobs)]
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

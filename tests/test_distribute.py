@@ -1,0 +1,93 @@
+"""Batches on a real Dask LocalCluster of worker processes (issue 7, item 5): the same bytes as a
+bake in one process, a bad asset reported while the others bake, a killed worker's task retried."""
+
+import json
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+pytest.importorskip("dask.distributed")
+
+import fixtures  # noqa: E402
+from baker.bake import bake  # noqa: E402
+from baker.settings import Settings  # noqa: E402
+from cli.main import main  # noqa: E402
+
+import scenes  # noqa: E402
+
+DRAFT = ["--quality", "draft", "--resolution", "32", "--seed", "3", "--threads", "1"]
+
+
+def _assets(tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    scenes.two_squares(src / "a.glb", "parallel")
+    scenes.closed_box(src / "b.glb", 0.5, 1.0)
+    (src / "c.glb").write_bytes(b"not a glb")
+    return src
+
+
+def test_batch_on_a_local_cluster_matches_one_process(tmp_path, capsys):
+    src = _assets(tmp_path)
+    code = main(["bake", str(src), "-o", str(tmp_path / "dask") + "/", "--scheduler", "local:2", "--json", *DRAFT])
+    lines = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    assert code == 2  # c.glb is bad; the others baked
+    by_name = {os.path.basename(r["input"]): r for r in lines}
+    assert set(by_name) == {"a.glb", "b.glb", "c.glb"}
+    assert not by_name["c.glb"]["ok"] and "c.glb" in by_name["c.glb"]["error"]
+    assert by_name["a.glb"]["worker_pid"] != os.getpid()  # baked in a worker process
+    code = main(["bake", str(src / "a.glb"), str(src / "b.glb"), "-o", str(tmp_path / "here") + "/", *DRAFT])
+    assert code == 0
+    for name in ("a", "b"):
+        for suffix in (".glb", "_lightmap0.exr"):
+            here = (tmp_path / "here" / f"{name}{suffix}").read_bytes()
+            assert (tmp_path / "dask" / f"{name}{suffix}").read_bytes() == here, (name, suffix)
+
+
+def test_a_killed_worker_is_retried(tmp_path):
+    from baker import distribute
+    settings = Settings(quality="medium", resolution=128, seed=5, threads=1, denoise=False)
+    jobs = [(fixtures.CORNELL_BOX, tmp_path / "k" / f"cornell{k}.glb") for k in range(2)]
+    (tmp_path / "k").mkdir()
+    killed = []
+    client_for = distribute.client_for
+
+    def client_and_killer(scheduler):
+        client, cluster = client_for(scheduler)
+
+        def kill_one():
+            # Wait until a bake is running, then SIGKILL the worker process that runs it.
+            for _ in range(600):
+                busy = [w for w, tasks in client.processing().items() if tasks]
+                if busy:
+                    time.sleep(1.0)
+                    pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+                time.sleep(0.05)
+        threading.Thread(target=kill_one, daemon=True).start()
+        return client, cluster
+
+    distribute.client_for = client_and_killer
+    try:
+        results = list(distribute.bake_batch(jobs, settings, "local:2"))
+    finally:
+        distribute.client_for = client_for
+    assert killed and all(r["ok"] for r in results) and len(results) == 2
+    assert killed[0] not in {r["worker_pid"] for r in results}  # finished elsewhere
+    reference = bake(fixtures.CORNELL_BOX, tmp_path / "ref" / "cornell.glb", settings)
+    assert reference.report["texels"] == results[0]["texels"]
+    ref_exr = (tmp_path / "ref" / "cornell_lightmap0.exr").read_bytes()
+    for k in range(2):
+        assert (tmp_path / "k" / f"cornell{k}_lightmap0.exr").read_bytes() == ref_exr
+    assert not list((tmp_path / "k").glob(".*tmp*"))  # no temporary file of the killed bake
+
+
+def test_bad_scheduler_is_a_clean_error(tmp_path, capsys):
+    code = main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "x.glb"), "--scheduler", "carrier-pigeon"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--scheduler" in err[0] and not (tmp_path / "x.glb").exists()
