@@ -677,6 +677,16 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                 bad = int(np.flatnonzero(~np.isfinite(pos).all(1))[0])
                 raise InputError(STAGE, f"{path}: {where}/attributes/POSITION vertex {bad} is not finite")
             nv = len(pos)
+            # Every attribute (and morph target) has one element per vertex (glTF 3.7.2.1); the
+            # export copies them all through the unwrap's vertex map.
+            named = list(gltfdoc._attribute_items(prim.attributes))
+            for t_index, target in enumerate(prim.targets or []):
+                named += [(f"targets/{t_index}/{k}", a) for k, a in gltfdoc._attribute_items(target)]
+            for name, acc in named:
+                count = doc.accessors[acc].count
+                if count != nv:
+                    raise InputError(STAGE, f"{path}: {where}/{'' if name.startswith('targets') else 'attributes/'}"
+                                            f"{name} has {count} elements, POSITION has {nv}")
             if prim.indices is not None:
                 idx = reader.accessor(prim.indices, f"{where}/indices")[:, 0]
                 if len(idx) and (idx.min() < 0 or idx.max() >= nv):

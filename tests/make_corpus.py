@@ -103,6 +103,13 @@ def corpus(d: Path) -> list:
     glb("no_meshes.glb", edited(lambda j: [n.pop("mesh", None) for n in j["nodes"]]), words=("no triangles",))
     glb("node_two_parents.glb", edited(lambda j: j["nodes"].extend([{"children": [0]}, {"children": [0]}])),
         words=("/nodes/0", "more than one node"))
+    def short_uv(j):  # a second attribute with fewer elements than POSITION (found by tests/fuzz.py)
+        prim = j["meshes"][0]["primitives"][0]
+        acc = dict(j["accessors"][prim["attributes"]["POSITION"]], type="VEC2", count=1)
+        acc.pop("min", None), acc.pop("max", None)
+        j["accessors"].append(acc)
+        prim["attributes"]["TEXCOORD_0"] = len(j["accessors"]) - 1
+    glb("attribute_count.glb", edited(short_uv), words=("TEXCOORD_0", "1 elements", "POSITION has"))
     glb("huge_count.glb", edited(lambda j: j["accessors"][0].update(count=2 ** 31)), words=("count", "2147483648"))
     # an image that does not decode, used as a base colour texture
     junk = b"\x89PNG\r\n\x1a\n" + b"not really a png" * 4
