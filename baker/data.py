@@ -200,6 +200,7 @@ class Texels:
     lookup: np.ndarray
     offset: np.ndarray
     pushed: int = 0
+    near_geometry: np.ndarray = None  # (t,) bool: probes met other geometry within reach (see texels)
 
     def __len__(self):
         return len(self.atlas)

@@ -57,9 +57,11 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
         else:
             dirs = _rotate_hemicube(local_dirs, geo, len(block), n_rays, rng)
             w = np.tile(weights, len(block))  # origins are already in random stratum order
-        tri, u_, v_, _, front = tracer.intersect(tracer.lift(pos, geo), dirs)
+        start = tracer.lift(pos, geo)
+        tri, u_, v_, dist, front = tracer.intersect(start, dirs)
         cast += len(dirs)
-        j = patch_of_hits(patches, texels, atlas, tri, u_, v_)
+        j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer,
+                          start + dirs * np.where(tri >= 0, dist, 0)[:, None])
         ok = front & (j >= 0)
         rows.append(patch_of_ray[ok].astype(np.int32))
         cols.append(j[ok].astype(np.int32))

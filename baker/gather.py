@@ -349,7 +349,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         d[below] -= 2 * np.einsum("ij,ij->i", d[below], ng[below])[:, None] * ng[below]
         tri, uu, vv, dist, front = tracer.intersect(origin, d)
         cast += len(d)
-        j = patch_of_hits(patches, texels, atlas, tri, uu, vv)
+        j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, origin + d * np.where(tri >= 0, dist, 0)[:, None])
         h = np.where(front & (j >= 0), j, -1)
         h[tri < 0] = MISS
         hits[rows] = h.reshape(len(rows), rays)
@@ -396,7 +396,16 @@ def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch
     k = patch_texels
     q = len(patches)
     cells = int(max(patches.grid_x.max(initial=0), patches.grid_y.max(initial=0))) + 3
-    pkey = (patches.chart.astype(np.int64) * cells + patches.grid_y) * cells + patches.grid_x
+    # Neighbours of the texel's own visibility region (patches.texel_region), not just its chart:
+    # a floor chart that runs under a thin wall must not interpolate across it.
+    if patches.texel_region is not None:
+        first = np.full(q, 0, np.int64)
+        first[patches.texel_patch[::-1]] = np.arange(len(texels))[::-1]
+        patch_group = patches.texel_region[first].astype(np.int64)
+        texel_group = patches.texel_region.astype(np.int64)
+    else:
+        patch_group, texel_group = patches.chart.astype(np.int64), texels.chart.astype(np.int64)
+    pkey = (patch_group * cells + patches.grid_y) * cells + patches.grid_x
     order = np.argsort(pkey)
     sorted_keys = pkey[order]
     fx = (texels.x + 0.5) / k - 0.5  # texel centre in patch-cell units, cell centres at integers
@@ -405,7 +414,7 @@ def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch
     ax, ay = fx - x0, fy - y0
     acc = np.zeros((len(texels), 3))
     wsum = np.zeros(len(texels))
-    chart = texels.chart.astype(np.int64)
+    chart = texel_group
     for dx, dy, w in ((0, 0, (1 - ax) * (1 - ay)), (1, 0, ax * (1 - ay)), (0, 1, (1 - ax) * ay), (1, 1, ax * ay)):
         cx, cy = x0 + dx, y0 + dy
         key = (chart * cells + np.maximum(cy, 0)) * cells + np.maximum(cx, 0)

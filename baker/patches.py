@@ -171,9 +171,12 @@ def texel_index(texels: Texels, atlas: Atlas, tri: np.ndarray, uv: np.ndarray) -
 
 
 def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarray, u: np.ndarray,
-                  v: np.ndarray) -> np.ndarray:
+                  v: np.ndarray, tracer=None, points: np.ndarray | None = None) -> np.ndarray:
     """(m,) int32 patch hit by rays that met triangles tri (m,) at barycentrics (u, v); -1 for a
-    miss (tri < 0)."""
+    miss (tri < 0). With tracer and the hit points (m, 3): a hit on a texel near other geometry
+    (one that may straddle a thin wall, its samples on one side) takes the texel's patch only if
+    it sees the texel's nearest sample; otherwise it meets no patch (-1), and light that would
+    leak through the wall is dropped."""
     out = np.full(len(tri), -1, np.int32)
     hit = tri >= 0
     t = tri[hit]
@@ -182,5 +185,24 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
     uv = (1 - u_ - v_) * uvs[:, 0] + u_ * uvs[:, 1] + v_ * uvs[:, 2]
     idx = texel_index(texels, atlas, t, uv)
     p = np.where(idx >= 0, patches.texel_patch[np.maximum(idx, 0)], patches.triangle_patch[t])
+    if tracer is not None and points is not None and texels.near_geometry is not None:
+        check = np.flatnonzero((idx >= 0) & texels.near_geometry[np.maximum(idx, 0)])
+        if len(check):
+            k = idx[check]
+            h = np.asarray(points, np.float64)[hit][check]
+            live = texels.sample_triangle[k] >= 0
+            d2 = np.where(live, ((texels.sample_position[k] - h[:, None]) ** 2).sum(-1), np.inf)
+            s = d2.argmin(1)
+            sample = texels.sample_position[k, s]
+            ns = tracer.geometric_normals[texels.sample_triangle[k, s]]
+            a = tracer.lift(h, tracer.geometric_normals[t[check]])
+            b = tracer.lift(sample, ns)
+            w = b - a
+            dist = np.linalg.norm(w, axis=1)
+            far = dist > 2 * tracer.offset
+            blocked = np.zeros(len(check), bool)
+            if far.any():
+                blocked[far] = tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
+            p[check[blocked]] = -1
     out[hit] = p
     return out

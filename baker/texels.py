@@ -17,7 +17,9 @@ one sample per texel, then, for texels whose probe met a back face within twice 
 PROBE_RADIUS_TEXELS texels means the sample sits just under another surface: it moves past the
 nearest such hit. A sample none of whose probes found such a way out, but most of whose probes
 meet back faces at any distance, lies inside geometry; a texel all of whose samples do is flagged
-invalid (and filled by dilation).
+invalid (and filled by dilation). Texels near other geometry are flagged (`near_geometry`): one
+may straddle a thin wall, its samples all on one side, so a ray that meets its other side must
+not take its light (patches.patch_of_hits checks those hits).
 """
 
 from __future__ import annotations
@@ -56,13 +58,15 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
     pos, nrm = _sample_points(scene, cat["sample_triangle"], cat["sample_bary"])
     valid = np.ones(len(cat["x"]), bool)
     pushed = 0
+    near = np.zeros(len(valid), bool)
     if tracer is not None and len(pos):
-        pos, valid, pushed = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        pos, valid, pushed, near = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        cat["sample_triangle"] = _one_side(scene, tracer, pos, cat["sample_triangle"], near)
     log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry", len(valid), int((~valid).sum()), pushed)
     return Texels(atlas=cat["atlas"], x=cat["x"], y=cat["y"], triangle=cat["triangle"], chart=cat["chart"],
                   area=cat["area"], sample_position=pos, sample_normal=nrm.astype(np.float32),
                   sample_triangle=cat["sample_triangle"], valid=valid, lookup=np.concatenate(lookups),
-                  offset=np.asarray(offsets, np.int64), pushed=pushed)
+                  offset=np.asarray(offsets, np.int64), pushed=pushed, near_geometry=near)
 
 
 def _rasterise(scene, atlas, tris, w, h, k):
@@ -175,6 +179,46 @@ def _probe(tracer, p, n, radius, rng):
     return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
 
 
+def _one_side(scene, tracer, pos, slot_tri, near):
+    """Texels whose samples lie on both sides of something (a floor texel across the foot of a
+    wall thinner than a texel) keep the samples of one side only: those the first live sample
+    sees, or the others where they are more. A texel then holds the light of one room, and a ray
+    that meets the texel from the other side finds no sample it can see (patches.patch_of_hits)."""
+    live = slot_tri >= 0
+    rows = np.flatnonzero(near & (live.sum(1) > 1))
+    if len(rows) == 0:
+        return slot_tri
+    first = np.argmax(live[rows], axis=1)
+    seen = np.zeros((len(rows), S), bool)
+    seen[np.arange(len(rows)), first] = True
+    a_pos = pos[rows, first]
+    a_n = tracer.geometric_normals[slot_tri[rows, first]]
+    for s in range(S):
+        r = np.flatnonzero(live[rows, s] & (first != s))
+        if len(r) == 0:
+            continue
+        a = tracer.lift(a_pos[r], a_n[r])
+        b = tracer.lift(pos[rows[r], s], tracer.geometric_normals[slot_tri[rows[r], s]])
+        w = b - a
+        dist = np.linalg.norm(w, axis=1)
+        ok = dist <= 2 * tracer.offset
+        far = np.flatnonzero(~ok)
+        if len(far):
+            ok[far] = ~tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
+        seen[r, s] = ok
+    other = live[rows] & ~seen
+    keep_other = other.sum(1) > seen.sum(1)
+    drop = np.where(keep_other[:, None], seen, other)
+    out = slot_tri.copy()
+    sub = out[rows]
+    sub[drop] = -1
+    out[rows] = sub
+    split = int(drop.any(1).sum())
+    if split:
+        log.info("texels: %d texels straddle an occluder; each keeps the samples of one side", split)
+    return out
+
+
 def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
     within twice the push radius (near other geometry) probe all their samples."""
@@ -187,6 +231,8 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     n0 = scene.geometric_normals[slot_tri[rows, first]].astype(np.float64)
     _, dist0, back0 = _probe(tracer, p0, n0, radius_t, rng)
     near = (back0 & (dist0 <= 2 * radius_t[:, None])).any(1)
+    # Any surface, front or back, within reach: the texel may straddle it (a thin wall on a floor).
+    touching = (dist0 <= 2 * np.maximum(radius_t, 1.5 * mpt)[:, None]).any(1)
     bad = np.zeros((t, S), bool)
     # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
     far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
@@ -212,4 +258,4 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
         moved = int(move.sum())
     valid = ~((bad | ~live).all(1))
-    return out, valid, moved
+    return out, valid, moved, touching

@@ -163,18 +163,19 @@ def box_faces(lo, hi, inward: bool):
     return {k: (v[::-1] if inward else v) for k, v in out.items()}
 
 
-def two_rooms(path: Path, wall: float = 0.01, intensity: float = 5.0, albedo: float = 0.7) -> Path:
+def two_rooms(path: Path, wall: float = 0.01, intensity: float = 5.0, albedo: float = 0.7, at: float = 1.0) -> Path:
     """A 2-room building: one floor and one ceiling plane across both, an inner wall `wall` thick
-    (a closed solid) between room A (x < 1, lit by a point light) and room B (x > 1 + wall, dark)."""
+    (a closed solid) at x = at between room A (x < at, lit by a point light) and room B
+    (x > at + wall, dark); the building is 2 m + wall long."""
     def build(doc, blob):
         m = gltfdoc.add_material(doc, "plaster", (albedo, albedo, albedo, 1))
         for name, c in box_faces((0, 0, 0), (2 + wall, 1, 1), inward=True).items():
             add_quad(doc, blob, f"room{name}", c, m)
-        for name, c in box_faces((1, 0, 0), (1 + wall, 1, 1), inward=False).items():
+        for name, c in box_faces((at, 0, 0), (at + wall, 1, 1), inward=False).items():
             add_quad(doc, blob, f"wall{name}", c, m)
         doc.extensions = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": intensity}]}}
         gltfdoc.use_extension(doc, "KHR_lights_punctual")
-        gltfdoc.add_node(doc, "lamp", translation=(0.5, 0.6, 0.5), extensions={"KHR_lights_punctual": {"light": 0}})
+        gltfdoc.add_node(doc, "lamp", translation=(at / 2, 0.6, 0.5), extensions={"KHR_lights_punctual": {"light": 0}})
     return write(build, path)
 
 

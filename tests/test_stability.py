@@ -201,3 +201,21 @@ def test_thin_wall_keeps_the_dark_room_dark(tmp_path):
     assert mean(lit) > 1.0
     assert mean(dark) < 1e-3 * mean(lit)
     assert lum[dark].max() < 1e-3 * mean(lit)
+
+
+@pytest.mark.parametrize("quality", ["draft", "medium"])
+def test_no_leak_under_a_thin_wall_wherever_it_falls_on_the_texel_grid(tmp_path, quality):
+    # A 5 mm wall, thinner than a texel (3 cm here), slid over 7 positions so that its foot falls
+    # everywhere on the floor's texel grid. Floor texels across its foot keep one side's samples
+    # (texels._one_side), a ray that meets such a texel from the other side takes no light, and
+    # draft interpolates within visibility regions only. Without these, 14 of 21 positions leaked
+    # up to 10% of the lit room's light (medium) and all 21 did in draft.
+    for at in np.linspace(0.9, 1.1, 7):
+        p = scenes.two_rooms(tmp_path / "r.glb", wall=0.005, at=float(at))
+        r = bake(p, tmp_path / "o.glb", Settings(quality=quality, resolution=96, denoise=False))
+        live = r.texels.sample_triangle >= 0
+        x = np.nanmean(np.where(live, r.texels.sample_position[..., 0], np.nan), 1)
+        dark = r.texels.valid & (x > at + 0.005 + 1e-3)
+        lit = r.texels.valid & (x < at - 1e-3)
+        assert dark.sum() > 100 and r.gathered.value[lit].max() > 1.0
+        assert r.gathered.value[dark].max() == 0.0, (at, r.gathered.value[dark].max())
