@@ -163,7 +163,7 @@ def _window_view_factor(half, height):
 
 
 def test_sky_through_a_window_lights_the_floor_below_and_nothing_behind_the_wall(tmp_path):
-    s = Settings(quality="medium", resolution=64, gather_rays=256, denoise=False, sky=(2.0, 2.0, 2.0))
+    s = Settings(quality="medium", resolution=128, gather_rays=1024, denoise=False, sky=(2.0, 2.0, 2.0))
     r = bake(mm.window_room(tmp_path / "w.glb"), tmp_path / "o.glb", s)
     v, d, se = r.gathered.value, r.gathered.direct, r.gathered.std_error
     b = _texels_of(r, "b-y")  # the second room's floor
