@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import export as export_stage
+from . import cache as cache_mod
 from . import formfactors, gather, lightmap, load, patches, report, resources, sides, sky, solve, surface, texels, unwrap
 from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
@@ -83,25 +84,43 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 clock.skip("sides", "no double-sided surface shows its back (closed meshes): one lightmap side each")
         else:
             clock.skip("sides", "no double-sided material: every face is lit on its front only")
-        with clock.stage("unwrap"):
-            atlas = unwrap.unwrap(scene, settings)
-        if atlas.reused.all():
-            clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
-        memory = resources.check(scene, atlas, settings)  # before the heavy stages
-        with clock.stage("texels"):
-            tx = texels.texels(scene, atlas, tracer, rng_texels)
-        texel_rays = tracer.rays
-        with clock.stage("surface"):
-            tsurf = surface.texel_surface(scene, tx, surf)
-        if tsurf is None:
-            clock.skip("surface", "every material is uniform (no texture, vertex colour or alpha): "
-                                  "albedo and emission come from the material table")
-        with clock.stage("patches"):
-            pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
+        store = cache_mod.Cache(settings.cache) if settings.cache else None
+        geometry_key = cache_mod.geometry_key(scene, settings) if store else None
+        cached = store.get("geometry", geometry_key) if store else None
+        if cached is not None:
+            atlas, tx, pt = cached["atlas"], cached["texels"], cached["patches"]
+            for name in ("unwrap", "texels", "surface", "patches"):
+                clock.skip(name, f"taken from the cache {settings.cache}: same geometry, materials and settings")
+            texel_rays = 0
+            memory = resources.check(scene, atlas, settings)
+        else:
+            with clock.stage("unwrap"):
+                atlas = unwrap.unwrap(scene, settings)
+            if atlas.reused.all():
+                clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
+            memory = resources.check(scene, atlas, settings)  # before the heavy stages
+            with clock.stage("texels"):
+                tx = texels.texels(scene, atlas, tracer, rng_texels)
+            texel_rays = tracer.rays
+            with clock.stage("surface"):
+                tsurf = surface.texel_surface(scene, tx, surf)
+            if tsurf is None:
+                clock.skip("surface", "every material is uniform (no texture, vertex colour or alpha): "
+                                      "albedo and emission come from the material table")
+            with clock.stage("patches"):
+                pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
 
+        lighting_key = cache_mod.lighting_key(scene, settings, geometry_key) if store else None
+        parts = store.get("lighting", lighting_key) if store else None
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
-            dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
-                               settings.rays("gather_rays"), rng_gather, surf)
+            if parts is not None:  # only light colours or intensities changed: no ray to cast
+                dl = gather.Direct(value=gather.relight(parts, scene.lights.intensity), variance=parts["variance"],
+                                   hits=parts["hits"], shadow_rays=0, gather_rays=0)
+            else:
+                dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
+                                   settings.rays("gather_rays"), rng_gather, surf, keep_parts=store is not None)
+                if store:
+                    store.put("lighting", lighting_key, {**dl.parts, "variance": dl.variance, "hits": dl.hits})
         source = pt.albedo * gather.patch_average(pt, tx, dl.value)
         bounces = bool((pt.albedo.max(1) > 0).any()) and bool((source > 0).any())
         ff = None
@@ -109,10 +128,15 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             clock.skip("form_factors", "no light in the scene")
         elif not bounces:
             clock.skip("form_factors", "no surface reflects light (albedo 0) or nothing is lit: no bounce to compute")
+        elif cached is not None and cached["form_factors"] is not None:
+            ff = dataclasses.replace(cached["form_factors"], rays=0)
+            clock.skip("form_factors", f"taken from the cache {settings.cache}")
         else:
             with clock.stage("form_factors"):
                 ff = formfactors.form_factors(pt, tx, scene, atlas, tracer, settings.rays("ff_rays"),
                                               settings.form_factors, rng_ff)
+        if store and (cached is None or (cached["form_factors"] is None and ff is not None)):
+            store.put("geometry", geometry_key, {"atlas": atlas, "texels": tx, "patches": pt, "form_factors": ff})
         if ff is None:
             q = len(pt)
             ff = FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0, method="none")

@@ -40,8 +40,10 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 BLOCK_RAYS = 1 << 20
 
 
-def punctual(scene: Scene, texels: Texels, tracer: Tracer) -> tuple[np.ndarray, int]:
-    """(t, 3) float64 direct irradiance / pi from punctual lights per texel, and rays cast."""
+def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | None = None) -> tuple[np.ndarray, int]:
+    """(t, 3) float64 direct irradiance / pi from punctual lights per texel, and rays cast.
+    per_light: a list to receive each light's (t, 3) sum over samples at unit intensity, from
+    which `relight` makes the same result for other intensities and colours."""
     lights = scene.lights
     t = len(texels)
     out = np.zeros((t, 3))
@@ -81,8 +83,22 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer) -> tuple[np.ndarray, 
             passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
             cast += len(idx)
             e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
-        out += np.stack([np.bincount(ti, weights=e[:, c], minlength=t) for c in range(3)], 1) * lights.intensity[k][None, :]
+        unit = np.stack([np.bincount(ti, weights=e[:, c], minlength=t) for c in range(3)], 1)
+        if per_light is not None:
+            per_light.append(unit)
+        out += unit * lights.intensity[k][None, :]
     return out / np.maximum(n_live, 1)[:, None], cast
+
+
+def relight(parts: dict, intensity: np.ndarray) -> np.ndarray:
+    """Direct light (t, 3) for new punctual intensities (k, 3) from a Direct's parts, computed
+    in the same order as `direct`, so that it equals a bake from scratch bit for bit."""
+    unit = parts["punctual_unit"]
+    out = np.zeros_like(parts["emitted"])
+    for k in range(len(unit)):
+        out += unit[k] * intensity[k][None, :]
+    p = out / np.maximum(parts["n_live"], 1)[:, None]
+    return p + parts["emitted"] + parts["environment"] + parts["gathered"]
 
 
 def spot_falloff(cos_angle: np.ndarray, inner: float, outer: float, model: int = SPOT_GLTF) -> np.ndarray:
@@ -127,16 +143,18 @@ class Direct:
     hits: np.ndarray
     shadow_rays: int
     gather_rays: int
+    parts: dict = None  # with keep_parts: what `relight` needs (per light at unit intensity, the rest)
 
 
 MISS = -2
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
-           gather_rays: int, rng: np.random.Generator, surface=None) -> Direct:
+           gather_rays: int, rng: np.random.Generator, surface=None, keep_parts: bool = False) -> Direct:
     """With gather_rays 0 (draft) as many cosine rays as emitter samples still go out, for the
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect)."""
-    p, p_rays = punctual(scene, texels, tracer)
+    per_light = [] if keep_parts else None
+    p, p_rays = punctual(scene, texels, tracer, per_light)
     lights = EmitterSampler(scene, surface)
     env = scene.environment
     sky_on = env is not None or bool((np.asarray(scene.sky) > 0).any())
@@ -152,8 +170,13 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
                                               cosine_rays, rng)
     if gather_rays == 0:
         hits = hits[:, :0]
+    parts = None
+    if keep_parts:
+        live = texels.sample_triangle >= 0
+        parts = {"punctual_unit": per_light, "n_live": live.sum(1).astype(np.float64), "emitted": e,
+                 "environment": s, "gathered": g}
     return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
-                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays)
+                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts)
 
 
 def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int, gather_rays: int,

@@ -47,6 +47,7 @@ class Settings:
     lightmap_format: str = "png"  # png | rgbm | exr, see baker.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
     max_memory: float | None = None  # bytes; None: half the machine's memory (baker.resources)
+    cache: str | None = None  # folder of cached geometry stages and direct light (baker.cache); None: none
     sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
 
     def __post_init__(self):

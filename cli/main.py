@@ -80,6 +80,9 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help="a uniform sky of this radiance (emission units), or an equirectangular .exr/.hdr of radiance "
                         "(+Y up, image centre toward -Z), importance-sampled; light enters through openings and "
                         "bounces (default: the file's EXT_lights_image_based, else no sky)")
+    p.add_argument("--cache", default=None, metavar="DIR",
+                   help="keep unwrap, texels, patches, form factors and direct light in DIR, keyed by the geometry "
+                        "and settings: a bake that changes only light colours or intensities re-solves only")
     p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
                    help="bake the assets of the batch on a Dask cluster: local:N starts N worker processes here; "
                         "an address uses a running scheduler (its workers must see the same paths)")
@@ -120,7 +123,7 @@ def _settings(a) -> Settings:
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
               solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
               lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
-              max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None))
+              max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

@@ -1,0 +1,70 @@
+"""Relighting with --cache (issue 7, item 4): the first bake's seconds, a bake that changes only the
+light colours and intensities (cache warm), and a cold bake of that same relit scene; the
+warm/first ratio (target under 1/5) and whether warm and cold lightmaps are identical.
+
+    python benchmarks/relight.py [--resolution 256] [--quality medium] [--repeat 3]
+
+Scene: fixtures/blender/cornell.glb (Blender's Cornell box: an emissive ceiling and a point light).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from baker.bake import bake  # noqa: E402
+from baker.settings import Settings  # noqa: E402
+
+SCENE = ROOT / "fixtures" / "blender" / "cornell.glb"
+
+
+def relit(dst: Path, k: int) -> Path:
+    doc = gl.GLTF2().load(str(SCENE))
+    for light in doc.extensions["KHR_lights_punctual"]["lights"]:
+        light["color"] = [1.0, 0.6 + 0.1 * k, 0.3]
+        light["intensity"] = light.get("intensity", 1.0) * (2.0 + k)
+    doc.save_binary(str(dst))
+    return dst
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--quality", default="medium")
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args(argv)
+    first, warm, cold, same = [], [], [], []
+    for k in range(a.repeat):
+        with tempfile.TemporaryDirectory() as d:
+            d = Path(d)
+            s = Settings(quality=a.quality, resolution=a.resolution, seed=k)
+            r0 = bake(SCENE, d / "first.glb", s.replace(cache=str(d / "cache")))
+            src = relit(d / "relit.glb", k)
+            r1 = bake(src, d / "warm" / "relit.glb", s.replace(cache=str(d / "cache")))
+            r2 = bake(src, d / "cold" / "relit.glb", s)
+            first.append(r0.report["seconds_total"])
+            warm.append(r1.report["seconds_total"])
+            cold.append(r2.report["seconds_total"])
+            same.append(bool(np.array_equal(r1.gathered.value, r2.gathered.value))
+                        and (d / "warm" / "relit_lightmap0.exr").read_bytes() == (d / "cold" / "relit_lightmap0.exr").read_bytes())
+            stages = {x["name"]: round(x["seconds"], 3) for x in r1.report["stages"] if x["seconds"] > 0.005}
+    f, w, c = statistics.median(first), statistics.median(warm), statistics.median(cold)
+    print(f"first bake (cache cold)  {f:6.2f} s")
+    print(f"relit bake (cache warm)  {w:6.2f} s   = {w / f:.3f} of the first (target < 0.2)")
+    print(f"relit bake (no cache)    {c:6.2f} s")
+    print(f"warm == cold, lightmap values and EXR bytes: {all(same)} ({sum(same)}/{len(same)})")
+    print(f"warm bake's stages (last run): {stages}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

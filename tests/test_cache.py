@@ -1,0 +1,67 @@
+"""--cache (issue 7, item 4): a bake that changes only light colours or intensities takes the
+geometry stages and the direct light from the cache, casts no ray, and gives the same bytes as
+a cold bake; any change to the geometry or its settings misses."""
+
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+
+from baker.bake import bake
+from baker.settings import Settings
+
+BLENDER_CORNELL = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "cornell.glb"
+S = Settings(quality="medium", resolution=64, ff_rays=64, gather_rays=16, emitter_samples=4, seed=2)
+
+
+def _relit(src, dst, colour, intensity_scale):
+    doc = gl.GLTF2().load(str(src))
+    for light in doc.extensions["KHR_lights_punctual"]["lights"]:
+        light["color"] = list(colour)
+        light["intensity"] = light.get("intensity", 1.0) * intensity_scale
+    doc.save_binary(str(dst))
+    return dst
+
+
+def _skipped(r):
+    return {s["name"] for s in r.report["stages"] if s["skipped"]}
+
+
+def test_relighting_reuses_the_cache_and_matches_a_cold_bake(tmp_path):
+    cache = tmp_path / "cache"
+    first = bake(BLENDER_CORNELL, tmp_path / "a" / "first.glb", S.replace(cache=str(cache)))
+    assert first.report["rays"]["total"] > 0
+    relit_src = _relit(BLENDER_CORNELL, tmp_path / "relit.glb", (1.0, 0.5, 0.2), 3.0)
+    warm = bake(relit_src, tmp_path / "b" / "relit.glb", S.replace(cache=str(cache)))
+    cold = bake(relit_src, tmp_path / "c" / "relit.glb", S)
+    assert {"unwrap", "texels", "patches", "form_factors"} <= _skipped(warm)
+    assert warm.report["rays"]["direct"] == 0 and warm.report["rays"]["gather"] == 0
+    np.testing.assert_array_equal(warm.gathered.value, cold.gathered.value)
+    assert (tmp_path / "b" / "relit_lightmap0.exr").read_bytes() == (tmp_path / "c" / "relit_lightmap0.exr").read_bytes()
+    # The new light shows: redder than the first bake.
+    v0, v1 = first.gathered.value.sum(0), warm.gathered.value.sum(0)
+    assert v1[0] / v1[2] > 1.2 * v0[0] / v0[2]
+
+
+def test_a_geometry_change_misses_the_cache(tmp_path):
+    cache = tmp_path / "cache"
+    bake(BLENDER_CORNELL, tmp_path / "a" / "o.glb", S.replace(cache=str(cache)))
+    doc = gl.GLTF2().load(str(BLENDER_CORNELL))
+    node = next(n for n in doc.nodes if n.mesh is not None)
+    node.translation = [v + 0.01 for v in (node.translation or [0, 0, 0])]
+    doc.save_binary(str(tmp_path / "moved.glb"))
+    r = bake(tmp_path / "moved.glb", tmp_path / "b" / "o.glb", S.replace(cache=str(cache)))
+    assert not {"texels", "patches"} & _skipped(r) and r.report["rays"]["direct"] > 0
+    # And a settings change that shapes the patches misses too.
+    r = bake(BLENDER_CORNELL, tmp_path / "c" / "o.glb", S.replace(cache=str(cache), patch_texels=2))
+    assert "patches" not in _skipped(r)
+
+
+def test_a_damaged_cache_entry_is_ignored(tmp_path):
+    cache = tmp_path / "cache"
+    bake(BLENDER_CORNELL, tmp_path / "a" / "o.glb", S.replace(cache=str(cache)))
+    for p in cache.rglob("*.pickle"):
+        p.write_bytes(b"garbage")
+    r = bake(BLENDER_CORNELL, tmp_path / "b" / "o.glb", S.replace(cache=str(cache)))
+    assert "texels" not in _skipped(r)
+    assert (tmp_path / "a" / "o_lightmap0.exr").read_bytes() == (tmp_path / "b" / "o_lightmap0.exr").read_bytes()
