@@ -214,6 +214,8 @@ class _Check:
                 w = f"/meshes/{i}/primitives/{j}"
                 p = self.dict(p, w)
                 attrs = self.dict(p.get("attributes"), f"{w}/attributes", required=True)
+                if not attrs:  # found by the fuzzer: pygltflib then leaves a plain dict
+                    self.fail(f"{w}/attributes", "is empty (a primitive needs at least POSITION)")
                 for k, a in attrs.items():
                     self.index(a, f"{w}/attributes/{k}", "accessors")
                     self.accessor_kind(a, f"{w}/attributes/{k}", _ATTRIBUTE_TYPES.get(k.split("_")[0]))

@@ -67,7 +67,13 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
     pack.blockAlign = False
     if settings.texel_size is not None:
         pack.texels_per_unit = diag / settings.texel_size
-        pack.resolution = settings.max_size
+        # One atlas sized to fit where the charts need well under max_size a side (xatlas would
+        # otherwise make every atlas max_size: a 4096 x 4096 image for a few thousand texels);
+        # several of max_size where they do not fit.
+        rows = np.concatenate([np.arange(inst.first_triangle[i], inst.first_triangle[i] + inst.triangle_count[i])
+                               for i in np.flatnonzero(baked)])
+        need = scene.areas[rows].sum() / settings.texel_size ** 2 / 0.5
+        pack.resolution = 0 if np.sqrt(need) < 0.8 * settings.max_size else settings.max_size
     else:
         pack.texels_per_unit = 0.0
         pack.resolution = settings.resolution
@@ -75,6 +81,9 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
         atlas.generate(chart_opts, pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
+    if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
+        pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
+        atlas.generate(chart_opts, pack)
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
