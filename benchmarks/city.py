@@ -129,7 +129,7 @@ def main(argv=None) -> int:
             note = f"  (skipped: {s['reason']})" if s["skipped"] else ""
             print(f"{s['name']:13s} {s['seconds']:8.2f} {peaks.get(s['name'], 0) / 2**30:9.2f}{note}")
         print(f"peak resident memory of the bake: {(status('VmHWM') - base) / 2**30:.2f} GiB; "
-              f"estimate {rep.get('memory', {}).get('estimate_bytes', 0) / 2**30:.2f} GiB")
+              f"estimate {rep['memory_estimate']['bytes'] / 2**30:.2f} GiB")
         print(json.dumps({"triangles": tris, "texels": rep["texels"], "seconds": rep["seconds_total"]}))
     return 0
 
