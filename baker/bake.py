@@ -241,6 +241,7 @@ def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, cl
                    "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
         "lightmap_mean_luminance": mean_lum,
         "left_out": scene.skipped,
+        "work_left_out": _work_left_out(tx, pt, ff, sol, clock),
         "warnings": warnings,
         "settings": {k: v for k, v in vars(settings).items()},
         "seed": settings.seed,
@@ -250,6 +251,29 @@ def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, cl
     rep["seconds_total"] = clock.elapsed()
     report.write(rep, report_path)
     return rep
+
+
+def _work_left_out(tx, pt, ff, sol, clock) -> dict:
+    """What the bake did not compute because it could not matter, counted."""
+    q = len(pt)
+    live = tx.sample_triangle >= 0
+    has_origin = np.bincount(pt.texel_patch, weights=(tx.valid & live.any(1)).astype(float), minlength=q) > 0
+    reached = np.zeros(q, bool)
+    if ff.matrix.nnz:
+        reached = np.bincount(ff.matrix.indices, minlength=q)[:q] > 0
+    unlit = (sol.source.max(1) <= 0) if len(sol.source) else np.zeros(q, bool)
+    return {
+        "texels_inside_geometry": {"count": int((~tx.valid).sum()), "what": "no rays: filled by dilation"},
+        "patches_without_origin": {"count": int((~has_origin).sum()), "what": "all their texels inside geometry: "
+                                   "no form-factor rays cast from them"},
+        "patches_zero_albedo": {"count": int((pt.albedo.max(1) <= 0).sum()), "what": "they reflect nothing: "
+                                "the solver never shoots them"},
+        "patches_no_ray_reaches": {"count": int((~reached & unlit).sum()) if ff.method != "none" else 0,
+                                   "what": "no form-factor ray meets them and no direct light: radiosity 0, "
+                                           "never touched by the solver"},
+        "stages_skipped": {"count": sum(1 for v in clock.stages.values() if v["skipped"]),
+                           "what": "see stages[].reason"},
+    }
 
 
 @dataclass(frozen=True)

@@ -306,3 +306,14 @@ def test_skinned_mesh_is_left_out_of_the_bake_and_kept(tmp_path):
     assert prim.attributes.JOINTS_0 is not None and prim.attributes.TEXCOORD_1 is None and arm.skin == 0
     for r in _validate([tmp_path / "o.glb"]):
         assert r["numErrors"] == 0, r["messages"][:5]
+
+
+def test_report_counts_the_work_left_out(tmp_path):
+    # Two squares: the receiver is black, so its patches are never shot.
+    res = bake(scenes.two_squares(tmp_path / "s.glb", "parallel"), tmp_path / "o.glb",
+               Settings(quality="draft", resolution=32))
+    w = res.report["work_left_out"]
+    black = int((res.patches.albedo.max(1) <= 0).sum())
+    assert black > 0 and w["patches_zero_albedo"]["count"] == black
+    assert w["stages_skipped"]["count"] == sum(s["skipped"] for s in res.report["stages"])
+    assert w["texels_inside_geometry"]["count"] == int((~res.texels.valid).sum())
