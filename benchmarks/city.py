@@ -23,7 +23,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
 from baker import gltfdoc  # noqa: E402
+from peak import reset, since  # noqa: E402
 
 
 def grid_quad(origin, du, dv, n):
@@ -84,12 +86,6 @@ def city(path: Path, buildings: int, n: int, seed: int = 0) -> int:
     return total
 
 
-def status(key):
-    for line in open("/proc/self/status"):
-        if line.startswith(key + ":"):
-            return int(line.split()[1]) * 1024
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--buildings", type=int, default=400)
@@ -105,22 +101,21 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         tris = city(d / "city.glb", a.buildings, a.subdivide)
         print(f"city: {tris} triangles, written in {time.perf_counter() - t:.1f} s", flush=True)
-        open("/proc/self/clear_refs", "w").write("5")
-        base = status("VmRSS")
+        base = reset()
         clock = report.StageClock()
         peaks = {}
         last = [None]
 
         def listen(stage):
             if last[0] is not None:
-                peaks[last[0]] = max(peaks.get(last[0], 0), status("VmHWM") - base)
+                peaks[last[0]] = max(peaks.get(last[0], 0), since(base))
             last[0] = stage
-            print(f"  ... {stage} at {clock.elapsed():.1f} s, peak so far {(status('VmHWM') - base) / 2**30:.2f} GiB",
+            print(f"  ... {stage} at {clock.elapsed():.1f} s, peak so far {since(base) / 2**30:.2f} GiB",
                   flush=True)
         clock.listeners.append(listen)
         r = bake(d / "city.glb", d / "out" / "city.glb",
                  Settings(quality=a.quality, texel_size=a.texel_size, sky=(0.3, 0.35, 0.4)), clock=clock)
-        peaks[last[0]] = max(peaks.get(last[0], 0), status("VmHWM") - base)
+        peaks[last[0]] = max(peaks.get(last[0], 0), since(base))
         rep = r.report
         print(f"\n{tris} triangles, {rep['texels']} texels, {rep['patches']} patches, {r.atlas.count} atlases, "
               f"{rep['rays']['total'] / 1e6:.1f} M rays, {rep['seconds_total']:.1f} s in all")
@@ -128,7 +123,7 @@ def main(argv=None) -> int:
         for s in rep["stages"]:
             note = f"  (skipped: {s['reason']})" if s["skipped"] else ""
             print(f"{s['name']:13s} {s['seconds']:8.2f} {peaks.get(s['name'], 0) / 2**30:9.2f}{note}")
-        print(f"peak resident memory of the bake: {(status('VmHWM') - base) / 2**30:.2f} GiB; "
+        print(f"peak resident memory of the bake: {since(base) / 2**30:.2f} GiB; "
               f"estimate {rep['memory_estimate']['bytes'] / 2**30:.2f} GiB")
         print(json.dumps({"triangles": tris, "texels": rep["texels"], "seconds": rep["seconds_total"]}))
     return 0

@@ -30,24 +30,17 @@ s = Settings(quality=q, resolution=res, ff_rays=ff, gather_rays=g, emitter_sampl
 scene = load.load(fixtures.CORNELL_BOX)
 est = resources.estimate(scene, unwrap.unwrap(scene, s), s)["bytes"]
 
-def status(key):
-    for line in open("/proc/self/status"):
-        if line.startswith(key + ":"):
-            return int(line.split()[1]) * 1024
-
-# ru_maxrss is a lifetime maximum (the imports' transient can exceed the bake): reset the peak
-# watermark (Linux clear_refs 5) and measure VmHWM from the resident size now.
-open("/proc/self/clear_refs", "w").write("5")
-before = status("VmRSS")
+import peak as peak_memory  # benchmarks/peak.py: the peak watermark reset past the imports
+before = peak_memory.reset()
 with tempfile.TemporaryDirectory() as d:
     bake(fixtures.CORNELL_BOX, Path(d) / "o.glb", s)
-peak = status("VmHWM") - before
+peak = peak_memory.since(before)
 print(json.dumps({"estimate": est, "peak": peak}))
 """
 
 
 def measure(cfg) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])}
     r = subprocess.run([sys.executable, "-c", CHILD, *map(str, cfg)], capture_output=True, text=True, env=env, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 

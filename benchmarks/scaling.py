@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,18 +29,14 @@ import fixtures
 from baker.bake import bake
 from baker.settings import Settings
 quality, res = sys.argv[1], int(sys.argv[2])
-def status(key):
-    for line in open("/proc/self/status"):
-        if line.startswith(key + ":"):
-            return int(line.split()[1]) * 1024
-open("/proc/self/clear_refs", "w").write("5")
-base = status("VmRSS")
+import peak  # benchmarks/peak.py
+base = peak.reset()
 with tempfile.TemporaryDirectory() as d:
     r = bake(fixtures.CORNELL_BOX, d + "/o.glb", Settings(quality=quality, resolution=res, denoise=False, threads=2))
 stages = {s["name"]: s["seconds"] for s in r.report["stages"]}
 print(json.dumps({"resolution": res, "texels": r.report["texels"], "patches": r.report["patches"],
                   "nnz": int(r.form_factors.matrix.nnz), "stages": stages,
-                  "total": r.report["seconds_total"], "peak": status("VmHWM") - base}))
+                  "total": r.report["seconds_total"], "peak": peak.since(base)}))
 """
 
 
@@ -57,8 +54,9 @@ def main(argv=None) -> int:
     rows = []
     for k in range(a.steps):
         res = a.base * 2 ** k
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])}
         out = subprocess.run([sys.executable, "-c", CHILD, a.quality, str(res)], cwd=ROOT, capture_output=True,
-                             text=True, check=True)
+                             text=True, check=True, env=env)
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
         print(f"resolution {res:5d}: {r['texels']:8d} texels {r['patches']:7d} patches {r['nnz']:10d} nnz "
