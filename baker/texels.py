@@ -231,8 +231,9 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     n0 = scene.geometric_normals[slot_tri[rows, first]].astype(np.float64)
     _, dist0, back0 = _probe(tracer, p0, n0, radius_t, rng)
     near = (back0 & (dist0 <= 2 * radius_t[:, None])).any(1)
-    # Any surface, front or back, within reach: the texel may straddle it (a thin wall on a floor).
-    touching = (dist0 <= 2 * np.maximum(radius_t, 1.5 * mpt)[:, None]).any(1)
+    # Any surface, front or back, closer than the texel's far corner can be from this sample (a
+    # quadrant centre: 1.06 texels): the texel may straddle it (a thin wall on a floor).
+    touching = (dist0 <= np.maximum(1.1 * mpt, 4 * tracer.offset)[:, None]).any(1)
     bad = np.zeros((t, S), bool)
     # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
     far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
