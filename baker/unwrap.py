@@ -50,16 +50,103 @@ def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
     return verts, faces
 
 
+TWO_STEP_TRIANGLES = 100_000  # with --cache, scenes this big chart each mesh on its own, cached
+PARALLEL_TRIANGLES = 5_000  # scenes this big chart their meshes in worker processes (with threads > 1)
+
+
+def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None = None):
+    """xatlas's charts of one mesh on its own: (vertex map (v',), faces (t, 3), uv (v', 2)) with
+    uv in units of the mesh's own diagonal, the same scale on u and v. The mesh is recentred and
+    scaled to a unit diagonal first, so the charts do not depend on where it stands or its size;
+    with cache_dir the result is kept under the SHA-256 of that normalised mesh."""
+    import hashlib
+    import os
+    lo, hi = verts.min(0), verts.max(0)
+    d = float(np.linalg.norm(hi - lo)) or 1.0
+    local = ((verts - (lo + hi) / 2) / d).astype(np.float32)
+    f = np.ascontiguousarray(faces, np.uint32)
+    path = None
+    if cache_dir:
+        key = hashlib.sha256(b"lightbake-chart-1" + str(xatlas.__version__).encode() + local.tobytes() + f.tobytes())
+        path = os.path.join(cache_dir, "charts", key.hexdigest()[:48] + ".npz")
+        try:
+            with np.load(path) as z:
+                return z["vmap"], z["faces"], z["uv"]
+        except (OSError, ValueError, KeyError):
+            pass  # not there, or damaged: chart again
+    a = xatlas.Atlas()
+    a.add_mesh(local, f)
+    pack = xatlas.PackOptions()
+    pack.resolution = 64  # only the charts' shapes are kept (packing them finer costs time for nothing)
+    try:
+        a.generate(xatlas.ChartOptions(), pack)
+    except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
+        raise BakeError(STAGE, f"xatlas failed ({e})") from None
+    vmap, out_faces, uv = a[0]
+    uv = uv.astype(np.float64) * np.array([a.width, a.height], np.float64)  # xatlas divides u and v apart
+    p = local.astype(np.float64)
+    fi = f.astype(np.int64)
+    world = 0.5 * np.linalg.norm(np.cross(p[fi[:, 1]] - p[fi[:, 0]], p[fi[:, 2]] - p[fi[:, 0]]), axis=1).sum()
+    t = uv[out_faces.astype(np.int64)]
+    area_uv = 0.5 * np.abs(_cross2(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])).sum()
+    if area_uv > 0 and world > 0:
+        uv *= np.sqrt(world / area_uv)
+    result = (vmap.astype(np.int32), out_faces.astype(np.int32), uv.astype(np.float32))
+    if path is not None:
+        import tempfile
+        try:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".npz")
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, vmap=result[0], faces=result[1], uv=result[2])
+            os.replace(tmp, path)
+        except OSError as e:
+            log.warning("unwrap: cannot cache charts in %s (%s)", cache_dir, e)
+    return result
+
+
+def _chart_all(scene: Scene, settings: Settings, baked: np.ndarray) -> dict:
+    """chart_instance of every lightmapped instance: the big ones in worker processes."""
+    jobs = {int(i): _instance_vertices(scene, i) for i in np.flatnonzero(baked)}
+    total = sum(len(f) for _, f in jobs.values())
+    if settings.threads > 1 and len(jobs) > 1 and total >= PARALLEL_TRIANGLES:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        keys = sorted(jobs, key=lambda i: -len(jobs[i][1]))  # the biggest first, for balance
+        with ProcessPoolExecutor(min(settings.threads, len(jobs)), mp_context=multiprocessing.get_context("fork")) as pool:
+            futures = {i: pool.submit(chart_instance, *jobs[i], settings.cache) for i in keys}
+            return {i: futures[i].result() for i in jobs}
+    return {i: chart_instance(v, f, settings.cache) for i, (v, f) in jobs.items()}
+
+
 def _xatlas(scene: Scene, settings: Settings) -> Atlas:
+    """One xatlas pass over every instance; or, with --cache and TWO_STEP_TRIANGLES or more, two
+    steps: each instance charted on its own (in parallel processes) and cached by its content,
+    then all the charts, scaled to world units, packed into the scene's atlases. xatlas already
+    charts the meshes of one pass on all cores, so the two steps pay only where the cache holds
+    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.0 s, two steps 3.6 s
+    cold and 0.34 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
     inst = scene.instances
     atlas = xatlas.Atlas()
     centre, diag = scene.bounds.mean(0), scene.diagonal
     baked = _lightmapped(scene)
-    for i in np.flatnonzero(baked):
-        verts, faces = _instance_vertices(scene, i)
-        # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
-        # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
-        atlas.add_mesh(((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))
+    two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
+    first_map = {}
+    if two_step:
+        charted = _chart_all(scene, settings, baked)
+        for i in np.flatnonzero(baked):
+            vmap, faces, uv = charted[int(i)]
+            verts, _ = _instance_vertices(scene, i)
+            d = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
+            atlas.add_uv_mesh(np.ascontiguousarray(uv.astype(np.float64) * (d / diag), np.float32),
+                              np.ascontiguousarray(faces, np.uint32))
+            first_map[int(i)] = vmap.astype(np.int64)
+    else:
+        for i in np.flatnonzero(baked):
+            verts, faces = _instance_vertices(scene, i)
+            # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
+            # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
+            atlas.add_mesh(((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
     pack.padding = settings.padding
@@ -74,6 +161,13 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
                                for i in np.flatnonzero(baked)])
         need = scene.areas[rows].sum() / settings.texel_size ** 2 / 0.5
         pack.resolution = 0 if np.sqrt(need) < 0.8 * settings.max_size else settings.max_size
+    elif two_step:
+        # xatlas's own estimate differs for UV meshes: the density at which the charts' area fills
+        # 3/4 of a `resolution`-sided atlas, as it estimates for meshes (c = 0.58-0.85 measured).
+        area = float(sum(scene.areas[inst.first_triangle[i]:inst.first_triangle[i] + inst.triangle_count[i]].sum()
+                         for i in np.flatnonzero(baked))) / diag ** 2
+        pack.texels_per_unit = float(settings.resolution * np.sqrt(0.75 / area)) if area > 0 else 0.0
+        pack.resolution = 0 if area > 0 else settings.resolution
     else:
         pack.texels_per_unit = 0.0
         pack.resolution = settings.resolution
@@ -95,6 +189,8 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
     chart_base = 0
     for mesh_index, i in enumerate(np.flatnonzero(baked)):
         vmapping, indices, uvs = atlas[mesh_index]
+        if two_step:  # packed vertex -> charted vertex -> source vertex
+            vmapping = first_map[int(i)][vmapping.astype(np.int64)]
         a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(mesh_index)
         s, c = inst.first_triangle[i], inst.triangle_count[i]
         if len(indices) != c:

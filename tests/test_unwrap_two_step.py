@@ -1,0 +1,69 @@
+"""The two-step unwrap of big scenes (issue 7, item 3): each mesh charted on its own, in worker
+processes, cached by its content; then every chart packed at one world density."""
+
+import numpy as np
+import pytest
+
+import fixtures
+from baker import load, unwrap
+from baker.bake import bake
+from baker.raster import cross2
+from baker.settings import Settings
+
+
+@pytest.fixture
+def two_step(monkeypatch):
+    monkeypatch.setattr(unwrap, "TWO_STEP_TRIANGLES", 1)
+    monkeypatch.setattr(unwrap, "PARALLEL_TRIANGLES", 1)
+
+
+def _density(scene, atlas):
+    w, h = atlas.sizes[0]
+    t = atlas.uv.astype(np.float64) * [w, h]
+    area = 0.5 * np.abs(cross2(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]))
+    return np.bincount(scene.instance, area) / np.bincount(scene.instance, scene.areas)
+
+
+def test_every_mesh_gets_the_requested_density(two_step, tmp_path):
+    s = load.load(fixtures.CORNELL_BOX)
+    a = unwrap.unwrap(s, Settings(texel_size=0.01, threads=2, cache=str(tmp_path)))
+    # 1 / texel_size^2 = 1e4 texels per m^2; xatlas rounds each chart up to whole texels with
+    # padding, so small charts (the 13 x 10 cm light) come out a little denser.
+    d = _density(s, a)
+    assert np.all((d > 0.95e4) & (d < 1.2e4)), d
+    assert a.texels_per_metre == pytest.approx(100.0)
+
+
+def test_parallel_equals_serial_and_the_cache_returns_the_same_charts(two_step, tmp_path, monkeypatch):
+    s = load.load(fixtures.CORNELL_BOX)
+    serial = unwrap.unwrap(s, Settings(resolution=128, threads=1, cache=str(tmp_path / "serial")))
+    parallel = unwrap.unwrap(s, Settings(resolution=128, threads=2, cache=str(tmp_path)))
+    np.testing.assert_array_equal(serial.uv, parallel.uv)
+    assert len(list((tmp_path / "charts").glob("*.npz"))) == len(s.instances)
+    calls = []
+    real = unwrap.xatlas.Atlas
+    monkeypatch.setattr(unwrap.xatlas, "Atlas", lambda: calls.append(1) or real())
+    cached = unwrap.unwrap(s, Settings(resolution=128, threads=1, cache=str(tmp_path)))
+    assert len(calls) == 1  # only the packing: every mesh's charts came from the cache
+    np.testing.assert_array_equal(serial.uv, cached.uv)
+    for i in range(len(s.instances)):
+        np.testing.assert_array_equal(serial.vertex_map[i], cached.vertex_map[i])
+    # A moved scene (the key is each mesh in its own frame) takes its charts from the cache too.
+    import scenes
+    moved = load.load(scenes.transformed(fixtures.CORNELL_BOX, tmp_path / "moved.glb", translation=(5.0, 1.0, -2.0)))
+    calls.clear()
+    unwrap.unwrap(moved, Settings(resolution=128, threads=1, cache=str(tmp_path)))
+    assert len(calls) == 1
+
+
+def test_a_two_step_bake_round_trips(two_step, tmp_path):
+    r = bake(fixtures.CORNELL_BOX, tmp_path / "o.glb", Settings(quality="draft", resolution=64, cache=str(tmp_path / "c")))
+    assert r.atlas.count == 1 and 40 < r.atlas.sizes[0].max() < 100
+    v = r.gathered.value
+    assert np.isfinite(v).all() and v.max() > 0
+    # The vertex map composes back to the source vertices: TEXCOORD_1 per source corner.
+    inst = r.scene.instances
+    for i in range(len(inst)):
+        s, c = inst.first_triangle[i], inst.triangle_count[i]
+        corner_source = r.atlas.vertex_map[i][r.atlas.indices[i]]
+        np.testing.assert_array_equal(corner_source, r.scene.corner_vertex[s:s + c])
