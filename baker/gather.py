@@ -224,8 +224,7 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
             h = dl.hits[s:s + BLOCK_RAYS // G]
             idx = np.where(h >= 0, h, np.where(h == MISS, q + 1, q))
             vals = table[idx]  # (b, G, 3)
-            indirect[s:s + len(h)] = vals.mean(1)
-            ind_var[s:s + len(h)] = vals.var(1, ddof=1) / G if G > 1 else 0.0
+            indirect[s:s + len(h)], ind_var[s:s + len(h)] = _mean_and_var_of_mean(vals)
     return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
                     std_error=np.sqrt(dl.variance + ind_var),
                     rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})
@@ -406,10 +405,18 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
 
 def _mean_var(texel, contrib, rows, per):
     """Per-texel mean and variance of the mean of `per` consecutive samples per row."""
-    c = contrib.reshape(len(rows), per, 3)
-    m = c.mean(1)
-    v = c.var(1, ddof=1) / per if per > 1 else np.zeros_like(m)
-    return m, v
+    return _mean_and_var_of_mean(contrib.reshape(len(rows), per, 3))
+
+
+def _mean_and_var_of_mean(c):
+    """Mean over axis 1 of c (b, n, 3) and the variance of that mean, (s2 - n m^2) / (n (n - 1)),
+    from two sums (np.var makes a centred copy first: twice the time on the gather's arrays)."""
+    n = c.shape[1]
+    m = c.sum(1) / n
+    if n < 2:
+        return m, np.zeros_like(m)
+    s2 = np.einsum("ijk,ijk->ik", c, c)
+    return m, np.maximum(s2 - n * m * m, 0.0) / (n * (n - 1))
 
 
 def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch_texels: int) -> np.ndarray:
