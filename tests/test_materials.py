@@ -333,3 +333,30 @@ def test_a_closed_double_sided_mesh_stays_single(tmp_path):
     sides = [s for s in r.report["stages"] if s["name"] == "sides"][0]
     assert sides["skipped"] and "closed" in sides["reason"]
     assert r.scene.front_triangles is None
+
+
+def test_the_viewer_shows_each_side_of_a_two_sided_sheet_with_its_own_lightmap(tmp_path):
+    # The two sides are coplanar single-sided primitives: the viewer must cull back faces (as
+    # engines do for doubleSided false), or the top's light would show from below too.
+    import pygltflib as gl
+    from PIL import Image
+    from baker.colour import srgb_to_linear
+    from cli.main import main
+    r = bake(mm.two_sided_sheet(tmp_path / "s.glb"), tmp_path / "o" / "s.glb", Settings(quality="medium", resolution=96))
+    top, under = _sides(r, "sheet")
+    doc = gl.GLTF2().load(str(tmp_path / "o" / "s.glb"))
+    s = float(np.sqrt(0.5))
+    for name, y, q in (("below", 0.2, [s, 0, 0, s]), ("above", 2.2, [-s, 0, 0, s])):
+        doc.cameras.append(gl.Camera(type="perspective", name=name,
+                                     perspective=gl.Perspective(yfov=0.5, znear=0.01, aspectRatio=1.0)))
+        doc.nodes.append(gl.Node(name=name, camera=len(doc.cameras) - 1, translation=[0.0, y, 0.0], rotation=q))
+        doc.scenes[0].nodes.append(len(doc.nodes) - 1)
+    doc.save_binary(str(tmp_path / "cams.glb"))
+    seen = {}
+    for name in ("below", "above"):
+        png = tmp_path / f"{name}.png"
+        assert main(["view", str(tmp_path / "cams.glb"), "--camera", name, "--screenshot", str(png),
+                     "--size", "64x64"]) == 0
+        seen[name] = srgb_to_linear(np.asarray(Image.open(png).convert("RGB"), float) / 255)[24:40, 24:40, 1].mean()
+    expect = r.gathered.value[under, 1].mean() / r.gathered.value[top, 1].mean()
+    assert abs(seen["below"] / seen["above"] / expect - 1) < 0.1, (seen, expect)

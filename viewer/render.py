@@ -219,7 +219,7 @@ class Renderer:
         clip = perspective(yfov, w / h, znear, zfar) @ np.linalg.inv(world_from_camera)
         self.msaa.use()
         ctx.enable(ctx.DEPTH_TEST)
-        ctx.disable(ctx.CULL_FACE)  # glTF's doubleSided default is false, but the viewer shows back faces too
+        ctx.front_face = "ccw"  # draws are in world space with mirrored nodes' winding turned (scene._draw)
         self.msaa.clear(0.0, 0.0, 0.0, 1.0)
         p = self.prog
         p["clip_from_world"].write(clip.T.astype("f4").tobytes())
@@ -237,12 +237,19 @@ class Renderer:
             p["tri_offset"].value = int(off)
             p["base_on_uv1"].value = d.base_uv == 1
             p["lm_rgbm"].value = bool(d.lightmap_rgbm)
+            # glTF: a single-sided material's back faces are culled (the two sides of a lightmapped
+            # double-sided sheet are two single-sided primitives, each with its own lightmap).
+            if d.double_sided:
+                ctx.disable(ctx.CULL_FACE)
+            else:
+                ctx.enable(ctx.CULL_FACE)
             for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
                                     ("has_lm", d.lightmap, 2)):
                 p[flag].value = idx >= 0
                 (self.textures[idx] if idx >= 0 else self.white).use(unit)
             vao.render()
         ctx.copy_framebuffer(self.hdr, self.msaa)
+        ctx.disable(ctx.CULL_FACE)
         ctx.disable(ctx.DEPTH_TEST)
         out = target or self.ldr
         out.use()

@@ -62,6 +62,7 @@ class Draw:
     texel_size: np.ndarray
     base_uv: int = 0  # the TEXCOORD the base colour texture reads
     lightmap_rgbm: bool = False  # the lightmap is RGBM: value = rgb * a * intensity
+    double_sided: bool = False  # glTF doubleSided: else back faces are culled, as engines do
 
 
 @dataclass
@@ -266,9 +267,10 @@ def _draw(d: _Doc, prim, world, texture, exr, name) -> Draw:
     uv0 = d.accessor(a.TEXCOORD_0)[:, :2].astype(np.float32) if a.TEXCOORD_0 is not None else np.zeros((n, 2), np.float32)
     uv1 = d.accessor(a.TEXCOORD_1)[:, :2].astype(np.float32) if a.TEXCOORD_1 is not None else np.zeros((n, 2), np.float32)
     base, btex, emis, etex, lm, lmi = np.ones(4), -1, np.zeros(3), -1, -1, 1.0
-    base_uv, rgbm = 0, False
+    base_uv, rgbm, double = 0, False, False
     if prim.material is not None:
         m = doc.materials[prim.material]
+        double = bool(m.doubleSided)
         pbr = m.pbrMetallicRoughness
         if pbr is not None:
             base = np.asarray(pbr.baseColorFactor or [1, 1, 1, 1], float)
@@ -291,7 +293,7 @@ def _draw(d: _Doc, prim, world, texture, exr, name) -> Draw:
                 raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
     chart, texel = _charts_and_density(wp, uv1, tri, None)
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
-                etex, lm, lmi, chart, texel, base_uv, rgbm)
+                etex, lm, lmi, chart, texel, base_uv, rgbm, double)
 
 
 def _charts_and_density(wp, uv1, tri, size):
