@@ -1,7 +1,8 @@
 """Memory a bake will need, estimated before the heavy stages (after unwrap: the atlas sizes are
 known), so that a bake that would not fit is refused with a message naming what to lower.
 
-The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_ATLAS_TEXEL (sum of W H)
+The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
++ PER_ATLAS_TEXEL (sum of W H)
 + PER_BLOCK_RAY (largest form factor ray block + largest gather ray block) + 4 t G (the gather
 rays' kept hits) + 16 q N_ff (the form factor matrix's build), t texels from the atlas's uv area,
 q = t / patch_texels^2 patches. The constants were fitted to peak resident memory measured on
@@ -26,6 +27,7 @@ PER_TRIANGLE = 500.0
 PER_TEXEL = 650.0
 PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 200.0
+PER_EXTRA_PAIR = 80.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (3.53 GiB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
 
 
@@ -37,6 +39,18 @@ def texel_count(atlas: Atlas) -> float:
     return float((area * size[:, 0] * size[:, 1])[live].sum())
 
 
+def raster_pairs(atlas: Atlas) -> float:
+    """(triangle, texel) pairs the conservative rasterisation examines: per triangle about its
+    texel-space area + perimeter + 1. Many small triangles per texel make many more pairs than
+    texels (the 1M-triangle city of benchmarks/city.py: 9.6 M pairs for 1.6 M texels)."""
+    live = atlas.atlas >= 0
+    size = atlas.sizes[np.maximum(atlas.atlas, 0)].astype(np.float64)
+    uv = atlas.uv.astype(np.float64) * size[:, None, :]
+    area = 0.5 * np.abs(cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+    edges = sum(np.linalg.norm(uv[:, (k + 1) % 3] - uv[:, k], axis=1) for k in range(3))
+    return float((area + edges + 1)[live].sum())
+
+
 def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
     """Bytes a bake will need at its peak, with the terms."""
     t = texel_count(atlas)
@@ -44,7 +58,7 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
     ff, g = settings.rays("ff_rays"), max(settings.rays("gather_rays"), settings.rays("emitter_samples"))
     terms = {
         "scene": FIXED + PER_TRIANGLE * scene.triangle_count,
-        "texels": PER_TEXEL * t,
+        "texels": PER_TEXEL * t + PER_EXTRA_PAIR * max(raster_pairs(atlas) - t, 0.0),
         "images": PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
         "ray_blocks": PER_BLOCK_RAY * (min(q * ff, FF_BLOCK) + min(t * g, GATHER_BLOCK)),
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
