@@ -110,6 +110,8 @@ def corpus(d: Path) -> list:
         j["accessors"].append(acc)
         prim["attributes"]["TEXCOORD_0"] = len(j["accessors"]) - 1
     glb("attribute_count.glb", edited(short_uv), words=("TEXCOORD_0", "1 elements", "POSITION has"))
+    glb("empty_attributes.glb", edited(lambda j: j["meshes"][0]["primitives"][0].update(attributes={})),
+        words=("/meshes/0/primitives/0/attributes", "empty"))  # found by tests/fuzz.py
     glb("huge_count.glb", edited(lambda j: j["accessors"][0].update(count=2 ** 31)), words=("count", "2147483648"))
     # an image that does not decode, used as a base colour texture
     junk = b"\x89PNG\r\n\x1a\n" + b"not really a png" * 4
