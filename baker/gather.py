@@ -396,8 +396,9 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             contrib[miss] += sky
         elif len(miss) and env.total > 0:
             cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
-            weight = _mis_weight(cos_r / np.pi, rays, env.pdf(d[miss]), emitter_samples)
-            contrib[miss] += env.radiance(d[miss]) * weight[:, None]
+            radiance, pdf = env.radiance_and_pdf(d[miss])
+            weight = _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)
+            contrib[miss] += radiance * weight[:, None]
         m, v = _mean_var(texel, contrib, rows, rays)
         mean[rows], var[rows] = m, v
     return mean, var, hits, cast

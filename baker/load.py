@@ -444,19 +444,26 @@ def decode_image(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
         raise InputError(STAGE, f"{where}: cannot decode image ({type(e).__name__}: {e})") from None
 
 
+def _decoded(doc, src: int, path, cache: dict, colour: bool) -> dict:
+    """An image decoded once per (image, colour space): {"image": (H, W, 4) float32, linear RGB
+    for colour maps (alpha as stored), "mean": mean RGB over its pixels, float64}."""
+    key = (src, colour)
+    if key not in cache:
+        rgba = decode_image(doc, src, path)
+        rgb = srgb_to_linear(rgba[..., :3]) if colour else rgba[..., :3]
+        cache[key] = {"image": np.concatenate([rgb, rgba[..., 3:]], -1).astype(np.float32),
+                      "mean": rgb.reshape(-1, 3).mean(0)}
+    return cache[key]
+
+
 def _texture_mean(doc, info, path, cache) -> np.ndarray | None:
-    """Mean linear RGB of the texture named by a textureInfo, or None."""
+    """Mean linear RGB of the (colour) texture named by a textureInfo, or None."""
     if info is None or info.index is None:
         return None
     if not (0 <= info.index < len(doc.textures)):
         raise InputError(STAGE, f"{path}: texture {info.index} does not exist (there are {len(doc.textures)})")
     src = doc.textures[info.index].source
-    if src is None:
-        return None
-    if src not in cache:
-        rgba = decode_image(doc, src, path)
-        cache[src] = srgb_to_linear(rgba[..., :3]).reshape(-1, 3).mean(0)
-    return cache[src]
+    return None if src is None else _decoded(doc, src, path, cache, True)["mean"]
 
 
 def _texture_ref(doc, info, path, cache, colour: bool):
@@ -468,12 +475,7 @@ def _texture_ref(doc, info, path, cache, colour: bool):
     tex = doc.textures[info.index]
     if tex.source is None:
         return None
-    key = (tex.source, colour)
-    if key not in cache:
-        rgba = decode_image(doc, tex.source, path)
-        if colour:
-            rgba = np.concatenate([srgb_to_linear(rgba[..., :3]), rgba[..., 3:]], -1)
-        cache[key] = rgba.astype(np.float32)
+    image = _decoded(doc, tex.source, path, cache, colour)["image"]
     sampler = doc.samplers[tex.sampler] if tex.sampler is not None else None
     tex_coord = info.texCoord or 0
     transform = None
@@ -486,7 +488,7 @@ def _texture_ref(doc, info, path, cache, colour: bool):
         # The extension's T * R * S, with R = [[c, s], [-s, c]]
         transform = np.array([[c * sx, s * sy, ox], [-s * sx, c * sy, oy]], np.float64)
         tex_coord = tt.get("texCoord", tex_coord)
-    return TextureRef(image=cache[key], wrap_s=getattr(sampler, "wrapS", None) or 10497,
+    return TextureRef(image=image, wrap_s=getattr(sampler, "wrapS", None) or 10497,
                       wrap_t=getattr(sampler, "wrapT", None) or 10497, tex_coord=int(tex_coord), transform=transform)
 
 
@@ -515,7 +517,7 @@ def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
     """Materials for the glTF material indices in `used` (None: the default material)."""
     from .surface import MaterialMaps
     names, albedo, emission, double, source, notes, maps = [], [], [], [], [], [], []
-    cache, ref_cache = {}, {}
+    cache = {}  # decoded images, shared by the texture means and the TextureRefs
     for m_index in used:
         if m_index is None:
             names.append("default"), albedo.append([1.0, 1.0, 1.0]), emission.append([0.0] * 3)
@@ -524,7 +526,7 @@ def _materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
                                      emissive_factor=np.zeros(3)))
             continue
         m = doc.materials[m_index]
-        maps.append(_material_maps(doc, m, path, ref_cache))
+        maps.append(_material_maps(doc, m, path, cache))
         pbr = m.pbrMetallicRoughness
         base = np.asarray((pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1])[:3], np.float64)
         metallic = 1.0 if pbr is None or pbr.metallicFactor is None else float(pbr.metallicFactor)

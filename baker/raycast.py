@@ -104,9 +104,7 @@ class Tracer:
             live = live[self.surface.see_through[tri[live]]]
             if len(live) == 0:
                 break
-            bary = np.stack([1 - u[live] - v[live], u[live], v[live]], 1).astype(np.float64)
-            albedo, _, alpha = self.surface.at(tri[live], bary)
-            blend = self.surface.alpha_mode[self.scene_material[tri[live]]] == 2
+            albedo, alpha, blend = self._layer(tri[live], u[live], v[live])
             p_pass = (1 - alpha) * np.where(blend, albedo.mean(1), 1.0)
             go = _uniform(live, layer, call, self.seed) < np.clip(p_pass, 0, 1)
             live = live[go]
@@ -126,40 +124,42 @@ class Tracer:
         """(m, 3) fraction of light that travels `distances` (metres) along each ray: 0 where an
         opaque surface is in the way; with see-through materials the product over the layers
         passed of 1 for a MASK cut-out and (1 - alpha) x colour for BLEND."""
-        blocked = self.occluded(origins, directions, distances)
-        out = np.where(blocked, 0.0, 1.0)[:, None].repeat(3, 1)
-        if self.surface is None or not blocked.any():
-            return out
-        origins = np.asarray(origins, np.float64)
+        if self.surface is None:
+            return np.where(self.occluded(origins, directions, distances), 0.0, 1.0)[:, None].repeat(3, 1)
+        # Closest hits from the start (an occlusion query first would cast every blocked ray twice).
+        start = np.asarray(origins, np.float64)
         d = np.asarray(directions, np.float64)
         d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-        dist = np.asarray(distances, np.float64)
-        live = np.flatnonzero(blocked)
-        weight = np.ones((len(live), 3))
-        start = origins[live]
-        rest = dist[live]
+        rest = np.asarray(distances, np.float64)
+        out = np.zeros((len(start), 3))
+        live = np.arange(len(start))
+        weight = np.ones((len(start), 3))
         for _ in range(self.MAX_LAYERS):
             tri, u, v, t, _ = self._intersect(start, d[live], rest)
             clear = tri < 0
             out[live[clear]] = weight[clear]
-            keep = ~clear & self.surface.see_through[np.maximum(tri, 0)]
-            if not keep.any():
+            keep = np.flatnonzero(~clear & self.surface.see_through[np.maximum(tri, 0)])
+            if len(keep) == 0:
                 break
-            bary = np.stack([1 - u[keep] - v[keep], u[keep], v[keep]], 1).astype(np.float64)
-            albedo, _, alpha = self.surface.at(tri[keep], bary)
-            blend = self.surface.alpha_mode[self.scene_material[tri[keep]]] == 2
-            tint = np.where(blend[:, None], albedo, 1.0)
-            w = weight[keep] * (1 - alpha)[:, None] * np.clip(tint, 0, 1)
-            self.passed += int(keep.sum())
+            albedo, alpha, blend = self._layer(tri[keep], u[keep], v[keep])
+            tint = np.where(blend[:, None], np.clip(albedo, 0, 1), 1.0)
+            self.passed += len(keep)
             step = t[keep] + self.offset
-            start, rest = start[keep] + d[live[keep]] * step[:, None], rest[keep] - step
-            live, weight = live[keep], w
-            alive = (weight.max(1) > 0) & (rest > 0)
-            out[live[(rest <= 0) & (weight.max(1) > 0)]] = weight[(rest <= 0) & (weight.max(1) > 0)]
-            live, weight, start, rest = live[alive], weight[alive], start[alive], rest[alive]
+            live, weight = live[keep], weight[keep] * (1 - alpha)[:, None] * tint
+            start, rest = start[keep] + d[live] * step[:, None], rest[keep] - step
+            lit = weight.max(1) > 0
+            out[live[lit & (rest <= 0)]] = weight[lit & (rest <= 0)]  # past the last layer: at the light
+            go = lit & (rest > 0)
+            live, weight, start, rest = live[go], weight[go], start[go], rest[go]
             if len(live) == 0:
                 break
         return out
+
+    def _layer(self, tri, u, v):
+        """albedo (m, 3), alpha (m,) and whether BLEND (m,) at ray hits on see-through triangles."""
+        bary = np.stack([1 - u - v, u, v], 1).astype(np.float64)
+        albedo, _, alpha = self.surface.at(tri, bary)
+        return albedo, alpha, self.surface.alpha_mode[self.scene_material[tri]] == 2
 
     def _intersect(self, origins, directions, max_distance=None):
         o, d = self._local(origins, directions)

@@ -32,28 +32,26 @@ PROBE_RAYS = 8
 
 def back_visible(scene: Scene, tracer: Tracer, rng: np.random.Generator) -> np.ndarray:
     """(p,) bool: the instance is lightmapped, double-sided, and rays from its back see a front
-    face or the sky."""
+    face or the sky. One cast for every probe of every instance."""
     inst = scene.instances
-    out = np.zeros(len(inst), bool)
-    ds = scene.materials.double_sided
-    for i in range(len(inst)):
-        s, c = int(inst.first_triangle[i]), int(inst.triangle_count[i])
-        if not (inst.lightmapped is None or inst.lightmapped[i]) or c == 0 or not ds[scene.material[s]]:
-            continue
-        tri = np.arange(s, s + c)
-        tri = tri[scene.areas[tri] > 0]
-        if len(tri) == 0:
-            continue
-        if len(tri) > PROBE_TRIANGLES:
-            tri = rng.choice(tri, PROBE_TRIANGLES, replace=False)
-        n = -scene.geometric_normals[tri].astype(np.float64)
-        centroid = scene.positions[tri].mean(1)
-        t = np.repeat(np.arange(len(tri)), PROBE_RAYS)
-        u = rng.random((len(t), 2))
-        d = cosine_directions(n[t], u[:, 0], u[:, 1])
-        hit, _, _, _, front = tracer.intersect(tracer.lift(centroid[t], n[t]), d)
-        out[i] = bool(((hit < 0) | front).any())
-    return out
+    lit = np.ones(len(inst), bool) if inst.lightmapped is None else inst.lightmapped
+    tri = np.flatnonzero(lit[scene.instance] & scene.materials.double_sided[scene.material] & (scene.areas > 0))
+    if len(tri) == 0:
+        return np.zeros(len(inst), bool)
+    # Up to PROBE_TRIANGLES random triangles of each instance: sort by (instance, random key).
+    owner = scene.instance[tri]
+    order = np.lexsort((rng.random(len(tri)), owner))
+    tri, owner = tri[order], owner[order]
+    first = np.searchsorted(owner, owner)  # where each instance's run starts
+    keep = np.arange(len(tri)) - first < PROBE_TRIANGLES
+    tri, owner = tri[keep], owner[keep]
+    n = -scene.geometric_normals[tri].astype(np.float64)
+    t = np.repeat(np.arange(len(tri)), PROBE_RAYS)
+    u = rng.random((len(t), 2))
+    d = cosine_directions(n[t], u[:, 0], u[:, 1])
+    hit, _, _, _, front = tracer.intersect(tracer.lift(scene.positions[tri].mean(1)[t], n[t]), d)
+    seen = (hit < 0) | front
+    return np.bincount(owner[t], weights=seen.astype(np.float64), minlength=len(inst)) > 0
 
 
 def add_back_faces(scene: Scene, which: np.ndarray) -> tuple[Scene, np.ndarray]:

@@ -45,26 +45,30 @@ class Environment:
         self.p_pixel = (weight / total).ravel() if total > 0 else np.zeros(self.h * self.w)
         self.cdf = np.cumsum(self.p_pixel)
 
-    def _uv(self, d: np.ndarray):
+    def _pixel(self, d: np.ndarray):
+        """Flat pixel index (m,) and polar angle theta (m,) of unit directions d (m, 3)."""
         e = d @ self.rotation  # env from world is the transpose
         theta = np.arccos(np.clip(e[:, 1], -1.0, 1.0))
-        phi = np.arctan2(e[:, 0], -e[:, 2])
-        return (0.5 + phi / (2 * np.pi)) % 1.0, theta / np.pi, theta
+        u = (0.5 + np.arctan2(e[:, 0], -e[:, 2]) / (2 * np.pi)) % 1.0
+        x = np.minimum((u * self.w).astype(np.int64), self.w - 1)
+        y = np.minimum((theta / np.pi * self.h).astype(np.int64), self.h - 1)
+        return y * self.w + x, theta
+
+    def _pdf(self, k, theta):
+        return self.p_pixel[k] * self.w * self.h / (2 * np.pi ** 2 * np.maximum(np.sin(theta), 1e-12))
 
     def radiance(self, d: np.ndarray) -> np.ndarray:
         """(m, 3) radiance arriving from unit directions d (m, 3) (nearest pixel)."""
-        u, v, _ = self._uv(d)
-        x = np.minimum((u * self.w).astype(np.int64), self.w - 1)
-        y = np.minimum((v * self.h).astype(np.int64), self.h - 1)
-        return self.image[y, x]
+        return self.image.reshape(-1, 3)[self._pixel(d)[0]]
 
     def pdf(self, d: np.ndarray) -> np.ndarray:
         """(m,) solid-angle pdf of `sample` at unit directions d."""
-        u, v, theta = self._uv(d)
-        x = np.minimum((u * self.w).astype(np.int64), self.w - 1)
-        y = np.minimum((v * self.h).astype(np.int64), self.h - 1)
-        s = np.maximum(np.sin(theta), 1e-12)
-        return self.p_pixel[y * self.w + x] * self.w * self.h / (2 * np.pi ** 2 * s)
+        return self._pdf(*self._pixel(d))
+
+    def radiance_and_pdf(self, d: np.ndarray):
+        """radiance (m, 3) and pdf (m,) at unit directions d, from one pixel lookup."""
+        k, theta = self._pixel(d)
+        return self.image.reshape(-1, 3)[k], self._pdf(k, theta)
 
     def sample(self, u1: np.ndarray, u2: np.ndarray):
         """Directions (m, 3) and their solid-angle pdf (m,) from uniform numbers u1, u2 (m,)."""
@@ -76,9 +80,7 @@ class Environment:
         v = (y + u2) / self.h
         theta, phi = v * np.pi, (u - 0.5) * 2 * np.pi
         e = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], 1)
-        d = e @ self.rotation.T
-        s = np.maximum(np.sin(theta), 1e-12)
-        return d, self.p_pixel[k] * self.w * self.h / (2 * np.pi ** 2 * s)
+        return e @ self.rotation.T, self._pdf(k, theta)
 
 
 def read_environment(path: str | Path, scale: float = 1.0) -> Environment:
