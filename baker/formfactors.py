@@ -24,11 +24,12 @@ import scipy.sparse as sp
 
 from .data import Atlas, FormFactors, Patches, Scene, Texels
 from .patches import patch_of_hits
-from .raycast import Tracer, cosine_directions, shuffled_ranks, stratified, tangent_frames
+from . import kernels
+from .raycast import Tracer, tangent_frames
 
 log = logging.getLogger(__name__)
 STAGE = "form_factors"
-BLOCK_RAYS = 1 << 21
+BLOCK_RAYS = 1 << 19  # rays in one block of patches (one block a thread at a time)
 
 
 def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, tracer: Tracer, rays: int,
@@ -39,33 +40,41 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
         local_dirs, weights = None, None
     n_rays = len(weights) if weights is not None else rays
     q = len(patches)
-    origin_index = OriginSampler(patches, texels, scene.geometric_normals)
-    rows, cols, vals = [], [], []
+    origin_index = OriginSampler(patches, texels, tracer.geometric_normals, tracer.offset)
     per_block = max(1, BLOCK_RAYS // n_rays)
-    cast = 0
-    for start in range(0, q, per_block):
-        block = np.arange(start, min(q, start + per_block))
-        block = block[origin_index.has_origins[block]]
-        if len(block) == 0:
-            continue
-        patch_of_ray = np.repeat(block, n_rays)
-        pos, geo = origin_index.sample(patch_of_ray, rng)
+    blocks = [np.arange(s, min(q, s + per_block)) for s in range(0, q, per_block)]
+    blocks = [b[origin_index.has_origins[b]] for b in blocks]
+    # One random stream a block, drawn in block order: a block's rays do not depend on the thread
+    # (or machine) that casts it.
+    seeds = rng.integers(0, 1 << 63, size=len(blocks))
+    items = [(b, np.random.default_rng(int(k))) for b, k in zip(blocks, seeds) if len(b)]
+
+    def block_rows(item):
+        """The block's rows of F, summed over rays: (rows, cols, values) and rays cast."""
+        block, rng = item
+        start, geo = origin_index.sample(block, n_rays, rng)
         if weights is None:
-            u = stratified(len(block), n_rays, rng)
-            dirs = cosine_directions(geo, u[:, 0], u[:, 1])
+            dirs = np.empty_like(geo)
+            kernels.cosine_rays(geo, geo, rng.random((len(geo), 2)), n_rays, dirs)
             w = np.full(len(dirs), 1.0 / n_rays)
         else:
             dirs = _rotate_hemicube(local_dirs, geo, len(block), n_rays, rng)
             w = np.tile(weights, len(block))  # origins are already in random stratum order
-        start = tracer.lift(pos, geo)
-        tri, u_, v_, dist, front = tracer.intersect(start, dirs)
-        cast += len(dirs)
+        tri, u_, v_, dist, front = tracer.intersect(start, dirs, stream=rng.integers(1 << 62))
         j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer,
                           start + dirs * np.where(tri >= 0, dist, 0)[:, None])
         ok = front & (j >= 0)
-        rows.append(patch_of_ray[ok].astype(np.int32))
-        cols.append(j[ok].astype(np.int32))
-        vals.append(w[ok])
+        local = np.repeat(np.arange(len(block)), n_rays)
+        part = sp.coo_matrix((w[ok], (local[ok], j[ok])), shape=(len(block), q)).tocsr().tocoo()  # sums in float64
+        return block[part.row].astype(np.int32), part.col.astype(np.int32), part.data, len(dirs)
+
+    rows, cols, vals = [], [], []
+    cast = 0
+    for r_, c_, v_, n in tracer.map_blocks(block_rows, items):
+        rows.append(r_)
+        cols.append(c_)
+        vals.append(v_)
+        cast += n
     if rows:
         r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
     else:
@@ -81,9 +90,10 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
 class OriginSampler:
     """Ray origins spread over each patch's valid texels in proportion to their area."""
 
-    def __init__(self, patches: Patches, texels: Texels, geometric_normals: np.ndarray):
+    def __init__(self, patches: Patches, texels: Texels, geometric_normals: np.ndarray, offset: float):
         self.texels = texels
-        self.geo = geometric_normals.astype(np.float64)
+        self.geo = np.ascontiguousarray(geometric_normals, np.float64)
+        self.offset = float(offset)
         q = len(patches)
         area = np.where(texels.valid, texels.area, 0.0)
         order = np.argsort(patches.texel_patch, kind="stable")
@@ -97,28 +107,19 @@ class OriginSampler:
         self.first, self.last = first, last
         self.has_origins = (self.hi - self.lo) > 0
 
-    def sample(self, patch_of_ray: np.ndarray, rng: np.random.Generator):
-        """World positions (m, 3) and geometric normals (m, 3) of one origin per ray: texels by
-        area (stratified along each patch's run of rays), then one of the texel's live slots."""
-        n = len(patch_of_ray)
-        # Stratify over the patch's area, each ray of a patch's run taking one stratum in a random
-        # order: paired by index, origin strata (ordered by texel position) and direction strata
-        # would correlate position with direction and bias F.
-        k, run_len = shuffled_ranks(patch_of_ray, rng)
-        u = (k + rng.random(n)) / run_len
-        lo, hi = self.lo[patch_of_ray], self.hi[patch_of_ray]
-        target = lo + u * (hi - lo)
-        pos_in_order = np.searchsorted(self.cum, target, side="right")
-        pos_in_order = np.clip(pos_in_order, self.first[patch_of_ray], self.last[patch_of_ray] - 1)
-        texel = self.order[pos_in_order]
-        slots = self.texels.sample_triangle[texel]
-        live = slots >= 0
-        n_live = live.sum(1)
-        pick = np.minimum((rng.random(n) * n_live).astype(np.int64), n_live - 1)
-        slot = np.argmax(np.cumsum(live, 1) > pick[:, None], axis=1)
-        pos = self.texels.sample_position[texel, slot]
-        tri = slots[np.arange(n), slot]
-        return pos, self.geo[tri]
+    def sample(self, block: np.ndarray, per: int, rng: np.random.Generator):
+        """Lifted world origins (m, 3) and geometric normals (m, 3) of `per` rays from each patch
+        of block (patches with origins), m = len(block) * per: texels by area, stratified over
+        the patch's area with the strata in a random order (paired by index, origin strata,
+        ordered by texel position, and direction strata would correlate position with direction
+        and bias F), then one of the texel's live slots (kernels.patch_origins)."""
+        m = len(block) * per
+        origin, ng = np.empty((m, 3)), np.empty((m, 3))
+        kernels.patch_origins(np.ascontiguousarray(block, np.int64), per, rng.random((len(block), per)),
+                              rng.random(m), rng.random(m), self.lo, self.hi, self.first, self.last, self.cum,
+                              self.order, self.texels.sample_triangle, self.texels.sample_position, self.geo,
+                              self.offset, origin, ng)
+        return origin, ng
 
 
 def hemicube_directions(res: int):

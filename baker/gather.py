@@ -31,13 +31,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .data import DIRECTIONAL, SPOT, SPOT_BLENDER, SPOT_GLTF, Atlas, Gathered, Patches, Scene, Texels
+from . import kernels
 from .patches import patch_of_hits
-from .raycast import Tracer, cosine_directions, shuffled_ranks, stratified
+from .raycast import Tracer, stratified
 
 log = logging.getLogger(__name__)
 STAGE = "gather"
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-BLOCK_RAYS = 1 << 20
+BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time)
 
 
 def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | None = None) -> tuple[np.ndarray, int]:
@@ -188,8 +189,9 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
     mean, var = np.zeros((t, 3)), np.zeros((t, 3))
     if env is None or samples == 0 or env.total <= 0:
         return mean, var, 0
-    cast = 0
-    for rows in _blocks(texels, samples):
+
+    def block(item):
+        rows, rng = item
         texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
         u = stratified(len(rows), samples, rng)
         d, pdf = env.sample(u[:, 0], u[:, 1])
@@ -197,12 +199,15 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
         ok = (cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0)
         idx = np.flatnonzero(ok)
         passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
-        cast += len(idx)
         weight = _mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, gather_rays)
         contrib = np.zeros((len(d), 3))
         contrib[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
-        m, v = _mean_var(texel, contrib, rows, samples)
+        return rows, *_mean_var(texel, contrib, rows, samples), len(idx)
+
+    cast = 0
+    for rows, m, v, n in tracer.map_blocks(block, _block_streams(texels, samples, rng)):
         mean[rows], var[rows] = m, v
+        cast += n
     return mean, var, cast
 
 
@@ -215,16 +220,9 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
         indirect = interpolate(patches, texels, patch_irradiance, patch_texels)
         ind_var = np.zeros((t, 3))
     else:
-        indirect, ind_var = np.zeros((t, 3)), np.zeros((t, 3))
-        G = dl.hits.shape[1]
-        # A miss (MISS) took the sky as direct light already (gather_rays_cast).
-        table = np.concatenate([reflected, np.zeros((1, 3)), np.zeros((1, 3))], 0)
-        q = len(reflected)
-        for s in range(0, t, max(1, BLOCK_RAYS // G)):
-            h = dl.hits[s:s + BLOCK_RAYS // G]
-            idx = np.where(h >= 0, h, np.where(h == MISS, q + 1, q))
-            vals = table[idx]  # (b, G, 3)
-            indirect[s:s + len(h)], ind_var[s:s + len(h)] = _mean_and_var_of_mean(vals)
+        # A miss (MISS) took the sky as direct light already (gather_rays_cast): it adds nothing.
+        indirect, ind_var = np.empty((t, 3)), np.empty((t, 3))
+        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(reflected, np.float64), indirect, ind_var)
     return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
                     std_error=np.sqrt(dl.variance + ind_var),
                     rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})
@@ -285,18 +283,23 @@ def _mis_weight(p_this, n_this, p_other, n_other):
 
 def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, rng: np.random.Generator):
     """Origins for `per_texel` rays from each texel in rows: each live slot takes an equal share of
-    the rays, in a random order so that slot and direction stratum are independent."""
-    live = texels.sample_triangle[rows] >= 0
-    n_live = np.maximum(live.sum(1), 1)
-    first_live = np.argsort(~live, axis=1, kind="stable")  # each row's live slots first
-    texel = np.repeat(rows, per_texel)
-    k, _ = shuffled_ranks(texel, rng)
-    local = np.repeat(np.arange(len(rows)), per_texel)
-    slot = first_live[local, k % n_live[local]]
-    p = texels.sample_position[texel, slot]
-    ns = texels.sample_normal[texel, slot].astype(np.float64)
-    ng = tracer.geometric_normals[texels.sample_triangle[texel, slot]]
-    return texel, tracer.lift(p, ng), ns, ng
+    the rays, in a random order so that slot and direction stratum are independent
+    (kernels.ray_origins). Returns texel (m,), lifted origin, shading and geometric normals (m, 3)."""
+    m = len(rows) * per_texel
+    texel = np.empty(m, np.int64)
+    origin, ns, ng = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    kernels.ray_origins(np.ascontiguousarray(rows, np.int64), per_texel, rng.random((len(rows), per_texel)),
+                        texels.sample_triangle, texels.sample_position, texels.sample_normal,
+                        tracer.geometric_normals, float(tracer.offset), texel, origin, ns, ng)
+    return texel, origin, ns, ng
+
+
+def _cosine_rays(ns, ng, per_texel, rng):
+    """Stratified cosine-weighted directions (m, 3) about ns, `per_texel` strata a texel, mirrored
+    above the geometric surface where the shading normal tilts them under it."""
+    d = np.empty_like(ns)
+    kernels.cosine_rays(ns, ng, rng.random((len(ns), 2)), per_texel, d)
+    return d
 
 
 def _blocks(texels: Texels, per_texel: int):
@@ -304,6 +307,15 @@ def _blocks(texels: Texels, per_texel: int):
     step = max(1, BLOCK_RAYS // max(per_texel, 1))
     for s in range(0, len(rows), step):
         yield rows[s:s + step]
+
+
+def _block_streams(texels: Texels, per_texel: int, rng: np.random.Generator) -> list:
+    """The valid texels in blocks of about BLOCK_RAYS rays, each with a random stream of its own
+    drawn from rng in block order: a block's rays do not depend on which thread (or machine)
+    casts it, or when."""
+    blocks = list(_blocks(texels, per_texel))
+    seeds = rng.integers(0, 1 << 63, size=len(blocks))
+    return [(rows, np.random.default_rng(int(k))) for rows, k in zip(blocks, seeds)]
 
 
 def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSampler, samples: int, gather_rays: int,
@@ -316,8 +328,9 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
     if samples == 0 or lights.total <= 0:
         return mean, var, 0
     cdf = lights.cdf
-    cast = 0
-    for rows in _blocks(texels, samples):
+
+    def block(item):
+        rows, rng = item
         texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
         u = stratified(len(rows), samples, rng)
         tri = np.minimum(np.searchsorted(cdf, u[:, 0], side="right"), len(cdf) - 1)
@@ -338,7 +351,7 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         ok = (cos_r > 0) & (cos_e > 0) & (np.einsum("ij,ij->i", ng, L) > 0) & (d > 4 * tracer.offset)
         idx = np.flatnonzero(ok)
         passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
-        cast += len(idx)
+        cast = len(idx)
         seen = passed.max(1) > 0
         idx, passed = idx[seen], passed[seen]
         p_area = lights.area_pdf(tri[idx])
@@ -346,8 +359,12 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         weight = _mis_weight(p_solid, samples, cos_r[idx] / np.pi, gather_rays)
         contrib = np.zeros((len(w), 3))
         contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
-        m, v = _mean_var(texel, contrib, rows, samples)
+        return rows, *_mean_var(texel, contrib, rows, samples), cast
+
+    cast = 0
+    for rows, m, v, n in tracer.map_blocks(block, _block_streams(texels, samples, rng)):
         mean[rows], var[rows] = m, v
+        cast += n
     return mean, var, cast
 
 
@@ -362,19 +379,15 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     sky = np.asarray(scene.sky, np.float64)
     if rays == 0:
         return mean, var, hits, 0
-    cast = 0
-    for rows in _blocks(texels, rays):
+
+    def block(item):
+        rows, rng = item
         texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
-        u = stratified(len(rows), rays, rng)
-        d = cosine_directions(ns, u[:, 0], u[:, 1])
-        below = np.einsum("ij,ij->i", d, ng) <= 0  # the shading normal tilted the ray under the surface
-        d[below] -= 2 * np.einsum("ij,ij->i", d[below], ng[below])[:, None] * ng[below]
-        tri, uu, vv, dist, front = tracer.intersect(origin, d)
-        cast += len(d)
+        d = _cosine_rays(ns, ng, rays, rng)
+        tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62))
         j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, origin + d * np.where(tri >= 0, dist, 0)[:, None])
         h = np.where(front & (j >= 0), j, -1)
         h[tri < 0] = MISS
-        hits[rows] = h.reshape(len(rows), rays)
         contrib = np.zeros((len(d), 3))
         if lights.total > 0:
             hit = tri >= 0
@@ -399,25 +412,20 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             radiance, pdf = env.radiance_and_pdf(d[miss])
             weight = _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)
             contrib[miss] += radiance * weight[:, None]
-        m, v = _mean_var(texel, contrib, rows, rays)
-        mean[rows], var[rows] = m, v
+        return rows, *_mean_var(texel, contrib, rows, rays), h.reshape(len(rows), rays)
+
+    cast = 0
+    for rows, m, v, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):
+        mean[rows], var[rows], hits[rows] = m, v, h
+        cast += h.size
     return mean, var, hits, cast
 
 
 def _mean_var(texel, contrib, rows, per):
     """Per-texel mean and variance of the mean of `per` consecutive samples per row."""
-    return _mean_and_var_of_mean(contrib.reshape(len(rows), per, 3))
-
-
-def _mean_and_var_of_mean(c):
-    """Mean over axis 1 of c (b, n, 3) and the variance of that mean, (s2 - n m^2) / (n (n - 1)),
-    from two sums (np.var makes a centred copy first: twice the time on the gather's arrays)."""
-    n = c.shape[1]
-    m = c.sum(1) / n
-    if n < 2:
-        return m, np.zeros_like(m)
-    s2 = np.einsum("ijk,ijk->ik", c, c)
-    return m, np.maximum(s2 - n * m * m, 0.0) / (n * (n - 1))
+    mean, var = np.empty((len(rows), 3)), np.empty((len(rows), 3))
+    kernels.mean_and_var_of_mean(np.ascontiguousarray(contrib, np.float64), per, mean, var)
+    return mean, var
 
 
 def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch_texels: int) -> np.ndarray:

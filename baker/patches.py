@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .data import Atlas, Patches, Scene, Texels
 from .raster import cross2
+
+_NONE_NEAR = np.zeros(0, bool)
 
 STAGE = "patches"
 SPLIT_ROUNDS = 3
@@ -177,32 +180,31 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
     (one that may straddle a thin wall, its samples on one side) takes the texel's patch only if
     it sees the texel's nearest sample; otherwise it meets no patch (-1), and light that would
     leak through the wall is dropped."""
-    out = np.full(len(tri), -1, np.int32)
-    hit = tri >= 0
-    t = tri[hit]
-    uvs = atlas.uv[t].astype(np.float64)
-    u_, v_ = u[hit].astype(np.float64)[:, None], v[hit].astype(np.float64)[:, None]
-    uv = (1 - u_ - v_) * uvs[:, 0] + u_ * uvs[:, 1] + v_ * uvs[:, 2]
-    idx = texel_index(texels, atlas, t, uv)
-    p = np.where(idx >= 0, patches.texel_patch[np.maximum(idx, 0)], patches.triangle_patch[t])
-    if tracer is not None and points is not None and texels.near_geometry is not None:
-        check = np.flatnonzero((idx >= 0) & texels.near_geometry[np.maximum(idx, 0)])
-        if len(check):
-            k = idx[check]
-            h = np.asarray(points, np.float64)[hit][check]
-            live = texels.sample_triangle[k] >= 0
-            d2 = np.where(live, ((texels.sample_position[k] - h[:, None]) ** 2).sum(-1), np.inf)
-            s = d2.argmin(1)
-            sample = texels.sample_position[k, s]
-            ns = tracer.geometric_normals[texels.sample_triangle[k, s]]
-            a = tracer.lift(h, tracer.geometric_normals[t[check]])
-            b = tracer.lift(sample, ns)
-            w = b - a
-            dist = np.linalg.norm(w, axis=1)
-            far = dist > 2 * tracer.offset
-            blocked = np.zeros(len(check), bool)
-            if far.any():
-                blocked[far] = tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
-            p[check[blocked]] = -1
-    out[hit] = p
+    tri = np.ascontiguousarray(tri, np.int32)
+    out = np.empty(len(tri), np.int32)
+    check = np.empty(len(tri), np.int64)
+    near = texels.near_geometry if (tracer is not None and points is not None and texels.near_geometry is not None) \
+        else _NONE_NEAR
+    kernels.patch_of_hits(tri, np.ascontiguousarray(u, np.float32), np.ascontiguousarray(v, np.float32), atlas.uv,
+                          atlas.atlas, atlas.sizes, texels.lookup, texels.offset, texels.chart, atlas.chart,
+                          patches.texel_patch, patches.triangle_patch, near, out, check)
+    rays = np.flatnonzero(check >= 0)
+    if len(rays):
+        k = check[rays]
+        t = tri[rays]
+        h = np.asarray(points, np.float64)[rays]
+        live = texels.sample_triangle[k] >= 0
+        d2 = np.where(live, ((texels.sample_position[k] - h[:, None]) ** 2).sum(-1), np.inf)
+        s = d2.argmin(1)
+        sample = texels.sample_position[k, s]
+        ns = tracer.geometric_normals[texels.sample_triangle[k, s]]
+        a = tracer.lift(h, tracer.geometric_normals[t])
+        b = tracer.lift(sample, ns)
+        w = b - a
+        dist = np.linalg.norm(w, axis=1)
+        far = dist > 2 * tracer.offset
+        blocked = np.zeros(len(rays), bool)
+        if far.any():
+            blocked[far] = tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
+        out[rays[blocked]] = -1
     return out

@@ -17,8 +17,11 @@ import numpy as np
 from embreex.mesh_construction import TriangleMesh
 from embreex.rtcore_scene import EmbreeScene
 
-from . import tolerances
+from . import kernels, tolerances
 from .data import Scene
+
+_NO_TWIN = np.zeros(0, np.int32)
+_serial = threading.local()  # set on a thread that runs one of map_blocks' items
 
 
 class Tracer:
@@ -67,14 +70,40 @@ class Tracer:
             self._pool = None
 
     def _local(self, origins, directions):
-        o = ((np.asarray(origins, np.float64) - self.centre) / self.scale).astype(np.float32)
-        d = np.asarray(directions, np.float64)
-        d = (d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)).astype(np.float32)
+        origins = np.ascontiguousarray(origins, np.float64).reshape(-1, 3)
+        directions = np.ascontiguousarray(directions, np.float64).reshape(-1, 3)
+        o = np.empty(origins.shape, np.float32)
+        d = np.empty(directions.shape, np.float32)
+        kernels.to_local(origins, directions, self.centre, float(self.scale), o, d)
         return o, d
+
+    def _distances(self, distances):
+        dist = np.ascontiguousarray(distances, np.float64).reshape(-1)
+        out = np.empty(len(dist), np.float32)
+        kernels.scale_distances(dist, float(self.scale), out)
+        return out
+
+    def map_blocks(self, fn, items):
+        """fn(item) for each item, in order (an iterator), the items spread over the tracer's
+        threads; the casts
+        inside one item run on its own thread. For work split into independent blocks (each with
+        its own random stream): the ray generation and hit processing around the casts then run
+        in parallel with them, and results do not depend on the thread count."""
+        items = list(items)
+        if self._pool is None or len(items) <= 1 or getattr(_serial, "on", False):
+            return (fn(item) for item in items)
+
+        def call(item):
+            _serial.on = True
+            try:
+                return fn(item)
+            finally:
+                _serial.on = False
+        return self._pool.map(call, items)
 
     def _chunks(self, n, fn):
         bounds = [(s, min(s + self.chunk, n)) for s in range(0, n, self.chunk)]
-        if self._pool is None or len(bounds) == 1:
+        if self._pool is None or len(bounds) == 1 or getattr(_serial, "on", False):
             for s, e in bounds:
                 fn(s, e)
         else:
@@ -82,19 +111,25 @@ class Tracer:
         with self._lock:
             self.rays += n
 
-    def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None):
+    def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None,
+                  stream: int | None = None):
         """Closest hits of rays (m, 3) world origins and directions (any length).
 
         Returns (triangle (m,) int32, -1 for a miss; u, v (m,) float32 barycentrics of corners 1
         and 2; distance (m,) float64 metres, inf for a miss; front (m,) bool, the ray met the
         triangle's front face). With see-through materials, a ray passes a MASK surface where
         its alpha is under the cutoff, and a BLEND surface with probability (1 - alpha) x its
-        mean colour (a random choice per ray and layer, reproducible from the seed)."""
+        mean colour (a random choice per ray and layer, reproducible from the seed and `stream`:
+        callers on map_blocks' threads pass their block's, the others get one per call in turn)."""
         tri, u, v, t, front = self._intersect(origins, directions, max_distance)
         if self.surface is None:
             return tri, u, v, t, front
-        call = self._calls
-        self._calls += 1
+        if stream is None:
+            with self._lock:
+                call = self._calls
+                self._calls += 1
+        else:
+            call = int(stream) & 0xFFFFFFFFFFFF
         origins = np.asarray(origins, np.float64)
         d = np.asarray(directions, np.float64)
         d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
@@ -167,28 +202,21 @@ class Tracer:
         tri = np.full(m, -1, np.int32)
         u = np.zeros(m, np.float32)
         v = np.zeros(m, np.float32)
-        t = np.full(m, np.inf, np.float64)
-        dists = None if max_distance is None else (np.asarray(max_distance, np.float64) / self.scale).astype(np.float32)
+        t = np.empty(m, np.float64)
+        front = np.empty(m, bool)
+        dists = None if max_distance is None else self._distances(max_distance)
+        twin = self.twin if self.twin is not None else _NO_TWIN
+        scale = float(self.scale)
 
         def run(s, e):
-            kw = {} if dists is None else {"dists": np.ascontiguousarray(dists[s:e])}
-            r = self._embree.run(np.ascontiguousarray(o[s:e]), np.ascontiguousarray(d[s:e]), output=1, **kw)
-            hit = r["geomID"] >= 0
-            tri[s:e] = np.where(hit, r["primID"], -1)
-            u[s:e], v[s:e] = r["u"], r["v"]
-            t[s:e] = np.where(hit, r["tfar"].astype(np.float64) * self.scale, np.inf)
+            kw = {} if dists is None else {"dists": dists[s:e]}
+            r = self._embree.run(o[s:e], d[s:e], output=1, **kw)
+            # The back of a double-sided triangle is its copy's front (kernels.hits).
+            kernels.hits(r["primID"], r["geomID"], r["u"], r["v"], r["tfar"], d[s:e], scale,
+                         self.geometric_normals, twin, tri[s:e], u[s:e], v[s:e], t[s:e], front[s:e])
 
         if m:
             self._chunks(m, run)
-        hit = tri >= 0
-        front = np.zeros(m, bool)
-        front[hit] = np.einsum("ij,ij->i", self.geometric_normals[tri[hit]], d[hit].astype(np.float64)) < 0
-        if self.twin is not None:  # the back of a double-sided triangle is its copy's front
-            back = np.flatnonzero(hit & ~front)
-            back = back[self.twin[tri[back]] >= 0]
-            tri[back] = self.twin[tri[back]]
-            u[back], v[back] = v[back].copy(), u[back].copy()  # the copy's corners are 0, 2, 1
-            front[back] = True
         return tri, u, v, t, front
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
@@ -196,12 +224,10 @@ class Tracer:
         o, d = self._local(origins, directions)
         m = len(o)
         out = np.zeros(m, bool)
-        dist = (np.asarray(distances, np.float64) / self.scale)
-        dist = np.minimum(dist, 1e30).astype(np.float32)
+        dist = self._distances(distances)
 
         def run(s, e):
-            r = self._embree.run(np.ascontiguousarray(o[s:e]), np.ascontiguousarray(d[s:e]),
-                                 dists=np.ascontiguousarray(dist[s:e]), query="OCCLUDED")
+            r = self._embree.run(o[s:e], d[s:e], dists=dist[s:e], query="OCCLUDED")
             out[s:e] = np.asarray(r) >= 0
 
         if m:

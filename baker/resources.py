@@ -3,7 +3,7 @@ known), so that a bake that would not fit is refused with a message naming what 
 
 The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
 + PER_ATLAS_TEXEL (sum of W H)
-+ PER_BLOCK_RAY (largest form factor ray block + largest gather ray block) + 4 t G (the gather
++ PER_BLOCK_RAY (form factor ray blocks + gather ray blocks in flight, one a thread) + 4 t G (the gather
 rays' kept hits) + 16 q N_ff (the form factor matrix's build), t texels from the atlas's uv area,
 q = t / patch_texels^2 patches. The constants were fitted to peak resident memory measured on
 these machines (`python benchmarks/memory.py`), within about 20%.
@@ -56,11 +56,12 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
     t = texel_count(atlas)
     q = t / settings.patch_texels ** 2
     ff, g = settings.rays("ff_rays"), max(settings.rays("gather_rays"), settings.rays("emitter_samples"))
+    threads = max(1, int(settings.threads or 1))  # each thread holds one ray block
     terms = {
         "scene": FIXED + PER_TRIANGLE * scene.triangle_count,
         "texels": PER_TEXEL * t + PER_EXTRA_PAIR * max(raster_pairs(atlas) - t, 0.0),
         "images": PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
-        "ray_blocks": PER_BLOCK_RAY * (min(q * ff, FF_BLOCK) + min(t * g, GATHER_BLOCK)),
+        "ray_blocks": PER_BLOCK_RAY * (min(q * ff, FF_BLOCK * threads) + min(t * g, GATHER_BLOCK * threads)),
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
         "form_factors": 16.0 * q * ff,
     }

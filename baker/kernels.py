@@ -1,0 +1,265 @@
+"""Compiled per-ray loops (numba) for the stages that cast rays: texels, form factors, gather.
+
+Each kernel is one pass over a chunk of rays that numpy would make in several (a temporary array
+per operation), and it releases the GIL (nogil), so that a ray stage's worker threads run these
+loops and Embree's casts side by side. Every output element depends on its own inputs alone:
+results do not depend on how rays are split into chunks or threads.
+
+Compiled functions are cached on disk (numba's cache: beside this file, or the user's cache
+directory when the package folder is read-only); the first bake after an install compiles them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_OPTS = dict(nogil=True, cache=True, error_model="numpy")
+
+
+@njit(**_OPTS)
+def to_local(origins, directions, centre, scale, o_out, d_out):
+    """World rays (m, 3) float64 -> Embree's frame, float32: origins recentred and scaled by the
+    scene's diagonal, directions normalised (a zero direction stays zero)."""
+    inv = 1.0 / scale
+    for i in range(origins.shape[0]):
+        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+        n = math.sqrt(dx * dx + dy * dy + dz * dz)
+        n = 1.0 / n if n > 1e-300 else 0.0
+        d_out[i, 0], d_out[i, 1], d_out[i, 2] = dx * n, dy * n, dz * n
+        for k in range(3):
+            o_out[i, k] = (origins[i, k] - centre[k]) * inv
+
+
+@njit(**_OPTS)
+def scale_distances(dist, scale, out):
+    """Ray lengths in metres (m,) -> Embree's frame, float32, capped at 1e30."""
+    inv = 1.0 / scale
+    for i in range(dist.shape[0]):
+        out[i] = min(dist[i] * inv, 1e30)
+
+
+@njit(**_OPTS)
+def hits(prim, geom, hu, hv, tfar, d_local, scale, normals, twin, tri, u, v, t, front):
+    """Embree's output for a chunk -> triangle (-1 for a miss), barycentrics, distance in metres
+    (inf for a miss) and whether the ray met the front. twin: (n,) int32 back copy of each
+    triangle (baker.sides) or an empty array: the back of a twinned triangle is its copy's front
+    (the copy's corners are 0, 2, 1, so u and v swap)."""
+    has_twin = twin.shape[0] > 0
+    for i in range(prim.shape[0]):
+        if geom[i] < 0:
+            tri[i] = -1
+            u[i], v[i] = 0.0, 0.0
+            t[i] = np.inf
+            front[i] = False
+            continue
+        p = prim[i]
+        c = (normals[p, 0] * d_local[i, 0] + normals[p, 1] * d_local[i, 1] + normals[p, 2] * d_local[i, 2])
+        f = c < 0
+        t[i] = tfar[i] * scale
+        if not f and has_twin and twin[p] >= 0:
+            tri[i] = twin[p]
+            u[i], v[i] = hv[i], hu[i]
+            front[i] = True
+        else:
+            tri[i] = p
+            u[i], v[i] = hu[i], hv[i]
+            front[i] = f
+
+
+@njit(**_OPTS)
+def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal, normals, offset,
+                texel, origin, ns, ng):
+    """`per` ray origins for each texel in rows: each live sub-sample slot takes an equal share
+    of the rays, in an order shuffled by keys (len(rows), per) uniform numbers (Fisher-Yates), so
+    that slot and direction stratum are independent. Origins are lifted off the surface by
+    `offset` along the geometric normal. Outputs (len(rows) * per,): texel, origin, ns, ng."""
+    slots = sample_triangle.shape[1]
+    live = np.empty(slots, np.int64)
+    rank = np.empty(per, np.int64)
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        n_live = 0
+        for s in range(slots):
+            if sample_triangle[row, s] >= 0:
+                live[n_live] = s
+                n_live += 1
+        if n_live == 0:
+            live[0] = 0
+            n_live = 1
+        for j in range(per):
+            rank[j] = j
+        for j in range(per - 1, 0, -1):
+            k = min(int(keys[r, j] * (j + 1)), j)
+            rank[j], rank[k] = rank[k], rank[j]
+        for j in range(per):
+            i = r * per + j
+            s = live[rank[j] % n_live]
+            tr = sample_triangle[row, s]
+            texel[i] = row
+            for c in range(3):
+                g = normals[tr, c] if tr >= 0 else 0.0
+                ng[i, c] = g
+                ns[i, c] = sample_normal[row, s, c]
+                origin[i, c] = sample_position[row, s, c] + g * offset
+
+
+@njit(**_OPTS)
+def cosine_rays(ns, ng, jitter, per, out):
+    """Cosine-weighted directions about unit shading normals ns (m, 3), stratified on a
+    sqrt(per) grid when per is a square (else 1D strata in u1) with jitter (m, 2) uniform numbers,
+    ray i taking stratum i % per (Malley's method; Duff et al.'s tangent frame). A direction the
+    shading normal tilted under the surface (geometric normal ng) is mirrored above it."""
+    side = int(round(math.sqrt(per)))
+    square = side * side == per
+    for i in range(ns.shape[0]):
+        k = i % per
+        if square:
+            u1 = (k % side + jitter[i, 0]) / side
+            u2 = (k // side + jitter[i, 1]) / side
+        else:
+            u1 = (k + jitter[i, 0]) / per
+            u2 = jitter[i, 1]
+        r = math.sqrt(u1)
+        phi = 2.0 * math.pi * u2
+        x, y = r * math.cos(phi), r * math.sin(phi)
+        z = math.sqrt(max(0.0, 1.0 - u1))
+        nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
+        s = 1.0 if nz >= 0 else -1.0
+        a = -1.0 / (s + nz)
+        b = nx * ny * a
+        dx = (1.0 + s * nx * nx * a) * x + b * y + nx * z
+        dy = (s * b) * x + (s + ny * ny * a) * y + ny * z
+        dz = (-s * nx) * x + (-ny) * y + nz * z
+        c = dx * ng[i, 0] + dy * ng[i, 1] + dz * ng[i, 2]
+        if c <= 0:
+            dx -= 2 * c * ng[i, 0]
+            dy -= 2 * c * ng[i, 1]
+            dz -= 2 * c * ng[i, 2]
+        out[i, 0], out[i, 1], out[i, 2] = dx, dy, dz
+
+
+@njit(**_OPTS)
+def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, lookup, offset, texel_chart, tri_chart,
+                  texel_patch, triangle_patch, near_geometry, patch, check):
+    """Patch met by each ray (-1 for a miss): the patch of the texel under the hit's lightmap uv
+    when that texel is covered and of the triangle's chart, else the patch holding the triangle's
+    centroid. check: the texel index where that texel lies near other geometry (the caller then
+    tests that the hit sees the texel's samples), else -1. near_geometry may be empty."""
+    has_near = near_geometry.shape[0] > 0
+    for i in range(tri.shape[0]):
+        check[i] = -1
+        tr = tri[i]
+        if tr < 0:
+            patch[i] = -1
+            continue
+        a = atlas_of[tr]
+        idx = -1
+        if a >= 0:
+            b1, b2 = np.float64(u[i]), np.float64(v[i])
+            b0 = 1.0 - b1 - b2
+            px = b0 * atlas_uv[tr, 0, 0] + b1 * atlas_uv[tr, 1, 0] + b2 * atlas_uv[tr, 2, 0]
+            py = b0 * atlas_uv[tr, 0, 1] + b1 * atlas_uv[tr, 1, 1] + b2 * atlas_uv[tr, 2, 1]
+            w, h = sizes[a, 0], sizes[a, 1]
+            x = min(max(int(math.floor(px * w)), 0), w - 1)
+            y = min(max(int(math.floor(py * h)), 0), h - 1)
+            idx = lookup[offset[a] + y * w + x]
+            if idx >= 0 and texel_chart[idx] != tri_chart[tr]:
+                idx = -1
+        if idx >= 0:
+            patch[i] = texel_patch[idx]
+            if has_near and near_geometry[idx]:
+                check[i] = idx
+        else:
+            patch[i] = triangle_patch[tr]
+
+
+@njit(**_OPTS)
+def mean_and_var_of_mean(c, per, mean, var):
+    """Mean of each run of `per` consecutive rows of c (b * per, 3) and the variance of that mean
+    (s2 - n m^2) / (n (n - 1)) (0 for per 1); outputs (b, 3)."""
+    b = c.shape[0] // per
+    for r in range(b):
+        for k in range(3):
+            s = 0.0
+            s2 = 0.0
+            for j in range(r * per, (r + 1) * per):
+                x = c[j, k]
+                s += x
+                s2 += x * x
+            m = s / per
+            mean[r, k] = m
+            var[r, k] = max(s2 - per * m * m, 0.0) / (per * (per - 1)) if per > 1 else 0.0
+
+
+@njit(**_OPTS)
+def lookup_mean_and_var(hits, table, mean, var):
+    """For each row of hits (b, G) (patch indices; -2 = miss, other negatives = nothing), the mean
+    of table (q, 3) over the row's entries (a miss or nothing counts 0: the sky was direct light)
+    and the variance of that mean; outputs (b, 3)."""
+    b, n = hits.shape
+    q = table.shape[0]
+    for r in range(b):
+        for k in range(3):
+            s = 0.0
+            s2 = 0.0
+            for j in range(n):
+                h = hits[r, j]
+                if h >= 0 and h < q:
+                    x = table[h, k]
+                    s += x
+                    s2 += x * x
+            m = s / n
+            mean[r, k] = m
+            var[r, k] = max(s2 - n * m * m, 0.0) / (n * (n - 1)) if n > 1 else 0.0
+
+
+@njit(**_OPTS)
+def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, order, sample_triangle,
+                  sample_position, normals, offset, origin, ng):
+    """`per` ray origins for each patch in block, spread over the patch's texels in proportion to
+    their area: ray j of a patch takes area stratum rank[j] (a Fisher-Yates shuffle from keys
+    (len(block), per), so that origin and direction strata are independent), jittered inside it,
+    then one of the chosen texel's live sub-samples by pick (m,). cum: running texel area in the
+    order `order` (texels sorted by patch); a patch's texels are order[first:last], its area
+    interval [lo, hi). Origins are lifted by `offset` along the geometric normal."""
+    slots = sample_triangle.shape[1]
+    rank = np.empty(per, np.int64)
+    for r in range(block.shape[0]):
+        p = block[r]
+        for j in range(per):
+            rank[j] = j
+        for j in range(per - 1, 0, -1):
+            k = min(int(keys[r, j] * (j + 1)), j)
+            rank[j], rank[k] = rank[k], rank[j]
+        f, l = first[p], last[p]
+        for j in range(per):
+            i = r * per + j
+            target = lo[p] + (rank[j] + jitter[i]) / per * (hi[p] - lo[p])
+            a, b = f, l  # first index in [f, l) with cum > target (searchsorted, side right)
+            while a < b:
+                mid = (a + b) // 2
+                if cum[mid] > target:
+                    b = mid
+                else:
+                    a = mid + 1
+            texel = order[min(max(a, f), l - 1)]
+            n_live = 0
+            for s in range(slots):
+                if sample_triangle[texel, s] >= 0:
+                    n_live += 1
+            want = min(int(pick[i] * n_live), n_live - 1)
+            slot = 0
+            for s in range(slots):
+                if sample_triangle[texel, s] >= 0:
+                    if want == 0:
+                        slot = s
+                        break
+                    want -= 1
+            tr = sample_triangle[texel, slot]
+            for c in range(3):
+                g = normals[tr, c]
+                ng[i, c] = g
+                origin[i, c] = sample_position[texel, slot, c] + g * offset
