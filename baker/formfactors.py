@@ -61,8 +61,7 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
             dirs = _rotate_hemicube(local_dirs, geo, len(block), n_rays, rng)
             w = np.tile(weights, len(block))  # origins are already in random stratum order
         tri, u_, v_, dist, front = tracer.intersect(start, dirs, stream=rng.integers(1 << 62))
-        j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer,
-                          start + dirs * np.where(tri >= 0, dist, 0)[:, None])
+        j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer, (start, dirs, dist))
         ok = front & (j >= 0)
         local = np.repeat(np.arange(len(block)), n_rays)
         part = sp.coo_matrix((w[ok], (local[ok], j[ok])), shape=(len(block), q)).tocsr().tocoo()  # sums in float64

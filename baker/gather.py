@@ -148,6 +148,7 @@ class Direct:
 
 
 MISS = -2
+_NO_SKY = np.zeros(3)
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
@@ -377,6 +378,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     var = np.zeros((t, 3))
     hits = np.full((t, rays), -1, np.int32)
     sky = np.asarray(scene.sky, np.float64)
+    env = scene.environment
     if rays == 0:
         return mean, var, hits, 0
 
@@ -385,33 +387,24 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
         d = _cosine_rays(ns, ng, rays, rng)
         tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62))
-        j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, origin + d * np.where(tri >= 0, dist, 0)[:, None])
-        h = np.where(front & (j >= 0), j, -1)
-        h[tri < 0] = MISS
-        contrib = np.zeros((len(d), 3))
-        if lights.total > 0:
-            hit = tri >= 0
-            base = lights.base[np.maximum(tri, 0)]
-            em = hit & (lights.power[base] > 0)
-            em &= front | lights.double_sided[base]
-            k = np.flatnonzero(em)
-            cos_r = np.maximum(np.einsum("ij,ij->i", ns[k], d[k]), 1e-12)
-            cos_e = np.abs(np.einsum("ij,ij->i", tracer.geometric_normals[tri[k]], d[k]))
-            p_solid = lights.area_pdf(base[k]) * dist[k] ** 2 / np.maximum(cos_e, 1e-12)
-            weight = _mis_weight(cos_r / np.pi, rays, p_solid, emitter_samples)
+        j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist))
+        m = len(d)
+        h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
+        kernels.gather_hits(tri, front, dist, j, ns, d, lights.base, lights.power, lights.double_sided,
+                            lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
+                            sky if env is None else _NO_SKY, MISS, h, weight, contrib)
+        if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
+            k = np.flatnonzero(weight > 0)
             hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
-            contrib[k] = lights.emission(tri[k], hit_bary) * weight[:, None]
+            contrib[k] = lights.emission(tri[k], hit_bary) * weight[k, None]
         # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
-        # escapes takes its radiance; cosine-weighted rays importance-sample a uniform sky.
+        # escapes takes its radiance; an environment map's radiance is MIS-weighted against its
+        # next-event samples.
         miss = np.flatnonzero(tri < 0)
-        env = scene.environment
-        if env is None:
-            contrib[miss] += sky
-        elif len(miss) and env.total > 0:
+        if env is not None and len(miss) and env.total > 0:
             cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
             radiance, pdf = env.radiance_and_pdf(d[miss])
-            weight = _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)
-            contrib[miss] += radiance * weight[:, None]
+            contrib[miss] += radiance * _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
         return rows, *_mean_var(texel, contrib, rows, rays), h.reshape(len(rows), rays)
 
     cast = 0

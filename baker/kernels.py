@@ -108,37 +108,43 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
 
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
-    """Cosine-weighted directions about unit shading normals ns (m, 3), stratified on a
-    sqrt(per) grid when per is a square (else 1D strata in u1) with jitter (m, 2) uniform numbers,
-    ray i taking stratum i % per (Malley's method; Duff et al.'s tangent frame). A direction the
-    shading normal tilted under the surface (geometric normal ng) is mirrored above it."""
+    """Cosine-weighted directions about unit shading normals ns (m, 3), m a multiple of per,
+    stratified on a sqrt(per) grid when per is a square (else 1D strata in u1) with jitter (m, 2)
+    uniform numbers, ray i taking stratum i % per (Malley's method; Duff et al.'s tangent frame).
+    A direction the shading normal tilted under the surface (geometric normal ng) is mirrored
+    above it. The azimuth's cos and sin are taken in float32 (twice as fast; an error of 1e-7 in
+    a sampled direction's length and angle is far below the Monte Carlo noise)."""
     side = int(round(math.sqrt(per)))
     square = side * side == per
-    for i in range(ns.shape[0]):
-        k = i % per
-        if square:
-            u1 = (k % side + jitter[i, 0]) / side
-            u2 = (k // side + jitter[i, 1]) / side
-        else:
-            u1 = (k + jitter[i, 0]) / per
-            u2 = jitter[i, 1]
-        r = math.sqrt(u1)
-        phi = 2.0 * math.pi * u2
-        x, y = r * math.cos(phi), r * math.sin(phi)
-        z = math.sqrt(max(0.0, 1.0 - u1))
-        nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
-        s = 1.0 if nz >= 0 else -1.0
-        a = -1.0 / (s + nz)
-        b = nx * ny * a
-        dx = (1.0 + s * nx * nx * a) * x + b * y + nx * z
-        dy = (s * b) * x + (s + ny * ny * a) * y + ny * z
-        dz = (-s * nx) * x + (-ny) * y + nz * z
-        c = dx * ng[i, 0] + dy * ng[i, 1] + dz * ng[i, 2]
-        if c <= 0:
-            dx -= 2 * c * ng[i, 0]
-            dy -= 2 * c * ng[i, 1]
-            dz -= 2 * c * ng[i, 2]
-        out[i, 0], out[i, 1], out[i, 2] = dx, dy, dz
+    inv_side, inv_per = 1.0 / side, 1.0 / per
+    two_pi = np.float32(2.0 * math.pi)
+    for r in range(ns.shape[0] // per):
+        for k in range(per):
+            i = r * per + k
+            if square:
+                gy = k // side
+                u1 = (k - gy * side + jitter[i, 0]) * inv_side
+                u2 = (gy + jitter[i, 1]) * inv_side
+            else:
+                u1 = (k + jitter[i, 0]) * inv_per
+                u2 = jitter[i, 1]
+            rr = math.sqrt(u1)
+            phi = two_pi * np.float32(u2)
+            x, y = rr * math.cos(phi), rr * math.sin(phi)
+            z = math.sqrt(max(0.0, 1.0 - u1))
+            nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
+            s = 1.0 if nz >= 0 else -1.0
+            a = -1.0 / (s + nz)
+            b = nx * ny * a
+            dx = (1.0 + s * nx * nx * a) * x + b * y + nx * z
+            dy = (s * b) * x + (s + ny * ny * a) * y + ny * z
+            dz = (-s * nx) * x + (-ny) * y + nz * z
+            c = dx * ng[i, 0] + dy * ng[i, 1] + dz * ng[i, 2]
+            if c <= 0:
+                dx -= 2 * c * ng[i, 0]
+                dy -= 2 * c * ng[i, 1]
+                dz -= 2 * c * ng[i, 2]
+            out[i, 0], out[i, 1], out[i, 2] = dx, dy, dz
 
 
 @njit(**_OPTS)
@@ -263,3 +269,43 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
                 g = normals[tr, c]
                 ng[i, c] = g
                 origin[i, c] = sample_position[texel, slot, c] + g * offset
+
+
+@njit(**_OPTS)
+def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas, total, normals, le, rays,
+                samples, sky, miss, kept, weight, contrib):
+    """What each cosine gather ray brings back, given its hit (tri, front, dist) and the patch
+    there (patch_of_hits):
+    kept: the patch front met (the indirect light after the solve), `miss` for a ray that escaped,
+    -1 for anything else (a back face, no patch);
+    weight: for a ray that met an emitter's lit side, its balance-heuristic MIS weight against
+    `samples` next-event samples a texel (emitters chosen by power, a point uniform in the
+    triangle: pdf power / total / area in area measure), else 0;
+    contrib (m, 3): weight x the emitter's mean radiance le[tri], or the uniform sky's radiance for
+    a ray that escaped (cosine-weighted rays sample a uniform sky perfectly)."""
+    inv_pi = 1.0 / math.pi
+    for i in range(tri.shape[0]):
+        tr = tri[i]
+        weight[i] = 0.0
+        if tr < 0:
+            kept[i] = miss
+            for c in range(3):
+                contrib[i, c] = sky[c]
+            continue
+        kept[i] = patch[i] if (front[i] and patch[i] >= 0) else -1
+        for c in range(3):
+            contrib[i, c] = 0.0
+        if total <= 0:
+            continue
+        b = base[tr]
+        if power[b] <= 0 or not (front[i] or double_sided[b]):
+            continue
+        cos_r = max(ns[i, 0] * d[i, 0] + ns[i, 1] * d[i, 1] + ns[i, 2] * d[i, 2], 1e-12)
+        cos_e = abs(normals[tr, 0] * d[i, 0] + normals[tr, 1] * d[i, 1] + normals[tr, 2] * d[i, 2])
+        p_solid = power[b] / total / max(areas[b], 1e-300) * dist[i] * dist[i] / max(cos_e, 1e-12)
+        a = rays * cos_r * inv_pi
+        s = samples * p_solid
+        w = a / (a + s) if a + s > 0 else 0.0
+        weight[i] = w
+        for c in range(3):
+            contrib[i, c] = le[tr, c] * w

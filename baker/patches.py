@@ -174,25 +174,26 @@ def texel_index(texels: Texels, atlas: Atlas, tri: np.ndarray, uv: np.ndarray) -
 
 
 def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarray, u: np.ndarray,
-                  v: np.ndarray, tracer=None, points: np.ndarray | None = None) -> np.ndarray:
+                  v: np.ndarray, tracer=None, rays: tuple | None = None) -> np.ndarray:
     """(m,) int32 patch hit by rays that met triangles tri (m,) at barycentrics (u, v); -1 for a
-    miss (tri < 0). With tracer and the hit points (m, 3): a hit on a texel near other geometry
-    (one that may straddle a thin wall, its samples on one side) takes the texel's patch only if
-    it sees the texel's nearest sample; otherwise it meets no patch (-1), and light that would
-    leak through the wall is dropped."""
+    miss (tri < 0). With tracer and rays = (origins (m, 3), directions (m, 3) unit, hit distances
+    (m,)): a hit on a texel near other geometry (one that may straddle a thin wall, its samples on
+    one side) takes the texel's patch only if it sees the texel's nearest sample; otherwise it
+    meets no patch (-1), and light that would leak through the wall is dropped."""
     tri = np.ascontiguousarray(tri, np.int32)
     out = np.empty(len(tri), np.int32)
     check = np.empty(len(tri), np.int64)
-    near = texels.near_geometry if (tracer is not None and points is not None and texels.near_geometry is not None) \
+    near = texels.near_geometry if (tracer is not None and rays is not None and texels.near_geometry is not None) \
         else _NONE_NEAR
     kernels.patch_of_hits(tri, np.ascontiguousarray(u, np.float32), np.ascontiguousarray(v, np.float32), atlas.uv,
                           atlas.atlas, atlas.sizes, texels.lookup, texels.offset, texels.chart, atlas.chart,
                           patches.texel_patch, patches.triangle_patch, near, out, check)
-    rays = np.flatnonzero(check >= 0)
-    if len(rays):
-        k = check[rays]
-        t = tri[rays]
-        h = np.asarray(points, np.float64)[rays]
+    checked = np.flatnonzero(check >= 0)
+    if len(checked):
+        k = check[checked]
+        t = tri[checked]
+        origins, directions, distances = rays
+        h = origins[checked] + directions[checked] * distances[checked, None]
         live = texels.sample_triangle[k] >= 0
         d2 = np.where(live, ((texels.sample_position[k] - h[:, None]) ** 2).sum(-1), np.inf)
         s = d2.argmin(1)
@@ -203,8 +204,8 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
         w = b - a
         dist = np.linalg.norm(w, axis=1)
         far = dist > 2 * tracer.offset
-        blocked = np.zeros(len(rays), bool)
+        blocked = np.zeros(len(checked), bool)
         if far.any():
             blocked[far] = tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
-        out[rays[blocked]] = -1
+        out[checked[blocked]] = -1
     return out
