@@ -41,7 +41,10 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
     n_rays = len(weights) if weights is not None else rays
     q = len(patches)
     origin_index = OriginSampler(patches, texels, tracer.geometric_normals, tracer.offset)
+    # At most BLOCK_RAYS rays a block, in at least 8 blocks (of 64 patches or more) so that the
+    # threads finish together; the split depends on the patches and rays alone.
     per_block = max(1, BLOCK_RAYS // n_rays)
+    per_block = max(min(per_block, -(-q // 8)), min(per_block, 64))
     blocks = [np.arange(s, min(q, s + per_block)) for s in range(0, q, per_block)]
     blocks = [b[origin_index.has_origins[b]] for b in blocks]
     # One random stream a block, drawn in block order: a block's rays do not depend on the thread

@@ -304,16 +304,19 @@ def _cosine_rays(ns, ng, per_texel, rng):
 
 
 def _blocks(texels: Texels, per_texel: int):
+    """Runs of valid texels of at most BLOCK_RAYS rays, at least 1024 texels each, in at least 8
+    blocks where there are that many texels (two threads finish within about a block of each
+    other). The split depends on the texels and rays alone, not on the thread count."""
     rows = np.flatnonzero(texels.valid)
     step = max(1, BLOCK_RAYS // max(per_texel, 1))
+    step = max(min(step, -(-len(rows) // 8)), min(step, 1024))
     for s in range(0, len(rows), step):
         yield rows[s:s + step]
 
 
 def _block_streams(texels: Texels, per_texel: int, rng: np.random.Generator) -> list:
-    """The valid texels in blocks of about BLOCK_RAYS rays, each with a random stream of its own
-    drawn from rng in block order: a block's rays do not depend on which thread (or machine)
-    casts it, or when."""
+    """The valid texels in blocks (_blocks), each with a random stream of its own drawn from rng
+    in block order: a block's rays do not depend on which thread (or machine) casts it, or when."""
     blocks = list(_blocks(texels, per_texel))
     seeds = rng.integers(0, 1 << 63, size=len(blocks))
     return [(rows, np.random.default_rng(int(k))) for rows, k in zip(blocks, seeds)]
@@ -333,33 +336,16 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
     def block(item):
         rows, rng = item
         texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
-        u = stratified(len(rows), samples, rng)
-        tri = np.minimum(np.searchsorted(cdf, u[:, 0], side="right"), len(cdf) - 1)
-        # The stratum's position inside the chosen triangle's cdf interval is a fresh uniform number.
-        lo = np.where(tri > 0, cdf[np.maximum(tri - 1, 0)], 0.0)
-        a = np.clip((u[:, 0] - lo) / np.maximum(cdf[tri] - lo, 1e-300), 0, 1)
-        b = u[:, 1]
-        sa = np.sqrt(a)
-        bary = np.stack([1 - sa, sa * (1 - b), sa * b], 1)
-        y = np.einsum("ik,ikj->ij", bary, scene.positions[tri])
-        w = y - origin
-        d2 = np.einsum("ij,ij->i", w, w)
-        d = np.sqrt(d2)
-        L = w / np.maximum(d, 1e-300)[:, None]
-        cos_r = np.einsum("ij,ij->i", ns, L)
-        cos_e = -np.einsum("ij,ij->i", tracer.geometric_normals[tri], L)
-        cos_e = np.where(lights.double_sided[tri], np.abs(cos_e), cos_e)
-        ok = (cos_r > 0) & (cos_e > 0) & (np.einsum("ij,ij->i", ng, L) > 0) & (d > 4 * tracer.offset)
-        idx = np.flatnonzero(ok)
+        m = len(texel)
+        L, d, bary, tri, factor = np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64), np.empty(m)
+        kernels.emitter_samples(origin, ns, ng, rng.random((m, 2)), samples, cdf, scene.positions,
+                                tracer.geometric_normals, lights.double_sided, lights.power, lights.total, lights.areas,
+                                float(tracer.offset), gather_rays, L, d, bary, tri, factor)
+        idx = np.flatnonzero(factor > 0)
         passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
         cast = len(idx)
-        seen = passed.max(1) > 0
-        idx, passed = idx[seen], passed[seen]
-        p_area = lights.area_pdf(tri[idx])
-        p_solid = p_area * d2[idx] / cos_e[idx]
-        weight = _mis_weight(p_solid, samples, cos_r[idx] / np.pi, gather_rays)
-        contrib = np.zeros((len(w), 3))
-        contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * (weight * cos_r[idx] / (np.pi * p_solid))[:, None]
+        contrib = np.zeros((m, 3))
+        contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
         return rows, *_mean_var(texel, contrib, rows, samples), cast
 
     cast = 0

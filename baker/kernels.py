@@ -309,3 +309,99 @@ def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas
         weight[i] = w
         for c in range(3):
             contrib[i, c] = le[tr, c] * w
+
+
+@njit(**_OPTS)
+def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double_sided, power, total, areas,
+                    offset, rays, direction, dist, bary, tri, factor):
+    """Next-event samples toward emitters, `per` a texel (ray i in stratum i % per of a sqrt(per)
+    grid when per is a square, else 1D strata in u1), jitter (m, 2) uniform numbers: u1 picks an
+    emissive triangle by power (cdf (n,)), its position inside the triangle's cdf interval and u2
+    a point uniform in it. Outputs: direction (m, 3) unit and dist (m,) to the point, bary (m, 3)
+    and tri (m,) of the point, and factor (m,) = MIS weight x cos_r / (pi p_solid) (balance
+    heuristic against `rays` cosine gather rays), 0 where the point is behind the receiver or the
+    emitter, or closer than 4 offsets; the caller multiplies by the light that arrives."""
+    side = int(round(math.sqrt(per)))
+    square = side * side == per
+    n = cdf.shape[0]
+    for i in range(origin.shape[0]):
+        k = i % per
+        if square:
+            gy = k // side
+            u1 = (k - gy * side + jitter[i, 0]) / side
+            u2 = (gy + jitter[i, 1]) / side
+        else:
+            u1 = (k + jitter[i, 0]) / per
+            u2 = jitter[i, 1]
+        a, b = 0, n  # first cdf entry > u1 (searchsorted, side right)
+        while a < b:
+            mid = (a + b) // 2
+            if cdf[mid] > u1:
+                b = mid
+            else:
+                a = mid + 1
+        t = min(a, n - 1)
+        lo = cdf[t - 1] if t > 0 else 0.0
+        s = min(max((u1 - lo) / max(cdf[t] - lo, 1e-300), 0.0), 1.0)
+        sa = math.sqrt(s)
+        b0, b1, b2 = 1.0 - sa, sa * (1.0 - u2), sa * u2
+        tri[i] = t
+        bary[i, 0], bary[i, 1], bary[i, 2] = b0, b1, b2
+        wx = b0 * positions[t, 0, 0] + b1 * positions[t, 1, 0] + b2 * positions[t, 2, 0] - origin[i, 0]
+        wy = b0 * positions[t, 0, 1] + b1 * positions[t, 1, 1] + b2 * positions[t, 2, 1] - origin[i, 1]
+        wz = b0 * positions[t, 0, 2] + b1 * positions[t, 1, 2] + b2 * positions[t, 2, 2] - origin[i, 2]
+        d2 = wx * wx + wy * wy + wz * wz
+        d = math.sqrt(d2)
+        inv = 1.0 / max(d, 1e-300)
+        lx, ly, lz = wx * inv, wy * inv, wz * inv
+        direction[i, 0], direction[i, 1], direction[i, 2] = lx, ly, lz
+        dist[i] = d
+        cos_r = ns[i, 0] * lx + ns[i, 1] * ly + ns[i, 2] * lz
+        cos_e = -(normals[t, 0] * lx + normals[t, 1] * ly + normals[t, 2] * lz)
+        if double_sided[t]:
+            cos_e = abs(cos_e)
+        cos_g = ng[i, 0] * lx + ng[i, 1] * ly + ng[i, 2] * lz
+        if cos_r <= 0 or cos_e <= 0 or cos_g <= 0 or d <= 4 * offset:
+            factor[i] = 0.0
+            continue
+        p_solid = power[t] / total / max(areas[t], 1e-300) * d2 / cos_e
+        x = per * p_solid
+        y = rays * cos_r / math.pi
+        w = x / (x + y) if x + y > 0 else 0.0
+        factor[i] = w * cos_r / (math.pi * p_solid)
+
+
+@njit(**_OPTS)
+def sight_lines(rays, texel, tri, origins, directions, distances, sample_triangle, sample_position, normals,
+                offset, start, way, length):
+    """For hits `rays` (k,) on texels texel (k,) near other geometry: the segment from the hit
+    point (lifted off triangle tri[ray]) to the texel's nearest live sub-sample (lifted off its
+    own triangle). Outputs (k, 3) start and way (the segment's vector) and (k,) length."""
+    slots = sample_triangle.shape[1]
+    for j in range(rays.shape[0]):
+        r = rays[j]
+        tx = texel[j]
+        h0 = origins[r, 0] + directions[r, 0] * distances[r]
+        h1 = origins[r, 1] + directions[r, 1] * distances[r]
+        h2 = origins[r, 2] + directions[r, 2] * distances[r]
+        best, best_d2 = 0, np.inf
+        for s in range(slots):
+            if sample_triangle[tx, s] < 0:
+                continue
+            e0 = sample_position[tx, s, 0] - h0
+            e1 = sample_position[tx, s, 1] - h1
+            e2 = sample_position[tx, s, 2] - h2
+            d2 = e0 * e0 + e1 * e1 + e2 * e2
+            if d2 < best_d2:
+                best, best_d2 = s, d2
+        st = sample_triangle[tx, best]
+        ht = tri[r]
+        a0 = h0 + normals[ht, 0] * offset
+        a1 = h1 + normals[ht, 1] * offset
+        a2 = h2 + normals[ht, 2] * offset
+        w0 = sample_position[tx, best, 0] + normals[st, 0] * offset - a0
+        w1 = sample_position[tx, best, 1] + normals[st, 1] * offset - a1
+        w2 = sample_position[tx, best, 2] + normals[st, 2] * offset - a2
+        start[j, 0], start[j, 1], start[j, 2] = a0, a1, a2
+        way[j, 0], way[j, 1], way[j, 2] = w0, w1, w2
+        length[j] = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)

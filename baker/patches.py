@@ -190,22 +190,15 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
                           patches.texel_patch, patches.triangle_patch, near, out, check)
     checked = np.flatnonzero(check >= 0)
     if len(checked):
-        k = check[checked]
-        t = tri[checked]
         origins, directions, distances = rays
-        h = origins[checked] + directions[checked] * distances[checked, None]
-        live = texels.sample_triangle[k] >= 0
-        d2 = np.where(live, ((texels.sample_position[k] - h[:, None]) ** 2).sum(-1), np.inf)
-        s = d2.argmin(1)
-        sample = texels.sample_position[k, s]
-        ns = tracer.geometric_normals[texels.sample_triangle[k, s]]
-        a = tracer.lift(h, tracer.geometric_normals[t])
-        b = tracer.lift(sample, ns)
-        w = b - a
-        dist = np.linalg.norm(w, axis=1)
-        far = dist > 2 * tracer.offset
-        blocked = np.zeros(len(checked), bool)
-        if far.any():
-            blocked[far] = tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
-        out[checked[blocked]] = -1
+        k = len(checked)
+        start, way, length = np.empty((k, 3)), np.empty((k, 3)), np.empty(k)
+        kernels.sight_lines(checked, check[checked], tri, np.ascontiguousarray(origins, np.float64),
+                            np.ascontiguousarray(directions, np.float64), np.ascontiguousarray(distances, np.float64),
+                            texels.sample_triangle, texels.sample_position, tracer.geometric_normals,
+                            float(tracer.offset), start, way, length)
+        far = np.flatnonzero(length > 2 * tracer.offset)
+        if len(far):
+            blocked = tracer.occluded(start[far], way[far], length[far] - 2 * tracer.offset)
+            out[checked[far[blocked]]] = -1
     return out
