@@ -36,8 +36,11 @@ def default_output(input_path: str | os.PathLike) -> Path:
 
 
 def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None, settings: Settings | None = None,
-         report_path: str | os.PathLike | None = None, clock: report.StageClock | None = None) -> "BakeResult":
-    """Bake input_path into output (.glb/.gltf) and its EXR lightmaps; write and return the report."""
+         report_path: str | os.PathLike | None = None, clock: report.StageClock | None = None,
+         cluster=None) -> "BakeResult":
+    """Bake input_path into output (.glb/.gltf) and its EXR lightmaps; write and return the report.
+    cluster: a dask.distributed Client; the form-factor and gather ray blocks then run on its
+    workers (Tracer.map_blocks), with the same result as in this process."""
     settings = settings or Settings()
     clock = clock or report.StageClock()
     output = Path(output) if output is not None else default_output(input_path)
@@ -70,6 +73,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
     surf = surface.Surface(scene)
     tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, settings.seed)
+    tracer.cluster = cluster
     try:
         backs = 0
         if scene.materials.double_sided[scene.material].any():
@@ -171,7 +175,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx,
                                           settings.fallback_unlit)
         rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-                      solve_started, gather_done, input_path, report_path, memory)
+                      solve_started, gather_done, input_path, report_path, memory, tracer)
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
         # a partial output too, so nothing of this bake stays.
@@ -187,8 +191,19 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                       form_factors=ff, solution=sol, gathered=gathered, lightmaps=maps)
 
 
+def _cluster_info(tracer) -> dict | None:
+    """Where the ray blocks ran: None for this process, else the scheduler, its workers, the
+    blocks sent and the worker processes ("host:pid") that ran them."""
+    if tracer is None or tracer.cluster is None:
+        return None
+    info = tracer.cluster.scheduler_info()
+    return {"scheduler": info.get("address"), "workers": len(info.get("workers", {})),
+            "stages": ["form_factors", "gather"], "blocks": tracer.cluster_blocks,
+            "processes": sorted(tracer.cluster_processes)}
+
+
 def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-            solve_started, gather_done, input_path, report_path, memory) -> dict:
+            solve_started, gather_done, input_path, report_path, memory, tracer=None) -> dict:
     """Assemble the report and write it (atomically)."""
 
     base = report_path.parent
@@ -205,6 +220,7 @@ def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, cl
     rays["total"] = int(sum(rays.values()))
     rep = {
         "input": str(input_path),
+        "cluster": _cluster_info(tracer),
         "output": report.relative(written["output"], base),
         "fallback": report.relative(written["fallback"], base) if written["fallback"] else None,
         "lightmap_format": settings.lightmap_format,

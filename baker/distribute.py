@@ -1,18 +1,25 @@
-"""Bakes of a batch of assets on a Dask distributed cluster (`lightbake bake --scheduler`).
+"""Bakes on a Dask distributed cluster (`lightbake bake --scheduler`).
 
 `--scheduler local:N` starts a LocalCluster of N worker processes on this machine (one thread
-each; the bake's own ray threads run inside); `--scheduler tcp://HOST:PORT` uses a running
-scheduler, whose workers must have lightbake installed and see the same file paths. Each asset is
-one task: the worker bakes it (same settings, same seed: the same bytes as a bake in one process)
-and returns its summary, or the clean error of a bad asset. A task whose worker dies is run again
-on another (`retries`), and the temporary files a killed bake left beside its output are removed.
-Results come back as each task finishes.
+each); `--scheduler tcp://HOST:PORT` uses a running scheduler, whose workers must have lightbake
+installed.
 
-Not yet: the ray chunks of one big scene are not spread over the cluster (issue 7, item 5).
+- A batch of assets: each asset is one task. The worker bakes it (same settings, same seed: the
+  same bytes as a bake in one process; the bake's own ray threads run inside) and returns its
+  summary, or the clean error of a bad asset. The workers must see the same file paths. Results
+  come back as each task finishes, and the temporary files a killed bake left beside its output
+  are removed before a retry.
+- One scene: this process bakes it, and the blocks of its form-factor and gather ray stages are
+  the tasks (`Tracer.map_blocks`): the stage's closure, with the tracer's triangles and the
+  stage's arrays, goes to every worker once; each block carries its own random stream, so the
+  result is the same bytes as a bake in one process, whichever worker casts which block.
+
+A task whose worker dies is run again on another (RETRIES).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -59,6 +66,8 @@ def client_for(scheduler: str):
         from dask.distributed import Client, LocalCluster
     except ImportError:
         raise SettingsError("settings", "--scheduler needs dask[distributed] (pip install 'lightbake[dask]')") from None
+    if logging.getLogger().getEffectiveLevel() > logging.INFO:  # distributed logs every task at INFO (-v shows it)
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler.startswith("local:"):
         try:
             n = int(scheduler.split(":", 1)[1])
@@ -66,7 +75,8 @@ def client_for(scheduler: str):
             n = 0
         if not 1 <= n <= 256:
             raise SettingsError("settings", f"--scheduler local:N needs N in 1..256, not {scheduler!r}")
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=max(logging.getLogger().getEffectiveLevel(), logging.INFO))
         return Client(cluster), cluster
     if not scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
         raise SettingsError("settings", f"--scheduler must be local:N or a scheduler address (tcp://HOST:PORT), "

@@ -41,10 +41,7 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
     n_rays = len(weights) if weights is not None else rays
     q = len(patches)
     origin_index = OriginSampler(patches, texels, tracer.geometric_normals, tracer.offset)
-    # At most BLOCK_RAYS rays a block, in at least 8 blocks (of 64 patches or more) so that the
-    # threads finish together; the split depends on the patches and rays alone.
-    per_block = max(1, BLOCK_RAYS // n_rays)
-    per_block = max(min(per_block, -(-q // 8)), min(per_block, 64))
+    per_block = patches_per_block(q, n_rays)
     blocks = [np.arange(s, min(q, s + per_block)) for s in range(0, q, per_block)]
     blocks = [b[origin_index.has_origins[b]] for b in blocks]
     # One random stream a block, drawn in block order: a block's rays do not depend on the thread
@@ -87,6 +84,14 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
     m = sp.csr_matrix((m.data.astype(np.float32), m.indices.astype(np.int32), m.indptr.astype(np.int32)), shape=(q, q))
     log.info("form factors: %d patches, %d rays, %d non-zeros", q, cast, m.nnz)
     return FormFactors(matrix=m, row_sums=row_sums, rays=cast, method=method)
+
+
+def patches_per_block(q: int, n_rays: int) -> int:
+    """Patches in one block of form-factor rays: at most BLOCK_RAYS rays, and at least 8 blocks
+    (of 64 patches or more) so that the threads finish together. The split depends on the patches
+    and rays alone, not on the threads."""
+    per_block = max(1, BLOCK_RAYS // max(n_rays, 1))
+    return max(min(per_block, -(-q // 8)), min(per_block, 64))
 
 
 class OriginSampler:

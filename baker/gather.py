@@ -308,10 +308,15 @@ def _blocks(texels: Texels, per_texel: int):
     blocks where there are that many texels (two threads finish within about a block of each
     other). The split depends on the texels and rays alone, not on the thread count."""
     rows = np.flatnonzero(texels.valid)
-    step = max(1, BLOCK_RAYS // max(per_texel, 1))
-    step = max(min(step, -(-len(rows) // 8)), min(step, 1024))
+    step = texels_per_block(len(rows), per_texel)
     for s in range(0, len(rows), step):
         yield rows[s:s + step]
+
+
+def texels_per_block(t: int, per_texel: int) -> int:
+    """Texels in one block of `per_texel` rays each (see _blocks)."""
+    step = max(1, BLOCK_RAYS // max(per_texel, 1))
+    return max(min(step, -(-t // 8)), min(step, 1024))
 
 
 def _block_streams(texels: Texels, per_texel: int, rng: np.random.Generator) -> list:

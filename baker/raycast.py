@@ -10,6 +10,8 @@ on the thread count.
 
 from __future__ import annotations
 
+import os
+import socket
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -38,9 +40,8 @@ class Tracer:
         self.scene_material = scene.material
         self.twin = None
         self.front_triangles = scene.triangle_count
-        local = ((scene.positions - self.centre) / self.scale).astype(np.float32)
-        self._embree = EmbreeScene()
-        TriangleMesh(self._embree, local)
+        self._positions = ((scene.positions - self.centre) / self.scale).astype(np.float32)
+        self._embree = self._build(self._positions)
         self.threads = max(1, int(threads))
         self.chunk = max(1024, int(chunk))
         self.offset = tolerances.RAY_OFFSET * self.scale  # metres
@@ -51,6 +52,33 @@ class Tracer:
         self.seed = int(seed) & 0xFFFFFFFF
         self._calls = 0
         self.passed = 0  # see-through layers rays went through
+        self.cluster = None  # a dask.distributed Client: map_blocks sends its blocks there
+        self.cluster_blocks = 0  # blocks that ran on the cluster, and the worker processes that ran them
+        self.cluster_processes = set()
+
+    @staticmethod
+    def _build(local_positions):
+        es = EmbreeScene()
+        TriangleMesh(es, local_positions)
+        return es
+
+    def __getstate__(self):
+        """For a Dask worker (map_blocks with a cluster): everything but Embree's BVH, the thread
+        pool, the lock and the cluster; the worker builds its own BVH from the same float32
+        triangles, so its rays meet exactly what this process's would, and casts on one thread
+        (the worker's threads each run a block)."""
+        state = {k: v for k, v in self.__dict__.items()
+                 if k not in ("_embree", "_pool", "_lock", "cluster", "cluster_processes")}
+        state["threads"] = 1
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._embree = self._build(self._positions)
+        self._pool = None
+        self._lock = threading.Lock()
+        self.cluster = None
+        self.cluster_processes = set()
 
     def set_scene(self, scene: Scene, surface=None):
         """Adopt a scene with back faces appended (baker.sides): the ray scene is unchanged (its
@@ -90,6 +118,8 @@ class Tracer:
         its own random stream): the ray generation and hit processing around the casts then run
         in parallel with them, and results do not depend on the thread count."""
         items = list(items)
+        if self.cluster is not None and len(items) > 1 and not getattr(_serial, "on", False):
+            return self._map_on_cluster(fn, items)
         if self._pool is None or len(items) <= 1 or getattr(_serial, "on", False):
             return (fn(item) for item in items)
 
@@ -101,6 +131,29 @@ class Tracer:
                 _serial.on = False
         return self._pool.map(call, items)
 
+    def _map_on_cluster(self, fn, items):
+        """map_blocks on a Dask cluster: fn (a closure over this tracer and the stage's arrays) is
+        sent to every worker once (scatter, broadcast), each item is a task, and results come back
+        in item order. A task whose worker dies runs again elsewhere (distribute.RETRIES): a
+        block's result depends on its item alone (its own random stream), so a retry gives the
+        same numbers."""
+        from .distribute import RETRIES
+        client = self.cluster
+        shared = client.scatter(fn, broadcast=True, hash=False)
+        stage = getattr(fn, "__qualname__", "block").split(".")[0]
+        futures = [client.submit(_run_block, shared, item, retries=RETRIES, pure=False,
+                                 key=f"lightbake-{stage}-{k}-{id(items)}") for k, item in enumerate(items)]
+        try:
+            for f in futures:
+                result, rays, where = f.result()
+                with self._lock:
+                    self.rays += rays
+                    self.cluster_blocks += 1
+                    self.cluster_processes.add(where)
+                yield result
+        finally:
+            client.cancel(futures + [shared])
+
     def _chunks(self, n, fn):
         bounds = [(s, min(s + self.chunk, n)) for s in range(0, n, self.chunk)]
         if self._pool is None or len(bounds) == 1 or getattr(_serial, "on", False):
@@ -110,6 +163,8 @@ class Tracer:
             list(self._pool.map(lambda b: fn(*b), bounds))
         with self._lock:
             self.rays += n
+        if getattr(_serial, "on", False):
+            _serial.rays = getattr(_serial, "rays", 0) + n
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None,
                   stream: int | None = None):
@@ -237,6 +292,17 @@ class Tracer:
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Points moved off their surface along the normals by the scene's ray offset."""
         return points + normals * self.offset
+
+
+def _run_block(fn, item):
+    """A Dask task: one block of a ray stage, on the worker's copy of fn and its tracer (the
+    copy unpickled once per worker); returns the result, the rays the block cast and where it ran
+    (host name and process id)."""
+    _serial.on, _serial.rays = True, 0
+    try:
+        return fn(item), _serial.rays, f"{socket.gethostname()}:{os.getpid()}"
+    finally:
+        _serial.on = False
 
 
 def _uniform(index: np.ndarray, layer: int, call: int, seed: int) -> np.ndarray:

@@ -17,16 +17,16 @@ import numpy as np
 
 from .data import Atlas, Scene
 from .errors import BakeError
-from .formfactors import BLOCK_RAYS as FF_BLOCK
-from .gather import BLOCK_RAYS as GATHER_BLOCK
+from .formfactors import patches_per_block
+from .gather import texels_per_block
 from .raster import cross2
 from .settings import Settings
 
-FIXED = 24e6
+FIXED = 8e6
 PER_TRIANGLE = 500.0
-PER_TEXEL = 650.0
+PER_TEXEL = 1070.0
 PER_ATLAS_TEXEL = 80.0
-PER_BLOCK_RAY = 200.0
+PER_BLOCK_RAY = 115.0
 PER_EXTRA_PAIR = 80.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (3.53 GiB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
 
@@ -51,6 +51,15 @@ def raster_pairs(atlas: Atlas) -> float:
     return float((area + edges + 1)[live].sum())
 
 
+def _in_flight(items: float, per: int, per_block, threads: int) -> float:
+    """Rays in the blocks that `threads` threads hold at once, for items (patches or texels) of
+    `per` rays each split as the stage splits them (per_block(items, per) items a block)."""
+    n = max(int(round(items)), 1)
+    size = per_block(n, per)
+    blocks = -(-n // size)
+    return float(min(blocks, threads) * size * per)
+
+
 def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
     """Bytes a bake will need at its peak, with the terms."""
     t = texel_count(atlas)
@@ -61,7 +70,8 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         "scene": FIXED + PER_TRIANGLE * scene.triangle_count,
         "texels": PER_TEXEL * t + PER_EXTRA_PAIR * max(raster_pairs(atlas) - t, 0.0),
         "images": PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
-        "ray_blocks": PER_BLOCK_RAY * (min(q * ff, FF_BLOCK * threads) + min(t * g, GATHER_BLOCK * threads)),
+        "ray_blocks": PER_BLOCK_RAY * (_in_flight(q, ff, patches_per_block, threads)
+                                       + _in_flight(t, g, texels_per_block, threads)),
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
         "form_factors": 16.0 * q * ff,
     }

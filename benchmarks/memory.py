@@ -1,7 +1,7 @@
 """Memory: the estimate baker.resources makes before the heavy stages, against the peak resident
 memory the bake then reaches (each configuration in a fresh process; the peak watermark is reset
-after the imports and measured from the resident size then, so numpy, Embree and OIIO's own
-footprint is not the bake's).
+after the imports and a small warm-up bake, and measured from the resident size then, so numpy,
+Embree, OIIO and the compiled kernels' own footprint is not the bake's).
 
     python benchmarks/memory.py
 """
@@ -29,6 +29,9 @@ q, res, ff, g = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]
 s = Settings(quality=q, resolution=res, ff_rays=ff, gather_rays=g, emitter_samples=max(g // 4, 1), denoise=False)
 scene = load.load(fixtures.CORNELL_BOX)
 est = resources.estimate(scene, unwrap.unwrap(scene, s), s)["bytes"]
+with tempfile.TemporaryDirectory() as d:  # a small bake first: numba's compiled kernels are loaded (or
+    bake(fixtures.CORNELL_BOX, Path(d) / "o.glb",  # compiled) before the watermark is reset
+         Settings(quality=q, resolution=16, ff_rays=ff, gather_rays=g, emitter_samples=max(g // 4, 1), denoise=False))
 
 import peak as peak_memory  # benchmarks/peak.py: the peak watermark reset past the imports
 before = peak_memory.reset()

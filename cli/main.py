@@ -84,8 +84,9 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help="keep unwrap, texels, patches, form factors and direct light in DIR, keyed by the geometry "
                         "and settings: a bake that changes only light colours or intensities re-solves only")
     p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
-                   help="bake the assets of the batch on a Dask cluster: local:N starts N worker processes here; "
-                        "an address uses a running scheduler (its workers must see the same paths)")
+                   help="bake on a Dask cluster: a batch's assets are its tasks; one scene's form-factor and gather "
+                        "ray blocks are. local:N starts N worker processes here; an address uses a running "
+                        "scheduler (for a batch, its workers must see the same paths)")
     p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
     p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
     return p
@@ -174,6 +175,21 @@ def cmd_bake(a) -> int:
         raise BakeError("bake", "--report names one file; with several inputs each report goes beside its output")
     tty = sys.stderr.isatty() and not a.json
     status = 0
+    if getattr(a, "scheduler", None) and not several:
+        # One scene: this process bakes it, and its form-factor and gather ray blocks run on the
+        # cluster's workers.
+        from baker import distribute
+        src = inputs[0]
+        out = (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
+        client, cluster = distribute.client_for(a.scheduler)
+        try:
+            result = bake(src, out, settings, a.report, report_mod.StageClock(), cluster=client)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        _summary(src, result, a.json)
+        return 0
     if getattr(a, "scheduler", None):
         from baker import distribute
         if a.report:

@@ -91,3 +91,62 @@ def test_bad_scheduler_is_a_clean_error(tmp_path, capsys):
     code = main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "x.glb"), "--scheduler", "carrier-pigeon"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--scheduler" in err[0] and not (tmp_path / "x.glb").exists()
+
+
+MEDIUM = ["--quality", "medium", "--resolution", "128", "--seed", "7", "--no-denoise"]
+
+
+def test_one_scene_sends_its_ray_blocks_to_the_cluster_with_the_same_bytes(tmp_path):
+    """One scene with --scheduler: this process bakes it, the form-factor and gather ray blocks
+    run in the workers, and the output is byte for byte a bake in one process."""
+    code = main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "dask" / "c.glb"), "--scheduler", "local:2",
+                 "--threads", "1", *MEDIUM])
+    assert code == 0
+    report = json.loads((tmp_path / "dask" / "c.report.json").read_text())
+    where = report["cluster"]
+    assert where["workers"] == 2 and where["stages"] == ["form_factors", "gather"]
+    assert where["blocks"] >= 16  # at least 8 a stage (form factors, emitter samples, gather rays)
+    pids = {int(p.rsplit(":", 1)[1]) for p in where["processes"]}
+    assert pids and os.getpid() not in pids
+    assert main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "here" / "c.glb"), "--threads", "2",
+                 *MEDIUM]) == 0
+    assert json.loads((tmp_path / "here" / "c.report.json").read_text())["cluster"] is None
+    for name in ("c.glb", "c_lightmap0.exr"):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
+
+
+def test_a_worker_killed_during_the_gather_blocks_is_retried_with_the_same_bytes(tmp_path):
+    from baker import distribute
+    settings = Settings(quality="medium", resolution=192, seed=11, threads=1, denoise=False)
+    killed = []
+    client_for = distribute.client_for
+
+    def client_and_killer(scheduler):
+        client, cluster = client_for(scheduler)
+
+        def kill_one():
+            # Wait until a worker casts a gather-ray block, then SIGKILL its process.
+            for _ in range(2400):
+                busy = [w for w, keys in client.processing().items()
+                        if any(str(k).startswith("lightbake-gather_rays_cast") for k in keys)]
+                if busy:
+                    pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+                time.sleep(0.025)
+        threading.Thread(target=kill_one, daemon=True).start()
+        return client, cluster
+
+    client, cluster = client_and_killer("local:2")
+    try:
+        result = bake(fixtures.CORNELL_BOX, tmp_path / "k" / "c.glb", settings, cluster=client)
+    finally:
+        client.close()
+        cluster.close()
+    assert killed, "no gather block was seen running"
+    assert result.report["cluster"]["blocks"] >= 24
+    bake(fixtures.CORNELL_BOX, tmp_path / "ref" / "c.glb", Settings(quality="medium", resolution=192, seed=11,
+                                                                     threads=2, denoise=False))
+    for name in ("c.glb", "c_lightmap0.exr"):
+        assert (tmp_path / "k" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
