@@ -19,10 +19,11 @@ import numpy as np
 from embreex.mesh_construction import TriangleMesh
 from embreex.rtcore_scene import EmbreeScene
 
-from . import kernels, tolerances
+from . import kernels, rtcore, tolerances
 from .data import Scene
 
 _NO_TWIN = np.zeros(0, np.int32)
+_NO_LIMIT = np.zeros(0, np.float32)
 _serial = threading.local()  # set on a thread that runs one of map_blocks' items
 
 
@@ -58,6 +59,10 @@ class Tracer:
 
     @staticmethod
     def _build(local_positions):
+        """Embree's BVH: called directly from compiled loops (baker.rtcore) where that is
+        checked to work, else through embreex's batch call."""
+        if rtcore.available():
+            return rtcore.Scene(local_positions)
         es = EmbreeScene()
         TriangleMesh(es, local_positions)
         return es
@@ -264,9 +269,15 @@ class Tracer:
         scale = float(self.scale)
 
         def run(s, e):
+            # The back of a double-sided triangle is its copy's front (kernels.hits).
+            if isinstance(self._embree, rtcore.Scene):
+                prim, hu, hv, tfar = np.empty(e - s, np.int32), u[s:e], v[s:e], np.empty(e - s, np.float32)
+                self._embree.intersect(o[s:e], d[s:e], _NO_LIMIT if dists is None else dists[s:e], prim, hu, hv, tfar)
+                kernels.hits(prim, prim, hu, hv, tfar, d[s:e], scale,
+                             self.geometric_normals, twin, tri[s:e], u[s:e], v[s:e], t[s:e], front[s:e])
+                return
             kw = {} if dists is None else {"dists": dists[s:e]}
             r = self._embree.run(o[s:e], d[s:e], output=1, **kw)
-            # The back of a double-sided triangle is its copy's front (kernels.hits).
             kernels.hits(r["primID"], r["geomID"], r["u"], r["v"], r["tfar"], d[s:e], scale,
                          self.geometric_normals, twin, tri[s:e], u[s:e], v[s:e], t[s:e], front[s:e])
 
@@ -282,6 +293,9 @@ class Tracer:
         dist = self._distances(distances)
 
         def run(s, e):
+            if isinstance(self._embree, rtcore.Scene):
+                self._embree.occluded(o[s:e], d[s:e], dist[s:e], out[s:e])
+                return
             r = self._embree.run(o[s:e], d[s:e], dists=dist[s:e], query="OCCLUDED")
             out[s:e] = np.asarray(r) >= 0
 

@@ -63,42 +63,60 @@ def raw_embree(scene, threads: int, chunk: int, n: int, seed: int = 0) -> float:
 
 
 class _Recorder:
-    """Stands in for a Tracer's EmbreeScene: casts through it and keeps a copy of every call with
-    the ray stage running (set by the stage functions STAGES wraps)."""
+    """Keeps a copy of every ray cast a Tracer makes (Embree's frame: float32 origins, directions,
+    lengths) with the ray stage running (set by the stage functions STAGES wraps), whether the
+    tracer calls Embree directly (baker.rtcore) or through embreex."""
 
     STAGES = {("texels", "texels"): "texels", ("formfactors", "form_factors"): "form_factors",
               ("gather", "direct"): "gather"}
     current = None
+    calls = []  # (stage, tracer positions, "intersect" | "occluded", o, d, lengths or None)
+    lock = threading.Lock()
 
-    def __init__(self, scene):
-        self.scene = scene
-        self.calls = []
-        self._lock = threading.Lock()
+    @classmethod
+    def keep(cls, positions, kind, o, d, lengths):
+        lengths = None if lengths is None or len(lengths) == 0 else np.array(lengths, np.float32)
+        with cls.lock:
+            cls.calls.append((cls.current, positions, kind, o.copy(), d.copy(), lengths))
+
+
+class _EmbreexRecorder:
+    """Stands in for a Tracer's embreex EmbreeScene (the fallback path)."""
+
+    def __init__(self, scene, positions):
+        self.scene, self.positions = scene, positions
 
     def run(self, o, d, dists=None, query="INTERSECT", output=None):
-        stage = _Recorder.current
-        kw = {"query": query}
-        if dists is not None:
-            kw["dists"] = dists
-        if output is not None:
-            kw["output"] = output
-        with self._lock:
-            self.calls.append((stage, o.copy(), d.copy(), kw if dists is None else {**kw, "dists": dists.copy()}))
+        _Recorder.keep(self.positions, "occluded" if query == "OCCLUDED" else "intersect", o, d, dists)
+        kw = {"query": query, **({} if dists is None else {"dists": dists}), **({} if output is None else {"output": output})}
         return self.scene.run(o, d, **kw)
 
 
 def replay(scene_file, settings, tmp) -> dict:
-    """{stage: (rays, seconds)}: one bake with its Embree calls recorded, then bare embreex casting
-    each stage's calls again on the same BVH and threads (median of 3)."""
+    """{stage: (rays, embreex seconds, direct seconds)}: one bake with its casts recorded, then
+    each stage's casts again, on the same threads, by bare embreex (EmbreeScene.run on the same
+    triangles) and by bare compiled loops calling Embree's C API (baker.rtcore), median of 3."""
     import importlib
-    from baker import raycast
-    recorders = []
+    from embreex.mesh_construction import TriangleMesh
+    from embreex.rtcore_scene import EmbreeScene
+    from baker import raycast, rtcore
     init = raycast.Tracer.__init__
+    positions_of = {}
 
     def recording_init(self, *a, **k):
         init(self, *a, **k)
-        self._embree = _Recorder(self._embree)
-        recorders.append(self._embree)
+        if isinstance(self._embree, rtcore.Scene):
+            positions_of[id(self._embree)] = self._positions
+        else:
+            self._embree = _EmbreexRecorder(self._embree, self._positions)
+
+    def rec_intersect(self, o, d, tmax, prim, u, v, tfar):
+        _Recorder.keep(positions_of.get(id(self)), "intersect", o, d, tmax)
+        return intersect(self, o, d, tmax, prim, u, v, tfar)
+
+    def rec_occluded(self, o, d, tmax, out):
+        _Recorder.keep(positions_of.get(id(self)), "occluded", o, d, tmax)
+        return occluded(self, o, d, tmax, out)
 
     def marking(fn, stage):
         def call(*a, **k):
@@ -113,30 +131,59 @@ def replay(scene_file, settings, tmp) -> dict:
         m = importlib.import_module(f"baker.{module}")
         originals[(m, name)] = getattr(m, name)
         setattr(m, name, marking(getattr(m, name), stage))
+    intersect, occluded = rtcore.Scene.intersect, rtcore.Scene.occluded
     raycast.Tracer.__init__ = recording_init
+    rtcore.Scene.intersect, rtcore.Scene.occluded = rec_intersect, rec_occluded
+    _Recorder.calls = []
     try:
         bake(scene_file, Path(tmp) / "rec.glb", settings, Path(tmp) / "rec.json")
     finally:
         raycast.Tracer.__init__ = init
+        rtcore.Scene.intersect, rtcore.Scene.occluded = intersect, occluded
         for (m, name), fn in originals.items():
             setattr(m, name, fn)
-    out = {}
-    for stage in _Recorder.STAGES.values():
-        calls = [(r.scene, c) for r in recorders for c in r.calls if c[0] == stage]
-        if not calls:
-            continue
-        rays = sum(len(c[1]) for _, c in calls)
+    scenes = {}
+    for _, positions, *_ in _Recorder.calls:
+        if id(positions) not in scenes:
+            es = EmbreeScene()
+            TriangleMesh(es, positions)
+            es.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))  # builds the BVH
+            scenes[id(positions)] = (es, rtcore.Scene(positions) if rtcore.available() else None)
 
-        def run(item):
-            es, (_, o, d, kw) = item
-            es.run(o, d, **kw)
+    def by_embreex(call):
+        _, positions, kind, o, d, lengths = call
+        es = scenes[id(positions)][0]
+        if kind == "occluded":
+            es.run(o, d, dists=lengths, query="OCCLUDED")
+        elif lengths is None:
+            es.run(o, d, output=1)
+        else:
+            es.run(o, d, dists=lengths, output=1)
+
+    def direct(call):
+        _, positions, kind, o, d, lengths = call
+        rs = scenes[id(positions)][1]
+        m = len(o)
+        if kind == "occluded":
+            rs.occluded(o, d, lengths, np.empty(m, bool))
+        else:
+            rs.intersect(o, d, np.zeros(0, np.float32) if lengths is None else lengths, np.empty(m, np.int32),
+                         np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32))
+
+    def timed(fn, calls):
         times = []
         for _ in range(3):
             t = time.perf_counter()
             with ThreadPoolExecutor(settings.threads) as pool:
-                list(pool.map(run, calls))
+                list(pool.map(fn, calls))
             times.append(time.perf_counter() - t)
-        out[stage] = (rays, statistics.median(times))
+        return statistics.median(times)
+    out = {}
+    for stage in _Recorder.STAGES.values():
+        calls = [c for c in _Recorder.calls if c[0] == stage]
+        if calls:
+            out[stage] = (sum(len(c[3]) for c in calls), timed(by_embreex, calls),
+                          timed(direct, calls) if rtcore.available() else float("nan"))
     return out
 
 
@@ -165,22 +212,25 @@ def main(argv=None) -> int:
     rays = runs[0]["rays"]
     print(f"scene {a.scene}: {runs[0]['triangles']} triangles, {runs[0]['patches']} patches, {runs[0]['texels']} texels; "
           f"quality {a.quality}, {a.threads} threads, median of {a.repeat} bakes")
-    print(f"{'stage':<14}{'seconds':>10}{'rays':>12}{'Mrays/s':>10}{'replay':>10}{'of replay':>11}{'of incoh.':>11}")
+    print(f"{'stage':<14}{'seconds':>9}{'rays':>10}{'Mrays/s':>9}{'embreex':>9}{'of embreex':>11}{'direct':>8}"
+          f"{'of direct':>10}{'of incoh.':>10}")
     figures = {"scene": a.scene, "threads": a.threads, "quality": a.quality, "raw_embree_rays_per_second": raw,
                "seconds_total": total, "stages": {}}
     for n in stages:
         if n not in replayed:
             print(f"{n:<14}{sec[n]:>10.3f}")
             continue
-        r, replay_sec = replayed[n]  # every ray the stage cast, as Embree saw it
+        r, embreex_sec, direct_sec = replayed[n]  # every ray the stage cast, as Embree saw it
         rate = r / sec[n] if sec[n] > 0 else 0.0
-        bare = r / replay_sec if replay_sec > 0 else 0.0
+        bare, direct = r / embreex_sec, r / direct_sec
         figures["stages"][n] = {"seconds": sec[n], "rays": r, "rays_per_second": rate,
-                                "replay_rays_per_second": bare, "share_of_replay": rate / bare if bare else 0.0}
-        print(f"{n:<14}{sec[n]:>10.3f}{r:>12d}{rate / 1e6:>10.2f}{bare / 1e6:>10.2f}{rate / bare:>11.0%}{rate / raw:>11.0%}")
+                                "embreex_replay_rays_per_second": bare, "share_of_embreex": rate / bare,
+                                "direct_replay_rays_per_second": direct, "share_of_direct": rate / direct}
+        print(f"{n:<14}{sec[n]:>9.3f}{r:>10d}{rate / 1e6:>9.2f}{bare / 1e6:>9.2f}{rate / bare:>11.0%}{direct / 1e6:>8.2f}"
+              f"{rate / direct:>10.0%}{rate / raw:>10.0%}")
     print(f"{'total':<14}{total:>10.3f}{rays['total']:>12d}")
-    print("rays: every ray the stage cast (Embree calls, the near-geometry sight lines included); replay: bare embreex "
-          "casting the same rays, same threads")
+    print("rays: every ray the stage cast (the near-geometry sight lines included). The same rays cast again, same "
+          "threads: embreex = bare EmbreeScene.run, direct = bare compiled loop calling Embree (baker.rtcore)")
     print(f"incoherent: bare embreex INTERSECT, origins in the bounding box, uniform directions: {raw / 1e6:.2f} Mrays/s")
     if a.json:
         Path(a.json).write_text(json.dumps(figures, indent=1))

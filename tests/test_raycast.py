@@ -42,3 +42,58 @@ def test_thread_count_does_not_change_results(tmp_path):
     b = Tracer(s, threads=2, chunk=4096).intersect(o, d)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.fixture
+def embreex_only(monkeypatch):
+    """Tracers built while this is active cast through embreex's batch call (the fallback)."""
+    from baker import rtcore
+    monkeypatch.setattr(rtcore, "_checked", False)
+
+
+def _random_rays(scene, m, seed):
+    rng = np.random.default_rng(seed)
+    lo, hi = scene.bounds
+    o = lo + rng.random((m, 3)) * (hi - lo)
+    d = rng.normal(size=(m, 3))
+    return o, d / np.linalg.norm(d, axis=1, keepdims=True), rng.random(m) * scene.diagonal * 0.3
+
+
+def test_direct_embree_calls_give_embreex_hits_bit_for_bit(request):
+    """The compiled loops calling Embree's C API (baker.rtcore) against embreex's batch call on a
+    Blender-exported scene: the same triangles, distances, barycentrics and occlusions."""
+    import fixtures
+    from baker import rtcore
+    assert rtcore.available(), "the direct Embree path should work with the embreex wheel this project pins"
+    s = load.load(fixtures.CORNELL_BOX.parent / "blender" / "materials.glb")
+    direct = Tracer(s, threads=2)
+    assert isinstance(direct._embree, rtcore.Scene)
+    o, d, lengths = _random_rays(s, 200000, 4)
+    a = direct.intersect(o, d)
+    a_occ = direct.occluded(o, d, lengths)
+    a_lim = direct.intersect(o, d, lengths)
+    request.getfixturevalue("embreex_only")
+    via_embreex = Tracer(s, threads=2)
+    assert not isinstance(via_embreex._embree, rtcore.Scene)
+    b = via_embreex.intersect(o, d)
+    assert 0.2 < (a[0] >= 0).mean() < 0.9  # hits and misses both
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(a_occ, via_embreex.occluded(o, d, lengths))
+    assert 0.05 < a_occ.mean() < 0.95
+    for x, y in zip(a_lim, via_embreex.intersect(o, d, lengths)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_a_bake_through_embreex_alone_gives_the_same_bytes(tmp_path, monkeypatch):
+    """The fallback path (no direct Embree calls) bakes the same files."""
+    import fixtures
+    from baker import rtcore
+    from baker.bake import bake
+    from baker.settings import Settings
+    settings = Settings(quality="medium", resolution=64, seed=2, threads=2, denoise=False)
+    bake(fixtures.CORNELL_BOX, tmp_path / "direct" / "c.glb", settings)
+    monkeypatch.setattr(rtcore, "_checked", False)
+    bake(fixtures.CORNELL_BOX, tmp_path / "embreex" / "c.glb", settings)
+    for name in ("c.glb", "c_lightmap0.exr"):
+        assert (tmp_path / "direct" / name).read_bytes() == (tmp_path / "embreex" / name).read_bytes(), name
