@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .data import Atlas, FormFactors, Patches, Scene, Texels
-from .patches import patch_of_hits
+from .patches import hit_table, patch_of_hits
 from . import kernels
 from .raycast import Tracer, tangent_frames
 
@@ -42,6 +42,7 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
     q = len(patches)
     origin_index = OriginSampler(patches, texels, tracer.geometric_normals, tracer.offset)
     per_block = patches_per_block(q, n_rays)
+    pixels = hit_table(patches, texels)
     blocks = [np.arange(s, min(q, s + per_block)) for s in range(0, q, per_block)]
     blocks = [b[origin_index.has_origins[b]] for b in blocks]
     # One random stream a block, drawn in block order: a block's rays do not depend on the thread
@@ -61,7 +62,7 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
             dirs = _rotate_hemicube(local_dirs, geo, len(block), n_rays, rng)
             w = np.tile(weights, len(block))  # origins are already in random stratum order
         tri, u_, v_, dist, front = tracer.intersect(start, dirs, stream=rng.integers(1 << 62))
-        j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer, (start, dirs, dist))
+        j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer, (start, dirs, dist), pixels)
         ok = front & (j >= 0)
         local = np.repeat(np.arange(len(block)), n_rays)
         part = sp.coo_matrix((w[ok], (local[ok], j[ok])), shape=(len(block), q)).tocsr().tocoo()  # sums in float64

@@ -32,7 +32,7 @@ import numpy as np
 
 from .data import DIRECTIONAL, SPOT, SPOT_BLENDER, SPOT_GLTF, Atlas, Gathered, Patches, Scene, Texels
 from . import kernels
-from .patches import patch_of_hits
+from .patches import hit_table, patch_of_hits
 from .raycast import Tracer, stratified
 
 log = logging.getLogger(__name__)
@@ -372,13 +372,14 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     env = scene.environment
     if rays == 0:
         return mean, var, hits, 0
+    pixels = hit_table(patches, texels)
 
     def block(item):
         rows, rng = item
         texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
         d = _cosine_rays(ns, ng, rays, rng)
         tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62))
-        j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist))
+        j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
         m = len(d)
         h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
         kernels.gather_hits(tri, front, dist, j, ns, d, lights.base, lights.power, lights.double_sided,

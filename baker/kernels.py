@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
+
 _OPTS = dict(nogil=True, cache=True, error_model="numpy")
 
 
@@ -106,78 +107,91 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
                 origin[i, c] = sample_position[row, s, c] + g * offset
 
 
+@njit(inline="always", **_OPTS)
+def _stratum(k, per, side, j0, j1):
+    """Point k of `per` strata of [0,1)^2 (a side x side grid when side * side == per, else 1D
+    strata in u1), jittered by j0, j1."""
+    if side * side == per:
+        gy = k // side
+        return (k - gy * side + j0) / side, (gy + j1) / side
+    return (k + j0) / per, j1
+
+
+@njit(inline="always", **_OPTS)
+def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
+    """A cosine-weighted direction about the unit shading normal n from (u1, u2) in [0,1)^2
+    (Malley's method; Duff et al.'s tangent frame), mirrored above the geometric normal g where
+    the shading normal tilted it under the surface. The azimuth's cos and sin are taken in float32
+    (twice as fast; an error of 1e-7 in a sampled direction is far below the Monte Carlo noise)."""
+    rr = math.sqrt(u1)
+    phi = np.float32(2.0 * math.pi) * np.float32(u2)
+    x, y = rr * math.cos(phi), rr * math.sin(phi)
+    z = math.sqrt(max(0.0, 1.0 - u1))
+    s = 1.0 if nz >= 0 else -1.0
+    a = -1.0 / (s + nz)
+    b = nx * ny * a
+    dx = (1.0 + s * nx * nx * a) * x + b * y + nx * z
+    dy = (s * b) * x + (s + ny * ny * a) * y + ny * z
+    dz = (-s * nx) * x + (-ny) * y + nz * z
+    c = dx * gx + dy * gy + dz * gz
+    if c <= 0:
+        dx -= 2 * c * gx
+        dy -= 2 * c * gy
+        dz -= 2 * c * gz
+    return dx, dy, dz
+
+
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
-    """Cosine-weighted directions about unit shading normals ns (m, 3), m a multiple of per,
-    stratified on a sqrt(per) grid when per is a square (else 1D strata in u1) with jitter (m, 2)
-    uniform numbers, ray i taking stratum i % per (Malley's method; Duff et al.'s tangent frame).
-    A direction the shading normal tilted under the surface (geometric normal ng) is mirrored
-    above it. The azimuth's cos and sin are taken in float32 (twice as fast; an error of 1e-7 in
-    a sampled direction's length and angle is far below the Monte Carlo noise)."""
+    """Cosine-weighted directions (_cosine_dir) about unit shading normals ns (m, 3), m a multiple
+    of per, ray i taking stratum i % per (_stratum) with jitter (m, 2) uniform numbers."""
     side = int(round(math.sqrt(per)))
-    square = side * side == per
-    inv_side, inv_per = 1.0 / side, 1.0 / per
-    two_pi = np.float32(2.0 * math.pi)
     for r in range(ns.shape[0] // per):
         for k in range(per):
             i = r * per + k
-            if square:
-                gy = k // side
-                u1 = (k - gy * side + jitter[i, 0]) * inv_side
-                u2 = (gy + jitter[i, 1]) * inv_side
-            else:
-                u1 = (k + jitter[i, 0]) * inv_per
-                u2 = jitter[i, 1]
-            rr = math.sqrt(u1)
-            phi = two_pi * np.float32(u2)
-            x, y = rr * math.cos(phi), rr * math.sin(phi)
-            z = math.sqrt(max(0.0, 1.0 - u1))
-            nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
-            s = 1.0 if nz >= 0 else -1.0
-            a = -1.0 / (s + nz)
-            b = nx * ny * a
-            dx = (1.0 + s * nx * nx * a) * x + b * y + nx * z
-            dy = (s * b) * x + (s + ny * ny * a) * y + ny * z
-            dz = (-s * nx) * x + (-ny) * y + nz * z
-            c = dx * ng[i, 0] + dy * ng[i, 1] + dz * ng[i, 2]
-            if c <= 0:
-                dx -= 2 * c * ng[i, 0]
-                dy -= 2 * c * ng[i, 1]
-                dz -= 2 * c * ng[i, 2]
-            out[i, 0], out[i, 1], out[i, 2] = dx, dy, dz
+            u1, u2 = _stratum(k, per, side, jitter[i, 0], jitter[i, 1])
+            out[i, 0], out[i, 1], out[i, 2] = _cosine_dir(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2],
+                                                          u1, u2)
+
+
+@njit(inline="always", **_OPTS)
+def _pixel(hu, hv, x0, y0, x1, y1, x2, y2, w, h):
+    """(x, y) of the atlas pixel (w x h) under barycentrics (hu, hv) of a triangle with lightmap
+    uvs (x0, y0), (x1, y1), (x2, y2). Scalars only: numba counts references to every array passed
+    to a function, even an inlined one, which in a per-ray loop costs more than the work."""
+    b1, b2 = np.float64(hu), np.float64(hv)
+    b0 = 1.0 - b1 - b2
+    px = b0 * x0 + b1 * x1 + b2 * x2
+    py = b0 * y0 + b1 * y1 + b2 * y2
+    return min(max(int(math.floor(px * w)), 0), w - 1), min(max(int(math.floor(py * h)), 0), h - 1)
 
 
 @njit(**_OPTS)
-def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, lookup, offset, texel_chart, tri_chart,
-                  texel_patch, triangle_patch, near_geometry, patch, check):
+def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, offset, pixels, tri_chart, triangle_patch, patch, check):
     """Patch met by each ray (-1 for a miss): the patch of the texel under the hit's lightmap uv
-    when that texel is covered and of the triangle's chart, else the patch holding the triangle's
-    centroid. check: the texel index where that texel lies near other geometry (the caller then
-    tests that the hit sees the texel's samples), else -1. near_geometry may be empty."""
-    has_near = near_geometry.shape[0] > 0
+    when that texel is covered and of the triangle's chart, else the patch holding
+    the triangle's centroid. check: the texel index where that texel lies near other geometry
+    (the caller then tests that the hit sees the texel's samples), else -1."""
     for i in range(tri.shape[0]):
         check[i] = -1
         tr = tri[i]
         if tr < 0:
             patch[i] = -1
             continue
+        # The record (patches.hit_table) of the covered texel of tr's chart under the hit.
+        k = -1
         a = atlas_of[tr]
-        idx = -1
         if a >= 0:
-            b1, b2 = np.float64(u[i]), np.float64(v[i])
-            b0 = 1.0 - b1 - b2
-            px = b0 * atlas_uv[tr, 0, 0] + b1 * atlas_uv[tr, 1, 0] + b2 * atlas_uv[tr, 2, 0]
-            py = b0 * atlas_uv[tr, 0, 1] + b1 * atlas_uv[tr, 1, 1] + b2 * atlas_uv[tr, 2, 1]
-            w, h = sizes[a, 0], sizes[a, 1]
-            x = min(max(int(math.floor(px * w)), 0), w - 1)
-            y = min(max(int(math.floor(py * h)), 0), h - 1)
-            idx = lookup[offset[a] + y * w + x]
-            if idx >= 0 and texel_chart[idx] != tri_chart[tr]:
-                idx = -1
-        if idx >= 0:
-            patch[i] = texel_patch[idx]
-            if has_near and near_geometry[idx]:
-                check[i] = idx
+            w = sizes[a, 0]
+            x, y = _pixel(u[i], v[i], atlas_uv[tr, 0, 0], atlas_uv[tr, 0, 1], atlas_uv[tr, 1, 0], atlas_uv[tr, 1, 1],
+                          atlas_uv[tr, 2, 0], atlas_uv[tr, 2, 1], w, sizes[a, 1])
+            k = offset[a] + y * w + x
+            if pixels[k, 0] < 0 or pixels[k, 1] != tri_chart[tr]:
+                k = -1
+        if k >= 0:
+            patch[i] = pixels[k, 2]
+            if pixels[k, 3]:
+                check[i] = pixels[k, 0]
         else:
             patch[i] = triangle_patch[tr]
 
@@ -271,6 +285,19 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
                 origin[i, c] = sample_position[texel, slot, c] + g * offset
 
 
+@njit(inline="always", **_OPTS)
+def _emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
+    """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel) that met an emitter
+    at distance dist, against `samples` next-event samples (emitters chosen by power, a point
+    uniform in the triangle: pdf power / total / area in area measure)."""
+    cos_r = max(nx * dx + ny * dy + nz * dz, 1e-12)
+    cos_e = abs(ex * dx + ey * dy + ez * dz)
+    p_solid = power / total / max(area, 1e-300) * dist * dist / max(cos_e, 1e-12)
+    a = rays * cos_r / math.pi
+    s = samples * p_solid
+    return a / (a + s) if a + s > 0 else 0.0
+
+
 @njit(**_OPTS)
 def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas, total, normals, le, rays,
                 samples, sky, miss, kept, weight, contrib):
@@ -283,7 +310,6 @@ def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas
     triangle: pdf power / total / area in area measure), else 0;
     contrib (m, 3): weight x the emitter's mean radiance le[tri], or the uniform sky's radiance for
     a ray that escaped (cosine-weighted rays sample a uniform sky perfectly)."""
-    inv_pi = 1.0 / math.pi
     for i in range(tri.shape[0]):
         tr = tri[i]
         weight[i] = 0.0
@@ -300,12 +326,8 @@ def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas
         b = base[tr]
         if power[b] <= 0 or not (front[i] or double_sided[b]):
             continue
-        cos_r = max(ns[i, 0] * d[i, 0] + ns[i, 1] * d[i, 1] + ns[i, 2] * d[i, 2], 1e-12)
-        cos_e = abs(normals[tr, 0] * d[i, 0] + normals[tr, 1] * d[i, 1] + normals[tr, 2] * d[i, 2])
-        p_solid = power[b] / total / max(areas[b], 1e-300) * dist[i] * dist[i] / max(cos_e, 1e-12)
-        a = rays * cos_r * inv_pi
-        s = samples * p_solid
-        w = a / (a + s) if a + s > 0 else 0.0
+        w = _emitter_hit_weight(ns[i, 0], ns[i, 1], ns[i, 2], d[i, 0], d[i, 1], d[i, 2], dist[i],
+                                normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b], total, rays, samples)
         weight[i] = w
         for c in range(3):
             contrib[i, c] = le[tr, c] * w
@@ -372,18 +394,15 @@ def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double
 
 
 @njit(**_OPTS)
-def sight_lines(rays, texel, tri, origins, directions, distances, sample_triangle, sample_position, normals,
-                offset, start, way, length):
-    """For hits `rays` (k,) on texels texel (k,) near other geometry: the segment from the hit
-    point (lifted off triangle tri[ray]) to the texel's nearest live sub-sample (lifted off its
-    own triangle). Outputs (k, 3) start and way (the segment's vector) and (k,) length."""
+def sight_lines(points, texel, tri, sample_triangle, sample_position, normals, offset, start, way, length):
+    """For hit points (k, 3) on triangles tri (k,), on texels texel (k,) near other geometry: the
+    segment from the point (lifted off its triangle) to the texel's nearest live sub-sample
+    (lifted off its own triangle). Outputs (k, 3) start and way (the segment's vector) and (k,)
+    length."""
     slots = sample_triangle.shape[1]
-    for j in range(rays.shape[0]):
-        r = rays[j]
+    for j in range(points.shape[0]):
         tx = texel[j]
-        h0 = origins[r, 0] + directions[r, 0] * distances[r]
-        h1 = origins[r, 1] + directions[r, 1] * distances[r]
-        h2 = origins[r, 2] + directions[r, 2] * distances[r]
+        h0, h1, h2 = points[j, 0], points[j, 1], points[j, 2]
         best, best_d2 = 0, np.inf
         for s in range(slots):
             if sample_triangle[tx, s] < 0:
@@ -395,7 +414,7 @@ def sight_lines(rays, texel, tri, origins, directions, distances, sample_triangl
             if d2 < best_d2:
                 best, best_d2 = s, d2
         st = sample_triangle[tx, best]
-        ht = tri[r]
+        ht = tri[j]
         a0 = h0 + normals[ht, 0] * offset
         a1 = h1 + normals[ht, 1] * offset
         a2 = h2 + normals[ht, 2] * offset

@@ -21,7 +21,6 @@ from . import kernels
 from .data import Atlas, Patches, Scene, Texels
 from .raster import cross2
 
-_NONE_NEAR = np.zeros(0, bool)
 
 STAGE = "patches"
 SPLIT_ROUNDS = 3
@@ -173,32 +172,59 @@ def texel_index(texels: Texels, atlas: Atlas, tri: np.ndarray, uv: np.ndarray) -
     return np.where(ok, idx, -1)
 
 
+def hit_table(patches: Patches, texels: Texels, near: bool = True) -> np.ndarray:
+    """(sum of W*H, 4) int32, one record for each atlas pixel: its texel row (-1: uncovered), the
+    texel's chart, its patch, and whether it lies near other geometry (0 when near is False):
+    what a ray hit needs, in one place (kernels.patch_of_hits)."""
+    lut = texels.lookup.astype(np.int64)
+    covered = lut >= 0
+    table = np.full((len(lut), 4), -1, np.int32)
+    table[:, 3] = 0
+    t = lut[covered]
+    table[covered, 0] = t
+    table[covered, 1] = texels.chart[t]
+    table[covered, 2] = patches.texel_patch[t]
+    if near and texels.near_geometry is not None:
+        table[covered, 3] = texels.near_geometry[t]
+    return table
+
+
+def sight_blocked(texels: Texels, tracer, points: np.ndarray, texel: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(k,) bool: from hit points (k, 3) on triangles tri, on texels near other geometry, the
+    texel's nearest sub-sample cannot be seen (so the hit meets no patch: light that would leak
+    through a thin wall is dropped)."""
+    k = len(points)
+    start, way, length = np.empty((k, 3)), np.empty((k, 3)), np.empty(k)
+    kernels.sight_lines(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(texel, np.int64),
+                        np.ascontiguousarray(tri, np.int32), texels.sample_triangle, texels.sample_position,
+                        tracer.geometric_normals, float(tracer.offset), start, way, length)
+    blocked = np.zeros(k, bool)
+    far = np.flatnonzero(length > 2 * tracer.offset)
+    if len(far):
+        blocked[far] = tracer.occluded(start[far], way[far], length[far] - 2 * tracer.offset)
+    return blocked
+
+
 def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarray, u: np.ndarray,
-                  v: np.ndarray, tracer=None, rays: tuple | None = None) -> np.ndarray:
+                  v: np.ndarray, tracer=None, rays: tuple | None = None, pixels: np.ndarray | None = None) -> np.ndarray:
     """(m,) int32 patch hit by rays that met triangles tri (m,) at barycentrics (u, v); -1 for a
     miss (tri < 0). With tracer and rays = (origins (m, 3), directions (m, 3) unit, hit distances
     (m,)): a hit on a texel near other geometry (one that may straddle a thin wall, its samples on
     one side) takes the texel's patch only if it sees the texel's nearest sample; otherwise it
-    meets no patch (-1), and light that would leak through the wall is dropped."""
+    meets no patch (-1), and light that would leak through the wall is dropped. pixels: the
+    hit_table, made once by callers that ask for many blocks of rays."""
     tri = np.ascontiguousarray(tri, np.int32)
     out = np.empty(len(tri), np.int32)
     check = np.empty(len(tri), np.int64)
-    near = texels.near_geometry if (tracer is not None and rays is not None and texels.near_geometry is not None) \
-        else _NONE_NEAR
+    checked = tracer is not None and rays is not None
+    if pixels is None or not checked:
+        pixels = hit_table(patches, texels, near=checked)
     kernels.patch_of_hits(tri, np.ascontiguousarray(u, np.float32), np.ascontiguousarray(v, np.float32), atlas.uv,
-                          atlas.atlas, atlas.sizes, texels.lookup, texels.offset, texels.chart, atlas.chart,
-                          patches.texel_patch, patches.triangle_patch, near, out, check)
+                          atlas.atlas, atlas.sizes, texels.offset, pixels, atlas.chart, patches.triangle_patch, out,
+                          check)
     checked = np.flatnonzero(check >= 0)
     if len(checked):
         origins, directions, distances = rays
-        k = len(checked)
-        start, way, length = np.empty((k, 3)), np.empty((k, 3)), np.empty(k)
-        kernels.sight_lines(checked, check[checked], tri, np.ascontiguousarray(origins, np.float64),
-                            np.ascontiguousarray(directions, np.float64), np.ascontiguousarray(distances, np.float64),
-                            texels.sample_triangle, texels.sample_position, tracer.geometric_normals,
-                            float(tracer.offset), start, way, length)
-        far = np.flatnonzero(length > 2 * tracer.offset)
-        if len(far):
-            blocked = tracer.occluded(start[far], way[far], length[far] - 2 * tracer.offset)
-            out[checked[far[blocked]]] = -1
+        points = origins[checked] + directions[checked] * distances[checked, None]
+        out[checked[sight_blocked(texels, tracer, points, check[checked], tri[checked])]] = -1
     return out

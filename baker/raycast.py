@@ -136,6 +136,13 @@ class Tracer:
                 _serial.on = False
         return self._pool.map(call, items)
 
+    def count(self, n: int) -> None:
+        """Count n rays cast (and, on a map_blocks or cluster thread, the block's)."""
+        with self._lock:
+            self.rays += n
+        if getattr(_serial, "on", False):
+            _serial.rays = getattr(_serial, "rays", 0) + n
+
     def _map_on_cluster(self, fn, items):
         """map_blocks on a Dask cluster: fn (a closure over this tracer and the stage's arrays) is
         sent to every worker once (scatter, broadcast), each item is a task, and results come back
@@ -166,10 +173,7 @@ class Tracer:
                 fn(s, e)
         else:
             list(self._pool.map(lambda b: fn(*b), bounds))
-        with self._lock:
-            self.rays += n
-        if getattr(_serial, "on", False):
-            _serial.rays = getattr(_serial, "rays", 0) + n
+        self.count(n)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None,
                   stream: int | None = None):

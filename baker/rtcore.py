@@ -131,7 +131,7 @@ _OPTS = dict(nogil=True, cache=True, error_model="numpy")
 
 
 @njit(**_OPTS)
-def _aligned_ray():
+def ray_buffer():
     """A zeroed RTCRayHit buffer (32 words) at a 16-byte boundary, as Embree requires."""
     raw = np.zeros(40, np.float32)
     skip = ((16 - raw.ctypes.data % 16) % 16) // 4
@@ -140,7 +140,9 @@ def _aligned_ray():
 
 @njit(**_OPTS)
 def _intersect(fn, scene, o, d, tmax, prim, u, v, tfar):
-    ray = _aligned_ray()
+    """rtcIntersect1 for each ray, in one RTCRayHit buffer (its fields written in place: a helper
+    taking the buffer would cost numba's reference counting per ray)."""
+    ray = ray_buffer()
     word = ray.view(np.uint32)
     addr = ray.ctypes.data
     limited = tmax.shape[0] > 0
@@ -151,19 +153,15 @@ def _intersect(fn, scene, o, d, tmax, prim, u, v, tfar):
         word[9], word[10], word[11] = np.uint32(_INVALID), 0, 0  # mask, id, flags
         word[17], word[18], word[19] = np.uint32(_INVALID), np.uint32(_INVALID), np.uint32(_INVALID)
         fn(scene, addr, 0)
-        if word[18] == np.uint32(_INVALID):
-            prim[i] = -1
-            tfar[i] = np.inf
-            u[i], v[i] = 0.0, 0.0
+        if word[18] == np.uint32(_INVALID):  # geomID
+            prim[i], u[i], v[i], tfar[i] = -1, 0.0, 0.0, np.inf
         else:
-            prim[i] = np.int32(word[17])
-            tfar[i] = ray[8]
-            u[i], v[i] = ray[15], ray[16]
+            prim[i], u[i], v[i], tfar[i] = np.int32(word[17]), ray[15], ray[16], ray[8]
 
 
 @njit(**_OPTS)
 def _occluded(fn, scene, o, d, tmax, out):
-    ray = _aligned_ray()
+    ray = ray_buffer()
     word = ray.view(np.uint32)
     addr = ray.ctypes.data
     for i in range(o.shape[0]):
