@@ -424,3 +424,56 @@ def sight_lines(points, texel, tri, sample_triangle, sample_position, normals, o
         start[j, 0], start[j, 1], start[j, 2] = a0, a1, a2
         way[j, 0], way[j, 1], way[j, 2] = w0, w1, w2
         length[j] = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+
+
+@njit(**_OPTS)
+def overlaps_box(tri_px, x, y, out):
+    """Conservative coverage: does triangle tri_px[i] (m, 3, 2) touch the texel square [x, x+1) x
+    [y, y+1)? The separating-axis test of raster.overlaps_box (the two box axes, then the three
+    edge normals; a degenerate triangle has no separating edge normal of its own)."""
+    for i in range(tri_px.shape[0]):
+        lo0, lo1 = np.float64(x[i]), np.float64(y[i])
+        hi0, hi1 = lo0 + 1.0, lo1 + 1.0
+        t0x, t0y = tri_px[i, 0, 0], tri_px[i, 0, 1]
+        t1x, t1y = tri_px[i, 1, 0], tri_px[i, 1, 1]
+        t2x, t2y = tri_px[i, 2, 0], tri_px[i, 2, 1]
+        hit = (max(t0x, t1x, t2x) >= lo0 and max(t0y, t1y, t2y) >= lo1
+               and min(t0x, t1x, t2x) <= hi0 and min(t0y, t1y, t2y) <= hi1)
+        for k in range(3):
+            if not hit:
+                break
+            ax, ay = tri_px[i, k, 0], tri_px[i, k, 1]
+            bx, by = tri_px[i, (k + 1) % 3, 0], tri_px[i, (k + 1) % 3, 1]
+            cx, cy = tri_px[i, (k + 2) % 3, 0], tri_px[i, (k + 2) % 3, 1]
+            nx, ny = by - ay, ax - bx
+            side = (cx - ax) * nx + (cy - ay) * ny
+            if side == 0:
+                continue
+            p0 = (lo0 - ax) * nx + (lo1 - ay) * ny
+            p1 = (hi0 - ax) * nx + (lo1 - ay) * ny
+            p2 = (hi0 - ax) * nx + (hi1 - ay) * ny
+            p3 = (lo0 - ax) * nx + (hi1 - ay) * ny
+            if side >= 0:
+                sep = p0 < 0 and p1 < 0 and p2 < 0 and p3 < 0
+            else:
+                sep = p0 > 0 and p1 > 0 and p2 > 0 and p3 > 0
+            if sep:
+                hit = False
+        out[i] = hit
+
+
+@njit(**_OPTS)
+def barycentric(tri_px, points, out):
+    """Barycentric coordinates out (m, k, 3) of points (m, k, 2) in triangles tri_px (m, 3, 2)
+    (raster.barycentric): NaN for a triangle of zero area."""
+    for i in range(tri_px.shape[0]):
+        ax, ay = tri_px[i, 0, 0], tri_px[i, 0, 1]
+        e1x, e1y = tri_px[i, 1, 0] - ax, tri_px[i, 1, 1] - ay
+        e2x, e2y = tri_px[i, 2, 0] - ax, tri_px[i, 2, 1] - ay
+        det = e1x * e2y - e1y * e2x
+        inv = 1.0 / det if det != 0 else np.nan
+        for j in range(points.shape[1]):
+            dx, dy = points[i, j, 0] - ax, points[i, j, 1] - ay
+            l1 = (dx * e2y - dy * e2x) * inv
+            l2 = (e1x * dy - e1y * dx) * inv
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = 1.0 - l1 - l2, l1, l2
