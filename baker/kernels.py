@@ -477,3 +477,25 @@ def barycentric(tri_px, points, out):
             l1 = (dx * e2y - dy * e2x) * inv
             l2 = (e1x * dy - e1y * dx) * inv
             out[i, j, 0], out[i, j, 1], out[i, j, 2] = 1.0 - l1 - l2, l1, l2
+
+
+@njit(**_OPTS)
+def probe_directions(n, rot, count, tilt, out):
+    """count directions (m, count, 3) about unit normals n (m, 3): evenly spaced in azimuth from
+    rot (m,) radians in Duff et al.'s tangent frame, tilted up from the tangent plane by tilt
+    radians. Two trig calls a point: the azimuth steps by a fixed rotation."""
+    ct, st = math.cos(tilt), math.sin(tilt)
+    cs, ss = math.cos(2 * math.pi / count), math.sin(2 * math.pi / count)
+    for i in range(n.shape[0]):
+        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+        s = 1.0 if nz >= 0 else -1.0
+        a = -1.0 / (s + nz)
+        b = nx * ny * a
+        t1x, t1y, t1z = 1.0 + s * nx * nx * a, s * b, -s * nx
+        t2x, t2y, t2z = b, s + ny * ny * a, -ny
+        c, sn = math.cos(rot[i]), math.sin(rot[i])
+        for k in range(count):
+            out[i, k, 0] = (c * t1x + sn * t2x) * ct + nx * st
+            out[i, k, 1] = (c * t1y + sn * t2y) * ct + ny * st
+            out[i, k, 2] = (c * t1z + sn * t2z) * ct + nz * st
+            c, sn = c * cs - sn * ss, sn * cs + c * ss

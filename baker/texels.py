@@ -28,10 +28,10 @@ import logging
 
 import numpy as np
 
-from . import raster, tolerances
+from . import kernels, raster, tolerances
 from .raster import cross2 as _cross2
 from .data import Atlas, Scene, Texels
-from .raycast import Tracer, tangent_frames
+from .raycast import Tracer
 
 log = logging.getLogger(__name__)
 STAGE = "texels"
@@ -169,11 +169,9 @@ def _sample_points(scene, slot_tri, slot_bary):
 def _probe(tracer, p, n, radius, rng):
     """8 tangent probes (tilted up) from points p (m, 3) with normals n: their directions
     (m, 8, 3), hit distances (m, 8) and whether each met a back face (m, 8)."""
-    t1, t2 = tangent_frames(n)
     rot = rng.random(len(p)) * 2 * np.pi
-    ang = rot[:, None] + np.arange(PROBES)[None] * (2 * np.pi / PROBES)
-    c, s = np.cos(PROBE_TILT), np.sin(PROBE_TILT)
-    dirs = (np.cos(ang)[..., None] * t1[:, None] + np.sin(ang)[..., None] * t2[:, None]) * c + n[:, None] * s
+    dirs = np.empty((len(p), PROBES, 3))
+    kernels.probe_directions(np.ascontiguousarray(n, np.float64), rot, PROBES, float(PROBE_TILT), dirs)
     orig = np.repeat(tracer.lift(p, n), PROBES, 0)
     tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
     return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
