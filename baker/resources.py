@@ -27,7 +27,7 @@ PER_TRIANGLE = 500.0
 PER_TEXEL = 1070.0
 PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 115.0
-PER_EXTRA_PAIR = 80.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (3.53 GiB measured)
+PER_EXTRA_PAIR = 20.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (2.84 GiB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
 
 
