@@ -344,17 +344,9 @@ def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double
     heuristic against `rays` cosine gather rays), 0 where the point is behind the receiver or the
     emitter, or closer than 4 offsets; the caller multiplies by the light that arrives."""
     side = int(round(math.sqrt(per)))
-    square = side * side == per
     n = cdf.shape[0]
     for i in range(origin.shape[0]):
-        k = i % per
-        if square:
-            gy = k // side
-            u1 = (k - gy * side + jitter[i, 0]) / side
-            u2 = (gy + jitter[i, 1]) / side
-        else:
-            u1 = (k + jitter[i, 0]) / per
-            u2 = jitter[i, 1]
+        u1, u2 = _stratum(i % per, per, side, jitter[i, 0], jitter[i, 1])
         a, b = 0, n  # first cdf entry > u1 (searchsorted, side right)
         while a < b:
             mid = (a + b) // 2

@@ -371,21 +371,3 @@ def stratified(count: int, per: int, rng: np.random.Generator):
         u1 = (np.arange(per)[None, :] + j[..., 0]) / per
         u2 = j[..., 1]
     return np.stack([u1.reshape(-1), u2.reshape(-1)], 1)
-
-
-def shuffled_ranks(group: np.ndarray, rng: np.random.Generator):
-    """For items in runs of equal `group` values (m,), a random permutation of 0..len-1 within
-    each run, and each item's run length."""
-    n = len(group)
-    change = np.r_[True, group[1:] != group[:-1]] if n else np.zeros(0, bool)
-    run_start = np.flatnonzero(change)
-    run_len = np.diff(np.r_[run_start, n])
-    if n and (run_len == run_len[0]).all():  # the usual case: every run as long (rays per patch or texel)
-        per = int(run_len[0])
-        ranks = rng.permuted(np.tile(np.arange(per), (len(run_start), 1)), axis=1).reshape(-1)
-        return ranks, np.full(n, per)
-    run_id = np.cumsum(change) - 1
-    order = np.lexsort((rng.random(n), run_id))
-    rank = np.empty(n, np.int64)
-    rank[order] = np.arange(n) - run_start[run_id[order]]
-    return rank, run_len[run_id]
