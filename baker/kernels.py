@@ -491,3 +491,43 @@ def probe_directions(n, rot, count, tilt, out):
             out[i, k, 1] = (c * t1y + sn * t2y) * ct + ny * st
             out[i, k, 2] = (c * t1z + sn * t2z) * ct + nz * st
             c, sn = c * cs - sn * ss, sn * cs + c * ss
+
+
+@njit(**_OPTS)
+def sub_samples(tri_px, x, y, sub, eps, bary, inside, count):
+    """For (triangle, texel) pairs: the barycentrics (m, S, 3) of the texel's sub-samples
+    (x, y) + sub (S, 2) in the triangle tri_px (m, 3, 2) (raster.barycentric's arithmetic: NaN
+    for a triangle of zero area), whether each lies inside (every coordinate >= -eps, finite), and
+    how many do (m,)."""
+    for i in range(tri_px.shape[0]):
+        ax, ay = tri_px[i, 0, 0], tri_px[i, 0, 1]
+        e1x, e1y = tri_px[i, 1, 0] - ax, tri_px[i, 1, 1] - ay
+        e2x, e2y = tri_px[i, 2, 0] - ax, tri_px[i, 2, 1] - ay
+        det = e1x * e2y - e1y * e2x
+        inv = 1.0 / det if det != 0 else np.nan
+        n = 0
+        for j in range(sub.shape[0]):
+            dx, dy = (x[i] + sub[j, 0]) - ax, (y[i] + sub[j, 1]) - ay
+            l1 = (dx * e2y - dy * e2x) * inv
+            l2 = (e1x * dy - e1y * dx) * inv
+            l0 = 1.0 - l1 - l2
+            bary[i, j, 0], bary[i, j, 1], bary[i, j, 2] = l0, l1, l2
+            ok = l0 >= -eps and l1 >= -eps and l2 >= -eps  # False for NaN
+            inside[i, j] = ok
+            n += ok
+        count[i] = n
+
+
+@njit(**_OPTS)
+def assign_slots(order, texel_of_pair, inside, same_chart, tri, bary, slot_tri, slot_bary):
+    """Sub-sample s of a texel goes to the first pair, in `order`, of the texel's owner chart whose
+    triangle holds it. slot_tri (t, S) starts at -1."""
+    for p in order:
+        if not same_chart[p]:
+            continue
+        t = texel_of_pair[p]
+        for s in range(inside.shape[1]):
+            if inside[p, s] and slot_tri[t, s] < 0:
+                slot_tri[t, s] = tri[p]
+                for c in range(3):
+                    slot_bary[t, s, c] = bary[p, s, c]

@@ -75,10 +75,10 @@ def _rasterise(scene, atlas, tris, w, h, k):
     keep = raster.overlaps_box(px[cand_local], x, y)
     cand_local, x, y = cand_local[keep], x[keep], y[keep]
     tri = tris[cand_local]
-    pts = np.stack([x, y], 1)[:, None, :] + SUB[None]  # (m, S, 2)
-    bary = raster.barycentric(px[cand_local], pts)  # (m, S, 3)
-    inside = (bary >= -tolerances.INSIDE_EPS).all(-1) & np.isfinite(bary).all(-1)
-    count = inside.sum(1)
+    m = len(x)
+    bary, inside, count = np.empty((m, S, 3)), np.empty((m, S), bool), np.empty(m, np.int64)
+    kernels.sub_samples(np.ascontiguousarray(px[cand_local]), x.astype(np.float64), y.astype(np.float64), SUB,
+                        tolerances.INSIDE_EPS, bary, inside, count)
     key = y.astype(np.int64) * w + x
     # Owner: the pair with most sub-samples in the texel, then the lowest triangle.
     order = np.lexsort((tri, -count, key))
@@ -95,14 +95,7 @@ def _rasterise(scene, atlas, tris, w, h, k):
     # Slots: sub-sample s of a texel goes to the first same-chart pair (in owner order) holding it.
     slot_tri = np.full((t, S), -1, np.int32)
     slot_bary = np.zeros((t, S, 3), np.float64)
-    for s in range(S):
-        ok = inside[order, s] & same_chart[order]
-        cand = order[ok]
-        tex = texel_of_pair[cand]
-        u_tex, idx = np.unique(tex, return_index=True)
-        pick = cand[idx]
-        slot_tri[u_tex, s] = tri[pick]
-        slot_bary[u_tex, s] = bary[pick, s]
+    kernels.assign_slots(order, texel_of_pair, inside, same_chart, tri.astype(np.int32), bary, slot_tri, slot_bary)
     empty = (slot_tri < 0).all(1)
     if empty.any():  # grazed texels: the owner triangle's point nearest the texel centre
         e = np.flatnonzero(empty)
