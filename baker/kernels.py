@@ -531,3 +531,30 @@ def assign_slots(order, texel_of_pair, inside, same_chart, tri, bary, slot_tri, 
                 slot_tri[t, s] = tri[p]
                 for c in range(3):
                     slot_bary[t, s, c] = bary[p, s, c]
+
+
+@njit(**_OPTS)
+def sample_points(slot_tri, slot_bary, positions, normals, geometric_normals, pos, nrm):
+    """World positions (t, S, 3) and unit shading normals (t, S, 3) of texel sub-samples at
+    barycentrics slot_bary of triangles slot_tri (t, S) (-1: empty slot, NaN position and zero
+    normal); a shading normal that interpolates to (near) zero falls back to the geometric one."""
+    for i in range(slot_tri.shape[0]):
+        for j in range(slot_tri.shape[1]):
+            tr = slot_tri[i, j]
+            if tr < 0:
+                for c in range(3):
+                    pos[i, j, c] = np.nan
+                    nrm[i, j, c] = 0.0
+                continue
+            b0, b1, b2 = slot_bary[i, j, 0], slot_bary[i, j, 1], slot_bary[i, j, 2]
+            for c in range(3):
+                pos[i, j, c] = b0 * positions[tr, 0, c] + b1 * positions[tr, 1, c] + b2 * positions[tr, 2, c]
+            n0 = b0 * np.float64(normals[tr, 0, 0]) + b1 * np.float64(normals[tr, 1, 0]) + b2 * np.float64(normals[tr, 2, 0])
+            n1 = b0 * np.float64(normals[tr, 0, 1]) + b1 * np.float64(normals[tr, 1, 1]) + b2 * np.float64(normals[tr, 2, 1])
+            n2 = b0 * np.float64(normals[tr, 0, 2]) + b1 * np.float64(normals[tr, 1, 2]) + b2 * np.float64(normals[tr, 2, 2])
+            n = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            if n > 1e-9:
+                nrm[i, j, 0], nrm[i, j, 1], nrm[i, j, 2] = n0 / n, n1 / n, n2 / n
+            else:
+                for c in range(3):
+                    nrm[i, j, c] = np.float64(geometric_normals[tr, c])

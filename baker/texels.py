@@ -146,16 +146,11 @@ def _clamp_to_triangle(tri_px, p, bary):
 
 
 def _sample_points(scene, slot_tri, slot_bary):
-    """World positions (t, S, 3) float64 and unit shading normals (t, S, 3) of the slots."""
-    tri = np.maximum(slot_tri, 0)
-    pos = np.einsum("tsk,tskj->tsj", slot_bary, scene.positions[tri])
-    nrm = np.einsum("tsk,tskj->tsj", slot_bary, scene.normals[tri].astype(np.float64))
-    n = np.linalg.norm(nrm, axis=-1, keepdims=True)
-    geo = scene.geometric_normals[tri].astype(np.float64)
-    nrm = np.where(n > 1e-9, nrm / np.maximum(n, 1e-300), geo)
-    empty = slot_tri < 0
-    pos[empty] = np.nan
-    nrm[empty] = 0.0
+    """World positions (t, S, 3) float64 and unit shading normals (t, S, 3) of the slots
+    (kernels.sample_points)."""
+    pos, nrm = np.empty(slot_bary.shape), np.empty(slot_bary.shape)
+    kernels.sample_points(np.ascontiguousarray(slot_tri, np.int32), np.ascontiguousarray(slot_bary, np.float64),
+                          scene.positions, scene.normals, scene.geometric_normals, pos, nrm)
     return pos, nrm
 
 
