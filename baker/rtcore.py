@@ -94,19 +94,21 @@ class Scene:
         tri = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3, 3)
         n = len(tri)
         self.ptr = api.new_scene(api.device)
-        if self.ptr:
-            api.scene_flags(self.ptr, _SCENE_FLAG_ROBUST)
-        geometry = api.new_geometry(api.device, _GEOMETRY_TRIANGLE)
-        vertices = api.new_buffer(geometry, _BUFFER_VERTEX, 0, _FORMAT_FLOAT3, 12, max(3 * n, 1))
-        indices = api.new_buffer(geometry, _BUFFER_INDEX, 0, _FORMAT_UINT3, 12, max(n, 1))
-        if not (self.ptr and geometry and vertices and indices):
-            raise OSError(f"Embree could not allocate a scene of {n} triangles (error {api.device_error(api.device)})")
-        corners = np.arange(3 * n, dtype=np.uint32)  # kept alive through the copies (ctypes.data is a bare address)
-        ctypes.memmove(vertices, tri.ctypes.data, tri.nbytes)
-        ctypes.memmove(indices, corners.ctypes.data, corners.nbytes)
-        api.commit_geometry(geometry)
-        api.attach_geometry(self.ptr, geometry)
-        api.release_geometry(geometry)
+        if not self.ptr:
+            raise OSError(f"Embree could not allocate a scene (error {api.device_error(api.device)})")
+        api.scene_flags(self.ptr, _SCENE_FLAG_ROBUST)
+        if n:  # an empty scene has no geometry: every ray misses
+            geometry = api.new_geometry(api.device, _GEOMETRY_TRIANGLE)
+            vertices = api.new_buffer(geometry, _BUFFER_VERTEX, 0, _FORMAT_FLOAT3, 12, 3 * n) if geometry else 0
+            indices = api.new_buffer(geometry, _BUFFER_INDEX, 0, _FORMAT_UINT3, 12, n) if geometry else 0
+            if not (geometry and vertices and indices):
+                raise OSError(f"Embree could not allocate a scene of {n} triangles (error {api.device_error(api.device)})")
+            corners = np.arange(3 * n, dtype=np.uint32)  # kept alive through the copies (ctypes.data is a bare address)
+            ctypes.memmove(vertices, tri.ctypes.data, tri.nbytes)
+            ctypes.memmove(indices, corners.ctypes.data, corners.nbytes)
+            api.commit_geometry(geometry)
+            api.attach_geometry(self.ptr, geometry)
+            api.release_geometry(geometry)
         api.commit_scene(self.ptr)
         error = api.device_error(api.device)
         if error:

@@ -97,3 +97,22 @@ def test_a_bake_through_embreex_alone_gives_the_same_bytes(tmp_path, monkeypatch
     bake(fixtures.CORNELL_BOX, tmp_path / "embreex" / "c.glb", settings)
     for name in ("c.glb", "c_lightmap0.exr"):
         assert (tmp_path / "direct" / name).read_bytes() == (tmp_path / "embreex" / name).read_bytes(), name
+
+
+def test_direct_embree_scene_known_hits_and_an_empty_scene():
+    from baker import rtcore
+    m = 4
+    prim, u, v, t = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
+    up = np.tile(np.float32([0, 0, 1]), (m, 1))
+    origins = np.float32([[0.2, 0.3, 0], [0.7, 0.7, 0], [0.1, 0.1, 2], [0.25, 0.25, -1]])
+    rtcore.Scene(np.zeros((0, 3, 3), np.float32)).intersect(origins, up, np.zeros(0, np.float32), prim, u, v, t)
+    assert (prim == -1).all() and np.isinf(t).all()
+    s = rtcore.Scene(np.float32([[[0, 0, 1], [1, 0, 1], [0, 1, 1]]]))
+    s.intersect(origins, up, np.zeros(0, np.float32), prim, u, v, t)
+    # Inside the triangle below it: hit at distance 1 with barycentrics (x, y); outside, or above: miss.
+    assert prim.tolist() == [0, -1, -1, 0]
+    np.testing.assert_allclose(t[[0, 3]], [1, 2], rtol=1e-6)
+    np.testing.assert_allclose(np.stack([u, v], 1)[[0, 3]], [[0.2, 0.3], [0.25, 0.25]], atol=1e-6)
+    occ = np.empty(m, bool)
+    s.occluded(origins, up, np.float32([0.5, 5, 5, 5]), occ)
+    assert occ.tolist() == [False, False, False, True]
