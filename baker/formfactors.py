@@ -64,25 +64,24 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
         tri, u_, v_, dist, front = tracer.intersect(start, dirs, stream=rng.integers(1 << 62))
         j = patch_of_hits(patches, texels, atlas, tri, u_, v_, tracer, (start, dirs, dist), pixels)
         ok = front & (j >= 0)
-        local = np.repeat(np.arange(len(block)), n_rays)
-        part = sp.coo_matrix((w[ok], (local[ok], j[ok])), shape=(len(block), q)).tocsr().tocoo()  # sums in float64
-        return block[part.row].astype(np.int32), part.col.astype(np.int32), part.data, len(dirs)
+        indptr, indices, data = np.empty(len(block) + 1, np.int64), np.empty(len(dirs), np.int32), np.empty(len(dirs))
+        nnz = kernels.accumulate_rows(len(block), n_rays, j, np.ascontiguousarray(w, np.float64), ok, q, indptr,
+                                      indices, data)  # sums in float64, in ray order
+        return block, indptr, indices[:nnz].copy(), data[:nnz].copy(), len(dirs)
 
-    rows, cols, vals = [], [], []
+    counts = np.zeros(q, np.int64)
+    cols, vals = [], []
     cast = 0
-    for r_, c_, v_, n in tracer.map_blocks(block_rows, items):
-        rows.append(r_)
+    for block, indptr, c_, v_, n in tracer.map_blocks(block_rows, items):
+        counts[block] = np.diff(indptr)  # blocks hold ascending patches: the rows come in order
         cols.append(c_)
         vals.append(v_)
         cast += n
-    if rows:
-        r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-    else:
-        r = c = np.zeros(0, np.int32)
-        v = np.zeros(0)
-    m = sp.coo_matrix((v, (r, c)), shape=(q, q)).tocsr()  # sums duplicates in float64
-    row_sums = np.asarray(m.sum(1)).reshape(-1)
-    m = sp.csr_matrix((m.data.astype(np.float32), m.indices.astype(np.int32), m.indptr.astype(np.int32)), shape=(q, q))
+    c = np.concatenate(cols) if cols else np.zeros(0, np.int32)
+    v = np.concatenate(vals) if vals else np.zeros(0)
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    row_sums = np.bincount(np.repeat(np.arange(q), counts), weights=v, minlength=q)  # float64, before the cast
+    m = sp.csr_matrix((v.astype(np.float32), c.astype(np.int32), indptr.astype(np.int32)), shape=(q, q))
     log.info("form factors: %d patches, %d rays, %d non-zeros", q, cast, m.nnz)
     return FormFactors(matrix=m, row_sums=row_sums, rays=cast, method=method)
 

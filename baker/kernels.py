@@ -558,3 +558,34 @@ def sample_points(slot_tri, slot_bary, positions, normals, geometric_normals, po
             else:
                 for c in range(3):
                     nrm[i, j, c] = np.float64(geometric_normals[tr, c])
+
+
+@njit(**_OPTS)
+def accumulate_rows(rows, per, col, weight, ok, q, indptr, indices, data):
+    """Rows of a sparse matrix from `per` consecutive rays a row: the weights of a row's rays that
+    are ok, summed per column (in ray order), columns sorted. Outputs CSR parts: indptr
+    (rows + 1,), indices and data (at least the rays' count); returns the non-zeros."""
+    acc = np.zeros(q)
+    seen = np.full(q, -1, np.int64)
+    touched = np.empty(per, np.int64)
+    nnz = 0
+    indptr[0] = 0
+    for r in range(rows):
+        k = 0
+        for i in range(r * per, (r + 1) * per):
+            if not ok[i]:
+                continue
+            c = col[i]
+            if seen[c] != r:
+                seen[c] = r
+                acc[c] = 0.0
+                touched[k] = c
+                k += 1
+            acc[c] += weight[i]
+        cols = np.sort(touched[:k])
+        for c in cols:
+            indices[nnz] = c
+            data[nnz] = acc[c]
+            nnz += 1
+        indptr[r + 1] = nnz
+    return nnz
