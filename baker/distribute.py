@@ -26,6 +26,7 @@ from pathlib import Path
 from .errors import BakeError, SettingsError
 
 RETRIES = 2
+WORKER_WAIT = 60.0  # seconds a running scheduler may take to have a worker
 
 
 def summary(src, result) -> dict:
@@ -82,9 +83,16 @@ def client_for(scheduler: str):
         raise SettingsError("settings", f"--scheduler must be local:N or a scheduler address (tcp://HOST:PORT), "
                                         f"not {scheduler!r}")
     try:
-        return Client(scheduler, timeout=30), None
+        client = Client(scheduler, timeout=30)
     except (OSError, TimeoutError) as e:
         raise SettingsError("settings", f"--scheduler {scheduler}: cannot reach the scheduler ({e})") from None
+    try:  # a scheduler with no worker would leave every task waiting
+        client.wait_for_workers(1, timeout=WORKER_WAIT)
+    except (OSError, TimeoutError):
+        client.close()
+        raise SettingsError("settings", f"--scheduler {scheduler}: no worker joined the scheduler within "
+                                        f"{WORKER_WAIT:.0f} s") from None
+    return client, None
 
 
 def bake_batch(jobs, settings, scheduler: str):

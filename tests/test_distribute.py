@@ -150,3 +150,17 @@ def test_a_worker_killed_during_the_gather_blocks_is_retried_with_the_same_bytes
                                                                      threads=2, denoise=False))
     for name in ("c.glb", "c_lightmap0.exr"):
         assert (tmp_path / "k" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+
+
+def test_a_scheduler_without_workers_is_a_clean_error(tmp_path, capsys, monkeypatch):
+    from dask.distributed import LocalCluster
+    from baker import distribute
+    monkeypatch.setattr(distribute, "WORKER_WAIT", 2.0)
+    cluster = LocalCluster(n_workers=0, processes=True, dashboard_address=None)  # a tcp:// scheduler, no worker
+    try:
+        code = main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "x.glb"), "--scheduler",
+                     cluster.scheduler_address, *DRAFT])
+    finally:
+        cluster.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "no worker" in err[0] and not (tmp_path / "x.glb").exists()
