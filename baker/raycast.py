@@ -21,6 +21,7 @@ from embreex.rtcore_scene import EmbreeScene
 
 from . import kernels, rtcore, tolerances
 from .data import Scene
+from .errors import BakeError
 
 _NO_TWIN = np.zeros(0, np.int32)
 _NO_LIMIT = np.zeros(0, np.float32)
@@ -149,6 +150,8 @@ class Tracer:
         in item order. A task whose worker dies runs again elsewhere (distribute.RETRIES): a
         block's result depends on its item alone (its own random stream), so a retry gives the
         same numbers."""
+        from dask.distributed import KilledWorker
+
         from .distribute import RETRIES
         client = self.cluster
         shared = client.scatter(fn, broadcast=True, hash=False)
@@ -156,8 +159,12 @@ class Tracer:
         futures = [client.submit(_run_block, shared, item, retries=RETRIES, pure=False,
                                  key=f"lightbake-{stage}-{k}-{id(items)}") for k, item in enumerate(items)]
         try:
-            for f in futures:
-                result, rays, where = f.result()
+            for k, f in enumerate(futures):
+                try:
+                    result, rays, where = f.result()
+                except KilledWorker:
+                    raise BakeError(stage, f"ray block {k} of {len(futures)}: the cluster's workers running it died "
+                                           f"{RETRIES + 1} times") from None
                 with self._lock:
                     self.rays += rays
                     self.cluster_blocks += 1

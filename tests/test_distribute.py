@@ -164,3 +164,27 @@ def test_a_scheduler_without_workers_is_a_clean_error(tmp_path, capsys, monkeypa
         cluster.close()
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "no worker" in err[0] and not (tmp_path / "x.glb").exists()
+
+
+def _die(item):
+    os._exit(1)
+
+
+def test_a_block_whose_workers_keep_dying_is_a_clean_error(tmp_path):
+    """Every attempt at the block kills its worker: after the retries, a BakeError naming the block."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+    from baker import load
+    from baker.errors import BakeError
+    from baker.raycast import Tracer
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+        try:
+            tracer = Tracer(load.load(fixtures.CORNELL_BOX))
+            tracer.cluster = client
+            with pytest.raises(BakeError, match="ray block 0 of 2: the cluster's workers running it died 3 times"):
+                list(tracer.map_blocks(_die, [1, 2]))
+        finally:
+            client.close()
+            cluster.close()
