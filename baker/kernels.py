@@ -80,6 +80,7 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
     slots = sample_triangle.shape[1]
     live = np.empty(slots, np.int64)
     rank = np.empty(per, np.int64)
+    slot_of = np.empty(per, np.int64)
     for r in range(rows.shape[0]):
         row = rows[r]
         n_live = 0
@@ -90,6 +91,11 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
         if n_live == 0:
             live[0] = 0
             n_live = 1
+        # rank j's slot is live[j % n_live], walked without integer division.
+        w = 0
+        for j in range(per):
+            slot_of[j] = live[w]
+            w = w + 1 if w + 1 < n_live else 0
         for j in range(per):
             rank[j] = j
         for j in range(per - 1, 0, -1):
@@ -97,7 +103,7 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
             rank[j], rank[k] = rank[k], rank[j]
         for j in range(per):
             i = r * per + j
-            s = live[rank[j] % n_live]
+            s = slot_of[rank[j]]
             tr = sample_triangle[row, s]
             texel[i] = row
             for c in range(3):
@@ -117,15 +123,33 @@ def _stratum(k, per, side, j0, j1):
     return (k + j0) / per, j1
 
 
+_OCTANT_COS = np.cos(np.arange(8) * np.pi / 4)
+_OCTANT_SIN = np.sin(np.arange(8) * np.pi / 4)
+
+
+@njit(inline="always", **_OPTS)
+def _cos_sin_turn(u):
+    """(cos, sin) of 2 pi u for u in [0, 1): the octant's exact values, then the angle d inside it
+    (0 <= d < pi/4) by its Taylor series to d^10 (error under 2e-9), by the angle-sum formulas.
+    A third of libm's float64 cos and sin, and more accurate than their float32 versions."""
+    t = u * 8.0
+    k = min(int(t), 7)
+    d = (t - k) * (math.pi / 4)
+    d2 = d * d
+    sd = d * (1.0 + d2 * (-1.0 / 6 + d2 * (1.0 / 120 + d2 * (-1.0 / 5040 + d2 * (1.0 / 362880)))))
+    cd = 1.0 + d2 * (-0.5 + d2 * (1.0 / 24 + d2 * (-1.0 / 720 + d2 * (1.0 / 40320 + d2 * (-1.0 / 3628800)))))
+    c0, s0 = _OCTANT_COS[k], _OCTANT_SIN[k]
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
 @njit(inline="always", **_OPTS)
 def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
     """A cosine-weighted direction about the unit shading normal n from (u1, u2) in [0,1)^2
     (Malley's method; Duff et al.'s tangent frame), mirrored above the geometric normal g where
-    the shading normal tilted it under the surface. The azimuth's cos and sin are taken in float32
-    (twice as fast; an error of 1e-7 in a sampled direction is far below the Monte Carlo noise)."""
+    the shading normal tilted it under the surface."""
     rr = math.sqrt(u1)
-    phi = np.float32(2.0 * math.pi) * np.float32(u2)
-    x, y = rr * math.cos(phi), rr * math.sin(phi)
+    c, s_ = _cos_sin_turn(u2)
+    x, y = rr * c, rr * s_
     z = math.sqrt(max(0.0, 1.0 - u1))
     s = 1.0 if nz >= 0 else -1.0
     a = -1.0 / (s + nz)
@@ -144,12 +168,22 @@ def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
     """Cosine-weighted directions (_cosine_dir) about unit shading normals ns (m, 3), m a multiple
-    of per, ray i taking stratum i % per (_stratum) with jitter (m, 2) uniform numbers."""
+    of per, ray i taking stratum i % per (_stratum's strata, walked without integer division)
+    with jitter (m, 2) uniform numbers."""
     side = int(round(math.sqrt(per)))
+    square = side * side == per
+    inv_side, inv_per = 1.0 / side, 1.0 / per
     for r in range(ns.shape[0] // per):
+        gx = gy = 0
         for k in range(per):
             i = r * per + k
-            u1, u2 = _stratum(k, per, side, jitter[i, 0], jitter[i, 1])
+            if square:
+                u1, u2 = (gx + jitter[i, 0]) * inv_side, (gy + jitter[i, 1]) * inv_side
+                gx += 1
+                if gx == side:
+                    gx, gy = 0, gy + 1
+            else:
+                u1, u2 = (k + jitter[i, 0]) * inv_per, jitter[i, 1]
             out[i, 0], out[i, 1], out[i, 2] = _cosine_dir(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2],
                                                           u1, u2)
 
