@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import socket
 import threading
+import types
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -57,6 +58,7 @@ class Tracer:
         self.cluster = None  # a dask.distributed Client: map_blocks sends its blocks there
         self.cluster_blocks = 0  # blocks that ran on the cluster, and the worker processes that ran them
         self.cluster_processes = set()
+        self._cluster_data = {}  # id -> (object, its future on the cluster)
 
     @staticmethod
     def _build(local_positions):
@@ -74,7 +76,7 @@ class Tracer:
         triangles, so its rays meet exactly what this process's would, and casts on one thread
         (the worker's threads each run a block)."""
         state = {k: v for k, v in self.__dict__.items()
-                 if k not in ("_embree", "_pool", "_lock", "cluster", "cluster_processes")}
+                 if k not in ("_embree", "_pool", "_lock", "cluster", "cluster_processes", "_cluster_data")}
         state["threads"] = 1
         return state
 
@@ -85,6 +87,7 @@ class Tracer:
         self._lock = threading.Lock()
         self.cluster = None
         self.cluster_processes = set()
+        self._cluster_data = {}
 
     def set_scene(self, scene: Scene, surface=None):
         """Adopt a scene with back faces appended (baker.sides): the ray scene is unchanged (its
@@ -102,6 +105,9 @@ class Tracer:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+        if self._cluster_data and self.cluster is not None:
+            self.cluster.cancel([f for _, f in self._cluster_data.values()])
+        self._cluster_data = {}
 
     def _local(self, origins, directions):
         origins = np.ascontiguousarray(origins, np.float64).reshape(-1, 3)
@@ -145,18 +151,22 @@ class Tracer:
             _serial.rays = getattr(_serial, "rays", 0) + n
 
     def _map_on_cluster(self, fn, items):
-        """map_blocks on a Dask cluster: fn (a closure over this tracer and the stage's arrays) is
-        sent to every worker once (scatter, broadcast), each item is a task, and results come back
-        in item order. A task whose worker dies runs again elsewhere (distribute.RETRIES): a
-        block's result depends on its item alone (its own random stream), so a retry gives the
-        same numbers."""
+        """map_blocks on a Dask cluster. fn is a closure over this tracer and the stage's arrays:
+        each object it closes over is sent to every worker once a bake (scatter, broadcast; the
+        gather's passes and the form factors share the texels, patches and tracer), the function
+        itself without them, and each item is a task; results come back in item order. A task
+        whose worker dies runs again elsewhere (distribute.RETRIES): a block's result depends on
+        its item alone (its own random stream), so a retry gives the same numbers."""
         from dask.distributed import KilledWorker
 
         from .distribute import RETRIES
         client = self.cluster
-        shared = client.scatter(fn, broadcast=True, hash=False)
+        cells = [c.cell_contents for c in fn.__closure__ or ()]
+        shared = [self._shared_future(v) for v in cells]
+        bare = client.scatter(types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__,
+                                                 tuple(types.CellType() for _ in cells)), broadcast=True, hash=False)
         stage = getattr(fn, "__qualname__", "block").split(".")[0]
-        futures = [client.submit(_run_block, shared, item, retries=RETRIES, pure=False,
+        futures = [client.submit(_run_block, bare, shared, item, retries=RETRIES, pure=False,
                                  key=f"lightbake-{stage}-{k}-{id(items)}") for k, item in enumerate(items)]
         try:
             for k, f in enumerate(futures):
@@ -171,7 +181,16 @@ class Tracer:
                     self.cluster_processes.add(where)
                 yield result
         finally:
-            client.cancel(futures + [shared])
+            client.cancel(futures + [bare])
+
+    def _shared_future(self, value):
+        """The cluster's copy of an object a stage closes over, sent once (kept with the object,
+        so that its id stays its own) until the tracer closes."""
+        with self._lock:
+            if id(value) not in self._cluster_data:
+                future = self.cluster.scatter(value, broadcast=True, hash=False)
+                self._cluster_data[id(value)] = (value, future)
+            return self._cluster_data[id(value)][1]
 
     def _chunks(self, n, fn):
         bounds = [(s, min(s + self.chunk, n)) for s in range(0, n, self.chunk)]
@@ -319,10 +338,13 @@ class Tracer:
         return points + normals * self.offset
 
 
-def _run_block(fn, item):
-    """A Dask task: one block of a ray stage, on the worker's copy of fn and its tracer (the
-    copy unpickled once per worker); returns the result, the rays the block cast and where it ran
-    (host name and process id)."""
+def _run_block(bare, cells, item):
+    """A Dask task: one block of a ray stage. bare: the stage's function without its closure;
+    cells: the worker's copies of what it closes over (each unpickled once a worker, the tracer
+    rebuilding its BVH then). Returns the result, the rays the block cast and where it ran (host
+    name and process id)."""
+    fn = types.FunctionType(bare.__code__, bare.__globals__, bare.__name__, bare.__defaults__,
+                            tuple(types.CellType(v) for v in cells))
     _serial.on, _serial.rays = True, 0
     try:
         return fn(item), _serial.rays, f"{socket.gethostname()}:{os.getpid()}"
