@@ -1,0 +1,102 @@
+"""Where a gather ray's time goes (issue 7, item 1): each step of a gather block, timed alone on one
+thread, in nanoseconds a ray.
+
+    python benchmarks/ray_costs.py [SCENE] [--texels 4096] [--repeat 10]
+
+The steps are those of gather.gather_rays_cast's block, in order: the random numbers, ray origins,
+cosine directions, the Embree frame, Embree's cast (baker.rtcore, or embreex where the direct
+path is not available), hits, the patch met (with the near-geometry sight lines), the MIS weights
+and the per-texel mean and variance. Medians over the repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import fixtures  # noqa: E402
+from baker import gather, kernels, load, patches, surface, texels, unwrap  # noqa: E402
+from baker.raycast import Tracer  # noqa: E402
+from baker.settings import Settings  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scene", nargs="?", default=str(fixtures.CORNELL_BOX))
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--texels", type=int, default=4096)
+    ap.add_argument("--rays", type=int, default=64, help="gather rays a texel")
+    ap.add_argument("--repeat", type=int, default=10)
+    a = ap.parse_args(argv)
+    s = Settings(quality="medium", resolution=a.resolution, threads=1)
+    scene = load.load(a.scene)
+    atlas = unwrap.unwrap(scene, s)
+    tracer = Tracer(scene, 1, s.chunk_rays)
+    tx = texels.texels(scene, atlas, tracer, np.random.default_rng(0))
+    surf = surface.Surface(scene)
+    pt = patches.patches(tx, scene, atlas, s.patch_texels, tracer, surface.texel_surface(scene, tx, surf))
+    lights = gather.EmitterSampler(scene, None)
+    pixels = patches.hit_table(pt, tx)
+    per = a.rays
+    rows = np.flatnonzero(tx.valid)[:a.texels]
+    m = len(rows) * per
+    rng = np.random.default_rng(1)
+    times: dict[str, list] = {}
+
+    def step(name, fn):
+        t = time.perf_counter()
+        out = fn()
+        times.setdefault(name, []).append(time.perf_counter() - t)
+        return out
+
+    direct = tracer._embree.__class__.__name__ == "Scene"
+    for it in range(a.repeat + 1):
+        if it == 1:
+            times.clear()  # the first round compiles or loads the kernels
+        keys = step("random numbers (origins)", lambda: rng.random((len(rows), per)))
+        texel, origin, ns, ng = np.empty(m, np.int64), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        step("ray origins", lambda: kernels.ray_origins(rows, per, keys, tx.sample_triangle, tx.sample_position,
+                                                        tx.sample_normal, tracer.geometric_normals,
+                                                        float(tracer.offset), texel, origin, ns, ng))
+        jitter = step("random numbers (directions)", lambda: rng.random((m, 2)))
+        d = np.empty_like(ns)
+        step("cosine directions", lambda: kernels.cosine_rays(ns, ng, jitter, per, d))
+        o32, d32 = step("Embree frame", lambda: tracer._local(origin, d))
+        prim, u, v, tf = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
+        if direct:
+            step("Embree cast", lambda: tracer._embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf))
+            geom = prim
+        else:
+            r = step("Embree cast", lambda: tracer._embree.run(o32, d32, output=1))
+            prim, geom, u, v, tf = r["primID"], r["geomID"], r["u"], r["v"], r["tfar"]
+        tri, t, front = np.empty(m, np.int32), np.empty(m), np.empty(m, bool)
+        step("hits", lambda: kernels.hits(prim, geom, u, v, tf, d32, float(tracer.scale), tracer.geometric_normals,
+                                          np.zeros(0, np.int32), tri, u, v, t, front))
+        j = step("patch met (sight lines included)",
+                 lambda: patches.patch_of_hits(pt, tx, atlas, tri, u, v, tracer, (origin, d, t), pixels))
+        h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
+        step("MIS weights", lambda: kernels.gather_hits(tri, front, t, j, ns, d, lights.base, lights.power,
+                                                        lights.double_sided, lights.areas, lights.total,
+                                                        tracer.geometric_normals, lights.le, per, 16, np.zeros(3),
+                                                        gather.MISS, h, weight, contrib))
+        step("mean and variance", lambda: gather._mean_var(texel, contrib, rows, per))
+    med = {k: statistics.median(v) / m * 1e9 for k, v in times.items()}
+    total = sum(med.values())
+    print(f"scene {a.scene}: {len(rows)} texels x {per} gather rays, one thread, median of {a.repeat}; "
+          f"{'direct Embree calls' if direct else 'embreex'}")
+    for k, v in med.items():
+        print(f"{k:<34}{v:8.1f} ns a ray {v / total:7.1%}")
+    cast = med["Embree cast"]
+    print(f"{'total':<34}{total:8.1f} ns a ray; Embree's cast {cast / total:.0%}, the rest {total - cast:.0f} ns")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
