@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from .data import Atlas, FormFactors, Patches, Scene, Texels
 from .patches import hit_table, patch_of_hits
 from . import kernels
-from .raycast import Tracer, tangent_frames
+from .raycast import Tracer, block_streams, items_per_block, tangent_frames
 
 log = logging.getLogger(__name__)
 STAGE = "form_factors"
@@ -45,13 +45,11 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
     pixels = hit_table(patches, texels)
     blocks = [np.arange(s, min(q, s + per_block)) for s in range(0, q, per_block)]
     blocks = [b[origin_index.has_origins[b]] for b in blocks]
-    # One random stream a block, drawn in block order: a block's rays do not depend on the thread
-    # (or machine) that casts it.
-    seeds = rng.integers(0, 1 << 63, size=len(blocks))
-    items = [(b, np.random.default_rng(int(k))) for b, k in zip(blocks, seeds) if len(b)]
+    items = [(b, stream) for b, stream in block_streams(blocks, rng) if len(b)]
 
     def block_rows(item):
-        """The block's rows of F, summed over rays: (rows, cols, values) and rays cast."""
+        """The block's rows of F, summed over rays, as CSR parts: (its patches, indptr, indices,
+        data) and the rays cast."""
         block, rng = item
         start, geo = origin_index.sample(block, n_rays, rng)
         if weights is None:
@@ -87,11 +85,8 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
 
 
 def patches_per_block(q: int, n_rays: int) -> int:
-    """Patches in one block of form-factor rays: at most BLOCK_RAYS rays, and at least 8 blocks
-    (of 64 patches or more) so that the threads finish together. The split depends on the patches
-    and rays alone, not on the threads."""
-    per_block = max(1, BLOCK_RAYS // max(n_rays, 1))
-    return max(min(per_block, -(-q // 8)), min(per_block, 64))
+    """Patches in one block of form-factor rays (raycast.items_per_block)."""
+    return items_per_block(q, n_rays, BLOCK_RAYS, 64)
 
 
 class OriginSampler:

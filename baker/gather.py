@@ -33,7 +33,7 @@ import numpy as np
 from .data import DIRECTIONAL, SPOT, SPOT_BLENDER, SPOT_GLTF, Atlas, Gathered, Patches, Scene, Texels
 from . import kernels
 from .patches import hit_table, patch_of_hits
-from .raycast import Tracer, stratified
+from .raycast import Tracer, block_streams, items_per_block, stratified
 
 log = logging.getLogger(__name__)
 STAGE = "gather"
@@ -193,7 +193,7 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
 
     def block(item):
         rows, rng = item
-        texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
+        _, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
         u = stratified(len(rows), samples, rng)
         d, pdf = env.sample(u[:, 0], u[:, 1])
         cos_r = np.einsum("ij,ij->i", ns, d)
@@ -203,7 +203,7 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
         weight = _mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, gather_rays)
         contrib = np.zeros((len(d), 3))
         contrib[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
-        return rows, *_mean_var(texel, contrib, rows, samples), len(idx)
+        return rows, *_mean_var(contrib, samples), len(idx)
 
     cast = 0
     for rows, m, v, n in tracer.map_blocks(block, _block_streams(texels, samples, rng)):
@@ -259,9 +259,6 @@ class EmitterSampler:
         self.areas = scene.areas
         self.double_sided = scene.materials.double_sided[scene.material]
 
-    def area_pdf(self, tri):
-        return self.power[tri] / self.total / np.maximum(self.areas[tri], 1e-300)
-
     def emission(self, tri, bary):
         """(m, 3) emitted radiance at points (tri, bary (m, 3)) of emissive triangles."""
         if self.surface is None:
@@ -315,16 +312,12 @@ def _blocks(texels: Texels, per_texel: int):
 
 def texels_per_block(t: int, per_texel: int) -> int:
     """Texels in one block of `per_texel` rays each (see _blocks)."""
-    step = max(1, BLOCK_RAYS // max(per_texel, 1))
-    return max(min(step, -(-t // 8)), min(step, 1024))
+    return items_per_block(t, per_texel, BLOCK_RAYS, 1024)
 
 
 def _block_streams(texels: Texels, per_texel: int, rng: np.random.Generator) -> list:
-    """The valid texels in blocks (_blocks), each with a random stream of its own drawn from rng
-    in block order: a block's rays do not depend on which thread (or machine) casts it, or when."""
-    blocks = list(_blocks(texels, per_texel))
-    seeds = rng.integers(0, 1 << 63, size=len(blocks))
-    return [(rows, np.random.default_rng(int(k))) for rows, k in zip(blocks, seeds)]
+    """The valid texels in blocks (_blocks), each with a random stream of its own (block_streams)."""
+    return block_streams(list(_blocks(texels, per_texel)), rng)
 
 
 def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSampler, samples: int, gather_rays: int,
@@ -351,7 +344,7 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         cast = len(idx)
         contrib = np.zeros((m, 3))
         contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
-        return rows, *_mean_var(texel, contrib, rows, samples), cast
+        return rows, *_mean_var(contrib, samples), cast
 
     cast = 0
     for rows, m, v, n in tracer.map_blocks(block, _block_streams(texels, samples, rng)):
@@ -376,7 +369,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
 
     def block(item):
         rows, rng = item
-        texel, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
+        _, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
         d = _cosine_rays(ns, ng, rays, rng)
         tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62))
         j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
@@ -392,12 +385,12 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
         # escapes takes its radiance; an environment map's radiance is MIS-weighted against its
         # next-event samples.
-        miss = np.flatnonzero(tri < 0)
-        if env is not None and len(miss) and env.total > 0:
+        miss = np.flatnonzero(tri < 0) if env is not None and env.total > 0 else ()
+        if len(miss):
             cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
             radiance, pdf = env.radiance_and_pdf(d[miss])
             contrib[miss] += radiance * _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
-        return rows, *_mean_var(texel, contrib, rows, rays), h.reshape(len(rows), rays)
+        return rows, *_mean_var(contrib, rays), h.reshape(len(rows), rays)
 
     cast = 0
     for rows, m, v, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):
@@ -406,9 +399,10 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     return mean, var, hits, cast
 
 
-def _mean_var(texel, contrib, rows, per):
-    """Per-texel mean and variance of the mean of `per` consecutive samples per row."""
-    mean, var = np.empty((len(rows), 3)), np.empty((len(rows), 3))
+def _mean_var(contrib, per):
+    """Per-texel mean and variance of the mean of `per` consecutive samples (rows of contrib)."""
+    b = len(contrib) // per
+    mean, var = np.empty((b, 3)), np.empty((b, 3))
     kernels.mean_and_var_of_mean(np.ascontiguousarray(contrib, np.float64), per, mean, var)
     return mean, var
 

@@ -71,6 +71,18 @@ def hits(prim, geom, hu, hv, tfar, d_local, scale, normals, twin, tri, u, v, t, 
 
 
 @njit(**_OPTS)
+def _shuffle(rank, keys):
+    """rank (n,) := a random permutation of 0..n-1, by Fisher-Yates from uniform keys (n,).
+    Called once a texel or patch, not a ray (numba counts references to the arrays passed)."""
+    n = rank.shape[0]
+    for j in range(n):
+        rank[j] = j
+    for j in range(n - 1, 0, -1):
+        k = min(int(keys[j] * (j + 1)), j)
+        rank[j], rank[k] = rank[k], rank[j]
+
+
+@njit(**_OPTS)
 def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal, normals, offset,
                 texel, origin, ns, ng):
     """`per` ray origins for each texel in rows: each live sub-sample slot takes an equal share
@@ -96,11 +108,7 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
         for j in range(per):
             slot_of[j] = live[w]
             w = w + 1 if w + 1 < n_live else 0
-        for j in range(per):
-            rank[j] = j
-        for j in range(per - 1, 0, -1):
-            k = min(int(keys[r, j] * (j + 1)), j)
-            rank[j], rank[k] = rank[k], rank[j]
+        _shuffle(rank, keys[r])
         for j in range(per):
             i = r * per + j
             s = slot_of[rank[j]]
@@ -230,6 +238,14 @@ def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, offset, pixels, tri_char
             patch[i] = triangle_patch[tr]
 
 
+@njit(inline="always", **_OPTS)
+def _mean_and_var(s, s2, n):
+    """Mean of n samples from their sum s and sum of squares s2, and the variance of that mean,
+    (s2 - n m^2) / (n (n - 1)) (0 for one sample)."""
+    m = s / n
+    return m, (max(s2 - n * m * m, 0.0) / (n * (n - 1)) if n > 1 else 0.0)
+
+
 @njit(**_OPTS)
 def mean_and_var_of_mean(c, per, mean, var):
     """Mean of each run of `per` consecutive rows of c (b * per, 3) and the variance of that mean
@@ -243,9 +259,7 @@ def mean_and_var_of_mean(c, per, mean, var):
                 x = c[j, k]
                 s += x
                 s2 += x * x
-            m = s / per
-            mean[r, k] = m
-            var[r, k] = max(s2 - per * m * m, 0.0) / (per * (per - 1)) if per > 1 else 0.0
+            mean[r, k], var[r, k] = _mean_and_var(s, s2, per)
 
 
 @njit(**_OPTS)
@@ -265,9 +279,7 @@ def lookup_mean_and_var(hits, table, mean, var):
                     x = table[h, k]
                     s += x
                     s2 += x * x
-            m = s / n
-            mean[r, k] = m
-            var[r, k] = max(s2 - n * m * m, 0.0) / (n * (n - 1)) if n > 1 else 0.0
+            mean[r, k], var[r, k] = _mean_and_var(s, s2, n)
 
 
 @njit(**_OPTS)
@@ -283,11 +295,7 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
     rank = np.empty(per, np.int64)
     for r in range(block.shape[0]):
         p = block[r]
-        for j in range(per):
-            rank[j] = j
-        for j in range(per - 1, 0, -1):
-            k = min(int(keys[r, j] * (j + 1)), j)
-            rank[j], rank[k] = rank[k], rank[j]
+        _shuffle(rank, keys[r])
         f, l = first[p], last[p]
         for j in range(per):
             i = r * per + j
@@ -488,21 +496,34 @@ def overlaps_box(tri_px, x, y, out):
         out[i] = hit
 
 
+@njit(inline="always", **_OPTS)
+def _edges(ax, ay, bx, by, cx, cy):
+    """A 2D triangle's edge vectors from corner a and 1 / their determinant (NaN for zero area)."""
+    e1x, e1y = bx - ax, by - ay
+    e2x, e2y = cx - ax, cy - ay
+    det = e1x * e2y - e1y * e2x
+    return e1x, e1y, e2x, e2y, (1.0 / det if det != 0 else np.nan)
+
+
+@njit(inline="always", **_OPTS)
+def _bary(px, py, ax, ay, e1x, e1y, e2x, e2y, inv):
+    """Barycentric coordinates of point p in the triangle of corner a and edges e1, e2 (_edges)."""
+    dx, dy = px - ax, py - ay
+    l1 = (dx * e2y - dy * e2x) * inv
+    l2 = (e1x * dy - e1y * dx) * inv
+    return 1.0 - l1 - l2, l1, l2
+
+
 @njit(**_OPTS)
 def barycentric(tri_px, points, out):
     """Barycentric coordinates out (m, k, 3) of points (m, k, 2) in triangles tri_px (m, 3, 2)
     (raster.barycentric): NaN for a triangle of zero area."""
     for i in range(tri_px.shape[0]):
         ax, ay = tri_px[i, 0, 0], tri_px[i, 0, 1]
-        e1x, e1y = tri_px[i, 1, 0] - ax, tri_px[i, 1, 1] - ay
-        e2x, e2y = tri_px[i, 2, 0] - ax, tri_px[i, 2, 1] - ay
-        det = e1x * e2y - e1y * e2x
-        inv = 1.0 / det if det != 0 else np.nan
+        e1x, e1y, e2x, e2y, inv = _edges(ax, ay, tri_px[i, 1, 0], tri_px[i, 1, 1], tri_px[i, 2, 0], tri_px[i, 2, 1])
         for j in range(points.shape[1]):
-            dx, dy = points[i, j, 0] - ax, points[i, j, 1] - ay
-            l1 = (dx * e2y - dy * e2x) * inv
-            l2 = (e1x * dy - e1y * dx) * inv
-            out[i, j, 0], out[i, j, 1], out[i, j, 2] = 1.0 - l1 - l2, l1, l2
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = _bary(points[i, j, 0], points[i, j, 1], ax, ay, e1x, e1y,
+                                                             e2x, e2y, inv)
 
 
 @njit(**_OPTS)
@@ -535,16 +556,10 @@ def sub_samples(tri_px, x, y, sub, eps, bary, inside, count):
     how many do (m,)."""
     for i in range(tri_px.shape[0]):
         ax, ay = tri_px[i, 0, 0], tri_px[i, 0, 1]
-        e1x, e1y = tri_px[i, 1, 0] - ax, tri_px[i, 1, 1] - ay
-        e2x, e2y = tri_px[i, 2, 0] - ax, tri_px[i, 2, 1] - ay
-        det = e1x * e2y - e1y * e2x
-        inv = 1.0 / det if det != 0 else np.nan
+        e1x, e1y, e2x, e2y, inv = _edges(ax, ay, tri_px[i, 1, 0], tri_px[i, 1, 1], tri_px[i, 2, 0], tri_px[i, 2, 1])
         n = 0
         for j in range(sub.shape[0]):
-            dx, dy = (x[i] + sub[j, 0]) - ax, (y[i] + sub[j, 1]) - ay
-            l1 = (dx * e2y - dy * e2x) * inv
-            l2 = (e1x * dy - e1y * dx) * inv
-            l0 = 1.0 - l1 - l2
+            l0, l1, l2 = _bary(x[i] + sub[j, 0], y[i] + sub[j, 1], ax, ay, e1x, e1y, e2x, e2y, inv)
             bary[i, j, 0], bary[i, j, 1], bary[i, j, 2] = l0, l1, l2
             ok = l0 >= -eps and l1 >= -eps and l2 >= -eps  # False for NaN
             inside[i, j] = ok

@@ -216,9 +216,9 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
     tri = np.ascontiguousarray(tri, np.int32)
     out = np.empty(len(tri), np.int32)
     check = np.empty(len(tri), np.int64)
-    checked = tracer is not None and rays is not None
-    if pixels is None or not checked:
-        pixels = hit_table(patches, texels, near=checked)
+    with_sight = tracer is not None and rays is not None
+    if pixels is None or not with_sight:
+        pixels = hit_table(patches, texels, near=with_sight)
     kernels.patch_of_hits(tri, np.ascontiguousarray(u, np.float32), np.ascontiguousarray(v, np.float32), atlas.uv,
                           atlas.atlas, atlas.sizes, texels.offset, pixels, atlas.chart, patches.triangle_patch, out,
                           check)

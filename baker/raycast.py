@@ -3,9 +3,11 @@
 The scene is recentred on its bounding box and scaled by its diagonal in float64 before the cast
 to float32 (as trimesh's Embree wrapper does), so a scene at 1 mm, at 10 km or 100 km from the
 origin is traced with the same relative precision. Ray origins move off their surface by
-tolerances.RAY_OFFSET of the diagonal. Rays go to Embree in chunks on a thread pool: embreex
-releases the GIL, and every ray's result depends on that ray alone, so the output does not depend
-on the thread count.
+tolerances.RAY_OFFSET of the diagonal. Rays go to Embree in chunks on a thread pool, through
+compiled loops that call it directly (baker.rtcore) or, where that is not available, through
+embreex's batch call; both release the GIL, and every ray's result depends on that ray alone, so
+the output does not depend on the thread count. Stages split into blocks with their own random
+streams (map_blocks) run whole blocks on the threads, or on a Dask cluster.
 """
 
 from __future__ import annotations
@@ -125,14 +127,13 @@ class Tracer:
 
     def map_blocks(self, fn, items):
         """fn(item) for each item, in order (an iterator), the items spread over the tracer's
-        threads; the casts
-        inside one item run on its own thread. For work split into independent blocks (each with
-        its own random stream): the ray generation and hit processing around the casts then run
-        in parallel with them, and results do not depend on the thread count."""
+        threads; the casts inside one item run on its own thread. For work split into independent
+        blocks (each with its own random stream): the ray generation and hit processing around the
+        casts then run in parallel with them, and results do not depend on the thread count."""
         items = list(items)
-        if self.cluster is not None and len(items) > 1 and not getattr(_serial, "on", False):
+        if self.cluster is not None and len(items) > 1 and not _on_block_thread():
             return self._map_on_cluster(fn, items)
-        if self._pool is None or len(items) <= 1 or getattr(_serial, "on", False):
+        if self._pool is None or len(items) <= 1 or _on_block_thread():
             return (fn(item) for item in items)
 
         def call(item):
@@ -147,7 +148,7 @@ class Tracer:
         """Count n rays cast (and, on a map_blocks or cluster thread, the block's)."""
         with self._lock:
             self.rays += n
-        if getattr(_serial, "on", False):
+        if _on_block_thread():
             _serial.rays = getattr(_serial, "rays", 0) + n
 
     def _map_on_cluster(self, fn, items):
@@ -175,8 +176,8 @@ class Tracer:
                 except KilledWorker:
                     raise BakeError(stage, f"ray block {k} of {len(futures)}: the cluster's workers running it died "
                                            f"{RETRIES + 1} times") from None
+                self.count(rays)
                 with self._lock:
-                    self.rays += rays
                     self.cluster_blocks += 1
                     self.cluster_processes.add(where)
                 yield result
@@ -194,7 +195,7 @@ class Tracer:
 
     def _chunks(self, n, fn):
         bounds = [(s, min(s + self.chunk, n)) for s in range(0, n, self.chunk)]
-        if self._pool is None or len(bounds) == 1 or getattr(_serial, "on", False):
+        if self._pool is None or len(bounds) == 1 or _on_block_thread():
             for s, e in bounds:
                 fn(s, e)
         else:
@@ -336,6 +337,26 @@ class Tracer:
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Points moved off their surface along the normals by the scene's ray offset."""
         return points + normals * self.offset
+
+
+def _on_block_thread() -> bool:
+    """Whether this thread runs one of map_blocks' items (its casts then stay on it)."""
+    return getattr(_serial, "on", False)
+
+
+def items_per_block(n: int, per: int, block_rays: int, least: int) -> int:
+    """Items (texels or patches, `per` rays each) in one block of a ray stage: at most block_rays
+    rays, and at least 8 blocks (of `least` items or more) so that the threads finish together.
+    The split depends on the items and rays alone, not on the threads."""
+    step = max(1, block_rays // max(per, 1))
+    return max(min(step, -(-n // 8)), min(step, least))
+
+
+def block_streams(blocks: list, rng: np.random.Generator) -> list:
+    """[(block, its own random stream)], the streams drawn from rng in block order: a block's rays
+    do not depend on which thread (or machine) casts it, or when."""
+    seeds = rng.integers(0, 1 << 63, size=len(blocks))
+    return [(b, np.random.default_rng(int(k))) for b, k in zip(blocks, seeds)]
 
 
 def _run_block(bare, cells, item):

@@ -23,7 +23,7 @@ import dataclasses
 import numpy as np
 
 from .data import Scene
-from .raycast import Tracer, cosine_directions, tangent_frames
+from .raycast import Tracer, cosine_directions
 
 STAGE = "sides"
 PROBE_TRIANGLES = 64

@@ -36,7 +36,6 @@ from baker import load  # noqa: E402
 from baker.bake import bake  # noqa: E402
 from baker.settings import Settings  # noqa: E402
 
-RAY_STAGES = {"texels": "texels", "form_factors": "form_factors", "gather": ("direct", "gather")}
 
 
 def raw_embree(scene, threads: int, chunk: int, n: int, seed: int = 0) -> float:

@@ -86,7 +86,7 @@ def main(argv=None) -> int:
                                                         lights.double_sided, lights.areas, lights.total,
                                                         tracer.geometric_normals, lights.le, per, 16, np.zeros(3),
                                                         gather.MISS, h, weight, contrib))
-        step("mean and variance", lambda: gather._mean_var(texel, contrib, rows, per))
+        step("mean and variance", lambda: gather._mean_var(contrib, per))
     med = {k: statistics.median(v) / m * 1e9 for k, v in times.items()}
     total = sum(med.values())
     print(f"scene {a.scene}: {len(rows)} texels x {per} gather rays, one thread, median of {a.repeat}; "

@@ -47,6 +47,22 @@ def test_batch_on_a_local_cluster_matches_one_process(tmp_path, capsys):
             assert (tmp_path / "dask" / f"{name}{suffix}").read_bytes() == here, (name, suffix)
 
 
+def _kill_a_busy_worker(client, killed, busy_with=lambda key: True, after=0.0, polls=600, interval=0.05):
+    """In a thread: wait until a worker runs a task whose key busy_with accepts, wait `after`
+    seconds more, then SIGKILL that worker's process and note its pid in killed."""
+    def kill_one():
+        for _ in range(polls):
+            busy = [w for w, keys in client.processing().items() if any(busy_with(str(k)) for k in keys)]
+            if busy:
+                time.sleep(after)
+                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(interval)
+    threading.Thread(target=kill_one, daemon=True).start()
+
+
 def test_a_killed_worker_is_retried(tmp_path):
     from baker import distribute
     settings = Settings(quality="medium", resolution=128, seed=5, threads=1, denoise=False)
@@ -57,19 +73,7 @@ def test_a_killed_worker_is_retried(tmp_path):
 
     def client_and_killer(scheduler):
         client, cluster = client_for(scheduler)
-
-        def kill_one():
-            # Wait until a bake is running, then SIGKILL the worker process that runs it.
-            for _ in range(600):
-                busy = [w for w, tasks in client.processing().items() if tasks]
-                if busy:
-                    time.sleep(1.0)
-                    pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(pid)
-                    return
-                time.sleep(0.05)
-        threading.Thread(target=kill_one, daemon=True).start()
+        _kill_a_busy_worker(client, killed, after=1.0)  # once a bake is running
         return client, cluster
 
     distribute.client_for = client_and_killer
@@ -119,26 +123,9 @@ def test_a_worker_killed_during_the_gather_blocks_is_retried_with_the_same_bytes
     from baker import distribute
     settings = Settings(quality="medium", resolution=192, seed=11, threads=1, denoise=False)
     killed = []
-    client_for = distribute.client_for
-
-    def client_and_killer(scheduler):
-        client, cluster = client_for(scheduler)
-
-        def kill_one():
-            # Wait until a worker casts a gather-ray block, then SIGKILL its process.
-            for _ in range(2400):
-                busy = [w for w, keys in client.processing().items()
-                        if any(str(k).startswith("lightbake-gather_rays_cast") for k in keys)]
-                if busy:
-                    pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(pid)
-                    return
-                time.sleep(0.025)
-        threading.Thread(target=kill_one, daemon=True).start()
-        return client, cluster
-
-    client, cluster = client_and_killer("local:2")
+    client, cluster = distribute.client_for("local:2")
+    _kill_a_busy_worker(client, killed, busy_with=lambda key: key.startswith("lightbake-gather_rays_cast"),
+                        polls=2400, interval=0.025)
     try:
         result = bake(fixtures.CORNELL_BOX, tmp_path / "k" / "c.glb", settings, cluster=client)
     finally:

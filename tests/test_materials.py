@@ -5,7 +5,7 @@ sphere and torus fixture. Scenes from fixtures/make_materials.py."""
 import numpy as np
 import pytest
 
-from baker import load, surface
+from baker import surface
 from baker.bake import bake
 from baker.colour import srgb_to_linear
 from baker.settings import Settings
