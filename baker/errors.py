@@ -23,3 +23,31 @@ class SettingsError(BakeError):
 
 class OutputError(BakeError):
     """The output could not be written (read-only folder, full disk ...)."""
+
+
+class Terminated(BaseException):
+    """Raised by the CLI's SIGTERM handler; a BaseException so that no 'except Exception' swallows it."""
+
+
+_pending = None  # the exception class a signal raised, kept in case the code it landed in swallowed it
+
+
+def raise_for_signal(exc: type) -> None:
+    """A signal handler's body: remember the signal, then raise exc (KeyboardInterrupt, Terminated).
+    Where the exception is lost (a ctypes callback, as in numba's compiler, prints 'Exception
+    ignored' and goes on), the next raise_pending raises it again."""
+    global _pending
+    _pending = exc
+    raise exc()
+
+
+def raise_pending() -> None:
+    """Raise the exception of a signal noted since clear_pending, if any (StageClock calls this at
+    every stage's start and end)."""
+    if _pending is not None:
+        raise _pending()
+
+
+def clear_pending() -> None:
+    global _pending
+    _pending = None

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import raise_pending
+
 STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap", "export")
 
 
@@ -32,6 +34,7 @@ class StageClock:
 
     @contextmanager
     def stage(self, name: str):
+        raise_pending()
         for f in self.listeners:
             f(name)
         t = time.perf_counter()
@@ -41,6 +44,7 @@ class StageClock:
             end = time.perf_counter()
             self.stages[name]["seconds"] += end - t
             self.stages[name]["spans"].append([t - self.t0, end - self.t0])
+        raise_pending()  # a signal whose exception was swallowed where it landed ends the bake here
 
     def skip(self, name: str, reason: str) -> None:
         self.stages[name]["skipped"] = True

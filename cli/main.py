@@ -14,15 +14,12 @@ import os
 import sys
 from pathlib import Path
 
-from baker.errors import BakeError
+from baker import errors
+from baker.errors import BakeError, Terminated
 from viewer.scene import ViewerError
 from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
 
 DEFAULTS = Settings()
-
-
-class Terminated(BaseException):
-    """Raised by the SIGTERM handler; a BaseException so that no 'except Exception' swallows it."""
 
 
 def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", description=None):
@@ -367,12 +364,21 @@ def main(argv=None) -> int:
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     import signal
 
-    def terminated(signum, frame):  # SIGTERM unwinds like Ctrl-C, so every cleanup runs
-        raise Terminated()
-    try:
-        signal.signal(signal.SIGTERM, terminated)
-    except ValueError:  # not the main thread (e.g. called from a test runner's worker)
-        pass
+    def on_signal(signum, frame):  # SIGTERM unwinds like Ctrl-C, so every cleanup runs
+        errors.raise_for_signal(KeyboardInterrupt if signum == signal.SIGINT else Terminated)
+    errors.clear_pending()
+    unraisable = sys.unraisablehook
+
+    def quiet_signals(u):  # a signal's exception dropped in a ctypes callback: noted, raised at the next stage
+        if not isinstance(u.exc_value, (KeyboardInterrupt, Terminated)):
+            unraisable(u)
+    sys.unraisablehook = quiet_signals
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread (e.g. called from a test runner's worker)
+            pass
     try:
         return a.func(a)
     except BakeError as e:
@@ -398,6 +404,11 @@ def main(argv=None) -> int:
             raise
         print(f"lightbake: internal error: {type(e).__name__}: {e} (run with -v for the traceback)", file=sys.stderr)
         return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        sys.unraisablehook = unraisable
+        errors.clear_pending()  # a library bake after this one (main called in-process) starts clean
 
 
 if __name__ == "__main__":

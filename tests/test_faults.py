@@ -1,5 +1,6 @@
 """Faults: interrupted bakes and unwritable outputs leave nothing behind (issue 6, item 4)."""
 
+import ctypes
 import errno
 import os
 import signal
@@ -11,9 +12,9 @@ from pathlib import Path
 import pytest
 
 import fixtures
-from baker import export
+from baker import errors, export, lightmap
 from baker.bake import bake
-from baker.errors import OutputError
+from baker.errors import OutputError, Terminated
 from baker.settings import Settings
 from cli.main import main
 
@@ -36,6 +37,27 @@ def test_signal_in_the_middle_leaves_no_output_and_no_temporary_file(tmp_path, s
     assert p.returncode == code, err
     assert "Traceback" not in err and "nothing was written" in err
     assert not out.exists() or list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("exc,code", [(KeyboardInterrupt, 130), (Terminated, 143)])
+def test_a_signal_swallowed_where_it_landed_still_stops_the_bake(tmp_path, monkeypatch, capsys, exc, code):
+    # A signal arriving inside a ctypes callback (numba's compiler calls llvmlite's object cache
+    # through one) has its exception printed as 'Exception ignored' and dropped; the bake went on
+    # and wrote its output with status 0. The signal is noted, and the next stage boundary raises it.
+    real = lightmap.lightmaps
+
+    def swallowing(*args, **kw):
+        out = real(*args, **kw)
+        ctypes.CFUNCTYPE(None)(lambda: errors.raise_for_signal(exc))()  # the signal lands in a callback
+        return out
+    monkeypatch.setattr(lightmap, "lightmaps", swallowing)
+    out = tmp_path / "out"
+    assert main(["bake", str(fixtures.CORNELL_BOX), "-o", str(out / "c.glb"), "--quality", "draft",
+                 "--resolution", "32"]) == code
+    err = capsys.readouterr().err
+    assert "nothing was written" in err and "Traceback" not in err and "Exception ignored" not in err
+    assert not out.exists() or list(out.iterdir()) == []
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the CLI put back the handlers
 
 
 def test_full_disk_while_writing_is_a_clear_error_with_nothing_left(tmp_path, monkeypatch):
