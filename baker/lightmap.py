@@ -4,9 +4,8 @@ Pure image functions: `images` scatters the texel values into (H, W, 3) float32 
 explicit coverage mask (a zero texel is a valid black, never 'not written'); `denoise` runs Open
 Image Denoise's RTLightmap filter region by region, a region being the texels of one chart that
 see their neighbours (so a floor running under a wall is two regions): each region's bounding box,
-its outside filled from the region's own texels, so no light crosses a chart or a wall; `dilate`
-fills every
-uncovered texel from its covered neighbours with OpenImageIO's push-pull hole filling (alpha =
+its outside filled from the region's own texels, so no light crosses a chart or a wall (the crops
+are packed into shared canvases, one filter call each); `dilate` fills every uncovered texel from its covered neighbours with OpenImageIO's push-pull hole filling (alpha =
 coverage), keeping covered texels exactly; `encode_png` writes sRGB-encoded 8-bit RGB of
 value / intensity, the MOZ_lightmap convention; `encode_rgbm` writes RGBM (value = rgb x a x range,
 linear) for engines that want more range from 8 bits; `write_exr` writes linear float32 RGB.
@@ -46,35 +45,82 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
     return out, cov, charts
 
 
-DENOISE_MARGIN = 8  # texels of a chart's own dilated light around it, so the filter sees no edge
+DENOISE_MARGIN = 8  # texels of a region's own dilated light around it, so the filter sees no edge
+CANVAS = 512  # side of the canvases the regions' crops are packed into (about 150 MB of OIDN's memory)
 
 
 def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray) -> np.ndarray:
-    """OIDN RTLightmap on each region alone (charts: (H, W) int32 region ids, -1 uncovered), the
-    region's surroundings filled from its own texels; texels outside every region are left as
-    they are. Each region is scaled to unit mean for the filter and back (its auto-exposure is
-    unreliable far from 1, and maps black to grey)."""
+    """OIDN RTLightmap on each region (charts: (H, W) int32 region ids, -1 uncovered) seen alone:
+    its bounding box and a margin, outside the region filled from the region's own texels, scaled
+    to unit mean (the filter's auto-exposure is unreliable far from 1, and maps black to grey), so
+    no light crosses a chart or a wall. The crops are packed side by side into canvases of at most
+    CANVAS x CANVAS and each canvas is filtered in one call: OIDN takes about 5 us a pixel on a
+    36 x 36 image and 3 us on a large one. Texels outside every region are left as they are; an
+    all-black region stays black."""
     import pyoidn
     out = image.copy()
+    crops = []
+    for y0, x0, mask in _regions(coverage, charts):
+        window = image[y0:y0 + mask.shape[0], x0:x0 + mask.shape[1]]
+        scale = float(window[mask].mean())
+        if scale > 0:
+            crops.append((y0, x0, mask, scale, dilate(np.where(mask[..., None], window / scale, 0.0)
+                                                      .astype(np.float32), mask)))
+    for (h, w), placed in _pack([c[4].shape[:2] for c in crops], CANVAS):
+        canvas = np.zeros((h, w, 3), np.float32)
+        for k, y, x in placed:
+            crop = crops[k][4]
+            canvas[y:y + crop.shape[0], x:x + crop.shape[1]] = crop
+        den = np.asarray(pyoidn.denoise(canvas, filter_type="RTLightmap"))
+        for k, y, x in placed:
+            y0, x0, mask, scale, _ = crops[k]
+            window = out[y0:y0 + mask.shape[0], x0:x0 + mask.shape[1]]
+            window[mask] = np.maximum(den[y:y + mask.shape[0], x:x + mask.shape[1]][mask], 0.0) * scale
+    return out
+
+
+def _regions(coverage: np.ndarray, charts: np.ndarray):
+    """(y0, x0, mask) per region, in id order: its bounding box grown by DENOISE_MARGIN (clipped to
+    the image) and, over that window, the region's covered texels."""
     ids = np.unique(charts[coverage])
     ys, xs = np.nonzero(coverage)
     order = np.argsort(charts[ys, xs], kind="stable")
     ys, xs = ys[order], xs[order]
-    bounds = np.searchsorted(charts[ys, xs], ids, side="left"), np.searchsorted(charts[ys, xs], ids, side="right")
+    first = np.searchsorted(charts[ys, xs], ids, side="left")
+    last = np.searchsorted(charts[ys, xs], ids, side="right")
     H, W = coverage.shape
-    for cid, a, b in zip(ids, *bounds):
+    for cid, a, b in zip(ids, first, last):
         y0, y1 = max(ys[a:b].min() - DENOISE_MARGIN, 0), min(ys[a:b].max() + DENOISE_MARGIN + 1, H)
         x0, x1 = max(xs[a:b].min() - DENOISE_MARGIN, 0), min(xs[a:b].max() + DENOISE_MARGIN + 1, W)
-        mask = (charts[y0:y1, x0:x1] == cid) & coverage[y0:y1, x0:x1]
-        values = image[y0:y1, x0:x1][mask]
-        scale = float(values.mean())
-        if not scale > 0:  # OIDN's auto-exposure turns an all-black image grey: black stays black
-            continue
-        crop = dilate(np.where(mask[..., None], image[y0:y1, x0:x1] / scale, 0.0).astype(np.float32), mask)
-        den = pyoidn.denoise(np.ascontiguousarray(crop, np.float32), filter_type="RTLightmap")
-        region = out[y0:y1, x0:x1]
-        region[mask] = np.maximum(np.asarray(den)[mask], 0.0) * scale
-    return out
+        yield y0, x0, (charts[y0:y1, x0:x1] == cid) & coverage[y0:y1, x0:x1]
+
+
+def _pack(shapes: list, side: int) -> list:
+    """Shelf packing of rectangles (h, w) into canvases: [((H, W), [(index, y, x), ...]), ...].
+    A rectangle larger than side x side has a canvas of its own. The others go tallest first, in
+    shelves, into canvases as wide as a square of the area still to place (15% more, at least the
+    widest rectangle, at most side) and at most side tall. Each rectangle is placed exactly once
+    and none overlap."""
+    order = sorted(range(len(shapes)), key=lambda k: (-shapes[k][0], -shapes[k][1], k))
+    canvases = [(shapes[k], [(k, 0, 0)]) for k in order if shapes[k][0] > side or shapes[k][1] > side]
+    order = [k for k in order if shapes[k][0] <= side and shapes[k][1] <= side]
+    while order:
+        area = sum(shapes[k][0] * shapes[k][1] for k in order)
+        width = min(max(int(np.ceil(1.15 * np.sqrt(area))), max(shapes[k][1] for k in order)), side)
+        placed, rest, x, y, shelf = [], [], 0, 0, 0
+        for k in order:
+            h, w = shapes[k]
+            if x + w > width:  # a new shelf under the last
+                x, y, shelf = 0, y + shelf, 0
+            if y + h > side:  # the canvas is full for this one: the next canvas
+                rest.append(k)
+                continue
+            placed.append((k, y, x))
+            x, shelf = x + w, max(shelf, h)
+        size = (max(y0 + shapes[k][0] for k, y0, _ in placed), max(x0 + shapes[k][1] for k, _, x0 in placed))
+        canvases.append((size, placed))
+        order = rest
+    return canvases
 
 
 def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:

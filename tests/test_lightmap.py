@@ -72,3 +72,46 @@ def test_rgbm_round_trips_within_its_quantisation():
     # Each channel is rgb/255 of a multiplier m >= max/range: half a step of m x range.
     m = rgba[..., 3:4] / 255.0
     assert (np.abs(back - v) <= 0.5 / 255 * m * 5.0 + 1e-6).all()
+
+
+def test_denoise_canvases_place_every_crop_once_without_overlap():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        side = int(rng.integers(16, 200))
+        shapes = [(int(rng.integers(1, side * 1.3)), int(rng.integers(1, side * 1.3)))
+                  for _ in range(int(rng.integers(1, 80)))]
+        canvases = lightmap._pack(shapes, side)
+        assert sorted(k for _, placed in canvases for k, _, _ in placed) == list(range(len(shapes)))
+        for (H, W), placed in canvases:
+            used = np.zeros((H, W), int)
+            for k, y, x in placed:
+                h, w = shapes[k]
+                used[y:y + h, x:x + w] += 1
+                assert y + h <= H and x + w <= W
+            assert used.max() == 1
+            assert len(placed) == 1 or (H <= side and W <= side)  # only a crop larger than side is alone
+
+
+def test_packed_denoising_keeps_a_region_as_good_as_alone(tmp_path):
+    # Two regions packed into one canvas, one 50 times brighter: each crop is scaled to unit mean,
+    # so the bright one does not swamp the dim one. The dim region's result, beside it and alone,
+    # differs by a quarter of the error the denoiser leaves (OIDN's output also moves that much
+    # with the canvas's size alone); its error is not worse for the company.
+    rng = np.random.default_rng(3)
+    img = np.zeros((64, 128, 3), np.float32)
+    cov = np.zeros((64, 128), bool)
+    charts = np.full((64, 128), -1, np.int32)
+    cov[4:28, 4:28], charts[4:28, 4:28] = True, 0
+    cov[4:28, 60:100], charts[4:28, 60:100] = True, 1
+    img[4:28, 4:28] = 1.0 + 0.3 * rng.standard_normal((24, 24, 3))
+    img[4:28, 60:100] = 50.0 * (1.0 + 0.3 * rng.standard_normal((24, 40, 3)))
+    img = np.maximum(img, 0)
+    assert len(lightmap._pack([(36, 36), (36, 56)], lightmap.CANVAS)) == 1  # one canvas for both
+    both = lightmap.denoise(img, cov, charts)[4:28, 4:28]
+    dim = cov & (charts == 0)
+    alone = lightmap.denoise(img * dim[..., None], dim, np.where(dim, charts, -1))[4:28, 4:28]
+    rms = lambda x: float(np.sqrt((x ** 2).mean()))
+    noise, err_both, err_alone = rms(img[4:28, 4:28] - 1.0), rms(both - 1.0), rms(alone - 1.0)
+    assert err_both < 0.3 * noise  # it denoised
+    assert err_both < 1.1 * err_alone
+    assert rms(both - alone) < 0.4 * err_alone
