@@ -32,12 +32,19 @@ class Terminated(BaseException):
 _pending = None  # the exception class a signal raised, kept in case the code it landed in swallowed it
 
 
-def raise_for_signal(exc: type) -> None:
+def raise_for_signal(exc: type, frame=None) -> None:
     """A signal handler's body: remember the signal, then raise exc (KeyboardInterrupt, Terminated).
     Where the exception is lost (a ctypes callback, as in numba's compiler, prints 'Exception
-    ignored' and goes on), the next raise_pending raises it again."""
+    ignored' and goes on), the next raise_pending raises it again. Inside an import (frame: the
+    handler's) it is only remembered: unwinding a half-done import helps no one, and an exception
+    through code that an extension runs from a C string (numpy's lazy imports do) makes Python
+    kill itself with the signal at exit, whatever status the CLI returns."""
     global _pending
     _pending = exc
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return
+        frame = frame.f_back
     raise exc()
 
 

@@ -365,7 +365,7 @@ def main(argv=None) -> int:
     import signal
 
     def on_signal(signum, frame):  # SIGTERM unwinds like Ctrl-C, so every cleanup runs
-        errors.raise_for_signal(KeyboardInterrupt if signum == signal.SIGINT else Terminated)
+        errors.raise_for_signal(KeyboardInterrupt if signum == signal.SIGINT else Terminated, frame)
     errors.clear_pending()
     unraisable = sys.unraisablehook
 

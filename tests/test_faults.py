@@ -60,6 +60,24 @@ def test_a_signal_swallowed_where_it_landed_still_stops_the_bake(tmp_path, monke
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the CLI put back the handlers
 
 
+def test_a_signal_during_an_import_is_raised_at_the_next_stage(tmp_path, monkeypatch):
+    # The first second of a bake is mostly imports; a signal landing in one is kept for the next
+    # stage boundary instead of unwinding the import (see errors.raise_for_signal).
+    (tmp_path / "slow_module.py").write_text(
+        "import sys\nfrom baker import errors\nerrors.raise_for_signal(KeyboardInterrupt, sys._getframe())\nDONE = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    errors.clear_pending()
+    try:
+        import slow_module
+        assert slow_module.DONE
+        with pytest.raises(KeyboardInterrupt):
+            bake(fixtures.CORNELL_BOX, tmp_path / "o.glb", Settings(quality="draft", resolution=16))
+        assert not (tmp_path / "o.glb").exists()
+    finally:
+        errors.clear_pending()
+        sys.modules.pop("slow_module", None)
+
+
 def test_full_disk_while_writing_is_a_clear_error_with_nothing_left(tmp_path, monkeypatch):
     real = export._write_document
 
