@@ -21,6 +21,7 @@ import scipy.sparse as sp
 
 from . import export as export_stage
 from . import cache as cache_mod
+from . import relight as relight_stage
 from . import formfactors, gather, lightmap, load, patches, report, resources, sides, sky, solve, surface, texels, unwrap
 from .data import FormFactors, Solution
 from .errors import BakeError, OutputError
@@ -114,15 +115,19 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             with clock.stage("patches"):
                 pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
 
+        relightable = settings.relightable and len(scene.lights) > 0
+        if settings.relightable and not relightable:
+            warnings.append("--relightable: the scene has no punctual light, so there is nothing to keep apart")
         lighting_key = cache_mod.lighting_key(scene, settings, geometry_key) if store else None
         parts = store.get("lighting", lighting_key) if store else None
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
             if parts is not None:  # only light colours or intensities changed: no ray to cast
                 dl = gather.Direct(value=gather.relight(parts, scene.lights.intensity), variance=parts["variance"],
-                                   hits=parts["hits"], shadow_rays=0, gather_rays=0)
+                                   hits=parts["hits"], shadow_rays=0, gather_rays=0, parts=parts)
             else:
                 dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
-                                   settings.rays("gather_rays"), rng_gather, surf, keep_parts=store is not None)
+                                   settings.rays("gather_rays"), rng_gather, surf,
+                                   keep_parts=store is not None or relightable)
                 if store:
                     store.put("lighting", lighting_key, {**dl.parts, "variance": dl.variance, "hits": dl.hits})
         source = pt.albedo * gather.patch_average(pt, tx, dl.value)
@@ -148,13 +153,37 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             sol = Solution(radiosity=np.zeros_like(source), source=source, method="none", iterations=0,
                            history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
                            error_bound=0.0, seconds=0.0)
-        else:
+        elif not relightable:
             solve_started = clock.elapsed()
             with clock.stage("solve"):
                 sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
-            if sol.error_bound > settings.solver_tolerance:
-                warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
-                                f"{settings.solver_tolerance:.1e}")
+        bases = None
+        if relightable:  # each punctual light solved (and later denoised) apart: baker.relight
+            relight_key = cache_mod.relight_key(lighting_key, settings) if store else None
+            bases = store.get("relight", relight_key) if store else None
+            bases_cached = bases is not None
+            if bases is None:
+                direct_bases = relight_stage.direct_bases(dl.parts)
+                solve_started = clock.elapsed()
+                with clock.stage("solve"):
+                    radiosity, summaries = relight_stage.solve_bases(ff, pt, tx, direct_bases, settings.solver_tolerance,
+                                                                     settings.solver_max_seconds)
+                images = None
+                if settings.denoise_on:
+                    with clock.stage("lightmap"):
+                        images = relight_stage.denoised_images(tx, pt, atlas, dl, ff, direct_bases, radiosity,
+                                                               scene.sky, settings.patch_texels)
+                bases = relight_stage.Bases(radiosity=radiosity, images=images, solutions=summaries)
+                if store:
+                    store.put("relight", relight_key, bases)
+            elif ff is not None:
+                clock.skip("solve", f"--relightable: each light's solution taken from the cache {settings.cache} "
+                                    "and recombined for the new intensities")
+            sol = relight_stage.solution(bases, relight_stage.weights(scene.lights.intensity), pt, tx, dl.value,
+                                         bases_cached)
+        if sol.error_bound > settings.solver_tolerance:
+            warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
+                            f"{settings.solver_tolerance:.1e}")
         reflected = sol.radiosity  # the system carries reflected light; emission is added back below
         sol = dataclasses.replace(sol, radiosity=reflected + pt.emission)
         with clock.stage("gather"):
@@ -167,15 +196,20 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         tracer.close()
 
     with clock.stage("lightmap"):
+        filtered = None
+        if bases is not None and bases.images is not None:  # the denoised bases, summed for these intensities
+            filtered = relight_stage.combine_images(relight_stage.weights(scene.lights.intensity), bases.images)
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
-                                  pt.texel_region)
+                                  pt.texel_region, filtered)
     written = None
     try:
         with clock.stage("export"):
             written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx,
                                           settings.fallback_unlit)
         rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-                      solve_started, gather_done, input_path, report_path, memory, tracer)
+                      solve_started, gather_done, input_path, report_path, memory, tracer,
+                      None if bases is None else {"bases": len(bases.radiosity), "from_cache": bases_cached,
+                                                  "denoised_apart": bases.images is not None})
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
         # a partial output too, so nothing of this bake stays.
@@ -203,7 +237,7 @@ def _cluster_info(tracer) -> dict | None:
 
 
 def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-            solve_started, gather_done, input_path, report_path, memory, tracer=None) -> dict:
+            solve_started, gather_done, input_path, report_path, memory, tracer=None, relightable_info=None) -> dict:
     """Assemble the report and write it (atomically)."""
 
     base = report_path.parent
@@ -262,6 +296,7 @@ def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, cl
         "settings": {k: v for k, v in vars(settings).items()},
         "seed": settings.seed,
         "denoised": settings.denoise_on,
+        "relightable": relightable_info,
         "memory_estimate": {"bytes": memory["bytes"], "limit": memory["limit"], "terms": memory["terms"]},
     }
     rep["seconds_total"] = clock.elapsed()

@@ -10,6 +10,8 @@ Two entries per scene, each under a SHA-256 key:
   hashes the geometry key, where the lights are and how they spread (kind, position, direction,
   cones, range, spot model), but not their colours or intensities; and the emission, sky and
   environment, and the gather settings.
+- relight (with `--relightable`): each punctual light's radiosity and denoised lightmap apart
+  (baker.relight), under the lighting key and the solver and denoising settings.
 A second bake whose only change is light colours or intensities takes both entries: it casts no
 ray, recombines direct light for the new intensities (gather.relight, in the order a cold bake
 sums it, so the result is the same bits), solves and gathers. Radiosity is linear in the
@@ -86,6 +88,13 @@ def lighting_key(scene, settings, geometry: str) -> str:
               scene.materials.emission, _maps_digest(scene.materials.maps, True), scene.sky,
               None if env is None else (env.image, env.rotation),
               [settings.rays("gather_rays"), settings.rays("emitter_samples"), settings.seed]).hexdigest()
+
+
+def relight_key(lighting: str, settings) -> str:
+    """The `--relightable` bases (baker.relight): the lighting key and what shapes the solves and
+    the denoising."""
+    return _h(lighting, b"relight", settings.solver_tolerance, settings.solver_max_seconds, settings.denoise_on,
+              settings.patch_texels).hexdigest()
 
 
 class Cache:

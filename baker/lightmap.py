@@ -134,10 +134,14 @@ def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
 
 
 def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float | None = None,
-              denoised: bool = False, region: np.ndarray | None = None) -> Lightmaps:
-    """region: (t,) int32 denoising region per texel (Patches.texel_region), default the chart."""
+              denoised: bool = False, region: np.ndarray | None = None, filtered: list | None = None) -> Lightmaps:
+    """region: (t,) int32 denoising region per texel (Patches.texel_region), default the chart.
+    filtered: images (one per atlas) already denoised elsewhere (baker.relight's sum of denoised
+    bases), used as they are instead of denoising value's."""
     imgs, cov, charts = images(texels, atlas, value, region)
-    if denoised:
+    if filtered is not None:
+        imgs = [np.where(c[..., None], f, i).astype(np.float32) for f, i, c in zip(filtered, imgs, cov)]
+    elif denoised:
         imgs = [denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
     imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
     if intensity is None:

@@ -2,7 +2,7 @@
 light colours and intensities (cache warm), and a cold bake of that same relit scene; the
 warm/first ratio (target under 1/5) and whether warm and cold lightmaps are identical.
 
-    python benchmarks/relight.py [--resolution 256] [--quality medium] [--repeat 3]
+    python benchmarks/relight.py [--resolution 256] [--quality medium] [--repeat 3] [--no-denoise] [--relightable]
 
 Scene: fixtures/blender/cornell.glb (Blender's Cornell box: an emissive ceiling and a point light).
 """
@@ -41,12 +41,16 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--quality", default="medium")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                    help="force the denoiser on or off (default: the quality's)")
+    ap.add_argument("--relightable", action="store_true",
+                    help="bake with --relightable (each light solved and denoised apart)")
     a = ap.parse_args(argv)
     first, warm, cold, same = [], [], [], []
     for k in range(a.repeat):
         with tempfile.TemporaryDirectory() as d:
             d = Path(d)
-            s = Settings(quality=a.quality, resolution=a.resolution, seed=k)
+            s = Settings(quality=a.quality, resolution=a.resolution, seed=k, denoise=a.denoise, relightable=a.relightable)
             r0 = bake(SCENE, d / "first.glb", s.replace(cache=str(d / "cache")))
             src = relit(d / "relit.glb", k)
             r1 = bake(src, d / "warm" / "relit.glb", s.replace(cache=str(d / "cache")))

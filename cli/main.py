@@ -80,6 +80,10 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="keep unwrap, texels, patches, form factors and direct light in DIR, keyed by the geometry "
                         "and settings: a bake that changes only light colours or intensities re-solves only")
+    p.add_argument("--relightable", action="store_true",
+                   help="solve and denoise each punctual light apart (one more solve and denoising pass per light on "
+                        "the first bake), so that with --cache a bake changing only light colours or intensities "
+                        "sums the stored lights: no ray, no solve, no denoising")
     p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
                    help="bake on a Dask cluster: a batch's assets are its tasks; one scene's form-factor and gather "
                         "ray blocks are. local:N starts N worker processes here; an address uses a running "
@@ -121,7 +125,8 @@ def _settings(a) -> Settings:
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
               solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
               lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
-              max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None))
+              max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None),
+              relightable=bool(getattr(a, "relightable", False)))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

@@ -65,3 +65,50 @@ def test_a_damaged_cache_entry_is_ignored(tmp_path):
     r = bake(BLENDER_CORNELL, tmp_path / "b" / "o.glb", S.replace(cache=str(cache)))
     assert "texels" not in _skipped(r)
     assert (tmp_path / "a" / "o_lightmap0.exr").read_bytes() == (tmp_path / "b" / "o_lightmap0.exr").read_bytes()
+
+
+def test_a_relightable_relit_bake_sums_the_stored_lights_and_matches_a_cold_bake(tmp_path):
+    # --relightable: each punctual light solved and denoised apart; the relit bake solves and
+    # denoises nothing, and its bytes are those of a cold relightable bake of the relit scene.
+    s = S.replace(relightable=True, denoise=True)
+    cache = tmp_path / "cache"
+    first = bake(BLENDER_CORNELL, tmp_path / "a" / "first.glb", s.replace(cache=str(cache)))
+    assert first.report["relightable"] == {"bases": 2, "from_cache": False, "denoised_apart": True}
+    relit_src = _relit(BLENDER_CORNELL, tmp_path / "relit.glb", (0.3, 0.5, 1.0), 2.0)
+    warm = bake(relit_src, tmp_path / "b" / "relit.glb", s.replace(cache=str(cache)))
+    cold = bake(relit_src, tmp_path / "c" / "relit.glb", s)
+    assert warm.report["relightable"]["from_cache"] and "solve" in _skipped(warm)
+    assert warm.report["rays"]["total"] == 0 and warm.report["solver"]["iterations"] == 0
+    np.testing.assert_array_equal(warm.gathered.value, cold.gathered.value)
+    for name in ("relit_lightmap0.exr", "relit.glb"):
+        assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "c" / name).read_bytes()
+    # The sum of the lights' solutions is the solution of the sum, within the solver's tolerance;
+    # each light denoised apart lands within the denoiser's own error of the whole denoised at once.
+    plain = bake(relit_src, tmp_path / "d" / "relit.glb", S.replace(denoise=True))
+    v, p = cold.gathered.value, plain.gathered.value
+    assert np.abs(v - p).max() <= 4 * S.solver_tolerance * np.abs(p).max()
+    a, b, cov = cold.lightmaps.images[0], plain.lightmaps.images[0], plain.lightmaps.coverage[0]
+    noise = np.sqrt((plain.gathered.std_error[plain.texels.valid] ** 2).mean())
+    assert np.sqrt(((a[cov] - b[cov]) ** 2).mean()) < noise
+    assert cold.report["solver"]["error_bound"] < S.solver_tolerance
+
+
+def test_relightable_without_punctual_lights_says_so(tmp_path):
+    doc = gl.GLTF2().load(str(BLENDER_CORNELL))
+    doc.extensions.pop("KHR_lights_punctual", None)
+    for node in doc.nodes:
+        (node.extensions or {}).pop("KHR_lights_punctual", None)
+    doc.save_binary(str(tmp_path / "emitters_only.glb"))
+    r = bake(tmp_path / "emitters_only.glb", tmp_path / "o.glb", S.replace(relightable=True))
+    assert r.report["relightable"] is None
+    assert any("nothing to keep apart" in w for w in r.report["warnings"])
+
+
+def test_the_cli_takes_relightable(tmp_path):
+    import json
+    from cli.main import main
+    out = tmp_path / "o" / "c.glb"
+    assert main(["bake", str(BLENDER_CORNELL), "-o", str(out), "--quality", "draft", "--resolution", "32",
+                 "--relightable"]) == 0
+    rep = json.loads(out.with_name("c.report.json").read_text())
+    assert rep["relightable"]["bases"] == 2 and rep["settings"]["relightable"] is True

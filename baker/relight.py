@@ -1,0 +1,124 @@
+"""Stage relight (`--relightable`): each punctual light's lightmap kept apart, so that a `--cache`
+bake which changes only light colours or intensities recombines them: no ray, no solve, no
+denoising.
+
+Light transport is linear in the emission, channel by channel. With the direct light of punctual
+light k at unit white intensity d_k and of everything else (emissive surfaces, sky, environment)
+d_0, a bake with light colours x intensities I_k has direct light d_0 + sum_k I_k d_k, and its
+indirect light splits the same way: each basis b is solved on its own (B_b, the reflected
+radiosity) and B = B_0 + sum_k I_k B_k. The denoiser is not linear, so each basis's lightmap is
+denoised on its own and the lightmap image is the same sum of the denoised bases. A first bake and
+a relit one make the same sums in the same order (`combine`), from the same stored bases, so they
+give the same bits.
+
+The first bake pays one solve, one final gather and one denoising pass per punctual light more
+than a plain bake (one solve fewer: the total is the bases' sum). Bases are (q, 3) radiosities and,
+when denoising, (H, W, 3) float32 images per atlas, per basis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import gather, lightmap, solve
+from .data import Solution
+
+STAGE = "relight"
+
+
+@dataclass(frozen=True)
+class Bases:
+    """radiosity: [(q, 3)] reflected radiosity per basis (the rest first, then each punctual light
+    at unit white intensity); images: per basis, the denoised lightmap images (one (H, W, 3) per
+    atlas), or None without denoising; solutions: per basis, what its solve reported (method,
+    iterations, seconds, residual, error_bound, unshot, peak = max |B_b|)."""
+
+    radiosity: list
+    images: list | None
+    solutions: list
+
+
+def direct_bases(parts: dict) -> list:
+    """Direct light (t, 3) of each basis from a Direct's parts (gather.direct with keep_parts)."""
+    live = np.maximum(parts["n_live"], 1)[:, None]
+    rest = parts["emitted"] + parts["environment"] + parts["gathered"]
+    return [rest] + [unit / live for unit in parts["punctual_unit"]]
+
+
+def weights(intensity: np.ndarray) -> list:
+    """The bases' weights (3,) for punctual intensities (k, 3) (colour x intensity): 1 for the rest."""
+    return [np.ones(3)] + [np.asarray(intensity[k], np.float64) for k in range(len(intensity))]
+
+
+def combine(w: list, arrays: list) -> np.ndarray:
+    """sum_b w_b x arrays_b over the last axis (colour), always in basis order."""
+    out = np.zeros(np.shape(arrays[0]), np.float64)
+    for wb, a in zip(w, arrays):
+        out += np.asarray(a, np.float64) * wb
+    return out
+
+
+def solve_bases(ff, patches, texels, direct: list, tolerance: float, max_seconds: float) -> tuple[list, list]:
+    """Each basis's reflected radiosity B_b, from its source albedo x (patch mean of d_b)."""
+    radiosity, summaries = [], []
+    for d in direct:
+        source = patches.albedo * gather.patch_average(patches, texels, d)
+        if ff is None or not (source > 0).any():
+            b = np.zeros_like(source)
+            summaries.append({"method": "none", "iterations": 0, "seconds": 0.0, "residual": 0.0,
+                              "error_bound": 0.0, "unshot": 0.0, "peak": 0.0, "history": []})
+        else:
+            s = solve.solve(ff, patches.albedo, source, patches.area, tolerance, max_seconds)
+            b = s.radiosity
+            summaries.append({"method": s.method, "iterations": s.iterations, "seconds": s.seconds,
+                              "residual": s.residual, "error_bound": s.error_bound,
+                              "unshot": s.history[-1]["unshot"], "peak": float(np.abs(b).max()),
+                              "history": s.history})
+        radiosity.append(b)
+    return radiosity, summaries
+
+
+def solution(bases: Bases, w: list, patches, texels, dl_value: np.ndarray, from_cache: bool) -> Solution:
+    """The relit bake's Solution: B = combine(w, B_b). Its error bound is the bases' absolute
+    bounds summed with the weights, over max |B|; its history lists each basis's solve in turn
+    (seconds running on), or, taken from the cache, one entry at 0 s."""
+    B = combine(w, bases.radiosity)
+    peak = float(np.abs(B).max()) or 1.0
+    absolute = sum(float(np.abs(wb).max()) * s["error_bound"] * s["peak"] for wb, s in zip(w, bases.solutions))
+    worst = max(bases.solutions, key=lambda s: s["error_bound"])
+    if from_cache:
+        history = [{"seconds": 0.0, "residual": worst["residual"], "unshot": worst["unshot"]}]
+        seconds, iterations = 0.0, 0
+        method = f"per light ({len(w)} bases), from the cache"
+    else:
+        history, seconds = [], 0.0
+        for s in bases.solutions:
+            history += [dict(h, seconds=seconds + h["seconds"]) for h in s["history"]]
+            seconds += s["seconds"]
+        iterations = sum(s["iterations"] for s in bases.solutions)
+        method = f"per light ({len(w)} bases): " + ", ".join(s["method"] for s in bases.solutions)
+    if not history:
+        history = [{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}]
+    source = patches.albedo * gather.patch_average(patches, texels, dl_value)
+    return Solution(radiosity=B, source=source, method=method, iterations=iterations, history=history,
+                    residual=worst["residual"], error_bound=absolute / peak, seconds=seconds)
+
+
+def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: list, sky: np.ndarray,
+                    patch_texels: int) -> list:
+    """Per basis, its lightmap (direct plus its own final gather) as images, denoised."""
+    out = []
+    for d, b in zip(direct, radiosity):
+        part = gather.Direct(value=d, variance=np.zeros_like(d), hits=dl.hits, shadow_rays=0, gather_rays=0)
+        indirect = np.asarray(ff.matrix.astype(np.float64) @ b) if ff is not None else np.zeros_like(b)
+        value = gather.gather(texels, patches, part, b, sky, indirect, patch_texels).value
+        imgs, cov, charts = lightmap.images(texels, atlas, value, patches.texel_region)
+        out.append([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])
+    return out
+
+
+def combine_images(w: list, images: list) -> list:
+    """The lightmap images of the relit bake: per atlas, combine(w, the bases' denoised images)."""
+    return [combine(w, [basis[a] for basis in images]).astype(np.float32) for a in range(len(images[0]))]
