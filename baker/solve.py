@@ -15,7 +15,8 @@ Stopping is on an error bound, never on a count: F >= 0, so with kappa = max_i r
 ||B - B*||_inf <= ||r||_inf / (1 - kappa), and the solver stops when that bound is below
 `tolerance` times ||B||_inf. Where the system is stiff (kappa near 1: albedo near 1 in a closed
 room), shooting needs O(1/(1 - kappa)) sweeps; once shooting stalls (a sweep's worth of steps
-shrinks the residual by less than STALL_RATIO), or after MAX_SHOTS steps, the solver hands its
+shrinks the residual by less than STALL_RATIO), or after MAX_SHOTS steps (a point light can keep
+shooting a few patches at a time for hundreds of slow steps), the solver hands its
 estimate to GMRES on (I - rho F) B = E, which converges in O(sqrt(1/(1 - kappa))) products.
 The history records (seconds, residual, unshot) after every step: residual is
 ||r||_inf / ||E||_inf, unshot is sum_i A_i |r_i| / sum_i A_i E_i (luminance-weighted).
@@ -36,7 +37,7 @@ log = logging.getLogger(__name__)
 STAGE = "solve"
 OMEGA = 1.2
 SHOOT_FRACTION = 0.25
-MAX_SHOTS = 400
+MAX_SHOTS = 64  # progressive shots at most: past the first tens, GMRES gets there faster
 STALL_RATIO = 0.5
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 

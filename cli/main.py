@@ -7,7 +7,6 @@ Exit status: 0 success, 2 bad input or settings (one line on stderr), 1 internal
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import os

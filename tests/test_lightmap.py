@@ -1,7 +1,6 @@
 """Stage lightmap: dilation, encodings, and denoising chart by chart."""
 
 import numpy as np
-import pytest
 
 from baker import lightmap
 from baker.bake import bake
