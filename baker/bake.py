@@ -168,14 +168,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 with clock.stage("solve"):
                     radiosity, summaries = relight_stage.solve_bases(ff, pt, tx, direct_bases, settings.solver_tolerance,
                                                                      settings.solver_max_seconds)
-                images = None
-                if settings.denoise_on:
-                    with clock.stage("lightmap"):
-                        images = relight_stage.denoised_images(tx, pt, atlas, dl, ff, direct_bases, radiosity,
-                                                               scene.sky, settings.patch_texels)
-                bases = relight_stage.Bases(radiosity=radiosity, images=images, solutions=summaries)
-                if store:
-                    store.put("relight", relight_key, bases)
+                bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
             elif ff is not None:
                 clock.skip("solve", f"--relightable: each light's solution taken from the cache {settings.cache} "
                                     "and recombined for the new intensities")
@@ -197,10 +190,15 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
     with clock.stage("lightmap"):
         filtered = None
-        if bases is not None and bases.images is not None:  # the denoised bases, summed for these intensities
+        if bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
+            if bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
+                bases = dataclasses.replace(bases, images=relight_stage.denoised_images(
+                    tx, pt, atlas, dl, ff, relight_stage.direct_bases(dl.parts), bases.radiosity, scene.sky, settings.patch_texels))
             filtered = relight_stage.combine_images(relight_stage.weights(scene.lights.intensity), bases.images)
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
                                   pt.texel_region, filtered)
+    if store and bases is not None and not bases_cached:
+        store.put("relight", relight_key, bases)
     written = None
     try:
         with clock.stage("export"):

@@ -110,9 +110,11 @@ def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: lis
                     patch_texels: int) -> list:
     """Per basis, its lightmap (direct plus its own final gather) as images, denoised."""
     out = []
+    interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
+    F = ff.matrix.astype(np.float64) if ff is not None and interpolated else None
     for d, b in zip(direct, radiosity):
         part = gather.Direct(value=d, variance=np.zeros_like(d), hits=dl.hits, shadow_rays=0, gather_rays=0)
-        indirect = np.asarray(ff.matrix.astype(np.float64) @ b) if ff is not None else np.zeros_like(b)
+        indirect = np.asarray(F @ b) if F is not None else np.zeros_like(b)
         value = gather.gather(texels, patches, part, b, sky, indirect, patch_texels).value
         imgs, cov, charts = lightmap.images(texels, atlas, value, patches.texel_region)
         out.append([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])

@@ -4,7 +4,8 @@ known), so that a bake that would not fit is refused with a message naming what 
 The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
 + PER_ATLAS_TEXEL (sum of W H)
 + PER_BLOCK_RAY (form factor ray blocks + gather ray blocks in flight, one a thread) + 4 t G (the gather
-rays' kept hits) + 16 q N_ff (the form factor matrix's build), t texels from the atlas's uv area,
+rays' kept hits) + 16 q N_ff (the form factor matrix's build) + the --relightable bases (counted
+from what they hold, not fitted), t texels from the atlas's uv area,
 q = t / patch_texels^2 patches. The constants were fitted to peak resident memory measured on
 these machines (`python benchmarks/memory.py`), within about 20%.
 """
@@ -19,6 +20,7 @@ from .data import Atlas, Scene
 from .errors import BakeError
 from .formfactors import patches_per_block
 from .gather import texels_per_block
+from .lightmap import CANVAS
 from .raster import cross2
 from .settings import Settings
 
@@ -28,6 +30,7 @@ PER_TEXEL = 1070.0
 PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 115.0
 PER_EXTRA_PAIR = 20.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (2.84 GiB measured)
+DENOISER_PER_PIXEL = 560.0  # OIDN's buffers, bytes a canvas pixel (a 512 x 512 canvas: 157 MB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
 
 
@@ -74,8 +77,24 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
                                        + _in_flight(t, g, texels_per_block, threads)),
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
         "form_factors": 16.0 * q * ff,
+        "relight_bases": _relight_bases(scene, atlas, settings, t, q),
     }
     return {"bytes": float(sum(terms.values())), "terms": terms}
+
+
+def _relight_bases(scene: Scene, atlas: Atlas, settings: Settings, t: float, q: float) -> float:
+    """--relightable keeps, per basis (each punctual light and the rest), its direct light (t, 3),
+    its radiosity (q, 3) and, denoising, its denoised images (float32 RGB per atlas texel); and its
+    peak comes while the bases are denoised, with the data of the ray stages still held: the
+    denoiser's working set (DENOISER_PER_PIXEL of its largest canvas) adds to it. Measured on
+    Blender's Cornell box at 256, 512 and 768 texels: 17, 134 and 119 MB more than a plain bake's
+    peak, against 42, 155 and 175 MB here."""
+    k = len(scene.lights)
+    if not (settings.relightable and k):
+        return 0.0
+    pixels = float(np.prod(atlas.sizes, axis=1).sum())
+    denoiser = DENOISER_PER_PIXEL * min(pixels, CANVAS ** 2) + 12.0 * (k + 1) * pixels if settings.denoise_on else 0.0
+    return (k + 1) * (24.0 * t + 24.0 * q) + denoiser
 
 
 def machine_memory() -> float:
@@ -93,7 +112,8 @@ def check(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         big = max(est["terms"], key=est["terms"].get)
         lower = {"texels": "--resolution or --texel-size (fewer texels)", "images": "--resolution or --max-size",
                  "gather_hits": "--quality or --gather-rays", "form_factors": "--ff-rays or --patch-size (larger)",
-                 "ray_blocks": "--quality", "scene": "the scene's triangle count"}[big]
+                 "ray_blocks": "--quality", "scene": "the scene's triangle count",
+                 "relight_bases": "the punctual lights, or leave out --relightable"}[big]
         raise BakeError("memory", f"{scene.path}: the bake would need about {est['bytes'] / 2**30:.2f} GiB, over "
                                   f"--max-memory {limit / 2**30:.2f} GiB; most goes to {big.replace('_', ' ')}: "
                                   f"lower {lower}")

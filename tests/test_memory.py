@@ -29,3 +29,20 @@ def test_max_memory_refuses_a_bake_that_would_not_fit(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "memory:" in err and "--max-memory 0.05 GiB" in err and "lower" in err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_relightable_bases_are_counted_for_scenes_with_punctual_lights():
+    from baker import load, resources, unwrap
+    from baker.settings import Settings
+    root = Path(__file__).resolve().parents[1] / "fixtures"
+    s = Settings(quality="medium", resolution=128)
+    lit = load.load(root / "blender" / "cornell.glb")  # one point light: two bases
+    atlas = unwrap.unwrap(lit, s)
+    plain = resources.estimate(lit, atlas, s)
+    relit = resources.estimate(lit, atlas, s.replace(relightable=True))
+    undenoised = resources.estimate(lit, atlas, s.replace(relightable=True, denoise=False))
+    assert plain["terms"]["relight_bases"] == 0
+    assert relit["bytes"] - plain["bytes"] == pytest.approx(relit["terms"]["relight_bases"])
+    assert relit["terms"]["relight_bases"] > undenoised["terms"]["relight_bases"] > 0
+    emitters = load.load(root / "cornell_box.glb")  # an emissive ceiling only: nothing kept apart
+    assert resources.estimate(emitters, unwrap.unwrap(emitters, s), s.replace(relightable=True))["terms"]["relight_bases"] == 0
