@@ -163,13 +163,17 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             bases = store.get("relight", relight_key) if store else None
             bases_cached = bases is not None
             if bases is None:
-                direct_bases = relight_stage.direct_bases(dl.parts)
-                solve_started = clock.elapsed()
-                with clock.stage("solve"):
-                    radiosity, summaries = relight_stage.solve_bases(ff, pt, tx, direct_bases, settings.solver_tolerance,
-                                                                     settings.solver_max_seconds)
+                def solve_bases():
+                    return relight_stage.solve_bases(ff, pt, tx, relight_stage.direct_bases(dl.parts),
+                                                     settings.solver_tolerance, settings.solver_max_seconds)
+                if ff.method == "none":  # nothing bounces: zero radiosity per basis, the solve stays skipped
+                    radiosity, summaries = solve_bases()
+                else:
+                    solve_started = clock.elapsed()
+                    with clock.stage("solve"):
+                        radiosity, summaries = solve_bases()
                 bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
-            elif ff is not None:
+            elif ff.method != "none":
                 clock.skip("solve", f"--relightable: each light's solution taken from the cache {settings.cache} "
                                     "and recombined for the new intensities")
             sol = relight_stage.solution(bases, relight_stage.weights(scene.lights.intensity), pt, tx, dl.value,
@@ -193,7 +197,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         if bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
             if bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
                 bases = dataclasses.replace(bases, images=relight_stage.denoised_images(
-                    tx, pt, atlas, dl, ff, relight_stage.direct_bases(dl.parts), bases.radiosity, scene.sky, settings.patch_texels))
+                    tx, pt, atlas, dl, ff, relight_stage.direct_bases(dl.parts), bases.radiosity, scene.sky,
+                    settings.patch_texels))
             filtered = relight_stage.combine_images(relight_stage.weights(scene.lights.intensity), bases.images)
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
                                   pt.texel_region, filtered)

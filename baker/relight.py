@@ -65,7 +65,7 @@ def solve_bases(ff, patches, texels, direct: list, tolerance: float, max_seconds
     radiosity, summaries = [], []
     for d in direct:
         source = patches.albedo * gather.patch_average(patches, texels, d)
-        if ff is None or not (source > 0).any():
+        if not (source > 0).any():  # unlit, or nothing reflects: no radiosity (and no form factors needed)
             b = np.zeros_like(source)
             summaries.append({"method": "none", "iterations": 0, "seconds": 0.0, "residual": 0.0,
                               "error_bound": 0.0, "unshot": 0.0, "peak": 0.0, "history": []})
@@ -111,7 +111,7 @@ def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: lis
     """Per basis, its lightmap (direct plus its own final gather) as images, denoised."""
     out = []
     interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
-    F = ff.matrix.astype(np.float64) if ff is not None and interpolated else None
+    F = ff.matrix.astype(np.float64) if interpolated else None
     for d, b in zip(direct, radiosity):
         part = gather.Direct(value=d, variance=np.zeros_like(d), hits=dl.hits, shadow_rays=0, gather_rays=0)
         indirect = np.asarray(F @ b) if F is not None else np.zeros_like(b)
