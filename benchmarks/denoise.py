@@ -1,0 +1,77 @@
+"""The denoiser (lightmap.denoise): its cost per pixel by image size, and what it does to a bake's
+error against a converged bake of the same scene.
+
+    python benchmarks/denoise.py [SCENE] [--resolution 256] [--repeat 3]
+
+First, OIDN's RTLightmap filter on random images of a few sizes, median seconds over the
+repeats, in microseconds a pixel (small images cost more a pixel). Then the scene is baked at
+medium quality without denoising, and again converged (1,024 gather rays, 256 emitter samples):
+lightmap.denoise runs on the noisy bake's images (timed, median of the repeats) and the relative
+RMS error against the converged images is printed before and after, over the covered texels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from baker import lightmap  # noqa: E402
+from baker.bake import bake  # noqa: E402
+from baker.settings import Settings  # noqa: E402
+
+SIZES = (24, 36, 80, 160, 320)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scene", nargs="?", default=str(ROOT / "fixtures" / "blender" / "cornell.glb"))
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args(argv)
+    import pyoidn
+    rng = np.random.default_rng(0)
+    print("OIDN RTLightmap on a random image:")
+    for n in SIZES:
+        img = rng.random((n, n, 3)).astype(np.float32)
+        pyoidn.denoise(img, filter_type="RTLightmap")
+        ts = []
+        for _ in range(max(a.repeat, 3)):
+            t = time.perf_counter()
+            pyoidn.denoise(img, filter_type="RTLightmap")
+            ts.append(time.perf_counter() - t)
+        s = statistics.median(ts)
+        print(f"  {n:4d} x {n:<4d} {s * 1e3:8.2f} ms {s / (n * n) * 1e6:6.2f} us a pixel")
+    with tempfile.TemporaryDirectory() as d:
+        s = Settings(quality="medium", resolution=a.resolution, denoise=False)
+        noisy = bake(a.scene, Path(d) / "noisy.glb", s)
+        ref = bake(a.scene, Path(d) / "ref.glb", s.replace(gather_rays=1024, emitter_samples=256))
+    imgs, cov, charts = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.value, noisy.patches.texel_region)
+    refs, _, _ = lightmap.images(ref.texels, ref.atlas, ref.gathered.value, ref.patches.texel_region)
+    ts, out = [], None
+    for _ in range(a.repeat):
+        t = time.perf_counter()
+        out = [lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
+        ts.append(time.perf_counter() - t)
+
+    def err(images):
+        num = sum(float(((x[c] - r[c]) ** 2).sum()) for x, r, c in zip(images, refs, cov))
+        den = sum(float((r[c] ** 2).sum()) for r, c in zip(refs, cov))
+        return np.sqrt(num / den)
+    pixels = sum(int(c.sum()) for c in cov)
+    print(f"scene {a.scene} at {a.resolution}: {pixels} covered texels, {len(np.unique(np.concatenate([ch[c] for ch, c in zip(charts, cov)])))} regions")
+    print(f"  denoise {statistics.median(ts):.3f} s (median of {a.repeat})")
+    print(f"  relative RMS error against the converged bake: noisy {err(imgs):.4f}, denoised {err(out):.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
