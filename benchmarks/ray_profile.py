@@ -4,18 +4,23 @@ every thread put in one stage and one kind of code.
     python benchmarks/ray_profile.py [SCENE] [--resolution 256] [--bakes 10] [--rate 20]
 
 Needs py-spy (`pip install py-spy`; it reads the process's memory, so it may need ptrace rights).
-The bakes run in a child process, which py-spy joins (`record --native --pid`) after a warm-up bake.
+The bakes run in a child process, which py-spy joins (`record --native --idle --format
+chrometrace --pid`) after a warm-up bake (loading numba's kernels is not a stage's work).
 
-A sample belongs to the ray stage whose module its stack reaches first below `bake` (the main
-thread) or below the worker thread's entry (texels.py, formfactors.py, gather.py); samples of the
-other stages are left out. Its kind is read from the stack:
+py-spy's trace gives, per thread, the stack seen between two samples. A stack belongs to the ray
+stage of its first frame in a stage module (texels.py, formfactors.py, gather.py), found below
+`bake` on the main thread or below a block's entry on a pool thread; a pool thread's stack that
+shows no stage (a cast handed to the tracer's threads) takes the stage the main thread is in at
+that moment. Stacks of the other stages are left out. Its kind is read from the stack:
 - embree: a frame in libembree (the traversal);
 - compiled: the leaf is numba's compiled code (a frame with no symbol) and no Embree frame;
 - numpy: the leaf is in numpy's or scipy's own libraries (array arithmetic, indexing, random numbers);
 - python: the leaf is a Python frame or the interpreter's C code (libpython), or numba's dispatcher
   (the cost of calling a compiled function from Python): the Python overhead the issue counts;
-- other: C libraries (libc's memcpy and malloc, OpenBLAS, ...).
-Shares are of the stage's samples, which are thread-seconds of CPU time, not wall time.
+- other: C libraries (libc's memcpy and malloc, OpenBLAS, ...);
+- waiting (counted apart): blocked in a lock, a condition or a queue.
+Shares are of each stage's busy thread time. At 20 samples a second the sampled busy time matches
+the threads times the stage's wall time; at a few hundred, py-spy's own cost skews the split.
 """
 
 from __future__ import annotations
