@@ -36,9 +36,10 @@ def raise_for_signal(exc: type, frame=None) -> None:
     """A signal handler's body: remember the signal, then raise exc (KeyboardInterrupt, Terminated).
     Where the exception is lost (a ctypes callback, as in numba's compiler, prints 'Exception
     ignored' and goes on), the next raise_pending raises it again. Inside an import (frame: the
-    handler's) it is only remembered: unwinding a half-done import helps no one, and an exception
-    through code that an extension runs from a C string (numpy's lazy imports do) makes Python
-    kill itself with the signal at exit, whatever status the CLI returns."""
+    handler's; None: raise at once, for a caller with no stage boundary to come) it is only
+    remembered: unwinding a half-done import helps no one, and an exception through code that an
+    extension runs from a C string (numpy's lazy imports do) makes Python kill itself with the
+    signal at exit, whatever status the CLI returns."""
     global _pending
     _pending = exc
     while frame is not None:

@@ -368,8 +368,10 @@ def main(argv=None) -> int:
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     import signal
 
+    bakes = a.command in ("bake", "convergence")  # commands whose stage boundaries raise a noted signal
+
     def on_signal(signum, frame):  # SIGTERM unwinds like Ctrl-C, so every cleanup runs
-        errors.raise_for_signal(KeyboardInterrupt if signum == signal.SIGINT else Terminated, frame)
+        errors.raise_for_signal(KeyboardInterrupt if signum == signal.SIGINT else Terminated, frame if bakes else None)
     errors.clear_pending()
     unraisable = sys.unraisablehook
 
