@@ -10,6 +10,7 @@ same bytes whatever the thread count.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -157,27 +158,25 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             solve_started = clock.elapsed()
             with clock.stage("solve"):
                 sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
-        bases = None
+        bases, bases_cached, direct_bases = None, False, None
         if relightable:  # each punctual light solved (and later denoised) apart: baker.relight
+            weights = relight_stage.weights(scene.lights.intensity)
             relight_key = cache_mod.relight_key(lighting_key, settings) if store else None
             bases = store.get("relight", relight_key) if store else None
             bases_cached = bases is not None
             if bases is None:
-                def solve_bases():
-                    return relight_stage.solve_bases(ff, pt, tx, relight_stage.direct_bases(dl.parts),
-                                                     settings.solver_tolerance, settings.solver_max_seconds)
-                if ff.method == "none":  # nothing bounces: zero radiosity per basis, the solve stays skipped
-                    radiosity, summaries = solve_bases()
-                else:
+                direct_bases = relight_stage.direct_bases(dl.parts)
+                bouncing = ff.method != "none"  # else zero radiosity per basis, and the solve stays skipped
+                if bouncing:
                     solve_started = clock.elapsed()
-                    with clock.stage("solve"):
-                        radiosity, summaries = solve_bases()
+                with clock.stage("solve") if bouncing else contextlib.nullcontext():
+                    radiosity, summaries = relight_stage.solve_bases(ff, pt, tx, direct_bases, settings.solver_tolerance,
+                                                                     settings.solver_max_seconds)
                 bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
             elif ff.method != "none":
                 clock.skip("solve", f"--relightable: each light's solution taken from the cache {settings.cache} "
                                     "and recombined for the new intensities")
-            sol = relight_stage.solution(bases, relight_stage.weights(scene.lights.intensity), pt, tx, dl.value,
-                                         bases_cached)
+            sol = relight_stage.solution(bases, weights, source, bases_cached)
         if sol.error_bound > settings.solver_tolerance:
             warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
                             f"{settings.solver_tolerance:.1e}")
@@ -197,9 +196,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         if bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
             if bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
                 bases = dataclasses.replace(bases, images=relight_stage.denoised_images(
-                    tx, pt, atlas, dl, ff, relight_stage.direct_bases(dl.parts), bases.radiosity, scene.sky,
-                    settings.patch_texels))
-            filtered = relight_stage.combine_images(relight_stage.weights(scene.lights.intensity), bases.images)
+                    tx, pt, atlas, dl, ff, direct_bases, bases.radiosity, scene.sky, settings.patch_texels))
+            filtered = relight_stage.combine_images(weights, bases.images)
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
                                   pt.texel_region, filtered)
     if store and bases is not None and not bases_cached:

@@ -5,8 +5,9 @@ explicit coverage mask (a zero texel is a valid black, never 'not written'); `de
 Image Denoise's RTLightmap filter region by region, a region being the texels of one chart that
 see their neighbours (so a floor running under a wall is two regions): each region's bounding box,
 its outside filled from the region's own texels, so no light crosses a chart or a wall (the crops
-are packed into shared canvases, one filter call each); `dilate` fills every uncovered texel from its covered neighbours with OpenImageIO's push-pull hole filling (alpha =
-coverage), keeping covered texels exactly; `encode_png` writes sRGB-encoded 8-bit RGB of
+are packed into shared canvases, one filter call each); `dilate` fills every uncovered texel from
+its covered neighbours with OpenImageIO's push-pull hole filling (alpha = coverage), keeping
+covered texels exactly; `encode_png` writes sRGB-encoded 8-bit RGB of
 value / intensity, the MOZ_lightmap convention; `encode_rgbm` writes RGBM (value = rgb x a x range,
 linear) for engines that want more range from 8 bits; `write_exr` writes linear float32 RGB.
 """
@@ -137,10 +138,10 @@ def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float 
               denoised: bool = False, region: np.ndarray | None = None, filtered: list | None = None) -> Lightmaps:
     """region: (t,) int32 denoising region per texel (Patches.texel_region), default the chart.
     filtered: images (one per atlas) already denoised elsewhere (baker.relight's sum of denoised
-    bases), used as they are instead of denoising value's."""
+    bases, zero where uncovered as `images` leaves them), used instead of denoising value's."""
     imgs, cov, charts = images(texels, atlas, value, region)
     if filtered is not None:
-        imgs = [np.where(c[..., None], f, i).astype(np.float32) for f, i, c in zip(filtered, imgs, cov)]
+        imgs = filtered
     elif denoised:
         imgs = [denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
     imgs = [dilate(i, c) for i, c in zip(imgs, cov)]

@@ -80,10 +80,11 @@ def solve_bases(ff, patches, texels, direct: list, tolerance: float, max_seconds
     return radiosity, summaries
 
 
-def solution(bases: Bases, w: list, patches, texels, dl_value: np.ndarray, from_cache: bool) -> Solution:
-    """The relit bake's Solution: B = combine(w, B_b). Its error bound is the bases' absolute
-    bounds summed with the weights, over max |B|; its history lists each basis's solve in turn
-    (seconds running on), or, taken from the cache, one entry at 0 s."""
+def solution(bases: Bases, w: list, source: np.ndarray, from_cache: bool) -> Solution:
+    """The relit bake's Solution: B = combine(w, B_b); source (q, 3) is the bake's whole source
+    (albedo x the patch mean of its direct light), reported, not solved. Its error bound is the
+    bases' absolute bounds summed with the weights, over max |B|; its history lists each basis's
+    solve in turn (seconds running on), or, taken from the cache, one entry at 0 s."""
     B = combine(w, bases.radiosity)
     peak = float(np.abs(B).max()) or 1.0
     absolute = sum(float(np.abs(wb).max()) * s["error_bound"] * s["peak"] for wb, s in zip(w, bases.solutions))
@@ -101,7 +102,6 @@ def solution(bases: Bases, w: list, patches, texels, dl_value: np.ndarray, from_
         method = f"per light ({len(w)} bases): " + ", ".join(s["method"] for s in bases.solutions)
     if not history:
         history = [{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}]
-    source = patches.albedo * gather.patch_average(patches, texels, dl_value)
     return Solution(radiosity=B, source=source, method=method, iterations=iterations, history=history,
                     residual=worst["residual"], error_bound=absolute / peak, seconds=seconds)
 

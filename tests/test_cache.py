@@ -82,8 +82,12 @@ def test_a_relightable_relit_bake_sums_the_stored_lights_and_matches_a_cold_bake
     np.testing.assert_array_equal(warm.gathered.value, cold.gathered.value)
     for name in ("relit_lightmap0.exr", "relit.glb"):
         assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "c" / name).read_bytes()
-    # The sum of the lights' solutions is the solution of the sum, within the solver's tolerance;
-    # each light denoised apart lands within the denoiser's own error of the whole denoised at once.
+    # The sum of the lights' solutions is the solution of the sum, within the solver's tolerance:
+    # each of the three solves (two bases, the plain bake's) is within tolerance x max |B| of the
+    # exact radiosity, and both bases are at most max |B| (non-negative parts of it), so the two
+    # results differ by at most 3 tolerances of max |B|, and max |B| <= max |lightmap| (B is albedo <= 1
+    # times the irradiance the lightmap holds); 4 leaves rounding room.
+    # Each light denoised apart lands within the denoiser's own error of the whole denoised at once.
     plain = bake(relit_src, tmp_path / "d" / "relit.glb", S.replace(denoise=True))
     v, p = cold.gathered.value, plain.gathered.value
     assert np.abs(v - p).max() <= 4 * S.solver_tolerance * np.abs(p).max()

@@ -91,7 +91,7 @@ def test_denoise_canvases_place_every_crop_once_without_overlap():
             assert len(placed) == 1 or (H <= side and W <= side)  # only a crop larger than side is alone
 
 
-def test_packed_denoising_keeps_a_region_as_good_as_alone(tmp_path):
+def test_packed_denoising_keeps_a_region_as_good_as_alone():
     # Two regions packed into one canvas, one 50 times brighter: each crop is scaled to unit mean,
     # so the bright one does not swamp the dim one. The dim region's result, beside it and alone,
     # differs by a quarter of the error the denoiser leaves (OIDN's output also moves that much
