@@ -13,10 +13,14 @@ import os
 import sys
 from pathlib import Path
 
-from baker import errors
-from baker.errors import BakeError, Terminated
-from viewer.scene import ViewerError
-from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
+try:  # a Ctrl-C while the modules load (a quarter of a second) ends like one during a bake
+    from baker import errors
+    from baker.errors import BakeError, Terminated
+    from viewer.scene import ViewerError
+    from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
+except KeyboardInterrupt:
+    print("lightbake: interrupted; nothing was written", file=sys.stderr)
+    raise SystemExit(130) from None
 
 DEFAULTS = Settings()
 
@@ -353,6 +357,14 @@ def _apply_toml(parser, argv) -> None:
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # before _main's handlers were in place (while the arguments were read)
+        print("lightbake: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+def _main(argv) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -381,6 +393,8 @@ def main(argv=None) -> int:
     sys.unraisablehook = quiet_signals
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) == signal.SIG_IGN:  # ignored by whoever started us (`lightbake &` in a script)
+            continue
         try:
             previous[sig] = signal.signal(sig, on_signal)
         except ValueError:  # not the main thread (e.g. called from a test runner's worker)

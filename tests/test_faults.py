@@ -78,6 +78,56 @@ def test_a_signal_during_an_import_is_raised_at_the_next_stage(tmp_path, monkeyp
         sys.modules.pop("slow_module", None)
 
 
+_CTRL_C_IN_IMPORT = """
+import runpy, sys
+class CtrlC:  # Ctrl-C lands while the CLI's modules load
+    def find_spec(self, name, path=None, target=None):
+        if name == "viewer.scene":
+            raise KeyboardInterrupt
+sys.meta_path.insert(0, CtrlC())
+sys.argv = ["lightbake", "bake", sys.argv[1], "-o", sys.argv[2]]
+runpy.run_module("cli.main", run_name="__main__", alter_sys=True)
+"""
+
+
+def test_ctrl_c_while_the_cli_loads_ends_quietly(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = tmp_path / "c.glb"
+    p = subprocess.run([sys.executable, "-c", _CTRL_C_IN_IMPORT, str(fixtures.CORNELL_BOX), str(out)], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 130, p.stderr
+    assert "interrupted; nothing was written" in p.stderr and "Traceback" not in p.stderr
+    assert not out.exists()
+
+
+def test_a_signal_ignored_by_the_parent_stays_ignored(tmp_path):
+    # `lightbake bake ... &` in a script: the shell ignores SIGINT in its background jobs, so that
+    # the script's Ctrl-C does not stop them; the CLI must not put a handler back.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = tmp_path / "c.glb"
+    p = subprocess.Popen([sys.executable, "-m", "cli.main", "bake", str(fixtures.CORNELL_BOX), "-o", str(out),
+                          "--quality", "medium", "--resolution", "64"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    time.sleep(1.0)
+    if p.poll() is not None:
+        pytest.skip("the bake finished before the signal")
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert out.exists()
+
+
+def test_ctrl_c_while_the_arguments_are_read_ends_quietly(monkeypatch, capsys):
+    import cli.main as cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["bake", str(fixtures.CORNELL_BOX)]) == 130
+    assert "interrupted; nothing was written" in capsys.readouterr().err
+
+
 def test_full_disk_while_writing_is_a_clear_error_with_nothing_left(tmp_path, monkeypatch):
     real = export._write_document
 
