@@ -460,40 +460,63 @@ def sight_lines(points, texel, tri, sample_triangle, sample_position, normals, o
         length[j] = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
 
 
+@njit(inline="always", **_OPTS)
+def _touches(t0x, t0y, t1x, t1y, t2x, t2y, lo0, lo1):
+    """Does the triangle (t0, t1, t2) touch the texel square [lo0, lo0+1) x [lo1, lo1+1)? The
+    separating-axis test of raster.overlaps_box (the two box axes, then the three edge normals; a
+    degenerate triangle has no separating edge normal of its own). Scalars only (see _pixel)."""
+    hi0, hi1 = lo0 + 1.0, lo1 + 1.0
+    if not (max(t0x, t1x, t2x) >= lo0 and max(t0y, t1y, t2y) >= lo1
+            and min(t0x, t1x, t2x) <= hi0 and min(t0y, t1y, t2y) <= hi1):
+        return False
+    for k in range(3):
+        if k == 0:
+            ax, ay, bx, by, cx, cy = t0x, t0y, t1x, t1y, t2x, t2y
+        elif k == 1:
+            ax, ay, bx, by, cx, cy = t1x, t1y, t2x, t2y, t0x, t0y
+        else:
+            ax, ay, bx, by, cx, cy = t2x, t2y, t0x, t0y, t1x, t1y
+        nx, ny = by - ay, ax - bx
+        side = (cx - ax) * nx + (cy - ay) * ny
+        if side == 0:
+            continue
+        p0 = (lo0 - ax) * nx + (lo1 - ay) * ny
+        p1 = (hi0 - ax) * nx + (lo1 - ay) * ny
+        p2 = (hi0 - ax) * nx + (hi1 - ay) * ny
+        p3 = (lo0 - ax) * nx + (hi1 - ay) * ny
+        if side >= 0:
+            sep = p0 < 0 and p1 < 0 and p2 < 0 and p3 < 0
+        else:
+            sep = p0 > 0 and p1 > 0 and p2 > 0 and p3 > 0
+        if sep:
+            return False
+    return True
+
+
 @njit(**_OPTS)
 def overlaps_box(tri_px, x, y, out):
     """Conservative coverage: does triangle tri_px[i] (m, 3, 2) touch the texel square [x, x+1) x
-    [y, y+1)? The separating-axis test of raster.overlaps_box (the two box axes, then the three
-    edge normals; a degenerate triangle has no separating edge normal of its own)."""
+    [y, y+1)? (_touches)."""
     for i in range(tri_px.shape[0]):
-        lo0, lo1 = np.float64(x[i]), np.float64(y[i])
-        hi0, hi1 = lo0 + 1.0, lo1 + 1.0
-        t0x, t0y = tri_px[i, 0, 0], tri_px[i, 0, 1]
-        t1x, t1y = tri_px[i, 1, 0], tri_px[i, 1, 1]
+        out[i] = _touches(tri_px[i, 0, 0], tri_px[i, 0, 1], tri_px[i, 1, 0], tri_px[i, 1, 1], tri_px[i, 2, 0],
+                          tri_px[i, 2, 1], np.float64(x[i]), np.float64(y[i]))
+
+
+@njit(**_OPTS)
+def covering_pairs(tri_px, lo, hi, tri_out, x_out, y_out):
+    """The (triangle, texel) pairs of raster.candidates that pass _touches, in the same order
+    (triangles in turn, each box row by row): tri_px (n, 3, 2), each triangle's texel box lo, hi
+    (n, 2) inclusive; outputs at least as long as the boxes' texels. Returns the pairs kept."""
+    m = 0
+    for i in range(tri_px.shape[0]):
+        t0x, t0y, t1x, t1y = tri_px[i, 0, 0], tri_px[i, 0, 1], tri_px[i, 1, 0], tri_px[i, 1, 1]
         t2x, t2y = tri_px[i, 2, 0], tri_px[i, 2, 1]
-        hit = (max(t0x, t1x, t2x) >= lo0 and max(t0y, t1y, t2y) >= lo1
-               and min(t0x, t1x, t2x) <= hi0 and min(t0y, t1y, t2y) <= hi1)
-        for k in range(3):
-            if not hit:
-                break
-            ax, ay = tri_px[i, k, 0], tri_px[i, k, 1]
-            bx, by = tri_px[i, (k + 1) % 3, 0], tri_px[i, (k + 1) % 3, 1]
-            cx, cy = tri_px[i, (k + 2) % 3, 0], tri_px[i, (k + 2) % 3, 1]
-            nx, ny = by - ay, ax - bx
-            side = (cx - ax) * nx + (cy - ay) * ny
-            if side == 0:
-                continue
-            p0 = (lo0 - ax) * nx + (lo1 - ay) * ny
-            p1 = (hi0 - ax) * nx + (lo1 - ay) * ny
-            p2 = (hi0 - ax) * nx + (hi1 - ay) * ny
-            p3 = (lo0 - ax) * nx + (hi1 - ay) * ny
-            if side >= 0:
-                sep = p0 < 0 and p1 < 0 and p2 < 0 and p3 < 0
-            else:
-                sep = p0 > 0 and p1 > 0 and p2 > 0 and p3 > 0
-            if sep:
-                hit = False
-        out[i] = hit
+        for yy in range(lo[i, 1], hi[i, 1] + 1):
+            for xx in range(lo[i, 0], hi[i, 0] + 1):
+                if _touches(t0x, t0y, t1x, t1y, t2x, t2y, np.float64(xx), np.float64(yy)):
+                    tri_out[m], x_out[m], y_out[m] = i, xx, yy
+                    m += 1
+    return m
 
 
 @njit(inline="always", **_OPTS)
@@ -549,14 +572,15 @@ def probe_directions(n, rot, count, tilt, out):
 
 
 @njit(**_OPTS)
-def sub_samples(tri_px, x, y, sub, eps, bary, inside, count):
+def sub_samples(tri_px, which, x, y, sub, eps, bary, inside, count):
     """For (triangle, texel) pairs: the barycentrics (m, S, 3) of the texel's sub-samples
-    (x, y) + sub (S, 2) in the triangle tri_px (m, 3, 2) (raster.barycentric's arithmetic: NaN
-    for a triangle of zero area), whether each lies inside (every coordinate >= -eps, finite), and
-    how many do (m,)."""
-    for i in range(tri_px.shape[0]):
-        ax, ay = tri_px[i, 0, 0], tri_px[i, 0, 1]
-        e1x, e1y, e2x, e2y, inv = _edges(ax, ay, tri_px[i, 1, 0], tri_px[i, 1, 1], tri_px[i, 2, 0], tri_px[i, 2, 1])
+    (x, y) + sub (S, 2) in the triangle tri_px[which] (tri_px (n, 3, 2), which (m,)) (raster.barycentric's
+    arithmetic: NaN for a triangle of zero area), whether each lies inside (every coordinate >= -eps,
+    finite), and how many do (m,)."""
+    for i in range(which.shape[0]):
+        w = which[i]
+        ax, ay = tri_px[w, 0, 0], tri_px[w, 0, 1]
+        e1x, e1y, e2x, e2y, inv = _edges(ax, ay, tri_px[w, 1, 0], tri_px[w, 1, 1], tri_px[w, 2, 0], tri_px[w, 2, 1])
         n = 0
         for j in range(sub.shape[0]):
             l0, l1, l2 = _bary(x[i] + sub[j, 0], y[i] + sub[j, 1], ax, ay, e1x, e1y, e2x, e2y, inv)

@@ -14,22 +14,39 @@ def candidates(tri_px: np.ndarray, width: int, height: int, max_pairs: int = 1 <
 
     tri_px: (n, 3, 2) float64 texel coordinates. Returns (tri (m,) int64, x (m,) int32, y (m,) int32),
     triangles in order. Texels outside [0, W) x [0, H) are dropped."""
-    lo = np.floor(tri_px.min(1)).astype(np.int64)
-    hi = np.floor(tri_px.max(1)).astype(np.int64)
-    lo = np.clip(lo, 0, [width - 1, height - 1])
-    hi = np.clip(hi, 0, [width - 1, height - 1])
+    lo, hi, total = _boxes(tri_px, width, height, max_pairs)
     nx = hi[:, 0] - lo[:, 0] + 1
     ny = hi[:, 1] - lo[:, 1] + 1
     counts = nx * ny
-    total = int(counts.sum())
-    if total > max_pairs:
-        raise MemoryError(f"{total} triangle-texel pairs exceed {max_pairs}")
     tri = np.repeat(np.arange(len(tri_px)), counts)
     start = np.concatenate([[0], np.cumsum(counts)[:-1]])
     local = np.arange(total) - np.repeat(start, counts)
     x = lo[tri, 0] + local % nx[tri]
     y = lo[tri, 1] + local // nx[tri]
     return tri, x.astype(np.int32), y.astype(np.int32)
+
+
+def _boxes(tri_px, width, height, max_pairs):
+    """Each triangle's texel box, lo and hi (n, 2) int64 inclusive, inside the atlas, and the
+    boxes' texels in all."""
+    lo = np.clip(np.floor(tri_px.min(1)).astype(np.int64), 0, [width - 1, height - 1])
+    hi = np.clip(np.floor(tri_px.max(1)).astype(np.int64), 0, [width - 1, height - 1])
+    total = int(((hi[:, 0] - lo[:, 0] + 1) * (hi[:, 1] - lo[:, 1] + 1)).sum())
+    if total > max_pairs:
+        raise MemoryError(f"{total} triangle-texel pairs exceed {max_pairs}")
+    return lo, hi, total
+
+
+def covering(tri_px: np.ndarray, width: int, height: int, max_pairs: int = 1 << 27):
+    """The candidates (triangle, texel) that overlaps_box keeps, the same pairs in the same order,
+    in one compiled pass that makes no array of the boxes' pairs (kernels.covering_pairs).
+    Returns (tri (m,) int64, x (m,) int32, y (m,) int32)."""
+    from . import kernels
+    tri_px = np.ascontiguousarray(tri_px, np.float64)
+    lo, hi, total = _boxes(tri_px, width, height, max_pairs)
+    tri, x, y = np.empty(total, np.int64), np.empty(total, np.int32), np.empty(total, np.int32)
+    m = kernels.covering_pairs(tri_px, lo, hi, tri, x, y)
+    return tri[:m], x[:m], y[:m]
 
 
 def barycentric(tri_px: np.ndarray, points: np.ndarray):

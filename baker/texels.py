@@ -71,17 +71,15 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
 
 def _rasterise(scene, atlas, tris, w, h, k):
     px = atlas.uv[tris].astype(np.float64) * np.array([w, h], np.float64)
-    cand_local, x, y = raster.candidates(px, w, h)
-    keep = raster.overlaps_box(px[cand_local], x, y)
-    cand_local, x, y = cand_local[keep], x[keep], y[keep]
+    cand_local, x, y = raster.covering(px, w, h)
     tri = tris[cand_local]
     m = len(x)
     bary, inside, count = np.empty((m, S, 3)), np.empty((m, S), bool), np.empty(m, np.int64)
-    kernels.sub_samples(np.ascontiguousarray(px[cand_local]), x.astype(np.float64), y.astype(np.float64), SUB,
-                        tolerances.INSIDE_EPS, bary, inside, count)
+    kernels.sub_samples(px, cand_local, x.astype(np.float64), y.astype(np.float64), SUB, tolerances.INSIDE_EPS,
+                        bary, inside, count)
     key = y.astype(np.int64) * w + x
     # Owner: the pair with most sub-samples in the texel, then the lowest triangle.
-    order = np.lexsort((tri, -count, key))
+    order = _pair_order(key, count, tri, w * h, scene.triangle_count)
     key_s = key[order]
     first = np.r_[True, key_s[1:] != key_s[:-1]]
     owner_pair = order[first]
@@ -120,6 +118,15 @@ def _rasterise(scene, atlas, tris, w, h, k):
             "y": (texel_keys // w).astype(np.int32), "triangle": owner_tri.astype(np.int32),
             "chart": owner_chart.astype(np.int32), "area": area, "sample_triangle": slot_tri,
             "sample_bary": slot_bary, "metres_per_texel": mpt[owner_tri]}
+
+
+def _pair_order(key, count, tri, texels, triangles):
+    """np.lexsort((tri, -count, key)): pairs by texel, the most sub-samples first, then the lowest
+    triangle. A texel holds a triangle once, so the three fold into one distinct int64 and one
+    argsort (a fifth of lexsort's time); lexsort where the product would not fit."""
+    if texels * (S + 1) * max(triangles, 1) >= 1 << 62:
+        return np.lexsort((tri, -count, key))
+    return np.argsort((key * (S + 1) + (S - count)) * triangles + tri)
 
 
 def _clamp_to_triangle(tri_px, p, bary):

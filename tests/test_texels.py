@@ -34,6 +34,31 @@ def test_conservative_coverage_reference():
     assert (fast & ~slow).sum() <= 0.01 * len(t)
 
 
+def test_covering_pairs_are_the_candidates_overlaps_box_keeps():
+    # The one-pass rasteriser against the two steps it replaces: the same pairs in the same order,
+    # with triangles that stick out of the atlas, lie outside it, are degenerate or are one texel.
+    rng = np.random.default_rng(5)
+    tri = rng.random((400, 3, 2)) * 14 - 3
+    tri[:20, 2] = tri[:20, 0] + 0.5 * (tri[:20, 1] - tri[:20, 0])  # zero area
+    tri[20:40] = tri[20:40, :1] + rng.random((20, 3, 2)) * 0.1  # inside one texel
+    tri[40:50] += 30  # outside
+    t, x, y = raster.candidates(tri, 9, 7)
+    keep = raster.overlaps_box(tri[t], x, y)
+    t2, x2, y2 = raster.covering(tri, 9, 7)
+    assert 0 < len(t2) < len(t)
+    for a, b in ((t[keep], t2), (x[keep], x2), (y[keep], y2)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_pair_order_is_lexsorts():
+    rng = np.random.default_rng(6)
+    for n in (1, 50, 5000):
+        key = rng.integers(0, 40, n)
+        tri = rng.permutation(n)  # a texel holds a triangle once
+        count = rng.integers(0, texels.S + 1, n)
+        np.testing.assert_array_equal(texels._pair_order(key, count, tri, 40, n), np.lexsort((tri, -count, key)))
+
+
 def test_every_texel_a_triangle_touches_is_covered_and_areas_add_up():
     s = load.load(fixtures.CORNELL_BOX)
     a = unwrap.unwrap(s, Settings(resolution=128))
