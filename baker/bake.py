@@ -97,6 +97,10 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             atlas, tx, pt = cached["atlas"], cached["texels"], cached["patches"]
             for name in ("unwrap", "texels", "surface", "patches"):
                 clock.skip(name, f"taken from the cache {settings.cache}: same geometry, materials and settings")
+            # Emission is not part of the geometry key: the patches' is this bake's, not the cached one.
+            pt = dataclasses.replace(pt, emission=patches.patch_emission(
+                pt.texel_patch, tx, scene, len(pt), surface.texel_surface(scene, tx, surf)) if has_emission
+                else np.zeros_like(pt.emission))
             texel_rays = 0
             memory = resources.check(scene, atlas, settings)
         else:

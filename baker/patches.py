@@ -58,12 +58,11 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     mat = scene.material[texels.triangle]
     if surface is None:
         albedo = _weighted(texel_patch, w, scene.materials.albedo[mat], q, safe)
-        emission = _weighted(texel_patch, w, scene.materials.emission[mat], q, safe)
     else:  # albedo over the solid part of the footprint, emission over all of it
         ws = w * surface.coverage
         solid = np.bincount(texel_patch, weights=ws, minlength=q)
         albedo = _weighted(texel_patch, ws, surface.albedo, q, np.where(solid > 0, solid, 1.0))
-        emission = _weighted(texel_patch, w, surface.emission, q, safe)
+    emission = patch_emission(texel_patch, texels, scene, q, surface)
     # The patch of each triangle's centroid, for hits that land on no covered texel.
     tri_patch = np.full(scene.triangle_count, -1, np.int32)
     centroid_uv = atlas.uv.astype(np.float64).mean(1)
@@ -151,6 +150,16 @@ def _split_by_visibility(cell, texels, lifted, tracer):
         pending[:] = False
         pending[test[~seen]] = True
     return group
+
+
+def patch_emission(texel_patch: np.ndarray, texels: Texels, scene: Scene, q: int, surface=None) -> np.ndarray:
+    """(q, 3) emitted radiance of each patch: the area-weighted mean over its texels of the
+    material's emission, or of surface.emission (a surface.TexelSurface). Also made anew for
+    patches taken from the cache (the geometry key leaves emission out)."""
+    w = texels.area
+    wsum = np.bincount(texel_patch, weights=w, minlength=q)
+    values = scene.materials.emission[scene.material[texels.triangle]] if surface is None else surface.emission
+    return _weighted(texel_patch, w, values, q, np.where(wsum > 0, wsum, 1.0))
 
 
 def _weighted(index, w, values, q, wsum):

@@ -43,6 +43,24 @@ def test_relighting_reuses_the_cache_and_matches_a_cold_bake(tmp_path):
     assert v1[0] / v1[2] > 1.2 * v0[0] / v0[2]
 
 
+def test_an_emission_change_takes_the_geometry_from_the_cache_and_this_bakes_emission(tmp_path):
+    # The geometry key leaves emission out, and the cached patches carried the first bake's: the
+    # report's energy balance (emitted, absorbed) was the first bake's after the emission changed.
+    cornell = Path(__file__).resolve().parents[1] / "fixtures" / "cornell_box.glb"
+    cache = tmp_path / "cache"
+    bake(cornell, tmp_path / "a" / "o.glb", S.replace(cache=str(cache)))
+    doc = gl.GLTF2().load(str(cornell))
+    light = next(m for m in doc.materials if any(m.emissiveFactor))
+    light.extensions["KHR_materials_emissive_strength"]["emissiveStrength"] *= 2
+    doc.save_binary(str(tmp_path / "brighter.glb"))
+    warm = bake(tmp_path / "brighter.glb", tmp_path / "b" / "o.glb", S.replace(cache=str(cache)))
+    cold = bake(tmp_path / "brighter.glb", tmp_path / "c" / "o.glb", S)
+    assert {"texels", "patches", "form_factors"} <= _skipped(warm)
+    assert warm.report["energy"] == cold.report["energy"]
+    np.testing.assert_array_equal(warm.solution.radiosity, cold.solution.radiosity)
+    assert (tmp_path / "b" / "o_lightmap0.exr").read_bytes() == (tmp_path / "c" / "o_lightmap0.exr").read_bytes()
+
+
 def test_a_geometry_change_misses_the_cache(tmp_path):
     cache = tmp_path / "cache"
     bake(BLENDER_CORNELL, tmp_path / "a" / "o.glb", S.replace(cache=str(cache)))
