@@ -120,19 +120,23 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             with clock.stage("patches"):
                 pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
 
-        relightable = settings.relightable and len(scene.lights) > 0
+        n_punctual, n_emissive = relight_stage.count(scene)
+        relightable = settings.relightable and n_punctual + n_emissive > 0
         if settings.relightable and not relightable:
-            warnings.append("--relightable: the scene has no punctual light, so there is nothing to keep apart")
-        lighting_key = cache_mod.lighting_key(scene, settings, geometry_key) if store else None
+            warnings.append("--relightable: the scene has no punctual light and no untextured emissive material, "
+                            "so there is nothing to keep apart")
+        lighting_key = cache_mod.lighting_key(scene, settings, geometry_key, relightable) if store else None
         parts = store.get("lighting", lighting_key) if store else None
+        emission = scene.materials.emission
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
             if parts is not None:  # only light colours or intensities changed: no ray to cast
-                dl = gather.Direct(value=gather.relight(parts, scene.lights.intensity), variance=parts["variance"],
-                                   hits=parts["hits"], shadow_rays=0, gather_rays=0, parts=parts)
+                dl = gather.Direct(value=gather.relight(parts, scene.lights.intensity, emission),
+                                   variance=gather.relight_variance(parts, emission), hits=parts["hits"], shadow_rays=0,
+                                   gather_rays=0, parts=parts)
             else:
                 dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
                                    settings.rays("gather_rays"), rng_gather, surf,
-                                   keep_parts=store is not None or relightable)
+                                   keep_parts=store is not None or relightable, emissive_apart=relightable)
                 if store:
                     store.put("lighting", lighting_key, {**dl.parts, "variance": dl.variance, "hits": dl.hits})
         source = pt.albedo * gather.patch_average(pt, tx, dl.value)
@@ -164,7 +168,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
         bases, bases_cached, direct_bases = None, False, None
         if relightable:  # each punctual light solved (and later denoised) apart: baker.relight
-            weights = relight_stage.weights(scene.lights.intensity)
+            weights = relight_stage.weights(scene.lights.intensity, dl.parts, emission)
             relight_key = cache_mod.relight_key(lighting_key, settings) if store else None
             bases = store.get("relight", relight_key) if store else None
             bases_cached = bases is not None
@@ -213,7 +217,9 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                                           settings.fallback_unlit)
         rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
                       solve_started, gather_done, input_path, report_path, memory, tracer,
-                      None if bases is None else {"bases": len(bases.radiosity), "from_cache": bases_cached,
+                      None if bases is None else {"bases": len(bases.radiosity), "punctual_lights": n_punctual,
+                                                  "emissive_materials": len(dl.parts.get("emissive_materials", ())),
+                                                  "from_cache": bases_cached,
                                                   "denoised_apart": bases.images is not None})
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is

@@ -9,9 +9,11 @@ Two entries per scene, each under a SHA-256 key:
   emitters', the environment's and the gather rays' parts, and the gather rays' hits. The key
   hashes the geometry key, where the lights are and how they spread (kind, position, direction,
   cones, range, spot model), but not their colours or intensities; and the emission, sky and
-  environment, and the gather settings.
-- relight (with `--relightable`): each punctual light's radiosity and denoised lightmap apart
-  (baker.relight), under the lighting key and the solver and denoising settings.
+  environment, and the gather settings. With `--relightable`, the emission of the emissive
+  materials kept apart (gather.emissive_bases) is left out too: only which they are counts.
+- relight (with `--relightable`): each punctual light's and emissive material's radiosity and
+  denoised lightmap apart (baker.relight), under the lighting key and the solver and denoising
+  settings.
 A second bake whose only change is light colours or intensities takes both entries: it casts no
 ray, recombines direct light for the new intensities (gather.relight, in the order a cold bake
 sums it, so the result is the same bits), solves and gathers. Radiosity is linear in the
@@ -60,11 +62,11 @@ def _feed(h, p):
         h.update(repr(p).encode())
 
 
-def _maps_digest(maps, emissive: bool):
+def _maps_digest(maps, emissive: bool, apart=()):
     out = []
-    for m in maps or []:
+    for k, m in enumerate(maps or []):
         if emissive:
-            out.append((m.emissive_factor, None if m.emissive is None else (m.emissive.image, m.emissive.wrap_s,
+            out.append((None if k in apart else m.emissive_factor, None if m.emissive is None else (m.emissive.image, m.emissive.wrap_s,
                         m.emissive.wrap_t, m.emissive.tex_coord, m.emissive.transform)))
         else:
             tex = [None if t is None else (t.image, t.wrap_s, t.wrap_t, t.tex_coord, t.transform)
@@ -81,11 +83,19 @@ def geometry_key(scene, settings) -> str:
               scene.instances.lightmapped, scene.front_triangles, scene.twin, shaping).hexdigest()
 
 
-def lighting_key(scene, settings, geometry: str) -> str:
+def lighting_key(scene, settings, geometry: str, relightable: bool = False) -> str:
+    """relightable: the emissive materials gather.direct keeps apart count by which they are, not
+    by their emission (their parts are at unit emission)."""
+    from .gather import emissive_bases
     li = scene.lights
     env = scene.environment
+    emission = scene.materials.emission
+    apart = [int(m) for m in emissive_bases(scene)] if relightable else []
+    if apart:
+        emission = emission.copy()
+        emission[apart] = -1.0  # kept apart, at unit white: any emission
     return _h(geometry, li.kind, li.position, li.direction, li.range, li.inner_cone, li.outer_cone, li.spot_model,
-              scene.materials.emission, _maps_digest(scene.materials.maps, True), scene.sky,
+              emission, _maps_digest(scene.materials.maps, True, apart), scene.sky,
               None if env is None else (env.image, env.rotation),
               [settings.rays("gather_rays"), settings.rays("emitter_samples"), settings.seed]).hexdigest()
 

@@ -91,15 +91,44 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | Non
     return out / np.maximum(n_live, 1)[:, None], cast
 
 
-def relight(parts: dict, intensity: np.ndarray) -> np.ndarray:
-    """Direct light (t, 3) for new punctual intensities (k, 3) from a Direct's parts, computed
-    in the same order as `direct`, so that it equals a bake from scratch bit for bit."""
+def relight(parts: dict, intensity: np.ndarray, emission: np.ndarray | None = None) -> np.ndarray:
+    """Direct light (t, 3) for new punctual intensities (k, 3) and, where emissive materials were
+    kept apart (`direct` with emissive_apart), new material emissions (materials' (n, 3)) from a
+    Direct's parts, computed in the same order as `direct`, so that it equals a bake from scratch
+    bit for bit."""
     unit = parts["punctual_unit"]
     out = np.zeros_like(parts["emitted"])
     for k in range(len(unit)):
         out += unit[k] * intensity[k][None, :]
     p = out / np.maximum(parts["n_live"], 1)[:, None]
-    return p + parts["emitted"] + parts["environment"] + parts["gathered"]
+    value = p + parts["emitted"] + parts["environment"] + parts["gathered"]
+    for m, e in zip(parts.get("emissive_materials", ()), parts.get("emissive", ())):
+        value = value + e * emission[m][None, :]
+    return value
+
+
+def relight_variance(parts: dict, emission: np.ndarray | None = None) -> np.ndarray:
+    """The variance (t, 3) of `relight`'s Monte Carlo mean: the rest's plus, per emissive material
+    kept apart, its own times its emission squared. Its samples are disjoint from the others'
+    (a sample meets one emitter), so the covariances left out are negative: an upper bound."""
+    if "emissive" not in parts:
+        return parts["variance"]
+    out = parts["variance_rest"]
+    for m, v in zip(parts["emissive_materials"], parts["emissive_variance"]):
+        out = out + v * (emission[m] ** 2)[None, :]
+    return out
+
+
+def emissive_bases(scene: Scene) -> np.ndarray:
+    """Materials whose emission `direct` can keep apart (--relightable): emissive, untextured (a
+    material's light is then its emission times one fixed distribution), on triangles with area."""
+    mats = scene.materials
+    n = len(mats.emission)
+    used = np.zeros(n, bool)
+    used[scene.material[scene.areas > 0]] = True
+    textured = _textured_emission(scene)
+    textured = textured if len(textured) == n else np.zeros(n, bool)  # no maps: [False]
+    return np.flatnonzero(used & ~textured & (mats.emission.max(1) > 0))
 
 
 def spot_falloff(cos_angle: np.ndarray, inner: float, outer: float, model: int = SPOT_GLTF) -> np.ndarray:
@@ -152,12 +181,24 @@ _NO_SKY = np.zeros(3)
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
-           gather_rays: int, rng: np.random.Generator, surface=None, keep_parts: bool = False) -> Direct:
+           gather_rays: int, rng: np.random.Generator, surface=None, keep_parts: bool = False,
+           emissive_apart: bool = False) -> Direct:
     """With gather_rays 0 (draft) as many cosine rays as emitter samples still go out, for the
-    MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect)."""
+    MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect).
+    emissive_apart (--relightable): the light of each emissive_bases material, at unit white
+    emission, kept apart in the parts (next-event samples of its own, its emitters chosen by area,
+    independent of any emission value), so that `relight` rescales it exactly."""
+    apart = emissive_bases(scene) if emissive_apart else np.zeros(0, np.int64)
+    keep_parts = keep_parts or len(apart) > 0
     per_light = [] if keep_parts else None
     p, p_rays = punctual(scene, texels, tracer, per_light)
-    lights = EmitterSampler(scene, surface)
+    if len(apart):
+        rest = EmitterSampler(scene, surface, exclude=apart)
+        units = [EmitterSampler(scene, None, only=int(m)) for m in apart]
+        lights = EmitterSampler.merged(rest, units)  # for the gather rays that meet emitters
+    else:
+        rest, units = EmitterSampler(scene, surface), []
+        lights = rest
     env = scene.environment
     sky_on = env is not None or bool((np.asarray(scene.sky) > 0).any())
     if gather_rays > 0:
@@ -166,17 +207,27 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
         cosine_rays = max(emitter_samples, 16)
     else:
         cosine_rays = emitter_samples if lights.total > 0 else 0
-    e, e_var, e_rays = emitters(scene, texels, tracer, lights, emitter_samples, cosine_rays, rng)
+    e, e_var, e_rays = emitters(scene, texels, tracer, rest, emitter_samples, cosine_rays, rng)
+    unit_nee = [emitters(scene, texels, tracer, u, emitter_samples, cosine_rays, rng) for u in units]
     s, s_var, s_rays = environment(scene, texels, tracer, env, emitter_samples, cosine_rays, rng)
+    group = lights.group if len(apart) else None
     g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
-                                              cosine_rays, rng)
+                                              cosine_rays, rng, group, 1 + len(apart))
     if gather_rays == 0:
         hits = hits[:, :0]
     parts = None
     if keep_parts:
         live = texels.sample_triangle >= 0
         parts = {"punctual_unit": per_light, "n_live": live.sum(1).astype(np.float64), "emitted": e,
-                 "environment": s, "gathered": g}
+                 "environment": s, "gathered": g[0] if len(apart) else g}
+    if len(apart):
+        parts.update(emissive_materials=apart, emissive=[u[0] + gm for u, gm in zip(unit_nee, g[1:])],
+                     emissive_variance=[u[1] + gv for u, gv in zip(unit_nee, g_var[1:])],
+                     variance_rest=e_var + s_var + g_var[0])
+        emission = scene.materials.emission
+        return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
+                      hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
+                      parts=parts)
     return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
                   shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts)
 
@@ -233,8 +284,15 @@ class EmitterSampler:
     """Emissive triangles chosen in proportion to power (area x luminance of their mean Le), a
     point uniformly inside; with emissive textures Le is evaluated at the point (`emission`)."""
 
-    def __init__(self, scene: Scene, surface=None):
+    def __init__(self, scene: Scene, surface=None, only: int | None = None, exclude=()):
+        """only: one material's triangles alone emit, at unit white (an emissive basis of `direct`'s
+        emissive_apart: chosen by area); exclude: materials whose triangles do not emit here."""
         self.le = scene.materials.emission[scene.material].copy()
+        if only is not None:
+            self.le = np.repeat((scene.material == only).astype(np.float64)[:, None], 3, 1)
+            surface = None
+        elif len(exclude):
+            self.le[np.isin(scene.material, exclude)] = 0.0
         self.surface = surface if surface is not None and _textured_emission(scene).any() else None
         if self.surface is not None:  # the mean over each textured triangle, from 16 points
             tri = np.flatnonzero(_textured_emission(scene)[scene.material])
@@ -264,6 +322,30 @@ class EmitterSampler:
         if self.surface is None:
             return self.le[tri]
         return self.surface.at(tri, bary)[1]
+
+    @classmethod
+    def merged(cls, rest: "EmitterSampler", units: list) -> "EmitterSampler":
+        """For gather rays that meet emitters sampled in groups (the rest, then each unit basis, by
+        its own next-event estimation): each triangle's power over its group's total, with total
+        1, so that power / total / area is still the pdf of the sampling that competes with the
+        ray (the MIS weights); le, each group's; group (n,) int32, 0 for the rest, 1 + k for
+        units[k]. A textured emitter is always in the rest (emissive_bases)."""
+        out = object.__new__(cls)
+        out.__dict__.update(rest.__dict__)
+        out.group = np.zeros(len(rest.le), np.int32)
+        out.le = rest.le.copy()
+        out.power = np.zeros(len(rest.le))
+        for k, g in enumerate([rest] + list(units)):
+            if g.total <= 0:
+                continue
+            mine = g.power > 0
+            out.power[mine] = g.power[mine] / g.total
+            if k:
+                out.le[g.le.max(1) > 0] = g.le[g.le.max(1) > 0]
+                out.group[g.le.max(1) > 0] = k
+        out.total = 1.0 if (out.power > 0).any() else 0.0
+        out.cdf = None  # not for next-event estimation
+        return out
 
 
 def _textured_emission(scene: Scene) -> np.ndarray:
@@ -354,17 +436,21 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
 
 
 def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
-                     lights: EmitterSampler, emitter_samples: int, rays: int, rng: np.random.Generator):
+                     lights: EmitterSampler, emitter_samples: int, rays: int, rng: np.random.Generator,
+                     group: np.ndarray | None = None, groups: int = 1):
     """Cosine-weighted gather rays: the MIS-weighted emission they hit (mean, variance of the mean,
-    (t, 3) each) and the patch each one meets (t, rays) int32."""
+    (t, 3) each) and the patch each one meets (t, rays) int32. With group ((n,) int: the group of
+    each emissive triangle, EmitterSampler.merged), mean and variance are lists over the groups,
+    each of what its emitters brought back (the sky and environment in group 0)."""
     t = len(texels)
-    mean = np.zeros((t, 3))
-    var = np.zeros((t, 3))
+    n_out = groups if group is not None else 1
+    mean = [np.zeros((t, 3)) for _ in range(n_out)]
+    var = [np.zeros((t, 3)) for _ in range(n_out)]
     hits = np.full((t, rays), -1, np.int32)
     sky = np.asarray(scene.sky, np.float64)
     env = scene.environment
     if rays == 0:
-        return mean, var, hits, 0
+        return (mean, var, hits, 0) if group is not None else (mean[0], var[0], hits, 0)
     pixels = hit_table(patches, texels)
 
     def block(item):
@@ -379,7 +465,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
                             lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
                             sky if env is None else _NO_SKY, MISS, h, weight, contrib)
         if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
-            k = np.flatnonzero(weight > 0)
+            k = np.flatnonzero(weight > 0) if group is None else np.flatnonzero((weight > 0) & (group[tri] == 0))
             hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
             contrib[k] = lights.emission(tri[k], hit_bary) * weight[k, None]
         # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
@@ -390,13 +476,19 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
             radiance, pdf = env.radiance_and_pdf(d[miss])
             contrib[miss] += radiance * _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
-        return rows, *_mean_var(contrib, rays), h.reshape(len(rows), rays)
+        h = h.reshape(len(rows), rays)
+        if group is None:
+            return rows, [_mean_var(contrib, rays)], h
+        of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0)  # a miss brought the sky: the rest's
+        return rows, [_mean_var(np.where((of == k)[:, None], contrib, 0.0), rays) for k in range(groups)], h
 
     cast = 0
-    for rows, m, v, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):
-        mean[rows], var[rows], hits[rows] = m, v, h
+    for rows, mv, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):
+        for k, (m, v) in enumerate(mv):
+            mean[k][rows], var[k][rows] = m, v
+        hits[rows] = h
         cast += h.size
-    return mean, var, hits, cast
+    return (mean, var, hits, cast) if group is not None else (mean[0], var[0], hits, cast)
 
 
 def _mean_var(contrib, per):

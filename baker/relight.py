@@ -1,18 +1,22 @@
-"""Stage relight (`--relightable`): each punctual light's lightmap kept apart, so that a `--cache`
-bake which changes only light colours or intensities recombines them: no ray, no solve, no
+"""Stage relight (`--relightable`): each punctual light's and each emissive material's lightmap
+kept apart, so that a `--cache` bake which changes only light colours or intensities (punctual
+colour x intensity, emissiveFactor x emissive strength) recombines them: no ray, no solve, no
 denoising.
 
 Light transport is linear in the emission, channel by channel. With the direct light of punctual
-light k at unit white intensity d_k and of everything else (emissive surfaces, sky, environment)
-d_0, a bake with light colours x intensities I_k has direct light d_0 + sum_k I_k d_k, and its
-indirect light splits the same way: each basis b is solved on its own (B_b, the reflected
-radiosity) and B = B_0 + sum_k I_k B_k. The denoiser is not linear, so each basis's lightmap is
+light k at unit white intensity d_k, of emissive material m at unit white emission (an untextured
+one: gather.emissive_bases; its emitters sampled by area, so that no emission value shapes the
+samples) d_m, and of everything else (textured emitters, sky, environment) d_0, a bake with light
+colours x intensities I_k and emissions E_m has direct light d_0 + sum_k I_k d_k + sum_m E_m d_m,
+and its indirect light splits the same way: each basis b is solved on its own (B_b, the reflected
+radiosity) and B = B_0 + sum_k I_k B_k + sum_m E_m B_m. The denoiser is not linear, so each basis's lightmap is
 denoised on its own and the lightmap image is the same sum of the denoised bases. A first bake and
 a relit one make the same sums in the same order (`combine`), from the same stored bases, so they
 give the same bits.
 
-The first bake pays one solve, one final gather and one denoising pass per punctual light more
-than a plain bake (one solve fewer: the total is the bases' sum). Bases are (q, 3) radiosities and,
+The first bake pays one solve, one final gather and one denoising pass per basis more than a plain
+bake (one solve fewer: the total is the bases' sum), and each emissive material kept apart its own
+next-event samples (emitter samples a texel each). Bases are (q, 3) radiosities and,
 when denoising, (H, W, 3) float32 images per atlas, per basis.
 """
 
@@ -31,9 +35,10 @@ STAGE = "relight"
 @dataclass(frozen=True)
 class Bases:
     """radiosity: [(q, 3)] reflected radiosity per basis (the rest first, then each punctual light
-    at unit white intensity); images: per basis, the denoised lightmap images (one (H, W, 3) per
-    atlas), or None without denoising; solutions: per basis, what its solve reported (method,
-    iterations, seconds, residual, error_bound, unshot, peak = max |B_b|)."""
+    at unit white intensity, then each emissive material at unit white emission); images: per
+    basis, the denoised lightmap images (one (H, W, 3) per atlas), or None without denoising;
+    solutions: per basis, what its solve reported (method, iterations, seconds, residual,
+    error_bound, unshot, peak = max |B_b|)."""
 
     radiosity: list
     images: list | None
@@ -41,15 +46,24 @@ class Bases:
 
 
 def direct_bases(parts: dict) -> list:
-    """Direct light (t, 3) of each basis from a Direct's parts (gather.direct with keep_parts)."""
+    """Direct light (t, 3) of each basis from a Direct's parts (gather.direct with keep_parts and
+    emissive_apart): the rest, each punctual light at unit white intensity, each emissive material
+    kept apart at unit white emission."""
     live = np.maximum(parts["n_live"], 1)[:, None]
     rest = parts["emitted"] + parts["environment"] + parts["gathered"]
-    return [rest] + [unit / live for unit in parts["punctual_unit"]]
+    return [rest] + [unit / live for unit in parts["punctual_unit"]] + list(parts.get("emissive", ()))
 
 
-def weights(intensity: np.ndarray) -> list:
-    """The bases' weights (3,) for punctual intensities (k, 3) (colour x intensity): 1 for the rest."""
-    return [np.ones(3)] + [np.asarray(intensity[k], np.float64) for k in range(len(intensity))]
+def weights(intensity: np.ndarray, parts: dict, emission: np.ndarray) -> list:
+    """The bases' weights (3,): 1 for the rest, each punctual light's colour x intensity (k, 3),
+    each emissive material's emission (materials' (n, 3), emissiveFactor x strength)."""
+    return ([np.ones(3)] + [np.asarray(intensity[k], np.float64) for k in range(len(intensity))]
+            + [np.asarray(emission[m], np.float64) for m in parts.get("emissive_materials", ())])
+
+
+def count(scene) -> tuple[int, int]:
+    """(punctual lights, emissive materials) --relightable keeps apart."""
+    return len(scene.lights), len(gather.emissive_bases(scene))
 
 
 def combine(w: list, arrays: list) -> np.ndarray:

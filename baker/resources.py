@@ -83,13 +83,15 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
 
 
 def _relight_bases(scene: Scene, atlas: Atlas, settings: Settings, t: float, q: float) -> float:
-    """--relightable keeps, per basis (each punctual light and the rest), its direct light (t, 3),
+    """--relightable keeps, per basis (each punctual light, each emissive material kept apart and
+    the rest), its direct light (t, 3),
     its radiosity (q, 3) and, denoising, its denoised images (float32 RGB per atlas texel); and its
     peak comes while the bases are denoised, with the data of the ray stages still held: the
     denoiser's working set (DENOISER_PER_PIXEL of its largest canvas) adds to it. Measured on
     Blender's Cornell box at 256, 512 and 768 texels: 17, 134 and 119 MB more than a plain bake's
     peak, against 42, 155 and 175 MB here."""
-    k = len(scene.lights)
+    from .gather import emissive_bases
+    k = len(scene.lights) + len(emissive_bases(scene))
     if not (settings.relightable and k):
         return 0.0
     pixels = float(np.prod(atlas.sizes, axis=1).sum())
@@ -113,7 +115,7 @@ def check(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         lower = {"texels": "--resolution or --texel-size (fewer texels)", "images": "--resolution or --max-size",
                  "gather_hits": "--quality or --gather-rays", "form_factors": "--ff-rays or --patch-size (larger)",
                  "ray_blocks": "--quality", "scene": "the scene's triangle count",
-                 "relight_bases": "the punctual lights, or leave out --relightable"}[big]
+                 "relight_bases": "the lights and emissive materials, or leave out --relightable"}[big]
         raise BakeError("memory", f"{scene.path}: the bake would need about {est['bytes'] / 2**30:.2f} GiB, over "
                                   f"--max-memory {limit / 2**30:.2f} GiB; most goes to {big.replace('_', ' ')}: "
                                   f"lower {lower}")

@@ -48,7 +48,7 @@ class Settings:
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
     max_memory: float | None = None  # bytes; None: half the machine's memory (baker.resources)
     cache: str | None = None  # folder of cached geometry stages and direct light (baker.cache); None: none
-    relightable: bool = False  # each punctual light solved and denoised apart (baker.relight), for fast relights
+    relightable: bool = False  # each punctual light and emissive material solved and denoised apart (baker.relight)
     sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
 
     def __post_init__(self):

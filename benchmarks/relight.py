@@ -3,8 +3,11 @@ light colours and intensities (cache warm), and a cold bake of that same relit s
 warm/first ratio (target under 1/5) and whether warm and cold lightmaps are identical.
 
     python benchmarks/relight.py [--resolution 256] [--quality medium] [--repeat 3] [--no-denoise] [--relightable]
+                                 [--change light|emission|both]
 
 Scene: fixtures/blender/cornell.glb (Blender's Cornell box: an emissive ceiling and a point light).
+--change: what the relit scene changes: the point light's colour and intensity (default), the
+ceiling's emissive colour and strength, or both.
 """
 
 from __future__ import annotations
@@ -27,11 +30,21 @@ from baker.settings import Settings  # noqa: E402
 SCENE = ROOT / "fixtures" / "blender" / "cornell.glb"
 
 
-def relit(dst: Path, k: int) -> Path:
+def relit(dst: Path, k: int, change: str = "light") -> Path:
     doc = gl.GLTF2().load(str(SCENE))
-    for light in doc.extensions["KHR_lights_punctual"]["lights"]:
-        light["color"] = [1.0, 0.6 + 0.1 * k, 0.3]
-        light["intensity"] = light.get("intensity", 1.0) * (2.0 + k)
+    if change in ("light", "both"):
+        for light in doc.extensions["KHR_lights_punctual"]["lights"]:
+            light["color"] = [1.0, 0.6 + 0.1 * k, 0.3]
+            light["intensity"] = light.get("intensity", 1.0) * (2.0 + k)
+    if change in ("emission", "both"):
+        for m in doc.materials:
+            if any(m.emissiveFactor or []):
+                m.emissiveFactor = [0.3, 0.6 + 0.1 * k, 1.0]
+                ext = (m.extensions or {}).setdefault("KHR_materials_emissive_strength", {"emissiveStrength": 1.0})
+                ext["emissiveStrength"] = ext.get("emissiveStrength", 1.0) * (1.5 + k)
+                m.extensions = {**(m.extensions or {}), "KHR_materials_emissive_strength": ext}
+        if "KHR_materials_emissive_strength" not in (doc.extensionsUsed or []):
+            doc.extensionsUsed = [*(doc.extensionsUsed or []), "KHR_materials_emissive_strength"]
     doc.save_binary(str(dst))
     return dst
 
@@ -45,6 +58,8 @@ def main(argv=None) -> int:
                     help="force the denoiser on or off (default: the quality's)")
     ap.add_argument("--relightable", action="store_true",
                     help="bake with --relightable (each light solved and denoised apart)")
+    ap.add_argument("--change", choices=("light", "emission", "both"), default="light",
+                    help="what the relit scene changes (default: the point light)")
     a = ap.parse_args(argv)
     first, warm, cold, same = [], [], [], []
     for k in range(a.repeat):
@@ -52,7 +67,7 @@ def main(argv=None) -> int:
             d = Path(d)
             s = Settings(quality=a.quality, resolution=a.resolution, seed=k, denoise=a.denoise, relightable=a.relightable)
             r0 = bake(SCENE, d / "first.glb", s.replace(cache=str(d / "cache")))
-            src = relit(d / "relit.glb", k)
+            src = relit(d / "relit.glb", k, a.change)
             r1 = bake(src, d / "warm" / "relit.glb", s.replace(cache=str(d / "cache")))
             r2 = bake(src, d / "cold" / "relit.glb", s)
             first.append(r0.report["seconds_total"])

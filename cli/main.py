@@ -84,9 +84,10 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help="keep unwrap, texels, patches, form factors and direct light in DIR, keyed by the geometry "
                         "and settings: a bake that changes only light colours or intensities re-solves only")
     p.add_argument("--relightable", action="store_true",
-                   help="solve and denoise each punctual light apart (one more solve and denoising pass per light on "
-                        "the first bake), so that with --cache a bake changing only light colours or intensities "
-                        "sums the stored lights: no ray, no solve, no denoising")
+                   help="solve and denoise each punctual light and each untextured emissive material apart (one "
+                        "more solve and denoising pass each on the first bake), so that with --cache a bake changing "
+                        "only light colours or intensities, or emissive colours or strengths, sums the stored lights: "
+                        "no ray, no solve, no denoising")
     p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
                    help="bake on a Dask cluster: a batch's assets are its tasks; one scene's form-factor and gather "
                         "ray blocks are. local:N starts N worker processes here; an address uses a running "

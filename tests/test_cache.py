@@ -91,7 +91,8 @@ def test_a_relightable_relit_bake_sums_the_stored_lights_and_matches_a_cold_bake
     s = S.replace(relightable=True, denoise=True)
     cache = tmp_path / "cache"
     first = bake(BLENDER_CORNELL, tmp_path / "a" / "first.glb", s.replace(cache=str(cache)))
-    assert first.report["relightable"] == {"bases": 2, "from_cache": False, "denoised_apart": True}
+    assert first.report["relightable"] == {"bases": 3, "punctual_lights": 1, "emissive_materials": 1,
+                                           "from_cache": False, "denoised_apart": True}
     relit_src = _relit(BLENDER_CORNELL, tmp_path / "relit.glb", (0.3, 0.5, 1.0), 2.0)
     warm = bake(relit_src, tmp_path / "b" / "relit.glb", s.replace(cache=str(cache)))
     cold = bake(relit_src, tmp_path / "c" / "relit.glb", s)
@@ -115,13 +116,75 @@ def test_a_relightable_relit_bake_sums_the_stored_lights_and_matches_a_cold_bake
     assert cold.report["solver"]["error_bound"] < S.solver_tolerance
 
 
-def test_relightable_without_punctual_lights_says_so(tmp_path):
+def _emission(src, dst, strengths):
+    """src with the emissive strength and colour of materials set: {name: (colour, strength)}."""
+    doc = gl.GLTF2().load(str(src))
+    for m in doc.materials:
+        if m.name in strengths:
+            m.emissiveFactor = list(strengths[m.name][0])
+            m.extensions = {**(m.extensions or {}),
+                            "KHR_materials_emissive_strength": {"emissiveStrength": strengths[m.name][1]}}
+    doc.save_binary(str(dst))
+    return dst
+
+
+def test_relightable_emission_changes_sum_the_stored_materials_and_match_a_cold_bake(tmp_path):
+    # An emissive material (Blender's area lights reach glTF as emissive meshes) is a basis too:
+    # a bake that changes its colour and strength, and the point light's, casts and solves nothing.
+    s = S.replace(relightable=True, denoise=True)
+    cache = tmp_path / "cache"
+    bake(BLENDER_CORNELL, tmp_path / "a" / "first.glb", s.replace(cache=str(cache)))
+    relit_src = _emission(_relit(BLENDER_CORNELL, tmp_path / "light.glb", (0.3, 0.5, 1.0), 2.0),
+                          tmp_path / "relit.glb", {"Lamp": ((1.0, 0.4, 0.1), 40.0)})
+    warm = bake(relit_src, tmp_path / "b" / "relit.glb", s.replace(cache=str(cache)))
+    cold = bake(relit_src, tmp_path / "c" / "relit.glb", s)
+    assert warm.report["relightable"]["from_cache"] and "solve" in _skipped(warm)
+    assert warm.report["rays"]["total"] == 0
+    np.testing.assert_array_equal(warm.gathered.value, cold.gathered.value)
+    np.testing.assert_array_equal(warm.gathered.std_error, cold.gathered.std_error)
+    for name in ("relit_lightmap0.exr", "relit.glb"):
+        assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "c" / name).read_bytes()
+    assert warm.report["energy"] == cold.report["energy"]
+    # One emissive material: chosen by area alone or by power is the same choice, so the bases'
+    # sum is the plain bake's within the solvers' tolerance (the bound of the test above).
+    plain = bake(relit_src, tmp_path / "d" / "relit.glb", S)
+    v, p = cold.gathered.value, plain.gathered.value
+    assert np.abs(v - p).max() <= 4 * S.solver_tolerance * np.abs(p).max()
+
+
+def test_relightable_emitters_sampled_apart_agree_with_a_plain_bake_within_noise(tmp_path):
+    # Two emissive materials 30 times apart, no punctual light: a plain bake chooses emitters by
+    # power, a relightable one samples each material by area with samples of its own. Both are
+    # unbiased: over the texels (independent estimates), the mean difference of their direct light
+    # must lie within 4 standard errors of that mean, from the bakes' own variances (1% of the
+    # mean here; a 5% error in the emitters' radiance or a 3-fold one in the gather rays' MIS pdf
+    # is 4.6 and 5.7 standard errors).
+    src = _emission(_no_punctual(tmp_path / "no_punctual.glb"), tmp_path / "two.glb",
+                    {"Red": ((1.0, 0.2, 0.2), 0.5)})
+    s = S.replace(resolution=128)
+    plain = bake(src, tmp_path / "p" / "o.glb", s)
+    apart = bake(src, tmp_path / "r" / "o.glb", s.replace(relightable=True, seed=7))
+    assert apart.report["relightable"]["emissive_materials"] == 2
+    ok = plain.texels.valid
+    diff = (apart.gathered.direct - plain.gathered.direct)[ok]
+    se = np.sqrt(((apart.gathered.std_error ** 2 + plain.gathered.std_error ** 2)[ok]).sum(0)) / ok.sum()
+    assert (np.abs(diff.mean(0)) < 4 * se).all(), (diff.mean(0), se)
+    assert (diff.mean(0) != 0).all()  # two different estimates, not one computed twice
+
+
+def _no_punctual(dst):
     doc = gl.GLTF2().load(str(BLENDER_CORNELL))
     doc.extensions.pop("KHR_lights_punctual", None)
     for node in doc.nodes:
         (node.extensions or {}).pop("KHR_lights_punctual", None)
-    doc.save_binary(str(tmp_path / "emitters_only.glb"))
-    r = bake(tmp_path / "emitters_only.glb", tmp_path / "o.glb", S.replace(relightable=True))
+    doc.save_binary(str(dst))
+    return dst
+
+
+def test_relightable_without_lights_to_keep_apart_says_so(tmp_path):
+    sky_only = _emission(_no_punctual(tmp_path / "no_punctual.glb"), tmp_path / "sky_only.glb",
+                         {"Lamp": ((0, 0, 0), 1.0)})
+    r = bake(sky_only, tmp_path / "o.glb", S.replace(relightable=True, sky=(0.5, 0.5, 0.5)))
     assert r.report["relightable"] is None
     assert any("nothing to keep apart" in w for w in r.report["warnings"])
 
@@ -133,4 +196,4 @@ def test_the_cli_takes_relightable(tmp_path):
     assert main(["bake", str(BLENDER_CORNELL), "-o", str(out), "--quality", "draft", "--resolution", "32",
                  "--relightable"]) == 0
     rep = json.loads(out.with_name("c.report.json").read_text())
-    assert rep["relightable"]["bases"] == 2 and rep["settings"]["relightable"] is True
+    assert rep["relightable"]["bases"] == 3 and rep["settings"]["relightable"] is True

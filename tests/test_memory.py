@@ -3,6 +3,7 @@
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cli.main import main
@@ -31,12 +32,12 @@ def test_max_memory_refuses_a_bake_that_would_not_fit(tmp_path, capsys):
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
-def test_relightable_bases_are_counted_for_scenes_with_punctual_lights():
+def test_relightable_bases_are_counted_for_punctual_lights_and_emissive_materials():
     from baker import load, resources, unwrap
     from baker.settings import Settings
     root = Path(__file__).resolve().parents[1] / "fixtures"
     s = Settings(quality="medium", resolution=128)
-    lit = load.load(root / "blender" / "cornell.glb")  # one point light: two bases
+    lit = load.load(root / "blender" / "cornell.glb")  # a point light and an emissive lamp: three bases
     atlas = unwrap.unwrap(lit, s)
     plain = resources.estimate(lit, atlas, s)
     relit = resources.estimate(lit, atlas, s.replace(relightable=True))
@@ -44,5 +45,11 @@ def test_relightable_bases_are_counted_for_scenes_with_punctual_lights():
     assert plain["terms"]["relight_bases"] == 0
     assert relit["bytes"] - plain["bytes"] == pytest.approx(relit["terms"]["relight_bases"])
     assert relit["terms"]["relight_bases"] > undenoised["terms"]["relight_bases"] > 0
-    emitters = load.load(root / "cornell_box.glb")  # an emissive ceiling only: nothing kept apart
-    assert resources.estimate(emitters, unwrap.unwrap(emitters, s), s.replace(relightable=True))["terms"]["relight_bases"] == 0
+    emitters = load.load(root / "cornell_box.glb")  # an emissive ceiling only: two bases
+    ea = unwrap.unwrap(emitters, s)
+    two = resources.estimate(emitters, ea, s.replace(relightable=True))["terms"]["relight_bases"]
+    assert two > 0
+    import dataclasses
+    dark = dataclasses.replace(emitters, materials=dataclasses.replace(
+        emitters.materials, emission=np.zeros_like(emitters.materials.emission)))  # nothing to keep apart
+    assert resources.estimate(dark, ea, s.replace(relightable=True))["terms"]["relight_bases"] == 0
