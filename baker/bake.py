@@ -105,7 +105,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             memory = resources.check(scene, atlas, settings)
         else:
             with clock.stage("unwrap"):
-                atlas = unwrap.unwrap(scene, settings)
+                atlas = unwrap.unwrap(scene, settings, warnings)
             if atlas.reused.all():
                 clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
             memory = resources.check(scene, atlas, settings)  # before the heavy stages

@@ -15,7 +15,7 @@ import logging
 import numpy as np
 import xatlas
 
-from . import raster, tolerances
+from . import isolate, raster, tolerances
 from .raster import cross2 as _cross2
 from .data import Atlas, Scene
 from .errors import BakeError
@@ -25,14 +25,16 @@ log = logging.getLogger(__name__)
 STAGE = "unwrap"
 
 
-def unwrap(scene: Scene, settings: Settings) -> Atlas:
+def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
+    """notes: a list that receives a line for each xatlas crash survived (baker.isolate: xatlas
+    runs in a forked child, and again if that crashes)."""
     if not settings.force_unwrap:
         atlas, why = _reuse(scene, settings)
         if atlas is not None:
             log.info("unwrap: reusing TEXCOORD_1 of every primitive")
             return atlas
         log.info("unwrap: %s; unwrapping with xatlas", why)
-    return _xatlas(scene, settings)
+    return isolate.run(STAGE, "xatlas", _xatlas, scene, settings, notes=notes)
 
 
 def _lightmapped(scene: Scene) -> np.ndarray:

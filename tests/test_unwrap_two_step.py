@@ -40,20 +40,28 @@ def test_parallel_equals_serial_and_the_cache_returns_the_same_charts(two_step, 
     parallel = unwrap.unwrap(s, Settings(resolution=128, threads=2, cache=str(tmp_path)))
     np.testing.assert_array_equal(serial.uv, parallel.uv)
     assert len(list((tmp_path / "charts").glob("*.npz"))) == len(s.instances)
-    calls = []
+    log = tmp_path / "atlases"  # xatlas runs in a forked child (baker.isolate): count through a file
     real = unwrap.xatlas.Atlas
-    monkeypatch.setattr(unwrap.xatlas, "Atlas", lambda: calls.append(1) or real())
+
+    def counted():
+        with open(log, "a") as f:
+            f.write("1")
+        return real()
+
+    def calls():
+        return len(log.read_text()) if log.exists() else 0
+    monkeypatch.setattr(unwrap.xatlas, "Atlas", counted)
     cached = unwrap.unwrap(s, Settings(resolution=128, threads=1, cache=str(tmp_path)))
-    assert len(calls) == 1  # only the packing: every mesh's charts came from the cache
+    assert calls() == 1  # only the packing: every mesh's charts came from the cache
     np.testing.assert_array_equal(serial.uv, cached.uv)
     for i in range(len(s.instances)):
         np.testing.assert_array_equal(serial.vertex_map[i], cached.vertex_map[i])
     # A moved scene (the key is each mesh in its own frame) takes its charts from the cache too.
     import scenes
     moved = load.load(scenes.transformed(fixtures.CORNELL_BOX, tmp_path / "moved.glb", translation=(5.0, 1.0, -2.0)))
-    calls.clear()
+    log.unlink()
     unwrap.unwrap(moved, Settings(resolution=128, threads=1, cache=str(tmp_path)))
-    assert len(calls) == 1
+    assert calls() == 1
 
 
 def test_a_two_step_bake_round_trips(two_step, tmp_path):

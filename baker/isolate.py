@@ -1,0 +1,100 @@
+"""A native library's call in a forked child process, so that a crash kills the child, not the
+bake, and the call is made again.
+
+xatlas charts on worker threads of its own, and its threading has crashed on 2-core machines like
+these (jpcy/xatlas pull request 118: crashes "quite consistently" with more threads than cores -
+1 on 2-core CI runners); a bake here died by SIGSEGV twice in about 50 runs, inside unwrap, with
+no Python thread but the main one. `run` forks (os.fork: the child shares the parent's memory
+copy-on-write, so nothing is pickled on the way in, and it works inside daemonic processes such
+as a Dask worker's, where multiprocessing may not start children), calls the function in the
+child and pickles its result back through a pipe. A child that dies by a crash signal (SEGV,
+BUS, ABRT, FPE, ILL) is forked again, up to ATTEMPTS times in all; the result of a call that
+succeeds depends on its inputs alone, so a retry gives the same bits. A BakeError in the child
+is raised again in the parent; a child killed otherwise (SIGKILL from the OOM killer) is a
+BakeError at once. Where there is no fork (Windows), the function runs in this process.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import pickle
+import signal
+
+from .errors import BakeError
+
+log = logging.getLogger(__name__)
+ATTEMPTS = 3
+CRASHES = {getattr(signal, n) for n in ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL") if hasattr(signal, n)}
+
+
+def run(stage: str, what: str, fn, *args, notes: list | None = None):
+    """fn(*args) in a forked child (see the module's docstring). notes: a list that receives one
+    line per crash survived, for the bake's warnings."""
+    if not hasattr(os, "fork"):
+        return fn(*args)
+    for attempt in range(1, ATTEMPTS + 1):
+        status, payload = _once(fn, args)
+        if status == "ok":
+            return payload
+        if status == "bake_error":
+            kind, where, message = payload
+            raise kind(where, message)
+        if status == "error":
+            raise BakeError(stage, f"{what} failed ({payload})")
+        sig = payload
+        try:
+            name = signal.Signals(sig).name
+        except ValueError:
+            name = f"signal {sig}"
+        if sig not in CRASHES:
+            raise BakeError(stage, f"the process running {what} was killed ({name})")
+        line = f"{stage}: {what} crashed ({name}, attempt {attempt} of {ATTEMPTS})"
+        log.warning(line)
+        if notes is not None:
+            notes.append(line + ("; ran again" if attempt < ATTEMPTS else ""))
+    raise BakeError(stage, f"{what} crashed {ATTEMPTS} times ({name}); see the log")
+
+
+def _once(fn, args):
+    """One forked call: ("ok", result) | ("bake_error", (class, stage, message)) | ("error", text)
+    | ("signal", number)."""
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into the parent's code
+        code = 1
+        try:
+            os.close(read_end)
+            for sig in (signal.SIGINT, signal.SIGTERM):  # the parent handles these, and kills the child
+                signal.signal(sig, signal.SIG_DFL)
+            try:
+                out = ("ok", fn(*args))
+            except BakeError as e:
+                message = str(e).split(": ", 1)[1] if str(e).startswith(f"{e.stage}: ") else str(e)
+                out = ("bake_error", (type(e), e.stage, message))
+            except Exception as e:  # noqa: BLE001 - reported to the parent as text
+                out = ("error", f"{type(e).__name__}: {e}")
+            data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+            with os.fdopen(write_end, "wb") as f:
+                f.write(data)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    try:
+        with os.fdopen(read_end, "rb") as f:
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+        pid = 0
+    finally:
+        if pid:  # interrupted while waiting (Ctrl-C, SIGTERM): the child goes too
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+            except OSError:
+                pass
+    if os.WIFSIGNALED(status):
+        return "signal", os.WTERMSIG(status)
+    if os.WEXITSTATUS(status) != 0 or not data:
+        return "error", f"its process exited with status {os.WEXITSTATUS(status)}"
+    return pickle.loads(data)
