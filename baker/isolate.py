@@ -31,10 +31,30 @@ CRASHES = {getattr(signal, n) for n in ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE"
 def run(stage: str, what: str, fn, *args, notes: list | None = None):
     """fn(*args) in a forked child (see the module's docstring). notes: a list that receives one
     line per crash survived, for the bake's warnings."""
+    return run_many(stage, what, fn, [args], notes=notes)[0]
+
+
+def run_many(stage: str, what: str, fn, calls: list, notes: list | None = None) -> list:
+    """[fn(*args) for args in calls], each call in a forked child of its own, all at once (the
+    callers make as many calls as they want processes), results in order; each call survives
+    crashes as `run` does. On an error or an interrupt the children still running are killed."""
     if not hasattr(os, "fork"):
-        return fn(*args)
+        return [fn(*args) for args in calls]
+    live = {}  # call index -> (pid, read fd) of a child not yet reaped
+    try:
+        for k, args in enumerate(calls):
+            live[k] = _start(fn, args)
+        return [_outcome(stage, what, fn, args, live, k, notes) for k, args in enumerate(calls)]
+    finally:
+        for pid, fd in live.values():
+            _kill(pid)
+            os.close(fd)
+
+
+def _outcome(stage, what, fn, args, live, k, notes):
+    """Call k's result: its child's, or a new child's after a crash (up to ATTEMPTS in all)."""
     for attempt in range(1, ATTEMPTS + 1):
-        status, payload = _once(fn, args)
+        status, payload = _finish(*live.pop(k))
         if status == "ok":
             return payload
         if status == "bake_error":
@@ -42,23 +62,24 @@ def run(stage: str, what: str, fn, *args, notes: list | None = None):
             raise kind(where, message)
         if status == "error":
             raise BakeError(stage, f"{what} failed ({payload})")
-        sig = payload
         try:
-            name = signal.Signals(sig).name
+            name = signal.Signals(payload).name
         except ValueError:
-            name = f"signal {sig}"
-        if sig not in CRASHES:
+            name = f"signal {payload}"
+        if payload not in CRASHES:
             raise BakeError(stage, f"the process running {what} was killed ({name})")
         line = f"{stage}: {what} crashed ({name}, attempt {attempt} of {ATTEMPTS})"
         log.warning(line)
         if notes is not None:
             notes.append(line + ("; ran again" if attempt < ATTEMPTS else ""))
+        if attempt < ATTEMPTS:
+            live[k] = _start(fn, args)
     raise BakeError(stage, f"{what} crashed {ATTEMPTS} times ({name}); see the log")
 
 
-def _once(fn, args):
-    """One forked call: ("ok", result) | ("bake_error", (class, stage, message)) | ("error", text)
-    | ("signal", number)."""
+def _start(fn, args):
+    """Fork a child that calls fn(*args) and writes the pickled outcome to a pipe: (pid, read fd).
+    The outcome: ("ok", result) | ("bake_error", (class, stage, message)) | ("error", text)."""
     read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: never returns into the parent's code
@@ -81,20 +102,31 @@ def _once(fn, args):
         finally:
             os._exit(code)
     os.close(write_end)
+    return pid, read_end
+
+
+def _finish(pid, read_end):
+    """The outcome of a child from _start (closing its pipe, reaping it), or ("signal", number)
+    if it died by one. A child still running when this is interrupted (Ctrl-C, SIGTERM) is
+    killed."""
     try:
         with os.fdopen(read_end, "rb") as f:
             data = f.read()
         _, status = os.waitpid(pid, 0)
         pid = 0
     finally:
-        if pid:  # interrupted while waiting (Ctrl-C, SIGTERM): the child goes too
-            try:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-            except OSError:
-                pass
+        if pid:
+            _kill(pid)
     if os.WIFSIGNALED(status):
         return "signal", os.WTERMSIG(status)
     if os.WEXITSTATUS(status) != 0 or not data:
         return "error", f"its process exited with status {os.WEXITSTATUS(status)}"
     return pickle.loads(data)
+
+
+def _kill(pid):
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except OSError:  # gone already, or reaped
+        pass

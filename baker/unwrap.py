@@ -34,7 +34,16 @@ def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas
             log.info("unwrap: reusing TEXCOORD_1 of every primitive")
             return atlas
         log.info("unwrap: %s; unwrapping with xatlas", why)
-    return isolate.run(STAGE, "xatlas", _xatlas, scene, settings, notes=notes)
+    atlas, inner = isolate.run(STAGE, "xatlas", _noted_xatlas, scene, settings, notes=notes)
+    if notes is not None:
+        notes.extend(inner)  # crashes survived by the charting processes inside the child
+    return atlas
+
+
+def _noted_xatlas(scene: Scene, settings: Settings):
+    """_xatlas and the notes it made (run in a child process: its list is not the caller's)."""
+    notes = []
+    return _xatlas(scene, settings, notes), notes
 
 
 def _lightmapped(scene: Scene) -> np.ndarray:
@@ -107,27 +116,37 @@ def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None =
     return result
 
 
-def _chart_all(scene: Scene, settings: Settings, baked: np.ndarray) -> dict:
-    """chart_instance of every lightmapped instance: the big ones in worker processes."""
+def _chart_all(scene: Scene, settings: Settings, baked: np.ndarray, notes: list | None = None) -> dict:
+    """chart_instance of every lightmapped instance; big scenes in `threads` forked processes
+    (baker.isolate, which also works inside daemonic ones, such as a Dask worker), each charting a
+    share of the meshes balanced by triangles, the biggest first."""
     jobs = {int(i): _instance_vertices(scene, i) for i in np.flatnonzero(baked)}
     total = sum(len(f) for _, f in jobs.values())
     if settings.threads > 1 and len(jobs) > 1 and total >= PARALLEL_TRIANGLES:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        keys = sorted(jobs, key=lambda i: -len(jobs[i][1]))  # the biggest first, for balance
-        with ProcessPoolExecutor(min(settings.threads, len(jobs)), mp_context=multiprocessing.get_context("fork")) as pool:
-            futures = {i: pool.submit(chart_instance, *jobs[i], settings.cache) for i in keys}
-            return {i: futures[i].result() for i in jobs}
+        n = min(settings.threads, len(jobs))
+        shares, load = [[] for _ in range(n)], [0] * n
+        for i in sorted(jobs, key=lambda i: -len(jobs[i][1])):
+            k = load.index(min(load))
+            shares[k].append(i)
+            load[k] += len(jobs[i][1])
+        done = isolate.run_many(STAGE, "xatlas (charting)", _chart_share,
+                                [([jobs[i] for i in share], settings.cache) for share in shares], notes=notes)
+        return {i: c for share, charts in zip(shares, done) for i, c in zip(share, charts)}
     return {i: chart_instance(v, f, settings.cache) for i, (v, f) in jobs.items()}
 
 
-def _xatlas(scene: Scene, settings: Settings) -> Atlas:
+def _chart_share(meshes: list, cache_dir: str | None) -> list:
+    """chart_instance of each (vertices, faces) in turn (one worker process's share)."""
+    return [chart_instance(v, f, cache_dir) for v, f in meshes]
+
+
+def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
     """One xatlas pass over every instance; or, with --cache and TWO_STEP_TRIANGLES or more, two
     steps: each instance charted on its own (in parallel processes) and cached by its content,
     then all the charts, scaled to world units, packed into the scene's atlases. xatlas already
     charts the meshes of one pass on all cores, so the two steps pay only where the cache holds
-    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.0 s, two steps 3.6 s
-    cold and 0.34 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
+    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.7 s
+    cold and 0.40 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
     inst = scene.instances
     atlas = xatlas.Atlas()
     centre, diag = scene.bounds.mean(0), scene.diagonal
@@ -135,7 +154,7 @@ def _xatlas(scene: Scene, settings: Settings) -> Atlas:
     two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
     first_map = {}
     if two_step:
-        charted = _chart_all(scene, settings, baked)
+        charted = _chart_all(scene, settings, baked, notes)
         for i in np.flatnonzero(baked):
             vmap, faces, uv = charted[int(i)]
             verts, _ = _instance_vertices(scene, i)

@@ -54,6 +54,13 @@ def test_a_call_that_always_crashes_is_a_clear_error():
     assert len(notes) == 3
 
 
+def test_many_calls_run_at_once_and_each_survives_its_crash(tmp_path):
+    notes = []
+    out = isolate.run_many("unwrap", "charting", _crash_once,
+                           [(str(tmp_path / "a"), 1), (str(tmp_path / "b"), 2), (str(tmp_path / "c"), 3)], notes=notes)
+    assert out == [1, 2, 3] and len(notes) == 3
+
+
 def test_a_child_killed_from_outside_is_not_run_again():
     with pytest.raises(BakeError, match="killed"):
         isolate.run("unwrap", "xatlas", _always, signal.SIGKILL)
@@ -77,9 +84,9 @@ def test_a_bake_survives_an_xatlas_crash_and_says_so(tmp_path, monkeypatch):
     real = unwrap._xatlas
     marker = str(tmp_path / "crashed")
 
-    def crashing(scene, settings):
+    def crashing(*args):
         _crash_once(marker, None)
-        return real(scene, settings)
+        return real(*args)
     monkeypatch.setattr(unwrap, "_xatlas", crashing)
     s = Settings(quality="draft", resolution=32, force_unwrap=True)
     r = bake(fixtures.CORNELL_BOX, tmp_path / "o.glb", s)

@@ -75,3 +75,28 @@ def test_a_two_step_bake_round_trips(two_step, tmp_path):
         s, c = inst.first_triangle[i], inst.triangle_count[i]
         corner_source = r.atlas.vertex_map[i][r.atlas.indices[i]]
         np.testing.assert_array_equal(corner_source, r.scene.corner_vertex[s:s + c])
+
+
+def _chart_in_a_daemon(queue, cache):
+    try:
+        unwrap.TWO_STEP_TRIANGLES, unwrap.PARALLEL_TRIANGLES = 1, 1
+        s = load.load(fixtures.CORNELL_BOX)
+        queue.put(unwrap.unwrap(s, Settings(resolution=128, threads=2, cache=cache)).uv)
+    except BaseException as e:  # noqa: BLE001 - sent to the test
+        queue.put(f"{type(e).__name__}: {e}")
+
+
+def test_parallel_charting_works_inside_a_daemonic_process(two_step, tmp_path):
+    # A Dask worker is a daemonic process, where multiprocessing starts no children: a batch
+    # bake of a big scene on a cluster failed with "daemonic processes are not allowed to have
+    # children". The charting processes are forked directly (baker.isolate).
+    import multiprocessing
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    p = ctx.Process(target=_chart_in_a_daemon, args=(queue, str(tmp_path / "d")), daemon=True)
+    p.start()
+    uv = queue.get(timeout=120)
+    p.join()
+    assert not isinstance(uv, str), uv
+    serial = unwrap.unwrap(load.load(fixtures.CORNELL_BOX), Settings(resolution=128, threads=1, cache=str(tmp_path / "s")))
+    np.testing.assert_array_equal(uv, serial.uv)
