@@ -145,8 +145,8 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     steps: each instance charted on its own (in parallel processes) and cached by its content,
     then all the charts, scaled to world units, packed into the scene's atlases. xatlas already
     charts the meshes of one pass on all cores, so the two steps pay only where the cache holds
-    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.7 s
-    cold and 0.40 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
+    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.2 s
+    cold and 0.39 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
     inst = scene.instances
     atlas = xatlas.Atlas()
     centre, diag = scene.bounds.mean(0), scene.diagonal
