@@ -74,6 +74,31 @@ def test_patch_albedo_is_the_texture_over_its_footprint_and_the_carpet_bleeds_re
     assert ratio_left > 1.5 * ratio_right, (ratio_left, ratio_right)
 
 
+@pytest.mark.parametrize("relightable", [False, True])
+def test_an_emissive_texture_lights_the_floor_in_its_colours_with_its_mean_power(tmp_path, relightable):
+    # A panel whose emissive texture is red on one half and blue on the other, over a floor:
+    # under the red half the floor is lit red, under the blue half blue, and the floor's total
+    # irradiance is that of a uniform panel of the texture's mean emission, within 4 standard
+    # errors (the texels' estimates are independent; their errors from the bakes' own variances).
+    s = Settings(quality="medium", resolution=64, denoise=False, relightable=relightable)
+    t = bake(mm.emissive_panel(tmp_path / "t.glb"), tmp_path / "t" / "o.glb", s)
+    u = bake(mm.emissive_panel(tmp_path / "u.glb", textured=False), tmp_path / "u" / "o.glb", s.replace(seed=9))
+    k = _texels_of(t, "floor")
+    x = np.nanmean(t.texels.sample_position[k, :, 0], 1)
+    d = t.gathered.direct[k]
+    left, right = k[x < -0.3], k[x > 0.3]
+    red_l, blue_l = t.gathered.direct[left, 0].sum(), t.gathered.direct[left, 2].sum()
+    red_r, blue_r = t.gathered.direct[right, 0].sum(), t.gathered.direct[right, 2].sum()
+    assert red_l > 3 * blue_l and blue_r > 3 * red_r
+    assert (d[:, 1] == 0).all()  # the texture has no green
+    ku = _texels_of(u, "floor")
+    np.testing.assert_array_equal(t.texels.x[k], u.texels.x[ku])
+    a = t.texels.area[k]
+    total_t, total_u = (a[:, None] * d).sum(0), (a[:, None] * u.gathered.direct[ku]).sum(0)
+    se = np.sqrt((a[:, None] ** 2 * (t.gathered.std_error[k] ** 2 + u.gathered.std_error[ku] ** 2)).sum(0))
+    assert (np.abs(total_t - total_u)[[0, 2]] < 4 * se[[0, 2]]).all(), (total_t, total_u, se)
+
+
 def test_texture_transform_swaps_the_halves(tmp_path):
     # u' = 1 - u (scale -1, offset 1): the red half moves to x > 0.
     r = bake(mm.textured_floor(tmp_path / "t.glb", transform={"offset": [1.0, 0.0], "scale": [-1.0, 1.0]}),
