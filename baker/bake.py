@@ -123,11 +123,11 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         n_punctual, n_emissive = relight_stage.count(scene)
         relightable = settings.relightable and n_punctual + n_emissive > 0
         if settings.relightable and not relightable:
-            warnings.append("--relightable: the scene has no punctual light and no untextured emissive material, "
+            warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                             "so there is nothing to keep apart")
         lighting_key = cache_mod.lighting_key(scene, settings, geometry_key, relightable) if store else None
         parts = store.get("lighting", lighting_key) if store else None
-        emission = scene.materials.emission
+        emission = gather.emission_weights(scene)  # what scales each emissive material kept apart
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
             if parts is not None:  # only light colours or intensities changed: no ray to cast
                 dl = gather.Direct(value=gather.relight(parts, scene.lights.intensity, emission),

@@ -120,15 +120,13 @@ def relight_variance(parts: dict, emission: np.ndarray | None = None) -> np.ndar
 
 
 def emissive_bases(scene: Scene) -> np.ndarray:
-    """Materials whose emission `direct` can keep apart (--relightable): emissive, untextured (a
-    material's light is then its emission times one fixed distribution), on triangles with area."""
+    """Materials whose emission `direct` keeps apart (--relightable): emissive ones on triangles
+    with area. A material's light is its emission_weights times a fixed distribution: white, or
+    its emissive texture."""
     mats = scene.materials
-    n = len(mats.emission)
-    used = np.zeros(n, bool)
+    used = np.zeros(len(mats.emission), bool)
     used[scene.material[scene.areas > 0]] = True
-    textured = _textured_emission(scene)
-    textured = textured if len(textured) == n else np.zeros(n, bool)  # no maps: [False]
-    return np.flatnonzero(used & ~textured & (mats.emission.max(1) > 0))
+    return np.flatnonzero(used & (mats.emission.max(1) > 0))
 
 
 def spot_falloff(cos_angle: np.ndarray, inner: float, outer: float, model: int = SPOT_GLTF) -> np.ndarray:
@@ -194,7 +192,7 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     p, p_rays = punctual(scene, texels, tracer, per_light)
     if len(apart):
         rest = EmitterSampler(scene, surface, exclude=apart)
-        units = [EmitterSampler(scene, None, only=int(m)) for m in apart]
+        units = [EmitterSampler(scene, surface, only=int(m)) for m in apart]
         lights = EmitterSampler.merged(rest, units)  # for the gather rays that meet emitters
     else:
         rest, units = EmitterSampler(scene, surface), []
@@ -224,7 +222,7 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
         parts.update(emissive_materials=apart, emissive=[u[0] + gm for u, gm in zip(unit_nee, g[1:])],
                      emissive_variance=[u[1] + gv for u, gv in zip(unit_nee, g_var[1:])],
                      variance_rest=e_var + s_var + g_var[0])
-        emission = scene.materials.emission
+        emission = emission_weights(scene)
         return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
                       parts=parts)
@@ -285,25 +283,31 @@ class EmitterSampler:
     point uniformly inside; with emissive textures Le is evaluated at the point (`emission`)."""
 
     def __init__(self, scene: Scene, surface=None, only: int | None = None, exclude=()):
-        """only: one material's triangles alone emit, at unit white (an emissive basis of `direct`'s
-        emissive_apart: chosen by area); exclude: materials whose triangles do not emit here."""
-        self.le = scene.materials.emission[scene.material].copy()
+        """only: one material's triangles alone emit, at unit emission: white, or its emissive
+        texture without emissiveFactor x strength (an emissive basis of `direct`'s emissive_apart);
+        exclude: materials whose triangles do not emit here."""
+        mats = scene.material
+        textured = _textured_per_material(scene)
+        self.unit = only is not None
         if only is not None:
-            self.le = np.repeat((scene.material == only).astype(np.float64)[:, None], 3, 1)
-            surface = None
-        elif len(exclude):
-            self.le[np.isin(scene.material, exclude)] = 0.0
-        self.surface = surface if surface is not None and _textured_emission(scene).any() else None
-        if self.surface is not None:  # the mean over each textured triangle, from 16 points
-            tri = np.flatnonzero(_textured_emission(scene)[scene.material])
+            mine = mats == only
+            self.le = np.repeat(mine.astype(np.float64)[:, None], 3, 1)
+            self.surface = surface if surface is not None and textured[only] else None
+            means = np.flatnonzero(mine) if self.surface is not None else []
+        else:
+            self.le = scene.materials.emission[mats].copy()
+            keep = ~np.isin(mats, exclude) if len(exclude) else np.ones(len(mats), bool)
+            self.le[~keep] = 0.0
+            self.surface = surface if surface is not None and textured.any() else None
+            means = np.flatnonzero(textured[mats] & keep) if self.surface is not None else []
+        if len(means):  # the mean over each textured triangle, from 16 points
             g = (np.arange(4) + 0.5) / 4
             a, b = np.meshgrid(g, g)
             sa = np.sqrt(a.ravel())
             bary = np.stack([1 - sa, sa * (1 - b.ravel()), sa * b.ravel()], 1)
-            for s in range(0, len(tri), 1 << 16):
-                t = tri[s:s + 1 << 16]
-                _, e, _ = self.surface.at(np.repeat(t, 16), np.tile(bary, (len(t), 1)))
-                self.le[t] = e.reshape(len(t), 16, 3).mean(1)
+            for s in range(0, len(means), 1 << 16):
+                t = means[s:s + (1 << 16)]
+                self.le[t] = self.emission(np.repeat(t, 16), np.tile(bary, (len(t), 1))).reshape(len(t), 16, 3).mean(1)
         self.power = scene.areas * (self.le @ LUMINANCE)
         # Back copies of double-sided surfaces (baker.sides) are not sampled: their front is, on
         # both sides; a ray meeting a copy counts as meeting its front (`base`).
@@ -318,9 +322,12 @@ class EmitterSampler:
         self.double_sided = scene.materials.double_sided[scene.material]
 
     def emission(self, tri, bary):
-        """(m, 3) emitted radiance at points (tri, bary (m, 3)) of emissive triangles."""
+        """(m, 3) emitted radiance at points (tri, bary (m, 3)) of emissive triangles (for a unit
+        basis, its emissive texture alone)."""
         if self.surface is None:
             return self.le[tri]
+        if self.unit:
+            return self.surface.emissive_texture(tri, bary)
         return self.surface.at(tri, bary)[1]
 
     @classmethod
@@ -328,10 +335,12 @@ class EmitterSampler:
         """For gather rays that meet emitters sampled in groups (the rest, then each unit basis, by
         its own next-event estimation): each triangle's power over its group's total, with total
         1, so that power / total / area is still the pdf of the sampling that competes with the
-        ray (the MIS weights); le, each group's; group (n,) int32, 0 for the rest, 1 + k for
-        units[k]. A textured emitter is always in the rest (emissive_bases)."""
-        out = object.__new__(cls)
+        ray (the MIS weights); le and `emission`, each group's; group (n,) int32, 0 for the rest,
+        1 + k for units[k]."""
+        out = object.__new__(_Groups)
         out.__dict__.update(rest.__dict__)
+        out.samplers = [rest] + list(units)
+        out.surface = next((g.surface for g in out.samplers if g.surface is not None), None)
         out.group = np.zeros(len(rest.le), np.int32)
         out.le = rest.le.copy()
         out.power = np.zeros(len(rest.le))
@@ -346,6 +355,35 @@ class EmitterSampler:
         out.total = 1.0 if (out.power > 0).any() else 0.0
         out.cdf = None  # not for next-event estimation
         return out
+
+
+class _Groups(EmitterSampler):
+    """EmitterSampler.merged: emission evaluated by each triangle's own group's sampler."""
+
+    def emission(self, tri, bary):
+        out = np.empty((len(tri), 3))
+        of = self.group[tri]
+        for k, g in enumerate(self.samplers):
+            sel = np.flatnonzero(of == k)
+            if len(sel):
+                out[sel] = g.emission(tri[sel], bary[sel])
+        return out
+
+
+def _textured_per_material(scene: Scene) -> np.ndarray:
+    """(n materials,) bool: the material has an emissive texture."""
+    textured = _textured_emission(scene)
+    return textured if len(textured) == len(scene.materials.emission) else np.zeros(len(scene.materials.emission), bool)
+
+
+def emission_weights(scene: Scene) -> np.ndarray:
+    """(n materials, 3) what scales each emissive basis (`direct`'s emissive_apart): the emission,
+    or for a textured one emissiveFactor x strength (its basis is the texture alone)."""
+    w = scene.materials.emission.copy()
+    for m, mm in enumerate(scene.materials.maps or []):
+        if mm.emissive is not None:
+            w[m] = np.maximum(mm.emissive_factor, 0.0)
+    return w
 
 
 def _textured_emission(scene: Scene) -> np.ndarray:
@@ -465,7 +503,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
                             lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
                             sky if env is None else _NO_SKY, MISS, h, weight, contrib)
         if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
-            k = np.flatnonzero(weight > 0) if group is None else np.flatnonzero((weight > 0) & (group[tri] == 0))
+            k = np.flatnonzero(weight > 0)
             hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
             contrib[k] = lights.emission(tri[k], hit_bary) * weight[k, None]
         # The sky is direct light (it feeds the solver's source, so it bounces): a ray that

@@ -4,15 +4,17 @@ colour x intensity, emissiveFactor x emissive strength) recombines them: no ray,
 denoising.
 
 Light transport is linear in the emission, channel by channel. With the direct light of punctual
-light k at unit white intensity d_k, of emissive material m at unit white emission (an untextured
-one: gather.emissive_bases; its emitters sampled by area, so that no emission value shapes the
-samples) d_m, and of everything else (textured emitters, sky, environment) d_0, a bake with light
-colours x intensities I_k and emissions E_m has direct light d_0 + sum_k I_k d_k + sum_m E_m d_m,
-and its indirect light splits the same way: each basis b is solved on its own (B_b, the reflected
-radiosity) and B = B_0 + sum_k I_k B_k + sum_m E_m B_m. The denoiser is not linear, so each basis's lightmap is
-denoised on its own and the lightmap image is the same sum of the denoised bases. A first bake and
-a relit one make the same sums in the same order (`combine`), from the same stored bases, so they
-give the same bits.
+light k at unit white intensity d_k, of emissive material m at unit emission (white, or its
+emissive texture alone: gather.emissive_bases; its emitters sampled by area x the texture's mean,
+so that no emission value shapes the samples) d_m, and of everything else (sky, environment) d_0,
+a bake with light colours x intensities I_k and emissions E_m (emissiveFactor x strength:
+gather.emission_weights) has direct light d_0 + sum_k I_k d_k + sum_m E_m d_m, and its indirect
+light splits the same way: each basis b is solved on its own (B_b, the reflected radiosity) and
+B = B_0 + sum_k I_k B_k + sum_m E_m B_m. The denoiser is not linear, so each basis's lightmap is
+denoised on its own and the lightmap image is the same sum of the denoised bases. A first bake
+and a relit one make the same sums in the same order (`combine`), from the same stored bases, so
+they give the same bits. A material whose emission becomes zero, or becomes non-zero, changes
+which bases there are: that bake misses the cache and bakes anew.
 
 The first bake pays one solve, one final gather and one denoising pass per basis more than a plain
 bake (one solve fewer: the total is the bases' sum), and each emissive material kept apart its own

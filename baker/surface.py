@@ -100,6 +100,20 @@ class Surface:
         # Triangles whose rays may pass: MASK and BLEND materials.
         self.see_through = (self.alpha_mode[scene.material] != OPAQUE) if mats else np.zeros(scene.triangle_count, bool)
 
+    def emissive_texture(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """(m, 3) the emissive texture's linear colour at points tri (m,), bary (m, 3) (1 for a
+        material without one): the emission without emissiveFactor x strength."""
+        tri = np.asarray(tri, np.int64)
+        out = np.ones((len(tri), 3))
+        mats = self.scene.material[tri]
+        for k in np.unique(mats):
+            mm = self.maps[k] if k < len(self.maps) else None
+            if mm is None or mm.emissive is None:
+                continue
+            sel = np.flatnonzero(mats == k)
+            out[sel] = np.maximum(mm.emissive.sample(self._uv(tri[sel], bary[sel], mm.emissive.tex_coord))[:, :3], 0.0)
+        return out
+
     def at(self, tri: np.ndarray, bary: np.ndarray):
         """albedo (m, 3), emission (m, 3) and alpha (m,) at points tri (m,) int, bary (m, 3)."""
         sc = self.scene

@@ -84,7 +84,7 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                    help="keep unwrap, texels, patches, form factors and direct light in DIR, keyed by the geometry "
                         "and settings: a bake that changes only light colours or intensities re-solves only")
     p.add_argument("--relightable", action="store_true",
-                   help="solve and denoise each punctual light and each untextured emissive material apart (one "
+                   help="solve and denoise each punctual light and each emissive material apart (one "
                         "more solve and denoising pass each on the first bake), so that with --cache a bake changing "
                         "only light colours or intensities, or emissive colours or strengths, sums the stored lights: "
                         "no ray, no solve, no denoising")

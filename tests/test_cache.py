@@ -152,6 +152,23 @@ def test_relightable_emission_changes_sum_the_stored_materials_and_match_a_cold_
     assert np.abs(v - p).max() <= 4 * S.solver_tolerance * np.abs(p).max()
 
 
+def test_relightable_textured_emitter_changes_sum_the_stored_texture_and_match_a_cold_bake(tmp_path):
+    # A textured emitter's basis is its texture alone; its emissiveFactor x strength scales it.
+    from fixtures import make_materials as mm
+    s = S.replace(relightable=True)
+    cache = tmp_path / "cache"
+    first = bake(mm.emissive_panel(tmp_path / "panel.glb"), tmp_path / "a" / "o.glb", s.replace(cache=str(cache)))
+    assert first.report["relightable"]["emissive_materials"] == 1
+    relit_src = _emission(tmp_path / "panel.glb", tmp_path / "relit.glb", {"panel": ((1.0, 0.5, 0.2), 9.0)})
+    warm = bake(relit_src, tmp_path / "b" / "o.glb", s.replace(cache=str(cache)))
+    cold = bake(relit_src, tmp_path / "c" / "o.glb", s)
+    assert warm.report["rays"]["total"] == 0 and warm.report["relightable"]["from_cache"]
+    assert (tmp_path / "b" / "o_lightmap0.exr").read_bytes() == (tmp_path / "c" / "o_lightmap0.exr").read_bytes()
+    # The light scales channel by channel: red by 9 / 4, blue by 9 x 0.2 / 4 (the panel was white x 4).
+    ratio = warm.gathered.direct.sum(0)[[0, 2]] / first.gathered.direct.sum(0)[[0, 2]]
+    np.testing.assert_allclose(ratio, [9 / 4, 9 * 0.2 / 4], rtol=1e-9)
+
+
 def test_relightable_emitters_sampled_apart_agree_with_a_plain_bake_within_noise(tmp_path):
     # Two emissive materials 30 times apart, no punctual light: a plain bake chooses emitters by
     # power, a relightable one samples each material by area with samples of its own. Both are
