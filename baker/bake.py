@@ -122,6 +122,11 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
         n_punctual, n_emissive = relight_stage.count(scene)
         relightable = settings.relightable and n_punctual + n_emissive > 0
+        emitting = int(((np.bincount(scene.material[scene.areas > 0], minlength=len(scene.materials.emission)) > 0)
+                        & (scene.materials.emission.max(1) > 0)).sum())
+        if relightable and emitting > n_emissive:
+            warnings.append(f"--relightable: {emitting} emissive materials; the {n_emissive} largest are kept apart "
+                            f"(gather.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
         if settings.relightable and not relightable:
             warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                             "so there is nothing to keep apart")

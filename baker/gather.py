@@ -121,12 +121,21 @@ def relight_variance(parts: dict, emission: np.ndarray | None = None) -> np.ndar
 
 def emissive_bases(scene: Scene) -> np.ndarray:
     """Materials whose emission `direct` keeps apart (--relightable): emissive ones on triangles
-    with area. A material's light is its emission_weights times a fixed distribution: white, or
-    its emissive texture."""
+    with area, at most MAX_EMISSIVE_BASES of them, the largest emitting areas first (not the
+    brightest: which are kept apart must not change when only strengths do); the others stay in
+    the rest. A material's light is its emission_weights times a fixed distribution: white, or its
+    emissive texture. In material order."""
     mats = scene.materials
-    used = np.zeros(len(mats.emission), bool)
-    used[scene.material[scene.areas > 0]] = True
-    return np.flatnonzero(used & (mats.emission.max(1) > 0))
+    n = len(mats.emission)
+    front = scene.areas > 0
+    area = np.bincount(scene.material[front], weights=scene.areas[front], minlength=n)
+    emissive = np.flatnonzero((area > 0) & (mats.emission.max(1) > 0))
+    if len(emissive) > MAX_EMISSIVE_BASES:
+        emissive = np.sort(emissive[np.argsort(-area[emissive], kind="stable")[:MAX_EMISSIVE_BASES]])
+    return emissive
+
+
+MAX_EMISSIVE_BASES = 16  # each is a solve, a final gather and a denoising pass more on the first bake
 
 
 def spot_falloff(cos_angle: np.ndarray, inner: float, outer: float, model: int = SPOT_GLTF) -> np.ndarray:

@@ -169,6 +169,41 @@ def test_relightable_textured_emitter_changes_sum_the_stored_texture_and_match_a
     np.testing.assert_allclose(ratio, [9 / 4, 9 * 0.2 / 4], rtol=1e-9)
 
 
+def _lamps(path, strengths):
+    """A floor under len(strengths) small emissive squares, square k of side 0.05 (k + 1)."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).parent))
+    import scenes
+    from baker import gltfdoc
+
+    def build(doc, blob):
+        floor = gltfdoc.add_material(doc, "floor", (0.6, 0.6, 0.6, 1))
+        scenes.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], floor)
+        for k, le in enumerate(strengths):
+            m = gltfdoc.add_material(doc, f"lamp{k}", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=le)
+            x, h = -1.9 + 0.19 * k, 0.025 * (k + 1)
+            scenes.add_quad(doc, blob, f"lamp{k}", [[x - h, 1, -h], [x - h, 1, h], [x + h, 1, h], [x + h, 1, -h]], m)
+    return scenes.write(build, path)
+
+
+def test_relightable_keeps_the_largest_emitters_apart_and_says_so(tmp_path):
+    from baker import gather
+    n = gather.MAX_EMISSIVE_BASES + 4
+    s = Settings(quality="draft", resolution=32, relightable=True, seed=1)
+    cache = tmp_path / "cache"
+    first = bake(_lamps(tmp_path / "a.glb", [2.0] * n), tmp_path / "a" / "o.glb", s.replace(cache=str(cache)))
+    assert first.report["relightable"]["emissive_materials"] == gather.MAX_EMISSIVE_BASES
+    assert any(f"{n} emissive materials; the {gather.MAX_EMISSIVE_BASES} largest" in w for w in first.report["warnings"])
+    # The biggest lamp's strength changed: kept apart, a relit bake from the cache.
+    brighter = bake(_lamps(tmp_path / "b.glb", [2.0] * (n - 1) + [7.0]), tmp_path / "b" / "o.glb",
+                    s.replace(cache=str(cache)))
+    assert brighter.report["rays"]["total"] == 0
+    # The smallest lamp's changed: not kept apart, so the cache misses and the bake casts anew.
+    other = bake(_lamps(tmp_path / "c.glb", [7.0] + [2.0] * (n - 1)), tmp_path / "c" / "o.glb",
+                 s.replace(cache=str(cache)))
+    assert other.report["rays"]["total"] > 0 and not other.report["relightable"]["from_cache"]
+
+
 def test_relightable_emitters_sampled_apart_agree_with_a_plain_bake_within_noise(tmp_path):
     # Two emissive materials 30 times apart, no punctual light: a plain bake chooses emitters by
     # power, a relightable one samples each material by area with samples of its own. Both are
