@@ -88,8 +88,10 @@ def _relight_bases(scene: Scene, atlas: Atlas, settings: Settings, t: float, q: 
     its radiosity (q, 3) and, denoising, its denoised images (float32 RGB per atlas texel); and its
     peak comes while the bases are denoised, with the data of the ray stages still held: the
     denoiser's working set (DENOISER_PER_PIXEL of its largest canvas) adds to it. Measured on
-    Blender's Cornell box at 256, 512 and 768 texels: 17, 134 and 119 MB more than a plain bake's
-    peak, against 42, 155 and 175 MB here."""
+    Blender's Cornell box at 256, 512 and 768 texels (three bases: the rest, the point light, the
+    lamp): 22, 33 and 133 MB more than a plain bake's peak, against 46, 170 and 202 MB here
+    (/usr/bin/time -f %M python -m cli.main bake fixtures/blender/cornell.glb ... --resolution N
+    [--relightable])."""
     from .gather import emissive_bases
     k = len(scene.lights) + len(emissive_bases(scene))
     if not (settings.relightable and k):
