@@ -122,8 +122,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
 
         n_punctual, n_emissive = relight_stage.count(scene)
         relightable = settings.relightable and n_punctual + n_emissive > 0
-        emitting = int(((np.bincount(scene.material[scene.areas > 0], minlength=len(scene.materials.emission)) > 0)
-                        & (scene.materials.emission.max(1) > 0)).sum())
+        emitting = len(gather.emitting_materials(scene)[0])
         if relightable and emitting > n_emissive:
             warnings.append(f"--relightable: {emitting} emissive materials; the {n_emissive} largest are kept apart "
                             f"(gather.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")

@@ -125,14 +125,17 @@ def emissive_bases(scene: Scene) -> np.ndarray:
     brightest: which are kept apart must not change when only strengths do); the others stay in
     the rest. A material's light is its emission_weights times a fixed distribution: white, or its
     emissive texture. In material order."""
-    mats = scene.materials
-    n = len(mats.emission)
-    front = scene.areas > 0
-    area = np.bincount(scene.material[front], weights=scene.areas[front], minlength=n)
-    emissive = np.flatnonzero((area > 0) & (mats.emission.max(1) > 0))
+    emissive, area = emitting_materials(scene)
     if len(emissive) > MAX_EMISSIVE_BASES:
         emissive = np.sort(emissive[np.argsort(-area[emissive], kind="stable")[:MAX_EMISSIVE_BASES]])
     return emissive
+
+
+def emitting_materials(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """The materials that emit on triangles with area, and every material's triangle area (n,)."""
+    front = scene.areas > 0
+    area = np.bincount(scene.material[front], weights=scene.areas[front], minlength=len(scene.materials.emission))
+    return np.flatnonzero((area > 0) & (scene.materials.emission.max(1) > 0)), area
 
 
 MAX_EMISSIVE_BASES = 16  # each is a solve, a final gather and a denoising pass more on the first bake
@@ -526,8 +529,10 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         h = h.reshape(len(rows), rays)
         if group is None:
             return rows, [_mean_var(contrib, rays)], h
-        of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0)  # a miss brought the sky: the rest's
-        return rows, [_mean_var(np.where((of == k)[:, None], contrib, 0.0), rays) for k in range(groups)], h
+        of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)  # a miss brought the sky: the rest's
+        gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
+        kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, gm, gv)
+        return rows, list(zip(gm, gv)), h
 
     cast = 0
     for rows, mv, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):

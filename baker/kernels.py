@@ -263,6 +263,27 @@ def mean_and_var_of_mean(c, per, mean, var):
 
 
 @njit(**_OPTS)
+def grouped_mean_and_var(c, group, per, mean, var):
+    """mean_and_var_of_mean of c (b * per, 3) split by group (b * per,) in [0, G): for each group
+    g, the rows of the other groups count 0; outputs (G, b, 3). One pass over c, whatever G."""
+    groups, b = mean.shape[0], c.shape[0] // per
+    s = np.zeros((groups, 3))
+    s2 = np.zeros((groups, 3))
+    for r in range(b):
+        s[:] = 0.0
+        s2[:] = 0.0
+        for j in range(r * per, (r + 1) * per):
+            g = group[j]
+            for k in range(3):
+                x = c[j, k]
+                s[g, k] += x
+                s2[g, k] += x * x
+        for g in range(groups):
+            for k in range(3):
+                mean[g, r, k], var[g, r, k] = _mean_and_var(s[g, k], s2[g, k], per)
+
+
+@njit(**_OPTS)
 def lookup_mean_and_var(hits, table, mean, var):
     """For each row of hits (b, G) (patch indices; -2 = miss, other negatives = nothing), the mean
     of table (q, 3) over the row's entries (a miss or nothing counts 0: the sky was direct light)

@@ -102,3 +102,18 @@ def test_white_furnace(tmp_path, rho):
     # Texel by texel, the error is within the estimated Monte Carlo error plus the solver's bound.
     err = np.abs(res.gathered.value[tx.valid, 0] - ref)
     assert np.mean(err < 4 * res.gathered.std_error[tx.valid, 0] + 0.005 * ref) > 0.999
+
+
+def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
+    from baker import kernels
+    from baker.gather import _mean_var
+    rng = np.random.default_rng(4)
+    per, b, groups = 16, 50, 5
+    c = rng.random((b * per, 3))
+    of = rng.integers(0, groups, b * per)
+    mean, var = np.empty((groups, b, 3)), np.empty((groups, b, 3))
+    kernels.grouped_mean_and_var(c, of, per, mean, var)
+    for g in range(groups):
+        m, v = _mean_var(np.where((of == g)[:, None], c, 0.0), per)
+        np.testing.assert_array_equal(mean[g], m)
+        np.testing.assert_array_equal(var[g], v)
