@@ -87,7 +87,8 @@ def _start(fn, args):
         try:
             os.close(read_end)
             for sig in (signal.SIGINT, signal.SIGTERM):  # the parent handles these, and kills the child
-                signal.signal(sig, signal.SIG_DFL)
+                if signal.getsignal(sig) != signal.SIG_IGN:  # ignored by the parent: by the child too
+                    signal.signal(sig, signal.SIG_DFL)
             try:
                 out = ("ok", fn(*args))
             except BakeError as e:
