@@ -94,3 +94,19 @@ def test_a_bake_survives_an_xatlas_crash_and_says_so(tmp_path, monkeypatch):
     monkeypatch.setattr(unwrap, "_xatlas", real)
     clean = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", s)
     assert (tmp_path / "o_lightmap0.exr").read_bytes() == (tmp_path / "c_lightmap0.exr").read_bytes()
+
+
+def _interrupted(value):
+    os.kill(os.getpid(), signal.SIGINT)
+    return value
+
+
+def test_a_signal_the_parent_ignores_is_ignored_in_the_child_too():
+    # A background bake in a script ignores SIGINT; its xatlas child must not die of the script's Ctrl-C.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert isolate.run("unwrap", "xatlas", _interrupted, 7) == 7
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    with pytest.raises(BakeError, match="killed \\(SIGINT\\)"):  # not ignored: the child dies of it
+        isolate.run("unwrap", "xatlas", _interrupted, 7)
