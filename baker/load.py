@@ -46,6 +46,12 @@ SUPPORTED_EXTENSIONS = {
     "KHR_materials_transmission",
     "MOZ_lightmap",
 }
+_IGNORED = {  # what an extension lightbake does not read means for the bake, where a general line would mislead
+    "EXT_mesh_gpu_instancing": "not supported (Blender's 'GPU Instances' export option): each instanced node's mesh is "
+                               "baked once, at the node's own transform; the other instances cast no shadow in the "
+                               "bake, and in the output every instance shows that one lightmap. Export without GPU "
+                               "instances to bake each copy",
+}
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
                gl.UNSIGNED_INT: "<u4", gl.FLOAT: "<f4"}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -645,8 +651,9 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     reader = _Reader(doc, path)
     hidden_notes = []
     nodes = list(_walk_nodes(doc, path, hidden_notes))
-    skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: ignored, kept in "
-                "the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
+    skipped = hidden_notes + [{"what": f"extension {e}", "reason": _IGNORED.get(e, "not understood by lightbake and not "
+                "required: ignored, kept in the output as it was")}
+               for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     tri_pos, tri_nor, tri_uv1, tri_uv0, tri_mat, tri_inst, tri_corner, tri_col = [], [], [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
     used_materials: list = []

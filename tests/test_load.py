@@ -160,6 +160,14 @@ def test_unknown_optional_extension_is_reported_and_ignored(tmp_path):
     assert any(x["what"] == "extension EXT_made_up" for x in s.skipped)
 
 
+def test_gpu_instancing_is_reported_with_what_it_means_for_the_bake(tmp_path):
+    doc = _one_triangle_doc({})
+    gltfdoc.use_extension(doc, "EXT_mesh_gpu_instancing")
+    s = _load_doc(doc, tmp_path)
+    why = next(x["reason"] for x in s.skipped if x["what"] == "extension EXT_mesh_gpu_instancing")
+    assert "baked once" in why and "every instance shows that one lightmap" in why
+
+
 def test_gltf_with_external_buffer_and_data_uri(tmp_path):
     src = tmp_path / "ext.glb"
     scenes.two_squares(src, "parallel")
