@@ -45,12 +45,7 @@ SUPPORTED_EXTENSIONS = {
     "EXT_lights_image_based",  # its irradiance coefficients light the bake; the cube maps are not read
     "KHR_materials_transmission",
     "MOZ_lightmap",
-}
-_IGNORED = {  # what an extension lightbake does not read means for the bake, where a general line would mislead
-    "EXT_mesh_gpu_instancing": "not supported (Blender's 'GPU Instances' export option): each instanced node's mesh is "
-                               "baked once, at the node's own transform; the other instances cast no shadow in the "
-                               "bake, and in the output every instance shows that one lightmap. Export without GPU "
-                               "instances to bake each copy",
+    "EXT_mesh_gpu_instancing",  # each instance made a node of its own (_expand_gpu_instances)
 }
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
                gl.UNSIGNED_INT: "<u4", gl.FLOAT: "<f4"}
@@ -412,6 +407,63 @@ def _walk_nodes(doc: gl.GLTF2, path: Path, skipped: list | None = None):
             stack.append((c, world, seen + (i,)))
 
 
+GPU_INSTANCING = "EXT_mesh_gpu_instancing"
+
+
+def _expand_gpu_instances(doc: gl.GLTF2, path: Path, reader) -> int:
+    """EXT_mesh_gpu_instancing: each instance of a node's mesh becomes a child node of its own
+    (the instance's TRANSLATION, ROTATION and SCALE, applied in the node's frame, as the
+    extension says), and the node keeps no mesh. Every copy is then baked, casts its shadows and
+    gets lightmap space of its own, and the output, which needs a mesh (a TEXCOORD_1) per copy, has
+    plain nodes. Changes doc in place; returns the instances made."""
+    users = [i for i, n in enumerate(doc.nodes) if isinstance(n.extensions, dict) and GPU_INSTANCING in n.extensions]
+    made = 0
+    for i in users:
+        node = doc.nodes[i]
+        ext = node.extensions.pop(GPU_INSTANCING)
+        where = f"{path}: /nodes/{i}/extensions/{GPU_INSTANCING}"
+        attrs = ext.get("attributes") if isinstance(ext, dict) else None
+        if not isinstance(attrs, dict):
+            raise InputError(STAGE, f"{where} has no attributes")
+        cols = {}
+        for key, width in (("TRANSLATION", 3), ("ROTATION", 4), ("SCALE", 3)):
+            if key in attrs:
+                if not isinstance(attrs[key], int) or isinstance(attrs[key], bool):
+                    raise InputError(STAGE, f"{where}/attributes/{key} is {attrs[key]!r}, not an accessor index")
+                a = reader.accessor(attrs[key], f"/nodes/{i}/extensions/{GPU_INSTANCING}/attributes/{key}")
+                if a.shape[1] != width or not np.all(np.isfinite(a)):
+                    raise InputError(STAGE, f"{where}/attributes/{key} must be finite VEC{width} values")
+                cols[key] = a.astype(np.float64)
+        counts = sorted({len(v) for v in cols.values()})
+        if not cols or len(counts) != 1:
+            raise InputError(STAGE, f"{where}: TRANSLATION, ROTATION and SCALE must be given with as many elements "
+                                    f"each (found {counts or 'none'})")
+        if node.mesh is None:
+            continue  # instances of nothing
+        n = counts[0]
+        rotation = cols.get("ROTATION")
+        if rotation is not None:
+            norm = np.linalg.norm(rotation, axis=1, keepdims=True)
+            if (norm < 1e-12).any():
+                raise InputError(STAGE, f"{where}/attributes/ROTATION holds a zero quaternion")
+            rotation = rotation / norm
+        first = len(doc.nodes)
+        for k in range(n):
+            doc.nodes.append(gl.Node(
+                name=f"{node.name or i} instance {k}", mesh=node.mesh,
+                translation=None if "TRANSLATION" not in cols else [float(x) for x in cols["TRANSLATION"][k]],
+                rotation=None if rotation is None else [float(x) for x in rotation[k]],
+                scale=None if "SCALE" not in cols else [float(x) for x in cols["SCALE"][k]]))
+        node.children = list(node.children or []) + list(range(first, first + n))
+        node.mesh = None
+        made += n
+        log.info("load: %s: node %d's %d GPU instances made nodes of their own", path, i, n)
+    if users and not any(isinstance(n.extensions, dict) and GPU_INSTANCING in n.extensions for n in doc.nodes):
+        doc.extensionsUsed = [e for e in doc.extensionsUsed or [] if e != GPU_INSTANCING]
+        doc.extensionsRequired = [e for e in doc.extensionsRequired or [] if e != GPU_INSTANCING] or None
+    return made
+
+
 def _triangles(mode: int, idx: np.ndarray) -> np.ndarray:
     """Index list of a TRIANGLES / TRIANGLE_STRIP / TRIANGLE_FAN primitive -> (t, 3)."""
     if mode == gl.TRIANGLES:
@@ -649,11 +701,11 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     """Flatten a document (buffers merged into one blob) into world-space triangles."""
     convention = light_convention(doc, light_units)
     reader = _Reader(doc, path)
+    _expand_gpu_instances(doc, path, reader)
     hidden_notes = []
     nodes = list(_walk_nodes(doc, path, hidden_notes))
-    skipped = hidden_notes + [{"what": f"extension {e}", "reason": _IGNORED.get(e, "not understood by lightbake and not "
-                "required: ignored, kept in the output as it was")}
-               for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
+    skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
+                "ignored, kept in the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     tri_pos, tri_nor, tri_uv1, tri_uv0, tri_mat, tri_inst, tri_corner, tri_col = [], [], [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}
     used_materials: list = []

@@ -160,12 +160,77 @@ def test_unknown_optional_extension_is_reported_and_ignored(tmp_path):
     assert any(x["what"] == "extension EXT_made_up" for x in s.skipped)
 
 
-def test_gpu_instancing_is_reported_with_what_it_means_for_the_bake(tmp_path):
+def _crates(path, gpu: bool, rotation=None):
+    """Three 0.4 m crates on a floor under a point light: one node with EXT_mesh_gpu_instancing
+    (gpu), or a node with the same three placements as child nodes."""
+    import pygltflib as gl
+    from fixtures.make_materials import add_quad, floor
+
+    def build(doc, blob):
+        grey = gltfdoc.add_material(doc, "grey", (0.6, 0.6, 0.6, 1))
+        add_quad(doc, blob, "floor", floor(4.0), grey)
+        box = [scenes.quad_mesh(c) for c in scenes.box_faces((-0.2, 0, -0.2), (0.2, 0.4, 0.2), inward=False).values()]
+        pos = np.concatenate([b[0] for b in box])
+        idx = np.concatenate([b[3] + 4 * k for k, b in enumerate(box)])
+        mesh = gltfdoc.add_mesh(blob, "crate", pos, idx, grey)
+        t = np.array([[-1.0, 0, 0], [0, 0, 0.5], [1.0, 0, 0]], np.float32)
+        r = np.array([rotation or (0, 0, 0, 1)] * 3, np.float32)
+        if gpu:
+            node = gltfdoc.add_node(doc, "crates", mesh)
+            doc.nodes[node].extensions = {"EXT_mesh_gpu_instancing": {"attributes": {
+                "TRANSLATION": blob.add_accessor(t), "ROTATION": blob.add_accessor(r)}}}
+            gltfdoc.use_extension(doc, "EXT_mesh_gpu_instancing")
+        else:
+            kids = [gltfdoc.add_node(doc, f"crates instance {k}", mesh, translation=[float(x) for x in t[k]],
+                                     rotation=[float(x) for x in r[k] / np.linalg.norm(r[k].astype(np.float64))])
+                    for k in range(3)]
+            parent = gltfdoc.add_node(doc, "crates")
+            doc.nodes[parent].children = kids
+            doc.scenes[0].nodes = [n for n in doc.scenes[0].nodes if n not in kids]
+        doc.extensions = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 6.0}]}}
+        gltfdoc.use_extension(doc, "KHR_lights_punctual")
+        gltfdoc.add_node(doc, "lamp", translation=[0.3, 2.0, 0.2], extensions={"KHR_lights_punctual": {"light": 0}})
+    return scenes.write(build, path)
+
+
+def test_gpu_instances_bake_like_the_same_placements_as_nodes(tmp_path):
+    # EXT_mesh_gpu_instancing (Blender's 'GPU Instances' export option): each instance becomes a
+    # node of its own, so every copy casts its shadow and gets its own lightmap space.
+    import json
+    from baker.bake import bake
+    from baker.settings import Settings
+    s = Settings(quality="draft", resolution=64, seed=3)
+    gpu = load.load(_crates(tmp_path / "gpu.glb", True, rotation=(0, 0.3826834, 0, 0.9238795)))
+    nodes = load.load(_crates(tmp_path / "nodes.glb", False, rotation=(0, 0.3826834, 0, 0.9238795)))
+    np.testing.assert_array_equal(gpu.positions, nodes.positions)
+    a = bake(tmp_path / "gpu.glb", tmp_path / "a" / "o.gltf", s)
+    b = bake(tmp_path / "nodes.glb", tmp_path / "b" / "o.gltf", s)
+    np.testing.assert_array_equal(a.gathered.value, b.gathered.value)
+    assert (tmp_path / "a" / "o_lightmap0.exr").read_bytes() == (tmp_path / "b" / "o_lightmap0.exr").read_bytes()
+    out = json.loads((tmp_path / "a" / "o.gltf").read_text())
+    assert "EXT_mesh_gpu_instancing" not in out.get("extensionsUsed", [])
+    crates = [n for n in out["nodes"] if n.get("name", "").startswith("crates instance")]
+    assert len(crates) == 3 and len({n["mesh"] for n in crates}) == 3  # a mesh, so a TEXCOORD_1, per crate
+    from test_bake import _validate
+    for r in _validate([tmp_path / "gpu.glb", tmp_path / "a" / "o.gltf"]):
+        assert r["numErrors"] == 0, r["messages"]
+
+
+def test_bad_gpu_instancing_data_is_a_clear_error(tmp_path):
+    import pygltflib as gl
     doc = _one_triangle_doc({})
+    blob = gltfdoc.Blob(doc)
+    t = blob.add_accessor(np.zeros((3, 3), np.float32))
+    sc = blob.add_accessor(np.ones((2, 3), np.float32))
+    doc = blob.finish()
+    doc.nodes[0].extensions = {"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": t, "SCALE": sc}}}
     gltfdoc.use_extension(doc, "EXT_mesh_gpu_instancing")
-    s = _load_doc(doc, tmp_path)
-    why = next(x["reason"] for x in s.skipped if x["what"] == "extension EXT_mesh_gpu_instancing")
-    assert "baked once" in why and "every instance shows that one lightmap" in why
+    with pytest.raises(InputError, match="EXT_mesh_gpu_instancing.*as many elements"):
+        _load_doc(doc, tmp_path)
+    for bad, why in (("0", "not an accessor index"), (99, "names accessor 99"), (sc, "must be finite VEC4")):
+        doc.nodes[0].extensions = {"EXT_mesh_gpu_instancing": {"attributes": {"ROTATION": bad}}}
+        with pytest.raises(InputError, match=why):
+            _load_doc(doc, tmp_path)
 
 
 def test_gltf_with_external_buffer_and_data_uri(tmp_path):
