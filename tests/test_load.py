@@ -222,12 +222,14 @@ def test_bad_gpu_instancing_data_is_a_clear_error(tmp_path):
     blob = gltfdoc.Blob(doc)
     t = blob.add_accessor(np.zeros((3, 3), np.float32))
     sc = blob.add_accessor(np.ones((2, 3), np.float32))
+    zero = blob.add_accessor(np.zeros((3, 4), np.float32))
     doc = blob.finish()
     doc.nodes[0].extensions = {"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": t, "SCALE": sc}}}
     gltfdoc.use_extension(doc, "EXT_mesh_gpu_instancing")
     with pytest.raises(InputError, match="EXT_mesh_gpu_instancing.*as many elements"):
         _load_doc(doc, tmp_path)
-    for bad, why in (("0", "not an accessor index"), (99, "names accessor 99"), (sc, "must be finite VEC4")):
+    for bad, why in (("0", "not an accessor index"), (99, "names accessor 99"), (sc, "must be finite VEC4"),
+                     (zero, "zero quaternion")):
         doc.nodes[0].extensions = {"EXT_mesh_gpu_instancing": {"attributes": {"ROTATION": bad}}}
         with pytest.raises(InputError, match=why):
             _load_doc(doc, tmp_path)
