@@ -194,7 +194,8 @@ def _crates(path, gpu: bool, rotation=None):
 
 
 def test_gpu_instances_bake_like_the_same_placements_as_nodes(tmp_path):
-    # EXT_mesh_gpu_instancing (Blender's 'GPU Instances' export option): each instance becomes a
+    # EXT_mesh_gpu_instancing (written by Babylon.js, three.js exporters and glTF-Transform; Blender 3.4's
+    # exporter has no such option): each instance becomes a
     # node of its own, so every copy casts its shadow and gets its own lightmap space.
     import json
     from baker.bake import bake
