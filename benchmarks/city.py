@@ -6,7 +6,9 @@ quality on this machine, with seconds and peak memory per stage.
 Buildings are boxes on a 20 x 20 grid (random heights), each face split into subdivide x
 subdivide quads (6 x s^2 x 2 triangles a building), on a ground plane, under a sun and a sky.
 Each stage's seconds come from the report; peak memory is VmHWM after resetting the watermark past
-the imports, read after each stage by a stage listener.
+the imports, read after each stage by a stage listener. xatlas runs in a forked child
+(baker.isolate), whose peak (ru_maxrss, the pages it shares with the parent counted too) is printed
+apart.
 """
 
 from __future__ import annotations
@@ -123,8 +125,11 @@ def main(argv=None) -> int:
         for s in rep["stages"]:
             note = f"  (skipped: {s['reason']})" if s["skipped"] else ""
             print(f"{s['name']:13s} {s['seconds']:8.2f} {peaks.get(s['name'], 0) / 2**30:9.2f}{note}")
+        import resource
+        child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # KiB on Linux
         print(f"peak resident memory of the bake: {since(base) / 2**30:.2f} GiB; "
-              f"estimate {rep['memory_estimate']['bytes'] / 2**30:.2f} GiB")
+              f"estimate {rep['memory_estimate']['bytes'] / 2**30:.2f} GiB; xatlas's child process "
+              f"(baker.isolate, the parent's pages shared with it counted too): {child / 2**30:.2f} GiB")
         print(json.dumps({"triangles": tris, "texels": rep["texels"], "seconds": rep["seconds_total"]}))
     return 0
 
