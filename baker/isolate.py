@@ -81,10 +81,12 @@ def _start(fn, args):
     """Fork a child that calls fn(*args) and writes the pickled outcome to a pipe: (pid, read fd).
     The outcome: ("ok", result) | ("bake_error", (class, stage, message)) | ("error", text)."""
     read_end, write_end = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: never returns into the parent's code
         code = 1
         try:
+            _die_with(parent)
             os.close(read_end)
             for sig in (signal.SIGINT, signal.SIGTERM):  # the parent handles these, and kills the child
                 if signal.getsignal(sig) != signal.SIG_IGN:  # ignored by the parent: by the child too
@@ -104,6 +106,18 @@ def _start(fn, args):
             os._exit(code)
     os.close(write_end)
     return pid, read_end
+
+
+def _die_with(parent: int) -> None:
+    """In a child: be killed when the parent dies (Linux's PR_SET_PDEATHSIG), so that a bake killed
+    with SIGKILL leaves no xatlas running on; elsewhere, or if the parent is gone already, exit."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _finish(pid, read_end):

@@ -110,3 +110,26 @@ def test_a_signal_the_parent_ignores_is_ignored_in_the_child_too():
         signal.signal(signal.SIGINT, previous)
     with pytest.raises(BakeError, match="killed \\(SIGINT\\)"):  # not ignored: the child dies of it
         isolate.run("unwrap", "xatlas", _interrupted, 7)
+
+
+def test_the_child_dies_with_its_parent(tmp_path):
+    # A bake killed with SIGKILL must not leave xatlas running on in its child.
+    import subprocess
+    import sys
+    import time
+    code = (f"import os, time, sys\nsys.path[:0] = {[str(p) for p in sys.path]!r}\nfrom baker import isolate\n"
+            "def slow():\n    open(%r, 'w').write(str(os.getpid()))\n    time.sleep(30)\n"
+            "isolate.run('unwrap', 'xatlas', slow)\n" % str(tmp_path / "child"))
+    p = subprocess.Popen([sys.executable, "-c", code])
+    for _ in range(200):
+        if (tmp_path / "child").exists() and (tmp_path / "child").read_text():
+            break
+        time.sleep(0.05)
+    child = int((tmp_path / "child").read_text())
+    p.kill()
+    p.wait()
+    for _ in range(100):
+        if not os.path.exists(f"/proc/{child}") or open(f"/proc/{child}/stat").read().split()[2] == "Z":
+            break
+        time.sleep(0.05)
+    assert not os.path.exists(f"/proc/{child}") or open(f"/proc/{child}/stat").read().split()[2] == "Z"
