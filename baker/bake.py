@@ -120,16 +120,17 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             with clock.stage("patches"):
                 pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
 
-        n_punctual, n_emissive = relight_stage.count(scene)
-        relightable = settings.relightable and n_punctual + n_emissive > 0
+        # --relightable: the emissive materials kept apart (baker.relight), decided once a bake.
+        apart = gather.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
+        relightable = settings.relightable and len(scene.lights) + len(apart) > 0
         emitting = len(gather.emitting_materials(scene)[0])
-        if relightable and emitting > n_emissive:
-            warnings.append(f"--relightable: {emitting} emissive materials; the {n_emissive} largest are kept apart "
+        if relightable and emitting > len(apart):
+            warnings.append(f"--relightable: {emitting} emissive materials; the {len(apart)} largest are kept apart "
                             f"(gather.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
         if settings.relightable and not relightable:
             warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                             "so there is nothing to keep apart")
-        lighting_key = cache_mod.lighting_key(scene, settings, geometry_key, relightable) if store else None
+        lighting_key = cache_mod.lighting_key(scene, settings, geometry_key, apart) if store else None
         parts = store.get("lighting", lighting_key) if store else None
         emission = gather.emission_weights(scene)  # what scales each emissive material kept apart
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
@@ -140,7 +141,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             else:
                 dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
                                    settings.rays("gather_rays"), rng_gather, surf,
-                                   keep_parts=store is not None or relightable, emissive_apart=relightable)
+                                   keep_parts=store is not None or relightable, emissive_apart=apart)
                 if store:
                     store.put("lighting", lighting_key, {**dl.parts, "variance": dl.variance, "hits": dl.hits})
         source = pt.albedo * gather.patch_average(pt, tx, dl.value)
@@ -171,7 +172,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             with clock.stage("solve"):
                 sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
         bases, bases_cached, direct_bases = None, False, None
-        if relightable:  # each punctual light solved (and later denoised) apart: baker.relight
+        if relightable:  # each light and emissive material solved (and later denoised) apart: baker.relight
             weights = relight_stage.weights(scene.lights.intensity, dl.parts, emission)
             relight_key = cache_mod.relight_key(lighting_key, settings) if store else None
             bases = store.get("relight", relight_key) if store else None
@@ -221,8 +222,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                                           settings.fallback_unlit)
         rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
                       solve_started, gather_done, input_path, report_path, memory, tracer,
-                      None if bases is None else {"bases": len(bases.radiosity), "punctual_lights": n_punctual,
-                                                  "emissive_materials": len(dl.parts.get("emissive_materials", ())),
+                      None if bases is None else {"bases": len(bases.radiosity), "punctual_lights": len(scene.lights),
+                                                  "emissive_materials": len(apart),
                                                   "from_cache": bases_cached,
                                                   "denoised_apart": bases.images is not None})
     except BaseException:

@@ -84,14 +84,13 @@ def geometry_key(scene, settings) -> str:
               scene.instances.lightmapped, scene.front_triangles, scene.twin, shaping).hexdigest()
 
 
-def lighting_key(scene, settings, geometry: str, relightable: bool = False) -> str:
-    """relightable: the emissive materials gather.direct keeps apart count by which they are, not
-    by their emission (their parts are at unit emission)."""
-    from .gather import emissive_bases
+def lighting_key(scene, settings, geometry: str, apart=()) -> str:
+    """apart: the emissive materials gather.direct keeps apart (--relightable, gather.emissive_bases):
+    they count by which they are, not by their emission (their parts are at unit emission)."""
     li = scene.lights
     env = scene.environment
     emission = scene.materials.emission
-    apart = [int(m) for m in emissive_bases(scene)] if relightable else []
+    apart = [int(m) for m in apart]
     if apart:
         emission = emission.copy()
         emission[apart] = -1.0  # kept apart, at unit white: any emission

@@ -192,13 +192,13 @@ _NO_SKY = np.zeros(3)
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
            gather_rays: int, rng: np.random.Generator, surface=None, keep_parts: bool = False,
-           emissive_apart: bool = False) -> Direct:
+           emissive_apart=()) -> Direct:
     """With gather_rays 0 (draft) as many cosine rays as emitter samples still go out, for the
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect).
-    emissive_apart (--relightable): the light of each emissive_bases material, at unit white
-    emission, kept apart in the parts (next-event samples of its own, its emitters chosen by area,
+    emissive_apart (--relightable): materials (emissive_bases) whose light, at unit emission, is
+    kept apart in the parts (next-event samples of its own, its emitters chosen by area,
     independent of any emission value), so that `relight` rescales it exactly."""
-    apart = emissive_bases(scene) if emissive_apart else np.zeros(0, np.int64)
+    apart = np.asarray(emissive_apart, np.int64)
     keep_parts = keep_parts or len(apart) > 0
     per_light = [] if keep_parts else None
     p, p_rays = punctual(scene, texels, tracer, per_light)
@@ -221,19 +221,20 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     unit_nee = [emitters(scene, texels, tracer, u, emitter_samples, cosine_rays, rng) for u in units]
     s, s_var, s_rays = environment(scene, texels, tracer, env, emitter_samples, cosine_rays, rng)
     group = lights.group if len(apart) else None
-    g, g_var, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
-                                              cosine_rays, rng, group, 1 + len(apart))
+    gm, gv, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
+                                            cosine_rays, rng, group, 1 + len(apart))
+    g, g_var = gm[0], gv[0]  # the rest's: the sky, and emitters not kept apart
     if gather_rays == 0:
         hits = hits[:, :0]
     parts = None
     if keep_parts:
         live = texels.sample_triangle >= 0
         parts = {"punctual_unit": per_light, "n_live": live.sum(1).astype(np.float64), "emitted": e,
-                 "environment": s, "gathered": g[0] if len(apart) else g}
+                 "environment": s, "gathered": g}
     if len(apart):
-        parts.update(emissive_materials=apart, emissive=[u[0] + gm for u, gm in zip(unit_nee, g[1:])],
-                     emissive_variance=[u[1] + gv for u, gv in zip(unit_nee, g_var[1:])],
-                     variance_rest=e_var + s_var + g_var[0])
+        parts.update(emissive_materials=apart, emissive=[u[0] + m for u, m in zip(unit_nee, gm[1:])],
+                     emissive_variance=[u[1] + v for u, v in zip(unit_nee, gv[1:])],
+                     variance_rest=e_var + s_var + g_var)
         emission = emission_weights(scene)
         return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
@@ -356,14 +357,15 @@ class EmitterSampler:
         out.group = np.zeros(len(rest.le), np.int32)
         out.le = rest.le.copy()
         out.power = np.zeros(len(rest.le))
-        for k, g in enumerate([rest] + list(units)):
+        for k, g in enumerate(out.samplers):
             if g.total <= 0:
                 continue
             mine = g.power > 0
             out.power[mine] = g.power[mine] / g.total
             if k:
-                out.le[g.le.max(1) > 0] = g.le[g.le.max(1) > 0]
-                out.group[g.le.max(1) > 0] = k
+                emits = g.le.max(1) > 0
+                out.le[emits] = g.le[emits]
+                out.group[emits] = k
         out.total = 1.0 if (out.power > 0).any() else 0.0
         out.cdf = None  # not for next-event estimation
         return out
@@ -488,19 +490,18 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
 def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
                      lights: EmitterSampler, emitter_samples: int, rays: int, rng: np.random.Generator,
                      group: np.ndarray | None = None, groups: int = 1):
-    """Cosine-weighted gather rays: the MIS-weighted emission they hit (mean, variance of the mean,
-    (t, 3) each) and the patch each one meets (t, rays) int32. With group ((n,) int: the group of
-    each emissive triangle, EmitterSampler.merged), mean and variance are lists over the groups,
-    each of what its emitters brought back (the sky and environment in group 0)."""
+    """Cosine-weighted gather rays: the MIS-weighted emission they hit (mean, variance of the mean:
+    lists over the `groups` groups of emitters, (t, 3) each) and the patch each one meets (t, rays)
+    int32. group: (n,) int, the group of each emissive triangle (EmitterSampler.merged), None for
+    one group; the sky and environment count in group 0."""
     t = len(texels)
-    n_out = groups if group is not None else 1
-    mean = [np.zeros((t, 3)) for _ in range(n_out)]
-    var = [np.zeros((t, 3)) for _ in range(n_out)]
+    mean = [np.zeros((t, 3)) for _ in range(groups)]
+    var = [np.zeros((t, 3)) for _ in range(groups)]
     hits = np.full((t, rays), -1, np.int32)
     sky = np.asarray(scene.sky, np.float64)
     env = scene.environment
     if rays == 0:
-        return (mean, var, hits, 0) if group is not None else (mean[0], var[0], hits, 0)
+        return mean, var, hits, 0
     pixels = hit_table(patches, texels)
 
     def block(item):
@@ -526,13 +527,13 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
             radiance, pdf = env.radiance_and_pdf(d[miss])
             contrib[miss] += radiance * _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
-        h = h.reshape(len(rows), rays)
         if group is None:
-            return rows, [_mean_var(contrib, rays)], h
-        of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)  # a miss brought the sky: the rest's
+            of = np.zeros(m, np.int64)
+        else:  # a miss brought the sky: the rest's
+            of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)
         gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
         kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, gm, gv)
-        return rows, list(zip(gm, gv)), h
+        return rows, list(zip(gm, gv)), h.reshape(len(rows), rays)
 
     cast = 0
     for rows, mv, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):
@@ -540,7 +541,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             mean[k][rows], var[k][rows] = m, v
         hits[rows] = h
         cast += h.size
-    return (mean, var, hits, cast) if group is not None else (mean[0], var[0], hits, cast)
+    return mean, var, hits, cast
 
 
 def _mean_var(contrib, per):

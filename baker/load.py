@@ -410,14 +410,13 @@ def _walk_nodes(doc: gl.GLTF2, path: Path, skipped: list | None = None):
 GPU_INSTANCING = "EXT_mesh_gpu_instancing"
 
 
-def _expand_gpu_instances(doc: gl.GLTF2, path: Path, reader) -> int:
+def _expand_gpu_instances(doc: gl.GLTF2, path: Path, reader) -> None:
     """EXT_mesh_gpu_instancing: each instance of a node's mesh becomes a child node of its own
     (the instance's TRANSLATION, ROTATION and SCALE, applied in the node's frame, as the
     extension says), and the node keeps no mesh. Every copy is then baked, casts its shadows and
     gets lightmap space of its own, and the output, which needs a mesh (a TEXCOORD_1) per copy, has
-    plain nodes. Changes doc in place; returns the instances made."""
+    plain nodes. Changes doc in place; the extension is gone from it afterwards."""
     users = [i for i, n in enumerate(doc.nodes) if isinstance(n.extensions, dict) and GPU_INSTANCING in n.extensions]
-    made = 0
     for i in users:
         node = doc.nodes[i]
         ext = node.extensions.pop(GPU_INSTANCING)
@@ -456,12 +455,10 @@ def _expand_gpu_instances(doc: gl.GLTF2, path: Path, reader) -> int:
                 scale=None if "SCALE" not in cols else [float(x) for x in cols["SCALE"][k]]))
         node.children = list(node.children or []) + list(range(first, first + n))
         node.mesh = None
-        made += n
         log.info("load: %s: node %d's %d GPU instances made nodes of their own", path, i, n)
-    if users and not any(isinstance(n.extensions, dict) and GPU_INSTANCING in n.extensions for n in doc.nodes):
+    if users:  # every node's use of it was taken out above
         doc.extensionsUsed = [e for e in doc.extensionsUsed or [] if e != GPU_INSTANCING]
         doc.extensionsRequired = [e for e in doc.extensionsRequired or [] if e != GPU_INSTANCING] or None
-    return made
 
 
 def _triangles(mode: int, idx: np.ndarray) -> np.ndarray:

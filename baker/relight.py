@@ -63,11 +63,6 @@ def weights(intensity: np.ndarray, parts: dict, emission: np.ndarray) -> list:
             + [np.asarray(emission[m], np.float64) for m in parts.get("emissive_materials", ())])
 
 
-def count(scene) -> tuple[int, int]:
-    """(punctual lights, emissive materials) --relightable keeps apart."""
-    return len(scene.lights), len(gather.emissive_bases(scene))
-
-
 def combine(w: list, arrays: list) -> np.ndarray:
     """sum_b w_b x arrays_b over the last axis (colour), always in basis order."""
     out = np.zeros(np.shape(arrays[0]), np.float64)

@@ -92,9 +92,11 @@ def _relight_bases(scene: Scene, atlas: Atlas, settings: Settings, t: float, q: 
     lamp): 22, 33 and 133 MB more than a plain bake's peak, against 46, 170 and 202 MB here
     (/usr/bin/time -f %M python -m cli.main bake fixtures/blender/cornell.glb ... --resolution N
     [--relightable])."""
+    if not settings.relightable:
+        return 0.0
     from .gather import emissive_bases
     k = len(scene.lights) + len(emissive_bases(scene))
-    if not (settings.relightable and k):
+    if not k:
         return 0.0
     pixels = float(np.prod(atlas.sizes, axis=1).sum())
     denoiser = DENOISER_PER_PIXEL * min(pixels, CANVAS ** 2) + 12.0 * (k + 1) * pixels if settings.denoise_on else 0.0

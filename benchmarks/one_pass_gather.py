@@ -20,7 +20,6 @@ stages share.
 
 from __future__ import annotations
 
-import argparse
 import math
 import statistics
 import sys
@@ -30,21 +29,19 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 
-import fixtures  # noqa: E402
-from baker import gather, kernels, load, patches, surface, texels, unwrap  # noqa: E402
+from baker import gather, kernels  # noqa: E402
 from baker.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle  # noqa: E402
-from baker.raycast import Tracer  # noqa: E402
 from baker.rtcore import _INVALID, ray_buffer  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from ray_costs import arguments, gather_setup  # noqa: E402
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals,
-                 offset, centre, scale, twin, atlas_uv, atlas_of, sizes, tex_offset, pixels, tri_chart,
-                 triangle_patch, base, power, double_sided, areas, total, le, samples, sky, miss,
-                 kept, check, point, hit_tri, mean, var):
+             offset, centre, scale, twin, atlas_uv, atlas_of, sizes, tex_offset, pixels, tri_chart,
+             triangle_patch, base, power, double_sided, areas, total, le, samples, sky, miss,
+             kept, check, point, hit_tri, mean, var):
     """Cosine gather rays, `per` a texel of rows, the random numbers keys (len(rows), per) and
     jitter (len(rows) * per, 2) used as kernels.ray_origins and kernels.cosine_rays use them.
     Outputs, a ray: kept (the patch front met, `miss` for an escape, -1 for anything else),
@@ -169,26 +166,13 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("scene", nargs="?", default=str(fixtures.CORNELL_BOX))
-    ap.add_argument("--resolution", type=int, default=256)
-    ap.add_argument("--texels", type=int, default=4096)
-    ap.add_argument("--rays", type=int, default=64, help="gather rays a texel")
+    ap = arguments(__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, default=16, help="emitter samples a texel (for the MIS weights)")
-    ap.add_argument("--repeat", type=int, default=10)
     a = ap.parse_args(argv)
-    s = Settings(quality="medium", resolution=a.resolution, threads=1)
-    scene = load.load(a.scene)
-    atlas = unwrap.unwrap(scene, s)
-    tracer = Tracer(scene, 1, s.chunk_rays)
+    scene, atlas, tracer, tx, pt, lights, pixels = gather_setup(a.scene, a.resolution)
     if tracer._embree.__class__.__name__ != "Scene":
         print("Embree's C API is not usable directly here (baker.rtcore): nothing to compare")
         return 1
-    tx = texels.texels(scene, atlas, tracer, np.random.default_rng(0))
-    pt = patches.patches(tx, scene, atlas, s.patch_texels, tracer,
-                         surface.texel_surface(scene, tx, surface.Surface(scene)))
-    lights = gather.EmitterSampler(scene, None)
-    pixels = patches.hit_table(pt, tx)
     per, rows = a.rays, np.flatnonzero(tx.valid)[:a.texels]
     b, m = len(rows), len(rows) * a.rays
     twin, sky, scale = np.zeros(0, np.int32), np.zeros(3), float(tracer.scale)

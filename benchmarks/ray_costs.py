@@ -27,23 +27,33 @@ from baker.raycast import Tracer  # noqa: E402
 from baker.settings import Settings  # noqa: E402
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def arguments(description: str) -> argparse.ArgumentParser:
+    """The options of the gather-block benchmarks (this one and one_pass_gather.py)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("scene", nargs="?", default=str(fixtures.CORNELL_BOX))
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--texels", type=int, default=4096)
     ap.add_argument("--rays", type=int, default=64, help="gather rays a texel")
     ap.add_argument("--repeat", type=int, default=10)
-    a = ap.parse_args(argv)
-    s = Settings(quality="medium", resolution=a.resolution, threads=1)
-    scene = load.load(a.scene)
+    return ap
+
+
+def gather_setup(scene_path: str, resolution: int):
+    """What a gather block works on, made by the stages before it on one thread, medium quality:
+    (scene, atlas, tracer, texels, patches, emitter sampler, hit table)."""
+    s = Settings(quality="medium", resolution=resolution, threads=1)
+    scene = load.load(scene_path)
     atlas = unwrap.unwrap(scene, s)
     tracer = Tracer(scene, 1, s.chunk_rays)
     tx = texels.texels(scene, atlas, tracer, np.random.default_rng(0))
-    surf = surface.Surface(scene)
-    pt = patches.patches(tx, scene, atlas, s.patch_texels, tracer, surface.texel_surface(scene, tx, surf))
-    lights = gather.EmitterSampler(scene, None)
-    pixels = patches.hit_table(pt, tx)
+    pt = patches.patches(tx, scene, atlas, s.patch_texels, tracer,
+                         surface.texel_surface(scene, tx, surface.Surface(scene)))
+    return scene, atlas, tracer, tx, pt, gather.EmitterSampler(scene, None), patches.hit_table(pt, tx)
+
+
+def main(argv=None) -> int:
+    a = arguments(__doc__.split("\n\n")[0]).parse_args(argv)
+    scene, atlas, tracer, tx, pt, lights, pixels = gather_setup(a.scene, a.resolution)
     per = a.rays
     rows = np.flatnonzero(tx.valid)[:a.texels]
     m = len(rows) * per

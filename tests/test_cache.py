@@ -165,8 +165,10 @@ def test_relightable_textured_emitter_changes_sum_the_stored_texture_and_match_a
     assert warm.report["rays"]["total"] == 0 and warm.report["relightable"]["from_cache"]
     assert (tmp_path / "b" / "o_lightmap0.exr").read_bytes() == (tmp_path / "c" / "o_lightmap0.exr").read_bytes()
     # The light scales channel by channel: red by 9 / 4, blue by 9 x 0.2 / 4 (the panel was white x 4).
+    # Only the panel emits, so each texel is its basis times the weight, rounded once; summing a
+    # few thousand positive texels adds at most their count x 1.1e-16 of relative rounding.
     ratio = warm.gathered.direct.sum(0)[[0, 2]] / first.gathered.direct.sum(0)[[0, 2]]
-    np.testing.assert_allclose(ratio, [9 / 4, 9 * 0.2 / 4], rtol=1e-9)
+    np.testing.assert_allclose(ratio, [9 / 4, 9 * 0.2 / 4], rtol=1e-12)
 
 
 def _lamps(path, strengths):
