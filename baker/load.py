@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from . import gltfcheck, gltfdoc, objcheck, tolerances
+from . import draco, gltfcheck, gltfdoc, objcheck, tolerances
 from .colour import srgb_to_linear
 from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
@@ -46,6 +46,7 @@ SUPPORTED_EXTENSIONS = {
     "KHR_materials_transmission",
     "MOZ_lightmap",
     "EXT_mesh_gpu_instancing",  # each instance made a node of its own (_expand_gpu_instances)
+    "KHR_draco_mesh_compression",  # decoded into plain accessors (baker.draco); the output is uncompressed
 }
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
                gl.UNSIGNED_INT: "<u4", gl.FLOAT: "<f4"}
@@ -697,9 +698,13 @@ def _lights(doc: gl.GLTF2, nodes: list, path: Path, convention: str = "gltf") ->
 def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") -> Scene:
     """Flatten a document (buffers merged into one blob) into world-space triangles."""
     convention = light_convention(doc, light_units)
+    decoded = draco.decode(doc, path)
     reader = _Reader(doc, path)
     _expand_gpu_instances(doc, path, reader)
     hidden_notes = []
+    if decoded:
+        hidden_notes.append({"what": f"Draco compression ({decoded} primitives, {draco.EXTENSION})",
+                             "reason": "decoded at load; the output is written uncompressed"})
     nodes = list(_walk_nodes(doc, path, hidden_notes))
     skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
                 "ignored, kept in the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
@@ -830,10 +835,17 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                             "it was (it still blocks and emits light)"})
     if not lightmapped.any():
         raise InputError(STAGE, f"{path}: no primitive needs a lightmap (every one is unlit or purely emissive)")
-    if convention != "gltf" and (doc.extensions or {}).get("KHR_lights_punctual"):
-        skipped.append({"what": "light units", "reason": f"read as {convention}: Blender's exporter wrote the file, "
-                        "its intensities are converted back to Blender's units (as Cycles shows them; "
-                        "--light-units gltf reads them as stated)"})
+    if (doc.extensions or {}).get("KHR_lights_punctual"):
+        if convention != "gltf":
+            why = "Blender's exporter wrote the file" if light_units == "auto" else f"--light-units {convention}"
+            skipped.append({"what": "light units", "reason": f"read as {convention} ({why}): the intensities are "
+                            "converted back to Blender's units (as Cycles shows them; --light-units gltf reads them "
+                            "as stated)"})
+        elif light_units == "auto":
+            generator = (doc.asset.generator or "") if doc.asset else ""
+            skipped.append({"what": "light units", "reason": f"read as stated (glTF's candela and lux): the file's "
+                            f"generator is {generator!r}, not Blender's exporter. A Blender export that another tool "
+                            "rewrote keeps Blender's numbers: --light-units blender-spec reads them as Blender's"})
     if degenerate.any():
         skipped.append({"what": f"{int(degenerate.sum())} triangles", "reason": "zero area: kept in the output, "
                         "given no texels and no rays"})
