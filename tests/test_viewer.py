@@ -144,3 +144,38 @@ def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_pat
     win = np.asarray(Image.open(out).convert("RGB"))
     assert win.shape == (SIZE[1], SIZE[0], 3)
     assert viewer_refs.distance(win, screenshot(baked, None, SIZE)) < 1.0
+
+
+@pytest.mark.parametrize("name", ["cornell.glb", "materials.glb"])
+def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name):
+    """fixtures/draco: Blender's files compressed by gltf-transform (tests/test_draco.py). The
+    viewer decodes them itself (it imports nothing from baker); before, it drew their accessors,
+    which have no buffer view, as zeros: a black image."""
+    import fixtures
+    compressed = screenshot(fixtures.HERE / "draco" / name, None, SIZE, None, 0.0, "lit")
+    plain = screenshot(fixtures.HERE / "blender" / name, None, SIZE, None, 0.0, "lit")
+    assert plain.mean() > 20
+    assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
+
+
+def test_geometry_compression_the_viewer_cannot_decode_is_a_clear_error(tmp_path, capsys):
+    import fixtures
+    import pygltflib as gl
+    doc = gl.GLTF2().load(str(fixtures.HERE / "blender" / "cornell.glb"))
+    doc.extensionsUsed = list(doc.extensionsUsed or []) + ["EXT_meshopt_compression"]
+    doc.extensionsRequired = list(doc.extensionsRequired or []) + ["EXT_meshopt_compression"]
+    doc.save_binary(str(tmp_path / "m.glb"))
+    assert main(["view", str(tmp_path / "m.glb"), "--screenshot", str(tmp_path / "m.png")]) == 2
+    err = capsys.readouterr().err
+    assert "m.glb" in err and "EXT_meshopt_compression" in err and "Traceback" not in err
+    assert not (tmp_path / "m.png").exists()
+    d = gl.GLTF2().load(str(fixtures.HERE / "draco" / "cornell.glb"))
+    view = d.bufferViews[d.meshes[0].primitives[0].extensions["KHR_draco_mesh_compression"]["bufferView"]]
+    blob = bytearray(d.binary_blob())
+    blob[view.byteOffset:view.byteOffset + view.byteLength] = bytes(view.byteLength)
+    d.set_binary_blob(bytes(blob))
+    d.save_binary(str(tmp_path / "c.glb"))
+    assert main(["view", str(tmp_path / "c.glb"), "--screenshot", str(tmp_path / "c.png")]) == 2
+    err = capsys.readouterr().err
+    assert "c.glb" in err and "cannot be decoded" in err and "Traceback" not in err
+    assert not (tmp_path / "c.png").exists()

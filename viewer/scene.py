@@ -1,7 +1,7 @@
 """What the viewer shows, read from the files alone: a glTF/GLB and its images.
 
 This module reads the output as a game engine would (pygltflib for the JSON and buffers, its own
-accessor decoding, Pillow for images) and imports nothing from baker: a screenshot is then a check
+accessor decoding, DracoPy for Draco-compressed sources, Pillow for images) and imports nothing from baker: a screenshot is then a check
 of the files, not of the baker's memory.
 """
 
@@ -21,6 +21,8 @@ class ViewerError(Exception):
 _DT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
+_DRACO = "KHR_draco_mesh_compression"
+_COMPRESSION_NOT_READ = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 
 
 @dataclass
@@ -125,6 +127,39 @@ class _Doc:
                     raise ViewerError(f"{path}: /buffers/{i} uri {b.uri!r} is not a file beside the asset")
                 data = f.read_bytes()
             self.buffers.append(bytes(data))
+        unreadable = [e for e in self.doc.extensionsRequired or [] if e in _COMPRESSION_NOT_READ]
+        if unreadable:
+            raise ViewerError(f"{path}: its geometry is compressed with {', '.join(unreadable)}, which the viewer "
+                              "does not decode")
+        self.decoded = self._decode_draco()
+
+    def _decode_draco(self) -> dict:
+        """KHR_draco_mesh_compression: {accessor index: decoded values (count, k)} for the accessors
+        of every compressed primitive (its attributes by Draco attribute id, its indices from the
+        decoded faces), read by `accessor` in place of their buffer views, as the extension says."""
+        out = {}
+        for m_index, mesh in enumerate(self.doc.meshes):
+            for p_index, prim in enumerate(mesh.primitives):
+                ext = (prim.extensions or {}).get(_DRACO)
+                if ext is None:
+                    continue
+                where = f"{self.path}: /meshes/{m_index}/primitives/{p_index}/extensions/{_DRACO}"
+                try:
+                    import DracoPy
+                    decoded = DracoPy.decode(self.view_bytes(int(ext["bufferView"])))
+                    faces = np.asarray(decoded.faces).reshape(-1, 1)
+                    if prim.indices is not None:
+                        out[prim.indices] = faces
+                    for name, uid in ext["attributes"].items():
+                        acc = getattr(prim.attributes, name, None)
+                        found = decoded.get_attribute_by_unique_id(uid)
+                        if acc is not None and found is not None:
+                            out[acc] = np.asarray(found["data"]).reshape(len(found["data"]), -1)
+                except ViewerError:
+                    raise
+                except Exception as e:
+                    raise ViewerError(f"{where} cannot be decoded ({type(e).__name__}: {e})") from None
+        return out
 
     def view_bytes(self, v_index: int) -> bytes:
         v = self.doc.bufferViews[v_index]
@@ -138,6 +173,14 @@ class _Doc:
         a = self.doc.accessors[i]
         dt = np.dtype(_DT[a.componentType]).newbyteorder("<")
         k = _N[a.type]
+        if i in self.decoded:
+            out = self.decoded[i]
+            if out.shape != (a.count, k):
+                raise ViewerError(f"{self.path}: /accessors/{i} declares {a.count} x {a.type}, its Draco data hold "
+                                  f"{out.shape[0]} x {out.shape[1]}")
+            if a.normalized and a.componentType in _NORM and out.dtype.kind != "f":
+                return np.maximum(out.astype(np.float32) / _NORM[a.componentType], -1.0)
+            return out
         if a.bufferView is None:
             return np.zeros((a.count, k), np.float32)
         v = self.doc.bufferViews[a.bufferView]
