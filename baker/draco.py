@@ -112,13 +112,23 @@ def _attribute(prim, name: str):
     return attrs.get(name) if isinstance(attrs, dict) else getattr(attrs, name, None)
 
 
+_DRACO_INTEGER_TYPES = range(1, 9)  # Draco's DT_INT8 .. DT_UINT64 (9, 10: float32, float64)
+
+
 def _values(mesh, uid: int, where: str) -> np.ndarray:
-    """The decoded values (points, k) of Draco attribute `uid`."""
+    """The decoded values (points, k) of Draco attribute `uid`, as integers where Draco stored
+    integers (DracoPy hands some, the quantised positions and normals of KHR_mesh_quantization
+    files, over as float32 holding the integer values)."""
     found = mesh.get_attribute_by_unique_id(uid)
     if found is None:
         raise InputError(STAGE, f"{where}: the Draco data have no attribute with id {uid}")
     values = np.asarray(found["data"])
-    return values.reshape(len(values), -1)
+    values = values.reshape(len(values), -1)
+    if found.get("data_type") in _DRACO_INTEGER_TYPES and values.dtype.kind == "f":
+        if not np.all(np.isfinite(values)) or not np.array_equal(values, np.round(values)):
+            raise InputError(STAGE, f"{where}: the Draco attribute {uid} is of an integer type but holds fractions")
+        values = values.astype(np.int64)
+    return values
 
 
 def _set_accessor(doc, out: gltfdoc.Blob, index: int, values: np.ndarray, count: int, minmax: bool, where: str,
@@ -144,7 +154,8 @@ def _set_accessor(doc, out: gltfdoc.Blob, index: int, values: np.ndarray, count:
     typed = values.astype(dtype)
     if dtype.kind != "f" and not np.array_equal(typed.astype(np.int64), values.astype(np.int64)):
         raise InputError(STAGE, f"{where}: the Draco data hold values outside its component type")
-    acc.bufferView, acc.byteOffset, acc.sparse = out.add_view(np.ascontiguousarray(typed).tobytes(), target), 0, None
+    data, stride = gltfdoc.vertex_layout(typed) if target == gl.ARRAY_BUFFER else (typed.tobytes(), None)
+    acc.bufferView, acc.byteOffset, acc.sparse = out.add_view(data, target=target, stride=stride), 0, None
     if minmax or acc.min or acc.max:  # POSITION needs them; others keep them only if they had them
         acc.min = [float(x) if dtype.kind == "f" else int(x) for x in typed.min(0)] if count else None
         acc.max = [float(x) if dtype.kind == "f" else int(x) for x in typed.max(0)] if count else None

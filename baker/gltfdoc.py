@@ -22,6 +22,21 @@ _COMPONENT = {
 _TYPE = {1: gl.SCALAR, 2: gl.VEC2, 3: gl.VEC3, 4: gl.VEC4, 16: gl.MAT4}
 
 
+def vertex_layout(a: np.ndarray) -> tuple[bytes, int | None]:
+    """The bytes of vertex attribute values a (count, k) and the view's byteStride: tightly packed
+    where an element is a multiple of 4 bytes (stride None), else each element padded to the next
+    multiple of 4 (glTF 2.0, 3.6.2.4: vertex attribute elements start on 4-byte boundaries; e.g.
+    KHR_mesh_quantization's SHORT VEC3 positions and normals)."""
+    a = np.ascontiguousarray(a)
+    elem = a.dtype.itemsize * a.shape[1]
+    if elem % 4 == 0:
+        return a.tobytes(), None
+    stride = elem + (-elem % 4)
+    padded = np.zeros((len(a), stride), np.uint8)
+    padded[:, :elem] = a.view(np.uint8).reshape(len(a), elem)
+    return padded.tobytes(), stride
+
+
 class Blob:
     """The document's single binary buffer, grown by appending aligned views."""
 
@@ -54,7 +69,8 @@ class Blob:
         if a.dtype not in _COMPONENT:
             raise TypeError(f"no glTF component type for {a.dtype}")
         k = 1 if a.ndim == 1 else a.shape[1]
-        view = self.add_view(a.tobytes(), target=target)
+        data, stride = vertex_layout(a.reshape(len(a), k)) if target == gl.ARRAY_BUFFER else (a.tobytes(), None)
+        view = self.add_view(data, target=target, stride=stride)
         acc = gl.Accessor(bufferView=view, byteOffset=0, componentType=_COMPONENT[a.dtype],
                           count=int(a.shape[0]), type=_TYPE[k], normalized=True if normalized else None)
         if minmax and len(a):

@@ -238,6 +238,50 @@ def test_output_passes_khronos_validator(cornell, tmp_path):
         assert r["numErrors"] == 0 and r["numWarnings"] == 0, errors
 
 
+def _quantized_floor(doc, blob):
+    """A floor and a lamp whose POSITION and NORMAL are KHR_mesh_quantization's normalised SHORT
+    VEC3 (6-byte elements: padded to 8 in the file), scaled by the node."""
+    from baker import gltfdoc
+    floor = gltfdoc.add_material(doc, "floor", (0.6, 0.6, 0.6, 1))
+    lamp = gltfdoc.add_material(doc, "lamp", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=5.0)
+    for name, z, mat, sign in (("floor", 0, floor, 1), ("lamp", 32767, lamp, -1)):
+        pos = np.array([[-32767, -32767, z], [32767, -32767, z], [32767, 32767, z], [-32767, 32767, z]], np.int16)
+        nrm = np.tile(np.array([0, 0, 32767 * sign], np.int16), (4, 1))
+        acc = []
+        for a in (pos, nrm):
+            data, stride = gltfdoc.vertex_layout(a)
+            view = blob.add_view(data, gl.ARRAY_BUFFER, stride=stride)
+            doc.accessors.append(gl.Accessor(bufferView=view, componentType=gl.SHORT, normalized=True, count=4,
+                                             type=gl.VEC3, min=a.min(0).tolist(), max=a.max(0).tolist()))
+            acc.append(len(doc.accessors) - 1)
+        faces = np.array([0, 1, 2, 0, 2, 3] if sign > 0 else [0, 2, 1, 0, 3, 2], np.uint16)
+        idx = blob.add_accessor(faces, gl.ELEMENT_ARRAY_BUFFER, minmax=True)
+        doc.meshes.append(gl.Mesh(name=name, primitives=[gl.Primitive(
+            attributes=gl.Attributes(POSITION=acc[0], NORMAL=acc[1]), indices=idx, material=mat)]))
+        gltfdoc.add_node(doc, name, len(doc.meshes) - 1, scale=(1, 1, 0.5))
+    gltfdoc.use_extension(doc, "KHR_mesh_quantization", required=True)
+
+
+@pytest.mark.parametrize("source", ["quantized floor", "draco"])
+def test_quantized_vertex_attributes_stay_4_byte_aligned_in_the_output(tmp_path, source):
+    """Export rewrites every lightmapped primitive's attributes; SHORT VEC3 ones were written
+    tightly packed (6-byte elements), which the Khronos validator rejects
+    (MESH_PRIMITIVE_ACCESSOR_UNALIGNED). "draco": gltf-transform's quantize, then draco, of
+    Blender's materials.glb (tests/test_draco.py)."""
+    p = scenes.write(_quantized_floor, tmp_path / "q.glb") if source != "draco" else \
+        fixtures.HERE / "draco" / "materials_quantized.glb"
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
+    doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    shorts = [doc.accessors[p.attributes.POSITION] for m in doc.meshes for p in m.primitives]
+    assert all(a.componentType == gl.SHORT and doc.bufferViews[a.bufferView].byteStride == 8 for a in shorts)
+    for r in _validate([tmp_path / "o.glb"]):
+        assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
+    if source != "draco":
+        from baker import load
+        back = load.load(tmp_path / "o.glb")
+        assert np.allclose(np.sort(back.positions.reshape(-1, 3), 0), np.sort(res.scene.positions.reshape(-1, 3), 0))
+
+
 def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
     def build(doc, blob):
         lit = scenes.gltfdoc.add_material(doc, "lit", (0.5, 0.5, 0.5, 1))

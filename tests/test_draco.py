@@ -3,7 +3,9 @@ and come out as valid uncompressed glTF; bad Draco data is a clear error.
 
 fixtures/draco/*.glb are fixtures/blender/*.glb (Blender 3.4 exports) compressed by a third-party
 encoder, gltf-transform 4.5.1 (`gltf-transform draco IN OUT`, its defaults: edgebreaker, POSITION
-quantised to 14 bits over each mesh's bounds, NORMAL to 10, TEXCOORD to 12).
+quantised to 14 bits over each mesh's bounds, NORMAL to 10, TEXCOORD to 12);
+materials_quantized.glb went through `gltf-transform quantize` first (KHR_mesh_quantization: the
+same 14 bits, stored as normalised integers, which Draco then keeps losslessly).
 """
 
 import json
@@ -34,9 +36,10 @@ def _mesh_extents(doc: gl.GLTF2) -> np.ndarray:
                      for m in doc.meshes for p in m.primitives])
 
 
-@pytest.mark.parametrize("name", ["cornell.glb", "materials.glb"])
-def test_draco_files_load_like_their_uncompressed_sources(name):
-    src = load.load(SOURCE / name, "blender-spec")
+@pytest.mark.parametrize("name, source", [("cornell.glb", "cornell.glb"), ("materials.glb", "materials.glb"),
+                                          ("materials_quantized.glb", "materials.glb")])
+def test_draco_files_load_like_their_uncompressed_sources(name, source):
+    src = load.load(SOURCE / source, "blender-spec")
     dec = load.load(DRACO / name, "blender-spec")
     assert len(dec.positions) == len(src.positions)
     assert np.array_equal(np.bincount(dec.material, minlength=len(dec.materials.names)),
@@ -47,9 +50,9 @@ def test_draco_files_load_like_their_uncompressed_sources(name):
     assert np.array_equal(dec.lights.intensity, src.lights.intensity)
     # Each coordinate is rounded to one of 2^14 levels over its mesh's extent: off by at most
     # half a level, times the node's scale (none above 1 in these files: the world extent bounds it).
-    step = _mesh_extents(gl.GLTF2().load(str(DRACO / name))).max() / (2 ** POSITION_BITS - 1)
-    scale = max(1.0, float(np.ptp(src.positions.reshape(-1, 3), 0).max()) / _mesh_extents(
-        gl.GLTF2().load(str(SOURCE / name))).max())
+    extents = _mesh_extents(gl.GLTF2().load(str(SOURCE / source)))
+    step = extents.max() / (2 ** POSITION_BITS - 1)
+    scale = max(1.0, float(np.ptp(src.positions.reshape(-1, 3), 0).max()) / extents.max())
     tol = 0.5 * step * scale * 1.0001
     # Draco reorders vertices and triangles: pair each decoded triangle with the source triangle
     # of the nearest centroid, then its corners under the best cyclic rotation (winding is kept).

@@ -146,14 +146,15 @@ def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_pat
     assert viewer_refs.distance(win, screenshot(baked, None, SIZE)) < 1.0
 
 
-@pytest.mark.parametrize("name", ["cornell.glb", "materials.glb"])
-def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name):
+@pytest.mark.parametrize("name, source", [("cornell.glb", "cornell.glb"), ("materials.glb", "materials.glb"),
+                                          ("materials_quantized.glb", "materials.glb")])
+def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, source):
     """fixtures/draco: Blender's files compressed by gltf-transform (tests/test_draco.py). The
     viewer decodes them itself (it imports nothing from baker); before, it drew their accessors,
     which have no buffer view, as zeros: a black image."""
     import fixtures
     compressed = screenshot(fixtures.HERE / "draco" / name, None, SIZE, None, 0.0, "lit")
-    plain = screenshot(fixtures.HERE / "blender" / name, None, SIZE, None, 0.0, "lit")
+    plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
     assert plain.mean() > 20
     assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
 

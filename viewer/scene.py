@@ -154,7 +154,10 @@ class _Doc:
                         acc = getattr(prim.attributes, name, None)
                         found = decoded.get_attribute_by_unique_id(uid)
                         if acc is not None and found is not None:
-                            out[acc] = np.asarray(found["data"]).reshape(len(found["data"]), -1)
+                            values = np.asarray(found["data"]).reshape(len(found["data"]), -1)
+                            if found.get("data_type") in range(1, 9):  # Draco stored integers (as floats, at times)
+                                values = values.astype(np.int64)
+                            out[acc] = values
                 except ViewerError:
                     raise
                 except Exception as e:
