@@ -269,7 +269,7 @@ def test_quantized_vertex_attributes_stay_4_byte_aligned_in_the_output(tmp_path,
     (MESH_PRIMITIVE_ACCESSOR_UNALIGNED). "draco": gltf-transform's quantize, then draco, of
     Blender's materials.glb (tests/test_draco.py)."""
     p = scenes.write(_quantized_floor, tmp_path / "q.glb") if source != "draco" else \
-        fixtures.HERE / "draco" / "materials_quantized.glb"
+        fixtures.HERE / "gltf_transform" / "materials_quantized_draco.glb"
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
     doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
     shorts = [doc.accessors[p.attributes.POSITION] for m in doc.meshes for p in m.primitives]

@@ -1,10 +1,10 @@
 """KHR_draco_mesh_compression (baker.draco): Draco-compressed files load like their sources, bake,
 and come out as valid uncompressed glTF; bad Draco data is a clear error.
 
-fixtures/draco/*.glb are fixtures/blender/*.glb (Blender 3.4 exports) compressed by a third-party
-encoder, gltf-transform 4.5.1 (`gltf-transform draco IN OUT`, its defaults: edgebreaker, POSITION
+fixtures/gltf_transform/*_draco.glb are fixtures/blender/*.glb (Blender 3.4 exports) compressed by a
+third-party encoder, gltf-transform 4.5.1 (`gltf-transform draco IN OUT`, its defaults: edgebreaker, POSITION
 quantised to 14 bits over each mesh's bounds, NORMAL to 10, TEXCOORD to 12);
-materials_quantized.glb went through `gltf-transform quantize` first (KHR_mesh_quantization: the
+materials_quantized_draco.glb went through `gltf-transform quantize` first (KHR_mesh_quantization: the
 same 14 bits, stored as normalised integers, which Draco then keeps losslessly).
 """
 
@@ -25,7 +25,7 @@ from baker.settings import Settings
 
 from test_bake import _validate
 
-DRACO = fixtures.HERE / "draco"
+MADE = fixtures.HERE / "gltf_transform"
 SOURCE = fixtures.HERE / "blender"
 POSITION_BITS = 14
 
@@ -36,11 +36,11 @@ def _mesh_extents(doc: gl.GLTF2) -> np.ndarray:
                      for m in doc.meshes for p in m.primitives])
 
 
-@pytest.mark.parametrize("name, source", [("cornell.glb", "cornell.glb"), ("materials.glb", "materials.glb"),
-                                          ("materials_quantized.glb", "materials.glb")])
+@pytest.mark.parametrize("name, source", [("cornell_draco.glb", "cornell.glb"), ("materials_draco.glb", "materials.glb"),
+                                          ("materials_quantized_draco.glb", "materials.glb")])
 def test_draco_files_load_like_their_uncompressed_sources(name, source):
     src = load.load(SOURCE / source, "blender-spec")
-    dec = load.load(DRACO / name, "blender-spec")
+    dec = load.load(MADE / name, "blender-spec")
     assert len(dec.positions) == len(src.positions)
     assert np.array_equal(np.bincount(dec.material, minlength=len(dec.materials.names)),
                           np.bincount(src.material, minlength=len(src.materials.names)))
@@ -79,7 +79,7 @@ def test_draco_files_load_like_their_uncompressed_sources(name, source):
 
 def test_a_draco_scene_bakes_to_valid_uncompressed_gltf(tmp_path):
     settings = Settings(quality="draft", resolution=64, light_units="blender-spec")
-    res = bake(DRACO / "cornell.glb", tmp_path / "d.glb", settings)
+    res = bake(MADE / "cornell_draco.glb", tmp_path / "d.glb", settings)
     ref = bake(SOURCE / "cornell.glb", tmp_path / "s.glb", settings)
     # Emitted power is emission x area: the same within the quantised areas (relative change of
     # an area at most ~ 2 x 2^-14 over each extent).
@@ -99,7 +99,7 @@ def test_a_draco_scene_bakes_to_valid_uncompressed_gltf(tmp_path):
 
 
 def _mutated(tmp_path, change) -> str:
-    doc = gl.GLTF2().load(str(DRACO / "cornell.glb"))
+    doc = gl.GLTF2().load(str(MADE / "cornell_draco.glb"))
     change(doc)
     p = tmp_path / "bad.glb"
     doc.save_binary(str(p))
@@ -162,11 +162,11 @@ def test_a_file_without_draco_is_left_as_it_was():
 def test_a_blender_export_rewritten_by_another_tool_says_how_its_lights_were_read():
     """gltf-transform replaced the generator, so `auto` cannot know Blender wrote the numbers:
     the report says so, and how to read them as Blender's."""
-    auto = load.load(DRACO / "cornell.glb")
+    auto = load.load(MADE / "cornell_draco.glb")
     note = [x["reason"] for x in auto.skipped if x["what"] == "light units"]
     assert note and "glTF-Transform" in note[0] and "--light-units blender-spec" in note[0]
     assert "Blender's exporter wrote the file" in [x["reason"] for x in load.load(SOURCE / "cornell.glb").skipped
                                                    if x["what"] == "light units"][0]
-    chosen = load.load(DRACO / "cornell.glb", "blender-spec")
+    chosen = load.load(MADE / "cornell_draco.glb", "blender-spec")
     assert "--light-units blender-spec" in [x["reason"] for x in chosen.skipped if x["what"] == "light units"][0]
     assert np.allclose(auto.lights.intensity, chosen.lights.intensity * 683.0)

@@ -146,14 +146,14 @@ def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_pat
     assert viewer_refs.distance(win, screenshot(baked, None, SIZE)) < 1.0
 
 
-@pytest.mark.parametrize("name, source", [("cornell.glb", "cornell.glb"), ("materials.glb", "materials.glb"),
-                                          ("materials_quantized.glb", "materials.glb")])
+@pytest.mark.parametrize("name, source", [("cornell_draco.glb", "cornell.glb"), ("materials_draco.glb", "materials.glb"),
+                                          ("materials_quantized_draco.glb", "materials.glb")])
 def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, source):
-    """fixtures/draco: Blender's files compressed by gltf-transform (tests/test_draco.py). The
+    """fixtures/gltf_transform: Blender's files compressed by gltf-transform (tests/test_draco.py). The
     viewer decodes them itself (it imports nothing from baker); before, it drew their accessors,
     which have no buffer view, as zeros: a black image."""
     import fixtures
-    compressed = screenshot(fixtures.HERE / "draco" / name, None, SIZE, None, 0.0, "lit")
+    compressed = screenshot(fixtures.HERE / "gltf_transform" / name, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
     assert plain.mean() > 20
     assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
@@ -170,7 +170,7 @@ def test_geometry_compression_the_viewer_cannot_decode_is_a_clear_error(tmp_path
     err = capsys.readouterr().err
     assert "m.glb" in err and "EXT_meshopt_compression" in err and "Traceback" not in err
     assert not (tmp_path / "m.png").exists()
-    d = gl.GLTF2().load(str(fixtures.HERE / "draco" / "cornell.glb"))
+    d = gl.GLTF2().load(str(fixtures.HERE / "gltf_transform" / "cornell_draco.glb"))
     view = d.bufferViews[d.meshes[0].primitives[0].extensions["KHR_draco_mesh_compression"]["bufferView"]]
     blob = bytearray(d.binary_blob())
     blob[view.byteOffset:view.byteOffset + view.byteLength] = bytes(view.byteLength)
