@@ -25,7 +25,7 @@ from .data import Atlas, Lightmaps, Scene
 from .errors import OutputError
 from .colour import linear_to_srgb, srgb_to_linear
 from .lightmap import dilate, encode_png, encode_rgbm, write_exr
-from .load import _Reader
+from .load import _Reader, texture_image
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
@@ -298,8 +298,8 @@ def base_colour(scene: Scene, texels) -> np.ndarray:
         factor = np.asarray((pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1])[:3], float)
         out[rows] = factor
         info = pbr.baseColorTexture if pbr else None
-        if info is not None and info.index is not None and doc.textures[info.index].source is not None:
-            img_index = doc.textures[info.index].source
+        img_index = None if info is None or info.index is None else texture_image(doc, info.index)
+        if img_index is not None:
             if img_index not in cache:
                 rgba = decode_image(doc, img_index, Path(scene.path))
                 cache[img_index] = srgb_to_linear(rgba[..., :3])

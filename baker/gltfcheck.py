@@ -271,6 +271,10 @@ class _Check:
                 self.texture_info(t.get("transmissionTexture"), f"{ww}/transmissionTexture")
         for i, t in enumerate(js.get("textures") or []):
             self.index(t.get("source"), f"/textures/{i}/source", "images")
+            webp = self.dict(t.get("extensions") or {}, f"/textures/{i}/extensions").get("EXT_texture_webp")
+            if webp is not None:
+                w = f"/textures/{i}/extensions/EXT_texture_webp"
+                self.index(self.dict(webp, w).get("source"), f"{w}/source", "images", required=True)
             self.index(t.get("sampler"), f"/textures/{i}/sampler", "samplers")
         for i, img in enumerate(js.get("images") or []):
             self.str(img.get("uri"), f"/images/{i}/uri")

@@ -187,8 +187,9 @@ def quaternion_y(degrees: float) -> list:
 
 
 # Extensions whose data live in buffer views that pruning cannot see: leave such files unpruned.
+# (EXT_texture_webp is not one: its images are /images entries, whose views pruning keeps.)
 _OPAQUE_VIEW_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compression", "EXT_mesh_gpu_instancing",
-                           "KHR_texture_basisu", "EXT_texture_webp", "MSFT_texture_dds"}
+                           "KHR_texture_basisu", "MSFT_texture_dds"}
 
 
 def _attribute_items(attrs):

@@ -47,6 +47,7 @@ SUPPORTED_EXTENSIONS = {
     "MOZ_lightmap",
     "EXT_mesh_gpu_instancing",  # each instance made a node of its own (_expand_gpu_instances)
     "KHR_draco_mesh_compression",  # decoded into plain accessors (baker.draco); the output is uncompressed
+    "EXT_texture_webp",  # WebP images, decoded by Pillow (texture_image)
 }
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
                gl.UNSIGNED_INT: "<u4", gl.FLOAT: "<f4"}
@@ -512,13 +513,26 @@ def _decoded(doc, src: int, path, cache: dict, colour: bool) -> dict:
     return cache[key]
 
 
+WEBP = "EXT_texture_webp"
+
+
+def texture_image(doc: gl.GLTF2, texture_index: int):
+    """The image a texture shows (None for none): its `source`, or, where it has none, its
+    EXT_texture_webp source (a texture that lists both keeps `source` as its fallback: the same
+    picture; Pillow decodes either)."""
+    tex = doc.textures[texture_index]
+    if tex.source is not None:
+        return tex.source
+    return ((tex.extensions or {}).get(WEBP) or {}).get("source")
+
+
 def _texture_mean(doc, info, path, cache) -> np.ndarray | None:
     """Mean linear RGB of the (colour) texture named by a textureInfo, or None."""
     if info is None or info.index is None:
         return None
     if not (0 <= info.index < len(doc.textures)):
         raise InputError(STAGE, f"{path}: texture {info.index} does not exist (there are {len(doc.textures)})")
-    src = doc.textures[info.index].source
+    src = texture_image(doc, info.index)
     return None if src is None else _decoded(doc, src, path, cache, True)["mean"]
 
 
@@ -529,9 +543,10 @@ def _texture_ref(doc, info, path, cache, colour: bool):
     if info is None or info.index is None:
         return None
     tex = doc.textures[info.index]
-    if tex.source is None:
+    src = texture_image(doc, info.index)
+    if src is None:
         return None
-    image = _decoded(doc, tex.source, path, cache, colour)["image"]
+    image = _decoded(doc, src, path, cache, colour)["image"]
     sampler = doc.samplers[tex.sampler] if tex.sampler is not None else None
     tex_coord = info.texCoord or 0
     transform = None

@@ -321,3 +321,74 @@ def test_tinyobjloader_corpus_loads_or_fails_cleanly(name, tmp_path):
         return
     assert s.triangle_count > 0
     assert np.isfinite(s.positions).all()
+
+
+def _webp_instead_of_png(src: Path, dst: Path, keep_fallback: bool = False) -> Path:
+    """src with every image re-encoded as lossless WebP (exact: transparent pixels keep their RGB)
+    behind EXT_texture_webp, required, and no PNG left (or, keep_fallback, the PNG as `source`)."""
+    import io
+    from PIL import Image
+    doc = gl.GLTF2().load(str(src))
+    blob = gltfdoc.Blob(doc)
+    first_webp = len(doc.images)
+    for i, img in enumerate(list(doc.images)):
+        v = doc.bufferViews[img.bufferView]
+        png = doc.binary_blob()[v.byteOffset or 0:(v.byteOffset or 0) + v.byteLength]
+        out = io.BytesIO()
+        with Image.open(io.BytesIO(png)) as im:
+            im.save(out, "WEBP", lossless=True, exact=True)
+        doc.images.append(gl.Image(bufferView=blob.add_view(out.getvalue()), mimeType="image/webp", name=f"webp{i}"))
+    for t in doc.textures:
+        t.extensions = {**(t.extensions or {}), "EXT_texture_webp": {"source": first_webp + t.source}}
+        if not keep_fallback:
+            t.source = None
+    gltfdoc.use_extension(doc, "EXT_texture_webp", required=not keep_fallback)
+    blob.finish().save_binary(str(dst))
+    return dst
+
+
+@pytest.mark.parametrize("keep_fallback", [False, True])
+def test_webp_textures_read_like_the_pngs_they_replace(tmp_path, keep_fallback):
+    src = fixtures.HERE / "blender" / "materials.glb"
+    webp = load.load(_webp_instead_of_png(src, tmp_path / "w.glb", keep_fallback), "blender-spec")
+    png = load.load(src, "blender-spec")
+    assert np.array_equal(webp.materials.albedo, png.materials.albedo)
+    textured = 0
+    for a, b in zip(webp.materials.maps, png.materials.maps):
+        for name in ("base", "emissive", "metallic_roughness"):
+            ta, tb = getattr(a, name), getattr(b, name)
+            assert (ta is None) == (tb is None)
+            if ta is not None:
+                assert np.array_equal(ta.image, tb.image)
+                textured += 1
+    assert textured >= 2  # the carpet's colours and the grille's alpha
+
+
+def test_a_bad_webp_source_is_a_clear_error(tmp_path):
+    p = _webp_instead_of_png(fixtures.HERE / "blender" / "materials.glb", tmp_path / "w.glb")
+    doc = gl.GLTF2().load(str(p))
+    doc.textures[0].extensions["EXT_texture_webp"]["source"] = 99
+    doc.save_binary(str(tmp_path / "bad.glb"))
+    with pytest.raises(InputError, match=r"bad\.glb.*/textures/0/extensions/EXT_texture_webp/source is 99"):
+        load.load(tmp_path / "bad.glb")
+
+
+def test_gltf_transform_optimize_output_bakes_and_drops_the_draco_streams(tmp_path):
+    """fixtures/gltf_transform/materials_optimized.glb: `gltf-transform optimize --compress draco
+    --texture-compress webp` of Blender's materials.glb (lossy WebP; welded, joined, Draco)."""
+    from baker.bake import bake
+    from baker.settings import Settings
+    from test_bake import _validate
+    src = load.load(fixtures.HERE / "blender" / "materials.glb", "blender-spec")
+    opt = load.load(fixtures.HERE / "gltf_transform" / "materials_optimized.glb", "blender-spec")
+    assert opt.materials.names == src.materials.names
+    assert opt.areas.sum() == pytest.approx(src.areas.sum(), rel=1e-3)
+    assert all(x["what"] != "extension EXT_texture_webp" for x in opt.skipped)
+    out = tmp_path / "o.glb"
+    bake(fixtures.HERE / "gltf_transform" / "materials_optimized.glb", out,
+         Settings(quality="draft", resolution=64, light_units="blender-spec"))
+    r = _validate([out])[0]
+    assert r["numErrors"] == 0 and r["numWarnings"] == 0
+    assert not [m for m in r["messages"] if m["code"] == "UNUSED_OBJECT" and m["pointer"].startswith("/bufferViews")]
+    doc = gl.GLTF2().load(str(out))
+    assert "EXT_texture_webp" in doc.extensionsRequired and "KHR_draco_mesh_compression" not in doc.extensionsUsed

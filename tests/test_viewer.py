@@ -147,11 +147,13 @@ def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_pat
 
 
 @pytest.mark.parametrize("name, source", [("cornell_draco.glb", "cornell.glb"), ("materials_draco.glb", "materials.glb"),
-                                          ("materials_quantized_draco.glb", "materials.glb")])
+                                          ("materials_quantized_draco.glb", "materials.glb"),
+                                          ("materials_optimized.glb", "materials.glb")])
 def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, source):
     """fixtures/gltf_transform: Blender's files compressed by gltf-transform (tests/test_draco.py). The
     viewer decodes them itself (it imports nothing from baker); before, it drew their accessors,
-    which have no buffer view, as zeros: a black image."""
+    which have no buffer view, as zeros: a black image. materials_optimized.glb's textures are
+    lossy WebP (EXT_texture_webp), which the viewer showed as untextured before."""
     import fixtures
     compressed = screenshot(fixtures.HERE / "gltf_transform" / name, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")

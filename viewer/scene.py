@@ -247,9 +247,13 @@ def read(path: str | Path) -> View:
         return tex_of[key]
 
     def texture(tex_index, srgb):
-        if tex_index is None or not (0 <= tex_index < len(doc.textures)) or doc.textures[tex_index].source is None:
+        if tex_index is None or not (0 <= tex_index < len(doc.textures)):
             return -1
-        key = (doc.textures[tex_index].source, srgb)
+        t = doc.textures[tex_index]
+        source = t.source if t.source is not None else ((t.extensions or {}).get("EXT_texture_webp") or {}).get("source")
+        if not isinstance(source, int) or not (0 <= source < len(doc.images)):
+            return -1
+        key = (source, srgb)
         if key not in tex_of:
             t = doc.textures[tex_index]
             smp = doc.samplers[t.sampler] if t.sampler is not None and 0 <= t.sampler < len(doc.samplers) else None
