@@ -123,6 +123,10 @@ def _read_gltf(path: Path) -> gl.GLTF2:
             doc = gl.GLTF2.load_from_bytes(data)
         else:
             doc = gl.GLTF2.gltf_from_json(data.decode("utf-8"))
+        # pygltflib's Node has no `weights` (a node's morph weights, which override its mesh's):
+        # kept from the JSON, so that _moving_reason can see them.
+        doc._node_weights = {i: n["weights"] for i, n in enumerate(js.get("nodes") or [])
+                             if isinstance(n, dict) and n.get("weights") is not None}
     except InputError:
         raise
     except Exception as e:  # pygltflib raises bare exceptions of many kinds on malformed files
@@ -356,8 +360,44 @@ def _moving_reason(doc: gl.GLTF2, node_index: int, mesh) -> str | None:
     if node.skin is not None or any(getattr(p.attributes, "JOINTS_0", None) is not None for p in mesh.primitives):
         return "skinned (it moves at run time)"
     if any(p.targets for p in mesh.primitives) or mesh.weights:
-        return "morph-animated (its shape changes at run time)"
+        if any(c.target is not None and c.target.node == node_index and c.target.path == "weights"
+               for a in doc.animations for c in a.channels or []):
+            return "morph-animated (an animation changes its shape)"
+        if node_index in getattr(doc, "_node_weights", {}):
+            return "its node sets morph weights of its own, which lightbake's glTF library does not keep"
     return None
+
+
+def _morph_weights(doc: gl.GLTF2, path: Path, mesh_index: int) -> np.ndarray:
+    """The default weights (k,) of a mesh whose k morph targets no animation moves (the mesh's
+    `weights`, 0 where it has none): its static shape, as engines and Blender show it."""
+    mesh = doc.meshes[mesh_index]
+    counts = {len(p.targets or []) for p in mesh.primitives}
+    if len(counts) != 1:
+        raise InputError(STAGE, f"{path}: /meshes/{mesh_index}: its primitives have {sorted(counts)} morph targets, "
+                                "glTF needs the same number in each")
+    k = counts.pop()
+    if not mesh.weights or k == 0:  # none (pygltflib reads none as []) is all 0; stray weights move nothing
+        return np.zeros(k)
+    if len(mesh.weights) != k:
+        raise InputError(STAGE, f"{path}: /meshes/{mesh_index}/weights has {len(mesh.weights)} entries for {k} "
+                                "morph targets")
+    return np.asarray(mesh.weights, np.float64)
+
+
+def _morphed(reader, prim, weights: np.ndarray, name: str, values: np.ndarray, where: str) -> np.ndarray:
+    """values (v, n) of attribute `name` plus each morph target's displacement of it times its
+    weight (glTF 3.7.2.2); unchanged where no target moves it or every weight is 0."""
+    out = values
+    for t, target in enumerate(prim.targets or []):
+        acc = dict(gltfdoc._attribute_items(target)).get(name)
+        if acc is None or weights[t] == 0:
+            continue
+        d = reader.accessor(acc, f"{where}/targets/{t}/{name}")[:, :values.shape[1]]
+        if not np.all(np.isfinite(d)):
+            raise InputError(STAGE, f"{reader.path}: {where}/targets/{t}/{name} is not finite")
+        out = out + weights[t] * d
+    return out
 
 
 def _hidden(node) -> bool:
@@ -740,6 +780,11 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                             "reason": f"{moving}: left out of the bake (it neither casts nor receives baked light) "
                                       "and kept in the output as it was"})
             continue
+        weights = _morph_weights(doc, path, node.mesh)
+        if weights.any():
+            skipped.append({"what": f"morph targets of mesh '{mesh.name or node.mesh}' (node '{node.name or node_index}')",
+                            "reason": f"no animation moves them: baked in the shape of their default weights "
+                                      f"{[round(float(w), 6) for w in weights]}, as engines show it"})
         for p_index, prim in enumerate(mesh.primitives):
             where = f"/meshes/{node.mesh}/primitives/{p_index}"
             label = f"mesh '{mesh.name or node.mesh}' primitive {p_index} (node '{node.name or node_index}')"
@@ -751,6 +796,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
             if prim.attributes.POSITION is None:
                 raise InputError(STAGE, f"{path}: {where} has no POSITION")
             pos = reader.accessor(prim.attributes.POSITION, f"{where}/attributes/POSITION")[:, :3]
+            pos = _morphed(reader, prim, weights, "POSITION", pos, where)
             if not np.all(np.isfinite(pos)):
                 bad = int(np.flatnonzero(~np.isfinite(pos).all(1))[0])
                 raise InputError(STAGE, f"{path}: {where}/attributes/POSITION vertex {bad} is not finite")
@@ -787,6 +833,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                 nrm = reader.accessor(prim.attributes.NORMAL, f"{where}/attributes/NORMAL")[:, :3]
                 if len(nrm) != nv:
                     raise InputError(STAGE, f"{path}: {where}/attributes/NORMAL has {len(nrm)} vertices, POSITION {nv}")
+                nrm = _morphed(reader, prim, weights, "NORMAL", nrm, where)  # normalised with the others below
                 wn = nrm @ normal_from_object.T
                 wn = wn[faces]
             else:
@@ -798,6 +845,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                 uv1 = np.full((len(faces), 3, 2), np.nan)
             if prim.attributes.TEXCOORD_0 is not None:
                 uv0 = reader.accessor(prim.attributes.TEXCOORD_0, f"{where}/attributes/TEXCOORD_0")[:, :2]
+                uv0 = _morphed(reader, prim, weights, "TEXCOORD_0", uv0, where) if len(uv0) == nv else uv0
                 uv0 = uv0[faces] if len(uv0) == nv else np.full((len(faces), 3, 2), np.nan)
             else:
                 uv0 = np.full((len(faces), 3, 2), np.nan)

@@ -297,6 +297,11 @@ def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
         morph = scenes.add_quad(doc, blob, "flag", [[-1.5, 0.2, 1], [-1, 0.2, 1], [-1, 0.7, 1], [-1.5, 0.7, 1]], lit)
         prim = doc.meshes[doc.nodes[morph].mesh].primitives[0]
         prim.targets = [{"POSITION": blob.add_accessor(np.zeros((4, 3), np.float32), gl.ARRAY_BUFFER, minmax=True)}]
+        times = blob.add_accessor(np.array([0.0, 1.0], np.float32), minmax=True)
+        weights = blob.add_accessor(np.array([0.0, 1.0], np.float32))
+        doc.animations.append(gl.Animation(samplers=[gl.AnimationSampler(input=times, output=weights)],
+                                           channels=[gl.AnimationChannel(sampler=0, target=gl.AnimationChannelTarget(
+                                               node=morph, path="weights"))]))
     p = scenes.write(build, tmp_path / "mixed.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=64))
     reasons = " | ".join(f"{x['what']}: {x['reason']}" for x in res.report["left_out"])

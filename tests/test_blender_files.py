@@ -146,3 +146,38 @@ def test_blender_materials_texture_alpha_clip_and_sides():
     # The planes show their backs (each gets a back copy); the closed sphere and torus do not.
     backs = {re.search(r"\(node '(.*)'\)", n).group(1) for n in sc.instances.names if n.endswith("(back)")}
     assert {"Floor", "Grille", "Sheet"} <= backs and not backs & {"Sphere", "Torus"}
+
+
+def test_a_static_shape_key_bakes_in_the_shape_blender_shows_and_an_animated_one_stays_out(tmp_path):
+    """shape_keys.glb: the crate's shape key "Squash" is at 0.6 with no animation (the exporter
+    writes a morph target and mesh weights [0.6]); the blob's is keyframed. Before, both were left
+    out as morph-animated: the crate cast no shadow and had no lightmap."""
+    truth = json.loads((HERE / "shape_keys.json").read_text())["meshes"]
+    scene = load.load(HERE / "shape_keys.glb")
+    nodes = _by_node(scene)
+    assert set(nodes) == {"Floor", "Crate"}
+    for node in nodes:
+        rows = np.concatenate([np.arange(s.start, s.stop) for s in nodes[node]])
+        pts = scene.positions[rows].reshape(-1, 3)
+        assert len(rows) == truth[node]["triangles"], node
+        np.testing.assert_allclose(scene.areas[rows].sum(), truth[node]["area"], rtol=1e-4, err_msg=node)
+        np.testing.assert_allclose(pts.min(0), truth[node]["min"], atol=1e-5, err_msg=node)
+        np.testing.assert_allclose(pts.max(0), truth[node]["max"], atol=1e-5, err_msg=node)
+    reasons = {x["what"]: x["reason"] for x in scene.skipped}
+    assert "morph-animated" in reasons["mesh 'Cube.001' (node 'Blob')"]
+    assert "[0.6]" in reasons["morph targets of mesh 'Cube' (node 'Crate')"]
+    # The morphed normals: the squashed crate's top still faces up, its sides out.
+    crate = np.concatenate([np.arange(s.start, s.stop) for s in nodes["Crate"]])
+    top = crate[scene.positions[crate][:, :, 1].min(1) > 0.69]
+    assert len(top) == 2 and np.allclose(scene.normals[top], [0, 1, 0], atol=1e-6)
+    bake(HERE / "shape_keys.glb", tmp_path / "o.glb", Settings(quality="draft", resolution=64))
+    out = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    cube = next(m for m in out.meshes if m.name == "Cube")
+    assert cube.weights == pytest.approx([0.6]) and all(len(p.targets) == 1 for p in cube.primitives)
+    assert all(p.attributes.TEXCOORD_1 is not None for p in cube.primitives)
+    for p in cube.primitives:  # the targets follow the unwrap's vertex map
+        n = out.accessors[p.attributes.POSITION].count
+        assert all(out.accessors[a].count == n for a in p.targets[0].values())
+    from test_bake import _validate
+    r = _validate([tmp_path / "o.glb"])[0]
+    assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]

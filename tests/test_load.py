@@ -392,3 +392,50 @@ def test_gltf_transform_optimize_output_bakes_and_drops_the_draco_streams(tmp_pa
     assert not [m for m in r["messages"] if m["code"] == "UNUSED_OBJECT" and m["pointer"].startswith("/bufferViews")]
     doc = gl.GLTF2().load(str(out))
     assert "EXT_texture_webp" in doc.extensionsRequired and "KHR_draco_mesh_compression" not in doc.extensionsUsed
+
+
+def _morph_doc(weights, targets=((0, 0, 1), (1, 0, 0)), normals=((0, 0, 1),) * 3, normal_delta=(0, 1, 0)):
+    """One triangle with a morph target per entry of targets (each moves every vertex by that
+    vector; the first also moves the normals by normal_delta), mesh weights `weights`."""
+    doc = _one_triangle_doc({}, normals=np.asarray(normals, np.float64))
+    blob = gltfdoc.Blob(doc)
+    prim = doc.meshes[0].primitives[0]
+    prim.targets = []
+    for t, move in enumerate(targets):
+        target = {"POSITION": blob.add_accessor(np.tile(np.asarray(move, np.float32), (3, 1)), gl.ARRAY_BUFFER,
+                                                minmax=True)}
+        if t == 0:
+            target["NORMAL"] = blob.add_accessor(np.tile(np.asarray(normal_delta, np.float32), (3, 1)), gl.ARRAY_BUFFER)
+        prim.targets.append(target)
+    doc.meshes[0].weights = None if weights is None else list(weights)
+    return blob.finish()
+
+
+def test_morph_targets_no_animation_moves_are_applied_at_their_default_weights(tmp_path):
+    s = _load_doc(_morph_doc([0.5, -2.0]), tmp_path)
+    base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float64)
+    np.testing.assert_allclose(s.positions[0], base + 0.5 * np.array([0, 0, 1]) - 2.0 * np.array([1, 0, 0]), atol=1e-7)
+    np.testing.assert_allclose(s.normals[0], np.tile(np.array([0, 0.5, 1]) / np.hypot(0.5, 1), (3, 1)), atol=1e-6)
+    assert any("default weights [0.5, -2.0]" in x["reason"] for x in s.skipped)
+    plain = _load_doc(_morph_doc(None), tmp_path, "none.glb")  # no weights: all 0, the base shape
+    np.testing.assert_allclose(plain.positions[0], base, atol=1e-12)
+    assert not any(x["what"].startswith("morph targets") for x in plain.skipped)
+
+
+def test_bad_morph_weights_are_a_clear_error_and_node_weights_leave_the_mesh_out(tmp_path):
+    with pytest.raises(InputError, match=r"/meshes/0/weights has 1 entries for 2 morph targets"):
+        _load_doc(_morph_doc([0.5]), tmp_path)
+    p = tmp_path / "n.glb"
+    _morph_doc([0.5, 0.0]).save_binary(str(p))
+    # A node's own weights (pygltflib drops them, so lightbake can neither bake nor keep them).
+    raw = p.read_bytes()
+    n = int.from_bytes(raw[12:16], "little")
+    js = json.loads(raw[20:20 + n])
+    js["nodes"][0]["weights"] = [1.0, 1.0]
+    text = json.dumps(js).encode()
+    text += b" " * (-len(text) % 4)
+    body = raw[20 + n:]
+    p.write_bytes(b"glTF" + (2).to_bytes(4, "little") + (12 + 8 + len(text) + len(body)).to_bytes(4, "little")
+                  + len(text).to_bytes(4, "little") + b"JSON" + text + body)
+    doc = load._read_gltf(p)
+    assert "sets morph weights of its own" in load._moving_reason(doc, 0, doc.meshes[0])
