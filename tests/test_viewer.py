@@ -182,3 +182,19 @@ def test_geometry_compression_the_viewer_cannot_decode_is_a_clear_error(tmp_path
     err = capsys.readouterr().err
     assert "c.glb" in err and "cannot be decoded" in err and "Traceback" not in err
     assert not (tmp_path / "c.png").exists()
+
+
+def test_morph_targets_are_drawn_at_the_meshs_default_weights(tmp_path):
+    """Blender's shape_keys.glb: the crate's shape key at 0.6 lowers its top from 1.0 to 0.7 m, and
+    the bake lights that shape; an engine draws it, so the viewer must too (it drew the base)."""
+    import fixtures
+    from baker.bake import bake
+    from baker.settings import Settings
+    out = tmp_path / "o.glb"
+    bake(fixtures.HERE / "blender" / "shape_keys.glb", out, Settings(quality="draft", resolution=64))
+    img = screenshot(out, None, SIZE).astype(int)
+    morphed, base = _pixel(out, [(-1, 0.7, -0.5), (-1, 1.0, -0.5)])  # the crate's top back edge, centre
+    assert morphed[1] - base[1] >= 4  # the two heights are pixels apart in this view
+    column = img[:, morphed[0]]
+    crate = np.flatnonzero(column[:, 0] > column[:, 2] + 25)  # the wood is red over blue; floor and sky are not
+    assert abs(crate.min() - morphed[1]) <= 1.5, (crate.min(), morphed[1], base[1])

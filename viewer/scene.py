@@ -284,19 +284,32 @@ def read(path: str | Path) -> View:
             if prim.mode not in (None, 4):
                 notes.append(f"mesh {node.mesh} primitive {p_index}: mode {prim.mode} not drawn")
                 continue
-            draws.append(_draw(d, prim, world, texture, exr, f"{node.name or i}/{p_index}"))
+            weights = doc.meshes[node.mesh].weights or []
+            draws.append(_draw(d, prim, world, texture, exr, f"{node.name or i}/{p_index}", weights))
     if not draws:
         raise ViewerError(f"{path}: nothing to draw (no triangle meshes in the default scene)")
     pts = np.concatenate([x.positions for x in draws])
     return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes)
 
 
-def _draw(d: _Doc, prim, world, texture, exr, name) -> Draw:
+def _morphed(d: _Doc, prim, weights, attribute: str, values: np.ndarray) -> np.ndarray:
+    """values plus each morph target's displacement of `attribute` times the mesh's default weight
+    (the shape an engine shows when no animation sets the weights)."""
+    for t, target in enumerate(prim.targets or []):
+        items = target.items() if isinstance(target, dict) else vars(target).items()
+        acc = dict(items).get(attribute)
+        w = float(weights[t]) if t < len(weights) else 0.0
+        if acc is not None and w != 0.0:
+            values = values + w * d.accessor(acc)[:, :values.shape[1]].astype(np.float64)
+    return values
+
+
+def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
     doc = d.doc
     a = prim.attributes
     if a.POSITION is None:
         raise ViewerError(f"{d.path}: primitive {name} has no POSITION")
-    pos = d.accessor(a.POSITION)[:, :3].astype(np.float64)
+    pos = _morphed(d, prim, weights, "POSITION", d.accessor(a.POSITION)[:, :3].astype(np.float64))
     n = len(pos)
     idx = d.accessor(prim.indices)[:, 0].astype(np.int64) if prim.indices is not None else np.arange(n)
     if len(idx) % 3 or (len(idx) and (idx.min() < 0 or idx.max() >= n)):
@@ -307,14 +320,16 @@ def _draw(d: _Doc, prim, world, texture, exr, name) -> Draw:
         tri = tri[:, [0, 2, 1]]
     wp = pos @ world[:3, :3].T + world[:3, 3]
     if a.NORMAL is not None:
-        nrm = d.accessor(a.NORMAL)[:, :3].astype(np.float64) @ np.linalg.inv(world[:3, :3])
+        nrm = _morphed(d, prim, weights, "NORMAL", d.accessor(a.NORMAL)[:, :3].astype(np.float64)) \
+            @ np.linalg.inv(world[:3, :3])
     else:
         nrm = np.zeros_like(wp)
         fn = np.cross(wp[tri[:, 1]] - wp[tri[:, 0]], wp[tri[:, 2]] - wp[tri[:, 0]])
         for k in range(3):
             np.add.at(nrm, tri[:, k], fn)
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
-    uv0 = d.accessor(a.TEXCOORD_0)[:, :2].astype(np.float32) if a.TEXCOORD_0 is not None else np.zeros((n, 2), np.float32)
+    uv0 = _morphed(d, prim, weights, "TEXCOORD_0", d.accessor(a.TEXCOORD_0)[:, :2]).astype(np.float32) \
+        if a.TEXCOORD_0 is not None else np.zeros((n, 2), np.float32)
     uv1 = d.accessor(a.TEXCOORD_1)[:, :2].astype(np.float32) if a.TEXCOORD_1 is not None else np.zeros((n, 2), np.float32)
     base, btex, emis, etex, lm, lmi = np.ones(4), -1, np.zeros(3), -1, -1, 1.0
     base_uv, rgbm, double = 0, False, False
