@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import os
+import shutil
 
 import numpy as np
 import OpenImageIO as oiio
@@ -192,14 +193,30 @@ def write_exr(path: str, image: np.ndarray) -> None:
     try:
         out = oiio.ImageOutput.create(tmp)
         if out is None or not out.open(tmp, spec):
-            raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
+            raise OutputError(STAGE, f"cannot write {path}: {_write_error(out, tmp)}")
         ok = out.write_image(np.ascontiguousarray(image, np.float32))
-        out.close()
+        why = "" if ok else _write_error(out, tmp)  # read before close, which clears it
+        if not out.close() and ok:
+            ok, why = False, _write_error(out, tmp)
         if not ok:
-            raise OutputError(STAGE, f"cannot write {path}: {oiio.geterror()}")
-        os.replace(tmp, path)
+            raise OutputError(STAGE, f"cannot write {path}: {why}")
+        try:
+            os.replace(tmp, path)
+        except OSError as e:
+            raise OutputError(STAGE, f"cannot write {path}: {e.strerror or e}") from None
     finally:  # interrupted or failed: no temporary file stays behind
         _remove(tmp)
+
+
+def _write_error(out, path: str) -> str:
+    """What OpenImageIO said about a failed write, and the free space where it wrote, which its
+    messages leave out ("File output failed" is how a full disk looks)."""
+    said = ((out.geterror() if out is not None else "") or oiio.geterror() or "OpenImageIO gave no reason").strip()
+    try:
+        free = shutil.disk_usage(os.path.dirname(os.path.abspath(path))).free
+    except OSError:
+        return said
+    return f"{said} ({free / 1e6:.1f} MB free on its device)" if free < (64 << 20) else said
 
 
 def _timestamp() -> str:

@@ -143,6 +143,25 @@ def test_full_disk_while_writing_is_a_clear_error_with_nothing_left(tmp_path, mo
     monkeypatch.setattr(export, "_write_document", real)
 
 
+def test_an_exr_write_the_system_refuses_says_why_with_nothing_left(tmp_path):
+    """A real failed write, no mock: the bake runs under a file-size limit (RLIMIT_FSIZE, SIGXFSZ
+    ignored, so write() fails with EFBIG as on a full disk) below the EXR's size. OpenImageIO puts
+    the reason on the output object and clears it on close; the message was "cannot write X: "."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", str(fixtures.HERE / "blender" / "materials.glb"),
+                        "-o", str(tmp_path / "o.glb"), "--quality", "draft"], capture_output=True, text=True,
+                       preexec_fn=limit, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip().splitlines()[-1]
+    assert "o_lightmap0.exr" in line and "Traceback" not in r.stderr
+    assert line.split("o_lightmap0.exr: ", 1)[1].strip(), line  # a reason follows the path
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_output_folder_that_is_a_file_is_a_clear_error(tmp_path, capsys):
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("")
