@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import os
+import urllib.parse
 from pathlib import Path
 
 import numpy as np
@@ -330,7 +331,7 @@ def _write_document(doc: gl.GLTF2, out: Path) -> None:
             bin_tmp = bin_path.with_name(f".{bin_path.name}.tmp{os.getpid()}")
             data = doc.binary_blob() or b""
             bin_tmp.write_bytes(data)
-            doc.buffers[0].uri = bin_path.name
+            doc.buffers[0].uri = urllib.parse.quote(bin_path.name)  # a URI: "my scene #1.bin" -> my%20scene%20%231.bin
             doc._glb_data = None
             doc.save_json(str(tmp))
             os.replace(bin_tmp, bin_path)

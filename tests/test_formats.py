@@ -47,3 +47,21 @@ def test_every_format_shows_the_same_lighting(outputs, name):
     img = screenshot(outputs / f"{name}.glb", None, viewer_refs.SIZE)
     # Quantisation differs (sRGB, RGBM, float; the fallback clips above 1): a level or so.
     assert viewer_refs.distance(img, ref) < 1.5
+
+
+def test_a_gltf_output_whose_name_is_no_uri_gets_a_percent_encoded_buffer_uri(tmp_path):
+    """"my scene #1.gltf": its buffer is "my scene #1.bin", whose URI was written as that name,
+    which is not a URI (the validator's NON_RELATIVE_URI; a browser cuts it at '#'). It is now
+    my%20scene%20%231.bin, and lightbake's loader and viewer decode it."""
+    from baker import load
+    out = tmp_path / "my scene #1.gltf"
+    glb = tmp_path / "plain.glb"
+    settings = Settings(quality="draft", resolution=32)
+    bake(fixtures.CORNELL_BOX, out, settings)
+    bake(fixtures.CORNELL_BOX, glb, settings)
+    doc = gl.GLTF2().load(str(out))
+    assert doc.buffers[0].uri == "my%20scene%20%231.bin" and (tmp_path / "my scene #1.bin").is_file()
+    r = _validate([out])[0]
+    assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
+    assert load.load(out).triangle_count == load.load(glb).triangle_count
+    assert viewer_refs.distance(screenshot(out, None, (160, 90)), screenshot(glb, None, (160, 90))) < 0.5

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 
@@ -122,7 +123,7 @@ class _Doc:
                 import base64
                 data = base64.b64decode(b.uri.split(",", 1)[1])
             else:
-                f = (path.parent / b.uri).resolve()
+                f = (path.parent / unquote(b.uri)).resolve()
                 if path.parent.resolve() not in f.parents or not f.is_file():
                     raise ViewerError(f"{path}: /buffers/{i} uri {b.uri!r} is not a file beside the asset")
                 data = f.read_bytes()
@@ -208,7 +209,7 @@ class _Doc:
             import base64
             data = base64.b64decode(img.uri.split(",", 1)[1])
         elif img.uri:
-            f = (self.path.parent / img.uri).resolve()
+            f = (self.path.parent / unquote(img.uri)).resolve()
             if self.path.parent.resolve() not in f.parents or not f.is_file():
                 raise ViewerError(f"{self.path}: /images/{i} uri {img.uri!r} is not a file beside the asset")
             data = f.read_bytes()
