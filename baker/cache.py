@@ -66,11 +66,11 @@ def _maps_digest(maps, emissive: bool, apart=()):
     out = []
     for k, m in enumerate(maps or []):
         if emissive:
-            texture = None if m.emissive is None else (m.emissive.image, m.emissive.wrap_s, m.emissive.wrap_t,
-                                                       m.emissive.tex_coord, m.emissive.transform)
+            texture = None if m.emissive is None else (m.emissive.image, m.emissive.levels, m.emissive.wrap_s,
+                                                       m.emissive.wrap_t, m.emissive.tex_coord, m.emissive.transform)
             out.append((None if k in apart else m.emissive_factor, texture))
         else:
-            tex = [None if t is None else (t.image, t.wrap_s, t.wrap_t, t.tex_coord, t.transform)
+            tex = [None if t is None else (t.image, t.levels, t.wrap_s, t.wrap_t, t.tex_coord, t.transform)
                    for t in (m.base, m.metallic_roughness)]
             out.append((m.base_factor, m.metallic, m.alpha_mode, m.alpha_cutoff, tex))
     return out

@@ -24,7 +24,7 @@ import pygltflib as gl
 from . import gltfdoc
 from .data import Atlas, Lightmaps, Scene
 from .errors import OutputError
-from .colour import linear_to_srgb, srgb_to_linear
+from .colour import linear_to_srgb
 from .lightmap import dilate, encode_png, encode_rgbm, write_exr
 from .load import _Reader, texture_image
 
@@ -273,7 +273,8 @@ def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) ->
 def base_colour(scene: Scene, texels) -> np.ndarray:
     """(t, 3) linear base colour (factor x texture at TEXCOORD_0, bilinear, wrapping) averaged over
     each texel's samples."""
-    from .load import decode_image
+    from .colour import LEVELS_LINEAR
+    from .load import decode_image_u8
     doc = scene.document
     live = texels.sample_triangle >= 0
     ti, si = np.nonzero(live)
@@ -302,8 +303,7 @@ def base_colour(scene: Scene, texels) -> np.ndarray:
         img_index = None if info is None or info.index is None else texture_image(doc, info.index)
         if img_index is not None:
             if img_index not in cache:
-                rgba = decode_image(doc, img_index, Path(scene.path))
-                cache[img_index] = srgb_to_linear(rgba[..., :3])
+                cache[img_index] = LEVELS_LINEAR[decode_image_u8(doc, img_index, Path(scene.path))[..., :3]]
             out[rows] *= _bilinear(cache[img_index], uv0[rows])
     summed = np.stack([np.bincount(ti, weights=out[:, j], minlength=len(live)) for j in range(3)], 1)
     return summed / np.maximum(live.sum(1), 1)[:, None]

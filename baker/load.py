@@ -28,7 +28,7 @@ import numpy as np
 import pygltflib as gl
 
 from . import draco, gltfcheck, gltfdoc, objcheck, tolerances
-from .colour import srgb_to_linear
+from .colour import levels, mean_rgb8
 from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
 
@@ -518,8 +518,8 @@ def _triangles(mode: int, idx: np.ndarray) -> np.ndarray:
     return np.stack([idx[i + 1], idx[i + 2], np.full(n, idx[0])], axis=1)  # fan
 
 
-def decode_image(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
-    """(H, W, C) float64 in [0, 1], as stored (no colour-space conversion)."""
+def decode_image_u8(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
+    """(H, W, 4) uint8 RGBA, as stored."""
     from PIL import Image
     where = f"{path}: /images/{image_index}"
     if not (0 <= image_index < len(doc.images)):
@@ -533,8 +533,7 @@ def decode_image(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
         with Image.open(io.BytesIO(raw)) as im:
             if im.width * im.height > 1 << 28:
                 raise InputError(STAGE, f"{where}: {im.width}x{im.height} image is too large")
-            im = im.convert("RGBA")
-            return np.asarray(im, np.float64) / 255.0
+            return np.asarray(im.convert("RGBA"), np.uint8)
     except InputError:
         raise
     except Exception as e:
@@ -542,14 +541,13 @@ def decode_image(doc: gl.GLTF2, image_index: int, path: Path) -> np.ndarray:
 
 
 def _decoded(doc, src: int, path, cache: dict, colour: bool) -> dict:
-    """An image decoded once per (image, colour space): {"image": (H, W, 4) float32, linear RGB
-    for colour maps (alpha as stored), "mean": mean RGB over its pixels, float64}."""
+    """An image decoded once per (image, colour space): {"image": (H, W, 4) uint8 as stored,
+    "levels": (256, 4) float32, what its values mean (colour.levels: linear RGB for colour maps,
+    alpha as stored), "mean": mean linear RGB over its pixels, float64}."""
     key = (src, colour)
     if key not in cache:
-        rgba = decode_image(doc, src, path)
-        rgb = srgb_to_linear(rgba[..., :3]) if colour else rgba[..., :3]
-        cache[key] = {"image": np.concatenate([rgb, rgba[..., 3:]], -1).astype(np.float32),
-                      "mean": rgb.reshape(-1, 3).mean(0)}
+        rgba = decode_image_u8(doc, src, path)
+        cache[key] = {"image": rgba, "levels": levels(colour), "mean": mean_rgb8(rgba, colour)}
     return cache[key]
 
 
@@ -586,7 +584,7 @@ def _texture_ref(doc, info, path, cache, colour: bool):
     src = texture_image(doc, info.index)
     if src is None:
         return None
-    image = _decoded(doc, src, path, cache, colour)["image"]
+    decoded = _decoded(doc, src, path, cache, colour)
     sampler = doc.samplers[tex.sampler] if tex.sampler is not None else None
     tex_coord = info.texCoord or 0
     transform = None
@@ -599,7 +597,7 @@ def _texture_ref(doc, info, path, cache, colour: bool):
         # The extension's T * R * S, with R = [[c, s], [-s, c]]
         transform = np.array([[c * sx, s * sy, ox], [-s * sx, c * sy, oy]], np.float64)
         tex_coord = tt.get("texCoord", tex_coord)
-    return TextureRef(image=image, wrap_s=getattr(sampler, "wrapS", None) or 10497,
+    return TextureRef(image=decoded["image"], levels=decoded["levels"], wrap_s=getattr(sampler, "wrapS", None) or 10497,
                       wrap_t=getattr(sampler, "wrapT", None) or 10497, tex_coord=int(tex_coord), transform=transform)
 
 

@@ -32,15 +32,17 @@ OPAQUE, MASK, BLEND = 0, 1, 2
 
 @dataclass(frozen=True)
 class TextureRef:
-    """One textureInfo: image (H, W, 4) float32 (linear RGB for colour maps, alpha as stored),
-    wrap_s, wrap_t: sampler wrap modes; tex_coord: 0 or 1; transform: (2, 3) float64 applied to
-    (u, v, 1), or None."""
+    """One textureInfo: image (H, W, 4): float32 values (linear RGB for colour maps, alpha as
+    stored), or, with levels, the file's 8-bit values, read through levels (256, 4) float32
+    (colour.levels); wrap_s, wrap_t: sampler wrap modes; tex_coord: 0 or 1; transform: (2, 3)
+    float64 applied to (u, v, 1), or None."""
 
     image: np.ndarray
     wrap_s: int = REPEAT
     wrap_t: int = REPEAT
     tex_coord: int = 0
     transform: np.ndarray | None = None
+    levels: np.ndarray | None = None
 
     def sample(self, uv: np.ndarray) -> np.ndarray:
         """(m, 4) bilinear samples at uv (m, 2), glTF convention ((0, 0): the image's top-left)."""
@@ -54,9 +56,13 @@ class TextureRef:
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
         xs = [_wrap(x0, w, self.wrap_s), _wrap(x0 + 1, w, self.wrap_s)]
         ys = [_wrap(y0, h, self.wrap_t), _wrap(y0 + 1, h, self.wrap_t)]
-        img = self.image
-        return ((1 - fy) * ((1 - fx) * img[ys[0], xs[0]] + fx * img[ys[0], xs[1]])
-                + fy * ((1 - fx) * img[ys[1], xs[0]] + fx * img[ys[1], xs[1]]))
+        img, table = self.image, self.levels
+
+        def at(y, x):
+            v = img[y, x]
+            return v if table is None else table[v, np.arange(v.shape[-1])]
+        return ((1 - fy) * ((1 - fx) * at(ys[0], xs[0]) + fx * at(ys[0], xs[1]))
+                + fy * ((1 - fx) * at(ys[1], xs[0]) + fx * at(ys[1], xs[1])))
 
 
 def _wrap(i: np.ndarray, n: int, mode: int) -> np.ndarray:

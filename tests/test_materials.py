@@ -42,6 +42,25 @@ def test_texture_sampling_wrap_modes_and_pixel_centres():
     assert np.allclose(ref.sample(np.array([[0.25, 0.25]]))[0], (img[0, 0] + img[0, 1]) / 2)
 
 
+@pytest.mark.parametrize("colour", [True, False])
+def test_8_bit_textures_read_through_their_levels_as_their_float_values(colour):
+    """Textures stay 8-bit in memory (colour.levels reads them): a 4K texture was 256 MB of
+    float32 (and seconds of float64 conversion) before. Samples and the mean must be what the
+    float path gives, bit for bit, on every value and at fractional positions."""
+    from baker import colour as col
+    rng = np.random.default_rng(7)
+    rgba = rng.integers(0, 256, (37, 53, 4), dtype=np.uint8)
+    rgba[0, :4, 0] = [0, 10, 11, 255]  # either side of sRGB's linear segment (0.04045 = 10.3 / 255)
+    rgb64 = (col.srgb_to_linear(rgba[..., :3] / 255.0) if colour else rgba[..., :3] / 255.0)
+    as_float = np.concatenate([rgb64, rgba[..., 3:] / 255.0], -1).astype(np.float32)
+    uv = rng.random((5000, 2)) * 3 - 1
+    for wrap in (surface.REPEAT, surface.CLAMP, surface.MIRROR):
+        a = surface.TextureRef(image=as_float, wrap_s=wrap, wrap_t=wrap).sample(uv)
+        b = surface.TextureRef(image=rgba, levels=col.levels(colour), wrap_s=wrap, wrap_t=wrap).sample(uv)
+        assert np.array_equal(a, b)
+    assert np.array_equal(col.mean_rgb8(rgba, colour), rgb64.reshape(-1, 3).mean(0))
+
+
 def test_texture_transform_is_offset_rotation_scale():
     img = np.zeros((4, 4, 4), np.float32)
     img[0, 3] = 1.0  # top-right pixel, centre (0.875, 0.125)

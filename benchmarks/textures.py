@@ -1,0 +1,81 @@
+"""Large textures: the load stage's seconds and the bake's peak memory for a scene of N quads, each
+with a base colour texture of SIZE x SIZE 8-bit RGBA pixels (game assets carry 4K textures).
+
+    python benchmarks/textures.py [--count 4] [--size 4096] [--repeat 3]
+
+Each bake runs in a fresh process (draft, resolution 64: the textures are the work); the peak is
+measured from after the imports and a warm-up bake (benchmarks/peak.py). Prints medians, and the
+memory a texture would take as float32 RGBA beside what it takes as stored (8-bit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = r"""
+import json, sys, tempfile
+from pathlib import Path
+import fixtures
+from baker.bake import bake
+from baker.settings import Settings
+with tempfile.TemporaryDirectory() as d:  # the compiled kernels are loaded before the watermark
+    bake(fixtures.CORNELL_BOX, Path(d) / "w.glb", Settings(quality="draft", resolution=16))
+import peak
+before = peak.reset()
+with tempfile.TemporaryDirectory() as d:
+    r = bake(sys.argv[1], Path(d) / "o.glb", Settings(quality="draft", resolution=64))
+load = next(s["seconds"] for s in r.report["stages"] if s["name"] == "load")
+print(json.dumps({"load": load, "total": r.report["seconds_total"], "peak": peak.since(before)}))
+"""
+
+
+def scene(path: Path, count: int, size: int) -> Path:
+    """count quads side by side, each with its own size x size gradient texture (PNG)."""
+    import numpy as np
+    from baker import gltfdoc
+    from fixtures import make_materials as mm
+
+    def build(doc, blob):
+        y, x = np.mgrid[0:size, 0:size]
+        for k in range(count):
+            rgba = np.stack([x * 255 // (size - 1), y * 255 // (size - 1), np.full_like(x, 60 * k % 256),
+                             np.full_like(x, 255)], -1).astype(np.uint8)
+            m = gltfdoc.add_material(doc, f"m{k}", (1, 1, 1, 1), base_color_texture=mm.add_texture(blob, rgba, f"t{k}"))
+            mm.add_quad(doc, blob, f"q{k}", [[k, 0, 1], [k + 1, 0, 1], [k + 1, 0, -1], [k, 0, -1]], m)
+        mm._lights(doc, [({"type": "point", "intensity": 4.0}, {"translation": [count / 2, 1.5, 0]})])
+    return mm._write(build, path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--count", type=int, default=4)
+    ap.add_argument("--size", type=int, default=4096)
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    with tempfile.TemporaryDirectory() as d:
+        p = scene(Path(d) / "textures.glb", a.count, a.size)
+        env = {"PYTHONPATH": f"{ROOT}{':' + str(ROOT / 'benchmarks')}"}
+        import os
+        runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(p)], capture_output=True, text=True,
+                                          check=True, cwd=ROOT, env={**os.environ, **env}).stdout.splitlines()[-1])
+                for _ in range(a.repeat)]
+        size_mb = p.stat().st_size / 1e6
+    med = {k: statistics.median(r[k] for r in runs) for k in ("load", "total", "peak")}
+    float32 = a.count * a.size * a.size * 16 / 2 ** 30
+    print(f"{a.count} textures of {a.size}x{a.size} RGBA ({size_mb:.1f} MB file), draft bake at 64, median of {a.repeat}")
+    print(f"load {med['load']:.2f} s, bake {med['total']:.2f} s, peak {med['peak'] / 2 ** 30:.2f} GiB "
+          f"(the textures as float32 RGBA: {float32:.2f} GiB; as stored, 8-bit: {float32 / 4:.2f} GiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
