@@ -80,7 +80,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
     rewrites a material itself (the unlit fallback)."""
     src = scene.document
-    doc = copy.deepcopy(src)
+    doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
     reader = _Reader(doc, Path(scene.path))  # reads the source's accessors before any are appended
     blob = gltfdoc.Blob(doc)
@@ -107,7 +107,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         node, mesh = int(inst.node[i]), int(inst.mesh[i])
         if node not in node_mesh:
             if len(mesh_nodes[mesh]) > 1 and node != min(mesh_nodes[mesh]):
-                doc.meshes.append(copy.deepcopy(src.meshes[mesh]))
+                doc.meshes.append(gltfdoc.copy_document(src.meshes[mesh]))
                 node_mesh[node] = len(doc.meshes) - 1
                 doc.nodes[node].mesh = node_mesh[node]
             else:
@@ -324,7 +324,7 @@ def _write_document(doc: gl.GLTF2, out: Path) -> None:
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     try:
         if out.suffix.lower() == ".glb":
-            doc.save_binary(str(tmp))
+            tmp.write_bytes(gltfdoc.glb_bytes(doc))
             os.replace(tmp, out)
         else:
             bin_path = out.with_suffix(".bin")
@@ -333,7 +333,7 @@ def _write_document(doc: gl.GLTF2, out: Path) -> None:
             bin_tmp.write_bytes(data)
             doc.buffers[0].uri = urllib.parse.quote(bin_path.name)  # a URI: "my scene #1.bin" -> my%20scene%20%231.bin
             doc._glb_data = None
-            doc.save_json(str(tmp))
+            tmp.write_text(gltfdoc.document_json(doc))
             os.replace(bin_tmp, bin_path)
             os.replace(tmp, out)
     finally:

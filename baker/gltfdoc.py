@@ -8,6 +8,12 @@ place writes accessors, so their alignment and min/max are right everywhere (glT
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import json
+import struct
+import typing
+
 import numpy as np
 import pygltflib as gl
 
@@ -205,11 +211,11 @@ def prune(doc: gl.GLTF2) -> gl.GLTF2:
     buffer views in ways not walked here are returned unchanged."""
     if set(doc.extensionsUsed or []) & _OPAQUE_VIEW_EXTENSIONS:
         return doc
-    used_acc = []
+    used_acc = set()
 
     def use(a):
-        if a is not None and a not in used_acc:
-            used_acc.append(a)
+        if a is not None:
+            used_acc.add(a)
     for mesh in doc.meshes:
         for prim in mesh.primitives:
             for _, a in _attribute_items(prim.attributes):
@@ -287,3 +293,176 @@ def _remap_attributes(attrs, acc_map):
             attrs[name] = acc_map[a]
         else:
             setattr(attrs, name, acc_map[a])
+
+
+# ---------------------------------------------------------------------------------------------
+# pygltflib's documents, read, copied and written without dataclasses_json, which spends about a
+# millisecond on each object (its type introspection runs per object): a scene of 3,000 small
+# meshes took 14 s to read and 4 s to write. Each function gives what pygltflib's own does, to
+# the object and the byte (tests/test_gltfdoc.py compares them on every file the tests have).
+
+_PRIMITIVES = (int, float, str, bool)
+_PLANS: dict = {}
+
+
+def _plan(cls) -> tuple:
+    """(field name, kind, type argument, default, default factory) of each init field of a
+    pygltflib dataclass, from its type hints, once per class."""
+    plan = _PLANS.get(cls)
+    if plan is None:
+        hints = typing.get_type_hints(cls)
+        rows = []
+        for f in dataclasses.fields(cls):
+            if not f.init:
+                continue
+            t = hints[f.name]
+            args = [a for a in typing.get_args(t) if a is not type(None)]
+            base = args[0] if typing.get_origin(t) is typing.Union and len(args) == 1 else t
+            origin = typing.get_origin(base)
+            item = (typing.get_args(base) or (None,))[0]
+            if dataclasses.is_dataclass(base):
+                kind, arg = "object", base
+            elif origin is list and dataclasses.is_dataclass(item):
+                kind, arg = "objects", item
+            elif origin is list and item in _PRIMITIVES:
+                kind, arg = "values", item
+            elif origin is list:
+                kind, arg = "list", None  # Primitive.targets: dicts, as pygltflib leaves them
+            elif origin is dict:
+                kind, arg = "dict", None
+            elif base in _PRIMITIVES:
+                kind, arg = "value", base
+            else:
+                kind, arg = "as is", None  # Primitive.attributes (made Attributes below), Any
+            rows.append((f.name, kind, arg, f.default, f.default_factory))
+        plan = _PLANS[cls] = tuple(rows)
+    return plan
+
+
+def _decode(cls, kvs):
+    """dataclasses_json's _decode_dataclass(cls, kvs, infer_missing=True) for pygltflib's types:
+    missing fields take their defaults (else None), unknown keys are dropped, int, float, str and
+    bool values are coerced to the field's type (1 in a float list becomes 1.0)."""
+    if isinstance(kvs, cls):
+        return kvs
+    if kvs is None:
+        kvs = {}
+    init = {}
+    for name, kind, arg, default, factory in _plan(cls):
+        if name in kvs:
+            v = kvs[name]
+        elif default is not dataclasses.MISSING:
+            v = default
+        elif factory is not dataclasses.MISSING:
+            v = factory()
+        else:
+            v = None
+        if v is not None:
+            if kind == "object":
+                v = _decode(arg, v)
+            elif kind == "value":
+                v = v if isinstance(v, arg) else arg(v)
+            elif kind == "values":
+                v = [x if isinstance(x, arg) else arg(x) for x in v]
+            elif kind == "objects":
+                v = [_decode(arg, x) for x in v]
+            elif kind == "dict":
+                v = {str(k): x for k, x in v.items()}
+            elif kind == "list":
+                v = list(v)
+        init[name] = v
+    return cls(**init)
+
+
+def document_from_json(js: dict, blob: bytes | None = None) -> gl.GLTF2:
+    """GLTF2.from_json(text, infer_missing=True) of the parsed JSON js (what load_from_bytes and
+    gltf_from_json make), with blob as its binary chunk."""
+    doc = _decode(gl.GLTF2, js)
+    for mesh in doc.meshes:
+        for prim in mesh.primitives:
+            if prim.attributes and isinstance(prim.attributes, dict):
+                prim.attributes = gl.Attributes(**prim.attributes)
+    if blob is not None:
+        doc.set_binary_blob(blob)
+    return doc
+
+
+_IMMUTABLE = (int, float, str, bool, bytes, type(None))
+
+
+def copy_document(obj):
+    """copy.deepcopy of a pygltflib document (or any part of one): every dataclass, Attributes,
+    list and dict copied, scalars and the binary blob shared."""
+    t = type(obj)
+    if t in _IMMUTABLE:
+        return obj
+    if t is list:
+        return [copy_document(x) for x in obj]
+    if t is dict:
+        return {k: copy_document(v) for k, v in obj.items()}
+    if t is tuple:
+        return tuple(copy_document(x) for x in obj)
+    if t is gl.Attributes or dataclasses.is_dataclass(obj):
+        new = object.__new__(t)
+        new.__dict__.update({k: copy_document(v) for k, v in obj.__dict__.items()})
+        return new
+    return copy.deepcopy(obj)
+
+
+_FIELD_NAMES: dict = {}
+
+
+def _as_dict(obj):
+    """pygltflib's gltf_asdict: dataclasses as dicts of all their fields in order, Attributes as
+    their __dict__, containers copied."""
+    t = type(obj)
+    if t in _IMMUTABLE:
+        return obj
+    if t is gl.Attributes:
+        return {k: _as_dict(v) for k, v in obj.__dict__.items()}
+    names = _FIELD_NAMES.get(t)
+    if names is None and dataclasses.is_dataclass(obj):
+        names = _FIELD_NAMES[t] = tuple(f.name for f in dataclasses.fields(obj))
+    if names is not None:
+        return {n: _as_dict(getattr(obj, n)) for n in names}
+    if t is list or t is tuple:
+        return t(_as_dict(v) for v in obj)
+    if t is dict:
+        return {_as_dict(k): _as_dict(v) for k, v in obj.items()}
+    return copy.deepcopy(obj)
+
+
+def document_json(doc: gl.GLTF2, compact: bool = False) -> str:
+    """doc.gltf_to_json(): indented as save_json writes it, or compact as in a GLB."""
+    return _dumps(gl.delete_empty_keys(_as_dict(doc)), compact)
+
+
+def _dumps(data, compact: bool) -> str:
+    return json.dumps(data, default=gl.json_serial, allow_nan=False, skipkeys=True,
+                      indent=None if compact else "  ", separators=(",", ":") if compact else None)
+
+
+def glb_bytes(doc: gl.GLTF2) -> bytes:
+    """The GLB that doc.save_binary writes, byte for byte, for a document whose buffers are its
+    binary blob (every buffer without a uri): the buffer views' bytes packed in order, each padded
+    to the chunk alignment, one buffer."""
+    if any(b.uri is not None for b in doc.buffers):
+        return b"".join(doc.save_to_bytes())
+    align = doc.required_alignment()
+    blob = doc.binary_blob() or b""
+    data = _as_dict(doc)
+    parts, offset = [], 0
+    for view in data["bufferViews"]:
+        start, length = view["byteOffset"] or 0, view["byteLength"]
+        parts.append(blob[start:start + length])
+        pad = -length % align
+        parts.append(b"\0" * pad)
+        view["byteOffset"], view["buffer"] = offset, 0
+        offset += length + pad
+    bin_chunk = b"".join(parts)
+    data["buffers"] = [_as_dict(gl.Buffer(byteLength=len(bin_chunk)))]
+    text = _dumps(gl.delete_empty_keys(data), True).encode("utf-8")
+    text += b" " * (-(12 + len(text)) % align)
+    return b"".join([b"glTF", struct.pack("<II", 2, 12 + 16 + len(text) + len(bin_chunk)),
+                     struct.pack("<I", len(text)), b"JSON", text, struct.pack("<I", len(bin_chunk)), b"BIN\x00",
+                     bin_chunk])

@@ -108,8 +108,9 @@ def _read_gltf(path: Path) -> gl.GLTF2:
     if not data:
         raise InputError(STAGE, f"{path}: empty file")
     try:
+        blob = None
         if data[:4] == b"glTF":
-            text = _check_glb_header(path, data)
+            text, blob = _check_glb_header(path, data)
         elif path.suffix.lower() == ".glb":
             raise InputError(STAGE, f"{path}: not a GLB file (magic {data[:4]!r}, expected b'glTF')")
         else:
@@ -119,10 +120,7 @@ def _read_gltf(path: Path) -> gl.GLTF2:
         except (UnicodeDecodeError, ValueError, RecursionError) as e:
             raise InputError(STAGE, f"{path}: not valid JSON ({e})") from None
         gltfcheck.check(js, path)
-        if data[:4] == b"glTF":
-            doc = gl.GLTF2.load_from_bytes(data)
-        else:
-            doc = gl.GLTF2.gltf_from_json(data.decode("utf-8"))
+        doc = gltfdoc.document_from_json(js, blob)  # what pygltflib's loaders make, without their cost
         # pygltflib's Node has no `weights` (a node's morph weights, which override its mesh's):
         # kept from the JSON, so that _moving_reason can see them.
         doc._node_weights = {i: n["weights"] for i, n in enumerate(js.get("nodes") or [])
@@ -142,8 +140,9 @@ def _read_gltf(path: Path) -> gl.GLTF2:
     return doc
 
 
-def _check_glb_header(path: Path, data: bytes) -> bytes:
-    """Check the GLB framing; return the JSON chunk."""
+def _check_glb_header(path: Path, data: bytes) -> tuple[bytes, bytes | None]:
+    """Check the GLB framing; return the JSON chunk and the BIN chunk (the last one, as pygltflib
+    takes it; None without one)."""
     if len(data) < 20:
         raise InputError(STAGE, f"{path}: truncated GLB ({len(data)} bytes, header needs 20)")
     magic, version, length = struct.unpack_from("<III", data, 0)
@@ -152,7 +151,7 @@ def _check_glb_header(path: Path, data: bytes) -> bytes:
     if length != len(data):
         raise InputError(STAGE, f"{path}: GLB header says {length} bytes, file has {len(data)}")
     offset = 12
-    json_chunk = None
+    json_chunk = bin_chunk = None
     while offset < len(data):
         if offset + 8 > len(data):
             raise InputError(STAGE, f"{path}: GLB chunk header at byte {offset} is truncated")
@@ -164,10 +163,12 @@ def _check_glb_header(path: Path, data: bytes) -> bytes:
             if ctype != 0x4E4F534A:
                 raise InputError(STAGE, f"{path}: the first GLB chunk is of type {ctype:#x}, not JSON")
             json_chunk = data[20:20 + clen]
+        elif ctype == 0x004E4942:  # BIN
+            bin_chunk = data[offset + 8:offset + 8 + clen]
         offset += 8 + clen
     if json_chunk is None:
         raise InputError(STAGE, f"{path}: GLB has no JSON chunk")
-    return json_chunk
+    return json_chunk, bin_chunk
 
 
 def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> None:
