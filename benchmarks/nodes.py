@@ -4,7 +4,8 @@ in the glTF document, not the geometry.
 
     python benchmarks/nodes.py [--count 3000] [--repeat 3] [--resolution 256]
 
-Draft bakes, in this process after one warm-up bake; prints each stage's median seconds.
+Draft bakes, in this process after one warm-up bake; prints each stage's median seconds, and the
+viewer's reading of the output (viewer.scene.read: the file to draw lists, before any GL).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,7 @@ from baker import gltfdoc  # noqa: E402
 from baker.bake import bake  # noqa: E402
 from baker.settings import Settings  # noqa: E402
 from fixtures import make_materials as mm  # noqa: E402
+from viewer import scene as vscene  # noqa: E402
 
 BOX = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float) * 0.4
 FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [2, 3, 7], [2, 7, 6],
@@ -55,8 +58,12 @@ def main(argv=None) -> int:
         p = scene(Path(d) / "nodes.glb", a.count)
         for i in range(a.repeat + 1):
             r = bake(p, Path(d) / "o.glb", settings).report
+            t = time.perf_counter()
+            vscene.read(Path(d) / "o.glb")  # what the viewer does before it draws
+            view = time.perf_counter() - t
             if i:
-                runs.append({s["name"]: s["seconds"] for s in r["stages"]} | {"total": r["seconds_total"]})
+                runs.append({s["name"]: s["seconds"] for s in r["stages"]} | {"total": r["seconds_total"],
+                                                                              "viewer read": view})
     med = {k: statistics.median(x[k] for x in runs) for k in runs[0]}
     print(f"{a.count} nodes with a mesh each ({a.count * 12 + 2} triangles), draft at {a.resolution}, "
           f"median of {a.repeat}")

@@ -198,3 +198,29 @@ def test_morph_targets_are_drawn_at_the_meshs_default_weights(tmp_path):
     column = img[:, morphed[0]]
     crate = np.flatnonzero(column[:, 0] > column[:, 2] + 25)  # the wood is red over blue; floor and sky are not
     assert abs(crate.min() - morphed[1]) <= 1.5, (crate.min(), morphed[1], base[1])
+
+
+def test_the_viewer_reads_the_json_itself_with_glTFs_defaults(tmp_path, capsys):
+    """The viewer reads the file's JSON itself (pygltflib's reader took 21 s for 3,000 meshes:
+    benchmarks/nodes.py): properties a file leaves out take glTF's defaults (no scenes: every
+    node; no mode: triangles; no material: white), and a top-level property that is not an
+    array is a clear error. (The reference screenshots check the rest of what it reads.)"""
+    import json
+    src = tmp_path / "src.gltf"
+    minimal = {"asset": {"version": "2.0"}, "nodes": [{"mesh": 0}],
+               "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+               "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                              "min": [0, 0, 0], "max": [1, 1, 0]}],
+               "bufferViews": [{"buffer": 0, "byteLength": 36}],
+               "buffers": [{"byteLength": 36, "uri": "data:application/octet-stream;base64,"
+                            + __import__("base64").b64encode(np.array([0, 0, 0, 1, 0, 0, 0, 1, 0], np.float32)
+                                                             .tobytes()).decode()}]}
+    src.write_text(json.dumps(minimal))
+    view = vscene.read(src)
+    assert len(view.draws) == 1 and len(view.draws[0].indices) == 1
+    assert np.allclose(view.draws[0].base_color, 1) and view.draws[0].lightmap == -1
+    bad = dict(minimal, meshes={"0": minimal["meshes"][0]})
+    (tmp_path / "bad.gltf").write_text(json.dumps(bad))
+    assert main(["view", str(tmp_path / "bad.gltf"), "--screenshot", str(tmp_path / "b.png")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.gltf" in err and "/meshes is not an array" in err and "Traceback" not in err

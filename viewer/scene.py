@@ -1,7 +1,6 @@
 """What the viewer shows, read from the files alone: a glTF/GLB and its images.
 
-This module reads the output as a game engine would (pygltflib for the JSON and buffers, its own
-accessor decoding, DracoPy for Draco-compressed sources, Pillow for images) and imports nothing from baker: a screenshot is then a check
+This module reads the output as a game engine would (its own JSON, buffer and accessor decoding, DracoPy for Draco-compressed sources, Pillow for images) and imports nothing from baker: a screenshot is then a check
 of the files, not of the baker's memory.
 """
 
@@ -103,20 +102,88 @@ def _local(n) -> np.ndarray:
     return m
 
 
+class _Json:
+    """A glTF JSON object read by attribute, as the viewer reads the file: a property the file
+    leaves out is None (the viewer applies glTF's defaults where it reads them); objects and
+    arrays of objects are wrapped as they are reached; extensions, extras and morph targets stay
+    the plain dicts they are in the file. pygltflib's reader (dataclasses_json) took 14 s for a
+    file of 3,000 meshes."""
+
+    __slots__ = ("_d", "_seen")
+    _RAW = frozenset(("extensions", "extras", "targets"))
+
+    def __init__(self, d: dict):
+        self._d, self._seen = d, {}
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        seen = self._seen
+        if name not in seen:
+            v = self._d.get(name)
+            seen[name] = v if name in self._RAW else _wrap(v)
+        return seen[name]
+
+    def get(self, name, default=None):
+        return self._d.get(name, default)
+
+
+def _wrap(v):
+    if isinstance(v, dict):
+        return _Json(v)
+    if isinstance(v, list):
+        return [_wrap(x) for x in v]
+    return v
+
+
+def _parse(path: Path) -> tuple[_Json, bytes | None]:
+    """The file's JSON (wrapped) and its GLB binary chunk."""
+    import json
+    import struct
+    data = path.read_bytes()
+    blob = None
+    if data[:4] == b"glTF":
+        if len(data) < 20:
+            raise ValueError("truncated GLB header")
+        offset, text = 12, None
+        while offset + 8 <= len(data):
+            n, kind = struct.unpack_from("<II", data, offset)
+            chunk = data[offset + 8:offset + 8 + n]
+            if kind == 0x4E4F534A and text is None:
+                text = chunk
+            elif kind == 0x004E4942:
+                blob = chunk
+            offset += 8 + n
+        if text is None:
+            raise ValueError("no JSON chunk")
+    else:
+        text = data
+    js = json.loads(text.decode("utf-8"))
+    if not isinstance(js, dict):
+        raise ValueError("the JSON is not an object")
+    for name in _ARRAYS:  # glTF's top-level arrays default to empty
+        js.setdefault(name, [])
+    return _Json(js), blob
+
+
+_ARRAYS = ("accessors", "animations", "bufferViews", "buffers", "cameras", "extensionsRequired", "extensionsUsed",
+           "images", "materials", "meshes", "nodes", "samplers", "scenes", "skins", "textures")
+
+
 class _Doc:
     def __init__(self, path: Path):
-        import pygltflib as gl
         self.path = path
         try:
-            self.doc = gl.GLTF2().load(str(path))
+            self.doc, blob = _parse(path)
         except Exception as e:
             raise ViewerError(f"{path}: not a glTF file the viewer can read ({type(e).__name__}: {e})") from None
-        if self.doc is None:
-            raise ViewerError(f"{path}: not a glTF file")
+        for name in _ARRAYS:
+            if not isinstance(self.doc.get(name), list):
+                raise ViewerError(f"{path}: /{name} is not an array")
         self.buffers = []
         for i, b in enumerate(self.doc.buffers):
             if b.uri is None:
-                data = self.doc.binary_blob()
+                data = blob
                 if data is None:
                     raise ViewerError(f"{path}: /buffers/{i} has no data")
             elif b.uri.startswith("data:"):
@@ -140,7 +207,7 @@ class _Doc:
         decoded faces), read by `accessor` in place of their buffer views, as the extension says."""
         out = {}
         for m_index, mesh in enumerate(self.doc.meshes):
-            for p_index, prim in enumerate(mesh.primitives):
+            for p_index, prim in enumerate(mesh.primitives or []):
                 ext = (prim.extensions or {}).get(_DRACO)
                 if ext is None:
                     continue
@@ -267,7 +334,7 @@ def read(path: str | Path) -> View:
     draws, cameras, notes = [], [], []
     if not doc.scenes and not doc.nodes:
         raise ViewerError(f"{path}: the file has no scene")
-    roots = doc.scenes[doc.scene or 0].nodes if doc.scenes else list(range(len(doc.nodes)))
+    roots = (doc.scenes[doc.scene or 0].nodes or []) if doc.scenes else list(range(len(doc.nodes)))
     stack = [(r, np.eye(4)) for r in roots]
     while stack:
         i, parent = stack.pop()
@@ -281,7 +348,7 @@ def read(path: str | Path) -> View:
                                       cam.perspective.znear, cam.perspective.zfar))
         if node.mesh is None:
             continue
-        for p_index, prim in enumerate(doc.meshes[node.mesh].primitives):
+        for p_index, prim in enumerate(doc.meshes[node.mesh].primitives or []):
             if prim.mode not in (None, 4):
                 notes.append(f"mesh {node.mesh} primitive {p_index}: mode {prim.mode} not drawn")
                 continue
