@@ -3,7 +3,9 @@
 Every lightmapped primitive is rewritten with xatlas's vertex split: each source attribute
 (positions, normals, TEXCOORD_0, colours, joints, morph targets ...) gathered through the vertex
 map in its own component type, plus TEXCOORD_1 (and a TEXCOORD_0 copy where the source had none,
-which glTF requires before a TEXCOORD_1). A primitive whose charts lie in several atlases is split
+which glTF requires before a TEXCOORD_1). A TEXCOORD_1 the source had and the unwrap did not
+reuse is kept as the first texture coordinate set no primitive uses (moved_texcoord), and the
+textures of those primitives' materials that read set 1 read it there. A primitive whose charts lie in several atlases is split
 into one primitive per atlas. A mesh placed by several nodes is copied per node, since each
 placement has lightmap space of its own. Each (material, atlas) pair gets a material carrying
 MOZ_lightmap {index, texCoord: 1, intensity}; the 8-bit sRGB PNG of each atlas is embedded.
@@ -113,6 +115,9 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
             else:
                 node_mesh[node] = mesh
     new_prims = {}  # (output mesh, primitive index) -> list of primitives replacing it
+    keep = None if atlas.reused.any() else moved_texcoord(src, [(int(inst.mesh[i]), int(inst.primitive[i]))
+                                                               for i in baked])
+    moved = []  # the rewritten primitives that keep their source's TEXCOORD_1 as TEXCOORD_<keep>
     back_of = inst.back_of if inst.back_of is not None else np.full(len(inst), -1)
     two_sided = set(back_of[back_of >= 0].tolist())  # front instances with a back copy
     for i in baked:
@@ -127,8 +132,12 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
             if mirrored:  # load turned the winding for the mirroring transform; the file keeps its own
                 faces = faces[:, [0, 2, 1]]
             back = bool(back_of[i] >= 0)
+            has_uv1 = source_prim.attributes.TEXCOORD_1 is not None and keep is not None
             prim = _rewrite_primitive(reader, blob, source_prim, atlas.vertex_map[i], atlas.vertex_uv[i], faces,
-                                      f"/meshes/{mesh}/primitives/{p_index}", negate_normals=back)
+                                      f"/meshes/{mesh}/primitives/{p_index}", negate_normals=back,
+                                      keep_texcoord1=keep if has_uv1 else None)
+            if has_uv1:
+                moved.append(prim)
             # Front and back of a two-sided surface each show their own side: single-sided.
             single = back or i in two_sided
             key = (source_prim.material, int(k), single)
@@ -151,30 +160,100 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     for (mesh, p_index) in sorted(new_prims, key=lambda x: (x[0], -x[1])):  # back to front keeps indices valid
         prims = doc.meshes[mesh].primitives
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
+    if moved:
+        _read_moved_texcoord(doc, moved, keep, {t for t in textures if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
     return doc
 
 
-def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_normals=False) -> gl.Primitive:
+def moved_texcoord(doc: gl.GLTF2, prims: list) -> int | None:
+    """The set a replaced TEXCOORD_1 moves to: the first one after every TEXCOORD_n of the
+    primitives (mesh, primitive) that get a lightmap, one for all (their materials may be shared);
+    None when none of them has a TEXCOORD_1."""
+    used = [int(k.split("_")[1]) for m, p in prims for k, a in gltfdoc._attribute_items(
+        doc.meshes[m].primitives[p].attributes) if k.startswith("TEXCOORD_") and k[9:].isdigit()]
+    return max(used) + 1 if 1 in used else None
+
+
+def _texture_infos(obj):
+    """Every textureInfo of a material (pygltflib objects and the raw dicts of its extensions):
+    (holder, is_dict) pairs, where holder has `index` and maybe `texCoord` and extensions."""
+    found = []
+
+    def walk(x, key=""):
+        if isinstance(x, dict):
+            if key.endswith("Texture") and isinstance(x.get("index"), int):
+                found.append((x, True))
+            for k, v in x.items():
+                walk(v, k)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v, key)
+        elif hasattr(x, "__dict__") and not isinstance(x, type):
+            if key.endswith("Texture") and isinstance(getattr(x, "index", None), int):
+                found.append((x, False))
+            for k, v in vars(x).items():
+                walk(v, k)
+    walk(obj)
+    return found
+
+
+def _read_moved_texcoord(doc: gl.GLTF2, moved: list, keep: int, ours: set) -> None:
+    """The textures that read set 1 in the materials of primitives whose TEXCOORD_1 moved to set
+    `keep` read `keep` instead (a KHR_texture_transform texCoord too), but for the bake's own
+    textures `ours` (the unlit fallback's, which are on the new TEXCOORD_1). A material that
+    primitives left as they were (with their TEXCOORD_1) also use is copied for the moved ones
+    first."""
+    moved_ids = {id(p) for p in moved}
+    others = {p.material for m in doc.meshes for p in m.primitives
+              if id(p) not in moved_ids and p.attributes.TEXCOORD_1 is not None and p.material is not None}
+    copies = {}
+    for prim in moved:
+        if prim.material is None:
+            continue
+        if prim.material in others:
+            if prim.material not in copies:
+                doc.materials.append(gltfdoc.copy_document(doc.materials[prim.material]))
+                copies[prim.material] = len(doc.materials) - 1
+            prim.material = copies[prim.material]
+    for index in {p.material for p in moved if p.material is not None}:
+        for info, raw in _texture_infos(doc.materials[index]):
+            get = info.get if raw else (lambda k, i=info: getattr(i, k, None))
+            if get("index") in ours:
+                continue
+            if (get("texCoord") or 0) == 1:
+                if raw:
+                    info["texCoord"] = keep
+                else:
+                    info.texCoord = keep
+            tt = (get("extensions") or {}).get("KHR_texture_transform")
+            if isinstance(tt, dict) and tt.get("texCoord") == 1:
+                tt["texCoord"] = keep
+
+
+def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_normals=False,
+                       keep_texcoord1: int | None = None) -> gl.Primitive:
     """A TRIANGLES primitive over the vertices that `faces` (output vertex indices) use; with
-    negate_normals (a back face), NORMAL and TANGENT's xyz point the other way."""
+    negate_normals (a back face), NORMAL and TANGENT's xyz point the other way; keep_texcoord1: the
+    set the source's TEXCOORD_1 moves to (None: it is dropped, the unwrap reused it)."""
     used, local = np.unique(faces.reshape(-1), return_inverse=True)
     local = local.reshape(-1, 3)
     source_vertex = vmap[used]
     new = gl.Primitive(attributes=gl.Attributes(), mode=gl.TRIANGLES, material=prim.material,
                        extensions=copy.deepcopy(prim.extensions), extras=copy.deepcopy(prim.extras))
     for name, acc in gltfdoc._attribute_items(prim.attributes):
-        if name == "TEXCOORD_1":
+        if acc is None or (name == "TEXCOORD_1" and keep_texcoord1 is None):
             continue
         data = reader.accessor(acc, f"{where}/attributes/{name}", raw=True)[source_vertex]
         if negate_normals and name in ("NORMAL", "TANGENT"):
             data = data.copy()
             data[:, :3] = -np.maximum(data[:, :3], -np.iinfo(data.dtype).max) if data.dtype.kind == "i" else -data[:, :3]
         src_acc = reader.doc.accessors[acc]
-        setattr(new.attributes, name, blob.add_accessor(data if data.shape[1] > 1 else data[:, 0], gl.ARRAY_BUFFER,
-                                                        minmax=name == "POSITION", normalized=bool(src_acc.normalized)))
+        setattr(new.attributes, f"TEXCOORD_{keep_texcoord1}" if name == "TEXCOORD_1" else name,
+                blob.add_accessor(data if data.shape[1] > 1 else data[:, 0], gl.ARRAY_BUFFER,
+                                  minmax=name == "POSITION", normalized=bool(src_acc.normalized)))
     uv = np.ascontiguousarray(vuv[used], np.float32)
     new.attributes.TEXCOORD_1 = blob.add_accessor(uv, gl.ARRAY_BUFFER)
     if new.attributes.TEXCOORD_0 is None:

@@ -201,7 +201,7 @@ _OPAQUE_VIEW_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compressio
 def _attribute_items(attrs):
     """(name, accessor) pairs of a primitive's attributes or morph target (object or dict)."""
     items = attrs.items() if isinstance(attrs, dict) else vars(attrs).items()
-    return [(k, v) for k, v in items if isinstance(v, int) and not k.startswith("_")]
+    return [(k, v) for k, v in items if isinstance(v, int) and not isinstance(v, bool)]
 
 
 def prune(doc: gl.GLTF2) -> gl.GLTF2:

@@ -282,6 +282,56 @@ def test_quantized_vertex_attributes_stay_4_byte_aligned_in_the_output(tmp_path,
         assert np.allclose(np.sort(back.positions.reshape(-1, 3), 0), np.sort(res.scene.positions.reshape(-1, 3), 0))
 
 
+def test_a_replaced_texcoord_1_is_kept_where_its_textures_read_it(tmp_path):
+    """A material whose occlusion texture reads TEXCOORD_1 (Blender's exporter writes a second UV
+    map as TEXCOORD_1, and an AO map on it), on a mesh beside one without TEXCOORD_1: the unwrap
+    cannot reuse it, and the export used to drop it, so the AO map read the lightmap UVs. It is now
+    TEXCOORD_2, the textures that read set 1 read set 2, and the lightmap keeps set 1. A custom
+    attribute (_BATCH) is kept too (the export dropped attributes starting with '_')."""
+    from baker import gltfdoc
+    from fixtures import make_materials as mm
+    uv1 = np.array([[0.1, 0.2], [0.3, 0.2], [0.3, 0.4], [0.1, 0.4]], np.float32)
+
+    def build(doc, blob):
+        ao = mm.add_texture(blob, np.full((4, 4, 4), 200, np.uint8), "ao")
+        detail = mm.add_texture(blob, np.full((4, 4, 4), 255, np.uint8), "detail")
+        m = gltfdoc.add_material(doc, "ao_on_uv2", (0.6, 0.6, 0.6, 1))
+        doc.materials[m].occlusionTexture = gl.OcclusionTextureInfo(index=ao, texCoord=1)
+        doc.materials[m].emissiveTexture = gl.TextureInfo(index=detail, texCoord=0, extensions={
+            "KHR_texture_transform": {"texCoord": 1, "scale": [2, 2]}})
+        gltfdoc.use_extension(doc, "KHR_texture_transform")
+        plain = gltfdoc.add_material(doc, "plain", (0.5, 0.5, 0.5, 1))
+        node = scenes.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        attrs = doc.meshes[doc.nodes[node].mesh].primitives[0].attributes
+        attrs.TEXCOORD_1 = blob.add_accessor(uv1, gl.ARRAY_BUFFER)
+        attrs._BATCH = blob.add_accessor(np.arange(4, dtype=np.float32), gl.ARRAY_BUFFER)
+        scenes.add_quad(doc, blob, "wall", [[-1, 0, -1], [1, 0, -1], [1, 1, -1], [-1, 1, -1]], plain)
+        mm._lights(doc, [({"type": "point", "intensity": 3.0}, {"translation": [0, 1, 0]})])
+    src = scenes.write(build, tmp_path / "ao.glb")
+    bake(src, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
+    doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
+    floor = next(m for m in doc.meshes if m.name == "floor").primitives
+    blob = doc.binary_blob()
+
+    def values(acc):
+        a, v = doc.accessors[acc], doc.bufferViews[doc.accessors[acc].bufferView]
+        k = {"SCALAR": 1, "VEC2": 2, "VEC3": 3}[a.type]
+        return np.frombuffer(blob, np.float32, a.count * k, (v.byteOffset or 0) + (a.byteOffset or 0)).reshape(-1, k)
+    for prim in floor:
+        kept, pos = values(prim.attributes.TEXCOORD_2), values(prim.attributes.POSITION)
+        # Each vertex keeps its own old uv: the quad's corners (x, z) = (+-1, +-1) map to uv1's.
+        corner = ((pos[:, 0] > 0).astype(int) + 2 * (pos[:, 2] < 0)).astype(int)
+        assert np.allclose(kept, uv1[[0, 1, 3, 2]][corner])
+        assert set(values(getattr(prim.attributes, "_BATCH"))[:, 0]) <= {0, 1, 2, 3}
+        assert not np.allclose(values(prim.attributes.TEXCOORD_1), kept)  # the lightmap's own set
+        mat = doc.materials[prim.material]
+        assert mat.occlusionTexture.texCoord == 2 and (mat.emissiveTexture.texCoord or 0) == 0
+        assert mat.emissiveTexture.extensions["KHR_texture_transform"]["texCoord"] == 2
+        assert mat.extensions["MOZ_lightmap"]["texCoord"] == 1
+    r = _validate([tmp_path / "o.glb"])[0]
+    assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
+
+
 def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
     def build(doc, blob):
         lit = scenes.gltfdoc.add_material(doc, "lit", (0.5, 0.5, 0.5, 1))
