@@ -5,8 +5,8 @@ Every lightmapped primitive is rewritten with xatlas's vertex split: each source
 map in its own component type, plus TEXCOORD_1 (and a TEXCOORD_0 copy where the source had none,
 which glTF requires before a TEXCOORD_1). A TEXCOORD_1 the source had and the unwrap did not
 reuse is kept as the first texture coordinate set no primitive uses (moved_texcoord), and the
-textures of those primitives' materials that read set 1 read it there. A primitive whose charts lie in several atlases is split
-into one primitive per atlas. A mesh placed by several nodes is copied per node, since each
+textures of those primitives' materials that read set 1 read it there. A primitive whose charts
+lie in several atlases is split into one primitive per atlas. A mesh placed by several nodes is copied per node, since each
 placement has lightmap space of its own. Each (material, atlas) pair gets a material carrying
 MOZ_lightmap {index, texCoord: 1, intensity}; the 8-bit sRGB PNG of each atlas is embedded.
 Accessors and views that the rewrite left unused are pruned. Everything else of the source is

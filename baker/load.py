@@ -755,12 +755,12 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     decoded = draco.decode(doc, path)
     reader = _Reader(doc, path)
     _expand_gpu_instances(doc, path, reader)
-    hidden_notes = []
+    notes = []
     if decoded:
-        hidden_notes.append({"what": f"Draco compression ({decoded} primitives, {draco.EXTENSION})",
-                             "reason": "decoded at load; the output is written uncompressed"})
-    nodes = list(_walk_nodes(doc, path, hidden_notes))
-    skipped = hidden_notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
+        notes.append({"what": f"Draco compression ({decoded} primitives, {draco.EXTENSION})",
+                      "reason": "decoded at load; the output is written uncompressed"})
+    nodes = list(_walk_nodes(doc, path, notes))
+    skipped = notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
                 "ignored, kept in the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     tri_pos, tri_nor, tri_uv1, tri_uv0, tri_mat, tri_inst, tri_corner, tri_col = [], [], [], [], [], [], [], []
     inst = {k: [] for k in ("names", "node", "mesh", "primitive", "first", "count", "vcount", "world")}

@@ -8,7 +8,6 @@ materials_quantized_draco.glb went through `gltf-transform quantize` first (KHR_
 same 14 bits, stored as normalised integers, which Draco then keeps losslessly).
 """
 
-import json
 import subprocess
 import sys
 
