@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -63,10 +64,9 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     with tempfile.TemporaryDirectory() as d:
         p = scene(Path(d) / "textures.glb", a.count, a.size)
-        env = {"PYTHONPATH": f"{ROOT}{':' + str(ROOT / 'benchmarks')}"}
-        import os
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])}
         runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(p)], capture_output=True, text=True,
-                                          check=True, cwd=ROOT, env={**os.environ, **env}).stdout.splitlines()[-1])
+                                          check=True, cwd=ROOT, env=env).stdout.splitlines()[-1])
                 for _ in range(a.repeat)]
         size_mb = p.stat().st_size / 1e6
     med = {k: statistics.median(r[k] for r in runs) for k in ("load", "total", "peak")}
