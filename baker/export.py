@@ -118,6 +118,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     keep = None if atlas.reused.any() else moved_texcoord(src, [(int(inst.mesh[i]), int(inst.primitive[i]))
                                                                for i in baked])
     moved = []  # the rewritten primitives that keep their source's TEXCOORD_1 as TEXCOORD_<keep>
+    rewritten = set()  # id() of every primitive written with a lightmap
     back_of = inst.back_of if inst.back_of is not None else np.full(len(inst), -1)
     two_sided = set(back_of[back_of >= 0].tolist())  # front instances with a back copy
     for i in baked:
@@ -156,16 +157,33 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
             prim.material = material_for[key]
             prim.extras = {**(prim.extras or {}), "lightbake": {"atlas": int(k), **({"side": "back"} if back else {})}}
             parts.append(prim)
+            rewritten.add(id(prim))
         new_prims.setdefault((node_mesh[node], p_index), []).extend(parts)  # a back copy follows its front
     for (mesh, p_index) in sorted(new_prims, key=lambda x: (x[0], -x[1])):  # back to front keeps indices valid
         prims = doc.meshes[mesh].primitives
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
+    _unlit_keep_their_materials(doc, src, rewritten)
     if moved:
         _read_moved_texcoord(doc, moved, keep, {t for t in textures if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
     return doc
+
+
+def _unlit_keep_their_materials(doc: gl.GLTF2, src: gl.GLTF2, rewritten: set) -> None:
+    """A primitive left as it was (skinned, morph-animated, ...) whose material a lightmapped one
+    also uses, and which the export changed (MOZ_lightmap on TEXCOORD_1, which it has not), gets
+    the source's material back, as a copy of its own."""
+    lit = {p.material for m in doc.meshes for p in m.primitives if id(p) in rewritten and p.material is not None}
+    originals = {}
+    for m in doc.meshes:
+        for p in m.primitives:
+            if id(p) not in rewritten and p.material in lit and p.material < len(src.materials):
+                if p.material not in originals:
+                    doc.materials.append(gltfdoc.copy_document(src.materials[p.material]))
+                    originals[p.material] = len(doc.materials) - 1
+                p.material = originals[p.material]
 
 
 def moved_texcoord(doc: gl.GLTF2, prims: list) -> int | None:

@@ -369,8 +369,12 @@ def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
         ablob, bblob = out.binary_blob(), src.binary_blob()
         va, vb = out.bufferViews[a.bufferView], src.bufferViews[b.bufferView]
         assert ablob[va.byteOffset:va.byteOffset + va.byteLength] == bblob[vb.byteOffset:vb.byteOffset + vb.byteLength]
+        # Its material is the source's: the ghost and the flag share `lit` with the floor, whose
+        # copy gets MOZ_lightmap on a TEXCOORD_1 they do not have (engines would read set 1 anyway).
+        assert "MOZ_lightmap" not in (out.materials[prim.material].extensions or {}), kept
+        assert out.materials[prim.material].name == src.materials[s_prim.material].name
     floor = out.meshes[names["floor"].mesh].primitives[0]
-    assert floor.attributes.TEXCOORD_1 is not None
+    assert floor.attributes.TEXCOORD_1 is not None and "MOZ_lightmap" in out.materials[floor.material].extensions
     # The glowing panel (facing down) still lights the floor under it ...
     tx = res.texels
     pos = np.nanmean(tx.sample_position, 1)
