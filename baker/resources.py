@@ -78,8 +78,20 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
         "form_factors": 16.0 * q * ff,
         "relight_bases": _relight_bases(scene, atlas, settings, t, q),
+        "textures": texture_bytes(scene),
     }
     return {"bytes": float(sum(terms.values())), "terms": terms}
+
+
+def texture_bytes(scene: Scene) -> float:
+    """What the scene's decoded textures hold (8-bit RGBA: load decodes each image once per colour
+    space; the float images of tests and the like count their own size)."""
+    seen = {}
+    for m in scene.materials.maps or []:
+        for ref in (m.base, m.emissive, m.metallic_roughness):
+            if ref is not None:
+                seen[id(ref.image)] = ref.image.nbytes
+    return float(sum(seen.values()))
 
 
 def _relight_bases(scene: Scene, atlas: Atlas, settings: Settings, t: float, q: float) -> float:
@@ -119,7 +131,8 @@ def check(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         lower = {"texels": "--resolution or --texel-size (fewer texels)", "images": "--resolution or --max-size",
                  "gather_hits": "--quality or --gather-rays", "form_factors": "--ff-rays or --patch-size (larger)",
                  "ray_blocks": "--quality", "scene": "the scene's triangle count",
-                 "relight_bases": "the lights and emissive materials, or leave out --relightable"}[big]
+                 "relight_bases": "the lights and emissive materials, or leave out --relightable",
+                 "textures": "the textures' sizes (they are held as 8-bit RGBA)"}[big]
         raise BakeError("memory", f"{scene.path}: the bake would need about {est['bytes'] / 2**30:.2f} GiB, over "
                                   f"--max-memory {limit / 2**30:.2f} GiB; most goes to {big.replace('_', ' ')}: "
                                   f"lower {lower}")

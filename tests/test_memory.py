@@ -53,3 +53,22 @@ def test_relightable_bases_are_counted_for_punctual_lights_and_emissive_material
     dark = dataclasses.replace(emitters, materials=dataclasses.replace(
         emitters.materials, emission=np.zeros_like(emitters.materials.emission)))  # nothing to keep apart
     assert resources.estimate(dark, ea, s.replace(relightable=True))["terms"]["relight_bases"] == 0
+
+
+def test_textures_are_counted_and_a_scene_of_big_textures_is_refused_by_name(tmp_path, capsys):
+    """The estimate counts the decoded textures (8-bit RGBA, each image once): four 2048^2
+    textures are 64 MiB, most of this bake's 73 MiB, which --max-memory 0.05 refuses, naming them."""
+    import sys
+    from baker import load, resources, unwrap
+    from baker.settings import Settings
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import textures
+    p = textures.scene(tmp_path / "t.glb", 4, 2048)
+    scene = load.load(p)
+    s = Settings(quality="draft", resolution=32)
+    assert resources.estimate(scene, unwrap.unwrap(scene, s), s)["terms"]["textures"] == 4 * 2048 * 2048 * 4
+    assert main(["bake", str(p), "-o", str(tmp_path / "out" / "o.glb"), "--quality", "draft", "--resolution", "32",
+                 "--max-memory", "0.05"]) == 2
+    err = capsys.readouterr().err
+    assert "most goes to textures" in err and "8-bit RGBA" in err
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
