@@ -376,12 +376,17 @@ def _decode(cls, kvs):
 
 def document_from_json(js: dict, blob: bytes | None = None) -> gl.GLTF2:
     """GLTF2.from_json(text, infer_missing=True) of the parsed JSON js (what load_from_bytes and
-    gltf_from_json make), with blob as its binary chunk."""
+    gltf_from_json make), with blob as its binary chunk, and nodes' morph weights kept."""
     doc = _decode(gl.GLTF2, js)
     for mesh in doc.meshes:
         for prim in mesh.primitives:
             if prim.attributes and isinstance(prim.attributes, dict):
                 prim.attributes = gl.Attributes(**prim.attributes)
+    # Where this parts from pygltflib: its Node has no `weights` (a node's morph weights, which
+    # override its mesh's), and dropped them; they are kept, as a float list, and written back.
+    for node, raw in zip(doc.nodes, js.get("nodes") or []):
+        if isinstance(raw, dict) and isinstance(raw.get("weights"), list):
+            node.weights = [float(w) for w in raw["weights"]]
     if blob is not None:
         doc.set_binary_blob(blob)
     return doc
@@ -424,7 +429,10 @@ def _as_dict(obj):
     if names is None and dataclasses.is_dataclass(obj):
         names = _FIELD_NAMES[t] = tuple(f.name for f in dataclasses.fields(obj))
     if names is not None:
-        return {n: _as_dict(getattr(obj, n)) for n in names}
+        out = {n: _as_dict(getattr(obj, n)) for n in names}
+        if t is gl.Node and "weights" in obj.__dict__:  # kept by document_from_json
+            out["weights"] = list(obj.__dict__["weights"])
+        return out
     if t is list or t is tuple:
         return t(_as_dict(v) for v in obj)
     if t is dict:

@@ -121,10 +121,6 @@ def _read_gltf(path: Path) -> gl.GLTF2:
             raise InputError(STAGE, f"{path}: not valid JSON ({e})") from None
         gltfcheck.check(js, path)
         doc = gltfdoc.document_from_json(js, blob)  # what pygltflib's loaders make, without their cost
-        # pygltflib's Node has no `weights` (a node's morph weights, which override its mesh's):
-        # kept from the JSON, so that _moving_reason can see them.
-        doc._node_weights = {i: n["weights"] for i, n in enumerate(js.get("nodes") or [])
-                             if isinstance(n, dict) and n.get("weights") is not None}
     except InputError:
         raise
     except Exception as e:  # pygltflib raises bare exceptions of many kinds on malformed files
@@ -364,26 +360,28 @@ def _moving_reason(doc: gl.GLTF2, node_index: int, mesh) -> str | None:
         if any(c.target is not None and c.target.node == node_index and c.target.path == "weights"
                for a in doc.animations for c in a.channels or []):
             return "morph-animated (an animation changes its shape)"
-        if node_index in getattr(doc, "_node_weights", {}):
-            return "its node sets morph weights of its own, which lightbake's glTF library does not keep"
     return None
 
 
-def _morph_weights(doc: gl.GLTF2, path: Path, mesh_index: int) -> np.ndarray:
-    """The default weights (k,) of a mesh whose k morph targets no animation moves (the mesh's
-    `weights`, 0 where it has none): its static shape, as engines and Blender show it."""
-    mesh = doc.meshes[mesh_index]
+def _morph_weights(doc: gl.GLTF2, path: Path, node_index: int) -> np.ndarray:
+    """The default weights (k,) of the mesh a node places, whose k morph targets no animation
+    moves: the node's `weights`, else the mesh's, 0 where neither has any; its static shape, as
+    engines and Blender show it."""
+    node = doc.nodes[node_index]
+    mesh = doc.meshes[node.mesh]
     counts = {len(p.targets or []) for p in mesh.primitives}
     if len(counts) != 1:
-        raise InputError(STAGE, f"{path}: /meshes/{mesh_index}: its primitives have {sorted(counts)} morph targets, "
+        raise InputError(STAGE, f"{path}: /meshes/{node.mesh}: its primitives have {sorted(counts)} morph targets, "
                                 "glTF needs the same number in each")
     k = counts.pop()
-    if not mesh.weights or k == 0:  # none (pygltflib reads none as []) is all 0; stray weights move nothing
+    own = getattr(node, "weights", None)
+    weights, where = (own, f"/nodes/{node_index}/weights") if own is not None else \
+        (mesh.weights, f"/meshes/{node.mesh}/weights")
+    if not weights or k == 0:  # none (pygltflib reads none as []) is all 0; stray weights move nothing
         return np.zeros(k)
-    if len(mesh.weights) != k:
-        raise InputError(STAGE, f"{path}: /meshes/{mesh_index}/weights has {len(mesh.weights)} entries for {k} "
-                                "morph targets")
-    return np.asarray(mesh.weights, np.float64)
+    if len(weights) != k:
+        raise InputError(STAGE, f"{path}: {where} has {len(weights)} entries for {k} morph targets")
+    return np.asarray(weights, np.float64)
 
 
 def _morphed(reader, prim, weights: np.ndarray, name: str, values: np.ndarray, where: str) -> np.ndarray:
@@ -779,7 +777,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
                             "reason": f"{moving}: left out of the bake (it neither casts nor receives baked light) "
                                       "and kept in the output as it was"})
             continue
-        weights = _morph_weights(doc, path, node.mesh)
+        weights = _morph_weights(doc, path, node_index)
         if weights.any():
             skipped.append({"what": f"morph targets of mesh '{mesh.name or node.mesh}' (node '{node.name or node_index}')",
                             "reason": f"no animation moves them: baked in the shape of their default weights "

@@ -1,6 +1,7 @@
 """gltfdoc's reader, copier and writers give what pygltflib's own give (GLTF2.from_json with
 infer_missing, copy.deepcopy, gltf_to_json, save_to_bytes), object for object and byte for byte,
-on every glTF file the tests have and on a document of awkward values; and they are fast."""
+on every glTF file the tests have and on a document of awkward values, but for nodes' morph
+weights, which pygltflib drops and gltfdoc keeps."""
 
 import copy
 import json
@@ -102,7 +103,13 @@ def test_awkward_values_are_coerced_and_dropped_as_pygltflib_does():
     _same(doc, ref)
     assert doc.asset.generator == ref.asset.generator and doc.accessors[0].min == [0.0, 0.0, 0.0]
     assert doc.accessors[0].count == 3 and type(doc.accessors[0].count) is int and doc.scene == 0
-    assert not hasattr(doc.nodes[0], "weights") and doc.meshes[0].primitives[0].attributes._CUSTOM == 1
+    assert doc.meshes[0].primitives[0].attributes._CUSTOM == 1
+    # Where it parts from pygltflib on purpose: a node's morph weights are kept (pygltflib drops
+    # them, and an engine would then show the mesh's weights), as floats, and written back.
+    assert doc.nodes[0].weights == [0.5] and not hasattr(ref.nodes[0], "weights")
+    ours, theirs = json.loads(gltfdoc.document_json(doc)), json.loads(ref.gltf_to_json())
+    assert ours["nodes"][0].pop("weights") == [0.5] and ours == theirs
+    del doc.nodes[0].weights  # otherwise the same file, to the byte
     assert gltfdoc.document_json(doc) == ref.gltf_to_json()
     assert gltfdoc.glb_bytes(doc) == b"".join(ref.save_to_bytes())
     copied = gltfdoc.copy_document(ref)

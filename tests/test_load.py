@@ -422,20 +422,35 @@ def test_morph_targets_no_animation_moves_are_applied_at_their_default_weights(t
     assert not any(x["what"].startswith("morph targets") for x in plain.skipped)
 
 
-def test_bad_morph_weights_are_a_clear_error_and_node_weights_leave_the_mesh_out(tmp_path):
+def test_bad_morph_weights_are_a_clear_error_and_a_nodes_own_weights_win(tmp_path):
     with pytest.raises(InputError, match=r"/meshes/0/weights has 1 entries for 2 morph targets"):
         _load_doc(_morph_doc([0.5]), tmp_path)
     p = tmp_path / "n.glb"
     _morph_doc([0.5, 0.0]).save_binary(str(p))
-    # A node's own weights (pygltflib drops them, so lightbake can neither bake nor keep them).
+    # A node's own weights override its mesh's (glTF 3.7.2.2). pygltflib drops them on reading;
+    # lightbake reads the JSON itself (gltfdoc.document_from_json), bakes that shape and keeps them.
     raw = p.read_bytes()
     n = int.from_bytes(raw[12:16], "little")
     js = json.loads(raw[20:20 + n])
-    js["nodes"][0]["weights"] = [1.0, 1.0]
+    js["nodes"][0]["weights"] = [1, 1]
     text = json.dumps(js).encode()
     text += b" " * (-len(text) % 4)
     body = raw[20 + n:]
     p.write_bytes(b"glTF" + (2).to_bytes(4, "little") + (12 + 8 + len(text) + len(body)).to_bytes(4, "little")
                   + len(text).to_bytes(4, "little") + b"JSON" + text + body)
-    doc = load._read_gltf(p)
-    assert "sets morph weights of its own" in load._moving_reason(doc, 0, doc.meshes[0])
+    s = load.load(p)
+    base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float64)
+    np.testing.assert_allclose(s.positions[0], base + [0, 0, 1] + [1, 0, 0], atol=1e-7)
+    assert any("default weights [1.0, 1.0]" in x["reason"] for x in s.skipped)
+    from baker import export
+    out = tmp_path / "o.glb"
+    export._write_document(s.document, out)  # the document as export writes it
+    assert gl.GLTF2().load(str(out)) is not None
+    written = json.loads(out.read_bytes()[20:20 + int.from_bytes(out.read_bytes()[12:16], "little")])
+    assert written["nodes"][0]["weights"] == [1.0, 1.0]
+    js["nodes"][0]["weights"] = [1]
+    bad = tmp_path / "bad.gltf"
+    js["buffers"][0]["uri"] = "data:application/octet-stream;base64," + __import__("base64").b64encode(body[8:]).decode()
+    bad.write_text(json.dumps(js))
+    with pytest.raises(InputError, match=r"/nodes/0/weights has 1 entries for 2 morph targets"):
+        load.load(bad)

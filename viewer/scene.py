@@ -352,7 +352,7 @@ def read(path: str | Path) -> View:
             if prim.mode not in (None, 4):
                 notes.append(f"mesh {node.mesh} primitive {p_index}: mode {prim.mode} not drawn")
                 continue
-            weights = doc.meshes[node.mesh].weights or []
+            weights = node.weights if node.weights is not None else (doc.meshes[node.mesh].weights or [])
             draws.append(_draw(d, prim, world, texture, exr, f"{node.name or i}/{p_index}", weights))
     if not draws:
         raise ViewerError(f"{path}: nothing to draw (no triangle meshes in the default scene)")
