@@ -224,3 +224,17 @@ def test_the_viewer_reads_the_json_itself_with_glTFs_defaults(tmp_path, capsys):
     assert main(["view", str(tmp_path / "bad.gltf"), "--screenshot", str(tmp_path / "b.png")]) == 2
     err = capsys.readouterr().err
     assert "bad.gltf" in err and "/meshes is not an array" in err and "Traceback" not in err
+
+
+def test_charts_labelled_together_are_each_draws_charts_alone(baked):
+    """viewer.scene._charts labels all draws in one graph; each draw must get the labels it gets
+    alone (0 for its first triangle's chart, in order), and a chart is a connected piece."""
+    import copy
+    view = vscene.read(baked)
+    assert len(view.draws) > 3
+    for d in view.draws:
+        alone = copy.copy(d)
+        vscene._charts([alone])
+        assert np.array_equal(alone.chart, d.chart) and d.chart[0] == 0
+    many = max(view.draws, key=lambda d: d.chart.max())
+    assert many.chart.max() >= 1  # a draw with several charts: the test can tell labellings apart

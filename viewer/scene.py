@@ -356,6 +356,7 @@ def read(path: str | Path) -> View:
             draws.append(_draw(d, prim, world, texture, exr, f"{node.name or i}/{p_index}", weights))
     if not draws:
         raise ViewerError(f"{path}: nothing to draw (no triangle meshes in the default scene)")
+    _charts(draws)
     pts = np.concatenate([x.positions for x in draws])
     return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes)
 
@@ -424,26 +425,47 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
             lm = exr(extra["lightmap"])
             if lm >= 0 and a.TEXCOORD_1 is None:
                 raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
-    chart, texel = _charts_and_density(wp, uv1, tri, None)
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
-                etex, lm, lmi, chart, texel, base_uv, rgbm, double)
+                etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, rgbm, double)
 
 
-def _charts_and_density(wp, uv1, tri, size):
-    """Per triangle: chart id (triangles connected through shared TEXCOORD_1 corners) and world
-    metres per unit of uv (scaled to texels once the lightmap size is known)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    t = len(tri)
-    key = np.round(uv1[tri.reshape(-1)] * (1 << 16)).astype(np.int64)
-    _, corner = np.unique(key, axis=0, return_inverse=True)
-    corner = corner.reshape(-1)
-    rows = np.repeat(np.arange(t), 3)
-    g = coo_matrix((np.ones(3 * t), (rows, corner + t)), shape=(t + corner.max() + 1,) * 2)
-    _, labels = connected_components(g, directed=False)
+def _density(wp, uv1, tri):
+    """Per triangle: world metres per unit of uv (scaled to texels once the lightmap size is known)."""
     e1, e2 = wp[tri[:, 1]] - wp[tri[:, 0]], wp[tri[:, 2]] - wp[tri[:, 0]]
     area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
     u1, u2 = uv1[tri[:, 1]] - uv1[tri[:, 0]], uv1[tri[:, 2]] - uv1[tri[:, 0]]
     uv_area = 0.5 * np.abs(u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0])
     per_uv = np.where(uv_area > 0, np.sqrt(area / np.maximum(uv_area, 1e-30)), 0.0)
-    return labels[:t].astype(np.int32), per_uv.astype(np.float32)
+    return per_uv.astype(np.float32)
+
+
+def _charts(draws: list) -> None:
+    """Each draw's chart per triangle (triangles connected through shared TEXCOORD_1 corners,
+    numbered from 0 in each draw, in order of their first triangle), for all draws in one graph:
+    one connected-components pass over the draws' blocks side by side gives each block the labels
+    it would get alone (a component lies in one block, and blocks are labelled in order), where a
+    pass a draw cost a millisecond and more each (3.9 of 7.2 s for 3,000 draws)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    draws = [x for x in draws if len(x.indices)]
+    if not draws:
+        return
+    counts = np.array([len(x.indices) for x in draws])
+    which = np.repeat(np.arange(len(draws)), 3 * counts)
+    uv = np.concatenate([x.uv1[x.indices.reshape(-1).astype(np.int64)] for x in draws])
+    key = np.column_stack([which, np.round(uv * (1 << 16)).astype(np.int64)])
+    corner_keys, corner = np.unique(key, axis=0, return_inverse=True)
+    corner = corner.reshape(-1)
+    corners = np.bincount(corner_keys[:, 0], minlength=len(draws))  # distinct corners per draw
+    # Block k: its triangles, then its corners.
+    block = np.concatenate([[0], np.cumsum(counts + corners)])
+    tri_node = np.concatenate([block[k] + np.arange(counts[k]) for k in range(len(draws))])
+    first_corner = np.concatenate([[0], np.cumsum(corners)])
+    corner_node = block[which] + counts[which] + (corner - first_corner[which])
+    n = int(block[-1])
+    g = coo_matrix((np.ones(len(corner)), (np.repeat(tri_node, 3), corner_node)), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    first_tri = np.concatenate([[0], np.cumsum(counts)])
+    for k, x in enumerate(draws):
+        lab = labels[tri_node[first_tri[k]:first_tri[k + 1]]]
+        x.chart = (lab - lab[0]).astype(np.int32)  # its first triangle's component is labelled first
