@@ -44,6 +44,14 @@ def decode(doc: gl.GLTF2, path: Path) -> int:
                                 "is not installed") from None
     blob = doc.binary_blob() or b""
     out = gltfdoc.Blob(doc)
+    filled = set()  # accessors given decoded data: one another primitive also names gets a copy
+
+    def own(index):
+        if index in filled and _is_index(index) and index < len(doc.accessors):
+            doc.accessors.append(gltfdoc.copy_document(doc.accessors[index]))
+            index = len(doc.accessors) - 1
+        filled.add(index)
+        return index
     for i, j, prim in users:
         where = f"{path}: /meshes/{i}/primitives/{j}"
         ext = prim.extensions.pop(EXTENSION)
@@ -72,6 +80,8 @@ def decode(doc: gl.GLTF2, path: Path) -> int:
             acc_index = _attribute(prim, name)
             if acc_index is None:
                 raise InputError(STAGE, f"{w}/attributes/{name}: the primitive has no {name} attribute")
+            acc_index = own(acc_index)
+            _set_attribute(prim, name, acc_index)
             values = _values(mesh, uid, f"{w}/attributes/{name}")
             _set_accessor(doc, out, acc_index, values, points, name == "POSITION", f"{path}: /accessors/{acc_index}",
                           gl.ARRAY_BUFFER)
@@ -83,6 +93,7 @@ def decode(doc: gl.GLTF2, path: Path) -> int:
             doc.accessors.append(gl.Accessor(componentType=gl.UNSIGNED_INT, count=len(faces), type=gl.SCALAR))
         if not _is_index(prim.indices) or not prim.indices < len(doc.accessors):
             raise InputError(STAGE, f"{where}/indices is {prim.indices!r}, there are {len(doc.accessors)} accessors")
+        prim.indices = own(prim.indices)
         acc = doc.accessors[prim.indices]
         if acc.componentType not in _INDEX_TYPES or acc.type != gl.SCALAR:
             raise InputError(STAGE, f"{path}: /accessors/{prim.indices}: componentType {acc.componentType} / type "
@@ -110,6 +121,13 @@ def _is_index(v) -> bool:
 def _attribute(prim, name: str):
     attrs = prim.attributes
     return attrs.get(name) if isinstance(attrs, dict) else getattr(attrs, name, None)
+
+
+def _set_attribute(prim, name: str, index: int) -> None:
+    if isinstance(prim.attributes, dict):
+        prim.attributes[name] = index
+    else:
+        setattr(prim.attributes, name, index)
 
 
 _DRACO_INTEGER_TYPES = range(1, 9)  # Draco's DT_INT8 .. DT_UINT64 (9, 10: float32, float64)

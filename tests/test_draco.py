@@ -169,3 +169,17 @@ def test_a_blender_export_rewritten_by_another_tool_says_how_its_lights_were_rea
     chosen = load.load(MADE / "cornell_draco.glb", "blender-spec")
     assert "--light-units blender-spec" in [x["reason"] for x in chosen.skipped if x["what"] == "light units"][0]
     assert np.allclose(auto.lights.intensity, chosen.lights.intensity * 683.0)
+
+
+def test_primitives_that_share_an_accessor_each_get_their_own_decoded_data(tmp_path):
+    """Two Draco primitives naming the same POSITION and indices accessors (their declarations
+    match): the second must not overwrite the first's decoded data."""
+    doc = gl.GLTF2().load(str(MADE / "materials_draco.glb"))
+    a, b = doc.meshes[0].primitives[0], doc.meshes[1].primitives[0]  # the 4 m floor, the 2 m grille
+    assert doc.accessors[a.attributes.POSITION].count == doc.accessors[b.attributes.POSITION].count
+    assert doc.accessors[a.attributes.POSITION].max != doc.accessors[b.attributes.POSITION].max
+    b.attributes.POSITION, b.indices = a.attributes.POSITION, a.indices
+    doc.save_binary(str(tmp_path / "shared.glb"))
+    shared = load.load(tmp_path / "shared.glb", "blender-spec")
+    plain = load.load(MADE / "materials_draco.glb", "blender-spec")
+    np.testing.assert_array_equal(shared.positions, plain.positions)
