@@ -119,6 +119,52 @@ def test_output_imports_back_into_blender(tmp_path):
     assert {m for o in objs.values() for m in o["materials"]} == {m.name for m in src.materials}
 
 
+BLENDER_SHAPES = """
+import sys, json, numpy
+numpy.bool = bool
+import bpy
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=sys.argv[sys.argv.index('--') + 1])
+deps = bpy.context.evaluated_depsgraph_get()
+out = {}
+for o in bpy.data.objects:
+    if o.type != 'MESH':
+        continue
+    keys = o.data.shape_keys
+    ev = o.evaluated_get(deps)
+    zs = [(o.matrix_world @ v.co).z for v in ev.to_mesh().vertices]
+    out[o.name] = {'uv': len(o.data.uv_layers), 'top': max(zs),
+                   'keys': {k.name: k.value for k in keys.key_blocks} if keys else {},
+                   'animated': bool(keys and keys.animation_data and keys.animation_data.action)}
+print('RESULT ' + json.dumps(out))
+"""
+
+
+@pytest.mark.slow
+def test_a_baked_shape_key_scene_imports_back_into_blender_with_its_shape_keys(tmp_path):
+    """shape_keys.glb baked: Blender's importer gives the crate back its shape key at 0.6 (and so
+    its squashed top at 0.7 m), a second UV map (the lightmap's), and the blob its animated key."""
+    blender = shutil.which("blender")
+    if blender is None:
+        if os.environ.get("CI"):
+            pytest.fail("blender is not installed (Debian: blender python3-numpy)")
+        pytest.skip("blender not installed")
+    bake(HERE / "shape_keys.glb", tmp_path / "o.glb", Settings(quality="draft", resolution=64))
+    script = tmp_path / "check.py"
+    script.write_text(BLENDER_SHAPES)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(script), "--", str(tmp_path / "o.glb")],
+                       capture_output=True, text=True, timeout=300, env=env)
+    line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
+    assert line, r.stdout[-2000:] + r.stderr[-2000:]
+    objs = json.loads(line[len("RESULT "):])
+    crate = objs["Crate"]
+    assert crate["keys"].get("Squash") == pytest.approx(0.6) and crate["top"] == pytest.approx(0.7, abs=1e-5)
+    assert crate["uv"] == 2 and objs["Floor"]["uv"] == 2
+    assert objs["Blob"]["animated"] and "Bulge" in objs["Blob"]["keys"] and objs["Blob"]["uv"] == 1
+
+
 def test_blender_materials_texture_alpha_clip_and_sides():
     """materials.glb: Blender's image texture, Alpha Clip grille and double-sided planes."""
     from baker import surface
