@@ -94,23 +94,28 @@ print('RESULT ' + json.dumps({o.name: {'uv': [u.name for u in o.data.uv_layers],
 """
 
 
-@pytest.mark.slow
-def test_output_imports_back_into_blender(tmp_path):
+def _baked_into_blender(tmp_path, source: str, script: str) -> dict:
+    """Bake fixtures/blender/<source> (draft, 64), import the output into Blender (Debian's, in
+    the background) with `script`, and return what its RESULT line says."""
     blender = shutil.which("blender")
     if blender is None:
         if os.environ.get("CI"):
             pytest.fail("blender is not installed (Debian: blender python3-numpy)")
         pytest.skip("blender not installed")
-    bake(HERE / "cornell.glb", tmp_path / "o.glb", Settings(quality="draft", resolution=64))
-    script = tmp_path / "check.py"
-    script.write_text(BLENDER_CHECK)
+    bake(HERE / source, tmp_path / "o.glb", Settings(quality="draft", resolution=64))
+    (tmp_path / "check.py").write_text(script)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
-    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(script), "--", str(tmp_path / "o.glb")],
-                       capture_output=True, text=True, timeout=300, env=env)
+    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(tmp_path / "check.py"), "--",
+                        str(tmp_path / "o.glb")], capture_output=True, text=True, timeout=300, env=env)
     line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
     assert line, r.stdout[-2000:] + r.stderr[-2000:]
-    objs = json.loads(line[len("RESULT "):])
+    return json.loads(line[len("RESULT "):])
+
+
+@pytest.mark.slow
+def test_output_imports_back_into_blender(tmp_path):
+    objs = _baked_into_blender(tmp_path, "cornell.glb", BLENDER_CHECK)
     truth = json.loads((HERE / "cornell.json").read_text())["meshes"]
     assert set(objs) == set(truth)
     for name, o in objs.items():
@@ -144,21 +149,7 @@ print('RESULT ' + json.dumps(out))
 def test_a_baked_shape_key_scene_imports_back_into_blender_with_its_shape_keys(tmp_path):
     """shape_keys.glb baked: Blender's importer gives the crate back its shape key at 0.6 (and so
     its squashed top at 0.7 m), a second UV map (the lightmap's), and the blob its animated key."""
-    blender = shutil.which("blender")
-    if blender is None:
-        if os.environ.get("CI"):
-            pytest.fail("blender is not installed (Debian: blender python3-numpy)")
-        pytest.skip("blender not installed")
-    bake(HERE / "shape_keys.glb", tmp_path / "o.glb", Settings(quality="draft", resolution=64))
-    script = tmp_path / "check.py"
-    script.write_text(BLENDER_SHAPES)
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
-    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
-    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(script), "--", str(tmp_path / "o.glb")],
-                       capture_output=True, text=True, timeout=300, env=env)
-    line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
-    assert line, r.stdout[-2000:] + r.stderr[-2000:]
-    objs = json.loads(line[len("RESULT "):])
+    objs = _baked_into_blender(tmp_path, "shape_keys.glb", BLENDER_SHAPES)
     crate = objs["Crate"]
     assert crate["keys"].get("Squash") == pytest.approx(0.6) and crate["top"] == pytest.approx(0.7, abs=1e-5)
     assert crate["uv"] == 2 and objs["Floor"]["uv"] == 2
