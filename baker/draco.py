@@ -167,7 +167,7 @@ def _set_accessor(doc, out: gltfdoc.Blob, index: int, values: np.ndarray, count:
     dtype = np.dtype(_DTYPE[acc.componentType])
     if values.dtype.kind == "f" and dtype.kind != "f":
         acc.componentType, acc.normalized, dtype = gl.FLOAT, None, np.dtype(np.float32)
-    if not np.all(np.isfinite(values)) if values.dtype.kind == "f" else False:
+    if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
         raise InputError(STAGE, f"{where}: the Draco data hold values that are not finite")
     typed = values.astype(dtype)
     if dtype.kind != "f" and not np.array_equal(typed.astype(np.int64), values.astype(np.int64)):

@@ -15,7 +15,6 @@ kept. Files are written to a temporary name and renamed into place.
 
 from __future__ import annotations
 
-import copy
 import os
 import urllib.parse
 from pathlib import Path
@@ -222,8 +221,9 @@ def _read_moved_texcoord(doc: gl.GLTF2, moved: list, keep: int, ours: set) -> No
     """The textures that read set 1 in the materials of primitives whose TEXCOORD_1 moved to set
     `keep` read `keep` instead (a KHR_texture_transform texCoord too), but for the bake's own
     textures `ours` (the unlit fallback's, which are on the new TEXCOORD_1). A material that
-    primitives left as they were (with their TEXCOORD_1) also use is copied for the moved ones
-    first."""
+    other primitives with a TEXCOORD_1 also use (rewritten ones whose source had none, whose set 1
+    is the lightmap's; left-out ones have their own copies already, _unlit_keep_their_materials)
+    is copied for the moved ones first."""
     moved_ids = {id(p) for p in moved}
     others = {p.material for m in doc.meshes for p in m.primitives
               if id(p) not in moved_ids and p.attributes.TEXCOORD_1 is not None and p.material is not None}
@@ -260,7 +260,7 @@ def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_norma
     local = local.reshape(-1, 3)
     source_vertex = vmap[used]
     new = gl.Primitive(attributes=gl.Attributes(), mode=gl.TRIANGLES, material=prim.material,
-                       extensions=copy.deepcopy(prim.extensions), extras=copy.deepcopy(prim.extras))
+                       extensions=gltfdoc.copy_document(prim.extensions), extras=gltfdoc.copy_document(prim.extras))
     for name, acc in gltfdoc._attribute_items(prim.attributes):
         if acc is None or (name == "TEXCOORD_1" and keep_texcoord1 is None):
             continue
@@ -297,7 +297,7 @@ def _material_slot(doc, source, first, suffix):
         return len(doc.materials) - 1, mat
     if first:
         return source, doc.materials[source]
-    mat = copy.deepcopy(doc.materials[source])
+    mat = gltfdoc.copy_document(doc.materials[source])
     mat.name = f"{mat.name or 'material'}_{suffix}"
     doc.materials.append(mat)
     return len(doc.materials) - 1, mat
