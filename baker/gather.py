@@ -38,7 +38,10 @@ from .raycast import Tracer, block_streams, items_per_block, stratified
 log = logging.getLogger(__name__)
 STAGE = "gather"
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time)
+# Rays in one block of texels (one block a thread at a time). A block's arrays (about 200 bytes a
+# ray over its passes) then stay within the caches and the allocator's reused memory: at 1 << 18
+# each block's were fresh pages, a tenth of the stage's time in page faults on two threads.
+BLOCK_RAYS = 1 << 16
 
 
 def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | None = None) -> tuple[np.ndarray, int]:
@@ -426,12 +429,20 @@ def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarra
     return texel, origin, ns, ng
 
 
-def _cosine_rays(ns, ng, per_texel, rng):
-    """Stratified cosine-weighted directions (m, 3) about ns, `per_texel` strata a texel, mirrored
-    above the geometric surface where the shading normal tilts them under it."""
-    d = np.empty_like(ns)
-    kernels.cosine_rays(ns, ng, rng.random((len(ns), 2)), per_texel, d)
-    return d
+def _gather_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, rng: np.random.Generator):
+    """Stratified cosine-weighted rays, `per_texel` strata a texel, from _ray_origins' origins,
+    mirrored above the geometric surface where the shading normal tilts them under it, in one
+    compiled pass (kernels.gather_rays): origin, ns, d (m, 3) float64, and the same rays in
+    Embree's frame, (origins, directions) (m, 3) float32, for Tracer.intersect's `local`."""
+    m = len(rows) * per_texel
+    keys = rng.random((len(rows), per_texel))
+    jitter = rng.random((m, 2))
+    origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    o_local, d_local = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
+    kernels.gather_rays(np.ascontiguousarray(rows, np.int64), per_texel, keys, jitter, texels.sample_triangle,
+                        texels.sample_position, texels.sample_normal, tracer.geometric_normals, float(tracer.offset),
+                        tracer.centre, float(tracer.scale), origin, ns, d, o_local, d_local)
+    return origin, ns, d, (o_local, d_local)
 
 
 def _blocks(texels: Texels, per_texel: int):
@@ -506,9 +517,8 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
 
     def block(item):
         rows, rng = item
-        _, origin, ns, ng = _ray_origins(texels, tracer, rays, rows, rng)
-        d = _cosine_rays(ns, ng, rays, rng)
-        tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62))
+        origin, ns, d, local = _gather_rays(texels, tracer, rays, rows, rng)
+        tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62), local=local)
         j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
         m = len(d)
         h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))

@@ -83,31 +83,37 @@ def _shuffle(rank, keys):
 
 
 @njit(**_OPTS)
+def _slots(sample_triangle, row, live, slot_of):
+    """slot_of (per,) := the sub-sample slot of a texel's ray of each rank: its live slots (those
+    with a triangle; slot 0 where none is) in turn, rank j taking live[j % n_live], walked without
+    integer division. live: scratch, one entry a slot. Called once a texel."""
+    n_live = 0
+    for s in range(sample_triangle.shape[1]):
+        if sample_triangle[row, s] >= 0:
+            live[n_live] = s
+            n_live += 1
+    if n_live == 0:
+        live[0] = 0
+        n_live = 1
+    w = 0
+    for j in range(slot_of.shape[0]):
+        slot_of[j] = live[w]
+        w = w + 1 if w + 1 < n_live else 0
+
+
+@njit(**_OPTS)
 def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal, normals, offset,
                 texel, origin, ns, ng):
     """`per` ray origins for each texel in rows: each live sub-sample slot takes an equal share
     of the rays, in an order shuffled by keys (len(rows), per) uniform numbers (Fisher-Yates), so
     that slot and direction stratum are independent. Origins are lifted off the surface by
     `offset` along the geometric normal. Outputs (len(rows) * per,): texel, origin, ns, ng."""
-    slots = sample_triangle.shape[1]
-    live = np.empty(slots, np.int64)
+    live = np.empty(sample_triangle.shape[1], np.int64)
     rank = np.empty(per, np.int64)
     slot_of = np.empty(per, np.int64)
     for r in range(rows.shape[0]):
         row = rows[r]
-        n_live = 0
-        for s in range(slots):
-            if sample_triangle[row, s] >= 0:
-                live[n_live] = s
-                n_live += 1
-        if n_live == 0:
-            live[0] = 0
-            n_live = 1
-        # rank j's slot is live[j % n_live], walked without integer division.
-        w = 0
-        for j in range(per):
-            slot_of[j] = live[w]
-            w = w + 1 if w + 1 < n_live else 0
+        _slots(sample_triangle, row, live, slot_of)
         _shuffle(rank, keys[r])
         for j in range(per):
             i = r * per + j
@@ -176,24 +182,91 @@ def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
     """Cosine-weighted directions (_cosine_dir) about unit shading normals ns (m, 3), m a multiple
-    of per, ray i taking stratum i % per (_stratum's strata, walked without integer division)
-    with jitter (m, 2) uniform numbers."""
+    of per, ray i taking stratum i % per (_strata) with jitter (m, 2) uniform numbers."""
+    b1, b2, s1, s2 = _strata(per)
+    a = np.empty((8, per))
+    x, y, z = np.empty(per), np.empty(per), np.empty(per)
+    for r in range(ns.shape[0] // per):
+        base = r * per
+        for j in range(per):
+            i = base + j
+            for c in range(3):
+                a[c, j], a[3 + c, j] = ns[i, c], ng[i, c]
+        _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
+        for j in range(per):
+            out[base + j, 0], out[base + j, 1], out[base + j, 2] = x[j], y[j], z[j]
+
+
+@njit(**_OPTS)
+def _directions(jitter, base, b1, b2, s1, s2, a, x, y, z):
+    """x, y, z (per,) := the cosine-weighted directions of one texel's or patch's rays base.. from
+    their shading and geometric normals a[0:3], a[3:6] (per,) each, stratum j of ray base + j
+    (_strata) jittered by jitter[base + j]. The normals come in rows of a small array and the
+    directions go out in three, so that the loop has no branch and no strided load: LLVM compiles
+    it to SIMD, at about half the time of a loop over (m, 3) arrays a ray. Called once a texel."""
+    per = x.shape[0]
+    for j in range(per):
+        a[6, j], a[7, j] = (b1[j] + jitter[base + j, 0]) * s1, (b2[j] + jitter[base + j, 1]) * s2
+    for j in range(per):
+        x[j], y[j], z[j] = _cosine_dir(a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j], a[6, j], a[7, j])
+
+
+@njit(**_OPTS)
+def _strata(per):
+    """The strata of cosine_rays as offsets and scales: ray k of a texel takes
+    u1 = (b1[k] + j0) * s1, u2 = (b2[k] + j1) * s2, the same numbers _stratum's walk gives
+    (k % side, k // side and 1 / side on a square grid, else k, 0, 1 / per and 1)."""
     side = int(round(math.sqrt(per)))
     square = side * side == per
-    inv_side, inv_per = 1.0 / side, 1.0 / per
-    for r in range(ns.shape[0] // per):
-        gx = gy = 0
-        for k in range(per):
-            i = r * per + k
-            if square:
-                u1, u2 = (gx + jitter[i, 0]) * inv_side, (gy + jitter[i, 1]) * inv_side
-                gx += 1
-                if gx == side:
-                    gx, gy = 0, gy + 1
-            else:
-                u1, u2 = (k + jitter[i, 0]) * inv_per, jitter[i, 1]
-            out[i, 0], out[i, 1], out[i, 2] = _cosine_dir(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2],
-                                                          u1, u2)
+    b1, b2 = np.empty(per), np.empty(per)
+    for k in range(per):
+        if square:
+            b1[k], b2[k] = k % side, k // side
+        else:
+            b1[k], b2[k] = k, 0.0
+    return b1, b2, (1.0 / side if square else 1.0 / per), (1.0 / side if square else 1.0)
+
+
+@njit(**_OPTS)
+def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset, centre,
+                scale, origin, ns, d, o_local, d_local):
+    """ray_origins, cosine_rays and to_local in one pass, the same numbers bit for bit: `per`
+    cosine-weighted rays from each texel in rows, with keys (len(rows), per) and jitter
+    (len(rows) * per, 2) uniform numbers used as those kernels use them. Outputs
+    (len(rows) * per, 3): origin (lifted), ns, d (world, float64) and Embree's frame (o_local,
+    d_local, float32), as to_local makes them; no array of texels or geometric normals, and no
+    pass of its own for the frame."""
+    live = np.empty(sample_triangle.shape[1], np.int64)
+    rank = np.empty(per, np.int64)
+    slot_of = np.empty(per, np.int64)
+    b1, b2, s1, s2 = _strata(per)
+    a = np.empty((8, per))
+    x, y, z = np.empty(per), np.empty(per), np.empty(per)
+    inv = 1.0 / scale
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        _slots(sample_triangle, row, live, slot_of)
+        _shuffle(rank, keys[r])
+        base = r * per
+        for j in range(per):
+            i = base + j
+            s = slot_of[rank[j]]
+            tr = sample_triangle[row, s]
+            for c in range(3):
+                g = normals[tr, c] if tr >= 0 else 0.0
+                n = sample_normal[row, s, c]
+                o = sample_position[row, s, c] + g * offset
+                ns[i, c], origin[i, c] = n, o
+                a[c, j], a[3 + c, j] = n, g
+                o_local[i, c] = (o - centre[c]) * inv
+        _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
+        for j in range(per):
+            i = base + j
+            dx, dy, dz = x[j], y[j], z[j]
+            d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
+            n = math.sqrt(dx * dx + dy * dy + dz * dz)
+            n = 1.0 / n if n > 1e-300 else 0.0
+            d_local[i, 0], d_local[i, 1], d_local[i, 2] = dx * n, dy * n, dz * n
 
 
 @njit(inline="always", **_OPTS)

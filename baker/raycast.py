@@ -203,7 +203,7 @@ class Tracer:
         self.count(n)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None,
-                  stream: int | None = None):
+                  stream: int | None = None, local: tuple | None = None):
         """Closest hits of rays (m, 3) world origins and directions (any length).
 
         Returns (triangle (m,) int32, -1 for a miss; u, v (m,) float32 barycentrics of corners 1
@@ -211,8 +211,10 @@ class Tracer:
         triangle's front face). With see-through materials, a ray passes a MASK surface where
         its alpha is under the cutoff, and a BLEND surface with probability (1 - alpha) x its
         mean colour (a random choice per ray and layer, reproducible from the seed and `stream`:
-        callers on map_blocks' threads pass their block's, the others get one per call in turn)."""
-        tri, u, v, t, front = self._intersect(origins, directions, max_distance)
+        callers on map_blocks' threads pass their block's, the others get one per call in turn).
+        local: the same rays in Embree's frame, (origins, unit directions) (m, 3) float32, as
+        `_local` makes them, from a caller that made them with the rays (kernels.gather_rays)."""
+        tri, u, v, t, front = self._intersect(origins, directions, max_distance, local)
         if self.surface is None:
             return tri, u, v, t, front
         if stream is None:
@@ -287,8 +289,8 @@ class Tracer:
         albedo, _, alpha = self.surface.at(tri, bary)
         return albedo, alpha, self.surface.alpha_mode[self.scene_material[tri]] == 2
 
-    def _intersect(self, origins, directions, max_distance=None):
-        o, d = self._local(origins, directions)
+    def _intersect(self, origins, directions, max_distance=None, local=None):
+        o, d = self._local(origins, directions) if local is None else local
         m = len(o)
         tri = np.full(m, -1, np.int32)
         u = np.zeros(m, np.float32)

@@ -4,8 +4,8 @@ arithmetic?
 
     python benchmarks/one_pass_gather.py [SCENE] [--resolution 256] [--texels 4096] [--repeat 10]
 
-gather.gather_rays_cast runs a block of texels through passes over arrays (kernels.ray_origins,
-cosine_rays, to_local, Embree's cast, hits, patch_of_hits, gather_hits, mean_and_var_of_mean), each
+gather.gather_rays_cast runs a block of texels through passes over arrays (kernels.gather_rays,
+Embree's cast, hits, patch_of_hits, gather_hits, mean_and_var_of_mean), each
 writing arrays of the block's size that the next reads back. `one_pass` below does the same
 arithmetic on scalars, in the same order, calling Embree inside the loop (baker.rtcore's ray
 layout), so that nothing but the outputs touches memory. Both run on one thread on the same
@@ -13,9 +13,10 @@ random numbers; their outputs are checked to be bit for bit the same. Printed: m
 nanoseconds a ray of the passes, of the one pass, and of Embree's cast alone on the same rays
 (the near-geometry sight lines, cast afterwards by both, are left out).
 
-On this machine the one pass is no faster than the passes (within a few per cent, either way): the
-time around the casts is the arithmetic itself, so lightbake keeps the passes, which the other
-stages share.
+On this machine the one pass was no faster than the passes (within a few per cent, either way):
+the time around the casts is the arithmetic itself, so lightbake keeps the passes, which the other
+stages share. Since the passes' direction loop compiles to SIMD (kernels.gather_rays), they are
+faster than the one pass, whose loop a ray cannot be.
 """
 
 from __future__ import annotations
@@ -182,12 +183,11 @@ def main(argv=None) -> int:
         keys, jitter = rng.random((b, per)), rng.random((m, 2))
         # The passes (gather.gather_rays_cast's block, without the sight lines).
         t0 = time.perf_counter()
-        texel, origin, ns, ng = np.empty(m, np.int64), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
-        kernels.ray_origins(rows, per, keys, tx.sample_triangle, tx.sample_position, tx.sample_normal,
-                            tracer.geometric_normals, float(tracer.offset), texel, origin, ns, ng)
-        d = np.empty_like(ns)
-        kernels.cosine_rays(ns, ng, jitter, per, d)
-        o32, d32 = tracer._local(origin, d)
+        origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        o32, d32 = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
+        kernels.gather_rays(rows, per, keys, jitter, tx.sample_triangle, tx.sample_position, tx.sample_normal,
+                            tracer.geometric_normals, float(tracer.offset), tracer.centre, scale, origin, ns, d,
+                            o32, d32)
         prim, u, v, tf = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
         t_cast = time.perf_counter()
         tracer._embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf)

@@ -1,12 +1,15 @@
 """Where a gather ray's time goes (issue 7, item 1): each step of a gather block, timed alone on one
 thread, in nanoseconds a ray.
 
-    python benchmarks/ray_costs.py [SCENE] [--texels 4096] [--repeat 10]
+    python benchmarks/ray_costs.py [SCENE] [--texels 1024] [--repeat 10]
 
-The steps are those of gather.gather_rays_cast's block, in order: the random numbers, ray origins,
-cosine directions, the Embree frame, Embree's cast (baker.rtcore, or embreex where the direct
-path is not available), hits, the patch met (with the near-geometry sight lines), the MIS weights
-and the per-texel mean and variance. Medians over the repeats.
+The steps are those of gather.gather_rays_cast's block, in order: the random numbers, the rays
+(kernels.gather_rays: origins, cosine directions and Embree's frame in one pass), Embree's cast
+(baker.rtcore, or embreex where the direct path is not available), hits, the patch met (with the
+near-geometry sight lines), the MIS weights and the per-texel mean and variance. Medians over the
+repeats. The default, 1024 texels of 64 rays, is one of the stage's blocks (gather.BLOCK_RAYS);
+with --texels 4096, as before the stage's blocks were made smaller, the passes' arrays are fresh
+memory each round and cost more a ray.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ def arguments(description: str) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("scene", nargs="?", default=str(fixtures.CORNELL_BOX))
     ap.add_argument("--resolution", type=int, default=256)
-    ap.add_argument("--texels", type=int, default=4096)
+    ap.add_argument("--texels", type=int, default=1024, help="texels in the block (1024: one of the stage's)")
     ap.add_argument("--rays", type=int, default=64, help="gather rays a texel")
     ap.add_argument("--repeat", type=int, default=10)
     return ap
@@ -71,14 +74,13 @@ def main(argv=None) -> int:
         if it == 1:
             times.clear()  # the first round compiles or loads the kernels
         keys = step("random numbers (origins)", lambda: rng.random((len(rows), per)))
-        texel, origin, ns, ng = np.empty(m, np.int64), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
-        step("ray origins", lambda: kernels.ray_origins(rows, per, keys, tx.sample_triangle, tx.sample_position,
-                                                        tx.sample_normal, tracer.geometric_normals,
-                                                        float(tracer.offset), texel, origin, ns, ng))
         jitter = step("random numbers (directions)", lambda: rng.random((m, 2)))
-        d = np.empty_like(ns)
-        step("cosine directions", lambda: kernels.cosine_rays(ns, ng, jitter, per, d))
-        o32, d32 = step("Embree frame", lambda: tracer._local(origin, d))
+        origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        o32, d32 = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
+        step("rays (origins, directions, frame)",
+             lambda: kernels.gather_rays(rows, per, keys, jitter, tx.sample_triangle, tx.sample_position,
+                                         tx.sample_normal, tracer.geometric_normals, float(tracer.offset),
+                                         tracer.centre, float(tracer.scale), origin, ns, d, o32, d32))
         prim, u, v, tf = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
         if direct:
             step("Embree cast", lambda: tracer._embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf))
