@@ -38,10 +38,13 @@ from .raycast import Tracer, block_streams, items_per_block, stratified
 log = logging.getLogger(__name__)
 STAGE = "gather"
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-# Rays in one block of texels (one block a thread at a time). A block's arrays (about 200 bytes a
-# ray over its passes) then stay within the caches and the allocator's reused memory: at 1 << 18
-# each block's were fresh pages, a tenth of the stage's time in page faults on two threads.
-BLOCK_RAYS = 1 << 16
+BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time, one random stream)
+# A block is worked on in pieces of at most PIECE_RAYS rays, so that the passes' arrays (about 200
+# bytes a ray) stay within the caches and the allocator's reused memory: a whole block's were
+# fresh pages each time, 30,000 page faults and 0.1 s of system time in the Cornell box's gather
+# on two threads. The random numbers are drawn for the whole block first, in the order a block in
+# one piece draws them, so pieces change no result.
+PIECE_RAYS = 1 << 16
 
 
 def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | None = None) -> tuple[np.ndarray, int]:
@@ -258,7 +261,7 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
 
     def block(item):
         rows, rng = item
-        _, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
+        _, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng.random((len(rows), samples)))
         u = stratified(len(rows), samples, rng)
         d, pdf = env.sample(u[:, 0], u[:, 1])
         cos_r = np.einsum("ij,ij->i", ns, d)
@@ -416,27 +419,35 @@ def _mis_weight(p_this, n_this, p_other, n_other):
     return np.where(a + b > 0, a / np.maximum(a + b, 1e-300), 0.0)
 
 
-def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, rng: np.random.Generator):
+def _pieces(n_rows: int, per_texel: int):
+    """(first, last) texel ranges of a block, of at most PIECE_RAYS rays each (at least a texel)."""
+    step = max(PIECE_RAYS // max(per_texel, 1), 1)
+    return [(a, min(a + step, n_rows)) for a in range(0, n_rows, step)]
+
+
+def _ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray):
     """Origins for `per_texel` rays from each texel in rows: each live slot takes an equal share of
-    the rays, in a random order so that slot and direction stratum are independent
-    (kernels.ray_origins). Returns texel (m,), lifted origin, shading and geometric normals (m, 3)."""
+    the rays, in a random order (keys: (len(rows), per_texel) uniform numbers) so that slot and
+    direction stratum are independent (kernels.ray_origins). Returns texel (m,), lifted origin,
+    shading and geometric normals (m, 3)."""
     m = len(rows) * per_texel
     texel = np.empty(m, np.int64)
     origin, ns, ng = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
-    kernels.ray_origins(np.ascontiguousarray(rows, np.int64), per_texel, rng.random((len(rows), per_texel)),
+    kernels.ray_origins(np.ascontiguousarray(rows, np.int64), per_texel, keys,
                         texels.sample_triangle, texels.sample_position, texels.sample_normal,
                         tracer.geometric_normals, float(tracer.offset), texel, origin, ns, ng)
     return texel, origin, ns, ng
 
 
-def _gather_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, rng: np.random.Generator):
+def _gather_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray,
+                 jitter: np.ndarray):
     """Stratified cosine-weighted rays, `per_texel` strata a texel, from _ray_origins' origins,
     mirrored above the geometric surface where the shading normal tilts them under it, in one
     compiled pass (kernels.gather_rays): origin, ns, d (m, 3) float64, and the same rays in
-    Embree's frame, (origins, directions) (m, 3) float32, for Tracer.intersect's `local`."""
+    Embree's frame, (origins, directions) (m, 3) float32, for Tracer.intersect's `local`. keys
+    (len(rows), per_texel) and jitter (m, 2): uniform numbers (_ray_origins' keys, the strata's
+    jitter)."""
     m = len(rows) * per_texel
-    keys = rng.random((len(rows), per_texel))
-    jitter = rng.random((m, 2))
     origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
     o_local, d_local = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
     kernels.gather_rays(np.ascontiguousarray(rows, np.int64), per_texel, keys, jitter, texels.sample_triangle,
@@ -478,18 +489,25 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
 
     def block(item):
         rows, rng = item
-        texel, origin, ns, ng = _ray_origins(texels, tracer, samples, rows, rng)
-        m = len(texel)
-        L, d, bary, tri, factor = np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64), np.empty(m)
-        kernels.emitter_samples(origin, ns, ng, rng.random((m, 2)), samples, cdf, scene.positions,
-                                tracer.geometric_normals, lights.double_sided, lights.power, lights.total, lights.areas,
-                                float(tracer.offset), gather_rays, L, d, bary, tri, factor)
-        idx = np.flatnonzero(factor > 0)
-        passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
-        cast = len(idx)
-        contrib = np.zeros((m, 3))
-        contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
-        return rows, *_mean_var(contrib, samples), cast
+        keys = rng.random((len(rows), samples))
+        jitter = rng.random((len(rows) * samples, 2))
+        mean, var = np.empty((len(rows), 3)), np.empty((len(rows), 3))
+        cast = 0
+        for a, b in _pieces(len(rows), samples):
+            _, origin, ns, ng = _ray_origins(texels, tracer, samples, rows[a:b], keys[a:b])
+            m = len(origin)
+            L, d, bary, tri, factor = (np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64),
+                                       np.empty(m))
+            kernels.emitter_samples(origin, ns, ng, jitter[a * samples:b * samples], samples, cdf, scene.positions,
+                                    tracer.geometric_normals, lights.double_sided, lights.power, lights.total,
+                                    lights.areas, float(tracer.offset), gather_rays, L, d, bary, tri, factor)
+            idx = np.flatnonzero(factor > 0)
+            passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
+            cast += len(idx)
+            contrib = np.zeros((m, 3))
+            contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
+            mean[a:b], var[a:b] = _mean_var(contrib, samples)
+        return rows, mean, var, cast
 
     cast = 0
     for rows, m, v, n in tracer.map_blocks(block, _block_streams(texels, samples, rng)):
@@ -516,34 +534,43 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     pixels = hit_table(patches, texels)
 
     def block(item):
+        # A closure over the stage's arrays alone (Tracer._map_on_cluster sends each to a cluster's
+        # workers once): the pieces are worked on inline.
         rows, rng = item
-        origin, ns, d, local = _gather_rays(texels, tracer, rays, rows, rng)
-        tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=rng.integers(1 << 62), local=local)
-        j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
-        m = len(d)
-        h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
-        kernels.gather_hits(tri, front, dist, j, ns, d, lights.base, lights.power, lights.double_sided,
-                            lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
-                            sky if env is None else _NO_SKY, MISS, h, weight, contrib)
-        if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
-            k = np.flatnonzero(weight > 0)
-            hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
-            contrib[k] = lights.emission(tri[k], hit_bary) * weight[k, None]
-        # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
-        # escapes takes its radiance; an environment map's radiance is MIS-weighted against its
-        # next-event samples.
-        miss = np.flatnonzero(tri < 0) if env is not None and env.total > 0 else ()
-        if len(miss):
-            cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
-            radiance, pdf = env.radiance_and_pdf(d[miss])
-            contrib[miss] += radiance * _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
-        if group is None:
-            of = np.zeros(m, np.int64)
-        else:  # a miss brought the sky: the rest's
-            of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)
+        keys = rng.random((len(rows), rays))
+        jitter = rng.random((len(rows) * rays, 2))
+        stream = rng.integers(1 << 62)
         gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
-        kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, gm, gv)
-        return rows, list(zip(gm, gv)), h.reshape(len(rows), rays)
+        met = np.empty((len(rows), rays), np.int32)
+        for a, b in _pieces(len(rows), rays):
+            origin, ns, d, local = _gather_rays(texels, tracer, rays, rows[a:b], keys[a:b], jitter[a * rays:b * rays])
+            tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=stream, local=local, first=a * rays)
+            j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
+            m = len(d)
+            h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
+            kernels.gather_hits(tri, front, dist, j, ns, d, lights.base, lights.power, lights.double_sided,
+                                lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
+                                sky if env is None else _NO_SKY, MISS, h, weight, contrib)
+            if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
+                k = np.flatnonzero(weight > 0)
+                hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
+                contrib[k] = lights.emission(tri[k], hit_bary) * weight[k, None]
+            # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
+            # escapes takes its radiance; an environment map's radiance is MIS-weighted against its
+            # next-event samples.
+            miss = np.flatnonzero(tri < 0) if env is not None and env.total > 0 else ()
+            if len(miss):
+                cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
+                radiance, pdf = env.radiance_and_pdf(d[miss])
+                contrib[miss] += radiance * _mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
+            if group is None:
+                of = np.zeros(m, np.int64)
+            else:  # a miss brought the sky: the rest's
+                of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)
+            pm, pv = np.empty((groups, b - a, 3)), np.empty((groups, b - a, 3))
+            kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
+            gm[:, a:b], gv[:, a:b], met[a:b] = pm, pv, h.reshape(b - a, rays)
+        return rows, list(zip(gm, gv)), met
 
     cast = 0
     for rows, mv, h in tracer.map_blocks(block, _block_streams(texels, rays, rng)):

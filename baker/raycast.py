@@ -203,7 +203,7 @@ class Tracer:
         self.count(n)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, max_distance: np.ndarray | None = None,
-                  stream: int | None = None, local: tuple | None = None):
+                  stream: int | None = None, local: tuple | None = None, first: int = 0):
         """Closest hits of rays (m, 3) world origins and directions (any length).
 
         Returns (triangle (m,) int32, -1 for a miss; u, v (m,) float32 barycentrics of corners 1
@@ -213,7 +213,9 @@ class Tracer:
         mean colour (a random choice per ray and layer, reproducible from the seed and `stream`:
         callers on map_blocks' threads pass their block's, the others get one per call in turn).
         local: the same rays in Embree's frame, (origins, unit directions) (m, 3) float32, as
-        `_local` makes them, from a caller that made them with the rays (kernels.gather_rays)."""
+        `_local` makes them, from a caller that made them with the rays (kernels.gather_rays).
+        first: the index of the first ray in its stream, for a caller that casts a stream's rays
+        in pieces (its see-through choices are then those of one call)."""
         tri, u, v, t, front = self._intersect(origins, directions, max_distance, local)
         if self.surface is None:
             return tri, u, v, t, front
@@ -234,7 +236,7 @@ class Tracer:
                 break
             albedo, alpha, blend = self._layer(tri[live], u[live], v[live])
             p_pass = (1 - alpha) * np.where(blend, albedo.mean(1), 1.0)
-            go = _uniform(live, layer, call, self.seed) < np.clip(p_pass, 0, 1)
+            go = _uniform(live + first, layer, call, self.seed) < np.clip(p_pass, 0, 1)
             live = live[go]
             if len(live) == 0:
                 break
