@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from . import draco, gltfcheck, gltfdoc, objcheck, tolerances
+from . import draco, gltfcheck, gltfdoc, meshopt_views, objcheck, tolerances
 from .colour import levels, mean_rgb8
 from .data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Instances, Lights, Materials, Scene
 from .errors import InputError
@@ -47,6 +47,8 @@ SUPPORTED_EXTENSIONS = {
     "MOZ_lightmap",
     "EXT_mesh_gpu_instancing",  # each instance made a node of its own (_expand_gpu_instances)
     "KHR_draco_mesh_compression",  # decoded into plain accessors (baker.draco); the output is uncompressed
+    "EXT_meshopt_compression",  # decoded into plain buffer views (baker.meshopt_views); the output is uncompressed
+    "KHR_meshopt_compression",
     "EXT_texture_webp",  # WebP images, decoded by Pillow (texture_image)
 }
 _COMPONENTS = {gl.BYTE: "<i1", gl.UNSIGNED_BYTE: "<u1", gl.SHORT: "<i2", gl.UNSIGNED_SHORT: "<u2",
@@ -89,21 +91,24 @@ def load(path: str | os.PathLike, light_units: str = "auto") -> Scene:
     if not path.is_file():
         raise InputError(STAGE, f"{path}: no such file")
     suffix = path.suffix.lower()
+    views = 0
     if suffix in (".glb", ".gltf"):
-        doc = _read_gltf(path)
+        doc, views = _read_gltf(path)
     elif suffix in (".obj", ".ply"):
         if suffix == ".obj":
             objcheck.check_obj(path)
         doc = _document_from_trimesh(path)
     else:
         raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")
-    return scene_from_document(doc, path, light_units)
+    return scene_from_document(doc, path, light_units, meshopt_views=views)
 
 
 # ---------------------------------------------------------------------------------------------
 # glTF reading
 
-def _read_gltf(path: Path) -> gl.GLTF2:
+def _read_gltf(path: Path) -> tuple[gl.GLTF2, int]:
+    """The document, its buffers merged into one blob, and how many meshopt-compressed buffer
+    views were decoded on the way."""
     data = path.read_bytes()
     if not data:
         raise InputError(STAGE, f"{path}: empty file")
@@ -132,8 +137,7 @@ def _read_gltf(path: Path) -> gl.GLTF2:
     if unsupported:
         raise InputError(STAGE, f"{path}: /extensionsRequired lists {', '.join(unsupported)}, which lightbake "
                                 "does not support")
-    _resolve_buffers(doc, path, data)
-    return doc
+    return doc, _resolve_buffers(doc, path, data)
 
 
 def _check_glb_header(path: Path, data: bytes) -> tuple[bytes, bytes | None]:
@@ -167,13 +171,18 @@ def _check_glb_header(path: Path, data: bytes) -> tuple[bytes, bytes | None]:
     return json_chunk, bin_chunk
 
 
-def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> None:
-    """Give every buffer its bytes (GLB chunk, data: URI or a file beside the asset) and merge
-    them into one binary blob, so that accessor reads and the export index one array."""
+def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> int:
+    """Give every buffer its bytes (GLB chunk, data: URI or a file beside the asset), decode
+    meshopt-compressed buffer views (baker.meshopt_views) and merge them into one binary blob, so
+    that accessor reads and the export index one array. Returns how many views were decoded."""
     blobs = []
     glb = doc.binary_blob() if data[:4] == b"glTF" else None
+    fallbacks = meshopt_views.fallback_buffers(doc)
     for i, buf in enumerate(doc.buffers):
         where = f"{path}: /buffers/{i}"
+        if i in fallbacks:  # what a loader without the decoder would read: not needed, and seldom there
+            blobs.append(b"")
+            continue
         if buf.uri is None:
             if glb is None:
                 raise InputError(STAGE, f"{where} has no uri and the file has no GLB binary chunk")
@@ -183,6 +192,7 @@ def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> None:
         if buf.byteLength is None or buf.byteLength > len(raw):
             raise InputError(STAGE, f"{where}: byteLength {buf.byteLength} but {len(raw)} bytes are there")
         blobs.append(raw[: buf.byteLength])
+    decoded = meshopt_views.decode(doc, blobs, fallbacks, path)
     for i, img in enumerate(doc.images):  # external and data: images become buffer views
         if img.uri is not None:
             raw = read_uri(img.uri, path, f"{path}: /images/{i}")
@@ -210,6 +220,7 @@ def _resolve_buffers(doc: gl.GLTF2, path: Path, data: bytes) -> None:
         view.buffer = 0
     doc.buffers = [gl.Buffer(byteLength=size)]
     doc.set_binary_blob(b"".join(merged))
+    return decoded
 
 
 def _mime_of(uri: str) -> str:
@@ -747,8 +758,9 @@ def _lights(doc: gl.GLTF2, nodes: list, path: Path, convention: str = "gltf") ->
                   spot_model=model)
 
 
-def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") -> Scene:
-    """Flatten a document (buffers merged into one blob) into world-space triangles."""
+def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", meshopt_views: int = 0) -> Scene:
+    """Flatten a document (buffers merged into one blob) into world-space triangles. meshopt_views:
+    how many compressed buffer views the reading decoded (for the report)."""
     convention = light_convention(doc, light_units)
     decoded = draco.decode(doc, path)
     reader = _Reader(doc, path)
@@ -756,6 +768,9 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto") ->
     notes = []
     if decoded:
         notes.append({"what": f"Draco compression ({decoded} primitives, {draco.EXTENSION})",
+                      "reason": "decoded at load; the output is written uncompressed"})
+    if meshopt_views:
+        notes.append({"what": f"meshopt compression ({meshopt_views} buffer views, EXT_meshopt_compression)",
                       "reason": "decoded at load; the output is written uncompressed"})
     nodes = list(_walk_nodes(doc, path, notes))
     skipped = notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "

@@ -74,9 +74,9 @@ def corpus(d: Path) -> list:
     out.append((d / "bad_chunk_length.glb", ("chunk",)))
     (d / "json_syntax.gltf").write_text('{"asset": {"version": "2.0"}, "meshes": [')
     out.append((d / "json_syntax.gltf", ("not valid JSON",)))
-    glb("required_extension.glb", edited(lambda j: j.update(extensionsRequired=["EXT_meshopt_compression"],
-                                                            extensionsUsed=["EXT_meshopt_compression"])),
-        words=("/extensionsRequired", "EXT_meshopt_compression"))
+    glb("required_extension.glb", edited(lambda j: j.update(extensionsRequired=["KHR_texture_basisu"],
+                                                            extensionsUsed=["KHR_texture_basisu"])),
+        words=("/extensionsRequired", "KHR_texture_basisu"))
     glb("accessor_past_end.glb", edited(lambda j: j["accessors"][0].update(count=100000)),
         words=("/accessors/0",))
     glb("misaligned_offset.glb", edited(lambda j: j["accessors"][0].update(byteOffset=2)),

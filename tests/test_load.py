@@ -148,8 +148,8 @@ def test_points_and_lines_are_reported_and_left_out(tmp_path):
 
 def test_unsupported_required_extension_is_a_clear_error(tmp_path):
     doc = _one_triangle_doc({})
-    gltfdoc.use_extension(doc, "EXT_meshopt_compression", required=True)
-    with pytest.raises(InputError, match="extensionsRequired.*EXT_meshopt_compression"):
+    gltfdoc.use_extension(doc, "KHR_texture_basisu", required=True)
+    with pytest.raises(InputError, match="extensionsRequired.*KHR_texture_basisu"):
         _load_doc(doc, tmp_path)
 
 

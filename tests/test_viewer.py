@@ -161,16 +161,37 @@ def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, so
     assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
 
 
-def test_geometry_compression_the_viewer_cannot_decode_is_a_clear_error(tmp_path, capsys):
+@pytest.mark.parametrize("path, source", [("gltfpack/cornell.glb", "cornell.glb"), ("gltfpack/materials.glb", "materials.glb"),
+                                          ("gltfpack/materials_float.glb", "materials.glb"),
+                                          ("gltf_transform/materials_meshopt.glb", "materials.glb")])
+def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, source):
+    """Blender's files compressed by gltfpack and gltf-transform (tests/test_meshopt.py), decoded by
+    the viewer itself. gltfpack's texture coordinates are quantised and put back by a
+    KHR_texture_transform, which the viewer did not apply before: the floor's textures were drawn
+    16 times too small."""
+    import fixtures
+    compressed = screenshot(fixtures.HERE / path, None, SIZE, None, 0.0, "lit")
+    plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
+    assert plain.mean() > 20
+    assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
+
+
+def test_a_corrupt_compressed_stream_is_a_clear_error(tmp_path, capsys):
+    import json
+    import struct
+
     import fixtures
     import pygltflib as gl
-    doc = gl.GLTF2().load(str(fixtures.HERE / "blender" / "cornell.glb"))
-    doc.extensionsUsed = list(doc.extensionsUsed or []) + ["EXT_meshopt_compression"]
-    doc.extensionsRequired = list(doc.extensionsRequired or []) + ["EXT_meshopt_compression"]
-    doc.save_binary(str(tmp_path / "m.glb"))
+    data = bytearray((fixtures.HERE / "gltfpack" / "cornell.glb").read_bytes())
+    n = struct.unpack_from("<I", data, 12)[0]
+    views = json.loads(bytes(data[20:20 + n]))["bufferViews"]
+    ext = next(v["extensions"]["EXT_meshopt_compression"] for v in views if v.get("extensions"))
+    data[28 + n + ext.get("byteOffset", 0)] = 0  # the stream's header (codec version) made unknown
+    (tmp_path / "m.glb").write_bytes(bytes(data))
     assert main(["view", str(tmp_path / "m.glb"), "--screenshot", str(tmp_path / "m.png")]) == 2
     err = capsys.readouterr().err
-    assert "m.glb" in err and "EXT_meshopt_compression" in err and "Traceback" not in err
+    assert "m.glb" in err and "EXT_meshopt_compression" in err and "cannot be decoded" in err
+    assert "Traceback" not in err
     assert not (tmp_path / "m.png").exists()
     d = gl.GLTF2().load(str(fixtures.HERE / "gltf_transform" / "cornell_draco.glb"))
     view = d.bufferViews[d.meshes[0].primitives[0].extensions["KHR_draco_mesh_compression"]["bufferView"]]

@@ -21,6 +21,7 @@ from .scene import View, ViewerError
 
 MODES = ("lit", "lightmap", "albedo", "charts", "uv-density")
 TONES = ("clamp", "reinhard")
+_IDENTITY = np.eye(3)
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_RGBA8 = 0x8058
 
@@ -42,16 +43,20 @@ uniform usampler2D tri_chart; uniform sampler2D tri_texel;
 uniform vec4 base_factor; uniform vec3 emission; uniform float lm_intensity; uniform float exposure;
 uniform bool has_base; uniform bool has_emis; uniform bool has_lm; uniform int mode; uniform int tri_offset;
 uniform bool base_on_uv1; uniform bool lm_rgbm;
+uniform mat3 base_xf; uniform mat3 emis_xf;  // KHR_texture_transform, on glTF's uvs (v down)
 uniform float density_mid;
 in vec2 v_uv0; in vec2 v_uv1;
 out vec4 f_color;
 vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
 ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(id % w, id / w); }
+// The texture coordinates come with v flipped for OpenGL's image rows (1 - v): the transform is
+// glTF's, so it applies between two flips.
+vec2 moved(mat3 m, vec2 t) { vec3 g = m * vec3(t.x, 1.0 - t.y, 1.0); return vec2(g.x, 1.0 - g.y); }
 void main() {
     vec4 base = base_factor;
-    if (has_base) base *= texture(base_tex, base_on_uv1 ? v_uv1 : v_uv0);
+    if (has_base) base *= texture(base_tex, moved(base_xf, base_on_uv1 ? v_uv1 : v_uv0));
     vec3 emit = emission;
-    if (has_emis) emit *= texture(emis_tex, v_uv0).rgb;
+    if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
     vec4 lm_texel = texture(lightmap, v_uv1);
     vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
     float gain = exp2(exposure);
@@ -236,6 +241,8 @@ class Renderer:
             p["lm_intensity"].value = float(d.lightmap_intensity)
             p["tri_offset"].value = int(off)
             p["base_on_uv1"].value = d.base_uv == 1
+            for name, xf in (("base_xf", d.base_uv_transform), ("emis_xf", d.emissive_uv_transform)):
+                p[name].write((_IDENTITY if xf is None else xf).T.astype("f4").tobytes())  # GLSL: column-major
             p["lm_rgbm"].value = bool(d.lightmap_rgbm)
             # glTF: a single-sided material's back faces are culled (the two sides of a lightmapped
             # double-sided sheet are two single-sided primitives, each with its own lightmap).

@@ -22,7 +22,7 @@ _DT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.
 _N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _DRACO = "KHR_draco_mesh_compression"
-_COMPRESSION_NOT_READ = ("EXT_meshopt_compression", "KHR_meshopt_compression")
+_MESHOPT = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 
 
 @dataclass
@@ -63,6 +63,8 @@ class Draw:
     chart: np.ndarray
     texel_size: np.ndarray
     base_uv: int = 0  # the TEXCOORD the base colour texture reads
+    base_uv_transform: np.ndarray = None  # (3, 3) KHR_texture_transform of the base colour's uvs (None: identity)
+    emissive_uv_transform: np.ndarray = None  # (3, 3) the emissive texture's, likewise
     lightmap_rgbm: bool = False  # the lightmap is RGBM: value = rgb * a * intensity
     double_sided: bool = False  # glTF doubleSided: else back faces are culled, as engines do
 
@@ -181,7 +183,11 @@ class _Doc:
             if not isinstance(self.doc.get(name), list):
                 raise ViewerError(f"{path}: /{name} is not an array")
         self.buffers = []
+        self._meshopt_views = {}  # view index -> its decoded bytes (EXT_meshopt_compression)
         for i, b in enumerate(self.doc.buffers):
+            if any((b.extensions or {}).get(e, {}).get("fallback") is True for e in _MESHOPT):
+                self.buffers.append(b"")  # a meshopt fallback: its views are read decoded
+                continue
             if b.uri is None:
                 data = blob
                 if data is None:
@@ -195,10 +201,6 @@ class _Doc:
                     raise ViewerError(f"{path}: /buffers/{i} uri {b.uri!r} is not a file beside the asset")
                 data = f.read_bytes()
             self.buffers.append(bytes(data))
-        unreadable = [e for e in self.doc.extensionsRequired or [] if e in _COMPRESSION_NOT_READ]
-        if unreadable:
-            raise ViewerError(f"{path}: its geometry is compressed with {', '.join(unreadable)}, which the viewer "
-                              "does not decode")
         self.decoded = self._decode_draco()
 
     def _decode_draco(self) -> dict:
@@ -234,11 +236,35 @@ class _Doc:
 
     def view_bytes(self, v_index: int) -> bytes:
         v = self.doc.bufferViews[v_index]
+        name = next((e for e in _MESHOPT if e in (v.extensions or {})), None)
+        if name is not None:
+            if v_index not in self._meshopt_views:
+                self._meshopt_views[v_index] = self._decode_meshopt(v_index, name, v.extensions[name], v.byteLength)
+            return self._meshopt_views[v_index]
         buf = self.buffers[v.buffer]
         start = v.byteOffset or 0
         if start + v.byteLength > len(buf):
             raise ViewerError(f"{self.path}: /bufferViews/{v_index} runs past its buffer")
         return buf[start:start + v.byteLength]
+
+    def _decode_meshopt(self, v_index: int, name: str, ext: dict, length: int) -> bytes:
+        """A meshopt-compressed buffer view's plain bytes (the meshopt package, meshoptimizer's
+        decoder), padded to the view's byteLength."""
+        where = f"{self.path}: /bufferViews/{v_index}/extensions/{name}"
+        try:
+            import meshopt
+            buf = self.buffers[int(ext["buffer"])]
+            start = int(ext.get("byteOffset", 0))
+            data = buf[start:start + int(ext["byteLength"])]
+            count, stride = int(ext["count"]), int(ext["byteStride"])
+            filt = ext.get("filter", "NONE")
+            plain = (meshopt.decode_gltf_buffer(data, count, stride, ext["mode"], None if filt == "NONE" else filt)
+                     .tobytes() if count else b"")
+        except Exception as e:
+            raise ViewerError(f"{where} cannot be decoded ({type(e).__name__}: {e})") from None
+        if len(plain) > (length or 0):
+            raise ViewerError(f"{where}: decoded {len(plain)} bytes, the view holds {length}")
+        return plain + b"\0" * ((length or 0) - len(plain))
 
     def accessor(self, i: int) -> np.ndarray:
         a = self.doc.accessors[i]
@@ -401,7 +427,7 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
         if a.TEXCOORD_0 is not None else np.zeros((n, 2), np.float32)
     uv1 = d.accessor(a.TEXCOORD_1)[:, :2].astype(np.float32) if a.TEXCOORD_1 is not None else np.zeros((n, 2), np.float32)
     base, btex, emis, etex, lm, lmi = np.ones(4), -1, np.zeros(3), -1, -1, 1.0
-    base_uv, rgbm, double = 0, False, False
+    base_uv, rgbm, double, base_xf, emis_xf = 0, False, False, None, None
     if prim.material is not None:
         m = doc.materials[prim.material]
         double = bool(m.doubleSided)
@@ -410,11 +436,12 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
             base = np.asarray(pbr.baseColorFactor or [1, 1, 1, 1], float)
             if pbr.baseColorTexture is not None:
                 btex = texture(pbr.baseColorTexture.index, True)
-                base_uv = int(pbr.baseColorTexture.texCoord or 0)
+                base_uv, base_xf = _uv_transform(pbr.baseColorTexture, d.path)
         strength = ((m.extensions or {}).get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)
         emis = np.asarray(m.emissiveFactor or [0, 0, 0], float) * strength
         if m.emissiveTexture is not None:
             etex = texture(m.emissiveTexture.index, True)
+            emis_xf = _uv_transform(m.emissiveTexture, d.path)[1]
         ext = (m.extensions or {}).get("MOZ_lightmap")
         extra = ((m.extras or {}) if isinstance(m.extras, dict) else {}).get("lightbake") or {}
         if ext is not None:
@@ -426,7 +453,28 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
             if lm >= 0 and a.TEXCOORD_1 is None:
                 raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
-                etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, rgbm, double)
+                etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, base_xf, emis_xf, rgbm, double)
+
+
+def _uv_transform(info, path) -> tuple[int, np.ndarray | None]:
+    """A textureInfo's texture coordinate set and its KHR_texture_transform as a (3, 3) matrix on
+    (u, v, 1), translation x rotation x scale as the extension defines them (None without one);
+    the extension's texCoord, when given, overrides the textureInfo's."""
+    ext = (info.extensions or {}).get("KHR_texture_transform")
+    uv = int(info.texCoord or 0)
+    if not isinstance(ext, dict):
+        return uv, None
+    try:
+        ox, oy = (float(x) for x in ext.get("offset", (0.0, 0.0)))
+        sx, sy = (float(x) for x in ext.get("scale", (1.0, 1.0)))
+        r = float(ext.get("rotation", 0.0))
+        uv = int(ext.get("texCoord", uv))
+    except (TypeError, ValueError):
+        raise ViewerError(f"{path}: a KHR_texture_transform is not offset, scale and rotation numbers: {ext}") from None
+    c, s = np.cos(r), np.sin(r)
+    t = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]]) @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) \
+        @ np.array([[sx, 0, 0], [0, sy, 0], [0, 0, 1]])
+    return uv, t
 
 
 def _density(wp, uv1, tri):
