@@ -770,7 +770,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
         notes.append({"what": f"Draco compression ({decoded} primitives, {draco.EXTENSION})",
                       "reason": "decoded at load; the output is written uncompressed"})
     if meshopt_views:
-        notes.append({"what": f"meshopt compression ({meshopt_views} buffer views, EXT_meshopt_compression)",
+        notes.append({"what": f"meshopt compression ({meshopt_views} buffer views)",
                       "reason": "decoded at load; the output is written uncompressed"})
     nodes = list(_walk_nodes(doc, path, notes))
     skipped = notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "

@@ -3,11 +3,13 @@ known), so that a bake that would not fit is refused with a message naming what 
 
 The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
 + PER_ATLAS_TEXEL (sum of W H)
-+ PER_BLOCK_RAY (form factor ray blocks + gather ray blocks in flight, one a thread) + 4 t G (the gather
-rays' kept hits) + 16 q N_ff (the form factor matrix's build) + the --relightable bases (counted
++ the larger of PER_BLOCK_RAY (form factor ray blocks in flight, one a thread) and PER_BLOCK_RAY (gather
+pieces in flight) + PER_GATHER_BLOCK_RAY (the gather blocks' random numbers and hits, drawn for a
+whole block) + 4 t G (the gather rays' kept hits) + 16 q N_ff (the form factor matrix's build) + the --relightable bases (counted
 from what they hold, not fitted), t texels from the atlas's uv area,
 q = t / patch_texels^2 patches. The constants were fitted to peak resident memory measured on
-these machines (`python benchmarks/memory.py`), within about 20%.
+these machines (`python benchmarks/memory.py`), within about 20%; since the gather works on its
+blocks in pieces, the estimate lies 9% to 33% above the measured peaks (never under them).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 from .data import Atlas, Scene
 from .errors import BakeError
 from .formfactors import patches_per_block
-from .gather import texels_per_block
+from .gather import PIECE_RAYS, texels_per_block
 from .lightmap import CANVAS
 from .raster import cross2
 from .settings import Settings
@@ -29,6 +31,7 @@ PER_TRIANGLE = 500.0
 PER_TEXEL = 1070.0
 PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 115.0
+PER_GATHER_BLOCK_RAY = 28.0  # a gather block's keys (8 bytes a ray), jitter (16) and patches met (4), not fitted
 PER_EXTRA_PAIR = 20.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (2.84 GiB measured)
 DENOISER_PER_PIXEL = 560.0  # OIDN's buffers, bytes a canvas pixel (a 512 x 512 canvas: 157 MB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
@@ -54,13 +57,15 @@ def raster_pairs(atlas: Atlas) -> float:
     return float((area + edges + 1)[live].sum())
 
 
-def _in_flight(items: float, per: int, per_block, threads: int) -> float:
+def _in_flight(items: float, per: int, per_block, threads: int, piece: int | None = None) -> float:
     """Rays in the blocks that `threads` threads hold at once, for items (patches or texels) of
-    `per` rays each split as the stage splits them (per_block(items, per) items a block)."""
+    `per` rays each split as the stage splits them (per_block(items, per) items a block); with
+    piece, in the pieces of at most that many rays a block is worked on in (gather._pieces)."""
     n = max(int(round(items)), 1)
     size = per_block(n, per)
     blocks = -(-n // size)
-    return float(min(blocks, threads) * size * per)
+    rays = size * per if piece is None else min(size, max(piece // max(per, 1), 1)) * per
+    return float(min(blocks, threads) * rays)
 
 
 def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
@@ -73,8 +78,10 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         "scene": FIXED + PER_TRIANGLE * scene.triangle_count,
         "texels": PER_TEXEL * t + PER_EXTRA_PAIR * max(raster_pairs(atlas) - t, 0.0),
         "images": PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
-        "ray_blocks": PER_BLOCK_RAY * (_in_flight(q, ff, patches_per_block, threads)
-                                       + _in_flight(t, g, texels_per_block, threads)),
+        # The form factors' blocks and the gather's are not held at once (one stage, then the other).
+        "ray_blocks": max(PER_BLOCK_RAY * _in_flight(q, ff, patches_per_block, threads),
+                          PER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads, PIECE_RAYS)
+                          + PER_GATHER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads)),
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
         "form_factors": 16.0 * q * ff,
         "relight_bases": _relight_bases(scene, atlas, settings, t, q),
