@@ -33,7 +33,7 @@ from numba import njit
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 
 from baker import gather, kernels  # noqa: E402
-from baker.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle  # noqa: E402
+from baker.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle, _slots  # noqa: E402
 from baker.rtcore import _INVALID, ray_buffer  # noqa: E402
 from ray_costs import arguments, gather_setup  # noqa: E402
 
@@ -49,8 +49,7 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
     check (the texel to test the hit against, near other geometry, else -1), point (m, 3), the
     hit point, written only where check >= 0, hit_tri (the triangle met, -1 for a miss); a texel:
     mean and var (len(rows), 3) of the MIS-weighted emission and sky the rays brought back."""
-    slots = sample_triangle.shape[1]
-    live = np.empty(slots, np.int64)
+    live = np.empty(sample_triangle.shape[1], np.int64)
     rank = np.empty(per, np.int64)
     slot_of = np.empty(per, np.int64)
     ray = ray_buffer()
@@ -63,18 +62,7 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
     has_twin = twin.shape[0] > 0
     for r in range(rows.shape[0]):
         row = rows[r]
-        n_live = 0
-        for s in range(slots):
-            if sample_triangle[row, s] >= 0:
-                live[n_live] = s
-                n_live += 1
-        if n_live == 0:
-            live[0] = 0
-            n_live = 1
-        w = 0
-        for j in range(per):
-            slot_of[j] = live[w]
-            w = w + 1 if w + 1 < n_live else 0
+        _slots(sample_triangle, row, live, slot_of)  # once a texel, as the passes do
         _shuffle(rank, keys[r])
         s0 = s1 = s2 = 0.0
         q0 = q1 = q2 = 0.0
