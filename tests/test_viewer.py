@@ -176,6 +176,19 @@ def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, 
     assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
 
 
+def test_a_required_extension_the_viewer_does_not_read_is_a_clear_error(tmp_path, capsys):
+    import fixtures
+    import pygltflib as gl
+    doc = gl.GLTF2().load(str(fixtures.HERE / "blender" / "cornell.glb"))
+    doc.extensionsUsed = list(doc.extensionsUsed or []) + ["KHR_texture_basisu"]
+    doc.extensionsRequired = list(doc.extensionsRequired or []) + ["KHR_texture_basisu"]
+    doc.save_binary(str(tmp_path / "k.glb"))
+    assert main(["view", str(tmp_path / "k.glb"), "--screenshot", str(tmp_path / "k.png")]) == 2
+    err = capsys.readouterr().err
+    assert "k.glb" in err and "KHR_texture_basisu" in err and "Traceback" not in err
+    assert not (tmp_path / "k.png").exists()
+
+
 def test_a_corrupt_compressed_stream_is_a_clear_error(tmp_path, capsys):
     import json
     import struct

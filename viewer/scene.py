@@ -23,6 +23,13 @@ _N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _DRACO = "KHR_draco_mesh_compression"
 _MESHOPT = ("EXT_meshopt_compression", "KHR_meshopt_compression")
+# Extensions a file may require that the viewer reads (the compressions, quantised accessors,
+# texture transforms, WebP, emissive strength) or may leave aside without drawing the scene wrong
+# (lights: the lightmaps light it; unlit; MOZ_lightmap, which it reads). Any other required one is
+# refused, as a glTF loader must: a file requiring KTX2 textures or GPU instancing would be drawn
+# untextured or one instance only.
+_REQUIRED_READ = {_DRACO, *_MESHOPT, "KHR_mesh_quantization", "KHR_texture_transform", "EXT_texture_webp",
+                  "KHR_materials_emissive_strength", "KHR_lights_punctual", "KHR_materials_unlit", "MOZ_lightmap"}
 
 
 @dataclass
@@ -182,6 +189,10 @@ class _Doc:
         for name in _ARRAYS:
             if not isinstance(self.doc.get(name), list):
                 raise ViewerError(f"{path}: /{name} is not an array")
+        unread = [e for e in self.doc.extensionsRequired if e not in _REQUIRED_READ]
+        if unread:
+            raise ViewerError(f"{path}: /extensionsRequired lists {', '.join(map(str, unread))}, which the viewer "
+                              "does not read")
         self.buffers = []
         self._meshopt_views = {}  # view index -> its decoded bytes (EXT_meshopt_compression)
         for i, b in enumerate(self.doc.buffers):
