@@ -117,3 +117,27 @@ def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
         m, v = _mean_var(np.where((of == g)[:, None], c, 0.0), per)
         np.testing.assert_array_equal(mean[g], m)
         np.testing.assert_array_equal(var[g], v)
+
+
+@pytest.mark.parametrize("name", ["fence.glb", "tinted_glass.glb"])
+def test_working_a_block_in_pieces_changes_no_result(tmp_path, monkeypatch, name):
+    """gather.PIECE_RAYS splits each block's work, not its random numbers: a block drawn whole
+    and worked on in pieces of 16 texels gives the bytes of one worked on whole, with see-through
+    surfaces too (MASK, BLEND), whose random choices follow each ray's place in its block's
+    stream (Tracer.intersect's first)."""
+    import fixtures
+    from baker import raycast
+    src = fixtures.HERE / "materials" / name
+    settings = Settings(quality="medium", resolution=64, denoise=False, seed=3)
+    for piece in (1 << 30, 1 << 10):
+        monkeypatch.setattr(gather, "PIECE_RAYS", piece)
+        calls = []
+        intersect = raycast.Tracer.intersect
+        monkeypatch.setattr(raycast.Tracer, "intersect",
+                            lambda self, *a, **k: calls.append(k.get("first", 0)) or intersect(self, *a, **k))
+        out = tmp_path / str(piece) / "o.glb"
+        bake(src, out, settings)
+        assert (max(calls) > 0) == (piece < 1 << 20)  # small pieces: casts that start inside a block
+        monkeypatch.setattr(raycast.Tracer, "intersect", intersect)
+    exrs = [sorted((tmp_path / str(p)).glob("*.exr")) for p in (1 << 30, 1 << 10)]
+    assert exrs[0] and [e.read_bytes() for e in exrs[0]] == [e.read_bytes() for e in exrs[1]]
