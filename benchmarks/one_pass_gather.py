@@ -11,7 +11,9 @@ arithmetic on scalars, in the same order, calling Embree inside the loop (baker.
 layout), so that nothing but the outputs touches memory. Both run on one thread on the same
 random numbers; their outputs are checked to be bit for bit the same. Printed: median
 nanoseconds a ray of the passes, of the one pass, and of Embree's cast alone on the same rays
-(the near-geometry sight lines, cast afterwards by both, are left out).
+(the near-geometry sight lines, cast afterwards by both, are left out), and the floor: the one pass
+with each cast replaced by reading Embree's recorded answer for that ray, which is the work around
+the rays alone.
 
 On this machine the one pass was no faster than the passes (within a few per cent, either way):
 the time around the casts is the arithmetic itself, so lightbake keeps the passes, which the other
@@ -42,13 +44,15 @@ from ray_costs import arguments, gather_setup  # noqa: E402
 def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals,
              offset, centre, scale, twin, atlas_uv, atlas_of, sizes, tex_offset, pixels, tri_chart,
              triangle_patch, base, power, double_sided, areas, total, le, samples, sky, miss,
-             kept, check, point, hit_tri, mean, var):
+             kept, check, point, hit_tri, mean, var, recorded, r_prim, r_u, r_v, r_t):
     """Cosine gather rays, `per` a texel of rows, the random numbers keys (len(rows), per) and
     jitter (len(rows) * per, 2) used as kernels.ray_origins and kernels.cosine_rays use them.
     Outputs, a ray: kept (the patch front met, `miss` for an escape, -1 for anything else),
     check (the texel to test the hit against, near other geometry, else -1), point (m, 3), the
     hit point, written only where check >= 0, hit_tri (the triangle met, -1 for a miss); a texel:
-    mean and var (len(rows), 3) of the MIS-weighted emission and sky the rays brought back."""
+    mean and var (len(rows), 3) of the MIS-weighted emission and sky the rays brought back. With
+    recorded, each cast is replaced by reading Embree's answer for the ray from r_prim, r_u, r_v,
+    r_t (m,) (prim -1: a miss), so that the loop times the work around the rays alone.
     live = np.empty(sample_triangle.shape[1], np.int64)
     rank = np.empty(per, np.int64)
     slot_of = np.empty(per, np.int64)
@@ -102,7 +106,12 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
             ray[8] = np.inf
             word[9], word[10], word[11] = np.uint32(_INVALID), 0, 0
             word[17], word[18], word[19] = np.uint32(_INVALID), np.uint32(_INVALID), np.uint32(_INVALID)
-            fn(scene, addr, 0)
+            if recorded:  # the floor: Embree's answer read from its recorded hits instead of cast
+                word[18] = np.uint32(_INVALID) if r_prim[i] < 0 else np.uint32(0)
+                word[17] = np.uint32(max(r_prim[i], 0))
+                ray[15], ray[16], ray[8] = r_u[i], r_v[i], r_t[i]
+            else:
+                fn(scene, addr, 0)
             check[i] = -1
             c0 = c1 = c2 = 0.0
             if word[18] == np.uint32(_INVALID):
@@ -166,7 +175,7 @@ def main(argv=None) -> int:
     b, m = len(rows), len(rows) * a.rays
     twin, sky, scale = np.zeros(0, np.int32), np.zeros(3), float(tracer.scale)
     rng = np.random.default_rng(1)
-    times: dict[str, list] = {"passes": [], "one pass": [], "Embree's cast alone": []}
+    times: dict[str, list] = {"passes": [], "one pass": [], "Embree's cast alone": [], "one pass, no cast": []}
     for it in range(a.repeat + 1):
         keys, jitter = rng.random((b, per)), rng.random((m, 2))
         # The passes (gather.gather_rays_cast's block, without the sight lines).
@@ -180,6 +189,7 @@ def main(argv=None) -> int:
         t_cast = time.perf_counter()
         tracer._embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf)
         cast = time.perf_counter() - t_cast
+        r_prim, r_u, r_v, r_t = prim.copy(), u.copy(), v.copy(), tf.copy()  # Embree's answers, for the floor
         tri, t, front = np.empty(m, np.int32), np.empty(m), np.empty(m, bool)
         kernels.hits(prim, prim, u, v, tf, d32, scale, tracer.geometric_normals, twin, tri, u, v, t, front)
         patch, check = np.empty(m, np.int32), np.empty(m, np.int64)
@@ -199,17 +209,29 @@ def main(argv=None) -> int:
                  tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset), tracer.centre,
                  scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart, pt.triangle_patch,
                  lights.base, lights.power, lights.double_sided, lights.areas, lights.total, lights.le, a.samples,
-                 sky, gather.MISS, kept1, check1, point, tri1, mean1, var1)
+                 sky, gather.MISS, kept1, check1, point, tri1, mean1, var1, False, r_prim, r_u, r_v, r_t)
         t2 = time.perf_counter()
         same = (np.array_equal(kept, kept1) and np.array_equal(check, check1) and np.array_equal(tri, tri1)
                 and np.array_equal(mean, mean1) and np.array_equal(var, var1))
         if not same:
             print("the one pass's outputs differ from the passes'")
             return 1
+        # The floor: the one pass with each cast replaced by reading Embree's recorded answer.
+        t3 = time.perf_counter()
+        one_pass(tracer._embree._api.intersect1, tracer._embree.ptr, rows, per, keys, jitter, tx.sample_triangle,
+                 tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset), tracer.centre,
+                 scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart, pt.triangle_patch,
+                 lights.base, lights.power, lights.double_sided, lights.areas, lights.total, lights.le, a.samples,
+                 sky, gather.MISS, kept1, check1, point, tri1, mean1, var1, True, r_prim, r_u, r_v, r_t)
+        t4 = time.perf_counter()
+        if not (np.array_equal(kept, kept1) and np.array_equal(mean, mean1)):
+            print("the one pass on recorded hits differs from the passes")
+            return 1
         if it:  # the first round compiles or loads the loops
             times["passes"].append(t1 - t0)
             times["one pass"].append(t2 - t1)
             times["Embree's cast alone"].append(cast)
+            times["one pass, no cast"].append(t4 - t3)
     med = {k: statistics.median(v) / m * 1e9 for k, v in times.items()}
     print(f"scene {a.scene}: {b} texels x {per} gather rays, one thread, median of {a.repeat}; outputs bit for bit "
           f"the same")
@@ -218,6 +240,9 @@ def main(argv=None) -> int:
     cast = med["Embree's cast alone"]
     for k in ("passes", "one pass"):
         print(f"{k}: {med[k] - cast:.0f} ns a ray around the cast; Embree's share {cast / med[k]:.0%}")
+    floor = med["one pass, no cast"]
+    print(f"floor: the work around a ray alone (the one pass, Embree's answers read instead of cast) {floor:.0f} ns; "
+          f"80% of Embree's rate would leave {cast / 0.8 - cast:.0f}")
     return 0
 
 
