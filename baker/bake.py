@@ -209,10 +209,11 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         if bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
             if bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
                 bases = dataclasses.replace(bases, images=relight_stage.denoised_images(
-                    tx, pt, atlas, dl, ff, direct_bases, bases.radiosity, scene.sky, settings.patch_texels))
+                    tx, pt, atlas, dl, ff, direct_bases, bases.radiosity, scene.sky, settings.patch_texels,
+                    relight_stage.direct_variances(dl)))
             filtered = relight_stage.combine_images(weights, bases.images)
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
-                                  pt.texel_region, filtered)
+                                  pt.texel_region, filtered, gathered.std_error)
     if store and bases is not None and not bases_cached:
         store.put("relight", relight_key, bases)
     written = None

@@ -56,6 +56,16 @@ def direct_bases(parts: dict) -> list:
     return [rest] + [unit / live for unit in parts["punctual_unit"]] + list(parts.get("emissive", ()))
 
 
+def direct_variances(dl) -> list:
+    """Variance of the mean (t, 3) of each basis's direct light (direct_bases' order), for the
+    denoiser's bound: the rest's Monte Carlo parts, none for punctual lights (their shadow rays
+    go to fixed points: no noise), each emissive material's next-event samples."""
+    parts = dl.parts
+    rest = parts.get("variance_rest", dl.variance)
+    zero = np.zeros_like(rest)
+    return [rest] + [zero] * len(parts["punctual_unit"]) + list(parts.get("emissive_variance", ()))
+
+
 def weights(intensity: np.ndarray, parts: dict, emission: np.ndarray) -> list:
     """The bases' weights (3,): 1 for the rest, each punctual light's colour x intensity (k, 3),
     each emissive material's emission (materials' (n, 3), emissiveFactor x strength)."""
@@ -118,17 +128,19 @@ def solution(bases: Bases, w: list, source: np.ndarray, from_cache: bool) -> Sol
 
 
 def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: list, sky: np.ndarray,
-                    patch_texels: int) -> list:
-    """Per basis, its lightmap (direct plus its own final gather) as images, denoised."""
+                    patch_texels: int, variances: list) -> list:
+    """Per basis, its lightmap (direct plus its own final gather) as images, denoised within its
+    own standard errors (variances: direct_variances, and the basis's final gather's)."""
     out = []
     interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
     F = ff.matrix.astype(np.float64) if interpolated else None
-    for d, b in zip(direct, radiosity):
-        part = gather.Direct(value=d, variance=np.zeros_like(d), hits=dl.hits, shadow_rays=0, gather_rays=0)
+    for d, var, b in zip(direct, variances, radiosity):
+        part = gather.Direct(value=d, variance=var, hits=dl.hits, shadow_rays=0, gather_rays=0)
         indirect = np.asarray(F @ b) if F is not None else np.zeros_like(b)
-        value = gather.gather(texels, patches, part, b, sky, indirect, patch_texels).value
-        imgs, cov, charts = lightmap.images(texels, atlas, value, patches.texel_region)
-        out.append([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])
+        g = gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
+        imgs, cov, charts = lightmap.images(texels, atlas, g.value, patches.texel_region)
+        sigmas = lightmap.images(texels, atlas, g.std_error, patches.texel_region)[0]
+        out.append([lightmap.denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
     return out
 
 

@@ -2,6 +2,7 @@
 quality on this machine, with seconds and peak memory per stage.
 
     python benchmarks/city.py [--buildings 400] [--subdivide 14] [--texel-size 0.5] [--quality medium]
+    python benchmarks/city.py --buildings 100 --subdivide 8 --write city.glb   (the scene alone: 84,000 triangles)
 
 Buildings are boxes on a 20 x 20 grid (random heights), each face split into subdivide x
 subdivide quads (6 x s^2 x 2 triangles a building), on a ground plane, under a sun and a sky.
@@ -94,7 +95,11 @@ def main(argv=None) -> int:
     ap.add_argument("--subdivide", type=int, default=14)
     ap.add_argument("--texel-size", type=float, default=0.5)
     ap.add_argument("--quality", default="medium")
+    ap.add_argument("--write", metavar="FILE", help="only write the generated scene to FILE (.glb), for other benchmarks")
     a = ap.parse_args(argv)
+    if a.write:
+        print(f"city: {city(Path(a.write), a.buildings, a.subdivide)} triangles, written to {a.write}")
+        return 0
     from baker import report
     from baker.bake import bake
     from baker.settings import Settings

@@ -7,7 +7,12 @@ First, OIDN's RTLightmap filter on random images of a few sizes, median seconds 
 repeats, in microseconds a pixel (small images cost more a pixel). Then the scene is baked at
 medium quality without denoising, and again converged (1,024 gather rays, 256 emitter samples):
 lightmap.denoise runs on the noisy bake's images (timed, median of the repeats) and the relative
-RMS error against the converged images is printed before and after, over the covered texels.
+RMS error against the converged images is printed before and after, over the covered texels:
+after denoising as the bake does, each texel within lightmap.NOISE_BAND of its own standard
+errors, and after denoising unbounded.
+
+    python benchmarks/city.py --buildings 100 --subdivide 8 --write /tmp/city.glb
+    python benchmarks/denoise.py /tmp/city.glb        (a city of small charts, where unbounded hurt)
 """
 
 from __future__ import annotations
@@ -55,12 +60,14 @@ def main(argv=None) -> int:
         noisy = bake(a.scene, Path(d) / "noisy.glb", s)
         ref = bake(a.scene, Path(d) / "ref.glb", s.replace(gather_rays=1024, emitter_samples=256))
     imgs, cov, charts = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.value, noisy.patches.texel_region)
+    sigmas = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.std_error, noisy.patches.texel_region)[0]
     refs, _, _ = lightmap.images(ref.texels, ref.atlas, ref.gathered.value, ref.patches.texel_region)
     ts, out = [], None
     for _ in range(a.repeat):
         t = time.perf_counter()
-        out = [lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
+        out = [lightmap.denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
         ts.append(time.perf_counter() - t)
+    unbounded = [lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
 
     def err(images):
         num = sum(float(((x[c] - r[c]) ** 2).sum()) for x, r, c in zip(images, refs, cov))
@@ -69,7 +76,8 @@ def main(argv=None) -> int:
     pixels = sum(int(c.sum()) for c in cov)
     print(f"scene {a.scene} at {a.resolution}: {pixels} covered texels, {len(np.unique(np.concatenate([ch[c] for ch, c in zip(charts, cov)])))} regions")
     print(f"  denoise {statistics.median(ts):.3f} s (median of {a.repeat})")
-    print(f"  relative RMS error against the converged bake: noisy {err(imgs):.4f}, denoised {err(out):.4f}")
+    print(f"  relative RMS error against the converged bake: noisy {err(imgs):.4f}, denoised {err(out):.4f} "
+          f"(within {lightmap.NOISE_BAND:g} standard errors, as the bake does; unbounded {err(unbounded):.4f})")
     return 0
 
 

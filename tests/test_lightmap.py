@@ -1,6 +1,7 @@
 """Stage lightmap: dilation, encodings, and denoising chart by chart."""
 
 import numpy as np
+import pytest
 
 from baker import lightmap
 from baker.bake import bake
@@ -114,3 +115,49 @@ def test_packed_denoising_keeps_a_region_as_good_as_alone():
     assert err_both < 0.3 * noise  # it denoised
     assert err_both < 1.1 * err_alone
     assert rms(both - alone) < 0.4 * err_alone
+
+
+def test_denoising_moves_each_texel_within_its_noise_band_at_most():
+    """lightmap.denoise with the texels' standard errors: no covered texel moves further than
+    NOISE_BAND of them, one without noise (sigma 0) keeps its value, and the band binds somewhere
+    (unbounded, OIDN moves some texels further)."""
+    rng = np.random.default_rng(4)
+    truth = np.repeat(np.linspace(0.2, 1.0, 24, dtype=np.float32)[None, :, None], 24, 0).repeat(3, 2)
+    sigma = np.full(truth.shape, 0.02, np.float32)
+    sigma[:, :6] = 0.0  # a deterministic strip (punctual light only, say)
+    img = (truth + sigma * rng.standard_normal(truth.shape)).astype(np.float32)
+    cov = np.ones(truth.shape[:2], bool)
+    charts = np.zeros(truth.shape[:2], np.int32)
+    bounded = lightmap.denoise(img, cov, charts, sigma)
+    free = lightmap.denoise(img, cov, charts)
+    assert np.all(np.abs(bounded - img) <= lightmap.NOISE_BAND * sigma + 1e-7)
+    assert np.array_equal(bounded[:, :6], img[:, :6])
+    assert (np.abs(free - img) > lightmap.NOISE_BAND * sigma + 1e-6).any()
+    assert np.abs(bounded[:, 6:] - truth[:, 6:]).mean() < np.abs(img[:, 6:] - truth[:, 6:]).mean()  # still denoises
+
+
+@pytest.mark.slow
+def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_path):
+    """A small city of box buildings (benchmarks/city.py) has many small charts, where OIDN
+    unbounded made the lightmap further from a converged bake than the noisy one (0.0204 against
+    0.0170 relative RMS at 128 texels); bounded by the noise, it is nearer than both."""
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location("bench_city", Path(__file__).resolve().parents[1] / "benchmarks" / "city.py")
+    city = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(city)
+    city.city(tmp_path / "city.glb", 16, 4)
+    s = Settings(quality="medium", resolution=128, denoise=False)
+    noisy = bake(tmp_path / "city.glb", tmp_path / "n.glb", s)
+    ref = bake(tmp_path / "city.glb", tmp_path / "r.glb", s.replace(gather_rays=1024, emitter_samples=256))
+    region = noisy.patches.texel_region
+    imgs, cov, charts = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.value, region)
+    sigmas = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.std_error, region)[0]
+    refs = lightmap.images(ref.texels, ref.atlas, ref.gathered.value, region)[0]
+
+    def err(images):
+        num = sum(float(((x[c] - r[c]) ** 2).sum()) for x, r, c in zip(images, refs, cov))
+        return np.sqrt(num / sum(float((r[c] ** 2).sum()) for r, c in zip(refs, cov)))
+    bounded = err([lightmap.denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
+    free = err([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])
+    assert bounded < err(imgs) and bounded < free, (err(imgs), bounded, free)
