@@ -205,15 +205,16 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         tracer.close()
 
     with clock.stage("lightmap"):
+        noise_samples = _noise_samples(scene, settings)
         filtered = None
         if bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
             if bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
                 bases = dataclasses.replace(bases, images=relight_stage.denoised_images(
                     tx, pt, atlas, dl, ff, direct_bases, bases.radiosity, scene.sky, settings.patch_texels,
-                    relight_stage.direct_variances(dl)))
+                    relight_stage.direct_variances(dl), noise_samples))
             filtered = relight_stage.combine_images(weights, bases.images)
         maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
-                                  pt.texel_region, filtered, gathered.std_error)
+                                  pt.texel_region, filtered, gathered.std_error, noise_samples)
     if store and bases is not None and not bases_cached:
         store.put("relight", relight_key, bases)
     written = None
@@ -361,3 +362,13 @@ class BakeResult:
 
 
 __all__ = ["bake", "default_output", "BakeError", "BakeResult"]
+
+
+def _noise_samples(scene, settings: Settings) -> int:
+    """The fewest samples a texel's standard error is estimated from (lightmap.noise_band): the
+    gather rays, and the next-event samples where emitters or an environment map are sampled
+    (punctual lights' shadow rays are not random)."""
+    counts = [settings.rays("gather_rays")]
+    if scene.environment is not None or bool((scene.materials.emission[scene.material] > 0).any()):
+        counts.append(settings.rays("emitter_samples"))
+    return min([n for n in counts if n > 0], default=0)

@@ -48,25 +48,37 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
 
 
 DENOISE_MARGIN = 8  # texels of a region's own dilated light around it, so the filter sees no edge
-# The denoiser may move a texel within NOISE_BAND of its own Monte Carlo standard errors, no
-# further: what it would remove beyond that is light, not noise. Unbounded, OIDN made the error
+# The denoiser may move a texel within a 95% confidence interval of its own Monte Carlo estimate,
+# no further: what it would remove beyond that is light, not noise. Unbounded, OIDN made the error
 # against a converged bake worse on a city of small charts (benchmarks/denoise.py: 0.0204 noisy,
-# 0.0305 denoised at 256 texels); bounded at 2 (a 95% interval), 0.0162, and as good as unbounded
-# where it helped (Blender's Cornell box: 0.0109 either way).
-NOISE_BAND = 2.0
+# 0.0305 denoised at 256 texels; bounded 0.0162), and is as good as unbounded where it helped
+# (Blender's Cornell box: 0.0109 either way).
+CONFIDENCE = 0.95
+
+
+def noise_band(samples: int) -> float | None:
+    """How many of a texel's standard errors denoising may move it: Student's t quantile of a
+    two-sided CONFIDENCE interval, for standard errors estimated from `samples` samples a texel
+    (the fewest of its Monte Carlo estimates'); None below 2 samples (no estimate of the noise:
+    no bound). 2.13 at 16 samples, 3.18 at 4, 2.00 at 64."""
+    if samples < 2:
+        return None
+    from scipy.stats import t
+    return float(t.ppf(0.5 + CONFIDENCE / 2, samples - 1))
 CANVAS = 512  # side of the canvases the regions' crops are packed into (about 150 MB of OIDN's memory)
 
 
-def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: np.ndarray | None = None) -> np.ndarray:
+def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: np.ndarray | None = None,
+            band: float | None = None) -> np.ndarray:
     """OIDN RTLightmap on each region (charts: (H, W) int32 region ids, -1 uncovered) seen alone:
     its bounding box and a margin, outside the region filled from the region's own texels, scaled
     to unit mean (the filter's auto-exposure is unreliable far from 1, and maps black to grey), so
     no light crosses a chart or a wall. The crops are packed side by side into canvases of at most
     CANVAS x CANVAS and each canvas is filtered in one call: OIDN takes about 5 us a pixel on a
     36 x 36 image and 3 us on a large one. Texels outside every region are left as they are; an
-    all-black region stays black. sigma: (H, W, 3) the texels' standard errors: each denoised
-    texel stays within NOISE_BAND of them of its noisy value (a texel without noise, sigma 0,
-    keeps its value)."""
+    all-black region stays black. sigma: (H, W, 3) the texels' standard errors, and band
+    (noise_band): each denoised texel stays within band x sigma of its noisy value (a texel
+    without noise, sigma 0, keeps its value); without either, no bound."""
     import pyoidn
     out = image.copy()
     crops = []
@@ -86,9 +98,9 @@ def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: 
             y0, x0, mask, scale, _ = crops[k]
             window = out[y0:y0 + mask.shape[0], x0:x0 + mask.shape[1]]
             window[mask] = np.maximum(den[y:y + mask.shape[0], x:x + mask.shape[1]][mask], 0.0) * scale
-    if sigma is not None:
-        band = NOISE_BAND * np.asarray(sigma, np.float32)
-        out = np.where(coverage[..., None], np.clip(out, image - band, image + band), out).astype(np.float32)
+    if sigma is not None and band is not None:
+        width = np.float32(band) * np.asarray(sigma, np.float32)
+        out = np.where(coverage[..., None], np.clip(out, image - width, image + width), out).astype(np.float32)
     return out
 
 
@@ -148,17 +160,18 @@ def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
 
 def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float | None = None,
               denoised: bool = False, region: np.ndarray | None = None, filtered: list | None = None,
-              std_error: np.ndarray | None = None) -> Lightmaps:
+              std_error: np.ndarray | None = None, samples: int = 0) -> Lightmaps:
     """region: (t,) int32 denoising region per texel (Patches.texel_region), default the chart.
     filtered: images (one per atlas) already denoised elsewhere (baker.relight's sum of denoised
     bases, zero where uncovered as `images` leaves them), used instead of denoising value's.
-    std_error: (t, 3) each texel's standard error, which bounds what denoising changes (denoise)."""
+    std_error: (t, 3) each texel's standard error, estimated from `samples` samples, which bounds
+    what denoising changes (denoise, noise_band)."""
     imgs, cov, charts = images(texels, atlas, value, region)
     if filtered is not None:
         imgs = filtered
     elif denoised:
         sigmas = images(texels, atlas, std_error, region)[0] if std_error is not None else [None] * len(imgs)
-        imgs = [denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
+        imgs = [denoise(i, c, ch, sg, noise_band(samples)) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
     imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
     if intensity is None:
         peak = max((float(i[c].max()) for i, c in zip(imgs, cov) if c.any()), default=0.0)

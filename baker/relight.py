@@ -128,9 +128,10 @@ def solution(bases: Bases, w: list, source: np.ndarray, from_cache: bool) -> Sol
 
 
 def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: list, sky: np.ndarray,
-                    patch_texels: int, variances: list) -> list:
+                    patch_texels: int, variances: list, samples: int) -> list:
     """Per basis, its lightmap (direct plus its own final gather) as images, denoised within its
-    own standard errors (variances: direct_variances, and the basis's final gather's)."""
+    own standard errors (variances: direct_variances, and the basis's final gather's; samples:
+    the fewest samples a texel they were estimated from, lightmap.noise_band)."""
     out = []
     interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
     F = ff.matrix.astype(np.float64) if interpolated else None
@@ -140,7 +141,8 @@ def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: lis
         g = gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
         imgs, cov, charts = lightmap.images(texels, atlas, g.value, patches.texel_region)
         sigmas = lightmap.images(texels, atlas, g.std_error, patches.texel_region)[0]
-        out.append([lightmap.denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
+        band = lightmap.noise_band(samples)
+        out.append([lightmap.denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
     return out
 
 

@@ -1,15 +1,16 @@
 """The denoiser (lightmap.denoise): its cost per pixel by image size, and what it does to a bake's
 error against a converged bake of the same scene.
 
-    python benchmarks/denoise.py [SCENE] [--resolution 256] [--repeat 3]
+    python benchmarks/denoise.py [SCENE] [--resolution 256] [--repeat 3] [--ff-rays N --gather-rays N --emitter-samples N]
 
 First, OIDN's RTLightmap filter on random images of a few sizes, median seconds over the
 repeats, in microseconds a pixel (small images cost more a pixel). Then the scene is baked at
 medium quality without denoising, and again converged (1,024 gather rays, 256 emitter samples):
 lightmap.denoise runs on the noisy bake's images (timed, median of the repeats) and the relative
 RMS error against the converged images is printed before and after, over the covered texels:
-after denoising as the bake does, each texel within lightmap.NOISE_BAND of its own standard
-errors, and after denoising unbounded.
+after denoising as the bake does, each texel within a 95% confidence interval of its own
+estimate (lightmap.noise_band: Student's t quantile times its standard error), and after
+denoising unbounded.
 
     python benchmarks/city.py --buildings 100 --subdivide 8 --write /tmp/city.glb
     python benchmarks/denoise.py /tmp/city.glb        (a city of small charts, where unbounded hurt)
@@ -41,6 +42,8 @@ def main(argv=None) -> int:
     ap.add_argument("scene", nargs="?", default=str(ROOT / "fixtures" / "blender" / "cornell.glb"))
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--repeat", type=int, default=3)
+    for name in ("ff-rays", "gather-rays", "emitter-samples"):
+        ap.add_argument(f"--{name}", type=int, help="the noisy bake's, instead of medium quality's")
     a = ap.parse_args(argv)
     import pyoidn
     rng = np.random.default_rng(0)
@@ -56,16 +59,20 @@ def main(argv=None) -> int:
         s = statistics.median(ts)
         print(f"  {n:4d} x {n:<4d} {s * 1e3:8.2f} ms {s / (n * n) * 1e6:6.2f} us a pixel")
     with tempfile.TemporaryDirectory() as d:
-        s = Settings(quality="medium", resolution=a.resolution, denoise=False)
+        s = Settings(quality="medium", resolution=a.resolution, denoise=False, ff_rays=a.ff_rays,
+                     gather_rays=a.gather_rays, emitter_samples=a.emitter_samples)
         noisy = bake(a.scene, Path(d) / "noisy.glb", s)
-        ref = bake(a.scene, Path(d) / "ref.glb", s.replace(gather_rays=1024, emitter_samples=256))
+        ref = bake(a.scene, Path(d) / "ref.glb", s.replace(gather_rays=1024, emitter_samples=256,
+                                                           ff_rays=max(s.rays("ff_rays"), 256)))
     imgs, cov, charts = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.value, noisy.patches.texel_region)
     sigmas = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.std_error, noisy.patches.texel_region)[0]
+    from baker.bake import _noise_samples
+    band = lightmap.noise_band(_noise_samples(noisy.scene, s))
     refs, _, _ = lightmap.images(ref.texels, ref.atlas, ref.gathered.value, ref.patches.texel_region)
     ts, out = [], None
     for _ in range(a.repeat):
         t = time.perf_counter()
-        out = [lightmap.denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
+        out = [lightmap.denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
         ts.append(time.perf_counter() - t)
     unbounded = [lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
 
@@ -77,7 +84,8 @@ def main(argv=None) -> int:
     print(f"scene {a.scene} at {a.resolution}: {pixels} covered texels, {len(np.unique(np.concatenate([ch[c] for ch, c in zip(charts, cov)])))} regions")
     print(f"  denoise {statistics.median(ts):.3f} s (median of {a.repeat})")
     print(f"  relative RMS error against the converged bake: noisy {err(imgs):.4f}, denoised {err(out):.4f} "
-          f"(within {lightmap.NOISE_BAND:g} standard errors, as the bake does; unbounded {err(unbounded):.4f})")
+          f"({'unbounded: too few samples for an estimate of the noise' if band is None else f'within {band:.2f} standard errors'}, "
+          f"as the bake does; unbounded {err(unbounded):.4f})")
     return 0
 
 

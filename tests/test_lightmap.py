@@ -117,9 +117,17 @@ def test_packed_denoising_keeps_a_region_as_good_as_alone():
     assert rms(both - alone) < 0.4 * err_alone
 
 
+def test_the_noise_band_is_students_t_and_none_without_an_estimate():
+    from scipy.stats import t
+    assert lightmap.noise_band(1) is None and lightmap.noise_band(0) is None
+    assert lightmap.noise_band(4) == pytest.approx(3.182, abs=1e-3)  # t(0.975, 3)
+    assert lightmap.noise_band(64) == pytest.approx(t.ppf(0.975, 63))
+    assert lightmap.noise_band(16) > lightmap.noise_band(64) > 1.959
+
+
 def test_denoising_moves_each_texel_within_its_noise_band_at_most():
-    """lightmap.denoise with the texels' standard errors: no covered texel moves further than
-    NOISE_BAND of them, one without noise (sigma 0) keeps its value, and the band binds somewhere
+    """lightmap.denoise with the texels' standard errors: no covered texel moves further than the
+    band of them, one without noise (sigma 0) keeps its value, and the band binds somewhere
     (unbounded, OIDN moves some texels further)."""
     rng = np.random.default_rng(4)
     truth = np.repeat(np.linspace(0.2, 1.0, 24, dtype=np.float32)[None, :, None], 24, 0).repeat(3, 2)
@@ -128,11 +136,13 @@ def test_denoising_moves_each_texel_within_its_noise_band_at_most():
     img = (truth + sigma * rng.standard_normal(truth.shape)).astype(np.float32)
     cov = np.ones(truth.shape[:2], bool)
     charts = np.zeros(truth.shape[:2], np.int32)
-    bounded = lightmap.denoise(img, cov, charts, sigma)
+    band = lightmap.noise_band(64)
+    bounded = lightmap.denoise(img, cov, charts, sigma, band)
     free = lightmap.denoise(img, cov, charts)
-    assert np.all(np.abs(bounded - img) <= lightmap.NOISE_BAND * sigma + 1e-7)
+    assert np.array_equal(lightmap.denoise(img, cov, charts, sigma, None), free)  # no estimate: no bound
+    assert np.all(np.abs(bounded - img) <= band * sigma + 1e-6)
     assert np.array_equal(bounded[:, :6], img[:, :6])
-    assert (np.abs(free - img) > lightmap.NOISE_BAND * sigma + 1e-6).any()
+    assert (np.abs(free - img) > band * sigma + 1e-6).any()
     assert np.abs(bounded[:, 6:] - truth[:, 6:]).mean() < np.abs(img[:, 6:] - truth[:, 6:]).mean()  # still denoises
 
 
@@ -140,7 +150,7 @@ def test_denoising_moves_each_texel_within_its_noise_band_at_most():
 def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_path):
     """A small city of box buildings (benchmarks/city.py) has many small charts, where OIDN
     unbounded made the lightmap further from a converged bake than the noisy one (0.0204 against
-    0.0170 relative RMS at 128 texels); bounded by the noise, it is nearer than both."""
+    0.0170 relative RMS at 128 texels); bounded by the noise (a 95% interval), it is nearer than both."""
     import importlib.util
     from pathlib import Path
     spec = importlib.util.spec_from_file_location("bench_city", Path(__file__).resolve().parents[1] / "benchmarks" / "city.py")
@@ -158,6 +168,8 @@ def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_pa
     def err(images):
         num = sum(float(((x[c] - r[c]) ** 2).sum()) for x, r, c in zip(images, refs, cov))
         return np.sqrt(num / sum(float((r[c] ** 2).sum()) for r, c in zip(refs, cov)))
-    bounded = err([lightmap.denoise(i, c, ch, sg) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
+    from baker.bake import _noise_samples
+    band = lightmap.noise_band(_noise_samples(noisy.scene, s))
+    bounded = err([lightmap.denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
     free = err([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])
     assert bounded < err(imgs) and bounded < free, (err(imgs), bounded, free)
