@@ -152,10 +152,15 @@ def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_pa
     unbounded made the lightmap further from a converged bake than the noisy one (0.0204 against
     0.0170 relative RMS at 128 texels); bounded by the noise (a 95% interval), it is nearer than both."""
     import importlib.util
+    import sys
     from pathlib import Path
     spec = importlib.util.spec_from_file_location("bench_city", Path(__file__).resolve().parents[1] / "benchmarks" / "city.py")
     city = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(city)
+    path = list(sys.path)
+    try:
+        spec.loader.exec_module(city)
+    finally:  # city.py puts benchmarks/ first on the path, where benchmarks/viewer.py would shadow the viewer
+        sys.path[:] = path
     city.city(tmp_path / "city.glb", 16, 4)
     s = Settings(quality="medium", resolution=128, denoise=False)
     noisy = bake(tmp_path / "city.glb", tmp_path / "n.glb", s)
