@@ -48,6 +48,7 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
 
 
 DENOISE_MARGIN = 8  # texels of a region's own dilated light around it, so the filter sees no edge
+CANVAS = 512  # side of the canvases the regions' crops are packed into (about 150 MB of OIDN's memory)
 # The denoiser may move a texel within a 95% confidence interval of its own Monte Carlo estimate,
 # no further: what it would remove beyond that is light, not noise. Unbounded, OIDN made the error
 # against a converged bake worse on a city of small charts (benchmarks/denoise.py: 0.0204 noisy,
@@ -65,7 +66,6 @@ def noise_band(samples: int) -> float | None:
         return None
     from scipy.stats import t
     return float(t.ppf(0.5 + CONFIDENCE / 2, samples - 1))
-CANVAS = 512  # side of the canvases the regions' crops are packed into (about 150 MB of OIDN's memory)
 
 
 def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: np.ndarray | None = None,

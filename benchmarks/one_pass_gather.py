@@ -52,7 +52,7 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
     hit point, written only where check >= 0, hit_tri (the triangle met, -1 for a miss); a texel:
     mean and var (len(rows), 3) of the MIS-weighted emission and sky the rays brought back. With
     recorded, each cast is replaced by reading Embree's answer for the ray from r_prim, r_u, r_v,
-    r_t (m,) (prim -1: a miss), so that the loop times the work around the rays alone.
+    r_t (m,) (prim -1: a miss), so that the loop times the work around the rays alone."""
     live = np.empty(sample_triangle.shape[1], np.int64)
     rank = np.empty(per, np.int64)
     slot_of = np.empty(per, np.int64)
