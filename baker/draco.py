@@ -75,6 +75,9 @@ def decode(doc: gl.GLTF2, path: Path) -> int:
                                     f"({type(e).__name__}: {e})") from None
         if not hasattr(mesh, "faces"):
             raise InputError(STAGE, f"{w}: /bufferViews/{view_index} holds a Draco point cloud, not a mesh")
+        if mesh.points is None or mesh.faces is None:  # DracoPy's answer to some corrupt streams
+            raise InputError(STAGE, f"{w}: the Draco data of /bufferViews/{view_index} decode to no "
+                                    f"{'points' if mesh.points is None else 'faces'}")
         points = len(mesh.points)
         for name, uid in attrs.items():
             acc_index = _attribute(prim, name)

@@ -67,6 +67,9 @@ def decode(doc: gl.GLTF2, blobs: list, fallbacks: set, path: Path) -> int:
         if (view.byteLength or 0) < size:
             raise InputError(STAGE, f"{where}: {count} elements of {stride} bytes do not fit the view's byteLength "
                                     f"{view.byteLength}")
+        if (view.byteLength or 0) > size + 3:  # the view holds the decoded data (padded to 4 bytes at most)
+            raise InputError(STAGE, f"{path}: /bufferViews/{j}/byteLength is {view.byteLength}, but its compressed "
+                                    f"data decode to {count} elements of {stride} bytes ({size})")
         if count == 0:
             plain = b""
         else:

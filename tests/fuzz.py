@@ -236,8 +236,10 @@ def seeds(fmt: str, folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     made = [scenes.two_squares(folder / "squares.glb", "parallel"), ROOT / "fixtures" / "cornell_box.glb"]
     if fmt == "glb":
-        for p in made:
-            (folder / ("seed-" + p.name)).write_bytes(p.read_bytes())
+        # And the compressed files, so that the Draco and meshopt decoders are fuzzed too.
+        compressed = [ROOT / "fixtures" / "gltfpack" / "cornell.glb", ROOT / "fixtures" / "gltf_transform" / "cornell_draco.glb"]
+        for p in made + compressed:
+            (folder / ("seed-" + p.parent.name + "-" + p.name)).write_bytes(p.read_bytes())
     elif fmt == "gltf":
         doc = pygltflib.GLTF2().load(str(made[0]))
         blob = doc.binary_blob()

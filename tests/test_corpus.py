@@ -1,6 +1,8 @@
 """Every malformed or unsafe input: exit status 2, one line on stderr naming the file and where in
 it, no traceback, no output file (issue 6, item 1 and 2)."""
 
+from pathlib import Path
+
 import pytest
 
 from baker import load
@@ -46,3 +48,25 @@ def test_oversized_data_uri_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(load, "MAX_DATA_URI", 64)
     with pytest.raises(load.InputError, match="data: URI of .* characters is over the limit"):
         load.load(tmp_path / "d.gltf")
+
+
+FOUND = Path(__file__).resolve().parent / "fuzz_found"
+
+
+@pytest.mark.parametrize("name, words", [
+    ("meshopt_view_far_too_long.glb", "but its compressed data decode to"),  # was a MemoryError
+    ("draco_decodes_to_no_points.glb", "decode to no points"),  # was a TypeError
+])
+def test_files_the_fuzzer_found_give_a_clean_error(name, words, tmp_path, capsys):
+    """Inputs `python tests/fuzz.py --format glb` crashed the load on (mutations of the compressed
+    fixtures): each is now exit 2 with one line naming the file and the problem, and no output,
+    from the bake and from the viewer."""
+    from cli.main import main
+    p = FOUND / name
+    assert main(["bake", str(p), "-o", str(tmp_path / "o.glb")]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and words in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+    if name.startswith("meshopt"):
+        assert main(["view", str(p), "--screenshot", str(tmp_path / "v.png")]) == 2
+        assert "Traceback" not in capsys.readouterr().err and not (tmp_path / "v.png").exists()

@@ -150,6 +150,8 @@ BAD = {
     "index stride": (_set("TRIANGLES", byteStride=8), "/byteStride is 8"),
     "partial triangle": (_set("TRIANGLES", count=4), "/count is 4"),
     "count over the view": (_set(count=10 ** 5), "do not fit the view's byteLength"),
+    "view far longer than its data": (lambda js, blob: next(v for v in js["bufferViews"] if v.get("extensions"))
+                                      .update(byteLength=10 ** 12), "but its compressed data decode to"),
     "negative count": (_set(count=-1), "/count is -1"),
     "corrupt header": (_corrupt_header, "cannot be decoded"),
     "truncated stream": (_set(byteLength=5), "cannot be decoded"),

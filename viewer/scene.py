@@ -273,8 +273,8 @@ class _Doc:
                      .tobytes() if count else b"")
         except Exception as e:
             raise ViewerError(f"{where} cannot be decoded ({type(e).__name__}: {e})") from None
-        if len(plain) > (length or 0):
-            raise ViewerError(f"{where}: decoded {len(plain)} bytes, the view holds {length}")
+        if not len(plain) <= (length or 0) <= len(plain) + 3:  # the view holds the decoded data, padded to 4 at most
+            raise ViewerError(f"{where}: decoded {len(plain)} bytes, the view's byteLength is {length}")
         return plain + b"\0" * ((length or 0) - len(plain))
 
     def accessor(self, i: int) -> np.ndarray:
