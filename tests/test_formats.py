@@ -1,6 +1,5 @@
 """--lightmap-format png|rgbm|exr and --fallback unlit: valid glTF that shows the same lighting."""
 
-import numpy as np
 import pygltflib as gl
 import pytest
 

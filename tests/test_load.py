@@ -10,7 +10,7 @@ import pytest
 
 import fixtures
 from baker import gltfdoc, load
-from baker.data import DIRECTIONAL, POINT, SPOT
+from baker.data import SPOT
 from baker.errors import InputError
 
 import scenes
@@ -163,7 +163,6 @@ def test_unknown_optional_extension_is_reported_and_ignored(tmp_path):
 def _crates(path, gpu: bool, rotation=None):
     """Three 0.4 m crates on a floor under a point light: one node with EXT_mesh_gpu_instancing
     (gpu), or a node with the same three placements as child nodes."""
-    import pygltflib as gl
     from fixtures.make_materials import add_quad, floor
 
     def build(doc, blob):
@@ -218,7 +217,6 @@ def test_gpu_instances_bake_like_the_same_placements_as_nodes(tmp_path):
 
 
 def test_bad_gpu_instancing_data_is_a_clear_error(tmp_path):
-    import pygltflib as gl
     doc = _one_triangle_doc({})
     blob = gltfdoc.Blob(doc)
     t = blob.add_accessor(np.zeros((3, 3), np.float32))

@@ -3,7 +3,6 @@
 import numpy as np
 import pygltflib as gl
 import pytest
-import scipy.sparse as sp
 
 import fixtures
 from baker import load

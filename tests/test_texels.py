@@ -4,7 +4,6 @@ import numpy as np
 
 import fixtures
 from baker import load, raster, texels, unwrap
-from baker.raycast import Tracer
 from baker.settings import Settings
 
 import scenes
