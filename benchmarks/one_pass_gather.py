@@ -205,11 +205,15 @@ def main(argv=None) -> int:
         # The one pass, on the same random numbers.
         kept1, check1, tri1 = np.empty(m, np.int32), np.empty(m, np.int64), np.empty(m, np.int32)
         point, mean1, var1 = np.empty((m, 3)), np.empty((b, 3)), np.empty((b, 3))
-        one_pass(tracer._embree._api.intersect1, tracer._embree.ptr, rows, per, keys, jitter, tx.sample_triangle,
-                 tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset), tracer.centre,
-                 scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart, pt.triangle_patch,
-                 lights.base, lights.power, lights.double_sided, lights.areas, lights.total, lights.le, a.samples,
-                 sky, gather.MISS, kept1, check1, point, tri1, mean1, var1, False, r_prim, r_u, r_v, r_t)
+
+        def run(recorded):
+            one_pass(tracer._embree._api.intersect1, tracer._embree.ptr, rows, per, keys, jitter, tx.sample_triangle,
+                     tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset),
+                     tracer.centre, scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart,
+                     pt.triangle_patch, lights.base, lights.power, lights.double_sided, lights.areas, lights.total,
+                     lights.le, a.samples, sky, gather.MISS, kept1, check1, point, tri1, mean1, var1, recorded,
+                     r_prim, r_u, r_v, r_t)
+        run(False)
         t2 = time.perf_counter()
         same = (np.array_equal(kept, kept1) and np.array_equal(check, check1) and np.array_equal(tri, tri1)
                 and np.array_equal(mean, mean1) and np.array_equal(var, var1))
@@ -218,11 +222,7 @@ def main(argv=None) -> int:
             return 1
         # The floor: the one pass with each cast replaced by reading Embree's recorded answer.
         t3 = time.perf_counter()
-        one_pass(tracer._embree._api.intersect1, tracer._embree.ptr, rows, per, keys, jitter, tx.sample_triangle,
-                 tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset), tracer.centre,
-                 scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart, pt.triangle_patch,
-                 lights.base, lights.power, lights.double_sided, lights.areas, lights.total, lights.le, a.samples,
-                 sky, gather.MISS, kept1, check1, point, tri1, mean1, var1, True, r_prim, r_u, r_v, r_t)
+        run(True)
         t4 = time.perf_counter()
         if not (np.array_equal(kept, kept1) and np.array_equal(mean, mean1)):
             print("the one pass on recorded hits differs from the passes")
