@@ -345,6 +345,16 @@ def _work_left_out(tx, pt, ff, sol, clock) -> dict:
     }
 
 
+def _noise_samples(scene, settings: Settings) -> int:
+    """The fewest samples a texel's standard error is estimated from (lightmap.noise_band): the
+    gather rays, and the next-event samples where emitters or an environment map are sampled
+    (punctual lights' shadow rays are not random)."""
+    counts = [settings.rays("gather_rays")]
+    if scene.environment is not None or bool((scene.materials.emission[scene.material] > 0).any()):
+        counts.append(settings.rays("emitter_samples"))
+    return min([n for n in counts if n > 0], default=0)
+
+
 @dataclass(frozen=True)
 class BakeResult:
     """The report (as written) and every stage's output, for tests and tools."""
@@ -362,13 +372,3 @@ class BakeResult:
 
 
 __all__ = ["bake", "default_output", "BakeError", "BakeResult"]
-
-
-def _noise_samples(scene, settings: Settings) -> int:
-    """The fewest samples a texel's standard error is estimated from (lightmap.noise_band): the
-    gather rays, and the next-event samples where emitters or an environment map are sampled
-    (punctual lights' shadow rays are not random)."""
-    counts = [settings.rays("gather_rays")]
-    if scene.environment is not None or bool((scene.materials.emission[scene.material] > 0).any()):
-        counts.append(settings.rays("emitter_samples"))
-    return min([n for n in counts if n > 0], default=0)

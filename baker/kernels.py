@@ -20,16 +20,21 @@ from numba import njit
 _OPTS = dict(nogil=True, cache=True, error_model="numpy")
 
 
+@njit(inline="always", **_OPTS)
+def _unit(dx, dy, dz):
+    """(dx, dy, dz) over its length; a zero vector stays zero."""
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    n = 1.0 / n if n > 1e-300 else 0.0
+    return dx * n, dy * n, dz * n
+
+
 @njit(**_OPTS)
 def to_local(origins, directions, centre, scale, o_out, d_out):
     """World rays (m, 3) float64 -> Embree's frame, float32: origins recentred and scaled by the
     scene's diagonal, directions normalised (a zero direction stays zero)."""
     inv = 1.0 / scale
     for i in range(origins.shape[0]):
-        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
-        n = math.sqrt(dx * dx + dy * dy + dz * dz)
-        n = 1.0 / n if n > 1e-300 else 0.0
-        d_out[i, 0], d_out[i, 1], d_out[i, 2] = dx * n, dy * n, dz * n
+        d_out[i, 0], d_out[i, 1], d_out[i, 2] = _unit(directions[i, 0], directions[i, 1], directions[i, 2])
         for k in range(3):
             o_out[i, k] = (origins[i, k] - centre[k]) * inv
 
@@ -262,11 +267,8 @@ def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sampl
         _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
         for j in range(per):
             i = base + j
-            dx, dy, dz = x[j], y[j], z[j]
-            d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
-            n = math.sqrt(dx * dx + dy * dy + dz * dz)
-            n = 1.0 / n if n > 1e-300 else 0.0
-            d_local[i, 0], d_local[i, 1], d_local[i, 2] = dx * n, dy * n, dz * n
+            d[i, 0], d[i, 1], d[i, 2] = x[j], y[j], z[j]
+            d_local[i, 0], d_local[i, 1], d_local[i, 2] = _unit(x[j], y[j], z[j])  # to_local's
 
 
 @njit(inline="always", **_OPTS)

@@ -171,7 +171,8 @@ def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float 
         imgs = filtered
     elif denoised:
         sigmas = images(texels, atlas, std_error, region)[0] if std_error is not None else [None] * len(imgs)
-        imgs = [denoise(i, c, ch, sg, noise_band(samples)) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
+        band = noise_band(samples)
+        imgs = [denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
     imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
     if intensity is None:
         peak = max((float(i[c].max()) for i, c in zip(imgs, cov) if c.any()), default=0.0)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from .render import MODES, TONES
 from .scene import ViewerError
 
