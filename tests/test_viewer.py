@@ -189,6 +189,28 @@ def test_a_required_extension_the_viewer_does_not_read_is_a_clear_error(tmp_path
     assert not (tmp_path / "k.png").exists()
 
 
+def test_a_malformed_meshopt_buffer_marker_is_not_an_internal_error(tmp_path, capsys):
+    """A buffer whose EXT_meshopt_compression entry is not an object was an internal error
+    (AttributeError). It is not a fallback then: the viewer reads it as the GLB's chunk, which no
+    view of this file reads (they are all compressed), and draws the file."""
+    import json
+    import struct
+
+    import fixtures
+    data = (fixtures.HERE / "gltfpack" / "cornell.glb").read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    js = json.loads(data[20:20 + n])
+    js["buffers"][1]["extensions"]["EXT_meshopt_compression"] = 5
+    text = json.dumps(js).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + n:]
+    (tmp_path / "m.glb").write_bytes(struct.pack("<III", 0x46546C67, 2, 20 + len(text) + len(rest))
+                                     + struct.pack("<II", len(text), 0x4E4F534A) + text + rest)
+    assert main(["view", str(tmp_path / "m.glb"), "--screenshot", str(tmp_path / "m.png")]) == 0
+    assert "internal error" not in capsys.readouterr().err
+    assert (tmp_path / "m.png").exists()
+
+
 def test_a_corrupt_compressed_stream_is_a_clear_error(tmp_path, capsys):
     import json
     import struct

@@ -196,7 +196,8 @@ class _Doc:
         self.buffers = []
         self._meshopt_views = {}  # view index -> its decoded bytes (EXT_meshopt_compression)
         for i, b in enumerate(self.doc.buffers):
-            if any((b.extensions or {}).get(e, {}).get("fallback") is True for e in _MESHOPT):
+            ext = b.extensions if isinstance(b.extensions, dict) else {}
+            if any(isinstance(ext.get(e), dict) and ext[e].get("fallback") is True for e in _MESHOPT):
                 self.buffers.append(b"")  # a meshopt fallback: its views are read decoded
                 continue
             if b.uri is None:
