@@ -20,7 +20,6 @@ import argparse
 import json
 import os
 import statistics
-import sys
 import tempfile
 import threading
 import time
@@ -29,13 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import fixtures  # noqa: E402
-from baker import load  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
-
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.run.bake import bake
 
 
 def raw_embree(scene, threads: int, chunk: int, n: int, seed: int = 0) -> float:
@@ -64,7 +60,7 @@ def raw_embree(scene, threads: int, chunk: int, n: int, seed: int = 0) -> float:
 class _Recorder:
     """Keeps a copy of every ray cast a Tracer makes (Embree's frame: float32 origins, directions,
     lengths) with the ray stage running (set by the stage functions STAGES wraps), whether the
-    tracer calls Embree directly (baker.rtcore) or through embreex."""
+    tracer calls Embree directly (rays.rtcore) or through embreex."""
 
     STAGES = {("texels", "texels"): "texels", ("formfactors", "form_factors"): "form_factors",
               ("gather", "direct"): "gather"}
@@ -94,12 +90,15 @@ class _EmbreexRecorder:
 def replay(scene_file, settings, tmp) -> dict:
     """{stage: (rays, embreex seconds, direct seconds)}: one bake with its casts recorded, then
     each stage's casts again, on the same threads, by bare embreex (EmbreeScene.run on the same
-    triangles) and by bare compiled loops calling Embree's C API (baker.rtcore), median of 3."""
+    triangles) and by bare compiled loops calling Embree's C API (rays.rtcore), median of 3."""
     import importlib
+
     from embreex.mesh_construction import TriangleMesh
     from embreex.rtcore_scene import EmbreeScene
-    from baker import raycast, rtcore
-    init = raycast.Tracer.__init__
+
+    from lightbake.rays import rtcore
+    from lightbake.rays.tracer import Tracer
+    init = Tracer.__init__
     positions_of = {}
 
     def recording_init(self, *a, **k):
@@ -127,17 +126,17 @@ def replay(scene_file, settings, tmp) -> dict:
         return call
     originals = {}
     for (module, name), stage in _Recorder.STAGES.items():
-        m = importlib.import_module(f"baker.{module}")
+        m = importlib.import_module(f"lightbake.stages.{module}")
         originals[(m, name)] = getattr(m, name)
         setattr(m, name, marking(getattr(m, name), stage))
     intersect, occluded = rtcore.Scene.intersect, rtcore.Scene.occluded
-    raycast.Tracer.__init__ = recording_init
+    Tracer.__init__ = recording_init
     rtcore.Scene.intersect, rtcore.Scene.occluded = rec_intersect, rec_occluded
     _Recorder.calls = []
     try:
         bake(scene_file, Path(tmp) / "rec.glb", settings, Path(tmp) / "rec.json")
     finally:
-        raycast.Tracer.__init__ = init
+        Tracer.__init__ = init
         rtcore.Scene.intersect, rtcore.Scene.occluded = intersect, occluded
         for (m, name), fn in originals.items():
             setattr(m, name, fn)
@@ -229,7 +228,7 @@ def main(argv=None) -> int:
               f"{rate / direct:>10.0%}{rate / raw:>10.0%}")
     print(f"{'total':<14}{total:>10.3f}{rays['total']:>12d}")
     print("rays: every ray the stage cast (the near-geometry sight lines included). The same rays cast again, same "
-          "threads: embreex = bare EmbreeScene.run, direct = bare compiled loop calling Embree (baker.rtcore)")
+          "threads: embreex = bare EmbreeScene.run, direct = bare compiled loop calling Embree (rays.rtcore)")
     print(f"incoherent: bare embreex INTERSECT, origins in the bounding box, uniform directions: {raw / 1e6:.2f} Mrays/s")
     if a.json:
         Path(a.json).write_text(json.dumps(figures, indent=1))

@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import fixtures  # noqa: E402
-from baker import distribute  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.rays.cluster import client_for
+from lightbake.run.bake import bake
 
 
 def main(argv=None) -> int:
@@ -45,7 +42,7 @@ def main(argv=None) -> int:
             bake(a.scene, tmp / "here" / "c.glb", here)
             local_s.append(time.perf_counter() - t)
         t = time.perf_counter()
-        client, cluster = distribute.client_for(f"local:{a.workers}")
+        client, cluster = client_for(f"local:{a.workers}")
         start = time.perf_counter() - t
         try:
             bake(a.scene, tmp / "warm" / "d.glb", remote, cluster=client)  # the workers' imports

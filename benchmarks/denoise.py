@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,11 +27,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from baker import lightmap  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake.core.settings import Settings
+from lightbake.run.bake import bake
+from lightbake.stages import lightmap
 
 SIZES = (24, 36, 80, 160, 320)
 
@@ -66,7 +64,7 @@ def main(argv=None) -> int:
                                                            ff_rays=max(s.rays("ff_rays"), 256)))
     imgs, cov, charts = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.value, noisy.patches.texel_region)
     sigmas = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.std_error, noisy.patches.texel_region)[0]
-    from baker.bake import _noise_samples
+    from lightbake.run.bake import _noise_samples
     band = lightmap.noise_band(_noise_samples(noisy.scene, s))
     refs, _, _ = lightmap.images(ref.texels, ref.atlas, ref.gathered.value, ref.patches.texel_region)
     ts, out = [], None

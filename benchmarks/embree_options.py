@@ -1,5 +1,5 @@
 """Embree settings that could make a cast cheaper, timed on one thread (issue 7, item 1): the
-scene as baker.rtcore builds it (watertight, default build quality), with a high and a low
+scene as rays.rtcore builds it (watertight, default build quality), with a high and a low
 quality build, without the watertight flag, and cast in packets of 8 (rtcIntersect8).
 
     python benchmarks/embree_options.py [SCENE] [--texels 16384] [--repeat 5]
@@ -23,11 +23,11 @@ import numpy as np
 from numba import njit
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-import fixtures  # noqa: E402
-from baker import load, rtcore  # noqa: E402
-from baker.raycast import Tracer  # noqa: E402
+from lightbake import fixtures
+from lightbake.io import load
+from lightbake.rays import rtcore
+from lightbake.rays.tracer import Tracer
 
 _INVALID = np.uint32(0xFFFFFFFF)
 

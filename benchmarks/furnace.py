@@ -11,18 +11,14 @@ area-weighted mean lightmap and of the mean patch radiosity, and the fraction of
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import scenes  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.run.bake import bake
 
 
 def main(argv=None) -> int:
@@ -33,7 +29,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for rho in (0.5, 0.9, 0.99, 0.999):
-            r = bake(scenes.closed_box(tmp / "f.glb", rho, 1.0), tmp / "o.glb",
+            r = bake(analytic.closed_box(tmp / "f.glb", rho, 1.0), tmp / "o.glb",
                      Settings(quality="medium", resolution=a.resolution))
             ref = 1 / (1 - rho)
             tx = r.texels

@@ -16,18 +16,16 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from baker.bake import bake  # noqa: E402
-from baker.lightmap import read_exr  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake.core.settings import Settings
+from lightbake.io.images import read_exr
+from lightbake.run.bake import bake
 
 
 def blender_env():

@@ -1,4 +1,4 @@
-"""Memory: the estimate baker.resources makes before the heavy stages, against the peak resident
+"""Memory: the estimate run.resources makes before the heavy stages, against the peak resident
 memory the bake then reaches (each configuration in a fresh process; the peak watermark is reset
 after the imports and a small warm-up bake, and measured from the resident size then, so numpy,
 Embree, OIIO and the compiled kernels' own footprint is not the bake's).
@@ -21,10 +21,10 @@ CONFIGS = [("medium", 128, 64, 16), ("medium", 256, 64, 16), ("medium", 512, 64,
 CHILD = r"""
 import json, resource, sys, tempfile
 from pathlib import Path
-import fixtures
-from baker import load, resources, unwrap
-from baker.bake import bake
-from baker.settings import Settings
+from lightbake import Settings, bake, fixtures
+from lightbake.io import load
+from lightbake.run import resources
+from lightbake.stages import unwrap
 q, res, ff, g = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 s = Settings(quality=q, resolution=res, ff_rays=ff, gather_rays=g, emitter_samples=max(g // 4, 1), denoise=False)
 scene = load.load(fixtures.CORNELL_BOX)
@@ -43,7 +43,7 @@ print(json.dumps({"estimate": est, "peak": peak}))
 
 
 def measure(cfg) -> dict:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])}
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "benchmarks")}  # for peak.py
     r = subprocess.run([sys.executable, "-c", CHILD, *map(str, cfg)], capture_output=True, text=True, env=env, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 

@@ -12,20 +12,17 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from baker import gltfdoc  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
-from fixtures import make_materials as mm  # noqa: E402
-from viewer import scene as vscene  # noqa: E402
+from lightbake.core.settings import Settings
+from lightbake.fixtures import make_materials as mm
+from lightbake.io import gltfdoc
+from lightbake.run.bake import bake
+from lightbake.viewer import scene as vscene
 
 BOX = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float) * 0.4
 FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [2, 3, 7], [2, 7, 6],
@@ -42,8 +39,8 @@ def scene(path: Path, count: int) -> Path:
         for i in range(count):
             mesh = gltfdoc.add_mesh(blob, f"box{i}", BOX, FACES, mats[i % len(mats)])
             gltfdoc.add_node(doc, f"n{i}", mesh, translation=((i % side) * 1.1, 0.0, (i // side) * 1.1))
-        mm._lights(doc, [({"type": "directional", "intensity": 2.0}, {"rotation": [-0.5, 0, 0, 0.866]})])
-    return mm._write(build, path)
+        mm.add_lights(doc, [({"type": "directional", "intensity": 2.0}, {"rotation": [-0.5, 0, 0, 0.866]})])
+    return mm.write(build, path)
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@ arithmetic?
 gather.gather_rays_cast runs a block of texels through passes over arrays (kernels.gather_rays,
 Embree's cast, hits, patch_of_hits, gather_hits, mean_and_var_of_mean), each
 writing arrays of the block's size that the next reads back. `one_pass` below does the same
-arithmetic on scalars, in the same order, calling Embree inside the loop (baker.rtcore's ray
+arithmetic on scalars, in the same order, calling Embree inside the loop (rays.rtcore's ray
 layout), so that nothing but the outputs touches memory. Both run on one thread on the same
 random numbers; their outputs are checked to be bit for bit the same. Printed: median
 nanoseconds a ray of the passes, of the one pass, and of Embree's cast alone on the same rays
@@ -25,19 +25,16 @@ from __future__ import annotations
 
 import math
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from numba import njit
+from ray_costs import arguments, gather_setup  # benchmarks/ray_costs.py, beside this script
 
-sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
-
-from baker import gather, kernels  # noqa: E402
-from baker.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle, _slots  # noqa: E402
-from baker.rtcore import _INVALID, ray_buffer  # noqa: E402
-from ray_costs import arguments, gather_setup  # noqa: E402
+from lightbake.rays import kernels
+from lightbake.rays.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle, _slots
+from lightbake.rays.rtcore import _INVALID, ray_buffer
+from lightbake.stages import gather
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -169,7 +166,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     scene, atlas, tracer, tx, pt, lights, pixels = gather_setup(a.scene, a.resolution)
     if tracer._embree.__class__.__name__ != "Scene":
-        print("Embree's C API is not usable directly here (baker.rtcore): nothing to compare")
+        print("Embree's C API is not usable directly here (rays.rtcore): nothing to compare")
         return 1
     per, rows = a.rays, np.flatnonzero(tx.valid)[:a.texels]
     b, m = len(rows), len(rows) * a.rays

@@ -5,7 +5,7 @@ thread, in nanoseconds a ray.
 
 The steps are those of gather.gather_rays_cast's block, in order: the random numbers, the rays
 (kernels.gather_rays: origins, cosine directions and Embree's frame in one pass), Embree's cast
-(baker.rtcore, or embreex where the direct path is not available), hits, the patch met (with the
+(rays.rtcore, or embreex where the direct path is not available), hits, the patch met (with the
 near-geometry sight lines), the MIS weights and the per-texel mean and variance. Medians over the
 repeats. The default, 1024 texels of 64 rays, is one of the stage's blocks (gather.BLOCK_RAYS);
 with --texels 4096, as before the stage's blocks were made smaller, the passes' arrays are fresh
@@ -16,18 +16,16 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import fixtures  # noqa: E402
-from baker import gather, kernels, load, patches, surface, texels, unwrap  # noqa: E402
-from baker.raycast import Tracer  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.rays import kernels
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import gather, patches, surface, texels, unwrap
 
 
 def arguments(description: str) -> argparse.ArgumentParser:

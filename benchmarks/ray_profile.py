@@ -39,7 +39,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 STAGE_OF_MODULE = {"texels.py": "texels", "formfactors.py": "form_factors", "gather.py": "gather"}
 KINDS = ("embree", "compiled", "numpy", "python", "other")  # "waiting" is counted apart
@@ -121,8 +120,8 @@ def classify(trace: list) -> dict:
 def child(a) -> int:
     """A warm-up bake (loading numba's compiled kernels is not the stage's work), then 'ready' on
     stdout; the sampled bakes start once the parent writes a line back (py-spy attached)."""
-    from baker.bake import bake
-    from baker.settings import Settings
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
     with tempfile.TemporaryDirectory() as d:
         def one(k):
             return bake(Path(a.scene), Path(d) / f"o{k}.glb", Settings(quality=a.quality, resolution=a.resolution, seed=k)).report
@@ -137,7 +136,7 @@ def child(a) -> int:
 
 
 def main(argv=None) -> int:
-    import fixtures
+    from lightbake import fixtures
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scene", nargs="?", default=str(fixtures.CORNELL_BOX))
     ap.add_argument("--resolution", type=int, default=256)

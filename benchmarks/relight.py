@@ -22,10 +22,9 @@ import numpy as np
 import pygltflib as gl
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake.core.settings import Settings
+from lightbake.run.bake import bake
 
 SCENE = ROOT / "fixtures" / "blender" / "cornell.glb"
 

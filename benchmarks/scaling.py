@@ -25,9 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
 import json, sys, tempfile
-import fixtures
-from baker.bake import bake
-from baker.settings import Settings
+from lightbake import Settings, bake, fixtures
 quality, res = sys.argv[1], int(sys.argv[2])
 import peak  # benchmarks/peak.py
 base = peak.reset()
@@ -54,7 +52,7 @@ def main(argv=None) -> int:
     rows = []
     for k in range(a.steps):
         res = a.base * 2 ** k
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])}
+        env = {**os.environ, "PYTHONPATH": str(ROOT / "benchmarks")}  # for peak.py
         out = subprocess.run([sys.executable, "-c", CHILD, a.quality, str(res)], cwd=ROOT, capture_output=True,
                              text=True, check=True, env=env)
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))

@@ -19,14 +19,14 @@ import sys
 import tempfile
 from pathlib import Path
 
+from lightbake.fixtures import make_materials as mm
+
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
 import json, sys, tempfile
 from pathlib import Path
-import fixtures
-from baker.bake import bake
-from baker.settings import Settings
+from lightbake import Settings, bake, fixtures
 with tempfile.TemporaryDirectory() as d:  # the compiled kernels are loaded before the watermark
     bake(fixtures.CORNELL_BOX, Path(d) / "w.glb", Settings(quality="draft", resolution=16))
 import peak
@@ -38,33 +38,15 @@ print(json.dumps({"load": load, "total": r.report["seconds_total"], "peak": peak
 """
 
 
-def scene(path: Path, count: int, size: int) -> Path:
-    """count quads side by side, each with its own size x size gradient texture (PNG)."""
-    import numpy as np
-    from baker import gltfdoc
-    from fixtures import make_materials as mm
-
-    def build(doc, blob):
-        y, x = np.mgrid[0:size, 0:size]
-        for k in range(count):
-            rgba = np.stack([x * 255 // (size - 1), y * 255 // (size - 1), np.full_like(x, 60 * k % 256),
-                             np.full_like(x, 255)], -1).astype(np.uint8)
-            m = gltfdoc.add_material(doc, f"m{k}", (1, 1, 1, 1), base_color_texture=mm.add_texture(blob, rgba, f"t{k}"))
-            mm.add_quad(doc, blob, f"q{k}", [[k, 0, 1], [k + 1, 0, 1], [k + 1, 0, -1], [k, 0, -1]], m)
-        mm._lights(doc, [({"type": "point", "intensity": 4.0}, {"translation": [count / 2, 1.5, 0]})])
-    return mm._write(build, path)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--count", type=int, default=4)
     ap.add_argument("--size", type=int, default=4096)
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args(argv)
-    sys.path.insert(0, str(ROOT))
     with tempfile.TemporaryDirectory() as d:
-        p = scene(Path(d) / "textures.glb", a.count, a.size)
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])}
+        p = mm.textured_quads(Path(d) / "textures.glb", a.count, a.size)
+        env = {**os.environ, "PYTHONPATH": str(ROOT / "benchmarks")}  # for peak.py
         runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(p)], capture_output=True, text=True,
                                           check=True, cwd=ROOT, env=env).stdout.splitlines()[-1])
                 for _ in range(a.repeat)]

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from baker import gltfdoc, load, unwrap  # noqa: E402
-from baker.settings import Settings  # noqa: E402
-from fixtures.make_materials import torus  # noqa: E402
+from lightbake.core.settings import Settings
+from lightbake.fixtures.make_materials import torus
+from lightbake.io import gltfdoc, load
+from lightbake.stages import unwrap
 
 
 def main(argv=None) -> int:

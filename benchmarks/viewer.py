@@ -13,21 +13,18 @@ from __future__ import annotations
 import argparse
 import io
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import fixtures  # noqa: E402
-from baker import gltfdoc  # noqa: E402  (only to write the generated scene)
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
-from viewer import scene as vscene  # noqa: E402
-from viewer.render import Renderer, camera_for, headless_context  # noqa: E402
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.io import gltfdoc
+from lightbake.run.bake import bake
+from lightbake.viewer import scene as vscene
+from lightbake.viewer.render import Renderer, camera_for, headless_context
 
 
 def million_triangles(path: Path, n: int = 708) -> Path:

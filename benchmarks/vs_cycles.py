@@ -32,12 +32,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-import fixtures  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.lightmap import read_exr  # noqa: E402
-from baker.settings import Settings  # noqa: E402
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.io.images import read_exr
+from lightbake.run.bake import bake
 
 L = np.array([0.2126, 0.7152, 0.0722])
 LADDER = [(16, 4, 1), (64, 16, 4), (256, 64, 16), (1024, 256, 64)]

@@ -14,10 +14,10 @@ import sys
 from pathlib import Path
 
 try:  # a Ctrl-C while the modules load (a quarter of a second) ends like one during a bake
-    from baker import errors
-    from baker.errors import BakeError, Terminated
-    from viewer.scene import ViewerError
-    from baker.settings import FORM_FACTOR_METHODS, QUALITY, Settings
+    from lightbake.core import errors
+    from lightbake.core.errors import BakeError, Terminated
+    from lightbake.core.settings import FORM_FACTOR_METHODS, QUALITY, Settings
+    from lightbake.viewer.scene import ViewerError
 except KeyboardInterrupt:
     print("lightbake: interrupted; nothing was written", file=sys.stderr)
     raise SystemExit(130) from None
@@ -141,7 +141,7 @@ SCENE_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 
 def _inputs(paths) -> list:
     """Files named, and the scene files of folders named (sorted, recursively)."""
-    import fixtures
+    from lightbake import fixtures
     if not paths:
         return [Path(fixtures.CORNELL_BOX)]
     out = []
@@ -158,7 +158,7 @@ def _inputs(paths) -> list:
 
 def _progress(name: str):
     """A stage listener that redraws one progress line on a terminal's stderr."""
-    from baker.report import STAGE_NAMES
+    from lightbake.run.report import STAGE_NAMES
 
     def show(stage):
         k = STAGE_NAMES.index(stage) + 1
@@ -169,8 +169,8 @@ def _progress(name: str):
 
 
 def cmd_bake(a) -> int:
-    from baker import report as report_mod
-    from baker.bake import bake, default_output
+    from lightbake.run import report as report_mod
+    from lightbake.run.bake import bake, default_output
     settings = _settings(a)
     inputs = _inputs(a.input)
     several = len(inputs) > 1
@@ -184,10 +184,10 @@ def cmd_bake(a) -> int:
     if getattr(a, "scheduler", None) and not several:
         # One scene: this process bakes it, and its form-factor and gather ray blocks run on the
         # cluster's workers.
-        from baker import distribute
+        from lightbake.rays.cluster import client_for
         src = inputs[0]
         out = (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
-        client, cluster = distribute.client_for(a.scheduler)
+        client, cluster = client_for(a.scheduler)
         try:
             result = bake(src, out, settings, a.report, report_mod.StageClock(), cluster=client)
         finally:
@@ -197,12 +197,12 @@ def cmd_bake(a) -> int:
         _summary(src, result, a.json)
         return 0
     if getattr(a, "scheduler", None):
-        from baker import distribute
+        from lightbake.run import batch
         if a.report:
             raise BakeError("bake", "--report is not used with --scheduler: each report goes beside its output")
         jobs = [(src, (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src)))
                 for src in inputs]
-        for r in distribute.bake_batch(jobs, settings, a.scheduler):
+        for r in batch.bake_batch(jobs, settings, a.scheduler):
             if not r["ok"]:
                 status = max(status, 2)
                 if a.json:
@@ -237,7 +237,7 @@ def cmd_bake(a) -> int:
 
 
 def _summary(src, result, as_json: bool) -> None:
-    from baker.distribute import summary
+    from lightbake.run.batch import summary
     _print_summary(summary(src, result), as_json)
 
 
@@ -254,7 +254,7 @@ def _print_summary(summary: dict, as_json: bool) -> None:
 
 
 def cmd_info(a) -> int:
-    from baker import info
+    from lightbake.run import info
     for src in _inputs(a.input):
         facts = info.describe(src, _settings(a))
         if a.json:
@@ -265,7 +265,7 @@ def cmd_info(a) -> int:
 
 
 def cmd_report(a) -> int:
-    from baker import report
+    from lightbake.run import report
     path = Path(a.report)
     try:
         rep = json.loads(path.read_text())
@@ -287,8 +287,8 @@ def cmd_report(a) -> int:
 
 
 def cmd_convergence(a) -> int:
-    from baker import convergence
-    import fixtures
+    from lightbake import fixtures
+    from lightbake.run import convergence
     scene = a.scene or str(fixtures.CORNELL_BOX)
     base = Settings(resolution=a.resolution, seed=a.seed, **({"threads": a.threads} if a.threads else {}))
     points = convergence.run(scene, a.reference, a.out, base)
@@ -325,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--seed", type=int, default=DEFAULTS.seed)
     cp.add_argument("--threads", type=int, default=None)
     cp.set_defaults(func=cmd_convergence)
-    from viewer import cli as viewer_cli
+    from lightbake.viewer import cli as viewer_cli
     viewer_cli.add_parser(sub)
     return parser
 

@@ -36,15 +36,14 @@ import atheris
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
 
-with atheris.instrument_imports(include=["baker", "pygltflib"]):
+with atheris.instrument_imports(include=["lightbake", "pygltflib"]):
     import pygltflib  # noqa: F401
-    from baker import bake as bake_mod
-    from baker import load
-    from baker.errors import BakeError
-    from baker.settings import Settings
+
+    from lightbake.core.errors import BakeError
+    from lightbake.core.settings import Settings
+    from lightbake.io import load
+    from lightbake.run import bake as bake_mod
 
 AWKWARD = [0, -1, 1, 2, 3, 4, 5, 255, 256, 65535, 2 ** 31, 2 ** 31 - 1, 2 ** 32, -2 ** 31, 2 ** 53, 10 ** 30,
            0.5, -0.0, 1e-30, 1e30, 1e308, -1e308, "", "x", "data:,", "../x.bin", "/etc/passwd", None, True,
@@ -232,9 +231,9 @@ def seeds(fmt: str, folder: Path) -> None:
     """Valid small inputs of the format to start from."""
     import base64
 
-    import scenes
+    from lightbake.fixtures import analytic
     folder.mkdir(parents=True, exist_ok=True)
-    made = [scenes.two_squares(folder / "squares.glb", "parallel"), ROOT / "fixtures" / "cornell_box.glb"]
+    made = [analytic.two_squares(folder / "squares.glb", "parallel"), ROOT / "fixtures" / "cornell_box.glb"]
     if fmt == "glb":
         # And the compressed files, so that the Draco and meshopt decoders are fuzzed too.
         compressed = [ROOT / "fixtures" / "gltfpack" / "cornell.glb", ROOT / "fixtures" / "gltf_transform" / "cornell_draco.glb"]

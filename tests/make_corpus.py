@@ -17,14 +17,11 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import scenes  # noqa: E402
+from lightbake.fixtures import analytic
 
 
 def _valid(path: Path) -> gl.GLTF2:
-    scenes.two_squares(path, "parallel")
+    analytic.two_squares(path, "parallel")
     return gl.GLTF2().load(str(path))
 
 

@@ -6,9 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baker import formfactors, load, patches, texels, unwrap
-from baker.raycast import Tracer
-from baker.settings import Settings
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import formfactors, patches, texels, unwrap
 
 
 @dataclass
@@ -38,3 +39,15 @@ def run(path, settings: Settings | None = None, ff_rays: int | None = None, meth
     if ff_rays:
         r.ff = formfactors.form_factors(pt, tx, scene, atlas, tracer, ff_rays, method, rng)
     return r
+
+
+def rays_from_surfaces(scene, count: int, seed: int = 0):
+    """count random points on a Scene's triangles (area-uniform per triangle pick), their geometric
+    normals and cosine-weighted directions: (triangle, points, normals, directions)."""
+    from lightbake.rays.sampling import cosine_directions
+    rng = np.random.default_rng(seed)
+    tri = rng.integers(0, scene.triangle_count, count)
+    b = rng.dirichlet([1, 1, 1], count)
+    pts = np.einsum("ik,ikj->ij", b, scene.positions[tri])
+    n = scene.geometric_normals[tri].astype(np.float64)
+    return tri, pts, n, cosine_directions(n, rng.random(count), rng.random(count))

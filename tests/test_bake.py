@@ -12,11 +12,10 @@ import pygltflib as gl
 import pytest
 from PIL import Image
 
-import fixtures
-from baker.bake import bake
-from baker.settings import Settings
-
-import scenes
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.run.bake import bake
 
 VALIDATOR = Path(__file__).resolve().parent / "validator"
 
@@ -49,7 +48,7 @@ def read_accessor(doc, blob, i):
 def node_world(doc):
     """World matrix of every node of the default scene (the viewer's TRS code: it reads files
     independently of baker)."""
-    from viewer.scene import _local
+    from lightbake.viewer.scene import _local
     out = {}
 
     def walk(i, parent):
@@ -172,7 +171,7 @@ def test_report_contract(cornell):
 
 def test_stage_with_nothing_to_do_is_skipped_with_reason(tmp_path):
     # Albedo 0 everywhere: no bounce, so no form factors and no solve.
-    p = scenes.plane_with_point_light(tmp_path / "pt.glb", 1.0, 5.0)
+    p = analytic.plane_with_point_light(tmp_path / "pt.glb", 1.0, 5.0)
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
     st = {s["name"]: s for s in res.report["stages"]}
     assert st["form_factors"]["skipped"] and "albedo 0" in st["form_factors"]["reason"]
@@ -181,7 +180,7 @@ def test_stage_with_nothing_to_do_is_skipped_with_reason(tmp_path):
 
 
 def test_scene_without_light_bakes_black_with_a_warning(tmp_path):
-    p = scenes.closed_box(tmp_path / "dark.glb", 0.5, 0.0)
+    p = analytic.closed_box(tmp_path / "dark.glb", 0.5, 0.0)
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
     assert res.report["warnings"] and "no light" in res.report["warnings"][0]
     assert not res.gathered.value.any()
@@ -204,10 +203,10 @@ def test_same_seed_same_bytes_any_thread_count(tmp_path):
 
 def test_several_atlases_and_instanced_meshes_export(tmp_path):
     def build(doc, blob):
-        m = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=0.5)
-        node = scenes.add_quad(doc, blob, "a", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], m)
-        scenes.gltfdoc.add_node(doc, "b", doc.nodes[node].mesh, translation=(0, 0, 1), rotation=(1, 0, 0, 0))
-    p = scenes.write(build, tmp_path / "inst.glb")
+        m = analytic.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=0.5)
+        node = analytic.add_quad(doc, blob, "a", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], m)
+        analytic.gltfdoc.add_node(doc, "b", doc.nodes[node].mesh, translation=(0, 0, 1), rotation=(1, 0, 0, 0))
+    p = analytic.write(build, tmp_path / "inst.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", texel_size=0.02, max_size=32))
     doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
     assert res.atlas.count > 1 and len(res.report["lightmaps"]) == res.atlas.count
@@ -241,7 +240,7 @@ def test_output_passes_khronos_validator(cornell, tmp_path):
 def _quantized_floor(doc, blob):
     """A floor and a lamp whose POSITION and NORMAL are KHR_mesh_quantization's normalised SHORT
     VEC3 (6-byte elements: padded to 8 in the file), scaled by the node."""
-    from baker import gltfdoc
+    from lightbake.io import gltfdoc
     floor = gltfdoc.add_material(doc, "floor", (0.6, 0.6, 0.6, 1))
     lamp = gltfdoc.add_material(doc, "lamp", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=5.0)
     for name, z, mat, sign in (("floor", 0, floor, 1), ("lamp", 32767, lamp, -1)):
@@ -268,7 +267,7 @@ def test_quantized_vertex_attributes_stay_4_byte_aligned_in_the_output(tmp_path,
     tightly packed (6-byte elements), which the Khronos validator rejects
     (MESH_PRIMITIVE_ACCESSOR_UNALIGNED). "draco": gltf-transform's quantize, then draco, of
     Blender's materials.glb (tests/test_draco.py)."""
-    p = scenes.write(_quantized_floor, tmp_path / "q.glb") if source != "draco" else \
+    p = analytic.write(_quantized_floor, tmp_path / "q.glb") if source != "draco" else \
         fixtures.HERE / "gltf_transform" / "materials_quantized_draco.glb"
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
     doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
@@ -277,7 +276,7 @@ def test_quantized_vertex_attributes_stay_4_byte_aligned_in_the_output(tmp_path,
     for r in _validate([tmp_path / "o.glb"]):
         assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
     if source != "draco":
-        from baker import load
+        from lightbake.io import load
         back = load.load(tmp_path / "o.glb")
         assert np.allclose(np.sort(back.positions.reshape(-1, 3), 0), np.sort(res.scene.positions.reshape(-1, 3), 0))
 
@@ -288,8 +287,8 @@ def test_a_replaced_texcoord_1_is_kept_where_its_textures_read_it(tmp_path):
     cannot reuse it, and the export used to drop it, so the AO map read the lightmap UVs. It is now
     TEXCOORD_2, the textures that read set 1 read set 2, and the lightmap keeps set 1. A custom
     attribute (_BATCH) is kept too (the export dropped attributes starting with '_')."""
-    from baker import gltfdoc
-    from fixtures import make_materials as mm
+    from lightbake.fixtures import make_materials as mm
+    from lightbake.io import gltfdoc
     uv1 = np.array([[0.1, 0.2], [0.3, 0.2], [0.3, 0.4], [0.1, 0.4]], np.float32)
 
     def build(doc, blob):
@@ -301,13 +300,13 @@ def test_a_replaced_texcoord_1_is_kept_where_its_textures_read_it(tmp_path):
             "KHR_texture_transform": {"texCoord": 1, "scale": [2, 2]}})
         gltfdoc.use_extension(doc, "KHR_texture_transform")
         plain = gltfdoc.add_material(doc, "plain", (0.5, 0.5, 0.5, 1))
-        node = scenes.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        node = analytic.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
         attrs = doc.meshes[doc.nodes[node].mesh].primitives[0].attributes
         attrs.TEXCOORD_1 = blob.add_accessor(uv1, gl.ARRAY_BUFFER)
         attrs._BATCH = blob.add_accessor(np.arange(4, dtype=np.float32), gl.ARRAY_BUFFER)
-        scenes.add_quad(doc, blob, "wall", [[-1, 0, -1], [1, 0, -1], [1, 1, -1], [-1, 1, -1]], plain)
-        mm._lights(doc, [({"type": "point", "intensity": 3.0}, {"translation": [0, 1, 0]})])
-    src = scenes.write(build, tmp_path / "ao.glb")
+        analytic.add_quad(doc, blob, "wall", [[-1, 0, -1], [1, 0, -1], [1, 1, -1], [-1, 1, -1]], plain)
+        mm.add_lights(doc, [({"type": "point", "intensity": 3.0}, {"translation": [0, 1, 0]})])
+    src = analytic.write(build, tmp_path / "ao.glb")
     bake(src, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
     doc = gl.GLTF2().load(str(tmp_path / "o.glb"))
     floor = next(m for m in doc.meshes if m.name == "floor").primitives
@@ -334,17 +333,17 @@ def test_a_replaced_texcoord_1_is_kept_where_its_textures_read_it(tmp_path):
 
 def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
     def build(doc, blob):
-        lit = scenes.gltfdoc.add_material(doc, "lit", (0.5, 0.5, 0.5, 1))
-        unlit = scenes.gltfdoc.add_material(doc, "unlit", (0.2, 0.8, 0.2, 1))
+        lit = analytic.gltfdoc.add_material(doc, "lit", (0.5, 0.5, 0.5, 1))
+        unlit = analytic.gltfdoc.add_material(doc, "unlit", (0.2, 0.8, 0.2, 1))
         doc.materials[unlit].extensions = {"KHR_materials_unlit": {}}
-        scenes.gltfdoc.use_extension(doc, "KHR_materials_unlit")
-        glow = scenes.gltfdoc.add_material(doc, "glow", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=3.0)
-        scenes.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], lit)
-        scenes.add_quad(doc, blob, "sign", [[-0.5, 0.5, 0], [0.5, 0.5, 0], [0.5, 1.0, 0], [-0.5, 1.0, 0]], unlit)
-        scenes.add_quad(doc, blob, "panel", [[-0.3, 1.5, -0.3], [0.3, 1.5, -0.3], [0.3, 1.5, 0.3], [-0.3, 1.5, 0.3]], glow)
-        hidden = scenes.add_quad(doc, blob, "ghost", [[1, 0.2, 1], [1.5, 0.2, 1], [1.5, 0.7, 1], [1, 0.7, 1]], lit)
+        analytic.gltfdoc.use_extension(doc, "KHR_materials_unlit")
+        glow = analytic.gltfdoc.add_material(doc, "glow", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=3.0)
+        analytic.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], lit)
+        analytic.add_quad(doc, blob, "sign", [[-0.5, 0.5, 0], [0.5, 0.5, 0], [0.5, 1.0, 0], [-0.5, 1.0, 0]], unlit)
+        analytic.add_quad(doc, blob, "panel", [[-0.3, 1.5, -0.3], [0.3, 1.5, -0.3], [0.3, 1.5, 0.3], [-0.3, 1.5, 0.3]], glow)
+        hidden = analytic.add_quad(doc, blob, "ghost", [[1, 0.2, 1], [1.5, 0.2, 1], [1.5, 0.7, 1], [1, 0.7, 1]], lit)
         doc.nodes[hidden].extensions = {"KHR_node_visibility": {"visible": False}}
-        morph = scenes.add_quad(doc, blob, "flag", [[-1.5, 0.2, 1], [-1, 0.2, 1], [-1, 0.7, 1], [-1.5, 0.7, 1]], lit)
+        morph = analytic.add_quad(doc, blob, "flag", [[-1.5, 0.2, 1], [-1, 0.2, 1], [-1, 0.7, 1], [-1.5, 0.7, 1]], lit)
         prim = doc.meshes[doc.nodes[morph].mesh].primitives[0]
         prim.targets = [{"POSITION": blob.add_accessor(np.zeros((4, 3), np.float32), gl.ARRAY_BUFFER, minmax=True)}]
         times = blob.add_accessor(np.array([0.0, 1.0], np.float32), minmax=True)
@@ -352,7 +351,7 @@ def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
         doc.animations.append(gl.Animation(samplers=[gl.AnimationSampler(input=times, output=weights)],
                                            channels=[gl.AnimationChannel(sampler=0, target=gl.AnimationChannelTarget(
                                                node=morph, path="weights"))]))
-    p = scenes.write(build, tmp_path / "mixed.glb")
+    p = analytic.write(build, tmp_path / "mixed.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=64))
     reasons = " | ".join(f"{x['what']}: {x['reason']}" for x in res.report["left_out"])
     assert "unlit material" in reasons and "purely emissive" in reasons
@@ -381,25 +380,25 @@ def test_meshes_that_need_no_lightmap_are_left_out_and_kept(tmp_path):
     under = tx.valid & (np.abs(pos[:, 0]) < 0.2) & (np.abs(pos[:, 2] - 0.5) < 0.2)
     assert res.gathered.value[under, 0].mean() > 0.05
     # ... and the unlit sign is still in the ray scene: it blocks light.
-    from baker.raycast import Tracer
+    from lightbake.rays.tracer import Tracer
     hit, *_ = Tracer(res.scene).intersect(np.array([[0.0, 0.75, 0.5]]), np.array([[0.0, 0.0, -1.0]]))
     assert res.scene.instance[hit[0]] == 1
 
 
 def test_skinned_mesh_is_left_out_of_the_bake_and_kept(tmp_path):
     def build(doc, blob):
-        m = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=1.0)
-        scenes.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
-        arm = scenes.add_quad(doc, blob, "arm", [[0, 0.5, 0], [0.2, 0.5, 0], [0.2, 0.9, 0], [0, 0.9, 0]], m)
+        m = analytic.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=1.0)
+        analytic.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        arm = analytic.add_quad(doc, blob, "arm", [[0, 0.5, 0], [0.2, 0.5, 0], [0.2, 0.9, 0], [0, 0.9, 0]], m)
         prim = doc.meshes[doc.nodes[arm].mesh].primitives[0]
         prim.attributes.JOINTS_0 = blob.add_accessor(np.zeros((4, 4), np.uint8), gl.ARRAY_BUFFER)
         prim.attributes.WEIGHTS_0 = blob.add_accessor(np.tile(np.float32([1, 0, 0, 0]), (4, 1)), gl.ARRAY_BUFFER)
-        joint = scenes.gltfdoc.add_node(doc, "bone", root=False)
+        joint = analytic.gltfdoc.add_node(doc, "bone", root=False)
         doc.nodes[arm].children = [joint]
         ibm = blob.add_accessor(np.eye(4, dtype=np.float32).reshape(1, 16), None)
         doc.skins.append(gl.Skin(joints=[joint], inverseBindMatrices=ibm))
         doc.nodes[arm].skin = 0
-    p = scenes.write(build, tmp_path / "skinned.glb")
+    p = analytic.write(build, tmp_path / "skinned.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=32))
     assert any("skinned" in x["reason"] for x in res.report["left_out"])
     assert len(res.scene.instances) == 1  # only the floor is baked
@@ -413,7 +412,7 @@ def test_skinned_mesh_is_left_out_of_the_bake_and_kept(tmp_path):
 
 def test_report_counts_the_work_left_out(tmp_path):
     # Two squares: the receiver is black, so its patches are never shot.
-    res = bake(scenes.two_squares(tmp_path / "s.glb", "parallel"), tmp_path / "o.glb",
+    res = bake(analytic.two_squares(tmp_path / "s.glb", "parallel"), tmp_path / "o.glb",
                Settings(quality="draft", resolution=32))
     w = res.report["work_left_out"]
     black = int((res.patches.albedo.max(1) <= 0).sum())

@@ -12,9 +12,9 @@ import numpy as np
 import pygltflib as gl
 import pytest
 
-from baker import load
-from baker.bake import bake
-from baker.settings import Settings
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.run.bake import bake
 
 HERE = Path(__file__).resolve().parents[1] / "fixtures" / "blender"
 
@@ -158,13 +158,13 @@ def test_a_baked_shape_key_scene_imports_back_into_blender_with_its_shape_keys(t
 
 def test_blender_materials_texture_alpha_clip_and_sides():
     """materials.glb: Blender's image texture, Alpha Clip grille and double-sided planes."""
-    from baker import surface
+    from lightbake.core import materials
     r = bake(HERE / "materials.glb", Path(os.environ.get("TMPDIR", "/tmp")) / "lightbake_blender_materials.glb",
              Settings(quality="draft", resolution=160, denoise=False))
     sc, tx, pt = r.scene, r.texels, r.patches
     names = sc.materials.names
     grille = sc.materials.maps[names.index("Grille")]
-    assert grille.alpha_mode == surface.MASK and grille.alpha_cutoff == 0.5
+    assert grille.alpha_mode == materials.MASK and grille.alpha_cutoff == 0.5
     front = tx.triangle < (sc.front_triangles or len(sc.material))
     mat = sc.material[tx.triangle]
     floor = np.flatnonzero((mat == names.index("Carpet")) & front & tx.valid)

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baker import load
-from baker.bake import bake
-from baker.data import SPOT_BLENDER, SPOT_GLTF
-from baker.lightmap import read_exr
-from baker.settings import Settings
+from lightbake.core.data import SPOT_BLENDER, SPOT_GLTF
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.io.images import read_exr
+from lightbake.run.bake import bake
 
 LIGHTS = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "lights"
 
@@ -53,8 +53,8 @@ def test_auto_reads_blender_files_in_the_exporters_default_mode(tmp_path):
 
 
 def test_other_files_keep_gltf_units(tmp_path):
-    import scenes
-    p = scenes.plane_with_point_light(tmp_path / "pt.glb", 1.0, 5.0, kind="spot",
+    from lightbake.fixtures import analytic
+    p = analytic.plane_with_point_light(tmp_path / "pt.glb", 1.0, 5.0, kind="spot",
                                       spot={"innerConeAngle": 0.2, "outerConeAngle": 0.4})
     s = load.load(p)
     assert s.lights.spot_model[0] == SPOT_GLTF

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from baker.bake import bake
-from baker.settings import Settings
+from lightbake.core.settings import Settings
+from lightbake.run.bake import bake
 
 BLENDER_CORNELL = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "cornell.glb"
 S = Settings(quality="medium", resolution=64, ff_rays=64, gather_rays=16, emitter_samples=4, seed=2)
@@ -154,7 +154,7 @@ def test_relightable_emission_changes_sum_the_stored_materials_and_match_a_cold_
 
 def test_relightable_textured_emitter_changes_sum_the_stored_texture_and_match_a_cold_bake(tmp_path):
     # A textured emitter's basis is its texture alone; its emissiveFactor x strength scales it.
-    from fixtures import make_materials as mm
+    from lightbake.fixtures import make_materials as mm
     s = S.replace(relightable=True)
     cache = tmp_path / "cache"
     first = bake(mm.emissive_panel(tmp_path / "panel.glb"), tmp_path / "a" / "o.glb", s.replace(cache=str(cache)))
@@ -173,23 +173,21 @@ def test_relightable_textured_emitter_changes_sum_the_stored_texture_and_match_a
 
 def _lamps(path, strengths):
     """A floor under len(strengths) small emissive squares, square k of side 0.05 (k + 1)."""
-    import sys
-    sys.path.insert(0, str(Path(__file__).parent))
-    import scenes
-    from baker import gltfdoc
+    from lightbake.fixtures import analytic
+    from lightbake.io import gltfdoc
 
     def build(doc, blob):
         floor = gltfdoc.add_material(doc, "floor", (0.6, 0.6, 0.6, 1))
-        scenes.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], floor)
+        analytic.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], floor)
         for k, le in enumerate(strengths):
             m = gltfdoc.add_material(doc, f"lamp{k}", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=le)
             x, h = -1.9 + 0.19 * k, 0.025 * (k + 1)
-            scenes.add_quad(doc, blob, f"lamp{k}", [[x - h, 1, -h], [x - h, 1, h], [x + h, 1, h], [x + h, 1, -h]], m)
-    return scenes.write(build, path)
+            analytic.add_quad(doc, blob, f"lamp{k}", [[x - h, 1, -h], [x - h, 1, h], [x + h, 1, h], [x + h, 1, -h]], m)
+    return analytic.write(build, path)
 
 
 def test_relightable_keeps_the_largest_emitters_apart_and_says_so(tmp_path):
-    from baker import gather
+    from lightbake.stages import gather
     n = gather.MAX_EMISSIVE_BASES + 4
     s = Settings(quality="draft", resolution=32, relightable=True, seed=1)
     cache = tmp_path / "cache"
@@ -245,7 +243,8 @@ def test_relightable_without_lights_to_keep_apart_says_so(tmp_path):
 
 def test_the_cli_takes_relightable(tmp_path):
     import json
-    from cli.main import main
+
+    from lightbake.cli.main import main
     out = tmp_path / "o" / "c.glb"
     assert main(["bake", str(BLENDER_CORNELL), "-o", str(out), "--quality", "draft", "--resolution", "32",
                  "--relightable"]) == 0

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from cli.main import main
+from lightbake.cli.main import main
 
 
 def test_bake_writes_output_report_and_summary(tmp_path, capsys):
@@ -49,7 +49,7 @@ def test_bad_setting_exits_2(capsys):
 
 
 def test_console_script_runs_without_traceback(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", str(tmp_path / "missing.glb")], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "lightbake", "bake", str(tmp_path / "missing.glb")], capture_output=True,
                        text=True, cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and "no such file" in r.stderr
@@ -57,7 +57,8 @@ def test_console_script_runs_without_traceback(tmp_path):
 
 def test_several_inputs_and_folders_one_json_line_each(tmp_path, capsys):
     import shutil
-    import fixtures
+
+    from lightbake import fixtures
     src = tmp_path / "assets"
     (src / "sub").mkdir(parents=True)
     shutil.copy(fixtures.CORNELL_BOX, src / "a.glb")
@@ -95,7 +96,7 @@ def test_info_tells_what_a_bake_would_do_without_baking(tmp_path, capsys, monkey
 
 
 def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", "-o", str(tmp_path / "o.glb"), "--quality", "draft",
+    r = subprocess.run([sys.executable, "-m", "lightbake", "bake", "-o", str(tmp_path / "o.glb"), "--quality", "draft",
                         "--resolution", "32"], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert r.returncode == 0 and "\r" not in r.stderr

@@ -2,15 +2,14 @@
 
 import csv
 
-from baker import convergence
-from baker.settings import Settings
-from cli.main import main
-
-import scenes
+from lightbake.cli.main import main
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.run import convergence
 
 
 def test_error_falls_with_rays_against_the_furnace_closed_form(tmp_path):
-    p = scenes.closed_box(tmp_path / "f.glb", 0.5, 1.0)
+    p = analytic.closed_box(tmp_path / "f.glb", 0.5, 1.0)
     pts = convergence.run(p, "2.0", tmp_path / "out", Settings(resolution=32),
                           ladder=[(16, 4, 1), (64, 16, 4), (256, 64, 16)], patch_sizes=(4,),
                           methods=("montecarlo", "hemicube"), denoise=(False, True))
@@ -29,6 +28,6 @@ def test_error_falls_with_rays_against_the_furnace_closed_form(tmp_path):
 
 
 def test_bad_reference_is_a_clear_error(tmp_path, capsys):
-    p = scenes.closed_box(tmp_path / "f.glb", 0.5, 1.0)
+    p = analytic.closed_box(tmp_path / "f.glb", 0.5, 1.0)
     assert main(["convergence", str(p), "--reference", "nope.txt", "--out", str(tmp_path / "o")]) == 2
     assert "reference" in capsys.readouterr().err

@@ -3,12 +3,11 @@ it, no traceback, no output file (issue 6, item 1 and 2)."""
 
 from pathlib import Path
 
+import make_corpus
 import pytest
 
-from baker import load
-from cli.main import main
-
-import make_corpus
+from lightbake.cli.main import main
+from lightbake.io import load
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +36,9 @@ def test_every_bad_file_gives_exit_2_one_line_and_no_output(corpus, tmp_path, ca
 def test_oversized_data_uri_is_refused(tmp_path, monkeypatch):
     import base64
     import json
-    import scenes
-    src = scenes.two_squares(tmp_path / "s.glb", "parallel")
+
+    from lightbake.fixtures import analytic
+    src = analytic.two_squares(tmp_path / "s.glb", "parallel")
     import pygltflib as gl
     doc = gl.GLTF2().load(str(src))
     blob = doc.binary_blob()
@@ -61,7 +61,7 @@ def test_files_the_fuzzer_found_give_a_clean_error(name, words, tmp_path, capsys
     """Inputs `python tests/fuzz.py --format glb` crashed the load on (mutations of the compressed
     fixtures): each is now exit 2 with one line naming the file and the problem, and no output,
     from the bake and from the viewer."""
-    from cli.main import main
+    from lightbake.cli.main import main
     p = FOUND / name
     assert main(["bake", str(p), "-o", str(tmp_path / "o.glb")]) == 2
     err = capsys.readouterr().err

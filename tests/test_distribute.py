@@ -11,12 +11,11 @@ import pytest
 
 pytest.importorskip("dask.distributed")
 
-import fixtures  # noqa: E402
-from baker.bake import bake  # noqa: E402
-from baker.settings import Settings  # noqa: E402
-from cli.main import main  # noqa: E402
-
-import scenes  # noqa: E402
+from lightbake import fixtures
+from lightbake.cli.main import main
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.run.bake import bake
 
 DRAFT = ["--quality", "draft", "--resolution", "32", "--seed", "3", "--threads", "1"]
 
@@ -24,8 +23,8 @@ DRAFT = ["--quality", "draft", "--resolution", "32", "--seed", "3", "--threads",
 def _assets(tmp_path):
     src = tmp_path / "in"
     src.mkdir()
-    scenes.two_squares(src / "a.glb", "parallel")
-    scenes.closed_box(src / "b.glb", 0.5, 1.0)
+    analytic.two_squares(src / "a.glb", "parallel")
+    analytic.closed_box(src / "b.glb", 0.5, 1.0)
     (src / "c.glb").write_bytes(b"not a glb")
     return src
 
@@ -64,23 +63,23 @@ def _kill_a_busy_worker(client, killed, busy_with=lambda key: True, after=0.0, p
 
 
 def test_a_killed_worker_is_retried(tmp_path):
-    from baker import distribute
+    from lightbake.run import batch
     settings = Settings(quality="medium", resolution=128, seed=5, threads=1, denoise=False)
     jobs = [(fixtures.CORNELL_BOX, tmp_path / "k" / f"cornell{k}.glb") for k in range(2)]
     (tmp_path / "k").mkdir()
     killed = []
-    client_for = distribute.client_for
+    client_for = batch.client_for
 
     def client_and_killer(scheduler):
         client, cluster = client_for(scheduler)
         _kill_a_busy_worker(client, killed, after=1.0)  # once a bake is running
         return client, cluster
 
-    distribute.client_for = client_and_killer
+    batch.client_for = client_and_killer
     try:
-        results = list(distribute.bake_batch(jobs, settings, "local:2"))
+        results = list(batch.bake_batch(jobs, settings, "local:2"))
     finally:
-        distribute.client_for = client_for
+        batch.client_for = client_for
     assert killed and all(r["ok"] for r in results) and len(results) == 2
     assert killed[0] not in {r["worker_pid"] for r in results}  # finished elsewhere
     reference = bake(fixtures.CORNELL_BOX, tmp_path / "ref" / "cornell.glb", settings)
@@ -120,10 +119,10 @@ def test_one_scene_sends_its_ray_blocks_to_the_cluster_with_the_same_bytes(tmp_p
 
 
 def test_a_worker_killed_during_the_gather_blocks_is_retried_with_the_same_bytes(tmp_path):
-    from baker import distribute
+    from lightbake.run import batch
     settings = Settings(quality="medium", resolution=192, seed=11, threads=1, denoise=False)
     killed = []
-    client, cluster = distribute.client_for("local:2")
+    client, cluster = batch.client_for("local:2")
     _kill_a_busy_worker(client, killed, busy_with=lambda key: key.startswith("lightbake-gather_rays_cast"),
                         polls=2400, interval=0.025)
     try:
@@ -141,8 +140,9 @@ def test_a_worker_killed_during_the_gather_blocks_is_retried_with_the_same_bytes
 
 def test_a_scheduler_without_workers_is_a_clean_error(tmp_path, capsys, monkeypatch):
     from dask.distributed import LocalCluster
-    from baker import distribute
-    monkeypatch.setattr(distribute, "WORKER_WAIT", 2.0)
+
+    from lightbake.rays import cluster as cluster_mod
+    monkeypatch.setattr(cluster_mod, "WORKER_WAIT", 2.0)
     cluster = LocalCluster(n_workers=0, processes=True, dashboard_address=None)  # a tcp:// scheduler, no worker
     try:
         code = main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "x.glb"), "--scheduler",
@@ -161,9 +161,10 @@ def test_a_block_whose_workers_keep_dying_is_a_clean_error(tmp_path):
     """Every attempt at the block kills its worker: after the retries, a BakeError naming the block."""
     import dask
     from dask.distributed import Client, LocalCluster
-    from baker import load
-    from baker.errors import BakeError
-    from baker.raycast import Tracer
+
+    from lightbake.core.errors import BakeError
+    from lightbake.io import load
+    from lightbake.rays.tracer import Tracer
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)

@@ -1,4 +1,4 @@
-"""KHR_draco_mesh_compression (baker.draco): Draco-compressed files load like their sources, bake,
+"""KHR_draco_mesh_compression (io.draco): Draco-compressed files load like their sources, bake,
 and come out as valid uncompressed glTF; bad Draco data is a clear error.
 
 fixtures/gltf_transform/*_draco.glb are fixtures/blender/*.glb (Blender 3.4 exports) compressed by a
@@ -15,14 +15,13 @@ import numpy as np
 import pygltflib as gl
 import pytest
 from scipy.spatial import cKDTree
-
-import fixtures
-from baker import draco, load
-from baker.bake import bake
-from baker.errors import InputError
-from baker.settings import Settings
-
 from test_bake import _validate
+
+from lightbake import fixtures
+from lightbake.core.errors import InputError
+from lightbake.core.settings import Settings
+from lightbake.io import draco, load
+from lightbake.run.bake import bake
 
 MADE = fixtures.HERE / "gltf_transform"
 SOURCE = fixtures.HERE / "blender"
@@ -144,7 +143,7 @@ def test_bad_draco_data_is_a_clear_error(tmp_path, case):
 def test_the_cli_refuses_a_corrupt_draco_stream_with_status_2_and_no_output(tmp_path):
     p = _mutated(tmp_path, _corrupt_stream)
     out = tmp_path / "out" / "o.glb"
-    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", p, "-o", str(out), "--quality", "draft"],
+    r = subprocess.run([sys.executable, "-m", "lightbake", "bake", p, "-o", str(out), "--quality", "draft"],
                        capture_output=True, text=True)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and p in r.stderr and "cannot be decoded" in r.stderr

@@ -11,12 +11,14 @@ from pathlib import Path
 
 import pytest
 
-import fixtures
-from baker import errors, export, lightmap
-from baker.bake import bake
-from baker.errors import OutputError, Terminated
-from baker.settings import Settings
-from cli.main import main
+from lightbake import fixtures
+from lightbake.cli.main import main
+from lightbake.core import errors
+from lightbake.core.errors import OutputError, Terminated
+from lightbake.core.settings import Settings
+from lightbake.io import export
+from lightbake.run.bake import bake
+from lightbake.stages import lightmap
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_signal_in_the_middle_leaves_no_output_and_no_temporary_file(tmp_path, sig, code, after):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    p = subprocess.Popen([sys.executable, "-m", "cli.main", "bake", str(fixtures.CORNELL_BOX), "-o", str(out / "c.glb"),
+    p = subprocess.Popen([sys.executable, "-m", "lightbake", "bake", str(fixtures.CORNELL_BOX), "-o", str(out / "c.glb"),
                           "--quality", "high", "--resolution", "256"], cwd=ROOT, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(after)
@@ -64,7 +66,7 @@ def test_a_signal_during_an_import_is_raised_at_the_next_stage(tmp_path, monkeyp
     # The first second of a bake is mostly imports; a signal landing in one is kept for the next
     # stage boundary instead of unwinding the import (see errors.raise_for_signal).
     (tmp_path / "slow_module.py").write_text(
-        "import sys\nfrom baker import errors\nerrors.raise_for_signal(KeyboardInterrupt, sys._getframe())\nDONE = True\n")
+        "import sys\nfrom lightbake.core import errors\nerrors.raise_for_signal(KeyboardInterrupt, sys._getframe())\nDONE = True\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     errors.clear_pending()
     try:
@@ -82,11 +84,11 @@ _CTRL_C_IN_IMPORT = """
 import runpy, sys
 class CtrlC:  # Ctrl-C lands while the CLI's modules load
     def find_spec(self, name, path=None, target=None):
-        if name == "viewer.scene":
+        if name == "lightbake.viewer.scene":
             raise KeyboardInterrupt
 sys.meta_path.insert(0, CtrlC())
 sys.argv = ["lightbake", "bake", sys.argv[1], "-o", sys.argv[2]]
-runpy.run_module("cli.main", run_name="__main__", alter_sys=True)
+runpy.run_module("lightbake.cli.main", run_name="__main__", alter_sys=True)
 """
 
 
@@ -105,7 +107,7 @@ def test_a_signal_ignored_by_the_parent_stays_ignored(tmp_path):
     # the script's Ctrl-C does not stop them; the CLI must not put a handler back.
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     out = tmp_path / "c.glb"
-    p = subprocess.Popen([sys.executable, "-m", "cli.main", "bake", str(fixtures.CORNELL_BOX), "-o", str(out),
+    p = subprocess.Popen([sys.executable, "-m", "lightbake", "bake", str(fixtures.CORNELL_BOX), "-o", str(out),
                           "--quality", "medium", "--resolution", "64"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
@@ -119,7 +121,7 @@ def test_a_signal_ignored_by_the_parent_stays_ignored(tmp_path):
 
 
 def test_ctrl_c_while_the_arguments_are_read_ends_quietly(monkeypatch, capsys):
-    import cli.main as cli
+    from lightbake.cli import main as cli
 
     def interrupted():
         raise KeyboardInterrupt
@@ -152,7 +154,7 @@ def test_an_exr_write_the_system_refuses_says_why_with_nothing_left(tmp_path):
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", str(fixtures.HERE / "blender" / "materials.glb"),
+    r = subprocess.run([sys.executable, "-m", "lightbake", "bake", str(fixtures.HERE / "blender" / "materials.glb"),
                         "-o", str(tmp_path / "o.glb"), "--quality", "draft"], capture_output=True, text=True,
                        preexec_fn=limit, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 2, r.stderr

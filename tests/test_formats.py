@@ -2,14 +2,13 @@
 
 import pygltflib as gl
 import pytest
-
-import fixtures
-from baker.bake import bake
-from baker.settings import Settings
-from viewer.render import screenshot
-
 import viewer_refs
 from test_bake import _validate
+
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.run.bake import bake
+from lightbake.viewer.render import screenshot
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +51,7 @@ def test_a_gltf_output_whose_name_is_no_uri_gets_a_percent_encoded_buffer_uri(tm
     """"my scene #1.gltf": its buffer is "my scene #1.bin", whose URI was written as that name,
     which is not a URI (the validator's NON_RELATIVE_URI; a browser cuts it at '#'). It is now
     my%20scene%20%231.bin, and lightbake's loader and viewer decode it."""
-    from baker import load
+    from lightbake.io import load
     out = tmp_path / "my scene #1.gltf"
     glb = tmp_path / "plain.glb"
     settings = Settings(quality="draft", resolution=32)

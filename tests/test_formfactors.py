@@ -8,18 +8,17 @@ The hemicube is a quadrature with random rotation and origins: its error is held
 
 import numpy as np
 import pytest
-
-from baker.formfactors import hemicube_directions
-from baker.settings import Settings
-
-import scenes
 import stages
+
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.stages.formfactors import hemicube_directions
 
 RAYS = 256
 
 
 def _square_factors(tmp_path, config, distance, method):
-    p = scenes.two_squares(tmp_path / f"{config}{distance}.glb", config, distance)
+    p = analytic.two_squares(tmp_path / f"{config}{distance}.glb", config, distance)
     r = stages.run(p, Settings(resolution=128), ff_rays=RAYS, method=method)
     inst = r.patch_instance()
     F = r.ff.matrix.astype(np.float64).tocsr()
@@ -31,19 +30,19 @@ def _square_factors(tmp_path, config, distance, method):
     return F12, F21, A[one].sum(), A[two].sum(), one.sum() * rays_per_patch, two.sum() * rays_per_patch
 
 
-CASES = [("parallel", 1.0, scenes.parallel_rectangles(1, 1, 1)),
-         ("parallel", 0.5, scenes.parallel_rectangles(1, 1, 0.5)),
-         ("parallel", 2.0, scenes.parallel_rectangles(1, 1, 2)),
-         ("perpendicular", 1.0, scenes.perpendicular_rectangles(1, 1, 1))]
+CASES = [("parallel", 1.0, analytic.parallel_rectangles(1, 1, 1)),
+         ("parallel", 0.5, analytic.parallel_rectangles(1, 1, 0.5)),
+         ("parallel", 2.0, analytic.parallel_rectangles(1, 1, 2)),
+         ("perpendicular", 1.0, analytic.perpendicular_rectangles(1, 1, 1))]
 
 
 def test_catalogue_values_reproduced():
-    # The closed forms in tests/scenes.py against the table in shared/docs/references.md.
-    assert scenes.parallel_rectangles(1, 1, 1) == pytest.approx(0.19982, abs=1e-5)
-    assert scenes.parallel_rectangles(1, 1, 0.5) == pytest.approx(0.41525, abs=1e-5)
-    assert scenes.parallel_rectangles(1, 1, 2) == pytest.approx(0.06859, abs=1e-5)
-    assert scenes.perpendicular_rectangles(1, 1, 1) == pytest.approx(0.20004, abs=1e-5)
-    assert scenes.perpendicular_rectangles(1, 1, 2) == pytest.approx(0.23285, abs=1e-5)
+    # The closed forms in tests/analytic.py against the table in shared/docs/references.md.
+    assert analytic.parallel_rectangles(1, 1, 1) == pytest.approx(0.19982, abs=1e-5)
+    assert analytic.parallel_rectangles(1, 1, 0.5) == pytest.approx(0.41525, abs=1e-5)
+    assert analytic.parallel_rectangles(1, 1, 2) == pytest.approx(0.06859, abs=1e-5)
+    assert analytic.perpendicular_rectangles(1, 1, 1) == pytest.approx(0.20004, abs=1e-5)
+    assert analytic.perpendicular_rectangles(1, 1, 2) == pytest.approx(0.23285, abs=1e-5)
 
 
 @pytest.mark.parametrize("method", ["montecarlo", "hemicube"])
@@ -59,7 +58,7 @@ def test_square_form_factors_within_three_sigma(tmp_path, method, config, distan
 
 @pytest.mark.parametrize("method", ["montecarlo", "hemicube"])
 def test_closed_box_rows_sum_to_one(tmp_path, method):
-    p = scenes.closed_box(tmp_path / "box.glb", 0.5, 1.0)
+    p = analytic.closed_box(tmp_path / "box.glb", 0.5, 1.0)
     r = stages.run(p, Settings(resolution=64), ff_rays=64, method=method)
     # Every ray from inside a closed box meets a wall's front: energy is conserved exactly.
     np.testing.assert_allclose(r.ff.row_sums, 1.0, atol=1e-6)

@@ -7,13 +7,12 @@ texel's error is compared with its own estimated standard error.
 
 import numpy as np
 import pytest
-
-from baker import gather
-from baker.bake import bake
-from baker.settings import Settings
-
-import scenes
 import stages
+
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.run.bake import bake
+from lightbake.stages import gather
 
 
 def _sample_mean(tx, f):
@@ -25,7 +24,7 @@ def _sample_mean(tx, f):
 
 def test_point_light_over_plane_matches_closed_form(tmp_path):
     h, I = 1.5, 40.0
-    p = scenes.plane_with_point_light(tmp_path / "pt.glb", h, I)
+    p = analytic.plane_with_point_light(tmp_path / "pt.glb", h, I)
     r = stages.run(p, Settings(resolution=128))
     value, rays = gather.punctual(r.scene, r.texels, r.tracer)
     d2 = lambda q: q[..., 0] ** 2 + q[..., 1] ** 2  # noqa: E731
@@ -36,7 +35,7 @@ def test_point_light_over_plane_matches_closed_form(tmp_path):
 
 def test_spot_light_cone_falloff(tmp_path):
     h, I, inner, outer = 1.0, 10.0, 0.3, 0.6
-    p = scenes.plane_with_point_light(tmp_path / "spot.glb", h, I, kind="spot",
+    p = analytic.plane_with_point_light(tmp_path / "spot.glb", h, I, kind="spot",
                                       spot={"innerConeAngle": inner, "outerConeAngle": outer})
     r = stages.run(p, Settings(resolution=128))
     value, _ = gather.punctual(r.scene, r.texels, r.tracer)
@@ -59,7 +58,7 @@ def test_spot_light_cone_falloff(tmp_path):
 def test_directional_light_cosine(tmp_path):
     theta = np.radians(35)
     q = [np.sin(theta / 2), 0, 0, np.cos(theta / 2)]  # -Z turned by theta about +x
-    p = scenes.plane_with_point_light(tmp_path / "sun.glb", 5.0, 3.0, kind="directional", direction=q)
+    p = analytic.plane_with_point_light(tmp_path / "sun.glb", 5.0, 3.0, kind="directional", direction=q)
     r = stages.run(p, Settings(resolution=64))
     value, _ = gather.punctual(r.scene, r.texels, r.tracer)
     np.testing.assert_allclose(value[r.texels.valid, 0], 3.0 * np.cos(theta) / np.pi, rtol=1e-9)
@@ -67,11 +66,11 @@ def test_directional_light_cosine(tmp_path):
 
 def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
     radius, h, Le = 0.3, 0.5, 2.0
-    p = scenes.plane_under_disk(tmp_path / "disk.glb", radius, h, Le)
+    p = analytic.plane_under_disk(tmp_path / "disk.glb", radius, h, Le)
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=128, emitter_samples=64))
     tx, g = res.texels, res.gathered
     on_plane = (res.scene.instance[tx.triangle] == 0) & tx.valid
-    ref = _sample_mean(tx, lambda q: Le * scenes.disk_reference(radius, h, np.hypot(q[..., 0], q[..., 1])))
+    ref = _sample_mean(tx, lambda q: Le * analytic.disk_reference(radius, h, np.hypot(q[..., 0], q[..., 1])))
     err = (g.value[:, 0] - ref)[on_plane]
     se = g.std_error[on_plane, 0]
     # The mean error over the plane, against the standard error of that mean.
@@ -89,7 +88,7 @@ def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])
 def test_white_furnace(tmp_path, rho):
     Le = 1.0
-    p = scenes.closed_box(tmp_path / "furnace.glb", rho, Le)
+    p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le)
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=64))
     ref = Le / (1 - rho)
     tx = res.texels
@@ -105,8 +104,8 @@ def test_white_furnace(tmp_path, rho):
 
 
 def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
-    from baker import kernels
-    from baker.gather import _mean_var
+    from lightbake.rays import kernels
+    from lightbake.stages.gather import _mean_var
     rng = np.random.default_rng(4)
     per, b, groups = 16, 50, 5
     c = rng.random((b * per, 3))
@@ -125,19 +124,19 @@ def test_working_a_block_in_pieces_changes_no_result(tmp_path, monkeypatch, name
     and worked on in pieces of 16 texels gives the bytes of one worked on whole, with see-through
     surfaces too (MASK, BLEND), whose random choices follow each ray's place in its block's
     stream (Tracer.intersect's first)."""
-    import fixtures
-    from baker import raycast
+    from lightbake import fixtures
+    from lightbake.rays.tracer import Tracer
     src = fixtures.HERE / "materials" / name
     settings = Settings(quality="medium", resolution=64, denoise=False, seed=3)
     for piece in (1 << 30, 1 << 10):
         monkeypatch.setattr(gather, "PIECE_RAYS", piece)
         calls = []
-        intersect = raycast.Tracer.intersect
-        monkeypatch.setattr(raycast.Tracer, "intersect",
+        intersect = Tracer.intersect
+        monkeypatch.setattr(Tracer, "intersect",
                             lambda self, *a, **k: calls.append(k.get("first", 0)) or intersect(self, *a, **k))
         out = tmp_path / str(piece) / "o.glb"
         bake(src, out, settings)
         assert (max(calls) > 0) == (piece < 1 << 20)  # small pieces: casts that start inside a block
-        monkeypatch.setattr(raycast.Tracer, "intersect", intersect)
+        monkeypatch.setattr(Tracer, "intersect", intersect)
     exrs = [sorted((tmp_path / str(p)).glob("*.exr")) for p in (1 << 30, 1 << 10)]
     assert exrs[0] and [e.read_bytes() for e in exrs[0]] == [e.read_bytes() for e in exrs[1]]

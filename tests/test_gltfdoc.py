@@ -10,8 +10,8 @@ from pathlib import Path
 import pygltflib as gl
 import pytest
 
-import fixtures
-from baker import gltfdoc
+from lightbake import fixtures
+from lightbake.io import gltfdoc
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = sorted(p for p in (ROOT / "fixtures").rglob("*") if p.suffix in (".glb", ".gltf"))
@@ -122,9 +122,9 @@ def test_awkward_values_are_coerced_and_dropped_as_pygltflib_does():
 @pytest.mark.parametrize("suffix", [".glb", ".gltf"])
 def test_a_bake_writes_the_bytes_pygltflib_would(tmp_path, monkeypatch, suffix):
     """The export's own document, written by gltfdoc and, in a second bake, by pygltflib."""
-    from baker import export
-    from baker.bake import bake
-    from baker.settings import Settings
+    from lightbake.core.settings import Settings
+    from lightbake.io import export
+    from lightbake.run.bake import bake
     settings = Settings(quality="draft", resolution=32)
     src = fixtures.HERE / "blender" / "materials.glb"
     bake(src, tmp_path / "ours" / f"o{suffix}", settings)

@@ -1,4 +1,4 @@
-"""baker.isolate: xatlas runs in a forked child; a crash there is survived and the call made again."""
+"""core.isolate: xatlas runs in a forked child; a crash there is survived and the call made again."""
 
 import faulthandler
 import os
@@ -7,11 +7,13 @@ import signal
 import numpy as np
 import pytest
 
-import fixtures
-from baker import isolate, load, unwrap
-from baker.bake import bake
-from baker.errors import BakeError, InputError
-from baker.settings import Settings
+from lightbake import fixtures
+from lightbake.core import isolate
+from lightbake.core.errors import BakeError, InputError
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.run.bake import bake
+from lightbake.stages import unwrap
 
 
 def _die(sig):
@@ -117,7 +119,7 @@ def test_the_child_dies_with_its_parent(tmp_path):
     import subprocess
     import sys
     import time
-    code = (f"import os, time, sys\nsys.path[:0] = {[str(p) for p in sys.path]!r}\nfrom baker import isolate\n"
+    code = ("import os, time, sys\nfrom lightbake.core import isolate\n"
             "def slow():\n    open(%r, 'w').write(str(os.getpid()))\n    time.sleep(30)\n"
             "isolate.run('unwrap', 'xatlas', slow)\n" % str(tmp_path / "child"))
     p = subprocess.Popen([sys.executable, "-c", code])

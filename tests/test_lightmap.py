@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
-from baker import lightmap
-from baker.bake import bake
-from baker.settings import Settings
-
-import scenes
+from lightbake.core import colour as col
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.io import images
+from lightbake.run.bake import bake
+from lightbake.stages import lightmap
 
 
 def test_dilate_fills_every_texel_and_keeps_covered_ones():
@@ -16,23 +17,24 @@ def test_dilate_fills_every_texel_and_keeps_covered_ones():
     cov = np.zeros((32, 40), bool)
     cov[5:12, 3:20] = True
     cov[20:30, 25:38] = True
-    out = lightmap.dilate(img * cov[..., None], cov)
+    out = images.dilate(img * cov[..., None], cov)
     np.testing.assert_array_equal(out[cov], (img * cov[..., None])[cov])
     assert (out[~cov].min(1) > 0).all()  # no black texel left beside a chart
 
 
 def test_png_encoding_round_trips_within_quantisation():
     from io import BytesIO
+
     from PIL import Image
     v = np.linspace(0, 3.0, 64 * 3, dtype=np.float32).reshape(8, 8, 3)
-    png = np.asarray(Image.open(BytesIO(lightmap.encode_png(v, 3.0)))) / 255.0
-    back = lightmap.srgb_to_linear(png) * 3.0
+    png = np.asarray(Image.open(BytesIO(images.encode_png(v, 3.0)))) / 255.0
+    back = col.srgb_to_linear(png) * 3.0
     # Half a code step times the largest slope of the sRGB decoding curve (about 2.3 at 1).
     assert np.abs(back - v).max() <= 3.0 * 2.3 * 0.5 / 255
 
 
 def test_denoising_lowers_the_error_of_a_noisy_furnace(tmp_path):
-    p = scenes.closed_box(tmp_path / "f.glb", 0.5, 1.0)
+    p = analytic.closed_box(tmp_path / "f.glb", 0.5, 1.0)
     errs = {}
     for dn in (False, True):
         res = bake(p, tmp_path / f"o{dn}.glb", Settings(quality="medium", resolution=64, gather_rays=16,
@@ -44,7 +46,7 @@ def test_denoising_lowers_the_error_of_a_noisy_furnace(tmp_path):
 
 def test_denoising_moves_no_light_across_charts(tmp_path):
     # The dark room's charts sit beside the lit room's in the atlas; after denoising they stay black.
-    p = scenes.two_rooms(tmp_path / "rooms.glb")
+    p = analytic.two_rooms(tmp_path / "rooms.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=128, denoise=True))
     tx = res.texels
     x = np.nanmean(tx.sample_position, 1)[:, 0]
@@ -64,11 +66,12 @@ def test_denoise_defaults_follow_quality():
 
 def test_rgbm_round_trips_within_its_quantisation():
     from io import BytesIO
+
     from PIL import Image
     rng = np.random.default_rng(2)
     v = (rng.random((16, 16, 3)) ** 3 * 5.0).astype(np.float32)
-    rgba = np.asarray(Image.open(BytesIO(lightmap.encode_rgbm(v, 5.0))))
-    back = lightmap.decode_rgbm(rgba, 5.0)
+    rgba = np.asarray(Image.open(BytesIO(images.encode_rgbm(v, 5.0))))
+    back = images.decode_rgbm(rgba, 5.0)
     # Each channel is rgb/255 of a multiplier m >= max/range: half a step of m x range.
     m = rgba[..., 3:4] / 255.0
     assert (np.abs(back - v) <= 0.5 / 255 * m * 5.0 + 1e-6).all()
@@ -148,20 +151,11 @@ def test_denoising_moves_each_texel_within_its_noise_band_at_most():
 
 @pytest.mark.slow
 def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_path):
-    """A small city of box buildings (benchmarks/city.py) has many small charts, where OIDN
+    """A small city of box buildings (fixtures/city.py) has many small charts, where OIDN
     unbounded made the lightmap further from a converged bake than the noisy one (0.0204 against
     0.0170 relative RMS at 128 texels); bounded by the noise (a 95% interval), it is nearer than both."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-    spec = importlib.util.spec_from_file_location("bench_city", Path(__file__).resolve().parents[1] / "benchmarks" / "city.py")
-    city = importlib.util.module_from_spec(spec)
-    path = list(sys.path)
-    try:
-        spec.loader.exec_module(city)
-    finally:  # city.py puts benchmarks/ first on the path, where benchmarks/viewer.py would shadow the viewer
-        sys.path[:] = path
-    city.city(tmp_path / "city.glb", 16, 4)
+    from lightbake.fixtures.city import city
+    city(tmp_path / "city.glb", 16, 4)
     s = Settings(quality="medium", resolution=128, denoise=False)
     noisy = bake(tmp_path / "city.glb", tmp_path / "n.glb", s)
     ref = bake(tmp_path / "city.glb", tmp_path / "r.glb", s.replace(gather_rays=1024, emitter_samples=256))
@@ -173,7 +167,7 @@ def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_pa
     def err(images):
         num = sum(float(((x[c] - r[c]) ** 2).sum()) for x, r, c in zip(images, refs, cov))
         return np.sqrt(num / sum(float((r[c] ** 2).sum()) for r, c in zip(refs, cov)))
-    from baker.bake import _noise_samples
+    from lightbake.run.bake import _noise_samples
     band = lightmap.noise_band(_noise_samples(noisy.scene, s))
     bounded = err([lightmap.denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
     free = err([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])

@@ -8,12 +8,11 @@ import numpy as np
 import pygltflib as gl
 import pytest
 
-import fixtures
-from baker import gltfdoc, load
-from baker.data import SPOT
-from baker.errors import InputError
-
-import scenes
+from lightbake import fixtures
+from lightbake.core.data import SPOT
+from lightbake.core.errors import InputError
+from lightbake.fixtures import analytic
+from lightbake.io import gltfdoc, load
 
 ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets" / "tinyobjloader-models"
 
@@ -119,7 +118,7 @@ def test_normalized_and_integer_component_types(tmp_path):
 
 
 def test_punctual_lights_with_units_cones_and_range(tmp_path):
-    p = scenes.plane_with_point_light(tmp_path / "l.glb", 2.0, 10.0, kind="spot",
+    p = analytic.plane_with_point_light(tmp_path / "l.glb", 2.0, 10.0, kind="spot",
                                       spot={"innerConeAngle": 0.2, "outerConeAngle": 0.5})
     s = load.load(p)
     L = s.lights
@@ -132,7 +131,7 @@ def test_punctual_lights_with_units_cones_and_range(tmp_path):
 
 
 def test_emissive_strength_multiplies_emissive_factor(tmp_path):
-    p = scenes.two_squares(tmp_path / "e.glb", "parallel", emit=7.5)
+    p = analytic.two_squares(tmp_path / "e.glb", "parallel", emit=7.5)
     s = load.load(p)
     np.testing.assert_allclose(s.materials.emission[0], [7.5, 7.5, 7.5])
 
@@ -163,12 +162,12 @@ def test_unknown_optional_extension_is_reported_and_ignored(tmp_path):
 def _crates(path, gpu: bool, rotation=None):
     """Three 0.4 m crates on a floor under a point light: one node with EXT_mesh_gpu_instancing
     (gpu), or a node with the same three placements as child nodes."""
-    from fixtures.make_materials import add_quad, floor
+    from lightbake.fixtures.make_materials import add_quad, floor
 
     def build(doc, blob):
         grey = gltfdoc.add_material(doc, "grey", (0.6, 0.6, 0.6, 1))
         add_quad(doc, blob, "floor", floor(4.0), grey)
-        box = [scenes.quad_mesh(c) for c in scenes.box_faces((-0.2, 0, -0.2), (0.2, 0.4, 0.2), inward=False).values()]
+        box = [analytic.quad_mesh(c) for c in analytic.box_faces((-0.2, 0, -0.2), (0.2, 0.4, 0.2), inward=False).values()]
         pos = np.concatenate([b[0] for b in box])
         idx = np.concatenate([b[3] + 4 * k for k, b in enumerate(box)])
         mesh = gltfdoc.add_mesh(blob, "crate", pos, idx, grey)
@@ -189,7 +188,7 @@ def _crates(path, gpu: bool, rotation=None):
         doc.extensions = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 6.0}]}}
         gltfdoc.use_extension(doc, "KHR_lights_punctual")
         gltfdoc.add_node(doc, "lamp", translation=[0.3, 2.0, 0.2], extensions={"KHR_lights_punctual": {"light": 0}})
-    return scenes.write(build, path)
+    return analytic.write(build, path)
 
 
 def test_gpu_instances_bake_like_the_same_placements_as_nodes(tmp_path):
@@ -197,8 +196,9 @@ def test_gpu_instances_bake_like_the_same_placements_as_nodes(tmp_path):
     # exporter has no such option): each instance becomes a
     # node of its own, so every copy casts its shadow and gets its own lightmap space.
     import json
-    from baker.bake import bake
-    from baker.settings import Settings
+
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
     s = Settings(quality="draft", resolution=64, seed=3)
     gpu = load.load(_crates(tmp_path / "gpu.glb", True, rotation=(0, 0.3826834, 0, 0.9238795)))
     nodes = load.load(_crates(tmp_path / "nodes.glb", False, rotation=(0, 0.3826834, 0, 0.9238795)))
@@ -236,7 +236,7 @@ def test_bad_gpu_instancing_data_is_a_clear_error(tmp_path):
 
 def test_gltf_with_external_buffer_and_data_uri(tmp_path):
     src = tmp_path / "ext.glb"
-    scenes.two_squares(src, "parallel")
+    analytic.two_squares(src, "parallel")
     doc = gl.GLTF2().load(str(src))
     blob = doc.binary_blob()
     (tmp_path / "ext.bin").write_bytes(blob)
@@ -254,7 +254,7 @@ def test_gltf_with_external_buffer_and_data_uri(tmp_path):
 
 def test_buffer_uri_outside_the_asset_folder_is_refused(tmp_path):
     src = tmp_path / "a.glb"
-    scenes.two_squares(src, "parallel")
+    analytic.two_squares(src, "parallel")
     doc = gl.GLTF2().load(str(src))
     (tmp_path / "secret.bin").write_bytes(doc.binary_blob())
     sub = tmp_path / "sub"
@@ -325,6 +325,7 @@ def _webp_instead_of_png(src: Path, dst: Path, keep_fallback: bool = False) -> P
     """src with every image re-encoded as lossless WebP (exact: transparent pixels keep their RGB)
     behind EXT_texture_webp, required, and no PNG left (or, keep_fallback, the PNG as `source`)."""
     import io
+
     from PIL import Image
     doc = gl.GLTF2().load(str(src))
     blob = gltfdoc.Blob(doc)
@@ -374,9 +375,10 @@ def test_a_bad_webp_source_is_a_clear_error(tmp_path):
 def test_gltf_transform_optimize_output_bakes_and_drops_the_draco_streams(tmp_path):
     """fixtures/gltf_transform/materials_optimized.glb: `gltf-transform optimize --compress draco
     --texture-compress webp` of Blender's materials.glb (lossy WebP; welded, joined, Draco)."""
-    from baker.bake import bake
-    from baker.settings import Settings
     from test_bake import _validate
+
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
     src = load.load(fixtures.HERE / "blender" / "materials.glb", "blender-spec")
     opt = load.load(fixtures.HERE / "gltf_transform" / "materials_optimized.glb", "blender-spec")
     assert opt.materials.names == src.materials.names
@@ -440,7 +442,7 @@ def test_bad_morph_weights_are_a_clear_error_and_a_nodes_own_weights_win(tmp_pat
     base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float64)
     np.testing.assert_allclose(s.positions[0], base + [0, 0, 1] + [1, 0, 0], atol=1e-7)
     assert any("default weights [1.0, 1.0]" in x["reason"] for x in s.skipped)
-    from baker import export
+    from lightbake.io import export
     out = tmp_path / "o.glb"
     export._write_document(s.document, out)  # the document as export writes it
     assert gl.GLTF2().load(str(out)) is not None

@@ -5,40 +5,26 @@ sphere and torus fixture. Scenes from fixtures/make_materials.py."""
 import numpy as np
 import pytest
 
-from baker import surface
-from baker.bake import bake
-from baker.colour import srgb_to_linear
-from baker.settings import Settings
-from baker.tolerances import ALBEDO_MAX
-from fixtures import make_materials as mm
+from lightbake.core import materials
+from lightbake.core.colour import srgb_to_linear
+from lightbake.core.settings import Settings
+from lightbake.core.tolerances import ALBEDO_MAX
+from lightbake.fixtures import analytic
+from lightbake.fixtures import make_materials as mm
+from lightbake.run.bake import bake
 
 DRAFT = Settings(quality="draft", resolution=48, denoise=False)
 
 
-def _floor_patches(r, name="floor"):
-    inst = r.scene.instances
-    k = [i for i, n in enumerate(inst.names) if f"node '{name}'" in n][0]
-    tri0, n = inst.first_triangle[k], inst.triangle_count[k]
-    tri_of_patch = r.texels.triangle[np.unique(r.patches.texel_patch, return_index=True)[1]]
-    return np.flatnonzero((tri_of_patch >= tri0) & (tri_of_patch < tri0 + n))
-
-
-def _texels_of(r, name):
-    inst = r.scene.instances
-    k = [i for i, n in enumerate(inst.names) if f"node '{name}'" in n][0]
-    tri0, n = inst.first_triangle[k], inst.triangle_count[k]
-    return np.flatnonzero((r.texels.triangle >= tri0) & (r.texels.triangle < tri0 + n) & r.texels.valid)
-
-
 def test_texture_sampling_wrap_modes_and_pixel_centres():
     img = np.arange(2 * 4 * 4, dtype=np.float32).reshape(2, 4, 4)
-    for mode, u, expect_x in ((surface.REPEAT, 1.125, 0), (surface.MIRROR, 1.125, 3), (surface.CLAMP, 5.0, 3),
-                              (surface.REPEAT, -0.125, 3), (surface.MIRROR, -0.125, 0)):
-        ref = surface.TextureRef(image=img, wrap_s=mode, wrap_t=surface.CLAMP)
+    for mode, u, expect_x in ((materials.REPEAT, 1.125, 0), (materials.MIRROR, 1.125, 3), (materials.CLAMP, 5.0, 3),
+                              (materials.REPEAT, -0.125, 3), (materials.MIRROR, -0.125, 0)):
+        ref = materials.TextureRef(image=img, wrap_s=mode, wrap_t=materials.CLAMP)
         got = ref.sample(np.array([[u, 0.25]]))[0]
         assert np.allclose(got, img[0, expect_x]), (mode, u, got)
     # Halfway between pixel centres: the mean of the two.
-    ref = surface.TextureRef(image=img)
+    ref = materials.TextureRef(image=img)
     assert np.allclose(ref.sample(np.array([[0.25, 0.25]]))[0], (img[0, 0] + img[0, 1]) / 2)
 
 
@@ -47,16 +33,16 @@ def test_8_bit_textures_read_through_their_levels_as_their_float_values(colour):
     """Textures stay 8-bit in memory (colour.levels reads them): a 4K texture was 256 MB of
     float32 (and seconds of float64 conversion) before. Samples and the mean must be what the
     float path gives, bit for bit, on every value and at fractional positions."""
-    from baker import colour as col
+    from lightbake.core import colour as col
     rng = np.random.default_rng(7)
     rgba = rng.integers(0, 256, (37, 53, 4), dtype=np.uint8)
     rgba[0, :4, 0] = [0, 10, 11, 255]  # either side of sRGB's linear segment (0.04045 = 10.3 / 255)
     rgb64 = (col.srgb_to_linear(rgba[..., :3] / 255.0) if colour else rgba[..., :3] / 255.0)
     as_float = np.concatenate([rgb64, rgba[..., 3:] / 255.0], -1).astype(np.float32)
     uv = rng.random((5000, 2)) * 3 - 1
-    for wrap in (surface.REPEAT, surface.CLAMP, surface.MIRROR):
-        a = surface.TextureRef(image=as_float, wrap_s=wrap, wrap_t=wrap).sample(uv)
-        b = surface.TextureRef(image=rgba, levels=col.levels(colour), wrap_s=wrap, wrap_t=wrap).sample(uv)
+    for wrap in (materials.REPEAT, materials.CLAMP, materials.MIRROR):
+        a = materials.TextureRef(image=as_float, wrap_s=wrap, wrap_t=wrap).sample(uv)
+        b = materials.TextureRef(image=rgba, levels=col.levels(colour), wrap_s=wrap, wrap_t=wrap).sample(uv)
         assert np.array_equal(a, b)
     assert np.array_equal(col.mean_rgb8(rgba, colour), rgb64.reshape(-1, 3).mean(0))
 
@@ -67,7 +53,7 @@ def test_texture_transform_is_offset_rotation_scale():
     # The extension's uv' = T R S uv with R = [[cos, sin], [-sin, cos]]: a rotation of 90 degrees
     # takes (u, v) to (v, -u), an offset of (0, 1) brings it back into the image.
     c, s = 0.0, 1.0
-    ref = surface.TextureRef(image=img, wrap_s=surface.CLAMP, wrap_t=surface.CLAMP,
+    ref = materials.TextureRef(image=img, wrap_s=materials.CLAMP, wrap_t=materials.CLAMP,
                              transform=np.array([[c, s, 0.0], [-s, c, 1.0]]))
     # (0.125, 0.125) -> (0.125, 0.875): column 0, row 3; (0.875, 0.875) -> (0.875, 0.125).
     assert np.allclose(ref.sample(np.array([[0.125, 0.125]]))[0], img[3, 0])
@@ -78,7 +64,7 @@ def test_patch_albedo_is_the_texture_over_its_footprint_and_the_carpet_bleeds_re
     r = bake(mm.textured_floor(tmp_path / "t.glb"), tmp_path / "o.glb", DRAFT)
     pt = r.patches
     red = srgb_to_linear(np.array([1.0, 0.0, 0.0])).clip(0, ALBEDO_MAX)
-    floor = _floor_patches(r)
+    floor = r.patches_of("floor")
     x = pt.centre[floor, 0]
     # Away from the colour edge at x = 0 (bilinear blend over one texture pixel, 1/8 m, plus the
     # patch's own width): pure red, pure white.
@@ -87,7 +73,7 @@ def test_patch_albedo_is_the_texture_over_its_footprint_and_the_carpet_bleeds_re
     assert np.allclose(pt.albedo[floor[x > half]], ALBEDO_MAX, atol=1e-3)
     # The wall over the red half turns red: its red-to-green ratio against the other wall's.
     v = r.gathered.indirect  # the walls' direct light is the white point light's
-    left, right = _texels_of(r, "left_wall"), _texels_of(r, "right_wall")
+    left, right = r.texels_of("left_wall"), r.texels_of("right_wall")
     ratio_left = v[left, 0].sum() / v[left, 1].sum()
     ratio_right = v[right, 0].sum() / v[right, 1].sum()
     assert ratio_left > 1.5 * ratio_right, (ratio_left, ratio_right)
@@ -102,7 +88,7 @@ def test_an_emissive_texture_lights_the_floor_in_its_colours_with_its_mean_power
     s = Settings(quality="medium", resolution=64, denoise=False, relightable=relightable)
     t = bake(mm.emissive_panel(tmp_path / "t.glb"), tmp_path / "t" / "o.glb", s)
     u = bake(mm.emissive_panel(tmp_path / "u.glb", textured=False), tmp_path / "u" / "o.glb", s.replace(seed=9))
-    k = _texels_of(t, "floor")
+    k = t.texels_of("floor")
     x = np.nanmean(t.texels.sample_position[k, :, 0], 1)
     d = t.gathered.direct[k]
     left, right = k[x < -0.3], k[x > 0.3]
@@ -110,7 +96,7 @@ def test_an_emissive_texture_lights_the_floor_in_its_colours_with_its_mean_power
     red_r, blue_r = t.gathered.direct[right, 0].sum(), t.gathered.direct[right, 2].sum()
     assert red_l > 3 * blue_l and blue_r > 3 * red_r
     assert (d[:, 1] == 0).all()  # the texture has no green
-    ku = _texels_of(u, "floor")
+    ku = u.texels_of("floor")
     np.testing.assert_array_equal(t.texels.x[k], u.texels.x[ku])
     a = t.texels.area[k]
     total_t, total_u = (a[:, None] * d).sum(0), (a[:, None] * u.gathered.direct[ku]).sum(0)
@@ -122,7 +108,7 @@ def test_texture_transform_swaps_the_halves(tmp_path):
     # u' = 1 - u (scale -1, offset 1): the red half moves to x > 0.
     r = bake(mm.textured_floor(tmp_path / "t.glb", transform={"offset": [1.0, 0.0], "scale": [-1.0, 1.0]}),
              tmp_path / "o.glb", DRAFT)
-    floor = _floor_patches(r)
+    floor = r.patches_of("floor")
     x = r.patches.centre[floor, 0]
     half = 0.125 + 4 * 2.0 / 48
     assert (r.patches.albedo[floor[x > half], 1] < 1e-3).all()
@@ -131,7 +117,7 @@ def test_texture_transform_swaps_the_halves(tmp_path):
 
 def test_vertex_colours_tint_the_albedo(tmp_path):
     r = bake(mm.sphere_torus(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT)
-    floor = _floor_patches(r)
+    floor = r.patches_of("floor")
     z = r.patches.centre[floor, 2]
     # COLOR_0 runs linearly from (0.6, 0.6, 1) at z = -2 to (1, 0.6, 0.6) at z = +2, times 0.8.
     s = (z + 2) / 4
@@ -144,7 +130,7 @@ def test_sphere_and_torus_bake_with_a_shadow(tmp_path):
     r = bake(mm.sphere_torus(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT)
     v = r.gathered.value
     assert np.isfinite(v).all() and (v >= 0).all()
-    floor = _texels_of(r, "floor")
+    floor = r.texels_of("floor")
     p = r.texels.sample_position[floor, 0]
     # Straight under the sphere's centre (-0.7, 0, 0) against the open floor at the same distance
     # from the light on the other side (x = +0.7 lies under the torus: use z instead).
@@ -157,7 +143,7 @@ def test_sphere_and_torus_bake_with_a_shadow(tmp_path):
 
 
 def _sun_floor(r):
-    floor = _texels_of(r, "floor")
+    floor = r.texels_of("floor")
     p = r.texels.sample_position[floor, 0]
     return floor, p
 
@@ -197,26 +183,17 @@ def test_tinted_glass_passes_one_minus_alpha_tinted(tmp_path):
     assert np.allclose(r.gathered.direct[floor[inside]], expect, rtol=1e-6)
 
 
-def _window_view_factor(half, height):
-    """From a floor point under the centre of a square window (side 2 half) at `height`: the
-    form factor to it, four corner rectangles of the parallel-rectangle formula."""
-    A = B = half / height
-    f = (A / np.sqrt(1 + A * A) * np.arctan(B / np.sqrt(1 + A * A))
-         + B / np.sqrt(1 + B * B) * np.arctan(A / np.sqrt(1 + B * B))) / (2 * np.pi)
-    return 4 * f
-
-
 def test_sky_through_a_window_lights_the_floor_below_and_nothing_behind_the_wall(tmp_path):
     s = Settings(quality="medium", resolution=128, gather_rays=1024, denoise=False, sky=(2.0, 2.0, 2.0))
     r = bake(mm.window_room(tmp_path / "w.glb"), tmp_path / "o.glb", s)
     v, d, se = r.gathered.value, r.gathered.direct, r.gathered.std_error
-    b = _texels_of(r, "b-y")  # the second room's floor
+    b = r.texels_of("b-y")  # the second room's floor
     assert len(b) and np.abs(v[b]).max() == 0.0
-    a = _texels_of(r, "a-y")
+    a = r.texels_of("a-y")
     p = r.texels.sample_position[a, 0]
     centre = a[np.hypot(p[:, 0] - 1, p[:, 2] - 1) < 0.15]
     # Direct sky at the centre: L x F(point -> window). Over 0.15 m F changes by under 2%.
-    F = _window_view_factor(0.3, 2.0)
+    F = analytic.window_view_factor(0.3, 2.0)
     got = d[centre, 1].mean()
     sigma = np.sqrt((se[centre, 1] ** 2).sum()) / len(centre)  # an upper bound: se includes indirect
     assert abs(got - 2.0 * F) < 4 * sigma + 0.02 * 2.0 * F, (got, 2.0 * F, sigma)
@@ -257,7 +234,7 @@ def _sun_and_sky(h=32):
 
 
 def test_environment_pdf_integrates_to_one_and_matches_its_samples():
-    from baker.sky import Environment
+    from lightbake.core.sky import Environment
     env = Environment(_sun_and_sky())
     rng = np.random.default_rng(1)
     d = rng.normal(size=(400000, 3))
@@ -272,12 +249,11 @@ def test_environment_pdf_integrates_to_one_and_matches_its_samples():
 
 
 def _plane(tmp_path):
-    import scenes
-
+    from lightbake.fixtures import analytic
     def build(doc, blob):
-        m = scenes.gltfdoc.add_material(doc, "ground", (0.5, 0.5, 0.5, 1))
-        scenes.add_quad(doc, blob, "floor", mm.floor(2.0), m)
-    return scenes.write(build, tmp_path / "plane.glb")
+        m = analytic.gltfdoc.add_material(doc, "ground", (0.5, 0.5, 0.5, 1))
+        analytic.add_quad(doc, blob, "floor", mm.floor(2.0), m)
+    return analytic.write(build, tmp_path / "plane.glb")
 
 
 def test_environment_map_lights_an_open_plane_as_its_cosine_integral_without_fireflies(tmp_path):
@@ -315,39 +291,27 @@ def test_ext_lights_image_based_irradiance_lights_the_scene(tmp_path):
 
 
 def test_bad_sky_file_is_a_clean_error(tmp_path, capsys):
-    from cli.main import main
+    from lightbake.cli.main import main
     (tmp_path / "sky.exr").write_bytes(b"not an exr")
     code = main(["bake", str(_plane(tmp_path)), "-o", str(tmp_path / "o" / "x.glb"), "--sky", str(tmp_path / "sky.exr")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "sky.exr" in err[0] and not (tmp_path / "o" / "x.glb").exists()
 
 
-def _sides(r, name):
-    """Texels of instance `name`'s front and of its back copy (empty without one)."""
-    inst = r.scene.instances
-    rows = {}
-    for i, n in enumerate(inst.names):
-        if f"node '{name}'" in n:
-            s, c = inst.first_triangle[i], inst.triangle_count[i]
-            sel = np.flatnonzero((r.texels.triangle >= s) & (r.texels.triangle < s + c) & r.texels.valid)
-            rows["back" if n.endswith("(back)") else "front"] = sel
-    return rows.get("front", np.zeros(0, int)), rows.get("back", np.zeros(0, int))
-
-
 def test_a_double_sided_sheet_gets_a_texel_per_side(tmp_path):
     import pygltflib as gl
     r = bake(mm.two_sided_sheet(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT.replace(resolution=64))
-    top, under = _sides(r, "sheet")
+    top, under = r.texels_of("sheet"), r.texels_of("sheet", "back")
     assert len(top) and len(under)
     d, v = r.gathered.direct, r.gathered.value
     assert np.allclose(d[top], 1 / np.pi, rtol=1e-6)  # 1 lux straight down
     assert np.abs(d[under]).max() == 0  # the sun does not reach the underside ...
     # ... the lit floor does: at the sheet's centre it sees the 4 m floor (radiance 0.8 / pi where
     # lit) less the 1 m shadow under it; over the sheet, and with the bounces, within 20%.
-    expect = 0.8 / np.pi * (_window_view_factor(2.0, 1.0) - _window_view_factor(0.5, 1.0))
+    expect = 0.8 / np.pi * (analytic.window_view_factor(2.0, 1.0) - analytic.window_view_factor(0.5, 1.0))
     assert abs(v[under, 1].mean() / expect - 1) < 0.2, (v[under, 1].mean(), expect)
     # The floor under the sheet is in its shadow.
-    floor = _texels_of(r, "floor")
+    floor = r.texels_of("floor")
     p = r.texels.sample_position[floor, 0]
     assert np.abs(d[floor[(np.abs(p[:, 0]) < 0.4) & (np.abs(p[:, 2]) < 0.4)]]).max() == 0
     # The output: the sheet is two single-sided primitives, the back one with its normals turned.
@@ -356,7 +320,7 @@ def test_a_double_sided_sheet_gets_a_texel_per_side(tmp_path):
     assert len(sheet.primitives) == 2
     assert [p.extras["lightbake"].get("side") for p in sheet.primitives] == [None, "back"]
     assert all(doc.materials[p.material].doubleSided is False for p in sheet.primitives)
-    from viewer.scene import read
+    from lightbake.viewer.scene import read
     view = read(tmp_path / "o.glb")  # the viewer reads both sides
     assert len(view.draws) >= 3
 
@@ -364,10 +328,10 @@ def test_a_double_sided_sheet_gets_a_texel_per_side(tmp_path):
 def test_single_sided_faces_are_lit_on_their_front_and_block_both_ways(tmp_path):
     r = bake(mm.two_sided_sheet(tmp_path / "s.glb", double_sided=False, facing_up=False), tmp_path / "o.glb",
              DRAFT.replace(resolution=64))
-    front, back = _sides(r, "sheet")
+    front, back = r.texels_of("sheet"), r.texels_of("sheet", "back")
     assert len(back) == 0 and r.report["stages"][1]["skipped"]
     assert np.abs(r.gathered.direct[front]).max() == 0  # it faces down, away from the sun
-    floor = _texels_of(r, "floor")
+    floor = r.texels_of("floor")
     p = r.texels.sample_position[floor, 0]
     assert np.abs(r.gathered.direct[floor[(np.abs(p[:, 0]) < 0.4) & (np.abs(p[:, 2]) < 0.4)]]).max() == 0
 
@@ -384,10 +348,11 @@ def test_the_viewer_shows_each_side_of_a_two_sided_sheet_with_its_own_lightmap(t
     # engines do for doubleSided false), or the top's light would show from below too.
     import pygltflib as gl
     from PIL import Image
-    from baker.colour import srgb_to_linear
-    from cli.main import main
+
+    from lightbake.cli.main import main
+    from lightbake.core.colour import srgb_to_linear
     r = bake(mm.two_sided_sheet(tmp_path / "s.glb"), tmp_path / "o" / "s.glb", Settings(quality="medium", resolution=96))
-    top, under = _sides(r, "sheet")
+    top, under = r.texels_of("sheet"), r.texels_of("sheet", "back")
     doc = gl.GLTF2().load(str(tmp_path / "o" / "s.glb"))
     s = float(np.sqrt(0.5))
     for name, y, q in (("below", 0.2, [s, 0, 0, s]), ("above", 2.2, [-s, 0, 0, s])):

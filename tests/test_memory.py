@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.main import main
+from lightbake.cli.main import main
 
 # Loaded by path: putting benchmarks/ on sys.path would let benchmarks/viewer.py shadow the viewer.
 _spec = importlib.util.spec_from_file_location("bench_memory", Path(__file__).resolve().parents[1] / "benchmarks" / "memory.py")
@@ -33,8 +33,10 @@ def test_max_memory_refuses_a_bake_that_would_not_fit(tmp_path, capsys):
 
 
 def test_relightable_bases_are_counted_for_punctual_lights_and_emissive_materials():
-    from baker import load, resources, unwrap
-    from baker.settings import Settings
+    from lightbake.core.settings import Settings
+    from lightbake.io import load
+    from lightbake.run import resources
+    from lightbake.stages import unwrap
     root = Path(__file__).resolve().parents[1] / "fixtures"
     s = Settings(quality="medium", resolution=128)
     lit = load.load(root / "blender" / "cornell.glb")  # a point light and an emissive lamp: three bases
@@ -58,12 +60,12 @@ def test_relightable_bases_are_counted_for_punctual_lights_and_emissive_material
 def test_textures_are_counted_and_a_scene_of_big_textures_is_refused_by_name(tmp_path, capsys):
     """The estimate counts the decoded textures (8-bit RGBA, each image once): four 2048^2
     textures are 64 MiB, most of this bake's 73 MiB, which --max-memory 0.05 refuses, naming them."""
-    import sys
-    from baker import load, resources, unwrap
-    from baker.settings import Settings
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import textures
-    p = textures.scene(tmp_path / "t.glb", 4, 2048)
+    from lightbake.core.settings import Settings
+    from lightbake.fixtures import make_materials
+    from lightbake.io import load
+    from lightbake.run import resources
+    from lightbake.stages import unwrap
+    p = make_materials.textured_quads(tmp_path / "t.glb", 4, 2048)
     scene = load.load(p)
     s = Settings(quality="draft", resolution=32)
     assert resources.estimate(scene, unwrap.unwrap(scene, s), s)["terms"]["textures"] == 4 * 2048 * 2048 * 4

@@ -1,4 +1,4 @@
-"""EXT_meshopt_compression (baker.meshopt_views): meshopt-compressed files load like their sources,
+"""EXT_meshopt_compression (io.meshopt_views): meshopt-compressed files load like their sources,
 bake, and come out as valid uncompressed glTF; bad compressed views are a clear error.
 
 The fixtures are fixtures/blender/*.glb (Blender 3.4 exports) rewritten by two third-party encoders:
@@ -21,14 +21,14 @@ import numpy as np
 import pygltflib as gl
 import pytest
 from scipy.spatial import cKDTree
-
-import fixtures
-from baker import load, meshopt_views, surface
-from baker.bake import bake
-from baker.errors import InputError
-from baker.settings import Settings
-
 from test_bake import _validate
+
+from lightbake import fixtures
+from lightbake.core.errors import InputError
+from lightbake.core.settings import Settings
+from lightbake.io import load, meshopt_views
+from lightbake.run.bake import bake
+from lightbake.stages import surface
 
 SOURCE = fixtures.HERE / "blender"
 FILES = [(fixtures.HERE / "gltf_transform" / "cornell_meshopt.glb", "cornell.glb"),
@@ -171,7 +171,7 @@ def test_bad_meshopt_data_is_a_clear_error(tmp_path, case):
 def test_the_cli_refuses_a_corrupt_meshopt_stream_with_status_2_and_no_output(tmp_path):
     p = _mutated(tmp_path, _corrupt_header)
     out = tmp_path / "out" / "o.glb"
-    r = subprocess.run([sys.executable, "-m", "cli.main", "bake", p, "-o", str(out)], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "lightbake", "bake", p, "-o", str(out)], capture_output=True, text=True,
                        cwd=fixtures.HERE.parent)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and p in r.stderr and "cannot be decoded" in r.stderr

@@ -1,12 +1,11 @@
 """Stage patches: every texel in one patch, areas, and the hit-to-patch lookup."""
 
 import numpy as np
-
-import fixtures
-from baker import patches
-from baker.settings import Settings
-
 import stages
+
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.stages import patches
 
 
 def test_each_texel_in_exactly_one_patch_of_its_chart():

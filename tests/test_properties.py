@@ -6,12 +6,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
-from baker.bake import bake
-from baker.settings import Settings
-
-import scenes
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.run.bake import bake
 
 coord = st.floats(-1.0, 1.0, allow_nan=False)
 vec = st.tuples(coord, coord, coord)
@@ -28,9 +28,9 @@ PROPS = settings(max_examples=6, deadline=None, derandomize=True, suppress_healt
 
 def _bake(spec, tmp, **transform):
     quads, emitter, light = spec
-    p = scenes.random_quads(tmp / "s.glb", quads, emitter % len(quads), light)
+    p = analytic.random_quads(tmp / "s.glb", quads, emitter % len(quads), light)
     if transform:
-        p = scenes.transformed(p, tmp / "t.glb", **transform)
+        p = analytic.transformed(p, tmp / "t.glb", **transform)
     return bake(p, tmp / "o.glb", SETTINGS)
 
 
@@ -49,7 +49,7 @@ def test_energy_balance_radiosity_and_lightmap(spec):
     # estimation) = light absorbed + reflected light that leaves on rays meeting no patch front.
     # R = B - Le is what the solver carries; its Monte Carlo error is F's, from each patch's ray
     # variance Var((F R)_i) = (F R^2 - (F R)^2)_i / N and the binomial escape fraction.
-    from baker.gather import patch_average
+    from lightbake.stages.gather import patch_average
     F = ff.matrix.astype(np.float64)
     A, rho = pt.area, pt.albedo[:, 0]
     R = B - pt.emission[:, 0]
@@ -122,6 +122,10 @@ apart_scene_st = st.tuples(st.lists(apart_quad, min_size=2, max_size=4), st.inte
 @settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(apart_scene_st.filter(_apart).filter(_light_clear_of_quads), st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
        st.tuples(*[st.floats(-50.0, 50.0)] * 3))
+@example(spec=([((1.0, -1.0, 0.0), (-1.0, 0.0, 0.0), 1.0, 0.0), ((0.0, 2.0, 0.0), (0.0, 1.0, 0.0), 1.25, 0.0),
+                ((0.5, 0.0, 0.0), (-1.0, 0.0, 0.0), 0.5, 0.0), ((2.0, 0.0, 1.0), (0.0, 0.0, 1.0), 1.0, 0.0)],
+               0, ((0.0, 0.0, 0.0), 1.0)),
+         quaternion=(0.0, 0.0, 1.0, 0.5), translation=(0.0, 0.0, 0.0))
 def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion, translation):
     import dataclasses
     q = np.asarray(quaternion) / np.linalg.norm(quaternion)
@@ -135,16 +139,21 @@ def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion,
         # Rotation: the charts, texel grid and ray directions all change, so the per-quad means
         # agree within their errors: 4 sigma of the gather (texels' standard errors), of the form
         # factors (a patch row of N rays has binomial error at most 0.5 / sqrt(N), carried by
-        # the indirect part), plus twice the discretisation error, estimated as the change of
-        # the mean when the atlas resolution doubles.
+        # the indirect part), plus twice each orientation's own discretisation error, estimated
+        # as the change of its mean when the atlas resolution doubles (each grid meets the quads
+        # at its own angle: one orientation's estimate does not bound the other's; hypothesis
+        # found a quad 0.5 m from a point light, 0.58% apart, where the unrotated estimate alone
+        # allowed 0.54%).
         mr, ser, indr = _per_instance(_bake(spec, d, rotation=q, translation=translation))
         fine = dataclasses.replace(SETTINGS, resolution=2 * SETTINGS.resolution)
         quads, emitter, light = spec
-        p = scenes.random_quads(d / "fine.glb", quads, emitter % len(quads), light)
+        p = analytic.random_quads(d / "fine.glb", quads, emitter % len(quads), light)
         m2, _, _ = _per_instance(bake(p, d / "fine_out.glb", fine))
+        pr = analytic.transformed(p, d / "fine_t.glb", rotation=q, translation=translation)
+        mr2, _, _ = _per_instance(bake(pr, d / "fine_t_out.glb", fine))
     ff_sigma = 0.5 / np.sqrt(SETTINGS.ff_rays) * np.maximum(ind, indr)
     # A floor of a thousandth of the brightest quad: below the 8-bit lightmap's step (1/255 of
     # its range), where grazing light (a point light in a quad's plane) is rounding noise.
     floor = 1e-3 * max(m.max(), mr.max()) + 1e-9 * (5.0 + (spec[2][1] if spec[2] else 0.0))
-    tolerance = 4 * (np.sqrt(se ** 2 + ser ** 2) + ff_sigma) + 2 * np.abs(m - m2) + floor
+    tolerance = 4 * (np.sqrt(se ** 2 + ser ** 2) + ff_sigma) + 2 * (np.abs(m - m2) + np.abs(mr - mr2)) + floor
     assert (np.abs(mr - m) <= tolerance).all(), (m, mr, tolerance)

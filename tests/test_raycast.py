@@ -2,19 +2,19 @@
 
 import numpy as np
 import pytest
+import stages
 
-from baker import load
-from baker.raycast import Tracer
-
-import scenes
+from lightbake.fixtures import analytic
+from lightbake.io import load
+from lightbake.rays.tracer import Tracer
 
 
 @pytest.mark.parametrize("size,offset", [(1e-3, 0.0), (1.0, 0.0), (1e4, 0.0), (1.0, 1e5)])
 def test_rays_leaving_a_surface_never_hit_it_again(tmp_path, size, offset):
-    p = scenes.closed_box(tmp_path / "b.glb", 0.5, 1.0, size=size, offset=(offset, 0, 0))
+    p = analytic.closed_box(tmp_path / "b.glb", 0.5, 1.0, size=size, offset=(offset, 0, 0))
     s = load.load(p)
     tr = Tracer(s, threads=2)
-    tri, pts, n, d = scenes.rays_from_surfaces(s, 20000)
+    tri, pts, n, d = stages.rays_from_surfaces(s, 20000)
     hit, _, _, dist, front = tr.intersect(tr.lift(pts, n), d)
     # Every ray from inside a closed box meets a front face of another wall, never its own.
     assert (hit >= 0).all() and front.all()
@@ -24,7 +24,7 @@ def test_rays_leaving_a_surface_never_hit_it_again(tmp_path, size, offset):
 
 
 def test_occluded_respects_distance(tmp_path):
-    p = scenes.two_squares(tmp_path / "s.glb", "parallel", 1.0)
+    p = analytic.two_squares(tmp_path / "s.glb", "parallel", 1.0)
     tr = Tracer(load.load(p))
     o = np.array([[0.5, 0.5, 0.5]] * 2)
     d = np.array([[0, 0, 1.0]] * 2)
@@ -33,7 +33,7 @@ def test_occluded_respects_distance(tmp_path):
 
 
 def test_thread_count_does_not_change_results(tmp_path):
-    p = scenes.closed_box(tmp_path / "b.glb", 0.5, 1.0)
+    p = analytic.closed_box(tmp_path / "b.glb", 0.5, 1.0)
     s = load.load(p)
     rng = np.random.default_rng(1)
     o = rng.random((300000, 3)) * 0.8 + 0.1
@@ -47,7 +47,7 @@ def test_thread_count_does_not_change_results(tmp_path):
 @pytest.fixture
 def embreex_only(monkeypatch):
     """Tracers built while this is active cast through embreex's batch call (the fallback)."""
-    from baker import rtcore
+    from lightbake.rays import rtcore
     monkeypatch.setattr(rtcore, "_checked", False)
 
 
@@ -60,10 +60,10 @@ def _random_rays(scene, m, seed):
 
 
 def test_direct_embree_calls_give_embreex_hits_bit_for_bit(request):
-    """The compiled loops calling Embree's C API (baker.rtcore) against embreex's batch call on a
+    """The compiled loops calling Embree's C API (rays.rtcore) against embreex's batch call on a
     Blender-exported scene: the same triangles, distances, barycentrics and occlusions."""
-    import fixtures
-    from baker import rtcore
+    from lightbake import fixtures
+    from lightbake.rays import rtcore
     assert rtcore.available(), "the direct Embree path should work with the embreex wheel this project pins"
     s = load.load(fixtures.CORNELL_BOX.parent / "blender" / "materials.glb")
     direct = Tracer(s, threads=2)
@@ -87,10 +87,10 @@ def test_direct_embree_calls_give_embreex_hits_bit_for_bit(request):
 
 def test_a_bake_through_embreex_alone_gives_the_same_bytes(tmp_path, monkeypatch):
     """The fallback path (no direct Embree calls) bakes the same files."""
-    import fixtures
-    from baker import rtcore
-    from baker.bake import bake
-    from baker.settings import Settings
+    from lightbake import fixtures
+    from lightbake.core.settings import Settings
+    from lightbake.rays import rtcore
+    from lightbake.run.bake import bake
     settings = Settings(quality="medium", resolution=64, seed=2, threads=2, denoise=False)
     bake(fixtures.CORNELL_BOX, tmp_path / "direct" / "c.glb", settings)
     monkeypatch.setattr(rtcore, "_checked", False)
@@ -100,7 +100,7 @@ def test_a_bake_through_embreex_alone_gives_the_same_bytes(tmp_path, monkeypatch
 
 
 def test_direct_embree_scene_known_hits_and_an_empty_scene():
-    from baker import rtcore
+    from lightbake.rays import rtcore
     m = 4
     prim, u, v, t = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
     up = np.tile(np.float32([0, 0, 1]), (m, 1))

@@ -3,13 +3,12 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
-
-import fixtures
-from baker import solve
-from baker.data import FormFactors
-from baker.settings import Settings
-
 import stages
+
+from lightbake import fixtures
+from lightbake.core.data import FormFactors
+from lightbake.core.settings import Settings
+from lightbake.stages import solve
 
 
 def _random_system(q, rho_max, seed, closed=False):

@@ -3,17 +3,16 @@
 import numpy as np
 import pygltflib as gl
 import pytest
-
-import fixtures
-from baker import load
-from baker.bake import bake
-from baker.lightmap import read_exr
-from baker.raycast import Tracer
-from baker.settings import Settings
-
-import scenes
 import stages
-from scenes import add_quad, box_faces, gltfdoc
+
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.fixtures.analytic import add_quad, box_faces
+from lightbake.io import gltfdoc, load
+from lightbake.io.images import read_exr
+from lightbake.rays.tracer import Tracer
+from lightbake.run.bake import bake
 
 
 def _lamp(doc, intensity, at):
@@ -39,7 +38,7 @@ def cornell_with_bulb(tmp_path_factory):
 @pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e4, 0.0), (1.0, 1e5)])
 def test_same_lightmap_at_any_scale_and_far_from_the_origin(tmp_path, cornell_with_bulb, scale, offset):
     base, ref, cov = cornell_with_bulb
-    p = scenes.transformed(base, tmp_path / "moved.glb", scale, (offset, 0, 0))
+    p = analytic.transformed(base, tmp_path / "moved.glb", scale, (offset, 0, 0))
     bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=128))
     img = read_exr(str(tmp_path / "o_lightmap0.exr"))
     # Same seed, same relative geometry: the same rays up to float rounding of the input.
@@ -50,9 +49,9 @@ def test_same_lightmap_at_any_scale_and_far_from_the_origin(tmp_path, cornell_wi
 def test_float32_positions_far_from_the_origin_leak_unless_recentred(tmp_path):
     # Why Scene keeps float64 positions and the tracer recentres before casting to float32: at
     # 100 km, float32's spacing is 8 mm. Rays from inside a closed 1 m room must all meet a wall.
-    p = scenes.closed_box(tmp_path / "far.glb", 0.5, 1.0, offset=(1e5, 0, 0))
+    p = analytic.closed_box(tmp_path / "far.glb", 0.5, 1.0, offset=(1e5, 0, 0))
     s = load.load(p)
-    tri, pts, n, d = scenes.rays_from_surfaces(s, 20000)
+    tri, pts, n, d = stages.rays_from_surfaces(s, 20000)
     ours = Tracer(s)
     hit, *_ , front = ours.intersect(ours.lift(pts, n), d)
     assert front.all()
@@ -71,8 +70,8 @@ def test_float64_residual_needed_to_certify_a_stiff_solve(tmp_path):
     # At albedo 0.999 the error bound is |r| / (1 - 0.999): certifying a 1e-5 bound needs the
     # residual to 1e-8 of B. A closed room lit by its floor alone, solved in float64 to 1e-9:
     # float64 arithmetic confirms it, float32 arithmetic alone makes the same B look 1e-4 off.
-    from baker import solve
-    r = stages.run(scenes.closed_box(tmp_path / "box.glb", 0.999, 1.0), Settings(resolution=32), ff_rays=64)
+    from lightbake.stages import solve
+    r = stages.run(analytic.closed_box(tmp_path / "box.glb", 0.999, 1.0), Settings(resolution=32), ff_rays=64)
     q = len(r.patches)
     rho = np.full((q, 3), 0.999)
     E = np.zeros((q, 3))
@@ -89,12 +88,12 @@ def test_float64_residual_needed_to_certify_a_stiff_solve(tmp_path):
 
 
 def test_stiff_furnace_converges_without_an_iteration_cap(tmp_path):
-    p = scenes.closed_box(tmp_path / "box.glb", 0.999, 1.0)
+    p = analytic.closed_box(tmp_path / "box.glb", 0.999, 1.0)
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=64, solver_tolerance=1e-7))
     sol, pt = res.solution, res.patches
     assert sol.error_bound < 1e-7 and sol.iterations > 0
     # The solver is exact for its own system: against a dense float64 solve of the same F and source.
-    from baker import solve
+    from lightbake.stages import solve
     dense = solve.dense_reference(res.form_factors.matrix.toarray().astype(np.float64), pt.albedo, sol.source)
     assert np.abs(sol.radiosity - pt.emission - dense).max() <= 1e-7 * np.abs(dense).max() * 1.01
     # And the bake meets the furnace's closed form to the issue's 0.5% (the source is Monte Carlo).
@@ -110,7 +109,7 @@ def test_emitter_a_million_times_brighter_than_another(tmp_path):
             m = gltfdoc.add_material(doc, f"wall{i}", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=le)
             for name, c in box_faces((x0, 0, 0), (x0 + 1, 1, 1), inward=True).items():
                 add_quad(doc, blob, f"r{i}{name}", c, m)
-    res = bake(scenes.write(build, tmp_path / "bright.glb"), tmp_path / "o.glb", Settings(quality="medium", resolution=128))
+    res = bake(analytic.write(build, tmp_path / "bright.glb"), tmp_path / "o.glb", Settings(quality="medium", resolution=128))
     tx = res.texels
     x = np.nanmean(tx.sample_position, 1)[:, 0]
     v = res.gathered.value[:, 0]
@@ -129,7 +128,7 @@ def test_emitter_smaller_than_a_texel(tmp_path):
         e = gltfdoc.add_material(doc, "led", (0, 0, 0, 1), emissive=(1, 1, 1), emissive_strength=Le)
         s = side / 2
         add_quad(doc, blob, "led", [[-s, h, -s], [s, h, -s], [s, h, s], [-s, h, s]], e)
-    res = bake(scenes.write(build, tmp_path / "led.glb"), tmp_path / "o.glb", Settings(quality="medium", resolution=128))
+    res = bake(analytic.write(build, tmp_path / "led.glb"), tmp_path / "o.glb", Settings(quality="medium", resolution=128))
     tx = res.texels
     # A black emitter glows and reflects nothing: it needs no lightmap, still lights the floor.
     assert not res.scene.instances.lightmapped[1]
@@ -166,7 +165,7 @@ def test_sliver_and_zero_area_triangles(tmp_path):
                            [[n + 1, n + 2, n + 1], [n + 3, n + 4, n + 5], [0, 0, 0]]])  # zero area, collinear
         gltfdoc.add_node(doc, "fan", gltfdoc.add_mesh(blob, "fan", pos, faces, m, np.tile([0, 0, 1.0], (len(pos), 1)),
                                                       np.zeros((len(pos), 2))))
-    p = scenes.write(lambda d, b: _point_lit(d, b, floor), tmp_path / "sliver.glb")
+    p = analytic.write(lambda d, b: _point_lit(d, b, floor), tmp_path / "sliver.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=256))
     tx = res.texels
     assert np.isfinite(res.gathered.value).all()
@@ -181,7 +180,7 @@ def test_coplanar_overlapping_faces(tmp_path):
         m = gltfdoc.add_material(doc, "floor", (0, 0, 0, 1))
         add_quad(doc, blob, "a", [[-1, -1, 0], [0.5, -1, 0], [0.5, 1, 0], [-1, 1, 0]], m)
         add_quad(doc, blob, "b", [[-0.5, -1, 0], [1, -1, 0], [1, 1, 0], [-0.5, 1, 0]], m)
-    p = scenes.write(lambda d, b: _point_lit(d, b, floor), tmp_path / "coplanar.glb")
+    p = analytic.write(lambda d, b: _point_lit(d, b, floor), tmp_path / "coplanar.glb")
     res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=256))
     tx = res.texels
     # Neither face shadows the other (no acne), and neither is flagged as inside geometry.
@@ -190,7 +189,7 @@ def test_coplanar_overlapping_faces(tmp_path):
 
 
 def test_thin_wall_keeps_the_dark_room_dark(tmp_path):
-    p = scenes.two_rooms(tmp_path / "rooms.glb", wall=0.01)
+    p = analytic.two_rooms(tmp_path / "rooms.glb", wall=0.01)
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=256))
     tx = res.texels
     x = np.nanmean(tx.sample_position, 1)[:, 0]
@@ -210,7 +209,7 @@ def test_no_leak_under_a_thin_wall_wherever_it_falls_on_the_texel_grid(tmp_path,
     # draft interpolates within visibility regions only. Without these, 14 of 21 positions leaked
     # up to 10% of the lit room's light (medium) and all 21 did in draft.
     for at in np.linspace(0.9, 1.1, 7):
-        p = scenes.two_rooms(tmp_path / "r.glb", wall=0.005, at=float(at))
+        p = analytic.two_rooms(tmp_path / "r.glb", wall=0.005, at=float(at))
         r = bake(p, tmp_path / "o.glb", Settings(quality=quality, resolution=96, denoise=False))
         live = r.texels.sample_triangle >= 0
         x = np.nanmean(np.where(live, r.texels.sample_position[..., 0], np.nan), 1)

@@ -1,13 +1,14 @@
 """Stage texels: conservative coverage, sub-samples on the surface, areas, inside-geometry test."""
 
 import numpy as np
-
-import fixtures
-from baker import load, raster, texels, unwrap
-from baker.settings import Settings
-
-import scenes
 import stages
+
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.io import load
+from lightbake.rays import raster
+from lightbake.stages import texels, unwrap
 
 
 def test_conservative_coverage_reference():
@@ -94,12 +95,12 @@ def test_samples_lie_on_their_triangles():
 def test_samples_under_a_block_are_pushed_out_and_hidden_texels_flagged(tmp_path):
     # A box standing on a floor, overlapping it: floor texels under the box lie inside geometry.
     def build(doc, blob):
-        m = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
-        scenes.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
-        import fixtures.make_cornell as mc
+        m = analytic.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
+        analytic.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        from lightbake.fixtures import make_cornell as mc
         p, n, uv, i = mc.box((0.5, 0.5, 0.5))
-        scenes.gltfdoc.add_node(doc, "box", scenes.gltfdoc.add_mesh(blob, "box", p - [0, 0.1, 0], i, m, n, uv))
-    path = scenes.write(build, tmp_path / "block.glb")
+        analytic.gltfdoc.add_node(doc, "box", analytic.gltfdoc.add_mesh(blob, "box", p - [0, 0.1, 0], i, m, n, uv))
+    path = analytic.write(build, tmp_path / "block.glb")
     r = stages.run(path, Settings(resolution=128))
     on_floor = r.scene.instance[r.texels.triangle] == 0
     pos = np.nanmean(r.texels.sample_position, 1)

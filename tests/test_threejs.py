@@ -8,11 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import viewer_refs
 from PIL import Image
 
-from viewer.render import screenshot
-
-import viewer_refs
+from lightbake.viewer.render import screenshot
 
 HERE = Path(__file__).resolve().parent / "threejs"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

@@ -4,11 +4,12 @@ import numpy as np
 import pygltflib as gl
 import pytest
 
-import fixtures
-from baker import load, raster, unwrap
-from baker.settings import Settings
-
-import scenes
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.io import load
+from lightbake.rays import raster
+from lightbake.stages import unwrap
 
 
 def _uv_area(uv):
@@ -47,10 +48,10 @@ def test_linked_duplicates_get_their_own_lightmap_space(tmp_path):
     # One mesh placed by two nodes: each placement is lit differently, so each needs its own texels.
     def build(doc, blob):
         m = doc.materials and 0
-        mat = scenes.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
-        node = scenes.add_quad(doc, blob, "a", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], mat)
-        scenes.gltfdoc.add_node(doc, "b", doc.nodes[node].mesh, translation=(3, 0, 0))
-    p = scenes.write(build, tmp_path / "dup.glb")
+        mat = analytic.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
+        node = analytic.add_quad(doc, blob, "a", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], mat)
+        analytic.gltfdoc.add_node(doc, "b", doc.nodes[node].mesh, translation=(3, 0, 0))
+    p = analytic.write(build, tmp_path / "dup.glb")
     s = load.load(p)
     a = unwrap.unwrap(s, Settings(resolution=64))
     assert len(s.instances) == 2
@@ -62,7 +63,7 @@ def test_linked_duplicates_get_their_own_lightmap_space(tmp_path):
 
 def _with_uv1(src, dst, uv1_of_vertex):
     doc = gl.GLTF2().load(str(src))
-    blob = scenes.gltfdoc.Blob(doc)
+    blob = analytic.gltfdoc.Blob(doc)
     for mesh in doc.meshes:
         for prim in mesh.primitives:
             n = doc.accessors[prim.attributes.POSITION].count
@@ -72,7 +73,7 @@ def _with_uv1(src, dst, uv1_of_vertex):
 
 
 def test_valid_texcoord1_is_reused_and_unwrap_forces_new(tmp_path):
-    src = scenes.two_squares(tmp_path / "s.glb", "parallel")
+    src = analytic.two_squares(tmp_path / "s.glb", "parallel")
     quad = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32) * 0.45 + 0.02
 
     def uv1(name, n):
@@ -87,7 +88,7 @@ def test_valid_texcoord1_is_reused_and_unwrap_forces_new(tmp_path):
 
 
 def test_overlapping_texcoord1_is_not_reused(tmp_path):
-    src = scenes.two_squares(tmp_path / "s.glb", "parallel")
+    src = analytic.two_squares(tmp_path / "s.glb", "parallel")
     quad = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32) * 0.9 + 0.05
     p = _with_uv1(src, tmp_path / "overlap.glb", lambda name, n: quad)  # both squares on the same texels
     s = load.load(p)

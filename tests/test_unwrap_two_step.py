@@ -4,11 +4,12 @@ processes, cached by its content; then every chart packed at one world density."
 import numpy as np
 import pytest
 
-import fixtures
-from baker import load, unwrap
-from baker.bake import bake
-from baker.raster import cross2
-from baker.settings import Settings
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.io import load
+from lightbake.rays.raster import cross2
+from lightbake.run.bake import bake
+from lightbake.stages import unwrap
 
 
 @pytest.fixture
@@ -40,7 +41,7 @@ def test_parallel_equals_serial_and_the_cache_returns_the_same_charts(two_step, 
     parallel = unwrap.unwrap(s, Settings(resolution=128, threads=2, cache=str(tmp_path)))
     np.testing.assert_array_equal(serial.uv, parallel.uv)
     assert len(list((tmp_path / "charts").glob("*.npz"))) == len(s.instances)
-    log = tmp_path / "atlases"  # xatlas runs in a forked child (baker.isolate): count through a file
+    log = tmp_path / "atlases"  # xatlas runs in a forked child (core.isolate): count through a file
     real = unwrap.xatlas.Atlas
 
     def counted():
@@ -57,8 +58,8 @@ def test_parallel_equals_serial_and_the_cache_returns_the_same_charts(two_step, 
     for i in range(len(s.instances)):
         np.testing.assert_array_equal(serial.vertex_map[i], cached.vertex_map[i])
     # A moved scene (the key is each mesh in its own frame) takes its charts from the cache too.
-    import scenes
-    moved = load.load(scenes.transformed(fixtures.CORNELL_BOX, tmp_path / "moved.glb", translation=(5.0, 1.0, -2.0)))
+    from lightbake.fixtures import analytic
+    moved = load.load(analytic.transformed(fixtures.CORNELL_BOX, tmp_path / "moved.glb", translation=(5.0, 1.0, -2.0)))
     log.unlink()
     unwrap.unwrap(moved, Settings(resolution=128, threads=1, cache=str(tmp_path)))
     assert calls() == 1
@@ -89,7 +90,7 @@ def _chart_in_a_daemon(queue, cache):
 def test_parallel_charting_works_inside_a_daemonic_process(two_step, tmp_path):
     # A Dask worker is a daemonic process, where multiprocessing starts no children: a batch
     # bake of a big scene on a cluster failed with "daemonic processes are not allowed to have
-    # children". The charting processes are forked directly (baker.isolate).
+    # children". The charting processes are forked directly (core.isolate).
     import multiprocessing
     ctx = multiprocessing.get_context("fork")
     queue = ctx.Queue()

@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import viewer_refs
 from PIL import Image
 
-from cli.main import main
-from viewer import scene as vscene
-from viewer.render import camera_for, perspective, screenshot
-
-import viewer_refs
+from lightbake.cli.main import main
+from lightbake.viewer import scene as vscene
+from lightbake.viewer.render import camera_for, perspective, screenshot
 
 SIZE = viewer_refs.SIZE
 
@@ -137,7 +136,7 @@ def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_pat
             pytest.fail("xvfb-run is not installed (Debian: xvfb)")
         pytest.skip("xvfb-run not installed")
     out = tmp_path / "window.png"
-    cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "cli.main", "view", str(baked),
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24", sys.executable, "-m", "lightbake", "view", str(baked),
            "--frames", "3", "--screenshot", str(out), "--size", f"{SIZE[0]}x{SIZE[1]}"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 0, r.stderr
@@ -154,7 +153,7 @@ def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, so
     viewer decodes them itself (it imports nothing from baker); before, it drew their accessors,
     which have no buffer view, as zeros: a black image. materials_optimized.glb's textures are
     lossy WebP (EXT_texture_webp), which the viewer showed as untextured before."""
-    import fixtures
+    from lightbake import fixtures
     compressed = screenshot(fixtures.HERE / "gltf_transform" / name, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
     assert plain.mean() > 20
@@ -169,7 +168,7 @@ def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, 
     the viewer itself. gltfpack's texture coordinates are quantised and put back by a
     KHR_texture_transform, which the viewer did not apply before: the floor's textures were drawn
     16 times too small."""
-    import fixtures
+    from lightbake import fixtures
     compressed = screenshot(fixtures.HERE / path, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
     assert plain.mean() > 20
@@ -177,8 +176,9 @@ def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, 
 
 
 def test_a_required_extension_the_viewer_does_not_read_is_a_clear_error(tmp_path, capsys):
-    import fixtures
     import pygltflib as gl
+
+    from lightbake import fixtures
     doc = gl.GLTF2().load(str(fixtures.HERE / "blender" / "cornell.glb"))
     doc.extensionsUsed = list(doc.extensionsUsed or []) + ["KHR_texture_basisu"]
     doc.extensionsRequired = list(doc.extensionsRequired or []) + ["KHR_texture_basisu"]
@@ -196,7 +196,7 @@ def test_a_malformed_meshopt_buffer_marker_is_not_an_internal_error(tmp_path, ca
     import json
     import struct
 
-    import fixtures
+    from lightbake import fixtures
     data = (fixtures.HERE / "gltfpack" / "cornell.glb").read_bytes()
     n = struct.unpack_from("<I", data, 12)[0]
     js = json.loads(data[20:20 + n])
@@ -215,8 +215,9 @@ def test_a_corrupt_compressed_stream_is_a_clear_error(tmp_path, capsys):
     import json
     import struct
 
-    import fixtures
     import pygltflib as gl
+
+    from lightbake import fixtures
     data = bytearray((fixtures.HERE / "gltfpack" / "cornell.glb").read_bytes())
     n = struct.unpack_from("<I", data, 12)[0]
     views = json.loads(bytes(data[20:20 + n]))["bufferViews"]
@@ -243,9 +244,9 @@ def test_a_corrupt_compressed_stream_is_a_clear_error(tmp_path, capsys):
 def test_morph_targets_are_drawn_at_the_meshs_default_weights(tmp_path):
     """Blender's shape_keys.glb: the crate's shape key at 0.6 lowers its top from 1.0 to 0.7 m, and
     the bake lights that shape; an engine draws it, so the viewer must too (it drew the base)."""
-    import fixtures
-    from baker.bake import bake
-    from baker.settings import Settings
+    from lightbake import fixtures
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
     out = tmp_path / "o.glb"
     bake(fixtures.HERE / "blender" / "shape_keys.glb", out, Settings(quality="draft", resolution=64))
     img = screenshot(out, None, SIZE).astype(int)

@@ -10,14 +10,12 @@ geometry larger than a few levels. Threshold: THRESHOLD levels.
 
 from __future__ import annotations
 
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
 REFERENCE = HERE / "reference"
 SIZE = (320, 180)
 MODES = ("lit", "lightmap")
@@ -35,9 +33,9 @@ def distance(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def bake_cornell(folder: Path) -> Path:
-    import fixtures
-    from baker.bake import bake
-    from baker.settings import Settings
+    from lightbake import fixtures
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
     out = folder / "cornell.glb"
     bake(fixtures.CORNELL_BOX, out, Settings(**SETTINGS), folder / "report.json")
     return out
@@ -45,7 +43,8 @@ def bake_cornell(folder: Path) -> Path:
 
 def main() -> int:
     from PIL import Image
-    from viewer.render import screenshot
+
+    from lightbake.viewer.render import screenshot
     REFERENCE.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         glb = bake_cornell(Path(tmp))

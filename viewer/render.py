@@ -297,6 +297,7 @@ def headless_context():
 def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp"):
     """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image."""
     from PIL import Image
+
     from . import scene as scene_mod
     view = scene_mod.read(path_in)
     ctx = headless_context()

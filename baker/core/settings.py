@@ -1,0 +1,96 @@
+"""Bake settings: every default is written here once; the CLI reads them from this dataclass."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lightbake.core import tolerances
+from lightbake.core.errors import SettingsError
+
+# Rays per quality level: form-factor rays per patch, gather rays per texel, emitter (area light)
+# samples per texel. Draft casts no gather rays: texels interpolate the patches' indirect light.
+QUALITY = {
+    "draft": {"ff_rays": 64, "gather_rays": 0, "emitter_samples": 4},
+    "medium": {"ff_rays": 256, "gather_rays": 64, "emitter_samples": 16},
+    "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64},
+}
+FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What a bake does. Lengths in metres, sizes in texels."""
+
+    quality: str = "medium"
+    seed: int = 0
+    texel_size: float | None = None  # metres per texel; None: fit the atlas to `resolution`
+    resolution: int = 256  # atlas size to fit when texel_size is None
+    max_size: int = 4096  # largest atlas side; more atlases are made beyond it
+    padding: int = 2  # texels between charts
+    patch_texels: int = 4  # a patch is at most patch_texels x patch_texels texels of one chart
+    form_factors: str = "montecarlo"
+    ff_rays: int | None = None  # override of the quality preset
+    gather_rays: int | None = None
+    emitter_samples: int | None = None
+    force_unwrap: bool = False
+    solver_tolerance: float = tolerances.SOLVER_TOLERANCE
+    solver_max_seconds: float = 600.0
+    threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    chunk_rays: int = 1 << 16  # rays per chunk handed to a worker thread
+    lightmap_intensity: float | None = None  # MOZ_lightmap intensity; None: from the data
+    denoise: bool | None = None  # OIDN RTLightmap per chart; None: on above draft quality
+    light_units: str = "auto"  # see io.load.light_convention
+    lightmap_format: str = "png"  # png | rgbm | exr, see io.export
+    fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
+    max_memory: float | None = None  # bytes; None: half the machine's memory (run.resources)
+    cache: str | None = None  # folder of cached geometry stages and direct light (run.cache); None: none
+    relightable: bool = False  # each punctual light and emissive material solved and denoised apart (stages.relight)
+    sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
+
+    def __post_init__(self):
+        if self.quality not in QUALITY:
+            raise SettingsError("settings", f"quality must be one of {', '.join(QUALITY)}, not {self.quality!r}")
+        if self.form_factors not in FORM_FACTOR_METHODS:
+            raise SettingsError(
+                "settings", f"form factors must be one of {', '.join(FORM_FACTOR_METHODS)}, not {self.form_factors!r}"
+            )
+        if self.texel_size is not None and not (self.texel_size > 0):
+            raise SettingsError("settings", f"texel size must be > 0 metres, not {self.texel_size}")
+        for name, lo, hi in (("resolution", 8, 16384), ("max_size", 8, 16384), ("padding", 1, 64),
+                             ("patch_texels", 1, 64), ("threads", 1, 1024)):
+            v = getattr(self, name)
+            if not (lo <= v <= hi):
+                raise SettingsError("settings", f"{name} must be in [{lo}, {hi}], not {v}")
+        for name in ("ff_rays", "gather_rays", "emitter_samples"):
+            v = getattr(self, name)
+            if v is not None and not (0 <= v <= 1 << 20):
+                raise SettingsError("settings", f"{name} must be in [0, 2^20], not {v}")
+        if self.ff_rays is not None and self.ff_rays < 1:
+            raise SettingsError("settings", "ff_rays must be at least 1")
+        if self.lightmap_format not in ("png", "rgbm", "exr"):
+            raise SettingsError("settings", f"lightmap format must be png, rgbm or exr, not {self.lightmap_format!r}")
+        if isinstance(self.sky, (str, os.PathLike)):
+            if not str(self.sky).lower().endswith((".exr", ".hdr")):
+                raise SettingsError("settings", f"sky file {self.sky} must be an equirectangular .exr or .hdr")
+        elif self.sky is not None:
+            sky = tuple(self.sky)
+            if len(sky) != 3 or not all(isinstance(v, (int, float)) and np.isfinite(v) and v >= 0 for v in sky):
+                raise SettingsError("settings", f"sky must be three finite radiances >= 0 (R, G, B), not {self.sky!r}")
+        if not (0 < self.solver_tolerance < 1):
+            raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
+
+    def rays(self, name: str) -> int:
+        """Rays for `name` ('ff_rays', 'gather_rays', 'emitter_samples'): override or preset."""
+        v = getattr(self, name)
+        return QUALITY[self.quality][name] if v is None else v
+
+    @property
+    def denoise_on(self) -> bool:
+        return self.quality != "draft" if self.denoise is None else bool(self.denoise)
+
+    def replace(self, **kw) -> "Settings":
+        return dataclasses.replace(self, **kw)

@@ -1,0 +1,445 @@
+"""Stage export: source document + Atlas + Lightmaps -> lightmapped glTF/GLB and EXR files.
+
+Every lightmapped primitive is rewritten with xatlas's vertex split: each source attribute
+(positions, normals, TEXCOORD_0, colours, joints, morph targets ...) gathered through the vertex
+map in its own component type, plus TEXCOORD_1 (and a TEXCOORD_0 copy where the source had none,
+which glTF requires before a TEXCOORD_1). A TEXCOORD_1 the source had and the unwrap did not
+reuse is kept as the first texture coordinate set no primitive uses (moved_texcoord), and the
+textures of those primitives' materials that read set 1 read it there. A primitive whose charts
+lie in several atlases is split into one primitive per atlas. A mesh placed by several nodes is copied per node, since each
+placement has lightmap space of its own. Each (material, atlas) pair gets a material carrying
+MOZ_lightmap {index, texCoord: 1, intensity}; the 8-bit sRGB PNG of each atlas is embedded.
+Accessors and views that the rewrite left unused are pruned. Everything else of the source is
+kept. Files are written to a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import os
+import urllib.parse
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+
+from lightbake.core.colour import linear_to_srgb
+from lightbake.core.data import Atlas, Lightmaps, Scene
+from lightbake.core.errors import OutputError
+from lightbake.io import gltfdoc
+from lightbake.io.images import dilate, encode_png, encode_rgbm, write_exr
+from lightbake.io.load import _Reader, texture_image
+
+STAGE = "export"
+EXTENSION = "MOZ_lightmap"
+
+
+FORMATS = ("png", "exr", "rgbm")
+
+
+def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
+           texels=None, fallback: bool = False) -> dict:
+    """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
+    OUT_unlit.glb. fmt: png (MOZ_lightmap on an sRGB PNG), rgbm (MOZ_lightmap on an RGBM PNG,
+    extras say so), exr (no 8-bit image; the material's extras name the EXR).
+    Returns {"output", "exr": [paths], "fallback": path or None}."""
+    out = Path(out)
+    if out.suffix.lower() not in (".glb", ".gltf"):
+        raise OutputError(STAGE, f"{out}: the output must end in .glb or .gltf")
+    folder = out.parent if str(out.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(STAGE, f"{out}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(STAGE, f"{out}: the folder {folder} is not writable")
+    if fmt not in FORMATS:
+        raise OutputError(STAGE, f"lightmap format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
+    doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths])
+    unlit_path = out.with_name(f"{out.stem}_unlit{out.suffix}") if fallback else None
+    written = []
+    try:
+        for path, img in zip(exr_paths, maps.images):
+            write_exr(str(path), img)
+            written.append(path)
+        if unlit_path is not None:
+            _write_document(build_unlit_document(scene, atlas, maps, texels), unlit_path)
+            written.append(unlit_path)
+        _write_document(doc, out)
+    except OSError as e:
+        for p in written:
+            _unlink(p)
+        raise OutputError(STAGE, f"{out}: cannot write ({e.strerror or e})") from None
+    except BaseException:
+        for p in written:
+            _unlink(p)
+        raise
+    return {"output": str(out), "exr": [str(p) for p in exr_paths],
+            "fallback": str(unlit_path) if unlit_path else None}
+
+
+def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,
+                   lighting=None) -> gl.GLTF2:
+    """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
+    rewrites a material itself (the unlit fallback)."""
+    src = scene.document
+    doc = gltfdoc.copy_document(src)
+    doc.set_binary_blob(src.binary_blob())
+    reader = _Reader(doc, Path(scene.path))  # reads the source's accessors before any are appended
+    blob = gltfdoc.Blob(doc)
+    if lighting is not None:
+        textures = [gltfdoc.add_png_image(blob, png, f"baked{k}") for k, png in enumerate(lighting.images)]
+    elif fmt == "png":
+        textures = [gltfdoc.add_png_image(blob, encode_png(img, maps.intensity), f"lightmap{k}")
+                    for k, img in enumerate(maps.images)]
+    elif fmt == "rgbm":
+        textures = [gltfdoc.add_png_image(blob, encode_rgbm(img, maps.intensity), f"lightmap{k}_rgbm")
+                    for k, img in enumerate(maps.images)]
+    else:
+        textures = [None] * len(maps.images)
+    if lighting is None and fmt != "exr":
+        gltfdoc.use_extension(doc, EXTENSION)
+    inst = scene.instances
+    material_for = {}  # (source material or None, atlas, single-sided) -> new material index
+    mesh_nodes = {}
+    baked = [i for i in range(len(inst)) if atlas.vertex_map[i] is not None]
+    for i in baked:
+        mesh_nodes.setdefault(int(inst.mesh[i]), set()).add(int(inst.node[i]))
+    node_mesh = {}  # node -> its own mesh index (a copy where the mesh is shared)
+    for i in baked:
+        node, mesh = int(inst.node[i]), int(inst.mesh[i])
+        if node not in node_mesh:
+            if len(mesh_nodes[mesh]) > 1 and node != min(mesh_nodes[mesh]):
+                doc.meshes.append(gltfdoc.copy_document(src.meshes[mesh]))
+                node_mesh[node] = len(doc.meshes) - 1
+                doc.nodes[node].mesh = node_mesh[node]
+            else:
+                node_mesh[node] = mesh
+    new_prims = {}  # (output mesh, primitive index) -> list of primitives replacing it
+    keep = None if atlas.reused.any() else moved_texcoord(src, [(int(inst.mesh[i]), int(inst.primitive[i]))
+                                                               for i in baked])
+    moved = []  # the rewritten primitives that keep their source's TEXCOORD_1 as TEXCOORD_<keep>
+    rewritten = set()  # id() of every primitive written with a lightmap
+    back_of = inst.back_of if inst.back_of is not None else np.full(len(inst), -1)
+    two_sided = set(back_of[back_of >= 0].tolist())  # front instances with a back copy
+    for i in baked:
+        node, mesh, p_index = int(inst.node[i]), int(inst.mesh[i]), int(inst.primitive[i])
+        source_prim = src.meshes[mesh].primitives[p_index]
+        s, c = int(inst.first_triangle[i]), int(inst.triangle_count[i])
+        tri_atlas = atlas.atlas[s:s + c]
+        mirrored = np.linalg.det(inst.world_from_object[i][:3, :3]) < 0
+        parts = []
+        for k in np.unique(tri_atlas):
+            faces = atlas.indices[i][tri_atlas == k]
+            if mirrored:  # load turned the winding for the mirroring transform; the file keeps its own
+                faces = faces[:, [0, 2, 1]]
+            back = bool(back_of[i] >= 0)
+            has_uv1 = source_prim.attributes.TEXCOORD_1 is not None and keep is not None
+            prim = _rewrite_primitive(reader, blob, source_prim, atlas.vertex_map[i], atlas.vertex_uv[i], faces,
+                                      f"/meshes/{mesh}/primitives/{p_index}", negate_normals=back,
+                                      keep_texcoord1=keep if has_uv1 else None)
+            if has_uv1:
+                moved.append(prim)
+            # Front and back of a two-sided surface each show their own side: single-sided.
+            single = back or i in two_sided
+            key = (source_prim.material, int(k), single)
+            if key not in material_for:
+                first = not any(m == source_prim.material for m, _, _ in material_for)
+                if lighting is not None:
+                    material_for[key] = lighting.material(doc, source_prim.material, int(k), textures[int(k)], first)
+                else:
+                    material_for[key] = _lightmapped_material(doc, source_prim.material, textures[int(k)],
+                                                              maps.intensity, first, fmt,
+                                                              exr_names[int(k)] if exr_names else None)
+                if single:
+                    doc.materials[material_for[key]].doubleSided = False
+                elif source_prim.material is not None:  # a copy of a material made single above
+                    doc.materials[material_for[key]].doubleSided = src.materials[source_prim.material].doubleSided
+            prim.material = material_for[key]
+            prim.extras = {**(prim.extras or {}), "lightbake": {"atlas": int(k), **({"side": "back"} if back else {})}}
+            parts.append(prim)
+            rewritten.add(id(prim))
+        new_prims.setdefault((node_mesh[node], p_index), []).extend(parts)  # a back copy follows its front
+    for (mesh, p_index) in sorted(new_prims, key=lambda x: (x[0], -x[1])):  # back to front keeps indices valid
+        prims = doc.meshes[mesh].primitives
+        prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
+    _unlit_keep_their_materials(doc, src, rewritten)
+    if moved:
+        _read_moved_texcoord(doc, moved, keep, {t for t in textures if t is not None})
+    doc = blob.finish()
+    doc = gltfdoc.prune(doc)
+    doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
+    return doc
+
+
+def _unlit_keep_their_materials(doc: gl.GLTF2, src: gl.GLTF2, rewritten: set) -> None:
+    """A primitive left as it was (skinned, morph-animated, ...) whose material a lightmapped one
+    also uses, and which the export changed (MOZ_lightmap on TEXCOORD_1, which it has not), gets
+    the source's material back, as a copy of its own."""
+    lit = {p.material for m in doc.meshes for p in m.primitives if id(p) in rewritten and p.material is not None}
+    originals = {}
+    for m in doc.meshes:
+        for p in m.primitives:
+            if id(p) not in rewritten and p.material in lit and p.material < len(src.materials):
+                if p.material not in originals:
+                    doc.materials.append(gltfdoc.copy_document(src.materials[p.material]))
+                    originals[p.material] = len(doc.materials) - 1
+                p.material = originals[p.material]
+
+
+def moved_texcoord(doc: gl.GLTF2, prims: list) -> int | None:
+    """The set a replaced TEXCOORD_1 moves to: the first one after every TEXCOORD_n of the
+    primitives (mesh, primitive) that get a lightmap, one for all (their materials may be shared);
+    None when none of them has a TEXCOORD_1."""
+    used = [int(k.split("_")[1]) for m, p in prims for k, a in gltfdoc._attribute_items(
+        doc.meshes[m].primitives[p].attributes) if k.startswith("TEXCOORD_") and k[9:].isdigit()]
+    return max(used) + 1 if 1 in used else None
+
+
+def _texture_infos(obj):
+    """Every textureInfo of a material (pygltflib objects and the raw dicts of its extensions):
+    (holder, is_dict) pairs, where holder has `index` and maybe `texCoord` and extensions."""
+    found = []
+
+    def walk(x, key=""):
+        if isinstance(x, dict):
+            if key.endswith("Texture") and isinstance(x.get("index"), int):
+                found.append((x, True))
+            for k, v in x.items():
+                walk(v, k)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v, key)
+        elif hasattr(x, "__dict__") and not isinstance(x, type):
+            if key.endswith("Texture") and isinstance(getattr(x, "index", None), int):
+                found.append((x, False))
+            for k, v in vars(x).items():
+                walk(v, k)
+    walk(obj)
+    return found
+
+
+def _read_moved_texcoord(doc: gl.GLTF2, moved: list, keep: int, ours: set) -> None:
+    """The textures that read set 1 in the materials of primitives whose TEXCOORD_1 moved to set
+    `keep` read `keep` instead (a KHR_texture_transform texCoord too), but for the bake's own
+    textures `ours` (the unlit fallback's, which are on the new TEXCOORD_1). A material that
+    other primitives with a TEXCOORD_1 also use (rewritten ones whose source had none, whose set 1
+    is the lightmap's; left-out ones have their own copies already, _unlit_keep_their_materials)
+    is copied for the moved ones first."""
+    moved_ids = {id(p) for p in moved}
+    others = {p.material for m in doc.meshes for p in m.primitives
+              if id(p) not in moved_ids and p.attributes.TEXCOORD_1 is not None and p.material is not None}
+    copies = {}
+    for prim in moved:
+        if prim.material is None:
+            continue
+        if prim.material in others:
+            if prim.material not in copies:
+                doc.materials.append(gltfdoc.copy_document(doc.materials[prim.material]))
+                copies[prim.material] = len(doc.materials) - 1
+            prim.material = copies[prim.material]
+    for index in {p.material for p in moved if p.material is not None}:
+        for info, raw in _texture_infos(doc.materials[index]):
+            get = info.get if raw else (lambda k, i=info: getattr(i, k, None))
+            if get("index") in ours:
+                continue
+            if (get("texCoord") or 0) == 1:
+                if raw:
+                    info["texCoord"] = keep
+                else:
+                    info.texCoord = keep
+            tt = (get("extensions") or {}).get("KHR_texture_transform")
+            if isinstance(tt, dict) and tt.get("texCoord") == 1:
+                tt["texCoord"] = keep
+
+
+def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_normals=False,
+                       keep_texcoord1: int | None = None) -> gl.Primitive:
+    """A TRIANGLES primitive over the vertices that `faces` (output vertex indices) use; with
+    negate_normals (a back face), NORMAL and TANGENT's xyz point the other way; keep_texcoord1: the
+    set the source's TEXCOORD_1 moves to (None: it is dropped, the unwrap reused it)."""
+    used, local = np.unique(faces.reshape(-1), return_inverse=True)
+    local = local.reshape(-1, 3)
+    source_vertex = vmap[used]
+    new = gl.Primitive(attributes=gl.Attributes(), mode=gl.TRIANGLES, material=prim.material,
+                       extensions=gltfdoc.copy_document(prim.extensions), extras=gltfdoc.copy_document(prim.extras))
+    for name, acc in gltfdoc._attribute_items(prim.attributes):
+        if acc is None or (name == "TEXCOORD_1" and keep_texcoord1 is None):
+            continue
+        data = reader.accessor(acc, f"{where}/attributes/{name}", raw=True)[source_vertex]
+        if negate_normals and name in ("NORMAL", "TANGENT"):
+            data = data.copy()
+            data[:, :3] = -np.maximum(data[:, :3], -np.iinfo(data.dtype).max) if data.dtype.kind == "i" else -data[:, :3]
+        src_acc = reader.doc.accessors[acc]
+        setattr(new.attributes, f"TEXCOORD_{keep_texcoord1}" if name == "TEXCOORD_1" else name,
+                blob.add_accessor(data if data.shape[1] > 1 else data[:, 0], gl.ARRAY_BUFFER,
+                                  minmax=name == "POSITION", normalized=bool(src_acc.normalized)))
+    uv = np.ascontiguousarray(vuv[used], np.float32)
+    new.attributes.TEXCOORD_1 = blob.add_accessor(uv, gl.ARRAY_BUFFER)
+    if new.attributes.TEXCOORD_0 is None:
+        new.attributes.TEXCOORD_0 = new.attributes.TEXCOORD_1
+    if prim.targets:
+        new.targets = []
+        for t_index, target in enumerate(prim.targets):
+            out_t = {}
+            for name, acc in gltfdoc._attribute_items(target):
+                data = reader.accessor(acc, f"{where}/targets/{t_index}/{name}", raw=True)[source_vertex]
+                out_t[name] = blob.add_accessor(data, gl.ARRAY_BUFFER, minmax=name == "POSITION")
+            new.targets.append(out_t)
+    idx = local.reshape(-1).astype(np.uint16 if len(used) < 65535 else np.uint32)
+    new.indices = blob.add_accessor(idx, gl.ELEMENT_ARRAY_BUFFER, minmax=True)
+    return new
+
+
+def _material_slot(doc, source, first, suffix):
+    """(index, material): the source itself for its first atlas, a copy for each further one."""
+    if source is None:
+        mat = gl.Material(name="lightbake_default", alphaCutoff=None)
+        doc.materials.append(mat)
+        return len(doc.materials) - 1, mat
+    if first:
+        return source, doc.materials[source]
+    mat = gltfdoc.copy_document(doc.materials[source])
+    mat.name = f"{mat.name or 'material'}_{suffix}"
+    doc.materials.append(mat)
+    return len(doc.materials) - 1, mat
+
+
+def _lightmapped_material(doc, source, texture, intensity, first, fmt="png", exr_name=None) -> int:
+    """Index of a material like `source` lit by the atlas's lightmap: MOZ_lightmap on `texture`
+    (png, rgbm; rgbm also says so in extras), or extras naming the EXR (exr)."""
+    index, mat = _material_slot(doc, source, first, f"lightmap{texture if texture is not None else exr_name}")
+    if mat.alphaMode in (None, "OPAQUE", "BLEND") and mat.alphaCutoff == 0.5:
+        mat.alphaCutoff = None  # pygltflib's default; glTF says it must be absent outside MASK
+    extras = dict(mat.extras or {})
+    if fmt == "exr":
+        extras["lightbake"] = {"lightmap": exr_name, "texCoord": 1, "encoding": "linear float EXR"}
+    else:
+        mat.extensions = {**(mat.extensions or {}), EXTENSION: {"index": int(texture), "texCoord": 1,
+                                                                "intensity": float(intensity)}}
+        if fmt == "rgbm":
+            extras["lightbake"] = {"encoding": "rgbm", "rgbm_range": float(intensity),
+                                   "decode": "value = rgb * a * rgbm_range, linear"}
+    mat.extras = extras or None
+    return index
+
+
+class _Unlit:
+    """The unlit fallback's lighting: per atlas a PNG of base colour x lightmap + emission, shown
+    by KHR_materials_unlit materials through TEXCOORD_1."""
+
+    def __init__(self, images):
+        self.images = images
+
+    def material(self, doc, source, atlas_index, texture, first) -> int:
+        index, mat = _material_slot(doc, source, first, f"unlit{atlas_index}")
+        mat.pbrMetallicRoughness = gl.PbrMetallicRoughness(baseColorFactor=[1, 1, 1, 1], metallicFactor=0.0,
+                                                           roughnessFactor=1.0,
+                                                           baseColorTexture=gl.TextureInfo(index=texture, texCoord=1))
+        mat.emissiveFactor, mat.emissiveTexture = None, None
+        ext = {k: v for k, v in (mat.extensions or {}).items() if k != "KHR_materials_emissive_strength"}
+        ext["KHR_materials_unlit"] = {}
+        mat.extensions = ext
+        if mat.alphaCutoff == 0.5 and mat.alphaMode in (None, "OPAQUE", "BLEND"):
+            mat.alphaCutoff = None
+        gltfdoc.use_extension(doc, "KHR_materials_unlit")
+        return index
+
+
+def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) -> gl.GLTF2:
+    """The output with the lighting baked into unlit base colour textures on TEXCOORD_1."""
+    import io
+
+    from PIL import Image
+    colour = base_colour(scene, texels)  # (t, 3) linear
+    emission = scene.materials.emission[scene.material[texels.triangle]]
+    pngs = []
+    for k, (img, cov) in enumerate(zip(maps.images, maps.coverage)):
+        sel = (texels.atlas == k) & texels.valid
+        out = np.zeros_like(img)
+        out[texels.y[sel], texels.x[sel]] = colour[sel] * img[texels.y[sel], texels.x[sel]] + emission[sel]
+        out = dilate(out, cov)
+        buf = io.BytesIO()
+        Image.fromarray(np.round(linear_to_srgb(out) * 255).astype(np.uint8), "RGB").save(buf, format="PNG")
+        pngs.append(buf.getvalue())
+    doc = build_document(scene, atlas, maps, lighting=_Unlit(pngs))
+    # No lightmap extension here; emissive strength only if a material still uses it.
+    in_use = {name for m in doc.materials for name in (m.extensions or {})}
+    doc.extensionsUsed = [e for e in doc.extensionsUsed
+                          if e != EXTENSION and (e != "KHR_materials_emissive_strength" or e in in_use)]
+    return gltfdoc.prune(doc)
+
+
+def base_colour(scene: Scene, texels) -> np.ndarray:
+    """(t, 3) linear base colour (factor x texture at TEXCOORD_0, bilinear, wrapping) averaged over
+    each texel's samples."""
+    from lightbake.core.colour import LEVELS_LINEAR
+    from lightbake.io.load import decode_image_u8
+    doc = scene.document
+    live = texels.sample_triangle >= 0
+    ti, si = np.nonzero(live)
+    tri = texels.sample_triangle[ti, si]
+    p = texels.sample_position[ti, si]
+    a, b, c = (scene.positions[tri, i] for i in range(3))
+    e1, e2, d = b - a, c - a, p - a
+    g11, g12, g22 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    r1, r2 = np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)
+    det = np.maximum(g11 * g22 - g12 * g12, 1e-300)
+    b1, b2 = (g22 * r1 - g12 * r2) / det, (g11 * r2 - g12 * r1) / det
+    uv0 = np.nan_to_num(scene.uv0[tri, 0] * (1 - b1 - b2)[:, None] + scene.uv0[tri, 1] * b1[:, None]
+                        + scene.uv0[tri, 2] * b2[:, None])
+    mat = scene.material[tri]
+    out = np.ones((len(tri), 3))
+    cache = {}
+    for m in np.unique(mat):
+        src = int(scene.materials.source[m])
+        rows = mat == m
+        if src < 0:
+            continue
+        pbr = doc.materials[src].pbrMetallicRoughness
+        factor = np.asarray((pbr.baseColorFactor if pbr and pbr.baseColorFactor else [1, 1, 1, 1])[:3], float)
+        out[rows] = factor
+        info = pbr.baseColorTexture if pbr else None
+        img_index = None if info is None or info.index is None else texture_image(doc, info.index)
+        if img_index is not None:
+            if img_index not in cache:
+                cache[img_index] = LEVELS_LINEAR[decode_image_u8(doc, img_index, Path(scene.path))[..., :3]]
+            out[rows] *= _bilinear(cache[img_index], uv0[rows])
+    summed = np.stack([np.bincount(ti, weights=out[:, j], minlength=len(live)) for j in range(3)], 1)
+    return summed / np.maximum(live.sum(1), 1)[:, None]
+
+
+def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookups (wrapping, glTF's default sampler) of (H, W, 3) at uv (m, 2), v down."""
+    h, w = img.shape[:2]
+    x = uv[:, 0] * w - 0.5
+    y = uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    X0, X1, Y0, Y1 = x0 % w, (x0 + 1) % w, y0 % h, (y0 + 1) % h
+    return ((img[Y0, X0] * (1 - fx) + img[Y0, X1] * fx) * (1 - fy) + (img[Y1, X0] * (1 - fx) + img[Y1, X1] * fx) * fy)
+
+
+def _write_document(doc: gl.GLTF2, out: Path) -> None:
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    try:
+        if out.suffix.lower() == ".glb":
+            tmp.write_bytes(gltfdoc.glb_bytes(doc))
+            os.replace(tmp, out)
+        else:
+            bin_path = out.with_suffix(".bin")
+            bin_tmp = bin_path.with_name(f".{bin_path.name}.tmp{os.getpid()}")
+            data = doc.binary_blob() or b""
+            bin_tmp.write_bytes(data)
+            doc.buffers[0].uri = urllib.parse.quote(bin_path.name)  # a URI: "my scene #1.bin" -> my%20scene%20%231.bin
+            doc._glb_data = None
+            tmp.write_text(gltfdoc.document_json(doc))
+            os.replace(bin_tmp, bin_path)
+            os.replace(tmp, out)
+    finally:
+        _unlink(tmp)
+
+
+def _unlink(p) -> None:
+    try:
+        os.unlink(p)
+    except FileNotFoundError:
+        pass

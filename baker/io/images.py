@@ -1,0 +1,122 @@
+"""Lightmap images as files and bytes: push-pull dilation (OpenImageIO), the 8-bit encodings
+(sRGB PNG of value / intensity, the MOZ_lightmap convention; RGBM, value = rgb x a x range,
+linear) and linear float32 RGB OpenEXR, written atomically (a temporary file renamed into place).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+
+import numpy as np
+import OpenImageIO as oiio
+
+from lightbake.core.colour import linear_to_srgb
+from lightbake.core.errors import OutputError
+
+STAGE = "lightmap"  # the stage that makes these images: errors name it, as they did before the move
+
+
+def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
+    """Fill uncovered texels from covered ones (push-pull); covered texels are kept bit for bit."""
+    if coverage.all() or not coverage.any():
+        return image.copy()
+    rgba = np.concatenate([image * coverage[..., None], coverage[..., None].astype(np.float32)], axis=2)
+    filled = oiio.ImageBufAlgo.fillholes_pushpull(oiio.ImageBuf(np.ascontiguousarray(rgba, np.float32)))
+    px = filled.get_pixels(oiio.FLOAT).reshape(image.shape[0], image.shape[1], 4)[..., :3]
+    return np.where(coverage[..., None], image, px).astype(np.float32)
+
+
+def encode_png(image: np.ndarray, intensity: float) -> bytes:
+    """8-bit sRGB PNG bytes of image / intensity."""
+    from PIL import Image
+    q = np.round(linear_to_srgb(image / intensity) * 255.0).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(q, "RGB").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+RGBM_LEVELS = 255.0
+
+
+def encode_rgbm(image: np.ndarray, value_range: float) -> bytes:
+    """RGBA PNG bytes of RGBM: value = rgb x a x value_range, all channels linear 8-bit. The
+    multiplier a is rounded up so that rgb <= 1 and keeps the most precision."""
+    from PIL import Image
+    v = np.clip(image / value_range, 0.0, 1.0)
+    m = np.clip(np.ceil(v.max(2) * RGBM_LEVELS) / RGBM_LEVELS, 1 / RGBM_LEVELS, 1.0)
+    rgb = np.round(v / m[..., None] * RGBM_LEVELS).clip(0, 255).astype(np.uint8)
+    a = np.round(m * RGBM_LEVELS).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(np.concatenate([rgb, a[..., None]], 2), "RGBA").save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def decode_rgbm(rgba: np.ndarray, value_range: float) -> np.ndarray:
+    """(H, W, 3) float linear values of an (H, W, 4) uint8 RGBM image."""
+    x = rgba.astype(np.float64) / RGBM_LEVELS
+    return x[..., :3] * x[..., 3:4] * value_range
+
+
+def write_exr(path: str, image: np.ndarray) -> None:
+    """Linear float32 RGB OpenEXR at path, atomically (a temporary file renamed into place)."""
+    tmp = f"{path}.tmp{os.getpid()}.exr"
+    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.FLOAT)
+    spec.attribute("compression", "zip")
+    # OpenImageIO stamps the current time otherwise: the same bake must give the same bytes.
+    spec.attribute("DateTime", _timestamp())
+    try:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise OutputError(STAGE, f"cannot write {path}: {_write_error(out, tmp)}")
+        ok = out.write_image(np.ascontiguousarray(image, np.float32))
+        why = "" if ok else _write_error(out, tmp)  # read before close, which clears it
+        if not out.close() and ok:
+            ok, why = False, _write_error(out, tmp)
+        if not ok:
+            raise OutputError(STAGE, f"cannot write {path}: {why}")
+        try:
+            os.replace(tmp, path)
+        except OSError as e:
+            raise OutputError(STAGE, f"cannot write {path}: {e.strerror or e}") from None
+    finally:  # interrupted or failed: no temporary file stays behind
+        _remove(tmp)
+
+
+def _write_error(out, path: str) -> str:
+    """What OpenImageIO said about a failed write, and the free space where it wrote, which its
+    messages leave out ("File output failed" is how a full disk looks)."""
+    said = ((out.geterror() if out is not None else "") or oiio.geterror() or "OpenImageIO gave no reason").strip()
+    try:
+        free = shutil.disk_usage(os.path.dirname(os.path.abspath(path))).free
+    except OSError:
+        return said
+    return f"{said} ({free / 1e6:.1f} MB free on its device)" if free < (64 << 20) else said
+
+
+def _timestamp() -> str:
+    """SOURCE_DATE_EPOCH (the reproducible-builds convention) if set, else the epoch, as EXIF
+    DateTime."""
+    import time
+    try:
+        t = int(os.environ.get("SOURCE_DATE_EPOCH", "0"))
+    except ValueError:
+        t = 0
+    return time.strftime("%Y:%m:%d %H:%M:%S", time.gmtime(t))
+
+
+def read_exr(path: str) -> np.ndarray:
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise OutputError(STAGE, f"cannot read {path}: {oiio.geterror()}")
+    data = inp.read_image(oiio.FLOAT)
+    inp.close()
+    return np.asarray(data, np.float32)
+
+
+def _remove(path):
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass

@@ -1,0 +1,759 @@
+"""Compiled per-ray loops (numba) for the stages that cast rays: texels, form factors, gather.
+
+Each kernel is one pass over a chunk of rays that numpy would make in several (a temporary array
+per operation), and it releases the GIL (nogil), so that a ray stage's worker threads run these
+loops and Embree's casts side by side. Every output element depends on its own inputs alone:
+results do not depend on how rays are split into chunks or threads.
+
+Compiled functions are cached on disk (numba's cache: beside this file, or the user's cache
+directory when the package folder is read-only); the first bake after an install compiles them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_OPTS = dict(nogil=True, cache=True, error_model="numpy")
+
+
+@njit(inline="always", **_OPTS)
+def _unit(dx, dy, dz):
+    """(dx, dy, dz) over its length; a zero vector stays zero."""
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    n = 1.0 / n if n > 1e-300 else 0.0
+    return dx * n, dy * n, dz * n
+
+
+@njit(**_OPTS)
+def to_local(origins, directions, centre, scale, o_out, d_out):
+    """World rays (m, 3) float64 -> Embree's frame, float32: origins recentred and scaled by the
+    scene's diagonal, directions normalised (a zero direction stays zero)."""
+    inv = 1.0 / scale
+    for i in range(origins.shape[0]):
+        d_out[i, 0], d_out[i, 1], d_out[i, 2] = _unit(directions[i, 0], directions[i, 1], directions[i, 2])
+        for k in range(3):
+            o_out[i, k] = (origins[i, k] - centre[k]) * inv
+
+
+@njit(**_OPTS)
+def scale_distances(dist, scale, out):
+    """Ray lengths in metres (m,) -> Embree's frame, float32, capped at 1e30."""
+    inv = 1.0 / scale
+    for i in range(dist.shape[0]):
+        out[i] = min(dist[i] * inv, 1e30)
+
+
+@njit(**_OPTS)
+def hits(prim, geom, hu, hv, tfar, d_local, scale, normals, twin, tri, u, v, t, front):
+    """Embree's output for a chunk -> triangle (-1 for a miss), barycentrics, distance in metres
+    (inf for a miss) and whether the ray met the front. twin: (n,) int32 back copy of each
+    triangle (stages.sides) or an empty array: the back of a twinned triangle is its copy's front
+    (the copy's corners are 0, 2, 1, so u and v swap)."""
+    has_twin = twin.shape[0] > 0
+    for i in range(prim.shape[0]):
+        if geom[i] < 0:
+            tri[i] = -1
+            u[i], v[i] = 0.0, 0.0
+            t[i] = np.inf
+            front[i] = False
+            continue
+        p = prim[i]
+        c = (normals[p, 0] * d_local[i, 0] + normals[p, 1] * d_local[i, 1] + normals[p, 2] * d_local[i, 2])
+        f = c < 0
+        t[i] = tfar[i] * scale
+        if not f and has_twin and twin[p] >= 0:
+            tri[i] = twin[p]
+            u[i], v[i] = hv[i], hu[i]
+            front[i] = True
+        else:
+            tri[i] = p
+            u[i], v[i] = hu[i], hv[i]
+            front[i] = f
+
+
+@njit(**_OPTS)
+def _shuffle(rank, keys):
+    """rank (n,) := a random permutation of 0..n-1, by Fisher-Yates from uniform keys (n,).
+    Called once a texel or patch, not a ray (numba counts references to the arrays passed)."""
+    n = rank.shape[0]
+    for j in range(n):
+        rank[j] = j
+    for j in range(n - 1, 0, -1):
+        k = min(int(keys[j] * (j + 1)), j)
+        rank[j], rank[k] = rank[k], rank[j]
+
+
+@njit(**_OPTS)
+def _slots(sample_triangle, row, live, slot_of):
+    """slot_of (per,) := the sub-sample slot of a texel's ray of each rank: its live slots (those
+    with a triangle; slot 0 where none is) in turn, rank j taking live[j % n_live], walked without
+    integer division. live: scratch, one entry a slot. Called once a texel."""
+    n_live = 0
+    for s in range(sample_triangle.shape[1]):
+        if sample_triangle[row, s] >= 0:
+            live[n_live] = s
+            n_live += 1
+    if n_live == 0:
+        live[0] = 0
+        n_live = 1
+    w = 0
+    for j in range(slot_of.shape[0]):
+        slot_of[j] = live[w]
+        w = w + 1 if w + 1 < n_live else 0
+
+
+@njit(**_OPTS)
+def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal, normals, offset,
+                texel, origin, ns, ng):
+    """`per` ray origins for each texel in rows: each live sub-sample slot takes an equal share
+    of the rays, in an order shuffled by keys (len(rows), per) uniform numbers (Fisher-Yates), so
+    that slot and direction stratum are independent. Origins are lifted off the surface by
+    `offset` along the geometric normal. Outputs (len(rows) * per,): texel, origin, ns, ng."""
+    live = np.empty(sample_triangle.shape[1], np.int64)
+    rank = np.empty(per, np.int64)
+    slot_of = np.empty(per, np.int64)
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        _slots(sample_triangle, row, live, slot_of)
+        _shuffle(rank, keys[r])
+        for j in range(per):
+            i = r * per + j
+            s = slot_of[rank[j]]
+            tr = sample_triangle[row, s]
+            texel[i] = row
+            for c in range(3):
+                g = normals[tr, c] if tr >= 0 else 0.0
+                ng[i, c] = g
+                ns[i, c] = sample_normal[row, s, c]
+                origin[i, c] = sample_position[row, s, c] + g * offset
+
+
+@njit(inline="always", **_OPTS)
+def _stratum(k, per, side, j0, j1):
+    """Point k of `per` strata of [0,1)^2 (a side x side grid when side * side == per, else 1D
+    strata in u1), jittered by j0, j1."""
+    if side * side == per:
+        gy = k // side
+        return (k - gy * side + j0) / side, (gy + j1) / side
+    return (k + j0) / per, j1
+
+
+_OCTANT_COS = np.cos(np.arange(8) * np.pi / 4)
+_OCTANT_SIN = np.sin(np.arange(8) * np.pi / 4)
+
+
+@njit(inline="always", **_OPTS)
+def _cos_sin_turn(u):
+    """(cos, sin) of 2 pi u for u in [0, 1): the octant's exact values, then the angle d inside it
+    (0 <= d < pi/4) by its Taylor series to d^10 (error under 2e-9), by the angle-sum formulas.
+    A third of libm's float64 cos and sin, and more accurate than their float32 versions."""
+    t = u * 8.0
+    k = min(int(t), 7)
+    d = (t - k) * (math.pi / 4)
+    d2 = d * d
+    sd = d * (1.0 + d2 * (-1.0 / 6 + d2 * (1.0 / 120 + d2 * (-1.0 / 5040 + d2 * (1.0 / 362880)))))
+    cd = 1.0 + d2 * (-0.5 + d2 * (1.0 / 24 + d2 * (-1.0 / 720 + d2 * (1.0 / 40320 + d2 * (-1.0 / 3628800)))))
+    c0, s0 = _OCTANT_COS[k], _OCTANT_SIN[k]
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+@njit(inline="always", **_OPTS)
+def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
+    """A cosine-weighted direction about the unit shading normal n from (u1, u2) in [0,1)^2
+    (Malley's method; Duff et al.'s tangent frame), mirrored above the geometric normal g where
+    the shading normal tilted it under the surface."""
+    rr = math.sqrt(u1)
+    c, s_ = _cos_sin_turn(u2)
+    x, y = rr * c, rr * s_
+    z = math.sqrt(max(0.0, 1.0 - u1))
+    s = 1.0 if nz >= 0 else -1.0
+    a = -1.0 / (s + nz)
+    b = nx * ny * a
+    dx = (1.0 + s * nx * nx * a) * x + b * y + nx * z
+    dy = (s * b) * x + (s + ny * ny * a) * y + ny * z
+    dz = (-s * nx) * x + (-ny) * y + nz * z
+    c = dx * gx + dy * gy + dz * gz
+    if c <= 0:
+        dx -= 2 * c * gx
+        dy -= 2 * c * gy
+        dz -= 2 * c * gz
+    return dx, dy, dz
+
+
+@njit(**_OPTS)
+def cosine_rays(ns, ng, jitter, per, out):
+    """Cosine-weighted directions (_cosine_dir) about unit shading normals ns (m, 3), m a multiple
+    of per, ray i taking stratum i % per (_strata) with jitter (m, 2) uniform numbers."""
+    b1, b2, s1, s2 = _strata(per)
+    a = np.empty((8, per))
+    x, y, z = np.empty(per), np.empty(per), np.empty(per)
+    for r in range(ns.shape[0] // per):
+        base = r * per
+        for j in range(per):
+            i = base + j
+            for c in range(3):
+                a[c, j], a[3 + c, j] = ns[i, c], ng[i, c]
+        _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
+        for j in range(per):
+            out[base + j, 0], out[base + j, 1], out[base + j, 2] = x[j], y[j], z[j]
+
+
+@njit(**_OPTS)
+def _directions(jitter, base, b1, b2, s1, s2, a, x, y, z):
+    """x, y, z (per,) := the cosine-weighted directions of one texel's or patch's rays base.. from
+    their shading and geometric normals a[0:3], a[3:6] (per,) each, stratum j of ray base + j
+    (_strata) jittered by jitter[base + j]. The normals come in rows of a small array and the
+    directions go out in three, so that the loop has no branch and no strided load: LLVM compiles
+    it to SIMD, at about half the time of a loop over (m, 3) arrays a ray. Called once a texel."""
+    per = x.shape[0]
+    for j in range(per):
+        a[6, j], a[7, j] = (b1[j] + jitter[base + j, 0]) * s1, (b2[j] + jitter[base + j, 1]) * s2
+    for j in range(per):
+        x[j], y[j], z[j] = _cosine_dir(a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j], a[6, j], a[7, j])
+
+
+@njit(**_OPTS)
+def _strata(per):
+    """The strata of cosine_rays as offsets and scales: ray k of a texel takes
+    u1 = (b1[k] + j0) * s1, u2 = (b2[k] + j1) * s2, the same numbers _stratum's walk gives
+    (k % side, k // side and 1 / side on a square grid, else k, 0, 1 / per and 1)."""
+    side = int(round(math.sqrt(per)))
+    square = side * side == per
+    b1, b2 = np.empty(per), np.empty(per)
+    for k in range(per):
+        if square:
+            b1[k], b2[k] = k % side, k // side
+        else:
+            b1[k], b2[k] = k, 0.0
+    return b1, b2, (1.0 / side if square else 1.0 / per), (1.0 / side if square else 1.0)
+
+
+@njit(**_OPTS)
+def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset, centre,
+                scale, origin, ns, d, o_local, d_local):
+    """ray_origins, cosine_rays and to_local in one pass, the same numbers bit for bit: `per`
+    cosine-weighted rays from each texel in rows, with keys (len(rows), per) and jitter
+    (len(rows) * per, 2) uniform numbers used as those kernels use them. Outputs
+    (len(rows) * per, 3): origin (lifted), ns, d (world, float64) and Embree's frame (o_local,
+    d_local, float32), as to_local makes them; no array of texels or geometric normals, and no
+    pass of its own for the frame."""
+    live = np.empty(sample_triangle.shape[1], np.int64)
+    rank = np.empty(per, np.int64)
+    slot_of = np.empty(per, np.int64)
+    b1, b2, s1, s2 = _strata(per)
+    a = np.empty((8, per))
+    x, y, z = np.empty(per), np.empty(per), np.empty(per)
+    inv = 1.0 / scale
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        _slots(sample_triangle, row, live, slot_of)
+        _shuffle(rank, keys[r])
+        base = r * per
+        for j in range(per):
+            i = base + j
+            s = slot_of[rank[j]]
+            tr = sample_triangle[row, s]
+            for c in range(3):
+                g = normals[tr, c] if tr >= 0 else 0.0
+                n = sample_normal[row, s, c]
+                o = sample_position[row, s, c] + g * offset
+                ns[i, c], origin[i, c] = n, o
+                a[c, j], a[3 + c, j] = n, g
+                o_local[i, c] = (o - centre[c]) * inv
+        _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
+        for j in range(per):
+            i = base + j
+            d[i, 0], d[i, 1], d[i, 2] = x[j], y[j], z[j]
+            d_local[i, 0], d_local[i, 1], d_local[i, 2] = _unit(x[j], y[j], z[j])  # to_local's
+
+
+@njit(inline="always", **_OPTS)
+def _pixel(hu, hv, x0, y0, x1, y1, x2, y2, w, h):
+    """(x, y) of the atlas pixel (w x h) under barycentrics (hu, hv) of a triangle with lightmap
+    uvs (x0, y0), (x1, y1), (x2, y2). Scalars only: numba counts references to every array passed
+    to a function, even an inlined one, which in a per-ray loop costs more than the work."""
+    b1, b2 = np.float64(hu), np.float64(hv)
+    b0 = 1.0 - b1 - b2
+    px = b0 * x0 + b1 * x1 + b2 * x2
+    py = b0 * y0 + b1 * y1 + b2 * y2
+    return min(max(int(math.floor(px * w)), 0), w - 1), min(max(int(math.floor(py * h)), 0), h - 1)
+
+
+@njit(**_OPTS)
+def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, offset, pixels, tri_chart, triangle_patch, patch, check):
+    """Patch met by each ray (-1 for a miss): the patch of the texel under the hit's lightmap uv
+    when that texel is covered and of the triangle's chart, else the patch holding
+    the triangle's centroid. check: the texel index where that texel lies near other geometry
+    (the caller then tests that the hit sees the texel's samples), else -1."""
+    for i in range(tri.shape[0]):
+        check[i] = -1
+        tr = tri[i]
+        if tr < 0:
+            patch[i] = -1
+            continue
+        # The record (patches.hit_table) of the covered texel of tr's chart under the hit.
+        k = -1
+        a = atlas_of[tr]
+        if a >= 0:
+            w = sizes[a, 0]
+            x, y = _pixel(u[i], v[i], atlas_uv[tr, 0, 0], atlas_uv[tr, 0, 1], atlas_uv[tr, 1, 0], atlas_uv[tr, 1, 1],
+                          atlas_uv[tr, 2, 0], atlas_uv[tr, 2, 1], w, sizes[a, 1])
+            k = offset[a] + y * w + x
+            if pixels[k, 0] < 0 or pixels[k, 1] != tri_chart[tr]:
+                k = -1
+        if k >= 0:
+            patch[i] = pixels[k, 2]
+            if pixels[k, 3]:
+                check[i] = pixels[k, 0]
+        else:
+            patch[i] = triangle_patch[tr]
+
+
+@njit(inline="always", **_OPTS)
+def _mean_and_var(s, s2, n):
+    """Mean of n samples from their sum s and sum of squares s2, and the variance of that mean,
+    (s2 - n m^2) / (n (n - 1)) (0 for one sample)."""
+    m = s / n
+    return m, (max(s2 - n * m * m, 0.0) / (n * (n - 1)) if n > 1 else 0.0)
+
+
+@njit(**_OPTS)
+def mean_and_var_of_mean(c, per, mean, var):
+    """Mean of each run of `per` consecutive rows of c (b * per, 3) and the variance of that mean
+    (s2 - n m^2) / (n (n - 1)) (0 for per 1); outputs (b, 3)."""
+    b = c.shape[0] // per
+    for r in range(b):
+        for k in range(3):
+            s = 0.0
+            s2 = 0.0
+            for j in range(r * per, (r + 1) * per):
+                x = c[j, k]
+                s += x
+                s2 += x * x
+            mean[r, k], var[r, k] = _mean_and_var(s, s2, per)
+
+
+@njit(**_OPTS)
+def grouped_mean_and_var(c, group, per, mean, var):
+    """mean_and_var_of_mean of c (b * per, 3) split by group (b * per,) in [0, G): for each group
+    g, the rows of the other groups count 0; outputs (G, b, 3). One pass over c, whatever G."""
+    groups, b = mean.shape[0], c.shape[0] // per
+    s = np.zeros((groups, 3))
+    s2 = np.zeros((groups, 3))
+    for r in range(b):
+        s[:] = 0.0
+        s2[:] = 0.0
+        for j in range(r * per, (r + 1) * per):
+            g = group[j]
+            for k in range(3):
+                x = c[j, k]
+                s[g, k] += x
+                s2[g, k] += x * x
+        for g in range(groups):
+            for k in range(3):
+                mean[g, r, k], var[g, r, k] = _mean_and_var(s[g, k], s2[g, k], per)
+
+
+@njit(**_OPTS)
+def lookup_mean_and_var(hits, table, mean, var):
+    """For each row of hits (b, G) (patch indices; -2 = miss, other negatives = nothing), the mean
+    of table (q, 3) over the row's entries (a miss or nothing counts 0: the sky was direct light)
+    and the variance of that mean; outputs (b, 3)."""
+    b, n = hits.shape
+    q = table.shape[0]
+    for r in range(b):
+        for k in range(3):
+            s = 0.0
+            s2 = 0.0
+            for j in range(n):
+                h = hits[r, j]
+                if h >= 0 and h < q:
+                    x = table[h, k]
+                    s += x
+                    s2 += x * x
+            mean[r, k], var[r, k] = _mean_and_var(s, s2, n)
+
+
+@njit(**_OPTS)
+def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, order, sample_triangle,
+                  sample_position, normals, offset, origin, ng):
+    """`per` ray origins for each patch in block, spread over the patch's texels in proportion to
+    their area: ray j of a patch takes area stratum rank[j] (a Fisher-Yates shuffle from keys
+    (len(block), per), so that origin and direction strata are independent), jittered inside it,
+    then one of the chosen texel's live sub-samples by pick (m,). cum: running texel area in the
+    order `order` (texels sorted by patch); a patch's texels are order[first:last], its area
+    interval [lo, hi). Origins are lifted by `offset` along the geometric normal."""
+    slots = sample_triangle.shape[1]
+    rank = np.empty(per, np.int64)
+    for r in range(block.shape[0]):
+        p = block[r]
+        _shuffle(rank, keys[r])
+        f, l = first[p], last[p]
+        for j in range(per):
+            i = r * per + j
+            target = lo[p] + (rank[j] + jitter[i]) / per * (hi[p] - lo[p])
+            a, b = f, l  # first index in [f, l) with cum > target (searchsorted, side right)
+            while a < b:
+                mid = (a + b) // 2
+                if cum[mid] > target:
+                    b = mid
+                else:
+                    a = mid + 1
+            texel = order[min(max(a, f), l - 1)]
+            n_live = 0
+            for s in range(slots):
+                if sample_triangle[texel, s] >= 0:
+                    n_live += 1
+            want = min(int(pick[i] * n_live), n_live - 1)
+            slot = 0
+            for s in range(slots):
+                if sample_triangle[texel, s] >= 0:
+                    if want == 0:
+                        slot = s
+                        break
+                    want -= 1
+            tr = sample_triangle[texel, slot]
+            for c in range(3):
+                g = normals[tr, c]
+                ng[i, c] = g
+                origin[i, c] = sample_position[texel, slot, c] + g * offset
+
+
+@njit(inline="always", **_OPTS)
+def _emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
+    """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel) that met an emitter
+    at distance dist, against `samples` next-event samples (emitters chosen by power, a point
+    uniform in the triangle: pdf power / total / area in area measure)."""
+    cos_r = max(nx * dx + ny * dy + nz * dz, 1e-12)
+    cos_e = abs(ex * dx + ey * dy + ez * dz)
+    p_solid = power / total / max(area, 1e-300) * dist * dist / max(cos_e, 1e-12)
+    a = rays * cos_r / math.pi
+    s = samples * p_solid
+    return a / (a + s) if a + s > 0 else 0.0
+
+
+@njit(**_OPTS)
+def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas, total, normals, le, rays,
+                samples, sky, miss, kept, weight, contrib):
+    """What each cosine gather ray brings back, given its hit (tri, front, dist) and the patch
+    there (patch_of_hits):
+    kept: the patch front met (the indirect light after the solve), `miss` for a ray that escaped,
+    -1 for anything else (a back face, no patch);
+    weight: for a ray that met an emitter's lit side, its balance-heuristic MIS weight against
+    `samples` next-event samples a texel (emitters chosen by power, a point uniform in the
+    triangle: pdf power / total / area in area measure), else 0;
+    contrib (m, 3): weight x the emitter's mean radiance le[tri], or the uniform sky's radiance for
+    a ray that escaped (cosine-weighted rays sample a uniform sky perfectly)."""
+    for i in range(tri.shape[0]):
+        tr = tri[i]
+        weight[i] = 0.0
+        if tr < 0:
+            kept[i] = miss
+            for c in range(3):
+                contrib[i, c] = sky[c]
+            continue
+        kept[i] = patch[i] if (front[i] and patch[i] >= 0) else -1
+        for c in range(3):
+            contrib[i, c] = 0.0
+        if total <= 0:
+            continue
+        b = base[tr]
+        if power[b] <= 0 or not (front[i] or double_sided[b]):
+            continue
+        w = _emitter_hit_weight(ns[i, 0], ns[i, 1], ns[i, 2], d[i, 0], d[i, 1], d[i, 2], dist[i],
+                                normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b], total, rays, samples)
+        weight[i] = w
+        for c in range(3):
+            contrib[i, c] = le[tr, c] * w
+
+
+@njit(**_OPTS)
+def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double_sided, power, total, areas,
+                    offset, rays, direction, dist, bary, tri, factor):
+    """Next-event samples toward emitters, `per` a texel (ray i in stratum i % per of a sqrt(per)
+    grid when per is a square, else 1D strata in u1), jitter (m, 2) uniform numbers: u1 picks an
+    emissive triangle by power (cdf (n,)), its position inside the triangle's cdf interval and u2
+    a point uniform in it. Outputs: direction (m, 3) unit and dist (m,) to the point, bary (m, 3)
+    and tri (m,) of the point, and factor (m,) = MIS weight x cos_r / (pi p_solid) (balance
+    heuristic against `rays` cosine gather rays), 0 where the point is behind the receiver or the
+    emitter, or closer than 4 offsets; the caller multiplies by the light that arrives."""
+    side = int(round(math.sqrt(per)))
+    n = cdf.shape[0]
+    for i in range(origin.shape[0]):
+        u1, u2 = _stratum(i % per, per, side, jitter[i, 0], jitter[i, 1])
+        a, b = 0, n  # first cdf entry > u1 (searchsorted, side right)
+        while a < b:
+            mid = (a + b) // 2
+            if cdf[mid] > u1:
+                b = mid
+            else:
+                a = mid + 1
+        t = min(a, n - 1)
+        lo = cdf[t - 1] if t > 0 else 0.0
+        s = min(max((u1 - lo) / max(cdf[t] - lo, 1e-300), 0.0), 1.0)
+        sa = math.sqrt(s)
+        b0, b1, b2 = 1.0 - sa, sa * (1.0 - u2), sa * u2
+        tri[i] = t
+        bary[i, 0], bary[i, 1], bary[i, 2] = b0, b1, b2
+        wx = b0 * positions[t, 0, 0] + b1 * positions[t, 1, 0] + b2 * positions[t, 2, 0] - origin[i, 0]
+        wy = b0 * positions[t, 0, 1] + b1 * positions[t, 1, 1] + b2 * positions[t, 2, 1] - origin[i, 1]
+        wz = b0 * positions[t, 0, 2] + b1 * positions[t, 1, 2] + b2 * positions[t, 2, 2] - origin[i, 2]
+        d2 = wx * wx + wy * wy + wz * wz
+        d = math.sqrt(d2)
+        inv = 1.0 / max(d, 1e-300)
+        lx, ly, lz = wx * inv, wy * inv, wz * inv
+        direction[i, 0], direction[i, 1], direction[i, 2] = lx, ly, lz
+        dist[i] = d
+        cos_r = ns[i, 0] * lx + ns[i, 1] * ly + ns[i, 2] * lz
+        cos_e = -(normals[t, 0] * lx + normals[t, 1] * ly + normals[t, 2] * lz)
+        if double_sided[t]:
+            cos_e = abs(cos_e)
+        cos_g = ng[i, 0] * lx + ng[i, 1] * ly + ng[i, 2] * lz
+        if cos_r <= 0 or cos_e <= 0 or cos_g <= 0 or d <= 4 * offset:
+            factor[i] = 0.0
+            continue
+        p_solid = power[t] / total / max(areas[t], 1e-300) * d2 / cos_e
+        x = per * p_solid
+        y = rays * cos_r / math.pi
+        w = x / (x + y) if x + y > 0 else 0.0
+        factor[i] = w * cos_r / (math.pi * p_solid)
+
+
+@njit(**_OPTS)
+def sight_lines(points, texel, tri, sample_triangle, sample_position, normals, offset, start, way, length):
+    """For hit points (k, 3) on triangles tri (k,), on texels texel (k,) near other geometry: the
+    segment from the point (lifted off its triangle) to the texel's nearest live sub-sample
+    (lifted off its own triangle). Outputs (k, 3) start and way (the segment's vector) and (k,)
+    length."""
+    slots = sample_triangle.shape[1]
+    for j in range(points.shape[0]):
+        tx = texel[j]
+        h0, h1, h2 = points[j, 0], points[j, 1], points[j, 2]
+        best, best_d2 = 0, np.inf
+        for s in range(slots):
+            if sample_triangle[tx, s] < 0:
+                continue
+            e0 = sample_position[tx, s, 0] - h0
+            e1 = sample_position[tx, s, 1] - h1
+            e2 = sample_position[tx, s, 2] - h2
+            d2 = e0 * e0 + e1 * e1 + e2 * e2
+            if d2 < best_d2:
+                best, best_d2 = s, d2
+        st = sample_triangle[tx, best]
+        ht = tri[j]
+        a0 = h0 + normals[ht, 0] * offset
+        a1 = h1 + normals[ht, 1] * offset
+        a2 = h2 + normals[ht, 2] * offset
+        w0 = sample_position[tx, best, 0] + normals[st, 0] * offset - a0
+        w1 = sample_position[tx, best, 1] + normals[st, 1] * offset - a1
+        w2 = sample_position[tx, best, 2] + normals[st, 2] * offset - a2
+        start[j, 0], start[j, 1], start[j, 2] = a0, a1, a2
+        way[j, 0], way[j, 1], way[j, 2] = w0, w1, w2
+        length[j] = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+
+
+@njit(inline="always", **_OPTS)
+def _touches(t0x, t0y, t1x, t1y, t2x, t2y, lo0, lo1):
+    """Does the triangle (t0, t1, t2) touch the texel square [lo0, lo0+1) x [lo1, lo1+1)? The
+    separating-axis test of raster.overlaps_box (the two box axes, then the three edge normals; a
+    degenerate triangle has no separating edge normal of its own). Scalars only (see _pixel)."""
+    hi0, hi1 = lo0 + 1.0, lo1 + 1.0
+    if not (max(t0x, t1x, t2x) >= lo0 and max(t0y, t1y, t2y) >= lo1
+            and min(t0x, t1x, t2x) <= hi0 and min(t0y, t1y, t2y) <= hi1):
+        return False
+    for k in range(3):
+        if k == 0:
+            ax, ay, bx, by, cx, cy = t0x, t0y, t1x, t1y, t2x, t2y
+        elif k == 1:
+            ax, ay, bx, by, cx, cy = t1x, t1y, t2x, t2y, t0x, t0y
+        else:
+            ax, ay, bx, by, cx, cy = t2x, t2y, t0x, t0y, t1x, t1y
+        nx, ny = by - ay, ax - bx
+        side = (cx - ax) * nx + (cy - ay) * ny
+        if side == 0:
+            continue
+        p0 = (lo0 - ax) * nx + (lo1 - ay) * ny
+        p1 = (hi0 - ax) * nx + (lo1 - ay) * ny
+        p2 = (hi0 - ax) * nx + (hi1 - ay) * ny
+        p3 = (lo0 - ax) * nx + (hi1 - ay) * ny
+        if side >= 0:
+            sep = p0 < 0 and p1 < 0 and p2 < 0 and p3 < 0
+        else:
+            sep = p0 > 0 and p1 > 0 and p2 > 0 and p3 > 0
+        if sep:
+            return False
+    return True
+
+
+@njit(**_OPTS)
+def overlaps_box(tri_px, x, y, out):
+    """Conservative coverage: does triangle tri_px[i] (m, 3, 2) touch the texel square [x, x+1) x
+    [y, y+1)? (_touches)."""
+    for i in range(tri_px.shape[0]):
+        out[i] = _touches(tri_px[i, 0, 0], tri_px[i, 0, 1], tri_px[i, 1, 0], tri_px[i, 1, 1], tri_px[i, 2, 0],
+                          tri_px[i, 2, 1], np.float64(x[i]), np.float64(y[i]))
+
+
+@njit(**_OPTS)
+def covering_pairs(tri_px, lo, hi, tri_out, x_out, y_out):
+    """The (triangle, texel) pairs of raster.candidates that pass _touches, in the same order
+    (triangles in turn, each box row by row): tri_px (n, 3, 2), each triangle's texel box lo, hi
+    (n, 2) inclusive; outputs at least as long as the boxes' texels. Returns the pairs kept."""
+    m = 0
+    for i in range(tri_px.shape[0]):
+        t0x, t0y, t1x, t1y = tri_px[i, 0, 0], tri_px[i, 0, 1], tri_px[i, 1, 0], tri_px[i, 1, 1]
+        t2x, t2y = tri_px[i, 2, 0], tri_px[i, 2, 1]
+        for yy in range(lo[i, 1], hi[i, 1] + 1):
+            for xx in range(lo[i, 0], hi[i, 0] + 1):
+                if _touches(t0x, t0y, t1x, t1y, t2x, t2y, np.float64(xx), np.float64(yy)):
+                    tri_out[m], x_out[m], y_out[m] = i, xx, yy
+                    m += 1
+    return m
+
+
+@njit(inline="always", **_OPTS)
+def _edges(ax, ay, bx, by, cx, cy):
+    """A 2D triangle's edge vectors from corner a and 1 / their determinant (NaN for zero area)."""
+    e1x, e1y = bx - ax, by - ay
+    e2x, e2y = cx - ax, cy - ay
+    det = e1x * e2y - e1y * e2x
+    return e1x, e1y, e2x, e2y, (1.0 / det if det != 0 else np.nan)
+
+
+@njit(inline="always", **_OPTS)
+def _bary(px, py, ax, ay, e1x, e1y, e2x, e2y, inv):
+    """Barycentric coordinates of point p in the triangle of corner a and edges e1, e2 (_edges)."""
+    dx, dy = px - ax, py - ay
+    l1 = (dx * e2y - dy * e2x) * inv
+    l2 = (e1x * dy - e1y * dx) * inv
+    return 1.0 - l1 - l2, l1, l2
+
+
+@njit(**_OPTS)
+def barycentric(tri_px, points, out):
+    """Barycentric coordinates out (m, k, 3) of points (m, k, 2) in triangles tri_px (m, 3, 2)
+    (raster.barycentric): NaN for a triangle of zero area."""
+    for i in range(tri_px.shape[0]):
+        ax, ay = tri_px[i, 0, 0], tri_px[i, 0, 1]
+        e1x, e1y, e2x, e2y, inv = _edges(ax, ay, tri_px[i, 1, 0], tri_px[i, 1, 1], tri_px[i, 2, 0], tri_px[i, 2, 1])
+        for j in range(points.shape[1]):
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = _bary(points[i, j, 0], points[i, j, 1], ax, ay, e1x, e1y,
+                                                             e2x, e2y, inv)
+
+
+@njit(**_OPTS)
+def probe_directions(n, rot, count, tilt, out):
+    """count directions (m, count, 3) about unit normals n (m, 3): evenly spaced in azimuth from
+    rot (m,) radians in Duff et al.'s tangent frame, tilted up from the tangent plane by tilt
+    radians. Two trig calls a point: the azimuth steps by a fixed rotation."""
+    ct, st = math.cos(tilt), math.sin(tilt)
+    cs, ss = math.cos(2 * math.pi / count), math.sin(2 * math.pi / count)
+    for i in range(n.shape[0]):
+        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+        s = 1.0 if nz >= 0 else -1.0
+        a = -1.0 / (s + nz)
+        b = nx * ny * a
+        t1x, t1y, t1z = 1.0 + s * nx * nx * a, s * b, -s * nx
+        t2x, t2y, t2z = b, s + ny * ny * a, -ny
+        c, sn = math.cos(rot[i]), math.sin(rot[i])
+        for k in range(count):
+            out[i, k, 0] = (c * t1x + sn * t2x) * ct + nx * st
+            out[i, k, 1] = (c * t1y + sn * t2y) * ct + ny * st
+            out[i, k, 2] = (c * t1z + sn * t2z) * ct + nz * st
+            c, sn = c * cs - sn * ss, sn * cs + c * ss
+
+
+@njit(**_OPTS)
+def sub_samples(tri_px, which, x, y, sub, eps, bary, inside, count):
+    """For (triangle, texel) pairs: the barycentrics (m, S, 3) of the texel's sub-samples
+    (x, y) + sub (S, 2) in the triangle tri_px[which] (tri_px (n, 3, 2), which (m,)) (raster.barycentric's
+    arithmetic: NaN for a triangle of zero area), whether each lies inside (every coordinate >= -eps,
+    finite), and how many do (m,)."""
+    for i in range(which.shape[0]):
+        w = which[i]
+        ax, ay = tri_px[w, 0, 0], tri_px[w, 0, 1]
+        e1x, e1y, e2x, e2y, inv = _edges(ax, ay, tri_px[w, 1, 0], tri_px[w, 1, 1], tri_px[w, 2, 0], tri_px[w, 2, 1])
+        n = 0
+        for j in range(sub.shape[0]):
+            l0, l1, l2 = _bary(x[i] + sub[j, 0], y[i] + sub[j, 1], ax, ay, e1x, e1y, e2x, e2y, inv)
+            bary[i, j, 0], bary[i, j, 1], bary[i, j, 2] = l0, l1, l2
+            ok = l0 >= -eps and l1 >= -eps and l2 >= -eps  # False for NaN
+            inside[i, j] = ok
+            n += ok
+        count[i] = n
+
+
+@njit(**_OPTS)
+def assign_slots(order, texel_of_pair, inside, same_chart, tri, bary, slot_tri, slot_bary):
+    """Sub-sample s of a texel goes to the first pair, in `order`, of the texel's owner chart whose
+    triangle holds it. slot_tri (t, S) starts at -1."""
+    for p in order:
+        if not same_chart[p]:
+            continue
+        t = texel_of_pair[p]
+        for s in range(inside.shape[1]):
+            if inside[p, s] and slot_tri[t, s] < 0:
+                slot_tri[t, s] = tri[p]
+                for c in range(3):
+                    slot_bary[t, s, c] = bary[p, s, c]
+
+
+@njit(**_OPTS)
+def sample_points(slot_tri, slot_bary, positions, normals, geometric_normals, pos, nrm):
+    """World positions (t, S, 3) and unit shading normals (t, S, 3) of texel sub-samples at
+    barycentrics slot_bary of triangles slot_tri (t, S) (-1: empty slot, NaN position and zero
+    normal); a shading normal that interpolates to (near) zero falls back to the geometric one."""
+    for i in range(slot_tri.shape[0]):
+        for j in range(slot_tri.shape[1]):
+            tr = slot_tri[i, j]
+            if tr < 0:
+                for c in range(3):
+                    pos[i, j, c] = np.nan
+                    nrm[i, j, c] = 0.0
+                continue
+            b0, b1, b2 = slot_bary[i, j, 0], slot_bary[i, j, 1], slot_bary[i, j, 2]
+            for c in range(3):
+                pos[i, j, c] = b0 * positions[tr, 0, c] + b1 * positions[tr, 1, c] + b2 * positions[tr, 2, c]
+            n0 = b0 * np.float64(normals[tr, 0, 0]) + b1 * np.float64(normals[tr, 1, 0]) + b2 * np.float64(normals[tr, 2, 0])
+            n1 = b0 * np.float64(normals[tr, 0, 1]) + b1 * np.float64(normals[tr, 1, 1]) + b2 * np.float64(normals[tr, 2, 1])
+            n2 = b0 * np.float64(normals[tr, 0, 2]) + b1 * np.float64(normals[tr, 1, 2]) + b2 * np.float64(normals[tr, 2, 2])
+            n = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            if n > 1e-9:
+                nrm[i, j, 0], nrm[i, j, 1], nrm[i, j, 2] = n0 / n, n1 / n, n2 / n
+            else:
+                for c in range(3):
+                    nrm[i, j, c] = np.float64(geometric_normals[tr, c])
+
+
+@njit(**_OPTS)
+def accumulate_rows(rows, per, col, weight, ok, q, indptr, indices, data):
+    """Rows of a sparse matrix from `per` consecutive rays a row: the weights of a row's rays that
+    are ok, summed per column (in ray order), columns sorted. Outputs CSR parts: indptr
+    (rows + 1,), indices and data (at least the rays' count); returns the non-zeros."""
+    acc = np.zeros(q)
+    seen = np.full(q, -1, np.int64)
+    touched = np.empty(per, np.int64)
+    nnz = 0
+    indptr[0] = 0
+    for r in range(rows):
+        k = 0
+        for i in range(r * per, (r + 1) * per):
+            if not ok[i]:
+                continue
+            c = col[i]
+            if seen[c] != r:
+                seen[c] = r
+                acc[c] = 0.0
+                touched[k] = c
+                k += 1
+            acc[c] += weight[i]
+        cols = np.sort(touched[:k])
+        for c in cols:
+            indices[nnz] = c
+            data[nnz] = acc[c]
+            nnz += 1
+        indptr[r + 1] = nnz
+    return nnz

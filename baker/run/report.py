@@ -1,0 +1,136 @@
+"""Stage report: everything timed and counted -> the report JSON (written atomically).
+
+Keys read by outside tools (keep them): lightmaps [{path, width, height}], stages [{name, seconds,
+skipped, reason}], solver {method, iterations, history [{seconds, residual, unshot}]}, rays
+{form_factors, gather, direct, total}, patches, texels, seconds_total. Paths are relative to the
+report's folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from lightbake.core.errors import raise_pending
+
+STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap", "export")
+
+
+class StageClock:
+    """Times stages; a stage may run in more than one span (gather's direct light runs before the
+    solve, its final gather after): its seconds add up, and `spans` lists each [start, end]
+    in seconds since the bake started."""
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.stages = {name: {"name": name, "seconds": 0.0, "skipped": False, "reason": None, "spans": []}
+                       for name in STAGE_NAMES}
+        self.listeners = []
+
+    @contextmanager
+    def stage(self, name: str):
+        raise_pending()
+        for f in self.listeners:
+            f(name)
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            end = time.perf_counter()
+            self.stages[name]["seconds"] += end - t
+            self.stages[name]["spans"].append([t - self.t0, end - self.t0])
+        raise_pending()  # a signal whose exception was swallowed where it landed ends the bake here
+
+    def skip(self, name: str, reason: str) -> None:
+        self.stages[name]["skipped"] = True
+        self.stages[name]["reason"] = reason
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def table(self) -> list:
+        return [dict(self.stages[n]) for n in STAGE_NAMES]
+
+
+def relative(path: str | os.PathLike, base: str | os.PathLike) -> str:
+    return os.path.relpath(Path(path).resolve(), Path(base).resolve()).replace(os.sep, "/")
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    return x
+
+
+def write(report: dict, path: str | os.PathLike) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(_clean(report), indent=1) + "\n")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def plot(report: dict, out: str | os.PathLike) -> None:
+    """Error against run time of one bake: the solver's residual and unshot power after every
+    step, the final error bound and the gather's standard error where each was reached, over the
+    stages as bands. Seconds since the bake started; log scale for errors."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    err = report.get("error", {})
+    t0 = err.get("solver_started_at", 0.0) or 0.0
+    hist = report.get("solver", {}).get("history", [])
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    t = 0.0
+    colours = plt.get_cmap("tab10")
+    for i, s in enumerate(report.get("stages", [])):
+        for a, b in s.get("spans", []):
+            ax.axvspan(a, b, color=colours(i % 10), alpha=0.12, lw=0)
+            if b - a > 0.02 * report.get("seconds_total", 1.0):
+                ax.text((a + b) / 2, 1.02, s["name"], transform=ax.get_xaxis_transform(), ha="center",
+                        va="bottom", fontsize=7, rotation=30)
+            t = max(t, b)
+    if hist:
+        xs = [t0 + h["seconds"] for h in hist]
+        res = [max(h["residual"], 1e-16) for h in hist]
+        uns = [max(h["unshot"], 1e-16) for h in hist]
+        ax.plot(xs, res, "-", label="solver residual max|r| / max|E|")
+        ax.plot(xs, uns, "--", label="solver unshot power fraction")
+    if err.get("solver_error_bound") is not None:
+        ax.plot([err.get("solver_reached_at", t0)], [max(err["solver_error_bound"], 1e-16)], "o",
+                label=f"solver error bound {err['solver_error_bound']:.1e}")
+    if err.get("gather_relative_rms_std_error"):
+        ax.plot([err.get("gather_reached_at", t)], [err["gather_relative_rms_std_error"]], "s",
+                label=f"gather relative RMS std error {err['gather_relative_rms_std_error']:.1e}")
+    ax.set_yscale("log")
+    ax.set_xlabel("seconds since the bake started")
+    ax.set_ylabel("relative error")
+    ax.set_xlim(0, max(t, report.get("seconds_total", t)))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(f"{Path(report.get('input', '')).name}: error against run time", fontsize=10, pad=28)
+    fig.tight_layout()
+    out = Path(out)
+    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, out)

@@ -1,0 +1,140 @@
+"""Stage solve: radiosity B from B = E + rho (F B), per colour channel, on the sparse F.
+
+The orchestrator passes E = rho x (direct irradiance / pi), so that B here is the reflected
+radiosity; emission is added back after the solve (direct light from emitters is estimated by
+next-event estimation per texel, far less noisy than through F).
+
+Progressive refinement (Cohen, Chen, Wallace & Greenberg 1988) in its Southwell form: the
+residual r = E + rho F B - B is the unshot radiosity; each step shoots the patches holding the
+most unshot power A_i |r_i| (every patch within SHOOT_FRACTION of the largest, so a step is one
+sparse product over a column block, not a Python loop per patch), over-relaxed by OMEGA:
+B_S += w r_S, r += rho F[:, S] (w r_S) - w r_S. Over-relaxation overshoots on purpose and leaves
+negative unshot radiosity, which later steps shoot back (Feda & Purgathofer 1992).
+
+Stopping is on an error bound, never on a count: F >= 0, so with kappa = max_i rho_i sum_j F_ij < 1,
+||B - B*||_inf <= ||r||_inf / (1 - kappa), and the solver stops when that bound is below
+`tolerance` times ||B||_inf. Where the system is stiff (kappa near 1: albedo near 1 in a closed
+room), shooting needs O(1/(1 - kappa)) sweeps; once shooting stalls (a sweep's worth of steps
+shrinks the residual by less than STALL_RATIO), or after MAX_SHOTS steps (a point light can keep
+shooting a few patches at a time for hundreds of slow steps), the solver hands its
+estimate to GMRES on (I - rho F) B = E, which converges in O(sqrt(1/(1 - kappa))) products.
+The history records (seconds, residual, unshot) after every step: residual is
+||r||_inf / ||E||_inf, unshot is sum_i A_i |r_i| / sum_i A_i E_i (luminance-weighted).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from lightbake.core.data import FormFactors, Solution
+
+log = logging.getLogger(__name__)
+STAGE = "solve"
+OMEGA = 1.2
+SHOOT_FRACTION = 0.25
+MAX_SHOTS = 64  # progressive shots at most: past the first tens, GMRES gets there faster
+STALL_RATIO = 0.5
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndarray, tolerance: float,
+          max_seconds: float = 600.0) -> Solution:
+    """albedo (q, 3), source E (q, 3) (emission + reflected direct light), area (q,) m^2."""
+    t0 = time.perf_counter()
+    q = len(area)
+    E = np.asarray(source, np.float64)
+    rho = np.asarray(albedo, np.float64)
+    F = ff.matrix.astype(np.float64).tocsr()
+    FT = F.T.tocsr()
+    kappa = float((rho * ff.row_sums[:, None]).max()) if q else 0.0
+    e_max = float(np.abs(E).max()) if q else 0.0
+    history = []
+    B = np.zeros_like(E)
+    r = E.copy()
+    if q == 0 or e_max == 0.0:
+        history.append({"seconds": time.perf_counter() - t0, "residual": 0.0, "unshot": 0.0})
+        return Solution(radiosity=B, source=E, method="none (no emission)", iterations=0, history=history,
+                        residual=0.0, error_bound=0.0, seconds=time.perf_counter() - t0)
+    weight = area[:, None] * LUMINANCE[None, :]
+    power0 = float((weight * np.abs(E)).sum()) or 1.0
+    gap = max(1.0 - kappa, 1e-12)
+
+    def record():
+        res = float(np.abs(r).max()) / e_max
+        history.append({"seconds": time.perf_counter() - t0, "residual": res,
+                        "unshot": float((weight * np.abs(r)).sum()) / power0})
+        return res
+
+    def bound():
+        b_max = float(np.abs(B).max()) or e_max
+        return float(np.abs(r).max()) / gap / b_max
+
+    record()
+    shots = 0
+    method = "progressive"
+    sweep_start_res, sweep_shot = history[-1]["residual"], 0
+    converged = bound() < tolerance
+    while not converged and shots < MAX_SHOTS:
+        power = (weight * np.abs(r)).sum(1)
+        top = power.max()
+        S = np.flatnonzero(power >= SHOOT_FRACTION * top)
+        delta = OMEGA * r[S]
+        B[S] += delta
+        r[S] -= delta
+        r += rho * (FT[S].T @ delta)
+        shots += 1
+        res = record()
+        converged = bound() < tolerance
+        sweep_shot += len(S)
+        if sweep_shot >= q:  # a sweep's worth of shots: is shooting still paying?
+            if res > STALL_RATIO * sweep_start_res:
+                break
+            sweep_start_res, sweep_shot = res, 0
+        if time.perf_counter() - t0 > max_seconds:
+            break
+    iterations = shots
+    if not converged and time.perf_counter() - t0 < max_seconds:
+        method = "progressive+gmres" if shots else "gmres"
+        for c in range(3):
+            A = sp.identity(q, format="csr") - sp.diags(rho[:, c]) @ F
+            b_max = max(float(np.abs(B[:, c]).max()), float(np.abs(E[:, c]).max()))
+            if b_max == 0:
+                continue
+            atol = 0.25 * tolerance * gap * b_max
+            counter = [0]
+
+            def cb(_):
+                counter[0] += 1
+            for _ in range(5):  # GMRES' own test is in the 2-norm: check the max-norm bound, restart if short
+                x, info = spla.gmres(A, E[:, c], x0=B[:, c], rtol=0.0, atol=atol, restart=60,
+                                     maxiter=max(50, int(4 / np.sqrt(gap))), callback=cb, callback_type="pr_norm")
+                B[:, c] = x
+                rc = E[:, c] - A @ x
+                if np.abs(rc).max() / gap <= tolerance * max(float(np.abs(x).max()), 1e-300):
+                    break
+                atol *= 0.1
+            iterations += counter[0]
+        r = E + rho * (F @ B) - B
+        record()
+        converged = bound() < tolerance
+    err = bound()
+    if not converged:
+        log.warning("solve: stopped after %.1f s with error bound %.2e above tolerance %.1e", time.perf_counter() - t0,
+                    err, tolerance)
+    return Solution(radiosity=B, source=E, method=method, iterations=iterations, history=history,
+                    residual=history[-1]["residual"], error_bound=err, seconds=time.perf_counter() - t0)
+
+
+def dense_reference(F: np.ndarray, albedo: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """B = (I - diag(rho) F)^-1 E solved densely in float64: the slow, obviously right reference
+    for small systems (tests only; never call this on a real scene)."""
+    q = F.shape[0]
+    out = np.empty_like(source, dtype=np.float64)
+    for c in range(source.shape[1]):
+        out[:, c] = np.linalg.solve(np.eye(q) - albedo[:, c:c + 1] * F, source[:, c])
+    return out

@@ -1,0 +1,256 @@
+"""Stage texels: Scene + Atlas -> Texels (the covered lightmap texels and their sample points).
+
+Coverage is conservative: every texel a triangle touches is covered (separating-axis
+triangle/box test). Each texel has S = 4 sub-samples at the centres of its 2 x 2 quadrants; a
+sub-sample belongs to the first triangle of the texel's chart that contains it. A texel that a
+triangle only grazes, with no sub-sample inside, gets one sample at the triangle point nearest its
+centre (the barycentrics of the centre clamped to the triangle), so samples are always on the
+surface, never extrapolated off it.
+
+Each triangle's world area is shared between the texels it touches in proportion to the
+sub-samples it has in each (a grazed texel counts a quarter), so the texels' areas add up to the
+surface area exactly.
+
+Samples inside geometry: 8 probe rays along the tangent plane (tilted 10 degrees up), first from
+one sample per texel, then, for texels whose probe met a back face within twice the push radius
+(near other geometry), from every sample. A probe that meets a back face within
+PROBE_RADIUS_TEXELS texels means the sample sits just under another surface: it moves past the
+nearest such hit. A sample none of whose probes found such a way out, but most of whose probes
+meet back faces at any distance, lies inside geometry; a texel all of whose samples do is flagged
+invalid (and filled by dilation). Texels near other geometry are flagged (`near_geometry`): one
+may straddle a thin wall, its samples all on one side, so a ray that meets its other side must
+not take its light (patches.patch_of_hits checks those hits).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from lightbake.core import tolerances
+from lightbake.core.data import Atlas, Scene, Texels
+from lightbake.rays import kernels, raster
+from lightbake.rays.raster import cross2 as _cross2
+from lightbake.rays.tracer import Tracer
+
+log = logging.getLogger(__name__)
+STAGE = "texels"
+SUB = np.array([[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]])  # sub-sample offsets in a texel
+S = len(SUB)
+PROBES = 8
+PROBE_TILT = np.radians(10.0)
+
+
+def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Generator) -> Texels:
+    parts = []
+    lookups, offsets = [], [0]
+    base = 0
+    for k, (w, h) in enumerate(atlas.sizes):
+        tris = np.flatnonzero((atlas.atlas == k) & (scene.areas > 0))
+        part = _rasterise(scene, atlas, tris, int(w), int(h), k)
+        lookup = np.full(int(w) * int(h), -1, np.int32)
+        lookup[part["y"].astype(np.int64) * w + part["x"]] = base + np.arange(len(part["x"]), dtype=np.int32)
+        base += len(part["x"])
+        parts.append(part)
+        lookups.append(lookup)
+        offsets.append(offsets[-1] + int(w) * int(h))
+    cat = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    pos, nrm = _sample_points(scene, cat["sample_triangle"], cat["sample_bary"])
+    valid = np.ones(len(cat["x"]), bool)
+    pushed = 0
+    near = np.zeros(len(valid), bool)
+    if tracer is not None and len(pos):
+        pos, valid, pushed, near = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        cat["sample_triangle"] = _one_side(scene, tracer, pos, cat["sample_triangle"], near)
+    log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry", len(valid), int((~valid).sum()), pushed)
+    return Texels(atlas=cat["atlas"], x=cat["x"], y=cat["y"], triangle=cat["triangle"], chart=cat["chart"],
+                  area=cat["area"], sample_position=pos, sample_normal=nrm.astype(np.float32),
+                  sample_triangle=cat["sample_triangle"], valid=valid, lookup=np.concatenate(lookups),
+                  offset=np.asarray(offsets, np.int64), pushed=pushed, near_geometry=near)
+
+
+def _rasterise(scene, atlas, tris, w, h, k):
+    px = atlas.uv[tris].astype(np.float64) * np.array([w, h], np.float64)
+    cand_local, x, y = raster.covering(px, w, h)
+    tri = tris[cand_local]
+    m = len(x)
+    bary, inside, count = np.empty((m, S, 3)), np.empty((m, S), bool), np.empty(m, np.int64)
+    kernels.sub_samples(px, cand_local, x.astype(np.float64), y.astype(np.float64), SUB, tolerances.INSIDE_EPS,
+                        bary, inside, count)
+    key = y.astype(np.int64) * w + x
+    # Owner: the pair with most sub-samples in the texel, then the lowest triangle.
+    order = _pair_order(key, count, tri, w * h, scene.triangle_count)
+    key_s = key[order]
+    first = np.r_[True, key_s[1:] != key_s[:-1]]
+    owner_pair = order[first]
+    texel_keys = key_s[first]
+    t = len(texel_keys)
+    texel_of_pair = np.empty(len(key), np.int64)
+    texel_of_pair[order] = np.cumsum(first) - 1
+    owner_tri = tri[owner_pair]
+    owner_chart = atlas.chart[owner_tri]
+    same_chart = atlas.chart[tri] == owner_chart[texel_of_pair]
+    # Slots: sub-sample s of a texel goes to the first same-chart pair (in owner order) holding it.
+    slot_tri = np.full((t, S), -1, np.int32)
+    slot_bary = np.zeros((t, S, 3), np.float64)
+    kernels.assign_slots(order, texel_of_pair, inside, same_chart, tri.astype(np.int32), bary, slot_tri, slot_bary)
+    empty = (slot_tri < 0).all(1)
+    if empty.any():  # grazed texels: the owner triangle's point nearest the texel centre
+        e = np.flatnonzero(empty)
+        op = owner_pair[e]
+        centre = np.stack([x[op] + 0.5, y[op] + 0.5], 1)
+        b = raster.barycentric(px[cand_local[op]], centre)
+        b = np.nan_to_num(b, nan=1.0 / 3.0)
+        b = _clamp_to_triangle(px[cand_local[op]], centre, b)
+        slot_tri[e, 0] = owner_tri[e]
+        slot_bary[e, 0] = b
+    # Area: each triangle's area shared over its pairs by sub-sample count (a grazing pair: 1/4).
+    weight = np.where(count > 0, count, 0.25).astype(np.float64)
+    per_tri = np.bincount(tri, weights=weight, minlength=scene.triangle_count)
+    pair_area = scene.areas[tri] * weight / per_tri[tri]
+    area = np.bincount(texel_of_pair, weights=pair_area, minlength=t)
+    # World metres per texel, from each triangle's world and texel-space areas.
+    uv_area = 0.5 * np.abs(_cross2(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
+    mpt_tri = np.sqrt(scene.areas[tris] / np.maximum(uv_area, 1e-30))
+    mpt = np.zeros(scene.triangle_count)
+    mpt[tris] = mpt_tri
+    return {"atlas": np.full(t, k, np.int32), "x": (texel_keys % w).astype(np.int32),
+            "y": (texel_keys // w).astype(np.int32), "triangle": owner_tri.astype(np.int32),
+            "chart": owner_chart.astype(np.int32), "area": area, "sample_triangle": slot_tri,
+            "sample_bary": slot_bary, "metres_per_texel": mpt[owner_tri]}
+
+
+def _pair_order(key, count, tri, texels, triangles):
+    """np.lexsort((tri, -count, key)): pairs by texel, the most sub-samples first, then the lowest
+    triangle. A texel holds a triangle once, so the three fold into one distinct int64 and one
+    argsort (a fifth of lexsort's time); lexsort where the product would not fit."""
+    if texels * (S + 1) * max(triangles, 1) >= 1 << 62:
+        return np.lexsort((tri, -count, key))
+    return np.argsort((key * (S + 1) + (S - count)) * triangles + tri)
+
+
+def _clamp_to_triangle(tri_px, p, bary):
+    """Nearest point of each triangle to p, as barycentrics: inside, keep; outside, the nearest
+    point over the three edges."""
+    inside = (bary >= 0).all(1)
+    out = bary.copy()
+    if inside.all():
+        return out
+    best = np.full(len(p), np.inf)
+    for i in range(3):
+        a, b = tri_px[:, i], tri_px[:, (i + 1) % 3]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30), 0, 1)
+        q = a + ab * t[:, None]
+        d = np.einsum("ij,ij->i", p - q, p - q)
+        better = (d < best) & ~inside
+        best = np.where(better, d, best)
+        cand = np.zeros_like(bary)
+        cand[:, i] = 1 - t
+        cand[:, (i + 1) % 3] = t
+        out[better] = cand[better]
+    return out
+
+
+def _sample_points(scene, slot_tri, slot_bary):
+    """World positions (t, S, 3) float64 and unit shading normals (t, S, 3) of the slots
+    (kernels.sample_points)."""
+    pos, nrm = np.empty(slot_bary.shape), np.empty(slot_bary.shape)
+    kernels.sample_points(np.ascontiguousarray(slot_tri, np.int32), np.ascontiguousarray(slot_bary, np.float64),
+                          scene.positions, scene.normals, scene.geometric_normals, pos, nrm)
+    return pos, nrm
+
+
+def _probe(tracer, p, n, radius, rng):
+    """8 tangent probes (tilted up) from points p (m, 3) with normals n: their directions
+    (m, 8, 3), hit distances (m, 8) and whether each met a back face (m, 8)."""
+    rot = rng.random(len(p)) * 2 * np.pi
+    dirs = np.empty((len(p), PROBES, 3))
+    kernels.probe_directions(np.ascontiguousarray(n, np.float64), rot, PROBES, float(PROBE_TILT), dirs)
+    orig = np.repeat(tracer.lift(p, n), PROBES, 0)
+    tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
+    return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
+
+
+def _one_side(scene, tracer, pos, slot_tri, near):
+    """Texels whose samples lie on both sides of something (a floor texel across the foot of a
+    wall thinner than a texel) keep the samples of one side only: those the first live sample
+    sees, or the others where they are more. A texel then holds the light of one room, and a ray
+    that meets the texel from the other side finds no sample it can see (patches.patch_of_hits)."""
+    live = slot_tri >= 0
+    rows = np.flatnonzero(near & (live.sum(1) > 1))
+    if len(rows) == 0:
+        return slot_tri
+    first = np.argmax(live[rows], axis=1)
+    seen = np.zeros((len(rows), S), bool)
+    seen[np.arange(len(rows)), first] = True
+    a_pos = pos[rows, first]
+    a_n = tracer.geometric_normals[slot_tri[rows, first]]
+    for s in range(S):
+        r = np.flatnonzero(live[rows, s] & (first != s))
+        if len(r) == 0:
+            continue
+        a = tracer.lift(a_pos[r], a_n[r])
+        b = tracer.lift(pos[rows[r], s], tracer.geometric_normals[slot_tri[rows[r], s]])
+        w = b - a
+        dist = np.linalg.norm(w, axis=1)
+        ok = dist <= 2 * tracer.offset
+        far = np.flatnonzero(~ok)
+        if len(far):
+            ok[far] = ~tracer.occluded(a[far], w[far], dist[far] - 2 * tracer.offset)
+        seen[r, s] = ok
+    other = live[rows] & ~seen
+    keep_other = other.sum(1) > seen.sum(1)
+    drop = np.where(keep_other[:, None], seen, other)
+    out = slot_tri.copy()
+    sub = out[rows]
+    sub[drop] = -1
+    out[rows] = sub
+    split = int(drop.any(1).sum())
+    if split:
+        log.info("texels: %d texels straddle an occluder; each keeps the samples of one side", split)
+    return out
+
+
+def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
+    """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
+    within twice the push radius (near other geometry) probe all their samples."""
+    t = len(pos)
+    live = slot_tri >= 0
+    first = np.argmax(live, axis=1)
+    rows = np.arange(t)
+    radius_t = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt, 4 * tracer.offset)
+    p0 = pos[rows, first]
+    n0 = scene.geometric_normals[slot_tri[rows, first]].astype(np.float64)
+    _, dist0, back0 = _probe(tracer, p0, n0, radius_t, rng)
+    near = (back0 & (dist0 <= 2 * radius_t[:, None])).any(1)
+    # Any surface, front or back, closer than the texel's far corner can be from this sample (a
+    # quadrant centre: 1.06 texels): the texel may straddle it (a thin wall on a floor).
+    touching = (dist0 <= np.maximum(1.1 * mpt, 4 * tracer.offset)[:, None]).any(1)
+    bad = np.zeros((t, S), bool)
+    # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
+    far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
+    bad[far_inside] = True
+    out = pos.copy()
+    moved = 0
+    ti, si = np.nonzero(live & near[:, None])
+    if len(ti):
+        p = pos[ti, si]
+        n = scene.geometric_normals[slot_tri[ti, si]].astype(np.float64)
+        radius = radius_t[ti]
+        dirs, dist, back_any = _probe(tracer, p, n, radius, rng)
+        back = back_any & (dist <= radius[:, None])
+        nearest = np.where(back, dist, np.inf).argmin(1)
+        move = back.any(1)
+        r = np.flatnonzero(move)
+        step = dist[r, nearest[r]] + 2 * tracer.offset
+        p_new = p.copy()
+        p_new[r] = p[r] + dirs[r, nearest[r]] * step[:, None]
+        out[ti, si] = p_new
+        # Inside geometry: most probes, at any distance, meet back faces, and no nearby one offered a
+        # way out.
+        bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
+        moved = int(move.sum())
+    valid = ~((bad | ~live).all(1))
+    return out, valid, moved, touching

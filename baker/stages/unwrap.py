@@ -1,0 +1,314 @@
+"""Stage unwrap: Scene -> Atlas (lightmap UVs, charts, atlas sizes).
+
+xatlas unwraps the world-space triangles of every primitive instance, so that texel density is in
+world metres and a mesh used by several nodes gets lightmap space of its own per instance. With
+`texel_size` set, xatlas packs at that density into atlases of at most `max_size` texels a side
+(several when one would be larger); without it, everything is fitted into one atlas of
+`resolution` texels. An existing TEXCOORD_1 is reused when every instance has one that lies in
+[0, 1] and no two triangles cover the same texel centre, unless `force_unwrap`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import xatlas
+
+from lightbake.core import isolate, tolerances
+from lightbake.core.data import Atlas, Scene
+from lightbake.core.errors import BakeError
+from lightbake.core.settings import Settings
+from lightbake.rays import raster
+from lightbake.rays.raster import cross2 as _cross2
+
+log = logging.getLogger(__name__)
+STAGE = "unwrap"
+
+
+def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
+    """notes: a list that receives a line for each xatlas crash survived (core.isolate: xatlas
+    runs in a forked child, and again if that crashes)."""
+    if not settings.force_unwrap:
+        atlas, why = _reuse(scene, settings)
+        if atlas is not None:
+            log.info("unwrap: reusing TEXCOORD_1 of every primitive")
+            return atlas
+        log.info("unwrap: %s; unwrapping with xatlas", why)
+    atlas, inner = isolate.run(STAGE, "xatlas", _noted_xatlas, scene, settings, notes=notes)
+    if notes is not None:
+        notes.extend(inner)  # crashes survived by the charting processes inside the child
+    return atlas
+
+
+def _noted_xatlas(scene: Scene, settings: Settings):
+    """_xatlas and the notes it made (run in a child process: its list is not the caller's)."""
+    notes = []
+    return _xatlas(scene, settings, notes), notes
+
+
+def _lightmapped(scene: Scene) -> np.ndarray:
+    """(p,) bool: the instances that get lightmap space."""
+    lm = scene.instances.lightmapped
+    return np.ones(len(scene.instances), bool) if lm is None else lm
+
+
+def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (v, 3) of instance i's source vertices and its faces (t, 3)."""
+    s, c = scene.instances.first_triangle[i], scene.instances.triangle_count[i]
+    faces = scene.corner_vertex[s:s + c]
+    verts = np.zeros((scene.instances.vertex_count[i], 3), np.float64)
+    verts[faces.reshape(-1)] = scene.positions[s:s + c].reshape(-1, 3)
+    return verts, faces
+
+
+TWO_STEP_TRIANGLES = 100_000  # with --cache, scenes this big chart each mesh on its own, cached
+PARALLEL_TRIANGLES = 5_000  # scenes this big chart their meshes in worker processes (with threads > 1)
+
+
+def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None = None):
+    """xatlas's charts of one mesh on its own: (vertex map (v',), faces (t, 3), uv (v', 2)) with
+    uv in units of the mesh's own diagonal, the same scale on u and v. The mesh is recentred and
+    scaled to a unit diagonal first, so the charts do not depend on where it stands or its size;
+    with cache_dir the result is kept under the SHA-256 of that normalised mesh."""
+    import hashlib
+    import os
+    lo, hi = verts.min(0), verts.max(0)
+    d = float(np.linalg.norm(hi - lo)) or 1.0
+    local = ((verts - (lo + hi) / 2) / d).astype(np.float32)
+    f = np.ascontiguousarray(faces, np.uint32)
+    path = None
+    if cache_dir:
+        key = hashlib.sha256(b"lightbake-chart-1" + str(xatlas.__version__).encode() + local.tobytes() + f.tobytes())
+        path = os.path.join(cache_dir, "charts", key.hexdigest()[:48] + ".npz")
+        try:
+            with np.load(path) as z:
+                return z["vmap"], z["faces"], z["uv"]
+        except (OSError, ValueError, KeyError):
+            pass  # not there, or damaged: chart again
+    a = xatlas.Atlas()
+    a.add_mesh(local, f)
+    pack = xatlas.PackOptions()
+    pack.resolution = 64  # only the charts' shapes are kept (packing them finer costs time for nothing)
+    try:
+        a.generate(xatlas.ChartOptions(), pack)
+    except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
+        raise BakeError(STAGE, f"xatlas failed ({e})") from None
+    vmap, out_faces, uv = a[0]
+    uv = uv.astype(np.float64) * np.array([a.width, a.height], np.float64)  # xatlas divides u and v apart
+    p = local.astype(np.float64)
+    fi = f.astype(np.int64)
+    world = 0.5 * np.linalg.norm(np.cross(p[fi[:, 1]] - p[fi[:, 0]], p[fi[:, 2]] - p[fi[:, 0]]), axis=1).sum()
+    t = uv[out_faces.astype(np.int64)]
+    area_uv = 0.5 * np.abs(_cross2(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])).sum()
+    if area_uv > 0 and world > 0:
+        uv *= np.sqrt(world / area_uv)
+    result = (vmap.astype(np.int32), out_faces.astype(np.int32), uv.astype(np.float32))
+    if path is not None:
+        import tempfile
+        try:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".npz")
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, vmap=result[0], faces=result[1], uv=result[2])
+            os.replace(tmp, path)
+        except OSError as e:
+            log.warning("unwrap: cannot cache charts in %s (%s)", cache_dir, e)
+    return result
+
+
+def _chart_all(scene: Scene, settings: Settings, baked: np.ndarray, notes: list | None = None) -> dict:
+    """chart_instance of every lightmapped instance; big scenes in `threads` forked processes
+    (core.isolate, which also works inside daemonic ones, such as a Dask worker), each charting a
+    share of the meshes balanced by triangles, the biggest first."""
+    jobs = {int(i): _instance_vertices(scene, i) for i in np.flatnonzero(baked)}
+    total = sum(len(f) for _, f in jobs.values())
+    if settings.threads > 1 and len(jobs) > 1 and total >= PARALLEL_TRIANGLES:
+        n = min(settings.threads, len(jobs))
+        shares, load = [[] for _ in range(n)], [0] * n
+        for i in sorted(jobs, key=lambda i: -len(jobs[i][1])):
+            k = load.index(min(load))
+            shares[k].append(i)
+            load[k] += len(jobs[i][1])
+        done = isolate.run_many(STAGE, "xatlas (charting)", _chart_share,
+                                [([jobs[i] for i in share], settings.cache) for share in shares], notes=notes)
+        return {i: c for share, charts in zip(shares, done) for i, c in zip(share, charts)}
+    return {i: chart_instance(v, f, settings.cache) for i, (v, f) in jobs.items()}
+
+
+def _chart_share(meshes: list, cache_dir: str | None) -> list:
+    """chart_instance of each (vertices, faces) in turn (one worker process's share)."""
+    return [chart_instance(v, f, cache_dir) for v, f in meshes]
+
+
+def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
+    """One xatlas pass over every instance; or, with --cache and TWO_STEP_TRIANGLES or more, two
+    steps: each instance charted on its own (in parallel processes) and cached by its content,
+    then all the charts, scaled to world units, packed into the scene's atlases. xatlas already
+    charts the meshes of one pass on all cores, so the two steps pay only where the cache holds
+    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.2 s
+    cold and 0.39 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
+    inst = scene.instances
+    atlas = xatlas.Atlas()
+    centre, diag = scene.bounds.mean(0), scene.diagonal
+    baked = _lightmapped(scene)
+    two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
+    first_map = {}
+    if two_step:
+        charted = _chart_all(scene, settings, baked, notes)
+        for i in np.flatnonzero(baked):
+            vmap, faces, uv = charted[int(i)]
+            verts, _ = _instance_vertices(scene, i)
+            d = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
+            atlas.add_uv_mesh(np.ascontiguousarray(uv.astype(np.float64) * (d / diag), np.float32),
+                              np.ascontiguousarray(faces, np.uint32))
+            first_map[int(i)] = vmap.astype(np.int64)
+    else:
+        for i in np.flatnonzero(baked):
+            verts, faces = _instance_vertices(scene, i)
+            # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
+            # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
+            atlas.add_mesh(((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))
+    chart_opts = xatlas.ChartOptions()
+    pack = xatlas.PackOptions()
+    pack.padding = settings.padding
+    pack.bilinear = True
+    pack.blockAlign = False
+    if settings.texel_size is not None:
+        pack.texels_per_unit = diag / settings.texel_size
+        # One atlas sized to fit where the charts need well under max_size a side (xatlas would
+        # otherwise make every atlas max_size: a 4096 x 4096 image for a few thousand texels);
+        # several of max_size where they do not fit.
+        rows = np.concatenate([np.arange(inst.first_triangle[i], inst.first_triangle[i] + inst.triangle_count[i])
+                               for i in np.flatnonzero(baked)])
+        need = scene.areas[rows].sum() / settings.texel_size ** 2 / 0.5
+        pack.resolution = 0 if np.sqrt(need) < 0.8 * settings.max_size else settings.max_size
+    elif two_step:
+        # xatlas's own estimate differs for UV meshes: the density at which the charts' area fills
+        # 3/4 of a `resolution`-sided atlas, as it estimates for meshes (c = 0.58-0.85 measured).
+        area = float(sum(scene.areas[inst.first_triangle[i]:inst.first_triangle[i] + inst.triangle_count[i]].sum()
+                         for i in np.flatnonzero(baked))) / diag ** 2
+        pack.texels_per_unit = float(settings.resolution * np.sqrt(0.75 / area)) if area > 0 else 0.0
+        pack.resolution = 0 if area > 0 else settings.resolution
+    else:
+        pack.texels_per_unit = 0.0
+        pack.resolution = settings.resolution
+    try:
+        atlas.generate(chart_opts, pack)
+    except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
+        raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
+    if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
+        pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
+        atlas.generate(chart_opts, pack)
+    width, height = int(atlas.width), int(atlas.height)
+    if width == 0 or height == 0:
+        raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
+    n = scene.triangle_count
+    uv = np.zeros((n, 3, 2), np.float32)
+    tri_atlas = np.full(n, -1, np.int32)
+    tri_chart = np.full(n, -1, np.int32)
+    vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
+    chart_base = 0
+    for mesh_index, i in enumerate(np.flatnonzero(baked)):
+        vmapping, indices, uvs = atlas[mesh_index]
+        if two_step:  # packed vertex -> charted vertex -> source vertex
+            vmapping = first_map[int(i)][vmapping.astype(np.int64)]
+        a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(mesh_index)
+        s, c = inst.first_triangle[i], inst.triangle_count[i]
+        if len(indices) != c:
+            raise BakeError(STAGE, f"xatlas returned {len(indices)} faces for {inst.names[i]}, which has {c}")
+        indices = indices.astype(np.int64)
+        uv[s:s + c] = uvs[indices]
+        first = indices[:, 0]
+        tri_atlas[s:s + c] = a_of_v[first].astype(np.int32)
+        # xatlas gives chart indices per mesh; make them unique over the scene.
+        charts = c_of_v.astype(np.int64)
+        charts = np.where(charts == 0xFFFFFFFF, -1, charts)
+        tri_chart[s:s + c] = np.where(charts[first] < 0, -1, charts[first] + chart_base)
+        chart_base += int(charts.max()) + 1 if len(charts) else 0
+        vmaps[i] = vmapping.astype(np.int32)
+        idxs[i] = indices.astype(np.int32)
+        vuvs[i] = uvs.astype(np.float32)
+        # Triangles xatlas left out of every chart (zero area) get a fresh chart id each.
+        rows = np.arange(s, s + c)
+        orphan = rows[tri_chart[rows] < 0]
+        tri_chart[orphan] = chart_base + np.arange(len(orphan))
+        chart_base += len(orphan)
+        tri_atlas[rows] = np.clip(tri_atlas[rows], 0, max(atlas.atlas_count - 1, 0))
+    sizes = np.tile(np.array([[width, height]], np.int32), (max(atlas.atlas_count, 1), 1))
+    return Atlas(uv=uv, atlas=tri_atlas, chart=tri_chart, sizes=sizes, vertex_map=vmaps, indices=idxs,
+                 vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
+
+
+def _reuse(scene: Scene, settings: Settings):
+    """An Atlas from the existing TEXCOORD_1, or (None, why not)."""
+    baked = _lightmapped(scene)
+    rows = np.concatenate([np.arange(scene.instances.first_triangle[i], scene.instances.first_triangle[i]
+                                     + scene.instances.triangle_count[i]) for i in np.flatnonzero(baked)])
+    uv = scene.uv1[rows].astype(np.float64)
+    if np.isnan(uv).any():
+        return None, "not every primitive has a TEXCOORD_1"
+    eps = 1e-6
+    if uv.min() < -eps or uv.max() > 1 + eps:
+        return None, "the existing TEXCOORD_1 leaves [0, 1]"
+    live = scene.areas[rows] > 0
+    uv_area = 0.5 * np.abs(_cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+    if (uv_area[live] <= 0).any():
+        return None, "the existing TEXCOORD_1 has zero-area triangles"
+    if settings.texel_size is not None:
+        density = np.sqrt(scene.areas[rows][live].sum() / uv_area[live].sum()) / settings.texel_size
+        size = int(min(settings.max_size, max(16, np.ceil(density / 4) * 4)))
+    else:
+        size = settings.resolution
+    if overlap_fraction(uv[live], size, size) > tolerances.UV_OVERLAP_FRACTION:
+        return None, "the existing TEXCOORD_1 has overlapping triangles"
+    # Charts: triangles connected through shared uv corners.
+    chart = np.full(scene.triangle_count, -1, np.int32)
+    chart[rows] = _uv_charts(uv)
+    tri_atlas = np.full(scene.triangle_count, -1, np.int32)
+    tri_atlas[rows] = 0
+    inst = scene.instances
+    vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
+    for i in np.flatnonzero(baked):
+        s, c = inst.first_triangle[i], inst.triangle_count[i]
+        faces = scene.corner_vertex[s:s + c]
+        vuv = np.zeros((inst.vertex_count[i], 2), np.float32)
+        vuv[faces.reshape(-1)] = scene.uv1[s:s + c].reshape(-1, 2)
+        vmaps[i] = np.arange(inst.vertex_count[i], dtype=np.int32)
+        idxs[i] = faces.astype(np.int32)
+        vuvs[i] = vuv
+    return Atlas(uv=np.nan_to_num(scene.uv1), atlas=tri_atlas, chart=chart,
+                 sizes=np.array([[size, size]], np.int32), vertex_map=vmaps, indices=idxs, vertex_uv=vuvs,
+                 reused=baked.copy(),
+                 texels_per_metre=float(size * np.sqrt(uv_area[live].sum() / max(scene.areas[rows][live].sum(), 1e-300)))), ""
+
+
+def overlap_fraction(uv: np.ndarray, width: int, height: int) -> float:
+    """Fraction of covered texel centres that lie strictly inside two or more triangles.
+
+    uv: (n, 3, 2) in [0, 1]."""
+    px = uv * np.array([width, height], np.float64)
+    tri, x, y = raster.candidates(px, width, height)
+    centre = np.stack([x + 0.5, y + 0.5], 1)
+    bary = raster.barycentric(px[tri], centre)
+    inside = (bary > tolerances.INSIDE_EPS).all(1)
+    flat = (y[inside].astype(np.int64) * width + x[inside])
+    if len(flat) == 0:
+        return 0.0
+    counts = np.bincount(flat, minlength=width * height)
+    return float((counts > 1).sum() / max((counts > 0).sum(), 1))
+
+
+def _uv_charts(uv: np.ndarray) -> np.ndarray:
+    """(n,) int32 connected components of triangles that share a uv corner (exact match)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = len(uv)
+    key = np.round(uv.reshape(-1, 2) * (1 << 20)).astype(np.int64)
+    _, corner_id = np.unique(key, axis=0, return_inverse=True)
+    corner_id = corner_id.reshape(-1)
+    tri = np.repeat(np.arange(n), 3)
+    m = coo_matrix((np.ones(3 * n), (tri, corner_id + n)), shape=(n + corner_id.max() + 1,) * 2)
+    _, labels = connected_components(m, directed=False)
+    _, chart = np.unique(labels[:n], return_inverse=True)
+    return chart.astype(np.int32)
