@@ -10,7 +10,7 @@ import pytest
 
 from lightbake.core.data import SPOT_BLENDER, SPOT_GLTF
 from lightbake.core.settings import Settings
-from lightbake.io import load
+from lightbake.io import gltf_file, gltf_lights, load
 from lightbake.io.images import read_exr
 from lightbake.run.bake import bake
 
@@ -42,7 +42,7 @@ def test_blender_exported_lights_are_as_bright_as_in_cycles(tmp_path, kind, mode
 
 
 def test_auto_reads_blender_files_in_the_exporters_default_mode(tmp_path):
-    assert load.light_convention(load._read_gltf(LIGHTS / "point_spec.glb")[0], "auto") == "blender-spec"
+    assert gltf_lights.light_convention(gltf_file.read_gltf(LIGHTS / "point_spec.glb")[0], "auto") == "blender-spec"
     s = load.load(LIGHTS / "spot_spec.glb")
     assert s.lights.spot_model[0] == SPOT_BLENDER
     # 100 W exported as 683 * 100 / (4 pi) cd comes back as 100 / (4 pi).

@@ -7,7 +7,8 @@ import make_corpus
 import pytest
 
 from lightbake.cli.main import main
-from lightbake.io import load
+from lightbake.core.errors import InputError
+from lightbake.io import gltf_file, load
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +46,8 @@ def test_oversized_data_uri_is_refused(tmp_path, monkeypatch):
     j = json.loads(doc.to_json())
     j["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
     (tmp_path / "d.gltf").write_text(json.dumps(j))
-    monkeypatch.setattr(load, "MAX_DATA_URI", 64)
-    with pytest.raises(load.InputError, match="data: URI of .* characters is over the limit"):
+    monkeypatch.setattr(gltf_file, "MAX_DATA_URI", 64)
+    with pytest.raises(InputError, match="data: URI of .* characters is over the limit"):
         load.load(tmp_path / "d.gltf")
 
 

@@ -26,7 +26,7 @@ from test_bake import _validate
 from lightbake import fixtures
 from lightbake.core.errors import InputError
 from lightbake.core.settings import Settings
-from lightbake.io import load, meshopt_views
+from lightbake.io import gltf_file, load, meshopt_views
 from lightbake.run.bake import bake
 from lightbake.stages import surface
 
@@ -179,6 +179,6 @@ def test_the_cli_refuses_a_corrupt_meshopt_stream_with_status_2_and_no_output(tm
 
 
 def test_a_file_without_meshopt_reads_as_before():
-    doc, views = load._read_gltf(SOURCE / "materials.glb")
+    doc, views = gltf_file.read_gltf(SOURCE / "materials.glb")
     assert views == 0 and not meshopt_views.fallback_buffers(doc)
     assert not any(x["what"].startswith("meshopt") for x in load.load(SOURCE / "materials.glb").skipped)

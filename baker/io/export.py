@@ -22,12 +22,13 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from lightbake.core.colour import linear_to_srgb
+from lightbake.core.colour import LEVELS_LINEAR, linear_to_srgb
 from lightbake.core.data import Atlas, Lightmaps, Scene
 from lightbake.core.errors import OutputError
 from lightbake.io import gltfdoc
 from lightbake.io.images import dilate, encode_png, encode_rgbm, write_exr
-from lightbake.io.load import _Reader, texture_image
+from lightbake.io.gltf_accessors import Reader
+from lightbake.io.gltf_textures import decode_image_u8, texture_image
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
@@ -83,7 +84,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     src = scene.document
     doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
-    reader = _Reader(doc, Path(scene.path))  # reads the source's accessors before any are appended
+    reader = Reader(doc, Path(scene.path))  # reads the source's accessors before any are appended
     blob = gltfdoc.Blob(doc)
     if lighting is not None:
         textures = [gltfdoc.add_png_image(blob, png, f"baked{k}") for k, png in enumerate(lighting.images)]
@@ -189,7 +190,7 @@ def moved_texcoord(doc: gl.GLTF2, prims: list) -> int | None:
     """The set a replaced TEXCOORD_1 moves to: the first one after every TEXCOORD_n of the
     primitives (mesh, primitive) that get a lightmap, one for all (their materials may be shared);
     None when none of them has a TEXCOORD_1."""
-    used = [int(k.split("_")[1]) for m, p in prims for k, a in gltfdoc._attribute_items(
+    used = [int(k.split("_")[1]) for m, p in prims for k, a in gltfdoc.attribute_items(
         doc.meshes[m].primitives[p].attributes) if k.startswith("TEXCOORD_") and k[9:].isdigit()]
     return max(used) + 1 if 1 in used else None
 
@@ -261,7 +262,7 @@ def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_norma
     source_vertex = vmap[used]
     new = gl.Primitive(attributes=gl.Attributes(), mode=gl.TRIANGLES, material=prim.material,
                        extensions=gltfdoc.copy_document(prim.extensions), extras=gltfdoc.copy_document(prim.extras))
-    for name, acc in gltfdoc._attribute_items(prim.attributes):
+    for name, acc in gltfdoc.attribute_items(prim.attributes):
         if acc is None or (name == "TEXCOORD_1" and keep_texcoord1 is None):
             continue
         data = reader.accessor(acc, f"{where}/attributes/{name}", raw=True)[source_vertex]
@@ -280,7 +281,7 @@ def _rewrite_primitive(reader, blob, prim, vmap, vuv, faces, where, negate_norma
         new.targets = []
         for t_index, target in enumerate(prim.targets):
             out_t = {}
-            for name, acc in gltfdoc._attribute_items(target):
+            for name, acc in gltfdoc.attribute_items(target):
                 data = reader.accessor(acc, f"{where}/targets/{t_index}/{name}", raw=True)[source_vertex]
                 out_t[name] = blob.add_accessor(data, gl.ARRAY_BUFFER, minmax=name == "POSITION")
             new.targets.append(out_t)
@@ -371,8 +372,6 @@ def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) ->
 def base_colour(scene: Scene, texels) -> np.ndarray:
     """(t, 3) linear base colour (factor x texture at TEXCOORD_0, bilinear, wrapping) averaged over
     each texel's samples."""
-    from lightbake.core.colour import LEVELS_LINEAR
-    from lightbake.io.load import decode_image_u8
     doc = scene.document
     live = texels.sample_triangle >= 0
     ti, si = np.nonzero(live)

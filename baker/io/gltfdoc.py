@@ -198,7 +198,7 @@ _OPAQUE_VIEW_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compressio
                            "KHR_texture_basisu", "MSFT_texture_dds"}
 
 
-def _attribute_items(attrs):
+def attribute_items(attrs):
     """(name, accessor) pairs of a primitive's attributes or morph target (object or dict)."""
     items = attrs.items() if isinstance(attrs, dict) else vars(attrs).items()
     return [(k, v) for k, v in items if isinstance(v, int) and not isinstance(v, bool)]
@@ -218,11 +218,11 @@ def prune(doc: gl.GLTF2) -> gl.GLTF2:
             used_acc.add(a)
     for mesh in doc.meshes:
         for prim in mesh.primitives:
-            for _, a in _attribute_items(prim.attributes):
+            for _, a in attribute_items(prim.attributes):
                 use(a)
             use(prim.indices)
             for target in prim.targets or []:
-                for _, a in _attribute_items(target):
+                for _, a in attribute_items(target):
                     use(a)
     for skin in doc.skins:
         use(skin.inverseBindMatrices)
@@ -288,7 +288,7 @@ def prune(doc: gl.GLTF2) -> gl.GLTF2:
 
 
 def _remap_attributes(attrs, acc_map):
-    for name, a in _attribute_items(attrs):
+    for name, a in attribute_items(attrs):
         if isinstance(attrs, dict):
             attrs[name] = acc_map[a]
         else:

@@ -45,7 +45,7 @@ def fallback_buffers(doc: gl.GLTF2) -> set:
 
 def decode(doc: gl.GLTF2, blobs: list, fallbacks: set, path: Path) -> int:
     """Decode every compressed buffer view of doc in place: its plain bytes are appended to blobs
-    (one bytes object a buffer, as load._resolve_buffers holds them before merging) and the view
+    (one bytes object a buffer, as gltf_file._resolve_buffers holds them before merging) and the view
     points at them. Returns how many views were decoded."""
     decoded = 0
     codec = None

@@ -11,7 +11,7 @@ bake depends on and leaves every other statement (groups, smoothing, curves ...)
   that names nothing is only a warning, since widely used files (catmark_torus_creases0.obj)
   have them and the bake does not need them;
 - ``mtllib`` and the texture maps of an MTL: relative paths inside the asset's folder, as for a
-  glTF URI (load.read_uri). A missing MTL is a warning, as in other OBJ readers.
+  glTF URI (gltf_file.read_uri). A missing MTL is a warning, as in other OBJ readers.
 
 Errors name the file and the line: ``load: scene.obj:14: a face needs 3 corners, this one has 1``.
 """
