@@ -4,7 +4,7 @@ arithmetic?
 
     python benchmarks/one_pass_gather.py [SCENE] [--resolution 256] [--texels 4096] [--repeat 10]
 
-gather.gather_rays_cast runs a block of texels through passes over arrays (kernels.gather_rays,
+gather_rays.gather_rays_cast runs a block of texels through passes over arrays (kernels.gather_rays,
 Embree's cast, hits, patch_of_hits, gather_hits, mean_and_var_of_mean), each
 writing arrays of the block's size that the next reads back. `one_pass` below does the same
 arithmetic on scalars, in the same order, calling Embree inside the loop (rays.rtcore's ray
@@ -34,7 +34,7 @@ from ray_costs import arguments, gather_setup  # benchmarks/ray_costs.py, beside
 from lightbake.rays import kernels
 from lightbake.rays.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle, _slots
 from lightbake.rays.rtcore import _INVALID, ray_buffer
-from lightbake.stages import gather
+from lightbake.stages import gather_rays
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
     times: dict[str, list] = {"passes": [], "one pass": [], "Embree's cast alone": [], "one pass, no cast": []}
     for it in range(a.repeat + 1):
         keys, jitter = rng.random((b, per)), rng.random((m, 2))
-        # The passes (gather.gather_rays_cast's block, without the sight lines).
+        # The passes (gather_rays.gather_rays_cast's block, without the sight lines).
         t0 = time.perf_counter()
         origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
         o32, d32 = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
@@ -194,7 +194,7 @@ def main(argv=None) -> int:
                               pt.triangle_patch, patch, check)
         kept, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
         kernels.gather_hits(tri, front, t, patch, ns, d, lights.base, lights.power, lights.double_sided, lights.areas,
-                            lights.total, tracer.geometric_normals, lights.le, per, a.samples, sky, gather.MISS,
+                            lights.total, tracer.geometric_normals, lights.le, per, a.samples, sky, gather_rays.MISS,
                             kept, weight, contrib)
         mean, var = np.empty((b, 3)), np.empty((b, 3))
         kernels.mean_and_var_of_mean(contrib, per, mean, var)
@@ -208,7 +208,7 @@ def main(argv=None) -> int:
                      tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset),
                      tracer.centre, scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart,
                      pt.triangle_patch, lights.base, lights.power, lights.double_sided, lights.areas, lights.total,
-                     lights.le, a.samples, sky, gather.MISS, kept1, check1, point, tri1, mean1, var1, recorded,
+                     lights.le, a.samples, sky, gather_rays.MISS, kept1, check1, point, tri1, mean1, var1, recorded,
                      r_prim, r_u, r_v, r_t)
         run(False)
         t2 = time.perf_counter()

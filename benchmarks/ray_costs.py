@@ -3,11 +3,11 @@ thread, in nanoseconds a ray.
 
     python benchmarks/ray_costs.py [SCENE] [--texels 1024] [--repeat 10]
 
-The steps are those of gather.gather_rays_cast's block, in order: the random numbers, the rays
+The steps are those of gather_rays.gather_rays_cast's block, in order: the random numbers, the rays
 (kernels.gather_rays: origins, cosine directions and Embree's frame in one pass), Embree's cast
 (rays.rtcore, or embreex where the direct path is not available), hits, the patch met (with the
 near-geometry sight lines), the MIS weights and the per-texel mean and variance. Medians over the
-repeats. The default, 1024 texels of 64 rays, is one of the stage's blocks (gather.BLOCK_RAYS);
+repeats. The default, 1024 texels of 64 rays, is one of the stage's blocks (gather_rays.BLOCK_RAYS);
 with --texels 4096, as before the stage's blocks were made smaller, the passes' arrays are fresh
 memory each round and cost more a ray.
 """
@@ -25,7 +25,7 @@ from lightbake.core.settings import Settings
 from lightbake.io import load
 from lightbake.rays import kernels
 from lightbake.rays.tracer import Tracer
-from lightbake.stages import gather, patches, surface, texels, unwrap
+from lightbake.stages import direct, gather_rays, patches, surface, texels, unwrap
 
 
 def arguments(description: str) -> argparse.ArgumentParser:
@@ -49,7 +49,7 @@ def gather_setup(scene_path: str, resolution: int):
     tx = texels.texels(scene, atlas, tracer, np.random.default_rng(0))
     pt = patches.patches(tx, scene, atlas, s.patch_texels, tracer,
                          surface.texel_surface(scene, tx, surface.Surface(scene)))
-    return scene, atlas, tracer, tx, pt, gather.EmitterSampler(scene, None), patches.hit_table(pt, tx)
+    return scene, atlas, tracer, tx, pt, direct.EmitterSampler(scene, None), patches.hit_table(pt, tx)
 
 
 def main(argv=None) -> int:
@@ -95,8 +95,8 @@ def main(argv=None) -> int:
         step("MIS weights", lambda: kernels.gather_hits(tri, front, t, j, ns, d, lights.base, lights.power,
                                                         lights.double_sided, lights.areas, lights.total,
                                                         tracer.geometric_normals, lights.le, per, 16, np.zeros(3),
-                                                        gather.MISS, h, weight, contrib))
-        step("mean and variance", lambda: gather._mean_var(contrib, per))
+                                                        gather_rays.MISS, h, weight, contrib))
+        step("mean and variance", lambda: gather_rays.mean_var(contrib, per))
     med = {k: statistics.median(v) / m * 1e9 for k, v in times.items()}
     total = sum(med.values())
     print(f"scene {a.scene}: {len(rows)} texels x {per} gather rays, one thread, median of {a.repeat}; "

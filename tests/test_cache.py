@@ -161,7 +161,7 @@ def test_relightable_textured_emitter_changes_sum_the_stored_texture_and_match_a
     assert first.report["relightable"]["emissive_materials"] == 1
     relit_src = _emission(tmp_path / "panel.glb", tmp_path / "relit.glb", {"panel": ((1.0, 0.5, 0.2), 9.0)})
     warm = bake(relit_src, tmp_path / "b" / "o.glb", s.replace(cache=str(cache)))
-    cold = bake(relit_src, tmp_path / "c" / "o.glb", s)
+    bake(relit_src, tmp_path / "c" / "o.glb", s)
     assert warm.report["rays"]["total"] == 0 and warm.report["relightable"]["from_cache"]
     assert (tmp_path / "b" / "o_lightmap0.exr").read_bytes() == (tmp_path / "c" / "o_lightmap0.exr").read_bytes()
     # The light scales channel by channel: red by 9 / 4, blue by 9 x 0.2 / 4 (the panel was white x 4).
@@ -187,13 +187,13 @@ def _lamps(path, strengths):
 
 
 def test_relightable_keeps_the_largest_emitters_apart_and_says_so(tmp_path):
-    from lightbake.stages import gather
-    n = gather.MAX_EMISSIVE_BASES + 4
+    from lightbake.stages import direct
+    n = direct.MAX_EMISSIVE_BASES + 4
     s = Settings(quality="draft", resolution=32, relightable=True, seed=1)
     cache = tmp_path / "cache"
     first = bake(_lamps(tmp_path / "a.glb", [2.0] * n), tmp_path / "a" / "o.glb", s.replace(cache=str(cache)))
-    assert first.report["relightable"]["emissive_materials"] == gather.MAX_EMISSIVE_BASES
-    assert any(f"{n} emissive materials; the {gather.MAX_EMISSIVE_BASES} largest" in w for w in first.report["warnings"])
+    assert first.report["relightable"]["emissive_materials"] == direct.MAX_EMISSIVE_BASES
+    assert any(f"{n} emissive materials; the {direct.MAX_EMISSIVE_BASES} largest" in w for w in first.report["warnings"])
     # The biggest lamp's strength changed: kept apart, a relit bake from the cache.
     brighter = bake(_lamps(tmp_path / "b.glb", [2.0] * (n - 1) + [7.0]), tmp_path / "b" / "o.glb",
                     s.replace(cache=str(cache)))

@@ -12,7 +12,7 @@ import stages
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.run.bake import bake
-from lightbake.stages import gather
+from lightbake.stages import direct, gather, gather_rays
 
 
 def _sample_mean(tx, f):
@@ -26,7 +26,7 @@ def test_point_light_over_plane_matches_closed_form(tmp_path):
     h, I = 1.5, 40.0
     p = analytic.plane_with_point_light(tmp_path / "pt.glb", h, I)
     r = stages.run(p, Settings(resolution=128))
-    value, rays = gather.punctual(r.scene, r.texels, r.tracer)
+    value, rays = direct.punctual(r.scene, r.texels, r.tracer)
     d2 = lambda q: q[..., 0] ** 2 + q[..., 1] ** 2  # noqa: E731
     ref = _sample_mean(r.texels, lambda q: I * h / (h * h + d2(q)) ** 1.5 / np.pi)
     np.testing.assert_allclose(value[:, 0], ref, rtol=1e-6)
@@ -38,7 +38,7 @@ def test_spot_light_cone_falloff(tmp_path):
     p = analytic.plane_with_point_light(tmp_path / "spot.glb", h, I, kind="spot",
                                       spot={"innerConeAngle": inner, "outerConeAngle": outer})
     r = stages.run(p, Settings(resolution=128))
-    value, _ = gather.punctual(r.scene, r.texels, r.tracer)
+    value, _ = direct.punctual(r.scene, r.texels, r.tracer)
 
     def spot(q):
         d2 = q[..., 0] ** 2 + q[..., 1] ** 2
@@ -60,7 +60,7 @@ def test_directional_light_cosine(tmp_path):
     q = [np.sin(theta / 2), 0, 0, np.cos(theta / 2)]  # -Z turned by theta about +x
     p = analytic.plane_with_point_light(tmp_path / "sun.glb", 5.0, 3.0, kind="directional", direction=q)
     r = stages.run(p, Settings(resolution=64))
-    value, _ = gather.punctual(r.scene, r.texels, r.tracer)
+    value, _ = direct.punctual(r.scene, r.texels, r.tracer)
     np.testing.assert_allclose(value[r.texels.valid, 0], 3.0 * np.cos(theta) / np.pi, rtol=1e-9)
 
 
@@ -105,7 +105,7 @@ def test_white_furnace(tmp_path, rho):
 
 def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
     from lightbake.rays import kernels
-    from lightbake.stages.gather import _mean_var
+    from lightbake.stages.gather_rays import mean_var
     rng = np.random.default_rng(4)
     per, b, groups = 16, 50, 5
     c = rng.random((b * per, 3))
@@ -113,14 +113,14 @@ def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
     mean, var = np.empty((groups, b, 3)), np.empty((groups, b, 3))
     kernels.grouped_mean_and_var(c, of, per, mean, var)
     for g in range(groups):
-        m, v = _mean_var(np.where((of == g)[:, None], c, 0.0), per)
+        m, v = mean_var(np.where((of == g)[:, None], c, 0.0), per)
         np.testing.assert_array_equal(mean[g], m)
         np.testing.assert_array_equal(var[g], v)
 
 
 @pytest.mark.parametrize("name", ["fence.glb", "tinted_glass.glb"])
 def test_working_a_block_in_pieces_changes_no_result(tmp_path, monkeypatch, name):
-    """gather.PIECE_RAYS splits each block's work, not its random numbers: a block drawn whole
+    """gather_rays.PIECE_RAYS splits each block's work, not its random numbers: a block drawn whole
     and worked on in pieces of 16 texels gives the bytes of one worked on whole, with see-through
     surfaces too (MASK, BLEND), whose random choices follow each ray's place in its block's
     stream (Tracer.intersect's first)."""
@@ -129,7 +129,7 @@ def test_working_a_block_in_pieces_changes_no_result(tmp_path, monkeypatch, name
     src = fixtures.HERE / "materials" / name
     settings = Settings(quality="medium", resolution=64, denoise=False, seed=3)
     for piece in (1 << 30, 1 << 10):
-        monkeypatch.setattr(gather, "PIECE_RAYS", piece)
+        monkeypatch.setattr(gather_rays, "PIECE_RAYS", piece)
         calls = []
         intersect = Tracer.intersect
         monkeypatch.setattr(Tracer, "intersect",

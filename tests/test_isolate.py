@@ -94,7 +94,7 @@ def test_a_bake_survives_an_xatlas_crash_and_says_so(tmp_path, monkeypatch):
     r = bake(fixtures.CORNELL_BOX, tmp_path / "o.glb", s)
     assert any("xatlas crashed (SIGSEGV, attempt 1 of 3); ran again" in w for w in r.report["warnings"])
     monkeypatch.setattr(unwrap, "_xatlas", real)
-    clean = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", s)
+    bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", s)
     assert (tmp_path / "o_lightmap0.exr").read_bytes() == (tmp_path / "c_lightmap0.exr").read_bytes()
 
 

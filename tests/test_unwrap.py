@@ -47,7 +47,6 @@ def test_max_size_makes_several_atlases():
 def test_linked_duplicates_get_their_own_lightmap_space(tmp_path):
     # One mesh placed by two nodes: each placement is lit differently, so each needs its own texels.
     def build(doc, blob):
-        m = doc.materials and 0
         mat = analytic.gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
         node = analytic.add_quad(doc, blob, "a", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], mat)
         analytic.gltfdoc.add_node(doc, "b", doc.nodes[node].mesh, translation=(3, 0, 0))

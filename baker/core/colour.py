@@ -4,6 +4,10 @@ encodes only where an 8-bit file is written or decoded."""
 import numpy as np
 from numba import njit
 
+# Rec. 709 / sRGB luminance of linear RGB (ITU-R BT.709): what "brightness" means wherever baker
+# weighs colours by one number (emitter power, errors, the sky's importance, the report).
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import InputError
 from lightbake.core.transforms import rotation_from_quaternion
 
 STAGE = "load"
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 class Environment:

@@ -26,9 +26,9 @@ from lightbake.core.colour import LEVELS_LINEAR, linear_to_srgb
 from lightbake.core.data import Atlas, Lightmaps, Scene
 from lightbake.core.errors import OutputError
 from lightbake.io import gltfdoc
-from lightbake.io.images import dilate, encode_png, encode_rgbm, write_exr
 from lightbake.io.gltf_accessors import Reader
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
+from lightbake.io.images import dilate, encode_png, encode_rgbm, write_exr
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"

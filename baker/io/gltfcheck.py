@@ -146,6 +146,7 @@ class _Check:
             self.int(tt.get("texCoord"), f"{w}/texCoord", 0, 7)
 
     def run(self):
+        """Check the whole document, array by array, in the order a reader meets them."""
         js = self.js
         if not isinstance(js, dict):
             self.fail("the document", f"is {_kind(js)}, expected a JSON object")
@@ -157,6 +158,19 @@ class _Check:
         self.list(js.get("extensionsUsed"), "/extensionsUsed", lambda x, w: self.str(x, w))
         self.list(js.get("extensionsRequired"), "/extensionsRequired", lambda x, w: self.str(x, w))
         self.index(js.get("scene"), "/scene", "scenes")
+        lights = self._punctual_lights()
+        self._buffers()
+        self._accessors()
+        self._meshes()
+        self._nodes(lights)
+        self._materials()
+        self._textures()
+        self._cameras()
+        self._scenes()
+
+    def _punctual_lights(self) -> list:
+        """KHR_lights_punctual's light definitions (the nodes name them by index)."""
+        js = self.js
         root_ext = self.dict(js.get("extensions"), "/extensions")
         lights = []
         if "KHR_lights_punctual" in root_ext:
@@ -173,6 +187,11 @@ class _Check:
                     spot = self.dict(light.get("spot"), f"{lw}/spot")
                     self.number(spot.get("innerConeAngle"), f"{lw}/spot/innerConeAngle", 0.0, math.pi / 2)
                     self.number(spot.get("outerConeAngle"), f"{lw}/spot/outerConeAngle", 0.0, math.pi / 2)
+        return lights
+
+    def _buffers(self):
+        """Buffers and their views."""
+        js = self.js
         for i, b in enumerate(js.get("buffers") or []):
             self.int(b.get("byteLength"), f"/buffers/{i}/byteLength", 0, required=True)
             self.str(b.get("uri"), f"/buffers/{i}/uri")
@@ -182,6 +201,10 @@ class _Check:
             self.int(v.get("byteOffset"), f"{w}/byteOffset", 0)
             self.int(v.get("byteLength"), f"{w}/byteLength", 1, required=True)
             self.int(v.get("byteStride"), f"{w}/byteStride", 4, 252)
+
+    def _accessors(self):
+        """Accessors, sparse ones too."""
+        js = self.js
         for i, a in enumerate(js.get("accessors") or []):
             w = f"/accessors/{i}"
             self.index(a.get("bufferView"), f"{w}/bufferView", "bufferViews")
@@ -207,6 +230,10 @@ class _Check:
                 val = self.dict(s.get("values"), f"{w}/sparse/values", required=True)
                 self.index(val.get("bufferView"), f"{w}/sparse/values/bufferView", "bufferViews", required=True)
                 self.int(val.get("byteOffset"), f"{w}/sparse/values/byteOffset", 0)
+
+    def _meshes(self):
+        """Meshes: primitives, their attributes and morph targets."""
+        js = self.js
         for i, m in enumerate(js.get("meshes") or []):
             prims = self.list(m.get("primitives"), f"/meshes/{i}/primitives")
             self.list(m.get("weights"), f"/meshes/{i}/weights", lambda x, ww: self.number(x, ww))
@@ -226,6 +253,10 @@ class _Check:
                 for t, target in enumerate(self.list(p.get("targets"), f"{w}/targets")):
                     for k, a in self.dict(target, f"{w}/targets/{t}").items():
                         self.index(a, f"{w}/targets/{t}/{k}", "accessors")
+
+    def _nodes(self, lights: list):
+        """Nodes: hierarchy, transforms, lights and visibility."""
+        js = self.js
         for i, n in enumerate(js.get("nodes") or []):
             w = f"/nodes/{i}"
             self.list(n.get("children"), f"{w}/children", lambda x, ww: self.index(x, ww, "nodes"))
@@ -245,6 +276,10 @@ class _Check:
             if "KHR_node_visibility" in ext:
                 e = self.dict(ext["KHR_node_visibility"], f"{w}/extensions/KHR_node_visibility")
                 self.bool(e.get("visible"), f"{w}/extensions/KHR_node_visibility/visible")
+
+    def _materials(self):
+        """Materials: factors, texture infos, emissive strength and transmission."""
+        js = self.js
         for i, m in enumerate(js.get("materials") or []):
             w = f"/materials/{i}"
             pbr = self.dict(m.get("pbrMetallicRoughness"), f"{w}/pbrMetallicRoughness")
@@ -269,6 +304,10 @@ class _Check:
                 t = self.dict(ext["KHR_materials_transmission"], ww)
                 self.number(t.get("transmissionFactor"), f"{ww}/transmissionFactor", 0.0, 1.0)
                 self.texture_info(t.get("transmissionTexture"), f"{ww}/transmissionTexture")
+
+    def _textures(self):
+        """Textures, images and samplers."""
+        js = self.js
         for i, t in enumerate(js.get("textures") or []):
             self.index(t.get("source"), f"/textures/{i}/source", "images")
             webp = self.dict(t.get("extensions") or {}, f"/textures/{i}/extensions").get("EXT_texture_webp")
@@ -283,6 +322,10 @@ class _Check:
         for i, s in enumerate(js.get("samplers") or []):
             for key in ("magFilter", "minFilter", "wrapS", "wrapT"):
                 self.int(s.get(key), f"/samplers/{i}/{key}", 0, 65535)
+
+    def _cameras(self):
+        """Cameras."""
+        js = self.js
         for i, c in enumerate(js.get("cameras") or []):
             w = f"/cameras/{i}"
             self.str(c.get("type"), f"{w}/type", {"perspective", "orthographic"}, required=True)
@@ -296,6 +339,10 @@ class _Check:
                 o = self.dict(c.get("orthographic"), f"{w}/orthographic", required=True)
                 for key in ("xmag", "ymag", "znear", "zfar"):
                     self.number(o.get(key), f"{w}/orthographic/{key}", required=True)
+
+    def _scenes(self):
+        """Scenes, skins and animations."""
+        js = self.js
         for i, s in enumerate(js.get("scenes") or []):
             self.list(s.get("nodes"), f"/scenes/{i}/nodes", lambda x, ww: self.index(x, ww, "nodes"))
         for i, s in enumerate(js.get("skins") or []):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lightbake.rays import raster_kernels
+
 
 def candidates(tri_px: np.ndarray, width: int, height: int, max_pairs: int = 1 << 27):
     """Every (triangle, texel) pair whose texel lies in the triangle's bounding box.
@@ -39,13 +41,12 @@ def _boxes(tri_px, width, height, max_pairs):
 
 def covering(tri_px: np.ndarray, width: int, height: int, max_pairs: int = 1 << 27):
     """The candidates (triangle, texel) that overlaps_box keeps, the same pairs in the same order,
-    in one compiled pass that makes no array of the boxes' pairs (kernels.covering_pairs).
+    in one compiled pass that makes no array of the boxes' pairs (raster_kernels.covering_pairs).
     Returns (tri (m,) int64, x (m,) int32, y (m,) int32)."""
-    from lightbake.rays import kernels
     tri_px = np.ascontiguousarray(tri_px, np.float64)
     lo, hi, total = _boxes(tri_px, width, height, max_pairs)
     tri, x, y = np.empty(total, np.int64), np.empty(total, np.int32), np.empty(total, np.int32)
-    m = kernels.covering_pairs(tri_px, lo, hi, tri, x, y)
+    m = raster_kernels.covering_pairs(tri_px, lo, hi, tri, x, y)
     return tri[:m], x[:m], y[:m]
 
 
@@ -53,13 +54,12 @@ def barycentric(tri_px: np.ndarray, points: np.ndarray):
     """Barycentric coordinates of points (m, ..., 2) in triangles tri_px (m, 3, 2).
 
     Returns (m, ..., 3) float64; degenerate (zero-area in texel space) triangles give NaN.
-    One compiled pass (kernels.barycentric)."""
-    from lightbake.rays import kernels
+    One compiled pass (raster_kernels.barycentric)."""
     tri_px = np.ascontiguousarray(tri_px, np.float64)
     pts = np.ascontiguousarray(np.broadcast_to(points, (len(tri_px),) + np.shape(points)[1:]), np.float64)
     flat = pts.reshape(len(tri_px), -1, 2)
     out = np.empty(flat.shape[:2] + (3,))
-    kernels.barycentric(tri_px, flat, out)
+    raster_kernels.barycentric(tri_px, flat, out)
     return out.reshape(pts.shape[:-1] + (3,))
 
 
@@ -67,10 +67,9 @@ def overlaps_box(tri_px: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray
     """Conservative coverage: does triangle tri_px[i] (m, 3, 2) touch texel square (x[i], y[i])?
 
     Separating-axis test on the two box axes and the three edge normals (Akenine-Moller's
-    triangle/box overlap in 2D), in one compiled pass (kernels.overlaps_box). Returns (m,) bool."""
-    from lightbake.rays import kernels
+    triangle/box overlap in 2D), in one compiled pass (raster_kernels.overlaps_box). Returns (m,) bool."""
     out = np.empty(len(x), bool)
-    kernels.overlaps_box(np.ascontiguousarray(tri_px, np.float64), np.ascontiguousarray(x), np.ascontiguousarray(y), out)
+    raster_kernels.overlaps_box(np.ascontiguousarray(tri_px, np.float64), np.ascontiguousarray(x), np.ascontiguousarray(y), out)
     return out
 
 

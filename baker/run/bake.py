@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.settings import Settings
@@ -28,11 +29,10 @@ from lightbake.io import export as export_stage
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
 from lightbake.run import report, resources
-from lightbake.stages import formfactors, gather, lightmap, patches, sides, solve, surface, texels, unwrap
+from lightbake.stages import direct, formfactors, gather, lightmap, patches, sides, solve, surface, texels, unwrap
 from lightbake.stages import relight as relight_stage
 
 log = logging.getLogger(__name__)
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 def default_output(input_path: str | os.PathLike) -> Path:
@@ -123,25 +123,25 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
 
         # --relightable: the emissive materials kept apart (stages.relight), decided once a bake.
-        apart = gather.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
+        apart = direct.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
         relightable = settings.relightable and len(scene.lights) + len(apart) > 0
-        emitting = len(gather.emitting_materials(scene)[0])
+        emitting = len(direct.emitting_materials(scene)[0])
         if relightable and emitting > len(apart):
             warnings.append(f"--relightable: {emitting} emissive materials; the {len(apart)} largest are kept apart "
-                            f"(gather.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
+                            f"(direct.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
         if settings.relightable and not relightable:
             warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                             "so there is nothing to keep apart")
         lighting_key = cache_mod.lighting_key(scene, settings, geometry_key, apart) if store else None
         parts = store.get("lighting", lighting_key) if store else None
-        emission = gather.emission_weights(scene)  # what scales each emissive material kept apart
+        emission = direct.emission_weights(scene)  # what scales each emissive material kept apart
         with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
             if parts is not None:  # only light colours or intensities changed: no ray to cast
-                dl = gather.Direct(value=gather.relight(parts, scene.lights.intensity, emission),
-                                   variance=gather.relight_variance(parts, emission), hits=parts["hits"], shadow_rays=0,
+                dl = direct.Direct(value=direct.relight(parts, scene.lights.intensity, emission),
+                                   variance=direct.relight_variance(parts, emission), hits=parts["hits"], shadow_rays=0,
                                    gather_rays=0, parts=parts)
             else:
-                dl = gather.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
+                dl = direct.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
                                    settings.rays("gather_rays"), rng_gather, surf,
                                    keep_parts=store is not None or relightable, emissive_apart=apart)
                 if store:

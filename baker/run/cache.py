@@ -5,17 +5,17 @@ Two entries per scene, each under a SHA-256 key:
   sides stage, their normals, UVs, vertex colours and materials (albedo, alpha, sides, the
   textures' pixels), and the settings that shape these stages (resolution, texel size, atlas
   limits, padding, patch size, form-factor method and rays, unwrap, seed).
-- lighting: direct light split per punctual light at unit intensity (gather.punctual), the
+- lighting: direct light split per punctual light at unit intensity (direct.punctual), the
   emitters', the environment's and the gather rays' parts, and the gather rays' hits. The key
   hashes the geometry key, where the lights are and how they spread (kind, position, direction,
   cones, range, spot model), but not their colours or intensities; and the emission, sky and
   environment, and the gather settings. With `--relightable`, the emission of the emissive
-  materials kept apart (gather.emissive_bases) is left out too: only which they are counts.
+  materials kept apart (direct.emissive_bases) is left out too: only which they are counts.
 - relight (with `--relightable`): each punctual light's and emissive material's radiosity and
   denoised lightmap apart (stages.relight), under the lighting key and the solver and denoising
   settings.
 A second bake whose only change is light colours or intensities takes both entries: it casts no
-ray, recombines direct light for the new intensities (gather.relight, in the order a cold bake
+ray, recombines direct light for the new intensities (direct.relight, in the order a cold bake
 sums it, so the result is the same bits), solves and gathers. Radiosity is linear in the
 emission; the solve itself is fast.
 
@@ -85,7 +85,7 @@ def geometry_key(scene, settings) -> str:
 
 
 def lighting_key(scene, settings, geometry: str, apart=()) -> str:
-    """apart: the emissive materials gather.direct keeps apart (--relightable, gather.emissive_bases):
+    """apart: the emissive materials direct.direct keeps apart (--relightable, direct.emissive_bases):
     they count by which they are, not by their emission (their parts are at unit emission)."""
     li = scene.lights
     env = scene.environment

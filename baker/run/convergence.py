@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import SettingsError
 from lightbake.core.settings import Settings
 from lightbake.io.images import read_exr
 from lightbake.run.bake import bake
 
 log = logging.getLogger(__name__)
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 # (ff_rays, gather_rays, emitter_samples) per ladder step, coarse to fine.
 LADDER = [(16, 4, 1), (64, 16, 4), (256, 64, 16), (1024, 256, 64)]
 PATCH_SIZES = (8, 4, 2)

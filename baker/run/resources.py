@@ -23,7 +23,7 @@ from lightbake.core.errors import BakeError
 from lightbake.core.settings import Settings
 from lightbake.rays.raster import cross2
 from lightbake.stages.formfactors import patches_per_block
-from lightbake.stages.gather import PIECE_RAYS, texels_per_block
+from lightbake.stages.gather_rays import PIECE_RAYS, texels_per_block
 from lightbake.stages.lightmap import CANVAS
 
 FIXED = 8e6
@@ -60,7 +60,7 @@ def raster_pairs(atlas: Atlas) -> float:
 def _in_flight(items: float, per: int, per_block, threads: int, piece: int | None = None) -> float:
     """Rays in the blocks that `threads` threads hold at once, for items (patches or texels) of
     `per` rays each split as the stage splits them (per_block(items, per) items a block); with
-    piece, in the pieces of at most that many rays a block is worked on in (gather._pieces)."""
+    piece, in the pieces of at most that many rays a block is worked on in (gather_rays.pieces)."""
     n = max(int(round(items)), 1)
     size = per_block(n, per)
     blocks = -(-n // size)
@@ -113,7 +113,7 @@ def _relight_bases(scene: Scene, atlas: Atlas, settings: Settings, t: float, q: 
     [--relightable])."""
     if not settings.relightable:
         return 0.0
-    from lightbake.stages.gather import emissive_bases
+    from lightbake.stages.direct import emissive_bases
     k = len(scene.lights) + len(emissive_bases(scene))
     if not k:
         return 0.0

@@ -5,10 +5,10 @@ denoising.
 
 Light transport is linear in the emission, channel by channel. With the direct light of punctual
 light k at unit white intensity d_k, of emissive material m at unit emission (white, or its
-emissive texture alone: gather.emissive_bases; its emitters sampled by area x the texture's mean,
+emissive texture alone: direct.emissive_bases; its emitters sampled by area x the texture's mean,
 so that no emission value shapes the samples) d_m, and of everything else (sky, environment) d_0,
 a bake with light colours x intensities I_k and emissions E_m (emissiveFactor x strength:
-gather.emission_weights) has direct light d_0 + sum_k I_k d_k + sum_m E_m d_m, and its indirect
+direct.emission_weights) has direct light d_0 + sum_k I_k d_k + sum_m E_m d_m, and its indirect
 light splits the same way: each basis b is solved on its own (B_b, the reflected radiosity) and
 B = B_0 + sum_k I_k B_k + sum_m E_m B_m. The denoiser is not linear, so each basis's lightmap is
 denoised on its own and the lightmap image is the same sum of the denoised bases. A first bake
@@ -30,6 +30,7 @@ import numpy as np
 
 from lightbake.core.data import Solution
 from lightbake.stages import gather, lightmap, solve
+from lightbake.stages.direct import Direct
 
 STAGE = "relight"
 
@@ -48,7 +49,7 @@ class Bases:
 
 
 def direct_bases(parts: dict) -> list:
-    """Direct light (t, 3) of each basis from a Direct's parts (gather.direct with keep_parts and
+    """Direct light (t, 3) of each basis from a Direct's parts (direct.direct with keep_parts and
     emissive_apart): the rest, each punctual light at unit white intensity, each emissive material
     kept apart at unit white emission."""
     live = np.maximum(parts["n_live"], 1)[:, None]
@@ -136,7 +137,7 @@ def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: lis
     interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
     F = ff.matrix.astype(np.float64) if interpolated else None
     for d, var, b in zip(direct, variances, radiosity):
-        part = gather.Direct(value=d, variance=var, hits=dl.hits, shadow_rays=0, gather_rays=0)
+        part = Direct(value=d, variance=var, hits=dl.hits, shadow_rays=0, gather_rays=0)
         indirect = np.asarray(F @ b) if F is not None else np.zeros_like(b)
         g = gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
         imgs, cov, charts = lightmap.images(texels, atlas, g.value, patches.texel_region)

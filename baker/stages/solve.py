@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 
 log = logging.getLogger(__name__)
@@ -39,7 +40,6 @@ OMEGA = 1.2
 SHOOT_FRACTION = 0.25
 MAX_SHOTS = 64  # progressive shots at most: past the first tens, GMRES gets there faster
 STALL_RATIO = 0.5
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndarray, tolerance: float,

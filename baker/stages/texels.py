@@ -30,7 +30,7 @@ import numpy as np
 
 from lightbake.core import tolerances
 from lightbake.core.data import Atlas, Scene, Texels
-from lightbake.rays import kernels, raster
+from lightbake.rays import raster, raster_kernels
 from lightbake.rays.raster import cross2 as _cross2
 from lightbake.rays.tracer import Tracer
 
@@ -76,7 +76,7 @@ def _rasterise(scene, atlas, tris, w, h, k):
     tri = tris[cand_local]
     m = len(x)
     bary, inside, count = np.empty((m, S, 3)), np.empty((m, S), bool), np.empty(m, np.int64)
-    kernels.sub_samples(px, cand_local, x.astype(np.float64), y.astype(np.float64), SUB, tolerances.INSIDE_EPS,
+    raster_kernels.sub_samples(px, cand_local, x.astype(np.float64), y.astype(np.float64), SUB, tolerances.INSIDE_EPS,
                         bary, inside, count)
     key = y.astype(np.int64) * w + x
     # Owner: the pair with most sub-samples in the texel, then the lowest triangle.
@@ -94,7 +94,7 @@ def _rasterise(scene, atlas, tris, w, h, k):
     # Slots: sub-sample s of a texel goes to the first same-chart pair (in owner order) holding it.
     slot_tri = np.full((t, S), -1, np.int32)
     slot_bary = np.zeros((t, S, 3), np.float64)
-    kernels.assign_slots(order, texel_of_pair, inside, same_chart, tri.astype(np.int32), bary, slot_tri, slot_bary)
+    raster_kernels.assign_slots(order, texel_of_pair, inside, same_chart, tri.astype(np.int32), bary, slot_tri, slot_bary)
     empty = (slot_tri < 0).all(1)
     if empty.any():  # grazed texels: the owner triangle's point nearest the texel centre
         e = np.flatnonzero(empty)
@@ -155,9 +155,9 @@ def _clamp_to_triangle(tri_px, p, bary):
 
 def _sample_points(scene, slot_tri, slot_bary):
     """World positions (t, S, 3) float64 and unit shading normals (t, S, 3) of the slots
-    (kernels.sample_points)."""
+    (raster_kernels.sample_points)."""
     pos, nrm = np.empty(slot_bary.shape), np.empty(slot_bary.shape)
-    kernels.sample_points(np.ascontiguousarray(slot_tri, np.int32), np.ascontiguousarray(slot_bary, np.float64),
+    raster_kernels.sample_points(np.ascontiguousarray(slot_tri, np.int32), np.ascontiguousarray(slot_bary, np.float64),
                           scene.positions, scene.normals, scene.geometric_normals, pos, nrm)
     return pos, nrm
 
@@ -167,7 +167,7 @@ def _probe(tracer, p, n, radius, rng):
     (m, 8, 3), hit distances (m, 8) and whether each met a back face (m, 8)."""
     rot = rng.random(len(p)) * 2 * np.pi
     dirs = np.empty((len(p), PROBES, 3))
-    kernels.probe_directions(np.ascontiguousarray(n, np.float64), rot, PROBES, float(PROBE_TILT), dirs)
+    raster_kernels.probe_directions(np.ascontiguousarray(n, np.float64), rot, PROBES, float(PROBE_TILT), dirs)
     orig = np.repeat(tracer.lift(p, n), PROBES, 0)
     tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
     return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)

@@ -1,0 +1,171 @@
+"""The gather rays (part of the gather stage, cast before the solve): stratified cosine-weighted
+rays from every texel, in blocks of texels with a random stream each (rays.tracer.map_blocks).
+A ray that meets an emitter brings its emission, MIS-weighted against next-event estimation
+(stages.direct); one that escapes brings the sky; the patch front each one meets is kept (4 bytes
+a ray), so that the indirect light after the solve is a lookup (stages.gather), not a second
+cast. Also the helpers every texel ray stage shares: ray origins, blocks and pieces, means.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lightbake.core.data import Atlas, Patches, Scene, Texels
+from lightbake.rays import kernels
+from lightbake.rays.tracer import Tracer, block_streams, items_per_block
+from lightbake.stages.patches import hit_table, patch_of_hits
+
+BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time, one random stream)
+BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time, one random stream)
+
+
+# A block is worked on in pieces of at most PIECE_RAYS rays, so that the passes' arrays (about 200
+# bytes a ray) stay within the caches and the allocator's reused memory: a whole block's were
+# fresh pages each time, 30,000 page faults and 0.1 s of system time in the Cornell box's gather
+# on two threads. The random numbers are drawn for the whole block first, in the order a block in
+# one piece draws them, so pieces change no result.
+PIECE_RAYS = 1 << 16
+
+
+MISS = -2
+
+
+_NO_SKY = np.zeros(3)
+
+
+def mis_weight(p_this, n_this, p_other, n_other):
+    """Balance heuristic weight of a sample from the strategy with pdf p_this, n_this samples."""
+    a = n_this * p_this
+    b = n_other * p_other
+    return np.where(a + b > 0, a / np.maximum(a + b, 1e-300), 0.0)
+
+
+def pieces(n_rows: int, per_texel: int):
+    """(first, last) texel ranges of a block, of at most PIECE_RAYS rays each (at least a texel)."""
+    step = max(PIECE_RAYS // max(per_texel, 1), 1)
+    return [(a, min(a + step, n_rows)) for a in range(0, n_rows, step)]
+
+
+def ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray):
+    """Origins for `per_texel` rays from each texel in rows: each live slot takes an equal share of
+    the rays, in a random order (keys: (len(rows), per_texel) uniform numbers) so that slot and
+    direction stratum are independent (kernels.ray_origins). Returns texel (m,), lifted origin,
+    shading and geometric normals (m, 3)."""
+    m = len(rows) * per_texel
+    texel = np.empty(m, np.int64)
+    origin, ns, ng = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    kernels.ray_origins(np.ascontiguousarray(rows, np.int64), per_texel, keys,
+                        texels.sample_triangle, texels.sample_position, texels.sample_normal,
+                        tracer.geometric_normals, float(tracer.offset), texel, origin, ns, ng)
+    return texel, origin, ns, ng
+
+
+def _gather_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray,
+                 jitter: np.ndarray):
+    """Stratified cosine-weighted rays, `per_texel` strata a texel, from ray_origins' origins,
+    mirrored above the geometric surface where the shading normal tilts them under it, in one
+    compiled pass (kernels.gather_rays): origin, ns, d (m, 3) float64, and the same rays in
+    Embree's frame, (origins, directions) (m, 3) float32, for Tracer.intersect's `local`. keys
+    (len(rows), per_texel) and jitter (m, 2): uniform numbers (ray_origins' keys, the strata's
+    jitter)."""
+    m = len(rows) * per_texel
+    origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    o_local, d_local = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
+    kernels.gather_rays(np.ascontiguousarray(rows, np.int64), per_texel, keys, jitter, texels.sample_triangle,
+                        texels.sample_position, texels.sample_normal, tracer.geometric_normals, float(tracer.offset),
+                        tracer.centre, float(tracer.scale), origin, ns, d, o_local, d_local)
+    return origin, ns, d, (o_local, d_local)
+
+
+def _blocks(texels: Texels, per_texel: int):
+    """Runs of valid texels of at most BLOCK_RAYS rays, at least 1024 texels each, in at least 8
+    blocks where there are that many texels (two threads finish within about a block of each
+    other). The split depends on the texels and rays alone, not on the thread count."""
+    rows = np.flatnonzero(texels.valid)
+    step = texels_per_block(len(rows), per_texel)
+    for s in range(0, len(rows), step):
+        yield rows[s:s + step]
+
+
+def texels_per_block(t: int, per_texel: int) -> int:
+    """Texels in one block of `per_texel` rays each (see _blocks)."""
+    return items_per_block(t, per_texel, BLOCK_RAYS, 1024)
+
+
+def texel_streams(texels: Texels, per_texel: int, rng: np.random.Generator) -> list:
+    """The valid texels in blocks (_blocks), each with a random stream of its own (block_streams)."""
+    return block_streams(list(_blocks(texels, per_texel)), rng)
+
+
+def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
+                     lights, emitter_samples: int, rays: int, rng: np.random.Generator,
+                     group: np.ndarray | None = None, groups: int = 1):
+    """Cosine-weighted gather rays, `rays` a texel, MIS-weighted against `emitter_samples` next-event
+    samples of `lights` (a stages.direct.EmitterSampler): the MIS-weighted emission they hit (mean, variance of the mean:
+    lists over the `groups` groups of emitters, (t, 3) each) and the patch each one meets (t, rays)
+    int32. group: (n,) int, the group of each emissive triangle (EmitterSampler.merged), None for
+    one group; the sky and environment count in group 0."""
+    t = len(texels)
+    mean = [np.zeros((t, 3)) for _ in range(groups)]
+    var = [np.zeros((t, 3)) for _ in range(groups)]
+    hits = np.full((t, rays), -1, np.int32)
+    sky = np.asarray(scene.sky, np.float64)
+    env = scene.environment
+    if rays == 0:
+        return mean, var, hits, 0
+    pixels = hit_table(patches, texels)
+
+    def block(item):
+        # A closure over the stage's arrays alone (Tracer._map_on_cluster sends each to a cluster's
+        # workers once): the pieces are worked on inline.
+        rows, rng = item
+        keys = rng.random((len(rows), rays))
+        jitter = rng.random((len(rows) * rays, 2))
+        stream = rng.integers(1 << 62)
+        gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
+        met = np.empty((len(rows), rays), np.int32)
+        for a, b in pieces(len(rows), rays):
+            origin, ns, d, local = _gather_rays(texels, tracer, rays, rows[a:b], keys[a:b], jitter[a * rays:b * rays])
+            tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=stream, local=local, first=a * rays)
+            j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
+            m = len(d)
+            h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
+            kernels.gather_hits(tri, front, dist, j, ns, d, lights.base, lights.power, lights.double_sided,
+                                lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
+                                sky if env is None else _NO_SKY, MISS, h, weight, contrib)
+            if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
+                k = np.flatnonzero(weight > 0)
+                hit_bary = np.stack([1 - uu[k] - vv[k], uu[k], vv[k]], 1).astype(np.float64)
+                contrib[k] = lights.emission(tri[k], hit_bary) * weight[k, None]
+            # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
+            # escapes takes its radiance; an environment map's radiance is MIS-weighted against its
+            # next-event samples.
+            miss = np.flatnonzero(tri < 0) if env is not None and env.total > 0 else ()
+            if len(miss):
+                cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
+                radiance, pdf = env.radiance_and_pdf(d[miss])
+                contrib[miss] += radiance * mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
+            if group is None:
+                of = np.zeros(m, np.int64)
+            else:  # a miss brought the sky: the rest's
+                of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)
+            pm, pv = np.empty((groups, b - a, 3)), np.empty((groups, b - a, 3))
+            kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
+            gm[:, a:b], gv[:, a:b], met[a:b] = pm, pv, h.reshape(b - a, rays)
+        return rows, list(zip(gm, gv)), met
+
+    cast = 0
+    for rows, mv, h in tracer.map_blocks(block, texel_streams(texels, rays, rng)):
+        for k, (m, v) in enumerate(mv):
+            mean[k][rows], var[k][rows] = m, v
+        hits[rows] = h
+        cast += h.size
+    return mean, var, hits, cast
+
+
+def mean_var(contrib, per):
+    """Per-texel mean and variance of the mean of `per` consecutive samples (rows of contrib)."""
+    b = len(contrib) // per
+    mean, var = np.empty((b, 3)), np.empty((b, 3))
+    kernels.mean_and_var_of_mean(np.ascontiguousarray(contrib, np.float64), per, mean, var)
+    return mean, var
