@@ -107,7 +107,8 @@ def main(argv=None) -> int:
     before = json.loads(a.compare.read_text())
     differ = [n for n in result if result[n] != before.get(n)]
     for n in differ:
-        print(f"DIFFERENT {n}: before {before.get(n)} now {result[n]}")
+        now = result[n].get("error") or sorted(k for k in result[n] if result[n][k] != (before.get(n) or {}).get(k))
+        print(f"DIFFERENT {n}: {now}")
     files = sum(len(v) for v in result.values())
     print(f"{len(result) - len(differ)} of {len(result)} bakes ({files} files) have the bytes they had")
     return 1 if differ else 0

@@ -26,11 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from lightbake.core.settings import Settings
 from lightbake.run.bake import bake
 from lightbake.stages import lightmap
+
+ROOT = Path(__file__).resolve().parents[1]
+
 
 SIZES = (24, 36, 80, 160, 320)
 
@@ -64,8 +65,8 @@ def main(argv=None) -> int:
                                                            ff_rays=max(s.rays("ff_rays"), 256)))
     imgs, cov, charts = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.value, noisy.patches.texel_region)
     sigmas = lightmap.images(noisy.texels, noisy.atlas, noisy.gathered.std_error, noisy.patches.texel_region)[0]
-    from lightbake.run.bake import _noise_samples
-    band = lightmap.noise_band(_noise_samples(noisy.scene, s))
+    from lightbake.run.bake import noise_samples
+    band = lightmap.noise_band(noise_samples(noisy.scene, s))
     refs, _, _ = lightmap.images(ref.texels, ref.atlas, ref.gathered.value, ref.patches.texel_region)
     ts, out = [], None
     for _ in range(a.repeat):
@@ -79,7 +80,8 @@ def main(argv=None) -> int:
         den = sum(float((r[c] ** 2).sum()) for r, c in zip(refs, cov))
         return np.sqrt(num / den)
     pixels = sum(int(c.sum()) for c in cov)
-    print(f"scene {a.scene} at {a.resolution}: {pixels} covered texels, {len(np.unique(np.concatenate([ch[c] for ch, c in zip(charts, cov)])))} regions")
+    regions = len(np.unique(np.concatenate([ch[c] for ch, c in zip(charts, cov)])))
+    print(f"scene {a.scene} at {a.resolution}: {pixels} covered texels, {regions} regions")
     print(f"  denoise {statistics.median(ts):.3f} s (median of {a.repeat})")
     print(f"  relative RMS error against the converged bake: noisy {err(imgs):.4f}, denoised {err(out):.4f} "
           f"({'unbounded: too few samples for an estimate of the noise' if band is None else f'within {band:.2f} standard errors'}, "

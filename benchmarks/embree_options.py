@@ -22,12 +22,13 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from lightbake import fixtures
 from lightbake.io import load
 from lightbake.rays import rtcore
 from lightbake.rays.tracer import Tracer
+
+ROOT = Path(__file__).resolve().parents[1]
+
 
 _INVALID = np.uint32(0xFFFFFFFF)
 

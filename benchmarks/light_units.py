@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from lightbake.core.settings import Settings
 from lightbake.io.images import read_exr
 from lightbake.run.bake import bake
+
+ROOT = Path(__file__).resolve().parents[1]
+
 
 
 def blender_env():

@@ -32,8 +32,8 @@ from numba import njit
 from ray_costs import arguments, gather_setup  # benchmarks/ray_costs.py, beside this script
 
 from lightbake.rays import kernels
-from lightbake.rays.kernels import _cosine_dir, _emitter_hit_weight, _mean_and_var, _pixel, _shuffle, _slots
-from lightbake.rays.rtcore import _INVALID, ray_buffer
+from lightbake.rays.kernels import cosine_dir, emitter_hit_weight, mean_and_var, pixel, shuffle, slots
+from lightbake.rays.rtcore import INVALID, ray_buffer
 from lightbake.stages import gather_rays
 
 
@@ -63,8 +63,8 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
     has_twin = twin.shape[0] > 0
     for r in range(rows.shape[0]):
         row = rows[r]
-        _slots(sample_triangle, row, live, slot_of)  # once a texel, as the passes do
-        _shuffle(rank, keys[r])
+        slots(sample_triangle, row, live, slot_of)  # once a texel, as the passes do
+        shuffle(rank, keys[r])
         s0 = s1 = s2 = 0.0
         q0 = q1 = q2 = 0.0
         gx = gy = 0
@@ -90,7 +90,7 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
                     gx, gy = 0, gy + 1
             else:
                 u1, u2 = (k + jitter[i, 0]) * inv_per, jitter[i, 1]
-            d0, d1, d2 = _cosine_dir(n0, n1, n2, g0, g1, g2, u1, u2)
+            d0, d1, d2 = cosine_dir(n0, n1, n2, g0, g1, g2, u1, u2)
             # Embree's frame (kernels.to_local) and cast (rtcore._intersect).
             nn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             nn = 1.0 / nn if nn > 1e-300 else 0.0
@@ -101,17 +101,17 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
             ray[3] = 0.0
             ray[4], ray[5], ray[6], ray[7] = l0, l1, l2, 0.0
             ray[8] = np.inf
-            word[9], word[10], word[11] = np.uint32(_INVALID), 0, 0
-            word[17], word[18], word[19] = np.uint32(_INVALID), np.uint32(_INVALID), np.uint32(_INVALID)
+            word[9], word[10], word[11] = np.uint32(INVALID), 0, 0
+            word[17], word[18], word[19] = np.uint32(INVALID), np.uint32(INVALID), np.uint32(INVALID)
             if recorded:  # the floor: Embree's answer read from its recorded hits instead of cast
-                word[18] = np.uint32(_INVALID) if r_prim[i] < 0 else np.uint32(0)
+                word[18] = np.uint32(INVALID) if r_prim[i] < 0 else np.uint32(0)
                 word[17] = np.uint32(max(r_prim[i], 0))
                 ray[15], ray[16], ray[8] = r_u[i], r_v[i], r_t[i]
             else:
                 fn(scene, addr, 0)
             check[i] = -1
             c0 = c1 = c2 = 0.0
-            if word[18] == np.uint32(_INVALID):
+            if word[18] == np.uint32(INVALID):
                 hit_tri[i] = -1
                 kept[i] = miss
                 c0, c1, c2 = sky[0], sky[1], sky[2]
@@ -129,7 +129,7 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
                 a = atlas_of[p]
                 if a >= 0:
                     wd = sizes[a, 0]
-                    x, y = _pixel(hu, hv, atlas_uv[p, 0, 0], atlas_uv[p, 0, 1], atlas_uv[p, 1, 0], atlas_uv[p, 1, 1],
+                    x, y = pixel(hu, hv, atlas_uv[p, 0, 0], atlas_uv[p, 0, 1], atlas_uv[p, 1, 0], atlas_uv[p, 1, 1],
                                   atlas_uv[p, 2, 0], atlas_uv[p, 2, 1], wd, sizes[a, 1])
                     pk = tex_offset[a] + y * wd + x
                     if pixels[pk, 0] < 0 or pixels[pk, 1] != tri_chart[p]:
@@ -146,7 +146,7 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
                 if total > 0:
                     b = base[p]
                     if power[b] > 0 and (f or double_sided[b]):
-                        wt = _emitter_hit_weight(n0, n1, n2, d0, d1, d2, t, normals[p, 0], normals[p, 1],
+                        wt = emitter_hit_weight(n0, n1, n2, d0, d1, d2, t, normals[p, 0], normals[p, 1],
                                                  normals[p, 2], power[b], areas[b], total, per, samples)
                         c0, c1, c2 = le[p, 0] * wt, le[p, 1] * wt, le[p, 2] * wt
             s0 += c0
@@ -155,9 +155,9 @@ def one_pass(fn, scene, rows, per, keys, jitter, sample_triangle, sample_positio
             q0 += c0 * c0
             q1 += c1 * c1
             q2 += c2 * c2
-        mean[r, 0], var[r, 0] = _mean_and_var(s0, q0, per)
-        mean[r, 1], var[r, 1] = _mean_and_var(s1, q1, per)
-        mean[r, 2], var[r, 2] = _mean_and_var(s2, q2, per)
+        mean[r, 0], var[r, 0] = mean_and_var(s0, q0, per)
+        mean[r, 1], var[r, 1] = mean_and_var(s1, q1, per)
+        mean[r, 2], var[r, 2] = mean_and_var(s2, q2, per)
 
 
 def main(argv=None) -> int:

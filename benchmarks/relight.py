@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from lightbake.core.settings import Settings
 from lightbake.run.bake import bake
+
+ROOT = Path(__file__).resolve().parents[1]
+
 
 SCENE = ROOT / "fixtures" / "blender" / "cornell.glb"
 

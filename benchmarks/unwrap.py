@@ -16,12 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from lightbake.core.settings import Settings
 from lightbake.fixtures.make_materials import torus
 from lightbake.io import gltfdoc, load
 from lightbake.stages import unwrap
+
+ROOT = Path(__file__).resolve().parents[1]
+
 
 
 def main(argv=None) -> int:

@@ -31,14 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from lightbake import fixtures
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.settings import Settings
 from lightbake.io.images import read_exr
 from lightbake.run.bake import bake
 
-L = np.array([0.2126, 0.7152, 0.0722])
+ROOT = Path(__file__).resolve().parents[1]
+
+
+L = LUMINANCE
 LADDER = [(16, 4, 1), (64, 16, 4), (256, 64, 16), (1024, 256, 64)]
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 try:  # a Ctrl-C while the modules load (a quarter of a second) ends like one during a bake
     from lightbake.core import errors
     from lightbake.core.errors import BakeError, Terminated
-    from lightbake.core.settings import FORM_FACTOR_METHODS, QUALITY, Settings
+    from lightbake.core.settings import FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
     from lightbake.viewer.scene import ViewerError
 except KeyboardInterrupt:
     print("lightbake: interrupted; nothing was written", file=sys.stderr)
@@ -58,11 +58,11 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
     p.add_argument("--gather-rays", type=int, help="final gather rays per texel (overrides --quality)")
     p.add_argument("--emitter-samples", type=int, help="emitter shadow rays per texel (overrides --quality)")
     p.add_argument("--unwrap", action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists")
-    p.add_argument("--light-units", choices=("auto", "gltf", "blender-spec", "blender-compat", "blender-raw"),
+    p.add_argument("--light-units", choices=LIGHT_UNITS,
                    default=DEFAULTS.light_units,
                    help="how to read punctual light intensities: gltf (as stated: cd, lx), blender-* (undo Blender's "
                         "exporter lighting mode, to match Cycles); auto: blender-spec for files Blender wrote, else gltf")
-    p.add_argument("--lightmap-format", choices=("png", "rgbm", "exr"), default=DEFAULTS.lightmap_format,
+    p.add_argument("--lightmap-format", choices=LIGHTMAP_FORMATS, default=DEFAULTS.lightmap_format,
                    help="what the glTF carries: png (MOZ_lightmap, sRGB 8-bit; default), rgbm (MOZ_lightmap on an RGBM "
                         "PNG, value = rgb*a*range, said in the material's extras), exr (no 8-bit image; the "
                         "material's extras name the EXR beside the file)")

@@ -12,7 +12,7 @@ import stages
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.run.bake import bake
-from lightbake.stages import direct, gather, gather_rays
+from lightbake.stages import direct, gather_rays
 
 
 def _sample_mean(tx, f):

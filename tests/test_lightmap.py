@@ -113,7 +113,8 @@ def test_packed_denoising_keeps_a_region_as_good_as_alone():
     both = lightmap.denoise(img, cov, charts)[4:28, 4:28]
     dim = cov & (charts == 0)
     alone = lightmap.denoise(img * dim[..., None], dim, np.where(dim, charts, -1))[4:28, 4:28]
-    rms = lambda x: float(np.sqrt((x ** 2).mean()))
+    def rms(x):
+        return float(np.sqrt((x ** 2).mean()))
     noise, err_both, err_alone = rms(img[4:28, 4:28] - 1.0), rms(both - 1.0), rms(alone - 1.0)
     assert err_both < 0.3 * noise  # it denoised
     assert err_both < 1.1 * err_alone
@@ -167,8 +168,8 @@ def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_pa
     def err(images):
         num = sum(float(((x[c] - r[c]) ** 2).sum()) for x, r, c in zip(images, refs, cov))
         return np.sqrt(num / sum(float((r[c] ** 2).sum()) for r, c in zip(refs, cov)))
-    from lightbake.run.bake import _noise_samples
-    band = lightmap.noise_band(_noise_samples(noisy.scene, s))
+    from lightbake.run.bake import noise_samples
+    band = lightmap.noise_band(noise_samples(noisy.scene, s))
     bounded = err([lightmap.denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
     free = err([lightmap.denoise(i, c, ch) for i, c, ch in zip(imgs, cov, charts)])
     assert bounded < err(imgs) and bounded < free, (err(imgs), bounded, free)

@@ -244,8 +244,9 @@ def test_environment_pdf_integrates_to_one_and_matches_its_samples():
     assert np.allclose(np.linalg.norm(s, axis=1), 1)
     assert np.allclose(p, env.pdf(s), rtol=1e-6)
     # Round trip of the mapping: a direction's pixel holds the radiance sampled there.
-    assert np.allclose(env.radiance(s)[:, 0], env.image[np.minimum((np.arccos(s[:, 1]) / np.pi * 32).astype(int), 31),
-                                                        np.minimum(((0.5 + np.arctan2(s[:, 0], -s[:, 2]) / (2 * np.pi)) % 1 * 64).astype(int), 63), 0])
+    row = np.minimum((np.arccos(s[:, 1]) / np.pi * 32).astype(int), 31)
+    column = np.minimum(((0.5 + np.arctan2(s[:, 0], -s[:, 2]) / (2 * np.pi)) % 1 * 64).astype(int), 63)
+    assert np.allclose(env.radiance(s)[:, 0], env.image[row, column, 0])
 
 
 def _plane(tmp_path):

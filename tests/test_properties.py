@@ -120,7 +120,8 @@ apart_scene_st = st.tuples(st.lists(apart_quad, min_size=2, max_size=4), st.inte
 
 
 @settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-@given(apart_scene_st.filter(_apart).filter(_light_clear_of_quads), st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
+@given(apart_scene_st.filter(_apart).filter(_light_clear_of_quads),
+       st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
        st.tuples(*[st.floats(-50.0, 50.0)] * 3))
 @example(spec=([((1.0, -1.0, 0.0), (-1.0, 0.0, 0.0), 1.0, 0.0), ((0.0, 2.0, 0.0), (0.0, 1.0, 0.0), 1.25, 0.0),
                 ((0.5, 0.0, 0.0), (-1.0, 0.0, 0.0), 0.5, 0.0), ((2.0, 0.0, 1.0), (0.0, 0.0, 1.0), 1.0, 0.0)],

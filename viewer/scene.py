@@ -1,7 +1,8 @@
 """What the viewer shows, read from the files alone: a glTF/GLB and its images.
 
-This module reads the output as a game engine would (its own JSON, buffer and accessor decoding, DracoPy for Draco-compressed sources, Pillow for images) and imports nothing from baker: a screenshot is then a check
-of the files, not of the baker's memory.
+This module reads the output as a game engine would (its own JSON, buffer and accessor decoding,
+DracoPy for Draco-compressed sources, Pillow for images) and imports nothing of the baker (only
+lightbake.viewer): a screenshot is then a check of the files, not of the baker's memory.
 """
 
 from __future__ import annotations

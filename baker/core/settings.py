@@ -19,6 +19,10 @@ QUALITY = {
     "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64},
 }
 FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
+# How punctual light intensities are read (io.gltf_lights.light_convention): as the file states
+# them, or undoing one of Blender's exporter lighting modes; auto: Blender's default for its files.
+LIGHT_UNITS = ("auto", "gltf", "blender-spec", "blender-compat", "blender-raw")
+LIGHTMAP_FORMATS = ("png", "rgbm", "exr")  # what the glTF carries (io.export)
 
 
 @dataclass(frozen=True)
@@ -71,8 +75,14 @@ class Settings:
                 raise SettingsError("settings", f"{name} must be in [0, 2^20], not {v}")
         if self.ff_rays is not None and self.ff_rays < 1:
             raise SettingsError("settings", "ff_rays must be at least 1")
-        if self.lightmap_format not in ("png", "rgbm", "exr"):
-            raise SettingsError("settings", f"lightmap format must be png, rgbm or exr, not {self.lightmap_format!r}")
+        if self.lightmap_format not in LIGHTMAP_FORMATS:
+            raise SettingsError("settings", f"lightmap format must be one of {', '.join(LIGHTMAP_FORMATS)}, "
+                                            f"not {self.lightmap_format!r}")
+        if self.light_units not in LIGHT_UNITS:
+            raise SettingsError("settings", f"light units must be one of {', '.join(LIGHT_UNITS)}, "
+                                            f"not {self.light_units!r}")
+        if not (isinstance(self.seed, (int, np.integer)) and 0 <= self.seed < 1 << 63):
+            raise SettingsError("settings", f"seed must be an integer in [0, 2^63), not {self.seed!r}")
         if isinstance(self.sky, (str, os.PathLike)):
             if not str(self.sky).lower().endswith((".exr", ".hdr")):
                 raise SettingsError("settings", f"sky file {self.sky} must be an equirectangular .exr or .hdr")

@@ -25,6 +25,7 @@ import pygltflib as gl
 from lightbake.core.colour import LEVELS_LINEAR, linear_to_srgb
 from lightbake.core.data import Atlas, Lightmaps, Scene
 from lightbake.core.errors import OutputError
+from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc
 from lightbake.io.gltf_accessors import Reader
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
@@ -34,7 +35,6 @@ STAGE = "export"
 EXTENSION = "MOZ_lightmap"
 
 
-FORMATS = ("png", "exr", "rgbm")
 
 
 def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
@@ -51,8 +51,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
         raise OutputError(STAGE, f"{out}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(STAGE, f"{out}: the folder {folder} is not writable")
-    if fmt not in FORMATS:
-        raise OutputError(STAGE, f"lightmap format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    if fmt not in LIGHTMAP_FORMATS:
+        raise OutputError(STAGE, f"lightmap format must be one of {', '.join(LIGHTMAP_FORMATS)}, not {fmt!r}")
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
     doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths])
     unlit_path = out.with_name(f"{out.stem}_unlit{out.suffix}") if fallback else None

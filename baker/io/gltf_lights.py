@@ -10,13 +10,13 @@ import numpy as np
 import pygltflib as gl
 
 from lightbake.core.data import DIRECTIONAL, POINT, SPOT, SPOT_BLENDER, SPOT_GLTF, Lights
-from lightbake.core.errors import InputError
+from lightbake.core.errors import InputError, SettingsError
+from lightbake.core.settings import LIGHT_UNITS
 from lightbake.core.sky import from_irradiance_sh
 
 STAGE = "load"
 
 
-LIGHT_UNITS = ("auto", "gltf", "blender-spec", "blender-compat", "blender-raw")
 
 
 BLENDER_GENERATOR = "Khronos glTF Blender I/O"
@@ -38,7 +38,7 @@ def light_convention(doc: gl.GLTF2, light_units: str) -> str:
     """The convention to read lights with: 'auto' is blender-spec (the exporter's default) for a
     file Blender's exporter wrote, gltf (as stated: candela, lux, nits) otherwise."""
     if light_units not in LIGHT_UNITS:
-        raise InputError(STAGE, f"light units must be one of {', '.join(LIGHT_UNITS)}, not {light_units!r}")
+        raise SettingsError("settings", f"light units must be one of {', '.join(LIGHT_UNITS)}, not {light_units!r}")
     if light_units != "auto":
         return light_units
     gen = (doc.asset.generator or "") if doc.asset else ""

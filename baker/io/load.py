@@ -1,9 +1,10 @@
 """Stage load: a scene file -> Scene (world-space triangles, materials, lights, cameras).
 
 glTF 2.0 (.gltf with external or data: buffers, .glb) is read through pygltflib, with every
-accessor bounds-checked before it is viewed. OBJ (with MTL) and PLY are read by trimesh and turned
-(OBJ after objcheck has checked it line by line) into an in-memory glTF document first, so that every later stage, the export included, sees one
-kind of source.
+accessor bounds-checked before it is viewed (io.gltf_file, io.gltf_accessors). OBJ (with MTL) and
+PLY are read by trimesh and turned (OBJ after objcheck has checked it line by line) into an
+in-memory glTF document first (io.trimesh_files), so that every later stage, the export included,
+sees one kind of source.
 
 Albedo is the diffuse reflectance glTF's metallic-roughness model gives:
 baseColorFactor x mean(baseColorTexture, decoded from sRGB) x (1 - metallicFactor). The texture

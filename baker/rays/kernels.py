@@ -75,7 +75,7 @@ def hits(prim, geom, hu, hv, tfar, d_local, scale, normals, twin, tri, u, v, t, 
 
 
 @njit(**_OPTS)
-def _shuffle(rank, keys):
+def shuffle(rank, keys):
     """rank (n,) := a random permutation of 0..n-1, by Fisher-Yates from uniform keys (n,).
     Called once a texel or patch, not a ray (numba counts references to the arrays passed)."""
     n = rank.shape[0]
@@ -87,7 +87,7 @@ def _shuffle(rank, keys):
 
 
 @njit(**_OPTS)
-def _slots(sample_triangle, row, live, slot_of):
+def slots(sample_triangle, row, live, slot_of):
     """slot_of (per,) := the sub-sample slot of a texel's ray of each rank: its live slots (those
     with a triangle; slot 0 where none is) in turn, rank j taking live[j % n_live], walked without
     integer division. live: scratch, one entry a slot. Called once a texel."""
@@ -117,8 +117,8 @@ def ray_origins(rows, per, keys, sample_triangle, sample_position, sample_normal
     slot_of = np.empty(per, np.int64)
     for r in range(rows.shape[0]):
         row = rows[r]
-        _slots(sample_triangle, row, live, slot_of)
-        _shuffle(rank, keys[r])
+        slots(sample_triangle, row, live, slot_of)
+        shuffle(rank, keys[r])
         for j in range(per):
             i = r * per + j
             s = slot_of[rank[j]]
@@ -161,7 +161,7 @@ def _cos_sin_turn(u):
 
 
 @njit(inline="always", **_OPTS)
-def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
+def cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
     """A cosine-weighted direction about the unit shading normal n from (u1, u2) in [0,1)^2
     (Malley's method; Duff et al.'s tangent frame), mirrored above the geometric normal g where
     the shading normal tilted it under the surface."""
@@ -185,7 +185,7 @@ def _cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
 
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
-    """Cosine-weighted directions (_cosine_dir) about unit shading normals ns (m, 3), m a multiple
+    """Cosine-weighted directions (cosine_dir) about unit shading normals ns (m, 3), m a multiple
     of per, ray i taking stratum i % per (_strata) with jitter (m, 2) uniform numbers."""
     b1, b2, s1, s2 = _strata(per)
     a = np.empty((8, per))
@@ -212,7 +212,7 @@ def _directions(jitter, base, b1, b2, s1, s2, a, x, y, z):
     for j in range(per):
         a[6, j], a[7, j] = (b1[j] + jitter[base + j, 0]) * s1, (b2[j] + jitter[base + j, 1]) * s2
     for j in range(per):
-        x[j], y[j], z[j] = _cosine_dir(a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j], a[6, j], a[7, j])
+        x[j], y[j], z[j] = cosine_dir(a[0, j], a[1, j], a[2, j], a[3, j], a[4, j], a[5, j], a[6, j], a[7, j])
 
 
 @njit(**_OPTS)
@@ -249,8 +249,8 @@ def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sampl
     inv = 1.0 / scale
     for r in range(rows.shape[0]):
         row = rows[r]
-        _slots(sample_triangle, row, live, slot_of)
-        _shuffle(rank, keys[r])
+        slots(sample_triangle, row, live, slot_of)
+        shuffle(rank, keys[r])
         base = r * per
         for j in range(per):
             i = base + j
@@ -271,7 +271,7 @@ def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sampl
 
 
 @njit(inline="always", **_OPTS)
-def _pixel(hu, hv, x0, y0, x1, y1, x2, y2, w, h):
+def pixel(hu, hv, x0, y0, x1, y1, x2, y2, w, h):
     """(x, y) of the atlas pixel (w x h) under barycentrics (hu, hv) of a triangle with lightmap
     uvs (x0, y0), (x1, y1), (x2, y2). Scalars only: numba counts references to every array passed
     to a function, even an inlined one, which in a per-ray loop costs more than the work."""
@@ -299,7 +299,7 @@ def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, offset, pixels, tri_char
         a = atlas_of[tr]
         if a >= 0:
             w = sizes[a, 0]
-            x, y = _pixel(u[i], v[i], atlas_uv[tr, 0, 0], atlas_uv[tr, 0, 1], atlas_uv[tr, 1, 0], atlas_uv[tr, 1, 1],
+            x, y = pixel(u[i], v[i], atlas_uv[tr, 0, 0], atlas_uv[tr, 0, 1], atlas_uv[tr, 1, 0], atlas_uv[tr, 1, 1],
                           atlas_uv[tr, 2, 0], atlas_uv[tr, 2, 1], w, sizes[a, 1])
             k = offset[a] + y * w + x
             if pixels[k, 0] < 0 or pixels[k, 1] != tri_chart[tr]:
@@ -313,7 +313,7 @@ def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, offset, pixels, tri_char
 
 
 @njit(inline="always", **_OPTS)
-def _mean_and_var(s, s2, n):
+def mean_and_var(s, s2, n):
     """Mean of n samples from their sum s and sum of squares s2, and the variance of that mean,
     (s2 - n m^2) / (n (n - 1)) (0 for one sample)."""
     m = s / n
@@ -333,7 +333,7 @@ def mean_and_var_of_mean(c, per, mean, var):
                 x = c[j, k]
                 s += x
                 s2 += x * x
-            mean[r, k], var[r, k] = _mean_and_var(s, s2, per)
+            mean[r, k], var[r, k] = mean_and_var(s, s2, per)
 
 
 @njit(**_OPTS)
@@ -354,7 +354,7 @@ def grouped_mean_and_var(c, group, per, mean, var):
                 s2[g, k] += x * x
         for g in range(groups):
             for k in range(3):
-                mean[g, r, k], var[g, r, k] = _mean_and_var(s[g, k], s2[g, k], per)
+                mean[g, r, k], var[g, r, k] = mean_and_var(s[g, k], s2[g, k], per)
 
 
 @njit(**_OPTS)
@@ -374,7 +374,7 @@ def lookup_mean_and_var(hits, table, mean, var):
                     x = table[h, k]
                     s += x
                     s2 += x * x
-            mean[r, k], var[r, k] = _mean_and_var(s, s2, n)
+            mean[r, k], var[r, k] = mean_and_var(s, s2, n)
 
 
 @njit(**_OPTS)
@@ -390,7 +390,7 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
     rank = np.empty(per, np.int64)
     for r in range(block.shape[0]):
         p = block[r]
-        _shuffle(rank, keys[r])
+        shuffle(rank, keys[r])
         f, l = first[p], last[p]
         for j in range(per):
             i = r * per + j
@@ -423,7 +423,7 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
 
 
 @njit(inline="always", **_OPTS)
-def _emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
+def emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
     """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel) that met an emitter
     at distance dist, against `samples` next-event samples (emitters chosen by power, a point
     uniform in the triangle: pdf power / total / area in area measure)."""
@@ -463,7 +463,7 @@ def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas
         b = base[tr]
         if power[b] <= 0 or not (front[i] or double_sided[b]):
             continue
-        w = _emitter_hit_weight(ns[i, 0], ns[i, 1], ns[i, 2], d[i, 0], d[i, 1], d[i, 2], dist[i],
+        w = emitter_hit_weight(ns[i, 0], ns[i, 1], ns[i, 2], d[i, 0], d[i, 1], d[i, 2], dist[i],
                                 normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b], total, rays, samples)
         weight[i] = w
         for c in range(3):

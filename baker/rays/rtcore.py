@@ -32,7 +32,7 @@ _P = ctypes.c_size_t  # pointers travel as integers (the same width and calling 
 _GEOMETRY_TRIANGLE = 0
 _BUFFER_INDEX, _BUFFER_VERTEX = 0, 1
 _FORMAT_UINT3, _FORMAT_FLOAT3 = 0x5003, 0x9003
-_INVALID = 0xFFFFFFFF
+INVALID = 0xFFFFFFFF
 _SCENE_FLAG_ROBUST = 1 << 2  # watertight traversal, as embreex builds its scenes: bit-identical hits
 _lock = threading.Lock()
 _api = None  # the bound functions, once found
@@ -152,10 +152,10 @@ def _intersect(fn, scene, o, d, tmax, prim, u, v, tfar):
         ray[0], ray[1], ray[2], ray[3] = o[i, 0], o[i, 1], o[i, 2], 0.0
         ray[4], ray[5], ray[6], ray[7] = d[i, 0], d[i, 1], d[i, 2], 0.0
         ray[8] = tmax[i] if limited else np.inf
-        word[9], word[10], word[11] = np.uint32(_INVALID), 0, 0  # mask, id, flags
-        word[17], word[18], word[19] = np.uint32(_INVALID), np.uint32(_INVALID), np.uint32(_INVALID)
+        word[9], word[10], word[11] = np.uint32(INVALID), 0, 0  # mask, id, flags
+        word[17], word[18], word[19] = np.uint32(INVALID), np.uint32(INVALID), np.uint32(INVALID)
         fn(scene, addr, 0)
-        if word[18] == np.uint32(_INVALID):  # geomID
+        if word[18] == np.uint32(INVALID):  # geomID
             prim[i], u[i], v[i], tfar[i] = -1, 0.0, 0.0, np.inf
         else:
             prim[i], u[i], v[i], tfar[i] = np.int32(word[17]), ray[15], ray[16], ray[8]
@@ -170,7 +170,7 @@ def _occluded(fn, scene, o, d, tmax, out):
         ray[0], ray[1], ray[2], ray[3] = o[i, 0], o[i, 1], o[i, 2], 0.0
         ray[4], ray[5], ray[6], ray[7] = d[i, 0], d[i, 1], d[i, 2], 0.0
         ray[8] = tmax[i]
-        word[9], word[10], word[11] = np.uint32(_INVALID), 0, 0
+        word[9], word[10], word[11] = np.uint32(INVALID), 0, 0
         fn(scene, addr, 0)
         out[i] = ray[8] == -np.inf  # Embree marks an occluded ray with tfar = -inf
 

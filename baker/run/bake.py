@@ -1,21 +1,24 @@
 """The orchestrator: runs the stages in order, times each, skips what the scene does not need.
 
-    report = bake("scene.glb", "lit.glb", Settings(quality="medium"), report_path="report.json")
+    result = bake("scene.glb", "lit.glb", Settings(quality="medium"), report_path="report.json")
 
-Every stage is a function from plain data to plain data (see architecture.md); this module only
-calls them, passes their outputs on and records what happened. Randomness comes from one
-SeedSequence(seed), spawned into one stream per ray stage, so the same input and seed give the
-same bytes whatever the thread count.
+Every stage is a function from plain data to plain data (the README's stage table); this module
+only calls them, passes their outputs on and records what happened. The bake is the table
+STEPS: each step names its stage (the clock times it under that name; None: untimed glue
+between stages), says why it has nothing to do (a skip, recorded in the report with its
+reason), and runs, keeping its outputs on the bake's working state (_Bake). Randomness comes from
+one SeedSequence(seed) (core.seeds), so the same input and seed give the same bytes whatever the
+thread count.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -23,6 +26,7 @@ import scipy.sparse as sp
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
+from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
 from lightbake.io import environment_map, load
 from lightbake.io import export as export_stage
@@ -39,6 +43,63 @@ def default_output(input_path: str | os.PathLike) -> Path:
     return Path("lightbake-out") / f"{Path(input_path).stem}.glb"
 
 
+@dataclass
+class _Bake:
+    """A bake's working state: its inputs, then what each step made (None until then)."""
+
+    input_path: object
+    output: Path
+    settings: Settings
+    clock: report.StageClock
+    cluster: object
+    seeds: Seeds
+    warnings: list = field(default_factory=list)
+    scene: object = None
+    surf: object = None
+    tracer: Tracer = None
+    has_lights: bool = False
+    has_emission: bool = False
+    store: cache_mod.Cache = None  # --cache
+    geometry_key: str = None
+    cached: dict = None  # the geometry entry taken from the cache
+    atlas: object = None
+    memory: dict = None
+    tx: object = None
+    texel_rays: int = 0
+    tsurf: object = None
+    pt: object = None
+    apart: np.ndarray = None  # emissive materials kept apart (--relightable)
+    relightable: bool = False
+    lighting_key: str = None
+    parts: object = None  # direct light taken from the cache
+    emission: np.ndarray = None
+    dl: direct.Direct = None
+    source: np.ndarray = None
+    ff: FormFactors = None
+    sol: Solution = None
+    solve_started: float = 0.0
+    bases: relight_stage.Bases = None
+    bases_cached: bool = False
+    direct_bases: list = None
+    weights: list = None
+    relight_key: str = None
+    gathered: object = None
+    gather_done: float = 0.0
+    maps: object = None
+    written: dict = None
+
+
+@dataclass(frozen=True)
+class Step:
+    """stage: the clock's name for it (None: untimed glue, not in the report); run(b) does the
+    work and may return a reason it turned out to have nothing to do; skip(b), if given, returns
+    why it is not run (None: it runs)."""
+
+    stage: str | None
+    run: Callable
+    skip: Callable | None = None
+
+
 def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None, settings: Settings | None = None,
          report_path: str | os.PathLike | None = None, clock: report.StageClock | None = None,
          cluster=None) -> "BakeResult":
@@ -46,203 +107,314 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     cluster: a dask.distributed Client; the form-factor and gather ray blocks then run on its
     workers (Tracer.map_blocks), with the same result as in this process."""
     settings = settings or Settings()
-    clock = clock or report.StageClock()
     output = Path(output) if output is not None else default_output(input_path)
-    if report_path is None:
-        report_path = output.with_name(f"{output.stem}.report.json")
-    report_path = Path(report_path)
+    report_path = Path(report_path) if report_path is not None else output.with_name(f"{output.stem}.report.json")
     for p in (output, report_path):
         if not p.parent.exists():
             try:
                 p.parent.mkdir(parents=True, exist_ok=True)
             except OSError as e:
                 raise OutputError("export", f"{p}: cannot create folder {p.parent} ({e.strerror})") from None
-    solve_started = 0.0
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(settings.seed).spawn(4)]
-    rng_texels, rng_ff, rng_gather, _ = streams
-    warnings = []
-
-    with clock.stage("load"):
-        scene = load.load(input_path, settings.light_units)
-        if isinstance(settings.sky, (str, os.PathLike)):
-            scene = dataclasses.replace(scene, environment=environment_map.read_environment(settings.sky))
-        elif settings.sky is not None:
-            scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64), environment=None)
-    has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
-    has_lights = (len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
-                  or (scene.environment is not None and scene.environment.total > 0))
-    if not has_lights:
-        warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
-        log.info("bake: %s: %s", input_path, warnings[-1])
-
-    surf = surface.Surface(scene)
-    tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, settings.seed)
-    tracer.cluster = cluster
+    b = _Bake(input_path=input_path, output=output, settings=settings, clock=clock or report.StageClock(),
+              cluster=cluster, seeds=Seeds.of(settings.seed))
     try:
-        backs = 0
-        if scene.materials.double_sided[scene.material].any():
-            with clock.stage("sides"):
-                seen = sides.back_visible(scene, tracer, np.random.default_rng(settings.seed))
-                if seen.any():
-                    scene, _ = sides.add_back_faces(scene, seen)
-                    surf = surface.Surface(scene)
-                    tracer.set_scene(scene, surf)
-                    backs = int(seen.sum())
-            if backs == 0:
-                clock.skip("sides", "no double-sided surface shows its back (closed meshes): one lightmap side each")
-        else:
-            clock.skip("sides", "no double-sided material: every face is lit on its front only")
-        store = cache_mod.Cache(settings.cache) if settings.cache else None
-        geometry_key = cache_mod.geometry_key(scene, settings) if store else None
-        cached = store.get("geometry", geometry_key) if store else None
-        if cached is not None:
-            atlas, tx, pt = cached["atlas"], cached["texels"], cached["patches"]
-            for name in ("unwrap", "texels", "surface", "patches"):
-                clock.skip(name, f"taken from the cache {settings.cache}: same geometry, materials and settings")
-            # Emission is not part of the geometry key: the patches' is this bake's, not the cached one.
-            pt = dataclasses.replace(pt, emission=patches.patch_emission(
-                pt.texel_patch, tx, scene, len(pt), surface.texel_surface(scene, tx, surf)) if has_emission
-                else np.zeros_like(pt.emission))
-            texel_rays = 0
-            memory = resources.check(scene, atlas, settings)
-        else:
-            with clock.stage("unwrap"):
-                atlas = unwrap.unwrap(scene, settings, warnings)
-            if atlas.reused.all():
-                clock.skip("unwrap", "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)")
-            memory = resources.check(scene, atlas, settings)  # before the heavy stages
-            with clock.stage("texels"):
-                tx = texels.texels(scene, atlas, tracer, rng_texels)
-            texel_rays = tracer.rays
-            with clock.stage("surface"):
-                tsurf = surface.texel_surface(scene, tx, surf)
-            if tsurf is None:
-                clock.skip("surface", "every material is uniform (no texture, vertex colour or alpha): "
-                                      "albedo and emission come from the material table")
-            with clock.stage("patches"):
-                pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer, tsurf)
-
-        # --relightable: the emissive materials kept apart (stages.relight), decided once a bake.
-        apart = direct.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
-        relightable = settings.relightable and len(scene.lights) + len(apart) > 0
-        emitting = len(direct.emitting_materials(scene)[0])
-        if relightable and emitting > len(apart):
-            warnings.append(f"--relightable: {emitting} emissive materials; the {len(apart)} largest are kept apart "
-                            f"(direct.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
-        if settings.relightable and not relightable:
-            warnings.append("--relightable: the scene has no punctual light and no emissive material, "
-                            "so there is nothing to keep apart")
-        lighting_key = cache_mod.lighting_key(scene, settings, geometry_key, apart) if store else None
-        parts = store.get("lighting", lighting_key) if store else None
-        emission = direct.emission_weights(scene)  # what scales each emissive material kept apart
-        with clock.stage("gather"):  # direct light and gather rays first: direct light is the solver's source
-            if parts is not None:  # only light colours or intensities changed: no ray to cast
-                dl = direct.Direct(value=direct.relight(parts, scene.lights.intensity, emission),
-                                   variance=direct.relight_variance(parts, emission), hits=parts["hits"], shadow_rays=0,
-                                   gather_rays=0, parts=parts)
-            else:
-                dl = direct.direct(scene, tx, pt, atlas, tracer, settings.rays("emitter_samples"),
-                                   settings.rays("gather_rays"), rng_gather, surf,
-                                   keep_parts=store is not None or relightable, emissive_apart=apart)
-                if store:
-                    store.put("lighting", lighting_key, {**dl.parts, "variance": dl.variance, "hits": dl.hits})
-        source = pt.albedo * gather.patch_average(pt, tx, dl.value)
-        bounces = bool((pt.albedo.max(1) > 0).any()) and bool((source > 0).any())
-        ff = None
-        if not has_lights:
-            clock.skip("form_factors", "no light in the scene")
-        elif not bounces:
-            clock.skip("form_factors", "no surface reflects light (albedo 0) or nothing is lit: no bounce to compute")
-        elif cached is not None and cached["form_factors"] is not None:
-            ff = dataclasses.replace(cached["form_factors"], rays=0)
-            clock.skip("form_factors", f"taken from the cache {settings.cache}")
-        else:
-            with clock.stage("form_factors"):
-                ff = formfactors.form_factors(pt, tx, scene, atlas, tracer, settings.rays("ff_rays"),
-                                              settings.form_factors, rng_ff)
-        if store and (cached is None or (cached["form_factors"] is None and ff is not None)):
-            store.put("geometry", geometry_key, {"atlas": atlas, "texels": tx, "patches": pt, "form_factors": ff})
-        if ff is None:
-            q = len(pt)
-            ff = FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0, method="none")
-            clock.skip("solve", clock.stages["form_factors"]["reason"])
-            sol = Solution(radiosity=np.zeros_like(source), source=source, method="none", iterations=0,
-                           history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
-                           error_bound=0.0, seconds=0.0)
-        elif not relightable:
-            solve_started = clock.elapsed()
-            with clock.stage("solve"):
-                sol = solve.solve(ff, pt.albedo, source, pt.area, settings.solver_tolerance, settings.solver_max_seconds)
-        bases, bases_cached, direct_bases = None, False, None
-        if relightable:  # each light and emissive material solved (and later denoised) apart: stages.relight
-            weights = relight_stage.weights(scene.lights.intensity, dl.parts, emission)
-            relight_key = cache_mod.relight_key(lighting_key, settings) if store else None
-            bases = store.get("relight", relight_key) if store else None
-            bases_cached = bases is not None
-            if bases is None:
-                direct_bases = relight_stage.direct_bases(dl.parts)
-                bouncing = ff.method != "none"  # else zero radiosity per basis, and the solve stays skipped
-                if bouncing:
-                    solve_started = clock.elapsed()
-                with clock.stage("solve") if bouncing else contextlib.nullcontext():
-                    radiosity, summaries = relight_stage.solve_bases(ff, pt, tx, direct_bases, settings.solver_tolerance,
-                                                                     settings.solver_max_seconds)
-                bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
-            elif ff.method != "none":
-                clock.skip("solve", f"--relightable: each light's solution taken from the cache {settings.cache} "
-                                    "and recombined for the new intensities")
-            sol = relight_stage.solution(bases, weights, source, bases_cached)
-        if sol.error_bound > settings.solver_tolerance:
-            warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
-                            f"{settings.solver_tolerance:.1e}")
-        reflected = sol.radiosity  # the system carries reflected light; emission is added back below
-        sol = dataclasses.replace(sol, radiosity=reflected + pt.emission)
-        with clock.stage("gather"):
-            patch_indirect = np.asarray(ff.matrix.astype(np.float64) @ reflected)
-            gathered = gather.gather(tx, pt, dl, reflected, scene.sky, patch_indirect, settings.patch_texels)
-        gather_done = clock.elapsed()
-        if not has_lights:
-            clock.skip("gather", "no light in the scene: the lightmap is black")
-    finally:
-        tracer.close()
-
-    with clock.stage("lightmap"):
-        noise_samples = _noise_samples(scene, settings)
-        filtered = None
-        if bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
-            if bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
-                bases = dataclasses.replace(bases, images=relight_stage.denoised_images(
-                    tx, pt, atlas, dl, ff, direct_bases, bases.radiosity, scene.sky, settings.patch_texels,
-                    relight_stage.direct_variances(dl), noise_samples))
-            filtered = relight_stage.combine_images(weights, bases.images)
-        maps = lightmap.lightmaps(tx, atlas, gathered.value, settings.lightmap_intensity, settings.denoise_on,
-                                  pt.texel_region, filtered, gathered.std_error, noise_samples)
-    if store and bases is not None and not bases_cached:
-        store.put("relight", relight_key, bases)
-    written = None
-    try:
-        with clock.stage("export"):
-            written = export_stage.export(scene, atlas, maps, output, settings.lightmap_format, tx,
-                                          settings.fallback_unlit)
-        rep = _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-                      solve_started, gather_done, input_path, report_path, memory, tracer,
-                      None if bases is None else {"bases": len(bases.radiosity), "punctual_lights": len(scene.lights),
-                                                  "emissive_materials": len(apart),
-                                                  "from_cache": bases_cached,
-                                                  "denoised_apart": bases.images is not None})
+        for step in STEPS:
+            _run(b, step)
+        rep = _report(b, report_path).as_dict()
+        report.write(rep, report_path)
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
         # a partial output too, so nothing of this bake stays.
-        if written is not None:
-            for p in [written["output"], written.get("fallback"), *written["exr"]]:
-                if p:
-                    Path(p).unlink(missing_ok=True)
-            bin_file = Path(written["output"]).with_suffix(".bin")
-            if Path(written["output"]).suffix.lower() == ".gltf":
-                bin_file.unlink(missing_ok=True)
+        _remove_written(b.written)
         raise
-    return BakeResult(report=rep, report_path=report_path, scene=scene, atlas=atlas, texels=tx, patches=pt,
-                      form_factors=ff, solution=sol, gathered=gathered, lightmaps=maps)
+    finally:
+        if b.tracer is not None:
+            b.tracer.close()
+    return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
+                      form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps)
+
+
+def _run(b: _Bake, step: Step) -> None:
+    reason = step.skip(b) if step.skip is not None else None
+    if reason:
+        if step.stage is not None:  # an untimed step skipped is not a stage of the report
+            b.clock.skip(step.stage, reason)
+        return
+    if step.stage is None:
+        step.run(b)
+        return
+    with b.clock.stage(step.stage):
+        after = step.run(b)
+    if after:
+        b.clock.skip(step.stage, after)
+
+
+# ---------------------------------------------------------------------------------------------
+# The steps, in order
+
+
+def _load(b: _Bake) -> None:
+    settings = b.settings
+    scene = load.load(b.input_path, settings.light_units)
+    if isinstance(settings.sky, (str, os.PathLike)):
+        scene = dataclasses.replace(scene, environment=environment_map.read_environment(settings.sky))
+    elif settings.sky is not None:
+        scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64), environment=None)
+    b.scene = scene
+
+
+def _rays(b: _Bake) -> None:
+    """What lights the scene, and the tracer the ray stages share."""
+    scene = b.scene
+    b.has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
+    b.has_lights = (len(scene.lights) > 0 or b.has_emission or bool((scene.sky > 0).any())
+                    or (scene.environment is not None and scene.environment.total > 0))
+    if not b.has_lights:
+        b.warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
+        log.info("bake: %s: %s", b.input_path, b.warnings[-1])
+    b.surf = surface.Surface(scene)
+    b.tracer = Tracer(scene, b.settings.threads, b.settings.chunk_rays, b.surf, b.seeds.tracer)
+    b.tracer.cluster = b.cluster
+
+
+def _no_double_sided(b: _Bake) -> str | None:
+    if not b.scene.materials.double_sided[b.scene.material].any():
+        return "no double-sided material: every face is lit on its front only"
+    return None
+
+
+def _sides(b: _Bake) -> str | None:
+    seen = sides.back_visible(b.scene, b.tracer, b.seeds.sides)
+    if not seen.any():
+        return "no double-sided surface shows its back (closed meshes): one lightmap side each"
+    b.scene, _ = sides.add_back_faces(b.scene, seen)
+    b.surf = surface.Surface(b.scene)
+    b.tracer.set_scene(b.scene, b.surf)
+    return None
+
+
+def _geometry_from_cache(b: _Bake) -> None:
+    """With --cache, the atlas, texels, patches and form factors of the same geometry, materials
+    and settings; their emission is not part of the key, so the patches get this bake's."""
+    settings = b.settings
+    b.store = cache_mod.Cache(settings.cache) if settings.cache else None
+    if b.store is None:
+        return
+    b.geometry_key = cache_mod.geometry_key(b.scene, settings)
+    b.cached = b.store.get("geometry", b.geometry_key)
+    if b.cached is None:
+        return
+    b.atlas, b.tx, pt = b.cached["atlas"], b.cached["texels"], b.cached["patches"]
+    b.pt = dataclasses.replace(pt, emission=patches.patch_emission(
+        pt.texel_patch, b.tx, b.scene, len(pt), surface.texel_surface(b.scene, b.tx, b.surf)) if b.has_emission
+        else np.zeros_like(pt.emission))
+    b.memory = resources.check(b.scene, b.atlas, settings)
+
+
+def _cached_geometry(b: _Bake) -> str | None:
+    if b.cached is not None:
+        return f"taken from the cache {b.settings.cache}: same geometry, materials and settings"
+    return None
+
+
+def _unwrap(b: _Bake) -> str | None:
+    b.atlas = unwrap.unwrap(b.scene, b.settings, b.warnings)
+    if b.atlas.reused.all():
+        return "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)"
+    return None
+
+
+def _memory(b: _Bake) -> None:
+    """Refuse a bake that would not fit, before the heavy stages (run.resources)."""
+    b.memory = resources.check(b.scene, b.atlas, b.settings)
+
+
+def _texels(b: _Bake) -> None:
+    b.tx = texels.texels(b.scene, b.atlas, b.tracer, b.seeds.texels)
+    b.texel_rays = b.tracer.rays
+
+
+def _surface(b: _Bake) -> str | None:
+    b.tsurf = surface.texel_surface(b.scene, b.tx, b.surf)
+    if b.tsurf is None:
+        return "every material is uniform (no texture, vertex colour or alpha): albedo and emission come from the " \
+               "material table"
+    return None
+
+
+def _patches(b: _Bake) -> None:
+    b.pt = patches.patches(b.tx, b.scene, b.atlas, b.settings.patch_texels, b.tracer, b.tsurf)
+
+
+def _lighting_from_cache(b: _Bake) -> None:
+    """--relightable's emissive materials kept apart (decided once a bake), and with --cache the
+    direct light of the same lights' placement (a bake that changes only colours or intensities)."""
+    scene, settings = b.scene, b.settings
+    b.apart = direct.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
+    b.relightable = settings.relightable and len(scene.lights) + len(b.apart) > 0
+    emitting = len(direct.emitting_materials(scene)[0])
+    if b.relightable and emitting > len(b.apart):
+        b.warnings.append(f"--relightable: {emitting} emissive materials; the {len(b.apart)} largest are kept apart "
+                          f"(direct.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
+    if settings.relightable and not b.relightable:
+        b.warnings.append("--relightable: the scene has no punctual light and no emissive material, "
+                          "so there is nothing to keep apart")
+    b.lighting_key = cache_mod.lighting_key(scene, settings, b.geometry_key, b.apart) if b.store else None
+    b.parts = b.store.get("lighting", b.lighting_key) if b.store else None
+    b.emission = direct.emission_weights(scene)  # what scales each emissive material kept apart
+
+
+def _direct(b: _Bake) -> None:
+    """Direct light and the gather rays, before the solve: direct light is its source."""
+    scene, settings = b.scene, b.settings
+    if b.parts is not None:  # only light colours or intensities changed: no ray to cast
+        parts = b.parts
+        b.dl = direct.Direct(value=direct.relight(parts, scene.lights.intensity, b.emission),
+                             variance=direct.relight_variance(parts, b.emission), hits=parts.hits, shadow_rays=0,
+                             gather_rays=0, parts=parts)
+    else:
+        b.dl = direct.direct(scene, b.tx, b.pt, b.atlas, b.tracer, settings.rays("emitter_samples"),
+                             settings.rays("gather_rays"), b.seeds.gather, b.surf,
+                             keep_parts=b.store is not None or b.relightable, emissive_apart=b.apart)
+        if b.store:
+            b.store.put("lighting", b.lighting_key, dataclasses.replace(b.dl.parts, variance=b.dl.variance,
+                                                                        hits=b.dl.hits))
+    b.source = b.pt.albedo * gather.patch_average(b.pt, b.tx, b.dl.value)
+
+
+def _form_factors_skip(b: _Bake) -> str | None:
+    if not b.has_lights:
+        return "no light in the scene"
+    if not (bool((b.pt.albedo.max(1) > 0).any()) and bool((b.source > 0).any())):
+        return "no surface reflects light (albedo 0) or nothing is lit: no bounce to compute"
+    if b.cached is not None and b.cached["form_factors"] is not None:
+        b.ff = dataclasses.replace(b.cached["form_factors"], rays=0)
+        return f"taken from the cache {b.settings.cache}"
+    return None
+
+
+def _form_factors(b: _Bake) -> None:
+    b.ff = formfactors.form_factors(b.pt, b.tx, b.scene, b.atlas, b.tracer, b.settings.rays("ff_rays"),
+                                    b.settings.form_factors, b.seeds.form_factors)
+
+
+def _store_geometry(b: _Bake) -> None:
+    """Keep the geometry stages in the cache (again once form factors exist for an entry without)."""
+    if b.store and (b.cached is None or (b.cached["form_factors"] is None and b.ff is not None)):
+        b.store.put("geometry", b.geometry_key, {"atlas": b.atlas, "texels": b.tx, "patches": b.pt,
+                                                 "form_factors": b.ff})
+    if b.ff is None:  # no bounce: an empty system, and nothing to solve
+        q = len(b.pt)
+        b.ff = FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0, method="none")
+        b.sol = Solution(radiosity=np.zeros_like(b.source), source=b.source, method="none", iterations=0,
+                         history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
+                         error_bound=0.0, seconds=0.0)
+
+
+def _solve_skip(b: _Bake) -> str | None:
+    if b.ff.method == "none":
+        return b.clock.stages["form_factors"]["reason"]
+    if b.relightable:
+        b.weights = relight_stage.weights(b.scene.lights.intensity, b.dl.parts, b.emission)
+        b.relight_key = cache_mod.relight_key(b.lighting_key, b.settings) if b.store else None
+        b.bases = b.store.get("relight", b.relight_key) if b.store else None
+        b.bases_cached = b.bases is not None
+        if b.bases_cached:
+            return (f"--relightable: each light's solution taken from the cache {b.settings.cache} "
+                    "and recombined for the new intensities")
+    return None
+
+
+def _solve(b: _Bake) -> None:
+    b.solve_started = b.clock.elapsed()
+    if b.relightable:  # each light and emissive material solved (and later denoised) apart: stages.relight
+        b.direct_bases = relight_stage.direct_bases(b.dl.parts)
+        radiosity, summaries = relight_stage.solve_bases(b.ff, b.pt, b.tx, b.direct_bases, b.settings.solver_tolerance,
+                                                         b.settings.solver_max_seconds)
+        b.bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
+    else:
+        b.sol = solve.solve(b.ff, b.pt.albedo, b.source, b.pt.area, b.settings.solver_tolerance,
+                            b.settings.solver_max_seconds)
+
+
+def _relight_solution(b: _Bake) -> None:
+    """--relightable: the bases (solved, or from the cache) summed for this bake's lights."""
+    if not b.relightable:
+        return
+    if b.weights is None:  # no bounce: each basis's radiosity is zero
+        b.weights = relight_stage.weights(b.scene.lights.intensity, b.dl.parts, b.emission)
+        b.relight_key = cache_mod.relight_key(b.lighting_key, b.settings) if b.store else None
+        b.bases = b.store.get("relight", b.relight_key) if b.store else None
+        b.bases_cached = b.bases is not None
+    if b.bases is None:
+        b.direct_bases = relight_stage.direct_bases(b.dl.parts)
+        radiosity, summaries = relight_stage.solve_bases(b.ff, b.pt, b.tx, b.direct_bases, b.settings.solver_tolerance,
+                                                         b.settings.solver_max_seconds)
+        b.bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
+    b.sol = relight_stage.solution(b.bases, b.weights, b.source, b.bases_cached)
+
+
+def _final_gather(b: _Bake) -> None:
+    sol = b.sol
+    if sol.error_bound > b.settings.solver_tolerance:
+        b.warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
+                          f"{b.settings.solver_tolerance:.1e}")
+    reflected = sol.radiosity  # the system carries reflected light; emission is added back here
+    b.sol = dataclasses.replace(sol, radiosity=reflected + b.pt.emission)
+    patch_indirect = np.asarray(b.ff.matrix.astype(np.float64) @ reflected)
+    b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
+
+
+def _gather_done(b: _Bake) -> None:
+    """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
+    b.gather_done = b.clock.elapsed()
+    if not b.has_lights:
+        b.clock.skip("gather", "no light in the scene: the lightmap is black")
+    b.tracer.close()
+
+
+def _lightmap(b: _Bake) -> None:
+    settings = b.settings
+    samples = noise_samples(b.scene, settings)
+    filtered = None
+    if b.bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
+        if b.bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
+            b.bases = dataclasses.replace(b.bases, images=relight_stage.denoised_images(
+                b.tx, b.pt, b.atlas, b.dl, b.ff, b.direct_bases, b.bases.radiosity, b.scene.sky, settings.patch_texels,
+                relight_stage.direct_variances(b.dl), samples))
+        filtered = relight_stage.combine_images(b.weights, b.bases.images)
+    b.maps = lightmap.lightmaps(b.tx, b.atlas, b.gathered.value, settings.lightmap_intensity, settings.denoise_on,
+                                b.pt.texel_region, filtered, b.gathered.std_error, samples)
+    if b.store and b.bases is not None and not b.bases_cached:
+        b.store.put("relight", b.relight_key, b.bases)
+
+
+def _export(b: _Bake) -> None:
+    b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
+                                    b.settings.fallback_unlit)
+
+
+STEPS = (
+    Step("load", _load),
+    Step(None, _rays),
+    Step("sides", _sides, skip=_no_double_sided),
+    Step(None, _geometry_from_cache),
+    Step("unwrap", _unwrap, skip=_cached_geometry),
+    Step(None, _memory, skip=_cached_geometry),
+    Step("texels", _texels, skip=_cached_geometry),
+    Step("surface", _surface, skip=_cached_geometry),
+    Step("patches", _patches, skip=_cached_geometry),
+    Step(None, _lighting_from_cache),
+    Step("gather", _direct),
+    Step("form_factors", _form_factors, skip=_form_factors_skip),
+    Step(None, _store_geometry),
+    Step("solve", _solve, skip=_solve_skip),
+    Step(None, _relight_solution),
+    Step("gather", _final_gather),
+    Step(None, _gather_done),
+    Step("lightmap", _lightmap),
+    Step("export", _export),
+)
 
 
 def _cluster_info(tracer) -> dict | None:
@@ -256,11 +428,10 @@ def _cluster_info(tracer) -> dict | None:
             "processes": sorted(tracer.cluster_processes)}
 
 
-def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, clock, warnings, texel_rays,
-            solve_started, gather_done, input_path, report_path, memory, tracer=None, relightable_info=None) -> dict:
-    """Assemble the report and write it (atomically)."""
-
+def _report(b: _Bake, report_path: Path) -> report.Report:
+    """The report of the finished bake (paths relative to report_path's folder)."""
     base = report_path.parent
+    tx, pt, ff, sol, gathered, settings, written = b.tx, b.pt, b.ff, b.sol, b.gathered, b.settings, b.written
     value = gathered.value[tx.valid]
     lum = value @ LUMINANCE
     se = gathered.std_error[tx.valid] @ LUMINANCE
@@ -270,58 +441,59 @@ def _report(scene, atlas, tx, pt, ff, sol, gathered, maps, written, settings, cl
     emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
     absorbed = float((pt.area[:, None] * (1 - pt.albedo) * sol.radiosity).sum(0) @ LUMINANCE) * np.pi
     rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
-            "direct": int(gathered.rays["direct"]), "texels": int(texel_rays)}
+            "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays)}
     rays["total"] = int(sum(rays.values()))
-    rep = {
-        "input": str(input_path),
-        "cluster": _cluster_info(tracer),
-        "output": report.relative(written["output"], base),
-        "fallback": report.relative(written["fallback"], base) if written["fallback"] else None,
-        "lightmap_format": settings.lightmap_format,
-        "lightmaps": [{"path": report.relative(p, base), "width": int(atlas.sizes[k][0]), "height": int(atlas.sizes[k][1])}
-                      for k, p in enumerate(written["exr"])],
-        "intensity": maps.intensity,
-        "stages": clock.table(),
-        "solver": {"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
-                   "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
-                   "history": sol.history},
-        "error": {"solver_error_bound": sol.error_bound,
-                  "solver_residual": sol.residual,
-                  "solver_unshot_fraction": sol.history[-1]["unshot"],
-                  "solver_reached_at": solve_started + sol.seconds,
-                  "solver_started_at": solve_started,
-                  "gather_relative_rms_std_error": rel_rms_se,
-                  "gather_reached_at": gather_done,
-                  "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
-                          "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
-                          "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
-                          "RMS of the per-texel Monte Carlo standard error (luminance) over the mean lightmap "
-                          "luminance"},
-        "rays": rays,
-        "patches": len(pt),
-        "texels": int(len(tx)),
-        "texels_invalid": int((~tx.valid).sum()),
-        "texels_pushed": int(tx.pushed),
-        "triangles": scene.triangle_count,
-        "atlases": atlas.count,
-        "texels_per_metre": atlas.texels_per_metre,
-        "form_factors": {"method": ff.method, "nonzeros": int(ff.matrix.nnz),
-                         "row_sum_mean": float(ff.row_sums.mean()) if len(ff.row_sums) else 0.0},
-        "energy": {"emitted": emitted, "absorbed": absorbed,
-                   "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
-        "lightmap_mean_luminance": mean_lum,
-        "left_out": scene.skipped,
-        "work_left_out": _work_left_out(tx, pt, ff, sol, clock),
-        "warnings": warnings,
-        "settings": {k: v for k, v in vars(settings).items()},
-        "seed": settings.seed,
-        "denoised": settings.denoise_on,
-        "relightable": relightable_info,
-        "memory_estimate": {"bytes": memory["bytes"], "limit": memory["limit"], "terms": memory["terms"]},
-    }
-    rep["seconds_total"] = clock.elapsed()
-    report.write(rep, report_path)
-    return rep
+    relightable = None if b.bases is None else {
+        "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
+        "from_cache": b.bases_cached, "denoised_apart": b.bases.images is not None}
+    return report.Report(
+        input=str(b.input_path),
+        cluster=_cluster_info(b.tracer),
+        output=report.relative(written["output"], base),
+        fallback=report.relative(written["fallback"], base) if written["fallback"] else None,
+        lightmap_format=settings.lightmap_format,
+        lightmaps=[{"path": report.relative(p, base), "width": int(b.atlas.sizes[k][0]),
+                    "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
+        intensity=b.maps.intensity,
+        stages=b.clock.table(),
+        solver={"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
+                "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
+                "history": sol.history},
+        error={"solver_error_bound": sol.error_bound,
+               "solver_residual": sol.residual,
+               "solver_unshot_fraction": sol.history[-1]["unshot"],
+               "solver_reached_at": b.solve_started + sol.seconds,
+               "solver_started_at": b.solve_started,
+               "gather_relative_rms_std_error": rel_rms_se,
+               "gather_reached_at": b.gather_done,
+               "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
+                       "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
+                       "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
+                       "RMS of the per-texel Monte Carlo standard error (luminance) over the mean lightmap "
+                       "luminance"},
+        rays=rays,
+        patches=len(pt),
+        texels=int(len(tx)),
+        texels_invalid=int((~tx.valid).sum()),
+        texels_pushed=int(tx.pushed),
+        triangles=b.scene.triangle_count,
+        atlases=b.atlas.count,
+        texels_per_metre=b.atlas.texels_per_metre,
+        form_factors={"method": ff.method, "nonzeros": int(ff.matrix.nnz),
+                      "row_sum_mean": float(ff.row_sums.mean()) if len(ff.row_sums) else 0.0},
+        energy={"emitted": emitted, "absorbed": absorbed,
+                "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
+        lightmap_mean_luminance=mean_lum,
+        left_out=b.scene.skipped,
+        work_left_out=_work_left_out(tx, pt, ff, sol, b.clock),
+        warnings=b.warnings,
+        settings={k: v for k, v in vars(settings).items()},
+        seed=settings.seed,
+        denoised=settings.denoise_on,
+        relightable=relightable,
+        memory_estimate={"bytes": b.memory["bytes"], "limit": b.memory["limit"], "terms": b.memory["terms"]},
+        seconds_total=b.clock.elapsed(),
+    )
 
 
 def _work_left_out(tx, pt, ff, sol, clock) -> dict:
@@ -347,7 +519,7 @@ def _work_left_out(tx, pt, ff, sol, clock) -> dict:
     }
 
 
-def _noise_samples(scene, settings: Settings) -> int:
+def noise_samples(scene, settings: Settings) -> int:
     """The fewest samples a texel's standard error is estimated from (lightmap.noise_band): the
     gather rays, and the next-event samples where emitters or an environment map are sampled
     (punctual lights' shadow rays are not random)."""
@@ -355,6 +527,17 @@ def _noise_samples(scene, settings: Settings) -> int:
     if scene.environment is not None or bool((scene.materials.emission[scene.material] > 0).any()):
         counts.append(settings.rays("emitter_samples"))
     return min([n for n in counts if n > 0], default=0)
+
+
+def _remove_written(written: dict | None) -> None:
+    """Every file the export wrote (the output, its .bin, the fallback, the EXRs)."""
+    if written is None:
+        return
+    for p in [written["output"], written.get("fallback"), *written["exr"]]:
+        if p:
+            Path(p).unlink(missing_ok=True)
+    if Path(written["output"]).suffix.lower() == ".gltf":
+        Path(written["output"]).with_suffix(".bin").unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -399,4 +582,4 @@ class BakeResult:
         return np.flatnonzero(keep)
 
 
-__all__ = ["bake", "default_output", "BakeError", "BakeResult"]
+__all__ = ["bake", "default_output", "noise_samples", "BakeError", "BakeResult", "STEPS"]

@@ -48,10 +48,6 @@ class Point:
     gather_rel_std_error: float
 
 
-def _lightmaps(report: dict, report_path: Path):
-    return [read_exr(str(report_path.parent / lm["path"])) for lm in report["lightmaps"]]
-
-
 def relative_rmse(images, coverage, reference) -> float:
     """Relative RMSE of luminance over covered texels; reference: list of images or a number."""
     err, ref_sum, n = 0.0, 0.0, 0

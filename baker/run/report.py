@@ -8,10 +8,12 @@ report's folder.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +59,60 @@ class StageClock:
         return [dict(self.stages[n]) for n in STAGE_NAMES]
 
 
+@dataclass(frozen=True)
+class Report:
+    """The report of one bake, key by key as the JSON has them (paths relative to the report's
+    folder; seconds since the bake started).
+
+    input, output, fallback: the files (fallback: the unlit copy, or None); cluster: where the
+    ray blocks ran (None: this process); lightmap_format; lightmaps: [{path, width, height}] the
+    EXR per atlas; intensity: the MOZ_lightmap intensity; stages: [{name, seconds, skipped,
+    reason, spans}]; solver: {method, iterations, tolerance, residual, error_bound, seconds,
+    history [{seconds, residual, unshot}]}; error: the solver's and the gather's errors and when
+    each was reached; rays: {form_factors, gather, direct, texels, total}; patches, texels,
+    texels_invalid, texels_pushed, triangles, atlases, texels_per_metre; form_factors: {method,
+    nonzeros, row_sum_mean}; energy: {emitted, absorbed}; lightmap_mean_luminance; left_out: what
+    the load left out and why; work_left_out: what was not computed because it could not matter;
+    warnings; settings, seed, denoised; relightable: {bases, punctual_lights, emissive_materials,
+    from_cache, denoised_apart} or None; memory_estimate: {bytes, limit, terms};
+    seconds_total."""
+
+    input: str
+    cluster: dict | None
+    output: str
+    fallback: str | None
+    lightmap_format: str
+    lightmaps: list
+    intensity: float
+    stages: list
+    solver: dict
+    error: dict
+    rays: dict
+    patches: int
+    texels: int
+    texels_invalid: int
+    texels_pushed: int
+    triangles: int
+    atlases: int
+    texels_per_metre: float
+    form_factors: dict
+    energy: dict
+    lightmap_mean_luminance: float
+    left_out: list
+    work_left_out: dict
+    warnings: list
+    settings: dict
+    seed: int
+    denoised: bool
+    relightable: dict | None
+    memory_estimate: dict
+    seconds_total: float
+
+    def as_dict(self) -> dict:
+        """The JSON's dict (shallow: the keys' values as they are)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
 def relative(path: str | os.PathLike, base: str | os.PathLike) -> str:
     return os.path.relpath(Path(path).resolve(), Path(base).resolve()).replace(os.sep, "/")
 
@@ -78,8 +134,11 @@ def _clean(x):
     return x
 
 
-def write(report: dict, path: str | os.PathLike) -> None:
+def write(report: Report | dict, path: str | os.PathLike) -> None:
+    """The report as JSON at path, atomically (a temporary file renamed into place)."""
     path = Path(path)
+    if isinstance(report, Report):
+        report = report.as_dict()
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         tmp.write_text(json.dumps(_clean(report), indent=1) + "\n")

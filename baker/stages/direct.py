@@ -20,7 +20,8 @@ light at unit intensity (DirectParts), so that `relight` makes the same sum for 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -84,30 +85,57 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | Non
     return out / np.maximum(n_live, 1)[:, None], cast
 
 
-def relight(parts: dict, intensity: np.ndarray, emission: np.ndarray | None = None) -> np.ndarray:
+@dataclass(frozen=True)
+class DirectParts:
+    """Direct light split so that new light colours and intensities recombine it exactly
+    (`relight`, in the order `direct` sums it: the same bits as a bake from scratch).
+
+    punctual_unit: list of k (t, 3) float64, each punctual light's sum over a texel's live
+    samples at unit white intensity; n_live: (t,) float64 live samples per texel; emitted,
+    environment, gathered: (t, 3) float64 the means of the next-event samples of emitters, of
+    the environment and of the gather rays (emitters and sky) not kept apart.
+    With emissive materials kept apart (--relightable): emissive_materials (m,) int64 their
+    material indices, emissive and emissive_variance lists of m (t, 3) each one's light at unit
+    emission and its variance, variance_rest (t, 3) the variance of the rest.
+    variance, hits: the Direct's own, where the parts are kept in the cache (run.cache)."""
+
+    punctual_unit: list
+    n_live: np.ndarray
+    emitted: np.ndarray
+    environment: np.ndarray
+    gathered: np.ndarray
+    emissive_materials: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    emissive: list = ()
+    emissive_variance: list = ()
+    variance_rest: np.ndarray | None = None
+    variance: np.ndarray | None = None
+    hits: np.ndarray | None = None
+
+
+def relight(parts: DirectParts, intensity: np.ndarray, emission: np.ndarray | None = None) -> np.ndarray:
     """Direct light (t, 3) for new punctual intensities (k, 3) and, where emissive materials were
     kept apart (`direct` with emissive_apart), new material emissions (materials' (n, 3)) from a
     Direct's parts, computed in the same order as `direct`, so that it equals a bake from scratch
     bit for bit."""
-    unit = parts["punctual_unit"]
-    out = np.zeros_like(parts["emitted"])
+    unit = parts.punctual_unit
+    out = np.zeros_like(parts.emitted)
     for k in range(len(unit)):
         out += unit[k] * intensity[k][None, :]
-    p = out / np.maximum(parts["n_live"], 1)[:, None]
-    value = p + parts["emitted"] + parts["environment"] + parts["gathered"]
-    for m, e in zip(parts.get("emissive_materials", ()), parts.get("emissive", ())):
+    p = out / np.maximum(parts.n_live, 1)[:, None]
+    value = p + parts.emitted + parts.environment + parts.gathered
+    for m, e in zip(parts.emissive_materials, parts.emissive):
         value = value + e * emission[m][None, :]
     return value
 
 
-def relight_variance(parts: dict, emission: np.ndarray | None = None) -> np.ndarray:
+def relight_variance(parts: DirectParts, emission: np.ndarray | None = None) -> np.ndarray:
     """The variance (t, 3) of `relight`'s Monte Carlo mean: the rest's plus, per emissive material
     kept apart, its own times its emission squared. Its samples are disjoint from the others'
     (a sample meets one emitter), so the covariances left out are negative: an upper bound."""
-    if "emissive" not in parts:
-        return parts["variance"]
-    out = parts["variance_rest"]
-    for m, v in zip(parts["emissive_materials"], parts["emissive_variance"]):
+    if parts.variance_rest is None:
+        return parts.variance
+    out = parts.variance_rest
+    for m, v in zip(parts.emissive_materials, parts.emissive_variance):
         out = out + v * (emission[m] ** 2)[None, :]
     return out
 
@@ -167,7 +195,7 @@ class Direct:
     hits: np.ndarray
     shadow_rays: int
     gather_rays: int
-    parts: dict = None  # with keep_parts: what `relight` needs (per light at unit intensity, the rest)
+    parts: DirectParts | None = None  # with keep_parts: what `relight` needs
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
@@ -209,12 +237,13 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     parts = None
     if keep_parts:
         live = texels.sample_triangle >= 0
-        parts = {"punctual_unit": per_light, "n_live": live.sum(1).astype(np.float64), "emitted": e,
-                 "environment": s, "gathered": g}
+        parts = DirectParts(punctual_unit=per_light, n_live=live.sum(1).astype(np.float64), emitted=e,
+                            environment=s, gathered=g)
     if len(apart):
-        parts.update(emissive_materials=apart, emissive=[u[0] + m for u, m in zip(unit_nee, gm[1:])],
-                     emissive_variance=[u[1] + v for u, v in zip(unit_nee, gv[1:])],
-                     variance_rest=e_var + s_var + g_var)
+        parts = dataclasses.replace(parts, emissive_materials=apart,
+                                    emissive=[u[0] + m for u, m in zip(unit_nee, gm[1:])],
+                                    emissive_variance=[u[1] + v for u, v in zip(unit_nee, gv[1:])],
+                                    variance_rest=e_var + s_var + g_var)
         emission = emission_weights(scene)
         return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,

@@ -30,7 +30,7 @@ import numpy as np
 
 from lightbake.core.data import Solution
 from lightbake.stages import gather, lightmap, solve
-from lightbake.stages.direct import Direct
+from lightbake.stages.direct import Direct, DirectParts
 
 STAGE = "relight"
 
@@ -48,13 +48,13 @@ class Bases:
     solutions: list
 
 
-def direct_bases(parts: dict) -> list:
+def direct_bases(parts: DirectParts) -> list:
     """Direct light (t, 3) of each basis from a Direct's parts (direct.direct with keep_parts and
     emissive_apart): the rest, each punctual light at unit white intensity, each emissive material
     kept apart at unit white emission."""
-    live = np.maximum(parts["n_live"], 1)[:, None]
-    rest = parts["emitted"] + parts["environment"] + parts["gathered"]
-    return [rest] + [unit / live for unit in parts["punctual_unit"]] + list(parts.get("emissive", ()))
+    live = np.maximum(parts.n_live, 1)[:, None]
+    rest = parts.emitted + parts.environment + parts.gathered
+    return [rest] + [unit / live for unit in parts.punctual_unit] + list(parts.emissive)
 
 
 def direct_variances(dl) -> list:
@@ -62,16 +62,16 @@ def direct_variances(dl) -> list:
     denoiser's bound: the rest's Monte Carlo parts, none for punctual lights (their shadow rays
     go to fixed points: no noise), each emissive material's next-event samples."""
     parts = dl.parts
-    rest = parts.get("variance_rest", dl.variance)
+    rest = dl.variance if parts.variance_rest is None else parts.variance_rest
     zero = np.zeros_like(rest)
-    return [rest] + [zero] * len(parts["punctual_unit"]) + list(parts.get("emissive_variance", ()))
+    return [rest] + [zero] * len(parts.punctual_unit) + list(parts.emissive_variance)
 
 
-def weights(intensity: np.ndarray, parts: dict, emission: np.ndarray) -> list:
+def weights(intensity: np.ndarray, parts: DirectParts, emission: np.ndarray) -> list:
     """The bases' weights (3,): 1 for the rest, each punctual light's colour x intensity (k, 3),
     each emissive material's emission (materials' (n, 3), emissiveFactor x strength)."""
     return ([np.ones(3)] + [np.asarray(intensity[k], np.float64) for k in range(len(intensity))]
-            + [np.asarray(emission[m], np.float64) for m in parts.get("emissive_materials", ())])
+            + [np.asarray(emission[m], np.float64) for m in parts.emissive_materials])
 
 
 def combine(w: list, arrays: list) -> np.ndarray:
