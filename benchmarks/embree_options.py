@@ -93,7 +93,7 @@ def main(argv=None) -> int:
         print("Embree's C API is not usable directly here", file=sys.stderr)
         return 2
     tracer = Tracer(load.load(a.scene), 1, 1 << 16)
-    tri = np.ascontiguousarray(tracer._positions, np.float32)
+    tri = np.ascontiguousarray(tracer.local_positions, np.float32)
     rng = np.random.default_rng(0)
     per = 64
     m = a.texels * per
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     d[(d * normal).sum(1) < 0] *= -1
     d = d.astype(np.float32)
-    api, lib = rtcore._get_api(), rtcore._find_library()
+    api, lib = rtcore.api(), rtcore.find_library()
     f8 = lib.rtcIntersect8
     f8.restype, f8.argtypes = None, [ctypes.c_size_t] * 4
     none = np.zeros(0, np.float32)

@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=16, help="emitter samples a texel (for the MIS weights)")
     a = ap.parse_args(argv)
     scene, atlas, tracer, tx, pt, lights, pixels = gather_setup(a.scene, a.resolution)
-    if tracer._embree.__class__.__name__ != "Scene":
+    if tracer.embree.__class__.__name__ != "Scene":
         print("Embree's C API is not usable directly here (rays.rtcore): nothing to compare")
         return 1
     per, rows = a.rays, np.flatnonzero(tx.valid)[:a.texels]
@@ -184,7 +184,7 @@ def main(argv=None) -> int:
                             o32, d32)
         prim, u, v, tf = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
         t_cast = time.perf_counter()
-        tracer._embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf)
+        tracer.embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf)
         cast = time.perf_counter() - t_cast
         r_prim, r_u, r_v, r_t = prim.copy(), u.copy(), v.copy(), tf.copy()  # Embree's answers, for the floor
         tri, t, front = np.empty(m, np.int32), np.empty(m), np.empty(m, bool)
@@ -204,7 +204,7 @@ def main(argv=None) -> int:
         point, mean1, var1 = np.empty((m, 3)), np.empty((b, 3)), np.empty((b, 3))
 
         def run(recorded):
-            one_pass(tracer._embree._api.intersect1, tracer._embree.ptr, rows, per, keys, jitter, tx.sample_triangle,
+            one_pass(tracer.embree._api.intersect1, tracer.embree.ptr, rows, per, keys, jitter, tx.sample_triangle,
                      tx.sample_position, tx.sample_normal, tracer.geometric_normals, float(tracer.offset),
                      tracer.centre, scale, twin, atlas.uv, atlas.atlas, atlas.sizes, tx.offset, pixels, atlas.chart,
                      pt.triangle_patch, lights.base, lights.power, lights.double_sided, lights.areas, lights.total,

@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         times.setdefault(name, []).append(time.perf_counter() - t)
         return out
 
-    direct = tracer._embree.__class__.__name__ == "Scene"
+    direct = tracer.embree.__class__.__name__ == "Scene"
     for it in range(a.repeat + 1):
         if it == 1:
             times.clear()  # the first round compiles or loads the kernels
@@ -81,10 +81,10 @@ def main(argv=None) -> int:
                                          tracer.centre, float(tracer.scale), origin, ns, d, o32, d32))
         prim, u, v, tf = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
         if direct:
-            step("Embree cast", lambda: tracer._embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf))
+            step("Embree cast", lambda: tracer.embree.intersect(o32, d32, np.zeros(0, np.float32), prim, u, v, tf))
             geom = prim
         else:
-            r = step("Embree cast", lambda: tracer._embree.run(o32, d32, output=1))
+            r = step("Embree cast", lambda: tracer.embree.run(o32, d32, output=1))
             prim, geom, u, v, tf = r["primID"], r["geomID"], r["u"], r["v"], r["tfar"]
         tri, t, front = np.empty(m, np.int32), np.empty(m), np.empty(m, bool)
         step("hits", lambda: kernels.hits(prim, geom, u, v, tf, d32, float(tracer.scale), tracer.geometric_normals,

@@ -65,7 +65,7 @@ class _Api:
             raise OSError("rtcNewDevice failed")
 
 
-def _find_library():
+def find_library():
     """The libembree4 embreex links (its wheel's embreex.libs folder), loaded by path."""
     import embreex
     root = os.path.dirname(os.path.dirname(os.path.abspath(embreex.__file__)))
@@ -76,11 +76,11 @@ def _find_library():
     return ctypes.CDLL("libembree4.so.4")
 
 
-def _get_api():
+def api():
     global _api
     with _lock:
         if _api is None:
-            _api = _Api(_find_library())
+            _api = _Api(find_library())
         return _api
 
 
@@ -89,28 +89,28 @@ class Scene:
     scales them), released with the object."""
 
     def __init__(self, triangles: np.ndarray):
-        api = _get_api()
-        self._api = api
+        fn = api()
+        self._api = fn
         tri = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3, 3)
         n = len(tri)
-        self.ptr = api.new_scene(api.device)
+        self.ptr = fn.new_scene(fn.device)
         if not self.ptr:
-            raise OSError(f"Embree could not allocate a scene (error {api.device_error(api.device)})")
-        api.scene_flags(self.ptr, _SCENE_FLAG_ROBUST)
+            raise OSError(f"Embree could not allocate a scene (error {fn.device_error(fn.device)})")
+        fn.scene_flags(self.ptr, _SCENE_FLAG_ROBUST)
         if n:  # an empty scene has no geometry: every ray misses
-            geometry = api.new_geometry(api.device, _GEOMETRY_TRIANGLE)
-            vertices = api.new_buffer(geometry, _BUFFER_VERTEX, 0, _FORMAT_FLOAT3, 12, 3 * n) if geometry else 0
-            indices = api.new_buffer(geometry, _BUFFER_INDEX, 0, _FORMAT_UINT3, 12, n) if geometry else 0
+            geometry = fn.new_geometry(fn.device, _GEOMETRY_TRIANGLE)
+            vertices = fn.new_buffer(geometry, _BUFFER_VERTEX, 0, _FORMAT_FLOAT3, 12, 3 * n) if geometry else 0
+            indices = fn.new_buffer(geometry, _BUFFER_INDEX, 0, _FORMAT_UINT3, 12, n) if geometry else 0
             if not (geometry and vertices and indices):
-                raise OSError(f"Embree could not allocate a scene of {n} triangles (error {api.device_error(api.device)})")
+                raise OSError(f"Embree could not allocate a scene of {n} triangles (error {fn.device_error(fn.device)})")
             corners = np.arange(3 * n, dtype=np.uint32)  # kept alive through the copies (ctypes.data is a bare address)
             ctypes.memmove(vertices, tri.ctypes.data, tri.nbytes)
             ctypes.memmove(indices, corners.ctypes.data, corners.nbytes)
-            api.commit_geometry(geometry)
-            api.attach_geometry(self.ptr, geometry)
-            api.release_geometry(geometry)
-        api.commit_scene(self.ptr)
-        error = api.device_error(api.device)
+            fn.commit_geometry(geometry)
+            fn.attach_geometry(self.ptr, geometry)
+            fn.release_geometry(geometry)
+        fn.commit_scene(self.ptr)
+        error = fn.device_error(fn.device)
         if error:
             raise OSError(f"Embree could not build a scene of {n} triangles (error {error})")
 

@@ -63,6 +63,16 @@ class Tracer:
         self.cluster_processes = set()
         self._cluster_data = {}  # id -> (object, its future on the cluster)
 
+    @property
+    def embree(self):
+        """Embree's scene: an rtcore.Scene (Embree's C API from compiled loops) or embreex's."""
+        return self._embree
+
+    @property
+    def local_positions(self) -> np.ndarray:
+        """(n, 3, 3) float32 the triangles in Embree's frame (recentred, over the diagonal)."""
+        return self._positions
+
     @staticmethod
     def _build(local_positions):
         """Embree's BVH: called directly from compiled loops (rays.rtcore) where that is
