@@ -27,9 +27,12 @@ def test_hit_lookup_finds_the_patch_of_the_texel_under_the_hit():
     r = stages.run(fixtures.CORNELL_BOX, Settings(resolution=128))
     tx = r.texels
     rng = np.random.default_rng(0)
-    # Not the ceiling: its light hangs 1 mm below it, in the way of a ray cast back at it.
+    # Not the ceiling: its light hangs 1 mm below it, in the way of a ray cast back at it. Nor the
+    # blocks' bottoms, which lie on the floor: a ray from under them meets the floor's back, in the
+    # same plane (a tie Embree may break either way).
     ceiling = r.scene.instances.names.index("mesh 'Ceiling' primitive 0 (node 'Ceiling')")
-    pool = np.flatnonzero(tx.valid & (r.scene.instance[tx.triangle] != ceiling))
+    facing_down = r.scene.geometric_normals[tx.triangle][:, 1] < -0.5
+    pool = np.flatnonzero(tx.valid & (r.scene.instance[tx.triangle] != ceiling) & ~facing_down)
     rows = rng.choice(pool, 500, replace=False)
     tri = tx.sample_triangle[rows, 0]
     ok = tri >= 0

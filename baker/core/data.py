@@ -201,9 +201,24 @@ class Texels:
     offset: np.ndarray
     pushed: int = 0
     near_geometry: np.ndarray = None  # (t,) bool: probes met other geometry within reach (see texels)
+    covered: np.ndarray = None  # (t,) bool: its samples lie in a gap narrower than about a texel (see texels)
+    mixed: np.ndarray = None  # (t,) bool: its footprint straddles a gap's edge (its two sides are two rows)
+    metres: np.ndarray = None  # (t,) float64 metres a texel spans on its triangle
+    twin: np.ndarray = None  # (t,) int32: a mixed texel's other row (the side it does not show), -1 for none
 
     def __len__(self):
         return len(self.atlas)
+
+    @property
+    def shown(self) -> np.ndarray:
+        """(t,) bool: the rows the lightmap images show: valid, and not a mixed texel's hidden side
+        (a row that `lookup` does not name)."""
+        if self.twin is None:
+            return self.valid
+        hidden = np.zeros(len(self.valid), bool)
+        pair = self.twin >= 0
+        hidden[pair] = self.twin[pair] < np.flatnonzero(pair)  # the second row of a pair is the hidden one
+        return self.valid & ~hidden
 
 
 @dataclass(frozen=True)

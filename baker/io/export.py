@@ -354,7 +354,7 @@ def build_unlit_document(scene: Scene, atlas: Atlas, maps: Lightmaps, texels) ->
     emission = scene.materials.emission[scene.material[texels.triangle]]
     pngs = []
     for k, (img, cov) in enumerate(zip(maps.images, maps.coverage)):
-        sel = (texels.atlas == k) & texels.valid
+        sel = (texels.atlas == k) & texels.shown
         out = np.zeros_like(img)
         out[texels.y[sel], texels.x[sel]] = colour[sel] * img[texels.y[sel], texels.x[sel]] + emission[sel]
         out = dilate(out, cov)

@@ -271,14 +271,15 @@ def _direct(b: _Bake) -> None:
         parts = b.parts
         b.dl = direct.Direct(value=direct.relight(parts, scene.lights.intensity, b.emission),
                              variance=direct.relight_variance(parts, b.emission), hits=parts.hits, shadow_rays=0,
-                             gather_rays=0, parts=parts)
+                             gather_rays=0, parts=parts,
+                             second=None if parts.second is None else parts.second.relit(b.emission, b.apart))
     else:
         b.dl = direct.direct(scene, b.tx, b.pt, b.atlas, b.tracer, settings.rays("emitter_samples"),
                              settings.rays("gather_rays"), b.seeds.gather, b.surf,
                              keep_parts=b.store is not None or b.relightable, emissive_apart=b.apart)
         if b.store:
             b.store.put("lighting", b.lighting_key, dataclasses.replace(b.dl.parts, variance=b.dl.variance,
-                                                                        hits=b.dl.hits))
+                                                                        hits=b.dl.hits, second=b.dl.second))
     b.source = b.pt.albedo * gather.patch_average(b.pt, b.tx, b.dl.value)
 
 

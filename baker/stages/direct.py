@@ -30,7 +30,7 @@ from lightbake.core.data import DIRECTIONAL, SPOT, SPOT_BLENDER, SPOT_GLTF, Atla
 from lightbake.rays import kernels
 from lightbake.rays.sampling import stratified
 from lightbake.rays.tracer import Tracer
-from lightbake.stages.gather_rays import gather_rays_cast, mean_var, mis_weight, pieces, ray_origins, texel_streams
+from lightbake.stages.gather_rays import SecondBounce, gather_rays_cast, mean_var, mis_weight, pieces, ray_origins, texel_streams
 
 STAGE = "gather"
 
@@ -97,7 +97,7 @@ class DirectParts:
     With emissive materials kept apart (--relightable): emissive_materials (m,) int64 their
     material indices, emissive and emissive_variance lists of m (t, 3) each one's light at unit
     emission and its variance, variance_rest (t, 3) the variance of the rest.
-    variance, hits: the Direct's own, where the parts are kept in the cache (run.cache)."""
+    variance, hits, second: the Direct's own, where the parts are kept in the cache (run.cache)."""
 
     punctual_unit: list
     n_live: np.ndarray
@@ -110,6 +110,7 @@ class DirectParts:
     variance_rest: np.ndarray | None = None
     variance: np.ndarray | None = None
     hits: np.ndarray | None = None
+    second: SecondBounce | None = None
 
 
 def relight(parts: DirectParts, intensity: np.ndarray, emission: np.ndarray | None = None) -> np.ndarray:
@@ -188,7 +189,9 @@ class Direct:
 
     value: (t, 3) float64 irradiance / pi from punctual lights and emitters; variance: (t, 3) of
     its Monte Carlo mean; hits: (t, G) int32 patch front met by each gather ray, MISS for a miss
-    (sky), -1 for anything else (back face, no patch); rays: shadow and gather rays cast."""
+    (sky), -1 for anything else (back face, no patch), q + k for a hit whose light is
+    second.reflected's row k (gather_rays.SecondBounce; q patches); rays: shadow and gather rays
+    cast."""
 
     value: np.ndarray
     variance: np.ndarray
@@ -196,6 +199,7 @@ class Direct:
     shadow_rays: int
     gather_rays: int
     parts: DirectParts | None = None  # with keep_parts: what `relight` needs
+    second: SecondBounce | None = None
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
@@ -205,7 +209,8 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect).
     emissive_apart (--relightable): materials (emissive_bases) whose light, at unit emission, is
     kept apart in the parts (next-event samples of its own, its emitters chosen by area,
-    independent of any emission value), so that `relight` rescales it exactly."""
+    independent of any emission value), so that `relight` rescales it exactly. The gather rays'
+    first hits in gaps take a second bounce's light (gather_rays.SecondBounce)."""
     apart = np.asarray(emissive_apart, np.int64)
     keep_parts = keep_parts or len(apart) > 0
     per_light = [] if keep_parts else None
@@ -229,8 +234,9 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     unit_nee = [emitters(scene, texels, tracer, u, emitter_samples, cosine_rays, rng) for u in units]
     s, s_var, s_rays = environment(scene, texels, tracer, env, emitter_samples, cosine_rays, rng)
     group = lights.group if len(apart) else None
-    gm, gv, hits, g_rays = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
-                                            cosine_rays, rng, group, 1 + len(apart))
+    gm, gv, hits, g_rays, second = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
+                                                    cosine_rays, rng, group, 1 + len(apart),
+                                                    second=gather_rays > 0)
     g, g_var = gm[0], gv[0]  # the rest's: the sky, and emitters not kept apart
     if gather_rays == 0:
         hits = hits[:, :0]
@@ -245,11 +251,12 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
                                     emissive_variance=[u[1] + v for u, v in zip(unit_nee, gv[1:])],
                                     variance_rest=e_var + s_var + g_var)
         emission = emission_weights(scene)
+        second = None if second is None else second.relit(emission, apart)
         return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
-                      parts=parts)
+                      parts=parts, second=second)
     return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
-                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts)
+                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts, second=second)
 
 
 def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int, gather_rays: int,

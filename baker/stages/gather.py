@@ -42,8 +42,10 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
         ind_var = np.zeros((t, 3))
     else:
         # A miss (MISS) took the sky as direct light already (gather_rays_cast): it adds nothing.
+        # A first hit in a gap takes its second bounce's light (rows q.. of the table).
+        table = reflected if dl.second is None else np.concatenate([reflected, dl.second.reflected(reflected)])
         indirect, ind_var = np.empty((t, 3)), np.empty((t, 3))
-        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(reflected, np.float64), indirect, ind_var)
+        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), indirect, ind_var)
     return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
                     std_error=np.sqrt(dl.variance + ind_var),
                     rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})

@@ -8,10 +8,14 @@ cast. Also the helpers every texel ray stage shares: ray origins, blocks and pie
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 
 from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.rays import kernels
+from lightbake.rays.sampling import cosine_directions
 from lightbake.rays.tracer import Tracer, block_streams, items_per_block
 from lightbake.stages.patches import hit_table, patch_of_hits
 
@@ -97,23 +101,128 @@ def texel_streams(texels: Texels, per_texel: int, rng: np.random.Generator) -> l
     return block_streams(list(_blocks(texels, per_texel)), rng)
 
 
+SECOND_RAYS = 16  # cosine rays from a gather ray's first hit in a gap or across a gap's edge
+
+
+@dataclass(frozen=True)
+class SecondBounce:
+    """The light at gather rays' first hits where one patch's radiosity is too coarse: in a gap, or
+    on a texel across a gap's edge (Texels.covered, .mixed), where the light falls off within a
+    gap's height of its opening, well inside a texel. Hit k of them is a row: albedo (k, 3) there;
+    light (k, 3) the mean over SECOND_RAYS cosine rays from the hit of what the solve does not
+    change (the emission they meet, the sky); patch (k, SECOND_RAYS) int32 the patch each meets
+    (-1: none), whose reflected radiosity the final gather adds (`reflected`). In Direct.hits,
+    such a hit is q + its row (q patches). With emissive materials kept apart (--relightable),
+    light is light_rest (the sky, emitters not kept apart) plus each kept-apart material's unit
+    light_apart[m] times its emission (`relit`), and a basis of the relit bake takes its own part
+    (`basis`)."""
+
+    albedo: np.ndarray
+    light: np.ndarray
+    patch: np.ndarray
+    light_rest: np.ndarray | None = None
+    light_apart: tuple = ()
+
+    def __len__(self):
+        return len(self.albedo)
+
+    def reflected(self, patch_reflected: np.ndarray) -> np.ndarray:
+        """(k, 3) reflected radiosity at the hits, given the patches' (q, 3)."""
+        met = self.patch >= 0
+        arriving = np.where(met[..., None], patch_reflected[np.maximum(self.patch, 0)], 0.0).mean(1)
+        return self.albedo * (self.light + arriving)
+
+    def relit(self, emission: np.ndarray, apart) -> "SecondBounce":
+        """The light for the emissions (materials' (n, 3)) of the materials kept apart."""
+        if self.light_rest is None:
+            return self
+        light = self.light_rest
+        for m, unit in zip(apart, self.light_apart):
+            light = light + unit * emission[m][None, :]
+        return dataclasses.replace(self, light=light)
+
+    def basis(self, b: int, punctual: int) -> "SecondBounce":
+        """The part of basis b of the relit bake (stages.relight: the rest, then `punctual` lights,
+        then each emissive material kept apart): its light alone."""
+        rest = self.light if self.light_rest is None else self.light_rest
+        light = rest if b == 0 else np.zeros_like(rest) if b <= punctual else self.light_apart[b - punctual - 1]
+        return dataclasses.replace(self, light=light)
+
+    @staticmethod
+    def concatenate(parts: list) -> "SecondBounce":
+        def cat(xs):
+            return np.concatenate(xs).reshape(-1, 3)
+        apart = tuple(cat([p.light_apart[k] for p in parts]) for k in range(len(parts[0].light_apart)))
+        return SecondBounce(albedo=cat([p.albedo for p in parts]), light=cat([p.light for p in parts]),
+                            patch=np.concatenate([p.patch for p in parts]).reshape(-1, SECOND_RAYS).astype(np.int32),
+                            light_rest=None if parts[0].light_rest is None else cat([p.light_rest for p in parts]),
+                            light_apart=apart)
+
+
+def _sensitive(patches: Patches, texels: Texels) -> np.ndarray:
+    """(q,) bool: the patches of texel rows in a gap or across a gap's edge."""
+    out = np.zeros(len(patches), bool)
+    if texels.covered is not None:
+        out[patches.texel_patch[texels.covered | texels.mixed]] = True
+    return out
+
+
+def _second_bounce(scene, texels, patches, atlas, tracer, lights, pixels, points, tri, j, rng, stream,
+                   groups) -> SecondBounce:
+    """SECOND_RAYS cosine rays from each first hit (points (k, 3) on triangles tri, met from their
+    front, in patches j): see SecondBounce."""
+    k = len(points)
+    n = tracer.geometric_normals[tri]
+    u = rng.random((k * SECOND_RAYS, 2))
+    normals = np.repeat(n, SECOND_RAYS, 0)
+    d = cosine_directions(normals, u[:, 0], u[:, 1])
+    origin = tracer.lift(np.repeat(points, SECOND_RAYS, 0), normals)
+    tri2, u2, v2, dist, front = tracer.intersect(origin, d, stream=stream)
+    met = patch_of_hits(patches, texels, atlas, tri2, u2, v2, tracer, (origin, d, dist), pixels)
+    met = np.where(front, met, -1)
+    light = np.zeros((len(d), 3))
+    of = np.zeros(len(d), np.int64)  # the group of emitters a ray's light belongs to (0: the rest)
+    hit = np.flatnonzero(tri2 >= 0)
+    if lights.total > 0 and len(hit):
+        b = lights.base[tri2[hit]]
+        lit = hit[(lights.power[b] > 0) & (front[hit] | lights.double_sided[b])]
+        if len(lit):
+            bary = np.stack([1 - u2[lit] - v2[lit], u2[lit], v2[lit]], 1).astype(np.float64)
+            light[lit] = lights.emission(tri2[lit], bary)
+            if groups > 1:
+                of[lit] = lights.group[tri2[lit]]
+    miss = np.flatnonzero(tri2 < 0)
+    if len(miss):
+        light[miss] = scene.environment.radiance(d[miss]) if scene.environment is not None else scene.sky
+    patch = met.reshape(k, SECOND_RAYS).astype(np.int32)
+    if groups == 1:
+        return SecondBounce(albedo=patches.albedo[j], light=light.reshape(k, SECOND_RAYS, 3).mean(1), patch=patch)
+    per = [np.where((of == g)[:, None], light, 0.0).reshape(k, SECOND_RAYS, 3).mean(1) for g in range(groups)]
+    return SecondBounce(albedo=patches.albedo[j], light=per[0], patch=patch, light_rest=per[0],
+                        light_apart=tuple(per[1:]))
+
+
 def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
                      lights, emitter_samples: int, rays: int, rng: np.random.Generator,
-                     group: np.ndarray | None = None, groups: int = 1):
+                     group: np.ndarray | None = None, groups: int = 1, second: bool = True):
     """Cosine-weighted gather rays, `rays` a texel, MIS-weighted against `emitter_samples` next-event
     samples of `lights` (a stages.direct.EmitterSampler): the MIS-weighted emission they hit (mean, variance of the mean:
     lists over the `groups` groups of emitters, (t, 3) each) and the patch each one meets (t, rays)
     int32. group: (n,) int, the group of each emissive triangle (EmitterSampler.merged), None for
-    one group; the sky and environment count in group 0."""
+    one group; the sky and environment count in group 0. second: a first hit in a gap or across a
+    gap's edge takes the light of a second bounce (SecondBounce, returned; its hits coded q + row
+    in the hits), not its patch's."""
     t = len(texels)
+    q = len(patches)
     mean = [np.zeros((t, 3)) for _ in range(groups)]
     var = [np.zeros((t, 3)) for _ in range(groups)]
     hits = np.full((t, rays), -1, np.int32)
     sky = np.asarray(scene.sky, np.float64)
     env = scene.environment
     if rays == 0:
-        return mean, var, hits, 0
+        return mean, var, hits, 0, None
     pixels = hit_table(patches, texels)
+    sensitive = _sensitive(patches, texels) if second else np.zeros(q, bool)
 
     def block(item):
         # A closure over the stage's arrays alone (Tracer._map_on_cluster sends each to a cluster's
@@ -124,6 +233,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         stream = rng.integers(1 << 62)
         gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
         met = np.empty((len(rows), rays), np.int32)
+        firsts = []  # the first hits on sensitive patches: (flat ray index in the block, point, triangle)
         for a, b in pieces(len(rows), rays):
             origin, ns, d, local = _gather_rays(texels, tracer, rays, rows[a:b], keys[a:b], jitter[a * rays:b * rays])
             tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=stream, local=local, first=a * rays)
@@ -152,15 +262,33 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             pm, pv = np.empty((groups, b - a, 3)), np.empty((groups, b - a, 3))
             kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
             gm[:, a:b], gv[:, a:b], met[a:b] = pm, pv, h.reshape(b - a, rays)
-        return rows, list(zip(gm, gv)), met
+            s = np.flatnonzero(h >= 0)
+            s = s[sensitive[h[s]]]
+            if len(s):
+                firsts.append((a * rays + s, origin[s] + d[s] * dist[s, None], tri[s], h[s]))
+        bounce = None
+        if firsts:  # after every piece, so that the pieces change no number drawn
+            at = np.concatenate([f[0] for f in firsts])
+            bounce = _second_bounce(scene, texels, patches, atlas, tracer, lights, pixels,
+                                    np.concatenate([f[1] for f in firsts]), np.concatenate([f[2] for f in firsts]),
+                                    np.concatenate([f[3] for f in firsts]), rng, stream + 1, groups)
+            flat = met.reshape(-1)
+            flat[at] = q + np.arange(len(at), dtype=np.int32)  # rows of this block's bounce, offset below
+        return rows, list(zip(gm, gv)), met, bounce
 
     cast = 0
-    for rows, mv, h in tracer.map_blocks(block, texel_streams(texels, rays, rng)):
+    bounces, rows_so_far = [], 0
+    for rows, mv, h, bounce in tracer.map_blocks(block, texel_streams(texels, rays, rng)):
         for k, (m, v) in enumerate(mv):
             mean[k][rows], var[k][rows] = m, v
+        if bounce is not None:
+            h = np.where(h >= q, h + rows_so_far, h)
+            rows_so_far += len(bounce)
+            bounces.append(bounce)
+            cast += len(bounce) * SECOND_RAYS
         hits[rows] = h
         cast += h.size
-    return mean, var, hits, cast
+    return mean, var, hits, cast, SecondBounce.concatenate(bounces) if bounces else None
 
 
 def mean_var(contrib, per):

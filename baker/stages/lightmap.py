@@ -27,7 +27,7 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
     region = texels.chart if region is None else region
     out, cov, charts = [], [], []
     for k, (w, h) in enumerate(atlas.sizes):
-        sel = (texels.atlas == k) & texels.valid
+        sel = (texels.atlas == k) & texels.shown
         img = np.zeros((int(h), int(w), 3), np.float32)
         mask = np.zeros((int(h), int(w)), bool)
         chart = np.full((int(h), int(w)), -1, np.int32)

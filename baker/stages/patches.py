@@ -6,8 +6,10 @@ a floor that runs under a thin wall must not average the light of both rooms int
 (the classic radiosity leak). From an anchor texel (the patch's largest), an occlusion ray runs
 to every other texel of the patch, both points lifted half a texel off the surface (so that a
 gently curved chart, whose chords dip under the surface by L^2 / 8R, is not split); the texels it
-cannot reach form a new patch, and so on for SPLIT_ROUNDS rounds. Every covered texel is in
-exactly one patch.
+cannot reach form a new patch, and so on for SPLIT_ROUNDS rounds. Texels in a gap (Texels.covered:
+under a lamp plane, behind a cabinet) and open ones never share a patch or a denoising region, so
+light trapped in the gap reaches the room only by the rays that leave the gap. Every covered
+texel is in exactly one patch.
 Patch quantities are area-weighted over its texels: centre, normal, albedo and emission.
 A ray hit (triangle, barycentrics) finds its patch in constant time: the hit's lightmap uv names a
 texel, the texel names its patch (`patch_of_hits`).
@@ -20,6 +22,7 @@ import numpy as np
 from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.rays import kernels
 from lightbake.rays.raster import cross2
+from lightbake.stages.texels import COVER_REACH, in_gap
 
 STAGE = "patches"
 SPLIT_ROUNDS = 3
@@ -32,8 +35,13 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     k = patch_texels
     gx, gy = texels.x // k, texels.y // k
     # Key by (atlas, chart, cell); charts are unique over atlases, cells are bounded by the size.
-    cells = (atlas.sizes.max() // k + 1).astype(np.int64)
-    key = (texels.chart.astype(np.int64) * cells + gy) * cells + gx
+    # A gap's texels are patches of one texel: the light trapped in a gap falls off within a gap's
+    # height of its opening, and what leaves the gap is the light there.
+    kind = _kind(texels)
+    fine = (kind == 1) | (texels.mixed if texels.mixed is not None else False)
+    cx, cy = np.where(fine, texels.x, gx), np.where(fine, texels.y, gy)
+    cells = (atlas.sizes.max() + 1).astype(np.int64)
+    key = ((texels.chart.astype(np.int64) * cells + cy) * cells + cx) * 2 + kind
     live = texels.sample_triangle >= 0
     mean_pos = np.nansum(np.where(live[..., None], texels.sample_position, 0.0), 1) / np.maximum(live.sum(1), 1)[:, None]
     _, cell = np.unique(key, return_inverse=True)
@@ -76,6 +84,11 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
                    grid_y=gy[first].astype(np.int32), texel_region=region)
 
 
+def _kind(texels: Texels) -> np.ndarray:
+    """(t,) int64 1 for texels in a gap, 0 for open ones."""
+    return np.zeros(len(texels), np.int64) if texels.covered is None else texels.covered.astype(np.int64)
+
+
 def _lifted(texels, scene, atlas, point, tracer):
     """Each texel's point lifted half a texel off its surface, for visibility between texels."""
     normal = scene.geometric_normals[texels.triangle].astype(np.float64)
@@ -103,6 +116,7 @@ def _regions(texels, atlas, lifted, tracer):
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     t = len(texels)
+    kind = _kind(texels)
     rows, cols = [], []
     w = atlas.sizes[texels.atlas, 0].astype(np.int64)
     h = atlas.sizes[texels.atlas, 1].astype(np.int64)
@@ -113,6 +127,7 @@ def _regions(texels, atlas, lifted, tracer):
         nb[inside] = texels.lookup[texels.offset[texels.atlas[inside]] + ny[inside] * w[inside] + nx[inside]]
         ok = (nb >= 0)
         ok[ok] = texels.chart[nb[ok]] == texels.chart[ok]
+        ok[ok] = kind[nb[ok]] == kind[ok]  # a gap's texels and the room's are regions apart
         i = np.flatnonzero(ok)
         j = nb[i]
         seen = _visible(tracer, lifted[i], lifted[j])
@@ -182,8 +197,8 @@ def texel_index(texels: Texels, atlas: Atlas, tri: np.ndarray, uv: np.ndarray) -
 
 def hit_table(patches: Patches, texels: Texels, near: bool = True) -> np.ndarray:
     """(sum of W*H, 4) int32, one record for each atlas pixel: its texel row (-1: uncovered), the
-    texel's chart, its patch, and whether it lies near other geometry (0 when near is False):
-    what a ray hit needs, in one place (kernels.patch_of_hits)."""
+    texel's chart, its patch, and whether a hit there needs a check (0 when near is False): it lies
+    near other geometry, or straddles a gap's edge (kernels.patch_of_hits)."""
     lut = texels.lookup.astype(np.int64)
     covered = lut >= 0
     table = np.full((len(lut), 4), -1, np.int32)
@@ -194,6 +209,8 @@ def hit_table(patches: Patches, texels: Texels, near: bool = True) -> np.ndarray
     table[covered, 2] = patches.texel_patch[t]
     if near and texels.near_geometry is not None:
         table[covered, 3] = texels.near_geometry[t]
+    if near and texels.mixed is not None:
+        table[covered, 3] |= texels.mixed[t]
     return table
 
 
@@ -234,5 +251,18 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
     if len(checked):
         origins, directions, distances = rays
         points = origins[checked] + directions[checked] * distances[checked, None]
-        out[checked[sight_blocked(texels, tracer, points, check[checked], tri[checked])]] = -1
+        texel = check[checked]
+        near = texels.near_geometry[texel] if texels.near_geometry is not None else np.zeros(len(texel), bool)
+        if texels.mixed is not None:  # a hit on a texel across a gap's edge: the row of its side
+            m = np.flatnonzero(texels.mixed[texel])
+            if len(m):
+                gap = in_gap(tracer, points[m], tracer.geometric_normals[tri[checked][m]],
+                             COVER_REACH * texels.metres[texel[m]], np.zeros(len(m)))
+                other = m[gap != texels.covered[texel[m]]]
+                texel[other] = texels.twin[texel[other]]
+                out[checked[other]] = patches.texel_patch[texel[other]]
+        blocked = np.zeros(len(checked), bool)
+        if near.any():
+            blocked[near] = sight_blocked(texels, tracer, points[near], texel[near], tri[checked][near])
+        out[checked[blocked]] = -1
     return out

@@ -83,8 +83,10 @@ def combine(w: list, arrays: list) -> np.ndarray:
 
 
 def solve_bases(ff, patches, texels, direct: list, tolerance: float, max_seconds: float) -> tuple[list, list]:
-    """Each basis's reflected radiosity B_b, from its source albedo x (patch mean of d_b)."""
+    """Each basis's reflected radiosity B_b, from its source albedo x (patch mean of d_b), each to
+    tolerance / (the number of bases): their weighted sum's bound (`solution`) adds theirs up."""
     radiosity, summaries = [], []
+    tolerance = tolerance / max(len(direct), 1)
     for d in direct:
         source = patches.albedo * gather.patch_average(patches, texels, d)
         if not (source > 0).any():  # unlit, or nothing reflects: no radiosity (and no form factors needed)
@@ -136,8 +138,10 @@ def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: lis
     out = []
     interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
     F = ff.matrix.astype(np.float64) if interpolated else None
-    for d, var, b in zip(direct, variances, radiosity):
-        part = Direct(value=d, variance=var, hits=dl.hits, shadow_rays=0, gather_rays=0)
+    punctual = len(direct) - 1 - len(dl.parts.emissive_materials)
+    for k, (d, var, b) in enumerate(zip(direct, variances, radiosity)):
+        second = None if dl.second is None else dl.second.basis(k, punctual)
+        part = Direct(value=d, variance=var, hits=dl.hits, shadow_rays=0, gather_rays=0, second=second)
         indirect = np.asarray(F @ b) if F is not None else np.zeros_like(b)
         g = gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
         imgs, cov, charts = lightmap.images(texels, atlas, g.value, patches.texel_region)

@@ -20,6 +20,17 @@ meet back faces at any distance, lies inside geometry; a texel all of whose samp
 invalid (and filled by dilation). Texels near other geometry are flagged (`near_geometry`): one
 may straddle a thin wall, its samples all on one side, so a ray that meets its other side must
 not take its light (patches.patch_of_hits checks those hits).
+
+Samples in a gap: a sample whose normal ray, and COVER_BLOCKED of COVER_RAYS rays tilted
+COVER_TILT from it, meet geometry within COVER_REACH texels lies in a gap narrower than about a
+texel (a lamp plane under a ceiling, a cabinet against a wall, the top of a sheet on a table): it
+is covered. A room corner is not (its normal ray is free), nor the floor under a table. Light in
+a gap stays there but for what leaves through its edges, so covered and open samples must not
+share a texel row or a patch: a texel keeps the samples of its majority (ties: open, the side that
+is seen), the others go to a second row of the same pixel (its `twin`, not shown in the images),
+each taking its share of the area; patches never join covered and open rows, and a ray that
+meets a mixed texel finds the row of its side (patches.patch_of_hits). Without this, a patch across a lamp's edge spread the light
+trapped between lamp and ceiling over the part the room sees (issue 18: walls 16% too bright).
 """
 
 from __future__ import annotations
@@ -40,6 +51,10 @@ SUB = np.array([[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]])  # sub-
 S = len(SUB)
 PROBES = 8
 PROBE_TILT = np.radians(10.0)
+COVER_REACH = 2.0  # texels: geometry this near along the normal and around it makes a gap
+COVER_RAYS = 8
+COVER_TILT = np.radians(60.0)
+COVER_BLOCKED = 0  # of the COVER_RAYS tilted rays
 
 
 def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Generator) -> Texels:
@@ -60,14 +75,20 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
     valid = np.ones(len(cat["x"]), bool)
     pushed = 0
     near = np.zeros(len(valid), bool)
+    covered, mixed, twin = np.zeros(len(valid), bool), np.zeros(len(valid), bool), np.full(len(valid), -1, np.int32)
     if tracer is not None and len(pos):
         pos, valid, pushed, near = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
         cat["sample_triangle"] = _one_side(scene, tracer, pos, cat["sample_triangle"], near)
-    log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry", len(valid), int((~valid).sum()), pushed)
+        in_gap = _in_gap(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        cat, pos, nrm, valid, near, covered, twin = _split_kinds(cat, pos, nrm, valid, near, in_gap)
+        mixed = twin >= 0
+    log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry, %d in gaps (%d straddling a gap's "
+             "edge)", len(valid), int((~valid).sum()), pushed, int(covered.sum()), int(mixed.sum()) // 2)
     return Texels(atlas=cat["atlas"], x=cat["x"], y=cat["y"], triangle=cat["triangle"], chart=cat["chart"],
                   area=cat["area"], sample_position=pos, sample_normal=nrm.astype(np.float32),
                   sample_triangle=cat["sample_triangle"], valid=valid, lookup=np.concatenate(lookups),
-                  offset=np.asarray(offsets, np.int64), pushed=pushed, near_geometry=near)
+                  offset=np.asarray(offsets, np.int64), pushed=pushed, near_geometry=near, covered=covered,
+                  mixed=mixed, metres=cat["metres_per_texel"], twin=twin)
 
 
 def _rasterise(scene, atlas, tris, w, h, k):
@@ -211,6 +232,78 @@ def _one_side(scene, tracer, pos, slot_tri, near):
     if split:
         log.info("texels: %d texels straddle an occluder; each keeps the samples of one side", split)
     return out
+
+
+def in_gap(tracer, points: np.ndarray, normals: np.ndarray, reach: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """(m,) bool: points (m, 3) on surfaces with unit geometric normals (m, 3) lie in a gap: their
+    normal ray meets geometry within reach (m,) metres, and so do COVER_BLOCKED of COVER_RAYS rays
+    tilted COVER_TILT off it (at evenly spaced azimuths, the first `turn` (m,) radians round).
+    See-through surfaces count as their transmittance (under a half, they block)."""
+    m = len(points)
+    out = np.zeros(m, bool)
+    if m == 0:
+        return out
+    origin = tracer.lift(points, normals)
+    up = _blocked(tracer, origin, normals, reach)
+    idx = np.flatnonzero(up)
+    if len(idx) == 0:
+        return out
+    dirs = np.empty((len(idx), COVER_RAYS, 3))
+    raster_kernels.probe_directions(np.ascontiguousarray(normals[idx], np.float64), np.asarray(turn, np.float64)[idx],
+                                    COVER_RAYS, float(np.pi / 2 - COVER_TILT), dirs)
+    around = _blocked(tracer, np.repeat(origin[idx], COVER_RAYS, 0), dirs.reshape(-1, 3), np.repeat(reach[idx], COVER_RAYS))
+    out[idx] = around.reshape(-1, COVER_RAYS).sum(1) >= COVER_BLOCKED
+    return out
+
+
+def _blocked(tracer, origin, directions, reach):
+    if tracer.surface is None:
+        return tracer.occluded(origin, directions, reach)
+    return tracer.transmittance(origin, directions, reach).mean(1) < 0.5
+
+
+def _in_gap(scene, tracer, pos, slot_tri, mpt, rng):
+    """(t, S) bool: the live samples that lie in a gap (in_gap, reach COVER_REACH texels)."""
+    live = slot_tri >= 0
+    ti, si = np.nonzero(live)
+    out = np.zeros(live.shape, bool)
+    reach = np.maximum(COVER_REACH * mpt[ti], 8 * tracer.offset)
+    out[ti, si] = in_gap(tracer, pos[ti, si], scene.geometric_normals[slot_tri[ti, si]].astype(np.float64), reach,
+                         rng.random(len(ti)) * 2 * np.pi)
+    return out
+
+
+def _split_kinds(cat, pos, nrm, valid, near, gap):
+    """A texel whose live samples are of both kinds, in a gap and open (gap: (t, S) bool), becomes
+    two rows of the same pixel: the first keeps its majority's samples (ties: open, the side that
+    is seen) and is the one `lookup` names and the images show; a row appended after every texel
+    holds the others, its twin. Each takes its share of the texel's area by sample count. Returns
+    the arrays with the rows added, and covered (t,) bool, twin (t,) int32 (-1: none)."""
+    slot = cat["sample_triangle"]
+    live = slot >= 0
+    n_gap = (gap & live).sum(1)
+    covered = n_gap * 2 > live.sum(1)
+    other = live & (gap != covered[:, None])
+    rows = np.flatnonzero(other.any(1) & valid)
+    t = len(slot)
+    twin = np.full(t + len(rows), -1, np.int32)
+    if len(rows) == 0:
+        return cat, pos, nrm, valid, near, covered, twin[:t]
+    twin[rows] = t + np.arange(len(rows), dtype=np.int32)
+    twin[t:] = rows
+    share = other[rows].sum(1) / live[rows].sum(1)
+    extra = {k: v[rows].copy() for k, v in cat.items()}
+    extra["sample_triangle"] = np.where(other[rows], slot[rows], -1).astype(slot.dtype)
+    extra["area"] = cat["area"][rows] * share
+    extra["triangle"] = extra["sample_triangle"][np.arange(len(rows)), np.argmax(other[rows], 1)]
+    kept = cat["sample_triangle"].copy()
+    kept[rows] = np.where(other[rows], -1, slot[rows])
+    out = {k: np.concatenate([v, extra[k]]) for k, v in cat.items()}
+    out["sample_triangle"] = np.concatenate([kept, extra["sample_triangle"]])
+    out["area"][rows] = cat["area"][rows] * (1 - share)
+    return (out, np.concatenate([pos, pos[rows]]), np.concatenate([nrm, nrm[rows]]),
+            np.concatenate([valid, valid[rows]]), np.concatenate([near, near[rows]]),
+            np.concatenate([covered, ~covered[rows]]), twin)
 
 
 def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
