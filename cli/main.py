@@ -71,6 +71,9 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
                         "textures on TEXCOORD_1, for viewers that know no lightmap extension")
     p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
                    help="Open Image Denoise (RTLightmap) chart by chart (default: on above draft quality)")
+    p.add_argument("--seams", action=argparse.BooleanOptionalAction, default=DEFAULTS.seams,
+                   help="stitch the lightmap across chart boundaries on smooth surfaces, within and across meshes "
+                        "(default: on)")
     p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
     p.add_argument("--tolerance", type=float, default=DEFAULTS.solver_tolerance,
                    help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
@@ -130,7 +133,7 @@ def _settings(a) -> Settings:
               solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
               lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
               max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None),
-              relightable=bool(getattr(a, "relightable", False)))
+              relightable=bool(getattr(a, "relightable", False)), seams=getattr(a, "seams", DEFAULTS.seams))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

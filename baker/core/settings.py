@@ -47,6 +47,7 @@ class Settings:
     chunk_rays: int = 1 << 16  # rays per chunk handed to a worker thread
     lightmap_intensity: float | None = None  # MOZ_lightmap intensity; None: from the data
     denoise: bool | None = None  # OIDN RTLightmap per chart; None: on above draft quality
+    seams: bool = True  # stitch the lightmap across chart boundaries on smooth surfaces (stages.seams)
     light_units: str = "auto"  # see io.gltf_lights.light_convention
     lightmap_format: str = "png"  # png | rgbm | exr, see io.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)

@@ -23,7 +23,6 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
@@ -33,7 +32,7 @@ from lightbake.io import export as export_stage
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
 from lightbake.run import report, resources
-from lightbake.stages import direct, formfactors, gather, lightmap, patches, sides, solve, surface, texels, unwrap
+from lightbake.stages import direct, formfactors, gather, lightmap, patches, seams, sides, solve, surface, texels, unwrap
 from lightbake.stages import relight as relight_stage
 
 log = logging.getLogger(__name__)
@@ -86,6 +85,8 @@ class _Bake:
     gathered: object = None
     gather_done: float = 0.0
     maps: object = None
+    found_seams: object = None
+    seams: dict = None  # the report's seams: before and after stitching
     written: dict = None
 
 
@@ -120,7 +121,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     try:
         for step in STEPS:
             _run(b, step)
-        rep = _report(b, report_path).as_dict()
+        rep = report.assemble(b, report_path).as_dict()
         report.write(rep, report_path)
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
@@ -390,6 +391,27 @@ def _lightmap(b: _Bake) -> None:
         b.store.put("relight", b.relight_key, b.bases)
 
 
+def _seams_skip(b: _Bake) -> str | None:
+    if not b.settings.seams:
+        return "--no-seams: charts are not stitched"
+    b.found_seams = seams.live(seams.find(b.scene, b.atlas), b.maps.coverage, b.atlas, b.tx)
+    if len(b.found_seams) == 0:
+        return "no chart boundary crosses a smooth surface: nothing to stitch"
+    return None
+
+
+def _seams(b: _Bake) -> None:
+    """The lightmap made continuous across chart boundaries on smooth surfaces (stages.seams)."""
+    found, maps = b.found_seams, b.maps
+    before = seams.measure(maps.images, found, b.atlas, maps.coverage)
+    images = seams.stitch(maps.images, maps.coverage, found, b.atlas)
+    after = seams.measure(images, found, b.atlas, maps.coverage)
+    b.maps = lightmap.with_images(images, maps.coverage, b.settings.lightmap_intensity)
+    b.seams = {"edges": found.edges, "points": before["points"], "mean_step_before": before["mean_step"],
+               "p95_before": before["p95_step"], "mean_step_after": after["mean_step"], "p95_after": after["p95_step"],
+               "mean_inside": before["mean_inside"], "p95_inside": before["p95_inside"]}
+
+
 def _export(b: _Bake) -> None:
     b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
                                     b.settings.fallback_unlit)
@@ -414,110 +436,9 @@ STEPS = (
     Step("gather", _final_gather),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
+    Step("seams", _seams, skip=_seams_skip),
     Step("export", _export),
 )
-
-
-def _cluster_info(tracer) -> dict | None:
-    """Where the ray blocks ran: None for this process, else the scheduler, its workers, the
-    blocks sent and the worker processes ("host:pid") that ran them."""
-    if tracer is None or tracer.cluster is None:
-        return None
-    info = tracer.cluster.scheduler_info()
-    return {"scheduler": info.get("address"), "workers": len(info.get("workers", {})),
-            "stages": ["form_factors", "gather"], "blocks": tracer.cluster_blocks,
-            "processes": sorted(tracer.cluster_processes)}
-
-
-def _report(b: _Bake, report_path: Path) -> report.Report:
-    """The report of the finished bake (paths relative to report_path's folder)."""
-    base = report_path.parent
-    tx, pt, ff, sol, gathered, settings, written = b.tx, b.pt, b.ff, b.sol, b.gathered, b.settings, b.written
-    value = gathered.value[tx.valid]
-    lum = value @ LUMINANCE
-    se = gathered.std_error[tx.valid] @ LUMINANCE
-    w = tx.area[tx.valid]
-    mean_lum = float((w * lum).sum() / max(w.sum(), 1e-300))
-    rel_rms_se = float(np.sqrt((w * se ** 2).sum() / max(w.sum(), 1e-300)) / mean_lum) if mean_lum > 0 else 0.0
-    emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
-    absorbed = float((pt.area[:, None] * (1 - pt.albedo) * sol.radiosity).sum(0) @ LUMINANCE) * np.pi
-    rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
-            "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays)}
-    rays["total"] = int(sum(rays.values()))
-    relightable = None if b.bases is None else {
-        "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
-        "from_cache": b.bases_cached, "denoised_apart": b.bases.images is not None}
-    return report.Report(
-        input=str(b.input_path),
-        cluster=_cluster_info(b.tracer),
-        output=report.relative(written["output"], base),
-        fallback=report.relative(written["fallback"], base) if written["fallback"] else None,
-        lightmap_format=settings.lightmap_format,
-        lightmaps=[{"path": report.relative(p, base), "width": int(b.atlas.sizes[k][0]),
-                    "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
-        intensity=b.maps.intensity,
-        stages=b.clock.table(),
-        solver={"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
-                "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
-                "history": sol.history},
-        error={"solver_error_bound": sol.error_bound,
-               "solver_residual": sol.residual,
-               "solver_unshot_fraction": sol.history[-1]["unshot"],
-               "solver_reached_at": b.solve_started + sol.seconds,
-               "solver_started_at": b.solve_started,
-               "gather_relative_rms_std_error": rel_rms_se,
-               "gather_reached_at": b.gather_done,
-               "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
-                       "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
-                       "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
-                       "RMS of the per-texel Monte Carlo standard error (luminance) over the mean lightmap "
-                       "luminance"},
-        rays=rays,
-        patches=len(pt),
-        texels=int(len(tx)),
-        texels_invalid=int((~tx.valid).sum()),
-        texels_pushed=int(tx.pushed),
-        triangles=b.scene.triangle_count,
-        atlases=b.atlas.count,
-        texels_per_metre=b.atlas.texels_per_metre,
-        form_factors={"method": ff.method, "nonzeros": int(ff.matrix.nnz),
-                      "row_sum_mean": float(ff.row_sums.mean()) if len(ff.row_sums) else 0.0},
-        energy={"emitted": emitted, "absorbed": absorbed,
-                "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
-        lightmap_mean_luminance=mean_lum,
-        left_out=b.scene.skipped,
-        work_left_out=_work_left_out(tx, pt, ff, sol, b.clock),
-        warnings=b.warnings,
-        settings={k: v for k, v in vars(settings).items()},
-        seed=settings.seed,
-        denoised=settings.denoise_on,
-        relightable=relightable,
-        memory_estimate={"bytes": b.memory["bytes"], "limit": b.memory["limit"], "terms": b.memory["terms"]},
-        seconds_total=b.clock.elapsed(),
-    )
-
-
-def _work_left_out(tx, pt, ff, sol, clock) -> dict:
-    """What the bake did not compute because it could not matter, counted."""
-    q = len(pt)
-    live = tx.sample_triangle >= 0
-    has_origin = np.bincount(pt.texel_patch, weights=(tx.valid & live.any(1)).astype(float), minlength=q) > 0
-    reached = np.zeros(q, bool)
-    if ff.matrix.nnz:
-        reached = np.bincount(ff.matrix.indices, minlength=q)[:q] > 0
-    unlit = (sol.source.max(1) <= 0) if len(sol.source) else np.zeros(q, bool)
-    return {
-        "texels_inside_geometry": {"count": int((~tx.valid).sum()), "what": "no rays: filled by dilation"},
-        "patches_without_origin": {"count": int((~has_origin).sum()), "what": "all their texels inside geometry: "
-                                   "no form-factor rays cast from them"},
-        "patches_zero_albedo": {"count": int((pt.albedo.max(1) <= 0).sum()), "what": "they reflect nothing: "
-                                "the solver never shoots them"},
-        "patches_no_ray_reaches": {"count": int((~reached & unlit).sum()) if ff.method != "none" else 0,
-                                   "what": "no form-factor ray meets them and no direct light: radiosity 0, "
-                                           "never touched by the solver"},
-        "stages_skipped": {"count": sum(1 for v in clock.stages.values() if v["skipped"]),
-                           "what": "see stages[].reason"},
-    }
 
 
 def noise_samples(scene, settings: Settings) -> int:

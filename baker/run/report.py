@@ -18,9 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import raise_pending
 
-STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap", "export")
+STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap",
+               "seams", "export")
 
 
 class StageClock:
@@ -74,8 +76,11 @@ class Report:
     nonzeros, row_sum_mean}; energy: {emitted, absorbed}; lightmap_mean_luminance; left_out: what
     the load left out and why; work_left_out: what was not computed because it could not matter;
     warnings; settings, seed, denoised; relightable: {bases, punctual_lights, emissive_materials,
-    from_cache, denoised_apart} or None; memory_estimate: {bytes, limit, terms};
-    seconds_total."""
+    from_cache, denoised_apart} or None; memory_estimate: {bytes, limit, terms}; seams: {edges,
+    points, mean_step_before, p95_before, mean_step_after, p95_after, mean_inside, p95_inside}: the
+    relative steps across chart boundaries on smooth surfaces as bilinear filtering shows them,
+    before and after stitching, and the lighting's own change over a texel inside (stages.seams),
+    or None when no seam was stitched; seconds_total."""
 
     input: str
     cluster: dict | None
@@ -106,6 +111,7 @@ class Report:
     denoised: bool
     relightable: dict | None
     memory_estimate: dict
+    seams: dict | None
     seconds_total: float
 
     def as_dict(self) -> dict:
@@ -193,3 +199,107 @@ def plot(report: dict, out: str | os.PathLike) -> None:
     fig.savefig(tmp)
     plt.close(fig)
     os.replace(tmp, out)
+
+
+def _cluster_info(tracer) -> dict | None:
+    """Where the ray blocks ran: None for this process, else the scheduler, its workers, the
+    blocks sent and the worker processes ("host:pid") that ran them."""
+    if tracer is None or tracer.cluster is None:
+        return None
+    info = tracer.cluster.scheduler_info()
+    return {"scheduler": info.get("address"), "workers": len(info.get("workers", {})),
+            "stages": ["form_factors", "gather"], "blocks": tracer.cluster_blocks,
+            "processes": sorted(tracer.cluster_processes)}
+
+
+def assemble(b, report_path: Path) -> Report:
+    """The report of a finished bake, from its working state b (run.bake._Bake), paths relative to
+    report_path's folder."""
+    base = report_path.parent
+    tx, pt, ff, sol, gathered, settings, written = b.tx, b.pt, b.ff, b.sol, b.gathered, b.settings, b.written
+    value = gathered.value[tx.valid]
+    lum = value @ LUMINANCE
+    se = gathered.std_error[tx.valid] @ LUMINANCE
+    w = tx.area[tx.valid]
+    mean_lum = float((w * lum).sum() / max(w.sum(), 1e-300))
+    rel_rms_se = float(np.sqrt((w * se ** 2).sum() / max(w.sum(), 1e-300)) / mean_lum) if mean_lum > 0 else 0.0
+    emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
+    absorbed = float((pt.area[:, None] * (1 - pt.albedo) * sol.radiosity).sum(0) @ LUMINANCE) * np.pi
+    rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
+            "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays)}
+    rays["total"] = int(sum(rays.values()))
+    relightable = None if b.bases is None else {
+        "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
+        "from_cache": b.bases_cached, "denoised_apart": b.bases.images is not None}
+    return Report(
+        input=str(b.input_path),
+        cluster=_cluster_info(b.tracer),
+        output=relative(written["output"], base),
+        fallback=relative(written["fallback"], base) if written["fallback"] else None,
+        lightmap_format=settings.lightmap_format,
+        lightmaps=[{"path": relative(p, base), "width": int(b.atlas.sizes[k][0]),
+                    "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
+        intensity=b.maps.intensity,
+        stages=b.clock.table(),
+        solver={"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
+                "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
+                "history": sol.history},
+        error={"solver_error_bound": sol.error_bound,
+               "solver_residual": sol.residual,
+               "solver_unshot_fraction": sol.history[-1]["unshot"],
+               "solver_reached_at": b.solve_started + sol.seconds,
+               "solver_started_at": b.solve_started,
+               "gather_relative_rms_std_error": rel_rms_se,
+               "gather_reached_at": b.gather_done,
+               "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
+                       "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
+                       "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
+                       "RMS of the per-texel Monte Carlo standard error (luminance) over the mean lightmap "
+                       "luminance"},
+        rays=rays,
+        patches=len(pt),
+        texels=int(len(tx)),
+        texels_invalid=int((~tx.valid).sum()),
+        texels_pushed=int(tx.pushed),
+        triangles=b.scene.triangle_count,
+        atlases=b.atlas.count,
+        texels_per_metre=b.atlas.texels_per_metre,
+        form_factors={"method": ff.method, "nonzeros": int(ff.matrix.nnz),
+                      "row_sum_mean": float(ff.row_sums.mean()) if len(ff.row_sums) else 0.0},
+        energy={"emitted": emitted, "absorbed": absorbed,
+                "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
+        lightmap_mean_luminance=mean_lum,
+        left_out=b.scene.skipped,
+        work_left_out=_work_left_out(tx, pt, ff, sol, b.clock),
+        warnings=b.warnings,
+        settings={k: v for k, v in vars(settings).items()},
+        seed=settings.seed,
+        denoised=settings.denoise_on,
+        relightable=relightable,
+        memory_estimate={"bytes": b.memory["bytes"], "limit": b.memory["limit"], "terms": b.memory["terms"]},
+        seams=b.seams,
+        seconds_total=b.clock.elapsed(),
+    )
+
+
+def _work_left_out(tx, pt, ff, sol, clock) -> dict:
+    """What the bake did not compute because it could not matter, counted."""
+    q = len(pt)
+    live = tx.sample_triangle >= 0
+    has_origin = np.bincount(pt.texel_patch, weights=(tx.valid & live.any(1)).astype(float), minlength=q) > 0
+    reached = np.zeros(q, bool)
+    if ff.matrix.nnz:
+        reached = np.bincount(ff.matrix.indices, minlength=q)[:q] > 0
+    unlit = (sol.source.max(1) <= 0) if len(sol.source) else np.zeros(q, bool)
+    return {
+        "texels_inside_geometry": {"count": int((~tx.valid).sum()), "what": "no rays: filled by dilation"},
+        "patches_without_origin": {"count": int((~has_origin).sum()), "what": "all their texels inside geometry: "
+                                   "no form-factor rays cast from them"},
+        "patches_zero_albedo": {"count": int((pt.albedo.max(1) <= 0).sum()), "what": "they reflect nothing: "
+                                "the solver never shoots them"},
+        "patches_no_ray_reaches": {"count": int((~reached & unlit).sum()) if ff.method != "none" else 0,
+                                   "what": "no form-factor ray meets them and no direct light: radiosity 0, "
+                                           "never touched by the solver"},
+        "stages_skipped": {"count": sum(1 for v in clock.stages.values() if v["skipped"]),
+                           "what": "see stages[].reason"},
+    }

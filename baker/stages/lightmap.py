@@ -157,9 +157,15 @@ def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float 
         band = noise_band(samples)
         imgs = [denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
     imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
+    return with_images(imgs, cov, intensity)
+
+
+def with_images(images: list, coverage: list, intensity: float | None = None) -> Lightmaps:
+    """Lightmaps of these images, the 8-bit encoding's intensity the largest covered value (or
+    the one given)."""
     if intensity is None:
-        peak = max((float(i[c].max()) for i, c in zip(imgs, cov) if c.any()), default=0.0)
+        peak = max((float(i[c].max()) for i, c in zip(images, coverage) if c.any()), default=0.0)
         intensity = peak if peak > 0 else 1.0
-    return Lightmaps(images=imgs, coverage=cov, intensity=float(intensity))
+    return Lightmaps(images=images, coverage=coverage, intensity=float(intensity))
 
 

@@ -1,0 +1,117 @@
+"""Seams (issue 18): the lightmap shows no step where a smooth surface crosses from one chart to
+another, within a mesh (a sphere, a torus, a cylinder) and across meshes (floor tiles), measured
+as a GPU shows it: bilinear at each side's own uv."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from lightbake import Settings, bake
+from lightbake.core.colour import srgb_to_linear
+from lightbake.fixtures import analytic
+from lightbake.io import gltfdoc, load
+from lightbake.stages import seams, unwrap
+
+CURVED = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "curved.glb"
+
+
+@pytest.fixture(scope="module")
+def curved(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seams")
+    return bake(CURVED, out / "c.glb", Settings()), out
+
+
+def test_stitching_leaves_steps_smaller_than_the_lighting_changes_over_a_texel(curved):
+    r, _ = curved
+    s = r.report["seams"]
+    assert s["edges"] > 300 and s["points"] > 1000
+    # Before: steps of the order of the lighting's own change over a texel (noise and all); after,
+    # a tenth of it, and the 95th percentile under the mean change.
+    assert s["mean_step_before"] > 0.03
+    assert s["mean_step_after"] < 0.1 * s["mean_inside"] and s["p95_after"] < s["mean_inside"]
+    assert s["mean_step_after"] < 0.2 * s["mean_step_before"]
+
+
+def _tile_points(r):
+    found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
+    names = r.scene.instances.names
+    tile = np.array(["Tile" in n and "(back)" not in n for n in names])
+    a, b = r.scene.instance[found.triangle_a], r.scene.instance[found.triangle_b]
+    keep = tile[a] & tile[b] & (a != b)
+    return seams.Seams(edges=found.edges, **{f: getattr(found, f)[keep] for f in
+                                             ("triangle_a", "triangle_b", "atlas_a", "atlas_b", "uv_a", "uv_b",
+                                              "inner_a", "inner_b")})
+
+
+def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(curved):
+    """Across meshes: four floor tiles, each a mesh of its own. Read back from the written 8-bit
+    lightmap (sRGB x MOZ_lightmap intensity), the step along the tiles' shared edges is under a
+    quarter of the lighting's change over a texel there."""
+    r, out = curved
+    tiles = _tile_points(r)
+    assert len(tiles) > 200  # four shared edges, two points a texel
+    png = next(out.glob("c_lightmap0.png"), None)
+    if png is None:  # the PNG is embedded in the GLB: decode the image the glTF names
+        doc = load.load(out / "c.glb").document
+        img_index = doc.textures[doc.materials[0].extensions["MOZ_lightmap"]["index"]].source
+        from lightbake.io.gltf_textures import decode_image_u8
+        rgba = decode_image_u8(doc, img_index, out / "c.glb")
+    else:
+        rgba = np.asarray(Image.open(png).convert("RGBA"))
+    written = [srgb_to_linear(rgba[..., :3] / 255.0) * r.lightmaps.intensity]
+    after = seams.measure(written, tiles, r.atlas, r.lightmaps.coverage)
+    assert after["mean_step"] < 0.25 * after["mean_inside"]
+    unstitched = bake(CURVED, out / "plain" / "c.glb", Settings(seams=False))
+    assert "no-seams" in next(s["reason"] for s in unstitched.report["stages"] if s["name"] == "seams")
+    before = seams.measure(unstitched.lightmaps.images, tiles, r.atlas, r.lightmaps.coverage)
+    assert before["mean_step"] > 4 * after["mean_step"]
+
+
+def test_stitch_makes_two_charts_agree_and_leaves_the_rest(tmp_path):
+    """Two quads sharing an edge, each its own chart: one lightmap of 1 on the left quad and 3 on
+    the right. After stitching the two sides agree along the edge (the step is small against the
+    3 to 1 jump), and texels three or more from the edge are untouched."""
+    def build(doc, blob):
+        m = gltfdoc.add_material(doc, "m", (0.5, 0.5, 0.5, 1))
+        analytic.add_quad(doc, blob, "left", [[0, 0, 0], [1, 0, 0], [1, 0, -1], [0, 0, -1]], m)
+        analytic.add_quad(doc, blob, "right", [[1, 0, 0], [2, 0, 0], [2, 0, -1], [1, 0, -1]], m)
+    p = analytic.write(build, tmp_path / "two.glb")
+    scene = load.load(p)
+    atlas = unwrap.unwrap(scene, Settings(resolution=64))
+    found = seams.find(scene, atlas)
+    assert found.edges == 1
+    w, h = atlas.sizes[0]
+    img = np.zeros((h, w, 3), np.float32)
+    cov = np.zeros((h, w), bool)
+    for tri_rows, value in ((np.flatnonzero(scene.instance == 0), 1.0), (np.flatnonzero(scene.instance == 1), 3.0)):
+        uv = atlas.uv[tri_rows].reshape(-1, 2) * [w, h]
+        x0, y0 = np.floor(uv.min(0)).astype(int)
+        x1, y1 = np.ceil(uv.max(0)).astype(int)
+        img[y0:y1, x0:x1] = value
+        cov[y0:y1, x0:x1] = True
+    before = seams.measure([img], found, atlas, [cov])
+    out = seams.stitch([img], [cov], found, atlas)
+    after = seams.measure(out, found, atlas, [cov])
+    assert before["mean_step"] > 0.5 and after["mean_step"] < 0.05
+    far = cov.copy()
+    for uv in (found.uv_a, found.uv_b):
+        for x, y in np.floor(uv * [w, h]).astype(int):
+            far[max(y - 3, 0):y + 4, max(x - 3, 0):x + 4] = False
+    assert far.any() and np.array_equal(out[0][far], img[far])
+
+
+def test_hard_edges_and_a_sheet_s_two_faces_are_not_seams(tmp_path):
+    """A cube's edges (its normals turn 90 degrees) are not stitched, nor is a double-sided
+    sheet's front with its back copy; the copies' own seams pair among themselves."""
+    from lightbake.fixtures import make_materials as mm
+    cube = load.load(mm.closed_box(tmp_path / "box.glb"))
+    assert seams.find(cube, unwrap.unwrap(cube, Settings(resolution=64))).edges == 0
+    r = bake(CURVED, tmp_path / "c.glb", Settings(quality="draft", resolution=64))
+    found = seams.find(r.scene, r.atlas)
+    back = np.array([n.endswith("(back)") for n in r.scene.instances.names])
+    a, b = back[r.scene.instance[found.triangle_a]], back[r.scene.instance[found.triangle_b]]
+    assert (a == b).all() and a.any() and (~a).any()
