@@ -57,6 +57,12 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
     p.add_argument("--ff-rays", type=int, help="form factor rays per patch (overrides --quality)")
     p.add_argument("--gather-rays", type=int, help="final gather rays per texel (overrides --quality)")
     p.add_argument("--emitter-samples", type=int, help="emitter shadow rays per texel (overrides --quality)")
+    p.add_argument("--target-error", type=float, default=None, metavar="E",
+                   help="adaptive sampling: more samples (up to 16x) where a texel's relative 95%% half-width is over E; "
+                        "0 for none (default: " + ", ".join(f"{q} {v['target_error']:g}" for q, v in QUALITY.items())
+                        + "; off with --cache and --relightable)")
+    p.add_argument("--error-map", action="store_true",
+                   help="also write OUT_errorK.exr beside the output: each texel's relative 95%% half-width")
     p.add_argument("--unwrap", action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists")
     p.add_argument("--light-units", choices=LIGHT_UNITS,
                    default=DEFAULTS.light_units,
@@ -130,6 +136,7 @@ def _settings(a) -> Settings:
     kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
               padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
+              target_error=getattr(a, "target_error", None), error_map=bool(getattr(a, "error_map", False)),
               solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
               lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
               max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None),
@@ -250,8 +257,8 @@ def _print_summary(summary: dict, as_json: bool) -> None:
         return
     print(f"baked {summary['input']} -> {summary['output']} in {summary['seconds']:.2f} s: {summary['triangles']} "
           f"triangles, {summary['patches']} patches, {summary['texels']} texels, {summary['rays'] / 1e6:.2f} M rays, "
-          f"solver error <= {summary['solver_error_bound']:.1e}, gather error "
-          f"{100 * summary['gather_relative_std_error']:.1f}% (report {summary['report']})")
+          f"solver error <= {summary['solver_error_bound']:.1e}, 95% of texels within "
+          f"+-{100 * summary['texel_error_p95']:.1f}% (report {summary['report']})")
     for w in summary["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
 

@@ -121,7 +121,10 @@ def test_output_imports_back_into_blender(tmp_path):
     for name, o in objs.items():
         assert len(o["uv"]) == 2, name  # TEXCOORD_1 became a second UV map
     src = gl.GLTF2().load(str(HERE / "cornell.glb"))
-    assert {m for o in objs.values() for m in o["materials"]} == {m.name for m in src.materials}
+    # Each material comes back by its name; one that both a two-sided plane (its sides made
+    # single-sided materials) and a closed box use has a copy, NAME_lightmapK.
+    names = {m for o in objs.values() for m in o["materials"]}
+    assert {n.split("_lightmap")[0] for n in names} == {m.name for m in src.materials}
 
 
 BLENDER_SHAPES = """

@@ -11,7 +11,9 @@ from lightbake.core.settings import Settings
 from lightbake.run.bake import bake
 
 BLENDER_CORNELL = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "cornell.glb"
-S = Settings(quality="medium", resolution=64, ff_rays=64, gather_rays=16, emitter_samples=4, seed=2)
+# target_error 0: bakes with --cache keep the quality's fixed samples (adaptive sampling would cast
+# rays in a relit bake); the plain bakes they are compared with do the same.
+S = Settings(quality="medium", resolution=64, ff_rays=64, gather_rays=16, emitter_samples=4, seed=2, target_error=0)
 
 
 def _relit(src, dst, colour, intensity_scale):
@@ -250,3 +252,13 @@ def test_the_cli_takes_relightable(tmp_path):
                  "--relightable"]) == 0
     rep = json.loads(out.with_name("c.report.json").read_text())
     assert rep["relightable"]["bases"] == 3 and rep["settings"]["relightable"] is True
+
+
+def test_a_cached_bake_keeps_the_quality_s_samples_and_says_so(tmp_path):
+    """With --cache, adaptive sampling stays off (a relit bake must cast no ray), and the report
+    says why; a plain bake of the same scene refines."""
+    s = S.replace(target_error=0.05)
+    cached = bake(BLENDER_CORNELL, tmp_path / "a" / "o.glb", s.replace(cache=str(tmp_path / "cache")))
+    assert "--cache" in cached.report["adaptive"]["skipped"] and "rounds" not in cached.report["adaptive"]
+    plain = bake(BLENDER_CORNELL, tmp_path / "b" / "o.glb", s)
+    assert plain.report["adaptive"]["rounds"] and plain.report["rays"]["total"] > cached.report["rays"]["total"]

@@ -267,7 +267,8 @@ def test_environment_map_lights_an_open_plane_as_its_cosine_integral_without_fir
     up = th < np.pi / 2
     ring = (np.cos(th) * np.sin(th) * (np.pi / (h * 8)) * (2 * np.pi / w))[up]
     expect = (img[rows[up], :, 1].sum(1) * ring).sum() / np.pi
-    s = Settings(quality="medium", resolution=16, gather_rays=16, emitter_samples=16, denoise=False, sky=str(sky))
+    s = Settings(quality="medium", resolution=16, gather_rays=16, emitter_samples=16, denoise=False, sky=str(sky),
+                 target_error=0)  # the same samples with and without importance sampling
     r = bake(_plane(tmp_path), tmp_path / "o.glb", s)
     v, se = r.gathered.value[:, 1], r.gathered.std_error[:, 1]
     assert abs(v.mean() - expect) < 4 * np.sqrt((se ** 2).sum()) / len(v) + 1e-3 * expect, (v.mean(), expect)

@@ -13,10 +13,12 @@ from lightbake.core.errors import SettingsError
 
 # Rays per quality level: form-factor rays per patch, gather rays per texel, emitter (area light)
 # samples per texel. Draft casts no gather rays: texels interpolate the patches' indirect light.
+# target_error: adaptive sampling's goal, the relative 95% half-width per texel (stages.adaptive);
+# 0 for none (draft casts no gather rays to refine).
 QUALITY = {
-    "draft": {"ff_rays": 64, "gather_rays": 0, "emitter_samples": 4},
-    "medium": {"ff_rays": 256, "gather_rays": 64, "emitter_samples": 16},
-    "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64},
+    "draft": {"ff_rays": 64, "gather_rays": 0, "emitter_samples": 4, "target_error": 0.0},
+    "medium": {"ff_rays": 256, "gather_rays": 64, "emitter_samples": 16, "target_error": 0.05},
+    "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64, "target_error": 0.02},
 }
 FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
 # How punctual light intensities are read (io.gltf_lights.light_convention): as the file states
@@ -40,6 +42,8 @@ class Settings:
     ff_rays: int | None = None  # override of the quality preset
     gather_rays: int | None = None
     emitter_samples: int | None = None
+    target_error: float | None = None  # adaptive sampling's relative 95% half-width per texel; None: the quality's
+    error_map: bool = False  # also write OUT_errorK.exr, each texel's relative 95% half-width
     force_unwrap: bool = False
     solver_tolerance: float = tolerances.SOLVER_TOLERANCE
     solver_max_seconds: float = 600.0
@@ -74,6 +78,9 @@ class Settings:
             v = getattr(self, name)
             if v is not None and not (0 <= v <= 1 << 20):
                 raise SettingsError("settings", f"{name} must be in [0, 2^20], not {v}")
+        if self.target_error is not None and not (0 <= self.target_error < 10):
+            raise SettingsError("settings", f"target error must be in [0, 10) (0: no adaptive sampling), "
+                                            f"not {self.target_error}")
         if self.ff_rays is not None and self.ff_rays < 1:
             raise SettingsError("settings", "ff_rays must be at least 1")
         if self.lightmap_format not in LIGHTMAP_FORMATS:
@@ -98,6 +105,11 @@ class Settings:
         """Rays for `name` ('ff_rays', 'gather_rays', 'emitter_samples'): override or preset."""
         v = getattr(self, name)
         return QUALITY[self.quality][name] if v is None else v
+
+    @property
+    def target(self) -> float:
+        """Adaptive sampling's target relative 95% half-width: the override or the quality's (0: none)."""
+        return QUALITY[self.quality]["target_error"] if self.target_error is None else float(self.target_error)
 
     @property
     def denoise_on(self) -> bool:

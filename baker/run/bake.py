@@ -29,10 +29,11 @@ from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
 from lightbake.io import environment_map, load
 from lightbake.io import export as export_stage
+from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
 from lightbake.run import report, resources
-from lightbake.stages import direct, formfactors, gather, lightmap, patches, seams, sides, solve, surface, texels, unwrap
+from lightbake.stages import adaptive, direct, formfactors, gather, lightmap, patches, seams, sides, solve, surface, texels, unwrap
 from lightbake.stages import relight as relight_stage
 
 log = logging.getLogger(__name__)
@@ -87,6 +88,9 @@ class _Bake:
     maps: object = None
     found_seams: object = None
     seams: dict = None  # the report's seams: before and after stitching
+    reflected: np.ndarray = None  # (q, 3) the patches' reflected radiosity, B - Le
+    adaptive: dict = None  # the report's adaptive sampling
+    half_width: np.ndarray = None  # (t,) each texel's relative 95% half-width after adaptive sampling
     written: dict = None
 
 
@@ -365,6 +369,39 @@ def _final_gather(b: _Bake) -> None:
     b.sol = dataclasses.replace(sol, radiosity=reflected + b.pt.emission)
     patch_indirect = np.asarray(b.ff.matrix.astype(np.float64) @ reflected)
     b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
+    b.reflected = reflected
+
+
+def _adaptive(b: _Bake) -> None:
+    """More samples where a texel's estimate is not there yet (stages.adaptive)."""
+    s = b.settings
+    reason = None
+    if s.target <= 0:
+        reason = "--target-error 0" if s.target_error is not None else f"{s.quality} quality casts no gather rays to refine"
+    elif s.rays("gather_rays") == 0:
+        reason = "no gather rays to refine"
+    elif not b.has_lights:
+        reason = "no light in the scene"
+    elif b.relightable or b.store is not None:
+        reason = ("--cache and --relightable keep the quality's fixed samples, so that a relit bake casts no ray "
+                  "and sums its stored lights")
+    if reason:
+        seen = adaptive.seen(b.tx) & (b.gathered.value.max(1) > 0)
+        b.adaptive = {"target_error": s.target, "skipped": reason,
+                      "half_width": _half_widths(adaptive.half_width(b.gathered, seen), seen)}
+        return
+    refined = adaptive.refine(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.surf, b.gathered, b.dl.punctual,
+                              b.dl.variance, b.reflected, s.target, s.rays("emitter_samples"), s.rays("gather_rays"),
+                              b.seeds.adaptive)
+    b.gathered = refined.gathered
+    b.half_width = refined.half_width
+    b.adaptive = adaptive.summary(refined, b.tx, s.target)
+
+
+def _half_widths(h, shown) -> dict:
+    h = h[shown]
+    return {"median": float(np.median(h)) if len(h) else 0.0, "p95": float(np.percentile(h, 95)) if len(h) else 0.0,
+            "worst": float(h.max(initial=0.0))}
 
 
 def _gather_done(b: _Bake) -> None:
@@ -415,6 +452,14 @@ def _seams(b: _Bake) -> None:
 def _export(b: _Bake) -> None:
     b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
                                     b.settings.fallback_unlit)
+    b.written["error_maps"] = []
+    if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
+        h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
+        images = lightmap.images(b.tx, b.atlas, np.repeat(h[:, None], 3, 1))[0]
+        for k, img in enumerate(images):
+            path = b.output.with_name(f"{b.output.stem}_error{k}.exr")
+            b.written["error_maps"].append(path)  # before it is written: a failed write is removed too
+            write_exr(str(path), img)
 
 
 STEPS = (
@@ -434,6 +479,7 @@ STEPS = (
     Step("solve", _solve, skip=_solve_skip),
     Step(None, _relight_solution),
     Step("gather", _final_gather),
+    Step("gather", _adaptive),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),
@@ -455,7 +501,7 @@ def _remove_written(written: dict | None) -> None:
     """Every file the export wrote (the output, its .bin, the fallback, the EXRs)."""
     if written is None:
         return
-    for p in [written["output"], written.get("fallback"), *written["exr"]]:
+    for p in [written["output"], written.get("fallback"), *written["exr"], *written.get("error_maps", [])]:
         if p:
             Path(p).unlink(missing_ok=True)
     if Path(written["output"]).suffix.lower() == ".gltf":

@@ -34,6 +34,7 @@ def summary(src, result) -> dict:
             "triangles": rep["triangles"], "patches": rep["patches"], "texels": rep["texels"],
             "rays": rep["rays"]["total"], "solver_error_bound": rep["solver"]["error_bound"],
             "gather_relative_std_error": rep["error"]["gather_relative_rms_std_error"],
+            "texel_error_p95": rep["error"]["texel_half_width"]["p95"],
             "warnings": rep["warnings"], "worker_pid": os.getpid()}
 
 

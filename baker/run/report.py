@@ -80,7 +80,9 @@ class Report:
     points, mean_step_before, p95_before, mean_step_after, p95_after, mean_inside, p95_inside}: the
     relative steps across chart boundaries on smooth surfaces as bilinear filtering shows them,
     before and after stitching, and the lighting's own change over a texel inside (stages.seams),
-    or None when no seam was stitched; seconds_total."""
+    or None when no seam was stitched; adaptive: {target_error, rounds [{samples, texels, rays}],
+    seconds, rays, max_samples, half_width {median, p95, worst, over_target}} (stages.adaptive), or
+    {target_error, skipped, half_width} when it did not run; seconds_total."""
 
     input: str
     cluster: dict | None
@@ -112,6 +114,7 @@ class Report:
     relightable: dict | None
     memory_estimate: dict
     seams: dict | None
+    adaptive: dict
     seconds_total: float
 
     def as_dict(self) -> dict:
@@ -217,10 +220,11 @@ def assemble(b, report_path: Path) -> Report:
     report_path's folder."""
     base = report_path.parent
     tx, pt, ff, sol, gathered, settings, written = b.tx, b.pt, b.ff, b.sol, b.gathered, b.settings, b.written
-    value = gathered.value[tx.valid]
+    seen = tx.shown if tx.covered is None else tx.shown & ~tx.covered  # what one sees: not a gap's inside
+    value = gathered.value[seen]
     lum = value @ LUMINANCE
-    se = gathered.std_error[tx.valid] @ LUMINANCE
-    w = tx.area[tx.valid]
+    se = gathered.std_error[seen] @ LUMINANCE
+    w = tx.area[seen]
     mean_lum = float((w * lum).sum() / max(w.sum(), 1e-300))
     rel_rms_se = float(np.sqrt((w * se ** 2).sum() / max(w.sum(), 1e-300)) / mean_lum) if mean_lum > 0 else 0.0
     emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
@@ -238,6 +242,7 @@ def assemble(b, report_path: Path) -> Report:
         fallback=relative(written["fallback"], base) if written["fallback"] else None,
         lightmap_format=settings.lightmap_format,
         lightmaps=[{"path": relative(p, base), "width": int(b.atlas.sizes[k][0]),
+                    **({"error_map": relative(written["error_maps"][k], base)} if written.get("error_maps") else {}),
                     "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
         intensity=b.maps.intensity,
         stages=b.clock.table(),
@@ -250,12 +255,16 @@ def assemble(b, report_path: Path) -> Report:
                "solver_reached_at": b.solve_started + sol.seconds,
                "solver_started_at": b.solve_started,
                "gather_relative_rms_std_error": rel_rms_se,
+               "texel_half_width": b.adaptive["half_width"],
                "gather_reached_at": b.gather_done,
                "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
                        "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
                        "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
                        "RMS of the per-texel Monte Carlo standard error (luminance) over the mean lightmap "
-                       "luminance"},
+                       "luminance; texel_half_width is the distribution of each texel's relative 95% half-width "
+                       "(luminance, against 5% of the mean where darker), the error --target-error sets: 95% of "
+                       "the time a texel's value is within that fraction of its converged value (before "
+                       "denoising, which moves it no further); both over the texels one sees (not inside gaps)"},
         rays=rays,
         patches=len(pt),
         texels=int(len(tx)),
@@ -278,6 +287,7 @@ def assemble(b, report_path: Path) -> Report:
         relightable=relightable,
         memory_estimate={"bytes": b.memory["bytes"], "limit": b.memory["limit"], "terms": b.memory["terms"]},
         seams=b.seams,
+        adaptive=b.adaptive,
         seconds_total=b.clock.elapsed(),
     )
 

@@ -22,6 +22,7 @@ from lightbake.core.data import Atlas, Scene
 from lightbake.core.errors import BakeError
 from lightbake.core.settings import Settings
 from lightbake.rays.raster import cross2
+from lightbake.stages.adaptive import BATCH_RAYS, MAX_FACTOR
 from lightbake.stages.formfactors import patches_per_block
 from lightbake.stages.gather_rays import PIECE_RAYS, texels_per_block
 from lightbake.stages.lightmap import CANVAS
@@ -33,6 +34,7 @@ PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 115.0
 PER_GATHER_BLOCK_RAY = 28.0  # a gather block's keys (8 bytes a ray), jitter (16) and patches met (4), not fitted
 PER_EXTRA_PAIR = 20.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (2.84 GiB measured)
+ADAPTIVE_PER_TEXEL = 240.0  # ten (t, 3) float64 arrays while adaptive sampling merges its rounds
 DENOISER_PER_PIXEL = 560.0  # OIDN's buffers, bytes a canvas pixel (a 512 x 512 canvas: 157 MB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
 
@@ -83,6 +85,10 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
                           PER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads, PIECE_RAYS)
                           + PER_GATHER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads)),
         "gather_hits": 4.0 * t * settings.rays("gather_rays"),
+        # Adaptive sampling's rounds hold their hits a batch at a time (stages.adaptive), and the
+        # texels' estimates, parts and their variances while they merge (about ten (t, 3) float64).
+        "adaptive": (4.0 * min(BATCH_RAYS, t * settings.rays("gather_rays") * MAX_FACTOR // 2) + ADAPTIVE_PER_TEXEL * t
+                     if settings.target > 0 and settings.rays("gather_rays") > 0 else 0.0),
         "form_factors": 16.0 * q * ff,
         "relight_bases": _relight_bases(scene, atlas, settings, t, q),
         "textures": texture_bytes(scene),
@@ -139,7 +145,8 @@ def check(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
                  "gather_hits": "--quality or --gather-rays", "form_factors": "--ff-rays or --patch-size (larger)",
                  "ray_blocks": "--quality", "scene": "the scene's triangle count",
                  "relight_bases": "the lights and emissive materials, or leave out --relightable",
-                 "textures": "the textures' sizes (they are held as 8-bit RGBA)"}[big]
+                 "textures": "the textures' sizes (they are held as 8-bit RGBA)",
+                 "adaptive": "--target-error (larger, or 0 for none) or --resolution"}[big]
         raise BakeError("memory", f"{scene.path}: the bake would need about {est['bytes'] / 2**30:.2f} GiB, over "
                                   f"--max-memory {limit / 2**30:.2f} GiB; most goes to {big.replace('_', ' ')}: "
                                   f"lower {lower}")

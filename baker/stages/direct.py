@@ -200,6 +200,7 @@ class Direct:
     gather_rays: int
     parts: DirectParts | None = None  # with keep_parts: what `relight` needs
     second: SecondBounce | None = None
+    punctual: np.ndarray | None = None  # (t, 3) the punctual lights' part of value (exact: no variance)
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
@@ -254,9 +255,9 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
         second = None if second is None else second.relit(emission, apart)
         return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
-                      parts=parts, second=second)
+                      parts=parts, second=second, punctual=p)
     return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
-                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts, second=second)
+                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts, second=second, punctual=p)
 
 
 def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int, gather_rays: int,

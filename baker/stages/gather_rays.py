@@ -204,25 +204,30 @@ def _second_bounce(scene, texels, patches, atlas, tracer, lights, pixels, points
 
 def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
                      lights, emitter_samples: int, rays: int, rng: np.random.Generator,
-                     group: np.ndarray | None = None, groups: int = 1, second: bool = True):
+                     group: np.ndarray | None = None, groups: int = 1, second: bool = True, compact: bool = False):
     """Cosine-weighted gather rays, `rays` a texel, MIS-weighted against `emitter_samples` next-event
     samples of `lights` (a stages.direct.EmitterSampler): the MIS-weighted emission they hit (mean, variance of the mean:
     lists over the `groups` groups of emitters, (t, 3) each) and the patch each one meets (t, rays)
     int32. group: (n,) int, the group of each emissive triangle (EmitterSampler.merged), None for
     one group; the sky and environment count in group 0. second: a first hit in a gap or across a
-    gap's edge takes the light of a second bounce (SecondBounce, returned; its hits coded q + row
-    in the hits), not its patch's."""
+    gap's edge, seen from a texel outside the gaps, takes the light of a second bounce
+    (SecondBounce, returned; its hits coded q + row in the hits), not its patch's. compact: the hits
+    of the valid texels alone, (valid, rays) in row order, not (t, rays)."""
     t = len(texels)
     q = len(patches)
     mean = [np.zeros((t, 3)) for _ in range(groups)]
     var = [np.zeros((t, 3)) for _ in range(groups)]
-    hits = np.full((t, rays), -1, np.int32)
+    valid_rows = np.flatnonzero(texels.valid)
+    hits = np.full((len(valid_rows) if compact else t, rays), -1, np.int32)
     sky = np.asarray(scene.sky, np.float64)
     env = scene.environment
     if rays == 0:
         return mean, var, hits, 0, None
     pixels = hit_table(patches, texels)
     sensitive = _sensitive(patches, texels) if second else np.zeros(q, bool)
+    # From a texel in a gap, a first hit in the gap takes its patch's light: gap texels are patches of
+    # one texel, and no one sees them (the second bounce is for the light the room sees leave a gap).
+    open_row = np.ones(t, bool) if texels.covered is None else ~texels.covered
 
     def block(item):
         # A closure over the stage's arrays alone (Tracer._map_on_cluster sends each to a cluster's
@@ -263,7 +268,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
             gm[:, a:b], gv[:, a:b], met[a:b] = pm, pv, h.reshape(b - a, rays)
             s = np.flatnonzero(h >= 0)
-            s = s[sensitive[h[s]]]
+            s = s[sensitive[h[s]] & open_row[np.repeat(rows[a:b], rays)[s]]]
             if len(s):
                 firsts.append((a * rays + s, origin[s] + d[s] * dist[s, None], tri[s], h[s]))
         bounce = None
@@ -286,7 +291,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             rows_so_far += len(bounce)
             bounces.append(bounce)
             cast += len(bounce) * SECOND_RAYS
-        hits[rows] = h
+        hits[np.searchsorted(valid_rows, rows) if compact else rows] = h
         cast += h.size
     return mean, var, hits, cast, SecondBounce.concatenate(bounces) if bounces else None
 

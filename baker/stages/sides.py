@@ -8,8 +8,9 @@ PROBE_TRIANGLES, PROBE_RAYS each, cosine-distributed about the back normal); if 
 scene or meets a front face, the back can be seen and the primitive gets a back copy: its
 triangles with the winding turned and the normals negated, appended after every front triangle
 as an instance of its own (`Instances.back_of` names its front), unwrapped, lit and exported as a
-second primitive. A closed mesh (Blender exports every material doubleSided) shows no back: rays
-from inside meet only back faces, and it is left single.
+second primitive. A closed mesh (Blender exports every material doubleSided) shows no back: each
+edge of it joins two of its faces (`closed`), and it is left single without a probe (probes from
+inside a box on a floor may meet the floor, in the plane of the box's bottom).
 
 The ray scene stays the front triangles only (the copies lie in the same plane): a ray that meets
 the back of a triangle that has a copy is reported as meeting the copy's front
@@ -31,11 +32,39 @@ PROBE_TRIANGLES = 64
 PROBE_RAYS = 8
 
 
+def closed(scene: Scene) -> np.ndarray:
+    """(p,) bool: the instance is a closed surface: each of its edges (by world position: vertices
+    split by normals or uvs still meet) is shared by exactly two of its triangles, running opposite
+    ways. Its back faces look into it alone, whatever touches it from outside (a box resting on a
+    floor: its bottom lies in the floor's plane, where a probe from inside may meet the floor)."""
+    inst = scene.instances
+    out = np.zeros(len(inst), bool)
+    step = 1e-7 * scene.diagonal
+    lo = scene.bounds[0]
+    for i in range(len(inst)):
+        s, c = int(inst.first_triangle[i]), int(inst.triangle_count[i])
+        if c < 4:
+            continue
+        p = scene.positions[s:s + c][scene.areas[s:s + c] > 0]
+        key = np.round((p.reshape(-1, 3) - lo) / step).astype(np.int64)
+        _, vid = np.unique(key, axis=0, return_inverse=True)
+        v = vid.reshape(-1, 3)
+        a = np.concatenate([v[:, 0], v[:, 1], v[:, 2]])
+        b = np.concatenate([v[:, 1], v[:, 2], v[:, 0]])
+        forward = np.unique(np.stack([a, b], 1), axis=0, return_counts=True)
+        backward = np.unique(np.stack([b, a], 1), axis=0)
+        out[i] = (len(forward[0]) == len(a) and len(backward) == len(forward[0])
+                  and bool((np.sort(forward[0].view([("", np.int64)] * 2).ravel())
+                            == np.sort(backward.view([("", np.int64)] * 2).ravel())).all()))
+    return out
+
+
 def back_visible(scene: Scene, tracer: Tracer, rng: np.random.Generator) -> np.ndarray:
-    """(p,) bool: the instance is lightmapped, double-sided, and rays from its back see a front
-    face or the sky. One cast for every probe of every instance."""
+    """(p,) bool: the instance is lightmapped, double-sided, not closed, and rays from its back see
+    a front face or the sky. One cast for every probe of every instance."""
     inst = scene.instances
     lit = np.ones(len(inst), bool) if inst.lightmapped is None else inst.lightmapped
+    lit = lit & ~closed(scene)
     tri = np.flatnonzero(lit[scene.instance] & scene.materials.double_sided[scene.material] & (scene.areas > 0))
     if len(tri) == 0:
         return np.zeros(len(inst), bool)

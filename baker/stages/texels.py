@@ -17,7 +17,8 @@ one sample per texel, then, for texels whose probe met a back face within twice 
 PROBE_RADIUS_TEXELS texels means the sample sits just under another surface: it moves past the
 nearest such hit. A sample none of whose probes found such a way out, but most of whose probes
 meet back faces at any distance, lies inside geometry; a texel all of whose samples do is flagged
-invalid (and filled by dilation). Texels near other geometry are flagged (`near_geometry`): one
+invalid (and filled by dilation), and a texel some of whose samples do keeps the others. Texels
+near other geometry are flagged (`near_geometry`): one
 may straddle a thin wall, its samples all on one side, so a ray that meets its other side must
 not take its light (patches.patch_of_hits checks those hits).
 
@@ -77,7 +78,12 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
     near = np.zeros(len(valid), bool)
     covered, mixed, twin = np.zeros(len(valid), bool), np.zeros(len(valid), bool), np.full(len(valid), -1, np.int32)
     if tracer is not None and len(pos):
-        pos, valid, pushed, near = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        pos, bad, pushed, near = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
+        # A sample inside geometry shows nothing: a texel keeps the others (a floor texel across
+        # the foot of a box: its samples under the box were dark dots along the box's base).
+        live = cat["sample_triangle"] >= 0
+        valid = (live & ~bad).any(1)
+        cat["sample_triangle"] = np.where(bad & valid[:, None], -1, cat["sample_triangle"])
         cat["sample_triangle"] = _one_side(scene, tracer, pos, cat["sample_triangle"], near)
         in_gap = _in_gap(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
         cat, pos, nrm, valid, near, covered, twin = _split_kinds(cat, pos, nrm, valid, near, in_gap)
@@ -308,7 +314,8 @@ def _split_kinds(cat, pos, nrm, valid, near, gap):
 
 def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
-    within twice the push radius (near other geometry) probe all their samples."""
+    within twice the push radius (near other geometry), or any face within the texel's reach
+    (touching), probe all their samples."""
     t = len(pos)
     live = slot_tri >= 0
     first = np.argmax(live, axis=1)
@@ -322,6 +329,9 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     # quadrant centre: 1.06 texels): the texel may straddle it (a thin wall on a floor).
     touching = (dist0 <= np.maximum(1.1 * mpt, 4 * tracer.offset)[:, None]).any(1)
     bad = np.zeros((t, S), bool)
+    # A texel touching a surface may have samples on both sides of it (a floor texel across the
+    # foot of a box, its first sample outside): all its samples are probed, as near ones are.
+    near = near | touching
     # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
     far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
     bad[far_inside] = True
@@ -345,5 +355,4 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         # way out.
         bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
         moved = int(move.sum())
-    valid = ~((bad | ~live).all(1))
-    return out, valid, moved, touching
+    return out, bad & live, moved, touching
