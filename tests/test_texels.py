@@ -110,3 +110,29 @@ def test_samples_under_a_block_are_pushed_out_and_hidden_texels_flagged(tmp_path
     # Open floor far from the box is valid.
     far = on_floor & (np.abs(pos[:, 0]) > 0.5)
     assert r.texels.valid[far].all()
+
+
+def test_no_dark_dots_along_a_box_resting_on_a_floor(tmp_path):
+    """Blender's Cornell box: its boxes stand on the floor. A floor texel across a box's foot used
+    to keep its samples under the box (black) when its first sample lay outside, and the closed
+    boxes got back copies through their bottoms, in the floor's plane: dark dots along both
+    boxes' bases. Now no texel one sees is black where its neighbours are lit, and the boxes are
+    single-sided."""
+    from pathlib import Path
+
+    from scipy.ndimage import median_filter
+
+    from lightbake import bake
+    from lightbake.core.colour import LUMINANCE
+    from lightbake.stages import adaptive
+    src = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "cornell.glb"
+    r = bake(src, tmp_path / "o.glb", Settings(resolution=256, denoise=False, target_error=0))
+    assert not any(n.endswith("(back)") and ("'Short'" in n or "'Tall'" in n) for n in r.scene.instances.names)
+    tx = r.texels
+    img = r.lightmaps.images[0] @ LUMINANCE
+    med = median_filter(np.where(r.lightmaps.coverage[0], img, 0.0), size=3)
+    rows = np.flatnonzero(adaptive.seen(tx) & (tx.atlas == 0))
+    v, m = img[tx.y[rows], tx.x[rows]], med[tx.y[rows], tx.x[rows]]
+    lit = m > 0.05 * img[r.lightmaps.coverage[0]].mean()
+    assert not (lit & (v == 0)).any()
+    assert (lit & (v < 0.4 * m)).sum() <= 2  # a contact shadow's corner may be that dark
