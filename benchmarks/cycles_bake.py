@@ -3,8 +3,10 @@
     blender -b --factory-startup --python benchmarks/cycles_bake.py -- IN.glb OUT_DIR W H S1,S2,... [--seed N]
 
 Imports IN.glb (a lightbake output) with Blender's glTF importer; makes every material a
-Lambertian diffuse (the base colour) plus emission from the front faces only (glTF emitters are
-one-sided, Cycles' emission shader is two-sided); sets unlimited-enough diffuse bounces (128, no
+Lambertian diffuse (the base colour) plus emission, from the front faces only where the glTF
+material is single-sided (the importer turns backface culling on for it; Cycles' emission shader is
+two-sided), from both where it is doubleSided, as glTF says; gives lights radius 0 (glTF lights are
+points; the importer makes them 0.25 m); sets unlimited-enough diffuse bounces (128, no
 clamping, no adaptive sampling, no denoising) so that Cycles solves the same problem as radiosity;
 turns on next-event estimation toward emissive meshes (the imported materials come with it off,
 which leaves Cycles hitting the light by chance: 4x the noise); then for each sample count bakes
@@ -26,7 +28,7 @@ import bpy  # noqa: E402
 TWO_SIDED = False  # --two-sided-emission: let Cycles emit from back faces too (no Backfacing mix)
 
 
-def lambertian(mat):
+def lambertian(mat, two_sided=False):
     nt = mat.node_tree
     pr = next((n for n in nt.nodes if n.type == "BSDF_PRINCIPLED"), None)
     base = tuple(pr.inputs["Base Color"].default_value) if pr else (0.8, 0.8, 0.8, 1)
@@ -44,7 +46,7 @@ def lambertian(mat):
         add = nt.nodes.new("ShaderNodeAddShader")
         nt.links.new(diff.outputs[0], add.inputs[0])
         nt.links.new(em.outputs[0], add.inputs[1])
-        if TWO_SIDED:
+        if TWO_SIDED or two_sided or not mat.use_backface_culling:  # doubleSided in glTF: both faces emit
             nt.links.new(add.outputs[0], out.inputs["Surface"])
         else:
             geo = nt.nodes.new("ShaderNodeNewGeometry")
@@ -56,6 +58,32 @@ def lambertian(mat):
     else:
         nt.links.new(diff.outputs[0], out.inputs["Surface"])
     return nt
+
+
+def drop_back_copies(ob) -> set:
+    """lightbake writes the back of a double-sided surface as a second primitive in its plane,
+    normals turned, after its front, both single-sided: an engine culls one side of each, but
+    Cycles traces both, and a bake from one meets the other at distance 0 (black floors). Of each
+    pair of faces on the same corners facing opposite ways, the later (the back) goes (its texels
+    are not compared), and the front's material is returned: it was double-sided in the source,
+    and emits from both faces."""
+    import bmesh
+    bm = bmesh.new()
+    bm.from_mesh(ob.data)
+    seen, drop = {}, []
+    for f in bm.faces:
+        key = tuple(sorted(tuple(round(c, 6) for c in v.co) for v in f.verts))
+        first = seen.get(key)
+        if first is None:
+            seen[key] = f
+        elif first.normal.dot(f.normal) < 0:
+            drop.append(f)
+    fronts = {seen[tuple(sorted(tuple(round(c, 6) for c in v.co) for v in f.verts))].material_index for f in drop}
+    if drop:
+        bmesh.ops.delete(bm, geom=drop, context="FACES")
+        bm.to_mesh(ob.data)
+    bm.free()
+    return {ob.material_slots[i].material.name for i in fronts if i < len(ob.material_slots) and ob.material_slots[i].material}
 
 
 def main():
@@ -93,16 +121,25 @@ def main():
     cy.sample_clamp_indirect = 0.0
     cy.caustics_reflective = cy.caustics_refractive = False
     scene.render.threads_mode = "AUTO"
+    two_sided = set()
+    for o in [o for o in bpy.data.objects if o.type == "MESH"]:
+        two_sided |= drop_back_copies(o)
     for mat in bpy.data.materials:
         if mat.node_tree is None:
             continue
         if hasattr(mat.cycles, "sample_as_light"):
             mat.cycles.sample_as_light = True  # next-event estimation toward emissive meshes (3.4)
-        nt = lambertian(mat)
+        nt = lambertian(mat, mat.name in two_sided)
         node = nt.nodes.new("ShaderNodeTexImage")
         node.name = "lightbake_target"
         nt.nodes.active = node
         node.select = True
+    for o in bpy.data.objects:  # glTF lights are points: the importer gives them a 0.25 m radius
+        if o.type == "LIGHT":
+            if hasattr(o.data, "shadow_soft_size"):
+                o.data.shadow_soft_size = 0.0
+            if o.data.type == "SUN":
+                o.data.angle = 0.0
     meshes = [o for o in bpy.data.objects if o.type == "MESH"]
     for o in bpy.data.objects:
         o.select_set(False)

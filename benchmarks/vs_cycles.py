@@ -1,9 +1,12 @@
 """lightbake against Cycles: error against run time on the same lightmap, on the same machine.
 
-    python benchmarks/vs_cycles.py [--resolution 256] [--samples 4,16,64,256] [--reference 2048]
+    python benchmarks/vs_cycles.py [--scene cornell curved] [--resolution 256] [--samples 16,64,256,1024]
+                                   [--reference 4096]
 
-1. lightbake bakes the Cornell box at a ladder of settings (form factor rays, gather rays and
-   emitter samples raised together; denoised and not), every bake on the same unwrap.
+1. lightbake bakes each scene (the Cornell box; fixtures/blender/curved.glb, a smooth sphere, torus
+   and cylinder on a tiled floor under an emissive panel and a point light) at a ladder of
+   settings (form factor rays, gather rays and emitter samples raised together; denoised and
+   not; adaptive sampling off), and at its own defaults, every bake on the same unwrap.
 2. Blender (Debian's, headless) imports lightbake's output and bakes Cycles DIFFUSE (direct and
    indirect, no colour) into the same TEXCOORD_1 at several sample counts
    (benchmarks/cycles_bake.py), and once more at --reference samples with another seed: the
@@ -13,8 +16,10 @@
    estimated from Cycles' convergence (variance ~ 1/samples) and shown subtracted as well.
 4. The ratio of times at equal error: for each lightbake bake, the time Cycles needs for the same
    error, interpolated on its log-log curve (extrapolated at slope -1/2 beyond it). The goal:
-   ratio >= 10. Also printed: the absolute agreement, lightbake's mean over Cycles' per surface.
-Writes benchmarks/results/vs_cycles/{vs_cycles.csv, vs_cycles.json, vs_cycles.png}.
+   ratio >= 10. The goal: lightbake's defaults reach Cycles' error at the top sample count in at
+   most a tenth of Cycles' time for it. Also printed: the absolute agreement, lightbake's mean
+   over Cycles' per surface. Texels inside gaps and back copies are left out (no one sees them).
+Writes benchmarks/results/vs_cycles/<scene>/{vs_cycles.csv, vs_cycles.json, vs_cycles.png}.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ LADDER = [(16, 4, 1), (64, 16, 4), (256, 64, 16), (1024, 256, 64)]
 
 
 def rel_rmse(img, ref, mask):
+    mask = mask & np.isfinite(img).all(2) & np.isfinite(ref).all(2)  # Cycles bakes NaN on a UV sphere's poles
     a, b = img[mask] @ L, ref[mask] @ L
     return float(np.sqrt(((a - b) ** 2).mean()) / b.mean())
 
@@ -63,28 +69,46 @@ def time_at_error(curve, e):
     return float(np.exp(np.interp(le, er, t)))
 
 
+SCENES = {"cornell": fixtures.CORNELL_BOX, "curved": fixtures.HERE / "blender" / "curved.glb"}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", nargs="*", default=list(SCENES), help="cornell, curved, or .glb files")
     ap.add_argument("--resolution", type=int, default=256)
-    ap.add_argument("--samples", default="4,16,64,256")
-    ap.add_argument("--reference", type=int, default=2048)
+    ap.add_argument("--samples", default="16,64,256,1024")
+    ap.add_argument("--reference", type=int, default=4096)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "vs_cycles"))
     a = ap.parse_args(argv)
     blender = shutil.which("blender")
     if blender is None:
         print("blender not found (Debian: apt-get install blender python3-numpy)", file=sys.stderr)
         return 2
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    for name in a.scene:
+        src = Path(SCENES.get(name, name))
+        out = Path(a.out) / (name if name in SCENES else src.stem)
+        out.mkdir(parents=True, exist_ok=True)
+        compare(blender, src, out, a)
+    return 0
+
+
+def compare(blender, src: Path, out: Path, a) -> None:
+    """One scene: Cycles at a ladder of samples and a reference, lightbake at a ladder and at its
+    defaults, on one unwrap; the tables, CSV, JSON and plot in out."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        base = bake(fixtures.CORNELL_BOX, tmp / "layout.glb", Settings(quality="draft", resolution=a.resolution),
-                    tmp / "layout.json")
+        base = bake(src, tmp / "layout.glb", Settings(quality="draft", resolution=a.resolution), tmp / "layout.json")
         tx = base.texels
         w, h = (int(v) for v in base.atlas.sizes[0])
         mask = np.zeros((h, w), bool)
-        interior = tx.valid & (tx.sample_triangle >= 0).all(1)
+        names = base.scene.instances.names
+        back = np.array([n.endswith("(back)") for n in names])[base.scene.instance[tx.triangle]]
+        # Interior texels (all four samples on the surface) one sees: not inside a gap, not a back
+        # copy (the outsides of a room's walls face nothing).
+        interior = tx.shown & (tx.sample_triangle >= 0).all(1) & ~back
+        if tx.covered is not None:
+            interior &= ~tx.covered
         mask[tx.y[interior], tx.x[interior]] = True
         inst = base.scene.instance[tx.triangle]
 
@@ -111,22 +135,25 @@ def main(argv=None) -> int:
         e2 = np.array([rel_rmse(runs[n][0], ref_img, mask) ** 2 for n in ns])
         c = np.polyfit(1.0 / ns, e2, 1)[0]
         ref_noise = float(np.sqrt(max(c / a.reference, 0.0)))
-        for dn in (False, True):
-            for ff, g, e in LADDER:
-                s = Settings(quality="medium", resolution=a.resolution, ff_rays=ff, gather_rays=g, emitter_samples=e,
-                             denoise=dn)
-                r = bake(fixtures.CORNELL_BOX, tmp / "lb.glb", s, tmp / "lb.json")
-                img = r.lightmaps.images[0]
-                rows.append({"baker": "lightbake" + (" + denoise" if dn else ""), "setting": f"ff {ff} gather {g} emit {e}",
-                             "seconds": r.report["seconds_total"], "rel_rmse": rel_rmse(img, ref_img, mask),
-                             "_img": img})
-        best = [r for r in rows if r["baker"] == "lightbake"][-1]["_img"]
+        ladder = [(f"ff {ff} gather {g} emit {e}" + (", denoised" if dn else ""),
+                   Settings(quality="medium", resolution=a.resolution, ff_rays=ff, gather_rays=g, emitter_samples=e,
+                            denoise=dn, target_error=0)) for dn in (False, True) for ff, g, e in LADDER]
+        ladder.append(("defaults (medium)", Settings(resolution=a.resolution)))
+        for setting, s in ladder:
+            r = bake(src, tmp / "lb.glb", s, tmp / "lb.json")
+            img = r.lightmaps.images[0]
+            rows.append({"baker": "lightbake" + (" defaults" if setting.startswith("defaults") else " + denoise"
+                                                  if "denoised" in setting else ""),
+                         "setting": setting, "seconds": r.report["seconds_total"],
+                         "rel_rmse": rel_rmse(img, ref_img, mask), "_img": img})
+        best = rows[-1]["_img"]
         per_surface = {}
-        for i, name in enumerate(base.scene.instances.names):
+        for i, name in enumerate(names):
             m = interior & (inst == i)
             ours, theirs = best[tx.y[m], tx.x[m]] @ L, ref_img[tx.y[m], tx.x[m]] @ L
-            if theirs.mean() > 0:
-                per_surface[name.split("'")[1]] = float(ours.mean() / theirs.mean())
+            ok = np.isfinite(theirs)
+            if ok.any() and theirs[ok].mean() > 0:
+                per_surface[name.split("'")[-2]] = float(ours[ok].mean() / theirs[ok].mean())
     cyc = [(r["seconds"], r["rel_rmse"]) for r in rows if r["baker"] == "cycles"]
     for r in rows:
         r.pop("_img", None)
@@ -138,22 +165,32 @@ def main(argv=None) -> int:
         wr = csv.DictWriter(f, fieldnames=sorted({k for r in rows for k in r}))
         wr.writeheader()
         wr.writerows(rows)
-    summary = {"atlas": [w, h], "reference_samples": a.reference, "reference_seconds": ref_secs,
-               "reference_noise_rel_rmse": ref_noise, "absolute_ratio_per_surface": per_surface, "rows": rows}
+    top = max(int(x) for x in a.samples.split(","))
+    goal = next(r for r in rows if r["setting"] == f"{top} samples")
+    default = rows[-1]
+    summary = {"scene": str(src.name), "atlas": [w, h], "reference_samples": a.reference, "reference_seconds": ref_secs,
+               "reference_noise_rel_rmse": ref_noise, "absolute_ratio_per_surface": per_surface, "rows": rows,
+               "goal": {"cycles_samples": top, "cycles_error": goal["rel_rmse"], "cycles_seconds": goal["seconds"],
+                        "lightbake_default_error": default["rel_rmse"], "lightbake_default_seconds": default["seconds"],
+                        "met": bool(default["rel_rmse"] <= goal["rel_rmse"]
+                                    and default["seconds"] <= goal["seconds"] / 10)}}
     (out / "vs_cycles.json").write_text(json.dumps(summary, indent=1))
-    print(f"Cornell box, {w}x{h} lightmap; reference: Cycles {a.reference} samples, {ref_secs:.1f} s, "
+    print(f"{src.name}, {w}x{h} lightmap; reference: Cycles {a.reference} samples, {ref_secs:.1f} s, "
           f"its own noise ~{100 * ref_noise:.2f}% relative RMSE")
-    print(f"{'baker':<22}{'setting':<26}{'seconds':>9}{'rel RMSE':>10}{'Cycles s at same':>18}{'ratio':>8}")
+    print(f"{'baker':<22}{'setting':<34}{'seconds':>9}{'rel RMSE':>10}{'Cycles s at same':>18}{'ratio':>8}")
     for r in rows:
         extra = f"{r['cycles_seconds_at_same_error']:>18.1f}{r['time_ratio']:>8.1f}" if "time_ratio" in r else ""
-        print(f"{r['baker']:<22}{r['setting']:<26}{r['seconds']:>9.2f}{r['rel_rmse']:>10.4f}{extra}")
-    print("absolute agreement, lightbake mean / Cycles mean per surface (no denoise, top setting): " +
+        print(f"{r['baker']:<22}{r['setting']:<34}{r['seconds']:>9.2f}{r['rel_rmse']:>10.4f}{extra}")
+    g = summary["goal"]
+    print(f"goal: Cycles at {top} samples, {g['cycles_error']:.4f} in {g['cycles_seconds']:.1f} s; lightbake's defaults "
+          f"{g['lightbake_default_error']:.4f} in {g['lightbake_default_seconds']:.2f} s "
+          f"({g['cycles_seconds'] / g['lightbake_default_seconds']:.1f}x faster): {'met' if g['met'] else 'not met'}")
+    print("absolute agreement, lightbake's defaults / Cycles' reference per surface: " +
           ", ".join(f"{k} {v:.3f}" for k, v in per_surface.items()))
-    plot(rows, out / "vs_cycles.png", ref_noise)
-    return 0
+    plot(rows, out / "vs_cycles.png", ref_noise, src.name)
 
 
-def plot(rows, path, ref_noise):
+def plot(rows, path, ref_noise, title):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -166,7 +203,7 @@ def plot(rows, path, ref_noise):
     ax.set_ylabel("relative RMSE vs Cycles reference")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("Cornell box lightmap: lightbake and Cycles, error against time", fontsize=10)
+    ax.set_title(f"{title} lightmap: lightbake and Cycles, error against time", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
