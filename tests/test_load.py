@@ -14,7 +14,7 @@ from lightbake.core.errors import InputError
 from lightbake.fixtures import analytic
 from lightbake.io import gltfdoc, load
 
-ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets" / "tinyobjloader-models"
+ASSETS = fixtures.path("assets/tinyobjloader")
 
 
 def _one_triangle_doc(node_kw, positions=((0, 0, 0), (1, 0, 0), (0, 1, 0)), normals=None, mode=None, indices=(0, 1, 2)):
@@ -307,7 +307,11 @@ def test_points_only_obj_is_a_clear_error(tmp_path):
         load.load(obj)
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in ASSETS.glob("*.obj")) if ASSETS.is_dir() else [])
+def test_tinyobjloader_corpus_is_in_the_repository():
+    assert len(list(ASSETS.glob("*.obj"))) == 46 and (ASSETS / "LICENSE").is_file()
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in ASSETS.glob("*.obj")))
 def test_tinyobjloader_corpus_loads_or_fails_cleanly(name, tmp_path):
     # Copy beside its MTL files so relative lookups behave as for a user.
     for f in ASSETS.iterdir():
