@@ -98,7 +98,8 @@ class Scene:
     uv0: (n, 3, 2) float32 TEXCOORD_0 (NaN where the primitive has none);
     sky: (3,) float64 uniform sky radiance; cameras: list of dicts (name, world_from_camera);
     document: the source pygltflib.GLTF2 with its buffers as one binary blob; path: its file;
-    skipped: list of {"what", "reason"} left out at load;
+    skipped: list of {"what", "reason"} left out at load; warnings: list of str, what load found
+    that the user should hear of (a material with no diffuse albedo);
     color0: (n, 3, 4) float32 linear COLOR_0 RGBA per corner, or None when no primitive has one;
     environment: a sky.Environment (radiance by direction) or None; with one, sky is unused;
     front_triangles: the first front_triangles triangles are the ray scene (None: all), the rest
@@ -127,6 +128,7 @@ class Scene:
     environment: object = None
     front_triangles: int = None
     twin: np.ndarray = None
+    warnings: list = field(default_factory=list)
 
     @property
     def triangle_count(self) -> int:

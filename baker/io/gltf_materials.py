@@ -1,8 +1,9 @@
 """glTF materials as core.data.Materials: albedo is the diffuse reflectance glTF's
-metallic-roughness model gives, baseColorFactor x mean(baseColorTexture, decoded from sRGB) x
-(1 - metallicFactor), the texture averaged over all its pixels; emission is emissiveFactor x
-KHR_materials_emissive_strength x mean(emissiveTexture). MaterialMaps keep the factors and
-textures for the per-point values of stages.surface."""
+metallic-roughness model gives, baseColorFactor x baseColorTexture (decoded from sRGB) x
+(1 - metallicFactor x metallicRoughnessTexture.b), averaged over texture space (over the base
+texture's pixels; with a metallic texture, over a grid both are sampled on); emission is
+emissiveFactor x KHR_materials_emissive_strength x mean(emissiveTexture). MaterialMaps keep the
+factors and textures for the per-point values of stages.surface."""
 
 from __future__ import annotations
 
@@ -37,6 +38,23 @@ def material_maps(doc, m, path, cache):
         alpha_mode=mode, alpha_cutoff=0.5 if m.alphaCutoff is None else float(m.alphaCutoff))
 
 
+MEAN_GRID = 512  # at most this many samples a side for the mean of base x (1 - metallic)
+
+
+def _mean_albedo(mm: MaterialMaps) -> np.ndarray:
+    """Mean of baseColor.rgb x (1 - metallic) over texture space [0, 1]^2 (the textures sampled as
+    stages.surface samples them), for a material whose metallic comes from a texture."""
+    images = [t.image.shape[:2] for t in (mm.base, mm.metallic_roughness) if t is not None]
+    n = int(min(MEAN_GRID, max(max(h, w) for h, w in images)))
+    g = (np.arange(n) + 0.5) / n
+    uv = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    base = np.broadcast_to(mm.base_factor[:3], (len(uv), 3))
+    if mm.base is not None:
+        base = base * mm.base.sample(uv)[:, :3]
+    metallic = np.clip(mm.metallic * mm.metallic_roughness.sample(uv)[:, 2], 0.0, 1.0)
+    return (base * (1.0 - metallic)[:, None]).mean(0)
+
+
 def read_materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, list]:
     """Materials for the glTF material indices in `used` (None: the default material)."""
     names, albedo, emission, double, source, notes, maps = [], [], [], [], [], [], []
@@ -57,6 +75,8 @@ def read_materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, li
         if tex is not None:
             base = base * tex
         a = base * (1.0 - np.clip(metallic, 0.0, 1.0))
+        if maps[-1].metallic_roughness is not None and metallic > 0:
+            a = _mean_albedo(maps[-1])
         e = np.asarray(m.emissiveFactor or [0, 0, 0], np.float64)
         strength = ((m.extensions or {}).get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)
         e = e * float(strength)
@@ -82,11 +102,28 @@ def read_materials(doc: gl.GLTF2, path: Path, used: list) -> tuple[Materials, li
     return mats, notes
 
 
+UNLIT = "unlit material (KHR_materials_unlit): it shows its base colour, light does not change it"
+EMISSIVE = "purely emissive material (no diffuse albedo): it glows and reflects nothing"
+
+
 def no_lightmap_reason(doc: gl.GLTF2, mats: Materials, m: int) -> str | None:
-    """Why a material needs no lightmap, or None."""
+    """Why a material needs no lightmap (UNLIT, EMISSIVE), or None."""
     src = int(mats.source[m])
     if src >= 0 and "KHR_materials_unlit" in (doc.materials[src].extensions or {}):
-        return "unlit material (KHR_materials_unlit): it shows its base colour, light does not change it"
+        return UNLIT
     if mats.emission[m].max() > 0 and mats.albedo[m].max() == 0:
-        return "purely emissive material (no diffuse albedo): it glows and reflects nothing"
+        return EMISSIVE
     return None
+
+
+def zero_albedo_warnings(mats: Materials, used: np.ndarray) -> list:
+    """A warning per material in use (used: slots) whose diffuse albedo is zero everywhere: its
+    lightmap is black (metal reflects no diffuse light), though it still blocks light."""
+    out = []
+    for k in np.unique(used):
+        if mats.albedo[k].max() <= 0 and mats.emission[k].max() <= 0:
+            mm = mats.maps[k] if mats.maps else None
+            why = "metallic 1" if mm is not None and mm.metallic >= 1 and mm.metallic_roughness is None else "a black base colour"
+            out.append(f"material '{mats.names[k]}': diffuse albedo 0 everywhere ({why}): its lightmap is black; "
+                       "it still blocks light")
+    return out

@@ -32,7 +32,7 @@ from lightbake.io import draco, gltfdoc, objcheck
 from lightbake.io.gltf_accessors import Reader, triangles
 from lightbake.io.gltf_file import SUPPORTED_EXTENSIONS, read_gltf
 from lightbake.io.gltf_lights import image_based_light, light_convention, read_lights
-from lightbake.io.gltf_materials import no_lightmap_reason, read_materials
+from lightbake.io.gltf_materials import EMISSIVE, no_lightmap_reason, read_materials, zero_albedo_warnings
 from lightbake.io.gltf_nodes import expand_gpu_instances, morph_weights, morphed, moving_reason, walk_nodes
 from lightbake.io.trimesh_files import document_from_trimesh
 
@@ -114,15 +114,20 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
     mats, notes = read_materials(doc, path, used_materials)
     skipped.extend(notes)
     slot = [used_materials.index(q.material) for q in prims]
-    lightmapped = np.ones(len(prims), bool)
-    for i, q in enumerate(prims):  # one material per primitive
-        reason = no_lightmap_reason(doc, mats, slot[i])
+    reasons = [no_lightmap_reason(doc, mats, k) for k in slot]  # one material per primitive
+    warnings = zero_albedo_warnings(mats, np.asarray([k for k, r in zip(slot, reasons) if not r], np.int64))
+    if all(reasons) and EMISSIVE in reasons:
+        # Never refuse a scene for a zero diffuse albedo: bake what is not unlit, and say so.
+        warnings.append("every primitive is unlit or has no diffuse albedo (metal or black): the emissive ones are "
+                        "baked anyway; their lightmaps are black where the albedo is zero")
+        reasons = [None if r == EMISSIVE else r for r in reasons]
+    lightmapped = np.array([not r for r in reasons], bool)
+    for q, reason in zip(prims, reasons):
         if reason:
-            lightmapped[i] = False
             skipped.append({"what": q.label, "reason": f"{reason}: needs no lightmap; not unwrapped, kept as "
                             "it was (it still blocks and emits light)"})
     if not lightmapped.any():
-        raise InputError(STAGE, f"{path}: no primitive needs a lightmap (every one is unlit or purely emissive)")
+        raise InputError(STAGE, f"{path}: no primitive needs a lightmap: every one is unlit (KHR_materials_unlit)")
     skipped.extend(_light_unit_notes(doc, convention, light_units))
     if degenerate.any():
         skipped.append({"what": f"{int(degenerate.sum())} triangles", "reason": "zero area: kept in the output, "
@@ -143,7 +148,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
                             vertex_count=np.asarray([q.vertices for q in prims], np.int32),
                             world_from_object=np.asarray([q.world for q in prims], np.float64).reshape(-1, 4, 4),
                             lightmapped=lightmapped),
-        sky=np.zeros(3), cameras=_cameras(doc, nodes), document=doc, path=str(path), skipped=skipped,
+        sky=np.zeros(3), cameras=_cameras(doc, nodes), document=doc, path=str(path), skipped=skipped, warnings=warnings,
         environment=image_based_light(doc, path),
         color0=None if all(q.colour is None for q in prims) else np.concatenate(
             [np.ones((len(q.faces), 3, 4)) if q.colour is None else q.colour for q in prims]).astype(np.float32))

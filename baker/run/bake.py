@@ -161,6 +161,9 @@ def _run(b: _Bake, step: Step) -> None:
 def _load(b: _Bake) -> None:
     settings = b.settings
     scene = load.load(b.input_path, settings.light_units)
+    for w in scene.warnings:
+        b.warnings.append(w)
+        log.warning("bake: %s: %s", b.input_path, w)
     if isinstance(settings.sky, (str, os.PathLike)):
         scene = dataclasses.replace(scene, environment=environment_map.read_environment(settings.sky))
     elif settings.sky is not None:
