@@ -2,7 +2,6 @@
 Blender-exported LowPoly scene, and small files made in code that show one problem each."""
 
 import numpy as np
-import pytest
 from PIL import Image
 
 from lightbake import fixtures
