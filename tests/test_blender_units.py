@@ -18,9 +18,14 @@ LIGHTS = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "lights"
 
 
 def _ratio(kind, mode, units, tmp_path):
+    return _ratio_of(LIGHTS / f"{kind}_{mode}.glb", kind, units, tmp_path)
+
+
+def _ratio_of(path, kind, units, tmp_path):
+    """Median of lightbake's floor texels over the Cycles bake of the same scene (`kind`)."""
     cyc = read_exr(str(LIGHTS / f"{kind}_cycles.exr"))[..., 0]
     grid = json.loads((LIGHTS / f"{kind}_cycles.json").read_text())
-    res = bake(LIGHTS / f"{kind}_{mode}.glb", tmp_path / "o.glb",
+    res = bake(path, tmp_path / "o.glb",
                Settings(quality="draft", resolution=128, emitter_samples=64, denoise=False, light_units=units))
     tx = res.texels
     floor = np.flatnonzero((res.scene.material[tx.triangle] == res.scene.materials.names.index("Floor")) & tx.valid
@@ -59,3 +64,45 @@ def test_other_files_keep_gltf_units(tmp_path):
     s = load.load(p)
     assert s.lights.spot_model[0] == SPOT_GLTF
     np.testing.assert_allclose(s.lights.intensity[0], 5.0)
+
+
+def _as_if_written_by(src: Path, generator: str, dst: Path) -> Path:
+    import pygltflib as gl
+    doc = gl.GLTF2().load(str(src))
+    doc.asset.generator = generator
+    doc.save_binary(str(dst))
+    return dst
+
+
+@pytest.mark.parametrize("kind", ["point", "sun"])
+def test_exporters_before_3_4_wrote_blenders_numbers_and_auto_reads_them_so(tmp_path, kind):
+    """Before its lighting modes (glTF-Blender-IO pull request 1760, v3.4), the exporter wrote a
+    light's Blender strength unchanged: what RAW writes ("Blender lighting strengths with no
+    conversion"). A RAW export labelled as v1.6.16 (Blender 2.93's exporter) is read so under
+    auto, as bright as Cycles: read as SPEC it was 683 / (4 pi) = 54x (point) or 683x (sun) dark."""
+    old = _as_if_written_by(LIGHTS / f"{kind}_raw.glb", "Khronos glTF Blender I/O v1.6.16", tmp_path / "old.glb")
+    assert gltf_lights.light_convention(gltf_file.read_gltf(old)[0], "auto") == "blender-raw"
+    assert _ratio_of(old, kind, "auto", tmp_path) == pytest.approx(1.0, abs=0.02)
+    assert _ratio_of(old, kind, "blender-spec", tmp_path) == pytest.approx(1 / 683 * (4 * np.pi if kind == "point" else 1),
+                                                                           rel=0.03)
+
+
+def test_version_boundaries_of_blenders_exporter():
+    import pygltflib as gl
+
+    def convention(generator):
+        return gltf_lights.light_convention(gl.GLTF2(asset=gl.Asset(generator=generator)), "auto")
+    assert convention("Khronos glTF Blender I/O v1.6.16") == "blender-raw"
+    assert convention("Khronos glTF Blender I/O v3.3.27") == "blender-raw"
+    assert convention("Khronos glTF Blender I/O v3.4.50") == "blender-spec"
+    assert convention("Khronos glTF Blender I/O v4.2.70") == "blender-spec"
+    assert convention("Khronos glTF Blender I/O") == "blender-spec"  # no version: the current default
+    assert convention("glTF-Transform v3") == "gltf"
+
+
+def test_low_poly_a_real_v3_3_export_reads_its_point_light_as_blender_watts():
+    s = load.load(Path(__file__).resolve().parents[1] / "fixtures" / "assets" / "LowPoly" / "low-poly.gltf")
+    # The file says intensity 1 (Blender's 1 W): radiant intensity 1 / (4 pi) in Cycles' units.
+    np.testing.assert_allclose(s.lights.intensity[0], np.array([1, 0.6293171048164368, 0.06530442088842392]) / (4 * np.pi))
+    note = [x["reason"] for x in s.skipped if x["what"] == "light units"][0]
+    assert "blender-raw" in note and "v3.3.27" in note

@@ -163,7 +163,7 @@ def test_a_blender_export_rewritten_by_another_tool_says_how_its_lights_were_rea
     auto = load.load(MADE / "cornell_draco.glb")
     note = [x["reason"] for x in auto.skipped if x["what"] == "light units"]
     assert note and "glTF-Transform" in note[0] and "--light-units blender-spec" in note[0]
-    assert "Blender's exporter wrote the file" in [x["reason"] for x in load.load(SOURCE / "cornell.glb").skipped
+    assert "Blender's exporter v3.4.50 wrote the file" in [x["reason"] for x in load.load(SOURCE / "cornell.glb").skipped
                                                    if x["what"] == "light units"][0]
     chosen = load.load(MADE / "cornell_draco.glb", "blender-spec")
     assert "--light-units blender-spec" in [x["reason"] for x in chosen.skipped if x["what"] == "light units"][0]

@@ -4,6 +4,7 @@ README "Units"); and EXT_lights_image_based's irradiance as a core.sky.Environme
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +17,7 @@ from lightbake.core.sky import from_irradiance_sh
 
 STAGE = "load"
 
-
-
-
 BLENDER_GENERATOR = "Khronos glTF Blender I/O"
-
 
 # What Blender 3.4's exporter does to a light of P watts (point, spot) or S W/m^2 (sun), measured
 # against Cycles (benchmarks/light_units.py): Cycles shows a point light as radiant intensity
@@ -33,16 +30,42 @@ _BLENDER_FACTORS = {  # mode: (point and spot, directional)
     "blender-raw": (1 / (4 * np.pi), 1.0),
 }
 
+# The exporter's history (KhronosGroup/glTF-Blender-IO): before its lighting modes (pull request
+# 1760, first shipped as v3.4 with Blender 3.4) it wrote a light's Blender strength unchanged, P
+# watts and S W/m^2, what the later RAW mode writes (its tooltip: "Blender lighting strengths with
+# no conversion"; issue 1064 shows a 2.82 export of a 200 W point light as 200). From v3.4 the
+# mode is a choice at export whose default is SPEC; the file does not record it.
+LIGHTING_MODES_SINCE = (3, 4, 0)
+
+
+def blender_exporter_version(doc: gl.GLTF2) -> tuple | None:
+    """(major, minor, patch) of the Blender exporter that wrote doc, () for Blender's exporter of
+    an unreadable version, None for another generator."""
+    gen = (doc.asset.generator or "") if doc.asset else ""
+    if not gen.startswith(BLENDER_GENERATOR):
+        return None
+    tail = gen[len(BLENDER_GENERATOR):].strip().lstrip("vV")
+    parts = []
+    for piece in tail.split(".")[:3]:
+        digits = "".join(itertools.takewhile(str.isdigit, piece))
+        if not digits:
+            break
+        parts.append(int(digits))
+    return tuple(parts + [0] * (3 - len(parts))) if parts else ()
+
 
 def light_convention(doc: gl.GLTF2, light_units: str) -> str:
-    """The convention to read lights with: 'auto' is blender-spec (the exporter's default) for a
-    file Blender's exporter wrote, gltf (as stated: candela, lux, nits) otherwise."""
+    """The convention to read lights with: 'auto' is, for a file Blender's exporter wrote,
+    blender-raw before v3.4 (it wrote Blender's numbers) and blender-spec (the default mode) from
+    v3.4 on, or when the version cannot be read; gltf (as stated: candela, lux, nits) otherwise."""
     if light_units not in LIGHT_UNITS:
         raise SettingsError("settings", f"light units must be one of {', '.join(LIGHT_UNITS)}, not {light_units!r}")
     if light_units != "auto":
         return light_units
-    gen = (doc.asset.generator or "") if doc.asset else ""
-    return "blender-spec" if gen.startswith(BLENDER_GENERATOR) else "gltf"
+    version = blender_exporter_version(doc)
+    if version is None:
+        return "gltf"
+    return "blender-raw" if version and version < LIGHTING_MODES_SINCE else "blender-spec"
 
 
 def image_based_light(doc: gl.GLTF2, path: Path):

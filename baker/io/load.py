@@ -31,7 +31,7 @@ from lightbake.core.errors import InputError
 from lightbake.io import draco, gltfdoc, objcheck
 from lightbake.io.gltf_accessors import Reader, triangles
 from lightbake.io.gltf_file import SUPPORTED_EXTENSIONS, read_gltf
-from lightbake.io.gltf_lights import image_based_light, light_convention, read_lights
+from lightbake.io.gltf_lights import blender_exporter_version, image_based_light, light_convention, read_lights
 from lightbake.io.gltf_materials import EMISSIVE, no_lightmap_reason, read_materials, zero_albedo_warnings
 from lightbake.io.gltf_nodes import expand_gpu_instances, morph_weights, morphed, moving_reason, walk_nodes
 from lightbake.io.trimesh_files import document_from_trimesh
@@ -281,7 +281,14 @@ def _light_unit_notes(doc, convention: str, light_units: str) -> list:
     if not (doc.extensions or {}).get("KHR_lights_punctual"):
         return []
     if convention != "gltf":
-        why = "Blender's exporter wrote the file" if light_units == "auto" else f"--light-units {convention}"
+        why = f"--light-units {convention}"
+        if light_units == "auto":
+            version = blender_exporter_version(doc)
+            v = ".".join(map(str, version)) if version else "of unknown version"
+            why = (f"Blender's exporter v{v} wrote the file; before v3.4 it wrote Blender's watts unchanged"
+                   if convention == "blender-raw" else
+                   f"Blender's exporter {'v' if version else ''}{v} wrote the file, in its default mode (Standard) "
+                   "since v3.4; --light-units blender-compat or blender-raw for files exported in another mode")
         return [{"what": "light units", "reason": f"read as {convention} ({why}): the intensities are "
                  "converted back to Blender's units (as Cycles shows them; --light-units gltf reads them "
                  "as stated)"}]
