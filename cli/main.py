@@ -16,7 +16,7 @@ from pathlib import Path
 try:  # a Ctrl-C while the modules load (a quarter of a second) ends like one during a bake
     from lightbake.core import errors
     from lightbake.core.errors import BakeError, Terminated
-    from lightbake.core.settings import FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
+    from lightbake.core.settings import ANIMATED, FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
     from lightbake.viewer.scene import ViewerError
 except KeyboardInterrupt:
     print("lightbake: interrupted; nothing was written", file=sys.stderr)
@@ -67,7 +67,11 @@ def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", des
     p.add_argument("--light-units", choices=LIGHT_UNITS,
                    default=DEFAULTS.light_units,
                    help="how to read punctual light intensities: gltf (as stated: cd, lx), blender-* (undo Blender's "
-                        "exporter lighting mode, to match Cycles); auto: blender-spec for files Blender wrote, else gltf")
+                        "exporter lighting mode, to match Cycles); auto: for files Blender wrote, by its exporter's "
+                        "version (raw before v3.4, spec since), else gltf")
+    p.add_argument("--animated", choices=ANIMATED, default=DEFAULTS.animated,
+                   help="what node animations move: static (baked at the pose the nodes store; default) or skip "
+                        "(left out of the bake, as skinned meshes are); the report's left_out lists them")
     p.add_argument("--lightmap-format", choices=LIGHTMAP_FORMATS, default=DEFAULTS.lightmap_format,
                    help="what the glTF carries: png (MOZ_lightmap, sRGB 8-bit; default), rgbm (MOZ_lightmap on an RGBM "
                         "PNG, value = rgb*a*range, said in the material's extras), exr (no 8-bit image; the "
@@ -137,7 +141,7 @@ def _settings(a) -> Settings:
               padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
               gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
               target_error=getattr(a, "target_error", None), error_map=bool(getattr(a, "error_map", False)),
-              solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units,
+              solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units, animated=a.animated,
               lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
               max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None),
               relightable=bool(getattr(a, "relightable", False)), seams=getattr(a, "seams", DEFAULTS.seams))
@@ -257,8 +261,9 @@ def _print_summary(summary: dict, as_json: bool) -> None:
         return
     print(f"baked {summary['input']} -> {summary['output']} in {summary['seconds']:.2f} s: {summary['triangles']} "
           f"triangles, {summary['patches']} patches, {summary['texels']} texels, {summary['rays'] / 1e6:.2f} M rays, "
-          f"solver error <= {summary['solver_error_bound']:.1e}, 95% of texels within "
-          f"+-{100 * summary['texel_error_p95']:.1f}% (report {summary['report']})")
+          f"solver error <= {summary['solver_error_bound']:.1e}, " + (
+              "texel error not estimated (no gather rays)" if summary["texel_error_p95"] is None else
+              f"95% of texels within +-{100 * summary['texel_error_p95']:.1f}%") + f" (report {summary['report']})")
     for w in summary["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
 

@@ -81,3 +81,68 @@ def test_a_metal_floor_is_baked_and_named_in_a_warning(tmp_path):
     # The floor's lightmap holds the irradiance the panel gives it, though it reflects none of it.
     tx = r.texels_of("floor")
     assert len(tx) and (r.gathered.value[tx].max(1) > 0).mean() > 0.9
+
+
+# -- 3. Animation ---------------------------------------------------------------------------------
+
+ANIMATED = fixtures.path("blender/animated.glb")  # made by fixtures/blender/assets.py
+
+
+def test_animated_nodes_are_named_with_the_pose_they_were_baked_at(tmp_path):
+    r = bake(ANIMATED, tmp_path / "out.glb", DRAFT)
+    moving = {x["what"]: x["reason"] for x in r.report["left_out"] if x["reason"].startswith("animated")}
+    assert set(moving) == {"mesh 'Cube.001' (node 'Door')", "mesh 'Cube.002' (node 'Lift')",
+                           "mesh 'Cube.003' (node 'Crate')"}
+    assert "rotation of node 'Door' by animation 'DoorAction'" in moving["mesh 'Cube.001' (node 'Door')"]
+    # The crate has no channel of its own: it rides on the lift.
+    assert "translation of node 'Lift'" in moving["mesh 'Cube.003' (node 'Crate')"]
+    assert all("baked at the pose the file's nodes store" in v for v in moving.values())
+    assert int((r.scene.instances.back_of < 0).sum()) == 5  # every mesh baked, at that pose
+
+
+def test_animated_skip_leaves_moving_nodes_out_and_keeps_them_in_the_output(tmp_path):
+    import pygltflib as gl
+    r = bake(ANIMATED, tmp_path / "out.glb", DRAFT.replace(animated="skip"))
+    names = " ".join(r.scene.instances.names)
+    assert "'Door'" not in names and "'Lift'" not in names and "'Crate'" not in names and "'Box'" in names
+    assert all("--animated skip" in x["reason"] for x in r.report["left_out"] if x["reason"].startswith("animated"))
+    out = gl.GLTF2().load(str(tmp_path / "out.glb"))
+    assert len(out.animations) == 2  # the animations play in the engine as before
+    door = next(n for n in out.nodes if n.name == "Door")
+    assert out.meshes[door.mesh].primitives[0].attributes.TEXCOORD_1 is None
+    # The moving meshes' triangles are not in the bake's scene (they cast no baked shadow).
+    static = bake(ANIMATED, tmp_path / "static.glb", DRAFT)
+    assert static.scene.triangle_count > r.scene.triangle_count
+
+
+def _channel_doc(path, values, interpolation="LINEAR", on_light=False):
+    """A floor and a box whose node carries one translation channel of these keyframe values."""
+    from lightbake.io import gltfdoc
+
+    def build(doc, blob):
+        m = gltfdoc.add_material(doc, "grey", (0.5, 0.5, 0.5, 1))
+        mm.add_quad(doc, blob, "floor", [[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], m)
+        mm.add_lights(doc, [({"type": "point", "intensity": 2.0}, {"translation": [0, 1.5, 0]})])
+        target = len(doc.nodes) - 1 if on_light else mm.add_quad(doc, blob, "box", [[0, 0.5, 0], [0.2, 0.5, 0],
+                                                                                     [0.2, 0.5, -0.2], [0, 0.5, -0.2]], m)
+        doc.nodes[target].translation = [0.0, 0.25, 0.0]
+        v = np.asarray(values, np.float32).reshape(-1, 3)
+        times = np.arange(len(v) // (3 if interpolation == "CUBICSPLINE" else 1), dtype=np.float32)[:, None]
+        import pygltflib as gl
+        doc.animations.append(gl.Animation(name="A", samplers=[gl.AnimationSampler(
+            input=blob.add_accessor(times, minmax=True), output=blob.add_accessor(v), interpolation=interpolation)],
+            channels=[gl.AnimationChannel(sampler=0, target=gl.AnimationChannelTarget(node=target, path="translation"))]))
+    return mm.write(build, path)
+
+
+def test_constant_channels_move_nothing_and_moving_lights_are_named(tmp_path):
+    """Exporters that sample every object write channels that hold the stored value: not motion."""
+    still = load.load(_channel_doc(tmp_path / "still.glb", [[0, 0.25, 0]] * 4))
+    assert not [x for x in still.skipped if x["reason"].startswith("animated")]
+    cubic = load.load(_channel_doc(tmp_path / "cubic.glb", [[0, 0, 0], [0, 0.25, 0], [0, 0, 0]] * 3, "CUBICSPLINE"))
+    assert not [x for x in cubic.skipped if x["reason"].startswith("animated")]
+    moving = load.load(_channel_doc(tmp_path / "moving.glb", [[0, 0.25, 0], [0, 0.5, 0]]))
+    assert [x["what"] for x in moving.skipped if x["reason"].startswith("animated")] == ["mesh 'box' (node 'box')"]
+    light = _channel_doc(tmp_path / "light.glb", [[0, 0.25, 0], [1, 0.25, 0]], on_light=True)
+    assert [x["what"] for x in load.load(light).skipped if x["reason"].startswith("animated")] == ["light node 'light0'"]
+    assert len(load.load(light, animated="skip").lights) == 0

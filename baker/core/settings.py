@@ -25,6 +25,8 @@ FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
 # them, or undoing one of Blender's exporter lighting modes; auto: Blender's default for its files.
 LIGHT_UNITS = ("auto", "gltf", "blender-spec", "blender-compat", "blender-raw")
 LIGHTMAP_FORMATS = ("png", "rgbm", "exr")  # what the glTF carries (io.export)
+# What node animations move (io.gltf_animation): baked at the stored pose, or left out of the bake.
+ANIMATED = ("static", "skip")
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,7 @@ class Settings:
     denoise: bool | None = None  # OIDN RTLightmap per chart; None: on above draft quality
     seams: bool = True  # stitch the lightmap across chart boundaries on smooth surfaces (stages.seams)
     light_units: str = "auto"  # see io.gltf_lights.light_convention
+    animated: str = "static"  # static | skip: what node animations move, see io.gltf_animation
     lightmap_format: str = "png"  # png | rgbm | exr, see io.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
     max_memory: float | None = None  # bytes; None: half the machine's memory (run.resources)
@@ -89,6 +92,8 @@ class Settings:
         if self.light_units not in LIGHT_UNITS:
             raise SettingsError("settings", f"light units must be one of {', '.join(LIGHT_UNITS)}, "
                                             f"not {self.light_units!r}")
+        if self.animated not in ANIMATED:
+            raise SettingsError("settings", f"animated must be one of {', '.join(ANIMATED)}, not {self.animated!r}")
         if not (isinstance(self.seed, (int, np.integer)) and 0 <= self.seed < 1 << 63):
             raise SettingsError("settings", f"seed must be an integer in [0, 2^63), not {self.seed!r}")
         if isinstance(self.sky, (str, os.PathLike)):

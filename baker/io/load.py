@@ -30,6 +30,7 @@ from lightbake.core.data import Instances, Scene
 from lightbake.core.errors import InputError
 from lightbake.io import draco, gltfdoc, objcheck
 from lightbake.io.gltf_accessors import Reader, triangles
+from lightbake.io.gltf_animation import moving_nodes
 from lightbake.io.gltf_file import SUPPORTED_EXTENSIONS, read_gltf
 from lightbake.io.gltf_lights import blender_exporter_version, image_based_light, light_convention, read_lights
 from lightbake.io.gltf_materials import EMISSIVE, no_lightmap_reason, read_materials, zero_albedo_warnings
@@ -40,8 +41,9 @@ log = logging.getLogger(__name__)
 STAGE = "load"
 
 
-def load(path: str | os.PathLike, light_units: str = "auto") -> Scene:
-    """Read a .glb, .gltf, .obj or .ply file into a Scene. light_units: see light_convention."""
+def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "static") -> Scene:
+    """Read a .glb, .gltf, .obj or .ply file into a Scene. light_units: see light_convention;
+    animated: static (what node animations move is baked at the stored pose) or skip (left out)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(STAGE, f"{path}: no such file")
@@ -55,7 +57,7 @@ def load(path: str | os.PathLike, light_units: str = "auto") -> Scene:
         doc = document_from_trimesh(path)
     else:
         raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")
-    return scene_from_document(doc, path, light_units, meshopt_views=views)
+    return scene_from_document(doc, path, light_units, meshopt_views=views, animated=animated)
 
 
 @dataclass
@@ -83,9 +85,10 @@ class _Primitive:
     world: np.ndarray
 
 
-def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", meshopt_views: int = 0) -> Scene:
+def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", meshopt_views: int = 0,
+                        animated: str = "static") -> Scene:
     """Flatten a document (buffers merged into one blob) into world-space triangles. meshopt_views:
-    how many compressed buffer views the reading decoded (for the report)."""
+    how many compressed buffer views the reading decoded (for the report); animated: see load."""
     convention = light_convention(doc, light_units)
     decoded = draco.decode(doc, path)
     reader = Reader(doc, path)
@@ -98,6 +101,10 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
         notes.append({"what": f"meshopt compression ({meshopt_views} buffer views)",
                       "reason": "decoded at load; the output is written uncompressed"})
     nodes = list(walk_nodes(doc, path, notes))
+    moved = moving_nodes(doc, reader, path)
+    notes.extend(_animation_notes(doc, nodes, moved, animated))
+    if animated == "skip":
+        nodes = [(i, w) for i, w in nodes if i not in moved]
     skipped = notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
                 "ignored, kept in the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     prims = list(_primitives(doc, path, reader, nodes, skipped))
@@ -274,6 +281,28 @@ def _geometric_normals(positions: np.ndarray):
     degenerate = twice <= 2 * tolerances.DEGENERATE_AREA * diag * diag
     geo = np.where(degenerate[:, None], 0.0, cross / np.where(degenerate, 1.0, twice)[:, None])
     return geo, 0.5 * twice, degenerate
+
+
+def _animation_notes(doc, nodes: list, moved: dict, animated: str) -> list:
+    """A left_out entry per moving node that places a mesh or a light: what moves it, and at which
+    pose it was baked (static) or that it was left out (skip)."""
+    out = []
+    for i, _ in nodes:
+        motion = moved.get(i)
+        node = doc.nodes[i]
+        light = (node.extensions or {}).get("KHR_lights_punctual")
+        if motion is None or (node.mesh is None and not light):
+            continue
+        what = (f"mesh '{doc.meshes[node.mesh].name or node.mesh}' (node '{node.name or i}')"
+                if node.mesh is not None and 0 <= node.mesh < len(doc.meshes) else f"light node '{node.name or i}'")
+        if animated == "skip":
+            why = ("left out of the bake (--animated skip): it neither casts nor receives baked light, and is kept "
+                   "in the output as it was")
+        else:
+            why = ("baked at the pose the file's nodes store (what shows with no animation playing); its light "
+                   "is right only there (--animated skip leaves it out)")
+        out.append({"what": what, "reason": f"animated ({motion.describe()}): {why}"})
+    return out
 
 
 def _light_unit_notes(doc, convention: str, light_units: str) -> list:

@@ -160,7 +160,7 @@ def _run(b: _Bake, step: Step) -> None:
 
 def _load(b: _Bake) -> None:
     settings = b.settings
-    scene = load.load(b.input_path, settings.light_units)
+    scene = load.load(b.input_path, settings.light_units, settings.animated)
     for w in scene.warnings:
         b.warnings.append(w)
         log.warning("bake: %s: %s", b.input_path, w)
@@ -390,8 +390,14 @@ def _adaptive(b: _Bake) -> None:
                   "and sums its stored lights")
     if reason:
         seen = adaptive.seen(b.tx) & (b.gathered.value.max(1) > 0)
-        b.adaptive = {"target_error": s.target, "skipped": reason,
-                      "half_width": _half_widths(adaptive.half_width(b.gathered, seen), seen)}
+        if s.rays("gather_rays") == 0 and b.has_lights:
+            # Indirect light interpolated from the patches has no per-texel sample variance: the
+            # texels' error is not estimated (a half-width of 0 would claim them exact).
+            half = {"median": None, "p95": None, "worst": None,
+                    "not_estimated": "no gather rays: indirect light is interpolated from the patches"}
+        else:
+            half = _half_widths(adaptive.half_width(b.gathered, seen), seen)
+        b.adaptive = {"target_error": s.target, "skipped": reason, "half_width": half}
         return
     refined = adaptive.refine(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.surf, b.gathered, b.dl.punctual,
                               b.dl.variance, b.reflected, s.target, s.rays("emitter_samples"), s.rays("gather_rays"),

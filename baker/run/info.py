@@ -14,7 +14,7 @@ from lightbake.stages import unwrap
 
 
 def describe(path: str | Path, settings: Settings) -> dict:
-    scene = load.load(path, settings.light_units)
+    scene = load.load(path, settings.light_units, settings.animated)
     atlas = unwrap.unwrap(scene, settings)
     size = atlas.sizes[atlas.atlas].astype(np.float64)
     uv = atlas.uv.astype(np.float64)
