@@ -146,3 +146,54 @@ def test_constant_channels_move_nothing_and_moving_lights_are_named(tmp_path):
     light = _channel_doc(tmp_path / "light.glb", [[0, 0.25, 0], [1, 0.25, 0]], on_light=True)
     assert [x["what"] for x in load.load(light).skipped if x["reason"].startswith("animated")] == ["light node 'light0'"]
     assert len(load.load(light, animated="skip").lights) == 0
+
+
+# -- 4. Blocked lights ---------------------------------------------------------------------------
+
+def _enclosed_warnings(path):
+    from lightbake.rays.tracer import Tracer
+    from lightbake.stages import enclosed, surface
+    s = load.load(path)
+    t = Tracer(s, 1, surface=surface.Surface(s))
+    try:
+        return enclosed.enclosed_lights(s, t)
+    finally:
+        t.close()
+
+
+def test_a_spot_inside_its_closed_lamp_shade_is_warned_of_by_name(tmp_path):
+    """fixtures/blender/blocked_spot.glb (Blender): a spot inside a closed cone mesh, and a point
+    light in the open. The bake warns of the spot, naming the shade, and of nothing else."""
+    r = bake(fixtures.path("blender/blocked_spot.glb"), tmp_path / "out.glb", DRAFT)
+    shut = [w for w in r.report["warnings"] if "shut in" in w]
+    assert len(shut) == 1 and "light 'Spot'" in shut[0] and "node 'Lamp shade'" in shut[0]
+    assert "'Fill'" not in " ".join(r.report["warnings"])
+
+
+def test_the_low_poly_lantern_shuts_in_its_point_light():
+    """LowPoly (a real Blender export): its one point light sits inside the lantern's closed
+    emissive mesh, so it lights only the lantern's inside; the emissive surface lights the scene."""
+    w = _enclosed_warnings(LOW_POLY)
+    assert len(w) == 1 and "light 'Point.001'" in w[0] and "node 'Cube.036'" in w[0]
+
+
+def test_lights_in_rooms_or_behind_glass_are_not_shut_in(tmp_path):
+    from lightbake.fixtures import analytic
+    from lightbake.io import gltfdoc
+    # A closed room (walls facing in) round the light stops every ray, on the front of its walls.
+    assert _enclosed_warnings(analytic.two_rooms(tmp_path / "rooms.glb")) == []
+    assert _enclosed_warnings(fixtures.CORNELL_BOX) == []
+
+    def bulb(doc, blob, blend):
+        glass = gltfdoc.add_material(doc, "glass", (0.9, 0.9, 0.9, 0.1 if blend else 1.0))
+        if blend:
+            doc.materials[glass].alphaMode = "BLEND"
+        for name, c in analytic.box_faces((-0.05, 0.95, -0.05), (0.05, 1.05, 0.05), inward=False).items():
+            analytic.add_quad(doc, blob, f"bulb{name}", c, glass)
+        grey = gltfdoc.add_material(doc, "grey", (0.5, 0.5, 0.5, 1))
+        mm.add_quad(doc, blob, "floor", [[-2, 0, 2], [2, 0, 2], [2, 0, -2], [-2, 0, -2]], grey)
+        mm.add_lights(doc, [({"type": "point", "intensity": 2.0}, {"translation": [0, 1, 0]})])
+    opaque = mm.write(lambda d, b: bulb(d, b, False), tmp_path / "opaque.glb")
+    glass = mm.write(lambda d, b: bulb(d, b, True), tmp_path / "glass.glb")
+    assert len(_enclosed_warnings(opaque)) == 1  # the same bulb, opaque, shuts it in
+    assert _enclosed_warnings(glass) == []  # a BLEND glass of alpha 0.1 lets 90% through

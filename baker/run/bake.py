@@ -33,7 +33,21 @@ from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
 from lightbake.run import report, resources
-from lightbake.stages import adaptive, direct, formfactors, gather, lightmap, patches, seams, sides, solve, surface, texels, unwrap
+from lightbake.stages import (
+    adaptive,
+    direct,
+    enclosed,
+    formfactors,
+    gather,
+    lightmap,
+    patches,
+    seams,
+    sides,
+    solve,
+    surface,
+    texels,
+    unwrap,
+)
 from lightbake.stages import relight as relight_stage
 
 log = logging.getLogger(__name__)
@@ -183,6 +197,9 @@ def _rays(b: _Bake) -> None:
     b.surf = surface.Surface(scene)
     b.tracer = Tracer(scene, b.settings.threads, b.settings.chunk_rays, b.surf, b.seeds.tracer)
     b.tracer.cluster = b.cluster
+    for w in enclosed.enclosed_lights(scene, b.tracer):
+        b.warnings.append(w)
+        log.warning("bake: %s: %s", b.input_path, w)
 
 
 def _no_double_sided(b: _Bake) -> str | None:
