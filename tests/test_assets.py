@@ -1,7 +1,10 @@
 """Real assets as users bring them (issue 19): the Khronos WaterBottle (metal in a texture), the
 Blender-exported LowPoly scene, and small files made in code that show one problem each."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 from PIL import Image
 
 from lightbake import fixtures
@@ -11,7 +14,8 @@ from lightbake.fixtures import make_materials as mm
 from lightbake.io import load
 from lightbake.run.bake import bake
 
-ASSETS = fixtures.path("assets")
+# The sample assets live in the repository, not in the installed package (they are tests' data).
+ASSETS = Path(__file__).resolve().parents[1] / "fixtures" / "assets"
 WATER_BOTTLE = ASSETS / "WaterBottle" / "WaterBottle.gltf"
 LOW_POLY = ASSETS / "LowPoly" / "low-poly.gltf"
 DRAFT = Settings(quality="draft", resolution=48, denoise=False)
@@ -197,3 +201,58 @@ def test_lights_in_rooms_or_behind_glass_are_not_shut_in(tmp_path):
     glass = mm.write(lambda d, b: bulb(d, b, True), tmp_path / "glass.glb")
     assert len(_enclosed_warnings(opaque)) == 1  # the same bulb, opaque, shuts it in
     assert _enclosed_warnings(glass) == []  # a BLEND glass of alpha 0.1 lets 90% through
+
+
+# -- 5. Sizes -------------------------------------------------------------------------------------
+
+def _pebbles(path, count=400):
+    """count small separate spheres (80 triangles each, a few charts each) over a ground box: a
+    scene of many small charts, as big assets are."""
+    import trimesh
+    rng = np.random.default_rng(1)
+    meshes = []
+    for _ in range(count):
+        m = trimesh.creation.icosphere(subdivisions=1, radius=rng.uniform(0.05, 0.3))
+        m.apply_translation(rng.uniform(-10, 10, 3) * [1, 0.1, 1] + [0, 1, 0])
+        meshes.append(m)
+    meshes.append(trimesh.creation.box((25, 0.2, 25)))
+    trimesh.Scene(meshes).export(str(path))
+    return path
+
+
+def test_resolution_is_the_most_any_atlas_has_a_side(tmp_path):
+    """xatlas's own density for a resolution counts only the charts' area, and with many small
+    charts its atlas came out larger than asked (612 x 612 for --resolution 256 on a 188k-triangle
+    scene). Every atlas is now at most --resolution a side: one where the charts fit at some
+    density, several of that size where they cannot."""
+    import xatlas
+
+    from lightbake.stages import unwrap
+    s = load.load(_pebbles(tmp_path / "pebbles.glb"))
+    alone = xatlas.Atlas()  # what xatlas makes of it for a resolution of 512 by itself
+    for i in range(len(s.instances)):
+        v, f = unwrap._instance_vertices(s, i)
+        alone.add_mesh(((v - s.bounds.mean(0)) / s.diagonal).astype(np.float32), f.astype(np.uint32))
+    pack = xatlas.PackOptions()
+    pack.resolution, pack.padding, pack.bilinear, pack.blockAlign = 512, 2, True, False
+    alone.generate(xatlas.ChartOptions(), pack)
+    assert max(alone.width, alone.height) > 512
+    one = unwrap.unwrap(s, Settings(resolution=512))
+    assert len(one.sizes) == 1 and one.sizes.max() <= 512 and one.sizes.max() > 0.9 * 512
+    notes = []
+    several = unwrap.unwrap(s, Settings(resolution=128), notes)
+    assert len(several.sizes) > 1 and (several.sizes == 128).all()
+    assert any("do not fit one at any density" in n for n in notes)
+
+
+@pytest.mark.parametrize("name", ["pebbles", "low_poly"])
+def test_info_counts_the_texels_and_patches_the_bake_then_uses(tmp_path, name):
+    """lightbake info runs the bake's geometry stages (sides, unwrap, texels, patches), so its
+    counts are the bake's within 20% (they were 2.3x low on texels and 10x on patches)."""
+    from lightbake.run import info
+    path = _pebbles(tmp_path / "pebbles.glb", 150) if name == "pebbles" else LOW_POLY
+    est = info.describe(path, DRAFT)
+    r = bake(path, tmp_path / "out.glb", DRAFT)
+    assert est["texels_estimate"] == pytest.approx(r.report["texels"], rel=0.2)
+    assert est["patches_estimate"] == pytest.approx(r.report["patches"], rel=0.2)
+    assert est["atlases"] == [[x["width"], x["height"]] for x in r.report["lightmaps"]]

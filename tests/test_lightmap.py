@@ -154,10 +154,11 @@ def test_denoising_moves_each_texel_within_its_noise_band_at_most():
 def test_bounded_denoising_does_not_trade_light_for_noise_on_small_charts(tmp_path):
     """A small city of box buildings (fixtures/city.py) has many small charts, where OIDN
     unbounded made the lightmap further from a converged bake than the noisy one (0.0204 against
-    0.0170 relative RMS at 128 texels); bounded by the noise (a 95% interval), it is nearer than both."""
+    0.0170 relative RMS at 128 texels); bounded by the noise (a 95% interval), it is nearer than both.
+    (--resolution 176: the density xatlas alone gave for 128, before atlases were held to N a side.)"""
     from lightbake.fixtures.city import city
     city(tmp_path / "city.glb", 16, 4)
-    s = Settings(quality="medium", resolution=128, denoise=False)
+    s = Settings(quality="medium", resolution=176, denoise=False)
     noisy = bake(tmp_path / "city.glb", tmp_path / "n.glb", s)
     ref = bake(tmp_path / "city.glb", tmp_path / "r.glb", s.replace(gather_rays=1024, emitter_samples=256))
     region = noisy.patches.texel_region

@@ -14,7 +14,8 @@ from lightbake.core.errors import InputError
 from lightbake.fixtures import analytic
 from lightbake.io import gltfdoc, load
 
-ASSETS = fixtures.path("assets/tinyobjloader")
+# The OBJ corpus lives in the repository, not in the installed package (it is tests' data).
+ASSETS = Path(__file__).resolve().parents[1] / "fixtures" / "assets" / "tinyobjloader"
 
 
 def _one_triangle_doc(node_kw, positions=((0, 0, 0), (1, 0, 0), (0, 1, 0)), normals=None, mode=None, indices=(0, 1, 2)):

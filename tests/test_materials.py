@@ -127,7 +127,9 @@ def test_vertex_colours_tint_the_albedo(tmp_path):
 
 
 def test_sphere_and_torus_bake_with_a_shadow(tmp_path):
-    r = bake(mm.sphere_torus(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT)
+    # 80: about 9 texels a metre, the density xatlas alone gave for 48 (atlases are now at most
+    # --resolution a side; at 48 the padding of the many small charts leaves 2.7 a metre)
+    r = bake(mm.sphere_torus(tmp_path / "s.glb"), tmp_path / "o.glb", DRAFT.replace(resolution=80))
     v = r.gathered.value
     assert np.isfinite(v).all() and (v >= 0).all()
     floor = r.texels_of("floor")
@@ -367,7 +369,7 @@ def test_the_viewer_shows_each_side_of_a_two_sided_sheet_with_its_own_lightmap(t
     for name in ("below", "above"):
         png = tmp_path / f"{name}.png"
         assert main(["view", str(tmp_path / "cams.glb"), "--camera", name, "--screenshot", str(png),
-                     "--size", "64x64"]) == 0
+                     "--size", "64x64", "--exposure", "0"]) == 0  # one exposure for both (auto meters each)
         seen[name] = srgb_to_linear(np.asarray(Image.open(png).convert("RGB"), float) / 255)[24:40, 24:40, 1].mean()
     expect = r.gathered.value[under, 1].mean() / r.gathered.value[top, 1].mean()
     assert abs(seen["below"] / seen["above"] / expect - 1) < 0.1, (seen, expect)

@@ -19,8 +19,9 @@ normal = vec.filter(lambda v: np.linalg.norm(v) > 0.2)
 quad = st.tuples(vec, normal, st.floats(0.3, 1.5), st.floats(0.0, 0.9))
 scene_st = st.tuples(st.lists(quad, min_size=2, max_size=5), st.integers(0, 4),
                      st.one_of(st.none(), st.tuples(vec, st.floats(0.5, 20.0))))
-# Medium, so that texels gather (their standard error then covers the indirect light); small.
-SETTINGS = Settings(quality="medium", resolution=24, ff_rays=256, gather_rays=32, emitter_samples=8, denoise=False)
+# Medium, so that texels gather (their standard error then covers the indirect light); small
+# (34: about the density xatlas alone gave for 24, before atlases were held to N a side).
+SETTINGS = Settings(quality="medium", resolution=34, ff_rays=256, gather_rays=32, emitter_samples=8, denoise=False)
 # derandomize: the same examples every run, so CI cannot fail by chance; random seeds still find
 # cases worth a look (python -m pytest tests/test_properties.py --hypothesis-seed=N).
 PROPS = settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
@@ -49,12 +50,17 @@ def test_energy_balance_radiosity_and_lightmap(spec):
     # estimation) = light absorbed + reflected light that leaves on rays meeting no patch front.
     # R = B - Le is what the solver carries; its Monte Carlo error is F's, from each patch's ray
     # variance Var((F R)_i) = (F R^2 - (F R)^2)_i / N and the binomial escape fraction.
+    # D is the direct light the solver was given (its source, albedo x direct, over the albedo):
+    # adaptive sampling refines the texels' direct light after the solve (the lightmap's), which
+    # then differs from it by its Monte Carlo error (6% on a patch, found by hypothesis).
     from lightbake.stages.gather import patch_average
     F = ff.matrix.astype(np.float64)
     A, rho = pt.area, pt.albedo[:, 0]
     R = B - pt.emission[:, 0]
     assert (R >= -1e-12).all()
     D = patch_average(pt, r.texels, r.gathered.direct)[:, 0]
+    lit = rho > 0  # where the albedo is 0 the direct light is absorbed whatever it is: D cancels
+    D[lit] = sol.source[lit, 0] / rho[lit]
     FR = F @ R
     arriving = np.pi * A @ D
     absorbed = np.pi * (A * (1 - rho)) @ (D + FR)

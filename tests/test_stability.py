@@ -89,7 +89,9 @@ def test_float64_residual_needed_to_certify_a_stiff_solve(tmp_path):
 
 def test_stiff_furnace_converges_without_an_iteration_cap(tmp_path):
     p = analytic.closed_box(tmp_path / "box.glb", 0.999, 1.0)
-    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=64, solver_tolerance=1e-7))
+    # 96: a 95 x 63 atlas (atlases are at most --resolution a side; xatlas's own packing for 64
+    # was 86 x 58), whose Monte Carlo source lands within 0.26% of the closed form for seeds 0-3
+    res = bake(p, tmp_path / "o.glb", Settings(quality="draft", resolution=96, solver_tolerance=1e-7))
     sol, pt = res.solution, res.patches
     assert sol.error_bound < 1e-7 and sol.iterations > 0
     # The solver is exact for its own system: against a dense float64 solve of the same F and source.

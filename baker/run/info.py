@@ -4,22 +4,36 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from lightbake.core.data import DIRECTIONAL, POINT, SPOT
+from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
 from lightbake.io import load
-from lightbake.rays import raster
-from lightbake.stages import unwrap
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import patches, sides, surface, texels, unwrap
 
 
 def describe(path: str | Path, settings: Settings) -> dict:
+    """What the bake of path with settings would make, from its geometry stages run as the bake
+    runs them (load, sides, unwrap, texels, patches: seconds where the light stages take minutes),
+    so the atlases, texels and patches are the bake's own; the rays are estimated from them."""
     scene = load.load(path, settings.light_units, settings.animated)
-    atlas = unwrap.unwrap(scene, settings)
-    size = atlas.sizes[atlas.atlas].astype(np.float64)
-    uv = atlas.uv.astype(np.float64)
-    texels = float((0.5 * np.abs(raster.cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])) * size[:, 0] * size[:, 1]).sum())
-    patches = texels / settings.patch_texels ** 2
+    seeds = Seeds.of(settings.seed)
+    surf = surface.Surface(scene)
+    tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, seeds.tracer)
+    baked = scene  # with the back copies of double-sided surfaces seen from behind, as the bake makes them
+    try:
+        if scene.materials.double_sided[scene.material].any():
+            seen = sides.back_visible(scene, tracer, seeds.sides)
+            if seen.any():
+                baked, _ = sides.add_back_faces(scene, seen)
+                surf = surface.Surface(baked)
+                tracer.set_scene(baked, surf)
+        atlas = unwrap.unwrap(baked, settings)
+        tx = texels.texels(baked, atlas, tracer, seeds.texels)
+        pt = patches.patches(tx, baked, atlas, settings.patch_texels, tracer, surface.texel_surface(baked, tx, surf))
+    finally:
+        tracer.close()
+    texel_count, patch_count = float(len(tx)), float(len(pt))
     kinds = scene.lights.kind
     emissive = scene.materials.emission.max(1) > 0
     return {
@@ -38,11 +52,11 @@ def describe(path: str | Path, settings: Settings) -> dict:
         "atlases": [[int(w), int(h)] for w, h in atlas.sizes],
         "unwrap": "reuse TEXCOORD_1" if atlas.reused.all() else "xatlas",
         "texels_per_metre": atlas.texels_per_metre,
-        "texels_estimate": int(round(texels)),
-        "patches_estimate": int(round(patches)),
-        "rays_estimate": {"form_factors": int(patches * settings.rays("ff_rays")),
-                          "gather": int(texels * max(settings.rays("gather_rays"), settings.rays("emitter_samples"))),
-                          "direct": int(texels * (settings.rays("emitter_samples") + 4 * len(kinds)))},
+        "texels_estimate": int(round(texel_count)),
+        "patches_estimate": int(round(patch_count)),
+        "rays_estimate": {"form_factors": int(patch_count * settings.rays("ff_rays")),
+                          "gather": int(texel_count * max(settings.rays("gather_rays"), settings.rays("emitter_samples"))),
+                          "direct": int(texel_count * (settings.rays("emitter_samples") + 4 * len(kinds)))},
         "quality": settings.quality,
         "left_out": scene.skipped,
     }
@@ -57,8 +71,8 @@ def format_text(f: dict) -> str:
              f"cameras: {', '.join(f['cameras']) or 'none'}",
              f"  unwrap: {f['unwrap']}, {len(f['atlases'])} atlas(es) {', '.join(f'{w}x{h}' for w, h in f['atlases'])}, "
              f"{f['texels_per_metre']:.4g} texels per metre",
-             f"  about {f['texels_estimate']} texels and {f['patches_estimate']} patches; {f['quality']} quality casts "
-             f"about {sum(f['rays_estimate'].values()) / 1e6:.2f} M rays"]
+             f"  {f['texels_estimate']} texels and {f['patches_estimate']} patches (the bake's geometry stages run); "
+             f"{f['quality']} quality casts about {sum(f['rays_estimate'].values()) / 1e6:.2f} M rays"]
     for x in f["left_out"]:
         lines.append(f"  left out: {x['what']}: {x['reason']}")
     return "\n".join(lines)

@@ -200,6 +200,8 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
         atlas.generate(chart_opts, pack)
+    elif settings.texel_size is None and max(atlas.width, atlas.height) > settings.resolution:
+        _fit(atlas, chart_opts, pack, settings.resolution, notes)
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
@@ -238,6 +240,51 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     sizes = np.tile(np.array([[width, height]], np.int32), (max(atlas.atlas_count, 1), 1))
     return Atlas(uv=uv, atlas=tri_atlas, chart=tri_chart, sizes=sizes, vertex_map=vmaps, indices=idxs,
                  vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
+
+
+FIT_ROUNDS = 6  # packings to find the density that fits `resolution` a side
+
+
+def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
+    """Repack at the highest density whose atlas is at most n a side. xatlas's own estimate of the
+    density for a resolution counts the charts' area only: with many small charts, each at least
+    a few texels with its padding, the atlas came out several times larger (a 188k-triangle scene
+    of 590 small spheres, 5000 charts: 612 x 612 for --resolution 256). The side falls more slowly
+    than the density where the charts' minimum size dominates, so the density is bisected (in log
+    space) between one that fits and one that does not. Where the side stops falling before it
+    fits (the charts' minimum sizes alone fill more than n x n), the charts go into several atlases
+    of n x n at xatlas's density."""
+    tpu0, side0 = float(atlas.texels_per_unit), float(max(atlas.width, atlas.height))
+    hi, lo, side_hi = tpu0, None, side0
+    guess = tpu0 * (0.97 * n / side0) ** 2
+    current = tpu0
+    for _ in range(FIT_ROUNDS):
+        pack.texels_per_unit, pack.resolution = guess, 0
+        atlas.generate(chart_opts, pack)
+        current, side = guess, float(max(atlas.width, atlas.height))
+        if side <= n:
+            lo = guess
+        else:
+            if lo is None and side > 0.97 * side_hi and guess < 0.5 * hi:
+                break  # a quarter of the density or less and the side barely moved: it cannot fit
+            hi, side_hi = guess, side
+        if lo is None:
+            guess = guess * (0.97 * n / side) ** 2
+        elif hi / lo < 1.05:
+            break
+        else:
+            guess = float(np.sqrt(lo * hi))
+    if lo is None:
+        pack.texels_per_unit, pack.resolution = tpu0, n
+        atlas.generate(chart_opts, pack)
+        if notes is not None:
+            notes.append(f"{atlas.atlas_count} atlases of {n}x{n}: the {atlas.chart_count} charts do not fit one at any "
+                         "density (each needs a few texels with its padding); a larger --resolution keeps them in one")
+    elif current != lo:
+        pack.texels_per_unit, pack.resolution = lo, 0
+        atlas.generate(chart_opts, pack)
+    log.info("unwrap: xatlas made %d a side for a resolution of %d; repacked into %d atlas(es) of %dx%d (%.3g of its "
+             "density)", side0, n, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / tpu0)
 
 
 def _reuse(scene: Scene, settings: Settings):
