@@ -91,8 +91,15 @@ def test_texels_in_the_gap_are_kept_apart(bakes):
         kinds = np.zeros(labels.max() + 1, int)
         np.add.at(kinds, labels, np.where(tx.covered, 1, 1 << 16))
         assert not ((kinds % (1 << 16) > 0) & (kinds >> 16 > 0)).any()
+    # A texel whose samples lie on both sides is two rows; one whose samples all lie on one side
+    # but which borders the other kind names that neighbour (across), for the hits on its far side.
     pairs = np.flatnonzero(tx.twin >= 0)
-    assert len(pairs) > 0 and (tx.twin[tx.twin[pairs]] == pairs).all()
+    beside = np.flatnonzero(tx.across >= 0)
+    assert len(pairs) + len(beside) > 0 and (tx.twin[tx.twin[pairs]] == pairs).all()
+    assert (tx.covered[beside] != tx.covered[tx.across[beside]]).all() and (tx.twin[beside] < 0).all()
+    assert (tx.chart[beside] == tx.chart[tx.across[beside]]).all()
+    edge = ceiling[inside | outside]
+    assert (tx.across[edge] >= 0).sum() + (tx.twin[edge] >= 0).sum() > 0
     assert (tx.covered[pairs] != tx.covered[tx.twin[pairs]]).all()
     assert tx.shown.sum() == tx.valid.sum() - len(pairs) // 2
     np.testing.assert_allclose(tx.area.sum(), r.scene.areas[r.scene.areas > 0].sum(), rtol=1e-9)

@@ -207,6 +207,7 @@ class Texels:
     mixed: np.ndarray = None  # (t,) bool: its footprint straddles a gap's edge (its two sides are two rows)
     metres: np.ndarray = None  # (t,) float64 metres a texel spans on its triangle
     twin: np.ndarray = None  # (t,) int32: a mixed texel's other row (the side it does not show), -1 for none
+    across: np.ndarray = None  # (t,) int32: for a texel beside a gap's edge, a neighbour of the other kind, else -1
 
     def __len__(self):
         return len(self.atlas)

@@ -211,6 +211,8 @@ def hit_table(patches: Patches, texels: Texels, near: bool = True) -> np.ndarray
         table[covered, 3] = texels.near_geometry[t]
     if near and texels.mixed is not None:
         table[covered, 3] |= texels.mixed[t]
+    if near and texels.across is not None:
+        table[covered, 3] |= texels.across[t] >= 0
     return table
 
 
@@ -254,12 +256,16 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
         texel = check[checked]
         near = texels.near_geometry[texel] if texels.near_geometry is not None else np.zeros(len(texel), bool)
         if texels.mixed is not None:  # a hit on a texel across a gap's edge: the row of its side
-            m = np.flatnonzero(texels.mixed[texel])
+            edge = texels.mixed[texel]
+            if texels.across is not None:  # or beside it: the neighbour's, where the hit is on its side
+                edge = edge | (texels.across[texel] >= 0)
+            m = np.flatnonzero(edge)
             if len(m):
                 gap = in_gap(tracer, points[m], tracer.geometric_normals[tri[checked][m]],
                              COVER_REACH * texels.metres[texel[m]], np.zeros(len(m)))
                 other = m[gap != texels.covered[texel[m]]]
-                texel[other] = texels.twin[texel[other]]
+                texel[other] = np.where(texels.twin[texel[other]] >= 0, texels.twin[texel[other]],
+                                        texels.across[texel[other]] if texels.across is not None else -1)
                 out[checked[other]] = patches.texel_patch[texel[other]]
         blocked = np.zeros(len(checked), bool)
         if near.any():

@@ -77,6 +77,7 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
     pushed = 0
     near = np.zeros(len(valid), bool)
     covered, mixed, twin = np.zeros(len(valid), bool), np.zeros(len(valid), bool), np.full(len(valid), -1, np.int32)
+    across = np.full(len(valid), -1, np.int32)
     if tracer is not None and len(pos):
         pos, bad, pushed, near = _push_out(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
         # A sample inside geometry shows nothing: a texel keeps the others (a floor texel across
@@ -88,13 +89,14 @@ def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Gen
         in_gap = _in_gap(scene, tracer, pos, cat["sample_triangle"], cat["metres_per_texel"], rng)
         cat, pos, nrm, valid, near, covered, twin = _split_kinds(cat, pos, nrm, valid, near, in_gap)
         mixed = twin >= 0
+        across = _across(cat, covered, valid, twin, np.concatenate(lookups), offsets, atlas.sizes)
     log.info("texels: %d covered, %d invalid, %d samples pushed out of geometry, %d in gaps (%d straddling a gap's "
              "edge)", len(valid), int((~valid).sum()), pushed, int(covered.sum()), int(mixed.sum()) // 2)
     return Texels(atlas=cat["atlas"], x=cat["x"], y=cat["y"], triangle=cat["triangle"], chart=cat["chart"],
                   area=cat["area"], sample_position=pos, sample_normal=nrm.astype(np.float32),
                   sample_triangle=cat["sample_triangle"], valid=valid, lookup=np.concatenate(lookups),
                   offset=np.asarray(offsets, np.int64), pushed=pushed, near_geometry=near, covered=covered,
-                  mixed=mixed, metres=cat["metres_per_texel"], twin=twin)
+                  mixed=mixed, metres=cat["metres_per_texel"], twin=twin, across=across)
 
 
 def _rasterise(scene, atlas, tris, w, h, k):
@@ -310,6 +312,37 @@ def _split_kinds(cat, pos, nrm, valid, near, gap):
     return (out, np.concatenate([pos, pos[rows]]), np.concatenate([nrm, nrm[rows]]),
             np.concatenate([valid, valid[rows]]), np.concatenate([near, near[rows]]),
             np.concatenate([covered, ~covered[rows]]), twin)
+
+
+# The 8 neighbours of a pixel, the 4 sharing an edge first.
+_NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
+
+
+def _across(cat, covered, valid, twin, lookup, offsets, sizes) -> np.ndarray:
+    """(t,) int32: for a texel without a twin beside one of the other kind (in a gap, or open) in
+    its chart, that neighbour's row (edge neighbours first), else -1. Such a texel's footprint may
+    cross the gap's edge though its samples all lie on one side (four sub-samples miss an edge
+    within a quarter texel of the footprint's border): a ray meeting it on the side its samples
+    are not takes the neighbour's light (patches.patch_of_hits), or the strip along a lamp's edge
+    let the light in the gap out (3-6% of a room's light, at some packings)."""
+    t = len(covered)
+    out = np.full(t, -1, np.int32)
+    rows = np.flatnonzero(valid & (twin < 0))
+    if not covered[rows].any():
+        return out
+    x, y, k = cat["x"][rows].astype(np.int64), cat["y"][rows].astype(np.int64), cat["atlas"][rows].astype(np.int64)
+    w, h = sizes[k, 0].astype(np.int64), sizes[k, 1].astype(np.int64)
+    base = np.asarray(offsets, np.int64)[k]
+    for dx, dy in _NEIGHBOURS:
+        nx, ny = x + dx, y + dy
+        inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h) & (out[rows] < 0)
+        n = np.full(len(rows), -1, np.int64)
+        n[inside] = lookup[base[inside] + ny[inside] * w[inside] + nx[inside]]
+        ok = n >= 0
+        ok[ok] = (valid[n[ok]] & (covered[n[ok]] != covered[rows[ok]]) & (cat["chart"][n[ok]] == cat["chart"][rows[ok]])
+                  & (cat["atlas"][n[ok]] == k[ok]))
+        out[rows[ok]] = n[ok]
+    return out
 
 
 def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
