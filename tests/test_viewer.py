@@ -142,7 +142,7 @@ def test_window_under_xvfb_shows_what_the_headless_renderer_shows(baked, tmp_pat
     assert r.returncode == 0, r.stderr
     win = np.asarray(Image.open(out).convert("RGB"))
     assert win.shape == (SIZE[1], SIZE[0], 3)
-    assert viewer_refs.distance(win, screenshot(baked, None, SIZE)) < 1.0
+    assert viewer_refs.distance(win, screenshot(baked, None, SIZE, exposure="auto")) < 1.0  # both meter alike
 
 
 @pytest.mark.parametrize("name, source", [("cornell_draco.glb", "cornell.glb"), ("materials_draco.glb", "materials.glb"),
@@ -156,7 +156,7 @@ def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, so
     from lightbake import fixtures
     compressed = screenshot(fixtures.HERE / "gltf_transform" / name, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
-    assert plain.mean() > 20
+    assert plain.mean() > 15  # not black (19 since the Grille's MASK is cut out, 21 drawn opaque)
     assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
 
 
@@ -171,7 +171,7 @@ def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, 
     from lightbake import fixtures
     compressed = screenshot(fixtures.HERE / path, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
-    assert plain.mean() > 20
+    assert plain.mean() > 15  # not black (19 since the Grille's MASK is cut out, 21 drawn opaque)
     assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
 
 
@@ -295,3 +295,161 @@ def test_charts_labelled_together_are_each_draws_charts_alone(baked):
         assert np.array_equal(alone.chart, d.chart) and d.chart[0] == 0
     many = max(view.draws, key=lambda d: d.chart.max())
     assert many.chart.max() >= 1  # a draw with several charts: the test can tell labellings apart
+
+
+# -- alphaMode, auto exposure, a camera placed by points (issue 19, item 6) ------------------------
+
+def _srgb_to_linear(c):
+    c = np.asarray(c, float) / 255
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def test_mask_cuts_the_grille_out_where_its_alpha_is_below_the_cutoff(tmp_path):
+    """The fence fixture: a grey grille of 8 bars and 8 gaps (texture alpha 255 or 0, MASK at 0.5)
+    half a metre over a lit floor. Seen from above, half of the grille's square shows the floor
+    through the gaps, in 16 runs across; drawn opaque (as before), none."""
+    from lightbake.fixtures import make_materials as mm
+    src = mm.fence(tmp_path / "fence.glb")
+    top = dict(look_from=(0, 3, 0.001), look_at=(0, 0, 0))
+    img = screenshot(src, None, (200, 200), exposure=0.0, **top).astype(int)
+    gl_opaque = tmp_path / "opaque.glb"
+    _with_materials(src, gl_opaque, lambda m: m.update(alphaMode="OPAQUE"))
+    opaque = screenshot(gl_opaque, None, (200, 200), exposure=0.0, **top).astype(int)
+    # The fence spans x, z in [-1, 1] at y 0.5: 2 m at 2.5 m under a 45 degree field, 2 / (2 x 2.5 x
+    # tan 22.5) of the 200 pixels; rows within its middle half.
+    half = int(100 * 1.0 / (2.5 * np.tan(np.radians(22.5))))
+    rows = img[100 - half // 2:100 + half // 2, 100 - half + 3:100 + half - 3, 0]
+    floor = rows > (rows.min() + rows.max()) / 2  # the unlit-grey floor (0.5) is lighter than the bars (0.3)
+    runs = np.count_nonzero(np.diff(floor.astype(int), axis=1), axis=1) + 1
+    assert 0.4 < floor.mean() < 0.6
+    assert np.median(runs) in (15, 16, 17)
+    assert len(np.unique(opaque[100 - half // 2:100 + half // 2, 100 - half + 3:100 + half - 3, 0])) <= 2
+
+
+def _edit_glb(src, dst, edit):
+    """A copy of the GLB src with edit(json) applied to its JSON chunk (the binary chunk as it is)."""
+    import json
+    import struct
+    data = Path(src).read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    js = json.loads(data[20:20 + n])
+    edit(js)
+    text = json.dumps(js).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + n:]
+    Path(dst).write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(text) + len(rest))
+                          + struct.pack("<II", len(text), 0x4E4F534A) + text + rest)
+    return dst
+
+
+def _with_materials(src, dst, edit):
+    """A copy of src with edit(material dict) applied to every material."""
+    return _edit_glb(src, dst, lambda js: [edit(m) for m in js.get("materials", [])])
+
+
+def _panes(path, one_mesh: bool, mode="BLEND"):
+    """A white unlit backdrop (emission 1) behind a blue pane (alpha 0.5, z = 0.5) and a nearer red
+    one (alpha 0.5, z = 1), the nearer written first in the file (in one primitive or two)."""
+    from lightbake.fixtures import make_materials as mm
+    from lightbake.io import gltfdoc
+
+    def build(doc, blob):
+        back = gltfdoc.add_material(doc, "backdrop", (0, 0, 0, 1), emissive=(1, 1, 1))
+        mm.add_quad(doc, blob, "backdrop", [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], back)
+        red = gltfdoc.add_material(doc, "red", (1, 0, 0, 0.5), double_sided=True)
+        blue = gltfdoc.add_material(doc, "blue", (0, 0, 1, 0.5), double_sided=True)
+        for m in (red, blue):
+            doc.materials[m].alphaMode = mode
+        near = [[-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]]
+        far = [[-1, -1, 0.5], [1, -1, 0.5], [1, 1, 0.5], [-1, 1, 0.5]]
+        if one_mesh:  # one primitive: its colours from a two-texel texture, the nearer pane's triangles first
+            tex = mm.add_texture(blob, np.array([[[255, 0, 0, 128], [0, 0, 255, 128]]], np.uint8), "rb", nearest=True)
+            both = gltfdoc.add_material(doc, "panes", (1, 1, 1, 1), double_sided=True, base_color_texture=tex)
+            doc.materials[both].alphaMode = mode
+            uv = np.array([[0.25, 0.5]] * 4 + [[0.75, 0.5]] * 4, float)
+            faces = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+            gltfdoc.add_node(doc, "panes", gltfdoc.add_mesh(blob, "panes", np.array(near + far, float), faces, both,
+                                                            uv0=uv))
+        else:
+            mm.add_quad(doc, blob, "near", near, red)
+            mm.add_quad(doc, blob, "far", far, blue)
+
+    return mm.write(build, path)
+
+
+@pytest.mark.parametrize("one_mesh", [False, True], ids=["two-meshes", "one-mesh"])
+def test_blend_composes_panes_back_to_front(tmp_path, one_mesh):
+    """Over white: blue at 0.5 then red at 0.5 gives (0.75, 0.25, 0.5) in linear light; the order
+    the file lists them in (red first) would give (0.5, 0.25, 0.75). Opaque, the red pane alone."""
+    path = _panes(tmp_path / "panes.glb", one_mesh)
+    front = dict(look_from=(0, 0, 4), look_at=(0, 0, 0))
+    img = screenshot(path, None, (64, 64), exposure=0.0, **front)
+    centre = _srgb_to_linear(img[28:36, 28:36].reshape(-1, 3)).mean(0)
+    assert centre == pytest.approx([0.75, 0.25, 0.5], abs=0.02)
+    opaque = screenshot(_panes(tmp_path / "opaque.glb", one_mesh, "OPAQUE"), None, (64, 64), exposure=0.0, **front)
+    assert _srgb_to_linear(opaque[28:36, 28:36].reshape(-1, 3)).mean(0) == pytest.approx([1, 0, 0], abs=0.02)
+
+
+def _scaled_copy(src, dst, light=1.0, size=1.0):
+    """A copy of a baked GLB with its light (lightmap intensity, emission) times `light` and its
+    geometry times `size` (a root node's scale)."""
+    def edit(js):
+        for m in js.get("materials", []):
+            ext = m.setdefault("extensions", {})
+            if "MOZ_lightmap" in ext:
+                ext["MOZ_lightmap"]["intensity"] = ext["MOZ_lightmap"].get("intensity", 1.0) * light
+            if any(m.get("emissiveFactor", [0, 0, 0])):
+                strength = ext.get("KHR_materials_emissive_strength", {}).get("emissiveStrength", 1.0)
+                ext["KHR_materials_emissive_strength"] = {"emissiveStrength": strength * light}
+        scene = js["scenes"][js.get("scene", 0)]
+        js["nodes"].append({"name": "scaled", "scale": [size] * 3, "children": scene["nodes"]})
+        scene["nodes"] = [len(js["nodes"]) - 1]
+        js.setdefault("extensionsUsed", []).append("KHR_materials_emissive_strength")
+    return _edit_glb(src, dst, edit)
+
+
+@pytest.mark.parametrize("light, size", [(1 / 683, 1.0), (683.0, 1.0), (1e-4, 1.0), (1.0, 1e-3), (1.0, 1e3)],
+                         ids=["blender-w-dark", "683x-bright", "1e-4", "1mm-scale", "1km-scale"])
+def test_auto_exposure_shows_the_scene_alike_in_any_units_and_at_any_scale(baked, tmp_path, light, size):
+    """--exposure auto (the command line's default) meters the image itself: the Cornell box with
+    its light 683x too dark (Blender's watts read as lux) or too bright, or 1,000 times smaller or
+    larger, shows as the box at its own units does; there, neither black nor white (median of the
+    box between 0.2 and 0.8 of white, under 3% of it clipped), and at a fixed exposure the dark one
+    is black."""
+    base = screenshot(baked, None, SIZE, "auto", exposure="auto")  # the framing camera, at any scale
+    box = base.max(2) > 0
+    v = base[box].max(1) / 255
+    assert 0.2 < np.median(v) < 0.8 and (base[box] == 255).all(1).mean() < 0.03
+    other = screenshot(_scaled_copy(baked, tmp_path / "x.glb", light, size), None, SIZE, "auto", exposure="auto")
+    assert viewer_refs.distance(other, base) < 1.0
+    if light < 1:
+        assert np.median(screenshot(tmp_path / "x.glb", None, SIZE, "auto", exposure=0.0)[box].max(1)) < 25
+
+
+def test_cli_exposure_defaults_to_auto_and_refuses_a_word(baked, tmp_path, capsys):
+    out = tmp_path / "a.png"
+    assert main(["view", str(baked), "--screenshot", str(out), "--size", f"{SIZE[0]}x{SIZE[1]}"]) == 0
+    assert viewer_refs.distance(np.asarray(Image.open(out).convert("RGB")),
+                                screenshot(baked, None, SIZE, exposure="auto")) < 0.5
+    assert main(["view", str(baked), "--screenshot", str(out), "--exposure", "bright"]) == 2
+    assert "exposure must be a number of stops or 'auto'" in capsys.readouterr().err
+
+
+def test_look_from_inside_the_box_sees_walls_all_round(baked):
+    """--look-from and --look-at put the camera inside: from just inside the open front, above the
+    blocks, towards the back wall, every pixel is a wall (no background), the red wall on the left
+    and the green on the right; the framing camera sees the box from outside, background round it."""
+    view = vscene.read(baked)
+    lo, hi = view.bounds
+    size = hi - lo
+    eye = lo + size * [0.5, 0.8, 0.98]
+    target = lo + size * [0.5, 0.8, 0.0]
+    img = screenshot(baked, None, SIZE, exposure="auto", look_from=tuple(eye), look_at=tuple(target))
+    assert (img.max(2) > 0).mean() > 0.99
+    left, right = _srgb_to_linear(img[SIZE[1] // 2, :8].reshape(-1, 3)).mean(0), \
+        _srgb_to_linear(img[SIZE[1] // 2, -8:].reshape(-1, 3)).mean(0)
+    assert left[0] > 2 * left[1] and right[1] > 2 * right[0]
+    outside = screenshot(baked, None, SIZE, "auto", exposure="auto")
+    assert (outside.max(2) == 0).mean() > 0.2
+    with pytest.raises(vscene.ViewerError, match="two ways to place the camera"):
+        screenshot(baked, None, SIZE, "Nope", look_from=tuple(eye))

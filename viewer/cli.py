@@ -16,18 +16,39 @@ def _size(text: str):
     return w, h
 
 
-def add_parser(sub):
-    p = sub.add_parser("view", help="show a lightmapped glTF in a window, or render a screenshot",
+def _exposure(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"exposure must be a number of stops or 'auto', not {text!r}") from None
+
+
+def _point(text: str):
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"a point is X,Y,Z in metres (e.g. 0,1.6,3), not {text!r}") from None
+    return x, y, z
+
+
+def add_parser(sub, parents=()):
+    p = sub.add_parser("view", help="show a lightmapped glTF in a window, or render a screenshot", parents=list(parents),
                        description="Show a lightmapped glTF as a game engine would: base colour times the MOZ_lightmap "
                                    "lightmap (on TEXCOORD_1) plus emission. With --screenshot, render headless (EGL) "
                                    "into a PNG and exit. In the window: drag to orbit, right-drag to pan, wheel to "
-                                   "zoom, keys 1-5 for the modes, +/- exposure, C cameras, S screenshot, Esc quit.")
+                                   "zoom, keys 1-5 for the modes, +/- exposure, A auto exposure, C cameras, S screenshot, Esc quit.")
     p.add_argument("input", help="the .glb or .gltf to show")
     p.add_argument("--screenshot", metavar="PNG", help="render headless into this PNG and exit")
     p.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT (default 1280x720)")
     p.add_argument("--camera", default=None, help="a camera name from the file, or 'auto' to frame the scene "
                                                   "(default: the file's first camera, else auto)")
-    p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops, EV (default 0)")
+    p.add_argument("--look-from", metavar="X,Y,Z", help="place the camera at this point (metres, the file's axes: "
+                                                        "+Y up), e.g. inside a room")
+    p.add_argument("--look-at", metavar="X,Y,Z", help="the point the camera looks at (default: the scene's centre)")
+    p.add_argument("--exposure", default="auto", help="exposure in stops (EV), or 'auto' (default): metered so that "
+                                                      "the scene shows neither black nor white, in any units")
     p.add_argument("--mode", choices=MODES, default="lit", help="what to show (default lit)")
     p.add_argument("--tone", choices=TONES, default="clamp", help="tone curve (default clamp: linear, clipped at 1)")
     p.add_argument("--frames", type=int, default=0, help="open the window, close it after this many frames; with "
@@ -40,13 +61,16 @@ def cmd_view(a) -> int:
     """Raises ViewerError on a file it cannot show (lightbake's CLI maps it to exit status 2)."""
     try:
         size = _size(a.size)
+        exposure = _exposure(a.exposure)
+        look_from = _point(a.look_from) if a.look_from else None
+        look_at = _point(a.look_at) if a.look_at else None
     except ValueError as e:
         raise ViewerError(str(e)) from None
     if a.screenshot and not a.frames:
         from .render import screenshot
-        screenshot(a.input, a.screenshot, size, a.camera, a.exposure, a.mode, a.tone)
+        screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at)
         print(f"wrote {a.screenshot}")
         return 0
     from . import scene, window
-    return window.run(a.input, scene.read(a.input), size, a.camera, a.exposure, a.mode, a.tone, frames=a.frames,
-                      capture=a.screenshot)
+    return window.run(a.input, scene.read(a.input), size, a.camera, exposure, a.mode, a.tone, frames=a.frames,
+                      capture=a.screenshot, look_from=look_from, look_at=look_at)

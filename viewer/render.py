@@ -7,6 +7,19 @@ unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour pe
 'uv-density' (metres per lightmap texel, blue fine to red coarse, log scale over a factor of 16
 about the median).
 
+Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
+alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
+0.5); BLEND draws after everything opaque, without writing depth, blended over what is behind
+(src x alpha + dst x (1 - alpha)), the BLEND primitives from the farthest to the nearest and each
+one's triangles back to front, so that overlapping panes compose in the right order.
+
+Exposure: a number of stops (EV: the image times 2^EV), or 'auto': metered on the image itself, so
+that a scene in any units (Blender's watts, candela, a lightmap 683 times too bright) or at any
+scale shows neither black nor white. The 90th percentile of the luminance of the pixels the scene
+covers goes to 0.8 (highlights just below white; emitters and hot spots above it clip, as a
+camera's do), raised where that leaves the median below 0.05 (a few bright pixels over a dark
+scene), by at most 3 stops.
+
 The scene is drawn in linear light into a 4x multisampled RGBA16F target, resolved, then a
 full-screen pass applies the tone curve and encodes sRGB. Tone curves: 'clamp' (the default:
 linear, clipped at 1, which is what three.js's NoToneMapping shows) or 'reinhard' (x / (1 + x)
@@ -20,6 +33,11 @@ import numpy as np
 from .scene import View, ViewerError
 
 MODES = ("lit", "lightmap", "albedo", "charts", "uv-density")
+ALPHA_MODES = ("OPAQUE", "MASK", "BLEND")
+AUTO_KEY = 0.8  # auto exposure: the 90th percentile of the covered pixels' luminance goes here
+AUTO_FLOOR = 0.05  # ... raised (at most AUTO_LIFT stops) where that leaves the median below this
+AUTO_LIFT = 3.0
+LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance of linear RGB
 TONES = ("clamp", "reinhard")
 _IDENTITY = np.eye(3)
 GL_SRGB8_ALPHA8 = 0x8C43
@@ -44,7 +62,7 @@ uniform vec4 base_factor; uniform vec3 emission; uniform float lm_intensity; uni
 uniform bool has_base; uniform bool has_emis; uniform bool has_lm; uniform int mode; uniform int tri_offset;
 uniform bool base_on_uv1; uniform bool lm_rgbm;
 uniform mat3 base_xf; uniform mat3 emis_xf;  // KHR_texture_transform, on glTF's uvs (v down)
-uniform float density_mid;
+uniform float density_mid; uniform int alpha_mode; uniform float alpha_cutoff;
 in vec2 v_uv0; in vec2 v_uv1;
 out vec4 f_color;
 vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
@@ -55,6 +73,9 @@ vec2 moved(mat3 m, vec2 t) { vec3 g = m * vec3(t.x, 1.0 - t.y, 1.0); return vec2
 void main() {
     vec4 base = base_factor;
     if (has_base) base *= texture(base_tex, moved(base_xf, base_on_uv1 ? v_uv1 : v_uv0));
+    float alpha = 1.0;  // OPAQUE
+    if (alpha_mode == 1 && base.a < alpha_cutoff) discard;  // MASK
+    if (alpha_mode == 2) alpha = clamp(base.a, 0.0, 1.0);  // BLEND
     vec3 emit = emission;
     if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
     vec4 lm_texel = texture(lightmap, v_uv1);
@@ -75,7 +96,7 @@ void main() {
         c = hue(0.66 * (1.0 - t));
         c = c * c;
     }
-    f_color = vec4(c, 1.0);
+    f_color = vec4(c, alpha);  // alpha also marks the pixels the scene covers (auto exposure)
 }
 """
 
@@ -110,7 +131,7 @@ def perspective(yfov, aspect, znear, zfar):
     return m
 
 
-def look_at(eye, target, up=(0.0, 1.0, 0.0)):
+def look_at_matrix(eye, target, up=(0.0, 1.0, 0.0)):
     """world_from_camera for a camera at eye looking at target (camera looks down its -Z)."""
     eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
     z = eye - target
@@ -133,7 +154,7 @@ def auto_camera(bounds, yfov=np.radians(45), aspect=16 / 9):
     dist = radius / np.sin(fov / 2)
     d = np.array([0.0, 0.35, 1.0])
     eye = centre + d / np.linalg.norm(d) * dist
-    return look_at(eye, centre), yfov, dist * 0.01, dist * 4 + radius
+    return look_at_matrix(eye, centre), yfov, dist * 0.01, dist * 4 + radius
 
 
 class Renderer:
@@ -163,7 +184,7 @@ class Renderer:
             tex.repeat_y = t.wrap_t != 33071
             self.textures.append(tex)
         self.white = ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
-        self.vaos = []
+        self.vaos, self.ibos, self.tri_centres, self.centres = [], [], [], []
         charts, texel, offsets, off = [], [], [], 0
         chart_base = 0
         for d in view.draws:
@@ -174,6 +195,11 @@ class Renderer:
             ibo = ctx.buffer(d.indices.astype(np.uint32).tobytes())
             vao = ctx.vertex_array(self.prog, [(vbo, "3f 2f 2f", "in_pos", "in_uv0", "in_uv1")], ibo, 4)
             self.vaos.append(vao)
+            self.ibos.append(ibo)
+            tri_centres = d.positions[d.indices.astype(np.int64)].mean(1).astype(np.float64) if len(d.indices) \
+                else np.zeros((0, 3))
+            self.tri_centres.append(tri_centres if d.alpha_mode == "BLEND" else None)
+            self.centres.append(tri_centres.mean(0) if len(tri_centres) else np.zeros(3))
             charts.append(d.chart + chart_base + (d.lightmap + 1) * 100003)
             chart_base += int(d.chart.max(initial=0)) + 1
             if d.lightmap >= 0:
@@ -211,21 +237,17 @@ class Renderer:
         self.ldr = ctx.framebuffer(color_attachments=[ctx.texture(size, 4)])
         self.size = size
 
-    def draw(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0, tone="clamp",
-             target=None):
-        """Render into `target` (a framebuffer, e.g. a window's), or offscreen when None."""
-        if mode not in MODES:
-            raise ViewerError(f"unknown mode {mode!r}; one of {', '.join(MODES)}")
-        if tone not in TONES:
-            raise ViewerError(f"unknown tone curve {tone!r}; one of {', '.join(TONES)}")
+    def _scene(self, size, world_from_camera, yfov, znear, zfar, mode, exposure):
+        """Draw the scene in linear light into self.hdr (resolved from the multisampled target)."""
         ctx = self.ctx
         self._targets(size)
         w, h = size
-        clip = perspective(yfov, w / h, znear, zfar) @ np.linalg.inv(world_from_camera)
+        camera_from_world = np.linalg.inv(world_from_camera)
+        clip = perspective(yfov, w / h, znear, zfar) @ camera_from_world
         self.msaa.use()
         ctx.enable(ctx.DEPTH_TEST)
         ctx.front_face = "ccw"  # draws are in world space with mirrored nodes' winding turned (scene._draw)
-        self.msaa.clear(0.0, 0.0, 0.0, 1.0)
+        self.msaa.clear(0.0, 0.0, 0.0, 0.0)
         p = self.prog
         p["clip_from_world"].write(clip.T.astype("f4").tobytes())
         p["mode"].value = MODES.index(mode)
@@ -235,29 +257,108 @@ class Renderer:
             p[name].value = unit
         self.tri_chart.use(3)
         self.tri_texel.use(4)
-        for d, vao, off in zip(self.view.draws, self.vaos, self.offsets):
-            p["base_factor"].value = tuple(float(x) for x in d.base_color)
-            p["emission"].value = tuple(float(x) for x in d.emission)
-            p["lm_intensity"].value = float(d.lightmap_intensity)
-            p["tri_offset"].value = int(off)
-            p["base_on_uv1"].value = d.base_uv == 1
-            for name, xf in (("base_xf", d.base_uv_transform), ("emis_xf", d.emissive_uv_transform)):
-                p[name].write((_IDENTITY if xf is None else xf).T.astype("f4").tobytes())  # GLSL: column-major
-            p["lm_rgbm"].value = bool(d.lightmap_rgbm)
-            # glTF: a single-sided material's back faces are culled (the two sides of a lightmapped
-            # double-sided sheet are two single-sided primitives, each with its own lightmap).
-            if d.double_sided:
-                ctx.disable(ctx.CULL_FACE)
-            else:
-                ctx.enable(ctx.CULL_FACE)
-            for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
-                                    ("has_lm", d.lightmap, 2)):
-                p[flag].value = idx >= 0
-                (self.textures[idx] if idx >= 0 else self.white).use(unit)
-            vao.render()
+        # Opaque and masked primitives first, writing depth; then the blended ones, farthest first,
+        # each with its triangles sorted back to front, testing depth without writing it.
+        view_z = camera_from_world[2, :3]  # camera space z of a world point, less the constant
+        solid = [k for k, d in enumerate(self.view.draws) if d.alpha_mode != "BLEND"]
+        blended = [k for k, d in enumerate(self.view.draws) if d.alpha_mode == "BLEND"]
+        blended.sort(key=lambda k: float(self.centres[k] @ view_z))  # most negative z: farthest
+        for k in solid:
+            self._draw_one(k)
+        if blended:
+            self.msaa.depth_mask = False
+            ctx.enable(ctx.BLEND)
+            # colour: over; alpha: coverage, 1 - prod(1 - a)
+            ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ONE, ctx.ONE_MINUS_SRC_ALPHA
+            for k in blended:
+                d = self.view.draws[k]
+                z = self.tri_centres[k] @ view_z
+                order = np.argsort(z, kind="stable")  # farthest (most negative z) first
+                self.ibos[k].write(np.ascontiguousarray(d.indices[order]).astype(np.uint32).tobytes())
+                self._draw_one(k)
+            ctx.disable(ctx.BLEND)
+            self.msaa.depth_mask = True
         ctx.copy_framebuffer(self.hdr, self.msaa)
         ctx.disable(ctx.CULL_FACE)
         ctx.disable(ctx.DEPTH_TEST)
+
+    def _draw_one(self, k):
+        ctx, p, d = self.ctx, self.prog, self.view.draws[k]
+        p["base_factor"].value = tuple(float(x) for x in d.base_color)
+        p["emission"].value = tuple(float(x) for x in d.emission)
+        p["lm_intensity"].value = float(d.lightmap_intensity)
+        p["tri_offset"].value = int(self.offsets[k])
+        p["base_on_uv1"].value = d.base_uv == 1
+        p["alpha_mode"].value = ALPHA_MODES.index(d.alpha_mode)
+        p["alpha_cutoff"].value = float(d.alpha_cutoff)
+        for name, xf in (("base_xf", d.base_uv_transform), ("emis_xf", d.emissive_uv_transform)):
+            p[name].write((_IDENTITY if xf is None else xf).T.astype("f4").tobytes())  # GLSL: column-major
+        p["lm_rgbm"].value = bool(d.lightmap_rgbm)
+        # glTF: a single-sided material's back faces are culled (the two sides of a lightmapped
+        # double-sided sheet are two single-sided primitives, each with its own lightmap).
+        if d.double_sided:
+            ctx.disable(ctx.CULL_FACE)
+        else:
+            ctx.enable(ctx.CULL_FACE)
+        for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
+                                ("has_lm", d.lightmap, 2)):
+            p[flag].value = idx >= 0
+            (self.textures[idx] if idx >= 0 else self.white).use(unit)
+        self.vaos[k].render()
+
+    def hdr_pixels(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0) -> np.ndarray:
+        """The linear image before the tone curve: (H, W, 4) float32, top row first, alpha the
+        scene's coverage of each pixel (0: background)."""
+        self._scene(size, world_from_camera, yfov, znear, zfar, mode, exposure)
+        w, h = size
+        return np.frombuffer(self.hdr_tex.read(), np.float16).reshape(h, w, 4)[::-1].astype(np.float32)
+
+    def auto_exposure(self, size, world_from_camera, yfov, znear, zfar, mode="lit") -> float:
+        """The exposure (EV) that puts the 90th percentile of the covered pixels' luminance at
+        AUTO_KEY (see the module's docstring). Metered on the image at the last estimate until it
+        moves by less than 0.05 EV, so that neither half-float overflow (a scene thousands of
+        times too bright) nor underflow (too dark) skews it. 0 where nothing lit is in view and
+        for the modes that have no exposure."""
+        if mode not in ("lit", "lightmap"):
+            return 0.0
+        ev = 0.0
+        for _ in range(6):
+            img = self.hdr_pixels(size, world_from_camera, yfov, znear, zfar, mode, ev)
+            covered = img[..., 3] > 0.5
+            if not covered.any():
+                return ev
+            y = np.nan_to_num(img[covered][:, :3] @ LUMA, nan=0.0, posinf=np.inf)
+            p90, median = np.percentile(y, 90), np.median(y)
+            if not np.isfinite(p90):
+                step = -10.0  # overflowed half floats: far too bright
+            elif p90 <= 0:
+                top = y.max()
+                if top <= 0:
+                    return ev  # black where the scene is: nothing to expose
+                step = float(np.log2(AUTO_KEY / top))
+            else:
+                gain = AUTO_KEY / p90
+                if 0 < median * gain < AUTO_FLOOR:
+                    gain = min(AUTO_FLOOR / median, gain * 2 ** AUTO_LIFT)
+                step = float(np.log2(gain))
+            ev = float(np.clip(ev + step, -60.0, 60.0))
+            if abs(step) < 0.05:
+                break
+        return ev
+
+    def draw(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0, tone="clamp",
+             target=None):
+        """Render into `target` (a framebuffer, e.g. a window's), or offscreen when None.
+        exposure: stops (EV), or 'auto' (auto_exposure)."""
+        if mode not in MODES:
+            raise ViewerError(f"unknown mode {mode!r}; one of {', '.join(MODES)}")
+        if tone not in TONES:
+            raise ViewerError(f"unknown tone curve {tone!r}; one of {', '.join(TONES)}")
+        if exposure == "auto":
+            exposure = self.auto_exposure(size, world_from_camera, yfov, znear, zfar, mode)
+        ctx = self.ctx
+        w, h = size
+        self._scene(size, world_from_camera, yfov, znear, zfar, mode, exposure)
         out = target or self.ldr
         out.use()
         self.hdr_tex.use(0)
@@ -270,9 +371,26 @@ class Renderer:
         return None
 
 
-def camera_for(view: View, name: str | None, aspect: float):
+def camera_for(view: View, name: str | None, aspect: float, look_from=None, look_at=None):
     """(world_from_camera, yfov, znear, zfar) for a camera name, 'auto', or None (the file's first
-    camera, else auto)."""
+    camera, else auto); or, given look_from (a point), a camera there looking at look_at (default:
+    the scene's centre), for interiors, which a framing camera sees only from outside. look_at
+    alone turns the framing camera towards that point."""
+    if look_from is not None or look_at is not None:
+        if name not in (None, "auto"):
+            raise ViewerError("--camera NAME and --look-from/--look-at are two ways to place the camera: give one")
+        yfov = np.radians(45)
+        diag = float(np.linalg.norm(view.bounds[1] - view.bounds[0])) or 1.0
+        target = np.asarray(look_at if look_at is not None else view.bounds.mean(0), float)
+        if look_from is None:
+            eye = auto_camera(view.bounds, aspect=aspect)[0][:3, 3]
+        else:
+            eye = np.asarray(look_from, float)
+        if np.linalg.norm(eye - target) <= 1e-9 * diag:
+            raise ViewerError(f"--look-from and --look-at are the same point {tuple(eye)}")
+        # Inside a scene the nearest wall may be close: a near plane a 10,000th of the scene's size
+        # and none far (an infinite projection) keep every surface in view.
+        return look_at_matrix(eye, target), yfov, diag * 1e-4, None
     if name not in (None, "auto"):
         for c in view.cameras:
             if c.name == name:
@@ -294,8 +412,10 @@ def headless_context():
                           "(Debian: libegl1 libegl-mesa0 libgl1-mesa-dri)") from None
 
 
-def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp"):
-    """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image."""
+def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp",
+               look_from=None, look_at=None):
+    """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image. exposure: EV,
+    or 'auto' (the command line's default)."""
     from PIL import Image
 
     from . import scene as scene_mod
@@ -303,7 +423,7 @@ def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, m
     ctx = headless_context()
     try:
         r = Renderer(ctx, view)
-        cam = camera_for(view, camera, size[0] / size[1])
+        cam = camera_for(view, camera, size[0] / size[1], look_from, look_at)
         img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
     finally:
         ctx.release()

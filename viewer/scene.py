@@ -75,6 +75,8 @@ class Draw:
     emissive_uv_transform: np.ndarray = None  # (3, 3) the emissive texture's, likewise
     lightmap_rgbm: bool = False  # the lightmap is RGBM: value = rgb * a * intensity
     double_sided: bool = False  # glTF doubleSided: else back faces are culled, as engines do
+    alpha_mode: str = "OPAQUE"  # glTF alphaMode: OPAQUE (alpha ignored), MASK (alpha test), BLEND (blended)
+    alpha_cutoff: float = 0.5  # MASK: fragments whose alpha is below this are discarded
 
 
 @dataclass
@@ -441,9 +443,12 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
     uv1 = d.accessor(a.TEXCOORD_1)[:, :2].astype(np.float32) if a.TEXCOORD_1 is not None else np.zeros((n, 2), np.float32)
     base, btex, emis, etex, lm, lmi = np.ones(4), -1, np.zeros(3), -1, -1, 1.0
     base_uv, rgbm, double, base_xf, emis_xf = 0, False, False, None, None
+    alpha_mode, cutoff = "OPAQUE", 0.5
     if prim.material is not None:
         m = doc.materials[prim.material]
         double = bool(m.doubleSided)
+        alpha_mode = m.alphaMode if m.alphaMode in ("OPAQUE", "MASK", "BLEND") else "OPAQUE"
+        cutoff = float(m.alphaCutoff) if isinstance(m.alphaCutoff, (int, float)) else 0.5
         pbr = m.pbrMetallicRoughness
         if pbr is not None:
             base = np.asarray(pbr.baseColorFactor or [1, 1, 1, 1], float)
@@ -466,7 +471,8 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
             if lm >= 0 and a.TEXCOORD_1 is None:
                 raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
-                etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, base_xf, emis_xf, rgbm, double)
+                etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, base_xf, emis_xf, rgbm, double, alpha_mode,
+                cutoff)
 
 
 def _uv_transform(info, path) -> tuple[int, np.ndarray | None]:

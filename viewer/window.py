@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from .render import MODES, Renderer, camera_for, look_at
+from .render import MODES, Renderer, camera_for, look_at_matrix
 from .scene import View, ViewerError
 
 
@@ -27,7 +27,7 @@ class Orbit:
     def matrix(self):
         cp = np.cos(self.pitch)
         off = self.distance * np.array([cp * np.sin(self.yaw), np.sin(self.pitch), cp * np.cos(self.yaw)])
-        return look_at(self.target + off, self.target)
+        return look_at_matrix(self.target + off, self.target)
 
     def rotate(self, dx, dy):
         self.yaw -= dx * 0.01
@@ -43,7 +43,7 @@ class Orbit:
 
 
 def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp", frames=0,
-        capture=None) -> int:
+        capture=None, look_from=None, look_at=None) -> int:
     """Show the window until Esc, or for `frames` frames; `capture`: PNG of the last frame."""
     try:
         import glfw
@@ -63,9 +63,14 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
             raise ViewerError("cannot open a window with an OpenGL 3.3 context; use --screenshot FILE.png")
         glfw.make_context_current(win)
         ctx = moderngl.create_context()
+        screen = ctx.detect_framebuffer()  # the window's, taken before any offscreen pass binds another
         r = Renderer(ctx, view)
-        cam = list(camera_for(view, camera, size[0] / size[1]))
-        orbit = Orbit(cam[0], view.bounds.mean(0))
+        cam = list(camera_for(view, camera, size[0] / size[1], look_from, look_at))
+        target = np.asarray(look_at, float) if look_at is not None else view.bounds.mean(0)
+        orbit = Orbit(cam[0], target)
+        if exposure == "auto":  # metered once on the first view; A meters again, +/- step from it
+            fw, fh = glfw.get_framebuffer_size(win)
+            exposure = r.auto_exposure((max(fw, 1), max(fh, 1)), orbit.matrix(), cam[1], cam[2], cam[3], mode)
         state = {"mode": mode, "exposure": exposure, "camera": -1, "last": None, "shots": 0}
 
         def on_key(w, key, sc, action, mods):
@@ -79,6 +84,10 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
                 state["exposure"] += 0.5
             elif key in (glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT):
                 state["exposure"] -= 0.5
+            elif key == glfw.KEY_A:
+                fw, fh = glfw.get_framebuffer_size(w)
+                state["exposure"] = r.auto_exposure((max(fw, 1), max(fh, 1)), orbit.matrix(), cam[1], cam[2], cam[3],
+                                                    state["mode"])
             elif key == glfw.KEY_C and view.cameras:
                 state["camera"] = (state["camera"] + 1) % len(view.cameras)
                 c = view.cameras[state["camera"]]
@@ -113,11 +122,11 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
             fw, fh = glfw.get_framebuffer_size(win)
             if fw > 0 and fh > 0:
                 r.draw((fw, fh), orbit.matrix(), cam[1], cam[2], cam[3], state["mode"], state["exposure"], tone,
-                       target=ctx.detect_framebuffer())
+                       target=screen)
                 shown += 1
             if capture and frames and shown >= frames:
                 from PIL import Image
-                data = ctx.detect_framebuffer().read(components=3)
+                data = screen.read(components=3)
                 Image.fromarray(np.frombuffer(data, np.uint8).reshape(fh, fw, 3)[::-1]).save(capture)
             glfw.swap_buffers(win)
             glfw.poll_events()
