@@ -14,9 +14,10 @@ import sys
 from pathlib import Path
 
 try:  # a Ctrl-C while the modules load (a quarter of a second) ends like one during a bake
+    from lightbake.cli import options
     from lightbake.core import errors
     from lightbake.core.errors import BakeError, Terminated
-    from lightbake.core.settings import ANIMATED, FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
+    from lightbake.core.settings import Settings
     from lightbake.viewer.scene import ViewerError
 except KeyboardInterrupt:
     print("lightbake: interrupted; nothing was written", file=sys.stderr)
@@ -25,126 +26,18 @@ except KeyboardInterrupt:
 DEFAULTS = Settings()
 
 
-def _bake_parser(sub, name="bake", help_="bake lightmaps into a glTF scene", description=None):
-    p = sub.add_parser(
-        name, help=help_,
-        description=description or "Bake radiosity lightmaps for a scene (.glb, .gltf, .obj, .ply) and write a "
-                    "lightmapped GLB (lightmap UVs in TEXCOORD_1, MOZ_lightmap materials), float EXR lightmaps beside "
-                    "it, and a JSON report. With no INPUT, bakes the built-in Cornell box into ./lightbake-out/. "
-                    "Several inputs or folders bake one by one; --json prints one line per asset.")
-    p.add_argument("input", nargs="*", help="scene files or folders of them (.glb .gltf .obj .ply); default: the "
-                                            "built-in Cornell box")
-    p.add_argument("-o", "--output", help="output .glb/.gltf for one input, or a folder (default: lightbake-out/"
-                                          "<input name>.glb)")
-    p.add_argument("--report", help="report JSON path for one input (default: beside the output, <name>.report.json)")
-    p.add_argument("--settings", metavar="TOML", help="a TOML file of settings whose keys are these flags' names "
-                                                      "(quality = \"high\", texel-size = 0.02 ...); flags given here win")
-    p.add_argument("--quality", choices=list(QUALITY), default=DEFAULTS.quality,
-                   help=f"rays per patch and texel (default {DEFAULTS.quality}); draft interpolates patch light, "
-                        "no final gather")
-    p.add_argument("--seed", type=int, default=DEFAULTS.seed, help=f"random seed (default {DEFAULTS.seed})")
-    p.add_argument("--texel-size", type=float, default=DEFAULTS.texel_size,
-                   help="metres per lightmap texel; atlases are then at most --max-size texels a side")
-    p.add_argument("--resolution", type=int, default=DEFAULTS.resolution,
-                   help=f"atlas size to fit everything into when --texel-size is not given (default {DEFAULTS.resolution})")
-    p.add_argument("--max-size", type=int, default=DEFAULTS.max_size,
-                   help=f"largest atlas side with --texel-size; more atlases beyond it (default {DEFAULTS.max_size})")
-    p.add_argument("--padding", type=int, default=DEFAULTS.padding, help=f"texels between charts (default {DEFAULTS.padding})")
-    p.add_argument("--patch-size", type=int, default=DEFAULTS.patch_texels,
-                   help=f"patch side in texels (default {DEFAULTS.patch_texels})")
-    p.add_argument("--form-factors", choices=FORM_FACTOR_METHODS, default=DEFAULTS.form_factors,
-                   help=f"form factor method (default {DEFAULTS.form_factors})")
-    p.add_argument("--ff-rays", type=int, help="form factor rays per patch (overrides --quality)")
-    p.add_argument("--gather-rays", type=int, help="final gather rays per texel (overrides --quality)")
-    p.add_argument("--emitter-samples", type=int, help="emitter shadow rays per texel (overrides --quality)")
-    p.add_argument("--target-error", type=float, default=None, metavar="E",
-                   help="adaptive sampling: more samples (up to 16x) where a texel's relative 95%% half-width is over E; "
-                        "0 for none (default: " + ", ".join(f"{q} {v['target_error']:g}" for q, v in QUALITY.items())
-                        + "; off with --cache and --relightable)")
-    p.add_argument("--error-map", action="store_true",
-                   help="also write OUT_errorK.exr beside the output: each texel's relative 95%% half-width")
-    p.add_argument("--unwrap", action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists")
-    p.add_argument("--light-units", choices=LIGHT_UNITS,
-                   default=DEFAULTS.light_units,
-                   help="how to read punctual light intensities: gltf (as stated: cd, lx), blender-* (undo Blender's "
-                        "exporter lighting mode, to match Cycles); auto: for files Blender wrote, by its exporter's "
-                        "version (raw before v3.4, spec since), else gltf")
-    p.add_argument("--animated", choices=ANIMATED, default=DEFAULTS.animated,
-                   help="what node animations move: static (baked at the pose the nodes store; default) or skip "
-                        "(left out of the bake, as skinned meshes are); the report's left_out lists them")
-    p.add_argument("--lightmap-format", choices=LIGHTMAP_FORMATS, default=DEFAULTS.lightmap_format,
-                   help="what the glTF carries: png (MOZ_lightmap, sRGB 8-bit; default), rgbm (MOZ_lightmap on an RGBM "
-                        "PNG, value = rgb*a*range, said in the material's extras), exr (no 8-bit image; the "
-                        "material's extras name the EXR beside the file)")
-    p.add_argument("--fallback", choices=("none", "unlit"), default="none",
-                   help="unlit: also write OUT_unlit.glb, the lighting baked into KHR_materials_unlit base colour "
-                        "textures on TEXCOORD_1, for viewers that know no lightmap extension")
-    p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
-                   help="Open Image Denoise (RTLightmap) chart by chart (default: on above draft quality)")
-    p.add_argument("--seams", action=argparse.BooleanOptionalAction, default=DEFAULTS.seams,
-                   help="stitch the lightmap across chart boundaries on smooth surfaces, within and across meshes "
-                        "(default: on)")
-    p.add_argument("--threads", type=int, default=None, help="ray casting threads (default: all cores)")
-    p.add_argument("--tolerance", type=float, default=DEFAULTS.solver_tolerance,
-                   help=f"solver: bound on the relative radiosity error (default {DEFAULTS.solver_tolerance})")
-    p.add_argument("--max-memory", type=_gib, default=None, metavar="GIB",
-                   help="refuse a bake estimated to need more memory than this many GiB (default: half the machine's)")
-    p.add_argument("--sky", type=_sky, default=None, metavar="R,G,B|FILE",
-                   help="a uniform sky of this radiance (emission units), or an equirectangular .exr/.hdr of radiance "
-                        "(+Y up, image centre toward -Z), importance-sampled; light enters through openings and "
-                        "bounces (default: the file's EXT_lights_image_based, else no sky)")
-    p.add_argument("--cache", default=None, metavar="DIR",
-                   help="keep unwrap, texels, patches, form factors and direct light in DIR, keyed by the geometry "
-                        "and settings: a bake that changes only light colours or intensities re-solves only")
-    p.add_argument("--relightable", action="store_true",
-                   help="solve and denoise each punctual light and each emissive material apart (one "
-                        "more solve and denoising pass each on the first bake), so that with --cache a bake changing "
-                        "only light colours or intensities, or emissive colours or strengths, sums the stored lights: "
-                        "no ray, no solve, no denoising")
-    p.add_argument("--scheduler", default=None, metavar="local:N|tcp://HOST:PORT",
-                   help="bake on a Dask cluster: a batch's assets are its tasks; one scene's form-factor and gather "
-                        "ray blocks are. local:N starts N worker processes here; an address uses a running "
-                        "scheduler (for a batch, its workers must see the same paths)")
-    p.add_argument("--json", action="store_true", help="print one JSON line per asset instead of text")
-    p.add_argument("-v", "--verbose", action="store_true", help="log each stage; tracebacks on internal errors")
-    return p
-
-
-def _sky(text: str):
-    if str(text).lower().endswith((".exr", ".hdr")):
-        return str(text)  # an environment map; read (and checked) by the bake
-    parts = str(text).split(",")
-    try:
-        values = tuple(float(v) for v in parts)
-    except ValueError:
-        values = ()
-    if len(parts) == 1 and values:
-        values = values * 3  # one number: a grey sky
-    if len(values) != 3 or not all(v >= 0 and v < float("inf") for v in values):
-        raise argparse.ArgumentTypeError(f"--sky takes R,G,B radiances >= 0, one grey value or an .exr/.hdr file, "
-                                         f"not {text!r}")
-    return values
-
-
-def _gib(text: str) -> float:
-    try:
-        v = float(str(text).rstrip("Gg"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--max-memory takes a number of GiB, not {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError("--max-memory must be > 0")
-    return v * 2**30
-
-
 def _settings(a) -> Settings:
+    """Settings from the parsed flags; info's parser has only the flags it reads, the rest default."""
+    d = DEFAULTS
+    g = lambda name, default: getattr(a, name, default)  # noqa: E731
     kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
-              padding=a.padding, patch_texels=a.patch_size, form_factors=a.form_factors, ff_rays=a.ff_rays,
-              gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
-              target_error=getattr(a, "target_error", None), error_map=bool(getattr(a, "error_map", False)),
-              solver_tolerance=a.tolerance, denoise=a.denoise, light_units=a.light_units, animated=a.animated,
-              lightmap_format=a.lightmap_format, fallback_unlit=a.fallback == "unlit",
-              max_memory=getattr(a, "max_memory", None), sky=getattr(a, "sky", None), cache=getattr(a, "cache", None),
-              relightable=bool(getattr(a, "relightable", False)), seams=getattr(a, "seams", DEFAULTS.seams))
+              padding=a.padding, patch_texels=a.patch_size, form_factors=g("form_factors", d.form_factors),
+              ff_rays=a.ff_rays, gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
+              target_error=g("target_error", None), error_map=bool(g("error_map", False)),
+              solver_tolerance=g("tolerance", d.solver_tolerance), denoise=g("denoise", None),
+              light_units=a.light_units, animated=a.animated, lightmap_format=g("lightmap_format", d.lightmap_format),
+              fallback_unlit=g("fallback", "none") == "unlit", max_memory=g("max_memory", None), sky=g("sky", None),
+              cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)
@@ -170,16 +63,40 @@ def _inputs(paths) -> list:
     return out
 
 
-def _progress(name: str):
-    """A stage listener that redraws one progress line on a terminal's stderr."""
+def _progress(name: str, stream=None):
+    """A StageClock listener that redraws one progress line on a terminal: the stages reached
+    (the bar never goes back, though gather runs before and after the solve), the running stage,
+    how much of it is done and the time its pass has left."""
     from lightbake.run.report import STAGE_NAMES
+    stream = stream or sys.stderr
+    reached = [0]
 
-    def show(stage):
-        k = STAGE_NAMES.index(stage) + 1
-        bar = "#" * k + "." * (len(STAGE_NAMES) - k)
-        sys.stderr.write(f"\r{name[:40]:<40} [{bar}] {stage:<13}")
-        sys.stderr.flush()
+    def count(x, unit):
+        if unit is None:
+            return f"{100 * x:.0f}%"
+        return f"{x / 1e6:.2f} M" if x >= 1e5 else f"{x:.0f}"
+
+    def show(p):
+        reached[0] = max(reached[0], STAGE_NAMES.index(p.stage) + 1)
+        bar = "#" * reached[0] + "." * (len(STAGE_NAMES) - reached[0])
+        line = f"{name[:32]:<32} [{bar}] {p.stage:<12}"
+        if p.done is not None and p.total:
+            line += f" {count(p.done / p.total, None)}" if p.unit is None else \
+                f" {count(p.done, p.unit)} of {count(p.total, p.unit)} {p.unit}"
+            if p.seconds_left is not None and p.done < p.total:
+                line += f", {p.seconds_left:.0f} s left"
+        stream.write(f"\r{line:<100}")
+        stream.flush()
     return show
+
+
+def _first_run_note() -> None:
+    """Say so when this run compiles the kernels (the first after an install), which would
+    otherwise look like a hang."""
+    from lightbake.rays.compiled import COMPILE_SECONDS, kernels_cached
+    if kernels_cached() is False:
+        print(f"lightbake: the first run after an install compiles the ray kernels once (about {COMPILE_SECONDS} s "
+              "on 2 cores); later runs start at once", file=sys.stderr, flush=True)
 
 
 def cmd_bake(a) -> int:
@@ -195,12 +112,18 @@ def cmd_bake(a) -> int:
         raise BakeError("bake", "--report names one file; with several inputs each report goes beside its output")
     tty = sys.stderr.isatty() and not a.json
     status = 0
+
+    def out_of(src):
+        return (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
+    from lightbake.run.outputs import refuse_overwriting
+    refuse_overwriting([(src, out_of(src), None if several else a.report) for src in inputs])  # before any bake
+    _first_run_note()
     if getattr(a, "scheduler", None) and not several:
         # One scene: this process bakes it, and its form-factor and gather ray blocks run on the
         # cluster's workers.
         from lightbake.rays.cluster import client_for
         src = inputs[0]
-        out = (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
+        out = out_of(src)
         client, cluster = client_for(a.scheduler)
         try:
             result = bake(src, out, settings, a.report, report_mod.StageClock(), cluster=client)
@@ -214,8 +137,7 @@ def cmd_bake(a) -> int:
         from lightbake.run import batch
         if a.report:
             raise BakeError("bake", "--report is not used with --scheduler: each report goes beside its output")
-        jobs = [(src, (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src)))
-                for src in inputs]
+        jobs = [(src, out_of(src)) for src in inputs]
         for r in batch.bake_batch(jobs, settings, a.scheduler):
             if not r["ok"]:
                 status = max(status, 2)
@@ -227,7 +149,7 @@ def cmd_bake(a) -> int:
             _print_summary(r, a.json)
         return status
     for src in inputs:
-        out = (out_dir / f"{src.stem}.glb") if out_dir else (Path(a.output) if a.output else default_output(src))
+        out = out_of(src)
         clock = report_mod.StageClock()
         if tty:
             clock.listeners.append(_progress(src.name))
@@ -270,6 +192,7 @@ def _print_summary(summary: dict, as_json: bool) -> None:
 
 def cmd_info(a) -> int:
     from lightbake.run import info
+    _first_run_note()
     for src in _inputs(a.input):
         facts = info.describe(src, _settings(a))
         if a.json:
@@ -282,10 +205,16 @@ def cmd_info(a) -> int:
 def cmd_report(a) -> int:
     from lightbake.run import report
     path = Path(a.report)
+    if path.is_dir():
+        found = sorted(path.glob("*.report.json"))
+        raise BakeError("report", f"{path}: a folder; name the report JSON a bake wrote" + (
+            f", e.g. {found[0]}" if found else " (this folder holds no *.report.json)"))
     try:
         rep = json.loads(path.read_text())
     except FileNotFoundError:
         raise BakeError("report", f"{path}: no such file") from None
+    except OSError as e:
+        raise BakeError("report", f"{path}: cannot read ({e.strerror or e})") from None
     except (ValueError, UnicodeDecodeError) as e:
         raise BakeError("report", f"{path}: not a report JSON ({e})") from None
     if not isinstance(rep, dict) or "solver" not in rep or "stages" not in rep:
@@ -314,21 +243,35 @@ def cmd_convergence(a) -> int:
     return 0
 
 
+BAKE_DESCRIPTION = (
+    "Bake radiosity lightmaps for a scene (.glb, .gltf, .obj, .ply) and write a lightmapped GLB (lightmap UVs in "
+    "TEXCOORD_1, MOZ_lightmap materials), float EXR lightmaps beside it, and a JSON report. With no INPUT, bakes the "
+    "built-in Cornell box into ./lightbake-out/. Several inputs or folders bake one by one; --json prints one line "
+    "per asset. No output may be an input.")
+INFO_DESCRIPTION = (
+    "Load each scene and run the bake's geometry stages (sides, unwrap, texels, patches), then print what a bake "
+    "would do: meshes, triangles, lights, atlases, the texels and patches, the rays the quality would cast, and what "
+    "is left out. Its options are the bake options it reads.")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.")
+    common = options.common()
+    parser = options.Parser(prog="lightbake", description="Radiosity lightmap baker for glTF game assets.",
+                            parents=[options.common(top=True)])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    _bake_parser(sub).set_defaults(func=cmd_bake)
-    ip = _bake_parser(sub, "info", "what a bake would do, without baking",
-                      "Load and unwrap each scene and print what a bake would do: meshes, triangles, lights, the "
-                      "texel and patch budget, atlases, the rays the quality would cast, and what is left out.")
-    ip.set_defaults(func=cmd_info)
-    rp = sub.add_parser("report", help="summarise a bake's report; plot its error against run time",
+    bp = sub.add_parser("bake", help="bake lightmaps into a glTF scene", description=BAKE_DESCRIPTION, parents=[common])
+    options.add_scene_options(bp).set_defaults(func=cmd_bake)
+    ip = sub.add_parser("info", help="what a bake would do, without baking", description=INFO_DESCRIPTION,
+                        parents=[common])
+    options.add_scene_options(ip, info=True).set_defaults(func=cmd_info)
+    rp = sub.add_parser("report", help="summarise a bake's report; plot its error against run time", parents=[common],
                         description="Print a bake report's error figures; with --plot, draw the solver's residual and "
                                     "unshot power and the gather's standard error against seconds.")
     rp.add_argument("report", help="the report JSON a bake wrote")
     rp.add_argument("--plot", metavar="PNG", help="write the error-against-time plot here")
     rp.set_defaults(func=cmd_report)
     cp = sub.add_parser("convergence", help="measure error against run time over a ladder of settings",
+                        parents=[common],
                         description="Bake SCENE at a ladder of settings (rays per patch and per texel, patch size, "
                                     "form factor method, denoising) and write convergence.csv and a log-log plot of "
                                     "relative RMSE against seconds into --out.")
@@ -341,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--threads", type=int, default=None)
     cp.set_defaults(func=cmd_convergence)
     from lightbake.viewer import cli as viewer_cli
-    viewer_cli.add_parser(sub)
+    viewer_cli.add_parser(sub, parents=[common])
     return parser
 
 
@@ -362,10 +305,13 @@ def _apply_toml(parser, argv) -> None:
     if command is None:
         return
     known = {act.dest: act for act in sub.choices[command]._actions}
+    shared = options.bake_only() if command == "info" else set()  # a bake's settings file serves info too
     defaults = {}
     for key, value in values.items():
         dest = key.replace("-", "_")
-        if dest not in known or dest in ("help", "input", "settings"):
+        if dest in shared:
+            continue
+        if dest not in known or dest in ("help", "input", "settings", "verbose", "version"):
             raise BakeError("settings", f"{path}: unknown setting {key!r} (keys are the flags' names, e.g. quality, "
                                         "texel-size)")
         defaults[dest] = value

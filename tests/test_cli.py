@@ -100,3 +100,147 @@ def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path):
                         "--resolution", "32"], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert r.returncode == 0 and "\r" not in r.stderr
+
+
+# -- Outputs and options (issue 19, item 7) --------------------------------------------------------
+
+def _copy_cornell(folder):
+    import shutil
+
+    from lightbake import fixtures
+    folder.mkdir(parents=True, exist_ok=True)
+    return shutil.copy(fixtures.CORNELL_BOX, folder / "room.glb")
+
+
+def test_an_output_that_is_the_input_is_refused_and_the_input_untouched(tmp_path, capsys):
+    src = _copy_cornell(tmp_path / "in")
+    before = open(src, "rb").read()
+    assert main(["bake", str(src), "-o", str(src)]) == 2
+    err = capsys.readouterr().err
+    assert "would overwrite the input itself" in err and str(src) in err and len(err.strip().splitlines()) == 1
+    # a folder bake into the inputs' own folder, and a report written over the input, likewise
+    assert main(["bake", str(tmp_path / "in"), "-o", str(tmp_path / "in") + "/"]) == 2
+    assert main(["bake", str(src), "-o", str(tmp_path / "lit.glb"), "--report", str(src)]) == 2
+    assert open(src, "rb").read() == before and sorted(p.name for p in (tmp_path / "in").iterdir()) == ["room.glb"]
+    assert not (tmp_path / "lit.glb").exists()
+
+
+def test_a_gltf_inputs_own_buffer_is_not_overwritten(tmp_path, capsys):
+    """scene.gltf reads room.bin. A bake of it into room.gltf would write room.bin, the input's
+    buffer: refused before anything is written, and the buffer untouched."""
+    import pygltflib as gl
+    doc = gl.GLTF2().load(str(_copy_cornell(tmp_path / "glb")))
+    blob = doc.binary_blob()
+    doc.buffers[0].uri = "room.bin"
+    doc._glb_data = None
+    (tmp_path / "room.bin").write_bytes(blob)
+    doc.save_json(str(tmp_path / "scene.gltf"))
+    assert main(["bake", str(tmp_path / "scene.gltf"), "-o", str(tmp_path / "room.gltf")]) == 2
+    assert "would overwrite room.bin, which scene.gltf reads" in capsys.readouterr().err
+    assert (tmp_path / "room.bin").read_bytes() == blob and not (tmp_path / "room.gltf").exists()
+
+
+def test_two_inputs_of_one_name_into_one_folder_are_refused(tmp_path, capsys):
+    a, b = _copy_cornell(tmp_path / "a"), _copy_cornell(tmp_path / "b")
+    assert main(["bake", str(a), str(b), "-o", str(tmp_path / "out") + "/"]) == 2
+    assert "would both be baked into" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_report_of_a_folder_is_a_clean_exit_2(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "a folder; name the report JSON" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("command", [["bake"], ["info"], ["report", "r.json"], ["convergence", "--out", "x"],
+                                     ["view", "x.glb"], []])
+def test_every_command_has_version_and_verbose(command, capsys):
+    from lightbake import __version__
+    from lightbake.cli.main import build_parser
+    with pytest.raises(SystemExit) as e:
+        main([*command, "--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"lightbake {__version__}"
+    a = build_parser().parse_args([*command, "-v"] if command else ["-v", "bake"])
+    assert a.verbose is True
+    a = build_parser().parse_args(["-v", *command] if command else ["bake"])
+    assert a.verbose is bool(command)  # given before the command, kept
+
+
+@pytest.mark.parametrize("argv, hint", [
+    (["bake", "--resolutoin", "64"], "did you mean --resolution?"),
+    (["bake", "--quality", "hgih"], "did you mean 'high'?"),
+    (["bkae"], "did you mean 'bake'?"),
+    (["view", "x.glb", "--mode", "lightmpa"], "did you mean 'lightmap'?"),
+    (["info", "--scheduler", "local:2"], "--scheduler is an option of 'lightbake bake', not of 'info'"),
+])
+def test_a_misspelling_suggests_the_nearest(argv, hint, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and hint in capsys.readouterr().err
+
+
+def test_info_help_lists_only_what_info_reads(capsys):
+    with pytest.raises(SystemExit):
+        main(["info", "--help"])
+    text = capsys.readouterr().out
+    for flag in ("--resolution", "--texel-size", "--patch-size", "--quality", "--light-units", "--animated",
+                 "--cache", "--threads"):
+        assert flag in text
+    for flag in ("--scheduler", "--lightmap-format", "--denoise", "--seams", "--relightable", "--sky", "--output",
+                 "--tolerance", "--form-factors", "--max-memory", "--fallback", "--error-map", "--report"):
+        assert flag not in text
+    with pytest.raises(SystemExit):
+        main(["bake", "--help"])
+    text = capsys.readouterr().out
+    assert "--scheduler" in text and "unwrap, texels and patches:" in text
+
+
+def test_a_bake_settings_file_serves_info_too(tmp_path, capsys):
+    toml = tmp_path / "s.toml"
+    toml.write_text('quality = "draft"\nresolution = 32\nlightmap-format = "rgbm"\ndenoise = false\n')
+    assert main(["info", "--settings", str(toml), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["quality"] == "draft"
+
+
+# -- Progress (issue 19, item 8) ------------------------------------------------------------------
+
+def test_progress_within_stages_never_goes_back_and_counts_the_rays(tmp_path):
+    """Each stage's count rises through its passes (the gather's direct light, then its final
+    gather and adaptive rounds) and ends at its total; the form factors' count is the report's
+    form-factor rays; the command line's stage bar never moves back (gather runs before and after
+    the solve)."""
+    import io
+
+    from lightbake import fixtures
+    from lightbake.cli.main import _progress
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
+    from lightbake.run.report import StageClock
+    clock, events, line = StageClock(), [], io.StringIO()
+    clock.listeners += [events.append, _progress("cornell", line)]
+    r = bake(fixtures.CORNELL_BOX, tmp_path / "o.glb", Settings(resolution=64), None, clock)
+    last = {}
+    for e in events:
+        if e.done is None:
+            continue
+        assert 0 <= e.done <= e.total and e.done >= last.get(e.stage, 0.0), e
+        last[e.stage] = e.done
+    counted = [e for e in events if e.stage == "form_factors" and e.done is not None]
+    assert counted[-1].unit == "rays" and counted[-1].done == counted[-1].total == r.report["rays"]["form_factors"]
+    assert {"gather", "form_factors", "solve", "lightmap"} <= set(last)
+    bars = [s.split("[", 1)[1].split("]", 1)[0].count("#") for s in line.getvalue().split("\r") if "[" in s]
+    assert bars == sorted(bars) and bars[-1] == len(StageClock().stages)
+
+
+def test_the_first_run_after_an_install_says_the_kernels_compile_once(tmp_path):
+    """With numba's cache empty (a fresh install: NUMBA_CACHE_DIR pointing at an empty folder)
+    the command says the kernels compile once, before anything else; with it warm (this
+    checkout's, after the tests above), it says nothing."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty")}
+    cmd = [sys.executable, "-m", "lightbake", "bake", str(tmp_path / "missing.glb"), "-o", str(tmp_path / "o.glb")]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "compiles the ray kernels once (about 25 s" in r.stderr.splitlines()[0]
+    warm = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    r = subprocess.run(cmd, capture_output=True, text=True, env=warm)
+    assert r.returncode == 2 and "compiles" not in r.stderr

@@ -22,7 +22,7 @@ import numpy as np
 from embreex.mesh_construction import TriangleMesh
 from embreex.rtcore_scene import EmbreeScene
 
-from lightbake.core import tolerances
+from lightbake.core import progress, tolerances
 from lightbake.core.data import Scene
 from lightbake.core.errors import BakeError
 from lightbake.rays import kernels, rtcore
@@ -136,12 +136,27 @@ class Tracer:
         kernels.scale_distances(dist, float(self.scale), out)
         return out
 
-    def map_blocks(self, fn, items):
+    def map_blocks(self, fn, items, work=None):
         """fn(item) for each item, in order (an iterator), the items spread over the tracer's
         threads; the casts inside one item run on its own thread. For work split into independent
         blocks (each with its own random stream): the ray generation and hit processing around the
-        casts then run in parallel with them, and results do not depend on the thread count."""
+        casts then run in parallel with them, and results do not depend on the thread count.
+        work: the rays each item casts (default: one each), told to core.progress as items finish."""
         items = list(items)
+        if progress.listening() and not _on_block_thread() and items:
+            return self._told(self._map(fn, items), [1] * len(items) if work is None else list(work))
+        return self._map(fn, items)
+
+    @staticmethod
+    def _told(results, work):
+        total, done = float(sum(work)), 0.0
+        progress.tell(0.0, total, "rays" if len(set(work)) > 1 or work[0] != 1 else None)
+        for k, r in enumerate(results):
+            done += work[k]
+            progress.tell(done, total)
+            yield r
+
+    def _map(self, fn, items):
         if self.cluster is not None and len(items) > 1 and not _on_block_thread():
             return self._map_on_cluster(fn, items)
         if self._pool is None or len(items) <= 1 or _on_block_thread():

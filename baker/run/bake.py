@@ -23,6 +23,7 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from lightbake.core import progress
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
@@ -32,7 +33,7 @@ from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
-from lightbake.run import report, resources
+from lightbake.run import outputs, report, resources
 from lightbake.stages import (
     adaptive,
     direct,
@@ -127,7 +128,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     workers (Tracer.map_blocks), with the same result as in this process."""
     settings = settings or Settings()
     output = Path(output) if output is not None else default_output(input_path)
-    report_path = Path(report_path) if report_path is not None else output.with_name(f"{output.stem}.report.json")
+    report_path = Path(report_path) if report_path is not None else outputs.report_path_for(output)
+    outputs.refuse_overwriting([(input_path, output, report_path)])  # before anything is made or written
     for p in (output, report_path):
         if not p.parent.exists():
             try:
@@ -137,8 +139,9 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     b = _Bake(input_path=input_path, output=output, settings=settings, clock=clock or report.StageClock(),
               cluster=cluster, seeds=Seeds.of(settings.seed))
     try:
-        for step in STEPS:
-            _run(b, step)
+        with progress.listen(b.clock.progress):
+            for step in STEPS:
+                _run(b, step)
         rep = report.assemble(b, report_path).as_dict()
         report.write(rep, report_path)
     except BaseException:

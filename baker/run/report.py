@@ -25,6 +25,19 @@ STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_
                "seams", "export")
 
 
+@dataclass(frozen=True)
+class Progress:
+    """What a progress line shows: the stage, how much of it is done of the total known so far
+    (None at its start), seconds left in its pass (None until there is a rate), what is counted
+    ('rays', or None: a fraction of 1)."""
+
+    stage: str
+    done: float | None = None
+    total: float | None = None
+    seconds_left: float | None = None
+    unit: str | None = None
+
+
 class StageClock:
     """Times stages; a stage may run in more than one span (gather's direct light runs before the
     solve, its final gather after): its seconds add up, and `spans` lists each [start, end]
@@ -34,13 +47,16 @@ class StageClock:
         self.t0 = time.perf_counter()
         self.stages = {name: {"name": name, "seconds": 0.0, "skipped": False, "reason": None, "spans": []}
                        for name in STAGE_NAMES}
-        self.listeners = []
+        self.listeners = []  # f(Progress) at each stage's start and as its passes go
+        self.current = None
+        self._passes = {}  # stage -> [done in its earlier passes, this pass's total, its start, done, unit]
+        self._told = 0.0
 
     @contextmanager
     def stage(self, name: str):
         raise_pending()
-        for f in self.listeners:
-            f(name)
+        self.current = name
+        self._notify(Progress(name))
         t = time.perf_counter()
         try:
             yield
@@ -49,6 +65,27 @@ class StageClock:
             self.stages[name]["seconds"] += end - t
             self.stages[name]["spans"].append([t - self.t0, end - self.t0])
         raise_pending()  # a signal whose exception was swallowed where it landed ends the bake here
+
+    def progress(self, done: float, total: float, unit: str | None = None) -> None:
+        """core.progress's listener during a bake: done of total in the running stage's pass. The
+        stage's count runs on over its passes (the direct light's, then each gather round's), so
+        it never goes back; the time left is the pass's, from its rate so far."""
+        now = time.perf_counter()
+        name = self.current
+        p = self._passes.setdefault(name, [0.0, total, now, 0.0, unit])
+        if done == 0.0:  # a new pass of the stage (or its next span): what the last did is behind it
+            p[0] += p[3]
+            p[1], p[2], p[3], p[4] = total, now, 0.0, unit
+        p[3] = max(p[3], done)
+        if 0 < done < total and now - self._told < 0.1:
+            return  # ten lines a second are enough
+        self._told = now
+        left = (now - p[2]) * (total - done) / done if done > 0 else None
+        self._notify(Progress(name, p[0] + p[3], p[0] + p[1], left, p[4]))
+
+    def _notify(self, event) -> None:
+        for f in self.listeners:
+            f(event)
 
     def skip(self, name: str, reason: str) -> None:
         self.stages[name]["skipped"] = True

@@ -285,7 +285,8 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
         return rows, *mean_var(contrib, samples), len(idx)
 
     cast = 0
-    for rows, m, v, n in tracer.map_blocks(block, texel_streams(texels, samples, rng)):
+    streams = texel_streams(texels, samples, rng)
+    for rows, m, v, n in tracer.map_blocks(block, streams, [len(b) * samples for b, _ in streams]):
         mean[rows], var[rows] = m, v
         cast += n
     return mean, var, cast
@@ -440,7 +441,8 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         return rows, mean, var, cast
 
     cast = 0
-    for rows, m, v, n in tracer.map_blocks(block, texel_streams(texels, samples, rng)):
+    streams = texel_streams(texels, samples, rng)
+    for rows, m, v, n in tracer.map_blocks(block, streams, [len(b) * samples for b, _ in streams]):
         mean[rows], var[rows] = m, v
         cast += n
     return mean, var, cast

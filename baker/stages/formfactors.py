@@ -71,7 +71,7 @@ def form_factors(patches: Patches, texels: Texels, scene: Scene, atlas: Atlas, t
     counts = np.zeros(q, np.int64)
     cols, vals = [], []
     cast = 0
-    for block, indptr, c_, v_, n in tracer.map_blocks(block_rows, items):
+    for block, indptr, c_, v_, n in tracer.map_blocks(block_rows, items, [len(b) * n_rays for b, _ in items]):
         counts[block] = np.diff(indptr)  # blocks hold ascending patches: the rows come in order
         cols.append(c_)
         vals.append(v_)

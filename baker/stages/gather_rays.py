@@ -283,7 +283,8 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
 
     cast = 0
     bounces, rows_so_far = [], 0
-    for rows, mv, h, bounce in tracer.map_blocks(block, texel_streams(texels, rays, rng)):
+    streams = texel_streams(texels, rays, rng)
+    for rows, mv, h, bounce in tracer.map_blocks(block, streams, [len(b) * rays for b, _ in streams]):
         for k, (m, v) in enumerate(mv):
             mean[k][rows], var[k][rows] = m, v
         if bounce is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lightbake.core import progress
 from lightbake.core.data import Atlas, Lightmaps, Texels
 from lightbake.io.images import dilate
 
@@ -81,7 +82,11 @@ def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: 
         if scale > 0:
             crops.append((y0, x0, mask, scale, dilate(np.where(mask[..., None], window / scale, 0.0)
                                                       .astype(np.float32), mask)))
-    for (h, w), placed in _pack([c[4].shape[:2] for c in crops], CANVAS):
+    packed = list(_pack([c[4].shape[:2] for c in crops], CANVAS))
+    total, done = sum(h * w for (h, w), _ in packed), 0
+    if packed:
+        progress.tell(0, total, "texels")
+    for (h, w), placed in packed:
         canvas = np.zeros((h, w, 3), np.float32)
         for k, y, x in placed:
             crop = crops[k][4]
@@ -91,6 +96,8 @@ def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: 
             y0, x0, mask, scale, _ = crops[k]
             window = out[y0:y0 + mask.shape[0], x0:x0 + mask.shape[1]]
             window[mask] = np.maximum(den[y:y + mask.shape[0], x:x + mask.shape[1]][mask], 0.0) * scale
+        done += h * w
+        progress.tell(done, total, "texels")
     if sigma is not None and band is not None:
         width = np.float32(band) * np.asarray(sigma, np.float32)
         out = np.where(coverage[..., None], np.clip(out, image - width, image + width), out).astype(np.float32)

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from lightbake.core import progress
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 
@@ -78,7 +79,12 @@ def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndar
     shots = 0
     method = "progressive"
     sweep_start_res, sweep_shot = history[-1]["residual"], 0
-    converged = bound() < tolerance
+    first = bound()
+    converged = first < tolerance
+    # Progress: the error bound's way down to the tolerance, in log terms (the shots' rate).
+    span = np.log(first / tolerance) if first > tolerance > 0 and np.isfinite(first) else 0.0
+    if span > 0:
+        progress.tell(0.0, 1.0)
     while not converged and shots < MAX_SHOTS:
         power = (weight * np.abs(r)).sum(1)
         top = power.max()
@@ -89,7 +95,10 @@ def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndar
         r += rho * (FT[S].T @ delta)
         shots += 1
         res = record()
-        converged = bound() < tolerance
+        now = bound()
+        converged = now < tolerance
+        if span > 0 and shots % 16 == 0:
+            progress.tell(min(max(np.log(first / now) / span, 0.0), 0.99) if now > 0 else 0.99, 1.0)
         sweep_shot += len(S)
         if sweep_shot >= q:  # a sweep's worth of shots: is shooting still paying?
             if res > STALL_RATIO * sweep_start_res:
@@ -123,6 +132,8 @@ def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndar
         record()
         converged = bound() < tolerance
     err = bound()
+    if span > 0:
+        progress.tell(1.0, 1.0)
     if not converged:
         log.warning("solve: stopped after %.1f s with error bound %.2e above tolerance %.1e", time.perf_counter() - t0,
                     err, tolerance)
