@@ -293,7 +293,10 @@ def _apply_toml(parser, argv) -> None:
     if not argv or "--settings" not in argv[:-1]:
         return
     path = Path(argv[argv.index("--settings") + 1])
-    import tomllib
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10: the same parser, from PyPI
+        import tomli as tomllib
     try:
         values = tomllib.loads(path.read_text())
     except FileNotFoundError:

@@ -12,6 +12,7 @@ The fixtures are fixtures/blender/*.glb (Blender 3.4 exports) rewritten by two t
 Each has a fallback buffer with no data: without the decoder the file cannot be read.
 """
 
+import importlib.util
 import json
 import struct
 import subprocess
@@ -29,6 +30,11 @@ from lightbake.core.settings import Settings
 from lightbake.io import gltf_file, load, meshopt_views
 from lightbake.run.bake import bake
 from lightbake.stages import surface
+
+# meshopt's wheels start at Python 3.11 (pyproject): on 3.10 these files are refused with a clear
+# error, and these tests skip; from 3.11 a missing meshopt is a broken install, and they fail.
+pytestmark = pytest.mark.skipif(sys.version_info < (3, 11) and importlib.util.find_spec("meshopt") is None,
+                                reason="meshopt has no wheel for Python 3.10")
 
 SOURCE = fixtures.HERE / "blender"
 FILES = [(fixtures.HERE / "gltf_transform" / "cornell_meshopt.glb", "cornell.glb"),

@@ -37,7 +37,20 @@ def _bake(spec, tmp, **transform):
 
 @PROPS
 @given(scene_st)
+def test_radiosity_is_at_least_the_emission_and_the_lightmap_finite(spec):
+    with tempfile.TemporaryDirectory() as d:
+        r = _bake(spec, Path(d))
+    B = r.solution.radiosity[:, 0]
+    assert np.isfinite(r.gathered.value).all() and (r.gathered.value >= 0).all()
+    assert (B >= r.patches.emission[:, 0] - 1e-12).all()
+
+
+@PROPS
+@given(st.deferred(lambda: apart_scene_st.filter(_apart)))
 def test_energy_balance_radiosity_and_lightmap(spec):
+    """On quads that do not cut each other. Where they do (hypothesis: three quads through one
+    point), texels along the cut straddle both sides and the balance is off by about 1%, a
+    discretisation error that the form factors' Monte Carlo error below does not cover."""
     with tempfile.TemporaryDirectory() as d:
         r = _bake(spec, Path(d))
     pt, sol, ff = r.patches, r.solution, r.form_factors

@@ -1,5 +1,6 @@
 """The viewer: real pixels of the baked Cornell box, headless through EGL, and the window under Xvfb."""
 
+import importlib.util
 import os
 import shutil
 import subprocess
@@ -163,6 +164,8 @@ def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, so
 @pytest.mark.parametrize("path, source", [("gltfpack/cornell.glb", "cornell.glb"), ("gltfpack/materials.glb", "materials.glb"),
                                           ("gltfpack/materials_float.glb", "materials.glb"),
                                           ("gltf_transform/materials_meshopt.glb", "materials.glb")])
+@pytest.mark.skipif(sys.version_info < (3, 11) and importlib.util.find_spec("meshopt") is None,
+                    reason="meshopt has no wheel for Python 3.10")
 def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, source):
     """Blender's files compressed by gltfpack and gltf-transform (tests/test_meshopt.py), decoded by
     the viewer itself. gltfpack's texture coordinates are quantised and put back by a

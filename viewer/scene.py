@@ -268,6 +268,10 @@ class _Doc:
         where = f"{self.path}: /bufferViews/{v_index}/extensions/{name}"
         try:
             import meshopt
+        except ImportError:
+            raise ViewerError(f"{where}: the meshopt decoder (the meshopt package, Python 3.11 or newer) is not "
+                              "installed") from None
+        try:
             buf = self.buffers[int(ext["buffer"])]
             start = int(ext.get("byteOffset", 0))
             data = buf[start:start + int(ext["byteLength"])]

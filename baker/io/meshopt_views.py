@@ -57,9 +57,9 @@ def decode(doc: gl.GLTF2, blobs: list, fallbacks: set, path: Path) -> int:
         if codec is None:
             try:
                 import meshopt as codec
-            except ImportError:  # a dependency (pyproject); a broken install still gets a clear message
-                raise InputError(STAGE, f"{path}: uses {name}, and the meshopt decoder (the meshopt package) is not "
-                                        "installed") from None
+            except ImportError:  # a dependency (pyproject) from Python 3.11, whose wheels start there
+                raise InputError(STAGE, f"{path}: uses {name}, and the meshopt decoder (the meshopt package, "
+                                        "Python 3.11 or newer) is not installed") from None
         where = f"{path}: /bufferViews/{j}/extensions/{name}"
         ext = exts.pop(name)
         data, count, stride, mode, filt = _stream(ext, blobs, fallbacks, where, name)
