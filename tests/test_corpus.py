@@ -1,6 +1,8 @@
 """Every malformed or unsafe input: exit status 2, one line on stderr naming the file and where in
 it, no traceback, no output file (issue 6, item 1 and 2)."""
 
+import importlib.util
+import sys
 from pathlib import Path
 
 import make_corpus
@@ -63,6 +65,8 @@ def test_files_the_fuzzer_found_give_a_clean_error(name, words, tmp_path, capsys
     fixtures): each is now exit 2 with one line naming the file and the problem, and no output,
     from the bake and from the viewer."""
     from lightbake.cli.main import main
+    if name.startswith("meshopt") and sys.version_info < (3, 11) and importlib.util.find_spec("meshopt") is None:
+        pytest.skip("meshopt has no wheel for Python 3.10 (such files are refused as needing it)")
     p = FOUND / name
     assert main(["bake", str(p), "-o", str(tmp_path / "o.glb")]) == 2
     err = capsys.readouterr().err

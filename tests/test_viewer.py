@@ -192,6 +192,8 @@ def test_a_required_extension_the_viewer_does_not_read_is_a_clear_error(tmp_path
     assert not (tmp_path / "k.png").exists()
 
 
+@pytest.mark.skipif(sys.version_info < (3, 11) and importlib.util.find_spec("meshopt") is None,
+                    reason="meshopt has no wheel for Python 3.10")
 def test_a_malformed_meshopt_buffer_marker_is_not_an_internal_error(tmp_path, capsys):
     """A buffer whose EXT_meshopt_compression entry is not an object was an internal error
     (AttributeError). It is not a fallback then: the viewer reads it as the GLB's chunk, which no
@@ -214,6 +216,8 @@ def test_a_malformed_meshopt_buffer_marker_is_not_an_internal_error(tmp_path, ca
     assert (tmp_path / "m.png").exists()
 
 
+@pytest.mark.skipif(sys.version_info < (3, 11) and importlib.util.find_spec("meshopt") is None,
+                    reason="meshopt has no wheel for Python 3.10")
 def test_a_corrupt_compressed_stream_is_a_clear_error(tmp_path, capsys):
     import json
     import struct

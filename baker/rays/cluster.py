@@ -8,6 +8,7 @@ installed. A task whose worker dies is run again on another (RETRIES).
 
 from __future__ import annotations
 
+import asyncio
 import logging
 
 from lightbake.core.errors import SettingsError
@@ -39,13 +40,15 @@ def client_for(scheduler: str):
     if not scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
         raise SettingsError("settings", f"--scheduler must be local:N or a scheduler address (tcp://HOST:PORT), "
                                         f"not {scheduler!r}")
+    # Python 3.10's asyncio raises its own TimeoutError (from 3.11 it is the built-in one).
+    timeouts = (OSError, TimeoutError, asyncio.TimeoutError)
     try:
         client = Client(scheduler, timeout=30)
-    except (OSError, TimeoutError) as e:
+    except timeouts as e:
         raise SettingsError("settings", f"--scheduler {scheduler}: cannot reach the scheduler ({e})") from None
     try:  # a scheduler with no worker would leave every task waiting
         client.wait_for_workers(1, timeout=WORKER_WAIT)
-    except (OSError, TimeoutError):
+    except timeouts:
         client.close()
         raise SettingsError("settings", f"--scheduler {scheduler}: no worker joined the scheduler within "
                                         f"{WORKER_WAIT:.0f} s") from None

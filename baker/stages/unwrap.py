@@ -242,7 +242,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                  vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
 
 
-FIT_ROUNDS = 6  # packings to find the density that fits `resolution` a side
+FIT_ROUNDS = 10  # packings at most, to find the density that fits `resolution` a side
 
 
 def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
@@ -250,12 +250,13 @@ def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
     density for a resolution counts the charts' area only: with many small charts, each at least
     a few texels with its padding, the atlas came out several times larger (a 188k-triangle scene
     of 590 small spheres, 5000 charts: 612 x 612 for --resolution 256). The side falls more slowly
-    than the density where the charts' minimum size dominates, so the density is bisected (in log
-    space) between one that fits and one that does not. Where the side stops falling before it
-    fits (the charts' minimum sizes alone fill more than n x n), the charts go into several atlases
-    of n x n at xatlas's density."""
+    than the density where the charts' minimum size dominates, so the density first falls by the
+    square of the side's excess, at least halving each time, until an atlas fits; then it is
+    bisected (in log space) between the densest fit and the sparsest miss, to 5%. Where halving
+    the density no longer shrinks the side (the charts' minimum sizes alone fill more than n x n),
+    the charts go into several atlases of n x n at xatlas's density."""
     tpu0, side0 = float(atlas.texels_per_unit), float(max(atlas.width, atlas.height))
-    hi, lo, side_hi = tpu0, None, side0
+    hi, lo, last_side = tpu0, None, side0
     guess = tpu0 * (0.97 * n / side0) ** 2
     current = tpu0
     for _ in range(FIT_ROUNDS):
@@ -265,11 +266,11 @@ def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
         if side <= n:
             lo = guess
         else:
-            if lo is None and side > 0.97 * side_hi and guess < 0.5 * hi:
-                break  # a quarter of the density or less and the side barely moved: it cannot fit
-            hi, side_hi = guess, side
+            if lo is None and side > 0.97 * last_side:
+                break  # the density fell by half or more and the side barely moved: it cannot fit
+            hi, last_side = guess, side
         if lo is None:
-            guess = guess * (0.97 * n / side) ** 2
+            guess = guess * min((0.97 * n / side) ** 2, 0.5)
         elif hi / lo < 1.05:
             break
         else:
