@@ -44,25 +44,26 @@ def test_parallel_equals_serial_and_the_cache_returns_the_same_charts(two_step, 
     log = tmp_path / "atlases"  # xatlas runs in a forked child (core.isolate): count through a file
     real = unwrap.xatlas.Atlas
 
-    def counted():
-        with open(log, "a") as f:
-            f.write("1")
-        return real()
+    class Counted(real):  # counts the meshes charted (packing adds UV meshes, charting meshes)
+        def add_mesh(self, *args, **kwargs):
+            with open(log, "a") as f:
+                f.write("1")
+            return super().add_mesh(*args, **kwargs)
 
     def calls():
         return len(log.read_text()) if log.exists() else 0
-    monkeypatch.setattr(unwrap.xatlas, "Atlas", counted)
+    monkeypatch.setattr(unwrap.xatlas, "Atlas", Counted)
     cached = unwrap.unwrap(s, Settings(resolution=128, threads=1, cache=str(tmp_path)))
-    assert calls() == 1  # only the packing: every mesh's charts came from the cache
+    assert calls() == 0  # only packing: every mesh's charts came from the cache
     np.testing.assert_array_equal(serial.uv, cached.uv)
     for i in range(len(s.instances)):
         np.testing.assert_array_equal(serial.vertex_map[i], cached.vertex_map[i])
     # A moved scene (the key is each mesh in its own frame) takes its charts from the cache too.
     from lightbake.fixtures import analytic
     moved = load.load(analytic.transformed(fixtures.CORNELL_BOX, tmp_path / "moved.glb", translation=(5.0, 1.0, -2.0)))
-    log.unlink()
+    log.unlink(missing_ok=True)
     unwrap.unwrap(moved, Settings(resolution=128, threads=1, cache=str(tmp_path)))
-    assert calls() == 1
+    assert calls() == 0
 
 
 def test_a_two_step_bake_round_trips(two_step, tmp_path):

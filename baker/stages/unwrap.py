@@ -149,26 +149,36 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.2 s
     cold and 0.39 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
     inst = scene.instances
-    atlas = xatlas.Atlas()
     centre, diag = scene.bounds.mean(0), scene.diagonal
     baked = _lightmapped(scene)
     two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
     first_map = {}
+    inputs = []  # (add_uv_mesh or add_mesh, its arguments) per lightmapped instance
     if two_step:
         charted = _chart_all(scene, settings, baked, notes)
         for i in np.flatnonzero(baked):
             vmap, faces, uv = charted[int(i)]
             verts, _ = _instance_vertices(scene, i)
             d = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
-            atlas.add_uv_mesh(np.ascontiguousarray(uv.astype(np.float64) * (d / diag), np.float32),
-                              np.ascontiguousarray(faces, np.uint32))
+            inputs.append(("add_uv_mesh", (np.ascontiguousarray(uv.astype(np.float64) * (d / diag), np.float32),
+                                           np.ascontiguousarray(faces, np.uint32))))
             first_map[int(i)] = vmap.astype(np.int64)
     else:
         for i in np.flatnonzero(baked):
             verts, faces = _instance_vertices(scene, i)
             # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
             # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
-            atlas.add_mesh(((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))
+            inputs.append(("add_mesh", (((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))))
+
+    def fresh():
+        """A new xatlas.Atlas holding the instances: a second generate() on one atlas of UV
+        meshes packs their charts wrongly (347 x 925 for the 84 x 74 of the first, with xatlas
+        asserting negative texture coordinates), so every packing starts from a new one."""
+        a = xatlas.Atlas()
+        for method, args in inputs:
+            getattr(a, method)(*args)
+        return a
+    atlas = fresh()
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
     pack.padding = settings.padding
@@ -199,9 +209,10 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
+        atlas = fresh()
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and max(atlas.width, atlas.height) > settings.resolution:
-        _fit(atlas, chart_opts, pack, settings.resolution, notes)
+        atlas = _fit(fresh, atlas, chart_opts, pack, settings.resolution, notes)
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
@@ -245,7 +256,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
 FIT_ROUNDS = 10  # packings at most, to find the density that fits `resolution` a side
 
 
-def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
+def _fit(fresh, atlas, chart_opts, pack, n: int, notes: list | None):
     """Repack at the highest density whose atlas is at most n a side. xatlas's own estimate of the
     density for a resolution counts the charts' area only: with many small charts, each at least
     a few texels with its padding, the atlas came out several times larger (a 188k-triangle scene
@@ -254,13 +265,15 @@ def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
     square of the side's excess, at least halving each time, until an atlas fits; then it is
     bisected (in log space) between the densest fit and the sparsest miss, to 5%. Where halving
     the density no longer shrinks the side (the charts' minimum sizes alone fill more than n x n),
-    the charts go into several atlases of n x n at xatlas's density."""
+    the charts go into several atlases of n x n at xatlas's density. fresh() makes a new atlas
+    of the same input for each packing; returns the atlas packed last."""
     tpu0, side0 = float(atlas.texels_per_unit), float(max(atlas.width, atlas.height))
     hi, lo, last_side = tpu0, None, side0
     guess = tpu0 * (0.97 * n / side0) ** 2
     current = tpu0
     for _ in range(FIT_ROUNDS):
         pack.texels_per_unit, pack.resolution = guess, 0
+        atlas = fresh()
         atlas.generate(chart_opts, pack)
         current, side = guess, float(max(atlas.width, atlas.height))
         if side <= n:
@@ -277,15 +290,18 @@ def _fit(atlas, chart_opts, pack, n: int, notes: list | None) -> None:
             guess = float(np.sqrt(lo * hi))
     if lo is None:
         pack.texels_per_unit, pack.resolution = tpu0, n
+        atlas = fresh()
         atlas.generate(chart_opts, pack)
         if notes is not None:
             notes.append(f"{atlas.atlas_count} atlases of {n}x{n}: the {atlas.chart_count} charts do not fit one at any "
                          "density (each needs a few texels with its padding); a larger --resolution keeps them in one")
     elif current != lo:
         pack.texels_per_unit, pack.resolution = lo, 0
+        atlas = fresh()
         atlas.generate(chart_opts, pack)
     log.info("unwrap: xatlas made %d a side for a resolution of %d; repacked into %d atlas(es) of %dx%d (%.3g of its "
              "density)", side0, n, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / tpu0)
+    return atlas
 
 
 def _reuse(scene: Scene, settings: Settings):
