@@ -24,6 +24,7 @@ from lightbake.rays.raster import cross2 as _cross2
 
 log = logging.getLogger(__name__)
 STAGE = "unwrap"
+_ALIVE = []  # every xatlas.Atlas this process packed (see _xatlas's fresh)
 
 
 def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
@@ -173,11 +174,16 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     def fresh():
         """A new xatlas.Atlas holding the instances: a second generate() on one atlas of UV
         meshes packs their charts wrongly (347 x 925 for the 84 x 74 of the first, with xatlas
-        asserting negative texture coordinates), so every packing starts from a new one."""
+        asserting negative texture coordinates), so every packing starts from a new one. Each
+        is kept (_ALIVE) rather than destroyed: xatlas's destructor joins its task scheduler's
+        threads, and that join hung for good once in CI; this runs in a forked child
+        (core.isolate), which ends with os._exit, so none is ever destroyed."""
         a = xatlas.Atlas()
         for method, args in inputs:
             getattr(a, method)(*args)
+        _ALIVE.append(a)
         return a
+    _ALIVE.clear()  # empty in a fresh child; where there is no fork, the last unwrap's go now
     atlas = fresh()
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
