@@ -24,7 +24,6 @@ from lightbake.rays.raster import cross2 as _cross2
 
 log = logging.getLogger(__name__)
 STAGE = "unwrap"
-_ALIVE = []  # every xatlas.Atlas this process packed (see _xatlas's fresh)
 
 
 def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
@@ -171,20 +170,23 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
             # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
             inputs.append(("add_mesh", (((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))))
 
-    def fresh():
-        """A new xatlas.Atlas holding the instances: a second generate() on one atlas of UV
-        meshes packs their charts wrongly (347 x 925 for the 84 x 74 of the first, with xatlas
-        asserting negative texture coordinates), so every packing starts from a new one. Each
-        is kept (_ALIVE) rather than destroyed: xatlas's destructor joins its task scheduler's
-        threads, and that join hung for good once in CI; this runs in a forked child
-        (core.isolate), which ends with os._exit, so none is ever destroyed."""
+    holder = []  # the one xatlas.Atlas alive
+
+    def repack():
+        """The atlas to pack next. Meshes: the same one (generate() packs it again). UV meshes
+        (two steps): a new one, the old one destroyed first, for a second generate() on UV
+        meshes packs their charts wrongly (347 x 925 for the 84 x 74 of the first, xatlas
+        asserting negative texture coordinates). One xatlas.Atlas is alive at a time: with
+        several, packing crashed (SIGSEGV) and a destructor's join of its threads hung."""
+        if holder and not two_step:
+            return holder[0]
+        holder.clear()  # callers hold no other reference: the old atlas goes now
         a = xatlas.Atlas()
         for method, args in inputs:
             getattr(a, method)(*args)
-        _ALIVE.append(a)
+        holder.append(a)
         return a
-    _ALIVE.clear()  # empty in a fresh child; where there is no fork, the last unwrap's go now
-    atlas = fresh()
+    atlas = repack()
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
     pack.padding = settings.padding
@@ -215,10 +217,12 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
-        atlas = fresh()
+        atlas = None
+        atlas = repack()
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and max(atlas.width, atlas.height) > settings.resolution:
-        atlas = _fit(fresh, atlas, chart_opts, pack, settings.resolution, notes)
+        atlas = None
+        atlas = _fit(repack, holder, chart_opts, pack, settings.resolution, notes)
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
@@ -262,7 +266,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
 FIT_ROUNDS = 10  # packings at most, to find the density that fits `resolution` a side
 
 
-def _fit(fresh, atlas, chart_opts, pack, n: int, notes: list | None):
+def _fit(repack, holder, chart_opts, pack, n: int, notes: list | None):
     """Repack at the highest density whose atlas is at most n a side. xatlas's own estimate of the
     density for a resolution counts the charts' area only: with many small charts, each at least
     a few texels with its padding, the atlas came out several times larger (a 188k-triangle scene
@@ -271,15 +275,17 @@ def _fit(fresh, atlas, chart_opts, pack, n: int, notes: list | None):
     square of the side's excess, at least halving each time, until an atlas fits; then it is
     bisected (in log space) between the densest fit and the sparsest miss, to 5%. Where halving
     the density no longer shrinks the side (the charts' minimum sizes alone fill more than n x n),
-    the charts go into several atlases of n x n at xatlas's density. fresh() makes a new atlas
-    of the same input for each packing; returns the atlas packed last."""
-    tpu0, side0 = float(atlas.texels_per_unit), float(max(atlas.width, atlas.height))
+    the charts go into several atlases of n x n at xatlas's density. holder[0]: the atlas as
+    first packed; repack() gives the atlas for each packing (see _xatlas); returns the last."""
+    tpu0, side0 = float(holder[0].texels_per_unit), float(max(holder[0].width, holder[0].height))
+    atlas = None
     hi, lo, last_side = tpu0, None, side0
     guess = tpu0 * (0.97 * n / side0) ** 2
     current = tpu0
     for _ in range(FIT_ROUNDS):
         pack.texels_per_unit, pack.resolution = guess, 0
-        atlas = fresh()
+        atlas = None
+        atlas = repack()
         atlas.generate(chart_opts, pack)
         current, side = guess, float(max(atlas.width, atlas.height))
         if side <= n:
@@ -296,14 +302,16 @@ def _fit(fresh, atlas, chart_opts, pack, n: int, notes: list | None):
             guess = float(np.sqrt(lo * hi))
     if lo is None:
         pack.texels_per_unit, pack.resolution = tpu0, n
-        atlas = fresh()
+        atlas = None
+        atlas = repack()
         atlas.generate(chart_opts, pack)
         if notes is not None:
             notes.append(f"{atlas.atlas_count} atlases of {n}x{n}: the {atlas.chart_count} charts do not fit one at any "
                          "density (each needs a few texels with its padding); a larger --resolution keeps them in one")
     elif current != lo:
         pack.texels_per_unit, pack.resolution = lo, 0
-        atlas = fresh()
+        atlas = None
+        atlas = repack()
         atlas.generate(chart_opts, pack)
     log.info("unwrap: xatlas made %d a side for a resolution of %d; repacked into %d atlas(es) of %dx%d (%.3g of its "
              "density)", side0, n, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / tpu0)
