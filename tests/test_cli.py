@@ -240,7 +240,8 @@ def test_the_first_run_after_an_install_says_the_kernels_compile_once(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty")}
     cmd = [sys.executable, "-m", "lightbake", "bake", str(tmp_path / "missing.glb"), "-o", str(tmp_path / "o.glb")]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    assert r.returncode == 2 and "compiles the ray kernels once (about 25 s" in r.stderr.splitlines()[0]
+    from lightbake.rays.compiled import COMPILE_SECONDS
+    assert r.returncode == 2 and f"compiles the ray kernels once (about {COMPILE_SECONDS} s" in r.stderr.splitlines()[0]
     warm = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     r = subprocess.run(cmd, capture_output=True, text=True, env=warm)
     assert r.returncode == 2 and "compiles" not in r.stderr

@@ -1,10 +1,12 @@
 """Whether numba's on-disk cache holds lightbake's compiled kernels for this source and Python:
-the first run after an install (or an upgrade) compiles them, about 25 s on a 2-core machine,
+the first run after an install (or an upgrade) compiles them, about 10 s on a 2-core machine,
 and the command line says so before it starts rather than seeming to hang."""
 
 from __future__ import annotations
 
-COMPILE_SECONDS = 25  # measured here: the kernels of a first bake, 2 cores (numba 0.6x)
+# Measured here (2 cores): the default Cornell box bake took 16.9 s with numba's cache empty
+# (NUMBA_CACHE_DIR an empty folder) and 6.2 s next time.
+COMPILE_SECONDS = 10
 
 
 def kernels_cached() -> bool | None:
