@@ -35,8 +35,6 @@ STAGE = "export"
 EXTENSION = "MOZ_lightmap"
 
 
-
-
 def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
            texels=None, fallback: bool = False) -> dict:
     """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
