@@ -18,24 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from lightbake import Settings, bake
+from lightbake.fixtures.pebbles import pebbles
 from lightbake.io import load
 from lightbake.run import info
 from lightbake.stages import unwrap
 
 ASSETS = Path(__file__).resolve().parents[1] / "fixtures" / "assets"
-
-
-def pebbles(path: Path, count: int) -> Path:
-    import trimesh
-    rng = np.random.default_rng(1)
-    meshes = []
-    for _ in range(count):
-        m = trimesh.creation.icosphere(subdivisions=1, radius=rng.uniform(0.05, 0.3))
-        m.apply_translation(rng.uniform(-10, 10, 3) * [1, 0.1, 1] + [0, 1, 0])
-        meshes.append(m)
-    meshes.append(trimesh.creation.box((25, 0.2, 25)))
-    trimesh.Scene(meshes).export(str(path))
-    return path
 
 
 def xatlas_alone(scene, resolution: int) -> int:

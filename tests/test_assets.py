@@ -206,18 +206,8 @@ def test_lights_in_rooms_or_behind_glass_are_not_shut_in(tmp_path):
 # -- 5. Sizes -------------------------------------------------------------------------------------
 
 def _pebbles(path, count=400):
-    """count small separate spheres (80 triangles each, a few charts each) over a ground box: a
-    scene of many small charts, as big assets are."""
-    import trimesh
-    rng = np.random.default_rng(1)
-    meshes = []
-    for _ in range(count):
-        m = trimesh.creation.icosphere(subdivisions=1, radius=rng.uniform(0.05, 0.3))
-        m.apply_translation(rng.uniform(-10, 10, 3) * [1, 0.1, 1] + [0, 1, 0])
-        meshes.append(m)
-    meshes.append(trimesh.creation.box((25, 0.2, 25)))
-    trimesh.Scene(meshes).export(str(path))
-    return path
+    from lightbake.fixtures.pebbles import pebbles
+    return pebbles(path, count)
 
 
 def test_resolution_is_the_most_any_atlas_has_a_side(tmp_path):
