@@ -71,9 +71,7 @@ def _progress(name: str, stream=None):
     stream = stream or sys.stderr
     reached = [0]
 
-    def count(x, unit):
-        if unit is None:
-            return f"{100 * x:.0f}%"
+    def count(x):
         return f"{x / 1e6:.2f} M" if x >= 1e5 else f"{x:.0f}"
 
     def show(p):
@@ -81,8 +79,8 @@ def _progress(name: str, stream=None):
         bar = "#" * reached[0] + "." * (len(STAGE_NAMES) - reached[0])
         line = f"{name[:32]:<32} [{bar}] {p.stage:<12}"
         if p.done is not None and p.total:
-            line += f" {count(p.done / p.total, None)}" if p.unit is None else \
-                f" {count(p.done, p.unit)} of {count(p.total, p.unit)} {p.unit}"
+            line += f" {100 * p.done / p.total:.0f}%" if p.unit is None else \
+                f" {count(p.done)} of {count(p.total)} {p.unit}"
             if p.seconds_left is not None and p.done < p.total:
                 line += f", {p.seconds_left:.0f} s left"
         stream.write(f"\r{line:<100}")

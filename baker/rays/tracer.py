@@ -144,13 +144,14 @@ class Tracer:
         work: the rays each item casts (default: one each), told to core.progress as items finish."""
         items = list(items)
         if progress.listening() and not _on_block_thread() and items:
-            return self._told(self._map(fn, items), [1] * len(items) if work is None else list(work))
+            return self._told(self._map(fn, items), [1] * len(items) if work is None else list(work),
+                              None if work is None else "rays")
         return self._map(fn, items)
 
     @staticmethod
-    def _told(results, work):
+    def _told(results, work, unit):
         total, done = float(sum(work)), 0.0
-        progress.tell(0.0, total, "rays" if len(set(work)) > 1 or work[0] != 1 else None)
+        progress.tell(0.0, total, unit)
         for k, r in enumerate(results):
             done += work[k]
             progress.tell(done, total)
