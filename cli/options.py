@@ -16,7 +16,14 @@ DEFAULTS = Settings()
 
 class Parser(argparse.ArgumentParser):
     """argparse's parser, whose errors add the nearest spelling: of an option (the command's own
-    first), of a choice, or of a command."""
+    first), of a choice, or of a command. A value that is a list of numbers starting with a minus
+    (--look-from -10,1.7,3) is a value, not an option, as a lone negative number is to argparse."""
+
+    NUMBERS = re.compile(r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?(,[-+]?(\d+\.?\d*|\.\d+)(e[-+]?\d+)?)*$", re.I)
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self._negative_number_matcher = self.NUMBERS
 
     def parse_known_args(self, args=None, namespace=None):
         self._words = list(args) if args is not None else None

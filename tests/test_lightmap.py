@@ -121,12 +121,35 @@ def test_packed_denoising_keeps_a_region_as_good_as_alone():
     assert rms(both - alone) < 0.4 * err_alone
 
 
+def test_regions_under_the_least_size_are_left_as_they_are():
+    """Regions of fewer than MIN_REGION_TEXELS texels (a baluster's side, a step's end) are not
+    filtered: their texels keep their noisy values bit for bit, while a larger region beside them
+    in the same image is denoised (its error against the truth falls)."""
+    rng = np.random.default_rng(5)
+    img = np.zeros((48, 64, 3), np.float32)
+    cov = np.zeros((48, 64), bool)
+    charts = np.full((48, 64), -1, np.int32)
+    side = int(np.ceil(np.sqrt(lightmap.MIN_REGION_TEXELS))) - 1  # side * side < MIN_REGION_TEXELS
+    cov[4:4 + side, 4:4 + side], charts[4:4 + side, 4:4 + side] = True, 0
+    cov[4:36, 20:52], charts[4:36, 20:52] = True, 1
+    cov[40:41, 4:4 + lightmap.MIN_REGION_TEXELS], charts[40:41, 4:4 + lightmap.MIN_REGION_TEXELS] = True, 2
+    img[cov] = np.maximum(1.0 + 0.3 * rng.standard_normal((int(cov.sum()), 3)), 0)
+    out = lightmap.denoise(img, cov, charts)
+    small = charts == 0
+    assert np.array_equal(out[small], img[small])
+    big = charts == 1
+    assert np.abs(out[big] - 1.0).mean() < 0.5 * np.abs(img[big] - 1.0).mean()
+    strip = charts == 2  # exactly the least size: filtered
+    assert not np.array_equal(out[strip], img[strip])
+
+
 def test_the_noise_band_is_students_t_and_none_without_an_estimate():
     from scipy.stats import t
     assert lightmap.noise_band(1) is None and lightmap.noise_band(0) is None
-    assert lightmap.noise_band(4) == pytest.approx(3.182, abs=1e-3)  # t(0.975, 3)
-    assert lightmap.noise_band(64) == pytest.approx(t.ppf(0.975, 63))
-    assert lightmap.noise_band(16) > lightmap.noise_band(64) > 1.959
+    assert lightmap.CONFIDENCE == 0.80
+    assert lightmap.noise_band(4) == pytest.approx(1.638, abs=1e-3)  # t(0.9, 3)
+    assert lightmap.noise_band(64) == pytest.approx(t.ppf(0.9, 63))
+    assert lightmap.noise_band(16) > lightmap.noise_band(64) > 1.2815  # the normal's 90% quantile
 
 
 def test_denoising_moves_each_texel_within_its_noise_band_at_most():

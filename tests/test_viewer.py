@@ -460,3 +460,19 @@ def test_look_from_inside_the_box_sees_walls_all_round(baked):
     assert (outside.max(2) == 0).mean() > 0.2
     with pytest.raises(vscene.ViewerError, match="two ways to place the camera"):
         screenshot(baked, None, SIZE, "Nope", look_from=tuple(eye))
+
+
+def test_cli_look_from_takes_negative_coordinates(baked, tmp_path):
+    """`--look-from -X,Y,-Z` (a point with a minus first, as most points are) is the option's
+    value, not a second option: the CLI's picture is the API's from the same point."""
+    view = vscene.read(baked)
+    lo, hi = view.bounds
+    eye = (lo + hi) / 2 - [2 * (hi - lo)[0], 0, 0]
+    assert eye[0] < 0
+    out = tmp_path / "a.png"
+    words = ["view", str(baked), "--screenshot", str(out), "--size", f"{SIZE[0]}x{SIZE[1]}",
+             "--look-from", ",".join(f"{v:.4f}" for v in eye), "--look-at", "0,-0.0,0"]
+    assert main(words) == 0
+    api = screenshot(baked, None, SIZE, exposure="auto", look_from=tuple(float(f"{v:.4f}") for v in eye),
+                     look_at=(0.0, 0.0, 0.0))
+    assert viewer_refs.distance(np.asarray(Image.open(out).convert("RGB")), api) < 0.5

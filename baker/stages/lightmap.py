@@ -42,20 +42,28 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
 
 
 DENOISE_MARGIN = 8  # texels of a region's own dilated light around it, so the filter sees no edge
+# Regions of fewer texels are left as they are: on the interior of benchmarks/interior.py (7,287
+# regions, 5,844 under 10 texels: balusters, rails, steps' ends) the filter took them from 0.0049
+# to 0.0049 relative RMS against a converged bake (those of 8 to 16 texels) and 0.0030 to 0.0028
+# (4 to 8), while their crops, a margin all round a few texels, were 80% of the pixels it ran on.
+MIN_REGION_TEXELS = 16
 CANVAS = 512  # side of the canvases the regions' crops are packed into (about 150 MB of OIDN's memory)
-# The denoiser may move a texel within a 95% confidence interval of its own Monte Carlo estimate,
-# no further: what it would remove beyond that is light, not noise. Unbounded, OIDN made the error
-# against a converged bake worse on a city of small charts (benchmarks/denoise.py: 0.0204 noisy,
-# 0.0305 denoised at 256 texels; bounded 0.0162), and is as good as unbounded where it helped
-# (Blender's Cornell box: 0.0109 either way).
-CONFIDENCE = 0.95
+# The denoiser may move a texel within an 80% confidence interval of its own Monte Carlo estimate,
+# no further: what it would remove beyond that is light (a shadow's edge, a corner), not noise.
+# Unbounded, OIDN made the error against a converged bake worse on a city of small charts. Relative
+# RMS error against a converged bake, noisy -> denoised within 95% / within 80% (benchmarks/denoise.py,
+# medium, 256 texels; the interior: benchmarks/interior.py's default bake): the 84k-triangle city
+# 0.0163 -> 0.0167 / 0.0159 (unbounded 0.0460); Blender's materials 0.0151 -> 0.0097 / 0.0095,
+# Cornell box 0.0166 -> 0.0090 / 0.0091, curved 0.0119 -> 0.0089 / 0.0090; the interior 0.0124 ->
+# 0.0109 / 0.0108.
+CONFIDENCE = 0.80
 
 
 def noise_band(samples: int) -> float | None:
     """How many of a texel's standard errors denoising may move it: Student's t quantile of a
     two-sided CONFIDENCE interval, for standard errors estimated from `samples` samples a texel
     (the fewest of its Monte Carlo estimates'); None below 2 samples (no estimate of the noise:
-    no bound). 2.13 at 16 samples, 3.18 at 4, 2.00 at 64."""
+    no bound). 1.34 at 16 samples, 1.64 at 4, 1.29 at 64."""
     if samples < 2:
         return None
     from scipy.stats import t
@@ -67,7 +75,8 @@ def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: 
     """OIDN RTLightmap on each region (charts: (H, W) int32 region ids, -1 uncovered) seen alone:
     its bounding box and a margin, outside the region filled from the region's own texels, scaled
     to unit mean (the filter's auto-exposure is unreliable far from 1, and maps black to grey), so
-    no light crosses a chart or a wall. The crops are packed side by side into canvases of at most
+    no light crosses a chart or a wall. Regions of fewer than MIN_REGION_TEXELS texels are not
+    filtered. The crops are packed side by side into canvases of at most
     CANVAS x CANVAS and each canvas is filtered in one call: OIDN takes about 5 us a pixel on a
     36 x 36 image and 3 us on a large one. Texels outside every region are left as they are; an
     all-black region stays black. sigma: (H, W, 3) the texels' standard errors, and band
@@ -77,6 +86,8 @@ def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: 
     out = image.copy()
     crops = []
     for y0, x0, mask in _regions(coverage, charts):
+        if np.count_nonzero(mask) < MIN_REGION_TEXELS:
+            continue
         window = image[y0:y0 + mask.shape[0], x0:x0 + mask.shape[1]]
         scale = float(window[mask].mean())
         if scale > 0:
