@@ -63,7 +63,7 @@ class _Recorder:
     tracer calls Embree directly (rays.rtcore) or through embreex."""
 
     STAGES = {("texels", "texels"): "texels", ("formfactors", "form_factors"): "form_factors",
-              ("gather", "direct"): "gather"}
+              ("direct", "direct"): "gather", ("adaptive", "refine"): "gather"}
     current = None
     calls = []  # (stage, tracer positions, "intersect" | "occluded", o, d, lengths or None)
     lock = threading.Lock()
@@ -177,7 +177,7 @@ def replay(scene_file, settings, tmp) -> dict:
             times.append(time.perf_counter() - t)
         return statistics.median(times)
     out = {}
-    for stage in _Recorder.STAGES.values():
+    for stage in dict.fromkeys(_Recorder.STAGES.values()):
         calls = [c for c in _Recorder.calls if c[0] == stage]
         if calls:
             out[stage] = (sum(len(c[3]) for c in calls), timed(by_embreex, calls),

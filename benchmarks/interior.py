@@ -10,7 +10,8 @@ aisles, stairs, thin railings, two lamp-lit rooms) under a white sky, baked at t
 settings and at --texel-size FINE metres. Each bake runs in a fresh process (its peak memory is
 VmHWM after resetting the watermark past the imports, benchmarks/peak.py). In the same run, bare
 embreex casts incoherent rays (origins uniform in the bounding box, uniform directions, first
-hits) on the same triangles with the same threads and chunk size, median of 3: the bake's rays
+hits) on the same triangles with the same threads and chunk size, 3 runs before the two bakes
+and 3 after them, median of the 6 (the machine is shared: it varies by 20% between runs): the bake's rays
 over that rate is what Embree alone would take, and the ratio is the whole bake over it. Stages
 that cast no rays are held to 15% each of the bake.
 
@@ -79,15 +80,15 @@ def run_bake(scene: Path, tmp: Path, name: str, keep_maps: bool = False, **setti
     return figures
 
 
-def bare_rate(scene: Path, threads: int) -> float:
-    """Bare embreex's incoherent rays a second on the scene's triangles, median of 3."""
+def bare_rates(scene: Path, threads: int) -> list:
+    """Bare embreex's incoherent rays a second on the scene's triangles, 3 runs of 4 M rays."""
     sys.path.insert(0, str(HERE))
     from bake import raw_embree  # benchmarks/bake.py
 
     from lightbake.core.settings import Settings
     from lightbake.io import load
     s = load.load(scene)
-    return statistics.median(raw_embree(s, threads, Settings().chunk_rays, 4_000_000, seed) for seed in range(3))
+    return [raw_embree(s, threads, Settings().chunk_rays, 4_000_000, seed) for seed in range(3)]
 
 
 def shares(fig: dict, rate: float, label: str) -> dict:
@@ -146,13 +147,16 @@ def main(argv=None) -> int:
         tmp = Path(d)
         scene = tmp / "interior.glb"
         out["triangles"] = interior(scene, a.detail)
-        rate = bare_rate(scene, a.threads)
-        out["bare_rays_per_second"] = rate
-        print(f"interior: {out['triangles']} triangles; bare embreex, incoherent rays, {a.threads} threads: "
-              f"{rate / 1e6:.2f} Mrays/s")
+        first = bare_rates(scene, a.threads)
         default = run_bake(scene, tmp, "default", keep_maps=not a.no_error, **common)
-        out["default"] = shares(default, rate, "default settings")
         fine = run_bake(scene, tmp, "fine", texel_size=a.fine, **common)
+        last = bare_rates(scene, a.threads)  # the machine is shared: the rate before and after the bakes
+        rate = statistics.median(first + last)
+        out["bare_rays_per_second"] = {"median": rate, "before_the_bakes": first, "after_the_bakes": last}
+        print(f"interior: {out['triangles']} triangles; bare embreex, incoherent rays, {a.threads} threads: "
+              f"{rate / 1e6:.2f} Mrays/s (median of 6 runs of 4 M rays, 3 before the bakes and 3 after: "
+              f"{', '.join(f'{r / 1e6:.2f}' for r in first + last)})")
+        out["default"] = shares(default, rate, "default settings")
         out["fine"] = shares(fine, rate, f"--texel-size {a.fine}")
         if not a.no_error:
             conv = run_bake(scene, tmp, "converged", keep_maps=True, gather_rays=4096, emitter_samples=256,
