@@ -37,7 +37,8 @@ def _settings(a) -> Settings:
               solver_tolerance=g("tolerance", d.solver_tolerance), denoise=g("denoise", None),
               light_units=a.light_units, animated=a.animated, lightmap_format=g("lightmap_format", d.lightmap_format),
               fallback_unlit=g("fallback", "none") == "unlit", max_memory=g("max_memory", None), sky=g("sky", None),
-              cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams))
+              cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams),
+              ao=g("ao", None), probes=g("probes", None))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

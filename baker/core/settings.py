@@ -62,6 +62,8 @@ class Settings:
     cache: str | None = None  # folder of cached geometry stages and direct light (run.cache); None: none
     relightable: bool = False  # each punctual light and emissive material solved and denoised apart (stages.relight)
     sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
+    ao: float | None = None  # ambient occlusion within this many metres into occlusionTexture (stages.ao); None: none
+    probes: float | str | None = None  # light probe grid spacing in metres, or "auto" (stages.probes); None: none
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -103,6 +105,12 @@ class Settings:
             sky = tuple(self.sky)
             if len(sky) != 3 or not all(isinstance(v, (int, float)) and np.isfinite(v) and v >= 0 for v in sky):
                 raise SettingsError("settings", f"sky must be three finite radiances >= 0 (R, G, B), not {self.sky!r}")
+        if self.ao is not None and not (isinstance(self.ao, (int, float)) and np.isfinite(self.ao) and self.ao > 0):
+            raise SettingsError("settings", f"ao distance must be a finite number of metres > 0, not {self.ao!r}")
+        if self.probes is not None and self.probes != "auto" and not (
+                isinstance(self.probes, (int, float)) and np.isfinite(self.probes) and self.probes > 0):
+            raise SettingsError("settings", f"probe spacing must be 'auto' or a finite number of metres > 0, "
+                                            f"not {self.probes!r}")
         if not (0 < self.solver_tolerance < 1):
             raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
 

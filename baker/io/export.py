@@ -29,17 +29,21 @@ from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc
 from lightbake.io.gltf_accessors import Reader
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
-from lightbake.io.images import dilate, encode_png, encode_rgbm, write_exr
+from lightbake.io.images import dilate, encode_occlusion, encode_png, encode_rgbm, write_exr
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
 
 
 def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
-           texels=None, fallback: bool = False) -> dict:
+           texels=None, fallback: bool = False, occlusion: list | None = None, probes: dict | None = None) -> dict:
     """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
     OUT_unlit.glb. fmt: png (MOZ_lightmap on an sRGB PNG), rgbm (MOZ_lightmap on an RGBM PNG,
-    extras say so), exr (no 8-bit image; the material's extras name the EXR).
+    extras say so), exr (no 8-bit image; the material's extras name the EXR). occlusion: per
+    atlas an (H, W) ambient occlusion in [0, 1] (stages.ao), each lightmapped material's core
+    occlusionTexture on TEXCOORD_1 (an 8-bit linear PNG), but where the source material has one.
+    probes: the light probes' JSON document (stages.probes), written to OUT_probes.json and kept
+    in the glTF scene's extras.lightbake.probes.
     Returns {"output", "exr": [paths], "fallback": path or None}."""
     out = Path(out)
     if out.suffix.lower() not in (".glb", ".gltf"):
@@ -52,13 +56,22 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     if fmt not in LIGHTMAP_FORMATS:
         raise OutputError(STAGE, f"lightmap format must be one of {', '.join(LIGHTMAP_FORMATS)}, not {fmt!r}")
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
-    doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths])
+    doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths], occlusion=occlusion)
+    probes_path = out.with_name(f"{out.stem}_probes.json") if probes is not None else None
+    if probes is not None:
+        scene_obj = doc.scenes[doc.scene or 0]
+        extras = dict(scene_obj.extras or {})
+        extras["lightbake"] = {**extras.get("lightbake", {}), "probes": probes}
+        scene_obj.extras = extras
     unlit_path = out.with_name(f"{out.stem}_unlit{out.suffix}") if fallback else None
     written = []
     try:
         for path, img in zip(exr_paths, maps.images):
             write_exr(str(path), img)
             written.append(path)
+        if probes_path is not None:
+            _write_json(probes, probes_path)
+            written.append(probes_path)
         if unlit_path is not None:
             _write_document(build_unlit_document(scene, atlas, maps, texels), unlit_path)
             written.append(unlit_path)
@@ -72,13 +85,25 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
             _unlink(p)
         raise
     return {"output": str(out), "exr": [str(p) for p in exr_paths],
-            "fallback": str(unlit_path) if unlit_path else None}
+            "fallback": str(unlit_path) if unlit_path else None, "probes": str(probes_path) if probes_path else None}
+
+
+def _write_json(data: dict, path: Path) -> None:
+    """JSON at path, atomically (a temporary file renamed into place)."""
+    import json
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(data, separators=(",", ":")) + "\n")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,
-                   lighting=None) -> gl.GLTF2:
+                   lighting=None, occlusion: list | None = None) -> gl.GLTF2:
     """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
-    rewrites a material itself (the unlit fallback)."""
+    rewrites a material itself (the unlit fallback); occlusion: see export."""
     src = scene.document
     doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
@@ -96,6 +121,10 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         textures = [None] * len(maps.images)
     if lighting is None and fmt != "exr":
         gltfdoc.use_extension(doc, EXTENSION)
+    ao_textures = None
+    if occlusion is not None and lighting is None:
+        ao_textures = [gltfdoc.add_png_image(blob, encode_occlusion(img), f"occlusion{k}")
+                       for k, img in enumerate(occlusion)]
     inst = scene.instances
     material_for = {}  # (source material or None, atlas, single-sided) -> new material index
     mesh_nodes = {}
@@ -148,6 +177,10 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                     material_for[key] = _lightmapped_material(doc, source_prim.material, textures[int(k)],
                                                               maps.intensity, first, fmt,
                                                               exr_names[int(k)] if exr_names else None)
+                    own = source_prim.material is not None and src.materials[source_prim.material].occlusionTexture
+                    if ao_textures is not None and not own:
+                        doc.materials[material_for[key]].occlusionTexture = gl.OcclusionTextureInfo(
+                            index=ao_textures[int(k)], texCoord=1)
                 if single:
                     doc.materials[material_for[key]].doubleSided = False
                 elif source_prim.material is not None:  # a copy of a material made single above
@@ -162,7 +195,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
     _unlit_keep_their_materials(doc, src, rewritten)
     if moved:
-        _read_moved_texcoord(doc, moved, keep, {t for t in textures if t is not None})
+        _read_moved_texcoord(doc, moved, keep, {t for t in textures + (ao_textures or []) if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"

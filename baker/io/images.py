@@ -37,6 +37,16 @@ def encode_png(image: np.ndarray, intensity: float) -> bytes:
     return buf.getvalue()
 
 
+def encode_occlusion(occlusion: np.ndarray) -> bytes:
+    """8-bit linear RGB PNG bytes of an (H, W) occlusion in [0, 1], in every channel (glTF's
+    occlusionTexture reads R; the others alike, for tools that show it)."""
+    from PIL import Image
+    q = np.round(np.clip(occlusion, 0.0, 1.0) * 255.0).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(np.repeat(q[..., None], 3, 2), "RGB").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
 RGBM_LEVELS = 255.0
 
 

@@ -34,14 +34,17 @@ from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
 from lightbake.run import outputs, report, resources
+from lightbake.run.result import BakeResult
 from lightbake.stages import (
     adaptive,
+    ao,
     direct,
     enclosed,
     formfactors,
     gather,
     lightmap,
     patches,
+    probes,
     seams,
     sides,
     solve,
@@ -107,6 +110,8 @@ class _Bake:
     adaptive: dict = None  # the report's adaptive sampling
     half_width: np.ndarray = None  # (t,) each texel's relative 95% half-width after adaptive sampling
     written: dict = None
+    ao: object = None  # stages.ao.Occlusion with --ao
+    probes: object = None  # stages.probes.Probes with --probes
 
 
 @dataclass(frozen=True)
@@ -153,7 +158,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
         if b.tracer is not None:
             b.tracer.close()
     return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
-                      form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps)
+                      form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps, ao=b.ao,
+                      probes=b.probes)
 
 
 def _run(b: _Bake, step: Step) -> None:
@@ -433,6 +439,32 @@ def _half_widths(h, shown) -> dict:
             "worst": float(h.max(initial=0.0))}
 
 
+def _ao_skip(b: _Bake) -> str | None:
+    if b.settings.ao is None:
+        return "not asked for (--ao DISTANCE bakes it into the occlusionTexture)"
+    if not b.tx.valid.any():
+        return "no texel to bake"
+    return None
+
+
+def _ao(b: _Bake) -> None:
+    """Ambient occlusion within --ao metres, for the occlusionTexture (stages.ao)."""
+    b.ao = ao.occlusion(b.tx, b.atlas, b.tracer, b.settings.ao, ao.RAYS[b.settings.quality], b.seeds.ao)
+
+
+def _probes_skip(b: _Bake) -> str | None:
+    if b.settings.probes is None:
+        return "not asked for (--probes SPACING|auto bakes an irradiance volume)"
+    return None
+
+
+def _probes(b: _Bake) -> None:
+    """Light probes lit by the gathered lightmap (stages.probes)."""
+    spacing = None if b.settings.probes == "auto" else float(b.settings.probes)
+    b.probes = probes.probes(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.gathered.value, spacing,
+                             probes.RAYS[b.settings.quality], b.seeds.probes)
+
+
 def _gather_done(b: _Bake) -> None:
     """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
     b.gather_done = b.clock.elapsed()
@@ -480,7 +512,8 @@ def _seams(b: _Bake) -> None:
 
 def _export(b: _Bake) -> None:
     b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
-                                    b.settings.fallback_unlit)
+                                    b.settings.fallback_unlit, None if b.ao is None else b.ao.images,
+                                    None if b.probes is None else b.probes.as_json())
     b.written["error_maps"] = []
     if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
         h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
@@ -509,6 +542,8 @@ STEPS = (
     Step(None, _relight_solution),
     Step("gather", _final_gather),
     Step("gather", _adaptive),
+    Step("ao", _ao, skip=_ao_skip),
+    Step("probes", _probes, skip=_probes_skip),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),
@@ -527,56 +562,15 @@ def noise_samples(scene, settings: Settings) -> int:
 
 
 def _remove_written(written: dict | None) -> None:
-    """Every file the export wrote (the output, its .bin, the fallback, the EXRs)."""
+    """Every file the export wrote (the output, its .bin, the fallback, the probes, the EXRs)."""
     if written is None:
         return
-    for p in [written["output"], written.get("fallback"), *written["exr"], *written.get("error_maps", [])]:
+    for p in [written["output"], written.get("fallback"), written.get("probes"), *written["exr"],
+              *written.get("error_maps", [])]:
         if p:
             Path(p).unlink(missing_ok=True)
     if Path(written["output"]).suffix.lower() == ".gltf":
         Path(written["output"]).with_suffix(".bin").unlink(missing_ok=True)
-
-
-@dataclass(frozen=True)
-class BakeResult:
-    """The report (as written) and every stage's output, for tests and tools."""
-
-    report: dict
-    report_path: Path
-    scene: object
-    atlas: object
-    texels: object
-    patches: object
-    form_factors: object
-    solution: object
-    gathered: object
-    lightmaps: object
-
-    def _instances_of(self, node: str, side: str) -> list:
-        """Instances placed by the node named `node`: its front primitives, or (side "back") the
-        back copies stages.sides made of them."""
-        names = self.scene.instances.names
-        return [i for i, n in enumerate(names) if f"node '{node}'" in n and n.endswith("(back)") == (side == "back")]
-
-    def texels_of(self, node: str, side: str = "front") -> np.ndarray:
-        """(k,) int rows of the valid texels on the primitives node `node` places (its back
-        copies' with side="back"; empty where there is none)."""
-        inst, tri = self.scene.instances, self.texels.triangle
-        keep = np.zeros(len(tri), bool)
-        for i in self._instances_of(node, side):
-            first = inst.first_triangle[i]
-            keep |= (tri >= first) & (tri < first + inst.triangle_count[i])
-        return np.flatnonzero(keep & self.texels.valid)
-
-    def patches_of(self, node: str) -> np.ndarray:
-        """(k,) int rows of the patches whose first texel lies on node `node`'s front primitives."""
-        inst = self.scene.instances
-        tri = self.texels.triangle[np.unique(self.patches.texel_patch, return_index=True)[1]]
-        keep = np.zeros(len(tri), bool)
-        for i in self._instances_of(node, "front"):
-            first = inst.first_triangle[i]
-            keep |= (tri >= first) & (tri < first + inst.triangle_count[i])
-        return np.flatnonzero(keep)
 
 
 __all__ = ["bake", "default_output", "noise_samples", "BakeError", "BakeResult", "STEPS"]

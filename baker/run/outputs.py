@@ -21,7 +21,8 @@ def report_path_for(output: Path) -> Path:
 
 def _writes(output: Path, report_path: Path):
     """(exact paths, name patterns in the output's folder) of what a bake into output writes."""
-    exact = [output, report_path, output.with_name(f"{output.stem}_unlit{output.suffix}")]
+    exact = [output, report_path, output.with_name(f"{output.stem}_unlit{output.suffix}"),
+             output.with_name(f"{output.stem}_probes.json")]
     if output.suffix.lower() == ".gltf":
         exact.append(output.with_suffix(".bin"))
     stem = re.escape(output.stem)

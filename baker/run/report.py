@@ -21,8 +21,8 @@ import numpy as np
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import raise_pending
 
-STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "lightmap",
-               "seams", "export")
+STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "ao",
+               "probes", "lightmap", "seams", "export")
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ class Report:
     EXR per atlas; intensity: the MOZ_lightmap intensity; stages: [{name, seconds, skipped,
     reason, spans}]; solver: {method, iterations, tolerance, residual, error_bound, seconds,
     history [{seconds, residual, unshot}]}; error: the solver's and the gather's errors and when
-    each was reached; rays: {form_factors, gather, direct, texels, total}; patches, texels,
+    each was reached; rays: {form_factors, gather, direct, texels, ao, probes, total}; patches, texels,
     texels_invalid, texels_pushed, triangles, atlases, texels_per_metre; form_factors: {method,
     nonzeros, row_sum_mean}; energy: {emitted, absorbed}; lightmap_mean_luminance; left_out: what
     the load left out and why; work_left_out: what was not computed because it could not matter;
@@ -119,7 +119,10 @@ class Report:
     before and after stitching, and the lighting's own change over a texel inside (stages.seams),
     or None when no seam was stitched; adaptive: {target_error, rounds [{samples, texels, rays}],
     seconds, rays, max_samples, half_width {median, p95, worst, over_target}} (stages.adaptive), or
-    {target_error, skipped, half_width} when it did not run; seconds_total."""
+    {target_error, skipped, half_width} when it did not run; ao: {distance, rays_per_texel, rays,
+    texels, mean_open, min_open, max_std_error, channel} (stages.ao) or None without --ao; probes:
+    {path, count, valid, spacing, dims, rays_per_probe, encoding} (stages.probes) or None;
+    seconds_total."""
 
     input: str
     cluster: dict | None
@@ -152,6 +155,8 @@ class Report:
     memory_estimate: dict
     seams: dict | None
     adaptive: dict
+    ao: dict | None
+    probes: dict | None
     seconds_total: float
 
     def as_dict(self) -> dict:
@@ -267,7 +272,9 @@ def assemble(b, report_path: Path) -> Report:
     emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
     absorbed = float((pt.area[:, None] * (1 - pt.albedo) * sol.radiosity).sum(0) @ LUMINANCE) * np.pi
     rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
-            "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays)}
+            "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays),
+            "ao": int(b.ao.rays) if b.ao is not None else 0,
+            "probes": int(b.probes.rays) if b.probes is not None else 0}
     rays["total"] = int(sum(rays.values()))
     relightable = None if b.bases is None else {
         "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
@@ -325,6 +332,11 @@ def assemble(b, report_path: Path) -> Report:
         memory_estimate={"bytes": b.memory["bytes"], "limit": b.memory["limit"], "terms": b.memory["terms"]},
         seams=b.seams,
         adaptive=b.adaptive,
+        ao=b.ao.summary(b.tx) if b.ao is not None else None,
+        probes=None if b.probes is None else {
+            "path": relative(written["probes"], base), "count": int(len(b.probes.valid)),
+            "valid": int(b.probes.valid.sum()), "spacing": b.probes.spacing, "dims": list(b.probes.dims),
+            "rays_per_probe": b.probes.rays_per_probe, "encoding": "sh9-irradiance"},
         seconds_total=b.clock.elapsed(),
     )
 

@@ -64,7 +64,7 @@ def ray_origins(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray
     return texel, origin, ns, ng
 
 
-def _gather_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray,
+def cosine_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray,
                  jitter: np.ndarray):
     """Stratified cosine-weighted rays, `per_texel` strata a texel, from ray_origins' origins,
     mirrored above the geometric surface where the shading normal tilts them under it, in one
@@ -240,7 +240,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         met = np.empty((len(rows), rays), np.int32)
         firsts = []  # the first hits on sensitive patches: (flat ray index in the block, point, triangle)
         for a, b in pieces(len(rows), rays):
-            origin, ns, d, local = _gather_rays(texels, tracer, rays, rows[a:b], keys[a:b], jitter[a * rays:b * rays])
+            origin, ns, d, local = cosine_rays(texels, tracer, rays, rows[a:b], keys[a:b], jitter[a * rays:b * rays])
             tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=stream, local=local, first=a * rays)
             j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
             m = len(d)

@@ -1,0 +1,172 @@
+"""Stage probes (`--probes SPACING|auto`): an irradiance volume of light probes for dynamic
+objects, each the SH L2 projection (9 coefficients x RGB) of the irradiance there, divided by pi
+in the lightmap's units: E(n) / pi = sum_i sh[i] Y_i(n), Y_i the real SH basis in three.js
+SphericalHarmonics3's order and normalisation (BASIS). A diffuse object of albedo a at a probe
+shows a x sum_i sh[i] Y_i(n), as a lightmapped surface shows a x its lightmap.
+
+The probes stand on a grid over the scene's bounds at SPACING metres (auto: the longest side over
+AUTO_STEPS, coarser where that would make more than MAX_PROBES), centred in them. Each casts RAYS[quality] rays
+over the sphere (a spherical Fibonacci set, turned at random per probe); a ray brings what it
+meets: the sky where it escapes, the emission plus albedo x the gathered lightmap (before
+denoising: the rays average its noise) where it meets a surface's front, nothing where it meets
+a back. The radiance's SH projection is convolved with the clamped cosine (bands x 1, 2/3, 1/4)
+to give E / pi. L2 is what engines' probes hold, and it cannot follow a small bright source: in
+the Cornell box, below its lamp, the L2 irradiance is 5% of its peak above the cosine-weighted
+rays' sideways (tests/test_probes.py). A probe that sees backs on more than INSIDE of its rays is inside geometry: it is
+moved a quarter spacing along each axis in turn until one position is free, else marked invalid
+(its coefficients zero).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lightbake.core.data import Atlas, Patches, Scene, Texels
+from lightbake.io.images import dilate
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import lightmap
+
+STAGE = "probes"
+# Rays a probe. A small bright lamp is what they miss: in the Cornell box a probe's L2
+# coefficients from 1,024 rays were 18% off those from 65,536 towards the lamp.
+RAYS = {"draft": 1024, "medium": 8192, "high": 32768}
+AUTO_STEPS = 8
+MAX_PROBES = 4096
+INSIDE = 0.25
+BANDS = np.array([1.0] + [2.0 / 3.0] * 3 + [0.25] * 5)  # clamped-cosine convolution / pi, per coefficient
+ENCODING = "sh9-irradiance"
+
+
+def basis(d: np.ndarray) -> np.ndarray:
+    """(m, 9) real SH basis at unit directions d (m, 3), three.js SphericalHarmonics3's order."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    return np.stack([np.full(len(d), 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
+                     1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], 1)
+
+
+def evaluate(sh: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """E(n) / pi: (m, 3) at unit normals n (m, 3) from one probe's sh (9, 3)."""
+    return basis(n) @ sh
+
+
+@dataclass(frozen=True)
+class Probes:
+    """origin (3,), spacing metres, dims (3,) probes along x, y, z; position (p, 3) (moved out of
+    geometry where it was inside), sh (p, 9, 3), valid (p,) bool, x fastest then y then z;
+    rays_per_probe, rays cast."""
+
+    origin: np.ndarray
+    spacing: float
+    dims: tuple
+    position: np.ndarray
+    sh: np.ndarray
+    valid: np.ndarray
+    rays_per_probe: int
+    rays: int
+
+    def as_json(self) -> dict:
+        """The OUT_probes.json document (and the glTF scene's extras.lightbake.probes)."""
+        return {"encoding": ENCODING, "origin": [float(v) for v in self.origin], "spacing": float(self.spacing),
+                "dims": [int(v) for v in self.dims], "order": "x fastest, then y, then z",
+                "basis": "three.js SphericalHarmonics3: 0.282095; 0.488603 y, z, x; 1.092548 xy, yz; "
+                         "0.315392 (3z^2 - 1); 1.092548 xz; 0.546274 (x^2 - y^2)",
+                "meaning": "E(n)/pi in the lightmap's units = sum over i of sh[i] x Y_i(n)",
+                "probes": [{"position": [float(v) for v in p], "sh": [[float(c) for c in rgb] for rgb in s],
+                            "valid": bool(ok)} for p, s, ok in zip(self.position, self.sh, self.valid)]}
+
+
+def grid(bounds: np.ndarray, spacing: float | None) -> tuple:
+    """(origin, spacing, dims): ceil(extent / spacing) probes along each axis (at least one),
+    `spacing` metres apart, centred in the bounds, so that none stands on the bounds' faces (the
+    outer walls); origin is the first probe's position. spacing None: auto (see the module)."""
+    lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
+    extent = np.maximum(hi - lo, 1e-9)
+    if spacing is None:
+        spacing = float(extent.max()) / AUTO_STEPS
+        while np.prod(np.ceil(extent / spacing)) > MAX_PROBES:
+            spacing *= 1.25
+    dims = np.maximum(np.ceil(extent / spacing - 1e-9), 1).astype(int)
+    origin = (lo + hi) / 2 - (dims - 1) / 2 * spacing
+    return origin, float(spacing), tuple(int(v) for v in dims)
+
+
+def directions(n: int) -> np.ndarray:
+    """n points of a spherical Fibonacci set (equal areas)."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    r = np.sqrt(np.maximum(1 - z * z, 0))
+    phi = np.pi * (3 - np.sqrt(5)) * k
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))
+
+
+def probes(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, value: np.ndarray,
+           spacing: float | None, rays: int, rng: np.random.Generator) -> Probes:
+    """The irradiance volume of the scene, lit by the gathered lightmap `value` (t, 3)."""
+    origin, spacing, dims = grid(scene.bounds, spacing)
+    ix, iy, iz = np.meshgrid(*[np.arange(d) for d in dims], indexing="ij")
+    idx = np.stack([ix.ravel(order="F"), iy.ravel(order="F"), iz.ravel(order="F")], 1)  # x fastest
+    position = origin + idx * spacing
+    imgs, cov, _ = lightmap.images(texels, atlas, value)
+    images = [dilate(i, c) for i, c in zip(imgs, cov)]
+    base = directions(rays)
+    p = len(position)
+    sh = np.zeros((p, 9, 3))
+    valid = np.zeros(p, bool)
+    cast = 0
+    nudges = [np.zeros(3)] + [s * 0.25 * spacing * e for e in np.eye(3) for s in (1, -1)]
+    for k in range(p):
+        turn = _rotation(rng)
+        d = base @ turn.T
+        for offset in nudges:
+            at = position[k] + offset
+            radiance, back = _incoming(scene, patches, atlas, tracer, images, at, d)
+            cast += rays
+            if back <= INSIDE:
+                position[k], valid[k] = at, True
+                sh[k] = (4 * np.pi / rays) * (basis(d).T @ radiance) * BANDS[:, None]
+                break
+    return Probes(origin=origin, spacing=spacing, dims=dims, position=position, sh=sh, valid=valid,
+                  rays_per_probe=rays, rays=cast)
+
+
+def _incoming(scene, patches, atlas, tracer, images, at, d):
+    """(m, 3) radiance arriving at `at` from directions d, and the share of rays meeting a back."""
+    tri, u, v, _, front = tracer.intersect(np.repeat(at[None], len(d), 0), d)
+    out = np.zeros((len(d), 3))
+    miss = tri < 0
+    if miss.any():
+        env = scene.environment
+        out[miss] = np.asarray(scene.sky, float) if env is None else env.radiance_and_pdf(d[miss])[0]
+    hit = np.flatnonzero(~miss & front)
+    if len(hit):
+        t = tri[hit]
+        j = patches.triangle_patch[t]
+        uv = ((1 - u[hit] - v[hit])[:, None] * atlas.uv[t, 0] + u[hit, None] * atlas.uv[t, 1]
+              + v[hit, None] * atlas.uv[t, 2]).astype(np.float64)
+        lit = np.zeros((len(hit), 3))
+        for a in np.unique(atlas.atlas[t]):
+            if a < 0:
+                continue
+            m = atlas.atlas[t] == a
+            lit[m] = _bilinear(images[a], uv[m])
+        ok = j >= 0
+        out[hit[ok]] = patches.emission[j[ok]] + patches.albedo[j[ok]] * lit[ok]
+    back = float((~miss & ~front).mean())
+    return out, back
+
+
+def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    h, w = img.shape[:2]
+    x = np.clip(uv[:, 0] * w - 0.5, 0, w - 1)
+    y = np.clip(uv[:, 1] * h - 0.5, 0, h - 1)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    tx, ty = (x - x0)[:, None], (y - y0)[:, None]
+    return ((1 - ty) * ((1 - tx) * img[y0, x0] + tx * img[y0, x1]) + ty * ((1 - tx) * img[y1, x0] + tx * img[y1, x1]))

@@ -1,0 +1,140 @@
+"""Light probes (--probes SPACING|auto, stages.probes): the white furnace's closed form in every
+direction, the Cornell box's irradiance against rays cast from the probe, probes moved out of
+the blocks, and the files they are written to."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+from lightbake import fixtures
+from lightbake.cli.main import main
+from lightbake.core.settings import Settings
+from lightbake.fixtures import analytic
+from lightbake.io.images import dilate
+from lightbake.rays.tracer import Tracer
+from lightbake.run.bake import bake
+from lightbake.stages import lightmap, probes
+
+ROOT = Path(__file__).resolve().parents[1]
+SIX = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+
+
+def test_the_basis_is_three_js_order_and_orthonormal():
+    d = probes.directions(200_000)
+    y = probes.basis(d)
+    gram = (4 * np.pi / len(d)) * y.T @ y
+    assert np.allclose(gram, np.eye(9), atol=2e-3)
+    assert np.allclose(probes.basis(np.array([[0.0, 1.0, 0.0]]))[0, :4], [0.282095, 0.488603, 0, 0])
+    assert np.allclose(probes.basis(np.array([[0.0, 0.0, 1.0]]))[0, 6], 0.315392 * 2)
+
+
+def test_every_probe_of_a_white_furnace_gives_the_closed_form_in_every_direction(tmp_path):
+    """A closed box, albedo 0.5, emission 1: radiance everywhere 1 / (1 - 0.5) = 2, so E(n)/pi = 2
+    at every probe in every direction: within 1% (the lightmap's own error in the furnace, the
+    SH projection of a constant exact up to the Fibonacci set's quadrature)."""
+    scene = analytic.closed_box(tmp_path / "box.glb", albedo=0.5, emission=1.0)
+    res = bake(scene, tmp_path / "o" / "box.glb", Settings(quality="medium", resolution=64, probes=0.25))
+    pr = res.probes
+    assert pr.dims == (4, 4, 4) and pr.valid.all()
+    n = probes.directions(64)
+    for sh in pr.sh:
+        e = probes.evaluate(sh, n)
+        assert np.abs(e - 2.0).max() < 0.02, e
+    doc = json.loads((tmp_path / "o" / "box_probes.json").read_text())
+    assert doc["encoding"] == "sh9-irradiance" and doc["dims"] == [4, 4, 4] and len(doc["probes"]) == 64
+    assert np.allclose(doc["probes"][0]["sh"], pr.sh[0]) and np.allclose(doc["origin"], pr.origin)
+
+
+@pytest.fixture(scope="module")
+def cornell(tmp_path_factory):
+    d = tmp_path_factory.mktemp("probes")
+    res = bake(fixtures.CORNELL_BOX, d / "c.glb", Settings(quality="medium", resolution=96, probes="auto"))
+    return res, d
+
+
+def _cosine_about(n, count, rng):
+    u1, u2 = rng.random(count), rng.random(count)
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - u1)], 1)
+    a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t)
+    b = np.cross(n, t)
+    return local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * n
+
+
+def test_cornell_probes_match_rays_cast_from_them(cornell):
+    """At probes in the box's open middle, against 65,536 rays from the probe meeting the same
+    lightmap: (1) the probe's coefficients are the L2 irradiance projection of what those rays
+    bring, at six directions within 2% of the probe's largest value plus 4 standard errors;
+    (2) against E(n)/pi of the cosine-weighted rays themselves, L2's truncation stays within 6%
+    of that largest value (a small bright lamp overhead: L2 cannot do better; measured 4.7%)."""
+    res, _ = cornell
+    pr = res.probes
+    tracer = Tracer(res.scene, 2)
+    imgs, cov, _ = lightmap.images(res.texels, res.atlas, res.gathered.value)
+    images = [dilate(i, c) for i, c in zip(imgs, cov)]
+    lo, hi = res.scene.bounds
+    middle = np.all((pr.position > lo + 0.3 * (hi - lo)) & (pr.position < hi - 0.3 * (hi - lo)), 1) & pr.valid
+    assert middle.sum() >= 2
+    d = probes.directions(65536)
+    y = probes.basis(d)
+    worst = 0.0
+    for k in np.flatnonzero(middle)[:4]:
+        radiance, back = probes._incoming(res.scene, res.patches, res.atlas, tracer, images, pr.position[k], d)
+        assert back == 0
+        ref = (4 * np.pi / len(d)) * (y.T @ radiance) * probes.BANDS[:, None]
+        got, want = probes.evaluate(pr.sh[k], SIX), probes.evaluate(ref, SIX)
+        peak = float(want.max())
+        # standard error of each evaluated value from 65,536 independent-looking samples
+        per_ray = (4 * np.pi) * (probes.basis(SIX) * probes.BANDS) @ y.T  # (6, rays)
+        se = np.sqrt(((per_ray[:, :, None] * radiance[None]) ** 2).mean(1) / pr.rays_per_probe)
+        assert np.all(np.abs(got - want) < 0.02 * peak + 4 * se), (k, got, want, se)
+        cosine = np.stack([(4 / len(d)) * (np.maximum(d @ n, 0)[:, None] * radiance).sum(0) for n in SIX])
+        worst = max(worst, float(np.abs(want - cosine).max()) / peak)
+    assert worst < 0.06, worst
+    tracer.close()
+
+
+def test_probes_inside_the_blocks_move_out_or_are_invalid(cornell, tmp_path):
+    """Every valid probe sees backs on at most a quarter of its rays; at a spacing that puts grid
+    points inside the blocks, some are moved (their position off the grid) or marked invalid."""
+    res = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", Settings(quality="draft", resolution=64, probes=0.08))
+    pr = res.probes
+    ix = np.stack(np.unravel_index(np.arange(len(pr.valid)), pr.dims, order="F"), 1)
+    on_grid = np.all(np.isclose(pr.position, pr.origin + ix * pr.spacing), 1)
+    assert (~on_grid | ~pr.valid).sum() > 0
+    tracer = Tracer(res.scene, 2)
+    d = probes.directions(256)
+    imgs, cov, _ = lightmap.images(res.texels, res.atlas, res.gathered.value)
+    for k in np.flatnonzero(pr.valid & ~on_grid)[:5]:
+        _, back = probes._incoming(res.scene, res.patches, res.atlas, tracer, imgs, pr.position[k], d)
+        assert back <= probes.INSIDE + 0.05
+    tracer.close()
+    assert not pr.sh[~pr.valid].any()
+
+
+def test_probes_are_in_the_gltf_scene_extras_and_the_report(cornell):
+    res, d = cornell
+    doc = gl.GLTF2.load(str(d / "c.glb"))
+    extras = doc.scenes[doc.scene or 0].extras["lightbake"]["probes"]
+    on_disk = json.loads((d / "c_probes.json").read_text())
+    assert extras == on_disk and extras["encoding"] == "sh9-irradiance"
+    rep = json.loads(res.report_path.read_text())
+    assert rep["probes"]["path"] == "c_probes.json" and rep["probes"]["count"] == len(on_disk["probes"])
+    assert rep["rays"]["probes"] > 0
+    from test_bake import _validate
+    for r in _validate([d / "c.glb"]):
+        assert r["numErrors"] == 0 and r["numWarnings"] == 0
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "near"])
+def test_cli_refuses_a_spacing_that_is_not_one(value, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:  # argparse's exit: usage, the error, status 2
+        main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "o.glb"), "--probes", value])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--probes" in err and "Traceback" not in err
