@@ -33,8 +33,8 @@ def test_the_basis_is_three_js_order_and_orthonormal():
 
 def test_every_probe_of_a_white_furnace_gives_the_closed_form_in_every_direction(tmp_path):
     """A closed box, albedo 0.5, emission 1: radiance everywhere 1 / (1 - 0.5) = 2, so E(n)/pi = 2
-    at every probe in every direction: within 1% (the lightmap's own error in the furnace, the
-    SH projection of a constant exact up to the Fibonacci set's quadrature)."""
+    at every probe in every direction: within 1% (measured 0.86% at worst: the emitters' next-
+    event samples are the noise, the walls' light being the same everywhere)."""
     scene = analytic.closed_box(tmp_path / "box.glb", albedo=0.5, emission=1.0)
     res = bake(scene, tmp_path / "o" / "box.glb", Settings(quality="medium", resolution=64, probes=0.25))
     pr = res.probes
@@ -69,7 +69,8 @@ def _cosine_about(n, count, rng):
 def test_cornell_probes_match_rays_cast_from_them(cornell):
     """At probes in the box's open middle, against 65,536 rays from the probe meeting the same
     lightmap: (1) the probe's coefficients are the L2 irradiance projection of what those rays
-    bring, at six directions within 2% of the probe's largest value plus 4 standard errors;
+    bring, at six directions within 2% of the probe's largest value plus 4 standard errors of the
+    reference (measured: 1.3% at worst);
     (2) against E(n)/pi of the cosine-weighted rays themselves, L2's truncation stays within 6%
     of that largest value (a small bright lamp overhead: L2 cannot do better; measured 4.7%)."""
     res, _ = cornell
@@ -89,9 +90,9 @@ def test_cornell_probes_match_rays_cast_from_them(cornell):
         ref = (4 * np.pi / len(d)) * (y.T @ radiance) * probes.BANDS[:, None]
         got, want = probes.evaluate(pr.sh[k], SIX), probes.evaluate(ref, SIX)
         peak = float(want.max())
-        # standard error of each evaluated value from 65,536 independent-looking samples
+        # the reference's standard error at each direction, from its 65,536 samples
         per_ray = (4 * np.pi) * (probes.basis(SIX) * probes.BANDS) @ y.T  # (6, rays)
-        se = np.sqrt(((per_ray[:, :, None] * radiance[None]) ** 2).mean(1) / pr.rays_per_probe)
+        se = np.sqrt(((per_ray[:, :, None] * radiance[None]) ** 2).mean(1) / len(d))
         assert np.all(np.abs(got - want) < 0.02 * peak + 4 * se), (k, got, want, se)
         cosine = np.stack([(4 / len(d)) * (np.maximum(d @ n, 0)[:, None] * radiance).sum(0) for n in SIX])
         worst = max(worst, float(np.abs(want - cosine).max()) / peak)

@@ -5,16 +5,20 @@ SphericalHarmonics3's order and normalisation (BASIS). A diffuse object of albed
 shows a x sum_i sh[i] Y_i(n), as a lightmapped surface shows a x its lightmap.
 
 The probes stand on a grid over the scene's bounds at SPACING metres (auto: the longest side over
-AUTO_STEPS, coarser where that would make more than MAX_PROBES), centred in them. Each casts RAYS[quality] rays
-over the sphere (a spherical Fibonacci set, turned at random per probe); a ray brings what it
-meets: the sky where it escapes, the emission plus albedo x the gathered lightmap (before
+AUTO_STEPS, coarser where that would make more than MAX_PROBES), centred in them. Each casts
+RAYS[quality] rays over the sphere (a spherical Fibonacci set, turned at random per probe); a
+ray brings what it meets: the sky where it escapes, albedo x the gathered lightmap (before
 denoising: the rays average its noise) where it meets a surface's front, nothing where it meets
-a back. The radiance's SH projection is convolved with the clamped cosine (bands x 1, 2/3, 1/4)
-to give E / pi. L2 is what engines' probes hold, and it cannot follow a small bright source: in
-the Cornell box, below its lamp, the L2 irradiance is 5% of its peak above the cosine-weighted
-rays' sideways (tests/test_probes.py). A probe that sees backs on more than INSIDE of its rays is inside geometry: it is
-moved a quarter spacing along each axis in turn until one position is free, else marked invalid
-(its coefficients zero).
+a back. Emitters' own light comes from these rays and from next-event estimation, weighted by
+the balance heuristic (EMITTER_SHARE of the rays' count of points on emissive triangles, chosen
+by power as stages.direct chooses them, a shadow ray each): a small bright lamp is what uniform rays miss (in the Cornell box, from 8,192 rays
+alone, the L2 irradiance was 5.3% of its peak off that from 65,536; with these samples 1.3%).
+The radiance's SH projection is convolved with the clamped cosine (bands x 1, 2/3, 1/4) to give
+E / pi. L2 is what engines' probes hold, and it cannot follow a small bright source: in the
+Cornell box, below its lamp, L2's irradiance sideways is 4.7% of its peak above what the
+cosine-weighted rays give (tests/test_probes.py). A probe that sees backs on more than INSIDE
+of its rays is inside geometry: it is moved a quarter spacing along each axis in turn until one
+position is free, else marked invalid (its coefficients zero).
 """
 
 from __future__ import annotations
@@ -27,11 +31,11 @@ from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.io.images import dilate
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
+from lightbake.stages.direct import EmitterSampler
 
 STAGE = "probes"
-# Rays a probe. A small bright lamp is what they miss: in the Cornell box a probe's L2
-# coefficients from 1,024 rays were 18% off those from 65,536 towards the lamp.
-RAYS = {"draft": 1024, "medium": 8192, "high": 32768}
+RAYS = {"draft": 1024, "medium": 8192, "high": 32768}  # rays a probe
+EMITTER_SHARE = 0.25
 AUTO_STEPS = 8
 MAX_PROBES = 4096
 INSIDE = 0.25
@@ -121,24 +125,60 @@ def probes(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     valid = np.zeros(p, bool)
     cast = 0
     nudges = [np.zeros(3)] + [s * 0.25 * spacing * e for e in np.eye(3) for s in (1, -1)]
+    lights = EmitterSampler(scene)
+    samples = max(int(EMITTER_SHARE * rays), 1) if lights.total > 0 else 0
     for k in range(p):
         turn = _rotation(rng)
         d = base @ turn.T
         for offset in nudges:
             at = position[k] + offset
-            radiance, back = _incoming(scene, patches, atlas, tracer, images, at, d)
+            radiance, back = _incoming(scene, patches, atlas, tracer, images, at, d, lights if samples else None,
+                                       samples)
             cast += rays
             if back <= INSIDE:
                 position[k], valid[k] = at, True
-                sh[k] = (4 * np.pi / rays) * (basis(d).T @ radiance) * BANDS[:, None]
+                coeff = (4 * np.pi / rays) * (basis(d).T @ radiance)
+                if samples:
+                    coeff = coeff + _emitters(scene, tracer, lights, at, samples, rays, rng)
+                    cast += samples
+                sh[k] = coeff * BANDS[:, None]
                 break
     return Probes(origin=origin, spacing=spacing, dims=dims, position=position, sh=sh, valid=valid,
                   rays_per_probe=rays, rays=cast)
 
 
-def _incoming(scene, patches, atlas, tracer, images, at, d):
-    """(m, 3) radiance arriving at `at` from directions d, and the share of rays meeting a back."""
-    tri, u, v, _, front = tracer.intersect(np.repeat(at[None], len(d), 0), d)
+def _emitters(scene, tracer, lights, at, n, rays, rng):
+    """(9, 3) SH projection of the emitted radiance reaching `at`, from n points on emissive
+    triangles (by power, uniform within each) and a shadow ray to each: sum of
+    weight Le Y(w) / pdf(w) / n, pdf in solid angle, weight the balance heuristic against the
+    `rays` uniform rays (_incoming gives them the rest)."""
+    tri = np.minimum(np.searchsorted(lights.cdf, rng.random(n)), len(lights.cdf) - 1)
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    bary = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], 1)
+    point = np.einsum("mk,mkj->mj", bary, scene.positions[tri])
+    to = point - at
+    dist = np.linalg.norm(to, axis=1)
+    ok = dist > 1e-9
+    w = to / np.maximum(dist, 1e-12)[:, None]
+    cos_l = -np.einsum("ij,ij->i", tracer.geometric_normals[tri], w)
+    cos_l = np.where(lights.double_sided[tri], np.abs(cos_l), cos_l)
+    ok &= cos_l > 1e-6
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return np.zeros((9, 3))
+    seen = ~tracer.occluded(np.repeat(at[None], len(idx), 0), w[idx], dist[idx] * (1 - 1e-5) - tracer.offset)
+    idx = idx[seen]
+    pdf = lights.power[tri[idx]] / lights.total / lights.areas[tri[idx]] * dist[idx] ** 2 / cos_l[idx]
+    le = lights.emission(tri[idx], bary[idx])
+    weight = n * pdf / (n * pdf + rays / (4 * np.pi))
+    return basis(w[idx]).T @ (le * (weight / pdf)[:, None]) / n
+
+
+def _incoming(scene, patches, atlas, tracer, images, at, d, lights=None, samples: int = 0):
+    """(m, 3) radiance arriving at `at` from directions d, and the share of rays meeting a back.
+    With lights (an EmitterSampler) the emitters' light a ray meets is weighted by the balance
+    heuristic against `samples` next-event points (_emitters); else it counts in full."""
+    tri, u, v, dist, front = tracer.intersect(np.repeat(at[None], len(d), 0), d)
     out = np.zeros((len(d), 3))
     miss = tri < 0
     if miss.any():
@@ -157,7 +197,18 @@ def _incoming(scene, patches, atlas, tracer, images, at, d):
             m = atlas.atlas[t] == a
             lit[m] = _bilinear(images[a], uv[m])
         ok = j >= 0
-        out[hit[ok]] = patches.emission[j[ok]] + patches.albedo[j[ok]] * lit[ok]
+        out[hit[ok]] = patches.albedo[j[ok]] * lit[ok]
+        if lights is None:
+            out[hit[ok]] += patches.emission[j[ok]]
+        else:
+            base = lights.base[t]
+            emits = np.flatnonzero(lights.power[base] > 0)
+            if len(emits):
+                b = base[emits]
+                cos_l = np.abs(np.einsum("ij,ij->i", tracer.geometric_normals[t[emits]], d[hit[emits]]))
+                pdf = lights.power[b] / lights.total / lights.areas[b] * dist[hit[emits]] ** 2 / np.maximum(cos_l, 1e-12)
+                weight = (len(d) / (4 * np.pi)) / (len(d) / (4 * np.pi) + samples * pdf)
+                out[hit[emits]] += lights.le[b] * weight[:, None]
     back = float((~miss & ~front).mean())
     return out, back
 
