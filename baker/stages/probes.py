@@ -11,8 +11,9 @@ ray brings what it meets: the sky where it escapes, albedo x the gathered lightm
 denoising: the rays average its noise) where it meets a surface's front, nothing where it meets
 a back. Emitters' own light comes from these rays and from next-event estimation, weighted by
 the balance heuristic (EMITTER_SHARE of the rays' count of points on emissive triangles, chosen
-by power as stages.direct chooses them, a shadow ray each): a small bright lamp is what uniform rays miss (in the Cornell box, from 8,192 rays
-alone, the L2 irradiance was 5.3% of its peak off that from 65,536; with these samples 1.3%).
+by power as stages.direct chooses them, a shadow ray each): a small bright lamp is what
+uniform rays miss (in the Cornell box, from 8,192 rays alone, the L2 irradiance was 5.3% of its
+peak off that from 65,536; with these samples 1.3%).
 The radiance's SH projection is convolved with the clamped cosine (bands x 1, 2/3, 1/4) to give
 E / pi. L2 is what engines' probes hold, and it cannot follow a small bright source: in the
 Cornell box, below its lamp, L2's irradiance sideways is 4.7% of its peak above what the
