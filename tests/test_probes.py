@@ -139,3 +139,31 @@ def test_cli_refuses_a_spacing_that_is_not_one(value, tmp_path, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "--probes" in err and "Traceback" not in err
+
+
+def test_the_viewer_lights_a_test_sphere_with_the_probes(cornell):
+    """`lightbake view --probe-sphere X,Y,Z`: a sphere of albedo 0.8 at the box's centre, seen from
+    the open front at exposure 0: the pixel facing the camera is 0.8 x E(n)/pi of the probes'
+    trilinear SH there (the four pixels about the image's centre, within 3 of 255: the sRGB
+    encoding of vertex colours interpolated over the sphere's triangles); its
+    top, towards the lamp, is brighter than its bottom. A file without probes is refused."""
+    from lightbake.viewer import render
+    res, d = cornell
+    lo, hi = res.scene.bounds
+    centre = (lo + hi) / 2
+    eye = np.array([centre[0], centre[1], hi[2] + 0.4])
+    size = (480, 360)  # the sphere some 16 pixels across its radius
+    img = render.screenshot(d / "c.glb", None, size, exposure=0.0, look_from=tuple(eye), look_at=tuple(centre),
+                            probe_sphere=tuple(centre))
+    doc = json.loads((d / "c_probes.json").read_text())
+    e = 0.8 * probes.evaluate(render.probe_sh_at(doc, centre), np.array([[0.0, 0.0, 1.0]]))[0]
+    from lightbake.core.colour import linear_to_srgb
+    want = np.round(linear_to_srgb(np.clip(e, 0, 1)) * 255)
+    from lightbake.core.colour import srgb_to_linear
+    h, w = size[1] // 2, size[0] // 2  # the image's centre is the corner of these four pixels
+    got = np.round(linear_to_srgb(srgb_to_linear(img[h - 1:h + 1, w - 1:w + 1] / 255.0).mean((0, 1))) * 255)
+    assert np.abs(got - want).max() <= 3, (got, want)
+    top, bottom = img[h - 8, w].astype(int).sum(), img[h + 8, w].astype(int).sum()
+    assert top > bottom, (top, bottom)
+    with pytest.raises(render.ViewerError, match="--probes"):
+        render.screenshot(fixtures.CORNELL_BOX, None, size, probe_sphere=tuple(centre))

@@ -47,6 +47,9 @@ def add_parser(sub, parents=()):
     p.add_argument("--look-from", metavar="X,Y,Z", help="place the camera at this point (metres, the file's axes: "
                                                         "+Y up), e.g. inside a room")
     p.add_argument("--look-at", metavar="X,Y,Z", help="the point the camera looks at (default: the scene's centre)")
+    p.add_argument("--probe-sphere", metavar="X,Y,Z", help="draw a test sphere here lit by the file's light probes "
+                                                           "(a file baked with --probes), as an engine lights a "
+                                                           "dynamic object")
     p.add_argument("--exposure", default="auto", help="exposure in stops (EV), or 'auto' (default): metered so that "
                                                       "the scene shows neither black nor white, in any units")
     p.add_argument("--mode", choices=MODES, default="lit", help="what to show (default lit)")
@@ -64,13 +67,14 @@ def cmd_view(a) -> int:
         exposure = _exposure(a.exposure)
         look_from = _point(a.look_from) if a.look_from else None
         look_at = _point(a.look_at) if a.look_at else None
+        sphere = _point(a.probe_sphere) if a.probe_sphere else None
     except ValueError as e:
         raise ViewerError(str(e)) from None
     if a.screenshot and not a.frames:
         from .render import screenshot
-        screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at)
+        screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at, sphere)
         print(f"wrote {a.screenshot}")
         return 0
     from . import scene, window
     return window.run(a.input, scene.read(a.input), size, a.camera, exposure, a.mode, a.tone, frames=a.frames,
-                      capture=a.screenshot, look_from=look_from, look_at=look_at)
+                      capture=a.screenshot, look_from=look_from, look_at=look_at, probe_sphere=sphere)

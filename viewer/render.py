@@ -13,6 +13,10 @@ alpha times the texture's); MASK discards fragments whose alpha is below alphaCu
 (src x alpha + dst x (1 - alpha)), the BLEND primitives from the farthest to the nearest and each
 one's triangles back to front, so that overlapping panes compose in the right order.
 
+A test sphere lit by the file's light probes (`--probe-sphere X,Y,Z`, lightbake's --probes):
+albedo PROBE_ALBEDO times E(n)/pi of the probes' SH, interpolated trilinearly at its centre,
+evaluated at each vertex normal, times 2^exposure; drawn with the opaque primitives.
+
 Exposure: a number of stops (EV: the image times 2^EV), or 'auto': metered on the image itself, so
 that a scene in any units (Blender's watts, candela, a lightmap 683 times too bright) or at any
 scale shows neither black nor white. The 90th percentile of the luminance of the pixels the scene
@@ -100,6 +104,75 @@ void main() {
 }
 """
 
+SPHERE_VERTEX = """
+#version 330
+uniform mat4 clip_from_world;
+in vec3 in_pos; in vec3 in_col;
+out vec3 v_col;
+void main() { gl_Position = clip_from_world * vec4(in_pos, 1.0); v_col = in_col; }
+"""
+
+SPHERE_FRAGMENT = """
+#version 330
+uniform float exposure;
+in vec3 v_col; out vec4 f_color;
+void main() { f_color = vec4(v_col * exp2(exposure), 1.0); }
+"""
+
+PROBE_ALBEDO = 0.8  # the test sphere's diffuse albedo
+SH_BASIS = "three.js SphericalHarmonics3"
+
+
+def sh_basis(n: np.ndarray) -> np.ndarray:
+    """(m, 9) real SH basis at unit normals (m, 3), three.js SphericalHarmonics3's order (the
+    probes' encoding, sh9-irradiance)."""
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    return np.stack([np.full(len(n), 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
+                     1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], 1)
+
+
+def probe_sh_at(probes: dict, point) -> np.ndarray:
+    """(9, 3) the probes' SH at a point: trilinear between the 8 probes of its grid cell (clamped
+    to the grid), over the valid ones (their weights renormalised); the nearest valid probe's
+    where none of the 8 is valid."""
+    origin, spacing = np.asarray(probes["origin"], float), float(probes["spacing"])
+    dims = np.asarray(probes["dims"], int)
+    sh = np.array([p["sh"] for p in probes["probes"]], float)
+    valid = np.array([bool(p["valid"]) for p in probes["probes"]])
+    if not valid.any():
+        raise ViewerError("the file's light probes are all invalid (inside geometry)")
+    f = np.clip((np.asarray(point, float) - origin) / spacing, 0, dims - 1)
+    i0 = np.minimum(np.floor(f).astype(int), np.maximum(dims - 2, 0))
+    t = f - i0
+    acc, total = np.zeros((9, 3)), 0.0
+    for corner in np.ndindex(2, 2, 2):
+        idx = np.minimum(i0 + corner, dims - 1)
+        k = int(idx[0] + dims[0] * (idx[1] + dims[1] * idx[2]))
+        w = float(np.prod(np.where(corner, t, 1 - t)))
+        if valid[k] and w > 0:
+            acc += w * sh[k]
+            total += w
+    if total > 0:
+        return acc / total
+    pos = np.array([p["position"] for p in probes["probes"]], float)
+    k = int(np.argmin(np.where(valid, np.linalg.norm(pos - point, axis=1), np.inf)))
+    return sh[k]
+
+
+def sphere_mesh(centre, radius, sh, rings=32, segments=64):
+    """A UV sphere (positions, colours (albedo x E(n)/pi of the SH at each normal), indices)."""
+    th = np.linspace(0, np.pi, rings + 1)
+    ph = np.linspace(0, 2 * np.pi, segments + 1)
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    n = np.stack([np.sin(t) * np.cos(p), np.cos(t), np.sin(t) * np.sin(p)], -1).reshape(-1, 3)
+    col = np.maximum(PROBE_ALBEDO * (sh_basis(n) @ sh), 0.0)
+    i, j = np.meshgrid(np.arange(rings), np.arange(segments), indexing="ij")
+    a = (i * (segments + 1) + j).ravel()
+    b, c, d = a + segments + 1, a + segments + 2, a + 1
+    idx = np.concatenate([np.stack([a, c, b], 1), np.stack([a, d, c], 1)])  # counter-clockwise from outside
+    return np.asarray(centre, float) + radius * n, col, idx
+
+
 RESOLVE_VERTEX = """
 #version 330
 in vec2 in_xy; out vec2 v_uv;
@@ -160,8 +233,21 @@ def auto_camera(bounds, yfov=np.radians(45), aspect=16 / 9):
 class Renderer:
     """Holds the GPU resources of one View on one moderngl context."""
 
-    def __init__(self, ctx, view: View, samples: int = 4):
+    def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None):
+        """probe_sphere: a point where a test sphere (albedo PROBE_ALBEDO) lit by the file's light
+        probes is drawn, as a dynamic object in an engine would be."""
         self.ctx, self.view, self.samples = ctx, view, samples
+        self.sphere = None
+        if probe_sphere is not None:
+            if view.probes is None:
+                raise ViewerError("--probe-sphere: the file has no light probes (bake it with --probes)")
+            sh = probe_sh_at(view.probes, probe_sphere)
+            radius = 0.35 * float(view.probes["spacing"])
+            pos, col, idx = sphere_mesh(probe_sphere, radius, sh)
+            self.sphere_prog = ctx.program(vertex_shader=SPHERE_VERTEX, fragment_shader=SPHERE_FRAGMENT)
+            vbo = ctx.buffer(np.concatenate([pos, col], 1).astype(np.float32).tobytes())
+            ibo = ctx.buffer(idx.astype(np.uint32).tobytes())
+            self.sphere = ctx.vertex_array(self.sphere_prog, [(vbo, "3f 3f", "in_pos", "in_col")], ibo, 4)
         self.prog = ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
         self.resolve_prog = ctx.program(vertex_shader=RESOLVE_VERTEX, fragment_shader=RESOLVE_FRAGMENT)
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32)
@@ -265,6 +351,11 @@ class Renderer:
         blended.sort(key=lambda k: float(self.centres[k] @ view_z))  # most negative z: farthest
         for k in solid:
             self._draw_one(k)
+        if self.sphere is not None:
+            ctx.enable(ctx.CULL_FACE)
+            self.sphere_prog["clip_from_world"].write(clip.T.astype("f4").tobytes())
+            self.sphere_prog["exposure"].value = float(exposure) if mode in ("lit", "lightmap") else 0.0
+            self.sphere.render()
         if blended:
             self.msaa.depth_mask = False
             ctx.enable(ctx.BLEND)
@@ -413,16 +504,16 @@ def headless_context():
 
 
 def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp",
-               look_from=None, look_at=None):
+               look_from=None, look_at=None, probe_sphere=None):
     """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image. exposure: EV,
-    or 'auto' (the command line's default)."""
+    or 'auto' (the command line's default); probe_sphere: see Renderer."""
     from PIL import Image
 
     from . import scene as scene_mod
     view = scene_mod.read(path_in)
     ctx = headless_context()
     try:
-        r = Renderer(ctx, view)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere)
         cam = camera_for(view, camera, size[0] / size[1], look_from, look_at)
         img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
     finally:

@@ -95,6 +95,7 @@ class View:
     cameras: list
     bounds: np.ndarray  # (2, 3)
     notes: list = field(default_factory=list)
+    probes: dict | None = None  # the scene's extras.lightbake.probes (lightbake --probes), or None
 
 
 def _local(n) -> np.ndarray:
@@ -403,7 +404,10 @@ def read(path: str | Path) -> View:
         raise ViewerError(f"{path}: nothing to draw (no triangle meshes in the default scene)")
     _charts(draws)
     pts = np.concatenate([x.positions for x in draws])
-    return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes)
+    scene_obj = doc.scenes[doc.scene or 0] if doc.scenes else None
+    probes = ((scene_obj.extras or {}).get("lightbake") or {}).get("probes") if scene_obj is not None else None
+    return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes,
+                probes if isinstance(probes, dict) else None)
 
 
 def _morphed(d: _Doc, prim, weights, attribute: str, values: np.ndarray) -> np.ndarray:
