@@ -1,5 +1,5 @@
 // Screenshot of a GLB rendered by three.js in headless Chromium.
-// usage: node render.mjs SCENE.glb OUT.png WIDTH HEIGHT [CHROMIUM]
+// usage: node render.mjs SCENE.glb OUT.png WIDTH HEIGHT [CHROMIUM] [QUERY]  (QUERY: more of index.html's parameters)
 import http from 'node:http';
 import fs from 'node:fs';
 import path from 'node:path';
@@ -7,7 +7,7 @@ import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
-const [glb, out, w, h, exe = '/usr/bin/chromium'] = process.argv.slice(2);
+const [glb, out, w, h, exe = '/usr/bin/chromium', query = ''] = process.argv.slice(2);
 const types = { '.html': 'text/html', '.js': 'text/javascript', '.glb': 'model/gltf-binary' };
 const server = http.createServer((req, res) => {
   const url = new URL(req.url, 'http://localhost');
@@ -32,7 +32,7 @@ try {
   const page = await browser.newPage({ viewport: { width: +w, height: +h }, deviceScaleFactor: 1 });
   const logs = [];
   page.on('console', (m) => logs.push(m.text()));
-  await page.goto(`http://127.0.0.1:${port}/?w=${w}&h=${h}`);
+  await page.goto(`http://127.0.0.1:${port}/?w=${w}&h=${h}${query ? '&' + query : ''}`);
   await page.waitForFunction(() => window.__done, null, { timeout: 60000 });
   const done = await page.evaluate(() => window.__done);
   if (done !== 'ok') { console.error(done, logs.join('\n')); code = 1; }
