@@ -120,12 +120,11 @@ void main() { f_color = vec4(v_col * exp2(exposure), 1.0); }
 """
 
 PROBE_ALBEDO = 0.8  # the test sphere's diffuse albedo
-SH_BASIS = "three.js SphericalHarmonics3"
 
 
 def sh_basis(n: np.ndarray) -> np.ndarray:
-    """(m, 9) real SH basis at unit normals (m, 3), three.js SphericalHarmonics3's order (the
-    probes' encoding, sh9-irradiance)."""
+    """(m, 9) the probes' SH basis at unit normals (m, 3): three.js SphericalHarmonics3's order, as
+    lightbake.core.sh.basis (the viewer loads no baker module, so it has its own)."""
     x, y, z = n[:, 0], n[:, 1], n[:, 2]
     return np.stack([np.full(len(n), 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
                      1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], 1)

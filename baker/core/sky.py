@@ -18,6 +18,7 @@ import numpy as np
 
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import InputError
+from lightbake.core.sh import basis
 from lightbake.core.transforms import rotation_from_quaternion
 
 STAGE = "load"
@@ -81,16 +82,9 @@ class Environment:
         return e @ self.rotation.T, self._pdf(k, theta)
 
 
-# Real spherical harmonics up to l = 2, in the order (0,0), (1,-1), (1,0), (1,1), (2,-2), (2,-1),
-# (2,0), (2,1), (2,2), with Y_1,-1 ~ y, Y_1,0 ~ z, Y_1,1 ~ x (Ramamoorthi and Hanrahan 2001).
+# The cosine lobe's convolution weights per SH coefficient (core.sh's basis; Ramamoorthi and
+# Hanrahan 2001).
 _A = (np.pi, 2 * np.pi / 3, 2 * np.pi / 3, 2 * np.pi / 3, np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 4)
-
-
-def _sh_basis(d: np.ndarray) -> np.ndarray:
-    x, y, z = d[:, 0], d[:, 1], d[:, 2]
-    return np.stack([np.full_like(x, 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x,
-                     1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z,
-                     0.546274 * (x * x - y * y)], 1)
 
 
 def from_irradiance_sh(coefficients, intensity: float = 1.0, rotation=None, width: int = 64) -> Environment:
@@ -104,6 +98,6 @@ def from_irradiance_sh(coefficients, intensity: float = 1.0, rotation=None, widt
     u = (np.arange(width) + 0.5) / width
     theta, phi = np.meshgrid(v * np.pi, (u - 0.5) * 2 * np.pi, indexing="ij")
     e = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], -1).reshape(-1, 3)
-    img = np.maximum(_sh_basis(e) @ radiance_c, 0.0).reshape(h, width, 3) * float(intensity)
+    img = np.maximum(basis(e) @ radiance_c, 0.0).reshape(h, width, 3) * float(intensity)
     world = None if rotation is None else rotation_from_quaternion([float(v) for v in rotation])
     return Environment(img, world, "EXT_lights_image_based")

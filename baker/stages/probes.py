@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lightbake.core.data import Atlas, Patches, Scene, Texels
+from lightbake.core.sh import basis
 from lightbake.io.images import dilate
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
@@ -42,13 +43,6 @@ MAX_PROBES = 4096
 INSIDE = 0.25
 BANDS = np.array([1.0] + [2.0 / 3.0] * 3 + [0.25] * 5)  # clamped-cosine convolution / pi, per coefficient
 ENCODING = "sh9-irradiance"
-
-
-def basis(d: np.ndarray) -> np.ndarray:
-    """(m, 9) real SH basis at unit directions d (m, 3), three.js SphericalHarmonics3's order."""
-    x, y, z = d[:, 0], d[:, 1], d[:, 2]
-    return np.stack([np.full(len(d), 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
-                     1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], 1)
 
 
 def evaluate(sh: np.ndarray, n: np.ndarray) -> np.ndarray:
