@@ -98,28 +98,22 @@ def _gib(text: str) -> float:
     return v * 2**30
 
 
-def _metres(text: str) -> float:
-    """--ao DISTANCE: a finite number of metres > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--ao takes a distance in metres, not {text!r}") from None
-    if not (0 < v < float("inf")):
-        raise argparse.ArgumentTypeError(f"--ao must be a distance > 0 metres, not {text}")
-    return v
+def _length(option: str, what: str, auto: bool = False):
+    """The type of an option taking a finite number of metres > 0 (`what`: a distance, a
+    spacing), or also 'auto' where auto is True."""
+    also = " or 'auto'" if auto else ""
 
-
-def _spacing(text: str):
-    """--probes SPACING|auto."""
-    if str(text).lower() == "auto":
-        return "auto"
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--probes takes a spacing in metres or 'auto', not {text!r}") from None
-    if not (0 < v < float("inf")):
-        raise argparse.ArgumentTypeError(f"--probes must be a spacing > 0 metres or 'auto', not {text}")
-    return v
+    def parse(text: str):
+        if auto and str(text).lower() == "auto":
+            return "auto"
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} takes {what} in metres{also}, not {text!r}") from None
+        if not (0 < v < float("inf")):
+            raise argparse.ArgumentTypeError(f"{option} must be {what} > 0 metres{also}, not {text}")
+        return v
+    return parse
 
 
 def _sky(text: str):
@@ -218,12 +212,12 @@ OPTIONS = [
                                         help="also write OUT_errorK.exr beside the output: each texel's relative 95%% "
                                              "half-width"), False),
     (_LIGHTMAPS, ("--ao",), dict(
-        type=_metres, default=None, metavar="DISTANCE",
+        type=_length("--ao", "a distance"), default=None, metavar="DISTANCE",
         help="also bake ambient occlusion: the share of each texel's cosine-weighted hemisphere open within DISTANCE "
              "metres, into each lightmapped material's core occlusionTexture (R channel, TEXCOORD_1); a material "
              "with an occlusionTexture of its own keeps it"), False),
     (_LIGHTMAPS, ("--probes",), dict(
-        type=_spacing, default=None, metavar="SPACING|auto",
+        type=_length("--probes", "a spacing", auto=True), default=None, metavar="SPACING|auto",
         help="also bake light probes for dynamic objects: a grid over the scene at SPACING metres (auto: from the "
              "scene's size), SH L2 irradiance each, into OUT_probes.json and the glTF scene's "
              "extras.lightbake.probes"), False),
