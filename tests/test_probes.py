@@ -167,3 +167,14 @@ def test_the_viewer_lights_a_test_sphere_with_the_probes(cornell):
     assert top > bottom, (top, bottom)
     with pytest.raises(render.ViewerError, match="--probes"):
         render.screenshot(fixtures.CORNELL_BOX, None, size, probe_sphere=tuple(centre))
+
+
+def test_a_spacing_asking_for_too_many_probes_is_refused(tmp_path, capsys):
+    """Over MAX_ASKED probes (a centimetre over the Cornell box's half metre would be 56^3 = 175k:
+    fine; a millimetre, 556^3: refused) is a clear error and exit status 2, no file left."""
+    assert probes.grid(np.array([[0, 0, 0], [0.556, 0.556, 0.556]]), 0.01)[2] == (56, 56, 56)
+    out = tmp_path / "o.glb"
+    assert main(["bake", str(fixtures.CORNELL_BOX), "-o", str(out), "--quality", "draft", "--probes", "0.001"]) == 2
+    err = capsys.readouterr().err
+    assert "--probes 0.001" in err and "larger spacing" in err and "Traceback" not in err
+    assert not out.exists() and not (tmp_path / "o_probes.json").exists()

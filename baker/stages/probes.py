@@ -39,7 +39,8 @@ STAGE = "probes"
 RAYS = {"draft": 1024, "medium": 8192, "high": 32768}  # rays a probe
 EMITTER_SHARE = 0.25
 AUTO_STEPS = 8
-MAX_PROBES = 4096
+MAX_PROBES = 4096  # auto's most
+MAX_ASKED = 1 << 18  # a spacing that asks for more probes is refused
 INSIDE = 0.25
 BANDS = np.array([1.0] + [2.0 / 3.0] * 3 + [0.25] * 5)  # clamped-cosine convolution / pi, per coefficient
 ENCODING = "sh9-irradiance"
@@ -87,6 +88,11 @@ def grid(bounds: np.ndarray, spacing: float | None) -> tuple:
         while np.prod(np.ceil(extent / spacing)) > MAX_PROBES:
             spacing *= 1.25
     dims = np.maximum(np.ceil(extent / spacing - 1e-9), 1).astype(int)
+    if np.prod(dims.astype(float)) > MAX_ASKED:
+        from lightbake.core.errors import SettingsError
+        raise SettingsError(STAGE, f"--probes {spacing:g}: {' x '.join(str(v) for v in dims)} probes over the "
+                                   f"scene's {' x '.join(f'{v:.3g}' for v in extent)} m, more than {MAX_ASKED}; "
+                                   "give a larger spacing or 'auto'")
     origin = (lo + hi) / 2 - (dims - 1) / 2 * spacing
     return origin, float(spacing), tuple(int(v) for v in dims)
 
