@@ -123,10 +123,6 @@ def error(maps: str, reference: str) -> tuple:
     return float(np.sqrt(num / den)), float(np.sqrt(noise / den))
 
 
-def slope(x, y) -> float:
-    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--detail", type=float, default=1.0, help="the interior's detail (1: about 217,000 triangles)")
@@ -137,6 +133,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the figures to this JSON file")
     ap.add_argument("--write", metavar="FILE", help="only write the scene to FILE (.glb)")
     a = ap.parse_args(argv)
+    sys.path.insert(0, str(HERE))
+    from scaling import slope  # benchmarks/scaling.py: log-log least squares
+
     from lightbake.fixtures.interior import interior
     if a.write:
         print(f"interior: {interior(Path(a.write), a.detail)} triangles, written to {a.write}")

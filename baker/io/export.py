@@ -70,7 +70,7 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
             write_exr(str(path), img)
             written.append(path)
         if probes_path is not None:
-            _write_json(probes, probes_path)
+            write_json(probes, probes_path)
             written.append(probes_path)
         if unlit_path is not None:
             _write_document(build_unlit_document(scene, atlas, maps, texels), unlit_path)
@@ -88,12 +88,15 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
             "fallback": str(unlit_path) if unlit_path else None, "probes": str(probes_path) if probes_path else None}
 
 
-def _write_json(data: dict, path: Path) -> None:
-    """JSON at path, atomically (a temporary file renamed into place)."""
+def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -> None:
+    """JSON at path, atomically (a temporary file renamed into place); compact without indent.
+    The probes' file, and run.report's report."""
     import json
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
-        tmp.write_text(json.dumps(data, separators=(",", ":")) + "\n")
+        text = json.dumps(data, indent=indent) if indent is not None else json.dumps(data, separators=(",", ":"))
+        tmp.write_text(text + "\n")
         os.replace(tmp, path)
     finally:
         if tmp.exists():

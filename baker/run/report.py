@@ -9,7 +9,6 @@ report's folder.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from contextlib import contextmanager
@@ -187,16 +186,10 @@ def _clean(x):
 
 def write(report: Report | dict, path: str | os.PathLike) -> None:
     """The report as JSON at path, atomically (a temporary file renamed into place)."""
-    path = Path(path)
+    from lightbake.io.export import write_json
     if isinstance(report, Report):
         report = report.as_dict()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(_clean(report), indent=1) + "\n")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_json(_clean(report), path, indent=1)
 
 
 def plot(report: dict, out: str | os.PathLike) -> None:
