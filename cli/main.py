@@ -38,7 +38,8 @@ def _settings(a) -> Settings:
               light_units=a.light_units, animated=a.animated, lightmap_format=g("lightmap_format", d.lightmap_format),
               fallback_unlit=g("fallback", "none") == "unlit", max_memory=g("max_memory", None), sky=g("sky", None),
               cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams),
-              ao=g("ao", None), probes=g("probes", None))
+              ao=g("ao", None), probes=g("probes", None),
+              directional=bool(g("directional", False)))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

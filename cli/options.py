@@ -221,6 +221,11 @@ OPTIONS = [
         help="also bake light probes for dynamic objects: a grid over the scene at SPACING metres (auto: from the "
              "scene's size), SH L2 irradiance each, into OUT_probes.json and the glTF scene's "
              "extras.lightbake.probes"), False),
+    (_LIGHTMAPS, ("--directional",), dict(
+        action="store_true",
+        help="also bake directional lightmaps for normal maps: an L1 vector per texel (MonoSH), into "
+             "OUT_lightmapK_dir.exr and an 8-bit texture each lightmapped material's extras.lightbake.directional "
+             "names"), False),
     (_RUN, ("--threads",), dict(type=int, default=None, help="ray casting threads (default: all cores)"), True),
     (_RUN, ("--max-memory",), dict(type=_gib, default=None, metavar="GIB",
                                    help="refuse a bake estimated to need more memory than this many GiB (default: "

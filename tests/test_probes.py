@@ -16,7 +16,7 @@ from lightbake.fixtures import analytic
 from lightbake.io.images import dilate
 from lightbake.rays.tracer import Tracer
 from lightbake.run.bake import bake
-from lightbake.stages import lightmap, probes
+from lightbake.stages import incoming, lightmap, probes
 
 ROOT = Path(__file__).resolve().parents[1]
 SIX = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
@@ -85,7 +85,7 @@ def test_cornell_probes_match_rays_cast_from_them(cornell):
     y = probes.basis(d)
     worst = 0.0
     for k in np.flatnonzero(middle)[:4]:
-        radiance, back = probes._incoming(res.scene, res.patches, res.atlas, tracer, images, pr.position[k], d)
+        radiance, back = incoming.radiance(res.scene, res.patches, res.atlas, tracer, images, np.repeat(pr.position[k][None], len(d), 0), d)
         assert back == 0
         ref = (4 * np.pi / len(d)) * (y.T @ radiance) * probes.BANDS[:, None]
         got, want = probes.evaluate(pr.sh[k], SIX), probes.evaluate(ref, SIX)
@@ -112,7 +112,7 @@ def test_probes_inside_the_blocks_move_out_or_are_invalid(cornell, tmp_path):
     d = probes.directions(256)
     imgs, cov, _ = lightmap.images(res.texels, res.atlas, res.gathered.value)
     for k in np.flatnonzero(pr.valid & ~on_grid)[:5]:
-        _, back = probes._incoming(res.scene, res.patches, res.atlas, tracer, imgs, pr.position[k], d)
+        _, back = incoming.radiance(res.scene, res.patches, res.atlas, tracer, imgs, np.repeat(pr.position[k][None], len(d), 0), d)
         assert back <= probes.INSIDE + 0.05
     tracer.close()
     assert not pr.sh[~pr.valid].any()

@@ -18,7 +18,8 @@ import numpy as np
 class Seeds:
     """sides, texels, form_factors, gather, adaptive, ao: the stages' generators; tracer: the
     32-bit key of the tracer's hash (rays.tracer._uniform). ao and probes are the root's fifth and
-    sixth children, spawned after the first four, which they leave as they were."""
+    sixth children, spawned after the first four, which they leave as they were; directional the
+    seventh."""
 
     sides: np.random.Generator
     texels: np.random.Generator
@@ -28,11 +29,14 @@ class Seeds:
     ao: np.random.Generator
     probes: np.random.Generator
     tracer: int
+    directional: np.random.Generator = None
 
     @classmethod
     def of(cls, seed: int) -> "Seeds":
         root = np.random.SeedSequence(seed)
         texels, form_factors, gather, adaptive = (np.random.default_rng(s) for s in root.spawn(4))
         ao, probes = (np.random.default_rng(s) for s in root.spawn(2))
+        directional = np.random.default_rng(root.spawn(1)[0])
         return cls(sides=np.random.default_rng(root), texels=texels, form_factors=form_factors, gather=gather,
-                   adaptive=adaptive, ao=ao, probes=probes, tracer=int(root.entropy) & 0xFFFFFFFF)
+                   adaptive=adaptive, ao=ao, probes=probes, tracer=int(root.entropy) & 0xFFFFFFFF,
+                   directional=directional)

@@ -64,6 +64,7 @@ class Settings:
     sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
     ao: float | None = None  # ambient occlusion within this many metres into occlusionTexture (stages.ao); None: none
     probes: float | str | None = None  # light probe grid spacing in metres, or "auto" (stages.probes); None: none
+    directional: bool = False  # also an L1 vector per texel for normal maps (stages.directional)
 
     def __post_init__(self):
         if self.quality not in QUALITY:

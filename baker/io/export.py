@@ -29,22 +29,27 @@ from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc
 from lightbake.io.gltf_accessors import Reader
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
-from lightbake.io.images import dilate, encode_occlusion, encode_png, encode_rgbm, write_exr
+from lightbake.io.images import dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
 
 
 def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
-           texels=None, fallback: bool = False, occlusion: list | None = None, probes: dict | None = None) -> dict:
+           texels=None, fallback: bool = False, occlusion: list | None = None, probes: dict | None = None,
+           directional: dict | None = None) -> dict:
     """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
     OUT_unlit.glb. fmt: png (MOZ_lightmap on an sRGB PNG), rgbm (MOZ_lightmap on an RGBM PNG,
     extras say so), exr (no 8-bit image; the material's extras name the EXR). occlusion: per
     atlas an (H, W) ambient occlusion in [0, 1] (stages.ao), each lightmapped material's core
     occlusionTexture on TEXCOORD_1 (an 8-bit linear PNG), but where the source material has one.
     probes: the light probes' JSON document (stages.probes), written to OUT_probes.json and kept
-    in the glTF scene's extras.lightbake.probes.
-    Returns {"output", "exr": [paths], "fallback": path or None}."""
+    in the glTF scene's extras.lightbake.probes. directional: {"images": per atlas (H, W, 9)
+    float32 L1 vectors (stages.directional: x, y, z of red, then green, then blue), "channels"
+    their names, "encoding", "formula"}: written to OUT_lightmapK_dir.exr and as three 8-bit linear
+    PNGs (x, y, z in R, G, B, one a colour) that each lightmapped material's
+    extras.lightbake.directional names.
+    Returns {"output", "exr": [paths], "fallback": path or None, "probes", "directional": [paths]}."""
     out = Path(out)
     if out.suffix.lower() not in (".glb", ".gltf"):
         raise OutputError(STAGE, f"{out}: the output must end in .glb or .gltf")
@@ -56,7 +61,11 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     if fmt not in LIGHTMAP_FORMATS:
         raise OutputError(STAGE, f"lightmap format must be one of {', '.join(LIGHTMAP_FORMATS)}, not {fmt!r}")
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
-    doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths], occlusion=occlusion)
+    dir_paths = [folder / f"{out.stem}_lightmap{k}_dir.exr" for k in range(atlas.count)] if directional else []
+    if directional:
+        directional = {**directional, "exr": [p.name for p in dir_paths]}
+    doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths], occlusion=occlusion,
+                         directional=directional)
     probes_path = out.with_name(f"{out.stem}_probes.json") if probes is not None else None
     if probes is not None:
         scene_obj = doc.scenes[doc.scene or 0]
@@ -68,6 +77,9 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     try:
         for path, img in zip(exr_paths, maps.images):
             write_exr(str(path), img)
+            written.append(path)
+        for path, img in zip(dir_paths, directional["images"] if directional else []):
+            write_exr(str(path), img, directional["channels"])
             written.append(path)
         if probes_path is not None:
             write_json(probes, probes_path)
@@ -85,7 +97,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
             _unlink(p)
         raise
     return {"output": str(out), "exr": [str(p) for p in exr_paths],
-            "fallback": str(unlit_path) if unlit_path else None, "probes": str(probes_path) if probes_path else None}
+            "fallback": str(unlit_path) if unlit_path else None, "probes": str(probes_path) if probes_path else None,
+            "directional": [str(p) for p in dir_paths]}
 
 
 def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -> None:
@@ -104,9 +117,10 @@ def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -
 
 
 def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,
-                   lighting=None, occlusion: list | None = None) -> gl.GLTF2:
+                   lighting=None, occlusion: list | None = None, directional: dict | None = None) -> gl.GLTF2:
     """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
-    rewrites a material itself (the unlit fallback); occlusion: see export."""
+    rewrites a material itself (the unlit fallback); occlusion, directional: see export (directional
+    with "exr", the EXRs' names)."""
     src = scene.document
     doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
@@ -128,6 +142,21 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     if occlusion is not None and lighting is None:
         ao_textures = [gltfdoc.add_png_image(blob, encode_occlusion(img), f"occlusion{k}")
                        for k, img in enumerate(occlusion)]
+    dir_entries = None
+    if directional is not None and lighting is None:
+        dir_entries = []
+        for k, img in enumerate(directional["images"]):
+            entry = {"textures": [], "texCoord": 1, "encoding": directional["encoding"], "scale": [], "bias": [],
+                     "exr": directional["exr"][k], "channels": directional["channels"],
+                     "formula": directional["formula"]}
+            for c, colour in enumerate("rgb"):
+                part = img[..., 3 * c:3 * c + 3]
+                scale, bias = signed_range(part)
+                entry["textures"].append(int(gltfdoc.add_png_image(blob, encode_signed(part, scale, bias),
+                                                                   f"directional{k}_{colour}")))
+                entry["scale"].append(scale)
+                entry["bias"].append(bias)
+            dir_entries.append(entry)
     inst = scene.instances
     material_for = {}  # (source material or None, atlas, single-sided) -> new material index
     mesh_nodes = {}
@@ -184,6 +213,11 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                     if ao_textures is not None and not own:
                         doc.materials[material_for[key]].occlusionTexture = gl.OcclusionTextureInfo(
                             index=ao_textures[int(k)], texCoord=1)
+                    if dir_entries is not None:
+                        m = doc.materials[material_for[key]]
+                        extras = dict(m.extras or {})
+                        extras["lightbake"] = {**extras.get("lightbake", {}), "directional": dir_entries[int(k)]}
+                        m.extras = extras
                 if single:
                     doc.materials[material_for[key]].doubleSided = False
                 elif source_prim.material is not None:  # a copy of a material made single above
@@ -198,7 +232,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
     _unlit_keep_their_materials(doc, src, rewritten)
     if moved:
-        _read_moved_texcoord(doc, moved, keep, {t for t in textures + (ao_textures or []) if t is not None})
+        _read_moved_texcoord(doc, moved, keep, {t for t in textures + (ao_textures or []) + [i for e in dir_entries or [] for i in e["textures"]]
+                                               if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"

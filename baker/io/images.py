@@ -47,6 +47,26 @@ def encode_occlusion(occlusion: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def signed_range(image: np.ndarray, coverage: np.ndarray | None = None) -> tuple[list, list]:
+    """(scale, bias) per channel for encode_signed: values in [-U, U], U the 99.5th percentile of
+    the channel's magnitude over the pixels (the rarer larger ones, a few noisy texels at a
+    surface's horizon, are clipped to it, not allowed to coarsen every step), at least 1e-3; 0 on
+    byte 127 exactly."""
+    px = image[coverage] if coverage is not None and coverage.any() else image.reshape(-1, image.shape[-1])
+    top = np.maximum(np.percentile(np.abs(px), 99.5, axis=0) if len(px) else np.zeros(image.shape[-1]), 1e-3)
+    return [float(v * 255.0 / 127.0) for v in top], [float(-v) for v in top]
+
+
+def encode_signed(image: np.ndarray, scale: list, bias: list) -> bytes:
+    """8-bit linear RGB PNG bytes of an (H, W, 3) signed image: value = byte / 255 x scale + bias,
+    bytes 0 to 254 (signed_range: -U to U; beyond, clipped)."""
+    from PIL import Image
+    q = np.round((image - np.asarray(bias)) / np.asarray(scale) * 255.0)
+    buf = io.BytesIO()
+    Image.fromarray(np.clip(q, 0, 254).astype(np.uint8), "RGB").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
 RGBM_LEVELS = 255.0
 
 
@@ -69,10 +89,13 @@ def decode_rgbm(rgba: np.ndarray, value_range: float) -> np.ndarray:
     return x[..., :3] * x[..., 3:4] * value_range
 
 
-def write_exr(path: str, image: np.ndarray) -> None:
-    """Linear float32 RGB OpenEXR at path, atomically (a temporary file renamed into place)."""
+def write_exr(path: str, image: np.ndarray, channels: list | None = None) -> None:
+    """Linear float32 RGB OpenEXR at path, atomically (a temporary file renamed into place);
+    with channels, image has that many named channels instead."""
     tmp = f"{path}.tmp{os.getpid()}.exr"
-    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.FLOAT)
+    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3 if channels is None else len(channels), oiio.FLOAT)
+    if channels is not None:
+        spec.channelnames = tuple(channels)
     spec.attribute("compression", "zip")
     # OpenImageIO stamps the current time otherwise: the same bake must give the same bytes.
     spec.attribute("DateTime", _timestamp())

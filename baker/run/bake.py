@@ -39,6 +39,7 @@ from lightbake.stages import (
     adaptive,
     ao,
     direct,
+    directional,
     enclosed,
     formfactors,
     gather,
@@ -112,6 +113,7 @@ class _Bake:
     written: dict = None
     ao: object = None  # stages.ao.Occlusion with --ao
     probes: object = None  # stages.probes.Probes with --probes
+    directional: object = None  # stages.directional.Directional with --directional
 
 
 @dataclass(frozen=True)
@@ -159,7 +161,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             b.tracer.close()
     return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
                       form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps, ao=b.ao,
-                      probes=b.probes)
+                      probes=b.probes, directional=b.directional)
 
 
 def _run(b: _Bake, step: Step) -> None:
@@ -465,6 +467,19 @@ def _probes(b: _Bake) -> None:
                              probes.RAYS[b.settings.quality], b.seeds.probes)
 
 
+def _directional_skip(b: _Bake) -> str | None:
+    if not b.settings.directional:
+        return "not asked for (--directional bakes an L1 vector per texel for normal maps)"
+    return None if b.tx.valid.any() else "no texel to bake"
+
+
+def _directional(b: _Bake) -> None:
+    """Each texel's L1 vector for normal maps, lit by the gathered lightmap (stages.directional)."""
+    q = b.settings.quality
+    b.directional = directional.directional(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.gathered.value,
+                                            directional.RAYS[q], directional.EMITTER_SAMPLES[q], b.seeds.directional)
+
+
 def _gather_done(b: _Bake) -> None:
     """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
     b.gather_done = b.clock.elapsed()
@@ -513,7 +528,11 @@ def _seams(b: _Bake) -> None:
 def _export(b: _Bake) -> None:
     b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
                                     b.settings.fallback_unlit, None if b.ao is None else b.ao.images,
-                                    None if b.probes is None else b.probes.as_json())
+                                    None if b.probes is None else b.probes.as_json(),
+                                    None if b.directional is None else {"images": b.directional.images,
+                                                                        "encoding": directional.ENCODING,
+                                                                        "channels": list(directional.CHANNELS),
+                                                                        "formula": directional.FORMULA})
     b.written["error_maps"] = []
     if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
         h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
@@ -544,6 +563,7 @@ STEPS = (
     Step("gather", _adaptive),
     Step("ao", _ao, skip=_ao_skip),
     Step("probes", _probes, skip=_probes_skip),
+    Step("directional", _directional, skip=_directional_skip),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),
@@ -566,7 +586,7 @@ def _remove_written(written: dict | None) -> None:
     if written is None:
         return
     for p in [written["output"], written.get("fallback"), written.get("probes"), *written["exr"],
-              *written.get("error_maps", [])]:
+              *written.get("error_maps", []), *written.get("directional", [])]:
         if p:
             Path(p).unlink(missing_ok=True)
     if Path(written["output"]).suffix.lower() == ".gltf":

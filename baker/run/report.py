@@ -21,7 +21,7 @@ from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import raise_pending
 
 STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "ao",
-               "probes", "lightmap", "seams", "export")
+               "probes", "directional", "lightmap", "seams", "export")
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,9 @@ class Report:
     {target_error, skipped, half_width} when it did not run; ao: {distance, rays_per_texel, rays,
     texels, mean_open, min_open, max_std_error, channel} (stages.ao) or None without --ao; probes:
     {path, count, valid, spacing, dims, rays_per_probe, encoding} (stages.probes) or None;
-    seconds_total."""
+    seconds_total; directional: {encoding, formula, cone_degrees, rays_per_texel, emitter_samples,
+    rays, texels, mean_length, median_std_error, p95_std_error} (stages.directional) or None, and
+    each lightmaps entry's directional: the OUT_lightmapK_dir.exr path."""
 
     input: str
     cluster: dict | None
@@ -157,6 +159,7 @@ class Report:
     ao: dict | None
     probes: dict | None
     seconds_total: float
+    directional: dict | None = None
 
     def as_dict(self) -> dict:
         """The JSON's dict (shallow: the keys' values as they are)."""
@@ -267,7 +270,8 @@ def assemble(b, report_path: Path) -> Report:
     rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
             "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays),
             "ao": int(b.ao.rays) if b.ao is not None else 0,
-            "probes": int(b.probes.rays) if b.probes is not None else 0}
+            "probes": int(b.probes.rays) if b.probes is not None else 0,
+            "directional": int(b.directional.rays) if b.directional is not None else 0}
     rays["total"] = int(sum(rays.values()))
     relightable = None if b.bases is None else {
         "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
@@ -280,6 +284,7 @@ def assemble(b, report_path: Path) -> Report:
         lightmap_format=settings.lightmap_format,
         lightmaps=[{"path": relative(p, base), "width": int(b.atlas.sizes[k][0]),
                     **({"error_map": relative(written["error_maps"][k], base)} if written.get("error_maps") else {}),
+                    **({"directional": relative(written["directional"][k], base)} if written.get("directional") else {}),
                     "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
         intensity=b.maps.intensity,
         stages=b.clock.table(),
@@ -331,6 +336,7 @@ def assemble(b, report_path: Path) -> Report:
             "valid": int(b.probes.valid.sum()), "spacing": b.probes.spacing, "dims": list(b.probes.dims),
             "rays_per_probe": b.probes.rays_per_probe, "encoding": "sh9-irradiance"},
         seconds_total=b.clock.elapsed(),
+        directional=b.directional.summary(b.tx) if b.directional is not None else None,
     )
 
 

@@ -24,6 +24,7 @@ class BakeResult:
     lightmaps: object
     ao: object = None  # stages.ao.Occlusion with --ao
     probes: object = None  # stages.probes.Probes with --probes
+    directional: object = None  # stages.directional.Directional with --directional
 
     def _instances_of(self, node: str, side: str) -> list:
         """Instances placed by the node named `node`: its front primitives, or (side "back") the

@@ -44,45 +44,61 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | Non
     out = np.zeros((t, 3))
     if len(lights) == 0 or t == 0:
         return out, 0
-    live = texels.sample_triangle >= 0
-    ti, si = np.nonzero(live)
-    n_live = live.sum(1).astype(np.float64)
-    p = texels.sample_position[ti, si]
-    ns = texels.sample_normal[ti, si].astype(np.float64)
-    ng = tracer.geometric_normals[texels.sample_triangle[ti, si]]
-    origin = tracer.lift(p, ng)
+    n_live = (texels.sample_triangle >= 0).sum(1).astype(np.float64)
+    ti, _, p, ns, ng, origin = punctual_samples(scene, texels, tracer)
     cast = 0
     for k in range(len(lights)):
-        if lights.kind[k] == DIRECTIONAL:
-            L = np.broadcast_to(-lights.direction[k], p.shape)
-            dist = np.full(len(p), 1e30)
-            falloff = np.ones(len(p))
-        else:
-            w = lights.position[k] - p
-            d2 = np.einsum("ij,ij->i", w, w)
-            dist = np.sqrt(d2)
-            L = w / np.maximum(dist, 1e-300)[:, None]
-            falloff = 1.0 / np.maximum(d2, 1e-300)
-            if np.isfinite(lights.range[k]):
-                falloff *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
-            if lights.kind[k] == SPOT:
-                model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
-                falloff *= spot_falloff(-np.einsum("ij,j->i", L, lights.direction[k]),
-                                        lights.inner_cone[k], lights.outer_cone[k], model)
-        cos_s = np.einsum("ij,ij->i", ns, L)
-        cos_g = np.einsum("ij,ij->i", ng, L)
-        lit = (cos_s > 0) & (cos_g > 0) & (falloff > 0)
-        idx = np.flatnonzero(lit)
-        e = np.zeros((len(p), 3))
-        if len(idx):
-            passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
-            cast += len(idx)
-            e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
+        e, _, n = punctual_light(scene, k, p, ns, ng, origin, tracer)
+        cast += n
         unit = np.stack([np.bincount(ti, weights=e[:, c], minlength=t) for c in range(3)], 1)
         if per_light is not None:
             per_light.append(unit)
         out += unit * lights.intensity[k][None, :]
     return out / np.maximum(n_live, 1)[:, None], cast
+
+
+def punctual_samples(scene: Scene, texels: Texels, tracer: Tracer):
+    """The texels' live sub-samples as punctual() lights them: (ti, si) the texel and slot of each,
+    p, ns, ng (m, 3) position and normals, origin (m, 3) lifted off the surface."""
+    live = texels.sample_triangle >= 0
+    ti, si = np.nonzero(live)
+    p = texels.sample_position[ti, si]
+    ns = texels.sample_normal[ti, si].astype(np.float64)
+    ng = tracer.geometric_normals[texels.sample_triangle[ti, si]]
+    return ti, si, p, ns, ng, tracer.lift(p, ng)
+
+
+def punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.ndarray, origin: np.ndarray,
+                   tracer: Tracer):
+    """Light k at unit intensity on points p (m, 3) with shading and geometric normals ns, ng and
+    lifted origins: e (m, 3) irradiance / pi (after the shadow ray), L (m, 3) the unit direction
+    toward the light, and the shadow rays cast."""
+    lights = scene.lights
+    if lights.kind[k] == DIRECTIONAL:
+        L = np.broadcast_to(-lights.direction[k], p.shape)
+        dist = np.full(len(p), 1e30)
+        falloff = np.ones(len(p))
+    else:
+        w = lights.position[k] - p
+        d2 = np.einsum("ij,ij->i", w, w)
+        dist = np.sqrt(d2)
+        L = w / np.maximum(dist, 1e-300)[:, None]
+        falloff = 1.0 / np.maximum(d2, 1e-300)
+        if np.isfinite(lights.range[k]):
+            falloff *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
+        if lights.kind[k] == SPOT:
+            model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
+            falloff *= spot_falloff(-np.einsum("ij,j->i", L, lights.direction[k]),
+                                    lights.inner_cone[k], lights.outer_cone[k], model)
+    cos_s = np.einsum("ij,ij->i", ns, L)
+    cos_g = np.einsum("ij,ij->i", ng, L)
+    lit = (cos_s > 0) & (cos_g > 0) & (falloff > 0)
+    idx = np.flatnonzero(lit)
+    e = np.zeros((len(p), 3))
+    if len(idx):
+        passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
+        e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
+    return e, L, len(idx)
 
 
 @dataclass(frozen=True)

@@ -23,13 +23,13 @@ STAGE = "lightmap"
 
 
 def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray | None = None):
-    """Per atlas: (H, W, 3) float32 image, (H, W) bool coverage of valid texels and (H, W) int32
+    """Per atlas: (H, W, C) float32 image of value (t, C), (H, W) bool coverage of valid texels and (H, W) int32
     region id (-1 where uncovered; region: (t,) per texel, default the chart)."""
     region = texels.chart if region is None else region
     out, cov, charts = [], [], []
     for k, (w, h) in enumerate(atlas.sizes):
         sel = (texels.atlas == k) & texels.shown
-        img = np.zeros((int(h), int(w), 3), np.float32)
+        img = np.zeros((int(h), int(w), value.shape[1]), np.float32)
         mask = np.zeros((int(h), int(w)), bool)
         chart = np.full((int(h), int(w)), -1, np.int32)
         img[texels.y[sel], texels.x[sel]] = value[sel].astype(np.float32)

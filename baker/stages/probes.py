@@ -10,7 +10,7 @@ RAYS[quality] rays over the sphere (a spherical Fibonacci set, turned at random 
 ray brings what it meets: the sky where it escapes, albedo x the gathered lightmap (before
 denoising: the rays average its noise) where it meets a surface's front, nothing where it meets
 a back. Emitters' own light comes from these rays and from next-event estimation, weighted by
-the balance heuristic (EMITTER_SHARE of the rays' count of points on emissive triangles, chosen
+the balance heuristic (stages.incoming; EMITTER_SHARE of the rays' count of points on emissive triangles, chosen
 by power as stages.direct chooses them, a shadow ray each): a small bright lamp is what
 uniform rays miss (in the Cornell box, from 8,192 rays alone, the L2 irradiance was 5.3% of its
 peak off that from 65,536; with these samples 1.3%).
@@ -30,10 +30,10 @@ import numpy as np
 
 from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.core.sh import basis
-from lightbake.io.images import dilate
 from lightbake.rays.tracer import Tracer
-from lightbake.stages import lightmap
 from lightbake.stages.direct import EmitterSampler
+from lightbake.stages.incoming import lit_images
+from lightbake.stages.incoming import radiance as incoming
 
 STAGE = "probes"
 RAYS = {"draft": 1024, "medium": 8192, "high": 32768}  # rays a probe
@@ -118,8 +118,7 @@ def probes(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     ix, iy, iz = np.meshgrid(*[np.arange(d) for d in dims], indexing="ij")
     idx = np.stack([ix.ravel(order="F"), iy.ravel(order="F"), iz.ravel(order="F")], 1)  # x fastest
     position = origin + idx * spacing
-    imgs, cov, _ = lightmap.images(texels, atlas, value)
-    images = [dilate(i, c) for i, c in zip(imgs, cov)]
+    images = lit_images(texels, atlas, value)
     base = directions(rays)
     p = len(position)
     sh = np.zeros((p, 9, 3))
@@ -133,8 +132,8 @@ def probes(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
         d = base @ turn.T
         for offset in nudges:
             at = position[k] + offset
-            radiance, back = _incoming(scene, patches, atlas, tracer, images, at, d, lights if samples else None,
-                                       samples)
+            radiance, back = incoming(scene, patches, atlas, tracer, images, np.repeat(at[None], len(d), 0), d,
+                                      lights if samples else None, samples, len(d) / (4 * np.pi))
             cast += rays
             if back <= INSIDE:
                 position[k], valid[k] = at, True
@@ -152,7 +151,7 @@ def _emitters(scene, tracer, lights, at, n, rays, rng):
     """(9, 3) SH projection of the emitted radiance reaching `at`, from n points on emissive
     triangles (by power, uniform within each) and a shadow ray to each: sum of
     weight Le Y(w) / pdf(w) / n, pdf in solid angle, weight the balance heuristic against the
-    `rays` uniform rays (_incoming gives them the rest)."""
+    `rays` uniform rays (stages.incoming.radiance gives them the rest)."""
     tri = np.minimum(np.searchsorted(lights.cdf, rng.random(n)), len(lights.cdf) - 1)
     r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
     bary = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], 1)
@@ -173,52 +172,3 @@ def _emitters(scene, tracer, lights, at, n, rays, rng):
     le = lights.emission(tri[idx], bary[idx])
     weight = n * pdf / (n * pdf + rays / (4 * np.pi))
     return basis(w[idx]).T @ (le * (weight / pdf)[:, None]) / n
-
-
-def _incoming(scene, patches, atlas, tracer, images, at, d, lights=None, samples: int = 0):
-    """(m, 3) radiance arriving at `at` from directions d, and the share of rays meeting a back.
-    With lights (an EmitterSampler) the emitters' light a ray meets is weighted by the balance
-    heuristic against `samples` next-event points (_emitters); else it counts in full."""
-    tri, u, v, dist, front = tracer.intersect(np.repeat(at[None], len(d), 0), d)
-    out = np.zeros((len(d), 3))
-    miss = tri < 0
-    if miss.any():
-        env = scene.environment
-        out[miss] = np.asarray(scene.sky, float) if env is None else env.radiance_and_pdf(d[miss])[0]
-    hit = np.flatnonzero(~miss & front)
-    if len(hit):
-        t = tri[hit]
-        j = patches.triangle_patch[t]
-        uv = ((1 - u[hit] - v[hit])[:, None] * atlas.uv[t, 0] + u[hit, None] * atlas.uv[t, 1]
-              + v[hit, None] * atlas.uv[t, 2]).astype(np.float64)
-        lit = np.zeros((len(hit), 3))
-        for a in np.unique(atlas.atlas[t]):
-            if a < 0:
-                continue
-            m = atlas.atlas[t] == a
-            lit[m] = _bilinear(images[a], uv[m])
-        ok = j >= 0
-        out[hit[ok]] = patches.albedo[j[ok]] * lit[ok]
-        if lights is None:
-            out[hit[ok]] += patches.emission[j[ok]]
-        else:
-            base = lights.base[t]
-            emits = np.flatnonzero(lights.power[base] > 0)
-            if len(emits):
-                b = base[emits]
-                cos_l = np.abs(np.einsum("ij,ij->i", tracer.geometric_normals[t[emits]], d[hit[emits]]))
-                pdf = lights.power[b] / lights.total / lights.areas[b] * dist[hit[emits]] ** 2 / np.maximum(cos_l, 1e-12)
-                weight = (len(d) / (4 * np.pi)) / (len(d) / (4 * np.pi) + samples * pdf)
-                out[hit[emits]] += lights.le[b] * weight[:, None]
-    back = float((~miss & ~front).mean())
-    return out, back
-
-
-def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    h, w = img.shape[:2]
-    x = np.clip(uv[:, 0] * w - 0.5, 0, w - 1)
-    y = np.clip(uv[:, 1] * h - 0.5, 0, h - 1)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
-    tx, ty = (x - x0)[:, None], (y - y0)[:, None]
-    return ((1 - ty) * ((1 - tx) * img[y0, x0] + tx * img[y0, x1]) + ty * ((1 - tx) * img[y1, x0] + tx * img[y1, x1]))

@@ -1,0 +1,242 @@
+"""Stage directional (`--directional`): per texel, how the lightmap's irradiance changes when the
+shading normal turns away from the surface's own (a normal map), as an L1 term on top of L0, the
+lightmap itself:
+
+    E_c(n') / pi = L0_c x max(0, 1 + u_c . (n' - n))      for each colour c of R, G, B
+
+n the vertex (interpolated shading) normal the lightmap was baked with, n' the normal-mapped one,
+u_c (3,) in world space, dimensionless; L0 is the lightmap (exact at n' = n, so a flat surface
+shows what it showed without the option). ENCODING "sh-l1": a vector per colour (9 numbers a
+texel). One vector for the luminance with L0 in colour (MonoSH, a third of the memory) was
+measured against rays at normals turned 30 degrees on the Cornell box (benchmarks/directional.py,
+medium): error / L0 (worst colour) mean 0.110 with MonoSH, 0.060 per colour, 0.294 with no L1 at
+all: where the light from one side is red and from the other green, one direction for all three
+is wrong for each. Per colour is what the bake writes.
+
+The vector is the least-squares fit, over normals n' spread evenly over a cone of CONE around n,
+of the exact response of every piece of light to the turn: light of E/pi = c arriving from
+direction w gives c max(0, w . n') / (w . n) at n' (the cosine law, and the surface itself hiding
+what is below it), fitted by c (1 + beta_z (n'_z - 1) + beta_x n'_x) in w's plane, tabulated
+(fit_table) over cos(theta) in BINS bins of equal cosine-weighted probability (each bin the mean
+of the fit over it: near the horizon the response grows like 1 / cos, which a bin mean keeps
+finite and unbiased for light that is even across the bin). The fit is exact for a single light
+within 90 degrees - CONE of the normal ((w . n') / (w . n)) and for an even sky over the
+hemisphere ((1 + cos t) / 2 at a tilt t), and the sum of the pieces' fits is the fit of their sum.
+
+The pieces: every punctual light at each of the texel's sub-samples (a shadow ray each, exact
+directions); RAYS[quality] stratified cosine-weighted rays a texel (the gather's origins) meeting
+the sky, albedo x the gathered lightmap, and emitters, MIS-weighted against next-event samples
+toward emitters (stages.incoming); an environment map is met by the rays alone. u = the sum of
+the pieces' luminance x beta vectors / their luminance (this pass's own L0, so that its noise
+cancels in the ratio).
+
+Written per atlas as OUT_lightmapK_dir.exr (float RGB = u's x, y, z) and an 8-bit linear PNG in
+the glTF, u = byte / 255 x scale + bias per channel (io.export, the material's
+extras.lightbake.directional).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from lightbake.core.colour import LUMINANCE
+from lightbake.core.data import Atlas, Patches, Scene, Texels
+from lightbake.io.images import dilate
+from lightbake.rays import kernels
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import lightmap
+from lightbake.stages.direct import EmitterSampler, punctual_light, punctual_samples
+from lightbake.stages.gather_rays import cosine_rays, pieces, ray_origins, texel_streams
+from lightbake.stages.incoming import lit_images, radiance
+
+STAGE = "directional"
+RAYS = {"draft": 64, "medium": 256, "high": 1024}  # cosine rays a texel
+EMITTER_SAMPLES = {"draft": 16, "medium": 64, "high": 256}  # next-event samples a texel, where emitters are
+CONE = np.radians(45.0)  # the normals a normal map gives: the fit's cone around the surface's normal
+BINS = 1024
+ENCODING = "sh-l1"
+CHANNELS = ("R.x", "R.y", "R.z", "G.x", "G.y", "G.z", "B.x", "B.y", "B.z")
+FORMULA = ("E_c(n')/pi = L0_c * max(0, 1 + dot(u_c, n' - n)) for c in R, G, B; u_c = texel / 255 * scale + bias "
+           "of the colour's texture, world space; n the vertex normal, n' the normal-mapped one")
+
+
+@lru_cache(maxsize=1)
+def fit_table() -> np.ndarray:
+    """(BINS, 2) (beta_z, beta_x) per bin of cos(theta) (bin k: cos^2 in [k, k + 1) / BINS), each
+    the mean over its bin (8-point Gauss-Legendre in cos theta, weight 2 cos) of the least-squares
+    fit of max(0, w . n') / (w . n) - 1 by beta_z (n'_z - 1) + beta_x n'_x over 48 x 48 normals
+    n' evenly spread (in solid angle) over the cone of half-angle CONE about n = z."""
+    grid, sub = 48, 8
+    g = (np.arange(grid) + 0.5) / grid
+    z = np.repeat(1 - (1 - np.cos(CONE)) * g, grid)
+    phi = np.tile(2 * np.pi * g, grid)
+    x = np.sqrt(1 - z * z) * np.cos(phi)
+    fit = np.linalg.pinv(np.stack([z - 1, x], 1))
+    nodes, weights = np.polynomial.legendre.leggauss(sub)
+    edges = np.sqrt(np.arange(BINS + 1) / BINS)
+    c0, c1 = edges[:-1, None], edges[1:, None]
+    c = (c0 + c1) / 2 + (c1 - c0) / 2 * nodes[None]
+    w = (c1 - c0) / 2 * weights[None] * 2 * c
+    w /= w.sum(1, keepdims=True)
+    s = np.sqrt(1 - c * c)
+    response = np.zeros((BINS, len(z)))
+    for j in range(sub):
+        response += w[:, j, None] * np.maximum(0, c[:, j, None] * z[None] + s[:, j, None] * x[None]) / c[:, j, None]
+    return (response - 1) @ fit.T
+
+
+def beta(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(m, 3) the fit's vector beta_z n + beta_x t (t: d's direction along the surface) for light
+    from unit directions d (m, 3) at shading normals ns (m, 3); 0 where d is under ns."""
+    cos = np.einsum("ij,ij->i", ns, d)
+    table = fit_table()
+    k = np.clip((np.maximum(cos, 0.0) ** 2 * BINS).astype(np.int64), 0, BINS - 1)
+    along = d - cos[:, None] * ns
+    length = np.linalg.norm(along, axis=1)
+    t = along / np.where(length > 1e-12, length, 1.0)[:, None]
+    out = table[k, 0, None] * ns + table[k, 1, None] * t
+    out[cos <= 0] = 0.0
+    return out
+
+
+@dataclass(frozen=True)
+class Directional:
+    """l0 (t, 3): this pass's own E/pi; b (t, 3, 3): per colour, the sum of the pieces' c x beta;
+    u (t, 3, 3): per colour b / l0 (0 where the colour is dark: ENCODING); std_error (t,): the
+    standard error of the luminance's |u| from the rays' spread; images: per atlas (H, W, 9)
+    float32 u (CHANNELS), dilated; rays: rays cast."""
+
+    l0: np.ndarray
+    b: np.ndarray
+    u: np.ndarray
+    std_error: np.ndarray
+    images: list
+    rays_per_texel: int
+    emitter_samples: int
+    rays: int
+
+    def mono(self) -> np.ndarray:
+        """(t, 3) one vector for the luminance (MonoSH), for comparison."""
+        lum = self.l0 @ LUMINANCE
+        u = np.einsum("c,tcx->tx", LUMINANCE, self.b) / np.where(lum > 1e-12, lum, 1.0)[:, None]
+        u[lum <= 1e-12] = 0.0
+        return u
+
+    def summary(self, texels: Texels) -> dict:
+        """The report's directional entry."""
+        shown = texels.shown & texels.valid
+        size = np.linalg.norm(np.einsum("c,tcx->tx", LUMINANCE, self.u[shown]), axis=1)
+        se = self.std_error[shown]
+        return {"encoding": ENCODING, "formula": FORMULA, "cone_degrees": float(np.degrees(CONE)),
+                "rays_per_texel": self.rays_per_texel, "emitter_samples": self.emitter_samples, "rays": self.rays,
+                "texels": int(shown.sum()), "mean_length": float(size.mean()) if len(size) else 0.0,
+                "median_std_error": float(np.median(se)) if len(se) else 0.0,
+                "p95_std_error": float(np.percentile(se, 95)) if len(se) else 0.0}
+
+
+def shade(l0: np.ndarray, u: np.ndarray, n: np.ndarray, n_mapped: np.ndarray) -> np.ndarray:
+    """(m, 3) E(n')/pi from L0 (m, 3), u (m, 3) (or (m, 3, 3) per colour), normals n, n' (m, 3)."""
+    dn = n_mapped - n
+    if u.ndim == 3:
+        return l0 * np.maximum(0.0, 1.0 + np.einsum("icx,ix->ic", u, dn))
+    return l0 * np.maximum(0.0, 1.0 + np.einsum("ix,ix->i", u, dn))[:, None]
+
+
+def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, value: np.ndarray,
+                rays: int, emitter_samples: int, rng: np.random.Generator) -> Directional:
+    """Every valid texel's L1 vector (see the module), lit by the gathered lightmap `value`."""
+    t = len(texels)
+    images = lit_images(texels, atlas, value)
+    lights = EmitterSampler(scene)
+    nee = emitter_samples if lights.total > 0 else 0
+    b = np.zeros((t, 3, 3))
+    l0 = np.zeros((t, 3))
+    var = np.zeros(t)
+    cast = _punctual(scene, texels, tracer, b, l0)
+
+    def block(item):
+        rows, stream = item
+        keys = stream.random((len(rows), rays))
+        jitter = stream.random((len(rows) * rays, 2))
+        bb, ll, vv = np.zeros((len(rows), 3, 3)), np.zeros((len(rows), 3)), np.zeros(len(rows))
+        n_cast = 0
+        for a, z in pieces(len(rows), rays):
+            origin, ns, d, _ = cosine_rays(texels, tracer, rays, rows[a:z], keys[a:z], jitter[a * rays:z * rays])
+            density = rays * np.einsum("ij,ij->i", ns, d) / np.pi
+            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density)
+            n_cast += len(d)
+            r = beta(ns, d).reshape(z - a, rays, 3)
+            light = light.reshape(z - a, rays, 3)
+            bb[a:z] += np.einsum("trc,trx->tcx", light, r) / rays
+            ll[a:z] += light.mean(1)
+            lum = (light @ LUMINANCE)[:, :, None] * r
+            vv[a:z] += lum.var(1).sum(1) / max(rays - 1, 1)
+        if nee:
+            n_cast += _emitters(scene, texels, tracer, lights, rows, stream, nee, rays, bb, ll)
+        return rows, bb, ll, vv, n_cast
+
+    streams = texel_streams(texels, rays, rng)
+    for rows, bb, ll, vv, n in tracer.map_blocks(block, streams, [len(r) * rays for r, _ in streams]):
+        b[rows] += bb
+        l0[rows] += ll
+        var[rows] = vv
+        cast += n
+    lum = l0 @ LUMINANCE
+    dark = lum <= 1e-12
+    safe = np.where(dark, 1.0, lum)
+    lit = l0[:, :, None] > 1e-12
+    u = np.where(lit, b / np.where(lit, l0[:, :, None], 1.0), 0.0)
+    u[~texels.valid] = 0.0
+    se = np.where(dark, 0.0, np.sqrt(var) / safe)
+    imgs, cov, _ = lightmap.images(texels, atlas, u.reshape(t, 9))
+    images = [np.concatenate([dilate(i[..., 3 * k:3 * k + 3], c) for k in range(3)], 2) for i, c in zip(imgs, cov)]
+    return Directional(l0=l0, b=b, u=u, std_error=se, images=images,
+                       rays_per_texel=rays, emitter_samples=nee, rays=cast)
+
+
+def _punctual(scene: Scene, texels: Texels, tracer: Tracer, b: np.ndarray, l0: np.ndarray) -> int:
+    """Adds every punctual light's pieces at the texels' sub-samples into b and l0; rays cast."""
+    if len(scene.lights) == 0 or len(texels) == 0:
+        return 0
+    n_live = (texels.sample_triangle >= 0).sum(1).astype(np.float64)
+    ti, _, p, ns, ng, origin = punctual_samples(scene, texels, tracer)
+    cast = 0
+    for k in range(len(scene.lights)):
+        e, L, n = punctual_light(scene, k, p, ns, ng, origin, tracer)
+        cast += n
+        c = e * scene.lights.intensity[k][None, :] / np.maximum(n_live[ti], 1)[:, None]
+        r = beta(ns, np.ascontiguousarray(L))
+        for ch in range(3):
+            l0[:, ch] += np.bincount(ti, weights=c[:, ch], minlength=len(texels))
+            for x in range(3):
+                b[:, ch, x] += np.bincount(ti, weights=c[:, ch] * r[:, x], minlength=len(texels))
+    return cast
+
+
+def _emitters(scene, texels, tracer, lights, rows, stream, samples, rays, bb, ll) -> int:
+    """Next-event samples toward emitters (as stages.direct.emitters casts them, MIS-weighted
+    against `rays` cosine rays) added into a block's bb, ll; shadow rays cast."""
+    keys = stream.random((len(rows), samples))
+    jitter = stream.random((len(rows) * samples, 2))
+    cast = 0
+    for a, z in pieces(len(rows), samples):
+        _, origin, ns, ng = ray_origins(texels, tracer, samples, rows[a:z], keys[a:z])
+        m = len(origin)
+        L, dist, bary, tri, factor = (np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64),
+                                      np.empty(m))
+        kernels.emitter_samples(origin, ns, ng, jitter[a * samples:z * samples], samples, lights.cdf, scene.positions,
+                                tracer.geometric_normals, lights.double_sided, lights.power, lights.total,
+                                lights.areas, float(tracer.offset), rays, L, dist, bary, tri, factor)
+        idx = np.flatnonzero(factor > 0)
+        passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 4 * tracer.offset)
+        cast += len(idx)
+        c = np.zeros((m, 3))
+        c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None] / samples
+        r = beta(ns, L).reshape(z - a, samples, 3)
+        c = c.reshape(z - a, samples, 3)
+        bb[a:z] += np.einsum("trc,trx->tcx", c, r)
+        ll[a:z] += c.sum(1)
+    return cast
