@@ -85,7 +85,8 @@ def test_cornell_probes_match_rays_cast_from_them(cornell):
     y = probes.basis(d)
     worst = 0.0
     for k in np.flatnonzero(middle)[:4]:
-        radiance, back = incoming.radiance(res.scene, res.patches, res.atlas, tracer, images, np.repeat(pr.position[k][None], len(d), 0), d)
+        at = np.repeat(pr.position[k][None], len(d), 0)
+        radiance, back = incoming.radiance(res.scene, res.patches, res.atlas, tracer, images, at, d)
         assert back == 0
         ref = (4 * np.pi / len(d)) * (y.T @ radiance) * probes.BANDS[:, None]
         got, want = probes.evaluate(pr.sh[k], SIX), probes.evaluate(ref, SIX)

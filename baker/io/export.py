@@ -232,8 +232,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
     _unlit_keep_their_materials(doc, src, rewritten)
     if moved:
-        _read_moved_texcoord(doc, moved, keep, {t for t in textures + (ao_textures or []) + [i for e in dir_entries or [] for i in e["textures"]]
-                                               if t is not None})
+        ours = textures + (ao_textures or []) + [i for e in dir_entries or [] for i in e["textures"]]
+        _read_moved_texcoord(doc, moved, keep, {t for t in ours if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
