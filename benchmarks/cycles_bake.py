@@ -1,6 +1,7 @@
 """Runs inside Blender: bake Cycles DIFFUSE (direct + indirect, no colour) into TEXCOORD_1.
 
     blender -b --factory-startup --python benchmarks/cycles_bake.py -- IN.glb OUT_DIR W H S1,S2,... [--seed N]
+        [--normal-maps]
 
 Imports IN.glb (a lightbake output) with Blender's glTF importer; makes every material a
 Lambertian diffuse (the base colour) plus emission, from the front faces only where the glTF
@@ -8,7 +9,9 @@ material is single-sided (the importer turns backface culling on for it; Cycles'
 two-sided), from both where it is doubleSided, as glTF says; gives lights radius 0 (glTF lights are
 points; the importer makes them 0.25 m); sets unlimited-enough diffuse bounces (128, no
 clamping, no adaptive sampling, no denoising) so that Cycles solves the same problem as radiosity;
-turns on next-event estimation toward emissive meshes (the imported materials come with it off,
+with --normal-maps, keeps the material's normal map (the importer's Normal Map node, on
+TEXCOORD_0) as the diffuse's Normal, so that Cycles bakes the normal-mapped irradiance; turns on
+next-event estimation toward emissive meshes (the imported materials come with it off,
 which leaves Cycles hitting the light by chance: 4x the noise); then for each sample count bakes
 into a W x H float image on the second UV map (TEXCOORD_1, 'UVMap.001') and saves
 OUT_DIR/cycles_<samples>_seed<N>.exr, Non-Color (linear), and OUT_DIR/cycles_seed<N>.json with the
@@ -26,6 +29,19 @@ import bpy  # noqa: E402
 
 
 TWO_SIDED = False  # --two-sided-emission: let Cycles emit from back faces too (no Backfacing mix)
+NORMAL_MAPS = False  # --normal-maps: keep each material's normal map (the importer's Normal Map node) on the diffuse
+
+
+def upstream(nt, socket) -> set:
+    """The nodes that feed `socket`, through every link."""
+    found, todo = set(), [link.from_node for link in nt.links if link.to_socket == socket]
+    while todo:
+        node = todo.pop()
+        if node.name in found:
+            continue
+        found.add(node.name)
+        todo += [link.from_node for link in nt.links if link.to_node == node]
+    return found
 
 
 def lambertian(mat, two_sided=False):
@@ -34,10 +50,15 @@ def lambertian(mat, two_sided=False):
     base = tuple(pr.inputs["Base Color"].default_value) if pr else (0.8, 0.8, 0.8, 1)
     emis = tuple(pr.inputs["Emission"].default_value) if pr else (0, 0, 0, 1)
     strength = pr.inputs["Emission Strength"].default_value if pr else 0.0
+    keep = upstream(nt, pr.inputs["Normal"]) if NORMAL_MAPS and pr else set()
+    normal = next((link.from_socket for link in nt.links if pr and link.to_socket == pr.inputs["Normal"]), None)
     for n in list(nt.nodes):
-        nt.nodes.remove(n)
+        if n.name not in keep:
+            nt.nodes.remove(n)
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     diff = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    if normal is not None and keep:
+        nt.links.new(normal, diff.inputs["Normal"])
     diff.inputs["Color"].default_value = base
     if strength > 0 and max(emis[:3]) > 0:
         em = nt.nodes.new("ShaderNodeEmission")
@@ -87,11 +108,14 @@ def drop_back_copies(ob) -> set:
 
 
 def main():
-    global TWO_SIDED
+    global TWO_SIDED, NORMAL_MAPS
     argv = sys.argv[sys.argv.index("--") + 1:]
     if "--pattern" in argv:
         i = argv.index("--pattern")
         del argv[i:i + 2]
+    if "--normal-maps" in argv:
+        argv.remove("--normal-maps")
+        NORMAL_MAPS = True
     if "--two-sided-emission" in argv:
         argv.remove("--two-sided-emission")
         TWO_SIDED = True

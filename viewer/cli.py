@@ -50,6 +50,9 @@ def add_parser(sub, parents=()):
     p.add_argument("--probe-sphere", metavar="X,Y,Z", help="draw a test sphere here lit by the file's light probes "
                                                            "(a file baked with --probes), as an engine lights a "
                                                            "dynamic object")
+    p.add_argument("--no-directional", action="store_true",
+                   help="shade with the lightmap alone where the file also has directional lightmaps (lightbake "
+                        "--directional): what an undirected bake shows of its normal maps")
     p.add_argument("--exposure", default="auto", help="exposure in stops (EV), or 'auto' (default): metered so that "
                                                       "the scene shows neither black nor white, in any units")
     p.add_argument("--mode", choices=MODES, default="lit", help="what to show (default lit)")
@@ -72,9 +75,11 @@ def cmd_view(a) -> int:
         raise ViewerError(str(e)) from None
     if a.screenshot and not a.frames:
         from .render import screenshot
-        screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at, sphere)
+        screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at, sphere,
+                   not a.no_directional)
         print(f"wrote {a.screenshot}")
         return 0
     from . import scene, window
     return window.run(a.input, scene.read(a.input), size, a.camera, exposure, a.mode, a.tone, frames=a.frames,
-                      capture=a.screenshot, look_from=look_from, look_at=look_at, probe_sphere=sphere)
+                      capture=a.screenshot, look_from=look_from, look_at=look_at, probe_sphere=sphere,
+                      directional=not a.no_directional)

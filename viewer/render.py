@@ -50,11 +50,11 @@ GL_RGBA8 = 0x8058
 VERTEX = """
 #version 330
 uniform mat4 clip_from_world;
-in vec3 in_pos; in vec2 in_uv0; in vec2 in_uv1;
-out vec2 v_uv0; out vec2 v_uv1;
+in vec3 in_pos; in vec2 in_uv0; in vec2 in_uv1; in vec3 in_nrm; in vec4 in_tan;
+out vec2 v_uv0; out vec2 v_uv1; out vec3 v_nrm; out vec4 v_tan;
 void main() {
     gl_Position = clip_from_world * vec4(in_pos, 1.0);
-    v_uv0 = in_uv0; v_uv1 = in_uv1;
+    v_uv0 = in_uv0; v_uv1 = in_uv1; v_nrm = in_nrm; v_tan = in_tan;
 }
 """
 
@@ -67,7 +67,13 @@ uniform bool has_base; uniform bool has_emis; uniform bool has_lm; uniform int m
 uniform bool base_on_uv1; uniform bool lm_rgbm;
 uniform mat3 base_xf; uniform mat3 emis_xf;  // KHR_texture_transform, on glTF's uvs (v down)
 uniform float density_mid; uniform int alpha_mode; uniform float alpha_cutoff;
-in vec2 v_uv0; in vec2 v_uv1;
+// lightbake --directional: E_c(n')/pi = L0_c max(0, 1 + u_c . (n' - n)), u_c = texel * scale + bias
+// (TEXCOORD_1), n the vertex normal, n' the normal-mapped one (the material's normalTexture)
+uniform sampler2D normal_tex; uniform bool has_normal; uniform float normal_scale; uniform bool normal_on_uv1;
+uniform mat3 normal_xf;
+uniform sampler2D dir_r; uniform sampler2D dir_g; uniform sampler2D dir_b; uniform bool has_dir;
+uniform vec3 dir_scale[3]; uniform vec3 dir_bias[3];
+in vec2 v_uv0; in vec2 v_uv1; in vec3 v_nrm; in vec4 v_tan;
 out vec4 f_color;
 vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
 ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(id % w, id / w); }
@@ -84,6 +90,23 @@ void main() {
     if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
     vec4 lm_texel = texture(lightmap, v_uv1);
     vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
+    if (has_lm && has_dir) {
+        vec3 n = normalize(v_nrm);
+        if (!gl_FrontFacing) n = -n;
+        vec3 nm = n;
+        if (has_normal) {  // glTF: n' = T x + B y + N z, B = cross(N, T) w, xy scaled
+            vec3 t = normalize(v_tan.xyz - n * dot(n, v_tan.xyz));
+            vec3 b = cross(n, t) * (v_tan.w < 0.0 ? -1.0 : 1.0);
+            vec3 m = texture(normal_tex, moved(normal_xf, normal_on_uv1 ? v_uv1 : v_uv0)).xyz * 2.0 - 1.0;
+            m.xy *= normal_scale;
+            nm = normalize(t * m.x + b * m.y + n * m.z);
+        }
+        vec3 dn = nm - n;
+        vec3 ur = texture(dir_r, v_uv1).rgb * dir_scale[0] + dir_bias[0];
+        vec3 ug = texture(dir_g, v_uv1).rgb * dir_scale[1] + dir_bias[1];
+        vec3 ub = texture(dir_b, v_uv1).rgb * dir_scale[2] + dir_bias[2];
+        light *= max(vec3(0.0), 1.0 + vec3(dot(ur, dn), dot(ug, dn), dot(ub, dn)));
+    }
     float gain = exp2(exposure);
     vec3 c;
     int id = tri_offset + gl_PrimitiveID;
@@ -232,10 +255,12 @@ def auto_camera(bounds, yfov=np.radians(45), aspect=16 / 9):
 class Renderer:
     """Holds the GPU resources of one View on one moderngl context."""
 
-    def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None):
+    def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None, directional: bool = True):
         """probe_sphere: a point where a test sphere (albedo PROBE_ALBEDO) lit by the file's light
-        probes is drawn, as a dynamic object in an engine would be."""
-        self.ctx, self.view, self.samples = ctx, view, samples
+        probes is drawn, as a dynamic object in an engine would be. directional: shade with the
+        file's directional lightmaps (lightbake --directional) and normal maps where it has them
+        (False: the lightmap alone, as an undirected bake shows)."""
+        self.ctx, self.view, self.samples, self.directional = ctx, view, samples, directional
         self.sphere = None
         if probe_sphere is not None:
             if view.probes is None:
@@ -274,11 +299,15 @@ class Renderer:
         chart_base = 0
         for d in view.draws:
             # Flip v: glTF's uv origin is the image's top-left, the textures were uploaded bottom-up.
-            data = np.concatenate([d.positions, d.uv0 * [1, -1] + [0, 1], d.uv1 * [1, -1] + [0, 1]],
-                                  1).astype(np.float32)
+            tangents = d.tangents if d.tangents is not None else np.tile([1.0, 0.0, 0.0, 1.0], (len(d.positions), 1))
+            data = np.concatenate([d.positions, d.uv0 * [1, -1] + [0, 1], d.uv1 * [1, -1] + [0, 1], d.normals,
+                                   tangents], 1).astype(np.float32)
             vbo = ctx.buffer(data.tobytes())
             ibo = ctx.buffer(d.indices.astype(np.uint32).tobytes())
-            vao = ctx.vertex_array(self.prog, [(vbo, "3f 2f 2f", "in_pos", "in_uv0", "in_uv1")], ibo, 4)
+            names = ["in_pos", "in_uv0", "in_uv1", "in_nrm", "in_tan"]
+            live = [n for n in names if n in self.prog]
+            fmt = " ".join(f if n in live else f"{f[0]}x4" for n, f in zip(names, ("3f", "2f", "2f", "3f", "4f")))
+            vao = ctx.vertex_array(self.prog, [(vbo, fmt, *live)], ibo, 4)
             self.vaos.append(vao)
             self.ibos.append(ibo)
             tri_centres = d.positions[d.indices.astype(np.int64)].mean(1).astype(np.float64) if len(d.indices) \
@@ -338,7 +367,8 @@ class Renderer:
         p["mode"].value = MODES.index(mode)
         p["exposure"].value = float(exposure)
         p["density_mid"].value = self.density_mid
-        for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4)):
+        for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4),
+                           ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8)):
             p[name].value = unit
         self.tri_chart.use(3)
         self.tri_texel.use(4)
@@ -391,9 +421,19 @@ class Renderer:
         else:
             ctx.enable(ctx.CULL_FACE)
         for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
-                                ("has_lm", d.lightmap, 2)):
+                                ("has_lm", d.lightmap, 2), ("has_normal", d.normal_texture, 5)):
             p[flag].value = idx >= 0
             (self.textures[idx] if idx >= 0 else self.white).use(unit)
+        p["normal_scale"].value = float(d.normal_scale)
+        p["normal_on_uv1"].value = d.normal_uv == 1
+        p["normal_xf"].write((_IDENTITY if d.normal_uv_transform is None else d.normal_uv_transform).T.astype("f4").tobytes())
+        on = d.directional is not None and self.directional
+        p["has_dir"].value = on
+        for unit, idx in zip((6, 7, 8), d.directional if on else (-1, -1, -1)):
+            (self.textures[idx] if idx >= 0 else self.white).use(unit)
+        if on:
+            p["dir_scale"].write(np.asarray(d.directional_scale, "f4").tobytes())
+            p["dir_bias"].write(np.asarray(d.directional_bias, "f4").tobytes())
         self.vaos[k].render()
 
     def hdr_pixels(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0) -> np.ndarray:
@@ -503,16 +543,16 @@ def headless_context():
 
 
 def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp",
-               look_from=None, look_at=None, probe_sphere=None):
+               look_from=None, look_at=None, probe_sphere=None, directional=True):
     """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image. exposure: EV,
-    or 'auto' (the command line's default); probe_sphere: see Renderer."""
+    or 'auto' (the command line's default); probe_sphere, directional: see Renderer."""
     from PIL import Image
 
     from . import scene as scene_mod
     view = scene_mod.read(path_in)
     ctx = headless_context()
     try:
-        r = Renderer(ctx, view, probe_sphere=probe_sphere)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional)
         cam = camera_for(view, camera, size[0] / size[1], look_from, look_at)
         img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
     finally:

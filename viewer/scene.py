@@ -77,6 +77,14 @@ class Draw:
     double_sided: bool = False  # glTF doubleSided: else back faces are culled, as engines do
     alpha_mode: str = "OPAQUE"  # glTF alphaMode: OPAQUE (alpha ignored), MASK (alpha test), BLEND (blended)
     alpha_cutoff: float = 0.5  # MASK: fragments whose alpha is below this are discarded
+    tangents: np.ndarray = None  # (v, 4) float32 world tangent xyz and handedness w (glTF TANGENT, else from uv0)
+    normal_texture: int = -1  # the material's normalTexture (linear), or -1
+    normal_scale: float = 1.0
+    normal_uv: int = 0
+    normal_uv_transform: np.ndarray = None
+    directional: tuple = None  # lightbake --directional: (r, g, b) texture indices on TEXCOORD_1, or None
+    directional_scale: np.ndarray = None  # (3, 3) per colour, per axis: u = texel x scale + bias
+    directional_bias: np.ndarray = None
 
 
 @dataclass
@@ -478,9 +486,54 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
             lm = exr(extra["lightmap"])
             if lm >= 0 and a.TEXCOORD_1 is None:
                 raise ViewerError(f"{d.path}: primitive {name} has a MOZ_lightmap material but no TEXCOORD_1")
+    ntex, nscale, nuv, nxf, dirs, dscale, dbias = -1, 1.0, 0, None, None, None, None
+    if prim.material is not None:
+        if m.normalTexture is not None:
+            ntex = texture(m.normalTexture.index, False)
+            nscale = float(m.normalTexture.scale if m.normalTexture.scale is not None else 1.0)
+            nuv, nxf = _uv_transform(m.normalTexture, d.path)
+        entry = extra.get("directional")
+        if isinstance(entry, dict) and lm >= 0:
+            try:
+                dirs = tuple(texture(int(i), False) for i in entry["textures"])
+                dscale = np.asarray(entry["scale"], np.float32).reshape(3, 3)
+                dbias = np.asarray(entry["bias"], np.float32).reshape(3, 3)
+            except (KeyError, TypeError, ValueError):
+                raise ViewerError(f"{d.path}: material {prim.material}'s extras.lightbake.directional is not three "
+                                  f"textures with a scale and bias each: {entry}") from None
+            if min(dirs) < 0:
+                dirs = None
+    if a.TANGENT is not None:
+        tan = d.accessor(a.TANGENT)[:, :4].astype(np.float64)
+        wtan = tan[:, :3] @ world[:3, :3].T
+        wtan /= np.maximum(np.linalg.norm(wtan, axis=1, keepdims=True), 1e-30)
+        wtan = np.concatenate([wtan, tan[:, 3:4] * (-1.0 if det < 0 else 1.0)], 1)
+    else:
+        wtan = _tangents(wp, nrm, uv0.astype(np.float64), tri)
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
                 etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, base_xf, emis_xf, rgbm, double, alpha_mode,
-                cutoff)
+                cutoff, wtan.astype(np.float32), ntex, nscale, nuv, nxf, dirs, dscale, dbias)
+
+
+def _tangents(pos: np.ndarray, nrm: np.ndarray, uv: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(v, 4) world tangents from the uvs where the file gives none (glTF asks for MikkTSpace;
+    this is its per-triangle start, summed at the vertices): xyz along +u, w the handedness that
+    makes cross(N, T) w point up the image (toward -v: glTF's v runs down it)."""
+    t = np.zeros((len(pos), 3))
+    b = np.zeros((len(pos), 3))
+    if len(tri):
+        e1, e2 = pos[tri[:, 1]] - pos[tri[:, 0]], pos[tri[:, 2]] - pos[tri[:, 0]]
+        d1, d2 = uv[tri[:, 1]] - uv[tri[:, 0]], uv[tri[:, 2]] - uv[tri[:, 0]]
+        det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+        r = np.where(np.abs(det) > 1e-20, 1.0 / np.where(det == 0, 1.0, det), 0.0)[:, None]
+        for k in range(3):
+            np.add.at(t, tri[:, k], (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r)  # dP/du
+            np.add.at(b, tri[:, k], (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r)  # dP/dv
+    t -= np.einsum("ij,ij->i", t, nrm)[:, None] * nrm
+    length = np.linalg.norm(t, axis=1, keepdims=True)
+    t = np.where(length > 1e-20, t / np.maximum(length, 1e-30), np.array([1.0, 0.0, 0.0]))
+    w = np.where(np.einsum("ij,ij->i", np.cross(nrm, t), b) > 0, -1.0, 1.0)
+    return np.concatenate([t, w[:, None]], 1)
 
 
 def _uv_transform(info, path) -> tuple[int, np.ndarray | None]:

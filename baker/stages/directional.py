@@ -88,6 +88,14 @@ def fit_table() -> np.ndarray:
     return (response - 1) @ fit.T
 
 
+def along(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(m, 3) d / (d . n): the response of light from one direction to the turn, unclamped (the
+    shading formula's max(0, ...) clamps it): exact for a single small source at any angle; 0
+    where d is under ns."""
+    cos = np.einsum("ij,ij->i", ns, d)
+    return np.where(cos[:, None] > 1e-9, d / np.maximum(cos, 1e-9)[:, None], 0.0)
+
+
 def beta(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
     """(m, 3) the fit's vector beta_z n + beta_x t (t: d's direction along the surface) for light
     from unit directions d (m, 3) at shading normals ns (m, 3); 0 where d is under ns."""
@@ -166,11 +174,15 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
         for a, z in pieces(len(rows), rays):
             origin, ns, d, _ = cosine_rays(texels, tracer, rays, rows[a:z], keys[a:z], jitter[a * rays:z * rays])
             density = rays * np.einsum("ij,ij->i", ns, d) / np.pi
-            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density)
+            emitted = np.zeros((len(d), 3))
+            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density,
+                                emitted)
             n_cast += len(d)
             r = beta(ns, d).reshape(z - a, rays, 3)
             light = light.reshape(z - a, rays, 3)
-            bb[a:z] += np.einsum("trc,trx->tcx", light, r) / rays
+            small = emitted.reshape(z - a, rays, 3)
+            bb[a:z] += (np.einsum("trc,trx->tcx", light - small, r)
+                        + np.einsum("trc,trx->tcx", small, along(ns, d).reshape(z - a, rays, 3))) / rays
             ll[a:z] += light.mean(1)
             lum = (light @ LUMINANCE)[:, :, None] * r
             vv[a:z] += lum.var(1).sum(1) / max(rays - 1, 1)
@@ -208,7 +220,7 @@ def _punctual(scene: Scene, texels: Texels, tracer: Tracer, b: np.ndarray, l0: n
         e, L, n = punctual_light(scene, k, p, ns, ng, origin, tracer)
         cast += n
         c = e * scene.lights.intensity[k][None, :] / np.maximum(n_live[ti], 1)[:, None]
-        r = beta(ns, np.ascontiguousarray(L))
+        r = along(ns, np.ascontiguousarray(L))
         for ch in range(3):
             l0[:, ch] += np.bincount(ti, weights=c[:, ch], minlength=len(texels))
             for x in range(3):
@@ -235,7 +247,7 @@ def _emitters(scene, texels, tracer, lights, rows, stream, samples, rays, bb, ll
         cast += len(idx)
         c = np.zeros((m, 3))
         c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None] / samples
-        r = beta(ns, L).reshape(z - a, samples, 3)
+        r = along(ns, L).reshape(z - a, samples, 3)
         c = c.reshape(z - a, samples, 3)
         bb[a:z] += np.einsum("trc,trx->tcx", c, r)
         ll[a:z] += c.sum(1)
