@@ -146,3 +146,179 @@ def test_without_the_option_the_stage_is_skipped_and_says_why(tmp_path):
     assert stage["skipped"] is True and "--directional" in stage["reason"]
     assert rep["directional"] is None and "directional" not in rep["lightmaps"][0]
     assert not list(Path(tmp_path).glob("*_dir.exr"))
+
+
+# --- against Cycles: a normal-mapped floor and wall lit from one side (fixtures/blender/normalmap.py)
+
+ROOT = Path(__file__).resolve().parents[1]
+NORMALMAP = ROOT / "fixtures" / "blender" / "normalmap.glb"
+CYCLES_SAMPLES = 256
+
+
+def _png(doc, texture_index):
+    blob = doc.binary_blob()
+    view = doc.bufferViews[doc.images[doc.textures[texture_index].source].bufferView]
+    return np.asarray(Image.open(io.BytesIO(blob[view.byteOffset:view.byteOffset + view.byteLength])).convert("RGB"),
+                      np.float64)
+
+
+def _bilinear_repeat(img, uv):
+    """img (H, W, C) at glTF uvs (m, 2) (v down the image), repeating, as a sampler's default wrap."""
+    h, w = img.shape[:2]
+    x, y = uv[:, 0] * w - 0.5, uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    tx, ty = (x - x0)[:, None], (y - y0)[:, None]
+
+    def at(yy, xx):
+        return img[yy % h, xx % w]
+    return (1 - ty) * ((1 - tx) * at(y0, x0) + tx * at(y0, x0 + 1)) + ty * ((1 - tx) * at(y0 + 1, x0) + tx * at(y0 + 1, x0 + 1))
+
+
+def mapped_normals(res, doc):
+    """Each texel's centre, its vertex normal n and its normal-mapped n' as glTF defines it:
+    n' = normalize(T x + B y + N z), (x, y, z) = 2 texel - 1 of the material's normalTexture at the
+    centre's TEXCOORD_0, T along +u, B = cross(N, T) w pointing up the image (toward -v)."""
+    tx, sc = res.texels, res.scene
+    live = tx.sample_triangle >= 0
+    centre = (tx.sample_position * live[..., None]).sum(1) / np.maximum(live.sum(1), 1)[:, None]
+    n = (tx.sample_normal * live[..., None]).sum(1)
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-30)[:, None]
+    p, uv = sc.positions[tx.triangle], sc.uv0[tx.triangle].astype(np.float64)
+    e1, e2, d = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], centre - p[:, 0]
+    d11, d12, d22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    d1, d2 = (d * e1).sum(1), (d * e2).sum(1)
+    den = d11 * d22 - d12 * d12
+    b1, b2 = (d22 * d1 - d12 * d2) / den, (d11 * d2 - d12 * d1) / den
+    at = (1 - b1 - b2)[:, None] * uv[:, 0] + b1[:, None] * uv[:, 1] + b2[:, None] * uv[:, 2]
+    du1, du2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    r = 1.0 / (du1[:, 0] * du2[:, 1] - du2[:, 0] * du1[:, 1])
+    t = (e1 * du2[:, 1:2] - e2 * du1[:, 1:2]) * r[:, None]
+    dpdv = (e2 * du1[:, 0:1] - e1 * du2[:, 0:1]) * r[:, None]
+    t -= (t * n).sum(1)[:, None] * n
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    b = np.cross(n, t)
+    b *= -np.sign((b * dpdv).sum(1))[:, None]
+    mat = doc.materials[0]
+    m = _bilinear_repeat(_png(doc, mat.normalTexture.index) / 255.0 * 2 - 1, at)
+    nm = t * m[:, 0:1] + b * m[:, 1:2] + n * m[:, 2:3]
+    return centre, n, nm / np.linalg.norm(nm, axis=1)[:, None]
+
+
+def _cycles(tmp_path, glb, size, seed):
+    import os
+    import shutil
+    import subprocess
+    blender = shutil.which("blender")
+    if blender is None:
+        if os.environ.get("CI"):
+            pytest.fail("blender is not installed (Debian: blender python3-numpy)")
+        pytest.skip("blender not installed")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(ROOT / "benchmarks" / "cycles_bake.py"),
+                        "--", str(glb), str(tmp_path), str(size[0]), str(size[1]), str(CYCLES_SAMPLES),
+                        "--normal-maps", "--seed", str(seed)], capture_output=True, text=True, timeout=600, env=env)
+    out = tmp_path / f"cycles_{CYCLES_SAMPLES}_seed{seed}.exr"
+    assert out.is_file(), r.stdout[-2000:] + r.stderr[-2000:]
+    from lightbake.io.images import read_exr
+    return read_exr(str(out))[..., :3].astype(np.float64)
+
+
+@pytest.mark.slow
+def test_normal_mapped_surfaces_lit_from_one_side_match_cycles(tmp_path):
+    """lightbake's directional shading (what an engine computes: the lightmap EXR, the three 8-bit
+    textures decoded with the material's scale and bias, the normal map at the texel) against
+    Cycles' DIFFUSE bake (direct + indirect, no colour) of the same file with its normal map kept,
+    texel by texel on the floor's and the wall's fronts.
+
+    Cycles darkens light that grazes a normal-mapped diffuse surface (Chiang et al. 2019's shadow
+    terminator term G(g), g = min(1, (Ng.w) / ((N'.w)(Ng.N'))), in Blender 3.4's diffuse BSDF),
+    which glTF engines and lightbake do not: the comparison is over the texels where G = 1 for
+    the lamp (about two thirds of them). Measured (medium, 2.5 cm texels, 2 x 256 Cycles
+    samples): mean |directional - Cycles| / mean Cycles 0.037 against Cycles' own 0.024 (half the
+    mean |seed 1 - seed 2|); the flat lightmap 0.35: the undirected bake misses the relief by ten
+    times as much. Stated bound: Cycles' noise + 0.04."""
+    out = tmp_path / "nm.glb"
+    res = bake(NORMALMAP, out, Settings(quality="medium", texel_size=0.025, directional=True))
+    tx = res.texels
+    doc = gl.GLTF2.load(str(out))
+    w, h = (int(v) for v in res.atlas.sizes[0])
+    c1, c2 = _cycles(tmp_path, out, (w, h), 1), _cycles(tmp_path, out, (w, h), 2)
+    cycles, noise = (c1 + c2) / 2, np.abs(c1 - c2) / 2
+    centre, n, nm = mapped_normals(res, doc)
+    mat = next(m for m in doc.materials if m.extras and "directional" in m.extras.get("lightbake", {}))
+    entry = mat.extras["lightbake"]["directional"]
+    u = np.stack([_png(doc, i) / 255.0 * np.asarray(entry["scale"][c]) + np.asarray(entry["bias"][c])
+                  for c, i in enumerate(entry["textures"])], 2)  # (H, W, 3 colours, 3 axes)
+    from lightbake.io.images import read_exr
+    lightmap = read_exr(str(tmp_path / "nm_lightmap0.exr")).astype(np.float64)
+    front = tx.valid & tx.shown & (tx.atlas == 0) & ((n[:, 1] > 0.9) | (n[:, 2] > 0.9))  # glTF +Y: floor, +Z: wall
+    lamp = res.scene.lights.position[0]
+    to = lamp - centre
+    to /= np.linalg.norm(to, axis=1)[:, None]
+    g = np.minimum(1.0, (n * to).sum(1) / np.maximum((nm * to).sum(1) * (n * nm).sum(1), 1e-12))
+    sel = front & (g >= 1.0)
+    assert sel.sum() > 0.5 * front.sum()
+    y, x = tx.y[sel], tx.x[sel]
+    l0 = lightmap[y, x]
+    got = directional.shade(l0, u[y, x], n[sel], nm[sel])
+    ref, se = cycles[y, x], noise[y, x]
+    err = np.abs(got - ref).mean() / ref.mean()
+    flat = np.abs(l0 - ref).mean() / ref.mean()
+    own = se.mean() / ref.mean()
+    print(f"directional {err:.4f}, flat {flat:.4f}, Cycles' noise {own:.4f}, texels {sel.sum()} of {front.sum()}")
+    assert err < own + 0.04, (err, own)
+    assert flat > 5 * err, (flat, err)
+
+
+def test_the_viewer_shades_with_the_normal_map_as_the_formula_says(tmp_path):
+    """The viewer (headless, linear pixels before the tone curve, lightmap mode: the light
+    alone) looking down at the normal-mapped floor: at the pixels where texel centres land, it
+    shows L0 x max(0, 1 + u . (n' - n)) as computed here from the same file (the normal map at
+    the centre's TEXCOORD_0, u from the 8-bit textures, L0 from the EXR); with --no-directional it
+    shows L0 alone, which misses the relief."""
+    from lightbake.io.images import read_exr
+    from lightbake.viewer import scene as vscene
+    from lightbake.viewer.render import Renderer, camera_for, headless_context, perspective
+    out = tmp_path / "nm.glb"
+    res = bake(NORMALMAP, out, Settings(quality="draft", texel_size=0.05, directional=True))
+    tx = res.texels
+    doc = gl.GLTF2.load(str(out))
+    centre, n, nm = mapped_normals(res, doc)
+    mat = next(m for m in doc.materials if m.extras and "directional" in m.extras.get("lightbake", {}))
+    entry = mat.extras["lightbake"]["directional"]
+    u = np.stack([_png(doc, i) / 255.0 * np.asarray(entry["scale"][c]) + np.asarray(entry["bias"][c])
+                  for c, i in enumerate(entry["textures"])], 2)
+    lightmap = read_exr(str(tmp_path / "nm_lightmap0.exr")).astype(np.float64)
+    size = (512, 512)
+    view = vscene.read(out)
+    cam = camera_for(view, None, 1.0, look_from=(0.0, 3.0, 0.3), look_at=(0.0, 0.0, 0.0))
+    ctx = headless_context()
+    try:
+        pixels = {on: Renderer(ctx, view, directional=on).hdr_pixels(size, *cam, mode="lightmap")[..., :3]
+                  for on in (True, False)}
+    finally:
+        ctx.release()
+    clip = perspective(cam[1], 1.0, cam[2], cam[3]) @ np.linalg.inv(cam[0])
+    p = np.c_[centre, np.ones(len(centre))] @ clip.T
+    ndc = p[:, :2] / p[:, 3:]
+    at = np.stack([(ndc[:, 0] + 1) / 2 * size[0], (1 - ndc[:, 1]) / 2 * size[1]], 1)  # continuous pixel coordinates
+    px = at.astype(int)
+    floor = tx.valid & tx.shown & (tx.atlas == 0) & (n[:, 1] > 0.9) & np.all((px > 2) & (px < size[0] - 3), 1)
+
+    def shown(img):  # the image bilinear at the points (pixel centres at i + 0.5)
+        f = at[floor] - 0.5
+        i = np.floor(f).astype(int)
+        t = f - i
+        return ((1 - t[:, 1:]) * ((1 - t[:, :1]) * img[i[:, 1], i[:, 0]] + t[:, :1] * img[i[:, 1], i[:, 0] + 1])
+                + t[:, 1:] * ((1 - t[:, :1]) * img[i[:, 1] + 1, i[:, 0]] + t[:, :1] * img[i[:, 1] + 1, i[:, 0] + 1]))
+    assert floor.sum() > 1000
+    want = directional.shade(lightmap[tx.y[floor], tx.x[floor]], u[tx.y[floor], tx.x[floor]], n[floor], nm[floor])
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    rel = {on: np.abs(shown(pixels[on]) @ lum - want @ lum) / np.maximum(want @ lum, 1e-6)
+           for on in (True, False)}
+    print({on: (float(np.median(r)), float(np.percentile(r, 90))) for on, r in rel.items()})
+    # measured: median 0.66%, 90th percentile 2.4% (the sRGB 8-bit lightmap against the EXR, the
+    # GPU's filtering); without the directional textures, median 42%
+    assert np.median(rel[True]) < 0.015 and np.percentile(rel[True], 90) < 0.05
+    assert np.median(rel[False]) > 5 * np.median(rel[True])
