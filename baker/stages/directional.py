@@ -13,26 +13,32 @@ medium): error / L0 (worst colour) mean 0.110 with MonoSH, 0.060 per colour, 0.2
 all: where the light from one side is red and from the other green, one direction for all three
 is wrong for each. Per colour is what the bake writes.
 
-The vector is the least-squares fit, over normals n' spread evenly over a cone of CONE around n,
-of the exact response of every piece of light to the turn: light of E/pi = c arriving from
+The vector sums every piece of light's response to the turn: light of E/pi = c arriving from
 direction w gives c max(0, w . n') / (w . n) at n' (the cosine law, and the surface itself hiding
-what is below it), fitted by c (1 + beta_z (n'_z - 1) + beta_x n'_x) in w's plane, tabulated
-(fit_table) over cos(theta) in BINS bins of equal cosine-weighted probability (each bin the mean
-of the fit over it: near the horizon the response grows like 1 / cos, which a bin mean keeps
-finite and unbiased for light that is even across the bin). The fit is exact for a single light
-within 90 degrees - CONE of the normal ((w . n') / (w . n)) and for an even sky over the
-hemisphere ((1 + cos t) / 2 at a tilt t), and the sum of the pieces' fits is the fit of their sum.
+what is below it).
+- A punctual light's (a single direction at each sub-sample, a shadow ray each) is taken whole,
+  c w / (w . n) (`along`): unclamped, it is exact at any angle where that light is the texel's,
+  as the shading's max(0, ...) clamps it.
+- Everything else (RAYS[quality] stratified cosine-weighted rays a texel from the gather's origins,
+  meeting the sky, albedo x the gathered lightmap and emitters, MIS-weighted against next-event
+  samples toward emitters: stages.incoming) is spread over many directions, and one direction's
+  clamp is not the sum's: each piece takes the least-squares fit, over normals n' spread evenly
+  over a cone of CONE around n, of c (1 + beta_z (n'_z - 1) + beta_x n'_x) in w's plane
+  (`beta`, tabulated by fit_table over cos(theta) in BINS bins of equal cosine-weighted
+  probability, each the mean of the fit over its bin: near the horizon the response grows like
+  1 / cos, which a bin mean keeps finite and unbiased for light that is even across the bin).
+  The fit is exact for light within 90 degrees - CONE of the normal and for an even sky over the
+  hemisphere ((1 + cos t) / 2 at a tilt t); the sum of the pieces' fits is the fit of their sum.
+  Measured both ways (benchmarks/directional.py, and the Cycles comparison in
+  tests/test_directional.py): the fit for emitters too, Cornell box 0.060 (whole: 0.074); whole
+  for a point light, the side-lit Blender scene 0.036 against Cycles (fitted: 0.054).
+u_c = the pieces' sum for colour c / their E/pi (this pass's own L0, so that its noise cancels in
+the ratio). An environment map is met by the rays alone.
 
-The pieces: every punctual light at each of the texel's sub-samples (a shadow ray each, exact
-directions); RAYS[quality] stratified cosine-weighted rays a texel (the gather's origins) meeting
-the sky, albedo x the gathered lightmap, and emitters, MIS-weighted against next-event samples
-toward emitters (stages.incoming); an environment map is met by the rays alone. u = the sum of
-the pieces' luminance x beta vectors / their luminance (this pass's own L0, so that its noise
-cancels in the ratio).
-
-Written per atlas as OUT_lightmapK_dir.exr (float RGB = u's x, y, z) and an 8-bit linear PNG in
-the glTF, u = byte / 255 x scale + bias per channel (io.export, the material's
-extras.lightbake.directional).
+Written per atlas as OUT_lightmapK_dir.exr (nine float channels, CHANNELS: R.x .. B.z, read them
+by name) and three 8-bit linear PNGs in the glTF, one a colour with u_c's x, y, z in R, G, B,
+u = byte / 255 x scale + bias per channel (io.export; the material's extras.lightbake.directional
+names them).
 """
 
 from __future__ import annotations
@@ -90,8 +96,8 @@ def fit_table() -> np.ndarray:
 
 def along(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
     """(m, 3) d / (d . n): the response of light from one direction to the turn, unclamped (the
-    shading formula's max(0, ...) clamps it): exact for a single small source at any angle; 0
-    where d is under ns."""
+    shading formula's max(0, ...) clamps it): exact at any angle for a punctual light where it
+    is the texel's light; 0 where d is under ns."""
     cos = np.einsum("ij,ij->i", ns, d)
     return np.where(cos[:, None] > 1e-9, d / np.maximum(cos, 1e-9)[:, None], 0.0)
 
@@ -174,15 +180,11 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
         for a, z in pieces(len(rows), rays):
             origin, ns, d, _ = cosine_rays(texels, tracer, rays, rows[a:z], keys[a:z], jitter[a * rays:z * rays])
             density = rays * np.einsum("ij,ij->i", ns, d) / np.pi
-            emitted = np.zeros((len(d), 3))
-            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density,
-                                emitted)
+            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density)
             n_cast += len(d)
             r = beta(ns, d).reshape(z - a, rays, 3)
             light = light.reshape(z - a, rays, 3)
-            small = emitted.reshape(z - a, rays, 3)
-            bb[a:z] += (np.einsum("trc,trx->tcx", light - small, r)
-                        + np.einsum("trc,trx->tcx", small, along(ns, d).reshape(z - a, rays, 3))) / rays
+            bb[a:z] += np.einsum("trc,trx->tcx", light, r) / rays
             ll[a:z] += light.mean(1)
             lum = (light @ LUMINANCE)[:, :, None] * r
             vv[a:z] += lum.var(1).sum(1) / max(rays - 1, 1)
@@ -247,7 +249,7 @@ def _emitters(scene, texels, tracer, lights, rows, stream, samples, rays, bb, ll
         cast += len(idx)
         c = np.zeros((m, 3))
         c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None] / samples
-        r = along(ns, L).reshape(z - a, samples, 3)
+        r = beta(ns, L).reshape(z - a, samples, 3)
         c = c.reshape(z - a, samples, 3)
         bb[a:z] += np.einsum("trc,trx->tcx", c, r)
         ll[a:z] += c.sum(1)

@@ -23,10 +23,9 @@ def lit_images(texels, atlas: Atlas, value: np.ndarray) -> list:
 
 
 def radiance(scene: Scene, patches: Patches, atlas: Atlas, tracer: Tracer, images: list, origin: np.ndarray,
-             d: np.ndarray, lights=None, samples: int = 0, density=None, emitted: np.ndarray | None = None):
+             d: np.ndarray, lights=None, samples: int = 0, density=None):
     """(m, 3) radiance arriving at origin (m, 3) from unit directions d (m, 3), and the share of
-    the rays that met a back; emitted, if given (m, 3), receives the part of it that is emitters'
-    own light (the rest is the sky's and reflected light). With lights (a direct.EmitterSampler), the emitted light a ray meets
+    the rays that met a back. With lights (a direct.EmitterSampler), the emitted light a ray meets
     is weighted by the balance heuristic: density (scalar or (m,)) is the rays' own count x pdf
     in solid angle, against `samples` next-event points' count x pdf; without, it counts in full."""
     tri, u, v, dist, front = tracer.intersect(origin, d)
@@ -51,8 +50,6 @@ def radiance(scene: Scene, patches: Patches, atlas: Atlas, tracer: Tracer, image
         out[hit[ok]] = patches.albedo[j[ok]] * lit[ok]
         if lights is None:
             out[hit[ok]] += patches.emission[j[ok]]
-            if emitted is not None:
-                emitted[hit[ok]] = patches.emission[j[ok]]
         else:
             base = lights.base[t]
             emits = np.flatnonzero(lights.power[base] > 0)
@@ -63,8 +60,6 @@ def radiance(scene: Scene, patches: Patches, atlas: Atlas, tracer: Tracer, image
                 own = density if np.ndim(density) == 0 else np.asarray(density)[hit[emits]]
                 weight = own / (own + samples * pdf)
                 out[hit[emits]] += lights.le[b] * weight[:, None]
-                if emitted is not None:
-                    emitted[hit[emits]] = lights.le[b] * weight[:, None]
     back = float((~miss & ~front).mean()) if len(d) else 0.0
     return out, back
 
