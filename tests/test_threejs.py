@@ -83,3 +83,36 @@ def test_threejs_light_probe_reproduces_the_viewers_probe_sphere(tmp_path):
         Image.fromarray(np.concatenate([three, ours], 1).astype(np.uint8)).save(tmp_path / "probe_three_vs_ours.png")
     assert rms <= 3, f"sphere RMS {rms:.2f} levels; side by side in {tmp_path}"
     print(f"three.js LightProbe sphere against the viewer's: {rms:.2f} levels RMS over {int(inner.sum())} pixels")
+
+
+@pytest.mark.slow
+def test_threejs_shader_patch_shows_the_directional_lightmaps_as_the_viewer_does(tmp_path):
+    """The normal-mapped Blender scene baked with --directional: three.js's Lambert material, its
+    lightmap term patched in onBeforeCompile with the README's formula (tests/threejs/index.html,
+    ?directional=1), against lightbake's viewer, same camera: within the references' block RMSE
+    threshold; and both far from the undirected picture."""
+    if not (HERE / "node_modules" / "three").is_dir() or not Path(CHROMIUM).exists():
+        if os.environ.get("CI"):
+            pytest.fail("three.js or chromium missing (npm ci --prefix tests/threejs; Debian: chromium)")
+        pytest.skip("three.js or chromium not installed")
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
+    src = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "normalmap.glb"
+    glb = tmp_path / "nm.glb"
+    bake(src, glb, Settings(quality="draft", texel_size=0.05, directional=True))
+    eye, at = (1.6, 1.6, 3.2), (-0.3, 0.6, -1.0)
+    w, h = 480, 360
+    query = f"look={','.join(map(str, [*eye, *at]))}&near=0.001&directional=1"
+    out = tmp_path / "three.png"
+    r = subprocess.run(["node", str(HERE / "render.mjs"), str(glb), str(out), str(w), str(h), CHROMIUM, query],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    three = np.asarray(Image.open(out).convert("RGB"))
+    ours = screenshot(glb, None, (w, h), exposure=0.0, look_from=eye, look_at=at)
+    flat = screenshot(glb, None, (w, h), exposure=0.0, look_from=eye, look_at=at, directional=False)
+    d, d_flat = viewer_refs.distance(three, ours), viewer_refs.distance(flat, ours)
+    print(f"three.js directional against the viewer's: block RMSE {d:.2f} levels; the undirected picture {d_flat:.2f}")
+    if d > viewer_refs.THRESHOLD:
+        Image.fromarray(np.concatenate([three, ours], 1)).save(tmp_path / "directional_three_vs_ours.png")
+    assert d <= viewer_refs.THRESHOLD, f"block RMSE {d:.2f} levels; side by side in {tmp_path}"
+    assert d_flat > 4 * max(d, 1.0)

@@ -37,6 +37,7 @@ try {
   const done = await page.evaluate(() => window.__done);
   if (done !== 'ok') { console.error(done, logs.join('\n')); code = 1; }
   else await page.locator('canvas').screenshot({ path: out });
+  if (process.env.RENDER_LOGS) console.error(logs.join('\n'));
 } finally {
   await browser.close();
   server.close();
