@@ -317,6 +317,10 @@ def _apply_toml(parser, argv) -> None:
         if dest not in known or dest in ("help", "input", "settings", "verbose", "version"):
             raise BakeError("settings", f"{path}: unknown setting {key!r} (keys are the flags' names, e.g. quality, "
                                         "texel-size)")
+        flag = isinstance(known[dest], (argparse._StoreTrueAction, argparse._StoreFalseAction,
+                                        argparse.BooleanOptionalAction))
+        if flag and not isinstance(value, bool):
+            raise BakeError("settings", f"{path}: {key} is on or off: true or false, not {value!r}")
         defaults[dest] = value
     sub.choices[command].set_defaults(**defaults)
 

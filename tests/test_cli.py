@@ -84,6 +84,11 @@ def test_toml_settings_file_uses_the_flags_names(tmp_path, capsys):
     toml.write_text('qualty = "draft"\n')
     assert main(["bake", "--settings", str(toml)]) == 2
     assert "unknown setting 'qualty'" in capsys.readouterr().err
+    # an on/off flag takes a TOML boolean, not a string that Python would call true
+    toml.write_text('directional = "no"\n')
+    assert main(["bake", "-o", str(tmp_path / "d.glb"), "--settings", str(toml)]) == 2
+    assert "directional is on or off: true or false, not 'no'" in capsys.readouterr().err
+    assert not list(tmp_path.glob("d*"))
 
 
 def test_info_tells_what_a_bake_would_do_without_baking(tmp_path, capsys, monkeypatch):
