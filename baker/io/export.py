@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from lightbake.core.colour import LEVELS_LINEAR, linear_to_srgb
+from lightbake.core.colour import LEVELS_LINEAR, LUMINANCE, linear_to_srgb
 from lightbake.core.data import Atlas, Lightmaps, Scene
 from lightbake.core.errors import OutputError
 from lightbake.core.settings import LIGHTMAP_FORMATS
@@ -151,7 +151,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                      "formula": directional["formula"]}
             for c, colour in enumerate("rgb"):
                 part = img[..., 3 * c:3 * c + 3]
-                scale, bias = signed_range(part)
+                scale, bias = signed_range(part, maps.images[k] @ LUMINANCE)
                 entry["textures"].append(int(gltfdoc.add_png_image(blob, encode_signed(part, scale, bias),
                                                                    f"directional{k}_{colour}")))
                 entry["scale"].append(scale)

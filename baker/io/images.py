@@ -47,13 +47,20 @@ def encode_occlusion(occlusion: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def signed_range(image: np.ndarray, coverage: np.ndarray | None = None) -> tuple[list, list]:
-    """(scale, bias) per channel for encode_signed: values in [-U, U], U the 99.5th percentile of
-    the channel's magnitude over the pixels (the rarer larger ones, a few noisy texels at a
-    surface's horizon, are clipped to it, not allowed to coarsen every step), at least 1e-3; 0 on
-    byte 127 exactly."""
-    px = image[coverage] if coverage is not None and coverage.any() else image.reshape(-1, image.shape[-1])
-    top = np.maximum(np.percentile(np.abs(px), 99.5, axis=0) if len(px) else np.zeros(image.shape[-1]), 1e-3)
+def signed_range(image: np.ndarray, weight: np.ndarray | None = None) -> tuple[list, list]:
+    """(scale, bias) per channel for encode_signed: values in [-U, U], U the channel's magnitude
+    that 99.5% of the pixels' weight (H, W) lies within (default: equal weights), at least 1e-3;
+    0 on byte 127 exactly. The rarer larger values are clipped to U rather than allowed to coarsen
+    every step (directional lightmaps: a few dark texels lit only from their horizon, weighted by
+    their light)."""
+    px = np.abs(image.reshape(-1, image.shape[-1]).astype(np.float64))
+    w = np.ones(len(px)) if weight is None else np.maximum(weight.reshape(-1).astype(np.float64), 0.0)
+    top = np.full(image.shape[-1], 1e-3)
+    if len(px) and w.sum() > 0:
+        for c in range(px.shape[1]):
+            order = np.argsort(px[:, c], kind="stable")
+            cum = np.cumsum(w[order])
+            top[c] = max(px[order[min(np.searchsorted(cum, 0.995 * cum[-1]), len(order) - 1)], c], 1e-3)
     return [float(v * 255.0 / 127.0) for v in top], [float(-v) for v in top]
 
 
