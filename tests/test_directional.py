@@ -322,3 +322,20 @@ def test_the_viewer_shades_with_the_normal_map_as_the_formula_says(tmp_path):
     # GPU's filtering); without the directional textures, median 42%
     assert np.median(rel[True]) < 0.015 and np.percentile(rel[True], 90) < 0.05
     assert np.median(rel[False]) > 5 * np.median(rel[True])
+
+
+def test_the_8_bit_range_holds_the_light_not_the_dark_outliers():
+    """signed_range weighted by light: a few dark texels with large vectors (lit only from their
+    horizon) are clipped rather than setting the range for every texel."""
+    from lightbake.io.images import signed_range
+    img = np.zeros((10, 100, 3))
+    img[..., 0] = 0.8
+    img[0, :5, 0] = 50.0  # 0.5% of the texels, dark
+    light = np.ones((10, 100))
+    light[0, :5] = 0.001
+    scale, bias = signed_range(img, light)
+    assert bias[0] == pytest.approx(-0.8) and scale[0] == pytest.approx(0.8 * 255 / 127)
+    scale, bias = signed_range(img)  # equal weights: the 99.5th percentile is still 0.8 (5 of 1000)
+    assert bias[0] == pytest.approx(-0.8)
+    img[0, :20, 0] = 50.0  # 2% of equal weight: the range takes them
+    assert signed_range(img)[1][0] == pytest.approx(-50.0)

@@ -182,12 +182,7 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
             density = rays * np.einsum("ij,ij->i", ns, d) / np.pi
             light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density)
             n_cast += len(d)
-            r = beta(ns, d).reshape(z - a, rays, 3)
-            light = light.reshape(z - a, rays, 3)
-            bb[a:z] += np.einsum("trc,trx->tcx", light, r) / rays
-            ll[a:z] += light.mean(1)
-            lum = (light @ LUMINANCE)[:, :, None] * r
-            vv[a:z] += lum.var(1).sum(1) / max(rays - 1, 1)
+            kernels.directional_sums(light, ns, d, rays, fit_table(), False, bb[a:z], ll[a:z], vv[a:z])
         if nee:
             n_cast += _emitters(scene, texels, tracer, lights, rows, stream, nee, rays, bb, ll)
         return rows, bb, ll, vv, n_cast
@@ -248,9 +243,6 @@ def _emitters(scene, texels, tracer, lights, rows, stream, samples, rays, bb, ll
         passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 4 * tracer.offset)
         cast += len(idx)
         c = np.zeros((m, 3))
-        c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None] / samples
-        r = beta(ns, L).reshape(z - a, samples, 3)
-        c = c.reshape(z - a, samples, 3)
-        bb[a:z] += np.einsum("trc,trx->tcx", c, r)
-        ll[a:z] += c.sum(1)
+        c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
+        kernels.directional_sums(c, ns, L, samples, fit_table(), False, bb[a:z], ll[a:z], np.zeros(z - a))
     return cast
