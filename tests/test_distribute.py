@@ -118,6 +118,20 @@ def test_one_scene_sends_its_ray_blocks_to_the_cluster_with_the_same_bytes(tmp_p
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
 
 
+def test_the_ao_and_directional_blocks_run_on_the_cluster_too(tmp_path):
+    """--ao and --directional cast their rays in blocks as the gather does: on a cluster they run
+    in the workers (the report says which stages did) and give the same bytes."""
+    extra = ["--quality", "draft", "--resolution", "160", "--ao", "0.2", "--directional"]
+    assert main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "dask" / "c.glb"), "--scheduler", "local:2",
+                 "--threads", "1", *extra]) == 0
+    where = json.loads((tmp_path / "dask" / "c.report.json").read_text())["cluster"]
+    assert where["stages"] == ["form_factors", "gather", "ao", "directional"]
+    assert main(["bake", str(fixtures.CORNELL_BOX), "-o", str(tmp_path / "here" / "c.glb"), "--threads", "2",
+                 *extra]) == 0
+    for name in ("c.glb", "c_lightmap0.exr", "c_lightmap0_dir.exr"):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
+
+
 def test_a_worker_killed_during_the_gather_blocks_is_retried_with_the_same_bytes(tmp_path):
     from lightbake.run import batch
     settings = Settings(quality="medium", resolution=192, seed=11, threads=1, denoise=False)

@@ -61,6 +61,8 @@ class Tracer:
         self.cluster = None  # a dask.distributed Client: map_blocks sends its blocks there
         self.cluster_blocks = 0  # blocks that ran on the cluster, and the worker processes that ran them
         self.cluster_processes = set()
+        self.stage = None  # the report's name of the stage casting (run.bake sets it), for cluster_stages
+        self.cluster_stages = set()  # the stages whose blocks ran on the cluster
         self._cluster_data = {}  # id -> (object, its future on the cluster)
 
     @property
@@ -100,6 +102,7 @@ class Tracer:
         self._lock = threading.Lock()
         self.cluster = None
         self.cluster_processes = set()
+        self.cluster_stages = set()
         self._cluster_data = {}
 
     def set_scene(self, scene: Scene, surface=None):
@@ -207,6 +210,8 @@ class Tracer:
                 with self._lock:
                     self.cluster_blocks += 1
                     self.cluster_processes.add(where)
+                    if self.stage is not None:
+                        self.cluster_stages.add(self.stage)
                 yield result
         finally:
             client.cancel(futures + [bare])

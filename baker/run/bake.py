@@ -173,6 +173,8 @@ def _run(b: _Bake, step: Step) -> None:
     if step.stage is None:
         step.run(b)
         return
+    if b.tracer is not None:
+        b.tracer.stage = step.stage
     with b.clock.stage(step.stage):
         after = step.run(b)
     if after:

@@ -249,7 +249,7 @@ def _cluster_info(tracer) -> dict | None:
         return None
     info = tracer.cluster.scheduler_info()
     return {"scheduler": info.get("address"), "workers": len(info.get("workers", {})),
-            "stages": ["form_factors", "gather"], "blocks": tracer.cluster_blocks,
+            "stages": [s for s in STAGE_NAMES if s in tracer.cluster_stages], "blocks": tracer.cluster_blocks,
             "processes": sorted(tracer.cluster_processes)}
 
 
