@@ -142,21 +142,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     if occlusion is not None and lighting is None:
         ao_textures = [gltfdoc.add_png_image(blob, encode_occlusion(img), f"occlusion{k}")
                        for k, img in enumerate(occlusion)]
-    dir_entries = None
-    if directional is not None and lighting is None:
-        dir_entries = []
-        for k, img in enumerate(directional["images"]):
-            entry = {"textures": [], "texCoord": 1, "encoding": directional["encoding"], "scale": [], "bias": [],
-                     "exr": directional["exr"][k], "channels": directional["channels"],
-                     "formula": directional["formula"]}
-            for c, colour in enumerate("rgb"):
-                part = img[..., 3 * c:3 * c + 3]
-                scale, bias = signed_range(part, maps.images[k] @ LUMINANCE)
-                entry["textures"].append(int(gltfdoc.add_png_image(blob, encode_signed(part, scale, bias),
-                                                                   f"directional{k}_{colour}")))
-                entry["scale"].append(scale)
-                entry["bias"].append(bias)
-            dir_entries.append(entry)
+    dir_entries = _directional_entries(blob, directional, maps) if directional is not None and lighting is None \
+        else None
     inst = scene.instances
     material_for = {}  # (source material or None, atlas, single-sided) -> new material index
     mesh_nodes = {}
@@ -238,6 +225,24 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     doc = gltfdoc.prune(doc)
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
     return doc
+
+
+def _directional_entries(blob, directional: dict, maps: Lightmaps) -> list:
+    """Per atlas the material's extras.lightbake.directional, its three 8-bit textures added to
+    the blob (a colour each, the range holding 99.5% of the lightmap's light: signed_range)."""
+    entries = []
+    for k, img in enumerate(directional["images"]):
+        entry = {"textures": [], "texCoord": 1, "encoding": directional["encoding"], "scale": [], "bias": [],
+                 "exr": directional["exr"][k], "channels": directional["channels"], "formula": directional["formula"]}
+        for c, colour in enumerate("rgb"):
+            part = img[..., 3 * c:3 * c + 3]
+            scale, bias = signed_range(part, maps.images[k] @ LUMINANCE)
+            entry["textures"].append(int(gltfdoc.add_png_image(blob, encode_signed(part, scale, bias),
+                                                               f"directional{k}_{colour}")))
+            entry["scale"].append(scale)
+            entry["bias"].append(bias)
+        entries.append(entry)
+    return entries
 
 
 def _unlit_keep_their_materials(doc: gl.GLTF2, src: gl.GLTF2, rewritten: set) -> None:

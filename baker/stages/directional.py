@@ -51,7 +51,7 @@ import numpy as np
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.io.images import dilate
-from lightbake.rays import kernels
+from lightbake.rays import kernels, sums
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
 from lightbake.stages.direct import EmitterSampler, punctual_light, punctual_samples
@@ -182,7 +182,7 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
             density = rays * np.einsum("ij,ij->i", ns, d) / np.pi
             light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density)
             n_cast += len(d)
-            kernels.directional_sums(light, ns, d, rays, fit_table(), False, bb[a:z], ll[a:z], vv[a:z])
+            sums.directional_sums(light, ns, d, rays, fit_table(), False, bb[a:z], ll[a:z], vv[a:z])
         if nee:
             n_cast += _emitters(scene, texels, tracer, lights, rows, stream, nee, rays, bb, ll)
         return rows, bb, ll, vv, n_cast
@@ -244,5 +244,5 @@ def _emitters(scene, texels, tracer, lights, rows, stream, samples, rays, bb, ll
         cast += len(idx)
         c = np.zeros((m, 3))
         c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
-        kernels.directional_sums(c, ns, L, samples, fit_table(), False, bb[a:z], ll[a:z], np.zeros(z - a))
+        sums.directional_sums(c, ns, L, samples, fit_table(), False, bb[a:z], ll[a:z], np.zeros(z - a))
     return cast
