@@ -88,6 +88,8 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
                 fw, fh = glfw.get_framebuffer_size(w)
                 state["exposure"] = r.auto_exposure((max(fw, 1), max(fh, 1)), orbit.matrix(), cam[1], cam[2], cam[3],
                                                     state["mode"])
+            elif key == glfw.KEY_D:  # directional lightmaps and normal maps on and off
+                r.directional = not r.directional
             elif key == glfw.KEY_C and view.cameras:
                 state["camera"] = (state["camera"] + 1) % len(view.cameras)
                 c = view.cameras[state["camera"]]
