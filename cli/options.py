@@ -215,17 +215,17 @@ OPTIONS = [
         type=_length("--ao", "a distance"), default=None, metavar="DISTANCE",
         help="also bake ambient occlusion: the share of each texel's cosine-weighted hemisphere open within DISTANCE "
              "metres, into each lightmapped material's core occlusionTexture (R channel, TEXCOORD_1); a material "
-             "with an occlusionTexture of its own keeps it"), False),
+             "with an occlusionTexture of its own keeps it"), True),
     (_LIGHTMAPS, ("--probes",), dict(
         type=_length("--probes", "a spacing", auto=True), default=None, metavar="SPACING|auto",
         help="also bake light probes for dynamic objects: a grid over the scene at SPACING metres (auto: from the "
              "scene's size), SH L2 irradiance each, into OUT_probes.json and the glTF scene's "
-             "extras.lightbake.probes"), False),
+             "extras.lightbake.probes"), True),
     (_LIGHTMAPS, ("--directional",), dict(
         action="store_true",
-        help="also bake directional lightmaps for normal maps: an L1 vector per texel (MonoSH), into "
-             "OUT_lightmapK_dir.exr and an 8-bit texture each lightmapped material's extras.lightbake.directional "
-             "names"), False),
+        help="also bake directional lightmaps for normal maps: an L1 vector per texel and colour (SH L1), into "
+             "OUT_lightmapK_dir.exr and three 8-bit textures that each lightmapped material's "
+             "extras.lightbake.directional names"), True),
     (_RUN, ("--threads",), dict(type=int, default=None, help="ray casting threads (default: all cores)"), True),
     (_RUN, ("--max-memory",), dict(type=_gib, default=None, metavar="GIB",
                                    help="refuse a bake estimated to need more memory than this many GiB (default: "

@@ -98,6 +98,12 @@ def test_info_tells_what_a_bake_would_do_without_baking(tmp_path, capsys, monkey
     assert facts["triangles"] == 36 and facts["emissive_materials"] == 1 and facts["cameras"] == ["Camera"]
     assert facts["texels_estimate"] > 1000 and facts["rays_estimate"]["form_factors"] > 0
     assert not (tmp_path / "lightbake-out").exists()
+    assert "ao" not in facts["rays_estimate"]
+    # the maps beyond the lightmap: their rays as their stages cast them (the texels' count times
+    # their rays a texel; probes per probe of the grid)
+    assert main(["info", "--json", "--ao", "0.2", "--probes", "auto", "--directional"]) == 0
+    more = json.loads(capsys.readouterr().out)["rays_estimate"]
+    assert more["ao"] == facts["texels_estimate"] * 256 and more["probes"] > 0 and more["directional"] > more["ao"]
 
 
 def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path):

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from lightbake.core.data import DIRECTIONAL, POINT, SPOT
 from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
 from lightbake.io import load
 from lightbake.rays.tracer import Tracer
-from lightbake.stages import patches, sides, surface, texels, unwrap
+from lightbake.stages import ao, directional, patches, probes, sides, surface, texels, unwrap
 
 
 def describe(path: str | Path, settings: Settings) -> dict:
@@ -56,10 +58,29 @@ def describe(path: str | Path, settings: Settings) -> dict:
         "patches_estimate": int(round(patch_count)),
         "rays_estimate": {"form_factors": int(patch_count * settings.rays("ff_rays")),
                           "gather": int(texel_count * max(settings.rays("gather_rays"), settings.rays("emitter_samples"))),
-                          "direct": int(texel_count * (settings.rays("emitter_samples") + 4 * len(kinds)))},
+                          "direct": int(texel_count * (settings.rays("emitter_samples") + 4 * len(kinds))),
+                          **_maps_rays(scene, settings, texel_count, bool(emissive.any()), len(kinds))},
         "quality": settings.quality,
         "left_out": scene.skipped,
     }
+
+
+def _maps_rays(scene, settings: Settings, texel_count: float, emitters: bool, lights: int) -> dict:
+    """The rays of the maps asked for beyond the lightmap (--ao, --probes, --directional), as
+    their stages cast them; the probes' grid as stages.probes makes it (a spacing asking for too
+    many probes is refused here as the bake would refuse it)."""
+    q = settings.quality
+    out = {}
+    if settings.ao is not None:
+        out["ao"] = int(texel_count * ao.RAYS[q])
+    if settings.probes is not None:
+        _, _, dims = probes.grid(scene.bounds, None if settings.probes == "auto" else float(settings.probes))
+        per = probes.RAYS[q] + (max(int(probes.EMITTER_SHARE * probes.RAYS[q]), 1) if emitters else 0)
+        out["probes"] = int(np.prod(dims) * per)
+    if settings.directional:
+        out["directional"] = int(texel_count * (directional.RAYS[q] + (directional.EMITTER_SAMPLES[q] if emitters else 0)
+                                                 + 4 * lights))
+    return out
 
 
 def format_text(f: dict) -> str:
