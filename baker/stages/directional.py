@@ -9,7 +9,7 @@ u_c (3,) in world space, dimensionless; L0 is the lightmap (exact at n' = n, so 
 shows what it showed without the option). ENCODING "sh-l1": a vector per colour (9 numbers a
 texel). One vector for the luminance with L0 in colour (MonoSH, a third of the memory) was
 measured against rays at normals turned 30 degrees on the Cornell box (benchmarks/directional.py,
-medium): error / L0 (worst colour) mean 0.110 with MonoSH, 0.060 per colour, 0.294 with no L1 at
+medium): error / L0 (worst colour) mean 0.100 with MonoSH, 0.045 per colour, 0.294 with no L1 at
 all: where the light from one side is red and from the other green, one direction for all three
 is wrong for each. Per colour is what the bake writes.
 
@@ -30,10 +30,15 @@ what is below it).
   The fit is exact for light within 90 degrees - CONE of the normal and for an even sky over the
   hemisphere ((1 + cos t) / 2 at a tilt t); the sum of the pieces' fits is the fit of their sum.
   Measured both ways (benchmarks/directional.py, and the Cycles comparison in
-  tests/test_directional.py): the fit for emitters too, Cornell box 0.060 (whole: 0.074); whole
-  for a point light, the side-lit Blender scene 0.036 against Cycles (fitted: 0.054).
+  tests/test_directional.py, before the 3 x 3 mean below): the fit for emitters too, Cornell box
+  0.060 (whole: 0.074); whole for a point light, the side-lit Blender scene 0.036 against Cycles
+  (fitted: 0.054).
 u_c = the pieces' sum for colour c / their E/pi (this pass's own L0, so that its noise cancels in
-the ratio). An environment map is met by the rays alone.
+the ratio), both sums first averaged over the 3 x 3 texels around each that the lightmap shows
+in the same visibility region (SMOOTH): on the Cornell box at medium that took the error from
+0.060 to 0.045 (high quality without it: 0.043; 5 x 5: 0.043), on the side-lit Blender scene
+0.0355 to 0.0353 (its light is a point light's, without noise). An environment map is met by the
+rays alone.
 
 Written per atlas as OUT_lightmapK_dir.exr (nine float channels, CHANNELS: R.x .. B.z, read them
 by name) and three 8-bit linear PNGs in the glTF, one a colour with u_c's x, y, z in R, G, B,
@@ -63,6 +68,7 @@ RAYS = {"draft": 64, "medium": 256, "high": 1024}  # cosine rays a texel
 EMITTER_SAMPLES = {"draft": 16, "medium": 64, "high": 256}  # next-event samples a texel, where emitters are
 CONE = np.radians(45.0)  # the normals a normal map gives: the fit's cone around the surface's normal
 BINS = 1024
+SMOOTH = 1  # the sums are averaged over the (2 SMOOTH + 1)^2 texels around each, within its region
 ENCODING = "sh-l1"
 CHANNELS = ("R.x", "R.y", "R.z", "G.x", "G.y", "G.z", "B.x", "B.y", "B.z")
 FORMULA = ("E_c(n')/pi = L0_c * max(0, 1 + dot(u_c, n' - n)) for c in R, G, B; u_c = texel / 255 * scale + bias "
@@ -118,9 +124,11 @@ def beta(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Directional:
-    """l0 (t, 3): this pass's own E/pi; b (t, 3, 3): per colour, the sum of the pieces' c x beta;
+    """l0 (t, 3): this pass's own E/pi; b (t, 3, 3): per colour, the sum of the pieces' c x beta
+    (both averaged over 3 x 3 texels, SMOOTH);
     u (t, 3, 3): per colour b / l0 (0 where the colour is dark: ENCODING); std_error (t,): the
-    standard error of the luminance's |u| from the rays' spread; images: per atlas (H, W, 9)
+    standard error of the luminance's |u| from the rays' spread, before the 3 x 3 mean (an upper
+    bound); images: per atlas (H, W, 9)
     float32 u (CHANNELS), dilated; rays: rays cast."""
 
     l0: np.ndarray
@@ -193,6 +201,9 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
         l0[rows] += ll
         var[rows] = vv
         cast += n
+    region = patches.texel_region if patches.texel_region is not None else texels.chart
+    both = _smoothed(texels, atlas, region, np.concatenate([l0, b.reshape(t, 9)], 1), SMOOTH)
+    l0, b = both[:, :3], both[:, 3:].reshape(t, 3, 3)
     lum = l0 @ LUMINANCE
     dark = lum <= 1e-12
     safe = np.where(dark, 1.0, lum)
@@ -204,6 +215,30 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
     images = [np.concatenate([dilate(i[..., 3 * k:3 * k + 3], c) for k in range(3)], 2) for i, c in zip(imgs, cov)]
     return Directional(l0=l0, b=b, u=u, std_error=se, images=images,
                        rays_per_texel=rays, emitter_samples=nee, rays=cast)
+
+
+def _smoothed(texels: Texels, atlas: Atlas, region: np.ndarray, values: np.ndarray, r: int = 1) -> np.ndarray:
+    """(t, C) each texel's mean of values over the (2r+1)^2 texels around it in its atlas that
+    are shown and of its region (the lightmap's own visibility regions: no mean across a wall)."""
+    out = np.zeros_like(values)
+    count = np.zeros(len(values))
+    w = np.asarray([s[0] for s in atlas.sizes], np.int64)[texels.atlas]
+    h = np.asarray([s[1] for s in atlas.sizes], np.int64)[texels.atlas]
+    base = texels.offset[texels.atlas]
+    shown = texels.shown
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            x, y = texels.x.astype(np.int64) + dx, texels.y.astype(np.int64) + dy
+            inside = (x >= 0) & (y >= 0) & (x < w) & (y < h)
+            row = np.full(len(values), -1, np.int64)
+            row[inside] = texels.lookup[base[inside] + y[inside] * w[inside] + x[inside]]
+            ok = row >= 0
+            ok[ok] = shown[row[ok]] & (region[row[ok]] == region[ok])
+            out[ok] += values[row[ok]]
+            count[ok] += 1
+    keep = count == 0
+    out[keep] = values[keep]
+    return out / np.maximum(count, 1)[:, None]
 
 
 def _punctual(scene: Scene, texels: Texels, tracer: Tracer, b: np.ndarray, l0: np.ndarray) -> int:
