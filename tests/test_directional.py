@@ -234,10 +234,11 @@ def test_normal_mapped_surfaces_lit_from_one_side_match_cycles(tmp_path):
     Cycles darkens light that grazes a normal-mapped diffuse surface (Chiang et al. 2019's shadow
     terminator term G(g), g = min(1, (Ng.w) / ((N'.w)(Ng.N'))), in Blender 3.4's diffuse BSDF),
     which glTF engines and lightbake do not: the comparison is over the texels where G = 1 for
-    the lamp (about two thirds of them). Measured (medium, 2.5 cm texels, 2 x 256 Cycles
-    samples): mean |directional - Cycles| / mean Cycles 0.037 against Cycles' own 0.024 (half the
-    mean |seed 1 - seed 2|); the flat lightmap 0.35: the undirected bake misses the relief by ten
-    times as much. Stated bound: Cycles' noise + 0.04."""
+    the lamp (61% of them). Measured (medium, 2.5 cm texels, 2 x 256 Cycles samples): mean
+    |directional - Cycles| / mean Cycles 0.035 against Cycles' own noise 0.008 (half the mean
+    |seed 1 - seed 2|); the flat lightmap 0.367: the undirected bake misses the relief by ten times
+    as much. Stated bound: Cycles' noise + 0.04 (of the 0.035: lightbake's L0 is 2% above Cycles'
+    where the normal map is flat, and one linear term cannot follow light that grazes)."""
     out = tmp_path / "nm.glb"
     res = bake(NORMALMAP, out, Settings(quality="medium", texel_size=0.025, directional=True))
     tx = res.texels
