@@ -340,3 +340,26 @@ def test_the_8_bit_range_holds_the_light_not_the_dark_outliers():
     assert bias[0] == pytest.approx(-0.8)
     img[0, :20, 0] = 50.0  # 2% of equal weight: the range takes them
     assert signed_range(img)[1][0] == pytest.approx(-50.0)
+
+
+def test_the_vectors_are_stitched_across_seams_as_the_lightmap_is(tmp_path):
+    """On the curved Blender scene (smooth sphere, torus, cylinder: charts meet on smooth
+    surfaces) the vectors are made continuous across chart boundaries as the lightmap is: the
+    report's seams.directional step falls (measured at draft: mean 3.5 -> 0.05 of u's largest
+    channel, p95 29 -> 0.4; at medium 3.9 -> 0.06; the large ones are dark texels lit from their
+    horizon), and the
+    result's u is what the EXR holds at every texel."""
+    out = tmp_path / "c.glb"
+    res = bake(ROOT / "fixtures" / "blender" / "curved.glb", out, Settings(quality="draft", directional=True))
+    rep = json.loads(res.report_path.read_text())
+    step = rep["seams"]["directional"]
+    assert step["mean_step_after"] < 0.1 * step["mean_step_before"] and step["p95_after"] < 0.1 * step["p95_before"]
+    buf = oiio.ImageBuf(str(tmp_path / "c_lightmap0_dir.exr"))
+    names = list(buf.spec().channelnames)
+    px = buf.get_pixels(oiio.FLOAT)
+    tx = res.texels
+    sel = tx.shown & (tx.atlas == 0)
+    for c, colour in enumerate("RGB"):
+        for x, axis in enumerate("xyz"):
+            assert np.array_equal(px[tx.y[sel], tx.x[sel], names.index(f"{colour}.{axis}")],
+                                  res.directional.u[sel, c, x].astype(np.float32))

@@ -33,11 +33,10 @@ from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
-from lightbake.run import outputs, report, resources
+from lightbake.run import maps, outputs, report, resources
 from lightbake.run.result import BakeResult
 from lightbake.stages import (
     adaptive,
-    ao,
     direct,
     directional,
     enclosed,
@@ -45,7 +44,6 @@ from lightbake.stages import (
     gather,
     lightmap,
     patches,
-    probes,
     seams,
     sides,
     solve,
@@ -443,45 +441,6 @@ def _half_widths(h, shown) -> dict:
             "worst": float(h.max(initial=0.0))}
 
 
-def _ao_skip(b: _Bake) -> str | None:
-    if b.settings.ao is None:
-        return "not asked for (--ao DISTANCE bakes it into the occlusionTexture)"
-    if not b.tx.valid.any():
-        return "no texel to bake"
-    return None
-
-
-def _ao(b: _Bake) -> None:
-    """Ambient occlusion within --ao metres, for the occlusionTexture (stages.ao)."""
-    b.ao = ao.occlusion(b.tx, b.atlas, b.tracer, b.settings.ao, ao.RAYS[b.settings.quality], b.seeds.ao)
-
-
-def _probes_skip(b: _Bake) -> str | None:
-    if b.settings.probes is None:
-        return "not asked for (--probes SPACING|auto bakes an irradiance volume)"
-    return None
-
-
-def _probes(b: _Bake) -> None:
-    """Light probes lit by the gathered lightmap (stages.probes)."""
-    spacing = None if b.settings.probes == "auto" else float(b.settings.probes)
-    b.probes = probes.probes(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.gathered.value, spacing,
-                             probes.RAYS[b.settings.quality], b.seeds.probes)
-
-
-def _directional_skip(b: _Bake) -> str | None:
-    if not b.settings.directional:
-        return "not asked for (--directional bakes an L1 vector per texel for normal maps)"
-    return None if b.tx.valid.any() else "no texel to bake"
-
-
-def _directional(b: _Bake) -> None:
-    """Each texel's L1 vector for normal maps, lit by the gathered lightmap (stages.directional)."""
-    q = b.settings.quality
-    b.directional = directional.directional(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.gathered.value,
-                                            directional.RAYS[q], directional.EMITTER_SAMPLES[q], b.seeds.directional)
-
-
 def _gather_done(b: _Bake) -> None:
     """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
     b.gather_done = b.clock.elapsed()
@@ -517,14 +476,21 @@ def _seams_skip(b: _Bake) -> str | None:
 
 def _seams(b: _Bake) -> None:
     """The lightmap made continuous across chart boundaries on smooth surfaces (stages.seams)."""
-    found, maps = b.found_seams, b.maps
-    before = seams.measure(maps.images, found, b.atlas, maps.coverage)
-    images = seams.stitch(maps.images, maps.coverage, found, b.atlas)
-    after = seams.measure(images, found, b.atlas, maps.coverage)
-    b.maps = lightmap.with_images(images, maps.coverage, b.settings.lightmap_intensity)
+    found, lm = b.found_seams, b.maps
+    before = seams.measure(lm.images, found, b.atlas, lm.coverage)
+    images = seams.stitch(lm.images, lm.coverage, found, b.atlas)
+    after = seams.measure(images, found, b.atlas, lm.coverage)
+    b.maps = lightmap.with_images(images, lm.coverage, b.settings.lightmap_intensity)
     b.seams = {"edges": found.edges, "points": before["points"], "mean_step_before": before["mean_step"],
                "p95_before": before["p95_step"], "mean_step_after": after["mean_step"], "p95_after": after["p95_step"],
                "mean_inside": before["mean_inside"], "p95_inside": before["p95_inside"]}
+    if b.directional is not None:  # the directional vectors too, signed (stages.directional)
+        u_before = seams.vector_steps(b.directional.images, found, b.atlas)
+        u = seams.stitch(b.directional.images, lm.coverage, found, b.atlas, non_negative=False)
+        u_after = seams.vector_steps(u, found, b.atlas)
+        b.directional = directional.with_images(b.directional, u, b.tx)
+        b.seams["directional"] = {"mean_step_before": u_before["mean"], "p95_before": u_before["p95"],
+                                  "mean_step_after": u_after["mean"], "p95_after": u_after["p95"]}
 
 
 def _export(b: _Bake) -> None:
@@ -563,9 +529,9 @@ STEPS = (
     Step(None, _relight_solution),
     Step("gather", _final_gather),
     Step("gather", _adaptive),
-    Step("ao", _ao, skip=_ao_skip),
-    Step("probes", _probes, skip=_probes_skip),
-    Step("directional", _directional, skip=_directional_skip),
+    Step("ao", maps.ao, skip=maps.ao_skip),
+    Step("probes", maps.probes, skip=maps.probes_skip),
+    Step("directional", maps.directional, skip=maps.directional_skip),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),

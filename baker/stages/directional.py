@@ -48,6 +48,7 @@ names them).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -157,6 +158,17 @@ class Directional:
                 "texels": int(shown.sum()), "mean_length": float(size.mean()) if len(size) else 0.0,
                 "median_std_error": float(np.median(se)) if len(se) else 0.0,
                 "p95_std_error": float(np.percentile(se, 95)) if len(se) else 0.0}
+
+
+def with_images(d: Directional, images: list, texels: Texels) -> Directional:
+    """d with new images (stitched across seams: stages.seams), its u read back from them at the
+    texels the images show."""
+    u = d.u.copy()
+    shown = np.flatnonzero(texels.shown)
+    for k, img in enumerate(images):
+        rows = shown[texels.atlas[shown] == k]
+        u[rows] = img[texels.y[rows], texels.x[rows]].reshape(-1, 3, 3)
+    return dataclasses.replace(d, images=images, u=u)
 
 
 def shade(l0: np.ndarray, u: np.ndarray, n: np.ndarray, n_mapped: np.ndarray) -> np.ndarray:

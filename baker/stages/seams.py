@@ -178,9 +178,9 @@ def _taps(uv: np.ndarray, atlas_of: np.ndarray, sizes: np.ndarray, offset: np.nd
 
 
 def _flat(images: list):
-    """The images' pixels as one (N, 3) float64 array, and each atlas's offset (a + 1,)."""
+    """The images' pixels as one (N, C) float64 array, and each atlas's offset (a + 1,)."""
     offset = np.cumsum([0] + [i.shape[0] * i.shape[1] for i in images])
-    return np.concatenate([i.reshape(-1, 3) for i in images]).astype(np.float64), offset
+    return np.concatenate([i.reshape(-1, i.shape[-1]) for i in images]).astype(np.float64), offset
 
 
 def _sample(flat, idx, wt):
@@ -249,9 +249,24 @@ def measure(images: list, seams: Seams, atlas: Atlas, coverage: list | None = No
             "p95_inside": float(np.percentile(inside, 95)) if len(inside) else 0.0}
 
 
-def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas) -> list:
-    """The images with the texels under the seam points changed as little as makes both sides
-    agree (see the module), non-negative; unchanged where there is no seam."""
+def vector_steps(images: list, seams: Seams, atlas: Atlas) -> dict:
+    """For images of signed vectors (the directional lightmaps' u): the largest absolute
+    difference of a channel across each seam point as bilinear filtering shows it, mean and 95th
+    percentile over the points."""
+    if len(seams) == 0:
+        return {"mean": 0.0, "p95": 0.0}
+    flat, offset = _flat(images)
+    sizes = atlas.sizes.astype(np.int64)
+    a = _sample(flat, *_taps(seams.uv_a, seams.atlas_a, sizes, offset))
+    b = _sample(flat, *_taps(seams.uv_b, seams.atlas_b, sizes, offset))
+    step = np.abs(a - b).max(1)
+    return {"mean": float(step.mean()), "p95": float(np.percentile(step, 95))}
+
+
+def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negative: bool = True) -> list:
+    """The images (any channel count) with the texels under the seam points changed as little as
+    makes both sides agree (see the module), non-negative unless told (signed vectors);
+    unchanged where there is no seam."""
     if len(seams) == 0:
         return images
     flat, offset = _flat(images)
@@ -269,7 +284,8 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas) -> list:
     system = (c.T @ c + sp.diags(weight)).tocsc()
     x0 = flat[unknown]
     x = spsolve(system, weight[:, None] * x0)
-    flat[unknown] = np.maximum(np.asarray(x).reshape(x0.shape), 0.0)
+    x = np.asarray(x).reshape(x0.shape)
+    flat[unknown] = np.maximum(x, 0.0) if non_negative else x
     out = []
     for k, img in enumerate(images):
         out.append(flat[offset[k]:offset[k + 1]].reshape(img.shape).astype(np.float32))
