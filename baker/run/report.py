@@ -117,7 +117,8 @@ class Report:
     relative steps across chart boundaries on smooth surfaces as bilinear filtering shows them,
     before and after stitching, and the lighting's own change over a texel inside (stages.seams),
     with --directional also directional {mean_step_before, p95_before, mean_step_after, p95_after}
-    (the vectors' largest channel's absolute step), or None when no seam was stitched; adaptive: {target_error, rounds [{samples, texels, rays}],
+    (the vectors' largest channel's absolute step), or None when no seam was stitched; adaptive:
+    {target_error, rounds [{samples, texels, rays}],
     seconds, rays, max_samples, half_width {median, p95, worst, over_target}} (stages.adaptive), or
     {target_error, skipped, half_width} when it did not run; ao: {distance, rays_per_texel, rays,
     texels, mean_open, min_open, max_std_error, channel} (stages.ao) or None without --ao; probes:
