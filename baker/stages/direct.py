@@ -423,6 +423,25 @@ def _textured_emission(scene: Scene) -> np.ndarray:
     return np.array([mm.emissive is not None for mm in maps] or [False], bool)
 
 
+def next_event(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSampler, rows: np.ndarray,
+               keys: np.ndarray, jitter: np.ndarray, samples: int, rays: int):
+    """`samples` next-event samples toward emitters from each texel in rows (the texels' origins
+    by keys, the points by jitter), MIS-weighted against `rays` cosine rays, a shadow ray each:
+    contrib (m, 3) each sample's E/pi x samples (0 where the point is hidden or behind), ns and
+    L (m, 3) the shading normal and unit direction toward the point, shadow rays cast."""
+    _, origin, ns, ng = ray_origins(texels, tracer, samples, rows, keys)
+    m = len(origin)
+    L, d, bary, tri, factor = (np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64), np.empty(m))
+    kernels.emitter_samples(origin, ns, ng, jitter, samples, lights.cdf, scene.positions, tracer.geometric_normals,
+                            lights.double_sided, lights.power, lights.total, lights.areas, float(tracer.offset), rays,
+                            L, d, bary, tri, factor)
+    idx = np.flatnonzero(factor > 0)
+    passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
+    contrib = np.zeros((m, 3))
+    contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
+    return contrib, ns, L, len(idx)
+
+
 def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSampler, samples: int, gather_rays: int,
              rng: np.random.Generator):
     """Next-event estimation toward emitters, MIS-weighted against `gather_rays` cosine rays:
@@ -432,7 +451,6 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
     var = np.zeros((t, 3))
     if samples == 0 or lights.total <= 0:
         return mean, var, 0
-    cdf = lights.cdf
 
     def block(item):
         rows, rng = item
@@ -441,18 +459,9 @@ def emitters(scene: Scene, texels: Texels, tracer: Tracer, lights: EmitterSample
         mean, var = np.empty((len(rows), 3)), np.empty((len(rows), 3))
         cast = 0
         for a, b in pieces(len(rows), samples):
-            _, origin, ns, ng = ray_origins(texels, tracer, samples, rows[a:b], keys[a:b])
-            m = len(origin)
-            L, d, bary, tri, factor = (np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64),
-                                       np.empty(m))
-            kernels.emitter_samples(origin, ns, ng, jitter[a * samples:b * samples], samples, cdf, scene.positions,
-                                    tracer.geometric_normals, lights.double_sided, lights.power, lights.total,
-                                    lights.areas, float(tracer.offset), gather_rays, L, d, bary, tri, factor)
-            idx = np.flatnonzero(factor > 0)
-            passed = tracer.transmittance(origin[idx], L[idx], d[idx] - 4 * tracer.offset)
-            cast += len(idx)
-            contrib = np.zeros((m, 3))
-            contrib[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
+            contrib, _, _, n = next_event(scene, texels, tracer, lights, rows[a:b], keys[a:b],
+                                          jitter[a * samples:b * samples], samples, gather_rays)
+            cast += n
             mean[a:b], var[a:b] = mean_var(contrib, samples)
         return rows, mean, var, cast
 

@@ -57,11 +57,11 @@ import numpy as np
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.io.images import dilate
-from lightbake.rays import kernels, sums
+from lightbake.rays import sums
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
-from lightbake.stages.direct import EmitterSampler, punctual_light, punctual_samples
-from lightbake.stages.gather_rays import cosine_rays, pieces, ray_origins, texel_streams
+from lightbake.stages.direct import EmitterSampler, next_event, punctual_light, punctual_samples
+from lightbake.stages.gather_rays import cosine_rays, pieces, texel_streams
 from lightbake.stages.incoming import lit_images, radiance
 
 STAGE = "directional"
@@ -279,17 +279,8 @@ def _emitters(scene, texels, tracer, lights, rows, stream, samples, rays, bb, ll
     jitter = stream.random((len(rows) * samples, 2))
     cast = 0
     for a, z in pieces(len(rows), samples):
-        _, origin, ns, ng = ray_origins(texels, tracer, samples, rows[a:z], keys[a:z])
-        m = len(origin)
-        L, dist, bary, tri, factor = (np.empty((m, 3)), np.empty(m), np.empty((m, 3)), np.empty(m, np.int64),
-                                      np.empty(m))
-        kernels.emitter_samples(origin, ns, ng, jitter[a * samples:z * samples], samples, lights.cdf, scene.positions,
-                                tracer.geometric_normals, lights.double_sided, lights.power, lights.total,
-                                lights.areas, float(tracer.offset), rays, L, dist, bary, tri, factor)
-        idx = np.flatnonzero(factor > 0)
-        passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 4 * tracer.offset)
-        cast += len(idx)
-        c = np.zeros((m, 3))
-        c[idx] = lights.emission(tri[idx], bary[idx]) * passed * factor[idx, None]
+        c, ns, L, n = next_event(scene, texels, tracer, lights, rows[a:z], keys[a:z], jitter[a * samples:z * samples],
+                                 samples, rays)
+        cast += n
         sums.directional_sums(c, ns, L, samples, fit_table(), False, bb[a:z], ll[a:z], np.zeros(z - a))
     return cast
