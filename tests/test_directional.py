@@ -33,10 +33,20 @@ def test_the_fit_is_exact_for_a_light_inside_the_cone_and_for_an_even_sky():
     tan_hi = np.sqrt(1 - edges[:-1] ** 2) / np.maximum(edges[:-1], 1e-300)
     assert np.all((table[inside, 1] >= tan_lo[inside] - 1e-9) & (table[inside, 1] <= tan_hi[inside] + 1e-9))
     assert abs(table[:, 0].mean() - 0.5) < 2e-3
-    # and beta() turns the table into world vectors: a light straight above gives (0, 0, 1)
-    b = directional.beta(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]))
-    assert np.allclose(b, [[0, 0, 1]], atol=1e-9)
-    assert not directional.beta(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 1.0, -0.1]])).any()  # below: none
+    # and the compiled sums turn the table into world vectors: light straight above gives (0, 0, 1)
+    # a colour, light from 30 degrees off the normal (inside the cone) w / (w . n), fitted or whole,
+    # and light from under the surface nothing
+    from lightbake.rays.sums import directional_sums
+    w = np.array([np.sin(np.radians(30)), 0.0, np.cos(np.radians(30))])
+    for d, want in (([0.0, 0.0, 1.0], [0, 0, 1]), (w, w / w[2]), ([0.0, 1.0, -0.1], [0, 0, 0])):
+        for whole in (False, True):
+            b, l0, var = np.zeros((1, 3, 3)), np.zeros((1, 3)), np.zeros(1)
+            directional_sums(np.ones((1, 3)), np.array([[0.0, 0.0, 1.0]]), np.array([d], float), 1, table, whole,
+                             b, l0, var)
+            # fitted: the bin's mean, within tan's spread over the bin (cos^2 in [0.75, 0.751) at
+            # 30 degrees: tan 0.5774 to 0.5758)
+            tol = 1e-9 if whole else 2e-3
+            assert np.allclose(b[0], np.repeat(np.asarray(want, float)[None], 3, 0), atol=tol), (d, whole, b)
 
 
 def _turned(n, tilt, phi):

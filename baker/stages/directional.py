@@ -24,7 +24,7 @@ what is below it).
   samples toward emitters: stages.incoming) is spread over many directions, and one direction's
   clamp is not the sum's: each piece takes the least-squares fit, over normals n' spread evenly
   over a cone of CONE around n, of c (1 + beta_z (n'_z - 1) + beta_x n'_x) in w's plane
-  (`beta`, tabulated by fit_table over cos(theta) in BINS bins of equal cosine-weighted
+  (tabulated by fit_table over cos(theta) in BINS bins of equal cosine-weighted
   probability, each the mean of the fit over its bin: near the horizon the response grows like
   1 / cos, which a bin mean keeps finite and unbiased for light that is even across the bin).
   The fit is exact for light within 90 degrees - CONE of the normal and for an even sky over the
@@ -107,20 +107,6 @@ def along(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
     is the texel's light; 0 where d is under ns."""
     cos = np.einsum("ij,ij->i", ns, d)
     return np.where(cos[:, None] > 1e-9, d / np.maximum(cos, 1e-9)[:, None], 0.0)
-
-
-def beta(ns: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """(m, 3) the fit's vector beta_z n + beta_x t (t: d's direction along the surface) for light
-    from unit directions d (m, 3) at shading normals ns (m, 3); 0 where d is under ns."""
-    cos = np.einsum("ij,ij->i", ns, d)
-    table = fit_table()
-    k = np.clip((np.maximum(cos, 0.0) ** 2 * BINS).astype(np.int64), 0, BINS - 1)
-    along = d - cos[:, None] * ns
-    length = np.linalg.norm(along, axis=1)
-    t = along / np.where(length > 1e-12, length, 1.0)[:, None]
-    out = table[k, 0, None] * ns + table[k, 1, None] * t
-    out[cos <= 0] = 0.0
-    return out
 
 
 @dataclass(frozen=True)
