@@ -373,3 +373,38 @@ def test_the_vectors_are_stitched_across_seams_as_the_lightmap_is(tmp_path):
         for x, axis in enumerate("xyz"):
             assert np.array_equal(px[tx.y[sel], tx.x[sel], names.index(f"{colour}.{axis}")],
                                   res.directional.u[sel, c, x].astype(np.float32))
+
+
+def test_a_small_sun_in_an_environment_map_gives_its_direction(tmp_path):
+    """A black floor under an environment map that is black but for a sun of 3 x 3 pixels 40
+    degrees from the zenith: each texel's light is the sun's, and u is w / (w . n) (inside the
+    fit's cone: exact), to within the sun's own width; the map's next-event samples find it (the
+    cosine rays alone meet a sun of 1/2,000 of the sky once in a few texels)."""
+    import OpenImageIO as oiio
+    h = 64
+    img = np.zeros((h, 2 * h, 3), np.float32)
+    y, x = int(h * 40 / 180), int(2 * h * 0.625)
+    img[y - 1:y + 2, x - 1:x + 2] = 5000.0
+    sky = tmp_path / "sun.exr"
+    out = oiio.ImageOutput.create(str(sky))
+    out.open(str(sky), oiio.ImageSpec(2 * h, h, 3, oiio.FLOAT))
+    out.write_image(img)
+    out.close()
+    def build(doc, blob):  # a 2 m floor facing +Y, the map's zenith
+        m = analytic.gltfdoc.add_material(doc, "floor", (0.0, 0.0, 0.0, 1.0))
+        analytic.add_quad(doc, blob, "floor", [[-1, 0, -1], [-1, 0, 1], [1, 0, 1], [1, 0, -1]], m)
+    src = analytic.write(build, tmp_path / "floor.glb")
+    res = bake(src, tmp_path / "o.glb", Settings(quality="medium", resolution=16, sky=str(sky), directional=True,
+                                                 denoise=False))
+    from lightbake.core.sky import Environment
+    env = Environment(img.astype(np.float64))
+    # the sun's mean direction, weighted by its light on the floor: from the map's own pixels
+    d, _ = env.sample(*np.random.default_rng(0).random((2, 20000)))
+    w = (d * np.maximum(d[:, 1:2], 0)).sum(0)
+    w /= np.linalg.norm(w)
+    tx = res.texels
+    sel = tx.valid & tx.shown
+    u = res.directional.u[sel, 1]  # green
+    want = w / w[1]
+    # measured: 0.0043 at worst; 0.089 with the cosine rays alone (the map's samples turned off)
+    assert np.abs(u - want).max() < 0.03, (u.mean(0), want)

@@ -21,7 +21,7 @@ what is below it).
   as the shading's max(0, ...) clamps it.
 - Everything else (RAYS[quality] stratified cosine-weighted rays a texel from the gather's origins,
   meeting the sky, albedo x the gathered lightmap and emitters, MIS-weighted against next-event
-  samples toward emitters: stages.incoming) is spread over many directions, and one direction's
+  samples toward emitters and an environment map: stages.incoming) is spread over many directions, and one direction's
   clamp is not the sum's: each piece takes the least-squares fit, over normals n' spread evenly
   over a cone of CONE around n, of c (1 + beta_z (n'_z - 1) + beta_x n'_x) in w's plane
   (tabulated by fit_table over cos(theta) in BINS bins of equal cosine-weighted
@@ -37,8 +37,7 @@ u_c = the pieces' sum for colour c / their E/pi (this pass's own L0, so that its
 the ratio), both sums first averaged over the 3 x 3 texels around each that the lightmap shows
 in the same visibility region (SMOOTH): on the Cornell box at medium that took the error from
 0.060 to 0.045 (high quality without it: 0.043; 5 x 5: 0.043), on the side-lit Blender scene
-0.0355 to 0.0353 (its light is a point light's, without noise). An environment map is met by the
-rays alone.
+0.0355 to 0.0353 (its light is a point light's, without noise).
 
 Written per atlas as OUT_lightmapK_dir.exr (nine float channels, CHANNELS: R.x .. B.z, read them
 by name) and three 8-bit linear PNGs in the glTF, one a colour with u_c's x, y, z in R, G, B,
@@ -58,10 +57,11 @@ from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Atlas, Patches, Scene, Texels
 from lightbake.io.images import dilate
 from lightbake.rays import sums
+from lightbake.rays.sampling import stratified
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
 from lightbake.stages.direct import EmitterSampler, next_event, punctual_light, punctual_samples
-from lightbake.stages.gather_rays import cosine_rays, pieces, texel_streams
+from lightbake.stages.gather_rays import cosine_rays, mis_weight, pieces, ray_origins, texel_streams
 from lightbake.stages.incoming import lit_images, radiance
 
 STAGE = "directional"
@@ -172,6 +172,8 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
     images = lit_images(texels, atlas, value)
     lights = EmitterSampler(scene)
     nee = emitter_samples if lights.total > 0 else 0
+    env = scene.environment
+    sky_nee = emitter_samples if env is not None and env.total > 0 else 0
     b = np.zeros((t, 3, 3))
     l0 = np.zeros((t, 3))
     var = np.zeros(t)
@@ -186,11 +188,14 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
         for a, z in pieces(len(rows), rays):
             origin, ns, d, _ = cosine_rays(texels, tracer, rays, rows[a:z], keys[a:z], jitter[a * rays:z * rays])
             density = rays * np.einsum("ij,ij->i", ns, d) / np.pi
-            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density)
+            light, _ = radiance(scene, patches, atlas, tracer, images, origin, d, lights if nee else None, nee, density,
+                                sky_nee)
             n_cast += len(d)
             sums.directional_sums(light, ns, d, rays, fit_table(), False, bb[a:z], ll[a:z], vv[a:z])
         if nee:
             n_cast += _emitters(scene, texels, tracer, lights, rows, stream, nee, rays, bb, ll)
+        if sky_nee:
+            n_cast += _environment(texels, tracer, env, rows, stream, sky_nee, rays, bb, ll)
         return rows, bb, ll, vv, n_cast
 
     streams = texel_streams(texels, rays, rng)
@@ -255,6 +260,27 @@ def _punctual(scene: Scene, texels: Texels, tracer: Tracer, b: np.ndarray, l0: n
             l0[:, ch] += np.bincount(ti, weights=c[:, ch], minlength=len(texels))
             for x in range(3):
                 b[:, ch, x] += np.bincount(ti, weights=c[:, ch] * r[:, x], minlength=len(texels))
+    return cast
+
+
+def _environment(texels, tracer, env, rows, stream, samples, rays, bb, ll) -> int:
+    """Next-event directions toward an environment map (as stages.direct.environment draws them,
+    by the map's luminance, MIS-weighted against `rays` cosine rays) added into a block's bb, ll;
+    shadow rays cast. A small bright sun in the map is what the cosine rays alone miss."""
+    cast = 0
+    keys = stream.random((len(rows), samples))
+    u = stratified(len(rows), samples, stream)
+    for a, z in pieces(len(rows), samples):
+        _, origin, ns, ng = ray_origins(texels, tracer, samples, rows[a:z], keys[a:z])
+        d, pdf = env.sample(u[a * samples:z * samples, 0], u[a * samples:z * samples, 1])
+        cos_r = np.einsum("ij,ij->i", ns, d)
+        idx = np.flatnonzero((cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0))
+        passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
+        cast += len(idx)
+        weight = mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, rays)
+        c = np.zeros((len(d), 3))
+        c[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
+        sums.directional_sums(c, ns, d, samples, fit_table(), False, bb[a:z], ll[a:z], np.zeros(z - a))
     return cast
 
 

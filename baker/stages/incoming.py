@@ -23,17 +23,26 @@ def lit_images(texels, atlas: Atlas, value: np.ndarray) -> list:
 
 
 def radiance(scene: Scene, patches: Patches, atlas: Atlas, tracer: Tracer, images: list, origin: np.ndarray,
-             d: np.ndarray, lights=None, samples: int = 0, density=None):
+             d: np.ndarray, lights=None, samples: int = 0, density=None, sky_samples: int = 0):
     """(m, 3) radiance arriving at origin (m, 3) from unit directions d (m, 3), and the share of
     the rays that met a back. With lights (a direct.EmitterSampler), the emitted light a ray meets
     is weighted by the balance heuristic: density (scalar or (m,)) is the rays' own count x pdf
-    in solid angle, against `samples` next-event points' count x pdf; without, it counts in full."""
+    in solid angle, against `samples` next-event points' count x pdf; without, it counts in full.
+    Likewise an environment map's light where a ray escapes, against `sky_samples` next-event
+    directions drawn by the map's own pdf (0: in full)."""
     tri, u, v, dist, front = tracer.intersect(origin, d)
     out = np.zeros((len(d), 3))
     miss = tri < 0
     if miss.any():
         env = scene.environment
-        out[miss] = np.asarray(scene.sky, float) if env is None else env.radiance_and_pdf(d[miss])[0]
+        if env is None:
+            out[miss] = np.asarray(scene.sky, float)
+        else:
+            sky, pdf = env.radiance_and_pdf(d[miss])
+            if sky_samples:
+                own = density if np.ndim(density) == 0 else np.asarray(density)[miss]
+                sky = sky * (own / np.maximum(own + sky_samples * pdf, 1e-300))[:, None]
+            out[miss] = sky
     hit = np.flatnonzero(~miss & front)
     if len(hit):
         t = tri[hit]
