@@ -15,6 +15,7 @@ from PIL import Image
 
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
+from lightbake.io.images import bilinear
 from lightbake.run.bake import bake
 from lightbake.stages import directional
 
@@ -172,18 +173,6 @@ def _png(doc, texture_index):
                       np.float64)
 
 
-def _bilinear_repeat(img, uv):
-    """img (H, W, C) at glTF uvs (m, 2) (v down the image), repeating, as a sampler's default wrap."""
-    h, w = img.shape[:2]
-    x, y = uv[:, 0] * w - 0.5, uv[:, 1] * h - 0.5
-    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-    tx, ty = (x - x0)[:, None], (y - y0)[:, None]
-
-    def at(yy, xx):
-        return img[yy % h, xx % w]
-    return (1 - ty) * ((1 - tx) * at(y0, x0) + tx * at(y0, x0 + 1)) + ty * ((1 - tx) * at(y0 + 1, x0) + tx * at(y0 + 1, x0 + 1))
-
-
 def mapped_normals(res, doc):
     """Each texel's centre, its vertex normal n and its normal-mapped n' as glTF defines it:
     n' = normalize(T x + B y + N z), (x, y, z) = 2 texel - 1 of the material's normalTexture at the
@@ -209,7 +198,7 @@ def mapped_normals(res, doc):
     b = np.cross(n, t)
     b *= -np.sign((b * dpdv).sum(1))[:, None]
     mat = doc.materials[0]
-    m = _bilinear_repeat(_png(doc, mat.normalTexture.index) / 255.0 * 2 - 1, at)
+    m = bilinear(_png(doc, mat.normalTexture.index) / 255.0 * 2 - 1, at, wrap=True)
     nm = t * m[:, 0:1] + b * m[:, 1:2] + n * m[:, 2:3]
     return centre, n, nm / np.linalg.norm(nm, axis=1)[:, None]
 

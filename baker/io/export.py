@@ -29,7 +29,7 @@ from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc
 from lightbake.io.gltf_accessors import Reader
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
-from lightbake.io.images import dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
+from lightbake.io.images import bilinear, dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
@@ -475,20 +475,9 @@ def base_colour(scene: Scene, texels) -> np.ndarray:
         if img_index is not None:
             if img_index not in cache:
                 cache[img_index] = LEVELS_LINEAR[decode_image_u8(doc, img_index, Path(scene.path))[..., :3]]
-            out[rows] *= _bilinear(cache[img_index], uv0[rows])
+            out[rows] *= bilinear(cache[img_index], uv0[rows], wrap=True)
     summed = np.stack([np.bincount(ti, weights=out[:, j], minlength=len(live)) for j in range(3)], 1)
     return summed / np.maximum(live.sum(1), 1)[:, None]
-
-
-def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear lookups (wrapping, glTF's default sampler) of (H, W, 3) at uv (m, 2), v down."""
-    h, w = img.shape[:2]
-    x = uv[:, 0] * w - 0.5
-    y = uv[:, 1] * h - 0.5
-    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    X0, X1, Y0, Y1 = x0 % w, (x0 + 1) % w, y0 % h, (y0 + 1) % h
-    return ((img[Y0, X0] * (1 - fx) + img[Y0, X1] * fx) * (1 - fy) + (img[Y1, X0] * (1 - fx) + img[Y1, X1] * fx) * fy)
 
 
 def _write_document(doc: gl.GLTF2, out: Path) -> None:

@@ -47,6 +47,23 @@ def encode_occlusion(occlusion: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def bilinear(img: np.ndarray, uv: np.ndarray, wrap: bool = False) -> np.ndarray:
+    """(m, C) bilinear lookups of img (H, W, C) at glTF uvs (m, 2) (v down the image, texel
+    centres at (x + 0.5) / W): wrapping (glTF's default sampler, for a material's textures) or
+    clamped at the edge (a lightmap, whose charts the padding surrounds)."""
+    h, w = img.shape[:2]
+    x, y = uv[:, 0] * w - 0.5, uv[:, 1] * h - 0.5
+    if not wrap:
+        x, y = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    tx, ty = (x - x0)[:, None], (y - y0)[:, None]
+    if wrap:
+        x0, x1, y0, y1 = x0 % w, (x0 + 1) % w, y0 % h, (y0 + 1) % h
+    else:
+        x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    return (1 - ty) * ((1 - tx) * img[y0, x0] + tx * img[y0, x1]) + ty * ((1 - tx) * img[y1, x0] + tx * img[y1, x1])
+
+
 def signed_range(image: np.ndarray, weight: np.ndarray | None = None) -> tuple[list, list]:
     """(scale, bias) per channel for encode_signed: values in [-U, U], U the channel's magnitude
     that 99.5% of the pixels' weight (H, W) lies within (default: equal weights), at least 1e-3;

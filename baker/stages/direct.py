@@ -288,17 +288,10 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
 
     def block(item):
         rows, rng = item
-        _, origin, ns, ng = ray_origins(texels, tracer, samples, rows, rng.random((len(rows), samples)))
-        u = stratified(len(rows), samples, rng)
-        d, pdf = env.sample(u[:, 0], u[:, 1])
-        cos_r = np.einsum("ij,ij->i", ns, d)
-        ok = (cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0)
-        idx = np.flatnonzero(ok)
-        passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
-        weight = mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, gather_rays)
-        contrib = np.zeros((len(d), 3))
-        contrib[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
-        return rows, *mean_var(contrib, samples), len(idx)
+        keys = rng.random((len(rows), samples))
+        contrib, _, _, n = environment_next_event(texels, tracer, env, rows, keys, stratified(len(rows), samples, rng),
+                                                  samples, gather_rays)
+        return rows, *mean_var(contrib, samples), n
 
     cast = 0
     streams = texel_streams(texels, samples, rng)
@@ -306,6 +299,23 @@ def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int,
         mean[rows], var[rows] = m, v
         cast += n
     return mean, var, cast
+
+
+def environment_next_event(texels: Texels, tracer: Tracer, env, rows: np.ndarray, keys: np.ndarray, u: np.ndarray,
+                           samples: int, rays: int):
+    """`samples` next-event directions toward an environment map from each texel in rows (the
+    texels' origins by keys, the directions by the map's pdf at the uniform points u (m, 2)),
+    MIS-weighted against `rays` cosine rays, a shadow ray each: contrib (m, 3) each sample's E/pi
+    x samples, ns and d (m, 3) the shading normal and the direction, shadow rays cast."""
+    _, origin, ns, ng = ray_origins(texels, tracer, samples, rows, keys)
+    d, pdf = env.sample(u[:, 0], u[:, 1])
+    cos_r = np.einsum("ij,ij->i", ns, d)
+    idx = np.flatnonzero((cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0))
+    passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
+    weight = mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, rays)
+    contrib = np.zeros((len(d), 3))
+    contrib[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
+    return contrib, ns, d, len(idx)
 
 
 class EmitterSampler:

@@ -60,8 +60,8 @@ from lightbake.rays import sums
 from lightbake.rays.sampling import stratified
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
-from lightbake.stages.direct import EmitterSampler, next_event, punctual_light, punctual_samples
-from lightbake.stages.gather_rays import cosine_rays, mis_weight, pieces, ray_origins, texel_streams
+from lightbake.stages.direct import EmitterSampler, environment_next_event, next_event, punctual_light, punctual_samples
+from lightbake.stages.gather_rays import cosine_rays, pieces, texel_streams
 from lightbake.stages.incoming import lit_images, radiance
 
 STAGE = "directional"
@@ -271,15 +271,9 @@ def _environment(texels, tracer, env, rows, stream, samples, rays, bb, ll) -> in
     keys = stream.random((len(rows), samples))
     u = stratified(len(rows), samples, stream)
     for a, z in pieces(len(rows), samples):
-        _, origin, ns, ng = ray_origins(texels, tracer, samples, rows[a:z], keys[a:z])
-        d, pdf = env.sample(u[a * samples:z * samples, 0], u[a * samples:z * samples, 1])
-        cos_r = np.einsum("ij,ij->i", ns, d)
-        idx = np.flatnonzero((cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0))
-        passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
-        cast += len(idx)
-        weight = mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, rays)
-        c = np.zeros((len(d), 3))
-        c[idx] = env.radiance(d[idx]) * passed * (weight * cos_r[idx] / (np.pi * pdf[idx]))[:, None]
+        c, ns, d, n = environment_next_event(texels, tracer, env, rows[a:z], keys[a:z], u[a * samples:z * samples],
+                                             samples, rays)
+        cast += n
         sums.directional_sums(c, ns, d, samples, fit_table(), False, bb[a:z], ll[a:z], np.zeros(z - a))
     return cast
 

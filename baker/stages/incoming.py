@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lightbake.core.data import Atlas, Patches, Scene
-from lightbake.io.images import dilate
+from lightbake.io.images import bilinear, dilate
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
 
@@ -72,13 +72,3 @@ def radiance(scene: Scene, patches: Patches, atlas: Atlas, tracer: Tracer, image
     back = float((~miss & ~front).mean()) if len(d) else 0.0
     return out, back
 
-
-def bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(m, C) bilinear samples of img (H, W, C) at uv (m, 2), clamped at the image's edge."""
-    h, w = img.shape[:2]
-    x = np.clip(uv[:, 0] * w - 0.5, 0, w - 1)
-    y = np.clip(uv[:, 1] * h - 0.5, 0, h - 1)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
-    tx, ty = (x - x0)[:, None], (y - y0)[:, None]
-    return ((1 - ty) * ((1 - tx) * img[y0, x0] + tx * img[y0, x1]) + ty * ((1 - tx) * img[y1, x0] + tx * img[y1, x1]))
