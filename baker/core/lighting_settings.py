@@ -39,7 +39,7 @@ MATERIAL_KEYS = ("layer",)
 NODE_DEFAULTS = {"lightmap": True, "static": True, "cast_shadows": True, "scale": 1.0}
 BOOLEAN_KEYS = ("lightmap", "static", "cast_shadows")
 
-_LAYER_NAME = re.compile(r"^\w[\w.\-]{0,63}$")
+_LAYER_NAME = re.compile(r"\w[\w.\-]{0,63}")
 
 
 class ValueProblem(ValueError):
@@ -58,7 +58,7 @@ def check_value(key: str, value, integer_booleans: bool = True):
     if key == "layer":
         if not isinstance(value, str):
             raise ValueProblem(f"is {value!r}, not a string (a layer's name)")
-        if not _LAYER_NAME.match(value):
+        if not _LAYER_NAME.fullmatch(value):
             raise ValueProblem(f"is {value!r}: a layer's name is 1 to 64 letters, digits, '_', '-' or '.', "
                                "not starting with '.'")
         return value

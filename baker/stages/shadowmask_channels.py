@@ -108,9 +108,9 @@ def _sector_distance(q: np.ndarray, apex: np.ndarray, axis: np.ndarray, angle: f
     phi = float(np.arctan2(b, a))
     if phi <= angle:
         return max(length - radius, 0.0)
-    rim = radius * np.array([np.cos(angle), np.sin(angle)])
-    t = np.clip((np.array([a, b]) @ rim) / max(radius * radius, 1e-300), 0.0, 1.0)
-    return float(np.linalg.norm(np.array([a, b]) - t * rim))
+    edge = np.array([np.cos(angle), np.sin(angle)])  # the cone's edge, unit, from the apex
+    t = min(max(float(np.array([a, b]) @ edge), 0.0), radius)  # the nearest point along it, clamped to the rim
+    return float(np.linalg.norm(np.array([a, b]) - t * edge))
 
 
 def _bounding_ball(apex: np.ndarray, axis: np.ndarray, angle: float, radius: float) -> tuple:
@@ -146,10 +146,14 @@ def overlap_graph(lights: Lights, reach: np.ndarray, lo: np.ndarray, hi: np.ndar
 
     def reaches(i: int, j: int) -> bool:
         """Sector or ball i touches the bounding ball of j (conservative; exact for two balls)."""
-        if not np.isfinite(radius[j]) or not np.isfinite(reach[i]):
-            return True
         if spot[i]:
+            if not np.isfinite(radius[j]):
+                return True
+            # an unbounded spot is still a cone: _sector_distance takes an infinite radius
+
             return _sector_distance(centre[j], pos[i], axis[i], outer[i], reach[i]) <= radius[j]
+        if not (np.isfinite(radius[j]) and np.isfinite(reach[i])):
+            return True
         return float(np.linalg.norm(pos[i] - centre[j])) <= reach[i] + radius[j]
 
     overlaps = np.zeros((k, k), bool)
@@ -184,10 +188,9 @@ def assign_channels(lights: Lights, bounds: tuple, nearest: np.ndarray | None = 
         if free:
             channel[i] = free[0]
             continue
-        others = ", ".join(repr(lights.names[j]) for j in np.flatnonzero(overlaps[i]))
-        warnings.append(f"{STAGE}: light {lights.names[i]!r} overlaps {int(degree[i])} shadowmask lights ({others}) "
-                        f"that hold all {CHANNELS} channels where it reaches: it falls back to baked (its direct "
-                        "light in the lightmap)")
+        others = ", ".join(repr(lights.names[j]) for j in np.flatnonzero(overlaps[i] & (channel >= 0)))
+        warnings.append(f"{STAGE}: light {lights.names[i]!r} falls back to baked (its direct light in the lightmap): "
+                        f"the shadowmask lights whose reach overlaps its own ({others}) hold all {CHANNELS} channels")
         log.warning(warnings[-1])
     return ShadowmaskChannels(channel=channel, reach=reach, in_bounds=in_bounds, overlaps=overlaps, degree=degree,
                               order=order), warnings
