@@ -258,3 +258,35 @@ def test_objects_that_are_not_tables_and_unreadable_files(tmp_path):
 def test_modes_are_the_documented_four():
     assert LIGHT_MODES == ("baked", "indirect", "shadowmask", "realtime")
     assert (BAKED, INDIRECT, SHADOWMASK, REALTIME) == (0, 1, 2, 3)
+
+
+def test_a_baked_output_reads_back_with_the_same_settings(tmp_path):
+    """lightbake's export writes keys of its own into materials' extras.lightbake (an EXR
+    lightmap's name, texCoord, encoding); reading the output again must skip them (OUTPUT_KEYS)
+    and find the input's settings unchanged (the export keeps the source's extras)."""
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
+    out = tmp_path / "modes.glb"
+    bake(FIXTURE, out, Settings(quality="draft", resolution=32, lightmap_format="exr", denoise=False, threads=1))
+    baked = gl.GLTF2().load(str(out))
+    assert any("encoding" in ((m.extras or {}).get("lightbake") or {}) for m in baked.materials)
+    before, _ = _read(gl.GLTF2().load(str(FIXTURE)), FIXTURE)
+    after, warnings = _read(baked, out)
+    assert warnings == []
+    assert after.lights.names == before.lights.names and np.array_equal(after.lights.mode, before.lights.mode)
+    assert after.light_layer_names() == before.light_layer_names()
+    by_name = {n.name: i for i, n in enumerate(baked.nodes)}
+    for i, n in enumerate(gl.GLTF2().load(str(FIXTURE)).nodes):
+        j = by_name[n.name]
+        assert (after.nodes.lightmap[j], after.nodes.static[j], after.nodes.cast_shadows[j], after.nodes.scale[j]) == \
+            (before.nodes.lightmap[i], before.nodes.static[i], before.nodes.cast_shadows[i], before.nodes.scale[i]), n.name
+
+
+def test_output_keys_are_skipped_only_where_lightbake_writes_them():
+    doc = _doc(materials=[("Lit", {"lightbake": {"lightmap": "x_lightmap0.exr", "texCoord": 1, "layer": "day"}}, True)])
+    s, _ = _read(doc)
+    assert s.layers[s.material_layer[0]] == "day"
+    with pytest.raises(InputError, match="extras.lightbake_lightmap: not a setting of a material"):
+        _read(_doc(materials=[("Flat", {"lightbake_lightmap": False}, True)]))  # flat keys are never lightbake's
+    with pytest.raises(InputError, match="extras.lightbake.texCoord: not a setting of a node"):
+        _read(_doc(nodes=[("N", {"lightbake": {"texCoord": 1}}, None, None)]))

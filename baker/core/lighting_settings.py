@@ -35,6 +35,12 @@ DEFAULT_LAYER = "default"
 LIGHT_KEYS = ("mode", "layer")
 NODE_KEYS = ("lightmap", "static", "cast_shadows", "scale")
 MATERIAL_KEYS = ("layer",)
+# Keys lightbake itself writes into its outputs' extras.lightbake (io.export; issue 29's outputs
+# to come: shadowmask, layers, shadowmask_channel): not settings, skipped when an output is read
+# again, so that a baked file can be baked anew.
+OUTPUT_KEYS = {"material": ("lightmap", "texCoord", "encoding", "rgbm_range", "decode", "directional", "shadowmask",
+                            "layers"),
+               "light": ("shadowmask_channel",), "node": ()}
 # A node's defaults: lightmapped, baked, casting shadows, at the atlas's own density.
 NODE_DEFAULTS = {"lightmap": True, "static": True, "cast_shadows": True, "scale": 1.0}
 BOOLEAN_KEYS = ("lightmap", "static", "cast_shadows")

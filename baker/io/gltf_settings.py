@@ -13,7 +13,9 @@ Either form, on any of them: nested, `{"lightbake": {"mode": "indirect", "layer"
 flat, `{"lightbake_mode": "indirect"}`; an object giving a key both ways must give it the same
 value. Blender stores a boolean custom property as the integer 0 or 1: 0 and 1 read as false and
 true, other numbers are refused. Extras keys that do not start with `lightbake` are not ours and
-are left alone; a `lightbake` key that is no setting of that kind of object is refused.
+are left alone; a `lightbake` key that is no setting of that kind of object is refused, except
+the keys lightbake's own outputs carry (core.lighting_settings.OUTPUT_KEYS: a baked file can be
+baked again).
 - a --settings TOML file: `[[objects]]` tables, each with `match`, an fnmatch glob on node names
   (case-sensitive: `"Chair*"`), and any of the node keys and light keys (the light keys set the
   light that a matched node places). A rule wins over the file's extras (the command line's
@@ -41,6 +43,7 @@ from lightbake.core.lighting_settings import (
     MATERIAL_KEYS,
     NODE_DEFAULTS,
     NODE_KEYS,
+    OUTPUT_KEYS,
     LightingSettings,
     LightSettings,
     NodeSettings,
@@ -70,6 +73,8 @@ def extras_settings(extras, allowed: tuple, where: str, kind: str, other: dict |
     given += [(k[len(PREFIX) + 1:], v, f"extras.{k}") for k, v in extras.items() if k.startswith(PREFIX + "_")]
     out, spelt = {}, {}
     for key, value, spelling in given:
+        if key not in allowed and key in OUTPUT_KEYS.get(kind, ()) and spelling.startswith(f"extras.{PREFIX}."):
+            continue  # written by lightbake's export: not a setting
         if key not in allowed:
             why = (other or {}).get(key) or f"not a setting of a {kind} (its keys: {', '.join(allowed)})"
             raise InputError(STAGE, f"{where} {spelling}: {why}")
