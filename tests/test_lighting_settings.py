@@ -100,6 +100,23 @@ def test_reader_returns_the_settings_modes_py_intended_for_every_light_and_objec
     assert settings.layers == ("default", "night", "day")
 
 
+def test_settings_rules_on_the_blender_fixture(tmp_path):
+    """A --settings file over modes.glb: "Desk*" matches the desk and the desk lamp's node; the
+    rule's mode reaches the lamp (beating its node's extras), its scale both nodes."""
+    toml = tmp_path / "room.toml"
+    toml.write_text('[[objects]]\nmatch = "Desk*"\nmode = "realtime"\nscale = 0.5\n'
+                    '[[objects]]\nmatch = "Chair"\nlightmap = true\n')
+    doc = gl.GLTF2().load(str(FIXTURE))
+    s, warnings = _read(doc, FIXTURE, rules=read_object_rules(toml))
+    assert warnings == []
+    assert dict(zip(s.lights.names, s.lights.mode_names())) == {
+        "Ceiling lamp": "shadowmask", "Desk lamp": "realtime", "Window sun": "baked"}
+    scale = {n.name: float(s.nodes.scale[i]) for i, n in enumerate(doc.nodes)}
+    lightmap = {n.name: bool(s.nodes.lightmap[i]) for i, n in enumerate(doc.nodes)}
+    assert scale["Desk"] == scale["Desk lamp"] == 0.5 and scale["Floor"] == 2.0
+    assert lightmap["Chair"] and lightmap["Chair back"]  # the rule overrides the extras; the child inherits it
+
+
 # --- extras: precedence and inheritance --------------------------------------------------------
 
 

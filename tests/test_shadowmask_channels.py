@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lightbake.core.data import DIRECTIONAL, POINT, SPOT, Lights
+from lightbake.core.lighting_settings import SHADOWMASK
 from lightbake.io.gltf_settings import read_lighting_settings
 from lightbake.io.load import load
 from lightbake.stages.shadowmask_channels import (
@@ -17,6 +18,7 @@ from lightbake.stages.shadowmask_channels import (
     assign_channels,
     nearest_lit_distance,
     reach_radius,
+    subset,
 )
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "modes.glb"
@@ -164,6 +166,16 @@ def test_sector_distance_matches_a_dense_sampling_of_the_sector():
             assert exact <= sampled + 1e-12 and sampled - exact < 0.05, (angle, q, exact, sampled)
 
 
+def test_nearest_lit_distance_is_the_same_in_chunks(monkeypatch):
+    from lightbake.stages import shadowmask_channels
+    rng = np.random.default_rng(8)
+    tri = rng.uniform(-3, 3, (500, 3, 3))
+    lights = _lights([_point("a", (0, 0, 0)), _spot("b", (1, 0, 0), (0, 1, 0), 0.7)])
+    whole = nearest_lit_distance(lights, tri)
+    monkeypatch.setattr(shadowmask_channels, "CHUNK_TRIANGLES", 7)
+    assert np.array_equal(nearest_lit_distance(lights, tri), whole) and np.isfinite(whole).all()
+
+
 def test_nearest_lit_distance_against_sampled_triangles():
     """Closest points on triangles against 5,151 barycentric samples of each (step 1/100: a
     sample lies within edge / 100 of the exact point, so the sampled minimum is at most that
@@ -204,13 +216,11 @@ def test_the_fixture_room_ceiling_lamp_and_what_nearest_means():
     it is 16 x 0.3 m, the whole 4 x 4 x 2.5 m room."""
     scene = load(FIXTURE)
     settings, _ = read_lighting_settings(scene.document, FIXTURE)
-    mask = settings.lights.mode == 2  # SHADOWMASK
-    lights = _lights([(scene.lights.names[i], scene.lights.kind[i], scene.lights.position[i], scene.lights.direction[i],
-                       scene.lights.intensity[i, 0], scene.lights.range[i], scene.lights.outer_cone[i])
-                      for i in np.flatnonzero(mask)])
+    lights = subset(scene.lights, settings.lights.mode == SHADOWMASK)
     assert lights.names == ["Ceiling lamp"]
     emissive = scene.materials.emission[scene.material].max(1) > 0
     every = nearest_lit_distance(lights, scene.positions)
+    assert np.array_equal(every, nearest_lit_distance(lights, scene.positions[::-1]))  # order-free, chunked or not
     receivers = nearest_lit_distance(lights, scene.positions[~emissive])
     # The exporter writes float32 positions and the bulb is a 12 x 6 UV sphere, whose faces lie
     # inside the sphere by up to r (1 - cos(pi / 6)) = 0.008 m: 0.04 m to 0.048 m.

@@ -51,6 +51,7 @@ CHANNELS = 4  # RGBA of one 8-bit texture
 THRESHOLD = 1.0 / 256.0  # a light's reach ends where its light falls under this fraction of its peak
 REACH_FACTOR = float(np.sqrt(1.0 / THRESHOLD))  # r = 16 d_near: I / r^2 = THRESHOLD * I / d_near^2
 BOUNDS_SLACK = 1e-6  # of the diagonal: the box a reach must touch
+CHUNK_TRIANGLES = 1 << 16  # nearest_lit_distance's triangles at a time
 
 
 @dataclass(frozen=True)
@@ -208,14 +209,23 @@ def nearest_lit_distance(lights: Lights, triangles: np.ndarray) -> np.ndarray:
         if lights.kind[i] == DIRECTIONAL or len(tri) == 0:
             continue
         p = np.asarray(lights.position[i], np.float64)
-        closest = _closest_points(p, tri)
-        v = closest - p
-        d = np.linalg.norm(v, axis=1)
-        if lights.kind[i] == SPOT:
-            cos = (v @ np.asarray(lights.direction[i], np.float64)) / np.maximum(d, 1e-300)
-            d = np.where((cos >= np.cos(lights.outer_cone[i])) | (d == 0), d, np.inf)
-        out[i] = d.min()
+        for start in range(0, len(tri), CHUNK_TRIANGLES):  # bounded temporaries (about 30 of (chunk, 3))
+            v = _closest_points(p, tri[start:start + CHUNK_TRIANGLES]) - p
+            d = np.linalg.norm(v, axis=1)
+            if lights.kind[i] == SPOT:
+                cos = (v @ np.asarray(lights.direction[i], np.float64)) / np.maximum(d, 1e-300)
+                d = np.where((cos >= np.cos(lights.outer_cone[i])) | (d == 0), d, np.inf)
+            out[i] = min(out[i], float(d.min()))
     return out
+
+
+def subset(lights: Lights, mask: np.ndarray) -> Lights:
+    """The lights where mask (k,) bool is set (e.g. the shadowmask ones), in their order."""
+    keep = np.flatnonzero(mask)
+    model = None if lights.spot_model is None else lights.spot_model[keep]
+    return Lights(names=[lights.names[i] for i in keep], kind=lights.kind[keep], position=lights.position[keep],
+                  direction=lights.direction[keep], intensity=lights.intensity[keep], range=lights.range[keep],
+                  inner_cone=lights.inner_cone[keep], outer_cone=lights.outer_cone[keep], spot_model=model)
 
 
 def _closest_points(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
