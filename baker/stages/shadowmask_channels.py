@@ -51,7 +51,7 @@ CHANNELS = 4  # RGBA of one 8-bit texture
 THRESHOLD = 1.0 / 256.0  # a light's reach ends where its light falls under this fraction of its peak
 REACH_FACTOR = float(np.sqrt(1.0 / THRESHOLD))  # r = 16 d_near: I / r^2 = THRESHOLD * I / d_near^2
 BOUNDS_SLACK = 1e-6  # of the diagonal: the box a reach must touch
-CHUNK_TRIANGLES = 1 << 16  # nearest_lit_distance's triangles at a time
+CHUNK_TRIANGLES = 1 << 14  # nearest_lit_distance's triangles at a time
 
 
 @dataclass(frozen=True)
@@ -201,21 +201,45 @@ def nearest_lit_distance(lights: Lights, triangles: np.ndarray) -> np.ndarray:
     """(k,) metres: for each light, the distance to the nearest point of the triangles (n, 3, 3)
     metres; for a spot light only points within its outer cone count (a triangle's nearest
     point outside the cone is not looked past: a larger distance, a larger reach, conservative).
-    inf where no triangle qualifies (and for directional lights, which have no distance)."""
+    inf where no triangle qualifies (and for directional lights, which have no distance).
+
+    Triangles are visited nearest first by a lower bound, the distance to each one's bounding
+    ball (centroid, farthest vertex), CHUNK_TRIANGLES at a time (the nearest chunk by a partition,
+    the rest sorted only if needed), until the next bound exceeds the best distance found: the
+    same minimum as visiting them all."""
     k = len(lights)
     out = np.full(k, np.inf)
     tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+    if len(tri) == 0:
+        return out
+    centre = tri.mean(1)
+    offset = tri - centre[:, None]
+    ball = np.sqrt(np.einsum("nij,nij->ni", offset, offset).max(1))
     for i in range(k):
-        if lights.kind[i] == DIRECTIONAL or len(tri) == 0:
+        if lights.kind[i] == DIRECTIONAL:
             continue
         p = np.asarray(lights.position[i], np.float64)
-        for start in range(0, len(tri), CHUNK_TRIANGLES):  # bounded temporaries (about 30 of (chunk, 3))
-            v = _closest_points(p, tri[start:start + CHUNK_TRIANGLES]) - p
+        to_centre = centre - p
+        bound = np.sqrt(np.einsum("ni,ni->n", to_centre, to_centre)) - ball
+        if len(tri) > CHUNK_TRIANGLES:  # the nearest chunk first, unsorted (a full sort costs 0.5 s a million)
+            part = np.argpartition(bound, CHUNK_TRIANGLES)
+            chunks, rest, next_bound = [part[:CHUNK_TRIANGLES]], part[CHUNK_TRIANGLES:], bound[part[CHUNK_TRIANGLES]]
+        else:
+            chunks, rest, next_bound = [np.arange(len(tri))], np.zeros(0, np.int64), np.inf
+        while chunks:
+            pick = chunks.pop(0)
+            if bound[pick].min() > out[i]:
+                break
+            v = _closest_points(p, tri[pick]) - p
             d = np.linalg.norm(v, axis=1)
             if lights.kind[i] == SPOT:
                 cos = (v @ np.asarray(lights.direction[i], np.float64)) / np.maximum(d, 1e-300)
                 d = np.where((cos >= np.cos(lights.outer_cone[i])) | (d == 0), d, np.inf)
             out[i] = min(out[i], float(d.min()))
+            if not chunks and len(rest) and next_bound <= out[i]:  # the rest, nearest first
+                rest = rest[np.argsort(bound[rest], kind="stable")]
+                chunks = [rest[s:s + CHUNK_TRIANGLES] for s in range(0, len(rest), CHUNK_TRIANGLES)]
+                rest = rest[:0]
     return out
 
 
