@@ -174,7 +174,8 @@ OPTIONS = [
                                       help="largest atlas side with --texel-size; more atlases beyond it "
                                            f"(default {DEFAULTS.max_size})"), True),
     (_GEOMETRY, ("--padding",), dict(type=int, default=DEFAULTS.padding,
-                                     help=f"texels between charts (default {DEFAULTS.padding})"), True),
+                                     help="texels between charts' bilinear footprints (the texels filtering reads); 0: they "
+                                          f"touch, never overlap (default {DEFAULTS.padding})"), True),
     (_GEOMETRY, ("--patch-size",), dict(type=int, default=DEFAULTS.patch_texels,
                                         help=f"patch side in texels (default {DEFAULTS.patch_texels})"), True),
     (_GEOMETRY, ("--unwrap",), dict(action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists"),

@@ -4,8 +4,9 @@ Shading (mode 'lit'): base colour (factor x texture, the texture decoded from sR
 times the lightmap (MOZ_lightmap texture, sRGB-decoded, bilinear, times its intensity) times
 2^exposure, plus emission times 2^exposure. Primitives without a lightmap show their base colour
 unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour per lightmap chart),
-'uv-density' (metres per lightmap texel, blue fine to red coarse, log scale over a factor of 16
-about the median).
+'uv-density' (lightmap texels per metre, triangle by triangle, blue sparse to red dense, on a
+log scale over a factor of 16 about the area-weighted median: green is the median the bake's
+report gives as texel_density, yellow twice it, cyan half it, grey no lightmap).
 
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
@@ -32,9 +33,13 @@ per channel).
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from .scene import View, ViewerError
+
+log = logging.getLogger(__name__)
 
 MODES = ("lit", "lightmap", "albedo", "charts", "uv-density")
 ALPHA_MODES = ("OPAQUE", "MASK", "BLEND")
@@ -118,9 +123,9 @@ void main() {
         c = hue(fract(float(chart) * 0.61803398875)) * 0.85 + 0.15;
         c = c * c;  // the hues are picked in display space
     } else {
-        float mpt = texelFetch(tri_texel, tri_texel_of(id), 0).r;
-        float t = mpt > 0.0 ? clamp(0.5 + log2(mpt / density_mid) / 4.0, 0.0, 1.0) : 0.0;
-        c = hue(0.66 * (1.0 - t));
+        float tpm = texelFetch(tri_texel, tri_texel_of(id), 0).r;
+        float t = tpm > 0.0 ? clamp(0.5 + log2(tpm / density_mid) / 4.0, 0.0, 1.0) : 0.0;
+        c = tpm > 0.0 ? hue(0.66 * (1.0 - t)) : vec3(0.3);
         c = c * c;
     }
     f_color = vec4(c, alpha);  // alpha also marks the pixels the scene covers (auto exposure)
@@ -295,7 +300,7 @@ class Renderer:
             self.textures.append(tex)
         self.white = ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
         self.vaos, self.ibos, self.tri_centres, self.centres = [], [], [], []
-        charts, texel, offsets, off = [], [], [], 0
+        charts, texel, areas, offsets, off = [], [], [], [], 0
         chart_base = 0
         for d in view.draws:
             # Flip v: glTF's uv origin is the image's top-left, the textures were uploaded bottom-up.
@@ -316,17 +321,22 @@ class Renderer:
             self.centres.append(tri_centres.mean(0) if len(tri_centres) else np.zeros(3))
             charts.append(d.chart + chart_base + (d.lightmap + 1) * 100003)
             chart_base += int(d.chart.max(initial=0)) + 1
-            if d.lightmap >= 0:
+            if d.lightmap >= 0:  # texels per metre: sqrt(texel-space area / world area)
                 h, w = view.textures[d.lightmap].pixels.shape[:2]
-                texel.append(d.texel_size / np.sqrt(w * h))
+                texel.append(np.where(d.texel_size > 0, np.sqrt(w * h) / np.maximum(d.texel_size, 1e-30), 0.0))
             else:
                 texel.append(np.zeros(len(d.indices), np.float32))
+            p = d.positions[d.indices.astype(np.int64)].astype(np.float64)
+            areas.append(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1))
             offsets.append(off)
             off += len(d.indices)
         self.offsets = offsets
         all_texel = np.concatenate(texel) if texel else np.zeros(1, np.float32)
-        live = all_texel[all_texel > 0]
-        self.density_mid = float(np.median(live)) if len(live) else 1.0
+        all_area = np.concatenate(areas) if areas else np.zeros(1)
+        live = (all_texel > 0) & (all_area > 0)
+        # the area-weighted median, as the report's texel_density (stages.texels.weighted_quantiles)
+        self.density_mid = float(_weighted_median(all_texel[live], all_area[live])) if live.any() else 1.0
+        log.info("viewer: uv-density about a median of %.4g lightmap texels per metre", self.density_mid)
         self.tri_chart = self._table(np.concatenate(charts).astype(np.uint32), "u4")
         self.tri_texel = self._table(all_texel.astype(np.float32), "f4")
         self.size = None
@@ -563,3 +573,11 @@ def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, m
         Image.fromarray(img).save(tmp)
         os.replace(tmp, path_out)
     return img
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    """The median of values weighted by weights, each weight centred on its value, interpolated
+    (as stages.texels.weighted_quantiles; the viewer reads files, not lightbake's modules)."""
+    order = np.argsort(values, kind="stable")
+    v, w = np.asarray(values, np.float64)[order], np.asarray(weights, np.float64)[order]
+    return float(np.interp(0.5 * w.sum(), np.cumsum(w) - 0.5 * w, v))

@@ -54,7 +54,8 @@ class Draw:
     indices: (t, 3) uint32; base_color: (4,) linear; base_texture: index into View.textures or
     -1; emission: (3,) linear radiance; emissive_texture; lightmap: texture index or -1;
     lightmap_intensity; chart: (t,) int32 lightmap chart per triangle (connected in TEXCOORD_1);
-    texel_size: (t,) float32 metres per lightmap texel per triangle (0 where unknown)."""
+    texel_size: (t,) float32 world metres per unit of TEXCOORD_1 per triangle, sqrt(world area / uv area)
+    (0 where unknown; over the lightmap's sqrt(width x height): metres per texel)."""
 
     name: str
     positions: np.ndarray

@@ -38,7 +38,7 @@ class Settings:
     texel_size: float | None = None  # metres per texel; None: fit the atlas to `resolution`
     resolution: int = 256  # atlas size to fit when texel_size is None
     max_size: int = 4096  # largest atlas side; more atlases are made beyond it
-    padding: int = 2  # texels between charts
+    padding: int = 0  # texels between charts' bilinear footprints (unwrap.xatlas_padding)
     patch_texels: int = 4  # a patch is at most patch_texels x patch_texels texels of one chart
     form_factors: str = "montecarlo"
     ff_rays: int | None = None  # override of the quality preset
@@ -75,7 +75,7 @@ class Settings:
             )
         if self.texel_size is not None and not (self.texel_size > 0):
             raise SettingsError("settings", f"texel size must be > 0 metres, not {self.texel_size}")
-        for name, lo, hi in (("resolution", 8, 16384), ("max_size", 8, 16384), ("padding", 1, 64),
+        for name, lo, hi in (("resolution", 8, 16384), ("max_size", 8, 16384), ("padding", 0, 64),
                              ("patch_texels", 1, 64), ("threads", 1, 1024)):
             v = getattr(self, name)
             if not (lo <= v <= hi):

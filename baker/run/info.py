@@ -54,6 +54,8 @@ def describe(path: str | Path, settings: Settings) -> dict:
         "atlases": [[int(w), int(h)] for w, h in atlas.sizes],
         "unwrap": "reuse TEXCOORD_1" if atlas.reused.all() else "xatlas",
         "texels_per_metre": atlas.texels_per_metre,
+        "used": texels.used_share(tx, atlas.sizes),
+        "texel_density": texels.texel_density(baked, atlas),
         "texels_estimate": int(round(texel_count)),
         "patches_estimate": int(round(patch_count)),
         "rays_estimate": {"form_factors": int(patch_count * settings.rays("ff_rays")),
@@ -92,6 +94,9 @@ def format_text(f: dict) -> str:
              f"cameras: {', '.join(f['cameras']) or 'none'}",
              f"  unwrap: {f['unwrap']}, {len(f['atlases'])} atlas(es) {', '.join(f'{w}x{h}' for w, h in f['atlases'])}, "
              f"{f['texels_per_metre']:.4g} texels per metre",
+             f"  used (texels the charts touch): {', '.join(f'{u:.1%}' for u in f['used'])}; texel density per metre "
+             f"(by surface area): median {f['texel_density']['median']:.4g}, 5-95% {f['texel_density']['p05']:.4g}-"
+             f"{f['texel_density']['p95']:.4g}",
              f"  {f['texels_estimate']} texels and {f['patches_estimate']} patches (the bake's geometry stages run); "
              f"{f['quality']} quality casts about {sum(f['rays_estimate'].values()) / 1e6:.2f} M rays"]
     for x in f["left_out"]:

@@ -125,7 +125,10 @@ class Report:
     {path, count, valid, spacing, dims, rays_per_probe, encoding} (stages.probes) or None;
     seconds_total; directional: {encoding, formula, cone_degrees, rays_per_texel, emitter_samples,
     rays, texels, mean_length, median_std_error, p95_std_error} (stages.directional) or None, and
-    each lightmaps entry's directional: the OUT_lightmapK_dir.exr path."""
+    each lightmaps entry's directional: the OUT_lightmapK_dir.exr path; each lightmaps entry's used:
+    the share of the atlas's texels its triangles touch (stages.texels.used_share); texel_density:
+    {median, p05, p95, units "texels per metre"}, per lightmapped triangle weighted by its world
+    area (stages.texels.texel_density)."""
 
     input: str
     cluster: dict | None
@@ -162,6 +165,7 @@ class Report:
     probes: dict | None
     seconds_total: float
     directional: dict | None = None
+    texel_density: dict | None = None
 
     def as_dict(self) -> dict:
         """The JSON's dict (shallow: the keys' values as they are)."""
@@ -275,6 +279,8 @@ def assemble(b, report_path: Path) -> Report:
             "probes": int(b.probes.rays) if b.probes is not None else 0,
             "directional": int(b.directional.rays) if b.directional is not None else 0}
     rays["total"] = int(sum(rays.values()))
+    from lightbake.stages import texels  # here: the report's module imports no stage at start-up
+    used = texels.used_share(tx, b.atlas.sizes)
     relightable = None if b.bases is None else {
         "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
         "from_cache": b.bases_cached, "denoised_apart": b.bases.images is not None}
@@ -287,7 +293,7 @@ def assemble(b, report_path: Path) -> Report:
         lightmaps=[{"path": relative(p, base), "width": int(b.atlas.sizes[k][0]),
                     **({"error_map": relative(written["error_maps"][k], base)} if written.get("error_maps") else {}),
                     **({"directional": relative(written["directional"][k], base)} if written.get("directional") else {}),
-                    "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
+                    "height": int(b.atlas.sizes[k][1]), "used": used[k]} for k, p in enumerate(written["exr"])],
         intensity=b.maps.intensity,
         stages=b.clock.table(),
         solver={"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
@@ -339,6 +345,7 @@ def assemble(b, report_path: Path) -> Report:
             "rays_per_probe": b.probes.rays_per_probe, "encoding": "sh9-irradiance"},
         seconds_total=b.clock.elapsed(),
         directional=b.directional.summary(b.tx) if b.directional is not None else None,
+        texel_density=texels.texel_density(b.scene, b.atlas),
     )
 
 

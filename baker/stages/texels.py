@@ -389,3 +389,34 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
         moved = int(move.sum())
     return out, bad & live, moved, touching
+
+
+def used_share(tx: Texels, sizes: np.ndarray) -> list:
+    """Each atlas's used share: its pixels that a lightmapped triangle touches (the covered
+    texels, a pixel with a twin row counted once) over its width x height, in [0, 1]."""
+    return [float((tx.lookup[tx.offset[k]:tx.offset[k + 1]] >= 0).sum() / max(int(w) * int(h), 1))
+            for k, (w, h) in enumerate(sizes)]
+
+
+def texel_density(scene: Scene, atlas: Atlas) -> dict:
+    """The lightmap's world density in texels per metre, per triangle, weighted by world area:
+    sqrt(texel-space area / world area) of each lightmapped triangle of non-zero area, and the
+    area-weighted median, 5th and 95th percentiles of it (half the surface is lit at the median's
+    density or finer). The viewer's uv-density mode shows the same figure triangle by triangle."""
+    rows = np.flatnonzero((atlas.atlas >= 0) & (scene.areas > 0))
+    if len(rows) == 0:
+        return {"median": 0.0, "p05": 0.0, "p95": 0.0, "units": "texels per metre"}
+    px = atlas.uv[rows].astype(np.float64) * atlas.sizes[atlas.atlas[rows]][:, None, :].astype(np.float64)
+    uv_area = 0.5 * np.abs(_cross2(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
+    density = np.sqrt(uv_area / scene.areas[rows])
+    q = weighted_quantiles(density, scene.areas[rows], (0.05, 0.5, 0.95))
+    return {"median": float(q[1]), "p05": float(q[0]), "p95": float(q[2]), "units": "texels per metre"}
+
+
+def weighted_quantiles(values: np.ndarray, weights: np.ndarray, q) -> np.ndarray:
+    """Quantiles q of values (n,) weighted by weights (n,) >= 0: the value at which the cumulative
+    weight (each value's weight centred on it) reaches q of the whole, linearly interpolated."""
+    order = np.argsort(values, kind="stable")
+    v, w = np.asarray(values, np.float64)[order], np.asarray(weights, np.float64)[order]
+    c = np.cumsum(w) - 0.5 * w
+    return np.interp(np.asarray(q, np.float64) * w.sum(), c, v)

@@ -189,7 +189,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     atlas = repack()
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
-    pack.padding = settings.padding
+    pack.padding = xatlas_padding(settings.padding)
     pack.bilinear = True
     pack.blockAlign = False
     if settings.texel_size is not None:
@@ -201,16 +201,13 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                                for i in np.flatnonzero(baked)])
         need = scene.areas[rows].sum() / settings.texel_size ** 2 / 0.5
         pack.resolution = 0 if np.sqrt(need) < 0.8 * settings.max_size else settings.max_size
-    elif two_step:
-        # xatlas's own estimate differs for UV meshes: the density at which the charts' area fills
-        # 3/4 of a `resolution`-sided atlas, as it estimates for meshes (c = 0.58-0.85 measured).
+    else:
+        # A first density from the surface's area alone (it fills FIRST_FILL of the atlas); _fit
+        # corrects it once from the charts that packing made.
         area = float(sum(scene.areas[inst.first_triangle[i]:inst.first_triangle[i] + inst.triangle_count[i]].sum()
                          for i in np.flatnonzero(baked))) / diag ** 2
-        pack.texels_per_unit = float(settings.resolution * np.sqrt(0.75 / area)) if area > 0 else 0.0
+        pack.texels_per_unit = float(settings.resolution * np.sqrt(FIRST_FILL / area)) if area > 0 else 0.0
         pack.resolution = 0 if area > 0 else settings.resolution
-    else:
-        pack.texels_per_unit = 0.0
-        pack.resolution = settings.resolution
     try:
         atlas.generate(chart_opts, pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
@@ -220,7 +217,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas = None
         atlas = repack()
         atlas.generate(chart_opts, pack)
-    elif settings.texel_size is None and max(atlas.width, atlas.height) > settings.resolution:
+    elif settings.texel_size is None and pack.resolution == 0:
         atlas = None
         atlas = _fit(repack, holder, chart_opts, pack, settings.resolution, notes)
     width, height = int(atlas.width), int(atlas.height)
@@ -263,58 +260,91 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                  vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
 
 
-FIT_ROUNDS = 10  # packings at most, to find the density that fits `resolution` a side
+FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
+FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
+FIT_ROUNDS = 3  # packings at most after the first (the second fits but where packing's noise misses)
+
+
+def xatlas_padding(padding: int) -> int:
+    """xatlas's padding for --padding texels between charts. With bilinear on, xatlas packs each
+    chart as the texels its triangles touch plus those bilinear filtering reads around them (its
+    footprint), grown by its padding on every side, and lets no two such images overlap: the
+    footprints of two charts are 2 x its padding apart. Footprints that touch (--padding 0) are
+    what bilinear filtering needs: a lookup in one chart never reads a texel of another."""
+    return int(np.ceil(max(int(padding), 0) / 2))
+
+
+def _chart_extents(atlas) -> np.ndarray:
+    """(c, 2) float64: each chart's uv bounding box in texels of the atlas as packed."""
+    boxes = []
+    for m in range(atlas.mesh_count):
+        _, _, uvs = atlas[m]
+        _, chart = atlas.get_mesh_vertex_assignment(m)
+        chart = chart.astype(np.int64)
+        keep = chart != 0xFFFFFFFF
+        if not keep.any():
+            continue
+        px = uvs[keep].astype(np.float64) * np.array([atlas.width, atlas.height], np.float64)
+        ids = chart[keep]
+        lo = np.full((int(ids.max()) + 1, 2), np.inf)
+        hi = np.full((int(ids.max()) + 1, 2), -np.inf)
+        np.minimum.at(lo, ids, px)
+        np.maximum.at(hi, ids, px)
+        live = np.isfinite(lo[:, 0])
+        boxes.append(hi[live] - lo[live])
+    return np.concatenate(boxes) if boxes else np.zeros((0, 2))
 
 
 def _fit(repack, holder, chart_opts, pack, n: int, notes: list | None):
-    """Repack at the highest density whose atlas is at most n a side. xatlas's own estimate of the
-    density for a resolution counts the charts' area only: with many small charts, each at least
-    a few texels with its padding, the atlas came out several times larger (a 188k-triangle scene
-    of 590 small spheres, 5000 charts: 612 x 612 for --resolution 256). The side falls more slowly
-    than the density where the charts' minimum size dominates, so the density first falls by the
-    square of the side's excess, at least halving each time, until an atlas fits; then it is
-    bisected (in log space) between the densest fit and the sparsest miss, to 5%. Where halving
-    the density no longer shrinks the side (the charts' minimum sizes alone fill more than n x n),
-    the charts go into several atlases of n x n at xatlas's density. holder[0]: the atlas as
-    first packed; repack() gives the atlas for each packing (see _xatlas); returns the last."""
-    tpu0, side0 = float(holder[0].texels_per_unit), float(max(holder[0].width, holder[0].height))
-    atlas = None
-    hi, lo, last_side = tpu0, None, side0
-    guess = tpu0 * (0.97 * n / side0) ** 2
-    current = tpu0
-    for _ in range(FIT_ROUNDS):
-        pack.texels_per_unit, pack.resolution = guess, 0
+    """The atlas at the highest density whose side is at most n, packed once or twice more after
+    the first packing (holder[0], at pack.texels_per_unit). Each chart takes its bounding box at
+    density d plus a margin of `c` texels (texel-centre alignment, bilinear footprint, padding):
+    the packing's footprint F(d) = sum over charts of (w d + c)(h d + c), w and h the chart's
+    extents per unit of density, measured on the first packing. The first packing also gives the
+    packer's efficiency, F(d0) over its side squared; the density whose F fills that efficiency of
+    (FIT_MARGIN n)^2 is a root of a quadratic. Where the charts' margins alone exceed it (too
+    many charts for n x n at any density), the charts go into several atlases of n x n at the
+    density at which their areas would fill one. repack() gives the atlas for each packing (see
+    _xatlas); returns the last. (It searched by up to ten packings before, each of which charts
+    the meshes again in xatlas: 20 s of a Sponza-size bake.)"""
+    first = holder[0]
+    d0, side0 = float(pack.texels_per_unit), float(max(first.width, first.height))
+    if FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0:
+        return first
+    ext = _chart_extents(first) / d0
+    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)
+    a = float((ext[:, 0] * ext[:, 1]).sum())
+    b = float(c * ext.sum())
+    cc = float(len(ext) * c * c)
+    efficiency = (a * d0 ** 2 + b * d0 + cc) / side0 ** 2
+    target = efficiency * (FIT_MARGIN * n) ** 2
+    packs = 1
+    atlas = first
+    if cc < 0.8 * target and a > 0:
+        d = (-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a)
+        for _ in range(FIT_ROUNDS):
+            pack.texels_per_unit, pack.resolution = float(d), 0
+            atlas = None
+            atlas = repack()
+            atlas.generate(chart_opts, pack)
+            packs += 1
+            side = float(max(atlas.width, atlas.height))
+            if side <= n:
+                break
+            d *= min((FIT_MARGIN * n / side) ** 2, 0.95)
+        else:
+            atlas = None
+    if atlas is None or max(atlas.width, atlas.height) > n:
+        pack.texels_per_unit, pack.resolution = d0 * np.sqrt(0.75 / FIRST_FILL), n
         atlas = None
         atlas = repack()
         atlas.generate(chart_opts, pack)
-        current, side = guess, float(max(atlas.width, atlas.height))
-        if side <= n:
-            lo = guess
-        else:
-            if lo is None and side > 0.97 * last_side:
-                break  # the density fell by half or more and the side barely moved: it cannot fit
-            hi, last_side = guess, side
-        if lo is None:
-            guess = guess * min((0.97 * n / side) ** 2, 0.5)
-        elif hi / lo < 1.05:
-            break
-        else:
-            guess = float(np.sqrt(lo * hi))
-    if lo is None:
-        pack.texels_per_unit, pack.resolution = tpu0, n
-        atlas = None
-        atlas = repack()
-        atlas.generate(chart_opts, pack)
-        if notes is not None:
+        packs += 1
+        if notes is not None and atlas.atlas_count > 1:
             notes.append(f"{atlas.atlas_count} atlases of {n}x{n}: the {atlas.chart_count} charts do not fit one at any "
                          "density (each needs a few texels with its padding); a larger --resolution keeps them in one")
-    elif current != lo:
-        pack.texels_per_unit, pack.resolution = lo, 0
-        atlas = None
-        atlas = repack()
-        atlas.generate(chart_opts, pack)
-    log.info("unwrap: xatlas made %d a side for a resolution of %d; repacked into %d atlas(es) of %dx%d (%.3g of its "
-             "density)", side0, n, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / tpu0)
+    log.info("unwrap: first packing %d a side for a resolution of %d; %d packings in all, %d atlas(es) of %dx%d (%.3g of "
+             "its density)", side0, n, packs, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / d0)
     return atlas
 
 
