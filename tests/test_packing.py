@@ -1,0 +1,155 @@
+"""Packing (issue 26): the report's used share against an independent coverage, real assets'
+atlases at least 60% used, and the --resolution contract (every atlas at most that a side, one
+atlas at the highest density that fits)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.fixtures import standins
+from lightbake.io import load
+from lightbake.run import info
+from lightbake.run.bake import bake
+from lightbake.stages import texels, unwrap
+
+ASSETS = Path(__file__).resolve().parents[1] / "fixtures" / "assets"
+WATER_BOTTLE = ASSETS / "WaterBottle" / "WaterBottle.gltf"
+LOW_POLY = ASSETS / "LowPoly" / "low-poly.gltf"
+USED = 0.6  # issue 26: at least 60% of every atlas inside charts
+
+
+def _clip_area(tri, x0, y0):
+    """Area of triangle tri (3, 2) inside the closed square [x0, x0+1] x [y0, y0+1]: Sutherland-
+    Hodgman clipping against the square's four half-planes, then the shoelace formula (another
+    method than the separating-axis test the texels stage uses)."""
+    poly = [tuple(p) for p in tri]
+    for axis, bound, keep_below in ((0, x0, False), (0, x0 + 1, True), (1, y0, False), (1, y0 + 1, True)):
+        out = []
+        for k in range(len(poly)):
+            a, b = poly[k], poly[(k + 1) % len(poly)]
+            ina = a[axis] <= bound if keep_below else a[axis] >= bound
+            inb = b[axis] <= bound if keep_below else b[axis] >= bound
+            if ina:
+                out.append(a)
+            if ina != inb:
+                t = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+        poly = out
+        if not poly:
+            return -1.0  # no point of the closed square: not touched
+    xs, ys = np.array([p[0] for p in poly]), np.array([p[1] for p in poly])
+    return 0.5 * abs(float(np.dot(xs, np.roll(ys, -1)) - np.dot(ys, np.roll(xs, -1))))
+
+
+def _independent_coverage(uv, w, h):
+    """Texels touched by the triangles uv (n, 3, 2) in glTF uv: (positive-area overlaps, touches
+    including zero-area contacts), each a set of (x, y)."""
+    px = uv.astype(np.float64) * [w, h]
+    inside, touched = set(), set()
+    for tri in px:
+        lo = np.clip(np.floor(tri.min(0)).astype(int), 0, [w - 1, h - 1])
+        hi = np.clip(np.floor(tri.max(0)).astype(int), 0, [w - 1, h - 1])
+        for y in range(lo[1], hi[1] + 1):
+            for x in range(lo[0], hi[0] + 1):
+                a = _clip_area(tri, x, y)
+                if a >= 0:
+                    touched.add((x, y))
+                if a > 1e-9:
+                    inside.add((x, y))
+    return inside, touched
+
+
+def test_the_reports_used_share_is_the_charts_rasterised_coverage(tmp_path):
+    """A draft bake's report gives each atlas's used share; the texels the output's TEXCOORD_1
+    triangles touch, found by clipping each triangle against each texel square, give the same
+    share: at least the positive-area overlaps, at most those plus the texels a triangle only
+    touches along an edge or at a corner (which a conservative rasteriser may count or not:
+    bounds that differ by a few texels of thousands, so the check is exact where they agree)."""
+    out = tmp_path / "o.glb"
+    bake(fixtures.CORNELL_BOX, out, Settings(quality="draft", resolution=64, denoise=False),
+         report_path=tmp_path / "report.json")
+    report = json.loads((tmp_path / "report.json").read_text())
+    (entry,) = report["lightmaps"]
+    w, h = entry["width"], entry["height"]
+    baked = load.load(out)
+    rows = np.flatnonzero(baked.areas > 0)
+    inside, touched = _independent_coverage(baked.uv1[rows], w, h)
+    lo, hi = len(inside) / (w * h), len(touched) / (w * h)
+    assert lo <= entry["used"] + 1e-12 and entry["used"] <= hi + 1e-12
+    assert hi - lo < 0.02  # the bounds are tight: the check means something
+    assert entry["used"] > 0.5  # a handful of big boxes' charts fill most of the atlas
+    d = report["texel_density"]
+    assert d["units"] == "texels per metre" and d["p05"] <= d["median"] <= d["p95"]
+    # the median against the atlas's own scale: sqrt(uv area in texels / world area) over the surface
+    uv = baked.uv1[rows].astype(np.float64) * [w, h]
+    uv_area = 0.5 * np.abs((uv[:, 1, 0] - uv[:, 0, 0]) * (uv[:, 2, 1] - uv[:, 0, 1])
+                           - (uv[:, 1, 1] - uv[:, 0, 1]) * (uv[:, 2, 0] - uv[:, 0, 0]))
+    overall = np.sqrt(uv_area.sum() / baked.areas[rows].sum())
+    assert d["p05"] <= overall <= d["p95"]
+
+
+def test_weighted_quantiles_of_two_values():
+    # weights 1 and 3 centred on 0 and 10: cumulative 0.5 at 0, 2.5 at 10; the median (2.0) lies
+    # 3/4 of the way
+    q = texels.weighted_quantiles(np.array([10.0, 0.0]), np.array([3.0, 1.0]), (0.5, 0.0, 1.0))
+    assert q == pytest.approx([7.5, 0.0, 10.0])
+
+
+@pytest.mark.parametrize("path", [WATER_BOTTLE, LOW_POLY], ids=["WaterBottle", "LowPoly"])
+def test_fast_assets_use_most_of_their_atlas_at_the_default(path):
+    """At the default --resolution 256 every atlas of the bake's geometry (lightbake info runs the
+    bake's sides, unwrap and texels) is at least 60% inside charts (it was 55% on WaterBottle,
+    10% on LowPoly with xatlas's padding of 2 and the old fit), one atlas at most 256 a side."""
+    f = info.describe(path, Settings())
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= 256
+    assert min(f["used"]) >= USED
+
+
+def test_resolution_contract_many_small_charts(tmp_path):
+    """The helmet stand-in (1,300 charts, most a few texels): one atlas at most --resolution a
+    side, whose side is within FIT_MARGIN^2 of it (the highest density that fits, to the packer's
+    noise), at 128 and 256; at 32 the charts cannot fit one and several of 32 x 32 are made."""
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    s = load.load(path)
+    for n in (128, 256):
+        a = unwrap.unwrap(s, Settings(resolution=n))
+        assert a.count == 1 and a.sizes.max() <= n and a.sizes.max() >= unwrap.FIT_MARGIN ** 2 * n - 2
+    notes = []
+    a = unwrap.unwrap(s, Settings(resolution=32), notes)
+    assert a.count > 1 and (a.sizes == 32).all()
+
+
+def test_padding_keeps_its_meaning_of_texels_between_footprints():
+    """--padding p: xatlas pads each chart by ceil(p / 2) on every side, so footprints are at
+    least p apart; 0 lets them touch."""
+    assert [unwrap.xatlas_padding(p) for p in (0, 1, 2, 3, 4)] == [0, 1, 1, 2, 2]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["helmet", "truck", "WaterBottle", "LowPoly"])
+@pytest.mark.parametrize("resolution", [256, 512, 1024])
+def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
+    path = {"WaterBottle": WATER_BOTTLE, "LowPoly": LOW_POLY}.get(name)
+    if path is None:
+        path = tmp_path / f"{name}.glb"
+        getattr(standins, name)(path)
+    f = info.describe(path, Settings(resolution=resolution))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
+    assert min(f["used"]) >= USED
+
+
+@pytest.mark.slow
+def test_a_sponza_size_interior_fits_one_atlas_at_256(tmp_path):
+    from lightbake.fixtures import interior
+    path = tmp_path / "interior.glb"
+    interior.interior(path)
+    s = load.load(path)
+    a = unwrap.unwrap(s, Settings())
+    assert a.count == 1 and a.sizes.max() <= 256
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    assert min(texels.used_share(tx, a.sizes)) >= USED
