@@ -18,14 +18,51 @@ from lightbake.core.errors import OutputError
 STAGE = "lightmap"  # the stage that makes these images: errors name it, as they did before the move
 
 
-def dilate(image: np.ndarray, coverage: np.ndarray) -> np.ndarray:
-    """Fill uncovered texels from covered ones (push-pull); covered texels are kept bit for bit."""
+def dilate(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray | None = None) -> np.ndarray:
+    """Fill uncovered texels from covered ones (push-pull); covered texels are kept bit for bit.
+    charts: (H, W) int32 chart (or region) of each covered texel: the ring of uncovered texels
+    beside covered ones first takes its own chart's light (own_ring), then push-pull fills the rest."""
     if coverage.all() or not coverage.any():
         return image.copy()
+    if charts is not None:
+        ring, ring_value = own_ring(image, coverage, charts)
+        image = np.where(ring[..., None], ring_value, image)
+        filled = dilate(image, coverage | ring)
+        return np.where(coverage[..., None], image, filled).astype(np.float32)
     rgba = np.concatenate([image * coverage[..., None], coverage[..., None].astype(np.float32)], axis=2)
     filled = oiio.ImageBufAlgo.fillholes_pushpull(oiio.ImageBuf(np.ascontiguousarray(rgba, np.float32)))
     px = filled.get_pixels(oiio.FLOAT).reshape(image.shape[0], image.shape[1], 4)[..., :3]
     return np.where(coverage[..., None], image, px).astype(np.float32)
+
+
+_RING = ((1, 0, 2.0), (-1, 0, 2.0), (0, 1, 2.0), (0, -1, 2.0), (1, 1, 1.0), (-1, 1, 1.0), (1, -1, 1.0), (-1, -1, 1.0))
+
+
+def own_ring(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray):
+    """The uncovered texels with a covered 8-neighbour (ring: (H, W) bool), each given the weighted
+    mean of its covered neighbours of one chart (value: (H, W, C)), the chart with most weight
+    beside it (edge neighbours 2, corners 1). Where charts' bilinear footprints touch (--padding
+    0), push-pull alone mixed a neighbouring chart's light into the texels a chart's edge reads
+    (a centimetre gap's lamp 3% too bright through its ceiling's footprint)."""
+    h, w = coverage.shape
+    pad_c = np.pad(np.where(coverage, charts, -1), 1, constant_values=-1)
+    pad_v = np.pad(image, ((1, 1), (1, 1), (0, 0)))
+    nb_c = np.stack([pad_c[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy, _ in _RING])
+    nb_v = np.stack([pad_v[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy, _ in _RING])
+    weight = np.array([r[2] for r in _RING], np.float32)[:, None, None]
+    ring = ~coverage & (nb_c >= 0).any(0)
+    best_score = np.zeros((h, w), np.float32)
+    best = np.full((h, w), -1, np.int64)
+    for k in range(len(_RING)):
+        c = nb_c[k]
+        score = (weight * ((nb_c == c[None]) & (c[None] >= 0))).sum(0)
+        better = (c >= 0) & (score > best_score)
+        best_score = np.where(better, score, best_score)
+        best = np.where(better, c, best)
+    mine = (nb_c == best[None]) & (best[None] >= 0)
+    wsum = (weight * mine).sum(0)
+    value = (nb_v * (weight * mine)[..., None]).sum(0) / np.maximum(wsum, 1e-30)[..., None]
+    return ring, value.astype(np.float32)
 
 
 def encode_png(image: np.ndarray, intensity: float) -> bytes:

@@ -174,7 +174,7 @@ def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float 
         sigmas = images(texels, atlas, std_error, region)[0] if std_error is not None else [None] * len(imgs)
         band = noise_band(samples)
         imgs = [denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
-    imgs = [dilate(i, c) for i, c in zip(imgs, cov)]
+    imgs = [dilate(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
     return with_images(imgs, cov, intensity)
 
 
