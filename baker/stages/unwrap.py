@@ -171,6 +171,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
             inputs.append(("add_mesh", (((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))))
 
     holder = []  # the one xatlas.Atlas alive
+    uv_meshes = [two_step]  # the inputs are charts (add_uv_mesh), not meshes
 
     def repack():
         """The atlas to pack next. Meshes: the same one (generate() packs it again). UV meshes
@@ -178,7 +179,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         meshes packs their charts wrongly (347 x 925 for the 84 x 74 of the first, xatlas
         asserting negative texture coordinates). One xatlas.Atlas is alive at a time: with
         several, packing crashed (SIGSEGV) and a destructor's join of its threads hung."""
-        if holder and not two_step:
+        if holder and not uv_meshes[0]:
             return holder[0]
         holder.clear()  # callers hold no other reference: the old atlas goes now
         a = xatlas.Atlas()
@@ -218,8 +219,24 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas = repack()
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and pack.resolution == 0:
-        atlas = None
-        atlas = _fit(repack, holder, chart_opts, pack, settings.resolution, notes)
+        n = settings.resolution
+        d0, side0 = float(pack.texels_per_unit), float(max(atlas.width, atlas.height))
+        if not (FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0):
+            ext = _chart_extents(atlas) / d0
+            if not uv_meshes[0]:
+                # xatlas charts meshes anew at every generate() (most of its time: 4.5 of 4.9 s on
+                # the Sponza-size interior): the charts of this one are packed again as UV meshes,
+                # in units of the scene's diagonal as the meshes were
+                size = np.array([atlas.width, atlas.height], np.float64)
+                inputs.clear()
+                for mesh_index, i in enumerate(np.flatnonzero(baked)):
+                    vmapping, faces, uvs = atlas[mesh_index]
+                    inputs.append(("add_uv_mesh", (np.ascontiguousarray(uvs.astype(np.float64) * size / d0, np.float32),
+                                                   np.ascontiguousarray(faces, np.uint32))))
+                    first_map[int(i)] = vmapping.astype(np.int64)
+                uv_meshes[0] = True
+            atlas = None
+            atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
@@ -231,7 +248,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     chart_base = 0
     for mesh_index, i in enumerate(np.flatnonzero(baked)):
         vmapping, indices, uvs = atlas[mesh_index]
-        if two_step:  # packed vertex -> charted vertex -> source vertex
+        if uv_meshes[0]:  # packed vertex -> charted vertex -> source vertex
             vmapping = first_map[int(i)][vmapping.astype(np.int64)]
         a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(mesh_index)
         s, c = inst.first_triangle[i], inst.triangle_count[i]
@@ -262,7 +279,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
 
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
 FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
-FIT_ROUNDS = 3  # packings at most after the first (the second fits but where packing's noise misses)
+FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
 def xatlas_padding(padding: int) -> int:
@@ -295,9 +312,10 @@ def _chart_extents(atlas) -> np.ndarray:
     return np.concatenate(boxes) if boxes else np.zeros((0, 2))
 
 
-def _fit(repack, holder, chart_opts, pack, n: int, notes: list | None):
+def _fit(repack, chart_opts, pack, n: int, notes: list | None, d0: float, side0: float, ext: np.ndarray):
     """The atlas at the highest density whose side is at most n, packed once or twice more after
-    the first packing (holder[0], at pack.texels_per_unit). Each chart takes its bounding box at
+    the first packing (at density d0, side0 a side, the charts' extents per unit of density ext
+    (c, 2)). Each chart takes its bounding box at
     density d plus a margin of `c` texels (texel-centre alignment, bilinear footprint, padding):
     the packing's footprint F(d) = sum over charts of (w d + c)(h d + c), w and h the chart's
     extents per unit of density, measured on the first packing. The first packing also gives the
@@ -305,35 +323,34 @@ def _fit(repack, holder, chart_opts, pack, n: int, notes: list | None):
     (FIT_MARGIN n)^2 is a root of a quadratic. Where the charts' margins alone exceed it (too
     many charts for n x n at any density), the charts go into several atlases of n x n at the
     density at which their areas would fill one. repack() gives the atlas for each packing (see
-    _xatlas); returns the last. (It searched by up to ten packings before, each of which charts
-    the meshes again in xatlas: 20 s of a Sponza-size bake.)"""
-    first = holder[0]
-    d0, side0 = float(pack.texels_per_unit), float(max(first.width, first.height))
-    if FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0:
-        return first
-    ext = _chart_extents(first) / d0
+    _xatlas: the charts as UV meshes, which xatlas packs without charting again); returns the
+    last. (It searched by up to ten packings before, each charting the meshes again: 20 s of a
+    Sponza-size bake.)"""
     c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)
     a = float((ext[:, 0] * ext[:, 1]).sum())
     b = float(c * ext.sum())
     cc = float(len(ext) * c * c)
-    efficiency = (a * d0 ** 2 + b * d0 + cc) / side0 ** 2
-    target = efficiency * (FIT_MARGIN * n) ** 2
-    packs = 1
-    atlas = first
-    if cc < 0.8 * target and a > 0:
-        d = (-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a)
-        for _ in range(FIT_ROUNDS):
-            pack.texels_per_unit, pack.resolution = float(d), 0
-            atlas = None
-            atlas = repack()
-            atlas.generate(chart_opts, pack)
-            packs += 1
-            side = float(max(atlas.width, atlas.height))
-            if side <= n:
+
+    def footprint(d):
+        return a * d * d + b * d + cc
+
+    packs, atlas = 1, None
+    d, side = d0, side0
+    for r in range(FIT_ROUNDS):
+        if r < 2:  # the model, with the efficiency of the last packing
+            target = footprint(d) / side ** 2 * (FIT_MARGIN * n) ** 2
+            if cc >= 0.8 * target or a <= 0:
+                atlas = None  # too many charts for one atlas at any density
                 break
+            d = (-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a)
+        else:  # still over: the side shrinks at least as fast as the density
             d *= min((FIT_MARGIN * n / side) ** 2, 0.95)
-        else:
-            atlas = None
+        atlas = None
+        atlas = _pack(repack, chart_opts, pack, d)
+        packs += 1
+        side = float(max(atlas.width, atlas.height))
+        if FIT_MARGIN ** 2 * n <= side <= n or (r >= 1 and side <= n):
+            break
     if atlas is None or max(atlas.width, atlas.height) > n:
         pack.texels_per_unit, pack.resolution = d0 * np.sqrt(0.75 / FIRST_FILL), n
         atlas = None
@@ -345,6 +362,14 @@ def _fit(repack, holder, chart_opts, pack, n: int, notes: list | None):
                          "density (each needs a few texels with its padding); a larger --resolution keeps them in one")
     log.info("unwrap: first packing %d a side for a resolution of %d; %d packings in all, %d atlas(es) of %dx%d (%.3g of "
              "its density)", side0, n, packs, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / d0)
+    return atlas
+
+
+def _pack(repack, chart_opts, pack, density: float):
+    """The atlas repack() gives, packed at density (texels per unit) into one atlas of any size."""
+    pack.texels_per_unit, pack.resolution = float(density), 0
+    atlas = repack()
+    atlas.generate(chart_opts, pack)
     return atlas
 
 
