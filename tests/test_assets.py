@@ -230,8 +230,10 @@ def test_resolution_is_the_most_any_atlas_has_a_side(tmp_path):
     one = unwrap.unwrap(s, Settings(resolution=512))
     assert len(one.sizes) == 1 and one.sizes.max() <= 512 and one.sizes.max() > 0.9 * 512
     notes = []
-    several = unwrap.unwrap(s, Settings(resolution=128), notes)
-    assert len(several.sizes) > 1 and (several.sizes == 128).all()
+    # (at 128 they fit one since charts' footprints may touch, issue 26; at 64 the charts' minimum
+    # sizes alone exceed 64 x 64)
+    several = unwrap.unwrap(s, Settings(resolution=64), notes)
+    assert len(several.sizes) > 1 and (several.sizes == 64).all()
     assert any("do not fit one at any density" in n for n in notes)
 
 
