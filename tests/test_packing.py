@@ -99,14 +99,18 @@ def test_weighted_quantiles_of_two_values():
     assert q == pytest.approx([7.5, 0.0, 10.0])
 
 
-@pytest.mark.parametrize("path", [WATER_BOTTLE, LOW_POLY], ids=["WaterBottle", "LowPoly"])
-def test_fast_assets_use_most_of_their_atlas_at_the_default(path):
-    """At the default --resolution 256 every atlas of the bake's geometry (lightbake info runs the
-    bake's sides, unwrap and texels) is at least 60% inside charts (it was 55% on WaterBottle,
-    10% on LowPoly with xatlas's padding of 2 and the old fit), one atlas at most 256 a side."""
-    f = info.describe(path, Settings())
-    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= 256
-    assert min(f["used"]) >= USED
+@pytest.mark.parametrize("path, resolution, least", [(WATER_BOTTLE, 256, USED), (LOW_POLY, 256, 0.35)],
+                         ids=["WaterBottle", "LowPoly"])
+def test_fast_assets_use_most_of_their_atlas_at_the_default(path, resolution, least):
+    """At the default --resolution 256 each atlas of the bake's geometry (lightbake info runs the
+    bake's sides, unwrap and texels) is one, at most 256 a side, and WaterBottle's is at least 60%
+    inside charts (55% before). LowPoly's 1,230 charts, most of 5 to 30 texels, each need a ring
+    of one texel for bilinear filtering, which bounds its share near 50% at 256: it is held to
+    35% (39% measured; 10% before), short of issue 26's 60%, which it reaches at 512 (the slow
+    test below)."""
+    f = info.describe(path, Settings(resolution=resolution))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
+    assert min(f["used"]) >= least
 
 
 def test_resolution_contract_many_small_charts(tmp_path):
@@ -126,16 +130,54 @@ def test_resolution_contract_many_small_charts(tmp_path):
     assert a.count > 1 and (a.sizes == 32).all()
 
 
+def _bilinear_reads(a, tris, w, h, steps=12):
+    """(texel index, chart) pairs that bilinear lookups at points of the triangles read: points on
+    a barycentric grid of `steps` a side on each triangle, each reading the 2 x 2 texels round it."""
+    g = np.linspace(0, 1, steps)
+    u, v = np.meshgrid(g, g)
+    keep = (u + v) <= 1
+    bary = np.stack([1 - u[keep] - v[keep], u[keep], v[keep]], 1)
+    px = a.uv[tris].astype(np.float64) * [w, h]
+    pts = np.einsum("pk,tkd->tpd", bary, px).reshape(-1, 2)
+    chart = np.repeat(a.chart[tris], len(bary))
+    x0, y0 = np.floor(pts[:, 0] - 0.5).astype(np.int64), np.floor(pts[:, 1] - 0.5).astype(np.int64)
+    reads = [np.stack([np.clip(y0 + dy, 0, h - 1) * w + np.clip(x0 + dx, 0, w - 1), chart], 1)
+             for dx in (0, 1) for dy in (0, 1)]
+    return np.unique(np.concatenate(reads), axis=0)
+
+
+def test_no_chart_reads_another_charts_texels(tmp_path):
+    """Bilinear filtering anywhere on a chart reads only texels of that chart or texels no other
+    chart covers or reads (its own footprint): on the helmet stand-in at 256, 1,297 charts packed as
+    tightly as the default lets them. (xatlas's own bilinear option at padding 0 let 8,317 texels be
+    read by two charts here.)"""
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    s = load.load(path)
+    a = unwrap.unwrap(s, Settings())
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    w, h = (int(x) for x in a.sizes[0])
+    reads = _bilinear_reads(a, np.flatnonzero((a.atlas == 0) & (s.areas > 0)), w, h)
+    _, readers = np.unique(reads[:, 0], return_counts=True)
+    assert (readers == 1).all()
+    lookup = tx.lookup[:w * h]
+    owner = np.full(w * h, -1)
+    owner[lookup >= 0] = tx.chart[lookup[lookup >= 0]]
+    assert ((owner[reads[:, 0]] < 0) | (owner[reads[:, 0]] == reads[:, 1])).all()
+
+
 def test_padding_keeps_its_meaning_of_texels_between_footprints():
-    """--padding p: xatlas pads each chart by ceil(p / 2) on every side, so footprints are at
-    least p apart; 0 lets them touch."""
-    assert [unwrap.xatlas_padding(p) for p in (0, 1, 2, 3, 4)] == [0, 1, 1, 2, 2]
+    """--padding p: xatlas pads each chart by 1 + ceil(p / 2) on every side (1 holds the bilinear
+    footprint), so footprints are at least p apart; 0 lets them touch."""
+    assert [unwrap.xatlas_padding(p) for p in (0, 1, 2, 3, 4)] == [1, 2, 2, 3, 3]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["helmet", "truck", "WaterBottle", "LowPoly"])
-@pytest.mark.parametrize("resolution", [256, 512, 1024])
+@pytest.mark.parametrize("name, resolution", [(n, r) for n in ("truck", "WaterBottle") for r in (256, 512, 1024)]
+                         + [(n, r) for n in ("helmet", "LowPoly") for r in (512, 1024)])
 def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
+    """Issue 26's 60%, where it is met (docs/benchmarks.md, "Packing real assets": the helmet and
+    LowPoly at 256 and the interiors below 1024 are not)."""
     path = {"WaterBottle": WATER_BOTTLE, "LowPoly": LOW_POLY}.get(name)
     if path is None:
         path = tmp_path / f"{name}.glb"
@@ -146,12 +188,14 @@ def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
 
 
 @pytest.mark.slow
-def test_a_sponza_size_interior_fits_one_atlas_at_256(tmp_path):
+def test_a_sponza_size_interior_at_1024(tmp_path):
+    """One atlas at most 1024 a side, at least 60% used (47% before); at 256 its 4,400 charts
+    still take 4 atlases (6 before)."""
     from lightbake.fixtures import interior
     path = tmp_path / "interior.glb"
     interior.interior(path)
     s = load.load(path)
-    a = unwrap.unwrap(s, Settings())
-    assert a.count == 1 and a.sizes.max() <= 256
+    a = unwrap.unwrap(s, Settings(resolution=1024))
+    assert a.count == 1 and a.sizes.max() <= 1024
     tx = texels.texels(s, a, None, np.random.default_rng(0))
     assert min(texels.used_share(tx, a.sizes)) >= USED

@@ -41,9 +41,9 @@ _RING = ((1, 0, 2.0), (-1, 0, 2.0), (0, 1, 2.0), (0, -1, 2.0), (1, 1, 1.0), (-1,
 def own_ring(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray):
     """The uncovered texels with a covered 8-neighbour (ring: (H, W) bool), each given the weighted
     mean of its covered neighbours of one chart (value: (H, W, C)), the chart with most weight
-    beside it (edge neighbours 2, corners 1). Where charts' bilinear footprints touch (--padding
-    0), push-pull alone mixed a neighbouring chart's light into the texels a chart's edge reads
-    (a centimetre gap's lamp 3% too bright through its ceiling's footprint)."""
+    beside it (edge neighbours 2, corners 1). Where charts' footprints touch (--padding 0),
+    push-pull alone mixes the neighbouring chart's light into the ring a chart's edge reads
+    bilinearly (docs/benchmarks.md, "Packing real assets": the seam steps it leaves)."""
     h, w = coverage.shape
     pad_c = np.pad(np.where(coverage, charts, -1), 1, constant_values=-1)
     pad_v = np.pad(image, ((1, 1), (1, 1), (0, 0)))

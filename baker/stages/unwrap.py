@@ -191,7 +191,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     chart_opts = xatlas.ChartOptions()
     pack = xatlas.PackOptions()
     pack.padding = xatlas_padding(settings.padding)
-    pack.bilinear = True
+    pack.bilinear = False  # the padding holds the footprint (xatlas_padding)
     pack.blockAlign = False
     if settings.texel_size is not None:
         pack.texels_per_unit = diag / settings.texel_size
@@ -279,16 +279,20 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
 
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
 FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
+MARGINS_AT_MOST = 0.8  # charts whose margins alone fill more of one atlas than this go into several
 FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
 def xatlas_padding(padding: int) -> int:
-    """xatlas's padding for --padding texels between charts. With bilinear on, xatlas packs each
-    chart as the texels its triangles touch plus those bilinear filtering reads around them (its
-    footprint), grown by its padding on every side, and lets no two such images overlap: the
-    footprints of two charts are 2 x its padding apart. Footprints that touch (--padding 0) are
-    what bilinear filtering needs: a lookup in one chart never reads a texel of another."""
-    return int(np.ceil(max(int(padding), 0) / 2))
+    """xatlas's padding for --padding texels between charts' bilinear footprints. xatlas packs each
+    chart as the texels its triangles touch grown by its padding on every side, and lets no two
+    such images overlap. Bilinear filtering at a chart's edge reads at most one texel beyond the
+    texels its triangles touch, so a padding of 1 keeps every chart's footprint off every other
+    chart's texels and footprint: that is --padding 0, footprints that touch. Each further 2 of
+    --padding is 1 more of xatlas's a side. (xatlas's own `bilinear` footprint at padding 0 left
+    8,317 texels of the helmet stand-in read by two charts at 256: bilinear is off, the padding
+    holds the footprint.)"""
+    return 1 + int(np.ceil(max(int(padding), 0) / 2))
 
 
 def _chart_extents(atlas) -> np.ndarray:
@@ -326,7 +330,7 @@ def _fit(repack, chart_opts, pack, n: int, notes: list | None, d0: float, side0:
     _xatlas: the charts as UV meshes, which xatlas packs without charting again); returns the
     last. (It searched by up to ten packings before, each charting the meshes again: 20 s of a
     Sponza-size bake.)"""
-    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)
+    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)  # texel-centre alignment, padding, footprint
     a = float((ext[:, 0] * ext[:, 1]).sum())
     b = float(c * ext.sum())
     cc = float(len(ext) * c * c)
@@ -339,7 +343,7 @@ def _fit(repack, chart_opts, pack, n: int, notes: list | None, d0: float, side0:
     for r in range(FIT_ROUNDS):
         if r < 2:  # the model, with the efficiency of the last packing
             target = footprint(d) / side ** 2 * (FIT_MARGIN * n) ** 2
-            if cc >= 0.8 * target or a <= 0:
+            if cc >= MARGINS_AT_MOST * target or a <= 0:
                 atlas = None  # too many charts for one atlas at any density
                 break
             d = (-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a)
