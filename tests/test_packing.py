@@ -115,19 +115,20 @@ def test_fast_assets_use_most_of_their_atlas_at_the_default(path, resolution, le
 
 def test_resolution_contract_many_small_charts(tmp_path):
     """The helmet stand-in (1,300 charts, most a few texels): one atlas at most --resolution a
-    side, at 128 and 256, whose side is within 15% of it: the fit packs the charts at a density a
+    side, at 256 and 512, whose side is within 15% of it: the fit packs the charts at a density a
     model predicts and corrects it once, and xatlas's packer varies its side by several percent
     from one density to the next (0.89 to 0.99 of --resolution measured on the assets of
-    benchmarks/unwrap.py --assets); at 32 the charts cannot fit one and several of 32 x 32 are made."""
+    benchmarks/unwrap.py --assets); at 64 the charts cannot fit one and several of 64 x 64 are made."""
     path = tmp_path / "helmet.glb"
     standins.helmet(path)
     s = load.load(path)
-    for n in (128, 256):
+    for n in (256, 512):
         a = unwrap.unwrap(s, Settings(resolution=n))
         assert a.count == 1 and a.sizes.max() <= n and a.sizes.max() >= 0.85 * n
     notes = []
-    a = unwrap.unwrap(s, Settings(resolution=32), notes)
-    assert a.count > 1 and (a.sizes == 32).all()
+    a = unwrap.unwrap(s, Settings(resolution=64), notes)
+    assert a.count > 1 and (a.sizes == 64).all()
+    assert any("do not fit one at any density" in n for n in notes)
 
 
 def _bilinear_reads(a, tris, w, h, steps=12):
