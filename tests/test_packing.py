@@ -200,3 +200,21 @@ def test_a_sponza_size_interior_at_1024(tmp_path):
     assert a.count == 1 and a.sizes.max() <= 1024
     tx = texels.texels(s, a, None, np.random.default_rng(0))
     assert min(texels.used_share(tx, a.sizes)) >= USED
+
+
+def test_the_viewers_density_scale_is_centred_on_the_reports_median(tmp_path):
+    """The viewer's uv-density mode colours triangles about the area-weighted median of texels
+    per metre it computes from the file (TEXCOORD_1, positions, the lightmap's size); the report's
+    texel_density median is the same figure from the bake's own arrays: they agree to float32
+    rounding of the written uvs and positions (1e-4 relative)."""
+    from lightbake.viewer import render
+    from lightbake.viewer import scene as vscene
+    out = tmp_path / "o.glb"
+    bake(LOW_POLY, out, Settings(quality="draft", denoise=False), report_path=tmp_path / "report.json")
+    median = json.loads((tmp_path / "report.json").read_text())["texel_density"]["median"]
+    ctx = render.headless_context()
+    try:
+        r = render.Renderer(ctx, vscene.read(out))
+        assert r.density_mid == pytest.approx(median, rel=1e-4)
+    finally:
+        ctx.release()
