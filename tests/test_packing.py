@@ -1,0 +1,220 @@
+"""Packing (issue 26): the report's used share against an independent coverage, real assets'
+atlases at least 60% used, and the --resolution contract (every atlas at most that a side, one
+atlas at the highest density that fits)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lightbake import fixtures
+from lightbake.core.settings import Settings
+from lightbake.fixtures import standins
+from lightbake.io import load
+from lightbake.run import info
+from lightbake.run.bake import bake
+from lightbake.stages import texels, unwrap
+
+ASSETS = Path(__file__).resolve().parents[1] / "fixtures" / "assets"
+WATER_BOTTLE = ASSETS / "WaterBottle" / "WaterBottle.gltf"
+LOW_POLY = ASSETS / "LowPoly" / "low-poly.gltf"
+USED = 0.6  # issue 26: at least 60% of every atlas inside charts
+
+
+def _clip_area(tri, x0, y0):
+    """Area of triangle tri (3, 2) inside the closed square [x0, x0+1] x [y0, y0+1]: Sutherland-
+    Hodgman clipping against the square's four half-planes, then the shoelace formula (another
+    method than the separating-axis test the texels stage uses)."""
+    poly = [tuple(p) for p in tri]
+    for axis, bound, keep_below in ((0, x0, False), (0, x0 + 1, True), (1, y0, False), (1, y0 + 1, True)):
+        out = []
+        for k in range(len(poly)):
+            a, b = poly[k], poly[(k + 1) % len(poly)]
+            ina = a[axis] <= bound if keep_below else a[axis] >= bound
+            inb = b[axis] <= bound if keep_below else b[axis] >= bound
+            if ina:
+                out.append(a)
+            if ina != inb:
+                t = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+        poly = out
+        if not poly:
+            return -1.0  # no point of the closed square: not touched
+    xs, ys = np.array([p[0] for p in poly]), np.array([p[1] for p in poly])
+    return 0.5 * abs(float(np.dot(xs, np.roll(ys, -1)) - np.dot(ys, np.roll(xs, -1))))
+
+
+def _independent_coverage(uv, w, h):
+    """Texels touched by the triangles uv (n, 3, 2) in glTF uv: (positive-area overlaps, touches
+    including zero-area contacts), each a set of (x, y)."""
+    px = uv.astype(np.float64) * [w, h]
+    inside, touched = set(), set()
+    for tri in px:
+        lo = np.clip(np.floor(tri.min(0)).astype(int), 0, [w - 1, h - 1])
+        hi = np.clip(np.floor(tri.max(0)).astype(int), 0, [w - 1, h - 1])
+        for y in range(lo[1], hi[1] + 1):
+            for x in range(lo[0], hi[0] + 1):
+                a = _clip_area(tri, x, y)
+                if a >= 0:
+                    touched.add((x, y))
+                if a > 1e-9:
+                    inside.add((x, y))
+    return inside, touched
+
+
+def test_the_reports_used_share_is_the_charts_rasterised_coverage(tmp_path):
+    """A draft bake's report gives each atlas's used share; the texels the output's TEXCOORD_1
+    triangles touch, found by clipping each triangle against each texel square, give the same
+    share: at least the positive-area overlaps, at most those plus the texels a triangle only
+    touches along an edge or at a corner (which a conservative rasteriser may count or not:
+    bounds that differ by a few texels of thousands, so the check is exact where they agree)."""
+    out = tmp_path / "o.glb"
+    bake(fixtures.CORNELL_BOX, out, Settings(quality="draft", resolution=64, denoise=False),
+         report_path=tmp_path / "report.json")
+    report = json.loads((tmp_path / "report.json").read_text())
+    (entry,) = report["lightmaps"]
+    w, h = entry["width"], entry["height"]
+    baked = load.load(out)
+    rows = np.flatnonzero(baked.areas > 0)
+    inside, touched = _independent_coverage(baked.uv1[rows], w, h)
+    lo, hi = len(inside) / (w * h), len(touched) / (w * h)
+    assert lo <= entry["used"] + 1e-12 and entry["used"] <= hi + 1e-12
+    assert hi - lo < 0.02  # the bounds are tight: the check means something
+    assert entry["used"] > 0.5  # a handful of big boxes' charts fill most of the atlas
+    d = report["texel_density"]
+    assert d["units"] == "texels per metre" and d["p05"] <= d["median"] <= d["p95"]
+    # the median against the atlas's own scale: sqrt(uv area in texels / world area) over the surface
+    uv = baked.uv1[rows].astype(np.float64) * [w, h]
+    uv_area = 0.5 * np.abs((uv[:, 1, 0] - uv[:, 0, 0]) * (uv[:, 2, 1] - uv[:, 0, 1])
+                           - (uv[:, 1, 1] - uv[:, 0, 1]) * (uv[:, 2, 0] - uv[:, 0, 0]))
+    overall = np.sqrt(uv_area.sum() / baked.areas[rows].sum())
+    assert d["p05"] <= overall <= d["p95"]
+
+
+def test_weighted_quantiles_of_two_values():
+    # weights 1 and 3 centred on 0 and 10: cumulative 0.5 at 0, 2.5 at 10; the median (2.0) lies
+    # 3/4 of the way
+    q = texels.weighted_quantiles(np.array([10.0, 0.0]), np.array([3.0, 1.0]), (0.5, 0.0, 1.0))
+    assert q == pytest.approx([7.5, 0.0, 10.0])
+
+
+@pytest.mark.parametrize("path, resolution, least", [(WATER_BOTTLE, 256, USED), (LOW_POLY, 256, 0.35)],
+                         ids=["WaterBottle", "LowPoly"])
+def test_fast_assets_use_most_of_their_atlas_at_the_default(path, resolution, least):
+    """At the default --resolution 256 each atlas of the bake's geometry (lightbake info runs the
+    bake's sides, unwrap and texels) is one, at most 256 a side, and WaterBottle's is at least 60%
+    inside charts (55% before). LowPoly's 1,230 charts, most of 5 to 30 texels, each need a ring
+    of one texel for bilinear filtering, which bounds its share near 50% at 256: it is held to
+    35% (39% measured; 10% before), short of issue 26's 60%, which it reaches at 512 (the slow
+    test below)."""
+    f = info.describe(path, Settings(resolution=resolution))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
+    assert min(f["used"]) >= least
+
+
+def test_resolution_contract_many_small_charts(tmp_path):
+    """The helmet stand-in (1,300 charts, most a few texels): one atlas at most --resolution a
+    side, at 256 and 512, whose side is within 15% of it: the fit packs the charts at a density a
+    model predicts and corrects it once, and xatlas's packer varies its side by several percent
+    from one density to the next (0.89 to 0.99 of --resolution measured on the assets of
+    benchmarks/unwrap.py --assets); at 64 the charts cannot fit one and several of 64 x 64 are made."""
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    s = load.load(path)
+    for n in (256, 512):
+        a = unwrap.unwrap(s, Settings(resolution=n))
+        assert a.count == 1 and a.sizes.max() <= n and a.sizes.max() >= 0.85 * n
+    notes = []
+    a = unwrap.unwrap(s, Settings(resolution=64), notes)
+    assert a.count > 1 and (a.sizes == 64).all()
+    assert any("do not fit one at any density" in n for n in notes)
+
+
+def _bilinear_reads(a, tris, w, h, steps=12):
+    """(texel index, chart) pairs that bilinear lookups at points of the triangles read: points on
+    a barycentric grid of `steps` a side on each triangle, each reading the 2 x 2 texels round it."""
+    g = np.linspace(0, 1, steps)
+    u, v = np.meshgrid(g, g)
+    keep = (u + v) <= 1
+    bary = np.stack([1 - u[keep] - v[keep], u[keep], v[keep]], 1)
+    px = a.uv[tris].astype(np.float64) * [w, h]
+    pts = np.einsum("pk,tkd->tpd", bary, px).reshape(-1, 2)
+    chart = np.repeat(a.chart[tris], len(bary))
+    x0, y0 = np.floor(pts[:, 0] - 0.5).astype(np.int64), np.floor(pts[:, 1] - 0.5).astype(np.int64)
+    reads = [np.stack([np.clip(y0 + dy, 0, h - 1) * w + np.clip(x0 + dx, 0, w - 1), chart], 1)
+             for dx in (0, 1) for dy in (0, 1)]
+    return np.unique(np.concatenate(reads), axis=0)
+
+
+def test_no_chart_reads_another_charts_texels(tmp_path):
+    """Bilinear filtering anywhere on a chart reads only texels of that chart or texels no other
+    chart covers or reads (its own footprint): on the helmet stand-in at 256, 1,297 charts packed as
+    tightly as the default lets them. (xatlas's own bilinear option at padding 0 let 8,317 texels be
+    read by two charts here.)"""
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    s = load.load(path)
+    a = unwrap.unwrap(s, Settings())
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    w, h = (int(x) for x in a.sizes[0])
+    reads = _bilinear_reads(a, np.flatnonzero((a.atlas == 0) & (s.areas > 0)), w, h)
+    _, readers = np.unique(reads[:, 0], return_counts=True)
+    assert (readers == 1).all()
+    lookup = tx.lookup[:w * h]
+    owner = np.full(w * h, -1)
+    owner[lookup >= 0] = tx.chart[lookup[lookup >= 0]]
+    assert ((owner[reads[:, 0]] < 0) | (owner[reads[:, 0]] == reads[:, 1])).all()
+
+
+def test_padding_keeps_its_meaning_of_texels_between_footprints():
+    """--padding p: xatlas pads each chart by 1 + ceil(p / 2) on every side (1 holds the bilinear
+    footprint), so footprints are at least p apart; 0 lets them touch."""
+    assert [unwrap.xatlas_padding(p) for p in (0, 1, 2, 3, 4)] == [1, 2, 2, 3, 3]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, resolution", [(n, r) for n in ("truck", "WaterBottle") for r in (256, 512, 1024)]
+                         + [(n, r) for n in ("helmet", "LowPoly") for r in (512, 1024)])
+def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
+    """Issue 26's 60%, where it is met (docs/benchmarks.md, "Packing real assets": the helmet and
+    LowPoly at 256 and the interiors below 1024 are not)."""
+    path = {"WaterBottle": WATER_BOTTLE, "LowPoly": LOW_POLY}.get(name)
+    if path is None:
+        path = tmp_path / f"{name}.glb"
+        getattr(standins, name)(path)
+    f = info.describe(path, Settings(resolution=resolution))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
+    assert min(f["used"]) >= USED
+
+
+@pytest.mark.slow
+def test_a_sponza_size_interior_at_1024(tmp_path):
+    """One atlas at most 1024 a side, at least 60% used (47% before); at 256 its 4,400 charts
+    still take 4 atlases (6 before)."""
+    from lightbake.fixtures import interior
+    path = tmp_path / "interior.glb"
+    interior.interior(path)
+    s = load.load(path)
+    a = unwrap.unwrap(s, Settings(resolution=1024))
+    assert a.count == 1 and a.sizes.max() <= 1024
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    assert min(texels.used_share(tx, a.sizes)) >= USED
+
+
+def test_the_viewers_density_scale_is_centred_on_the_reports_median(tmp_path):
+    """The viewer's uv-density mode colours triangles about the area-weighted median of texels
+    per metre it computes from the file (TEXCOORD_1, positions, the lightmap's size); the report's
+    texel_density median is the same figure from the bake's own arrays: they agree to float32
+    rounding of the written uvs and positions (1e-4 relative)."""
+    from lightbake.viewer import render
+    from lightbake.viewer import scene as vscene
+    out = tmp_path / "o.glb"
+    bake(LOW_POLY, out, Settings(quality="draft", denoise=False), report_path=tmp_path / "report.json")
+    median = json.loads((tmp_path / "report.json").read_text())["texel_density"]["median"]
+    ctx = render.headless_context()
+    try:
+        r = render.Renderer(ctx, vscene.read(out))
+        assert r.density_mid == pytest.approx(median, rel=1e-4)
+    finally:
+        ctx.release()
