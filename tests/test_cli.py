@@ -246,13 +246,20 @@ def test_progress_within_stages_never_goes_back_and_counts_the_rays(tmp_path):
 
 def test_the_first_run_after_an_install_says_the_kernels_compile_once(tmp_path):
     """With numba's cache empty (a fresh install: NUMBA_CACHE_DIR pointing at an empty folder)
-    the command says the kernels compile once, before anything else; with it warm (this
-    checkout's, after the tests above), it says nothing."""
+    the command says the kernels compile once, before anything else; with it warm, it says
+    nothing. Warm whatever ran before (alone, in a fresh process, with an empty cache too): a
+    draft bake in this process first compiles every kernel module into the cache this process
+    uses (or loads them from it), and the command runs with this process's environment, so it
+    reads that same cache."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty")}
     cmd = [sys.executable, "-m", "lightbake", "bake", str(tmp_path / "missing.glb"), "-o", str(tmp_path / "o.glb")]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    from lightbake.rays.compiled import COMPILE_SECONDS
+    from lightbake.rays.compiled import COMPILE_SECONDS, kernels_cached
     assert r.returncode == 2 and f"compiles the ray kernels once (about {COMPILE_SECONDS} s" in r.stderr.splitlines()[0]
-    warm = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    r = subprocess.run(cmd, capture_output=True, text=True, env=warm)
+    from lightbake import fixtures
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
+    bake(fixtures.CORNELL_BOX, tmp_path / "warm.glb", Settings(quality="draft", resolution=32))
+    assert kernels_cached() is True  # the draft bake reached every kernel module (kernels, raster_kernels, rtcore)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
     assert r.returncode == 2 and "compiles" not in r.stderr
