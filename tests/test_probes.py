@@ -179,3 +179,67 @@ def test_a_spacing_asking_for_too_many_probes_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--probes 0.001" in err and "larger spacing" in err and "Traceback" not in err
     assert not out.exists() and not (tmp_path / "o_probes.json").exists()
+
+
+def _black_floor(path, half=10.0, top=0.02):
+    """A black floor (albedo 0), 2 x half metres square at y = 0 facing up, and a black 1 cm
+    square `top` metres over its far corner: it only raises the scene's bounds, so that the one
+    probe of a spacing as large as the floor stands top / 2 over the floor's centre."""
+    from lightbake.io import gltfdoc
+
+    def build(doc, blob):
+        black = gltfdoc.add_material(doc, "black", (0, 0, 0, 1))
+        h = half
+        analytic.add_quad(doc, blob, "floor", [[-h, 0, h], [h, 0, h], [h, 0, -h], [-h, 0, -h]], black)
+        a, b = h - 0.02, h - 0.01
+        analytic.add_quad(doc, blob, "marker", [[a, top, b], [b, top, b], [b, top, a], [a, top, a]], black)
+    return analytic.write(build, path)
+
+
+def test_a_probe_over_a_black_floor_under_a_white_sky_gives_the_closed_form_at_every_normal(tmp_path):
+    """Sky radiance 1 above the horizon, a black floor below: E(n)/pi = (1 + n_y) / 2, n_y the
+    normal's up component. Checked through the SH the file stores, at up, down, four horizontal
+    normals (+-x, +-z), and diagonals: an axis swapped (y for z) or a sign turned gives 1/2 or 0
+    instead of 1 at n = up, an error of 10^2 tolerances.
+
+    L2 truncation: none. The radiance is 1/2 + (H(y) - 1/2), the second term odd in y, so its SH
+    coefficients vanish for every even band but l = 0 (band 2 included); the clamped cosine's
+    convolution weights A_l vanish for odd l > 1, so E(n)/pi = 1/2 + (2/3) c Y_1(n) with
+    c = integral of (H - 1/2) 0.488603 y over the sphere = 0.488603 pi; 0.488603^2 = 3 / (4 pi)
+    gives exactly n_y / 2. The closed form lies in L1, and L2 reproduces it exactly.
+
+    The tolerance, then: (1) the error of the stage's estimate: its coefficients are a sum over
+    RAYS['medium'] directions of a spherical Fibonacci set turned at random. That estimator, fed
+    the closed form's own radiance for 64 random turns here, gives each normal's RMS error
+    (0.00014 up and down, 0.0005-0.0009 elsewhere: a quasi-random set, some 15x below
+    independent rays' 0.011); 4 of them; (2) the floor's finite size: below the horizon, sky
+    shows down to atan(h / R) (h the probe's height, R = 10 m the floor's half side), a band of
+    solid angle at most 2 pi atan(h / R), cosine at most 1, so E/pi is at most 2 atan(h / R)
+    above the closed form (0.002 here); the 1 cm marker, 14 m away, subtends 5e-7 sr. Measured:
+    0.0013 at worst (horizontal), 0.0002 up and down, against 0.0025 to 0.0056."""
+    src = _black_floor(tmp_path / "floor.glb")
+    res = bake(src, tmp_path / "o" / "floor.glb", Settings(quality="medium", resolution=32, sky=(1.0, 1.0, 1.0),
+                                                         probes=20.0))
+    doc = json.loads((tmp_path / "o" / "floor_probes.json").read_text())
+    assert len(doc["probes"]) == 1 and doc["probes"][0]["valid"]
+    at = np.asarray(doc["probes"][0]["position"])
+    assert np.allclose(at, [0, 0.01, 0], atol=1e-6)
+    sh = np.asarray(doc["probes"][0]["sh"])
+    s = np.sqrt(0.5)
+    normals = np.array([[0, 1, 0], [0, -1, 0], [1, 0, 0], [-1, 0, 0], [0, 0, 1], [0, 0, -1],
+                        [s, s, 0], [0, s, -s], [-s, -s, 0], [0, -s, s]], float)
+    got = probes.evaluate(sh, normals)  # (m, 3): the sky is white, so every channel alike
+    want = (1 + normals[:, 1]) / 2
+    rng = np.random.default_rng(7)
+    base = probes.directions(res.probes.rays_per_probe)
+    errors = []
+    for _ in range(64):
+        q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+        d = base @ (q * np.sign(np.diag(r))).T
+        coeff = (4 * np.pi / len(d)) * (probes.basis(d).T @ (d[:, 1] > 0).astype(float)) * probes.BANDS
+        errors.append(probes.basis(normals) @ coeff - want)
+    se = np.sqrt((np.asarray(errors) ** 2).mean(0))
+    assert res.probes.rays_per_probe == probes.RAYS["medium"]
+    horizon = 2 * np.arctan(at[1] / 10.0)
+    assert np.all(np.abs(got - want[:, None]) <= 4 * se[:, None] + horizon), (got[:, 0], want, se)
+    assert (4 * se + horizon).max() < 0.01  # 1/2 or 0 for 1 (up, an axis swapped or a sign turned) is 50 of these
