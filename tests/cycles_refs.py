@@ -1,7 +1,7 @@
 """The Cornell box's per-surface means as Cycles bakes them: the reference tests/test_vs_cycles.py
 holds lightbake to.
 
-    python tests/cycles_refs.py [--samples 1024] [--resolution 128]   # rewrites tests/reference/cornell_cycles.json
+    python tests/cycles_refs.py [--samples 1024] [--resolution 256]   # rewrites tests/reference/cornell_cycles.json
 
 1. lightbake bakes the Cornell box (draft, --resolution) only for a layout: a TEXCOORD_1 that
    Blender can bake into, and the texels that say which surface each texel is on and how much of
@@ -10,9 +10,14 @@ holds lightbake to.
    indirect, no colour: E/pi; 128 bounces, no clamping, no denoising; benchmarks/cycles_bake.py)
    into the same TEXCOORD_1, twice, with seeds 0 and 1, --samples each.
 3. Per surface (a glTF node of the source), the area-weighted mean of the bake's luminance over
-   the texels lightbake shows (valid, not a back copy, not inside a gap): an estimate of the
-   surface's mean E/pi, which does not depend on how the atlas is packed. The two seeds' means
-   are averaged; their half difference is that mean's standard error (two independent halves).
+   its interior texels (all of a texel's sub-samples on the surface; shown, not a back copy, not
+   inside a gap), as benchmarks/vs_cycles.py measures it: the surface's mean E/pi but for a
+   border a texel wide, which hardly depends on how the atlas is packed. Edge texels are left
+   out because the two bakers mean different things there: Cycles bakes a texel's centre (under
+   a block, for a floor texel at its foot: dark), lightbake the part of its footprint on the
+   surface (at 128, the floor's edge texels are 27% brighter than Cycles', its interior 1.6%).
+   The two seeds' means are averaged; their half difference is that mean's standard error (two
+   independent halves).
 
 Both bakers are compared by `surface_means`, so the test measures what this measured.
 """
@@ -38,14 +43,15 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 def surface_of(result) -> tuple[np.ndarray, list]:
     """(t,) int32 surface (index into the returned names) of each texel of a bake result, -1 for
-    a texel left out (not shown, a back copy, inside a gap); names: the source nodes' names."""
+    a texel left out (not interior, not shown, a back copy, inside a gap); names: the source
+    nodes' names."""
     tx, scene = result.texels, result.scene
     names = scene.instances.names
     node = [n.split("'")[-2] if "'" in n else n for n in names]
     surfaces = sorted(set(node))
     inst = scene.instance[tx.triangle]
     back = np.array([n.endswith("(back)") for n in names])[inst]
-    keep = tx.shown & ~back
+    keep = tx.shown & ~back & (tx.sample_triangle >= 0).all(1)
     if tx.covered is not None:
         keep &= ~tx.covered
     which = np.array([surfaces.index(n) for n in node], np.int32)[inst]
@@ -90,7 +96,7 @@ def cycles(blender: str, glb: Path, folder: Path, size, samples: int, seed: int)
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=1024, help="Cycles samples per seed (two seeds)")
-    ap.add_argument("--resolution", type=int, default=128, help="the layout's --resolution")
+    ap.add_argument("--resolution", type=int, default=256, help="the layout's --resolution")
     ap.add_argument("--out", default=str(REFERENCE))
     a = ap.parse_args(argv)
     blender = shutil.which("blender")

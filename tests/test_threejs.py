@@ -1,5 +1,9 @@
 """A second, real client: three.js in headless Chromium renders the same output, with its lightmap
-on TEXCOORD_1, and shows what our viewer shows (same metric and threshold as the references)."""
+on TEXCOORD_1, and shows what our viewer shows (same metric and thresholds as the references,
+tests/viewer_refs.py: the whole image's block RMSE, and its worst tile's within the threshold for
+another renderer, which leaves room for outlines a fraction of a pixel apart). three.js is independent
+of lightbake's viewer (its own glTF loader, shaders and texture decoding), which anchors the
+reference screenshots: both draw the same file alike."""
 
 import os
 import shutil
@@ -31,10 +35,12 @@ def test_threejs_renders_what_the_viewer_renders(tmp_path):
     assert r.returncode == 0, r.stderr
     three = np.asarray(Image.open(out).convert("RGB"))
     ours = screenshot(glb, None, viewer_refs.SIZE)
-    d = viewer_refs.distance(three, ours)
-    if d > viewer_refs.THRESHOLD:
+    d, tile = viewer_refs.distance(three, ours), viewer_refs.worst_tile(three, ours)
+    print(f"three.js against the viewer: block RMSE {d:.2f} levels, worst tile {tile:.2f}")
+    if not viewer_refs.matches(three, ours, viewer_refs.OTHER_RENDERER_TILE_THRESHOLD):
         Image.fromarray(np.concatenate([three, ours], 1)).save(tmp_path / "three_vs_moderngl.png")
-    assert d <= viewer_refs.THRESHOLD, f"block RMSE {d:.2f} levels; side by side in {tmp_path}"
+    assert d <= viewer_refs.THRESHOLD and tile <= viewer_refs.OTHER_RENDERER_TILE_THRESHOLD, \
+        f"block RMSE {d:.2f} levels, worst tile {tile:.2f}; side by side in {tmp_path}"
     # Not a blank canvas: the walls' colours are there in both.
     assert three.reshape(-1, 3).max(0).min() > 100
 
@@ -111,8 +117,11 @@ def test_threejs_shader_patch_shows_the_directional_lightmaps_as_the_viewer_does
     ours = screenshot(glb, None, (w, h), exposure=0.0, look_from=eye, look_at=at)
     flat = screenshot(glb, None, (w, h), exposure=0.0, look_from=eye, look_at=at, directional=False)
     d, d_flat = viewer_refs.distance(three, ours), viewer_refs.distance(flat, ours)
-    print(f"three.js directional against the viewer's: block RMSE {d:.2f} levels; the undirected picture {d_flat:.2f}")
-    if d > viewer_refs.THRESHOLD:
+    tile = viewer_refs.worst_tile(three, ours)
+    print(f"three.js directional against the viewer's: block RMSE {d:.2f} levels, worst tile {tile:.2f}; "
+          f"the undirected picture {d_flat:.2f}")
+    if not viewer_refs.matches(three, ours, viewer_refs.OTHER_RENDERER_TILE_THRESHOLD):
         Image.fromarray(np.concatenate([three, ours], 1)).save(tmp_path / "directional_three_vs_ours.png")
-    assert d <= viewer_refs.THRESHOLD, f"block RMSE {d:.2f} levels; side by side in {tmp_path}"
+    assert d <= viewer_refs.THRESHOLD and tile <= viewer_refs.OTHER_RENDERER_TILE_THRESHOLD, \
+        f"block RMSE {d:.2f} levels, worst tile {tile:.2f}; side by side in {tmp_path}"
     assert d_flat > 4 * max(d, 1.0)

@@ -20,8 +20,13 @@ SIZE = viewer_refs.SIZE
 
 
 @pytest.fixture(scope="module")
-def baked(tmp_path_factory):
-    return viewer_refs.bake_cornell(tmp_path_factory.mktemp("view"))
+def baked_result(tmp_path_factory):
+    return viewer_refs.bake_cornell(tmp_path_factory.mktemp("view"), with_result=True)
+
+
+@pytest.fixture(scope="module")
+def baked(baked_result):
+    return baked_result[0]
 
 
 @pytest.fixture(scope="module")
@@ -50,14 +55,87 @@ def _patch(img, xy, r=3):
 def test_screenshot_matches_reference(baked, tmp_path, mode):
     img = screenshot(baked, None, SIZE, None, 0.0, mode)
     ref = np.asarray(Image.open(viewer_refs.REFERENCE / f"cornell_{mode}.png").convert("RGB"))
-    d = viewer_refs.distance(img, ref)
-    if d > viewer_refs.THRESHOLD:
+    d, tile = viewer_refs.distance(img, ref), viewer_refs.worst_tile(img, ref)
+    if not viewer_refs.matches(img, ref):
         out = Path(os.environ.get("LIGHTBAKE_TEST_OUTPUT", tmp_path))
         out.mkdir(parents=True, exist_ok=True)
         diff = np.clip(np.abs(img.astype(int) - ref.astype(int)) * 4, 0, 255).astype(np.uint8)
         Image.fromarray(img).save(out / f"cornell_{mode}_actual.png")
         Image.fromarray(diff).save(out / f"cornell_{mode}_diff.png")
-        pytest.fail(f"{mode}: block RMSE {d:.2f} levels > {viewer_refs.THRESHOLD}; actual and 4x diff in {out}")
+        pytest.fail(f"{mode}: block RMSE {d:.2f} levels (at most {viewer_refs.THRESHOLD}), worst tile {tile:.2f} (at most "
+                    f"{viewer_refs.TILE_THRESHOLD}); actual and 4x diff in {out}; if the change is meant: "
+                    "python tests/viewer_refs.py --update")
+
+
+def _reference(mode):
+    return np.asarray(Image.open(viewer_refs.REFERENCE / f"cornell_{mode}.png").convert("RGB"))
+
+
+def _brightened(img, factor):
+    """img (8-bit sRGB) times factor in linear light, encoded again."""
+    from lightbake.core.colour import linear_to_srgb, srgb_to_linear
+    return np.round(linear_to_srgb(np.clip(srgb_to_linear(img / 255.0) * factor, 0, 1)) * 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("mode", viewer_refs.MODES)
+def test_the_metric_fails_a_brightened_shifted_or_blurred_copy(mode):
+    """The reference against copies of itself: brightened 15% in linear light fails the whole
+    image's figure (3.7 levels lit, 4.8 lightmap, against 1.5); a 32-pixel square over the
+    blocks' feet shifted 3 pixels sideways, or box-blurred over 13 pixels, fails the worst
+    tile's (9-12 and 6-7 levels against 4) though the whole image's stays under 1.5. And the
+    metric is not so tight that noise fails it: the reference with every pixel moved by up to
+    +-2 levels at random (more than a bake's per-pixel noise survives 4 x 4 blocks) matches."""
+    from scipy.ndimage import uniform_filter
+    ref = _reference(mode)
+    bright = _brightened(ref, 1.15)
+    assert viewer_refs.distance(bright, ref) > viewer_refs.THRESHOLD and not viewer_refs.matches(bright, ref)
+    y0, x0 = 100, 100
+    shifted = ref.copy()
+    shifted[y0:y0 + 32, x0:x0 + 32] = ref[y0:y0 + 32, x0 + 3:x0 + 35]
+    blurred = ref.copy()
+    blurred[y0:y0 + 32, x0:x0 + 32] = np.round(uniform_filter(ref.astype(float), (13, 13, 1)))[y0:y0 + 32, x0:x0 + 32]
+    for local in (shifted, blurred):
+        assert viewer_refs.distance(local, ref) <= viewer_refs.THRESHOLD  # the whole image's figure alone would pass it
+        assert viewer_refs.worst_tile(local, ref) > viewer_refs.TILE_THRESHOLD and not viewer_refs.matches(local, ref)
+    noisy = np.clip(ref.astype(int) + np.random.default_rng(0).integers(-2, 3, ref.shape), 0, 255).astype(np.uint8)
+    assert viewer_refs.matches(noisy, ref)
+
+
+# World points of five surfaces, each in a smooth part of the picture and in sight of the camera
+# (the test checks that the albedo picture shows that surface's albedo there).
+ANCHORS = {"Floor": (-0.1, 0.0, 0.15), "BackWall": (0.1, 0.2, -0.2795), "LeftWall": (-0.2795, 0.4, 0.0),
+           "RightWall": (0.2795, 0.4, 0.05), "Ceiling": (0.15, 0.5488, 0.1)}
+
+
+def test_references_show_the_exr_times_the_albedo(baked_result):
+    """The references are anchored to something the viewer did not make: at five surface points,
+    the reference picture's 7 x 7 pixels (lit, exposure 0: albedo x E/pi, sRGB-encoded) are the
+    float lightmap EXR the bake wrote, over its texels within 2.5 cm of the point, times the
+    surface's albedo (measured: 0.97 to 1.03). Within 5%: each side is a mean of some 9 texels
+    (1.5 cm at --resolution 128) a few % noisy each, and the reference was baked once, with
+    another noise pattern if the packing changed since (4 standard errors: about 4%), plus the
+    8-bit lightmap and screenshot (0.5% at these levels), plus the light's change between a disc
+    of texels and a square of pixels (under 1% on these smooth parts). A reference regenerated
+    by a viewer that lost the albedo (x 1.4 on the white walls), its sRGB decoding, or that
+    brightened it by 15% fails."""
+    from lightbake.io.images import read_exr
+    glb, res = baked_result
+    exr = read_exr(str(glb.parent / res.report["lightmaps"][0]["path"]))
+    tx, scene = res.texels, res.scene
+    centre = np.nanmean(tx.sample_position, 1)
+    inst = scene.instance[tx.triangle]
+    ref = _reference("lit")
+    albedo_picture = screenshot(glb, None, SIZE, None, 0.0, "albedo")
+    for name, point in ANCHORS.items():
+        surface = np.array([f"'{name}'" in n for n in scene.instances.names])[inst] & tx.shown
+        near = surface & (np.linalg.norm(centre - point, axis=1) < 0.025)
+        assert near.sum() >= 6, name
+        albedo = scene.materials.albedo[scene.material[tx.triangle[near]]]
+        xy = _pixel(glb, [point])[0]
+        assert _patch(albedo_picture, xy, 3) == pytest.approx(albedo.mean(0), abs=0.01), name  # the point is in sight
+        want = (exr[tx.y[near], tx.x[near], :3] * albedo).mean(0)
+        got = _patch(ref, xy, 3)
+        assert got == pytest.approx(want, rel=0.05), (name, got, want)
 
 
 def test_walls_are_red_left_and_green_right(baked, lit):
@@ -158,7 +236,13 @@ def test_a_draco_compressed_source_renders_like_its_uncompressed_source(name, so
     compressed = screenshot(fixtures.HERE / "gltf_transform" / name, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
     assert plain.mean() > 15  # not black (19 since the Grille's MASK is cut out, 21 drawn opaque)
-    assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
+    # Lossless: the same picture but for quantised positions (measured 0.00-0.01 levels). The
+    # WebP file's textures are lossy: their own error shows (measured 1.82 levels, 10.4 in the
+    # worst tile, the floor's textured tiles), which is not the viewer's.
+    if name == "materials_optimized.glb":
+        assert viewer_refs.distance(compressed, plain) <= 3.0
+    else:
+        assert viewer_refs.distance(compressed, plain) <= 0.5 and viewer_refs.worst_tile(compressed, plain) <= 1.0
 
 
 @pytest.mark.parametrize("path, source", [("gltfpack/cornell.glb", "cornell.glb"), ("gltfpack/materials.glb", "materials.glb"),
@@ -175,7 +259,9 @@ def test_a_meshopt_compressed_source_renders_like_its_uncompressed_source(path, 
     compressed = screenshot(fixtures.HERE / path, None, SIZE, None, 0.0, "lit")
     plain = screenshot(fixtures.HERE / "blender" / source, None, SIZE, None, 0.0, "lit")
     assert plain.mean() > 15  # not black (19 since the Grille's MASK is cut out, 21 drawn opaque)
-    assert viewer_refs.distance(compressed, plain) <= viewer_refs.THRESHOLD
+    # Lossless but for quantised positions and texture coordinates: measured 0.00-0.03 levels,
+    # 0.2 in the worst tile.
+    assert viewer_refs.distance(compressed, plain) <= 0.5 and viewer_refs.worst_tile(compressed, plain) <= 1.0
 
 
 def test_a_required_extension_the_viewer_does_not_read_is_a_clear_error(tmp_path, capsys):
