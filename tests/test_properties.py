@@ -1,12 +1,23 @@
-"""Property tests on random small scenes (hypothesis): energy balance, radiosity at least the
+"""Property tests on small scenes of quads (hypothesis): energy balance, radiosity at least the
 emission, a finite non-negative lightmap, and the same lightmap when the scene is translated
-(to rounding) or rotated (within the Monte Carlo and discretisation errors)."""
+(to rounding) or rotated (within the Monte Carlo and discretisation errors).
 
+What runs by default: fixed, lit scenes (`@example`s: an emissive quad (Le = 5) that faces the
+others, a point light in most, every albedo above 0, so that every stage, form factors and the
+solve included, has light to carry), and only those: hypothesis's own draws depend on the
+modules the process imported before (Hypothesis 6.177 mixes the literal constants of every local
+module it has seen into its draws, derandomized or not) and so on the tests' order. To explore
+random scenes (the strategies below; a failure found there becomes an `@example`):
+
+    LIGHTBAKE_PROPERTY_EXAMPLES=50 python -m pytest tests/test_properties.py [--hypothesis-seed=N]
+"""
+
+import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from lightbake.core.settings import Settings
@@ -22,9 +33,27 @@ scene_st = st.tuples(st.lists(quad, min_size=2, max_size=5), st.integers(0, 4),
 # Medium, so that texels gather (their standard error then covers the indirect light); small
 # (34: about the density xatlas alone gave for 24, before atlases were held to N a side).
 SETTINGS = Settings(quality="medium", resolution=34, ff_rays=256, gather_rays=32, emitter_samples=8, denoise=False)
-# derandomize: the same examples every run, so CI cannot fail by chance; random seeds still find
-# cases worth a look (python -m pytest tests/test_properties.py --hypothesis-seed=N).
-PROPS = settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+EXPLORE = int(os.environ.get("LIGHTBAKE_PROPERTY_EXAMPLES", "0"))
+PROPS = settings(max_examples=max(EXPLORE, 1), deadline=None, database=None,
+                 phases=[Phase.explicit] + ([Phase.generate] if EXPLORE else []),
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+
+# The fixed scenes: (quads, emitter, light), a quad (centre, normal, size, albedo). Their quads'
+# circumscribed spheres do not meet (`_apart`), and the point light is clear of every quad
+# (`_light_clear_of_quads`), so they serve every property below.
+FACING = ([((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 1.0, 0.5), ((0.0, 1.5, 0.0), (0.0, -1.0, 0.0), 1.0, 0.7)], 1, None)
+ROOM_CORNER = ([((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 1.5, 0.8), ((1.8, 1.0, 0.0), (-1.0, 0.0, 0.0), 1.2, 0.6),
+                ((0.0, 2.2, 0.0), (0.0, -1.0, 0.0), 1.0, 0.3)], 2, ((0.3, 1.0, 0.2), 5.0))
+TILTED_RING = ([((-1.5, 0.0, 0.0), (1.0, 0.3, 0.0), 1.0, 0.9), ((1.5, 0.0, 0.0), (-1.0, 0.2, 0.1), 1.0, 0.5),
+                ((0.0, 0.0, 1.6), (0.0, 0.1, -1.0), 0.8, 0.7), ((0.0, 0.0, -1.6), (0.2, 0.0, 1.0), 1.2, 0.2)],
+               0, ((0.0, 0.5, 0.0), 10.0))
+LIT_SCENES = (FACING, ROOM_CORNER, TILTED_RING)
+
+
+def _lit_examples(test):
+    for spec in LIT_SCENES:
+        test = example(spec)(test)
+    return test
 
 
 def _bake(spec, tmp, **transform):
@@ -37,6 +66,7 @@ def _bake(spec, tmp, **transform):
 
 @PROPS
 @given(scene_st)
+@_lit_examples
 def test_radiosity_is_at_least_the_emission_and_the_lightmap_finite(spec):
     with tempfile.TemporaryDirectory() as d:
         r = _bake(spec, Path(d))
@@ -47,6 +77,7 @@ def test_radiosity_is_at_least_the_emission_and_the_lightmap_finite(spec):
 
 @PROPS
 @given(st.deferred(lambda: apart_scene_st.filter(_apart)))
+@_lit_examples
 def test_energy_balance_radiosity_and_lightmap(spec):
     """On quads that do not cut each other. Where they do (hypothesis: three quads through one
     point), texels along the cut straddle both sides and the balance is off by about 1%, a
@@ -57,7 +88,9 @@ def test_energy_balance_radiosity_and_lightmap(spec):
     B = sol.radiosity[:, 0]
     assert np.isfinite(r.gathered.value).all() and (r.gathered.value >= 0).all()
     assert (B >= pt.emission[:, 0] - 1e-12).all()  # radiosity is at least the emission
-    if ff.method == "none":
+    if spec in LIT_SCENES:  # the fixed scenes have light to carry: the balance below is tested, not skipped
+        assert ff.method != "none" and sol.source[:, 0].sum() > 0 and (pt.albedo[:, 0] > 0).all()
+    if ff.method == "none":  # a drawn scene with no bounce (every albedo 0): nothing to balance
         return
     # The patches' balance: direct light arriving (from emitters and lights, by next-event
     # estimation) = light absorbed + reflected light that leaves on rays meeting no patch front.
@@ -81,7 +114,11 @@ def test_energy_balance_radiosity_and_lightmap(spec):
     n = ff.rays / max(len(A), 1)
     var = np.maximum(F @ (R * R) - FR * FR, 0) / n
     sigma = np.pi * np.sqrt(((A * (1 - rho)) ** 2 * var).sum() + ((A * R) ** 2 * ff.row_sums * (1 - ff.row_sums) / n).sum())
-    # Plus the solver's own stated error: R is solved to a relative bound sol.error_bound.
+    # Plus the solver's own stated error: R is solved to a relative bound sol.error_bound. The
+    # discretisation does not enter: this is the balance of the discrete system itself (patches,
+    # F, the source), which holds exactly but for F's sampling and the solver's stopping. 5 sigma
+    # (a normal error passes it but once in 1.7 million) is fixed in advance, not fitted: on the
+    # fixed scenes the residual is 0.2-0.5 sigma (0.002 to 0.012 of 1.7 to 15 W arriving).
     assert abs(arriving - absorbed - escaped) <= 5 * sigma + 2 * sol.error_bound * arriving + 1e-12
 
 
@@ -138,7 +175,7 @@ apart_scene_st = st.tuples(st.lists(apart_quad, min_size=2, max_size=4), st.inte
                            st.one_of(st.none(), st.tuples(st.tuples(*[st.floats(-3.0, 3.0)] * 3), st.floats(0.5, 20.0))))
 
 
-@settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@PROPS
 @given(apart_scene_st.filter(_apart).filter(_light_clear_of_quads),
        st.tuples(coord, coord, coord, coord).filter(lambda q: np.linalg.norm(q) > 0.1),
        st.tuples(*[st.floats(-50.0, 50.0)] * 3))
@@ -146,6 +183,8 @@ apart_scene_st = st.tuples(st.lists(apart_quad, min_size=2, max_size=4), st.inte
                 ((0.5, 0.0, 0.0), (-1.0, 0.0, 0.0), 0.5, 0.0), ((2.0, 0.0, 1.0), (0.0, 0.0, 1.0), 1.0, 0.0)],
                0, ((0.0, 0.0, 0.0), 1.0)),
          quaternion=(0.0, 0.0, 1.0, 0.5), translation=(0.0, 0.0, 0.0))
+@example(spec=ROOM_CORNER, quaternion=(0.3, -0.5, 0.2, 0.8), translation=(3.0, -2.0, 7.0))
+@example(spec=TILTED_RING, quaternion=(0.9, 0.1, -0.4, 0.2), translation=(-10.0, 4.0, 0.5))
 def test_translation_and_rotation_leave_the_lightmap_unchanged(spec, quaternion, translation):
     import dataclasses
     q = np.asarray(quaternion) / np.linalg.norm(quaternion)
