@@ -25,6 +25,12 @@ def curved(tmp_path_factory):
     return bake(CURVED, out / "c.glb", Settings()), out
 
 
+@pytest.fixture(scope="module")
+def unstitched(curved):
+    _, out = curved
+    return bake(CURVED, out / "plain" / "c.glb", Settings(seams=False))
+
+
 def test_stitching_leaves_steps_smaller_than_the_lighting_changes_over_a_texel(curved):
     r, _ = curved
     s = r.report["seams"]
@@ -47,7 +53,7 @@ def _tile_points(r):
                                               "inner_a", "inner_b")})
 
 
-def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(curved):
+def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(curved, unstitched):
     """Across meshes: four floor tiles, each a mesh of its own. Read back from the written 8-bit
     lightmap (sRGB x MOZ_lightmap intensity), the step along the tiles' shared edges is under a
     quarter of the lighting's change over a texel there."""
@@ -65,10 +71,44 @@ def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(c
     written = [srgb_to_linear(rgba[..., :3] / 255.0) * r.lightmaps.intensity]
     after = seams.measure(written, tiles, r.atlas, r.lightmaps.coverage)
     assert after["mean_step"] < 0.25 * after["mean_inside"]
-    unstitched = bake(CURVED, out / "plain" / "c.glb", Settings(seams=False))
     assert "no-seams" in next(s["reason"] for s in unstitched.report["stages"] if s["name"] == "seams")
     before = seams.measure(unstitched.lightmaps.images, tiles, r.atlas, r.lightmaps.coverage)
     assert before["mean_step"] > 4 * after["mean_step"]
+
+
+@pytest.mark.xfail(strict=True, reason="stages/seams.py moves 4.5% of the texels it changes by more than 3 standard errors "
+                   "(99th percentile 4.3, at most 7.2 standard errors, 20% of the texel): issue 30; remove this mark "
+                   "when the stitch holds to the texels' errors")
+def test_stitching_moves_a_texel_by_no_more_than_its_noise(curved, unstitched):
+    """How far stitching moves each texel, against that texel's standard error (the gather's,
+    r.gathered.std_error): 99% of the texels it changes move by at most 3 standard errors (in
+    luminance, the error's channels taken as fully correlated: Y's error is LUMINANCE . se).
+    Why 3: where the two sides of a seam differ by their noise alone (each side's value within
+    its standard error se of the truth), making them agree moves each texel by about half their
+    difference, whose spread is se / sqrt(2) (less: DATA_WEIGHT holds each texel back), so 3 se
+    is over 4 of its standard deviations, passed by all but 2e-5 of them; the 1% left over is for
+    a bias of a texel or two across a seam. A stitch that moves texels further is changing the
+    lighting, not its noise: what it took out was a real step (a denoiser's per-region filtering,
+    a side's wrong value), which stitching hides and spreads. The unstitched bake is the stitched
+    one's input: stitching its images again gives the stitched bake's bytes."""
+    from lightbake.core.colour import LUMINANCE
+    r, _ = curved
+    found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
+    again = seams.stitch(unstitched.lightmaps.images, r.lightmaps.coverage, found, r.atlas)
+    assert all(np.array_equal(a, b) for a, b in zip(again, r.lightmaps.images))
+    tx = r.texels
+    rows = np.flatnonzero(tx.shown)
+
+    def at_texels(images):
+        return np.stack([images[a][y, x] for a, y, x in zip(tx.atlas[rows], tx.y[rows], tx.x[rows])]).astype(np.float64)
+    before, after = at_texels(unstitched.lightmaps.images), at_texels(r.lightmaps.images)
+    change = (after - before) @ LUMINANCE
+    se = r.gathered.std_error[rows].astype(np.float64) @ LUMINANCE
+    moved = np.abs(change) > 1e-6 * np.abs(before @ LUMINANCE).max()
+    assert moved.sum() > 1000  # the texels under the seams
+    z = np.abs(change[moved]) / np.maximum(se[moved], 1e-30)
+    assert (z <= 3).mean() >= 0.99, (f"{(z <= 3).mean():.4f} of {moved.sum()} changed texels within 3 standard errors; "
+                                     f"99th percentile {np.percentile(z, 99):.2f}, largest {z.max():.2f}")
 
 
 def test_stitch_makes_two_charts_agree_and_leaves_the_rest(tmp_path):
