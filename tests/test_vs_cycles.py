@@ -1,8 +1,9 @@
 """The Cornell box against Cycles: each surface's mean as bright as Cycles bakes it.
 
 tests/reference/cornell_cycles.json holds Cycles' per-surface means (made by
-`python tests/cycles_refs.py --samples 2048`, which says how); this bakes the box with lightbake's
-defaults and compares the same means, measured the same way (cycles_refs.surface_means)."""
+`python tests/cycles_refs.py --samples 1024 --resolution 256`, about 15 minutes here, which says
+how); this bakes the box with lightbake's defaults at the same resolution and compares the same
+means, measured the same way (cycles_refs.surface_means: interior texels, area-weighted)."""
 
 import json
 
@@ -20,15 +21,18 @@ def reference():
 
 
 def test_every_surface_of_the_cornell_box_is_as_bright_as_in_cycles(tmp_path, reference):
-    """Per surface (floor, ceiling, three walls, the lamp, two blocks), lightbake's area-weighted
-    mean E/pi over Cycles' within 1.5%. The tolerance: docs/benchmarks.md measures 0.994 to 1.007
-    at --resolution 256, over interior texels; the Monte Carlo error of a surface's mean is far
-    under that on both sides (lightbake: a mean over hundreds of texels, each a few % noisy, so
-    0.1-0.3%; Cycles: the stored standard error, two seeds of 2048 samples, below 0.1%: checked
-    here too), so 1.5% is what is left for the method's bias (constant-radiosity patches near
-    contact edges, a texel's footprint against Cycles' point) and the atlas's edge texels; a light
-    level off by a unit convention, a lost bounce (about 25% on these walls) or a wrong albedo
-    is far outside it."""
+    """Per surface (floor, ceiling, three walls, the lamp, two blocks), lightbake's mean E/pi
+    over Cycles' within 1.5%. Measured 0.994 (the short block) to 1.007 (the floor) with seeds 0
+    and 1, as docs/benchmarks.md gives. The tolerance: the Monte Carlo error of a surface's mean
+    is far under it on both sides (lightbake: a mean over thousands of texels a few % noisy each,
+    under 0.1%, the two seeds within 0.25% of each other; Cycles: the stored standard error, two
+    seeds of 1024 samples, under 0.03%, checked below), so 1.5% is what is left for the method's
+    bias (constant-radiosity patches near contact edges, a texel's footprint against Cycles'
+    point: the floor's +0.7%) with twice its measured size. A light level off by a unit
+    convention, a lost bounce (about a quarter of these walls' light), a wrong albedo or the
+    lamp's light leaking behind it is far outside it. (At --resolution 128 the ceiling is 5.7%
+    over Cycles: its texels behind the lamp, 1 mm under it, are not marked as in a gap there and
+    get the open ceiling's light, Cycles a third of it; at 256 the ceiling agrees, 1.001.)"""
     res = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", Settings(resolution=reference["atlas_resolution"]))
     ours = cycles_refs.surface_means(res, res.gathered.value)
     theirs, se = reference["means"], reference["standard_error"]
