@@ -21,29 +21,82 @@ def _ratio(kind, mode, units, tmp_path):
     return _ratio_of(LIGHTS / f"{kind}_{mode}.glb", kind, units, tmp_path)
 
 
-def _ratio_of(path, kind, units, tmp_path):
-    """Median of lightbake's floor texels over the Cycles bake of the same scene (`kind`)."""
-    cyc = read_exr(str(LIGHTS / f"{kind}_cycles.exr"))[..., 0]
+def _footprint(res, rows, k=8):
+    """(len(rows),) m^2 of the floor inside each texel: the texel's square in the atlas, by k x k
+    points, inside the floor's triangles' lightmap uvs, times the triangle's m^2 per texel^2. (Not
+    Texels.area: along the floor's diagonal, where its two triangles meet, that gives each texel
+    1.5 texels' area, and 2% too much light under a lamp over the middle.)"""
+    tx, scene, atlas = res.texels, res.scene, res.atlas
+    tris = np.flatnonzero(scene.material == scene.material[tx.triangle[rows[0]]])
+    tris = tris[tris < (scene.front_triangles or len(scene.material))]
+    uv = atlas.uv[tris].astype(np.float64) * atlas.sizes[atlas.atlas[tris]][:, None, :]  # texels
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    per = scene.areas[tris] / (np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) / 2)  # m^2 per texel^2
+    o = (np.arange(k) + 0.5) / k
+    p = np.stack([tx.x[rows], tx.y[rows]], 1)[:, None, :] + np.stack(np.meshgrid(o, o), -1).reshape(1, -1, 2)
+    out = np.zeros(len(rows))
+    for (a, b, c), m2 in zip(uv, per):
+        den = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
+        l1 = ((b[1] - c[1]) * (p[..., 0] - c[0]) + (c[0] - b[0]) * (p[..., 1] - c[1])) / den
+        l2 = ((c[1] - a[1]) * (p[..., 0] - c[0]) + (a[0] - c[0]) * (p[..., 1] - c[1])) / den
+        out += ((l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)).mean(1) * m2
+    return out
+
+
+def _totals(path, kind, units, tmp_path):
+    """(lightbake's, Cycles') total of the floor's E/pi, m^2: the lightmap over the floor's top
+    side, each texel times the floor's area inside it; Cycles' 64 x 64 bake of the 4 x 4 m floor,
+    each texel times (4 / 64)^2 m^2 (it bakes each texel's centre)."""
+    cyc = read_exr(str(LIGHTS / f"{kind}_cycles.exr"))[..., 0].astype(np.float64)
     grid = json.loads((LIGHTS / f"{kind}_cycles.json").read_text())
+    side = len(grid["x_of_column"]) * (grid["x_of_column"][1] - grid["x_of_column"][0])  # 4 m
     res = bake(path, tmp_path / "o.glb",
                Settings(quality="draft", resolution=128, emitter_samples=64, denoise=False, light_units=units))
     tx = res.texels
     floor = np.flatnonzero((res.scene.material[tx.triangle] == res.scene.materials.names.index("Floor")) & tx.valid
                          & (tx.triangle < (res.scene.front_triangles or len(res.scene.material))))  # the floor's top side
-    p = np.nanmean(tx.sample_position[floor], 1)  # glTF Y up: Blender's (x, y) is (x, -z) here
-    col = np.abs(p[:, 0][:, None] - np.asarray(grid["x_of_column"])[None]).argmin(1)
-    row = np.abs(-p[:, 2][:, None] - np.asarray(grid["y_of_row_from_top"])[None]).argmin(1)
-    c = cyc[row, col]
-    lit = c > 0.05 * c.max()
-    return float(np.median(res.gathered.value[floor, 0][lit] / c[lit]))
+    area = _footprint(res, floor)
+    assert area.sum() == pytest.approx(side * side, rel=1e-3)
+    return float(area @ res.gathered.value[floor, 0]), float(cyc.mean() * side * side)
+
+
+def _ratio_of(path, kind, units, tmp_path):
+    ours, cycles = _totals(path, kind, units, tmp_path)
+    return ours / cycles
+
+
+def _solid_angle(x0, x1, y0, y1, h):
+    """Solid angle of the rectangle [x0, x1] x [y0, y1] seen from height h over the origin."""
+    def corner(a, b):  # the rectangle from the foot of the point to the corner (a, b)
+        return np.sign(a) * np.sign(b) * np.arctan(abs(a * b) / (h * np.sqrt(a * a + b * b + h * h)))
+    return corner(x1, y1) - corner(x0, y1) - corner(x1, y0) + corner(x0, y0)
+
+
+# Closed forms of the floor's total E/pi (m^2), from fixtures/blender/light_units.py's scenes: a
+# 100 W point light 1 m over (0.3, -0.2) (radiant intensity 100 / (4 pi) W/sr in Cycles' units):
+# E/pi integrates to I x (the floor's solid angle) / pi; a 3 W/m^2 sun 30 degrees from the zenith
+# over the 4 x 4 m floor: 16 x 3 cos 30 / pi. (The spot's blended cone and the disk have none as
+# short; for them Cycles' total is the reference, which matches these two within 0.01%.)
+CLOSED = {"point": 100 / (4 * np.pi) * _solid_angle(-2.3, 1.7, -1.8, 2.2, 1.0) / np.pi,
+          "sun": 16 * 3 * np.cos(np.radians(30)) / np.pi}
 
 
 @pytest.mark.parametrize("kind", ["point", "spot", "sun", "emitter"])
 @pytest.mark.parametrize("mode", ["spec", "compat", "raw"])
 def test_blender_exported_lights_are_as_bright_as_in_cycles(tmp_path, kind, mode):
-    # The median ratio over the lit floor: comparing 128-texel lightbake texels with the 64-texel
-    # Cycles bake's nearest texels leaves a spread, not a bias; 2% holds the bias.
-    assert _ratio(kind, mode, f"blender-{mode}", tmp_path) == pytest.approx(1.0, abs=0.02)
+    """The floor's total light, lightbake's against Cycles' (and the closed form's where there is
+    one), within 1.5%: a total keeps what a median of texel ratios hid, a spot's cone edge and
+    any light missing at the floor's far parts. Measured 1.0000 to 1.0033. The tolerance: both
+    totals' Monte Carlo errors are under 0.1% (lightbake's 64 emitter samples over some 3,700
+    texels, point lights and the sun without noise; Cycles' 256 samples over 4,096), their
+    quadratures (Cycles' texel centres on a 6.25 cm grid, lightbake's footprints by 8 x 8
+    points) a few 0.01%; a light-unit factor (683, 4 pi, pi) or a cone's angle convention (a
+    blend or a half angle taken for another) is far outside it."""
+    ours, cycles = _totals(LIGHTS / f"{kind}_{mode}.glb", kind, f"blender-{mode}", tmp_path)
+    assert ours == pytest.approx(cycles, rel=0.015)
+    if kind in CLOSED:
+        assert cycles == pytest.approx(CLOSED[kind], rel=0.002)  # the reference itself, against the closed form
+        assert ours == pytest.approx(CLOSED[kind], rel=0.015)
 
 
 def test_auto_reads_blender_files_in_the_exporters_default_mode(tmp_path):
@@ -52,9 +105,9 @@ def test_auto_reads_blender_files_in_the_exporters_default_mode(tmp_path):
     assert s.lights.spot_model[0] == SPOT_BLENDER
     # 100 W exported as 683 * 100 / (4 pi) cd comes back as 100 / (4 pi).
     np.testing.assert_allclose(load.load(LIGHTS / "point_spec.glb").lights.intensity[0], 100 / (4 * np.pi), rtol=1e-6)
-    assert _ratio("point", "spec", "auto", tmp_path) == pytest.approx(1.0, abs=0.02)
+    assert _ratio("point", "spec", "auto", tmp_path) == pytest.approx(1.0, rel=0.015)
     # Read as stated, the SPEC file is 683 times too bright for what Cycles showed.
-    assert _ratio("point", "spec", "gltf", tmp_path) == pytest.approx(683, rel=0.02)
+    assert _ratio("point", "spec", "gltf", tmp_path) == pytest.approx(683, rel=0.015)
 
 
 def test_other_files_keep_gltf_units(tmp_path):
@@ -82,9 +135,9 @@ def test_exporters_before_3_4_wrote_blenders_numbers_and_auto_reads_them_so(tmp_
     auto, as bright as Cycles: read as SPEC it was 683 / (4 pi) = 54x (point) or 683x (sun) dark."""
     old = _as_if_written_by(LIGHTS / f"{kind}_raw.glb", "Khronos glTF Blender I/O v1.6.16", tmp_path / "old.glb")
     assert gltf_lights.light_convention(gltf_file.read_gltf(old)[0], "auto") == "blender-raw"
-    assert _ratio_of(old, kind, "auto", tmp_path) == pytest.approx(1.0, abs=0.02)
+    assert _ratio_of(old, kind, "auto", tmp_path) == pytest.approx(1.0, rel=0.015)
     assert _ratio_of(old, kind, "blender-spec", tmp_path) == pytest.approx(1 / 683 * (4 * np.pi if kind == "point" else 1),
-                                                                           rel=0.03)
+                                                                           rel=0.015)
 
 
 def test_version_boundaries_of_blenders_exporter():

@@ -1,7 +1,7 @@
 """The Cornell box against Cycles: each surface's mean as bright as Cycles bakes it.
 
 tests/reference/cornell_cycles.json holds Cycles' per-surface means (made by
-`python tests/cycles_refs.py --samples 1024 --resolution 256`, about 15 minutes here, which says
+`python tests/cycles_refs.py --samples 1024 --resolution 256`, two 9-minute Cycles bakes here, which says
 how); this bakes the box with lightbake's defaults at the same resolution and compares the same
 means, measured the same way (cycles_refs.surface_means: interior texels, area-weighted)."""
 
