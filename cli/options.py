@@ -9,7 +9,7 @@ import difflib
 import re
 from importlib.metadata import PackageNotFoundError, version
 
-from lightbake.core.settings import ANIMATED, FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
+from lightbake.core.settings import ADAPTIVE_SHARE, ANIMATED, FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
 
 DEFAULTS = Settings()
 
@@ -157,9 +157,14 @@ OPTIONS = [
     (_QUALITY, ("--emitter-samples",), dict(type=int, help="emitter shadow rays per texel (overrides --quality)"), True),
     (_QUALITY, ("--target-error",), dict(
         type=float, default=None, metavar="E",
-        help="adaptive sampling: more samples (up to 16x) where a texel's relative 95%% half-width is over E; 0 for "
+        help="adaptive sampling: more samples (up to 16x) where a texel's relative 95%% half-width is over E and more "
+             "samples pay; 0 for "
              "none (default: " + ", ".join(f"{q} {v['target_error']:g}" for q, v in QUALITY.items())
              + "; off with --cache and --relightable)"), False),
+    (_QUALITY, ("--max-rays",), dict(
+        type=int, default=DEFAULTS.max_rays, metavar="N",
+        help="adaptive sampling stops before the bake has cast N rays for its light (texels, form factors, gather); "
+             f"default: its rounds cast at most {ADAPTIVE_SHARE:g} times the rays before them"), False),
     (_QUALITY, ("--tolerance",), dict(type=float, default=DEFAULTS.solver_tolerance,
                                       help="solver: bound on the relative radiosity error "
                                            f"(default {DEFAULTS.solver_tolerance})"), False),

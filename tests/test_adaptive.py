@@ -4,6 +4,7 @@ means what it says against a converged bake."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -30,28 +31,61 @@ def bakes(tmp_path_factory):
     }
 
 
-def test_the_target_is_reached_where_samples_allow_and_the_report_says_what_it_cost(bakes):
+def test_the_rounds_say_what_they_cost_and_why_they_stopped(bakes):
     fixed, r = bakes["fixed"], bakes["adaptive"]
     a = r.report["adaptive"]
-    assert a["target_error"] == 0.08 and len(a["rounds"]) >= 2
+    assert a["target_error"] == 0.08 and len(a["rounds"]) >= 1
     counts = [x["texels"] for x in a["rounds"]]
-    assert counts == sorted(counts, reverse=True) and counts[-1] < counts[0]  # fewer texels each round
+    assert counts == sorted(counts, reverse=True)  # a texel that stops never comes back
     assert [x["samples"] for x in a["rounds"]] == [64 * 2 ** k for k in range(len(a["rounds"]))]
     assert a["rays"] == sum(x["rays"] for x in a["rounds"]) > 0
     assert r.report["rays"]["total"] == fixed.report["rays"]["total"] + a["rays"]
-    h = a["half_width"]
-    before = fixed.report["adaptive"]["half_width"]
-    assert "skipped" in fixed.report["adaptive"] and before["p95"] > 0.08
-    # Texels stop at 16 times the samples: those still over the target are the few darkest ones.
-    assert h["over_target"] < 0.05 and h["p95"] <= 0.08 * 1.05 and h["worst"] < before["worst"]
+    assert "skipped" in fixed.report["adaptive"]
+    # Every texel one sees (and casts rays from) stopped for one reason; the last of them ended the rounds.
+    stops = a["texels_stopped"]
+    assert set(stops) == set(adaptive.REASONS) and a["stopped"] in adaptive.REASONS
+    assert sum(stops.values()) == int((adaptive.seen(r.texels) & r.texels.valid).sum())
+    assert stops["target_met"] > 0 and stops[a["stopped"]] > 0
+    # The default budget (ADAPTIVE_SHARE of the rays before the rounds) was not what stopped them here.
+    assert a["max_rays"] == int(0.5 * fixed.report["rays"]["total"]) and a["rays"] <= a["max_rays"]
+    assert a["half_width"]["median"] <= fixed.report["adaptive"]["half_width"]["median"]
 
 
-def test_samples_go_where_the_estimate_was_not_there_yet(bakes):
+def test_samples_go_where_the_estimate_was_not_there_yet_and_more_pays(bakes):
+    """The first round's texels, from the same first pass (same seed): over the target, and whose
+    round buys more squared error per ray than the mean texel's (no denoiser here: reach 1)."""
     fixed, r = bakes["fixed"], bakes["adaptive"]
+    g = fixed.gathered
     seen = adaptive.seen(r.texels)
-    h0 = adaptive.half_width(fixed.gathered, seen)
-    refined = r.report["adaptive"]["rounds"][0]["texels"]
-    assert refined == int((seen & (h0 > 0.08)).sum())  # the same texels: same seed, same first pass
+    h0 = adaptive.half_width(g, seen)
+    lum_var = (g.std_error ** 2) @ (LUMINANCE ** 2)
+    lit = seen & (g.value.max(1) > 0)
+    over = seen & r.texels.valid & (h0 > 0.08)
+    pays = lum_var / 64 >= np.mean(lum_var[lit] / 64)
+    assert r.report["adaptive"]["rounds"][0]["texels"] == int((over & pays).sum()) > 0
+    # those over the target that do not pay stop before it (others may stop so after a round)
+    assert r.report["adaptive"]["texels_stopped"]["not_paying"] >= int((over & ~pays).sum()) > 0
+
+
+def test_the_budget_bounds_the_rounds(bakes):
+    """--max-rays: the bake's rays stay within it, the rounds take what it leaves, and say so."""
+    fixed = bakes["fixed"]
+    before = fixed.report["rays"]["total"]
+    for extra in (0, 3000, 20000):
+        r = bake(CORNELL, bakes["folder"] / f"budget{extra}.glb", S.replace(target_error=0.02, max_rays=before + extra))
+        a = r.report["adaptive"]
+        assert r.report["rays"]["total"] <= before + extra and a["max_rays"] == extra
+        assert a["stopped"] == "budget" and a["texels_stopped"]["budget"] > 0
+        # a round's texels cost about 64 rays a sample-doubling each (gather rays; no emitter on this light's
+        # texels beyond the 16 samples): the rounds use most of what they are left, not a little of it
+        assert (a["rays"] == 0) if extra == 0 else (a["rays"] > 0.5 * extra)
+
+
+def test_a_huge_target_needs_no_round(bakes):
+    r = bake(CORNELL, bakes["folder"] / "huge.glb", S.replace(target_error=5.0))
+    a = r.report["adaptive"]
+    assert a["rounds"] == [] and a["rays"] == 0 and a["stopped"] == "target_met"
+    assert a["texels_stopped"]["target_met"] == sum(a["texels_stopped"].values()) > 0
 
 
 def test_the_half_width_covers_the_converged_value_as_a_95_percent_interval_would(bakes):
@@ -79,3 +113,62 @@ def test_the_error_map_holds_each_texel_s_half_width(bakes):
     np.testing.assert_allclose(img[tx.y[rows], tx.x[rows], 0], want[rows], rtol=1e-6)
     assert np.percentile(want[seen & (r.gathered.value.max(1) > 0)], 95) == pytest.approx(
         r.report["error"]["texel_half_width"]["p95"])
+
+
+def _penumbra(path: Path) -> Path:
+    """A grey floor (4 m square) under a small bright emitter (0.5 m square, 2 m up, facing down)
+    and a double-sided board 1 m up covering the floor's half x < 0: a penumbra 0.5 m wide along
+    x = 0 (the emitter's width, the board half-way), where next-event samples are partly blocked."""
+    from lightbake.fixtures.analytic import add_quad, write
+    from lightbake.io import gltfdoc
+
+    def build(doc, blob):
+        grey = gltfdoc.add_material(doc, "floor", (0.5, 0.5, 0.5, 1))
+        board = gltfdoc.add_material(doc, "board", (0.5, 0.5, 0.5, 1), double_sided=True)
+        lamp = gltfdoc.add_material(doc, "lamp", (0.5, 0.5, 0.5, 1), emissive=(1, 1, 1), emissive_strength=50.0)
+        add_quad(doc, blob, "floor", [(-2, 0, 2), (2, 0, 2), (2, 0, -2), (-2, 0, -2)], grey)
+        add_quad(doc, blob, "board", [(-2.5, 1, 2.5), (0, 1, 2.5), (0, 1, -2.5), (-2.5, 1, -2.5)], board)
+        add_quad(doc, blob, "lamp", [(-0.25, 2, -0.25), (0.25, 2, -0.25), (0.25, 2, 0.25), (-0.25, 2, 0.25)], lamp)
+    return write(build, path)
+
+
+def test_where_it_pays_adaptive_sampling_beats_more_samples_everywhere(tmp_path):
+    """On a small emitter's penumbra the noise is in a few texels: the rounds spend their rays there
+    and reach a smaller error against a converged bake than a bake of twice the samples everywhere,
+    with fewer rays. The margin: the error is RMS over about 1,000 texels, each a mean of 16 or more
+    next-event samples, and the reference (1,024 samples) has about a quarter of the bake's noise,
+    so a seed moves the ratio by a few percent; the rounds take the penumbra's texels to 4 to 16
+    times the samples, which would halve the error there if they were all of it."""
+    scene = _penumbra(tmp_path / "penumbra.glb")
+    base = Settings(resolution=48, denoise=False, seed=3)
+    ref = bake(scene, tmp_path / "ref.glb", base.replace(target_error=0, gather_rays=1024, emitter_samples=1024, seed=17))
+    on = bake(scene, tmp_path / "on.glb", base.replace(target_error=0.02))
+    twice = bake(scene, tmp_path / "twice.glb", base.replace(target_error=0, gather_rays=128, emitter_samples=32))
+    seen = adaptive.seen(ref.texels) & ref.texels.valid
+
+    def err(r):
+        d = (r.gathered.value - ref.gathered.value)[seen]
+        return float(np.sqrt((d ** 2).sum() / (ref.gathered.value[seen] ** 2).sum()))
+    a = on.report["adaptive"]
+    assert a["rays"] > 0 and a["texels_stopped"]["not_paying"] > 0
+    assert on.report["rays"]["total"] < twice.report["rays"]["total"]
+    assert err(on) < 0.9 * err(twice), (err(on), err(twice))
+
+
+def test_max_rays_from_the_command_line_and_a_settings_file(tmp_path, capsys):
+    """--max-rays as a flag and as a --settings key (the flag wins); a negative budget is refused."""
+    from lightbake.cli.main import main
+    toml = tmp_path / "s.toml"
+    toml.write_text("max-rays = 1\nresolution = 32\n")
+    assert main(["bake", str(CORNELL), "-o", str(tmp_path / "a.glb"), "--settings", str(toml), "--json"]) == 0
+    rep = json.loads((tmp_path / "a.report.json").read_text())
+    assert rep["settings"]["max_rays"] == 1 and rep["adaptive"]["rays"] == 0 and rep["adaptive"]["stopped"] == "budget"
+    before = rep["rays"]["total"]
+    assert main(["bake", str(CORNELL), "-o", str(tmp_path / "b.glb"), "--settings", str(toml), "--json",
+                 "--max-rays", str(before + 5000)]) == 0
+    rep = json.loads((tmp_path / "b.report.json").read_text())
+    assert rep["settings"]["max_rays"] == before + 5000 and 0 < rep["adaptive"]["rays"] <= 5000
+    assert rep["rays"]["total"] <= before + 5000
+    capsys.readouterr()
+    assert main(["bake", str(CORNELL), "-o", str(tmp_path / "c.glb"), "--max-rays", "-3"]) == 2
+    assert "max rays must be a whole number >= 0" in capsys.readouterr().err

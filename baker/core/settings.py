@@ -20,6 +20,8 @@ QUALITY = {
     "medium": {"ff_rays": 256, "gather_rays": 64, "emitter_samples": 16, "target_error": 0.05},
     "high": {"ff_rays": 1024, "gather_rays": 256, "emitter_samples": 64, "target_error": 0.02},
 }
+# Without --max-rays, adaptive sampling's rounds cast at most this share of the rays cast before them.
+ADAPTIVE_SHARE = 0.5
 FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
 # How punctual light intensities are read (io.gltf_lights.light_convention): as the file states
 # them, or undoing one of Blender's exporter lighting modes; auto: Blender's default for its files.
@@ -45,6 +47,9 @@ class Settings:
     gather_rays: int | None = None
     emitter_samples: int | None = None
     target_error: float | None = None  # adaptive sampling's relative 95% half-width per texel; None: the quality's
+    max_rays: int | None = None  # the most rays the bake casts for its light (texels, form factors, gather and its
+    # adaptive rounds; not --ao, --probes, --directional); None: the adaptive rounds cast at most ADAPTIVE_SHARE of
+    # the rays before them
     error_map: bool = False  # also write OUT_errorK.exr, each texel's relative 95% half-width
     force_unwrap: bool = False
     solver_tolerance: float = tolerances.SOLVER_TOLERANCE
@@ -87,6 +92,8 @@ class Settings:
         if self.target_error is not None and not (0 <= self.target_error < 10):
             raise SettingsError("settings", f"target error must be in [0, 10) (0: no adaptive sampling), "
                                             f"not {self.target_error}")
+        if self.max_rays is not None and not (isinstance(self.max_rays, (int, np.integer)) and self.max_rays >= 0):
+            raise SettingsError("settings", f"max rays must be a whole number >= 0, not {self.max_rays!r}")
         if self.ff_rays is not None and self.ff_rays < 1:
             raise SettingsError("settings", "ff_rays must be at least 1")
         if self.lightmap_format not in LIGHTMAP_FORMATS:
@@ -124,6 +131,13 @@ class Settings:
     def target(self) -> float:
         """Adaptive sampling's target relative 95% half-width: the override or the quality's (0: none)."""
         return QUALITY[self.quality]["target_error"] if self.target_error is None else float(self.target_error)
+
+    def adaptive_budget(self, before: int) -> int:
+        """The rays adaptive sampling's rounds may cast, after `before` rays: what --max-rays leaves,
+        or ADAPTIVE_SHARE of them."""
+        if self.max_rays is None:
+            return int(ADAPTIVE_SHARE * before)
+        return max(int(self.max_rays) - int(before), 0)
 
     @property
     def denoise_on(self) -> bool:

@@ -427,9 +427,11 @@ def _adaptive(b: _Bake) -> None:
             half = _half_widths(adaptive.half_width(b.gathered, seen), seen)
         b.adaptive = {"target_error": s.target, "skipped": reason, "half_width": half}
         return
+    before = int(b.texel_rays + b.ff.rays + b.gathered.rays["direct"] + b.gathered.rays["gather"])  # the report's
+    budget = s.adaptive_budget(before)
     refined = adaptive.refine(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.surf, b.gathered, b.dl.punctual,
                               b.dl.variance, b.reflected, s.target, s.rays("emitter_samples"), s.rays("gather_rays"),
-                              b.seeds.adaptive)
+                              b.seeds.adaptive, budget=budget, denoise=s.denoise_on, hits=b.dl.hits, second=b.dl.second)
     b.gathered = refined.gathered
     b.half_width = refined.half_width
     b.adaptive = adaptive.summary(refined, b.tx, s.target)

@@ -1,16 +1,37 @@
 """Adaptive sampling (the gather's last part): more samples where a texel's estimate is not there
-yet, until its relative 95% half-width is under --target-error or its samples reach MAX_FACTOR
-times the quality's.
+yet and where more samples pay, in rounds, until every texel is done or the ray budget is spent.
 
-After the first pass and the final gather, each texel's half-width is h = z se / max(Y, floor):
-luminance, z = 1.96, se the Monte Carlo standard error of the texel's value, and floor FLOOR of
-the mean lightmap luminance, so that a texel in the dark is measured against the light one sees
-around it. Texels with h over the target get a pass of as many samples again as they have
-(emitter samples and gather rays alike, so that the total doubles), in rounds. A pass is an
-unbiased estimate of the texel's Monte Carlo part (emitters, the environment, the gather rays and
-the indirect light they bring; punctual lights are exact), and passes combine in proportion to
-their samples. The solve keeps the first pass's direct light as its source: a patch averages it
-over many texels.
+After the first pass and the final gather, each texel's relative 95% half-width is h = z se /
+max(Y, floor): luminance, z = 1.96, se the standard error of the texel's value, and floor FLOOR
+of the mean lightmap luminance, so that a texel in the dark is measured against the light one sees
+around it (`relative_half_width`). The rounds are driven by the gather's own Monte Carlo standard
+error alone (the variance of its samples, which falls as 1/samples): `half_width` is what the
+report and the error maps give, and whatever else it may come to hold (an error propagated from
+the radiosity) neither starts nor stops a round, and is carried through the rounds unchanged.
+
+A texel gets a round (as many samples again as it has, emitter samples and gather rays alike, so
+that its total doubles) while all of these hold; the first that fails is its reason to stop:
+- target_met: its half-width is over --target-error;
+- denoiser: the denoiser would not bring it under the target anyway. In a region the denoiser
+  filters (stages.lightmap: a chart's connected texels, MIN_REGION_TEXELS or more) a texel whose
+  m 8-neighbours of its region agree with it within their noise (two standard errors of the
+  difference) is taken at h / sqrt(1 + m): the filter averages at least those;
+- not_falling: its half-width fell as 1/sqrt(samples) in its last round (within FALLING): where
+  it does not, the variance estimate is dominated by rare samples and more of them buy little;
+- not_paying: a round buys, per ray, at least the reduction of the squared error after denoising
+  that a uniformly denser first pass would buy on average: se^2 / (m' samples) >= mean over the
+  lit texels of se_0^2 / (m'_0 samples_0), absolute luminance, m' = 1 + m where the denoiser
+  reaches. The error one measures a bake by, the relative RMS over the texels, is absolute: a
+  dark texel's large relative half-width is a small error there. So a ray of the rounds is never
+  worse spent than a ray of a bake with more samples everywhere;
+- budget: the rounds stop before they would pass --max-rays (the bake's rays for its light in
+  all; by default ADAPTIVE_SHARE of the rays before the rounds); within a round the texels that
+  gain most per ray go first;
+- max_samples: MAX_FACTOR times the quality's samples.
+A pass is an unbiased estimate of the texel's Monte Carlo part (emitters, the environment, the
+gather rays and the indirect light they bring; punctual lights are exact), and passes combine in
+proportion to their samples. The solve keeps the first pass's direct light as its source: a patch
+averages it over many texels.
 """
 
 from __future__ import annotations
@@ -26,25 +47,41 @@ from lightbake.core.data import Gathered
 from lightbake.rays import kernels
 from lightbake.stages.direct import EmitterSampler, emitters, environment
 from lightbake.stages.gather_rays import gather_rays_cast
+from lightbake.stages.lightmap import MIN_REGION_TEXELS
 
 STAGE = "gather"
 Z95 = 1.959964
 FLOOR = 0.05  # of the mean lightmap luminance: darker texels are measured against it
 MAX_FACTOR = 16  # at most this many times the quality's samples a texel
 BATCH_RAYS = 1 << 24  # gather rays a batch of a round's texels (their hits: 64 MB)
+# A round doubles the samples, so the half-width should fall by 1/sqrt(2); it is said not to fall
+# when it falls by less than FALLING / sqrt(2) (0.85). The ratio's own noise: with n samples the
+# pooled estimate's standard error over the old one is sqrt((1 + F) / 4), F the ratio of the two
+# halves' sample variances, F(n-1, n-1): its standard deviation about 0.25 at n = 64, so the ratio's
+# about 0.06 / 0.71 = 9%; 1.2 is two of those above the expected, more where the variance is real.
+FALLING = 1.2
+AGREE = 2.0  # standard errors of the difference within which two neighbouring texels agree
+MARGIN = 1.25  # a batch's rays are estimated at this much more than the last batch's rate, for the budget
+REASONS = ("target_met", "denoiser", "not_falling", "not_paying", "budget", "max_samples")
 
 
 @dataclass(frozen=True)
 class Refined:
     """gathered: the lightmap values after the rounds; samples: (t,) int64 gather rays each texel
     has (the quality's, times a power of two); rounds: [{samples, texels, rays}] per round;
-    half_width: (t,) the relative 95% half-width after; seconds: what the rounds took."""
+    half_width: (t,) the relative 95% half-width after (half_width); seconds: what the rounds
+    took; stopped: why the rounds ended (one of REASONS, or None without a round to run);
+    reasons: (t,) int8 index into REASONS of why each texel one sees got no more rounds (-1: not
+    seen); budget: the rays the rounds could cast."""
 
     gathered: Gathered
     samples: np.ndarray
     rounds: list
     half_width: np.ndarray
     seconds: float
+    stopped: str | None = None
+    reasons: np.ndarray | None = None
+    budget: int = 0
 
 
 def seen(texels) -> np.ndarray:
@@ -52,50 +89,162 @@ def seen(texels) -> np.ndarray:
     return texels.shown if texels.covered is None else texels.shown & ~texels.covered
 
 
-def half_width(gathered: Gathered, shown: np.ndarray) -> np.ndarray:
-    """(t,) relative 95% half-width of each texel's value (luminance), against FLOOR of the mean
-    shown luminance at least; 0 where not shown."""
-    y = gathered.value @ LUMINANCE
-    se = np.sqrt((gathered.std_error ** 2) @ (LUMINANCE ** 2))
+def relative_half_width(value: np.ndarray, std_error: np.ndarray, shown: np.ndarray) -> np.ndarray:
+    """(t,) relative 95% half-width of each texel's value (t, 3) given its standard error (t, 3),
+    in luminance, against FLOOR of the mean shown luminance at least; 0 where not shown."""
+    y = value @ LUMINANCE
+    se = np.sqrt((std_error ** 2) @ (LUMINANCE ** 2))
     mean = float(y[shown].mean()) if shown.any() else 0.0
     out = Z95 * se / np.maximum(y, max(FLOOR * mean, 1e-300))
     return np.where(shown, out, 0.0)
 
 
+def half_width(gathered: Gathered, shown: np.ndarray) -> np.ndarray:
+    """(t,) the reported relative 95% half-width of each texel's value (the report, --error-map)."""
+    return relative_half_width(gathered.value, gathered.std_error, shown)
+
+
+def neighbours_agreeing(texels, atlas, region: np.ndarray, value: np.ndarray, std_error: np.ndarray,
+                        shown: np.ndarray) -> np.ndarray:
+    """(t,) int: how many of each shown texel's 8 atlas neighbours are in its region, shown, and
+    within AGREE standard errors of the difference of its luminance; 0 for a texel in a region the
+    denoiser leaves alone (fewer than MIN_REGION_TEXELS shown texels) or not shown."""
+    y = value @ LUMINANCE
+    var = (std_error ** 2) @ (LUMINANCE ** 2)
+    count = np.zeros(len(y), np.int64)
+    size = np.bincount(region[shown], minlength=int(region.max(initial=-1)) + 1) if shown.any() else np.zeros(0, int)
+    for k, (w, h) in enumerate(atlas.sizes):
+        rows = np.flatnonzero(shown & (texels.atlas == k))
+        if len(rows) == 0:
+            continue
+        grid = np.full((int(h) + 2, int(w) + 2), -1, np.int64)  # a border of -1: no wrap at the edges
+        ty, tx = texels.y[rows].astype(np.int64) + 1, texels.x[rows].astype(np.int64) + 1
+        grid[ty, tx] = rows
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                if dy == 0 and dx == 0:
+                    continue
+                other = grid[ty + dy, tx + dx]
+                ok = other >= 0
+                j = np.where(ok, other, 0)
+                ok &= region[j] == region[rows]
+                ok &= np.abs(y[j] - y[rows]) <= AGREE * np.sqrt(var[j] + var[rows])
+                count[rows] += ok
+    big = np.zeros(len(y), bool)
+    big[shown] = size[region[shown]] >= MIN_REGION_TEXELS
+    return np.where(big, count, 0)
+
+
+def monte_carlo_variance(hits: np.ndarray, reflected: np.ndarray, second, direct_variance: np.ndarray,
+                         valid: np.ndarray) -> np.ndarray:
+    """(t, 3) the first pass's Monte Carlo variance of each texel's value: its direct light's
+    (direct_variance) and its gather rays' indirect light's, from their hits (stages.gather)."""
+    table = reflected if second is None else np.concatenate([reflected, second.reflected(reflected)])
+    ind, var = np.empty((len(hits), 3)), np.empty((len(hits), 3))
+    if hits.shape[1] == 0:
+        var[:] = 0.0
+    else:
+        kernels.lookup_mean_and_var(hits, np.ascontiguousarray(table, np.float64), ind, var)
+    return np.where(valid[:, None], np.asarray(direct_variance, np.float64) + var, 0.0)
+
+
 def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, punctual: np.ndarray,
            direct_variance: np.ndarray, reflected: np.ndarray, target: float, emitter_samples: int, gather_rays: int,
-           rng: np.random.Generator) -> Refined:
-    """Rounds of more samples for the texels whose half-width is over target (see the module).
-    punctual: (t, 3) the exact part of the direct light; direct_variance: (t, 3) the variance of
-    the first pass's direct light (the rest of the std error is the indirect's); reflected: (q, 3)
-    the patches' reflected radiosity, which the new gather rays' hits take."""
+           rng: np.random.Generator, budget: int | None = None, denoise: bool = True, hits: np.ndarray | None = None,
+           second=None) -> Refined:
+    """Rounds of more samples for the texels whose half-width is over target, while they pay and
+    the budget lasts (see the module). punctual: (t, 3) the exact part of the direct light;
+    direct_variance: (t, 3) the variance of the first pass's direct light; reflected: (q, 3) the
+    patches' reflected radiosity, which the new gather rays' hits take; budget: the most rays the
+    rounds may cast (None: no bound); denoise: whether the lightmap stage denoises; hits, second:
+    the first pass's gather hits and second bounce (stages.direct.Direct), from which its Monte
+    Carlo variance is taken (without them: gathered.std_error is taken as all Monte Carlo)."""
     t0 = time.perf_counter()
     shown = seen(texels)
     samples = np.where(texels.valid, gather_rays, 0).astype(np.int64)
     stoch_d = gathered.direct - punctual
     var_d = np.array(direct_variance, np.float64)
-    ind, var_i = gathered.indirect.copy(), np.maximum(gathered.std_error ** 2 - direct_variance, 0.0)
-    rounds = []
-    h = half_width(gathered, shown)
+    if hits is not None:
+        var_mc = monte_carlo_variance(hits, reflected, second, direct_variance, texels.valid)
+    else:
+        var_mc = gathered.std_error ** 2
+    var_i = np.maximum(var_mc - var_d, 0.0)
+    extra = np.maximum(gathered.std_error ** 2 - var_mc, 0.0)  # what std_error holds beyond the Monte Carlo part
+    ind = gathered.indirect.copy()
+    region = patches.texel_region
+    budget = None if budget is None else max(int(budget), 0)
+    spent = 0
+    # rays a texel-sample costs: from the first pass (punctual shadow rays included: an overestimate), then measured
+    rate = max((gathered.rays["direct"] + gathered.rays["gather"]) / max(int(texels.valid.sum()) * max(gather_rays, 1), 1),
+               1.0)
+
+    def state(var):
+        se = np.sqrt(var)
+        value = ind + stoch_d + punctual
+        h = relative_half_width(value, se, shown)
+        m = neighbours_agreeing(texels, atlas, region, value, se, shown) if denoise else np.zeros(len(shown), np.int64)
+        return h, 1 + m, (var @ (LUMINANCE ** 2))
+
+    h, reach, lum_var = state(var_d + var_i)
+    lit = shown & ((ind + stoch_d + punctual).max(1) > 0)
+    # a uniformly denser first pass's gain per ray: the mean over the lit texels of se^2 / (reach samples)
+    bar = float(np.mean(lum_var[lit] / (reach[lit] * np.maximum(samples[lit], 1)))) if lit.any() else 0.0
+    reasons = np.full(len(texels), -1, np.int8)
+    active = shown & texels.valid & (samples > 0)
+    last_h = np.full(len(texels), np.nan)  # each texel's half-width before its last round
+    rounds, stopped, added = [], None, [0, 0]
     factor = 1
-    lights = EmitterSampler(scene, surface)
-    while factor < MAX_FACTOR and gather_rays > 0:
-        need = np.flatnonzero(shown & (h > target))
-        if len(need) == 0:
+    lights = EmitterSampler(scene, surface) if gather_rays > 0 else None
+    while gather_rays > 0 and active.any():
+        was = active.copy()
+        for code, done in ((0, h <= target), (1, h / np.sqrt(reach) <= target),
+                           (2, np.isfinite(last_h) & (h > FALLING * last_h / np.sqrt(2))),
+                           (3, lum_var / (reach * np.maximum(samples, 1)) < bar)):
+            reasons[active & done] = code
+            active &= ~done
+        need = np.flatnonzero(active)
+        if len(need) == 0:  # the reason the last of them stopped for ends the rounds
+            last = reasons[was & ~active]
+            stopped = REASONS[int(np.bincount(last, minlength=len(REASONS)).argmax())] if len(last) else None
+            break
+        if factor >= MAX_FACTOR:
+            reasons[need] = REASONS.index("max_samples")
+            stopped = "max_samples"
             break
         ne, ng = emitter_samples * factor, gather_rays * factor
+        gain = lum_var[need] / (reach[need] * samples[need])
+        need = need[np.argsort(-gain, kind="stable")]  # the most gain per ray first, for the budget
+        if budget is not None:
+            fits = int(max(budget - spent, 0) // (rate * MARGIN * ng))
+            if fits < len(need):
+                reasons[need[fits:]] = REASONS.index("budget")
+                active[need[fits:]] = False
+                need = need[:fits]
+                stopped = "budget"
+        order = np.sort(need)
         cast = [0, 0]
-        for rows in np.array_split(need, -(-len(need) * ng // BATCH_RAYS)):  # bounded memory: hits are 4 bytes a ray
+        for rows in np.array_split(order, max(-(-len(order) * ng // BATCH_RAYS), 1)):  # bounded memory: hits are 4 bytes a ray
+            if len(rows) == 0:
+                continue
+            if budget is not None:  # the rate measured on the last batch may have risen
+                keep = int(max(budget - spent - sum(cast), 0) // (rate * MARGIN * ng))
+                if keep < len(rows):
+                    reasons[rows[keep:]] = REASONS.index("budget")
+                    active[rows[keep:]] = False
+                    rows = rows[:keep]
+                    stopped = "budget"
+                    if len(rows) == 0:
+                        continue
             mask = np.zeros(len(texels), bool)
             mask[rows] = True
             sub = dataclasses.replace(texels, valid=mask)
             e, e_var, e_rays = emitters(scene, sub, tracer, lights, ne, ng, rng)
             s, s_var, s_rays = environment(scene, sub, tracer, scene.environment, ne, ng, rng)
-            gm, gv, hits, g_rays, second = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng,
-                                                            compact=True)
-            table = reflected if second is None else np.concatenate([reflected, second.reflected(reflected)])
+            gm, gv, hits_new, g_rays, more = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng,
+                                                              compact=True)
+            table = reflected if more is None else np.concatenate([reflected, more.reflected(reflected)])
             i2, v2 = np.empty((len(rows), 3)), np.empty((len(rows), 3))
-            kernels.lookup_mean_and_var(hits, np.ascontiguousarray(table, np.float64), i2, v2)
+            kernels.lookup_mean_and_var(hits_new, np.ascontiguousarray(table, np.float64), i2, v2)
             n_old, n_new = samples[rows, None].astype(np.float64), float(ng)
             w_old, w_new = n_old / (n_old + n_new), n_new / (n_old + n_new)
             stoch_d[rows] = w_old * stoch_d[rows] + w_new * (e + s + gm[0])[rows]
@@ -103,25 +252,43 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             ind[rows] = w_old * ind[rows] + w_new * i2
             var_i[rows] = w_old ** 2 * var_i[rows] + w_new ** 2 * v2
             samples[rows] += ng
+            rate = max((e_rays + s_rays + g_rays) / (len(rows) * ng), 1e-9)
             cast[0] += e_rays + s_rays
             cast[1] += g_rays
-        direct = punctual + stoch_d
-        gathered = Gathered(value=direct + ind, direct=direct, indirect=ind, std_error=np.sqrt(var_d + var_i),
-                            rays={"direct": gathered.rays["direct"] + cast[0], "gather": gathered.rays["gather"] + cast[1]})
-        rounds.append({"samples": int(ng), "texels": int(len(need)), "rays": int(sum(cast))})
-        h = half_width(gathered, shown)
+        refined = order[samples[order] == 2 * ng]
+        last_h[refined] = h[refined]
+        spent += sum(cast)
+        added[0] += cast[0]
+        added[1] += cast[1]
+        if len(refined):
+            rounds.append({"samples": int(ng), "texels": int(len(refined)), "rays": int(sum(cast))})
+        h, reach, lum_var = state(var_d + var_i)
         factor *= 2
-    return Refined(gathered=gathered, samples=samples, rounds=rounds, half_width=h, seconds=time.perf_counter() - t0)
+        if stopped == "budget":
+            break
+    direct = punctual + stoch_d
+    gathered = Gathered(value=direct + ind, direct=direct, indirect=ind, std_error=np.sqrt(var_d + var_i + extra),
+                        rays={"direct": gathered.rays["direct"] + added[0], "gather": gathered.rays["gather"] + added[1]})
+    return Refined(gathered=gathered, samples=samples, rounds=rounds, half_width=half_width(gathered, shown),
+                   seconds=time.perf_counter() - t0, stopped=stopped, reasons=reasons,
+                   budget=-1 if budget is None else budget)
 
 
 def summary(refined: Refined, texels, target: float) -> dict:
-    """The report's adaptive entry: the target, the rounds, what they cost, and the half-widths
-    reached (median, 95th percentile, worst, over the texels one sees with any light)."""
+    """The report's adaptive entry: the target, the rounds, what they cost, the half-widths
+    reached (median, 95th percentile, worst, over the texels one sees with any light), why the
+    rounds stopped (stopped: one of REASONS) and how many texels one sees stopped for each
+    (texels_stopped), and the rays they could cast (max_rays; -1: no bound)."""
     h = refined.half_width[seen(texels) & (refined.gathered.value.max(1) > 0)]
-    return {"target_error": target, "rounds": refined.rounds, "seconds": refined.seconds,
+    reasons = refined.reasons if refined.reasons is not None else np.zeros(0, np.int8)
+    counts = np.bincount(reasons[reasons >= 0], minlength=len(REASONS))
+    return {"target_error": target, "rounds": refined.rounds,
+            "seconds": refined.seconds,
             "rays": int(sum(r["rays"] for r in refined.rounds)),
             "max_samples": int(refined.samples.max(initial=0)),
             "half_width": {"median": float(np.median(h)) if len(h) else 0.0,
                            "p95": float(np.percentile(h, 95)) if len(h) else 0.0,
                            "worst": float(h.max(initial=0.0)),
-                           "over_target": float((h > target).mean()) if len(h) else 0.0}}
+                           "over_target": float((h > target).mean()) if len(h) else 0.0},
+            "stopped": refined.stopped, "texels_stopped": {name: int(c) for name, c in zip(REASONS, counts)},
+            "max_rays": int(refined.budget)}
