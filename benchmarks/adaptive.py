@@ -10,8 +10,12 @@ Scenes: lightbake.fixtures.interior (217,132 triangles) and lightbake.fixtures.i
 --texel-size so that the texel count does not move with the unwrap's packing.
 
 Runs, each a bake in a fresh process (benchmarks/interior.py's run_bake), seed 0:
-- off: --target-error 0 at gather rays 32, 64 (the default), 128 and 256, emitter samples a
-  quarter of them (the medium quality's ratio): what the bake needs without adaptive sampling;
+- off: --target-error 0 at gather rays 32, 64 (the default), 100, 128, 144 and 256, emitter
+  samples a quarter of them (the medium quality's ratio): what the bake needs without adaptive
+  sampling. The gather's directions are stratified on a sqrt(n) x sqrt(n) grid only where n is a
+  square (rays.sampling.stratified; 1D strata otherwise), so 32 and 128 rays do worse than their
+  neighbours: the rays "without adaptive sampling" needs for an error are interpolated (log-log)
+  along the square counts 64, 100, 144 and 256, the best a uniform bake does;
 - on: the default quality's 64 gather rays and adaptive rounds at targets 0.1, 0.05 (the
   default) and 0.025, with the default --max-rays;
 - the converged bake: 1,024 gather rays (16x the default's) and 256 emitter samples,
@@ -45,7 +49,8 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-GATHER_OFF = (32, 64, 128, 256)
+GATHER_OFF = (32, 64, 100, 128, 144, 256)
+SQUARES = (64, 100, 144, 256)  # the gather's directions are a sqrt(n) x sqrt(n) grid of strata only at these
 TARGETS = (0.1, 0.05, 0.025)
 REFERENCE = {"gather_rays": 1024, "emitter_samples": 256, "target_error": 0.0, "denoise": False}
 
@@ -129,7 +134,7 @@ def runs_of(scene: Path, store: Path, texel_size: float, threads: int) -> dict:
 def needed_without(runs: list, err: float) -> float:
     """Rays the bake without adaptive sampling needs for `err`: log-log interpolation along the
     'off' runs (inf beyond the most rays measured)."""
-    off = sorted((r["rays"], r["error"]) for r in runs if r["kind"] == "off")
+    off = sorted((r["rays"], r["error"]) for r in runs if r["kind"] == "off" and r["settings"]["gather_rays"] in SQUARES)
     rays, errs = np.log([x[0] for x in off]), np.log([x[1] for x in off])
     if err >= np.exp(errs[0]):
         return float(np.exp(rays[0]) * (np.exp(errs[0]) / err) ** 2)  # below the fewest: 1/sqrt(rays)
@@ -154,12 +159,14 @@ def plot(results: dict, path: Path, before: dict | None) -> None:
                     continue
                 runs = data["scenes"][name]["runs"]
                 for kind, marker, colour in (("off", "o", "tab:blue"), ("on", "s", "tab:red")):
+                    if tag and kind == "off":  # the same bakes: adaptive sampling's code is not run
+                        continue
                     sel = sorted((r for r in runs if r["kind"] == kind), key=lambda r: r[key])
                     if not sel:
                         continue
                     xs = [r[key] / (1e6 if key == "rays" else 1) for r in sel]
                     ax.plot(xs, [r["error"] for r in sel], style, marker=marker, color=colour, alpha=0.5 if tag else 1,
-                            label=("adaptive, targets " if kind == "on" else "no adaptive, gather rays ") + tag)
+                            label=("adaptive, targets" if kind == "on" else "no adaptive, gather rays") + tag)
                     for x, r in zip(xs, sel):
                         s = r["settings"]
                         ax.annotate(str(s.get("gather_rays") if kind == "off" else s["target_error"]), (x, r["error"]),

@@ -60,6 +60,13 @@ BATCH_RAYS = 1 << 24  # gather rays a batch of a round's texels (their hits: 64 
 # halves' sample variances, F(n-1, n-1): its standard deviation about 0.25 at n = 64, so the ratio's
 # about 0.06 / 0.71 = 9%; 1.2 is two of those above the expected, more where the variance is real.
 FALLING = 1.2
+# A round pays when it buys at least PAYING times the squared error per ray that a round of the
+# first pass's mean texel would. Measured on the decimated interior (benchmarks/adaptive.py, target
+# 0.1): at 1 the rounds cast 1.8 M rays and the error after denoising is what a uniform bake of as
+# many rays reaches (0.0171 against 0.0169); at 0.25 they cast 4.7 M and are worse than it (0.0152
+# against 0.0142): a uniform bake's gather rays are stratified on a finer grid as they grow, while a
+# round is a pass of its own.
+PAYING = 1.0
 AGREE = 2.0  # standard errors of the difference within which two neighbouring texels agree
 MARGIN = 1.25  # a batch's rays are estimated at this much more than the last batch's rate, for the budget
 REASONS = ("target_met", "denoiser", "not_falling", "not_paying", "budget", "max_samples")
@@ -188,7 +195,7 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     h, reach, lum_var = state(var_d + var_i)
     lit = shown & ((ind + stoch_d + punctual).max(1) > 0)
     # a uniformly denser first pass's gain per ray: the mean over the lit texels of se^2 / (reach samples)
-    bar = float(np.mean(lum_var[lit] / (reach[lit] * np.maximum(samples[lit], 1)))) if lit.any() else 0.0
+    bar = PAYING * float(np.mean(lum_var[lit] / (reach[lit] * np.maximum(samples[lit], 1)))) if lit.any() else 0.0
     reasons = np.full(len(texels), -1, np.int8)
     active = shown & texels.valid & (samples > 0)
     last_h = np.full(len(texels), np.nan)  # each texel's half-width before its last round
