@@ -31,10 +31,23 @@ def bakes(tmp_path_factory):
     }
 
 
-def test_the_rounds_say_what_they_cost_and_why_they_stopped(bakes):
-    fixed, r = bakes["fixed"], bakes["adaptive"]
+P = Settings(resolution=48, denoise=False, seed=3)
+
+
+@pytest.fixture(scope="module")
+def penumbra(tmp_path_factory):
+    """A scene where adaptive sampling pays (_penumbra): the noise is in a few texels."""
+    d = tmp_path_factory.mktemp("penumbra")
+    scene = _penumbra(d / "penumbra.glb")
+    return {"scene": scene, "folder": d,
+            "fixed": bake(scene, d / "fixed.glb", P.replace(target_error=0)),
+            "adaptive": bake(scene, d / "adaptive.glb", P.replace(target_error=0.02))}
+
+
+def test_the_rounds_say_what_they_cost_and_why_they_stopped(penumbra):
+    fixed, r = penumbra["fixed"], penumbra["adaptive"]
     a = r.report["adaptive"]
-    assert a["target_error"] == 0.08 and len(a["rounds"]) >= 1
+    assert a["target_error"] == 0.02 and len(a["rounds"]) >= 2
     counts = [x["texels"] for x in a["rounds"]]
     assert counts == sorted(counts, reverse=True)  # a texel that stops never comes back
     assert [x["samples"] for x in a["rounds"]] == [64 * 2 ** k for k in range(len(a["rounds"]))]
@@ -45,39 +58,41 @@ def test_the_rounds_say_what_they_cost_and_why_they_stopped(bakes):
     stops = a["texels_stopped"]
     assert set(stops) == set(adaptive.REASONS) and a["stopped"] in adaptive.REASONS
     assert sum(stops.values()) == int((adaptive.seen(r.texels) & r.texels.valid).sum())
-    assert stops["target_met"] > 0 and stops[a["stopped"]] > 0
+    assert stops["not_paying"] > 0 and stops[a["stopped"]] > 0
     # The default budget (ADAPTIVE_SHARE of the rays before the rounds) was not what stopped them here.
     assert a["max_rays"] == int(0.5 * fixed.report["rays"]["total"]) and a["rays"] <= a["max_rays"]
     assert a["half_width"]["median"] <= fixed.report["adaptive"]["half_width"]["median"]
 
 
-def test_samples_go_where_the_estimate_was_not_there_yet_and_more_pays(bakes):
+def test_samples_go_where_the_estimate_was_not_there_yet_and_more_pays(penumbra):
     """The first round's texels, from the same first pass (same seed): over the target, and whose
-    round buys more squared error per ray than the mean texel's (no denoiser here: reach 1)."""
-    fixed, r = bakes["fixed"], bakes["adaptive"]
+    round buys PAYING times the squared error per ray of the mean texel's (no denoiser here: reach 1)."""
+    fixed, r = penumbra["fixed"], penumbra["adaptive"]
     g = fixed.gathered
     seen = adaptive.seen(r.texels)
     h0 = adaptive.half_width(g, seen)
     lum_var = (g.std_error ** 2) @ (LUMINANCE ** 2)
     lit = seen & (g.value.max(1) > 0)
-    over = seen & r.texels.valid & (h0 > 0.08)
-    pays = lum_var / 64 >= np.mean(lum_var[lit] / 64)
+    over = seen & r.texels.valid & (h0 > 0.02)
+    pays = lum_var / 64 >= adaptive.PAYING * np.mean(lum_var[lit] / 64)
     assert r.report["adaptive"]["rounds"][0]["texels"] == int((over & pays).sum()) > 0
     # those over the target that do not pay stop before it (others may stop so after a round)
     assert r.report["adaptive"]["texels_stopped"]["not_paying"] >= int((over & ~pays).sum()) > 0
 
 
-def test_the_budget_bounds_the_rounds(bakes):
+def test_the_budget_bounds_the_rounds(penumbra):
     """--max-rays: the bake's rays stay within it, the rounds take what it leaves, and say so."""
-    fixed = bakes["fixed"]
-    before = fixed.report["rays"]["total"]
-    for extra in (0, 3000, 20000):
-        r = bake(CORNELL, bakes["folder"] / f"budget{extra}.glb", S.replace(target_error=0.02, max_rays=before + extra))
+    before = penumbra["fixed"].report["rays"]["total"]
+    unbounded = penumbra["adaptive"].report["adaptive"]["rays"]  # what the rounds cast within the default budget
+    assert unbounded > 3000
+    for extra in (0, unbounded // 3, 2 * unbounded // 3):
+        r = bake(penumbra["scene"], penumbra["folder"] / f"budget{extra}.glb",
+                 P.replace(target_error=0.02, max_rays=before + extra))
         a = r.report["adaptive"]
         assert r.report["rays"]["total"] <= before + extra and a["max_rays"] == extra
         assert a["stopped"] == "budget" and a["texels_stopped"]["budget"] > 0
-        # a round's texels cost about 64 rays a sample-doubling each (gather rays; no emitter on this light's
-        # texels beyond the 16 samples): the rounds use most of what they are left, not a little of it
+        # the budget is spent texel by texel, at the last batch's rays a texel-sample with a margin of
+        # MARGIN: the rounds use most of what they are left, not a little of it
         assert (a["rays"] == 0) if extra == 0 else (a["rays"] > 0.5 * extra)
 
 
@@ -132,18 +147,16 @@ def _penumbra(path: Path) -> Path:
     return write(build, path)
 
 
-def test_where_it_pays_adaptive_sampling_beats_more_samples_everywhere(tmp_path):
+def test_where_it_pays_adaptive_sampling_beats_more_samples_everywhere(penumbra, tmp_path):
     """On a small emitter's penumbra the noise is in a few texels: the rounds spend their rays there
     and reach a smaller error against a converged bake than a bake of twice the samples everywhere,
-    with fewer rays. The margin: the error is RMS over about 1,000 texels, each a mean of 16 or more
-    next-event samples, and the reference (1,024 samples) has about a quarter of the bake's noise,
-    so a seed moves the ratio by a few percent; the rounds take the penumbra's texels to 4 to 16
-    times the samples, which would halve the error there if they were all of it."""
-    scene = _penumbra(tmp_path / "penumbra.glb")
-    base = Settings(resolution=48, denoise=False, seed=3)
-    ref = bake(scene, tmp_path / "ref.glb", base.replace(target_error=0, gather_rays=1024, emitter_samples=1024, seed=17))
-    on = bake(scene, tmp_path / "on.glb", base.replace(target_error=0.02))
-    twice = bake(scene, tmp_path / "twice.glb", base.replace(target_error=0, gather_rays=128, emitter_samples=32))
+    with fewer rays (about 170,000 against 257,000). The margin: the error is RMS over about 1,400
+    texels, and the reference (1,024 samples) has about a quarter of the bake's noise; over seeds 3
+    and 4 the ratio was 0.87 and 0.60 (0.76 and 0.54 with PAYING 1, 1.00 and 0.75 with 4), so 0.95
+    holds the seed's spread while failing a sampler that pays no better than sampling everywhere."""
+    scene, on = penumbra["scene"], penumbra["adaptive"]
+    ref = bake(scene, tmp_path / "ref.glb", P.replace(target_error=0, gather_rays=1024, emitter_samples=1024, seed=17))
+    twice = bake(scene, tmp_path / "twice.glb", P.replace(target_error=0, gather_rays=128, emitter_samples=32))
     seen = adaptive.seen(ref.texels) & ref.texels.valid
 
     def err(r):
@@ -152,7 +165,7 @@ def test_where_it_pays_adaptive_sampling_beats_more_samples_everywhere(tmp_path)
     a = on.report["adaptive"]
     assert a["rays"] > 0 and a["texels_stopped"]["not_paying"] > 0
     assert on.report["rays"]["total"] < twice.report["rays"]["total"]
-    assert err(on) < 0.9 * err(twice), (err(on), err(twice))
+    assert err(on) < 0.95 * err(twice), (err(on), err(twice))
 
 
 def test_max_rays_from_the_command_line_and_a_settings_file(tmp_path, capsys):

@@ -18,12 +18,12 @@ that its total doubles) while all of these hold; the first that fails is its rea
   difference) is taken at h / sqrt(1 + m): the filter averages at least those;
 - not_falling: its half-width fell as 1/sqrt(samples) in its last round (within FALLING): where
   it does not, the variance estimate is dominated by rare samples and more of them buy little;
-- not_paying: a round buys, per ray, at least the reduction of the squared error after denoising
-  that a uniformly denser first pass would buy on average: se^2 / (m' samples) >= mean over the
-  lit texels of se_0^2 / (m'_0 samples_0), absolute luminance, m' = 1 + m where the denoiser
-  reaches. The error one measures a bake by, the relative RMS over the texels, is absolute: a
-  dark texel's large relative half-width is a small error there. So a ray of the rounds is never
-  worse spent than a ray of a bake with more samples everywhere;
+- not_paying: a round buys, per ray, at least PAYING times the reduction of the squared error
+  after denoising that a round of the first pass's mean texel would: se^2 / (m' samples) >=
+  PAYING x the mean over the lit texels of se_0^2 / (m'_0 samples_0), absolute luminance, m' =
+  1 + m where the denoiser reaches. The error one measures a bake by, the relative RMS over the
+  texels, is absolute: a dark texel's large relative half-width is a small error there. PAYING is
+  measured so that a ray of the rounds is not worse spent than a ray of a uniformly denser bake;
 - budget: the rounds stop before they would pass --max-rays (the bake's rays for its light in
   all; by default ADAPTIVE_SHARE of the rays before the rounds); within a round the texels that
   gain most per ray go first;
@@ -61,12 +61,15 @@ BATCH_RAYS = 1 << 24  # gather rays a batch of a round's texels (their hits: 64 
 # about 0.06 / 0.71 = 9%; 1.2 is two of those above the expected, more where the variance is real.
 FALLING = 1.2
 # A round pays when it buys at least PAYING times the squared error per ray that a round of the
-# first pass's mean texel would. Measured on the decimated interior (benchmarks/adaptive.py, target
-# 0.1): at 1 the rounds cast 1.8 M rays and the error after denoising is what a uniform bake of as
-# many rays reaches (0.0171 against 0.0169); at 0.25 they cast 4.7 M and are worse than it (0.0152
-# against 0.0142): a uniform bake's gather rays are stratified on a finer grid as they grow, while a
-# round is a pass of its own.
-PAYING = 1.0
+# first pass's mean texel would. A uniformly denser bake buys more than 1/samples would say: its
+# gather rays are stratified on a finer grid as they grow (rays.sampling.stratified), while a round
+# is a pass of its own. Measured (benchmarks/adaptive.py), the decimated interior at target 0.1:
+# the rays the rounds cast, and the error after denoising against what a uniform bake of as many
+# rays reaches: PAYING 0.25: 4.7 M, 0.0152 against 0.0142; 1: 1.8 M, 0.0171 against 0.0169; 2:
+# 0.9 M, 0.0173 against 0.0178; 4: 0.5 M, 0.0181 against 0.0187. On a small emitter's penumbra
+# (tests/test_adaptive.py, seeds 3 and 4) the error over that of twice the samples everywhere:
+# 0.76 and 0.54 at 1, 0.87 and 0.60 at 2, 1.00 and 0.75 at 4.
+PAYING = 2.0
 AGREE = 2.0  # standard errors of the difference within which two neighbouring texels agree
 MARGIN = 1.25  # a batch's rays are estimated at this much more than the last batch's rate, for the budget
 REASONS = ("target_met", "denoiser", "not_falling", "not_paying", "budget", "max_samples")
