@@ -96,7 +96,7 @@ def shares(fig: dict, rate: float, label: str) -> dict:
     bare = rays / rate
     print(f"\n{label}: {fig['texels']} texels, {fig['patches']} patches, {fig['atlases']} atlases, "
           f"{rays / 1e6:.1f} M rays, {total:.1f} s, peak {fig['peak'] / 2**30:.2f} GiB")
-    print(f"  bare embreex for these rays: {bare:.1f} s; whole bake / bare = {total / bare:.2f} (target <= 2)")
+    print(f"  bare embreex for these rays: {bare:.1f} s; whole bake / bare = {total / bare:.2f} (target <= 2.5, issue 26)")
     worst = max((s for s in fig["stages"] if s not in RAY_STAGES), key=lambda s: fig["stages"][s])
     for name, sec in fig["stages"].items():
         if sec == 0:

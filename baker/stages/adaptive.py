@@ -66,7 +66,7 @@ FALLING = 1.2
 # is a pass of its own. Measured (benchmarks/adaptive.py), the decimated interior at target 0.1:
 # the rays the rounds cast, and the error after denoising against what a uniform bake of as many
 # rays reaches: PAYING 0.25: 4.7 M, 0.0152 against 0.0142; 1: 1.8 M, 0.0171 against 0.0169; 2:
-# 0.9 M, 0.0173 against 0.0178; 4: 0.5 M, 0.0181 against 0.0187. On a small emitter's penumbra
+# 0.9 M, 0.0173 against 0.0181; 4: 0.5 M, 0.0181 against 0.0186. On a small emitter's penumbra
 # (tests/test_adaptive.py, seeds 3 and 4) the error over that of twice the samples everywhere:
 # 0.76 and 0.54 at 1, 0.87 and 0.60 at 2, 1.00 and 0.75 at 4.
 PAYING = 2.0
