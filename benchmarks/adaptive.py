@@ -165,8 +165,14 @@ def plot(results: dict, path: Path, before: dict | None) -> None:
                     if not sel:
                         continue
                     xs = [r[key] / (1e6 if key == "rays" else 1) for r in sel]
-                    ax.plot(xs, [r["error"] for r in sel], style, marker=marker, color=colour, alpha=0.5 if tag else 1,
-                            label=("adaptive, targets" if kind == "on" else "no adaptive, gather rays") + tag)
+                    line = [k for k, r in enumerate(sel) if kind == "on" or r["settings"]["gather_rays"] in SQUARES]
+                    ax.plot([xs[k] for k in line], [sel[k]["error"] for k in line], style, marker=marker, color=colour,
+                            alpha=0.5 if tag else 1,
+                            label=("adaptive, targets" if kind == "on" else "no adaptive, gather rays (squares)") + tag)
+                    apart = [k for k in range(len(sel)) if k not in line]  # 1D strata: not on the curve
+                    if apart:
+                        ax.plot([xs[k] for k in apart], [sel[k]["error"] for k in apart], "o", mfc="none", color=colour,
+                                label="no adaptive, 1D strata (32, 128)")
                     for x, r in zip(xs, sel):
                         s = r["settings"]
                         ax.annotate(str(s.get("gather_rays") if kind == "off" else s["target_error"]), (x, r["error"]),
@@ -178,7 +184,8 @@ def plot(results: dict, path: Path, before: dict | None) -> None:
             ax.set_title(f"{name} ({results['scenes'][name]['runs'][0]['texels']:,} texels)")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
-    fig.suptitle(f"error against a converged bake, --texel-size {results['texel_size']}")
+    fig.suptitle(f"error against a converged bake, --texel-size {results['texel_size']} "
+                 "(seconds: each bake alone in a process, on a shared 2-core machine)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
 
