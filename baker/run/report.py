@@ -119,7 +119,9 @@ class Report:
     with --directional also directional {mean_step_before, p95_before, mean_step_after, p95_after}
     (the vectors' largest channel's absolute step), or None when no seam was stitched; adaptive:
     {target_error, rounds [{samples, texels, rays}],
-    seconds, rays, max_samples, half_width {median, p95, worst, over_target}} (stages.adaptive), or
+    seconds, rays, max_samples, half_width {median, p95, worst, over_target}, stopped (why the rounds
+    ended: target_met, denoiser, not_falling, not_paying, budget, max_samples), texels_stopped
+    {reason: texels}, max_rays (the rays the rounds could cast; -1: no bound)} (stages.adaptive), or
     {target_error, skipped, half_width} when it did not run; ao: {distance, rays_per_texel, rays,
     texels, mean_open, min_open, max_std_error, channel} (stages.ao) or None without --ao; probes:
     {path, count, valid, spacing, dims, rays_per_probe, encoding} (stages.probes) or None;
