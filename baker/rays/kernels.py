@@ -183,6 +183,32 @@ def cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
     return dx, dy, dz
 
 
+@njit(inline="always", **_OPTS)
+def mirrored_cosine(nx, ny, nz, gx, gy, gz, dx, dy, dz):
+    """pi x the density in solid angle of cosine_dir's directions at the unit direction d, about the
+    shading normal n, mirrored above the geometric normal g: a direction above g is drawn straight
+    (n . d > 0) or as the mirror image M d = d - 2 (g . d) g of one drawn under g (n . M d > 0), so
+    the density is (max(n . d, 0) + max(n . M d, 0)) / pi, and 0 under g. Where n = g it is the
+    cosine n . d. Both estimators of the light a texel receives (the cosine rays and next-event
+    samples) weigh it by this, not by n . d: the rays bring the radiance of the directions they are
+    drawn in, so that their mean is the integral of L x this density; next-event samples with
+    n . d alone estimate a different integral (the mirrored share is missing), and their MIS
+    weight, larger with fewer rays, made the texel's mean depend on its sample counts."""
+    cg = gx * dx + gy * dy + gz * dz
+    if cg <= 0.0:
+        return 0.0
+    cs = nx * dx + ny * dy + nz * dz
+    cm = cs - 2.0 * cg * (nx * gx + ny * gy + nz * gz)
+    return max(cs, 0.0) + max(cm, 0.0)
+
+
+@njit(**_OPTS)
+def mirrored_cosines(ns, ng, d, out):
+    """out (m,) := mirrored_cosine of each ray (m, 3) arrays."""
+    for i in range(d.shape[0]):
+        out[i] = mirrored_cosine(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2], d[i, 0], d[i, 1], d[i, 2])
+
+
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
     """Cosine-weighted directions (cosine_dir) about unit shading normals ns (m, 3), m a multiple
@@ -234,6 +260,15 @@ def _strata(per):
 @njit(**_OPTS)
 def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset, centre,
                 scale, origin, ns, d, o_local, d_local):
+    """gather_rays_with_normals without the geometric normals' output."""
+    ng = np.empty_like(ns)
+    gather_rays_with_normals(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset,
+                             centre, scale, origin, ns, ng, d, o_local, d_local)
+
+
+@njit(**_OPTS)
+def gather_rays_with_normals(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset,
+                             centre, scale, origin, ns, ng, d, o_local, d_local):
     """ray_origins, cosine_rays and to_local in one pass, the same numbers bit for bit: `per`
     cosine-weighted rays from each texel in rows, with keys (len(rows), per) and jitter
     (len(rows) * per, 2) uniform numbers used as those kernels use them. Outputs
@@ -260,7 +295,7 @@ def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sampl
                 g = normals[tr, c] if tr >= 0 else 0.0
                 n = sample_normal[row, s, c]
                 o = sample_position[row, s, c] + g * offset
-                ns[i, c], origin[i, c] = n, o
+                ns[i, c], ng[i, c], origin[i, c] = n, g, o
                 a[c, j], a[3 + c, j] = n, g
                 o_local[i, c] = (o - centre[c]) * inv
         _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
@@ -424,10 +459,18 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
 
 @njit(inline="always", **_OPTS)
 def emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
-    """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel) that met an emitter
-    at distance dist, against `samples` next-event samples (emitters chosen by power, a point
-    uniform in the triangle: pdf power / total / area in area measure)."""
-    cos_r = max(nx * dx + ny * dy + nz * dz, 1e-12)
+    """emitter_hit_weight_shaded where the shading normal is the geometric one."""
+    return emitter_hit_weight_shaded(nx, ny, nz, nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays,
+                                     samples)
+
+
+@njit(inline="always", **_OPTS)
+def emitter_hit_weight_shaded(nx, ny, nz, gx, gy, gz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
+    """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel, about the shading
+    normal n, mirrored above the geometric normal g: density mirrored_cosine / pi) that met an
+    emitter at distance dist, against `samples` next-event samples (emitters chosen by power, a
+    point uniform in the triangle: pdf power / total / area in area measure)."""
+    cos_r = max(mirrored_cosine(nx, ny, nz, gx, gy, gz, dx, dy, dz), 1e-12)
     cos_e = abs(ex * dx + ey * dy + ez * dz)
     p_solid = power / total / max(area, 1e-300) * dist * dist / max(cos_e, 1e-12)
     a = rays * cos_r / math.pi
@@ -438,11 +481,20 @@ def emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, to
 @njit(**_OPTS)
 def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas, total, normals, le, rays,
                 samples, sky, miss, kept, weight, contrib):
+    """gather_hits_shaded for rays whose shading normal is the geometric one (ng = ns)."""
+    gather_hits_shaded(tri, front, dist, patch, ns, ns, d, base, power, double_sided, areas, total, normals, le, rays,
+                       samples, sky, miss, kept, weight, contrib)
+
+
+@njit(**_OPTS)
+def gather_hits_shaded(tri, front, dist, patch, ns, ng, d, base, power, double_sided, areas, total, normals, le, rays,
+                       samples, sky, miss, kept, weight, contrib):
     """What each cosine gather ray brings back, given its hit (tri, front, dist) and the patch
     there (patch_of_hits):
     kept: the patch front met (the indirect light after the solve), `miss` for a ray that escaped,
     -1 for anything else (a back face, no patch);
-    weight: for a ray that met an emitter's lit side, its balance-heuristic MIS weight against
+    weight: for a ray that met an emitter's lit side, its balance-heuristic MIS weight (the ray's
+    density mirrored_cosine / pi, from its shading and geometric normals ns, ng) against
     `samples` next-event samples a texel (emitters chosen by power, a point uniform in the
     triangle: pdf power / total / area in area measure), else 0;
     contrib (m, 3): weight x the emitter's mean radiance le[tri], or the uniform sky's radiance for
@@ -463,8 +515,9 @@ def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas
         b = base[tr]
         if power[b] <= 0 or not (front[i] or double_sided[b]):
             continue
-        w = emitter_hit_weight(ns[i, 0], ns[i, 1], ns[i, 2], d[i, 0], d[i, 1], d[i, 2], dist[i],
-                                normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b], total, rays, samples)
+        w = emitter_hit_weight_shaded(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2], d[i, 0], d[i, 1],
+                                       d[i, 2], dist[i], normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b],
+                                       total, rays, samples)
         weight[i] = w
         for c in range(3):
             contrib[i, c] = le[tr, c] * w
@@ -477,8 +530,9 @@ def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double
     grid when per is a square, else 1D strata in u1), jitter (m, 2) uniform numbers: u1 picks an
     emissive triangle by power (cdf (n,)), its position inside the triangle's cdf interval and u2
     a point uniform in it. Outputs: direction (m, 3) unit and dist (m,) to the point, bary (m, 3)
-    and tri (m,) of the point, and factor (m,) = MIS weight x cos_r / (pi p_solid) (balance
-    heuristic against `rays` cosine gather rays), 0 where the point is behind the receiver or the
+    and tri (m,) of the point, and factor (m,) = MIS weight x c / (pi p_solid) (balance
+    heuristic against `rays` cosine gather rays), c the cosine rays' mirrored_cosine (the shading
+    cosine where ns = ng), 0 where the point is behind the receiver or the
     emitter, or closer than 4 offsets; the caller multiplies by the light that arrives."""
     side = int(round(math.sqrt(per)))
     n = cdf.shape[0]
@@ -512,6 +566,9 @@ def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double
         if double_sided[t]:
             cos_e = abs(cos_e)
         cos_g = ng[i, 0] * lx + ng[i, 1] * ly + ng[i, 2] * lz
+        if cos_g > 0:  # the cosine rays' density (mirrored_cosine): the integrand both estimators share
+            cos_r = max(cos_r, 0.0) + max(cos_r - 2.0 * cos_g * (ns[i, 0] * ng[i, 0] + ns[i, 1] * ng[i, 1]
+                                                                  + ns[i, 2] * ng[i, 2]), 0.0)
         if cos_r <= 0 or cos_e <= 0 or cos_g <= 0 or d <= 4 * offset:
             factor[i] = 0.0
             continue

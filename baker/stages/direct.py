@@ -309,7 +309,8 @@ def environment_next_event(texels: Texels, tracer: Tracer, env, rows: np.ndarray
     x samples, ns and d (m, 3) the shading normal and the direction, shadow rays cast."""
     _, origin, ns, ng = ray_origins(texels, tracer, samples, rows, keys)
     d, pdf = env.sample(u[:, 0], u[:, 1])
-    cos_r = np.einsum("ij,ij->i", ns, d)
+    cos_r = np.empty(len(d))  # the cosine rays' density x pi: the integrand both estimators share
+    kernels.mirrored_cosines(ns, ng, d, cos_r)
     idx = np.flatnonzero((cos_r > 0) & (np.einsum("ij,ij->i", ng, d) > 0) & (pdf > 0))
     passed = tracer.transmittance(origin[idx], d[idx], np.full(len(idx), 1e30))
     weight = mis_weight(pdf[idx], samples, cos_r[idx] / np.pi, rays)

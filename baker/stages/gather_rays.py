@@ -72,13 +72,22 @@ def cosine_rays(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray
     Embree's frame, (origins, directions) (m, 3) float32, for Tracer.intersect's `local`. keys
     (len(rows), per_texel) and jitter (m, 2): uniform numbers (ray_origins' keys, the strata's
     jitter)."""
+    origin, ns, _, d, local = cosine_rays_with_normals(texels, tracer, per_texel, rows, keys, jitter)
+    return origin, ns, d, local
+
+
+def cosine_rays_with_normals(texels: Texels, tracer: Tracer, per_texel: int, rows: np.ndarray, keys: np.ndarray,
+                             jitter: np.ndarray):
+    """cosine_rays, and the geometric normal at each origin: origin, ns, ng, d, local. The rays'
+    density is kernels.mirrored_cosine / pi (of ns, ng), which the MIS weights use."""
     m = len(rows) * per_texel
-    origin, ns, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    origin, ns, ng, d = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
     o_local, d_local = np.empty((m, 3), np.float32), np.empty((m, 3), np.float32)
-    kernels.gather_rays(np.ascontiguousarray(rows, np.int64), per_texel, keys, jitter, texels.sample_triangle,
-                        texels.sample_position, texels.sample_normal, tracer.geometric_normals, float(tracer.offset),
-                        tracer.centre, float(tracer.scale), origin, ns, d, o_local, d_local)
-    return origin, ns, d, (o_local, d_local)
+    kernels.gather_rays_with_normals(np.ascontiguousarray(rows, np.int64), per_texel, keys, jitter,
+                                     texels.sample_triangle, texels.sample_position, texels.sample_normal,
+                                     tracer.geometric_normals, float(tracer.offset), tracer.centre, float(tracer.scale),
+                                     origin, ns, ng, d, o_local, d_local)
+    return origin, ns, ng, d, (o_local, d_local)
 
 
 def _blocks(texels: Texels, per_texel: int):
@@ -240,12 +249,13 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         met = np.empty((len(rows), rays), np.int32)
         firsts = []  # the first hits on sensitive patches: (flat ray index in the block, point, triangle)
         for a, b in pieces(len(rows), rays):
-            origin, ns, d, local = cosine_rays(texels, tracer, rays, rows[a:b], keys[a:b], jitter[a * rays:b * rays])
+            origin, ns, ng, d, local = cosine_rays_with_normals(texels, tracer, rays, rows[a:b], keys[a:b],
+                                                               jitter[a * rays:b * rays])
             tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=stream, local=local, first=a * rays)
             j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
             m = len(d)
             h, weight, contrib = np.empty(m, np.int32), np.empty(m), np.empty((m, 3))
-            kernels.gather_hits(tri, front, dist, j, ns, d, lights.base, lights.power, lights.double_sided,
+            kernels.gather_hits_shaded(tri, front, dist, j, ns, ng, d, lights.base, lights.power, lights.double_sided,
                                 lights.areas, lights.total, tracer.geometric_normals, lights.le, rays, emitter_samples,
                                 sky if env is None else _NO_SKY, MISS, h, weight, contrib)
             if lights.surface is not None:  # textured emission: Le at the hit point, not the triangle's mean
@@ -257,7 +267,9 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             # next-event samples.
             miss = np.flatnonzero(tri < 0) if env is not None and env.total > 0 else ()
             if len(miss):
-                cos_r = np.maximum(np.einsum("ij,ij->i", ns[miss], d[miss]), 1e-12)
+                cos_r = np.empty(len(miss))
+                kernels.mirrored_cosines(ns[miss], ng[miss], d[miss], cos_r)
+                cos_r = np.maximum(cos_r, 1e-12)
                 radiance, pdf = env.radiance_and_pdf(d[miss])
                 contrib[miss] += radiance * mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
             if group is None:
