@@ -108,6 +108,9 @@ class _Bake:
     reflected: np.ndarray = None  # (q, 3) the patches' reflected radiosity, B - Le
     adaptive: dict = None  # the report's adaptive sampling
     half_width: np.ndarray = None  # (t,) each texel's relative 95% half-width after adaptive sampling
+    propagated: np.ndarray = None  # (t,) the radiosity's error carried into each texel (luminance standard error)
+    propagated_seconds: float = 0.0
+    propagated_probes: int = 0
     written: dict = None
     ao: object = None  # stages.ao.Occlusion with --ao
     probes: object = None  # stages.probes.Probes with --probes
@@ -401,6 +404,28 @@ def _final_gather(b: _Bake) -> None:
     patch_indirect = np.asarray(b.ff.matrix.astype(np.float64) @ reflected)
     b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
     b.reflected = reflected
+    _propagated(b)
+
+
+def _propagated(b: _Bake) -> None:
+    """The radiosity's own Monte Carlo error carried into each texel (gather.propagated_error),
+    apart from the gather's standard error: the report adds it to the texels' half-widths."""
+    import time
+    t0 = time.perf_counter()
+    b.propagated = np.zeros(len(b.tx))
+    if b.ff.method == "none" or not b.ff.matrix.nnz:
+        return
+    from lightbake.core.colour import LUMINANCE
+    source_var = gather.patch_variance(b.pt, b.tx, (np.sqrt(b.dl.variance) @ LUMINANCE) ** 2)  # channels correlated
+    rng = np.random.default_rng(np.random.SeedSequence([b.settings.seed, 30]))
+    probes, var_f = solve.propagated_probes(b.ff, b.pt.albedo, source_var, b.reflected, b.settings.rays("ff_rays"), rng)
+    if b.dl.hits.shape[1] == 0:
+        b.propagated = gather.draft_propagated_error(b.tx, b.pt, b.ff.matrix.astype(np.float64), probes, var_f,
+                                                     b.settings.patch_texels)
+    else:
+        b.propagated = gather.propagated_error(b.tx, b.pt, b.dl, probes, var_f, b.settings.patch_texels)
+    b.propagated_seconds = time.perf_counter() - t0
+    b.propagated_probes = len(probes)
 
 
 def _adaptive(b: _Bake) -> None:

@@ -301,6 +301,7 @@ def assemble(b, report_path: Path) -> Report:
                "gather_relative_rms_std_error": rel_rms_se,
                "texel_half_width": b.adaptive["half_width"],
                "gather_reached_at": b.gather_done,
+               **_error_with_propagated(b, seen),
                "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
                        "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
                        "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
@@ -340,6 +341,61 @@ def assemble(b, report_path: Path) -> Report:
         seconds_total=b.clock.elapsed(),
         directional=b.directional.summary(b.tx) if b.directional is not None else None,
     )
+
+
+def _quantiles(h) -> dict:
+    return {"median": float(np.median(h)) if len(h) else 0.0, "p95": float(np.percentile(h, 95)) if len(h) else 0.0,
+            "worst": float(h.max(initial=0.0))}
+
+
+def _error_with_propagated(b, seen) -> dict:
+    """The error keys issue 30 added: propagated (the radiosity's own Monte Carlo error carried
+    into each texel, as a relative 95% half-width alone), texel_half_width_total (the gather's and
+    the propagated together: what a texel's error against the converged value is within, 95% of
+    the time), not_monte_carlo (errors no half-width covers) and coverage_basis (what they mean)."""
+    from lightbake.stages import adaptive
+    from lightbake.stages import solve as solve_stage
+    g, tx = b.gathered, b.tx
+    lit = seen & (g.value.max(1) > 0)
+    y = g.value @ LUMINANCE
+    floor = max(adaptive.FLOOR * float(y[lit].mean()) if lit.any() else 0.0, 1e-300)
+    se = g.std_error @ LUMINANCE  # channels from the same rays: their errors add (exact for grey texels)
+    prop = b.propagated if b.propagated is not None else np.zeros(len(tx))
+    k = b.propagated_probes
+    # The propagated variance is estimated from k probes: a 95% interval that uses it takes
+    # Student's t with k degrees of freedom, folded into the variance (t_k / z)^2.
+    inflate = (_t975(k) / adaptive.Z95) ** 2 if k else 1.0
+    denom = np.maximum(y, floor)
+    alone = adaptive.Z95 * np.sqrt(inflate) * prop / denom
+    total = adaptive.Z95 * np.sqrt(se ** 2 + inflate * prop ** 2) / denom
+    draft = b.dl is not None and b.dl.hits.shape[1] == 0
+    not_mc = {}
+    if draft:
+        not_mc["interpolation"] = ("draft: indirect light is interpolated from the patches; its interpolation "
+                                   "error is not a Monte Carlo error and no half-width here covers it")
+    if tx.mixed is not None and bool((tx.mixed & lit).any()):
+        not_mc["contact_texels"] = {"count": int((tx.mixed & lit).sum()),
+                                    "what": "texels straddling a contact or a gap's edge: their value mixes two "
+                                            "sides, an error of the texel's footprint, not of sampling"}
+    return {"propagated": {**_quantiles(alone[lit]), "probes": k, "seconds": b.propagated_seconds,
+                           "method": "first-order propagation: (I - rho F)^-1 applied to random probes of the "
+                                     "patch sources' Monte Carlo errors (direct light and form-factor rows)",
+                           "degrees_of_freedom": k, "tolerance": solve_stage.PROBE_RTOL},
+            "texel_half_width_total": _quantiles(total[lit]),
+            "not_monte_carlo": not_mc,
+            "coverage_basis": "texel_half_width_total is z sqrt(se^2 + (t_k/z)^2 p^2) / max(Y, 5% of the mean), "
+                              "luminance: se the gather's Monte Carlo standard error (the sample variance of the "
+                              "texel's rays, which stratification makes an over-estimate), p the propagated "
+                              "error of the radiosity it looks up (k probes); texel_half_width (adaptive "
+                              "sampling's) leaves p out. Texels share patches, so their propagated errors are "
+                              "correlated: in a stiff closed room most of p is one shift of the whole room. "
+                              "Errors in not_monte_carlo are not covered."}
+
+
+def _t975(k: int) -> float:
+    """Student's t 97.5% quantile with k degrees of freedom."""
+    from scipy.stats import t
+    return float(t.ppf(0.975, k))
 
 
 def _work_left_out(tx, pt, ff, sol, clock) -> dict:

@@ -15,6 +15,7 @@ import logging
 
 import numpy as np
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Gathered, Patches, Texels
 from lightbake.rays import kernels
 from lightbake.stages.direct import Direct
@@ -88,3 +89,60 @@ def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch
     acc[none] = patch_value[patches.texel_patch[none]]
     wsum[none] = 1.0
     return acc / wsum[:, None]
+
+
+def patch_variance(patches: Patches, texels: Texels, per_texel: np.ndarray) -> np.ndarray:
+    """(q,) variance of patch_average of a quantity whose texels' errors are independent, with
+    variances per_texel (t,): sum_k w_k^2 var_k / (sum_k w_k)^2."""
+    w = np.where(texels.valid, texels.area, 0.0)
+    q = len(patches)
+    s = np.bincount(patches.texel_patch, weights=w, minlength=q)
+    v = np.bincount(patches.texel_patch, weights=w * w * per_texel, minlength=q)
+    return v / np.where(s > 0, s * s, 1.0)
+
+
+def propagated_error(texels: Texels, patches: Patches, dl: Direct, probes: np.ndarray, var_f: np.ndarray,
+                     patch_texels: int) -> np.ndarray:
+    """(t,) the standard error (luminance) that the radiosity's own error (stages.solve's
+    propagated_probes: X (K, q) samples of the reflected radiosity's error) leaves in each texel's
+    indirect light: each probe looked up as the texel's gather rays look R up (their mean over
+    the rays' hits; a second bounce's row takes its patches' mean times its albedo), or in draft
+    interpolated as the irradiance is, (F x)_i, plus the patch's own form-factor row's variance
+    var_f; the root mean square over the probes. Separate from the gather's Monte Carlo error
+    (Gathered.std_error), which adaptive sampling drives down: more gather rays do not shrink it."""
+    t = len(texels)
+    K = len(probes)
+    if K == 0:
+        return np.zeros(t)
+    sq = np.zeros(t)
+    second_albedo = None if dl.second is None else dl.second.albedo @ LUMINANCE
+    for a in range(0, K, 3):  # three probes a pass, one a colour channel of the lookup's table
+        cols = probes[a:a + 3]
+        table = np.zeros((probes.shape[1], 3))
+        table[:, :len(cols)] = cols.T
+        if dl.second is not None:
+            met = dl.second.patch >= 0
+            arriving = np.where(met[..., None], table[np.maximum(dl.second.patch, 0)], 0.0).mean(1)
+            table = np.concatenate([table, second_albedo[:, None] * arriving])
+        mean, var = np.empty((t, 3)), np.empty((t, 3))
+        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), mean, var)
+        sq += (mean[:, :len(cols)] ** 2).sum(1)
+    return np.sqrt(sq / K)
+
+
+def draft_propagated_error(texels: Texels, patches: Patches, F, probes: np.ndarray, var_f: np.ndarray,
+                           patch_texels: int) -> np.ndarray:
+    """propagated_error for draft, whose indirect light interpolates each patch's (F R)_i: the
+    probes through F, interpolated, and the patch rows' own variance var_f interpolated."""
+    K = len(probes)
+    if K == 0:
+        return np.zeros(len(texels))
+    through = np.asarray(F @ probes.T)  # (q, K)
+    sq = np.zeros(len(texels))
+    for a in range(0, K, 3):
+        cols = through[:, a:a + 3]
+        v = np.zeros((len(patches), 3))
+        v[:, :cols.shape[1]] = cols
+        sq += (interpolate(patches, texels, v, patch_texels)[:, :cols.shape[1]] ** 2).sum(1)
+    own = interpolate(patches, texels, np.repeat(var_f[:, None], 3, 1), patch_texels)[:, 0]
+    return np.sqrt(sq / K + np.maximum(own, 0.0))

@@ -149,3 +149,39 @@ def dense_reference(F: np.ndarray, albedo: np.ndarray, source: np.ndarray) -> np
     for c in range(source.shape[1]):
         out[:, c] = np.linalg.solve(np.eye(q) - albedo[:, c:c + 1] * F, source[:, c])
     return out
+
+
+PROBES = 16  # random probes of the propagated error: its variance is estimated with this many degrees of freedom
+PROBE_RTOL = 1e-3  # a probe's relative residual: its slow-mode part, amplified by 1 / (1 - kappa), stays small
+
+
+def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.ndarray, reflected: np.ndarray,
+                      ff_rays: int, rng: np.random.Generator, probes: int = PROBES) -> tuple[np.ndarray, np.ndarray]:
+    """Samples of the error the solve's Monte Carlo inputs leave in the reflected radiosity, by
+    first-order propagation through the solver (luminance): the source of patch i is off by
+    rho_i (dD_i + (dF R)_i), dD_i the error of its direct light's texel average (variance
+    source_variance (q,)) and dF R the error of its form-factor row's estimate of (F R)_i, of
+    variance (sum_j F_ij R_j^2 - (F R)_i^2) / ff_rays (N rays, weight 1/N each: a multinomial
+    estimate; stratification makes this an upper bound). Patches' errors are independent (their
+    rays are), so the error of R is (I - rho F)^-1 applied to independent errors of those sizes,
+    amplified most along the slow modes (in a stiff closed room, a shift of the whole room).
+    Returns X (probes, q): (I - rho F)^-1 (sigma * z_k), z_k standard normal, whose mean square
+    per patch estimates the variance of R's error with `probes` degrees of freedom, and var_f
+    (q,) the form-factor rows' variance of (F R)_i (draft's interpolated irradiance carries it
+    directly). rho and R luminance-weighted: one system, not three."""
+    q = len(albedo)
+    rho = np.asarray(albedo, np.float64) @ LUMINANCE
+    F = ff.matrix.astype(np.float64).tocsr()
+    R = np.asarray(reflected, np.float64) @ LUMINANCE
+    var_f = np.maximum(F @ (R * R) - (F @ R) ** 2, 0.0) / max(int(ff_rays), 1)
+    sigma = rho * np.sqrt(np.maximum(source_variance, 0.0) + var_f)
+    X = np.zeros((probes, q))
+    if q == 0 or not (sigma > 0).any():
+        return X, var_f
+    A = sp.identity(q, format="csr") - sp.diags(rho) @ F
+    kappa = float((rho * ff.row_sums).max())
+    maxiter = max(50, int(4 / np.sqrt(max(1.0 - kappa, 1e-12))))
+    for k in range(probes):
+        b = sigma * rng.standard_normal(q)
+        X[k], _ = spla.gmres(A, b, rtol=PROBE_RTOL, atol=0.0, restart=60, maxiter=maxiter)
+    return X, var_f
