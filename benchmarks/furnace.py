@@ -1,11 +1,15 @@
-"""White furnaces: a closed box, every wall albedo rho and emitting Le = 1, baked at medium
-quality; the answer is Le / (1 - rho) everywhere (shared/docs/references.md).
+"""White furnaces: a closed box, every wall albedo rho and emitting Le = 1, 2 m, each face an 8 x 8
+grid of quads (768 triangles); the answer is Le / (1 - rho) everywhere (shared/docs/references.md).
 
-    python benchmarks/furnace.py [--resolution 64]
+    python benchmarks/furnace.py [--resolution 256] [--seeds 1] [--smooth]
 
-Prints per albedo the solver's method, iterations and error bound, the relative error of the
-area-weighted mean lightmap and of the mean patch radiosity, and the fraction of texels within
-4 of their own standard errors plus 0.5%.
+Prints per albedo and setting (the defaults, 64 and 256 gather rays, draft): the solver's method
+and error bound, the relative error of the area-weighted mean lightmap, the p95 of the texels'
+relative 95% half-widths (the gather's alone, the propagated error alone and both together:
+report error.texel_half_width, error.propagated, error.texel_half_width_total), the share of
+texels whose error against 1 / (1 - rho) is within their total half-width, and the propagated
+error's seconds against the bake's. --smooth: the box as one mesh with shared, averaged vertex
+normals at its edges (shading normals tilted off the geometric ones, as a smooth-shaded export).
 """
 
 from __future__ import annotations
@@ -16,30 +20,78 @@ from pathlib import Path
 
 import numpy as np
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
+from lightbake.io import gltfdoc
 from lightbake.run.bake import bake
+
+SETTINGS = {"defaults": {}, "gather 256": {"gather_rays": 256}, "draft": {"quality": "draft"}}
+
+
+def smooth_box(path: Path, rho: float, cells: int = 8) -> Path:
+    """The box as one mesh: vertices shared across its edges, vertex normals the mean of the faces'."""
+    corners = analytic.box_faces((0, 0, 0), (2, 2, 2), inward=True)
+    pos, idx = [], []
+    for c in corners.values():
+        p, _, _, i = analytic.grid_mesh(np.asarray(c, np.float64), cells)
+        idx.append(i + sum(len(x) for x in pos))
+        pos.append(p)
+    pos, idx = np.concatenate(pos), np.concatenate(idx)
+    key = np.round(pos * 1e6).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    pos, idx = pos[first], inverse.reshape(-1)[idx]
+    fn = np.cross(pos[idx[:, 1]] - pos[idx[:, 0]], pos[idx[:, 2]] - pos[idx[:, 0]])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    vn = np.zeros_like(pos)
+    for k in range(3):
+        np.add.at(vn, idx[:, k], fn)
+    vn /= np.linalg.norm(vn, axis=1, keepdims=True)
+
+    def build(doc, blob):
+        m = gltfdoc.add_material(doc, "wall", (rho, rho, rho, 1), emissive=(1, 1, 1), emissive_strength=1.0)
+        gltfdoc.add_node(doc, "box", gltfdoc.add_mesh(blob, "box", pos, idx, m, vn, np.zeros((len(pos), 2))))
+    return analytic.write(build, path)
+
+
+def one(path: Path, out: Path, rho: float, settings: Settings) -> dict:
+    r = bake(path, out, settings)
+    ref = 1 / (1 - rho)
+    tx = r.texels
+    seen = tx.shown
+    w = tx.area[seen]
+    y = r.gathered.value[seen] @ LUMINANCE
+    e = r.report["error"]
+    covered = np.abs(y - ref) <= r.half_width_total[seen] * np.maximum(y, 1e-300)
+    return {"method": r.solution.method, "bound": r.solution.error_bound, "mean": (w @ y) / w.sum() / ref - 1,
+            "gather": e["texel_half_width"]["p95"], "propagated": e["propagated"]["p95"],
+            "total": e["texel_half_width_total"]["p95"], "covered": float(covered.mean()),
+            "prop_seconds": e["propagated"]["seconds"], "seconds": r.report["seconds_total"],
+            "not_mc": ",".join(e["not_monte_carlo"]) or "-"}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--smooth", action="store_true")
+    ap.add_argument("--albedo", type=float, nargs="*", default=[0.5, 0.9, 0.99, 0.999])
+    ap.add_argument("--settings", nargs="*", default=list(SETTINGS), choices=list(SETTINGS))
     a = ap.parse_args(argv)
-    print(f"{'rho':<7}{'solver':<20}{'iters':>6}{'bound':>10}{'lightmap mean':>15}{'patch mean':>12}{'texels ok':>11}")
+    print(f"{'rho':<7}{'setting':<12}{'seed':>5}{'solver':>19}{'bound':>9}{'mean err':>11}{'gather p95':>11}"
+          f"{'prop p95':>10}{'total p95':>10}{'covered':>9}{'prop s':>8}{'bake s':>8}  not MC")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for rho in (0.5, 0.9, 0.99, 0.999):
-            r = bake(analytic.closed_box(tmp / "f.glb", rho, 1.0), tmp / "o.glb",
-                     Settings(quality="medium", resolution=a.resolution))
-            ref = 1 / (1 - rho)
-            tx = r.texels
-            w = tx.area[tx.valid]
-            mean = (w @ r.gathered.value[tx.valid, 0]) / w.sum()
-            B = (r.patches.area @ r.solution.radiosity[:, 0]) / r.patches.area.sum()
-            err = np.abs(r.gathered.value[tx.valid, 0] - ref)
-            ok = np.mean(err < 4 * r.gathered.std_error[tx.valid, 0] + 0.005 * ref)
-            print(f"{rho:<7}{r.solution.method:<20}{r.solution.iterations:>6}{r.solution.error_bound:>10.1e}"
-                  f"{mean / ref - 1:>+15.2e}{B / ref - 1:>+12.2e}{ok:>11.4f}")
+        for rho in a.albedo:
+            src = (smooth_box(tmp / "f.glb", rho) if a.smooth
+                   else analytic.closed_box(tmp / "f.glb", rho, 1.0, size=2.0, cells=8))
+            for name in a.settings:
+                for seed in range(a.seeds):
+                    s = Settings(resolution=a.resolution, seed=seed, **SETTINGS[name])
+                    x = one(src, tmp / "o.glb", rho, s)
+                    print(f"{rho:<7}{name:<12}{seed:>5}{x['method']:>19}{x['bound']:>9.1e}{x['mean']:>+11.2e}"
+                          f"{x['gather'] or float('nan'):>11.2e}{x['propagated']:>10.2e}{x['total']:>10.2e}{x['covered']:>9.3f}"
+                          f"{x['prop_seconds']:>8.2f}{x['seconds']:>8.2f}  {x['not_mc']}", flush=True)
     return 0
 
 

@@ -183,11 +183,24 @@ def _print_summary(summary: dict, as_json: bool) -> None:
         return
     print(f"baked {summary['input']} -> {summary['output']} in {summary['seconds']:.2f} s: {summary['triangles']} "
           f"triangles, {summary['patches']} patches, {summary['texels']} texels, {summary['rays'] / 1e6:.2f} M rays, "
-          f"solver error <= {summary['solver_error_bound']:.1e}, " + (
-              "texel error not estimated (no gather rays)" if summary["texel_error_p95"] is None else
-              f"95% of texels within +-{100 * summary['texel_error_p95']:.1f}%") + f" (report {summary['report']})")
+          f"solver error <= {summary['solver_error_bound']:.1e}, {_texel_error(summary)} (report {summary['report']})")
     for w in summary["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
+
+
+def _texel_error(summary: dict) -> str:
+    """The summary line's texel error: the 95th percentile of the texels' half-widths with the
+    radiosity's propagated error (the gather's alone in an older summary), to two significant
+    digits, never a tight figure for an error that is not a Monte Carlo error (draft's
+    interpolation)."""
+    p95 = summary.get("texel_error_p95_total")
+    p95 = summary["texel_error_p95"] if p95 is None else p95
+    if "interpolation" in summary.get("texel_error_not_covered", ()) or summary["texel_error_p95"] is None:
+        return "texel error not estimated (draft: indirect light interpolated from the patches)"
+    pct = 100 * p95
+    shown = "<0.01%" if pct < 0.01 else f"{pct:.2g}%" if pct < 10 else f"{pct:.0f}%"
+    extra = " (contact texels not covered)" if "contact_texels" in summary.get("texel_error_not_covered", ()) else ""
+    return f"95% of texels within {shown if shown[0] == '<' else '+-' + shown}{extra}"
 
 
 def cmd_info(a) -> int:

@@ -111,6 +111,7 @@ class _Bake:
     propagated: np.ndarray = None  # (t,) the radiosity's error carried into each texel (luminance standard error)
     propagated_seconds: float = 0.0
     propagated_probes: int = 0
+    half_width_total: np.ndarray = None  # (t,) set by run.report: the gather's and the propagated half-width together
     written: dict = None
     ao: object = None  # stages.ao.Occlusion with --ao
     probes: object = None  # stages.probes.Probes with --probes
@@ -162,7 +163,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             b.tracer.close()
     return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
                       form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps, ao=b.ao,
-                      probes=b.probes, directional=b.directional)
+                      probes=b.probes, directional=b.directional, half_width_total=b.half_width_total)
 
 
 def _run(b: _Bake, step: Step) -> None:
@@ -402,6 +403,7 @@ def _final_gather(b: _Bake) -> None:
     reflected = sol.radiosity  # the system carries reflected light; emission is added back here
     b.sol = dataclasses.replace(sol, radiosity=reflected + b.pt.emission)
     patch_indirect = np.asarray(b.ff.matrix.astype(np.float64) @ reflected)
+    b.dl = dataclasses.replace(b.dl, variance=gather.pool_variance(b.pt, b.tx, b.dl.variance))
     b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
     b.reflected = reflected
     _propagated(b)

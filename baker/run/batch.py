@@ -35,6 +35,8 @@ def summary(src, result) -> dict:
             "rays": rep["rays"]["total"], "solver_error_bound": rep["solver"]["error_bound"],
             "gather_relative_std_error": rep["error"]["gather_relative_rms_std_error"],
             "texel_error_p95": rep["error"]["texel_half_width"]["p95"],
+            "texel_error_p95_total": rep["error"].get("texel_half_width_total", {}).get("p95"),
+            "texel_error_not_covered": sorted(rep["error"].get("not_monte_carlo", {})),
             "warnings": rep["warnings"], "worker_pid": os.getpid()}
 
 

@@ -368,6 +368,7 @@ def _error_with_propagated(b, seen) -> dict:
     denom = np.maximum(y, floor)
     alone = adaptive.Z95 * np.sqrt(inflate) * prop / denom
     total = adaptive.Z95 * np.sqrt(se ** 2 + inflate * prop ** 2) / denom
+    b.half_width_total = np.where(seen, total, 0.0)
     draft = b.dl is not None and b.dl.hits.shape[1] == 0
     not_mc = {}
     if draft:

@@ -47,9 +47,25 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
         table = reflected if dl.second is None else np.concatenate([reflected, dl.second.reflected(reflected)])
         indirect, ind_var = np.empty((t, 3)), np.empty((t, 3))
         kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), indirect, ind_var)
+        ind_var = pool_variance(patches, texels, ind_var)
+    # dl.variance pooled by the caller (pool_variance: run.bake replaces the Direct's before this)
     return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
                     std_error=np.sqrt(dl.variance + ind_var),
                     rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})
+
+
+def pool_variance(patches: Patches, texels: Texels, variance: np.ndarray) -> np.ndarray:
+    """(t, 3) each valid texel's estimated variance replaced by the area-weighted mean of its
+    patch's (4 x 4 texels at the default patch size): a texel's own estimate rests on a handful
+    of sample pairs (next-event estimation's 16 samples are 8 pairs, mean_and_pair_var) of a
+    heavy-tailed contribution, so it is usually too small and now and then far too large; its
+    texels' true variances are nearly equal where the light is smooth over a patch, and pooled,
+    the estimate has the degrees of freedom of the patch's pairs. Measured on a furnace (24
+    seeds, tests/test_coverage.py): next-event estimation's own 95% intervals covered 79-86% of
+    texels, pooled 95%. Where the variance changes within a patch (a shadow edge across it) the
+    pooled figure spreads it over the patch's texels."""
+    pooled = patch_average(patches, texels, variance)[patches.texel_patch]
+    return np.where(texels.valid[:, None], pooled, variance)
 
 
 def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch_texels: int) -> np.ndarray:
