@@ -55,17 +55,24 @@ def test_samples_go_where_the_estimate_was_not_there_yet(bakes):
 
 
 def test_the_half_width_covers_the_converged_value_as_a_95_percent_interval_would(bakes):
-    """Against a bake with 64 times the gather rays: a texel lies within its own half-width of the
-    converged value about 95% of the time (a few percent less: the reference has noise of its own,
-    a quarter of the bake's at most, and some texels have too few samples for the normal
-    approximation); before, an unrefined texel's looser interval covers it as often."""
+    """Against a bake with 64 times the gather rays (another seed): the difference of the two is
+    within the two bakes' total 95% half-widths combined, sqrt(a^2 + a_ref^2) (absolute: the
+    relative half-width times max(Y, FLOOR x the mean), report error.texel_half_width_total: the
+    gather's Monte Carlo error and the radiosity's propagated error, which the reference has as
+    much of as the bake, its form factors and patches being as many), 95% of the time. The count
+    is the patches among the texels (a patch's texels share a pooled variance and their patches'
+    radiosity error: tests/test_coverage.py), the band binomial at probability 0.999 for it. With
+    the half-widths scaled by 0.8 or 1.25 it fails."""
+    from scipy.stats import binom
     r, ref = bakes["adaptive"], bakes["converged"]
     seen = adaptive.seen(r.texels) & (ref.gathered.value.max(1) > 0)
     y, y_ref = r.gathered.value @ LUMINANCE, ref.gathered.value @ LUMINANCE
-    floor = adaptive.FLOOR * y[seen].mean()
-    h = adaptive.half_width(r.gathered, seen)
-    covered = np.abs(y - y_ref)[seen] <= h[seen] * np.maximum(y[seen], floor)
-    assert 0.88 < covered.mean() < 0.995
+    a = r.half_width_total * np.maximum(y, adaptive.FLOOR * y[seen].mean())
+    a_ref = ref.half_width_total * np.maximum(y_ref, adaptive.FLOOR * y_ref[seen].mean())
+    covered = np.abs(y - y_ref)[seen] <= np.hypot(a, a_ref)[seen]
+    n = len(np.unique(r.patches.texel_patch[seen]))
+    lo, hi = binom.ppf(0.0005, n, 0.95) / n, binom.ppf(0.9995, n, 0.95) / n
+    assert n > 100 and lo <= covered.mean() <= hi, (covered.mean(), lo, hi, n)
 
 
 def test_the_error_map_holds_each_texel_s_half_width(bakes):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import stages
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.run.bake import bake
@@ -87,23 +88,48 @@ def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
 
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])
 def test_white_furnace(tmp_path, rho):
+    """Tolerances from the bake's own errors, no slack: a texel's standard error is the gather's
+    Monte Carlo error and the radiosity's propagated error together (sd below); the area-weighted
+    mean's error is at most the mean of its texels' (the propagated part is nearly one shift of the
+    room, fully correlated: its mean; the texels' own errors average down, so this bounds them).
+    4 standard errors: a normal draw passes with probability 0.99994. The patch radiosity's mean
+    is the lightmap's indirect part's source: the same bound, plus the solver's. Before issue 30
+    the texels took the gather's error alone and a 0.5% slack, and passed a 0.5% bias."""
     Le = 1.0
-    p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le)
+    p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le, size=2.0, cells=4)
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=64))
     ref = Le / (1 - rho)
     tx = res.texels
-    w = tx.area[tx.valid]
-    mean = (w @ res.gathered.value[tx.valid]) / w.sum()
-    np.testing.assert_allclose(mean, ref, rtol=0.005)
-    B = res.solution.radiosity
-    np.testing.assert_allclose((res.patches.area @ B) / res.patches.area.sum(), ref, rtol=0.005)
+    shown = tx.shown
+    w = tx.area[shown]
+    y = res.gathered.value[shown] @ LUMINANCE
+    sd = np.sqrt((res.gathered.std_error[shown] @ LUMINANCE) ** 2 + res.propagated_error[shown] ** 2)
+    mean_sd = (w @ sd) / w.sum()
+    assert abs((w @ y) / w.sum() - ref) < 4 * mean_sd
+    B = res.solution.radiosity @ LUMINANCE
+    bound = res.solution.error_bound * ref
+    assert abs((res.patches.area @ B) / res.patches.area.sum() - ref) < 4 * mean_sd + bound
     assert res.solution.error_bound < res.report["solver"]["tolerance"]
-    # Texel by texel, the error is within the estimated Monte Carlo error plus the solver's bound.
-    err = np.abs(res.gathered.value[tx.valid, 0] - ref)
-    assert np.mean(err < 4 * res.gathered.std_error[tx.valid, 0] + 0.005 * ref) > 0.999
+    # Texel by texel, within 4 standard errors: at most a normal tail's share (6e-5) and a few
+    # texels of heavy-tailed next-event samples near the edges, 0.1% of them.
+    assert np.mean(np.abs(y - ref) < 4 * sd) > 0.999
+
+
+def _pair_variance(c, per, step):
+    """The slow reference of kernels.mean_and_pair_var: mean of each run of `per` rows of c and
+    sum over pairs (k, k + step), k in the even blocks of `step`, of the squared difference / per^2."""
+    runs = c.reshape(-1, per, 3)
+    k = np.arange(per)
+    first = k[(k // step) % 2 == 0]
+    d = runs[:, first + step] - runs[:, first]
+    return runs.mean(1), (d ** 2).sum(1) / per ** 2
 
 
 def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
+    """The compiled means and collapsed-strata variances equal the slow reference: next-event
+    samples (mean_var: 16 a texel, a 4 x 4 grid, paired along u2: step 4) and the gather rays'
+    groups (consecutive pairs, each group's rows with the others' at 0); an odd count falls back
+    to the i.i.d. formula."""
     from lightbake.rays import kernels
     from lightbake.stages.gather_rays import mean_var
     rng = np.random.default_rng(4)
@@ -113,9 +139,17 @@ def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
     mean, var = np.empty((groups, b, 3)), np.empty((groups, b, 3))
     kernels.grouped_mean_and_var(c, of, per, mean, var)
     for g in range(groups):
-        m, v = mean_var(np.where((of == g)[:, None], c, 0.0), per)
-        np.testing.assert_array_equal(mean[g], m)
-        np.testing.assert_array_equal(var[g], v)
+        masked = np.where((of == g)[:, None], c, 0.0)
+        m, v = _pair_variance(masked, per, 1)
+        np.testing.assert_allclose(mean[g], m, rtol=1e-12)
+        np.testing.assert_allclose(var[g], v, rtol=1e-12)
+    m, v = mean_var(c, per)
+    m_ref, v_ref = _pair_variance(c, per, 4)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-12)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-12)
+    m, v = mean_var(c[:9 * b], 9)  # 3 x 3: odd, the i.i.d. formula
+    runs = c[:9 * b].reshape(b, 9, 3)
+    np.testing.assert_allclose(v, runs.var(1, ddof=1) / 9, rtol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["fence.glb", "tinted_glass.glb"])

@@ -163,7 +163,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             b.tracer.close()
     return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
                       form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps, ao=b.ao,
-                      probes=b.probes, directional=b.directional, half_width_total=b.half_width_total)
+                      probes=b.probes, directional=b.directional, half_width_total=b.half_width_total,
+                      propagated_error=b.propagated)
 
 
 def _run(b: _Bake, step: Step) -> None:

@@ -25,6 +25,7 @@ class BakeResult:
     ao: object = None  # stages.ao.Occlusion with --ao
     probes: object = None  # stages.probes.Probes with --probes
     directional: object = None  # stages.directional.Directional with --directional
+    propagated_error: object = None  # (t,) the radiosity's error carried into each texel, luminance std error
     half_width_total: object = None  # (t,) each texel's relative 95% half-width with the propagated error (run.report)
 
     def _instances_of(self, node: str, side: str) -> list:
