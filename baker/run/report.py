@@ -107,7 +107,11 @@ class Report:
     EXR per atlas; intensity: the MOZ_lightmap intensity; stages: [{name, seconds, skipped,
     reason, spans}]; solver: {method, iterations, tolerance, residual, error_bound, seconds,
     history [{seconds, residual, unshot}]}; error: the solver's and the gather's errors and when
-    each was reached; rays: {form_factors, gather, direct, texels, ao, probes, total}; patches, texels,
+    each was reached, and (issue 30) propagated {median, p95, worst, probes, seconds, method,
+    degrees_of_freedom, tolerance}: the radiosity's Monte Carlo error carried into the texels, as
+    relative 95% half-widths; texel_half_width_total {median, p95, worst}: the gather's and the
+    propagated together; not_monte_carlo: errors no half-width covers (draft's interpolation,
+    contact texels); coverage_basis: what the figures mean; rays: {form_factors, gather, direct, texels, ao, probes, total}; patches, texels,
     texels_invalid, texels_pushed, triangles, atlases, texels_per_metre; form_factors: {method,
     nonzeros, row_sum_mean}; energy: {emitted, absorbed}; lightmap_mean_luminance; left_out: what
     the load left out and why; work_left_out: what was not computed because it could not matter;
@@ -353,22 +357,16 @@ def _error_with_propagated(b, seen) -> dict:
     into each texel, as a relative 95% half-width alone), texel_half_width_total (the gather's and
     the propagated together: what a texel's error against the converged value is within, 95% of
     the time), not_monte_carlo (errors no half-width covers) and coverage_basis (what they mean)."""
-    from lightbake.stages import adaptive
+    from lightbake.stages import gather
     from lightbake.stages import solve as solve_stage
-    g, tx = b.gathered, b.tx
-    lit = seen & (g.value.max(1) > 0)
-    y = g.value @ LUMINANCE
-    floor = max(adaptive.FLOOR * float(y[lit].mean()) if lit.any() else 0.0, 1e-300)
-    se = g.std_error @ LUMINANCE  # channels from the same rays: their errors add (exact for grey texels)
-    prop = b.propagated if b.propagated is not None else np.zeros(len(tx))
+    tx = b.tx
+    lit = seen & (b.gathered.value.max(1) > 0)
     k = b.propagated_probes
-    # The propagated variance is estimated from k probes: a 95% interval that uses it takes
-    # Student's t with k degrees of freedom, folded into the variance (t_k / z)^2.
-    inflate = (_t975(k) / adaptive.Z95) ** 2 if k else 1.0
-    denom = np.maximum(y, floor)
-    alone = adaptive.Z95 * np.sqrt(inflate) * prop / denom
-    total = adaptive.Z95 * np.sqrt(se ** 2 + inflate * prop ** 2) / denom
-    b.half_width_total = np.where(seen, total, 0.0)
+    prop = b.propagated if b.propagated is not None else np.zeros(len(tx))
+    if b.half_width_total is None:
+        b.half_width_total = gather.total_half_width(b.gathered, prop, k, seen)
+    total = b.half_width_total
+    alone = gather.total_half_width(b.gathered, prop, k, seen, gather_error=False)
     draft = b.dl is not None and b.dl.hits.shape[1] == 0
     not_mc = {}
     if draft:
@@ -385,18 +383,15 @@ def _error_with_propagated(b, seen) -> dict:
             "texel_half_width_total": _quantiles(total[lit]),
             "not_monte_carlo": not_mc,
             "coverage_basis": "texel_half_width_total is z sqrt(se^2 + (t_k/z)^2 p^2) / max(Y, 5% of the mean), "
-                              "luminance: se the gather's Monte Carlo standard error (the sample variance of the "
-                              "texel's rays, which stratification makes an over-estimate), p the propagated "
-                              "error of the radiosity it looks up (k probes); texel_half_width (adaptive "
-                              "sampling's) leaves p out. Texels share patches, so their propagated errors are "
-                              "correlated: in a stiff closed room most of p is one shift of the whole room. "
+                              "luminance, before denoising and seam stitching: se the gather's Monte Carlo "
+                              "standard error (collapsed strata: pairs of neighbouring strata; pooled over the "
+                              "texel's patch), p the propagated error of the radiosity the texel's rays look up "
+                              "(first-order, k random probes: Student's t with k degrees of freedom); "
+                              "texel_half_width (adaptive sampling's) leaves p out. Texels share patches, so "
+                              "their errors are correlated: in a stiff closed room most of p is one shift of the "
+                              "whole room, one draw a bake, and coverage is a property of seeds there, not of "
+                              "texels. Measured coverage: docs/benchmarks.md (issue 30). "
                               "Errors in not_monte_carlo are not covered."}
-
-
-def _t975(k: int) -> float:
-    """Student's t 97.5% quantile with k degrees of freedom."""
-    from scipy.stats import t
-    return float(t.ppf(0.975, k))
 
 
 def _work_left_out(tx, pt, ff, sol, clock) -> dict:

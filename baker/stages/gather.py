@@ -162,3 +162,25 @@ def draft_propagated_error(texels: Texels, patches: Patches, F, probes: np.ndarr
         sq += (interpolate(patches, texels, v, patch_texels)[:, :cols.shape[1]] ** 2).sum(1)
     own = interpolate(patches, texels, np.repeat(var_f[:, None], 3, 1), patch_texels)[:, 0]
     return np.sqrt(sq / K + np.maximum(own, 0.0))
+
+
+def total_half_width(gathered: Gathered, propagated: np.ndarray, probes: int, shown: np.ndarray,
+                     gather_error: bool = True) -> np.ndarray:
+    """(t,) each texel's relative 95% half-width (luminance) with the radiosity's propagated error:
+    z sqrt(se^2 + (t_k / z)^2 p^2) / max(Y, FLOOR x the mean shown Y), as stages.adaptive measures
+    the gather's alone (its Z95 and FLOOR), se the gather's standard error, p the propagated
+    (propagated_error) estimated from k probes, so that a 95% interval takes Student's t with k
+    degrees of freedom for it, folded into its variance. A texel's channels come from the same
+    rays: their errors add (se = std_error @ LUMINANCE, exact for a grey texel; the quadrature
+    sum would be 25% short there). gather_error False: the propagated part alone. 0 where not
+    shown."""
+    from scipy.stats import t as student
+
+    from lightbake.stages.adaptive import FLOOR, Z95
+    y = gathered.value @ LUMINANCE
+    lit = shown & (gathered.value.max(1) > 0)
+    floor = max(FLOOR * float(y[lit].mean()) if lit.any() else 0.0, 1e-300)
+    se = gathered.std_error @ LUMINANCE if gather_error else 0.0
+    inflate = (float(student.ppf(0.975, probes)) / Z95) ** 2 if probes else 1.0
+    out = Z95 * np.sqrt(se ** 2 + inflate * propagated ** 2) / np.maximum(y, floor)
+    return np.where(shown, out, 0.0)
