@@ -23,35 +23,13 @@ import numpy as np
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
-from lightbake.io import gltfdoc
 from lightbake.run.bake import bake
 
 SETTINGS = {"defaults": {}, "gather 256": {"gather_rays": 256}, "draft": {"quality": "draft"}}
 
 
 def smooth_box(path: Path, rho: float, cells: int = 8) -> Path:
-    """The box as one mesh: vertices shared across its edges, vertex normals the mean of the faces'."""
-    corners = analytic.box_faces((0, 0, 0), (2, 2, 2), inward=True)
-    pos, idx = [], []
-    for c in corners.values():
-        p, _, _, i = analytic.grid_mesh(np.asarray(c, np.float64), cells)
-        idx.append(i + sum(len(x) for x in pos))
-        pos.append(p)
-    pos, idx = np.concatenate(pos), np.concatenate(idx)
-    key = np.round(pos * 1e6).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    pos, idx = pos[first], inverse.reshape(-1)[idx]
-    fn = np.cross(pos[idx[:, 1]] - pos[idx[:, 0]], pos[idx[:, 2]] - pos[idx[:, 0]])
-    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
-    vn = np.zeros_like(pos)
-    for k in range(3):
-        np.add.at(vn, idx[:, k], fn)
-    vn /= np.linalg.norm(vn, axis=1, keepdims=True)
-
-    def build(doc, blob):
-        m = gltfdoc.add_material(doc, "wall", (rho, rho, rho, 1), emissive=(1, 1, 1), emissive_strength=1.0)
-        gltfdoc.add_node(doc, "box", gltfdoc.add_mesh(blob, "box", pos, idx, m, vn, np.zeros((len(pos), 2))))
-    return analytic.write(build, path)
+    return analytic.smooth_closed_box(path, rho, 1.0, cells=cells)
 
 
 def one(path: Path, out: Path, rho: float, settings: Settings) -> dict:
@@ -70,6 +48,35 @@ def one(path: Path, out: Path, rho: float, settings: Settings) -> dict:
             "not_mc": ",".join(e["not_monte_carlo"]) or "-"}
 
 
+def direct_light(seeds: int = 8) -> int:
+    """The direct light's area-weighted mean on the smooth-normal box (emission 1, closed: 1)."""
+    from lightbake.io import load
+    from lightbake.rays.tracer import Tracer
+    from lightbake.stages import direct, gather_rays, patches, texels, unwrap
+    with tempfile.TemporaryDirectory() as tmp:
+        path = smooth_box(Path(tmp) / "f.glb", 0.99)
+        settings = Settings(resolution=128)
+        scene = load.load(path)
+        atlas = unwrap.unwrap(scene, settings)
+        tracer = Tracer(scene, settings.threads)
+        tx = texels.texels(scene, atlas, tracer, np.random.default_rng(0))
+        pt = patches.patches(tx, scene, atlas, settings.patch_texels, tracer)
+        v = np.flatnonzero(tx.valid)
+        w = tx.area[v]
+        lights = direct.EmitterSampler(scene)
+        for ne, ng in ((4, 4), (16, 64), (16, 256)):
+            means = []
+            for k in range(seeds):
+                rng = np.random.default_rng(k)
+                m, _, _ = direct.emitters(scene, tx, tracer, lights, ne, ng, rng)
+                gm = gather_rays.gather_rays_cast(scene, tx, pt, atlas, tracer, lights, ne, ng, rng, second=False)[0]
+                means.append((w @ (m + gm[0])[v, 0]) / w.sum())
+            means = np.array(means)
+            print(f"emitter samples {ne:>3}, rays {ng:>4}: direct light mean - 1 = {means.mean() - 1:+.2e} "
+                  f"+- {means.std(ddof=1) / np.sqrt(seeds):.1e} ({seeds} seeds)")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--resolution", type=int, default=256)
@@ -77,7 +84,12 @@ def main(argv=None) -> int:
     ap.add_argument("--smooth", action="store_true")
     ap.add_argument("--albedo", type=float, nargs="*", default=[0.5, 0.9, 0.99, 0.999])
     ap.add_argument("--settings", nargs="*", default=list(SETTINGS), choices=list(SETTINGS))
+    ap.add_argument("--direct-light", action="store_true",
+                    help="the smooth box's direct light alone (next-event samples and MIS-weighted cosine rays), "
+                         "mean over 8 seeds at (emitter samples, rays) = (4, 4), (16, 64), (16, 256); the answer is 1")
     a = ap.parse_args(argv)
+    if a.direct_light:
+        return direct_light()
     print(f"{'rho':<7}{'setting':<12}{'seed':>5}{'solver':>19}{'bound':>9}{'mean err':>11}{'gather p95':>11}"
           f"{'prop p95':>10}{'total p95':>10}{'covered':>9}{'prop s':>8}{'bake s':>8}  not MC")
     with tempfile.TemporaryDirectory() as tmp:

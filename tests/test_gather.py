@@ -174,3 +174,31 @@ def test_working_a_block_in_pieces_changes_no_result(tmp_path, monkeypatch, name
         monkeypatch.setattr(Tracer, "intersect", intersect)
     exrs = [sorted((tmp_path / str(p)).glob("*.exr")) for p in (1 << 30, 1 << 10)]
     assert exrs[0] and [e.read_bytes() for e in exrs[0]] == [e.read_bytes() for e in exrs[1]]
+
+
+def test_smooth_normals_do_not_bias_the_direct_light_by_its_sample_counts(tmp_path):
+    """A closed furnace as one smooth-shaded mesh (shading normals up to 55 degrees off the
+    geometric ones along its edges), every face emitting 1: the direct light is 1 everywhere.
+    Next-event samples once weighed by the shading cosine alone while the cosine rays, mirrored
+    above the geometric surface, have another density: the MIS-combined mean was 1 - 1.04% at 4
+    samples and 4 rays, 1 - 0.48% at 16 and 64 (issue 30's furnace deficit). Now each texel's
+    estimate is unbiased: the area mean over 4 seeds is within 4 of its standard error, the
+    texels' own (independent across texels and seeds), 0.18% here; the old code's mean, 1 - 1.23%,
+    is 6.7 of them."""
+    p = analytic.smooth_closed_box(tmp_path / "smooth.glb", 0.9, 1.0)
+    r = stages.run(p, Settings(resolution=64))
+    tx = r.texels
+    v = np.flatnonzero(tx.valid)
+    w = tx.area[v] / tx.area[v].sum()
+    lights = direct.EmitterSampler(r.scene)
+    means, variances = [], []
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        m, var, _ = direct.emitters(r.scene, tx, r.tracer, lights, 4, 4, rng)
+        gm, gv, _, _, _ = gather_rays.gather_rays_cast(r.scene, tx, r.patches, r.atlas, r.tracer, lights, 4, 4, rng,
+                                                       second=False)
+        means.append(w @ (m + gm[0])[v, 0])
+        variances.append(w ** 2 @ (var + gv[0])[v, 0])
+    se = np.sqrt(np.sum(variances)) / len(means)
+    assert abs(np.mean(means) - 1.0) < 4 * se, (np.mean(means), se)
+    assert se < 0.003

@@ -111,7 +111,8 @@ class Report:
     degrees_of_freedom, tolerance}: the radiosity's Monte Carlo error carried into the texels, as
     relative 95% half-widths; texel_half_width_total {median, p95, worst}: the gather's and the
     propagated together; not_monte_carlo: errors no half-width covers (draft's interpolation,
-    contact texels); coverage_basis: what the figures mean; rays: {form_factors, gather, direct, texels, ao, probes, total}; patches, texels,
+    contact texels); coverage_basis: what the figures mean; rays: {form_factors, gather, direct,
+    texels, ao, probes, total}; patches, texels,
     texels_invalid, texels_pushed, triangles, atlases, texels_per_metre; form_factors: {method,
     nonzeros, row_sum_mean}; energy: {emitted, absorbed}; lightmap_mean_luminance; left_out: what
     the load left out and why; work_left_out: what was not computed because it could not matter;
