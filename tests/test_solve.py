@@ -58,3 +58,33 @@ def test_no_emission_gives_zero_without_iterating():
     ff, F, rho, E, area = _random_system(50, 0.9, seed=1)
     sol = solve.solve(ff, rho, np.zeros_like(E), area, 1e-6)
     assert not sol.radiosity.any() and sol.iterations == 0
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.99])
+def test_propagated_probes_have_the_dense_propagated_variance(rho):
+    """solve.propagated_probes against the slow, obviously right reference on a small system:
+    the error of R = (I - rho F)^-1 s for independent source errors of standard deviations sigma
+    has variance diag(G diag(sigma^2) G^T), G dense. With 800 probes the probes' mean square
+    estimates it with relative standard deviation sqrt(2 / 800) = 5% a patch: 5 of them, 25%,
+    plus GMRES' 1e-3 (a probe sized by (I - rho F)^-1 of the wrong sigma, or with a missing term,
+    is off by far more at rho 0.99, where the slow mode multiplies it by 100). sigma_i = rho_i sqrt(source_variance_i + var_f_i), var_f_i the form-factor
+    row's multinomial variance of (F R)_i over ff_rays rays."""
+    from lightbake.core.colour import LUMINANCE
+    rng = np.random.default_rng(5)
+    q, rays = 40, 256
+    F = rng.random((q, q)) * (rng.random((q, q)) < 0.3)
+    np.fill_diagonal(F, 0.0)
+    F /= F.sum(1, keepdims=True)  # a closed room: rows of 1
+    m = sp.csr_matrix(F.astype(np.float32))
+    ff = FormFactors(matrix=m, row_sums=np.asarray(m.astype(np.float64).sum(1)).ravel(), rays=q * rays, method="test")
+    albedo = np.full((q, 3), rho)
+    reflected = rng.random((q, 3)) + 1.0
+    source_variance = rng.random(q) * 1e-2
+    X, var_f = solve.propagated_probes(ff, albedo, source_variance, reflected, rays, rng, probes=800)
+    Fd = m.toarray().astype(np.float64)
+    R = reflected @ LUMINANCE
+    np.testing.assert_allclose(var_f, (Fd @ R ** 2 - (Fd @ R) ** 2) / rays, rtol=1e-9, atol=1e-15)
+    sigma = rho * np.sqrt(source_variance + var_f)
+    G = np.linalg.inv(np.eye(q) - rho * Fd)
+    exact = (G ** 2) @ sigma ** 2
+    np.testing.assert_allclose((X ** 2).mean(0), exact, rtol=0.25)
