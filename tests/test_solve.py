@@ -67,8 +67,9 @@ def test_propagated_probes_have_the_dense_propagated_variance(rho):
     has variance diag(G diag(sigma^2) G^T), G dense. With 800 probes the probes' mean square
     estimates it with relative standard deviation sqrt(2 / 800) = 5% a patch: 5 of them, 25%,
     plus GMRES' 1e-3 (a probe sized by (I - rho F)^-1 of the wrong sigma, or with a missing term,
-    is off by far more at rho 0.99, where the slow mode multiplies it by 100). sigma_i = rho_i sqrt(source_variance_i + var_f_i), var_f_i the form-factor
-    row's multinomial variance of (F R)_i over ff_rays rays."""
+    is off by far more at rho 0.99, where the slow mode multiplies it by 100).
+    sigma_i = rho_i sqrt(source_variance_i + var_f_i), var_f_i the form-factor row's multinomial
+    variance of (F R)_i over ff_rays rays."""
     from lightbake.core.colour import LUMINANCE
     rng = np.random.default_rng(5)
     q, rays = 40, 256

@@ -472,7 +472,7 @@ def _half_widths(h, shown) -> dict:
 def _gather_done(b: _Bake) -> None:
     """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
     b.gather_done = b.clock.elapsed()
-    if b.propagated is not None:  # the texels' half-widths with the propagated error: the report's and --error-map's
+    if b.propagated is not None:  # the texels' half-widths with the propagated error (the report's)
         b.half_width_total = gather.total_half_width(b.gathered, b.propagated, b.propagated_probes, adaptive.seen(b.tx))
     if not b.has_lights:
         b.clock.skip("gather", "no light in the scene: the lightmap is black")
@@ -533,8 +533,7 @@ def _export(b: _Bake) -> None:
                                                                         "formula": directional.FORMULA})
     b.written["error_maps"] = []
     if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
-        h = b.half_width_total if b.half_width_total is not None else b.half_width if b.half_width is not None \
-            else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
+        h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
         images = lightmap.images(b.tx, b.atlas, np.repeat(h[:, None], 3, 1))[0]
         for k, img in enumerate(images):
             path = b.output.with_name(f"{b.output.stem}_error{k}.exr")
