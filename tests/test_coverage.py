@@ -124,3 +124,16 @@ def test_stiff_furnace_mean_errors_match_the_propagated_error_over_seeds(tmp_pat
     z = np.array(z)
     assert np.abs(z).max() < 4, z
     assert chi2.ppf(0.0005, 10) / 10 <= np.mean(z ** 2) <= chi2.ppf(0.9995, 10) / 10, z
+
+
+def test_the_summary_line_never_prints_a_tight_zero():
+    """cli.main's texel error: two significant digits, '<0.01%' below that, and no figure where
+    the error is not a Monte Carlo error (draft)."""
+    from lightbake.cli.main import _texel_error
+    base = {"texel_error_p95": 4.2e-4, "texel_error_p95_total": 4.98e-4, "texel_error_not_covered": []}
+    assert _texel_error(base) == "95% of texels within +-0.05%"
+    assert _texel_error({**base, "texel_error_p95_total": 6.1e-5}) == "95% of texels within <0.01%"
+    assert _texel_error({**base, "texel_error_p95_total": 0.0821}) == "95% of texels within +-8.2%"
+    assert _texel_error({**base, "texel_error_not_covered": ["contact_texels"]}).endswith("(contact texels not covered)")
+    draft = _texel_error({**base, "texel_error_p95": None, "texel_error_not_covered": ["interpolation"]})
+    assert "not estimated" in draft and "%" not in draft
