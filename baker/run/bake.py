@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -24,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from lightbake.core import progress
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
@@ -413,12 +415,10 @@ def _final_gather(b: _Bake) -> None:
 def _propagated(b: _Bake) -> None:
     """The radiosity's own Monte Carlo error carried into each texel (gather.propagated_error),
     apart from the gather's standard error: the report adds it to the texels' half-widths."""
-    import time
     t0 = time.perf_counter()
     b.propagated = np.zeros(len(b.tx))
     if b.ff.method == "none" or not b.ff.matrix.nnz:
         return
-    from lightbake.core.colour import LUMINANCE
     source_var = gather.patch_variance(b.pt, b.tx, (np.sqrt(b.dl.variance) @ LUMINANCE) ** 2)  # channels correlated
     rng = np.random.default_rng(np.random.SeedSequence([b.settings.seed, 30]))
     probes, var_f = solve.propagated_probes(b.ff, b.pt.albedo, source_var, b.reflected, b.settings.rays("ff_rays"), rng)
