@@ -86,17 +86,20 @@ def test_the_report_says_what_no_half_width_covers(tmp_path):
         assert e["texel_half_width_total"]["p95"] >= e["propagated"]["p95"] > 0
 
 
-def test_exact_light_has_no_error_and_claims_none(tmp_path):
-    """A point light over a black plane: shadow rays are exact; the half-width is 0 and so is the
-    error against I h / (h^2 + d^2)^(3/2) / pi averaged over each texel's sub-samples."""
+@pytest.mark.parametrize("sky", [None, (0.5, 0.5, 0.5)])
+def test_exact_light_has_no_error_and_claims_none(tmp_path, sky):
+    """A point light over a black plane, and with a uniform sky over it (an open floor): shadow
+    rays are exact, and cosine rays sample a uniform sky perfectly (each brings L, the mean L);
+    the half-width is 0 and so is the error against I h / (h^2 + d^2)^(3/2) / pi (+ L) averaged
+    over each texel's sub-samples."""
     h, intensity = 1.5, 40.0
     p = analytic.plane_with_point_light(tmp_path / "pt.glb", h, intensity)
-    res = bake(p, tmp_path / "o.glb", Settings(resolution=64))
+    res = bake(p, tmp_path / "o.glb", Settings(resolution=64, sky=sky))
     tx = res.texels
     live = tx.sample_triangle >= 0
     q = np.nan_to_num(tx.sample_position)
     e = intensity * h / (h * h + q[..., 0] ** 2 + q[..., 1] ** 2) ** 1.5 / np.pi
-    ref = np.where(live, e, 0).sum(1) / live.sum(1)
+    ref = np.where(live, e, 0).sum(1) / live.sum(1) + (0.0 if sky is None else sky[0])
     shown = tx.shown
     np.testing.assert_allclose(res.gathered.value[shown, 0], ref[shown], rtol=1e-9)
     assert (res.half_width_total[shown] == 0).all()
