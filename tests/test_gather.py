@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import stages
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.run.bake import bake
@@ -87,23 +88,48 @@ def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
 
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])
 def test_white_furnace(tmp_path, rho):
+    """Tolerances from the bake's own errors, no slack: a texel's standard error is the gather's
+    Monte Carlo error and the radiosity's propagated error together (sd below); the area-weighted
+    mean's error is at most the mean of its texels' (the propagated part is nearly one shift of the
+    room, fully correlated: its mean; the texels' own errors average down, so this bounds them).
+    4 standard errors: a normal draw passes with probability 0.99994. The patch radiosity's mean
+    is the lightmap's indirect part's source: the same bound, plus the solver's. Before issue 30
+    the texels took the gather's error alone and a 0.5% slack, and passed a 0.5% bias."""
     Le = 1.0
-    p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le)
+    p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le, size=2.0, cells=4)
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=64))
     ref = Le / (1 - rho)
     tx = res.texels
-    w = tx.area[tx.valid]
-    mean = (w @ res.gathered.value[tx.valid]) / w.sum()
-    np.testing.assert_allclose(mean, ref, rtol=0.005)
-    B = res.solution.radiosity
-    np.testing.assert_allclose((res.patches.area @ B) / res.patches.area.sum(), ref, rtol=0.005)
+    shown = tx.shown
+    w = tx.area[shown]
+    y = res.gathered.value[shown] @ LUMINANCE
+    sd = np.sqrt((res.gathered.std_error[shown] @ LUMINANCE) ** 2 + res.propagated_error[shown] ** 2)
+    mean_sd = (w @ sd) / w.sum()
+    assert abs((w @ y) / w.sum() - ref) < 4 * mean_sd
+    B = res.solution.radiosity @ LUMINANCE
+    bound = res.solution.error_bound * ref
+    assert abs((res.patches.area @ B) / res.patches.area.sum() - ref) < 4 * mean_sd + bound
     assert res.solution.error_bound < res.report["solver"]["tolerance"]
-    # Texel by texel, the error is within the estimated Monte Carlo error plus the solver's bound.
-    err = np.abs(res.gathered.value[tx.valid, 0] - ref)
-    assert np.mean(err < 4 * res.gathered.std_error[tx.valid, 0] + 0.005 * ref) > 0.999
+    # Texel by texel, within 4 standard errors: at most a normal tail's share (6e-5) and a few
+    # texels of heavy-tailed next-event samples near the edges, 0.1% of them.
+    assert np.mean(np.abs(y - ref) < 4 * sd) > 0.999
+
+
+def _pair_variance(c, per, step):
+    """The slow reference of kernels.mean_and_pair_var: mean of each run of `per` rows of c and
+    sum over pairs (k, k + step), k in the even blocks of `step`, of the squared difference / per^2."""
+    runs = c.reshape(-1, per, 3)
+    k = np.arange(per)
+    first = k[(k // step) % 2 == 0]
+    d = runs[:, first + step] - runs[:, first]
+    return runs.mean(1), (d ** 2).sum(1) / per ** 2
 
 
 def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
+    """The compiled means and collapsed-strata variances equal the slow reference: next-event
+    samples (mean_var: 16 a texel, a 4 x 4 grid, paired along u2: step 4) and the gather rays'
+    groups (consecutive pairs, each group's rows with the others' at 0); an odd count falls back
+    to the i.i.d. formula."""
     from lightbake.rays import kernels
     from lightbake.stages.gather_rays import mean_var
     rng = np.random.default_rng(4)
@@ -113,9 +139,17 @@ def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
     mean, var = np.empty((groups, b, 3)), np.empty((groups, b, 3))
     kernels.grouped_mean_and_var(c, of, per, mean, var)
     for g in range(groups):
-        m, v = mean_var(np.where((of == g)[:, None], c, 0.0), per)
-        np.testing.assert_array_equal(mean[g], m)
-        np.testing.assert_array_equal(var[g], v)
+        masked = np.where((of == g)[:, None], c, 0.0)
+        m, v = _pair_variance(masked, per, 1)
+        np.testing.assert_allclose(mean[g], m, rtol=1e-12)
+        np.testing.assert_allclose(var[g], v, rtol=1e-12)
+    m, v = mean_var(c, per)
+    m_ref, v_ref = _pair_variance(c, per, 4)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-12)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-12)
+    m, v = mean_var(c[:9 * b], 9)  # 3 x 3: odd, the i.i.d. formula
+    runs = c[:9 * b].reshape(b, 9, 3)
+    np.testing.assert_allclose(v, runs.var(1, ddof=1) / 9, rtol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["fence.glb", "tinted_glass.glb"])
@@ -140,3 +174,31 @@ def test_working_a_block_in_pieces_changes_no_result(tmp_path, monkeypatch, name
         monkeypatch.setattr(Tracer, "intersect", intersect)
     exrs = [sorted((tmp_path / str(p)).glob("*.exr")) for p in (1 << 30, 1 << 10)]
     assert exrs[0] and [e.read_bytes() for e in exrs[0]] == [e.read_bytes() for e in exrs[1]]
+
+
+def test_smooth_normals_do_not_bias_the_direct_light_by_its_sample_counts(tmp_path):
+    """A closed furnace as one smooth-shaded mesh (shading normals up to 55 degrees off the
+    geometric ones along its edges), every face emitting 1: the direct light is 1 everywhere.
+    Next-event samples once weighed by the shading cosine alone while the cosine rays, mirrored
+    above the geometric surface, have another density: the MIS-combined mean was 1 - 1.04% at 4
+    samples and 4 rays, 1 - 0.48% at 16 and 64 (issue 30's furnace deficit). Now each texel's
+    estimate is unbiased: the area mean over 4 seeds is within 4 of its standard error, the
+    texels' own (independent across texels and seeds), 0.18% here; the old code's mean, 1 - 1.23%,
+    is 6.7 of them."""
+    p = analytic.smooth_closed_box(tmp_path / "smooth.glb", 0.9, 1.0)
+    r = stages.run(p, Settings(resolution=64))
+    tx = r.texels
+    v = np.flatnonzero(tx.valid)
+    w = tx.area[v] / tx.area[v].sum()
+    lights = direct.EmitterSampler(r.scene)
+    means, variances = [], []
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        m, var, _ = direct.emitters(r.scene, tx, r.tracer, lights, 4, 4, rng)
+        gm, gv, _, _, _ = gather_rays.gather_rays_cast(r.scene, tx, r.patches, r.atlas, r.tracer, lights, 4, 4, rng,
+                                                       second=False)
+        means.append(w @ (m + gm[0])[v, 0])
+        variances.append(w ** 2 @ (var + gv[0])[v, 0])
+    se = np.sqrt(np.sum(variances)) / len(means)
+    assert abs(np.mean(means) - 1.0) < 4 * se, (np.mean(means), se)
+    assert se < 0.003

@@ -183,6 +183,32 @@ def cosine_dir(nx, ny, nz, gx, gy, gz, u1, u2):
     return dx, dy, dz
 
 
+@njit(inline="always", **_OPTS)
+def mirrored_cosine(nx, ny, nz, gx, gy, gz, dx, dy, dz):
+    """pi x the density in solid angle of cosine_dir's directions at the unit direction d, about the
+    shading normal n, mirrored above the geometric normal g: a direction above g is drawn straight
+    (n . d > 0) or as the mirror image M d = d - 2 (g . d) g of one drawn under g (n . M d > 0), so
+    the density is (max(n . d, 0) + max(n . M d, 0)) / pi, and 0 under g. Where n = g it is the
+    cosine n . d. Both estimators of the light a texel receives (the cosine rays and next-event
+    samples) weigh it by this, not by n . d: the rays bring the radiance of the directions they are
+    drawn in, so that their mean is the integral of L x this density; next-event samples with
+    n . d alone estimate a different integral (the mirrored share is missing), and their MIS
+    weight, larger with fewer rays, made the texel's mean depend on its sample counts."""
+    cg = gx * dx + gy * dy + gz * dz
+    if cg <= 0.0:
+        return 0.0
+    cs = nx * dx + ny * dy + nz * dz
+    cm = cs - 2.0 * cg * (nx * gx + ny * gy + nz * gz)
+    return max(cs, 0.0) + max(cm, 0.0)
+
+
+@njit(**_OPTS)
+def mirrored_cosines(ns, ng, d, out):
+    """out (m,) := mirrored_cosine of each ray (m, 3) arrays."""
+    for i in range(d.shape[0]):
+        out[i] = mirrored_cosine(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2], d[i, 0], d[i, 1], d[i, 2])
+
+
 @njit(**_OPTS)
 def cosine_rays(ns, ng, jitter, per, out):
     """Cosine-weighted directions (cosine_dir) about unit shading normals ns (m, 3), m a multiple
@@ -234,6 +260,15 @@ def _strata(per):
 @njit(**_OPTS)
 def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset, centre,
                 scale, origin, ns, d, o_local, d_local):
+    """gather_rays_with_normals without the geometric normals' output."""
+    ng = np.empty_like(ns)
+    gather_rays_with_normals(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset,
+                             centre, scale, origin, ns, ng, d, o_local, d_local)
+
+
+@njit(**_OPTS)
+def gather_rays_with_normals(rows, per, keys, jitter, sample_triangle, sample_position, sample_normal, normals, offset,
+                             centre, scale, origin, ns, ng, d, o_local, d_local):
     """ray_origins, cosine_rays and to_local in one pass, the same numbers bit for bit: `per`
     cosine-weighted rays from each texel in rows, with keys (len(rows), per) and jitter
     (len(rows) * per, 2) uniform numbers used as those kernels use them. Outputs
@@ -260,7 +295,7 @@ def gather_rays(rows, per, keys, jitter, sample_triangle, sample_position, sampl
                 g = normals[tr, c] if tr >= 0 else 0.0
                 n = sample_normal[row, s, c]
                 o = sample_position[row, s, c] + g * offset
-                ns[i, c], origin[i, c] = n, o
+                ns[i, c], ng[i, c], origin[i, c] = n, g, o
                 a[c, j], a[3 + c, j] = n, g
                 o_local[i, c] = (o - centre[c]) * inv
         _directions(jitter, base, b1, b2, s1, s2, a, x, y, z)
@@ -315,25 +350,54 @@ def patch_of_hits(tri, u, v, atlas_uv, atlas_of, sizes, offset, pixels, tri_char
 @njit(inline="always", **_OPTS)
 def mean_and_var(s, s2, n):
     """Mean of n samples from their sum s and sum of squares s2, and the variance of that mean,
-    (s2 - n m^2) / (n (n - 1)) (0 for one sample)."""
+    (s2 - n m^2) / (n (n - 1)) (0 for one sample): for independent samples. The ray stages'
+    samples are stratified: mean_and_pair_var."""
     m = s / n
     return m, (max(s2 - n * m * m, 0.0) / (n * (n - 1)) if n > 1 else 0.0)
 
 
+@njit(inline="always", **_OPTS)
+def mean_and_pair_var(s, s2, sd, n):
+    """Mean of n stratified samples (one a stratum, samples 2k and 2k + 1 in neighbouring strata:
+    cosine_rays', emitter_samples' and sampling.stratified's order) from their sum s, and the
+    variance of that mean by collapsed strata (Cochran, Sampling Techniques, 5A.12): sd the sum
+    over the pairs of (x_2k - x_2k+1)^2, whose expectation is the sum of the strata's variances
+    plus that of the pairs' squared mean differences, so sd / n^2 over-estimates the stratified
+    mean's variance by those differences alone (small where the integrand is smooth over two
+    strata). The i.i.d. formula (mean_and_var) ignores the strata and over-estimates it by the
+    whole spread of the strata's means: a furnace's texels were within their 95% half-width 99%
+    of the time. For an odd n, mean_and_var (s2 the sum of squares)."""
+    m = s / n
+    if n % 2 or n < 2:
+        return mean_and_var(s, s2, n)
+    return m, sd / (n * n)
+
+
 @njit(**_OPTS)
 def mean_and_var_of_mean(c, per, mean, var):
-    """Mean of each run of `per` consecutive rows of c (b * per, 3) and the variance of that mean
-    (s2 - n m^2) / (n (n - 1)) (0 for per 1); outputs (b, 3)."""
+    """Mean of each run of `per` consecutive rows of c (b * per, 3), next-event samples in
+    emitter_samples' or sampling.stratified's strata, and the variance of that mean
+    (mean_and_pair_var), the pairs in neighbouring u2 strata of one u1 column where per is a
+    square of an even side (k and k + side, k in the even rows): u1 chooses the emitter triangle
+    along the power cdf, whose neighbouring intervals may be other faces, u2 only the point in
+    it; else samples 2k and 2k + 1. Outputs (b, 3)."""
     b = c.shape[0] // per
+    side = int(round(math.sqrt(per)))
+    step = side if (side * side == per and side % 2 == 0) else 1
     for r in range(b):
+        base = r * per
         for k in range(3):
             s = 0.0
             s2 = 0.0
-            for j in range(r * per, (r + 1) * per):
+            sd = 0.0
+            for j in range(base, base + per):
                 x = c[j, k]
                 s += x
                 s2 += x * x
-            mean[r, k], var[r, k] = mean_and_var(s, s2, per)
+                if ((j - base) // step) % 2:
+                    y = c[j - step, k]
+                    sd += (x - y) * (x - y)
+            mean[r, k], var[r, k] = mean_and_pair_var(s, s2, sd, per)
 
 
 @njit(**_OPTS)
@@ -343,38 +407,53 @@ def grouped_mean_and_var(c, group, per, mean, var):
     groups, b = mean.shape[0], c.shape[0] // per
     s = np.zeros((groups, 3))
     s2 = np.zeros((groups, 3))
+    sd = np.zeros((groups, 3))
     for r in range(b):
         s[:] = 0.0
         s2[:] = 0.0
+        sd[:] = 0.0
         for j in range(r * per, (r + 1) * per):
             g = group[j]
             for k in range(3):
                 x = c[j, k]
                 s[g, k] += x
                 s2[g, k] += x * x
+            if (j - r * per) % 2:  # the pair (j - 1, j): each group's difference, the other's rows at 0
+                a = group[j - 1]
+                for k in range(3):
+                    if a == g:
+                        sd[g, k] += (c[j, k] - c[j - 1, k]) ** 2
+                    else:
+                        sd[g, k] += c[j, k] * c[j, k]
+                        sd[a, k] += c[j - 1, k] * c[j - 1, k]
         for g in range(groups):
             for k in range(3):
-                mean[g, r, k], var[g, r, k] = mean_and_var(s[g, k], s2[g, k], per)
+                mean[g, r, k], var[g, r, k] = mean_and_pair_var(s[g, k], s2[g, k], sd[g, k], per)
 
 
 @njit(**_OPTS)
 def lookup_mean_and_var(hits, table, mean, var):
     """For each row of hits (b, G) (patch indices; -2 = miss, other negatives = nothing), the mean
     of table (q, 3) over the row's entries (a miss or nothing counts 0: the sky was direct light)
-    and the variance of that mean; outputs (b, 3)."""
+    and the variance of that mean (mean_and_pair_var: a row's entries are its rays in stratum
+    order); outputs (b, 3)."""
     b, n = hits.shape
     q = table.shape[0]
     for r in range(b):
         for k in range(3):
             s = 0.0
             s2 = 0.0
+            sd = 0.0
+            prev = 0.0
             for j in range(n):
                 h = hits[r, j]
-                if h >= 0 and h < q:
-                    x = table[h, k]
-                    s += x
-                    s2 += x * x
-            mean[r, k], var[r, k] = mean_and_var(s, s2, n)
+                x = table[h, k] if (h >= 0 and h < q) else 0.0
+                s += x
+                s2 += x * x
+                if j % 2:
+                    sd += (x - prev) * (x - prev)
+                prev = x
+            mean[r, k], var[r, k] = mean_and_pair_var(s, s2, sd, n)
 
 
 @njit(**_OPTS)
@@ -424,10 +503,18 @@ def patch_origins(block, per, keys, jitter, pick, lo, hi, first, last, cum, orde
 
 @njit(inline="always", **_OPTS)
 def emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
-    """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel) that met an emitter
-    at distance dist, against `samples` next-event samples (emitters chosen by power, a point
-    uniform in the triangle: pdf power / total / area in area measure)."""
-    cos_r = max(nx * dx + ny * dy + nz * dz, 1e-12)
+    """emitter_hit_weight_shaded where the shading normal is the geometric one."""
+    return emitter_hit_weight_shaded(nx, ny, nz, nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays,
+                                     samples)
+
+
+@njit(inline="always", **_OPTS)
+def emitter_hit_weight_shaded(nx, ny, nz, gx, gy, gz, dx, dy, dz, dist, ex, ey, ez, power, area, total, rays, samples):
+    """Balance-heuristic MIS weight of a cosine gather ray (`rays` a texel, about the shading
+    normal n, mirrored above the geometric normal g: density mirrored_cosine / pi) that met an
+    emitter at distance dist, against `samples` next-event samples (emitters chosen by power, a
+    point uniform in the triangle: pdf power / total / area in area measure)."""
+    cos_r = max(mirrored_cosine(nx, ny, nz, gx, gy, gz, dx, dy, dz), 1e-12)
     cos_e = abs(ex * dx + ey * dy + ez * dz)
     p_solid = power / total / max(area, 1e-300) * dist * dist / max(cos_e, 1e-12)
     a = rays * cos_r / math.pi
@@ -438,11 +525,20 @@ def emitter_hit_weight(nx, ny, nz, dx, dy, dz, dist, ex, ey, ez, power, area, to
 @njit(**_OPTS)
 def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas, total, normals, le, rays,
                 samples, sky, miss, kept, weight, contrib):
+    """gather_hits_shaded for rays whose shading normal is the geometric one (ng = ns)."""
+    gather_hits_shaded(tri, front, dist, patch, ns, ns, d, base, power, double_sided, areas, total, normals, le, rays,
+                       samples, sky, miss, kept, weight, contrib)
+
+
+@njit(**_OPTS)
+def gather_hits_shaded(tri, front, dist, patch, ns, ng, d, base, power, double_sided, areas, total, normals, le, rays,
+                       samples, sky, miss, kept, weight, contrib):
     """What each cosine gather ray brings back, given its hit (tri, front, dist) and the patch
     there (patch_of_hits):
     kept: the patch front met (the indirect light after the solve), `miss` for a ray that escaped,
     -1 for anything else (a back face, no patch);
-    weight: for a ray that met an emitter's lit side, its balance-heuristic MIS weight against
+    weight: for a ray that met an emitter's lit side, its balance-heuristic MIS weight (the ray's
+    density mirrored_cosine / pi, from its shading and geometric normals ns, ng) against
     `samples` next-event samples a texel (emitters chosen by power, a point uniform in the
     triangle: pdf power / total / area in area measure), else 0;
     contrib (m, 3): weight x the emitter's mean radiance le[tri], or the uniform sky's radiance for
@@ -463,8 +559,9 @@ def gather_hits(tri, front, dist, patch, ns, d, base, power, double_sided, areas
         b = base[tr]
         if power[b] <= 0 or not (front[i] or double_sided[b]):
             continue
-        w = emitter_hit_weight(ns[i, 0], ns[i, 1], ns[i, 2], d[i, 0], d[i, 1], d[i, 2], dist[i],
-                                normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b], total, rays, samples)
+        w = emitter_hit_weight_shaded(ns[i, 0], ns[i, 1], ns[i, 2], ng[i, 0], ng[i, 1], ng[i, 2], d[i, 0], d[i, 1],
+                                       d[i, 2], dist[i], normals[tr, 0], normals[tr, 1], normals[tr, 2], power[b], areas[b],
+                                       total, rays, samples)
         weight[i] = w
         for c in range(3):
             contrib[i, c] = le[tr, c] * w
@@ -477,8 +574,9 @@ def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double
     grid when per is a square, else 1D strata in u1), jitter (m, 2) uniform numbers: u1 picks an
     emissive triangle by power (cdf (n,)), its position inside the triangle's cdf interval and u2
     a point uniform in it. Outputs: direction (m, 3) unit and dist (m,) to the point, bary (m, 3)
-    and tri (m,) of the point, and factor (m,) = MIS weight x cos_r / (pi p_solid) (balance
-    heuristic against `rays` cosine gather rays), 0 where the point is behind the receiver or the
+    and tri (m,) of the point, and factor (m,) = MIS weight x c / (pi p_solid) (balance
+    heuristic against `rays` cosine gather rays), c the cosine rays' mirrored_cosine (the shading
+    cosine where ns = ng), 0 where the point is behind the receiver or the
     emitter, or closer than 4 offsets; the caller multiplies by the light that arrives."""
     side = int(round(math.sqrt(per)))
     n = cdf.shape[0]
@@ -512,6 +610,9 @@ def emitter_samples(origin, ns, ng, jitter, per, cdf, positions, normals, double
         if double_sided[t]:
             cos_e = abs(cos_e)
         cos_g = ng[i, 0] * lx + ng[i, 1] * ly + ng[i, 2] * lz
+        if cos_g > 0:  # the cosine rays' density (mirrored_cosine): the integrand both estimators share
+            cos_r = max(cos_r, 0.0) + max(cos_r - 2.0 * cos_g * (ns[i, 0] * ng[i, 0] + ns[i, 1] * ng[i, 1]
+                                                                  + ns[i, 2] * ng[i, 2]), 0.0)
         if cos_r <= 0 or cos_e <= 0 or cos_g <= 0 or d <= 4 * offset:
             factor[i] = 0.0
             continue

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -24,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from lightbake.core import progress
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
@@ -108,6 +110,10 @@ class _Bake:
     reflected: np.ndarray = None  # (q, 3) the patches' reflected radiosity, B - Le
     adaptive: dict = None  # the report's adaptive sampling
     half_width: np.ndarray = None  # (t,) each texel's relative 95% half-width after adaptive sampling
+    propagated: np.ndarray = None  # (t,) the radiosity's error carried into each texel (luminance standard error)
+    propagated_seconds: float = 0.0
+    propagated_probes: int = 0
+    half_width_total: np.ndarray = None  # (t,) the gather's and the propagated half-width together (gather.total_half_width)
     written: dict = None
     ao: object = None  # stages.ao.Occlusion with --ao
     probes: object = None  # stages.probes.Probes with --probes
@@ -159,7 +165,8 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
             b.tracer.close()
     return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
                       form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps, ao=b.ao,
-                      probes=b.probes, directional=b.directional)
+                      probes=b.probes, directional=b.directional, half_width_total=b.half_width_total,
+                      propagated_error=b.propagated)
 
 
 def _run(b: _Bake, step: Step) -> None:
@@ -399,8 +406,29 @@ def _final_gather(b: _Bake) -> None:
     reflected = sol.radiosity  # the system carries reflected light; emission is added back here
     b.sol = dataclasses.replace(sol, radiosity=reflected + b.pt.emission)
     patch_indirect = np.asarray(b.ff.matrix.astype(np.float64) @ reflected)
+    b.dl = dataclasses.replace(b.dl, variance=gather.pool_variance(b.pt, b.tx, b.dl.variance))
     b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
     b.reflected = reflected
+    _propagated(b)
+
+
+def _propagated(b: _Bake) -> None:
+    """The radiosity's own Monte Carlo error carried into each texel (gather.propagated_error),
+    apart from the gather's standard error: the report adds it to the texels' half-widths."""
+    t0 = time.perf_counter()
+    b.propagated = np.zeros(len(b.tx))
+    if b.ff.method == "none" or not b.ff.matrix.nnz:
+        return
+    source_var = gather.patch_variance(b.pt, b.tx, (np.sqrt(b.dl.variance) @ LUMINANCE) ** 2)  # channels correlated
+    rng = np.random.default_rng(np.random.SeedSequence([b.settings.seed, 30]))
+    probes, var_f = solve.propagated_probes(b.ff, b.pt.albedo, source_var, b.reflected, b.settings.rays("ff_rays"), rng)
+    if b.dl.hits.shape[1] == 0:
+        b.propagated = gather.draft_propagated_error(b.tx, b.pt, b.ff.matrix.astype(np.float64), probes, var_f,
+                                                     b.settings.patch_texels)
+    else:
+        b.propagated = gather.propagated_error(b.tx, b.pt, b.dl, probes, var_f, b.settings.patch_texels)
+    b.propagated_seconds = time.perf_counter() - t0
+    b.propagated_probes = len(probes)
 
 
 def _adaptive(b: _Bake) -> None:
@@ -446,6 +474,8 @@ def _half_widths(h, shown) -> dict:
 def _gather_done(b: _Bake) -> None:
     """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
     b.gather_done = b.clock.elapsed()
+    if b.propagated is not None:  # the texels' half-widths with the propagated error (the report's)
+        b.half_width_total = gather.total_half_width(b.gathered, b.propagated, b.propagated_probes, adaptive.seen(b.tx))
     if not b.has_lights:
         b.clock.skip("gather", "no light in the scene: the lightmap is black")
     b.tracer.close()

@@ -107,7 +107,12 @@ class Report:
     EXR per atlas; intensity: the MOZ_lightmap intensity; stages: [{name, seconds, skipped,
     reason, spans}]; solver: {method, iterations, tolerance, residual, error_bound, seconds,
     history [{seconds, residual, unshot}]}; error: the solver's and the gather's errors and when
-    each was reached; rays: {form_factors, gather, direct, texels, ao, probes, total}; patches, texels,
+    each was reached, and (issue 30) propagated {median, p95, worst, probes, seconds, method,
+    degrees_of_freedom, tolerance}: the radiosity's Monte Carlo error carried into the texels, as
+    relative 95% half-widths; texel_half_width_total {median, p95, worst}: the gather's and the
+    propagated together; not_monte_carlo: errors no half-width covers (draft's interpolation,
+    contact texels); coverage_basis: what the figures mean; rays: {form_factors, gather, direct,
+    texels, ao, probes, total}; patches, texels,
     texels_invalid, texels_pushed, triangles, atlases, texels_per_metre; form_factors: {method,
     nonzeros, row_sum_mean}; energy: {emitted, absorbed}; lightmap_mean_luminance; left_out: what
     the load left out and why; work_left_out: what was not computed because it could not matter;
@@ -309,6 +314,7 @@ def assemble(b, report_path: Path) -> Report:
                "gather_relative_rms_std_error": rel_rms_se,
                "texel_half_width": b.adaptive["half_width"],
                "gather_reached_at": b.gather_done,
+               **_error_with_propagated(b, seen),
                "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
                        "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
                        "emitted-and-reflected source power; gather_relative_rms_std_error is the area-weighted "
@@ -349,6 +355,53 @@ def assemble(b, report_path: Path) -> Report:
         directional=b.directional.summary(b.tx) if b.directional is not None else None,
         texel_density=texels.texel_density(b.scene, b.atlas),
     )
+
+
+def _quantiles(h) -> dict:
+    return {"median": float(np.median(h)) if len(h) else 0.0, "p95": float(np.percentile(h, 95)) if len(h) else 0.0,
+            "worst": float(h.max(initial=0.0))}
+
+
+def _error_with_propagated(b, seen) -> dict:
+    """The error keys issue 30 added: propagated (the radiosity's own Monte Carlo error carried
+    into each texel, as a relative 95% half-width alone), texel_half_width_total (the gather's and
+    the propagated together: what a texel's error against the converged value is within, 95% of
+    the time), not_monte_carlo (errors no half-width covers) and coverage_basis (what they mean)."""
+    from lightbake.stages import gather
+    from lightbake.stages import solve as solve_stage
+    tx = b.tx
+    lit = seen & (b.gathered.value.max(1) > 0)
+    k = b.propagated_probes
+    prop = b.propagated if b.propagated is not None else np.zeros(len(tx))
+    if b.half_width_total is None:
+        b.half_width_total = gather.total_half_width(b.gathered, prop, k, seen)
+    total = b.half_width_total
+    alone = gather.total_half_width(b.gathered, prop, k, seen, gather_error=False)
+    draft = b.dl is not None and b.dl.hits.shape[1] == 0
+    not_mc = {}
+    if draft:
+        not_mc["interpolation"] = ("draft: indirect light is interpolated from the patches; its interpolation "
+                                   "error is not a Monte Carlo error and no half-width here covers it")
+    if tx.mixed is not None and bool((tx.mixed & lit).any()):
+        not_mc["contact_texels"] = {"count": int((tx.mixed & lit).sum()),
+                                    "what": "texels straddling a contact or a gap's edge: their value mixes two "
+                                            "sides, an error of the texel's footprint, not of sampling"}
+    return {"propagated": {**_quantiles(alone[lit]), "probes": k, "seconds": b.propagated_seconds,
+                           "method": "first-order propagation: (I - rho F)^-1 applied to random probes of the "
+                                     "patch sources' Monte Carlo errors (direct light and form-factor rows)",
+                           "degrees_of_freedom": k, "tolerance": solve_stage.PROBE_RTOL},
+            "texel_half_width_total": _quantiles(total[lit]),
+            "not_monte_carlo": not_mc,
+            "coverage_basis": "texel_half_width_total is z sqrt(se^2 + (t_k/z)^2 p^2) / max(Y, 5% of the mean), "
+                              "luminance, before denoising and seam stitching: se the gather's Monte Carlo "
+                              "standard error (collapsed strata: pairs of neighbouring strata; pooled over the "
+                              "texel's patch), p the propagated error of the radiosity the texel's rays look up "
+                              "(first-order, k random probes: Student's t with k degrees of freedom); "
+                              "texel_half_width (adaptive sampling's) leaves p out. Texels share patches, so "
+                              "their errors are correlated: in a stiff closed room most of p is one shift of the "
+                              "whole room, one draw a bake, and coverage is a property of seeds there, not of "
+                              "texels. Measured coverage: docs/benchmarks.md (issue 30). "
+                              "Errors in not_monte_carlo are not covered."}
 
 
 def _work_left_out(tx, pt, ff, sol, clock) -> dict:

@@ -15,6 +15,7 @@ import logging
 
 import numpy as np
 
+from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Gathered, Patches, Texels
 from lightbake.rays import kernels
 from lightbake.stages.direct import Direct
@@ -46,9 +47,25 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
         table = reflected if dl.second is None else np.concatenate([reflected, dl.second.reflected(reflected)])
         indirect, ind_var = np.empty((t, 3)), np.empty((t, 3))
         kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), indirect, ind_var)
+        ind_var = pool_variance(patches, texels, ind_var)
+    # dl.variance pooled by the caller (pool_variance: run.bake replaces the Direct's before this)
     return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
                     std_error=np.sqrt(dl.variance + ind_var),
                     rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})
+
+
+def pool_variance(patches: Patches, texels: Texels, variance: np.ndarray) -> np.ndarray:
+    """(t, 3) each valid texel's estimated variance replaced by the area-weighted mean of its
+    patch's (4 x 4 texels at the default patch size): a texel's own estimate rests on a handful
+    of sample pairs (next-event estimation's 16 samples are 8 pairs, mean_and_pair_var) of a
+    heavy-tailed contribution, so it is usually too small and now and then far too large; its
+    texels' true variances are nearly equal where the light is smooth over a patch, and pooled,
+    the estimate has the degrees of freedom of the patch's pairs. Measured on a furnace (24
+    seeds, tests/test_coverage.py): next-event estimation's own 95% intervals covered 79-86% of
+    texels, pooled 95%. Where the variance changes within a patch (a shadow edge across it) the
+    pooled figure spreads it over the patch's texels."""
+    pooled = patch_average(patches, texels, variance)[patches.texel_patch]
+    return np.where(texels.valid[:, None], pooled, variance)
 
 
 def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch_texels: int) -> np.ndarray:
@@ -88,3 +105,82 @@ def interpolate(patches: Patches, texels: Texels, patch_value: np.ndarray, patch
     acc[none] = patch_value[patches.texel_patch[none]]
     wsum[none] = 1.0
     return acc / wsum[:, None]
+
+
+def patch_variance(patches: Patches, texels: Texels, per_texel: np.ndarray) -> np.ndarray:
+    """(q,) variance of patch_average of a quantity whose texels' errors are independent, with
+    variances per_texel (t,): sum_k w_k^2 var_k / (sum_k w_k)^2."""
+    w = np.where(texels.valid, texels.area, 0.0)
+    q = len(patches)
+    s = np.bincount(patches.texel_patch, weights=w, minlength=q)
+    v = np.bincount(patches.texel_patch, weights=w * w * per_texel, minlength=q)
+    return v / np.where(s > 0, s * s, 1.0)
+
+
+def propagated_error(texels: Texels, patches: Patches, dl: Direct, probes: np.ndarray, var_f: np.ndarray,
+                     patch_texels: int) -> np.ndarray:
+    """(t,) the standard error (luminance) that the radiosity's own error (stages.solve's
+    propagated_probes: X (K, q) samples of the reflected radiosity's error) leaves in each texel's
+    indirect light: each probe looked up as the texel's gather rays look R up (their mean over
+    the rays' hits; a second bounce's row takes its patches' mean times its albedo), or in draft
+    interpolated as the irradiance is, (F x)_i, plus the patch's own form-factor row's variance
+    var_f; the root mean square over the probes. Separate from the gather's Monte Carlo error
+    (Gathered.std_error), which adaptive sampling drives down: more gather rays do not shrink it."""
+    t = len(texels)
+    K = len(probes)
+    if K == 0:
+        return np.zeros(t)
+    sq = np.zeros(t)
+    second_albedo = None if dl.second is None else dl.second.albedo @ LUMINANCE
+    for a in range(0, K, 3):  # three probes a pass, one a colour channel of the lookup's table
+        cols = probes[a:a + 3]
+        table = np.zeros((probes.shape[1], 3))
+        table[:, :len(cols)] = cols.T
+        if dl.second is not None:
+            met = dl.second.patch >= 0
+            arriving = np.where(met[..., None], table[np.maximum(dl.second.patch, 0)], 0.0).mean(1)
+            table = np.concatenate([table, second_albedo[:, None] * arriving])
+        mean, var = np.empty((t, 3)), np.empty((t, 3))
+        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), mean, var)
+        sq += (mean[:, :len(cols)] ** 2).sum(1)
+    return np.sqrt(sq / K)
+
+
+def draft_propagated_error(texels: Texels, patches: Patches, F, probes: np.ndarray, var_f: np.ndarray,
+                           patch_texels: int) -> np.ndarray:
+    """propagated_error for draft, whose indirect light interpolates each patch's (F R)_i: the
+    probes through F, interpolated, and the patch rows' own variance var_f interpolated."""
+    K = len(probes)
+    if K == 0:
+        return np.zeros(len(texels))
+    through = np.asarray(F @ probes.T)  # (q, K)
+    sq = np.zeros(len(texels))
+    for a in range(0, K, 3):
+        cols = through[:, a:a + 3]
+        v = np.zeros((len(patches), 3))
+        v[:, :cols.shape[1]] = cols
+        sq += (interpolate(patches, texels, v, patch_texels)[:, :cols.shape[1]] ** 2).sum(1)
+    own = interpolate(patches, texels, np.repeat(var_f[:, None], 3, 1), patch_texels)[:, 0]
+    return np.sqrt(sq / K + np.maximum(own, 0.0))
+
+
+def total_half_width(gathered: Gathered, propagated: np.ndarray, probes: int, shown: np.ndarray,
+                     gather_error: bool = True) -> np.ndarray:
+    """(t,) each texel's relative 95% half-width (luminance) with the radiosity's propagated error:
+    z sqrt(se^2 + (t_k / z)^2 p^2) / max(Y, FLOOR x the mean shown Y), as stages.adaptive measures
+    the gather's alone (its Z95 and FLOOR), se the gather's standard error, p the propagated
+    (propagated_error) estimated from k probes, so that a 95% interval takes Student's t with k
+    degrees of freedom for it, folded into its variance. A texel's channels come from the same
+    rays: their errors add (se = std_error @ LUMINANCE, exact for a grey texel; the quadrature
+    sum would be 25% short there). gather_error False: the propagated part alone. 0 where not
+    shown."""
+    from scipy.stats import t as student
+
+    from lightbake.stages.adaptive import FLOOR, Z95
+    y = gathered.value @ LUMINANCE
+    lit = shown & (gathered.value.max(1) > 0)
+    floor = max(FLOOR * float(y[lit].mean()) if lit.any() else 0.0, 1e-300)
+    se = gathered.std_error @ LUMINANCE if gather_error else 0.0
+    inflate = (float(student.ppf(0.975, probes)) / Z95) ** 2 if probes else 1.0
+    out = Z95 * np.sqrt(se ** 2 + inflate * propagated ** 2) / np.maximum(y, floor)
+    return np.where(shown, out, 0.0)
