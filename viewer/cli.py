@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .render import MODES, TONES
+from .render import LIGHTMAP_FILTERS, MODES, TONES
 from .scene import ViewerError
 
 
@@ -38,7 +38,8 @@ def add_parser(sub, parents=()):
                        description="Show a lightmapped glTF as a game engine would: base colour times the MOZ_lightmap "
                                    "lightmap (on TEXCOORD_1) plus emission. With --screenshot, render headless (EGL) "
                                    "into a PNG and exit. In the window: drag to orbit, right-drag to pan, wheel to "
-                                   "zoom, keys 1-5 for the modes, +/- exposure, A auto exposure, C cameras, S screenshot, Esc quit.")
+                                   "zoom, keys 1-5 for the modes, +/- exposure, A auto exposure, C cameras, B bicubic/bilinear "
+                                   "lightmap filter, S screenshot, Esc quit.")
     p.add_argument("input", help="the .glb or .gltf to show")
     p.add_argument("--screenshot", metavar="PNG", help="render headless into this PNG and exit")
     p.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT (default 1280x720)")
@@ -56,6 +57,9 @@ def add_parser(sub, parents=()):
     p.add_argument("--exposure", default="auto", help="exposure in stops (EV), or 'auto' (default): metered so that "
                                                       "the scene shows neither black nor white, in any units")
     p.add_argument("--mode", choices=MODES, default="lit", help="what to show (default lit)")
+    p.add_argument("--lightmap-filter", choices=LIGHTMAP_FILTERS, default="bicubic",
+                   help="how the lightmap and directional maps are sampled: bicubic (default: a cubic B-spline "
+                        "from 4 bilinear taps, as Godot 4.3 samples lightmaps) or bilinear (one tap, as most engines)")
     p.add_argument("--tone", choices=TONES, default="clamp", help="tone curve (default clamp: linear, clipped at 1)")
     p.add_argument("--frames", type=int, default=0, help="open the window, close it after this many frames; with "
                                                           "--screenshot, save the window's last frame (scripted checks)")
@@ -76,10 +80,10 @@ def cmd_view(a) -> int:
     if a.screenshot and not a.frames:
         from .render import screenshot
         screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at, sphere,
-                   not a.no_directional)
+                   not a.no_directional, a.lightmap_filter)
         print(f"wrote {a.screenshot}")
         return 0
     from . import scene, window
     return window.run(a.input, scene.read(a.input), size, a.camera, exposure, a.mode, a.tone, frames=a.frames,
                       capture=a.screenshot, look_from=look_from, look_at=look_at, probe_sphere=sphere,
-                      directional=not a.no_directional)
+                      directional=not a.no_directional, lightmap_filter=a.lightmap_filter)

@@ -1,11 +1,19 @@
 """Draws a View with moderngl, as a game engine would shade a lightmapped glTF.
 
 Shading (mode 'lit'): base colour (factor x texture, the texture decoded from sRGB by the GPU)
-times the lightmap (MOZ_lightmap texture, sRGB-decoded, bilinear, times its intensity) times
-2^exposure, plus emission times 2^exposure. Primitives without a lightmap show their base colour
+times the lightmap (MOZ_lightmap texture, sRGB-decoded, times its intensity) times 2^exposure,
+plus emission times 2^exposure. Primitives without a lightmap show their base colour
 unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour per lightmap chart),
 'uv-density' (metres per lightmap texel, blue fine to red coarse, log scale over a factor of 16
 about the median).
+
+Lightmap filter ('bicubic', the default, or 'bilinear'): the textures on TEXCOORD_1 that hold
+light (the lightmap, PNG, RGBM or EXR, and the three directional maps) are read either by one
+bilinear tap or by a cubic B-spline over the 4x4 texels about the point, made of four bilinear
+taps at offsets that fold the B-spline's weights in (Sigg and Hadwiger, GPU Gems 2 ch. 20; what
+Godot 4.3 does for its lightmaps). The B-spline is smooth (C2) where bilinear shows the texel
+grid as diamond-shaped steps, but it approximates rather than interpolates: it blurs over about
+one texel more, so its footprint reaches 2 texels beyond a chart's edge (bilinear: 1).
 
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
@@ -43,6 +51,7 @@ AUTO_FLOOR = 0.05  # ... raised (at most AUTO_LIFT stops) where that leaves the 
 AUTO_LIFT = 3.0
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance of linear RGB
 TONES = ("clamp", "reinhard")
+LIGHTMAP_FILTERS = ("bicubic", "bilinear")
 _IDENTITY = np.eye(3)
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_RGBA8 = 0x8058
@@ -73,6 +82,7 @@ uniform sampler2D normal_tex; uniform bool has_normal; uniform float normal_scal
 uniform mat3 normal_xf;
 uniform sampler2D dir_r; uniform sampler2D dir_g; uniform sampler2D dir_b; uniform bool has_dir;
 uniform vec3 dir_scale[3]; uniform vec3 dir_bias[3];
+uniform bool lm_bicubic;  // the lightmap filter: cubic B-spline (4 bilinear taps) or bilinear
 in vec2 v_uv0; in vec2 v_uv1; in vec3 v_nrm; in vec4 v_tan;
 out vec4 f_color;
 vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
@@ -80,6 +90,25 @@ ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(i
 // The texture coordinates come with v flipped for OpenGL's image rows (1 - v): the transform is
 // glTF's, so it applies between two flips.
 vec2 moved(mat3 m, vec2 t) { vec3 g = m * vec3(t.x, 1.0 - t.y, 1.0); return vec2(g.x, 1.0 - g.y); }
+// Uniform cubic B-spline over the 4x4 texels about uv as four bilinear taps: per axis, the weights
+// (w0, w1) and (w2, w3) of neighbouring texel pairs become one tap each, placed between the pair
+// at w1 / (w0 + w1) (and w3 / (w2 + w3)), weighted by their sum.
+vec4 bspline_tap(sampler2D tex, vec2 uv) {
+    vec2 size = vec2(textureSize(tex, 0));
+    vec2 st = uv * size - 0.5;
+    vec2 i = floor(st);
+    vec2 f = st - i;
+    vec2 f2 = f * f, f3 = f2 * f;
+    vec2 w0 = (1.0 - 3.0 * f + 3.0 * f2 - f3) / 6.0;
+    vec2 w1 = (4.0 - 6.0 * f2 + 3.0 * f3) / 6.0;
+    vec2 w2 = (1.0 + 3.0 * f + 3.0 * f2 - 3.0 * f3) / 6.0;
+    vec2 w3 = f3 / 6.0;
+    vec2 g0 = w0 + w1, g1 = w2 + w3;
+    vec2 p0 = (i - 0.5 + w1 / g0) / size, p1 = (i + 1.5 + w3 / g1) / size;  // texel k's centre: (k + 0.5) / size
+    return g0.y * (g0.x * texture(tex, vec2(p0.x, p0.y)) + g1.x * texture(tex, vec2(p1.x, p0.y)))
+         + g1.y * (g0.x * texture(tex, vec2(p0.x, p1.y)) + g1.x * texture(tex, vec2(p1.x, p1.y)));
+}
+vec4 light_tap(sampler2D tex, vec2 uv) { return lm_bicubic ? bspline_tap(tex, uv) : texture(tex, uv); }
 void main() {
     vec4 base = base_factor;
     if (has_base) base *= texture(base_tex, moved(base_xf, base_on_uv1 ? v_uv1 : v_uv0));
@@ -88,7 +117,7 @@ void main() {
     if (alpha_mode == 2) alpha = clamp(base.a, 0.0, 1.0);  // BLEND
     vec3 emit = emission;
     if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
-    vec4 lm_texel = texture(lightmap, v_uv1);
+    vec4 lm_texel = light_tap(lightmap, v_uv1);
     vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
     if (has_lm && has_dir) {
         vec3 n = normalize(v_nrm);
@@ -102,9 +131,9 @@ void main() {
             nm = normalize(t * m.x + b * m.y + n * m.z);
         }
         vec3 dn = nm - n;
-        vec3 ur = texture(dir_r, v_uv1).rgb * dir_scale[0] + dir_bias[0];
-        vec3 ug = texture(dir_g, v_uv1).rgb * dir_scale[1] + dir_bias[1];
-        vec3 ub = texture(dir_b, v_uv1).rgb * dir_scale[2] + dir_bias[2];
+        vec3 ur = light_tap(dir_r, v_uv1).rgb * dir_scale[0] + dir_bias[0];
+        vec3 ug = light_tap(dir_g, v_uv1).rgb * dir_scale[1] + dir_bias[1];
+        vec3 ub = light_tap(dir_b, v_uv1).rgb * dir_scale[2] + dir_bias[2];
         light *= max(vec3(0.0), 1.0 + vec3(dot(ur, dn), dot(ug, dn), dot(ub, dn)));
     }
     float gain = exp2(exposure);
@@ -255,12 +284,17 @@ def auto_camera(bounds, yfov=np.radians(45), aspect=16 / 9):
 class Renderer:
     """Holds the GPU resources of one View on one moderngl context."""
 
-    def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None, directional: bool = True):
+    def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None, directional: bool = True,
+                 lightmap_filter: str = "bicubic"):
         """probe_sphere: a point where a test sphere (albedo PROBE_ALBEDO) lit by the file's light
         probes is drawn, as a dynamic object in an engine would be. directional: shade with the
         file's directional lightmaps (lightbake --directional) and normal maps where it has them
-        (False: the lightmap alone, as an undirected bake shows)."""
+        (False: the lightmap alone, as an undirected bake shows). lightmap_filter: 'bicubic' or
+        'bilinear' (see the module's docstring); an attribute, so a window can switch it."""
+        if lightmap_filter not in LIGHTMAP_FILTERS:
+            raise ViewerError(f"unknown lightmap filter {lightmap_filter!r}; one of {', '.join(LIGHTMAP_FILTERS)}")
         self.ctx, self.view, self.samples, self.directional = ctx, view, samples, directional
+        self.lightmap_filter = lightmap_filter
         self.sphere = None
         if probe_sphere is not None:
             if view.probes is None:
@@ -367,6 +401,7 @@ class Renderer:
         p["mode"].value = MODES.index(mode)
         p["exposure"].value = float(exposure)
         p["density_mid"].value = self.density_mid
+        p["lm_bicubic"].value = self.lightmap_filter == "bicubic"
         for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4),
                            ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8)):
             p[name].value = unit
@@ -543,16 +578,16 @@ def headless_context():
 
 
 def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp",
-               look_from=None, look_at=None, probe_sphere=None, directional=True):
+               look_from=None, look_at=None, probe_sphere=None, directional=True, lightmap_filter="bicubic"):
     """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image. exposure: EV,
-    or 'auto' (the command line's default); probe_sphere, directional: see Renderer."""
+    or 'auto' (the command line's default); probe_sphere, directional, lightmap_filter: see Renderer."""
     from PIL import Image
 
     from . import scene as scene_mod
     view = scene_mod.read(path_in)
     ctx = headless_context()
     try:
-        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter)
         cam = camera_for(view, camera, size[0] / size[1], look_from, look_at)
         img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
     finally:

@@ -1,7 +1,7 @@
 """An interactive window (glfw): orbit with the left mouse button, pan with the right (or
 shift + left), zoom with the wheel; keys 1-5 switch modes (lit, lightmap, albedo, charts,
-uv-density), + and - change the exposure, C cycles the file's cameras, S writes a screenshot,
-Esc quits."""
+uv-density), + and - change the exposure, C cycles the file's cameras, B switches the lightmap
+filter (bicubic, bilinear), S writes a screenshot, Esc quits."""
 
 from __future__ import annotations
 
@@ -43,7 +43,8 @@ class Orbit:
 
 
 def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp", frames=0,
-        capture=None, look_from=None, look_at=None, probe_sphere=None, directional=True) -> int:
+        capture=None, look_from=None, look_at=None, probe_sphere=None, directional=True,
+        lightmap_filter="bicubic") -> int:
     """Show the window until Esc, or for `frames` frames; `capture`: PNG of the last frame."""
     try:
         import glfw
@@ -64,7 +65,7 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
         glfw.make_context_current(win)
         ctx = moderngl.create_context()
         screen = ctx.detect_framebuffer()  # the window's, taken before any offscreen pass binds another
-        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter)
         cam = list(camera_for(view, camera, size[0] / size[1], look_from, look_at))
         target = np.asarray(look_at, float) if look_at is not None else view.bounds.mean(0)
         orbit = Orbit(cam[0], target)
@@ -90,6 +91,8 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
                                                     state["mode"])
             elif key == glfw.KEY_D:  # directional lightmaps and normal maps on and off
                 r.directional = not r.directional
+            elif key == glfw.KEY_B:  # lightmap filter: bicubic and bilinear
+                r.lightmap_filter = "bilinear" if r.lightmap_filter == "bicubic" else "bicubic"
             elif key == glfw.KEY_C and view.cameras:
                 state["camera"] = (state["camera"] + 1) % len(view.cameras)
                 c = view.cameras[state["camera"]]
