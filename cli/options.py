@@ -197,7 +197,9 @@ OPTIONS = [
         choices=LIGHTMAP_FORMATS, default=DEFAULTS.lightmap_format,
         help="what the glTF carries: png (MOZ_lightmap, sRGB 8-bit; default), rgbm (MOZ_lightmap on an RGBM PNG, "
              "value = rgb*a*range, said in the material's extras), exr (no 8-bit image; the material's extras name "
-             "the EXR beside the file)"), False),
+             "the EXR beside the file), ktx2 (the png, plus a UASTC KTX2 of it under KHR_texture_basisu; needs "
+             "lightbake[ktx2]), ktx2-hdr (the png, plus OUT_lightmapK.ktx2 beside it: UASTC HDR 4x4 of the EXR; needs "
+             "node and the npm package ktx2-encoder)"), False),
     (_LIGHTMAPS, ("--fallback",), dict(
         choices=("none", "unlit"), default="none",
         help="unlit: also write OUT_unlit.glb, the lighting baked into KHR_materials_unlit base colour textures on "

@@ -24,7 +24,7 @@ FORM_FACTOR_METHODS = ("montecarlo", "hemicube")
 # How punctual light intensities are read (io.gltf_lights.light_convention): as the file states
 # them, or undoing one of Blender's exporter lighting modes; auto: Blender's default for its files.
 LIGHT_UNITS = ("auto", "gltf", "blender-spec", "blender-compat", "blender-raw")
-LIGHTMAP_FORMATS = ("png", "rgbm", "exr")  # what the glTF carries (io.export)
+LIGHTMAP_FORMATS = ("png", "rgbm", "exr", "ktx2", "ktx2-hdr")  # what the glTF carries (io.export)
 # What node animations move (io.gltf_animation): baked at the stored pose, or left out of the bake.
 ANIMATED = ("static", "skip")
 
@@ -56,7 +56,7 @@ class Settings:
     seams: bool = True  # stitch the lightmap across chart boundaries on smooth surfaces (stages.seams)
     light_units: str = "auto"  # see io.gltf_lights.light_convention
     animated: str = "static"  # static | skip: what node animations move, see io.gltf_animation
-    lightmap_format: str = "png"  # png | rgbm | exr, see io.export
+    lightmap_format: str = "png"  # png | rgbm | exr | ktx2 | ktx2-hdr, see io.export
     fallback_unlit: bool = False  # also write OUT_unlit.glb (lighting in unlit base colour)
     max_memory: float | None = None  # bytes; None: half the machine's memory (run.resources)
     cache: str | None = None  # folder of cached geometry stages and direct light (run.cache); None: none

@@ -15,6 +15,7 @@ kept. Files are written to a temporary name and renamed into place.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import urllib.parse
 from pathlib import Path
@@ -26,13 +27,14 @@ from lightbake.core.colour import LEVELS_LINEAR, LUMINANCE, linear_to_srgb
 from lightbake.core.data import Atlas, Lightmaps, Scene
 from lightbake.core.errors import OutputError
 from lightbake.core.settings import LIGHTMAP_FORMATS
-from lightbake.io import gltfdoc
+from lightbake.io import gltfdoc, ktx2
 from lightbake.io.gltf_accessors import Reader
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
 from lightbake.io.images import bilinear, dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
+BASISU = "KHR_texture_basisu"
 
 
 def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
@@ -40,7 +42,10 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
            directional: dict | None = None) -> dict:
     """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
     OUT_unlit.glb. fmt: png (MOZ_lightmap on an sRGB PNG), rgbm (MOZ_lightmap on an RGBM PNG,
-    extras say so), exr (no 8-bit image; the material's extras name the EXR). occlusion: per
+    extras say so), exr (no 8-bit image; the material's extras name the EXR), ktx2 (the png
+    format's texture with a UASTC LDR KTX2 of the same PNG under KHR_texture_basisu, the PNG its
+    fallback source), ktx2-hdr (the png format, plus OUT_lightmapK.ktx2 beside the EXR: the EXR's
+    values as UASTC HDR 4x4, which the material's extras.lightbake.ktx2_hdr names; io.ktx2). occlusion: per
     atlas an (H, W) ambient occlusion in [0, 1] (stages.ao), each lightmapped material's core
     occlusionTexture on TEXCOORD_1 (an 8-bit linear PNG), but where the source material has one.
     probes: the light probes' JSON document (stages.probes), written to OUT_probes.json and kept
@@ -49,7 +54,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     their names, "encoding", "formula"}: written to OUT_lightmapK_dir.exr and as three 8-bit linear
     PNGs (x, y, z in R, G, B, one a colour) that each lightmapped material's
     extras.lightbake.directional names.
-    Returns {"output", "exr": [paths], "fallback": path or None, "probes", "directional": [paths]}."""
+    Returns {"output", "exr": [paths], "fallback": path or None, "probes", "directional": [paths],
+    "ktx2": [paths] (ktx2-hdr's files)}."""
     out = Path(out)
     if out.suffix.lower() not in (".glb", ".gltf"):
         raise OutputError(STAGE, f"{out}: the output must end in .glb or .gltf")
@@ -60,12 +66,16 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
         raise OutputError(STAGE, f"{out}: the folder {folder} is not writable")
     if fmt not in LIGHTMAP_FORMATS:
         raise OutputError(STAGE, f"lightmap format must be one of {', '.join(LIGHTMAP_FORMATS)}, not {fmt!r}")
+    ktx2.require(fmt)
+    if fmt == "ktx2":  # KHR_texture_basisu: the KTX2's width and height must be multiples of 4
+        atlas, maps, occlusion, directional = pad_to_blocks(scene, atlas, maps, occlusion, directional)
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
+    ktx2_paths = [folder / f"{out.stem}_lightmap{k}.ktx2" for k in range(atlas.count)] if fmt == "ktx2-hdr" else []
     dir_paths = [folder / f"{out.stem}_lightmap{k}_dir.exr" for k in range(atlas.count)] if directional else []
     if directional:
         directional = {**directional, "exr": [p.name for p in dir_paths]}
     doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths], occlusion=occlusion,
-                         directional=directional)
+                         directional=directional, ktx2_names=[p.name for p in ktx2_paths])
     probes_path = out.with_name(f"{out.stem}_probes.json") if probes is not None else None
     if probes is not None:
         scene_obj = doc.scenes[doc.scene or 0]
@@ -78,6 +88,9 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
         for path, img in zip(exr_paths, maps.images):
             write_exr(str(path), img)
             written.append(path)
+        if ktx2_paths:
+            written.extend(ktx2_paths)  # before they are written: a failed encoding leaves none
+            ktx2.encode_hdr(exr_paths, ktx2_paths)
         for path, img in zip(dir_paths, directional["images"] if directional else []):
             write_exr(str(path), img, directional["channels"])
             written.append(path)
@@ -98,7 +111,45 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
         raise
     return {"output": str(out), "exr": [str(p) for p in exr_paths],
             "fallback": str(unlit_path) if unlit_path else None, "probes": str(probes_path) if probes_path else None,
-            "directional": [str(p) for p in dir_paths]}
+            "directional": [str(p) for p in dir_paths], "ktx2": [str(p) for p in ktx2_paths]}
+
+
+def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, directional=None, block: int = 4):
+    """(atlas, maps, occlusion, directional) with each atlas widened and heightened to multiples
+    of `block` texels: the images (lightmap, coverage, occlusion, directional) grow at the right
+    and bottom, repeating their edge texels, and the lightmap uvs are scaled by old / new size, so
+    that every texel keeps its place ((x + 0.5) / W stays texel x's centre). Unchanged where the
+    sizes are multiples already."""
+    sizes = np.asarray(atlas.sizes, np.int64)
+    padded = -(-sizes // block) * block
+    if (padded == sizes).all():
+        return atlas, maps, occlusion, directional
+    scale = (sizes / padded).astype(np.float64)  # (a, 2) per atlas, u and v
+
+    def grow(img, k):
+        (w, h), (pw, ph) = sizes[k], padded[k]
+        pad = ((0, int(ph - h)), (0, int(pw - w))) + ((0, 0),) * (img.ndim - 2)
+        return np.pad(img, pad, mode="edge" if img.dtype != bool else "constant")
+
+    inst = scene.instances
+    vertex_uv = list(atlas.vertex_uv)
+    for i, uv in enumerate(atlas.vertex_uv):
+        if uv is None:
+            continue
+        s, c = int(inst.first_triangle[i]), int(inst.triangle_count[i])
+        vertex_atlas = np.zeros(len(uv), np.int64)
+        vertex_atlas[atlas.indices[i].ravel()] = np.repeat(np.maximum(atlas.atlas[s:s + c], 0), 3)
+        vertex_uv[i] = (uv * scale[vertex_atlas]).astype(uv.dtype)
+    tri_scale = scale[np.maximum(atlas.atlas, 0)][:, None, :]
+    atlas = dataclasses.replace(atlas, uv=(atlas.uv * tri_scale).astype(atlas.uv.dtype), vertex_uv=vertex_uv,
+                                sizes=padded.astype(atlas.sizes.dtype))
+    maps = dataclasses.replace(maps, images=[grow(m, k) for k, m in enumerate(maps.images)],
+                               coverage=[grow(m, k) for k, m in enumerate(maps.coverage)])
+    if occlusion is not None:
+        occlusion = [grow(m, k) for k, m in enumerate(occlusion)]
+    if directional is not None:
+        directional = {**directional, "images": [grow(m, k) for k, m in enumerate(directional["images"])]}
+    return atlas, maps, occlusion, directional
 
 
 def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -> None:
@@ -117,10 +168,11 @@ def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -
 
 
 def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,
-                   lighting=None, occlusion: list | None = None, directional: dict | None = None) -> gl.GLTF2:
+                   lighting=None, occlusion: list | None = None, directional: dict | None = None,
+                   ktx2_names=None) -> gl.GLTF2:
     """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
     rewrites a material itself (the unlit fallback); occlusion, directional: see export (directional
-    with "exr", the EXRs' names)."""
+    with "exr", the EXRs' names); ktx2_names: with ktx2-hdr, the HDR KTX2 files' names."""
     src = scene.document
     doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
@@ -128,9 +180,12 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
     blob = gltfdoc.Blob(doc)
     if lighting is not None:
         textures = [gltfdoc.add_png_image(blob, png, f"baked{k}") for k, png in enumerate(lighting.images)]
-    elif fmt == "png":
-        textures = [gltfdoc.add_png_image(blob, encode_png(img, maps.intensity), f"lightmap{k}")
-                    for k, img in enumerate(maps.images)]
+    elif fmt in ("png", "ktx2", "ktx2-hdr"):
+        pngs = [encode_png(img, maps.intensity) for img in maps.images]
+        textures = [gltfdoc.add_png_image(blob, png, f"lightmap{k}") for k, png in enumerate(pngs)]
+        if fmt == "ktx2":
+            for k, (texture, png) in enumerate(zip(textures, pngs)):
+                _add_basisu_source(blob, texture, ktx2.encode_ldr(png), f"lightmap{k}_ktx2")
     elif fmt == "rgbm":
         textures = [gltfdoc.add_png_image(blob, encode_rgbm(img, maps.intensity), f"lightmap{k}_rgbm")
                     for k, img in enumerate(maps.images)]
@@ -195,7 +250,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                 else:
                     material_for[key] = _lightmapped_material(doc, source_prim.material, textures[int(k)],
                                                               maps.intensity, first, fmt,
-                                                              exr_names[int(k)] if exr_names else None)
+                                                              exr_names[int(k)] if exr_names else None,
+                                                              ktx2_names[int(k)] if ktx2_names else None)
                     own = source_prim.material is not None and src.materials[source_prim.material].occlusionTexture
                     if ao_textures is not None and not own:
                         doc.materials[material_for[key]].occlusionTexture = gl.OcclusionTextureInfo(
@@ -223,6 +279,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         _read_moved_texcoord(doc, moved, keep, {t for t in ours if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)
+    if fmt == "ktx2" and lighting is None:  # after pruning, which leaves files using it alone
+        gltfdoc.use_extension(doc, BASISU)  # not required: the PNG is every texture's fallback
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
     return doc
 
@@ -378,9 +436,20 @@ def _material_slot(doc, source, first, suffix):
     return len(doc.materials) - 1, mat
 
 
-def _lightmapped_material(doc, source, texture, intensity, first, fmt="png", exr_name=None) -> int:
+def _add_basisu_source(blob, texture: int, data: bytes, name: str) -> None:
+    """A KTX2 image in the binary buffer as `texture`'s KHR_texture_basisu source (its PNG source
+    stays, for readers without the extension)."""
+    doc = blob.doc
+    view = blob.add_view(data)
+    doc.images.append(gl.Image(bufferView=view, mimeType="image/ktx2", name=name))
+    t = doc.textures[texture]
+    t.extensions = {**(t.extensions or {}), BASISU: {"source": len(doc.images) - 1}}
+
+
+def _lightmapped_material(doc, source, texture, intensity, first, fmt="png", exr_name=None, ktx2_name=None) -> int:
     """Index of a material like `source` lit by the atlas's lightmap: MOZ_lightmap on `texture`
-    (png, rgbm; rgbm also says so in extras), or extras naming the EXR (exr)."""
+    (png, rgbm, ktx2, ktx2-hdr; rgbm also says so in extras, ktx2-hdr names its KTX2 there), or
+    extras naming the EXR (exr)."""
     index, mat = _material_slot(doc, source, first, f"lightmap{texture if texture is not None else exr_name}")
     if mat.alphaMode in (None, "OPAQUE", "BLEND") and mat.alphaCutoff == 0.5:
         mat.alphaCutoff = None  # pygltflib's default; glTF says it must be absent outside MASK
@@ -393,6 +462,8 @@ def _lightmapped_material(doc, source, texture, intensity, first, fmt="png", exr
         if fmt == "rgbm":
             extras["lightbake"] = {"encoding": "rgbm", "rgbm_range": float(intensity),
                                    "decode": "value = rgb * a * rgbm_range, linear"}
+        if fmt == "ktx2-hdr":
+            extras["lightbake"] = {"ktx2_hdr": ktx2_name, "ktx2_hdr_encoding": "UASTC HDR 4x4, linear value, no intensity"}
     mat.extras = extras or None
     return index
 

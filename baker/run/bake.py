@@ -28,7 +28,7 @@ from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
-from lightbake.io import environment_map, load
+from lightbake.io import environment_map, ktx2, load
 from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
@@ -135,6 +135,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     output = Path(output) if output is not None else default_output(input_path)
     report_path = Path(report_path) if report_path is not None else outputs.report_path_for(output)
     outputs.refuse_overwriting([(input_path, output, report_path)])  # before anything is made or written
+    ktx2.require(settings.lightmap_format)  # a missing KTX2 encoder, before anything is baked
     for p in (output, report_path):
         if not p.parent.exists():
             try:
@@ -494,13 +495,13 @@ def _seams(b: _Bake) -> None:
 
 
 def _export(b: _Bake) -> None:
+    ao = None if b.ao is None else b.ao.images
+    dirs = None if b.directional is None else {"images": b.directional.images, "encoding": directional.ENCODING,
+                                               "channels": list(directional.CHANNELS), "formula": directional.FORMULA}
+    if b.settings.lightmap_format == "ktx2":  # KTX2 sizes are multiples of 4: every atlas grows (report, error maps too)
+        b.atlas, b.maps, ao, dirs = export_stage.pad_to_blocks(b.scene, b.atlas, b.maps, ao, dirs)
     b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
-                                    b.settings.fallback_unlit, None if b.ao is None else b.ao.images,
-                                    None if b.probes is None else b.probes.as_json(),
-                                    None if b.directional is None else {"images": b.directional.images,
-                                                                        "encoding": directional.ENCODING,
-                                                                        "channels": list(directional.CHANNELS),
-                                                                        "formula": directional.FORMULA})
+                                    b.settings.fallback_unlit, ao, None if b.probes is None else b.probes.as_json(), dirs)
     b.written["error_maps"] = []
     if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
         h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
@@ -554,7 +555,7 @@ def _remove_written(written: dict | None) -> None:
     if written is None:
         return
     for p in [written["output"], written.get("fallback"), written.get("probes"), *written["exr"],
-              *written.get("error_maps", []), *written.get("directional", [])]:
+              *written.get("error_maps", []), *written.get("directional", []), *written.get("ktx2", [])]:
         if p:
             Path(p).unlink(missing_ok=True)
     if Path(written["output"]).suffix.lower() == ".gltf":

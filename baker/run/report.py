@@ -287,6 +287,7 @@ def assemble(b, report_path: Path) -> Report:
         lightmaps=[{"path": relative(p, base), "width": int(b.atlas.sizes[k][0]),
                     **({"error_map": relative(written["error_maps"][k], base)} if written.get("error_maps") else {}),
                     **({"directional": relative(written["directional"][k], base)} if written.get("directional") else {}),
+                    **({"ktx2": relative(written["ktx2"][k], base)} if written.get("ktx2") else {}),
                     "height": int(b.atlas.sizes[k][1])} for k, p in enumerate(written["exr"])],
         intensity=b.maps.intensity,
         stages=b.clock.table(),
