@@ -56,6 +56,27 @@ _IDENTITY = np.eye(3)
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_RGBA8 = 0x8058
 
+BSPLINE_GLSL = """
+// Uniform cubic B-spline over the 4x4 texels about uv as four bilinear taps: per axis, the weights
+// (w0, w1) and (w2, w3) of neighbouring texel pairs become one tap each, placed between the pair
+// at w1 / (w0 + w1) (and w3 / (w2 + w3)), weighted by their sum.
+vec4 bspline_tap(sampler2D tex, vec2 uv) {
+    vec2 size = vec2(textureSize(tex, 0));
+    vec2 st = uv * size - 0.5;
+    vec2 i = floor(st);
+    vec2 f = st - i;
+    vec2 f2 = f * f, f3 = f2 * f;
+    vec2 w0 = (1.0 - 3.0 * f + 3.0 * f2 - f3) / 6.0;
+    vec2 w1 = (4.0 - 6.0 * f2 + 3.0 * f3) / 6.0;
+    vec2 w2 = (1.0 + 3.0 * f + 3.0 * f2 - 3.0 * f3) / 6.0;
+    vec2 w3 = f3 / 6.0;
+    vec2 g0 = w0 + w1, g1 = w2 + w3;
+    vec2 p0 = (i - 0.5 + w1 / g0) / size, p1 = (i + 1.5 + w3 / g1) / size;  // texel k's centre: (k + 0.5) / size
+    return g0.y * (g0.x * texture(tex, vec2(p0.x, p0.y)) + g1.x * texture(tex, vec2(p1.x, p0.y)))
+         + g1.y * (g0.x * texture(tex, vec2(p0.x, p1.y)) + g1.x * texture(tex, vec2(p1.x, p1.y)));
+}
+"""
+
 VERTEX = """
 #version 330
 uniform mat4 clip_from_world;
@@ -90,25 +111,7 @@ ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(i
 // The texture coordinates come with v flipped for OpenGL's image rows (1 - v): the transform is
 // glTF's, so it applies between two flips.
 vec2 moved(mat3 m, vec2 t) { vec3 g = m * vec3(t.x, 1.0 - t.y, 1.0); return vec2(g.x, 1.0 - g.y); }
-// Uniform cubic B-spline over the 4x4 texels about uv as four bilinear taps: per axis, the weights
-// (w0, w1) and (w2, w3) of neighbouring texel pairs become one tap each, placed between the pair
-// at w1 / (w0 + w1) (and w3 / (w2 + w3)), weighted by their sum.
-vec4 bspline_tap(sampler2D tex, vec2 uv) {
-    vec2 size = vec2(textureSize(tex, 0));
-    vec2 st = uv * size - 0.5;
-    vec2 i = floor(st);
-    vec2 f = st - i;
-    vec2 f2 = f * f, f3 = f2 * f;
-    vec2 w0 = (1.0 - 3.0 * f + 3.0 * f2 - f3) / 6.0;
-    vec2 w1 = (4.0 - 6.0 * f2 + 3.0 * f3) / 6.0;
-    vec2 w2 = (1.0 + 3.0 * f + 3.0 * f2 - 3.0 * f3) / 6.0;
-    vec2 w3 = f3 / 6.0;
-    vec2 g0 = w0 + w1, g1 = w2 + w3;
-    vec2 p0 = (i - 0.5 + w1 / g0) / size, p1 = (i + 1.5 + w3 / g1) / size;  // texel k's centre: (k + 0.5) / size
-    return g0.y * (g0.x * texture(tex, vec2(p0.x, p0.y)) + g1.x * texture(tex, vec2(p1.x, p0.y)))
-         + g1.y * (g0.x * texture(tex, vec2(p0.x, p1.y)) + g1.x * texture(tex, vec2(p1.x, p1.y)));
-}
-vec4 light_tap(sampler2D tex, vec2 uv) { return lm_bicubic ? bspline_tap(tex, uv) : texture(tex, uv); }
+""" + BSPLINE_GLSL + """vec4 light_tap(sampler2D tex, vec2 uv) { return lm_bicubic ? bspline_tap(tex, uv) : texture(tex, uv); }
 void main() {
     vec4 base = base_factor;
     if (has_base) base *= texture(base_tex, moved(base_xf, base_on_uv1 ? v_uv1 : v_uv0));
