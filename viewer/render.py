@@ -7,13 +7,11 @@ unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour pe
 'uv-density' (metres per lightmap texel, blue fine to red coarse, log scale over a factor of 16
 about the median).
 
-Lightmap filter ('bicubic', the default, or 'bilinear'): the textures on TEXCOORD_1 that hold
-light (the lightmap, PNG, RGBM or EXR, and the three directional maps) are read either by one
-bilinear tap or by a cubic B-spline over the 4x4 texels about the point, made of four bilinear
-taps at offsets that fold the B-spline's weights in (Sigg and Hadwiger, GPU Gems 2 ch. 20; what
-Godot 4.3 does for its lightmaps). The B-spline is smooth (C2) where bilinear shows the texel
-grid as diamond-shaped steps, but it approximates rather than interpolates: it blurs over about
-one texel more, so its footprint reaches 2 texels beyond a chart's edge (bilinear: 1).
+Lightmap filter ('bicubic', the default, or 'bilinear'): the lightmap (PNG, RGBM or EXR) and the
+directional maps are read by one bilinear tap or by a cubic B-spline over the 4x4 texels about the
+point, as four bilinear taps placed to fold its weights in (Sigg and Hadwiger, GPU Gems 2 ch. 20;
+as Godot 4.3). It is smooth (C2) where bilinear shows diamond-shaped steps, but approximates: it
+blurs, and reads one texel further (docs/design.md).
 
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
@@ -57,15 +55,12 @@ GL_SRGB8_ALPHA8 = 0x8C43
 GL_RGBA8 = 0x8058
 
 BSPLINE_GLSL = """
-// Uniform cubic B-spline over the 4x4 texels about uv as four bilinear taps: per axis, the weights
-// (w0, w1) and (w2, w3) of neighbouring texel pairs become one tap each, placed between the pair
-// at w1 / (w0 + w1) (and w3 / (w2 + w3)), weighted by their sum.
+// Cubic B-spline over 4x4 texels as 4 bilinear taps: per axis, the weights (w0, w1), (w2, w3) of
+// two texel pairs become one tap each, at w1 / (w0 + w1) (w3 / (w2 + w3)) past the pair's first.
 vec4 bspline_tap(sampler2D tex, vec2 uv) {
     vec2 size = vec2(textureSize(tex, 0));
     vec2 st = uv * size - 0.5;
-    vec2 i = floor(st);
-    vec2 f = st - i;
-    vec2 f2 = f * f, f3 = f2 * f;
+    vec2 i = floor(st), f = st - i, f2 = f * f, f3 = f2 * f;
     vec2 w0 = (1.0 - 3.0 * f + 3.0 * f2 - f3) / 6.0;
     vec2 w1 = (4.0 - 6.0 * f2 + 3.0 * f3) / 6.0;
     vec2 w2 = (1.0 + 3.0 * f + 3.0 * f2 - 3.0 * f3) / 6.0;
