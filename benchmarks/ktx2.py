@@ -2,11 +2,11 @@
 
     python benchmarks/ktx2.py [--resolutions 128,256] [--quality medium] [--repeat 3]
 
-Bakes the Cornell box at each resolution (png format), then encodes each atlas as
---lightmap-format ktx2 does (alktx2: UASTC LDR 4x4, Zstandard, from the PNG's bytes) and as
-ktx2-hdr does (ktx2-encoder under Node: UASTC HDR 4x4, Zstandard, from the EXR), and decodes both
-back (alktx2's transcoder; Basis Universal's transcoder from the WebAssembly build, to half
-floats). Prints per atlas:
+Bakes the Cornell box at each resolution with --lightmap-format ktx2 (atlases grown to multiples
+of 4 texels; the PNG and the KTX2 (alktx2: UASTC LDR 4x4, Zstandard, from the PNG's bytes) are
+taken from the glTF), encodes each atlas's EXR as ktx2-hdr does (ktx2-encoder under Node: UASTC
+HDR 4x4, Zstandard), and decodes both back (alktx2's transcoder; Basis Universal's transcoder from
+the WebAssembly build, to half floats). Prints per atlas:
 - bytes of the PNG (8-bit sRGB RGB), the LDR KTX2, the EXR (float32, zip) and the HDR KTX2;
 - LDR: the decoded KTX2 against the PNG, and both against the exact sRGB encoding of the EXR
   (value / intensity, unrounded), in 8-bit levels (RMS, 99th percentile) over every texel;
@@ -60,12 +60,15 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for res in (int(v) for v in args.resolutions.split(",")):
             out = Path(tmp) / f"c{res}.glb"
-            result = bake(fixtures.CORNELL_BOX, out, Settings(quality=args.quality, resolution=res))
+            result = bake(fixtures.CORNELL_BOX, out, Settings(quality=args.quality, resolution=res,
+                                                              lightmap_format="ktx2"))
             doc = gl.GLTF2().load(str(out))
             blob = doc.binary_blob()
             for k in range(result.atlas.count):
-                view = doc.bufferViews[doc.images[[i.name for i in doc.images].index(f"lightmap{k}")].bufferView]
-                png = blob[view.byteOffset or 0:(view.byteOffset or 0) + view.byteLength]
+                def image(name):
+                    view = doc.bufferViews[doc.images[[i.name for i in doc.images].index(name)].bufferView]
+                    return blob[view.byteOffset or 0:(view.byteOffset or 0) + view.byteLength]
+                png, written = image(f"lightmap{k}"), image(f"lightmap{k}_ktx2")
                 exr_path = out.with_name(f"{out.stem}_lightmap{k}.exr")
                 exr = read_exr(str(exr_path))
                 exact = _srgb8(exr / result.lightmaps.intensity)
@@ -74,6 +77,7 @@ def main(argv=None) -> int:
                     t = time.perf_counter()
                     ldr = ktx2.encode_ldr(png)
                     times.append(time.perf_counter() - t)
+                assert ldr == written  # what the bake embedded
                 enc_ldr = float(np.median(times))
                 hdr_path = Path(tmp) / f"c{res}_{k}.ktx2"
                 times = []

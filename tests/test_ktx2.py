@@ -218,3 +218,20 @@ def test_ktx2_hdr_without_ktx2_encoder_or_node_is_refused(tmp_path, capsys, monk
     assert "ktx2-encoder" in err and "npm install" in err and str(empty) in err
     monkeypatch.setenv("PATH", str(empty))  # no node on it
     assert "Node.js" in _refused(capsys, ["--lightmap-format", "ktx2-hdr"], out)
+
+
+def test_a_lightmap_beyond_half_floats_range_is_refused_for_ktx2_hdr(tmp_path):
+    """UASTC HDR holds half floats (at most 65504): a brighter lightmap (here the Cornell box's
+    times 10^6, about 1.4 x 10^6) is refused before anything is written, not clipped."""
+    import dataclasses
+
+    from lightbake import Settings, bake
+    from lightbake.core.errors import OutputError
+    from lightbake.io import export
+    res = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", Settings(quality="draft", resolution=16))
+    bright = dataclasses.replace(res.lightmaps, images=[m * 1e6 for m in res.lightmaps.images])
+    out = tmp_path / "out"
+    out.mkdir()
+    with pytest.raises(OutputError, match="beyond what UASTC HDR holds"):
+        export.export(res.scene, res.atlas, bright, out / "b.glb", "ktx2-hdr")
+    assert not list(out.iterdir())

@@ -66,6 +66,10 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
         raise OutputError(STAGE, f"{out}: the folder {folder} is not writable")
     if fmt not in LIGHTMAP_FORMATS:
         raise OutputError(STAGE, f"lightmap format must be one of {', '.join(LIGHTMAP_FORMATS)}, not {fmt!r}")
+    top = max((float(np.max(img)) for img in maps.images), default=0.0) if fmt == "ktx2-hdr" else 0.0
+    if top > ktx2.HDR_MAX:
+        raise OutputError(STAGE, f"{out}: the lightmap reaches {top:.6g}, beyond what UASTC HDR holds ({ktx2.HDR_MAX:g}, "
+                                 "half float's range); use --lightmap-format exr, or check the light units")
     ktx2.require(fmt)
     if fmt == "ktx2":  # KHR_texture_basisu: the KTX2's width and height must be multiples of 4
         atlas, maps, occlusion, directional = pad_to_blocks(scene, atlas, maps, occlusion, directional)

@@ -39,6 +39,7 @@ VK_FORMAT_UNDEFINED = 0  # Basis Universal's UASTC LDR (KHR_texture_basisu requi
 VK_FORMAT_UASTC_HDR_4x4 = 1000066000  # VK_FORMAT_ASTC_4x4_SFLOAT_BLOCK: how Basis writes UASTC HDR 4x4
 COLOR_MODEL_UASTC = 166  # KHR_DF_MODEL_UASTC
 COLOR_MODEL_UASTC_HDR = 167  # KHR_DF_MODEL_UASTC_HDR (Basis Universal's 4x4 HDR)
+HDR_MAX = 65504.0  # the largest half float: what UASTC HDR 4x4 (ASTC HDR) can hold
 ZSTD_LEVEL = 18  # Basis Universal's default Zstandard level for UASTC
 ENCODER_VERSION = "0.6.0"  # the ktx2-encoder tests/ktx2/package.json pins (ktx2_hdr.mjs uses its dist/ layout)
 ENCODER_ENV = "LIGHTBAKE_KTX2_ENCODER"
@@ -116,7 +117,8 @@ def decode_ldr(ktx2: bytes) -> np.ndarray:
 
     from PIL import Image
     png, _ = _alktx2().decode_ktx2_to_bytes(ktx2, format="png")
-    return np.array(Image.open(io.BytesIO(png)).convert("RGBA"))
+    h = header(ktx2)  # alktx2 returns whole 4x4 blocks: the image is the top-left of them
+    return np.array(Image.open(io.BytesIO(png)).convert("RGBA"))[:h["height"], :h["width"]]
 
 
 def header(data: bytes) -> dict:
