@@ -1,7 +1,7 @@
 """Bicubic (B-spline) against bilinear lightmap sampling in the viewer, and what each reads across
 chart edges.
 
-    python benchmarks/bicubic.py [--part error|leaks|both] [--low 64[,128...]] [--high 512] [--quality medium]
+    python benchmarks/bicubic.py [--part error|leaks|speed|both] [--low 64[,128...]] [--high 512] [--quality medium]
                                  [--size 640x360] [--png docs/bicubic.png]
 
 error: bakes the Cornell box at --low and at --high texels (same seed and quality), draws both in
@@ -24,6 +24,8 @@ sRGB(own only, weights renormalised)| of value / intensity, in 8-bit levels, max
 It prints, per padding, the fewest uncovered texels between two charts' covered texels, and per
 filter the share of points whose footprint reads a padding texel, the share whose footprint
 reaches another chart, and the leak's 99.9th percentile and maximum.
+
+speed: the viewer's milliseconds a frame with each filter (headless, 1280x720).
 """
 
 from __future__ import annotations
@@ -200,9 +202,40 @@ def leaks_part(args) -> None:
                           f"{100 * reach:11.2f}% {p999:6.2f} {top:6.2f}")
 
 
+def speed_part(args) -> None:
+    """Milliseconds a frame (1280x720, 4x MSAA, headless), medians of 3 runs of 10 frames per filter,
+    the filters alternating, on the Cornell box baked at --high."""
+    import time
+
+    from lightbake import fixtures
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
+    from lightbake.viewer import scene
+    from lightbake.viewer.render import Renderer, camera_for, headless_context
+    with tempfile.TemporaryDirectory() as tmp:
+        bake(fixtures.CORNELL_BOX, Path(tmp) / "c.glb", Settings(quality="draft", resolution=args.high))
+        view = scene.read(Path(tmp) / "c.glb")
+    ctx = headless_context()
+    try:
+        cam = camera_for(view, None, 16 / 9)
+        times = {"bilinear": [], "bicubic": []}
+        for _ in range(3):
+            for filt in times:
+                r = Renderer(ctx, view, lightmap_filter=filt)
+                r.draw((1280, 720), *cam, exposure=0.0)  # warm: shaders compiled, targets made
+                t = time.perf_counter()
+                for _ in range(10):
+                    r.draw((1280, 720), *cam, exposure=0.0)
+                times[filt].append((time.perf_counter() - t) / 10)
+    finally:
+        ctx.release()
+    print(f"viewer, 1280x720, Cornell box at {args.high} texels: " + ", ".join(
+        f"{filt} {1000 * np.median(t):.1f} ms a frame" for filt, t in times.items()))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("error", "leaks", "both"), default="both")
+    ap.add_argument("--part", choices=("error", "leaks", "speed", "both"), default="both")
     ap.add_argument("--low", default="64", help="the low bakes' resolutions, e.g. 32,64,128 (the first in --png)")
     ap.add_argument("--high", type=int, default=512)
     ap.add_argument("--quality", default="medium")
@@ -213,6 +246,8 @@ def main(argv=None) -> int:
         error_part(args)
     if args.part in ("leaks", "both"):
         leaks_part(args)
+    if args.part == "speed":
+        speed_part(args)
     return 0
 
 
