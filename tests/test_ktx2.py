@@ -235,3 +235,30 @@ def test_a_lightmap_beyond_half_floats_range_is_refused_for_ktx2_hdr(tmp_path):
     with pytest.raises(OutputError, match="beyond what UASTC HDR holds"):
         export.export(res.scene, res.atlas, bright, out / "b.glb", "ktx2-hdr")
     assert not list(out.iterdir())
+
+
+@pytest.mark.slow
+def test_threejs_ktx2loader_reads_the_ktx2_as_a_compressed_texture_of_the_png(ldr, tmp_path):
+    """three.js 0.170 (tests/threejs) in headless Chromium: GLTFLoader with KTX2Loader takes the
+    KHR_texture_basisu source, transcodes it (SwiftShader offers ASTC) and its texels, drawn one a
+    pixel, are the PNG's within the UASTC bound above (measured 0.4 levels RMS from alktx2's decode
+    of the same file). The canvas shows the image upside down: glTF's textures are not flipped, and
+    a plane's v runs up."""
+    from PIL import Image
+    threejs = HERE / "threejs" / "node_modules"
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    _need((threejs / "three").is_dir() and (threejs / "playwright-core").is_dir() and Path(chromium).exists(),
+          "three.js and chromium (npm ci --prefix tests/threejs)")
+    shot = tmp_path / "three.png"
+    r = subprocess.run(["node", str(ENCODER_PREFIX / "three_ktx2.mjs"), str(ldr), str(shot), chromium],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout.strip().splitlines()[-1])
+    assert info["compressed"]  # the KTX2 was used, not the PNG fallback
+    doc = gl.GLTF2().load(str(ldr))
+    png = np.array(Image.open(io.BytesIO(_image_bytes(doc, _lightmap_texture(doc).source))).convert("RGB"))
+    three = np.array(Image.open(shot).convert("RGB"))[::-1]
+    assert three.shape == png.shape
+    err = np.abs(three.astype(float) - png)
+    print(f"three.js's KTX2 against the PNG: {np.sqrt((err ** 2).mean()):.2f} levels RMS")
+    assert np.sqrt((err ** 2).mean()) <= 2.0 and np.percentile(err, 99) <= 6.0
