@@ -26,7 +26,7 @@ def _writes(output: Path, report_path: Path):
     if output.suffix.lower() == ".gltf":
         exact.append(output.with_suffix(".bin"))
     stem = re.escape(output.stem)
-    pattern = re.compile(rf"{stem}_(lightmap|error)\d+\.exr")
+    pattern = re.compile(rf"{stem}_(lightmap|error)\d+\.(exr|ktx2)")  # ktx2: --lightmap-format ktx2-hdr
     return list(dict.fromkeys(_resolved(p) for p in exact)), (_resolved(output.parent), pattern)
 
 
