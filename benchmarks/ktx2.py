@@ -1,6 +1,6 @@
 """KTX2 lightmaps: size against the PNG and the EXR, error against them, and encoding time.
 
-    python benchmarks/ktx2.py [--resolutions 128,256] [--quality medium] [--repeat 3]
+    python benchmarks/ktx2.py [--resolutions 128,256] [--quality medium] [--repeat 3] [--rdo 0.5,1,2]
 
 Bakes the Cornell box at each resolution with --lightmap-format ktx2 (atlases grown to multiples
 of 4 texels; the PNG and the KTX2 (alktx2: UASTC LDR 4x4, Zstandard, from the PNG's bytes) are
@@ -14,6 +14,8 @@ the WebAssembly build, to half floats). Prints per atlas:
   percentile), and in 8-bit levels of the same sRGB encoding (RMS), to set beside the LDR figures;
 - encoding seconds, medians of --repeat runs: alktx2 per atlas in this process; ktx2-encoder one
   Node process per atlas (its WebAssembly start-up, about 2 s, included).
+--rdo: per atlas, the LDR KTX2's bytes and error against the PNG with alktx2's UASTC
+rate-distortion optimisation at each lambda (lightbake uses none).
 The HDR encoder is looked for as lightbake's is (LIGHTBAKE_KTX2_ENCODER), defaulting here to
 tests/ktx2 (npm ci --prefix tests/ktx2).
 """
@@ -52,6 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--resolutions", default="128,256")
     ap.add_argument("--quality", default="medium")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--rdo", default="", help="UASTC RDO lambdas to try on each atlas, e.g. 0.5,1,2")
     args = ap.parse_args(argv)
     os.environ.setdefault(ktx2.ENCODER_ENV, str(ROOT / "tests" / "ktx2"))
     print(f"Cornell box, quality {args.quality}; sizes in bytes; LDR levels of 8-bit sRGB of value / intensity")
@@ -100,6 +103,13 @@ def main(argv=None) -> int:
                       f"{hdr_path.stat().st_size:8d} | {levels(ldr_px, png_px):>11s} {levels(png_px, exact):>11s} "
                       f"{levels(ldr_px, exact):>11s} | {f'{rel.mean():.4f}/{np.percentile(rel, 95):.4f}':>16s} "
                       f"{hdr_levels:10.2f} | {enc_ldr:9.3f} {enc_hdr:9.2f}")
+                for lam in (float(v) for v in args.rdo.split(",") if v):
+                    import alktx2
+                    data = bytes(alktx2.encode_bytes_to_ktx2(png, mime="png", codec="uastc", quality=100, effort=3,
+                                                             srgb=True, threads=1, zstd_supercompression_level=ktx2.ZSTD_LEVEL,
+                                                             uastc_rdo_lambda=lam))
+                    print(f"{'':9s} RDO lambda {lam:g}: {len(data)} bytes ({len(data) / len(png):.2f} of the PNG), "
+                          f"against the PNG {levels(ktx2.decode_ldr(data)[..., :3].astype(np.float64), png_px)}")
     print("levels: RMS/p99")
     return 0
 
