@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lightbake.viewer.render import BSPLINE_GLSL, Renderer, headless_context
+from lightbake.viewer.filters import BSPLINE_GLSL
+from lightbake.viewer.render import Renderer, headless_context
 from lightbake.viewer.scene import ViewerError
 
 QUAD_VERTEX = """

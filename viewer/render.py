@@ -7,11 +7,7 @@ unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour pe
 'uv-density' (metres per lightmap texel, blue fine to red coarse, log scale over a factor of 16
 about the median).
 
-Lightmap filter ('bicubic', the default, or 'bilinear'): the lightmap (PNG, RGBM or EXR) and the
-directional maps are read by one bilinear tap or by a cubic B-spline over the 4x4 texels about the
-point, as four bilinear taps placed to fold its weights in (Sigg and Hadwiger, GPU Gems 2 ch. 20;
-as Godot 4.3). It is smooth (C2) where bilinear shows diamond-shaped steps, but approximates: it
-blurs, and reads one texel further (docs/design.md).
+Lightmap filter: the lightmap and directional maps are read 'bicubic' (the default) or 'bilinear' (filters.py).
 
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
@@ -40,6 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .filters import BSPLINE_GLSL, LIGHTMAP_FILTERS
 from .scene import View, ViewerError
 
 MODES = ("lit", "lightmap", "albedo", "charts", "uv-density")
@@ -49,28 +46,9 @@ AUTO_FLOOR = 0.05  # ... raised (at most AUTO_LIFT stops) where that leaves the 
 AUTO_LIFT = 3.0
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance of linear RGB
 TONES = ("clamp", "reinhard")
-LIGHTMAP_FILTERS = ("bicubic", "bilinear")
 _IDENTITY = np.eye(3)
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_RGBA8 = 0x8058
-
-BSPLINE_GLSL = """
-// Cubic B-spline over 4x4 texels as 4 bilinear taps: per axis, the weights (w0, w1), (w2, w3) of
-// two texel pairs become one tap each, at w1 / (w0 + w1) (w3 / (w2 + w3)) past the pair's first.
-vec4 bspline_tap(sampler2D tex, vec2 uv) {
-    vec2 size = vec2(textureSize(tex, 0));
-    vec2 st = uv * size - 0.5;
-    vec2 i = floor(st), f = st - i, f2 = f * f, f3 = f2 * f;
-    vec2 w0 = (1.0 - 3.0 * f + 3.0 * f2 - f3) / 6.0;
-    vec2 w1 = (4.0 - 6.0 * f2 + 3.0 * f3) / 6.0;
-    vec2 w2 = (1.0 + 3.0 * f + 3.0 * f2 - 3.0 * f3) / 6.0;
-    vec2 w3 = f3 / 6.0;
-    vec2 g0 = w0 + w1, g1 = w2 + w3;
-    vec2 p0 = (i - 0.5 + w1 / g0) / size, p1 = (i + 1.5 + w3 / g1) / size;  // texel k's centre: (k + 0.5) / size
-    return g0.y * (g0.x * texture(tex, vec2(p0.x, p0.y)) + g1.x * texture(tex, vec2(p1.x, p0.y)))
-         + g1.y * (g0.x * texture(tex, vec2(p0.x, p1.y)) + g1.x * texture(tex, vec2(p1.x, p1.y)));
-}
-"""
 
 VERTEX = """
 #version 330
