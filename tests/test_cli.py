@@ -256,3 +256,31 @@ def test_the_first_run_after_an_install_says_the_kernels_compile_once(tmp_path):
     warm = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     r = subprocess.run(cmd, capture_output=True, text=True, env=warm)
     assert r.returncode == 2 and "compiles" not in r.stderr
+
+
+HEAVY = ("numba", "embreex", "scipy", "OpenImageIO", "pyoidn", "xatlas", "moderngl", "pygltflib", "trimesh")
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["bake", "--help"], ["info", "--help"], ["view", "--help"]])
+def test_the_command_line_reads_its_arguments_before_it_loads_the_baker(argv):
+    """`lightbake --help` and each command's --help (argparse exits after printing it) load none of
+    the baker's heavy dependencies: numba's import alone is about 0.3 s, Embree's and the stages'
+    a second more (benchmarks/startup.py times them). Checked in a fresh interpreter, whose
+    sys.modules is only what this import and parse loaded."""
+    code = ("import sys\nimport lightbake.cli.main as m\ntry:\n    m.build_parser().parse_args(sys.argv[1:])\n"
+            "except SystemExit:\n    pass\nimport lightbake\nassert callable(lightbake.Settings)\n"
+            f"print(sorted({{k.split('.')[0] for k in sys.modules}} & {set(HEAVY)!r}))")
+    r = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_the_public_names_still_load_on_first_use():
+    """`from lightbake import bake, Settings, BakeError` works through the package's lazy
+    __getattr__, and an unknown name is still an AttributeError."""
+    r = subprocess.run([sys.executable, "-c", "import sys\nfrom lightbake import bake, Settings, BakeError\n"
+                        "import lightbake\nprint(bake.__module__, Settings.__module__, BakeError.__module__, "
+                        "'numba' in sys.modules)\ntry:\n    lightbake.nothing\nexcept AttributeError:\n    print('ok')"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["lightbake.run.bake", "lightbake.core.settings", "lightbake.core.errors", "True", "ok"]

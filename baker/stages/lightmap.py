@@ -66,8 +66,8 @@ def noise_band(samples: int) -> float | None:
     no bound). 1.34 at 16 samples, 1.64 at 4, 1.29 at 64."""
     if samples < 2:
         return None
-    from scipy.stats import t
-    return float(t.ppf(0.5 + CONFIDENCE / 2, samples - 1))
+    from scipy.special import stdtrit  # the quantile itself: scipy.stats would cost a second of start-up
+    return float(stdtrit(samples - 1, 0.5 + CONFIDENCE / 2))
 
 
 def denoise(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, sigma: np.ndarray | None = None,
