@@ -13,6 +13,12 @@ import os
 import sys
 from pathlib import Path
 
+# OpenBLAS on one thread unless told otherwise, set before numpy loads it: the bake's parallel work
+# is its own (Embree's and numba's threads, OIDN's), and BLAS threads only slow the solver's
+# vector operations (GMRES on 10^4 unknowns, 3 to 6 times slower on two threads here:
+# benchmarks/relight.py --cli, docs/benchmarks.md).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 try:  # a Ctrl-C while the modules load (a quarter of a second) ends like one during a bake
     from lightbake.cli import options
     from lightbake.core import errors
