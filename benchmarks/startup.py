@@ -6,7 +6,8 @@ imports to get there. Every figure is the median wall time of --repeat fresh pro
 Rows: `lightbake --help` and each command's --help (parsing only: they must load nothing of the
 baker); `lightbake bake` of a missing file (the error path: arguments read, the file refused);
 the imports a bake pays before its first stage (`import lightbake.run.bake`) and numba's first
-compiled call in a process (loading the cached kernels: rays.rtcore's check), from
+compiled call in a process (loading the cached kernels: rays.rtcore's check) and the lightmap
+stage's first noise band (its quantile's imports: scipy.stats took a second), from
 `python -X importtime` and a timer in the process; `lightbake info` of the Cornell box (load and
 the geometry stages run) and `lightbake view --screenshot` of a draft bake of it (320x240).
 """
@@ -72,6 +73,9 @@ def main(argv=None) -> int:
         rows.append(("import lightbake.run.bake (importtime)", seconds))
         rows.append(("numba's first compiled call (rtcore check)", in_process(
             "import time\nfrom lightbake.rays import rtcore\nt = time.perf_counter()\nrtcore.available()\n"
+            "print(time.perf_counter() - t)", n)))
+        rows.append(("a bake's first noise band (its imports beyond run.bake's)", in_process(
+            "import time\nimport lightbake.run.bake\nfrom lightbake.stages import lightmap\nt = time.perf_counter()\nlightmap.noise_band(16)\n"
             "print(time.perf_counter() - t)", n)))
         rows.append(("lightbake info (Cornell box)", wall(CLI + ["info"], n)))
         subprocess.run(CLI + ["bake", "-o", str(d / "lit.glb"), "--quality", "draft", "--resolution", "64"],
