@@ -47,6 +47,35 @@ def _tile_points(r):
                                               "inner_a", "inner_b")})
 
 
+def _subset(found, keep):
+    return seams.Seams(edges=found.edges, **{f: getattr(found, f)[keep] for f in
+                                             ("triangle_a", "triangle_b", "atlas_a", "atlas_b", "uv_a", "uv_b",
+                                              "inner_a", "inner_b")})
+
+
+def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved):
+    """The torus rests on the floor: some 150 seam points on its underside lie in the contact gap,
+    the texels on both sides covered (in a gap under a texel high). Left out of the stitch, they
+    kept steps of half their value (95th percentile 0.78 against 0.66 one texel in) and made the
+    tail of the steps over all seam points (0.54 against 0.37). Now the points on the same side of
+    a gap's edge on both sides are stitched: over them all the 95th percentile step is under the
+    95th percentile change one texel in, and over the gap points alone under a quarter of it (0.07
+    against 0.67 measured, seed 0: the quarter leaves a factor 2.5 for another seed's noise)."""
+    r, _ = curved
+    found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
+    sizes = r.atlas.sizes.astype(np.int64)
+    w, h = sizes[found.atlas_a, 0], sizes[found.atlas_a, 1]
+    x = np.clip(np.floor(found.uv_a[:, 0] * w).astype(np.int64), 0, w - 1)
+    y = np.clip(np.floor(found.uv_a[:, 1] * h).astype(np.int64), 0, h - 1)
+    row = r.texels.lookup[r.texels.offset[found.atlas_a] + y * w + x]
+    in_gap = (row >= 0) & r.texels.covered[np.maximum(row, 0)]
+    assert in_gap.sum() > 100
+    every = seams.measure(r.lightmaps.images, found, r.atlas, r.lightmaps.coverage)
+    assert every["p95_step"] < every["p95_inside"]
+    gap = seams.measure(r.lightmaps.images, _subset(found, in_gap), r.atlas, r.lightmaps.coverage)
+    assert gap["p95_step"] < 0.25 * gap["p95_inside"]
+
+
 def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(curved):
     """Across meshes: four floor tiles, each a mesh of its own. Read back from the written 8-bit
     lightmap (sRGB x MOZ_lightmap intensity), the step along the tiles' shared edges is under a

@@ -204,18 +204,25 @@ def _on_covered(coverage: list, seams: Seams, atlas: Atlas, which: tuple) -> np.
 
 
 def live(seams: Seams, coverage: list, atlas: Atlas, texels: Texels | None = None) -> Seams:
-    """The seam points whose texel is covered on both sides, and, with texels, in no gap (under a
-    cylinder standing on a floor: dark, and shown nowhere)."""
+    """The seam points whose texel is covered on both sides, and, with texels, on the same side of
+    a gap's edge on both: both open, or both in a gap (the underside of a torus resting on a
+    floor, within a texel of it: dark, but seen at a grazing angle). A point with one side in a
+    gap and the other open is left out: stitching it would pull the open side, which the room
+    sees, toward the gap's dark value. Gap points were all left out once: on Blender's curved room
+    they were 153 of 1,677 points, and over all of them the 95th percentile step after stitching
+    was 0.54 (0.011 with them stitched; 0.37 one texel in)."""
     which = ((seams.uv_a, seams.atlas_a), (seams.uv_b, seams.atlas_b))
     keep = _on_covered(coverage, seams, atlas, which)
     if texels is not None and texels.covered is not None:
         sizes = atlas.sizes.astype(np.int64)
+        in_gap = []
         for uv, a in which:
             w, h = sizes[a, 0], sizes[a, 1]
             x = np.clip(np.floor(uv[:, 0] * w).astype(np.int64), 0, w - 1)
             y = np.clip(np.floor(uv[:, 1] * h).astype(np.int64), 0, h - 1)
             row = texels.lookup[texels.offset[a] + y * w + x]
-            keep &= ~((row >= 0) & texels.covered[np.maximum(row, 0)])
+            in_gap.append((row >= 0) & texels.covered[np.maximum(row, 0)])
+        keep &= in_gap[0] == in_gap[1]
     return Seams(edges=seams.edges, **{f: getattr(seams, f)[keep] for f in
                                        ("triangle_a", "triangle_b", "atlas_a", "atlas_b", "uv_a", "uv_b", "inner_a",
                                         "inner_b")})
