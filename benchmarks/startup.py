@@ -75,8 +75,8 @@ def main(argv=None) -> int:
             "import time\nfrom lightbake.rays import rtcore\nt = time.perf_counter()\nrtcore.available()\n"
             "print(time.perf_counter() - t)", n)))
         rows.append(("a bake's first noise band (its imports beyond run.bake's)", in_process(
-            "import time\nimport lightbake.run.bake\nfrom lightbake.stages import lightmap\nt = time.perf_counter()\nlightmap.noise_band(16)\n"
-            "print(time.perf_counter() - t)", n)))
+            "import time\nimport lightbake.run.bake\nfrom lightbake.stages import lightmap\nt = time.perf_counter()\n"
+            "lightmap.noise_band(16)\nprint(time.perf_counter() - t)", n)))
         rows.append(("lightbake info (Cornell box)", wall(CLI + ["info"], n)))
         subprocess.run(CLI + ["bake", "-o", str(d / "lit.glb"), "--quality", "draft", "--resolution", "64"],
                        check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -33,7 +33,7 @@ ENCLOSED = 0.99  # fraction of the rays stopped
 BACK = 0.5  # fraction of the stopped rays that meet a back face
 NEAR = 0.05  # of the scene's bounding-box diagonal
 FIXTURE = 0.25  # of the diagonal: a mesh smaller than this round a light is its fixture
-START = 1e-4  # of the diagonal: where the rays begin along their directions (0.3 mm in a 3 m room)
+START = 1e-4  # of the diagonal: where the rays begin along their directions (0.5 mm in a 5 m room)
 STREAM = 0xE7C105ED  # the tracer's see-through choices for these rays, apart from every stage's
 
 
