@@ -567,14 +567,33 @@ def _density(wp, uv1, tri):
     return per_uv.astype(np.float32)
 
 
+def components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) int64 connected-component labels of n nodes joined by the edges a[k]-b[k], numbered
+    from 0 in order of each component's lowest node (as scipy.sparse.csgraph.connected_components
+    numbers them; scipy's import is half a second of `lightbake view`'s start). Each round hooks
+    every edge's higher root under its lower one, then jumps every node to its root."""
+    parent = np.arange(n, dtype=np.int64)
+    a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+    while True:
+        ra, rb = parent[a], parent[b]
+        apart = ra != rb
+        if not apart.any():
+            break
+        np.minimum.at(parent, np.maximum(ra, rb)[apart], np.minimum(ra, rb)[apart])
+        while True:  # a root is its own parent; a node's parent is never above it
+            up = parent[parent]
+            if np.array_equal(up, parent):
+                break
+            parent = up
+    return np.unique(parent, return_inverse=True)[1].reshape(-1)
+
+
 def _charts(draws: list) -> None:
     """Each draw's chart per triangle (triangles connected through shared TEXCOORD_1 corners,
     numbered from 0 in each draw, in order of their first triangle), for all draws in one graph:
     one connected-components pass over the draws' blocks side by side gives each block the labels
     it would get alone (a component lies in one block, and blocks are labelled in order), where a
     pass a draw cost a millisecond and more each (3.9 of 7.2 s for 3,000 draws)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     draws = [x for x in draws if len(x.indices)]
     if not draws:
         return
@@ -590,9 +609,7 @@ def _charts(draws: list) -> None:
     tri_node = np.concatenate([block[k] + np.arange(counts[k]) for k in range(len(draws))])
     first_corner = np.concatenate([[0], np.cumsum(corners)])
     corner_node = block[which] + counts[which] + (corner - first_corner[which])
-    n = int(block[-1])
-    g = coo_matrix((np.ones(len(corner)), (np.repeat(tri_node, 3), corner_node)), shape=(n, n))
-    _, labels = connected_components(g, directed=False)
+    labels = components(int(block[-1]), np.repeat(tri_node, 3), corner_node)
     first_tri = np.concatenate([[0], np.cumsum(counts)])
     for k, x in enumerate(draws):
         lab = labels[tri_node[first_tri[k]:first_tri[k + 1]]]
