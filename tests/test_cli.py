@@ -284,3 +284,14 @@ def test_the_public_names_still_load_on_first_use():
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["lightbake.run.bake", "lightbake.core.settings", "lightbake.core.errors", "True", "ok"]
+
+
+def test_the_command_runs_openblas_on_one_thread_unless_told():
+    """The CLI sets OPENBLAS_NUM_THREADS=1 before numpy loads (OpenBLAS's threads made the solver's
+    GMRES 3-6 times slower: docs/benchmarks.md), and keeps a value the caller set."""
+    code = "import os\nimport lightbake.cli.main\nprint(os.environ['OPENBLAS_NUM_THREADS'])"
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    for given, want in ((None, "1"), ("3", "3")):
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env=env if given is None else {**env, "OPENBLAS_NUM_THREADS": given})
+        assert r.returncode == 0 and r.stdout.split() == [want], r.stderr
