@@ -1,0 +1,399 @@
+"""The engine plugins in integrations/ (three.js, Babylon.js) draw lightbake's outputs, as shipped,
+in headless Chromium (SwiftShader), and show what lightbake's viewer shows.
+
+One module fixture per engine bakes the small scenes (Cornell box at 64 texels, medium; the
+normal-mapped Blender scene, draft) and renders every picture in one browser process (the machine
+is slow: one Chromium start per engine). Metric: tests/viewer_refs.py's block RMSE in 8-bit levels.
+Threshold 1.5 levels: the same two GPUs' rasterisers differ by MSAA edge coverage and by the
+8-bit sRGB texture path (three.js's own test page reaches 0.4 to 1.0 on these scenes); a wrong
+intensity (pi or not), a wrong colour space, RGBM left encoded, the lightmap on the wrong UV or
+the AO applied twice each move the picture by 10 levels or more.
+
+The lighting-modes, shadowmask and layer part (issue 29) is tested on a glTF this file builds
+(a quad with a real lightbake lightmap and synthetic shadowmask and layer textures), against
+an expectation computed here from the textures' own texels, since lightbake does not yet write
+those extras.
+"""
+
+from __future__ import annotations
+
+import inspect
+import io
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viewer_refs
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+THREE = ROOT / "integrations" / "three"
+BABYLON = ROOT / "integrations" / "babylon"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+SIZE = viewer_refs.SIZE
+LEVELS = 1.5
+
+
+def _need(folder: Path, package: str) -> None:
+    if not (folder / "node_modules" / package).is_dir() or not Path(CHROMIUM).exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{package} or chromium missing (npm ci --prefix {folder.relative_to(ROOT)}; Debian: chromium)")
+        pytest.skip(f"{package} or chromium not installed")
+
+
+def _render(folder: Path, root: Path, jobs: list) -> None:
+    spec = root / "jobs.json"
+    spec.write_text(json.dumps({"root": str(root), "jobs": jobs}))
+    r = subprocess.run(["node", str(folder / "test" / "render.mjs"), str(spec), CHROMIUM],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-4000:]
+
+
+def _picture(path) -> np.ndarray:
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+def _viewer_filter() -> dict:
+    """The viewer's lightmap filter argument, where it has one (issue 28 part 3 adds it), so both
+    sides sample the lightmap the same way; without it the viewer samples bilinearly."""
+    from lightbake.viewer.render import screenshot
+    return {"lightmap_filter": "bilinear"} if "lightmap_filter" in inspect.signature(screenshot).parameters else {}
+
+
+def _bake(src, out: Path, **settings):
+    from lightbake.core.settings import Settings
+    from lightbake.run.bake import bake
+    return bake(src, out, Settings(**settings), out.with_suffix(".report.json"))
+
+
+def _cornell_bakes(root: Path) -> dict:
+    """{name: glb} for the Cornell box (64 texels, medium) as png with --ao and --probes, rgbm, exr;
+    and the normal-mapped Blender scene with --directional (draft)."""
+    from lightbake import fixtures
+    out = {}
+    for name, extra in (("png", dict(ao=0.5, probes="auto")), ("rgbm", {}), ("exr", {})):
+        (root / name).mkdir()
+        glb = root / name / "c.glb"
+        _bake(fixtures.CORNELL_BOX, glb, quality="medium", resolution=64, seed=0, lightmap_format=name, **extra)
+        out[name] = glb
+    (root / "dir").mkdir()
+    out["dir"] = root / "dir" / "nm.glb"
+    _bake(ROOT / "fixtures" / "blender" / "normalmap.glb", out["dir"], quality="draft", texel_size=0.05, directional=True)
+    return out
+
+
+# The synthetic lighting-modes scene: a unit quad in z = 0 facing +z, seen by an orthographic
+# camera that it fills exactly, so pixel (x, y)'s centre is uv ((x + 0.5) / W, (y + 0.5) / H).
+MODES_SIZE = (192, 192)
+ALBEDO = 0.8
+# (name, mode, channel, intensity, direction the light shines along): directional lights.
+MODE_LIGHTS = (("sun_masked", "shadowmask", 1, 0.8, (0.0, 0.0, -1.0)),
+               ("lamp_baked", "baked", None, 50.0, (0.0, 0.0, -1.0)),
+               ("fill_indirect", "indirect", None, 0.3, (0.0, -0.6, -0.8)),
+               ("torch_realtime", "realtime", None, 0.4, (0.8660254, 0.0, -0.5)))
+
+
+def _png(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(array).save(buf, "PNG")
+    return buf.getvalue()
+
+
+def _srgb_to_linear(c):
+    c = np.asarray(c, float) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _linear_to_srgb(x):
+    x = np.clip(x, 0.0, 1.0)
+    return 255.0 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+
+def _quaternion_to(direction) -> list:
+    """The rotation taking -z (a glTF light's direction) to `direction`, as [x, y, z, w]."""
+    a, b = np.array([0.0, 0.0, -1.0]), np.asarray(direction, float) / np.linalg.norm(direction)
+    axis, c = np.cross(a, b), float(a @ b)
+    if np.linalg.norm(axis) < 1e-9:
+        return [0.0, 0.0, 0.0, 1.0]
+    q = np.append(axis, 1.0 + c)
+    return list(q / np.linalg.norm(q))
+
+
+def build_modes_scene(real_glb: Path, out: Path) -> dict:
+    """A glTF with issue 29's extras on a quad: MOZ_lightmap the real bake's lightmap image (a real
+    lightbake output), layers "day" (that image) and "night" (a synthetic gradient), a synthetic
+    RGBA shadowmask (channel 1 a checker, the others a pattern no light reads), and the lights of
+    MODE_LIGHTS. Returns the decoded textures the expectation is computed from."""
+    import pygltflib
+    real = pygltflib.GLTF2().load(str(real_glb))
+    moz = real.materials[0].extensions["MOZ_lightmap"]
+    view = real.bufferViews[real.images[real.textures[moz["index"]].source].bufferView]
+    start = view.byteOffset or 0
+    day_png = real.binary_blob()[start:start + view.byteLength]
+    day = np.asarray(Image.open(io.BytesIO(day_png)).convert("RGB"))
+    y, x = np.mgrid[0:32, 0:32]
+    night = np.stack([40 + 6 * x, 60 + 4 * y, 200 - 3 * x], -1).astype(np.uint8)
+    sy, sx = np.mgrid[0:16, 0:16]
+    mask = np.zeros((16, 16, 4), np.uint8)
+    mask[..., 0] = 255 - 15 * sx  # channel 0: no light of this file reads it
+    mask[..., 1] = np.where(((sx // 4) + (sy // 4)) % 2 == 0, 255, 40)
+    mask[..., 2] = 0
+    mask[..., 3] = 255
+    images = [_png(day), _png(night), _png(mask)]
+    intensities = {"day": float(moz["intensity"]), "night": 0.45}
+    blob = bytearray()
+    views = []
+
+    def add(data: bytes, target=None):
+        while len(blob) % 4:
+            blob.append(0)
+        views.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
+        blob.extend(data)
+        return len(views) - 1
+
+    pos = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]], np.float32)
+    nrm = np.tile(np.array([0, 0, 1], np.float32), (4, 1))
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32)
+    idx = np.array([0, 1, 2, 0, 2, 3], np.uint16)
+    acc = []
+    for arr, kind, ctype, target in ((pos, "VEC3", 5126, 34962), (nrm, "VEC3", 5126, 34962), (uv, "VEC2", 5126, 34962),
+                                     (idx, "SCALAR", 5123, 34963)):
+        v = add(arr.tobytes(), target)
+        a = pygltflib.Accessor(bufferView=v, componentType=ctype, count=len(arr), type=kind)
+        if arr is pos:
+            a.min, a.max = pos.min(0).tolist(), pos.max(0).tolist()
+        acc.append(a)
+    image_views = [add(b) for b in images]
+    lights = [{"type": "directional", "name": n, "intensity": i, "color": [1, 1, 1],
+               "extras": {"lightbake": {"mode": m, **({"shadowmask_channel": c} if c is not None else {})}}}
+              for n, m, c, i, _ in MODE_LIGHTS]
+    nodes = [pygltflib.Node(mesh=0, name="quad"),
+             pygltflib.Node(camera=0, translation=[0, 0, 1], name="camera")]
+    nodes += [pygltflib.Node(name=n, rotation=_quaternion_to(d), extensions={"KHR_lights_punctual": {"light": k}})
+              for k, (n, _, _, _, d) in enumerate(MODE_LIGHTS)]
+    material = pygltflib.Material(
+        name="lit", alphaCutoff=None,
+        pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(baseColorFactor=[ALBEDO, ALBEDO, ALBEDO, 1], metallicFactor=0,
+                                                            roughnessFactor=1),
+        # specularFactor 0: no specular lobe, so a light shows albedo x E / pi exactly
+        extensions={"MOZ_lightmap": {"index": 0, "texCoord": 1, "intensity": intensities["day"]},
+                    "KHR_materials_specular": {"specularFactor": 0.0}},
+        extras={"lightbake": {"shadowmask": {"index": 2, "texCoord": 1},
+                              "layers": [{"name": "day", "index": 0, "intensity": intensities["day"], "exr": "none.exr"},
+                                         {"name": "night", "index": 1, "intensity": intensities["night"],
+                                          "exr": "none.exr"}]}})
+    gltf = pygltflib.GLTF2(
+        asset=pygltflib.Asset(version="2.0", generator="tests/test_integrations.py"),
+        extensionsUsed=["MOZ_lightmap", "KHR_lights_punctual", "KHR_materials_specular"],
+        extensions={"KHR_lights_punctual": {"lights": lights}},
+        scene=0, scenes=[pygltflib.Scene(nodes=list(range(len(nodes))))], nodes=nodes,
+        meshes=[pygltflib.Mesh(primitives=[pygltflib.Primitive(
+            attributes=pygltflib.Attributes(POSITION=0, NORMAL=1, TEXCOORD_0=2, TEXCOORD_1=2), indices=3, material=0)])],
+        materials=[material], accessors=acc, bufferViews=views, buffers=[pygltflib.Buffer(byteLength=0)],
+        images=[pygltflib.Image(bufferView=v, mimeType="image/png") for v in image_views],
+        samplers=[pygltflib.Sampler(magFilter=9729, minFilter=9729, wrapS=33071, wrapT=33071)],
+        textures=[pygltflib.Texture(source=k, sampler=0) for k in range(3)],
+        cameras=[pygltflib.Camera(type="orthographic", orthographic=pygltflib.Orthographic(xmag=0.5, ymag=0.5, znear=0.1,
+                                                                                          zfar=10))])
+    gltf.buffers[0].byteLength = len(blob)
+    gltf.set_binary_blob(bytes(blob))
+    gltf.save_binary(str(out))
+    return {"day": _srgb_to_linear(day), "night": _srgb_to_linear(night), "mask": mask / 255.0,
+            "intensity": intensities}
+
+
+def _sample(tex: np.ndarray, size, cubic: bool) -> np.ndarray:
+    """The texture sampled at the pixel centres of an image of `size` (w, h) whose uv spans [0, 1],
+    clamped to edge: bilinear, or the cubic B-spline (weights (1-t)^3/6, (3t^3-6t^2+4)/6, ...) the
+    plugins' 4-tap fetch computes."""
+    w, h = size
+    th, tw = tex.shape[:2]
+    u = (np.arange(w) + 0.5) / w * tw - 0.5
+    v = (np.arange(h) + 0.5) / h * th - 0.5
+    out = np.zeros((h, w, tex.shape[2]))
+
+    def weights(t):
+        if not cubic:
+            return [(0, 1 - t), (1, t)]
+        return [(-1, (1 - t) ** 3 / 6), (0, (3 * t ** 3 - 6 * t ** 2 + 4) / 6), (1, (-3 * t ** 3 + 3 * t ** 2 + 3 * t + 1) / 6),
+                (2, t ** 3 / 6)]
+    x0, y0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    for dy, wy in weights(v - y0):
+        for dx, wx in weights(u - x0):
+            yy, xx = np.clip(y0 + dy, 0, th - 1), np.clip(x0 + dx, 0, tw - 1)
+            out += (wy[:, None] * wx[None, :])[..., None] * tex[yy][:, xx]
+    return out
+
+
+def modes_expectation(textures: dict, weights: dict | None, cubic: bool) -> np.ndarray:
+    """The quad's sRGB picture: albedo x (lightmap + sum over drawn lights of mask x E / pi), with
+    E = intensity x cos(angle to the normal +z) for a directional light; `baked` lights are not
+    drawn, the shadowmask light is multiplied by its channel, the others are plain."""
+    if weights is None:
+        light = _sample(textures["day"], MODES_SIZE, cubic) * textures["intensity"]["day"]
+    else:
+        light = sum(weights.get(k, 0.0) * _sample(textures[k], MODES_SIZE, cubic) * textures["intensity"][k]
+                    for k in ("day", "night"))
+    mask = _sample(textures["mask"], MODES_SIZE, False)  # the shadowmask is read bilinearly
+    for _, mode, channel, intensity, direction in MODE_LIGHTS:
+        if mode == "baked":
+            continue
+        cos = max(0.0, -float(np.asarray(direction) @ [0, 0, 1]) / float(np.linalg.norm(direction)))
+        term = intensity * cos / np.pi
+        light = light + (mask[..., channel:channel + 1] * term if mode == "shadowmask" else term)
+    return _linear_to_srgb(ALBEDO * light)
+
+
+@pytest.fixture(scope="module")
+def three_pictures(tmp_path_factory):
+    _need(THREE, "three")
+    from lightbake.viewer.render import screenshot
+    root = tmp_path_factory.mktemp("three")
+    glbs = _cornell_bakes(root)
+    doc = json.loads((root / "png" / "c_probes.json").read_text())
+    lo, hi = np.array(doc["origin"]), np.array(doc["origin"]) + doc["spacing"] * (np.array(doc["dims"]) - 1)
+    at = (lo + hi) / 2 + [0.05, 0.0, 0.05]
+    radius = 0.35 * doc["spacing"]
+    modes = build_modes_scene(glbs["png"], root / "modes.glb")
+    w, h = SIZE
+    rel = lambda p: str(Path(p).relative_to(root))  # noqa: E731
+    jobs = {
+        "png": dict(file=rel(glbs["png"]), query="filter=bilinear"),
+        "png_bicubic": dict(file=rel(glbs["png"]), query=""),
+        "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
+        "exr": dict(file=rel(glbs["exr"]), query="filter=bilinear"),
+        "probe": dict(file=rel(glbs["png"]), query=f"filter=bilinear&probe={','.join(map(str, at))}&radius={radius}"),
+        "dir": dict(file=rel(glbs["dir"]), query="filter=bilinear&look=1.6,1.6,3.2,-0.3,0.6,-1.0&near=0.001", w=480, h=360),
+        "modes": dict(file="modes.glb", query="filter=bilinear", w=MODES_SIZE[0], h=MODES_SIZE[1]),
+        "modes_night": dict(file="modes.glb", query="filter=bilinear&layers=" + json.dumps({"night": 1, "day": 0}),
+                            w=MODES_SIZE[0], h=MODES_SIZE[1]),
+        "modes_mix": dict(file="modes.glb", query="layers=" + json.dumps({"night": 0.5, "day": 0.7}),
+                          w=MODES_SIZE[0], h=MODES_SIZE[1]),
+    }
+    spec = [{"w": w, "h": h, **j, "out": str(root / f"{name}.png")} for name, j in jobs.items()]
+    _render(THREE, root, spec)
+    pictures = {}
+    for name in jobs:
+        pictures[name] = (_picture(root / f"{name}.png"), json.loads((root / f"{name}.png.json").read_text())["info"])
+    f = _viewer_filter()
+    viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm", "exr")}
+    viewer["probe"] = screenshot(glbs["png"], None, SIZE, exposure=0.0, probe_sphere=tuple(at), **f)
+    viewer["dir"] = screenshot(glbs["dir"], None, (480, 360), exposure=0.0, look_from=(1.6, 1.6, 3.2),
+                               look_at=(-0.3, 0.6, -1.0), **f)
+    viewer["dir_flat"] = screenshot(glbs["dir"], None, (480, 360), exposure=0.0, look_from=(1.6, 1.6, 3.2),
+                                    look_at=(-0.3, 0.6, -1.0), directional=False, **f)
+    return dict(root=root, pictures=pictures, viewer=viewer, modes=modes, glbs=glbs)
+
+
+def _compare(three_pictures, name: str, viewer_name: str | None = None, limit: float = LEVELS) -> float:
+    ours = three_pictures["pictures"][name][0]
+    ref = three_pictures["viewer"][viewer_name or name]
+    d = viewer_refs.distance(ours, ref)
+    print(f"three.js {name} against the viewer: block RMSE {d:.2f} levels")
+    if d > limit:
+        Image.fromarray(np.concatenate([ours, ref], 1)).save(three_pictures["root"] / f"{name}_three_vs_viewer.png")
+    assert d <= limit, f"{name}: block RMSE {d:.2f} levels; side by side in {three_pictures['root']}"
+    assert ours.reshape(-1, 3).max(0).min() > 60  # not a blank canvas
+    return d
+
+
+@pytest.mark.slow
+def test_three_srgb_lightmap_as_the_viewer(three_pictures):
+    info = three_pictures["pictures"]["png"][1]
+    assert all(m["lightMap"] and m["lightMapChannel"] == 1 for m in info["materials"])
+    _compare(three_pictures, "png")
+
+
+@pytest.mark.slow
+def test_three_bicubic_is_close_to_bilinear_and_not_the_same(three_pictures):
+    """Bicubic (the default) smooths the 64-texel lightmap: a picture within the threshold of the
+    viewer's bilinear one at this magnification, but not identical to the plugin's bilinear one."""
+    bicubic, bilinear = three_pictures["pictures"]["png_bicubic"][0], three_pictures["pictures"]["png"][0]
+    assert np.abs(bicubic.astype(int) - bilinear).max() > 2
+    _compare(three_pictures, "png_bicubic", "png", limit=3.0)
+
+
+@pytest.mark.slow
+def test_three_rgbm_lightmap_as_the_viewer(three_pictures):
+    _compare(three_pictures, "rgbm")
+
+
+@pytest.mark.slow
+def test_three_exr_lightmap_as_the_viewer(three_pictures):
+    info = three_pictures["pictures"]["exr"][1]
+    assert all(m["lightMap"] and m["lightMapType"] == "DataTexture" for m in info["materials"])
+    _compare(three_pictures, "exr")
+
+
+@pytest.mark.slow
+def test_three_ao_is_the_aomap_and_leaves_the_lightmap_alone(three_pictures):
+    """--ao: the occlusionTexture is three.js's aoMap on channel 1; it occludes the engine's own
+    ambient light only (README), so the picture is still the viewer's (the png bake has --ao: an
+    AO applied on top of the lightmap darkens the box's corners by tens of levels)."""
+    info = three_pictures["pictures"]["png"][1]
+    lit = [m for m in info["materials"] if m["name"] != "Light"]
+    assert lit and all(m["aoMap"] and m["aoMapChannel"] == 1 for m in lit)
+    _compare(three_pictures, "png")
+
+
+@pytest.mark.slow
+def test_three_directional_lightmaps_as_the_viewer(three_pictures):
+    d = _compare(three_pictures, "dir")
+    flat = viewer_refs.distance(three_pictures["viewer"]["dir_flat"], three_pictures["viewer"]["dir"])
+    assert flat > 4 * max(d, 1.0)  # the directional maps are really drawn
+
+
+@pytest.mark.slow
+def test_three_probes_light_a_sphere_as_the_viewers_probe_sphere(three_pictures):
+    """probes.sample() at a point fills the LightProbe; the lightmapped walls ignore the probe, so
+    the whole picture is the viewer's --probe-sphere one; the sample equals the README's
+    trilinear interpolation (lightbake's viewer's probe_sh_at) divided by the bands' factors."""
+    from lightbake.viewer.render import probe_sh_at
+    _compare(three_pictures, "probe", limit=LEVELS)
+    info = three_pictures["pictures"]["probe"][1]
+    doc = json.loads((three_pictures["glbs"]["png"].parent / "c_probes.json").read_text())
+    band = np.array([1, 2 / 3, 2 / 3, 2 / 3, 0.25, 0.25, 0.25, 0.25, 0.25])[:, None]
+    at = [float(x) for x in three_pictures["pictures"]["probe"][1].get("at", [])] or None
+    assert at is None or len(at) == 3
+    ours = np.array(info["sh"])
+    assert ours.shape == (9, 3)
+    lo = np.array(doc["origin"])
+    hi = lo + doc["spacing"] * (np.array(doc["dims"]) - 1)
+    expect = probe_sh_at(doc, (lo + hi) / 2 + [0.05, 0.0, 0.05]) / band
+    np.testing.assert_allclose(ours, expect, rtol=1e-5, atol=1e-7)
+
+
+def _modes_compare(three_pictures, name, weights, cubic):
+    ours = three_pictures["pictures"][name][0]
+    expect = modes_expectation(three_pictures["modes"], weights, cubic)
+    d = viewer_refs.distance(ours, expect)
+    print(f"three.js {name} against the Python expectation: block RMSE {d:.2f} levels")
+    if d > LEVELS:
+        Image.fromarray(np.concatenate([ours, expect.round().astype(np.uint8)], 1)).save(three_pictures["root"] / f"{name}_vs.png")
+    assert d <= LEVELS, f"{name}: block RMSE {d:.2f} levels; side by side in {three_pictures['root']}"
+
+
+@pytest.mark.slow
+def test_three_light_modes_and_shadowmask(three_pictures):
+    """Issue 29's modes on the synthetic quad: the `baked` light (50 lux, it would white out the
+    picture) is hidden, the `indirect` and `realtime` lights are plain lights, the `shadowmask`
+    light is multiplied by channel 1 of the material's shadowmask (a checker of 1 and 0.16)."""
+    info = three_pictures["pictures"]["modes"][1]
+    assert [(m["mode"], m["channel"], m["visible"]) for m in info["lights"]] == [
+        (mode, channel, mode != "baked") for _, mode, channel, _, _ in MODE_LIGHTS]
+    _modes_compare(three_pictures, "modes", None, cubic=False)
+    # the checker shows: the shadowmask is read (a 0.8 lux light at 0.16 or 1 differs by ~40 levels)
+    img = three_pictures["pictures"]["modes"][0].astype(float)
+    assert abs(img[24, 24].mean() - img[24, 72].mean()) > 15
+
+
+@pytest.mark.slow
+def test_three_layer_weights(three_pictures):
+    """setLayerWeights({night: 1, day: 0}) draws the night layer alone; {night: 0.5, day: 0.7}
+    their weighted sum (here through the default bicubic fetch, against the exact B-spline)."""
+    _modes_compare(three_pictures, "modes_night", {"night": 1.0, "day": 0.0}, cubic=False)
+    _modes_compare(three_pictures, "modes_mix", {"night": 0.5, "day": 0.7}, cubic=True)
