@@ -248,17 +248,49 @@ def modes_expectation(textures: dict, weights: dict | None, cubic: bool) -> np.n
     return _linear_to_srgb(ALBEDO * light)
 
 
-@pytest.fixture(scope="module")
-def three_pictures(tmp_path_factory):
-    _need(THREE, "three")
-    from lightbake.viewer.render import screenshot
-    root = tmp_path_factory.mktemp("three")
-    glbs = _cornell_bakes(root)
-    doc = json.loads((root / "png" / "c_probes.json").read_text())
-    lo, hi = np.array(doc["origin"]), np.array(doc["origin"]) + doc["spacing"] * (np.array(doc["dims"]) - 1)
+def _probe_point(doc: dict) -> tuple:
+    """A point in the probe grid (off its centre lines), a test sphere's radius there, and a page
+    query that looks at it from half a metre outside the grid (45 degrees, as the viewer)."""
+    lo = np.array(doc["origin"])
+    hi = lo + doc["spacing"] * (np.array(doc["dims"]) - 1)
     at = (lo + hi) / 2 + [0.05, 0.0, 0.05]
     radius = 0.35 * doc["spacing"]
+    eye = np.array([0.0, at[1], hi[2] + 0.5])
+    query = f"look={','.join(map(str, [*eye, *at]))}&near=0.001&probe={','.join(map(str, at))}&radius={radius}"
+    return at, radius, eye, query
+
+
+PROBE_SIZE = (480, 360)
+
+
+def _probe_viewer(glb, doc, f) -> dict:
+    at, _, eye, _ = _probe_point(doc)
+    kw = dict(exposure=0.0, look_from=tuple(eye), look_at=tuple(at), **f)
+    return {"probe": screenshot_(glb, PROBE_SIZE, probe_sphere=tuple(at), **kw), "probe_bare": screenshot_(glb, PROBE_SIZE, **kw)}
+
+
+def screenshot_(glb, size, **kw):
+    from lightbake.viewer.render import screenshot
+    return screenshot(glb, None, size, **kw)
+
+
+@pytest.fixture(scope="module")
+def bakes(tmp_path_factory):
+    if not any((f / "node_modules").is_dir() for f in (THREE, BABYLON)) or not Path(CHROMIUM).exists():
+        _need(THREE, "three")
+    root = tmp_path_factory.mktemp("bakes")
+    glbs = _cornell_bakes(root)
     modes = build_modes_scene(glbs["png"], root / "modes.glb")
+    return dict(root=root, glbs=glbs, modes=modes)
+
+
+@pytest.fixture(scope="module")
+def three_pictures(bakes):
+    _need(THREE, "three")
+    from lightbake.viewer.render import screenshot
+    root, glbs, modes = bakes["root"], bakes["glbs"], bakes["modes"]
+    doc = json.loads((root / "png" / "c_probes.json").read_text())
+    at, _, _, probe_query = _probe_point(doc)
     w, h = SIZE
     rel = lambda p: str(Path(p).relative_to(root))  # noqa: E731
     jobs = {
@@ -266,7 +298,7 @@ def three_pictures(tmp_path_factory):
         "png_bicubic": dict(file=rel(glbs["png"]), query=""),
         "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
         "exr": dict(file=rel(glbs["exr"]), query="filter=bilinear"),
-        "probe": dict(file=rel(glbs["png"]), query=f"filter=bilinear&probe={','.join(map(str, at))}&radius={radius}"),
+        "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1]),
         "dir": dict(file=rel(glbs["dir"]), query="filter=bilinear&look=1.6,1.6,3.2,-0.3,0.6,-1.0&near=0.001", w=480, h=360),
         "modes": dict(file="modes.glb", query="filter=bilinear", w=MODES_SIZE[0], h=MODES_SIZE[1]),
         "modes_night": dict(file="modes.glb", query="filter=bilinear&layers=" + json.dumps({"night": 1, "day": 0}),
@@ -274,28 +306,28 @@ def three_pictures(tmp_path_factory):
         "modes_mix": dict(file="modes.glb", query="layers=" + json.dumps({"night": 0.5, "day": 0.7}),
                           w=MODES_SIZE[0], h=MODES_SIZE[1]),
     }
-    spec = [{"w": w, "h": h, **j, "out": str(root / f"{name}.png")} for name, j in jobs.items()]
+    spec = [{"w": w, "h": h, **j, "out": str(root / f"three_{name}.png")} for name, j in jobs.items()]
     _render(THREE, root, spec)
     pictures = {}
     for name in jobs:
-        pictures[name] = (_picture(root / f"{name}.png"), json.loads((root / f"{name}.png.json").read_text())["info"])
+        pictures[name] = (_picture(root / f"three_{name}.png"), json.loads((root / f"three_{name}.png.json").read_text())["info"])
     f = _viewer_filter()
     viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm", "exr")}
-    viewer["probe"] = screenshot(glbs["png"], None, SIZE, exposure=0.0, probe_sphere=tuple(at), **f)
+    viewer.update(_probe_viewer(glbs["png"], doc, f))
     viewer["dir"] = screenshot(glbs["dir"], None, (480, 360), exposure=0.0, look_from=(1.6, 1.6, 3.2),
                                look_at=(-0.3, 0.6, -1.0), **f)
     viewer["dir_flat"] = screenshot(glbs["dir"], None, (480, 360), exposure=0.0, look_from=(1.6, 1.6, 3.2),
                                     look_at=(-0.3, 0.6, -1.0), directional=False, **f)
-    return dict(root=root, pictures=pictures, viewer=viewer, modes=modes, glbs=glbs)
+    return dict(root=root, pictures=pictures, viewer=viewer, modes=modes, glbs=glbs, engine="three.js")
 
 
 def _compare(three_pictures, name: str, viewer_name: str | None = None, limit: float = LEVELS) -> float:
     ours = three_pictures["pictures"][name][0]
     ref = three_pictures["viewer"][viewer_name or name]
     d = viewer_refs.distance(ours, ref)
-    print(f"three.js {name} against the viewer: block RMSE {d:.2f} levels")
+    print(f"{three_pictures['engine']} {name} against the viewer: block RMSE {d:.2f} levels")
     if d > limit:
-        Image.fromarray(np.concatenate([ours, ref], 1)).save(three_pictures["root"] / f"{name}_three_vs_viewer.png")
+        Image.fromarray(np.concatenate([ours, ref], 1)).save(three_pictures["root"] / f"{name}_engine_vs_viewer.png")
     assert d <= limit, f"{name}: block RMSE {d:.2f} levels; side by side in {three_pictures['root']}"
     assert ours.reshape(-1, 3).max(0).min() > 60  # not a blank canvas
     return d
@@ -357,14 +389,24 @@ def test_three_probes_light_a_sphere_as_the_viewers_probe_sphere(three_pictures)
     info = three_pictures["pictures"]["probe"][1]
     doc = json.loads((three_pictures["glbs"]["png"].parent / "c_probes.json").read_text())
     band = np.array([1, 2 / 3, 2 / 3, 2 / 3, 0.25, 0.25, 0.25, 0.25, 0.25])[:, None]
-    at = [float(x) for x in three_pictures["pictures"]["probe"][1].get("at", [])] or None
-    assert at is None or len(at) == 3
     ours = np.array(info["sh"])
     assert ours.shape == (9, 3)
-    lo = np.array(doc["origin"])
-    hi = lo + doc["spacing"] * (np.array(doc["dims"]) - 1)
-    expect = probe_sh_at(doc, (lo + hi) / 2 + [0.05, 0.0, 0.05]) / band
+    expect = probe_sh_at(doc, _probe_point(doc)[0]) / band
     np.testing.assert_allclose(ours, expect, rtol=1e-5, atol=1e-7)
+    # the sphere alone, 2 pixels in from its outline, as tests/test_threejs.py checks it (3 levels:
+    # the viewer shades the sphere per vertex, three.js per pixel)
+    assert _sphere_rms(three_pictures, "probe") <= 3.0
+
+
+def _sphere_rms(pictures, name) -> float:
+    ours, ref = pictures["pictures"][name][0].astype(float), pictures["viewer"][name].astype(float)
+    bare = pictures["viewer"][name + "_bare"].astype(float)
+    ball = np.abs(ref - bare).sum(2) > 0
+    inner = ball & np.roll(ball, 2, 0) & np.roll(ball, -2, 0) & np.roll(ball, 2, 1) & np.roll(ball, -2, 1)
+    assert inner.sum() > 100
+    rms = float(np.sqrt(((ours[inner] - ref[inner]) ** 2).mean()))
+    print(f"{name}: the probe sphere's pixels within {rms:.2f} levels RMS of the viewer's ({int(inner.sum())} pixels)")
+    return rms
 
 
 def _modes_compare(three_pictures, name, weights, cubic):
@@ -397,3 +439,68 @@ def test_three_layer_weights(three_pictures):
     their weighted sum (here through the default bicubic fetch, against the exact B-spline)."""
     _modes_compare(three_pictures, "modes_night", {"night": 1.0, "day": 0.0}, cubic=False)
     _modes_compare(three_pictures, "modes_mix", {"night": 0.5, "day": 0.7}, cubic=True)
+
+
+@pytest.fixture(scope="module")
+def babylon_pictures(bakes):
+    _need(BABYLON, "babylonjs")
+    from lightbake.viewer.render import screenshot
+    root, glbs = bakes["root"], bakes["glbs"]
+    doc = json.loads((root / "png" / "c_probes.json").read_text())
+    probe_query = _probe_point(doc)[3]
+    rel = lambda p: str(Path(p).relative_to(root))  # noqa: E731
+    jobs = {"png": dict(file=rel(glbs["png"]), query="filter=bilinear"),
+            "png_bicubic": dict(file=rel(glbs["png"]), query=""),
+            "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
+            "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1])}
+    w, h = SIZE
+    _render(BABYLON, root, [{"w": w, "h": h, **j, "out": str(root / f"babylon_{n}.png")} for n, j in jobs.items()])
+    pictures = {n: (_picture(root / f"babylon_{n}.png"), json.loads((root / f"babylon_{n}.png.json").read_text())["info"])
+                for n in jobs}
+    f = _viewer_filter()
+    viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm")}
+    viewer.update(_probe_viewer(glbs["png"], doc, f))
+    return dict(root=root, pictures=pictures, viewer=viewer, glbs=glbs, engine="Babylon.js", doc=doc)
+
+
+@pytest.mark.slow
+def test_babylon_srgb_lightmap_as_the_viewer(babylon_pictures):
+    info = babylon_pictures["pictures"]["png"][1]
+    assert info["materials"] and all(m["lightmapUV"] == 1 and m["asShadowmap"] is False for m in info["materials"])
+    _compare(babylon_pictures, "png")
+
+
+@pytest.mark.slow
+def test_babylon_bicubic_is_close_to_bilinear_and_not_the_same(babylon_pictures):
+    bicubic, bilinear = babylon_pictures["pictures"]["png_bicubic"][0], babylon_pictures["pictures"]["png"][0]
+    assert np.abs(bicubic.astype(int) - bilinear).max() > 2
+    _compare(babylon_pictures, "png_bicubic", "png", limit=3.0)
+
+
+@pytest.mark.slow
+def test_babylon_rgbm_lightmap_as_the_viewer(babylon_pictures):
+    _compare(babylon_pictures, "rgbm")
+
+
+@pytest.mark.slow
+def test_babylon_ao_is_the_ambient_texture_and_leaves_the_lightmap_alone(babylon_pictures):
+    """--ao: the occlusionTexture is the ambientTexture on UV2; it does not darken the lightmap
+    (the png bake has --ao, and its picture is the viewer's)."""
+    lit = [m for m in babylon_pictures["pictures"]["png"][1]["materials"] if m["name"] != "Light"]
+    assert lit and all(m["ambientUV"] == 1 for m in lit)
+    _compare(babylon_pictures, "png")
+
+
+@pytest.mark.slow
+def test_babylon_probes_light_a_sphere_as_the_viewers_probe_sphere(babylon_pictures):
+    """probeHarmonics() at a point: the SH of the README (trilinear), x mirrored into
+    Babylon's left-handed world and in Babylon's sign convention; a PBR sphere lit by it through a SphericalPolynomial shows the
+    viewer's --probe-sphere (the sphere's pixels within 3 levels, as three.js's)."""
+    from lightbake.viewer.render import probe_sh_at
+    doc = babylon_pictures["doc"]
+    # E/pi as the file has it (Babylon renders its SH as Lambertian radiance: no band factors); x mirrored (x, xy, xz change sign) times Babylon's Condon-Shortley phase (-y, -x, -yz, -xz)
+    sign = (np.array([1, 1, 1, -1, -1, 1, 1, -1, 1]) * np.array([1, -1, 1, -1, 1, -1, 1, -1, 1]))[:, None]
+    expect = probe_sh_at(doc, _probe_point(doc)[0]) * sign
+    np.testing.assert_allclose(np.array(babylon_pictures["pictures"]["probe"][1]["sh"]), expect, rtol=1e-5, atol=1e-7)
+    assert _sphere_rms(babylon_pictures, "probe") <= 3.0
+    _compare(babylon_pictures, "probe")
