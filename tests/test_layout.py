@@ -176,3 +176,29 @@ def test_the_wheel_holds_lightbake_alone(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "lightbake/fixtures/cornell_box.glb" in names and "lightbake/fixtures/blender/lights/point_spec.glb" in names
     assert "lightbake/stages/gather.py" in names and "lightbake/cli/main.py" in names
+
+
+def test_no_python_module_imports_the_engine_integrations():
+    """integrations/ (the three.js and Babylon.js plugins; later a Blender add-on, Blender Python)
+    is for engines to read: no lightbake module comes from there, none imports a module of it or
+    reaches it by path, and the wheel's package map does not point into it."""
+    integrations = ROOT / "integrations"
+    modules = _modules()
+    inside = [name for name, path in modules.items() if integrations in path.resolve().parents]
+    reaching = []
+    for name, path in modules.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                targets = [node.module or ""]
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str) and "integrations" in node.value:
+                targets = ["integrations"]
+            if any(t == "integrations" or t.startswith("integrations.") for t in targets):
+                reaching.append(f"{name}:{node.lineno}")
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    assert inside == [] and reaching == [] and '"integrations' not in pyproject
+    # and the rule can fail: a module that imports it is seen
+    probe = ast.parse("from integrations.three import x")
+    assert any(isinstance(n, ast.ImportFrom) and n.module.startswith("integrations") for n in ast.walk(probe))
