@@ -248,6 +248,36 @@ def modes_expectation(textures: dict, weights: dict | None, cubic: bool) -> np.n
     return _linear_to_srgb(ALBEDO * light)
 
 
+def build_ktx2_copy(glb: Path, out: Path) -> None:
+    """The bake `glb` with its lightmap also as KTX2 (UASTC LDR, Zstandard, sRGB transfer, mipmaps;
+    made by ktx2-encoder through integrations/three/test/ktx2.mjs), under KHR_texture_basisu with
+    the PNG kept as the fallback `source` (issue 28 part 4's layout; lightbake does not write it yet)."""
+    import pygltflib
+    g = pygltflib.GLTF2().load(str(glb))
+    moz = g.materials[0].extensions["MOZ_lightmap"]
+    texture = g.textures[moz["index"]]
+    view = g.bufferViews[g.images[texture.source].bufferView]
+    start = view.byteOffset or 0
+    blob = bytearray(g.binary_blob())
+    image = Image.open(io.BytesIO(bytes(blob[start:start + view.byteLength]))).convert("RGBA")
+    raw = out.with_suffix(".rgba")
+    raw.write_bytes(np.asarray(image).tobytes())
+    r = subprocess.run(["node", str(THREE / "test" / "ktx2.mjs"), str(raw), str(image.width), str(image.height),
+                        str(out.with_suffix(".ktx2")), "srgb"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    data = out.with_suffix(".ktx2").read_bytes()
+    while len(blob) % 4:
+        blob.append(0)
+    g.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data)))
+    blob.extend(data)
+    g.images.append(pygltflib.Image(bufferView=len(g.bufferViews) - 1, mimeType="image/ktx2"))
+    texture.extensions = {"KHR_texture_basisu": {"source": len(g.images) - 1}}
+    g.extensionsUsed = [*g.extensionsUsed, "KHR_texture_basisu"]
+    g.buffers[0].byteLength = len(blob)
+    g.set_binary_blob(bytes(blob))
+    g.save_binary(str(out))
+
+
 def _probe_point(doc: dict) -> tuple:
     """A point in the probe grid (off its centre lines), a test sphere's radius there, and a page
     query that looks at it from half a metre outside the grid (45 degrees, as the viewer)."""
@@ -291,11 +321,14 @@ def three_pictures(bakes):
     root, glbs, modes = bakes["root"], bakes["glbs"], bakes["modes"]
     doc = json.loads((root / "png" / "c_probes.json").read_text())
     at, _, _, probe_query = _probe_point(doc)
+    build_ktx2_copy(glbs["png"], root / "png" / "ktx2.glb")
     w, h = SIZE
     rel = lambda p: str(Path(p).relative_to(root))  # noqa: E731
     jobs = {
         "png": dict(file=rel(glbs["png"]), query="filter=bilinear"),
         "png_bicubic": dict(file=rel(glbs["png"]), query=""),
+        "ktx2": dict(file="png/ktx2.glb", query="filter=bilinear&ktx2=1"),
+        "ktx2_fallback": dict(file="png/ktx2.glb", query="filter=bilinear"),
         "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
         "exr": dict(file=rel(glbs["exr"]), query="filter=bilinear"),
         "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1]),
@@ -347,6 +380,19 @@ def test_three_bicubic_is_close_to_bilinear_and_not_the_same(three_pictures):
     bicubic, bilinear = three_pictures["pictures"]["png_bicubic"][0], three_pictures["pictures"]["png"][0]
     assert np.abs(bicubic.astype(int) - bilinear).max() > 2
     _compare(three_pictures, "png_bicubic", "png", limit=3.0)
+
+
+@pytest.mark.slow
+def test_three_ktx2_lightmap_as_the_viewer(three_pictures):
+    """A KTX2 lightmap (KHR_texture_basisu, UASTC) is read through the loader's KTX2Loader (a
+    compressed texture, not the PNG) and shows the viewer's picture of the PNG bake: UASTC LDR's
+    error is about 1 level per texel at these values, under the threshold once block-averaged.
+    Without a KTX2Loader the PNG fallback is drawn."""
+    ktx2, fallback = three_pictures["pictures"]["ktx2"][1], three_pictures["pictures"]["ktx2_fallback"][1]
+    assert {m["lightMapType"] for m in ktx2["materials"]} == {"CompressedTexture"}
+    assert {m["lightMapType"] for m in fallback["materials"]} == {"Texture"}
+    _compare(three_pictures, "ktx2", "png")
+    _compare(three_pictures, "ktx2_fallback", "png")
 
 
 @pytest.mark.slow
@@ -498,7 +544,8 @@ def test_babylon_probes_light_a_sphere_as_the_viewers_probe_sphere(babylon_pictu
     viewer's --probe-sphere (the sphere's pixels within 3 levels, as three.js's)."""
     from lightbake.viewer.render import probe_sh_at
     doc = babylon_pictures["doc"]
-    # E/pi as the file has it (Babylon renders its SH as Lambertian radiance: no band factors); x mirrored (x, xy, xz change sign) times Babylon's Condon-Shortley phase (-y, -x, -yz, -xz)
+    # E/pi as the file has it (Babylon renders its SH as Lambertian radiance: no band factors); x
+    # mirrored (x, xy, xz change sign) times Babylon's Condon-Shortley phase (-y, -x, -yz, -xz)
     sign = (np.array([1, 1, 1, -1, -1, 1, 1, -1, 1]) * np.array([1, -1, 1, -1, 1, -1, 1, -1, 1]))[:, None]
     expect = probe_sh_at(doc, _probe_point(doc)[0]) * sign
     np.testing.assert_allclose(np.array(babylon_pictures["pictures"]["probe"][1]["sh"]), expect, rtol=1e-5, atol=1e-7)
