@@ -551,3 +551,27 @@ def test_babylon_probes_light_a_sphere_as_the_viewers_probe_sphere(babylon_pictu
     np.testing.assert_allclose(np.array(babylon_pictures["pictures"]["probe"][1]["sh"]), expect, rtol=1e-5, atol=1e-7)
     assert _sphere_rms(babylon_pictures, "probe") <= 3.0
     _compare(babylon_pictures, "probe")
+
+
+@pytest.mark.parametrize("folder, name, peer", [(THREE, "lightbake-three", "three"), (BABYLON, "lightbake-babylon", "babylonjs")])
+def test_the_packages_pack_and_pin_their_engine(folder, name, peer):
+    """`npm pack` makes each package (index.js, README, package.json; no test harness, no
+    node_modules); the engine is a peer dependency, pinned in the package-lock for the tests; the
+    module imports nothing but its engine (no build step to resolve anything else)."""
+    if shutil.which("npm") is None:
+        pytest.skip("npm not installed")
+    r = subprocess.run(["npm", "pack", "--dry-run", "--json", str(folder)], capture_output=True, text=True, timeout=120,
+                       cwd=folder)
+    assert r.returncode == 0, r.stderr
+    packed = json.loads(r.stdout)[0]
+    assert packed["name"] == name
+    assert sorted(f["path"] for f in packed["files"]) == ["README.md", "index.js", "package.json"]
+    meta = json.loads((folder / "package.json").read_text())
+    lock = json.loads((folder / "package-lock.json").read_text())
+    assert peer in meta["peerDependencies"]
+    assert lock["packages"][f"node_modules/{peer}"]["version"] == meta["devDependencies"][peer]
+    imports = {line.split("from")[-1].strip(" ';\"") for line in (folder / "index.js").read_text().splitlines()
+               if line.startswith("import ")}
+    assert all(i == peer or i.startswith(peer + "/") for i in imports), imports
+    if peer == "three":
+        assert meta["peerDependencies"]["three"] == ">=0.170.0"
