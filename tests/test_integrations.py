@@ -459,7 +459,7 @@ def _modes_compare(three_pictures, name, weights, cubic):
     ours = three_pictures["pictures"][name][0]
     expect = modes_expectation(three_pictures["modes"], weights, cubic)
     d = viewer_refs.distance(ours, expect)
-    print(f"three.js {name} against the Python expectation: block RMSE {d:.2f} levels")
+    print(f"{three_pictures['engine']} {name} against the Python expectation: block RMSE {d:.2f} levels")
     if d > LEVELS:
         Image.fromarray(np.concatenate([ours, expect.round().astype(np.uint8)], 1)).save(three_pictures["root"] / f"{name}_vs.png")
     assert d <= LEVELS, f"{name}: block RMSE {d:.2f} levels; side by side in {three_pictures['root']}"
@@ -498,7 +498,12 @@ def babylon_pictures(bakes):
     jobs = {"png": dict(file=rel(glbs["png"]), query="filter=bilinear"),
             "png_bicubic": dict(file=rel(glbs["png"]), query=""),
             "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
-            "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1])}
+            "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1]),
+            "modes": dict(file="modes.glb", query="filter=bilinear", w=MODES_SIZE[0], h=MODES_SIZE[1]),
+            "modes_night": dict(file="modes.glb", query="filter=bilinear&layers=" + json.dumps({"night": 1, "day": 0}),
+                                w=MODES_SIZE[0], h=MODES_SIZE[1]),
+            "modes_mix": dict(file="modes.glb", query="layers=" + json.dumps({"night": 0.5, "day": 0.7}),
+                              w=MODES_SIZE[0], h=MODES_SIZE[1])}
     w, h = SIZE
     _render(BABYLON, root, [{"w": w, "h": h, **j, "out": str(root / f"babylon_{n}.png")} for n, j in jobs.items()])
     pictures = {n: (_picture(root / f"babylon_{n}.png"), json.loads((root / f"babylon_{n}.png.json").read_text())["info"])
@@ -506,7 +511,7 @@ def babylon_pictures(bakes):
     f = _viewer_filter()
     viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm")}
     viewer.update(_probe_viewer(glbs["png"], doc, f))
-    return dict(root=root, pictures=pictures, viewer=viewer, glbs=glbs, engine="Babylon.js", doc=doc)
+    return dict(root=root, pictures=pictures, viewer=viewer, glbs=glbs, engine="Babylon.js", doc=doc, modes=bakes["modes"])
 
 
 @pytest.mark.slow
@@ -575,3 +580,20 @@ def test_the_packages_pack_and_pin_their_engine(folder, name, peer):
     assert all(i == peer or i.startswith(peer + "/") for i in imports), imports
     if peer == "three":
         assert meta["peerDependencies"]["three"] == ">=0.170.0"
+
+
+@pytest.mark.slow
+def test_babylon_light_modes_and_shadowmask(babylon_pictures):
+    """The synthetic quad in Babylon: the `baked` light disabled, `indirect` and `realtime` plain
+    lights, the `shadowmask` light's colour times channel 1 of the shadowmask (a material plugin
+    at Babylon's CUSTOM_LIGHT{X}_COLOR), against the same Python expectation as three.js's."""
+    info = babylon_pictures["pictures"]["modes"][1]
+    assert [(m["mode"], m["channel"], m["enabled"]) for m in info["lights"]] == [
+        (mode, channel, mode != "baked") for _, mode, channel, _, _ in MODE_LIGHTS]
+    _modes_compare(babylon_pictures, "modes", None, cubic=False)
+
+
+@pytest.mark.slow
+def test_babylon_layer_weights(babylon_pictures):
+    _modes_compare(babylon_pictures, "modes_night", {"night": 1.0, "day": 0.0}, cubic=False)
+    _modes_compare(babylon_pictures, "modes_mix", {"night": 0.5, "day": 0.7}, cubic=True)

@@ -10,9 +10,11 @@
 //   ambientTexture (--ao): Babylon's glTF loader makes the occlusionTexture the ambientTexture on
 //   UV2; it occludes the engine's own ambient and environment light, not the lightmap.
 // Lights: a `baked` light (lightbake's default: every light today) is disabled, its light is in
-// the lightmap; `indirect` and `realtime` lights stay as the loader made them.
-// Probes: getLightbakeProbes(scene) samples the scene's extras.lightbake.probes.
-// Not yet: directional lightmaps, the shadowmask of `shadowmask` lights, light layers, EXR/KTX2.
+// the lightmap; `indirect` and `realtime` lights stay as the loader made them; a `shadowmask`
+// light's colour is multiplied by its channel of the material's shadowmask (issue 29).
+// Layers: scene.metadata.lightbake.setLayerWeights({night: 1, day: 0}).
+// Probes: probeHarmonics(BABYLON, scene, [x, y, z]) samples the scene's extras.lightbake.probes.
+// Not yet: directional lightmaps, EXR and KTX2 lightmaps, WebGPU.
 const NAME = 'MOZ_lightmap';
 
 const GLSL_FETCH = `
@@ -93,34 +95,111 @@ export function registerLightbake(BABYLON, options = {}) {
   if (filter !== 'bicubic' && filter !== 'bilinear') throw new Error(`lightbake-babylon: lightmapFilter must be 'bicubic' or 'bilinear', not ${filter}`);
   const GLTFLoader = BABYLON.GLTF2.GLTFLoader;
 
+  const MAX_LIGHTS = 4;  // Babylon's default maxSimultaneousLights: the lights a shadowmask covers
+  const MAX_LAYERS = 4;
+
   class LightbakeMaterialPlugin extends BABYLON.MaterialPluginBase {
-    constructor(material, rgbm) {
-      super(material, 'Lightbake', 200, { LB_RGBM: false, LB_BICUBIC: false });
+    constructor(material, rgbm, lightbake) {
+      super(material, 'Lightbake', 200, { LB_RGBM: false, LB_BICUBIC: false, LB_SHADOWMASK: false, LB_LAYERS: 0 });
       this.rgbm = rgbm;
+      this.lightbake = lightbake;  // {shadowmask: texture|null, layers: [{name, intensity, texture}], weights, file}
       this._enable(true);
     }
 
     prepareDefines(defines) {
       defines.LB_RGBM = this.rgbm;
       defines.LB_BICUBIC = filter === 'bicubic';
+      defines.LB_SHADOWMASK = !!this.lightbake.shadowmask;
+      defines.LB_LAYERS = this.lightbake.layers.length;
     }
 
     getClassName() { return 'LightbakeMaterialPlugin'; }
 
     isCompatible(shaderLanguage) { return shaderLanguage === BABYLON.ShaderLanguage.GLSL; }
 
+    getSamplers(samplers) {
+      samplers.push('lbShadowmask');
+      for (let k = 0; k < MAX_LAYERS; k++) samplers.push(`lbLayer${k}`);
+    }
+
+    getUniforms() {
+      const ubo = [{ name: 'lbLayerScale', size: 4, type: 'vec4' }, { name: 'lbUseLayers', size: 1, type: 'float' }];
+      for (let i = 0; i < MAX_LIGHTS; i++) ubo.push({ name: `lbMask${i}`, size: 4, type: 'vec4' });
+      const decl = ['uniform vec4 lbLayerScale;', 'uniform float lbUseLayers;'];
+      for (let i = 0; i < MAX_LIGHTS; i++) decl.push(`uniform vec4 lbMask${i};`);
+      return { ubo, fragment: decl.join('\n') };
+    }
+
+    bindForSubMesh(uniformBuffer, scene, engine, subMesh) {
+      const lb = this.lightbake;
+      if (lb.layers.length) {
+        const scale = [0, 0, 0, 0];
+        lb.layers.forEach((l, k) => {
+          uniformBuffer.setTexture(`lbLayer${k}`, l.texture);
+          // the layer sum is multiplied by the lightmap's level after this fetch
+          scale[k] = lb.weights ? (lb.weights[l.name] ?? 0) * l.intensity / lb.level : 0;
+        });
+        uniformBuffer.updateFloat4('lbLayerScale', ...scale);
+        uniformBuffer.updateFloat('lbUseLayers', lb.weights ? 1 : 0);
+      }
+      if (lb.shadowmask) {
+        uniformBuffer.setTexture('lbShadowmask', lb.shadowmask);
+        // Babylon's light{X} of this mesh is mesh.lightSources[X]: a one-hot selector of its channel
+        const sources = subMesh.getMesh().lightSources || [];
+        for (let i = 0; i < MAX_LIGHTS; i++) {
+          const m = sources[i] && sources[i].metadata && sources[i].metadata.lightbakeShadowmask;
+          const v = [0, 0, 0, 0];
+          if (m && m.file === lb.file && m.channel >= 0 && m.channel < 4) v[m.channel] = 1;
+          uniformBuffer.updateFloat4(`lbMask${i}`, ...v);
+        }
+      }
+    }
+
     getCustomCode(shaderType) {
       if (shaderType !== 'fragment') return null;
-      return {
-        CUSTOM_FRAGMENT_DEFINITIONS: GLSL_FETCH,
+      const layers = [0, 1, 2, 3].map((k) => `#if LB_LAYERS > ${k}\nlbSum += lbDecode( lbFetch( lbLayer${k}, vLightmapUV ) ) * lbLayerScale[ ${k} ];\n#endif`).join('\n');
+      const code = {
+        CUSTOM_FRAGMENT_DEFINITIONS: GLSL_FETCH + `
+vec3 lbDecode( vec4 t ) {
+#ifdef LB_RGBM
+  return t.rgb * t.a;
+#else
+  return t.rgb;
+#endif
+}
+#ifdef LB_SHADOWMASK
+uniform sampler2D lbShadowmask;
+float lbMask( vec4 sel ) { return dot( texture( lbShadowmask, vLightmapUV ), sel ) + 1.0 - dot( sel, vec4( 1.0 ) ); }
+#endif
+#if LB_LAYERS > 0
+uniform sampler2D lbLayer0;
+#endif
+#if LB_LAYERS > 1
+uniform sampler2D lbLayer1;
+#endif
+#if LB_LAYERS > 2
+uniform sampler2D lbLayer2;
+#endif
+#if LB_LAYERS > 3
+uniform sampler2D lbLayer3;
+#endif
+`,
         '!vec4 lightmapColor=TEXRD\\(lightmapSampler,vLightmapUV\\+uvOffset\\);':
-          'vec4 lightmapColor=lbFetch(lightmapSampler,vLightmapUV+uvOffset);\n#ifdef LB_RGBM\nlightmapColor.rgb*=lightmapColor.a;\n#endif',
+          `vec4 lightmapColor=vec4(lbDecode(lbFetch(lightmapSampler,vLightmapUV+uvOffset)),1.0);
+#if LB_LAYERS > 0
+if (lbUseLayers > 0.5) { vec3 lbSum = vec3(0.0);
+${layers}
+lightmapColor.rgb = lbSum; }
+#endif`,
         // lightbake's lightmap is irradiance / pi: a Lambertian surface shows albedo x it (the base
         // colour, before Babylon's reflectivity block takes its specular share off the diffuse).
         '!finalColor\\.rgb\\+=lightmapColor\\.rgb;': 'finalColor.rgb+=lightmapColor.rgb*albedoOpacityOut.surfaceAlbedo.rgb;',
         '!finalColor=vec4\\(finalColor\\.rgb\\+lightmapColor\\.rgb,finalColor\\.a\\);':
           'finalColor=vec4(finalColor.rgb+lightmapColor.rgb*albedoOpacityOut.surfaceAlbedo.rgb,finalColor.a);',
       };
+      // a shadowmask light's colour times its channel, per pixel, before Babylon lights with it
+      for (let i = 0; i < MAX_LIGHTS; i++) code[`CUSTOM_LIGHT${i}_COLOR`] = `#ifdef LB_SHADOWMASK\ndiffuse${i}.rgb *= lbMask( lbMask${i} );\n#endif`;
+      return code;
     }
   }
 
@@ -130,6 +209,7 @@ export function registerLightbake(BABYLON, options = {}) {
       this.enabled = loader.isExtensionUsed(NAME);
       this.order = 100;
       this._loader = loader;
+      this._materials = [];
     }
 
     dispose() { this._loader = null; }
@@ -140,16 +220,28 @@ export function registerLightbake(BABYLON, options = {}) {
         const rgbm = extra.encoding === 'rgbm';
         const jobs = [this._loader.loadMaterialPropertiesAsync(context, material, babylonMaterial)];
         if (babylonMaterial instanceof BABYLON.PBRMaterial) {
+          const lb = { shadowmask: null, layers: [], weights: null, level: ext.intensity ?? 1, file: this._loader };
           // 8-bit sRGB, decoded by the GPU before filtering (the loader's sRGB buffer); RGBM is linear.
           const info = { index: ext.index, texCoord: ext.texCoord ?? 1, nonColorData: rgbm };
           jobs.push(this._loader.loadTextureInfoAsync(extContext, info, (tex) => {
             tex.coordinatesIndex = ext.texCoord ?? 1;
             if (rgbm) tex.gammaSpace = false;
-            tex.level = ext.intensity ?? 1;
+            tex.level = lb.level;
             babylonMaterial.lightmapTexture = tex;
             babylonMaterial.useLightmapAsShadowmap = false;
           }));
-          babylonMaterial.lightbakePlugin = new LightbakeMaterialPlugin(babylonMaterial, rgbm);
+          if (extra.shadowmask && extra.shadowmask.index !== undefined) {
+            jobs.push(this._loader.loadTextureInfoAsync(`${context}/extras/lightbake/shadowmask`,
+              { index: extra.shadowmask.index, texCoord: 1, nonColorData: true }, (tex) => { lb.shadowmask = tex; }));
+          }
+          const layers = Array.isArray(extra.layers) ? extra.layers.filter((l) => l && l.index !== undefined).slice(0, MAX_LAYERS) : [];
+          layers.forEach((l, k) => {
+            lb.layers.push({ name: String(l.name), intensity: l.intensity ?? 1, texture: null });
+            jobs.push(this._loader.loadTextureInfoAsync(`${context}/extras/lightbake/layers/${k}`,
+              { index: l.index, texCoord: 1, nonColorData: rgbm }, (tex) => { lb.layers[k].texture = tex; }));
+          });
+          babylonMaterial.lightbakePlugin = new LightbakeMaterialPlugin(babylonMaterial, rgbm, lb);
+          this._materials.push(babylonMaterial);
         }
         return Promise.all(jobs).then(() => {});
       });
@@ -166,12 +258,23 @@ export function registerLightbake(BABYLON, options = {}) {
         const { mode, channel } = lightMode(def, node);
         const light = def._babylonLight;
         if (light && mode === 'baked') light.setEnabled(false);  // its light is in the lightmap
+        if (light && mode === 'shadowmask' && channel !== null) {
+          light.metadata = Object.assign(light.metadata || {}, { lightbakeShadowmask: { file: this._loader, channel } });
+        }
         lights.push({ light, mode, channel });
       }
       const sceneDef = (gltf.scenes || [])[gltf.scene || 0];
       const probes = lightbakeExtras(sceneDef).nested.probes || null;
+      const materials = this._materials;
+      const layerNames = [...new Set(materials.flatMap((m) => m.lightbakePlugin.lightbake.layers.map((l) => l.name)))];
       this._loader.babylonScene.metadata = Object.assign(this._loader.babylonScene.metadata || {}, {
-        lightbake: { lights, probes },
+        lightbake: {
+          lights, probes, layers: layerNames,
+          /** weights {name: w}: the lightmap becomes sum_k w_k layer_k (a layer not named: 0); null: the full bake. */
+          setLayerWeights(weights) {
+            for (const m of materials) m.lightbakePlugin.lightbake.weights = weights == null ? null : { ...weights };
+          },
+        },
       });
     }
   }
