@@ -498,6 +498,7 @@ def babylon_pictures(bakes):
     jobs = {"png": dict(file=rel(glbs["png"]), query="filter=bilinear"),
             "png_bicubic": dict(file=rel(glbs["png"]), query=""),
             "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
+            "exr": dict(file=rel(glbs["exr"]), query="filter=bilinear"),
             "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1]),
             "modes": dict(file="modes.glb", query="filter=bilinear", w=MODES_SIZE[0], h=MODES_SIZE[1]),
             "modes_night": dict(file="modes.glb", query="filter=bilinear&layers=" + json.dumps({"night": 1, "day": 0}),
@@ -509,7 +510,7 @@ def babylon_pictures(bakes):
     pictures = {n: (_picture(root / f"babylon_{n}.png"), json.loads((root / f"babylon_{n}.png.json").read_text())["info"])
                 for n in jobs}
     f = _viewer_filter()
-    viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm")}
+    viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm", "exr")}
     viewer.update(_probe_viewer(glbs["png"], doc, f))
     return dict(root=root, pictures=pictures, viewer=viewer, glbs=glbs, engine="Babylon.js", doc=doc, modes=bakes["modes"])
 
@@ -531,6 +532,14 @@ def test_babylon_bicubic_is_close_to_bilinear_and_not_the_same(babylon_pictures)
 @pytest.mark.slow
 def test_babylon_rgbm_lightmap_as_the_viewer(babylon_pictures):
     _compare(babylon_pictures, "rgbm")
+
+
+@pytest.mark.slow
+def test_babylon_exr_lightmap_as_the_viewer(babylon_pictures):
+    """--lightmap-format exr (no MOZ_lightmap; extras.lightbake.lightmap names the EXR), through
+    Babylon's EXR loader (its fflate served locally by the test page)."""
+    assert babylon_pictures["pictures"]["exr"][1]["materials"]
+    _compare(babylon_pictures, "exr")
 
 
 @pytest.mark.slow

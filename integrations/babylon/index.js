@@ -14,7 +14,8 @@
 // light's colour is multiplied by its channel of the material's shadowmask (issue 29).
 // Layers: scene.metadata.lightbake.setLayerWeights({night: 1, day: 0}).
 // Probes: probeHarmonics(BABYLON, scene, [x, y, z]) samples the scene's extras.lightbake.probes.
-// Not yet: directional lightmaps, EXR and KTX2 lightmaps, WebGPU.
+// EXR lightmaps (extras.lightbake.lightmap) through Babylon's EXR loader.
+// Not yet: directional lightmaps, KTX2 lightmaps, WebGPU.
 const NAME = 'MOZ_lightmap';
 
 const GLSL_FETCH = `
@@ -206,7 +207,7 @@ lightmapColor.rgb = lbSum; }
   class LightbakeExtension {
     constructor(loader) {
       this.name = NAME;
-      this.enabled = loader.isExtensionUsed(NAME);
+      this.enabled = true;  // also for --lightmap-format exr files, which use no MOZ_lightmap
       this.order = 100;
       this._loader = loader;
       this._materials = [];
@@ -215,6 +216,10 @@ lightmapColor.rgb = lbSum; }
     dispose() { this._loader = null; }
 
     loadMaterialPropertiesAsync(context, material, babylonMaterial) {
+      const exr = lightbakeExtras(material).nested.lightmap;
+      if (!(material.extensions && material.extensions[NAME]) && typeof exr === 'string' && babylonMaterial instanceof BABYLON.PBRMaterial) {
+        return this._exrMaterial(context, material, babylonMaterial, exr);
+      }
       return GLTFLoader.LoadExtensionAsync(context, material, this.name, (extContext, ext) => {
         const extra = lightbakeExtras(material).nested;
         const rgbm = extra.encoding === 'rgbm';
@@ -245,6 +250,29 @@ lightmapColor.rgb = lbSum; }
         }
         return Promise.all(jobs).then(() => {});
       });
+    }
+
+    // --lightmap-format exr: no 8-bit image; extras.lightbake.lightmap names the float EXR beside the file.
+    async _exrMaterial(context, material, babylonMaterial, name) {
+      await this._loader.loadMaterialPropertiesAsync(context, material, babylonMaterial);
+      const scene = this._loader.babylonScene;
+      const tex = await new Promise((resolve, reject) => {
+        const t = new BABYLON.Texture(this._loader.rootUrl + name, scene, {
+          noMipmap: true, invertY: false, samplingMode: BABYLON.Texture.BILINEAR_SAMPLINGMODE,
+          onLoad: () => resolve(t), onError: (message) => reject(new Error(`${context}: ${name}: ${message}`)),
+        });
+      });
+      tex.coordinatesIndex = 1;
+      tex.gammaSpace = false;
+      tex.level = 1;
+      tex.wrapU = tex.wrapV = BABYLON.Texture.CLAMP_ADDRESSMODE;
+      tex.vScale = -1;
+      tex.vOffset = 1;  // Babylon's EXR loader hands rows bottom-up; lightbake's EXR row 0 is glTF's v = 0 (README)
+      babylonMaterial.lightmapTexture = tex;
+      babylonMaterial.useLightmapAsShadowmap = false;
+      const lb = { shadowmask: null, layers: [], weights: null, level: 1, file: this._loader };
+      babylonMaterial.lightbakePlugin = new LightbakeMaterialPlugin(babylonMaterial, false, lb);
+      this._materials.push(babylonMaterial);
     }
 
     onReady() {

@@ -13,7 +13,7 @@ const plugin = path.dirname(here);
 const [jobsFile, exe = '/usr/bin/chromium'] = process.argv.slice(2);
 const { root, jobs } = JSON.parse(fs.readFileSync(jobsFile, 'utf8'));
 const types = { '.html': 'text/html', '.js': 'text/javascript', '.mjs': 'text/javascript', '.wasm': 'application/wasm', '.glb': 'model/gltf-binary' };
-const mounts = [['/babylon/', path.join(plugin, 'node_modules', 'babylonjs')], ['/loaders/', path.join(plugin, 'node_modules', 'babylonjs-loaders')], ['/plugin/', plugin], ['/files/', path.resolve(root)]];
+const mounts = [['/babylon/', path.join(plugin, 'node_modules', 'babylonjs')], ['/fflate/', path.join(plugin, 'node_modules', 'fflate')], ['/loaders/', path.join(plugin, 'node_modules', 'babylonjs-loaders')], ['/plugin/', plugin], ['/files/', path.resolve(root)]];
 const server = http.createServer((req, res) => {
   const url = new URL(req.url, 'http://localhost');
   let file = null;
