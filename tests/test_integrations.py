@@ -410,8 +410,8 @@ def test_three_exr_lightmap_as_the_viewer(three_pictures):
 @pytest.mark.slow
 def test_three_ao_is_the_aomap_and_leaves_the_lightmap_alone(three_pictures):
     """--ao: the occlusionTexture is three.js's aoMap on channel 1; it occludes the engine's own
-    ambient light only (README), so the picture is still the viewer's (the png bake has --ao: an
-    AO applied on top of the lightmap darkens the box's corners by tens of levels)."""
+    ambient light only (README), so the picture is still the viewer's (the png bake has --ao; an AO
+    applied on top of the lightmap would darken every corner and contact shadow a second time)."""
     info = three_pictures["pictures"]["png"][1]
     lit = [m for m in info["materials"] if m["name"] != "Light"]
     assert lit and all(m["aoMap"] and m["aoMapChannel"] == 1 for m in lit)
