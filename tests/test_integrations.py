@@ -36,6 +36,8 @@ BABYLON = ROOT / "integrations" / "babylon"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 SIZE = viewer_refs.SIZE
 LEVELS = 1.5
+LAMP_VIEW = dict(look_from=(0.0, 2.5, 3.5), look_at=(0.0, 0.0, 0.0))
+LAMP_QUERY = "look=0,2.5,3.5,0,0,0&near=0.01"
 
 
 def _need(folder: Path, package: str) -> None:
@@ -72,7 +74,8 @@ def _bake(src, out: Path, **settings):
 
 def _cornell_bakes(root: Path) -> dict:
     """{name: glb} for the Cornell box (64 texels, medium) as png with --ao and --probes, rgbm, exr;
-    and the normal-mapped Blender scene with --directional (draft)."""
+    Blender's point-lamp scene (draft, 64); and the normal-mapped Blender scene with --directional
+    (draft)."""
     from lightbake import fixtures
     out = {}
     for name, extra in (("png", dict(ao=0.5, probes="auto")), ("rgbm", {}), ("exr", {})):
@@ -80,6 +83,10 @@ def _cornell_bakes(root: Path) -> dict:
         glb = root / name / "c.glb"
         _bake(fixtures.CORNELL_BOX, glb, quality="medium", resolution=64, seed=0, lightmap_format=name, **extra)
         out[name] = glb
+    # a real output with a punctual light (Blender's point lamp over a floor): baked, so not drawn
+    (root / "lamp").mkdir()
+    out["lamp"] = root / "lamp" / "lamp.glb"
+    _bake(ROOT / "fixtures" / "blender" / "lights" / "point_spec.glb", out["lamp"], quality="draft", resolution=64)
     (root / "dir").mkdir()
     out["dir"] = root / "dir" / "nm.glb"
     _bake(ROOT / "fixtures" / "blender" / "normalmap.glb", out["dir"], quality="draft", texel_size=0.05, directional=True)
@@ -331,6 +338,7 @@ def three_pictures(bakes):
         "ktx2_fallback": dict(file="png/ktx2.glb", query="filter=bilinear"),
         "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
         "exr": dict(file=rel(glbs["exr"]), query="filter=bilinear"),
+        "lamp": dict(file=rel(glbs["lamp"]), query="filter=bilinear&" + LAMP_QUERY),
         "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1]),
         "dir": dict(file=rel(glbs["dir"]), query="filter=bilinear&look=1.6,1.6,3.2,-0.3,0.6,-1.0&near=0.001", w=480, h=360),
         "modes": dict(file="modes.glb", query="filter=bilinear", w=MODES_SIZE[0], h=MODES_SIZE[1]),
@@ -346,6 +354,7 @@ def three_pictures(bakes):
         pictures[name] = (_picture(root / f"three_{name}.png"), json.loads((root / f"three_{name}.png.json").read_text())["info"])
     f = _viewer_filter()
     viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm", "exr")}
+    viewer["lamp"] = screenshot(glbs["lamp"], None, SIZE, exposure=0.0, **LAMP_VIEW, **f)
     viewer.update(_probe_viewer(glbs["png"], doc, f))
     viewer["dir"] = screenshot(glbs["dir"], None, (480, 360), exposure=0.0, look_from=(1.6, 1.6, 3.2),
                                look_at=(-0.3, 0.6, -1.0), **f)
@@ -380,6 +389,16 @@ def test_three_bicubic_is_close_to_bilinear_and_not_the_same(three_pictures):
     bicubic, bilinear = three_pictures["pictures"]["png_bicubic"][0], three_pictures["pictures"]["png"][0]
     assert np.abs(bicubic.astype(int) - bilinear).max() > 2
     _compare(three_pictures, "png_bicubic", "png", limit=3.0)
+
+
+@pytest.mark.slow
+def test_three_hides_the_baked_lights_of_a_real_output(three_pictures):
+    """Blender's point lamp (5435 cd, 1 m over the floor) baked as lightbake bakes every light
+    today: the plugin hides it (its light is in the lightmap), so the floor is the viewer's; drawn
+    as well, it would white out the floor under it."""
+    info = three_pictures["pictures"]["lamp"][1]
+    assert [(m["mode"], m["visible"]) for m in info["lights"]] == [("baked", False)]
+    _compare(three_pictures, "lamp")
 
 
 @pytest.mark.slow
@@ -499,6 +518,7 @@ def babylon_pictures(bakes):
             "png_bicubic": dict(file=rel(glbs["png"]), query=""),
             "rgbm": dict(file=rel(glbs["rgbm"]), query="filter=bilinear"),
             "exr": dict(file=rel(glbs["exr"]), query="filter=bilinear"),
+            "lamp": dict(file=rel(glbs["lamp"]), query="filter=bilinear&" + LAMP_QUERY),
             "probe": dict(file=rel(glbs["png"]), query="filter=bilinear&" + probe_query, w=PROBE_SIZE[0], h=PROBE_SIZE[1]),
             "modes": dict(file="modes.glb", query="filter=bilinear", w=MODES_SIZE[0], h=MODES_SIZE[1]),
             "modes_night": dict(file="modes.glb", query="filter=bilinear&layers=" + json.dumps({"night": 1, "day": 0}),
@@ -511,6 +531,7 @@ def babylon_pictures(bakes):
                 for n in jobs}
     f = _viewer_filter()
     viewer = {k: screenshot(glbs[k], None, SIZE, exposure=0.0, **f) for k in ("png", "rgbm", "exr")}
+    viewer["lamp"] = screenshot(glbs["lamp"], None, SIZE, exposure=0.0, **LAMP_VIEW, **f)
     viewer.update(_probe_viewer(glbs["png"], doc, f))
     return dict(root=root, pictures=pictures, viewer=viewer, glbs=glbs, engine="Babylon.js", doc=doc, modes=bakes["modes"])
 
@@ -532,6 +553,13 @@ def test_babylon_bicubic_is_close_to_bilinear_and_not_the_same(babylon_pictures)
 @pytest.mark.slow
 def test_babylon_rgbm_lightmap_as_the_viewer(babylon_pictures):
     _compare(babylon_pictures, "rgbm")
+
+
+@pytest.mark.slow
+def test_babylon_disables_the_baked_lights_of_a_real_output(babylon_pictures):
+    info = babylon_pictures["pictures"]["lamp"][1]
+    assert [(m["mode"], m["enabled"]) for m in info["lights"]] == [("baked", False)]
+    _compare(babylon_pictures, "lamp")
 
 
 @pytest.mark.slow
