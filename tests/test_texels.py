@@ -72,6 +72,65 @@ def test_every_texel_a_triangle_touches_is_covered_and_areas_add_up():
     np.testing.assert_allclose(tx.area.sum(), s.areas.sum(), rtol=1e-12)
 
 
+def _clip_polygon(poly, clip):
+    """Sutherland-Hodgman: the convex polygon poly (list of (x, y)) clipped by the convex,
+    counter-clockwise polygon clip, edge by edge (inside: left of the edge, by the cross product)."""
+    out = list(poly)
+    for i in range(len(clip)):
+        (ax, ay), (bx, by) = clip[i], clip[(i + 1) % len(clip)]
+
+        def side(p):
+            return (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax)
+        src, out = out, []
+        for j in range(len(src)):
+            p, q = src[j], src[(j + 1) % len(src)]
+            sp, sq = side(p), side(q)
+            if sp >= 0:
+                out.append(p)
+            if (sp >= 0) != (sq >= 0):
+                t = sp / (sp - sq)
+                out.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
+        if not out:
+            return []
+    return out
+
+
+def _shoelace(poly):
+    return 0.5 * abs(sum(p[0] * q[1] - q[0] * p[1] for p, q in zip(poly, poly[1:] + poly[:1])))
+
+
+def test_each_texels_area_is_the_surface_inside_it():
+    # Texels.area of every texel against the world area of the triangles inside its square,
+    # computed apart: each covering triangle clipped to the square (Sutherland-Hodgman in plain
+    # Python, above), times its m^2 per texel^2. Both are exact up to rounding (1e-9 relative).
+    # Before, shares by sub-sample count gave the texels on a quad's diagonal 1.5 texels' area
+    # (the two sub-samples on the diagonal were inside both triangles).
+    s = load.load(fixtures.CORNELL_BOX)
+    a = unwrap.unwrap(s, Settings(resolution=64))
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    w, h = (int(v) for v in a.sizes[0])
+    px = a.uv.astype(np.float64) * [w, h]
+    t, x, y = raster.candidates(px, w, h)
+    keep = raster.overlaps_box(px[t], x, y) & (s.areas[t] > 0)
+    t, x, y = t[keep], x[keep], y[keep]
+    expect = np.zeros(w * h)
+    for tri, xi, yi in zip(t, x, y):
+        poly = [tuple(v) for v in px[tri]]
+        if _shoelace(poly) <= 0:
+            continue
+        if (px[tri, 1, 0] - px[tri, 0, 0]) * (px[tri, 2, 1] - px[tri, 0, 1]) < (px[tri, 1, 1] - px[tri, 0, 1]) * (
+                px[tri, 2, 0] - px[tri, 0, 0]):
+            poly = poly[::-1]  # counter-clockwise, as the clip square is
+        square = [(xi, yi), (xi + 1, yi), (xi + 1, yi + 1), (xi, yi + 1)]
+        expect[yi * w + xi] += _shoelace(_clip_polygon(poly, square)) * s.areas[tri] / _shoelace([tuple(v) for v in px[tri]])
+    got = np.zeros(w * h)
+    np.add.at(got, tx.y.astype(np.int64) * w + tx.x, tx.area)
+    np.testing.assert_allclose(got, expect, rtol=1e-9, atol=1e-12 * s.areas.sum())
+    # No texel of a planar chart holds more than a texel's worth of surface (the diagonal's did).
+    full = (tx.metres.astype(np.float64)) ** 2
+    assert (tx.area <= full * (1 + 1e-6)).all()
+
+
 def test_samples_lie_on_their_triangles():
     s = load.load(fixtures.CORNELL_BOX)
     a = unwrap.unwrap(s, Settings(resolution=128))

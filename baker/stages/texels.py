@@ -7,9 +7,9 @@ triangle only grazes, with no sub-sample inside, gets one sample at the triangle
 centre (the barycentrics of the centre clamped to the triangle), so samples are always on the
 surface, never extrapolated off it.
 
-Each triangle's world area is shared between the texels it touches in proportion to the
-sub-samples it has in each (a grazed texel counts a quarter), so the texels' areas add up to the
-surface area exactly.
+Each triangle's world area is shared between the texels it touches in proportion to its
+texel-space area inside each (the triangle clipped to the texel square), so a texel's area is the
+world area of the surface inside it and the texels' areas add up to the surface area exactly.
 
 Samples inside geometry: 8 probe rays along the tangent plane (tilted 10 degrees up), first from
 one sample per texel, then, for texels whose probe met a back face within twice the push radius
@@ -134,10 +134,17 @@ def _rasterise(scene, atlas, tris, w, h, k):
         b = _clamp_to_triangle(px[cand_local[op]], centre, b)
         slot_tri[e, 0] = owner_tri[e]
         slot_bary[e, 0] = b
-    # Area: each triangle's area shared over its pairs by sub-sample count (a grazing pair: 1/4).
+    # Area: each triangle's world area shared over its texels by its texel-space area inside each
+    # (the triangle clipped to the texel square). Shares by sub-sample count gave a texel on a
+    # quad's diagonal 1.5 texels' area: its two sub-samples on the diagonal were inside both
+    # triangles. A triangle of no texel-space area inside the atlas shares by sub-sample count.
+    clipped = np.empty(m)
+    raster_kernels.clipped_areas(px, cand_local, x.astype(np.float64), y.astype(np.float64), clipped)
+    per_tri = np.bincount(tri, weights=clipped, minlength=scene.triangle_count)
     weight = np.where(count > 0, count, 0.25).astype(np.float64)
-    per_tri = np.bincount(tri, weights=weight, minlength=scene.triangle_count)
-    pair_area = scene.areas[tri] * weight / per_tri[tri]
+    per_tri_count = np.bincount(tri, weights=weight, minlength=scene.triangle_count)
+    flat = per_tri[tri] <= 1e-12 * np.maximum(per_tri_count[tri], 1.0)
+    pair_area = scene.areas[tri] * np.where(flat, weight / per_tri_count[tri], clipped / np.where(flat, 1.0, per_tri[tri]))
     area = np.bincount(texel_of_pair, weights=pair_area, minlength=t)
     # World metres per texel, from each triangle's world and texel-space areas.
     uv_area = 0.5 * np.abs(_cross2(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
