@@ -62,6 +62,79 @@ def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
     return verts, faces
 
 
+HARD_ANGLE = 88.0  # degrees: edges sharper than this stay chart boundaries (Unity's default hard angle)
+_FAN_AT_MOST = 512  # corners at one position beyond which the smoothing compares them in a loop
+
+
+def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float = HARD_ANGLE):
+    """What xatlas charts for a mesh of world positions verts (v, 3) and faces (t, 3): positions
+    (v', 3), faces (t, 3) in the same order, and vertex normals (v', 3) that are smooth across
+    every edge whose dihedral angle is under hard_angle degrees and split across sharper ones.
+    xatlas splits charts at normal seams (a vertex's normal differing between the faces that meet
+    there): the input's normals put one at every flat-shaded facet edge and UV0 seam, so low-poly
+    art came out as a chart per facet. Here each corner's normal is the area-weighted mean of the
+    face normals at its position (corners welded by position) within hard_angle of its own face's;
+    corners with the same position and normal share a vertex. Face order is kept (xatlas keeps
+    it too), so the charts' uvs map back to the source corners."""
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    t = len(f)
+    if t == 0:
+        return v.astype(np.float32), f.astype(np.uint32), np.zeros_like(v, np.float32)
+    lo, hi = v.min(0), v.max(0)
+    d = float(np.linalg.norm(hi - lo)) or 1.0
+    _, weld = np.unique(np.round((v - lo) / d * (1 << 22)).astype(np.int64), axis=0, return_inverse=True)
+    weld = weld.reshape(-1)
+    p = v[f]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    unit = cross / np.maximum(area, 1e-300)[:, None]
+    corner_pos = weld[f].reshape(-1)  # (3t,) welded position of each corner
+    corner_face = np.repeat(np.arange(t), 3)
+    order = np.argsort(corner_pos, kind="stable")
+    sorted_pos = corner_pos[order]
+    starts = np.r_[0, np.flatnonzero(sorted_pos[1:] != sorted_pos[:-1]) + 1]
+    sizes = np.diff(np.r_[starts, len(order)])
+    cos_hard = np.cos(np.radians(hard_angle))
+    normal = np.zeros((3 * t, 3))
+    small = sizes <= _FAN_AT_MOST
+    # Every pair (corner, corner at the same position) of the small groups, at once.
+    g = np.flatnonzero(small)
+    rep = np.repeat(sizes[g], sizes[g])  # each corner of group k, repeated size_k times
+    first = np.repeat(starts[g], sizes[g])
+    member = order[np.concatenate([np.arange(a, a + n) for a, n in zip(starts[g], sizes[g])])] if len(g) else np.zeros(0, np.int64)
+    i = np.repeat(member, rep)
+    offset = np.arange(len(i)) - np.repeat(np.cumsum(rep) - rep, rep)
+    j = order[np.repeat(first, rep) + offset]
+    fi, fj = corner_face[i], corner_face[j]
+    near = np.einsum("ij,ij->i", unit[fi], unit[fj]) >= cos_hard
+    np.add.at(normal, i[near], unit[fj[near]] * area[fj[near], None])
+    for k in np.flatnonzero(~small):  # a fan of hundreds of faces (a cone's tip): compared in a loop
+        cs = order[starts[k]:starts[k] + sizes[k]]
+        u = unit[corner_face[cs]]
+        normal[cs] = ((u @ u.T) >= cos_hard) @ (u * area[corner_face[cs], None])
+    length = np.linalg.norm(normal, axis=1)
+    flat = length <= 1e-300
+    normal[flat] = unit[corner_face[flat]]
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    key = np.concatenate([corner_pos[:, None], np.round(normal * (1 << 16)).astype(np.int64)], 1)
+    _, first_corner, vertex = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    vertex = vertex.reshape(-1)
+    return (v[f.reshape(-1)[first_corner]].astype(np.float32), vertex.reshape(t, 3).astype(np.uint32),
+            normal[first_corner].astype(np.float32))
+
+
+def _source_vertices(source_faces: np.ndarray, indices: np.ndarray, uvs: np.ndarray):
+    """Output vertices from the source corners (t, 3) and xatlas's faces (t, 3) over its vertices
+    with uvs (v'', 2): one vertex per distinct (source vertex, xatlas vertex) pair. Returns
+    (vertex map (v',) source vertex, faces (t, 3) into it, uv (v', 2), xatlas vertex of each (v',))."""
+    n = max(len(uvs), 1)
+    key = source_faces.reshape(-1).astype(np.int64) * n + indices.reshape(-1).astype(np.int64)
+    uniq, inv = np.unique(key, return_inverse=True)
+    xv = uniq % n
+    return (uniq // n).astype(np.int32), inv.reshape(-1, 3).astype(np.int32), uvs[xv].astype(np.float32), xv
+
+
 TWO_STEP_TRIANGLES = 100_000  # with --cache, scenes this big chart each mesh on its own, cached
 PARALLEL_TRIANGLES = 5_000  # scenes this big chart their meshes in worker processes (with threads > 1)
 
@@ -79,7 +152,8 @@ def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None =
     f = np.ascontiguousarray(faces, np.uint32)
     path = None
     if cache_dir:
-        key = hashlib.sha256(b"lightbake-chart-1" + str(xatlas.__version__).encode() + local.tobytes() + f.tobytes())
+        key = hashlib.sha256(b"lightbake-chart-2" + str(HARD_ANGLE).encode() + str(xatlas.__version__).encode()
+                             + local.tobytes() + f.tobytes())
         path = os.path.join(cache_dir, "charts", key.hexdigest()[:48] + ".npz")
         try:
             with np.load(path) as z:
@@ -87,14 +161,15 @@ def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None =
         except (OSError, ValueError, KeyError):
             pass  # not there, or damaged: chart again
     a = xatlas.Atlas()
-    a.add_mesh(local, f)
+    a.add_mesh(*chart_input(local, f))
     pack = xatlas.PackOptions()
     pack.resolution = 64  # only the charts' shapes are kept (packing them finer costs time for nothing)
     try:
         a.generate(xatlas.ChartOptions(), pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed ({e})") from None
-    vmap, out_faces, uv = a[0]
+    _, out_faces, uv = a[0]
+    vmap, out_faces, uv, _ = _source_vertices(f, out_faces, uv)
     uv = uv.astype(np.float64) * np.array([a.width, a.height], np.float64)  # xatlas divides u and v apart
     p = local.astype(np.float64)
     fi = f.astype(np.int64)
@@ -152,23 +227,21 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     centre, diag = scene.bounds.mean(0), scene.diagonal
     baked = _lightmapped(scene)
     two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
-    first_map = {}
     inputs = []  # (add_uv_mesh or add_mesh, its arguments) per lightmapped instance
     if two_step:
         charted = _chart_all(scene, settings, baked, notes)
         for i in np.flatnonzero(baked):
-            vmap, faces, uv = charted[int(i)]
+            _, faces, uv = charted[int(i)]
             verts, _ = _instance_vertices(scene, i)
             d = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
             inputs.append(("add_uv_mesh", (np.ascontiguousarray(uv.astype(np.float64) * (d / diag), np.float32),
                                            np.ascontiguousarray(faces, np.uint32))))
-            first_map[int(i)] = vmap.astype(np.int64)
     else:
         for i in np.flatnonzero(baked):
             verts, faces = _instance_vertices(scene, i)
             # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
             # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
-            inputs.append(("add_mesh", (((verts - centre) / diag).astype(np.float32), faces.astype(np.uint32))))
+            inputs.append(("add_mesh", chart_input((verts - centre) / diag, faces)))
 
     holder = []  # the one xatlas.Atlas alive
     uv_meshes = [two_step]  # the inputs are charts (add_uv_mesh), not meshes
@@ -233,7 +306,6 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                     vmapping, faces, uvs = atlas[mesh_index]
                     inputs.append(("add_uv_mesh", (np.ascontiguousarray(uvs.astype(np.float64) * size / d0, np.float32),
                                                    np.ascontiguousarray(faces, np.uint32))))
-                    first_map[int(i)] = vmapping.astype(np.int64)
                 uv_meshes[0] = True
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
@@ -247,9 +319,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
     chart_base = 0
     for mesh_index, i in enumerate(np.flatnonzero(baked)):
-        vmapping, indices, uvs = atlas[mesh_index]
-        if uv_meshes[0]:  # packed vertex -> charted vertex -> source vertex
-            vmapping = first_map[int(i)][vmapping.astype(np.int64)]
+        _, indices, uvs = atlas[mesh_index]  # xatlas's vertices map to chart_input's, not the source's
         a_of_v, c_of_v = atlas.get_mesh_vertex_assignment(mesh_index)
         s, c = inst.first_triangle[i], inst.triangle_count[i]
         if len(indices) != c:
@@ -263,9 +333,8 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         charts = np.where(charts == 0xFFFFFFFF, -1, charts)
         tri_chart[s:s + c] = np.where(charts[first] < 0, -1, charts[first] + chart_base)
         chart_base += int(charts.max()) + 1 if len(charts) else 0
-        vmaps[i] = vmapping.astype(np.int32)
-        idxs[i] = indices.astype(np.int32)
-        vuvs[i] = uvs.astype(np.float32)
+        # The export's vertices: one per (source vertex, xatlas vertex) of the same faces.
+        vmaps[i], idxs[i], vuvs[i], _ = _source_vertices(scene.corner_vertex[s:s + c], indices, uvs)
         # Triangles xatlas left out of every chart (zero area) get a fresh chart id each.
         rows = np.arange(s, s + c)
         orphan = rows[tri_chart[rows] < 0]
