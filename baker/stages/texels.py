@@ -56,6 +56,7 @@ COVER_REACH = 2.0  # texels: geometry this near along the normal and around it m
 COVER_RAYS = 8
 COVER_TILT = np.radians(60.0)
 COVER_BLOCKED = 0  # of the COVER_RAYS tilted rays
+PUSH_PARALLEL_COS = np.cos(np.radians(30.0))  # back faces within 30 degrees of a sample's plane push no sample
 
 
 def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Generator) -> Texels:
@@ -200,13 +201,14 @@ def _sample_points(scene, slot_tri, slot_bary):
 
 def _probe(tracer, p, n, radius, rng):
     """8 tangent probes (tilted up) from points p (m, 3) with normals n: their directions
-    (m, 8, 3), hit distances (m, 8) and whether each met a back face (m, 8)."""
+    (m, 8, 3), hit distances (m, 8), whether each met a back face (m, 8) and the triangle met
+    (m, 8) (-1: none)."""
     rot = rng.random(len(p)) * 2 * np.pi
     dirs = np.empty((len(p), PROBES, 3))
     raster_kernels.probe_directions(np.ascontiguousarray(n, np.float64), rot, PROBES, float(PROBE_TILT), dirs)
     orig = np.repeat(tracer.lift(p, n), PROBES, 0)
     tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
-    return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
+    return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES), tri.reshape(-1, PROBES)
 
 
 def _one_side(scene, tracer, pos, slot_tri, near):
@@ -352,6 +354,14 @@ def _across(cat, covered, valid, twin, lookup, offsets, sizes) -> np.ndarray:
     return out
 
 
+def _parallel(scene, hit, n):
+    """(m, PROBES) bool: probes whose hit triangle hit (m, PROBES) (-1: none) lies within 30
+    degrees of parallel to the sample's surface (normals n (m, 3)): the back of a sheet over or
+    under the sample, which it is not inside of (a lamp panel under a ceiling)."""
+    hit_n = scene.geometric_normals[np.maximum(hit, 0)].astype(np.float64)
+    return (hit >= 0) & (np.abs(np.einsum("ikj,ij->ik", hit_n, n)) > PUSH_PARALLEL_COS)
+
+
 def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
     within twice the push radius (near other geometry), or any face within the texel's reach
@@ -363,7 +373,8 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     radius_t = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt, 4 * tracer.offset)
     p0 = pos[rows, first]
     n0 = scene.geometric_normals[slot_tri[rows, first]].astype(np.float64)
-    _, dist0, back0 = _probe(tracer, p0, n0, radius_t, rng)
+    _, dist0, back0, hit0 = _probe(tracer, p0, n0, radius_t, rng)
+    sheet0 = _parallel(scene, hit0, n0)
     near = (back0 & (dist0 <= 2 * radius_t[:, None])).any(1)
     # Any surface, front or back, closer than the texel's far corner can be from this sample (a
     # quadrant centre: 1.06 texels): the texel may straddle it (a thin wall on a floor).
@@ -373,7 +384,7 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     # foot of a box, its first sample outside): all its samples are probed, as near ones are.
     near = near | touching
     # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
-    far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
+    far_inside = ~near & ((back0 & ~sheet0).mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
     bad[far_inside] = True
     out = pos.copy()
     moved = 0
@@ -382,8 +393,13 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         p = pos[ti, si]
         n = scene.geometric_normals[slot_tri[ti, si]].astype(np.float64)
         radius = radius_t[ti]
-        dirs, dist, back_any = _probe(tracer, p, n, radius, rng)
-        back = back_any & (dist <= radius[:, None])
+        dirs, dist, back_any, hit = _probe(tracer, p, n, radius, rng)
+        # The back of a sheet parallel to the sample's surface (a lamp panel 1 mm under a ceiling)
+        # is no way out: moving past it put the ceiling's samples under the lamp, in the room, and
+        # off the gap (_in_gap), 2.8x Cycles' light at --resolution 128, where the radius reached
+        # it. Such a sample stays; the gap test sees it is in a gap.
+        parallel = _parallel(scene, hit, n)
+        back = back_any & (dist <= radius[:, None]) & ~parallel
         nearest = np.where(back, dist, np.inf).argmin(1)
         move = back.any(1)
         r = np.flatnonzero(move)
@@ -393,7 +409,7 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         out[ti, si] = p_new
         # Inside geometry: most probes, at any distance, meet back faces, and no nearby one offered a
         # way out.
-        bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
+        bad[ti, si] = ((back_any & ~parallel).mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
         moved = int(move.sum())
     return out, bad & live, moved, touching
 

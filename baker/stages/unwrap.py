@@ -124,6 +124,19 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float = HARD_A
             normal[first_corner].astype(np.float32))
 
 
+# xatlas.ChartOptions set apart from its defaults (max_cost 2, max_iterations 1): charts grow
+# further before xatlas starts a new one (benchmarks/unwrap.py --assets; docs/benchmarks.md).
+CHART_OPTIONS: dict = {"max_cost": 8.0, "max_iterations": 2}
+
+
+def chart_options():
+    """xatlas's chart options with CHART_OPTIONS set."""
+    opts = xatlas.ChartOptions()
+    for name, value in CHART_OPTIONS.items():
+        setattr(opts, name, value)
+    return opts
+
+
 def _source_vertices(source_faces: np.ndarray, indices: np.ndarray, uvs: np.ndarray):
     """Output vertices from the source corners (t, 3) and xatlas's faces (t, 3) over its vertices
     with uvs (v'', 2): one vertex per distinct (source vertex, xatlas vertex) pair. Returns
@@ -165,7 +178,7 @@ def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None =
     pack = xatlas.PackOptions()
     pack.resolution = 64  # only the charts' shapes are kept (packing them finer costs time for nothing)
     try:
-        a.generate(xatlas.ChartOptions(), pack)
+        a.generate(chart_options(), pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed ({e})") from None
     _, out_faces, uv = a[0]
@@ -261,7 +274,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         holder.append(a)
         return a
     atlas = repack()
-    chart_opts = xatlas.ChartOptions()
+    chart_opts = chart_options()
     pack = xatlas.PackOptions()
     pack.padding = xatlas_padding(settings.padding)
     pack.bilinear = False  # the padding holds the footprint (xatlas_padding)
@@ -303,7 +316,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 size = np.array([atlas.width, atlas.height], np.float64)
                 inputs.clear()
                 for mesh_index, i in enumerate(np.flatnonzero(baked)):
-                    vmapping, faces, uvs = atlas[mesh_index]
+                    _, faces, uvs = atlas[mesh_index]
                     inputs.append(("add_uv_mesh", (np.ascontiguousarray(uvs.astype(np.float64) * size / d0, np.float32),
                                                    np.ascontiguousarray(faces, np.uint32))))
                 uv_meshes[0] = True
