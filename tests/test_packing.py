@@ -99,15 +99,17 @@ def test_weighted_quantiles_of_two_values():
     assert q == pytest.approx([7.5, 0.0, 10.0])
 
 
-@pytest.mark.parametrize("path, resolution, least", [(WATER_BOTTLE, 256, USED), (LOW_POLY, 256, 0.35)],
+@pytest.mark.parametrize("path, resolution, least", [(WATER_BOTTLE, 256, USED), (LOW_POLY, 256, 0.45)],
                          ids=["WaterBottle", "LowPoly"])
 def test_fast_assets_use_most_of_their_atlas_at_the_default(path, resolution, least):
     """At the default --resolution 256 each atlas of the bake's geometry (lightbake info runs the
     bake's sides, unwrap and texels) is one, at most 256 a side, and WaterBottle's is at least 60%
-    inside charts (55% before). LowPoly's 1,230 charts, most of 5 to 30 texels, each need a ring
-    of one texel for bilinear filtering, which bounds its share near 50% at 256: it is held to
-    35% (39% measured; 10% before), short of issue 26's 60%, which it reaches at 512 (the slow
-    test below)."""
+    inside charts (55% before). LowPoly's charts, most of 5 to 30 texels, each need a ring of one
+    texel for bilinear filtering, which bounds its share near 50% at 256: with its flat-shaded
+    facets charted as connected surfaces (unwrap.chart_input, hard angle 88 degrees) and xatlas's
+    charts grown further (unwrap.CHART_OPTIONS) it is held to 45% (49.4% measured; 39% with a
+    chart per facet, 10% before the first packing work), short of issue 26's 60%, which it
+    reaches at 512 (the slow test below)."""
     f = info.describe(path, Settings(resolution=resolution))
     assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
     assert min(f["used"]) >= least
