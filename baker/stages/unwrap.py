@@ -66,7 +66,7 @@ HARD_ANGLE = 88.0  # degrees: edges sharper than this stay chart boundaries (Uni
 _FAN_AT_MOST = 512  # corners at one position beyond which the smoothing compares them in a loop
 
 
-def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float = HARD_ANGLE):
+def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None = None):
     """What xatlas charts for a mesh of world positions verts (v, 3) and faces (t, 3): positions
     (v', 3), faces (t, 3) in the same order, and vertex normals (v', 3) that are smooth across
     every edge whose dihedral angle is under hard_angle degrees and split across sharper ones.
@@ -76,6 +76,7 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float = HARD_A
     face normals at its position (corners welded by position) within hard_angle of its own face's;
     corners with the same position and normal share a vertex. Face order is kept (xatlas keeps
     it too), so the charts' uvs map back to the source corners."""
+    hard_angle = HARD_ANGLE if hard_angle is None else hard_angle
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     t = len(f)
