@@ -195,3 +195,38 @@ def test_no_dark_dots_along_a_box_resting_on_a_floor(tmp_path):
     lit = m > 0.05 * img[r.lightmaps.coverage[0]].mean()
     assert not (lit & (v == 0)).any()
     assert (lit & (v < 0.4 * m)).sum() <= 2  # a contact shadow's corner may be that dark
+
+
+def test_the_ceiling_behind_the_cornell_lamp_is_in_a_gap_at_128():
+    # The lamp hangs 1 mm under the ceiling. At --resolution 128 (13 mm texels) the probes of the
+    # ceiling's samples behind it met the lamp's back within their push radius (0.75 texel; the
+    # probes tilted 10 degrees meet it 5.8 mm away) and moved the samples through it, under the
+    # lamp into the room: none was in a gap, and they took the open ceiling's light. At 256 the
+    # radius fell short of the lamp and they were. Now the back of a sheet parallel to the sample's
+    # surface pushes no sample, at any resolution: the ceiling's texels wholly behind the lamp (their
+    # squares inside its outline, pulled in by a texel's diagonal) are all in the gap, valid, and
+    # their samples stay on the ceiling.
+    from lightbake.rays.tracer import Tracer
+    s = load.load(fixtures.CORNELL_BOX)
+    gn, cy = s.geometric_normals, s.positions[:, :, 1].mean(1)
+    top = cy.max()
+    lamp = np.flatnonzero((gn[:, 1] < -0.99) & (cy < top - 1e-4) & (cy > top - 0.01))
+    ceiling = np.flatnonzero((gn[:, 1] < -0.99) & (cy > top - 1e-5))
+    lo, hi = s.positions[lamp].reshape(-1, 3).min(0), s.positions[lamp].reshape(-1, 3).max(0)
+    for n in (128, 256):
+        a = unwrap.unwrap(s, Settings(resolution=n))
+        tr = Tracer(s, 1)
+        try:
+            tx = texels.texels(s, a, tr, np.random.default_rng(0))
+        finally:
+            tr.close()
+        live = tx.sample_triangle >= 0
+        p = np.where(live[..., None], tx.sample_position, np.nan)
+        margin = 1.5 * tx.metres
+        inside = ((np.nanmin(p[..., 0], 1) > lo[0] + margin) & (np.nanmax(p[..., 0], 1) < hi[0] - margin)
+                  & (np.nanmin(p[..., 2], 1) > lo[2] + margin) & (np.nanmax(p[..., 2], 1) < hi[2] - margin))
+        behind = np.isin(tx.triangle, ceiling) & inside
+        m = float(np.median(tx.metres[behind]))  # at least half the texels the pulled-in outline holds
+        assert behind.sum() >= 0.5 * (hi[0] - lo[0] - 3 * m) * (hi[2] - lo[2] - 3 * m) / m ** 2
+        assert tx.covered[behind].all() and tx.valid[behind].all()
+        assert np.nanmax(np.abs(p[behind][..., 1] - top)) < 1e-6
