@@ -166,7 +166,8 @@ def chart_instance(verts: np.ndarray, faces: np.ndarray, cache_dir: str | None =
     f = np.ascontiguousarray(faces, np.uint32)
     path = None
     if cache_dir:
-        key = hashlib.sha256(b"lightbake-chart-2" + str(HARD_ANGLE).encode() + str(xatlas.__version__).encode()
+        key = hashlib.sha256(b"lightbake-chart-2" + repr((HARD_ANGLE, sorted(CHART_OPTIONS.items()))).encode()
+                             + str(xatlas.__version__).encode()
                              + local.tobytes() + f.tobytes())
         path = os.path.join(cache_dir, "charts", key.hexdigest()[:48] + ".npz")
         try:
