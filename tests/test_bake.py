@@ -126,7 +126,10 @@ def test_every_texel_beside_a_chart_is_filled(cornell):
     ring = binary_dilation(cov, iterations=2) & ~cov
     lum = img @ [0.2126, 0.7152, 0.0722]
     # Dilated texels take their neighbours' light: none is black where the chart beside it is lit.
-    lit_neighbour = binary_dilation(cov & (lum > 1e-3), iterations=2)
+    # The ring touching a chart is its own (io.images.own_ring; footprints touch, never overlap,
+    # unwrap.xatlas_padding): a black chart's ring (a block's face on the floor) is black though a
+    # lit chart's ring touches it, so "beside" is within one texel.
+    lit_neighbour = binary_dilation(cov & (lum > 1e-3), iterations=1)
     assert (lum[ring & lit_neighbour] > 0).all()
 
 

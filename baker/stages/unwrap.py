@@ -324,6 +324,13 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 uv_meshes[0] = True
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
+    return _collect(scene, atlas, baked, diag)
+
+
+def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
+    """The Atlas of xatlas's last packing: each lightmapped instance's uvs, atlas and chart per
+    triangle (xatlas keeps the faces' order), and the export's vertices."""
+    inst = scene.instances
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
         raise BakeError(STAGE, "xatlas made an empty atlas: the scene's triangles are all degenerate?")
