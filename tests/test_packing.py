@@ -192,7 +192,7 @@ def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
 
 @pytest.mark.slow
 def test_a_sponza_size_interior_at_1024(tmp_path):
-    """One atlas at most 1024 a side, at least 60% used (47% before); at 256 its 4,400 charts
+    """One atlas at most 1024 a side, at least 60% used (47% before); at 256 its 4,086 charts
     still take 4 atlases (6 before)."""
     from lightbake.fixtures import interior
     path = tmp_path / "interior.glb"
