@@ -7,9 +7,9 @@ triangle only grazes, with no sub-sample inside, gets one sample at the triangle
 centre (the barycentrics of the centre clamped to the triangle), so samples are always on the
 surface, never extrapolated off it.
 
-Each triangle's world area is shared between the texels it touches in proportion to the
-sub-samples it has in each (a grazed texel counts a quarter), so the texels' areas add up to the
-surface area exactly.
+Each triangle's world area is shared between the texels it touches in proportion to its
+texel-space area inside each (the triangle clipped to the texel square), so a texel's area is the
+world area of the surface inside it and the texels' areas add up to the surface area exactly.
 
 Samples inside geometry: 8 probe rays along the tangent plane (tilted 10 degrees up), first from
 one sample per texel, then, for texels whose probe met a back face within twice the push radius
@@ -56,6 +56,7 @@ COVER_REACH = 2.0  # texels: geometry this near along the normal and around it m
 COVER_RAYS = 8
 COVER_TILT = np.radians(60.0)
 COVER_BLOCKED = 0  # of the COVER_RAYS tilted rays
+PUSH_PARALLEL_COS = np.cos(np.radians(30.0))  # back faces within 30 degrees of a sample's plane push no sample
 
 
 def texels(scene: Scene, atlas: Atlas, tracer: Tracer | None, rng: np.random.Generator) -> Texels:
@@ -134,10 +135,17 @@ def _rasterise(scene, atlas, tris, w, h, k):
         b = _clamp_to_triangle(px[cand_local[op]], centre, b)
         slot_tri[e, 0] = owner_tri[e]
         slot_bary[e, 0] = b
-    # Area: each triangle's area shared over its pairs by sub-sample count (a grazing pair: 1/4).
+    # Area: each triangle's world area shared over its texels by its texel-space area inside each
+    # (the triangle clipped to the texel square). Shares by sub-sample count gave a texel on a
+    # quad's diagonal 1.5 texels' area: its two sub-samples on the diagonal were inside both
+    # triangles. A triangle of no texel-space area inside the atlas shares by sub-sample count.
+    clipped = np.empty(m)
+    raster_kernels.clipped_areas(px, cand_local, x.astype(np.float64), y.astype(np.float64), clipped)
+    per_tri = np.bincount(tri, weights=clipped, minlength=scene.triangle_count)
     weight = np.where(count > 0, count, 0.25).astype(np.float64)
-    per_tri = np.bincount(tri, weights=weight, minlength=scene.triangle_count)
-    pair_area = scene.areas[tri] * weight / per_tri[tri]
+    per_tri_count = np.bincount(tri, weights=weight, minlength=scene.triangle_count)
+    flat = per_tri[tri] <= 1e-12 * np.maximum(per_tri_count[tri], 1.0)
+    pair_area = scene.areas[tri] * np.where(flat, weight / per_tri_count[tri], clipped / np.where(flat, 1.0, per_tri[tri]))
     area = np.bincount(texel_of_pair, weights=pair_area, minlength=t)
     # World metres per texel, from each triangle's world and texel-space areas.
     uv_area = 0.5 * np.abs(_cross2(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]))
@@ -193,13 +201,14 @@ def _sample_points(scene, slot_tri, slot_bary):
 
 def _probe(tracer, p, n, radius, rng):
     """8 tangent probes (tilted up) from points p (m, 3) with normals n: their directions
-    (m, 8, 3), hit distances (m, 8) and whether each met a back face (m, 8)."""
+    (m, 8, 3), hit distances (m, 8), whether each met a back face (m, 8) and the triangle met
+    (m, 8) (-1: none)."""
     rot = rng.random(len(p)) * 2 * np.pi
     dirs = np.empty((len(p), PROBES, 3))
     raster_kernels.probe_directions(np.ascontiguousarray(n, np.float64), rot, PROBES, float(PROBE_TILT), dirs)
     orig = np.repeat(tracer.lift(p, n), PROBES, 0)
     tri, _, _, dist, front = tracer.intersect(orig, dirs.reshape(-1, 3))
-    return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES)
+    return dirs, dist.reshape(-1, PROBES), ((tri >= 0) & ~front).reshape(-1, PROBES), tri.reshape(-1, PROBES)
 
 
 def _one_side(scene, tracer, pos, slot_tri, near):
@@ -345,6 +354,14 @@ def _across(cat, covered, valid, twin, lookup, offsets, sizes) -> np.ndarray:
     return out
 
 
+def _parallel(scene, hit, n):
+    """(m, PROBES) bool: probes whose hit triangle hit (m, PROBES) (-1: none) lies within 30
+    degrees of parallel to the sample's surface (normals n (m, 3)): the back of a sheet over or
+    under the sample, which it is not inside of (a lamp panel under a ceiling)."""
+    hit_n = scene.geometric_normals[np.maximum(hit, 0)].astype(np.float64)
+    return (hit >= 0) & (np.abs(np.einsum("ikj,ij->ik", hit_n, n)) > PUSH_PARALLEL_COS)
+
+
 def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     """Probes adaptively: first one sample per texel; only texels whose probe meets a back face
     within twice the push radius (near other geometry), or any face within the texel's reach
@@ -356,7 +373,8 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     radius_t = np.maximum(tolerances.PROBE_RADIUS_TEXELS * mpt, 4 * tracer.offset)
     p0 = pos[rows, first]
     n0 = scene.geometric_normals[slot_tri[rows, first]].astype(np.float64)
-    _, dist0, back0 = _probe(tracer, p0, n0, radius_t, rng)
+    _, dist0, back0, hit0 = _probe(tracer, p0, n0, radius_t, rng)
+    sheet0 = _parallel(scene, hit0, n0)
     near = (back0 & (dist0 <= 2 * radius_t[:, None])).any(1)
     # Any surface, front or back, closer than the texel's far corner can be from this sample (a
     # quadrant centre: 1.06 texels): the texel may straddle it (a thin wall on a floor).
@@ -366,7 +384,7 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
     # foot of a box, its first sample outside): all its samples are probed, as near ones are.
     near = near | touching
     # Far from other geometry: no sample moves; inside-ness is the first sample's, for all.
-    far_inside = ~near & (back0.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
+    far_inside = ~near & ((back0 & ~sheet0).mean(1) > tolerances.INSIDE_BACKFACE_FRACTION)
     bad[far_inside] = True
     out = pos.copy()
     moved = 0
@@ -375,8 +393,13 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         p = pos[ti, si]
         n = scene.geometric_normals[slot_tri[ti, si]].astype(np.float64)
         radius = radius_t[ti]
-        dirs, dist, back_any = _probe(tracer, p, n, radius, rng)
-        back = back_any & (dist <= radius[:, None])
+        dirs, dist, back_any, hit = _probe(tracer, p, n, radius, rng)
+        # The back of a sheet parallel to the sample's surface (a lamp panel 1 mm under a ceiling)
+        # is no way out: moving past it put the ceiling's samples under the lamp, in the room, and
+        # off the gap (_in_gap), 2.8x Cycles' light at --resolution 128, where the radius reached
+        # it. Such a sample stays; the gap test sees it is in a gap.
+        parallel = _parallel(scene, hit, n)
+        back = back_any & (dist <= radius[:, None]) & ~parallel
         nearest = np.where(back, dist, np.inf).argmin(1)
         move = back.any(1)
         r = np.flatnonzero(move)
@@ -386,7 +409,7 @@ def _push_out(scene, tracer, pos, slot_tri, mpt, rng):
         out[ti, si] = p_new
         # Inside geometry: most probes, at any distance, meet back faces, and no nearby one offered a
         # way out.
-        bad[ti, si] = (back_any.mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
+        bad[ti, si] = ((back_any & ~parallel).mean(1) > tolerances.INSIDE_BACKFACE_FRACTION) & ~move
         moved = int(move.sum())
     return out, bad & live, moved, touching
 
