@@ -14,7 +14,7 @@ from lightbake import Settings, bake
 from lightbake.core.colour import srgb_to_linear
 from lightbake.fixtures import analytic
 from lightbake.io import gltfdoc, load
-from lightbake.stages import seams, unwrap
+from lightbake.stages import lightmap, seams, unwrap
 
 CURVED = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "curved.glb"
 
@@ -59,14 +59,19 @@ def _subset(found, keep):
                                               "inner_a", "inner_b")})
 
 
-def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved):
+def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved, unstitched):
     """The torus rests on the floor: some 150 seam points on its underside lie in the contact gap,
     the texels on both sides covered (in a gap under a texel high). Left out of the stitch, they
     kept steps of half their value (95th percentile 0.78 against 0.66 one texel in) and made the
     tail of the steps over all seam points (0.54 against 0.37). Now the points on the same side of
     a gap's edge on both sides are stitched: over them all the 95th percentile step is under the
-    95th percentile change one texel in, and over the gap points alone under a quarter of it (0.07
-    against 0.67 measured, seed 0: the quarter leaves a factor 2.5 for another seed's noise)."""
+    95th percentile change one texel in. Over the gap points alone the stitch closes what the
+    texels' noise explains and no more (stages.seams.BOUND: each texel moves at most 3 of its
+    standard errors, about 6% of the value there, so a step of more than about 2 x 3 x 6% = 36% is
+    narrowed, not closed): their 95th percentile step is under half the unstitched bake's (0.20
+    against 0.71 measured, seed 0: the half leaves a factor 1.7 for another seed's noise), and
+    under half the change one texel in (0.20 against 0.56). Unbounded, the stitch took it to 0.07,
+    by moving the gap's texels up to 7 of their standard errors."""
     r, _ = curved
     found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
     sizes = r.atlas.sizes.astype(np.int64)
@@ -79,7 +84,8 @@ def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved):
     every = seams.measure(r.lightmaps.images, found, r.atlas, r.lightmaps.coverage)
     assert every["p95_step"] < every["p95_inside"]
     gap = seams.measure(r.lightmaps.images, _subset(found, in_gap), r.atlas, r.lightmaps.coverage)
-    assert gap["p95_step"] < 0.25 * gap["p95_inside"]
+    gap_before = seams.measure(unstitched.lightmaps.images, _subset(found, in_gap), r.atlas, r.lightmaps.coverage)
+    assert gap["p95_step"] < 0.5 * gap_before["p95_step"] and gap["p95_step"] < 0.5 * gap["p95_inside"], (gap, gap_before)
 
 
 def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(curved, unstitched):
@@ -105,9 +111,6 @@ def test_floor_tiles_meeting_edge_to_edge_are_stitched_in_the_written_lightmap(c
     assert before["mean_step"] > 4 * after["mean_step"]
 
 
-@pytest.mark.xfail(strict=True, reason="stages/seams.py moves 4.5% of the texels it changes by more than 3 standard errors "
-                   "(99th percentile 4.3, at most 7.2 standard errors, 20% of the texel): issue 30; remove this mark "
-                   "when the stitch holds to the texels' errors")
 def test_stitching_moves_a_texel_by_no_more_than_its_noise(curved, unstitched):
     """How far stitching moves each texel, against that texel's standard error (the gather's,
     r.gathered.std_error): 99% of the texels it changes move by at most 3 standard errors (in
@@ -123,7 +126,8 @@ def test_stitching_moves_a_texel_by_no_more_than_its_noise(curved, unstitched):
     from lightbake.core.colour import LUMINANCE
     r, _ = curved
     found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
-    again = seams.stitch(unstitched.lightmaps.images, r.lightmaps.coverage, found, r.atlas)
+    se_images = lightmap.images(r.texels, r.atlas, r.gathered.std_error)[0]
+    again = seams.stitch(unstitched.lightmaps.images, r.lightmaps.coverage, found, r.atlas, std_error=se_images)
     assert all(np.array_equal(a, b) for a, b in zip(again, r.lightmaps.images))
     tx = r.texels
     rows = np.flatnonzero(tx.shown)
@@ -136,7 +140,11 @@ def test_stitching_moves_a_texel_by_no_more_than_its_noise(curved, unstitched):
     moved = np.abs(change) > 1e-6 * np.abs(before @ LUMINANCE).max()
     assert moved.sum() > 1000  # the texels under the seams
     z = np.abs(change[moved]) / np.maximum(se[moved], 1e-30)
-    assert (z <= 3).mean() >= 0.99, (f"{(z <= 3).mean():.4f} of {moved.sum()} changed texels within 3 standard errors; "
+    # The stitch clamps each channel's move at exactly 3 se (BOUND), so many texels sit on the
+    # bound: stored as float32 (the image and the se images the stitch reads), a move of 3 se reads
+    # back as up to 3 (1 + 1e-6) at the relative se of 1e-3 or more these texels have (median 4%).
+    within = z <= 3 * (1 + 1e-5)
+    assert within.mean() >= 0.99, (f"{within.mean():.4f} of {moved.sum()} changed texels within 3 standard errors; "
                                      f"99th percentile {np.percentile(z, 99):.2f}, largest {z.max():.2f}")
 
 

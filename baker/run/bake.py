@@ -511,7 +511,8 @@ def _seams(b: _Bake) -> None:
     """The lightmap made continuous across chart boundaries on smooth surfaces (stages.seams)."""
     found, lm = b.found_seams, b.maps
     before = seams.measure(lm.images, found, b.atlas, lm.coverage)
-    images = seams.stitch(lm.images, lm.coverage, found, b.atlas)
+    se = lightmap.images(b.tx, b.atlas, b.gathered.std_error)[0]  # each texel's noise bounds its move
+    images = seams.stitch(lm.images, lm.coverage, found, b.atlas, std_error=se)
     after = seams.measure(images, found, b.atlas, lm.coverage)
     b.maps = lightmap.with_images(images, lm.coverage, b.settings.lightmap_intensity)
     b.seams = {"edges": found.edges, "points": before["points"], "mean_step_before": before["mean_step"],
@@ -519,7 +520,8 @@ def _seams(b: _Bake) -> None:
                "mean_inside": before["mean_inside"], "p95_inside": before["p95_inside"]}
     if b.directional is not None:  # the directional vectors too, signed (stages.directional)
         u_before = seams.vector_steps(b.directional.images, found, b.atlas)
-        u = seams.stitch(b.directional.images, lm.coverage, found, b.atlas, non_negative=False)
+        u_se = lightmap.images(b.tx, b.atlas, b.directional.std_error[:, None])[0]
+        u = seams.stitch(b.directional.images, lm.coverage, found, b.atlas, non_negative=False, std_error=u_se)
         u_after = seams.vector_steps(u, found, b.atlas)
         b.directional = directional.with_images(b.directional, u, b.tx)
         b.seams["directional"] = {"mean_step_before": u_before["mean"], "p95_before": u_before["p95"],

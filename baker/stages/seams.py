@@ -33,6 +33,15 @@ SMOOTH_COS = 0.98  # shading normals this close (11 degrees) at both ends: one s
 POINTS_PER_TEXEL = 2
 DATA_WEIGHT = 0.05  # a covered texel's pull back to its baked value, against a seam point's 1
 PADDING_WEIGHT = 1e-3  # padding texels (no triangle shows them) are nearly free
+# How far stitching may move a covered texel, in its own standard errors. Where the two sides of a
+# seam differ by their noise alone (each within its se of the truth), making them agree moves
+# each texel by about half their difference, whose spread is se / sqrt(2) (less: DATA_WEIGHT holds
+# it back), so 3 se is over 4 of its standard deviations and bounds 2e-5 of such moves: the stitch
+# removes what the noise explains and leaves the rest, a real step (a denoiser's per-region
+# filtering, a side's wrong value), which stitching would otherwise hide and spread over the
+# texels around it (it moved them up to 7 se, 20% of the texel, on the curved Blender scene).
+BOUND = 3.0
+BOUND_ITERATIONS = 4
 FLOOR = 0.05  # of the mean lightmap luminance: steps between darker values are measured against it
 
 
@@ -270,10 +279,19 @@ def vector_steps(images: list, seams: Seams, atlas: Atlas) -> dict:
     return {"mean": float(step.mean()), "p95": float(np.percentile(step, 95))}
 
 
-def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negative: bool = True) -> list:
+def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negative: bool = True,
+           std_error: list | None = None) -> list:
     """The images (any channel count) with the texels under the seam points changed as little as
     makes both sides agree (see the module), non-negative unless told (signed vectors);
-    unchanged where there is no seam."""
+    unchanged where there is no seam.
+
+    std_error: per atlas, (H, W, C) or (H, W, 1) each texel's standard error in the images' units
+    (the gather's for the lightmap, directional.std_error for the vectors). With it, a covered
+    texel's pull back is DATA_WEIGHT (s / se)^2 (s the median se of the covered texels stitched,
+    so that a typical texel's is DATA_WEIGHT and the noisier side moves further), and its move is
+    bounded by BOUND of its se (a box-constrained least squares, see BOUND); a texel whose se is 0
+    (no rays cast for it) keeps DATA_WEIGHT and no bound. Without it, every covered texel has
+    DATA_WEIGHT and no bound."""
     if len(seams) == 0:
         return images
     flat, offset = _flat(images)
@@ -287,13 +305,46 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negativ
     local = local.reshape(cols.shape)
     c = sp.csr_matrix((vals.ravel(), (np.repeat(np.arange(m), 8), local.ravel())), shape=(m, len(unknown)))
     covered = np.concatenate([cv.reshape(-1) for cv in coverage])[unknown]
-    weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
-    system = (c.T @ c + sp.diags(weight)).tocsc()
     x0 = flat[unknown]
-    x = spsolve(system, weight[:, None] * x0)
-    x = np.asarray(x).reshape(x0.shape)
+    normal = (c.T @ c).tocsr()
+    if std_error is None:
+        weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
+        x = np.asarray(spsolve((normal + sp.diags(weight)).tocsc(), weight[:, None] * x0)).reshape(x0.shape)
+    else:
+        se = np.broadcast_to(_flat(std_error)[0][unknown], x0.shape)
+        x = np.stack([_bounded(normal, x0[:, k], se[:, k], covered) for k in range(x0.shape[1])], 1)
     flat[unknown] = np.maximum(x, 0.0) if non_negative else x
     out = []
     for k, img in enumerate(images):
         out.append(flat[offset[k]:offset[k + 1]].reshape(img.shape).astype(np.float32))
     return out
+
+
+def _bounded(normal, x0: np.ndarray, se: np.ndarray, covered: np.ndarray) -> np.ndarray:
+    """One channel's stitch with each covered texel's move within BOUND of its se (see stitch):
+    minimise x'(normal + W)x/2 - (W x0)'x over the box |x - x0| <= BOUND se by an active set that
+    only grows: solve; fix every texel past its bound at the bound; solve again for the rest with
+    those fixed; up to BOUND_ITERATIONS times, then clamp (each pass fixes the texels furthest out:
+    on the curved Blender scene a second pass leaves under 0.1% past their bound)."""
+    bounded = covered & (se > 0)
+    s = float(np.median(se[bounded])) if bounded.any() else 1.0
+    ratio = np.clip(s / np.where(bounded, se, s), 1e-2, 1e2)
+    weight = np.where(covered, DATA_WEIGHT * ratio ** 2, PADDING_WEIGHT)
+    system = (normal + sp.diags(weight)).tocsr()
+    rhs = weight * x0
+    limit = np.where(bounded, BOUND * se, np.inf)
+    x = x0.copy()
+    fixed = np.zeros(len(x0), bool)
+    for _ in range(BOUND_ITERATIONS):
+        free = np.flatnonzero(~fixed)
+        held = np.flatnonzero(fixed)
+        if len(free) == 0:
+            break
+        b = rhs[free] - system[free][:, held] @ x[held] if len(held) else rhs[free]
+        x[free] = spsolve(system[free][:, free].tocsc(), b)
+        over = ~fixed & (np.abs(x - x0) > limit)
+        if not over.any():
+            break
+        fixed |= over
+        x[over] = x0[over] + np.clip(x[over] - x0[over], -limit[over], limit[over])
+    return x0 + np.clip(x - x0, -limit, limit)
