@@ -11,9 +11,10 @@ two sides agree: a sparse least-squares problem (after Liu, Ferguson, Jacobson a
 "Seamless: seam erasure and seam-aware decoupling of shape from mesh resolution"), minimising
 sum over points (bilinear_a - bilinear_b)^2 + sum over texels w (x - x0)^2, w = DATA_WEIGHT for
 covered texels and PADDING_WEIGHT for the padding around charts (which no triangle shows but
-bilinear filtering reads at a chart's edge), one solve per colour channel, in scipy.sparse. It
-runs on the final images, after denoising (whose per-region filtering makes steps of its own)
-and dilation. `measure` gives the steps before and after, and the lighting's own change one
+bilinear filtering reads at a chart's edge), one solve per colour channel, in scipy.sparse,
+subject to each covered texel moving at most BOUND = 3 of its own standard errors (issue 30): the
+stitch takes out the step the noise explains and leaves the rest (see BOUND). It runs on the
+final images, after denoising (whose per-region filtering makes steps of its own) and dilation. `measure` gives the steps before and after, and the lighting's own change one
 texel into each side, as the report's `seams`.
 """
 
@@ -286,12 +287,14 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negativ
     unchanged where there is no seam.
 
     std_error: per atlas, (H, W, C) or (H, W, 1) each texel's standard error in the images' units
-    (the gather's for the lightmap, directional.std_error for the vectors). With it, a covered
-    texel's pull back is DATA_WEIGHT (s / se)^2 (s the median se of the covered texels stitched,
-    so that a typical texel's is DATA_WEIGHT and the noisier side moves further), and its move is
-    bounded by BOUND of its se (a box-constrained least squares, see BOUND); a texel whose se is 0
-    (no rays cast for it) keeps DATA_WEIGHT and no bound. Without it, every covered texel has
-    DATA_WEIGHT and no bound."""
+    (the gather's for the lightmap, directional.std_error for the vectors). With it, each covered
+    texel's move is bounded by BOUND of its se, per channel (a box-constrained least squares:
+    _bounded); a texel whose se is 0 (no rays cast for it: an emitter's or a black face's exact
+    value, or one not estimated) is not bounded. The pull back stays DATA_WEIGHT for every covered
+    texel: weighting it by 1 / se^2 as well (the noisier side moving further) left larger steps
+    (95th percentile after, seams bounded either way: curved 0.047 against 0.032, Blender's
+    materials 0.162 against 0.117, hierarchy_yup 0.213 both): the bound alone already lets the
+    noisier side take what the quieter cannot."""
     if len(seams) == 0:
         return images
     flat, offset = _flat(images)
@@ -324,12 +327,11 @@ def _bounded(normal, x0: np.ndarray, se: np.ndarray, covered: np.ndarray) -> np.
     """One channel's stitch with each covered texel's move within BOUND of its se (see stitch):
     minimise x'(normal + W)x/2 - (W x0)'x over the box |x - x0| <= BOUND se by an active set that
     only grows: solve; fix every texel past its bound at the bound; solve again for the rest with
-    those fixed; up to BOUND_ITERATIONS times, then clamp (each pass fixes the texels furthest out:
-    on the curved Blender scene a second pass leaves under 0.1% past their bound)."""
+    those fixed (so its neighbours take up what it cannot); up to BOUND_ITERATIONS times, then
+    clamp whatever is still past its bound. A texel once fixed is not freed again (an exact box
+    solver would free one whose pull turns inward): close enough here, and each pass only grows."""
     bounded = covered & (se > 0)
-    s = float(np.median(se[bounded])) if bounded.any() else 1.0
-    ratio = np.clip(s / np.where(bounded, se, s), 1e-2, 1e2)
-    weight = np.where(covered, DATA_WEIGHT * ratio ** 2, PADDING_WEIGHT)
+    weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
     system = (normal + sp.diags(weight)).tocsr()
     rhs = weight * x0
     limit = np.where(bounded, BOUND * se, np.inf)
