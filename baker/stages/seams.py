@@ -14,8 +14,9 @@ covered texels and PADDING_WEIGHT for the padding around charts (which no triang
 bilinear filtering reads at a chart's edge), one solve per colour channel, in scipy.sparse,
 subject to each covered texel moving at most BOUND = 3 of its own standard errors (issue 30): the
 stitch takes out the step the noise explains and leaves the rest (see BOUND). It runs on the
-final images, after denoising (whose per-region filtering makes steps of its own) and dilation. `measure` gives the steps before and after, and the lighting's own change one
-texel into each side, as the report's `seams`.
+final images, after denoising (whose per-region filtering makes steps of its own) and dilation.
+`measure` gives the steps before and after, and the lighting's own change one texel into each
+side, as the report's `seams`.
 """
 
 from __future__ import annotations
