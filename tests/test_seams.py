@@ -69,9 +69,9 @@ def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved, unstit
     texels' noise explains and no more (stages.seams.BOUND: each texel moves at most 3 of its
     standard errors, about 6% of the value there, so a step of more than about 2 x 3 x 6% = 36% is
     narrowed, not closed): their 95th percentile step is under half the unstitched bake's (0.20
-    against 0.71 measured, seed 0: the half leaves a factor 1.7 for another seed's noise), and
-    under half the change one texel in (0.20 against 0.56). Unbounded, the stitch took it to 0.07,
-    by moving the gap's texels up to 7 of their standard errors."""
+    against 0.72 measured, seed 0: the half leaves a factor 1.8 for another seed's noise), and
+    under half the change one texel in (0.20 against 0.61: a factor 1.5). Unbounded, the stitch
+    took it to 0.07, by moving the gap's texels up to 7 of their standard errors."""
     r, _ = curved
     found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
     sizes = r.atlas.sizes.astype(np.int64)
@@ -119,10 +119,14 @@ def test_stitching_moves_a_texel_by_no_more_than_its_noise(curved, unstitched):
     its standard error se of the truth), making them agree moves each texel by about half their
     difference, whose spread is se / sqrt(2) (less: DATA_WEIGHT holds each texel back), so 3 se
     is over 4 of its standard deviations, passed by all but 2e-5 of them; the 1% left over is for
-    a bias of a texel or two across a seam. A stitch that moves texels further is changing the
-    lighting, not its noise: what it took out was a real step (a denoiser's per-region filtering,
-    a side's wrong value), which stitching hides and spreads. The unstitched bake is the stitched
-    one's input: stitching its images again gives the stitched bake's bytes."""
+    the texels the stitch does not bound (se 0: no rays cast; 1 of 1,921 here). A stitch that
+    moves texels further is changing the lighting, not its noise: what it took out was a real
+    step (a denoiser's per-region filtering, a side's wrong value), which stitching hides and
+    spreads. stages.seams.stitch bounds each channel's move at BOUND = 3 se (which bounds the
+    luminance's at 3 LUMINANCE . se): before it did, 95.5% were within 3, the 99th percentile 4.3
+    and the largest 7.2 se. The unstitched bake is the stitched one's input: stitching its images
+    again, with the gather's standard errors as the bake passes them, gives the stitched bake's
+    bytes."""
     from lightbake.core.colour import LUMINANCE
     r, _ = curved
     found = seams.live(seams.find(r.scene, r.atlas), r.lightmaps.coverage, r.atlas, r.texels)
