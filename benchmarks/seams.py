@@ -9,7 +9,8 @@ stages.seams.BOUND, how many of its standard errors a texel may move (inf: unbou
 before issue 30). --moves also bakes each scene unstitched and prints how far stitching moved the
 texels it changed, in their own standard errors (the gather's, luminance: LUMINANCE . se): the
 share within 3, the 99th percentile and the largest (texels with se 0 left out: no bound holds
-them). --directional bakes with directional lightmaps and prints the vectors' steps too (the
+them), and the stitch's seconds with the standard errors and without (median of 3, one process).
+--directional bakes with directional lightmaps and prints the vectors' steps too (the
 report's seams.directional: the largest channel's absolute step, mean and 95th percentile).
 """
 
@@ -17,13 +18,14 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 from lightbake import Settings, bake
 from lightbake.core.colour import LUMINANCE
-from lightbake.stages import seams
+from lightbake.stages import lightmap, seams
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ["fixtures/blender/curved.glb", "fixtures/blender/materials.glb", "fixtures/materials/sphere_torus.glb",
@@ -43,8 +45,19 @@ def _moves(stitched, plain) -> str:
     if not moved.any():
         return "  no texel moved"
     z = change[moved] / se[moved]
+    found = seams.live(seams.find(plain.scene, plain.atlas), plain.lightmaps.coverage, plain.atlas, plain.texels)
+    se_images = lightmap.images(plain.texels, plain.atlas, plain.gathered.std_error)[0]
+    seconds = {}
+    for name, kw in (("bounded", {"std_error": se_images}), ("unbounded", {})):
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            seams.stitch(plain.lightmaps.images, plain.lightmaps.coverage, found, plain.atlas, **kw)
+            times.append(time.perf_counter() - t)
+        seconds[name] = float(np.median(times))
     return (f"  moved {int(moved.sum())} texels: {(z <= 3 * (1 + 1e-5)).mean():.4f} within 3 se, "
-            f"p99 {np.percentile(z, 99):.2f} se, largest {z.max():.2f} se")
+            f"p99 {np.percentile(z, 99):.2f} se, largest {z.max():.2f} se; stitch {seconds['bounded']:.3f} s "
+            f"(without std_error {seconds['unbounded']:.3f} s, median of 3, ratio {seconds['bounded'] / seconds['unbounded']:.1f})")
 
 
 def main(argv=None) -> int:

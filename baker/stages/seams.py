@@ -43,7 +43,7 @@ PADDING_WEIGHT = 1e-3  # padding texels (no triangle shows them) are nearly free
 # filtering, a side's wrong value), which stitching would otherwise hide and spread over the
 # texels around it (it moved them up to 7 se, 20% of the texel, on the curved Blender scene).
 BOUND = 3.0
-BOUND_ITERATIONS = 4
+BOUND_ITERATIONS = 3  # re-solves after the unbounded solve (_bounded)
 FLOOR = 0.05  # of the mean lightmap luminance: steps between darker values are measured against it
 
 
@@ -310,13 +310,17 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negativ
     c = sp.csr_matrix((vals.ravel(), (np.repeat(np.arange(m), 8), local.ravel())), shape=(m, len(unknown)))
     covered = np.concatenate([cv.reshape(-1) for cv in coverage])[unknown]
     x0 = flat[unknown]
-    normal = (c.T @ c).tocsr()
-    if std_error is None:
-        weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
-        x = np.asarray(spsolve((normal + sp.diags(weight)).tocsc(), weight[:, None] * x0)).reshape(x0.shape)
-    else:
+    weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
+    system = (c.T @ c + sp.diags(weight)).tocsc()
+    x = np.asarray(spsolve(system, weight[:, None] * x0)).reshape(x0.shape)
+    if std_error is not None:
         se = np.broadcast_to(_flat(std_error)[0][unknown], x0.shape)
-        x = np.stack([_bounded(normal, x0[:, k], se[:, k], covered) for k in range(x0.shape[1])], 1)
+        bounded = covered[:, None] & (se > 0)
+        limit = np.full(x0.shape, np.inf)
+        limit[bounded] = BOUND * se[bounded]
+        system = system.tocsr()
+        for k in range(x0.shape[1]):
+            x[:, k] = _bounded(system, weight * x0[:, k], x0[:, k], x[:, k], limit[:, k])
     flat[unknown] = np.maximum(x, 0.0) if non_negative else x
     out = []
     for k, img in enumerate(images):
@@ -324,30 +328,24 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negativ
     return out
 
 
-def _bounded(normal, x0: np.ndarray, se: np.ndarray, covered: np.ndarray) -> np.ndarray:
-    """One channel's stitch with each covered texel's move within BOUND of its se (see stitch):
-    minimise x'(normal + W)x/2 - (W x0)'x over the box |x - x0| <= BOUND se by an active set that
-    only grows: solve; fix every texel past its bound at the bound; solve again for the rest with
-    those fixed (so its neighbours take up what it cannot); up to BOUND_ITERATIONS times, then
-    clamp whatever is still past its bound. A texel once fixed is not freed again (an exact box
-    solver would free one whose pull turns inward): close enough here, and each pass only grows."""
-    bounded = covered & (se > 0)
-    weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
-    system = (normal + sp.diags(weight)).tocsr()
-    rhs = weight * x0
-    limit = np.where(bounded, BOUND * se, np.inf)
-    x = x0.copy()
+def _bounded(system, rhs: np.ndarray, x0: np.ndarray, x: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """One channel's stitch with each texel's move within its limit (BOUND of its se, inf where
+    unbounded; see stitch): minimise x' system x / 2 - rhs' x over the box |x - x0| <= limit,
+    from x, the unbounded solution, by an active set that only grows: fix every texel past its
+    bound at the bound; solve again for the rest with those fixed (so that its neighbours take up
+    what it cannot); up to BOUND_ITERATIONS times, then clamp whatever is still past its bound. A
+    texel once fixed is not freed again (an exact box solver would free one whose pull turns
+    inward): close enough here, and each pass only grows."""
+    x = x.copy()
     fixed = np.zeros(len(x0), bool)
     for _ in range(BOUND_ITERATIONS):
-        free = np.flatnonzero(~fixed)
-        held = np.flatnonzero(fixed)
-        if len(free) == 0:
-            break
-        b = rhs[free] - system[free][:, held] @ x[held] if len(held) else rhs[free]
-        x[free] = spsolve(system[free][:, free].tocsc(), b)
         over = ~fixed & (np.abs(x - x0) > limit)
         if not over.any():
             break
         fixed |= over
         x[over] = x0[over] + np.clip(x[over] - x0[over], -limit[over], limit[over])
+        free, held = np.flatnonzero(~fixed), np.flatnonzero(fixed)
+        if len(free) == 0:
+            break
+        x[free] = spsolve(system[free][:, free].tocsc(), rhs[free] - system[free][:, held] @ x[held])
     return x0 + np.clip(x - x0, -limit, limit)
