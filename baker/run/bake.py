@@ -520,6 +520,8 @@ def _seams(b: _Bake) -> None:
                "mean_inside": before["mean_inside"], "p95_inside": before["p95_inside"]}
     if b.directional is not None:  # the directional vectors too, signed (stages.directional)
         u_before = seams.vector_steps(b.directional.images, found, b.atlas)
+        # their own noise bounds their moves: the standard error of the luminance's |u| (an upper
+        # bound: before the 3 x 3 mean), for each of u's nine channels
         u_se = lightmap.images(b.tx, b.atlas, b.directional.std_error[:, None])[0]
         u = seams.stitch(b.directional.images, lm.coverage, found, b.atlas, non_negative=False, std_error=u_se)
         u_after = seams.vector_steps(u, found, b.atlas)
