@@ -290,12 +290,16 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negativ
     std_error: per atlas, (H, W, C) or (H, W, 1) each texel's standard error in the images' units
     (the gather's for the lightmap, directional.std_error for the vectors). With it, each covered
     texel's move is bounded by BOUND of its se, per channel (a box-constrained least squares:
-    _bounded); a texel whose se is 0 (no rays cast for it: an emitter's or a black face's exact
-    value, or one not estimated) is not bounded. The pull back stays DATA_WEIGHT for every covered
-    texel: weighting it by 1 / se^2 as well (the noisier side moving further) left larger steps
-    (95th percentile after, seams bounded either way: curved 0.047 against 0.032, Blender's
-    materials 0.162 against 0.117, hierarchy_yup 0.213 both): the bound alone already lets the
-    noisier side take what the quieter cannot."""
+    _bounded); a channel whose se is 0 is not bounded (no rays cast for the texel, or none with
+    noise in that colour: on Blender's materials a texel lit by a point light, exact, and by red
+    walls, noisy in red alone). Bounding those at 0 moved no texel past 3 se there, but took that
+    scene's 95th percentile step after stitching from 0.117 to 0.163, over the lighting's own
+    change one texel in (0.148): the two sides' texel centres are a texel apart, so even exact
+    values differ across a seam by the lighting's change between them, which no se covers.
+    The pull back stays DATA_WEIGHT for every covered texel: weighting it by 1 / se^2 as well (the
+    noisier side moving further) left larger steps (95th percentile after, seams bounded either
+    way: curved 0.047 against 0.032, Blender's materials 0.162 against 0.117, hierarchy_yup 0.213
+    both): the bound alone already lets the noisier side take what the quieter cannot."""
     if len(seams) == 0:
         return images
     flat, offset = _flat(images)
