@@ -352,4 +352,6 @@ def _bounded(system, rhs: np.ndarray, x0: np.ndarray, x: np.ndarray, limit: np.n
         if len(free) == 0:
             break
         x[free] = spsolve(system[free][:, free].tocsc(), rhs[free] - system[free][:, held] @ x[held])
-    return x0 + np.clip(x - x0, -limit, limit)
+    past = np.abs(x - x0) > limit
+    x[past] = x0[past] + np.clip(x[past] - x0[past], -limit[past], limit[past])
+    return x
