@@ -39,9 +39,12 @@ PADDING_WEIGHT = 1e-3  # padding texels (no triangle shows them) are nearly free
 # seam differ by their noise alone (each within its se of the truth), making them agree moves
 # each texel by about half their difference, whose spread is se / sqrt(2) (less: DATA_WEIGHT holds
 # it back), so 3 se is over 4 of its standard deviations and bounds 2e-5 of such moves: the stitch
-# removes what the noise explains and leaves the rest, a real step (a denoiser's per-region
+# removes what the noise explains and leaves the rest: a real step (a denoiser's per-region
 # filtering, a side's wrong value), which stitching would otherwise hide and spread over the
-# texels around it (it moved them up to 7 se, 20% of the texel, on the curved Blender scene).
+# texels around it (it moved them up to 7 se, 20% of the texel, on the curved Blender scene), and
+# the lighting's own change between the two sides' texel centres, which no se covers (see stitch;
+# docs/benchmarks.md: the steps left are 2 to 8 times the unbounded stitch's, under the change
+# one texel in).
 BOUND = 3.0
 BOUND_ITERATIONS = 3  # re-solves after the unbounded solve (_bounded)
 FLOOR = 0.05  # of the mean lightmap luminance: steps between darker values are measured against it
