@@ -11,10 +11,12 @@ two sides agree: a sparse least-squares problem (after Liu, Ferguson, Jacobson a
 "Seamless: seam erasure and seam-aware decoupling of shape from mesh resolution"), minimising
 sum over points (bilinear_a - bilinear_b)^2 + sum over texels w (x - x0)^2, w = DATA_WEIGHT for
 covered texels and PADDING_WEIGHT for the padding around charts (which no triangle shows but
-bilinear filtering reads at a chart's edge), one solve per colour channel, in scipy.sparse. It
-runs on the final images, after denoising (whose per-region filtering makes steps of its own)
-and dilation. `measure` gives the steps before and after, and the lighting's own change one
-texel into each side, as the report's `seams`.
+bilinear filtering reads at a chart's edge), one solve per colour channel, in scipy.sparse,
+subject to each covered texel moving at most BOUND = 3 of its own standard errors (issue 30): the
+stitch takes out the step the noise explains and leaves the rest (see BOUND). It runs on the
+final images, after denoising (whose per-region filtering makes steps of its own) and dilation.
+`measure` gives the steps before and after, and the lighting's own change one texel into each
+side, as the report's `seams`.
 """
 
 from __future__ import annotations
@@ -33,6 +35,18 @@ SMOOTH_COS = 0.98  # shading normals this close (11 degrees) at both ends: one s
 POINTS_PER_TEXEL = 2
 DATA_WEIGHT = 0.05  # a covered texel's pull back to its baked value, against a seam point's 1
 PADDING_WEIGHT = 1e-3  # padding texels (no triangle shows them) are nearly free
+# How far stitching may move a covered texel, in its own standard errors. Where the two sides of a
+# seam differ by their noise alone (each within its se of the truth), making them agree moves
+# each texel by about half their difference, whose spread is se / sqrt(2) (less: DATA_WEIGHT holds
+# it back), so 3 se is over 4 of its standard deviations and bounds 2e-5 of such moves: the stitch
+# removes what the noise explains and leaves the rest: a real step (a denoiser's per-region
+# filtering, a side's wrong value), which stitching would otherwise hide and spread over the
+# texels around it (it moved them up to 7 se, 20% of the texel, on the curved Blender scene), and
+# the lighting's own change between the two sides' texel centres, which no se covers (see stitch;
+# docs/benchmarks.md: the steps left are 2 to 8 times the unbounded stitch's, under the change
+# one texel in).
+BOUND = 3.0
+BOUND_ITERATIONS = 3  # re-solves after the unbounded solve (_bounded)
 FLOOR = 0.05  # of the mean lightmap luminance: steps between darker values are measured against it
 
 
@@ -270,10 +284,25 @@ def vector_steps(images: list, seams: Seams, atlas: Atlas) -> dict:
     return {"mean": float(step.mean()), "p95": float(np.percentile(step, 95))}
 
 
-def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negative: bool = True) -> list:
+def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negative: bool = True,
+           std_error: list | None = None) -> list:
     """The images (any channel count) with the texels under the seam points changed as little as
     makes both sides agree (see the module), non-negative unless told (signed vectors);
-    unchanged where there is no seam."""
+    unchanged where there is no seam.
+
+    std_error: per atlas, (H, W, C) or (H, W, 1) each texel's standard error in the images' units
+    (the gather's for the lightmap, directional.std_error for the vectors). With it, each covered
+    texel's move is bounded by BOUND of its se, per channel (a box-constrained least squares:
+    _bounded); a channel whose se is 0 is not bounded (no rays cast for the texel, or none with
+    noise in that colour: on Blender's materials a texel lit by a point light, exact, and by red
+    walls, noisy in red alone). Bounding those at 0 moved no texel past 3 se there, but took that
+    scene's 95th percentile step after stitching from 0.117 to 0.163, over the lighting's own
+    change one texel in (0.148): the two sides' texel centres are a texel apart, so even exact
+    values differ across a seam by the lighting's change between them, which no se covers.
+    The pull back stays DATA_WEIGHT for every covered texel: weighting it by 1 / se^2 as well (the
+    noisier side moving further) left larger steps (95th percentile after, seams bounded either
+    way: curved 0.047 against 0.032, Blender's materials 0.162 against 0.117, hierarchy_yup 0.213
+    both): the bound alone already lets the noisier side take what the quieter cannot."""
     if len(seams) == 0:
         return images
     flat, offset = _flat(images)
@@ -287,13 +316,45 @@ def stitch(images: list, coverage: list, seams: Seams, atlas: Atlas, non_negativ
     local = local.reshape(cols.shape)
     c = sp.csr_matrix((vals.ravel(), (np.repeat(np.arange(m), 8), local.ravel())), shape=(m, len(unknown)))
     covered = np.concatenate([cv.reshape(-1) for cv in coverage])[unknown]
+    x0 = flat[unknown]
     weight = np.where(covered, DATA_WEIGHT, PADDING_WEIGHT)
     system = (c.T @ c + sp.diags(weight)).tocsc()
-    x0 = flat[unknown]
-    x = spsolve(system, weight[:, None] * x0)
-    x = np.asarray(x).reshape(x0.shape)
+    x = np.asarray(spsolve(system, weight[:, None] * x0)).reshape(x0.shape)
+    if std_error is not None:
+        se = np.broadcast_to(_flat(std_error)[0][unknown], x0.shape)
+        bounded = covered[:, None] & (se > 0)
+        limit = np.full(x0.shape, np.inf)
+        limit[bounded] = BOUND * se[bounded]
+        system = system.tocsr()
+        for k in range(x0.shape[1]):
+            x[:, k] = _bounded(system, weight * x0[:, k], x0[:, k], x[:, k], limit[:, k])
     flat[unknown] = np.maximum(x, 0.0) if non_negative else x
     out = []
     for k, img in enumerate(images):
         out.append(flat[offset[k]:offset[k + 1]].reshape(img.shape).astype(np.float32))
     return out
+
+
+def _bounded(system, rhs: np.ndarray, x0: np.ndarray, x: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """One channel's stitch with each texel's move within its limit (BOUND of its se, inf where
+    unbounded; see stitch): minimise x' system x / 2 - rhs' x over the box |x - x0| <= limit,
+    from x, the unbounded solution, by an active set that only grows: fix every texel past its
+    bound at the bound; solve again for the rest with those fixed (so that its neighbours take up
+    what it cannot); up to BOUND_ITERATIONS times, then clamp whatever is still past its bound. A
+    texel once fixed is not freed again (an exact box solver would free one whose pull turns
+    inward): close enough here, and each pass only grows."""
+    x = x.copy()
+    fixed = np.zeros(len(x0), bool)
+    for _ in range(BOUND_ITERATIONS):
+        over = ~fixed & (np.abs(x - x0) > limit)
+        if not over.any():
+            break
+        fixed |= over
+        x[over] = x0[over] + np.clip(x[over] - x0[over], -limit[over], limit[over])
+        free, held = np.flatnonzero(~fixed), np.flatnonzero(fixed)
+        if len(free) == 0:
+            break
+        x[free] = spsolve(system[free][:, free].tocsc(), rhs[free] - system[free][:, held] @ x[held])
+    past = np.abs(x - x0) > limit
+    x[past] = x0[past] + np.clip(x[past] - x0[past], -limit[past], limit[past])
+    return x
