@@ -49,7 +49,9 @@ def coverage(res, reference: np.ndarray, where: np.ndarray) -> tuple[float, int]
 def test_furnace_texels_are_within_their_half_width_95_percent_of_the_time(tmp_path, rho):
     """Albedo 0.5 and 0.9, where a texel's own Monte Carlo error dominates the room's shift.
     Measured: 0.956 at both; 0.892 and 0.989 with the half-widths scaled by 0.8 and 1.25; 0.915
-    with each texel's own variance estimate instead of its patch's pooled one."""
+    with each texel's own variance estimate instead of its patch's pooled one. With the gather
+    rays' strata differences taken out over each patch (gather_rays.PairSums): 0.948-0.949 at
+    both, seeds 0-2 (mean squared error over mean variance 1.01-1.02)."""
     p = analytic.closed_box(tmp_path / "f.glb", rho, 1.0, size=2.0, cells=8)
     res = bake(p, tmp_path / "o.glb", Settings(resolution=256))
     shown = res.texels.shown
@@ -60,7 +62,11 @@ def test_furnace_texels_are_within_their_half_width_95_percent_of_the_time(tmp_p
 
 def test_emitting_disk_texels_are_within_their_half_width_95_percent_of_the_time(tmp_path):
     """The floor under a coaxial emitting disk (Howell's differential-area-to-disk factor,
-    averaged over each texel's sub-samples): next-event samples and gather rays, MIS-combined."""
+    averaged over each texel's sub-samples): next-event samples and gather rays, MIS-combined.
+    The gather rays that meet the disk's edge step across their strata, which plain collapsed
+    strata count as variance: 0.972 (variances 1.5-1.7x the squared errors, 2.7x under the disk);
+    with the steps taken out over each patch (gather_rays.PairSums) 0.954-0.956 at seeds 0-2,
+    the variances 1.11x the squared errors overall and within 2% in every band of radius."""
     radius, h, Le = 0.3, 0.5, 2.0
     p = analytic.plane_under_disk(tmp_path / "disk.glb", radius, h, Le)
     res = bake(p, tmp_path / "o.glb", Settings(resolution=256))

@@ -247,6 +247,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         stream = rng.integers(1 << 62)
         gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
         met = np.empty((len(rows), rays), np.int32)
+        pairs = np.zeros((groups, len(rows), rays // 2, 3)) if rays % 2 == 0 else None  # PairSums' differences
         firsts = []  # the first hits on sensitive patches: (flat ray index in the block, point, triangle)
         for a, b in pieces(len(rows), rays):
             origin, ns, ng, d, local = cosine_rays_with_normals(texels, tracer, rays, rows[a:b], keys[a:b],
@@ -278,6 +279,10 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
                 of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)
             pm, pv = np.empty((groups, b - a, 3)), np.empty((groups, b - a, 3))
             kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
+            if pairs is not None:
+                for g in range(groups):
+                    cg = (contrib if groups == 1 else np.where((of == g)[:, None], contrib, 0.0)).reshape(b - a, rays, 3)
+                    pairs[g, a:b] = cg[:, 1::2] - cg[:, 0::2]
             gm[:, a:b], gv[:, a:b], met[a:b] = pm, pv, h.reshape(b - a, rays)
             s = np.flatnonzero(h >= 0)
             s = s[sensitive[h[s]] & open_row[np.repeat(rows[a:b], rays)[s]]]
@@ -291,14 +296,17 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
                                     np.concatenate([f[3] for f in firsts]), rng, stream + 1, groups)
             flat = met.reshape(-1)
             flat[at] = q + np.arange(len(at), dtype=np.int32)  # rows of this block's bounce, offset below
-        return rows, list(zip(gm, gv)), met, bounce
+        return rows, list(zip(gm, gv)), met, bounce, pairs
 
     cast = 0
     bounces, rows_so_far = [], 0
     streams = texel_streams(texels, rays, rng)
-    for rows, mv, h, bounce in tracer.map_blocks(block, streams, [len(b) * rays for b, _ in streams]):
+    sums = [PairSums(patches, texels, rays) for _ in range(groups)] if rays % 2 == 0 else None
+    for rows, mv, h, bounce, pairs in tracer.map_blocks(block, streams, [len(b) * rays for b, _ in streams]):
         for k, (m, v) in enumerate(mv):
             mean[k][rows], var[k][rows] = m, v
+            if sums is not None:
+                sums[k].add(rows, pairs[k])
         if bounce is not None:
             h = np.where(h >= q, h + rows_so_far, h)
             rows_so_far += len(bounce)
@@ -306,7 +314,54 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             cast += len(bounce) * SECOND_RAYS
         hits[np.searchsorted(valid_rows, rows) if compact else rows] = h
         cast += h.size
+    if sums is not None:
+        var = [sums[k].variance(var[k]) for k in range(groups)]
     return mean, var, hits, cast, SecondBounce.concatenate(bounces) if bounces else None
+
+
+class PairSums:
+    """Collapsed strata with the strata's differences taken out over a patch. A texel's variance
+    by collapsed strata (kernels.mean_and_pair_var) is sum_p d_p^2 / n^2 over its n / 2 pairs of
+    neighbouring strata, d_p = x_2p+1 - x_2p, and E[d_p^2] = var_2p + var_2p+1 + delta_p^2: the
+    pair's mean difference delta_p is counted as variance. Where the integrand steps across a
+    stratum (an emitter's edge seen by the gather rays), delta_p is the size of the step: on the
+    floor under an emitting disk the gather's variances were 1.5x the squared errors (coverage
+    0.972 for 95% intervals). The texels of one patch (4 x 4 at the default) cast their rays on
+    the same strata from points a few millimetres apart, so they see the same delta_p: over a
+    patch's texels (weights w_i, their area), sum_i w_i (d_ip - dbar_p)^2 has expectation
+    (W - sum_i w_i^2 / W) (var_2p + var_2p+1), dbar_p the weighted mean, W = sum_i w_i, so the
+    patch's pooled variance (the mean of its texels', gather.pool_variance's) is
+    sum_p sum_i w_i (d_ip - dbar_p)^2 / ((W - sum w^2 / W) n^2), with delta_p gone. Patches of
+    one texel (or none) keep the texel's own collapsed strata. `add` the blocks' differences,
+    then `variance` (t, 3): each valid texel given its patch's figure."""
+
+    def __init__(self, patches: Patches, texels: Texels, rays: int):
+        q = len(patches)
+        self.patch = patches.texel_patch
+        self.w = np.where(texels.valid, texels.area, 0.0).astype(np.float64)
+        self.valid = texels.valid
+        self.rays = rays
+        self.sum = np.zeros((q, rays // 2, 3))  # sum_i w_i d_ip
+        self.W = np.bincount(self.patch, weights=self.w, minlength=q)
+        self.W2 = np.bincount(self.patch, weights=self.w * self.w, minlength=q)
+
+    def add(self, rows: np.ndarray, pairs: np.ndarray) -> None:
+        """rows (b,) the texels of a block; pairs (b, n / 2, 3) their pairs' differences."""
+        np.add.at(self.sum, self.patch[rows], self.w[rows, None, None] * pairs)
+
+    def variance(self, own: np.ndarray) -> np.ndarray:
+        """(t, 3): each valid texel's patch's variance of the mean (above) from the texels' own
+        collapsed-strata variances own (t, 3) (their n^2 own = sum_p d_ip^2)."""
+        n2 = float(self.rays) ** 2
+        q = len(self.W)
+        total = np.stack([np.bincount(self.patch, weights=self.w * own[:, c] * n2, minlength=q) for c in range(3)], 1)
+        W = np.where(self.W > 0, self.W, 1.0)
+        between = (self.sum ** 2).sum(1) / W[:, None]
+        dof = self.W - self.W2 / W
+        ok = dof > 1e-12 * np.maximum(self.W, 1e-300)
+        patch_var = np.maximum(total - between, 0.0) / np.where(ok, dof, 1.0)[:, None] / n2
+        out = np.where((self.valid & ok[self.patch])[:, None], patch_var[self.patch], own)
+        return out
 
 
 def mean_var(contrib, per):
