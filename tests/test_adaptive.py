@@ -71,7 +71,7 @@ def test_samples_go_where_the_estimate_was_not_there_yet_and_more_pays(penumbra)
     g = fixed.gathered
     seen = adaptive.seen(r.texels)
     h0 = adaptive.half_width(g, seen)
-    lum_var = (g.std_error ** 2) @ (LUMINANCE ** 2)
+    lum_var = adaptive.luminance_error(g.std_error) ** 2
     lit = seen & (g.value.max(1) > 0)
     over = seen & r.texels.valid & (h0 > 0.02)
     pays = lum_var / 64 >= adaptive.PAYING * np.mean(lum_var[lit] / 64)

@@ -44,9 +44,9 @@ import numpy as np
 
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Gathered
-from lightbake.rays import kernels
+from lightbake.stages import gather as gather_stage
 from lightbake.stages.direct import EmitterSampler, emitters, environment
-from lightbake.stages.gather_rays import gather_rays_cast
+from lightbake.stages.gather_rays import PairSums, gather_rays_cast
 from lightbake.stages.lightmap import MIN_REGION_TEXELS
 
 STAGE = "gather"
@@ -99,11 +99,24 @@ def seen(texels) -> np.ndarray:
     return texels.shown if texels.covered is None else texels.shown & ~texels.covered
 
 
+def luminance_error(std_error: np.ndarray) -> np.ndarray:
+    """(t,) the standard error of a texel's luminance from its channels' (t, 3). Y = sum_c L_c x_c,
+    so var(Y) = sum_cd L_c L_d cov(x_c, x_d) = sum_c L_c^2 se_c^2 + sum_{c != d} L_c L_d r_cd se_c se_d:
+    between the quadrature sum (r = 0, independent channels) and sum_c L_c se_c (r = 1, by
+    Cauchy-Schwarz its upper bound). A texel's channels are estimated from the same rays, and each
+    ray brings them in the ratio of the colour it meets: for white light (every closed form here,
+    and most light) r = 1 exactly and sum_c L_c se_c is the error, the quadrature sum 0.75 of it
+    (Y's coverage 0.86 for 95%: tests/test_coverage.py); with coloured light r < 1 and it is an
+    upper bound. The gather's total (gather.total_half_width) and the rounds take this one."""
+    return np.asarray(std_error, np.float64) @ LUMINANCE
+
+
 def relative_half_width(value: np.ndarray, std_error: np.ndarray, shown: np.ndarray) -> np.ndarray:
     """(t,) relative 95% half-width of each texel's value (t, 3) given its standard error (t, 3),
-    in luminance, against FLOOR of the mean shown luminance at least; 0 where not shown."""
+    in luminance (luminance_error), against FLOOR of the mean shown luminance at least; 0 where
+    not shown."""
     y = value @ LUMINANCE
-    se = np.sqrt((std_error ** 2) @ (LUMINANCE ** 2))
+    se = luminance_error(std_error)
     mean = float(y[shown].mean()) if shown.any() else 0.0
     out = Z95 * se / np.maximum(y, max(FLOOR * mean, 1e-300))
     return np.where(shown, out, 0.0)
@@ -120,7 +133,7 @@ def neighbours_agreeing(texels, atlas, region: np.ndarray, value: np.ndarray, st
     within AGREE standard errors of the difference of its luminance; 0 for a texel in a region the
     denoiser leaves alone (fewer than MIN_REGION_TEXELS shown texels) or not shown."""
     y = value @ LUMINANCE
-    var = (std_error ** 2) @ (LUMINANCE ** 2)
+    var = luminance_error(std_error) ** 2
     count = np.zeros(len(y), np.int64)
     size = np.bincount(region[shown], minlength=int(region.max(initial=-1)) + 1) if shown.any() else np.zeros(0, int)
     for k, (w, h) in enumerate(atlas.sizes):
@@ -145,19 +158,6 @@ def neighbours_agreeing(texels, atlas, region: np.ndarray, value: np.ndarray, st
     return np.where(big, count, 0)
 
 
-def monte_carlo_variance(hits: np.ndarray, reflected: np.ndarray, second, direct_variance: np.ndarray,
-                         valid: np.ndarray) -> np.ndarray:
-    """(t, 3) the first pass's Monte Carlo variance of each texel's value: its direct light's
-    (direct_variance) and its gather rays' indirect light's, from their hits (stages.gather)."""
-    table = reflected if second is None else np.concatenate([reflected, second.reflected(reflected)])
-    ind, var = np.empty((len(hits), 3)), np.empty((len(hits), 3))
-    if hits.shape[1] == 0:
-        var[:] = 0.0
-    else:
-        kernels.lookup_mean_and_var(hits, np.ascontiguousarray(table, np.float64), ind, var)
-    return np.where(valid[:, None], np.asarray(direct_variance, np.float64) + var, 0.0)
-
-
 def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, punctual: np.ndarray,
            direct_variance: np.ndarray, reflected: np.ndarray, target: float, emitter_samples: int, gather_rays: int,
            rng: np.random.Generator, budget: int | None = None, denoise: bool = True, hits: np.ndarray | None = None,
@@ -167,19 +167,15 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     direct_variance: (t, 3) the variance of the first pass's direct light; reflected: (q, 3) the
     patches' reflected radiosity, which the new gather rays' hits take; budget: the most rays the
     rounds may cast (None: no bound); denoise: whether the lightmap stage denoises; hits, second:
-    the first pass's gather hits and second bounce (stages.direct.Direct), from which its Monte
-    Carlo variance is taken (without them: gathered.std_error is taken as all Monte Carlo)."""
+    unused (the first pass's indirect variance is gathered.std_error^2 less direct_variance: the
+    gather's, gather.indirect_mean_and_variance, which each round's pass takes too, over the
+    round's texels of each patch, and its direct light's pooled as run.bake pools the first's)."""
     t0 = time.perf_counter()
     shown = seen(texels)
     samples = np.where(texels.valid, gather_rays, 0).astype(np.int64)
     stoch_d = gathered.direct - punctual
     var_d = np.array(direct_variance, np.float64)
-    if hits is not None:
-        var_mc = monte_carlo_variance(hits, reflected, second, direct_variance, texels.valid)
-    else:
-        var_mc = gathered.std_error ** 2
-    var_i = np.maximum(var_mc - var_d, 0.0)
-    extra = np.maximum(gathered.std_error ** 2 - var_mc, 0.0)  # what std_error holds beyond the Monte Carlo part
+    var_i = np.maximum(gathered.std_error ** 2 - var_d, 0.0)  # the gather's indirect part (stages.gather)
     ind = gathered.indirect.copy()
     region = patches.texel_region
     budget = None if budget is None else max(int(budget), 0)
@@ -193,7 +189,7 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
         value = ind + stoch_d + punctual
         h = relative_half_width(value, se, shown)
         m = neighbours_agreeing(texels, atlas, region, value, se, shown) if denoise else np.zeros(len(shown), np.int64)
-        return h, 1 + m, (var @ (LUMINANCE ** 2))
+        return h, 1 + m, luminance_error(se) ** 2
 
     h, reach, lum_var = state(var_d + var_i)
     lit = shown & ((ind + stoch_d + punctual).max(1) > 0)
@@ -233,6 +229,9 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
                 stopped = "budget"
         order = np.sort(need)
         cast = [0, 0]
+        # this round's pass, kept apart until its variances are estimated over the round's texels
+        new_d, new_var_d, new_i, own_i = (np.zeros((len(texels), 3)) for _ in range(4))
+        pair_sums = PairSums(patches, texels, ng) if ng % 2 == 0 else None  # the texels the batches add
         for rows in np.array_split(order, max(-(-len(order) * ng // BATCH_RAYS), 1)):  # bounded memory: hits are 4 bytes a ray
             if len(rows) == 0:
                 continue
@@ -253,18 +252,29 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             gm, gv, hits_new, g_rays, more = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng,
                                                               compact=True)
             table = reflected if more is None else np.concatenate([reflected, more.reflected(reflected)])
-            i2, v2 = np.empty((len(rows), 3)), np.empty((len(rows), 3))
-            kernels.lookup_mean_and_var(hits_new, np.ascontiguousarray(table, np.float64), i2, v2)
-            n_old, n_new = samples[rows, None].astype(np.float64), float(ng)
-            w_old, w_new = n_old / (n_old + n_new), n_new / (n_old + n_new)
-            stoch_d[rows] = w_old * stoch_d[rows] + w_new * (e + s + gm[0])[rows]
-            var_d[rows] = w_old ** 2 * var_d[rows] + w_new ** 2 * (e_var + s_var + gv[0])[rows]
-            ind[rows] = w_old * ind[rows] + w_new * i2
-            var_i[rows] = w_old ** 2 * var_i[rows] + w_new ** 2 * v2
+            i2, v2 = gather_stage.indirect_mean_and_variance(patches, sub, hits_new, table, rows, sums=pair_sums)
+            new_d[rows] = (e + s + gm[0])[rows]
+            new_var_d[rows] = (e_var + s_var + gv[0])[rows]
+            new_i[rows], own_i[rows] = i2[rows], v2[rows]
             samples[rows] += ng
             rate = max((e_rays + s_rays + g_rays) / (len(rows) * ng), 1e-9)
             cast[0] += e_rays + s_rays
             cast[1] += g_rays
+        done_rows = order[samples[order] == 2 * ng]
+        if len(done_rows):
+            # one variance estimator with the first pass (stages.gather): the direct light's pooled
+            # over the round's texels of each patch, the indirect's strata differences taken out there
+            round_texels = dataclasses.replace(texels, valid=np.isin(np.arange(len(texels)), done_rows))
+            new_var_d = gather_stage.pool_variance(patches, round_texels, new_var_d)
+            new_var_i = (pair_sums.variance(own_i) if pair_sums is not None
+                         else gather_stage.pool_variance(patches, round_texels, own_i))
+            rows = done_rows
+            w_old = (samples[rows, None] - ng).astype(np.float64) / samples[rows, None]
+            w_new = 1.0 - w_old
+            stoch_d[rows] = w_old * stoch_d[rows] + w_new * new_d[rows]
+            var_d[rows] = w_old ** 2 * var_d[rows] + w_new ** 2 * new_var_d[rows]
+            ind[rows] = w_old * ind[rows] + w_new * new_i[rows]
+            var_i[rows] = w_old ** 2 * var_i[rows] + w_new ** 2 * new_var_i[rows]
         refined = order[samples[order] == 2 * ng]
         last_h[refined] = h[refined]
         spent += sum(cast)
@@ -277,7 +287,7 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
         if stopped == "budget":
             break
     direct = punctual + stoch_d
-    gathered = Gathered(value=direct + ind, direct=direct, indirect=ind, std_error=np.sqrt(var_d + var_i + extra),
+    gathered = Gathered(value=direct + ind, direct=direct, indirect=ind, std_error=np.sqrt(var_d + var_i),
                         rays={"direct": gathered.rays["direct"] + added[0], "gather": gathered.rays["gather"] + added[1]})
     return Refined(gathered=gathered, samples=samples, rounds=rounds, half_width=half_width(gathered, shown),
                    seconds=time.perf_counter() - t0, stopped=stopped, reasons=reasons,

@@ -45,13 +45,45 @@ def gather(texels: Texels, patches: Patches, dl: Direct, reflected: np.ndarray, 
         # A miss (MISS) took the sky as direct light already (gather_rays_cast): it adds nothing.
         # A first hit in a gap takes its second bounce's light (rows q.. of the table).
         table = reflected if dl.second is None else np.concatenate([reflected, dl.second.reflected(reflected)])
-        indirect, ind_var = np.empty((t, 3)), np.empty((t, 3))
-        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), indirect, ind_var)
-        ind_var = pool_variance(patches, texels, ind_var)
+        indirect, ind_var = indirect_mean_and_variance(patches, texels, dl.hits, table)
     # dl.variance pooled by the caller (pool_variance: run.bake replaces the Direct's before this)
     return Gathered(value=dl.value + indirect, direct=dl.value, indirect=indirect,
                     std_error=np.sqrt(dl.variance + ind_var),
                     rays={"direct": dl.shadow_rays, "gather": dl.gather_rays})
+
+
+LOOKUP_ROWS = 1 << 14  # texels a chunk of indirect_mean_and_variance's pair differences (64 rays: 25 MB)
+
+
+def indirect_mean_and_variance(patches: Patches, texels: Texels, hits: np.ndarray, table: np.ndarray,
+                               rows: np.ndarray | None = None, sums=None) -> tuple[np.ndarray, np.ndarray]:
+    """The indirect light the gather rays' hits (b, n) bring, table (q', 3) the light a hit takes
+    (reflected radiosity, then the second bounces' rows): each texel's mean (the mean over its
+    rays, a miss 0) and the variance of that mean, (t, 3) each, the one estimator of it the gather
+    and the adaptive rounds share: collapsed strata with the pairs' mean differences taken out
+    over each patch's texels (gather_rays.PairSums, as for the gather rays' emission), pooled
+    over the patch. rows: the texel of each row of hits (None: every texel, hits (t, n)); only
+    the texels valid in `texels` count in the patches' figures. Texels not in rows get 0. sums:
+    a PairSums the caller finishes (its `variance` of the raw figures returned) over the hits of
+    more than one call (the adaptive rounds' batches); the raw collapsed-strata variances then."""
+    from lightbake.stages.gather_rays import PairSums
+    t, n = len(texels), hits.shape[1]
+    rows = np.arange(t) if rows is None else np.asarray(rows, np.int64)
+    table = np.ascontiguousarray(table, np.float64)
+    mean, own = np.zeros((t, 3)), np.zeros((t, 3))
+    m, v = np.empty((len(rows), 3)), np.empty((len(rows), 3))
+    kernels.lookup_mean_and_var(np.ascontiguousarray(hits), table, m, v)
+    mean[rows], own[rows] = m, v
+    if n == 0 or n % 2:
+        return mean, (own if sums is not None else pool_variance(patches, texels, own))
+    finish = sums is None
+    sums = PairSums(patches, texels, n) if finish else sums
+    padded = np.concatenate([table, np.zeros((1, 3))])  # a miss or nothing: the last row, 0
+    for a in range(0, len(rows), LOOKUP_ROWS):
+        h = hits[a:a + LOOKUP_ROWS]
+        x = padded[np.where((h >= 0) & (h < len(table)), h, len(table))]
+        sums.add(rows[a:a + LOOKUP_ROWS], x[:, 1::2] - x[:, 0::2])
+    return mean, (sums.variance(own) if finish else own)
 
 
 def pool_variance(patches: Patches, texels: Texels, variance: np.ndarray) -> np.ndarray:
@@ -171,16 +203,16 @@ def total_half_width(gathered: Gathered, propagated: np.ndarray, probes: int, sh
     the gather's alone (its Z95 and FLOOR), se the gather's standard error, p the propagated
     (propagated_error) estimated from k probes, so that a 95% interval takes Student's t with k
     degrees of freedom for it, folded into its variance. A texel's channels come from the same
-    rays: their errors add (se = std_error @ LUMINANCE, exact for a grey texel; the quadrature
-    sum would be 25% short there). gather_error False: the propagated part alone. 0 where not
+    rays: their errors add (se = adaptive.luminance_error, derived there; exact for white light,
+    the quadrature sum would be 25% short there). gather_error False: the propagated part alone. 0 where not
     shown."""
     from scipy.stats import t as student
 
-    from lightbake.stages.adaptive import FLOOR, Z95
+    from lightbake.stages.adaptive import FLOOR, Z95, luminance_error
     y = gathered.value @ LUMINANCE
     lit = shown & (gathered.value.max(1) > 0)
     floor = max(FLOOR * float(y[lit].mean()) if lit.any() else 0.0, 1e-300)
-    se = gathered.std_error @ LUMINANCE if gather_error else 0.0
+    se = luminance_error(gathered.std_error) if gather_error else 0.0
     inflate = (float(student.ppf(0.975, probes)) / Z95) ** 2 if probes else 1.0
     out = Z95 * np.sqrt(se ** 2 + inflate * propagated ** 2) / np.maximum(y, floor)
     return np.where(shown, out, 0.0)

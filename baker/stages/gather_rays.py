@@ -332,35 +332,44 @@ class PairSums:
     (W - sum_i w_i^2 / W) (var_2p + var_2p+1), dbar_p the weighted mean, W = sum_i w_i, so the
     patch's pooled variance (the mean of its texels', gather.pool_variance's) is
     sum_p sum_i w_i (d_ip - dbar_p)^2 / ((W - sum w^2 / W) n^2), with delta_p gone. Patches of
-    one texel (or none) keep the texel's own collapsed strata. `add` the blocks' differences,
-    then `variance` (t, 3): each valid texel given its patch's figure."""
+    one texel (or none) keep the texel's own collapsed strata. `add` the blocks' differences
+    (only the texels added count, those valid in `texels`), then `variance` (t, 3): each texel
+    added given its patch's figure."""
 
     def __init__(self, patches: Patches, texels: Texels, rays: int):
         q = len(patches)
         self.patch = patches.texel_patch
         self.w = np.where(texels.valid, texels.area, 0.0).astype(np.float64)
-        self.valid = texels.valid
+        self.added = np.zeros(len(texels), bool)
         self.rays = rays
         self.sum = np.zeros((q, rays // 2, 3))  # sum_i w_i d_ip
-        self.W = np.bincount(self.patch, weights=self.w, minlength=q)
-        self.W2 = np.bincount(self.patch, weights=self.w * self.w, minlength=q)
+        self.W = np.zeros(q)
+        self.W2 = np.zeros(q)
 
     def add(self, rows: np.ndarray, pairs: np.ndarray) -> None:
         """rows (b,) the texels of a block; pairs (b, n / 2, 3) their pairs' differences."""
-        np.add.at(self.sum, self.patch[rows], self.w[rows, None, None] * pairs)
+        rows = np.asarray(rows, np.int64)
+        keep = self.w[rows] > 0
+        rows, pairs = rows[keep], pairs[keep]
+        w = self.w[rows]
+        np.add.at(self.sum, self.patch[rows], w[:, None, None] * pairs)
+        np.add.at(self.W, self.patch[rows], w)
+        np.add.at(self.W2, self.patch[rows], w * w)
+        self.added[rows] = True
 
     def variance(self, own: np.ndarray) -> np.ndarray:
         """(t, 3): each valid texel's patch's variance of the mean (above) from the texels' own
         collapsed-strata variances own (t, 3) (their n^2 own = sum_p d_ip^2)."""
         n2 = float(self.rays) ** 2
         q = len(self.W)
-        total = np.stack([np.bincount(self.patch, weights=self.w * own[:, c] * n2, minlength=q) for c in range(3)], 1)
+        w = np.where(self.added, self.w, 0.0)
+        total = np.stack([np.bincount(self.patch, weights=w * own[:, c] * n2, minlength=q) for c in range(3)], 1)
         W = np.where(self.W > 0, self.W, 1.0)
         between = (self.sum ** 2).sum(1) / W[:, None]
         dof = self.W - self.W2 / W
         ok = dof > 1e-12 * np.maximum(self.W, 1e-300)
         patch_var = np.maximum(total - between, 0.0) / np.where(ok, dof, 1.0)[:, None] / n2
-        out = np.where((self.valid & ok[self.patch])[:, None], patch_var[self.patch], own)
+        out = np.where((self.added & ok[self.patch])[:, None], patch_var[self.patch], own)
         return out
 
 
