@@ -41,7 +41,13 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
     return out, cov, charts
 
 
-DENOISE_MARGIN = 8  # texels of a region's own dilated light around it, so the filter sees no edge
+# Texels of a region's own dilated light around it, so the filter sees no edge. 4, not 8: the
+# denoised error against a converged bake is the same (Cornell box, medium, resolution 256, 43,641
+# texels: 0.01631 at 4, 0.01626 at 6, 0.01638 at 8, and 0.01638-0.01642 at 8 with the crops packed
+# into canvases of 256 or 1024 instead: OIDN's result for a texel moves with what is packed beside
+# its crop by as much as with the margin), for 45% of the filter's time on the interior
+# (lightbake.fixtures.interior at --texel-size 0.4: 2.10 -> 1.19 s, 85,583 texels in 620 regions).
+DENOISE_MARGIN = 4
 # Regions of fewer texels are left as they are: on the interior of benchmarks/interior.py (7,287
 # regions, 5,844 under 10 texels: balusters, rails, steps' ends) the filter took them from 0.0049
 # to 0.0049 relative RMS against a converged bake (those of 8 to 16 texels) and 0.0030 to 0.0028
