@@ -350,11 +350,16 @@ class PairSums:
         """rows (b,) the texels of a block; pairs (b, n / 2, 3) their pairs' differences."""
         rows = np.asarray(rows, np.int64)
         keep = self.w[rows] > 0
-        rows, pairs = rows[keep], pairs[keep]
+        if not keep.all():
+            rows, pairs = rows[keep], pairs[keep]
+        import scipy.sparse as sp
         w = self.w[rows]
-        np.add.at(self.sum, self.patch[rows], w[:, None, None] * pairs)
-        np.add.at(self.W, self.patch[rows], w)
-        np.add.at(self.W2, self.patch[rows], w * w)
+        q = len(self.W)
+        # a sparse (patches x rows) sum: np.add.at took 0.3 s for 88,000 texels of 64 rays
+        into = sp.csr_matrix((w, (self.patch[rows], np.arange(len(rows)))), shape=(q, len(rows)))
+        self.sum += np.asarray(into @ pairs.reshape(len(rows), -1)).reshape(self.sum.shape)
+        self.W += np.bincount(self.patch[rows], weights=w, minlength=q)
+        self.W2 += np.bincount(self.patch[rows], weights=w * w, minlength=q)
         self.added[rows] = True
 
     def variance(self, own: np.ndarray) -> np.ndarray:
