@@ -202,3 +202,35 @@ def test_smooth_normals_do_not_bias_the_direct_light_by_its_sample_counts(tmp_pa
     se = np.sqrt(np.sum(variances)) / len(means)
     assert abs(np.mean(means) - 1.0) < 4 * se, (np.mean(means), se)
     assert se < 0.003
+
+
+def test_pair_sums_take_the_strata_steps_out_of_the_variance():
+    """gather_rays.PairSums on synthetic texels: 2,000 patches of 16 texels (random areas), 64
+    stratified samples each whose pairs' means step by 2 (an emitter's edge between two strata,
+    the same for a patch's texels) under N(0, 0.3^2) noise. The variance of a texel's mean is
+    0.3^2 / 64; plain collapsed strata give (2^2 + 2 x 0.3^2) / 128, 23x more. PairSums' estimate,
+    averaged over the patches, has a relative standard error of about sqrt(2 / (2,000 x 15 x 32))
+    = 0.0014 (chi-square with the patches' degrees of freedom): within 1% (7 of them)."""
+    import types
+
+    from lightbake.stages.gather_rays import PairSums
+    rng = np.random.default_rng(5)
+    q, per, n, sigma = 2000, 16, 64, 0.3
+    t = q * per
+    class Sized(types.SimpleNamespace):
+        def __len__(self):
+            return self.size
+
+    patches = Sized(texel_patch=np.repeat(np.arange(q), per), size=q)
+    texels = Sized(valid=np.ones(t, bool), area=rng.uniform(0.2, 1.0, t), size=t)
+    mean_step = np.where(np.arange(n) % 2, 2.0, 0.0)
+    x = mean_step + sigma * rng.standard_normal((t, n))
+    samples = np.repeat(x[..., None], 3, 2)
+    d = samples[:, 1::2] - samples[:, 0::2]
+    own = (d ** 2).sum(1) / n ** 2  # collapsed strata (kernels.mean_and_pair_var)
+    sums = PairSums(patches, texels, n)
+    sums.add(np.arange(t), d)
+    v = sums.variance(own)
+    truth = sigma ** 2 / n
+    assert own[:, 0].mean() > 20 * truth
+    assert abs(v[:, 0].mean() / truth - 1) < 0.01, v[:, 0].mean() / truth
