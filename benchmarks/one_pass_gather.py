@@ -31,8 +31,9 @@ import numpy as np
 from numba import njit
 from ray_costs import arguments, gather_setup  # benchmarks/ray_costs.py, beside this script
 
-from lightbake.rays import kernels
-from lightbake.rays.kernels import cosine_dir, emitter_hit_weight, mean_and_var, pixel, shuffle, slots
+from lightbake.rays import estimates, kernels
+from lightbake.rays.estimates import mean_and_var
+from lightbake.rays.kernels import cosine_dir, emitter_hit_weight, pixel, shuffle, slots
 from lightbake.rays.rtcore import INVALID, ray_buffer
 from lightbake.stages import gather_rays
 
@@ -197,7 +198,7 @@ def main(argv=None) -> int:
                             lights.total, tracer.geometric_normals, lights.le, per, a.samples, sky, gather_rays.MISS,
                             kept, weight, contrib)
         mean, var = np.empty((b, 3)), np.empty((b, 3))
-        kernels.mean_and_var_of_mean(contrib, per, mean, var)
+        estimates.mean_and_var_of_mean(contrib, per, mean, var)
         t1 = time.perf_counter()
         # The one pass, on the same random numbers.
         kept1, check1, tri1 = np.empty(m, np.int32), np.empty(m, np.int64), np.empty(m, np.int32)

@@ -116,7 +116,7 @@ def test_white_furnace(tmp_path, rho):
 
 
 def _pair_variance(c, per, step):
-    """The slow reference of kernels.mean_and_pair_var: mean of each run of `per` rows of c and
+    """The slow reference of estimates.mean_and_pair_var: mean of each run of `per` rows of c and
     sum over pairs (k, k + step), k in the even blocks of `step`, of the squared difference / per^2."""
     runs = c.reshape(-1, per, 3)
     k = np.arange(per)
@@ -130,14 +130,14 @@ def test_grouped_means_are_each_groups_mean_with_the_others_at_zero():
     samples (mean_var: 16 a texel, a 4 x 4 grid, paired along u2: step 4) and the gather rays'
     groups (consecutive pairs, each group's rows with the others' at 0); an odd count falls back
     to the i.i.d. formula."""
-    from lightbake.rays import kernels
+    from lightbake.rays import estimates
     from lightbake.stages.gather_rays import mean_var
     rng = np.random.default_rng(4)
     per, b, groups = 16, 50, 5
     c = rng.random((b * per, 3))
     of = rng.integers(0, groups, b * per)
     mean, var = np.empty((groups, b, 3)), np.empty((groups, b, 3))
-    kernels.grouped_mean_and_var(c, of, per, mean, var)
+    estimates.grouped_mean_and_var(c, of, per, mean, var)
     for g in range(groups):
         masked = np.where((of == g)[:, None], c, 0.0)
         m, v = _pair_variance(masked, per, 1)
@@ -227,7 +227,7 @@ def test_pair_sums_take_the_strata_steps_out_of_the_variance():
     x = mean_step + sigma * rng.standard_normal((t, n))
     samples = np.repeat(x[..., None], 3, 2)
     d = samples[:, 1::2] - samples[:, 0::2]
-    own = (d ** 2).sum(1) / n ** 2  # collapsed strata (kernels.mean_and_pair_var)
+    own = (d ** 2).sum(1) / n ** 2  # collapsed strata (estimates.mean_and_pair_var)
     sums = PairSums(patches, texels, n)
     sums.add(np.arange(t), d)
     v = sums.variance(own)

@@ -17,7 +17,7 @@ import numpy as np
 
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Gathered, Patches, Texels
-from lightbake.rays import kernels
+from lightbake.rays import estimates
 from lightbake.stages.direct import Direct
 
 log = logging.getLogger(__name__)
@@ -72,7 +72,7 @@ def indirect_mean_and_variance(patches: Patches, texels: Texels, hits: np.ndarra
     table = np.ascontiguousarray(table, np.float64)
     mean, own = np.zeros((t, 3)), np.zeros((t, 3))
     m, v = np.empty((len(rows), 3)), np.empty((len(rows), 3))
-    kernels.lookup_mean_and_var(np.ascontiguousarray(hits), table, m, v)
+    estimates.lookup_mean_and_var(np.ascontiguousarray(hits), table, m, v)
     mean[rows], own[rows] = m, v
     if n == 0 or n % 2:
         return mean, (own if sums is not None else pool_variance(patches, texels, own))
@@ -173,7 +173,7 @@ def propagated_error(texels: Texels, patches: Patches, dl: Direct, probes: np.nd
             arriving = np.where(met[..., None], table[np.maximum(dl.second.patch, 0)], 0.0).mean(1)
             table = np.concatenate([table, second_albedo[:, None] * arriving])
         mean, var = np.empty((t, 3)), np.empty((t, 3))
-        kernels.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), mean, var)
+        estimates.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), mean, var)
         sq += (mean[:, :len(cols)] ** 2).sum(1)
     return np.sqrt(sq / K)
 
@@ -206,13 +206,13 @@ def total_half_width(gathered: Gathered, propagated: np.ndarray, probes: int, sh
     rays: their errors add (se = adaptive.luminance_error, derived there; exact for white light,
     the quadrature sum would be 25% short there). gather_error False: the propagated part alone. 0 where not
     shown."""
-    from scipy.stats import t as student
+    from scipy.special import stdtrit  # Student's t quantile: scipy.stats costs a second to import
 
-    from lightbake.stages.adaptive import FLOOR, Z95, luminance_error
+    from lightbake.core.half_width import FLOOR, Z95, luminance_error
     y = gathered.value @ LUMINANCE
     lit = shown & (gathered.value.max(1) > 0)
     floor = max(FLOOR * float(y[lit].mean()) if lit.any() else 0.0, 1e-300)
     se = luminance_error(gathered.std_error) if gather_error else 0.0
-    inflate = (float(student.ppf(0.975, probes)) / Z95) ** 2 if probes else 1.0
+    inflate = (float(stdtrit(probes, 0.975)) / Z95) ** 2 if probes else 1.0
     out = Z95 * np.sqrt(se ** 2 + inflate * propagated ** 2) / np.maximum(y, floor)
     return np.where(shown, out, 0.0)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lightbake.core.data import Atlas, Patches, Scene, Texels
-from lightbake.rays import kernels
+from lightbake.rays import estimates, kernels
 from lightbake.rays.sampling import cosine_directions
 from lightbake.rays.tracer import Tracer, block_streams, items_per_block
 from lightbake.stages.patches import hit_table, patch_of_hits
@@ -278,7 +278,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             else:  # a miss brought the sky: the rest's
                 of = np.where(tri >= 0, group[np.maximum(tri, 0)], 0).astype(np.int64)
             pm, pv = np.empty((groups, b - a, 3)), np.empty((groups, b - a, 3))
-            kernels.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
+            estimates.grouped_mean_and_var(np.ascontiguousarray(contrib, np.float64), of, rays, pm, pv)
             if pairs is not None:
                 for g in range(groups):
                     cg = (contrib if groups == 1 else np.where((of == g)[:, None], contrib, 0.0)).reshape(b - a, rays, 3)
@@ -321,7 +321,7 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
 
 class PairSums:
     """Collapsed strata with the strata's differences taken out over a patch. A texel's variance
-    by collapsed strata (kernels.mean_and_pair_var) is sum_p d_p^2 / n^2 over its n / 2 pairs of
+    by collapsed strata (estimates.mean_and_pair_var) is sum_p d_p^2 / n^2 over its n / 2 pairs of
     neighbouring strata, d_p = x_2p+1 - x_2p, and E[d_p^2] = var_2p + var_2p+1 + delta_p^2: the
     pair's mean difference delta_p is counted as variance. Where the integrand steps across a
     stratum (an emitter's edge seen by the gather rays), delta_p is the size of the step: on the
@@ -382,5 +382,5 @@ def mean_var(contrib, per):
     """Per-texel mean and variance of the mean of `per` consecutive samples (rows of contrib)."""
     b = len(contrib) // per
     mean, var = np.empty((b, 3)), np.empty((b, 3))
-    kernels.mean_and_var_of_mean(np.ascontiguousarray(contrib, np.float64), per, mean, var)
+    estimates.mean_and_var_of_mean(np.ascontiguousarray(contrib, np.float64), per, mean, var)
     return mean, var
