@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -25,7 +24,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from lightbake.core import progress
-from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
@@ -35,7 +33,7 @@ from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
-from lightbake.run import maps, outputs, report, resources
+from lightbake.run import errors, maps, outputs, report, resources
 from lightbake.run.result import BakeResult
 from lightbake.stages import (
     adaptive,
@@ -410,26 +408,7 @@ def _final_gather(b: _Bake) -> None:
     b.dl = dataclasses.replace(b.dl, variance=gather.pool_variance(b.pt, b.tx, b.dl.variance))
     b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
     b.reflected = reflected
-    _propagated(b)
-
-
-def _propagated(b: _Bake) -> None:
-    """The radiosity's own Monte Carlo error carried into each texel (gather.propagated_error),
-    apart from the gather's standard error: the report adds it to the texels' half-widths."""
-    t0 = time.perf_counter()
-    b.propagated = np.zeros(len(b.tx))
-    if b.ff.method == "none" or not b.ff.matrix.nnz:
-        return
-    source_var = gather.patch_variance(b.pt, b.tx, (np.sqrt(b.dl.variance) @ LUMINANCE) ** 2)  # channels correlated
-    rng = np.random.default_rng(np.random.SeedSequence([b.settings.seed, 30]))
-    probes, var_f = solve.propagated_probes(b.ff, b.pt.albedo, source_var, b.reflected, b.settings.rays("ff_rays"), rng)
-    if b.dl.hits.shape[1] == 0:
-        b.propagated = gather.draft_propagated_error(b.tx, b.pt, b.ff.matrix.astype(np.float64), probes, var_f,
-                                                     b.settings.patch_texels)
-    else:
-        b.propagated = gather.propagated_error(b.tx, b.pt, b.dl, probes, var_f, b.settings.patch_texels)
-    b.propagated_seconds = time.perf_counter() - t0
-    b.propagated_probes = len(probes)
+    errors.propagated(b)
 
 
 def _adaptive(b: _Bake) -> None:
@@ -453,7 +432,7 @@ def _adaptive(b: _Bake) -> None:
             half = {"median": None, "p95": None, "worst": None,
                     "not_estimated": "no gather rays: indirect light is interpolated from the patches"}
         else:
-            half = _half_widths(adaptive.half_width(b.gathered, seen), seen)
+            half = errors.half_width_summary(adaptive.half_width(b.gathered, seen), seen)
         b.adaptive = {"target_error": s.target, "skipped": reason, "half_width": half}
         return
     before = int(b.texel_rays + b.ff.rays + b.gathered.rays["direct"] + b.gathered.rays["gather"])  # the report's
@@ -464,12 +443,6 @@ def _adaptive(b: _Bake) -> None:
     b.gathered = refined.gathered
     b.half_width = refined.half_width
     b.adaptive = adaptive.summary(refined, b.tx, s.target)
-
-
-def _half_widths(h, shown) -> dict:
-    h = h[shown]
-    return {"median": float(np.median(h)) if len(h) else 0.0, "p95": float(np.percentile(h, 95)) if len(h) else 0.0,
-            "worst": float(h.max(initial=0.0))}
 
 
 def _gather_done(b: _Bake) -> None:
