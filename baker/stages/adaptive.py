@@ -236,21 +236,8 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             rate = max((e_rays + s_rays + g_rays) / (len(rows) * ng), 1e-9)
             cast[0] += e_rays + s_rays
             cast[1] += g_rays
-        done_rows = order[samples[order] == 2 * ng]
-        if len(done_rows):
-            # one variance estimator with the first pass (stages.gather): the direct light's pooled
-            # over the round's texels of each patch, the indirect's strata differences taken out there
-            round_texels = dataclasses.replace(texels, valid=np.isin(np.arange(len(texels)), done_rows))
-            new_var_d = gather_stage.pool_variance(patches, round_texels, new_var_d)
-            new_var_i = (pair_sums.variance(own_i) if pair_sums is not None
-                         else gather_stage.pool_variance(patches, round_texels, own_i))
-            rows = done_rows
-            w_old = (samples[rows, None] - ng).astype(np.float64) / samples[rows, None]
-            w_new = 1.0 - w_old
-            stoch_d[rows] = w_old * stoch_d[rows] + w_new * new_d[rows]
-            var_d[rows] = w_old ** 2 * var_d[rows] + w_new ** 2 * new_var_d[rows]
-            ind[rows] = w_old * ind[rows] + w_new * new_i[rows]
-            var_i[rows] = w_old ** 2 * var_i[rows] + w_new ** 2 * new_var_i[rows]
+        _combine_round(patches, texels, order[samples[order] == 2 * ng], samples, ng, (new_d, new_var_d, new_i, own_i),
+                       (stoch_d, var_d, ind, var_i), pair_sums)
         refined = order[samples[order] == 2 * ng]
         last_h[refined] = h[refined]
         spent += sum(cast)
@@ -268,6 +255,31 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     return Refined(gathered=gathered, samples=samples, rounds=rounds, half_width=half_width(gathered, shown),
                    seconds=time.perf_counter() - t0, stopped=stopped, reasons=reasons,
                    budget=-1 if budget is None else budget)
+
+
+def _combine_round(patches, texels, done_rows: np.ndarray, samples: np.ndarray, ng: int, new: tuple, running: tuple,
+                   pair_sums) -> None:
+    """Fold a round's pass into the running estimates (in place) of the texels done_rows that it
+    brought to samples = 2 ng: passes combine in proportion to their samples. new: the pass's
+    direct light, its variance, its indirect light and that's own variances, (t, 3) each; running:
+    the direct light, its variance, the indirect light and its variance. One variance estimator
+    with the first pass (stages.gather): the direct light's pooled over the round's texels of each
+    patch, the indirect's strata differences taken out there."""
+    new_d, new_var_d, new_i, own_i = new
+    stoch_d, var_d, ind, var_i = running
+    if not len(done_rows):
+        return
+    round_texels = dataclasses.replace(texels, valid=np.isin(np.arange(len(texels)), done_rows))
+    new_var_d = gather_stage.pool_variance(patches, round_texels, new_var_d)
+    new_var_i = (pair_sums.variance(own_i) if pair_sums is not None
+                 else gather_stage.pool_variance(patches, round_texels, own_i))
+    rows = done_rows
+    w_old = (samples[rows, None] - ng).astype(np.float64) / samples[rows, None]
+    w_new = 1.0 - w_old
+    stoch_d[rows] = w_old * stoch_d[rows] + w_new * new_d[rows]
+    var_d[rows] = w_old ** 2 * var_d[rows] + w_new ** 2 * new_var_d[rows]
+    ind[rows] = w_old * ind[rows] + w_new * new_i[rows]
+    var_i[rows] = w_old ** 2 * var_i[rows] + w_new ** 2 * new_var_i[rows]
 
 
 def summary(refined: Refined, texels, target: float) -> dict:
