@@ -223,18 +223,11 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             mask = np.zeros(len(texels), bool)
             mask[rows] = True
             sub = dataclasses.replace(texels, valid=mask)
-            e, e_var, e_rays = emitters(scene, sub, tracer, lights, ne, ng, rng)
-            s, s_var, s_rays = environment(scene, sub, tracer, scene.environment, ne, ng, rng)
-            gm, gv, hits_new, g_rays, more = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng,
-                                                              compact=True)
-            table = reflected if more is None else np.concatenate([reflected, more.reflected(reflected)])
-            i2, v2 = gather_stage.indirect_mean_and_variance(patches, sub, hits_new, table, rows, sums=pair_sums)
-            new_d[rows] = (e + s + gm[0])[rows]
-            new_var_d[rows] = (e_var + s_var + gv[0])[rows]
-            new_i[rows], own_i[rows] = i2[rows], v2[rows]
+            d_rays, g_rays = _batch_pass(scene, sub, patches, atlas, tracer, lights, ne, ng, rng, reflected, rows, pair_sums,
+                                         (new_d, new_var_d, new_i, own_i))
             samples[rows] += ng
-            rate = max((e_rays + s_rays + g_rays) / (len(rows) * ng), 1e-9)
-            cast[0] += e_rays + s_rays
+            rate = max((d_rays + g_rays) / (len(rows) * ng), 1e-9)
+            cast[0] += d_rays
             cast[1] += g_rays
         _combine_round(patches, texels, order[samples[order] == 2 * ng], samples, ng, (new_d, new_var_d, new_i, own_i),
                        (stoch_d, var_d, ind, var_i), pair_sums)
@@ -255,6 +248,23 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     return Refined(gathered=gathered, samples=samples, rounds=rounds, half_width=half_width(gathered, shown),
                    seconds=time.perf_counter() - t0, stopped=stopped, reasons=reasons,
                    budget=-1 if budget is None else budget)
+
+
+def _batch_pass(scene, sub, patches, atlas, tracer, lights, ne: int, ng: int, rng, reflected: np.ndarray, rows: np.ndarray,
+                pair_sums, out: tuple) -> tuple[int, int]:
+    """One pass of ne emitter samples and ng gather rays over the texels rows (sub: the texels with
+    only those valid), written into out's rows: (direct light, its variance, indirect light, its
+    own variances), (t, 3) each. Returns the rays cast for the direct light and by the gather."""
+    new_d, new_var_d, new_i, own_i = out
+    e, e_var, e_rays = emitters(scene, sub, tracer, lights, ne, ng, rng)
+    s, s_var, s_rays = environment(scene, sub, tracer, scene.environment, ne, ng, rng)
+    gm, gv, hits_new, g_rays, more = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng, compact=True)
+    table = reflected if more is None else np.concatenate([reflected, more.reflected(reflected)])
+    i2, v2 = gather_stage.indirect_mean_and_variance(patches, sub, hits_new, table, rows, sums=pair_sums)
+    new_d[rows] = (e + s + gm[0])[rows]
+    new_var_d[rows] = (e_var + s_var + gv[0])[rows]
+    new_i[rows], own_i[rows] = i2[rows], v2[rows]
+    return int(e_rays + s_rays), int(g_rays)
 
 
 def _combine_round(patches, texels, done_rows: np.ndarray, samples: np.ndarray, ng: int, new: tuple, running: tuple,
