@@ -14,6 +14,8 @@ from urllib.parse import unquote
 
 import numpy as np
 
+from .gltf_file import ARRAYS, parse
+
 
 class ViewerError(Exception):
     """A file the viewer cannot show. The CLI maps it to exit status 2."""
@@ -124,82 +126,14 @@ def _local(n) -> np.ndarray:
     return m
 
 
-class _Json:
-    """A glTF JSON object read by attribute, as the viewer reads the file: a property the file
-    leaves out is None (the viewer applies glTF's defaults where it reads them); objects and
-    arrays of objects are wrapped as they are reached; extensions, extras and morph targets stay
-    the plain dicts they are in the file. pygltflib's reader (dataclasses_json) took 14 s for a
-    file of 3,000 meshes."""
-
-    __slots__ = ("_d", "_seen")
-    _RAW = frozenset(("extensions", "extras", "targets"))
-
-    def __init__(self, d: dict):
-        self._d, self._seen = d, {}
-
-    def __getattr__(self, name):
-        if name.startswith("__"):
-            raise AttributeError(name)
-        seen = self._seen
-        if name not in seen:
-            v = self._d.get(name)
-            seen[name] = v if name in self._RAW else _wrap(v)
-        return seen[name]
-
-    def get(self, name, default=None):
-        return self._d.get(name, default)
-
-
-def _wrap(v):
-    if isinstance(v, dict):
-        return _Json(v)
-    if isinstance(v, list):
-        return [_wrap(x) for x in v]
-    return v
-
-
-def _parse(path: Path) -> tuple[_Json, bytes | None]:
-    """The file's JSON (wrapped) and its GLB binary chunk."""
-    import json
-    import struct
-    data = path.read_bytes()
-    blob = None
-    if data[:4] == b"glTF":
-        if len(data) < 20:
-            raise ValueError("truncated GLB header")
-        offset, text = 12, None
-        while offset + 8 <= len(data):
-            n, kind = struct.unpack_from("<II", data, offset)
-            chunk = data[offset + 8:offset + 8 + n]
-            if kind == 0x4E4F534A and text is None:
-                text = chunk
-            elif kind == 0x004E4942:
-                blob = chunk
-            offset += 8 + n
-        if text is None:
-            raise ValueError("no JSON chunk")
-    else:
-        text = data
-    js = json.loads(text.decode("utf-8"))
-    if not isinstance(js, dict):
-        raise ValueError("the JSON is not an object")
-    for name in _ARRAYS:  # glTF's top-level arrays default to empty
-        js.setdefault(name, [])
-    return _Json(js), blob
-
-
-_ARRAYS = ("accessors", "animations", "bufferViews", "buffers", "cameras", "extensionsRequired", "extensionsUsed",
-           "images", "materials", "meshes", "nodes", "samplers", "scenes", "skins", "textures")
-
-
 class _Doc:
     def __init__(self, path: Path):
         self.path = path
         try:
-            self.doc, blob = _parse(path)
+            self.doc, blob = parse(path)
         except Exception as e:
             raise ViewerError(f"{path}: not a glTF file the viewer can read ({type(e).__name__}: {e})") from None
-        for name in _ARRAYS:
+        for name in ARRAYS:
             if not isinstance(self.doc.get(name), list):
                 raise ViewerError(f"{path}: /{name} is not an array")
         unread = [e for e in self.doc.extensionsRequired if e not in _REQUIRED_READ]
