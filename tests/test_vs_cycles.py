@@ -30,9 +30,10 @@ def test_every_surface_of_the_cornell_box_is_as_bright_as_in_cycles(tmp_path, re
     bias (constant-radiosity patches near contact edges, a texel's footprint against Cycles'
     point: the floor's +0.7%) with twice its measured size. A light level off by a unit
     convention, a lost bounce (about a quarter of these walls' light), a wrong albedo or the
-    lamp's light leaking behind it is far outside it. (At --resolution 128 the ceiling is 5.7%
-    over Cycles: its texels behind the lamp, 1 mm under it, are not marked as in a gap there and
-    get the open ceiling's light, Cycles a third of it; at 256 the ceiling agrees, 1.001.)"""
+    lamp's light leaking behind it is far outside it. (At --resolution 128 the ceiling was 5.7%
+    over Cycles while its texels behind the lamp, 1 mm under it, were not marked as in a gap and
+    got the open ceiling's light; since stages/texels.py's fix they are, and the ceiling is 1.0069
+    at 128, every surface 0.991 to 1.010; at 256 0.994 to 1.003: docs/benchmarks.md.)"""
     res = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", Settings(resolution=reference["atlas_resolution"]))
     ours = cycles_refs.surface_means(res, res.gathered.value)
     theirs, se = reference["means"], reference["standard_error"]
