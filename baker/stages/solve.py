@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 from lightbake.core import progress
@@ -45,8 +46,43 @@ STALL_RATIO = 0.5
 
 def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndarray, tolerance: float,
           max_seconds: float = 600.0) -> Solution:
-    """albedo (q, 3), source E (q, 3) (emission + reflected direct light), area (q,) m^2."""
+    """albedo (q, 3), source E (q, 3) (emission + reflected direct light), area (q,) m^2.
+
+    Groups of patches that exchange no light (closed rooms: F's connected components) are solved
+    as separate systems, each to `tolerance` of its own ||B||_inf: one bound over the whole scene
+    let a room 10^6 times dimmer than another stop with most of its light unshot (the bound of
+    the bright room's scale is 10^6 times the dim room's radiosity; tests/test_stability.py)."""
     t0 = time.perf_counter()
+    q = len(area)
+    lit = np.abs(np.asarray(source, np.float64)).max(1) > 0 if q else np.zeros(0, bool)
+    count, label = csgraph.connected_components(ff.matrix, directed=False) if q else (0, np.zeros(0, int))
+    groups = [g for g in np.unique(label[lit])] if count > 1 else []
+    if len(groups) <= 1:
+        return _solve_one(ff, albedo, source, area, tolerance, max_seconds, t0, quiet=False)
+    E = np.asarray(source, np.float64)
+    B = np.zeros_like(E)
+    parts = []
+    progress.tell(0.0, 1.0)
+    for k, g in enumerate(groups):
+        idx = np.flatnonzero(label == g)
+        sub = FormFactors(matrix=ff.matrix[idx][:, idx], row_sums=ff.row_sums[idx], rays=ff.rays, method=ff.method)
+        left = max(max_seconds - (time.perf_counter() - t0), 0.0)
+        part = _solve_one(sub, np.asarray(albedo)[idx], E[idx], np.asarray(area)[idx], tolerance, left,
+                          time.perf_counter(), quiet=True)
+        B[idx] = part.radiosity
+        parts.append((float(np.abs(E[idx]).max()), part))
+        progress.tell((k + 1) / len(groups), 1.0)
+    main_part = max(parts, key=lambda p: p[0])[1]  # the brightest group's history stands for the solve's
+    e_max = float(np.abs(E).max())
+    return Solution(radiosity=B, source=E, method="+".join(sorted({p.method for _, p in parts})),
+                    iterations=sum(p.iterations for _, p in parts), history=main_part.history,
+                    residual=max(p.residual * m / e_max for m, p in parts),
+                    error_bound=max(p.error_bound for _, p in parts), seconds=time.perf_counter() - t0)
+
+
+def _solve_one(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndarray, tolerance: float,
+               max_seconds: float, t0: float, quiet: bool) -> Solution:
+    """One system (solve's docstring); quiet: tell no progress (solve tells it per group)."""
     q = len(area)
     E = np.asarray(source, np.float64)
     rho = np.asarray(albedo, np.float64)
@@ -83,6 +119,8 @@ def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndar
     converged = first < tolerance
     # Progress: the error bound's way down to the tolerance, in log terms (the shots' rate).
     span = np.log(first / tolerance) if first > tolerance > 0 and np.isfinite(first) else 0.0
+    if quiet:
+        span = 0.0
     if span > 0:
         progress.tell(0.0, 1.0)
     while not converged and shots < MAX_SHOTS:
