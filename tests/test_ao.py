@@ -72,7 +72,9 @@ def test_open_fraction_beside_a_wall_is_the_closed_form(wall):
     assert occ is not None and occ.distance == D
     pos, tri = tx.sample_position, tx.sample_triangle
     live = tri >= 0
-    floor = tx.valid & (np.abs(tx.sample_normal[:, 0, 1] - 1) < 1e-6) & live.any(1)
+    # Facing up at every live sample (a sample off its chart has no normal: the first sample of a
+    # texel at the wall's foot is off the floor where the packing turns the floor's chart so).
+    floor = tx.valid & ((np.abs(tx.sample_normal[..., 1] - 1) < 1e-6) | ~live).all(1) & live.any(1)
     centre = np.where(live[..., None], pos, 0).sum(1) / np.maximum(live.sum(1), 1)[:, None]
     keep = floor & (np.abs(centre[:, 2]) < 1.5) & (centre[:, 0] < -0.01) & (centre[:, 1] > -1e-3)
     expect = np.where(live, closed_form(-pos[..., 0], D), 0).sum(1) / np.maximum(live.sum(1), 1)
