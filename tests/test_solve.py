@@ -89,3 +89,19 @@ def test_propagated_probes_have_the_dense_propagated_variance(rho):
     G = np.linalg.inv(np.eye(q) - rho * Fd)
     exact = (G ** 2) @ sigma ** 2
     np.testing.assert_allclose((X ** 2).mean(0), exact, rtol=0.25)
+
+
+def test_rooms_that_exchange_no_light_are_each_solved_to_their_own_tolerance():
+    """Two systems with no form factor between them, one's source 10^6 times the other's: each
+    room's error within the tolerance of its own radiosity (one bound over both let the dim room
+    stop at the bright room's scale: its error up to 10 times its light at tolerance 1e-5)."""
+    a, Fa, rho_a, Ea, area_a = _random_system(150, 0.9, seed=11)
+    b, Fb, rho_b, Eb, area_b = _random_system(120, 0.9, seed=12)
+    m = sp.block_diag([a.matrix, b.matrix], format="csr").astype(np.float32)
+    ff = FormFactors(matrix=m, row_sums=np.concatenate([a.row_sums, b.row_sums]), rays=0, method="test")
+    rho, E, area = np.vstack([rho_a, rho_b]), np.vstack([Ea * 1e6, Eb]), np.concatenate([area_a, area_b])
+    tol = 1e-5
+    sol = solve.solve(ff, rho, E, area, tol)
+    for rows, F, r, e in ((slice(0, 150), Fa, rho_a, Ea * 1e6), (slice(150, None), Fb, rho_b, Eb)):
+        ref = solve.dense_reference(F, r, e)
+        assert np.abs(sol.radiosity[rows] - ref).max() / np.abs(ref).max() <= sol.error_bound < tol
