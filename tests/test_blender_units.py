@@ -21,32 +21,12 @@ def _ratio(kind, mode, units, tmp_path):
     return _ratio_of(LIGHTS / f"{kind}_{mode}.glb", kind, units, tmp_path)
 
 
-def _footprint(res, rows, k=8):
-    """(len(rows),) m^2 of the floor inside each texel: the texel's square in the atlas, by k x k
-    points, inside the floor's triangles' lightmap uvs, times the triangle's m^2 per texel^2. (Not
-    Texels.area: along the floor's diagonal, where its two triangles meet, that gives each texel
-    1.5 texels' area, and 2% too much light under a lamp over the middle.)"""
-    tx, scene, atlas = res.texels, res.scene, res.atlas
-    tris = np.flatnonzero(scene.material == scene.material[tx.triangle[rows[0]]])
-    tris = tris[tris < (scene.front_triangles or len(scene.material))]
-    uv = atlas.uv[tris].astype(np.float64) * atlas.sizes[atlas.atlas[tris]][:, None, :]  # texels
-    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-    per = scene.areas[tris] / (np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) / 2)  # m^2 per texel^2
-    o = (np.arange(k) + 0.5) / k
-    p = np.stack([tx.x[rows], tx.y[rows]], 1)[:, None, :] + np.stack(np.meshgrid(o, o), -1).reshape(1, -1, 2)
-    out = np.zeros(len(rows))
-    for (a, b, c), m2 in zip(uv, per):
-        den = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
-        l1 = ((b[1] - c[1]) * (p[..., 0] - c[0]) + (c[0] - b[0]) * (p[..., 1] - c[1])) / den
-        l2 = ((c[1] - a[1]) * (p[..., 0] - c[0]) + (a[0] - c[0]) * (p[..., 1] - c[1])) / den
-        out += ((l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)).mean(1) * m2
-    return out
-
-
 def _totals(path, kind, units, tmp_path):
     """(lightbake's, Cycles') total of the floor's E/pi, m^2: the lightmap over the floor's top
-    side, each texel times the floor's area inside it; Cycles' 64 x 64 bake of the 4 x 4 m floor,
-    each texel times (4 / 64)^2 m^2 (it bakes each texel's centre)."""
+    side, each texel times the floor's area inside it (Texels.area, clipped to the triangles: it
+    agrees with an 8 x 8-point quadrature of each texel's square in the floor's uvs to 1e-7 in
+    these totals); Cycles' 64 x 64 bake of the 4 x 4 m floor, each texel times (4 / 64)^2 m^2
+    (it bakes each texel's centre)."""
     cyc = read_exr(str(LIGHTS / f"{kind}_cycles.exr"))[..., 0].astype(np.float64)
     grid = json.loads((LIGHTS / f"{kind}_cycles.json").read_text())
     side = len(grid["x_of_column"]) * (grid["x_of_column"][1] - grid["x_of_column"][0])  # 4 m
@@ -55,7 +35,7 @@ def _totals(path, kind, units, tmp_path):
     tx = res.texels
     floor = np.flatnonzero((res.scene.material[tx.triangle] == res.scene.materials.names.index("Floor")) & tx.valid
                          & (tx.triangle < (res.scene.front_triangles or len(res.scene.material))))  # the floor's top side
-    area = _footprint(res, floor)
+    area = tx.area[floor].astype(np.float64)
     assert area.sum() == pytest.approx(side * side, rel=1e-3)
     return float(area @ res.gathered.value[floor, 0]), float(cyc.mean() * side * side)
 
@@ -86,11 +66,11 @@ CLOSED = {"point": 100 / (4 * np.pi) * _solid_angle(-2.3, 1.7, -1.8, 2.2, 1.0) /
 def test_blender_exported_lights_are_as_bright_as_in_cycles(tmp_path, kind, mode):
     """The floor's total light, lightbake's against Cycles' (and the closed form's where there is
     one), within 1.5%: a total keeps what a median of texel ratios hid, a spot's cone edge and
-    any light missing at the floor's far parts. Measured 1.0000 to 1.0033. The tolerance: both
+    any light missing at the floor's far parts. Measured 0.9993 to 1.0001 (spec). The tolerance: both
     totals' Monte Carlo errors are under 0.1% (lightbake's 64 emitter samples over some 3,700
     texels, point lights and the sun without noise; Cycles' 256 samples over 4,096), their
-    quadratures (Cycles' texel centres on a 6.25 cm grid, lightbake's footprints by 8 x 8
-    points) a few 0.01%; a light-unit factor (683, 4 pi, pi) or a cone's angle convention (a
+    quadratures (Cycles' texel centres on a 6.25 cm grid, lightbake's clipped texel areas)
+    a few 0.01%; a light-unit factor (683, 4 pi, pi) or a cone's angle convention (a
     blend or a half angle taken for another) is far outside it."""
     ours, cycles = _totals(LIGHTS / f"{kind}_{mode}.glb", kind, f"blender-{mode}", tmp_path)
     assert ours == pytest.approx(cycles, rel=0.015)
