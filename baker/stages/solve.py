@@ -42,6 +42,7 @@ OMEGA = 1.2
 SHOOT_FRACTION = 0.25
 MAX_SHOTS = 64  # progressive shots at most: past the first tens, GMRES gets there faster
 STALL_RATIO = 0.5
+DENSE_MAX = 128  # a group of patches that exchange no light with others, at most this many: solved densely
 
 
 def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndarray, tolerance: float,
@@ -66,18 +67,38 @@ def solve(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndar
     for k, g in enumerate(groups):
         idx = np.flatnonzero(label == g)
         sub = FormFactors(matrix=ff.matrix[idx][:, idx], row_sums=ff.row_sums[idx], rays=ff.rays, method=ff.method)
-        left = max(max_seconds - (time.perf_counter() - t0), 0.0)
-        part = _solve_one(sub, np.asarray(albedo)[idx], E[idx], np.asarray(area)[idx], tolerance, left,
-                          time.perf_counter(), quiet=True)
+        if len(idx) <= DENSE_MAX:
+            part = _solve_dense(sub, np.asarray(albedo, np.float64)[idx], E[idx])
+        else:
+            left = max(max_seconds - (time.perf_counter() - t0), 0.0)
+            part = _solve_one(sub, np.asarray(albedo)[idx], E[idx], np.asarray(area)[idx], tolerance, left,
+                              time.perf_counter(), quiet=True)
         B[idx] = part.radiosity
         parts.append((float(np.abs(E[idx]).max()), part))
         progress.tell((k + 1) / len(groups), 1.0)
     main_part = max(parts, key=lambda p: p[0])[1]  # the brightest group's history stands for the solve's
     e_max = float(np.abs(E).max())
-    return Solution(radiosity=B, source=E, method="+".join(sorted({p.method for _, p in parts})),
+    names = {m for _, p in parts for m in p.method.split("+")}
+    return Solution(radiosity=B, source=E, method="+".join(m for m in ("progressive", "gmres", "dense") if m in names),
                     iterations=sum(p.iterations for _, p in parts), history=main_part.history,
                     residual=max(p.residual * m / e_max for m, p in parts),
                     error_bound=max(p.error_bound for _, p in parts), seconds=time.perf_counter() - t0)
+
+
+def _solve_dense(ff: FormFactors, albedo: np.ndarray, source: np.ndarray) -> Solution:
+    """A group of at most DENSE_MAX patches solved densely (a sparse solve's setup costs more), its
+    error bound from its residual as the iterative solve's."""
+    t0 = time.perf_counter()
+    F = ff.matrix.astype(np.float64).toarray()
+    B = dense_reference(F, albedo, source)
+    r = source + albedo * (F @ B) - B
+    gap = max(1.0 - float((albedo * ff.row_sums[:, None]).max()), 1e-12)
+    e_max = float(np.abs(source).max())
+    res = float(np.abs(r).max()) / e_max
+    history = [{"seconds": time.perf_counter() - t0, "residual": res, "unshot": 0.0}]
+    return Solution(radiosity=B, source=source, method="dense", iterations=1, history=history, residual=res,
+                    error_bound=float(np.abs(r).max()) / gap / (float(np.abs(B).max()) or e_max),
+                    seconds=time.perf_counter() - t0)
 
 
 def _solve_one(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np.ndarray, tolerance: float,
@@ -181,7 +202,7 @@ def _solve_one(ff: FormFactors, albedo: np.ndarray, source: np.ndarray, area: np
 
 def dense_reference(F: np.ndarray, albedo: np.ndarray, source: np.ndarray) -> np.ndarray:
     """B = (I - diag(rho) F)^-1 E solved densely in float64: the slow, obviously right reference
-    for small systems (tests only; never call this on a real scene)."""
+    for small systems (tests, and solve's groups of at most DENSE_MAX patches)."""
     q = F.shape[0]
     out = np.empty_like(source, dtype=np.float64)
     for c in range(source.shape[1]):
