@@ -60,7 +60,8 @@ def _subset(found, keep):
 
 
 def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved, unstitched):
-    """The torus rests on the floor: some 150 seam points on its underside lie in the contact gap,
+    """The torus rests on the floor: some seam points on its underside lie in the contact gap (56
+    since the charts are welded under the hard angle, 153 before; more than 40 keeps the case there),
     the texels on both sides covered (in a gap under a texel high). Left out of the stitch, they
     kept steps of half their value (95th percentile 0.78 against 0.66 one texel in) and made the
     tail of the steps over all seam points (0.54 against 0.37). Now the points on the same side of
@@ -80,7 +81,7 @@ def test_seams_in_a_contact_gap_are_stitched_and_the_tail_is_gone(curved, unstit
     y = np.clip(np.floor(found.uv_a[:, 1] * h).astype(np.int64), 0, h - 1)
     row = r.texels.lookup[r.texels.offset[found.atlas_a] + y * w + x]
     in_gap = (row >= 0) & r.texels.covered[np.maximum(row, 0)]
-    assert in_gap.sum() > 100
+    assert in_gap.sum() > 40
     every = seams.measure(r.lightmaps.images, found, r.atlas, r.lightmaps.coverage)
     assert every["p95_step"] < every["p95_inside"]
     gap = seams.measure(r.lightmaps.images, _subset(found, in_gap), r.atlas, r.lightmaps.coverage)
