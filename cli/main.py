@@ -311,17 +311,9 @@ def _apply_toml(parser, argv) -> None:
     """Defaults from --settings FILE.toml (keys: flag names, - or _), before the real parse."""
     if not argv or "--settings" not in argv[:-1]:
         return
+    from lightbake.io.gltf_settings import read_toml
     path = Path(argv[argv.index("--settings") + 1])
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10: the same parser, from PyPI
-        import tomli as tomllib
-    try:
-        values = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise BakeError("settings", f"{path}: no such file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise BakeError("settings", f"{path}: not valid TOML ({e})") from None
+    values = read_toml(path)  # SettingsError, a BakeError: exit 2 with its one line
     sub = next((act for act in parser._actions if isinstance(act, argparse._SubParsersAction)), None)
     command = next((x for x in argv if x in sub.choices), None) if sub else None
     if command is None:

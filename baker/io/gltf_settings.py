@@ -119,20 +119,25 @@ def object_rules(values: dict, source: str | Path) -> list:
     return rules
 
 
-def read_object_rules(path: str | Path) -> list:
-    """object_rules of a --settings TOML file (SettingsError if it cannot be read)."""
+def read_toml(path: str | Path) -> dict:
+    """The values of a --settings TOML file (SettingsError "settings: PATH: ..." if it is missing or
+    not TOML); the CLI's defaults and the object rules both read it so."""
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10: the same parser, from PyPI
         import tomli as tomllib
-    path = Path(path)
     try:
-        values = tomllib.loads(path.read_text())
+        return tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise SettingsError("settings", f"{path}: no such file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise SettingsError("settings", f"{path}: not valid TOML ({e})") from None
-    return object_rules(values, path)
+
+
+def read_object_rules(path: str | Path) -> list:
+    """object_rules of a --settings TOML file (SettingsError if it cannot be read)."""
+    path = Path(path)
+    return object_rules(read_toml(path), path)
 
 
 def _parents(doc: gl.GLTF2) -> dict:
