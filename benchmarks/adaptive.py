@@ -98,16 +98,9 @@ def bake_run(scene: Path, store: Path, name: str, **settings) -> dict:
 
 def error(maps: str, reference: str) -> tuple:
     """Relative RMS of maps against reference over the texels seen in both; the reference's own noise."""
-    a, r = np.load(maps), np.load(reference)
-    num = den = noise = 0.0
-    for k in range(sum(1 for n in r.files if n.startswith("image"))):
-        c = r[f"seen{k}"] & a[f"seen{k}"]
-        x, y = a[f"image{k}"][c].astype(np.float64), r[f"image{k}"][c].astype(np.float64)
-        num += float(((x - y) ** 2).sum())
-        den += float((y ** 2).sum())
-        if f"sigma{k}" in r.files:
-            noise += float((r[f"sigma{k}"][c].astype(np.float64) ** 2).sum())
-    return float(np.sqrt(num / den)), float(np.sqrt(noise / den))
+    sys.path.insert(0, str(HERE))
+    from interior import error as relative_error  # benchmarks/interior.py
+    return relative_error(maps, reference, seen_in_both=True)
 
 
 def runs_of(scene: Path, store: Path, texel_size: float, threads: int) -> dict:

@@ -109,12 +109,13 @@ def shares(fig: dict, rate: float, label: str) -> dict:
             "patches": fig["patches"], "peak": fig["peak"]}
 
 
-def error(maps: str, reference: str) -> tuple:
-    """Relative RMS of maps against reference over the covered texels; the reference's own noise."""
+def error(maps: str, reference: str, seen_in_both: bool = False) -> tuple:
+    """Relative RMS of maps against reference over the reference's covered texels (seen_in_both:
+    over the texels seen{k} in both, benchmarks/adaptive.py's); the reference's own noise."""
     a, r = np.load(maps), np.load(reference)
     num = den = noise = 0.0
     for k in range(sum(1 for n in r.files if n.startswith("image"))):
-        c = r[f"coverage{k}"]
+        c = r[f"seen{k}"] & a[f"seen{k}"] if seen_in_both else r[f"coverage{k}"]
         x, y = a[f"image{k}"][c].astype(np.float64), r[f"image{k}"][c].astype(np.float64)
         num += float(((x - y) ** 2).sum())
         den += float((y ** 2).sum())

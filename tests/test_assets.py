@@ -155,14 +155,8 @@ def test_constant_channels_move_nothing_and_moving_lights_are_named(tmp_path):
 # -- 4. Blocked lights ---------------------------------------------------------------------------
 
 def _enclosed_warnings(path):
-    from lightbake.rays.tracer import Tracer
-    from lightbake.stages import enclosed, surface
-    s = load.load(path)
-    t = Tracer(s, 1, surface=surface.Surface(s))
-    try:
-        return enclosed.enclosed_lights(s, t)
-    finally:
-        t.close()
+    from test_enclosed import _warnings  # tests/test_enclosed.py: load, trace, enclosed_lights
+    return _warnings(path)
 
 
 def test_a_spot_inside_its_closed_lamp_shade_is_warned_of_by_name(tmp_path):
