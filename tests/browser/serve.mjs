@@ -43,3 +43,37 @@ export async function load(browser, url, { viewport, timeout, pageErrors = false
   await page.waitForFunction(() => window.__done, null, { timeout });
   return { page, logs, done: await page.evaluate(() => window.__done) };
 }
+
+// integrations/*/test/render.mjs: JOBS.json {"root": folder served as /files/, "jobs": [{"file": path
+// under root, "out": PNG, "w", "h", "query": more page.html parameters}]} drawn by here/page.html with
+// mounts ([url prefix, folder]) and /files/ served; writes each PNG and OUT.json (the page's info and
+// logs); the exit status (1 if a page failed).
+export async function renderJobs(chromium, { jobsFile, exe, here, mounts }) {
+  const { root, jobs } = JSON.parse(fs.readFileSync(jobsFile, 'utf8'));
+  const served = [...mounts, ['/files/', path.resolve(root)]];
+  const { server, origin } = await serve((pathname) => {
+    let file = null;
+    if (pathname === '/') file = path.join(here, 'page.html');
+    for (const [prefix, dir] of served) file = under(pathname, prefix, dir) ?? file;
+    return file;
+  });
+  const browser = await launch(chromium, exe);
+  let code = 0;
+  try {
+    for (const job of jobs) {
+      const q = `w=${job.w}&h=${job.h}&file=/files/${encodeURIComponent(job.file)}${job.query ? '&' + job.query : ''}`;
+      const { page, logs, done } = await load(browser, `${origin}/?${q}`,
+        { viewport: { width: job.w, height: job.h }, timeout: 120000, pageErrors: true });
+      if (done !== 'ok') { console.error(job.out, done, logs.join('\n')); code = 1; }
+      else {
+        await page.locator('canvas').screenshot({ path: job.out });
+        fs.writeFileSync(job.out + '.json', JSON.stringify({ info: await page.evaluate(() => window.__info), logs }));
+      }
+      await page.close();
+    }
+  } finally {
+    await browser.close();
+    server.close();
+  }
+  return code;
+}
