@@ -18,8 +18,10 @@ def kernels_cached() -> bool | None:
     try:
         from numba.core.registry import CPUDispatcher
 
-        from lightbake.rays import estimates, kernels, raster_kernels, rtcore, sums
-        for module in (kernels, estimates, sums, raster_kernels, rtcore):
+        from lightbake.rays import kernels, raster_kernels, rtcore
+        # estimates and sums are left out: a bake without gather rays or --directional calls none of
+        # theirs, so their caches would stay empty and every such run would say it compiles
+        for module in (kernels, raster_kernels, rtcore):
             dispatchers = [f for f in vars(module).values() if isinstance(f, CPUDispatcher)
                            and f.__module__ == module.__name__]
             # _load_index is {} when the index is missing or stale (the source changed)
