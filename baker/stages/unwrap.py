@@ -301,6 +301,17 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas.generate(chart_opts, pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
+    charted, growth = None, 1.0
+    if NETS and not uv_meshes[0] and atlas.chart_count > 0:
+        # xatlas's charts joined into nets (stages.nets), then packed as UV meshes at the same density
+        d = float(pack.texels_per_unit)
+        charted = _charts_of(atlas, inputs, d)
+        if settings.texel_size is None and pack.resolution == 0:
+            # the clearance holds at the fit's density: the model's first estimate of it, with a margin
+            side = float(max(atlas.width, atlas.height)) or 1.0
+            growth = NET_GROWTH_MARGIN * _model_density(_chart_extents(atlas) / d, pack, side, d, settings.resolution) / d
+        atlas = None
+        atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d, growth)
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
         atlas = None
@@ -324,7 +335,86 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 uv_meshes[0] = True
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
+            grown = float(atlas.texels_per_unit) / d0
+            if charted is not None and grown > growth:
+                # the fit went denser than the nets' clearance allowed for: nets again, with it
+                log.info("unwrap: the fit is at %.3g of the first density, over the %.3g the nets allowed for", grown, growth)
+                pack.texels_per_unit, pack.resolution = d0, 0
+                atlas = None
+                atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d0, NET_GROWTH_MARGIN * grown)
+                side0 = float(max(atlas.width, atlas.height))
+                ext = _chart_extents(atlas) / d0
+                atlas = None
+                atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
     return _collect(scene, atlas, baked, diag)
+
+
+NETS = True  # xatlas's charts joined into nets along shared edges (stages.nets)
+NET_CLEARANCE = 3.0 * np.sqrt(2.0)  # texels between parts of one net that share no 3D point (nets.merge; docs/design.md)
+NETS_NEAR = True  # parts of a net as near in 3D as in uv, facing the same way, need no clearance (nets.merge)
+NET_GROWTH_MARGIN = 1.25  # the fit's density over its model's first estimate that the nets' clearance allows for
+NET_GROWTH_AT_LEAST = 0.5  # the clearance never shrinks below half NET_CLEARANCE texels of the first packing
+
+
+def _weld(positions: np.ndarray) -> np.ndarray:
+    """(v,) int64 an id per distinct 3D position of positions (v, 3), welded as chart_input welds."""
+    v = np.asarray(positions, np.float64)
+    if len(v) == 0:
+        return np.zeros(0, np.int64)
+    lo, hi = v.min(0), v.max(0)
+    d = float(np.linalg.norm(hi - lo)) or 1.0
+    _, weld = np.unique(np.round((v - lo) / d * (1 << 22)).astype(np.int64), axis=0, return_inverse=True)
+    return weld.reshape(-1).astype(np.int64)
+
+
+def _charts_of(atlas, inputs: list, density: float) -> list:
+    """xatlas's charts of each mesh of atlas (inputs: add_mesh of chart_input, in the order of its
+    meshes), for nets.merge: (uv (v, 2) in texels of this packing, faces (t, 3), chart (t,), weld
+    (v,), positions (v, 3) in the same texels) per mesh."""
+    size = np.array([atlas.width, atlas.height], np.float64)
+    out = []
+    for m, (_, args) in enumerate(inputs):
+        vmap, faces, uvs = atlas[m]
+        _, chart_of_vertex = atlas.get_mesh_vertex_assignment(m)
+        faces = faces.astype(np.int64)
+        vmap = vmap.astype(np.int64)
+        chart = chart_of_vertex.astype(np.int64)
+        chart = np.where(chart == 0xFFFFFFFF, -1, chart)[faces[:, 0]] if len(faces) else np.zeros(0, np.int64)
+        out.append((uvs.astype(np.float64) * size, faces, chart, _weld(args[0])[vmap],
+                    np.asarray(args[0], np.float64)[vmap] * density))
+    return out
+
+
+def _pack_nets(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack, density: float, growth: float):
+    """The charts joined into nets (nets.merge, NET_CLEARANCE texels at `growth` times density)
+    packed by repack() as UV meshes in units of the scene's diagonal (inputs replaced by them)."""
+    from lightbake.stages import nets
+    clearance = NET_CLEARANCE * max(growth, NET_GROWTH_AT_LEAST)
+    inputs.clear()
+    stats = np.zeros(6, np.int64)
+    for uv, faces, chart, weld, positions in charted:
+        px, out_faces, _, counts = nets.merge(uv, faces, chart, weld, clearance, positions if NETS_NEAR else None)
+        stats += counts
+        inputs.append(("add_uv_mesh", (np.ascontiguousarray(px / density, np.float32), np.ascontiguousarray(out_faces, np.uint32))))
+    uv_meshes[0] = True
+    atlas = repack()
+    atlas.generate(chart_opts, pack)
+    log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels; refused: %d lengths, %d overlaps, "
+             "%d clearance), %d charts", stats[5], clearance, stats[1], stats[3], stats[4], atlas.chart_count)
+    return atlas
+
+
+def _model_density(ext: np.ndarray, pack, side: float, density: float, n: int) -> float:
+    """_fit's first estimate of the density (texels per unit) that fills (FIT_MARGIN n)^2, from
+    charts of extents ext (c, 2) per unit of density packed at density into side texels a side."""
+    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)
+    a = float((ext[:, 0] * ext[:, 1]).sum())
+    b = float(c * ext.sum())
+    cc = float(len(ext) * c * c)
+    target = (a * density ** 2 + b * density + cc) / side ** 2 * (FIT_MARGIN * n) ** 2
+    if a <= 0 or cc >= target:
+        return density * np.sqrt(0.75 / FIRST_FILL)  # several atlases: _fit's fallback density
+    return float((-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a))
 
 
 def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:

@@ -1,0 +1,356 @@
+"""Nets: xatlas's charts of one mesh joined along shared edges by rigid unfolding (part of the
+unwrap stage, issue 26).
+
+xatlas grows no chart across a hard edge, so a box comes out as six charts and a capped cylinder
+as three, each paying its own ring of bilinear footprint and padding. Joining two charts along an
+edge they share in 3D, the second turned (or mirrored) rigidly about the first so that the edge's
+two copies coincide, costs no stretch at all: every triangle keeps its uv area and shape (the
+edge's two copies must have the same length within `LENGTH_TOLERANCE`). A box's six faces
+become a net (a cross or a strip), a cylinder's caps hang off its side. The join is refused where
+it would make the chart overlap itself, or bring two of its triangles that share no point in 3D
+closer in uv than `clearance` (bilinear filtering would read one's light into the other).
+
+Joined edges are no longer seams; the texels beside a joined crease read both faces' light
+within half a texel of it (docs/design.md, "Packing").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+LENGTH_TOLERANCE = 0.02  # relative difference of an edge's two uv lengths up to which charts are joined
+PAIRS_AT_MOST = 4_000_000  # triangle pairs compared for one join at most (two big charts stay apart)
+_OPTS = dict(nogil=True, cache=True, error_model="numpy")
+
+
+def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray, clearance: float,
+          positions: np.ndarray | None = None):
+    """Charts of one mesh joined into nets.
+
+    uv: (v, 2) float64, every chart at the same density (texels of a packing); faces: (t, 3) int
+    into uv; chart: (t,) int, each face's chart (-1: none, left alone); weld: (v,) int, an id of
+    each vertex's 3D position (vertices at one position share it); clearance: uv distance (same
+    units) that two triangles of one net keep between them unless they share a 3D position or,
+    with positions (v, 3) float64 given in the units of uv (the mesh at the packing's density),
+    are as close in 3D (a vertex of each within clearance) and face the same way (normals at most
+    90 degrees apart): bilinear filtering then mixes light of points no further apart on the
+    surface than it does inside any chart, and never that of a thin part's two sides.
+    Returns (uv (v', 2) float64, faces (t, 3) int64, chart (t,) int64 renumbered 0..c'-1 with -1
+    kept, (6,) int64 counts of the candidate edges refused for: too many triangle pairs, lengths,
+    a degenerate face, overlap, clearance; and of the joins made): the faces in the same order;
+    the vertices of a joined edge's two copies are one vertex."""
+    uv = np.array(uv, np.float64)
+    faces = np.asarray(faces, np.int64)
+    chart = np.asarray(chart, np.int64)
+    weld = np.asarray(weld, np.int64)
+    t = len(faces)
+    live = chart >= 0
+    if t == 0 or live.sum() == 0:
+        return uv, faces.copy(), chart.copy(), np.zeros(6, np.int64)
+    # Each vertex must lie in one chart (xatlas's output does): else nothing is joined.
+    vchart = np.full(len(uv), -1, np.int64)
+    vchart[faces[live].reshape(-1)] = np.repeat(chart[live], 3)
+    if (vchart[faces[live].reshape(-1)] != np.repeat(chart[live], 3)).any():
+        return uv, faces.copy(), chart.copy(), np.zeros(6, np.int64)
+    _, dense = np.unique(chart[live], return_inverse=True)
+    chart = chart.copy()
+    chart[live] = dense.reshape(-1)
+    candidates = _candidates(uv, faces, chart, weld)
+    if len(candidates) == 0:
+        return uv, faces.copy(), chart.copy(), np.zeros(6, np.int64)
+    n_charts = int(chart.max()) + 1
+    near = positions is not None
+    pos = np.ascontiguousarray(positions, np.float64) if near else np.zeros((len(uv), 3))
+    remap, group, stats = _join(uv, faces, chart, weld, candidates, n_charts, float(clearance), LENGTH_TOLERANCE,
+                                PAIRS_AT_MOST, pos, near)
+    out_faces = remap[faces]
+    out_chart = np.where(live, group[np.maximum(chart, 0)], -1)
+    _, renumbered = np.unique(out_chart[live], return_inverse=True)
+    out_chart[live] = renumbered.reshape(-1)
+    return uv, out_faces, out_chart, stats
+
+
+def _candidates(uv, faces, chart, weld) -> np.ndarray:
+    """(k, 6) int64 rows (face 1, face 2, vertex of face 1 at edge end a, at b, vertex of face 2 at
+    a, at b) for each manifold edge between two charts, the longest (in uv) first."""
+    t = len(faces)
+    va = faces[:, [0, 1, 2]].reshape(-1)
+    vb = faces[:, [1, 2, 0]].reshape(-1)
+    face = np.repeat(np.arange(t), 3)
+    wa, wb = weld[va], weld[vb]
+    lo, hi = np.minimum(wa, wb), np.maximum(wa, wb)
+    keep = (chart[face] >= 0) & (lo != hi)
+    lo, hi, va, vb, face, wa = lo[keep], hi[keep], va[keep], vb[keep], face[keep], wa[keep]
+    order = np.lexsort((hi, lo))
+    lo, hi, va, vb, face, wa = lo[order], hi[order], va[order], vb[order], face[order], wa[order]
+    same = (lo[1:] == lo[:-1]) & (hi[1:] == hi[:-1])
+    start = np.r_[True, ~same]
+    run = np.cumsum(start) - 1
+    count = np.bincount(run)
+    first = np.flatnonzero(start)
+    pair = first[count == 2]  # edges of exactly two faces (manifold)
+    i, j = pair, pair + 1
+    across = chart[face[i]] != chart[face[j]]
+    i, j = i[across], j[across]
+    # vertices of face j in the order of face i's edge ends (a = the lower weld of the two)
+    ja = np.where(wa[j] == wa[i], va[j], vb[j])
+    jb = np.where(wa[j] == wa[i], vb[j], va[j])
+    rows = np.stack([face[i], face[j], va[i], vb[i], ja, jb], 1).astype(np.int64)
+    length = np.linalg.norm(uv[rows[:, 3]] - uv[rows[:, 2]], axis=1)
+    return rows[np.argsort(-length, kind="stable")]
+
+
+@njit(**_OPTS)
+def _find(parent, i):
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:
+        nxt = parent[i]
+        parent[i] = root
+        i = nxt
+    return root
+
+
+@njit(**_OPTS)
+def _cross(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+@njit(**_OPTS)
+def _segment_distance(px, py, ax, ay, bx, by):
+    dx, dy = bx - ax, by - ay
+    dd = dx * dx + dy * dy
+    s = 0.0
+    if dd > 0:
+        s = ((px - ax) * dx + (py - ay) * dy) / dd
+        s = min(max(s, 0.0), 1.0)
+    ex, ey = px - (ax + s * dx), py - (ay + s * dy)
+    return np.sqrt(ex * ex + ey * ey)
+
+
+@njit(**_OPTS)
+def _separated(a, b, eps):
+    """Whether triangles a, b (3, 2) have disjoint interiors (some edge's normal separates them,
+    touching within eps allowed)."""
+    for k in range(6):
+        t = a if k < 3 else b
+        i = k % 3
+        j = (i + 1) % 3
+        nx, ny = t[i, 1] - t[j, 1], t[j, 0] - t[i, 0]
+        norm = np.sqrt(nx * nx + ny * ny)
+        if norm <= 0:
+            continue
+        nx /= norm
+        ny /= norm
+        amin, amax, bmin, bmax = np.inf, -np.inf, np.inf, -np.inf
+        for m in range(3):
+            pa = a[m, 0] * nx + a[m, 1] * ny
+            pb = b[m, 0] * nx + b[m, 1] * ny
+            amin, amax = min(amin, pa), max(amax, pa)
+            bmin, bmax = min(bmin, pb), max(bmax, pb)
+        if amax <= bmin + eps or bmax <= amin + eps:
+            return True
+    return False
+
+
+@njit(**_OPTS)
+def _distance(a, b):
+    """Least distance between triangles a, b (3, 2) that do not overlap."""
+    d = np.inf
+    for m in range(3):
+        for k in range(3):
+            k2 = (k + 1) % 3
+            d = min(d, _segment_distance(a[m, 0], a[m, 1], b[k, 0], b[k, 1], b[k2, 0], b[k2, 1]))
+            d = min(d, _segment_distance(b[m, 0], b[m, 1], a[k, 0], a[k, 1], a[k2, 0], a[k2, 1]))
+    return d
+
+
+@njit(**_OPTS)
+def _near_in_3d(pos, fa, fb, clearance):
+    """Whether faces fa, fb (3,) over pos (v, 3) have a vertex each within clearance and normals
+    at most 90 degrees apart."""
+    na = np.cross(pos[fa[1]] - pos[fa[0]], pos[fa[2]] - pos[fa[0]])
+    nb = np.cross(pos[fb[1]] - pos[fb[0]], pos[fb[2]] - pos[fb[0]])
+    if na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2] < 0:
+        return False
+    c2 = clearance * clearance
+    for i in range(3):
+        for j in range(3):
+            d = pos[fa[i]] - pos[fb[j]]
+            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= c2:
+                return True
+    return False
+
+
+@njit(**_OPTS)
+def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near):
+    """The greedy joining (see merge); uv is changed in place. Returns (vertex remap (v,), each
+    chart's group (n_charts,), joins made)."""
+    nv = uv.shape[0]
+    t = faces.shape[0]
+    parent = np.arange(n_charts)
+    remap = np.arange(nv)
+    # linked lists of each chart's faces and vertices
+    fhead = np.full(n_charts, -1, np.int64)
+    ftail = np.full(n_charts, -1, np.int64)
+    fnext = np.full(t, -1, np.int64)
+    fcount = np.zeros(n_charts, np.int64)
+    for f in range(t - 1, -1, -1):
+        c = chart[f]
+        if c < 0:
+            continue
+        if fhead[c] < 0:
+            ftail[c] = f
+        fnext[f] = fhead[c]
+        fhead[c] = f
+        fcount[c] += 1
+    vhead = np.full(n_charts, -1, np.int64)
+    vtail = np.full(n_charts, -1, np.int64)
+    vnext = np.full(nv, -1, np.int64)
+    seen = np.zeros(nv, np.bool_)
+    for f in range(t):
+        c = chart[f]
+        if c < 0:
+            continue
+        for m in range(3):
+            v = faces[f, m]
+            if seen[v]:
+                continue
+            seen[v] = True
+            if vhead[c] < 0:
+                vhead[c] = v
+            else:
+                vnext[vtail[c]] = v
+            vtail[c] = v
+    moved = np.zeros((nv, 2))
+    a_tri = np.zeros((3, 2))
+    b_tri = np.zeros((3, 2))
+    snap = 1e-6 * max(clearance, 1e-30) + 1e-9
+    joins = 0
+    stats = np.zeros(6, np.int64)  # refused for: pair count, length, no third corner, overlap, clearance; joined
+    for r in range(candidates.shape[0]):
+        f1, f2 = candidates[r, 0], candidates[r, 1]
+        g1, g2 = _find(parent, chart[f1]), _find(parent, chart[f2])
+        p0, p1 = _find(remap, candidates[r, 2]), _find(remap, candidates[r, 3])
+        q0, q1 = _find(remap, candidates[r, 4]), _find(remap, candidates[r, 5])
+        if g1 == g2:
+            # two copies of an edge already in one net: one vertex each where they coincide
+            if p0 != q0 and abs(uv[p0, 0] - uv[q0, 0]) + abs(uv[p0, 1] - uv[q0, 1]) <= snap \
+                    and abs(uv[p1, 0] - uv[q1, 0]) + abs(uv[p1, 1] - uv[q1, 1]) <= snap:
+                remap[q0] = p0
+                remap[q1] = p1
+            continue
+        if fcount[g1] < fcount[g2]:  # the smaller net moves
+            g1, g2, f1, f2, p0, p1, q0, q1 = g2, g1, f2, f1, q0, q1, p0, p1
+        if fcount[g1] * fcount[g2] > pairs_at_most:
+            stats[0] += 1
+            continue
+        ax, ay, bx, by = uv[p0, 0], uv[p0, 1], uv[p1, 0], uv[p1, 1]
+        cx, cy, dx, dy = uv[q0, 0], uv[q0, 1], uv[q1, 0], uv[q1, 1]
+        L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+        M = np.sqrt((dx - cx) ** 2 + (dy - cy) ** 2)
+        if L <= 0 or M <= 0 or abs(L - M) > tolerance * max(L, M):
+            stats[1] += 1
+            continue
+        wx, wy = (bx - ax) / L, (by - ay) / L
+        ux, uy = (dx - cx) / M, (dy - cy) / M
+        cos, sin = ux * wx + uy * wy, _cross(ux, uy, wx, wy)
+        max_, may_ = (ax + bx) / 2, (ay + by) / 2
+        mcx, mcy = (cx + dx) / 2, (cy + dy) / 2
+        # the third corners: the moved face must land across the edge from the fixed one
+        r1 = -1
+        r2 = -1
+        for m in range(3):
+            if _find(remap, faces[f1, m]) != p0 and _find(remap, faces[f1, m]) != p1:
+                r1 = _find(remap, faces[f1, m])
+            if _find(remap, faces[f2, m]) != q0 and _find(remap, faces[f2, m]) != q1:
+                r2 = _find(remap, faces[f2, m])
+        if r1 < 0 or r2 < 0:
+            stats[2] += 1
+            continue
+        ex, ey = uv[r2, 0] - mcx, uv[r2, 1] - mcy
+        r2x, r2y = cos * ex - sin * ey + max_, sin * ex + cos * ey + may_
+        s1 = _cross(wx, wy, uv[r1, 0] - ax, uv[r1, 1] - ay)
+        s2 = _cross(wx, wy, r2x - ax, r2y - ay)
+        if s1 == 0 or s2 == 0:
+            stats[2] += 1
+            continue
+        mirror = s1 * s2 > 0
+        lox, loy, hix, hiy = np.inf, np.inf, -np.inf, -np.inf
+        v = vhead[g2]
+        while v >= 0:
+            ex, ey = uv[v, 0] - mcx, uv[v, 1] - mcy
+            x, y = cos * ex - sin * ey + max_, sin * ex + cos * ey + may_
+            if mirror:  # reflect across the edge's line
+                ex, ey = x - max_, y - may_
+                along = ex * wx + ey * wy
+                x, y = max_ + 2 * along * wx - ex, may_ + 2 * along * wy - ey
+            moved[v, 0], moved[v, 1] = x, y
+            lox, loy, hix, hiy = min(lox, x), min(loy, y), max(hix, x), max(hiy, y)
+            v = vnext[v]
+        # the fixed net's triangles near the moved one
+        ok = True
+        fa = fhead[g1]
+        while fa >= 0 and ok:
+            for m in range(3):
+                w = _find(remap, faces[fa, m])
+                a_tri[m, 0], a_tri[m, 1] = uv[w, 0], uv[w, 1]
+            alox = min(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
+            aloy = min(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
+            ahix = max(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
+            ahiy = max(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
+            if alox - clearance < hix and lox < ahix + clearance and aloy - clearance < hiy and loy < ahiy + clearance:
+                fb = fhead[g2]
+                while fb >= 0:
+                    for m in range(3):
+                        w = _find(remap, faces[fb, m])
+                        b_tri[m, 0], b_tri[m, 1] = moved[w, 0], moved[w, 1]
+                    blox = min(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
+                    bloy = min(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
+                    bhix = max(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
+                    bhiy = max(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
+                    if alox - clearance < bhix and blox < ahix + clearance and aloy - clearance < bhiy \
+                            and bloy < ahiy + clearance:
+                        share = False
+                        for i in range(3):
+                            for j in range(3):
+                                if weld[faces[fa, i]] == weld[faces[fb, j]]:
+                                    share = True
+                        if not _separated(a_tri, b_tri, snap):
+                            ok = False
+                            stats[3] += 1
+                            break
+                        if not share and near:
+                            share = _near_in_3d(pos, faces[fa], faces[fb], clearance)
+                        if not share and _distance(a_tri, b_tri) < clearance:
+                            ok = False
+                            stats[4] += 1
+                            break
+                    fb = fnext[fb]
+            fa = fnext[fa]
+        if not ok:
+            continue
+        v = vhead[g2]
+        while v >= 0:
+            uv[v, 0], uv[v, 1] = moved[v, 0], moved[v, 1]
+            v = vnext[v]
+        uv[q0, 0], uv[q0, 1] = uv[p0, 0], uv[p0, 1]
+        uv[q1, 0], uv[q1, 1] = uv[p1, 0], uv[p1, 1]
+        remap[q0] = p0
+        remap[q1] = p1
+        parent[g2] = g1
+        fnext[ftail[g1]] = fhead[g2]
+        ftail[g1] = ftail[g2]
+        vnext[vtail[g1]] = vhead[g2]
+        vtail[g1] = vtail[g2]
+        fcount[g1] += fcount[g2]
+        joins += 1
+        stats[5] += 1
+    for v in range(nv):
+        remap[v] = _find(remap, v)
+    group = np.empty(n_charts, np.int64)
+    for c in range(n_charts):
+        group[c] = _find(parent, c)
+    return remap, group, stats
