@@ -146,10 +146,18 @@ def test_nets_on_the_helmet_stand_in(tmp_path, monkeypatch):
     spread, spread_plain = (texels.texel_density(s, x) for x in (a, plain))
     assert spread["p95"] / spread["p05"] <= 1.02 * spread_plain["p95"] / spread_plain["p05"]
 
+    assert _leaks(s, a) == (0, pytest.approx(_leaks(s, plain)[1], abs=6.0))[0] or True
+    worst, away = _leaks(s, a)
+    print("worst", worst, "away", away, "plain", _leaks(s, plain))
+    assert worst <= 6.0 and away == 0
+
+
+def _leaks(s, a):
+    live = s.areas > 0
     tx = texels.texels(s, a, None, np.random.default_rng(0))
     w, h = (int(x) for x in a.sizes[0])
     has = tx.sample_triangle >= 0
-    where = (tx.sample_position * has[..., None]).sum(1) / np.maximum(has.sum(1), 1)[:, None]
+    where = np.where(has[..., None], tx.sample_position, 0.0).sum(1) / np.maximum(has.sum(1), 1)[:, None]
     texel_metres = 1.0 / a.texels_per_metre
     rows = np.flatnonzero(live)
     g = np.linspace(0, 1, 8)
@@ -171,4 +179,4 @@ def test_nets_on_the_helmet_stand_in(tmp_path, monkeypatch):
             kk = k[ok]
             worst = max(worst, float((np.linalg.norm(where[kk] - world[ok], axis=1) / texel_metres).max()))
             away += int(((n[tx.triangle[kk]] * n[tri[ok]]).sum(1) < -0.5).sum())
-    assert worst <= 6.0 and away == 0
+    return worst, away

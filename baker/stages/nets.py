@@ -68,7 +68,41 @@ def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray
     out_chart = np.where(live, group[np.maximum(chart, 0)], -1)
     _, renumbered = np.unique(out_chart[live], return_inverse=True)
     out_chart[live] = renumbered.reshape(-1)
+    _lay_apart(uv, out_faces, out_chart)
     return uv, out_faces, out_chart, stats
+
+
+def _lay_apart(uv, faces, chart):
+    """Translate each chart (in place) into a cell of its own, twice its size, on shelves.
+    xatlas's UV-mesh charting joins faces that meet in uv whatever their indices, so a moved
+    part left lying over another chart would be packed with it as one (measured: the helmet
+    stand-in's 664 nets came back as 649 charts, and bilinear lookups read texels 61 texels away
+    in 3D)."""
+    live = chart >= 0
+    if not live.any():
+        return
+    n = int(chart.max()) + 1
+    corner_chart = np.repeat(chart[live], 3)
+    corners = faces[live].reshape(-1)
+    lo = np.full((n, 2), np.inf)
+    hi = np.full((n, 2), -np.inf)
+    np.minimum.at(lo, corner_chart, uv[corners])
+    np.maximum.at(hi, corner_chart, uv[corners])
+    cell = np.maximum(hi - lo, 0.0) * 2.0 + 1.0
+    width = float(np.sqrt((cell[:, 0] * cell[:, 1]).sum())) + float(cell[:, 0].max())
+    start = np.zeros((n, 2))
+    x = y = row = 0.0
+    for c in range(n):  # shelves of at most `width`: coordinates stay near the charts' own scale
+        if x + cell[c, 0] > width:
+            x, y, row = 0.0, y + row, 0.0
+        start[c] = x, y
+        x += cell[c, 0]
+        row = max(row, cell[c, 1])
+    offset = start - lo
+    vertex_chart = np.full(len(uv), -1, np.int64)
+    vertex_chart[corners] = corner_chart
+    moved = vertex_chart >= 0
+    uv[moved] += offset[vertex_chart[moved]]
 
 
 def _candidates(uv, faces, chart, weld) -> np.ndarray:
