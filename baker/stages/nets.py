@@ -25,7 +25,7 @@ _OPTS = dict(nogil=True, cache=True, error_model="numpy")
 
 
 def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray, clearance: float,
-          positions: np.ndarray | None = None):
+          positions: np.ndarray | None = None, margin: float = -1.0):
     """Charts of one mesh joined into nets.
 
     uv: (v, 2) float64, every chart at the same density (texels of a packing); faces: (t, 3) int
@@ -35,9 +35,12 @@ def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray
     with positions (v, 3) float64 given in the units of uv (the mesh at the packing's density),
     are as close in 3D (a vertex of each within clearance) and face the same way (normals at most
     90 degrees apart): bilinear filtering then mixes light of points no further apart on the
-    surface than it does inside any chart, and never that of a thin part's two sides.
+    surface than it does inside any chart, and never that of a thin part's two sides. margin >= 0
+    (uv units): a join is made only where the net's bounding box grown by margin is no larger
+    than the two nets' so grown, apart (what a packer of boxes with a ring of margin spends).
     Returns (uv (v', 2) float64, faces (t, 3) int64, chart (t,) int64 renumbered 0..c'-1 with -1
-    kept, (6,) int64 counts of the candidate edges refused for: too many triangle pairs, lengths,
+    kept, (6,) int64 counts of the candidate edges refused for: too many triangle pairs or a
+    larger footprint, lengths,
     a degenerate face, overlap, clearance; and of the joins made): the faces in the same order;
     the vertices of a joined edge's two copies are one vertex."""
     uv = np.array(uv, np.float64)
@@ -63,7 +66,7 @@ def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray
     near = positions is not None
     pos = np.ascontiguousarray(positions, np.float64) if near else np.zeros((len(uv), 3))
     remap, group, stats = _join(uv, faces, chart, weld, candidates, n_charts, float(clearance), LENGTH_TOLERANCE,
-                                PAIRS_AT_MOST, pos, near)
+                                PAIRS_AT_MOST, pos, near, float(margin))
     out_faces = remap[faces]
     out_chart = np.where(live, group[np.maximum(chart, 0)], -1)
     _, renumbered = np.unique(out_chart[live], return_inverse=True)
@@ -219,7 +222,7 @@ def _near_in_3d(pos, fa, fb, clearance):
 
 
 @njit(**_OPTS)
-def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near):
+def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near, margin):
     """The greedy joining (see merge); uv is changed in place. Returns (vertex remap (v,), each
     chart's group (n_charts,), joins made)."""
     nv = uv.shape[0]
@@ -258,6 +261,19 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
             else:
                 vnext[vtail[c]] = v
             vtail[c] = v
+    box = np.empty((n_charts, 4))  # each net's uv bounding box (lo x, lo y, hi x, hi y) in its frame
+    box[:, 0] = np.inf
+    box[:, 1] = np.inf
+    box[:, 2] = -np.inf
+    box[:, 3] = -np.inf
+    for f in range(t):
+        c = chart[f]
+        if c < 0:
+            continue
+        for m in range(3):
+            v = faces[f, m]
+            box[c, 0], box[c, 1] = min(box[c, 0], uv[v, 0]), min(box[c, 1], uv[v, 1])
+            box[c, 2], box[c, 3] = max(box[c, 2], uv[v, 0]), max(box[c, 3], uv[v, 1])
     moved = np.zeros((nv, 2))
     a_tri = np.zeros((3, 2))
     b_tri = np.zeros((3, 2))
@@ -324,6 +340,17 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
             moved[v, 0], moved[v, 1] = x, y
             lox, loy, hix, hiy = min(lox, x), min(loy, y), max(hix, x), max(hiy, y)
             v = vnext[v]
+        if margin >= 0:
+            # a join that makes the packing's footprint larger (bounding boxes with their margin)
+            # than the two nets' apart does not pay: long L shapes, big nets of big faces
+            ux0, uy0 = min(box[g1, 0], lox), min(box[g1, 1], loy)
+            ux1, uy1 = max(box[g1, 2], hix), max(box[g1, 3], hiy)
+            whole = (ux1 - ux0 + margin) * (uy1 - uy0 + margin)
+            apart = (box[g1, 2] - box[g1, 0] + margin) * (box[g1, 3] - box[g1, 1] + margin) \
+                + (hix - lox + margin) * (hiy - loy + margin)
+            if whole > apart:
+                stats[0] += 1
+                continue
         # the fixed net's triangles near the moved one
         ok = True
         fa = fhead[g1]
@@ -375,6 +402,8 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
         remap[q0] = p0
         remap[q1] = p1
         parent[g2] = g1
+        box[g1, 0], box[g1, 1] = min(box[g1, 0], lox), min(box[g1, 1], loy)
+        box[g1, 2], box[g1, 3] = max(box[g1, 2], hix), max(box[g1, 3], hiy)
         fnext[ftail[g1]] = fhead[g2]
         ftail[g1] = ftail[g2]
         vnext[vtail[g1]] = vhead[g2]

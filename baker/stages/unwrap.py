@@ -301,17 +301,18 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas.generate(chart_opts, pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
-    charted, growth = None, 1.0
+    charted, floor = None, 1.0
     if NETS and not uv_meshes[0] and atlas.chart_count > 0:
         # xatlas's charts joined into nets (stages.nets), then packed as UV meshes at the same density
         d = float(pack.texels_per_unit)
         charted = _charts_of(atlas, inputs, d)
         if settings.texel_size is None and pack.resolution == 0:
-            # the clearance holds at the fit's density: the model's first estimate of it, with a margin
+            # the nets' clearance must hold at the fit's density: a floor under it, its model's first
+            # estimate of it over a margin
             side = float(max(atlas.width, atlas.height)) or 1.0
-            growth = NET_GROWTH_MARGIN * _model_density(_chart_extents(atlas) / d, pack, side, d, settings.resolution) / d
+            floor = _model_density(_chart_extents(atlas) / d, pack, side, d, settings.resolution) / d / NET_GROWTH_MARGIN
         atlas = None
-        atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d, growth)
+        atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d, floor)
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
         atlas = None
@@ -335,13 +336,18 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 uv_meshes[0] = True
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
-            grown = float(atlas.texels_per_unit) / d0
-            if charted is not None and grown > growth:
-                # the fit went denser than the nets' clearance allowed for: nets again, with it
-                log.info("unwrap: the fit is at %.3g of the first density, over the %.3g the nets allowed for", grown, growth)
+            for attempt in range(NET_REFITS + 1):
+                grown = float(atlas.texels_per_unit) / d0
+                if charted is None or floor is None or grown >= floor:
+                    break
+                # the fit went below the density the nets' clearance was set for: nets again with a
+                # lower floor, and after NET_REFITS of those, xatlas's charts as they are
+                floor = grown / NET_GROWTH_MARGIN if attempt < NET_REFITS else None
+                log.info("unwrap: the fit is at %.3g of the first density, under the %.3g the nets allowed for", grown,
+                         floor if floor is not None else 0.0)
                 pack.texels_per_unit, pack.resolution = d0, 0
                 atlas = None
-                atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d0, NET_GROWTH_MARGIN * grown)
+                atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d0, floor)
                 side0 = float(max(atlas.width, atlas.height))
                 ext = _chart_extents(atlas) / d0
                 atlas = None
@@ -351,9 +357,10 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
 
 NETS = True  # xatlas's charts joined into nets along shared edges (stages.nets)
 NET_CLEARANCE = 3.0 * np.sqrt(2.0)  # texels between parts of one net that share no 3D point (nets.merge; docs/design.md)
+NET_MARGIN = 3.0  # texels a packed chart takes beyond its box (texel alignment and padding 1 a side); -1: no footprint test
 NETS_NEAR = True  # parts of a net as near in 3D as in uv, facing the same way, need no clearance (nets.merge)
-NET_GROWTH_MARGIN = 1.25  # the fit's density over its model's first estimate that the nets' clearance allows for
-NET_GROWTH_AT_LEAST = 0.5  # the clearance never shrinks below half NET_CLEARANCE texels of the first packing
+NET_GROWTH_MARGIN = 1.25  # the fit's density may fall this far under its model's first estimate of it (nets' clearance)
+NET_REFITS = 2  # nets made again, with a lower floor, at most this often when the fit falls under it
 
 
 def _weld(positions: np.ndarray) -> np.ndarray:
@@ -385,22 +392,29 @@ def _charts_of(atlas, inputs: list, density: float) -> list:
     return out
 
 
-def _pack_nets(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack, density: float, growth: float):
-    """The charts joined into nets (nets.merge, NET_CLEARANCE texels at `growth` times density)
-    packed by repack() as UV meshes in units of the scene's diagonal (inputs replaced by them)."""
+def _pack_nets(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack, density: float,
+               floor: float | None):
+    """The charts joined into nets (nets.merge: NET_CLEARANCE and NET_MARGIN texels at `floor`
+    times density, the least density the packing will be fitted to; None: not joined) packed by
+    repack() as UV meshes in units of the scene's diagonal (inputs replaced by them)."""
     from lightbake.stages import nets
-    clearance = NET_CLEARANCE * max(growth, NET_GROWTH_AT_LEAST)
     inputs.clear()
     stats = np.zeros(6, np.int64)
+    clearance = NET_CLEARANCE / floor if floor else 0.0
     for uv, faces, chart, weld, positions in charted:
-        px, out_faces, _, counts = nets.merge(uv, faces, chart, weld, clearance, positions if NETS_NEAR else None)
-        stats += counts
+        if floor is None:
+            px, out_faces = uv, faces
+        else:
+            px, out_faces, _, counts = nets.merge(uv, faces, chart, weld, clearance, positions if NETS_NEAR else None,
+                                                  NET_MARGIN / floor if NET_MARGIN >= 0 else -1.0)
+            stats += counts
         inputs.append(("add_uv_mesh", (np.ascontiguousarray(px / density, np.float32), np.ascontiguousarray(out_faces, np.uint32))))
     uv_meshes[0] = True
     atlas = repack()
     atlas.generate(chart_opts, pack)
-    log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels; refused: %d lengths, %d overlaps, "
-             "%d clearance), %d charts", stats[5], clearance, stats[1], stats[3], stats[4], atlas.chart_count)
+    log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels of the first packing; refused: %d "
+             "footprint, %d lengths, %d overlaps, %d clearance), %d charts", stats[5], clearance, stats[0], stats[1],
+             stats[3], stats[4], atlas.chart_count)
     return atlas
 
 
