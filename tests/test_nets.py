@@ -180,3 +180,30 @@ def _leaks(s, a):
             worst = max(worst, float((np.linalg.norm(where[kk] - world[ok], axis=1) / texel_metres).max()))
             away += int(((n[tx.triangle[kk]] * n[tri[ok]]).sum(1) < -0.5).sum())
     return worst, away
+
+
+def _three_squares(k):
+    """Squares A, B, C of side k on three faces of a cube's corner (A at z = 0, B at x = k, C at
+    y = k; each pair shares an edge), each its own chart at a random place: uv, faces, chart, weld."""
+    quads = np.array([[[0, 0, 0], [k, 0, 0], [k, k, 0], [0, k, 0]],
+                      [[k, 0, 0], [k, 0, k], [k, k, k], [k, k, 0]],
+                      [[0, k, 0], [k, k, 0], [k, k, k], [0, k, k]]], float)
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float) * k
+    rng = np.random.default_rng(5)
+    uv = np.concatenate([square + rng.uniform(-100, 100, 2) for _ in range(3)])
+    faces = np.concatenate([[[4 * q, 4 * q + 1, 4 * q + 2], [4 * q, 4 * q + 2, 4 * q + 3]] for q in range(3)])
+    _, weld = np.unique(quads.reshape(-1, 3), axis=0, return_inverse=True)
+    return uv, faces, np.repeat(np.arange(3), 2), weld.reshape(-1)
+
+
+@pytest.mark.parametrize("k, margin, nets_left", [(10.0, 3.0, 2), (10.0, -1.0, 1), (2.0, 3.0, 1)])
+def test_a_join_is_made_only_where_the_footprint_does_not_grow(k, margin, nets_left):
+    """Three k x k squares, each with a margin c: two in a strip take (2k + c)(k + c), less than
+    2 (k + c)^2 apart, always; the third as an L makes a 2k x 2k box, (2k + c)^2, against
+    (2k + c)(k + c) + (k + c)^2 apart: larger for k > (1 + sqrt 5) c / 2 = 4.9 at c = 3. So at k =
+    10 the third stays apart (2 nets; 1 without the footprint test) and at k = 2 all three join.
+    (Three faces round a cube's corner unfold only into an L: the third square joins either end
+    of the strip along the edge it shares with it, at a right angle.)"""
+    uv, faces, chart, weld = _three_squares(k)
+    _, _, out_chart, _ = nets.merge(uv, faces, chart, weld, clearance=0.0, margin=margin)
+    assert len(np.unique(out_chart)) == nets_left

@@ -34,7 +34,7 @@ def unstitched(curved):
 def test_stitching_leaves_steps_smaller_than_the_lighting_changes_over_a_texel(curved):
     r, _ = curved
     s = r.report["seams"]
-    assert s["edges"] > 300 and s["points"] > 1000
+    assert s["edges"] > 250 and s["points"] > 1000  # 301 seam edges; 297 with nets (stages.nets joins 4 of them)
     # Before: steps of the order of the lighting's own change over a texel (noise and all); after,
     # a tenth of it, and the 95th percentile under the mean change.
     assert s["mean_step_before"] > 0.03

@@ -130,6 +130,10 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None =
 CHART_OPTIONS: dict = {"max_cost": 8.0, "max_iterations": 2}
 
 
+# xatlas.PackOptions set apart from its defaults beyond padding, bilinear and blockAlign (benchmarks/unwrap.py --assets).
+PACK_OPTIONS: dict = {}
+
+
 def chart_options():
     """xatlas's chart options with CHART_OPTIONS set."""
     opts = xatlas.ChartOptions()
@@ -281,6 +285,8 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     pack.padding = xatlas_padding(settings.padding)
     pack.bilinear = False  # the padding holds the footprint (xatlas_padding)
     pack.blockAlign = False
+    for name, value in PACK_OPTIONS.items():
+        setattr(pack, name, value)
     if settings.texel_size is not None:
         pack.texels_per_unit = diag / settings.texel_size
         # One atlas sized to fit where the charts need well under max_size a side (xatlas would
@@ -387,8 +393,9 @@ def _charts_of(atlas, inputs: list, density: float) -> list:
         vmap = vmap.astype(np.int64)
         chart = chart_of_vertex.astype(np.int64)
         chart = np.where(chart == 0xFFFFFFFF, -1, chart)[faces[:, 0]] if len(faces) else np.zeros(0, np.int64)
-        out.append((uvs.astype(np.float64) * size, faces, chart, _weld(args[0])[vmap],
-                    np.asarray(args[0], np.float64)[vmap] * density))
+        uv = uvs.astype(np.float64) * size
+        positions = np.asarray(args[0], np.float64)[vmap] * density
+        out.append((uv, faces, chart, _weld(args[0])[vmap], positions))
     return out
 
 
