@@ -9,11 +9,12 @@ Packing of real assets (issue 26): per asset and --resolution, the atlases, the 
 each atlas's used share (covered texels over its area, as the report's lightmaps[k].used) and the
 unwrap's seconds, on the geometry the bake unwraps (double-sided sheets with their back copies).
 
-    python benchmarks/unwrap.py --assets [NAME ...] [--resolutions 256 512 1024] [--unwrap FILE] [--json OUT]
+    python benchmarks/unwrap.py --assets [NAME ...] [--resolutions 256 512 1024] [--unwrap FILE] [--no-nets] [--json OUT]
 
 NAME: WaterBottle, LowPoly, helmet, truck, interior, interior-decimated (default: all). --unwrap
 FILE runs another version of baker/stages/unwrap.py in its place (the "before" figures:
-`git show ac9e879:baker/stages/unwrap.py > /tmp/unwrap_before.py`).
+`git show ac9e879:baker/stages/unwrap.py > /tmp/unwrap_before.py`). --no-nets sets unwrap.NETS
+false: xatlas's charts packed as they are, not joined into nets (stages.nets).
 """
 
 from __future__ import annotations
@@ -72,7 +73,8 @@ def baked_geometry(path: Path, settings: Settings):
     return scene
 
 
-def packing(names, resolutions, unwrap_file: str | None, out: str | None, padding: int | None = None) -> int:
+def packing(names, resolutions, unwrap_file: str | None, out: str | None, padding: int | None = None,
+            nets: bool = True) -> int:
     import importlib.util
     import json
 
@@ -82,8 +84,10 @@ def packing(names, resolutions, unwrap_file: str | None, out: str | None, paddin
         spec = importlib.util.spec_from_file_location("unwrap_other", unwrap_file)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
+    if hasattr(module, "NETS"):
+        module.NETS = nets
     rows = []
-    print(f"unwrap: {unwrap_file or 'this tree'}")
+    print(f"unwrap: {unwrap_file or 'this tree'}{'' if nets else ', nets off'}")
     print(f"{'asset':<20} {'triangles':>9} {'res':>5} {'atlases':>12} {'texels':>8} {'used min':>8} {'used all':>8} "
           f"{'unwrap s':>8}")
     with tempfile.TemporaryDirectory() as d:
@@ -120,9 +124,10 @@ def main(argv=None) -> int:
     ap.add_argument("--unwrap", default=None, help="another baker/stages/unwrap.py to run in place of this tree's")
     ap.add_argument("--json", default=None)
     ap.add_argument("--padding", type=int, default=None, help="--padding of the bakes (default: the default)")
+    ap.add_argument("--no-nets", action="store_true", help="unwrap.NETS false: xatlas's charts not joined into nets")
     a = ap.parse_args(argv)
     if a.assets is not None:
-        return packing(a.assets or NAMES, a.resolutions, a.unwrap, a.json, a.padding)
+        return packing(a.assets or NAMES, a.resolutions, a.unwrap, a.json, a.padding, not a.no_nets)
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         doc = gltfdoc.new_document()

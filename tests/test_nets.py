@@ -122,7 +122,7 @@ def test_nets_on_the_helmet_stand_in(tmp_path, monkeypatch):
     away from it (a leak between parts of a net; within a chart a lookup reads texels within 1.5
     texels in uv, more with xatlas's stretch and its enlarged small charts, and a ring texel
     holds its covered neighbours', 1.5 further: 6 bounds it with a margin, while the parts of a
-    net kept apart are at least NET_CLEARANCE, 4.2 texels, apart in uv and anywhere in 3D)."""
+    net kept apart are at least nets.CLEARANCE, 4.2 texels, apart in uv and anywhere in 3D)."""
     path = tmp_path / "helmet.glb"
     standins.helmet(path)
     s = load.load(path)
@@ -145,10 +145,7 @@ def test_nets_on_the_helmet_stand_in(tmp_path, monkeypatch):
     assert ratio[order] / per_chart == pytest.approx(np.ones(big.sum()), abs=0.015)
     spread, spread_plain = (texels.texel_density(s, x) for x in (a, plain))
     assert spread["p95"] / spread["p05"] <= 1.02 * spread_plain["p95"] / spread_plain["p05"]
-
-    assert _leaks(s, a) == (0, pytest.approx(_leaks(s, plain)[1], abs=6.0))[0] or True
     worst, away = _leaks(s, a)
-    print("worst", worst, "away", away, "plain", _leaks(s, plain))
     assert worst <= 6.0 and away == 0
 
 

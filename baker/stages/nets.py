@@ -16,12 +16,74 @@ within half a texel of it (docs/design.md, "Packing").
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 from numba import njit
 
+log = logging.getLogger(__name__)
 LENGTH_TOLERANCE = 0.02  # relative difference of an edge's two uv lengths up to which charts are joined
 PAIRS_AT_MOST = 4_000_000  # triangle pairs compared for one join at most (two big charts stay apart)
+CLEARANCE = 3.0 * np.sqrt(2.0)  # texels between parts of one net that share no 3D point (merge; docs/design.md)
+MARGIN = 3.0  # texels a packed chart takes beyond its box (texel alignment and padding 1 a side); -1: no footprint test
+NEAR = True  # parts of a net as near in 3D as in uv, facing the same way, need no clearance (merge)
+GROWTH_MARGIN = 1.25  # the fit's density may fall this far under its model's first estimate of it (the clearance's floor)
+REFITS = 2  # nets made again, with a lower floor, at most this often when the unwrap's fit falls under it
 _OPTS = dict(nogil=True, cache=True, error_model="numpy")
+
+
+def charts_of(atlas, inputs: list, density: float) -> list:
+    """xatlas's charts of each mesh of atlas (inputs: (add_mesh, unwrap.chart_input's arguments)
+    in the order of its meshes), for merge: (uv (v, 2) in texels of this packing, faces (t, 3),
+    chart (t,), weld (v,), positions (v, 3) in the same texels) per mesh."""
+    size = np.array([atlas.width, atlas.height], np.float64)
+    out = []
+    for m, (_, args) in enumerate(inputs):
+        vmap, faces, uvs = atlas[m]
+        _, chart_of_vertex = atlas.get_mesh_vertex_assignment(m)
+        faces = faces.astype(np.int64)
+        vmap = vmap.astype(np.int64)
+        chart = chart_of_vertex.astype(np.int64)
+        chart = np.where(chart == 0xFFFFFFFF, -1, chart)[faces[:, 0]] if len(faces) else np.zeros(0, np.int64)
+        positions = np.asarray(args[0], np.float64)[vmap] * density
+        out.append((uvs.astype(np.float64) * size, faces, chart, _weld(args[0])[vmap], positions))
+    return out
+
+
+def pack(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack_options, density: float,
+         floor: float | None):
+    """charts_of's charts joined into nets (merge, with CLEARANCE and MARGIN texels at `floor`
+    times density, the least density the packing will be fitted to; None: not joined) and packed
+    by the unwrap's repack() as UV meshes in units of the scene's diagonal (inputs replaced by
+    them, uv_meshes[0] set). Returns the atlas."""
+    inputs.clear()
+    stats = np.zeros(6, np.int64)
+    clearance = CLEARANCE / floor if floor else 0.0
+    for uv, faces, chart, weld, positions in charted:
+        if floor is not None:
+            uv, faces, _, counts = merge(uv, faces, chart, weld, clearance, positions if NEAR else None,
+                                         MARGIN / floor if MARGIN >= 0 else -1.0)
+            stats += counts
+        inputs.append(("add_uv_mesh", (np.ascontiguousarray(uv / density, np.float32),
+                                       np.ascontiguousarray(faces, np.uint32))))
+    uv_meshes[0] = True
+    atlas = repack()
+    atlas.generate(chart_opts, pack_options)
+    log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels of the first packing; refused: %d "
+             "footprint, %d lengths, %d overlaps, %d clearance), %d charts", stats[5], clearance, stats[0], stats[1],
+             stats[3], stats[4], atlas.chart_count)
+    return atlas
+
+
+def _weld(positions: np.ndarray) -> np.ndarray:
+    """(v,) int64 an id per distinct 3D position of positions (v, 3), welded as unwrap.chart_input welds."""
+    v = np.asarray(positions, np.float64)
+    if len(v) == 0:
+        return np.zeros(0, np.int64)
+    lo, hi = v.min(0), v.max(0)
+    d = float(np.linalg.norm(hi - lo)) or 1.0
+    _, weld = np.unique(np.round((v - lo) / d * (1 << 22)).astype(np.int64), axis=0, return_inverse=True)
+    return weld.reshape(-1).astype(np.int64)
 
 
 def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray, clearance: float,
@@ -222,14 +284,11 @@ def _near_in_3d(pos, fa, fb, clearance):
 
 
 @njit(**_OPTS)
-def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near, margin):
-    """The greedy joining (see merge); uv is changed in place. Returns (vertex remap (v,), each
-    chart's group (n_charts,), joins made)."""
+def _chart_lists(uv, faces, chart, n_charts):
+    """Linked lists of each chart's faces (head, tail, next, count) and vertices (head, tail,
+    next), and each chart's uv bounding box (n_charts, 4): lo x, lo y, hi x, hi y."""
     nv = uv.shape[0]
     t = faces.shape[0]
-    parent = np.arange(n_charts)
-    remap = np.arange(nv)
-    # linked lists of each chart's faces and vertices
     fhead = np.full(n_charts, -1, np.int64)
     ftail = np.full(n_charts, -1, np.int64)
     fnext = np.full(t, -1, np.int64)
@@ -274,9 +333,107 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
             v = faces[f, m]
             box[c, 0], box[c, 1] = min(box[c, 0], uv[v, 0]), min(box[c, 1], uv[v, 1])
             box[c, 2], box[c, 3] = max(box[c, 2], uv[v, 0]), max(box[c, 3], uv[v, 1])
-    moved = np.zeros((nv, 2))
+    return fhead, ftail, fnext, fcount, vhead, vtail, vnext, box
+
+
+@njit(**_OPTS)
+def _unfold(uv, moved, faces, remap, vhead, vnext, g2, f1, f2, p0, p1, q0, q1, L, M):
+    """Net g2 (vertices from vhead, vnext) turned rigidly, and mirrored where its face f2 would
+    land on face f1's side, so that its copy q0 q1 (length M) of an edge lies on p0 p1 (length L)
+    of face f1: its new uv in moved. Returns (whether f1 and f2 have a third corner off the edge
+    on either side, and the moved net's box lo x, lo y, hi x, hi y)."""
+    ax, ay, bx, by = uv[p0, 0], uv[p0, 1], uv[p1, 0], uv[p1, 1]
+    cx, cy, dx, dy = uv[q0, 0], uv[q0, 1], uv[q1, 0], uv[q1, 1]
+    wx, wy = (bx - ax) / L, (by - ay) / L
+    ux, uy = (dx - cx) / M, (dy - cy) / M
+    cos, sin = ux * wx + uy * wy, _cross(ux, uy, wx, wy)
+    max_, may_ = (ax + bx) / 2, (ay + by) / 2
+    mcx, mcy = (cx + dx) / 2, (cy + dy) / 2
+    # the third corners: the moved face must land across the edge from the fixed one
+    r1 = -1
+    r2 = -1
+    for m in range(3):
+        if _find(remap, faces[f1, m]) != p0 and _find(remap, faces[f1, m]) != p1:
+            r1 = _find(remap, faces[f1, m])
+        if _find(remap, faces[f2, m]) != q0 and _find(remap, faces[f2, m]) != q1:
+            r2 = _find(remap, faces[f2, m])
+    if r1 < 0 or r2 < 0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    ex, ey = uv[r2, 0] - mcx, uv[r2, 1] - mcy
+    r2x, r2y = cos * ex - sin * ey + max_, sin * ex + cos * ey + may_
+    s1 = _cross(wx, wy, uv[r1, 0] - ax, uv[r1, 1] - ay)
+    s2 = _cross(wx, wy, r2x - ax, r2y - ay)
+    if s1 == 0 or s2 == 0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    mirror = s1 * s2 > 0
+    lox, loy, hix, hiy = np.inf, np.inf, -np.inf, -np.inf
+    v = vhead[g2]
+    while v >= 0:
+        ex, ey = uv[v, 0] - mcx, uv[v, 1] - mcy
+        x, y = cos * ex - sin * ey + max_, sin * ex + cos * ey + may_
+        if mirror:  # reflect across the edge's line
+            ex, ey = x - max_, y - may_
+            along = ex * wx + ey * wy
+            x, y = max_ + 2 * along * wx - ex, may_ + 2 * along * wy - ey
+        moved[v, 0], moved[v, 1] = x, y
+        lox, loy, hix, hiy = min(lox, x), min(loy, y), max(hix, x), max(hiy, y)
+        v = vnext[v]
+    return True, lox, loy, hix, hiy
+
+
+@njit(**_OPTS)
+def _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, hiy, clearance, snap, pos, near):
+    """Why net g2, moved to `moved` (its box lox, loy, hix, hiy), may not join net g1: 3 where a
+    triangle of each overlap, 4 where two that share no 3D point (nor are near in 3D, with near)
+    come closer than clearance; 0 where it may."""
     a_tri = np.zeros((3, 2))
     b_tri = np.zeros((3, 2))
+    fa = fhead[g1]
+    while fa >= 0:
+        for m in range(3):
+            w = _find(remap, faces[fa, m])
+            a_tri[m, 0], a_tri[m, 1] = uv[w, 0], uv[w, 1]
+        alox = min(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
+        aloy = min(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
+        ahix = max(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
+        ahiy = max(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
+        if alox - clearance < hix and lox < ahix + clearance and aloy - clearance < hiy and loy < ahiy + clearance:
+            fb = fhead[g2]
+            while fb >= 0:
+                for m in range(3):
+                    w = _find(remap, faces[fb, m])
+                    b_tri[m, 0], b_tri[m, 1] = moved[w, 0], moved[w, 1]
+                blox = min(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
+                bloy = min(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
+                bhix = max(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
+                bhiy = max(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
+                if alox - clearance < bhix and blox < ahix + clearance and aloy - clearance < bhiy \
+                        and bloy < ahiy + clearance:
+                    share = False
+                    for i in range(3):
+                        for j in range(3):
+                            if weld[faces[fa, i]] == weld[faces[fb, j]]:
+                                share = True
+                    if not _separated(a_tri, b_tri, snap):
+                        return 3
+                    if not share and near:
+                        share = _near_in_3d(pos, faces[fa], faces[fb], clearance)
+                    if not share and _distance(a_tri, b_tri) < clearance:
+                        return 4
+                fb = fnext[fb]
+        fa = fnext[fa]
+    return 0
+
+
+@njit(**_OPTS)
+def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near, margin):
+    """The greedy joining (see merge); uv is changed in place. Returns (vertex remap (v,), each
+    chart's group (n_charts,), joins made)."""
+    nv = uv.shape[0]
+    parent = np.arange(n_charts)
+    remap = np.arange(nv)
+    fhead, ftail, fnext, fcount, vhead, vtail, vnext, box = _chart_lists(uv, faces, chart, n_charts)
+    moved = np.zeros((nv, 2))
     snap = 1e-6 * max(clearance, 1e-30) + 1e-9
     joins = 0
     stats = np.zeros(6, np.int64)  # refused for: pair count, length, no third corner, overlap, clearance; joined
@@ -304,42 +461,10 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
         if L <= 0 or M <= 0 or abs(L - M) > tolerance * max(L, M):
             stats[1] += 1
             continue
-        wx, wy = (bx - ax) / L, (by - ay) / L
-        ux, uy = (dx - cx) / M, (dy - cy) / M
-        cos, sin = ux * wx + uy * wy, _cross(ux, uy, wx, wy)
-        max_, may_ = (ax + bx) / 2, (ay + by) / 2
-        mcx, mcy = (cx + dx) / 2, (cy + dy) / 2
-        # the third corners: the moved face must land across the edge from the fixed one
-        r1 = -1
-        r2 = -1
-        for m in range(3):
-            if _find(remap, faces[f1, m]) != p0 and _find(remap, faces[f1, m]) != p1:
-                r1 = _find(remap, faces[f1, m])
-            if _find(remap, faces[f2, m]) != q0 and _find(remap, faces[f2, m]) != q1:
-                r2 = _find(remap, faces[f2, m])
-        if r1 < 0 or r2 < 0:
+        ok, lox, loy, hix, hiy = _unfold(uv, moved, faces, remap, vhead, vnext, g2, f1, f2, p0, p1, q0, q1, L, M)
+        if not ok:
             stats[2] += 1
             continue
-        ex, ey = uv[r2, 0] - mcx, uv[r2, 1] - mcy
-        r2x, r2y = cos * ex - sin * ey + max_, sin * ex + cos * ey + may_
-        s1 = _cross(wx, wy, uv[r1, 0] - ax, uv[r1, 1] - ay)
-        s2 = _cross(wx, wy, r2x - ax, r2y - ay)
-        if s1 == 0 or s2 == 0:
-            stats[2] += 1
-            continue
-        mirror = s1 * s2 > 0
-        lox, loy, hix, hiy = np.inf, np.inf, -np.inf, -np.inf
-        v = vhead[g2]
-        while v >= 0:
-            ex, ey = uv[v, 0] - mcx, uv[v, 1] - mcy
-            x, y = cos * ex - sin * ey + max_, sin * ex + cos * ey + may_
-            if mirror:  # reflect across the edge's line
-                ex, ey = x - max_, y - may_
-                along = ex * wx + ey * wy
-                x, y = max_ + 2 * along * wx - ex, may_ + 2 * along * wy - ey
-            moved[v, 0], moved[v, 1] = x, y
-            lox, loy, hix, hiy = min(lox, x), min(loy, y), max(hix, x), max(hiy, y)
-            v = vnext[v]
         if margin >= 0:
             # a join that makes the packing's footprint larger (bounding boxes with their margin)
             # than the two nets' apart does not pay: long L shapes, big nets of big faces
@@ -351,47 +476,10 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
             if whole > apart:
                 stats[0] += 1
                 continue
-        # the fixed net's triangles near the moved one
-        ok = True
-        fa = fhead[g1]
-        while fa >= 0 and ok:
-            for m in range(3):
-                w = _find(remap, faces[fa, m])
-                a_tri[m, 0], a_tri[m, 1] = uv[w, 0], uv[w, 1]
-            alox = min(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
-            aloy = min(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
-            ahix = max(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
-            ahiy = max(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
-            if alox - clearance < hix and lox < ahix + clearance and aloy - clearance < hiy and loy < ahiy + clearance:
-                fb = fhead[g2]
-                while fb >= 0:
-                    for m in range(3):
-                        w = _find(remap, faces[fb, m])
-                        b_tri[m, 0], b_tri[m, 1] = moved[w, 0], moved[w, 1]
-                    blox = min(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
-                    bloy = min(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
-                    bhix = max(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
-                    bhiy = max(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
-                    if alox - clearance < bhix and blox < ahix + clearance and aloy - clearance < bhiy \
-                            and bloy < ahiy + clearance:
-                        share = False
-                        for i in range(3):
-                            for j in range(3):
-                                if weld[faces[fa, i]] == weld[faces[fb, j]]:
-                                    share = True
-                        if not _separated(a_tri, b_tri, snap):
-                            ok = False
-                            stats[3] += 1
-                            break
-                        if not share and near:
-                            share = _near_in_3d(pos, faces[fa], faces[fb], clearance)
-                        if not share and _distance(a_tri, b_tri) < clearance:
-                            ok = False
-                            stats[4] += 1
-                            break
-                    fb = fnext[fb]
-            fa = fnext[fa]
-        if not ok:
+        why = _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, hiy, clearance, snap,
+                     pos, near)
+        if why:
+            stats[why] += 1
             continue
         v = vhead[g2]
         while v >= 0:

@@ -21,6 +21,7 @@ from lightbake.core.errors import BakeError
 from lightbake.core.settings import Settings
 from lightbake.rays import raster
 from lightbake.rays.raster import cross2 as _cross2
+from lightbake.stages import nets
 
 log = logging.getLogger(__name__)
 STAGE = "unwrap"
@@ -128,10 +129,6 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None =
 # xatlas.ChartOptions set apart from its defaults (max_cost 2, max_iterations 1): charts grow
 # further before xatlas starts a new one (benchmarks/unwrap.py --assets; docs/benchmarks.md).
 CHART_OPTIONS: dict = {"max_cost": 8.0, "max_iterations": 2}
-
-
-# xatlas.PackOptions set apart from its defaults beyond padding, bilinear and blockAlign (benchmarks/unwrap.py --assets).
-PACK_OPTIONS: dict = {}
 
 
 def chart_options():
@@ -285,8 +282,6 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     pack.padding = xatlas_padding(settings.padding)
     pack.bilinear = False  # the padding holds the footprint (xatlas_padding)
     pack.blockAlign = False
-    for name, value in PACK_OPTIONS.items():
-        setattr(pack, name, value)
     if settings.texel_size is not None:
         pack.texels_per_unit = diag / settings.texel_size
         # One atlas sized to fit where the charts need well under max_size a side (xatlas would
@@ -311,14 +306,14 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     if NETS and not uv_meshes[0] and atlas.chart_count > 0:
         # xatlas's charts joined into nets (stages.nets), then packed as UV meshes at the same density
         d = float(pack.texels_per_unit)
-        charted = _charts_of(atlas, inputs, d)
+        charted = nets.charts_of(atlas, inputs, d)
         if settings.texel_size is None and pack.resolution == 0:
-            # the nets' clearance must hold at the fit's density: a floor under it, its model's first
-            # estimate of it over a margin
+            # the nets' clearance must hold at the fit's density: a floor under its model's first estimate
             side = float(max(atlas.width, atlas.height)) or 1.0
-            floor = _model_density(_chart_extents(atlas) / d, pack, side, d, settings.resolution) / d / NET_GROWTH_MARGIN
+            model = _model_density(_chart_extents(atlas) / d, pack, d, side, settings.resolution)
+            floor = (model or d * np.sqrt(0.75 / FIRST_FILL)) / d / nets.GROWTH_MARGIN
         atlas = None
-        atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d, floor)
+        atlas = nets.pack(repack, inputs, charted, uv_meshes, chart_opts, pack, d, floor)
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
         atlas = None
@@ -342,100 +337,24 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 uv_meshes[0] = True
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
-            for attempt in range(NET_REFITS + 1):
+            for attempt in range(nets.REFITS + 1 if charted else 0):
                 grown = float(atlas.texels_per_unit) / d0
-                if charted is None or floor is None or grown >= floor:
+                if floor is None or grown >= floor:
                     break
-                # the fit went below the density the nets' clearance was set for: nets again with a
-                # lower floor, and after NET_REFITS of those, xatlas's charts as they are
-                floor = grown / NET_GROWTH_MARGIN if attempt < NET_REFITS else None
-                log.info("unwrap: the fit is at %.3g of the first density, under the %.3g the nets allowed for", grown,
-                         floor if floor is not None else 0.0)
+                # the fit went under the density the nets' clearance was set for: nets again with a
+                # lower floor, and after nets.REFITS of those, xatlas's charts as they are
+                floor = grown / nets.GROWTH_MARGIN if attempt < nets.REFITS else None
+                log.info("unwrap: the fit is at %.3g of the first density, under the nets' floor", grown)
                 pack.texels_per_unit, pack.resolution = d0, 0
                 atlas = None
-                atlas = _pack_nets(repack, inputs, charted, uv_meshes, chart_opts, pack, d0, floor)
-                side0 = float(max(atlas.width, atlas.height))
-                ext = _chart_extents(atlas) / d0
+                atlas = nets.pack(repack, inputs, charted, uv_meshes, chart_opts, pack, d0, floor)
+                side0, ext = float(max(atlas.width, atlas.height)), _chart_extents(atlas) / d0
                 atlas = None
                 atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
     return _collect(scene, atlas, baked, diag)
 
 
 NETS = True  # xatlas's charts joined into nets along shared edges (stages.nets)
-NET_CLEARANCE = 3.0 * np.sqrt(2.0)  # texels between parts of one net that share no 3D point (nets.merge; docs/design.md)
-NET_MARGIN = 3.0  # texels a packed chart takes beyond its box (texel alignment and padding 1 a side); -1: no footprint test
-NETS_NEAR = True  # parts of a net as near in 3D as in uv, facing the same way, need no clearance (nets.merge)
-NET_GROWTH_MARGIN = 1.25  # the fit's density may fall this far under its model's first estimate of it (nets' clearance)
-NET_REFITS = 2  # nets made again, with a lower floor, at most this often when the fit falls under it
-
-
-def _weld(positions: np.ndarray) -> np.ndarray:
-    """(v,) int64 an id per distinct 3D position of positions (v, 3), welded as chart_input welds."""
-    v = np.asarray(positions, np.float64)
-    if len(v) == 0:
-        return np.zeros(0, np.int64)
-    lo, hi = v.min(0), v.max(0)
-    d = float(np.linalg.norm(hi - lo)) or 1.0
-    _, weld = np.unique(np.round((v - lo) / d * (1 << 22)).astype(np.int64), axis=0, return_inverse=True)
-    return weld.reshape(-1).astype(np.int64)
-
-
-def _charts_of(atlas, inputs: list, density: float) -> list:
-    """xatlas's charts of each mesh of atlas (inputs: add_mesh of chart_input, in the order of its
-    meshes), for nets.merge: (uv (v, 2) in texels of this packing, faces (t, 3), chart (t,), weld
-    (v,), positions (v, 3) in the same texels) per mesh."""
-    size = np.array([atlas.width, atlas.height], np.float64)
-    out = []
-    for m, (_, args) in enumerate(inputs):
-        vmap, faces, uvs = atlas[m]
-        _, chart_of_vertex = atlas.get_mesh_vertex_assignment(m)
-        faces = faces.astype(np.int64)
-        vmap = vmap.astype(np.int64)
-        chart = chart_of_vertex.astype(np.int64)
-        chart = np.where(chart == 0xFFFFFFFF, -1, chart)[faces[:, 0]] if len(faces) else np.zeros(0, np.int64)
-        uv = uvs.astype(np.float64) * size
-        positions = np.asarray(args[0], np.float64)[vmap] * density
-        out.append((uv, faces, chart, _weld(args[0])[vmap], positions))
-    return out
-
-
-def _pack_nets(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack, density: float,
-               floor: float | None):
-    """The charts joined into nets (nets.merge: NET_CLEARANCE and NET_MARGIN texels at `floor`
-    times density, the least density the packing will be fitted to; None: not joined) packed by
-    repack() as UV meshes in units of the scene's diagonal (inputs replaced by them)."""
-    from lightbake.stages import nets
-    inputs.clear()
-    stats = np.zeros(6, np.int64)
-    clearance = NET_CLEARANCE / floor if floor else 0.0
-    for uv, faces, chart, weld, positions in charted:
-        if floor is None:
-            px, out_faces = uv, faces
-        else:
-            px, out_faces, _, counts = nets.merge(uv, faces, chart, weld, clearance, positions if NETS_NEAR else None,
-                                                  NET_MARGIN / floor if NET_MARGIN >= 0 else -1.0)
-            stats += counts
-        inputs.append(("add_uv_mesh", (np.ascontiguousarray(px / density, np.float32), np.ascontiguousarray(out_faces, np.uint32))))
-    uv_meshes[0] = True
-    atlas = repack()
-    atlas.generate(chart_opts, pack)
-    log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels of the first packing; refused: %d "
-             "footprint, %d lengths, %d overlaps, %d clearance), %d charts", stats[5], clearance, stats[0], stats[1],
-             stats[3], stats[4], atlas.chart_count)
-    return atlas
-
-
-def _model_density(ext: np.ndarray, pack, side: float, density: float, n: int) -> float:
-    """_fit's first estimate of the density (texels per unit) that fills (FIT_MARGIN n)^2, from
-    charts of extents ext (c, 2) per unit of density packed at density into side texels a side."""
-    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)
-    a = float((ext[:, 0] * ext[:, 1]).sum())
-    b = float(c * ext.sum())
-    cc = float(len(ext) * c * c)
-    target = (a * density ** 2 + b * density + cc) / side ** 2 * (FIT_MARGIN * n) ** 2
-    if a <= 0 or cc >= target:
-        return density * np.sqrt(0.75 / FIRST_FILL)  # several atlases: _fit's fallback density
-    return float((-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a))
 
 
 def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
@@ -532,23 +451,14 @@ def _fit(repack, chart_opts, pack, n: int, notes: list | None, d0: float, side0:
     _xatlas: the charts as UV meshes, which xatlas packs without charting again); returns the
     last. (It searched by up to ten packings before, each charting the meshes again: 20 s of a
     Sponza-size bake.)"""
-    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)  # texel-centre alignment, padding, footprint
-    a = float((ext[:, 0] * ext[:, 1]).sum())
-    b = float(c * ext.sum())
-    cc = float(len(ext) * c * c)
-
-    def footprint(d):
-        return a * d * d + b * d + cc
-
     packs, atlas = 1, None
     d, side = d0, side0
     for r in range(FIT_ROUNDS):
         if r < 2:  # the model, with the efficiency of the last packing
-            target = footprint(d) / side ** 2 * (FIT_MARGIN * n) ** 2
-            if cc >= MARGINS_AT_MOST * target or a <= 0:
+            d = _model_density(ext, pack, d, side, n)
+            if d is None:
                 atlas = None  # too many charts for one atlas at any density
                 break
-            d = (-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a)
         else:  # still over: the side shrinks at least as fast as the density
             d *= min((FIT_MARGIN * n / side) ** 2, 0.95)
         atlas = None
@@ -569,6 +479,18 @@ def _fit(repack, chart_opts, pack, n: int, notes: list | None, d0: float, side0:
     log.info("unwrap: first packing %d a side for a resolution of %d; %d packings in all, %d atlas(es) of %dx%d (%.3g of "
              "its density)", side0, n, packs, atlas.atlas_count, atlas.width, atlas.height, float(atlas.texels_per_unit) / d0)
     return atlas
+
+
+def _model_density(ext: np.ndarray, pack, density: float, side: float, n: int) -> float | None:
+    """_fit's model: the density (texels per unit) whose footprint fills (FIT_MARGIN n)^2 as the
+    charts of extents ext (c, 2) per unit of density, packed at density into side texels a side,
+    filled side^2; None where their margins alone would fill over MARGINS_AT_MOST of it."""
+    c = 1.0 + 2.0 * pack.padding + (2.0 if pack.bilinear else 0.0)  # texel-centre alignment, padding, footprint
+    a, b, cc = float((ext[:, 0] * ext[:, 1]).sum()), float(c * ext.sum()), float(len(ext) * c * c)
+    target = (a * density ** 2 + b * density + cc) / side ** 2 * (FIT_MARGIN * n) ** 2
+    if cc >= MARGINS_AT_MOST * target or a <= 0:
+        return None
+    return float((-b + np.sqrt(b * b - 4 * a * (cc - target))) / (2 * a))
 
 
 def _pack(repack, chart_opts, pack, density: float):
