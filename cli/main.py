@@ -411,5 +411,24 @@ def _main(argv) -> int:
         errors.clear_pending()  # a library bake after this one (main called in-process) starts clean
 
 
+def run() -> None:
+    """The `lightbake` command (and `python -m lightbake`): main(), then exit with its status. After
+    an interrupt (130, 143), when every cleanup of the output has run, the process leaves through
+    os._exit once atexit's handlers have run and the streams are flushed: the interpreter's own
+    teardown of native state an interrupt left half made (numba's LLVM objects, Embree's scenes)
+    crashed it with SIGSEGV (status -11 instead of 143), once in a CI run."""
+    code = main()
+    if code in (130, 143):
+        import atexit
+        atexit._run_exitfuncs()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

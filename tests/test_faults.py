@@ -80,6 +80,32 @@ def test_a_signal_during_an_import_is_raised_at_the_next_stage(tmp_path, monkeyp
         sys.modules.pop("slow_module", None)
 
 
+
+def test_a_signal_inside_numbas_compiler_is_raised_at_the_next_ray_count(tmp_path):
+    # A signal landing in numba's or llvmlite's Python code (compiling or loading a kernel) is not
+    # raised there: unwinding it leaves LLVM's objects half made, and the process crashed at exit
+    # with SIGSEGV (status -11 instead of 143, once in a CI run). The tracer raises it as soon as it
+    # counts rays on the main thread.
+    from lightbake.io import load
+    from lightbake.rays.tracer import Tracer
+    compiler = compile("import sys\nframe = sys._getframe()\n", str(tmp_path / "numba" / "core" / "compiler.py"), "exec")
+    space = {}
+    exec(compiler, space)
+    errors.clear_pending()
+    try:
+        errors.raise_for_signal(Terminated, space["frame"])  # noted, not raised
+        tracer = Tracer(load.load(fixtures.CORNELL_BOX))
+        with pytest.raises(Terminated):
+            tracer.count(1)
+        with pytest.raises(Terminated):  # and map_blocks, between blocks
+            list(tracer.map_blocks(lambda item: item, [1, 2]))
+    finally:
+        errors.clear_pending()
+    with pytest.raises(KeyboardInterrupt):  # in lightbake's own code it is raised where it lands
+        errors.raise_for_signal(KeyboardInterrupt, sys._getframe())
+    errors.clear_pending()
+
+
 _CTRL_C_IN_IMPORT = """
 import runpy, sys
 class CtrlC:  # Ctrl-C lands while the CLI's modules load

@@ -4,6 +4,8 @@ Every message starts with the stage (``load:``, ``unwrap:`` ...) and names the f
 it and the sizes involved, so that a pipeline log line is enough to act on.
 """
 
+import threading
+
 
 class BakeError(Exception):
     """Base of every error baker raises on purpose. The CLI maps it to exit status 2."""
@@ -39,14 +41,29 @@ def raise_for_signal(exc: type, frame=None) -> None:
     handler's; None: raise at once, for a caller with no stage boundary to come) it is only
     remembered: unwinding a half-done import helps no one, and an exception through code that an
     extension runs from a C string (numpy's lazy imports do) makes Python kill itself with the
-    signal at exit, whatever status the CLI returns."""
+    signal at exit, whatever status the CLI returns.
+    Inside numba's or llvmlite's own Python code (compiling or loading a cached kernel) it is only
+    remembered too: an exception there can leave LLVM's objects half made, and their finalizers
+    crash the process (SIGSEGV) as it exits; the next ray count (rays.tracer) or stage boundary
+    raises it, a moment later."""
     global _pending
     _pending = exc
     while frame is not None:
-        if frame.f_code.co_filename.startswith("<frozen importlib"):
+        name = frame.f_code.co_filename
+        if name.startswith("<frozen importlib") or any(part in name for part in _NATIVE_PARTS):
             return
         frame = frame.f_back
     raise exc()
+
+
+_NATIVE_PARTS = tuple(f"{sep}{package}{sep}" for package in ("numba", "llvmlite") for sep in {"/", "\\"})
+
+
+def raise_pending_on_main_thread() -> None:
+    """raise_pending, where it is safe to raise: on the main thread only (a worker thread's
+    exception would be one block's failure, not the bake's)."""
+    if _pending is not None and threading.current_thread() is threading.main_thread():
+        raise _pending()
 
 
 def raise_pending() -> None:

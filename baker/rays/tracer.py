@@ -22,7 +22,7 @@ import numpy as np
 from embreex.mesh_construction import TriangleMesh
 from embreex.rtcore_scene import EmbreeScene
 
-from lightbake.core import progress, tolerances
+from lightbake.core import errors, progress, tolerances
 from lightbake.core.data import Scene
 from lightbake.core.errors import BakeError
 from lightbake.rays import kernels, rtcore
@@ -149,13 +149,13 @@ class Tracer:
         if progress.listening() and not _on_block_thread() and items:
             return self._told(self._map(fn, items), [1] * len(items) if work is None else list(work),
                               None if work is None else "rays")
-        return self._map(fn, items)
+        return _interruptible(self._map(fn, items))
 
     @staticmethod
     def _told(results, work, unit):
         total, done = float(sum(work)), 0.0
         progress.tell(0.0, total, unit)
-        for k, r in enumerate(results):
+        for k, r in enumerate(_interruptible(results)):
             done += work[k]
             progress.tell(done, total)
             yield r
@@ -180,6 +180,8 @@ class Tracer:
             self.rays += n
         if _on_block_thread():
             _serial.rays = getattr(_serial, "rays", 0) + n
+        else:
+            errors.raise_pending_on_main_thread()  # a signal noted inside numba's compiler: stop here
 
     def _map_on_cluster(self, fn, items):
         """map_blocks on a Dask cluster. fn is a closure over this tracer and the stage's arrays:
@@ -373,6 +375,14 @@ class Tracer:
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Points moved off their surface along the normals by the scene's ray offset."""
         return points + normals * self.offset
+
+
+def _interruptible(results):
+    """The results of map_blocks, raising between them a signal noted where it could not be raised
+    (core.errors.raise_for_signal: inside numba's compiler, on the main thread)."""
+    for r in results:
+        errors.raise_pending_on_main_thread()
+        yield r
 
 
 def _on_block_thread() -> bool:
