@@ -45,7 +45,7 @@ def _settings(a) -> Settings:
               fallback_unlit=g("fallback", "none") == "unlit", max_memory=g("max_memory", None), sky=g("sky", None),
               cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams),
               ao=g("ao", None), probes=g("probes", None),
-              directional=bool(g("directional", False)))
+              directional=bool(g("directional", False)), object_rules=tuple(g("object_rules", ())))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)
@@ -311,19 +311,20 @@ def _apply_toml(parser, argv) -> None:
     """Defaults from --settings FILE.toml (keys: flag names, - or _), before the real parse."""
     if not argv or "--settings" not in argv[:-1]:
         return
-    from lightbake.io.gltf_settings import read_toml
+    from lightbake.io.gltf_settings import object_rules, read_toml
     path = Path(argv[argv.index("--settings") + 1])
     values = read_toml(path)  # SettingsError, a BakeError: exit 2 with its one line
+    rules = tuple(object_rules(values, path))  # [[objects]] tables: checked here, the bake's Settings.object_rules
     sub = next((act for act in parser._actions if isinstance(act, argparse._SubParsersAction)), None)
     command = next((x for x in argv if x in sub.choices), None) if sub else None
     if command is None:
         return
     known = {act.dest: act for act in sub.choices[command]._actions}
     shared = options.bake_only() if command == "info" else set()  # a bake's settings file serves info too
-    defaults = {}
+    defaults = {"object_rules": rules} if rules else {}
     for key, value in values.items():
         dest = key.replace("-", "_")
-        if dest in shared:
+        if dest in shared or key == "objects":
             continue
         if dest not in known or dest in ("help", "input", "settings", "verbose", "version"):
             raise BakeError("settings", f"{path}: unknown setting {key!r} (keys are the flags' names, e.g. quality, "

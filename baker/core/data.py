@@ -104,7 +104,11 @@ class Scene:
     environment: a sky.Environment (radiance by direction) or None; with one, sky is unused;
     front_triangles: the first front_triangles triangles are the ray scene (None: all), the rest
     back faces of double-sided surfaces (stages.sides); twin: (n,) int32 the back copy of a front
-    triangle and the front of a copy, -1 for none (None: no copies).
+    triangle and the front of a copy, -1 for none (None: no copies);
+    lighting: core.lighting_settings.LightingSettings, issue 29's settings as io.gltf_settings read
+    them (per light: mode, layer; per glTF node: lightmap, static, cast_shadows, scale, after
+    inheritance and --settings' [[objects]] rules), or None (a Scene made by hand: the defaults);
+    `node_settings` gives them per primitive instance.
     """
 
     positions: np.ndarray
@@ -129,6 +133,14 @@ class Scene:
     front_triangles: int = None
     twin: np.ndarray = None
     warnings: list = field(default_factory=list)
+    lighting: object = None
+
+    def node_settings(self):
+        """core.lighting_settings.NodeSettings per primitive instance (p rows, back copies included),
+        or None when the scene carries no lighting settings (every node at the defaults)."""
+        if self.lighting is None:
+            return None
+        return self.lighting.nodes.for_instances(self.instances.node)
 
     @property
     def triangle_count(self) -> int:

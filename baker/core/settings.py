@@ -10,6 +10,7 @@ import numpy as np
 
 from lightbake.core import tolerances
 from lightbake.core.errors import SettingsError
+from lightbake.core.lighting_settings import ObjectRule
 
 # Rays per quality level: form-factor rays per patch, gather rays per texel, emitter (area light)
 # samples per texel. Draft casts no gather rays: texels interpolate the patches' indirect light.
@@ -70,6 +71,9 @@ class Settings:
     ao: float | None = None  # ambient occlusion within this many metres into occlusionTexture (stages.ao); None: none
     probes: float | str | None = None  # light probe grid spacing in metres, or "auto" (stages.probes); None: none
     directional: bool = False  # also an L1 vector per texel for normal maps (stages.directional)
+    # --settings' [[objects]] tables (core.lighting_settings.ObjectRule, io.gltf_settings.object_rules): per-node
+    # lightmap, static, cast_shadows, scale (and the lights' keys), winning over the file's extras; () for none
+    object_rules: tuple = ()
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -119,6 +123,9 @@ class Settings:
                 isinstance(self.probes, (int, float)) and np.isfinite(self.probes) and self.probes > 0):
             raise SettingsError("settings", f"probe spacing must be 'auto' or a finite number of metres > 0, "
                                             f"not {self.probes!r}")
+        if not isinstance(self.object_rules, tuple) or not all(isinstance(r, ObjectRule) for r in self.object_rules):
+            raise SettingsError("settings", "object rules must be a tuple of ObjectRule (io.gltf_settings.object_rules), "
+                                            f"not {self.object_rules!r}")
         if not (0 < self.solver_tolerance < 1):
             raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
 

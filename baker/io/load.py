@@ -28,6 +28,7 @@ import pygltflib as gl
 from lightbake.core import tolerances
 from lightbake.core.data import Instances, Scene
 from lightbake.core.errors import InputError
+from lightbake.core.lighting_settings import NODE_DEFAULTS
 from lightbake.io import draco, gltfdoc, objcheck
 from lightbake.io.gltf_accessors import Reader, triangles
 from lightbake.io.gltf_animation import moving_nodes
@@ -35,15 +36,17 @@ from lightbake.io.gltf_file import SUPPORTED_EXTENSIONS, read_gltf
 from lightbake.io.gltf_lights import blender_exporter_version, image_based_light, light_convention, read_lights
 from lightbake.io.gltf_materials import EMISSIVE, no_lightmap_reason, read_materials, zero_albedo_warnings
 from lightbake.io.gltf_nodes import expand_gpu_instances, morph_weights, morphed, moving_reason, walk_nodes
+from lightbake.io.gltf_settings import read_lighting_settings
 from lightbake.io.trimesh_files import document_from_trimesh
 
 log = logging.getLogger(__name__)
 STAGE = "load"
 
 
-def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "static") -> Scene:
+def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "static", object_rules=()) -> Scene:
     """Read a .glb, .gltf, .obj or .ply file into a Scene. light_units: see light_convention;
-    animated: static (what node animations move is baked at the stored pose) or skip (left out)."""
+    animated: static (what node animations move is baked at the stored pose) or skip (left out);
+    object_rules: a --settings file's [[objects]] rules (Settings.object_rules), over the extras."""
     path = Path(path)
     if not path.is_file():
         raise InputError(STAGE, f"{path}: no such file")
@@ -57,7 +60,7 @@ def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "st
         doc = document_from_trimesh(path)
     else:
         raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")
-    return scene_from_document(doc, path, light_units, meshopt_views=views, animated=animated)
+    return scene_from_document(doc, path, light_units, meshopt_views=views, animated=animated, object_rules=object_rules)
 
 
 @dataclass
@@ -86,9 +89,11 @@ class _Primitive:
 
 
 def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", meshopt_views: int = 0,
-                        animated: str = "static") -> Scene:
+                        animated: str = "static", object_rules=()) -> Scene:
     """Flatten a document (buffers merged into one blob) into world-space triangles. meshopt_views:
-    how many compressed buffer views the reading decoded (for the report); animated: see load."""
+    how many compressed buffer views the reading decoded (for the report); animated, object_rules:
+    see load. The lighting settings of issue 29 (io.gltf_settings) go on Scene.lighting; a node
+    with static = false is left out here, as a moving mesh is."""
     convention = light_convention(doc, light_units)
     decoded = draco.decode(doc, path)
     reader = Reader(doc, path)
@@ -105,9 +110,11 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
     notes.extend(_animation_notes(doc, nodes, moved, animated))
     if animated == "skip":
         nodes = [(i, w) for i, w in nodes if i not in moved]
+    # after the walk (GPU instances inherit their parent's settings), with the nodes read_lights lists lights in
+    lighting, lighting_warnings = read_lighting_settings(doc, path, nodes, list(object_rules))
     skipped = notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
                 "ignored, kept in the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
-    prims = list(_primitives(doc, path, reader, nodes, skipped))
+    prims = list(_primitives(doc, path, reader, nodes, skipped, lighting.nodes.static))
     if not prims:
         raise InputError(STAGE, f"{path}: the scene has no triangles to bake")
     used_materials = list(dict.fromkeys(q.material for q in prims))  # in order of first use
@@ -122,7 +129,8 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
     skipped.extend(notes)
     slot = [used_materials.index(q.material) for q in prims]
     reasons = [no_lightmap_reason(doc, mats, k) for k in slot]  # one material per primitive
-    warnings = zero_albedo_warnings(mats, np.asarray([k for k, r in zip(slot, reasons) if not r], np.int64))
+    warnings = list(lighting_warnings)
+    warnings += zero_albedo_warnings(mats, np.asarray([k for k, r in zip(slot, reasons) if not r], np.int64))
     if all(reasons) and EMISSIVE in reasons:
         # Never refuse a scene for a zero diffuse albedo: bake what is not unlit, and say so.
         warnings.append("every primitive is unlit or has no diffuse albedo (metal or black): the emissive ones are "
@@ -156,14 +164,15 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
                             world_from_object=np.asarray([q.world for q in prims], np.float64).reshape(-1, 4, 4),
                             lightmapped=lightmapped),
         sky=np.zeros(3), cameras=_cameras(doc, nodes), document=doc, path=str(path), skipped=skipped, warnings=warnings,
-        environment=image_based_light(doc, path),
+        environment=image_based_light(doc, path), lighting=lighting,
         color0=None if all(q.colour is None for q in prims) else np.concatenate(
             [np.ones((len(q.faces), 3, 4)) if q.colour is None else q.colour for q in prims]).astype(np.float32))
 
 
-def _primitives(doc, path: Path, reader: Reader, nodes: list, skipped: list):
+def _primitives(doc, path: Path, reader: Reader, nodes: list, skipped: list, static: np.ndarray):
     """Every primitive of every visible node's mesh, as a _Primitive; what is left out (moving
-    meshes, points and lines, no triangles, zero scale) is noted in `skipped`."""
+    meshes, static = false, points and lines, no triangles, zero scale) is noted in `skipped`.
+    static: (nodes,) bool per glTF node (NodeSettings.static)."""
     for node_index, world in nodes:
         node = doc.nodes[node_index]
         if node.mesh is None:
@@ -171,6 +180,12 @@ def _primitives(doc, path: Path, reader: Reader, nodes: list, skipped: list):
         if not (0 <= node.mesh < len(doc.meshes)):
             raise InputError(STAGE, f"{path}: /nodes/{node_index}/mesh is {node.mesh}, there are {len(doc.meshes)}")
         mesh = doc.meshes[node.mesh]
+        if not static[node_index]:
+            skipped.append({"what": f"mesh '{mesh.name or node.mesh}' (node '{node.name or node_index}')",
+                            "reason": "static = false (a dynamic object): left out of the bake (it neither casts nor "
+                                      "receives baked light; an engine lights it with probes) and kept in the output "
+                                      "as it was"})
+            continue
         moving = moving_reason(doc, node_index, mesh)
         if moving:
             skipped.append({"what": f"mesh '{mesh.name or node.mesh}' (node '{node.name or node_index}')",
@@ -337,3 +352,33 @@ def _cameras(doc, nodes: list) -> list:
             cameras.append({"name": doc.cameras[c].name or doc.nodes[i].name or f"camera{c}", "node": i,
                             "world_from_camera": world})
     return cameras
+
+
+def changed_objects(scene: Scene) -> list:
+    """The report's and `lightbake info`'s `objects`: each glTF node placing a mesh whose lighting
+    settings are not the defaults (core.lighting_settings.NodeSettings.changed: its own extras, a
+    parent's, or a --settings [[objects]] rule), as {"node": name, "index": glTF node index, and
+    each setting that differs: lightmap, static, cast_shadows (bool), scale (float)}, in node
+    order. Nodes left out for static = false are listed too (the report's left_out says so)."""
+    if scene.lighting is None:
+        return []
+    nodes = scene.lighting.nodes
+    doc = scene.document
+    out = []
+    for i in np.flatnonzero(nodes.changed()):
+        node = doc.nodes[int(i)]
+        if node.mesh is None:
+            continue
+        entry = {"node": node.name or str(int(i)), "index": int(i)}
+        for key, default in NODE_DEFAULTS.items():
+            value = getattr(nodes, key)[i]
+            if value != default:
+                entry[key] = float(value) if key == "scale" else bool(value)
+        out.append(entry)
+    return out
+
+
+def rules_as_json(rules) -> list:
+    """Settings.object_rules for the report's settings: [{"match", "table" (1-based), "source", and
+    the rule's keys}]."""
+    return [{"match": r.match, "table": r.index + 1, "source": r.source, **r.values} for r in rules]

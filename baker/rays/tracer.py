@@ -2,7 +2,11 @@
 
 The scene is recentred on its bounding box and scaled by its diagonal in float64 before the cast
 to float32 (as trimesh's Embree wrapper does), so a scene at 1 mm, at 10 km or 100 km from the
-origin is traced with the same relative precision. Ray origins move off their surface by
+origin is traced with the same relative precision. A triangle whose node says cast_shadows =
+false (Scene.node_settings) is not in Embree's scene at all (its corners are NaN there, which
+Embree's build skips, so every other triangle keeps its primitive index): no ray of any stage
+(shadow, gather, form factor, texel probes) meets it, while its own texels still cast rays and
+receive light. Ray origins move off their surface by
 tolerances.RAY_OFFSET of the diagonal. Rays go to Embree in chunks on a thread pool, through
 compiled loops that call it directly (rays.rtcore) or, where that is not available, through
 embreex's batch call; both release the GIL, and every ray's result depends on that ray alone, so
@@ -47,6 +51,9 @@ class Tracer:
         self.twin = None
         self.front_triangles = scene.triangle_count
         self._positions = ((scene.positions - self.centre) / self.scale).astype(np.float32)
+        self.occluders = occluders(scene)
+        if not self.occluders.all():
+            self._positions[~self.occluders] = np.nan  # out of Embree's scene (its build skips NaN triangles)
         self._embree = self._build(self._positions)
         self.threads = max(1, int(threads))
         self.chunk = max(1024, int(chunk))
@@ -72,7 +79,8 @@ class Tracer:
 
     @property
     def local_positions(self) -> np.ndarray:
-        """(n, 3, 3) float32 the triangles in Embree's frame (recentred, over the diagonal)."""
+        """(n, 3, 3) float32 the triangles in Embree's frame (recentred, over the diagonal); NaN
+        for the triangles that block no light (`occluders` False)."""
         return self._positions
 
     @staticmethod
@@ -373,6 +381,15 @@ class Tracer:
     def lift(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Points moved off their surface along the normals by the scene's ray offset."""
         return points + normals * self.offset
+
+
+def occluders(scene: Scene) -> np.ndarray:
+    """(n,) bool: the triangles that block light, those of nodes that do not say cast_shadows =
+    false (Scene.node_settings; back copies follow their node, but are not in the ray scene)."""
+    settings = scene.node_settings()
+    if settings is None:
+        return np.ones(scene.triangle_count, bool)
+    return np.asarray(settings.cast_shadows, bool)[scene.instance]
 
 
 def _on_block_thread() -> bool:

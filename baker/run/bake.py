@@ -191,7 +191,7 @@ def _run(b: _Bake, step: Step) -> None:
 
 def _load(b: _Bake) -> None:
     settings = b.settings
-    scene = load.load(b.input_path, settings.light_units, settings.animated)
+    scene = load.load(b.input_path, settings.light_units, settings.animated, settings.object_rules)
     for w in scene.warnings:
         b.warnings.append(w)
         log.warning("bake: %s: %s", b.input_path, w)

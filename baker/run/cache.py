@@ -81,7 +81,17 @@ def geometry_key(scene, settings) -> str:
     shaping = [getattr(settings, k) for k in SHAPING] + [settings.rays("ff_rays")]
     return _h(scene.positions, scene.normals, scene.uv0, scene.uv1, scene.corner_vertex, scene.material,
               scene.instance, scene.color0, mats.albedo, mats.double_sided, _maps_digest(mats.maps, False),
-              scene.instances.lightmapped, scene.front_triangles, scene.twin, shaping).hexdigest()
+              scene.instances.lightmapped, scene.front_triangles, scene.twin, shaping, *_node_settings(scene)).hexdigest()
+
+
+def _node_settings(scene) -> list:
+    """The per-node lighting settings that shape the geometry stages (lightmap, cast_shadows, scale:
+    Scene.node_settings, from the extras and Settings.object_rules), only where some differ from
+    the defaults, so that every other scene's key is what it was."""
+    nodes = scene.node_settings()
+    if nodes is None or not nodes.changed().any():
+        return []
+    return [b"node-settings", nodes.lightmap, nodes.cast_shadows, nodes.scale]
 
 
 def lighting_key(scene, settings, geometry: str, apart=()) -> str:

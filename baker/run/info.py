@@ -18,7 +18,7 @@ def describe(path: str | Path, settings: Settings) -> dict:
     """What the bake of path with settings would make, from its geometry stages run as the bake
     runs them (load, sides, unwrap, texels, patches: seconds where the light stages take minutes),
     so the atlases, texels and patches are the bake's own; the rays are estimated from them."""
-    scene = load.load(path, settings.light_units, settings.animated)
+    scene = load.load(path, settings.light_units, settings.animated, settings.object_rules)
     seeds = Seeds.of(settings.seed)
     surf = surface.Surface(scene)
     tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, seeds.tracer)
@@ -64,6 +64,7 @@ def describe(path: str | Path, settings: Settings) -> dict:
                           **_maps_rays(scene, settings, texel_count, bool(emissive.any()), len(kinds))},
         "quality": settings.quality,
         "left_out": scene.skipped,
+        "objects": load.changed_objects(scene),
     }
 
 
@@ -101,4 +102,8 @@ def format_text(f: dict) -> str:
              f"{f['quality']} quality casts about {sum(f['rays_estimate'].values()) / 1e6:.2f} M rays"]
     for x in f["left_out"]:
         lines.append(f"  left out: {x['what']}: {x['reason']}")
+    for x in f.get("objects", []):
+        given = ", ".join(f"{k} = {str(v).lower() if isinstance(v, bool) else f'{v:g}'}" for k, v in x.items()
+                          if k not in ("node", "index"))
+        lines.append(f"  object '{x['node']}': {given}")
     return "\n".join(lines)

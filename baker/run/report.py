@@ -135,7 +135,9 @@ class Report:
     each lightmaps entry's directional: the OUT_lightmapK_dir.exr path; each lightmaps entry's used:
     the share of the atlas's texels its triangles touch (stages.texels.used_share); texel_density:
     {median, p05, p95, units "texels per metre"}, per lightmapped triangle weighted by its world
-    area (stages.texels.texel_density)."""
+    area (stages.texels.texel_density); objects: the glTF nodes placing a mesh whose lighting
+    settings (issue 29: lightmap, static, cast_shadows, scale) are not the defaults, {node, index,
+    and each setting that differs} (io.load.changed_objects)."""
 
     input: str
     cluster: dict | None
@@ -173,6 +175,7 @@ class Report:
     seconds_total: float
     directional: dict | None = None
     texel_density: dict | None = None
+    objects: list | None = None
 
     def as_dict(self) -> dict:
         """The JSON's dict (shallow: the keys' values as they are)."""
@@ -286,7 +289,8 @@ def assemble(b, report_path: Path) -> Report:
             "probes": int(b.probes.rays) if b.probes is not None else 0,
             "directional": int(b.directional.rays) if b.directional is not None else 0}
     rays["total"] = int(sum(rays.values()))
-    from lightbake.stages import texels  # here: the report's module imports no stage at start-up
+    from lightbake.io import load  # here: the report's module imports no stage at start-up
+    from lightbake.stages import texels
     used = texels.used_share(tx, b.atlas.sizes)
     relightable = None if b.bases is None else {
         "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
@@ -340,7 +344,7 @@ def assemble(b, report_path: Path) -> Report:
         left_out=b.scene.skipped,
         work_left_out=_work_left_out(tx, pt, ff, sol, b.clock),
         warnings=b.warnings,
-        settings={k: v for k, v in vars(settings).items()},
+        settings={k: (load.rules_as_json(v) if k == "object_rules" else v) for k, v in vars(settings).items()},
         seed=settings.seed,
         denoised=settings.denoise_on,
         relightable=relightable,
@@ -355,6 +359,7 @@ def assemble(b, report_path: Path) -> Report:
         seconds_total=b.clock.elapsed(),
         directional=b.directional.summary(b.tx) if b.directional is not None else None,
         texel_density=texels.texel_density(b.scene, b.atlas),
+        objects=load.changed_objects(b.scene),
     )
 
 

@@ -10,6 +10,7 @@ world metres and a mesh used by several nodes gets lightmap space of its own per
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -33,12 +34,15 @@ def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas
         atlas, why = _reuse(scene, settings)
         if atlas is not None:
             log.info("unwrap: reusing TEXCOORD_1 of every primitive")
-            return atlas
+            if notes is not None and (density_scale(scene) != 1).any():
+                notes.append("unwrap: a node's scale setting is not applied: every primitive's own TEXCOORD_1 is reused "
+                             "(--unwrap unwraps anew at the scaled density)")
+            return without_lightmap(scene, atlas)
         log.info("unwrap: %s; unwrapping with xatlas", why)
     atlas, inner = isolate.run(STAGE, "xatlas", _noted_xatlas, scene, settings, notes=notes)
     if notes is not None:
         notes.extend(inner)  # crashes survived by the charting processes inside the child
-    return atlas
+    return without_lightmap(scene, atlas)
 
 
 def _noted_xatlas(scene: Scene, settings: Settings):
@@ -51,6 +55,27 @@ def _lightmapped(scene: Scene) -> np.ndarray:
     """(p,) bool: the instances that get lightmap space."""
     lm = scene.instances.lightmapped
     return np.ones(len(scene.instances), bool) if lm is None else lm
+
+
+def density_scale(scene: Scene) -> np.ndarray:
+    """(p,) float64 per instance: the factor on the atlas's texel density its node's `scale`
+    setting asks for (Scene.node_settings; 1 without settings)."""
+    settings = scene.node_settings()
+    return np.ones(len(scene.instances)) if settings is None else np.asarray(settings.scale, np.float64)
+
+
+def without_lightmap(scene: Scene, atlas: Atlas) -> Atlas:
+    """The atlas with no export vertices (vertex_map, indices, vertex_uv None) for the instances
+    whose node says lightmap = false: they keep their charts and texels, so that they cast
+    shadows and bounce light as patches, but the export leaves their primitives as they were (no
+    TEXCOORD_1, no lightmap on their material)."""
+    settings = scene.node_settings()
+    if settings is None or settings.lightmap.all():
+        return atlas
+    hide = ~np.asarray(settings.lightmap, bool)
+    keep = lambda rows: [None if hide[i] else r for i, r in enumerate(rows)]  # noqa: E731
+    return dataclasses.replace(atlas, vertex_map=keep(atlas.vertex_map), indices=keep(atlas.indices),
+                               vertex_uv=keep(atlas.vertex_uv))
 
 
 def _instance_vertices(scene: Scene, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -241,6 +266,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     inst = scene.instances
     centre, diag = scene.bounds.mean(0), scene.diagonal
     baked = _lightmapped(scene)
+    density = density_scale(scene)  # (p,) a node's `scale`: its share of the atlas goes by area x scale^2
     two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
     inputs = []  # (add_uv_mesh or add_mesh, its arguments) per lightmapped instance
     if two_step:
@@ -249,11 +275,14 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
             _, faces, uv = charted[int(i)]
             verts, _ = _instance_vertices(scene, i)
             d = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
+            d *= density[i]  # the charts of a mesh `density` times as large
             inputs.append(("add_uv_mesh", (np.ascontiguousarray(uv.astype(np.float64) * (d / diag), np.float32),
                                            np.ascontiguousarray(faces, np.uint32))))
     else:
         for i in np.flatnonzero(baked):
             verts, faces = _instance_vertices(scene, i)
+            if density[i] != 1.0:  # the mesh grown about its own middle: density[i] times the texels a metre
+                verts = (verts - verts.mean(0)) * density[i] + verts.mean(0)
             # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
             # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
             inputs.append(("add_mesh", chart_input((verts - centre) / diag, faces)))
@@ -288,12 +317,13 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         # several of max_size where they do not fit.
         rows = np.concatenate([np.arange(inst.first_triangle[i], inst.first_triangle[i] + inst.triangle_count[i])
                                for i in np.flatnonzero(baked)])
-        need = scene.areas[rows].sum() / settings.texel_size ** 2 / 0.5
+        need = (scene.areas[rows] * density[scene.instance[rows]] ** 2).sum() / settings.texel_size ** 2 / 0.5
         pack.resolution = 0 if np.sqrt(need) < 0.8 * settings.max_size else settings.max_size
     else:
         # A first density from the surface's area alone (it fills FIRST_FILL of the atlas); _fit
         # corrects it once from the charts that packing made.
         area = float(sum(scene.areas[inst.first_triangle[i]:inst.first_triangle[i] + inst.triangle_count[i]].sum()
+                         * density[i] ** 2
                          for i in np.flatnonzero(baked))) / diag ** 2
         pack.texels_per_unit = float(settings.resolution * np.sqrt(FIRST_FILL / area)) if area > 0 else 0.0
         pack.resolution = 0 if area > 0 else settings.resolution
