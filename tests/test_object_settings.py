@@ -333,3 +333,20 @@ def test_load_puts_the_settings_on_the_scene_and_the_rules_win(tmp_path):
     rules = object_rules({"objects": [{"match": "Block", "cast_shadows": True, "scale": 0.5}]}, "x.toml")
     per = load(src, object_rules=tuple(rules)).node_settings()
     assert per.cast_shadows.tolist() == [True, True] and per.scale.tolist() == [1.0, 0.5]
+
+
+def test_every_key_the_export_writes_into_a_material_reads_back(tmp_path):
+    """Load now reads the settings of every file, a baked one too: the keys lightbake's export
+    writes into a material's extras.lightbake (every lightmap format's) must not be refused as
+    unknown settings. ktx2-hdr's two were missing from OUTPUT_KEYS."""
+    from lightbake.io import export
+    src = Path(export.__file__).read_text()
+    import re
+    written = set()
+    for block in re.findall(r'extras\["lightbake"\] = \{([^}]*)\}', src):
+        written |= set(re.findall(r'"(\w+)":', block))
+    assert {"lightmap", "encoding", "rgbm_range", "ktx2_hdr", "ktx2_hdr_encoding"} <= written
+    doc = gl.GLTF2().load(str(_scene(tmp_path / "s.glb")))
+    doc.materials[0].extras = {"lightbake": {k: "x" for k in written - {"probes", "atlas", "side"}}}
+    doc.save_binary(str(tmp_path / "baked.glb"))
+    assert load(tmp_path / "baked.glb").lighting.nodes.lightmap.all()

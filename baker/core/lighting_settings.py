@@ -39,7 +39,7 @@ MATERIAL_KEYS = ("layer",)
 # to come: shadowmask, layers, shadowmask_channel): not settings, skipped when an output is read
 # again, so that a baked file can be baked anew.
 OUTPUT_KEYS = {"material": ("lightmap", "texCoord", "encoding", "rgbm_range", "decode", "directional", "shadowmask",
-                            "layers"),
+                            "layers", "ktx2_hdr", "ktx2_hdr_encoding"),
                "light": ("shadowmask_channel",), "node": ()}
 # A node's defaults: lightmapped, baked, casting shadows, at the atlas's own density.
 NODE_DEFAULTS = {"lightmap": True, "static": True, "cast_shadows": True, "scale": 1.0}
