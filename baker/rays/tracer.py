@@ -383,15 +383,6 @@ class Tracer:
         return points + normals * self.offset
 
 
-def occluders(scene: Scene) -> np.ndarray:
-    """(n,) bool: the triangles that block light, those of nodes that do not say cast_shadows =
-    false (Scene.node_settings; back copies follow their node, but are not in the ray scene)."""
-    settings = scene.node_settings()
-    if settings is None:
-        return np.ones(scene.triangle_count, bool)
-    return np.asarray(settings.cast_shadows, bool)[scene.instance]
-
-
 def _on_block_thread() -> bool:
     """Whether this thread runs one of map_blocks' items (its casts then stay on it)."""
     return getattr(_serial, "on", False)
@@ -438,3 +429,10 @@ def _uniform(index: np.ndarray, layer: int, call: int, seed: int) -> np.ndarray:
     return (x >> np.uint64(11)).astype(np.float64) / float(1 << 53)
 
 
+def occluders(scene: Scene) -> np.ndarray:
+    """(n,) bool: the triangles that block light, those of nodes that do not say cast_shadows =
+    false (Scene.node_settings; back copies follow their node, but are not in the ray scene)."""
+    settings = scene.node_settings()
+    if settings is None:
+        return np.ones(scene.triangle_count, bool)
+    return np.asarray(settings.cast_shadows, bool)[scene.instance]
