@@ -98,7 +98,11 @@ def bakes(tmp_path_factory):
 
 
 def _instance_of(res, node_name: str) -> int:
-    names = [res.scene.document.nodes[int(n)].name for n in res.scene.instances.node]
+    return _instance_in(res.scene, node_name)
+
+
+def _instance_in(scene, node_name: str) -> int:
+    names = [scene.document.nodes[int(n)].name for n in scene.instances.node]
     return names.index(node_name)
 
 
@@ -209,16 +213,15 @@ def test_cast_shadows_false_blocks_no_light_but_still_receives(bakes):
     assert _texcoord1(out) == {"Floor": [True], "Block": [True]}
 
 
-def _density(res, node: str) -> float:
+def _density(scene, atlas, node: str) -> float:
     """sqrt(texel-space area / world area) over one node's triangles: texels per metre."""
-    i = _instance_of(res, node)
-    inst = res.scene.instances
+    i = _instance_in(scene, node)
+    inst = scene.instances
     rows = np.arange(inst.first_triangle[i], inst.first_triangle[i] + inst.triangle_count[i])
-    atlas = res.atlas
     px = atlas.uv[rows].astype(np.float64) * atlas.sizes[atlas.atlas[rows]][:, None, :]
     e1, e2 = px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]
     uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
-    return float(np.sqrt(uv_area / res.scene.areas[rows].sum()))
+    return float(np.sqrt(uv_area / scene.areas[rows].sum()))
 
 
 def test_scale_two_gives_the_floor_twice_the_density(bakes):
@@ -232,8 +235,8 @@ def test_scale_two_gives_the_floor_twice_the_density(bakes):
     of the atlas grows by scale^2 = 4: the atlas is still filled to the resolution."""
     res, out = bakes["scale"]
     ref, _ = bakes["default"]
-    ratio = _density(res, "Floor") / _density(res, "Block")
-    ref_ratio = _density(ref, "Floor") / _density(ref, "Block")
+    ratio = _density(res.scene, res.atlas, "Floor") / _density(res.scene, res.atlas, "Block")
+    ref_ratio = _density(ref.scene, ref.atlas, "Floor") / _density(ref.scene, ref.atlas, "Block")
     assert abs(ratio / ref_ratio - 2.0) < 0.15 * 2.0, (ratio, ref_ratio)
     assert max(res.atlas.sizes[0]) <= SETTINGS["resolution"]
     # The floor held most of the atlas already (33.6 of 37.6 m^2): the block is what gives way, its
@@ -350,3 +353,30 @@ def test_every_key_the_export_writes_into_a_material_reads_back(tmp_path):
     doc.materials[0].extras = {"lightbake": {k: "x" for k in written - {"probes", "atlas", "side"}}}
     doc.save_binary(str(tmp_path / "baked.glb"))
     assert load(tmp_path / "baked.glb").lighting.nodes.lightmap.all()
+
+
+def test_the_blender_fixtures_settings_reach_load_the_ray_scene_and_the_unwrap():
+    """modes.glb (Blender's exporter, custom properties): Character (static = 0) is left out at
+    load; Chair and its child Chair back (inherited) keep their triangles but get no export
+    vertices; Curtain's triangles are out of the ray scene and only its; Floor (scale 2) gets
+    twice the walls' texels per metre (the same 15% as above: flat charts, one xatlas density)."""
+    from lightbake.core.seeds import Seeds
+    from lightbake.rays.tracer import Tracer
+    from lightbake.stages import unwrap
+    fixture = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "modes.glb"
+    scene = load(fixture)
+    names = [scene.document.nodes[int(n)].name for n in scene.instances.node]
+    assert "Character" not in names and {"Chair", "Chair back", "Curtain", "Floor"} <= set(names)
+    assert any("static = false" in x["reason"] and "'Character'" in x["what"] for x in scene.skipped)
+    tracer = Tracer(scene, 1, seed=Seeds.of(0).tracer)
+    try:
+        curtain = np.isin(scene.instance, [i for i, n in enumerate(names) if n == "Curtain"])
+        assert np.array_equal(tracer.occluders, ~curtain)
+        assert np.isnan(tracer.local_positions[curtain]).all() and np.isfinite(tracer.local_positions[~curtain]).all()
+    finally:
+        tracer.close()
+    atlas = unwrap.unwrap(scene, Settings(resolution=64, threads=1))
+    for i, n in enumerate(names):
+        assert (atlas.vertex_map[i] is None) == (n in ("Chair", "Chair back")), n
+        assert (atlas.atlas[scene.instance == i] >= 0).all(), n  # every instance keeps its charts
+    assert abs(_density(scene, atlas, "Floor") / _density(scene, atlas, "Back") - 2.0) < 0.15 * 2.0
