@@ -229,8 +229,10 @@ def test_scale_two_gives_the_floor_twice_the_density(bakes):
     ratio within 15% (the issue's bound). Why that is enough: xatlas packs every chart at one
     texels-per-unit, the floor's charts from positions grown 2 x, so a chart's density is exactly
     2 x unless the parameterisation stretches it; these charts are flat rectangles, which xatlas
-    maps without stretch, so the ratio is 2 up to float32 uvs (1e-6), and the atlas-wide
-    density fit (the resolution) scales both meshes alike and cancels. 15% would still hold for
+    maps without stretch, so the ratio is 2 up to float32 uvs (measured 1.9999994), and the
+    atlas-wide density fit (the resolution) scales both meshes alike and cancels. (The floor's
+    density over the block's is 0.91, not 1, in the default bake at this resolution: what the
+    packing does to single charts, the same in both bakes, so it cancels in the ratio of ratios.) 15% would still hold for
     curved charts, whose area-weighted stretch xatlas keeps to a few per cent. The floor's share
     of the atlas grows by scale^2 = 4: the atlas is still filled to the resolution."""
     res, out = bakes["scale"]
@@ -380,3 +382,21 @@ def test_the_blender_fixtures_settings_reach_load_the_ray_scene_and_the_unwrap()
         assert (atlas.vertex_map[i] is None) == (n in ("Chair", "Chair back")), n
         assert (atlas.atlas[scene.instance == i] >= 0).all(), n  # every instance keeps its charts
     assert abs(_density(scene, atlas, "Floor") / _density(scene, atlas, "Back") - 2.0) < 0.15 * 2.0
+
+
+def test_scale_holds_in_the_two_step_unwrap(tmp_path, monkeypatch):
+    """With --cache, big scenes are charted mesh by mesh and the charts packed after
+    (unwrap.TWO_STEP_TRIANGLES; lowered here to take that path on the small scene): the floor's
+    charts are grown by its scale there, so its density over the block's is twice what it is
+    without, within the same 15%. This path is less exact than the one-pass unwrap (where the
+    ratio is 2 to 1e-6): xatlas packs the premade charts (add_uv_mesh) with per-chart rounding
+    that a small chart feels most; measured 1.88 at resolution 128, 1.76 at 32 (the block's
+    faces then span 2 texels), so the test runs at 128, where the block's faces span 8."""
+    from lightbake.stages import unwrap
+    monkeypatch.setattr(unwrap, "TWO_STEP_TRIANGLES", 0)
+    ratios = {}
+    for scale in (1.0, 2.0):
+        scene = load(_scene(tmp_path / f"s{scale}.glb", floor_extras={"lightbake_scale": scale}))
+        atlas = unwrap.unwrap(scene, Settings(resolution=128, threads=1, cache=str(tmp_path / "cache")))
+        ratios[scale] = _density(scene, atlas, "Floor") / _density(scene, atlas, "Block")
+    assert abs(ratios[2.0] / ratios[1.0] - 2.0) < 0.15 * 2.0, ratios
