@@ -6,9 +6,9 @@ Every stage is a function from plain data to plain data (the README's stage tabl
 only calls them, passes their outputs on and records what happened. The bake is the table
 STEPS: each step names its stage (the clock times it under that name; None: untimed glue
 between stages), says why it has nothing to do (a skip, recorded in the report with its
-reason), and runs, keeping its outputs on the bake's working state (_Bake). Randomness comes from
-one SeedSequence(seed) (core.seeds), so the same input and seed give the same bytes whatever the
-thread count.
+reason), and runs, keeping its outputs on the bake's working state (run.state.BakeState: one
+frozen record per stage). Randomness comes from one SeedSequence(seed) (core.seeds), so the same
+input and seed give the same bytes whatever the thread count.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -35,6 +35,18 @@ from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
 from lightbake.run import errors, maps, outputs, report, resources
 from lightbake.run.result import BakeResult
+from lightbake.run.state import (
+    BakeState,
+    CacheLookups,
+    DirectOutput,
+    GatherOutput,
+    Inputs,
+    LightingPlan,
+    Loaded,
+    Sampled,
+    SolveOutput,
+    Unwrapped,
+)
 from lightbake.stages import (
     adaptive,
     direct,
@@ -58,64 +70,6 @@ log = logging.getLogger(__name__)
 
 def default_output(input_path: str | os.PathLike) -> Path:
     return Path("lightbake-out") / f"{Path(input_path).stem}.glb"
-
-
-@dataclass
-class _Bake:
-    """A bake's working state: its inputs, then what each step made (None until then)."""
-
-    input_path: object
-    output: Path
-    settings: Settings
-    clock: report.StageClock
-    cluster: object
-    seeds: Seeds
-    warnings: list = field(default_factory=list)
-    scene: object = None
-    surf: object = None
-    tracer: Tracer = None
-    has_lights: bool = False
-    has_emission: bool = False
-    store: cache_mod.Cache = None  # --cache
-    geometry_key: str = None
-    cached: dict = None  # the geometry entry taken from the cache
-    atlas: object = None
-    memory: dict = None
-    tx: object = None
-    texel_rays: int = 0
-    tsurf: object = None
-    pt: object = None
-    apart: np.ndarray = None  # emissive materials kept apart (--relightable)
-    relightable: bool = False
-    lighting_key: str = None
-    parts: object = None  # direct light taken from the cache
-    emission: np.ndarray = None
-    dl: direct.Direct = None
-    source: np.ndarray = None
-    ff: FormFactors = None
-    sol: Solution = None
-    solve_started: float = 0.0
-    bases: relight_stage.Bases = None
-    bases_cached: bool = False
-    direct_bases: list = None
-    weights: list = None
-    relight_key: str = None
-    gathered: object = None
-    gather_done: float = 0.0
-    maps: object = None
-    found_seams: object = None
-    seams: dict = None  # the report's seams: before and after stitching
-    reflected: np.ndarray = None  # (q, 3) the patches' reflected radiosity, B - Le
-    adaptive: dict = None  # the report's adaptive sampling
-    half_width: np.ndarray = None  # (t,) each texel's relative 95% half-width after adaptive sampling
-    propagated: np.ndarray = None  # (t,) the radiosity's error carried into each texel (luminance standard error)
-    propagated_seconds: float = 0.0
-    propagated_probes: int = 0
-    half_width_total: np.ndarray = None  # (t,) the gather's and the propagated half-width together (gather.total_half_width)
-    written: dict = None
-    ao: object = None  # stages.ao.Occlusion with --ao
-    probes: object = None  # stages.probes.Probes with --probes
-    directional: object = None  # stages.directional.Directional with --directional
 
 
 @dataclass(frozen=True)
@@ -146,10 +100,10 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                 p.parent.mkdir(parents=True, exist_ok=True)
             except OSError as e:
                 raise OutputError("export", f"{p}: cannot create folder {p.parent} ({e.strerror})") from None
-    b = _Bake(input_path=input_path, output=output, settings=settings, clock=clock or report.StageClock(),
-              cluster=cluster, seeds=Seeds.of(settings.seed))
+    b = BakeState(Inputs(input_path=input_path, output=output, settings=settings, clock=clock or report.StageClock(),
+                         cluster=cluster, seeds=Seeds.of(settings.seed)))
     try:
-        with progress.listen(b.clock.progress):
+        with progress.listen(b.inputs.clock.progress):
             for step in STEPS:
                 _run(b, step)
         rep = report.assemble(b, report_path).as_dict()
@@ -157,367 +111,410 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
         # a partial output too, so nothing of this bake stays.
-        _remove_written(b.written)
+        _remove_written(b.outputs.written)
         raise
     finally:
         if b.tracer is not None:
             b.tracer.close()
-    return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.tx, patches=b.pt,
-                      form_factors=b.ff, solution=b.sol, gathered=b.gathered, lightmaps=b.maps, ao=b.ao,
-                      probes=b.probes, directional=b.directional, half_width_total=b.half_width_total,
-                      propagated_error=b.propagated)
+    g, m = b.gathered, b.maps
+    return BakeResult(report=rep, report_path=report_path, scene=b.scene, atlas=b.atlas, texels=b.texels,
+                      patches=b.patches, form_factors=b.form_factors, solution=b.solved.solution,
+                      gathered=g.texel_light, lightmaps=b.outputs.lightmaps, ao=m.ao, probes=m.probes,
+                      directional=m.directional, half_width_total=g.half_width_total,
+                      propagated_error=g.propagated.per_texel)
 
 
-def _run(b: _Bake, step: Step) -> None:
+def _run(b: BakeState, step: Step) -> None:
+    clock = b.inputs.clock
     reason = step.skip(b) if step.skip is not None else None
     if reason:
         if step.stage is not None:  # an untimed step skipped is not a stage of the report
-            b.clock.skip(step.stage, reason)
+            clock.skip(step.stage, reason)
         return
     if step.stage is None:
         step.run(b)
         return
     if b.tracer is not None:
         b.tracer.stage = step.stage
-    with b.clock.stage(step.stage):
+    with clock.stage(step.stage):
         after = step.run(b)
     if after:
-        b.clock.skip(step.stage, after)
+        clock.skip(step.stage, after)
+
+
+def _warn(b: BakeState, message: str, level=logging.WARNING) -> None:
+    b.warnings.append(message)
+    log.log(level, "bake: %s: %s", b.inputs.input_path, message)
 
 
 # ---------------------------------------------------------------------------------------------
 # The steps, in order
 
 
-def _load(b: _Bake) -> None:
+def _load(b: BakeState) -> None:
     settings = b.settings
-    scene = load.load(b.input_path, settings.light_units, settings.animated)
+    scene = load.load(b.inputs.input_path, settings.light_units, settings.animated)
     for w in scene.warnings:
-        b.warnings.append(w)
-        log.warning("bake: %s: %s", b.input_path, w)
+        _warn(b, w)
     if isinstance(settings.sky, (str, os.PathLike)):
         scene = dataclasses.replace(scene, environment=environment_map.read_environment(settings.sky))
     elif settings.sky is not None:
         scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64), environment=None)
-    b.scene = scene
+    b.loaded = Loaded(scene=scene)
 
 
-def _rays(b: _Bake) -> None:
+def _rays(b: BakeState) -> None:
     """What lights the scene, and the tracer the ray stages share."""
     scene = b.scene
-    b.has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
-    b.has_lights = (len(scene.lights) > 0 or b.has_emission or bool((scene.sky > 0).any())
-                    or (scene.environment is not None and scene.environment.total > 0))
-    if not b.has_lights:
-        b.warnings.append("the scene has no light (no punctual light, emissive surface or sky): baking black")
-        log.info("bake: %s: %s", b.input_path, b.warnings[-1])
-    b.surf = surface.Surface(scene)
-    b.tracer = Tracer(scene, b.settings.threads, b.settings.chunk_rays, b.surf, b.seeds.tracer)
-    b.tracer.cluster = b.cluster
+    has_emission = bool((scene.materials.emission[scene.material] > 0).any() and (scene.areas > 0).any())
+    has_lights = (len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
+                  or (scene.environment is not None and scene.environment.total > 0))
+    if not has_lights:
+        _warn(b, "the scene has no light (no punctual light, emissive surface or sky): baking black", logging.INFO)
+    surf = surface.Surface(scene)
+    b.loaded = Loaded(scene=scene, surface=surf, has_lights=has_lights, has_emission=has_emission)
+    b.tracer = Tracer(scene, b.settings.threads, b.settings.chunk_rays, surf, b.inputs.seeds.tracer)
+    b.tracer.cluster = b.inputs.cluster
     for w in enclosed.enclosed_lights(scene, b.tracer):
-        b.warnings.append(w)
-        log.warning("bake: %s: %s", b.input_path, w)
+        _warn(b, w)
 
 
-def _no_double_sided(b: _Bake) -> str | None:
+def _no_double_sided(b: BakeState) -> str | None:
     if not b.scene.materials.double_sided[b.scene.material].any():
         return "no double-sided material: every face is lit on its front only"
     return None
 
 
-def _sides(b: _Bake) -> str | None:
-    seen = sides.back_visible(b.scene, b.tracer, b.seeds.sides)
+def _sides(b: BakeState) -> str | None:
+    seen = sides.back_visible(b.scene, b.tracer, b.inputs.seeds.sides)
     if not seen.any():
         return "no double-sided surface shows its back (closed meshes): one lightmap side each"
-    b.scene, _ = sides.add_back_faces(b.scene, seen)
-    b.surf = surface.Surface(b.scene)
-    b.tracer.set_scene(b.scene, b.surf)
+    scene, _ = sides.add_back_faces(b.scene, seen)
+    b.loaded = dataclasses.replace(b.loaded, scene=scene, surface=surface.Surface(scene))
+    b.tracer.set_scene(scene, b.loaded.surface)
     return None
 
 
-def _geometry_from_cache(b: _Bake) -> None:
+def _geometry_from_cache(b: BakeState) -> None:
     """With --cache, the atlas, texels, patches and form factors of the same geometry, materials
     and settings; their emission is not part of the key, so the patches get this bake's."""
     settings = b.settings
-    b.store = cache_mod.Cache(settings.cache) if settings.cache else None
-    if b.store is None:
+    if not settings.cache:
         return
-    b.geometry_key = cache_mod.geometry_key(b.scene, settings)
-    b.cached = b.store.get("geometry", b.geometry_key)
-    if b.cached is None:
+    key = cache_mod.geometry_key(b.scene, settings)
+    store = cache_mod.Cache(settings.cache)
+    entry = store.get("geometry", key)
+    b.cache = CacheLookups(store=store, geometry_key=key, geometry=entry)
+    if entry is None:
         return
-    b.atlas, b.tx, pt = b.cached["atlas"], b.cached["texels"], b.cached["patches"]
-    b.pt = dataclasses.replace(pt, emission=patches.patch_emission(
-        pt.texel_patch, b.tx, b.scene, len(pt), surface.texel_surface(b.scene, b.tx, b.surf)) if b.has_emission
-        else np.zeros_like(pt.emission))
-    b.memory = resources.check(b.scene, b.atlas, settings)
+    atlas, tx, pt = entry["atlas"], entry["texels"], entry["patches"]
+    b.sampled = Sampled(texels=tx)
+    b.patches = dataclasses.replace(pt, emission=patches.patch_emission(
+        pt.texel_patch, tx, b.scene, len(pt), surface.texel_surface(b.scene, tx, b.loaded.surface))
+        if b.loaded.has_emission else np.zeros_like(pt.emission))
+    b.unwrapped = Unwrapped(atlas=atlas, memory=resources.check(b.scene, atlas, settings))
 
 
-def _cached_geometry(b: _Bake) -> str | None:
-    if b.cached is not None:
+def _cached_geometry(b: BakeState) -> str | None:
+    if b.cache.geometry is not None:
         return f"taken from the cache {b.settings.cache}: same geometry, materials and settings"
     return None
 
 
-def _unwrap(b: _Bake) -> str | None:
-    b.atlas = unwrap.unwrap(b.scene, b.settings, b.warnings)
+def _unwrap(b: BakeState) -> str | None:
+    b.unwrapped = Unwrapped(atlas=unwrap.unwrap(b.scene, b.settings, b.warnings))
     if b.atlas.reused.all():
         return "every primitive has a valid TEXCOORD_1 without overlaps: reused (--unwrap forces a new one)"
     return None
 
 
-def _memory(b: _Bake) -> None:
+def _memory(b: BakeState) -> None:
     """Refuse a bake that would not fit, before the heavy stages (run.resources)."""
-    b.memory = resources.check(b.scene, b.atlas, b.settings)
+    b.unwrapped = dataclasses.replace(b.unwrapped, memory=resources.check(b.scene, b.atlas, b.settings))
 
 
-def _texels(b: _Bake) -> None:
-    b.tx = texels.texels(b.scene, b.atlas, b.tracer, b.seeds.texels)
-    b.texel_rays = b.tracer.rays
+def _texels(b: BakeState) -> None:
+    tx = texels.texels(b.scene, b.atlas, b.tracer, b.inputs.seeds.texels)
+    b.sampled = Sampled(texels=tx, texel_rays=b.tracer.rays)
 
 
-def _surface(b: _Bake) -> str | None:
-    b.tsurf = surface.texel_surface(b.scene, b.tx, b.surf)
-    if b.tsurf is None:
+def _surface(b: BakeState) -> str | None:
+    b.sampled = dataclasses.replace(b.sampled, texel_surface=surface.texel_surface(b.scene, b.texels, b.loaded.surface))
+    if b.sampled.texel_surface is None:
         return "every material is uniform (no texture, vertex colour or alpha): albedo and emission come from the " \
                "material table"
     return None
 
 
-def _patches(b: _Bake) -> None:
-    b.pt = patches.patches(b.tx, b.scene, b.atlas, b.settings.patch_texels, b.tracer, b.tsurf)
+def _patches(b: BakeState) -> None:
+    b.patches = patches.patches(b.texels, b.scene, b.atlas, b.settings.patch_texels, b.tracer, b.sampled.texel_surface)
 
 
-def _lighting_from_cache(b: _Bake) -> None:
+def _lighting_from_cache(b: BakeState) -> None:
     """--relightable's emissive materials kept apart (decided once a bake), and with --cache the
     direct light of the same lights' placement (a bake that changes only colours or intensities)."""
-    scene, settings = b.scene, b.settings
-    b.apart = direct.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
-    b.relightable = settings.relightable and len(scene.lights) + len(b.apart) > 0
+    scene, settings, cache = b.scene, b.settings, b.cache
+    apart = direct.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
+    relightable = settings.relightable and len(scene.lights) + len(apart) > 0
     emitting = len(direct.emitting_materials(scene)[0])
-    if b.relightable and emitting > len(b.apart):
-        b.warnings.append(f"--relightable: {emitting} emissive materials; the {len(b.apart)} largest are kept apart "
+    if relightable and emitting > len(apart):
+        b.warnings.append(f"--relightable: {emitting} emissive materials; the {len(apart)} largest are kept apart "
                           f"(direct.MAX_EMISSIVE_BASES), the others' strengths are part of the cache key")
-    if settings.relightable and not b.relightable:
+    if settings.relightable and not relightable:
         b.warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                           "so there is nothing to keep apart")
-    b.lighting_key = cache_mod.lighting_key(scene, settings, b.geometry_key, b.apart) if b.store else None
-    b.parts = b.store.get("lighting", b.lighting_key) if b.store else None
-    b.emission = direct.emission_weights(scene)  # what scales each emissive material kept apart
+    if cache.store:
+        key = cache_mod.lighting_key(scene, settings, cache.geometry_key, apart)
+        b.cache = dataclasses.replace(cache, lighting_key=key, lighting=cache.store.get("lighting", key))
+    b.lighting = LightingPlan(relightable=relightable, emissive_apart=apart,
+                              emission_weights=direct.emission_weights(scene))  # what scales each material kept apart
 
 
-def _direct(b: _Bake) -> None:
+def _direct(b: BakeState) -> None:
     """Direct light and the gather rays, before the solve: direct light is its source."""
-    scene, settings = b.scene, b.settings
-    if b.parts is not None:  # only light colours or intensities changed: no ray to cast
-        parts = b.parts
-        b.dl = direct.Direct(value=direct.relight(parts, scene.lights.intensity, b.emission),
-                             variance=direct.relight_variance(parts, b.emission), hits=parts.hits, shadow_rays=0,
-                             gather_rays=0, parts=parts,
-                             second=None if parts.second is None else parts.second.relit(b.emission, b.apart))
+    scene, settings, cache, plan = b.scene, b.settings, b.cache, b.lighting
+    if cache.lighting is not None:  # only light colours or intensities changed: no ray to cast
+        parts = cache.lighting
+        emission = plan.emission_weights
+        dl = direct.Direct(value=direct.relight(parts, scene.lights.intensity, emission),
+                           variance=direct.relight_variance(parts, emission), hits=parts.hits, shadow_rays=0,
+                           gather_rays=0, parts=parts,
+                           second=None if parts.second is None else parts.second.relit(emission, plan.emissive_apart))
     else:
-        b.dl = direct.direct(scene, b.tx, b.pt, b.atlas, b.tracer, settings.rays("emitter_samples"),
-                             settings.rays("gather_rays"), b.seeds.gather, b.surf,
-                             keep_parts=b.store is not None or b.relightable, emissive_apart=b.apart)
-        if b.store:
-            b.store.put("lighting", b.lighting_key, dataclasses.replace(b.dl.parts, variance=b.dl.variance,
-                                                                        hits=b.dl.hits, second=b.dl.second))
-    b.source = b.pt.albedo * gather.patch_average(b.pt, b.tx, b.dl.value)
+        dl = direct.direct(scene, b.texels, b.patches, b.atlas, b.tracer, settings.rays("emitter_samples"),
+                           settings.rays("gather_rays"), b.inputs.seeds.gather, b.loaded.surface,
+                           keep_parts=cache.store is not None or plan.relightable, emissive_apart=plan.emissive_apart)
+        if cache.store:
+            cache.store.put("lighting", cache.lighting_key, dataclasses.replace(dl.parts, variance=dl.variance,
+                                                                                hits=dl.hits, second=dl.second))
+    b.direct = DirectOutput(direct_light=dl, source=b.patches.albedo * gather.patch_average(b.patches, b.texels, dl.value))
 
 
-def _form_factors_skip(b: _Bake) -> str | None:
-    if not b.has_lights:
+def _form_factors_skip(b: BakeState) -> str | None:
+    if not b.loaded.has_lights:
         return "no light in the scene"
-    if not (bool((b.pt.albedo.max(1) > 0).any()) and bool((b.source > 0).any())):
+    if not (bool((b.patches.albedo.max(1) > 0).any()) and bool((b.direct.source > 0).any())):
         return "no surface reflects light (albedo 0) or nothing is lit: no bounce to compute"
-    if b.cached is not None and b.cached["form_factors"] is not None:
-        b.ff = dataclasses.replace(b.cached["form_factors"], rays=0)
+    if b.cache.geometry is not None and b.cache.geometry["form_factors"] is not None:
+        b.form_factors = dataclasses.replace(b.cache.geometry["form_factors"], rays=0)
         return f"taken from the cache {b.settings.cache}"
     return None
 
 
-def _form_factors(b: _Bake) -> None:
-    b.ff = formfactors.form_factors(b.pt, b.tx, b.scene, b.atlas, b.tracer, b.settings.rays("ff_rays"),
-                                    b.settings.form_factors, b.seeds.form_factors)
+def _form_factors(b: BakeState) -> None:
+    b.form_factors = formfactors.form_factors(b.patches, b.texels, b.scene, b.atlas, b.tracer, b.settings.rays("ff_rays"),
+                                              b.settings.form_factors, b.inputs.seeds.form_factors)
 
 
-def _store_geometry(b: _Bake) -> None:
+def _store_geometry(b: BakeState) -> None:
     """Keep the geometry stages in the cache (again once form factors exist for an entry without)."""
-    if b.store and (b.cached is None or (b.cached["form_factors"] is None and b.ff is not None)):
-        b.store.put("geometry", b.geometry_key, {"atlas": b.atlas, "texels": b.tx, "patches": b.pt,
-                                                 "form_factors": b.ff})
-    if b.ff is None:  # no bounce: an empty system, and nothing to solve
-        q = len(b.pt)
-        b.ff = FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0, method="none")
-        b.sol = Solution(radiosity=np.zeros_like(b.source), source=b.source, method="none", iterations=0,
-                         history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0,
-                         error_bound=0.0, seconds=0.0)
+    cache = b.cache
+    if cache.store and (cache.geometry is None or (cache.geometry["form_factors"] is None and b.form_factors is not None)):
+        cache.store.put("geometry", cache.geometry_key, {"atlas": b.atlas, "texels": b.texels, "patches": b.patches,
+                                                         "form_factors": b.form_factors})
+    if b.form_factors is None:  # no bounce: an empty system, and nothing to solve
+        q = len(b.patches)
+        b.form_factors = FormFactors(matrix=sp.csr_matrix((q, q), dtype=np.float32), row_sums=np.zeros(q), rays=0,
+                                     method="none")
+        source = b.direct.source
+        b.solved = SolveOutput(solution=Solution(
+            radiosity=np.zeros_like(source), source=source, method="none", iterations=0,
+            history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0, error_bound=0.0, seconds=0.0))
 
 
-def _solve_skip(b: _Bake) -> str | None:
-    if b.ff.method == "none":
-        return b.clock.stages["form_factors"]["reason"]
-    if b.relightable:
-        b.weights = relight_stage.weights(b.scene.lights.intensity, b.dl.parts, b.emission)
-        b.relight_key = cache_mod.relight_key(b.lighting_key, b.settings) if b.store else None
-        b.bases = b.store.get("relight", b.relight_key) if b.store else None
-        b.bases_cached = b.bases is not None
-        if b.bases_cached:
-            return (f"--relightable: each light's solution taken from the cache {b.settings.cache} "
-                    "and recombined for the new intensities")
+def _relight_plan(b: BakeState) -> None:
+    """--relightable: the bases' weights for this bake's intensities, and with --cache the bases
+    themselves of the same lighting, solver and denoising settings."""
+    if not b.lighting.relightable:
+        return
+    weights = relight_stage.weights(b.scene.lights.intensity, b.direct.direct_light.parts, b.lighting.emission_weights)
+    cache = b.cache
+    if cache.store:
+        key = cache_mod.relight_key(cache.lighting_key, b.settings)
+        b.cache = dataclasses.replace(cache, relight_key=key, relight=cache.store.get("relight", key))
+    b.solved = dataclasses.replace(b.solved, weights=weights, bases=b.cache.relight,
+                                   bases_from_cache=b.cache.relight is not None)
+
+
+def _solve_skip(b: BakeState) -> str | None:
+    if b.form_factors.method == "none":
+        return b.inputs.clock.stages["form_factors"]["reason"]
+    if b.solved.bases_from_cache:
+        return (f"--relightable: each light's solution taken from the cache {b.settings.cache} "
+                "and recombined for the new intensities")
     return None
 
 
-def _solve(b: _Bake) -> None:
-    b.solve_started = b.clock.elapsed()
-    if b.relightable:  # each light and emissive material solved (and later denoised) apart: stages.relight
-        b.direct_bases = relight_stage.direct_bases(b.dl.parts)
-        radiosity, summaries = relight_stage.solve_bases(b.ff, b.pt, b.tx, b.direct_bases, b.settings.solver_tolerance,
-                                                         b.settings.solver_max_seconds)
-        b.bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
+def _solve_bases(b: BakeState) -> None:
+    """Each light and emissive material solved (and later denoised) apart: stages.relight."""
+    bases = relight_stage.direct_bases(b.direct.direct_light.parts)
+    radiosity, summaries = relight_stage.solve_bases(b.form_factors, b.patches, b.texels, bases,
+                                                     b.settings.solver_tolerance, b.settings.solver_max_seconds)
+    b.solved = dataclasses.replace(b.solved, direct_bases=bases,
+                                   bases=relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries))
+
+
+def _solve(b: BakeState) -> None:
+    b.solved = dataclasses.replace(b.solved, started_at=b.inputs.clock.elapsed())
+    if b.lighting.relightable:
+        _solve_bases(b)
     else:
-        b.sol = solve.solve(b.ff, b.pt.albedo, b.source, b.pt.area, b.settings.solver_tolerance,
-                            b.settings.solver_max_seconds)
+        s = b.settings
+        b.solved = dataclasses.replace(b.solved, solution=solve.solve(
+            b.form_factors, b.patches.albedo, b.direct.source, b.patches.area, s.solver_tolerance, s.solver_max_seconds))
 
 
-def _relight_solution(b: _Bake) -> None:
+def _relight_solution(b: BakeState) -> None:
     """--relightable: the bases (solved, or from the cache) summed for this bake's lights."""
-    if not b.relightable:
+    if not b.lighting.relightable:
         return
-    if b.weights is None:  # no bounce: each basis's radiosity is zero
-        b.weights = relight_stage.weights(b.scene.lights.intensity, b.dl.parts, b.emission)
-        b.relight_key = cache_mod.relight_key(b.lighting_key, b.settings) if b.store else None
-        b.bases = b.store.get("relight", b.relight_key) if b.store else None
-        b.bases_cached = b.bases is not None
-    if b.bases is None:
-        b.direct_bases = relight_stage.direct_bases(b.dl.parts)
-        radiosity, summaries = relight_stage.solve_bases(b.ff, b.pt, b.tx, b.direct_bases, b.settings.solver_tolerance,
-                                                         b.settings.solver_max_seconds)
-        b.bases = relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries)
-    b.sol = relight_stage.solution(b.bases, b.weights, b.source, b.bases_cached)
+    if b.solved.bases is None:  # no bounce: each basis's radiosity is zero
+        _solve_bases(b)
+    sv = b.solved
+    b.solved = dataclasses.replace(sv, solution=relight_stage.solution(sv.bases, sv.weights, b.direct.source,
+                                                                       sv.bases_from_cache))
 
 
-def _final_gather(b: _Bake) -> None:
-    sol = b.sol
-    if sol.error_bound > b.settings.solver_tolerance:
+def _final_gather(b: BakeState) -> None:
+    sol, settings = b.solved.solution, b.settings
+    if sol.error_bound > settings.solver_tolerance:
         b.warnings.append(f"solver stopped at error bound {sol.error_bound:.2e}, above the tolerance "
-                          f"{b.settings.solver_tolerance:.1e}")
+                          f"{settings.solver_tolerance:.1e}")
     reflected = sol.radiosity  # the system carries reflected light; emission is added back here
-    b.sol = dataclasses.replace(sol, radiosity=reflected + b.pt.emission)
-    patch_indirect = np.asarray(b.ff.matrix.astype(np.float64) @ reflected)
-    b.dl = dataclasses.replace(b.dl, variance=gather.pool_variance(b.pt, b.tx, b.dl.variance))
-    b.gathered = gather.gather(b.tx, b.pt, b.dl, reflected, b.scene.sky, patch_indirect, b.settings.patch_texels)
-    b.reflected = reflected
-    errors.propagated(b)
+    b.solved = dataclasses.replace(b.solved, solution=dataclasses.replace(sol, radiosity=reflected + b.patches.emission))
+    patch_indirect = np.asarray(b.form_factors.matrix.astype(np.float64) @ reflected)
+    dl = b.direct.direct_light
+    dl = dataclasses.replace(dl, variance=gather.pool_variance(b.patches, b.texels, dl.variance))
+    b.direct = dataclasses.replace(b.direct, direct_light=dl)
+    texel_light = gather.gather(b.texels, b.patches, dl, reflected, b.scene.sky, patch_indirect, settings.patch_texels)
+    b.gathered = GatherOutput(texel_light=texel_light, reflected=reflected, propagated=errors.propagated(
+        settings, b.texels, b.patches, dl, b.form_factors, reflected))
 
 
-def _adaptive(b: _Bake) -> None:
+def _adaptive(b: BakeState) -> None:
     """More samples where a texel's estimate is not there yet (stages.adaptive)."""
-    s = b.settings
+    s, g = b.settings, b.gathered
     reason = None
     if s.target <= 0:
         reason = "--target-error 0" if s.target_error is not None else f"{s.quality} quality casts no gather rays to refine"
     elif s.rays("gather_rays") == 0:
         reason = "no gather rays to refine"
-    elif not b.has_lights:
+    elif not b.loaded.has_lights:
         reason = "no light in the scene"
-    elif b.relightable or b.store is not None:
+    elif b.lighting.relightable or b.cache.store is not None:
         reason = ("--cache and --relightable keep the quality's fixed samples, so that a relit bake casts no ray "
                   "and sums its stored lights")
     if reason:
-        seen = adaptive.seen(b.tx) & (b.gathered.value.max(1) > 0)
-        if s.rays("gather_rays") == 0 and b.has_lights:
+        seen = adaptive.seen(b.texels) & (g.texel_light.value.max(1) > 0)
+        if s.rays("gather_rays") == 0 and b.loaded.has_lights:
             # Indirect light interpolated from the patches has no per-texel sample variance: the
             # texels' error is not estimated (a half-width of 0 would claim them exact).
             half = {"median": None, "p95": None, "worst": None,
                     "not_estimated": "no gather rays: indirect light is interpolated from the patches"}
         else:
-            half = errors.half_width_summary(adaptive.half_width(b.gathered, seen), seen)
-        b.adaptive = {"target_error": s.target, "skipped": reason, "half_width": half}
+            half = errors.half_width_summary(adaptive.half_width(g.texel_light, seen), seen)
+        b.gathered = dataclasses.replace(g, adaptive={"target_error": s.target, "skipped": reason, "half_width": half})
         return
-    before = int(b.texel_rays + b.ff.rays + b.gathered.rays["direct"] + b.gathered.rays["gather"])  # the report's
+    dl = b.direct.direct_light
+    before = int(b.sampled.texel_rays + b.form_factors.rays + g.texel_light.rays["direct"]
+                 + g.texel_light.rays["gather"])  # the report's
     budget = s.adaptive_budget(before)
-    refined = adaptive.refine(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.surf, b.gathered, b.dl.punctual,
-                              b.dl.variance, b.reflected, s.target, s.rays("emitter_samples"), s.rays("gather_rays"),
-                              b.seeds.adaptive, budget=budget, denoise=s.denoise_on, hits=b.dl.hits, second=b.dl.second)
-    b.gathered = refined.gathered
-    b.half_width = refined.half_width
-    b.adaptive = adaptive.summary(refined, b.tx, s.target)
+    refined = adaptive.refine(b.scene, b.texels, b.patches, b.atlas, b.tracer, b.loaded.surface, g.texel_light,
+                              dl.punctual, dl.variance, g.reflected, s.target, s.rays("emitter_samples"),
+                              s.rays("gather_rays"), b.inputs.seeds.adaptive, budget=budget, denoise=s.denoise_on,
+                              hits=dl.hits, second=dl.second)
+    b.gathered = dataclasses.replace(g, texel_light=refined.gathered, half_width=refined.half_width,
+                                     adaptive=adaptive.summary(refined, b.texels, s.target))
 
 
-def _gather_done(b: _Bake) -> None:
+def _gather_done(b: BakeState) -> None:
     """The ray stages are done: their threads (and cluster data) go before the denoiser's buffers."""
-    b.gather_done = b.clock.elapsed()
-    if b.propagated is not None:  # the texels' half-widths with the propagated error (the report's)
-        b.half_width_total = gather.total_half_width(b.gathered, b.propagated, b.propagated_probes, adaptive.seen(b.tx))
-    if not b.has_lights:
-        b.clock.skip("gather", "no light in the scene: the lightmap is black")
+    g = b.gathered
+    # the texels' half-widths with the propagated error (the report's)
+    total = gather.total_half_width(g.texel_light, g.propagated.per_texel, g.propagated.probes, adaptive.seen(b.texels))
+    b.gathered = dataclasses.replace(g, done_at=b.inputs.clock.elapsed(), half_width_total=total)
+    if not b.loaded.has_lights:
+        b.inputs.clock.skip("gather", "no light in the scene: the lightmap is black")
     b.tracer.close()
 
 
-def _lightmap(b: _Bake) -> None:
-    settings = b.settings
+def _lightmap(b: BakeState) -> None:
+    settings, sv = b.settings, b.solved
     samples = noise_samples(b.scene, settings)
     filtered = None
-    if b.bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
-        if b.bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
-            b.bases = dataclasses.replace(b.bases, images=relight_stage.denoised_images(
-                b.tx, b.pt, b.atlas, b.dl, b.ff, b.direct_bases, b.bases.radiosity, b.scene.sky, settings.patch_texels,
-                relight_stage.direct_variances(b.dl), samples))
-        filtered = relight_stage.combine_images(b.weights, b.bases.images)
-    b.maps = lightmap.lightmaps(b.tx, b.atlas, b.gathered.value, settings.lightmap_intensity, settings.denoise_on,
-                                b.pt.texel_region, filtered, b.gathered.std_error, samples)
-    if b.store and b.bases is not None and not b.bases_cached:
-        b.store.put("relight", b.relight_key, b.bases)
+    if sv.bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
+        if sv.bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
+            dl = b.direct.direct_light
+            sv = dataclasses.replace(sv, bases=dataclasses.replace(sv.bases, images=relight_stage.denoised_images(
+                b.texels, b.patches, b.atlas, dl, b.form_factors, sv.direct_bases, sv.bases.radiosity, b.scene.sky,
+                settings.patch_texels, relight_stage.direct_variances(dl), samples)))
+            b.solved = sv
+        filtered = relight_stage.combine_images(sv.weights, sv.bases.images)
+    g = b.gathered.texel_light
+    lightmaps = lightmap.lightmaps(b.texels, b.atlas, g.value, settings.lightmap_intensity, settings.denoise_on,
+                                   b.patches.texel_region, filtered, g.std_error, samples)
+    b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
+    if b.cache.store and sv.bases is not None and not sv.bases_from_cache:
+        b.cache.store.put("relight", b.cache.relight_key, sv.bases)
 
 
-def _seams_skip(b: _Bake) -> str | None:
+def _seams_skip(b: BakeState) -> str | None:
     if not b.settings.seams:
         return "--no-seams: charts are not stitched"
-    b.found_seams = seams.live(seams.find(b.scene, b.atlas), b.maps.coverage, b.atlas, b.tx)
-    if len(b.found_seams) == 0:
+    found = seams.live(seams.find(b.scene, b.atlas), b.outputs.lightmaps.coverage, b.atlas, b.texels)
+    b.outputs = dataclasses.replace(b.outputs, found_seams=found)
+    if len(found) == 0:
         return "no chart boundary crosses a smooth surface: nothing to stitch"
     return None
 
 
-def _seams(b: _Bake) -> None:
+def _seams(b: BakeState) -> None:
     """The lightmap made continuous across chart boundaries on smooth surfaces (stages.seams)."""
-    found, lm = b.found_seams, b.maps
+    found, lm = b.outputs.found_seams, b.outputs.lightmaps
     before = seams.measure(lm.images, found, b.atlas, lm.coverage)
-    se = lightmap.images(b.tx, b.atlas, b.gathered.std_error)[0]  # each texel's noise bounds its move
+    se = lightmap.images(b.texels, b.atlas, b.gathered.texel_light.std_error)[0]  # each texel's noise bounds its move
     images = seams.stitch(lm.images, lm.coverage, found, b.atlas, std_error=se)
     after = seams.measure(images, found, b.atlas, lm.coverage)
-    b.maps = lightmap.with_images(images, lm.coverage, b.settings.lightmap_intensity)
-    b.seams = {"edges": found.edges, "points": before["points"], "mean_step_before": before["mean_step"],
+    summary = {"edges": found.edges, "points": before["points"], "mean_step_before": before["mean_step"],
                "p95_before": before["p95_step"], "mean_step_after": after["mean_step"], "p95_after": after["p95_step"],
                "mean_inside": before["mean_inside"], "p95_inside": before["p95_inside"]}
-    if b.directional is not None:  # the directional vectors too, signed (stages.directional)
-        u_before = seams.vector_steps(b.directional.images, found, b.atlas)
+    dirs = b.maps.directional
+    if dirs is not None:  # the directional vectors too, signed (stages.directional)
+        u_before = seams.vector_steps(dirs.images, found, b.atlas)
         # their own noise bounds their moves: the standard error of the luminance's |u| (an upper
         # bound: before the 3 x 3 mean), for each of u's nine channels
-        u_se = lightmap.images(b.tx, b.atlas, b.directional.std_error[:, None])[0]
-        u = seams.stitch(b.directional.images, lm.coverage, found, b.atlas, non_negative=False, std_error=u_se)
+        u_se = lightmap.images(b.texels, b.atlas, dirs.std_error[:, None])[0]
+        u = seams.stitch(dirs.images, lm.coverage, found, b.atlas, non_negative=False, std_error=u_se)
         u_after = seams.vector_steps(u, found, b.atlas)
-        b.directional = directional.with_images(b.directional, u, b.tx)
-        b.seams["directional"] = {"mean_step_before": u_before["mean"], "p95_before": u_before["p95"],
+        b.maps = dataclasses.replace(b.maps, directional=directional.with_images(dirs, u, b.texels))
+        summary["directional"] = {"mean_step_before": u_before["mean"], "p95_before": u_before["p95"],
                                   "mean_step_after": u_after["mean"], "p95_after": u_after["p95"]}
+    b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmap.with_images(images, lm.coverage,
+                                                                              b.settings.lightmap_intensity),
+                                    seams=summary)
 
 
-def _export(b: _Bake) -> None:
-    ao = None if b.ao is None else b.ao.images
-    dirs = None if b.directional is None else {"images": b.directional.images, "encoding": directional.ENCODING,
+def _export(b: BakeState) -> None:
+    settings, m, lightmaps = b.settings, b.maps, b.outputs.lightmaps
+    ao = None if m.ao is None else m.ao.images
+    dirs = None if m.directional is None else {"images": m.directional.images, "encoding": directional.ENCODING,
                                                "channels": list(directional.CHANNELS), "formula": directional.FORMULA}
-    if b.settings.lightmap_format == "ktx2":  # KTX2 sizes are multiples of 4: every atlas grows (report, error maps too)
-        b.atlas, b.maps, ao, dirs = export_stage.pad_to_blocks(b.scene, b.atlas, b.maps, ao, dirs)
-    b.written = export_stage.export(b.scene, b.atlas, b.maps, b.output, b.settings.lightmap_format, b.tx,
-                                    b.settings.fallback_unlit, ao, None if b.probes is None else b.probes.as_json(), dirs)
-    b.written["error_maps"] = []
-    if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
-        h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
-        images = lightmap.images(b.tx, b.atlas, np.repeat(h[:, None], 3, 1))[0]
+    if settings.lightmap_format == "ktx2":  # KTX2 sizes are multiples of 4: every atlas grows (report, error maps too)
+        atlas, lightmaps, ao, dirs = export_stage.pad_to_blocks(b.scene, b.atlas, lightmaps, ao, dirs)
+        b.unwrapped = dataclasses.replace(b.unwrapped, atlas=atlas)
+        b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
+    output = b.inputs.output
+    written = export_stage.export(b.scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
+                                  settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs)
+    b.outputs = dataclasses.replace(b.outputs, written=written)
+    written["error_maps"] = []
+    if settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
+        g = b.gathered
+        h = g.half_width if g.half_width is not None else adaptive.half_width(g.texel_light, adaptive.seen(b.texels))
+        images = lightmap.images(b.texels, b.atlas, np.repeat(h[:, None], 3, 1))[0]
         for k, img in enumerate(images):
-            path = b.output.with_name(f"{b.output.stem}_error{k}.exr")
-            b.written["error_maps"].append(path)  # before it is written: a failed write is removed too
+            path = output.with_name(f"{output.stem}_error{k}.exr")
+            written["error_maps"].append(path)  # before it is written: a failed write is removed too
             write_exr(str(path), img)
 
 
@@ -535,6 +532,7 @@ STEPS = (
     Step("gather", _direct),
     Step("form_factors", _form_factors, skip=_form_factors_skip),
     Step(None, _store_geometry),
+    Step(None, _relight_plan),
     Step("solve", _solve, skip=_solve_skip),
     Step(None, _relight_solution),
     Step("gather", _final_gather),

@@ -267,10 +267,11 @@ def _cluster_info(tracer) -> dict | None:
 
 
 def assemble(b, report_path: Path) -> Report:
-    """The report of a finished bake, from its working state b (run.bake._Bake), paths relative to
-    report_path's folder."""
+    """The report of a finished bake, from its working state b (run.state.BakeState), paths
+    relative to report_path's folder."""
     base = report_path.parent
-    tx, pt, ff, sol, gathered, settings, written = b.tx, b.pt, b.ff, b.sol, b.gathered, b.settings, b.written
+    tx, pt, ff, sol, settings = b.texels, b.patches, b.form_factors, b.solved.solution, b.settings
+    gathered, written, maps, clock = b.gathered.texel_light, b.outputs.written, b.maps, b.inputs.clock
     seen = tx.shown if tx.covered is None else tx.shown & ~tx.covered  # what one sees: not a gap's inside
     value = gathered.value[seen]
     lum = value @ LUMINANCE
@@ -281,18 +282,20 @@ def assemble(b, report_path: Path) -> Report:
     emitted = float((pt.area[:, None] * pt.emission).sum(0) @ LUMINANCE) * np.pi
     absorbed = float((pt.area[:, None] * (1 - pt.albedo) * sol.radiosity).sum(0) @ LUMINANCE) * np.pi
     rays = {"form_factors": int(ff.rays), "gather": int(gathered.rays["gather"]),
-            "direct": int(gathered.rays["direct"]), "texels": int(b.texel_rays),
-            "ao": int(b.ao.rays) if b.ao is not None else 0,
-            "probes": int(b.probes.rays) if b.probes is not None else 0,
-            "directional": int(b.directional.rays) if b.directional is not None else 0}
+            "direct": int(gathered.rays["direct"]), "texels": int(b.sampled.texel_rays),
+            "ao": int(maps.ao.rays) if maps.ao is not None else 0,
+            "probes": int(maps.probes.rays) if maps.probes is not None else 0,
+            "directional": int(maps.directional.rays) if maps.directional is not None else 0}
     rays["total"] = int(sum(rays.values()))
     from lightbake.stages import texels  # here: the report's module imports no stage at start-up
     used = texels.used_share(tx, b.atlas.sizes)
-    relightable = None if b.bases is None else {
-        "bases": len(b.bases.radiosity), "punctual_lights": len(b.scene.lights), "emissive_materials": len(b.apart),
-        "from_cache": b.bases_cached, "denoised_apart": b.bases.images is not None}
+    bases = b.solved.bases
+    relightable = None if bases is None else {
+        "bases": len(bases.radiosity), "punctual_lights": len(b.scene.lights),
+        "emissive_materials": len(b.lighting.emissive_apart), "from_cache": b.solved.bases_from_cache,
+        "denoised_apart": bases.images is not None}
     return Report(
-        input=str(b.input_path),
+        input=str(b.inputs.input_path),
         cluster=_cluster_info(b.tracer),
         output=relative(written["output"], base),
         fallback=relative(written["fallback"], base) if written["fallback"] else None,
@@ -302,19 +305,19 @@ def assemble(b, report_path: Path) -> Report:
                     **({"directional": relative(written["directional"][k], base)} if written.get("directional") else {}),
                     **({"ktx2": relative(written["ktx2"][k], base)} if written.get("ktx2") else {}),
                     "height": int(b.atlas.sizes[k][1]), "used": used[k]} for k, p in enumerate(written["exr"])],
-        intensity=b.maps.intensity,
-        stages=b.clock.table(),
+        intensity=b.outputs.lightmaps.intensity,
+        stages=clock.table(),
         solver={"method": sol.method, "iterations": sol.iterations, "tolerance": settings.solver_tolerance,
                 "residual": sol.residual, "error_bound": sol.error_bound, "seconds": sol.seconds,
                 "history": sol.history},
         error={"solver_error_bound": sol.error_bound,
                "solver_residual": sol.residual,
                "solver_unshot_fraction": sol.history[-1]["unshot"],
-               "solver_reached_at": b.solve_started + sol.seconds,
-               "solver_started_at": b.solve_started,
+               "solver_reached_at": b.solved.started_at + sol.seconds,
+               "solver_started_at": b.solved.started_at,
                "gather_relative_rms_std_error": rel_rms_se,
-               "texel_half_width": b.adaptive["half_width"],
-               "gather_reached_at": b.gather_done,
+               "texel_half_width": b.gathered.adaptive["half_width"],
+               "gather_reached_at": b.gathered.done_at,
                **_error_with_propagated(b, seen),
                "note": "seconds are since the bake started. solver_error_bound bounds max|B - B*| / max|B*|; "
                        "solver_residual is max|r| / max|E|; solver_unshot_fraction is the unshot power over the "
@@ -338,22 +341,22 @@ def assemble(b, report_path: Path) -> Report:
                 "note": "luminous power in scene units (pi x area x radiance); equal only for a closed scene"},
         lightmap_mean_luminance=mean_lum,
         left_out=b.scene.skipped,
-        work_left_out=_work_left_out(tx, pt, ff, sol, b.clock),
+        work_left_out=_work_left_out(tx, pt, ff, sol, clock),
         warnings=b.warnings,
         settings={k: v for k, v in vars(settings).items()},
         seed=settings.seed,
         denoised=settings.denoise_on,
         relightable=relightable,
-        memory_estimate={"bytes": b.memory["bytes"], "limit": b.memory["limit"], "terms": b.memory["terms"]},
-        seams=b.seams,
-        adaptive=b.adaptive,
-        ao=b.ao.summary(b.tx) if b.ao is not None else None,
-        probes=None if b.probes is None else {
-            "path": relative(written["probes"], base), "count": int(len(b.probes.valid)),
-            "valid": int(b.probes.valid.sum()), "spacing": b.probes.spacing, "dims": list(b.probes.dims),
-            "rays_per_probe": b.probes.rays_per_probe, "encoding": "sh9-irradiance"},
-        seconds_total=b.clock.elapsed(),
-        directional=b.directional.summary(b.tx) if b.directional is not None else None,
+        memory_estimate={k: b.unwrapped.memory[k] for k in ("bytes", "limit", "terms")},
+        seams=b.outputs.seams,
+        adaptive=b.gathered.adaptive,
+        ao=maps.ao.summary(tx) if maps.ao is not None else None,
+        probes=None if maps.probes is None else {
+            "path": relative(written["probes"], base), "count": int(len(maps.probes.valid)),
+            "valid": int(maps.probes.valid.sum()), "spacing": maps.probes.spacing, "dims": list(maps.probes.dims),
+            "rays_per_probe": maps.probes.rays_per_probe, "encoding": "sh9-irradiance"},
+        seconds_total=clock.elapsed(),
+        directional=maps.directional.summary(tx) if maps.directional is not None else None,
         texel_density=texels.texel_density(b.scene, b.atlas),
     )
 
@@ -370,15 +373,15 @@ def _error_with_propagated(b, seen) -> dict:
     the time), not_monte_carlo (errors no half-width covers) and coverage_basis (what they mean)."""
     from lightbake.stages import gather
     from lightbake.stages import solve as solve_stage
-    tx = b.tx
-    lit = seen & (b.gathered.value.max(1) > 0)
-    k = b.propagated_probes
-    prop = b.propagated if b.propagated is not None else np.zeros(len(tx))
-    if b.half_width_total is None:
-        b.half_width_total = gather.total_half_width(b.gathered, prop, k, seen)
-    total = b.half_width_total
-    alone = gather.total_half_width(b.gathered, prop, k, seen, gather_error=False)
-    draft = b.dl is not None and b.dl.hits.shape[1] == 0
+    tx, g = b.texels, b.gathered
+    lit = seen & (g.texel_light.value.max(1) > 0)
+    k, prop = g.propagated.probes, g.propagated.per_texel
+    total = g.half_width_total
+    if total is None:
+        total = gather.total_half_width(g.texel_light, prop, k, seen)
+    alone = gather.total_half_width(g.texel_light, prop, k, seen, gather_error=False)
+    dl = b.direct.direct_light if b.direct is not None else None
+    draft = dl is not None and dl.hits.shape[1] == 0
     not_mc = {}
     if draft:
         not_mc["interpolation"] = ("draft: indirect light is interpolated from the patches; its interpolation "
@@ -387,7 +390,7 @@ def _error_with_propagated(b, seen) -> dict:
         not_mc["contact_texels"] = {"count": int((tx.mixed & lit).sum()),
                                     "what": "texels straddling a contact or a gap's edge: their value mixes two "
                                             "sides, an error of the texel's footprint, not of sampling"}
-    return {"propagated": {**_quantiles(alone[lit]), "probes": k, "seconds": b.propagated_seconds,
+    return {"propagated": {**_quantiles(alone[lit]), "probes": k, "seconds": g.propagated.seconds,
                            "method": "first-order propagation: (I - rho F)^-1 applied to random probes of the "
                                      "patch sources' Monte Carlo errors (direct light and form-factor rows)",
                            "degrees_of_freedom": k, "tolerance": solve_stage.PROBE_RTOL},
