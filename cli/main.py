@@ -45,7 +45,7 @@ def _settings(a) -> Settings:
               fallback_unlit=g("fallback", "none") == "unlit", max_memory=g("max_memory", None), sky=g("sky", None),
               cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams),
               ao=g("ao", None), probes=g("probes", None),
-              directional=bool(g("directional", False)))
+              directional=bool(g("directional", False)), light_mode=g("light_mode", d.light_mode))
     if a.threads is not None:
         kw["threads"] = a.threads
     return Settings(**kw)

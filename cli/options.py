@@ -9,6 +9,7 @@ import difflib
 import re
 from importlib.metadata import PackageNotFoundError, version
 
+from lightbake.core.lighting_settings import LIGHT_MODES
 from lightbake.core.settings import ADAPTIVE_SHARE, ANIMATED, FORM_FACTOR_METHODS, LIGHT_UNITS, LIGHTMAP_FORMATS, QUALITY, Settings
 
 DEFAULTS = Settings()
@@ -194,6 +195,12 @@ OPTIONS = [
         choices=ANIMATED, default=DEFAULTS.animated,
         help="what node animations move: static (baked at the pose the nodes store; default) or skip (left out of "
              "the bake, as skinned meshes are); the report's left_out lists them"), True),
+    (_SCENE, ("--light-mode",), dict(
+        default=DEFAULTS.light_mode, metavar="|".join(LIGHT_MODES),
+        help="the mode of punctual lights whose extras say none (a light's extras.lightbake.mode, or Blender's "
+             "lightbake_mode custom property, wins): baked (direct and bounce; default), indirect (bounce only: the "
+             "engine draws the direct light), shadowmask (as indirect, plus visibility; no texture yet), realtime "
+             "(left out)"), True),
     (_SCENE, ("--sky",), dict(
         type=_sky, default=None, metavar="R,G,B|FILE",
         help="a uniform sky of this radiance (emission units), or an equirectangular .exr/.hdr of radiance (+Y up, "

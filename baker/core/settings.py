@@ -10,6 +10,7 @@ import numpy as np
 
 from lightbake.core import tolerances
 from lightbake.core.errors import SettingsError
+from lightbake.core.lighting_settings import DEFAULT_LIGHT_MODE, LIGHT_MODES
 
 # Rays per quality level: form-factor rays per patch, gather rays per texel, emitter (area light)
 # samples per texel. Draft casts no gather rays: texels interpolate the patches' indirect light.
@@ -70,6 +71,7 @@ class Settings:
     ao: float | None = None  # ambient occlusion within this many metres into occlusionTexture (stages.ao); None: none
     probes: float | str | None = None  # light probe grid spacing in metres, or "auto" (stages.probes); None: none
     directional: bool = False  # also an L1 vector per texel for normal maps (stages.directional)
+    light_mode: str = DEFAULT_LIGHT_MODE  # the mode of a light whose extras say none (core.lighting_settings, run.modes)
 
     def __post_init__(self):
         if self.quality not in QUALITY:
@@ -119,6 +121,8 @@ class Settings:
                 isinstance(self.probes, (int, float)) and np.isfinite(self.probes) and self.probes > 0):
             raise SettingsError("settings", f"probe spacing must be 'auto' or a finite number of metres > 0, "
                                             f"not {self.probes!r}")
+        if self.light_mode not in LIGHT_MODES:
+            raise SettingsError("settings", f"light mode must be one of {', '.join(LIGHT_MODES)}, not {self.light_mode!r}")
         if not (0 < self.solver_tolerance < 1):
             raise SettingsError("settings", f"solver tolerance must be in (0, 1), not {self.solver_tolerance}")
 

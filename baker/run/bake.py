@@ -33,7 +33,7 @@ from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
-from lightbake.run import errors, maps, outputs, report, resources
+from lightbake.run import errors, maps, modes, outputs, report, resources
 from lightbake.run.result import BakeResult
 from lightbake.run.state import (
     BakeState,
@@ -152,15 +152,22 @@ def _warn(b: BakeState, message: str, level=logging.WARNING) -> None:
 
 
 def _load(b: BakeState) -> None:
+    """The scene, its lights' modes (run.modes: realtime lights are left out of the scene the
+    stages see) and the sky settings."""
     settings = b.settings
     scene = load.load(b.inputs.input_path, settings.light_units, settings.animated)
     for w in scene.warnings:
         _warn(b, w)
+    light_settings, found = modes.read_light_settings(scene, settings)
+    for w in found:
+        _warn(b, w)
+    light_modes = modes.plan(scene, light_settings)
+    scene = modes.without_realtime(scene, light_modes)
     if isinstance(settings.sky, (str, os.PathLike)):
         scene = dataclasses.replace(scene, environment=environment_map.read_environment(settings.sky))
     elif settings.sky is not None:
         scene = dataclasses.replace(scene, sky=np.asarray(settings.sky, np.float64), environment=None)
-    b.loaded = Loaded(scene=scene)
+    b.loaded = Loaded(scene=scene, light_modes=light_modes)
 
 
 def _rays(b: BakeState) -> None:
@@ -170,9 +177,12 @@ def _rays(b: BakeState) -> None:
     has_lights = (len(scene.lights) > 0 or has_emission or bool((scene.sky > 0).any())
                   or (scene.environment is not None and scene.environment.total > 0))
     if not has_lights:
-        _warn(b, "the scene has no light (no punctual light, emissive surface or sky): baking black", logging.INFO)
+        realtime = int((~b.loaded.light_modes.kept).sum())
+        left_out = f"; its {realtime} realtime light{'s' * (realtime > 1)} left out" if realtime else ""
+        _warn(b, f"the scene has no light (no punctual light, emissive surface or sky{left_out}): baking black",
+              logging.INFO)
     surf = surface.Surface(scene)
-    b.loaded = Loaded(scene=scene, surface=surf, has_lights=has_lights, has_emission=has_emission)
+    b.loaded = dataclasses.replace(b.loaded, scene=scene, surface=surf, has_lights=has_lights, has_emission=has_emission)
     b.tracer = Tracer(scene, b.settings.threads, b.settings.chunk_rays, surf, b.inputs.seeds.tracer)
     b.tracer.cluster = b.inputs.cluster
     for w in enclosed.enclosed_lights(scene, b.tracer):
@@ -264,7 +274,7 @@ def _lighting_from_cache(b: BakeState) -> None:
         b.warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                           "so there is nothing to keep apart")
     if cache.store:
-        key = cache_mod.lighting_key(scene, settings, cache.geometry_key, apart)
+        key = cache_mod.lighting_key(scene, settings, cache.geometry_key, apart, b.loaded.light_modes.mode)
         b.cache = dataclasses.replace(cache, lighting_key=key, lighting=cache.store.get("lighting", key))
     b.lighting = LightingPlan(relightable=relightable, emissive_apart=apart,
                               emission_weights=direct.emission_weights(scene))  # what scales each material kept apart
@@ -273,6 +283,7 @@ def _lighting_from_cache(b: BakeState) -> None:
 def _direct(b: BakeState) -> None:
     """Direct light and the gather rays, before the solve: direct light is its source."""
     scene, settings, cache, plan = b.scene, b.settings, b.cache, b.lighting
+    in_lightmap = b.loaded.light_modes.direct_in_lightmap()
     if cache.lighting is not None:  # only light colours or intensities changed: no ray to cast
         parts = cache.lighting
         emission = plan.emission_weights
@@ -283,11 +294,16 @@ def _direct(b: BakeState) -> None:
     else:
         dl = direct.direct(scene, b.texels, b.patches, b.atlas, b.tracer, settings.rays("emitter_samples"),
                            settings.rays("gather_rays"), b.inputs.seeds.gather, b.loaded.surface,
-                           keep_parts=cache.store is not None or plan.relightable, emissive_apart=plan.emissive_apart)
+                           keep_parts=cache.store is not None or plan.relightable or not in_lightmap.all(),
+                           emissive_apart=plan.emissive_apart)
         if cache.store:
             cache.store.put("lighting", cache.lighting_key, dataclasses.replace(dl.parts, variance=dl.variance,
                                                                                 hits=dl.hits, second=dl.second))
-    b.direct = DirectOutput(direct_light=dl, source=b.patches.albedo * gather.patch_average(b.patches, b.texels, dl.value))
+    # The patches' source has every kept light's direct light (its bounce is baked); the texels
+    # leave out the indirect and shadowmask lights' own (run.modes).
+    b.direct = DirectOutput(direct_light=dl, source=b.patches.albedo * gather.patch_average(b.patches, b.texels, dl.value),
+                            lightmap_direct=modes.lightmap_direct(dl, scene.lights.intensity, in_lightmap,
+                                                                  plan.emission_weights))
 
 
 def _form_factors_skip(b: BakeState) -> str | None:
@@ -383,12 +399,15 @@ def _final_gather(b: BakeState) -> None:
     reflected = sol.radiosity  # the system carries reflected light; emission is added back here
     b.solved = dataclasses.replace(b.solved, solution=dataclasses.replace(sol, radiosity=reflected + b.patches.emission))
     patch_indirect = np.asarray(b.form_factors.matrix.astype(np.float64) @ reflected)
-    dl = b.direct.direct_light
-    dl = dataclasses.replace(dl, variance=gather.pool_variance(b.patches, b.texels, dl.variance))
-    b.direct = dataclasses.replace(b.direct, direct_light=dl)
-    texel_light = gather.gather(b.texels, b.patches, dl, reflected, b.scene.sky, patch_indirect, settings.patch_texels)
+    full, texel = b.direct.direct_light, b.direct.lightmap_direct
+    variance = gather.pool_variance(b.patches, b.texels, full.variance)  # punctual light adds none: one for both
+    dl = dataclasses.replace(full, variance=variance)
+    texel = dl if texel is full else dataclasses.replace(texel, variance=variance)
+    b.direct = dataclasses.replace(b.direct, direct_light=dl, lightmap_direct=texel)
+    texel_light = gather.gather(b.texels, b.patches, texel, reflected, b.scene.sky, patch_indirect, settings.patch_texels)
     b.gathered = GatherOutput(texel_light=texel_light, reflected=reflected, propagated=errors.propagated(
-        settings, b.texels, b.patches, dl, b.form_factors, reflected))
+        settings, b.texels, b.patches, dl, b.form_factors, reflected),
+        withheld=None if texel is dl else dl.value - texel.value)
 
 
 def _adaptive(b: BakeState) -> None:
@@ -415,7 +434,7 @@ def _adaptive(b: BakeState) -> None:
             half = errors.half_width_summary(adaptive.half_width(g.texel_light, seen), seen)
         b.gathered = dataclasses.replace(g, adaptive={"target_error": s.target, "skipped": reason, "half_width": half})
         return
-    dl = b.direct.direct_light
+    dl = b.direct.lightmap_direct
     before = int(b.sampled.texel_rays + b.form_factors.rays + g.texel_light.rays["direct"]
                  + g.texel_light.rays["gather"])  # the report's
     budget = s.adaptive_budget(before)
@@ -425,6 +444,18 @@ def _adaptive(b: BakeState) -> None:
                               hits=dl.hits, second=dl.second)
     b.gathered = dataclasses.replace(g, texel_light=refined.gathered, half_width=refined.half_width,
                                      adaptive=adaptive.summary(refined, b.texels, s.target))
+
+
+def _no_shadowmask_light(b: BakeState) -> str | None:
+    return None if len(b.loaded.light_modes.shadowmask_lights()) else "no shadowmask light"
+
+
+def _shadowmask(b: BakeState) -> None:
+    """The hook of the shadowmask stage: each texel's visibility of the shadowmask lights, with the
+    bake's tracer (run.modes.shadowmask; until that stage lands, a shadowmask light is baked as
+    indirect and nothing is computed here)."""
+    visibility = modes.shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes.shadowmask_lights())
+    b.maps = dataclasses.replace(b.maps, shadowmask=visibility)
 
 
 def _gather_done(b: BakeState) -> None:
@@ -445,8 +476,9 @@ def _lightmap(b: BakeState) -> None:
     if sv.bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
         if sv.bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
             dl = b.direct.direct_light
+            texel_bases = relight_stage.lightmap_bases(sv.direct_bases, b.loaded.light_modes.direct_in_lightmap())
             sv = dataclasses.replace(sv, bases=dataclasses.replace(sv.bases, images=relight_stage.denoised_images(
-                b.texels, b.patches, b.atlas, dl, b.form_factors, sv.direct_bases, sv.bases.radiosity, b.scene.sky,
+                b.texels, b.patches, b.atlas, dl, b.form_factors, texel_bases, sv.bases.radiosity, b.scene.sky,
                 settings.patch_texels, relight_stage.direct_variances(dl), samples)))
             b.solved = sv
         filtered = relight_stage.combine_images(sv.weights, sv.bases.images)
@@ -504,7 +536,9 @@ def _export(b: BakeState) -> None:
         b.unwrapped = dataclasses.replace(b.unwrapped, atlas=atlas)
         b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
     output = b.inputs.output
-    written = export_stage.export(b.scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
+    scene = b.scene  # the output's lights say their modes (run.modes.with_light_modes)
+    scene = dataclasses.replace(scene, document=modes.with_light_modes(scene.document, b.loaded.light_modes))
+    written = export_stage.export(scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
                                   settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs)
     b.outputs = dataclasses.replace(b.outputs, written=written)
     written["error_maps"] = []
@@ -540,6 +574,7 @@ STEPS = (
     Step("ao", maps.ao, skip=maps.ao_skip),
     Step("probes", maps.probes, skip=maps.probes_skip),
     Step("directional", maps.directional, skip=maps.directional_skip),
+    Step(None, _shadowmask, skip=_no_shadowmask_light),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),

@@ -9,7 +9,7 @@ Two entries per scene, each under a SHA-256 key:
   emitters', the environment's and the gather rays' parts, and the gather rays' hits. The key
   hashes the geometry key, where the lights are and how they spread (kind, position, direction,
   cones, range, spot model), but not their colours or intensities; and the emission, sky and
-  environment, and the gather settings. With `--relightable`, the emission of the emissive
+  environment, the gather settings, and each light's mode (run.modes). With `--relightable`, the emission of the emissive
   materials kept apart (direct.emissive_bases) is left out too: only which they are counts.
 - relight (with `--relightable`): each punctual light's and emissive material's radiosity and
   denoised lightmap apart (stages.relight), under the lighting key and the solver and denoising
@@ -84,9 +84,11 @@ def geometry_key(scene, settings) -> str:
               scene.instances.lightmapped, scene.front_triangles, scene.twin, shaping).hexdigest()
 
 
-def lighting_key(scene, settings, geometry: str, apart=()) -> str:
+def lighting_key(scene, settings, geometry: str, apart=(), light_modes=None) -> str:
     """apart: the emissive materials direct.direct keeps apart (--relightable, direct.emissive_bases):
-    they count by which they are, not by their emission (their parts are at unit emission)."""
+    they count by which they are, not by their emission (their parts are at unit emission).
+    light_modes: (k,) each of the file's lights' mode (run.modes; --light-mode and the extras),
+    which decides which lights the scene keeps and which direct light the lightmap takes."""
     li = scene.lights
     env = scene.environment
     emission = scene.materials.emission
@@ -97,7 +99,8 @@ def lighting_key(scene, settings, geometry: str, apart=()) -> str:
     return _h(geometry, li.kind, li.position, li.direction, li.range, li.inner_cone, li.outer_cone, li.spot_model,
               emission, _maps_digest(scene.materials.maps, True, apart), scene.sky,
               None if env is None else (env.image, env.rotation),
-              [settings.rays("gather_rays"), settings.rays("emitter_samples"), settings.seed]).hexdigest()
+              [settings.rays("gather_rays"), settings.rays("emitter_samples"), settings.seed],
+              None if light_modes is None else np.asarray(light_modes, np.int8)).hexdigest()
 
 
 def relight_key(lighting: str, settings) -> str:

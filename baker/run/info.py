@@ -11,6 +11,7 @@ from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
 from lightbake.io import load
 from lightbake.rays.tracer import Tracer
+from lightbake.run import modes
 from lightbake.stages import ao, directional, patches, probes, sides, surface, texels, unwrap
 
 
@@ -19,6 +20,7 @@ def describe(path: str | Path, settings: Settings) -> dict:
     runs them (load, sides, unwrap, texels, patches: seconds where the light stages take minutes),
     so the atlases, texels and patches are the bake's own; the rays are estimated from them."""
     scene = load.load(path, settings.light_units, settings.animated)
+    light_modes = modes.plan(scene, modes.read_light_settings(scene, settings)[0])
     seeds = Seeds.of(settings.seed)
     surf = surface.Surface(scene)
     tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, seeds.tracer)
@@ -64,6 +66,7 @@ def describe(path: str | Path, settings: Settings) -> dict:
                           **_maps_rays(scene, settings, texel_count, bool(emissive.any()), len(kinds))},
         "quality": settings.quality,
         "left_out": scene.skipped,
+        "light_modes": light_modes.report(),
     }
 
 
@@ -99,6 +102,8 @@ def format_text(f: dict) -> str:
              f"{f['texel_density']['p95']:.4g}",
              f"  {f['texels_estimate']} texels and {f['patches_estimate']} patches (the bake's geometry stages run); "
              f"{f['quality']} quality casts about {sum(f['rays_estimate'].values()) / 1e6:.2f} M rays"]
+    if f.get("light_modes"):
+        lines.append("  light modes: " + ", ".join(f"{x['name']}: {x['mode']} ({x['mode_from']})" for x in f["light_modes"]))
     for x in f["left_out"]:
         lines.append(f"  left out: {x['what']}: {x['reason']}")
     return "\n".join(lines)

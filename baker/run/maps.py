@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from lightbake.run import modes
 from lightbake.stages import ao as ao_stage
 from lightbake.stages import directional as directional_stage
 from lightbake.stages import probes as probes_stage
@@ -34,9 +35,9 @@ def probes_skip(b) -> str | None:
 
 
 def probes(b) -> None:
-    """Light probes lit by the gathered lightmap (stages.probes)."""
+    """Light probes lit by the gathered light, every kept light's direct light in (stages.probes)."""
     spacing = None if b.settings.probes == "auto" else float(b.settings.probes)
-    probes = probes_stage.probes(b.scene, b.texels, b.patches, b.atlas, b.tracer, b.gathered.texel_light.value, spacing,
+    probes = probes_stage.probes(b.scene, b.texels, b.patches, b.atlas, b.tracer, b.gathered.surface_value(), spacing,
                                  probes_stage.RAYS[b.settings.quality], b.inputs.seeds.probes)
     b.maps = dataclasses.replace(b.maps, probes=probes)
 
@@ -48,9 +49,15 @@ def directional_skip(b) -> str | None:
 
 
 def directional(b) -> None:
-    """Each texel's L1 vector for normal maps, lit by the gathered lightmap (stages.directional)."""
+    """Each texel's L1 vector for normal maps (stages.directional): the punctual lights whose direct
+    light the lightmap holds (not the indirect and shadowmask ones: run.modes), the bounce off
+    surfaces as they are lit whole."""
     q = b.settings.quality
-    vectors = directional_stage.directional(b.scene, b.texels, b.patches, b.atlas, b.tracer, b.gathered.texel_light.value,
+    scene = b.scene
+    in_lightmap = b.loaded.light_modes.direct_in_lightmap()
+    if not in_lightmap.all():
+        scene = dataclasses.replace(scene, lights=modes.subset_lights(scene.lights, in_lightmap))
+    vectors = directional_stage.directional(scene, b.texels, b.patches, b.atlas, b.tracer, b.gathered.surface_value(),
                                             directional_stage.RAYS[q], directional_stage.EMITTER_SAMPLES[q],
                                             b.inputs.seeds.directional)
     b.maps = dataclasses.replace(b.maps, directional=vectors)

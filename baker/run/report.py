@@ -135,7 +135,9 @@ class Report:
     each lightmaps entry's directional: the OUT_lightmapK_dir.exr path; each lightmaps entry's used:
     the share of the atlas's texels its triangles touch (stages.texels.used_share); texel_density:
     {median, p05, p95, units "texels per metre"}, per lightmapped triangle weighted by its world
-    area (stages.texels.texel_density)."""
+    area (stages.texels.texel_density); lights: per punctual light {name, mode (baked, indirect,
+    shadowmask, realtime), mode_from (settings, light, node, default), channel (its shadowmask
+    channel, None), fallback (why it did not get its mode, None)} (run.modes)."""
 
     input: str
     cluster: dict | None
@@ -173,6 +175,7 @@ class Report:
     seconds_total: float
     directional: dict | None = None
     texel_density: dict | None = None
+    lights: list | None = None
 
     def as_dict(self) -> dict:
         """The JSON's dict (shallow: the keys' values as they are)."""
@@ -358,6 +361,7 @@ def assemble(b, report_path: Path) -> Report:
         seconds_total=clock.elapsed(),
         directional=maps.directional.summary(tx) if maps.directional is not None else None,
         texel_density=texels.texel_density(b.scene, b.atlas),
+        lights=b.loaded.light_modes.report(),
     )
 
 

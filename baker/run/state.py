@@ -35,12 +35,14 @@ class Loaded:
     """The load's outputs (after the sides stage's back faces and the --sky settings): scene
     (core.data.Scene), surface (stages.surface.Surface of it, for the ray stages), has_lights (any
     punctual light, emissive surface, sky or environment), has_emission (any emissive triangle of
-    non-zero area)."""
+    non-zero area), light_modes (run.modes.LightModes: every light of the file, realtime ones too;
+    the scene holds the others only)."""
 
     scene: object
     surface: object = None
     has_lights: bool = False
     has_emission: bool = False
+    light_modes: object = None
 
 
 @dataclass(frozen=True)
@@ -95,10 +97,13 @@ class DirectOutput:
     """The direct light's outputs: direct_light (stages.direct.Direct: (t, 3) irradiance / pi per
     texel, its variance, the gather rays' hits; the final gather replaces its variance with the
     patch-pooled one), source ((q, 3) float64 albedo x the patch mean of the direct light: the
-    radiosity system's right-hand side)."""
+    radiosity system's right-hand side), lightmap_direct (the Direct the lightmap's texels take:
+    direct_light without the direct term of the indirect and shadowmask lights, run.modes; the same
+    object where every light is baked)."""
 
     direct_light: object
     source: np.ndarray
+    lightmap_direct: object = None
 
 
 @dataclass(frozen=True)
@@ -134,7 +139,8 @@ class GatherOutput:
     propagated (PropagatedError), adaptive (the report's adaptive sampling dict), half_width ((t,)
     each texel's relative 95% half-width after adaptive sampling, None when it did not run),
     half_width_total ((t,) the gather's and the propagated half-width together), done_at (seconds
-    since the bake started when the ray stages ended)."""
+    since the bake started when the ray stages ended), withheld ((t, 3) the direct light of the
+    indirect and shadowmask lights, which the lightmap leaves out; None where it leaves none out)."""
 
     texel_light: object
     reflected: np.ndarray
@@ -143,17 +149,27 @@ class GatherOutput:
     half_width: np.ndarray | None = None
     half_width_total: np.ndarray | None = None
     done_at: float = 0.0
+    withheld: np.ndarray | None = None
+
+    def surface_value(self) -> np.ndarray:
+        """(t, 3) the texels' whole irradiance / pi, every kept light's direct light in: what a
+        ray that meets the surface sees reflected (the probes', the directional vectors'
+        bounce); the lightmap's value where every light is baked."""
+        value = self.texel_light.value
+        return value if self.withheld is None else value + self.withheld
 
 
 @dataclass(frozen=True)
 class MapsOutput:
     """The maps beyond the lightmap (run.maps), each None unless asked for: ao
     (stages.ao.Occlusion), probes (stages.probes.Probes), directional (stages.directional.Directional;
-    the seams stage replaces its images)."""
+    the seams stage replaces its images), shadowmask (the shadowmask stage's visibility of the
+    shadowmask lights: run.modes.shadowmask, None until that stage is part of the bake)."""
 
     ao: object = None
     probes: object = None
     directional: object = None
+    shadowmask: object = None
 
 
 @dataclass(frozen=True)

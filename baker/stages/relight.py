@@ -57,6 +57,19 @@ def direct_bases(parts: DirectParts) -> list:
     return [rest] + [unit / live for unit in parts.punctual_unit] + list(parts.emissive)
 
 
+def lightmap_bases(direct: list, in_lightmap: np.ndarray) -> list:
+    """The bases' direct light (direct_bases' order) as the lightmap's texels take it: each punctual
+    light outside in_lightmap ((k,) bool: run.modes' indirect and shadowmask lights) without its
+    own direct term (zeros), so that its basis's lightmap is its bounce alone; its radiosity is
+    still solved from its whole direct light. The same list where every light is in."""
+    in_lightmap = np.asarray(in_lightmap, bool)
+    if in_lightmap.all():
+        return direct
+    k = len(in_lightmap)
+    return [direct[0]] + [d if keep else np.zeros_like(d) for d, keep in zip(direct[1:1 + k], in_lightmap)] \
+        + list(direct[1 + k:])
+
+
 def direct_variances(dl) -> list:
     """Variance of the mean (t, 3) of each basis's direct light (direct_bases' order), for the
     denoiser's bound: the rest's Monte Carlo parts, none for punctual lights (their shadow rays
