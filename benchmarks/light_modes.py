@@ -27,8 +27,7 @@ MODES = ROOT / "fixtures" / "blender" / "modes.glb"
 
 def strip_modes(src: Path, dst: Path) -> Path:
     doc = gl.GLTF2().load(str(src))
-    for h in list(doc.extensions["KHR_lights_punctual"]["lights"]) + [n.__dict__ for n in doc.nodes]:
-        extras = h.get("extras")
+    for extras in [d.get("extras") for d in doc.extensions["KHR_lights_punctual"]["lights"]] + [n.extras for n in doc.nodes]:
         if isinstance(extras, dict):
             extras.pop("lightbake_mode", None)
             if isinstance(extras.get("lightbake"), dict):

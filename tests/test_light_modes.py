@@ -3,6 +3,7 @@
 (left out); `--light-mode` for lights that say nothing; the report's `lights`; the output's
 `extras.lightbake.mode`."""
 
+import dataclasses
 import hashlib
 from pathlib import Path
 
@@ -28,9 +29,8 @@ S = Settings(quality="medium", resolution=32, ff_rays=64, gather_rays=16, emitte
 def _strip_modes(src, dst):
     """src with every light's and node's mode key removed: each light then takes --light-mode."""
     doc = gl.GLTF2().load(str(src))
-    holders = [d for d in doc.extensions["KHR_lights_punctual"]["lights"]] + [n.__dict__ for n in doc.nodes]
-    for h in holders:
-        extras = h.get("extras")
+    extras_of = [d.get("extras") for d in doc.extensions["KHR_lights_punctual"]["lights"]] + [n.extras for n in doc.nodes]
+    for extras in extras_of:
         if isinstance(extras, dict):
             extras.pop("lightbake_mode", None)
             if isinstance(extras.get("lightbake"), dict):
@@ -45,7 +45,7 @@ def _own_direct(result, names):
     scene = result.scene
     keep = np.array([n in names for n in scene.lights.names])
     assert keep.sum() == len(names)
-    only = type(scene)(**{**scene.__dict__, "lights": subset_lights(scene.lights, keep)})
+    only = dataclasses.replace(scene, lights=subset_lights(scene.lights, keep))
     tracer = Tracer(scene, 2, 1 << 16, surface.Surface(scene), 0)
     try:
         value, _ = direct.punctual(only, result.texels, tracer)
@@ -181,3 +181,29 @@ def test_the_output_says_each_lights_mode_and_reads_back(tmp_path, capsys):
     assert main(["info", str(MODES), "--resolution", "24", "--quality", "draft"]) == 0
     text = capsys.readouterr().out
     assert "Desk lamp: indirect (node)" in text and "Window sun: baked (light)" in text
+
+
+def test_relightable_bases_take_the_modes_and_the_modes_are_in_the_cache_key(tmp_path):
+    """--relightable denoises each light's lightmap apart: an indirect light's basis image is its
+    bounce alone (relight.lightmap_bases). The modes are in the lighting (and so the relight) cache
+    key: the all-baked file after the modes one takes the geometry from the cache but bakes its
+    own bases, the same bytes as a bake without the cache."""
+    all_baked = _strip_modes(MODES, tmp_path / "all_baked.glb")
+    s = S.replace(relightable=True, denoise=True, target_error=0.0)
+    cache = str(tmp_path / "cache")
+    relit = bake(MODES, tmp_path / "relit" / "o.glb", s.replace(cache=cache))
+    plain = bake(MODES, tmp_path / "plain" / "o.glb", s.replace(relightable=False))
+    warm = bake(all_baked, tmp_path / "warm" / "o.glb", s.replace(cache=cache))
+    cold = bake(all_baked, tmp_path / "cold" / "o.glb", s)
+    assert relit.report["relightable"]["denoised_apart"] and relit.report["relightable"]["punctual_lights"] == 3
+    exr = [k for k in _files(tmp_path / "cold") if k.endswith(".exr")]
+    assert exr and all(_files(tmp_path / "warm")[k] == _files(tmp_path / "cold")[k] for k in exr)
+    assert any(s["name"] == "unwrap" and s["skipped"] for s in warm.report["stages"])  # the geometry was a hit
+
+    def mean(r):
+        return np.mean([img[c] @ LUMINANCE for img, c in zip(r.lightmaps.images, r.lightmaps.coverage)])
+    # Denoised per basis or whole, the same light within the denoiser's own change (it moves a
+    # texel by at most about its noise band, lightmap.noise_band: a few percent at these samples);
+    # the lamps' direct light is two thirds of the all-baked lightmap: far outside that.
+    assert abs(mean(relit) - mean(plain)) < 0.05 * mean(plain)
+    assert mean(cold) > 1.5 * mean(relit)

@@ -33,7 +33,7 @@ from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
 from lightbake.run import cache as cache_mod
-from lightbake.run import errors, maps, modes, outputs, report, resources
+from lightbake.run import errors, maps, modes, outputs, relightable, report, resources
 from lightbake.run.result import BakeResult
 from lightbake.run.state import (
     BakeState,
@@ -111,7 +111,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
     except BaseException:
         # Interrupted (SIGINT, SIGTERM) or failed after the export: an output without its report is
         # a partial output too, so nothing of this bake stays.
-        _remove_written(b.outputs.written)
+        outputs.remove_written(b.outputs.written)
         raise
     finally:
         if b.tracer is not None:
@@ -338,20 +338,6 @@ def _store_geometry(b: BakeState) -> None:
             history=[{"seconds": 0.0, "residual": 0.0, "unshot": 0.0}], residual=0.0, error_bound=0.0, seconds=0.0))
 
 
-def _relight_plan(b: BakeState) -> None:
-    """--relightable: the bases' weights for this bake's intensities, and with --cache the bases
-    themselves of the same lighting, solver and denoising settings."""
-    if not b.lighting.relightable:
-        return
-    weights = relight_stage.weights(b.scene.lights.intensity, b.direct.direct_light.parts, b.lighting.emission_weights)
-    cache = b.cache
-    if cache.store:
-        key = cache_mod.relight_key(cache.lighting_key, b.settings)
-        b.cache = dataclasses.replace(cache, relight_key=key, relight=cache.store.get("relight", key))
-    b.solved = dataclasses.replace(b.solved, weights=weights, bases=b.cache.relight,
-                                   bases_from_cache=b.cache.relight is not None)
-
-
 def _solve_skip(b: BakeState) -> str | None:
     if b.form_factors.method == "none":
         return b.inputs.clock.stages["form_factors"]["reason"]
@@ -361,34 +347,14 @@ def _solve_skip(b: BakeState) -> str | None:
     return None
 
 
-def _solve_bases(b: BakeState) -> None:
-    """Each light and emissive material solved (and later denoised) apart: stages.relight."""
-    bases = relight_stage.direct_bases(b.direct.direct_light.parts)
-    radiosity, summaries = relight_stage.solve_bases(b.form_factors, b.patches, b.texels, bases,
-                                                     b.settings.solver_tolerance, b.settings.solver_max_seconds)
-    b.solved = dataclasses.replace(b.solved, direct_bases=bases,
-                                   bases=relight_stage.Bases(radiosity=radiosity, images=None, solutions=summaries))
-
-
 def _solve(b: BakeState) -> None:
     b.solved = dataclasses.replace(b.solved, started_at=b.inputs.clock.elapsed())
     if b.lighting.relightable:
-        _solve_bases(b)
+        relightable.solve_bases(b)
     else:
         s = b.settings
         b.solved = dataclasses.replace(b.solved, solution=solve.solve(
             b.form_factors, b.patches.albedo, b.direct.source, b.patches.area, s.solver_tolerance, s.solver_max_seconds))
-
-
-def _relight_solution(b: BakeState) -> None:
-    """--relightable: the bases (solved, or from the cache) summed for this bake's lights."""
-    if not b.lighting.relightable:
-        return
-    if b.solved.bases is None:  # no bounce: each basis's radiosity is zero
-        _solve_bases(b)
-    sv = b.solved
-    b.solved = dataclasses.replace(sv, solution=relight_stage.solution(sv.bases, sv.weights, b.direct.source,
-                                                                       sv.bases_from_cache))
 
 
 def _final_gather(b: BakeState) -> None:
@@ -444,18 +410,6 @@ def _adaptive(b: BakeState) -> None:
                               hits=dl.hits, second=dl.second)
     b.gathered = dataclasses.replace(g, texel_light=refined.gathered, half_width=refined.half_width,
                                      adaptive=adaptive.summary(refined, b.texels, s.target))
-
-
-def _no_shadowmask_light(b: BakeState) -> str | None:
-    return None if len(b.loaded.light_modes.shadowmask_lights()) else "no shadowmask light"
-
-
-def _shadowmask(b: BakeState) -> None:
-    """The hook of the shadowmask stage: each texel's visibility of the shadowmask lights, with the
-    bake's tracer (run.modes.shadowmask; until that stage lands, a shadowmask light is baked as
-    indirect and nothing is computed here)."""
-    visibility = modes.shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes.shadowmask_lights())
-    b.maps = dataclasses.replace(b.maps, shadowmask=visibility)
 
 
 def _gather_done(b: BakeState) -> None:
@@ -566,15 +520,15 @@ STEPS = (
     Step("gather", _direct),
     Step("form_factors", _form_factors, skip=_form_factors_skip),
     Step(None, _store_geometry),
-    Step(None, _relight_plan),
+    Step(None, relightable.plan),
     Step("solve", _solve, skip=_solve_skip),
-    Step(None, _relight_solution),
+    Step(None, relightable.solution),
     Step("gather", _final_gather),
     Step("gather", _adaptive),
     Step("ao", maps.ao, skip=maps.ao_skip),
     Step("probes", maps.probes, skip=maps.probes_skip),
     Step("directional", maps.directional, skip=maps.directional_skip),
-    Step(None, _shadowmask, skip=_no_shadowmask_light),
+    Step(None, modes.shadowmask_step, skip=modes.shadowmask_skip),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),
@@ -590,18 +544,6 @@ def noise_samples(scene, settings: Settings) -> int:
     if scene.environment is not None or bool((scene.materials.emission[scene.material] > 0).any()):
         counts.append(settings.rays("emitter_samples"))
     return min([n for n in counts if n > 0], default=0)
-
-
-def _remove_written(written: dict | None) -> None:
-    """Every file the export wrote (the output, its .bin, the fallback, the probes, the EXRs)."""
-    if written is None:
-        return
-    for p in [written["output"], written.get("fallback"), written.get("probes"), *written["exr"],
-              *written.get("error_maps", []), *written.get("directional", []), *written.get("ktx2", [])]:
-        if p:
-            Path(p).unlink(missing_ok=True)
-    if Path(written["output"]).suffix.lower() == ".gltf":
-        Path(written["output"]).with_suffix(".bin").unlink(missing_ok=True)
 
 
 __all__ = ["bake", "default_output", "noise_samples", "BakeError", "BakeResult", "STEPS"]

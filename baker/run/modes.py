@@ -145,6 +145,17 @@ def shadowmask(texels, tracer, scene, lights: np.ndarray):
     return None
 
 
+def shadowmask_skip(b) -> str | None:
+    return None if len(b.loaded.light_modes.shadowmask_lights()) else "no shadowmask light"
+
+
+def shadowmask_step(b) -> None:
+    """The bake's step that calls the shadowmask stage's hook (`shadowmask`) with the texels, the
+    tracer (still open: before the gather's end) and the shadowmask lights; b is run.bake's state."""
+    visibility = shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes.shadowmask_lights())
+    b.maps = dataclasses.replace(b.maps, shadowmask=visibility)
+
+
 def with_light_modes(document, modes: LightModes):
     """A copy of the output's source document in which every light whose mode is not baked says
     it: `extras.lightbake.mode` on its KHR_lights_punctual light (merged into the extras it has), or,

@@ -76,3 +76,15 @@ def refuse_overwriting(jobs: list) -> None:
             if f.parent == folder and pattern.fullmatch(f.name):
                 raise InputError(STAGE, f"{src}: the bake into {out} would overwrite {f.name}, which {first.name} "
                                         "reads; name another output (-o)")
+
+
+def remove_written(written: dict | None) -> None:
+    """Every file the export wrote (the output, its .bin, the fallback, the probes, the EXRs)."""
+    if written is None:
+        return
+    for p in [written["output"], written.get("fallback"), written.get("probes"), *written["exr"],
+              *written.get("error_maps", []), *written.get("directional", []), *written.get("ktx2", [])]:
+        if p:
+            Path(p).unlink(missing_ok=True)
+    if Path(written["output"]).suffix.lower() == ".gltf":
+        Path(written["output"]).with_suffix(".bin").unlink(missing_ok=True)
