@@ -203,7 +203,7 @@ def test_relightable_bases_take_the_modes_and_the_modes_are_in_the_cache_key(tmp
     def mean(r):
         return np.mean([img[c] @ LUMINANCE for img, c in zip(r.lightmaps.images, r.lightmaps.coverage)])
     # Denoised per basis or whole, the same light within the denoiser's own change (it moves a
-    # texel by at most about its noise band, lightmap.noise_band: a few percent at these samples);
+    # texel by at most about its noise band, lightmap.noise_band; its mean, by far less: 2%);
     # the lamps' direct light is two thirds of the all-baked lightmap: far outside that.
-    assert abs(mean(relit) - mean(plain)) < 0.05 * mean(plain)
+    assert abs(mean(relit) - mean(plain)) < 0.02 * mean(plain)  # measured 0.1%
     assert mean(cold) > 1.5 * mean(relit)
