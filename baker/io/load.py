@@ -28,7 +28,7 @@ import pygltflib as gl
 from lightbake.core import tolerances
 from lightbake.core.data import Instances, Scene
 from lightbake.core.errors import InputError
-from lightbake.core.lighting_settings import NODE_DEFAULTS
+from lightbake.core.lighting_settings import DEFAULT_LIGHT_MODE, NODE_DEFAULTS
 from lightbake.io import draco, gltfdoc, objcheck
 from lightbake.io.gltf_accessors import Reader, triangles
 from lightbake.io.gltf_animation import moving_nodes
@@ -43,10 +43,12 @@ log = logging.getLogger(__name__)
 STAGE = "load"
 
 
-def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "static", object_rules=()) -> Scene:
+def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "static", object_rules=(),
+         light_mode: str = DEFAULT_LIGHT_MODE) -> Scene:
     """Read a .glb, .gltf, .obj or .ply file into a Scene. light_units: see light_convention;
     animated: static (what node animations move is baked at the stored pose) or skip (left out);
-    object_rules: a --settings file's [[objects]] rules (Settings.object_rules), over the extras."""
+    object_rules: a --settings file's [[objects]] rules (Settings.object_rules), over the extras;
+    light_mode: the mode of a light whose extras say none (Settings.light_mode, --light-mode)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(STAGE, f"{path}: no such file")
@@ -60,7 +62,8 @@ def load(path: str | os.PathLike, light_units: str = "auto", animated: str = "st
         doc = document_from_trimesh(path)
     else:
         raise InputError(STAGE, f"{path}: unsupported file type {suffix!r} (use .glb, .gltf, .obj or .ply)")
-    return scene_from_document(doc, path, light_units, meshopt_views=views, animated=animated, object_rules=object_rules)
+    return scene_from_document(doc, path, light_units, meshopt_views=views, animated=animated, object_rules=object_rules,
+                               light_mode=light_mode)
 
 
 @dataclass
@@ -89,9 +92,9 @@ class _Primitive:
 
 
 def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", meshopt_views: int = 0,
-                        animated: str = "static", object_rules=()) -> Scene:
+                        animated: str = "static", object_rules=(), light_mode: str = DEFAULT_LIGHT_MODE) -> Scene:
     """Flatten a document (buffers merged into one blob) into world-space triangles. meshopt_views:
-    how many compressed buffer views the reading decoded (for the report); animated, object_rules:
+    how many compressed buffer views the reading decoded (for the report); animated, object_rules, light_mode:
     see load. The lighting settings of issue 29 (io.gltf_settings) go on Scene.lighting; a node
     with static = false is left out here, as a moving mesh is."""
     convention = light_convention(doc, light_units)
@@ -111,7 +114,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
     if animated == "skip":
         nodes = [(i, w) for i, w in nodes if i not in moved]
     # after the walk (GPU instances inherit their parent's settings), with the nodes read_lights lists lights in
-    lighting, lighting_warnings = read_lighting_settings(doc, path, nodes, list(object_rules))
+    lighting, lighting_warnings = read_lighting_settings(doc, path, nodes, list(object_rules), light_mode)
     skipped = notes + [{"what": f"extension {e}", "reason": "not understood by lightbake and not required: "
                 "ignored, kept in the output as it was"} for e in (doc.extensionsUsed or []) if e not in SUPPORTED_EXTENSIONS]
     prims = list(_primitives(doc, path, reader, nodes, skipped, lighting.nodes.static))
