@@ -40,7 +40,7 @@ MATERIAL_KEYS = ("layer",)
 # again, so that a baked file can be baked anew.
 OUTPUT_KEYS = {"material": ("lightmap", "texCoord", "encoding", "rgbm_range", "decode", "directional", "shadowmask",
                             "layers"),
-               "light": ("shadowmask_channel",), "node": ()}
+               "light": ("shadowmask_channel",), "node": ("shadowmask_channel",)}
 # A node's defaults: lightmapped, baked, casting shadows, at the atlas's own density.
 NODE_DEFAULTS = {"lightmap": True, "static": True, "cast_shadows": True, "scale": 1.0}
 BOOLEAN_KEYS = ("lightmap", "static", "cast_shadows")

@@ -24,6 +24,11 @@ def dilate(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray | None = 
     beside covered ones first takes its own chart's light (own_ring), then push-pull fills the rest."""
     if coverage.all() or not coverage.any():
         return image.copy()
+    if image.shape[2] != 3:  # push-pull needs RGBA (alpha = coverage): three channels at a time, each alike
+        c = image.shape[2]
+        wide = np.concatenate([image, np.zeros(image.shape[:2] + (-c % 3,), image.dtype)], 2)
+        parts = [dilate(wide[..., s:s + 3], coverage, charts) for s in range(0, wide.shape[2], 3)]
+        return np.concatenate(parts, 2)[..., :c]
     if charts is not None:
         ring, ring_value = own_ring(image, coverage, charts)
         image = np.where(ring[..., None], ring_value, image)
@@ -81,6 +86,16 @@ def encode_occlusion(occlusion: np.ndarray) -> bytes:
     q = np.round(np.clip(occlusion, 0.0, 1.0) * 255.0).astype(np.uint8)
     buf = io.BytesIO()
     Image.fromarray(np.repeat(q[..., None], 3, 2), "RGB").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+def encode_shadowmask(image: np.ndarray) -> bytes:
+    """8-bit linear RGBA PNG bytes of an (H, W, 4) shadowmask (stages.shadowmask: a light's
+    visibility in [0, 1] per channel), byte = round(255 v): no sRGB curve, no gamma chunk."""
+    from PIL import Image
+    q = np.round(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(q), "RGBA").save(buf, format="PNG", optimize=False)
     return buf.getvalue()
 
 

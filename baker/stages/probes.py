@@ -28,12 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lightbake.core.data import Atlas, Patches, Scene, Texels
+from lightbake.core.colour import LUMINANCE
+from lightbake.core.data import DIRECTIONAL, Atlas, Lights, Patches, Scene, Texels
 from lightbake.core.sh import basis
 from lightbake.rays.tracer import Tracer
 from lightbake.stages.direct import EmitterSampler
 from lightbake.stages.incoming import lit_images
 from lightbake.stages.incoming import radiance as incoming
+from lightbake.stages.shadowmask_channels import CHANNELS
 
 STAGE = "probes"
 RAYS = {"draft": 1024, "medium": 8192, "high": 32768}  # rays a probe
@@ -65,16 +67,24 @@ class Probes:
     valid: np.ndarray
     rays_per_probe: int
     rays: int
+    occlusion: np.ndarray | None = None  # (p, 4) float32 shadowmask lights' visibility (`occlusion`), or None
 
     def as_json(self) -> dict:
-        """The OUT_probes.json document (and the glTF scene's extras.lightbake.probes)."""
-        return {"encoding": ENCODING, "origin": [float(v) for v in self.origin], "spacing": float(self.spacing),
+        """The OUT_probes.json document (and the glTF scene's extras.lightbake.probes); with
+        occlusion, each probe's "occlusion": 4 visibilities in the shadowmask's channels (RGBA)."""
+        doc = {"encoding": ENCODING, "origin": [float(v) for v in self.origin], "spacing": float(self.spacing),
                 "dims": [int(v) for v in self.dims], "order": "x fastest, then y, then z",
                 "basis": "three.js SphericalHarmonics3: 0.282095; 0.488603 y, z, x; 1.092548 xy, yz; "
                          "0.315392 (3z^2 - 1); 1.092548 xz; 0.546274 (x^2 - y^2)",
                 "meaning": "E(n)/pi in the lightmap's units = sum over i of sh[i] x Y_i(n)",
                 "probes": [{"position": [float(v) for v in p], "sh": [[float(c) for c in rgb] for rgb in s],
                             "valid": bool(ok)} for p, s, ok in zip(self.position, self.sh, self.valid)]}
+        if self.occlusion is not None:
+            doc["occlusion_meaning"] = ("visibility 0-1 of the shadowmask light of each channel (RGBA, as "
+                                        "extras.lightbake.shadowmask_channel), from the probe's position")
+            for entry, occ in zip(doc["probes"], self.occlusion):
+                entry["occlusion"] = [float(v) for v in occ]
+        return doc
 
 
 def grid(bounds: np.ndarray, spacing: float | None) -> tuple:
@@ -145,6 +155,36 @@ def probes(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
                 break
     return Probes(origin=origin, spacing=spacing, dims=dims, position=position, sh=sh, valid=valid,
                   rays_per_probe=rays, rays=cast)
+
+
+def occlusion(position: np.ndarray, valid: np.ndarray, tracer: Tracer, lights: Lights, channel: np.ndarray) -> np.ndarray:
+    """(p, 4) float32: each probe's visibility of the shadowmask lights (issue 29), light j in
+    column channel[j] (shadowmask_channels.assign_channels; the texture's channels), 0 in unused
+    columns, for invalid probes and lights at -1. One shadow ray a probe a light, from the probe
+    itself (it stands off every surface: no lift), over the distance to the light less the ray
+    offset (directional: unbounded); its transmittance weighted by luminance, as the texels'
+    (stages.shadowmask). Add it to a Probes with dataclasses.replace(probes, occlusion=...)."""
+    position = np.asarray(position, np.float64).reshape(-1, 3)
+    channel = np.asarray(channel, np.int8).reshape(-1)
+    out = np.zeros((len(position), CHANNELS), np.float32)
+    keep = np.flatnonzero(np.asarray(valid, bool))
+    if len(keep) == 0:
+        return out
+    at = position[keep]
+    for j in np.flatnonzero(channel >= 0):
+        if lights.kind[j] == DIRECTIONAL:
+            L = np.broadcast_to(-np.asarray(lights.direction[j], np.float64), at.shape)
+            dist = np.full(len(at), 1e30)
+        else:
+            w = np.asarray(lights.position[j], np.float64) - at
+            dist = np.linalg.norm(w, axis=1)
+            L = w / np.maximum(dist, 1e-300)[:, None]
+        go = dist > tracer.offset  # a probe on the light sees it
+        v = np.ones(len(at))
+        if go.any():
+            v[go] = tracer.transmittance(at[go], L[go], dist[go] - tracer.offset) @ LUMINANCE
+        out[keep, channel[j]] = np.clip(v, 0.0, 1.0)
+    return out
 
 
 def _emitters(scene, tracer, lights, at, n, rays, rng):

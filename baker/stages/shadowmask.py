@@ -1,0 +1,133 @@
+"""Stage shadowmask (issue 29's `shadowmask` light mode): each texel's visibility of each
+shadowmask light, for an engine that draws the light's direct light in real time and multiplies
+it by this (Unity's Shadowmask). Channels come from stages.shadowmask_channels.assign_channels.
+
+Visibility of light j at texel t = the mean, over the texel's live sub-samples (the very points,
+normals and lifted ray origins stages.direct.punctual lights: punctual_samples), of the shadow
+ray's transmittance toward the light (tracer.transmittance: 0 behind an opaque surface, the
+layers' product through see-through ones, reduced to a number by its luminance weights), over the
+same distance (to the light less twice the ray offset; directional: unbounded). A sample whose
+geometric normal faces away from the light counts 0 (its own surface hides the light) and casts
+no ray. Spot cones and range play no part: the engine applies them; what is stored is visibility
+alone. Edges are antialiased by the mean: a texel half in shadow stores about 0.5.
+
+Rays: one a live sample a light, where the sample faces the light: at most S x t per light (the
+same count punctual() casts for a point light that reaches everything).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from lightbake.core.colour import LUMINANCE
+from lightbake.core.data import DIRECTIONAL, Atlas, Lights, Texels
+from lightbake.io.images import dilate
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import lightmap
+from lightbake.stages.direct import punctual_samples
+from lightbake.stages.shadowmask_channels import CHANNELS
+
+log = logging.getLogger(__name__)
+STAGE = "shadowmask"
+# Stats' thresholds: a texel is "lit" or "shadowed" where its 8-bit value would be 255 or 0.
+HALF_LEVEL = 0.5 / 255.0
+
+
+@dataclass(frozen=True)
+class Shadowmask:
+    """Visibility of k shadowmask lights per texel.
+
+    visibility: (t, 4) float32 in [0, 1], channel c the visibility of the light whose channel is
+    c (0 where no light has that channel); channel: (k,) int8 each light's channel (-1: none, not
+    computed); rays: (k,) int64 shadow rays cast per light; seconds: (k,) float64 per light;
+    mean: (k,) float64 mean visibility over the valid texels, weighted by their area; lit,
+    shadowed: (k,) float64 fraction of the valid texels' area at visibility >= 1 - 0.5/255 and
+    <= 0.5/255 (what the 8-bit texture stores as 255 and 0)."""
+
+    visibility: np.ndarray
+    channel: np.ndarray
+    rays: np.ndarray
+    seconds: np.ndarray
+    mean: np.ndarray
+    lit: np.ndarray
+    shadowed: np.ndarray
+
+    def stats(self, names: list) -> list:
+        """Per light a dict for a report: name, channel, rays, seconds, mean, lit, shadowed."""
+        return [{"name": n, "channel": int(c), "rays": int(r), "seconds": float(s), "mean_visibility": float(m),
+                 "lit_fraction": float(li), "shadowed_fraction": float(sh)}
+                for n, c, r, s, m, li, sh in zip(names, self.channel, self.rays, self.seconds, self.mean, self.lit,
+                                                 self.shadowed)]
+
+
+def light_visibility(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray, origin: np.ndarray,
+                     tracer: Tracer) -> tuple[np.ndarray, int]:
+    """(m,) float64 visibility of light k from points p (m, 3) metres with geometric normals ng
+    (m, 3) and lifted ray origins (m, 3), and the shadow rays cast: the ray, its length and the
+    facing test as stages.direct.punctual_light's, without its cone or range."""
+    if lights.kind[k] == DIRECTIONAL:
+        L = np.broadcast_to(-np.asarray(lights.direction[k], np.float64), p.shape)
+        dist = np.full(len(p), 1e30)
+    else:
+        w = np.asarray(lights.position[k], np.float64) - p
+        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
+        L = w / np.maximum(dist, 1e-300)[:, None]
+    facing = np.einsum("ij,ij->i", ng, L) > 0
+    if lights.kind[k] != DIRECTIONAL:
+        facing &= dist > 2 * tracer.offset  # a sample at the light: nothing to cast
+    idx = np.flatnonzero(facing)
+    out = np.zeros(len(p))
+    if len(idx):
+        passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
+        out[idx] = passed @ LUMINANCE
+    return out, len(idx)
+
+
+def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarray) -> Shadowmask:
+    """Visibility of the k lights (the shadowmask lights alone, e.g. shadowmask_channels.subset)
+    at every texel, light j into column channel[j] (assign_channels' channel; lights at -1 are
+    skipped: they fall back to baked). Two lights sharing a channel is refused (ValueError): the
+    caller's channel assignment is wrong."""
+    channel = np.asarray(channel, np.int8).reshape(-1)
+    k, t = len(lights), len(texels)
+    if len(channel) != k:
+        raise ValueError(f"{STAGE}: {len(channel)} channels for {k} lights")
+    used = channel[channel >= 0]
+    if len(np.unique(used)) != len(used) or (used >= CHANNELS).any():
+        raise ValueError(f"{STAGE}: channels {channel.tolist()} must be distinct, 0 to {CHANNELS - 1} or -1")
+    visibility = np.zeros((t, CHANNELS), np.float32)
+    rays, seconds = np.zeros(k, np.int64), np.zeros(k)
+    mean, lit, shadowed = np.zeros(k), np.zeros(k), np.zeros(k)
+    if t == 0 or not (channel >= 0).any():
+        return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed)
+    n_live = (texels.sample_triangle >= 0).sum(1).astype(np.float64)
+    ti, _, p, _, ng, origin = punctual_samples(None, texels, tracer)
+    weight = np.where(texels.valid, texels.area, 0.0)
+    total = max(float(weight.sum()), 1e-300)
+    for j in np.flatnonzero(channel >= 0):
+        start = time.perf_counter()
+        v, n = light_visibility(lights, int(j), p, ng, origin, tracer)
+        per_texel = np.bincount(ti, weights=v, minlength=t) / np.maximum(n_live, 1)  # float64 sums
+        per_texel = np.clip(per_texel, 0.0, 1.0)
+        visibility[:, channel[j]] = per_texel
+        rays[j], seconds[j] = n, time.perf_counter() - start
+        mean[j] = float(weight @ per_texel) / total
+        lit[j] = float(weight @ (per_texel >= 1 - HALF_LEVEL)) / total
+        shadowed[j] = float(weight @ (per_texel <= HALF_LEVEL)) / total
+        log.info("%s: light %r channel %d: %d rays, %.3f s, mean visibility %.3f", STAGE, lights.names[j],
+                 int(channel[j]), n, seconds[j], mean[j])
+    return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed)
+
+
+def images(texels: Texels, atlas: Atlas, visibility: np.ndarray, region: np.ndarray | None = None) -> list:
+    """Per atlas the (H, W, 4) float32 shadowmask image of visibility (t, 4), dilated into the
+    padding as the lightmaps are (stages.lightmap.images, then io.images.dilate with the regions:
+    each chart's own ring first, then push-pull). region: (t,) the lightmap's regions
+    (Patches.texel_region), default the chart, as stages.lightmap.lightmaps takes it."""
+    imgs, cov, charts = lightmap.images(texels, atlas, np.asarray(visibility, np.float32), region)
+    return [np.clip(dilate(i, c, ch), 0.0, 1.0).astype(np.float32) for i, c, ch in zip(imgs, cov, charts)]
+

@@ -1,0 +1,260 @@
+"""The shadowmask (stages.shadowmask, issue 29): per texel the mean shadow-ray visibility of each
+shadowmask light over the texel's own samples, against the closed form of a box's shadow under a
+point light; the channels; the probes' occlusion; and the texture written beside a real bake's
+output (8-bit linear RGBA, on TEXCOORD_1, the extras), through the Khronos validator."""
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+import pytest
+from PIL import Image
+from stages import run
+
+from lightbake.core.data import Lights
+from lightbake.core.settings import Settings
+from lightbake.fixtures.make_cornell import box
+from lightbake.io import gltfdoc
+from lightbake.io.export import export
+from lightbake.rays.tracer import Tracer
+from lightbake.run.bake import bake
+from lightbake.stages import probes as probes_stage
+from lightbake.stages.shadowmask import images, shadowmask
+from lightbake.stages.shadowmask_channels import CHANNELS, assign_channels
+
+LIGHT = np.array([0.0, 2.0, 0.0])  # the point light, metres (Y up)
+BOX_LO, BOX_HI = np.array([0.3, 0.0, -0.2]), np.array([0.7, 0.8, 0.2])  # the occluding box on the floor
+FLOOR = 1.5  # the floor's half side: y = 0, x and z in [-1.5, 1.5], facing +y
+
+
+def _scene(path: Path, lights=((LIGHT, 5.0),)) -> Path:
+    """A grey floor, a grey box (outward faces) standing on it, and point lights (position,
+    intensity) whose light extras carry a mode and a foreign key (kept by the export's merge)."""
+    doc = gltfdoc.new_document()
+    blob = gltfdoc.Blob(doc)
+    grey = gltfdoc.add_material(doc, "grey", (0.5, 0.5, 0.5, 1))
+    h = FLOOR
+    from lightbake.fixtures.analytic import add_quad
+    add_quad(doc, blob, "floor", [[-h, 0, h], [h, 0, h], [h, 0, -h], [-h, 0, -h]], grey)
+    p, n, uv, i = box(BOX_HI - BOX_LO)
+    centre = (BOX_LO + BOX_HI) / 2
+    gltfdoc.add_node(doc, "box", gltfdoc.add_mesh(blob, "box", p, i, grey, n, uv),
+                     translation=(float(centre[0]), 0.0, float(centre[2])))
+    doc.extensions = {"KHR_lights_punctual": {"lights": [
+        {"type": "point", "intensity": float(e), "name": f"lamp{k}",
+         "extras": {"lightbake": {"mode": "shadowmask"}, "author": "test"}} for k, (_, e) in enumerate(lights)]}}
+    gltfdoc.use_extension(doc, "KHR_lights_punctual")
+    for k, (at, _) in enumerate(lights):
+        gltfdoc.add_node(doc, f"lamp{k}", translation=[float(v) for v in at],
+                         extensions={"KHR_lights_punctual": {"light": k}})
+    blob.finish().save_binary(str(path))
+    return path
+
+
+def blocked(origin: np.ndarray, target: np.ndarray, lo=BOX_LO, hi=BOX_HI) -> np.ndarray:
+    """(m,) bool: the segment from each origin (m, 3) to target (3,) passes through the box [lo,
+    hi] (the slab method, float64: the closed form the Embree rays are checked against)."""
+    d = target - origin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (lo - origin) / d, (hi - origin) / d
+    near = np.where(np.isnan(t0), -np.inf, np.minimum(t0, t1))
+    far = np.where(np.isnan(t1), np.inf, np.maximum(t0, t1))
+    inside = (d == 0) & ((origin < lo) | (origin > hi))  # parallel to a slab and outside it: never
+    enter, leave = near.max(1), far.min(1)
+    return (enter <= leave) & (leave > 0) & (enter < 1) & ~inside.any(1)
+
+
+@pytest.fixture(scope="module")
+def plane(tmp_path_factory):
+    path = _scene(tmp_path_factory.mktemp("shadowmask") / "plane.glb")
+    r = run(path, Settings(resolution=128))
+    return r
+
+
+def _floor_texels(r, margin: float):
+    """Rows of the floor's valid texels farther than `margin` metres from the box's footprint, and
+    every texel's centre (mean of its live samples)."""
+    tx, inst = r.texels, r.scene.instances
+    i = next(k for k, n in enumerate(inst.names) if "'floor'" in n)
+    first, count = int(inst.first_triangle[i]), int(inst.triangle_count[i])
+    live = tx.sample_triangle >= 0
+    centre = np.where(live[..., None], tx.sample_position, 0).sum(1) / np.maximum(live.sum(1), 1)[:, None]
+    on_floor = (tx.triangle >= first) & (tx.triangle < first + count) & tx.valid & live.any(1)
+    gap = np.maximum(np.maximum(BOX_LO[[0, 2]] - centre[:, [0, 2]], centre[:, [0, 2]] - BOX_HI[[0, 2]]), 0)
+    return np.flatnonzero(on_floor & (np.linalg.norm(gap, axis=1) > margin)), centre
+
+
+def test_visibility_is_the_closed_form_away_from_penumbrae(plane):
+    """Floor texels whose whole neighbourhood (centre +- 1 texel in x and z, a 3 x 3 grid, and
+    every sample) is on one side of the box's shadow: visibility exactly 1 where the segment to
+    the light misses the box, exactly 0 where it crosses it (a point light's shadow is hard: each
+    sample's ray is all or nothing, so no tolerance is needed), and both kinds are many."""
+    r = plane
+    sm = shadowmask(r.texels, r.tracer, r.scene.lights, np.array([0], np.int8))
+    texel = float(np.median(np.sqrt(r.texels.area[r.texels.valid])))
+    rows, centre = _floor_texels(r, 2 * texel)
+    grid = np.array([[dx, 0.0, dz] for dx in (-texel, 0, texel) for dz in (-texel, 0, texel)])
+    votes = np.stack([blocked(centre[rows] + g, LIGHT) for g in grid], 1)
+    tx = r.texels
+    live = tx.sample_triangle[rows] >= 0
+    at_samples = blocked(tx.sample_position[rows].reshape(-1, 3), LIGHT).reshape(live.shape)
+    shadowed = votes.all(1) & (at_samples | ~live).all(1)
+    lit = ~votes.any(1) & ~(at_samples & live).any(1)
+    got = sm.visibility[rows, 0]
+    assert shadowed.sum() > 100 and lit.sum() > 1000
+    assert np.all(got[shadowed] == 0.0) and np.all(got[lit] == 1.0)
+    assert np.all(sm.visibility[:, 1:] == 0)  # unused channels
+    assert sm.rays[0] > 0 and 0 < sm.shadowed[0] < sm.lit[0] < 1
+
+
+def test_visibility_is_the_mean_over_the_texels_own_samples(plane):
+    """At every floor texel, penumbrae included, the visibility is the fraction of its live
+    samples whose lifted ray origin sees the light by the closed form: the mean over the same
+    samples stages.direct lights, so shadow edges are antialiased. Exact but for samples within
+    float32 rounding of the shadow's edge: at most 0.5% of the texels may differ, by at most one
+    sample's share."""
+    r = plane
+    tx, tracer = r.texels, r.tracer
+    sm = shadowmask(tx, tracer, r.scene.lights, np.array([2], np.int8))
+    rows, _ = _floor_texels(r, 0.05)
+    live = tx.sample_triangle[rows] >= 0
+    n = live.sum(1)
+    origin = tracer.lift(tx.sample_position[rows].reshape(-1, 3), np.array([0.0, 1.0, 0.0]))
+    seen = ~blocked(origin, LIGHT).reshape(live.shape) & live
+    want = seen.sum(1) / n
+    got = sm.visibility[rows, 2]
+    partial = (want > 0) & (want < 1)
+    assert partial.sum() > 20  # the shadow's edges cross texels
+    off = np.abs(got - want) > 1e-6
+    assert off.mean() <= 0.005 and np.all(np.abs(got - want)[off] <= 1.0 / n[off] + 1e-6)
+    assert np.all(sm.visibility[:, [0, 1, 3]] == 0)
+
+
+def test_overlapping_lights_get_their_own_channels(tmp_path):
+    """Two point lights a few centimetres apart overlap: assign_channels gives them two channels,
+    and each channel holds its own light's visibility, the same as the light alone; sharing a
+    channel is refused."""
+    second = LIGHT + np.array([-0.3, 0.0, 0.1])
+    r = run(_scene(tmp_path / "two.glb", ((LIGHT, 5.0), (second, 3.0))), Settings(resolution=64))
+    lights = r.scene.lights
+    channels, warnings = assign_channels(lights, r.scene.bounds)
+    ch = channels.channel
+    assert not warnings and channels.overlaps[0, 1] and ch[0] != ch[1] and (ch >= 0).all()
+    both = shadowmask(r.texels, r.tracer, lights, ch)
+    for j in range(2):
+        alone = np.full(2, -1, np.int8)
+        alone[j] = ch[j]
+        one = shadowmask(r.texels, r.tracer, lights, alone)
+        assert np.array_equal(one.visibility[:, ch[j]], both.visibility[:, ch[j]])
+    other = [c for c in range(CHANNELS) if c not in ch]
+    assert np.all(both.visibility[:, other] == 0)
+    assert not np.array_equal(both.visibility[:, ch[0]], both.visibility[:, ch[1]])  # two shadows
+    with pytest.raises(ValueError, match="distinct"):
+        shadowmask(r.texels, r.tracer, lights, np.array([1, 1], np.int8))
+
+
+def test_probe_occlusion_is_the_closed_form(plane):
+    """Probes above, beside and behind the box: occlusion in the light's channel 1 where the
+    segment to the light misses the box, 0 where it crosses it (one ray, all or nothing); an
+    invalid probe and unused channels 0; the probes' JSON carries it per probe."""
+    r = plane
+    points = np.array([[-0.5, 0.5, 0.0], [0.8, 0.05, 0.0], [0.9, 0.2, 0.1], [0.0, 1.0, 0.0], [1.0, 0.1, -0.6],
+                       [0.5, 0.6, 0.0]])
+    valid = np.array([True, True, True, True, True, False])
+    occ = probes_stage.occlusion(points, valid, r.tracer, r.scene.lights, np.array([1], np.int8))
+    want = np.where(valid, ~blocked(points, LIGHT), False).astype(np.float32)
+    assert want[:5].tolist() == [1, 0, 0, 1, 1]  # both cases are tested
+    assert np.array_equal(occ[:, 1], want) and np.all(occ[:, [0, 2, 3]] == 0)
+    p = probes_stage.Probes(origin=points[0], spacing=1.0, dims=(6, 1, 1), position=points, sh=np.zeros((6, 9, 3)),
+                            valid=valid, rays_per_probe=0, rays=0, occlusion=occ)
+    doc = p.as_json()
+    assert [e["occlusion"] for e in doc["probes"]] == [[float(v) for v in o] for o in occ]
+    assert "occlusion" not in probes_stage.Probes(**{**p.__dict__, "occlusion": None}).as_json()["probes"][0]
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    """A real bake of the plane, then its shadowmask (the stage on the bake's texels) exported by
+    io.export beside it as a new output."""
+    d = tmp_path_factory.mktemp("shadowmask_out")
+    src = _scene(d / "plane.glb")
+    res = bake(src, d / "baked" / "plane.glb", Settings(quality="draft", resolution=64))
+    tracer = Tracer(res.scene)
+    try:
+        lights: Lights = res.scene.lights
+        channels, _ = assign_channels(lights, res.scene.bounds)
+        sm = shadowmask(res.texels, tracer, lights, channels.channel)
+    finally:
+        tracer.close()
+    imgs = images(res.texels, res.atlas, sm.visibility, res.patches.texel_region)
+    node = next(i for i, n in enumerate(res.scene.document.nodes) if n.name == "lamp0")
+    out = d / "sm" / "plane.glb"
+    out.parent.mkdir()
+    paths = export(res.scene, res.atlas, res.lightmaps, out,
+                   shadowmask={"images": imgs, "lights": [(0, node, int(channels.channel[0]))]})
+    return res, sm, imgs, out, paths, int(channels.channel[0])
+
+
+def test_the_png_is_8_bit_linear_rgba_and_holds_the_visibility(written):
+    """OUT_shadowmask0.png: RGBA, 8 bits, no sRGB or gamma chunk; at every covered texel each
+    byte is round(255 v) of the stage's visibility (linear: a half-shadowed texel is about 128,
+    not the 188 the sRGB curve gives); the padding dilated (not 0 next to a lit chart); the
+    embedded image is the same bytes."""
+    res, sm, imgs, out, paths, c = written
+    assert [Path(p).name for p in paths["shadowmask"]] == ["plane_shadowmask0.png"]
+    data = Path(paths["shadowmask"][0]).read_bytes()
+    png = Image.open(io.BytesIO(data))
+    assert png.mode == "RGBA" and not ({"gamma", "srgb", "icc_profile"} & set(png.info))
+    px = np.asarray(png)
+    tx = res.texels
+    sel = tx.shown & (tx.atlas == 0)
+    v = sm.visibility[sel]
+    assert np.array_equal(px[tx.y[sel], tx.x[sel]], np.round(v * 255).astype(np.uint8))
+    half = (v[:, c] > 0.3) & (v[:, c] < 0.7)
+    assert half.sum() > 5  # penumbra texels, whose bytes tell linear from sRGB
+    covered = np.zeros(px.shape[:2], bool)
+    covered[tx.y[sel], tx.x[sel]] = True
+    ring = ~covered & np.roll(covered, 1, 0) & (np.roll(px[..., c], 1, 0) == 255)
+    assert ring.any() and (px[ring, c] > 0).all()  # dilated into the padding
+    doc = gl.GLTF2.load(str(out))
+    blob = doc.binary_blob()
+    tex = [t for t in doc.textures if t.name == "shadowmask0"]
+    assert len(tex) == 1
+    view = doc.bufferViews[doc.images[tex[0].source].bufferView]
+    assert blob[view.byteOffset:view.byteOffset + view.byteLength] == data
+
+
+def test_materials_and_lights_carry_the_extras_and_the_validator_is_clean(written):
+    """Each lightmapped material: extras.lightbake.shadowmask {index: the shadowmask texture,
+    texCoord 1} beside its other lightbake keys; the light: extras.lightbake.shadowmask_channel
+    merged into its extras (its mode and foreign key kept); the Khronos validator reports
+    nothing; the file reads back as a bake input (the written keys are OUTPUT_KEYS)."""
+    res, sm, imgs, out, paths, c = written
+    doc = gl.GLTF2.load(str(out))
+    tex = next(i for i, t in enumerate(doc.textures) if t.name == "shadowmask0")
+    lit = [m for m in doc.materials if m.extensions and "MOZ_lightmap" in m.extensions]
+    assert lit and all(m.extras["lightbake"]["shadowmask"] == {"index": tex, "texCoord": 1} for m in lit)
+    light = doc.extensions["KHR_lights_punctual"]["lights"][0]
+    assert light["extras"] == {"lightbake": {"mode": "shadowmask", "shadowmask_channel": c}, "author": "test"}
+    from lightbake.io.gltf_settings import read_lighting_settings
+    settings, _ = read_lighting_settings(doc, out)
+    assert settings.lights.mode_names() == ["shadowmask"]
+    from test_bake import _validate
+    for r in _validate([out]):
+        assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
+    assert json.loads(json.dumps(doc.extensions))  # plain JSON
+
+
+def test_a_light_placed_twice_with_two_channels_marks_its_nodes(written, tmp_path):
+    """One glTF light placed by two nodes that got different channels: each node's
+    extras.lightbake.shadowmask_channel holds its own, the light's extras none."""
+    from lightbake.io.export import mark_shadowmask_lights
+    res, *_ = written
+    doc = gltfdoc.copy_document(res.scene.document)
+    node = next(i for i, n in enumerate(doc.nodes) if n.name == "lamp0")
+    mark_shadowmask_lights(doc, [(0, node, 2), (0, 0, 3)])
+    assert doc.nodes[node].extras["lightbake"] == {"shadowmask_channel": 2}
+    assert doc.nodes[0].extras["lightbake"] == {"shadowmask_channel": 3}
+    assert "shadowmask_channel" not in doc.extensions["KHR_lights_punctual"]["lights"][0]["extras"]["lightbake"]
