@@ -10,6 +10,17 @@ report gives as texel_density, yellow twice it, cyan half it, grey no lightmap).
 
 Lightmap filter: the lightmap and directional maps are read 'bicubic' (the default) or 'bilinear' (filters.py).
 
+Light modes (issue 29, the lights' extras.lightbake.mode): a `baked` light (and a light that says
+nothing: every bake before the modes) is not drawn, its light being in the lightmap; `indirect`,
+`shadowmask` and `realtime` lights are drawn as an engine draws punctual lights on a lightmapped
+surface, per pixel: base colour x E / pi added to the lightmap's, E = I cos(theta) x falloff, the
+falloff KHR_lights_punctual's inverse square with the range window and spot cone as stages.direct
+bakes them (DIRECT_GLSL). A `shadowmask` light is multiplied by its channel
+(extras.lightbake.shadowmask_channel) of the material's shadowmask texture (TEXCOORD_1, linear,
+read bilinearly); `indirect` and `realtime` lights are drawn unshadowed (the viewer has no shadow
+maps). A `shadowmask` light with no channel fell back to baked: not drawn. Only lightmapped
+primitives take them (the others show their base colour unlit). At most MAX_LIGHTS.
+
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
 0.5); BLEND draws after everything opaque, without writing depth, blended over what is behind
@@ -59,10 +70,51 @@ VERTEX = """
 #version 330
 uniform mat4 clip_from_world;
 in vec3 in_pos; in vec2 in_uv0; in vec2 in_uv1; in vec3 in_nrm; in vec4 in_tan;
-out vec2 v_uv0; out vec2 v_uv1; out vec3 v_nrm; out vec4 v_tan;
+out vec2 v_uv0; out vec2 v_uv1; out vec3 v_nrm; out vec4 v_tan; out vec3 v_pos;
 void main() {
     gl_Position = clip_from_world * vec4(in_pos, 1.0);
-    v_uv0 = in_uv0; v_uv1 = in_uv1; v_nrm = in_nrm; v_tan = in_tan;
+    v_uv0 = in_uv0; v_uv1 = in_uv1; v_nrm = in_nrm; v_tan = in_tan; v_pos = in_pos;
+}
+"""
+
+MAX_LIGHTS = 16  # punctual lights the viewer draws (indirect, shadowmask, realtime)
+LIGHT_KINDS = ("point", "spot", "directional")
+SPOT_SPREAD_MIN = 1e-4  # cos(inner) - cos(outer) at least this, as stages.direct.spot_falloff
+# E / pi of the drawn lights at a world point with normal n: KHR_lights_punctual's I / d^2, its
+# range window (clamp(1 - (d / range)^4, 0, 1))^2 (squared, as stages.direct bakes it and three.js
+# draws it), its spot falloff clamp(cos x scale + offset, 0, 1)^2, times the shadowmask channel.
+DIRECT_GLSL = """
+#define MAX_LIGHTS """ + str(MAX_LIGHTS) + """
+uniform int light_count; uniform int light_kind[MAX_LIGHTS]; uniform int light_channel[MAX_LIGHTS];
+uniform vec3 light_pos[MAX_LIGHTS]; uniform vec3 light_dir[MAX_LIGHTS]; uniform vec3 light_rgb[MAX_LIGHTS];
+uniform float light_range[MAX_LIGHTS];  // 0: none
+uniform vec2 light_cone[MAX_LIGHTS];  // spot: scale, offset on cos(angle off the axis)
+uniform sampler2D shadowmask; uniform bool has_sm;
+vec3 direct_light(vec3 p, vec3 n, vec2 uv1) {
+    vec4 mask = has_sm ? texture(shadowmask, uv1) : vec4(1.0);
+    vec3 sum = vec3(0.0);
+    for (int i = 0; i < light_count; ++i) {
+        vec3 l; float falloff = 1.0;
+        if (light_kind[i] == 2) l = -light_dir[i];
+        else {
+            vec3 w = light_pos[i] - p;
+            float d2 = max(dot(w, w), 1e-20), d = sqrt(d2);
+            l = w / d;
+            falloff = 1.0 / d2;
+            if (light_range[i] > 0.0) {
+                float r = d / light_range[i];
+                float win = clamp(1.0 - r * r * r * r, 0.0, 1.0);
+                falloff *= win * win;
+            }
+            if (light_kind[i] == 1) {
+                float a = clamp(dot(light_dir[i], -l) * light_cone[i].x + light_cone[i].y, 0.0, 1.0);
+                falloff *= a * a;
+            }
+        }
+        float seen = (light_channel[i] >= 0 && has_sm) ? mask[light_channel[i]] : 1.0;
+        sum += light_rgb[i] * (max(dot(n, l), 0.0) * falloff * seen);
+    }
+    return sum * 0.31830988618;  // / pi: the lightmap's units
 }
 """
 
@@ -82,9 +134,9 @@ uniform mat3 normal_xf;
 uniform sampler2D dir_r; uniform sampler2D dir_g; uniform sampler2D dir_b; uniform bool has_dir;
 uniform vec3 dir_scale[3]; uniform vec3 dir_bias[3];
 uniform bool lm_bicubic;  // the lightmap filter: cubic B-spline (4 bilinear taps) or bilinear
-in vec2 v_uv0; in vec2 v_uv1; in vec3 v_nrm; in vec4 v_tan;
+in vec2 v_uv0; in vec2 v_uv1; in vec3 v_nrm; in vec4 v_tan; in vec3 v_pos;
 out vec4 f_color;
-vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
+""" + DIRECT_GLSL + """vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
 ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(id % w, id / w); }
 // The texture coordinates come with v flipped for OpenGL's image rows (1 - v): the transform is
 // glTF's, so it applies between two flips.
@@ -100,23 +152,24 @@ void main() {
     if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
     vec4 lm_texel = light_tap(lightmap, v_uv1);
     vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
+    vec3 n = normalize(v_nrm);
+    if (!gl_FrontFacing) n = -n;
+    vec3 nm = n;
+    if (has_normal) {  // glTF: n' = T x + B y + N z, B = cross(N, T) w, xy scaled
+        vec3 t = normalize(v_tan.xyz - n * dot(n, v_tan.xyz));
+        vec3 b = cross(n, t) * (v_tan.w < 0.0 ? -1.0 : 1.0);
+        vec3 m = texture(normal_tex, moved(normal_xf, normal_on_uv1 ? v_uv1 : v_uv0)).xyz * 2.0 - 1.0;
+        m.xy *= normal_scale;
+        nm = normalize(t * m.x + b * m.y + n * m.z);
+    }
     if (has_lm && has_dir) {
-        vec3 n = normalize(v_nrm);
-        if (!gl_FrontFacing) n = -n;
-        vec3 nm = n;
-        if (has_normal) {  // glTF: n' = T x + B y + N z, B = cross(N, T) w, xy scaled
-            vec3 t = normalize(v_tan.xyz - n * dot(n, v_tan.xyz));
-            vec3 b = cross(n, t) * (v_tan.w < 0.0 ? -1.0 : 1.0);
-            vec3 m = texture(normal_tex, moved(normal_xf, normal_on_uv1 ? v_uv1 : v_uv0)).xyz * 2.0 - 1.0;
-            m.xy *= normal_scale;
-            nm = normalize(t * m.x + b * m.y + n * m.z);
-        }
         vec3 dn = nm - n;
         vec3 ur = light_tap(dir_r, v_uv1).rgb * dir_scale[0] + dir_bias[0];
         vec3 ug = light_tap(dir_g, v_uv1).rgb * dir_scale[1] + dir_bias[1];
         vec3 ub = light_tap(dir_b, v_uv1).rgb * dir_scale[2] + dir_bias[2];
         light *= max(vec3(0.0), 1.0 + vec3(dot(ur, dn), dot(ug, dn), dot(ub, dn)));
     }
+    if (has_lm && light_count > 0) light += direct_light(v_pos, nm, v_uv1);
     float gain = exp2(exposure);
     vec3 c;
     int id = tri_offset + gl_PrimitiveID;
@@ -288,6 +341,7 @@ class Renderer:
             ibo = ctx.buffer(idx.astype(np.uint32).tobytes())
             self.sphere = ctx.vertex_array(self.sphere_prog, [(vbo, "3f 3f", "in_pos", "in_col")], ibo, 4)
         self.prog = ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
+        self.lights = drawn_lights(view)
         self.resolve_prog = ctx.program(vertex_shader=RESOLVE_VERTEX, fragment_shader=RESOLVE_FRAGMENT)
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32)
         self.quad = ctx.vertex_array(self.resolve_prog, [(ctx.buffer(quad.tobytes()), "2f", "in_xy")])
@@ -389,8 +443,9 @@ class Renderer:
         p["density_mid"].value = self.density_mid
         p["lm_bicubic"].value = self.lightmap_filter == "bicubic"
         for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4),
-                           ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8)):
+                           ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8), ("shadowmask", 9)):
             p[name].value = unit
+        self._light_uniforms()
         self.tri_chart.use(3)
         self.tri_texel.use(4)
         # Opaque and masked primitives first, writing depth; then the blended ones, farthest first,
@@ -448,6 +503,8 @@ class Renderer:
         p["normal_scale"].value = float(d.normal_scale)
         p["normal_on_uv1"].value = d.normal_uv == 1
         p["normal_xf"].write((_IDENTITY if d.normal_uv_transform is None else d.normal_uv_transform).T.astype("f4").tobytes())
+        p["has_sm"].value = d.shadowmask >= 0
+        (self.textures[d.shadowmask] if d.shadowmask >= 0 else self.white).use(9)
         on = d.directional is not None and self.directional
         p["has_dir"].value = on
         for unit, idx in zip((6, 7, 8), d.directional if on else (-1, -1, -1)):
@@ -456,6 +513,25 @@ class Renderer:
             p["dir_scale"].write(np.asarray(d.directional_scale, "f4").tobytes())
             p["dir_bias"].write(np.asarray(d.directional_bias, "f4").tobytes())
         self.vaos[k].render()
+
+    def _light_uniforms(self):
+        """The drawn lights (drawn_lights) into the fragment shader's arrays, padded to MAX_LIGHTS."""
+        p, lights = self.prog, self.lights
+        kind, channel = np.zeros(MAX_LIGHTS, np.int32), np.full(MAX_LIGHTS, -1, np.int32)
+        pos, direction, rgb = (np.zeros((MAX_LIGHTS, 3), np.float32) for _ in range(3))
+        rng, cone = np.zeros(MAX_LIGHTS, np.float32), np.zeros((MAX_LIGHTS, 2), np.float32)
+        for i, light in enumerate(lights):
+            kind[i] = LIGHT_KINDS.index(light.kind)
+            channel[i] = light.channel if light.mode == "shadowmask" else -1
+            pos[i], direction[i], rgb[i] = light.position, light.direction, light.rgb
+            rng[i] = light.range if np.isfinite(light.range) else 0.0
+            scale = 1.0 / max(np.cos(light.inner) - np.cos(light.outer), SPOT_SPREAD_MIN)
+            cone[i] = scale, -np.cos(light.outer) * scale
+        p["light_count"].value = len(lights)
+        for name, values in (("light_kind", kind), ("light_channel", channel), ("light_pos", pos),
+                             ("light_dir", direction), ("light_rgb", rgb), ("light_range", rng), ("light_cone", cone)):
+            if name in p:
+                p[name].write(values.tobytes())
 
     def hdr_pixels(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0) -> np.ndarray:
         """The linear image before the tone curve: (H, W, 4) float32, top row first, alpha the
@@ -520,6 +596,20 @@ class Renderer:
             data = self.ldr.read(components=3)
             return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy()
         return None
+
+
+def drawn_lights(view: View) -> list:
+    """The view's lights the renderer draws (see the module's docstring): indirect, realtime, and
+    shadowmask ones with a channel, at most MAX_LIGHTS (the rest left out, with a warning)."""
+    drawn = [light for light in view.lights if light.mode in ("indirect", "realtime")
+             or (light.mode == "shadowmask" and light.channel >= 0)]
+    for light in view.lights:
+        if light.mode == "shadowmask" and light.channel < 0:
+            log.warning("viewer: light %r is in shadowmask mode without extras.lightbake.shadowmask_channel: "
+                        "taken as baked (not drawn)", light.name)
+    if len(drawn) > MAX_LIGHTS:
+        log.warning("viewer: %d lights to draw, the first %d drawn", len(drawn), MAX_LIGHTS)
+    return drawn[:MAX_LIGHTS]
 
 
 def camera_for(view: View, name: str | None, aspect: float, look_from=None, look_at=None):

@@ -88,6 +88,7 @@ class Draw:
     directional: tuple = None  # lightbake --directional: (r, g, b) texture indices on TEXCOORD_1, or None
     directional_scale: np.ndarray = None  # (3, 3) per colour, per axis: u = texel x scale + bias
     directional_bias: np.ndarray = None
+    shadowmask: int = -1  # issue 29: the material's extras.lightbake.shadowmask texture (linear RGBA, TEXCOORD_1), or -1
 
 
 @dataclass
@@ -99,6 +100,31 @@ class Camera:
     zfar: float | None
 
 
+LIGHT_MODES = ("baked", "indirect", "shadowmask", "realtime")
+
+
+@dataclass
+class Light:
+    """A KHR_lights_punctual light placed by a node, in world space, and how lightbake baked it.
+
+    kind: 'point', 'spot' or 'directional'; position (3,); direction (3,) unit, the way the light
+    travels (the node's -Z); rgb (3,) colour x intensity as the file states it (candela, lux);
+    range metres (inf: none); inner, outer: cone angles (radians); mode: extras.lightbake.mode
+    (baked when absent: every bake before issue 29); channel: extras.lightbake.shadowmask_channel
+    (the node's, else the light's; -1: none)."""
+
+    name: str
+    kind: str
+    position: np.ndarray
+    direction: np.ndarray
+    rgb: np.ndarray
+    range: float
+    inner: float
+    outer: float
+    mode: str = "baked"
+    channel: int = -1
+
+
 @dataclass
 class View:
     draws: list
@@ -107,6 +133,54 @@ class View:
     bounds: np.ndarray  # (2, 3)
     notes: list = field(default_factory=list)
     probes: dict | None = None  # the scene's extras.lightbake.probes (lightbake --probes), or None
+    lights: list = field(default_factory=list)  # Light: every punctual light of the default scene
+
+
+def _lightbake_key(extras, key: str):
+    """extras.lightbake.KEY, else the flat extras.lightbake_KEY, else None."""
+    if not isinstance(extras, dict):
+        return None
+    nested = extras.get("lightbake")
+    if isinstance(nested, dict) and key in nested:
+        return nested[key]
+    return extras.get(f"lightbake_{key}")
+
+
+def _light(doc, node, i: int, world: np.ndarray, notes: list) -> Light | None:
+    """The light node i places (None for none or a broken reference, with a note)."""
+    ext = (node.extensions or {}).get("KHR_lights_punctual")
+    if not isinstance(ext, dict):
+        return None
+    defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
+    li = ext.get("light")
+    if not isinstance(li, int) or not 0 <= li < len(defs) or not isinstance(defs[li], dict):
+        notes.append(f"node {i}: KHR_lights_punctual light {li!r} is not in the file's {len(defs)} lights")
+        return None
+    d = defs[li]
+    kind = d.get("type")
+    if kind not in ("point", "spot", "directional"):
+        notes.append(f"light {li}: type {kind!r} not drawn")
+        return None
+    name = d.get("name") or node.name or f"light{li}"
+    mode = _lightbake_key(d.get("extras"), "mode")
+    if mode is None:
+        mode = _lightbake_key(node.extras, "mode")
+    mode = "baked" if mode is None else mode
+    if mode not in LIGHT_MODES:
+        notes.append(f"light {name!r}: unknown extras.lightbake.mode {mode!r}, taken as baked")
+        mode = "baked"
+    channel = _lightbake_key(node.extras, "shadowmask_channel")
+    if channel is None:
+        channel = _lightbake_key(d.get("extras"), "shadowmask_channel")
+    channel = channel if isinstance(channel, int) and not isinstance(channel, bool) and 0 <= channel < 4 else -1
+    direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    direction /= max(float(np.linalg.norm(direction)), 1e-300)
+    spot = d.get("spot") or {}
+    rng = d.get("range")
+    return Light(name, kind, world[:3, 3].copy(), direction,
+                 np.asarray(d.get("color", [1.0, 1.0, 1.0]), float)[:3] * float(d.get("intensity", 1.0)),
+                 float(rng) if isinstance(rng, (int, float)) and rng > 0 else np.inf,
+                 float(spot.get("innerConeAngle", 0.0)), float(spot.get("outerConeAngle", np.pi / 4)), mode, channel)
 
 
 def _local(n) -> np.ndarray:
@@ -320,7 +394,7 @@ def read(path: str | Path) -> View:
             tex_of[key] = len(textures) - 1
         return tex_of[key]
 
-    draws, cameras, notes = [], [], []
+    draws, cameras, notes, lights = [], [], [], []
     if not doc.scenes and not doc.nodes:
         raise ViewerError(f"{path}: the file has no scene")
     roots = (doc.scenes[doc.scene or 0].nodes or []) if doc.scenes else list(range(len(doc.nodes)))
@@ -330,6 +404,9 @@ def read(path: str | Path) -> View:
         node = doc.nodes[i]
         world = parent @ _local(node)
         stack.extend((c, world) for c in node.children or [])
+        light = _light(doc, node, i, world, notes)
+        if light is not None:
+            lights.append(light)
         if node.camera is not None:
             cam = doc.cameras[node.camera]
             if cam.type == "perspective" and cam.perspective:
@@ -350,7 +427,7 @@ def read(path: str | Path) -> View:
     scene_obj = doc.scenes[doc.scene or 0] if doc.scenes else None
     probes = ((scene_obj.extras or {}).get("lightbake") or {}).get("probes") if scene_obj is not None else None
     return View(draws, textures, cameras, np.stack([pts.min(0), pts.max(0)]).astype(np.float64), notes,
-                probes if isinstance(probes, dict) else None)
+                probes if isinstance(probes, dict) else None, lights)
 
 
 def _morphed(d: _Doc, prim, weights, attribute: str, values: np.ndarray) -> np.ndarray:
@@ -438,6 +515,14 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
                                   f"textures with a scale and bias each: {entry}") from None
             if min(dirs) < 0:
                 dirs = None
+    mask = -1
+    if prim.material is not None and lm >= 0:
+        entry = extra.get("shadowmask")
+        if isinstance(entry, dict) and isinstance(entry.get("index"), int):
+            if entry.get("texCoord", 1) != 1:
+                raise ViewerError(f"{d.path}: material {prim.material}'s extras.lightbake.shadowmask reads "
+                                  f"TEXCOORD_{entry.get('texCoord')}, not the lightmap's TEXCOORD_1")
+            mask = texture(entry["index"], False)  # linear: visibility, not colour
     if a.TANGENT is not None:
         tan = d.accessor(a.TANGENT)[:, :4].astype(np.float64)
         wtan = tan[:, :3] @ world[:3, :3].T
@@ -447,7 +532,7 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
         wtan = _tangents(wp, nrm, uv0.astype(np.float64), tri)
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
                 etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, base_xf, emis_xf, rgbm, double, alpha_mode,
-                cutoff, wtan.astype(np.float32), ntex, nscale, nuv, nxf, dirs, dscale, dbias)
+                cutoff, wtan.astype(np.float32), ntex, nscale, nuv, nxf, dirs, dscale, dbias, mask)
 
 
 def _tangents(pos: np.ndarray, nrm: np.ndarray, uv: np.ndarray, tri: np.ndarray) -> np.ndarray:
