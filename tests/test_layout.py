@@ -157,7 +157,7 @@ def test_importing_the_viewer_or_the_package_loads_no_baker_module():
             "print(sorted(m for m in sys.modules if m.startswith('lightbake')))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert eval(loaded) == ["lightbake", "lightbake.viewer", "lightbake.viewer.filters", "lightbake.viewer.gltf_file",
-                            "lightbake.viewer.render", "lightbake.viewer.scene"]
+                            "lightbake.viewer.lights", "lightbake.viewer.render", "lightbake.viewer.scene"]
 
 
 def test_public_api_and_python_m():

@@ -9,17 +9,7 @@ log scale over a factor of 16 about the area-weighted median: green is the media
 report gives as texel_density, yellow twice it, cyan half it, grey no lightmap).
 
 Lightmap filter: the lightmap and directional maps are read 'bicubic' (the default) or 'bilinear' (filters.py).
-
-Light modes (issue 29, the lights' extras.lightbake.mode): a `baked` light (and a light that says
-nothing: every bake before the modes) is not drawn, its light being in the lightmap; `indirect`,
-`shadowmask` and `realtime` lights are drawn as an engine draws punctual lights on a lightmapped
-surface, per pixel: base colour x E / pi added to the lightmap's, E = I cos(theta) x falloff, the
-falloff KHR_lights_punctual's inverse square with the range window and spot cone as stages.direct
-bakes them (DIRECT_GLSL). A `shadowmask` light is multiplied by its channel
-(extras.lightbake.shadowmask_channel) of the material's shadowmask texture (TEXCOORD_1, linear,
-read bilinearly); `indirect` and `realtime` lights are drawn unshadowed (the viewer has no shadow
-maps). A `shadowmask` light with no channel fell back to baked: not drawn. Only lightmapped
-primitives take them (the others show their base colour unlit). At most MAX_LIGHTS.
+Light modes (issue 29: indirect, shadowmask and realtime lights drawn per pixel): lights.py.
 
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
@@ -51,6 +41,7 @@ import logging
 import numpy as np
 
 from .filters import BSPLINE_GLSL, LIGHTMAP_FILTERS
+from .lights import DIRECT_GLSL, drawn_lights, light_uniforms
 from .scene import View, ViewerError
 
 log = logging.getLogger(__name__)
@@ -74,47 +65,6 @@ out vec2 v_uv0; out vec2 v_uv1; out vec3 v_nrm; out vec4 v_tan; out vec3 v_pos;
 void main() {
     gl_Position = clip_from_world * vec4(in_pos, 1.0);
     v_uv0 = in_uv0; v_uv1 = in_uv1; v_nrm = in_nrm; v_tan = in_tan; v_pos = in_pos;
-}
-"""
-
-MAX_LIGHTS = 16  # punctual lights the viewer draws (indirect, shadowmask, realtime)
-LIGHT_KINDS = ("point", "spot", "directional")
-SPOT_SPREAD_MIN = 1e-4  # cos(inner) - cos(outer) at least this, as stages.direct.spot_falloff
-# E / pi of the drawn lights at a world point with normal n: KHR_lights_punctual's I / d^2, its
-# range window (clamp(1 - (d / range)^4, 0, 1))^2 (squared, as stages.direct bakes it and three.js
-# draws it), its spot falloff clamp(cos x scale + offset, 0, 1)^2, times the shadowmask channel.
-DIRECT_GLSL = """
-#define MAX_LIGHTS """ + str(MAX_LIGHTS) + """
-uniform int light_count; uniform int light_kind[MAX_LIGHTS]; uniform int light_channel[MAX_LIGHTS];
-uniform vec3 light_pos[MAX_LIGHTS]; uniform vec3 light_dir[MAX_LIGHTS]; uniform vec3 light_rgb[MAX_LIGHTS];
-uniform float light_range[MAX_LIGHTS];  // 0: none
-uniform vec2 light_cone[MAX_LIGHTS];  // spot: scale, offset on cos(angle off the axis)
-uniform sampler2D shadowmask; uniform bool has_sm;
-vec3 direct_light(vec3 p, vec3 n, vec2 uv1) {
-    vec4 mask = has_sm ? texture(shadowmask, uv1) : vec4(1.0);
-    vec3 sum = vec3(0.0);
-    for (int i = 0; i < light_count; ++i) {
-        vec3 l; float falloff = 1.0;
-        if (light_kind[i] == 2) l = -light_dir[i];
-        else {
-            vec3 w = light_pos[i] - p;
-            float d2 = max(dot(w, w), 1e-20), d = sqrt(d2);
-            l = w / d;
-            falloff = 1.0 / d2;
-            if (light_range[i] > 0.0) {
-                float r = d / light_range[i];
-                float win = clamp(1.0 - r * r * r * r, 0.0, 1.0);
-                falloff *= win * win;
-            }
-            if (light_kind[i] == 1) {
-                float a = clamp(dot(light_dir[i], -l) * light_cone[i].x + light_cone[i].y, 0.0, 1.0);
-                falloff *= a * a;
-            }
-        }
-        float seen = (light_channel[i] >= 0 && has_sm) ? mask[light_channel[i]] : 1.0;
-        sum += light_rgb[i] * (max(dot(n, l), 0.0) * falloff * seen);
-    }
-    return sum * 0.31830988618;  // / pi: the lightmap's units
 }
 """
 
@@ -445,7 +395,7 @@ class Renderer:
         for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4),
                            ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8), ("shadowmask", 9)):
             p[name].value = unit
-        self._light_uniforms()
+        light_uniforms(p, self.lights)
         self.tri_chart.use(3)
         self.tri_texel.use(4)
         # Opaque and masked primitives first, writing depth; then the blended ones, farthest first,
@@ -497,14 +447,12 @@ class Renderer:
         else:
             ctx.enable(ctx.CULL_FACE)
         for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
-                                ("has_lm", d.lightmap, 2), ("has_normal", d.normal_texture, 5)):
+                                ("has_lm", d.lightmap, 2), ("has_normal", d.normal_texture, 5), ("has_sm", d.shadowmask, 9)):
             p[flag].value = idx >= 0
             (self.textures[idx] if idx >= 0 else self.white).use(unit)
         p["normal_scale"].value = float(d.normal_scale)
         p["normal_on_uv1"].value = d.normal_uv == 1
         p["normal_xf"].write((_IDENTITY if d.normal_uv_transform is None else d.normal_uv_transform).T.astype("f4").tobytes())
-        p["has_sm"].value = d.shadowmask >= 0
-        (self.textures[d.shadowmask] if d.shadowmask >= 0 else self.white).use(9)
         on = d.directional is not None and self.directional
         p["has_dir"].value = on
         for unit, idx in zip((6, 7, 8), d.directional if on else (-1, -1, -1)):
@@ -513,25 +461,6 @@ class Renderer:
             p["dir_scale"].write(np.asarray(d.directional_scale, "f4").tobytes())
             p["dir_bias"].write(np.asarray(d.directional_bias, "f4").tobytes())
         self.vaos[k].render()
-
-    def _light_uniforms(self):
-        """The drawn lights (drawn_lights) into the fragment shader's arrays, padded to MAX_LIGHTS."""
-        p, lights = self.prog, self.lights
-        kind, channel = np.zeros(MAX_LIGHTS, np.int32), np.full(MAX_LIGHTS, -1, np.int32)
-        pos, direction, rgb = (np.zeros((MAX_LIGHTS, 3), np.float32) for _ in range(3))
-        rng, cone = np.zeros(MAX_LIGHTS, np.float32), np.zeros((MAX_LIGHTS, 2), np.float32)
-        for i, light in enumerate(lights):
-            kind[i] = LIGHT_KINDS.index(light.kind)
-            channel[i] = light.channel if light.mode == "shadowmask" else -1
-            pos[i], direction[i], rgb[i] = light.position, light.direction, light.rgb
-            rng[i] = light.range if np.isfinite(light.range) else 0.0
-            scale = 1.0 / max(np.cos(light.inner) - np.cos(light.outer), SPOT_SPREAD_MIN)
-            cone[i] = scale, -np.cos(light.outer) * scale
-        p["light_count"].value = len(lights)
-        for name, values in (("light_kind", kind), ("light_channel", channel), ("light_pos", pos),
-                             ("light_dir", direction), ("light_rgb", rgb), ("light_range", rng), ("light_cone", cone)):
-            if name in p:
-                p[name].write(values.tobytes())
 
     def hdr_pixels(self, size, world_from_camera, yfov, znear, zfar, mode="lit", exposure=0.0) -> np.ndarray:
         """The linear image before the tone curve: (H, W, 4) float32, top row first, alpha the
@@ -596,20 +525,6 @@ class Renderer:
             data = self.ldr.read(components=3)
             return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy()
         return None
-
-
-def drawn_lights(view: View) -> list:
-    """The view's lights the renderer draws (see the module's docstring): indirect, realtime, and
-    shadowmask ones with a channel, at most MAX_LIGHTS (the rest left out, with a warning)."""
-    drawn = [light for light in view.lights if light.mode in ("indirect", "realtime")
-             or (light.mode == "shadowmask" and light.channel >= 0)]
-    for light in view.lights:
-        if light.mode == "shadowmask" and light.channel < 0:
-            log.warning("viewer: light %r is in shadowmask mode without extras.lightbake.shadowmask_channel: "
-                        "taken as baked (not drawn)", light.name)
-    if len(drawn) > MAX_LIGHTS:
-        log.warning("viewer: %d lights to draw, the first %d drawn", len(drawn), MAX_LIGHTS)
-    return drawn[:MAX_LIGHTS]
 
 
 def camera_for(view: View, name: str | None, aspect: float, look_from=None, look_at=None):

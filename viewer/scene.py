@@ -15,6 +15,7 @@ from urllib.parse import unquote
 import numpy as np
 
 from .gltf_file import ARRAYS, parse
+from .lights import read_light
 
 
 class ViewerError(Exception):
@@ -100,31 +101,6 @@ class Camera:
     zfar: float | None
 
 
-LIGHT_MODES = ("baked", "indirect", "shadowmask", "realtime")
-
-
-@dataclass
-class Light:
-    """A KHR_lights_punctual light placed by a node, in world space, and how lightbake baked it.
-
-    kind: 'point', 'spot' or 'directional'; position (3,); direction (3,) unit, the way the light
-    travels (the node's -Z); rgb (3,) colour x intensity as the file states it (candela, lux);
-    range metres (inf: none); inner, outer: cone angles (radians); mode: extras.lightbake.mode
-    (baked when absent: every bake before issue 29); channel: extras.lightbake.shadowmask_channel
-    (the node's, else the light's; -1: none)."""
-
-    name: str
-    kind: str
-    position: np.ndarray
-    direction: np.ndarray
-    rgb: np.ndarray
-    range: float
-    inner: float
-    outer: float
-    mode: str = "baked"
-    channel: int = -1
-
-
 @dataclass
 class View:
     draws: list
@@ -133,54 +109,7 @@ class View:
     bounds: np.ndarray  # (2, 3)
     notes: list = field(default_factory=list)
     probes: dict | None = None  # the scene's extras.lightbake.probes (lightbake --probes), or None
-    lights: list = field(default_factory=list)  # Light: every punctual light of the default scene
-
-
-def _lightbake_key(extras, key: str):
-    """extras.lightbake.KEY, else the flat extras.lightbake_KEY, else None."""
-    if not isinstance(extras, dict):
-        return None
-    nested = extras.get("lightbake")
-    if isinstance(nested, dict) and key in nested:
-        return nested[key]
-    return extras.get(f"lightbake_{key}")
-
-
-def _light(doc, node, i: int, world: np.ndarray, notes: list) -> Light | None:
-    """The light node i places (None for none or a broken reference, with a note)."""
-    ext = (node.extensions or {}).get("KHR_lights_punctual")
-    if not isinstance(ext, dict):
-        return None
-    defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
-    li = ext.get("light")
-    if not isinstance(li, int) or not 0 <= li < len(defs) or not isinstance(defs[li], dict):
-        notes.append(f"node {i}: KHR_lights_punctual light {li!r} is not in the file's {len(defs)} lights")
-        return None
-    d = defs[li]
-    kind = d.get("type")
-    if kind not in ("point", "spot", "directional"):
-        notes.append(f"light {li}: type {kind!r} not drawn")
-        return None
-    name = d.get("name") or node.name or f"light{li}"
-    mode = _lightbake_key(d.get("extras"), "mode")
-    if mode is None:
-        mode = _lightbake_key(node.extras, "mode")
-    mode = "baked" if mode is None else mode
-    if mode not in LIGHT_MODES:
-        notes.append(f"light {name!r}: unknown extras.lightbake.mode {mode!r}, taken as baked")
-        mode = "baked"
-    channel = _lightbake_key(node.extras, "shadowmask_channel")
-    if channel is None:
-        channel = _lightbake_key(d.get("extras"), "shadowmask_channel")
-    channel = channel if isinstance(channel, int) and not isinstance(channel, bool) and 0 <= channel < 4 else -1
-    direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
-    direction /= max(float(np.linalg.norm(direction)), 1e-300)
-    spot = d.get("spot") or {}
-    rng = d.get("range")
-    return Light(name, kind, world[:3, 3].copy(), direction,
-                 np.asarray(d.get("color", [1.0, 1.0, 1.0]), float)[:3] * float(d.get("intensity", 1.0)),
-                 float(rng) if isinstance(rng, (int, float)) and rng > 0 else np.inf,
-                 float(spot.get("innerConeAngle", 0.0)), float(spot.get("outerConeAngle", np.pi / 4)), mode, channel)
+    lights: list = field(default_factory=list)  # lights.Light: every punctual light of the default scene
 
 
 def _local(n) -> np.ndarray:
@@ -404,7 +333,7 @@ def read(path: str | Path) -> View:
         node = doc.nodes[i]
         world = parent @ _local(node)
         stack.extend((c, world) for c in node.children or [])
-        light = _light(doc, node, i, world, notes)
+        light = read_light(doc, node, i, world, notes)
         if light is not None:
             lights.append(light)
         if node.camera is not None:

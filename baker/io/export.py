@@ -29,18 +29,9 @@ from lightbake.core.errors import OutputError
 from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc, ktx2
 from lightbake.io.gltf_accessors import Reader
+from lightbake.io.gltf_shadowmask import add_shadowmask, grow_to, mark_material, with_png, write_bytes
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
-from lightbake.io.images import (
-    bilinear,
-    dilate,
-    encode_occlusion,
-    encode_png,
-    encode_rgbm,
-    encode_shadowmask,
-    encode_signed,
-    signed_range,
-    write_exr,
-)
+from lightbake.io.images import bilinear, dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
 STAGE = "export"
 EXTENSION = "MOZ_lightmap"
@@ -64,11 +55,9 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     their names, "encoding", "formula"}: written to OUT_lightmapK_dir.exr and as three 8-bit linear
     PNGs (x, y, z in R, G, B, one a colour) that each lightmapped material's
     extras.lightbake.directional names.
-    shadowmask (issue 29): {"images": per atlas (H, W, 4) float32 visibility in [0, 1]
-    (stages.shadowmask.images), "lights": [(glTF light index, glTF node index, channel), ...] the
-    shadowmask lights that got a channel}: written to OUT_shadowmaskK.png (8-bit linear RGBA) and
-    embedded, each lightmapped material's extras.lightbake.shadowmask = {"index", "texCoord": 1},
-    each light's extras.lightbake.shadowmask_channel (mark_shadowmask_lights).
+    shadowmask (issue 29): {"images": per atlas (H, W, 4) float32 in [0, 1] (stages.shadowmask.images),
+    "lights": [(glTF light, glTF node, channel)] those with a channel}: OUT_shadowmaskK.png (8-bit linear
+    RGBA), embedded, and the materials' and lights' extras (io.gltf_shadowmask).
     Returns {"output", "exr": [paths], "fallback": path or None, "probes", "directional": [paths],
     "ktx2": [paths] (ktx2-hdr's files), "shadowmask": [paths]}."""
     out = Path(out)
@@ -87,15 +76,11 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
                                  "half float's range); use --lightmap-format exr, or check the light units")
     ktx2.require(fmt)
     if fmt == "ktx2":  # KHR_texture_basisu: the KTX2's width and height must be multiples of 4
-        sizes = np.asarray(atlas.sizes, np.int64)
+        sizes = atlas.sizes
         atlas, maps, occlusion, directional = pad_to_blocks(scene, atlas, maps, occlusion, directional)
-        if shadowmask is not None:  # grown as pad_to_blocks grows the others: edge texels repeated
-            grown = [np.pad(img, ((0, int(p[1] - o[1])), (0, int(p[0] - o[0])), (0, 0)), mode="edge")
-                     for img, o, p in zip(shadowmask["images"], sizes, np.asarray(atlas.sizes, np.int64))]
-            shadowmask = {**shadowmask, "images": grown}
+        shadowmask = grow_to(shadowmask, sizes, atlas.sizes)
+    shadowmask = with_png(shadowmask)
     mask_paths = [folder / f"{out.stem}_shadowmask{k}.png" for k in range(atlas.count)] if shadowmask else []
-    if shadowmask is not None:
-        shadowmask = {**shadowmask, "png": [encode_shadowmask(img) for img in shadowmask["images"]]}
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
     ktx2_paths = [folder / f"{out.stem}_lightmap{k}.ktx2" for k in range(atlas.count)] if fmt == "ktx2-hdr" else []
     dir_paths = [folder / f"{out.stem}_lightmap{k}_dir.exr" for k in range(atlas.count)] if directional else []
@@ -183,18 +168,6 @@ def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, d
     return atlas, maps, occlusion, directional
 
 
-def write_bytes(data: bytes, path: str | os.PathLike) -> None:
-    """Bytes at path, atomically (a temporary file renamed into place): the shadowmask PNGs."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -> None:
     """JSON at path, atomically (a temporary file renamed into place); compact without indent.
     The probes' file, and run.report's report."""
@@ -215,8 +188,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                    ktx2_names=None, shadowmask: dict | None = None) -> gl.GLTF2:
     """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
     rewrites a material itself (the unlit fallback); occlusion, directional: see export (directional
-    with "exr", the EXRs' names); ktx2_names: with ktx2-hdr, the HDR KTX2 files' names; shadowmask:
-    see export (with "png", each atlas's encoded bytes; else they are encoded here)."""
+    with "exr", the EXRs' names); ktx2_names: with ktx2-hdr, the HDR KTX2 files' names; shadowmask: see export."""
     src = scene.document
     doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
@@ -243,10 +215,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                        for k, img in enumerate(occlusion)]
     dir_entries = _directional_entries(blob, directional, maps) if directional is not None and lighting is None \
         else None
-    mask_textures = None
-    if shadowmask is not None and lighting is None:
-        pngs = shadowmask.get("png") or [encode_shadowmask(img) for img in shadowmask["images"]]
-        mask_textures = [gltfdoc.add_png_image(blob, png, f"shadowmask{k}") for k, png in enumerate(pngs)]
+    mask_textures = add_shadowmask(blob, shadowmask) if shadowmask is not None and lighting is None else None
     inst = scene.instances
     material_for = {}  # (source material or None, atlas, single-sided) -> new material index
     mesh_nodes = {}
@@ -310,8 +279,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                         extras["lightbake"] = {**extras.get("lightbake", {}), "directional": dir_entries[int(k)]}
                         m.extras = extras
                     if mask_textures is not None:
-                        _merge_lightbake(doc.materials[material_for[key]],
-                                         {"shadowmask": {"index": int(mask_textures[int(k)]), "texCoord": 1}})
+                        mark_material(doc.materials[material_for[key]], mask_textures[int(k)])
                 if single:
                     doc.materials[material_for[key]].doubleSided = False
                 elif source_prim.material is not None:  # a copy of a material made single above
@@ -325,8 +293,6 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         prims = doc.meshes[mesh].primitives
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
     _unlit_keep_their_materials(doc, src, rewritten)
-    if mask_textures is not None:
-        mark_shadowmask_lights(doc, shadowmask["lights"])
     if moved:
         ours = textures + (ao_textures or []) + [i for e in dir_entries or [] for i in e["textures"]] + (mask_textures or [])
         _read_moved_texcoord(doc, moved, keep, {t for t in ours if t is not None})
@@ -336,39 +302,6 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         gltfdoc.use_extension(doc, BASISU)  # not required: the PNG is every texture's fallback
     doc.asset.generator = "lightbake" if not src.asset.generator else f"{src.asset.generator}; lightbake"
     return doc
-
-
-def _merge_lightbake(obj, keys: dict) -> None:
-    """Merge keys into obj's extras.lightbake (a pygltflib object, or a dict such as a
-    KHR_lights_punctual light), keeping every other key of extras and of extras.lightbake."""
-    extras = obj.get("extras") if isinstance(obj, dict) else obj.extras
-    extras = dict(extras) if isinstance(extras, dict) else {}
-    own = extras.get("lightbake")
-    extras["lightbake"] = {**(own if isinstance(own, dict) else {}), **keys}
-    if isinstance(obj, dict):
-        obj["extras"] = extras
-    else:
-        obj.extras = extras
-
-
-def mark_shadowmask_lights(doc: gl.GLTF2, lights) -> None:
-    """Each shadowmask light's extras.lightbake.shadowmask_channel (0-3: R, G, B, A of the
-    materials' extras.lightbake.shadowmask texture). lights: (glTF light index, glTF node index,
-    channel) triples. Where one KHR_lights_punctual light is placed by several nodes that got
-    different channels, the channel goes on each node's extras.lightbake instead (an engine reads
-    the node's first, then the light's)."""
-    defs = ((doc.extensions or {}).get("KHR_lights_punctual") or {}).get("lights") or []
-    by_light = {}
-    for light, node, channel in lights:
-        by_light.setdefault(int(light), []).append((int(node), int(channel)))
-    for light, placed in by_light.items():
-        if not 0 <= light < len(defs):
-            raise OutputError(STAGE, f"shadowmask: light {light} is not in KHR_lights_punctual's {len(defs)} lights")
-        if len({c for _, c in placed}) == 1:
-            _merge_lightbake(defs[light], {"shadowmask_channel": placed[0][1]})
-        else:
-            for node, channel in placed:
-                _merge_lightbake(doc.nodes[node], {"shadowmask_channel": channel})
 
 
 def _directional_entries(blob, directional: dict, maps: Lightmaps) -> list:
