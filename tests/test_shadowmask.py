@@ -250,7 +250,7 @@ def test_materials_and_lights_carry_the_extras_and_the_validator_is_clean(writte
 def test_a_light_placed_twice_with_two_channels_marks_its_nodes(written, tmp_path):
     """One glTF light placed by two nodes that got different channels: each node's
     extras.lightbake.shadowmask_channel holds its own, the light's extras none."""
-    from lightbake.io.gltf_shadowmask import mark_shadowmask_lights
+    from lightbake.io.gltf_modes import mark_shadowmask_lights
     res, *_ = written
     doc = gltfdoc.copy_document(res.scene.document)
     node = next(i for i, n in enumerate(doc.nodes) if n.name == "lamp0")

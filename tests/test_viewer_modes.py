@@ -151,3 +151,56 @@ def test_a_baked_light_is_not_drawn(baked, ctx, tmp_path):
         assert np.array_equal(_render(ctx, _with_light(baked, tmp_path / "baked.glb", mode)), without)
     view = vscene.read(_with_light(baked, tmp_path / "read.glb", "shadowmask", 3))
     assert [(li.name, li.mode, li.channel) for li in view.lights] == [("lamp", "shadowmask", 3)]
+
+
+@pytest.fixture(scope="module")
+def layered(tmp_path_factory):
+    """The Cornell box baked, then exported again with two light layers splitting its lightmap
+    (day 0.3 of it, night 0.7: a linear split whose sum is the bake) by io.export."""
+    from lightbake.io.export import export
+    d = tmp_path_factory.mktemp("layers")
+    res = bake(fixtures.CORNELL_BOX, d / "cornell.glb", Settings(quality="draft", resolution=64))
+    out = d / "layered" / "cornell.glb"
+    out.parent.mkdir()
+    layers = {"names": ["day", "night"], "images": [[0.3 * img for img in res.lightmaps.images],
+                                                     [0.7 * img for img in res.lightmaps.images]]}
+    export(res.scene, res.atlas, res.lightmaps, out, layers=layers)
+    return out
+
+
+def _render_layers(ctx, path: Path, layers) -> np.ndarray:
+    view = vscene.read(path)
+    r = Renderer(ctx, view, layers=layers)
+    return r.hdr_pixels(SIZE, *camera_for(view, None, SIZE[0] / SIZE[1]), mode="lit", exposure=0.0)[..., :3]
+
+
+def test_layers_are_drawn_weighted(layered, ctx):
+    """--layer weights: the image is linear in them (day + night = both at 1, day x 2 = twice
+    day, within half-float rounding: each image's samples and its resolved copy are rounded to
+    half floats, 2^-11 each, so the three terms' errors add to at most 2^-9 of the larger side),
+    night / day is 0.7 / 0.3 and both at 1
+    is the plain lightmap within the 8-bit layers' rounding (each an sRGB PNG: half a level is
+    under 1% of a texel's value above 5% of the layer's peak; 3% on the mean of the lit pixels,
+    which also holds the emitter, unweighted); a weight for a layer the file lacks is refused."""
+    plain = _render_layers(ctx, layered, None)
+    day, night = _render_layers(ctx, layered, {"night": 0.0}), _render_layers(ctx, layered, {"day": 0.0})
+    both = _render_layers(ctx, layered, {"day": 1.0, "night": 1.0})
+    twice = _render_layers(ctx, layered, {"day": 2.0, "night": 0.0})
+    lit = (plain.max(2) > 0.02) & (plain.max(2) < 0.9)  # the walls, off the lamp (emission is not weighted)
+    assert lit.sum() > 5000
+    assert np.all(np.abs(day[lit] + night[lit] - both[lit]) <= 2.0 ** -9 * both[lit] + 1e-6)
+    assert np.all(np.abs(twice[lit] - 2 * day[lit]) <= 2.0 ** -9 * twice[lit] + 1e-6)
+    ratio = night[lit].sum() / day[lit].sum()
+    assert abs(ratio - 0.7 / 0.3) < 0.03 * 0.7 / 0.3, ratio
+    assert abs(both[lit].mean() / plain[lit].mean() - 1) < 0.03
+    with pytest.raises(vscene.ViewerError, match="no such light layer"):
+        Renderer(ctx, vscene.read(layered), layers={"dusk": 1.0})
+
+
+def test_the_cli_reads_layer_weights():
+    """--layer NAME=WEIGHT, repeatable; a malformed one is refused with its text."""
+    from lightbake.viewer.cli import layer_weights
+    assert layer_weights(["night=0.5", "day=2"]) == {"night": 0.5, "day": 2.0} and layer_weights([]) is None
+    for bad in ("night", "=1", "night=x", "night=nan"):
+        with pytest.raises(ValueError, match="NAME=WEIGHT"):
+            layer_weights([bad])

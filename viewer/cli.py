@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from .render import LIGHTMAP_FILTERS, MODES, TONES
 from .scene import ViewerError
 
@@ -60,6 +62,9 @@ def add_parser(sub, parents=()):
     p.add_argument("--lightmap-filter", choices=LIGHTMAP_FILTERS, default="bicubic",
                    help="how the lightmap and directional maps are sampled: bicubic (default: a cubic B-spline "
                         "from 4 bilinear taps, as Godot 4.3 samples lightmaps) or bilinear (one tap, as most engines)")
+    p.add_argument("--layer", action="append", default=[], metavar="NAME=WEIGHT",
+                   help="draw the file's light layers (lightbake --layers) weighted: this layer times WEIGHT, the "
+                        "others not named at 1 (repeatable; none: the full bake)")
     p.add_argument("--tone", choices=TONES, default="clamp", help="tone curve (default clamp: linear, clipped at 1)")
     p.add_argument("--frames", type=int, default=0, help="open the window, close it after this many frames; with "
                                                           "--screenshot, save the window's last frame (scripted checks)")
@@ -75,15 +80,31 @@ def cmd_view(a) -> int:
         look_from = _point(a.look_from) if a.look_from else None
         look_at = _point(a.look_at) if a.look_at else None
         sphere = _point(a.probe_sphere) if a.probe_sphere else None
+        layers = layer_weights(a.layer)
     except ValueError as e:
         raise ViewerError(str(e)) from None
     if a.screenshot and not a.frames:
         from .render import screenshot
         screenshot(a.input, a.screenshot, size, a.camera, exposure, a.mode, a.tone, look_from, look_at, sphere,
-                   not a.no_directional, a.lightmap_filter)
+                   not a.no_directional, a.lightmap_filter, layers)
         print(f"wrote {a.screenshot}")
         return 0
     from . import scene, window
     return window.run(a.input, scene.read(a.input), size, a.camera, exposure, a.mode, a.tone, frames=a.frames,
                       capture=a.screenshot, look_from=look_from, look_at=look_at, probe_sphere=sphere,
-                      directional=not a.no_directional, lightmap_filter=a.lightmap_filter)
+                      directional=not a.no_directional, lightmap_filter=a.lightmap_filter, layers=layers)
+
+
+def layer_weights(given: list) -> dict | None:
+    """{name: weight} of --layer NAME=WEIGHT arguments (None for none); ValueError naming a bad one."""
+    out = {}
+    for item in given:
+        name, sep, value = item.partition("=")
+        try:
+            weight = float(value)
+        except ValueError:
+            weight = float("nan")
+        if not sep or not name or not math.isfinite(weight):
+            raise ValueError(f"--layer {item!r}: give NAME=WEIGHT, a layer's name and a finite number (e.g. night=0.5)")
+        out[name] = weight
+    return out or None

@@ -1,4 +1,4 @@
-"""Punctual lights as the viewer draws them (issue 29's light modes), read from the files alone.
+"""Punctual lights as the viewer draws them (issue 29's light modes) and light layers, read from the files alone.
 
 Light modes (issue 29, the lights' extras.lightbake.mode): a `baked` light (and a light that says
 nothing: every bake before the modes) is not drawn, its light being in the lightmap; `indirect`,
@@ -166,3 +166,37 @@ def drawn_lights(view) -> list:
     if len(drawn) > MAX_LIGHTS:
         log.warning("viewer: %d lights to draw, the first %d drawn", len(drawn), MAX_LIGHTS)
     return drawn[:MAX_LIGHTS]
+
+
+# Light layers (issue 29, part 3; lightbake --layers): a lightmapped material's
+# extras.lightbake.layers [{"name", "index", "intensity", "exr"}], each an 8-bit sRGB texture of
+# value / intensity on TEXCOORD_1. Given weights by name (--layer NAME=WEIGHT; a layer not named
+# keeps weight 1, so no weights is the full bake, which the MOZ_lightmap texture already holds),
+# the lightmap drawn is sum_k weight_k x intensity_k x texture_k, each read with the lightmap's
+# filter (light_tap), at most MAX_LAYERS a material.
+MAX_LAYERS = 8
+LAYER_UNIT = 10  # texture units LAYER_UNIT .. LAYER_UNIT + MAX_LAYERS - 1
+LAYERS_GLSL = ("uniform int layer_count; uniform float layer_scale[" + str(MAX_LAYERS) + "];\n"
+               + "".join(f"uniform sampler2D layer{i};\n" for i in range(MAX_LAYERS))
+               + "vec3 layer_light(vec2 uv) {\n    vec3 s = vec3(0.0);\n"
+               + "".join(f"    if (layer_count > {i}) s += layer_scale[{i}] * light_tap(layer{i}, uv).rgb;\n"
+                         for i in range(MAX_LAYERS))
+               + "    return s;\n}\n")
+
+
+def layer_uniforms(p, draw, textures: list, white, weights: dict | None) -> None:
+    """A draw's layers into program p's LAYERS_GLSL (none unless weights were given)."""
+    layers = draw.layers if weights else ()
+    scale = np.zeros(MAX_LAYERS, np.float32)
+    for i in range(MAX_LAYERS):
+        if i < len(layers):
+            name, texture, intensity = layers[i]
+            scale[i] = weights.get(name, 1.0) * intensity
+            textures[texture].use(LAYER_UNIT + i)
+        else:
+            white.use(LAYER_UNIT + i)
+        if f"layer{i}" in p:
+            p[f"layer{i}"].value = LAYER_UNIT + i
+    p["layer_count"].value = len(layers)
+    if "layer_scale" in p:
+        p["layer_scale"].write(scale.tobytes())

@@ -2,14 +2,13 @@
 
 Shading (mode 'lit'): base colour (factor x texture, the texture decoded from sRGB by the GPU)
 times the lightmap (MOZ_lightmap texture, sRGB-decoded, times its intensity) times 2^exposure,
-plus emission times 2^exposure. Primitives without a lightmap show their base colour
-unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour per lightmap chart),
-'uv-density' (lightmap texels per metre, triangle by triangle, blue sparse to red dense, on a
+plus emission times 2^exposure, with issue 29's light modes and layers (lights.py). Primitives without
+a lightmap show their base colour unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a
+colour per lightmap chart), 'uv-density' (lightmap texels per metre, triangle by triangle, blue sparse to red dense, on a
 log scale over a factor of 16 about the area-weighted median: green is the median the bake's
 report gives as texel_density, yellow twice it, cyan half it, grey no lightmap).
 
 Lightmap filter: the lightmap and directional maps are read 'bicubic' (the default) or 'bilinear' (filters.py).
-Light modes (issue 29: indirect, shadowmask and realtime lights drawn per pixel): lights.py.
 
 Alpha, as glTF's alphaMode says and engines draw it: OPAQUE ignores alpha (base colour factor
 alpha times the texture's); MASK discards fragments whose alpha is below alphaCutoff (default
@@ -41,8 +40,8 @@ import logging
 import numpy as np
 
 from .filters import BSPLINE_GLSL, LIGHTMAP_FILTERS
-from .lights import DIRECT_GLSL, drawn_lights, light_uniforms
-from .scene import View, ViewerError
+from .lights import DIRECT_GLSL, LAYERS_GLSL, drawn_lights, layer_uniforms, light_uniforms
+from .scene import View, ViewerError, check_layer_weights
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +91,7 @@ ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(i
 // glTF's, so it applies between two flips.
 vec2 moved(mat3 m, vec2 t) { vec3 g = m * vec3(t.x, 1.0 - t.y, 1.0); return vec2(g.x, 1.0 - g.y); }
 """ + BSPLINE_GLSL + """vec4 light_tap(sampler2D tex, vec2 uv) { return lm_bicubic ? bspline_tap(tex, uv) : texture(tex, uv); }
-void main() {
+""" + LAYERS_GLSL + """void main() {
     vec4 base = base_factor;
     if (has_base) base *= texture(base_tex, moved(base_xf, base_on_uv1 ? v_uv1 : v_uv0));
     float alpha = 1.0;  // OPAQUE
@@ -102,6 +101,7 @@ void main() {
     if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
     vec4 lm_texel = light_tap(lightmap, v_uv1);
     vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
+    if (has_lm && layer_count > 0) light = layer_light(v_uv1);  // lights.LAYERS_GLSL: the weighted layers
     vec3 n = normalize(v_nrm);
     if (!gl_FrontFacing) n = -n;
     vec3 nm = n;
@@ -269,16 +269,17 @@ class Renderer:
     """Holds the GPU resources of one View on one moderngl context."""
 
     def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None, directional: bool = True,
-                 lightmap_filter: str = "bicubic"):
+                 lightmap_filter: str = "bicubic", layers: dict | None = None):
         """probe_sphere: a point where a test sphere (albedo PROBE_ALBEDO) lit by the file's light
         probes is drawn, as a dynamic object in an engine would be. directional: shade with the
         file's directional lightmaps (lightbake --directional) and normal maps where it has them
         (False: the lightmap alone, as an undirected bake shows). lightmap_filter: 'bicubic' or
-        'bilinear' (see the module's docstring); an attribute, so a window can switch it."""
+        'bilinear' (see the module's docstring); an attribute, so a window can switch it. layers: {name: weight}
+        of the file's light layers (lights.LAYERS_GLSL), None: the lightmap (every layer at weight 1)."""
         if lightmap_filter not in LIGHTMAP_FILTERS:
             raise ViewerError(f"unknown lightmap filter {lightmap_filter!r}; one of {', '.join(LIGHTMAP_FILTERS)}")
         self.ctx, self.view, self.samples, self.directional = ctx, view, samples, directional
-        self.lightmap_filter = lightmap_filter
+        self.lightmap_filter, self.layer_weights, self.lights = lightmap_filter, check_layer_weights(view, layers), drawn_lights(view)
         self.sphere = None
         if probe_sphere is not None:
             if view.probes is None:
@@ -291,7 +292,6 @@ class Renderer:
             ibo = ctx.buffer(idx.astype(np.uint32).tobytes())
             self.sphere = ctx.vertex_array(self.sphere_prog, [(vbo, "3f 3f", "in_pos", "in_col")], ibo, 4)
         self.prog = ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
-        self.lights = drawn_lights(view)
         self.resolve_prog = ctx.program(vertex_shader=RESOLVE_VERTEX, fragment_shader=RESOLVE_FRAGMENT)
         quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32)
         self.quad = ctx.vertex_array(self.resolve_prog, [(ctx.buffer(quad.tobytes()), "2f", "in_xy")])
@@ -450,6 +450,7 @@ class Renderer:
                                 ("has_lm", d.lightmap, 2), ("has_normal", d.normal_texture, 5), ("has_sm", d.shadowmask, 9)):
             p[flag].value = idx >= 0
             (self.textures[idx] if idx >= 0 else self.white).use(unit)
+        layer_uniforms(p, d, self.textures, self.white, self.layer_weights)
         p["normal_scale"].value = float(d.normal_scale)
         p["normal_on_uv1"].value = d.normal_uv == 1
         p["normal_xf"].write((_IDENTITY if d.normal_uv_transform is None else d.normal_uv_transform).T.astype("f4").tobytes())
@@ -569,16 +570,16 @@ def headless_context():
 
 
 def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp",
-               look_from=None, look_at=None, probe_sphere=None, directional=True, lightmap_filter="bicubic"):
+               look_from=None, look_at=None, probe_sphere=None, directional=True, lightmap_filter="bicubic", layers=None):
     """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image. exposure: EV,
-    or 'auto' (the command line's default); probe_sphere, directional, lightmap_filter: see Renderer."""
+    or 'auto' (the command line's default); probe_sphere, directional, lightmap_filter, layers: see Renderer."""
     from PIL import Image
 
     from . import scene as scene_mod
     view = scene_mod.read(path_in)
     ctx = headless_context()
     try:
-        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter, layers=layers)
         cam = camera_for(view, camera, size[0] / size[1], look_from, look_at)
         img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
     finally:

@@ -15,7 +15,7 @@ from urllib.parse import unquote
 import numpy as np
 
 from .gltf_file import ARRAYS, parse
-from .lights import read_light
+from .lights import MAX_LAYERS, read_light
 
 
 class ViewerError(Exception):
@@ -89,6 +89,7 @@ class Draw:
     directional: tuple = None  # lightbake --directional: (r, g, b) texture indices on TEXCOORD_1, or None
     directional_scale: np.ndarray = None  # (3, 3) per colour, per axis: u = texel x scale + bias
     directional_bias: np.ndarray = None
+    layers: tuple = ()  # issue 29's light layers: (name, texture, intensity) each (lights.LAYERS_GLSL)
     shadowmask: int = -1  # issue 29: the material's extras.lightbake.shadowmask texture (linear RGBA, TEXCOORD_1), or -1
 
 
@@ -110,6 +111,34 @@ class View:
     notes: list = field(default_factory=list)
     probes: dict | None = None  # the scene's extras.lightbake.probes (lightbake --probes), or None
     lights: list = field(default_factory=list)  # lights.Light: every punctual light of the default scene
+
+
+def read_layers(entries, path, material: int) -> tuple:
+    """((name, texture index into the glTF's textures, intensity), ...) of a material's
+    extras.lightbake.layers, () where it has none."""
+    if entries is None:
+        return ()
+    try:
+        out = tuple((str(e["name"]), int(e["index"]), float(e.get("intensity", 1.0))) for e in entries)
+    except (KeyError, TypeError, ValueError):
+        raise ViewerError(f"{path}: material {material}'s extras.lightbake.layers is not a list of "
+                          f"{{name, index, intensity}}: {entries}") from None
+    if len(out) > MAX_LAYERS:
+        raise ViewerError(f"{path}: material {material} has {len(out)} light layers; the viewer draws at most {MAX_LAYERS}")
+    return out
+
+
+def check_layer_weights(view, weights: dict | None) -> dict | None:
+    """weights {layer name: weight} (None: none given), refused where no material of the view has
+    that layer."""
+    if not weights:
+        return None
+    names = {name for d in view.draws for name, _, _ in d.layers}
+    unknown = sorted(set(weights) - names)
+    if unknown:
+        raise ViewerError(f"--layer {unknown[0]}: the file has no such light layer (layers: {', '.join(sorted(names)) or 'none'}; "
+                          "bake with --layers)")
+    return dict(weights)
 
 
 def _local(n) -> np.ndarray:
@@ -444,7 +473,7 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
                                   f"textures with a scale and bias each: {entry}") from None
             if min(dirs) < 0:
                 dirs = None
-    mask = -1
+    mask, layers = -1, ()
     if prim.material is not None and lm >= 0:
         entry = extra.get("shadowmask")
         if isinstance(entry, dict) and isinstance(entry.get("index"), int):
@@ -452,6 +481,8 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
                 raise ViewerError(f"{d.path}: material {prim.material}'s extras.lightbake.shadowmask reads "
                                   f"TEXCOORD_{entry.get('texCoord')}, not the lightmap's TEXCOORD_1")
             mask = texture(entry["index"], False)  # linear: visibility, not colour
+        layers = tuple((n, texture(i, True), w) for n, i, w in read_layers(extra.get("layers"), d.path, prim.material))
+        layers = layers if all(t >= 0 for _, t, _ in layers) else ()
     if a.TANGENT is not None:
         tan = d.accessor(a.TANGENT)[:, :4].astype(np.float64)
         wtan = tan[:, :3] @ world[:3, :3].T
@@ -461,7 +492,7 @@ def _draw(d: _Doc, prim, world, texture, exr, name, weights=()) -> Draw:
         wtan = _tangents(wp, nrm, uv0.astype(np.float64), tri)
     return Draw(name, wp.astype(np.float32), nrm.astype(np.float32), uv0, uv1, tri.astype(np.uint32), base, btex, emis,
                 etex, lm, lmi, None, _density(wp, uv1, tri), base_uv, base_xf, emis_xf, rgbm, double, alpha_mode,
-                cutoff, wtan.astype(np.float32), ntex, nscale, nuv, nxf, dirs, dscale, dbias, mask)
+                cutoff, wtan.astype(np.float32), ntex, nscale, nuv, nxf, dirs, dscale, dbias, layers, mask)
 
 
 def _tangents(pos: np.ndarray, nrm: np.ndarray, uv: np.ndarray, tri: np.ndarray) -> np.ndarray:

@@ -44,7 +44,7 @@ class Orbit:
 
 def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp", frames=0,
         capture=None, look_from=None, look_at=None, probe_sphere=None, directional=True,
-        lightmap_filter="bicubic") -> int:
+        lightmap_filter="bicubic", layers=None) -> int:
     """Show the window until Esc, or for `frames` frames; `capture`: PNG of the last frame."""
     try:
         import glfw
@@ -65,7 +65,8 @@ def run(path, view: View, size=(1280, 720), camera=None, exposure=0.0, mode="lit
         glfw.make_context_current(win)
         ctx = moderngl.create_context()
         screen = ctx.detect_framebuffer()  # the window's, taken before any offscreen pass binds another
-        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter,
+                     layers=layers)
         cam = list(camera_for(view, camera, size[0] / size[1], look_from, look_at))
         target = np.asarray(look_at, float) if look_at is not None else view.bounds.mean(0)
         orbit = Orbit(cam[0], target)

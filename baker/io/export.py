@@ -28,8 +28,9 @@ from lightbake.core.data import Atlas, Lightmaps, Scene
 from lightbake.core.errors import OutputError
 from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc, ktx2
+from lightbake.io.atomic import write_bytes, write_json  # noqa: F401 (write_json: run.report's)
 from lightbake.io.gltf_accessors import Reader
-from lightbake.io.gltf_shadowmask import add_shadowmask, grow_to, mark_material, with_png, write_bytes
+from lightbake.io.gltf_modes import ModeOutputs, grow_layers, grow_to, with_layer_files, with_png
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
 from lightbake.io.images import bilinear, dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
@@ -40,7 +41,7 @@ BASISU = "KHR_texture_basisu"
 
 def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, fmt: str = "png",
            texels=None, fallback: bool = False, occlusion: list | None = None, probes: dict | None = None,
-           directional: dict | None = None, shadowmask: dict | None = None) -> dict:
+           directional: dict | None = None, shadowmask: dict | None = None, layers: dict | None = None) -> dict:
     """Write OUT (.glb or .gltf) and OUT's EXR lightmaps; with fallback (needs texels), also
     OUT_unlit.glb. fmt: png (MOZ_lightmap on an sRGB PNG), rgbm (MOZ_lightmap on an RGBM PNG,
     extras say so), exr (no 8-bit image; the material's extras name the EXR), ktx2 (the png
@@ -57,7 +58,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     extras.lightbake.directional names.
     shadowmask (issue 29): {"images": per atlas (H, W, 4) float32 in [0, 1] (stages.shadowmask.images),
     "lights": [(glTF light, glTF node, channel)] those with a channel}: OUT_shadowmaskK.png (8-bit linear
-    RGBA), embedded, and the materials' and lights' extras (io.gltf_shadowmask).
+    RGBA), embedded, and the materials' and lights' extras (io.gltf_modes). layers: {"names", "images": per layer
+    per atlas (H, W, 3) float32}: OUT_lightmapK_LAYER.exr, 8-bit textures, materials' extras.lightbake.layers.
     Returns {"output", "exr": [paths], "fallback": path or None, "probes", "directional": [paths],
     "ktx2": [paths] (ktx2-hdr's files), "shadowmask": [paths]}."""
     out = Path(out)
@@ -78,8 +80,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     if fmt == "ktx2":  # KHR_texture_basisu: the KTX2's width and height must be multiples of 4
         sizes = atlas.sizes
         atlas, maps, occlusion, directional = pad_to_blocks(scene, atlas, maps, occlusion, directional)
-        shadowmask = grow_to(shadowmask, sizes, atlas.sizes)
-    shadowmask = with_png(shadowmask)
+        shadowmask, layers = grow_to(shadowmask, sizes, atlas.sizes), grow_layers(layers, sizes, atlas.sizes)
+    shadowmask, (layers, layer_paths) = with_png(shadowmask), with_layer_files(layers, folder, out.stem)
     mask_paths = [folder / f"{out.stem}_shadowmask{k}.png" for k in range(atlas.count)] if shadowmask else []
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
     ktx2_paths = [folder / f"{out.stem}_lightmap{k}.ktx2" for k in range(atlas.count)] if fmt == "ktx2-hdr" else []
@@ -87,7 +89,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     if directional:
         directional = {**directional, "exr": [p.name for p in dir_paths]}
     doc = build_document(scene, atlas, maps, fmt, [p.name for p in exr_paths], occlusion=occlusion,
-                         directional=directional, ktx2_names=[p.name for p in ktx2_paths], shadowmask=shadowmask)
+                         directional=directional, ktx2_names=[p.name for p in ktx2_paths], shadowmask=shadowmask,
+                         layers=layers)
     probes_path = out.with_name(f"{out.stem}_probes.json") if probes is not None else None
     if probes is not None:
         scene_obj = doc.scenes[doc.scene or 0]
@@ -112,6 +115,9 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
         for path, png in zip(mask_paths, shadowmask["png"] if shadowmask else []):
             written.append(path)
             write_bytes(png, path)
+        for path, img in zip(layer_paths, [img for row in layers["images"] for img in row] if layers else []):
+            write_exr(str(path), img)
+            written.append(path)
         if unlit_path is not None:
             _write_document(build_unlit_document(scene, atlas, maps, texels), unlit_path)
             written.append(unlit_path)
@@ -127,7 +133,7 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
     return {"output": str(out), "exr": [str(p) for p in exr_paths],
             "fallback": str(unlit_path) if unlit_path else None, "probes": str(probes_path) if probes_path else None,
             "directional": [str(p) for p in dir_paths], "ktx2": [str(p) for p in ktx2_paths],
-            "shadowmask": [str(p) for p in mask_paths]}
+            "shadowmask": [str(p) for p in mask_paths], "layers": [str(p) for p in layer_paths]}
 
 
 def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, directional=None, block: int = 4):
@@ -168,27 +174,12 @@ def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, d
     return atlas, maps, occlusion, directional
 
 
-def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -> None:
-    """JSON at path, atomically (a temporary file renamed into place); compact without indent.
-    The probes' file, and run.report's report."""
-    import json
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        text = json.dumps(data, indent=indent) if indent is not None else json.dumps(data, separators=(",", ":"))
-        tmp.write_text(text + "\n")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,
                    lighting=None, occlusion: list | None = None, directional: dict | None = None,
-                   ktx2_names=None, shadowmask: dict | None = None) -> gl.GLTF2:
+                   ktx2_names=None, shadowmask: dict | None = None, layers: dict | None = None) -> gl.GLTF2:
     """lighting: None (lightmaps as `fmt` says) or a callable (material, atlas, texture, doc) that
     rewrites a material itself (the unlit fallback); occlusion, directional: see export (directional
-    with "exr", the EXRs' names); ktx2_names: with ktx2-hdr, the HDR KTX2 files' names; shadowmask: see export."""
+    with "exr", the EXRs' names); ktx2_names: with ktx2-hdr, the HDR KTX2 files' names; shadowmask, layers: see export."""
     src = scene.document
     doc = gltfdoc.copy_document(src)
     doc.set_binary_blob(src.binary_blob())
@@ -215,7 +206,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                        for k, img in enumerate(occlusion)]
     dir_entries = _directional_entries(blob, directional, maps) if directional is not None and lighting is None \
         else None
-    mask_textures = add_shadowmask(blob, shadowmask) if shadowmask is not None and lighting is None else None
+    modes = ModeOutputs(blob, shadowmask, layers) if lighting is None else None
     inst = scene.instances
     material_for = {}  # (source material or None, atlas, single-sided) -> new material index
     mesh_nodes = {}
@@ -278,8 +269,8 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                         extras = dict(m.extras or {})
                         extras["lightbake"] = {**extras.get("lightbake", {}), "directional": dir_entries[int(k)]}
                         m.extras = extras
-                    if mask_textures is not None:
-                        mark_material(doc.materials[material_for[key]], mask_textures[int(k)])
+                    if modes is not None:
+                        modes.mark(doc.materials[material_for[key]], int(k))
                 if single:
                     doc.materials[material_for[key]].doubleSided = False
                 elif source_prim.material is not None:  # a copy of a material made single above
@@ -294,7 +285,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
         prims[p_index:p_index + 1] = new_prims[(mesh, p_index)]
     _unlit_keep_their_materials(doc, src, rewritten)
     if moved:
-        ours = textures + (ao_textures or []) + [i for e in dir_entries or [] for i in e["textures"]] + (mask_textures or [])
+        ours = textures + (ao_textures or []) + [i for e in dir_entries or [] for i in e["textures"]] + getattr(modes, "textures", [])
         _read_moved_texcoord(doc, moved, keep, {t for t in ours if t is not None})
     doc = blob.finish()
     doc = gltfdoc.prune(doc)

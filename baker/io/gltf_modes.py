@@ -1,10 +1,14 @@
-"""The shadowmask's place in the glTF output (issue 29; io.export calls these): the 8-bit linear
-RGBA textures, each lightmapped material's extras.lightbake.shadowmask and each shadowmask
-light's extras.lightbake.shadowmask_channel, merged into what extras already hold."""
+"""Issue 29's outputs in the glTF (io.export calls these), merged into what extras already hold:
+- the shadowmask: per atlas an 8-bit linear RGBA texture, each lightmapped material's
+  extras.lightbake.shadowmask = {"index", "texCoord": 1}, each shadowmask light's
+  extras.lightbake.shadowmask_channel;
+- light layers: per atlas and layer an 8-bit sRGB texture of value / intensity (the MOZ_lightmap
+  encoding, intensity the layer's largest value) and OUT_lightmapK_LAYER.exr, each lightmapped
+  material's extras.lightbake.layers = [{"name", "index", "intensity", "exr"}] in the layers' order.
+"""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +16,7 @@ import pygltflib as gl
 
 from lightbake.core.errors import OutputError
 from lightbake.io import gltfdoc
-from lightbake.io.images import encode_shadowmask
+from lightbake.io.images import encode_png, encode_shadowmask
 
 STAGE = "export"
 
@@ -82,13 +86,55 @@ def mark_shadowmask_lights(doc: gl.GLTF2, lights) -> None:
                 merge_lightbake(doc.nodes[node], {"shadowmask_channel": channel})
 
 
-def write_bytes(data: bytes, path: str | os.PathLike) -> None:
-    """Bytes at path, atomically (a temporary file renamed into place): the shadowmask PNGs."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+def layer_intensity(images: list) -> float:
+    """The 8-bit encoding's intensity of one layer (its images per atlas): its largest value, 1
+    where it is black."""
+    top = max((float(np.max(img)) for img in images), default=0.0)
+    return top if top > 0 else 1.0
+
+
+def with_layer_files(layers: dict | None, folder: Path, stem: str) -> tuple:
+    """(layers with "exr": per layer per atlas the EXR's file name, the EXRs' paths in the same
+    order, flat). layers: {"names": [layer names], "images": per layer per atlas (H, W, 3)
+    float32, the lightmap's units}."""
+    if layers is None:
+        return None, []
+    paths = [[folder / f"{stem}_lightmap{k}_{name}.exr" for k in range(len(row))]
+             for name, row in zip(layers["names"], layers["images"])]
+    return {**layers, "exr": [[p.name for p in row] for row in paths]}, [p for row in paths for p in row]
+
+
+def grow_layers(layers: dict | None, sizes, padded) -> dict | None:
+    """Each layer's images grown as grow_to grows the shadowmask's."""
+    if layers is None:
+        return None
+    images = [grow_to({"images": row}, sizes, padded)["images"] for row in layers["images"]]
+    return {**layers, "images": images}
+
+
+def add_layers(blob: gltfdoc.Blob, layers: dict) -> list:
+    """Per atlas the materials' extras.lightbake.layers list, each layer's 8-bit sRGB PNG of
+    value / intensity added to the blob as texture `lightmapK_LAYER`."""
+    entries = [[] for _ in layers["images"][0]] if layers["images"] else []
+    for name, row, exr in zip(layers["names"], layers["images"], layers["exr"]):
+        intensity = layer_intensity(row)
+        for k, img in enumerate(row):
+            texture = int(gltfdoc.add_png_image(blob, encode_png(img, intensity), f"lightmap{k}_{name}"))
+            entries[k].append({"name": name, "index": texture, "intensity": intensity, "exr": exr[k]})
+    return entries
+
+
+class ModeOutputs:
+    """What build_document adds for a bake's shadowmask and layers (either may be None)."""
+
+    def __init__(self, blob: gltfdoc.Blob, shadowmask: dict | None, layers: dict | None):
+        self.mask = add_shadowmask(blob, shadowmask) if shadowmask is not None else None
+        self.layers = add_layers(blob, layers) if layers is not None else None
+        self.textures = list(self.mask or []) + [e["index"] for row in self.layers or [] for e in row]
+
+    def mark(self, material: gl.Material, k: int) -> None:
+        """Material of atlas k: its extras.lightbake.shadowmask and layers."""
+        if self.mask is not None:
+            mark_material(material, self.mask[k])
+        if self.layers is not None:
+            merge_lightbake(material, {"layers": self.layers[k]})
