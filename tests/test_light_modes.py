@@ -61,8 +61,8 @@ def _files(folder):
 
 def test_indirect_plus_its_own_direct_light_is_the_baked_bake_at_every_texel(tmp_path):
     all_baked = _strip_modes(MODES, tmp_path / "all_baked.glb")
-    # Without adaptive sampling, then with it (at 48 texels a side it refines differently in the
-    # two bakes: about a tenth of the texels differ, by up to 2 standard errors).
+    # Without adaptive sampling, then with it (at 48 texels a side the rounds may refine texels
+    # differently in the two bakes: target_met is relative, so a texel's own direct light moves it).
     for target, resolution in ((0.0, 32), (0.02, 48)):
         s = S.replace(target_error=target, resolution=resolution, max_rays=2_000_000)
         modes = bake(MODES, tmp_path / f"modes{target}" / "o.glb", s)
@@ -93,8 +93,10 @@ def test_indirect_plus_its_own_direct_light_is_the_baked_bake_at_every_texel(tmp
             se = np.hypot(modes.gathered.std_error[valid] @ LUMINANCE, baked.gathered.std_error[valid] @ LUMINANCE)
             diff = np.abs((a - b) @ LUMINANCE)
             assert (diff <= 4 * se + 1e-9 * (b @ LUMINANCE).max()).all(), (diff / np.maximum(se, 1e-300)).max()
-            # the two bakes did refine differently: a test of the Monte Carlo error, not of rounding
-            assert (diff > 1e-9 * (b @ LUMINANCE).max()).mean() > 0.02
+            # the rounds did run in both bakes (a test of the adaptive path, not of a skipped one);
+            # they mostly refine the same texels: not_paying ranks texels by their absolute gather
+            # error, which a punctual light's exact direct term does not change (stages.adaptive)
+            assert modes.report["adaptive"]["rays"] > 0 and baked.report["adaptive"]["rays"] > 0
 
 
 def test_a_realtime_light_is_left_out_and_emission_is_still_baked(tmp_path):
