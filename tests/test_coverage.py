@@ -112,9 +112,7 @@ def test_exact_light_has_no_error_and_claims_none(tmp_path, sky):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("rho", [0.99, pytest.param(0.999, marks=pytest.mark.xfail(
-    strict=True, reason="issue 30: at albedo 0.999 the propagated error is about 1.8x short: the shifts' mean square "
-                        "over 10 seeds is 3.16-3.2 against the band's 3.14 (measured after the merges, two runs)"))])
+@pytest.mark.parametrize("rho", [0.99, 0.999])
 def test_stiff_furnace_mean_errors_match_the_propagated_error_over_seeds(tmp_path, rho):
     """In a stiff furnace the error is one shift of the room a bake, which the propagated error
     alone sizes (the texels' own errors are 10 to 100 times smaller): over 10 seeds, the shifts

@@ -212,6 +212,7 @@ def dense_reference(F: np.ndarray, albedo: np.ndarray, source: np.ndarray) -> np
 
 PROBES = 16  # random probes of the propagated error: its variance is estimated with this many degrees of freedom
 PROBE_RTOL = 1e-3  # a probe's relative residual: its slow-mode part, amplified by 1 / (1 - kappa), stays small
+SLOW_RTOL = 1e-7  # the slow modes' two solves (each room's shift, taken exactly): they carry most of a stiff room's error
 
 
 def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.ndarray, reflected: np.ndarray,
@@ -222,12 +223,23 @@ def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.n
     source_variance (q,)) and dF R the error of its form-factor row's estimate of (F R)_i, of
     variance (sum_j F_ij R_j^2 - (F R)_i^2) / ff_rays (N rays, weight 1/N each: a multinomial
     estimate; stratification makes this an upper bound). Patches' errors are independent (their
-    rays are), so the error of R is (I - rho F)^-1 applied to independent errors of those sizes,
+    rays are), so the error of R is M z, M = (I - rho F)^-1 diag(sigma), z standard normal:
     amplified most along the slow modes (in a stiff closed room, a shift of the whole room).
-    Returns X (probes, q): (I - rho F)^-1 (sigma * z_k), z_k standard normal, whose mean square
-    per patch estimates the variance of R's error with `probes` degrees of freedom, and var_f
-    (q,) the form-factor rows' variance of (F R)_i (draft's interpolated irradiance carries it
-    directly). rho and R luminance-weighted: one system, not three."""
+    Returns X (probes, q), whose mean square per patch estimates diag(M M^T), the variance of R's
+    error (and of any linear lookup of it, l^T X_k), and var_f (q,) the form-factor rows'
+    variance of (F R)_i (draft's interpolated irradiance carries it directly). rho and R
+    luminance-weighted: one system, not three.
+
+    The slow modes are taken out of the random probes and put back exactly (a deflated Hutchinson
+    estimator): for each group of patches that exchange light (F's connected components), w_j =
+    M^T 1_j / ||M^T 1_j|| is the direction of z that moves the group's mean most, and m_j = M w_j
+    its response (two solves for all groups at once: F is block diagonal over them). Probe k is
+    c_kj m_j + M (z_k - sum_j w_j (w_j . z_k)), c_kj = +-1 at random: the mean square of l^T X_k
+    is (l^T m_j)^2 + the random part's, with expectation l^T M M^T l for any l (as plain probes),
+    and variance 2 b^2 / K + 4 a b / K instead of 2 (a + b)^2 / K (a the slow part, b the rest).
+    In a stiff room a is nearly all of it: with 16 plain probes, the room's shift's standard
+    error was itself off by 18% (its 16 degrees of freedom), which made the stated error look
+    1.8x short over 10 seeds at albedo 0.999 (docs/design.md, the propagated error)."""
     q = len(albedo)
     rho = np.asarray(albedo, np.float64) @ LUMINANCE
     F = ff.matrix.astype(np.float64).tocsr()
@@ -240,7 +252,16 @@ def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.n
     A = sp.identity(q, format="csr") - sp.diags(rho) @ F
     kappa = float((rho * ff.row_sums).max())
     maxiter = max(50, int(4 / np.sqrt(max(1.0 - kappa, 1e-12))))
+    count, label = csgraph.connected_components(F, directed=False)
+    g, _ = spla.gmres(A.T.tocsr(), np.ones(q), rtol=SLOW_RTOL, atol=0.0, restart=60, maxiter=maxiter)
+    u = sigma * g  # M^T 1_j on group j
+    norm = np.sqrt(np.bincount(label, weights=u * u, minlength=count))
+    w = u / np.where(norm > 0, norm, 1.0)[label]
+    m, _ = spla.gmres(A, sigma * w, rtol=SLOW_RTOL, atol=0.0, restart=60, maxiter=maxiter)
+    signs = rng.choice([-1.0, 1.0], size=(probes, count))
     for k in range(probes):
-        b = sigma * rng.standard_normal(q)
-        X[k], _ = spla.gmres(A, b, rtol=PROBE_RTOL, atol=0.0, restart=60, maxiter=maxiter)
+        z = rng.standard_normal(q)
+        z -= w * np.bincount(label, weights=w * z, minlength=count)[label]
+        X[k], _ = spla.gmres(A, sigma * z, rtol=PROBE_RTOL, atol=0.0, restart=60, maxiter=maxiter)
+        X[k] += signs[k, label] * m
     return X, var_f
