@@ -20,13 +20,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy.stats import binom, chi2
 
 from lightbake.core.colour import LUMINANCE
+from lightbake.core.data import FormFactors
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.run.bake import bake
-from lightbake.stages import adaptive
+from lightbake.stages import adaptive, solve
 
 
 def band(n: int) -> tuple[float, float]:
@@ -146,3 +148,36 @@ def test_the_summary_line_never_prints_a_tight_zero():
     assert _texel_error({**base, "texel_error_not_covered": ["contact_texels"]}).endswith("(contact texels not covered)")
     draft = _texel_error({**base, "texel_error_p95": None, "texel_error_not_covered": ["interpolation"]})
     assert "not estimated" in draft and "%" not in draft
+
+
+@pytest.mark.parametrize("rho", [0.9, 0.999])
+def test_probes_size_each_rooms_shift_exactly(rho):
+    """solve.propagated_probes takes each room's slow mode out of its random probes and puts it back
+    exactly: the mean square of a room's sum over its patches, sum_i X_ki, is the dense
+    1^T G diag(sigma^2) G^T 1 (G = (I - rho F)^-1) with 4 probes, in each of two rooms that
+    exchange no light, their source variances 10^4 apart. The random part's room sum is 0 but for
+    GMRES's residual r (PROBE_RTOL 1e-3 of each room's right-hand side, scaled apart: unscaled,
+    the dim room's residual was the bright room's 1e-3, 3% of its own error): 1^T G r over the
+    room sum's standard deviation is about 1e-3 sqrt(2 q) = 0.9%, doubled by the cross term with
+    the exact part, so rtol 2% (measured at most 0.7% over 50 such systems). Four plain probes'
+    mean square is a chi-square(4)/4 draw, within 2% of its mean with probability 0.02: the
+    un-deflated estimator failed this on 50 systems of 50, and the stiff furnace's 10-seed test."""
+    rng = np.random.default_rng(7)
+    rooms, q, rays = [], 40, 256
+    for _ in range(2):
+        F = rng.random((q, q)) * (rng.random((q, q)) < 0.3)
+        np.fill_diagonal(F, 0.0)
+        rooms.append(F / F.sum(1, keepdims=True))  # closed rooms: rows of 1
+    m = sp.block_diag([sp.csr_matrix(F.astype(np.float32)) for F in rooms], format="csr")
+    ff = FormFactors(matrix=m, row_sums=np.asarray(m.astype(np.float64).sum(1)).ravel(), rays=2 * q * rays, method="test")
+    albedo = np.full((2 * q, 3), rho)
+    reflected = rng.random((2 * q, 3)) + 1.0
+    source_variance = np.concatenate([rng.random(q) * 1e-2, rng.random(q) * 1e-6])  # rooms 10^4 apart in variance
+    X, var_f = solve.propagated_probes(ff, albedo, source_variance, reflected, rays, rng, probes=4)
+    sigma = rho * np.sqrt(source_variance + var_f)
+    G = np.linalg.inv(np.eye(2 * q) - rho * m.toarray().astype(np.float64))
+    for room in (slice(0, q), slice(q, 2 * q)):
+        one = np.zeros(2 * q)
+        one[room] = 1.0
+        exact = ((one @ G) ** 2) @ sigma ** 2
+        np.testing.assert_allclose(((X @ one) ** 2).mean(), exact, rtol=0.02)

@@ -212,7 +212,7 @@ def dense_reference(F: np.ndarray, albedo: np.ndarray, source: np.ndarray) -> np
 
 PROBES = 16  # random probes of the propagated error: its variance is estimated with this many degrees of freedom
 PROBE_RTOL = 1e-3  # a probe's relative residual: its slow-mode part, amplified by 1 / (1 - kappa), stays small
-SLOW_RTOL = 1e-7  # the slow modes' two solves (each room's shift, taken exactly): they carry most of a stiff room's error
+SLOW_RTOL = 1e-6  # the slow modes' two solves (each room's shift, taken exactly): they carry most of a stiff room's error
 
 
 def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.ndarray, reflected: np.ndarray,
@@ -233,7 +233,9 @@ def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.n
     The slow modes are taken out of the random probes and put back exactly (a deflated Hutchinson
     estimator): for each group of patches that exchange light (F's connected components), w_j =
     M^T 1_j / ||M^T 1_j|| is the direction of z that moves the group's mean most, and m_j = M w_j
-    its response (two solves for all groups at once: F is block diagonal over them). Probe k is
+    its response (two solves for all groups at once: F is block diagonal over them; each group's
+    right-hand side scaled to norm 1, so that GMRES' relative residual is each group's own and a dim
+    room's error is not the bright room's residual). Probe k is
     c_kj m_j + M (z_k - sum_j w_j (w_j . z_k)), c_kj = +-1 at random: the mean square of l^T X_k
     is (l^T m_j)^2 + the random part's, with expectation l^T M M^T l for any l (as plain probes),
     and variance 2 b^2 / K + 4 a b / K instead of 2 (a + b)^2 / K (a the slow part, b the rest).
@@ -253,15 +255,20 @@ def propagated_probes(ff: FormFactors, albedo: np.ndarray, source_variance: np.n
     kappa = float((rho * ff.row_sums).max())
     maxiter = max(50, int(4 / np.sqrt(max(1.0 - kappa, 1e-12))))
     count, label = csgraph.connected_components(F, directed=False)
-    g, _ = spla.gmres(A.T.tocsr(), np.ones(q), rtol=SLOW_RTOL, atol=0.0, restart=60, maxiter=maxiter)
-    u = sigma * g  # M^T 1_j on group j
+
+    def by_group(M, b, rtol):  # each group's right-hand side scaled to norm 1: GMRES' relative residual is then
+        norm = np.sqrt(np.bincount(label, weights=b * b, minlength=count))  # each group's own, not the brightest's
+        scale = np.where(norm > 0, norm, 1.0)[label]
+        x, _ = spla.gmres(M, b / scale, rtol=rtol, atol=0.0, restart=60, maxiter=maxiter)
+        return x * scale
+
+    u = sigma * by_group(A.T.tocsr(), np.ones(q), SLOW_RTOL)  # M^T 1_j on group j
     norm = np.sqrt(np.bincount(label, weights=u * u, minlength=count))
     w = u / np.where(norm > 0, norm, 1.0)[label]
-    m, _ = spla.gmres(A, sigma * w, rtol=SLOW_RTOL, atol=0.0, restart=60, maxiter=maxiter)
+    m = by_group(A, sigma * w, SLOW_RTOL)
     signs = rng.choice([-1.0, 1.0], size=(probes, count))
     for k in range(probes):
         z = rng.standard_normal(q)
         z -= w * np.bincount(label, weights=w * z, minlength=count)[label]
-        X[k], _ = spla.gmres(A, sigma * z, rtol=PROBE_RTOL, atol=0.0, restart=60, maxiter=maxiter)
-        X[k] += signs[k, label] * m
+        X[k] = by_group(A, sigma * z, PROBE_RTOL) + signs[k, label] * m
     return X, var_f
