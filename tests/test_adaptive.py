@@ -125,16 +125,17 @@ def test_the_half_width_covers_the_converged_value_as_a_95_percent_interval_woul
 
 
 def test_the_error_map_holds_each_texel_s_half_width(bakes):
+    """The total half-width (the gather's and the propagated error: report texel_half_width_total)."""
     r, d = bakes["adaptive"], bakes["folder"]
     assert r.report["lightmaps"][0]["error_map"] == "adaptive_error0.exr"
     img = read_exr(str(d / "adaptive_error0.exr"))
     tx = r.texels
     seen = adaptive.seen(tx)
-    want = adaptive.half_width(r.gathered, seen)
+    want = r.half_width_total
     rows = np.flatnonzero(seen & (tx.atlas == 0))
     np.testing.assert_allclose(img[tx.y[rows], tx.x[rows], 0], want[rows], rtol=1e-6)
     assert np.percentile(want[seen & (r.gathered.value.max(1) > 0)], 95) == pytest.approx(
-        r.report["error"]["texel_half_width"]["p95"])
+        r.report["error"]["texel_half_width_total"]["p95"])
 
 
 def _penumbra(path: Path) -> Path:

@@ -120,8 +120,14 @@ def test_stiff_furnace_mean_errors_match_the_propagated_error_over_seeds(tmp_pat
     alone sizes (the texels' own errors are 10 to 100 times smaller): over 10 seeds, the shifts
     divided by the area-weighted mean of the texels' standard errors (gather and propagated) are
     standard normal draws, so their mean square lies within chi-square(10) / 10's 0.999 band,
-    0.148-3.13 (a sizing off by 2x in either way fails it with probability about 0.5; the
-    issue's 13-16 standard errors always). Each bake's mean is also within 4 of them: no bias."""
+    0.126-3.14 (a sizing off by 2x in either way fails it with probability about 0.5; the
+    issue's 13-16 standard errors always). Each bake's mean is also within 4 of them: no bias.
+    The room's shift is sized by solve.propagated_probes' exact slow mode: with 16 plain probes
+    its standard error was itself a 16-degree-of-freedom estimate (off by up to 43% on these
+    seeds), and seeds 0-9 read 3.3 at 0.999; now 2.29, and 2.31 by the exact first-order
+    standard error (a high draw, probability 0.011; over 100 seeds 0.96: benchmarks/coverage.py
+    stiff0.999 --seeds 0-99 --resolution 64). At 0.99 the gather's part, which averages out over
+    the room, adds to the denominator in quadrature (1.11x the exact): seeds 0-9 read 1.89."""
     p = analytic.closed_box(tmp_path / "f.glb", rho, 1.0, size=2.0, cells=8)
     ref = 1 / (1 - rho)
     z = []
@@ -181,3 +187,21 @@ def test_probes_size_each_rooms_shift_exactly(rho):
         one[room] = 1.0
         exact = ((one @ G) ** 2) @ sigma ** 2
         np.testing.assert_allclose(((X @ one) ** 2).mean(), exact, rtol=0.02)
+
+
+def test_the_error_map_holds_the_total_half_width(tmp_path):
+    """--error-map writes each texel's total half-width, the report's texel_half_width_total (the
+    gather's and the propagated error), not the gather's alone: in a furnace at albedo 0.99 the
+    propagated part is about as large as the gather's (docs/benchmarks.md: p95 2.5e-4 against
+    3.3e-4), so the map's shown texels stand above the gather's half-width by far more than
+    float32's 1e-6."""
+    from lightbake.io.images import read_exr
+    p = analytic.closed_box(tmp_path / "f.glb", 0.99, 1.0, size=2.0, cells=2)
+    res = bake(p, tmp_path / "o.glb", Settings(resolution=64, error_map=True))
+    assert res.report["lightmaps"][0]["error_map"] == "o_error0.exr"
+    img = read_exr(str(tmp_path / "o_error0.exr"))
+    tx = res.texels
+    rows = np.flatnonzero(adaptive.seen(tx) & (tx.atlas == 0))
+    np.testing.assert_allclose(img[tx.y[rows], tx.x[rows], 0], res.half_width_total[rows], rtol=1e-6)
+    gather_alone = adaptive.half_width(res.gathered, adaptive.seen(tx))[rows]
+    assert np.median(res.half_width_total[rows] / gather_alone) > 1.1

@@ -513,7 +513,7 @@ def _export(b: _Bake) -> None:
                                     b.settings.fallback_unlit, ao, None if b.probes is None else b.probes.as_json(), dirs)
     b.written["error_maps"] = []
     if b.settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
-        h = b.half_width if b.half_width is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
+        h = b.half_width_total if b.half_width_total is not None else adaptive.half_width(b.gathered, adaptive.seen(b.tx))
         images = lightmap.images(b.tx, b.atlas, np.repeat(h[:, None], 3, 1))[0]
         for k, img in enumerate(images):
             path = b.output.with_name(f"{b.output.stem}_error{k}.exr")
