@@ -2,6 +2,7 @@
 
     python benchmarks/coverage.py disk|furnace0.5|furnace0.9 [--seeds 0,1,2] [--target-error X] [--gather-rays N]
     python benchmarks/coverage.py stiff0.999 [--seeds 0-99] [--resolution 64]
+    python benchmarks/coverage.py cost SCENE.glb [--seeds 0-4]
 
 Per seed, at resolution 256: the share of texels whose luminance error against the closed form is
 within the report's total half-width (as tests/test_coverage.py counts it) and with the gather's
@@ -16,6 +17,10 @@ is 1 everywhere: dD = D - 1 is known, solved through the bake's own F), the exac
 standard error of the shift for independent patch errors of the stated variances (one adjoint solve,
 sqrt(sum_i (A^-T c)_i^2 rho^2 var_i)), and the test's (the area-weighted mean of the texels'
 sqrt(gather^2 + propagated^2)); then the mean of z^2 by ten seeds and overall, for both.
+
+cost SCENE: default bakes of a file (one a seed, in one process: the first compiles nothing if
+numba's cache is warm), the propagated error's seconds (report error.propagated.seconds) against
+the bake's (seconds_total): each, and the median share.
 """
 
 from __future__ import annotations
@@ -37,11 +42,14 @@ from lightbake.stages import adaptive
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scene")
+    ap.add_argument("file", nargs="?")
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--target-error", type=float)
     ap.add_argument("--gather-rays", type=int)
     ap.add_argument("--resolution", type=int, default=256)
     a = ap.parse_args()
+    if a.scene == "cost":
+        return cost(Path(a.file), a.seeds)
     if a.scene.startswith("stiff"):
         return stiff(float(a.scene.removeprefix("stiff")), a.seeds, a.resolution)
     extra = {k: v for k, v in (("target_error", a.target_error), ("gather_rays", a.gather_rays)) if v is not None}
@@ -87,6 +95,18 @@ def seed_list(text: str) -> list[int]:
         lo, hi = map(int, text.split("-"))
         return list(range(lo, hi + 1))
     return [int(s) for s in text.split(",")]
+
+
+def cost(path: Path, seeds: str) -> int:
+    tmp = Path(tempfile.mkdtemp())
+    shares = []
+    for seed in seed_list(seeds):
+        r = bake(path, tmp / "o.glb", Settings(seed=seed)).report
+        p, t = r["error"]["propagated"]["seconds"], r["seconds_total"]
+        shares.append(p / t)
+        print(f"{path.name} seed {seed}: propagated {p:.3f} s of {t:.2f} s ({100 * p / t:.1f}%)", flush=True)
+    print(f"{path.name}: median share {100 * np.median(shares):.1f}%")
+    return 0
 
 
 def stiff(rho: float, seeds: str, resolution: int) -> int:

@@ -1,7 +1,10 @@
 """Memory: the estimate run.resources makes before the heavy stages, against the peak resident
 memory the bake then reaches (each configuration in a fresh process; the peak watermark is reset
 after the imports and a small warm-up bake, and measured from the resident size then, so numpy,
-Embree, OIIO and the compiled kernels' own footprint is not the bake's).
+Embree, OIIO and the compiled kernels' own footprint is not the bake's). Before the reset, what
+the warm-up freed is returned to the system (gc, then glibc's malloc_trim): kept, the bake's first
+arrays reused it unseen, and the peak depended on whether the warm-up had compiled numba's kernels
+(256, 64, 16: 77 MB with an empty cache, 89 MB with a warm one; trimmed 85 and 96).
 
     python benchmarks/memory.py
 """
@@ -33,6 +36,12 @@ with tempfile.TemporaryDirectory() as d:  # a small bake first: numba's compiled
     bake(fixtures.CORNELL_BOX, Path(d) / "o.glb",  # compiled) before the watermark is reset
          Settings(quality=q, resolution=16, ff_rays=ff, gather_rays=g, emitter_samples=max(g // 4, 1), denoise=False))
 
+import ctypes, gc
+gc.collect()
+try:
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
+except (OSError, AttributeError):  # not glibc: the freed memory stays counted in the base
+    pass
 import peak as peak_memory  # benchmarks/peak.py: the peak watermark reset past the imports
 before = peak_memory.reset()
 with tempfile.TemporaryDirectory() as d:

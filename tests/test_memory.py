@@ -15,15 +15,18 @@ _spec.loader.exec_module(memory)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cfg", [pytest.param(("medium", 256, 64, 16), marks=pytest.mark.xfail(
-    strict=False, reason="not recalibrated since this session's packing: the estimate is 117 MB against a measured "
-                         "peak of 60 MB in the full suite (ratio 1.94) and 84 MB alone (1.40); run/resources.py's "
-                         "model needs refitting")), ("medium", 512, 16, 256)])
+@pytest.mark.parametrize("cfg", [("medium", 256, 64, 16), ("medium", 512, 16, 256)])
 def test_estimate_is_within_a_factor_of_the_measured_peak(cfg):
+    """run.resources' estimate against the peak benchmarks/memory.py measures, both ways. The model
+    is fitted to within 0.96-1.12 of these peaks; the factor 1.6 is the spread of the measurement
+    itself, not padding of the fit: the same bake's peak was 77-96 MB over one day here (the
+    allocator reuses what it kept, numba's cache cold or warm; 60 MB once in a full suite run),
+    a ratio of 1.25 on either side of the middle, and another machine's allocator adds its own.
+    (An earlier measurement from ru_maxrss, a lifetime maximum, read 0 when the imports had peaked
+    higher than the bake: the watermark is now reset before the bake.) The two cases are the
+    model's two regimes: few gather rays (adaptive sampling's pass is the largest) and many (the
+    kept hits and the final gather's lookups are)."""
     m = memory.measure(cfg)
-    # Both sides: fitted to within about 20%; a factor of 1.6 leaves room for another machine's
-    # allocator. (An earlier measurement from ru_maxrss, a lifetime maximum, read 0 when the imports
-    # had peaked higher than the bake: the watermark is now reset before the bake.)
     assert m["peak"] > 0 and 1 / 1.6 < m["estimate"] / m["peak"] < 1.6, m
 
 

@@ -1,15 +1,26 @@
 """Memory a bake will need, estimated before the heavy stages (after unwrap: the atlas sizes are
 known), so that a bake that would not fit is refused with a message naming what to lower.
 
-The model: peak bytes = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
-+ PER_ATLAS_TEXEL (sum of W H)
-+ the larger of PER_BLOCK_RAY (form factor ray blocks in flight, one a thread) and PER_BLOCK_RAY (gather
-pieces in flight) + PER_GATHER_BLOCK_RAY (the gather blocks' random numbers and hits, drawn for a
-whole block) + 4 t G (the gather rays' kept hits) + 16 q N_ff (the form factor matrix's build) + the --relightable bases (counted
-from what they hold, not fitted), t texels from the atlas's uv area,
-q = t / patch_texels^2 patches. The constants were fitted to peak resident memory measured on
-these machines (`python benchmarks/memory.py`), within about 20%; since the gather works on its
-blocks in pieces, the estimate lies 9% to 33% above the measured peaks (never under them).
+The model: what the bake holds from the direct light on, plus the largest of the passes that come
+and go on top of it (their memory is freed between them and the allocator reuses it):
+
+    held = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
+           + PER_ATLAS_TEXEL (sum of W H) + 4 t G (the gather rays' kept hits)
+           + the --relightable bases (counted from what they hold, not fitted) + the decoded textures
+    passes: the form factors' ray blocks in flight (PER_BLOCK_RAY a ray, one block a thread) and
+           the matrix's build (16 q N_ff); the gather's pieces in flight (PER_BLOCK_RAY) and its
+           blocks' random numbers and hits (PER_GATHER_BLOCK_RAY); the final gather's lookups
+           (LOOKUP_PER_RAY a ray of its LOOKUP_ROWS-texel chunks); adaptive sampling's batch of
+           hits and merged estimates (its worst case: every texel refined to MAX_FACTOR); the
+           lightmap's images (LIGHTMAP_PER_ATLAS_TEXEL)
+    bytes = held + the largest pass
+
+t texels from the atlas's uv area, q = t / patch_texels^2 patches, G the gather rays (or emitter
+samples, the larger). The constants were fitted to peak resident memory measured on these
+machines (`python benchmarks/memory.py`, the Cornell box at six settings, the watermark taken from
+the resident size after the warm-up's freed memory is returned to the system): the estimate is
+0.96 to 1.12 of the measured peaks. Before (a sum of every term, fitted before the gather worked
+on its blocks in pieces and before the packing): 0.86 to 1.43.
 """
 
 from __future__ import annotations
@@ -24,17 +35,20 @@ from lightbake.core.settings import Settings
 from lightbake.rays.raster import cross2
 from lightbake.stages.adaptive import BATCH_RAYS, MAX_FACTOR
 from lightbake.stages.formfactors import patches_per_block
+from lightbake.stages.gather import LOOKUP_ROWS
 from lightbake.stages.gather_rays import PIECE_RAYS, texels_per_block
 from lightbake.stages.lightmap import CANVAS
 
 FIXED = 8e6
 PER_TRIANGLE = 500.0
-PER_TEXEL = 1070.0
+PER_TEXEL = 1150.0  # the texels, patches and surface data, and the direct light's per-texel figures
 PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 115.0
 PER_GATHER_BLOCK_RAY = 28.0  # a gather block's keys (8 bytes a ray), jitter (16) and patches met (4), not fitted
 PER_EXTRA_PAIR = 20.0  # raster pairs beyond one a texel; fitted to the 1M-triangle city (2.84 GiB measured)
-ADAPTIVE_PER_TEXEL = 240.0  # ten (t, 3) float64 arrays while adaptive sampling merges its rounds
+ADAPTIVE_PER_TEXEL = 120.0  # the (t, 3) float64 estimates adaptive sampling merges its rounds into (five)
+LOOKUP_PER_RAY = 46.0  # the final gather's lookups: (rows, G, 3) float64 values, their pair differences, indices
+LIGHTMAP_PER_ATLAS_TEXEL = 190.0  # the lightmap stage's images (dilation, seams, encodings) over the atlas
 DENOISER_PER_PIXEL = 560.0  # OIDN's buffers, bytes a canvas pixel (a 512 x 512 canvas: 157 MB measured)
 SAFE_SHARE = 0.5  # of physical memory, the default --max-memory
 
@@ -71,29 +85,35 @@ def _in_flight(items: float, per: int, per_block, threads: int, piece: int | Non
 
 
 def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
-    """Bytes a bake will need at its peak, with the terms."""
+    """Bytes a bake will need at its peak: {"bytes", "terms": each term's bytes, "held": the
+    terms held throughout, "passes": those of which only the largest counts, "peak_pass": it}."""
     t = texel_count(atlas)
     q = t / settings.patch_texels ** 2
     ff, g = settings.rays("ff_rays"), max(settings.rays("gather_rays"), settings.rays("emitter_samples"))
     threads = max(1, int(settings.threads or 1))  # each thread holds one ray block
-    terms = {
+    gather_rays = settings.rays("gather_rays")
+    held = {
         "scene": FIXED + PER_TRIANGLE * scene.triangle_count,
         "texels": PER_TEXEL * t + PER_EXTRA_PAIR * max(raster_pairs(atlas) - t, 0.0),
         "images": PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
-        # The form factors' blocks and the gather's are not held at once (one stage, then the other).
-        "ray_blocks": max(PER_BLOCK_RAY * _in_flight(q, ff, patches_per_block, threads),
-                          PER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads, PIECE_RAYS)
-                          + PER_GATHER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads)),
-        "gather_hits": 4.0 * t * settings.rays("gather_rays"),
-        # Adaptive sampling's rounds hold their hits a batch at a time (stages.adaptive), and the
-        # texels' estimates, parts and their variances while they merge (about ten (t, 3) float64).
-        "adaptive": (4.0 * min(BATCH_RAYS, t * settings.rays("gather_rays") * MAX_FACTOR // 2) + ADAPTIVE_PER_TEXEL * t
-                     if settings.target > 0 and settings.rays("gather_rays") > 0 else 0.0),
-        "form_factors": 16.0 * q * ff,
+        "gather_hits": 4.0 * t * gather_rays,
         "relight_bases": _relight_bases(scene, atlas, settings, t, q),
         "textures": texture_bytes(scene),
     }
-    return {"bytes": float(sum(terms.values())), "terms": terms}
+    passes = {
+        "ray_blocks": PER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads, PIECE_RAYS)
+        + PER_GATHER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads),
+        "form_factors": PER_BLOCK_RAY * _in_flight(q, ff, patches_per_block, threads) + 16.0 * q * ff,
+        "lookups": LOOKUP_PER_RAY * min(t, LOOKUP_ROWS) * gather_rays,
+        # Adaptive sampling's rounds hold their hits a batch at a time (stages.adaptive), and the
+        # texels' estimates while they merge.
+        "adaptive": (4.0 * min(BATCH_RAYS, t * gather_rays * MAX_FACTOR // 2) + ADAPTIVE_PER_TEXEL * t
+                     if settings.target > 0 and gather_rays > 0 else 0.0),
+        "lightmap": LIGHTMAP_PER_ATLAS_TEXEL * float(np.prod(atlas.sizes, axis=1).sum()),
+    }
+    peak = max(passes, key=passes.get)
+    return {"bytes": float(sum(held.values()) + passes[peak]), "terms": {**held, **passes}, "held": sorted(held),
+            "passes": sorted(passes), "peak_pass": peak}
 
 
 def texture_bytes(scene: Scene) -> float:
@@ -140,13 +160,14 @@ def check(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
     est = estimate(scene, atlas, settings)
     limit = settings.max_memory if settings.max_memory is not None else SAFE_SHARE * machine_memory()
     if est["bytes"] > limit:
-        big = max(est["terms"], key=est["terms"].get)
+        big = max(est["held"] + [est["peak_pass"]], key=est["terms"].get)
         lower = {"texels": "--resolution or --texel-size (fewer texels)", "images": "--resolution or --max-size",
                  "gather_hits": "--quality or --gather-rays", "form_factors": "--ff-rays or --patch-size (larger)",
                  "ray_blocks": "--quality", "scene": "the scene's triangle count",
                  "relight_bases": "the lights and emissive materials, or leave out --relightable",
                  "textures": "the textures' sizes (they are held as 8-bit RGBA)",
-                 "adaptive": "--target-error (larger, or 0 for none) or --resolution"}[big]
+                 "adaptive": "--target-error (larger, or 0 for none) or --resolution",
+                 "lookups": "--quality or --gather-rays", "lightmap": "--resolution or --max-size"}[big]
         raise BakeError("memory", f"{scene.path}: the bake would need about {est['bytes'] / 2**30:.2f} GiB, over "
                                   f"--max-memory {limit / 2**30:.2f} GiB; most goes to {big.replace('_', ' ')}: "
                                   f"lower {lower}")
