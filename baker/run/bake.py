@@ -499,7 +499,7 @@ def _export(b: BakeState) -> None:
     written["error_maps"] = []
     if settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
         g = b.gathered
-        h = g.half_width if g.half_width is not None else adaptive.half_width(g.texel_light, adaptive.seen(b.texels))
+        h = g.half_width_total if g.half_width_total is not None else adaptive.half_width(g.texel_light, adaptive.seen(b.texels))
         images = lightmap.images(b.texels, b.atlas, np.repeat(h[:, None], 3, 1))[0]
         for k, img in enumerate(images):
             path = output.with_name(f"{output.stem}_error{k}.exr")
