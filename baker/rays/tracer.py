@@ -2,7 +2,11 @@
 
 The scene is recentred on its bounding box and scaled by its diagonal in float64 before the cast
 to float32 (as trimesh's Embree wrapper does), so a scene at 1 mm, at 10 km or 100 km from the
-origin is traced with the same relative precision. Ray origins move off their surface by
+origin is traced with the same relative precision. A triangle whose node says cast_shadows =
+false (Scene.node_settings) is not in Embree's scene at all (its corners are NaN there, which
+Embree's build skips, so every other triangle keeps its primitive index): no ray of any stage
+(shadow, gather, form factor, texel probes) meets it, while its own texels still cast rays and
+receive light. Ray origins move off their surface by
 tolerances.RAY_OFFSET of the diagonal. Rays go to Embree in chunks on a thread pool, through
 compiled loops that call it directly (rays.rtcore) or, where that is not available, through
 embreex's batch call; both release the GIL, and every ray's result depends on that ray alone, so
@@ -22,7 +26,7 @@ import numpy as np
 from embreex.mesh_construction import TriangleMesh
 from embreex.rtcore_scene import EmbreeScene
 
-from lightbake.core import progress, tolerances
+from lightbake.core import errors, progress, tolerances
 from lightbake.core.data import Scene
 from lightbake.core.errors import BakeError
 from lightbake.rays import kernels, rtcore
@@ -47,6 +51,9 @@ class Tracer:
         self.twin = None
         self.front_triangles = scene.triangle_count
         self._positions = ((scene.positions - self.centre) / self.scale).astype(np.float32)
+        self.occluders = occluders(scene)
+        if not self.occluders.all():
+            self._positions[~self.occluders] = np.nan  # out of Embree's scene (its build skips NaN triangles)
         self._embree = self._build(self._positions)
         self.threads = max(1, int(threads))
         self.chunk = max(1024, int(chunk))
@@ -72,7 +79,8 @@ class Tracer:
 
     @property
     def local_positions(self) -> np.ndarray:
-        """(n, 3, 3) float32 the triangles in Embree's frame (recentred, over the diagonal)."""
+        """(n, 3, 3) float32 the triangles in Embree's frame (recentred, over the diagonal); NaN
+        for the triangles that block no light (`occluders` False)."""
         return self._positions
 
     @staticmethod
@@ -149,13 +157,13 @@ class Tracer:
         if progress.listening() and not _on_block_thread() and items:
             return self._told(self._map(fn, items), [1] * len(items) if work is None else list(work),
                               None if work is None else "rays")
-        return self._map(fn, items)
+        return _interruptible(self._map(fn, items))
 
     @staticmethod
     def _told(results, work, unit):
         total, done = float(sum(work)), 0.0
         progress.tell(0.0, total, unit)
-        for k, r in enumerate(results):
+        for k, r in enumerate(_interruptible(results)):
             done += work[k]
             progress.tell(done, total)
             yield r
@@ -180,6 +188,8 @@ class Tracer:
             self.rays += n
         if _on_block_thread():
             _serial.rays = getattr(_serial, "rays", 0) + n
+        else:
+            errors.raise_pending_on_main_thread()  # a signal noted inside numba's compiler: stop here
 
     def _map_on_cluster(self, fn, items):
         """map_blocks on a Dask cluster. fn is a closure over this tracer and the stage's arrays:
@@ -375,6 +385,14 @@ class Tracer:
         return points + normals * self.offset
 
 
+def _interruptible(results):
+    """The results of map_blocks, raising between them a signal noted where it could not be raised
+    (core.errors.raise_for_signal: inside numba's compiler, on the main thread)."""
+    for r in results:
+        errors.raise_pending_on_main_thread()
+        yield r
+
+
 def _on_block_thread() -> bool:
     """Whether this thread runs one of map_blocks' items (its casts then stay on it)."""
     return getattr(_serial, "on", False)
@@ -421,3 +439,10 @@ def _uniform(index: np.ndarray, layer: int, call: int, seed: int) -> np.ndarray:
     return (x >> np.uint64(11)).astype(np.float64) / float(1 << 53)
 
 
+def occluders(scene: Scene) -> np.ndarray:
+    """(n,) bool: the triangles that block light, those of nodes that do not say cast_shadows =
+    false (Scene.node_settings; back copies follow their node, but are not in the ray scene)."""
+    settings = scene.node_settings()
+    if settings is None:
+        return np.ones(scene.triangle_count, bool)
+    return np.asarray(settings.cast_shadows, bool)[scene.instance]
