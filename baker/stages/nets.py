@@ -50,12 +50,11 @@ def charts_of(atlas, inputs: list, density: float) -> list:
     return out
 
 
-def pack(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack_options, density: float,
-         floor: float | None):
-    """charts_of's charts joined into nets (merge, with CLEARANCE and MARGIN texels at `floor`
-    times density, the least density the packing will be fitted to; None: not joined) and packed
-    by the unwrap's repack() as UV meshes in units of the scene's diagonal (inputs replaced by
-    them, uv_meshes[0] set). Returns the atlas."""
+def join(inputs: list, charted: list, density: float, floor: float | None) -> bool:
+    """inputs (the unwrap's, one per mesh) replaced by charts_of's charts as UV meshes in units of
+    the scene's diagonal, joined into nets (merge, with CLEARANCE and MARGIN texels at `floor`
+    times density, the least density the packing will be fitted to; None: as they are). Returns
+    True (the inputs are UV meshes)."""
     inputs.clear()
     stats = np.zeros(6, np.int64)
     clearance = CLEARANCE / floor if floor else 0.0
@@ -66,13 +65,11 @@ def pack(repack, inputs: list, charted: list, uv_meshes: list, chart_opts, pack_
             stats += counts
         inputs.append(("add_uv_mesh", (np.ascontiguousarray(uv / density, np.float32),
                                        np.ascontiguousarray(faces, np.uint32))))
-    uv_meshes[0] = True
-    atlas = repack()
-    atlas.generate(chart_opts, pack_options)
-    log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels of the first packing; refused: %d "
-             "footprint, %d lengths, %d overlaps, %d clearance), %d charts", stats[5], clearance, stats[0], stats[1],
-             stats[3], stats[4], atlas.chart_count)
-    return atlas
+    if floor is not None:
+        log.info("unwrap: %d joins of xatlas's charts into nets (clearance %.3g texels of the first packing; refused: "
+                 "%d footprint, %d lengths, %d overlaps, %d clearance)", stats[5], clearance, stats[0], stats[1],
+                 stats[3], stats[4])
+    return True
 
 
 def _weld(positions: np.ndarray) -> np.ndarray:

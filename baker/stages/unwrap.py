@@ -257,19 +257,12 @@ def _chart_share(meshes: list, cache_dir: str | None) -> list:
     return [chart_instance(v, f, cache_dir) for v, f in meshes]
 
 
-def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
-    """One xatlas pass over every instance; or, with --cache and TWO_STEP_TRIANGLES or more, two
-    steps: each instance charted on its own (in parallel processes) and cached by its content,
-    then all the charts, scaled to world units, packed into the scene's atlases. xatlas already
-    charts the meshes of one pass on all cores, so the two steps pay only where the cache holds
-    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.2 s
-    cold and 0.39 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
-    inst = scene.instances
+def _inputs(scene: Scene, settings: Settings, baked: np.ndarray, density: np.ndarray, two_step: bool,
+            notes: list | None) -> list:
+    """(add_uv_mesh or add_mesh, its arguments) per lightmapped instance: its charts (two steps) or
+    its mesh, recentred and scaled by the scene's diagonal, grown by density (p,) (density_scale)."""
     centre, diag = scene.bounds.mean(0), scene.diagonal
-    baked = _lightmapped(scene)
-    density = density_scale(scene)  # (p,) a node's `scale`: its share of the atlas goes by area x scale^2
-    two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
-    inputs = []  # (add_uv_mesh or add_mesh, its arguments) per lightmapped instance
+    inputs = []
     if two_step:
         charted = _chart_all(scene, settings, baked, notes)
         for i in np.flatnonzero(baked):
@@ -287,7 +280,22 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
             # xatlas works in float32 with epsilons in absolute units: recentre and scale to a unit
             # diagonal, so that a scene at 1 mm, at 10 km or 100 km from the origin charts the same.
             inputs.append(("add_mesh", chart_input((verts - centre) / diag, faces)))
+    return inputs
 
+
+def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas:
+    """One xatlas pass over every instance; or, with --cache and TWO_STEP_TRIANGLES or more, two
+    steps: each instance charted on its own (in parallel processes) and cached by its content,
+    then all the charts, scaled to world units, packed into the scene's atlases. xatlas already
+    charts the meshes of one pass on all cores, so the two steps pay only where the cache holds
+    the charts (benchmarks/unwrap.py: 8 tori of 8k triangles, one pass 3.6 s, two steps 4.2 s
+    cold and 0.39 s warm, also when the meshes moved: the key is the mesh in its own frame)."""
+    inst = scene.instances
+    diag = scene.diagonal
+    baked = _lightmapped(scene)
+    density = density_scale(scene)  # (p,) a node's `scale`: its share of the atlas goes by area x scale^2
+    two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
+    inputs = _inputs(scene, settings, baked, density, two_step, notes)
     holder = []  # the one xatlas.Atlas alive
     uv_meshes = [two_step]  # the inputs are charts (add_uv_mesh), not meshes
 
@@ -332,39 +340,32 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas.generate(chart_opts, pack)
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
-    charted, floor = None, 1.0
+    charted, floor, n = None, 1.0, settings.resolution
     if NETS and not uv_meshes[0] and atlas.chart_count > 0:
         # xatlas's charts joined into nets (stages.nets), then packed as UV meshes at the same density
         d = float(pack.texels_per_unit)
         charted = nets.charts_of(atlas, inputs, d)
         if settings.texel_size is None and pack.resolution == 0:
             # the nets' clearance must hold at the fit's density: a floor under its model's first estimate
-            side = float(max(atlas.width, atlas.height)) or 1.0
-            model = _model_density(_chart_extents(atlas) / d, pack, d, side, settings.resolution)
+            model = _model_density(_chart_extents(atlas) / d, pack, d, float(max(atlas.width, atlas.height)) or 1.0, n)
             floor = (model or d * np.sqrt(0.75 / FIRST_FILL)) / d / nets.GROWTH_MARGIN
         atlas = None
-        atlas = nets.pack(repack, inputs, charted, uv_meshes, chart_opts, pack, d, floor)
+        uv_meshes[0] = nets.join(inputs, charted, d, floor)
+        atlas = repack()
+        atlas.generate(chart_opts, pack)
     if settings.texel_size is not None and pack.resolution == 0 and max(atlas.width, atlas.height) > settings.max_size:
         pack.resolution = settings.max_size  # the estimate was short: atlases of max_size after all
         atlas = None
         atlas = repack()
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and pack.resolution == 0:
-        n = settings.resolution
         d0, side0 = float(pack.texels_per_unit), float(max(atlas.width, atlas.height))
         if not (FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0):
             ext = _chart_extents(atlas) / d0
             if not uv_meshes[0]:
                 # xatlas charts meshes anew at every generate() (most of its time: 4.5 of 4.9 s on
-                # the Sponza-size interior): the charts of this one are packed again as UV meshes,
-                # in units of the scene's diagonal as the meshes were
-                size = np.array([atlas.width, atlas.height], np.float64)
-                inputs.clear()
-                for mesh_index, i in enumerate(np.flatnonzero(baked)):
-                    _, faces, uvs = atlas[mesh_index]
-                    inputs.append(("add_uv_mesh", (np.ascontiguousarray(uvs.astype(np.float64) * size / d0, np.float32),
-                                                   np.ascontiguousarray(faces, np.uint32))))
-                uv_meshes[0] = True
+                # the Sponza-size interior): the charts of this one are packed again as UV meshes
+                uv_meshes[0] = nets.join(inputs, nets.charts_of(atlas, inputs, d0), d0, None)
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
             for attempt in range(nets.REFITS + 1 if charted else 0):
@@ -374,17 +375,13 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 # the fit went under the density the nets' clearance was set for: nets again with a
                 # lower floor, and after nets.REFITS of those, xatlas's charts as they are
                 floor = grown / nets.GROWTH_MARGIN if attempt < nets.REFITS else None
-                log.info("unwrap: the fit is at %.3g of the first density, under the nets' floor", grown)
-                pack.texels_per_unit, pack.resolution = d0, 0
+                nets.join(inputs, charted, d0, floor)
                 atlas = None
-                atlas = nets.pack(repack, inputs, charted, uv_meshes, chart_opts, pack, d0, floor)
+                atlas = _pack(repack, chart_opts, pack, d0)
                 side0, ext = float(max(atlas.width, atlas.height)), _chart_extents(atlas) / d0
                 atlas = None
                 atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
     return _collect(scene, atlas, baked, diag)
-
-
-NETS = True  # xatlas's charts joined into nets along shared edges (stages.nets)
 
 
 def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
@@ -431,6 +428,7 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
 FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
 MARGINS_AT_MOST = 0.8  # charts whose margins alone fill more of one atlas than this go into several
+NETS = True  # xatlas's charts joined into nets along shared edges (stages.nets)
 FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
@@ -470,19 +468,16 @@ def _chart_extents(atlas) -> np.ndarray:
 def _fit(repack, chart_opts, pack, n: int, notes: list | None, d0: float, side0: float, ext: np.ndarray):
     """The atlas at the highest density whose side is at most n, packed once or twice more after
     the first packing (at density d0, side0 a side, the charts' extents per unit of density ext
-    (c, 2)). Each chart takes its bounding box at
-    density d plus a margin of `c` texels (texel-centre alignment, bilinear footprint, padding):
-    the packing's footprint F(d) = sum over charts of (w d + c)(h d + c), w and h the chart's
-    extents per unit of density, measured on the first packing. The first packing also gives the
-    packer's efficiency, F(d0) over its side squared; the density whose F fills that efficiency of
-    (FIT_MARGIN n)^2 is a root of a quadratic. Where the charts' margins alone exceed it (too
-    many charts for n x n at any density), the charts go into several atlases of n x n at the
-    density at which their areas would fill one. repack() gives the atlas for each packing (see
-    _xatlas: the charts as UV meshes, which xatlas packs without charting again); returns the
-    last. (It searched by up to ten packings before, each charting the meshes again: 20 s of a
-    Sponza-size bake.)"""
-    packs, atlas = 1, None
-    d, side = d0, side0
+    (c, 2)). Each chart takes its bounding box at density d plus a margin of `c` texels
+    (texel-centre alignment, bilinear footprint, padding): the packing's footprint F(d) = sum over
+    charts of (w d + c)(h d + c), w and h the chart's extents per unit of density, measured on the
+    first packing. The first packing also gives the packer's efficiency, F(d0) over its side
+    squared; the density whose F fills that efficiency of (FIT_MARGIN n)^2 is a root of a
+    quadratic (_model_density). Where the charts' margins alone exceed it (too many charts for n x
+    n at any density), the charts go into several atlases of n x n at the density at which their
+    areas would fill one. repack() gives the atlas for each packing (see _xatlas: the charts as UV
+    meshes, which xatlas packs without charting again); returns the last."""
+    packs, atlas, d, side = 1, None, d0, side0
     for r in range(FIT_ROUNDS):
         if r < 2:  # the model, with the efficiency of the last packing
             d = _model_density(ext, pack, d, side, n)
