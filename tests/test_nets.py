@@ -193,12 +193,15 @@ def _three_squares(k):
     return uv, faces, np.repeat(np.arange(3), 2), weld.reshape(-1)
 
 
-@pytest.mark.parametrize("k, margin, nets_left", [(10.0, 3.0, 2), (10.0, -1.0, 1), (2.0, 3.0, 1)])
+@pytest.mark.parametrize("k, margin, nets_left", [(10.0, 3.0, 2), (10.0, -1.0, 1), (2.0, 3.0, 1), (20.0, 3.0, 2),
+                                                  (40.0, 3.0, 3)])
 def test_a_join_is_made_only_where_the_footprint_does_not_grow(k, margin, nets_left):
     """Three k x k squares, each with a margin c: two in a strip take (2k + c)(k + c), less than
-    2 (k + c)^2 apart, always; the third as an L makes a 2k x 2k box, (2k + c)^2, against
-    (2k + c)(k + c) + (k + c)^2 apart: larger for k > (1 + sqrt 5) c / 2 = 4.9 at c = 3. So at k =
-    10 the third stays apart (2 nets; 1 without the footprint test) and at k = 2 all three join.
+    2 (k + c)^2 apart by c (k + c), a share c / (2 (k + c)) of it, which must be SAVING (5%) or
+    more: so for k < 27 at c = 3 (k = 20: 6.5%, joined; k = 40: 3.5%, all three stay apart). The
+    third as an L makes a 2k x 2k box, (2k + c)^2, against (2k + c)(k + c) + (k + c)^2 apart:
+    larger for k > (1 + sqrt 5) c / 2 = 4.9 at c = 3. So at k = 10 the third stays apart (2 nets;
+    1 without the footprint test) and at k = 2 all three join.
     (Three faces round a cube's corner unfold only into an L: the third square joins either end
     of the strip along the edge it shares with it, at a right angle.)"""
     uv, faces, chart, weld = _three_squares(k)

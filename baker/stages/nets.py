@@ -27,6 +27,7 @@ PAIRS_AT_MOST = 4_000_000  # triangle pairs compared for one join at most (two b
 CLEARANCE = 3.0 * np.sqrt(2.0)  # texels between parts of one net that share no 3D point (merge; docs/design.md)
 MARGIN = 3.0  # texels a packed chart takes beyond its box (texel alignment and padding 1 a side); -1: no footprint test
 NEAR = True  # parts of a net as near in 3D as in uv, facing the same way, need no clearance (merge)
+SAVING = 0.05  # share of the two nets' footprints apart a join must save (with margin >= 0; docs/design.md)
 GROWTH_MARGIN = 1.25  # the fit's density may fall this far under its model's first estimate of it (the clearance's floor)
 REFITS = 2  # nets made again, with a lower floor, at most this often when the unwrap's fit falls under it
 _OPTS = dict(nogil=True, cache=True, error_model="numpy")
@@ -95,8 +96,9 @@ def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray
     are as close in 3D (a vertex of each within clearance) and face the same way (normals at most
     90 degrees apart): bilinear filtering then mixes light of points no further apart on the
     surface than it does inside any chart, and never that of a thin part's two sides. margin >= 0
-    (uv units): a join is made only where the net's bounding box grown by margin is no larger
-    than the two nets' so grown, apart (what a packer of boxes with a ring of margin spends).
+    (uv units): a join is made only where the net's bounding box grown by margin is smaller by
+    SAVING than the two nets' so grown, apart (what a packer of boxes with a ring of margin
+    spends; joining big charts saves little ring and leaves the packer coarser pieces).
     Returns (uv (v', 2) float64, faces (t, 3) int64, chart (t,) int64 renumbered 0..c'-1 with -1
     kept, (6,) int64 counts of the candidate edges refused for: too many triangle pairs or a
     larger footprint, lengths,
@@ -125,7 +127,7 @@ def merge(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, weld: np.ndarray
     near = positions is not None
     pos = np.ascontiguousarray(positions, np.float64) if near else np.zeros((len(uv), 3))
     remap, group, stats = _join(uv, faces, chart, weld, candidates, n_charts, float(clearance), LENGTH_TOLERANCE,
-                                PAIRS_AT_MOST, pos, near, float(margin))
+                                PAIRS_AT_MOST, pos, near, float(margin), SAVING)
     out_faces = remap[faces]
     out_chart = np.where(live, group[np.maximum(chart, 0)], -1)
     _, renumbered = np.unique(out_chart[live], return_inverse=True)
@@ -423,7 +425,7 @@ def _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, h
 
 
 @njit(**_OPTS)
-def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near, margin):
+def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near, margin, saving):
     """The greedy joining (see merge); uv is changed in place. Returns (vertex remap (v,), each
     chart's group (n_charts,), joins made)."""
     nv = uv.shape[0]
@@ -470,7 +472,7 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
             whole = (ux1 - ux0 + margin) * (uy1 - uy0 + margin)
             apart = (box[g1, 2] - box[g1, 0] + margin) * (box[g1, 3] - box[g1, 1] + margin) \
                 + (hix - lox + margin) * (hiy - loy + margin)
-            if whole > apart:
+            if whole > (1.0 - saving) * apart:
                 stats[0] += 1
                 continue
         why = _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, hiy, clearance, snap,
