@@ -137,8 +137,8 @@ def test_the_khronos_validator_finds_no_error_in_the_ktx2_file(ldr):
 
 
 def test_an_atlas_not_a_multiple_of_4_grows_and_draws_as_the_png_bake(tmp_path):
-    """At --resolution 50 the png atlas is at most 50 texels a side (50 x 48 as packed now), a side not
-    a multiple of 4 by construction (50 is not); the ktx2 bake's atlas is each side rounded up to
+    """At --resolution 50 the png atlas is at most 50 texels a side (49 x 46 as packed now with
+    stages.nets; 50 x 48 without), a side not a multiple of 4 (the case under test); the ktx2 bake's atlas is each side rounded up to
     the next multiple of 4 (edge texels repeated, uvs scaled by old/new size), which the viewer draws
     as the png bake: the only difference is float rounding of the scaled uvs (measured 0.002
     levels RMS; held to 0.1)."""
@@ -155,7 +155,7 @@ def test_an_atlas_not_a_multiple_of_4_grows_and_draws_as_the_png_bake(tmp_path):
         size = (report["lightmaps"][0]["width"], report["lightmaps"][0]["height"])
         assert read_exr(str(tmp_path / f"{fmt}_lightmap0.exr")).shape[:2] == size[::-1]
         sizes[fmt] = size
-    assert max(sizes["png"]) == 50 and any(n % 4 for n in sizes["png"]), sizes  # the case under test
+    assert max(sizes["png"]) <= 50 and any(n % 4 for n in sizes["png"]), sizes  # the case under test
     assert sizes["ktx2"] == tuple(-(-n // 4) * 4 for n in sizes["png"]) != sizes["png"], sizes
     assert np.sqrt(((shots["png"] - shots["ktx2"]) ** 2).mean()) < 0.1
 

@@ -207,3 +207,22 @@ def test_a_join_is_made_only_where_the_footprint_does_not_grow(k, margin, nets_l
     uv, faces, chart, weld = _three_squares(k)
     _, _, out_chart, _ = nets.merge(uv, faces, chart, weld, clearance=0.0, margin=margin)
     assert len(np.unique(out_chart)) == nets_left
+
+
+def test_where_the_fit_keeps_landing_under_the_nets_floor_the_charts_stay_as_xatlas_made_them(tmp_path, monkeypatch):
+    """nets.GROWTH_MARGIN 0.5 puts the nets' floor at twice the fit model's estimate, so the fit
+    lands under it every time: after nets.REFITS nets made again, the unwrap packs xatlas's charts
+    as they are: the same charts (the same partition of the triangles) as without nets, in one
+    atlas of at most 256 a side (fitted from another first packing, so not the same layout)."""
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    s = load.load(path)
+    settings = Settings(resolution=256)
+    monkeypatch.setattr(nets, "GROWTH_MARGIN", 0.5)
+    fell_back = unwrap.unwrap(s, settings)
+    monkeypatch.setattr(unwrap, "NETS", False)
+    plain = unwrap.unwrap(s, settings)
+    assert fell_back.count == 1 and fell_back.sizes.max() <= 256
+    pairs = len(np.unique(np.stack([fell_back.chart, plain.chart], 1), axis=0))
+    assert pairs == len(np.unique(plain.chart)) == len(np.unique(fell_back.chart))
+    assert len(np.unique(plain.chart)) > 1000  # the helmet's 1,272 charts: none joined
