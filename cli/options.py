@@ -199,7 +199,7 @@ OPTIONS = [
         default=DEFAULTS.light_mode, metavar="|".join(LIGHT_MODES),
         help="the mode of punctual lights whose extras say none (a light's extras.lightbake.mode, or Blender's "
              "lightbake_mode custom property, wins): baked (direct and bounce; default), indirect (bounce only: the "
-             "engine draws the direct light), shadowmask (as indirect, plus visibility; no texture yet), realtime "
+             "engine draws the direct light), shadowmask (as indirect, plus its visibility in OUT_shadowmaskK.png), realtime "
              "(left out)"), True),
     (_SCENE, ("--sky",), dict(
         type=_sky, default=None, metavar="R,G,B|FILE",

@@ -157,7 +157,7 @@ def test_report_contract(cornell):
     for key in ("lightmaps", "stages", "solver", "rays", "patches", "texels", "seconds_total"):
         assert key in rep
     assert [s["name"] for s in rep["stages"]] == ["load", "sides", "unwrap", "texels", "surface", "patches", "form_factors",
-                                                  "solve", "gather", "ao", "probes", "directional", "lightmap", "seams",
+                                                  "solve", "gather", "ao", "probes", "directional", "shadowmask", "lightmap", "seams",
                                                   "export"]
     for s in rep["stages"]:
         assert set(s) >= {"name", "seconds", "skipped", "reason"} and s["seconds"] >= 0

@@ -1,5 +1,5 @@
 """Per-light bake modes through the bake (issue 29, part 1): `baked` (today), `indirect` and
-`shadowmask` (only the light's bounce in the lightmap; shadowmask has no texture yet), `realtime`
+`shadowmask` (only the light's bounce in the lightmap; shadowmask adds a texture: test_shadowmask), `realtime`
 (left out); `--light-mode` for lights that say nothing; the report's `lights`; the output's
 `extras.lightbake.mode`."""
 
@@ -72,7 +72,7 @@ def test_indirect_plus_its_own_direct_light_is_the_baked_bake_at_every_texel(tmp
                           "Window sun": ("baked", "light")}
         assert {x["mode"] for x in baked.report["lights"]} == {"baked"}
         assert np.array_equal(modes.texels.sample_position, baked.texels.sample_position, equal_nan=True)  # same geometry
-        own = _own_direct(modes, {"Ceiling lamp", "Desk lamp"})  # the shadowmask light is indirect for now
+        own = _own_direct(modes, {"Ceiling lamp", "Desk lamp"})  # a shadowmask light with a channel: indirect
         valid = modes.texels.valid
         a = (modes.gathered.value + own)[valid]
         b = baked.gathered.value[valid]
@@ -173,15 +173,17 @@ def test_the_output_says_each_lights_mode_and_reads_back(tmp_path, capsys):
     r = bake(MODES, out, S.replace(quality="draft", target_error=0.0))
     doc = gl.GLTF2().load(str(out))
     defs = {d["name"]: d for d in doc.extensions["KHR_lights_punctual"]["lights"]}
-    assert defs["Ceiling lamp"]["extras"] == {"lightbake": {"mode": "shadowmask", "layer": "night"}}  # merged
+    assert defs["Ceiling lamp"]["extras"] == {"lightbake": {"mode": "shadowmask", "layer": "night",
+                                                            "shadowmask_channel": 0}}  # merged
     assert defs["Desk lamp"]["extras"] == {"lightbake": {"mode": "indirect"}}  # its mode was on its node
     assert defs["Window sun"]["extras"] == {"lightbake_mode": "baked", "lightbake_layer": "day"}  # baked: untouched
     again, _ = read_lighting_settings(doc, out)
     assert again.lights.mode_names() == [x["mode"] for x in r.report["lights"]]
     shadowmask = next(x for x in r.report["lights"] if x["mode"] == "shadowmask")
-    assert shadowmask["channel"] is None and "indirect" in shadowmask["fallback"]
+    assert shadowmask["channel"] == 0 and shadowmask["fallback"] is None  # the only shadowmask light: channel R
     assert main(["info", str(MODES), "--resolution", "24", "--quality", "draft"]) == 0
     text = capsys.readouterr().out
+    assert "Ceiling lamp: shadowmask (light), channel 0" in text
     assert "Desk lamp: indirect (node)" in text and "Window sun: baked (light)" in text
 
 

@@ -28,7 +28,7 @@ from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
-from lightbake.io import environment_map, ktx2, load
+from lightbake.io import environment_map, gltf_modes, ktx2, load
 from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
@@ -275,7 +275,8 @@ def _lighting_from_cache(b: BakeState) -> None:
         b.warnings.append("--relightable: the scene has no punctual light and no emissive material, "
                           "so there is nothing to keep apart")
     if cache.store:
-        key = cache_mod.lighting_key(scene, settings, cache.geometry_key, apart, b.loaded.light_modes.mode)
+        # the modes the lights got: a shadowmask light left without a channel is baked whole
+        key = cache_mod.lighting_key(scene, settings, cache.geometry_key, apart, b.loaded.light_modes.effective)
         b.cache = dataclasses.replace(cache, lighting_key=key, lighting=cache.store.get("lighting", key))
     b.lighting = LightingPlan(relightable=relightable, emissive_apart=apart,
                               emission_weights=direct.emission_weights(scene))  # what scales each material kept apart
@@ -486,15 +487,19 @@ def _export(b: BakeState) -> None:
     ao = None if m.ao is None else m.ao.images
     dirs = None if m.directional is None else {"images": m.directional.images, "encoding": directional.ENCODING,
                                                "channels": list(directional.CHANNELS), "formula": directional.FORMULA}
+    mask = modes.export_argument(b)  # made on the atlas before KTX2's padding, grown with it
     if settings.lightmap_format == "ktx2":  # KTX2 sizes are multiples of 4: every atlas grows (report, error maps too)
+        sizes = b.atlas.sizes
         atlas, lightmaps, ao, dirs = export_stage.pad_to_blocks(b.scene, b.atlas, lightmaps, ao, dirs)
+        mask = gltf_modes.grow_to(mask, sizes, atlas.sizes)
         b.unwrapped = dataclasses.replace(b.unwrapped, atlas=atlas)
         b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
     output = b.inputs.output
     scene = b.scene  # the output's lights say their modes (run.modes.with_light_modes)
     scene = dataclasses.replace(scene, document=modes.with_light_modes(scene.document, b.loaded.light_modes))
     written = export_stage.export(scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
-                                  settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs)
+                                  settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs,
+                                  shadowmask=mask)
     b.outputs = dataclasses.replace(b.outputs, written=written)
     written["error_maps"] = []
     if settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps
@@ -517,6 +522,7 @@ STEPS = (
     Step("texels", _texels, skip=_cached_geometry),
     Step("surface", _surface, skip=_cached_geometry),
     Step("patches", _patches, skip=_cached_geometry),
+    Step(None, modes.assign_step, skip=modes.assign_skip),  # channels before the texels' direct sum
     Step(None, _lighting_from_cache),
     Step("gather", _direct),
     Step("form_factors", _form_factors, skip=_form_factors_skip),
@@ -529,7 +535,7 @@ STEPS = (
     Step("ao", maps.ao, skip=maps.ao_skip),
     Step("probes", maps.probes, skip=maps.probes_skip),
     Step("directional", maps.directional, skip=maps.directional_skip),
-    Step(None, modes.shadowmask_step, skip=modes.shadowmask_skip),
+    Step("shadowmask", modes.shadowmask_step, skip=modes.shadowmask_skip),
     Step(None, _gather_done),
     Step("lightmap", _lightmap),
     Step("seams", _seams, skip=_seams_skip),

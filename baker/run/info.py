@@ -21,6 +21,8 @@ def describe(path: str | Path, settings: Settings) -> dict:
     so the atlases, texels and patches are the bake's own; the rays are estimated from them."""
     scene = load.load(path, settings.light_units, settings.animated, settings.object_rules, settings.light_mode)
     light_modes = modes.plan(scene, modes.read_light_settings(scene, settings)[0])
+    if len(light_modes.shadowmask_lights()):  # the channels as the bake assigns them (no ray: cheap)
+        light_modes = modes.assign(modes.without_realtime(scene, light_modes), light_modes)[0]
     seeds = Seeds.of(settings.seed)
     surf = surface.Surface(scene)
     tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, seeds.tracer)
@@ -104,7 +106,7 @@ def format_text(f: dict) -> str:
              f"  {f['texels_estimate']} texels and {f['patches_estimate']} patches (the bake's geometry stages run); "
              f"{f['quality']} quality casts about {sum(f['rays_estimate'].values()) / 1e6:.2f} M rays"]
     if f.get("light_modes"):
-        lines.append("  light modes: " + ", ".join(f"{x['name']}: {x['mode']} ({x['mode_from']})" for x in f["light_modes"]))
+        lines.append("  light modes: " + ", ".join(_light_mode(x) for x in f["light_modes"]))
     for x in f["left_out"]:
         lines.append(f"  left out: {x['what']}: {x['reason']}")
     for x in f.get("objects", []):
@@ -112,3 +114,13 @@ def format_text(f: dict) -> str:
                           if k not in ("node", "index"))
         lines.append(f"  object '{x['node']}': {given}")
     return "\n".join(lines)
+
+
+def _light_mode(x: dict) -> str:
+    """One light's mode as info's text gives it: 'Lamp: shadowmask (light), channel 0'."""
+    text = f"{x['name']}: {x['mode']} ({x['mode_from']})"
+    if x["channel"] is not None:
+        text += f", channel {x['channel']}"
+    if x["fallback"] is not None:
+        text += ", no channel free: baked whole"
+    return text

@@ -13,6 +13,12 @@ the Monte Carlo error otherwise (adaptive sampling picks its texels by their val
 relightable bases (stages.relight) would give the same split at one solve and one final gather per
 light: docs/design.md compares the two. A realtime light is taken out of the scene the ray stages
 see (`without_realtime`): no shadow ray, no bounce. Emissive materials are always baked.
+
+Shadowmask lights get their channels (stages.shadowmask_channels) in `assign_step`, before the
+direct light's sum for the texels is made: a light left without one (a fifth overlapping
+shadowmask light) is baked whole, its direct light back in the lightmap, with a warning naming it.
+After the gather, `shadowmask_step` casts the visibility (stages.shadowmask) and the probes'
+occlusion; the export writes the texture (`export_argument`).
 """
 
 from __future__ import annotations
@@ -25,23 +31,28 @@ import numpy as np
 
 from lightbake.core.lighting_settings import BAKED, LIGHT_MODES, REALTIME, SHADOWMASK
 
-# What the report says of a shadowmask light until the shadowmask stage is part of the bake.
-NO_SHADOWMASK_STAGE = "no shadowmask texture in this build: baked as indirect (its bounce only, no visibility)"
+# What the report says of a shadowmask light left without a channel.
+NO_CHANNEL = ("no shadowmask channel free: the shadowmask lights whose reach overlaps its own hold all four; "
+              "baked whole (its direct light in the lightmap)")
 
 
 @dataclass(frozen=True)
 class LightModes:
     """The mode of each punctual light of the loaded scene (k lights, in Scene.lights' order).
 
-    names: k strings; mode: (k,) int8 an index into LIGHT_MODES; mode_from: k strings, where the
-    mode came from ('settings', 'light', 'node' or 'default': core.lighting_settings.LightSettings);
-    light: (k,) int32 the KHR_lights_punctual light; node: (k,) int32 the glTF node placing it."""
+    names: k strings; mode: (k,) int8 an index into LIGHT_MODES, the mode asked for; mode_from: k
+    strings, where the mode came from ('settings', 'light', 'node' or 'default':
+    core.lighting_settings.LightSettings); light: (k,) int32 the KHR_lights_punctual light; node:
+    (k,) int32 the glTF node placing it; channel: (k,) int8 each shadowmask light's channel (0-3;
+    -1: none free, the light is baked whole; -1 for the other modes), None until assigned
+    (`with_channels`: a bake without shadowmask lights never assigns them)."""
 
     names: list
     mode: np.ndarray
     mode_from: list
     light: np.ndarray
     node: np.ndarray
+    channel: np.ndarray | None = None
 
     def __len__(self):
         return len(self.mode)
@@ -55,22 +66,51 @@ class LightModes:
     def all_baked(self) -> bool:
         return bool((self.mode == BAKED).all())
 
+    @property
+    def fell_back(self) -> np.ndarray:
+        """(k,) bool: the shadowmask lights left without a channel (baked whole)."""
+        if self.channel is None:
+            return np.zeros(len(self), bool)
+        return (self.mode == SHADOWMASK) & (self.channel < 0)
+
+    @property
+    def effective(self) -> np.ndarray:
+        """(k,) int8 the mode each light got: the one asked for, but baked for a shadowmask light
+        without a channel."""
+        return np.where(self.fell_back, BAKED, self.mode).astype(np.int8)
+
     def direct_in_lightmap(self) -> np.ndarray:
         """(k',) bool over the kept lights (without_realtime's order): whose direct light the
-        lightmap's texels take (baked ones); the others give their bounce only."""
-        return self.mode[self.kept] == BAKED
+        lightmap's texels take (baked ones, and shadowmask ones without a channel); the others
+        give their bounce only."""
+        return self.effective[self.kept] == BAKED
 
     def shadowmask_lights(self) -> np.ndarray:
-        """(s,) int64 rows of the kept lights (without_realtime's order) in shadowmask mode."""
+        """(s,) int64 rows of the kept lights (without_realtime's order) in shadowmask mode, a
+        channel or not."""
         return np.flatnonzero(self.mode[self.kept] == SHADOWMASK)
 
+    def with_channels(self, channel: np.ndarray) -> "LightModes":
+        """The same modes with the shadowmask lights' channels: channel (s,) int8, one per row of
+        shadowmask_lights (assign_channels' order), -1 where none was free."""
+        full = np.full(len(self), -1, np.int8)
+        full[np.flatnonzero(self.kept)[self.shadowmask_lights()]] = np.asarray(channel, np.int8)
+        return dataclasses.replace(self, channel=full)
+
+    def masked(self) -> np.ndarray:
+        """(s,) bool over shadowmask_lights' rows: those with a channel (in the texture)."""
+        if self.channel is None:
+            return np.zeros(len(self.shadowmask_lights()), bool)
+        return self.channel[self.kept][self.shadowmask_lights()] >= 0
+
     def report(self) -> list:
-        """The report's `lights`: per light {name, mode, mode_from, channel, fallback}; channel is
-        the shadowmask channel (None: none yet), fallback why the light did not get its mode
-        (None: it did)."""
-        return [{"name": n, "mode": LIGHT_MODES[m], "mode_from": f, "channel": None,
-                 "fallback": NO_SHADOWMASK_STAGE if m == SHADOWMASK else None}
-                for n, m, f in zip(self.names, self.mode, self.mode_from)]
+        """The report's `lights`: per light {name, mode, mode_from, channel, fallback}; mode is the
+        mode asked for, channel the shadowmask channel (None: none), fallback why the light did not
+        get its mode (None: it did; a shadowmask light without a channel is baked whole)."""
+        channel = self.channel if self.channel is not None else np.full(len(self), -1, np.int8)
+        return [{"name": n, "mode": LIGHT_MODES[m], "mode_from": f, "channel": int(c) if c >= 0 else None,
+                 "fallback": NO_CHANNEL if back else None}
+                for n, m, f, c, back in zip(self.names, self.mode, self.mode_from, channel, self.fell_back)]
 
 
 def read_light_settings(scene, settings) -> tuple:
@@ -133,23 +173,106 @@ def lightmap_direct(direct_light, intensity: np.ndarray, in_lightmap: np.ndarray
                                punctual=None if direct_light.punctual is None else punctual)
 
 
-def shadowmask(texels, tracer, scene, lights: np.ndarray):
-    """THE HOOK of the shadowmask stage (issue 29's shadowmask texture, written apart): each texel's
-    visibility of the shadowmask lights (rows of scene.lights) from its samples, cast with the
-    bake's tracer. Until that stage lands nothing is computed here (None) and a shadowmask light is
-    baked as indirect."""
-    return None
+def receivers(scene) -> np.ndarray:
+    """(n', 3, 3) metres: the triangles a light can light (the ray scene's, of non-zero area), for
+    shadowmask_channels.nearest_lit_distance."""
+    front = scene.positions if scene.front_triangles is None else scene.positions[:scene.front_triangles]
+    areas = scene.areas if scene.front_triangles is None else scene.areas[:scene.front_triangles]
+    return front[areas > 0]
 
 
-def shadowmask_skip(b) -> str | None:
+def assign(scene, light_modes: LightModes) -> tuple:
+    """(light_modes with the shadowmask lights' channels, warnings): stages.shadowmask_channels on
+    the shadowmask lights of scene (the scene the stages see: realtime lights left out), their reach
+    from the nearest surface each lights. warnings: one a light left without a channel, naming it."""
+    from lightbake.stages import shadowmask_channels
+    rows = light_modes.shadowmask_lights()
+    keep = np.zeros(len(scene.lights), bool)
+    keep[rows] = True
+    lights = shadowmask_channels.subset(scene.lights, keep)
+    channels, warnings = shadowmask_channels.assign_channels(
+        lights, tuple(scene.bounds), shadowmask_channels.nearest_lit_distance(lights, receivers(scene)))
+    return light_modes.with_channels(channels.channel), warnings
+
+
+def assign_skip(b) -> str | None:
     return None if len(b.loaded.light_modes.shadowmask_lights()) else "no shadowmask light"
 
 
+def assign_step(b) -> None:
+    """The shadowmask lights' channels, before the direct light's sum for the texels (run.bake's
+    _direct) is made: a light without a channel is baked whole. b is run.bake's state."""
+    light_modes, warnings = assign(b.scene, b.loaded.light_modes)
+    b.warnings.extend(warnings)  # assign_channels logged them
+    b.loaded = dataclasses.replace(b.loaded, light_modes=light_modes)
+
+
+def shadowmask(texels, tracer, scene, light_modes: LightModes):
+    """THE HOOK of the shadowmask stage: each texel's visibility of the shadowmask lights that got
+    a channel (stages.shadowmask.Shadowmask, over the shadowmask lights in shadowmask_lights'
+    order, -1 channels skipped) from the texel's own samples, cast with the bake's tracer."""
+    from lightbake.stages import shadowmask as shadowmask_stage
+    from lightbake.stages import shadowmask_channels
+    lights = shadowmask_channels.subset(scene.lights, _rows_mask(scene, light_modes))
+    channel = light_modes.channel[light_modes.kept][light_modes.shadowmask_lights()]
+    return shadowmask_stage.shadowmask(texels, tracer, lights, channel), lights, channel
+
+
+def _rows_mask(scene, light_modes: LightModes) -> np.ndarray:
+    keep = np.zeros(len(scene.lights), bool)
+    keep[light_modes.shadowmask_lights()] = True
+    return keep
+
+
+def shadowmask_skip(b) -> str | None:
+    light_modes = b.loaded.light_modes
+    if not len(light_modes.shadowmask_lights()):
+        return "no shadowmask light"
+    if not light_modes.masked().any():
+        return "every shadowmask light was left without a channel: baked whole"
+    return None
+
+
 def shadowmask_step(b) -> None:
-    """The bake's step that calls the shadowmask stage's hook (`shadowmask`) with the texels, the
-    tracer (still open: before the gather's end) and the shadowmask lights; b is run.bake's state."""
-    visibility = shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes.shadowmask_lights())
-    b.maps = dataclasses.replace(b.maps, shadowmask=visibility)
+    """The bake's step that calls the hook (`shadowmask`) with the texels and the tracer (still
+    open: before the gather's end), and with --probes each probe's occlusion of the same lights in
+    the same channels (stages.probes.occlusion); b is run.bake's state."""
+    from lightbake.stages import probes as probes_stage
+    mask, lights, channel = shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes)
+    probes = b.maps.probes
+    if probes is not None:
+        probes = dataclasses.replace(probes, occlusion=probes_stage.occlusion(probes.position, probes.valid, b.tracer,
+                                                                              lights, channel))
+    b.maps = dataclasses.replace(b.maps, shadowmask=mask, probes=probes)
+
+
+def export_argument(b) -> dict | None:
+    """io.export's shadowmask argument ({"images": per atlas (H, W, 4), "lights": [(glTF light,
+    glTF node, channel)]}) of a bake's shadowmask, None without one; the images are those of the
+    atlas before any KTX2 padding (export grows them)."""
+    mask = b.maps.shadowmask
+    if mask is None:
+        return None
+    from lightbake.stages import shadowmask as shadowmask_stage
+    light_modes = b.loaded.light_modes
+    every = np.flatnonzero(light_modes.kept)[light_modes.shadowmask_lights()]  # rows of LightModes
+    lights = [(int(light_modes.light[i]), int(light_modes.node[i]), int(light_modes.channel[i]))
+              for i in every if light_modes.channel[i] >= 0]
+    return {"images": shadowmask_stage.images(b.texels, b.atlas, mask.visibility, b.patches.texel_region),
+            "lights": lights}
+
+
+def report(b) -> dict | None:
+    """The report's `shadowmask`: {paths, lights: per shadowmask light with a channel {name,
+    channel, rays, seconds, mean_visibility, lit_fraction, shadowed_fraction}, probes_occlusion},
+    None without a shadowmask texture."""
+    mask = b.maps.shadowmask
+    if mask is None:
+        return None
+    light_modes = b.loaded.light_modes
+    names = [b.scene.lights.names[i] for i in light_modes.shadowmask_lights()]
+    return {"lights": [x for x in mask.stats(names) if x["channel"] >= 0],
+            "probes_occlusion": b.maps.probes is not None and b.maps.probes.occlusion is not None}
 
 
 def with_light_modes(document, modes: LightModes):
@@ -159,26 +282,29 @@ def with_light_modes(document, modes: LightModes):
     document where every light is baked."""
     if modes.all_baked:
         return document
+    got = modes.effective  # a shadowmask light without a channel says baked: it is baked whole
     from lightbake.io import gltfdoc
     doc = gltfdoc.copy_document(document)
     doc.set_binary_blob(document.binary_blob())
     defs = doc.extensions["KHR_lights_punctual"]["lights"]
     by_light: dict = {}
-    for li, node, m in zip(modes.light, modes.node, modes.mode):
-        by_light.setdefault(int(li), []).append((int(node), int(m)))
+    for li, node, m, back in zip(modes.light, modes.node, got, modes.fell_back):
+        by_light.setdefault(int(li), []).append((int(node), int(m), bool(back)))
     for li, placed in by_light.items():
-        if len({m for _, m in placed}) == 1:
-            if placed[0][1] != BAKED:
+        if len({m for _, m, _ in placed}) == 1:
+            if placed[0][1] != BAKED or any(back for _, _, back in placed):
                 defs[li]["extras"] = _with_mode(defs[li].get("extras"), placed[0][1])
             continue
-        for node, m in placed:
-            if m != BAKED:
+        for node, m, back in placed:
+            if m != BAKED or back:
                 doc.nodes[node].extras = _with_mode(doc.nodes[node].extras, m)
     return doc
 
 
 def _with_mode(extras, mode: int) -> dict:
     extras = dict(extras) if isinstance(extras, dict) else {}
+    if extras.get("lightbake_mode", LIGHT_MODES[mode]) != LIGHT_MODES[mode]:
+        del extras["lightbake_mode"]  # a fallen-back light's flat "shadowmask" would contradict the nested mode
     own = extras.get("lightbake")
     extras["lightbake"] = {**(own if isinstance(own, dict) else {}), "mode": LIGHT_MODES[mode]}
     return extras

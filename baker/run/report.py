@@ -21,7 +21,7 @@ from lightbake.core.colour import LUMINANCE
 from lightbake.core.errors import raise_pending
 
 STAGE_NAMES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "ao",
-               "probes", "directional", "lightmap", "seams", "export")
+               "probes", "directional", "shadowmask", "lightmap", "seams", "export")
 
 
 @dataclass(frozen=True)
@@ -139,7 +139,9 @@ class Report:
     settings (issue 29: lightmap, static, cast_shadows, scale) are not the defaults, {node, index,
     and each setting that differs} (io.load.changed_objects); lights: per punctual light {name, mode
     (baked, indirect, shadowmask, realtime), mode_from (settings, light, node, default), channel (its
-    shadowmask channel, None), fallback (why it did not get its mode, None)} (run.modes)."""
+    shadowmask channel, None), fallback (why it did not get its mode, None)} (run.modes); shadowmask:
+    {paths (OUT_shadowmaskK.png), lights [{name, channel, rays, seconds, mean_visibility,
+    lit_fraction, shadowed_fraction}], probes_occlusion} (stages.shadowmask) or None."""
 
     input: str
     cluster: dict | None
@@ -179,6 +181,7 @@ class Report:
     texel_density: dict | None = None
     objects: list | None = None
     lights: list | None = None
+    shadowmask: dict | None = None
 
     def as_dict(self) -> dict:
         """The JSON's dict (shallow: the keys' values as they are)."""
@@ -291,7 +294,8 @@ def assemble(b, report_path: Path) -> Report:
             "direct": int(gathered.rays["direct"]), "texels": int(b.sampled.texel_rays),
             "ao": int(maps.ao.rays) if maps.ao is not None else 0,
             "probes": int(maps.probes.rays) if maps.probes is not None else 0,
-            "directional": int(maps.directional.rays) if maps.directional is not None else 0}
+            "directional": int(maps.directional.rays) if maps.directional is not None else 0,
+            "shadowmask": int(maps.shadowmask.rays.sum()) if maps.shadowmask is not None else 0}
     rays["total"] = int(sum(rays.values()))
     from lightbake.io import load  # here: the report's module imports no stage at start-up
     from lightbake.stages import texels
@@ -367,7 +371,14 @@ def assemble(b, report_path: Path) -> Report:
         texel_density=texels.texel_density(b.scene, b.atlas),
         objects=load.changed_objects(b.scene),
         lights=b.loaded.light_modes.report(),
+        shadowmask=_shadowmask(b, written, base),
     )
+
+
+def _shadowmask(b, written, base) -> dict | None:
+    from lightbake.run import modes
+    found = modes.report(b)
+    return None if found is None else {"paths": [relative(p, base) for p in written["shadowmask"]], **found}
 
 
 def _quantiles(h) -> dict:

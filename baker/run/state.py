@@ -36,7 +36,8 @@ class Loaded:
     (core.data.Scene), surface (stages.surface.Surface of it, for the ray stages), has_lights (any
     punctual light, emissive surface, sky or environment), has_emission (any emissive triangle of
     non-zero area), light_modes (run.modes.LightModes: every light of the file, realtime ones too;
-    the scene holds the others only)."""
+    the scene holds the others only; the shadowmask lights' channels once run.modes.assign_step
+    has run)."""
 
     scene: object
     surface: object = None
@@ -163,8 +164,9 @@ class GatherOutput:
 class MapsOutput:
     """The maps beyond the lightmap (run.maps), each None unless asked for: ao
     (stages.ao.Occlusion), probes (stages.probes.Probes), directional (stages.directional.Directional;
-    the seams stage replaces its images), shadowmask (the shadowmask stage's visibility of the
-    shadowmask lights: run.modes.shadowmask, None until that stage is part of the bake)."""
+    the seams stage replaces its images; with shadowmask lights, the shadowmask step adds their
+    occlusion), shadowmask (stages.shadowmask.Shadowmask: the texels' visibility of the shadowmask
+    lights with a channel, run.modes.shadowmask; None without one)."""
 
     ao: object = None
     probes: object = None
