@@ -43,7 +43,8 @@ def _settings(a) -> Settings:
               solver_tolerance=g("tolerance", d.solver_tolerance), denoise=g("denoise", None),
               light_units=a.light_units, animated=a.animated, lightmap_format=g("lightmap_format", d.lightmap_format),
               fallback_unlit=g("fallback", "none") == "unlit", max_memory=g("max_memory", None), sky=g("sky", None),
-              cache=g("cache", None), relightable=bool(g("relightable", False)), seams=g("seams", d.seams),
+              cache=g("cache", None), relightable=bool(g("relightable", False)), layers=bool(g("layers", False)),
+              seams=g("seams", d.seams),
               ao=g("ao", None), probes=g("probes", None),
               directional=bool(g("directional", False)), object_rules=tuple(g("object_rules", ())),
               light_mode=g("light_mode", d.light_mode))

@@ -241,6 +241,12 @@ OPTIONS = [
         help="also bake directional lightmaps for normal maps: an L1 vector per texel and colour (SH L1), into "
              "OUT_lightmapK_dir.exr and three 8-bit textures that each lightmapped material's "
              "extras.lightbake.directional names"), True),
+    (_LIGHTMAPS, ("--layers",), dict(
+        action="store_true",
+        help="also one lightmap per light layer (the lights and emissive materials sharing extras.lightbake.layer, "
+             "or Blender's lightbake_layer property; default \"default\"), summing to the full bake: "
+             "OUT_lightmapK_LAYER.exr and an 8-bit texture each, named by each lightmapped material's "
+             "extras.lightbake.layers, for blending at runtime; bakes as --relightable does"), False),
     (_RUN, ("--threads",), dict(type=int, default=None, help="ray casting threads (default: all cores)"), True),
     (_RUN, ("--max-memory",), dict(type=_gib, default=None, metavar="GIB",
                                    help="refuse a bake estimated to need more memory than this many GiB (default: "

@@ -67,6 +67,7 @@ class Settings:
     max_memory: float | None = None  # bytes; None: half the machine's memory (run.resources)
     cache: str | None = None  # folder of cached geometry stages and direct light (run.cache); None: none
     relightable: bool = False  # each punctual light and emissive material solved and denoised apart (stages.relight)
+    layers: bool = False  # also one lightmap per light layer, from the relightable bases (run.relightable.layers)
     sky: tuple | str | None = None  # uniform sky radiance (R, G, B) or an equirectangular .exr/.hdr; None: none
     ao: float | None = None  # ambient occlusion within this many metres into occlusionTexture (stages.ao); None: none
     probes: float | str | None = None  # light probe grid spacing in metres, or "auto" (stages.probes); None: none

@@ -121,7 +121,7 @@ def bake(input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                       patches=b.patches, form_factors=b.form_factors, solution=b.solved.solution,
                       gathered=g.texel_light, lightmaps=b.outputs.lightmaps, ao=m.ao, probes=m.probes,
                       directional=m.directional, half_width_total=g.half_width_total,
-                      propagated_error=g.propagated.per_texel)
+                      propagated_error=g.propagated.per_texel, shadowmask=m.shadowmask, layers=b.outputs.layers)
 
 
 def _run(b: BakeState, step: Step) -> None:
@@ -265,8 +265,9 @@ def _lighting_from_cache(b: BakeState) -> None:
     """--relightable's emissive materials kept apart (decided once a bake), and with --cache the
     direct light of the same lights' placement (a bake that changes only colours or intensities)."""
     scene, settings, cache = b.scene, b.settings, b.cache
-    apart = direct.emissive_bases(scene) if settings.relightable else np.zeros(0, np.int64)
-    relightable = settings.relightable and len(scene.lights) + len(apart) > 0
+    by_basis = settings.relightable or settings.layers  # --layers sums the bases per layer (run.relightable.layers)
+    apart = direct.emissive_bases(scene) if by_basis else np.zeros(0, np.int64)
+    relightable = by_basis and len(scene.lights) + len(apart) > 0
     emitting = len(direct.emitting_materials(scene)[0])
     if relightable and emitting > len(apart):
         b.warnings.append(f"--relightable: {emitting} emissive materials; the {len(apart)} largest are kept apart "
@@ -388,6 +389,8 @@ def _adaptive(b: BakeState) -> None:
         reason = "no gather rays to refine"
     elif not b.loaded.has_lights:
         reason = "no light in the scene"
+    elif b.settings.layers and b.lighting.relightable:
+        reason = "--layers keeps the quality's fixed samples: the layers are the bases' sums, and sum to the bake"
     elif b.lighting.relightable or b.cache.store is not None:
         reason = ("--cache and --relightable keep the quality's fixed samples, so that a relit bake casts no ray "
                   "and sums its stored lights")
@@ -442,6 +445,8 @@ def _lightmap(b: BakeState) -> None:
     lightmaps = lightmap.lightmaps(b.texels, b.atlas, g.value, settings.lightmap_intensity, settings.denoise_on,
                                    b.patches.texel_region, filtered, g.std_error, samples)
     b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
+    if settings.layers:
+        b.outputs = dataclasses.replace(b.outputs, layers=relightable.layers(b, samples))
     if b.cache.store and sv.bases is not None and not sv.bases_from_cache:
         b.cache.store.put("relight", b.cache.relight_key, sv.bases)
 
@@ -488,10 +493,11 @@ def _export(b: BakeState) -> None:
     dirs = None if m.directional is None else {"images": m.directional.images, "encoding": directional.ENCODING,
                                                "channels": list(directional.CHANNELS), "formula": directional.FORMULA}
     mask = modes.export_argument(b)  # made on the atlas before KTX2's padding, grown with it
+    layers = None if b.outputs.layers is None else b.outputs.layers.export_argument()
     if settings.lightmap_format == "ktx2":  # KTX2 sizes are multiples of 4: every atlas grows (report, error maps too)
         sizes = b.atlas.sizes
         atlas, lightmaps, ao, dirs = export_stage.pad_to_blocks(b.scene, b.atlas, lightmaps, ao, dirs)
-        mask = gltf_modes.grow_to(mask, sizes, atlas.sizes)
+        mask, layers = gltf_modes.grow_to(mask, sizes, atlas.sizes), gltf_modes.grow_layers(layers, sizes, atlas.sizes)
         b.unwrapped = dataclasses.replace(b.unwrapped, atlas=atlas)
         b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
     output = b.inputs.output
@@ -499,7 +505,7 @@ def _export(b: BakeState) -> None:
     scene = dataclasses.replace(scene, document=modes.with_light_modes(scene.document, b.loaded.light_modes))
     written = export_stage.export(scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
                                   settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs,
-                                  shadowmask=mask)
+                                  shadowmask=mask, layers=layers)
     b.outputs = dataclasses.replace(b.outputs, written=written)
     written["error_maps"] = []
     if settings.error_map:  # each texel's relative 95% half-width, beside the lightmaps

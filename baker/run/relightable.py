@@ -1,12 +1,18 @@
 """The bake's `--relightable` steps (stages.relight): each punctual light and emissive material
 solved apart, the bases' weights for this bake's intensities, and with --cache the bases of the
-same lighting. b is run.bake's state of one bake (run.state.BakeState)."""
+same lighting; and `--layers`' lightmaps, the same bases summed per light layer. b is run.bake's
+state of one bake (run.state.BakeState)."""
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
+import numpy as np
+
+from lightbake.core.lighting_settings import DEFAULT_LAYER
 from lightbake.run import cache as cache_mod
+from lightbake.stages import lightmap
 from lightbake.stages import relight as relight_stage
 
 
@@ -42,3 +48,109 @@ def solution(b) -> None:
     sv = b.solved
     b.solved = dataclasses.replace(sv, solution=relight_stage.solution(sv.bases, sv.weights, b.direct.source,
                                                                        sv.bases_from_cache))
+
+
+@dataclass(frozen=True)
+class Layers:
+    """One lightmap per light layer (--layers, issue 29 part 3), m layers in the order of
+    LightingSettings.layers (those holding anything).
+
+    names: m layer names; lights: per layer the names of the punctual lights in it (the kept ones:
+    a realtime light is in none; an indirect or shadowmask light gives its bounce only);
+    materials: per layer the names of the emissive materials kept apart in it; other: per layer
+    whether it holds the rest (sky, environment, emission not kept apart: the default layer);
+    value: per layer (t, 3) float64 texel values before denoising (the bases' gathers summed with
+    their weights: the layers sum to the bake's gathered value, to rounding); images: per layer
+    per atlas (H, W, 3) float32, made as the lightmap's (denoised per basis and summed where the
+    bake denoises, dilated), before seam stitching."""
+
+    names: list
+    lights: list
+    materials: list
+    other: list
+    value: list
+    images: list
+
+    def export_argument(self) -> dict:
+        """io.export's layers argument."""
+        return {"names": list(self.names), "images": self.images}
+
+    def report(self, files: list, base) -> list:
+        """The report's `layers`: per layer {name, lights, materials, other, files}; files: the
+        export's EXRs (layer by layer, an atlas each) as paths relative to base (a function)."""
+        per = len(files) // max(len(self.names), 1)
+        return [{"name": n, "lights": li, "materials": m, "other": o, "files": [base(p) for p in files[i * per:(i + 1) * per]]}
+                for i, (n, li, m, o) in enumerate(zip(self.names, self.lights, self.materials, self.other))]
+
+
+def basis_layers(b) -> np.ndarray:
+    """(1 + k + e,) int32 each basis's layer (stages.relight's order: the rest, the k kept punctual
+    lights, the e emissive materials kept apart), an index into LightingSettings.layers (0: the
+    default layer; a Scene without lighting settings: every basis there)."""
+    lighting, parts = b.scene.lighting, b.direct.direct_light.parts
+    materials = np.asarray(parts.emissive_materials, np.int64)
+    count = 1 + len(b.scene.lights) + len(materials)
+    if lighting is None:
+        return np.zeros(count, np.int32)
+    light_layer = np.asarray(lighting.lights.layer, np.int32)[b.loaded.light_modes.kept]
+    source = b.scene.materials.source[materials]
+    material_layer = np.where(source >= 0, lighting.material_layer[np.maximum(source, 0)], 0)
+    return np.concatenate([[0], light_layer, material_layer]).astype(np.int32)
+
+
+def layers(b, samples: int) -> Layers:
+    """The bake's light layers (--layers): per layer, relight.combine of the bases in it (their
+    texel values from relight.basis_gathers, their images from the bases' denoised images where
+    the bake denoised them apart), run after the lightmap step; samples: lightmap.noise_band's.
+    Without bases (nothing to keep apart) the one default layer is the bake's lightmap."""
+    scene, sv, settings = b.scene, b.solved, b.settings
+    names = scene.lighting.layers if scene.lighting is not None else (DEFAULT_LAYER,)
+    region = b.patches.texel_region
+    if sv.bases is None:
+        value = b.gathered.texel_light.value
+        return Layers(names=[names[0]], lights=[[]], materials=[[]], other=[True], value=[value],
+                      images=[list(b.outputs.lightmaps.images)])
+    dl = b.direct.direct_light
+    modes = b.loaded.light_modes
+    direct = relight_stage.lightmap_bases(relight_stage.direct_bases(dl.parts), modes.direct_in_lightmap())
+    layer_of = basis_layers(b)
+    _warn_emission_left_in_the_rest(b, names)
+    value = [np.zeros((len(b.texels), 3)) for _ in names]
+    for layer, w, g in zip(layer_of, sv.weights, relight_stage.basis_gathers(
+            b.texels, b.patches, dl, b.form_factors, direct, sv.bases.radiosity, scene.sky, settings.patch_texels)):
+        value[layer] += g.value * np.asarray(w, np.float64)
+    light_names = list(scene.lights.names)
+    materials = [scene.materials.names[m] for m in dl.parts.emissive_materials]
+    k = len(light_names)
+    rows = []  # (name, lights, materials, other, value, images) of each layer holding anything
+    for i, name in enumerate(names):
+        members = np.flatnonzero(layer_of == i)
+        lights = [light_names[j - 1] for j in members if 1 <= j <= k]
+        mats = [materials[j - 1 - k] for j in members if j > k]
+        rest = i == 0 and (bool(np.any(direct[0])) or bool(np.any(sv.bases.radiosity[0])))
+        if not (lights or mats or rest):
+            continue  # a layer no kept light or material is in (a realtime light's), or an unlit rest
+        filtered = None
+        if sv.bases.images is not None:
+            filtered = relight_stage.combine_images([sv.weights[j] for j in members],
+                                                    [sv.bases.images[j] for j in members])
+        maps = lightmap.lightmaps(b.texels, b.atlas, value[i], None, False, region, filtered)
+        rows.append((name, lights, mats, i == 0, value[i], maps.images))
+    return Layers(*(list(column) for column in zip(*rows))) if rows else Layers([], [], [], [], [], [])
+
+
+def _warn_emission_left_in_the_rest(b, names) -> None:
+    """A warning for each emissive material of a layer other than the default that was not kept
+    apart (direct.MAX_EMISSIVE_BASES): its light is in the default layer."""
+    lighting = b.scene.lighting
+    if lighting is None:
+        return
+    from lightbake.stages import direct
+    apart = set(np.asarray(b.lighting.emissive_apart).tolist())
+    for m in direct.emitting_materials(b.scene)[0]:
+        source = int(b.scene.materials.source[m])
+        layer = int(lighting.material_layer[source]) if source >= 0 else 0
+        if layer != 0 and int(m) not in apart:
+            b.warnings.append(f"layers: emissive material {b.scene.materials.names[m]!r} of layer {names[layer]!r} is "
+                              f"not kept apart (at most {direct.MAX_EMISSIVE_BASES}): its light is in the "
+                              f"{names[0]!r} layer")

@@ -141,7 +141,9 @@ class Report:
     (baked, indirect, shadowmask, realtime), mode_from (settings, light, node, default), channel (its
     shadowmask channel, None), fallback (why it did not get its mode, None)} (run.modes); shadowmask:
     {paths (OUT_shadowmaskK.png), lights [{name, channel, rays, seconds, mean_visibility,
-    lit_fraction, shadowed_fraction}], probes_occlusion} (stages.shadowmask) or None."""
+    lit_fraction, shadowed_fraction}], probes_occlusion} (stages.shadowmask) or None; layers (--layers):
+    per light layer {name, lights, materials, other (it holds the sky, environment and emission not
+    kept apart), files (its OUT_lightmapK_LAYER.exr)} (run.relightable.Layers) or None."""
 
     input: str
     cluster: dict | None
@@ -182,6 +184,7 @@ class Report:
     objects: list | None = None
     lights: list | None = None
     shadowmask: dict | None = None
+    layers: list | None = None
 
     def as_dict(self) -> dict:
         """The JSON's dict (shallow: the keys' values as they are)."""
@@ -372,6 +375,8 @@ def assemble(b, report_path: Path) -> Report:
         objects=load.changed_objects(b.scene),
         lights=b.loaded.light_modes.report(),
         shadowmask=_shadowmask(b, written, base),
+        layers=None if b.outputs.layers is None else b.outputs.layers.report(written["layers"],
+                                                                             lambda p: relative(p, base)),
     )
 
 

@@ -27,6 +27,8 @@ class BakeResult:
     directional: object = None  # stages.directional.Directional with --directional
     propagated_error: object = None  # (t,) the radiosity's error carried into each texel, luminance std error
     half_width_total: object = None  # (t,) each texel's relative 95% half-width with the propagated error (run.report)
+    shadowmask: object = None  # stages.shadowmask.Shadowmask with shadowmask lights that got a channel
+    layers: object = None  # run.relightable.Layers with --layers
 
     def _instances_of(self, node: str, side: str) -> list:
         """Instances placed by the node named `node`: its front primitives, or (side "back") the

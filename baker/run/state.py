@@ -178,12 +178,14 @@ class MapsOutput:
 class Outputs:
     """The lightmap, seams and export stages' outputs: lightmaps (core.data.Lightmaps), found_seams
     (stages.seams' live seams, None when not looked for), seams (the report's seams dict, None when
-    nothing was stitched), written (what the export wrote: {output, fallback, exr, ...})."""
+    nothing was stitched), written (what the export wrote: {output, fallback, exr, ...}), layers
+    (run.relightable.Layers: one lightmap per light layer, with --layers; None without)."""
 
     lightmaps: object = None
     found_seams: object = None
     seams: dict | None = None
     written: dict | None = None
+    layers: object = None
 
 
 @dataclass

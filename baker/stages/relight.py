@@ -143,20 +143,31 @@ def solution(bases: Bases, w: list, source: np.ndarray, from_cache: bool) -> Sol
                     residual=worst["residual"], error_bound=absolute / peak, seconds=seconds)
 
 
-def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: list, sky: np.ndarray,
-                    patch_texels: int, variances: list, samples: int) -> list:
-    """Per basis, its lightmap (direct plus its own final gather) as images, denoised within its
-    own standard errors (variances: direct_variances, and the basis's final gather's; samples:
-    the fewest samples a texel they were estimated from, lightmap.noise_band)."""
-    out = []
+def basis_gathers(texels, patches, dl, ff, direct: list, radiosity: list, sky: np.ndarray, patch_texels: int,
+                  variances: list | None = None):
+    """Per basis, its lightmap's texel values before denoising: direct (its direct light, (t, 3))
+    plus its own final gather of its radiosity, as core.data.Gathered (a generator, one basis at a
+    time: value (t, 3), std_error with the direct light's variances (direct_variances; None: the
+    gather's alone)). Linear in the bases: their sum with the weights is the bake's gather, to
+    rounding."""
     interpolated = dl.hits.shape[1] == 0  # draft: texels interpolate their patches' irradiance F B
     F = ff.matrix.astype(np.float64) if interpolated else None
     punctual = len(direct) - 1 - len(dl.parts.emissive_materials)
-    for k, (d, var, b) in enumerate(zip(direct, variances, radiosity)):
+    for k, (d, b) in enumerate(zip(direct, radiosity)):
         second = None if dl.second is None else dl.second.basis(k, punctual)
+        var = np.zeros_like(d) if variances is None else variances[k]
         part = Direct(value=d, variance=var, hits=dl.hits, shadow_rays=0, gather_rays=0, second=second)
         indirect = np.asarray(F @ b) if F is not None else np.zeros_like(b)
-        g = gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
+        yield gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
+
+
+def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: list, sky: np.ndarray,
+                    patch_texels: int, variances: list, samples: int) -> list:
+    """Per basis, its lightmap (direct plus its own final gather: basis_gathers) as images,
+    denoised within its own standard errors (variances: direct_variances, and the basis's final
+    gather's; samples: the fewest samples a texel they were estimated from, lightmap.noise_band)."""
+    out = []
+    for g in basis_gathers(texels, patches, dl, ff, direct, radiosity, sky, patch_texels, variances):
         imgs, cov, charts = lightmap.images(texels, atlas, g.value, patches.texel_region)
         sigmas = lightmap.images(texels, atlas, g.std_error, patches.texel_region)[0]
         band = lightmap.noise_band(samples)
