@@ -69,3 +69,95 @@ def test_the_layered_file_is_valid_and_reads_back(layered):
     for r in _validate([out]):
         assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
     read_lighting_settings(gl.GLTF2.load(str(out)), out)
+
+
+# --- through the bake: --layers (run.relightable.layers) -------------------------------------
+
+MODES = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "modes.glb"  # modes.json: night and day
+# Small and quick; no denoising and no seam stitching, so that the EXRs are the texels' values
+# scattered and dilated (both linear), and the layers' files can be summed against the lightmap's.
+LAYERS = Settings(quality="medium", resolution=32, ff_rays=64, gather_rays=16, emitter_samples=4, denoise=False,
+                  seams=False, threads=2, layers=True)
+
+
+@pytest.fixture(scope="module")
+def modes_layers(tmp_path_factory):
+    d = tmp_path_factory.mktemp("modes_layers")
+    return bake(MODES, d / "out" / "modes.glb", LAYERS), d / "out"
+
+
+def test_the_layers_sum_to_the_full_bake_at_every_texel(modes_layers):
+    """modes.glb's two layers (night: the ceiling and desk lamps and the bulb's glow; day: the
+    window sun; no sky, so no default layer): their texel values sum to the bake's at every texel,
+    to float64 rounding of a sum of 6 bases (measured 2.8e-16 of the peak), and each matters; their
+    EXRs sum to the lightmap's EXR at every pixel, to float32 rounding (measured 1.5e-7); the
+    report lists each layer's members and files."""
+    r, out = modes_layers
+    layers = {x["name"]: x for x in r.report["layers"]}
+    assert list(layers) == ["night", "day"]
+    assert layers["night"]["lights"] == ["Ceiling lamp", "Desk lamp"] and layers["night"]["materials"] == ["Bulb glow"]
+    assert layers["day"]["lights"] == ["Window sun"] and layers["day"]["materials"] == []
+    assert [x["files"] for x in r.report["layers"]] == [["modes_lightmap0_night.exr"], ["modes_lightmap0_day.exr"]]
+    value = r.gathered.value
+    total = sum(r.layers.value)
+    assert np.abs(total - value).max() <= 1e-12 * value.max()
+    valid = r.texels.valid
+    for v in r.layers.value:
+        assert v[valid].mean() > 0.05 * value[valid].mean()
+    full = read_exr(str(out / "modes_lightmap0.exr"))
+    summed = sum(read_exr(str(out / f)) for x in r.report["layers"] for f in x["files"])
+    assert np.abs(summed - full).max() <= 1e-6 * full.max()
+    doc = gl.GLTF2.load(str(out / "modes.glb"))
+    lit = [m for m in doc.materials if m.extensions and "MOZ_lightmap" in m.extensions]
+    assert lit and all([e["name"] for e in m.extras["lightbake"]["layers"]] == ["night", "day"] for m in lit)
+    assert r.report["adaptive"]["skipped"].startswith("--layers")
+
+
+def test_an_indirect_lights_layer_holds_its_bounce_and_a_realtime_light_is_in_none(modes_layers, tmp_path):
+    """Against the same file with every light baked: the day layer (the sun, baked in both) is
+    the same, and the night layer plus the indirect and shadowmask lamps' own direct light is the
+    all-baked night layer (the same rays and solves: to float64 rounding). With the sun realtime,
+    the day layer is gone and no layer names it."""
+    from test_light_modes import _own_direct, _strip_modes
+    r, _ = modes_layers
+    all_baked = bake(_strip_modes(MODES, tmp_path / "all_baked.glb"), tmp_path / "baked" / "o.glb", LAYERS)
+    night, day = r.layers.value
+    baked_night, baked_day = all_baked.layers.value
+    peak = all_baked.gathered.value.max()
+    assert np.abs(day - baked_day).max() <= 1e-12 * peak
+    own = _own_direct(r, {"Ceiling lamp", "Desk lamp"})
+    assert own.mean() > 0.2 * baked_night.mean()  # the lamps' direct light matters
+    assert np.abs(night + own - baked_night).max() <= 1e-9 * peak
+    doc = gl.GLTF2.load(str(MODES))
+    sun = next(d for d in doc.extensions["KHR_lights_punctual"]["lights"] if d["name"] == "Window sun")
+    sun["extras"]["lightbake_mode"] = "realtime"
+    doc.save_binary(str(tmp_path / "sun_realtime.glb"))
+    realtime = bake(tmp_path / "sun_realtime.glb", tmp_path / "rt" / "o.glb", LAYERS)
+    assert [x["name"] for x in realtime.report["layers"]] == ["night"]
+    assert not any("Window sun" in x["lights"] for x in realtime.report["layers"])
+    assert sorted(p.name for p in (tmp_path / "rt").glob("*_lightmap0_*.exr")) == ["o_lightmap0_night.exr"]
+
+
+def test_a_modes_and_layers_output_passes_the_validator(modes_layers):
+    """The shadowmask texture, the layers' textures and their extras: the Khronos validator
+    reports no error and no warning; the file reads back as a bake input."""
+    r, out = modes_layers
+    assert (out / "modes_shadowmask0.png").is_file()
+    from test_bake import _validate
+    for v in _validate([out / "modes.glb"]):
+        assert v["numErrors"] == 0 and v["numWarnings"] == 0, [m for m in v["messages"] if m["severity"] <= 1]
+    read_lighting_settings(gl.GLTF2.load(str(out / "modes.glb")), out / "modes.glb")
+
+
+def test_a_layer_name_that_is_not_a_string_is_exit_2_naming_the_light_and_key(tmp_path, capsys):
+    from lightbake.cli.main import main
+    doc = gl.GLTF2.load(str(MODES))
+    lamp = next(d for d in doc.extensions["KHR_lights_punctual"]["lights"] if d["name"] == "Ceiling lamp")
+    lamp["extras"]["lightbake"]["layer"] = 3
+    doc.save_binary(str(tmp_path / "bad.glb"))
+    out = tmp_path / "out"
+    assert main(["bake", str(tmp_path / "bad.glb"), "-o", str(out / "o.glb"), "--layers", "--quality", "draft"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'Ceiling lamp'" in err[0] and "extras.lightbake.layer" in err[0], err
+    assert "not a string" in err[0]
+    assert not out.exists() or list(out.iterdir()) == []

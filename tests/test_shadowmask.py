@@ -3,6 +3,7 @@ shadowmask light over the texel's own samples, against the closed form of a box'
 point light; the channels; the probes' occlusion; and the texture written beside a real bake's
 output (8-bit linear RGBA, on TEXCOORD_1, the extras), through the Khronos validator."""
 
+import dataclasses
 import io
 import json
 from pathlib import Path
@@ -258,3 +259,112 @@ def test_a_light_placed_twice_with_two_channels_marks_its_nodes(written, tmp_pat
     assert doc.nodes[node].extras["lightbake"] == {"shadowmask_channel": 2}
     assert doc.nodes[0].extras["lightbake"] == {"shadowmask_channel": 3}
     assert "shadowmask_channel" not in doc.extensions["KHR_lights_punctual"]["lights"][0]["extras"]["lightbake"]
+
+
+# --- through the bake (run.modes' hook) ------------------------------------------------------
+
+
+def _with_mode(src: Path, dst: Path, mode: str) -> Path:
+    """src with every light's extras.lightbake.mode set to mode."""
+    doc = gl.GLTF2().load(str(src))
+    for light in doc.extensions["KHR_lights_punctual"]["lights"]:
+        light["extras"]["lightbake"]["mode"] = mode
+    doc.save_binary(str(dst))
+    return dst
+
+
+@pytest.fixture(scope="module")
+def baked_plane(tmp_path_factory):
+    """A bake of the plane (its lamp in shadowmask mode) with probes."""
+    d = tmp_path_factory.mktemp("shadowmask_bake")
+    src = _scene(d / "plane.glb")
+    r = bake(src, d / "out" / "plane.glb", Settings(quality="draft", resolution=64, probes=0.5, threads=2))
+    return r, d / "out"
+
+
+def test_the_bakes_shadowmask_is_shadow_ray_visibility_at_texel_centres(baked_plane):
+    """Through a real bake: the lamp gets channel 0 (report and output), and at floor texels away
+    from penumbrae (every sample and the 3 x 3 grid about the centre on one side of the box's
+    shadow by the closed form) OUT_shadowmask0.png's channel is exactly 255 where the light is
+    seen and 0 where the box hides it; at every shown texel the bytes are round(255 v) of the
+    bake's visibility. The report counts its rays and names the file."""
+    r, out = baked_plane
+    assert r.report["lights"] == [{"name": "lamp0", "mode": "shadowmask", "mode_from": "light", "channel": 0,
+                                   "fallback": None}]
+    assert r.report["shadowmask"]["paths"] == ["plane_shadowmask0.png"] and r.report["rays"]["shadowmask"] > 0
+    tx = r.texels
+    texel = float(np.median(np.sqrt(tx.area[tx.valid])))
+    rows, centre = _floor_texels(r, 2 * texel)
+    grid = np.array([[dx, 0.0, dz] for dx in (-texel, 0, texel) for dz in (-texel, 0, texel)])
+    votes = np.stack([blocked(centre[rows] + g, LIGHT) for g in grid], 1)
+    live = tx.sample_triangle[rows] >= 0
+    at_samples = blocked(tx.sample_position[rows].reshape(-1, 3), LIGHT).reshape(live.shape)
+    shadowed = votes.all(1) & (at_samples | ~live).all(1)
+    lit = ~votes.any(1) & ~(at_samples & live).any(1)
+    assert shadowed.sum() > 30 and lit.sum() > 300
+    px = np.asarray(Image.open(out / "plane_shadowmask0.png"))
+    got = px[tx.y[rows], tx.x[rows], 0]
+    assert np.all(got[shadowed] == 0) and np.all(got[lit] == 255)
+    sel = tx.shown & (tx.atlas == 0)
+    assert np.array_equal(px[tx.y[sel], tx.x[sel]], np.round(r.shadowmask.visibility[sel] * 255).astype(np.uint8))
+    light = gl.GLTF2.load(str(out / "plane.glb")).extensions["KHR_lights_punctual"]["lights"][0]
+    assert light["extras"]["lightbake"] == {"mode": "shadowmask", "shadowmask_channel": 0}
+
+
+def test_the_bakes_probes_carry_the_occlusion(baked_plane):
+    """With --probes, each valid probe's occlusion in channel 0 is 1 where the segment to the lamp
+    misses the box and 0 where it crosses it (one ray from the probe: all or nothing), in the
+    probes' JSON too; both values occur."""
+    r, out = baked_plane
+    p = r.probes
+    assert p.occlusion is not None and r.report["shadowmask"]["probes_occlusion"]
+    want = (~blocked(p.position[p.valid], LIGHT)).astype(np.float32)
+    assert 0 < want.sum() < len(want)
+    assert np.array_equal(p.occlusion[p.valid, 0], want) and np.all(p.occlusion[:, 1:] == 0)
+    written = json.loads((out / "plane_probes.json").read_text())
+    assert [e["occlusion"] for e in written["probes"]] == [[float(v) for v in o] for o in p.occlusion]
+
+
+def test_a_fifth_overlapping_light_is_baked_whole_with_a_warning(tmp_path):
+    """Five shadowmask lamps a few decimetres apart all overlap: the four brightest get the four
+    channels (no two share one), the fifth (the dimmest: assign_channels colours brightest first)
+    none; a warning names it; the output says it is baked, with no channel; and its direct light
+    is in the lightmap: the bake minus the same bake with every lamp indirect is that lamp's own
+    direct light (stages.direct.punctual alone), to float64 rounding (the same rays and solve: only
+    the texels' sum of punctual lights differs)."""
+    from lightbake.io.gltf_settings import read_lighting_settings
+    from lightbake.run.modes import subset_lights
+    from lightbake.stages import direct, surface
+    from lightbake.stages.shadowmask_channels import nearest_lit_distance
+    offsets = [(0, 0, 0), (-0.3, 0, 0.1), (0.2, 0.1, -0.3), (-0.1, -0.2, -0.2), (0.3, 0.1, 0.3)]
+    lamps = [(LIGHT + np.array(o), 5.0 - 0.5 * k) for k, o in enumerate(offsets)]
+    src = _scene(tmp_path / "five.glb", lamps)
+    s = Settings(quality="draft", resolution=32, threads=2)
+    r = bake(src, tmp_path / "sm" / "five.glb", s)
+    indirect = bake(_with_mode(src, tmp_path / "indirect.glb", "indirect"), tmp_path / "ind" / "five.glb", s)
+    got = {x["name"]: x for x in r.report["lights"]}
+    assert sorted(got[f"lamp{k}"]["channel"] for k in range(4)) == [0, 1, 2, 3]
+    assert got["lamp4"]["channel"] is None and "baked whole" in got["lamp4"]["fallback"]
+    lights = r.scene.lights
+    channels, _ = assign_channels(lights, r.scene.bounds, nearest_lit_distance(lights, r.scene.positions))
+    overlapping = channels.overlaps[:4, :4] | np.eye(4, dtype=bool)
+    assert overlapping.all()  # every pair overlaps, so the four channels must all differ
+    assert len({got[f"lamp{k}"]["channel"] for k in range(4)}) == 4
+    warned = [w for w in r.report["warnings"] if "'lamp4'" in w]
+    assert len(warned) == 1 and "falls back to baked" in warned[0]
+    assert all(np.any(r.shadowmask.visibility[:, c] > 0) for c in range(CHANNELS))  # four shadows
+    doc = gl.GLTF2.load(str(tmp_path / "sm" / "five.glb"))
+    defs = {d["name"]: d["extras"]["lightbake"] for d in doc.extensions["KHR_lights_punctual"]["lights"]}
+    assert defs["lamp4"] == {"mode": "baked"}
+    assert sorted(defs[f"lamp{k}"]["shadowmask_channel"] for k in range(4)) == [0, 1, 2, 3]
+    assert read_lighting_settings(doc, tmp_path / "sm" / "five.glb")[0].lights.mode_names()[4] == "baked"
+    only = dataclasses.replace(r.scene, lights=subset_lights(lights, np.arange(5) == 4))
+    tracer = Tracer(r.scene, 2, 1 << 16, surface.Surface(r.scene), 0)
+    try:
+        own, _ = direct.punctual(only, r.texels, tracer)
+    finally:
+        tracer.close()
+    valid = r.texels.valid
+    added = (r.gathered.value - indirect.gathered.value)[valid]
+    assert (own[valid] > 0).mean() > 0.3  # the fifth lamp lights much of the room
+    assert np.abs(added - own[valid]).max() <= 1e-9 * r.gathered.value.max()
