@@ -89,7 +89,7 @@ def modes_layers(tmp_path_factory):
 def test_the_layers_sum_to_the_full_bake_at_every_texel(modes_layers):
     """modes.glb's two layers (night: the ceiling and desk lamps and the bulb's glow; day: the
     window sun; no sky, so no default layer): their texel values sum to the bake's at every texel,
-    to float64 rounding of a sum of 6 bases (measured 2.8e-16 of the peak), and each matters; their
+    to float64 rounding of a sum of 5 bases (measured 2.8e-16 of the peak), and each matters; their
     EXRs sum to the lightmap's EXR at every pixel, to float32 rounding (measured 1.5e-7); the
     report lists each layer's members and files."""
     r, out = modes_layers
