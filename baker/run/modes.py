@@ -186,10 +186,7 @@ def assign(scene, light_modes: LightModes) -> tuple:
     the shadowmask lights of scene (the scene the stages see: realtime lights left out), their reach
     from the nearest surface each lights. warnings: one a light left without a channel, naming it."""
     from lightbake.stages import shadowmask_channels
-    rows = light_modes.shadowmask_lights()
-    keep = np.zeros(len(scene.lights), bool)
-    keep[rows] = True
-    lights = shadowmask_channels.subset(scene.lights, keep)
+    lights = shadowmask_channels.subset(scene.lights, _rows_mask(scene, light_modes))
     channels, warnings = shadowmask_channels.assign_channels(
         lights, tuple(scene.bounds), shadowmask_channels.nearest_lit_distance(lights, receivers(scene)))
     return light_modes.with_channels(channels.channel), warnings
@@ -219,6 +216,7 @@ def shadowmask(texels, tracer, scene, light_modes: LightModes):
 
 
 def _rows_mask(scene, light_modes: LightModes) -> np.ndarray:
+    """(k',) bool over scene.lights (the kept lights): the shadowmask ones."""
     keep = np.zeros(len(scene.lights), bool)
     keep[light_modes.shadowmask_lights()] = True
     return keep
