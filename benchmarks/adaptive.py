@@ -61,6 +61,11 @@ from lightbake.core.settings import Settings
 from lightbake.run.bake import bake
 from lightbake.stages import adaptive, lightmap
 scene, out, kw, maps = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), sys.argv[4]
+if "_paying" in kw:  # a variant of adaptive.PAYING (not a setting): --paying
+    adaptive.PAYING = kw.pop("_paying")
+if "_share" in kw:  # a variant of settings.ADAPTIVE_SHARE, the default budget: --budgets
+    import lightbake.core.settings as settings_module
+    settings_module.ADAPTIVE_SHARE = kw.pop("_share")
 r = bake(scene, out, Settings(**kw))
 rep = r.report
 print(json.dumps({"texels": rep["texels"], "patches": rep["patches"], "atlases": len(r.atlas.sizes),
@@ -103,12 +108,14 @@ def error(maps: str, reference: str) -> tuple:
     return relative_error(maps, reference, seen_in_both=True)
 
 
-def runs_of(scene: Path, store: Path, texel_size: float, threads: int) -> dict:
+def runs_of(scene: Path, store: Path, texel_size: float, threads: int, paying=(), budgets=()) -> dict:
     common = {"sky": [1.0, 1.0, 1.0], "threads": threads, "texel_size": texel_size}
     ref = bake_run(scene, store, "reference", **common, **REFERENCE)
     out = {"reference": {"rays": ref["rays"]["total"], "seconds": ref["total"], "texels": ref["texels"]}, "runs": []}
     todo = [(f"off_g{g}", "off", {"gather_rays": g, "emitter_samples": g // 4, "target_error": 0.0}) for g in GATHER_OFF]
     todo += [(f"on_t{t}", "on", {"target_error": t}) for t in TARGETS]
+    todo += [(f"on_t0.05_p{p}", "variant", {"target_error": 0.05, "_paying": p}) for p in paying]
+    todo += [(f"on_t0.05_r{f}", "variant", {"target_error": 0.05, "_share": f}) for f in budgets]
     for name, kind, kw in todo:
         fig = bake_run(scene, store, name, **common, **kw)
         err, ref_noise = error(fig["maps"], ref["maps"])
@@ -120,7 +127,7 @@ def runs_of(scene: Path, store: Path, texel_size: float, threads: int) -> dict:
         out["reference"]["noise"] = ref_noise
         print(f"  {name:10s} {row['rays'] / 1e6:7.1f} M rays {row['seconds']:7.1f} s (gather {row['gather_seconds']:6.1f} s)"
               f"  error {err:.4f}" + (f"  adaptive {row['adaptive_rays'] / 1e6:.1f} M rays, stopped: {row['stopped']}"
-                                      if kind == "on" else ""), flush=True)
+                                      if kind != "off" else ""), flush=True)
     return out
 
 
@@ -192,6 +199,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the figures to this JSON file")
     ap.add_argument("--plot", help="write the plot to this PNG")
     ap.add_argument("--before", help="an earlier run's JSON, drawn dashed in the plot")
+    ap.add_argument("--paying", default="", help="comma-separated adaptive.PAYING variants at target 0.05 (not plotted)")
+    ap.add_argument("--budgets", default="", help="comma-separated ADAPTIVE_SHARE variants at target 0.05 (not plotted)")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(HERE))
     from interior import bare_rates, shares  # benchmarks/interior.py
@@ -212,17 +221,18 @@ def main(argv=None) -> int:
             make(name, scene)
         print(f"{name}, --texel-size {a.texel_size}:", flush=True)
         first = bare_rates(scene, a.threads)
-        out = runs_of(scene, store, a.texel_size, a.threads)
+        out = runs_of(scene, store, a.texel_size, a.threads, [float(x) for x in a.paying.split(",") if x],
+                      [float(x) for x in a.budgets.split(",") if x])
         last = bare_rates(scene, a.threads)
         rate = statistics.median(first + last)
         ref = out["reference"]
         print(f"  converged bake: {ref['rays'] / 1e6:.0f} M rays, {ref['seconds']:.0f} s, its own noise {ref['noise']:.4f}")
         default = next(r for r in out["runs"] if r["name"] == "on_t0.05")
         for r in out["runs"]:
-            if r["kind"] == "on":
+            if r["kind"] != "off":
                 need = needed_without(out["runs"], r["error"])
                 r["rays_without_adaptive_for_its_error"] = need
-                print(f"  target {r['settings']['target_error']}: error {r['error']:.4f} with {r['rays'] / 1e6:.1f} M rays; "
+                print(f"  {r['name']}: error {r['error']:.4f} with {r['rays'] / 1e6:.1f} M rays; "
                       f"without adaptive sampling that error needs {need / 1e6:.1f} M rays ({r['rays'] / need:.2f}x)")
         fig = {"total": default["seconds"], "rays": {"total": default["rays"]}, "stages": default["stages"],
                "texels": default["texels"], "patches": 0, "atlases": 0, "peak": 0}

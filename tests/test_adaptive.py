@@ -192,3 +192,54 @@ def test_max_rays_from_the_command_line_and_a_settings_file(tmp_path, capsys):
     capsys.readouterr()
     assert main(["bake", str(CORNELL), "-o", str(tmp_path / "c.glb"), "--max-rays", "-3"]) == 2
     assert "max rays must be a whole number >= 0" in capsys.readouterr().err
+
+
+def _cells(points: np.ndarray, gx: int, gy: int) -> np.ndarray:
+    """(m, n) the row-major cell of a gx x gy grid on [0,1)^2 that each point (m, n, 2) lies in."""
+    c = np.floor(points * np.array([gx, gy])).astype(np.int64)
+    return c[..., 1] * gx + c[..., 0]
+
+
+def test_a_round_s_directions_refine_the_first_pass_s_strata():
+    """gather_rays.Strata, on the real points (u1, u2) of 500 texels' 64 first-pass rays, jittered in
+    an 8 x 8 grid as kernels._strata does: after each of the 4 rounds (MAX_FACTOR 16) the union of
+    the texel's passes has exactly one point in each cell of the doubled grid, 8 x 8 -> 16 x 8 ->
+    16 x 16 -> 32 x 16 -> 32 x 32 (an exact count: an independent second pass would leave cells
+    empty), each point's code says which 1/16 of its cell it lies in, and a round's point is in
+    either half of its coarse cell equally often (over the first pass's randomness it is uniform
+    there, so the pass alone is unbiased): 500 x 64 points, binomial standard deviation
+    sqrt(n / 4) = 89, so a band of 5 of them (445) cannot fail by chance."""
+    from lightbake.stages.gather_rays import SUB, Strata, first_codes
+    rng = np.random.default_rng(5)
+    m, side = 500, 8
+    jitter = rng.random((m * side * side, 2))
+    k = np.arange(side * side)
+    base = np.stack([k % side, k // side], 1)
+    points = ((base[None] + jitter.reshape(m, -1, 2)) / side)  # (m, 64, 2), ray k in cell k
+    rows = np.arange(10, 10 + m)
+    strata = Strata.first(rows, first_codes(jitter).reshape(m, -1))
+    assert (_cells(points, 8, 8) == k).all()
+    for grid in ((16, 8), (16, 16), (32, 16), (32, 32)):
+        n, (gx0, gy0) = strata.rays, (strata.gx, strata.gy)
+        new, codes = strata.complement(rows, rng.random((m * n, 2)))
+        new = new.reshape(m, n, 2)
+        assert (_cells(new, gx0, gy0) == np.arange(n)).all()  # ray k of a round in cell k of the union so far
+        axis = 0 if gx0 == gy0 else 1
+        left = (np.floor(new[..., axis] * 2 * (gx0, gy0)[axis]) % 2 == 0).sum()
+        assert abs(left - m * n / 2) < 5 * np.sqrt(m * n / 4), left
+        strata = strata.refined(rows, codes)
+        points = np.concatenate([points, new], 1)
+        assert (strata.gx, strata.gy) == grid and strata.rays == 2 * n
+        cell = _cells(points, *grid)
+        assert (np.sort(cell, 1) == np.arange(2 * n)).all()  # one point in each cell of the finer grid
+        # the codes: each cell's point's place in it, to 1/SUB a side
+        order = np.argsort(cell, 1)
+        p = np.take_along_axis(points, order[..., None], 1)
+        kk = np.arange(2 * n)
+        frac = p * np.array(grid) - np.stack([kk % grid[0], kk // grid[0]], 1)
+        q = strata.codes.astype(np.int64)
+        for a, bits in ((0, q & (SUB - 1)), (1, q >> 4)):
+            # a coordinate's code has one bit fewer of it for each halving of that axis (low bits zero)
+            halvings = int(np.log2(grid[a] // side))
+            keep = SUB >> halvings
+            assert (bits // (SUB // keep) == np.floor(frac[..., a] * keep)).all()

@@ -439,7 +439,8 @@ def _adaptive(b: _Bake) -> None:
     budget = s.adaptive_budget(before)
     refined = adaptive.refine(b.scene, b.tx, b.pt, b.atlas, b.tracer, b.surf, b.gathered, b.dl.punctual,
                               b.dl.variance, b.reflected, s.target, s.rays("emitter_samples"), s.rays("gather_rays"),
-                              b.seeds.adaptive, budget=budget, denoise=s.denoise_on, hits=b.dl.hits, second=b.dl.second)
+                              b.seeds.adaptive, budget=budget, denoise=s.denoise_on, hits=b.dl.hits, second=b.dl.second,
+                              cells=b.dl.cells)
     b.gathered = refined.gathered
     b.half_width = refined.half_width
     b.adaptive = adaptive.summary(refined, b.tx, s.target)

@@ -46,6 +46,7 @@ from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Gathered
 from lightbake.core.half_width import FLOOR, Z95, luminance_error, relative_half_width  # noqa: F401 (adaptive.FLOOR, ...)
 from lightbake.stages import gather as gather_stage
+from lightbake.stages import gather_rays as gather_rays_module
 from lightbake.stages.direct import EmitterSampler, emitters, environment
 from lightbake.stages.gather_rays import PairSums, gather_rays_cast
 from lightbake.stages.lightmap import MIN_REGION_TEXELS
@@ -137,7 +138,7 @@ def neighbours_agreeing(texels, atlas, region: np.ndarray, value: np.ndarray, st
 def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, punctual: np.ndarray,
            direct_variance: np.ndarray, reflected: np.ndarray, target: float, emitter_samples: int, gather_rays: int,
            rng: np.random.Generator, budget: int | None = None, denoise: bool = True, hits: np.ndarray | None = None,
-           second=None) -> Refined:
+           second=None, cells: np.ndarray | None = None) -> Refined:
     """Rounds of more samples for the texels whose half-width is over target, while they pay and
     the budget lasts (see the module). punctual: (t, 3) the exact part of the direct light;
     direct_variance: (t, 3) the variance of the first pass's direct light; reflected: (q, 3) the
@@ -145,7 +146,10 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     rounds may cast (None: no bound); denoise: whether the lightmap stage denoises; hits, second:
     unused (the first pass's indirect variance is gathered.std_error^2 less direct_variance: the
     gather's, gather.indirect_mean_and_variance, which each round's pass takes too, over the
-    round's texels of each patch, and its direct light's pooled as run.bake pools the first's)."""
+    round's texels of each patch, and its direct light's pooled as run.bake pools the first's);
+    cells: (t, gather_rays) uint8 where each of the first pass's gather rays lies in its stratum
+    (gather_rays_cast's cells_out; a square count): each round's gather rays then refine the
+    strata of the texel's rays so far (gather_rays.Strata), else a round is a pass of its own."""
     t0 = time.perf_counter()
     shown = seen(texels)
     samples = np.where(texels.valid, gather_rays, 0).astype(np.int64)
@@ -177,6 +181,10 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     rounds, stopped, added = [], None, [0, 0]
     factor = 1
     lights = EmitterSampler(scene, surface) if gather_rays > 0 else None
+    strata = None
+    if cells is not None and gather_rays_module.is_square(gather_rays) and cells.shape[1] == gather_rays:
+        first = np.flatnonzero(active)
+        strata = gather_rays_module.Strata.first(first, cells[first])
     while gather_rays > 0 and active.any():
         was = active.copy()
         for code, done in ((0, h <= target), (1, h / np.sqrt(reach) <= target),
@@ -208,6 +216,8 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
         # this round's pass, kept apart until its variances are estimated over the round's texels
         new_d, new_var_d, new_i, own_i = (np.zeros((len(texels), 3)) for _ in range(4))
         pair_sums = PairSums(patches, texels, ng) if ng % 2 == 0 else None  # the texels the batches add
+        round_strata = None if strata is None else strata.select(order)
+        done_codes = []  # (rows, codes) of the batches, for the strata of the next round
         for rows in np.array_split(order, max(-(-len(order) * ng // BATCH_RAYS), 1)):  # bounded memory: hits are 4 bytes a ray
             if len(rows) == 0:
                 continue
@@ -223,8 +233,11 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             mask = np.zeros(len(texels), bool)
             mask[rows] = True
             sub = dataclasses.replace(texels, valid=mask)
+            codes = None if round_strata is None else np.zeros((len(rows), ng), np.uint8)
             d_rays, g_rays = _batch_pass(scene, sub, patches, atlas, tracer, lights, ne, ng, rng, reflected, rows, pair_sums,
-                                         (new_d, new_var_d, new_i, own_i))
+                                         (new_d, new_var_d, new_i, own_i), round_strata, codes)
+            if codes is not None:
+                done_codes.append((rows, codes))
             samples[rows] += ng
             rate = max((d_rays + g_rays) / (len(rows) * ng), 1e-9)
             cast[0] += d_rays
@@ -233,6 +246,9 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
                        (stoch_d, var_d, ind, var_i), pair_sums)
         refined = order[samples[order] == 2 * ng]
         last_h[refined] = h[refined]
+        if round_strata is not None and done_codes:
+            rows_done = np.concatenate([r for r, _ in done_codes])
+            strata = round_strata.refined(rows_done, np.concatenate([c for _, c in done_codes]))
         spent += sum(cast)
         added[0] += cast[0]
         added[1] += cast[1]
@@ -251,14 +267,17 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
 
 
 def _batch_pass(scene, sub, patches, atlas, tracer, lights, ne: int, ng: int, rng, reflected: np.ndarray, rows: np.ndarray,
-                pair_sums, out: tuple) -> tuple[int, int]:
+                pair_sums, out: tuple, strata=None, codes: np.ndarray | None = None) -> tuple[int, int]:
     """One pass of ne emitter samples and ng gather rays over the texels rows (sub: the texels with
     only those valid), written into out's rows: (direct light, its variance, indirect light, its
-    own variances), (t, 3) each. Returns the rays cast for the direct light and by the gather."""
+    own variances), (t, 3) each. strata: the texels' gather directions so far, which the pass's
+    refine (gather_rays.Strata.complement; None: a pass of its own), codes (len(rows), ng) then
+    filled with the new rays' (rows sorted). Returns the rays cast for the direct light and by the gather."""
     new_d, new_var_d, new_i, own_i = out
     e, e_var, e_rays = emitters(scene, sub, tracer, lights, ne, ng, rng)
     s, s_var, s_rays = environment(scene, sub, tracer, scene.environment, ne, ng, rng)
-    gm, gv, hits_new, g_rays, more = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng, compact=True)
+    gm, gv, hits_new, g_rays, more = gather_rays_cast(scene, sub, patches, atlas, tracer, lights, ne, ng, rng, compact=True,
+                                                      strata=strata, cells_out=codes)
     table = reflected if more is None else np.concatenate([reflected, more.reflected(reflected)])
     i2, v2 = gather_stage.indirect_mean_and_variance(patches, sub, hits_new, table, rows, sums=pair_sums)
     new_d[rows] = (e + s + gm[0])[rows]

@@ -217,6 +217,7 @@ class Direct:
     parts: DirectParts | None = None  # with keep_parts: what `relight` needs
     second: SecondBounce | None = None
     punctual: np.ndarray | None = None  # (t, 3) the punctual lights' part of value (exact: no variance)
+    cells: np.ndarray | None = None  # (t, G) uint8 each gather ray's place in its stratum (square G; gather_rays.Strata)
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
@@ -251,9 +252,11 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
     unit_nee = [emitters(scene, texels, tracer, u, emitter_samples, cosine_rays, rng) for u in units]
     s, s_var, s_rays = environment(scene, texels, tracer, env, emitter_samples, cosine_rays, rng)
     group = lights.group if len(apart) else None
+    square = round(cosine_rays ** 0.5) ** 2 == cosine_rays  # the rays' strata a grid (adaptive refines them)
+    cells = np.zeros((len(texels), cosine_rays), np.uint8) if gather_rays > 0 and square else None
     gm, gv, hits, g_rays, second = gather_rays_cast(scene, texels, patches, atlas, tracer, lights, emitter_samples,
                                                     cosine_rays, rng, group, 1 + len(apart),
-                                                    second=gather_rays > 0)
+                                                    second=gather_rays > 0, cells_out=cells)
     g, g_var = gm[0], gv[0]  # the rest's: the sky, and emitters not kept apart
     if gather_rays == 0:
         hits = hits[:, :0]
@@ -273,7 +276,8 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
                       parts=parts, second=second, punctual=p)
     return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
-                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts, second=second, punctual=p)
+                  shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts, second=second, punctual=p,
+                  cells=cells)
 
 
 def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int, gather_rays: int,

@@ -20,7 +20,6 @@ from lightbake.rays.tracer import Tracer, block_streams, items_per_block
 from lightbake.stages.patches import hit_table, patch_of_hits
 
 BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time, one random stream)
-BLOCK_RAYS = 1 << 18  # rays in one block of texels (one block a thread at a time, one random stream)
 
 
 # A block is worked on in pieces of at most PIECE_RAYS rays, so that the passes' arrays (about 200
@@ -211,9 +210,105 @@ def _second_bounce(scene, texels, patches, atlas, tracer, lights, pixels, points
                         light_apart=tuple(per[1:]))
 
 
+SUB = 16  # a direction's place in its stratum, kept to 1/SUB of the stratum a side (Strata: 4 bits each way)
+
+
+def is_square(n: int) -> bool:
+    """Whether n rays a texel are stratified on a sqrt(n) x sqrt(n) grid (kernels._strata)."""
+    side = int(round(np.sqrt(n)))
+    return n > 0 and side * side == n
+
+
+def first_codes(jitter: np.ndarray) -> np.ndarray:
+    """(m,) uint8: where each ray of a pass on a square grid lies in its stratum (jitter (m, 2), the
+    strata's jitter as kernels.gather_rays takes it): qx | qy << 4, q = floor(SUB j)."""
+    q = np.minimum((jitter * SUB).astype(np.int64), SUB - 1)
+    return (q[:, 0] | (q[:, 1] << 4)).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class Strata:
+    """The gather directions that texels have so far, as strata of [0,1)^2 (cosine_dir's (u1, u2)):
+    each texel of rows (m,) int64, sorted, has n = gx * gy rays, one in each cell of a gx x gy grid
+    (gx cells along u1); codes (m, n) uint8 say where in its cell (row-major, k = cy gx + cx) each
+    lies, to 1/SUB of the cell a side: qx | qy << 4 (first_codes). A first pass of n = side^2 rays
+    is such a grid (kernels._strata, ray k in cell k). A refining pass (`complement`) puts a ray in
+    the half of each cell (halved along u1 where gx = gy, else along u2) that its ray is not in,
+    uniform there: the union is then one ray uniform in each cell of the grid with that axis
+    doubled, the stratified sample of 2n rays (`refined`), where an independent second pass would
+    be two stratified samples of n. Each ray of the refining pass is, over the first's
+    randomness, uniform in its cell (the first's ray is in either half with probability 1/2), so
+    the pass alone is an unbiased stratified estimate as the first is; its mean is negatively
+    correlated with the first's (per cell, cov = -(mean_A - mean_B)^2 / 4 of the halves' means),
+    so that the union's variance is at most the passes' independent sum. Each axis is halved at
+    most log2(SUB) = 4 times (adaptive.MAX_FACTOR = 16 takes 4 rounds: 2 halvings an axis)."""
+
+    rows: np.ndarray
+    codes: np.ndarray
+    gx: int
+    gy: int
+
+    @staticmethod
+    def first(rows: np.ndarray, codes: np.ndarray) -> "Strata":
+        """A first pass's strata: codes (m, n) of a square n, in ray order (cells_out of gather_rays_cast)."""
+        side = int(round(np.sqrt(codes.shape[1])))
+        return Strata(rows=np.asarray(rows, np.int64), codes=np.ascontiguousarray(codes, np.uint8), gx=side, gy=side)
+
+    @property
+    def rays(self) -> int:
+        return self.gx * self.gy
+
+    def select(self, rows: np.ndarray) -> "Strata":
+        """The strata of rows (a subset of self.rows), sorted."""
+        rows = np.sort(np.asarray(rows, np.int64))
+        return Strata(rows=rows, codes=self.codes[np.searchsorted(self.rows, rows)], gx=self.gx, gy=self.gy)
+
+    def complement(self, rows: np.ndarray, uniform: np.ndarray):
+        """A refining pass's n directions for each texel of rows (in self.rows), uniform numbers
+        (len(rows) n, 2): ray k in the other half of cell k. Returns its points (len(rows) n, 2)
+        in [0,1)^2, ray k of a texel in cell k, and each one's code in its cell, (len(rows), n) uint8."""
+        n = self.rays
+        q = self.codes[np.searchsorted(self.rows, np.asarray(rows, np.int64))].astype(np.int64)
+        k = np.arange(n)
+        cell = np.stack([k % self.gx, k // self.gx], 1)  # (n, 2)
+        size = np.array([self.gx, self.gy], np.float64)
+        a = 0 if self.gx == self.gy else 1  # the axis halved
+        pos = np.stack([q & (SUB - 1), q >> 4], -1)  # (b, n, 2) in 1/SUB of the cell
+        other = 1 - (pos[..., a] >= SUB // 2)  # the half the cell's ray is not in
+        u = uniform.reshape(len(q), n, 2)
+        frac = u.copy()  # the new ray's place in its cell
+        frac[..., a] = (other + u[..., a]) / 2
+        points = (cell[None] + frac) / size
+        # rounding can put a point on its cell's far edge: keep it inside (the codes below say where it is)
+        points = np.minimum(points, np.nextafter((cell[None] + 1) / size, 0))
+        new = np.minimum(((points * size - cell[None]) * SUB).astype(np.int64), SUB - 1)
+        codes = (new[..., 0] | (new[..., 1] << 4)).astype(np.uint8)
+        return points.reshape(-1, 2), codes
+
+    def refined(self, rows: np.ndarray, codes: np.ndarray) -> "Strata":
+        """The union of self's rays and a refining pass's (codes (len(rows), n), `complement`'s) for
+        rows: one ray in each cell of the grid with the axis doubled, 2n rays a texel."""
+        rows = np.asarray(rows, np.int64)
+        old = self.codes[np.searchsorted(self.rows, rows)].astype(np.int64)
+        a = 0 if self.gx == self.gy else 1
+        gx, gy = (2 * self.gx, self.gy) if a == 0 else (self.gx, 2 * self.gy)
+        k = np.arange(self.rays)
+        cx, cy = k % self.gx, k // self.gx
+        out = np.empty((len(rows), gx * gy), np.uint8)
+        for c in (old, codes.astype(np.int64)):
+            pos = [c & (SUB - 1), c >> 4]
+            half = pos[a] >> 3  # 0 or 1: the half of the old cell, a cell of the new grid
+            pos[a] = (pos[a] << 1) & (SUB - 1)  # its place in that cell
+            x, y = (2 * cx + half, np.broadcast_to(cy, half.shape)) if a == 0 else (np.broadcast_to(cx, half.shape), 2 * cy + half)
+            np.put_along_axis(out, y * gx + x, (pos[0] | (pos[1] << 4)).astype(np.uint8), 1)
+        order = np.argsort(rows, kind="stable")
+        return Strata(rows=rows[order], codes=out[order], gx=gx, gy=gy)
+
+
 def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer,
                      lights, emitter_samples: int, rays: int, rng: np.random.Generator,
-                     group: np.ndarray | None = None, groups: int = 1, second: bool = True, compact: bool = False):
+                     group: np.ndarray | None = None, groups: int = 1, second: bool = True, compact: bool = False,
+                     strata: Strata | None = None, cells_out: np.ndarray | None = None):
     """Cosine-weighted gather rays, `rays` a texel, MIS-weighted against `emitter_samples` next-event
     samples of `lights` (a stages.direct.EmitterSampler): the MIS-weighted emission they hit (mean, variance of the mean:
     lists over the `groups` groups of emitters, (t, 3) each) and the patch each one meets (t, rays)
@@ -221,7 +316,11 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     one group; the sky and environment count in group 0. second: a first hit in a gap or across a
     gap's edge, seen from a texel outside the gaps, takes the light of a second bounce
     (SecondBounce, returned; its hits coded q + row in the hits), not its patch's. compact: the hits
-    of the valid texels alone, (valid, rays) in row order, not (t, rays)."""
+    of the valid texels alone, (valid, rays) in row order, not (t, rays). strata: a refining pass
+    (Strata.complement) of the texels' directions so far (strata.rays == rays, every valid texel
+    in strata.rows); else the rays are a stratified pass of their own. cells_out: (t, rays) uint8
+    (compact: (valid, rays)) filled with each ray's code in its stratum (first_codes, or
+    complement's), for a square count or a refining pass (Strata.first, Strata.refined)."""
     t = len(texels)
     q = len(patches)
     mean = [np.zeros((t, 3)) for _ in range(groups)]
@@ -245,13 +344,21 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
         keys = rng.random((len(rows), rays))
         jitter = rng.random((len(rows) * rays, 2))
         stream = rng.integers(1 << 62)
+        points, codes = strata.complement(rows, jitter) if strata is not None else (None, None)
+        if codes is None and cells_out is not None:
+            codes = first_codes(jitter).reshape(len(rows), rays)
         gm, gv = np.empty((groups, len(rows), 3)), np.empty((groups, len(rows), 3))
         met = np.empty((len(rows), rays), np.int32)
         pairs = np.zeros((groups, len(rows), rays // 2, 3)) if rays % 2 == 0 else None  # PairSums' differences
         firsts = []  # the first hits on sensitive patches: (flat ray index in the block, point, triangle)
         for a, b in pieces(len(rows), rays):
-            origin, ns, ng, d, local = cosine_rays_with_normals(texels, tracer, rays, rows[a:b], keys[a:b],
-                                                               jitter[a * rays:b * rays])
+            if points is None:
+                origin, ns, ng, d, local = cosine_rays_with_normals(texels, tracer, rays, rows[a:b], keys[a:b],
+                                                                   jitter[a * rays:b * rays])
+            else:  # the refining pass's points: the same origins, directions from the points themselves
+                _, origin, ns, ng = ray_origins(texels, tracer, rays, rows[a:b], keys[a:b])
+                d, local = np.empty_like(ns), None
+                kernels.cosine_rays(ns, ng, np.ascontiguousarray(points[a * rays:b * rays]), 1, d)
             tri, uu, vv, dist, front = tracer.intersect(origin, d, stream=stream, local=local, first=a * rays)
             j = patch_of_hits(patches, texels, atlas, tri, uu, vv, tracer, (origin, d, dist), pixels)
             m = len(d)
@@ -296,13 +403,15 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
                                     np.concatenate([f[3] for f in firsts]), rng, stream + 1, groups)
             flat = met.reshape(-1)
             flat[at] = q + np.arange(len(at), dtype=np.int32)  # rows of this block's bounce, offset below
-        return rows, list(zip(gm, gv)), met, bounce, pairs
+        return rows, list(zip(gm, gv)), met, bounce, pairs, codes
 
     cast = 0
     bounces, rows_so_far = [], 0
     streams = texel_streams(texels, rays, rng)
     sums = [PairSums(patches, texels, rays) for _ in range(groups)] if rays % 2 == 0 else None
-    for rows, mv, h, bounce, pairs in tracer.map_blocks(block, streams, [len(b) * rays for b, _ in streams]):
+    for rows, mv, h, bounce, pairs, codes in tracer.map_blocks(block, streams, [len(b) * rays for b, _ in streams]):
+        if cells_out is not None and codes is not None:
+            cells_out[np.searchsorted(valid_rows, rows) if compact else rows] = codes
         for k, (m, v) in enumerate(mv):
             mean[k][rows], var[k][rows] = m, v
             if sums is not None:
