@@ -7,7 +7,8 @@ gather-ray counts) and on (at several targets), against a converged bake.
 
 Scenes: lightbake.fixtures.interior (217,132 triangles) and lightbake.fixtures.interior_decimated
 (its vertex-clustered copy, 164,360 triangles, many small charts), under a white sky, at a FIXED
---texel-size so that the texel count does not move with the unwrap's packing.
+--texel-size so that the texel count does not move with the unwrap's packing; `cornell` (Blender's
+Cornell box, fixtures/blender, no sky, the default resolution): what the defaults cost on a small scene.
 
 Runs, each a bake in a fresh process (benchmarks/interior.py's run_bake), seed 0:
 - off: --target-error 0 at gather rays 32, 64 (the default), 100, 128, 144 and 256, emitter
@@ -108,14 +109,17 @@ def error(maps: str, reference: str) -> tuple:
     return relative_error(maps, reference, seen_in_both=True)
 
 
-def runs_of(scene: Path, store: Path, texel_size: float, threads: int, paying=(), budgets=()) -> dict:
-    common = {"sky": [1.0, 1.0, 1.0], "threads": threads, "texel_size": texel_size}
+def runs_of(scene: Path, store: Path, texel_size: float, threads: int, paying=(), budgets=(), extra=()) -> dict:
+    # the Cornell box (Blender's, closed, lamp-lit) at the default resolution: what the defaults cost on a small scene
+    cornell = scene.name == "cornell.glb"
+    common = {"threads": threads} if cornell else {"sky": [1.0, 1.0, 1.0], "threads": threads, "texel_size": texel_size}
     ref = bake_run(scene, store, "reference", **common, **REFERENCE)
     out = {"reference": {"rays": ref["rays"]["total"], "seconds": ref["total"], "texels": ref["texels"]}, "runs": []}
     todo = [(f"off_g{g}", "off", {"gather_rays": g, "emitter_samples": g // 4, "target_error": 0.0}) for g in GATHER_OFF]
     todo += [(f"on_t{t}", "on", {"target_error": t}) for t in TARGETS]
     todo += [(f"on_t0.05_p{p}", "variant", {"target_error": 0.05, "_paying": p}) for p in paying]
     todo += [(f"on_t0.05_r{f}", "variant", {"target_error": 0.05, "_share": f}) for f in budgets]
+    todo += [(name, "variant", kw) for name, kw in extra]
     for name, kind, kw in todo:
         fig = bake_run(scene, store, name, **common, **kw)
         err, ref_noise = error(fig["maps"], ref["maps"])
@@ -201,12 +205,17 @@ def main(argv=None) -> int:
     ap.add_argument("--before", help="an earlier run's JSON, drawn dashed in the plot")
     ap.add_argument("--paying", default="", help="comma-separated adaptive.PAYING variants at target 0.05 (not plotted)")
     ap.add_argument("--budgets", default="", help="comma-separated ADAPTIVE_SHARE variants at target 0.05 (not plotted)")
+    ap.add_argument("--extra", action="append", default=[],
+                    help='NAME=JSON: a run of its own settings (and "_paying", "_share"), e.g. g100=\'{"gather_rays": 100}\'')
     a = ap.parse_args(argv)
     sys.path.insert(0, str(HERE))
     from interior import bare_rates, shares  # benchmarks/interior.py
 
 
     def make(name, path):
+        if name == "cornell":
+            import shutil
+            return shutil.copy(HERE.parent / "fixtures" / "blender" / "cornell.glb", path)
         if name == "interior":
             from lightbake.fixtures.interior import interior
             return interior(path)
@@ -214,7 +223,7 @@ def main(argv=None) -> int:
         return decimated(path)
     results = {"texel_size": a.texel_size, "threads": a.threads, "scenes": {}}
     for name in a.scenes.split(","):
-        store = Path(a.store) / f"{name}_{a.texel_size}"
+        store = Path(a.store) / (name if name == "cornell" else f"{name}_{a.texel_size}")
         store.mkdir(parents=True, exist_ok=True)
         scene = store / f"{name}.glb"
         if not scene.exists():
@@ -222,7 +231,8 @@ def main(argv=None) -> int:
         print(f"{name}, --texel-size {a.texel_size}:", flush=True)
         first = bare_rates(scene, a.threads)
         out = runs_of(scene, store, a.texel_size, a.threads, [float(x) for x in a.paying.split(",") if x],
-                      [float(x) for x in a.budgets.split(",") if x])
+                      [float(x) for x in a.budgets.split(",") if x],
+                      [(e.split("=", 1)[0], json.loads(e.split("=", 1)[1])) for e in a.extra])
         last = bare_rates(scene, a.threads)
         rate = statistics.median(first + last)
         ref = out["reference"]
