@@ -412,7 +412,7 @@ def _adaptive(b: BakeState) -> None:
     refined = adaptive.refine(b.scene, b.texels, b.patches, b.atlas, b.tracer, b.loaded.surface, g.texel_light,
                               dl.punctual, dl.variance, g.reflected, s.target, s.rays("emitter_samples"),
                               s.rays("gather_rays"), b.inputs.seeds.adaptive, budget=budget, denoise=s.denoise_on,
-                              hits=dl.hits, second=dl.second)
+                              hits=dl.hits, second=dl.second, cells=dl.cells)
     b.gathered = dataclasses.replace(g, texel_light=refined.gathered, half_width=refined.half_width,
                                      adaptive=adaptive.summary(refined, b.texels, s.target))
 
