@@ -187,11 +187,7 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
         strata = gather_rays_module.Strata.first(first, cells[first])
     while gather_rays > 0 and active.any():
         was = active.copy()
-        for code, done in ((0, h <= target), (1, h / np.sqrt(reach) <= target),
-                           (2, np.isfinite(last_h) & (h > FALLING * last_h / np.sqrt(2))),
-                           (3, lum_var / (reach * np.maximum(samples, 1)) < bar)):
-            reasons[active & done] = code
-            active &= ~done
+        _stop_done(active, reasons, h, reach, last_h, lum_var, samples, bar, target)
         need = np.flatnonzero(active)
         if len(need) == 0:  # the reason the last of them stopped for ends the rounds
             last = reasons[was & ~active]
@@ -205,12 +201,8 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
         gain = lum_var[need] / (reach[need] * samples[need])
         need = need[np.argsort(-gain, kind="stable")]  # the most gain per ray first, for the budget
         if budget is not None:
-            fits = int(max(budget - spent, 0) // (rate * MARGIN * ng))
-            if fits < len(need):
-                reasons[need[fits:]] = REASONS.index("budget")
-                active[need[fits:]] = False
-                need = need[:fits]
-                stopped = "budget"
+            need, cut = _within_budget(need, budget - spent, rate * MARGIN * ng, reasons, active)
+            stopped = "budget" if cut else stopped
         order = np.sort(need)
         cast = [0, 0]
         # this round's pass, kept apart until its variances are estimated over the round's texels
@@ -222,14 +214,10 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             if len(rows) == 0:
                 continue
             if budget is not None:  # the rate measured on the last batch may have risen
-                keep = int(max(budget - spent - sum(cast), 0) // (rate * MARGIN * ng))
-                if keep < len(rows):
-                    reasons[rows[keep:]] = REASONS.index("budget")
-                    active[rows[keep:]] = False
-                    rows = rows[:keep]
-                    stopped = "budget"
-                    if len(rows) == 0:
-                        continue
+                rows, cut = _within_budget(rows, budget - spent - sum(cast), rate * MARGIN * ng, reasons, active)
+                stopped = "budget" if cut else stopped
+                if len(rows) == 0:
+                    continue
             mask = np.zeros(len(texels), bool)
             mask[rows] = True
             sub = dataclasses.replace(texels, valid=mask)
@@ -264,6 +252,27 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
     return Refined(gathered=gathered, samples=samples, rounds=rounds, half_width=half_width(gathered, shown),
                    seconds=time.perf_counter() - t0, stopped=stopped, reasons=reasons,
                    budget=-1 if budget is None else budget)
+
+
+def _within_budget(rows: np.ndarray, left: float, per_texel: float, reasons: np.ndarray, active: np.ndarray) -> tuple:
+    """(rows cut to those `left` rays pay for at per_texel rays each, whether any was cut); the cut
+    ones stop for the budget (their reasons and active set in place)."""
+    keep = int(max(left, 0) // per_texel)
+    if keep >= len(rows):
+        return rows, False
+    reasons[rows[keep:]] = REASONS.index("budget")
+    active[rows[keep:]] = False
+    return rows[:keep], True
+
+
+def _stop_done(active, reasons, h, reach, last_h, lum_var, samples, bar: float, target: float) -> None:
+    """The active texels that are done stop (in place), each for the first of the module's reasons
+    target_met, denoiser, not_falling and not_paying that holds (their codes 0 to 3)."""
+    for code, done in ((0, h <= target), (1, h / np.sqrt(reach) <= target),
+                       (2, np.isfinite(last_h) & (h > FALLING * last_h / np.sqrt(2))),
+                       (3, lum_var / (reach * np.maximum(samples, 1)) < bar)):
+        reasons[active & done] = code
+        active &= ~done
 
 
 def _batch_pass(scene, sub, patches, atlas, tracer, lights, ne: int, ng: int, rng, reflected: np.ndarray, rows: np.ndarray,

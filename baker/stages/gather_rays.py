@@ -373,13 +373,8 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
             # The sky is direct light (it feeds the solver's source, so it bounces): a ray that
             # escapes takes its radiance; an environment map's radiance is MIS-weighted against its
             # next-event samples.
-            miss = np.flatnonzero(tri < 0) if env is not None and env.total > 0 else ()
-            if len(miss):
-                cos_r = np.empty(len(miss))
-                kernels.mirrored_cosines(ns[miss], ng[miss], d[miss], cos_r)
-                cos_r = np.maximum(cos_r, 1e-12)
-                radiance, pdf = env.radiance_and_pdf(d[miss])
-                contrib[miss] += radiance * mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
+            if env is not None and env.total > 0:
+                _add_environment(env, tri, ns, ng, d, rays, emitter_samples, contrib)
             if group is None:
                 of = np.zeros(m, np.int64)
             else:  # a miss brought the sky: the rest's
@@ -426,6 +421,19 @@ def gather_rays_cast(scene: Scene, texels: Texels, patches: Patches, atlas: Atla
     if sums is not None:
         var = [sums[k].variance(var[k]) for k in range(groups)]
     return mean, var, hits, cast, SecondBounce.concatenate(bounces) if bounces else None
+
+
+def _add_environment(env, tri: np.ndarray, ns: np.ndarray, ng: np.ndarray, d: np.ndarray, rays: int,
+                     emitter_samples: int, contrib: np.ndarray) -> None:
+    """The gather rays that escape (tri < 0) add the environment map's radiance in direction d,
+    MIS-weighted against its next-event samples, to contrib (m, 3) in place."""
+    miss = np.flatnonzero(tri < 0)
+    if len(miss):
+        cos_r = np.empty(len(miss))
+        kernels.mirrored_cosines(ns[miss], ng[miss], d[miss], cos_r)
+        cos_r = np.maximum(cos_r, 1e-12)
+        radiance, pdf = env.radiance_and_pdf(d[miss])
+        contrib[miss] += radiance * mis_weight(cos_r / np.pi, rays, pdf, emitter_samples)[:, None]
 
 
 class PairSums:
