@@ -96,6 +96,20 @@ def _progress(name: str, stream=None):
     return show
 
 
+def _progress_json(name: str, clock, stream=None):
+    """A StageClock listener for programs that run lightbake (the Blender add-on): one JSON line
+    per update on stderr, {"input", "stage", "done", "total", "unit", "seconds_left", "elapsed"};
+    done and total are null at a stage's start, unit null for a fraction of total, elapsed the
+    seconds since the bake started. Any other stderr line (an error) is not JSON."""
+    stream = stream or sys.stderr
+
+    def show(p):
+        stream.write(json.dumps({"input": name, "stage": p.stage, "done": p.done, "total": p.total, "unit": p.unit,
+                                 "seconds_left": p.seconds_left, "elapsed": round(clock.elapsed(), 3)}) + "\n")
+        stream.flush()
+    return show
+
+
 def _first_run_note() -> None:
     """Say so when this run compiles the kernels (the first after an install), which would
     otherwise look like a hang."""
@@ -116,7 +130,8 @@ def cmd_bake(a) -> int:
         out_dir = Path(a.output)
     if several and a.report:
         raise BakeError("bake", "--report names one file; with several inputs each report goes beside its output")
-    tty = sys.stderr.isatty() and not a.json
+    progress = getattr(a, "progress", "auto")
+    tty = sys.stderr.isatty() and not a.json and progress == "auto"
     status = 0
 
     def out_of(src):
@@ -132,7 +147,10 @@ def cmd_bake(a) -> int:
         out = out_of(src)
         client, cluster = client_for(a.scheduler)
         try:
-            result = bake(src, out, settings, a.report, report_mod.StageClock(), cluster=client)
+            clock = report_mod.StageClock()
+            if progress == "json":
+                clock.listeners.append(_progress_json(str(src), clock))
+            result = bake(src, out, settings, a.report, clock, cluster=client)
         finally:
             client.close()
             if cluster is not None:
@@ -159,6 +177,8 @@ def cmd_bake(a) -> int:
         clock = report_mod.StageClock()
         if tty:
             clock.listeners.append(_progress(src.name))
+        elif progress == "json":
+            clock.listeners.append(_progress_json(str(src), clock))
         try:
             result = bake(src, out, settings, None if several else a.report, clock)
         except BakeError as e:
@@ -280,6 +300,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     bp = sub.add_parser("bake", help="bake lightmaps into a glTF scene", description=BAKE_DESCRIPTION, parents=[common])
     options.add_scene_options(bp).set_defaults(func=cmd_bake)
+    bp.add_argument("--progress", choices=("auto", "json", "none"), default="auto",
+                    help="auto: a progress line on a terminal; json: one JSON line per update on stderr (stage, done, "
+                         "total, unit, seconds_left, elapsed), for programs that run lightbake; none: nothing")
     ip = sub.add_parser("info", help="what a bake would do, without baking", description=INFO_DESCRIPTION,
                         parents=[common])
     options.add_scene_options(ip, info=True).set_defaults(func=cmd_info)
