@@ -73,7 +73,12 @@ class Glb:
 
             def get(name):
                 return self.accessor(att[name]).astype(np.float32) if name in att else None
-            out.append({"position": get("POSITION"), "normal": get("NORMAL"), "uv0": get("TEXCOORD_0"),
+            position = get("POSITION")
+            if prim.get("mode", 4) != 4:  # not triangles: nothing to match
+                continue
+            indices = self.accessor(prim["indices"]).astype(np.int64).reshape(-1, 3) if "indices" in prim else \
+                np.arange(len(position), dtype=np.int64).reshape(-1, 3)
+            out.append({"position": position, "triangles": indices, "normal": get("NORMAL"), "uv0": get("TEXCOORD_0"),
                         "uv1": get("TEXCOORD_1"), "atlas": int(lb.get("atlas", 0)), "side": lb.get("side", "front"),
                         "material": prim.get("material")})
         return out

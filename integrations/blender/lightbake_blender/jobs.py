@@ -64,6 +64,9 @@ class Job:
         self.made_folder = not os.path.isdir(self.folder)
         os.makedirs(self.folder, exist_ok=True)
         self.work = tempfile.mkdtemp(prefix=".lightbake-bake-", dir=self.folder)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.work, 0o777 & ~umask)  # mkdtemp's 0700 would make the kept bake private
         self.input = os.path.join(self.work, "scene.glb")
         self.output = os.path.join(self.work, "out", f"{self.name}.glb")
         self.argv = [command, "bake", self.input, "-o", self.output, "--progress", "json", "--json",

@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from .glb import Glb
-from .match import gltf_from_blender, match_loops
+from .match import gltf_from_blender, match_corners
 
 UV_NAME = "Lightmap"
 GROUP_NAME = "Lightbake Lightmap"
@@ -36,6 +36,14 @@ def loop_normals(mesh) -> np.ndarray:
     else:
         mesh.calc_normals_split()  # 3.x to 4.0
         mesh.loops.foreach_get("normal", out)
+    return out.reshape(-1, 3)
+
+
+def loop_triangles(mesh) -> np.ndarray:
+    """(t, 3) int64 loop indices of the mesh's triangles (as the exporter triangulates)."""
+    mesh.calc_loop_triangles()
+    out = np.zeros(len(mesh.loop_triangles) * 3, np.int64)
+    mesh.loop_triangles.foreach_get("loops", out)
     return out.reshape(-1, 3)
 
 
@@ -86,8 +94,10 @@ def match_object(ob, glb: Glb, node: int) -> dict | None:
     uv0 = np.concatenate([p["uv0"] for p in prims]) if has_uv0 else None
     uv1 = np.concatenate([p["uv1"] for p in prims])
     atlas = np.concatenate([np.full(len(p["position"]), p["atlas"]) for p in prims])
+    starts = np.cumsum([0] + [len(p["position"]) for p in prims])[:-1]
+    triangles = np.concatenate([p["triangles"] + s for p, s in zip(prims, starts)])
     lp, ln, luv0 = mesh_loops(ob)
-    idx = match_loops(lp, ln, luv0 if uv0 is not None else None, pos, nor, uv0)
+    idx = match_corners(lp, ln, luv0 if uv0 is not None else None, loop_triangles(ob.data), pos, nor, uv0, triangles)
     ok = idx >= 0
     uv = np.zeros((len(idx), 2), np.float32)
     uv[ok] = uv1[idx[ok]]

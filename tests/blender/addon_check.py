@@ -1,0 +1,269 @@
+"""The Blender add-on end to end, run by tests/test_blender_addon.py (issue 27):
+
+    BLENDER_USER_CONFIG=... BLENDER_USER_SCRIPTS=... blender -b --factory-startup \
+        --python tests/blender/addon_check.py -- ZIP LIGHTBAKE WORK_DIR RESULT_JSON
+
+Installs the add-on from ZIP into the (fresh) user config, points its preferences at LIGHTBAKE,
+builds a small scene in Python, sets lightbake's settings through the panels' properties, bakes
+with bpy.ops.lightbake.bake() (which in background mode runs to the end before it returns),
+cancels a second bake mid-way, removes the bake, bakes again, exports for engines, and writes
+what it saw to RESULT_JSON and WORK_DIR/loops_*.npz, WORK_DIR/image_*.npy for the pytest side to
+check against files it reads itself. Blender's exit status is 0 if the script ran to its end."""
+
+import hashlib
+import json
+import math
+import os
+import sys
+import traceback
+
+import numpy
+
+numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
+import bpy  # noqa: E402
+
+ZIP, LIGHTBAKE, WORK, RESULT = sys.argv[sys.argv.index("--") + 1:][:4]
+OUT = os.path.join(WORK, "out")
+out = {"steps": []}
+
+
+def step(name):
+    out["steps"].append(name)
+    print(f"addon_check: {name}", flush=True)
+
+
+def install():
+    bpy.ops.preferences.addon_install(filepath=ZIP, overwrite=True)
+    bpy.ops.preferences.addon_enable(module="lightbake_blender")
+    prefs = bpy.context.preferences.addons["lightbake_blender"].preferences
+    prefs.command = LIGHTBAKE
+    import lightbake_blender
+    out["addon_file"] = lightbake_blender.__file__
+    return lightbake_blender
+
+
+def principled(name, colour, emission=0.0):
+    m = bpy.data.materials.new(name)
+    m.use_nodes = True
+    bsdf = m.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
+    bsdf.inputs["Specular"].default_value = 0.0
+    bsdf.inputs["Roughness"].default_value = 1.0
+    if emission:
+        bsdf.inputs["Emission"].default_value = (1.0, 0.9, 0.7, 1.0)
+        bsdf.inputs["Emission Strength"].default_value = emission
+    return m
+
+
+def add(op, name, mat, **kw):
+    op(**kw)
+    ob = bpy.context.active_object
+    ob.name = name
+    ob.data.name = name
+    ob.data.materials.append(mat)
+    return ob
+
+
+def build():
+    """A floor, a back wall, a box, a box without UVs, a glowing panel and a point light; the
+    settings set through the panels' properties (what an artist's clicks set)."""
+    grey, red = principled("Grey", (0.7, 0.7, 0.7)), principled("Red", (0.8, 0.2, 0.1))
+    glow = principled("Glow", (0.8, 0.8, 0.8), emission=4.0)
+    floor = add(bpy.ops.mesh.primitive_plane_add, "Floor", grey, size=4.0)
+    add(bpy.ops.mesh.primitive_plane_add, "Wall", grey, size=4.0, location=(0, 2, 2), rotation=(math.pi / 2, 0, 0))
+    add(bpy.ops.mesh.primitive_cube_add, "Box", red, size=1.0, location=(-0.6, 0.4, 0.5))
+    bare = add(bpy.ops.mesh.primitive_cube_add, "Bare", grey, size=0.6, location=(1.0, -0.2, 0.3))
+    bare.data.uv_layers.remove(bare.data.uv_layers[0])
+    add(bpy.ops.mesh.primitive_plane_add, "Panel", glow, size=0.8, location=(0.8, 1.95, 1.6),
+        rotation=(math.pi / 2, 0, 0))
+    lamp = bpy.data.lights.new("Lamp", "POINT")
+    lamp.energy, lamp.shadow_soft_size = 150.0, 0.0
+    lamp_ob = bpy.data.objects.new("Lamp", lamp)
+    lamp_ob.location = (0.0, -0.5, 2.6)
+    bpy.context.scene.collection.objects.link(lamp_ob)
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.location, cam.rotation_euler = (0.0, -4.5, 2.2), (math.radians(75), 0, 0)
+    bpy.context.scene.collection.objects.link(cam)
+    bpy.context.scene.camera = cam
+    # the panels' properties
+    floor.lightmap_bake_scale = 2.0
+    bare.lightmap_bake_cast_shadows = False
+    bpy.data.objects["Box"].lightmap_bake_static = True  # the default, set explicitly: it must be written as 1
+    lamp.lightmap_bake_mode = "INDIRECT"
+    lamp.lightmap_bake_layer = "night"
+    glow.lightmap_bake_layer = "night"
+    s = bpy.context.scene.lightmap_bake
+    s.resolution, s.quality, s.seed, s.output_folder = 64, "draft", 3, OUT
+    out["panel_settings"] = {
+        "objects": {"Floor": {"scale": 2.0}, "Bare": {"cast_shadows": False}, "Box": {"static": True}},
+        "lights": {"Lamp": {"mode": "indirect", "layer": "night"}}, "materials": {"Glow": {"layer": "night"}}}
+    out["custom_properties"] = {
+        "Floor": bpy.data.objects["Floor"]["lightbake"].to_dict(), "Bare": bare["lightbake"].to_dict(),
+        "Lamp": lamp["lightbake"].to_dict(), "Glow": glow["lightbake"].to_dict()}
+    # reading back through the panel's properties gives what was set
+    out["panel_reads"] = [floor.lightmap_bake_scale, bare.lightmap_bake_cast_shadows, lamp.lightmap_bake_mode,
+                          lamp.lightmap_bake_layer, glow.lightmap_bake_layer]
+
+
+def tree_state(m):
+    if m.node_tree is None:
+        return None
+    nodes = sorted((n.name, n.bl_idname) for n in m.node_tree.nodes)
+    links = sorted((lk.from_node.name, lk.from_socket.identifier, lk.to_node.name, lk.to_socket.identifier)
+                   for lk in m.node_tree.links)
+    return [m.use_nodes, nodes, links]
+
+
+def scene_state():
+    """Everything a cancelled bake must leave as it was."""
+    state = {"objects": {}, "materials": {}, "images": sorted(i.name for i in bpy.data.images),
+             "node_groups": sorted(g.name for g in bpy.data.node_groups), "scene_keys": sorted(bpy.context.scene.keys())}
+    for ob in bpy.data.objects:
+        entry = {"type": ob.type, "keys": sorted(ob.keys()), "matrix": [list(r) for r in ob.matrix_world],
+                 "materials": [s.material.name if s.material else None for s in ob.material_slots]}
+        if ob.type == "MESH":
+            layers = {}
+            for layer in ob.data.uv_layers:
+                uv = numpy.zeros(len(ob.data.loops) * 2, numpy.float32)
+                layer.data.foreach_get("uv", uv)
+                layers[layer.name] = hashlib.sha1(uv.tobytes()).hexdigest()
+            entry["uv_layers"] = [layer.name for layer in ob.data.uv_layers]
+            entry["uv_hashes"] = layers
+        state["objects"][ob.name] = entry
+    for m in bpy.data.materials:
+        state["materials"][m.name] = tree_state(m)
+    return state
+
+
+def folder_state():
+    found = {}
+    if not os.path.isdir(OUT):
+        return None
+    for root, _dirs, files in os.walk(OUT):
+        for f in files:
+            p = os.path.join(root, f)
+            st = os.stat(p)
+            found[os.path.relpath(p, OUT)] = [st.st_size, st.st_mtime_ns]
+    for root, dirs, _files in os.walk(OUT):
+        for d in dirs:
+            found[os.path.relpath(os.path.join(root, d), OUT) + "/"] = None
+    return found
+
+
+def dump_result(tag):
+    """Per baked mesh its loops (glTF axes) and Lightmap UVs; per image its pixels (top row first);
+    per material what its node tree reads."""
+    from lightbake_blender import result
+    meshes = {}
+    for ob in bpy.data.objects:
+        if ob.type != "MESH":
+            continue
+        names = [layer.name for layer in ob.data.uv_layers]
+        meshes[ob.name] = {"uv_layers": names}
+        if "Lightmap" not in names:
+            continue
+        positions, normals, uv0 = result.mesh_loops(ob)
+        lm = numpy.zeros(len(ob.data.loops) * 2, numpy.float32)
+        ob.data.uv_layers["Lightmap"].data.foreach_get("uv", lm)
+        path = os.path.join(WORK, f"loops_{tag}_{ob.name}.npz")
+        numpy.savez(path, positions=positions, normals=normals, uv0=uv0 if uv0 is not None else numpy.zeros((0, 2)),
+                    lightmap=lm.reshape(-1, 2), triangles=result.loop_triangles(ob.data))
+        meshes[ob.name]["loops"] = path
+    images = {}
+    for img in bpy.data.images:
+        if not img.name.startswith(result.IMAGE_PREFIX):
+            continue
+        w, h = img.size
+        px = numpy.zeros(w * h * 4, numpy.float32)
+        img.pixels.foreach_get(px)
+        px = px.reshape(h, w, 4)[::-1]  # Blender's rows run bottom up
+        path = os.path.join(WORK, f"image_{tag}_{img.name.split()[-1]}.npy")
+        numpy.save(path, px)
+        images[img.name] = {"path": path, "size": [w, h], "packed": img.packed_file is not None,
+                            "is_float": img.is_float}
+    materials = {}
+    for m in bpy.data.materials:
+        tree = m.node_tree
+        outs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output]
+        entry = {"surface_from": None}
+        if outs and outs[0].inputs["Surface"].is_linked:
+            g = outs[0].inputs["Surface"].links[0].from_node
+            entry["surface_from"] = [g.bl_idname, g.node_tree.name if g.type == "GROUP" else None]
+            if g.type == "GROUP":
+                lm = g.inputs["Lightmap"]
+                tex = lm.links[0].from_node if lm.is_linked else None
+                entry["lightmap_from"] = tex.bl_idname if tex else None
+                entry["image"] = tex.image.name if tex is not None and tex.image else None
+                vec = tex.inputs["Vector"] if tex is not None else None
+                uvn = vec.links[0].from_node if vec is not None and vec.is_linked else None
+                entry["uv_node"] = [uvn.bl_idname, uvn.uv_map] if uvn is not None else None
+                entry["base_colour"] = list(g.inputs["Base Color"].default_value)
+                entry["emission_strength"] = g.inputs["Emission Strength"].default_value
+        materials[m.name] = entry
+    return {"meshes": meshes, "images": images, "materials": materials}
+
+
+def main():
+    bpy.ops.wm.read_factory_settings(use_empty=True)  # before the install: it would turn add-ons off
+    addon = install()
+    step("installed")
+    build()
+    step("built")
+    before_bake = scene_state()
+    result_code = bpy.ops.lightbake.bake()
+    out["bake1"] = sorted(result_code)
+    out["bake1_message"] = addon.jobs.last_message
+    step("baked")
+    last = os.path.join(OUT, ".lightbake")
+    out["last_bake"] = last
+    out["command"] = json.load(open(os.path.join(last, "command.json")))
+    out["result1"] = dump_result("1")
+    out["folder_after_bake1"] = sorted(os.listdir(OUT))
+
+    # cancel mid-bake: SIGINT at the first stage after unwrap starts
+    seen = []
+
+    def cancel_when(job, event):
+        seen.append(event["stage"])
+        if event["stage"] in ("texels", "surface", "patches", "form_factors") and not job.cancelled:
+            job.cancel()
+    state, folder = scene_state(), folder_state()
+    addon.jobs.listeners.append(cancel_when)
+    code = bpy.ops.lightbake.bake()
+    addon.jobs.listeners.remove(cancel_when)
+    out["cancel"] = {"result": sorted(code), "stages_seen": seen, "message": addon.jobs.last_message,
+                     "scene_same": scene_state() == state, "folder_same": folder_state() == folder,
+                     "folder_before": folder, "folder_after": folder_state()}
+    step("cancelled")
+
+    # export for engines
+    code = bpy.ops.lightbake.export()
+    out["export"] = {"result": sorted(code), "files": sorted(f for f in os.listdir(OUT) if not f.startswith("."))}
+    step("exported")
+
+    # remove bake: the materials as they were, the images gone, the Lightmap UVs kept
+    code = bpy.ops.lightbake.remove()
+    after_remove = scene_state()
+    out["remove"] = {"result": sorted(code),
+                     "materials_restored": after_remove["materials"] == before_bake["materials"],
+                     "images": after_remove["images"], "node_groups": after_remove["node_groups"],
+                     "uv_layers": {k: v.get("uv_layers") for k, v in after_remove["objects"].items()}}
+    step("removed")
+
+    # a second bake reuses the Lightmap UV maps (TEXCOORD_1 of the export)
+    code = bpy.ops.lightbake.bake()
+    out["bake2"] = sorted(code)
+    out["bake2_message"] = addon.jobs.last_message
+    out["result2"] = dump_result("2")
+    step("baked again")
+
+
+try:
+    main()
+    out["ok"] = True
+except Exception:
+    out["ok"] = False
+    out["error"] = traceback.format_exc()
+with open(RESULT, "w") as f:
+    json.dump(out, f, indent=1)
+print("addon_check: done" if out["ok"] else out["error"], flush=True)

@@ -1,0 +1,303 @@
+"""The Blender add-on (issue 27, integrations/blender/).
+
+Fast: the zip one command builds (integrations/blender/build_zip.py), and the loop matcher the
+add-on uses (its match.py, pure numpy) on a chart seam. Slow: tests/blender/addon_check.py run
+by Blender (`blender -b --factory-startup`) with a fresh user config; it installs the zip, builds
+a scene, sets lightbake's settings through the panels, bakes with bpy.ops.lightbake.bake(),
+cancels a bake, exports, removes the bake and bakes again. The checks here read the files
+themselves (pygltflib, OpenImageIO, lightbake's own settings reader), never through the add-on's
+code."""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10: the project depends on tomli there
+    import tomli as tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+ADDON = ROOT / "integrations" / "blender"
+MESHES = ("Floor", "Wall", "Box", "Bare", "Panel")
+
+
+# --- the zip --------------------------------------------------------------------------------
+
+def _build(out: Path) -> Path:
+    # -S -I: no site-packages, so the script cannot import lightbake (it must not need it)
+    r = subprocess.run([sys.executable, "-S", "-I", str(ADDON / "build_zip.py"), "-o", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return Path(r.stdout.strip())
+
+
+def test_build_zip_makes_one_installable_reproducible_zip(tmp_path):
+    first, second = _build(tmp_path / "a"), _build(tmp_path / "b")
+    assert first.read_bytes() == second.read_bytes()  # sorted entries, fixed dates
+    names = zipfile.ZipFile(first).namelist()
+    package = sorted(p.relative_to(ADDON).as_posix() for p in (ADDON / "lightbake_blender").glob("*")
+                     if p.suffix in (".py", ".toml"))
+    assert sorted(names) == package  # every source, one top folder, no __pycache__
+    z = zipfile.ZipFile(first)
+    init = ast.parse(z.read("lightbake_blender/__init__.py"))
+    bl_info = next(ast.literal_eval(n.value) for n in init.body if isinstance(n, ast.Assign)
+                   and getattr(n.targets[0], "id", None) == "bl_info")
+    manifest = tomllib.loads(z.read("lightbake_blender/blender_manifest.toml").decode())
+    assert bl_info["blender"] == (3, 4, 0) and bl_info["category"] == "Render"
+    assert manifest["schema_version"] == "1.0.0" and manifest["type"] == "add-on"
+    assert manifest["id"] == "lightbake_blender" and manifest["blender_version_min"] == "4.2.0"
+    assert manifest["version"] == ".".join(map(str, bl_info["version"]))  # one version, said twice
+    assert first.name == f"lightbake_blender-{manifest['version']}.zip"
+
+
+# --- the matcher, outside Blender ---------------------------------------------------------------
+
+def _match_module():
+    spec = importlib.util.spec_from_file_location("lightbake_blender_match", ADDON / "lightbake_blender" / "match.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_matching_by_triangles_finds_the_chart_each_corner_is_in():
+    """Two triangles of a flat quad share the corners 1 and 2, one vertex each in the export (same
+    position, normal, UV0); lightbake put the triangles in two charts and split those vertices.
+    Matching corners by vertex alone cannot tell the copies apart; by triangle it must."""
+    m = _match_module()
+    quad = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1], [1, 0, 1]], np.float32)
+    up = np.tile(np.float32([0, 1, 0]), (6, 1))
+    loop_pos = quad[[0, 1, 2, 1, 3, 2]]  # Blender's loops: two triangles, six corners
+    loop_uv0 = loop_pos[:, [0, 2]].copy()
+    # the output: chart A (triangle 0 1 2) at u < 0.5, chart B (1 3 2) at u > 0.5; B's copies first
+    out_pos = np.concatenate([quad[[1, 2]], quad[[0, 1, 2, 3]]])
+    out_uv1 = np.float32([[0.9, 0.1], [0.6, 0.4], [0.1, 0.1], [0.4, 0.1], [0.1, 0.4], [0.9, 0.4]])
+    out_tris = np.array([[2, 3, 4], [0, 5, 1]])
+    out_nor, out_uv0 = np.tile(np.float32([0, 1, 0]), (6, 1)), out_pos[:, [0, 2]].copy()
+    idx = m.match_corners(loop_pos, up, loop_uv0, np.array([[0, 1, 2], [3, 4, 5]]), out_pos, out_nor, out_uv0, out_tris)
+    assert idx.tolist() == [2, 3, 4, 0, 5, 1]
+    assert (out_uv1[idx[:3], 0] < 0.5).all() and (out_uv1[idx[3:], 0] > 0.5).all()
+    by_vertex = m.match_loops(loop_pos, up, loop_uv0, out_pos, out_nor, out_uv0)
+    assert (out_uv1[by_vertex[:3], 0] > 0.5).any()  # the vertex-only match takes chart B's copy for A
+    # a loop whose normal differs from every candidate's by more than the tolerance is not matched
+    turned = up.copy()
+    turned[0] = [0, -1, 0]
+    assert m.match_corners(loop_pos, turned, loop_uv0, np.array([[0, 1, 2]]), out_pos, out_nor, out_uv0,
+                           out_tris)[0] == -1
+    # Blender (Z up) to glTF (+Y up), with no negative zero (the positions are hashed as bytes)
+    g = m.gltf_from_blender(np.float32([[1, 0, 2]]))
+    assert g.tolist() == [[1, 2, 0]] and not np.signbit(g).any()
+
+
+# --- Blender, end to end --------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def blender_run(tmp_path_factory):
+    blender = shutil.which("blender")
+    if blender is None:
+        if os.environ.get("CI"):
+            pytest.fail("blender is not installed (Debian: blender python3-numpy)")
+        pytest.skip("blender not installed")
+    lightbake = shutil.which("lightbake", path=str(Path(sys.executable).parent)) or shutil.which("lightbake")
+    assert lightbake, "the lightbake command is not installed beside this Python"
+    work = tmp_path_factory.mktemp("blender_addon")
+    zip_path = _build(work / "dist")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    env["BLENDER_USER_CONFIG"], env["BLENDER_USER_SCRIPTS"] = str(work / "config"), str(work / "scripts")
+    result = work / "result.json"
+    r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(ROOT / "tests" / "blender" / "addon_check.py"),
+                        "--", str(zip_path), lightbake, str(work), str(result)],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert result.is_file(), r.stdout[-3000:] + r.stderr[-3000:]
+    out = json.loads(result.read_text())
+    assert out["ok"], out.get("error")
+    return work, out, lightbake
+
+
+def _accessor(doc, blob, index):
+    acc = doc.accessors[index]
+    view = doc.bufferViews[acc.bufferView]
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3}[acc.type]
+    dtype = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}[acc.componentType]
+    start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+    stride = view.byteStride or np.dtype(dtype).itemsize * width
+    rows = [np.frombuffer(blob, dtype, width, start + i * stride) for i in range(acc.count)]
+    return np.array(rows).reshape(acc.count, width)
+
+
+def _front_triangles(path: Path, node_name: str):
+    """Corner attributes of the front-side triangles the output GLB gives node `node_name`:
+    (t, 3, 3) positions, (t, 3, 3) normals, (t, 3, 2) TEXCOORD_0, (t, 3, 2) TEXCOORD_1."""
+    doc = gl.GLTF2().load(str(path))
+    blob = doc.binary_blob()
+    node = next(n for n in doc.nodes if n.name == node_name)
+    parts = []
+    for prim in doc.meshes[node.mesh].primitives:
+        if ((prim.extras or {}).get("lightbake") or {}).get("side") == "back":
+            continue
+        a = prim.attributes
+        tri = _accessor(doc, blob, prim.indices).reshape(-1, 3).astype(np.int64)
+        parts.append([_accessor(doc, blob, i)[tri] for i in (a.POSITION, a.NORMAL, a.TEXCOORD_0, a.TEXCOORD_1)])
+    return [np.concatenate(x) for x in zip(*parts)]
+
+
+def _check_lightmap_uvs(loops_path: str, glb: Path, name: str) -> float:
+    """Every Blender triangle of `name` has an output triangle whose corners have its positions,
+    normals and UV0 (the dump holds UV0 in glTF's convention; within 1e-4: float32 rounding of unit
+    normals is ~1e-7) and whose TEXCOORD_1 is
+    the Lightmap UV Blender shows (v flipped; within 1e-6, float32's spacing near 1 being 1.2e-7:
+    1 - (1 - v) in float32 is off by at most one step). Returns the largest UV difference."""
+    from scipy.spatial import cKDTree
+    d = np.load(loops_path)
+    tris = d["triangles"]
+    pos, nor, uv0, lm = (d["positions"][tris], d["normals"][tris], d["uv0"][tris], d["lightmap"][tris])
+    opos, onor, ouv0, ouv1 = _front_triangles(glb, name)
+
+    def canonical(p):  # corners sorted by position, so the same triangle gives the same 9 numbers
+        return np.argsort(p[:, :, 0] * 1e6 + p[:, :, 1] * 1e3 + p[:, :, 2], axis=1, kind="stable")
+    oc, bc = canonical(opos), canonical(pos)
+    take = lambda a, c: np.take_along_axis(a, c[:, :, None], axis=1)  # noqa: E731
+    tree = cKDTree(take(opos, oc).reshape(len(opos), -1))
+    worst = 0.0
+    for t in range(len(tris)):
+        key = take(pos[t:t + 1], bc[t:t + 1]).reshape(-1)
+        found = False
+        for j in tree.query_ball_point(key, 1e-5):
+            o = oc[j]
+            b = bc[t]
+            if np.abs(onor[j][o] - nor[t][b]).max() > 1e-4 or np.abs(ouv0[j][o] - uv0[t][b]).max() > 1e-4:
+                continue
+            blender_uv = lm[t][b].copy()
+            blender_uv[:, 1] = 1 - blender_uv[:, 1]
+            diff = float(np.abs(ouv1[j][o] - blender_uv).max())
+            if diff <= 1e-6:
+                worst, found = max(worst, diff), True
+                break
+        assert found, f"{name}: Blender triangle {t} has no output triangle with its corners and lightmap UVs"
+    return worst
+
+
+@pytest.mark.slow
+def test_the_addon_installs_from_the_zip_and_bakes_in_the_background(blender_run):
+    work, out, _ = blender_run
+    assert out["addon_file"].startswith(str(work / "scripts"))  # the zip's copy, in the fresh user config
+    assert out["bake1"] == ["FINISHED"] and out["bake2"] == ["FINISHED"]
+    assert "baked 5 objects, 1 lightmaps" in out["bake1_message"]
+    assert out["command"]["argv"][:8] == ["lightbake", "bake", "scene.glb", "-o", "out/Scene.glb", "--progress", "json",
+                                          "--json"]
+    assert out["folder_after_bake1"] == [".lightbake"]  # the bake alone writes only its own folder
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["1", "2"])
+def test_every_mesh_has_a_lightmap_uv_equal_to_the_output_texcoord_1(blender_run, which):
+    work, out, _ = blender_run
+    # bake 1's output is the copy Export for Engines wrote; bake 2's is the kept last bake
+    glb = work / "out" / "Scene.glb" if which == "1" else work / "out" / ".lightbake" / "out" / "Scene.glb"
+    meshes = out[f"result{which}"]["meshes"]
+    assert set(meshes) == set(MESHES)
+    for name in MESHES:
+        assert meshes[name]["uv_layers"] == ["UVMap", "Lightmap"]  # Lightmap second: the exporter's TEXCOORD_1
+        _check_lightmap_uvs(meshes[name]["loops"], glb, name)
+
+
+@pytest.mark.slow
+def test_the_images_equal_the_command_lines_exr_for_the_same_export(blender_run, tmp_path):
+    import OpenImageIO as oiio
+    work, out, lightbake = blender_run
+    last = work / "out" / ".lightbake"
+    argv = out["command"]["argv"]
+    cli_out = tmp_path / "cli" / "Scene.glb"
+    r = subprocess.run([lightbake, "bake", str(last / "scene.glb"), "-o", str(cli_out)] + argv[5:],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    images = out["result2"]["images"]
+    assert list(images) == ["Lightbake lightmap 0"]
+    image = images["Lightbake lightmap 0"]
+    assert image["packed"] and image["is_float"]
+    cli = oiio.ImageBuf(str(tmp_path / "cli" / "Scene_lightmap0.exr")).get_pixels(oiio.FLOAT)[:, :, :3]
+    shown = np.load(image["path"])[:, :, :3]
+    assert shown.shape == cli.shape
+    # 1% of the brightest texel (issue 27's bound); the same export, settings and seed should give
+    # the same bytes, so the difference is in fact 0 unless Blender's EXR reader rounds
+    assert np.abs(shown - cli).max() <= 0.01 * cli.max()
+    assert cli.max() > 0.05  # a lit scene, not an empty map equal to another
+
+
+@pytest.mark.slow
+def test_the_materials_read_the_image_on_the_lightmap_uv_map(blender_run):
+    _, out, _ = blender_run
+    colours = {"Grey": (0.7, 0.7, 0.7), "Red": (0.8, 0.2, 0.1), "Glow": (0.8, 0.8, 0.8)}
+    for which in ("1", "2"):
+        materials = out[f"result{which}"]["materials"]
+        for name, colour in colours.items():
+            m = materials[name]
+            assert m["surface_from"] == ["ShaderNodeGroup", "Lightbake Lightmap"], (name, m)
+            assert m["lightmap_from"] == "ShaderNodeTexImage" and m["image"] == "Lightbake lightmap 0"
+            assert m["uv_node"] == ["ShaderNodeUVMap", "Lightmap"]
+            assert np.allclose(m["base_colour"][:3], colour, atol=1e-6)
+        assert materials["Glow"]["emission_strength"] == pytest.approx(4.0)
+
+
+@pytest.mark.slow
+def test_cancelling_mid_bake_leaves_the_scene_and_the_folder_as_they_were(blender_run):
+    _, out, _ = blender_run
+    c = out["cancel"]
+    assert c["result"] == ["CANCELLED"] and "cancelled" in c["message"]
+    assert "unwrap" in c["stages_seen"] and c["stages_seen"][-1] not in ("lightmap", "seams", "export")  # mid-bake
+    assert c["scene_same"] and c["folder_same"]
+    assert c["folder_before"] and not any(".lightbake-bake-" in k for k in c["folder_after"])
+
+
+@pytest.mark.slow
+def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(blender_run):
+    from lightbake.io.gltf_settings import read_lighting_settings
+    work, out, _ = blender_run
+    path = work / "out" / ".lightbake" / "scene.glb"  # what Blender's exporter wrote for the second bake
+    doc = gl.GLTF2().load(str(path))
+    settings, warnings = read_lighting_settings(doc, path)
+    names = [n.name for n in doc.nodes]
+    nodes = settings.nodes
+    assert nodes.scale[names.index("Floor")] == 2.0 and nodes.given[names.index("Floor")]
+    assert not nodes.cast_shadows[names.index("Bare")] and nodes.lightmap[names.index("Bare")]
+    assert nodes.static[names.index("Box")] and nodes.given[names.index("Box")]
+    assert not nodes.given[names.index("Wall")] and nodes.cast_shadows[names.index("Wall")]
+    lights = settings.lights
+    assert lights.mode_names() == ["indirect"] and lights.mode_from == ["light"]  # the light's data block
+    assert settings.light_layer_names() == ["night"]
+    glow = next(i for i, m in enumerate(doc.materials) if m.name == "Glow")
+    assert settings.layers[settings.material_layer[glow]] == "night"
+    assert warnings == []
+    # stored as Blender stores them: a nested dict, the boolean as 0 or 1
+    assert out["custom_properties"]["Bare"] == {"cast_shadows": 0}
+    assert out["custom_properties"]["Lamp"] == {"mode": "indirect", "layer": "night"}
+    assert out["panel_reads"] == [2.0, False, "INDIRECT", "night", "night"]
+
+
+@pytest.mark.slow
+def test_remove_bake_restores_the_materials_and_a_second_bake_keeps_the_layout(blender_run):
+    work, out, _ = blender_run
+    rm = out["remove"]
+    assert rm["result"] == ["FINISHED"] and rm["materials_restored"]
+    assert rm["images"] == [] and rm["node_groups"] == []
+    assert all(rm["uv_layers"][m] == ["UVMap", "Lightmap"] for m in MESHES)
+    # the second bake reused the Lightmap UVs the export carried as TEXCOORD_1
+    for name in MESHES:
+        a = np.load(out["result1"]["meshes"][name]["loops"])["lightmap"]
+        b = np.load(out["result2"]["meshes"][name]["loops"])["lightmap"]
+        assert np.abs(a - b).max() <= 1e-6, name
+    assert out["export"]["result"] == ["FINISHED"]
+    assert out["export"]["files"] == ["Scene.glb", "Scene.report.json", "Scene_lightmap0.exr"]
