@@ -301,3 +301,36 @@ def test_remove_bake_restores_the_materials_and_a_second_bake_keeps_the_layout(b
         assert np.abs(a - b).max() <= 1e-6, name
     assert out["export"]["result"] == ["FINISHED"]
     assert out["export"]["files"] == ["Scene.glb", "Scene.report.json", "Scene_lightmap0.exr"]
+
+
+@pytest.mark.slow
+def test_the_bake_button_runs_modal_shows_progress_and_esc_cancels(tmp_path):
+    """Blender with a window (Xvfb): the Bake button's operator (INVOKE_DEFAULT) returns at once,
+    running modal; Blender's event loop keeps turning while lightbake runs (an app timer fires);
+    the status line shows lightbake's progress; a simulated Esc stops a bake half-way, and the
+    scene and the folder are as they were."""
+    blender, xvfb = shutil.which("blender"), shutil.which("xvfb-run")
+    if blender is None or xvfb is None:
+        if os.environ.get("CI"):
+            pytest.fail("blender or xvfb-run is not installed (Debian: blender python3-numpy xvfb xauth)")
+        pytest.skip("blender or xvfb-run not installed")
+    lightbake = shutil.which("lightbake", path=str(Path(sys.executable).parent)) or shutil.which("lightbake")
+    zip_path = _build(tmp_path / "dist")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    env["BLENDER_USER_CONFIG"], env["BLENDER_USER_SCRIPTS"] = str(tmp_path / "config"), str(tmp_path / "scripts")
+    env["TMPDIR"] = str(tmp_path)  # Blender's quit.blend goes there
+    result = tmp_path / "result.json"
+    r = subprocess.run([xvfb, "-a", "-s", "-screen 0 1280x800x24", blender, "--factory-startup", "--enable-event-simulate",
+                        "--python", str(ROOT / "tests" / "blender" / "ui_check.py"), "--", str(zip_path), lightbake,
+                        str(tmp_path), str(result)], capture_output=True, text=True, timeout=600, env=env)
+    assert result.is_file(), r.stdout[-3000:] + r.stderr[-3000:]
+    out = json.loads(result.read_text())
+    assert out["ok"], out["error"]
+    assert out["invoke"] == ["RUNNING_MODAL"]  # returned to Blender while lightbake runs
+    assert out["ticks_during_bake"] >= 1  # the event loop turned during the bake: the UI is not frozen
+    assert any("%" in s or "(" in s for s in out["statuses"][1:]), out["statuses"]  # progress from the JSON stream
+    assert "baked 5 objects" in out["message1"] and out["images_after_bake"] == ["Lightbake lightmap 0"]
+    assert out.get("esc_at"), out.get("cancel_missed")  # Esc reached a running bake
+    assert "cancelled" in out["cancel_message"]
+    assert out["cancel_scene_same"] and out["cancel_folder_same"]

@@ -24,6 +24,7 @@ import bpy  # noqa: E402
 
 ZIP, LIGHTBAKE, WORK, RESULT = sys.argv[sys.argv.index("--") + 1:][:4]
 OUT = os.path.join(WORK, "out")
+RUN = os.path.basename(sys.argv[sys.argv.index("--python") + 1]) == "addon_check.py"  # ui_check.py imports it
 out = {"steps": []}
 
 
@@ -258,12 +259,13 @@ def main():
     step("baked again")
 
 
-try:
-    main()
-    out["ok"] = True
-except Exception:
-    out["ok"] = False
-    out["error"] = traceback.format_exc()
-with open(RESULT, "w") as f:
-    json.dump(out, f, indent=1)
-print("addon_check: done" if out["ok"] else out["error"], flush=True)
+if RUN:
+    try:
+        main()
+        out["ok"] = True
+    except Exception:
+        out["ok"] = False
+        out["error"] = traceback.format_exc()
+    with open(RESULT, "w") as f:
+        json.dump(out, f, indent=1)
+    print("addon_check: done" if out["ok"] else out["error"], flush=True)

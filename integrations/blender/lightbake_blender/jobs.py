@@ -89,7 +89,8 @@ class Job:
         materials = {s.material for ob in objects for s in ob.material_slots if s.material}
         with result.detached(materials):
             bpy.ops.export_scene.gltf(filepath=self.input, export_format="GLB", use_visible=True, export_extras=True,
-                                      export_lights=True, export_apply=False, export_yup=True)
+                                      export_lights=True, export_cameras=True, export_apply=False,
+                                      export_yup=True)
         rel = ["lightbake", "bake", "scene.glb", "-o", os.path.relpath(self.output, self.work), *self.argv[5:]]
         with open(os.path.join(self.work, "command.json"), "w") as f:
             json.dump({"argv": rel, "blender": bpy.app.version_string}, f, indent=1)

@@ -1,0 +1,148 @@
+"""The add-on's interactive bake: Blender with a window (under Xvfb), run by
+tests/test_blender_addon.py and by docs' screenshot recipe:
+
+    xvfb-run -a -s "-screen 0 1280x800x24" blender --factory-startup --enable-event-simulate \
+        --python tests/blender/ui_check.py -- ZIP LIGHTBAKE WORK_DIR RESULT_JSON [RENDER_PNG]
+
+Installs the zip, builds addon_check.py's scene, starts a bake as the Bake button does
+(INVOKE_DEFAULT: modal, with a timer) and records, while it runs, that Blender's event loop keeps
+turning (an app timer keeps firing) and the status line's progress; then starts a second bake and
+presses Esc (a simulated event) once lightbake is past its unwrap; then, with RENDER_PNG, renders
+the baked result with Eevee from the scene camera. Writes RESULT_JSON and quits."""
+
+import json
+import os
+import sys
+import time
+import traceback
+
+import numpy
+
+numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
+import bpy  # noqa: E402
+
+ARGS = sys.argv[sys.argv.index("--") + 1:]
+ZIP, LIGHTBAKE, WORK, RESULT = ARGS[:4]
+RENDER = ARGS[4] if len(ARGS) > 4 else None
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import addon_check  # noqa: E402  (its scene; its module-level run is guarded below)
+
+out = {"ticks_during_bake": 0, "statuses": [], "steps": []}
+state = {"phase": "start", "t0": time.monotonic()}
+
+
+def finish(ok=True, error=None):
+    out["ok"], out["error"] = ok, error
+    with open(RESULT, "w") as f:
+        json.dump(out, f, indent=1)
+    bpy.ops.wm.quit_blender()
+
+
+def window_context():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D") if any(
+        a.type == "VIEW_3D" for a in win.screen.areas) else win.screen.areas[0]
+    return bpy.context.temp_override(window=win, area=area, screen=win.screen)
+
+
+def tick():
+    try:
+        return _tick()
+    except Exception:
+        finish(False, traceback.format_exc())
+        return None
+
+
+def _tick():
+    import lightbake_blender
+    jobs = lightbake_blender.jobs
+    phase = state["phase"]
+    if phase == "start":
+        with window_context():
+            r = bpy.ops.lightbake.bake("INVOKE_DEFAULT")
+        out["invoke"] = sorted(r)
+        state["phase"] = "baking"
+        return 0.1
+    if phase == "baking":
+        job = jobs.current()
+        if job is not None:
+            out["ticks_during_bake"] += 1  # this timer runs only if Blender's event loop does
+            if not out["statuses"] or out["statuses"][-1] != job.status:
+                out["statuses"].append(job.status)
+            return 0.1
+        out["message1"] = jobs.last_message
+        out["images_after_bake"] = sorted(i.name for i in bpy.data.images if i.name.startswith("Lightbake"))
+        out["steps"].append("baked")
+        state["before_cancel"], state["folder_before"] = addon_check.scene_state(), addon_check.folder_state()
+        settings = bpy.context.scene.lightmap_bake
+        kept = settings.resolution, settings.quality
+        settings.resolution, settings.quality = 256, "medium"  # a bake long enough to stop half-way
+        with window_context():
+            bpy.ops.lightbake.bake("INVOKE_DEFAULT")
+        settings.resolution, settings.quality = kept
+        state["phase"] = "to_cancel"
+        return 0.1
+    if phase == "to_cancel":
+        job = jobs.current()
+        if job is not None and job.progress.get("stage"):  # lightbake is running and has said so
+            win = bpy.context.window_manager.windows[0]
+            win.event_simulate(type="ESC", value="PRESS")
+            win.event_simulate(type="ESC", value="RELEASE")
+            out["esc_at"] = job.progress.get("stage")
+            state["phase"] = "cancelling"
+        elif job is None:
+            out["cancel_missed"] = jobs.last_message
+            state["phase"] = "render"
+        return 0.05
+    if phase == "cancelling":
+        if jobs.current() is not None:
+            out["ticks_during_cancel"] = out.get("ticks_during_cancel", 0) + 1
+            return 0.1
+        out["cancel_message"] = jobs.last_message
+        # the settings were put back before the Esc; the scene must be as it was before the bake
+        out["cancel_scene_same"] = addon_check.scene_state() == state["before_cancel"]
+        out["cancel_folder_same"] = addon_check.folder_state() == state["folder_before"]
+        out["steps"].append("cancelled")
+        state["phase"] = "render"
+        return 0.1
+    if phase == "render":
+        if RENDER:
+            scene = bpy.context.scene
+            scene.render.engine = "BLENDER_EEVEE"
+            scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 480, 360, 100
+            scene.view_settings.view_transform = "Standard"
+            scene.render.filepath = RENDER
+            scene.render.image_settings.file_format = "PNG"
+            world = bpy.data.worlds.new("Black")
+            world.color = (0, 0, 0)
+            scene.world = world
+            bpy.ops.render.render(write_still=True)
+            out["render"] = RENDER
+            out["steps"].append("rendered")
+        finish()
+        return None
+    return None
+
+
+def setup():
+    try:
+        for ob in list(bpy.data.objects):  # the factory startup's cube, light and camera
+            bpy.data.objects.remove(ob)
+        for m in list(bpy.data.materials):
+            bpy.data.materials.remove(m)
+        addon_check.install()
+        with window_context():
+            addon_check.build()
+        bpy.context.scene.lightmap_bake.output_folder = os.path.join(WORK, "out")
+        size = os.environ.get("LIGHTBAKE_UI_SETTINGS")  # "RESOLUTION,QUALITY" for the docs' picture
+        if size:
+            bpy.context.scene.lightmap_bake.resolution = int(size.split(",")[0])
+            bpy.context.scene.lightmap_bake.quality = size.split(",")[1]
+        out["steps"].append("built")
+        bpy.app.timers.register(tick, first_interval=0.5)
+    except Exception:
+        finish(False, traceback.format_exc())
+    return None
+
+
+bpy.app.timers.register(setup, first_interval=1.0)
