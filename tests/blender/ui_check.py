@@ -109,7 +109,6 @@ def _tick():
         if RENDER:
             scene = bpy.context.scene
             scene.render.engine = "BLENDER_EEVEE"
-            scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 480, 360, 100
             scene.view_settings.view_transform = "Standard"
             scene.render.filepath = RENDER
             scene.render.image_settings.file_format = "PNG"
@@ -134,6 +133,8 @@ def setup():
         with window_context():
             addon_check.build()
         bpy.context.scene.lightmap_bake.output_folder = os.path.join(WORK, "out")
+        render = bpy.context.scene.render  # before the export: the glTF camera's yfov follows the aspect
+        render.resolution_x, render.resolution_y, render.resolution_percentage = 480, 360, 100
         size = os.environ.get("LIGHTBAKE_UI_SETTINGS")  # "RESOLUTION,QUALITY" for the docs' picture
         if size:
             bpy.context.scene.lightmap_bake.resolution = int(size.split(",")[0])
