@@ -101,6 +101,51 @@ def test_matching_by_triangles_finds_the_chart_each_corner_is_in():
     assert g.tolist() == [[1, 2, 0]] and not np.signbit(g).any()
 
 
+# --- the command and its flags, outside Blender -------------------------------------------------
+
+def _command_module():
+    spec = importlib.util.spec_from_file_location("lightbake_blender_command", ADDON / "lightbake_blender" / "command.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_command_check_names_what_is_missing_or_too_old(tmp_path):
+    c = _command_module()
+    found, message = c.check(str(tmp_path / "nowhere" / "lightbake"))
+    assert found is None and "is not a file" in message and "pip install" in message
+    old = tmp_path / "old-lightbake"  # a lightbake from before --progress json
+    old.write_text("#!/bin/sh\nif [ \"$1\" = --version ]; then echo 'lightbake 0.0.9'; else echo 'usage: bake [--json]'; fi\n")
+    old.chmod(0o755)
+    found, message = c.check(str(old))
+    assert found is None and "lightbake 0.0.9" in message and "too old" in message and "pip install" in message
+    other = tmp_path / "other"  # some other program of that name
+    other.write_text("#!/bin/sh\necho 'something 1.0'\n")
+    other.chmod(0o755)
+    assert c.check(str(other))[0] is None and "is not lightbake" in c.check(str(other))[1]
+    real = shutil.which("lightbake", path=str(Path(sys.executable).parent))
+    if real:
+        found, message = c.check(real)
+        assert found == real and message.startswith("lightbake ")
+
+
+def test_the_panel_settings_become_the_flags_lightbake_parses():
+    """The scene panel's settings, through the add-on's bake_arguments, parsed by lightbake's own
+    command-line parser: the bake gets what the panel says."""
+    from lightbake.cli.main import _settings, build_parser
+    c = _command_module()
+    panel = {"size_mode": "RESOLUTION", "resolution": 128, "texel_size": 0.05, "quality": "high", "directional": True,
+             "ao": True, "ao_distance": 0.25, "probes": "SPACING", "probe_spacing": 1.5, "seed": 7,
+             "extra_arguments": "--lightmap-format rgbm"}
+    a = build_parser().parse_args(["bake", "x.glb"] + c.bake_arguments(panel))
+    s = _settings(a)
+    assert (s.resolution, s.quality, s.directional, s.ao, s.probes, s.seed) == (128, "high", True, 0.25, 1.5, 7)
+    assert s.lightmap_format == "rgbm"
+    panel.update(size_mode="TEXEL_SIZE", directional=False, ao=False, probes="AUTO", extra_arguments="")
+    s = _settings(build_parser().parse_args(["bake", "x.glb"] + c.bake_arguments(panel)))
+    assert (s.texel_size, s.directional, s.ao, s.probes) == (0.05, False, None, "auto")
+
+
 # --- Blender, end to end --------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -334,3 +379,7 @@ def test_the_bake_button_runs_modal_shows_progress_and_esc_cancels(tmp_path):
     assert out.get("esc_at"), out.get("cancel_missed")  # Esc reached a running bake
     assert "cancelled" in out["cancel_message"]
     assert out["cancel_scene_same"] and out["cancel_folder_same"]
+    # the scene, object, light and material panels were drawn without a Python error
+    assert out["panels_drawn"] == ["RENDER", "OBJECT", "DATA", "MATERIAL"]
+    said = r.stdout + r.stderr  # Blender prints a draw's exception, or a widget naming no property, on either
+    assert "Traceback" not in said and "property not found" not in said, said[-3000:]

@@ -103,8 +103,27 @@ def _tick():
         out["cancel_scene_same"] = addon_check.scene_state() == state["before_cancel"]
         out["cancel_folder_same"] = addon_check.folder_state() == state["folder_before"]
         out["steps"].append("cancelled")
-        state["phase"] = "render"
+        state["phase"], state["panels"] = "panels", [("RENDER", "Floor"), ("OBJECT", "Floor"), ("DATA", "Lamp"),
+                                                     ("MATERIAL", "Box")]
         return 0.1
+    if phase == "panels":  # draw each of the add-on's panels in the Properties editor (a draw error prints a traceback)
+        if not state["panels"]:
+            state["phase"] = "render"
+            return 0.1
+        tab, name = state["panels"][0]
+        win = bpy.context.window_manager.windows[0]
+        if bpy.context.view_layer.objects.active != bpy.data.objects[name]:  # the editor's tabs follow after a redraw
+            bpy.context.view_layer.objects.active = bpy.data.objects[name]
+            for area in win.screen.areas:
+                area.tag_redraw()
+            return 0.5
+        state["panels"].pop(0)
+        for area in win.screen.areas:
+            if area.type == "PROPERTIES":
+                area.spaces[0].context = tab
+                area.tag_redraw()
+                out.setdefault("panels_drawn", []).append(tab)
+        return 0.5
     if phase == "render":
         if RENDER:
             scene = bpy.context.scene
