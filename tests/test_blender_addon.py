@@ -308,6 +308,18 @@ def test_cancelling_mid_bake_leaves_the_scene_and_the_folder_as_they_were(blende
 
 
 @pytest.mark.slow
+def test_a_refused_bake_and_a_first_cancelled_one_leave_nothing(blender_run):
+    _, out, _ = blender_run
+    refused = out["refused"]  # lightbake's exit 2 and its one line reach the artist; no folder is made
+    assert refused["result"] == ["CANCELLED"] and refused["scene_same"] and refused["folder"] is None
+    assert refused["message"].startswith("Lightbake failed: lightbake:") and "no_such_sky.exr" in refused["message"]
+    assert refused["message"] in refused["raised"]  # a script calling the operator gets it as a RuntimeError
+    first = out["first_cancel"]  # the output folder did not exist before the bake: it does not after
+    assert first["result"] == ["CANCELLED"] and first["stages_seen"] and first["folder"] is None
+    assert first["scene_same"]
+
+
+@pytest.mark.slow
 def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(blender_run):
     from lightbake.io.gltf_settings import read_lighting_settings
     work, out, _ = blender_run

@@ -86,6 +86,7 @@ def build():
     cam.location, cam.rotation_euler = (0.0, -4.5, 2.2), (math.radians(75), 0, 0)
     bpy.context.scene.collection.objects.link(cam)
     bpy.context.scene.camera = cam
+    bpy.context.view_layer.update()  # matrix_world of objects made through bpy.data (the snapshots compare it)
     # the panels' properties
     floor.lightmap_bake_scale = 2.0
     bare.lightmap_bake_cast_shadows = False
@@ -211,6 +212,31 @@ def main():
     build()
     step("built")
     before_bake = scene_state()
+
+    # a bake lightbake refuses (exit 2: a sky file that is not there) changes nothing, and says why
+    settings = bpy.context.scene.lightmap_bake
+    settings.extra_arguments = "--sky " + os.path.join(WORK, "no_such_sky.exr")
+    try:
+        code, raised = bpy.ops.lightbake.bake(), None
+    except RuntimeError as e:  # an operator that reports an error raises in a script
+        code, raised = {"CANCELLED"}, str(e)
+    settings.extra_arguments = ""
+    out["refused"] = {"result": sorted(code), "raised": raised, "message": addon.jobs.last_message,
+                      "folder": folder_state(), "scene_same": scene_state() == before_bake}
+    # a bake cancelled before the output folder existed leaves no folder
+    seen0 = []
+
+    def cancel_at_once(job, event):
+        seen0.append(event["stage"])
+        if not job.cancelled:
+            job.cancel()
+    addon.jobs.listeners.append(cancel_at_once)
+    code = bpy.ops.lightbake.bake()
+    addon.jobs.listeners.remove(cancel_at_once)
+    out["first_cancel"] = {"result": sorted(code), "stages_seen": seen0, "folder": folder_state(),
+                           "scene_same": scene_state() == before_bake}
+    step("refused and cancelled")
+
     result_code = bpy.ops.lightbake.bake()
     out["bake1"] = sorted(result_code)
     out["bake1_message"] = addon.jobs.last_message
