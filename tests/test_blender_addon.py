@@ -148,6 +148,16 @@ def test_the_panel_settings_become_the_flags_lightbake_parses():
 
 # --- Blender, end to end --------------------------------------------------------------------------
 
+def _blender_environment() -> dict:
+    """This environment without what would point Blender's embedded Python at another Python: the
+    PYTHON* variables, pyenv, and any venv's bin folder on PATH (Python looks for its home along
+    PATH, so with a venv first Blender would load the venv's numpy, not the one it was built with).
+    The add-on is given the lightbake command by its full path, so it needs no PATH entry."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV", "VIRTUAL_ENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if p and ".pyenv" not in p and not (Path(p).parent / "pyvenv.cfg").is_file())
+    return env
+
 @pytest.fixture(scope="module")
 def blender_run(tmp_path_factory):
     blender = shutil.which("blender")
@@ -159,8 +169,7 @@ def blender_run(tmp_path_factory):
     assert lightbake, "the lightbake command is not installed beside this Python"
     work = tmp_path_factory.mktemp("blender_addon")
     zip_path = _build(work / "dist")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
-    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    env = _blender_environment()
     env["BLENDER_USER_CONFIG"], env["BLENDER_USER_SCRIPTS"] = str(work / "config"), str(work / "scripts")
     result = work / "result.json"
     r = subprocess.run([blender, "-b", "--factory-startup", "--python", str(ROOT / "tests" / "blender" / "addon_check.py"),
@@ -185,7 +194,7 @@ def _accessor(doc, blob, index):
 
 def _front_triangles(path: Path, node_name: str):
     """Corner attributes of the front-side triangles the output GLB gives node `node_name`:
-    (t, 3, 3) positions, (t, 3, 3) normals, (t, 3, 2) TEXCOORD_0, (t, 3, 2) TEXCOORD_1."""
+    (t, 3, 3) positions, (t, 3, 3) normals, (t, 3, 2) TEXCOORD_0, (t, 3, 2) TEXCOORD_1, (t,) atlas."""
     doc = gl.GLTF2().load(str(path))
     blob = doc.binary_blob()
     node = next(n for n in doc.nodes if n.name == node_name)
@@ -195,28 +204,31 @@ def _front_triangles(path: Path, node_name: str):
             continue
         a = prim.attributes
         tri = _accessor(doc, blob, prim.indices).reshape(-1, 3).astype(np.int64)
-        parts.append([_accessor(doc, blob, i)[tri] for i in (a.POSITION, a.NORMAL, a.TEXCOORD_0, a.TEXCOORD_1)])
+        atlas = np.full(len(tri), ((prim.extras or {}).get("lightbake") or {}).get("atlas", 0))
+        parts.append([_accessor(doc, blob, i)[tri] for i in (a.POSITION, a.NORMAL, a.TEXCOORD_0, a.TEXCOORD_1)] + [atlas])
     return [np.concatenate(x) for x in zip(*parts)]
 
 
-def _check_lightmap_uvs(loops_path: str, glb: Path, name: str) -> float:
+def _check_lightmap_uvs(loops_path: str, glb: Path, name: str) -> list:
     """Every Blender triangle of `name` has an output triangle whose corners have its positions,
     normals and UV0 (the dump holds UV0 in glTF's convention; within 1e-4: float32 rounding of unit
     normals is ~1e-7) and whose TEXCOORD_1 is
     the Lightmap UV Blender shows (v flipped; within 1e-6, float32's spacing near 1 being 1.2e-7:
-    1 - (1 - v) in float32 is off by at most one step). Returns the largest UV difference."""
+    1 - (1 - v) in float32 is off by at most one step). Returns, per Blender triangle, (its
+    material's name, its face's lightbake_atlas attribute (nan: none), the atlas of the output
+    triangle it matched)."""
     from scipy.spatial import cKDTree
     d = np.load(loops_path)
     tris = d["triangles"]
     pos, nor, uv0, lm = (d["positions"][tris], d["normals"][tris], d["uv0"][tris], d["lightmap"][tris])
-    opos, onor, ouv0, ouv1 = _front_triangles(glb, name)
+    opos, onor, ouv0, ouv1, oatlas = _front_triangles(glb, name)
 
     def canonical(p):  # corners sorted by position, so the same triangle gives the same 9 numbers
         return np.argsort(p[:, :, 0] * 1e6 + p[:, :, 1] * 1e3 + p[:, :, 2], axis=1, kind="stable")
     oc, bc = canonical(opos), canonical(pos)
     take = lambda a, c: np.take_along_axis(a, c[:, :, None], axis=1)  # noqa: E731
     tree = cKDTree(take(opos, oc).reshape(len(opos), -1))
-    worst = 0.0
+    seen = []
     for t in range(len(tris)):
         key = take(pos[t:t + 1], bc[t:t + 1]).reshape(-1)
         found = False
@@ -229,10 +241,11 @@ def _check_lightmap_uvs(loops_path: str, glb: Path, name: str) -> float:
             blender_uv[:, 1] = 1 - blender_uv[:, 1]
             diff = float(np.abs(ouv1[j][o] - blender_uv).max())
             if diff <= 1e-6:
-                worst, found = max(worst, diff), True
+                found = True
+                seen.append((str(d["material"][t]), float(d["face_atlas"][t]), int(oatlas[j])))
                 break
         assert found, f"{name}: Blender triangle {t} has no output triangle with its corners and lightmap UVs"
-    return worst
+    return seen
 
 
 @pytest.mark.slow
@@ -241,7 +254,7 @@ def test_the_addon_installs_from_the_zip_and_bakes_in_the_background(blender_run
     assert out["addon_file"].startswith(str(work / "scripts"))  # the zip's copy, in the fresh user config
     assert out["bake1"] == ["FINISHED"] and out["bake2"] == ["FINISHED"]
     assert "baked 5 objects, 1 lightmaps" in out["bake1_message"]
-    assert out["command"]["argv"][:8] == ["lightbake", "bake", "scene.glb", "-o", "out/Scene.glb", "--progress", "json",
+    assert out["command1"]["argv"][:8] == ["lightbake", "bake", "scene.glb", "-o", "out/Scene.glb", "--progress", "json",
                                           "--json"]
     assert out["folder_after_bake1"] == [".lightbake"]  # the bake alone writes only its own folder
 
@@ -250,8 +263,7 @@ def test_the_addon_installs_from_the_zip_and_bakes_in_the_background(blender_run
 @pytest.mark.parametrize("which", ["1", "2"])
 def test_every_mesh_has_a_lightmap_uv_equal_to_the_output_texcoord_1(blender_run, which):
     work, out, _ = blender_run
-    # bake 1's output is the copy Export for Engines wrote; bake 2's is the kept last bake
-    glb = work / "out" / "Scene.glb" if which == "1" else work / "out" / ".lightbake" / "out" / "Scene.glb"
+    glb = work / f"output{which}.glb"
     meshes = out[f"result{which}"]["meshes"]
     assert set(meshes) == set(MESHES)
     for name in MESHES:
@@ -263,10 +275,9 @@ def test_every_mesh_has_a_lightmap_uv_equal_to_the_output_texcoord_1(blender_run
 def test_the_images_equal_the_command_lines_exr_for_the_same_export(blender_run, tmp_path):
     import OpenImageIO as oiio
     work, out, lightbake = blender_run
-    last = work / "out" / ".lightbake"
-    argv = out["command"]["argv"]
+    argv = out["command2"]["argv"]
     cli_out = tmp_path / "cli" / "Scene.glb"
-    r = subprocess.run([lightbake, "bake", str(last / "scene.glb"), "-o", str(cli_out)] + argv[5:],
+    r = subprocess.run([lightbake, "bake", str(work / "export2.glb"), "-o", str(cli_out)] + argv[5:],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     images = out["result2"]["images"]
@@ -323,7 +334,7 @@ def test_a_refused_bake_and_a_first_cancelled_one_leave_nothing(blender_run):
 def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(blender_run):
     from lightbake.io.gltf_settings import read_lighting_settings
     work, out, _ = blender_run
-    path = work / "out" / ".lightbake" / "scene.glb"  # what Blender's exporter wrote for the second bake
+    path = work / "export2.glb"  # what Blender's exporter wrote for the second bake
     doc = gl.GLTF2().load(str(path))
     settings, warnings = read_lighting_settings(doc, path)
     names = [n.name for n in doc.nodes]
@@ -358,6 +369,44 @@ def test_remove_bake_restores_the_materials_and_a_second_bake_keeps_the_layout(b
         assert np.abs(a - b).max() <= 1e-6, name
     assert out["export"]["result"] == ["FINISHED"]
     assert out["export"]["files"] == ["Scene.glb", "Scene.report.json", "Scene_lightmap0.exr"]
+    assert (work / "out" / "Scene.glb").read_bytes() == (work / "output1.glb").read_bytes()  # bake 1's, as written
+
+
+@pytest.mark.slow
+def test_a_bake_in_several_atlases_shows_each_face_its_own_atlas(blender_run):
+    """Texel size 5 cm, atlases at most 64 texels a side: lightbake puts the meshes' charts in several
+    atlases, one material's faces in more than one. Following the node links from each material's
+    lightmap input, each Blender triangle must read exactly one image, the one of the atlas its
+    output triangle is in, on the Lightmap UV map; the artist's materials and slots stay as they
+    were, and Remove Bake takes the attribute, the images and the nodes away."""
+    work, out, _ = blender_run
+    assert out["bake3"] == ["FINISHED"], out["bake3_message"]
+    images = out["result3"]["images"]
+    assert len(images) >= 3
+    materials = out["result3"]["materials"]
+    assert sorted(materials) == ["Glow", "Grey", "Red"]  # no copies
+    spans = {}
+    for name in MESHES:
+        for material, face_atlas, atlas in _check_lightmap_uvs(out["result3"]["meshes"][name]["loops"],
+                                                                work / "output3.glb", name):
+            reads = materials[material]["reads"]
+            # a face reads an image when it is ungated, or when Blender's COMPARE |v - K| <= eps holds
+            shown = [(image, uv) for gate, image, uv in reads
+                     if gate is None or (not np.isnan(face_atlas) and abs(face_atlas - gate[0]) <= gate[1])]
+            assert shown == [(f"Lightbake lightmap {atlas}", "Lightmap")], (name, material, face_atlas, atlas, reads)
+            spans.setdefault(material, set()).add(atlas)
+    assert max(len(a) for a in spans.values()) >= 2  # some material did span atlases: the per-face choice was needed
+    assert out["atlas_attribute"] and all(v == ["FACE", "FLOAT"] for v in out["atlas_attribute"].values())
+    # a bake made while faces carried the attribute: the export had only the artist's materials,
+    # and not the attribute (the exporter would name it _LIGHTBAKE_ATLAS)
+    export4 = gl.GLTF2().load(str(work / "export4.glb"))
+    assert sorted(m.name for m in export4.materials) == ["Glow", "Grey", "Red"]
+    assert b"_LIGHTBAKE_ATLAS" not in (work / "export4.glb").read_bytes()
+    assert out["bake4"] == ["FINISHED"]
+    rm = out["remove3"]
+    assert rm["result"] == ["FINISHED"] and rm["materials_restored"] and rm["material_names"] == ["Glow", "Grey", "Red"]
+    assert rm["slots"] == {"Floor": ["Grey"], "Wall": ["Grey"], "Box": ["Red"], "Bare": ["Grey"], "Panel": ["Glow"]}
+    assert rm["attributes"] == [] and rm["images"] == []
 
 
 @pytest.mark.slow
@@ -373,8 +422,7 @@ def test_the_bake_button_runs_modal_shows_progress_and_esc_cancels(tmp_path):
         pytest.skip("blender or xvfb-run not installed")
     lightbake = shutil.which("lightbake", path=str(Path(sys.executable).parent)) or shutil.which("lightbake")
     zip_path = _build(tmp_path / "dist")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV"))}
-    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    env = _blender_environment()
     env["BLENDER_USER_CONFIG"], env["BLENDER_USER_SCRIPTS"] = str(tmp_path / "config"), str(tmp_path / "scripts")
     env["TMPDIR"] = str(tmp_path)  # Blender's quit.blend goes there
     result = tmp_path / "result.json"

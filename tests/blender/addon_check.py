@@ -168,8 +168,20 @@ def dump_result(tag):
         lm = numpy.zeros(len(ob.data.loops) * 2, numpy.float32)
         ob.data.uv_layers["Lightmap"].data.foreach_get("uv", lm)
         path = os.path.join(WORK, f"loops_{tag}_{ob.name}.npz")
+        tris = result.loop_triangles(ob.data)
+        poly = numpy.zeros(len(ob.data.loop_triangles), numpy.int64)
+        ob.data.loop_triangles.foreach_get("polygon_index", poly)
+        slot = numpy.zeros(len(ob.data.polygons), numpy.int64)
+        ob.data.polygons.foreach_get("material_index", slot)
+        names = [s.material.name if s.material else "" for s in ob.material_slots]
+        face_atlas = numpy.full(len(ob.data.polygons), numpy.nan, numpy.float32)  # nan: no attribute
+        if ob.data.attributes.get("lightbake_atlas") is not None:
+            attribute = ob.data.attributes["lightbake_atlas"]
+            out.setdefault("atlas_attribute", {})[ob.name] = [attribute.domain, attribute.data_type]
+            attribute.data.foreach_get("value", face_atlas)
         numpy.savez(path, positions=positions, normals=normals, uv0=uv0 if uv0 is not None else numpy.zeros((0, 2)),
-                    lightmap=lm.reshape(-1, 2), triangles=result.loop_triangles(ob.data))
+                    lightmap=lm.reshape(-1, 2), triangles=tris, material=numpy.array([names[i] for i in slot[poly]]),
+                    face_atlas=face_atlas[poly])
         meshes[ob.name]["loops"] = path
     images = {}
     for img in bpy.data.images:
@@ -195,14 +207,58 @@ def dump_result(tag):
                 lm = g.inputs["Lightmap"]
                 tex = lm.links[0].from_node if lm.is_linked else None
                 entry["lightmap_from"] = tex.bl_idname if tex else None
-                entry["image"] = tex.image.name if tex is not None and tex.image else None
-                vec = tex.inputs["Vector"] if tex is not None else None
-                uvn = vec.links[0].from_node if vec is not None and vec.is_linked else None
-                entry["uv_node"] = [uvn.bl_idname, uvn.uv_map] if uvn is not None else None
+                if tex is not None and tex.bl_idname == "ShaderNodeTexImage":  # one atlas: the image itself
+                    entry["image"] = tex.image.name if tex.image else None
+                    vec = tex.inputs["Vector"]
+                    uvn = vec.links[0].from_node if vec.is_linked else None
+                    entry["uv_node"] = [uvn.bl_idname, uvn.uv_map] if uvn is not None else None
+                entry["reads"] = lightmap_reads(lm)
                 entry["base_colour"] = list(g.inputs["Base Color"].default_value)
                 entry["emission_strength"] = g.inputs["Emission Strength"].default_value
         materials[m.name] = entry
     return {"meshes": meshes, "images": images, "materials": materials}
+
+
+def lightmap_reads(socket):
+    """What feeds the group's Lightmap input, read from the links: [[atlas or None, image name, UV
+    map]] per image texture reached, atlas being K where the texture is scaled by a COMPARE of the
+    `lightbake_atlas` attribute with K (None: read on every face); sums pass both sides on."""
+    reads = []
+
+    def walk(sock, atlas):
+        if not sock.is_linked:
+            return
+        node = sock.links[0].from_node
+        if node.bl_idname == "ShaderNodeTexImage":
+            vec = node.inputs["Vector"]
+            uvn = vec.links[0].from_node if vec.is_linked else None
+            reads.append([atlas, node.image.name if node.image else None,
+                          uvn.uv_map if uvn is not None and uvn.bl_idname == "ShaderNodeUVMap" else None])
+        elif node.bl_idname == "ShaderNodeVectorMath" and node.operation == "ADD":
+            walk(node.inputs[0], atlas)
+            walk(node.inputs[1], atlas)
+        elif node.bl_idname == "ShaderNodeVectorMath" and node.operation == "SCALE":
+            gate = node.inputs["Scale"]
+            test = gate.links[0].from_node if gate.is_linked else None
+            source = test.inputs[0].links[0].from_node if test is not None and test.inputs[0].is_linked else None
+            if (test is not None and test.bl_idname == "ShaderNodeMath" and test.operation == "COMPARE" and source
+                    is not None and source.bl_idname == "ShaderNodeAttribute" and source.attribute_name == "lightbake_atlas"):
+                walk(node.inputs[0], [test.inputs[1].default_value, test.inputs[2].default_value])
+            else:
+                reads.append(["unknown gate", None, None])
+        else:
+            reads.append(["unknown node " + node.bl_idname, None, None])
+    walk(socket, None)
+    return reads
+
+
+def keep(n):
+    """Copies of bake n's export, output and command (the next bake replaces .lightbake)."""
+    import shutil
+    last = os.path.join(OUT, ".lightbake")
+    shutil.copyfile(os.path.join(last, "scene.glb"), os.path.join(WORK, f"export{n}.glb"))
+    shutil.copyfile(os.path.join(last, "out", "Scene.glb"), os.path.join(WORK, f"output{n}.glb"))
+    out[f"command{n}"] = json.load(open(os.path.join(last, "command.json")))
 
 
 def main():
@@ -245,6 +301,7 @@ def main():
     out["last_bake"] = last
     out["command"] = json.load(open(os.path.join(last, "command.json")))
     out["result1"] = dump_result("1")
+    keep(1)
     out["folder_after_bake1"] = sorted(os.listdir(OUT))
 
     # cancel mid-bake: SIGINT at the first stage after unwrap starts
@@ -282,7 +339,29 @@ def main():
     out["bake2"] = sorted(code)
     out["bake2_message"] = addon.jobs.last_message
     out["result2"] = dump_result("2")
+    keep(2)
     step("baked again")
+
+    # texel size 5 cm, atlases at most 64 texels a side: several atlases, materials across them
+    settings.size_mode, settings.texel_size, settings.extra_arguments = "TEXEL_SIZE", 0.05, "--max-size 64 --unwrap"
+    code = bpy.ops.lightbake.bake()
+    out["bake3"] = sorted(code)
+    out["bake3_message"] = addon.jobs.last_message
+    out["result3"] = dump_result("3")
+    keep(3)
+    # a bake while the faces carry the atlas attribute: what the exporter wrote for it
+    code = bpy.ops.lightbake.bake()
+    out["bake4"] = sorted(code)
+    keep(4)
+    out["remove3"] = {"result": sorted(bpy.ops.lightbake.remove()),
+                      "materials_restored": scene_state()["materials"] == before_bake["materials"],
+                      "attributes": sorted(a.name for me in bpy.data.meshes for a in me.attributes
+                                           if a.name.startswith("lightbake")),
+                      "images": sorted(i.name for i in bpy.data.images),
+                      "slots": {ob.name: [s.material.name if s.material else None for s in ob.material_slots]
+                                for ob in bpy.data.objects if ob.type == "MESH"},
+                      "material_names": sorted(m.name for m in bpy.data.materials)}
+    step("baked in several atlases")
 
 
 if RUN:

@@ -6,6 +6,11 @@
   n-th UV map as TEXCOORD_n, and lightbake reuses a valid TEXCOORD_1, so the next bake keeps the
   layout.
 - Each atlas's EXR becomes an image, packed into the .blend.
+- A material whose faces lie in several atlases reads each atlas's image and shows, on each face,
+  the one its face attribute `lightbake_atlas` names (a float per face; Eevee reads it through an
+  Attribute node, and Blender's exporter leaves it out unless told to export attributes, so the
+  export the next bake reads is the artist's own). The artist's materials and slots stay as they
+  are: an edit to a material shows on all its faces.
 - Each material gets a node group that multiplies its base colour by the lightmap (on the
   Lightmap UV map) and adds its own emission, into an Emission shader feeding the Material
   Output: Material Preview and Eevee show the baked light. What the output had before is noted
@@ -24,6 +29,7 @@ UV_NAME = "Lightmap"
 GROUP_NAME = "Lightbake Lightmap"
 IMAGE_PREFIX = "Lightbake lightmap "
 MARK = "lightbake_addon"  # a custom property on the nodes the add-on adds (nodes' properties are not exported)
+ATLAS_ATTRIBUTE = "lightbake_atlas"  # per face (FLOAT): the atlas its lightmap is in (-1: none matched)
 
 
 # --- Blender 3.4 to 4.x differences, in one place --------------------------------------------
@@ -164,8 +170,54 @@ def _group_node(material):
     return next((n for n in _ours(material.node_tree) if n.type == "GROUP"), None)
 
 
-def install(material, image) -> None:
-    """Add the lightmap nodes to `material` (replacing an earlier bake's) and show the baked light."""
+def _lightmap_source(tree, images: list, x: float, y: float):
+    """The nodes that read the lightmap on the Lightmap UV map; returns (output socket, nodes made).
+    images: [(atlas, image)]. One image: its texture node. Several: each image's texture node
+    scaled by (face attribute == its atlas) and the products summed, so each face reads exactly
+    its own atlas (the attribute is constant over a face, and the atlases are whole numbers
+    0.5 or more apart)."""
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    uv.uv_map, uv.name, uv.location = UV_NAME, "Lightbake UV", (x - 900, y)
+    made, sockets = [uv], []
+    if len(images) > 1:
+        attribute = tree.nodes.new("ShaderNodeAttribute")
+        attribute.attribute_type, attribute.attribute_name = "GEOMETRY", ATLAS_ATTRIBUTE
+        attribute.name, attribute.location = "Lightbake Atlas", (x - 900, y - 250)
+        made.append(attribute)
+    for row, (k, image) in enumerate(images):
+        tex = tree.nodes.new("ShaderNodeTexImage")
+        tex.image, tex.location = image, (x - 700, y - 280 * row)
+        tex.name = "Lightbake Image" if len(images) == 1 else f"Lightbake Image {k}"
+        tex.interpolation, tex.extension = "Linear", "EXTEND"
+        tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        made.append(tex)
+        if len(images) == 1:
+            sockets.append(tex.outputs["Color"])
+            break
+        test = tree.nodes.new("ShaderNodeMath")
+        test.operation, test.name, test.location = "COMPARE", f"Lightbake Is Atlas {k}", (x - 450, y - 280 * row - 150)
+        test.inputs[1].default_value, test.inputs[2].default_value = float(k), 0.5
+        tree.links.new(attribute.outputs["Fac"], test.inputs[0])
+        masked = tree.nodes.new("ShaderNodeVectorMath")
+        masked.operation, masked.name, masked.location = "SCALE", f"Lightbake Atlas {k} Only", (x - 300, y - 280 * row)
+        tree.links.new(tex.outputs["Color"], masked.inputs[0])
+        tree.links.new(test.outputs["Value"], masked.inputs["Scale"])
+        made += [test, masked]
+        sockets.append(masked.outputs["Vector"])
+    total = sockets[0]
+    for row, socket in enumerate(sockets[1:], start=1):
+        add = tree.nodes.new("ShaderNodeVectorMath")
+        add.operation, add.name, add.location = "ADD", f"Lightbake Sum {row}", (x - 150, y - 280 * row)
+        tree.links.new(total, add.inputs[0])
+        tree.links.new(socket, add.inputs[1])
+        made.append(add)
+        total = add.outputs["Vector"]
+    return total, made
+
+
+def install(material, images: list) -> None:
+    """Add the lightmap nodes to `material` (replacing an earlier bake's) and show the baked light.
+    images: [(atlas, image)], the atlases the material's faces lie in."""
     restore(material)
     made_nodes = not material.use_nodes
     material.use_nodes = True
@@ -185,20 +237,15 @@ def install(material, image) -> None:
     group.node_tree = _group()
     group.name = group.label = "Lightbake"
     group.location = (x, y + 300)
-    uv = tree.nodes.new("ShaderNodeUVMap")
-    uv.uv_map, uv.name, uv.location = UV_NAME, "Lightbake UV", (x - 500, y + 300)
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image, tex.name, tex.location = image, "Lightbake Image", (x - 300, y + 300)
-    tex.interpolation, tex.extension = "Linear", "EXTEND"
-    for n in (group, uv, tex):
+    lightmap, made = _lightmap_source(tree, images, x, y + 300)
+    for n in [group] + made:
         n[MARK] = 1
     group["restore_output"] = out.name
     group["restore_made_output"] = int(made_output)
     group["restore_from"] = before.node.name if before is not None else ""
     group["restore_socket"] = before.identifier if before is not None else ""
     group["restore_use_nodes"] = 0 if made_nodes else 1
-    tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    tree.links.new(tex.outputs["Color"], group.inputs["Lightmap"])
+    tree.links.new(lightmap, group.inputs["Lightmap"])
     for source, name in ((base, "Base Color"), (emission, "Emission"), (strength, "Emission Strength")):
         target = group.inputs[name]
         if source is None:
@@ -283,6 +330,10 @@ def remove(data) -> dict:
     """Remove bake: every material restored, the lightmap images and the node group removed (the
     Lightmap UV maps stay: the next bake keeps their layout)."""
     materials = sum(restore(m) for m in data.materials)
+    for mesh in data.meshes:
+        attribute = mesh.attributes.get(ATLAS_ATTRIBUTE)
+        if attribute is not None:
+            mesh.attributes.remove(attribute)
     images = 0
     for img in list(data.images):
         if img.name.startswith(IMAGE_PREFIX):
@@ -297,7 +348,8 @@ def remove(data) -> dict:
 def apply(objects, glb_path, lightmap_paths: list) -> dict:
     """Put a bake's result on `objects` (the mesh objects exported). glb_path: lightbake's output
     GLB; lightmap_paths: its EXR per atlas, in atlas order. Returns {"objects", "loops",
-    "unmatched", "images", "warnings"}."""
+    "unmatched", "images", "several_atlases" (the materials whose faces lie in more than one),
+    "warnings"}."""
     glb = Glb(glb_path)
     nodes = glb.node_by_name()
     found, warnings = [], []
@@ -309,14 +361,19 @@ def apply(objects, glb_path, lightmap_paths: list) -> dict:
             found.append((ob, m))
     # every change after every read: a failed read leaves the scene as it was
     remove(bpy.data)
-    images = []
-    for k, path in enumerate(lightmap_paths):
-        img = bpy.data.images.load(str(path), check_existing=False)
-        img.name = f"{IMAGE_PREFIX}{k}"
-        img.pack()
-        images.append(img)
+    images = {}
+
+    def image(k: int):
+        """Atlas k's EXR as a packed float image (loaded once; only atlases a face shows: the backs
+        of double-sided surfaces have atlases of their own, which Blender cannot show)."""
+        if k not in images:
+            img = bpy.data.images.load(str(lightmap_paths[k]), check_existing=False)
+            img.name = f"{IMAGE_PREFIX}{k}"
+            img.pack()
+            images[k] = img
+        return images[k]
     loops = unmatched = 0
-    written, atlases = {}, {}
+    written, faces = {}, []  # faces: (mesh, (polygons,) atlas, {material name: (polygons,) bool})
     for ob, m in found:
         mesh = ob.data
         if mesh.name in written:
@@ -329,22 +386,29 @@ def apply(objects, glb_path, lightmap_paths: list) -> dict:
         unmatched += int((~m["matched"]).sum())
         starts = np.zeros(len(mesh.polygons), np.int64)
         mesh.polygons.foreach_get("loop_start", starts)
-        mat_index = np.zeros(len(mesh.polygons), np.int64)
-        mesh.polygons.foreach_get("material_index", mat_index)
+        slot = np.zeros(len(mesh.polygons), np.int64)
+        mesh.polygons.foreach_get("material_index", slot)
         poly_atlas = m["atlas"][starts] if len(starts) else np.zeros(0, np.int64)
-        for slot_index, slot in enumerate(ob.material_slots):
-            if slot.material is None:
-                continue
-            used = set(int(a) for a in poly_atlas[mat_index == slot_index] if a >= 0)
-            atlases.setdefault(slot.material.name, set()).update(used)
-    for name, used in atlases.items():
-        if not used or not images:
-            continue
-        if len(used) > 1:
-            warnings.append(f"material {name} is used in atlases {sorted(used)}: it shows atlas {min(used)} "
-                            "(bake with a larger --resolution to fit one atlas)")
-        install(bpy.data.materials[name], images[min(used)])
+        poly_atlas = np.where(poly_atlas < len(lightmap_paths), poly_atlas, -1)
+        with_material = {}
+        for i, s_ in enumerate(ob.material_slots):
+            if s_.material is not None and (slot == i).any():
+                with_material[s_.material.name] = with_material.get(s_.material.name, False) | (slot == i)
+        if not with_material:
+            warnings.append(f"{ob.name} has no material to show its lightmap")
+        faces.append((mesh, poly_atlas, with_material))
+    used: dict = {}  # material name -> the atlases its faces lie in
+    for _, atlas, with_material in faces:
+        for name, mask in with_material.items():
+            used.setdefault(name, set()).update(int(a) for a in np.unique(atlas[mask]) if a >= 0)
+    for name, atlases in used.items():
+        if atlases:
+            install(bpy.data.materials[name], [(k, image(k)) for k in sorted(atlases)])
+    several = {name for name, atlases in used.items() if len(atlases) > 1}
+    for mesh, atlas, with_material in faces:
+        if several & set(with_material):  # a material here picks its atlas per face
+            mesh.attributes.new(ATLAS_ATTRIBUTE, "FLOAT", "FACE").data.foreach_set("value", atlas.astype(np.float32))
     if unmatched:
         warnings.append(f"{unmatched} of {loops} loops matched no baked vertex (their Lightmap UV is unchanged)")
     return {"objects": len(written), "loops": loops, "unmatched": unmatched, "images": len(images),
-            "warnings": warnings}
+            "several_atlases": sorted(several), "warnings": warnings}
