@@ -443,3 +443,42 @@ def test_the_bake_button_runs_modal_shows_progress_and_esc_cancels(tmp_path):
     assert out["panels_drawn"] == ["RENDER", "OBJECT", "DATA", "MATERIAL"]
     said = r.stdout + r.stderr  # Blender prints a draw's exception, or a widget naming no property, on either
     assert "Traceback" not in said and "property not found" not in said, said[-3000:]
+
+
+@pytest.mark.slow
+def test_eevee_shows_a_bake_in_several_atlases_on_every_face(tmp_path):
+    """The per-face atlas choice as Eevee renders it (the node links alone cannot show that Eevee
+    reads the face attribute): the scene baked in one atlas and in several, rendered from its camera.
+    A face whose attribute Eevee did not read, or whose gate matched no atlas, would render black
+    (its lightmap term 0) where the one-atlas picture is lit; a face reading another atlas's image
+    would show that atlas's texels, which the mean would not hide for long. The two bakes estimate
+    the same light at different texel sizes: their pictures' means agree to 1.1% here (the
+    several-atlas one at 5 cm texels is noisier near the panel), so 5% leaves room for the noise."""
+    import OpenImageIO as oiio
+    blender, xvfb = shutil.which("blender"), shutil.which("xvfb-run")
+    if blender is None or xvfb is None:
+        if os.environ.get("CI"):
+            pytest.fail("blender or xvfb-run is not installed (Debian: blender python3-numpy xvfb xauth)")
+        pytest.skip("blender or xvfb-run not installed")
+    lightbake = shutil.which("lightbake", path=str(Path(sys.executable).parent)) or shutil.which("lightbake")
+    zip_path = _build(tmp_path / "dist")
+    env = _blender_environment()
+    env["BLENDER_USER_CONFIG"], env["BLENDER_USER_SCRIPTS"] = str(tmp_path / "config"), str(tmp_path / "scripts")
+    result = tmp_path / "result.json"
+    r = subprocess.run([xvfb, "-a", "-s", "-screen 0 1280x800x24", blender, "-b", "--factory-startup", "--python",
+                        str(ROOT / "tests" / "blender" / "eevee_check.py"), "--", str(zip_path), lightbake, str(tmp_path),
+                        str(result)], capture_output=True, text=True, timeout=600, env=env)
+    assert result.is_file(), r.stdout[-3000:] + r.stderr[-3000:]
+    out = json.loads(result.read_text())
+    assert out["ok"], out["error"]
+    assert "1 lightmaps" in out["messages"]["one"]
+    assert out["bake_several"] == ["FINISHED"] and " 1 lightmaps" not in out["messages"]["several"]
+
+    def linear(path):  # the PNG's sRGB back to linear, averaged over the channels
+        x = oiio.ImageBuf(path).get_pixels(oiio.FLOAT)[:, :, :3]
+        return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).mean(axis=2)
+    one, several = linear(out["renders"]["one"]), linear(out["renders"]["several"])
+    lit = one > 0.02
+    assert lit.sum() > 0.3 * lit.size  # the surfaces fill the picture
+    assert int((several[lit] < 0.005).sum()) == 0  # no lit surface renders black
+    assert several.mean() == pytest.approx(one.mean(), rel=0.05)
