@@ -342,6 +342,7 @@ def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(b
     assert nodes.scale[names.index("Floor")] == 2.0 and nodes.given[names.index("Floor")]
     assert not nodes.cast_shadows[names.index("Bare")] and nodes.lightmap[names.index("Bare")]
     assert nodes.static[names.index("Box")] and nodes.given[names.index("Box")]
+    assert nodes.scale[names.index("Box")] == 1.5  # the panel's value, which the flat key was made equal to
     assert not nodes.given[names.index("Wall")] and nodes.cast_shadows[names.index("Wall")]
     lights = settings.lights
     assert lights.mode_names() == ["indirect"] and lights.mode_from == ["light"]  # the light's data block
@@ -353,6 +354,14 @@ def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(b
     assert out["custom_properties"]["Bare"] == {"cast_shadows": 0}
     assert out["custom_properties"]["Lamp"] == {"mode": "indirect", "layer": "night"}
     assert out["panel_reads"] == [2.0, False, "INDIRECT", "night", "night"]
+    # flat lightbake_KEY properties set by hand: read by the panels, then kept equal to what they wrote
+    assert out["flat_reads"] == [0.5, "BAKED"]
+    assert out["flat_after"] == {"Box": [1.5, {"static": 1, "scale": 1.5}],
+                                 "Lamp": ["indirect", {"mode": "indirect", "layer": "night"}]}
+    box = doc.nodes[names.index("Box")].extras
+    assert box["lightbake_scale"] == 1.5 and box["lightbake"]["scale"] == 1.5  # both forms reached the export
+    lamp = doc.extensions["KHR_lights_punctual"]["lights"][0]["extras"]
+    assert lamp["lightbake_mode"] == "indirect" and lamp["lightbake"]["mode"] == "indirect"
 
 
 @pytest.mark.slow

@@ -87,8 +87,15 @@ def build():
     bpy.context.scene.collection.objects.link(cam)
     bpy.context.scene.camera = cam
     bpy.context.view_layer.update()  # matrix_world of objects made through bpy.data (the snapshots compare it)
+    # flat keys an artist typed by hand (a node's and a light data block's): the panels read them,
+    # and keep them equal to what they write (lightbake refuses a key given two ways, differently)
+    box = bpy.data.objects["Box"]
+    box["lightbake_scale"] = 0.5
+    lamp["lightbake_mode"] = "baked"
+    out["flat_reads"] = [box.lightmap_bake_scale, lamp.lightmap_bake_mode]
     # the panels' properties
     floor.lightmap_bake_scale = 2.0
+    box.lightmap_bake_scale = 1.5
     bare.lightmap_bake_cast_shadows = False
     bpy.data.objects["Box"].lightmap_bake_static = True  # the default, set explicitly: it must be written as 1
     lamp.lightmap_bake_mode = "INDIRECT"
@@ -103,6 +110,8 @@ def build():
         "Floor": bpy.data.objects["Floor"]["lightbake"].to_dict(), "Bare": bare["lightbake"].to_dict(),
         "Lamp": lamp["lightbake"].to_dict(), "Glow": glow["lightbake"].to_dict()}
     # reading back through the panel's properties gives what was set
+    out["flat_after"] = {"Box": [box["lightbake_scale"], box["lightbake"].to_dict()],
+                         "Lamp": [lamp["lightbake_mode"], lamp["lightbake"].to_dict()]}
     out["panel_reads"] = [floor.lightmap_bake_scale, bare.lightmap_bake_cast_shadows, lamp.lightmap_bake_mode,
                           lamp.lightmap_bake_layer, glow.lightmap_bake_layer]
 
@@ -130,6 +139,7 @@ def scene_state():
                 layer.data.foreach_get("uv", uv)
                 layers[layer.name] = hashlib.sha1(uv.tobytes()).hexdigest()
             entry["uv_layers"] = [layer.name for layer in ob.data.uv_layers]
+            entry["attributes"] = sorted(a.name for a in ob.data.attributes)
             entry["uv_hashes"] = layers
         state["objects"][ob.name] = entry
     for m in bpy.data.materials:
