@@ -20,13 +20,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy.stats import binom, chi2
 
 from lightbake.core.colour import LUMINANCE
+from lightbake.core.data import FormFactors
 from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.run.bake import bake
-from lightbake.stages import adaptive
+from lightbake.stages import adaptive, solve
 
 
 def band(n: int) -> tuple[float, float]:
@@ -112,16 +114,20 @@ def test_exact_light_has_no_error_and_claims_none(tmp_path, sky):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("rho", [0.99, pytest.param(0.999, marks=pytest.mark.xfail(
-    strict=True, reason="issue 30: at albedo 0.999 the propagated error is about 1.8x short: the shifts' mean square "
-                        "over 10 seeds is 3.16-3.2 against the band's 3.14 (measured after the merges, two runs)"))])
+@pytest.mark.parametrize("rho", [0.99, 0.999])
 def test_stiff_furnace_mean_errors_match_the_propagated_error_over_seeds(tmp_path, rho):
     """In a stiff furnace the error is one shift of the room a bake, which the propagated error
     alone sizes (the texels' own errors are 10 to 100 times smaller): over 10 seeds, the shifts
     divided by the area-weighted mean of the texels' standard errors (gather and propagated) are
     standard normal draws, so their mean square lies within chi-square(10) / 10's 0.999 band,
-    0.148-3.13 (a sizing off by 2x in either way fails it with probability about 0.5; the
-    issue's 13-16 standard errors always). Each bake's mean is also within 4 of them: no bias."""
+    0.126-3.14 (a sizing off by 2x in either way fails it with probability about 0.5; the
+    issue's 13-16 standard errors always). Each bake's mean is also within 4 of them: no bias.
+    The room's shift is sized by solve.propagated_probes' exact slow mode: with 16 plain probes
+    its standard error was itself a 16-degree-of-freedom estimate (off by up to 43% on these
+    seeds), and seeds 0-9 read 3.3 at 0.999; now 2.29, and 2.31 by the exact first-order
+    standard error (a high draw, probability 0.011; over 100 seeds 0.96: benchmarks/coverage.py
+    stiff0.999 --seeds 0-99 --resolution 64). At 0.99 the gather's part, which averages out over
+    the room, adds to the denominator in quadrature (1.11x the exact): seeds 0-9 read 1.89."""
     p = analytic.closed_box(tmp_path / "f.glb", rho, 1.0, size=2.0, cells=8)
     ref = 1 / (1 - rho)
     z = []
@@ -148,3 +154,54 @@ def test_the_summary_line_never_prints_a_tight_zero():
     assert _texel_error({**base, "texel_error_not_covered": ["contact_texels"]}).endswith("(contact texels not covered)")
     draft = _texel_error({**base, "texel_error_p95": None, "texel_error_not_covered": ["interpolation"]})
     assert "not estimated" in draft and "%" not in draft
+
+
+@pytest.mark.parametrize("rho", [0.9, 0.999])
+def test_probes_size_each_rooms_shift_exactly(rho):
+    """solve.propagated_probes takes each room's slow mode out of its random probes and puts it back
+    exactly: the mean square of a room's sum over its patches, sum_i X_ki, is the dense
+    1^T G diag(sigma^2) G^T 1 (G = (I - rho F)^-1) with 4 probes, in each of two rooms that
+    exchange no light, their source variances 10^4 apart. The random part's room sum is 0 but for
+    GMRES's residual r (PROBE_RTOL 1e-3 of each room's right-hand side, scaled apart: unscaled,
+    the dim room's residual was the bright room's 1e-3, 3% of its own error): 1^T G r over the
+    room sum's standard deviation is about 1e-3 sqrt(2 q) = 0.9%, doubled by the cross term with
+    the exact part, so rtol 2% (measured at most 0.7% over 50 such systems). Four plain probes'
+    mean square is a chi-square(4)/4 draw, within 2% of its mean with probability 0.02: the
+    un-deflated estimator failed this on 50 systems of 50, and the stiff furnace's 10-seed test."""
+    rng = np.random.default_rng(7)
+    rooms, q, rays = [], 40, 256
+    for _ in range(2):
+        F = rng.random((q, q)) * (rng.random((q, q)) < 0.3)
+        np.fill_diagonal(F, 0.0)
+        rooms.append(F / F.sum(1, keepdims=True))  # closed rooms: rows of 1
+    m = sp.block_diag([sp.csr_matrix(F.astype(np.float32)) for F in rooms], format="csr")
+    ff = FormFactors(matrix=m, row_sums=np.asarray(m.astype(np.float64).sum(1)).ravel(), rays=2 * q * rays, method="test")
+    albedo = np.full((2 * q, 3), rho)
+    reflected = rng.random((2 * q, 3)) + 1.0
+    source_variance = np.concatenate([rng.random(q) * 1e-2, rng.random(q) * 1e-6])  # rooms 10^4 apart in variance
+    X, var_f = solve.propagated_probes(ff, albedo, source_variance, reflected, rays, rng, probes=4)
+    sigma = rho * np.sqrt(source_variance + var_f)
+    G = np.linalg.inv(np.eye(2 * q) - rho * m.toarray().astype(np.float64))
+    for room in (slice(0, q), slice(q, 2 * q)):
+        one = np.zeros(2 * q)
+        one[room] = 1.0
+        exact = ((one @ G) ** 2) @ sigma ** 2
+        np.testing.assert_allclose(((X @ one) ** 2).mean(), exact, rtol=0.02)
+
+
+def test_the_error_map_holds_the_total_half_width(tmp_path):
+    """--error-map writes each texel's total half-width, the report's texel_half_width_total (the
+    gather's and the propagated error), not the gather's alone: in a furnace at albedo 0.99 the
+    propagated part is about as large as the gather's (docs/benchmarks.md: p95 2.5e-4 against
+    3.3e-4), so the map's shown texels stand above the gather's half-width by far more than
+    float32's 1e-6."""
+    from lightbake.io.images import read_exr
+    p = analytic.closed_box(tmp_path / "f.glb", 0.99, 1.0, size=2.0, cells=2)
+    res = bake(p, tmp_path / "o.glb", Settings(resolution=64, error_map=True))
+    assert res.report["lightmaps"][0]["error_map"] == "o_error0.exr"
+    img = read_exr(str(tmp_path / "o_error0.exr"))
+    tx = res.texels
+    rows = np.flatnonzero(adaptive.seen(tx) & (tx.atlas == 0))
+    np.testing.assert_allclose(img[tx.y[rows], tx.x[rows], 0], res.half_width_total[rows], rtol=1e-6)
+    gather_alone = adaptive.half_width(res.gathered, adaptive.seen(tx))[rows]
+    assert np.median(res.half_width_total[rows] / gather_alone) > 1.1

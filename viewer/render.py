@@ -2,9 +2,9 @@
 
 Shading (mode 'lit'): base colour (factor x texture, the texture decoded from sRGB by the GPU)
 times the lightmap (MOZ_lightmap texture, sRGB-decoded, times its intensity) times 2^exposure,
-plus emission times 2^exposure. Primitives without a lightmap show their base colour
-unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a colour per lightmap chart),
-'uv-density' (lightmap texels per metre, triangle by triangle, blue sparse to red dense, on a
+plus emission times 2^exposure, with issue 29's light modes and layers (lights.py). Primitives without
+a lightmap show their base colour unlit. Other modes: 'lightmap' (lighting alone), 'albedo', 'charts' (a
+colour per lightmap chart), 'uv-density' (lightmap texels per metre, triangle by triangle, blue sparse to red dense, on a
 log scale over a factor of 16 about the area-weighted median: green is the median the bake's
 report gives as texel_density, yellow twice it, cyan half it, grey no lightmap).
 
@@ -40,7 +40,8 @@ import logging
 import numpy as np
 
 from .filters import BSPLINE_GLSL, LIGHTMAP_FILTERS
-from .scene import View, ViewerError
+from .lights import DIRECT_GLSL, LAYERS_GLSL, drawn_lights, layer_uniforms, light_uniforms
+from .scene import View, ViewerError, check_layer_weights
 
 log = logging.getLogger(__name__)
 
@@ -59,10 +60,10 @@ VERTEX = """
 #version 330
 uniform mat4 clip_from_world;
 in vec3 in_pos; in vec2 in_uv0; in vec2 in_uv1; in vec3 in_nrm; in vec4 in_tan;
-out vec2 v_uv0; out vec2 v_uv1; out vec3 v_nrm; out vec4 v_tan;
+out vec2 v_uv0; out vec2 v_uv1; out vec3 v_nrm; out vec4 v_tan; out vec3 v_pos;
 void main() {
     gl_Position = clip_from_world * vec4(in_pos, 1.0);
-    v_uv0 = in_uv0; v_uv1 = in_uv1; v_nrm = in_nrm; v_tan = in_tan;
+    v_uv0 = in_uv0; v_uv1 = in_uv1; v_nrm = in_nrm; v_tan = in_tan; v_pos = in_pos;
 }
 """
 
@@ -82,15 +83,15 @@ uniform mat3 normal_xf;
 uniform sampler2D dir_r; uniform sampler2D dir_g; uniform sampler2D dir_b; uniform bool has_dir;
 uniform vec3 dir_scale[3]; uniform vec3 dir_bias[3];
 uniform bool lm_bicubic;  // the lightmap filter: cubic B-spline (4 bilinear taps) or bilinear
-in vec2 v_uv0; in vec2 v_uv1; in vec3 v_nrm; in vec4 v_tan;
+in vec2 v_uv0; in vec2 v_uv1; in vec3 v_nrm; in vec4 v_tan; in vec3 v_pos;
 out vec4 f_color;
-vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
+""" + DIRECT_GLSL + """vec3 hue(float h) { return clamp(abs(mod(h * 6.0 + vec3(0.0, 4.0, 2.0), 6.0) - 3.0) - 1.0, 0.0, 1.0); }
 ivec2 tri_texel_of(int id) { int w = textureSize(tri_chart, 0).x; return ivec2(id % w, id / w); }
 // The texture coordinates come with v flipped for OpenGL's image rows (1 - v): the transform is
 // glTF's, so it applies between two flips.
 vec2 moved(mat3 m, vec2 t) { vec3 g = m * vec3(t.x, 1.0 - t.y, 1.0); return vec2(g.x, 1.0 - g.y); }
 """ + BSPLINE_GLSL + """vec4 light_tap(sampler2D tex, vec2 uv) { return lm_bicubic ? bspline_tap(tex, uv) : texture(tex, uv); }
-void main() {
+""" + LAYERS_GLSL + """void main() {
     vec4 base = base_factor;
     if (has_base) base *= texture(base_tex, moved(base_xf, base_on_uv1 ? v_uv1 : v_uv0));
     float alpha = 1.0;  // OPAQUE
@@ -100,23 +101,25 @@ void main() {
     if (has_emis) emit *= texture(emis_tex, moved(emis_xf, v_uv0)).rgb;
     vec4 lm_texel = light_tap(lightmap, v_uv1);
     vec3 light = has_lm ? (lm_rgbm ? lm_texel.rgb * lm_texel.a : lm_texel.rgb) * lm_intensity : vec3(1.0);
+    if (has_lm && layer_count > 0) light = layer_light(v_uv1);  // lights.LAYERS_GLSL: the weighted layers
+    vec3 n = normalize(v_nrm);
+    if (!gl_FrontFacing) n = -n;
+    vec3 nm = n;
+    if (has_normal) {  // glTF: n' = T x + B y + N z, B = cross(N, T) w, xy scaled
+        vec3 t = normalize(v_tan.xyz - n * dot(n, v_tan.xyz));
+        vec3 b = cross(n, t) * (v_tan.w < 0.0 ? -1.0 : 1.0);
+        vec3 m = texture(normal_tex, moved(normal_xf, normal_on_uv1 ? v_uv1 : v_uv0)).xyz * 2.0 - 1.0;
+        m.xy *= normal_scale;
+        nm = normalize(t * m.x + b * m.y + n * m.z);
+    }
     if (has_lm && has_dir) {
-        vec3 n = normalize(v_nrm);
-        if (!gl_FrontFacing) n = -n;
-        vec3 nm = n;
-        if (has_normal) {  // glTF: n' = T x + B y + N z, B = cross(N, T) w, xy scaled
-            vec3 t = normalize(v_tan.xyz - n * dot(n, v_tan.xyz));
-            vec3 b = cross(n, t) * (v_tan.w < 0.0 ? -1.0 : 1.0);
-            vec3 m = texture(normal_tex, moved(normal_xf, normal_on_uv1 ? v_uv1 : v_uv0)).xyz * 2.0 - 1.0;
-            m.xy *= normal_scale;
-            nm = normalize(t * m.x + b * m.y + n * m.z);
-        }
         vec3 dn = nm - n;
         vec3 ur = light_tap(dir_r, v_uv1).rgb * dir_scale[0] + dir_bias[0];
         vec3 ug = light_tap(dir_g, v_uv1).rgb * dir_scale[1] + dir_bias[1];
         vec3 ub = light_tap(dir_b, v_uv1).rgb * dir_scale[2] + dir_bias[2];
         light *= max(vec3(0.0), 1.0 + vec3(dot(ur, dn), dot(ug, dn), dot(ub, dn)));
     }
+    if (has_lm && light_count > 0) light += direct_light(v_pos, nm, v_uv1);
     float gain = exp2(exposure);
     vec3 c;
     int id = tri_offset + gl_PrimitiveID;
@@ -266,16 +269,17 @@ class Renderer:
     """Holds the GPU resources of one View on one moderngl context."""
 
     def __init__(self, ctx, view: View, samples: int = 4, probe_sphere=None, directional: bool = True,
-                 lightmap_filter: str = "bicubic"):
+                 lightmap_filter: str = "bicubic", layers: dict | None = None):
         """probe_sphere: a point where a test sphere (albedo PROBE_ALBEDO) lit by the file's light
         probes is drawn, as a dynamic object in an engine would be. directional: shade with the
         file's directional lightmaps (lightbake --directional) and normal maps where it has them
         (False: the lightmap alone, as an undirected bake shows). lightmap_filter: 'bicubic' or
-        'bilinear' (see the module's docstring); an attribute, so a window can switch it."""
+        'bilinear' (see the module's docstring); an attribute, so a window can switch it. layers: {name: weight}
+        of the file's light layers (lights.LAYERS_GLSL), None: the lightmap (every layer at weight 1)."""
         if lightmap_filter not in LIGHTMAP_FILTERS:
             raise ViewerError(f"unknown lightmap filter {lightmap_filter!r}; one of {', '.join(LIGHTMAP_FILTERS)}")
         self.ctx, self.view, self.samples, self.directional = ctx, view, samples, directional
-        self.lightmap_filter = lightmap_filter
+        self.lightmap_filter, self.layer_weights, self.lights = lightmap_filter, check_layer_weights(view, layers), drawn_lights(view)
         self.sphere = None
         if probe_sphere is not None:
             if view.probes is None:
@@ -389,8 +393,9 @@ class Renderer:
         p["density_mid"].value = self.density_mid
         p["lm_bicubic"].value = self.lightmap_filter == "bicubic"
         for name, unit in (("base_tex", 0), ("emis_tex", 1), ("lightmap", 2), ("tri_chart", 3), ("tri_texel", 4),
-                           ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8)):
+                           ("normal_tex", 5), ("dir_r", 6), ("dir_g", 7), ("dir_b", 8), ("shadowmask", 9)):
             p[name].value = unit
+        light_uniforms(p, self.lights)
         self.tri_chart.use(3)
         self.tri_texel.use(4)
         # Opaque and masked primitives first, writing depth; then the blended ones, farthest first,
@@ -442,9 +447,10 @@ class Renderer:
         else:
             ctx.enable(ctx.CULL_FACE)
         for flag, idx, unit in (("has_base", d.base_texture, 0), ("has_emis", d.emissive_texture, 1),
-                                ("has_lm", d.lightmap, 2), ("has_normal", d.normal_texture, 5)):
+                                ("has_lm", d.lightmap, 2), ("has_normal", d.normal_texture, 5), ("has_sm", d.shadowmask, 9)):
             p[flag].value = idx >= 0
             (self.textures[idx] if idx >= 0 else self.white).use(unit)
+        layer_uniforms(p, d, self.textures, self.white, self.layer_weights)
         p["normal_scale"].value = float(d.normal_scale)
         p["normal_on_uv1"].value = d.normal_uv == 1
         p["normal_xf"].write((_IDENTITY if d.normal_uv_transform is None else d.normal_uv_transform).T.astype("f4").tobytes())
@@ -564,16 +570,16 @@ def headless_context():
 
 
 def screenshot(path_in, path_out, size=(1280, 720), camera=None, exposure=0.0, mode="lit", tone="clamp",
-               look_from=None, look_at=None, probe_sphere=None, directional=True, lightmap_filter="bicubic"):
+               look_from=None, look_at=None, probe_sphere=None, directional=True, lightmap_filter="bicubic", layers=None):
     """Render a file headless and write a PNG; returns the (H, W, 3) uint8 image. exposure: EV,
-    or 'auto' (the command line's default); probe_sphere, directional, lightmap_filter: see Renderer."""
+    or 'auto' (the command line's default); probe_sphere, directional, lightmap_filter, layers: see Renderer."""
     from PIL import Image
 
     from . import scene as scene_mod
     view = scene_mod.read(path_in)
     ctx = headless_context()
     try:
-        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter)
+        r = Renderer(ctx, view, probe_sphere=probe_sphere, directional=directional, lightmap_filter=lightmap_filter, layers=layers)
         cam = camera_for(view, camera, size[0] / size[1], look_from, look_at)
         img = r.draw(size, *cam, mode=mode, exposure=exposure, tone=tone)
     finally:
