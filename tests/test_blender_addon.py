@@ -461,8 +461,9 @@ def test_eevee_shows_a_bake_in_several_atlases_on_every_face(tmp_path):
     A face whose attribute Eevee did not read, or whose gate matched no atlas, would render black
     (its lightmap term 0) where the one-atlas picture is lit; a face reading another atlas's image
     would show that atlas's texels, which the mean would not hide for long. The two bakes estimate
-    the same light at different texel sizes: their pictures' means agree to 1.1% here (the
-    several-atlas one at 5 cm texels is noisier near the panel), so 5% leaves room for the noise."""
+    the same light at different texel sizes (the lamp baked in full): their pictures' means agree
+    to 1.4% here (the several-atlas one at 5 cm texels is noisier near the panel), so 5% leaves
+    room for the noise."""
     import OpenImageIO as oiio
     blender, xvfb = shutil.which("blender"), shutil.which("xvfb-run")
     if blender is None or xvfb is None:

@@ -7,7 +7,8 @@ tests/test_blender_addon.py under Xvfb (Eevee needs an OpenGL context, which `-b
 addon_check.py's scene, baked at resolution 64 (one atlas), rendered from its camera with the
 Standard view transform to WORK_DIR/one.png; baked again at 5 cm texels in atlases of at most 64
 texels a side (several atlases, one material's faces in more than one: each face picks its atlas
-through the lightbake_atlas attribute) and rendered to WORK_DIR/several.png."""
+through the lightbake_atlas attribute) and rendered to WORK_DIR/several.png. The lamp is baked
+in full (mode "baked")."""
 
 import json
 import os
@@ -37,6 +38,9 @@ def main():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     addon = addon_check.install()
     addon_check.build()
+    # the lamp's direct light in the lightmap too (build() makes it indirect only): the pictures
+    # are then lit mostly by the lamp's direct light, which the two bakes estimate with less noise
+    bpy.data.lights["Lamp"].lightmap_bake_mode = "BAKED"
     settings = bpy.context.scene.lightmap_bake
     for tag in ("one", "several"):
         if tag == "several":
