@@ -4,8 +4,9 @@ the same bake from the same camera, and the figures comparing them.
     .venv/bin/python integrations/blender/docs_picture.py [-o docs/blender_addon.png]
 
 Builds the zip, runs tests/blender/ui_check.py in Blender with a window under Xvfb (the Bake
-button's modal bake at resolution 256, medium quality; Eevee renders it from the scene camera with
-the Standard view transform), runs `lightbake view` on the bake's output GLB from the exported
+button's modal bake at resolution 256, medium quality, the lamp baked in full: the add-on shows
+baked light only, and the viewer would draw an indirect lamp's direct light itself; Eevee renders
+it from the scene camera with the Standard view transform), runs `lightbake view` on the bake's output GLB from the exported
 camera (exposure 0, clamp: the same radiance-to-sRGB as Blender's Standard), puts the two side by
 side and prints the pictures' mean linear values and their per-pixel relative difference. Needs
 blender, xvfb-run, lightbake and OpenImageIO (the venv's)."""
@@ -36,9 +37,13 @@ def main(argv=None) -> int:
     work = Path(tempfile.mkdtemp(prefix="lightbake-docs-"))
     zip_path = subprocess.run([sys.executable, str(HERE / "build_zip.py"), "-o", str(work / "dist")], check=True,
                               capture_output=True, text=True).stdout.strip()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    # Blender's embedded Python looks for its home along PATH: no venv or pyenv there, or it loads
+    # their numpy instead of its own (lightbake is given by its full path)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "PYENV", "VIRTUAL_ENV"))}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if p and ".pyenv" not in p and not (Path(p).parent / "pyvenv.cfg").is_file())
     env.update(BLENDER_USER_CONFIG=str(work / "config"), BLENDER_USER_SCRIPTS=str(work / "scripts"), TMPDIR=str(work),
-               LIGHTBAKE_UI_SETTINGS="256,medium")
+               LIGHTBAKE_UI_SETTINGS="256,medium,baked")
     subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", "blender", "--factory-startup",
                     "--enable-event-simulate", "--python", str(ROOT / "tests" / "blender" / "ui_check.py"), "--", zip_path,
                     lightbake, str(work), str(work / "result.json"), str(work / "eevee.png")], check=True, env=env,

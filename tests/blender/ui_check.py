@@ -154,10 +154,13 @@ def setup():
         bpy.context.scene.lightmap_bake.output_folder = os.path.join(WORK, "out")
         render = bpy.context.scene.render  # before the export: the glTF camera's yfov follows the aspect
         render.resolution_x, render.resolution_y, render.resolution_percentage = 480, 360, 100
-        size = os.environ.get("LIGHTBAKE_UI_SETTINGS")  # "RESOLUTION,QUALITY" for the docs' picture
+        size = os.environ.get("LIGHTBAKE_UI_SETTINGS")  # "RESOLUTION,QUALITY[,LAMP_MODE]" for the docs' picture
         if size:
-            bpy.context.scene.lightmap_bake.resolution = int(size.split(",")[0])
-            bpy.context.scene.lightmap_bake.quality = size.split(",")[1]
+            given = size.split(",")
+            bpy.context.scene.lightmap_bake.resolution = int(given[0])
+            bpy.context.scene.lightmap_bake.quality = given[1]
+            if len(given) > 2:
+                bpy.data.lights["Lamp"].lightmap_bake_mode = given[2].upper()
         out["steps"].append("built")
         bpy.app.timers.register(tick, first_interval=0.5)
     except Exception:
