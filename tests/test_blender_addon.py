@@ -272,25 +272,29 @@ def test_every_mesh_has_a_lightmap_uv_equal_to_the_output_texcoord_1(blender_run
 
 
 @pytest.mark.slow
-def test_the_images_equal_the_command_lines_exr_for_the_same_export(blender_run, tmp_path):
+@pytest.mark.parametrize("which", ["2", "3"])  # one atlas; several (each image Blender shows)
+def test_the_images_equal_the_command_lines_exr_for_the_same_export(blender_run, tmp_path, which):
     import OpenImageIO as oiio
     work, out, lightbake = blender_run
-    argv = out["command2"]["argv"]
+    argv = out[f"command{which}"]["argv"]
     cli_out = tmp_path / "cli" / "Scene.glb"
-    r = subprocess.run([lightbake, "bake", str(work / "export2.glb"), "-o", str(cli_out)] + argv[5:],
+    r = subprocess.run([lightbake, "bake", str(work / f"export{which}.glb"), "-o", str(cli_out)] + argv[5:],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    images = out["result2"]["images"]
-    assert list(images) == ["Lightbake lightmap 0"]
-    image = images["Lightbake lightmap 0"]
-    assert image["packed"] and image["is_float"]
-    cli = oiio.ImageBuf(str(tmp_path / "cli" / "Scene_lightmap0.exr")).get_pixels(oiio.FLOAT)[:, :, :3]
-    shown = np.load(image["path"])[:, :, :3]
-    assert shown.shape == cli.shape
-    # 1% of the brightest texel (issue 27's bound); the same export, settings and seed should give
-    # the same bytes, so the difference is in fact 0 unless Blender's EXR reader rounds
-    assert np.abs(shown - cli).max() <= 0.01 * cli.max()
-    assert cli.max() > 0.05  # a lit scene, not an empty map equal to another
+    images = out[f"result{which}"]["images"]
+    if which == "2":
+        assert list(images) == ["Lightbake lightmap 0"]
+    else:
+        assert len(images) >= 3
+    for name, image in images.items():
+        assert image["packed"] and image["is_float"]
+        cli = oiio.ImageBuf(str(tmp_path / "cli" / f"Scene_lightmap{name.split()[-1]}.exr")).get_pixels(oiio.FLOAT)[:, :, :3]
+        shown = np.load(image["path"])[:, :, :3]
+        assert shown.shape == cli.shape, name
+        # 1% of the brightest texel (issue 27's bound); the same export, settings and seed should
+        # give the same bytes, so the difference is in fact 0 unless Blender's EXR reader rounds
+        assert np.abs(shown - cli).max() <= 0.01 * cli.max(), name
+        assert cli.max() > 0.05, name  # a lit atlas, not an empty map equal to another
 
 
 @pytest.mark.slow
