@@ -103,25 +103,50 @@ def test_a_huge_target_needs_no_round(bakes):
     assert a["texels_stopped"]["target_met"] == sum(a["texels_stopped"].values()) > 0
 
 
-def test_the_half_width_covers_the_converged_value_as_a_95_percent_interval_would(bakes):
-    """Against a bake with 64 times the gather rays (another seed): the difference of the two is
-    within the two bakes' total 95% half-widths combined, sqrt(a^2 + a_ref^2) (absolute: the
-    relative half-width times max(Y, FLOOR x the mean), report error.texel_half_width_total: the
-    gather's Monte Carlo error and the radiosity's propagated error, which the reference has as
-    much of as the bake, its form factors and patches being as many), 95% of the time. The count
-    is the patches among the texels (a patch's texels share a pooled variance and their patches'
-    radiosity error: tests/test_coverage.py), the band binomial at probability 0.999 for it. With
-    the half-widths scaled by 0.8 or 1.25 it fails."""
-    from scipy.stats import binom
+def _covered(bakes, scale: float = 1.0) -> np.ndarray:
+    """Whether each texel one sees (and the reference lights) has |Y - Y_ref| within the two bakes'
+    total 95% half-widths combined, both scaled by `scale`: (texels,) bool."""
     r, ref = bakes["adaptive"], bakes["converged"]
     seen = adaptive.seen(r.texels) & (ref.gathered.value.max(1) > 0)
     y, y_ref = r.gathered.value @ LUMINANCE, ref.gathered.value @ LUMINANCE
     a = r.half_width_total * np.maximum(y, adaptive.FLOOR * y[seen].mean())
     a_ref = ref.half_width_total * np.maximum(y_ref, adaptive.FLOOR * y_ref[seen].mean())
-    covered = np.abs(y - y_ref)[seen] <= np.hypot(a, a_ref)[seen]
-    n = len(np.unique(r.patches.texel_patch[seen]))
-    lo, hi = binom.ppf(0.0005, n, 0.95) / n, binom.ppf(0.9995, n, 0.95) / n
-    assert n > 100 and lo <= covered.mean() <= hi, (covered.mean(), lo, hi, n)
+    return (np.abs(y - y_ref) <= scale * np.hypot(a, a_ref))[seen]
+
+
+def test_the_half_width_covers_the_converged_value_as_a_95_percent_interval_would(bakes):
+    """Against a bake with 64 times the gather rays (another seed): the difference of the two is
+    within the two bakes' total 95% half-widths combined, sqrt(a^2 + a_ref^2) (absolute: the
+    relative half-width times max(Y, FLOOR x the mean), report error.texel_half_width_total: the
+    gather's Monte Carlo error and the radiosity's propagated error, which the reference has as
+    much of as the bake, its form factors and patches being as many), 95% of the time.
+
+    The count is the texels (1,305; 1,306 at other seeds). Over seeds 0-11 (reference seed + 100)
+    the coverage read 0.959-0.973 (0.971, 0.969, 0.962, 0.969, 0.963, 0.973, 0.959, 0.964, 0.965,
+    0.965, 0.970, 0.972): standard deviation 0.0044, the binomial one for 1,306 independent draws
+    at 0.967 being 0.0050, so the texels' coverages are as good as independent here (the
+    patches, 150, were the count before: band 0.880-0.993, which passed half-widths scaled by 0.8
+    and 1.25). Their mean, 0.967 +- 0.0013, is above 0.95: the half-widths are conservative here
+    by about 9% (mean squared error over the stated variance 0.78-0.87; the gather's alone
+    0.83-0.93: collapsed strata over-state a stratified estimate's variance, and the form-factor
+    rows' multinomial variance, which leaves out their rays' stratification, adds 5-6% of the
+    variance). So the band tells a true 95% interval from one 0.8 or 1.25 times it, each side at
+    probability 0.999 (binomial, n texels): its floor is the 0.0005 quantile for 0.95 (0.929; a
+    half-width 0.8 times a true one covers 0.883 and reads under 0.911 with probability 0.9995),
+    its ceiling the 0.0005 quantile for what 1.25 times a true half-width covers, 0.986 (0.974).
+    The binomial band for 0.95 alone, 0.929-0.969, fails 5 of those 12 seeds for the
+    conservatism above, not for a wrong half-width; this band fails none. Measured here (seed 4,
+    reference 99): 0.966; with both half-widths scaled by 0.8, 0.919, by 1.25, 0.991: both
+    fail, and the test asserts that they do."""
+    from scipy.stats import binom, norm
+    covered = _covered(bakes)
+    n = len(covered)
+    wide = 2 * norm.cdf(1.25 * adaptive.Z95) - 1  # what 1.25 times a true 95% half-width covers
+    lo, hi = binom.ppf(0.0005, n, 0.95) / n, binom.ppf(0.0005, n, wide) / n
+    assert binom.ppf(0.9995, n, 2 * norm.cdf(0.8 * adaptive.Z95) - 1) / n < lo < 0.95 < binom.ppf(0.9995, n, 0.95) / n < hi
+    assert n > 1000 and lo <= covered.mean() <= hi, (covered.mean(), lo, hi, n)
+    for scale in (0.8, 1.25):
+        assert not lo <= _covered(bakes, scale).mean() <= hi, (scale, _covered(bakes, scale).mean(), lo, hi)
 
 
 def test_the_error_map_holds_each_texel_s_half_width(bakes):
