@@ -88,13 +88,31 @@ def test_emitting_disk_matches_view_factor_within_monte_carlo_error(tmp_path):
 
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])
 def test_white_furnace(tmp_path, rho):
-    """Tolerances from the bake's own errors, no slack: a texel's standard error is the gather's
-    Monte Carlo error and the radiosity's propagated error together (sd below); the area-weighted
-    mean's error is at most the mean of its texels' (the propagated part is nearly one shift of the
-    room, fully correlated: its mean; the texels' own errors average down, so this bounds them).
-    4 standard errors: a normal draw passes with probability 0.99994. The patch radiosity's mean
-    is the lightmap's indirect part's source: the same bound, plus the solver's. Before issue 30
-    the texels took the gather's error alone and a 0.5% slack, and passed a 0.5% bias."""
+    """The area-weighted mean and each texel against 1 / (1 - rho), within the bake's own errors.
+
+    A texel's value is the answer plus g_i, the gather's own Monte Carlo error (its emitter samples
+    and gather rays: independent from texel to texel, standard error se_i), plus p_i, the
+    radiosity's error its rays look up (propagated_error, p_i its standard deviation: shared with
+    every texel that sees the same patches, and in a closed room nearly one shift of the whole
+    room). With weights w_i (the texels' areas), the mean's error is sum w g / sum w + sum w p /
+    sum w. The first part's standard error is sqrt(sum w^2 se^2) / sum w (independent terms); the
+    second's is at most sum w p_i / sum w (a sum's standard deviation is at most the sum of its
+    terms', equal when they are perfectly correlated: the one shift), and the two together at most
+    the sum of the two (the same inequality). Four of that: a normal draw passes with probability
+    0.99994. Before, the mean of the texels' total standard errors was the mean's tolerance, which
+    leaves the gather's part undivided by the root of the texel count: 3.6% of the answer at albedo
+    0.5.
+
+    Relative to the answer, seed 0 (2,400 texels): 4 x (gather part + propagated part) = 4 x
+    (1.9e-4 + 3.4e-4) = 2.1e-3 at 0.5, 4 x (3.8e-5 + 3.7e-4) = 1.6e-3 at 0.9, 4 x (3.8e-6 +
+    3.8e-4) = 1.5e-3 at 0.99 and 0.999 (before: 3.6e-2, 7.4e-3, 1.7e-3, 1.5e-3). Measured:
+    +8.1e-4, +8.2e-4, +8.3e-4, +8.3e-4 (1.5 to 2.2 of the standard error): the same shift at every
+    albedo, the patches' direct light's Monte Carlo error (the same random numbers at each albedo:
+    the source rho D, D's area-weighted error 8.0e-4, carried to a relative 8.0e-4 of the incident
+    light whatever rho). Seeds 0-11 at 0.99: the shifts over this standard error -2.80 to +2.18
+    (mean square 2.2: the propagated error sizes this coarse furnace's shift about 1.5 times short;
+    docs/benchmarks.md, issue 30). The patches' area-weighted radiosity has the same shift times rho
+    (their emission is exact): the same tolerance, plus the solver's bound."""
     Le = 1.0
     p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le, size=2.0, cells=4)
     res = bake(p, tmp_path / "o.glb", Settings(quality="medium", resolution=64))
@@ -103,15 +121,18 @@ def test_white_furnace(tmp_path, rho):
     shown = tx.shown
     w = tx.area[shown]
     y = res.gathered.value[shown] @ LUMINANCE
-    sd = np.sqrt((res.gathered.std_error[shown] @ LUMINANCE) ** 2 + res.propagated_error[shown] ** 2)
-    mean_sd = (w @ sd) / w.sum()
-    assert abs((w @ y) / w.sum() - ref) < 4 * mean_sd
+    se = res.gathered.std_error[shown] @ LUMINANCE  # adaptive.luminance_error: the channels share their rays
+    propagated = res.propagated_error[shown]
+    standard_error = np.sqrt((w ** 2) @ (se ** 2)) / w.sum() + (w @ propagated) / w.sum()
+    assert abs((w @ y) / w.sum() - ref) < 4 * standard_error, ((w @ y) / w.sum() / ref - 1, standard_error / ref)
+    assert 4 * standard_error / ref < {0.5: 2.5e-3, 0.9: 2e-3, 0.99: 2e-3, 0.999: 2e-3}[rho]  # a test that can fail
     B = res.solution.radiosity @ LUMINANCE
     bound = res.solution.error_bound * ref
-    assert abs((res.patches.area @ B) / res.patches.area.sum() - ref) < 4 * mean_sd + bound
+    assert abs((res.patches.area @ B) / res.patches.area.sum() - ref) < 4 * standard_error + bound
     assert res.solution.error_bound < res.report["solver"]["tolerance"]
-    # Texel by texel, within 4 standard errors: at most a normal tail's share (6e-5) and a few
-    # texels of heavy-tailed next-event samples near the edges, 0.1% of them.
+    # Texel by texel, within 4 of its total standard errors: at most a normal tail's share (6e-5)
+    # and a few texels of heavy-tailed next-event samples near the edges, 0.1% of them.
+    sd = np.hypot(se, propagated)
     assert np.mean(np.abs(y - ref) < 4 * sd) > 0.999
 
 
