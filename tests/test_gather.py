@@ -109,9 +109,9 @@ def test_white_furnace(tmp_path, rho):
     +8.1e-4, +8.2e-4, +8.3e-4, +8.3e-4 (1.5 to 2.2 of the standard error): the same shift at every
     albedo, the patches' direct light's Monte Carlo error (the same random numbers at each albedo:
     the source rho D, D's area-weighted error 8.0e-4, carried to a relative 8.0e-4 of the incident
-    light whatever rho). Seeds 0-11 at 0.99: the shifts over this standard error -2.80 to +2.18
-    (mean square 2.2: the propagated error sizes this coarse furnace's shift about 1.5 times short;
-    docs/benchmarks.md, issue 30). The patches' area-weighted radiosity has the same shift times rho
+    light whatever rho). Seeds 0-35 at 0.99: the shifts over this standard error -2.80 to +2.18,
+    mean square 1.21 (seeds 0-11 alone 2.2, 12-35 0.71), so it sizes the shift, being nearly all
+    the propagated part's one shift (its bound is then tight). The patches' area-weighted radiosity has the same shift times rho
     (their emission is exact): the same tolerance, plus the solver's bound."""
     Le = 1.0
     p = analytic.closed_box(tmp_path / "furnace.glb", rho, Le, size=2.0, cells=4)
