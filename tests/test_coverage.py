@@ -11,9 +11,14 @@ binom.ppf(0.9995, n, 0.95)] / n; 2,501 patches at resolution 256 give 0.936-0.96
 the gather's (before denoising and seam stitching, which move texels by less than their error and
 correlate them further). In a stiff furnace (albedo 0.99, 0.999) most of the error is one shift of
 the whole room, one draw per bake whatever the texel count: coverage there is a property of seeds,
-not texels, and is tested over seeds (the last test). A point light over a plane and a uniform sky
-over an open floor are exact (shadow rays to a point light; cosine rays sample a uniform sky
-perfectly): error and half-width are both 0 there, which the last-but-one test asserts.
+not texels, and is tested over seeds
+(test_stiff_furnace_mean_errors_match_the_propagated_error_over_seeds). A point light over a plane
+and a uniform sky over an open floor are exact (shadow rays to a point light; cosine rays sample a uniform sky
+perfectly): error and half-width are both 0 there (test_exact_light_has_no_error_and_claims_none).
+The issue's own scene, the smooth-shaded closed box, has no bias left at 64 and 256 gather rays
+and in draft: each bake's mean within 4 of its standard error of the mean, and over seeds the
+weighted mean of the shifts 0 within its own (test_the_issues_smooth_box_has_no_bias_left, and
+test_the_smooth_box_s_mean_over_seeds_is_unbiased).
 """
 
 from __future__ import annotations
@@ -141,6 +146,97 @@ def test_stiff_furnace_mean_errors_match_the_propagated_error_over_seeds(tmp_pat
     z = np.array(z)
     assert np.abs(z).max() < 4, z
     assert chi2.ppf(0.0005, 10) / 10 <= np.mean(z ** 2) <= chi2.ppf(0.9995, 10) / 10, z
+
+
+SMOOTH_SETTINGS = {"64 gather rays": {}, "256 gather rays": {"gather_rays": 256}, "draft": {"quality": "draft"}}
+INTERPOLATION = 1e-5  # draft's interpolation error of the mean, relative: measured at most 1.4e-6 (below)
+
+
+def mean_shift(res, rho: float) -> dict:
+    """The smooth box's area-weighted lightmap mean against 1 / (1 - rho), relative, with its
+    standard error (test_gather.test_white_furnace derives it: the gather's independent errors'
+    sqrt(sum w^2 se^2) / sum w, plus the propagated part's area-weighted mean, which is one shift
+    of the room and does not average down), and the same mean less the patches' area-weighted
+    incident light (B - E) / rho: what the texels add to the radiosity's mean, interpolation in
+    draft (the radiosity's own Monte Carlo error is in both and cancels)."""
+    ref = 1 / (1 - rho)
+    tx, pt = res.texels, res.patches
+    shown = tx.shown
+    w = tx.area[shown]
+    y = (w @ (res.gathered.value[shown] @ LUMINANCE)) / w.sum()
+    se = res.gathered.std_error[shown] @ LUMINANCE
+    sigma = np.sqrt((w ** 2) @ (se ** 2)) / w.sum() + (w @ res.propagated_error[shown]) / w.sum()
+    incident = (res.solution.radiosity - pt.emission) @ LUMINANCE / rho
+    return {"shift": y / ref - 1, "sigma": sigma / ref,
+            "over_patches": (y - (pt.area @ incident) / pt.area.sum()) / ref}
+
+
+@pytest.mark.parametrize("setting", list(SMOOTH_SETTINGS))
+@pytest.mark.parametrize("rho", [0.5, 0.9, 0.99, 0.999])
+def test_the_issues_smooth_box_has_no_bias_left(tmp_path, rho, setting):
+    """The issue's scene: the closed 2 m box as one smooth-shaded mesh (analytic.smooth_closed_box,
+    768 triangles, every face emitting 1: the lightmap, incident light / pi, is 1 / (1 - rho)
+    everywhere), resolution 256 (39,366 texels), seed 1. Its area-weighted mean is within 4 of its
+    own standard error of the mean (mean_shift): before the shading-normal fix, -0.478% at 64
+    gather rays, -0.147% at 256, -1.11% in draft at albedo 0.99 and 0.999; the tolerance here,
+    4 sigma, is under 0.1% (64 and 256 rays) and 1% (draft), so those fail. Measured, seed 1, at
+    albedo 0.5 / 0.9 / 0.99 / 0.999: 64 rays -0.009% at each (4 sigma 0.078 / 0.042 / 0.036 /
+    0.036%), 256 rays -0.003% (0.014 / 0.010 / 0.009 / 0.009%), draft -0.075% (0.77 / 0.37 /
+    0.29 / 0.29%): one shift whatever rho, the patches' direct light's Monte Carlo error.
+
+    Seed 1, not 0: at seed 0 one form-factor ray of patch 1,567 (of 256) met no patch front in this
+    closed box (row sum 0.996; docs/benchmarks.md, issue 30), a loss of light that at 0.999 is a
+    -0.195% shift, which the propagated error sizes as a miss probability's variance (sigma 0.17%
+    against 0.009% at other seeds): within its error, but a 4-sigma tolerance of 0.7% there would
+    pass the issue's bias. The mean over seeds is test_the_smooth_box_s_mean_over_seeds_is_unbiased.
+
+    Draft interpolates its indirect light from the patches: an error no half-width covers (the
+    report's not_monte_carlo). Its part of the mean is measured directly: the texels' mean less
+    the patches' area-weighted incident light (whose own Monte Carlo error both share), at most
+    1.4e-6 of the answer at albedo 0.5 and 6e-9 at 0.999 over seeds 0-3 (1.3e-6, 5e-7, 6e-8,
+    6e-9 at seed 1); bound INTERPOLATION,
+    1e-5, which draft's mean is allowed on top of its 4 sigma (it is 0.1% of the tolerance)."""
+    p = analytic.smooth_closed_box(tmp_path / "s.glb", rho, 1.0, size=2.0, cells=8)
+    res = bake(p, tmp_path / "o.glb", Settings(resolution=256, seed=1, **SMOOTH_SETTINGS[setting]))
+    m = mean_shift(res, rho)
+    draft = setting == "draft"
+    assert ("interpolation" in res.report["error"]["not_monte_carlo"]) == draft
+    interpolation = INTERPOLATION if draft else 0.0
+    assert abs(m["shift"]) < 4 * m["sigma"] + interpolation, m
+    assert 4 * m["sigma"] < (0.01 if draft else 0.001), m  # the issue's biases fail
+    if draft:
+        assert abs(m["over_patches"]) < INTERPOLATION, m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rho", [0.99, 0.999])
+def test_the_smooth_box_s_mean_over_seeds_is_unbiased(tmp_path, rho):
+    """No bias, tested directly: over seeds 0-7 (64 gather rays, and draft), each bake's shift s_k
+    of the area-weighted mean is within 4 of its own standard error sigma_k (mean_shift), and their
+    inverse-variance weighted mean, sum(s_k / sigma_k^2) / sum(1 / sigma_k^2), is 0 within 4 of
+    its standard error, 1 / sqrt(sum 1 / sigma_k^2) (the bakes are independent). Weighted, because
+    seed 0's sigma is 19 times the others' (one form-factor ray lost, see the test above): an
+    unweighted mean's standard error would be seed 0's / 8. Measured at 64 rays, 0.999: shifts
+    -0.195%, -0.009%, +0.015%, +0.008%, -0.021%, +0.003%, +0.002%, +0.015% (sigma 0.17%, then
+    0.009%), weighted mean +0.0016% +- 0.0034% (plain: -0.023% +- 0.025%); at 0.99 +0.0005% +-
+    0.0034%. 4 standard errors are 0.014% of the answer, so a bias of 0.05% (the issue's aim)
+    fails. Draft (sigma 0.07%, its interpolation's part of the mean at most INTERPOLATION added):
+    +0.073%, -0.074%, +0.112%, -0.053%, +0.012%, -0.092%, +0.044%, -0.043% at 0.999, weighted mean
+    -0.0025% +- 0.025% at 0.99 and 0.999 (4 standard errors 0.10%)."""
+    p = analytic.smooth_closed_box(tmp_path / "s.glb", rho, 1.0, size=2.0, cells=8)
+    for setting in ("64 gather rays", "draft"):
+        interpolation = INTERPOLATION if setting == "draft" else 0.0
+        shifts, sigmas = [], []
+        for seed in range(8):
+            res = bake(p, tmp_path / "o.glb", Settings(resolution=256, seed=seed, **SMOOTH_SETTINGS[setting]))
+            m = mean_shift(res, rho)
+            assert abs(m["shift"]) < 4 * m["sigma"] + interpolation, (setting, seed, m)
+            shifts.append(m["shift"])
+            sigmas.append(m["sigma"])
+        weight = 1 / np.array(sigmas) ** 2
+        mean, standard_error = (weight @ np.array(shifts)) / weight.sum(), 1 / np.sqrt(weight.sum())
+        assert abs(mean) < 4 * standard_error + interpolation, (setting, mean, standard_error, shifts, sigmas)
+        assert 4 * standard_error < (0.005 if setting == "draft" else 5e-4), (setting, standard_error)
 
 
 def test_the_summary_line_never_prints_a_tight_zero():
