@@ -9,12 +9,13 @@ Packing of real assets (issue 26): per asset and --resolution, the atlases, the 
 each atlas's used share (covered texels over its area, as the report's lightmaps[k].used) and the
 unwrap's seconds, on the geometry the bake unwraps (double-sided sheets with their back copies).
 
-    python benchmarks/unwrap.py --assets [NAME ...] [--resolutions 256 512 1024] [--unwrap FILE] [--no-nets] [--json OUT]
+    python benchmarks/unwrap.py --assets [NAME ...] [--resolutions 256 512 1024] [--unwrap FILE] [--nets | --no-nets] [--json OUT]
 
 NAME: WaterBottle, LowPoly, helmet, truck, interior, interior-decimated (default: all). --unwrap
 FILE runs another version of baker/stages/unwrap.py in its place (the "before" figures:
-`git show ac9e879:baker/stages/unwrap.py > /tmp/unwrap_before.py`). --no-nets sets unwrap.NETS
-false: xatlas's charts packed as they are, not joined into nets (stages.nets).
+`git show ac9e879:baker/stages/unwrap.py > /tmp/unwrap_before.py`). --nets sets unwrap.NETS
+true (xatlas's charts joined into nets, stages.nets), --no-nets false (packed as they are); the
+default is the tree's (off).
 """
 
 from __future__ import annotations
@@ -124,10 +125,11 @@ def main(argv=None) -> int:
     ap.add_argument("--unwrap", default=None, help="another baker/stages/unwrap.py to run in place of this tree's")
     ap.add_argument("--json", default=None)
     ap.add_argument("--padding", type=int, default=None, help="--padding of the bakes (default: the default)")
-    ap.add_argument("--no-nets", action="store_true", help="unwrap.NETS false: xatlas's charts not joined into nets")
+    ap.add_argument("--nets", action=argparse.BooleanOptionalAction, default=unwrap.NETS,
+                    help="unwrap.NETS: xatlas's charts joined into nets (default: the tree's, off)")
     a = ap.parse_args(argv)
     if a.assets is not None:
-        return packing(a.assets or NAMES, a.resolutions, a.unwrap, a.json, a.padding, not a.no_nets)
+        return packing(a.assets or NAMES, a.resolutions, a.unwrap, a.json, a.padding, a.nets)
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         doc = gltfdoc.new_document()
