@@ -216,6 +216,9 @@ def hit_table(patches: Patches, texels: Texels, near: bool = True) -> np.ndarray
     return table
 
 
+SIGHT_BACK = 2.0  # tracer offsets back along the ray that a hit's sight line starts (patch_of_hits)
+
+
 def sight_blocked(texels: Texels, tracer, points: np.ndarray, texel: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """(k,) bool: from hit points (k, 3) on triangles tri, on texels near other geometry, the
     texel's nearest sub-sample cannot be seen (so the hit meets no patch: light that would leak
@@ -269,6 +272,12 @@ def patch_of_hits(patches: Patches, texels: Texels, atlas: Atlas, tri: np.ndarra
                 out[checked[other]] = patches.texel_patch[texel[other]]
         blocked = np.zeros(len(checked), bool)
         if near.any():
-            blocked[near] = sight_blocked(texels, tracer, points[near], texel[near], tri[checked][near])
+            # The sight line starts a little back along the ray, where the ray has been: a hit on
+            # an edge where two faces meet (a closed box's corner) would start it behind the other
+            # face, lifted off its own one alone, and see that face block it (one form-factor ray
+            # in 10^7, -0.2% in a furnace of albedo 0.999). A hit beyond a thin wall from the
+            # texel's samples keeps the wall between: the ray came from its side.
+            back = points[near] - directions[checked][near] * (SIGHT_BACK * tracer.offset)
+            blocked[near] = sight_blocked(texels, tracer, back, texel[near], tri[checked][near])
         out[checked[blocked]] = -1
     return out
