@@ -428,12 +428,7 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
 FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
 MARGINS_AT_MOST = 0.8  # charts whose margins alone fill more of one atlas than this go into several
-# xatlas's charts joined into nets along shared edges (stages.nets). Off: a patch is one chart's
-# texels in a grid cell, so across a net's joined crease it straddles two faces (its normal between
-# them; the helmet at 256: 227 patches with a texel over 60 degrees from it, 8 without nets), which
-# moves the indirect light (tests/test_stability.py) until stages/patches.py splits patches by face
-# orientation. Measured with and without: docs/benchmarks.md, "Nets (third pass)".
-NETS = False
+NETS = False  # charts joined into nets (stages.nets); off: patches straddle their creases (docs/design.md, "Packing")
 FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
