@@ -120,7 +120,9 @@ def test_a_realtime_light_is_left_out_and_emission_is_still_baked(tmp_path):
     assert lum.mean() > 0 and lum.mean() < 0.8 * (whole.gathered.value[valid] @ LUMINANCE).mean()
     assert realtime.report["rays"]["direct"] < whole.report["rays"]["direct"]  # no shadow ray toward the bulb
     out = gl.GLTF2().load(str(tmp_path / "realtime" / "o.glb"))
-    assert out.extensions["KHR_lights_punctual"]["lights"][0]["extras"] == {"lightbake": {"mode": "realtime"}}
+    # a Blender file (blender-spec): the bake read the light at 1/683 of the file's candela
+    assert out.extensions["KHR_lights_punctual"]["lights"][0]["extras"] == {"lightbake": {"mode": "realtime",
+                                                                                         "intensity_scale": 1 / 683}}
 
     # Its emission gone too, a realtime-only scene bakes black (and says it has no light).
     dark = gl.GLTF2().load(str(CORNELL))
@@ -173,9 +175,10 @@ def test_the_output_says_each_lights_mode_and_reads_back(tmp_path, capsys):
     r = bake(MODES, out, S.replace(quality="draft", target_error=0.0))
     doc = gl.GLTF2().load(str(out))
     defs = {d["name"]: d for d in doc.extensions["KHR_lights_punctual"]["lights"]}
-    assert defs["Ceiling lamp"]["extras"] == {"lightbake": {"mode": "shadowmask", "layer": "night",
+    assert defs["Ceiling lamp"]["extras"] == {"lightbake": {"mode": "shadowmask", "layer": "night", "intensity_scale": 1 / 683,
                                                             "shadowmask_channel": 0}}  # merged
-    assert defs["Desk lamp"]["extras"] == {"lightbake": {"mode": "indirect"}}  # its mode was on its node
+    # its mode was on its node; Blender's units (1/683) and Cycles' spot cone, which an engine must draw
+    assert defs["Desk lamp"]["extras"] == {"lightbake": {"mode": "indirect", "intensity_scale": 1 / 683, "spot_model": "blender"}}
     assert defs["Window sun"]["extras"] == {"lightbake_mode": "baked", "lightbake_layer": "day"}  # baked: untouched
     again, _ = read_lighting_settings(doc, out)
     assert again.lights.mode_names() == [x["mode"] for x in r.report["lights"]]

@@ -10,6 +10,11 @@ bakes them (DIRECT_GLSL). A `shadowmask` light is multiplied by its channel
 read bilinearly); `indirect` and `realtime` lights are drawn unshadowed (the viewer has no shadow
 maps). A `shadowmask` light with no channel fell back to baked: not drawn. Only lightmapped
 primitives take them (the others show their base colour unlit). At most MAX_LIGHTS.
+
+A drawn light is drawn as the bake read it, so that its direct light joins its lightmap: its
+intensity times extras.lightbake.intensity_scale (a Blender file's lights, read in Blender's units:
+1/683 in blender-spec), and a spot with extras.lightbake.spot_model "blender" by Cycles' cone
+(stages.direct.spot_falloff's SPOT_BLENDER: cos x smoothstep over (1 - cos outer) x blend).
 """
 
 from __future__ import annotations
@@ -32,7 +37,9 @@ class Light:
     travels (the node's -Z); rgb (3,) colour x intensity as the file states it (candela, lux);
     range metres (inf: none); inner, outer: cone angles (radians); mode: extras.lightbake.mode
     (baked when absent: every bake before issue 29); channel: extras.lightbake.shadowmask_channel
-    (the node's, else the light's; -1: none)."""
+    (the node's, else the light's; -1: none); scale: extras.lightbake.intensity_scale (1 when
+    absent), the factor from rgb to the intensity the bake used; spot_model: 'gltf'
+    (KHR_lights_punctual's squared ramp) or 'blender' (extras.lightbake.spot_model: Cycles' cone)."""
 
     name: str
     kind: str
@@ -44,6 +51,8 @@ class Light:
     outer: float
     mode: str = "baked"
     channel: int = -1
+    scale: float = 1.0
+    spot_model: str = "gltf"
 
 
 def _lightbake_key(extras, key: str):
@@ -87,10 +96,17 @@ def read_light(doc, node, i: int, world: np.ndarray, notes: list) -> Light | Non
     direction /= max(float(np.linalg.norm(direction)), 1e-300)
     spot = d.get("spot") or {}
     rng = d.get("range")
+    scale = _lightbake_key(d.get("extras"), "intensity_scale")
+    if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not np.isfinite(scale) or scale < 0:
+        if scale is not None:
+            notes.append(f"light {name!r}: extras.lightbake.intensity_scale {scale!r} is not a number >= 0, taken as 1")
+        scale = 1.0
+    spot_model = "blender" if _lightbake_key(d.get("extras"), "spot_model") == "blender" else "gltf"
     return Light(name, kind, world[:3, 3].copy(), direction,
                  np.asarray(d.get("color", [1.0, 1.0, 1.0]), float)[:3] * float(d.get("intensity", 1.0)),
                  float(rng) if isinstance(rng, (int, float)) and rng > 0 else np.inf,
-                 float(spot.get("innerConeAngle", 0.0)), float(spot.get("outerConeAngle", np.pi / 4)), mode, channel)
+                 float(spot.get("innerConeAngle", 0.0)), float(spot.get("outerConeAngle", np.pi / 4)), mode, channel,
+                 float(scale), spot_model)
 
 
 MAX_LIGHTS = 16  # punctual lights the viewer draws (indirect, shadowmask, realtime)
@@ -98,13 +114,16 @@ LIGHT_KINDS = ("point", "spot", "directional")
 SPOT_SPREAD_MIN = 1e-4  # cos(inner) - cos(outer) at least this, as stages.direct.spot_falloff
 # E / pi of the drawn lights at a world point with normal n: KHR_lights_punctual's I / d^2, its
 # range window (clamp(1 - (d / range)^4, 0, 1))^2 (squared, as stages.direct bakes it and three.js
-# draws it), its spot falloff clamp(cos x scale + offset, 0, 1)^2, times the shadowmask channel.
+# draws it), its spot falloff clamp(cos x scale + offset, 0, 1)^2 (or, light_blender, Cycles' cos x
+# smoothstep of the same clamp, its scale and offset from (1 - cos outer) x blend), times the
+# shadowmask channel.
 DIRECT_GLSL = """
 #define MAX_LIGHTS """ + str(MAX_LIGHTS) + """
 uniform int light_count; uniform int light_kind[MAX_LIGHTS]; uniform int light_channel[MAX_LIGHTS];
 uniform vec3 light_pos[MAX_LIGHTS]; uniform vec3 light_dir[MAX_LIGHTS]; uniform vec3 light_rgb[MAX_LIGHTS];
 uniform float light_range[MAX_LIGHTS];  // 0: none
 uniform vec2 light_cone[MAX_LIGHTS];  // spot: scale, offset on cos(angle off the axis)
+uniform int light_blender[MAX_LIGHTS];  // spot: 1 for Cycles' cone (extras.lightbake.spot_model)
 uniform sampler2D shadowmask; uniform bool has_sm;
 vec3 direct_light(vec3 p, vec3 n, vec2 uv1) {
     vec4 mask = has_sm ? texture(shadowmask, uv1) : vec4(1.0);
@@ -123,8 +142,9 @@ vec3 direct_light(vec3 p, vec3 n, vec2 uv1) {
                 falloff *= win * win;
             }
             if (light_kind[i] == 1) {
-                float a = clamp(dot(light_dir[i], -l) * light_cone[i].x + light_cone[i].y, 0.0, 1.0);
-                falloff *= a * a;
+                float c = dot(light_dir[i], -l);
+                float a = clamp(c * light_cone[i].x + light_cone[i].y, 0.0, 1.0);
+                falloff *= light_blender[i] == 1 ? (c > 0.0 ? c * a * a * (3.0 - 2.0 * a) : 0.0) : a * a;
             }
         }
         float seen = (light_channel[i] >= 0 && has_sm) ? mask[light_channel[i]] : 1.0;
@@ -138,18 +158,26 @@ vec3 direct_light(vec3 p, vec3 n, vec2 uv1) {
 def light_uniforms(p, lights: list) -> None:
     """The drawn lights (drawn_lights) into program p's DIRECT_GLSL arrays, padded to MAX_LIGHTS."""
     kind, channel = np.zeros(MAX_LIGHTS, np.int32), np.full(MAX_LIGHTS, -1, np.int32)
+    blender = np.zeros(MAX_LIGHTS, np.int32)
     pos, direction, rgb = (np.zeros((MAX_LIGHTS, 3), np.float32) for _ in range(3))
     rng, cone = np.zeros(MAX_LIGHTS, np.float32), np.zeros((MAX_LIGHTS, 2), np.float32)
     for i, light in enumerate(lights):
         kind[i] = LIGHT_KINDS.index(light.kind)
         channel[i] = light.channel if light.mode == "shadowmask" else -1
-        pos[i], direction[i], rgb[i] = light.position, light.direction, light.rgb
+        pos[i], direction[i], rgb[i] = light.position, light.direction, light.rgb * light.scale
         rng[i] = light.range if np.isfinite(light.range) else 0.0
-        scale = 1.0 / max(np.cos(light.inner) - np.cos(light.outer), SPOT_SPREAD_MIN)
+        if light.spot_model == "blender":  # stages.direct.spot_falloff: blend = 1 - inner / outer
+            blend = 1.0 - light.inner / light.outer if light.outer > 0 else 0.0
+            spread = (1.0 - np.cos(light.outer)) * blend
+            blender[i] = 1
+        else:
+            spread = np.cos(light.inner) - np.cos(light.outer)
+        scale = 1.0 / max(spread, SPOT_SPREAD_MIN)
         cone[i] = scale, -np.cos(light.outer) * scale
     p["light_count"].value = len(lights)
     for name, values in (("light_kind", kind), ("light_channel", channel), ("light_pos", pos),
-                         ("light_dir", direction), ("light_rgb", rgb), ("light_range", rng), ("light_cone", cone)):
+                         ("light_dir", direction), ("light_rgb", rgb), ("light_range", rng), ("light_cone", cone),
+                         ("light_blender", blender)):
         if name in p:
             p[name].write(values.tobytes())
 

@@ -40,7 +40,7 @@ MATERIAL_KEYS = ("layer",)
 # again, so that a baked file can be baked anew.
 OUTPUT_KEYS = {"material": ("lightmap", "texCoord", "encoding", "rgbm_range", "decode", "directional", "shadowmask",
                             "layers", "ktx2_hdr", "ktx2_hdr_encoding"),
-               "light": ("shadowmask_channel",), "node": ("shadowmask_channel",)}
+               "light": ("shadowmask_channel", "intensity_scale", "spot_model"), "node": ("shadowmask_channel",)}
 # A node's defaults: lightmapped, baked, casting shadows, at the atlas's own density.
 NODE_DEFAULTS = {"lightmap": True, "static": True, "cast_shadows": True, "scale": 1.0}
 BOOLEAN_KEYS = ("lightmap", "static", "cast_shadows")

@@ -273,11 +273,19 @@ def report(b) -> dict | None:
             "probes_occlusion": b.maps.probes is not None and b.maps.probes.occlusion is not None}
 
 
-def with_light_modes(document, modes: LightModes):
+def with_light_modes(document, modes: LightModes, light_units: str = "auto"):
     """A copy of the output's source document in which every light whose mode is not baked says
     it: `extras.lightbake.mode` on its KHR_lights_punctual light (merged into the extras it has), or,
     where two nodes place one light with different modes, on each of those nodes. The same
-    document where every light is baked."""
+    document where every light is baked.
+
+    An engine draws those lights itself, against the lightmap, so each also says how the bake
+    read it where that is not the file's glTF reading (light_units: Settings.light_units; the
+    convention from io.gltf_lights.light_convention): `extras.lightbake.intensity_scale`, the
+    factor from the file's intensity to the one the bake used (Scene.lights.intensity over the
+    file's: 1/683 in blender-spec, 1/(4 pi) for a point or spot in blender-raw; not written where
+    it is 1), and, for a spot of a Blender file, `spot_model: "blender"`: the bake drew its cone as
+    Cycles does (stages.direct.spot_falloff's SPOT_BLENDER), not KHR_lights_punctual's ramp."""
     if modes.all_baked:
         return document
     got = modes.effective  # a shadowmask light without a channel says baked: it is baked whole
@@ -288,7 +296,10 @@ def with_light_modes(document, modes: LightModes):
     by_light: dict = {}
     for li, node, m, back in zip(modes.light, modes.node, got, modes.fell_back):
         by_light.setdefault(int(li), []).append((int(node), int(m), bool(back)))
+    convention = _light_convention(document, light_units)
     for li, placed in by_light.items():
+        if any(m != BAKED for _, m, _ in placed):
+            defs[li]["extras"] = _with_units(defs[li].get("extras"), defs[li].get("type"), convention)
         if len({m for _, m, _ in placed}) == 1:
             if placed[0][1] != BAKED or any(back for _, _, back in placed):
                 defs[li]["extras"] = _with_mode(defs[li].get("extras"), placed[0][1])
@@ -297,6 +308,34 @@ def with_light_modes(document, modes: LightModes):
             if m != BAKED or back:
                 doc.nodes[node].extras = _with_mode(doc.nodes[node].extras, m)
     return doc
+
+
+def _light_convention(document, light_units: str) -> str:
+    from lightbake.io.gltf_lights import light_convention
+    return light_convention(document, light_units)
+
+
+def bake_reading(kind: str, convention: str) -> tuple:
+    """(intensity scale, spot_blender) of a light of glTF type kind ('point', 'spot',
+    'directional') read in convention as io.gltf_lights.read_lights reads it: the factor from the
+    file's intensity to the bake's, and whether a spot's cone is Cycles' (SPOT_BLENDER)."""
+    from lightbake.io.gltf_lights import _BLENDER_FACTORS  # the one table of the conventions' factors
+    if convention not in _BLENDER_FACTORS:
+        return 1.0, False
+    local, sun = _BLENDER_FACTORS[convention]
+    return float(sun if kind == "directional" else local), kind == "spot"
+
+
+def _with_units(extras, kind, convention: str):
+    scale, spot_blender = bake_reading(kind, convention)
+    if scale == 1.0 and not spot_blender:
+        return extras
+    extras = dict(extras) if isinstance(extras, dict) else {}
+    own = extras.get("lightbake")
+    extras["lightbake"] = {**(own if isinstance(own, dict) else {}),
+                           **({"intensity_scale": scale} if scale != 1.0 else {}),
+                           **({"spot_model": "blender"} if spot_blender else {})}
+    return extras
 
 
 def _with_mode(extras, mode: int) -> dict:
