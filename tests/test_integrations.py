@@ -634,3 +634,174 @@ def test_babylon_light_modes_and_shadowmask(babylon_pictures):
 def test_babylon_layer_weights(babylon_pictures):
     _modes_compare(babylon_pictures, "modes_night", {"night": 1.0, "day": 0.0}, cubic=False)
     _modes_compare(babylon_pictures, "modes_mix", {"night": 0.5, "day": 0.7}, cubic=True)
+
+
+# Real bakes of Blender's modes room (fixtures/blender/modes.glb, issue 29): its Ceiling lamp in
+# shadowmask mode (channel 0), its Desk lamp (a spot) indirect, its Window sun baked; a copy of the
+# input with the sun realtime; both with --layers (night: the lamps' bounce and the bulb; day: the
+# sun and sky), 64 texels, medium, as the Cornell bakes. Drawn at -2 EV (the lamp's ceiling clips
+# at 0 EV, where a difference would not show). The pictures leave out the nodes lightbake did not
+# lightmap (Chair, its back: lightmap = false; Character: static = false): the viewer shows those
+# in their base colour unlit, an engine lights them with its lights, which is no lightbake output.
+REAL_EV = -2.0
+REAL_VIEWS = {  # name: (bake, layer weights, filter)
+    "real_modes": ("modes", None, "bilinear"),
+    "real_realtime": ("realtime", None, "bilinear"),
+    "real_night": ("modes", {"night": 1.0, "day": 0.0}, "bilinear"),
+    "real_mix": ("modes", {"night": 0.5, "day": 0.7}, "bicubic"),
+}
+
+
+def _lightmapped_only(glb: Path, out: Path) -> Path:
+    """A copy of a bake whose scene leaves out the root nodes with a primitive lightbake did not
+    lightmap (no extras.lightbake.atlas), their children with them."""
+    import pygltflib
+    g = pygltflib.GLTF2().load(str(glb))
+
+    def lightmapped(i):
+        node = g.nodes[i]
+        own = node.mesh is None or all(isinstance(p.extras, dict) and "lightbake" in p.extras
+                                       for p in g.meshes[node.mesh].primitives)
+        return own and all(lightmapped(c) for c in node.children or [])
+    scene = g.scenes[g.scene or 0]
+    kept = [i for i in scene.nodes if lightmapped(i)]
+    assert len(kept) < len(scene.nodes)  # the Chair and the Character were left out of the lightmaps
+    scene.nodes = kept
+    g.save_binary(str(out))
+    return out
+
+
+def _real_modes_bakes(root: Path) -> dict:
+    """{name: glb}: the modes room as it is and with its sun realtime, baked, lightmapped nodes only."""
+    import pygltflib
+    src = ROOT / "fixtures" / "blender" / "modes.glb"
+    g = pygltflib.GLTF2().load(str(src))
+    sun = next(d for d in g.extensions["KHR_lights_punctual"]["lights"] if d["name"] == "Window sun")
+    sun["extras"] = {**sun["extras"], "lightbake_mode": "realtime"}
+    g.save_binary(str(root / "modes_realtime_in.glb"))
+    out = {}
+    for name, path in (("modes", src), ("realtime", root / "modes_realtime_in.glb")):
+        (root / name).mkdir()
+        glb = root / name / "m.glb"
+        _bake(path, glb, quality="medium", resolution=64, seed=0, layers=True)
+        out[name] = _lightmapped_only(glb, root / name / "m_lit.glb")
+    return out
+
+
+def _real_jobs(root: Path, real: dict) -> dict:
+    return {name: dict(file=str(real[bake].relative_to(root)),
+                       query=f"filter={f}&exposure={REAL_EV}" + (f"&layers={json.dumps(w)}" if w else ""))
+            for name, (bake, w, f) in REAL_VIEWS.items()}
+
+
+def _real_viewer(real: dict) -> dict:
+    return {name: screenshot_(real[bake], SIZE, exposure=REAL_EV, lightmap_filter=f, layers=w)
+            for name, (bake, w, f) in REAL_VIEWS.items()}
+
+
+@pytest.fixture(scope="module")
+def real_modes(tmp_path_factory):
+    _need(THREE, "three")
+    root = tmp_path_factory.mktemp("real_modes")
+    real = _real_modes_bakes(root)
+    return dict(root=root, real=real, viewer=_real_viewer(real))
+
+
+def _real_pictures(real_modes, folder: Path, engine: str) -> dict:
+    root = real_modes["root"]
+    jobs = _real_jobs(root, real_modes["real"])
+    w, h = SIZE
+    _render(folder, root, [{"w": w, "h": h, **j, "out": str(root / f"{engine}_{n}.png")} for n, j in jobs.items()])
+    pictures = {n: (_picture(root / f"{engine}_{n}.png"), json.loads((root / f"{engine}_{n}.png.json").read_text())["info"])
+                for n in jobs}
+    return dict(root=root, pictures=pictures, viewer=real_modes["viewer"], engine=engine)
+
+
+REAL_LIGHTS = [("shadowmask", 0), ("indirect", None), ("baked", None)]  # Ceiling lamp, Desk lamp, Window sun
+
+
+@pytest.mark.slow
+def test_three_real_modes_bake_as_the_viewer(real_modes):
+    """The modes room as lightbake bakes it, in three.js against the viewer (1.5 levels): the
+    baked sun hidden, the indirect spot a plain light and the shadowmask lamp times channel 0 of
+    the bake's shadowmask, both at the bake's intensity (intensity_scale 1/683: drawn as the file
+    says, they would white out the room) and the spot by Cycles' cone (spot_model), as the viewer
+    draws them; and with the sun realtime, a plain (shadowless) directional light in both."""
+    got = _real_pictures(real_modes, THREE, "three")
+    assert [(m["mode"], m["channel"], m["visible"]) for m in got["pictures"]["real_modes"][1]["lights"]] == [
+        (m, c, m != "baked") for m, c in REAL_LIGHTS]
+    assert [m["mode"] for m in got["pictures"]["real_realtime"][1]["lights"]] == ["shadowmask", "indirect", "realtime"]
+    real_modes["three"] = got
+    _compare(got, "real_modes")
+    _compare(got, "real_realtime")
+
+
+@pytest.mark.slow
+def test_three_real_layer_weights_as_the_viewer(real_modes):
+    """setLayerWeights on the real bake's layers against `lightbake view --layer`: {night: 1, day: 0}
+    (bilinear) and {night: 0.5, day: 0.7} (bicubic on both sides), the drawn lights on top."""
+    got = real_modes.get("three") or _real_pictures(real_modes, THREE, "three")
+    _compare(got, "real_night")
+    _compare(got, "real_mix")
+    # the weights change the picture (night alone has no sun through the window)
+    assert viewer_refs.distance(got["viewer"]["real_night"], got["viewer"]["real_modes"]) > 4 * LEVELS
+
+
+@pytest.mark.slow
+def test_babylon_real_modes_bake_as_the_viewer(real_modes):
+    """The same real bake in Babylon.js: the baked sun disabled, the lamps at the bake's intensity,
+    the spot by Cycles' cone (lbSpotFalloff in place of Babylon's glTF falloff), the shadowmask
+    lamp's colour times its channel; the realtime sun a plain directional light."""
+    _need(BABYLON, "babylonjs")
+    got = _real_pictures(real_modes, BABYLON, "babylon")
+    assert [(m["mode"], m["channel"], m["enabled"]) for m in got["pictures"]["real_modes"][1]["lights"]] == [
+        (m, c, m != "baked") for m, c in REAL_LIGHTS]
+    real_modes["babylon"] = got
+    _compare(got, "real_modes")
+    _compare(got, "real_realtime")
+
+
+@pytest.mark.slow
+def test_babylon_real_layer_weights_as_the_viewer(real_modes):
+    _need(BABYLON, "babylonjs")
+    got = real_modes.get("babylon") or _real_pictures(real_modes, BABYLON, "babylon")
+    _compare(got, "real_night")
+    _compare(got, "real_mix")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, exposure", [("point_spec", -1.0), ("spot_spec", -4.0)])
+def test_the_viewers_indirect_light_joins_its_bake(tmp_path, name, exposure):
+    """A Blender file's light (blender-spec: the bake reads 1/683 of the file's candela, a spot by
+    Cycles' cone) baked indirect and drawn by the viewer shows what the same light baked shows: a
+    light over a bare floor has no bounce, so the indirect bake's lightmap is black and the
+    picture is the drawn light alone. 256 texels (draft): at 64 the spot's sharp rim is a
+    texel-wide step in the lightmap (3.1 levels against the drawn one), at 256 it is 0.29 levels
+    (the point lamp 0.1); bound 1 level. Without intensity_scale the drawn light is 683 times too
+    bright, without spot_model the rim is KHR_lights_punctual's ramp: each is far off."""
+    import pygltflib
+    src = ROOT / "fixtures" / "blender" / "lights" / f"{name}.glb"
+    glbs = {}
+    for mode in ("baked", "indirect"):
+        glbs[mode] = tmp_path / mode / "l.glb"
+        glbs[mode].parent.mkdir()
+        _bake(src, glbs[mode], quality="draft", resolution=256, seed=0, light_mode=mode)
+    shot = lambda glb: screenshot_(glb, (320, 240), exposure=exposure, lightmap_filter="bilinear", **LAMP_VIEW)  # noqa: E731
+    baked, drawn = shot(glbs["baked"]), shot(glbs["indirect"])
+    d = viewer_refs.distance(drawn, baked)
+    print(f"{name}: the viewer's drawn indirect light against the baked one: block RMSE {d:.2f} levels")
+    assert d <= 1.0
+    assert baked.max() > 100  # a lit floor, not clipped to white everywhere
+    g = pygltflib.GLTF2().load(str(glbs["indirect"]))
+    extras = g.extensions["KHR_lights_punctual"]["lights"][0]["extras"]["lightbake"]
+    assert extras["intensity_scale"] == pytest.approx(1 / 683)
+    assert ("spot_model" in extras) == (name == "spot_spec")
+    for key in ("intensity_scale", "spot_model"):
+        if key in extras:
+            changed = dict(extras)
+            changed.pop(key)
+            g.extensions["KHR_lights_punctual"]["lights"][0]["extras"]["lightbake"] = changed
+            g.save_binary(str(tmp_path / f"without_{key}.glb"))
+            off = viewer_refs.distance(shot(tmp_path / f"without_{key}.glb"), baked)
+            print(f"{name}: without {key}: {off:.2f} levels")
+            assert off > 5.0

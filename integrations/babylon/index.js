@@ -11,7 +11,11 @@
 //   UV2; it occludes the engine's own ambient and environment light, not the lightmap.
 // Lights: a `baked` light (lightbake's default: every light today) is disabled, its light is in
 // the lightmap; `indirect` and `realtime` lights stay as the loader made them; a `shadowmask`
-// light's colour is multiplied by its channel of the material's shadowmask (issue 29).
+// light's colour is multiplied by its channel of the material's shadowmask (issue 29). A drawn
+// light is drawn as the bake read it: its intensity times extras.lightbake.intensity_scale
+// (Blender files: 1/683 in blender-spec), and a spot with extras.lightbake.spot_model "blender"
+// by Cycles' cone on lightmapped materials (cos x smoothstep over (1 - cos outer) x blend,
+// blend = 1 - inner / outer; otherwise Babylon's glTF falloff, KHR_lights_punctual's ramp squared).
 // Layers: scene.metadata.lightbake.setLayerWeights({night: 1, day: 0}).
 // Probes: probeHarmonics(BABYLON, scene, [x, y, z]) samples the scene's extras.lightbake.probes.
 // EXR lightmaps (extras.lightbake.lightmap) through Babylon's EXR loader.
@@ -48,6 +52,7 @@ function lightbakeExtras(def) {
   return { nested: (typeof extras.lightbake === 'object' && extras.lightbake) || {}, flat: extras };
 }
 
+// The light's intensity_scale and spot_model are the light's own (the bake's reading of its intensity).
 function lightMode(lightDef, nodeDef) {
   let mode, channel;
   for (const def of [lightDef, nodeDef]) {
@@ -55,8 +60,26 @@ function lightMode(lightDef, nodeDef) {
     mode ??= nested.mode ?? flat.lightbake_mode;
     channel ??= nested.shadowmask_channel ?? flat.lightbake_shadowmask_channel;
   }
-  return { mode: mode ?? 'baked', channel: Number.isInteger(channel) ? channel : null };
+  const { nested, flat } = lightbakeExtras(lightDef);
+  const scale = nested.intensity_scale ?? flat.lightbake_intensity_scale;
+  return { mode: mode ?? 'baked', channel: Number.isInteger(channel) ? channel : null,
+    scale: Number.isFinite(scale) && scale >= 0 ? scale : 1, spotModel: (nested.spot_model ?? flat.lightbake_spot_model) === 'blender' ? 1 : 0 };
 }
+
+// Babylon's glTF spot falloff with Cycles' cone as a choice (model 1): Babylon gives the ramp's
+// scale = 1 / (cos inner - cos outer) and offset = -cos outer x scale, from which the cone comes back.
+const GLSL_SPOT = `
+float lbSpotFalloff( vec3 lightDirection, vec3 toLight, float scale, float offset, float model ) {
+  float c = dot( -lightDirection, toLight );
+  float a = clamp( c * scale + offset, 0.0, 1.0 );
+  if ( model < 0.5 ) return a * a;
+  float co = -offset / scale, ci = min( co + 1.0 / scale, 1.0 );
+  float outer = acos( co );
+  float spread = ( 1.0 - co ) * ( outer > 0.0 ? 1.0 - acos( ci ) / outer : 0.0 );
+  float x = clamp( ( c - co ) / max( spread, 1e-4 ), 0.0, 1.0 );
+  return c > co ? c * x * x * ( 3.0 - 2.0 * x ) : 0.0;
+}
+`;
 
 /** The probes' SH at a glTF-space position: trilinear over the valid probes of its grid cell (the
  * nearest valid probe where none is); a (9, 3) array of E/pi coefficients (README, "--probes"),
@@ -126,8 +149,10 @@ export function registerLightbake(BABYLON, options = {}) {
     getUniforms() {
       const ubo = [{ name: 'lbLayerScale', size: 4, type: 'vec4' }, { name: 'lbUseLayers', size: 1, type: 'float' }];
       for (let i = 0; i < MAX_LIGHTS; i++) ubo.push({ name: `lbMask${i}`, size: 4, type: 'vec4' });
+      for (let i = 0; i < MAX_LIGHTS; i++) ubo.push({ name: `lbSpot${i}`, size: 1, type: 'float' });
       const decl = ['uniform vec4 lbLayerScale;', 'uniform float lbUseLayers;'];
       for (let i = 0; i < MAX_LIGHTS; i++) decl.push(`uniform vec4 lbMask${i};`);
+      for (let i = 0; i < MAX_LIGHTS; i++) decl.push(`uniform float lbSpot${i};`);
       return { ubo, fragment: decl.join('\n') };
     }
 
@@ -143,10 +168,15 @@ export function registerLightbake(BABYLON, options = {}) {
         uniformBuffer.updateFloat4('lbLayerScale', ...scale);
         uniformBuffer.updateFloat('lbUseLayers', lb.weights ? 1 : 0);
       }
+      // Babylon's light{X} of this mesh is mesh.lightSources[X]: its spot cone model
+      const sources = subMesh.getMesh().lightSources || [];
+      for (let i = 0; i < MAX_LIGHTS; i++) {
+        const m = sources[i] && sources[i].metadata && sources[i].metadata.lightbakeSpotModel;
+        uniformBuffer.updateFloat(`lbSpot${i}`, m === 1 ? 1 : 0);
+      }
       if (lb.shadowmask) {
         uniformBuffer.setTexture('lbShadowmask', lb.shadowmask);
-        // Babylon's light{X} of this mesh is mesh.lightSources[X]: a one-hot selector of its channel
-        const sources = subMesh.getMesh().lightSources || [];
+        // and a one-hot selector of its shadowmask channel
         for (let i = 0; i < MAX_LIGHTS; i++) {
           const m = sources[i] && sources[i].metadata && sources[i].metadata.lightbakeShadowmask;
           const v = [0, 0, 0, 0];
@@ -160,7 +190,7 @@ export function registerLightbake(BABYLON, options = {}) {
       if (shaderType !== 'fragment') return null;
       const layers = [0, 1, 2, 3].map((k) => `#if LB_LAYERS > ${k}\nlbSum += lbDecode( lbFetch( lbLayer${k}, vLightmapUV ) ) * lbLayerScale[ ${k} ];\n#endif`).join('\n');
       const code = {
-        CUSTOM_FRAGMENT_DEFINITIONS: GLSL_FETCH + `
+        CUSTOM_FRAGMENT_DEFINITIONS: GLSL_FETCH + GLSL_SPOT + `
 vec3 lbDecode( vec4 t ) {
 #ifdef LB_RGBM
   return t.rgb * t.a;
@@ -194,6 +224,9 @@ lightmapColor.rgb = lbSum; }
 #endif`,
         // lightbake's lightmap is irradiance / pi: a Lambertian surface shows albedo x it (the base
         // colour, before Babylon's reflectivity block takes its specular share off the diffuse).
+        // a spot's cone as the bake drew it (lbSpotFalloff), light{X} by its index
+        '!computeDirectionalLightFalloff_GLTF\\(light(\\d+)\\.vLightDirection\\.xyz,preInfo(\\d*)\\.L,light\\d+\\.vLightFalloff\\.z,light\\d+\\.vLightFalloff\\.w\\)':
+          'lbSpotFalloff(light$1.vLightDirection.xyz,preInfo$2.L,light$1.vLightFalloff.z,light$1.vLightFalloff.w,lbSpot$1)',
         '!finalColor\\.rgb\\+=lightmapColor\\.rgb;': 'finalColor.rgb+=lightmapColor.rgb*albedoOpacityOut.surfaceAlbedo.rgb;',
         '!finalColor=vec4\\(finalColor\\.rgb\\+lightmapColor\\.rgb,finalColor\\.a\\);':
           'finalColor=vec4(finalColor.rgb+lightmapColor.rgb*albedoOpacityOut.surfaceAlbedo.rgb,finalColor.a);',
@@ -279,13 +312,16 @@ lightmapColor.rgb = lbSum; }
       const gltf = this._loader.gltf;
       const lightDefs = (gltf.extensions && gltf.extensions.KHR_lights_punctual && gltf.extensions.KHR_lights_punctual.lights) || [];
       const lights = [];
+      const scaled = new Set();  // a light placed by two nodes is one Babylon light: scaled once
       for (const node of gltf.nodes || []) {
         const ref = node.extensions && node.extensions.KHR_lights_punctual;
         if (!ref || !lightDefs[ref.light]) continue;
         const def = lightDefs[ref.light];
-        const { mode, channel } = lightMode(def, node);
+        const { mode, channel, scale, spotModel } = lightMode(def, node);
         const light = def._babylonLight;
         if (light && mode === 'baked') light.setEnabled(false);  // its light is in the lightmap
+        else if (light && !scaled.has(light)) { light.intensity *= scale; scaled.add(light); }  // the intensity the bake used (a Blender file's: Blender's units)
+        if (light && spotModel) light.metadata = Object.assign(light.metadata || {}, { lightbakeSpotModel: 1 });
         if (light && mode === 'shadowmask' && channel !== null) {
           light.metadata = Object.assign(light.metadata || {}, { lightbakeShadowmask: { file: this._loader, channel } });
         }

@@ -13,7 +13,11 @@
 //   extras.lightbake.shadowmask {index, texCoord} and lights' extras.lightbake.mode /
 //     shadowmask_channel: `baked` lights are hidden (their light is in the map), `indirect` and
 //     `realtime` lights are drawn as plain lights, `shadowmask` lights have their direct light
-//     multiplied by their channel of the material's shadowmask.
+//     multiplied by their channel of the material's shadowmask. A drawn light is drawn as the bake
+//     read it: its intensity times extras.lightbake.intensity_scale (Blender files: 1/683 in
+//     blender-spec), and on lightmapped materials a spot's cone is the bake's: KHR_lights_punctual's
+//     squared ramp (three.js's own is a smoothstep), or Cycles' (extras.lightbake.spot_model
+//     "blender": cos x smoothstep over (1 - cos outer) x blend, blend = 1 - inner / outer).
 //   extras.lightbake.layers [{name, index, intensity}]: gltf.userData.lightbake.setLayerWeights().
 //   The scene's extras.lightbake.probes: gltf.userData.lightbake.probes.sample(position, sh).
 // Lightmapped materials ignore LightProbes (their indirect light is in the map).
@@ -21,6 +25,7 @@ import * as THREE from 'three';
 import { EXRLoader } from 'three/addons/loaders/EXRLoader.js';
 
 const MASKED = Symbol('lightbake.shadowmask');  // on a light: {file, channel}
+const SPOT_MODEL = Symbol('lightbake.spot_model');  // on a spot light: 1 for Cycles' cone, else KHR's ramp
 const LIGHT_TYPES = [['isPointLight', 'Point'], ['isSpotLight', 'Spot'], ['isDirectionalLight', 'Directional']];
 const MAX_LAYERS = 4;
 // three.js's LightProbe takes radiance coefficients; lightbake's sh9-irradiance holds E/pi:
@@ -34,6 +39,7 @@ function lightbakeExtras(def) {
 }
 
 // A light's mode and channel: the light's own extras first, then its node's (issue 29).
+// The light's intensity_scale and spot_model are the light's own (the bake's reading of its intensity).
 function lightMode(lightDef, nodeDef) {
   let mode, channel;
   for (const def of [lightDef, nodeDef]) {
@@ -41,7 +47,10 @@ function lightMode(lightDef, nodeDef) {
     mode ??= nested.mode ?? flat.lightbake_mode;
     channel ??= nested.shadowmask_channel ?? flat.lightbake_shadowmask_channel;
   }
-  return { mode: mode ?? 'baked', channel: Number.isInteger(channel) ? channel : null };
+  const { nested, flat } = lightbakeExtras(lightDef);
+  const scale = nested.intensity_scale ?? flat.lightbake_intensity_scale;
+  return { mode: mode ?? 'baked', channel: Number.isInteger(channel) ? channel : null,
+    scale: Number.isFinite(scale) && scale >= 0 ? scale : 1, spotModel: (nested.spot_model ?? flat.lightbake_spot_model) === 'blender' ? 1 : 0 };
 }
 
 const GLSL_HEAD = /* glsl */`
@@ -61,6 +70,9 @@ uniform vec4 lbMaskSpot[ NUM_SPOT_LIGHTS ];
 #if NUM_DIR_LIGHTS > 0
 uniform vec4 lbMaskDirectional[ NUM_DIR_LIGHTS ];
 #endif
+#endif
+#if NUM_SPOT_LIGHTS > 0
+uniform float lbSpotModel[ NUM_SPOT_LIGHTS ];
 #endif
 #if LB_LAYERS > 0
 uniform bool lbUseLayers; uniform float lbLayerScale[ LB_LAYERS ];
@@ -114,6 +126,32 @@ float lbMask( vec4 sel ) {
 #endif
 `;
 
+// A spot light as the bake lit its lightmap (three.js's getSpotLightInfo with another cone):
+// KHR_lights_punctual's clamp((cos - cos outer) / (cos inner - cos outer))^2, or (model 1) Cycles'
+// cos x smoothstep(0, (1 - cos outer) blend, cos - cos outer), blend = 1 - inner / outer
+// (lightbake's stages.direct.spot_falloff). three.js: coneCos = cos outer, penumbraCos = cos inner.
+const GLSL_SPOT = /* glsl */`
+#if NUM_SPOT_LIGHTS > 0
+void lbSpotLightInfo( const in SpotLight spotLight, const in vec3 geometryPosition, out IncidentLight light, const in float model ) {
+  vec3 lVector = spotLight.position - geometryPosition;
+  light.direction = normalize( lVector );
+  float c = dot( light.direction, spotLight.direction );
+  float co = spotLight.coneCos, ci = spotLight.penumbraCos, a;
+  if ( model > 0.5 ) {
+    float outer = acos( co );
+    float spread = ( 1.0 - co ) * ( outer > 0.0 ? 1.0 - acos( min( ci, 1.0 ) ) / outer : 0.0 );
+    float x = clamp( ( c - co ) / max( spread, 1e-4 ), 0.0, 1.0 );
+    a = c > co ? c * x * x * ( 3.0 - 2.0 * x ) : 0.0;
+  } else {
+    float x = clamp( ( c - co ) / max( ci - co, 1e-4 ), 0.0, 1.0 );
+    a = x * x;
+  }
+  light.color = spotLight.color * a * getDistanceAttenuation( length( lVector ), spotLight.distance, spotLight.decay );
+  light.visible = ( light.color != vec3( 0.0 ) );
+}
+#endif
+`;
+
 // The lightmap's irradiance (lbIrradiance), kept apart from `irradiance` so that the aoMap does
 // not darken it a second time; added to the indirect diffuse after <aomap_fragment>.
 const GLSL_LIGHTMAP = /* glsl */`
@@ -151,7 +189,7 @@ function patchedChunks() {
     .replace('getPointLightInfo( pointLight, geometryPosition, directLight );',
       'getPointLightInfo( pointLight, geometryPosition, directLight );\n#ifdef LB_SHADOWMASK\ndirectLight.color *= lbMask( lbMaskPoint[ i ] );\n#endif')
     .replace('getSpotLightInfo( spotLight, geometryPosition, directLight );',
-      'getSpotLightInfo( spotLight, geometryPosition, directLight );\n#ifdef LB_SHADOWMASK\ndirectLight.color *= lbMask( lbMaskSpot[ i ] );\n#endif')
+      'lbSpotLightInfo( spotLight, geometryPosition, directLight, lbSpotModel[ i ] );\n#ifdef LB_SHADOWMASK\ndirectLight.color *= lbMask( lbMaskSpot[ i ] );\n#endif')
     .replace('getDirectionalLightInfo( directionalLight, directLight );',
       'getDirectionalLightInfo( directionalLight, directLight );\n#ifdef LB_SHADOWMASK\ndirectLight.color *= lbMask( lbMaskDirectional[ i ] );\n#endif');
   return { maps, begin };
@@ -257,7 +295,7 @@ export class LightbakePlugin {
             done.add(material);
             pending.push(this._material(material, def, ext, extra, file, layerMaterials));
           }
-          if (extra.shadowmask) obj.onBeforeRender = shadowmaskUpdater(material, file);
+          obj.onBeforeRender = lightUpdater(material, file);
         }
       });
     }
@@ -297,8 +335,10 @@ export class LightbakePlugin {
         const nodeDef = json.nodes[parser.associations.get(node).nodes];
         const index = nodeDef.extensions && nodeDef.extensions.KHR_lights_punctual && nodeDef.extensions.KHR_lights_punctual.light;
         if (index === undefined) return;
-        const { mode, channel } = lightMode(lightDefs[index], nodeDef);
+        const { mode, channel, scale, spotModel } = lightMode(lightDefs[index], nodeDef);
         if (mode === 'baked') obj.visible = false;  // its light is in the lightmap
+        else obj.intensity *= scale;  // the intensity the bake used (a Blender file's: Blender's units)
+        obj[SPOT_MODEL] = spotModel;
         if (mode === 'shadowmask' && channel !== null) obj[MASKED] = { file, channel };
         out.push({ light: obj, mode, channel });
       });
@@ -332,7 +372,7 @@ export class LightbakePlugin {
   async _material(material, def, ext, extra, file, layerMaterials) {
     const rgbm = extra.encoding === 'rgbm';
     const space = rgbm ? THREE.NoColorSpace : THREE.SRGBColorSpace;
-    const uniforms = { lbIntensity: { value: 1 } };
+    const uniforms = { lbIntensity: { value: 1 }, lbSpotModel: { value: [] } };
     const defines = { LB_LAYERS: 0 };
     if (this.filter === 'bicubic') defines.LB_BICUBIC = '';
     if (rgbm) defines.LB_RGBM = '';
@@ -388,6 +428,7 @@ export class LightbakePlugin {
       Object.assign(shader.uniforms, uniforms);
       shader.fragmentShader = shader.fragmentShader
         .replace('#include <uv_pars_fragment>', '#include <uv_pars_fragment>\n' + GLSL_HEAD)
+        .replace('#include <lights_pars_begin>', '#include <lights_pars_begin>\n' + GLSL_SPOT)
         .replace('#include <lights_fragment_begin>', begin)
         .replace('#include <lights_fragment_maps>', maps)
         .replace('#include <aomap_fragment>',
@@ -398,12 +439,15 @@ export class LightbakePlugin {
   }
 }
 
-// Before each draw of a shadowmasked mesh: each light's channel selector, in three.js's light order.
-function shadowmaskUpdater(material, file) {
+// Before each draw of a lightmapped mesh, in three.js's light order: each spot's cone model and,
+// shadowmasked, each light's channel selector.
+function lightUpdater(material, file) {
   return function (renderer, scene, camera) {
     const u = material.userData.lightbakeMaskUniforms;
-    if (!u || !u.lbMaskPoint) return;
+    if (!u) return;
     const order = lightOrder(scene, camera);
+    u.lbSpotModel.value = order.Spot.map((l) => l[SPOT_MODEL] ?? 0);
+    if (!u.lbMaskPoint) return;
     for (const [, name] of LIGHT_TYPES) {
       u[`lbMask${name}`].value = order[name].map((l) => {
         const m = l[MASKED];
