@@ -9,10 +9,12 @@ Threshold 1.5 levels: the same two GPUs' rasterisers differ by MSAA edge coverag
 intensity (pi or not), a wrong colour space, RGBM left encoded, the lightmap on the wrong UV or
 the AO applied twice each move the picture by 10 levels or more.
 
-The lighting-modes, shadowmask and layer part (issue 29) is tested on a glTF this file builds
-(a quad with a real lightbake lightmap and synthetic shadowmask and layer textures), against
-an expectation computed here from the textures' own texels, since lightbake does not yet write
-those extras.
+The lighting-modes, shadowmask and layer part (issue 29) is tested twice: on a glTF this file
+builds (a quad with a real lightbake lightmap and synthetic shadowmask and layer textures),
+against an expectation computed here from the textures' own texels, which isolates each piece;
+and on real bakes of Blender's modes room (fixtures/blender/modes.glb, --layers) against the
+viewer's picture, lights drawn as the output says (mode, shadowmask channel, intensity_scale,
+spot_model).
 """
 
 from __future__ import annotations
@@ -640,15 +642,20 @@ def test_babylon_layer_weights(babylon_pictures):
 # shadowmask mode (channel 0), its Desk lamp (a spot) indirect, its Window sun baked; a copy of the
 # input with the sun realtime; both with --layers (night: the lamps' bounce and the bulb; day: the
 # sun and sky), 64 texels, medium, as the Cornell bakes. Drawn at -2 EV (the lamp's ceiling clips
-# at 0 EV, where a difference would not show). The pictures leave out the nodes lightbake did not
-# lightmap (Chair, its back: lightmap = false; Character: static = false): the viewer shows those
-# in their base colour unlit, an engine lights them with its lights, which is no lightbake output.
-REAL_EV = -2.0
-REAL_VIEWS = {  # name: (bake, layer weights, filter)
-    "real_modes": ("modes", None, "bilinear"),
-    "real_realtime": ("realtime", None, "bilinear"),
-    "real_night": ("modes", {"night": 1.0, "day": 0.0}, "bilinear"),
-    "real_mix": ("modes", {"night": 0.5, "day": 0.7}, "bicubic"),
+# at 0 EV, where a difference would not show): the page's ?exposure, three.js's linear tone
+# mapping and Babylon's image-processing exposure, both colour x 2^EV clamped, as the viewer's.
+# The pictures leave out the nodes lightbake did not lightmap (Chair, its back: lightmap = false;
+# Character: static = false): the viewer shows those in their base colour unlit, an engine lights
+# them with its lights, which is no lightbake output.
+# And Blender's spot over a floor baked indirect (256 texels, draft; black: no bounce), the whole
+# picture the drawn spot, whose rim tells Cycles' cone from KHR_lights_punctual's ramp (in the
+# viewer 5.6 levels apart at 320 x 240, in the room 0.5): the engines draw it within 0.03 levels.
+REAL_VIEWS = {  # name: (bake, layer weights, filter, exposure, lamp view)
+    "real_modes": ("modes", None, "bilinear", -2.0, False),
+    "real_realtime": ("realtime", None, "bilinear", -2.0, False),
+    "real_night": ("modes", {"night": 1.0, "day": 0.0}, "bilinear", -2.0, False),
+    "real_mix": ("modes", {"night": 0.5, "day": 0.7}, "bicubic", -2.0, False),
+    "real_spot": ("spot", None, "bilinear", -4.0, True),
 }
 
 
@@ -685,18 +692,23 @@ def _real_modes_bakes(root: Path) -> dict:
         glb = root / name / "m.glb"
         _bake(path, glb, quality="medium", resolution=64, seed=0, layers=True)
         out[name] = _lightmapped_only(glb, root / name / "m_lit.glb")
+    (root / "spot").mkdir()
+    out["spot"] = root / "spot" / "spot.glb"
+    _bake(ROOT / "fixtures" / "blender" / "lights" / "spot_spec.glb", out["spot"], quality="draft", resolution=256, seed=0,
+          light_mode="indirect")
     return out
 
 
 def _real_jobs(root: Path, real: dict) -> dict:
     return {name: dict(file=str(real[bake].relative_to(root)),
-                       query=f"filter={f}&exposure={REAL_EV}" + (f"&layers={json.dumps(w)}" if w else ""))
-            for name, (bake, w, f) in REAL_VIEWS.items()}
+                       query=f"filter={f}&exposure={ev}" + (f"&layers={json.dumps(w)}" if w else "")
+                       + ("&" + LAMP_QUERY if lamp else ""))
+            for name, (bake, w, f, ev, lamp) in REAL_VIEWS.items()}
 
 
 def _real_viewer(real: dict) -> dict:
-    return {name: screenshot_(real[bake], SIZE, exposure=REAL_EV, lightmap_filter=f, layers=w)
-            for name, (bake, w, f) in REAL_VIEWS.items()}
+    return {name: screenshot_(real[bake], SIZE, exposure=ev, lightmap_filter=f, layers=w, **(LAMP_VIEW if lamp else {}))
+            for name, (bake, w, f, ev, lamp) in REAL_VIEWS.items()}
 
 
 @pytest.fixture(scope="module")
@@ -734,6 +746,7 @@ def test_three_real_modes_bake_as_the_viewer(real_modes):
     real_modes["three"] = got
     _compare(got, "real_modes")
     _compare(got, "real_realtime")
+    _compare(got, "real_spot")  # three.js's own cone (a smoothstep between the cones) is 2.2 levels off
 
 
 @pytest.mark.slow
@@ -759,6 +772,7 @@ def test_babylon_real_modes_bake_as_the_viewer(real_modes):
     real_modes["babylon"] = got
     _compare(got, "real_modes")
     _compare(got, "real_realtime")
+    _compare(got, "real_spot")
 
 
 @pytest.mark.slow
@@ -777,8 +791,9 @@ def test_the_viewers_indirect_light_joins_its_bake(tmp_path, name, exposure):
     light over a bare floor has no bounce, so the indirect bake's lightmap is black and the
     picture is the drawn light alone. 256 texels (draft): at 64 the spot's sharp rim is a
     texel-wide step in the lightmap (3.1 levels against the drawn one), at 256 it is 0.29 levels
-    (the point lamp 0.1); bound 1 level. Without intensity_scale the drawn light is 683 times too
-    bright, without spot_model the rim is KHR_lights_punctual's ramp: each is far off."""
+    (the point lamp 0.24); bound 1 level. Without intensity_scale the drawn light is 683 times too
+    bright (point 111, spot 47 levels), without spot_model the rim is KHR_lights_punctual's ramp
+    (5.6 levels)."""
     import pygltflib
     src = ROOT / "fixtures" / "blender" / "lights" / f"{name}.glb"
     glbs = {}

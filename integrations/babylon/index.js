@@ -9,7 +9,7 @@
 //   lightmap as light already reflected; lightbake's holds irradiance / pi) and fetches it bicubic.
 //   ambientTexture (--ao): Babylon's glTF loader makes the occlusionTexture the ambientTexture on
 //   UV2; it occludes the engine's own ambient and environment light, not the lightmap.
-// Lights: a `baked` light (lightbake's default: every light today) is disabled, its light is in
+// Lights: a `baked` light (lightbake's default) is disabled, its light is in
 // the lightmap; `indirect` and `realtime` lights stay as the loader made them; a `shadowmask`
 // light's colour is multiplied by its channel of the material's shadowmask (issue 29). A drawn
 // light is drawn as the bake read it: its intensity times extras.lightbake.intensity_scale
@@ -224,9 +224,10 @@ lightmapColor.rgb = lbSum; }
 #endif`,
         // lightbake's lightmap is irradiance / pi: a Lambertian surface shows albedo x it (the base
         // colour, before Babylon's reflectivity block takes its specular share off the diffuse).
-        // a spot's cone as the bake drew it (lbSpotFalloff), light{X} by its index
-        '!computeDirectionalLightFalloff_GLTF\\(light(\\d+)\\.vLightDirection\\.xyz,preInfo(\\d*)\\.L,light\\d+\\.vLightFalloff\\.z,light\\d+\\.vLightFalloff\\.w\\)':
-          'lbSpotFalloff(light$1.vLightDirection.xyz,preInfo$2.L,light$1.vLightFalloff.z,light$1.vLightFalloff.w,lbSpot$1)',
+        // a spot's cone as the bake drew it (lbSpotFalloff), light{X} by its index; the ';' in the match
+        // (Babylon drops the line a replacement's trailing newline leaves it alone on)
+        '!computeDirectionalLightFalloff_GLTF\\(light(\\d+)\\.vLightDirection\\.xyz,preInfo(\\d*)\\.L,light\\d+\\.vLightFalloff\\.z,light\\d+\\.vLightFalloff\\.w\\);':
+          'lbSpotFalloff(light$1.vLightDirection.xyz,preInfo$2.L,light$1.vLightFalloff.z,light$1.vLightFalloff.w,lbSpot$1);',
         '!finalColor\\.rgb\\+=lightmapColor\\.rgb;': 'finalColor.rgb+=lightmapColor.rgb*albedoOpacityOut.surfaceAlbedo.rgb;',
         '!finalColor=vec4\\(finalColor\\.rgb\\+lightmapColor\\.rgb,finalColor\\.a\\);':
           'finalColor=vec4(finalColor.rgb+lightmapColor.rgb*albedoOpacityOut.surfaceAlbedo.rgb,finalColor.a);',
