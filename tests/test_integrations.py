@@ -820,3 +820,41 @@ def test_the_viewers_indirect_light_joins_its_bake(tmp_path, name, exposure):
             off = viewer_refs.distance(shot(tmp_path / f"without_{key}.glb"), baked)
             print(f"{name}: without {key}: {off:.2f} levels")
             assert off > 5.0
+
+
+@pytest.mark.slow
+def test_the_viewers_modes_room_joins_its_all_baked_bake(tmp_path):
+    """Blender's modes room as it is (shadowmask ceiling lamp, indirect desk spot) and with every
+    light baked, the same samples (--layers: fixed samples, seed 0): the viewer's picture of the
+    first, its lamps drawn at intensity_scale (1/683) and the spot by Cycles' cone, is the second's
+    within 3 levels (measured 2.19 at -2 EV). Not closer, for two reasons the viewer cannot help:
+    the indirect spot is drawn unshadowed, and lights the floor in front of the desk that the desk
+    shadows in the bake; and the ceiling lamp's 1/d^2 peak 0.3 m over the ceiling, drawn per pixel,
+    is averaged over 6 cm texels in the bake. Drawn as the file states (no intensity_scale), the
+    lamps white the room out."""
+    import pygltflib
+    src = ROOT / "fixtures" / "blender" / "modes.glb"
+    g = pygltflib.GLTF2().load(str(src))
+    for owner in [*g.extensions["KHR_lights_punctual"]["lights"], *[n.__dict__ for n in g.nodes]]:
+        extras = owner.get("extras")
+        if isinstance(extras, dict):
+            extras.pop("lightbake_mode", None)
+            if isinstance(extras.get("lightbake"), dict):
+                extras["lightbake"].pop("mode", None)
+    g.save_binary(str(tmp_path / "all_baked_in.glb"))
+    glbs = {"modes": tmp_path / "modes" / "m.glb", "baked": tmp_path / "baked" / "m.glb"}
+    for name, path in (("modes", src), ("baked", tmp_path / "all_baked_in.glb")):
+        glbs[name].parent.mkdir()
+        _bake(path, glbs[name], quality="medium", resolution=64, seed=0, layers=True, light_mode="baked")
+    shot = lambda glb: screenshot_(glb, SIZE, exposure=-2.0, lightmap_filter="bilinear")  # noqa: E731
+    drawn, baked = shot(glbs["modes"]), shot(glbs["baked"])
+    d = viewer_refs.distance(drawn, baked)
+    print(f"modes room: drawn lamps against the all-baked bake: block RMSE {d:.2f} levels")
+    assert d <= 3.0
+    g = pygltflib.GLTF2().load(str(glbs["modes"]))
+    for light in g.extensions["KHR_lights_punctual"]["lights"]:
+        (light.get("extras") or {}).get("lightbake", {}).pop("intensity_scale", None)
+    g.save_binary(str(tmp_path / "unscaled.glb"))
+    off = viewer_refs.distance(shot(tmp_path / "unscaled.glb"), baked)
+    print(f"modes room: without intensity_scale: {off:.2f} levels")
+    assert off > 10 * d
