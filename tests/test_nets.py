@@ -148,6 +148,23 @@ def test_nets_on_the_helmet_stand_in(tmp_path, monkeypatch):
     assert spread["p95"] / spread["p05"] <= 1.02 * spread_plain["p95"] / spread_plain["p05"]
     worst, away = _leaks(s, a)
     assert worst <= 6.0 and away == 0
+    # Atlas.patch_group: xatlas's charts as they were before the joins (the same partition of the
+    # triangles as without nets), each inside one net; without nets, the charts themselves.
+    pieces = len(np.unique(plain.chart))
+    assert len(np.unique(np.stack([a.patch_group, plain.chart], 1), axis=0)) == pieces == len(np.unique(a.patch_group))
+    assert len(np.unique(np.stack([a.patch_group, a.chart], 1), axis=0)) == pieces
+    assert (plain.patch_group == plain.chart).all()
+
+
+def test_patch_groups_number_the_pieces_of_a_net_apart_and_leave_other_charts_alone():
+    """Charts 0 (three pieces joined), 1 (one), 2 (two) and -1 (not lightmapped): chart 1 keeps
+    its id, the five pieces of 0 and 2 get 3, 4, 5 (in chart 0) and 6, 7 (in chart 2)."""
+    chart = np.array([0, 0, 0, 0, 1, 1, 2, 2, -1])
+    before = np.array([4, 4, 7, 9, 2, 2, 0, 3, -1])
+    group = nets.patch_groups(chart, before)
+    assert group.dtype == np.int32
+    assert group.tolist() == [3, 3, 4, 5, 1, 1, 6, 7, -1]
+    assert nets.patch_groups(chart, chart).tolist() == chart.tolist()
 
 
 def _leaks(s, a):
@@ -228,3 +245,4 @@ def test_where_the_fit_keeps_landing_under_the_nets_floor_the_charts_stay_as_xat
     pairs = len(np.unique(np.stack([fell_back.chart, plain.chart], 1), axis=0))
     assert pairs == len(np.unique(plain.chart)) == len(np.unique(fell_back.chart))
     assert len(np.unique(plain.chart)) > 1000  # the helmet's 1,272 charts: none joined
+    assert (fell_back.patch_group == fell_back.chart).all()

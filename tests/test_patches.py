@@ -5,7 +5,7 @@ import stages
 
 from lightbake import fixtures
 from lightbake.core.settings import Settings
-from lightbake.stages import patches
+from lightbake.stages import patches, unwrap
 
 
 def test_each_texel_in_exactly_one_patch_of_its_chart():
@@ -21,6 +21,21 @@ def test_each_texel_in_exactly_one_patch_of_its_chart():
         np.minimum.at(lo, tp, axis)
         assert (span - lo).max() < 4
     np.testing.assert_allclose(r.patches.area.sum(), r.scene.areas.sum(), rtol=1e-12)
+
+
+def test_with_nets_no_patch_spans_a_joined_crease(monkeypatch):
+    """With nets (unwrap.NETS), the Cornell box's charts are joined across its 90-degree creases;
+    patches keep to the pieces (Atlas.patch_group). Every patch's texels lie in one piece, and no
+    texel's face is over 30 degrees from its patch's normal (the box's faces are flat and meet at
+    90 degrees: measured 0 of 820 patches; keyed by the nets' charts, 5 of 820 did)."""
+    monkeypatch.setattr(unwrap, "NETS", True)
+    r = stages.run(fixtures.CORNELL_BOX, Settings(resolution=128))
+    assert len(np.unique(r.atlas.chart)) < len(np.unique(r.atlas.patch_group))  # some charts were joined
+    tp = r.patches.texel_patch
+    piece = r.atlas.patch_group[r.texels.triangle]
+    assert len(np.unique(np.stack([tp, piece], 1), axis=0)) == len(r.patches)
+    face = r.scene.geometric_normals[r.texels.triangle].astype(np.float64)
+    assert ((face * r.patches.normal[tp]).sum(1) >= np.cos(np.radians(30))).all()
 
 
 def test_hit_lookup_finds_the_patch_of_the_texel_under_the_hit():

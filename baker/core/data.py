@@ -171,7 +171,11 @@ class Atlas:
     vertex_map, indices, vertex_uv: per instance, for the export: (v',) int32 source vertex of
     each output vertex, (t, 3) int32 output triangles, (v', 2) float32 output TEXCOORD_1 (None for
     an instance that is not lightmapped);
-    reused: (p,) bool, the instance kept its TEXCOORD_1; texels_per_metre: float.
+    reused: (p,) bool, the instance kept its TEXCOORD_1; texels_per_metre: float;
+    patch_group: (n,) int32 the piece of its chart a triangle belongs to, for the patches (which
+    never span two): the chart xatlas made before stages.nets joined it into a net, renumbered
+    unique over all atlases; equal to chart where no net joined it (nets off, a chart left alone,
+    a kept TEXCOORD_1), -1 where chart is -1.
     """
 
     uv: np.ndarray
@@ -183,6 +187,7 @@ class Atlas:
     vertex_uv: list
     reused: np.ndarray
     texels_per_metre: float
+    patch_group: np.ndarray
 
     @property
     def count(self) -> int:
@@ -244,7 +249,7 @@ class Patches:
     triangle's centroid (for a hit where no texel is covered); centre: (q, 3) float64 metres;
     normal: (q, 3) float64 unit; area: (q,) float64 m^2; albedo, emission: (q, 3) float64;
     atlas, chart: (q,) int32; grid_x, grid_y: (q,) int32 the patch's cell in its atlas's patch grid;
-    texel_region: (t,) int32 region of each texel: texels of one chart joined through 4-neighbours
+    texel_region: (t,) int32 region of each texel: texels of one piece of a chart (Atlas.patch_group) joined through 4-neighbours
     that see each other, so that image filters (denoising) never blur light across a wall.
     """
 

@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 
 log = logging.getLogger(__name__)
-VERSION = b"lightbake-cache-4"  # 4: Texels.across; 3: lightbake.* types (DirectParts); 2: bases denoised within their noise
+# 5: Atlas.patch_group; 4: Texels.across; 3: lightbake.* types (DirectParts); 2: bases denoised within their noise
+VERSION = b"lightbake-cache-5"
 SHAPING = ("texel_size", "resolution", "max_size", "padding", "patch_texels", "form_factors", "force_unwrap", "seed")
 
 

@@ -73,6 +73,23 @@ def join(inputs: list, charted: list, density: float, floor: float | None) -> bo
     return True
 
 
+def patch_groups(chart: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """(n,) int32 Atlas.patch_group: each triangle's chart (n,) where that chart holds one chart of
+    before (n,) (each triangle's xatlas chart before the joins, numbered per mesh, -1: none; a chart
+    lies in one mesh), else an id per chart it held, numbered from above every chart id (a net's
+    pieces, which the patches keep apart: a patch never spans a joined crease); -1 where chart is -1."""
+    group = np.asarray(chart, np.int32).copy()
+    live = np.flatnonzero(group >= 0)
+    if len(live) == 0:
+        return group
+    pairs, inverse = np.unique(np.stack([group[live], np.asarray(before)[live]], 1).astype(np.int64), axis=0,
+                               return_inverse=True)
+    joined = np.bincount(pairs[:, 0])[pairs[:, 0]] > 1
+    ids = np.where(joined, int(group.max()) + np.cumsum(joined), pairs[:, 0])
+    group[live] = ids[inverse.reshape(-1)].astype(np.int32)
+    return group
+
+
 def _weld(positions: np.ndarray) -> np.ndarray:
     """(v,) int64 an id per distinct 3D position of positions (v, 3), welded as unwrap.chart_input welds."""
     v = np.asarray(positions, np.float64)

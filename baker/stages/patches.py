@@ -1,6 +1,8 @@
 """Stage patches: Texels + Scene -> Patches (the finite elements of the radiosity system).
 
-A patch is the set of covered texels of one chart inside one cell of a grid of
+A patch is the set of covered texels of one chart's piece (Atlas.patch_group: the chart, or
+the xatlas chart that stages.nets joined into it, so that no patch spans a joined crease) inside
+one cell of a grid of
 patch_texels x patch_texels texels over the atlas, split where its texels cannot see each other:
 a floor that runs under a thin wall must not average the light of both rooms into one element
 (the classic radiosity leak). From an anchor texel (the patch's largest), an occlusion ray runs
@@ -34,23 +36,24 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     the material table."""
     k = patch_texels
     gx, gy = texels.x // k, texels.y // k
-    # Key by (atlas, chart, cell); charts are unique over atlases, cells are bounded by the size.
+    # Key by (atlas, piece, cell); pieces are unique over atlases, cells are bounded by the size.
     # A gap's texels are patches of one texel: the light trapped in a gap falls off within a gap's
     # height of its opening, and what leaves the gap is the light there.
     kind = _kind(texels)
     fine = (kind == 1) | (texels.mixed if texels.mixed is not None else False)
     cx, cy = np.where(fine, texels.x, gx), np.where(fine, texels.y, gy)
     cells = (atlas.sizes.max() + 1).astype(np.int64)
-    key = ((texels.chart.astype(np.int64) * cells + cy) * cells + cx) * 2 + kind
+    piece = atlas.patch_group[texels.triangle].astype(np.int64)
+    key = ((piece * cells + cy) * cells + cx) * 2 + kind
     live = texels.sample_triangle >= 0
     mean_pos = np.nansum(np.where(live[..., None], texels.sample_position, 0.0), 1) / np.maximum(live.sum(1), 1)[:, None]
     _, cell = np.unique(key, return_inverse=True)
-    region = texels.chart.astype(np.int32)
+    region = piece.astype(np.int32)
     if tracer is not None and len(cell):
         lifted = _lifted(texels, scene, atlas, mean_pos, tracer)
         group = _split_by_visibility(cell.astype(np.int64), texels, lifted, tracer)
         key = cell.astype(np.int64) * (SPLIT_ROUNDS + 2) + group
-        region = _regions(texels, atlas, lifted, tracer)
+        region = _regions(texels, atlas, piece, lifted, tracer)
     _, first, texel_patch = np.unique(key, return_index=True, return_inverse=True)
     texel_patch = texel_patch.astype(np.int32)
     q = len(first)
@@ -110,9 +113,9 @@ def _visible(tracer, a, b):
     return seen
 
 
-def _regions(texels, atlas, lifted, tracer):
+def _regions(texels, atlas, piece, lifted, tracer):
     """(t,) int32 connected components of texels joined to their right and lower neighbours of the
-    same chart when those see each other."""
+    same piece of a chart (piece (t,): Atlas.patch_group) when those see each other."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     t = len(texels)
@@ -126,7 +129,7 @@ def _regions(texels, atlas, lifted, tracer):
         nb = np.full(t, -1, np.int64)
         nb[inside] = texels.lookup[texels.offset[texels.atlas[inside]] + ny[inside] * w[inside] + nx[inside]]
         ok = (nb >= 0)
-        ok[ok] = texels.chart[nb[ok]] == texels.chart[ok]
+        ok[ok] = piece[nb[ok]] == piece[ok]
         ok[ok] = kind[nb[ok]] == kind[ok]  # a gap's texels and the room's are regions apart
         i = np.flatnonzero(ok)
         j = nb[i]

@@ -321,19 +321,17 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     pack.blockAlign = False
     if settings.texel_size is not None:
         pack.texels_per_unit = diag / settings.texel_size
-        # One atlas sized to fit where the charts need well under max_size a side (xatlas would
-        # otherwise make every atlas max_size: a 4096 x 4096 image for a few thousand texels);
-        # several of max_size where they do not fit.
+        # One atlas sized to fit where the charts need well under max_size a side (xatlas would otherwise make every
+        # atlas max_size: a 4096 x 4096 image for a few thousand texels); several of max_size where they do not fit.
         rows = np.concatenate([np.arange(inst.first_triangle[i], inst.first_triangle[i] + inst.triangle_count[i])
                                for i in np.flatnonzero(baked)])
         need = (scene.areas[rows] * density[scene.instance[rows]] ** 2).sum() / settings.texel_size ** 2 / 0.5
         pack.resolution = 0 if np.sqrt(need) < 0.8 * settings.max_size else settings.max_size
     else:
-        # A first density from the surface's area alone (it fills FIRST_FILL of the atlas); _fit
-        # corrects it once from the charts that packing made.
+        # A first density from the surface's area alone (it fills FIRST_FILL of the atlas); _fit corrects it once
+        # from the charts that packing made.
         area = float(sum(scene.areas[inst.first_triangle[i]:inst.first_triangle[i] + inst.triangle_count[i]].sum()
-                         * density[i] ** 2
-                         for i in np.flatnonzero(baked))) / diag ** 2
+                         * density[i] ** 2 for i in np.flatnonzero(baked))) / diag ** 2
         pack.texels_per_unit = float(settings.resolution * np.sqrt(FIRST_FILL / area)) if area > 0 else 0.0
         pack.resolution = 0 if area > 0 else settings.resolution
     try:
@@ -381,12 +379,12 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 side0, ext = float(max(atlas.width, atlas.height)), _chart_extents(atlas) / d0
                 atlas = None
                 atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
-    return _collect(scene, atlas, baked, diag)
+    return _collect(scene, atlas, baked, diag, charted)
 
 
-def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
+def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float, charted: list | None = None) -> Atlas:
     """The Atlas of xatlas's last packing: each lightmapped instance's uvs, atlas and chart per
-    triangle (xatlas keeps the faces' order), and the export's vertices."""
+    triangle (xatlas keeps the faces' order), the export's vertices; charted: nets.join's input."""
     inst = scene.instances
     width, height = int(atlas.width), int(atlas.height)
     if width == 0 or height == 0:
@@ -394,7 +392,7 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
     n = scene.triangle_count
     uv = np.zeros((n, 3, 2), np.float32)
     tri_atlas = np.full(n, -1, np.int32)
-    tri_chart = np.full(n, -1, np.int32)
+    tri_chart, before = np.full(n, -1, np.int32), np.full(n, -1, np.int64)
     vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
     chart_base = 0
     for mesh_index, i in enumerate(np.flatnonzero(baked)):
@@ -411,6 +409,7 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
         charts = c_of_v.astype(np.int64)
         charts = np.where(charts == 0xFFFFFFFF, -1, charts)
         tri_chart[s:s + c] = np.where(charts[first] < 0, -1, charts[first] + chart_base)
+        before[s:s + c] = charted[mesh_index][2] if charted else -1  # its charts before the nets
         chart_base += int(charts.max()) + 1 if len(charts) else 0
         # The export's vertices: one per (source vertex, xatlas vertex) of the same faces.
         vmaps[i], idxs[i], vuvs[i], _ = _source_vertices(scene.corner_vertex[s:s + c], indices, uvs)
@@ -422,7 +421,8 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float) -> Atlas:
         tri_atlas[rows] = np.clip(tri_atlas[rows], 0, max(atlas.atlas_count - 1, 0))
     sizes = np.tile(np.array([[width, height]], np.int32), (max(atlas.atlas_count, 1), 1))
     return Atlas(uv=uv, atlas=tri_atlas, chart=tri_chart, sizes=sizes, vertex_map=vmaps, indices=idxs,
-                 vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag)
+                 vertex_uv=vuvs, reused=np.zeros(len(inst), bool), texels_per_metre=float(atlas.texels_per_unit) / diag,
+                 patch_group=tri_chart if charted is None else nets.patch_groups(tri_chart, before))
 
 
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
@@ -563,7 +563,7 @@ def _reuse(scene: Scene, settings: Settings):
         vmaps[i] = np.arange(inst.vertex_count[i], dtype=np.int32)
         idxs[i] = faces.astype(np.int32)
         vuvs[i] = vuv
-    return Atlas(uv=np.nan_to_num(scene.uv1), atlas=tri_atlas, chart=chart,
+    return Atlas(uv=np.nan_to_num(scene.uv1), atlas=tri_atlas, chart=chart, patch_group=chart,
                  sizes=np.array([[size, size]], np.int32), vertex_map=vmaps, indices=idxs, vertex_uv=vuvs,
                  reused=baked.copy(),
                  texels_per_metre=float(size * np.sqrt(uv_area[live].sum() / max(scene.areas[rows][live].sum(), 1e-300)))), ""
