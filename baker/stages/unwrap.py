@@ -428,7 +428,7 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float, charted: list 
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
 FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
 MARGINS_AT_MOST = 0.8  # charts whose margins alone fill more of one atlas than this go into several
-NETS = False  # charts joined into nets (stages.nets); off: patches straddle their creases (docs/design.md, "Packing")
+NETS = False  # charts joined into nets (stages.nets); off: a joined crease's texels read both faces (docs/design.md, "Packing")
 FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
