@@ -16,7 +16,6 @@ from lightbake.core.settings import Settings
 from lightbake.io.gltf_settings import read_lighting_settings
 from lightbake.rays.tracer import Tracer
 from lightbake.run.bake import bake
-from lightbake.run.modes import subset_lights
 from lightbake.stages import direct, surface
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
@@ -45,7 +44,7 @@ def _own_direct(result, names):
     scene = result.scene
     keep = np.array([n in names for n in scene.lights.names])
     assert keep.sum() == len(names)
-    only = dataclasses.replace(scene, lights=subset_lights(scene.lights, keep))
+    only = dataclasses.replace(scene, lights=scene.lights.subset(keep))
     tracer = Tracer(scene, 2, 1 << 16, surface.Surface(scene), 0)
     try:
         value, _ = direct.punctual(only, result.texels, tracer)

@@ -333,7 +333,6 @@ def test_a_fifth_overlapping_light_is_baked_whole_with_a_warning(tmp_path):
     direct light (stages.direct.punctual alone), to float64 rounding (the same rays and solve: only
     the texels' sum of punctual lights differs)."""
     from lightbake.io.gltf_settings import read_lighting_settings
-    from lightbake.run.modes import subset_lights
     from lightbake.stages import direct, surface
     from lightbake.stages.shadowmask_channels import nearest_lit_distance
     offsets = [(0, 0, 0), (-0.3, 0, 0.1), (0.2, 0.1, -0.3), (-0.1, -0.2, -0.2), (0.3, 0.1, 0.3)]
@@ -358,7 +357,7 @@ def test_a_fifth_overlapping_light_is_baked_whole_with_a_warning(tmp_path):
     assert defs["lamp4"] == {"mode": "baked"}
     assert sorted(defs[f"lamp{k}"]["shadowmask_channel"] for k in range(4)) == [0, 1, 2, 3]
     assert read_lighting_settings(doc, tmp_path / "sm" / "five.glb")[0].lights.mode_names()[4] == "baked"
-    only = dataclasses.replace(r.scene, lights=subset_lights(lights, np.arange(5) == 4))
+    only = dataclasses.replace(r.scene, lights=lights.subset(np.arange(5) == 4))
     tracer = Tracer(r.scene, 2, 1 << 16, surface.Surface(r.scene), 0)
     try:
         own, _ = direct.punctual(only, r.texels, tracer)

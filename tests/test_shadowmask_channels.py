@@ -18,7 +18,6 @@ from lightbake.stages.shadowmask_channels import (
     assign_channels,
     nearest_lit_distance,
     reach_radius,
-    subset,
 )
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "modes.glb"
@@ -216,7 +215,7 @@ def test_the_fixture_room_ceiling_lamp_and_what_nearest_means():
     it is 16 x 0.3 m, the whole 4 x 4 x 2.5 m room."""
     scene = load(FIXTURE)
     settings, _ = read_lighting_settings(scene.document, FIXTURE)
-    lights = subset(scene.lights, settings.lights.mode == SHADOWMASK)
+    lights = scene.lights.subset(settings.lights.mode == SHADOWMASK)
     assert lights.names == ["Ceiling lamp"]
     emissive = scene.materials.emission[scene.material].max(1) > 0
     every = nearest_lit_distance(lights, scene.positions)

@@ -60,6 +60,14 @@ class Lights:
     def __len__(self):
         return len(self.kind)
 
+    def subset(self, mask: np.ndarray) -> "Lights":
+        """The lights where mask (k,) bool is set, in their order."""
+        keep = np.flatnonzero(mask)
+        return Lights(names=[self.names[i] for i in keep], kind=self.kind[keep], position=self.position[keep],
+                      direction=self.direction[keep], intensity=self.intensity[keep], range=self.range[keep],
+                      inner_cone=self.inner_cone[keep], outer_cone=self.outer_cone[keep],
+                      spot_model=None if self.spot_model is None else self.spot_model[keep])
+
 
 @dataclass(frozen=True)
 class Instances:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def write_bytes(data: bytes, path: str | os.PathLike) -> None:
-    """Bytes at path (the shadowmask PNGs)."""
+    """Bytes at path (the shadowmask PNGs, write_json)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
@@ -22,12 +22,5 @@ def write_bytes(data: bytes, path: str | os.PathLike) -> None:
 def write_json(data: dict, path: str | os.PathLike, indent: int | None = None) -> None:
     """JSON at path; compact without indent. The probes' file, and run.report's report."""
     import json
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        text = json.dumps(data, indent=indent) if indent is not None else json.dumps(data, separators=(",", ":"))
-        tmp.write_text(text + "\n")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    text = json.dumps(data, indent=indent) if indent is not None else json.dumps(data, separators=(",", ":"))
+    write_bytes((text + "\n").encode(), path)  # json.dumps writes ASCII: the bytes write_text wrote

@@ -159,10 +159,7 @@ def _load(b: BakeState) -> None:
                       settings.light_mode)
     for w in scene.warnings:
         _warn(b, w)
-    light_settings, found = modes.read_light_settings(scene, settings)
-    for w in found:
-        _warn(b, w)
-    light_modes = modes.plan(scene, light_settings)
+    light_modes = modes.plan(scene)
     scene = modes.without_realtime(scene, light_modes)
     if isinstance(settings.sky, (str, os.PathLike)):
         scene = dataclasses.replace(scene, environment=environment_map.read_environment(settings.sky))
@@ -412,7 +409,7 @@ def _adaptive(b: BakeState) -> None:
     refined = adaptive.refine(b.scene, b.texels, b.patches, b.atlas, b.tracer, b.loaded.surface, g.texel_light,
                               dl.punctual, dl.variance, g.reflected, s.target, s.rays("emitter_samples"),
                               s.rays("gather_rays"), b.inputs.seeds.adaptive, budget=budget, denoise=s.denoise_on,
-                              hits=dl.hits, second=dl.second, cells=dl.cells)
+                              cells=dl.cells)
     b.gathered = dataclasses.replace(g, texel_light=refined.gathered, half_width=refined.half_width,
                                      adaptive=adaptive.summary(refined, b.texels, s.target))
 

@@ -20,7 +20,7 @@ def describe(path: str | Path, settings: Settings) -> dict:
     runs them (load, sides, unwrap, texels, patches: seconds where the light stages take minutes),
     so the atlases, texels and patches are the bake's own; the rays are estimated from them."""
     scene = load.load(path, settings.light_units, settings.animated, settings.object_rules, settings.light_mode)
-    light_modes = modes.plan(scene, modes.read_light_settings(scene, settings)[0])
+    light_modes = modes.plan(scene)
     if len(light_modes.shadowmask_lights()):  # the channels as the bake assigns them (no ray: cheap)
         light_modes = modes.assign(modes.without_realtime(scene, light_modes), light_modes)[0]
     seeds = Seeds.of(settings.seed)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 
-from lightbake.run import modes
 from lightbake.stages import ao as ao_stage
 from lightbake.stages import directional as directional_stage
 from lightbake.stages import probes as probes_stage
@@ -56,7 +55,7 @@ def directional(b) -> None:
     scene = b.scene
     in_lightmap = b.loaded.light_modes.direct_in_lightmap()
     if not in_lightmap.all():
-        scene = dataclasses.replace(scene, lights=modes.subset_lights(scene.lights, in_lightmap))
+        scene = dataclasses.replace(scene, lights=scene.lights.subset(in_lightmap))
     vectors = directional_stage.directional(scene, b.texels, b.patches, b.atlas, b.tracer, b.gathered.surface_value(),
                                             directional_stage.RAYS[q], directional_stage.EMITTER_SAMPLES[q],
                                             b.inputs.seeds.directional)

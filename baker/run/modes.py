@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -113,23 +112,11 @@ class LightModes:
                 for n, m, f, c, back in zip(self.names, self.mode, self.mode_from, channel, self.fell_back)]
 
 
-def read_light_settings(scene, settings) -> tuple:
-    """(core.lighting_settings.LightSettings, warnings) of the scene's lights: the one place a bake
-    takes its lights' modes. io.load read them with the scene (Scene.lighting: the extras, the
-    --settings rules and --light-mode for a light that says nothing) and put its warnings in
-    Scene.warnings, so there are none here; a Scene made without them (lighting None) is read
-    from its document with settings.light_mode."""
-    if scene.lighting is not None:
-        return scene.lighting.lights, []
-    from lightbake.io.gltf_nodes import walk_nodes
-    from lightbake.io.gltf_settings import read_lighting_settings
-    nodes = list(walk_nodes(scene.document, Path(scene.path)))
-    found, warnings = read_lighting_settings(scene.document, Path(scene.path), nodes, (), settings.light_mode)
-    return found.lights, warnings
-
-
-def plan(scene, lights) -> LightModes:
-    """The LightModes of the scene's lights from their LightSettings (read_light_settings)."""
+def plan(scene) -> LightModes:
+    """The LightModes of the scene's lights, from the LightSettings io.load read with the scene
+    (Scene.lighting: the extras, the --settings rules and --light-mode for a light that says
+    nothing; its warnings are in Scene.warnings): the one place a bake takes its lights' modes."""
+    lights = scene.lighting.lights
     if len(lights) != len(scene.lights) or list(lights.names) != list(scene.lights.names):
         raise RuntimeError(f"modes: the lighting settings list {len(lights)} lights {lights.names}, the scene "
                            f"{len(scene.lights)} {scene.lights.names}")
@@ -137,21 +124,11 @@ def plan(scene, lights) -> LightModes:
                       light=np.asarray(lights.light, np.int32), node=np.asarray(lights.node, np.int32))
 
 
-def subset_lights(lights, keep: np.ndarray):
-    """core.data.Lights with only the rows keep (k,) bool."""
-    keep = np.asarray(keep, bool)
-    return dataclasses.replace(
-        lights, names=[n for n, k in zip(lights.names, keep) if k], kind=lights.kind[keep],
-        position=lights.position[keep], direction=lights.direction[keep], intensity=lights.intensity[keep],
-        range=lights.range[keep], inner_cone=lights.inner_cone[keep], outer_cone=lights.outer_cone[keep],
-        spot_model=None if lights.spot_model is None else lights.spot_model[keep])
-
-
 def without_realtime(scene, modes: LightModes):
     """The scene the bake's stages see: its realtime lights left out (the same Scene where none is)."""
     if modes.kept.all():
         return scene
-    return dataclasses.replace(scene, lights=subset_lights(scene.lights, modes.kept))
+    return dataclasses.replace(scene, lights=scene.lights.subset(modes.kept))
 
 
 def lightmap_direct(direct_light, intensity: np.ndarray, in_lightmap: np.ndarray, emission: np.ndarray):
@@ -186,7 +163,7 @@ def assign(scene, light_modes: LightModes) -> tuple:
     the shadowmask lights of scene (the scene the stages see: realtime lights left out), their reach
     from the nearest surface each lights. warnings: one a light left without a channel, naming it."""
     from lightbake.stages import shadowmask_channels
-    lights = shadowmask_channels.subset(scene.lights, _rows_mask(scene, light_modes))
+    lights = scene.lights.subset(_rows_mask(scene, light_modes))
     channels, warnings = shadowmask_channels.assign_channels(
         lights, tuple(scene.bounds), shadowmask_channels.nearest_lit_distance(lights, receivers(scene)))
     return light_modes.with_channels(channels.channel), warnings
@@ -209,8 +186,7 @@ def shadowmask(texels, tracer, scene, light_modes: LightModes):
     a channel (stages.shadowmask.Shadowmask, over the shadowmask lights in shadowmask_lights'
     order, -1 channels skipped) from the texel's own samples, cast with the bake's tracer."""
     from lightbake.stages import shadowmask as shadowmask_stage
-    from lightbake.stages import shadowmask_channels
-    lights = shadowmask_channels.subset(scene.lights, _rows_mask(scene, light_modes))
+    lights = scene.lights.subset(_rows_mask(scene, light_modes))
     channel = light_modes.channel[light_modes.kept][light_modes.shadowmask_lights()]
     return shadowmask_stage.shadowmask(texels, tracer, lights, channel), lights, channel
 

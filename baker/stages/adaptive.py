@@ -137,16 +137,16 @@ def neighbours_agreeing(texels, atlas, region: np.ndarray, value: np.ndarray, st
 
 def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, punctual: np.ndarray,
            direct_variance: np.ndarray, reflected: np.ndarray, target: float, emitter_samples: int, gather_rays: int,
-           rng: np.random.Generator, budget: int | None = None, denoise: bool = True, hits: np.ndarray | None = None,
-           second=None, cells: np.ndarray | None = None) -> Refined:
+           rng: np.random.Generator, budget: int | None = None, denoise: bool = True,
+           cells: np.ndarray | None = None) -> Refined:
     """Rounds of more samples for the texels whose half-width is over target, while they pay and
     the budget lasts (see the module). punctual: (t, 3) the exact part of the direct light;
     direct_variance: (t, 3) the variance of the first pass's direct light; reflected: (q, 3) the
     patches' reflected radiosity, which the new gather rays' hits take; budget: the most rays the
-    rounds may cast (None: no bound); denoise: whether the lightmap stage denoises; hits, second:
-    unused (the first pass's indirect variance is gathered.std_error^2 less direct_variance: the
-    gather's, gather.indirect_mean_and_variance, which each round's pass takes too, over the
-    round's texels of each patch, and its direct light's pooled as run.bake pools the first's);
+    rounds may cast (None: no bound); denoise: whether the lightmap stage denoises (the first
+    pass's indirect variance is gathered.std_error^2 less direct_variance: the gather's,
+    gather.indirect_mean_and_variance, which each round's pass takes too, over the round's texels
+    of each patch, and its direct light's pooled as run.bake pools the first's);
     cells: (t, gather_rays) uint8 where each of the first pass's gather rays lies in its stratum
     (gather_rays_cast's cells_out; a square count): each round's gather rays then refine the
     strata of the texel's rays so far (gather_rays.Strata), else a round is a pass of its own."""
@@ -230,9 +230,9 @@ def refine(scene, texels, patches, atlas, tracer, surface, gathered: Gathered, p
             rate = max((d_rays + g_rays) / (len(rows) * ng), 1e-9)
             cast[0] += d_rays
             cast[1] += g_rays
-        _combine_round(patches, texels, order[samples[order] == 2 * ng], samples, ng, (new_d, new_var_d, new_i, own_i),
-                       (stoch_d, var_d, ind, var_i), pair_sums)
         refined = order[samples[order] == 2 * ng]
+        _combine_round(patches, texels, refined, samples, ng, (new_d, new_var_d, new_i, own_i),
+                       (stoch_d, var_d, ind, var_i), pair_sums)
         last_h[refined] = h[refined]
         if round_strata is not None and done_codes:
             rows_done = np.concatenate([r for r, _ in done_codes])

@@ -33,21 +33,25 @@ REFITS = 2  # nets made again, with a lower floor, at most this often when the u
 _OPTS = dict(nogil=True, cache=True, error_model="numpy")
 
 
-def charts_of(atlas, inputs: list, density: float) -> list:
+def charts_of(atlas, inputs: list, density: float, for_merge: bool = True) -> list:
     """xatlas's charts of each mesh of atlas (inputs: (add_mesh, unwrap.chart_input's arguments)
     in the order of its meshes), for merge: (uv (v, 2) in texels of this packing, faces (t, 3),
-    chart (t,), weld (v,), positions (v, 3) in the same texels) per mesh."""
+    chart (t,), weld (v,), positions (v, 3) in the same texels) per mesh. for_merge False: the uv
+    and faces alone (the rest None), for join without nets."""
     size = np.array([atlas.width, atlas.height], np.float64)
     out = []
     for m, (_, args) in enumerate(inputs):
         vmap, faces, uvs = atlas[m]
+        if not for_merge:
+            out.append((uvs.astype(np.float64) * size, faces.astype(np.int64), None, None, None))
+            continue
         _, chart_of_vertex = atlas.get_mesh_vertex_assignment(m)
         faces = faces.astype(np.int64)
         vmap = vmap.astype(np.int64)
         chart = chart_of_vertex.astype(np.int64)
         chart = np.where(chart == 0xFFFFFFFF, -1, chart)[faces[:, 0]] if len(faces) else np.zeros(0, np.int64)
         positions = np.asarray(args[0], np.float64)[vmap] * density
-        out.append((uvs.astype(np.float64) * size, faces, chart, _weld(args[0])[vmap], positions))
+        out.append((uvs.astype(np.float64) * size, faces, chart, weld_ids(args[0])[vmap], positions))
     return out
 
 
@@ -90,8 +94,9 @@ def patch_groups(chart: np.ndarray, before: np.ndarray) -> np.ndarray:
     return group
 
 
-def _weld(positions: np.ndarray) -> np.ndarray:
-    """(v,) int64 an id per distinct 3D position of positions (v, 3), welded as unwrap.chart_input welds."""
+def weld_ids(positions: np.ndarray) -> np.ndarray:
+    """(v,) int64 an id per distinct 3D position of positions (v, 3): positions within 2^-22 of the
+    mesh's diagonal are one (unwrap.chart_input's hard-angle normals and the nets' shared edges)."""
     v = np.asarray(positions, np.float64)
     if len(v) == 0:
         return np.zeros(0, np.int64)
@@ -398,6 +403,17 @@ def _unfold(uv, moved, faces, remap, vhead, vnext, g2, f1, f2, p0, p1, q0, q1, L
 
 
 @njit(**_OPTS)
+def _triangle_box(coords, faces, remap, f, tri):
+    """Face f's corners (through remap) from coords (n, 2) into tri (3, 2); returns their box
+    (lox, loy, hix, hiy)."""
+    for m in range(3):
+        w = _find(remap, faces[f, m])
+        tri[m, 0], tri[m, 1] = coords[w, 0], coords[w, 1]
+    return (min(tri[0, 0], tri[1, 0], tri[2, 0]), min(tri[0, 1], tri[1, 1], tri[2, 1]),
+            max(tri[0, 0], tri[1, 0], tri[2, 0]), max(tri[0, 1], tri[1, 1], tri[2, 1]))
+
+
+@njit(**_OPTS)
 def _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, hiy, clearance, snap, pos, near):
     """Why net g2, moved to `moved` (its box lox, loy, hix, hiy), may not join net g1: 3 where a
     triangle of each overlap, 4 where two that share no 3D point (nor are near in 3D, with near)
@@ -406,23 +422,11 @@ def _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, h
     b_tri = np.zeros((3, 2))
     fa = fhead[g1]
     while fa >= 0:
-        for m in range(3):
-            w = _find(remap, faces[fa, m])
-            a_tri[m, 0], a_tri[m, 1] = uv[w, 0], uv[w, 1]
-        alox = min(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
-        aloy = min(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
-        ahix = max(a_tri[0, 0], a_tri[1, 0], a_tri[2, 0])
-        ahiy = max(a_tri[0, 1], a_tri[1, 1], a_tri[2, 1])
+        alox, aloy, ahix, ahiy = _triangle_box(uv, faces, remap, fa, a_tri)
         if alox - clearance < hix and lox < ahix + clearance and aloy - clearance < hiy and loy < ahiy + clearance:
             fb = fhead[g2]
             while fb >= 0:
-                for m in range(3):
-                    w = _find(remap, faces[fb, m])
-                    b_tri[m, 0], b_tri[m, 1] = moved[w, 0], moved[w, 1]
-                blox = min(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
-                bloy = min(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
-                bhix = max(b_tri[0, 0], b_tri[1, 0], b_tri[2, 0])
-                bhiy = max(b_tri[0, 1], b_tri[1, 1], b_tri[2, 1])
+                blox, bloy, bhix, bhiy = _triangle_box(moved, faces, remap, fb, b_tri)
                 if alox - clearance < bhix and blox < ahix + clearance and aloy - clearance < bhiy \
                         and bloy < ahiy + clearance:
                     share = False
@@ -444,14 +448,13 @@ def _clash(uv, moved, faces, remap, weld, fhead, fnext, g1, g2, lox, loy, hix, h
 @njit(**_OPTS)
 def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pairs_at_most, pos, near, margin, saving):
     """The greedy joining (see merge); uv is changed in place. Returns (vertex remap (v,), each
-    chart's group (n_charts,), joins made)."""
+    chart's group (n_charts,), stats: the refusals by reason and the joins made)."""
     nv = uv.shape[0]
     parent = np.arange(n_charts)
     remap = np.arange(nv)
     fhead, ftail, fnext, fcount, vhead, vtail, vnext, box = _chart_lists(uv, faces, chart, n_charts)
     moved = np.zeros((nv, 2))
     snap = 1e-6 * max(clearance, 1e-30) + 1e-9
-    joins = 0
     stats = np.zeros(6, np.int64)  # refused for: pair count, length, no third corner, overlap, clearance; joined
     for r in range(candidates.shape[0]):
         f1, f2 = candidates[r, 0], candidates[r, 1]
@@ -513,7 +516,6 @@ def _join(uv, faces, chart, weld, candidates, n_charts, clearance, tolerance, pa
         vnext[vtail[g1]] = vhead[g2]
         vtail[g1] = vtail[g2]
         fcount[g1] += fcount[g2]
-        joins += 1
         stats[5] += 1
     for v in range(nv):
         remap[v] = _find(remap, v)

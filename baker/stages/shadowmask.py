@@ -88,7 +88,7 @@ def light_visibility(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray, orig
 
 
 def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarray) -> Shadowmask:
-    """Visibility of the k lights (the shadowmask lights alone, e.g. shadowmask_channels.subset)
+    """Visibility of the k lights (the shadowmask lights alone, e.g. Lights.subset)
     at every texel, light j into column channel[j] (assign_channels' channel; lights at -1 are
     skipped: they fall back to baked). Two lights sharing a channel is refused (ValueError): the
     caller's channel assignment is wrong."""

@@ -243,15 +243,6 @@ def nearest_lit_distance(lights: Lights, triangles: np.ndarray) -> np.ndarray:
     return out
 
 
-def subset(lights: Lights, mask: np.ndarray) -> Lights:
-    """The lights where mask (k,) bool is set (e.g. the shadowmask ones), in their order."""
-    keep = np.flatnonzero(mask)
-    model = None if lights.spot_model is None else lights.spot_model[keep]
-    return Lights(names=[lights.names[i] for i in keep], kind=lights.kind[keep], position=lights.position[keep],
-                  direction=lights.direction[keep], intensity=lights.intensity[keep], range=lights.range[keep],
-                  inner_cone=lights.inner_cone[keep], outer_cone=lights.outer_cone[keep], spot_model=model)
-
-
 def _closest_points(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """(n, 3) the point of each triangle (n, 3, 3) nearest p (3,) (Ericson, Real-Time Collision
     Detection, 5.1.5, by regions, whole arrays at once)."""

@@ -108,10 +108,7 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None =
     t = len(f)
     if t == 0:
         return v.astype(np.float32), f.astype(np.uint32), np.zeros_like(v, np.float32)
-    lo, hi = v.min(0), v.max(0)
-    d = float(np.linalg.norm(hi - lo)) or 1.0
-    _, weld = np.unique(np.round((v - lo) / d * (1 << 22)).astype(np.int64), axis=0, return_inverse=True)
-    weld = weld.reshape(-1)
+    weld = nets.weld_ids(v)
     p = v[f]
     cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     area = np.linalg.norm(cross, axis=1)
@@ -363,7 +360,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
             if not uv_meshes[0]:
                 # xatlas charts meshes anew at every generate() (most of its time: 4.5 of 4.9 s on
                 # the Sponza-size interior): the charts of this one are packed again as UV meshes
-                uv_meshes[0] = nets.join(inputs, nets.charts_of(atlas, inputs, d0), d0, None)
+                uv_meshes[0] = nets.join(inputs, nets.charts_of(atlas, inputs, d0, for_merge=False), d0, None)
             atlas = None
             atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
             for attempt in range(nets.REFITS + 1 if charted else 0):

@@ -57,17 +57,8 @@ def match_loops(loop_position, loop_normal, loop_uv0, positions, normals, uv0):
         loop_keys = _keys(loop_position[todo], quantum)
         for j, k in zip(todo, loop_keys):
             cands = table.get(k)
-            if not cands:
-                continue
-            c = np.asarray(cands)
-            score = np.zeros(len(c))
-            if normals is not None and loop_normal is not None:
-                score += ((normals[c] - loop_normal[j]) ** 2).sum(axis=1)
-            if uv0 is not None and loop_uv0 is not None:
-                score += ((uv0[c] - loop_uv0[j]) ** 2).sum(axis=1)
-            best = int(np.argmin(score))
-            if score[best] <= MATCH_TOLERANCE:
-                result[j] = c[best]
+            if cands:
+                result[j] = _fits(normals, uv0, loop_normal, loop_uv0, cands, j)
     return result
 
 
