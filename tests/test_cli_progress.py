@@ -36,7 +36,7 @@ def test_progress_json_is_one_event_per_line_in_stage_order(tmp_path, capsys):
     order = [STAGE_NAMES.index(s) for s in starts if s != "gather"]
     assert order == sorted(order)
     assert any(e["done"] is not None and e["unit"] == "rays" for e in events)  # rays counted somewhere
-    assert all(not x.startswith("{") for x in other)
+    assert not any('"stage"' in x for x in other)  # no event written into another line
     assert out.is_file()
 
 

@@ -76,14 +76,21 @@ def test_a_cube_unfolds_into_one_net_without_stretch_or_overlap():
 def test_parts_of_a_net_that_share_no_point_keep_the_clearance(clearance):
     """Every pair of triangles of one net that share no 3D position is at least `clearance` apart
     in uv (checked by the slow reference distance). At 1.5 (more than a face) a cube's opposite
-    faces cannot both be in one net, so there are at least two."""
+    faces cannot both be in one net: the cube stays in 4 nets, whose triangles all share a point
+    with each other (no pair to check); at 0.5 one net holds pairs that share none, and each is
+    checked."""
     uv, faces, chart, weld, _ = _cube_charts()
     out_uv, out_faces, out_chart, stats = nets.merge(uv, faces, chart, weld, clearance=clearance)
+    checked = 0
     for i in range(12):
         for j in range(i + 1, 12):
             if out_chart[i] == out_chart[j] and not set(weld[faces[i]]) & set(weld[faces[j]]):
                 assert _triangle_distance(out_uv[out_faces[i]], out_uv[out_faces[j]]) >= clearance - 1e-9
-    assert (len(np.unique(out_chart)) >= 2) == (clearance > 1)
+                checked += 1
+    if clearance > 1:
+        assert len(np.unique(out_chart)) == 4
+    else:
+        assert checked > 0
     assert _covered_twice(out_uv, out_faces) == 0
 
 
@@ -93,7 +100,9 @@ def test_near_parts_facing_the_same_way_need_no_clearance_but_opposite_sides_do(
     the cube stays in two nets or more, while adjacent-facing parts are joined as before."""
     uv, faces, chart, weld, positions = _cube_charts()
     _, _, out_chart, _ = nets.merge(uv, faces, chart, weld, 1.5, positions)
-    assert len(np.unique(out_chart)) >= 2
+    _, _, apart, _ = nets.merge(uv, faces, chart, weld, 1.5)
+    # with positions: two nets of six triangles; without, the clearance keeps four
+    assert len(np.unique(out_chart)) == 2 < len(np.unique(apart)) == 4
     for i in range(12):
         for j in range(12):
             normal = [np.cross(*(positions[faces[k]][1:] - positions[faces[k]][0])) for k in (i, j)]

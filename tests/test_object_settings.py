@@ -239,7 +239,7 @@ def test_scale_two_gives_the_floor_twice_the_density(bakes):
     ref, _ = bakes["default"]
     ratio = _density(res.scene, res.atlas, "Floor") / _density(res.scene, res.atlas, "Block")
     ref_ratio = _density(ref.scene, ref.atlas, "Floor") / _density(ref.scene, ref.atlas, "Block")
-    assert abs(ratio / ref_ratio - 2.0) < 0.15 * 2.0, (ratio, ref_ratio)
+    assert abs(ratio / ref_ratio - 2.0) < 1e-3 * 2.0, (ratio, ref_ratio)  # float32 uvs: measured 1.9999994
     assert max(res.atlas.sizes[0]) <= SETTINGS["resolution"]
     # The floor held most of the atlas already (33.6 of 37.6 m^2): the block is what gives way, its
     # share going from 4 / 37.6 to 4 / (4 x 33.6 + 4) of the atlas, about a quarter as many texels.
@@ -381,7 +381,8 @@ def test_the_blender_fixtures_settings_reach_load_the_ray_scene_and_the_unwrap()
     for i, n in enumerate(names):
         assert (atlas.vertex_map[i] is None) == (n in ("Chair", "Chair back")), n
         assert (atlas.atlas[scene.instance == i] >= 0).all(), n  # every instance keeps its charts
-    assert abs(_density(scene, atlas, "Floor") / _density(scene, atlas, "Back") - 2.0) < 0.15 * 2.0
+    # flat charts, one-pass unwrap: exact but for float32 uvs (measured 1.99999983)
+    assert abs(_density(scene, atlas, "Floor") / _density(scene, atlas, "Back") - 2.0) < 1e-3 * 2.0
 
 
 def test_scale_holds_in_the_two_step_unwrap(tmp_path, monkeypatch):

@@ -178,10 +178,11 @@ def test_layers_are_drawn_weighted(layered, ctx):
     """--layer weights: the image is linear in them (day + night = both at 1, day x 2 = twice
     day, within half-float rounding: each image's samples and its resolved copy are rounded to
     half floats, 2^-11 each, so the three terms' errors add to at most 2^-9 of the larger side),
-    night / day is 0.7 / 0.3 and both at 1
-    is the plain lightmap within the 8-bit layers' rounding (each an sRGB PNG: half a level is
-    under 1% of a texel's value above 5% of the layer's peak; 3% on the mean of the lit pixels,
-    which also holds the emitter, unweighted); a weight for a layer the file lacks is refused."""
+    night / day is 0.7 / 0.3 and both at 1 is the plain lightmap, within the same half-float
+    bound on the sums over the lit pixels: the layers are 0.3 and 0.7 of the lightmap and each
+    8-bit texture is its layer over its own peak, so all three PNGs hold the same bytes and the
+    8-bit rounding cancels (measured: the ratio off by 1.2e-7, the means equal); a weight for a
+    layer the file lacks is refused."""
     plain = _render_layers(ctx, layered, None)
     day, night = _render_layers(ctx, layered, {"night": 0.0}), _render_layers(ctx, layered, {"day": 0.0})
     both = _render_layers(ctx, layered, {"day": 1.0, "night": 1.0})
@@ -191,8 +192,8 @@ def test_layers_are_drawn_weighted(layered, ctx):
     assert np.all(np.abs(day[lit] + night[lit] - both[lit]) <= 2.0 ** -9 * both[lit] + 1e-6)
     assert np.all(np.abs(twice[lit] - 2 * day[lit]) <= 2.0 ** -9 * twice[lit] + 1e-6)
     ratio = night[lit].sum() / day[lit].sum()
-    assert abs(ratio - 0.7 / 0.3) < 0.03 * 0.7 / 0.3, ratio
-    assert abs(both[lit].mean() / plain[lit].mean() - 1) < 0.03
+    assert abs(ratio - 0.7 / 0.3) <= 2.0 ** -9 * 0.7 / 0.3, ratio
+    assert abs(both[lit].mean() / plain[lit].mean() - 1) <= 2.0 ** -9
     with pytest.raises(vscene.ViewerError, match="no such light layer"):
         Renderer(ctx, vscene.read(layered), layers={"dusk": 1.0})
 
