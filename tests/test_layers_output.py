@@ -2,6 +2,7 @@
 layer OUT_lightmapK_LAYER.exr and an 8-bit sRGB texture, each lightmapped material's
 extras.lightbake.layers, on a real bake re-exported with a split of its lightmap."""
 
+import dataclasses
 import io
 from pathlib import Path
 
@@ -161,3 +162,25 @@ def test_a_layer_name_that_is_not_a_string_is_exit_2_naming_the_light_and_key(tm
     assert len(err) == 1 and "'Ceiling lamp'" in err[0] and "extras.lightbake.layer" in err[0], err
     assert "not a string" in err[0]
     assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_a_denoised_layers_bake_gathers_each_basis_once(tmp_path, monkeypatch):
+    """With denoising, the bases' gathers serve both their denoising and the layers' sums: one
+    pass of relight.basis_gathers, each basis once (there were two), and the layers still sum to
+    the bake's gathered value as in the undenoised test above (the same bound)."""
+    from lightbake.stages import relight
+    passes, bases = [], []
+    original = relight.basis_gathers
+
+    def counted(*args, **kwargs):
+        passes.append(1)
+        for g in original(*args, **kwargs):
+            bases.append(1)
+            yield g
+
+    monkeypatch.setattr(relight, "basis_gathers", counted)
+    r = bake(MODES, tmp_path / "o.glb", dataclasses.replace(LAYERS, denoise=True))
+    assert r.report["denoised"] and [x["name"] for x in r.report["layers"]] == ["night", "day"]
+    assert len(passes) == 1 and len(bases) == 1 + 3 + 1  # the rest, 3 kept lights, the bulb's glow
+    value = r.gathered.value
+    assert np.abs(sum(r.layers.value) - value).max() <= 1e-12 * value.max()

@@ -429,13 +429,14 @@ def _lightmap(b: BakeState) -> None:
     settings, sv = b.settings, b.solved
     samples = noise_samples(b.scene, settings)
     filtered = None
+    # --layers: the bases' gathers summed per layer as the denoising below passes through them
+    sums = relightable.layer_sums(b) if settings.layers and sv.bases is not None else None
     if sv.bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
         if sv.bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
-            dl = b.direct.direct_light
-            texel_bases = relight_stage.lightmap_bases(sv.direct_bases, b.loaded.light_modes.direct_in_lightmap())
-            sv = dataclasses.replace(sv, bases=dataclasses.replace(sv.bases, images=relight_stage.denoised_images(
-                b.texels, b.patches, b.atlas, dl, b.form_factors, texel_bases, sv.bases.radiosity, b.scene.sky,
-                settings.patch_texels, relight_stage.direct_variances(dl), samples)))
+            gathers = relightable.basis_gathers(b, relight_stage.direct_variances(b.direct.direct_light))
+            images = relight_stage.denoised_images(b.texels, b.patches, b.atlas,
+                                                   sums.tally(gathers) if sums else gathers, samples)
+            sv = dataclasses.replace(sv, bases=dataclasses.replace(sv.bases, images=images))
             b.solved = sv
         filtered = relight_stage.combine_images(sv.weights, sv.bases.images)
     g = b.gathered.texel_light
@@ -443,7 +444,7 @@ def _lightmap(b: BakeState) -> None:
                                    b.patches.texel_region, filtered, g.std_error, samples)
     b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
     if settings.layers:
-        b.outputs = dataclasses.replace(b.outputs, layers=relightable.layers(b, samples))
+        b.outputs = dataclasses.replace(b.outputs, layers=relightable.layers(b, samples, sums))
     if b.cache.store and sv.bases is not None and not sv.bases_from_cache:
         b.cache.store.put("relight", b.cache.relight_key, sv.bases)
 

@@ -98,30 +98,69 @@ def basis_layers(b) -> np.ndarray:
     return np.concatenate([[0], light_layer, material_layer]).astype(np.int32)
 
 
-def layers(b, samples: int) -> Layers:
+class LayerSums:
+    """Per light layer (t, 3) float64, the bases' gathered texel values summed with their weights
+    (the layers' values before denoising), filled as the bases' gathers pass through `tally`, so
+    that one pass of relight.basis_gathers serves both the bases' denoising and the layers.
+    layer_of: basis_layers' (1 + k + e,) layer of each basis; weights: the bases' weights."""
+
+    def __init__(self, layer_of: np.ndarray, weights: list, texels: int, layers: int):
+        self.layer_of, self.weights = layer_of, weights
+        self.value = [np.zeros((texels, 3)) for _ in range(layers)]
+        self.complete = False
+
+    def tally(self, gathers):
+        """The gathers (an iterable of each basis's Gathered, in basis order) passed on unchanged,
+        each added to its layer's sum with its weight on the way."""
+        count = 0
+        for layer, w, g in zip(self.layer_of, self.weights, gathers):
+            self.value[layer] += g.value * np.asarray(w, np.float64)
+            count += 1
+            yield g
+        self.complete = count == len(self.layer_of)
+
+
+def layer_sums(b) -> LayerSums:
+    """An empty LayerSums for the bake's bases and layers (--layers with bases)."""
+    names = b.scene.lighting.layers if b.scene.lighting is not None else (DEFAULT_LAYER,)
+    return LayerSums(basis_layers(b), b.solved.weights, len(b.texels), len(names))
+
+
+def basis_gathers(b, variances: list | None = None):
+    """relight.basis_gathers of the bake's bases: each basis's direct light in the lightmap (the
+    light modes' direct_in_lightmap) plus its own final gather, one basis at a time."""
+    dl = b.direct.direct_light
+    direct = relight_stage.lightmap_bases(relight_stage.direct_bases(dl.parts),
+                                          b.loaded.light_modes.direct_in_lightmap())
+    return relight_stage.basis_gathers(b.texels, b.patches, dl, b.form_factors, direct, b.solved.bases.radiosity,
+                                       b.scene.sky, b.settings.patch_texels, variances)
+
+
+def layers(b, samples: int, sums: LayerSums | None = None) -> Layers:
     """The bake's light layers (--layers): per layer, relight.combine of the bases in it (their
-    texel values from relight.basis_gathers, their images from the bases' denoised images where
-    the bake denoised them apart), run after the lightmap step; samples: lightmap.noise_band's.
-    Without bases (nothing to keep apart) the one default layer is the bake's lightmap."""
-    scene, sv, settings = b.scene, b.solved, b.settings
+    texel values: sums, where the bases' denoising already tallied them, else one pass of
+    basis_gathers here; their images from the bases' denoised images where the bake denoised them
+    apart), run after the lightmap step; samples: lightmap.noise_band's. Without bases (nothing to
+    keep apart) the one default layer is the bake's lightmap."""
+    scene, sv = b.scene, b.solved
     names = scene.lighting.layers if scene.lighting is not None else (DEFAULT_LAYER,)
-    region = b.patches.texel_region
     if sv.bases is None:
         value = b.gathered.texel_light.value
         return Layers(names=[names[0]], lights=[[]], materials=[[]], other=[True], value=[value],
                       images=[list(b.outputs.lightmaps.images)])
     dl = b.direct.direct_light
-    modes = b.loaded.light_modes
-    direct = relight_stage.lightmap_bases(relight_stage.direct_bases(dl.parts), modes.direct_in_lightmap())
-    layer_of = basis_layers(b)
+    direct = relight_stage.lightmap_bases(relight_stage.direct_bases(dl.parts),
+                                          b.loaded.light_modes.direct_in_lightmap())
     _warn_emission_left_in_the_rest(b, names)
-    value = [np.zeros((len(b.texels), 3)) for _ in names]
-    for layer, w, g in zip(layer_of, sv.weights, relight_stage.basis_gathers(
-            b.texels, b.patches, dl, b.form_factors, direct, sv.bases.radiosity, scene.sky, settings.patch_texels)):
-        value[layer] += g.value * np.asarray(w, np.float64)
+    if sums is None or not sums.complete:
+        sums = layer_sums(b)
+        for _ in sums.tally(basis_gathers(b)):
+            pass
+    layer_of, value = sums.layer_of, sums.value
     light_names = list(scene.lights.names)
     materials = [scene.materials.names[m] for m in dl.parts.emissive_materials]
     k = len(light_names)
+    region = b.patches.texel_region
     rows = []  # (name, lights, materials, other, value, images) of each layer holding anything
     for i, name in enumerate(names):
         members = np.flatnonzero(layer_of == i)

@@ -161,16 +161,16 @@ def basis_gathers(texels, patches, dl, ff, direct: list, radiosity: list, sky: n
         yield gather.gather(texels, patches, part, b, sky, indirect, patch_texels)
 
 
-def denoised_images(texels, patches, atlas, dl, ff, direct: list, radiosity: list, sky: np.ndarray,
-                    patch_texels: int, variances: list, samples: int) -> list:
-    """Per basis, its lightmap (direct plus its own final gather: basis_gathers) as images,
-    denoised within its own standard errors (variances: direct_variances, and the basis's final
-    gather's; samples: the fewest samples a texel they were estimated from, lightmap.noise_band)."""
+def denoised_images(texels, patches, atlas, gathers, samples: int) -> list:
+    """Per basis, its lightmap as images, denoised within its own standard errors. gathers: each
+    basis's core.data.Gathered in basis order (basis_gathers with direct_variances, so that each
+    std_error holds the direct light's noise too; an iterable: a basis at a time); samples: the
+    fewest samples a texel they were estimated from (lightmap.noise_band)."""
     out = []
-    for g in basis_gathers(texels, patches, dl, ff, direct, radiosity, sky, patch_texels, variances):
+    band = lightmap.noise_band(samples)
+    for g in gathers:
         imgs, cov, charts = lightmap.images(texels, atlas, g.value, patches.texel_region)
         sigmas = lightmap.images(texels, atlas, g.std_error, patches.texel_region)[0]
-        band = lightmap.noise_band(samples)
         out.append([lightmap.denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)])
     return out
 
