@@ -182,6 +182,11 @@ OPTIONS = [
     (_GEOMETRY, ("--padding",), dict(type=int, default=DEFAULTS.padding,
                                      help="texels between charts' bilinear footprints (the texels filtering reads); 0: they "
                                           f"touch, never overlap (default {DEFAULTS.padding})"), True),
+    (_GEOMETRY, ("--join-creases",), dict(
+        action="store_true",
+        help="join the charts across hard edges into nets (a box unfolds as one chart, a cylinder's caps hang off its "
+             "side): up to a third more texels at low resolutions on props of boxes and cylinders, and the texels along "
+             "a joined crease mix both faces' light (off by default)"), True),
     (_GEOMETRY, ("--patch-size",), dict(type=int, default=DEFAULTS.patch_texels,
                                         help=f"patch side in texels (default {DEFAULTS.patch_texels})"), True),
     (_GEOMETRY, ("--unwrap",), dict(action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists"),

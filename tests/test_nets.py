@@ -1,5 +1,7 @@
 """stages.nets: xatlas's charts joined along shared edges by rigid unfolding (issue 26)."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -255,3 +257,30 @@ def test_where_the_fit_keeps_landing_under_the_nets_floor_the_charts_stay_as_xat
     assert pairs == len(np.unique(plain.chart)) == len(np.unique(fell_back.chart))
     assert len(np.unique(plain.chart)) > 1000  # the helmet's 1,272 charts: none joined
     assert (fell_back.patch_group == fell_back.chart).all()
+
+
+def test_join_creases_turns_the_nets_on_for_one_bake(tmp_path, capsys):
+    """`--join-creases` (Settings.join_creases; unwrap.NETS stays off): the helmet stand-in at 256
+    goes from 44.4% of its atlas inside charts to 57.7% (28,777 -> 37,151 texels, measured: the
+    packer is deterministic), in `lightbake info` and in a bake's report alike; the report's
+    settings say so, and the cache keys the geometry by it (a bake with nets is not a bake
+    without). The bounds sit between the two figures, so that a flag that did nothing fails."""
+    from lightbake.cli.main import main
+    from lightbake.run import cache
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    reports = {}
+    for flags in ([], ["--join-creases"]):
+        out = tmp_path / ("joined" if flags else "plain") / "helmet.glb"
+        assert main(["bake", str(path), "-o", str(out), "--resolution", "256", "--quality", "draft", *flags]) == 0
+        reports[bool(flags)] = json.loads(out.with_suffix(".report.json").read_text())
+    plain, joined = reports[False], reports[True]
+    assert joined["settings"]["join_creases"] is True and plain["settings"]["join_creases"] is False
+    assert len(joined["lightmaps"]) == len(plain["lightmaps"]) == 1
+    assert plain["lightmaps"][0]["used"] < 0.5 < 0.55 < joined["lightmaps"][0]["used"]
+    assert joined["texels"] >= 1.2 * plain["texels"]
+    capsys.readouterr()
+    assert main(["info", str(path), "--resolution", "256", "--join-creases"]) == 0
+    assert f"{100 * joined['lightmaps'][0]['used']:.1f}%" in capsys.readouterr().out
+    s = load.load(path)
+    assert cache.geometry_key(s, Settings()) != cache.geometry_key(s, Settings(join_creases=True))

@@ -42,6 +42,7 @@ class Settings:
     resolution: int = 256  # atlas size to fit when texel_size is None
     max_size: int = 4096  # largest atlas side; more atlases are made beyond it
     padding: int = 0  # texels between charts' bilinear footprints (unwrap.xatlas_padding)
+    join_creases: bool = False  # xatlas's charts joined into nets across hard edges (stages.nets; unwrap.NETS)
     patch_texels: int = 4  # a patch is at most patch_texels x patch_texels texels of one chart
     form_factors: str = "montecarlo"
     ff_rays: int | None = None  # override of the quality preset

@@ -37,7 +37,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 # 5: Atlas.patch_group; 4: Texels.across; 3: lightbake.* types (DirectParts); 2: bases denoised within their noise
 VERSION = b"lightbake-cache-5"
-SHAPING = ("texel_size", "resolution", "max_size", "padding", "patch_texels", "form_factors", "force_unwrap", "seed")
+SHAPING = ("texel_size", "resolution", "max_size", "padding", "join_creases", "patch_texels", "form_factors", "force_unwrap", "seed")
 
 
 def _h(*parts) -> "hashlib._Hash":

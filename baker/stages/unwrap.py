@@ -336,7 +336,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
     charted, floor, n = None, 1.0, settings.resolution
-    if NETS and not uv_meshes[0] and atlas.chart_count > 0:
+    if (NETS or settings.join_creases) and not uv_meshes[0] and atlas.chart_count > 0:
         # xatlas's charts joined into nets (stages.nets), then packed as UV meshes at the same density
         d = float(pack.texels_per_unit)
         charted = nets.charts_of(atlas, inputs, d)
@@ -425,7 +425,9 @@ def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float, charted: list 
 FIRST_FILL = 0.5  # the first packing's density: the charts' area fills this share of resolution^2
 FIT_MARGIN = 0.97  # the corrected density aims at this share of resolution a side
 MARGINS_AT_MOST = 0.8  # charts whose margins alone fill more of one atlas than this go into several
-NETS = False  # charts joined into nets (stages.nets); off: a joined crease's texels read both faces (docs/design.md, "Packing")
+# Charts joined into nets (stages.nets) in every unwrap, whatever Settings.join_creases says (benchmarks and tests
+# set it). Off by default: a joined crease's texels read both faces' light (docs/design.md, "Packing").
+NETS = False
 FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
