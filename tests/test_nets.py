@@ -284,3 +284,22 @@ def test_join_creases_turns_the_nets_on_for_one_bake(tmp_path, capsys):
     assert f"{100 * joined['lightmaps'][0]['used']:.1f}%" in capsys.readouterr().out
     s = load.load(path)
     assert cache.geometry_key(s, Settings()) != cache.geometry_key(s, Settings(join_creases=True))
+
+
+def test_join_creases_says_where_it_cannot_apply(tmp_path, monkeypatch):
+    """Where the unwrap cannot join charts it says so in the bake's warnings: a scene whose own
+    TEXCOORD_1 is reused (no charts are made), and one charted in two steps (--cache on a scene
+    of unwrap.TWO_STEP_TRIANGLES or more: charts without 3D edges); without the flag, no note."""
+    from lightbake import fixtures
+    from lightbake.run.bake import bake
+    lit = tmp_path / "lit" / "cornell.glb"
+    bake(fixtures.CORNELL_BOX, lit, Settings(quality="draft", resolution=32))
+    notes = []
+    unwrap.unwrap(load.load(lit), Settings(resolution=32, join_creases=True), notes)
+    assert any("--join-creases is not applied" in n and "TEXCOORD_1 is reused" in n for n in notes)
+    monkeypatch.setattr(unwrap, "TWO_STEP_TRIANGLES", 1)
+    scene = load.load(fixtures.CORNELL_BOX)
+    for flag in (True, False):
+        notes = []
+        unwrap.unwrap(scene, Settings(resolution=32, join_creases=flag, cache=str(tmp_path / "cache")), notes)
+        assert any("--join-creases is not applied" in n and "--cache" in n for n in notes) == flag

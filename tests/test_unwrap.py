@@ -9,7 +9,7 @@ from lightbake.core.settings import Settings
 from lightbake.fixtures import analytic
 from lightbake.io import load
 from lightbake.rays import raster
-from lightbake.stages import unwrap
+from lightbake.stages import existing_uvs, unwrap
 
 
 def _uv_area(uv):
@@ -23,7 +23,7 @@ def test_xatlas_unwrap_covers_every_triangle_without_overlap():
     assert 0 <= a.uv.min() and a.uv.max() <= 1
     assert (_uv_area(a.uv.astype(np.float64)) > 0).all()
     w, h = a.sizes[0]
-    assert unwrap.overlap_fraction(a.uv.astype(np.float64), int(w), int(h)) == 0.0
+    assert existing_uvs.overlap_fraction(a.uv.astype(np.float64), int(w), int(h)) == 0.0
 
 
 def test_texel_size_sets_world_density():

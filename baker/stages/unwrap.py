@@ -4,8 +4,8 @@ xatlas unwraps the world-space triangles of every primitive instance, so that te
 world metres and a mesh used by several nodes gets lightmap space of its own per instance. With
 `texel_size` set, xatlas packs at that density into atlases of at most `max_size` texels a side
 (several when one would be larger); without it, everything is fitted into one atlas of
-`resolution` texels. An existing TEXCOORD_1 is reused when every instance has one that lies in
-[0, 1] and no two triangles cover the same texel centre, unless `force_unwrap`.
+`resolution` texels. An existing TEXCOORD_1 is reused (stages.existing_uvs) when every instance
+has one that lies in [0, 1] and no two triangles cover the same texel centre, unless `force_unwrap`.
 """
 
 from __future__ import annotations
@@ -16,13 +16,12 @@ import logging
 import numpy as np
 import xatlas
 
-from lightbake.core import isolate, tolerances
+from lightbake.core import isolate
 from lightbake.core.data import Atlas, Scene
 from lightbake.core.errors import BakeError
 from lightbake.core.settings import Settings
-from lightbake.rays import raster
 from lightbake.rays.raster import cross2 as _cross2
-from lightbake.stages import nets
+from lightbake.stages import existing_uvs, nets
 
 log = logging.getLogger(__name__)
 STAGE = "unwrap"
@@ -32,12 +31,15 @@ def unwrap(scene: Scene, settings: Settings, notes: list | None = None) -> Atlas
     """notes: a list that receives a line for each xatlas crash survived (core.isolate: xatlas
     runs in a forked child, and again if that crashes)."""
     if not settings.force_unwrap:
-        atlas, why = _reuse(scene, settings)
+        atlas, why = existing_uvs.atlas(scene, settings, _lightmapped(scene))
         if atlas is not None:
             log.info("unwrap: reusing TEXCOORD_1 of every primitive")
             if notes is not None and (density_scale(scene) != 1).any():
                 notes.append("unwrap: a node's scale setting is not applied: every primitive's own TEXCOORD_1 is reused "
                              "(--unwrap unwraps anew at the scaled density)")
+            if notes is not None and settings.join_creases:
+                notes.append("unwrap: --join-creases is not applied: every primitive's own TEXCOORD_1 is reused "
+                             "(--unwrap unwraps anew)")
             return without_lightmap(scene, atlas)
         log.info("unwrap: %s; unwrapping with xatlas", why)
     atlas, inner = isolate.run(STAGE, "xatlas", _noted_xatlas, scene, settings, notes=notes)
@@ -293,6 +295,9 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     density = density_scale(scene)  # (p,) a node's `scale`: its share of the atlas goes by area x scale^2
     two_step = bool(settings.cache) and int(inst.triangle_count[baked].sum()) >= TWO_STEP_TRIANGLES
     inputs = _inputs(scene, settings, baked, density, two_step, notes)
+    if two_step and settings.join_creases and notes is not None:
+        notes.append(f"unwrap: --join-creases is not applied: with --cache a scene of {TWO_STEP_TRIANGLES} or more "
+                     "triangles is charted mesh by mesh, and those charts carry no 3D edges to join")
     holder = []  # the one xatlas.Atlas alive
     uv_meshes = [two_step]  # the inputs are charts (add_uv_mesh), not meshes
 
@@ -370,6 +375,9 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 # the fit went under the density the nets' clearance was set for: nets again with a
                 # lower floor, and after nets.REFITS of those, xatlas's charts as they are
                 floor = grown / nets.GROWTH_MARGIN if attempt < nets.REFITS else None
+                if floor is None and settings.join_creases and notes is not None:
+                    notes.append(f"unwrap: --join-creases is not applied: the fit to --resolution {n} kept landing "
+                                 "under the density the nets were made for; the charts stay as xatlas made them")
                 nets.join(inputs, charted, d0, floor)
                 atlas = None
                 atlas = _pack(repack, chart_opts, pack, d0)
@@ -523,77 +531,3 @@ def _pack(repack, chart_opts, pack, density: float):
     atlas = repack()
     atlas.generate(chart_opts, pack)
     return atlas
-
-
-def _reuse(scene: Scene, settings: Settings):
-    """An Atlas from the existing TEXCOORD_1, or (None, why not)."""
-    baked = _lightmapped(scene)
-    rows = np.concatenate([np.arange(scene.instances.first_triangle[i], scene.instances.first_triangle[i]
-                                     + scene.instances.triangle_count[i]) for i in np.flatnonzero(baked)])
-    uv = scene.uv1[rows].astype(np.float64)
-    if np.isnan(uv).any():
-        return None, "not every primitive has a TEXCOORD_1"
-    eps = 1e-6
-    if uv.min() < -eps or uv.max() > 1 + eps:
-        return None, "the existing TEXCOORD_1 leaves [0, 1]"
-    live = scene.areas[rows] > 0
-    uv_area = 0.5 * np.abs(_cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
-    if (uv_area[live] <= 0).any():
-        return None, "the existing TEXCOORD_1 has zero-area triangles"
-    if settings.texel_size is not None:
-        density = np.sqrt(scene.areas[rows][live].sum() / uv_area[live].sum()) / settings.texel_size
-        size = int(min(settings.max_size, max(16, np.ceil(density / 4) * 4)))
-    else:
-        size = settings.resolution
-    if overlap_fraction(uv[live], size, size) > tolerances.UV_OVERLAP_FRACTION:
-        return None, "the existing TEXCOORD_1 has overlapping triangles"
-    # Charts: triangles connected through shared uv corners.
-    chart = np.full(scene.triangle_count, -1, np.int32)
-    chart[rows] = _uv_charts(uv)
-    tri_atlas = np.full(scene.triangle_count, -1, np.int32)
-    tri_atlas[rows] = 0
-    inst = scene.instances
-    vmaps, idxs, vuvs = [None] * len(inst), [None] * len(inst), [None] * len(inst)
-    for i in np.flatnonzero(baked):
-        s, c = inst.first_triangle[i], inst.triangle_count[i]
-        faces = scene.corner_vertex[s:s + c]
-        vuv = np.zeros((inst.vertex_count[i], 2), np.float32)
-        vuv[faces.reshape(-1)] = scene.uv1[s:s + c].reshape(-1, 2)
-        vmaps[i] = np.arange(inst.vertex_count[i], dtype=np.int32)
-        idxs[i] = faces.astype(np.int32)
-        vuvs[i] = vuv
-    return Atlas(uv=np.nan_to_num(scene.uv1), atlas=tri_atlas, chart=chart, patch_group=chart,
-                 sizes=np.array([[size, size]], np.int32), vertex_map=vmaps, indices=idxs, vertex_uv=vuvs,
-                 reused=baked.copy(),
-                 texels_per_metre=float(size * np.sqrt(uv_area[live].sum() / max(scene.areas[rows][live].sum(), 1e-300)))), ""
-
-
-def overlap_fraction(uv: np.ndarray, width: int, height: int) -> float:
-    """Fraction of covered texel centres that lie strictly inside two or more triangles.
-
-    uv: (n, 3, 2) in [0, 1]."""
-    px = uv * np.array([width, height], np.float64)
-    tri, x, y = raster.candidates(px, width, height)
-    centre = np.stack([x + 0.5, y + 0.5], 1)
-    bary = raster.barycentric(px[tri], centre)
-    inside = (bary > tolerances.INSIDE_EPS).all(1)
-    flat = (y[inside].astype(np.int64) * width + x[inside])
-    if len(flat) == 0:
-        return 0.0
-    counts = np.bincount(flat, minlength=width * height)
-    return float((counts > 1).sum() / max((counts > 0).sum(), 1))
-
-
-def _uv_charts(uv: np.ndarray) -> np.ndarray:
-    """(n,) int32 connected components of triangles that share a uv corner (exact match)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    n = len(uv)
-    key = np.round(uv.reshape(-1, 2) * (1 << 20)).astype(np.int64)
-    _, corner_id = np.unique(key, axis=0, return_inverse=True)
-    corner_id = corner_id.reshape(-1)
-    tri = np.repeat(np.arange(n), 3)
-    m = coo_matrix((np.ones(3 * n), (tri, corner_id + n)), shape=(n + corner_id.max() + 1,) * 2)
-    _, labels = connected_components(m, directed=False)
-    _, chart = np.unique(labels[:n], return_inverse=True)
-    return chart.astype(np.int32)
