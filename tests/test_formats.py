@@ -63,3 +63,21 @@ def test_a_gltf_output_whose_name_is_no_uri_gets_a_percent_encoded_buffer_uri(tm
     assert r["numErrors"] == 0 and r["numWarnings"] == 0, [m for m in r["messages"] if m["severity"] <= 1]
     assert load.load(out).triangle_count == load.load(glb).triangle_count
     assert viewer_refs.distance(screenshot(out, None, (160, 90)), screenshot(glb, None, (160, 90))) < 0.5
+
+
+@pytest.mark.parametrize("fmt", ["exr", "rgbm"])
+def test_a_materials_own_lightbake_extras_survive_every_format(tmp_path, fmt):
+    """A material's own extras.lightbake (the input's settings, here a layer) stays beside the keys
+    the output adds in every format: exr and rgbm replaced the whole dict, png kept it."""
+    doc = gl.GLTF2().load(str(fixtures.CORNELL_BOX))
+    for m in doc.materials:
+        m.extras = {"lightbake": {"layer": "day"}, "artist": "kept"}
+    src = tmp_path / "in.glb"
+    doc.save_binary(str(src))
+    bake(src, tmp_path / "out.glb", Settings(quality="draft", resolution=32, lightmap_format=fmt))
+    out = gl.GLTF2().load(str(tmp_path / "out.glb"))
+    lit = [m for m in out.materials if m.extras and "encoding" in m.extras.get("lightbake", {})]
+    assert lit
+    for m in lit:
+        assert m.extras["lightbake"]["layer"] == "day" and m.extras["artist"] == "kept"
+        assert m.extras["lightbake"]["encoding"] == ("linear float EXR" if fmt == "exr" else "rgbm")

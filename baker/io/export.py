@@ -30,7 +30,7 @@ from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc, ktx2
 from lightbake.io.atomic import write_bytes, write_json  # noqa: F401 (write_json: run.report's)
 from lightbake.io.gltf_accessors import Reader
-from lightbake.io.gltf_modes import ModeOutputs, grow_layers, grow_to, with_layer_files, with_png
+from lightbake.io.gltf_modes import ModeOutputs, grow_layers, grow_to, merge_lightbake, with_layer_files, with_png
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
 from lightbake.io.images import bilinear, dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
@@ -93,10 +93,7 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
                          layers=layers)
     probes_path = out.with_name(f"{out.stem}_probes.json") if probes is not None else None
     if probes is not None:
-        scene_obj = doc.scenes[doc.scene or 0]
-        extras = dict(scene_obj.extras or {})
-        extras["lightbake"] = {**extras.get("lightbake", {}), "probes": probes}
-        scene_obj.extras = extras
+        merge_lightbake(doc.scenes[doc.scene or 0], {"probes": probes})
     unlit_path = out.with_name(f"{out.stem}_unlit{out.suffix}") if fallback else None
     written = []
     try:
@@ -265,10 +262,7 @@ def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png"
                         doc.materials[material_for[key]].occlusionTexture = gl.OcclusionTextureInfo(
                             index=ao_textures[int(k)], texCoord=1)
                     if dir_entries is not None:
-                        m = doc.materials[material_for[key]]
-                        extras = dict(m.extras or {})
-                        extras["lightbake"] = {**extras.get("lightbake", {}), "directional": dir_entries[int(k)]}
-                        m.extras = extras
+                        merge_lightbake(doc.materials[material_for[key]], {"directional": dir_entries[int(k)]})
                     if modes is not None:
                         modes.mark(doc.materials[material_for[key]], int(k))
                 if single:
@@ -463,18 +457,17 @@ def _lightmapped_material(doc, source, texture, intensity, first, fmt="png", exr
     index, mat = _material_slot(doc, source, first, f"lightmap{texture if texture is not None else exr_name}")
     if mat.alphaMode in (None, "OPAQUE", "BLEND") and mat.alphaCutoff == 0.5:
         mat.alphaCutoff = None  # pygltflib's default; glTF says it must be absent outside MASK
-    extras = dict(mat.extras or {})
     if fmt == "exr":
-        extras["lightbake"] = {"lightmap": exr_name, "texCoord": 1, "encoding": "linear float EXR"}
+        merge_lightbake(mat, {"lightmap": exr_name, "texCoord": 1, "encoding": "linear float EXR"})
     else:
         mat.extensions = {**(mat.extensions or {}), EXTENSION: {"index": int(texture), "texCoord": 1,
                                                                 "intensity": float(intensity)}}
         if fmt == "rgbm":
-            extras["lightbake"] = {"encoding": "rgbm", "rgbm_range": float(intensity),
-                                   "decode": "value = rgb * a * rgbm_range, linear"}
+            merge_lightbake(mat, {"encoding": "rgbm", "rgbm_range": float(intensity),
+                                  "decode": "value = rgb * a * rgbm_range, linear"})
         if fmt == "ktx2-hdr":
-            extras["lightbake"] = {"ktx2_hdr": ktx2_name, "ktx2_hdr_encoding": "UASTC HDR 4x4, linear value, no intensity"}
-    mat.extras = extras or None
+            merge_lightbake(mat, {"ktx2_hdr": ktx2_name, "ktx2_hdr_encoding": "UASTC HDR 4x4, linear value, no intensity"})
+    mat.extras = mat.extras or None  # no empty extras in the output
     return index
 
 
