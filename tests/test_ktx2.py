@@ -160,6 +160,41 @@ def test_an_atlas_not_a_multiple_of_4_grows_and_draws_as_the_png_bake(tmp_path):
     assert np.sqrt(((shots["png"] - shots["ktx2"]) ** 2).mean()) < 0.1
 
 
+def test_the_shadowmask_and_the_layers_grow_with_a_ktx2_atlas(tmp_path):
+    """modes.glb (a shadowmask lamp, two light layers) at --resolution 50 with --layers: in the
+    ktx2 bake the shadowmask PNG and every layer's PNG and EXR are the padded atlas's size, and
+    over the png bake's texels they hold the png bake's values (the same rays: the padding only
+    repeats edge texels at the right and bottom)."""
+    _need(_has_alktx2(), "alktx2 (pip install '.[ktx2]')")
+    from PIL import Image
+    modes = HERE.parent / "fixtures" / "blender" / "modes.glb"
+    sizes = {}
+    for fmt in ("png", "ktx2"):
+        out = tmp_path / fmt / "modes.glb"
+        args = ["bake", str(modes), "-o", str(out), "--lightmap-format", fmt, "--quality", "draft",
+                "--resolution", "50", "--layers"]
+        assert main(args) == 0
+        report = json.loads(out.with_suffix(".report.json").read_text())
+        sizes[fmt] = (report["lightmaps"][0]["width"], report["lightmaps"][0]["height"])
+    (w, h), (pw, ph) = sizes["png"], sizes["ktx2"]
+    assert (w % 4 or h % 4) and (pw, ph) == (-(-w // 4) * 4, -(-h // 4) * 4)
+    for name in ("modes_shadowmask0.png", "modes_lightmap0_night.exr", "modes_lightmap0_day.exr"):
+        read = (lambda p: np.asarray(Image.open(p))) if name.endswith(".png") else (lambda p: read_exr(str(p)))
+        plain, padded = read(tmp_path / "png" / name), read(tmp_path / "ktx2" / name)
+        assert plain.shape[:2] == (h, w) and padded.shape[:2] == (ph, pw), name
+        assert np.array_equal(padded[:h, :w], plain), name
+        assert np.array_equal(padded[h:, :w], np.repeat(plain[-1:], ph - h, 0)), name
+    doc = gl.GLTF2().load(str(tmp_path / "ktx2" / "modes.glb"))
+    blob, checked = doc.binary_blob(), []
+    for image in doc.images:
+        if image.name and ("shadowmask" in image.name or image.name.endswith(("_night", "_day"))):
+            view = doc.bufferViews[image.bufferView]
+            png = Image.open(io.BytesIO(blob[view.byteOffset or 0:(view.byteOffset or 0) + view.byteLength]))
+            assert png.size == (pw, ph), image.name
+            checked.append(image.name)
+    assert sorted(checked) == ["lightmap0_day", "lightmap0_night", "shadowmask0"]
+
+
 def test_the_same_png_encodes_to_the_same_ktx2_bytes(ldr):
     doc = gl.GLTF2().load(str(ldr))
     png = _image_bytes(doc, _lightmap_texture(doc).source)

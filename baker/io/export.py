@@ -30,7 +30,7 @@ from lightbake.core.settings import LIGHTMAP_FORMATS
 from lightbake.io import gltfdoc, ktx2
 from lightbake.io.atomic import write_bytes, write_json  # noqa: F401 (write_json: run.report's)
 from lightbake.io.gltf_accessors import Reader
-from lightbake.io.gltf_modes import ModeOutputs, grow_layers, grow_to, merge_lightbake, with_layer_files, with_png
+from lightbake.io.gltf_modes import ModeOutputs, merge_lightbake, with_layer_files, with_png
 from lightbake.io.gltf_textures import decode_image_u8, texture_image
 from lightbake.io.images import bilinear, dilate, encode_occlusion, encode_png, encode_rgbm, encode_signed, signed_range, write_exr
 
@@ -78,9 +78,8 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
                                  "half float's range); use --lightmap-format exr, or check the light units")
     ktx2.require(fmt)
     if fmt == "ktx2":  # KHR_texture_basisu: the KTX2's width and height must be multiples of 4
-        sizes = atlas.sizes
-        atlas, maps, occlusion, directional = pad_to_blocks(scene, atlas, maps, occlusion, directional)
-        shadowmask, layers = grow_to(shadowmask, sizes, atlas.sizes), grow_layers(layers, sizes, atlas.sizes)
+        atlas, maps, occlusion, directional, shadowmask, layers = pad_to_blocks(scene, atlas, maps, occlusion,
+                                                                                 directional, shadowmask, layers)
     shadowmask, (layers, layer_paths) = with_png(shadowmask), with_layer_files(layers, folder, out.stem)
     mask_paths = [folder / f"{out.stem}_shadowmask{k}.png" for k in range(atlas.count)] if shadowmask else []
     exr_paths = [folder / f"{out.stem}_lightmap{k}.exr" for k in range(atlas.count)]
@@ -133,16 +132,18 @@ def export(scene: Scene, atlas: Atlas, maps: Lightmaps, out: str | os.PathLike, 
             "shadowmask": [str(p) for p in mask_paths], "layers": [str(p) for p in layer_paths]}
 
 
-def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, directional=None, block: int = 4):
-    """(atlas, maps, occlusion, directional) with each atlas widened and heightened to multiples
-    of `block` texels: the images (lightmap, coverage, occlusion, directional) grow at the right
-    and bottom, repeating their edge texels, and the lightmap uvs are scaled by old / new size, so
-    that every texel keeps its place ((x + 0.5) / W stays texel x's centre). Unchanged where the
-    sizes are multiples already."""
+def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, directional=None, shadowmask=None,
+                  layers=None, block: int = 4):
+    """(atlas, maps, occlusion, directional, shadowmask, layers) with each atlas widened and
+    heightened to multiples of `block` texels: the images (lightmap, coverage, occlusion,
+    directional, the shadowmask's and each layer's) grow at the right and bottom, repeating their
+    edge texels, and the lightmap uvs are scaled by old / new size, so that every texel keeps its
+    place ((x + 0.5) / W stays texel x's centre). A shadowmask's PNG bytes of the old size are
+    dropped (gltf_modes.with_png makes them again). Unchanged where the sizes are multiples already."""
     sizes = np.asarray(atlas.sizes, np.int64)
     padded = -(-sizes // block) * block
     if (padded == sizes).all():
-        return atlas, maps, occlusion, directional
+        return atlas, maps, occlusion, directional, shadowmask, layers
     scale = (sizes / padded).astype(np.float64)  # (a, 2) per atlas, u and v
 
     def grow(img, k):
@@ -168,7 +169,12 @@ def pad_to_blocks(scene: Scene, atlas: Atlas, maps: Lightmaps, occlusion=None, d
         occlusion = [grow(m, k) for k, m in enumerate(occlusion)]
     if directional is not None:
         directional = {**directional, "images": [grow(m, k) for k, m in enumerate(directional["images"])]}
-    return atlas, maps, occlusion, directional
+    if shadowmask is not None:
+        shadowmask = {**{key: v for key, v in shadowmask.items() if key != "png"},
+                      "images": [grow(m, k) for k, m in enumerate(shadowmask["images"])]}
+    if layers is not None:
+        layers = {**layers, "images": [[grow(m, k) for k, m in enumerate(row)] for row in layers["images"]]}
+    return atlas, maps, occlusion, directional, shadowmask, layers
 
 
 def build_document(scene: Scene, atlas: Atlas, maps: Lightmaps, fmt: str = "png", exr_names=None,

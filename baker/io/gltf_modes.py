@@ -29,16 +29,6 @@ def with_png(shadowmask: dict | None) -> dict | None:
     return {**shadowmask, "png": [encode_shadowmask(img) for img in shadowmask["images"]]}
 
 
-def grow_to(shadowmask: dict | None, sizes, padded) -> dict | None:
-    """The images grown from the atlases' sizes (a, 2) (width, height) to padded (a, 2) at the
-    right and bottom, their edge texels repeated, as io.export.pad_to_blocks grows the lightmaps."""
-    if shadowmask is None:
-        return None
-    grown = [np.pad(img, ((0, int(p[1] - o[1])), (0, int(p[0] - o[0])), (0, 0)), mode="edge")
-             for img, o, p in zip(shadowmask["images"], np.asarray(sizes, np.int64), np.asarray(padded, np.int64))]
-    return {**{k: v for k, v in shadowmask.items() if k != "png"}, "images": grown}  # bytes of the old size dropped
-
-
 def add_shadowmask(blob: gltfdoc.Blob, shadowmask: dict) -> list:
     """Each atlas's shadowmask PNG added to the blob as image and texture `shadowmaskK` (the
     lightmaps' clamping sampler), and the lights' channels marked (mark_shadowmask_lights);
@@ -102,14 +92,6 @@ def with_layer_files(layers: dict | None, folder: Path, stem: str) -> tuple:
     paths = [[folder / f"{stem}_lightmap{k}_{name}.exr" for k in range(len(row))]
              for name, row in zip(layers["names"], layers["images"])]
     return {**layers, "exr": [[p.name for p in row] for row in paths]}, [p for row in paths for p in row]
-
-
-def grow_layers(layers: dict | None, sizes, padded) -> dict | None:
-    """Each layer's images grown as grow_to grows the shadowmask's."""
-    if layers is None:
-        return None
-    images = [grow_to({"images": row}, sizes, padded)["images"] for row in layers["images"]]
-    return {**layers, "images": images}
 
 
 def add_layers(blob: gltfdoc.Blob, layers: dict) -> list:

@@ -28,7 +28,7 @@ from lightbake.core.data import FormFactors, Solution
 from lightbake.core.errors import BakeError, OutputError
 from lightbake.core.seeds import Seeds
 from lightbake.core.settings import Settings
-from lightbake.io import environment_map, gltf_modes, ktx2, load
+from lightbake.io import environment_map, ktx2, load
 from lightbake.io import export as export_stage
 from lightbake.io.images import write_exr
 from lightbake.rays.tracer import Tracer
@@ -493,9 +493,8 @@ def _export(b: BakeState) -> None:
     mask = modes.export_argument(b)  # made on the atlas before KTX2's padding, grown with it
     layers = None if b.outputs.layers is None else b.outputs.layers.export_argument()
     if settings.lightmap_format == "ktx2":  # KTX2 sizes are multiples of 4: every atlas grows (report, error maps too)
-        sizes = b.atlas.sizes
-        atlas, lightmaps, ao, dirs = export_stage.pad_to_blocks(b.scene, b.atlas, lightmaps, ao, dirs)
-        mask, layers = gltf_modes.grow_to(mask, sizes, atlas.sizes), gltf_modes.grow_layers(layers, sizes, atlas.sizes)
+        atlas, lightmaps, ao, dirs, mask, layers = export_stage.pad_to_blocks(b.scene, b.atlas, lightmaps, ao, dirs,
+                                                                              mask, layers)
         b.unwrapped = dataclasses.replace(b.unwrapped, atlas=atlas)
         b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
     output = b.inputs.output
