@@ -22,6 +22,21 @@ def test_dilate_fills_every_texel_and_keeps_covered_ones():
     assert (out[~cov].min(1) > 0).all()  # no black texel left beside a chart
 
 
+@pytest.mark.parametrize("channels", [1, 4, 5])
+def test_dilate_fills_any_channel_count_in_one_pass_as_each_channel_alone(channels):
+    """Push-pull of a (H, W, C) image in one OpenImageIO pass (coverage its alpha, channel C, not
+    OpenImageIO's default channel 3): every channel filled exactly as that channel alone, which in
+    turn is what the three-channel path gives with the channel in all three (bit for bit)."""
+    rng = np.random.default_rng(channels)
+    img = rng.random((29, 37, channels)).astype(np.float32)
+    cov = rng.random((29, 37)) > 0.6
+    out = images.dilate(img, cov)
+    for k in range(channels):
+        alone = images.dilate(img[..., k:k + 1], cov)
+        np.testing.assert_array_equal(out[..., k:k + 1], alone)
+        np.testing.assert_array_equal(alone[..., 0], images.dilate(np.repeat(img[..., k:k + 1], 3, 2), cov)[..., 0])
+
+
 def test_png_encoding_round_trips_within_quantisation():
     from io import BytesIO
 

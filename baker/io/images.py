@@ -24,19 +24,17 @@ def dilate(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray | None = 
     beside covered ones first takes its own chart's light (own_ring), then push-pull fills the rest."""
     if coverage.all() or not coverage.any():
         return image.copy()
-    if image.shape[2] != 3:  # push-pull needs RGBA (alpha = coverage): three channels at a time, each alike
-        c = image.shape[2]
-        wide = np.concatenate([image, np.zeros(image.shape[:2] + (-c % 3,), image.dtype)], 2)
-        parts = [dilate(wide[..., s:s + 3], coverage, charts) for s in range(0, wide.shape[2], 3)]
-        return np.concatenate(parts, 2)[..., :c]
     if charts is not None:
         ring, ring_value = own_ring(image, coverage, charts)
         image = np.where(ring[..., None], ring_value, image)
         filled = dilate(image, coverage | ring)
         return np.where(coverage[..., None], image, filled).astype(np.float32)
-    rgba = np.concatenate([image * coverage[..., None], coverage[..., None].astype(np.float32)], axis=2)
-    filled = oiio.ImageBufAlgo.fillholes_pushpull(oiio.ImageBuf(np.ascontiguousarray(rgba, np.float32)))
-    px = filled.get_pixels(oiio.FLOAT).reshape(image.shape[0], image.shape[1], 4)[..., :3]
+    c = image.shape[2]  # any channel count in one pass: coverage is the last channel, push-pull's alpha
+    with_alpha = np.concatenate([image * coverage[..., None], coverage[..., None].astype(np.float32)], axis=2)
+    buffer = oiio.ImageBuf(np.ascontiguousarray(with_alpha, np.float32))
+    buffer.specmod().alpha_channel = c  # OpenImageIO takes channel 3 for alpha by default whatever the count
+    filled = oiio.ImageBufAlgo.fillholes_pushpull(buffer)
+    px = filled.get_pixels(oiio.FLOAT).reshape(image.shape[0], image.shape[1], c + 1)[..., :c]
     return np.where(coverage[..., None], image, px).astype(np.float32)
 
 
