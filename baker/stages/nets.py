@@ -21,6 +21,8 @@ import logging
 import numpy as np
 from numba import njit
 
+from lightbake.core.rows import unique_rows
+
 log = logging.getLogger(__name__)
 LENGTH_TOLERANCE = 0.02  # relative difference of an edge's two uv lengths up to which charts are joined
 PAIRS_AT_MOST = 4_000_000  # triangle pairs compared for one join at most (two big charts stay apart)
@@ -102,7 +104,7 @@ def weld_ids(positions: np.ndarray) -> np.ndarray:
         return np.zeros(0, np.int64)
     lo, hi = v.min(0), v.max(0)
     d = float(np.linalg.norm(hi - lo)) or 1.0
-    _, weld = np.unique(np.round((v - lo) / d * (1 << 22)).astype(np.int64), axis=0, return_inverse=True)
+    _, weld = unique_rows(np.round((v - lo) / d * (1 << 22)).astype(np.int64), return_inverse=True)
     return weld.reshape(-1).astype(np.int64)
 
 

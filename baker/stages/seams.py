@@ -29,6 +29,7 @@ from scipy.sparse.linalg import spsolve
 
 from lightbake.core.colour import LUMINANCE
 from lightbake.core.data import Atlas, Scene, Texels
+from lightbake.core.rows import unique_rows
 
 STAGE = "seams"
 SMOOTH_COS = 0.98  # shading normals this close (11 degrees) at both ends: one smooth surface
@@ -86,7 +87,7 @@ def find(scene: Scene, atlas: Atlas) -> Seams:
     key1 = np.round((scene.positions[t, c1] - lo) / step).astype(np.int64)
     flip = _lexless(key1, key0)
     edge_key = np.where(flip[:, None], np.concatenate([key1, key0], 1), np.concatenate([key0, key1], 1))
-    _, group, count = np.unique(edge_key, axis=0, return_inverse=True, return_counts=True)
+    _, group, count = unique_rows(edge_key, return_inverse=True, return_counts=True)
     ea, eb = _pairs(group.reshape(-1), count, scene.geometric_normals[t])
     same = flip[ea] == flip[eb]  # b's endpoints in a's order: swapped where the two run the same way
     ta, tb = t[ea], t[eb]

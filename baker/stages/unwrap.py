@@ -19,6 +19,7 @@ import xatlas
 from lightbake.core import isolate
 from lightbake.core.data import Atlas, Scene
 from lightbake.core.errors import BakeError
+from lightbake.core.rows import unique_rows
 from lightbake.core.settings import Settings
 from lightbake.rays.raster import cross2 as _cross2
 from lightbake.stages import existing_uvs, nets
@@ -144,7 +145,7 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None =
     normal[flat] = unit[corner_face[flat]]
     normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
     key = np.concatenate([corner_pos[:, None], np.round(normal * (1 << 16)).astype(np.int64)], 1)
-    _, first_corner, vertex = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    _, first_corner, vertex = unique_rows(key, return_index=True, return_inverse=True)
     vertex = vertex.reshape(-1)
     return (v[f.reshape(-1)[first_corner]].astype(np.float32), vertex.reshape(t, 3).astype(np.uint32),
             normal[first_corner].astype(np.float32))
