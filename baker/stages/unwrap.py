@@ -15,6 +15,7 @@ import logging
 
 import numpy as np
 import xatlas
+from numba import njit
 
 from lightbake.core import isolate
 from lightbake.core.data import Atlas, Scene
@@ -125,17 +126,7 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None =
     cos_hard = np.cos(np.radians(hard_angle))
     normal = np.zeros((3 * t, 3))
     small = sizes <= _FAN_AT_MOST
-    # Every pair (corner, corner at the same position) of the small groups, at once.
-    g = np.flatnonzero(small)
-    rep = np.repeat(sizes[g], sizes[g])  # each corner of group k, repeated size_k times
-    first = np.repeat(starts[g], sizes[g])
-    member = order[np.concatenate([np.arange(a, a + n) for a, n in zip(starts[g], sizes[g])])] if len(g) else np.zeros(0, np.int64)
-    i = np.repeat(member, rep)
-    offset = np.arange(len(i)) - np.repeat(np.cumsum(rep) - rep, rep)
-    j = order[np.repeat(first, rep) + offset]
-    fi, fj = corner_face[i], corner_face[j]
-    near = np.einsum("ij,ij->i", unit[fi], unit[fj]) >= cos_hard
-    np.add.at(normal, i[near], unit[fj[near]] * area[fj[near], None])
+    _smooth_normals(order, starts[small], sizes[small], corner_face, unit, area, cos_hard, normal)
     for k in np.flatnonzero(~small):  # a fan of hundreds of faces (a cone's tip): compared in a loop
         cs = order[starts[k]:starts[k] + sizes[k]]
         u = unit[corner_face[cs]]
@@ -149,6 +140,24 @@ def chart_input(verts: np.ndarray, faces: np.ndarray, hard_angle: float | None =
     vertex = vertex.reshape(-1)
     return (v[f.reshape(-1)[first_corner]].astype(np.float32), vertex.reshape(t, 3).astype(np.uint32),
             normal[first_corner].astype(np.float32))
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _smooth_normals(order, starts, sizes, corner_face, unit, area, cos_hard, normal):
+    """normal[c] += unit[g] * area[g] for every corner c and every corner of its group (the corners
+    at one welded position: order[start:start + size] for each group) whose face g is within the
+    hard angle of c's (dot of the unit normals >= cos_hard), c itself too, in the group's order."""
+    for k in range(len(starts)):
+        a, n = starts[k], sizes[k]
+        for p in range(a, a + n):
+            c = order[p]
+            fc = corner_face[c]
+            for q in range(a, a + n):
+                g = corner_face[order[q]]
+                dot = unit[fc, 0] * unit[g, 0] + unit[fc, 1] * unit[g, 1] + unit[fc, 2] * unit[g, 2]
+                if dot >= cos_hard:
+                    for axis in range(3):
+                        normal[c, axis] += unit[g, axis] * area[g]
 
 
 # xatlas.ChartOptions set apart from its defaults (max_cost 2, max_iterations 1): charts grow
