@@ -10,6 +10,12 @@ timings) is hashed with SHA-256. The bakes cover the fixtures, every lightmap fo
 fallback, a .gltf output, OBJ input, a sky, draft and hemicube settings, a cold and a warm cache,
 --relightable, and a Dask LocalCluster (`--scheduler local:2`, needs `pip install ".[dask]"`).
 Exit status 1 when --compare finds a difference.
+
+    python benchmarks/bake_hashes.py --shadowmask --save before.json   # the shadowmask bakes instead
+
+--shadowmask bakes SHADOWMASK_BAKES instead: shadowmask lights of every kind (point, spot, sun),
+through see-through materials, with --layers and --relightable, and a cold and a warm cache (whose
+direct light comes from the cache), for a change to the shadowmask's rays.
 """
 
 from __future__ import annotations
@@ -55,6 +61,24 @@ BAKES = [
     ("cluster", "fixtures/cornell_box.glb", "out.glb", ["--scheduler", "local:2"]),
 ]
 CACHED = ("fixtures/blender/cornell.glb", ["--relightable"])  # baked twice into one cache: cold, then warm
+SM = ["--light-mode", "shadowmask"]  # lights that name no mode become shadowmask lights
+SHADOWMASK_BAKES = [
+    ("sm_modes", "fixtures/blender/modes.glb", "out.glb", []),
+    ("sm_modes_layers", "fixtures/blender/modes.glb", "out.glb", ["--layers"]),
+    ("sm_modes_relightable", "fixtures/blender/modes.glb", "out.glb", ["--relightable", "--quality", "draft"]),
+    ("sm_modes_exr64", "fixtures/blender/modes.glb", "out.glb", ["--lightmap-format", "exr", "--resolution", "64"]),
+    ("sm_modes_ktx2_probes", "fixtures/blender/modes.glb", "out.glb",
+     ["--lightmap-format", "ktx2", "--probes", "auto", "--quality", "draft"]),
+    ("sm_point", "fixtures/blender/lights/point_spec.glb", "out.glb", SM),
+    ("sm_spot", "fixtures/blender/lights/spot_spec.glb", "out.glb", SM),
+    ("sm_sun", "fixtures/blender/lights/sun_spec.glb", "out.glb", SM),
+    ("sm_blocked_spot", "fixtures/blender/blocked_spot.glb", "out.glb", SM),
+    ("sm_hierarchy", "fixtures/blender/hierarchy_yup.glb", "out.glb", SM),
+    ("sm_fence", "fixtures/materials/fence.glb", "out.glb", SM),
+    ("sm_tinted_glass", "fixtures/materials/tinted_glass.glb", "out.glb", SM),
+    ("sm_cornell_draft", "fixtures/blender/cornell.glb", "out.glb", SM + ["--quality", "draft"]),
+]
+SHADOWMASK_CACHED = ("fixtures/blender/modes.glb", ["--quality", "draft"])
 
 
 def lightbake() -> list[str]:
@@ -86,19 +110,21 @@ def main(argv=None) -> int:
     ap.add_argument("--save", type=Path, help="write the hashes here as JSON")
     ap.add_argument("--compare", type=Path, help="compare with hashes saved before")
     ap.add_argument("--only", nargs="*", help="bake only these names")
+    ap.add_argument("--shadowmask", action="store_true", help="bake SHADOWMASK_BAKES instead")
     a = ap.parse_args(argv)
+    bakes, cached = (SHADOWMASK_BAKES, SHADOWMASK_CACHED) if a.shadowmask else (BAKES, CACHED)
     result = {}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        for name, src, out_name, args in BAKES:
+        for name, src, out_name, args in bakes:
             if a.only and name not in a.only:
                 continue
             result[name] = run(name, src, out_name, args, work)
             print(f"{name:<24} {len(result[name])} files", flush=True)
         if not a.only or "cache_cold" in a.only:
             cache = work / "cache"
-            result["cache_cold"] = run("cache_cold", CACHED[0], "out.glb", CACHED[1], work, cache)
-            result["cache_warm"] = run("cache_warm", CACHED[0], "out.glb", CACHED[1], work, cache)
+            result["cache_cold"] = run("cache_cold", cached[0], "out.glb", cached[1], work, cache)
+            result["cache_warm"] = run("cache_warm", cached[0], "out.glb", cached[1], work, cache)
             print(f"{'cache cold, warm':<24} {len(result['cache_cold'])}, {len(result['cache_warm'])} files")
     if a.save:
         a.save.write_text(json.dumps(result, indent=1, sort_keys=True))

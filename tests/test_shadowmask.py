@@ -14,13 +14,14 @@ import pytest
 from PIL import Image
 from stages import run
 
-from lightbake.core.data import Lights
+from lightbake.core.data import SPOT, Lights
 from lightbake.core.settings import Settings
 from lightbake.fixtures.make_cornell import box
 from lightbake.io import gltfdoc
 from lightbake.io.export import export
 from lightbake.rays.tracer import Tracer
 from lightbake.run.bake import bake
+from lightbake.stages import direct, surface
 from lightbake.stages import probes as probes_stage
 from lightbake.stages.shadowmask import images, shadowmask
 from lightbake.stages.shadowmask_channels import CHANNELS, assign_channels
@@ -367,3 +368,86 @@ def test_a_fifth_overlapping_light_is_baked_whole_with_a_warning(tmp_path):
     added = (r.gathered.value - indirect.gathered.value)[valid]
     assert (own[valid] > 0).mean() > 0.3  # the fifth lamp lights much of the room
     assert np.abs(added - own[valid]).max() <= 1e-9 * r.gathered.value.max()
+
+
+def _spot(at: np.ndarray, outer: float) -> Lights:
+    """One glTF spot light at `at` pointing straight down, its outer cone `outer` radians."""
+    return Lights(names=["spot"], kind=np.array([SPOT], np.int8), position=at[None, :].astype(np.float64),
+                  direction=np.array([[0.0, -1.0, 0.0]]), intensity=np.full((1, 3), 5.0), range=np.array([np.inf]),
+                  inner_cone=np.array([0.5 * outer]), outer_cone=np.array([outer]))
+
+
+@pytest.mark.parametrize("light", ["point", "spot"])
+def test_the_direct_lights_rays_taken_give_the_visibility_of_casting_every_ray(plane, light):
+    """The shadow rays direct.punctual_keeping kept, handed to the stage: the visibility is the same
+    bits as the stage casting every ray itself (the same rays), and the rays add up (cast here +
+    taken = what the stage cast alone). For the point light every facing sample was cast by the
+    direct light (floor and box tops face it with their shading normals too): nothing is cast
+    again. The spot (outer cone 0.3 rad from 2 m up: a disc of 0.62 m on the floor) leaves most
+    facing samples to the stage, and the box's shadow beyond its cone is still there: outside the
+    cone, texels at 0 and at 1, as the closed form says."""
+    r = plane
+    lights = r.scene.lights if light == "point" else _spot(LIGHT, 0.3)
+    scene = dataclasses.replace(r.scene, lights=lights)
+    _, cast, kept = direct.punctual_keeping(scene, r.texels, r.tracer, keep_rays_of=[0])
+    assert kept.lights.tolist() == [0] and int(kept.cast[0].sum()) == cast == len(kept.transmittance[0]) > 0
+    channel = np.array([1], np.int8)
+    every = shadowmask(r.texels, r.tracer, lights, channel)
+    taken = shadowmask(r.texels, r.tracer, lights, channel, kept.select([0]))
+    assert np.array_equal(taken.visibility, every.visibility) and every.rays_reused[0] == 0
+    assert taken.rays[0] + taken.rays_reused[0] == every.rays[0] and taken.rays_reused[0] == cast
+    if light == "point":
+        assert taken.rays[0] == 0
+        return
+    assert taken.rays[0] > 2 * taken.rays_reused[0]  # the most of the floor is outside the cone
+    rows, centre = _floor_texels(r, 0.05)
+    tx = r.texels
+    live = tx.sample_triangle[rows] >= 0
+    away = np.where(live, np.hypot(tx.sample_position[rows, :, 0], tx.sample_position[rows, :, 2]), np.inf).min(1)
+    outside = rows[away > 2.0 * np.tan(0.3) + 0.01]  # every live sample outside the cone
+    origin = r.tracer.lift(tx.sample_position[outside].reshape(-1, 3), np.array([0.0, 1.0, 0.0]))
+    seen = ~blocked(origin, LIGHT).reshape(len(outside), -1) & (tx.sample_triangle[outside] >= 0)
+    want = seen.sum(1) / (tx.sample_triangle[outside] >= 0).sum(1)
+    got = taken.visibility[outside, 1]
+    assert (got == 0).sum() > 20 and (got == 1).sum() > 1000
+    assert np.mean(np.abs(got - want) > 1e-6) <= 0.005  # float32 rounding at the shadow's edge, as above
+
+
+def test_kept_rays_for_other_samples_are_refused(plane):
+    """Rays kept over other samples than the stage's are the caller's mistake: refused, not used."""
+    r = plane
+    bad = (np.ones(3, bool), np.ones((3, 3)))
+    with pytest.raises(ValueError, match="not the direct light's samples"):
+        shadowmask(r.texels, r.tracer, r.scene.lights, np.array([0], np.int8), [bad])
+
+
+def test_the_bake_takes_the_direct_lights_rays_and_casts_the_rest(tmp_path):
+    """Through bakes of the plane with its lamp as a shadowmask spot (cone 0.3 rad): the report's
+    rays are the stage's own casts and rays_reused those taken from the direct light, and they add
+    up to what the stage casts alone over the bake's texels, whose visibility is the bake's, bit
+    for bit; rays.shadowmask counts the casts. With --cache, the second bake's direct light comes
+    from the cache: no ray to take, all cast, the same visibility. --relightable takes them too."""
+    doc = gl.GLTF2.load(str(_scene(tmp_path / "plane.glb")))
+    doc.extensions["KHR_lights_punctual"]["lights"][0].update(
+        {"type": "spot", "spot": {"innerConeAngle": 0.15, "outerConeAngle": 0.3}})
+    lamp = next(n for n in doc.nodes if n.name == "lamp0")
+    lamp.rotation = [-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)]  # the spot's -z turned to -y: straight down
+    src = tmp_path / "spot.glb"
+    doc.save_binary(str(src))
+    s = Settings(quality="draft", resolution=48, threads=2)
+    cold = bake(src, tmp_path / "cold" / "spot.glb", dataclasses.replace(s, cache=str(tmp_path / "cache")))
+    warm = bake(src, tmp_path / "warm" / "spot.glb", dataclasses.replace(s, cache=str(tmp_path / "cache")))
+    relit = bake(src, tmp_path / "relit" / "spot.glb", dataclasses.replace(s, relightable=True))
+    tracer = Tracer(cold.scene, 2, 1 << 16, surface.Surface(cold.scene), 0)
+    try:
+        alone = shadowmask(cold.texels, tracer, cold.scene.lights, np.array([0], np.int8))
+    finally:
+        tracer.close()
+    one = {name: r.report["shadowmask"]["lights"][0] for name, r in (("cold", cold), ("warm", warm), ("relit", relit))}
+    assert 0 < one["cold"]["rays_reused"] < one["cold"]["rays"]  # the cone's disc, and the floor beyond
+    assert one["relit"]["rays_reused"] == one["cold"]["rays_reused"] and one["warm"]["rays_reused"] == 0
+    for name, r in (("cold", cold), ("warm", warm), ("relit", relit)):
+        assert one[name]["rays"] + one[name]["rays_reused"] == alone.rays[0]
+        assert r.report["rays"]["shadowmask"] == one[name]["rays"]
+        assert np.array_equal(r.shadowmask.visibility, alone.visibility)
+    assert warm.report["rays"]["direct"] == 0  # its direct light did come from the cache

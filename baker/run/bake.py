@@ -295,7 +295,8 @@ def _direct(b: BakeState) -> None:
         dl = direct.direct(scene, b.texels, b.patches, b.atlas, b.tracer, settings.rays("emitter_samples"),
                            settings.rays("gather_rays"), b.inputs.seeds.gather, b.loaded.surface,
                            keep_parts=cache.store is not None or plan.relightable or not in_lightmap.all(),
-                           emissive_apart=plan.emissive_apart)
+                           emissive_apart=plan.emissive_apart,
+                           keep_rays_of=modes.rays_kept_for(b.loaded.light_modes))  # the shadowmask's rays
         if cache.store:
             cache.store.put("lighting", cache.lighting_key, dataclasses.replace(dl.parts, variance=dl.variance,
                                                                                 hits=dl.hits, second=dl.second))

@@ -181,14 +181,25 @@ def assign_step(b) -> None:
     b.loaded = dataclasses.replace(b.loaded, light_modes=light_modes)
 
 
-def shadowmask(texels, tracer, scene, light_modes: LightModes):
+def shadowmask(texels, tracer, scene, light_modes: LightModes, kept_shadow_rays=None):
     """THE HOOK of the shadowmask stage: each texel's visibility of the shadowmask lights that got
     a channel (stages.shadowmask.Shadowmask, over the shadowmask lights in shadowmask_lights'
-    order, -1 channels skipped) from the texel's own samples, cast with the bake's tracer."""
+    order, -1 channels skipped) from the texel's own samples, cast with the bake's tracer.
+    kept_shadow_rays: the direct light's rays toward them (stages.direct.KeptShadowRays, over the
+    same texels and tracer; `rays_kept_for`), taken where it cast them; None: all cast here."""
     from lightbake.stages import shadowmask as shadowmask_stage
     lights = scene.lights.subset(_rows_mask(scene, light_modes))
     channel = light_modes.channel[light_modes.kept][light_modes.shadowmask_lights()]
-    return shadowmask_stage.shadowmask(texels, tracer, lights, channel), lights, channel
+    before = None if kept_shadow_rays is None else kept_shadow_rays.select(light_modes.shadowmask_lights())
+    return shadowmask_stage.shadowmask(texels, tracer, lights, channel, before), lights, channel
+
+
+def rays_kept_for(light_modes: LightModes) -> np.ndarray:
+    """(n,) int64 rows of the kept lights (without_realtime's order) whose shadow rays the direct
+    light keeps for the shadowmask stage (stages.direct's keep_rays_of): the shadowmask lights with
+    a channel, the ones the stage casts toward."""
+    rows = light_modes.shadowmask_lights()
+    return rows[light_modes.masked()] if light_modes.channel is not None else rows[:0]
 
 
 def _rows_mask(scene, light_modes: LightModes) -> np.ndarray:
@@ -208,11 +219,17 @@ def shadowmask_skip(b) -> str | None:
 
 
 def shadowmask_step(b) -> None:
-    """The bake's step that calls the hook (`shadowmask`) with the texels and the tracer (still
-    open: before the gather's end), and with --probes each probe's occlusion of the same lights in
-    the same channels (stages.probes.occlusion); b is run.bake's state."""
+    """The bake's step that calls the hook (`shadowmask`) with the texels, the tracer (still
+    open: before the gather's end) and the shadow rays the direct light kept for it (none where
+    the direct light came from the cache), and with --probes each probe's occlusion of the same
+    lights in the same channels (stages.probes.occlusion); b is run.bake's state."""
     from lightbake.stages import probes as probes_stage
-    mask, lights, channel = shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes)
+    full, texel = b.direct.direct_light, b.direct.lightmap_direct
+    mask, lights, channel = shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes, full.kept_shadow_rays)
+    if full.kept_shadow_rays is not None:  # taken: the rest of the bake does not hold them
+        dl = dataclasses.replace(full, kept_shadow_rays=None)
+        b.direct = dataclasses.replace(b.direct, direct_light=dl, lightmap_direct=dl if texel is full else
+                                       dataclasses.replace(texel, kept_shadow_rays=None))
     probes = b.maps.probes
     if probes is not None:
         probes = dataclasses.replace(probes, occlusion=probes_stage.occlusion(probes.position, probes.valid, b.tracer,

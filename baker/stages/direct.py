@@ -39,22 +39,65 @@ def punctual(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | Non
     """(t, 3) float64 direct irradiance / pi from punctual lights per texel, and rays cast.
     per_light: a list to receive each light's (t, 3) sum over samples at unit intensity, from
     which `relight` makes the same result for other intensities and colours."""
+    out, cast, _ = punctual_keeping(scene, texels, tracer, per_light)
+    return out, cast
+
+
+def punctual_keeping(scene: Scene, texels: Texels, tracer: Tracer, per_light: list | None = None,
+                     keep_rays_of=()) -> tuple[np.ndarray, int, "KeptShadowRays | None"]:
+    """`punctual`, keeping the shadow rays it casts toward the lights keep_rays_of (rows of
+    scene.lights) for a later stage that casts the same rays (stages.shadowmask): (t, 3)
+    irradiance / pi, rays cast, KeptShadowRays (None where keep_rays_of is empty)."""
     lights = scene.lights
     t = len(texels)
     out = np.zeros((t, 3))
+    keep = sorted({int(k) for k in keep_rays_of})
     if len(lights) == 0 or t == 0:
-        return out, 0
+        return out, 0, None
     n_live = (texels.sample_triangle >= 0).sum(1).astype(np.float64)
     ti, _, p, ns, ng, origin = punctual_samples(scene, texels, tracer)
     cast = 0
+    kept_cast, kept_transmittance = [], []
     for k in range(len(lights)):
-        e, _, n = punctual_light(scene, k, p, ns, ng, origin, tracer)
-        cast += n
+        e, _, idx, passed = _punctual_light(scene, k, p, ns, ng, origin, tracer)
+        cast += len(idx)
+        if k in keep:
+            mask = np.zeros(len(p), bool)
+            mask[idx] = True
+            kept_cast.append(mask)
+            kept_transmittance.append(passed)
         unit = np.stack([np.bincount(ti, weights=e[:, c], minlength=t) for c in range(3)], 1)
         if per_light is not None:
             per_light.append(unit)
         out += unit * lights.intensity[k][None, :]
-    return out / np.maximum(n_live, 1)[:, None], cast
+    kept = KeptShadowRays(np.asarray(keep, np.int64), kept_cast, kept_transmittance) if keep else None
+    return out / np.maximum(n_live, 1)[:, None], cast, kept
+
+
+@dataclass(frozen=True)
+class KeptShadowRays:
+    """The shadow rays `punctual_keeping` cast toward some lights, kept for a later stage that
+    casts the same rays: stages.shadowmask's ray from a sample is punctual's (the same samples,
+    normals and lifted origins, punctual_samples; the same direction and length), so it takes
+    the transmittance kept here where punctual cast and casts only the rest (samples facing the
+    light outside a spot's cone or range, or with cos_s <= 0). Handed on in Direct, not cached
+    (run.cache keeps DirectParts): a direct light from the cache has none, and the stage casts all.
+
+    lights: (n,) int64 rows of Scene.lights (the scene punctual lit), ascending; cast: n (m,) bool
+    arrays over punctual_samples' m live sub-samples (in their order), the samples whose shadow ray
+    toward that light was cast (cos_s > 0, cos_g > 0 and falloff > 0: punctual_light); transmittance:
+    n (c, 3) float64 arrays, Tracer.transmittance of those rays in sample order (c = cast.sum())."""
+
+    lights: np.ndarray
+    cast: list
+    transmittance: list
+
+    def select(self, rows) -> list:
+        """Per row of Scene.lights in rows (e.g. the lights of a Lights.subset, in its order) the
+        (cast, transmittance) kept for it, None where its rays were not kept."""
+        where = {int(k): i for i, k in enumerate(self.lights)}
+        return [None if int(r) not in where else (self.cast[where[int(r)]], self.transmittance[where[int(r)]])
+                for r in rows]
 
 
 def punctual_samples(scene: Scene, texels: Texels, tracer: Tracer):
@@ -73,6 +116,14 @@ def punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.n
     """Light k at unit intensity on points p (m, 3) with shading and geometric normals ns, ng and
     lifted origins: e (m, 3) irradiance / pi (after the shadow ray), L (m, 3) the unit direction
     toward the light, and the shadow rays cast."""
+    e, L, idx, _ = _punctual_light(scene, k, p, ns, ng, origin, tracer)
+    return e, L, len(idx)
+
+
+def _punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.ndarray, origin: np.ndarray,
+                    tracer: Tracer):
+    """punctual_light's e and L, and idx (c,) int64 the samples whose shadow ray was cast, passed
+    (c, 3) float64 their transmittance."""
     lights = scene.lights
     if lights.kind[k] == DIRECTIONAL:
         L = np.broadcast_to(-lights.direction[k], p.shape)
@@ -95,10 +146,11 @@ def punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.n
     lit = (cos_s > 0) & (cos_g > 0) & (falloff > 0)
     idx = np.flatnonzero(lit)
     e = np.zeros((len(p), 3))
+    passed = np.zeros((0, 3))
     if len(idx):
         passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
         e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
-    return e, L, len(idx)
+    return e, L, idx, passed
 
 
 @dataclass(frozen=True)
@@ -218,21 +270,24 @@ class Direct:
     second: SecondBounce | None = None
     punctual: np.ndarray | None = None  # (t, 3) the punctual lights' part of value (exact: no variance)
     cells: np.ndarray | None = None  # (t, G) uint8 each gather ray's place in its stratum (square G; gather_rays.Strata)
+    kept_shadow_rays: KeptShadowRays | None = None  # with keep_rays_of: punctual's rays toward those lights
 
 
 def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, emitter_samples: int,
            gather_rays: int, rng: np.random.Generator, surface=None, keep_parts: bool = False,
-           emissive_apart=()) -> Direct:
+           emissive_apart=(), keep_rays_of=()) -> Direct:
     """With gather_rays 0 (draft) as many cosine rays as emitter samples still go out, for the
     MIS estimate of emitted light only; their hits are not kept (draft interpolates indirect).
     emissive_apart (--relightable): materials (emissive_bases) whose light, at unit emission, is
     kept apart in the parts (next-event samples of its own, its emitters chosen by area,
     independent of any emission value), so that `relight` rescales it exactly. The gather rays'
-    first hits in gaps take a second bounce's light (gather_rays.SecondBounce)."""
+    first hits in gaps take a second bounce's light (gather_rays.SecondBounce). keep_rays_of:
+    rows of scene.lights whose shadow rays are kept (Direct.kept_shadow_rays) for the shadowmask
+    stage, which casts the same rays."""
     apart = np.asarray(emissive_apart, np.int64)
     keep_parts = keep_parts or len(apart) > 0
     per_light = [] if keep_parts else None
-    p, p_rays = punctual(scene, texels, tracer, per_light)
+    p, p_rays, kept = punctual_keeping(scene, texels, tracer, per_light, keep_rays_of)
     if len(apart):
         rest = EmitterSampler(scene, surface, exclude=apart)
         units = [EmitterSampler(scene, surface, only=int(m)) for m in apart]
@@ -274,10 +329,10 @@ def direct(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer:
         second = None if second is None else second.relit(emission, apart)
         return Direct(value=relight(parts, scene.lights.intensity, emission), variance=relight_variance(parts, emission),
                       hits=hits, shadow_rays=p_rays + e_rays + s_rays + sum(u[2] for u in unit_nee), gather_rays=g_rays,
-                      parts=parts, second=second, punctual=p)
+                      parts=parts, second=second, punctual=p, kept_shadow_rays=kept)
     return Direct(value=p + e + s + g, variance=e_var + s_var + g_var, hits=hits,
                   shadow_rays=p_rays + e_rays + s_rays, gather_rays=g_rays, parts=parts, second=second, punctual=p,
-                  cells=cells)
+                  cells=cells, kept_shadow_rays=kept)
 
 
 def environment(scene: Scene, texels: Texels, tracer: Tracer, env, samples: int, gather_rays: int,

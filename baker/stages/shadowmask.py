@@ -12,7 +12,12 @@ no ray. Spot cones and range play no part: the engine applies them; what is stor
 alone. Edges are antialiased by the mean: a texel half in shadow stores about 0.5.
 
 Rays: one a live sample a light, where the sample faces the light: at most S x t per light (the
-same count punctual() casts for a point light that reaches everything).
+same count punctual() casts for a point light that reaches everything). Where the direct light
+already cast a sample's ray (stages.direct.KeptShadowRays, handed over as `cast_before`: the same
+ray, so the same transmittance bit for bit), it is taken from there and not cast again; the stage
+casts only the rest, the samples facing the light that the direct light skipped (outside a spot's
+cone or range, or with the shading normal turned away). `rays` counts the stage's own casts and
+`rays_reused` the rays taken; their sum is what the stage cast alone.
 """
 
 from __future__ import annotations
@@ -43,10 +48,11 @@ class Shadowmask:
 
     visibility: (t, 4) float32 in [0, 1], channel c the visibility of the light whose channel is
     c (0 where no light has that channel); channel: (k,) int8 each light's channel (-1: none, not
-    computed); rays: (k,) int64 shadow rays cast per light; seconds: (k,) float64 per light;
-    mean: (k,) float64 mean visibility over the valid texels, weighted by their area; lit,
+    computed); rays: (k,) int64 shadow rays the stage cast per light; seconds: (k,) float64 per
+    light; mean: (k,) float64 mean visibility over the valid texels, weighted by their area; lit,
     shadowed: (k,) float64 fraction of the valid texels' area at visibility >= 1 - 0.5/255 and
-    <= 0.5/255 (what the 8-bit texture stores as 255 and 0)."""
+    <= 0.5/255 (what the 8-bit texture stores as 255 and 0); rays_reused: (k,) int64 the rays
+    per light taken from the direct light's (cast_before) instead of cast."""
 
     visibility: np.ndarray
     channel: np.ndarray
@@ -55,20 +61,24 @@ class Shadowmask:
     mean: np.ndarray
     lit: np.ndarray
     shadowed: np.ndarray
+    rays_reused: np.ndarray | None = None
 
     def stats(self, names: list) -> list:
-        """Per light a dict for a report: name, channel, rays, seconds, mean, lit, shadowed."""
-        return [{"name": n, "channel": int(c), "rays": int(r), "seconds": float(s), "mean_visibility": float(m),
-                 "lit_fraction": float(li), "shadowed_fraction": float(sh)}
-                for n, c, r, s, m, li, sh in zip(names, self.channel, self.rays, self.seconds, self.mean, self.lit,
-                                                 self.shadowed)]
+        """Per light a dict for a report: name, channel, rays, rays_reused, seconds, mean, lit, shadowed."""
+        reused = self.rays_reused if self.rays_reused is not None else np.zeros(len(self.rays), np.int64)
+        return [{"name": n, "channel": int(c), "rays": int(r), "rays_reused": int(ru), "seconds": float(s),
+                 "mean_visibility": float(m), "lit_fraction": float(li), "shadowed_fraction": float(sh)}
+                for n, c, r, ru, s, m, li, sh in zip(names, self.channel, self.rays, reused, self.seconds, self.mean,
+                                                     self.lit, self.shadowed)]
 
 
 def light_visibility(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray, origin: np.ndarray,
-                     tracer: Tracer) -> tuple[np.ndarray, int]:
+                     tracer: Tracer, cast_before: tuple | None = None) -> tuple[np.ndarray, int, int]:
     """(m,) float64 visibility of light k from points p (m, 3) metres with geometric normals ng
-    (m, 3) and lifted ray origins (m, 3), and the shadow rays cast: the ray, its length and the
-    facing test as stages.direct.punctual_light's, without its cone or range."""
+    (m, 3) and lifted ray origins (m, 3), the shadow rays cast and the rays reused: the ray, its
+    length and the facing test as stages.direct.punctual_light's, without its cone or range.
+    cast_before: (cast (m,) bool, transmittance (c, 3) float64) the same rays' results where the
+    direct light cast them (KeptShadowRays.select; c = cast.sum()): those are taken, not cast."""
     if lights.kind[k] == DIRECTIONAL:
         L = np.broadcast_to(-np.asarray(lights.direction[k], np.float64), p.shape)
         dist = np.full(len(p), 1e30)
@@ -81,17 +91,35 @@ def light_visibility(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray, orig
         facing &= dist > 2 * tracer.offset  # a sample at the light: nothing to cast
     idx = np.flatnonzero(facing)
     out = np.zeros(len(p))
-    if len(idx):
+    if len(idx) == 0:
+        return out, 0, 0
+    if cast_before is None:
         passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
         out[idx] = passed @ LUMINANCE
-    return out, len(idx)
+        return out, len(idx), 0
+    cast, transmittance = cast_before
+    if len(cast) != len(p) or len(transmittance) != int(cast.sum()):
+        raise ValueError(f"{STAGE}: rays kept for {len(cast)} samples ({len(transmittance)} cast), the stage has "
+                         f"{len(p)}: not the direct light's samples")
+    taken = cast[idx]
+    rest = idx[~taken]
+    # The rows in the order one cast over idx would give them, so that the luminance is the same.
+    passed = np.empty((len(idx), 3))
+    passed[taken] = transmittance[(np.cumsum(cast) - 1)[idx[taken]]]
+    if len(rest):
+        passed[~taken] = tracer.transmittance(origin[rest], L[rest], dist[rest] - 2 * tracer.offset)
+    out[idx] = passed @ LUMINANCE
+    return out, len(rest), len(idx) - len(rest)
 
 
-def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarray) -> Shadowmask:
+def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarray,
+               cast_before: list | None = None) -> Shadowmask:
     """Visibility of the k lights (the shadowmask lights alone, e.g. Lights.subset)
     at every texel, light j into column channel[j] (assign_channels' channel; lights at -1 are
     skipped: they fall back to baked). Two lights sharing a channel is refused (ValueError): the
-    caller's channel assignment is wrong."""
+    caller's channel assignment is wrong. cast_before: k entries, light j's (cast, transmittance)
+    from the direct light's rays over the same texels and tracer (stages.direct.KeptShadowRays.select
+    in the lights' order), or None for a light whose rays were not kept (all cast here)."""
     channel = np.asarray(channel, np.int8).reshape(-1)
     k, t = len(lights), len(texels)
     if len(channel) != k:
@@ -100,17 +128,20 @@ def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarr
     if len(np.unique(used)) != len(used) or (used >= CHANNELS).any():
         raise ValueError(f"{STAGE}: channels {channel.tolist()} must be distinct, 0 to {CHANNELS - 1} or -1")
     visibility = np.zeros((t, CHANNELS), np.float32)
-    rays, seconds = np.zeros(k, np.int64), np.zeros(k)
+    rays, reused, seconds = np.zeros(k, np.int64), np.zeros(k, np.int64), np.zeros(k)
     mean, lit, shadowed = np.zeros(k), np.zeros(k), np.zeros(k)
+    before = [None] * k if cast_before is None else list(cast_before)
+    if len(before) != k:
+        raise ValueError(f"{STAGE}: {len(before)} lights' kept rays for {k} lights")
     if t == 0 or not (channel >= 0).any():
-        return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed)
+        return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed, reused)
     n_live = (texels.sample_triangle >= 0).sum(1).astype(np.float64)
     ti, _, p, _, ng, origin = punctual_samples(None, texels, tracer)
     weight = np.where(texels.valid, texels.area, 0.0)
     total = max(float(weight.sum()), 1e-300)
     for j in np.flatnonzero(channel >= 0):
         start = time.perf_counter()
-        v, n = light_visibility(lights, int(j), p, ng, origin, tracer)
+        v, n, reused[j] = light_visibility(lights, int(j), p, ng, origin, tracer, before[j])
         per_texel = np.bincount(ti, weights=v, minlength=t) / np.maximum(n_live, 1)  # float64 sums
         per_texel = np.clip(per_texel, 0.0, 1.0)
         visibility[:, channel[j]] = per_texel
@@ -118,9 +149,9 @@ def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarr
         mean[j] = float(weight @ per_texel) / total
         lit[j] = float(weight @ (per_texel >= 1 - HALF_LEVEL)) / total
         shadowed[j] = float(weight @ (per_texel <= HALF_LEVEL)) / total
-        log.info("%s: light %r channel %d: %d rays, %.3f s, mean visibility %.3f", STAGE, lights.names[j],
-                 int(channel[j]), n, seconds[j], mean[j])
-    return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed)
+        log.info("%s: light %r channel %d: %d rays (%d reused), %.3f s, mean visibility %.3f", STAGE, lights.names[j],
+                 int(channel[j]), n, reused[j], seconds[j], mean[j])
+    return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed, reused)
 
 
 def images(texels: Texels, atlas: Atlas, visibility: np.ndarray, region: np.ndarray | None = None) -> list:
