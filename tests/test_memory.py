@@ -80,3 +80,21 @@ def test_textures_are_counted_and_a_scene_of_big_textures_is_refused_by_name(tmp
     err = capsys.readouterr().err
     assert "most goes to textures" in err and "8-bit RGBA" in err
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+
+
+def test_the_kept_shadow_rays_are_counted_per_shadowmask_light():
+    """The direct light keeps its shadow rays for the shadowmask stage (stages.direct.KeptShadowRays:
+    a flag and a (3,) float64 transmittance a sample, 4 samples a texel) per shadowmask light: none
+    in the Cornell box, one light in modes.glb (its sun realtime, its desk lamp indirect), and both
+    of hierarchy_yup's lights with --light-mode shadowmask."""
+    from lightbake.core.settings import Settings
+    from lightbake.io import load
+    from lightbake.run import resources
+    from lightbake.stages import unwrap
+    root = Path(__file__).resolve().parents[1] / "fixtures" / "blender"
+    s = Settings(quality="draft", resolution=64)
+    for name, mode, lights in (("cornell.glb", "baked", 0), ("modes.glb", "baked", 1), ("hierarchy_yup.glb", "shadowmask", 2)):
+        scene = load.load(root / name, light_mode=mode)
+        atlas = unwrap.unwrap(scene, s)
+        got = resources.estimate(scene, atlas, s)["terms"]["kept_shadow_rays"]
+        assert got == 25.0 * 4 * resources.texel_count(atlas) * lights, name

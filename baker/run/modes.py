@@ -255,8 +255,9 @@ def export_argument(b) -> dict | None:
 
 def report(b) -> dict | None:
     """The report's `shadowmask`: {paths, lights: per shadowmask light with a channel {name,
-    channel, rays, seconds, mean_visibility, lit_fraction, shadowed_fraction}, probes_occlusion},
-    None without a shadowmask texture."""
+    channel, rays (the stage's own casts), rays_reused (taken from the direct light's), seconds,
+    mean_visibility, lit_fraction, shadowed_fraction}, probes_occlusion}, None without a
+    shadowmask texture."""
     mask = b.maps.shadowmask
     if mask is None:
         return None

@@ -140,8 +140,10 @@ class Report:
     and each setting that differs} (io.load.changed_objects); lights: per punctual light {name, mode
     (baked, indirect, shadowmask, realtime), mode_from (settings, light, node, default), channel (its
     shadowmask channel, None), fallback (why it did not get its mode, None)} (run.modes); shadowmask:
-    {paths (OUT_shadowmaskK.png), lights [{name, channel, rays, seconds, mean_visibility,
-    lit_fraction, shadowed_fraction}], probes_occlusion} (stages.shadowmask) or None; layers (--layers):
+    {paths (OUT_shadowmaskK.png), lights [{name, channel, rays (cast by the stage), rays_reused (the
+    direct light's same rays, taken: rays + rays_reused is one a sample facing the light), seconds,
+    mean_visibility, lit_fraction, shadowed_fraction}], probes_occlusion} (stages.shadowmask) or
+    None; rays.shadowmask is the sum of the lights' rays; layers (--layers):
     per light layer {name, lights, materials, other (it holds the sky, environment and emission not
     kept apart), files (its OUT_lightmapK_LAYER.exr)} (run.relightable.Layers) or None."""
 

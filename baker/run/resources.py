@@ -7,6 +7,8 @@ and go on top of it (their memory is freed between them and the allocator reuses
     held = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
            + PER_ATLAS_TEXEL (sum of W H) + 4 t G (the gather rays' kept hits)
            + the --relightable bases (counted from what they hold, not fitted) + the decoded textures
+           + KEPT_RAY_PER_SAMPLE S t per shadowmask light (at most 4; the direct light's shadow rays
+             kept for the shadowmask stage, stages.direct.KeptShadowRays; counted, not fitted)
     passes: the form factors' ray blocks in flight (PER_BLOCK_RAY a ray, one block a thread) and
            the matrix's build (16 q N_ff); the gather's pieces in flight (PER_BLOCK_RAY) and its
            blocks' random numbers and hits (PER_GATHER_BLOCK_RAY); the final gather's lookups
@@ -38,9 +40,11 @@ from lightbake.stages.formfactors import patches_per_block
 from lightbake.stages.gather import LOOKUP_ROWS
 from lightbake.stages.gather_rays import PIECE_RAYS, texels_per_block
 from lightbake.stages.lightmap import CANVAS
+from lightbake.stages.texels import S as SAMPLES_PER_TEXEL
 
 FIXED = 8e6
 PER_TRIANGLE = 500.0
+KEPT_RAY_PER_SAMPLE = 25.0  # a sample's cast flag (1 byte) and its ray's (3,) float64 transmittance (24), at most
 PER_TEXEL = 1150.0  # the texels, patches and surface data, and the direct light's per-texel figures
 PER_ATLAS_TEXEL = 80.0
 PER_BLOCK_RAY = 115.0
@@ -99,6 +103,7 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         "gather_hits": 4.0 * t * gather_rays,
         "relight_bases": _relight_bases(scene, atlas, settings, t, q),
         "textures": texture_bytes(scene),
+        "kept_shadow_rays": KEPT_RAY_PER_SAMPLE * SAMPLES_PER_TEXEL * t * _shadowmask_lights(scene),
     }
     passes = {
         "ray_blocks": PER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads, PIECE_RAYS)
@@ -114,6 +119,17 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
     peak = max(passes, key=passes.get)
     return {"bytes": float(sum(held.values()) + passes[peak]), "terms": {**held, **passes}, "held": sorted(held),
             "passes": sorted(passes), "peak_pass": peak}
+
+
+def _shadowmask_lights(scene: Scene) -> int:
+    """The shadowmask lights whose shadow rays the direct light keeps, at most one a channel (a
+    light without one is baked whole and keeps none)."""
+    from lightbake.core.lighting_settings import SHADOWMASK
+    from lightbake.stages.shadowmask_channels import CHANNELS
+    lighting = getattr(scene, "lighting", None)
+    if lighting is None:
+        return 0
+    return min(int((np.asarray(lighting.lights.mode) == SHADOWMASK).sum()), CHANNELS)
 
 
 def texture_bytes(scene: Scene) -> float:
