@@ -288,11 +288,14 @@ def test_the_bakes_shadowmask_is_shadow_ray_visibility_at_texel_centres(baked_pl
     from penumbrae (every sample and the 3 x 3 grid about the centre on one side of the box's
     shadow by the closed form) OUT_shadowmask0.png's channel is exactly 255 where the light is
     seen and 0 where the box hides it; at every shown texel the bytes are round(255 v) of the
-    bake's visibility. The report counts its rays and names the file."""
+    bake's visibility. The report names the file and counts the rays: the stage's own casts (none:
+    for this point light the direct light cast every facing sample's ray) and those it took."""
     r, out = baked_plane
     assert r.report["lights"] == [{"name": "lamp0", "mode": "shadowmask", "mode_from": "light", "channel": 0,
                                    "fallback": None}]
-    assert r.report["shadowmask"]["paths"] == ["plane_shadowmask0.png"] and r.report["rays"]["shadowmask"] > 0
+    assert r.report["shadowmask"]["paths"] == ["plane_shadowmask0.png"]
+    counted = r.report["shadowmask"]["lights"][0]
+    assert r.report["rays"]["shadowmask"] == counted["rays"] == 0 and counted["rays_reused"] > 0
     tx = r.texels
     texel = float(np.median(np.sqrt(tx.area[tx.valid])))
     rows, centre = _floor_texels(r, 2 * texel)
