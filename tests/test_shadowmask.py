@@ -136,8 +136,7 @@ def test_visibility_is_the_mean_over_the_texels_own_samples(plane):
 
 def test_overlapping_lights_get_their_own_channels(tmp_path):
     """Two point lights a few centimetres apart overlap: assign_channels gives them two channels,
-    and each channel holds its own light's visibility, the same as the light alone; sharing a
-    channel is refused."""
+    and each channel holds its own light's visibility, the same as the light alone."""
     second = LIGHT + np.array([-0.3, 0.0, 0.1])
     r = run(_scene(tmp_path / "two.glb", ((LIGHT, 5.0), (second, 3.0))), Settings(resolution=64))
     lights = r.scene.lights
@@ -153,8 +152,31 @@ def test_overlapping_lights_get_their_own_channels(tmp_path):
     other = [c for c in range(CHANNELS) if c not in ch]
     assert np.all(both.visibility[:, other] == 0)
     assert not np.array_equal(both.visibility[:, ch[0]], both.visibility[:, ch[1]])  # two shadows
-    with pytest.raises(ValueError, match="distinct"):
-        shadowmask(r.texels, r.tracer, lights, np.array([1, 1], np.int8))
+    # Made to share a channel (as lights whose reaches are apart would), each texel takes the
+    # visibility of the light that lights it most, unshadowed; a channel past 3 is refused.
+    from lightbake.stages.direct import punctual_samples
+    from lightbake.stages.shadowmask_channels import unshadowed_light
+    shared = shadowmask(r.texels, r.tracer, lights, np.array([1, 1], np.int8))
+    ti, _, p, _, ng, _ = punctual_samples(None, r.texels, r.tracer)
+    light = np.stack([np.bincount(ti, weights=unshadowed_light(lights, j, p, ng), minlength=len(r.texels))
+                      for j in range(2)])
+    first = light[0] >= light[1]
+    assert first.any() and (~first).any()  # each lamp owns some texels
+    expected = np.where(first, both.visibility[:, ch[0]], both.visibility[:, ch[1]])
+    assert np.array_equal(shared.visibility[:, 1], expected)
+    assert np.all(shared.visibility[:, [0, 2, 3]] == 0) and list(shared.channel) == [1, 1]
+    with pytest.raises(ValueError, match="0 to 3 or -1"):
+        shadowmask(r.texels, r.tracer, lights, np.array([1, 4], np.int8))
+    # The probes alike: a probe's shared channel is the visibility of the lamp lighting it most.
+    from lightbake.stages import probes
+    points = LIGHT + np.random.default_rng(3).uniform(-1.0, 1.0, (64, 3)) * np.array([1.0, 0.5, 1.0])
+    points[:, 1] = np.maximum(points[:, 1], 0.05)
+    valid = np.ones(len(points), bool)
+    alone = [probes.occlusion(points, valid, r.tracer, lights, np.array(c, np.int8))[:, 1] for c in ([1, -1], [-1, 1])]
+    near_first = unshadowed_light(lights, 0, points) >= unshadowed_light(lights, 1, points)
+    assert near_first.any() and (~near_first).any()
+    got = probes.occlusion(points, valid, r.tracer, lights, np.array([1, 1], np.int8))[:, 1]
+    assert np.array_equal(got, np.where(near_first, alone[0], alone[1]))
 
 
 def test_probe_occlusion_is_the_closed_form(plane):
@@ -338,7 +360,7 @@ def test_a_fifth_overlapping_light_is_baked_whole_with_a_warning(tmp_path):
     the texels' sum of punctual lights differs)."""
     from lightbake.io.gltf_settings import read_lighting_settings
     from lightbake.stages import direct, surface
-    from lightbake.stages.shadowmask_channels import nearest_lit_distance
+    from lightbake.stages.shadowmask_channels import farthest_lit_distance
     offsets = [(0, 0, 0), (-0.3, 0, 0.1), (0.2, 0.1, -0.3), (-0.1, -0.2, -0.2), (0.3, 0.1, 0.3)]
     lamps = [(LIGHT + np.array(o), 5.0 - 0.5 * k) for k, o in enumerate(offsets)]
     src = _scene(tmp_path / "five.glb", lamps)
@@ -349,7 +371,11 @@ def test_a_fifth_overlapping_light_is_baked_whole_with_a_warning(tmp_path):
     assert sorted(got[f"lamp{k}"]["channel"] for k in range(4)) == [0, 1, 2, 3]
     assert got["lamp4"]["channel"] is None and "baked whole" in got["lamp4"]["fallback"]
     lights = r.scene.lights
-    channels, _ = assign_channels(lights, r.scene.bounds, nearest_lit_distance(lights, r.scene.positions))
+    tracer = Tracer(r.scene, 2, 1 << 16, surface.Surface(r.scene), 0)
+    try:
+        channels, _ = assign_channels(lights, r.scene.bounds, farthest_lit_distance(lights, tracer, r.scene.diagonal))
+    finally:
+        tracer.close()
     overlapping = channels.overlaps[:4, :4] | np.eye(4, dtype=bool)
     assert overlapping.all()  # every pair overlaps, so the four channels must all differ
     assert len({got[f"lamp{k}"]["channel"] for k in range(4)}) == 4
@@ -454,3 +480,21 @@ def test_the_bake_takes_the_direct_lights_rays_and_casts_the_rest(tmp_path):
         assert r.report["rays"]["shadowmask"] == one[name]["rays"]
         assert np.array_equal(r.shadowmask.visibility, alone.visibility)
     assert warm.report["rays"]["direct"] == 0  # its direct light did come from the cache
+
+
+def test_lights_apart_share_a_channel_through_the_bake(tmp_path):
+    """fixtures/blender/apex_spot.glb with every light in shadowmask mode (the bake exited 1 on
+    it, refusing the channel its lights share): the spot shut in its shade and the ceiling spot
+    are apart and share channel 1, the bulb lighting the room has channel 0; the texture's
+    channel 1 holds the ceiling spot's shadow on the floor (its visibility there, 0 or 1 per
+    texel, not the shut-in spot's 0 everywhere)."""
+    from lightbake.cli.main import main
+    src = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "apex_spot.glb"
+    out = tmp_path / "apex" / "out.glb"
+    assert main(["bake", str(src), "-o", str(out), "--light-mode", "shadowmask", "--quality", "draft",
+                 "--resolution", "64"]) == 0
+    report = json.loads(out.with_suffix(".report.json").read_text())
+    assert [(x["name"], x["channel"]) for x in report["lights"]] == [("Apex spot", 1), ("Ceiling spot", 1),
+                                                                      ("Ceiling bulb", 0)]
+    mask = np.asarray(Image.open(out.parent / "out_shadowmask0.png"))
+    assert mask[..., 1].max() == 255 and (mask[..., 1] == 0).any()

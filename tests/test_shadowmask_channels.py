@@ -10,13 +10,13 @@ from lightbake.core.data import DIRECTIONAL, POINT, SPOT, Lights
 from lightbake.core.lighting_settings import SHADOWMASK
 from lightbake.io.gltf_settings import read_lighting_settings
 from lightbake.io.load import load
+from lightbake.rays.tracer import Tracer
+from lightbake.stages import surface
 from lightbake.stages.shadowmask_channels import (
     CHANNELS,
-    REACH_FACTOR,
-    _closest_points,
     _sector_distance,
     assign_channels,
-    nearest_lit_distance,
+    farthest_lit_distance,
     reach_radius,
 )
 
@@ -118,18 +118,14 @@ def test_disjoint_lights_reuse_channels_and_a_chain_alternates():
     assert np.all(result.channel[:-1] != result.channel[1:])
 
 
-def test_reach_is_the_range_or_sixteen_times_the_nearest_surface():
-    """A point light h above a floor: its brightest texel is straight below, E = I / h^2; at 16 h
-    the unshadowed illuminance is I / (256 h^2), 1/256 of it. The range caps it; a directional
-    light reaches everything; a light of zero intensity nothing."""
+def test_reach_is_the_range_or_the_farthest_lit_surface():
+    """The reach is the farthest surface a light meets first, capped by its range; a directional
+    light reaches everything, a light of zero intensity nothing; without the distances, the range
+    alone (unbounded without one)."""
     lights = _lights([_point("a", (0, 0, 1)), _point("b", (0, 0, 1), range=5.0), _point("c", (0, 0, 1), range=50.0),
                       ("sun", DIRECTIONAL, (0, 0, 0), (0, 0, -1), 3.0, np.inf, 0.0), _point("off", (0, 0, 1), intensity=0)])
-    nearest = np.array([0.5, 0.5, 0.5, 1.0, 0.5])
-    r = reach_radius(lights, nearest)
-    assert REACH_FACTOR == 16.0
-    assert list(r) == [8.0, 5.0, 8.0, np.inf, 0.0]
-    intensity, h = 10.0, 0.5
-    assert intensity / r[0] ** 2 == pytest.approx((intensity / h ** 2) / 256, rel=1e-12)
+    farthest = np.array([8.0, 8.0, 8.0, np.inf, 8.0])
+    assert list(reach_radius(lights, farthest)) == [8.0, 5.0, 8.0, np.inf, 0.0]
     assert list(reach_radius(lights, None)) == [np.inf, 5.0, 50.0, np.inf, 0.0]
 
 
@@ -165,38 +161,52 @@ def test_sector_distance_matches_a_dense_sampling_of_the_sector():
             assert exact <= sampled + 1e-12 and sampled - exact < 0.05, (angle, q, exact, sampled)
 
 
-def test_nearest_lit_distance_is_the_same_in_chunks(monkeypatch):
-    from lightbake.stages import shadowmask_channels
-    rng = np.random.default_rng(8)
-    tri = rng.uniform(-3, 3, (500, 3, 3))
-    lights = _lights([_point("a", (0, 0, 0)), _spot("b", (1, 0, 0), (0, 1, 0), 0.7)])
-    whole = nearest_lit_distance(lights, tri)
-    monkeypatch.setattr(shadowmask_channels, "CHUNK_TRIANGLES", 7)
-    assert np.array_equal(nearest_lit_distance(lights, tri), whole) and np.isfinite(whole).all()
+def test_a_lamp_reaches_the_walls_round_it_and_no_further(tmp_path):
+    """analytic.two_rooms: a lamp at (0.5, 0.6, 0.5) in room A (1 x 1 x 1 m), an inner wall at
+    x = 1 to 1.01, room B beyond. Its farthest first hit is a corner of room A, 0.927 m away
+    (sqrt(0.5^2 + 0.6^2 + 0.5^2)); the 4,096 rays' spiral spacing (0.055 rad) comes within a few
+    percent of the corner and never past it, nor into room B. A spot aimed at the floor (cone
+    0.3 rad) reaches the floor within its cone: 0.6 / cos(0.3) at most, 0.6 at least. A lamp with
+    no surface anywhere in its cone (a spot aimed out of an open box) reaches 0; a directional
+    light, everything."""
+    from lightbake.fixtures import analytic
+    path = analytic.two_rooms(tmp_path / "rooms.glb")
+    scene = load(path)
+    tracer = Tracer(scene, 1, 1 << 16, surface.Surface(scene), 0)
+    try:
+        lights = _lights([_point("lamp", (0.5, 0.6, 0.5)), _spot("down", (0.5, 0.6, 0.5), (0, -1, 0), 0.3),
+                          _spot("out", (0.5, 0.6, 0.5), (0, -1, 0), 0.3),
+                          ("sun", DIRECTIONAL, (0, 0, 0), (0, 0, -1), 3.0, np.inf, 0.0)])
+        lights.position[2] = (0.5, -0.5, 0.5)  # under the building's floor, aimed down: nothing below
+        far = farthest_lit_distance(lights, tracer, scene.diagonal)
+    finally:
+        tracer.close()
+    corner = np.sqrt(0.5 ** 2 + 0.6 ** 2 + 0.5 ** 2)
+    assert 0.95 * corner <= far[0] <= corner + 1e-6
+    assert 0.6 <= far[1] <= 0.6 / np.cos(0.3) + 1e-6
+    assert far[2] == 0.0 and far[3] == np.inf
 
 
-def test_nearest_lit_distance_against_sampled_triangles():
-    """Closest points on triangles against 5,151 barycentric samples of each (step 1/100: a
-    sample lies within edge / 100 of the exact point, so the sampled minimum is at most that
-    above the exact distance and never below it); a spot counts only what is in its cone."""
-    rng = np.random.default_rng(5)
-    tri = rng.uniform(-1, 1, (40, 3, 3))
-    p = np.array([0.3, -0.2, 0.5])
-    closest = _closest_points(p, tri)
-    u, v = np.meshgrid(np.linspace(0, 1, 101), np.linspace(0, 1, 101))
-    keep = (u + v) <= 1 + 1e-12
-    u, v = u[keep], v[keep]
-    samples = tri[:, 0, None] + (tri[:, 1] - tri[:, 0])[:, None] * u[None, :, None] + \
-        (tri[:, 2] - tri[:, 0])[:, None] * v[None, :, None]
-    sampled = np.linalg.norm(samples - p, axis=2).min(1)
-    exact = np.linalg.norm(closest - p, axis=1)
-    edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
-    assert np.all(exact <= sampled + 1e-12) and np.all(sampled - exact <= edge / 100 + 1e-12)
-    floor = np.array([[[-5, -5, 0], [5, -5, 0], [5, 5, 0]], [[-5, -5, 0], [5, 5, 0], [-5, 5, 0]],
-                      [[-5, -5, 3], [5, 5, 3], [5, -5, 3]]], float)  # a floor, and a ceiling 3 m up
-    lights = _lights([_point("bulb", (1, 1, 2)), _spot("down", (1, 1, 2), (0, 0, -1), 0.5),
-                      ("sun", DIRECTIONAL, (0, 0, 0), (0, 0, -1), 3.0, np.inf, 0.0)])
-    assert list(nearest_lit_distance(lights, floor)) == pytest.approx([1.0, 2.0, np.inf])
+def test_a_lamp_in_its_shade_and_a_bulb_under_the_ceiling(tmp_path):
+    """fixtures/blender/apex_spot.glb: a spot on the tip of its closed cone shade (1, 2, 0), a
+    ceiling spot 1 cm under the ceiling at (-1, 2.99, -1) aimed down, a bulb 1 cm under the
+    ceiling at (-1, 2.99, 1). The shut-in spot reaches its shade (under 0.6 m); the bulb, though
+    brightest on the ceiling right above it, lights the whole room, and so overlaps the ceiling
+    spot: they must not share a channel (they did when the reach was 16 x the nearest surface:
+    the bulb's was 16 cm). The shade's spot and the ceiling spot's cone are apart: they share a
+    channel; the bulb, overlapping both, has the other."""
+    path = Path(__file__).resolve().parents[1] / "fixtures" / "blender" / "apex_spot.glb"
+    scene = load(path)
+    tracer = Tracer(scene, 1, 1 << 16, surface.Surface(scene), 0)
+    try:
+        far = farthest_lit_distance(scene.lights, tracer, scene.diagonal)
+    finally:
+        tracer.close()
+    assert scene.lights.names == ["Apex spot", "Ceiling spot", "Ceiling bulb"]
+    assert far[0] < 0.6 and far[1] > 2.9 and far[2] > 3.0
+    result, warnings = assign_channels(scene.lights, tuple(scene.bounds), far)
+    assert warnings == [] and result.overlaps[1, 2] and result.overlaps[0, 2] and not result.overlaps[0, 1]
+    assert result.channel[0] == result.channel[1] != result.channel[2]
 
 
 def test_an_unbounded_spot_reaches_its_cone_only():
@@ -207,25 +217,22 @@ def test_an_unbounded_spot_reaches_its_cone_only():
     assert list(result.overlaps[0]) == [False, False, True, False]  # 3 m off the axis at 3 m up: outside 0.3 rad
 
 
-def test_the_fixture_room_ceiling_lamp_and_what_nearest_means():
-    """modes.glb's shadowmask light, the ceiling lamp 0.3 m under the ceiling, with its emissive
-    bulb (a 0.06 m sphere whose centre is 0.1 m above the lamp) 0.04 m away. Counting the bulb,
-    the brightest texel it lights is on the bulb and its reach is 16 x 0.04 m; leaving the
-    emissive triangles out (as the wiring should: a fixture's own glowing mesh is no receiver),
-    it is 16 x 0.3 m, the whole 4 x 4 x 2.5 m room."""
+def test_the_fixture_room_ceiling_lamp_reaches_its_room():
+    """modes.glb's shadowmask light, the ceiling lamp 0.3 m under the ceiling of a 4 x 4 x 2.5 m
+    room: its reach is the farthest point of the room its rays meet, no farther than the room's
+    farthest corner from it and at least the floor below it; it gets channel 0."""
     scene = load(FIXTURE)
     settings, _ = read_lighting_settings(scene.document, FIXTURE)
     lights = scene.lights.subset(settings.lights.mode == SHADOWMASK)
     assert lights.names == ["Ceiling lamp"]
-    emissive = scene.materials.emission[scene.material].max(1) > 0
-    every = nearest_lit_distance(lights, scene.positions)
-    assert np.array_equal(every, nearest_lit_distance(lights, scene.positions[::-1]))  # order-free, chunked or not
-    receivers = nearest_lit_distance(lights, scene.positions[~emissive])
-    # The exporter writes float32 positions and the bulb is a 12 x 6 UV sphere, whose faces lie
-    # inside the sphere by up to r (1 - cos(pi / 6)) = 0.008 m: 0.04 m to 0.048 m.
-    assert 0.039 < every[0] < 0.049
-    assert receivers[0] == pytest.approx(0.3, abs=1e-5)
-    lo, hi = scene.positions.reshape(-1, 3).min(0), scene.positions.reshape(-1, 3).max(0)
-    result, warnings = assign_channels(lights, (lo, hi), receivers)
-    assert list(result.channel) == [0] and warnings == [] and result.reach[0] == pytest.approx(4.8, abs=1e-4)
-    assert np.linalg.norm(scene.positions.reshape(-1, 3) - lights.position[0], axis=1).max() < result.reach[0]
+    tracer = Tracer(scene, 1, 1 << 16, surface.Surface(scene), 0)
+    try:
+        far = farthest_lit_distance(lights, tracer, scene.diagonal)
+    finally:
+        tracer.close()
+    corners = scene.positions.reshape(-1, 3)
+    farthest_corner = np.linalg.norm(corners - lights.position[0], axis=1).max()
+    below = lights.position[0][1] - corners[:, 1].min()
+    assert below <= far[0] <= farthest_corner + 1e-6
+    result, warnings = assign_channels(lights, tuple(scene.bounds), far)
+    assert list(result.channel) == [0] and warnings == [] and result.reach[0] == far[0]

@@ -21,8 +21,6 @@ def describe(path: str | Path, settings: Settings) -> dict:
     so the atlases, texels and patches are the bake's own; the rays are estimated from them."""
     scene = load.load(path, settings.light_units, settings.animated, settings.object_rules, settings.light_mode)
     light_modes = modes.plan(scene)
-    if len(light_modes.shadowmask_lights()):  # the channels as the bake assigns them (no ray: cheap)
-        light_modes = modes.assign(modes.without_realtime(scene, light_modes), light_modes)[0]
     seeds = Seeds.of(settings.seed)
     surf = surface.Surface(scene)
     tracer = Tracer(scene, settings.threads, settings.chunk_rays, surf, seeds.tracer)
@@ -34,6 +32,8 @@ def describe(path: str | Path, settings: Settings) -> dict:
                 baked, _ = sides.add_back_faces(scene, seen)
                 surf = surface.Surface(baked)
                 tracer.set_scene(baked, surf)
+        if len(light_modes.shadowmask_lights()):  # the channels as the bake assigns them (a few rays a light)
+            light_modes = modes.assign(modes.without_realtime(baked, light_modes), light_modes, tracer)[0]
         atlas = unwrap.unwrap(baked, settings)
         tx = texels.texels(baked, atlas, tracer, seeds.texels)
         pt = patches.patches(tx, baked, atlas, settings.patch_texels, tracer, surface.texel_surface(baked, tx, surf))

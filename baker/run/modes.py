@@ -150,22 +150,15 @@ def lightmap_direct(direct_light, intensity: np.ndarray, in_lightmap: np.ndarray
                                punctual=None if direct_light.punctual is None else punctual)
 
 
-def receivers(scene) -> np.ndarray:
-    """(n', 3, 3) metres: the triangles a light can light (the ray scene's, of non-zero area), for
-    shadowmask_channels.nearest_lit_distance."""
-    front = scene.positions if scene.front_triangles is None else scene.positions[:scene.front_triangles]
-    areas = scene.areas if scene.front_triangles is None else scene.areas[:scene.front_triangles]
-    return front[areas > 0]
-
-
-def assign(scene, light_modes: LightModes) -> tuple:
+def assign(scene, light_modes: LightModes, tracer) -> tuple:
     """(light_modes with the shadowmask lights' channels, warnings): stages.shadowmask_channels on
-    the shadowmask lights of scene (the scene the stages see: realtime lights left out), their reach
-    from the nearest surface each lights. warnings: one a light left without a channel, naming it."""
+    the shadowmask lights of scene (the scene the stages see: realtime lights left out), each one's
+    reach the farthest surface its rays meet first (farthest_lit_distance through tracer, the
+    scene's). warnings: one a light left without a channel, naming it."""
     from lightbake.stages import shadowmask_channels
     lights = scene.lights.subset(_rows_mask(scene, light_modes))
-    channels, warnings = shadowmask_channels.assign_channels(
-        lights, tuple(scene.bounds), shadowmask_channels.nearest_lit_distance(lights, receivers(scene)))
+    farthest = shadowmask_channels.farthest_lit_distance(lights, tracer, scene.diagonal)
+    channels, warnings = shadowmask_channels.assign_channels(lights, tuple(scene.bounds), farthest)
     return light_modes.with_channels(channels.channel), warnings
 
 
@@ -176,7 +169,7 @@ def assign_skip(b) -> str | None:
 def assign_step(b) -> None:
     """The shadowmask lights' channels, before the direct light's sum for the texels (run.bake's
     _direct) is made: a light without a channel is baked whole. b is run.bake's state."""
-    light_modes, warnings = assign(b.scene, b.loaded.light_modes)
+    light_modes, warnings = assign(b.scene, b.loaded.light_modes, b.tracer)
     b.warnings.extend(warnings)  # assign_channels logged them
     b.loaded = dataclasses.replace(b.loaded, light_modes=light_modes)
 

@@ -35,7 +35,7 @@ from lightbake.rays.tracer import Tracer
 from lightbake.stages.direct import EmitterSampler
 from lightbake.stages.incoming import lit_images
 from lightbake.stages.incoming import radiance as incoming
-from lightbake.stages.shadowmask_channels import CHANNELS
+from lightbake.stages.shadowmask_channels import CHANNELS, unshadowed_light
 
 STAGE = "probes"
 RAYS = {"draft": 1024, "medium": 8192, "high": 32768}  # rays a probe
@@ -163,7 +163,9 @@ def occlusion(position: np.ndarray, valid: np.ndarray, tracer: Tracer, lights: L
     columns, for invalid probes and lights at -1. One shadow ray a probe a light, from the probe
     itself (it stands off every surface: no lift), over the distance to the light less the ray
     offset (directional: unbounded); its transmittance weighted by luminance, as the texels'
-    (stages.shadowmask). Add it to a Probes with dataclasses.replace(probes, occlusion=...)."""
+    (stages.shadowmask); lights sharing a channel give a probe the visibility of the one that
+    lights it most, unshadowed (shadowmask_channels.unshadowed_light). Add it to a Probes with
+    dataclasses.replace(probes, occlusion=...)."""
     position = np.asarray(position, np.float64).reshape(-1, 3)
     channel = np.asarray(channel, np.int8).reshape(-1)
     out = np.zeros((len(position), CHANNELS), np.float32)
@@ -171,6 +173,7 @@ def occlusion(position: np.ndarray, valid: np.ndarray, tracer: Tracer, lights: L
     if len(keep) == 0:
         return out
     at = position[keep]
+    light = {}  # lights sharing a channel (their reaches apart): the probe takes the one lighting it most
     for j in np.flatnonzero(channel >= 0):
         if lights.kind[j] == DIRECTIONAL:
             L = np.broadcast_to(-np.asarray(lights.direction[j], np.float64), at.shape)
@@ -183,7 +186,15 @@ def occlusion(position: np.ndarray, valid: np.ndarray, tracer: Tracer, lights: L
         v = np.ones(len(at))
         if go.any():
             v[go] = tracer.transmittance(at[go], L[go], dist[go] - tracer.offset) @ LUMINANCE
-        out[keep, channel[j]] = np.clip(v, 0.0, 1.0)
+        v = np.clip(v, 0.0, 1.0)
+        c = int(channel[j])
+        if (channel == c).sum() > 1:
+            here = unshadowed_light(lights, int(j), at)
+            take = here > light.get(c, np.full(len(at), -1.0))  # the first of equals keeps the channel
+            out[keep[take], c] = v[take]
+            light[c] = np.where(take, here, light.get(c, here))
+        else:
+            out[keep, c] = v
     return out
 
 

@@ -34,7 +34,7 @@ from lightbake.io.images import dilate
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
 from lightbake.stages.direct import punctual_samples
-from lightbake.stages.shadowmask_channels import CHANNELS
+from lightbake.stages.shadowmask_channels import CHANNELS, owners, unshadowed_light
 
 log = logging.getLogger(__name__)
 STAGE = "shadowmask"
@@ -116,17 +116,17 @@ def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarr
                cast_before: list | None = None) -> Shadowmask:
     """Visibility of the k lights (the shadowmask lights alone, e.g. Lights.subset)
     at every texel, light j into column channel[j] (assign_channels' channel; lights at -1 are
-    skipped: they fall back to baked). Two lights sharing a channel is refused (ValueError): the
-    caller's channel assignment is wrong. cast_before: k entries, light j's (cast, transmittance)
+    skipped: they fall back to baked). Lights sharing a channel (their reaches apart) give each
+    texel the visibility of the one that lights it most (shadowmask_channels.owners over the mean
+    of unshadowed_light on the texel's samples). cast_before: k entries, light j's (cast, transmittance)
     from the direct light's rays over the same texels and tracer (stages.direct.KeptShadowRays.select
     in the lights' order), or None for a light whose rays were not kept (all cast here)."""
     channel = np.asarray(channel, np.int8).reshape(-1)
     k, t = len(lights), len(texels)
     if len(channel) != k:
         raise ValueError(f"{STAGE}: {len(channel)} channels for {k} lights")
-    used = channel[channel >= 0]
-    if len(np.unique(used)) != len(used) or (used >= CHANNELS).any():
-        raise ValueError(f"{STAGE}: channels {channel.tolist()} must be distinct, 0 to {CHANNELS - 1} or -1")
+    if ((channel < -1) | (channel >= CHANNELS)).any():
+        raise ValueError(f"{STAGE}: channels {channel.tolist()} must be 0 to {CHANNELS - 1} or -1")
     visibility = np.zeros((t, CHANNELS), np.float32)
     rays, reused, seconds = np.zeros(k, np.int64), np.zeros(k, np.int64), np.zeros(k)
     mean, lit, shadowed = np.zeros(k), np.zeros(k), np.zeros(k)
@@ -139,18 +139,28 @@ def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarr
     ti, _, p, _, ng, origin = punctual_samples(None, texels, tracer)
     weight = np.where(texels.valid, texels.area, 0.0)
     total = max(float(weight.sum()), 1e-300)
+    shared = {int(c) for c in channel[channel >= 0] if (channel == c).sum() > 1}
+    per_light = {}
     for j in np.flatnonzero(channel >= 0):
         start = time.perf_counter()
         v, n, reused[j] = light_visibility(lights, int(j), p, ng, origin, tracer, before[j])
         per_texel = np.bincount(ti, weights=v, minlength=t) / np.maximum(n_live, 1)  # float64 sums
         per_texel = np.clip(per_texel, 0.0, 1.0)
-        visibility[:, channel[j]] = per_texel
+        if int(channel[j]) in shared:
+            per_light[int(j)] = per_texel
+        else:
+            visibility[:, channel[j]] = per_texel
         rays[j], seconds[j] = n, time.perf_counter() - start
         mean[j] = float(weight @ per_texel) / total
         lit[j] = float(weight @ (per_texel >= 1 - HALF_LEVEL)) / total
         shadowed[j] = float(weight @ (per_texel <= HALF_LEVEL)) / total
         log.info("%s: light %r channel %d: %d rays (%d reused), %.3f s, mean visibility %.3f", STAGE, lights.names[j],
                  int(channel[j]), n, reused[j], seconds[j], mean[j])
+    for c in sorted(shared):
+        members = np.flatnonzero(channel == c)
+        light = [np.bincount(ti, weights=unshadowed_light(lights, int(j), p, ng), minlength=t) for j in members]
+        owner = owners(np.stack(light))
+        visibility[:, c] = np.stack([per_light[int(j)] for j in members])[owner, np.arange(t)]
     return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed, reused)
 
 

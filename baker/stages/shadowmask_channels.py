@@ -2,25 +2,21 @@
 each shadowmask light's visibility goes into, so that no two lights whose light can reach the
 same point share one. A pure function of the lights and the scene's bounds; no rays.
 
-Reach. A light's reach is the region beyond which its light is negligible:
+Reach. A light's reach is a ball round it (a spot's: the part of the ball within its outer
+cone) holding every surface point it lights:
 - a directional light reaches everything;
-- a point light reaches a ball round it of radius r, a spot light the part of that ball within
-  its outer cone (a spherical sector: |x - p| <= r and the angle between x - p and the spot's
-  direction <= outerConeAngle);
-- r is the light's glTF `range` where it has one (KHR_lights_punctual: no light beyond it), and
-  never more than where its light falls under 1/256 of its peak (one step of an 8-bit channel):
-  a point or spot light of intensity I (candela) gives a surface at distance d at most the
-  illuminance I / d^2 (facing it, on the spot's axis). Its peak is on the brightest texel it can
-  light, the nearest surface it lights, at distance d_near: I / d_near^2. Its light is under
-  1/256 of that beyond d = 16 d_near, whatever I is:
-      r = min(range, 16 d_near).
-  d_near is an input (`nearest`): the distance from the light to the nearest surface it lights
-  (nearest_lit_distance computes it from triangles; where the per-light direct light per texel is
-  known, sqrt(I / E_max) with E_max that light's brightest texel illuminance is the same
-  definition, shadows included). Without it (None) a light's reach is its range, or unbounded.
-  A zero-intensity light reaches nothing.
+- a point or spot light reaches as far as the farthest surface its light meets first: rays from
+  the light over its cone (RAYS, a Fibonacci spiral, as stages.enclosed casts them) stop on the
+  walls round it, so a lamp in a closed room reaches that room and no further, a lamp shut in by
+  its fixture reaches the fixture, and light that escapes the scene lands nowhere (farthest_lit_distance);
+- the glTF `range` caps it (KHR_lights_punctual: no light beyond it);
+- a zero-intensity light reaches nothing;
 - every reach is clipped to the scene's bounds: a light whose reach misses the scene's box (grown
   by a millionth of its diagonal) overlaps nothing.
+The reach is conservative, never where a light's light is merely dim: sharing a channel is safe
+only where the other light adds nothing at all, and a light's brightest point says nothing of
+that (a bulb 1 cm under its ceiling, or in its lamp shade, is brightest there, yet lights the
+whole room). Lights in one open space all overlap: give them a glTF `range` to let far ones share.
 
 Overlap. Two lights overlap where their reaches may share a point inside the bounds; the test is
 conservative (it may say two lights overlap that do not, never the reverse): a ball against a
@@ -33,6 +29,13 @@ intensity (brightest channel, largest first), then index; each takes the lowest 
 its already coloured neighbours has. A light none of the CHANNELS is free for gets channel -1:
 it falls back to `baked` (direct light in the lightmap), with a warning naming it. The order is
 a pure function of the input, so the result is deterministic.
+
+Sharing. Lights whose reaches do not overlap may share a channel (Unity's Shadowmask does the
+same). A point's value in a shared channel is the visibility of the light that lights it most,
+unshadowed (`owners`: intensity's luminance x distance falloff x range window x spot cone x the
+cosine at a surface): inside one light's reach that light, since no other light of the channel
+reaches there; outside every reach, whichever is brightest there (each is under 1/256 of its own
+peak, so the engine's product is negligible whichever it takes).
 """
 
 from __future__ import annotations
@@ -42,16 +45,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lightbake.core.data import DIRECTIONAL, SPOT, Lights
+from lightbake.core.colour import LUMINANCE
+from lightbake.core.data import DIRECTIONAL, SPOT, SPOT_GLTF, Lights
 
 log = logging.getLogger(__name__)
 STAGE = "shadowmask"
 
 CHANNELS = 4  # RGBA of one 8-bit texture
-THRESHOLD = 1.0 / 256.0  # a light's reach ends where its light falls under this fraction of its peak
-REACH_FACTOR = float(np.sqrt(1.0 / THRESHOLD))  # r = 16 d_near: I / r^2 = THRESHOLD * I / d_near^2
 BOUNDS_SLACK = 1e-6  # of the diagonal: the box a reach must touch
-CHUNK_TRIANGLES = 1 << 14  # nearest_lit_distance's triangles at a time
+RAYS = 4096  # rays a light over its cone for farthest_lit_distance
+STREAM = 0x5AD0C4A7  # the tracer's see-through choices for those rays, apart from every stage's
 
 
 @dataclass(frozen=True)
@@ -77,15 +80,15 @@ class ShadowmaskChannels:
         return self.channel < 0
 
 
-def reach_radius(lights: Lights, nearest: np.ndarray | None) -> np.ndarray:
-    """(k,) float64 metres: min(range, 16 nearest) for point and spot lights, inf for
-    directional ones, 0 for a light of zero intensity. nearest: (k,) metres or None."""
+def reach_radius(lights: Lights, farthest: np.ndarray | None) -> np.ndarray:
+    """(k,) float64 metres: min(range, farthest) for point and spot lights, inf for directional
+    ones, 0 for a light of zero intensity. farthest: (k,) metres (farthest_lit_distance) or None
+    (the range alone, unbounded without one)."""
     k = len(lights)
     r = np.asarray(lights.range, np.float64).copy()
     r[~(r > 0)] = np.inf  # a range of 0 or none is no range (read_lights keeps inf for none)
-    if nearest is not None:
-        falloff = REACH_FACTOR * np.maximum(np.asarray(nearest, np.float64), 0.0)
-        r = np.minimum(r, falloff)
+    if farthest is not None:
+        r = np.minimum(r, np.maximum(np.asarray(farthest, np.float64), 0.0))
     r[np.asarray(lights.kind) == DIRECTIONAL] = np.inf
     dark = np.asarray(lights.intensity, np.float64).reshape(k, -1).max(1) <= 0
     r[dark] = 0.0
@@ -170,13 +173,14 @@ def overlap_graph(lights: Lights, reach: np.ndarray, lo: np.ndarray, hi: np.ndar
     return overlaps, in_bounds
 
 
-def assign_channels(lights: Lights, bounds: tuple, nearest: np.ndarray | None = None) -> tuple:
+def assign_channels(lights: Lights, bounds: tuple, farthest: np.ndarray | None = None) -> tuple:
     """(ShadowmaskChannels, warnings) for the k shadowmask lights (a Lights of those alone), in
-    a scene of bounds (lo (3,), hi (3,)) metres. nearest: (k,) metres, see the module docstring.
+    a scene of bounds (lo (3,), hi (3,)) metres. farthest: (k,) metres, farthest_lit_distance's
+    (None: each light's range, or unbounded); see the module docstring.
     warnings: one string per light left without a channel, naming it and what it overlaps."""
     k = len(lights)
     lo, hi = (np.asarray(b, np.float64).reshape(3) for b in bounds)
-    reach = reach_radius(lights, nearest)
+    reach = reach_radius(lights, farthest)
     overlaps, in_bounds = overlap_graph(lights, reach, lo, hi)
     degree = overlaps.sum(1).astype(np.int32)
     brightness = np.asarray(lights.intensity, np.float64).reshape(k, -1).max(1) if k else np.zeros(0)
@@ -197,85 +201,63 @@ def assign_channels(lights: Lights, bounds: tuple, nearest: np.ndarray | None = 
                               order=order), warnings
 
 
-def nearest_lit_distance(lights: Lights, triangles: np.ndarray) -> np.ndarray:
-    """(k,) metres: for each light, the distance to the nearest point of the triangles (n, 3, 3)
-    metres; for a spot light only points within its outer cone count (a triangle's nearest
-    point outside the cone is not looked past: a larger distance, a larger reach, conservative).
-    inf where no triangle qualifies (and for directional lights, which have no distance).
-
-    Triangles are visited nearest first by a lower bound, the distance to each one's bounding
-    ball (centroid, farthest vertex), CHUNK_TRIANGLES at a time (the nearest chunk by a partition,
-    the rest sorted only if needed), until the next bound exceeds the best distance found: the
-    same minimum as visiting them all."""
-    k = len(lights)
-    out = np.full(k, np.inf)
-    tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
-    if len(tri) == 0:
-        return out
-    centre = tri.mean(1)
-    offset = tri - centre[:, None]
-    ball = np.sqrt(np.einsum("nij,nij->ni", offset, offset).max(1))
-    for i in range(k):
+def farthest_lit_distance(lights: Lights, tracer, diagonal: float) -> np.ndarray:
+    """(k,) metres: for each point and spot light, the farthest first hit of RAYS rays from it
+    over its cone (stages.enclosed's Fibonacci spiral, starting enclosed.START of the diagonal
+    out: a light on its fixture's vertex meets the fixture, not the faces through that point),
+    the hit's side either way (a back face stops the light too); 0 where no ray meets anything
+    (its light leaves the scene), inf for directional lights (no position)."""
+    from lightbake.stages.enclosed import START, fibonacci_sphere
+    out = np.zeros(len(lights))
+    start = START * (float(diagonal) or 1.0)
+    for i in range(len(lights)):
         if lights.kind[i] == DIRECTIONAL:
+            out[i] = np.inf
             continue
-        p = np.asarray(lights.position[i], np.float64)
-        to_centre = centre - p
-        bound = np.sqrt(np.einsum("ni,ni->n", to_centre, to_centre)) - ball
-        if len(tri) > CHUNK_TRIANGLES:  # the nearest chunk first, unsorted (a full sort costs 0.5 s a million)
-            part = np.argpartition(bound, CHUNK_TRIANGLES)
-            chunks, rest, next_bound = [part[:CHUNK_TRIANGLES]], part[CHUNK_TRIANGLES:], bound[part[CHUNK_TRIANGLES]]
-        else:
-            chunks, rest, next_bound = [np.arange(len(tri))], np.zeros(0, np.int64), np.inf
-        while chunks:
-            pick = chunks.pop(0)
-            if bound[pick].min() > out[i]:
-                break
-            v = _closest_points(p, tri[pick]) - p
-            d = np.linalg.norm(v, axis=1)
-            if lights.kind[i] == SPOT:
-                cos = (v @ np.asarray(lights.direction[i], np.float64)) / np.maximum(d, 1e-300)
-                d = np.where((cos >= np.cos(lights.outer_cone[i])) | (d == 0), d, np.inf)
-            out[i] = min(out[i], float(d.min()))
-            if not chunks and len(rest) and next_bound <= out[i]:  # the rest, nearest first
-                rest = rest[np.argsort(bound[rest], kind="stable")]
-                chunks = [rest[s:s + CHUNK_TRIANGLES] for s in range(0, len(rest), CHUNK_TRIANGLES)]
-                rest = rest[:0]
+        d = fibonacci_sphere(RAYS)
+        if lights.kind[i] == SPOT and lights.outer_cone[i] < np.pi:
+            share = (1 - np.cos(float(lights.outer_cone[i]))) / 2
+            d = fibonacci_sphere(int(min(1 << 18, np.ceil(RAYS / max(share, 1e-6)))))
+            d = d[d @ np.asarray(lights.direction[i], np.float64) >= np.cos(lights.outer_cone[i])]
+        if len(d) == 0:
+            continue
+        tri, _, _, t, _ = tracer.intersect(np.asarray(lights.position[i], np.float64) + start * d, d,
+                                           stream=STREAM + i)
+        hit = tri >= 0
+        out[i] = float(t[hit].max()) + start if hit.any() else 0.0
     return out
 
 
-def _closest_points(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """(n, 3) the point of each triangle (n, 3, 3) nearest p (3,) (Ericson, Real-Time Collision
-    Detection, 5.1.5, by regions, whole arrays at once)."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
-    bp = p - b
-    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
-    cp = p - c
-    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    denom = va + vb + vc
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = vb / denom
-        w = vc / denom
-        out = a + ab * v[:, None] + ac * w[:, None]  # inside the face
-        # edges (checked in reverse of priority so that vertices win, as the regions are disjoint)
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        on_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
-        out = np.where(on_bc[:, None], b + (c - b) * t_bc[:, None], out)
-        t_ac = d2 / (d2 - d6)
-        on_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        out = np.where(on_ac[:, None], a + ac * t_ac[:, None], out)
-        t_ab = d1 / (d1 - d3)
-        on_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        out = np.where(on_ab[:, None], a + ab * t_ab[:, None], out)
-    out = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, out)
-    out = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, out)
-    out = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, out)
-    bad = ~np.isfinite(out).all(1)  # degenerate triangles: their nearest vertex
-    if bad.any():
-        verts = tri[bad]
-        out[bad] = verts[np.arange(len(verts)), np.linalg.norm(verts - p, axis=2).argmin(1)]
-    return out
+def unshadowed_light(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray | None = None) -> np.ndarray:
+    """(m,) float64 the luminance of light k's illuminance at points p (m, 3) without shadows: its
+    intensity's luminance, the inverse square of the distance (directional: 1), the range window
+    and the spot cone as stages.direct.punctual_light weighs them, times the cosine to the light
+    at surfaces of geometric normals ng (m, 3; 0 facing away), none for points in space (None)."""
+    from lightbake.stages.direct import spot_falloff
+    p = np.asarray(p, np.float64).reshape(-1, 3)
+    brightness = float(np.asarray(lights.intensity[k], np.float64) @ LUMINANCE)
+    if lights.kind[k] == DIRECTIONAL:
+        L = np.broadcast_to(-np.asarray(lights.direction[k], np.float64), p.shape)
+        light = np.full(len(p), brightness)
+    else:
+        w = np.asarray(lights.position[k], np.float64) - p
+        d2 = np.einsum("ij,ij->i", w, w)
+        dist = np.sqrt(d2)
+        L = w / np.maximum(dist, 1e-300)[:, None]
+        light = brightness / np.maximum(d2, 1e-300)
+        if np.isfinite(lights.range[k]):
+            light *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
+        if lights.kind[k] == SPOT:
+            model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
+            light *= spot_falloff(-np.einsum("ij,j->i", L, np.asarray(lights.direction[k], np.float64)),
+                                  lights.inner_cone[k], lights.outer_cone[k], model)
+    if ng is not None:
+        light = light * np.maximum(np.einsum("ij,ij->i", np.asarray(ng, np.float64), L), 0.0)
+    return light
+
+
+def owners(light: np.ndarray) -> np.ndarray:
+    """(m,) int64 for light (n, m), n lights' unshadowed light at m points (unshadowed_light, or
+    its mean over a texel's samples): the row of the light that lights each point most (the first
+    of equals: a point none lights gets the first light)."""
+    return np.argmax(np.asarray(light, np.float64), axis=0)
