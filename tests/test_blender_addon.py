@@ -427,7 +427,10 @@ def test_the_bake_button_runs_modal_shows_progress_and_esc_cancels(tmp_path):
     """Blender with a window (Xvfb): the Bake button's operator (INVOKE_DEFAULT) returns at once,
     running modal; Blender's event loop keeps turning while lightbake runs (an app timer fires);
     the status line shows lightbake's progress; a simulated Esc stops a bake half-way, and the
-    scene and the folder are as they were."""
+    scene and the folder are as they were. ui_check.py records every progress update through the
+    add-on's listeners (not by sampling the status on a timer, which under load saw one update of
+    a whole bake, or none), and pauses lightbake mid-bake until the Esc has been handled, so no
+    assertion here depends on how fast Blender's event loop turns."""
     blender, xvfb = shutil.which("blender"), shutil.which("xvfb-run")
     if blender is None or xvfb is None:
         if os.environ.get("CI"):
@@ -446,10 +449,26 @@ def test_the_bake_button_runs_modal_shows_progress_and_esc_cancels(tmp_path):
     out = json.loads(result.read_text())
     assert out["ok"], out["error"]
     assert out["invoke"] == ["RUNNING_MODAL"]  # returned to Blender while lightbake runs
-    assert out["ticks_during_bake"] >= 1  # the event loop turned during the bake: the UI is not frozen
-    assert any("%" in s or "(" in s for s in out["statuses"][1:]), out["statuses"]  # progress from the JSON stream
+    # the event loop turned during the bake (an app timer fired while lightbake's process was alive,
+    # and the Esc went through it to the modal operator): the UI is not frozen
+    assert out["ticks_during_bake"] >= 1 and not out.get("resumed_by_watchdog")
+    # progress from the JSON stream: every update of the first bake, from lightbake's first stage to
+    # its last, each giving the status line the stage and the fraction lightbake said
+    updates = out["updates"]["bake"]
+    assert updates and updates[0][0] == "load" and updates[-1][0] == "export", updates
+    for stage, done, total, status, _ in updates:
+        assert status.startswith(f"Lightbake: {stage.replace('_', ' ')}") and status.endswith(" s)"), (stage, status)
+        if done is not None and total:
+            assert f" {100 * done / total:.0f}%" in status, (done, total, status)
+    assert any("%" in u[3] for u in updates), updates
     assert "baked 5 objects" in out["message1"] and out["images_after_bake"] == ["Lightbake lightmap 0"]
-    assert out.get("esc_at"), out.get("cancel_missed")  # Esc reached a running bake
+    # Esc reached a running bake half-way: after its unwrap, and lightbake stopped there on the
+    # add-on's SIGINT (exit 130, its own message) without reaching its maps
+    assert out.get("esc_at") in ("texels", "surface", "patches", "form_factors", "solve", "gather"), out.get("cancel_missed")
+    stages = [u[0] for u in out["updates"]["cancel"]]
+    assert "unwrap" in stages and not {"lightmap", "seams", "export"} & set(stages), stages
+    assert out["cancel_exit"] == 130 and "lightbake: interrupted; nothing was written" in out["cancel_said"], (
+        out["cancel_exit"], out["cancel_said"])
     assert "cancelled" in out["cancel_message"]
     assert out["cancel_scene_same"] and out["cancel_folder_same"]
     # the scene, object, light and material panels were drawn without a Python error

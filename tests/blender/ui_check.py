@@ -5,15 +5,21 @@ tests/test_blender_addon.py and by docs' screenshot recipe:
         --python tests/blender/ui_check.py -- ZIP LIGHTBAKE WORK_DIR RESULT_JSON [RENDER_PNG]
 
 Installs the zip, builds addon_check.py's scene, starts a bake as the Bake button does
-(INVOKE_DEFAULT: modal, with a timer) and records, while it runs, that Blender's event loop keeps
-turning (an app timer keeps firing) and the status line's progress; then starts a second bake and
-presses Esc (a simulated event) once lightbake is past its unwrap; then, with RENDER_PNG, renders
+(INVOKE_DEFAULT: modal, with a timer) and records every progress update the add-on makes, with
+the status line's text for it, through the add-on's progress listeners (jobs.listeners), so that
+none is missed however slowly Blender's event loop turns (under load one turn can take seconds,
+longer than this small bake). Then it starts a second, larger bake, and at the first update that
+finds lightbake past its unwrap and still running, pauses lightbake (SIGSTOP) and presses Esc (a
+simulated event); an app timer lets lightbake go on (SIGCONT) once the modal operator has taken
+the Esc and sent its SIGINT, so the Esc always lands on a bake half-way, and the app timer that
+resumes it is a turn of Blender's event loop while lightbake runs. Then, with RENDER_PNG, renders
 the baked result with Eevee from the scene camera. Writes RESULT_JSON and quits."""
 
 import json
 import os
+import signal
 import sys
-import time
+import threading
 import traceback
 
 import numpy
@@ -27,11 +33,52 @@ RENDER = ARGS[4] if len(ARGS) > 4 else None
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import addon_check  # noqa: E402  (its scene; its module-level run is guarded below)
 
-out = {"ticks_during_bake": 0, "statuses": [], "steps": []}
-state = {"phase": "start", "t0": time.monotonic()}
+MID_BAKE = ("texels", "surface", "patches", "form_factors", "solve", "gather")  # after unwrap, before the maps
+WATCHDOG = 300.0  # s: if no event-loop turn has resumed a paused lightbake by then, the UI is frozen: resume it
+out = {"ticks_during_bake": 0, "updates": {"bake": [], "cancel": []}, "steps": []}
+state = {"phase": "start", "bake": None, "job": None, "paused": False}
+
+
+def record(job, event):
+    """A progress listener (jobs.listeners): each update as the add-on made it, with the status
+    line's text, and whether lightbake was still running; in the bake Esc stops, the pause and
+    the Esc at the first update past the unwrap."""
+    import lightbake_blender
+    if state["bake"] is None or lightbake_blender.jobs.current() is not job:
+        return
+    running = job.process.poll() is None
+    out["updates"][state["bake"]].append([event.get("stage"), event.get("done"), event.get("total"), job.status,
+                                          running])
+    if state["bake"] == "cancel" and "esc_at" not in out and event.get("stage") in MID_BAKE and running:
+        os.killpg(job.process.pid, signal.SIGSTOP)  # its own process group (the add-on starts a new session)
+        state["paused"] = True
+        timer = threading.Timer(WATCHDOG, watchdog, args=(job,))
+        timer.daemon = True  # Blender's quit would otherwise wait for it
+        timer.start()
+        win = bpy.context.window_manager.windows[0]
+        win.event_simulate(type="ESC", value="PRESS")
+        win.event_simulate(type="ESC", value="RELEASE")
+        out["esc_at"] = event.get("stage")
+
+
+def resume(job):
+    if state["paused"]:
+        state["paused"] = False
+        try:
+            os.killpg(job.process.pid, signal.SIGCONT)
+        except ProcessLookupError:  # killed meanwhile (a stopped process cannot exit by itself)
+            pass
+
+
+def watchdog(job):
+    if state["paused"]:
+        out["resumed_by_watchdog"] = True
+        resume(job)
 
 
 def finish(ok=True, error=None):
+    if state["job"] is not None:
+        resume(state["job"])  # never leave a stopped lightbake behind
     out["ok"], out["error"] = ok, error
     with open(RESULT, "w") as f:
         json.dump(out, f, indent=1)
@@ -57,18 +104,19 @@ def _tick():
     import lightbake_blender
     jobs = lightbake_blender.jobs
     phase = state["phase"]
+    job = jobs.current()
+    if job is not None and job.process is not None and job.process.poll() is None:
+        out["ticks_during_bake"] += 1  # this timer runs only if Blender's event loop does
     if phase == "start":
+        jobs.listeners.append(record)
+        state["bake"] = "bake"
         with window_context():
             r = bpy.ops.lightbake.bake("INVOKE_DEFAULT")
         out["invoke"] = sorted(r)
         state["phase"] = "baking"
         return 0.1
     if phase == "baking":
-        job = jobs.current()
         if job is not None:
-            out["ticks_during_bake"] += 1  # this timer runs only if Blender's event loop does
-            if not out["statuses"] or out["statuses"][-1] != job.status:
-                out["statuses"].append(job.status)
             return 0.1
         out["message1"] = jobs.last_message
         out["images_after_bake"] = sorted(i.name for i in bpy.data.images if i.name.startswith("Lightbake"))
@@ -76,28 +124,27 @@ def _tick():
         state["before_cancel"], state["folder_before"] = addon_check.scene_state(), addon_check.folder_state()
         settings = bpy.context.scene.lightmap_bake
         kept = settings.resolution, settings.quality
-        settings.resolution, settings.quality = 256, "medium"  # a bake long enough to stop half-way
+        # a bake whose stages after the unwrap last far longer than any turn of the event loop, so
+        # that an update finds lightbake there; it is stopped there, so its size costs little
+        settings.resolution, settings.quality = 512, "high"
+        state["bake"] = "cancel"
         with window_context():
             bpy.ops.lightbake.bake("INVOKE_DEFAULT")
         settings.resolution, settings.quality = kept
-        state["phase"] = "to_cancel"
+        state["job"] = jobs.current()
+        state["phase"] = "cancelling"
         return 0.1
-    if phase == "to_cancel":
-        job = jobs.current()
-        if job is not None and job.progress.get("stage"):  # lightbake is running and has said so
-            win = bpy.context.window_manager.windows[0]
-            win.event_simulate(type="ESC", value="PRESS")
-            win.event_simulate(type="ESC", value="RELEASE")
-            out["esc_at"] = job.progress.get("stage")
-            state["phase"] = "cancelling"
-        elif job is None:
-            out["cancel_missed"] = jobs.last_message
-            state["phase"] = "render"
-        return 0.05
     if phase == "cancelling":
-        if jobs.current() is not None:
-            out["ticks_during_cancel"] = out.get("ticks_during_cancel", 0) + 1
+        if job is not None:
+            if job.cancelled:  # the modal operator took the Esc and sent SIGINT: let lightbake act on it
+                resume(job)
             return 0.1
+        jobs.listeners.remove(record)
+        state["bake"] = None
+        if "esc_at" not in out:
+            out["cancel_missed"] = jobs.last_message
+        out["cancel_exit"] = state["job"].process.returncode
+        out["cancel_said"] = state["job"].messages
         out["cancel_message"] = jobs.last_message
         # the settings were put back before the Esc; the scene must be as it was before the bake
         out["cancel_scene_same"] = addon_check.scene_state() == state["before_cancel"]

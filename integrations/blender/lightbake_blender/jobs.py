@@ -7,7 +7,16 @@ Files: the job works in a new folder `.lightbake-bake-XXXX` inside the output fo
 `command.json` (the command, to run it again by hand). Only when lightbake has succeeded does the
 folder become `.lightbake` (the last bake, which Export for Engines copies from), replacing the
 one before. A cancelled or failed bake removes its folder (and the output folder, if the job made
-it), and the scene is changed only after success: nothing is left half-written."""
+it), and the scene is changed only after success: nothing is left half-written.
+
+Listening to a bake: `listeners` holds callables f(job, event), called in Blender's thread for
+every progress event lightbake writes, in its order, none dropped and none merged (the status bar,
+redrawn on a timer, shows only the latest), with `job.status` (the status bar's text) and
+`job.fraction` already updated from it. `event` is the JSON object of `--progress json`: stage,
+done, total (None at a stage's start), unit, seconds_left, elapsed, input. A script appends its
+function before `bpy.ops.lightbake.bake()` and removes it after; `job.cancel()` from a listener
+stops the bake. A listener that raises is reported on the console (with its traceback) and the
+bake goes on."""
 
 from __future__ import annotations
 
@@ -21,6 +30,7 @@ import sys
 import tempfile
 import threading
 import time
+import traceback
 
 import bpy
 
@@ -29,11 +39,12 @@ from . import result
 
 LAST = ".lightbake"
 STAGES = ("load", "sides", "unwrap", "texels", "surface", "patches", "form_factors", "solve", "gather", "ao",
-          "probes", "directional", "lightmap", "seams", "export")  # lightbake's STAGE_NAMES, for a progress figure
+          "probes", "directional", "shadowmask", "lightmap", "seams", "export")  # lightbake's STAGE_NAMES, for a progress figure
 
+STREAM_GRACE = 10.0  # seconds the readers may lag behind lightbake's exit (see Job.running)
 _job = None
 last_message = ""
-listeners = []  # f(job, event) for each progress event (scripts and tests: a test cancels from here)
+listeners = []  # f(job, event) for each progress event lightbake writes (see the module's docstring)
 
 
 def current():
@@ -77,6 +88,8 @@ class Job:
         self.messages = []
         self.summary = None
         self.process = None
+        self.open_streams = 0  # lightbake's stdout and stderr until the readers reach their ends
+        self.exited_at = None
         self.cancelled = False
         self.started = time.monotonic()
         self.status = "Lightbake: exporting"
@@ -101,6 +114,7 @@ class Job:
             kw["start_new_session"] = True  # Blender's own Ctrl-C does not reach it: Cancel does
         self.process = subprocess.Popen(self.argv, cwd=self.work, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                         stdin=subprocess.DEVNULL, text=True, env=command_mod.child_environment(), **kw)
+        self.open_streams = 2
         for stream, name in ((self.process.stdout, "stdout"), (self.process.stderr, "stderr")):
             threading.Thread(target=self._read, args=(stream, name), daemon=True).start()
         self.status = "Lightbake: starting"
@@ -111,7 +125,15 @@ class Job:
         self.events.put((name, None))
 
     def running(self) -> bool:
-        return self.process is None or self.process.poll() is None
+        """True until lightbake has exited and the readers have queued all it wrote (a process can
+        exit before its last lines, the export's progress and the summary, are read). A forked
+        child of lightbake's (its unwrap's) holding the pipes open after lightbake was killed is
+        waited for at most STREAM_GRACE seconds."""
+        if self.process is None or self.process.poll() is None:
+            return True
+        if self.exited_at is None:
+            self.exited_at = time.monotonic()
+        return self.open_streams > 0 and time.monotonic() - self.exited_at < STREAM_GRACE
 
     def poll(self) -> bool:
         """Read what lightbake said; True while it runs."""
@@ -120,7 +142,10 @@ class Job:
                 name, line = self.events.get_nowait()
             except queue.Empty:
                 break
-            if line is None or not line.strip():
+            if line is None:
+                self.open_streams -= 1
+                continue
+            if not line.strip():
                 continue
             if line.startswith("{"):
                 try:
@@ -149,8 +174,12 @@ class Job:
             if event.get("seconds_left") is not None and done < total:
                 text += f", {event['seconds_left']:.0f} s left"
         self.status = text + f" ({event.get('elapsed', 0):.0f} s)"
-        for f in listeners:
-            f(self, event)
+        for f in list(listeners):  # a listener may remove itself
+            try:
+                f(self, event)
+            except Exception:  # a script's error must not leave the bake running with no one polling it
+                log(f"Lightbake: the progress listener {getattr(f, '__qualname__', f)!r} failed:\n"
+                    + traceback.format_exc().rstrip())
 
     def cancel(self) -> None:
         """Stop lightbake as Ctrl-C would (SIGINT): it removes what it was writing and exits 130."""
