@@ -257,6 +257,15 @@ def test_the_addon_installs_from_the_zip_and_bakes_in_the_background(blender_run
     assert out["command1"]["argv"][:8] == ["lightbake", "bake", "scene.glb", "-o", "out/Scene.glb", "--progress", "json",
                                           "--json"]
     assert out["folder_after_bake1"] == [".lightbake"]  # the bake alone writes only its own folder
+    # jobs.listeners: every progress event of bake 1, from lightbake's first stage to its last, with
+    # the status line's text; a listener that raised was called for each event all the same, and
+    # each of its errors was printed with its traceback, the bake going on to its end
+    heard = out["listeners"]["heard"]
+    assert heard[0][0] == "load" and heard[0][1].startswith("Lightbake: load (") and heard[-1][0] == "export", heard
+    assert out["listeners"]["failing"] == [stage for stage, _ in heard]
+    console = out["listeners"]["console"]
+    assert console.count("Lightbake: the progress listener 'main.<locals>.fails' failed:") == len(heard), console
+    assert console.count("ValueError: a script's mistake") == console.count("Traceback") == len(heard), console
 
 
 @pytest.mark.slow

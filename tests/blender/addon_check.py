@@ -11,6 +11,7 @@ what it saw to RESULT_JSON and WORK_DIR/loops_*.npz, WORK_DIR/image_*.npy for th
 check against files it reads itself. Blender's exit status is 0 if the script ran to its end."""
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -303,7 +304,27 @@ def main():
                            "scene_same": scene_state() == before_bake}
     step("refused and cancelled")
 
-    result_code = bpy.ops.lightbake.bake()
+    # the progress listeners: each hears every event, in order; one that raises is reported on the
+    # console (jobs.log writes to sys.stdout) and neither stops the bake nor the listeners after it
+    heard, failing = [], []
+
+    def fails(job, event):
+        failing.append(event["stage"])
+        raise ValueError("a script's mistake")
+
+    def listens(job, event):
+        heard.append([event["stage"], job.status])
+    addon.jobs.listeners.extend([fails, listens])
+    console, stdout = io.StringIO(), sys.stdout
+    sys.stdout = console
+    try:
+        result_code = bpy.ops.lightbake.bake()
+    finally:
+        sys.stdout = stdout
+        addon.jobs.listeners.remove(fails)
+        addon.jobs.listeners.remove(listens)
+    print(console.getvalue(), end="", flush=True)
+    out["listeners"] = {"heard": heard, "failing": failing, "console": console.getvalue()}
     out["bake1"] = sorted(result_code)
     out["bake1_message"] = addon.jobs.last_message
     step("baked")

@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import addon_check  # noqa: E402  (its scene; its module-level run is guarded below)
 
 MID_BAKE = ("texels", "surface", "patches", "form_factors", "solve", "gather")  # after unwrap, before the maps
-WATCHDOG = 300.0  # s: if no event-loop turn has resumed a paused lightbake by then, the UI is frozen: resume it
+WATCHDOG = 120.0  # s: if no event-loop turn has resumed a paused lightbake by then, the UI is frozen: resume it
 out = {"ticks_during_bake": 0, "updates": {"bake": [], "cancel": []}, "steps": []}
 state = {"phase": "start", "bake": None, "job": None, "paused": False}
 
