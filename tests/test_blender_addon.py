@@ -134,16 +134,17 @@ def test_the_panel_settings_become_the_flags_lightbake_parses():
     command-line parser: the bake gets what the panel says."""
     from lightbake.cli.main import _settings, build_parser
     c = _command_module()
-    panel = {"size_mode": "RESOLUTION", "resolution": 128, "texel_size": 0.05, "quality": "high", "directional": True,
-             "ao": True, "ao_distance": 0.25, "probes": "SPACING", "probe_spacing": 1.5, "seed": 7,
+    panel = {"size_mode": "RESOLUTION", "resolution": 128, "texel_size": 0.05, "join_creases": True, "quality": "high",
+             "directional": True, "ao": True, "ao_distance": 0.25, "probes": "SPACING", "probe_spacing": 1.5, "seed": 7,
              "extra_arguments": "--lightmap-format rgbm"}
     a = build_parser().parse_args(["bake", "x.glb"] + c.bake_arguments(panel))
     s = _settings(a)
     assert (s.resolution, s.quality, s.directional, s.ao, s.probes, s.seed) == (128, "high", True, 0.25, 1.5, 7)
-    assert s.lightmap_format == "rgbm"
-    panel.update(size_mode="TEXEL_SIZE", directional=False, ao=False, probes="AUTO", extra_arguments="")
+    assert s.lightmap_format == "rgbm" and s.join_creases
+    panel.update(size_mode="TEXEL_SIZE", join_creases=False, directional=False, ao=False, probes="AUTO",
+                 extra_arguments="")
     s = _settings(build_parser().parse_args(["bake", "x.glb"] + c.bake_arguments(panel)))
-    assert (s.texel_size, s.directional, s.ao, s.probes) == (0.05, False, None, "auto")
+    assert (s.texel_size, s.join_creases, s.directional, s.ao, s.probes) == (0.05, False, False, None, "auto")
 
 
 # --- Blender, end to end --------------------------------------------------------------------------

@@ -71,6 +71,8 @@ def bake_arguments(settings: dict) -> list:
         args += ["--texel-size", f"{settings['texel_size']:g}"]
     else:
         args += ["--resolution", str(settings["resolution"])]
+    if settings.get("join_creases"):
+        args.append("--join-creases")
     if settings["directional"]:
         args.append("--directional")
     if settings["ao"]:

@@ -140,6 +140,10 @@ class LightmapBakeSettings(bpy.types.PropertyGroup):
     quality: bpy.props.EnumProperty(name="Quality", default="medium", items=[
         ("draft", "Draft", "Fast: patch light interpolated, no final gather"),
         ("medium", "Medium", "Final gather, adaptive to 5%"), ("high", "High", "More rays, adaptive to 2%")])
+    join_creases: bpy.props.BoolProperty(
+        name="Join creases", description="Charts joined across hard edges (a box unfolds as one chart): up to a "
+        "third more texels at low resolutions on props of boxes and cylinders; a texel on a joined crease mixes both "
+        "faces' light")
     directional: bpy.props.BoolProperty(name="Directional", description="Directional lightmaps (normal maps keep relief)")
     ao: bpy.props.BoolProperty(name="Ambient occlusion", description="Bake AO into the materials' occlusion textures")
     ao_distance: bpy.props.FloatProperty(name="AO distance", default=0.5, min=0.001, unit="LENGTH")
@@ -156,8 +160,9 @@ class LightmapBakeSettings(bpy.types.PropertyGroup):
                                               "the command line (e.g. --lightmap-format rgbm)")
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("size_mode", "resolution", "texel_size", "quality", "directional", "ao",
-                                              "ao_distance", "probes", "probe_spacing", "seed", "extra_arguments")}
+        return {k: getattr(self, k) for k in ("size_mode", "resolution", "texel_size", "join_creases", "quality",
+                                              "directional", "ao", "ao_distance", "probes", "probe_spacing", "seed",
+                                              "extra_arguments")}
 
 
 class LightbakePreferences(bpy.types.AddonPreferences):
