@@ -4,6 +4,7 @@ of time and memory against the texel count.
 
     python benchmarks/interior.py [--detail 1.0] [--fine 0.1] [--threads 2] [--json FILE]
     python benchmarks/interior.py --write interior.glb      (the scene alone: about 217,000 triangles)
+    python benchmarks/interior.py --decimated --fine 0.4 --no-error --no-slope   (its decimated copy)
 
 The scene is lightbake.fixtures.interior (a courtyard open to the sky, two storeys of arcades,
 aisles, stairs, thin railings, two lamp-lit rooms) under a white sky, baked at the default
@@ -133,11 +134,18 @@ def main(argv=None) -> int:
     ap.add_argument("--no-slope", action="store_true", help="skip the bakes at FINE x 4 and x 2")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     ap.add_argument("--write", metavar="FILE", help="only write the scene to FILE (.glb)")
+    ap.add_argument("--decimated", action="store_true",
+                    help="the decimated copy (lightbake.fixtures.interior_decimated, 164,360 triangles) instead")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(HERE))
     from scaling import slope  # benchmarks/scaling.py: log-log least squares
 
     from lightbake.fixtures.interior import interior
+    if a.decimated:
+        from lightbake.fixtures.interior_decimated import decimated
+
+        def interior(path, detail):  # noqa: F811 (the scene this run bakes)
+            return decimated(path, detail=detail)
     if a.write:
         print(f"interior: {interior(Path(a.write), a.detail)} triangles, written to {a.write}")
         return 0

@@ -348,7 +348,7 @@ def test_every_key_the_export_writes_into_a_material_reads_back(tmp_path):
     src = Path(export.__file__).read_text()
     import re
     written = set()
-    for block in re.findall(r'extras\["lightbake"\] = \{([^}]*)\}', src):
+    for block in re.findall(r'merge_lightbake\([^,]+, \{([^}]*)\}', src):  # every key export writes goes through it
         written |= set(re.findall(r'"(\w+)":', block))
     assert {"lightmap", "encoding", "rgbm_range", "ktx2_hdr", "ktx2_hdr_encoding"} <= written
     doc = gl.GLTF2().load(str(_scene(tmp_path / "s.glb")))
