@@ -360,18 +360,18 @@ def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(b
     assert not nodes.given[names.index("Wall")] and nodes.cast_shadows[names.index("Wall")]
     lights = settings.lights
     assert lights.mode_names() == ["indirect"] and lights.mode_from == ["light"]  # the light's data block
-    assert settings.light_layer_names() == ["night"]
+    assert settings.light_layer_names() == ["night"] and list(lights.ranges()) == [12.5]
     glow = next(i for i, m in enumerate(doc.materials) if m.name == "Glow")
     assert settings.layers[settings.material_layer[glow]] == "night"
     assert warnings == []
     # stored as Blender stores them: a nested dict, the boolean as 0 or 1
     assert out["custom_properties"]["Bare"] == {"cast_shadows": 0}
-    assert out["custom_properties"]["Lamp"] == {"mode": "indirect", "layer": "night"}
-    assert out["panel_reads"] == [2.0, False, "INDIRECT", "night", "night"]
+    assert out["custom_properties"]["Lamp"] == {"mode": "indirect", "layer": "night", "range": 12.5}
+    assert out["panel_reads"] == [2.0, False, "INDIRECT", "night", "night", 12.5]
     # flat lightbake_KEY properties set by hand: read by the panels, then kept equal to what they wrote
     assert out["flat_reads"] == [0.5, "BAKED"]
     assert out["flat_after"] == {"Box": [1.5, {"static": 1, "scale": 1.5}],
-                                 "Lamp": ["indirect", {"mode": "indirect", "layer": "night"}]}
+                                 "Lamp": ["indirect", {"mode": "indirect", "layer": "night", "range": 12.5}]}
     box = doc.nodes[names.index("Box")].extras
     assert box["lightbake_scale"] == 1.5 and box["lightbake"]["scale"] == 1.5  # both forms reached the export
     lamp = doc.extensions["KHR_lights_punctual"]["lights"][0]["extras"]

@@ -225,6 +225,10 @@ def test_light_order_matches_read_lights_with_hidden_and_nested_lights():
     ("node", {"lightbake": True}, "extras.lightbake", "not an object of settings"),
     ("material", {"lightbake": {"mode": "baked"}}, "extras.lightbake.mode", "not a setting of a material"),
     ("material", {"lightbake_layer": ["day"]}, "extras.lightbake_layer", "not a string"),
+    ("light", {"lightbake_range": 0}, "extras.lightbake_range", "not a finite number > 0 (the light's range"),
+    ("light", {"lightbake": {"range": "far"}}, "extras.lightbake.range", "not a finite number > 0"),
+    ("light node", {"lightbake_range": -3.0}, "extras.lightbake_range", "not a finite number > 0"),
+    ("node", {"lightbake_range": 5.0}, "extras.lightbake_range", "this node places no light"),
 ])
 def test_bad_extras_are_one_line_errors_naming_file_object_and_key(where, extras, key, says):
     nodes = [("Ground", {}, None, None), ("Bench", extras if where == "node" else {}, None, None),
@@ -307,3 +311,39 @@ def test_output_keys_are_skipped_only_where_lightbake_writes_them():
         _read(_doc(materials=[("Flat", {"lightbake_lightmap": False}, True)]))  # flat keys are never lightbake's
     with pytest.raises(InputError, match="extras.lightbake.texCoord: not a setting of a node"):
         _read(_doc(nodes=[("N", {"lightbake": {"texCoord": 1}}, None, None)]))
+
+
+def test_a_light_range_setting_is_the_lights_glTF_range_in_the_bake_and_the_output(tmp_path):
+    """`range` (Blender: the light's custom property lightbake_range; its exporter writes no glTF
+    range): load puts it in place of the light's glTF range (the light's own extras first, then its
+    node's, then a rule; none: the file's range stands); the bake windows the light by it (a texel
+    beyond it gets none of that light); an engine-drawn light gets it as its KHR_lights_punctual
+    range in the output, so the engine bounds it alike."""
+    from lightbake.core.settings import Settings
+    from lightbake.fixtures import analytic
+    from lightbake.run.bake import bake
+    src = analytic.plane_with_point_light(tmp_path / "plane.glb", height=1.0, intensity=10.0, size=8.0)
+
+    def with_extras(name, extras):
+        doc = gl.GLTF2().load(str(src))
+        doc.extensions["KHR_lights_punctual"]["lights"][0]["extras"] = extras
+        doc.save_binary(str(tmp_path / name))
+        return tmp_path / name
+    ranged, drawn = with_extras("ranged.glb", {"lightbake_range": 2.0}), with_extras(
+        "drawn.glb", {"lightbake_range": 2.0, "lightbake_mode": "indirect"})
+    scene = load(ranged)
+    assert list(scene.lights.range) == [2.0] and list(scene.lighting.lights.ranges()) == [2.0]
+    assert list(load(src).lights.range) == [np.inf]
+    s = Settings(quality="draft", resolution=32)
+    plain, windowed = bake(src, tmp_path / "a" / "o.glb", s), bake(ranged, tmp_path / "b" / "o.glb", s)
+    live = windowed.texels.sample_triangle >= 0
+    distance = np.linalg.norm(windowed.texels.sample_position - scene.lights.position[0], axis=2)
+    far = windowed.texels.valid & np.all(~live | (distance > 2.0), axis=1)  # every sample beyond the range
+    near = windowed.texels.valid & np.all(~live | (distance < 1.5), axis=1)
+    assert far.sum() > 100 and near.sum() > 10
+    assert np.all(windowed.gathered.direct[far] == 0) and np.all(plain.gathered.direct[far] > 0)
+    assert np.all(windowed.gathered.direct[near] > 0)
+    assert np.all(windowed.gathered.direct[near] < plain.gathered.direct[near])  # the window: (1 - (d/r)^4)^2 < 1
+    bake(drawn, tmp_path / "c" / "o.glb", s)
+    light_def = gl.GLTF2().load(str(tmp_path / "c" / "o.glb")).extensions["KHR_lights_punctual"]["lights"][0]
+    assert light_def["range"] == 2.0 and light_def["extras"]["lightbake"]["mode"] == "indirect"

@@ -13,6 +13,11 @@ Modes (LIGHT_MODES, their codes the index in it):
 - shadowmask: as indirect, plus each texel's visibility of the light in a shadowmask channel.
 - realtime: out of the bake entirely.
 
+Range: a light's KHR_lights_punctual `range` in metres (a finite number > 0), for files whose
+exporter writes none (Blender's): the bake windows the light by it as glTF says, the output's
+light carries it (so an engine bounds the light alike), and shadowmask lights whose ranges keep
+them apart may share a channel (stages.shadowmask_channels).
+
 Layers: a light (or an emissive material) belongs to one named layer, "default" unless it says
 otherwise; a layer name is a non-empty string of letters, digits, '_', '-' and '.', not starting
 with '.' (it goes into file names, OUT_lightmapK_LAYER.exr), at most 64 characters.
@@ -32,7 +37,7 @@ DEFAULT_LIGHT_MODE = "baked"  # the future --light-mode's default: every bake be
 DEFAULT_LAYER = "default"
 
 # The keys each kind of object may carry, nested under "lightbake" or flat as "lightbake_KEY".
-LIGHT_KEYS = ("mode", "layer")
+LIGHT_KEYS = ("mode", "layer", "range")
 NODE_KEYS = ("lightmap", "static", "cast_shadows", "scale")
 MATERIAL_KEYS = ("layer",)
 # Keys lightbake itself writes into its outputs' extras.lightbake (io.export; issue 29's outputs
@@ -68,6 +73,10 @@ def check_value(key: str, value, integer_booleans: bool = True):
             raise ValueProblem(f"is {value!r}: a layer's name is 1 to 64 letters, digits, '_', '-' or '.', "
                                "not starting with '.'")
         return value
+    if key == "range":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ValueProblem(f"is {value!r}, not a finite number > 0 (the light's range in metres)")
+        return float(value)
     if key in BOOLEAN_KEYS:
         if isinstance(value, bool):
             return value
@@ -104,7 +113,9 @@ class LightSettings:
     the light; light: (k,) int32 its index in KHR_lights_punctual's `lights`; mode: (k,) int8 an
     index into LIGHT_MODES; layer: (k,) int32 an index into LightingSettings.layers; mode_from: k
     strings, where the mode came from: 'settings' (an [[objects]] rule), 'light' (the
-    KHR_lights_punctual light's extras), 'node' (the light node's extras) or 'default'.
+    KHR_lights_punctual light's extras), 'node' (the light node's extras) or 'default';
+    range: (k,) float64 the `range` setting in metres, inf where none is given (the light's own
+    glTF range then stands).
     """
 
     names: list
@@ -113,6 +124,11 @@ class LightSettings:
     mode: np.ndarray
     layer: np.ndarray
     mode_from: list
+    range: np.ndarray | None = None
+
+    def ranges(self) -> np.ndarray:
+        """(k,) float64 the range settings, inf where none."""
+        return np.full(len(self.node), np.inf) if self.range is None else np.asarray(self.range, np.float64)
 
     def __len__(self):
         return len(self.node)

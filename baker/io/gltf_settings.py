@@ -2,7 +2,7 @@
 `extras` and from a --settings TOML file's `[[objects]]` tables.
 
 Where each is read:
-- a light's mode and layer: the KHR_lights_punctual light's `extras` (Blender: a custom property
+- a light's mode, layer and range: the KHR_lights_punctual light's `extras` (Blender: a custom property
   of the light's data block), then the extras of the node placing it (Blender: one of the light
   object); the light's own first. A light says nothing: the default mode (the future
   --light-mode, "baked") and layer "default". Light settings are not inherited from parent nodes.
@@ -251,12 +251,12 @@ def read_lighting_settings(doc: gl.GLTF2, path: str | Path, nodes: list | None =
         for source, values in (("node", on_node), ("light", mine), ("settings", from_rule)):  # last wins
             if "mode" in values:
                 mode, mode_from = values["mode"], source
-        layer = {**{"layer": DEFAULT_LAYER}, **on_node, **mine, **from_rule}["layer"]
-        rows.append((name, i, li, LIGHT_MODES.index(mode), layer_index(layer), mode_from))
-    cols = list(zip(*rows)) if rows else [[]] * 6
+        merged = {**{"layer": DEFAULT_LAYER, "range": np.inf}, **on_node, **mine, **from_rule}
+        rows.append((name, i, li, LIGHT_MODES.index(mode), layer_index(merged["layer"]), mode_from, merged["range"]))
+    cols = list(zip(*rows)) if rows else [[]] * 7
     lights = LightSettings(names=list(cols[0]), node=np.asarray(cols[1], np.int32), light=np.asarray(cols[2], np.int32),
                            mode=np.asarray(cols[3], np.int8), layer=np.asarray(cols[4], np.int32),
-                           mode_from=list(cols[5]))
+                           mode_from=list(cols[5]), range=np.asarray(cols[6], np.float64))
 
     material_layer = np.zeros(len(doc.materials), np.int32)
     for m, material in enumerate(doc.materials):

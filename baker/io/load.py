@@ -17,6 +17,7 @@ Blender's units so that the bake is as bright as Cycles (light_convention, READM
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from dataclasses import dataclass
@@ -158,7 +159,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
         corner_vertex=np.concatenate([q.faces.astype(np.int32) for q in prims]),
         uv1=np.concatenate([q.uv1 for q in prims]).astype(np.float32),
         uv0=np.concatenate([q.uv0 for q in prims]).astype(np.float32),
-        materials=mats, lights=read_lights(doc, nodes, path, convention),
+        materials=mats, lights=_with_ranges(read_lights(doc, nodes, path, convention), lighting),
         instances=Instances(names=[q.label for q in prims], node=np.asarray([q.node for q in prims], np.int32),
                             mesh=np.asarray([q.mesh for q in prims], np.int32),
                             primitive=np.asarray([q.primitive for q in prims], np.int32),
@@ -170,6 +171,16 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
         environment=image_based_light(doc, path), lighting=lighting,
         color0=None if all(q.colour is None for q in prims) else np.concatenate(
             [np.ones((len(q.faces), 3, 4)) if q.colour is None else q.colour for q in prims]).astype(np.float32))
+
+
+def _with_ranges(lights, lighting):
+    """The lights with the `range` settings (core.lighting_settings) put in place of their glTF
+    range where given; the same Lights where none is."""
+    ranges = lighting.lights.ranges()
+    given = np.isfinite(ranges)
+    if not given.any():
+        return lights
+    return dataclasses.replace(lights, range=np.where(given, ranges, np.asarray(lights.range, np.float64)))
 
 
 def _primitives(doc, path: Path, reader: Reader, nodes: list, skipped: list, static: np.ndarray):

@@ -501,7 +501,8 @@ def _export(b: BakeState) -> None:
     output = b.inputs.output
     scene = b.scene  # the output's lights say their modes (run.modes.with_light_modes)
     scene = dataclasses.replace(scene, document=modes.with_light_modes(scene.document, b.loaded.light_modes,
-                                                                          settings.light_units))
+                                                                          settings.light_units,
+                                                                          scene.lighting.lights.ranges()))
     written = export_stage.export(scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
                                   settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs,
                                   shadowmask=mask, layers=layers)

@@ -260,7 +260,7 @@ def report(b) -> dict | None:
             "probes_occlusion": b.maps.probes is not None and b.maps.probes.occlusion is not None}
 
 
-def with_light_modes(document, modes: LightModes, light_units: str = "auto"):
+def with_light_modes(document, modes: LightModes, light_units: str = "auto", ranges=None):
     """A copy of the output's source document in which every light whose mode is not baked says
     it: `extras.lightbake.mode` on its KHR_lights_punctual light (merged into the extras it has), or,
     where two nodes place one light with different modes, on each of those nodes. The same
@@ -272,7 +272,10 @@ def with_light_modes(document, modes: LightModes, light_units: str = "auto"):
     factor from the file's intensity to the one the bake used (Scene.lights.intensity over the
     file's: 1/683 in blender-spec, 1/(4 pi) for a point or spot in blender-raw; not written where
     it is 1), and, for a spot of a Blender file, `spot_model: "blender"`: the bake drew its cone as
-    Cycles does (stages.direct.spot_falloff's SPOT_BLENDER), not KHR_lights_punctual's ramp."""
+    Cycles does (stages.direct.spot_falloff's SPOT_BLENDER), not KHR_lights_punctual's ramp.
+    ranges: (k,) metres, the lights' `range` settings (LightSettings.ranges; inf: none): a light
+    the engine draws gets it as its KHR_lights_punctual `range`, so the engine bounds it as the
+    bake did (the smallest, where nodes placing one light give it different ranges)."""
     if modes.all_baked:
         return document
     got = modes.effective  # a shadowmask light without a channel says baked: it is baked whole
@@ -281,17 +284,21 @@ def with_light_modes(document, modes: LightModes, light_units: str = "auto"):
     doc.set_binary_blob(document.binary_blob())
     defs = doc.extensions["KHR_lights_punctual"]["lights"]
     by_light: dict = {}
-    for li, node, m, back in zip(modes.light, modes.node, got, modes.fell_back):
-        by_light.setdefault(int(li), []).append((int(node), int(m), bool(back)))
+    ranges = np.full(len(modes), np.inf) if ranges is None else np.asarray(ranges, np.float64)
+    for li, node, m, back, r in zip(modes.light, modes.node, got, modes.fell_back, ranges):
+        by_light.setdefault(int(li), []).append((int(node), int(m), bool(back), float(r)))
     convention = _light_convention(document, light_units)
     for li, placed in by_light.items():
-        if any(m != BAKED for _, m, _ in placed):
+        if any(m != BAKED for _, m, _, _ in placed):
             defs[li]["extras"] = _with_units(defs[li].get("extras"), defs[li].get("type"), convention)
-        if len({m for _, m, _ in placed}) == 1:
-            if placed[0][1] != BAKED or any(back for _, _, back in placed):
+            given = min(r for _, _, _, r in placed)
+            if np.isfinite(given) and defs[li].get("type") != "directional":
+                defs[li]["range"] = given
+        if len({m for _, m, _, _ in placed}) == 1:
+            if placed[0][1] != BAKED or any(back for _, _, back, _ in placed):
                 defs[li]["extras"] = _with_mode(defs[li].get("extras"), placed[0][1])
             continue
-        for node, m, back in placed:
+        for node, m, back, _ in placed:
             if m != BAKED or back:
                 doc.nodes[node].extras = _with_mode(doc.nodes[node].extras, m)
     return doc

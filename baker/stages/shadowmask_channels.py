@@ -16,7 +16,8 @@ cone) holding every surface point it lights:
 The reach is conservative, never where a light's light is merely dim: sharing a channel is safe
 only where the other light adds nothing at all, and a light's brightest point says nothing of
 that (a bulb 1 cm under its ceiling, or in its lamp shade, is brightest there, yet lights the
-whole room). Lights in one open space all overlap: give them a glTF `range` to let far ones share.
+whole room). Lights in one open space all overlap: give them a range (glTF's `range`, or the
+lighting setting `range`, Blender's lightbake_range) to let far ones share.
 
 Overlap. Two lights overlap where their reaches may share a point inside the bounds; the test is
 conservative (it may say two lights overlap that do not, never the reverse): a ball against a
@@ -195,7 +196,9 @@ def assign_channels(lights: Lights, bounds: tuple, farthest: np.ndarray | None =
             continue
         others = ", ".join(repr(lights.names[j]) for j in np.flatnonzero(overlaps[i] & (channel >= 0)))
         warnings.append(f"{STAGE}: light {lights.names[i]!r} falls back to baked (its direct light in the lightmap): "
-                        f"the shadowmask lights whose reach overlaps its own ({others}) hold all {CHANNELS} channels")
+                        f"the shadowmask lights whose reach overlaps its own ({others}) hold all {CHANNELS} channels "
+                        "(a light's reach is as far as its light meets a surface: give far lights a range, glTF's "
+                        "`range` or the setting lightbake_range, to let them share)")
         log.warning(warnings[-1])
     return ShadowmaskChannels(channel=channel, reach=reach, in_bounds=in_bounds, overlaps=overlaps, degree=degree,
                               order=order), warnings

@@ -101,12 +101,14 @@ def build():
     bpy.data.objects["Box"].lightmap_bake_static = True  # the default, set explicitly: it must be written as 1
     lamp.lightmap_bake_mode = "INDIRECT"
     lamp.lightmap_bake_layer = "night"
+    lamp.lightmap_bake_range = 12.5
     glow.lightmap_bake_layer = "night"
     s = bpy.context.scene.lightmap_bake
     s.resolution, s.quality, s.seed, s.output_folder = 64, "draft", 3, OUT
     out["panel_settings"] = {
         "objects": {"Floor": {"scale": 2.0}, "Bare": {"cast_shadows": False}, "Box": {"static": True}},
-        "lights": {"Lamp": {"mode": "indirect", "layer": "night"}}, "materials": {"Glow": {"layer": "night"}}}
+        "lights": {"Lamp": {"mode": "indirect", "layer": "night", "range": 12.5}},
+        "materials": {"Glow": {"layer": "night"}}}
     out["custom_properties"] = {
         "Floor": bpy.data.objects["Floor"]["lightbake"].to_dict(), "Bare": bare["lightbake"].to_dict(),
         "Lamp": lamp["lightbake"].to_dict(), "Glow": glow["lightbake"].to_dict()}
@@ -114,7 +116,7 @@ def build():
     out["flat_after"] = {"Box": [box["lightbake_scale"], box["lightbake"].to_dict()],
                          "Lamp": [lamp["lightbake_mode"], lamp["lightbake"].to_dict()]}
     out["panel_reads"] = [floor.lightmap_bake_scale, bare.lightmap_bake_cast_shadows, lamp.lightmap_bake_mode,
-                          lamp.lightmap_bake_layer, glow.lightmap_bake_layer]
+                          lamp.lightmap_bake_layer, glow.lightmap_bake_layer, lamp.lightmap_bake_range]
 
 
 def tree_state(m):

@@ -102,6 +102,7 @@ class LIGHTBAKE_PT_light(bpy.types.Panel):
         layout.use_property_split = True
         layout.prop(context.light, "lightmap_bake_mode")
         layout.prop(context.light, "lightmap_bake_layer")
+        layout.prop(context.light, "lightmap_bake_range")
         if context.light.type == "AREA":
             layout.label(text="Area lights do not reach glTF: use an emissive plane", icon="ERROR")
 

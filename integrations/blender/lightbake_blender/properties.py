@@ -2,7 +2,7 @@
 
 Per object, light and material: lightbake's own settings (issue 29), stored as custom properties
 under exactly the keys lightbake reads (core.lighting_settings: objects' lightmap, static,
-cast_shadows, scale; lights' mode and layer; materials' layer), nested as `ID["lightbake"] =
+cast_shadows, scale; lights' mode, layer and range; materials' layer), nested as `ID["lightbake"] =
 {key: value}`. A plain File > Export > glTF 2.0 with Include > Custom Properties carries them into
 the extras lightbake reads, so the command line gives the same bake. The panels' widgets are
 properties with get/set functions: they store nothing of their own (a stored add-on property
@@ -98,6 +98,18 @@ def _layer():
     return get, set_
 
 
+def _range():
+    def get(self):
+        try:
+            return float(read_setting(self, "range", 0.0))
+        except (TypeError, ValueError):
+            return 0.0
+
+    def set_(self, value):
+        write_setting(self, "range", float(value) if value > 0 else None)  # 0: no range (lightbake refuses 0)
+    return get, set_
+
+
 def _props():
     g, s = _bool("lightmap")
     lightmap = bpy.props.BoolProperty(name="Lightmap", description="Give this object a lightmap (children inherit it)",
@@ -119,12 +131,18 @@ def _props():
     g, s = _layer()
     layer = bpy.props.StringProperty(name="Layer", description="Light layer (empty: default); letters, digits, "
                                      "'_', '-', '.'", get=g, set=s)
+    g, s = _range()
+    light_range = bpy.props.FloatProperty(
+        name="Range", description="The light's glTF range (0: none; Blender's exporter writes none): no light beyond "
+        "it, in the bake and in the engine, and shadowmask lights whose ranges are apart share a channel",
+        min=0.0, soft_max=100.0, unit="LENGTH", get=g, set=s)
     g, s = _layer()
     material_layer = bpy.props.StringProperty(name="Emission layer", description="Light layer of this material's "
                                               "emission (empty: default)", get=g, set=s)
     return {bpy.types.Object: {"lightmap_bake_lightmap": lightmap, "lightmap_bake_static": static,
                                "lightmap_bake_cast_shadows": cast, "lightmap_bake_scale": scale},
-            bpy.types.Light: {"lightmap_bake_mode": mode, "lightmap_bake_layer": layer},
+            bpy.types.Light: {"lightmap_bake_mode": mode, "lightmap_bake_layer": layer,
+                              "lightmap_bake_range": light_range},
             bpy.types.Material: {"lightmap_bake_layer": material_layer}}
 
 
