@@ -114,6 +114,24 @@ def test_under_a_point_light_turned_normals_follow_the_cosine_law(tmp_path):
             assert np.abs(got / want - 1).max() < 0.01
 
 
+def test_the_punctual_lights_shadow_rays_are_taken_from_the_direct_light_not_cast_again(tmp_path, monkeypatch):
+    """The directional stage's punctual pieces come from the same shadow rays the direct light
+    cast (stages.direct.KeptShadowRays, kept with --directional for the lights the lightmap
+    holds): the same vectors bit for bit as casting them again (the keeping switched off), the
+    report's directional rays fewer by exactly the rays taken (`shadow_rays_reused`)."""
+    from lightbake.run import bake as bake_module
+    src = analytic.plane_with_point_light(tmp_path / "p.glb", height=1.0, intensity=10.0, size=2.0)
+    s = Settings(quality="draft", resolution=32, directional=True)
+    taken = bake(src, tmp_path / "taken" / "o.glb", s)
+    monkeypatch.setattr(bake_module, "_rays_kept_for", lambda b: np.zeros(0, np.int64))
+    cast = bake(src, tmp_path / "cast" / "o.glb", s)
+    assert np.array_equal(taken.directional.u, cast.directional.u)
+    assert all(np.array_equal(a, b) for a, b in zip(taken.directional.images, cast.directional.images))
+    reused = taken.report["directional"]["shadow_rays_reused"]
+    assert reused > 1000 and cast.report["directional"]["shadow_rays_reused"] == 0
+    assert cast.report["rays"]["directional"] - taken.report["rays"]["directional"] == reused
+
+
 def test_the_files_say_what_they_hold(sky_floor):
     """OUT_lightmap0_dir.exr holds u (R.x .. B.z, by name); each colour's 8-bit PNG decodes with
     the material's scale and bias within a step; the report names the EXR; the validator finds

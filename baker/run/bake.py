@@ -296,7 +296,7 @@ def _direct(b: BakeState) -> None:
                            settings.rays("gather_rays"), b.inputs.seeds.gather, b.loaded.surface,
                            keep_parts=cache.store is not None or plan.relightable or not in_lightmap.all(),
                            emissive_apart=plan.emissive_apart,
-                           keep_rays_of=modes.rays_kept_for(b.loaded.light_modes))  # the shadowmask's rays
+                           keep_rays_of=_rays_kept_for(b))  # the shadowmask's and --directional's rays
         if cache.store:
             cache.store.put("lighting", cache.lighting_key, dataclasses.replace(dl.parts, variance=dl.variance,
                                                                                 hits=dl.hits, second=dl.second))
@@ -413,6 +413,16 @@ def _adaptive(b: BakeState) -> None:
                               cells=dl.cells)
     b.gathered = dataclasses.replace(g, texel_light=refined.gathered, half_width=refined.half_width,
                                      adaptive=adaptive.summary(refined, b.texels, s.target))
+
+
+def _rays_kept_for(b: BakeState) -> np.ndarray:
+    """Rows of the bake's lights whose shadow rays the direct light keeps for a later stage that
+    casts the same rays: the shadowmask lights with a channel (run.modes.rays_kept_for) and, with
+    --directional, the lights whose direct light the lightmap holds (run.maps.directional's)."""
+    rows = modes.rays_kept_for(b.loaded.light_modes)
+    if b.settings.directional:
+        rows = np.union1d(rows, np.flatnonzero(b.loaded.light_modes.direct_in_lightmap()))
+    return rows
 
 
 def _gather_done(b: BakeState) -> None:

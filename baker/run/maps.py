@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
+from lightbake.run import modes
 from lightbake.stages import ao as ao_stage
 from lightbake.stages import directional as directional_stage
 from lightbake.stages import probes as probes_stage
@@ -56,7 +59,11 @@ def directional(b) -> None:
     in_lightmap = b.loaded.light_modes.direct_in_lightmap()
     if not in_lightmap.all():
         scene = dataclasses.replace(scene, lights=scene.lights.subset(in_lightmap))
+    kept = b.direct.direct_light.kept_shadow_rays  # the direct light's same rays (none from the cache)
+    taken = None if kept is None else kept.select(np.flatnonzero(in_lightmap))
     vectors = directional_stage.directional(scene, b.texels, b.patches, b.atlas, b.tracer, b.gathered.surface_value(),
                                             directional_stage.RAYS[q], directional_stage.EMITTER_SAMPLES[q],
-                                            b.inputs.seeds.directional)
+                                            b.inputs.seeds.directional, taken)
     b.maps = dataclasses.replace(b.maps, directional=vectors)
+    if kept is not None and modes.shadowmask_skip(b) is not None:  # no later stage takes them
+        modes.drop_kept_shadow_rays(b)

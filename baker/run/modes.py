@@ -217,17 +217,25 @@ def shadowmask_step(b) -> None:
     the direct light came from the cache), and with --probes each probe's occlusion of the same
     lights in the same channels (stages.probes.occlusion); b is run.bake's state."""
     from lightbake.stages import probes as probes_stage
-    full, texel = b.direct.direct_light, b.direct.lightmap_direct
+    full = b.direct.direct_light
     mask, lights, channel = shadowmask(b.texels, b.tracer, b.scene, b.loaded.light_modes, full.kept_shadow_rays)
-    if full.kept_shadow_rays is not None:  # taken: the rest of the bake does not hold them
-        dl = dataclasses.replace(full, kept_shadow_rays=None)
-        b.direct = dataclasses.replace(b.direct, direct_light=dl, lightmap_direct=dl if texel is full else
-                                       dataclasses.replace(texel, kept_shadow_rays=None))
+    drop_kept_shadow_rays(b)  # taken: the rest of the bake does not hold them
     probes = b.maps.probes
     if probes is not None:
         probes = dataclasses.replace(probes, occlusion=probes_stage.occlusion(probes.position, probes.valid, b.tracer,
                                                                               lights, channel))
     b.maps = dataclasses.replace(b.maps, shadowmask=mask, probes=probes)
+
+
+def drop_kept_shadow_rays(b) -> None:
+    """The direct light's kept shadow rays (stages.direct.KeptShadowRays) let go, once the stages
+    that take them (--directional's, the shadowmask's) have."""
+    full, texel = b.direct.direct_light, b.direct.lightmap_direct
+    if full.kept_shadow_rays is None:
+        return
+    dl = dataclasses.replace(full, kept_shadow_rays=None)
+    b.direct = dataclasses.replace(b.direct, direct_light=dl, lightmap_direct=dl if texel is full else
+                                   dataclasses.replace(texel, kept_shadow_rays=None))
 
 
 def export_argument(b) -> dict | None:

@@ -131,7 +131,8 @@ class Report:
     texels, mean_open, min_open, max_std_error, channel} (stages.ao) or None without --ao; probes:
     {path, count, valid, spacing, dims, rays_per_probe, encoding} (stages.probes) or None;
     seconds_total; directional: {encoding, formula, cone_degrees, rays_per_texel, emitter_samples,
-    rays, texels, mean_length, median_std_error, p95_std_error} (stages.directional) or None, and
+    rays, shadow_rays_reused (the direct light's shadow rays taken instead of cast again), texels,
+    mean_length, median_std_error, p95_std_error} (stages.directional) or None, and
     each lightmaps entry's directional: the OUT_lightmapK_dir.exr path; each lightmaps entry's used:
     the share of the atlas's texels its triangles touch (stages.texels.used_share); texel_density:
     {median, p05, p95, units "texels per metre"}, per lightmapped triangle weighted by its world

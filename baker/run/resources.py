@@ -7,8 +7,9 @@ and go on top of it (their memory is freed between them and the allocator reuses
     held = FIXED + PER_TRIANGLE n + PER_TEXEL t + PER_EXTRA_PAIR (raster pairs - t)
            + PER_ATLAS_TEXEL (sum of W H) + 4 t G (the gather rays' kept hits)
            + the --relightable bases (counted from what they hold, not fitted) + the decoded textures
-           + KEPT_RAY_PER_SAMPLE S t per shadowmask light (at most 4; the direct light's shadow rays
-             kept for the shadowmask stage, stages.direct.KeptShadowRays; counted, not fitted)
+           + KEPT_RAY_PER_SAMPLE S t per shadowmask light (at most 4) and, with --directional, per
+             baked light (the direct light's shadow rays kept for the shadowmask and directional
+             stages, stages.direct.KeptShadowRays; counted, not fitted)
     passes: the form factors' ray blocks in flight (PER_BLOCK_RAY a ray, one block a thread) and
            the matrix's build (16 q N_ff); the gather's pieces in flight (PER_BLOCK_RAY) and its
            blocks' random numbers and hits (PER_GATHER_BLOCK_RAY); the final gather's lookups
@@ -103,7 +104,7 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
         "gather_hits": 4.0 * t * gather_rays,
         "relight_bases": _relight_bases(scene, atlas, settings, t, q),
         "textures": texture_bytes(scene),
-        "kept_shadow_rays": KEPT_RAY_PER_SAMPLE * SAMPLES_PER_TEXEL * t * _shadowmask_lights(scene),
+        "kept_shadow_rays": KEPT_RAY_PER_SAMPLE * SAMPLES_PER_TEXEL * t * _kept_ray_lights(scene, settings),
     }
     passes = {
         "ray_blocks": PER_BLOCK_RAY * _in_flight(t, g, texels_per_block, threads, PIECE_RAYS)
@@ -121,15 +122,20 @@ def estimate(scene: Scene, atlas: Atlas, settings: Settings) -> dict:
             "passes": sorted(passes), "peak_pass": peak}
 
 
-def _shadowmask_lights(scene: Scene) -> int:
-    """The shadowmask lights whose shadow rays the direct light keeps, at most one a channel (a
-    light without one is baked whole and keeps none)."""
-    from lightbake.core.lighting_settings import SHADOWMASK
+def _kept_ray_lights(scene: Scene, settings: Settings) -> int:
+    """The lights whose shadow rays the direct light keeps: the shadowmask lights, at most one a
+    channel (a light without one is baked whole and keeps none), and with --directional the baked
+    ones (run.bake's _rays_kept_for), at most every light."""
+    from lightbake.core.lighting_settings import BAKED, SHADOWMASK
     from lightbake.stages.shadowmask_channels import CHANNELS
     lighting = getattr(scene, "lighting", None)
     if lighting is None:
-        return 0
-    return min(int((np.asarray(lighting.lights.mode) == SHADOWMASK).sum()), CHANNELS)
+        return len(scene.lights) if settings.directional else 0
+    mode = np.asarray(lighting.lights.mode)
+    kept = min(int((mode == SHADOWMASK).sum()), CHANNELS)
+    if settings.directional:
+        kept = min(kept + int((mode == BAKED).sum()), len(mode))
+    return kept
 
 
 def texture_bytes(scene: Scene) -> float:

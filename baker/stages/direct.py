@@ -112,18 +112,21 @@ def punctual_samples(scene: Scene, texels: Texels, tracer: Tracer):
 
 
 def punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.ndarray, origin: np.ndarray,
-                   tracer: Tracer):
+                   tracer: Tracer, taken: tuple | None = None):
     """Light k at unit intensity on points p (m, 3) with shading and geometric normals ns, ng and
     lifted origins: e (m, 3) irradiance / pi (after the shadow ray), L (m, 3) the unit direction
-    toward the light, and the shadow rays cast."""
-    e, L, idx, _ = _punctual_light(scene, k, p, ns, ng, origin, tracer)
-    return e, L, len(idx)
+    toward the light, and the shadow rays cast (0 where taken, an earlier cast's (cast,
+    transmittance) of the same rays, is given: _punctual_light)."""
+    e, L, idx, _ = _punctual_light(scene, k, p, ns, ng, origin, tracer, taken)
+    return e, L, 0 if taken is not None else len(idx)
 
 
 def _punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.ndarray, origin: np.ndarray,
-                    tracer: Tracer):
+                    tracer: Tracer, taken: tuple | None = None):
     """punctual_light's e and L, and idx (c,) int64 the samples whose shadow ray was cast, passed
-    (c, 3) float64 their transmittance."""
+    (c, 3) float64 their transmittance. taken: (cast (m,) bool, transmittance (c, 3)) the same
+    rays' results kept by an earlier punctual_keeping over the same samples (KeptShadowRays.select):
+    they are taken, no ray is cast (ValueError where they are not these samples' rays)."""
     lights = scene.lights
     if lights.kind[k] == DIRECTIONAL:
         L = np.broadcast_to(-lights.direction[k], p.shape)
@@ -147,8 +150,13 @@ def _punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.
     idx = np.flatnonzero(lit)
     e = np.zeros((len(p), 3))
     passed = np.zeros((0, 3))
-    if len(idx):
+    if taken is not None:
+        cast, passed = taken
+        if len(cast) != len(p) or not np.array_equal(np.flatnonzero(cast), idx) or len(passed) != len(idx):
+            raise ValueError(f"direct: light {k}'s kept shadow rays are not those of these {len(p)} samples")
+    elif len(idx):
         passed = tracer.transmittance(origin[idx], L[idx], dist[idx] - 2 * tracer.offset)
+    if len(idx):
         e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
     return e, L, idx, passed
 

@@ -116,7 +116,8 @@ class Directional:
     u (t, 3, 3): per colour b / l0 (0 where the colour is dark: ENCODING); std_error (t,): the
     standard error of the luminance's |u| from the rays' spread, before the 3 x 3 mean (an upper
     bound); images: per atlas (H, W, 9)
-    float32 u (CHANNELS), dilated; rays: rays cast."""
+    float32 u (CHANNELS), dilated; rays: rays cast; shadow_rays_reused: the direct light's shadow
+    rays toward the punctual lights taken instead of cast again."""
 
     l0: np.ndarray
     b: np.ndarray
@@ -126,6 +127,7 @@ class Directional:
     rays_per_texel: int
     emitter_samples: int
     rays: int
+    shadow_rays_reused: int = 0
 
     def mono(self) -> np.ndarray:
         """(t, 3) one vector for the luminance (MonoSH), for comparison."""
@@ -141,6 +143,7 @@ class Directional:
         se = self.std_error[shown]
         return {"encoding": ENCODING, "formula": FORMULA, "cone_degrees": float(np.degrees(CONE)),
                 "rays_per_texel": self.rays_per_texel, "emitter_samples": self.emitter_samples, "rays": self.rays,
+                "shadow_rays_reused": self.shadow_rays_reused,
                 "texels": int(shown.sum()), "mean_length": float(size.mean()) if len(size) else 0.0,
                 "median_std_error": float(np.median(se)) if len(se) else 0.0,
                 "p95_std_error": float(np.percentile(se, 95)) if len(se) else 0.0}
@@ -166,8 +169,11 @@ def shade(l0: np.ndarray, u: np.ndarray, n: np.ndarray, n_mapped: np.ndarray) ->
 
 
 def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tracer: Tracer, value: np.ndarray,
-                rays: int, emitter_samples: int, rng: np.random.Generator) -> Directional:
-    """Every valid texel's L1 vector (see the module), lit by the gathered lightmap `value`."""
+                rays: int, emitter_samples: int, rng: np.random.Generator, kept_shadow_rays=None) -> Directional:
+    """Every valid texel's L1 vector (see the module), lit by the gathered lightmap `value`.
+    kept_shadow_rays: per light of scene, the direct light's shadow rays toward it over the same
+    texels and tracer (stages.direct.KeptShadowRays.select), taken instead of cast again; None
+    (or None for a light): cast here."""
     t = len(texels)
     images = lit_images(texels, atlas, value)
     lights = EmitterSampler(scene)
@@ -177,7 +183,7 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
     b = np.zeros((t, 3, 3))
     l0 = np.zeros((t, 3))
     var = np.zeros(t)
-    cast = _punctual(scene, texels, tracer, b, l0)
+    cast, reused = _punctual(scene, texels, tracer, b, l0, kept_shadow_rays)
 
     def block(item):
         rows, stream = item
@@ -215,9 +221,9 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
     u[~texels.valid] = 0.0
     se = np.where(dark, 0.0, np.sqrt(var) / safe)
     imgs, cov, _ = lightmap.images(texels, atlas, u.reshape(t, 9))
-    images = [np.concatenate([dilate(i[..., 3 * k:3 * k + 3], c) for k in range(3)], 2) for i, c in zip(imgs, cov)]
+    images = [dilate(i, c) for i, c in zip(imgs, cov)]  # nine channels in one pass, each as alone
     return Directional(l0=l0, b=b, u=u, std_error=se, images=images,
-                       rays_per_texel=rays, emitter_samples=nee, rays=cast)
+                       rays_per_texel=rays, emitter_samples=nee, rays=cast, shadow_rays_reused=reused)
 
 
 def _smoothed(texels: Texels, atlas: Atlas, region: np.ndarray, values: np.ndarray, r: int = 1) -> np.ndarray:
@@ -244,23 +250,27 @@ def _smoothed(texels: Texels, atlas: Atlas, region: np.ndarray, values: np.ndarr
     return out / np.maximum(count, 1)[:, None]
 
 
-def _punctual(scene: Scene, texels: Texels, tracer: Tracer, b: np.ndarray, l0: np.ndarray) -> int:
-    """Adds every punctual light's pieces at the texels' sub-samples into b and l0; rays cast."""
+def _punctual(scene: Scene, texels: Texels, tracer: Tracer, b: np.ndarray, l0: np.ndarray, taken=None) -> tuple:
+    """Adds every punctual light's pieces at the texels' sub-samples into b and l0; (rays cast,
+    rays taken). taken: per light of scene, the direct light's kept shadow rays toward it
+    (stages.direct.KeptShadowRays.select) or None (cast here)."""
     if len(scene.lights) == 0 or len(texels) == 0:
-        return 0
+        return 0, 0
+    taken = [None] * len(scene.lights) if taken is None else list(taken)
     n_live = (texels.sample_triangle >= 0).sum(1).astype(np.float64)
     ti, _, p, ns, ng, origin = punctual_samples(scene, texels, tracer)
-    cast = 0
+    cast = reused = 0
     for k in range(len(scene.lights)):
-        e, L, n = punctual_light(scene, k, p, ns, ng, origin, tracer)
+        e, L, n = punctual_light(scene, k, p, ns, ng, origin, tracer, taken[k])
         cast += n
+        reused += 0 if taken[k] is None else int(taken[k][0].sum())
         c = e * scene.lights.intensity[k][None, :] / np.maximum(n_live[ti], 1)[:, None]
         r = along(ns, np.ascontiguousarray(L))
         for ch in range(3):
             l0[:, ch] += np.bincount(ti, weights=c[:, ch], minlength=len(texels))
             for x in range(3):
                 b[:, ch, x] += np.bincount(ti, weights=c[:, ch] * r[:, x], minlength=len(texels))
-    return cast
+    return cast, reused
 
 
 def _environment(texels, tracer, env, rows, stream, samples, rays, bb, ll) -> int:
