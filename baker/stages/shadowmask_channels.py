@@ -1,6 +1,7 @@
 """Shadowmask channel assignment (issue 29): which of a shadowmask texture's four channels (RGBA)
 each shadowmask light's visibility goes into, so that no two lights whose light can reach the
-same point share one. A pure function of the lights and the scene's bounds; no rays.
+same point share one. A pure function of the lights, their reaches and the scene's bounds; the
+reaches take RAYS rays a light (farthest_lit_distance).
 
 Reach. A light's reach is a ball round it (a spot's: the part of the ball within its outer
 cone) holding every surface point it lights:
@@ -35,8 +36,8 @@ Sharing. Lights whose reaches do not overlap may share a channel (Unity's Shadow
 same). A point's value in a shared channel is the visibility of the light that lights it most,
 unshadowed (`owners`: intensity's luminance x distance falloff x range window x spot cone x the
 cosine at a surface): inside one light's reach that light, since no other light of the channel
-reaches there; outside every reach, whichever is brightest there (each is under 1/256 of its own
-peak, so the engine's product is negligible whichever it takes).
+reaches there; outside every reach none of them lights the point (it is beyond the farthest
+surface each meets, or its range), so the engine adds nothing whichever the channel holds.
 """
 
 from __future__ import annotations
