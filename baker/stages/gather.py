@@ -162,19 +162,16 @@ def propagated_error(texels: Texels, patches: Patches, dl: Direct, probes: np.nd
     K = len(probes)
     if K == 0:
         return np.zeros(t)
+    table = np.ascontiguousarray(probes.T, np.float64)  # (q, K): every probe looked up in one pass
+    if dl.second is not None:  # a second bounce's row: the mean of its rays' patches, times its albedo
+        arriving = np.empty((len(dl.second.patch), K))
+        estimates.arriving_means(np.ascontiguousarray(dl.second.patch), table, arriving)
+        table = np.ascontiguousarray(np.concatenate([table, (dl.second.albedo @ LUMINANCE)[:, None] * arriving]))
+    mean = np.empty((t, K))
+    estimates.lookup_means(dl.hits, table, mean)
     sq = np.zeros(t)
-    second_albedo = None if dl.second is None else dl.second.albedo @ LUMINANCE
-    for a in range(0, K, 3):  # three probes a pass, one a colour channel of the lookup's table
-        cols = probes[a:a + 3]
-        table = np.zeros((probes.shape[1], 3))
-        table[:, :len(cols)] = cols.T
-        if dl.second is not None:
-            met = dl.second.patch >= 0
-            arriving = np.where(met[..., None], table[np.maximum(dl.second.patch, 0)], 0.0).mean(1)
-            table = np.concatenate([table, second_albedo[:, None] * arriving])
-        mean, var = np.empty((t, 3)), np.empty((t, 3))
-        estimates.lookup_mean_and_var(dl.hits, np.ascontiguousarray(table, np.float64), mean, var)
-        sq += (mean[:, :len(cols)] ** 2).sum(1)
+    for a in range(0, K, 3):  # summed three probes at a time, as the sums were always made
+        sq += (mean[:, a:a + 3] ** 2).sum(1)
     return np.sqrt(sq / K)
 
 
