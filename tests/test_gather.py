@@ -260,8 +260,8 @@ def test_pair_sums_take_the_strata_steps_out_of_the_variance():
 def test_the_propagated_errors_lookups_are_the_gathers_means_in_one_pass():
     """estimates.lookup_means (every probe of the propagated error looked up in one pass over the
     hits) gives lookup_mean_and_var's means bit for bit, three columns at a time as that kernel
-    takes them; estimates.arriving_means (a second bounce's rows) gives numpy's masked mean bit for
-    bit. Hits include misses (-2), nothing (-1) and rows past the table, which count 0."""
+    takes them, and for a second bounce's rows of patches numpy's masked mean bit for bit. Hits
+    include misses (-2), nothing (-1) and rows past the table, which count 0."""
     from lightbake.rays import estimates
     rng = np.random.default_rng(11)
     q, K = 500, 7
@@ -277,6 +277,6 @@ def test_the_propagated_errors_lookups_are_the_gathers_means_in_one_pass():
         assert np.array_equal(means[:, a:a + 3], mean[:, :min(3, K - a)])
     patch = rng.integers(-1, q, (200, 16)).astype(np.int64)
     arriving = np.empty((len(patch), K))
-    estimates.arriving_means(patch, table, arriving)
+    estimates.lookup_means(patch, table, arriving)
     expected = np.where((patch >= 0)[..., None], table[np.maximum(patch, 0)], 0.0).mean(1)
     assert np.array_equal(arriving, expected)

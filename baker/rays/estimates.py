@@ -101,7 +101,8 @@ def grouped_mean_and_var(c, group, per, mean, var):
 def lookup_means(hits, table, mean):
     """For each row of hits (b, G) (as lookup_mean_and_var's), the mean of each of table's K
     columns (q, K) over the row's entries, into mean (b, K): the same sums in the same order as
-    lookup_mean_and_var's means, all columns in one pass over the hits."""
+    lookup_mean_and_var's means, all columns in one pass over the hits. A second bounce's rows of
+    patches (negative: none met) are looked up alike: np.where(patch >= 0, table[patch], 0).mean(1)."""
     b, n = hits.shape
     q, columns = table.shape
     sums = np.zeros(columns)
@@ -117,28 +118,6 @@ def lookup_means(hits, table, mean):
                     sums[k] += 0.0
         for k in range(columns):
             mean[r, k] = sums[k] / n
-
-
-@njit(**_OPTS)
-def arriving_means(patch, table, out):
-    """For each row of patch (s, m) (the patches a second bounce's m rays met; negative: none),
-    the mean of each of table's K columns (q, K) over the row, a ray that met none counting 0,
-    into out (s, K): np.where(patch >= 0, table[patch], 0).mean(1), the same sums in the same order."""
-    s, m = patch.shape
-    q, columns = table.shape
-    sums = np.zeros(columns)
-    for r in range(s):
-        sums[:] = 0.0
-        for j in range(m):
-            p = patch[r, j]
-            if p >= 0 and p < q:
-                for k in range(columns):
-                    sums[k] += table[p, k]
-            else:
-                for k in range(columns):
-                    sums[k] += 0.0
-        for k in range(columns):
-            out[r, k] = sums[k] / m
 
 
 @njit(**_OPTS)

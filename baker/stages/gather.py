@@ -165,7 +165,7 @@ def propagated_error(texels: Texels, patches: Patches, dl: Direct, probes: np.nd
     table = np.ascontiguousarray(probes.T, np.float64)  # (q, K): every probe looked up in one pass
     if dl.second is not None:  # a second bounce's row: the mean of its rays' patches, times its albedo
         arriving = np.empty((len(dl.second.patch), K))
-        estimates.arriving_means(np.ascontiguousarray(dl.second.patch), table, arriving)
+        estimates.lookup_means(np.ascontiguousarray(dl.second.patch), table, arriving)
         table = np.ascontiguousarray(np.concatenate([table, (dl.second.albedo @ LUMINANCE)[:, None] * arriving]))
     mean = np.empty((t, K))
     estimates.lookup_means(dl.hits, table, mean)

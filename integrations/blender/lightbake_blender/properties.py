@@ -61,15 +61,17 @@ def _bool(key):
     return get, set_
 
 
-def _scale():
+def _number(key, default, none_below=None):
+    """A float setting's get and set; with none_below, a value at or under it removes the key
+    (the panel's 0 for "none": lightbake refuses a range of 0)."""
     def get(self):
         try:
-            return float(read_setting(self, "scale", 1.0))
+            return float(read_setting(self, key, default))
         except (TypeError, ValueError):
-            return 1.0
+            return default
 
     def set_(self, value):
-        write_setting(self, "scale", float(value))
+        write_setting(self, key, None if none_below is not None and value <= none_below else float(value))
     return get, set_
 
 
@@ -98,18 +100,6 @@ def _layer():
     return get, set_
 
 
-def _range():
-    def get(self):
-        try:
-            return float(read_setting(self, "range", 0.0))
-        except (TypeError, ValueError):
-            return 0.0
-
-    def set_(self, value):
-        write_setting(self, "range", float(value) if value > 0 else None)  # 0: no range (lightbake refuses 0)
-    return get, set_
-
-
 def _props():
     g, s = _bool("lightmap")
     lightmap = bpy.props.BoolProperty(name="Lightmap", description="Give this object a lightmap (children inherit it)",
@@ -120,7 +110,7 @@ def _props():
     g, s = _bool("cast_shadows")
     cast = bpy.props.BoolProperty(name="Cast shadows", description="Block baked light (off: light passes through it)",
                                   get=g, set=s)
-    g, s = _scale()
+    g, s = _number("scale", 1.0)
     scale = bpy.props.FloatProperty(name="Texel density", description="Factor on the atlas's texel density for this "
                                     "object (2: twice the texels a side)", min=0.01, soft_max=8.0, get=g, set=s)
     mode_items = [(m.upper(), m.capitalize(), d, i) for i, (m, d) in enumerate(zip(LIGHT_MODES, (
@@ -131,7 +121,7 @@ def _props():
     g, s = _layer()
     layer = bpy.props.StringProperty(name="Layer", description="Light layer (empty: default); letters, digits, "
                                      "'_', '-', '.'", get=g, set=s)
-    g, s = _range()
+    g, s = _number("range", 0.0, none_below=0.0)
     light_range = bpy.props.FloatProperty(
         name="Range", description="The light's glTF range (0: none; Blender's exporter writes none): no light beyond "
         "it, in the bake and in the engine, and shadowmask lights whose ranges are apart share a channel",
