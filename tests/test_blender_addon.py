@@ -360,7 +360,7 @@ def test_panel_properties_reach_the_exported_extras_where_lightbake_reads_them(b
     assert not nodes.given[names.index("Wall")] and nodes.cast_shadows[names.index("Wall")]
     lights = settings.lights
     assert lights.mode_names() == ["indirect"] and lights.mode_from == ["light"]  # the light's data block
-    assert settings.light_layer_names() == ["night"] and list(lights.ranges()) == [12.5]
+    assert settings.light_layer_names() == ["night"] and list(lights.range) == [12.5]
     glow = next(i for i, m in enumerate(doc.materials) if m.name == "Glow")
     assert settings.layers[settings.material_layer[glow]] == "night"
     assert warnings == []

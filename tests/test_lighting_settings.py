@@ -332,7 +332,7 @@ def test_a_light_range_setting_is_the_lights_glTF_range_in_the_bake_and_the_outp
     ranged, drawn = with_extras("ranged.glb", {"lightbake_range": 2.0}), with_extras(
         "drawn.glb", {"lightbake_range": 2.0, "lightbake_mode": "indirect"})
     scene = load(ranged)
-    assert list(scene.lights.range) == [2.0] and list(scene.lighting.lights.ranges()) == [2.0]
+    assert list(scene.lights.range) == [2.0] and list(scene.lighting.lights.range) == [2.0]
     assert list(load(src).lights.range) == [np.inf]
     s = Settings(quality="draft", resolution=32)
     plain, windowed = bake(src, tmp_path / "a" / "o.glb", s), bake(ranged, tmp_path / "b" / "o.glb", s)

@@ -164,19 +164,36 @@ def test_overlapping_lights_get_their_own_channels(tmp_path):
     assert first.any() and (~first).any()  # each lamp owns some texels
     expected = np.where(first, both.visibility[:, ch[0]], both.visibility[:, ch[1]])
     assert np.array_equal(shared.visibility[:, 1], expected)
+    # Each lamp made to light every texel it reaches most (10^4 times brighter): the shared channel
+    # is that lamp's own visibility wherever it lights, where the two lamps' shadows differ too.
+    differ = both.visibility[:, ch[0]] != both.visibility[:, ch[1]]
+    for j in range(2):
+        brighter = dataclasses.replace(lights, intensity=lights.intensity * np.where(np.arange(2) == j, 1e4, 1.0)[:, None])
+        lit = light[j] > 0
+        assert (lit & differ).sum() > 10
+        mine = shadowmask(r.texels, r.tracer, brighter, np.array([1, 1], np.int8)).visibility[:, 1]
+        assert np.array_equal(mine[lit], both.visibility[lit, ch[j]])
     assert np.all(shared.visibility[:, [0, 2, 3]] == 0) and list(shared.channel) == [1, 1]
     with pytest.raises(ValueError, match="0 to 3 or -1"):
         shadowmask(r.texels, r.tracer, lights, np.array([1, 4], np.int8))
     # The probes alike: a probe's shared channel is the visibility of the lamp lighting it most.
     from lightbake.stages import probes
-    points = LIGHT + np.random.default_rng(3).uniform(-1.0, 1.0, (64, 3)) * np.array([1.0, 0.5, 1.0])
+    rng = np.random.default_rng(3)
+    points = LIGHT + rng.uniform(-1.0, 1.0, (64, 3)) * np.array([1.0, 0.5, 1.0])
     points[:, 1] = np.maximum(points[:, 1], 0.05)
+    # and low behind the box, where the lamps' shadows end apart (lamp0's at x 1.17, lamp1's at 1.37)
+    points = np.concatenate([points, rng.uniform([0.75, 0.02, -0.2], [1.45, 0.3, 0.2], (400, 3))])
     valid = np.ones(len(points), bool)
     alone = [probes.occlusion(points, valid, r.tracer, lights, np.array(c, np.int8))[:, 1] for c in ([1, -1], [-1, 1])]
+    assert (alone[0] != alone[1]).sum() > 10
     near_first = unshadowed_light(lights, 0, points) >= unshadowed_light(lights, 1, points)
     assert near_first.any() and (~near_first).any()
     got = probes.occlusion(points, valid, r.tracer, lights, np.array([1, 1], np.int8))[:, 1]
     assert np.array_equal(got, np.where(near_first, alone[0], alone[1]))
+    for j in range(2):  # a lamp lighting every probe most: its own occlusion at each
+        brighter = dataclasses.replace(lights, intensity=lights.intensity * np.where(np.arange(2) == j, 1e4, 1.0)[:, None])
+        assert np.array_equal(probes.occlusion(points, valid, r.tracer, brighter, np.array([1, 1], np.int8))[:, 1],
+                              alone[j])
 
 
 def test_probe_occlusion_is_the_closed_form(plane):

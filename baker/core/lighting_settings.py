@@ -124,11 +124,7 @@ class LightSettings:
     mode: np.ndarray
     layer: np.ndarray
     mode_from: list
-    range: np.ndarray | None = None
-
-    def ranges(self) -> np.ndarray:
-        """(k,) float64 the range settings, inf where none."""
-        return np.full(len(self.node), np.inf) if self.range is None else np.asarray(self.range, np.float64)
+    range: np.ndarray
 
     def __len__(self):
         return len(self.node)

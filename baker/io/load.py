@@ -176,7 +176,7 @@ def scene_from_document(doc: gl.GLTF2, path: Path, light_units: str = "auto", me
 def _with_ranges(lights, lighting):
     """The lights with the `range` settings (core.lighting_settings) put in place of their glTF
     range where given; the same Lights where none is."""
-    ranges = lighting.lights.ranges()
+    ranges = lighting.lights.range
     given = np.isfinite(ranges)
     if not given.any():
         return lights

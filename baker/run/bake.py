@@ -440,10 +440,10 @@ def _lightmap(b: BakeState) -> None:
     settings, sv = b.settings, b.solved
     samples = noise_samples(b.scene, settings)
     filtered = None
-    # --layers: the bases' gathers summed per layer as the denoising below passes through them
-    sums = relightable.layer_sums(b) if settings.layers and sv.bases is not None else None
+    sums = None  # --layers: the bases' gathers summed per layer as their denoising below passes through them
     if sv.bases is not None and settings.denoise_on:  # the bases denoised apart, summed for these intensities
         if sv.bases.images is None:  # here, once the ray stages' data is gone: the denoiser's buffers are large
+            sums = relightable.layer_sums(b) if settings.layers else None
             gathers = relightable.basis_gathers(b, relight_stage.direct_variances(b.direct.direct_light))
             images = relight_stage.denoised_images(b.texels, b.patches, b.atlas,
                                                    sums.tally(gathers) if sums else gathers, samples)
@@ -455,7 +455,7 @@ def _lightmap(b: BakeState) -> None:
                                    b.patches.texel_region, filtered, g.std_error, samples)
     b.outputs = dataclasses.replace(b.outputs, lightmaps=lightmaps)
     if settings.layers:
-        b.outputs = dataclasses.replace(b.outputs, layers=relightable.layers(b, samples, sums))
+        b.outputs = dataclasses.replace(b.outputs, layers=relightable.layers(b, sums))
     if b.cache.store and sv.bases is not None and not sv.bases_from_cache:
         b.cache.store.put("relight", b.cache.relight_key, sv.bases)
 
@@ -512,7 +512,7 @@ def _export(b: BakeState) -> None:
     scene = b.scene  # the output's lights say their modes (run.modes.with_light_modes)
     scene = dataclasses.replace(scene, document=modes.with_light_modes(scene.document, b.loaded.light_modes,
                                                                           settings.light_units,
-                                                                          scene.lighting.lights.ranges()))
+                                                                          scene.lighting.lights.range))
     written = export_stage.export(scene, b.atlas, lightmaps, output, settings.lightmap_format, b.texels,
                                   settings.fallback_unlit, ao, None if m.probes is None else m.probes.as_json(), dirs,
                                   shadowmask=mask, layers=layers)

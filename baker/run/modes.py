@@ -281,7 +281,7 @@ def with_light_modes(document, modes: LightModes, light_units: str = "auto", ran
     file's: 1/683 in blender-spec, 1/(4 pi) for a point or spot in blender-raw; not written where
     it is 1), and, for a spot of a Blender file, `spot_model: "blender"`: the bake drew its cone as
     Cycles does (stages.direct.spot_falloff's SPOT_BLENDER), not KHR_lights_punctual's ramp.
-    ranges: (k,) metres, the lights' `range` settings (LightSettings.ranges; inf: none): a light
+    ranges: (k,) metres, the lights' `range` settings (LightSettings.range; inf: none): a light
     the engine draws gets it as its KHR_lights_punctual `range`, so the engine bounds it as the
     bake did (the smallest, where nodes placing one light give it different ranges)."""
     if modes.all_baked:

@@ -107,17 +107,13 @@ class LayerSums:
     def __init__(self, layer_of: np.ndarray, weights: list, texels: int, layers: int):
         self.layer_of, self.weights = layer_of, weights
         self.value = [np.zeros((texels, 3)) for _ in range(layers)]
-        self.complete = False
 
     def tally(self, gathers):
         """The gathers (an iterable of each basis's Gathered, in basis order) passed on unchanged,
         each added to its layer's sum with its weight on the way."""
-        count = 0
         for layer, w, g in zip(self.layer_of, self.weights, gathers):
             self.value[layer] += g.value * np.asarray(w, np.float64)
-            count += 1
             yield g
-        self.complete = count == len(self.layer_of)
 
 
 def layer_sums(b) -> LayerSums:
@@ -136,12 +132,12 @@ def basis_gathers(b, variances: list | None = None):
                                        b.scene.sky, b.settings.patch_texels, variances)
 
 
-def layers(b, samples: int, sums: LayerSums | None = None) -> Layers:
+def layers(b, sums: LayerSums | None = None) -> Layers:
     """The bake's light layers (--layers): per layer, relight.combine of the bases in it (their
-    texel values: sums, where the bases' denoising already tallied them, else one pass of
+    texel values: sums, where the bases' denoising tallied every basis, else one pass of
     basis_gathers here; their images from the bases' denoised images where the bake denoised them
-    apart), run after the lightmap step; samples: lightmap.noise_band's. Without bases (nothing to
-    keep apart) the one default layer is the bake's lightmap."""
+    apart), run after the lightmap step. Without bases (nothing to keep apart) the one default
+    layer is the bake's lightmap."""
     scene, sv = b.scene, b.solved
     names = scene.lighting.layers if scene.lighting is not None else (DEFAULT_LAYER,)
     if sv.bases is None:
@@ -149,10 +145,9 @@ def layers(b, samples: int, sums: LayerSums | None = None) -> Layers:
         return Layers(names=[names[0]], lights=[[]], materials=[[]], other=[True], value=[value],
                       images=[list(b.outputs.lightmaps.images)])
     dl = b.direct.direct_light
-    direct = relight_stage.lightmap_bases(relight_stage.direct_bases(dl.parts),
-                                          b.loaded.light_modes.direct_in_lightmap())
+    rest_lit = bool(np.any(relight_stage.direct_bases(dl.parts)[0])) or bool(np.any(sv.bases.radiosity[0]))
     _warn_emission_left_in_the_rest(b, names)
-    if sums is None or not sums.complete:
+    if sums is None:
         sums = layer_sums(b)
         for _ in sums.tally(basis_gathers(b)):
             pass
@@ -166,7 +161,7 @@ def layers(b, samples: int, sums: LayerSums | None = None) -> Layers:
         members = np.flatnonzero(layer_of == i)
         lights = [light_names[j - 1] for j in members if 1 <= j <= k]
         mats = [materials[j - 1 - k] for j in members if j > k]
-        rest = i == 0 and (bool(np.any(direct[0])) or bool(np.any(sv.bases.radiosity[0])))
+        rest = i == 0 and rest_lit
         if not (lights or mats or rest):
             continue  # a layer no kept light or material is in (a realtime light's), or an unlit rest
         filtered = None

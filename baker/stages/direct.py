@@ -127,23 +127,7 @@ def _punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.
     (c, 3) float64 their transmittance. taken: (cast (m,) bool, transmittance (c, 3)) the same
     rays' results kept by an earlier punctual_keeping over the same samples (KeptShadowRays.select):
     they are taken, no ray is cast (ValueError where they are not these samples' rays)."""
-    lights = scene.lights
-    if lights.kind[k] == DIRECTIONAL:
-        L = np.broadcast_to(-lights.direction[k], p.shape)
-        dist = np.full(len(p), 1e30)
-        falloff = np.ones(len(p))
-    else:
-        w = lights.position[k] - p
-        d2 = np.einsum("ij,ij->i", w, w)
-        dist = np.sqrt(d2)
-        L = w / np.maximum(dist, 1e-300)[:, None]
-        falloff = 1.0 / np.maximum(d2, 1e-300)
-        if np.isfinite(lights.range[k]):
-            falloff *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
-        if lights.kind[k] == SPOT:
-            model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
-            falloff *= spot_falloff(-np.einsum("ij,j->i", L, lights.direction[k]),
-                                    lights.inner_cone[k], lights.outer_cone[k], model)
+    L, dist, falloff = toward_light(scene.lights, k, p)
     cos_s = np.einsum("ij,ij->i", ns, L)
     cos_g = np.einsum("ij,ij->i", ng, L)
     lit = (cos_s > 0) & (cos_g > 0) & (falloff > 0)
@@ -159,6 +143,28 @@ def _punctual_light(scene: Scene, k: int, p: np.ndarray, ns: np.ndarray, ng: np.
     if len(idx):
         e[idx] = (cos_s[idx] * falloff[idx] / np.pi)[:, None] * passed
     return e, L, idx, passed
+
+
+def toward_light(lights, k: int, p: np.ndarray) -> tuple:
+    """Light k (core.data.Lights) seen from points p (m, 3): L (m, 3) the unit direction toward it,
+    dist (m,) metres (1e30 for a directional light) and falloff (m,) its unit intensity's share:
+    the inverse square of the distance, KHR_lights_punctual's range window and a spot's cone
+    (spot_falloff). The one reading of a punctual light's geometry: punctual_light lights by it,
+    the shadowmask stage casts along it, shadowmask_channels weighs lights by it."""
+    if lights.kind[k] == DIRECTIONAL:
+        return np.broadcast_to(-lights.direction[k], p.shape), np.full(len(p), 1e30), np.ones(len(p))
+    w = lights.position[k] - p
+    d2 = np.einsum("ij,ij->i", w, w)
+    dist = np.sqrt(d2)
+    L = w / np.maximum(dist, 1e-300)[:, None]
+    falloff = 1.0 / np.maximum(d2, 1e-300)
+    if np.isfinite(lights.range[k]):
+        falloff *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
+    if lights.kind[k] == SPOT:
+        model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
+        falloff *= spot_falloff(-np.einsum("ij,j->i", L, lights.direction[k]),
+                                lights.inner_cone[k], lights.outer_cone[k], model)
+    return L, dist, falloff
 
 
 @dataclass(frozen=True)

@@ -127,7 +127,7 @@ class Directional:
     rays_per_texel: int
     emitter_samples: int
     rays: int
-    shadow_rays_reused: int = 0
+    shadow_rays_reused: int
 
     def mono(self) -> np.ndarray:
         """(t, 3) one vector for the luminance (MonoSH), for comparison."""

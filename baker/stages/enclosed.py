@@ -46,6 +46,18 @@ def fibonacci_sphere(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
 
 
+def cone_directions(lights, i: int, rays: int, at_most: int) -> np.ndarray:
+    """(n, 3) unit directions over light i's cone (a point light's sphere): `rays` of a Fibonacci
+    spiral for the sphere, a spot's the spiral's directions within its outer cone from a spiral
+    of rays / the cone's share of the sphere (at most at_most directions; a narrow cone keeps
+    fewer than rays, maybe none)."""
+    if lights.kind[i] != SPOT:
+        return fibonacci_sphere(rays)
+    share = (1 - np.cos(min(float(lights.outer_cone[i]), np.pi))) / 2
+    d = fibonacci_sphere(int(min(at_most, np.ceil(rays / max(share, 1e-9)))))
+    return d[d @ lights.direction[i] >= np.cos(lights.outer_cone[i])]
+
+
 def _extent(scene: Scene, node: int) -> float:
     """The diagonal (metres) of the bounding box of the triangles of a node's primitives."""
     corners = scene.positions[scene.instances.node[scene.instance] == node].reshape(-1, 3)
@@ -65,14 +77,9 @@ def enclosed_lights(scene: Scene, tracer) -> list:
     for i in range(len(lights)):
         if lights.kind[i] == DIRECTIONAL or not np.any(lights.intensity[i] > 0):
             continue
-        if lights.kind[i] == SPOT:
-            share = (1 - np.cos(min(float(lights.outer_cone[i]), np.pi))) / 2
-            d = fibonacci_sphere(int(min(MAX_SPHERE, np.ceil(RAYS / max(share, 1e-9)))))
-            d = d[d @ lights.direction[i] >= np.cos(lights.outer_cone[i])]
-            if len(d) == 0:
-                continue
-        else:
-            d = fibonacci_sphere(RAYS)
+        d = cone_directions(lights, i, RAYS, MAX_SPHERE)
+        if len(d) == 0:
+            continue
         start = START * diagonal
         o = lights.position[i] + start * d
         tri, _, _, t, front = tracer.intersect(o, d, stream=STREAM + i)

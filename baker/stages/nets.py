@@ -329,20 +329,6 @@ def _chart_lists(uv, faces, chart, n_charts):
     vtail = np.full(n_charts, -1, np.int64)
     vnext = np.full(nv, -1, np.int64)
     seen = np.zeros(nv, np.bool_)
-    for f in range(t):
-        c = chart[f]
-        if c < 0:
-            continue
-        for m in range(3):
-            v = faces[f, m]
-            if seen[v]:
-                continue
-            seen[v] = True
-            if vhead[c] < 0:
-                vhead[c] = v
-            else:
-                vnext[vtail[c]] = v
-            vtail[c] = v
     box = np.empty((n_charts, 4))  # each net's uv bounding box (lo x, lo y, hi x, hi y) in its frame
     box[:, 0] = np.inf
     box[:, 1] = np.inf
@@ -356,6 +342,14 @@ def _chart_lists(uv, faces, chart, n_charts):
             v = faces[f, m]
             box[c, 0], box[c, 1] = min(box[c, 0], uv[v, 0]), min(box[c, 1], uv[v, 1])
             box[c, 2], box[c, 3] = max(box[c, 2], uv[v, 0]), max(box[c, 3], uv[v, 1])
+            if seen[v]:
+                continue
+            seen[v] = True
+            if vhead[c] < 0:
+                vhead[c] = v
+            else:
+                vnext[vtail[c]] = v
+            vtail[c] = v
     return fhead, ftail, fnext, fcount, vhead, vtail, vnext, box
 
 

@@ -35,7 +35,7 @@ from lightbake.rays.tracer import Tracer
 from lightbake.stages.direct import EmitterSampler
 from lightbake.stages.incoming import lit_images
 from lightbake.stages.incoming import radiance as incoming
-from lightbake.stages.shadowmask_channels import CHANNELS, unshadowed_light
+from lightbake.stages.shadowmask_channels import CHANNELS, owned, unshadowed_light
 
 STAGE = "probes"
 RAYS = {"draft": 1024, "medium": 8192, "high": 32768}  # rays a probe
@@ -173,7 +173,7 @@ def occlusion(position: np.ndarray, valid: np.ndarray, tracer: Tracer, lights: L
     if len(keep) == 0:
         return out
     at = position[keep]
-    light = {}  # lights sharing a channel (their reaches apart): the probe takes the one lighting it most
+    shared = {}  # per shared channel (lights with their reaches apart) its lights' visibilities and light
     for j in np.flatnonzero(channel >= 0):
         if lights.kind[j] == DIRECTIONAL:
             L = np.broadcast_to(-np.asarray(lights.direction[j], np.float64), at.shape)
@@ -189,12 +189,12 @@ def occlusion(position: np.ndarray, valid: np.ndarray, tracer: Tracer, lights: L
         v = np.clip(v, 0.0, 1.0)
         c = int(channel[j])
         if (channel == c).sum() > 1:
-            here = unshadowed_light(lights, int(j), at)
-            take = here > light.get(c, np.full(len(at), -1.0))  # the first of equals keeps the channel
-            out[keep[take], c] = v[take]
-            light[c] = np.where(take, here, light.get(c, here))
+            shared.setdefault(c, ([], []))[0].append(v)
+            shared[c][1].append(unshadowed_light(lights, int(j), at))
         else:
             out[keep, c] = v
+    for c, (values, light) in shared.items():  # each probe: the light lighting it most, as the texels
+        out[keep, c] = owned(values, light)
     return out
 
 

@@ -33,8 +33,8 @@ from lightbake.core.data import DIRECTIONAL, Atlas, Lights, Texels
 from lightbake.io.images import dilate
 from lightbake.rays.tracer import Tracer
 from lightbake.stages import lightmap
-from lightbake.stages.direct import punctual_samples
-from lightbake.stages.shadowmask_channels import CHANNELS, owners, unshadowed_light
+from lightbake.stages.direct import punctual_samples, toward_light
+from lightbake.stages.shadowmask_channels import CHANNELS, owned, unshadowed_light
 
 log = logging.getLogger(__name__)
 STAGE = "shadowmask"
@@ -61,14 +61,13 @@ class Shadowmask:
     mean: np.ndarray
     lit: np.ndarray
     shadowed: np.ndarray
-    rays_reused: np.ndarray | None = None
+    rays_reused: np.ndarray
 
     def stats(self, names: list) -> list:
         """Per light a dict for a report: name, channel, rays, rays_reused, seconds, mean, lit, shadowed."""
-        reused = self.rays_reused if self.rays_reused is not None else np.zeros(len(self.rays), np.int64)
         return [{"name": n, "channel": int(c), "rays": int(r), "rays_reused": int(ru), "seconds": float(s),
                  "mean_visibility": float(m), "lit_fraction": float(li), "shadowed_fraction": float(sh)}
-                for n, c, r, ru, s, m, li, sh in zip(names, self.channel, self.rays, reused, self.seconds, self.mean,
+                for n, c, r, ru, s, m, li, sh in zip(names, self.channel, self.rays, self.rays_reused, self.seconds, self.mean,
                                                      self.lit, self.shadowed)]
 
 
@@ -79,13 +78,7 @@ def light_visibility(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray, orig
     length and the facing test as stages.direct.punctual_light's, without its cone or range.
     cast_before: (cast (m,) bool, transmittance (c, 3) float64) the same rays' results where the
     direct light cast them (KeptShadowRays.select; c = cast.sum()): those are taken, not cast."""
-    if lights.kind[k] == DIRECTIONAL:
-        L = np.broadcast_to(-np.asarray(lights.direction[k], np.float64), p.shape)
-        dist = np.full(len(p), 1e30)
-    else:
-        w = np.asarray(lights.position[k], np.float64) - p
-        dist = np.sqrt(np.einsum("ij,ij->i", w, w))
-        L = w / np.maximum(dist, 1e-300)[:, None]
+    L, dist, _ = toward_light(lights, k, p)
     facing = np.einsum("ij,ij->i", ng, L) > 0
     if lights.kind[k] != DIRECTIONAL:
         facing &= dist > 2 * tracer.offset  # a sample at the light: nothing to cast
@@ -159,8 +152,7 @@ def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarr
     for c in sorted(shared):
         members = np.flatnonzero(channel == c)
         light = [np.bincount(ti, weights=unshadowed_light(lights, int(j), p, ng), minlength=t) for j in members]
-        owner = owners(np.stack(light))
-        visibility[:, c] = np.stack([per_light[int(j)] for j in members])[owner, np.arange(t)]
+        visibility[:, c] = owned([per_light[int(j)] for j in members], light)
     return Shadowmask(visibility, channel, rays, seconds, mean, lit, shadowed, reused)
 
 

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lightbake.core.colour import LUMINANCE
-from lightbake.core.data import DIRECTIONAL, SPOT, SPOT_GLTF, Lights
+from lightbake.core.data import DIRECTIONAL, SPOT, Lights
 
 log = logging.getLogger(__name__)
 STAGE = "shadowmask"
@@ -56,6 +56,7 @@ STAGE = "shadowmask"
 CHANNELS = 4  # RGBA of one 8-bit texture
 BOUNDS_SLACK = 1e-6  # of the diagonal: the box a reach must touch
 RAYS = 4096  # rays a light over its cone for farthest_lit_distance
+MAX_SPHERE = 1 << 18  # a narrow spot's spiral over the sphere at most (enclosed.cone_directions)
 STREAM = 0x5AD0C4A7  # the tracer's see-through choices for those rays, apart from every stage's
 
 
@@ -211,18 +212,14 @@ def farthest_lit_distance(lights: Lights, tracer, diagonal: float) -> np.ndarray
     out: a light on its fixture's vertex meets the fixture, not the faces through that point),
     the hit's side either way (a back face stops the light too); 0 where no ray meets anything
     (its light leaves the scene), inf for directional lights (no position)."""
-    from lightbake.stages.enclosed import START, fibonacci_sphere
+    from lightbake.stages.enclosed import START, cone_directions
     out = np.zeros(len(lights))
     start = START * (float(diagonal) or 1.0)
     for i in range(len(lights)):
         if lights.kind[i] == DIRECTIONAL:
             out[i] = np.inf
             continue
-        d = fibonacci_sphere(RAYS)
-        if lights.kind[i] == SPOT and lights.outer_cone[i] < np.pi:
-            share = (1 - np.cos(float(lights.outer_cone[i]))) / 2
-            d = fibonacci_sphere(int(min(1 << 18, np.ceil(RAYS / max(share, 1e-6)))))
-            d = d[d @ np.asarray(lights.direction[i], np.float64) >= np.cos(lights.outer_cone[i])]
+        d = cone_directions(lights, i, RAYS, MAX_SPHERE)
         if len(d) == 0:
             continue
         tri, _, _, t, _ = tracer.intersect(np.asarray(lights.position[i], np.float64) + start * d, d,
@@ -237,24 +234,10 @@ def unshadowed_light(lights: Lights, k: int, p: np.ndarray, ng: np.ndarray | Non
     intensity's luminance, the inverse square of the distance (directional: 1), the range window
     and the spot cone as stages.direct.punctual_light weighs them, times the cosine to the light
     at surfaces of geometric normals ng (m, 3; 0 facing away), none for points in space (None)."""
-    from lightbake.stages.direct import spot_falloff
+    from lightbake.stages.direct import toward_light
     p = np.asarray(p, np.float64).reshape(-1, 3)
-    brightness = float(np.asarray(lights.intensity[k], np.float64) @ LUMINANCE)
-    if lights.kind[k] == DIRECTIONAL:
-        L = np.broadcast_to(-np.asarray(lights.direction[k], np.float64), p.shape)
-        light = np.full(len(p), brightness)
-    else:
-        w = np.asarray(lights.position[k], np.float64) - p
-        d2 = np.einsum("ij,ij->i", w, w)
-        dist = np.sqrt(d2)
-        L = w / np.maximum(dist, 1e-300)[:, None]
-        light = brightness / np.maximum(d2, 1e-300)
-        if np.isfinite(lights.range[k]):
-            light *= np.clip(1.0 - (dist / lights.range[k]) ** 4, 0.0, 1.0) ** 2
-        if lights.kind[k] == SPOT:
-            model = SPOT_GLTF if lights.spot_model is None else lights.spot_model[k]
-            light *= spot_falloff(-np.einsum("ij,j->i", L, np.asarray(lights.direction[k], np.float64)),
-                                  lights.inner_cone[k], lights.outer_cone[k], model)
+    L, _, falloff = toward_light(lights, k, p)
+    light = float(np.asarray(lights.intensity[k], np.float64) @ LUMINANCE) * falloff
     if ng is not None:
         light = light * np.maximum(np.einsum("ij,ij->i", np.asarray(ng, np.float64), L), 0.0)
     return light
@@ -265,3 +248,9 @@ def owners(light: np.ndarray) -> np.ndarray:
     its mean over a texel's samples): the row of the light that lights each point most (the first
     of equals: a point none lights gets the first light)."""
     return np.argmax(np.asarray(light, np.float64), axis=0)
+
+
+def owned(values: list, light: list) -> np.ndarray:
+    """(m,) what a shared channel holds at m points: of n lights' values (n arrays (m,), e.g.
+    their visibilities), each point's owner's (owners of the lights' unshadowed light, n arrays (m,))."""
+    return np.stack(values)[owners(np.stack(light)), np.arange(len(values[0]))]
