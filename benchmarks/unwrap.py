@@ -9,7 +9,8 @@ Packing of real assets (issue 26): per asset and --resolution, the atlases, the 
 each atlas's used share (covered texels over its area, as the report's lightmaps[k].used) and the
 unwrap's seconds, on the geometry the bake unwraps (double-sided sheets with their back copies).
 
-    python benchmarks/unwrap.py --assets [NAME ...] [--resolutions 256 512 1024] [--unwrap FILE] [--nets | --no-nets] [--json OUT]
+    python benchmarks/unwrap.py --assets [NAME ...] [--resolutions 256 512 1024] [--unwrap FILE] [--nets | --no-nets]
+        [--packing xatlas|footprints] [--json OUT]
 
 NAME: WaterBottle, LowPoly, helmet, truck, interior, interior-decimated (default: all). --unwrap
 FILE runs another version of baker/stages/unwrap.py in its place (the "before" figures:
@@ -75,7 +76,7 @@ def baked_geometry(path: Path, settings: Settings):
 
 
 def packing(names, resolutions, unwrap_file: str | None, out: str | None, padding: int | None = None,
-            nets: bool = True) -> int:
+            nets: bool = True, packer: str = "xatlas") -> int:
     import importlib.util
     import json
 
@@ -95,7 +96,7 @@ def packing(names, resolutions, unwrap_file: str | None, out: str | None, paddin
         for name in names:
             path = asset(name, Path(d))
             for res in resolutions:
-                settings = Settings(resolution=res, **({} if padding is None else {"padding": padding}))
+                settings = Settings(resolution=res, packing=packer, **({} if padding is None else {"padding": padding}))
                 scene = baked_geometry(path, settings)
                 t = time.perf_counter()
                 atlas = module.unwrap(scene, settings)
@@ -125,11 +126,12 @@ def main(argv=None) -> int:
     ap.add_argument("--unwrap", default=None, help="another baker/stages/unwrap.py to run in place of this tree's")
     ap.add_argument("--json", default=None)
     ap.add_argument("--padding", type=int, default=None, help="--padding of the bakes (default: the default)")
+    ap.add_argument("--packing", default="xatlas", choices=("xatlas", "footprints"), help="--packing of the bakes")
     ap.add_argument("--nets", action=argparse.BooleanOptionalAction, default=unwrap.NETS,
                     help="unwrap.NETS: xatlas's charts joined into nets (default: the tree's, off)")
     a = ap.parse_args(argv)
     if a.assets is not None:
-        return packing(a.assets or NAMES, a.resolutions, a.unwrap, a.json, a.padding, a.nets)
+        return packing(a.assets or NAMES, a.resolutions, a.unwrap, a.json, a.padding, a.nets, a.packing)
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         doc = gltfdoc.new_document()

@@ -37,7 +37,8 @@ def _settings(a) -> Settings:
     d = DEFAULTS
     g = lambda name, default: getattr(a, name, default)  # noqa: E731
     kw = dict(quality=a.quality, seed=a.seed, texel_size=a.texel_size, resolution=a.resolution, max_size=a.max_size,
-              padding=a.padding, join_creases=bool(g("join_creases", False)), patch_texels=a.patch_size,
+              padding=a.padding, join_creases=bool(g("join_creases", False)),
+              packing=g("packing", d.packing), patch_texels=a.patch_size,
               form_factors=g("form_factors", d.form_factors),
               ff_rays=a.ff_rays, gather_rays=a.gather_rays, emitter_samples=a.emitter_samples, force_unwrap=a.unwrap,
               target_error=g("target_error", None), max_rays=g("max_rays", None), error_map=bool(g("error_map", False)),

@@ -187,6 +187,11 @@ OPTIONS = [
         help="join the charts across hard edges into nets (a box unfolds as one chart, a cylinder's caps hang off its "
              "side): up to a third more texels at low resolutions on props of boxes and cylinders, and the texels along "
              "a joined crease mix both faces' light (off by default)"), True),
+    (_GEOMETRY, ("--packing",), dict(
+        choices=("xatlas", "footprints"), default=DEFAULTS.packing,
+        help="how the fit to --resolution packs the charts: xatlas (each chart with a ring of a texel all round) or "
+             "footprints (each by the texels bilinear filtering reads: 1.3 to 1.9 times the texels at 256 on props "
+             f"of many small charts, one atlas for a Sponza-size interior; default {DEFAULTS.packing})"), True),
     (_GEOMETRY, ("--patch-size",), dict(type=int, default=DEFAULTS.patch_texels,
                                         help=f"patch side in texels (default {DEFAULTS.patch_texels})"), True),
     (_GEOMETRY, ("--unwrap",), dict(action="store_true", help="unwrap anew even where a valid TEXCOORD_1 exists"),

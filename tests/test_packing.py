@@ -220,3 +220,155 @@ def test_the_viewers_density_scale_is_centred_on_the_reports_median(tmp_path):
         assert r.density_mid == pytest.approx(median, rel=1e-4)
     finally:
         ctx.release()
+
+
+def _placed_footprints(charts, placement):
+    """Each chart's footprint as placed, rasterised on its own: a list of sets of texel indices."""
+    from lightbake.stages import packing
+    out = []
+    for k in range(charts.count):
+        tris = charts.triangles[charts.start[k]:charts.start[k + 1]] * charts.shrink[k]
+        px = packing.local_points(charts, np.full(tris.size // 2, k), tris.reshape(-1, 2), placement).reshape(-1, 3, 2)
+        own = packing.footprint_owners(px, np.zeros(len(px), np.int32),
+                                       np.full((placement.height, placement.width), -1, np.int32))
+        out.append(set(np.flatnonzero(own.reshape(-1) >= 0).tolist()))
+    return out
+
+
+def _charts(triangles_per_chart):
+    from lightbake.stages import packing
+    tris = np.concatenate(triangles_per_chart).astype(np.float64)
+    start = np.r_[0, np.cumsum([len(t) for t in triangles_per_chart])].astype(np.int64)
+    n = len(triangles_per_chart)
+    return packing.Charts(tris, start, np.arange(n), np.zeros((n, 2)), np.ones(n))
+
+
+def test_a_tiny_chart_s_footprint_is_two_by_two_texels():
+    """A chart 0.3 texels across, at its best sub-texel offset, is read by bilinear filtering on
+    2 x 2 texels (xatlas reserved the texel it touches grown by one on every side: 9, or 16 where
+    it straddles two); a chart of 3.4 x 0.6 texels on 5 x 2. A footprint holds the texel centres
+    in [o - R, o + e + R] along each axis (R just over one texel): at the best offset o, the whole
+    part of e + 2R."""
+    from lightbake.stages import packing
+    tiny = _charts([np.array([[[0, 0], [0.3, 0], [0, 0.3]]])])
+    placed = packing.pack(tiny, 1.0, 8)
+    assert [len(f) for f in _placed_footprints(tiny, placed)] == [4]
+    bar = _charts([np.array([[[0, 0], [3.4, 0], [3.4, 0.6]], [[0, 0], [3.4, 0.6], [0, 0.6]]])])
+    placed = packing.pack(bar, 1.0, 16)
+    assert [len(f) for f in _placed_footprints(bar, placed)] == [10]
+
+
+def test_footprints_never_overlap_and_fill_the_atlas():
+    """300 random charts of 1 to 4 triangles, 0.2 to 6 texels across, fitted into 64 x 64: no
+    texel lies in two placed footprints, each footprint inside the atlas, the atlas at most 64 a
+    side, and the footprints fill at least 70% of it (first fit, largest first: 80-90% measured
+    on such sets); a scale 1.15 times the fit's (its bracket's step) does not fit."""
+    from lightbake.stages import packing
+    rng = np.random.default_rng(5)
+    shapes = []
+    for _ in range(300):
+        size = rng.uniform(0.2, 6.0)
+        shapes.append(rng.uniform(0, size, (rng.integers(1, 5), 3, 2)))
+    charts = _charts(shapes)
+    placement = packing.fit(charts, 64)
+    assert placement is not None and max(placement.width, placement.height) <= 64
+    feet = _placed_footprints(charts, placement)
+    every = [t for f in feet for t in f]
+    assert len(every) == len(set(every))
+    assert len(every) >= 0.7 * placement.width * placement.height
+    assert packing.pack(charts, placement.scale * packing.STEP ** 2, 64) is None
+
+
+def test_charts_sharing_export_vertices_move_as_one_unit():
+    """xatlas gives the triangles it leaves out of every chart vertices at uv 0, shared among
+    them; packing keeps each export vertex's uv its triangles' uv by moving such charts as one."""
+    from lightbake.core.data import Atlas
+    from lightbake.stages import packing
+    uv = np.zeros((3, 3, 2), np.float32)
+    indices = [np.array([[0, 1, 2], [3, 4, 5], [5, 6, 7]])]
+    atlas = Atlas(uv=uv, atlas=np.zeros(3, np.int32), chart=np.array([0, 1, 2], np.int32),
+                  sizes=np.array([[8, 8]], np.int32), vertex_map=[None], indices=indices,
+                  vertex_uv=[np.zeros((8, 2), np.float32)], reused=np.zeros(1, bool), texels_per_metre=1.0,
+                  patch_group=np.array([0, 1, 2], np.int32))
+    assert packing.units(atlas, np.array([0])).tolist() == [0, 1, 1]
+
+
+def test_a_ring_texel_takes_the_light_of_the_chart_whose_footprint_holds_it():
+    """Texel (1, 0) is uncovered; chart 7 covers (0, 0) and (0, 1) beside it (more weight), chart 3
+    covers (2, 0); the footprint of chart 3 holds (1, 0): it gets chart 3's light, where the ring
+    fill without owners gives it chart 7's."""
+    from lightbake.io.images import own_ring
+    image = np.zeros((2, 3, 1), np.float32)
+    coverage = np.zeros((2, 3), bool)
+    charts = np.full((2, 3), -1, np.int32)
+    for (y, x), c, v in (((0, 0), 7, 1.0), ((1, 0), 7, 1.0), ((1, 1), 7, 1.0), ((0, 2), 3, 5.0)):
+        image[y, x], coverage[y, x], charts[y, x] = v, True, c
+    owner = np.where(coverage, charts, -1)
+    owner[0, 1] = 3
+    ring, value = own_ring(image, coverage, charts, owner)
+    assert ring[0, 1] and value[0, 1, 0] == pytest.approx(5.0)
+    ring, value = own_ring(image, coverage, charts)
+    assert ring[0, 1] and value[0, 1, 0] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("path", [WATER_BOTTLE, LOW_POLY], ids=["WaterBottle", "LowPoly"])
+def test_footprint_packing_uses_most_of_the_atlas_at_256(path):
+    """--packing footprints at 256: one atlas at most 256 a side and at least 60% inside charts
+    (LowPoly 79.4%, WaterBottle 66.3% measured; 49.4% and 64.9% with xatlas's packing)."""
+    f = info.describe(path, Settings(resolution=256, packing="footprints"))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= 256
+    assert min(f["used"]) >= USED
+
+
+def test_footprint_packing_keeps_charts_apart_and_the_node_scale(tmp_path):
+    """The helmet stand-in at 256 with --packing footprints: no chart's bilinear lookups read
+    another chart's texels (footprints of units, packing.units), and a packing of 64 x 64,
+    where the charts cannot fit one at any density, falls back to xatlas's several atlases."""
+    path = tmp_path / "helmet.glb"
+    standins.helmet(path)
+    s = load.load(path)
+    a = unwrap.unwrap(s, Settings(resolution=256, packing="footprints"))
+    assert a.footprints and a.count == 1 and a.sizes.max() <= 256
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    w, h = (int(x) for x in a.sizes[0])
+    reads = _bilinear_reads(a, np.flatnonzero((a.atlas == 0) & (s.areas > 0)), w, h)
+    _, readers = np.unique(reads[:, 0], return_counts=True)
+    assert (readers == 1).all()
+    lookup = tx.lookup[:w * h]
+    owner = np.full(w * h, -1)
+    owner[lookup >= 0] = tx.chart[lookup[lookup >= 0]]
+    assert ((owner[reads[:, 0]] < 0) | (owner[reads[:, 0]] == reads[:, 1])).all()
+    assert min(texels.used_share(tx, a.sizes)) >= USED
+    small = unwrap.unwrap(s, Settings(resolution=64, packing="footprints"))
+    assert small.count > 1 and not small.footprints
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, resolution", [(n, r) for n in ("truck", "WaterBottle", "helmet", "LowPoly")
+                                              for r in (256, 512, 1024)])
+def test_footprint_packing_on_every_asset(tmp_path, name, resolution):
+    """Issue 26's 60% on every asset at 256, 512 and 1024 with --packing footprints
+    (docs/benchmarks.md, "Packed by footprints": 63% to 89%)."""
+    path = {"WaterBottle": WATER_BOTTLE, "LowPoly": LOW_POLY}.get(name)
+    if path is None:
+        path = tmp_path / f"{name}.glb"
+        getattr(standins, name)(path)
+    f = info.describe(path, Settings(resolution=resolution, packing="footprints"))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
+    assert min(f["used"]) >= USED
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("decimated", [False, True], ids=["interior", "decimated"])
+@pytest.mark.parametrize("resolution", [256, 1024])
+def test_footprint_packing_fits_a_sponza_size_interior_in_one_atlas(tmp_path, decimated, resolution):
+    """One atlas at most --resolution a side, at least 60% used, also at 256, where xatlas's
+    packing takes 4 atlases for its 4,086 charts (70.2% and 74.7% measured)."""
+    from lightbake.fixtures import interior
+    path = tmp_path / "interior.glb"
+    (standins.decimated_interior if decimated else interior.interior)(path)
+    s = load.load(path)
+    a = unwrap.unwrap(s, Settings(resolution=resolution, packing="footprints"))
+    assert a.count == 1 and a.sizes.max() <= resolution
+    tx = texels.texels(s, a, None, np.random.default_rng(0))
+    assert min(texels.used_share(tx, a.sizes)) >= USED

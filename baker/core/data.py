@@ -183,7 +183,9 @@ class Atlas:
     patch_group: (n,) int32 the piece of its chart a triangle belongs to, for the patches (which
     never span two): the chart xatlas made before stages.nets joined it into a net, renumbered
     unique over all atlases; equal to chart where no net joined it (nets off, a chart left alone,
-    a kept TEXCOORD_1), -1 where chart is -1.
+    a kept TEXCOORD_1), -1 where chart is -1; footprints: the charts were packed by their
+    bilinear footprints (stages.packing), so a chart's ring texel may touch another chart's
+    texels and the ring fill asks whose footprint holds it (stages.lightmap.owners).
     """
 
     uv: np.ndarray
@@ -196,6 +198,7 @@ class Atlas:
     reused: np.ndarray
     texels_per_metre: float
     patch_group: np.ndarray
+    footprints: bool = False  # packed by footprints (stages.packing): ring texels go to the chart whose footprint holds them
 
     @property
     def count(self) -> int:

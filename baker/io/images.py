@@ -18,14 +18,18 @@ from lightbake.core.errors import OutputError
 STAGE = "lightmap"  # the stage that makes these images: errors name it, as they did before the move
 
 
-def dilate(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray | None = None) -> np.ndarray:
+def dilate(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray | None = None,
+           owner: np.ndarray | None = None) -> np.ndarray:
     """Fill uncovered texels from covered ones (push-pull); covered texels are kept bit for bit.
     charts: (H, W) int32 chart (or region) of each covered texel: the ring of uncovered texels
-    beside covered ones first takes its own chart's light (own_ring), then push-pull fills the rest."""
+    beside covered ones first takes its own chart's light (own_ring), then push-pull fills the rest.
+    owner: (H, W) int32 the chart of each covered texel and the chart whose footprint holds each
+    uncovered one (-1: none; stages.lightmap.owners): the ring is then the footprints' texels, each
+    filled from its owner's texels alone."""
     if coverage.all() or not coverage.any():
         return image.copy()
     if charts is not None:
-        ring, ring_value = own_ring(image, coverage, charts)
+        ring, ring_value = own_ring(image, coverage, charts, owner)
         image = np.where(ring[..., None], ring_value, image)
         filled = dilate(image, coverage | ring)
         return np.where(coverage[..., None], image, filled).astype(np.float32)
@@ -41,16 +45,22 @@ def dilate(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray | None = 
 _RING = ((1, 0, 2.0), (-1, 0, 2.0), (0, 1, 2.0), (0, -1, 2.0), (1, 1, 1.0), (-1, 1, 1.0), (1, -1, 1.0), (-1, -1, 1.0))
 
 
-def own_ring(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray):
+def own_ring(image: np.ndarray, coverage: np.ndarray, charts: np.ndarray, owner: np.ndarray | None = None):
     """The uncovered texels with a covered 8-neighbour (ring: (H, W) bool), each given the weighted
     mean of its covered neighbours of one chart (value: (H, W, C)), the chart with most weight
     beside it (edge neighbours 2, corners 1). Where charts' footprints touch (--padding 0),
     push-pull alone mixes the neighbouring chart's light into the ring a chart's edge reads
-    bilinearly (docs/benchmarks.md, "Packing real assets": the seam steps it leaves)."""
+    bilinearly (docs/benchmarks.md, "Packing real assets": the seam steps it leaves). With owner
+    (dilate), only the neighbours of the chart whose footprint holds the texel count: packed by
+    footprints (stages.packing), a ring texel may touch another chart's texels that never read it."""
     h, w = coverage.shape
     pad_c = np.pad(np.where(coverage, charts, -1), 1, constant_values=-1)
     pad_v = np.pad(image, ((1, 1), (1, 1), (0, 0)))
     nb_c = np.stack([pad_c[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy, _ in _RING])
+    if owner is not None:
+        pad_o = np.pad(np.where(coverage, owner, -1), 1, constant_values=-1)
+        nb_o = np.stack([pad_o[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy, _ in _RING])
+        nb_c = np.where((nb_o == owner[None]) & (owner[None] >= 0), nb_c, -1)
     nb_v = np.stack([pad_v[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy, _ in _RING])
     weight = np.array([r[2] for r in _RING], np.float32)[:, None, None]
     ring = ~coverage & (nb_c >= 0).any(0)

@@ -17,9 +17,15 @@ from lightbake.rays.kernels import _OPTS
 @njit(inline="always", **_OPTS)
 def _touches(t0x, t0y, t1x, t1y, t2x, t2y, lo0, lo1):
     """Does the triangle (t0, t1, t2) touch the texel square [lo0, lo0+1) x [lo1, lo1+1)? The
-    separating-axis test of raster.overlaps_box (the two box axes, then the three edge normals; a
-    degenerate triangle has no separating edge normal of its own). Scalars only (see pixel)."""
-    hi0, hi1 = lo0 + 1.0, lo1 + 1.0
+    separating-axis test of raster.overlaps_box (meets_box). Scalars only (see pixel)."""
+    return meets_box(t0x, t0y, t1x, t1y, t2x, t2y, lo0, lo1, lo0 + 1.0, lo1 + 1.0)
+
+
+@njit(inline="always", **_OPTS)
+def meets_box(t0x, t0y, t1x, t1y, t2x, t2y, lo0, lo1, hi0, hi1):
+    """Does the triangle (t0, t1, t2) meet the closed box [lo0, hi0] x [lo1, hi1]? The
+    separating-axis test: the two box axes, then the three edge normals (a degenerate triangle
+    has no separating edge normal of its own). Scalars only."""
     if not (max(t0x, t1x, t2x) >= lo0 and max(t0y, t1y, t2y) >= lo1
             and min(t0x, t1x, t2x) <= hi0 and min(t0y, t1y, t2y) <= hi1):
         return False

@@ -35,9 +35,11 @@ from pathlib import Path
 import numpy as np
 
 log = logging.getLogger(__name__)
+# 6: Atlas.footprints (stages.packing, --packing footprints);
 # 5: Atlas.patch_group; 4: Texels.across; 3: lightbake.* types (DirectParts); 2: bases denoised within their noise
-VERSION = b"lightbake-cache-5"
-SHAPING = ("texel_size", "resolution", "max_size", "padding", "join_creases", "patch_texels", "form_factors", "force_unwrap", "seed")
+VERSION = b"lightbake-cache-6"
+SHAPING = ("texel_size", "resolution", "max_size", "padding", "join_creases", "packing", "patch_texels", "form_factors",
+           "force_unwrap", "seed")
 
 
 def _h(*parts) -> "hashlib._Hash":

@@ -78,8 +78,9 @@ def occlusion(texels: Texels, atlas: Atlas, tracer: Tracer, distance: float, ray
         open_[rows] = free
         se[rows] = np.sqrt(np.maximum(free * (1.0 - free), 0.0) / max(rays - 1, 1))
     cast = int(texels.valid.sum()) * rays
-    imgs, cov, _ = lightmap.images(texels, atlas, np.repeat(open_[:, None], 3, 1))
-    images = [np.clip(dilate(i, c)[..., 0], 0.0, 1.0).astype(np.float32) for i, c in zip(imgs, cov)]
+    imgs, cov, charts = lightmap.images(texels, atlas, np.repeat(open_[:, None], 3, 1))
+    images = [np.clip(dilate(i, c, ch, ow)[..., 0], 0.0, 1.0).astype(np.float32)
+              for i, c, ch, ow in zip(imgs, cov, charts, lightmap.owners(texels, atlas))]
     return Occlusion(open=open_, std_error=se, images=images, distance=float(distance), rays_per_texel=rays,
                      rays=cast)
 

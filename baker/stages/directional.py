@@ -220,8 +220,9 @@ def directional(scene: Scene, texels: Texels, patches: Patches, atlas: Atlas, tr
     u = np.where(lit, b / np.where(lit, l0[:, :, None], 1.0), 0.0)
     u[~texels.valid] = 0.0
     se = np.where(dark, 0.0, np.sqrt(var) / safe)
-    imgs, cov, _ = lightmap.images(texels, atlas, u.reshape(t, 9))
-    images = [dilate(i, c) for i, c in zip(imgs, cov)]  # nine channels in one pass, each as alone
+    imgs, cov, charts = lightmap.images(texels, atlas, u.reshape(t, 9))
+    # nine channels in one pass, each as alone; each footprint's ring from its own chart
+    images = [dilate(i, c, ch, ow) for i, c, ch, ow in zip(imgs, cov, charts, lightmap.owners(texels, atlas))]
     return Directional(l0=l0, b=b, u=u, std_error=se, images=images,
                        rays_per_texel=rays, emitter_samples=nee, rays=cast, shadow_rays_reused=reused)
 

@@ -41,6 +41,27 @@ def images(texels: Texels, atlas: Atlas, value: np.ndarray, region: np.ndarray |
     return out, cov, charts
 
 
+def owners(texels: Texels, atlas: Atlas) -> list:
+    """Per atlas (H, W) int32: the chart of each shown texel, and of every other texel the chart
+    whose bilinear footprint holds it (stages.packing.footprint_owners; -1: none), which the ring
+    fill (io.images.own_ring) gives that chart's light alone. None per atlas where xatlas packed
+    the charts (Atlas.footprints false): its rings touch their own chart alone."""
+    if not atlas.footprints:
+        return [None] * atlas.count
+    from lightbake.stages.packing import footprint_owners
+    with_texels = np.zeros(int(max(atlas.chart.max(initial=-1), texels.chart.max(initial=-1))) + 1, bool)
+    with_texels[texels.chart[texels.shown]] = True
+    out = []
+    for k, (w, h) in enumerate(atlas.sizes):
+        known = np.full((int(h), int(w)), -1, np.int32)
+        sel = (texels.atlas == k) & texels.shown
+        known[texels.y[sel], texels.x[sel]] = texels.chart[sel]
+        tris = np.flatnonzero((atlas.atlas == k) & (atlas.chart >= 0) & with_texels[np.maximum(atlas.chart, 0)])
+        px = atlas.uv[tris].astype(np.float64) * np.array([w, h], np.float64)
+        out.append(footprint_owners(px, atlas.chart[tris], known))
+    return out
+
+
 # Texels of a region's own dilated light around it, so the filter sees no edge. 4, not 8: the
 # denoised error against a converged bake is the same (Cornell box, medium, resolution 256, 43,641
 # texels: 0.01631 at 4, 0.01626 at 6, 0.01638 at 8, and 0.01638-0.01642 at 8 with the crops packed
@@ -180,7 +201,7 @@ def lightmaps(texels: Texels, atlas: Atlas, value: np.ndarray, intensity: float 
         sigmas = images(texels, atlas, std_error, region)[0] if std_error is not None else [None] * len(imgs)
         band = noise_band(samples)
         imgs = [denoise(i, c, ch, sg, band) for i, c, ch, sg in zip(imgs, cov, charts, sigmas)]
-    imgs = [dilate(i, c, ch) for i, c, ch in zip(imgs, cov, charts)]
+    imgs = [dilate(i, c, ch, ow) for i, c, ch, ow in zip(imgs, cov, charts, owners(texels, atlas))]
     return with_images(imgs, cov, intensity)
 
 

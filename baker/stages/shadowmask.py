@@ -159,8 +159,9 @@ def shadowmask(texels: Texels, tracer: Tracer, lights: Lights, channel: np.ndarr
 def images(texels: Texels, atlas: Atlas, visibility: np.ndarray, region: np.ndarray | None = None) -> list:
     """Per atlas the (H, W, 4) float32 shadowmask image of visibility (t, 4), dilated into the
     padding as the lightmaps are (stages.lightmap.images, then io.images.dilate with the regions:
-    each chart's own ring first, then push-pull). region: (t,) the lightmap's regions
+    each chart's footprint's ring first, then push-pull). region: (t,) the lightmap's regions
     (Patches.texel_region), default the chart, as stages.lightmap.lightmaps takes it."""
     imgs, cov, charts = lightmap.images(texels, atlas, np.asarray(visibility, np.float32), region)
-    return [np.clip(dilate(i, c, ch), 0.0, 1.0).astype(np.float32) for i, c, ch in zip(imgs, cov, charts)]
+    return [np.clip(dilate(i, c, ch, ow), 0.0, 1.0).astype(np.float32)
+            for i, c, ch, ow in zip(imgs, cov, charts, lightmap.owners(texels, atlas))]
 

@@ -23,7 +23,7 @@ from lightbake.core.errors import BakeError
 from lightbake.core.rows import unique_rows
 from lightbake.core.settings import Settings
 from lightbake.rays.raster import cross2 as _cross2
-from lightbake.stages import existing_uvs, nets
+from lightbake.stages import existing_uvs, nets, packing
 
 log = logging.getLogger(__name__)
 STAGE = "unwrap"
@@ -369,6 +369,18 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas = repack()
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and pack.resolution == 0:
+        # --packing footprints: xatlas's charts packed by their footprints (stages.packing) into one
+        # atlas at the highest density that fits; xatlas's own fit where they do not fit one (or,
+        # with nets, not at a density their clearance holds at)
+        packed = None
+        if settings.packing == "footprints":
+            packed = packing.repacked(_collect(scene, atlas, baked, diag, charted), scene.areas, inst.first_triangle, n,
+                                      settings.padding, floor if charted else 0.0,
+                                      density_scale(scene)[np.maximum(scene.instance, 0)])
+        if packed is not None:
+            log.info("unwrap: charts packed by their footprints into %dx%d (%.3g of xatlas's first density)",
+                     packed.sizes[0][0], packed.sizes[0][1], packed.texels_per_metre * diag / float(pack.texels_per_unit))
+            return packed
         d0, side0 = float(pack.texels_per_unit), float(max(atlas.width, atlas.height))
         if not (FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0):
             ext = _chart_extents(atlas) / d0
