@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--unwrap", default=None, help="another baker/stages/unwrap.py to run in place of this tree's")
     ap.add_argument("--json", default=None)
     ap.add_argument("--padding", type=int, default=None, help="--padding of the bakes (default: the default)")
-    ap.add_argument("--packing", default="xatlas", choices=("xatlas", "footprints"), help="--packing of the bakes")
+    ap.add_argument("--packing", default=Settings().packing, choices=("xatlas", "footprints"), help="--packing of the bakes")
     ap.add_argument("--nets", action=argparse.BooleanOptionalAction, default=unwrap.NETS,
                     help="unwrap.NETS: xatlas's charts joined into nets (default: the tree's, off)")
     a = ap.parse_args(argv)

@@ -125,12 +125,27 @@ def test_every_texel_beside_a_chart_is_filled(cornell):
     from scipy.ndimage import binary_dilation
     ring = binary_dilation(cov, iterations=2) & ~cov
     lum = img @ [0.2126, 0.7152, 0.0722]
-    # Dilated texels take their neighbours' light: none is black where the chart beside it is lit.
-    # The ring touching a chart is its own (io.images.own_ring; footprints touch, never overlap,
-    # unwrap.xatlas_padding): a black chart's ring (a block's face on the floor) is black though a
-    # lit chart's ring touches it, so "beside" is within one texel.
-    lit_neighbour = binary_dilation(cov & (lum > 1e-3), iterations=1)
-    assert (lum[ring & lit_neighbour] > 0).all()
+    # Dilated texels take their neighbours' light: none is black where its chart beside it is lit.
+    # A texel of a chart's footprint (stages.packing; lightmap.owners) takes that chart's light
+    # alone (io.images.own_ring): a black chart's ring (a block's face on the floor) is black though
+    # a lit chart's texels touch it, so "beside" is a lit texel of the owner, within one texel.
+    from lightbake.stages import lightmap
+    owner = lightmap.owners(res.texels, res.atlas)[0]
+    assert owner is not None  # packed by footprints, the default
+    lit = cov & (lum > 1e-3)
+    h, w = cov.shape
+    pad_lit, pad_owner = np.pad(lit, 1), np.pad(owner, 1, constant_values=-2)
+    own_lit = np.zeros_like(cov)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            nb_lit = pad_lit[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            own_lit |= nb_lit & (pad_owner[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == owner)
+    in_footprint = ring & (owner >= 0) & own_lit
+    assert in_footprint.sum() > 100
+    assert (lum[in_footprint] > 0).all()
+    # a texel of no footprint beside a lit texel is push-pull's, from the lit texels round it
+    lit_neighbour = binary_dilation(lit, iterations=1)
+    assert (lum[ring & (owner < 0) & lit_neighbour] > 0).all()
 
 
 def test_cornell_box_bleeds_colour_onto_the_floor(cornell):

@@ -137,7 +137,7 @@ def test_nets_on_the_helmet_stand_in(tmp_path, monkeypatch):
     path = tmp_path / "helmet.glb"
     standins.helmet(path)
     s = load.load(path)
-    settings = Settings(resolution=256)
+    settings = Settings(resolution=256, packing="xatlas")  # the nets as xatlas packs them (its enlarged small charts)
     monkeypatch.setattr(unwrap, "NETS", True)  # off by default (unwrap.NETS says why)
     a = unwrap.unwrap(s, settings)
     monkeypatch.setattr(unwrap, "NETS", False)
@@ -264,7 +264,8 @@ def test_join_creases_turns_the_nets_on_for_one_bake(tmp_path, capsys):
     goes from 44.4% of its atlas inside charts to 57.7% (28,777 -> 37,151 texels, measured: the
     packer is deterministic), in `lightbake info` and in a bake's report alike; the report's
     settings say so, and the cache keys the geometry by it (a bake with nets is not a bake
-    without). The bounds sit between the two figures, so that a flag that did nothing fails."""
+    without). The bounds sit between the two figures, so that a flag that did nothing fails. With
+    xatlas's packing (--packing xatlas), whose rings the nets save."""
     from lightbake.cli.main import main
     from lightbake.run import cache
     path = tmp_path / "helmet.glb"
@@ -272,7 +273,8 @@ def test_join_creases_turns_the_nets_on_for_one_bake(tmp_path, capsys):
     reports = {}
     for flags in ([], ["--join-creases"]):
         out = tmp_path / ("joined" if flags else "plain") / "helmet.glb"
-        assert main(["bake", str(path), "-o", str(out), "--resolution", "256", "--quality", "draft", *flags]) == 0
+        assert main(["bake", str(path), "-o", str(out), "--resolution", "256", "--quality", "draft", "--packing", "xatlas",
+                     *flags]) == 0
         reports[bool(flags)] = json.loads(out.with_suffix(".report.json").read_text())
     plain, joined = reports[False], reports[True]
     assert joined["settings"]["join_creases"] is True and plain["settings"]["join_creases"] is False
@@ -280,7 +282,7 @@ def test_join_creases_turns_the_nets_on_for_one_bake(tmp_path, capsys):
     assert plain["lightmaps"][0]["used"] < 0.5 < 0.55 < joined["lightmaps"][0]["used"]
     assert joined["texels"] >= 1.2 * plain["texels"]
     capsys.readouterr()
-    assert main(["info", str(path), "--resolution", "256", "--join-creases"]) == 0
+    assert main(["info", str(path), "--resolution", "256", "--join-creases", "--packing", "xatlas"]) == 0
     assert f"{100 * joined['lightmaps'][0]['used']:.1f}%" in capsys.readouterr().out
     s = load.load(path)
     assert cache.geometry_key(s, Settings()) != cache.geometry_key(s, Settings(join_creases=True))

@@ -99,20 +99,16 @@ def test_weighted_quantiles_of_two_values():
     assert q == pytest.approx([7.5, 0.0, 10.0])
 
 
-@pytest.mark.parametrize("path, resolution, least", [(WATER_BOTTLE, 256, USED), (LOW_POLY, 256, 0.45)],
-                         ids=["WaterBottle", "LowPoly"])
-def test_fast_assets_use_most_of_their_atlas_at_the_default(path, resolution, least):
+@pytest.mark.parametrize("path", [WATER_BOTTLE, LOW_POLY], ids=["WaterBottle", "LowPoly"])
+def test_fast_assets_use_most_of_their_atlas_at_the_default(path):
     """At the default --resolution 256 each atlas of the bake's geometry (lightbake info runs the
-    bake's sides, unwrap and texels) is one, at most 256 a side, and WaterBottle's is at least 60%
-    inside charts (55% before). LowPoly's charts, most of 5 to 30 texels, each need a ring of one
-    texel for bilinear filtering, which bounds its share near 50% at 256: with its flat-shaded
-    facets charted as connected surfaces (unwrap.chart_input, hard angle 88 degrees) and xatlas's
-    charts grown further (unwrap.CHART_OPTIONS) it is held to 45% (49.4% measured; 39% with a
-    chart per facet, 10% before the first packing work), short of issue 26's 60%, which it
-    reaches at 512 (the slow test below)."""
-    f = info.describe(path, Settings(resolution=resolution))
-    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
-    assert min(f["used"]) >= least
+    bake's sides, unwrap and texels) is one, at most 256 a side, and at least 60% inside charts:
+    LowPoly 84.4% and WaterBottle 66.9% packed by footprints (stages.packing), 49.4% and 64.9%
+    with --packing xatlas, whose ring of a texel round each of LowPoly's 880 charts of 5 to 30
+    texels held it near 50% (docs/benchmarks.md, "Packed by footprints")."""
+    f = info.describe(path, Settings(resolution=256))
+    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= 256
+    assert min(f["used"]) >= USED
 
 
 def test_resolution_contract_many_small_charts(tmp_path):
@@ -151,9 +147,9 @@ def _bilinear_reads(a, tris, w, h, steps=12):
 
 def test_no_chart_reads_another_charts_texels(tmp_path):
     """Bilinear filtering anywhere on a chart reads only texels of that chart or texels no other
-    chart covers or reads (its own footprint): on the helmet stand-in at 256, 1,297 charts packed as
-    tightly as the default lets them. (xatlas's own bilinear option at padding 0 let 8,317 texels be
-    read by two charts here.)"""
+    chart covers or reads (its own footprint): on the helmet stand-in at 256, 1,272 charts packed by
+    their footprints (the default), which touch. (xatlas's own bilinear option at padding 0 let
+    8,317 texels be read by two charts here.)"""
     path = tmp_path / "helmet.glb"
     standins.helmet(path)
     s = load.load(path)
@@ -176,11 +172,11 @@ def test_padding_keeps_its_meaning_of_texels_between_footprints():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, resolution", [(n, r) for n in ("truck", "WaterBottle") for r in (256, 512, 1024)]
-                         + [(n, r) for n in ("helmet", "LowPoly") for r in (512, 1024)])
+@pytest.mark.parametrize("name, resolution", [(n, r) for n in ("truck", "WaterBottle", "helmet", "LowPoly")
+                                              for r in (256, 512, 1024)])
 def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
-    """Issue 26's 60%, where it is met (docs/benchmarks.md, "Packing real assets": the helmet and
-    LowPoly at 256 and the interiors below 1024 are not)."""
+    """Issue 26's 60% on every asset at 256, 512 and 1024 (docs/benchmarks.md, "Packed by
+    footprints": 65% to 89%; with --packing xatlas the helmet and LowPoly at 256 were not)."""
     path = {"WaterBottle": WATER_BOTTLE, "LowPoly": LOW_POLY}.get(name)
     if path is None:
         path = tmp_path / f"{name}.glb"
@@ -191,15 +187,18 @@ def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
 
 
 @pytest.mark.slow
-def test_a_sponza_size_interior_at_1024(tmp_path):
-    """One atlas at most 1024 a side, at least 60% used (47% before); at 256 its 4,086 charts
-    still take 4 atlases (6 before)."""
+@pytest.mark.parametrize("decimated", [False, True], ids=["interior", "decimated"])
+@pytest.mark.parametrize("resolution", [256, 1024])
+def test_a_sponza_size_interior_fits_one_atlas(tmp_path, decimated, resolution):
+    """One atlas at most --resolution a side, at least 60% used, also at 256, where xatlas's
+    packing took 4 atlases for its 4,086 charts (6 before issue 26): 71.5% and 79.5% at 256,
+    95.4% and 96.1% at 1024 measured."""
     from lightbake.fixtures import interior
     path = tmp_path / "interior.glb"
-    interior.interior(path)
+    (standins.decimated_interior if decimated else interior.interior)(path)
     s = load.load(path)
-    a = unwrap.unwrap(s, Settings(resolution=1024))
-    assert a.count == 1 and a.sizes.max() <= 1024
+    a = unwrap.unwrap(s, Settings(resolution=resolution))
+    assert a.count == 1 and a.sizes.max() <= resolution
     tx = texels.texels(s, a, None, np.random.default_rng(0))
     assert min(texels.used_share(tx, a.sizes)) >= USED
 
@@ -277,6 +276,16 @@ def test_footprints_never_overlap_and_fill_the_atlas():
     assert len(every) == len(set(every))
     assert len(every) >= 0.7 * placement.width * placement.height
     assert packing.pack(charts, placement.scale * packing.STEP ** 2, 64) is None
+    # --padding 2: each footprint grown by a texel all round is still apart from every other (in
+    # 128 x 128: 300 footprints of at least 4 x 4 do not fit 64 x 64)
+    assert packing.fit(charts, 64, padding=2) is None
+    padded = packing.fit(charts, 128, padding=2)
+    grown = []
+    for f in _placed_footprints(charts, padded):
+        cells = {(t // padded.width + dy, t % padded.width + dx) for t in f for dy in (-1, 0, 1) for dx in (-1, 0, 1)}
+        grown.append(cells)
+    every = [c for g in grown for c in g]
+    assert len(every) == len(set(every)) and max(padded.width, padded.height) <= 128
 
 
 def test_charts_sharing_export_vertices_move_as_one_unit():
@@ -311,64 +320,17 @@ def test_a_ring_texel_takes_the_light_of_the_chart_whose_footprint_holds_it():
     assert ring[0, 1] and value[0, 1, 0] == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("path", [WATER_BOTTLE, LOW_POLY], ids=["WaterBottle", "LowPoly"])
-def test_footprint_packing_uses_most_of_the_atlas_at_256(path):
-    """--packing footprints at 256: one atlas at most 256 a side and at least 60% inside charts
-    (LowPoly 79.4%, WaterBottle 66.3% measured; 49.4% and 64.9% with xatlas's packing)."""
-    f = info.describe(path, Settings(resolution=256, packing="footprints"))
-    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= 256
-    assert min(f["used"]) >= USED
-
-
-def test_footprint_packing_keeps_charts_apart_and_the_node_scale(tmp_path):
-    """The helmet stand-in at 256 with --packing footprints: no chart's bilinear lookups read
-    another chart's texels (footprints of units, packing.units), and a packing of 64 x 64,
-    where the charts cannot fit one at any density, falls back to xatlas's several atlases."""
+def test_either_packing_on_the_helmet_stand_in(tmp_path):
+    """The helmet stand-in at 256: packed by footprints (the default) over 60% used and marked so
+    (Atlas.footprints, which the ring fill asks), with --packing xatlas under 50% (44.4% measured)
+    and not marked; at 64, where the charts cannot fit one atlas at any density, xatlas's several."""
     path = tmp_path / "helmet.glb"
     standins.helmet(path)
     s = load.load(path)
-    a = unwrap.unwrap(s, Settings(resolution=256, packing="footprints"))
-    assert a.footprints and a.count == 1 and a.sizes.max() <= 256
-    tx = texels.texels(s, a, None, np.random.default_rng(0))
-    w, h = (int(x) for x in a.sizes[0])
-    reads = _bilinear_reads(a, np.flatnonzero((a.atlas == 0) & (s.areas > 0)), w, h)
-    _, readers = np.unique(reads[:, 0], return_counts=True)
-    assert (readers == 1).all()
-    lookup = tx.lookup[:w * h]
-    owner = np.full(w * h, -1)
-    owner[lookup >= 0] = tx.chart[lookup[lookup >= 0]]
-    assert ((owner[reads[:, 0]] < 0) | (owner[reads[:, 0]] == reads[:, 1])).all()
-    assert min(texels.used_share(tx, a.sizes)) >= USED
-    small = unwrap.unwrap(s, Settings(resolution=64, packing="footprints"))
+    for packing, low, high in (("footprints", USED, 1.0), ("xatlas", 0.0, 0.5)):
+        a = unwrap.unwrap(s, Settings(resolution=256, packing=packing))
+        assert a.footprints == (packing == "footprints") and a.count == 1 and a.sizes.max() <= 256
+        used = min(texels.used_share(texels.texels(s, a, None, np.random.default_rng(0)), a.sizes))
+        assert low <= used < high
+    small = unwrap.unwrap(s, Settings(resolution=64))
     assert small.count > 1 and not small.footprints
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name, resolution", [(n, r) for n in ("truck", "WaterBottle", "helmet", "LowPoly")
-                                              for r in (256, 512, 1024)])
-def test_footprint_packing_on_every_asset(tmp_path, name, resolution):
-    """Issue 26's 60% on every asset at 256, 512 and 1024 with --packing footprints
-    (docs/benchmarks.md, "Packed by footprints": 63% to 89%)."""
-    path = {"WaterBottle": WATER_BOTTLE, "LowPoly": LOW_POLY}.get(name)
-    if path is None:
-        path = tmp_path / f"{name}.glb"
-        getattr(standins, name)(path)
-    f = info.describe(path, Settings(resolution=resolution, packing="footprints"))
-    assert len(f["atlases"]) == 1 and max(f["atlases"][0]) <= resolution
-    assert min(f["used"]) >= USED
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("decimated", [False, True], ids=["interior", "decimated"])
-@pytest.mark.parametrize("resolution", [256, 1024])
-def test_footprint_packing_fits_a_sponza_size_interior_in_one_atlas(tmp_path, decimated, resolution):
-    """One atlas at most --resolution a side, at least 60% used, also at 256, where xatlas's
-    packing takes 4 atlases for its 4,086 charts (70.2% and 74.7% measured)."""
-    from lightbake.fixtures import interior
-    path = tmp_path / "interior.glb"
-    (standins.decimated_interior if decimated else interior.interior)(path)
-    s = load.load(path)
-    a = unwrap.unwrap(s, Settings(resolution=resolution, packing="footprints"))
-    assert a.count == 1 and a.sizes.max() <= resolution
-    tx = texels.texels(s, a, None, np.random.default_rng(0))
-    assert min(texels.used_share(tx, a.sizes)) >= USED

@@ -257,7 +257,14 @@ def test_the_png_is_8_bit_linear_rgba_and_holds_the_visibility(written):
     assert half.sum() > 5  # penumbra texels, whose bytes tell linear from sRGB
     covered = np.zeros(px.shape[:2], bool)
     covered[tx.y[sel], tx.x[sel]] = True
-    ring = ~covered & np.roll(covered, 1, 0) & (np.roll(px[..., c], 1, 0) == 255)
+    # below a fully lit texel, an uncovered texel of its chart's footprint (or of none): packed by
+    # footprints (stages.packing), the texel below may be another chart's, shadowed
+    from lightbake.stages import lightmap
+    owner = lightmap.owners(tx, res.atlas)[0]
+    if owner is None:
+        owner = np.full(px.shape[:2], -1)
+    same = (owner < 0) | (owner == np.roll(owner, 1, 0))
+    ring = ~covered & np.roll(covered, 1, 0) & (np.roll(px[..., c], 1, 0) == 255) & same
     assert ring.any() and (px[ring, c] > 0).all()  # dilated into the padding
     doc = gl.GLTF2.load(str(out))
     blob = doc.binary_blob()

@@ -179,8 +179,6 @@ def test_no_dark_dots_along_a_box_resting_on_a_floor(tmp_path):
     single-sided."""
     from pathlib import Path
 
-    from scipy.ndimage import median_filter
-
     from lightbake import bake
     from lightbake.core.colour import LUMINANCE
     from lightbake.stages import adaptive
@@ -189,7 +187,20 @@ def test_no_dark_dots_along_a_box_resting_on_a_floor(tmp_path):
     assert not any(n.endswith("(back)") and ("'Short'" in n or "'Tall'" in n) for n in r.scene.instances.names)
     tx = r.texels
     img = r.lightmaps.images[0] @ LUMINANCE
-    med = median_filter(np.where(r.lightmaps.coverage[0], img, 0.0), size=3)
+    # the median of each texel's 3 x 3 neighbours of its own chart: packed by footprints, another
+    # chart's texels may touch it (a box's dark bottom face beside a lit one)
+    chart = np.full(img.shape, -1)
+    chart[tx.y[tx.atlas == 0], tx.x[tx.atlas == 0]] = tx.chart[tx.atlas == 0]
+    chart = np.where(r.lightmaps.coverage[0], chart, -1)
+    pad_v, pad_c = np.pad(img, 1), np.pad(chart, 1, constant_values=-2)
+    h, w = img.shape
+    nb = np.stack([pad_v[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    same = np.stack([pad_c[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == chart for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    with np.errstate(all="ignore"):
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nan_to_num(np.nanmedian(np.where(same, nb, np.nan), axis=0))
     rows = np.flatnonzero(adaptive.seen(tx) & (tx.atlas == 0))
     v, m = img[tx.y[rows], tx.x[rows]], med[tx.y[rows], tx.x[rows]]
     lit = m > 0.05 * img[r.lightmaps.coverage[0]].mean()

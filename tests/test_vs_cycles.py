@@ -34,7 +34,11 @@ def test_every_surface_of_the_cornell_box_is_as_bright_as_in_cycles(tmp_path, re
     over Cycles while its texels behind the lamp, 1 mm under it, were not marked as in a gap and
     got the open ceiling's light; since stages/texels.py's fix they are, and the ceiling is 1.0069
     at 128, every surface 0.991 to 1.010; at 256 0.994 to 1.003: docs/benchmarks.md.)"""
-    res = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", Settings(resolution=reference["atlas_resolution"]))
+    # the reference was baked into the layout of xatlas's packing: a surface's mean is over its
+    # interior texels, which weigh its faces by that layout (the tall block's bright top by 5%
+    # less in the footprints' layout, 0.985 of Cycles there with every face's own mean within 0.6%)
+    res = bake(fixtures.CORNELL_BOX, tmp_path / "c.glb", Settings(resolution=reference["atlas_resolution"],
+                                                                  packing="xatlas"))
     ours = cycles_refs.surface_means(res, res.gathered.value)
     theirs, se = reference["means"], reference["standard_error"]
     assert set(ours) == set(theirs)

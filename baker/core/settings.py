@@ -43,7 +43,8 @@ class Settings:
     max_size: int = 4096  # largest atlas side; more atlases are made beyond it
     padding: int = 0  # texels between charts' bilinear footprints (unwrap.xatlas_padding)
     join_creases: bool = False  # xatlas's charts joined into nets across hard edges (stages.nets; unwrap.NETS)
-    packing: str = "xatlas"  # "footprints": the fit to resolution places xatlas's charts by their footprints (stages.packing)
+    # "footprints": the fit to resolution packs xatlas's charts by their footprints (stages.packing); "xatlas": its own
+    packing: str = "footprints"
     patch_texels: int = 4  # a patch is at most patch_texels x patch_texels texels of one chart
     form_factors: str = "montecarlo"
     ff_rays: int | None = None  # override of the quality preset

@@ -193,42 +193,74 @@ def sample_points(slot_tri, slot_bary, positions, normals, geometric_normals, po
                     nrm[i, j, c] = np.float64(geometric_normals[tr, c])
 
 
+@njit(inline="always", **_OPTS)
+def _clip(tri_px, w, x0, y0, a, b):
+    """Triangle tri_px[w] clipped to the texel square [x0, x0+1] x [y0, y0+1] (Sutherland-Hodgman,
+    the square's four sides in turn; a convex polygon clipped by four half-planes has at most 7
+    corners): its corners into a, how many returned."""
+    n = 3
+    for k in range(3):
+        a[k, 0], a[k, 1] = tri_px[w, k, 0], tri_px[w, k, 1]
+    for side in range(4):
+        axis = side // 2
+        bound = (x0 if axis == 0 else y0) + (side % 2)
+        sign = 1.0 if side % 2 == 0 else -1.0  # keep sign * (p[axis] - bound) >= 0
+        m = 0
+        for k in range(n):
+            px, py = a[k, 0], a[k, 1]
+            qx, qy = a[(k + 1) % n, 0], a[(k + 1) % n, 1]
+            dp = sign * ((px if axis == 0 else py) - bound)
+            dq = sign * ((qx if axis == 0 else qy) - bound)
+            if dp >= 0:
+                b[m, 0], b[m, 1] = px, py
+                m += 1
+            if (dp >= 0) != (dq >= 0):
+                t = dp / (dp - dq)
+                b[m, 0], b[m, 1] = px + t * (qx - px), py + t * (qy - py)
+                m += 1
+        n = m
+        for k in range(n):
+            a[k, 0], a[k, 1] = b[k, 0], b[k, 1]
+        if n == 0:
+            break
+    return n
+
+
 @njit(**_OPTS)
 def clipped_areas(tri_px, which, x, y, out):
     """For (triangle, texel) pairs: the area (m,) in texels^2 of triangle tri_px[which] (tri_px
     (n, 3, 2), which (m,)) inside the texel square [x, x+1] x [y, y+1] (x, y (m,) float64): the
-    triangle clipped to the square's four sides in turn (Sutherland-Hodgman; a convex polygon
-    clipped by four half-planes has at most 7 corners), then the shoelace formula."""
+    triangle clipped to the square (_clip), then the shoelace formula."""
     a = np.empty((10, 2))
     b = np.empty((10, 2))
     for i in range(which.shape[0]):
-        w = which[i]
-        n = 3
-        for k in range(3):
-            a[k, 0], a[k, 1] = tri_px[w, k, 0], tri_px[w, k, 1]
-        for side in range(4):
-            axis = side // 2
-            bound = (x[i] if axis == 0 else y[i]) + (side % 2)
-            sign = 1.0 if side % 2 == 0 else -1.0  # keep sign * (p[axis] - bound) >= 0
-            m = 0
-            for k in range(n):
-                px, py = a[k, 0], a[k, 1]
-                qx, qy = a[(k + 1) % n, 0], a[(k + 1) % n, 1]
-                dp = sign * ((px if axis == 0 else py) - bound)
-                dq = sign * ((qx if axis == 0 else qy) - bound)
-                if dp >= 0:
-                    b[m, 0], b[m, 1] = px, py
-                    m += 1
-                if (dp >= 0) != (dq >= 0):
-                    t = dp / (dp - dq)
-                    b[m, 0], b[m, 1] = px + t * (qx - px), py + t * (qy - py)
-                    m += 1
-            n = m
-            for k in range(n):
-                a[k, 0], a[k, 1] = b[k, 0], b[k, 1]
-            if n == 0:
-                break
+        n = _clip(tri_px, which[i], x[i], y[i], a, b)
         s = 0.0
         for k in range(n):
             s += a[k, 0] * a[(k + 1) % n, 1] - a[(k + 1) % n, 0] * a[k, 1]
         out[i] = 0.5 * abs(s)
+
+
+@njit(**_OPTS)
+def clipped_centroids(tri_px, which, x, y, out):
+    """For (triangle, texel) pairs: the centroid (m, 2) of triangle tri_px[which] inside the
+    texel square [x, x+1] x [y, y+1] (_clip); the mean of the clipped corners where that has no
+    area (a contact along an edge or at a corner), the square's centre where nothing is left."""
+    a = np.empty((10, 2))
+    b = np.empty((10, 2))
+    for i in range(which.shape[0]):
+        n = _clip(tri_px, which[i], x[i], y[i], a, b)
+        s, cx, cy, mx, my = 0.0, 0.0, 0.0, 0.0, 0.0
+        for k in range(n):
+            c = a[k, 0] * a[(k + 1) % n, 1] - a[(k + 1) % n, 0] * a[k, 1]
+            s += c
+            cx += (a[k, 0] + a[(k + 1) % n, 0]) * c
+            cy += (a[k, 1] + a[(k + 1) % n, 1]) * c
+            mx += a[k, 0]
+            my += a[k, 1]
+        if abs(s) > 1e-12:
+            out[i, 0], out[i, 1] = cx / (3.0 * s), cy / (3.0 * s)
+        elif n > 0:
+            out[i, 0], out[i, 1] = mx / n, my / n
+        else:
+            out[i, 0], out[i, 1] = x[i] + 0.5, y[i] + 0.5

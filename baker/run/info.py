@@ -56,7 +56,8 @@ def describe(path: str | Path, settings: Settings) -> dict:
                    "directional": int((kinds == DIRECTIONAL).sum())},
         "cameras": [c["name"] for c in scene.cameras],
         "atlases": [[int(w), int(h)] for w, h in atlas.sizes],
-        "unwrap": "reuse TEXCOORD_1" if atlas.reused.all() else "xatlas",
+        "unwrap": "reuse TEXCOORD_1" if atlas.reused.all() else ("xatlas, packed by footprints" if atlas.footprints
+                                                                 else "xatlas"),
         "texels_per_metre": atlas.texels_per_metre,
         "used": texels.used_share(tx, atlas.sizes),
         "texel_density": texels.texel_density(baked, atlas),

@@ -10,11 +10,11 @@ across takes 9 texels or 16 there, and its footprint, placed well, 4; on the hel
 256 the footprints of xatlas's charts fill 58% of the atlas where xatlas's reservations fill 84%.
 
 Here each chart keeps xatlas's shape, scaled by one factor for the whole atlas, and is shifted by
-the sub-texel offset (an eighth of a texel in each axis) whose footprint is the fewest texels
-across; the footprints are placed first fit in scan order, the largest first, each as it is or
-turned by 90 degrees, whichever fits first; and the factor is the highest at which every chart
-fits one atlas of --resolution a side (a bisection over packings: `fit`). --padding p keeps
-footprints p texels apart (each grown by ceil(p / 2)).
+the sub-texel offset (an odd 32nd of a texel in each axis) whose footprint is the fewest texels
+across, its ends as deep in their texels as that allows (_offsets); the footprints are placed first fit in
+scan order, the largest first, each as it is or turned by 90 degrees, whichever fits first; and
+the factor is the highest at which every chart fits one atlas of --resolution a side (a bisection
+over packings: `fit`). --padding p keeps footprints p texels apart (each grown by ceil(p / 2)).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from lightbake.rays.kernels import _OPTS
 from lightbake.rays.raster_kernels import meets_box
 
 FOOTPRINT_REACH = 1.0 + 1e-3  # texels: a centre this close to a chart (each axis) is read (1 and float32's rounding of the uvs)
-OFFSETS = 8  # sub-texel offsets tried in each axis
+OFFSETS = 16  # sub-texel offsets tried in each axis: the odd 32nds
 SEARCH_STEPS = 4  # bisection steps of the fit, after its bracket
 STEP = 1.15  # the bracket's steps of scale
 FILL = 0.85  # the first guess: footprints filling this share of the atlas
@@ -141,12 +141,15 @@ def charts_of(atlas: Atlas, unit: np.ndarray, areas: np.ndarray,
 
 
 def _offsets(extent: np.ndarray) -> np.ndarray:
-    """(c, 2) the sub-texel offset per axis whose footprint spans fewest texel centres: a chart
-    spanning [o, o + e] reads the centres k + 0.5 in [o - R, o + e + R]."""
-    o = np.arange(OFFSETS) / OFFSETS
+    """(c, 2) the sub-texel offset per axis whose footprint spans fewest texel centres (a chart
+    spanning [o, o + e] reads the centres k + 0.5 in [o - R, o + e + R]), and of those the one
+    whose shallower end lies deepest into its texel (fewer texels grazed by a sliver)."""
+    o = (np.arange(OFFSETS) + 0.5) / OFFSETS  # never a whole texel
     lo, hi = o[None, None, :] - FOOTPRINT_REACH, extent[..., None] + o[None, None, :] + FOOTPRINT_REACH
     count = np.floor(hi - 0.5) - np.ceil(lo - 0.5)
-    return o[np.argmin(count, axis=2)]
+    end = extent[..., None] + o[None, None, :]
+    depth = np.minimum(1.0 - o[None, None, :], end - np.floor(end))  # of the shallower end in its texel
+    return o[np.argmin(count - 0.1 * depth, axis=2)]
 
 
 @njit(**_OPTS)
@@ -376,12 +379,15 @@ def fit(charts: Charts, side: int, padding: int = 0, floor: float = 0.0) -> Plac
     if charts.count == 0:
         return None
     extent = _extents(charts)
-    # a chart of extents e at scale s has a footprint of about (e_x s + 2)(e_y s + 2) texels: the
-    # scale at which they would fill FILL of the atlas
-    a, b = float((extent[:, 0] * extent[:, 1]).sum()), float(2 * extent.sum())
-    cc = float(4 * charts.count) - FILL * side * side
-    if a <= 0 or cc >= 0:
+    # a chart of extents e at scale s has a footprint of about (e_x s + m)(e_y s + m) texels, m = 2
+    # and the padding's growth each side, and at least m^2: the scale at which they would fill FILL
+    margin = 2.0 + 2.0 * math.ceil(max(int(padding), 0) / 2)
+    a, b = float((extent[:, 0] * extent[:, 1]).sum()), float(margin * extent.sum())
+    if a <= 0 or margin * margin * charts.count >= side * side:
         return None
+    cc = margin * margin * charts.count - FILL * side * side
+    if cc >= 0:
+        cc = margin * margin * charts.count - side * side * 0.999
     guess = max((-b + math.sqrt(b * b - 4 * a * cc)) / (2 * a), floor)
     best = pack(charts, guess, side, padding)
     lo, hi = (guess, None) if best is not None else (None, guess)

@@ -44,7 +44,9 @@ def patches(texels: Texels, scene: Scene, atlas: Atlas, patch_texels: int, trace
     cx, cy = np.where(fine, texels.x, gx), np.where(fine, texels.y, gy)
     cells = (atlas.sizes.max() + 1).astype(np.int64)
     piece = atlas.patch_group[texels.triangle].astype(np.int64)
-    key = ((piece * cells + cy) * cells + cx) * 2 + kind
+    # fine texels are keyed by their texel, the rest by their cell: a flag keeps a mixed texel at
+    # (x, y) out of the cell numbered (x, y) (they were one patch: a carpet texel 1.5 m from its cell)
+    key = (((piece * cells + cy) * cells + cx) * 2 + fine) * 2 + kind
     live = texels.sample_triangle >= 0
     mean_pos = np.nansum(np.where(live[..., None], texels.sample_position, 0.0), 1) / np.maximum(live.sum(1), 1)[:, None]
     _, cell = np.unique(key, return_inverse=True)

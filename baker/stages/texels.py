@@ -126,10 +126,14 @@ def _rasterise(scene, atlas, tris, w, h, k):
     slot_bary = np.zeros((t, S, 3), np.float64)
     raster_kernels.assign_slots(order, texel_of_pair, inside, same_chart, tri.astype(np.int32), bary, slot_tri, slot_bary)
     empty = (slot_tri < 0).all(1)
-    if empty.any():  # grazed texels: the owner triangle's point nearest the texel centre
+    if empty.any():  # grazed texels: the centre of the owner triangle's part inside the texel
         e = np.flatnonzero(empty)
         op = owner_pair[e]
-        centre = np.stack([x[op] + 0.5, y[op] + 0.5], 1)
+        # (the triangle's point nearest the texel centre lay on its edge: a wall's last row at a
+        # room's corner, a sliver into its texels, was black)
+        centre = np.empty((len(op), 2))
+        raster_kernels.clipped_centroids(px, cand_local[op].astype(np.int64), x[op].astype(np.float64),
+                                         y[op].astype(np.float64), centre)
         b = raster.barycentric(px[cand_local[op]], centre)
         b = np.nan_to_num(b, nan=1.0 / 3.0)
         b = _clamp_to_triangle(px[cand_local[op]], centre, b)

@@ -4,7 +4,8 @@ xatlas unwraps the world-space triangles of every primitive instance, so that te
 world metres and a mesh used by several nodes gets lightmap space of its own per instance. With
 `texel_size` set, xatlas packs at that density into atlases of at most `max_size` texels a side
 (several when one would be larger); without it, everything is fitted into one atlas of
-`resolution` texels. An existing TEXCOORD_1 is reused (stages.existing_uvs) when every instance
+`resolution` texels, the charts packed by their bilinear footprints (stages.packing) unless
+`--packing xatlas` or xatlas's own fit packs one denser. An existing TEXCOORD_1 is reused (stages.existing_uvs) when every instance
 has one that lies in [0, 1] and no two triangles cover the same texel centre, unless `force_unwrap`.
 """
 
@@ -351,6 +352,7 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
     except Exception as e:  # xatlas raises RuntimeError on meshes it cannot chart
         raise BakeError(STAGE, f"xatlas failed on {len(inst)} primitives ({e})") from None
     charted, floor, n = None, 1.0, settings.resolution
+    footprints = None  # the charts packed by their footprints (--packing footprints, the fit to --resolution)
     if (NETS or settings.join_creases) and not uv_meshes[0] and atlas.chart_count > 0:
         # xatlas's charts joined into nets (stages.nets), then packed as UV meshes at the same density
         d = float(pack.texels_per_unit)
@@ -370,17 +372,13 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and pack.resolution == 0:
         # --packing footprints: xatlas's charts packed by their footprints (stages.packing) into one
-        # atlas at the highest density that fits; xatlas's own fit where they do not fit one (or,
-        # with nets, not at a density their clearance holds at)
-        packed = None
+        # atlas at the highest density that fits, unless xatlas's own fit below packs one denser (a
+        # few big charts: the Cornell box's walls); xatlas's where they do not fit one (or, with
+        # nets, not at a density their clearance holds at)
         if settings.packing == "footprints":
-            packed = packing.repacked(_collect(scene, atlas, baked, diag, charted), scene.areas, inst.first_triangle, n,
-                                      settings.padding, floor if charted else 0.0,
-                                      density_scale(scene)[np.maximum(scene.instance, 0)])
-        if packed is not None:
-            log.info("unwrap: charts packed by their footprints into %dx%d (%.3g of xatlas's first density)",
-                     packed.sizes[0][0], packed.sizes[0][1], packed.texels_per_metre * diag / float(pack.texels_per_unit))
-            return packed
+            footprints = packing.repacked(_collect(scene, atlas, baked, diag, charted), scene.areas,
+                                          inst.first_triangle, n, settings.padding, floor if charted else 0.0,
+                                          density_scale(scene)[np.maximum(scene.instance, 0)])
         d0, side0 = float(pack.texels_per_unit), float(max(atlas.width, atlas.height))
         if not (FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0):
             ext = _chart_extents(atlas) / d0
@@ -406,7 +404,12 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                 side0, ext = float(max(atlas.width, atlas.height)), _chart_extents(atlas) / d0
                 atlas = None
                 atlas = _fit(repack, chart_opts, pack, n, notes, d0, side0, ext)
-    return _collect(scene, atlas, baked, diag, charted)
+    packed = _collect(scene, atlas, baked, diag, charted)
+    if footprints is not None and (packed.count > 1 or footprints.texels_per_metre >= packed.texels_per_metre):
+        log.info("unwrap: charts packed by their footprints into %dx%d (%.3g of xatlas's density)", footprints.sizes[0][0],
+                 footprints.sizes[0][1], footprints.texels_per_metre / packed.texels_per_metre)
+        return footprints
+    return packed
 
 
 def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float, charted: list | None = None) -> Atlas:
