@@ -217,6 +217,20 @@ def _footprints(tris, start, scale, offset, grow, dims, origin, masks, mask_star
     return pos
 
 
+@njit(**_OPTS)
+def _mask_sums(masks, mask_start, area, signature):
+    """Each mask's cells (area) and a signature of its pattern (a weighted sum of its set cells'
+    positions, which tells apart the masks of one size that differ)."""
+    for c in range(mask_start.shape[0] - 1):
+        n, sig = 0, 0
+        for k in range(mask_start[c], mask_start[c + 1]):
+            if masks[k]:
+                n += 1
+                j = k - mask_start[c]
+                sig = (sig * 1000003 + j + 1) % 2305843009213693951
+        area[c], signature[c] = n, sig
+
+
 @njit(inline="always", **_OPTS)
 def _cell(masks, base, w, h, turned, r, col):
     """The mask's cell at row r, column col as placed: turned by 90 degrees, the placed mask is
@@ -248,13 +262,14 @@ def _runs(masks, base, w, h, turned, run_row, run_a, run_b):
 
 
 @njit(**_OPTS)
-def _first_fit(free, taken, widest, side, rows, cols, run_row, run_a, run_b, n_runs, need, stop_row):
+def _first_fit(free, taken, widest, side, rows, cols, run_row, run_a, run_b, n_runs, need, start_row, stop_row):
     """The first (row, column) in scan order, rows before stop_row, where every run of the mask
     (rows x cols) lies on free cells; (-1, -1) if none. free[y, x] and taken[y, x]: the first free
     and the first taken column at or after x in row y (side if none), which test a run at once
     and let the scan jump past what is taken; widest[y] the row's longest free run and need[r]
-    the mask row's longest run, which skip rows that cannot hold it."""
-    for y in range(0, min(side - rows + 1, stop_row)):
+    the mask row's longest run, which skip rows that cannot hold it. Rows before start_row are
+    known not to hold it (the same mask was searched there before, and the grid only fills)."""
+    for y in range(start_row, min(side - rows + 1, stop_row)):
         room = True
         for r in range(rows):
             if widest[y + r] < need[r]:
@@ -283,10 +298,11 @@ def _first_fit(free, taken, widest, side, rows, cols, run_row, run_a, run_b, n_r
 
 
 @njit(**_OPTS)
-def _place_all(masks, mask_start, dims, order, side, position, turned_out):
+def _place_all(masks, mask_start, dims, signature, order, side, position, turned_out):
     """Every chart in order, first fit (as it is or turned, whichever comes first in scan order)
-    into a side x side grid. Returns the number placed before one did not fit (all: len(order)),
-    and the used width and height."""
+    into a side x side grid; a chart whose mask is the one before's (signature (c,) and dims the
+    same: order puts them together) is searched from where that one was placed. Returns the number
+    placed before one did not fit (all: len(order)), and the used width and height."""
     grid = np.zeros((side, side), np.uint8)
     free = np.empty((side, side + 1), np.int32)
     taken = np.full((side, side + 1), side, np.int32)
@@ -300,9 +316,12 @@ def _place_all(masks, mask_start, dims, order, side, position, turned_out):
     widest = np.full(side, side, np.int64)
     need = np.zeros(longest, np.int64)
     used_w, used_h = 0, 0
+    searched = np.zeros(2, np.int64)  # per turn, the rows known not to hold the last chart's mask
     for i in range(order.shape[0]):
         c = order[i]
         w, h, base = dims[c, 0], dims[c, 1], mask_start[c]
+        if i == 0 or signature[c] != signature[order[i - 1]] or w != dims[order[i - 1], 0] or h != dims[order[i - 1], 1]:
+            searched[:] = 0  # another mask: search from the top
         best_y, best_x, best_t = -1, -1, False
         for t in range(2):
             turned = t == 1
@@ -315,7 +334,9 @@ def _place_all(masks, mask_start, dims, order, side, position, turned_out):
             for k in range(n_runs):
                 need[run_row[k]] = max(need[run_row[k]], run_b[k] - run_a[k] + 1)
             stop = side if best_y < 0 else best_y + 1
-            y, x = _first_fit(free, taken, widest, side, rows, cols, run_row, run_a, run_b, n_runs, need, stop)
+            y, x = _first_fit(free, taken, widest, side, rows, cols, run_row, run_a, run_b, n_runs, need, searched[t],
+                              stop)
+            searched[t] = y if y >= 0 else max(searched[t], min(stop, side))
             if y >= 0 and (best_y < 0 or y < best_y or (y == best_y and x < best_x)):
                 best_y, best_x, best_t = y, x, turned
         if best_y < 0:
@@ -361,12 +382,13 @@ def pack(charts: Charts, scale: float, side: int, padding: int = 0) -> Placement
         size *= 2
     if (dims > side).any() or int((dims.prod(1)).sum()) == 0:
         return None
-    area = np.array([masks[mask_start[k]:mask_start[k + 1]].sum() for k in range(c)]) if c else np.zeros(0)
+    area, signature = np.zeros(c, np.int64), np.zeros(c, np.int64)
+    _mask_sums(masks, mask_start, area, signature)
     if area.sum() > side * side:
         return None
-    order = np.lexsort((-dims.max(1), -area)).astype(np.int64)
+    order = np.lexsort((signature, dims[:, 1], dims[:, 0], -dims.max(1), -area)).astype(np.int64)
     position, turned = np.zeros((c, 2), np.int64), np.zeros(c, bool)
-    placed, width, height = _place_all(masks, mask_start, dims, order, int(side), position, turned)
+    placed, width, height = _place_all(masks, mask_start, dims, signature, order, int(side), position, turned)
     if placed < c:
         return None
     return Placement(float(scale), position, turned, -origin, dims, int(max(width, 1)), int(max(height, 1)))

@@ -379,6 +379,16 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
             footprints = packing.repacked(_collect(scene, atlas, baked, diag, charted), scene.areas,
                                           inst.first_triangle, n, settings.padding, floor if charted else 0.0,
                                           density_scale(scene)[np.maximum(scene.instance, 0)])
+            if footprints is not None:
+                # xatlas's fit is not worth its packings where its model's density (what the fit
+                # lands within a few % of) is well under the footprints', or it would need several
+                d = float(pack.texels_per_unit)
+                model = _model_density(_chart_extents(atlas) / d, pack, d, float(max(atlas.width, atlas.height)) or 1.0, n)
+                if model is None or footprints.texels_per_metre * diag >= SURELY_DENSER * model:
+                    log.info("unwrap: charts packed by their footprints into %dx%d (%.3g of xatlas's fit's model density)",
+                             footprints.sizes[0][0], footprints.sizes[0][1],
+                             footprints.texels_per_metre * diag / model if model else float("inf"))
+                    return footprints
         d0, side0 = float(pack.texels_per_unit), float(max(atlas.width, atlas.height))
         if not (FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0):
             ext = _chart_extents(atlas) / d0
@@ -461,6 +471,7 @@ MARGINS_AT_MOST = 0.8  # charts whose margins alone fill more of one atlas than 
 # Charts joined into nets (stages.nets) in every unwrap, whatever Settings.join_creases says (benchmarks and tests
 # set it). Off by default: a joined crease's texels read both faces' light (docs/design.md, "Packing").
 NETS = False
+SURELY_DENSER = 1.1  # footprints this much denser than xatlas's fit's model need no fit of xatlas's to compare with
 FIT_ROUNDS = 3  # packings of the charts at most after the first (which charts them): the model's, its correction, a last shrink
 
 
