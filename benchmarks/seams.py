@@ -1,7 +1,8 @@
 """Seams: the steps across chart boundaries on smooth surfaces, before and after stitching, and the
 lighting's own change over a texel there (the report's `seams`), for the fixtures.
 
-    python benchmarks/seams.py [--quality medium] [--resolution 256] [--bound 3] [--moves] [--directional] [SCENE ...]
+    python benchmarks/seams.py [--quality medium] [--resolution 256] [--bound 3] [--moves] [--directional]
+        [--packing footprints|xatlas] [SCENE ...]
 
 Relative luminance steps as bilinear filtering shows them at each side's uv (stages.seams.measure),
 mean and 95th percentile over the seam points, and the seconds the seams stage took. --bound sets
@@ -68,6 +69,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bound", type=float, default=seams.BOUND)
     ap.add_argument("--moves", action="store_true")
     ap.add_argument("--directional", action="store_true")
+    ap.add_argument("--packing", default=Settings().packing, choices=("footprints", "xatlas"))
     a = ap.parse_args(argv)
     seams.BOUND = a.bound
     print(f"bound {a.bound} standard errors")
@@ -76,7 +78,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as d:
         for scene in a.scenes:
             path = Path(scene) if Path(scene).is_absolute() else ROOT / scene
-            settings = Settings(quality=a.quality, resolution=a.resolution, directional=a.directional)
+            settings = Settings(quality=a.quality, resolution=a.resolution, directional=a.directional, packing=a.packing)
             r = bake(path, Path(d) / "o.glb", settings)
             s = r.report["seams"]
             seconds = next(x["seconds"] for x in r.report["stages"] if x["name"] == "seams")

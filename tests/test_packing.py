@@ -191,7 +191,7 @@ def test_assets_use_most_of_their_atlas(tmp_path, name, resolution):
 @pytest.mark.parametrize("resolution", [256, 1024])
 def test_a_sponza_size_interior_fits_one_atlas(tmp_path, decimated, resolution):
     """One atlas at most --resolution a side, at least 60% used, also at 256, where xatlas's
-    packing took 4 atlases for its 4,086 charts (6 before issue 26): 71.5% and 79.5% at 256,
+    packing took 4 atlases for its 4,086 charts (6 before issue 26): 74.5% and 82.7% at 256,
     95.4% and 96.1% at 1024 measured."""
     from lightbake.fixtures import interior
     path = tmp_path / "interior.glb"
