@@ -140,11 +140,12 @@ def test_the_panel_settings_become_the_flags_lightbake_parses():
     a = build_parser().parse_args(["bake", "x.glb"] + c.bake_arguments(panel))
     s = _settings(a)
     assert (s.resolution, s.quality, s.directional, s.ao, s.probes, s.seed) == (128, "high", True, 0.25, 1.5, 7)
-    assert s.lightmap_format == "rgbm" and s.join_creases
+    assert s.lightmap_format == "rgbm" and s.join_creases and s.packing == "footprints"
     panel.update(size_mode="TEXEL_SIZE", join_creases=False, directional=False, ao=False, probes="AUTO",
-                 extra_arguments="")
+                 extra_arguments="", packing="XATLAS")
     s = _settings(build_parser().parse_args(["bake", "x.glb"] + c.bake_arguments(panel)))
     assert (s.texel_size, s.join_creases, s.directional, s.ao, s.probes) == (0.05, False, False, None, "auto")
+    assert s.packing == "xatlas"
 
 
 # --- Blender, end to end --------------------------------------------------------------------------

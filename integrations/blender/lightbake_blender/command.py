@@ -73,6 +73,8 @@ def bake_arguments(settings: dict) -> list:
         args += ["--resolution", str(settings["resolution"])]
     if settings.get("join_creases"):
         args.append("--join-creases")
+    if settings.get("packing") == "XATLAS":  # footprints are lightbake's default
+        args += ["--packing", "xatlas"]
     if settings["directional"]:
         args.append("--directional")
     if settings["ao"]:

@@ -35,6 +35,8 @@ class LIGHTBAKE_PT_scene(bpy.types.Panel):
         layout.use_property_split = True
         layout.prop(s, "size_mode")
         layout.prop(s, "resolution" if s.size_mode == "RESOLUTION" else "texel_size")
+        if s.size_mode == "RESOLUTION":
+            layout.prop(s, "packing")
         layout.prop(s, "join_creases")
         layout.prop(s, "quality")
         layout.prop(s, "directional")

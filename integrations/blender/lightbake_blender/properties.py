@@ -152,6 +152,9 @@ class LightmapBakeSettings(bpy.types.PropertyGroup):
         name="Join creases", description="Charts joined across hard edges (a box unfolds as one chart): up to a "
         "third more texels at low resolutions on props of boxes and cylinders; a texel on a joined crease mixes both "
         "faces' light")
+    packing: bpy.props.EnumProperty(name="Packing", default="FOOTPRINTS", items=[
+        ("FOOTPRINTS", "Footprints", "Each chart packed by the texels bilinear filtering reads (the default)"),
+        ("XATLAS", "xatlas", "xatlas's packing: a ring of a texel round every chart")])
     directional: bpy.props.BoolProperty(name="Directional", description="Directional lightmaps (normal maps keep relief)")
     ao: bpy.props.BoolProperty(name="Ambient occlusion", description="Bake AO into the materials' occlusion textures")
     ao_distance: bpy.props.FloatProperty(name="AO distance", default=0.5, min=0.001, unit="LENGTH")
@@ -168,7 +171,7 @@ class LightmapBakeSettings(bpy.types.PropertyGroup):
                                               "the command line (e.g. --lightmap-format rgbm)")
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("size_mode", "resolution", "texel_size", "join_creases", "quality",
+        return {k: getattr(self, k) for k in ("size_mode", "resolution", "texel_size", "join_creases", "packing", "quality",
                                               "directional", "ao", "ao_distance", "probes", "probe_spacing", "seed",
                                               "extra_arguments")}
 
