@@ -371,24 +371,10 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
         atlas = repack()
         atlas.generate(chart_opts, pack)
     elif settings.texel_size is None and pack.resolution == 0:
-        # --packing footprints: xatlas's charts packed by their footprints (stages.packing) into one
-        # atlas at the highest density that fits, unless xatlas's own fit below packs one denser (a
-        # few big charts: the Cornell box's walls); xatlas's where they do not fit one (or, with
-        # nets, not at a density their clearance holds at)
-        if settings.packing == "footprints":
-            footprints = packing.repacked(_collect(scene, atlas, baked, diag, charted), scene.areas,
-                                          inst.first_triangle, n, settings.padding, floor if charted else 0.0,
-                                          density_scale(scene)[np.maximum(scene.instance, 0)])
-            if footprints is not None:
-                # xatlas's fit is not worth its packings where its model's density (what the fit
-                # lands within a few % of) is well under the footprints', or it would need several
-                d = float(pack.texels_per_unit)
-                model = _model_density(_chart_extents(atlas) / d, pack, d, float(max(atlas.width, atlas.height)) or 1.0, n)
-                if model is None or footprints.texels_per_metre * diag >= SURELY_DENSER * model:
-                    log.info("unwrap: charts packed by their footprints into %dx%d (%.3g of xatlas's fit's model density)",
-                             footprints.sizes[0][0], footprints.sizes[0][1],
-                             footprints.texels_per_metre * diag / model if model else float("inf"))
-                    return footprints
+        if settings.packing == "footprints":  # the charts by their footprints, unless xatlas's fit may be denser
+            footprints, surely = _by_footprints(scene, settings, atlas, baked, charted, floor, pack)
+            if surely:
+                return footprints
         d0, side0 = float(pack.texels_per_unit), float(max(atlas.width, atlas.height))
         if not (FIT_MARGIN ** 2 * n <= side0 <= n or side0 == 0):
             ext = _chart_extents(atlas) / d0
@@ -420,6 +406,30 @@ def _xatlas(scene: Scene, settings: Settings, notes: list | None = None) -> Atla
                  footprints.sizes[0][1], footprints.texels_per_metre / packed.texels_per_metre)
         return footprints
     return packed
+
+
+def _by_footprints(scene: Scene, settings: Settings, atlas, baked: np.ndarray, charted: list | None, floor: float,
+                   pack) -> tuple[Atlas | None, bool]:
+    """--packing footprints: xatlas's charts (its first packing, atlas) packed by their footprints
+    (stages.packing) into one atlas at the highest density that fits (None where they do not fit
+    one, or with nets not at a density their clearance holds at: floor), and whether it is surely
+    denser than xatlas's own fit would be: its model's density (which the fit lands within a few %
+    of) is well under the footprints' (SURELY_DENSER), or it would need several atlases. Where it is
+    not sure, the fit runs and the denser is kept (a few big charts: the Cornell box's walls)."""
+    diag, n = scene.diagonal, settings.resolution
+    footprints = packing.repacked(_collect(scene, atlas, baked, diag, charted), scene.areas,
+                                  scene.instances.first_triangle, n, settings.padding, floor if charted else 0.0,
+                                  density_scale(scene)[np.maximum(scene.instance, 0)])
+    if footprints is None:
+        return None, False
+    d = float(pack.texels_per_unit)
+    model = _model_density(_chart_extents(atlas) / d, pack, d, float(max(atlas.width, atlas.height)) or 1.0, n)
+    surely = model is None or footprints.texels_per_metre * diag >= SURELY_DENSER * model
+    if surely:
+        log.info("unwrap: charts packed by their footprints into %dx%d (%.3g of xatlas's fit's model density)",
+                 footprints.sizes[0][0], footprints.sizes[0][1],
+                 footprints.texels_per_metre * diag / model if model else float("inf"))
+    return footprints, surely
 
 
 def _collect(scene: Scene, atlas, baked: np.ndarray, diag: float, charted: list | None = None) -> Atlas:
