@@ -226,7 +226,7 @@ def _placed_footprints(charts, placement):
     from lightbake.stages import packing
     out = []
     for k in range(charts.count):
-        tris = charts.triangles[charts.start[k]:charts.start[k + 1]] * charts.shrink[k]
+        tris = charts.triangles[charts.start[k]:charts.start[k + 1]]  # already shrunk (charts_of)
         px = packing.local_points(charts, np.full(tris.size // 2, k), tris.reshape(-1, 2), placement).reshape(-1, 3, 2)
         own = packing.footprint_owners(px, np.zeros(len(px), np.int32),
                                        np.full((placement.height, placement.width), -1, np.int32))

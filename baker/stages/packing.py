@@ -132,8 +132,8 @@ def charts_of(atlas: Atlas, unit: np.ndarray, areas: np.ndarray,
         chart_uv = np.add.reduceat(uv_area, first)
         asked = np.ones(len(rows)) if density is None else np.asarray(density, np.float64)[rows] ** 2
         chart_world = np.add.reduceat(areas[rows] * asked, first)  # grown by the density the node asks for
-        density = np.sqrt(chart_uv / np.maximum(chart_world, 1e-300)) / max(float(atlas.texels_per_metre), 1e-300)
-        shrink = np.where((chart_uv > 0) & (chart_world > 0) & (density > 1.0), 1.0 / np.maximum(density, 1e-300), 1.0)
+        grown = np.sqrt(chart_uv / np.maximum(chart_world, 1e-300)) / max(float(atlas.texels_per_metre), 1e-300)
+        shrink = np.where((chart_uv > 0) & (chart_world > 0) & (grown > 1.0), 1.0 / np.maximum(grown, 1e-300), 1.0)
         tris = tris * np.repeat(shrink, np.diff(start))[:, None, None]
     else:
         shrink = np.ones(0)
@@ -150,6 +150,22 @@ def _offsets(extent: np.ndarray) -> np.ndarray:
     end = extent[..., None] + o[None, None, :]
     depth = np.minimum(1.0 - o[None, None, :], end - np.floor(end))  # of the shallower end in its texel
     return o[np.argmin(count - 0.1 * depth, axis=2)]
+
+
+@njit(inline="always", **_OPTS)
+def _mark_footprint(grid, empty, value, ax, ay, bx, by, cx, cy, reach):
+    """Set to value the cells of grid still equal to empty whose centre's box of half-side reach
+    meets the triangle (a, b, c) in the grid's cell coordinates (meets_box): its footprint."""
+    h, w = grid.shape
+    x0 = max(int(math.floor(min(ax, bx, cx) - reach - 0.5)), 0)
+    x1 = min(int(math.ceil(max(ax, bx, cx) + reach)), w - 1)
+    y0 = max(int(math.floor(min(ay, by, cy) - reach - 0.5)), 0)
+    y1 = min(int(math.ceil(max(ay, by, cy) + reach)), h - 1)
+    for yy in range(y0, y1 + 1):
+        for xx in range(x0, x1 + 1):
+            if grid[yy, xx] == empty and meets_box(ax, ay, bx, by, cx, cy, xx + 0.5 - reach, yy + 0.5 - reach,
+                                                   xx + 0.5 + reach, yy + 0.5 + reach):
+                grid[yy, xx] = value
 
 
 @njit(**_OPTS)
@@ -174,18 +190,9 @@ def _footprints(tris, start, scale, offset, grow, dims, origin, masks, mask_star
         h = int(math.ceil(ey * scale + offset[c, 1])) + 2 * margin + 1
         grid = np.zeros((h, w), np.uint8)
         for t in range(start[c], start[c + 1]):
-            ax, ay = tris[t, 0, 0] * scale + sx, tris[t, 0, 1] * scale + sy
-            bx, by = tris[t, 1, 0] * scale + sx, tris[t, 1, 1] * scale + sy
-            cx, cy = tris[t, 2, 0] * scale + sx, tris[t, 2, 1] * scale + sy
-            x0 = max(int(math.floor(min(ax, bx, cx) - reach - 0.5)), 0)
-            x1 = min(int(math.ceil(max(ax, bx, cx) + reach)), w - 1)
-            y0 = max(int(math.floor(min(ay, by, cy) - reach - 0.5)), 0)
-            y1 = min(int(math.ceil(max(ay, by, cy) + reach)), h - 1)
-            for yy in range(y0, y1 + 1):
-                for xx in range(x0, x1 + 1):
-                    if grid[yy, xx] == 0 and meets_box(ax, ay, bx, by, cx, cy, xx + 0.5 - reach, yy + 0.5 - reach,
-                                                       xx + 0.5 + reach, yy + 0.5 + reach):
-                        grid[yy, xx] = 1
+            _mark_footprint(grid, 0, 1, tris[t, 0, 0] * scale + sx, tris[t, 0, 1] * scale + sy,
+                            tris[t, 1, 0] * scale + sx, tris[t, 1, 1] * scale + sy,
+                            tris[t, 2, 0] * scale + sx, tris[t, 2, 1] * scale + sy, reach)
         if grow > 0:
             grown = np.zeros((h, w), np.uint8)
             for yy in range(h):
@@ -380,7 +387,7 @@ def pack(charts: Charts, scale: float, side: int, padding: int = 0) -> Placement
         if used >= 0:
             break
         size *= 2
-    if (dims > side).any() or int((dims.prod(1)).sum()) == 0:
+    if (dims > side).any():
         return None
     area, signature = np.zeros(c, np.int64), np.zeros(c, np.int64)
     _mask_sums(masks, mask_start, area, signature)
@@ -511,19 +518,9 @@ def _owners(tri_px, chart, out, reach):
     """out (H, W) int32: for each texel still -1, the chart of the first triangle (tri_px (m, 3, 2)
     texel coordinates, chart (m,)) whose footprint holds it (its centre's box of half-side reach
     meets the triangle)."""
-    h, w = out.shape
     for t in range(tri_px.shape[0]):
-        ax, ay, bx, by = tri_px[t, 0, 0], tri_px[t, 0, 1], tri_px[t, 1, 0], tri_px[t, 1, 1]
-        cx, cy = tri_px[t, 2, 0], tri_px[t, 2, 1]
-        x0 = max(int(math.floor(min(ax, bx, cx) - reach - 0.5)), 0)
-        x1 = min(int(math.ceil(max(ax, bx, cx) + reach)), w - 1)
-        y0 = max(int(math.floor(min(ay, by, cy) - reach - 0.5)), 0)
-        y1 = min(int(math.ceil(max(ay, by, cy) + reach)), h - 1)
-        for yy in range(y0, y1 + 1):
-            for xx in range(x0, x1 + 1):
-                if out[yy, xx] < 0 and meets_box(ax, ay, bx, by, cx, cy, xx + 0.5 - reach, yy + 0.5 - reach,
-                                                 xx + 0.5 + reach, yy + 0.5 + reach):
-                    out[yy, xx] = chart[t]
+        _mark_footprint(out, -1, chart[t], tri_px[t, 0, 0], tri_px[t, 0, 1], tri_px[t, 1, 0], tri_px[t, 1, 1],
+                        tri_px[t, 2, 0], tri_px[t, 2, 1], reach)
 
 
 def footprint_owners(tri_px: np.ndarray, chart: np.ndarray, known: np.ndarray) -> np.ndarray:
